@@ -1,0 +1,253 @@
+//! The four behaviours of the control law u = f_form + f_stab + f_avoid + f_align
+//! (eqs. 7–10).
+
+use super::gray::{GrayShape, Placement};
+use std::f64::consts::PI;
+
+/// ψ(z) = (1 + cos πz) / 2 on [0, 1], 0 beyond: 1 at contact, 0 at r_avoid.
+#[inline]
+pub fn psi(z: f64) -> f64 {
+    if z >= 1.0 {
+        0.0
+    } else {
+        (1.0 + (PI * z.max(0.0)).cos()) / 2.0
+    }
+}
+
+#[inline]
+fn unit(d: [f64; 2]) -> [f64; 2] {
+    let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    if n > 0.0 {
+        [d[0] / n, d[1] / n]
+    } else {
+        [0.0, 0.0]
+    }
+}
+
+/// Integer cell range covering a disc of `radius` cells around `q`, clipped.
+#[inline]
+fn span(q: f64, radius: f64, len: usize) -> std::ops::RangeInclusive<i64> {
+    let lo = ((q - radius).ceil() as i64).max(0);
+    let hi = ((q + radius).floor() as i64).min(len as i64 - 1);
+    lo..=hi
+}
+
+/// ξ of the robot's own cell ρ_i.
+#[inline]
+pub fn own_xi(shape: &GrayShape, pl: &Placement, p: [f64; 2]) -> f64 {
+    let c = pl.cell_of(p);
+    shape.xi_at(c.0, c.1)
+}
+
+/// The local target cell ρ_k in cell coordinates, or `None` when no cell
+/// qualifies. Inside the gray shape: among cells whose centres lie within
+/// `r_sense` and are strictly darker than ρ_i, the darkest, ties broken by
+/// distance. Outside it: the nearest gray cell.
+pub fn darkest_cell(
+    shape: &GrayShape,
+    pl: &Placement,
+    p: [f64; 2],
+    xi_i: f64,
+    r_sense: f64,
+) -> Option<(i64, i64)> {
+    let q = pl.to_cells(p);
+    let mut best: Option<((i64, i64), f64, f64)> = None;
+    let mut consider = |c: (i64, i64), xi: f64, d2: f64| match best {
+        Some((_, bx, bd)) if xi > bx || (xi == bx && d2 >= bd) => {}
+        _ => best = Some((c, xi, d2)),
+    };
+    if xi_i < 1.0 {
+        let r = r_sense / pl.cell;
+        let r2 = r * r;
+        for y in span(q[1], r, shape.height) {
+            let dy2 = (y as f64 - q[1]).powi(2);
+            for x in span(q[0], r, shape.width) {
+                let d2 = (x as f64 - q[0]).powi(2) + dy2;
+                let xi = shape.xi[y as usize * shape.width + x as usize];
+                if d2 <= r2 && xi < xi_i {
+                    consider((x, y), xi, d2);
+                }
+            }
+        }
+    } else {
+        for &(x, y) in &shape.gray_cells {
+            let d2 = (x as f64 - q[0]).powi(2) + (y as f64 - q[1]).powi(2);
+            // Every gray cell counts the same here: nearest wins.
+            consider((x, y), 0.0, d2);
+        }
+    }
+    best.map(|b| b.0)
+}
+
+/// f_form = κ1 (1 − cos πξ_i) g_ik: down the gray gradient, strongest outside.
+pub fn forming(
+    shape: &GrayShape,
+    pl: &Placement,
+    p: [f64; 2],
+    r_sense: f64,
+    kappa1: f64,
+) -> [f64; 2] {
+    let xi_i = own_xi(shape, pl, p);
+    if xi_i == 0.0 {
+        return [0.0; 2];
+    }
+    let Some(k) = darkest_cell(shape, pl, p, xi_i, r_sense) else {
+        return [0.0; 2];
+    };
+    let pk = pl.to_world([k.0 as f64, k.1 as f64]);
+    let g = unit([pk[0] - p[0], pk[1] - p[1]]);
+    let s = kappa1 * (1.0 - (PI * xi_i).cos());
+    [s * g[0], s * g[1]]
+}
+
+/// f_stab = κ2 (centroid of the black cells within r_avoid − p_i); zero when
+/// there are none.
+pub fn stabilizing(
+    shape: &GrayShape,
+    pl: &Placement,
+    p: [f64; 2],
+    r_avoid: f64,
+    kappa2: f64,
+) -> [f64; 2] {
+    let q = pl.to_cells(p);
+    let r = r_avoid / pl.cell;
+    let r2 = r * r;
+    let (mut sx, mut sy, mut m) = (0.0, 0.0, 0usize);
+    for y in span(q[1], r, shape.height) {
+        let dy2 = (y as f64 - q[1]).powi(2);
+        for x in span(q[0], r, shape.width) {
+            if shape.xi[y as usize * shape.width + x as usize] == 0.0
+                && (x as f64 - q[0]).powi(2) + dy2 <= r2
+            {
+                sx += x as f64;
+                sy += y as f64;
+                m += 1;
+            }
+        }
+    }
+    if m == 0 {
+        return [0.0; 2];
+    }
+    let c = pl.to_world([sx / m as f64, sy / m as f64]);
+    [kappa2 * (c[0] - p[0]), kappa2 * (c[1] - p[1])]
+}
+
+/// f_avoid = −κ3 Σ ψ(‖p_j − p_i‖ / r_avoid) g_ij.
+pub fn avoiding<'a>(
+    p: [f64; 2],
+    others: impl Iterator<Item = &'a [f64; 2]>,
+    r_avoid: f64,
+    kappa3: f64,
+) -> [f64; 2] {
+    let mut f = [0.0; 2];
+    for q in others {
+        let d = [q[0] - p[0], q[1] - p[1]];
+        let d2 = d[0] * d[0] + d[1] * d[1];
+        if d2 >= r_avoid * r_avoid || d2 == 0.0 {
+            continue;
+        }
+        let dist = d2.sqrt();
+        let s = kappa3 * psi(dist / r_avoid) / dist;
+        f[0] -= s * d[0];
+        f[1] -= s * d[1];
+    }
+    f
+}
+
+/// f_align = −Σ (v_i − v_j) + κ4 (v̂_c − v_i) + v̂̇_c.
+pub fn aligning<'a>(
+    v: [f64; 2],
+    others: impl Iterator<Item = &'a [f64; 2]>,
+    v_hat: [f64; 2],
+    dv_hat: [f64; 2],
+    kappa4: f64,
+) -> [f64; 2] {
+    let mut f = [0.0; 2];
+    for w in others {
+        f[0] -= v[0] - w[0];
+        f[1] -= v[1] - w[1];
+    }
+    f[0] += kappa4 * (v_hat[0] - v[0]) + dv_hat[0];
+    f[1] += kappa4 * (v_hat[1] - v[1]) + dv_hat[1];
+    f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::shape::BinaryGrid;
+    use super::*;
+
+    fn shape(ascii: &str, h: u32) -> GrayShape {
+        GrayShape::new(&BinaryGrid::parse_ascii(ascii).unwrap(), h)
+    }
+
+    #[test]
+    fn psi_is_monotone_from_one_to_zero() {
+        assert_eq!(psi(0.0), 1.0);
+        assert!((psi(0.5) - 0.5).abs() < 1e-12);
+        assert!(psi(1.0).abs() < 1e-12);
+        assert_eq!(psi(1.5), 0.0);
+        let mut last = 1.0;
+        for i in 1..=100 {
+            let v = psi(i as f64 / 100.0);
+            assert!(v <= last);
+            last = v;
+        }
+    }
+
+    #[test]
+    fn forming_points_into_the_shape_and_vanishes_on_black() {
+        // A 3x3 black block; pose: ρ_cen at the origin, unit cells.
+        let g = shape("###\n###\n###\n", 5);
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        // Inside the gray ring to the right: pushed left (towards black).
+        let f = forming(&g, &pl, [3.0, 0.0], 2.5, 30.0);
+        assert!(f[0] < 0.0 && f[1].abs() < 1e-9, "{f:?}");
+        // Outside the gray grid far up: pushed down at full strength 2κ1.
+        let f = forming(&g, &pl, [0.0, 30.0], 2.5, 30.0);
+        assert!(f[1] < 0.0 && (f[1] + 60.0).abs() < 1e-9, "{f:?}");
+        // On a black cell: no force.
+        assert_eq!(forming(&g, &pl, [0.4, 0.4], 2.5, 30.0), [0.0, 0.0]);
+        // Rotated by 90°: the same gray field turns with the shape.
+        let pl = Placement::new(&g, [0.0, 0.0], std::f64::consts::FRAC_PI_2, 1.0);
+        let f = forming(&g, &pl, [0.0, 3.0], 2.5, 30.0);
+        assert!(f[1] < 0.0 && f[0].abs() < 1e-9, "{f:?}");
+    }
+
+    #[test]
+    fn darkest_cell_prefers_darker_then_nearer() {
+        let g = shape("#####\n", 4);
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        // Two cells below row: ξ = 2/4; darker cells within 2.5 are ξ=1/4 and 0.
+        let xi = own_xi(&g, &pl, [0.0, -2.0]);
+        assert_eq!(xi, 0.5);
+        let k = darkest_cell(&g, &pl, [0.0, -2.0], xi, 2.5).unwrap();
+        assert_eq!(g.xi_at(k.0, k.1), 0.0);
+        assert_eq!(k, g.centre, "straight up is the nearest black cell");
+    }
+
+    #[test]
+    fn stabilizing_pulls_towards_black_cells_only_when_near() {
+        let g = shape("###\n", 3);
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        // Just above the bar: pulled down, the centroid of cells within 1.5.
+        let f = stabilizing(&g, &pl, [0.0, 1.0], 1.5, 100.0);
+        assert!(f[1] < 0.0 && f[0].abs() < 1e-9, "{f:?}");
+        assert_eq!(stabilizing(&g, &pl, [0.0, 5.0], 1.5, 100.0), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn avoiding_pushes_away_within_r_avoid() {
+        let f = avoiding([0.0, 0.0], [[1.0, 0.0], [0.0, 2.0]].iter(), 1.5, 80.0);
+        assert!(f[0] < 0.0 && f[1] == 0.0, "{f:?}");
+        assert!((f[0] + 80.0 * psi(1.0 / 1.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn aligning_matches_neighbours_and_the_formation() {
+        let f = aligning([1.0, 0.0], [[0.0, 0.0]].iter(), [0.0, 0.0], [0.0, 0.0], 1.0);
+        assert_eq!(f, [-2.0, 0.0]);
+        let f = aligning([0.0, 0.0], [].iter(), [0.5, 0.0], [0.0, 0.1], 2.0);
+        assert_eq!(f, [1.0, 0.1]);
+    }
+}

@@ -1,0 +1,258 @@
+//! Gray conversion (eq. 6) and the geometry of a shape placed in the world.
+
+use super::shape::BinaryGrid;
+
+/// A shape after gray conversion: the binary grid padded by `levels` cells on
+/// every side, each cell holding ξ = min(1, D8 / h), D8 the chessboard distance
+/// to the nearest black cell (so black stays 0).
+#[derive(Clone, Debug)]
+pub struct GrayShape {
+    pub width: usize,
+    pub height: usize,
+    /// Gray levels h.
+    pub levels: u32,
+    pub xi: Vec<f64>,
+    /// Number of black cells, n_cell.
+    pub n_cell: usize,
+    /// ρ_cen: the black cell nearest the black cells' centroid (padded coords).
+    pub centre: (i64, i64),
+    /// Cells with ξ < 1, for the nearest-gray-cell search from outside.
+    pub gray_cells: Vec<(i64, i64)>,
+}
+
+impl GrayShape {
+    /// Runs the 3×3 iteration of eq. (6) to its fixed point.
+    pub fn new(grid: &BinaryGrid, levels: u32) -> GrayShape {
+        let levels = levels.max(1);
+        let pad = levels as usize;
+        let (w, h) = (grid.width + 2 * pad, grid.height + 2 * pad);
+        // Work in integer steps D8 (ξ = D8/h) so the fixed point is exact.
+        let far = levels;
+        let mut d = vec![far; w * h];
+        for y in 0..grid.height {
+            for x in 0..grid.width {
+                if grid.get(x, y) {
+                    d[(y + pad) * w + x + pad] = 0;
+                }
+            }
+        }
+        loop {
+            let prev = d.clone();
+            let mut changed = false;
+            for y in 0..h {
+                for x in 0..w {
+                    if prev[y * w + x] == 0 {
+                        continue; // black stays 0: the centre is not incremented
+                    }
+                    let mut m = prev[y * w + x];
+                    for ny in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+                        for nx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                            if (nx, ny) != (x, y) {
+                                m = m.min(prev[ny * w + nx] + 1);
+                            }
+                        }
+                    }
+                    if m < d[y * w + x] {
+                        d[y * w + x] = m;
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        let xi: Vec<f64> = d
+            .iter()
+            .map(|&k| (k as f64 / levels as f64).min(1.0))
+            .collect();
+
+        let mut sum = (0.0, 0.0);
+        let mut n_cell = 0;
+        for y in 0..h {
+            for x in 0..w {
+                if xi[y * w + x] == 0.0 {
+                    sum.0 += x as f64;
+                    sum.1 += y as f64;
+                    n_cell += 1;
+                }
+            }
+        }
+        let c = (sum.0 / n_cell.max(1) as f64, sum.1 / n_cell.max(1) as f64);
+        let mut centre = (0, 0);
+        let mut best = f64::INFINITY;
+        let mut gray_cells = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let v = xi[y * w + x];
+                if v < 1.0 {
+                    gray_cells.push((x as i64, y as i64));
+                }
+                if v == 0.0 {
+                    let dist = (x as f64 - c.0).powi(2) + (y as f64 - c.1).powi(2);
+                    if dist < best {
+                        best = dist;
+                        centre = (x as i64, y as i64);
+                    }
+                }
+            }
+        }
+        GrayShape {
+            width: w,
+            height: h,
+            levels,
+            xi,
+            n_cell,
+            centre,
+            gray_cells,
+        }
+    }
+
+    /// ξ of a cell, 1 outside the padded grid.
+    #[inline]
+    pub fn xi_at(&self, x: i64, y: i64) -> f64 {
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            1.0
+        } else {
+            self.xi[y as usize * self.width + x as usize]
+        }
+    }
+
+    /// Cell size of eq. (1): the black cells' area equals the hexagonal area
+    /// `n_robot` robots at spacing `r_avoid` occupy.
+    pub fn cell_size(&self, n_robot: usize, r_avoid: f64) -> f64 {
+        cell_size(n_robot, self.n_cell, r_avoid)
+    }
+}
+
+/// l_cell = sqrt(√3/2 · n_robot / n_cell) · r_avoid (eq. 1).
+pub fn cell_size(n_robot: usize, n_cell: usize, r_avoid: f64) -> f64 {
+    (3f64.sqrt() / 2.0 * n_robot.max(1) as f64 / n_cell.max(1) as f64).sqrt() * r_avoid
+}
+
+/// A shape's pose in the world: where ρ_cen is, its heading and its cell size.
+/// Maps between world positions and continuous cell coordinates.
+#[derive(Clone, Copy, Debug)]
+pub struct Placement {
+    pub centre: [f64; 2],
+    pub heading: f64,
+    pub cell: f64,
+    cos: f64,
+    sin: f64,
+    rho_cen: (f64, f64),
+}
+
+impl Placement {
+    pub fn new(shape: &GrayShape, centre: [f64; 2], heading: f64, cell: f64) -> Placement {
+        let (sin, cos) = heading.sin_cos();
+        Placement {
+            centre,
+            heading,
+            cell,
+            cos,
+            sin,
+            rho_cen: (shape.centre.0 as f64, shape.centre.1 as f64),
+        }
+    }
+
+    /// Continuous cell coordinates of a world point: R(φ)⁻¹ (p − p_c) / l + ρ_cen.
+    #[inline]
+    pub fn to_cells(&self, p: [f64; 2]) -> [f64; 2] {
+        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        [
+            (self.cos * dx + self.sin * dy) / self.cell + self.rho_cen.0,
+            (-self.sin * dx + self.cos * dy) / self.cell + self.rho_cen.1,
+        ]
+    }
+
+    /// World position of a point in cell coordinates: R(φ) (ρ − ρ_cen) l + p_c.
+    #[inline]
+    pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
+        let (x, y) = (
+            (q[0] - self.rho_cen.0) * self.cell,
+            (q[1] - self.rho_cen.1) * self.cell,
+        );
+        [
+            self.cos * x - self.sin * y + self.centre[0],
+            self.sin * x + self.cos * y + self.centre[1],
+        ]
+    }
+
+    /// The cell a world point lies in (rounding to the nearest cell centre).
+    #[inline]
+    pub fn cell_of(&self, p: [f64; 2]) -> (i64, i64) {
+        let q = self.to_cells(p);
+        (q[0].round() as i64, q[1].round() as i64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gray(ascii: &str, h: u32) -> GrayShape {
+        GrayShape::new(&BinaryGrid::parse_ascii(ascii).unwrap(), h)
+    }
+
+    #[test]
+    fn single_black_cell_gives_chessboard_rings() {
+        let g = gray("#\n", 3);
+        assert_eq!((g.width, g.height), (7, 7));
+        // Row y = 3 through the centre: 1, 2/3, 1/3, 0, 1/3, 2/3, 1.
+        let row: Vec<f64> = (0..7).map(|x| g.xi_at(x, 3)).collect();
+        let expect = [1.0, 2.0 / 3.0, 1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0];
+        for (a, b) in row.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{row:?}");
+        }
+        // Chessboard: the diagonal neighbour is one step too.
+        assert!((g.xi_at(4, 4) - 1.0 / 3.0).abs() < 1e-12);
+        assert!((g.xi_at(5, 4) - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(g.xi_at(-1, 0), 1.0);
+        assert_eq!(g.centre, (3, 3));
+        assert_eq!(g.n_cell, 1);
+    }
+
+    #[test]
+    fn black_stays_zero_and_values_are_capped() {
+        let g = gray("##.\n...\n", 2);
+        assert_eq!(g.n_cell, 2);
+        assert_eq!(g.xi_at(2, 3), 0.0);
+        assert_eq!(g.xi_at(3, 3), 0.0);
+        assert_eq!(g.xi_at(4, 3), 0.5);
+        assert_eq!(g.xi_at(5, 3), 1.0);
+        assert_eq!(g.xi_at(0, 0), 1.0);
+        assert!(g.xi.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert_eq!(
+            g.gray_cells.len(),
+            g.xi.iter().filter(|v| **v < 1.0).count()
+        );
+    }
+
+    #[test]
+    fn rho_cen_is_the_black_cell_nearest_the_centroid() {
+        // An L: the centroid (0.6, 0.6) falls on a white cell; ρ_cen must be
+        // black. (1, 0) and (0, 1) tie; the scan from the bottom row keeps (1, 0).
+        let g = gray("#..\n#..\n###\n", 1);
+        assert_eq!(g.xi_at(g.centre.0, g.centre.1), 0.0);
+        assert_eq!(g.centre, (1 + 1, 1)); // padded by 1
+    }
+
+    #[test]
+    fn cell_size_matches_eq_1() {
+        // √3/2 · 32/132 · 1.5² → l = 0.6865...
+        let l = cell_size(32, 132, 1.5);
+        assert!((l * l - 3f64.sqrt() / 2.0 * 32.0 / 132.0 * 2.25).abs() < 1e-12);
+        // Areas agree: n_cell l² = √3/2 r² n.
+        assert!((132.0 * l * l - 3f64.sqrt() / 2.0 * 2.25 * 32.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn placement_round_trips() {
+        let g = gray("###\n###\n", 1);
+        let pl = Placement::new(&g, [3.0, -2.0], 0.7, 0.5);
+        let q = pl.to_cells([4.0, 1.0]);
+        let p = pl.to_world(q);
+        assert!((p[0] - 4.0).abs() < 1e-12 && (p[1] - 1.0).abs() < 1e-12);
+        assert_eq!(pl.cell_of([3.0, -2.0]), g.centre);
+    }
+}

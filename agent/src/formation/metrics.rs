@@ -1,0 +1,127 @@
+//! Formation metrics, as the authors' own code computes them: the swarm is
+//! judged against the shape placed at the *mean* of all interpretations.
+
+use super::gray::{GrayShape, Placement};
+use super::negotiation::Interpretation;
+use swarm_runtime::Reference;
+
+/// Formation quality at one instant.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FormationMetrics {
+    /// Share of robots whose cell has ξ ≤ 1/h.
+    pub entering: f64,
+    /// Share of black cells covered (each robot covers the cells within
+    /// ⌊r_avoid / l_cell⌋ cells, Chebyshev, of its own).
+    pub coverage: f64,
+    /// Largest distance of an interpretation p_c,i from their mean, m.
+    pub spread: f64,
+    /// Mean distance of the interpretations from the reference, m (`None`
+    /// without a reference).
+    pub error: Option<f64>,
+    /// Mean |φ_c,i − φ_ref|, rad.
+    pub heading_error: Option<f64>,
+}
+
+/// Computes the metrics for robots at `positions` holding `interps`.
+pub fn measure(
+    shape: &GrayShape,
+    positions: &[[f64; 2]],
+    interps: &[Interpretation],
+    r_avoid: f64,
+    reference: Option<&Reference>,
+) -> FormationMetrics {
+    let n = positions.len();
+    if n == 0 || interps.is_empty() {
+        return FormationMetrics::default();
+    }
+    let k = interps.len() as f64;
+    let mut mean = [0.0; 2];
+    let mut phi = 0.0;
+    for s in interps {
+        mean[0] += s.p[0] / k;
+        mean[1] += s.p[1] / k;
+        phi += s.phi / k;
+    }
+    let cell = shape.cell_size(n, r_avoid);
+    let pl = Placement::new(shape, mean, phi, cell);
+    let threshold = 1.0 / shape.levels as f64 + 1e-12;
+    let reach = (r_avoid / cell).floor() as i64;
+    let mut covered = vec![false; shape.xi.len()];
+    let mut entered = 0;
+    for p in positions {
+        let (cx, cy) = pl.cell_of(*p);
+        if shape.xi_at(cx, cy) <= threshold {
+            entered += 1;
+        }
+        for y in (cy - reach).max(0)..=(cy + reach).min(shape.height as i64 - 1) {
+            for x in (cx - reach).max(0)..=(cx + reach).min(shape.width as i64 - 1) {
+                covered[y as usize * shape.width + x as usize] = true;
+            }
+        }
+    }
+    let covered_black = shape
+        .xi
+        .iter()
+        .zip(&covered)
+        .filter(|(xi, c)| **xi == 0.0 && **c)
+        .count();
+    let spread = interps
+        .iter()
+        .map(|s| (s.p[0] - mean[0]).hypot(s.p[1] - mean[1]))
+        .fold(0.0, f64::max);
+    let (error, heading_error) = match reference {
+        Some(r) => (
+            Some(
+                interps
+                    .iter()
+                    .map(|s| (s.p[0] - r.position[0]).hypot(s.p[1] - r.position[1]))
+                    .sum::<f64>()
+                    / k,
+            ),
+            Some(
+                interps
+                    .iter()
+                    .map(|s| (s.phi - r.heading).abs())
+                    .sum::<f64>()
+                    / k,
+            ),
+        ),
+        None => (None, None),
+    };
+    FormationMetrics {
+        entering: entered as f64 / n as f64,
+        coverage: covered_black as f64 / shape.n_cell as f64,
+        spread,
+        error,
+        heading_error,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::shape::BinaryGrid;
+    use super::*;
+
+    #[test]
+    fn entering_and_coverage_of_a_placed_swarm() {
+        // A 4x1 bar, 2 robots: l_cell = sqrt(√3/2 · 2/4) · 1.5 ≈ 0.99.
+        let g = GrayShape::new(&BinaryGrid::parse_ascii("####\n").unwrap(), 2);
+        let l = g.cell_size(2, 1.5);
+        let interp = Interpretation::default();
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, l);
+        let inside = pl.to_world([g.centre.0 as f64, g.centre.1 as f64]);
+        let far = [50.0, 50.0];
+        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, None);
+        assert_eq!(m.entering, 0.5);
+        // Reach ⌊1.5 / 0.99⌋ = 1: the robot covers its cell and one each side.
+        assert_eq!(m.coverage, 0.75);
+        assert_eq!(m.spread, 0.0);
+        assert_eq!(m.error, None);
+        let r = Reference {
+            position: [3.0, 4.0],
+            ..Default::default()
+        };
+        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, Some(&r));
+        assert_eq!(m.error, Some(5.0));
+    }
+}

@@ -1,0 +1,55 @@
+//! The swarm runtime's pure core: message types, the world (bodies and their
+//! double-integrator physics), the medium (who senses whom), generic metrics and
+//! the in-process executor.
+//!
+//! Nothing here does I/O, reads a clock or starts a thread: every function takes
+//! its state, time and random numbers as arguments. The in-process executor
+//! (`swarm sim`) and the multi-process runtime (`swarm run`) run this very code,
+//! which is what makes them bit-identical in lockstep.
+//!
+//! The runtime knows nothing about formations. A robot's brain is anything that
+//! implements [`Behaviour`]: it gets a [`Sense`] (its own state and an unordered
+//! set of anonymous [`Neighbour`] messages) and returns a [`Command`] (an
+//! acceleration and a fixed-size [`Payload`] broadcast to whoever senses it next).
+//!
+//! ```
+//! use swarm_runtime::{Behaviour, Command, Sense, Payload};
+//!
+//! /// Moves towards the centroid of what it senses.
+//! struct Gather;
+//! impl Behaviour for Gather {
+//!     fn act(&mut self, sense: &Sense) -> Command {
+//!         let k = sense.neighbours.len().max(1) as f64;
+//!         let mut u = [0.0, 0.0];
+//!         for n in sense.neighbours {
+//!             u[0] += (n.position[0] - sense.position[0]) / k;
+//!             u[1] += (n.position[1] - sense.position[1]) / k;
+//!         }
+//!         Command { accel: u, payload: Payload::default() }
+//!     }
+//! }
+//! ```
+#![deny(unsafe_code)]
+
+pub mod executor;
+pub mod medium;
+pub mod message;
+pub mod metrics;
+pub mod reference;
+pub mod rng;
+pub mod world;
+
+pub use executor::{Sim, SimSetup};
+pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
+pub use reference::Trajectory;
+pub use world::{Limits, World};
+
+/// A robot's brain: what it does with what it senses.
+///
+/// Implementations must be deterministic functions of their own state and the
+/// sense they are given, so that every executor produces the same result.
+pub trait Behaviour {
+    /// One control step: read the sense of tick `sense.tick`, return the command
+    /// (applied from this tick to the next) and the payload to broadcast.
+    fn act(&mut self, sense: &Sense) -> Command;
+}

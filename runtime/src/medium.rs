@@ -1,0 +1,235 @@
+//! The medium: who senses whom. From ground-truth positions it builds, for each
+//! robot, the anonymous set of robots within `r_sense`, through a uniform grid of
+//! cell size `r_sense` (O(n·k) queries, k = neighbours).
+
+use crate::message::{Neighbour, Payload};
+use crate::world::World;
+
+/// Spatial index over the live bodies of a world, rebuilt every tick: a dense
+/// grid over their bounding box, cells of at least `r_sense` (larger when the
+/// swarm is spread so thin that the grid would outgrow the swarm).
+#[derive(Clone, Debug)]
+pub struct Medium {
+    r_sense: f64,
+    max_neighbours: usize,
+    cell: f64,
+    origin: [f64; 2],
+    width: usize,
+    height: usize,
+    /// Bodies of cell c are `order[start[c]..start[c + 1]]`.
+    start: Vec<u32>,
+    order: Vec<u32>,
+    scratch: Vec<(f64, u32)>,
+}
+
+impl Medium {
+    /// `max_neighbours` is the capacity of a sense message; the nearest that
+    /// many are kept and the rest counted as overflow.
+    pub fn new(r_sense: f64, max_neighbours: usize) -> Medium {
+        Medium {
+            r_sense,
+            max_neighbours,
+            cell: r_sense,
+            origin: [0.0; 2],
+            width: 0,
+            height: 0,
+            start: Vec::new(),
+            order: Vec::new(),
+            scratch: Vec::new(),
+        }
+    }
+
+    pub fn r_sense(&self) -> f64 {
+        self.r_sense
+    }
+
+    #[inline]
+    fn cell_of(&self, p: [f64; 2]) -> (usize, usize) {
+        let x = ((p[0] - self.origin[0]) / self.cell) as usize;
+        let y = ((p[1] - self.origin[1]) / self.cell) as usize;
+        (x.min(self.width - 1), y.min(self.height - 1))
+    }
+
+    /// Rebuilds the index from the live bodies' positions (counting sort).
+    pub fn index(&mut self, world: &World) {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        let mut live = 0usize;
+        for (i, p) in world.position.iter().enumerate() {
+            if world.alive[i] && p[0].is_finite() && p[1].is_finite() {
+                live += 1;
+                for k in 0..2 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            }
+        }
+        if live == 0 {
+            lo = [0.0; 2];
+            hi = [0.0; 2];
+        }
+        let cap = (16 * live + 1024) as f64;
+        let mut cell = self.r_sense;
+        while ((hi[0] - lo[0]) / cell + 1.0) * ((hi[1] - lo[1]) / cell + 1.0) > cap {
+            cell *= 2.0;
+        }
+        self.cell = cell;
+        self.origin = lo;
+        self.width = ((hi[0] - lo[0]) / cell) as usize + 1;
+        self.height = ((hi[1] - lo[1]) / cell) as usize + 1;
+        let cells = self.width * self.height;
+        self.start.clear();
+        self.start.resize(cells + 1, 0);
+        let mut cell_ids = Vec::with_capacity(live);
+        for (i, p) in world.position.iter().enumerate() {
+            if world.alive[i] && p[0].is_finite() && p[1].is_finite() {
+                let (x, y) = self.cell_of(*p);
+                let c = y * self.width + x;
+                self.start[c + 1] += 1;
+                cell_ids.push((c, i as u32));
+            }
+        }
+        for c in 0..cells {
+            self.start[c + 1] += self.start[c];
+        }
+        self.order.clear();
+        self.order.resize(cell_ids.len(), 0);
+        let mut fill = self.start.clone();
+        for (c, i) in cell_ids {
+            self.order[fill[c] as usize] = i;
+            fill[c] += 1;
+        }
+    }
+
+    /// The live bodies within `r_sense` of `slot` (excluding itself), as
+    /// `(slot, squared distance)`, nearest first, at most `max_neighbours`.
+    /// Returns how many were cut off. Ties in distance are broken by
+    /// position, never by slot.
+    pub fn near(&mut self, world: &World, slot: usize, out: &mut Vec<(usize, f64)>) -> usize {
+        out.clear();
+        self.scratch.clear();
+        let p = world.position[slot];
+        if !(p[0].is_finite() && p[1].is_finite()) || self.width == 0 {
+            return 0;
+        }
+        let (cx, cy) = self.cell_of(p);
+        let r2 = self.r_sense * self.r_sense;
+        for y in cy.saturating_sub(1)..=(cy + 1).min(self.height - 1) {
+            let row = y * self.width;
+            let (a, b) = (
+                row + cx.saturating_sub(1),
+                row + (cx + 1).min(self.width - 1),
+            );
+            for &j in &self.order[self.start[a] as usize..self.start[b + 1] as usize] {
+                if j as usize == slot {
+                    continue;
+                }
+                let q = world.position[j as usize];
+                let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+                let d2 = dx * dx + dy * dy;
+                if d2 < r2 {
+                    self.scratch.push((d2, j));
+                }
+            }
+        }
+        let pos = &world.position;
+        self.scratch.sort_unstable_by(|a, b| {
+            a.0.total_cmp(&b.0).then_with(|| {
+                let (pa, pb) = (pos[a.1 as usize], pos[b.1 as usize]);
+                pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
+            })
+        });
+        let overflow = self.scratch.len().saturating_sub(self.max_neighbours);
+        out.extend(
+            self.scratch
+                .iter()
+                .take(self.max_neighbours)
+                .map(|e| (e.1 as usize, e.0)),
+        );
+        overflow
+    }
+}
+
+/// Fills `out` with the anonymous messages of `slots`: their ground-truth state
+/// and their last broadcast (if any).
+pub fn messages(
+    world: &World,
+    broadcasts: &[Option<Payload>],
+    slots: &[usize],
+    out: &mut Vec<Neighbour>,
+) {
+    out.clear();
+    out.extend(slots.iter().map(|&j| Neighbour {
+        position: world.position[j],
+        velocity: world.velocity[j],
+        payload: broadcasts[j].unwrap_or_default(),
+        has_payload: broadcasts[j].is_some() as u32,
+        _pad: 0,
+    }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn grid_matches_brute_force_and_orders_by_distance() {
+        let mut rng = Rng::new(11);
+        let pts: Vec<[f64; 2]> = (0..300)
+            .map(|_| [rng.range(-20.0, 20.0), rng.range(-20.0, 20.0)])
+            .collect();
+        let mut world = World::new(pts.clone());
+        world.alive[5] = false;
+        let mut m = Medium::new(2.5, 1000);
+        m.index(&world);
+        let mut out = Vec::new();
+        for i in 0..pts.len() {
+            if !world.alive[i] {
+                continue;
+            }
+            assert_eq!(m.near(&world, i, &mut out), 0);
+            let mut brute: Vec<usize> = (0..pts.len())
+                .filter(|&j| j != i && world.alive[j])
+                .filter(|&j| (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]) < 2.5)
+                .collect();
+            let mut got: Vec<usize> = out.iter().map(|e| e.0).collect();
+            got.sort();
+            brute.sort();
+            assert_eq!(got, brute, "robot {i}");
+            let d: Vec<f64> = out
+                .iter()
+                .map(|&(j, _)| (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]))
+                .collect();
+            assert!(d.windows(2).all(|w| w[0] <= w[1]));
+        }
+    }
+
+    #[test]
+    fn a_far_straggler_is_still_found() {
+        // The grid coarsens instead of growing without bound.
+        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0], [1e7, 1e7], [1e7 + 1.0, 1e7]]);
+        let mut m = Medium::new(2.5, 8);
+        m.index(&world);
+        let mut out = Vec::new();
+        m.near(&world, 2, &mut out);
+        assert_eq!(out.iter().map(|e| e.0).collect::<Vec<_>>(), vec![3]);
+        m.near(&world, 0, &mut out);
+        assert_eq!(out.iter().map(|e| e.0).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn overflow_keeps_the_nearest() {
+        let world = World::new(vec![
+            [0.0, 0.0],
+            [0.3, 0.0],
+            [0.1, 0.0],
+            [0.2, 0.0],
+            [-5.0, -5.0],
+        ]);
+        let mut m = Medium::new(2.5, 2);
+        m.index(&world);
+        let mut out = Vec::new();
+        assert_eq!(m.near(&world, 0, &mut out), 1);
+        assert_eq!(out.iter().map(|e| e.0).collect::<Vec<_>>(), vec![2, 3]);
+    }
+}

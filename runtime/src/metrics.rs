@@ -1,0 +1,127 @@
+//! Generic swarm metrics: spacing, contacts, uniformity, polarisation, speed.
+//! Formation-specific ones (entering rate, coverage) belong to the behaviour.
+
+use crate::world::World;
+use std::collections::HashSet;
+
+/// Spacing and motion of the live swarm at one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SwarmStats {
+    /// Smallest distance between two live robots within sensing range, m
+    /// (`None` when no robot senses another).
+    pub min_distance: Option<f64>,
+    /// Σ (d_i − mean d)², d_i the nearest-neighbour distance (r_sense if none).
+    pub uniformity: f64,
+    /// `uniformity / n`.
+    pub uniformity_mean: f64,
+    /// |Σ v_i/|v_i|| / n over moving robots (0 when none moves).
+    pub polarisation: f64,
+    pub mean_speed: f64,
+}
+
+/// Computes [`SwarmStats`] from each live robot's nearest-neighbour distance
+/// (`nearest[slot]`, `None` for robots that sense nobody).
+pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> SwarmStats {
+    let live: Vec<usize> = (0..world.len()).filter(|&i| world.alive[i]).collect();
+    let n = live.len();
+    if n == 0 {
+        return SwarmStats::default();
+    }
+    let d: Vec<f64> = live
+        .iter()
+        .map(|&i| nearest[i].unwrap_or(r_sense))
+        .collect();
+    let mean_d = d.iter().sum::<f64>() / n as f64;
+    let uniformity: f64 = d.iter().map(|x| (x - mean_d).powi(2)).sum();
+    let min_distance = live.iter().filter_map(|&i| nearest[i]).reduce(f64::min);
+    let mut heading = [0.0, 0.0];
+    let mut speed = 0.0;
+    let mut moving = 0;
+    for &i in &live {
+        let v = world.velocity[i];
+        let s = v[0].hypot(v[1]);
+        speed += s;
+        if s > 1e-9 {
+            heading[0] += v[0] / s;
+            heading[1] += v[1] / s;
+            moving += 1;
+        }
+    }
+    SwarmStats {
+        min_distance,
+        uniformity,
+        uniformity_mean: uniformity / n as f64,
+        polarisation: if moving > 0 {
+            heading[0].hypot(heading[1]) / moving as f64
+        } else {
+            0.0
+        },
+        mean_speed: speed / n as f64,
+    }
+}
+
+/// Counts collisions as onsets: a pair of slots closer than 2·r_body counts
+/// once when it comes into contact, not once per tick it stays there.
+#[derive(Clone, Debug, Default)]
+pub struct Contacts {
+    touching: HashSet<(u32, u32)>,
+    next: HashSet<(u32, u32)>,
+    pub onsets: u64,
+}
+
+impl Contacts {
+    /// Feeds this tick's pairs in contact (`a < b`); returns how many are new.
+    pub fn update(&mut self, pairs: impl Iterator<Item = (u32, u32)>) -> u64 {
+        self.next.clear();
+        let mut new = 0;
+        for p in pairs {
+            if self.next.insert(p) && !self.touching.contains(&p) {
+                new += 1;
+            }
+        }
+        std::mem::swap(&mut self.touching, &mut self.next);
+        self.onsets += new;
+        new
+    }
+
+    pub fn current(&self) -> usize {
+        self.touching.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn uniformity_is_zero_for_equal_spacing() {
+        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]);
+        let s = swarm_stats(&w, &[Some(1.0), Some(1.0), Some(1.0)], 2.5);
+        assert_eq!(s.uniformity, 0.0);
+        assert_eq!(s.min_distance, Some(1.0));
+        let s = swarm_stats(&w, &[Some(1.0), Some(1.0), None], 2.5);
+        // d = 1, 1, 2.5: mean 1.5, Σ = 0.25 + 0.25 + 1 = 1.5.
+        assert!((s.uniformity - 1.5).abs() < 1e-12);
+        assert!((s.uniformity_mean - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn polarisation_of_aligned_and_opposed_motion() {
+        let mut w = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
+        w.velocity = vec![[1.0, 0.0], [2.0, 0.0]];
+        assert!((swarm_stats(&w, &[None, None], 2.5).polarisation - 1.0).abs() < 1e-12);
+        w.velocity = vec![[1.0, 0.0], [-1.0, 0.0]];
+        assert!(swarm_stats(&w, &[None, None], 2.5).polarisation.abs() < 1e-12);
+    }
+
+    #[test]
+    fn contacts_count_onsets_once() {
+        let mut c = Contacts::default();
+        assert_eq!(c.update([(0, 1)].into_iter()), 1);
+        assert_eq!(c.update([(0, 1)].into_iter()), 0);
+        assert_eq!(c.update([(0, 1), (2, 3)].into_iter()), 1);
+        assert_eq!(c.update(std::iter::empty()), 0);
+        assert_eq!(c.update([(0, 1)].into_iter()), 1);
+        assert_eq!(c.onsets, 3);
+    }
+}

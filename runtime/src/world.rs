@@ -1,0 +1,196 @@
+//! The world: bodies with double-integrator dynamics, integrated by
+//! semi-implicit Euler with speed and acceleration clamps.
+
+use crate::rng::Rng;
+
+/// Physical limits of every robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Speed clamp, m/s.
+    pub max_speed: f64,
+    /// Acceleration clamp, m/s² (`f64::INFINITY` for none).
+    pub max_accel: f64,
+}
+
+/// Ground truth: one slot per body ever placed. A slot is the operator's handle
+/// on a body; robots never see it.
+#[derive(Clone, Debug, Default)]
+pub struct World {
+    pub position: Vec<[f64; 2]>,
+    pub velocity: Vec<[f64; 2]>,
+    pub alive: Vec<bool>,
+}
+
+impl World {
+    pub fn new(positions: Vec<[f64; 2]>) -> World {
+        let n = positions.len();
+        World {
+            position: positions,
+            velocity: vec![[0.0; 2]; n],
+            alive: vec![true; n],
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    pub fn live_count(&self) -> usize {
+        self.alive.iter().filter(|a| **a).count()
+    }
+
+    /// Places a new body at rest and returns its slot.
+    pub fn add(&mut self, position: [f64; 2]) -> usize {
+        self.position.push(position);
+        self.velocity.push([0.0; 2]);
+        self.alive.push(true);
+        self.position.len() - 1
+    }
+
+    /// Integrates every live body over `dt` under its command `accel[slot]`.
+    pub fn step(&mut self, accel: &[[f64; 2]], dt: f64, limits: Limits) {
+        for i in 0..self.position.len() {
+            if !self.alive[i] {
+                continue;
+            }
+            let u = clamp_norm(accel[i], limits.max_accel);
+            let v = &mut self.velocity[i];
+            v[0] += u[0] * dt;
+            v[1] += u[1] * dt;
+            *v = clamp_norm(*v, limits.max_speed);
+            let p = &mut self.position[i];
+            p[0] += v[0] * dt;
+            p[1] += v[1] * dt;
+        }
+    }
+}
+
+fn clamp_norm(x: [f64; 2], max: f64) -> [f64; 2] {
+    let n = (x[0] * x[0] + x[1] * x[1]).sqrt();
+    if n > max {
+        let s = max / n;
+        [x[0] * s, x[1] * s]
+    } else {
+        x
+    }
+}
+
+/// A random connected cluster of `n` bodies centred on the origin, grown on a
+/// square lattice of `pitch` the way the authors' simulations start: a random
+/// site next to the cluster (8-neighbourhood) joins when fewer than three of its
+/// 3×3 cells are taken, which keeps the cluster sparse and branching. Each
+/// body is jittered uniformly by up to `jitter · pitch` per axis. Diagonal
+/// lattice neighbours stay within `pitch · √2 · (1 + 2·jitter)`: keep that
+/// inside the sensing range and the cluster's graph is connected.
+pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<[f64; 2]> {
+    use std::collections::HashSet;
+    let mut taken: HashSet<(i64, i64)> = HashSet::from([(0, 0)]);
+    let mut sites: Vec<(i64, i64)> = vec![(0, 0)];
+    let around = |c: (i64, i64)| {
+        (-1..=1)
+            .flat_map(move |dx| (-1..=1).map(move |dy| (c.0 + dx, c.1 + dy)))
+            .filter(move |q| *q != c)
+    };
+    let mut misses = 0usize;
+    while sites.len() < n {
+        let from = sites[rng.below(sites.len())];
+        let sparse = misses < 64 * n;
+        let candidates: Vec<(i64, i64)> = around(from)
+            .filter(|q| !taken.contains(q))
+            .filter(|q| !sparse || around(*q).filter(|r| taken.contains(r)).count() < 3)
+            .collect();
+        if candidates.is_empty() {
+            misses += 1;
+            continue;
+        }
+        let site = candidates[rng.below(candidates.len())];
+        taken.insert(site);
+        sites.push(site);
+    }
+    let mut out: Vec<[f64; 2]> = sites
+        .iter()
+        .map(|&(x, y)| {
+            [
+                (x as f64 + rng.range(-jitter, jitter)) * pitch,
+                (y as f64 + rng.range(-jitter, jitter)) * pitch,
+            ]
+        })
+        .collect();
+    let mut c = [0.0, 0.0];
+    for p in &out {
+        c[0] += p[0] / n as f64;
+        c[1] += p[1] / n as f64;
+    }
+    for p in &mut out {
+        p[0] -= c[0];
+        p[1] -= c[1];
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn semi_implicit_euler_with_clamps() {
+        let mut w = World::new(vec![[0.0, 0.0], [5.0, 5.0]]);
+        let limits = Limits {
+            max_speed: 3.0,
+            max_accel: f64::INFINITY,
+        };
+        w.step(&[[1.0, 0.0], [0.0, 0.0]], 0.5, limits);
+        // v = 0.5 first, then p moves by the new v (semi-implicit).
+        assert_eq!(w.velocity[0], [0.5, 0.0]);
+        assert_eq!(w.position[0], [0.25, 0.0]);
+        w.step(&[[1000.0, 0.0], [0.0, 0.0]], 0.5, limits);
+        assert!((w.velocity[0][0] - 3.0).abs() < 1e-12, "speed clamp");
+        let limits = Limits {
+            max_speed: 3.0,
+            max_accel: 2.0,
+        };
+        let mut w = World::new(vec![[0.0, 0.0]]);
+        w.step(&[[0.0, 100.0]], 0.1, limits);
+        assert!((w.velocity[0][1] - 0.2).abs() < 1e-12, "accel clamp");
+        w.alive[0] = false;
+        w.step(&[[0.0, 100.0]], 0.1, limits);
+        assert!(
+            (w.velocity[0][1] - 0.2).abs() < 1e-12,
+            "dead bodies do not move"
+        );
+    }
+
+    #[test]
+    fn cluster_is_connected_and_spaced() {
+        let mut rng = Rng::new(3);
+        let pitch = 2.5 / (1.5 * 2f64.sqrt());
+        let pts = cluster(200, pitch, 0.18, &mut rng);
+        assert_eq!(pts.len(), 200);
+        let mut min = f64::INFINITY;
+        for i in 0..pts.len() {
+            for j in 0..i {
+                let d = (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]);
+                min = min.min(d);
+            }
+        }
+        assert!(min > 0.65 * pitch, "min spacing {min}");
+        // Connected under r_sense = 2.5.
+        let mut seen = vec![false; pts.len()];
+        let mut stack = vec![0];
+        seen[0] = true;
+        while let Some(i) = stack.pop() {
+            for j in 0..pts.len() {
+                let d = (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]);
+                if !seen[j] && d < 2.5 {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        assert!(seen.iter().all(|s| *s));
+    }
+}

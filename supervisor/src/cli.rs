@@ -1,0 +1,227 @@
+//! The `swarm` command line. Exit codes: 0 ok, 1 the run failed, 2 bad input.
+
+use crate::config::{self, Experiment, Overrides};
+use crate::error::InputError;
+use crate::experiment::{Summary, simulate};
+use crate::trials::{Spread, TrialsReport, run_trials};
+use clap::{Args, Parser, Subcommand};
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "swarm",
+    version,
+    about = "A multi-process runtime for robot swarms"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run an experiment with every robot and the world in one process.
+    Sim {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Run seeded trials of an experiment (on every core) and report statistics.
+    Trials {
+        #[command(flatten)]
+        common: Common,
+        /// Number of trials; trial i uses seed + i.
+        #[arg(long, default_value_t = 20)]
+        trials: usize,
+        /// Worker threads (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct Common {
+    /// Experiment config (TOML).
+    pub config: PathBuf,
+    /// Seed of the initial layout and random choices.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of robots, instead of the config's.
+    #[arg(long)]
+    pub robots: Option<u64>,
+    /// Shape file (ASCII grid or PNG), instead of the config's first shape.
+    #[arg(long)]
+    pub shape: Option<PathBuf>,
+    /// Simulated seconds, instead of the config's.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress on stderr.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+impl Common {
+    fn load(&self) -> Result<Experiment, InputError> {
+        if let Some(d) = self.duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(InputError::new(
+                None,
+                format!("--duration must be a positive number of seconds, got {d}"),
+            ));
+        }
+        if self.robots == Some(0) {
+            return Err(InputError::new(None, "--robots must be at least 1"));
+        }
+        let over = Overrides {
+            seed: self.seed,
+            robots: self.robots,
+            shape: self.shape.clone(),
+            duration: self.duration,
+        };
+        let exp = config::load(&self.config, &over)?;
+        for w in &exp.warnings {
+            eprintln!("{w}");
+        }
+        Ok(exp)
+    }
+
+    fn progress(&self) -> bool {
+        !self.quiet && std::io::stderr().is_terminal()
+    }
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode, InputError> {
+    match cli.command {
+        Command::Sim { common } => {
+            let exp = common.load()?;
+            let show = common.progress();
+            let out = simulate(&exp, |f| {
+                if show {
+                    eprint!("\rsim {}: {:5.1} %", exp.name, 100.0 * f);
+                }
+            });
+            if show {
+                eprintln!();
+            }
+            if common.json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&out.summary).expect("summary serialises")
+                );
+            } else {
+                print_summary(&out.summary);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Trials {
+            common,
+            trials,
+            jobs,
+        } => {
+            if trials == 0 {
+                return Err(InputError::new(None, "--trials must be at least 1"));
+            }
+            let exp = common.load()?;
+            let workers =
+                jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let show = common.progress();
+            let report = run_trials(&exp, trials, workers, |done| {
+                if show {
+                    eprint!("\rtrials {}: {done}/{trials}", exp.name);
+                    let _ = std::io::stderr().flush();
+                }
+            });
+            if show {
+                eprintln!();
+            }
+            if common.json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&report).expect("report serialises")
+                );
+            } else {
+                print_trials(&report);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or("never".into(), |v| format!("{v:.3}{unit}"))
+}
+
+fn print_summary(s: &Summary) {
+    println!(
+        "{} — {} robots, seed {}, {:.2} s simulated in {:.2} s wall",
+        s.config, s.robots, s.seed, s.duration_s, s.wall_s
+    );
+    println!("  convergence time   {}", opt(s.convergence_time_s, " s"));
+    println!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
+    println!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
+    println!(
+        "  uniformity         {:.4} (per robot {:.5})",
+        s.uniformity, s.uniformity_per_robot
+    );
+    println!("  min distance       {}", opt(s.min_distance_m, " m"));
+    println!("  collisions         {}", s.collisions);
+    println!(
+        "  negotiation error  {:.4} m (settled below 0.1 m from {})",
+        s.negotiation_error_m,
+        opt(s.negotiation_settled_s, " s")
+    );
+    if s.invalid_commands > 0 || s.neighbour_overflow > 0 {
+        println!(
+            "  invalid commands   {}, neighbour overflow {}",
+            s.invalid_commands, s.neighbour_overflow
+        );
+    }
+    println!("  checksum           {}", s.checksum);
+}
+
+fn print_trials(r: &TrialsReport) {
+    let row = |name: &str, s: Option<Spread>, scale: f64, unit: &str| match s {
+        Some(s) => println!(
+            "  {name:<20} {:>10.3} {:>10.3} {:>10.3} {unit}",
+            s.min * scale,
+            s.median * scale,
+            s.max * scale
+        ),
+        None => println!("  {name:<20} {:>10} {:>10} {:>10}", "-", "-", "-"),
+    };
+    println!(
+        "{} — {} robots, {} trials (seeds {}..{}), {:.1} s wall",
+        r.config,
+        r.robots,
+        r.trials,
+        r.first_seed,
+        r.first_seed + r.trials as u64 - 1,
+        r.wall_s
+    );
+    println!("  converged            {}/{}", r.converged, r.trials);
+    println!("  {:<20} {:>10} {:>10} {:>10}", "", "min", "median", "max");
+    row("convergence time", r.convergence_time_s, 1.0, "s");
+    row("entering rate", Some(r.entering_rate), 100.0, "%");
+    row("coverage rate", Some(r.coverage_rate), 100.0, "%");
+    row("uniformity", Some(r.uniformity), 1.0, "");
+    row("uniformity/robot", Some(r.uniformity_per_robot), 1.0, "");
+    row("min distance", r.min_distance_m, 1.0, "m");
+    row("collisions", Some(r.collisions), 1.0, "");
+    row("negotiation error", Some(r.negotiation_error_m), 1.0, "m");
+}

@@ -1,0 +1,692 @@
+//! Experiment configs: TOML in, a checked [`Experiment`] out.
+//!
+//! Unknown keys are errors, and every error names the file, line and column.
+//! Shape files are resolved relative to the config file.
+
+use crate::error::{InputError, line_col};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use swarm_agent::formation::negotiation::{Gains, Protocol};
+use swarm_agent::formation::{BinaryGrid, GrayShape, Params};
+use swarm_runtime::reference::{ReferencePath, Trajectory};
+use swarm_runtime::world::Limits;
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct File {
+    run: RunSection,
+    #[serde(default)]
+    robot: RobotSection,
+    formation: FormationSection,
+    #[serde(default)]
+    init: InitSection,
+    reference: Option<ReferenceSection>,
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct RunSection {
+    robots: i64,
+    duration: f64,
+    #[serde(default = "d_dt")]
+    dt: f64,
+    #[serde(default = "d_seed")]
+    seed: u64,
+    /// Ticks between full metric samples.
+    #[serde(default = "d_sample")]
+    sample_every: i64,
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct RobotSection {
+    #[serde(default = "d_r_body")]
+    r_body: f64,
+    #[serde(default = "d_r_sense")]
+    r_sense: f64,
+    #[serde(default = "d_max_speed")]
+    max_speed: f64,
+    max_accel: Option<f64>,
+    #[serde(default = "d_max_neighbours")]
+    max_neighbours: i64,
+}
+
+impl Default for RobotSection {
+    fn default() -> Self {
+        RobotSection {
+            r_body: d_r_body(),
+            r_sense: d_r_sense(),
+            max_speed: d_max_speed(),
+            max_accel: None,
+            max_neighbours: d_max_neighbours(),
+        }
+    }
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct FormationSection {
+    shape: String,
+    #[serde(default = "d_png_cell")]
+    png_cell_px: i64,
+    #[serde(default = "d_levels")]
+    gray_levels: i64,
+    #[serde(default = "d_r_avoid")]
+    r_avoid: f64,
+    #[serde(default = "d_c1")]
+    c1: f64,
+    #[serde(default = "d_mu1")]
+    mu1: f64,
+    #[serde(default = "d_c3")]
+    c3: f64,
+    #[serde(default = "d_mu2")]
+    mu2: f64,
+    #[serde(default = "d_k1")]
+    kappa1: f64,
+    #[serde(default = "d_k2")]
+    kappa2: f64,
+    #[serde(default = "d_k3")]
+    kappa3: f64,
+    #[serde(default = "d_k4")]
+    kappa4: f64,
+    #[serde(default)]
+    negotiation: NegotiationKind,
+    #[serde(default)]
+    switch: Vec<SwitchSection>,
+}
+
+#[derive(Deserialize, Debug, Clone, Copy, Default, PartialEq)]
+#[serde(rename_all = "kebab-case")]
+enum NegotiationKind {
+    #[default]
+    Stationary,
+    TimeVarying,
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct SwitchSection {
+    at: f64,
+    shape: String,
+}
+
+#[derive(Deserialize, Debug, Clone, Default)]
+#[serde(deny_unknown_fields)]
+struct InitSection {
+    pitch: Option<f64>,
+    jitter: Option<f64>,
+    #[serde(default)]
+    centre: [f64; 2],
+    /// Initial heading interpretations: one angle for all, rad (default 0, as
+    /// in the paper's flights), or `"random"` (uniform, shifted to zero mean).
+    heading: Option<HeadingInit>,
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(untagged)]
+enum HeadingInit {
+    Angle(f64),
+    Word(String),
+}
+
+/// How the robots' heading interpretations start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum InitialHeading {
+    /// Uniform in [0, 2π), shifted so the mean is zero.
+    Random,
+    Fixed(f64),
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct ReferenceSection {
+    /// Share of robots that are informed, in (0, 1].
+    informed: f64,
+    kind: TrajectoryKind,
+    #[serde(default)]
+    position: [f64; 2],
+    #[serde(default)]
+    velocity: [f64; 2],
+    #[serde(default)]
+    drift: [f64; 2],
+    #[serde(default)]
+    amplitude: [f64; 2],
+    period: Option<f64>,
+    #[serde(default)]
+    phase: f64,
+    /// `[[t, x, y], ...]` for waypoints.
+    #[serde(default)]
+    points: Vec<[f64; 3]>,
+    #[serde(default)]
+    heading: f64,
+    #[serde(default)]
+    turn_rate: f64,
+}
+
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
+#[serde(rename_all = "kebab-case")]
+enum TrajectoryKind {
+    Fixed,
+    Linear,
+    Sinusoidal,
+    Waypoints,
+}
+
+fn d_dt() -> f64 {
+    0.01
+}
+fn d_seed() -> u64 {
+    1
+}
+fn d_sample() -> i64 {
+    10
+}
+fn d_r_body() -> f64 {
+    0.2
+}
+fn d_r_sense() -> f64 {
+    2.5
+}
+fn d_max_speed() -> f64 {
+    3.0
+}
+fn d_max_neighbours() -> i64 {
+    48
+}
+fn d_png_cell() -> i64 {
+    1
+}
+fn d_levels() -> i64 {
+    5
+}
+fn d_r_avoid() -> f64 {
+    1.5
+}
+fn d_c1() -> f64 {
+    1.5
+}
+fn d_mu1() -> f64 {
+    3.0
+}
+fn d_c3() -> f64 {
+    0.8
+}
+fn d_mu2() -> f64 {
+    1.5
+}
+fn d_k1() -> f64 {
+    30.0
+}
+fn d_k2() -> f64 {
+    100.0
+}
+fn d_k3() -> f64 {
+    80.0
+}
+fn d_k4() -> f64 {
+    1.0
+}
+
+/// A checked, resolved experiment: what both executors need to run it.
+#[derive(Clone, Debug)]
+pub struct Experiment {
+    pub config_path: PathBuf,
+    /// The config file's text, as read.
+    pub source: String,
+    pub name: String,
+    pub robots: usize,
+    pub duration: f64,
+    pub dt: f64,
+    pub seed: u64,
+    pub sample_every: u64,
+    pub r_body: f64,
+    pub limits: Limits,
+    pub max_neighbours: usize,
+    pub init_pitch: f64,
+    pub init_jitter: f64,
+    pub init_centre: [f64; 2],
+    pub init_heading: InitialHeading,
+    pub params: Params,
+    pub shape_files: Vec<PathBuf>,
+    pub shapes: Arc<Vec<GrayShape>>,
+    /// `(tick, shape index)` switches after the first shape.
+    pub targets: Vec<(u64, u32)>,
+    pub reference: Option<ReferencePath>,
+    pub informed_fraction: f64,
+    /// Things worth saying that do not stop the run.
+    pub warnings: Vec<String>,
+}
+
+/// Command-line overrides of a config.
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub seed: Option<u64>,
+    pub robots: Option<u64>,
+    pub shape: Option<PathBuf>,
+    pub duration: Option<f64>,
+}
+
+impl Experiment {
+    pub fn ticks(&self) -> u64 {
+        (self.duration / self.dt).round() as u64
+    }
+}
+
+/// Finds the span of `path` (keys; numbers index arrays of tables) in a TOML
+/// document, as a 1-based (line, column).
+fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
+    let doc = toml_edit::ImDocument::parse(src).ok()?;
+    let mut table: &dyn toml_edit::TableLike = doc.as_table();
+    let mut array: Option<&toml_edit::ArrayOfTables> = None;
+    let mut span = None;
+    for seg in path {
+        match (array, seg.parse::<usize>()) {
+            (Some(a), Ok(i)) => {
+                let Some(t) = a.get(i) else { break };
+                span = t.span().or(span);
+                table = t;
+                array = None;
+            }
+            _ => {
+                let Some((k, v)) = table.get_key_value(seg) else {
+                    break;
+                };
+                span = v.span().or(k.span()).or(span);
+                array = v.as_array_of_tables();
+                match v.as_table_like() {
+                    Some(t) => table = t,
+                    None if array.is_some() => {}
+                    None => break,
+                }
+            }
+        }
+    }
+    span.map(|s| line_col(src, s.start))
+}
+
+struct Checker<'a> {
+    file: &'a Path,
+    src: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, path: &[&str], message: impl Into<String>) -> InputError {
+        match locate(self.src, path) {
+            Some((l, c)) => InputError::at(self.file, l, c, message),
+            None => InputError::new(Some(self.file), message),
+        }
+    }
+
+    fn positive(&self, path: &[&str], v: f64) -> Result<f64, InputError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(
+                path,
+                format!("`{}` must be a positive number, got {v}", path.join(".")),
+            ))
+        }
+    }
+}
+
+/// Reads a shape file (ASCII grid, or PNG by extension).
+pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputError> {
+    let is_png = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    let bytes = std::fs::read(path)
+        .map_err(|e| InputError::new(Some(path), format!("cannot read shape file: {e}")))?;
+    let parsed = if is_png {
+        BinaryGrid::parse_png(&bytes, png_cell_px)
+    } else {
+        let text = String::from_utf8(bytes).map_err(|_| {
+            InputError::new(
+                Some(path),
+                "shape file is not UTF-8 text (PNG files need a .png name)",
+            )
+        })?;
+        BinaryGrid::parse_ascii(&text)
+    };
+    parsed.map_err(|e| InputError {
+        file: Some(path.to_path_buf()),
+        line: e.line,
+        column: e.column,
+        message: e.message,
+    })
+}
+
+/// Loads and checks a config file.
+pub fn load(path: &Path, over: &Overrides) -> Result<Experiment, InputError> {
+    let src = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(Some(path), format!("cannot read config: {e}")))?;
+    parse(path, &src, over)
+}
+
+/// Parses and checks config text that came from `path`.
+pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
+    let file: File = toml::from_str(src).map_err(|e| {
+        let msg = e.message().trim().to_string();
+        match e.span() {
+            Some(s) => {
+                let (l, c) = line_col(src, s.start);
+                InputError::at(path, l, c, msg)
+            }
+            None => InputError::new(Some(path), msg),
+        }
+    })?;
+    let ck = Checker { file: path, src };
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut warnings = Vec::new();
+
+    let robots = match over.robots {
+        Some(n) => n as i64,
+        None => file.run.robots,
+    };
+    if robots <= 0 {
+        return Err(ck.err(
+            &["run", "robots"],
+            format!("`run.robots` must be at least 1, got {robots}"),
+        ));
+    }
+    let duration = ck.positive(
+        &["run", "duration"],
+        over.duration.unwrap_or(file.run.duration),
+    )?;
+    let dt = ck.positive(&["run", "dt"], file.run.dt)?;
+    if file.run.sample_every <= 0 {
+        return Err(ck.err(
+            &["run", "sample_every"],
+            "`run.sample_every` must be at least 1 tick",
+        ));
+    }
+    let rb = &file.robot;
+    let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
+    let r_sense = ck.positive(&["robot", "r_sense"], rb.r_sense)?;
+    let max_speed = ck.positive(&["robot", "max_speed"], rb.max_speed)?;
+    let max_accel = match rb.max_accel {
+        Some(a) => ck.positive(&["robot", "max_accel"], a)?,
+        None => f64::INFINITY,
+    };
+    if rb.max_neighbours <= 0 {
+        return Err(ck.err(
+            &["robot", "max_neighbours"],
+            "`robot.max_neighbours` must be at least 1",
+        ));
+    }
+    let fm = &file.formation;
+    let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
+    if r_avoid >= r_sense {
+        return Err(ck.err(
+            &["formation", "r_avoid"],
+            format!("`formation.r_avoid` ({r_avoid}) must be smaller than `robot.r_sense` ({r_sense}): robots must sense who they avoid"),
+        ));
+    }
+    if r_avoid <= 2.0 * r_body {
+        warnings.push(format!(
+            "{}: warning: r_avoid ({r_avoid}) is not above 2·r_body ({}): robots may touch in formation",
+            path.display(),
+            2.0 * r_body
+        ));
+    }
+    let gains = Gains {
+        c1: ck.positive(&["formation", "c1"], fm.c1)?,
+        mu1: ck.positive(&["formation", "mu1"], fm.mu1)?,
+        c3: ck.positive(&["formation", "c3"], fm.c3)?,
+        mu2: ck.positive(&["formation", "mu2"], fm.mu2)?,
+    };
+    for (k, v) in [
+        ("kappa1", fm.kappa1),
+        ("kappa2", fm.kappa2),
+        ("kappa3", fm.kappa3),
+        ("kappa4", fm.kappa4),
+    ] {
+        ck.positive(&["formation", k], v)?;
+    }
+    if !(1..=1000).contains(&fm.gray_levels) {
+        return Err(ck.err(
+            &["formation", "gray_levels"],
+            "`formation.gray_levels` must be between 1 and 1000",
+        ));
+    }
+    if !(1..=4096).contains(&fm.png_cell_px) {
+        return Err(ck.err(
+            &["formation", "png_cell_px"],
+            "`formation.png_cell_px` must be between 1 and 4096",
+        ));
+    }
+    let protocol = match fm.negotiation {
+        NegotiationKind::Stationary => Protocol::Stationary,
+        NegotiationKind::TimeVarying => Protocol::TimeVarying,
+    };
+
+    // Shapes: the first, then one per switch.
+    let first = match &over.shape {
+        Some(p) => p.clone(),
+        None => base.join(&fm.shape),
+    };
+    let mut shape_files = vec![first];
+    let mut targets = Vec::new();
+    let mut last_at = 0.0;
+    for (i, sw) in fm.switch.iter().enumerate() {
+        let idx = i.to_string();
+        if !(sw.at.is_finite() && sw.at > last_at) {
+            return Err(ck.err(
+                &["formation", "switch", &idx, "at"],
+                format!(
+                    "switch times must be positive and increasing, got {} after {last_at}",
+                    sw.at
+                ),
+            ));
+        }
+        last_at = sw.at;
+        shape_files.push(base.join(&sw.shape));
+        targets.push(((sw.at / dt).round() as u64, (i + 1) as u32));
+    }
+    let mut shapes = Vec::new();
+    for f in &shape_files {
+        let grid = load_shape(f, fm.png_cell_px as usize)?;
+        if grid.components() > 1 {
+            warnings.push(format!(
+                "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
+                f.display(),
+                grid.components()
+            ));
+        }
+        shapes.push(GrayShape::new(&grid, fm.gray_levels as u32));
+    }
+
+    let (reference, informed_fraction) = match &file.reference {
+        None => (None, 0.0),
+        Some(r) => {
+            if !(r.informed > 0.0 && r.informed <= 1.0) {
+                return Err(ck.err(
+                    &["reference", "informed"],
+                    "`reference.informed` is the share of informed robots, in (0, 1]",
+                ));
+            }
+            if protocol != Protocol::TimeVarying {
+                return Err(ck.err(
+                    &["reference"],
+                    "a reference needs `formation.negotiation = \"time-varying\"`: the stationary protocol ignores it",
+                ));
+            }
+            let trajectory = match r.kind {
+                TrajectoryKind::Fixed => Trajectory::Fixed {
+                    position: r.position,
+                },
+                TrajectoryKind::Linear => Trajectory::Linear {
+                    start: r.position,
+                    velocity: r.velocity,
+                },
+                TrajectoryKind::Sinusoidal => {
+                    let Some(period) = r.period else {
+                        return Err(ck.err(
+                            &["reference", "kind"],
+                            "a sinusoidal reference needs `period` (s)",
+                        ));
+                    };
+                    Trajectory::Sinusoidal {
+                        centre: r.position,
+                        drift: r.drift,
+                        amplitude: r.amplitude,
+                        period: ck.positive(&["reference", "period"], period)?,
+                        phase: r.phase,
+                    }
+                }
+                TrajectoryKind::Waypoints => {
+                    if r.points.is_empty() {
+                        return Err(ck.err(
+                            &["reference", "kind"],
+                            "a waypoints reference needs `points = [[t, x, y], ...]`",
+                        ));
+                    }
+                    if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
+                        return Err(
+                            ck.err(&["reference", "points"], "waypoint times must increase")
+                        );
+                    }
+                    Trajectory::Waypoints {
+                        points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect(),
+                    }
+                }
+            };
+            (
+                Some(ReferencePath {
+                    trajectory,
+                    heading: r.heading,
+                    turn_rate: r.turn_rate,
+                }),
+                r.informed,
+            )
+        }
+    };
+    if protocol == Protocol::TimeVarying && reference.is_none() {
+        warnings.push(format!(
+            "{}: warning: time-varying negotiation without a [reference]: nobody is informed, so the interpretations only agree with each other",
+            path.display()
+        ));
+    }
+
+    let pitch = match file.init.pitch {
+        Some(p) => ck.positive(&["init", "pitch"], p)?,
+        None => r_sense / (1.5 * 2f64.sqrt()),
+    };
+    let init_heading = match &file.init.heading {
+        None => InitialHeading::Fixed(0.0),
+        Some(HeadingInit::Angle(a)) if a.is_finite() => InitialHeading::Fixed(*a),
+        Some(HeadingInit::Word(w)) if w == "random" => InitialHeading::Random,
+        Some(_) => {
+            return Err(ck.err(
+                &["init", "heading"],
+                "`init.heading` is \"random\" or an angle in radians",
+            ));
+        }
+    };
+    let jitter = file.init.jitter.unwrap_or(0.18);
+    if !(0.0..0.5).contains(&jitter) {
+        return Err(ck.err(
+            &["init", "jitter"],
+            "`init.jitter` is a share of the pitch, in [0, 0.5)",
+        ));
+    }
+    let params = Params {
+        r_sense,
+        r_avoid,
+        gains,
+        kappa1: fm.kappa1,
+        kappa2: fm.kappa2,
+        kappa3: fm.kappa3,
+        kappa4: fm.kappa4,
+        protocol,
+        initial_heading: 0.0,
+    };
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    Ok(Experiment {
+        config_path: path.to_path_buf(),
+        source: src.to_string(),
+        name,
+        robots: robots as usize,
+        duration,
+        dt,
+        seed: over.seed.unwrap_or(file.run.seed),
+        sample_every: file.run.sample_every as u64,
+        r_body,
+        limits: Limits {
+            max_speed,
+            max_accel,
+        },
+        max_neighbours: rb.max_neighbours as usize,
+        init_pitch: pitch,
+        init_jitter: jitter,
+        init_centre: file.init.centre,
+        init_heading,
+        params,
+        shape_files,
+        shapes: Arc::new(shapes),
+        targets,
+        reference,
+        informed_fraction,
+        warnings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shapes_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/x.toml")
+    }
+
+    fn parse_str(src: &str) -> Result<Experiment, InputError> {
+        parse(&shapes_dir(), src, &Overrides::default())
+    }
+
+    const OK: &str =
+        "[run]\nrobots = 32\nduration = 10.0\n\n[formation]\nshape = \"../shapes/triangle.txt\"\n";
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let e = parse_str(OK).unwrap();
+        assert_eq!(e.params, Params::default());
+        assert_eq!(e.r_body, 0.2);
+        assert_eq!(e.limits.max_speed, 3.0);
+        assert_eq!(e.ticks(), 1000);
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        let e = parse_str(&format!("{OK}bogus = 1\n")).unwrap_err();
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(e.message.contains("unknown field"), "{e}");
+
+        let e = parse_str(&OK.replace("robots = 32", "robots = 0")).unwrap_err();
+        assert_eq!((e.line, e.column), (Some(2), Some(10)), "{e}");
+
+        let e = parse_str(&format!("{OK}r_avoid = 3.0\n")).unwrap_err();
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(e.message.contains("smaller than"), "{e}");
+
+        let e = parse_str(&format!("{OK}\n[robot]\nr_sense = -1.0\n")).unwrap_err();
+        assert_eq!((e.line, e.column), (Some(9), Some(11)), "{e}");
+
+        let e = parse_str(&format!("{OK}[[switch]]\n")).unwrap_err();
+        assert!(e.line.is_some(), "{e}");
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let over = Overrides {
+            seed: Some(9),
+            robots: Some(5),
+            duration: Some(2.0),
+            shape: None,
+        };
+        let e = parse(&shapes_dir(), OK, &over).unwrap();
+        assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
+    }
+}

@@ -1,0 +1,332 @@
+//! Turning an [`Experiment`] into a running swarm, and measuring it.
+
+use crate::config::{Experiment, InitialHeading};
+use serde::Serialize;
+use swarm_agent::formation::brain::decode;
+use swarm_agent::formation::metrics::{FormationMetrics, measure};
+use swarm_agent::formation::negotiation::Interpretation;
+use swarm_agent::formation::{FormationBrain, Params};
+use swarm_runtime::executor::{Neighbourhoods, checksum};
+use swarm_runtime::metrics::{Contacts, SwarmStats, swarm_stats};
+use swarm_runtime::rng::Rng;
+use swarm_runtime::world::{World, cluster};
+use swarm_runtime::{Payload, Reference, Sim, SimSetup};
+
+/// Negotiation error below which the interpretations count as settled, m.
+pub const SETTLED_ERROR_M: f64 = 0.1;
+
+/// The executor-independent start of a run, from its seed: tick rules, the
+/// initial world, and each robot's initial heading interpretation. Both
+/// executors start from exactly this.
+pub struct Start {
+    pub setup: SimSetup,
+    pub world: World,
+    pub headings: Vec<f64>,
+}
+
+pub fn start(exp: &Experiment) -> Start {
+    let n = exp.robots;
+    let mut layout = Rng::stream(exp.seed, 1);
+    let mut positions = cluster(n, exp.init_pitch, exp.init_jitter, &mut layout);
+    for p in &mut positions {
+        p[0] += exp.init_centre[0];
+        p[1] += exp.init_centre[1];
+    }
+    let mut informed = vec![false; n];
+    if exp.informed_fraction > 0.0 {
+        let k = ((exp.informed_fraction * n as f64).round() as usize).clamp(1, n);
+        let mut pick = Rng::stream(exp.seed, 2);
+        let mut slots: Vec<usize> = (0..n).collect();
+        for i in 0..k {
+            let j = i + pick.below(n - i);
+            slots.swap(i, j);
+            informed[slots[i]] = true;
+        }
+    }
+    let headings = match exp.init_heading {
+        InitialHeading::Fixed(a) => vec![a; n],
+        InitialHeading::Random => {
+            let mut r = Rng::stream(exp.seed, 3);
+            let h: Vec<f64> = (0..n)
+                .map(|_| r.range(0.0, std::f64::consts::TAU))
+                .collect();
+            let mean = h.iter().sum::<f64>() / n as f64;
+            h.into_iter().map(|a| a - mean).collect()
+        }
+    };
+    let setup = SimSetup {
+        dt: exp.dt,
+        limits: exp.limits,
+        r_sense: exp.params.r_sense,
+        r_body: exp.r_body,
+        max_neighbours: exp.max_neighbours,
+        max_command_accel: 1e4,
+        informed,
+        reference: exp.reference.clone(),
+        targets: exp.targets.clone(),
+    };
+    Start {
+        setup,
+        world: World::new(positions),
+        headings,
+    }
+}
+
+/// A fresh brain, as every robot starts, with its initial heading.
+pub fn brain(exp: &Experiment, heading: f64) -> FormationBrain {
+    FormationBrain::new(
+        Params {
+            initial_heading: heading,
+            ..exp.params
+        },
+        exp.shapes.clone(),
+    )
+}
+
+/// One row of the metric time series.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Sample {
+    pub time: f64,
+    pub robots: usize,
+    pub entering: f64,
+    pub coverage: f64,
+    pub uniformity: f64,
+    pub min_distance: Option<f64>,
+    pub contacts: usize,
+    pub negotiation_error: f64,
+    pub mean_speed: f64,
+}
+
+/// The summary `--json` prints.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub config: String,
+    pub robots: usize,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub ticks: u64,
+    pub convergence_time_s: Option<f64>,
+    pub entering_rate: f64,
+    pub coverage_rate: f64,
+    pub uniformity: f64,
+    pub uniformity_per_robot: f64,
+    /// Smallest distance between two robots over the whole run.
+    pub min_distance_m: Option<f64>,
+    /// Contact onsets (pairs closer than 2·r_body) over the whole run.
+    pub collisions: u64,
+    /// Mean distance of the interpretations from the reference (with a
+    /// reference), else from their own mean, at the end.
+    pub negotiation_error_m: f64,
+    pub negotiation_spread_m: f64,
+    pub heading_error_rad: Option<f64>,
+    /// Time from which the negotiation error stayed below 0.1 m.
+    pub negotiation_settled_s: Option<f64>,
+    /// Largest negotiation error over the second half of the run, m.
+    pub negotiation_error_late_max_m: f64,
+    pub polarisation: f64,
+    pub mean_speed_mps: f64,
+    pub neighbour_overflow: u64,
+    pub invalid_commands: u64,
+    pub checksum: String,
+    pub wall_s: f64,
+}
+
+/// What a finished run hands back.
+pub struct Outcome {
+    pub summary: Summary,
+    pub samples: Vec<Sample>,
+}
+
+/// Watches a run tick by tick and accumulates the summary's figures. Both
+/// executors feed it the same world and broadcasts, so they report the same.
+pub struct Observer {
+    contacts: Contacts,
+    min_distance: Option<f64>,
+    convergence: Option<f64>,
+    last_unsettled: Option<f64>,
+    late_max: f64,
+    late_from: f64,
+    sample_every: u64,
+    r_avoid: f64,
+    r_sense: f64,
+    pub samples: Vec<Sample>,
+    pub last: (FormationMetrics, SwarmStats),
+    positions: Vec<[f64; 2]>,
+    interps: Vec<Interpretation>,
+}
+
+impl Observer {
+    pub fn new(exp: &Experiment) -> Observer {
+        Observer {
+            contacts: Contacts::default(),
+            min_distance: None,
+            convergence: None,
+            last_unsettled: Some(0.0),
+            late_max: 0.0,
+            late_from: exp.duration / 2.0,
+            sample_every: exp.sample_every,
+            r_avoid: exp.params.r_avoid,
+            r_sense: exp.params.r_sense,
+            samples: Vec::new(),
+            last: Default::default(),
+            positions: Vec::new(),
+            interps: Vec::new(),
+        }
+    }
+
+    /// Observes the state after a tick: `tick` ticks done, the world at
+    /// `time`, the hoods the tick was sensed with.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        exp: &Experiment,
+        tick: u64,
+        time: f64,
+        world: &World,
+        broadcasts: &[Option<Payload>],
+        hoods: &Neighbourhoods,
+        target: u32,
+        reference: Option<&Reference>,
+    ) {
+        self.contacts.update(hoods.contacts.iter().copied());
+        self.positions.clear();
+        self.interps.clear();
+        for i in 0..world.len() {
+            if world.alive[i] {
+                self.positions.push(world.position[i]);
+                if let Some(b) = &broadcasts[i] {
+                    self.interps.push(decode(b));
+                }
+            }
+        }
+        let shape = &exp.shapes[(target as usize).min(exp.shapes.len() - 1)];
+        let fm = measure(
+            shape,
+            &self.positions,
+            &self.interps,
+            self.r_avoid,
+            reference,
+        );
+        let st = swarm_stats(world, &hoods.nearest, self.r_sense);
+        if let Some(d) = st.min_distance {
+            self.min_distance = Some(self.min_distance.map_or(d, |m: f64| m.min(d)));
+        }
+        if self.convergence.is_none() && fm.entering >= 1.0 {
+            self.convergence = Some(time);
+        }
+        let err = fm.error.unwrap_or(fm.spread);
+        if err >= SETTLED_ERROR_M {
+            self.last_unsettled = Some(time);
+        }
+        if time >= self.late_from {
+            self.late_max = self.late_max.max(err);
+        }
+        if tick % self.sample_every == 0 {
+            self.samples.push(Sample {
+                time,
+                robots: self.positions.len(),
+                entering: fm.entering,
+                coverage: fm.coverage,
+                uniformity: st.uniformity,
+                min_distance: st.min_distance,
+                contacts: self.contacts.current(),
+                negotiation_error: err,
+                mean_speed: st.mean_speed,
+            });
+        }
+        self.last = (fm, st);
+    }
+
+    pub fn summary(
+        &self,
+        exp: &Experiment,
+        ticks: u64,
+        end: f64,
+        world: &World,
+        counters: (u64, u64),
+        wall_s: f64,
+    ) -> Summary {
+        let (fm, st) = self.last;
+        let settled = match self.last_unsettled {
+            Some(t) if t >= end => None,
+            Some(t) => Some(t),
+            None => Some(0.0),
+        };
+        Summary {
+            config: exp.config_path.display().to_string(),
+            robots: world.live_count(),
+            seed: exp.seed,
+            duration_s: end,
+            ticks,
+            convergence_time_s: self.convergence,
+            entering_rate: fm.entering,
+            coverage_rate: fm.coverage,
+            uniformity: st.uniformity,
+            uniformity_per_robot: st.uniformity_mean,
+            min_distance_m: self.min_distance,
+            collisions: self.contacts.onsets,
+            negotiation_error_m: fm.error.unwrap_or(fm.spread),
+            negotiation_spread_m: fm.spread,
+            heading_error_rad: fm.heading_error,
+            negotiation_settled_s: settled,
+            negotiation_error_late_max_m: self.late_max,
+            polarisation: st.polarisation,
+            mean_speed_mps: st.mean_speed,
+            neighbour_overflow: counters.1,
+            invalid_commands: counters.0,
+            checksum: format!("{:016x}", checksum(world)),
+            wall_s,
+        }
+    }
+}
+
+/// Runs an experiment with the in-process executor. `progress` is called
+/// with the share done, now and then.
+pub fn simulate(exp: &Experiment, mut progress: impl FnMut(f64)) -> Outcome {
+    let started = std::time::Instant::now();
+    let Start {
+        setup,
+        world,
+        headings,
+    } = start(exp);
+    let brains = headings.iter().map(|&h| brain(exp, h)).collect();
+    let mut sim = Sim::new(setup, world, brains);
+    let mut obs = Observer::new(exp);
+    let ticks = exp.ticks();
+    let every = (ticks / 100).max(1);
+    for _ in 0..ticks {
+        let target = sim.setup.target_at(sim.tick);
+        sim.step();
+        let time = sim.time();
+        let reference = sim.setup.reference.as_ref().map(|r| r.sample(time));
+        obs.observe(
+            exp,
+            sim.tick,
+            time,
+            &sim.world,
+            &sim.broadcasts,
+            &sim.hoods,
+            target,
+            reference.as_ref(),
+        );
+        if sim.tick % every == 0 {
+            progress(sim.tick as f64 / ticks as f64);
+        }
+    }
+    let c = (
+        sim.counters.invalid_commands,
+        sim.counters.neighbour_overflow,
+    );
+    let summary = obs.summary(
+        exp,
+        ticks,
+        sim.time(),
+        &sim.world,
+        c,
+        started.elapsed().as_secs_f64(),
+    );
+    Outcome {
+        summary,
+        samples: obs.samples,
+    }
+}

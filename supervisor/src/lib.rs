@@ -1,0 +1,11 @@
+//! The supervisor: configs, executors' set-up, trials and the `swarm` CLI.
+//!
+//! The binary (`src/main.rs`) is a thin shell over this library so tests can
+//! call every piece directly.
+#![deny(unsafe_code)]
+
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod experiment;
+pub mod trials;

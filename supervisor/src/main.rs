@@ -1,0 +1,4 @@
+//! `swarm`: see `swarm --help`.
+fn main() -> std::process::ExitCode {
+    swarm_supervisor::cli::main()
+}
