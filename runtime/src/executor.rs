@@ -27,19 +27,15 @@ pub struct SimSetup {
     /// Per slot: does this robot receive the reference?
     pub informed: Vec<bool>,
     pub reference: Option<ReferencePath>,
-    /// `(tick, target)`: from that tick on, the run asks for that target.
+    /// `(tick, target)`, sorted by tick: from that tick on, the run asks for
+    /// that target (0 before the first).
     pub targets: Vec<(u64, u32)>,
 }
 
 impl SimSetup {
     /// Target index in force at `tick`.
     pub fn target_at(&self, tick: u64) -> u32 {
-        self.targets
-            .iter()
-            .filter(|(t, _)| *t <= tick)
-            .map(|(_, k)| *k)
-            .last()
-            .unwrap_or(0)
+        self.targets.iter().rev().find(|(t, _)| *t <= tick).map_or(0, |(_, k)| *k)
     }
 }
 
@@ -79,12 +75,9 @@ impl Neighbourhoods {
                 continue;
             }
             self.overflow += medium.near(world, i, &mut near) as u64;
-            self.nearest.push(near.first().map(|e| e.1.sqrt()));
+            self.nearest.push(near.iter().map(|e| e.1).reduce(f64::min).map(f64::sqrt));
             for &(j, d2) in &near {
-                if d2 >= contact * contact {
-                    break; // sorted by distance
-                }
-                if i < j {
+                if d2 < contact * contact && i < j {
                     self.contacts.push((i as u32, j as u32));
                 }
             }
@@ -205,8 +198,7 @@ impl<B: Behaviour> Sim<B> {
 
     /// Runs one tick.
     pub fn step(&mut self) {
-        self.hoods
-            .build(&self.world, &mut self.medium, self.setup.r_body);
+        self.hoods.build(&self.world, &mut self.medium, self.setup.r_body);
         self.counters.neighbour_overflow += self.hoods.overflow;
         let time = self.time();
         let robots = self.world.live_count() as u32;
@@ -218,37 +210,22 @@ impl<B: Behaviour> Sim<B> {
             let Some(brain) = self.brains[i].as_mut().filter(|_| self.world.alive[i]) else {
                 continue;
             };
-            sense_messages(
-                &self.world,
-                &self.hoods,
-                &self.broadcasts,
-                i,
-                &mut self.msgs,
-            );
+            sense_messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs);
             let sense = Sense {
                 tick: self.tick,
                 time,
                 dt: self.setup.dt,
                 robots,
                 target,
-                reference: if self.setup.informed[i] {
-                    reference
-                } else {
-                    None
-                },
+                reference: if self.setup.informed[i] { reference } else { None },
                 position: self.world.position[i],
                 velocity: self.world.velocity[i],
                 neighbours: &self.msgs,
             };
             self.commands[i] = Some(brain.act(&sense));
         }
-        self.counters.invalid_commands += apply_commands(
-            &mut self.world,
-            &self.commands,
-            &mut self.broadcasts,
-            &mut self.accel,
-            &self.setup,
-        );
+        self.counters.invalid_commands +=
+            apply_commands(&mut self.world, &self.commands, &mut self.broadcasts, &mut self.accel, &self.setup);
         self.tick += 1;
     }
 }
@@ -264,20 +241,14 @@ mod tests {
             let mut p = Payload::default();
             p.0[0] = s.tick as f64;
             let a = if s.tick % 3 == 2 { f64::NAN } else { 0.1 };
-            Command {
-                accel: [a, 0.0],
-                payload: p,
-            }
+            Command { accel: [a, 0.0], payload: p }
         }
     }
 
     fn setup(n: usize) -> SimSetup {
         SimSetup {
             dt: 0.01,
-            limits: Limits {
-                max_speed: 3.0,
-                max_accel: f64::INFINITY,
-            },
+            limits: Limits { max_speed: 3.0, max_accel: f64::INFINITY },
             r_sense: 2.5,
             r_body: 0.2,
             max_neighbours: 16,
@@ -296,10 +267,7 @@ mod tests {
         assert!(sim.broadcasts.iter().all(|b| b.unwrap().0[0] == 0.0));
         sim.step();
         sim.step();
-        assert_eq!(
-            sim.counters.invalid_commands, 3,
-            "tick 2 sent NaN from all three"
-        );
+        assert_eq!(sim.counters.invalid_commands, 3, "tick 2 sent NaN from all three");
         // Contact between slots 0 and 2 (0.14 m < 0.4 m).
         assert_eq!(sim.hoods.contacts, vec![(0, 2)]);
         assert_eq!(sim.setup.target_at(4), 0);

@@ -98,12 +98,25 @@ impl Medium {
             self.order[fill[c] as usize] = i;
             fill[c] += 1;
         }
+        // Within a cell, order by position, so that the order a robot's
+        // neighbours come in says where they are, never who they are.
+        let pos = &world.position;
+        for c in 0..cells {
+            let cell = &mut self.order[self.start[c] as usize..self.start[c + 1] as usize];
+            if cell.len() > 1 {
+                cell.sort_unstable_by(|&a, &b| {
+                    let (pa, pb) = (pos[a as usize], pos[b as usize]);
+                    pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
+                });
+            }
+        }
     }
 
     /// The live bodies within `r_sense` of `slot` (excluding itself), as
-    /// `(slot, squared distance)`, nearest first, at most `max_neighbours`.
-    /// Returns how many were cut off. Ties in distance are broken by
-    /// position, never by slot.
+    /// `(slot, squared distance)`, at most `max_neighbours` (the nearest; the
+    /// rest are cut off and counted in the return value). They come in an
+    /// order given by positions alone (grid cell, then x, then y), never by
+    /// slot: deterministic, and it names no one.
     pub fn near(&mut self, world: &World, slot: usize, out: &mut Vec<(usize, f64)>) -> usize {
         out.clear();
         self.scratch.clear();
@@ -115,10 +128,7 @@ impl Medium {
         let r2 = self.r_sense * self.r_sense;
         for y in cy.saturating_sub(1)..=(cy + 1).min(self.height - 1) {
             let row = y * self.width;
-            let (a, b) = (
-                row + cx.saturating_sub(1),
-                row + (cx + 1).min(self.width - 1),
-            );
+            let (a, b) = (row + cx.saturating_sub(1), row + (cx + 1).min(self.width - 1));
             for &j in &self.order[self.start[a] as usize..self.start[b + 1] as usize] {
                 if j as usize == slot {
                     continue;
@@ -131,32 +141,25 @@ impl Medium {
                 }
             }
         }
-        let pos = &world.position;
-        self.scratch.sort_unstable_by(|a, b| {
-            a.0.total_cmp(&b.0).then_with(|| {
-                let (pa, pb) = (pos[a.1 as usize], pos[b.1 as usize]);
-                pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
-            })
-        });
         let overflow = self.scratch.len().saturating_sub(self.max_neighbours);
-        out.extend(
-            self.scratch
-                .iter()
-                .take(self.max_neighbours)
-                .map(|e| (e.1 as usize, e.0)),
-        );
+        if overflow > 0 {
+            // Keep the nearest; ties in distance by position, never by slot.
+            let pos = &world.position;
+            self.scratch.sort_unstable_by(|a, b| {
+                a.0.total_cmp(&b.0).then_with(|| {
+                    let (pa, pb) = (pos[a.1 as usize], pos[b.1 as usize]);
+                    pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
+                })
+            });
+        }
+        out.extend(self.scratch.iter().take(self.max_neighbours).map(|e| (e.1 as usize, e.0)));
         overflow
     }
 }
 
 /// Fills `out` with the anonymous messages of `slots`: their ground-truth state
 /// and their last broadcast (if any).
-pub fn messages(
-    world: &World,
-    broadcasts: &[Option<Payload>],
-    slots: &[usize],
-    out: &mut Vec<Neighbour>,
-) {
+pub fn messages(world: &World, broadcasts: &[Option<Payload>], slots: &[usize], out: &mut Vec<Neighbour>) {
     out.clear();
     out.extend(slots.iter().map(|&j| Neighbour {
         position: world.position[j],
@@ -173,11 +176,9 @@ mod tests {
     use crate::rng::Rng;
 
     #[test]
-    fn grid_matches_brute_force_and_orders_by_distance() {
+    fn grid_matches_brute_force() {
         let mut rng = Rng::new(11);
-        let pts: Vec<[f64; 2]> = (0..300)
-            .map(|_| [rng.range(-20.0, 20.0), rng.range(-20.0, 20.0)])
-            .collect();
+        let pts: Vec<[f64; 2]> = (0..300).map(|_| [rng.range(-20.0, 20.0), rng.range(-20.0, 20.0)]).collect();
         let mut world = World::new(pts.clone());
         world.alive[5] = false;
         let mut m = Medium::new(2.5, 1000);
@@ -196,11 +197,28 @@ mod tests {
             got.sort();
             brute.sort();
             assert_eq!(got, brute, "robot {i}");
-            let d: Vec<f64> = out
-                .iter()
-                .map(|&(j, _)| (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]))
-                .collect();
-            assert!(d.windows(2).all(|w| w[0] <= w[1]));
+        }
+    }
+
+    /// Renumbering the bodies (the same world under other slots) gives every
+    /// robot its neighbours in the same order: the order carries no identity.
+    #[test]
+    fn order_depends_on_positions_not_slots() {
+        let mut rng = Rng::new(5);
+        let pts: Vec<[f64; 2]> = (0..80).map(|_| [rng.range(-6.0, 6.0), rng.range(-6.0, 6.0)]).collect();
+        let perm: Vec<usize> = (0..80).rev().collect();
+        let shuffled: Vec<[f64; 2]> = perm.iter().map(|&i| pts[i]).collect();
+        let (a, b) = (World::new(pts.clone()), World::new(shuffled));
+        let (mut ma, mut mb) = (Medium::new(2.5, 100), Medium::new(2.5, 100));
+        ma.index(&a);
+        mb.index(&b);
+        let (mut oa, mut ob) = (Vec::new(), Vec::new());
+        for (k, &i) in perm.iter().enumerate() {
+            ma.near(&a, i, &mut oa);
+            mb.near(&b, k, &mut ob);
+            let pa: Vec<[f64; 2]> = oa.iter().map(|e| a.position[e.0]).collect();
+            let pb: Vec<[f64; 2]> = ob.iter().map(|e| b.position[e.0]).collect();
+            assert_eq!(pa, pb);
         }
     }
 
@@ -219,13 +237,7 @@ mod tests {
 
     #[test]
     fn overflow_keeps_the_nearest() {
-        let world = World::new(vec![
-            [0.0, 0.0],
-            [0.3, 0.0],
-            [0.1, 0.0],
-            [0.2, 0.0],
-            [-5.0, -5.0],
-        ]);
+        let world = World::new(vec![[0.0, 0.0], [0.3, 0.0], [0.1, 0.0], [0.2, 0.0], [-5.0, -5.0]]);
         let mut m = Medium::new(2.5, 2);
         m.index(&world);
         let mut out = Vec::new();

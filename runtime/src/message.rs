@@ -13,8 +13,8 @@ pub const PAYLOAD_WORDS: usize = 12;
 pub struct Payload(pub [f64; PAYLOAD_WORDS]);
 
 /// One sensed neighbour: where it is, how it moves, what it last broadcast.
-/// It carries no identity, and the order of neighbours in a [`Sense`] is by
-/// distance, never by who they are.
+/// It carries no identity, and the order of neighbours in a [`Sense`] follows
+/// their positions, never who they are.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Neighbour {
@@ -58,7 +58,7 @@ pub struct Sense<'a> {
     /// Own position and velocity, from the positioning system.
     pub position: [f64; 2],
     pub velocity: [f64; 2],
-    /// Robots within sensing range, nearest first.
+    /// Robots within sensing range, in an order given by their positions.
     pub neighbours: &'a [Neighbour],
 }
 
@@ -75,8 +75,7 @@ impl Command {
     /// `max_accel`. Returns the command and whether it had to be changed,
     /// because a misbehaving robot is data to count, not a crash.
     pub fn sanitized(self, max_accel: f64) -> (Command, bool) {
-        let finite = self.accel.iter().all(|a| a.is_finite())
-            && self.payload.0.iter().all(|w| w.is_finite());
+        let finite = self.accel.iter().all(|a| a.is_finite()) && self.payload.0.iter().all(|w| w.is_finite());
         if !finite {
             return (Command::default(), true);
         }
@@ -96,32 +95,15 @@ mod tests {
 
     #[test]
     fn sanitize_neutralises_nan_and_clamps_huge() {
-        let bad = Command {
-            accel: [f64::NAN, 0.0],
-            payload: Payload::default(),
-        };
+        let bad = Command { accel: [f64::NAN, 0.0], payload: Payload::default() };
         assert_eq!(bad.sanitized(10.0), (Command::default(), true));
         let mut p = Payload::default();
         p.0[3] = f64::INFINITY;
-        assert!(
-            Command {
-                accel: [0.0, 0.0],
-                payload: p
-            }
-            .sanitized(10.0)
-            .1
-        );
-        let (c, changed) = Command {
-            accel: [300.0, 400.0],
-            payload: Payload::default(),
-        }
-        .sanitized(10.0);
+        assert!(Command { accel: [0.0, 0.0], payload: p }.sanitized(10.0).1);
+        let (c, changed) = Command { accel: [300.0, 400.0], payload: Payload::default() }.sanitized(10.0);
         assert!(changed);
         assert!((c.accel[0] - 6.0).abs() < 1e-12 && (c.accel[1] - 8.0).abs() < 1e-12);
-        let ok = Command {
-            accel: [1.0, 2.0],
-            payload: Payload::default(),
-        };
+        let ok = Command { accel: [1.0, 2.0], payload: Payload::default() };
         assert_eq!(ok.sanitized(10.0), (ok, false));
     }
 }

@@ -27,10 +27,7 @@ pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> Swar
     if n == 0 {
         return SwarmStats::default();
     }
-    let d: Vec<f64> = live
-        .iter()
-        .map(|&i| nearest[i].unwrap_or(r_sense))
-        .collect();
+    let d: Vec<f64> = live.iter().map(|&i| nearest[i].unwrap_or(r_sense)).collect();
     let mean_d = d.iter().sum::<f64>() / n as f64;
     let uniformity: f64 = d.iter().map(|x| (x - mean_d).powi(2)).sum();
     let min_distance = live.iter().filter_map(|&i| nearest[i]).reduce(f64::min);
@@ -51,11 +48,7 @@ pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> Swar
         min_distance,
         uniformity,
         uniformity_mean: uniformity / n as f64,
-        polarisation: if moving > 0 {
-            heading[0].hypot(heading[1]) / moving as f64
-        } else {
-            0.0
-        },
+        polarisation: if moving > 0 { heading[0].hypot(heading[1]) / moving as f64 } else { 0.0 },
         mean_speed: speed / n as f64,
     }
 }

@@ -11,13 +11,7 @@ pub enum Trajectory {
     /// Constant velocity from `start`.
     Linear { start: [f64; 2], velocity: [f64; 2] },
     /// `centre + drift·t + amplitude ⊙ sin(2π t / period + phase)`.
-    Sinusoidal {
-        centre: [f64; 2],
-        drift: [f64; 2],
-        amplitude: [f64; 2],
-        period: f64,
-        phase: f64,
-    },
+    Sinusoidal { centre: [f64; 2], drift: [f64; 2], amplitude: [f64; 2], period: f64, phase: f64 },
     /// Piecewise linear through `(time, position)` points, sorted by time;
     /// holds the first point before it and the last after it.
     Waypoints { points: Vec<(f64, [f64; 2])> },
@@ -50,18 +44,10 @@ impl Trajectory {
     pub fn sample(&self, t: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
         match self {
             Trajectory::Fixed { position } => (*position, [0.0; 2], [0.0; 2]),
-            Trajectory::Linear { start, velocity } => (
-                [start[0] + velocity[0] * t, start[1] + velocity[1] * t],
-                *velocity,
-                [0.0; 2],
-            ),
-            Trajectory::Sinusoidal {
-                centre,
-                drift,
-                amplitude,
-                period,
-                phase,
-            } => {
+            Trajectory::Linear { start, velocity } => {
+                ([start[0] + velocity[0] * t, start[1] + velocity[1] * t], *velocity, [0.0; 2])
+            }
+            Trajectory::Sinusoidal { centre, drift, amplitude, period, phase } => {
                 let w = std::f64::consts::TAU / period;
                 let (s, c) = (w * t + phase).sin_cos();
                 let mut p = [0.0; 2];
@@ -87,11 +73,7 @@ impl Trajectory {
                         let span = t1 - t0;
                         let f = (t - t0) / span;
                         let v = [(p1[0] - p0[0]) / span, (p1[1] - p0[1]) / span];
-                        return (
-                            [p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1])],
-                            v,
-                            [0.0; 2],
-                        );
+                        return ([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1])], v, [0.0; 2]);
                     }
                 }
                 (points[points.len() - 1].1, [0.0; 2], [0.0; 2])
@@ -126,9 +108,7 @@ mod tests {
 
     #[test]
     fn waypoints_interpolate_and_hold() {
-        let tr = Trajectory::Waypoints {
-            points: vec![(0.0, [0.0, 0.0]), (10.0, [10.0, 0.0]), (20.0, [10.0, 5.0])],
-        };
+        let tr = Trajectory::Waypoints { points: vec![(0.0, [0.0, 0.0]), (10.0, [10.0, 0.0]), (20.0, [10.0, 5.0])] };
         assert_eq!(tr.sample(-1.0).0, [0.0, 0.0]);
         assert_eq!(tr.sample(5.0), ([5.0, 0.0], [1.0, 0.0], [0.0, 0.0]));
         assert_eq!(tr.sample(15.0).0, [10.0, 2.5]);

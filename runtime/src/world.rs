@@ -24,11 +24,7 @@ pub struct World {
 impl World {
     pub fn new(positions: Vec<[f64; 2]>) -> World {
         let n = positions.len();
-        World {
-            position: positions,
-            velocity: vec![[0.0; 2]; n],
-            alive: vec![true; n],
-        }
+        World { position: positions, velocity: vec![[0.0; 2]; n], alive: vec![true; n] }
     }
 
     pub fn len(&self) -> usize {
@@ -91,9 +87,7 @@ pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<[f64; 2]
     let mut taken: HashSet<(i64, i64)> = HashSet::from([(0, 0)]);
     let mut sites: Vec<(i64, i64)> = vec![(0, 0)];
     let around = |c: (i64, i64)| {
-        (-1..=1)
-            .flat_map(move |dx| (-1..=1).map(move |dy| (c.0 + dx, c.1 + dy)))
-            .filter(move |q| *q != c)
+        (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (c.0 + dx, c.1 + dy))).filter(move |q| *q != c)
     };
     let mut misses = 0usize;
     while sites.len() < n {
@@ -114,10 +108,7 @@ pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<[f64; 2]
     let mut out: Vec<[f64; 2]> = sites
         .iter()
         .map(|&(x, y)| {
-            [
-                (x as f64 + rng.range(-jitter, jitter)) * pitch,
-                (y as f64 + rng.range(-jitter, jitter)) * pitch,
-            ]
+            [(x as f64 + rng.range(-jitter, jitter)) * pitch, (y as f64 + rng.range(-jitter, jitter)) * pitch]
         })
         .collect();
     let mut c = [0.0, 0.0];
@@ -139,29 +130,20 @@ mod tests {
     #[test]
     fn semi_implicit_euler_with_clamps() {
         let mut w = World::new(vec![[0.0, 0.0], [5.0, 5.0]]);
-        let limits = Limits {
-            max_speed: 3.0,
-            max_accel: f64::INFINITY,
-        };
+        let limits = Limits { max_speed: 3.0, max_accel: f64::INFINITY };
         w.step(&[[1.0, 0.0], [0.0, 0.0]], 0.5, limits);
         // v = 0.5 first, then p moves by the new v (semi-implicit).
         assert_eq!(w.velocity[0], [0.5, 0.0]);
         assert_eq!(w.position[0], [0.25, 0.0]);
         w.step(&[[1000.0, 0.0], [0.0, 0.0]], 0.5, limits);
         assert!((w.velocity[0][0] - 3.0).abs() < 1e-12, "speed clamp");
-        let limits = Limits {
-            max_speed: 3.0,
-            max_accel: 2.0,
-        };
+        let limits = Limits { max_speed: 3.0, max_accel: 2.0 };
         let mut w = World::new(vec![[0.0, 0.0]]);
         w.step(&[[0.0, 100.0]], 0.1, limits);
         assert!((w.velocity[0][1] - 0.2).abs() < 1e-12, "accel clamp");
         w.alive[0] = false;
         w.step(&[[0.0, 100.0]], 0.1, limits);
-        assert!(
-            (w.velocity[0][1] - 0.2).abs() < 1e-12,
-            "dead bodies do not move"
-        );
+        assert!((w.velocity[0][1] - 0.2).abs() < 1e-12, "dead bodies do not move");
     }
 
     #[test]

@@ -10,11 +10,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "swarm",
-    version,
-    about = "A multi-process runtime for robot swarms"
-)]
+#[command(name = "swarm", version, about = "A multi-process runtime for robot swarms")]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -62,6 +58,9 @@ pub struct Common {
     /// No progress on stderr.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Write the final positions as CSV (x, y) to this file.
+    #[arg(long, hide = true)]
+    pub dump_final: Option<PathBuf>,
 }
 
 impl Common {
@@ -69,20 +68,13 @@ impl Common {
         if let Some(d) = self.duration
             && !(d.is_finite() && d > 0.0)
         {
-            return Err(InputError::new(
-                None,
-                format!("--duration must be a positive number of seconds, got {d}"),
-            ));
+            return Err(InputError::new(None, format!("--duration must be a positive number of seconds, got {d}")));
         }
         if self.robots == Some(0) {
             return Err(InputError::new(None, "--robots must be at least 1"));
         }
-        let over = Overrides {
-            seed: self.seed,
-            robots: self.robots,
-            shape: self.shape.clone(),
-            duration: self.duration,
-        };
+        let over =
+            Overrides { seed: self.seed, robots: self.robots, shape: self.shape.clone(), duration: self.duration };
         let exp = config::load(&self.config, &over)?;
         for w in &exp.warnings {
             eprintln!("{w}");
@@ -119,27 +111,30 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             if show {
                 eprintln!();
             }
+            if let Some(f) = &common.dump_final {
+                let mut csv = String::from("x,y,pcx,pcy,phi\n");
+                for (i, p) in out.world.position.iter().enumerate() {
+                    if out.world.alive[i] {
+                        let c =
+                            out.broadcasts[i].map(|b| swarm_agent::formation::brain::decode(&b)).unwrap_or_default();
+                        csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
+                    }
+                }
+                std::fs::write(f, csv).map_err(|e| InputError::new(Some(f), format!("cannot write: {e}")))?;
+            }
             if common.json {
-                println!(
-                    "{}",
-                    serde_json::to_string(&out.summary).expect("summary serialises")
-                );
+                println!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
             } else {
                 print_summary(&out.summary);
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Trials {
-            common,
-            trials,
-            jobs,
-        } => {
+        Command::Trials { common, trials, jobs } => {
             if trials == 0 {
                 return Err(InputError::new(None, "--trials must be at least 1"));
             }
             let exp = common.load()?;
-            let workers =
-                jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let show = common.progress();
             let report = run_trials(&exp, trials, workers, |done| {
                 if show {
@@ -151,10 +146,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                 eprintln!();
             }
             if common.json {
-                println!(
-                    "{}",
-                    serde_json::to_string(&report).expect("report serialises")
-                );
+                println!("{}", serde_json::to_string(&report).expect("report serialises"));
             } else {
                 print_trials(&report);
             }
@@ -175,10 +167,7 @@ fn print_summary(s: &Summary) {
     println!("  convergence time   {}", opt(s.convergence_time_s, " s"));
     println!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
     println!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
-    println!(
-        "  uniformity         {:.4} (per robot {:.5})",
-        s.uniformity, s.uniformity_per_robot
-    );
+    println!("  uniformity         {:.4} (per robot {:.5})", s.uniformity, s.uniformity_per_robot);
     println!("  min distance       {}", opt(s.min_distance_m, " m"));
     println!("  collisions         {}", s.collisions);
     println!(
@@ -187,22 +176,16 @@ fn print_summary(s: &Summary) {
         opt(s.negotiation_settled_s, " s")
     );
     if s.invalid_commands > 0 || s.neighbour_overflow > 0 {
-        println!(
-            "  invalid commands   {}, neighbour overflow {}",
-            s.invalid_commands, s.neighbour_overflow
-        );
+        println!("  invalid commands   {}, neighbour overflow {}", s.invalid_commands, s.neighbour_overflow);
     }
     println!("  checksum           {}", s.checksum);
 }
 
 fn print_trials(r: &TrialsReport) {
     let row = |name: &str, s: Option<Spread>, scale: f64, unit: &str| match s {
-        Some(s) => println!(
-            "  {name:<20} {:>10.3} {:>10.3} {:>10.3} {unit}",
-            s.min * scale,
-            s.median * scale,
-            s.max * scale
-        ),
+        Some(s) => {
+            println!("  {name:<20} {:>10.3} {:>10.3} {:>10.3} {unit}", s.min * scale, s.median * scale, s.max * scale)
+        }
         None => println!("  {name:<20} {:>10} {:>10} {:>10}", "-", "-", "-"),
     };
     println!(

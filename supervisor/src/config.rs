@@ -72,6 +72,9 @@ struct FormationSection {
     png_cell_px: i64,
     #[serde(default = "d_levels")]
     gray_levels: i64,
+    /// Each drawn cell becomes `cell_scale`×`cell_scale` grid cells.
+    #[serde(default = "d_png_cell")]
+    cell_scale: i64,
     #[serde(default = "d_r_avoid")]
     r_avoid: f64,
     #[serde(default = "d_c1")]
@@ -322,30 +325,20 @@ impl Checker<'_> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(self.err(
-                path,
-                format!("`{}` must be a positive number, got {v}", path.join(".")),
-            ))
+            Err(self.err(path, format!("`{}` must be a positive number, got {v}", path.join("."))))
         }
     }
 }
 
 /// Reads a shape file (ASCII grid, or PNG by extension).
 pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputError> {
-    let is_png = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
-    let bytes = std::fs::read(path)
-        .map_err(|e| InputError::new(Some(path), format!("cannot read shape file: {e}")))?;
+    let is_png = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    let bytes = std::fs::read(path).map_err(|e| InputError::new(Some(path), format!("cannot read shape file: {e}")))?;
     let parsed = if is_png {
         BinaryGrid::parse_png(&bytes, png_cell_px)
     } else {
-        let text = String::from_utf8(bytes).map_err(|_| {
-            InputError::new(
-                Some(path),
-                "shape file is not UTF-8 text (PNG files need a .png name)",
-            )
-        })?;
+        let text = String::from_utf8(bytes)
+            .map_err(|_| InputError::new(Some(path), "shape file is not UTF-8 text (PNG files need a .png name)"))?;
         BinaryGrid::parse_ascii(&text)
     };
     parsed.map_err(|e| InputError {
@@ -358,8 +351,8 @@ pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputEr
 
 /// Loads and checks a config file.
 pub fn load(path: &Path, over: &Overrides) -> Result<Experiment, InputError> {
-    let src = std::fs::read_to_string(path)
-        .map_err(|e| InputError::new(Some(path), format!("cannot read config: {e}")))?;
+    let src =
+        std::fs::read_to_string(path).map_err(|e| InputError::new(Some(path), format!("cannot read config: {e}")))?;
     parse(path, &src, over)
 }
 
@@ -384,21 +377,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         None => file.run.robots,
     };
     if robots <= 0 {
-        return Err(ck.err(
-            &["run", "robots"],
-            format!("`run.robots` must be at least 1, got {robots}"),
-        ));
+        return Err(ck.err(&["run", "robots"], format!("`run.robots` must be at least 1, got {robots}")));
     }
-    let duration = ck.positive(
-        &["run", "duration"],
-        over.duration.unwrap_or(file.run.duration),
-    )?;
+    let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(file.run.duration))?;
     let dt = ck.positive(&["run", "dt"], file.run.dt)?;
     if file.run.sample_every <= 0 {
-        return Err(ck.err(
-            &["run", "sample_every"],
-            "`run.sample_every` must be at least 1 tick",
-        ));
+        return Err(ck.err(&["run", "sample_every"], "`run.sample_every` must be at least 1 tick"));
     }
     let rb = &file.robot;
     let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
@@ -409,10 +393,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         None => f64::INFINITY,
     };
     if rb.max_neighbours <= 0 {
-        return Err(ck.err(
-            &["robot", "max_neighbours"],
-            "`robot.max_neighbours` must be at least 1",
-        ));
+        return Err(ck.err(&["robot", "max_neighbours"], "`robot.max_neighbours` must be at least 1"));
     }
     let fm = &file.formation;
     let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
@@ -435,25 +416,17 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         c3: ck.positive(&["formation", "c3"], fm.c3)?,
         mu2: ck.positive(&["formation", "mu2"], fm.mu2)?,
     };
-    for (k, v) in [
-        ("kappa1", fm.kappa1),
-        ("kappa2", fm.kappa2),
-        ("kappa3", fm.kappa3),
-        ("kappa4", fm.kappa4),
-    ] {
+    for (k, v) in [("kappa1", fm.kappa1), ("kappa2", fm.kappa2), ("kappa3", fm.kappa3), ("kappa4", fm.kappa4)] {
         ck.positive(&["formation", k], v)?;
     }
     if !(1..=1000).contains(&fm.gray_levels) {
-        return Err(ck.err(
-            &["formation", "gray_levels"],
-            "`formation.gray_levels` must be between 1 and 1000",
-        ));
+        return Err(ck.err(&["formation", "gray_levels"], "`formation.gray_levels` must be between 1 and 1000"));
+    }
+    if !(1..=16).contains(&fm.cell_scale) {
+        return Err(ck.err(&["formation", "cell_scale"], "`formation.cell_scale` must be between 1 and 16"));
     }
     if !(1..=4096).contains(&fm.png_cell_px) {
-        return Err(ck.err(
-            &["formation", "png_cell_px"],
-            "`formation.png_cell_px` must be between 1 and 4096",
-        ));
+        return Err(ck.err(&["formation", "png_cell_px"], "`formation.png_cell_px` must be between 1 and 4096"));
     }
     let protocol = match fm.negotiation {
         NegotiationKind::Stationary => Protocol::Stationary,
@@ -473,10 +446,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         if !(sw.at.is_finite() && sw.at > last_at) {
             return Err(ck.err(
                 &["formation", "switch", &idx, "at"],
-                format!(
-                    "switch times must be positive and increasing, got {} after {last_at}",
-                    sw.at
-                ),
+                format!("switch times must be positive and increasing, got {} after {last_at}", sw.at),
             ));
         }
         last_at = sw.at;
@@ -485,7 +455,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     }
     let mut shapes = Vec::new();
     for f in &shape_files {
-        let grid = load_shape(f, fm.png_cell_px as usize)?;
+        let grid = load_shape(f, fm.png_cell_px as usize)?.upscale(fm.cell_scale as usize);
         if grid.components() > 1 {
             warnings.push(format!(
                 "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
@@ -512,19 +482,11 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
                 ));
             }
             let trajectory = match r.kind {
-                TrajectoryKind::Fixed => Trajectory::Fixed {
-                    position: r.position,
-                },
-                TrajectoryKind::Linear => Trajectory::Linear {
-                    start: r.position,
-                    velocity: r.velocity,
-                },
+                TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
+                TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
                 TrajectoryKind::Sinusoidal => {
                     let Some(period) = r.period else {
-                        return Err(ck.err(
-                            &["reference", "kind"],
-                            "a sinusoidal reference needs `period` (s)",
-                        ));
+                        return Err(ck.err(&["reference", "kind"], "a sinusoidal reference needs `period` (s)"));
                     };
                     Trajectory::Sinusoidal {
                         centre: r.position,
@@ -536,29 +498,17 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
                 }
                 TrajectoryKind::Waypoints => {
                     if r.points.is_empty() {
-                        return Err(ck.err(
-                            &["reference", "kind"],
-                            "a waypoints reference needs `points = [[t, x, y], ...]`",
-                        ));
-                    }
-                    if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
                         return Err(
-                            ck.err(&["reference", "points"], "waypoint times must increase")
+                            ck.err(&["reference", "kind"], "a waypoints reference needs `points = [[t, x, y], ...]`")
                         );
                     }
-                    Trajectory::Waypoints {
-                        points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect(),
+                    if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
+                        return Err(ck.err(&["reference", "points"], "waypoint times must increase"));
                     }
+                    Trajectory::Waypoints { points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect() }
                 }
             };
-            (
-                Some(ReferencePath {
-                    trajectory,
-                    heading: r.heading,
-                    turn_rate: r.turn_rate,
-                }),
-                r.informed,
-            )
+            (Some(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate }), r.informed)
         }
     };
     if protocol == Protocol::TimeVarying && reference.is_none() {
@@ -577,18 +527,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         Some(HeadingInit::Angle(a)) if a.is_finite() => InitialHeading::Fixed(*a),
         Some(HeadingInit::Word(w)) if w == "random" => InitialHeading::Random,
         Some(_) => {
-            return Err(ck.err(
-                &["init", "heading"],
-                "`init.heading` is \"random\" or an angle in radians",
-            ));
+            return Err(ck.err(&["init", "heading"], "`init.heading` is \"random\" or an angle in radians"));
         }
     };
     let jitter = file.init.jitter.unwrap_or(0.18);
     if !(0.0..0.5).contains(&jitter) {
-        return Err(ck.err(
-            &["init", "jitter"],
-            "`init.jitter` is a share of the pitch, in [0, 0.5)",
-        ));
+        return Err(ck.err(&["init", "jitter"], "`init.jitter` is a share of the pitch, in [0, 0.5)"));
     }
     let params = Params {
         r_sense,
@@ -601,10 +545,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         protocol,
         initial_heading: 0.0,
     };
-    let name = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "run".into());
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
     Ok(Experiment {
         config_path: path.to_path_buf(),
         source: src.to_string(),
@@ -615,10 +556,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         seed: over.seed.unwrap_or(file.run.seed),
         sample_every: file.run.sample_every as u64,
         r_body,
-        limits: Limits {
-            max_speed,
-            max_accel,
-        },
+        limits: Limits { max_speed, max_accel },
         max_neighbours: rb.max_neighbours as usize,
         init_pitch: pitch,
         init_jitter: jitter,
@@ -646,8 +584,7 @@ mod tests {
         parse(&shapes_dir(), src, &Overrides::default())
     }
 
-    const OK: &str =
-        "[run]\nrobots = 32\nduration = 10.0\n\n[formation]\nshape = \"../shapes/triangle.txt\"\n";
+    const OK: &str = "[run]\nrobots = 32\nduration = 10.0\n\n[formation]\nshape = \"../shapes/triangle.txt\"\n";
 
     #[test]
     fn defaults_are_the_papers() {
@@ -680,12 +617,7 @@ mod tests {
 
     #[test]
     fn overrides_apply() {
-        let over = Overrides {
-            seed: Some(9),
-            robots: Some(5),
-            duration: Some(2.0),
-            shape: None,
-        };
+        let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), shape: None };
         let e = parse(&shapes_dir(), OK, &over).unwrap();
         assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
     }

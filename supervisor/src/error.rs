@@ -14,21 +14,11 @@ pub struct InputError {
 
 impl InputError {
     pub fn new(file: Option<&Path>, message: impl Into<String>) -> InputError {
-        InputError {
-            file: file.map(Path::to_path_buf),
-            line: None,
-            column: None,
-            message: message.into(),
-        }
+        InputError { file: file.map(Path::to_path_buf), line: None, column: None, message: message.into() }
     }
 
     pub fn at(file: &Path, line: usize, column: usize, message: impl Into<String>) -> InputError {
-        InputError {
-            file: Some(file.to_path_buf()),
-            line: Some(line),
-            column: Some(column),
-            message: message.into(),
-        }
+        InputError { file: Some(file.to_path_buf()), line: Some(line), column: Some(column), message: message.into() }
     }
 }
 

@@ -47,9 +47,7 @@ pub fn start(exp: &Experiment) -> Start {
         InitialHeading::Fixed(a) => vec![a; n],
         InitialHeading::Random => {
             let mut r = Rng::stream(exp.seed, 3);
-            let h: Vec<f64> = (0..n)
-                .map(|_| r.range(0.0, std::f64::consts::TAU))
-                .collect();
+            let h: Vec<f64> = (0..n).map(|_| r.range(0.0, std::f64::consts::TAU)).collect();
             let mean = h.iter().sum::<f64>() / n as f64;
             h.into_iter().map(|a| a - mean).collect()
         }
@@ -65,22 +63,12 @@ pub fn start(exp: &Experiment) -> Start {
         reference: exp.reference.clone(),
         targets: exp.targets.clone(),
     };
-    Start {
-        setup,
-        world: World::new(positions),
-        headings,
-    }
+    Start { setup, world: World::new(positions), headings }
 }
 
 /// A fresh brain, as every robot starts, with its initial heading.
 pub fn brain(exp: &Experiment, heading: f64) -> FormationBrain {
-    FormationBrain::new(
-        Params {
-            initial_heading: heading,
-            ..exp.params
-        },
-        exp.shapes.clone(),
-    )
+    FormationBrain::new(Params { initial_heading: heading, ..exp.params }, exp.shapes.clone())
 }
 
 /// One row of the metric time series.
@@ -135,6 +123,9 @@ pub struct Summary {
 pub struct Outcome {
     pub summary: Summary,
     pub samples: Vec<Sample>,
+    /// The final world and broadcasts.
+    pub world: World,
+    pub broadcasts: Vec<Option<Payload>>,
 }
 
 /// Watches a run tick by tick and accumulates the summary's figures. Both
@@ -175,7 +166,8 @@ impl Observer {
     }
 
     /// Observes the state after a tick: `tick` ticks done, the world at
-    /// `time`, the hoods the tick was sensed with.
+    /// `time`, the hoods the tick was sensed with. Samples (with coverage)
+    /// every `sample_every` ticks and when `last` is set.
     #[allow(clippy::too_many_arguments)]
     pub fn observe(
         &mut self,
@@ -187,7 +179,9 @@ impl Observer {
         hoods: &Neighbourhoods,
         target: u32,
         reference: Option<&Reference>,
+        last: bool,
     ) {
+        let sample = last || tick.is_multiple_of(self.sample_every);
         self.contacts.update(hoods.contacts.iter().copied());
         self.positions.clear();
         self.interps.clear();
@@ -200,13 +194,7 @@ impl Observer {
             }
         }
         let shape = &exp.shapes[(target as usize).min(exp.shapes.len() - 1)];
-        let fm = measure(
-            shape,
-            &self.positions,
-            &self.interps,
-            self.r_avoid,
-            reference,
-        );
+        let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
         let st = swarm_stats(world, &hoods.nearest, self.r_sense);
         if let Some(d) = st.min_distance {
             self.min_distance = Some(self.min_distance.map_or(d, |m: f64| m.min(d)));
@@ -221,7 +209,7 @@ impl Observer {
         if time >= self.late_from {
             self.late_max = self.late_max.max(err);
         }
-        if tick % self.sample_every == 0 {
+        if sample {
             self.samples.push(Sample {
                 time,
                 robots: self.positions.len(),
@@ -284,11 +272,7 @@ impl Observer {
 /// with the share done, now and then.
 pub fn simulate(exp: &Experiment, mut progress: impl FnMut(f64)) -> Outcome {
     let started = std::time::Instant::now();
-    let Start {
-        setup,
-        world,
-        headings,
-    } = start(exp);
+    let Start { setup, world, headings } = start(exp);
     let brains = headings.iter().map(|&h| brain(exp, h)).collect();
     let mut sim = Sim::new(setup, world, brains);
     let mut obs = Observer::new(exp);
@@ -308,25 +292,13 @@ pub fn simulate(exp: &Experiment, mut progress: impl FnMut(f64)) -> Outcome {
             &sim.hoods,
             target,
             reference.as_ref(),
+            sim.tick == ticks,
         );
-        if sim.tick % every == 0 {
+        if sim.tick.is_multiple_of(every) {
             progress(sim.tick as f64 / ticks as f64);
         }
     }
-    let c = (
-        sim.counters.invalid_commands,
-        sim.counters.neighbour_overflow,
-    );
-    let summary = obs.summary(
-        exp,
-        ticks,
-        sim.time(),
-        &sim.world,
-        c,
-        started.elapsed().as_secs_f64(),
-    );
-    Outcome {
-        summary,
-        samples: obs.samples,
-    }
+    let c = (sim.counters.invalid_commands, sim.counters.neighbour_overflow);
+    let summary = obs.summary(exp, ticks, sim.time(), &sim.world, c, started.elapsed().as_secs_f64());
+    Outcome { summary, samples: obs.samples, world: sim.world, broadcasts: sim.broadcasts }
 }

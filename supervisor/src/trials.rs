@@ -23,16 +23,8 @@ impl Spread {
         let mut v = values.to_vec();
         v.sort_by(f64::total_cmp);
         let n = v.len();
-        let median = if n % 2 == 1 {
-            v[n / 2]
-        } else {
-            (v[n / 2 - 1] + v[n / 2]) / 2.0
-        };
-        Some(Spread {
-            min: v[0],
-            median,
-            max: v[n - 1],
-        })
+        let median = if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 };
+        Some(Spread { min: v[0], median, max: v[n - 1] })
     }
 }
 
@@ -58,12 +50,7 @@ pub struct TrialsReport {
 
 /// Runs `trials` trials with seeds `exp.seed`, `exp.seed + 1`, … on `workers`
 /// threads, so that trial `i` can be replayed with `swarm sim --seed`.
-pub fn run_trials(
-    exp: &Experiment,
-    trials: usize,
-    workers: usize,
-    progress: impl Fn(usize) + Sync,
-) -> TrialsReport {
+pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: impl Fn(usize) + Sync) -> TrialsReport {
     let started = std::time::Instant::now();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
@@ -79,10 +66,7 @@ pub fn run_trials(
                     let mut e = exp.clone();
                     e.seed = exp.seed.wrapping_add(i as u64);
                     let out = simulate(&e, |_| {});
-                    results
-                        .lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .push((i, out.summary));
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push((i, out.summary));
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                 }
             });
@@ -91,9 +75,8 @@ pub fn run_trials(
     let mut runs = results.into_inner().unwrap_or_else(|p| p.into_inner());
     runs.sort_by_key(|r| r.0);
     let runs: Vec<Summary> = runs.into_iter().map(|r| r.1).collect();
-    let pick = |f: fn(&Summary) -> f64| {
-        Spread::of(&runs.iter().map(f).collect::<Vec<_>>()).expect("at least one trial")
-    };
+    let pick =
+        |f: fn(&Summary) -> f64| Spread::of(&runs.iter().map(f).collect::<Vec<_>>()).expect("at least one trial");
     let conv: Vec<f64> = runs.iter().filter_map(|r| r.convergence_time_s).collect();
     let mind: Vec<f64> = runs.iter().filter_map(|r| r.min_distance_m).collect();
     TrialsReport {
@@ -121,14 +104,7 @@ mod tests {
 
     #[test]
     fn spread_median_of_odd_and_even() {
-        assert_eq!(
-            Spread::of(&[3.0, 1.0, 2.0]),
-            Some(Spread {
-                min: 1.0,
-                median: 2.0,
-                max: 3.0
-            })
-        );
+        assert_eq!(Spread::of(&[3.0, 1.0, 2.0]), Some(Spread { min: 1.0, median: 2.0, max: 3.0 }));
         assert_eq!(Spread::of(&[4.0, 1.0, 2.0, 3.0]).unwrap().median, 2.5);
         assert_eq!(Spread::of(&[]), None);
     }

@@ -27,12 +27,7 @@ impl Default for Params {
         Params {
             r_sense: 2.5,
             r_avoid: 1.5,
-            gains: Gains {
-                c1: 1.5,
-                mu1: 3.0,
-                c3: 0.8,
-                mu2: 1.5,
-            },
+            gains: Gains { c1: 1.5, mu1: 3.0, c3: 0.8, mu2: 1.5 },
             kappa1: 30.0,
             kappa2: 100.0,
             kappa3: 80.0,
@@ -46,23 +41,14 @@ impl Default for Params {
 /// Encodes an interpretation into the broadcast payload (words 0–8).
 pub fn encode(s: &Interpretation) -> Payload {
     let mut w = [0.0; PAYLOAD_WORDS];
-    w[..9].copy_from_slice(&[
-        s.p[0], s.p[1], s.v[0], s.v[1], s.dv[0], s.dv[1], s.phi, s.w, s.dw,
-    ]);
+    w[..9].copy_from_slice(&[s.p[0], s.p[1], s.v[0], s.v[1], s.dv[0], s.dv[1], s.phi, s.w, s.dw]);
     Payload(w)
 }
 
 /// Decodes a payload written by [`encode`].
 pub fn decode(p: &Payload) -> Interpretation {
     let w = &p.0;
-    Interpretation {
-        p: [w[0], w[1]],
-        v: [w[2], w[3]],
-        dv: [w[4], w[5]],
-        phi: w[6],
-        w: w[7],
-        dw: w[8],
-    }
+    Interpretation { p: [w[0], w[1]], v: [w[2], w[3]], dv: [w[4], w[5]], phi: w[6], w: w[7], dw: w[8] }
 }
 
 /// One robot's brain. It knows the shapes (shared, read-only), the parameters,
@@ -77,16 +63,8 @@ pub struct FormationBrain {
 
 impl FormationBrain {
     pub fn new(params: Params, shapes: Arc<Vec<GrayShape>>) -> FormationBrain {
-        assert!(
-            !shapes.is_empty(),
-            "a formation brain needs at least one shape"
-        );
-        FormationBrain {
-            params,
-            shapes,
-            state: None,
-            scratch: Vec::new(),
-        }
+        assert!(!shapes.is_empty(), "a formation brain needs at least one shape");
+        FormationBrain { params, shapes, state: None, scratch: Vec::new() }
     }
 
     pub fn interpretation(&self) -> Option<&Interpretation> {
@@ -104,19 +82,11 @@ impl Behaviour for FormationBrain {
         let prm = &self.params;
         // The interpretation starts at the robot's own position (also for a
         // robot that joins mid-run), heading as configured, at rest.
-        let me = *self.state.get_or_insert(Interpretation {
-            p: s.position,
-            phi: prm.initial_heading,
-            ..Default::default()
-        });
+        let me =
+            *self.state.get_or_insert(Interpretation { p: s.position, phi: prm.initial_heading, ..Default::default() });
 
         self.scratch.clear();
-        self.scratch.extend(
-            s.neighbours
-                .iter()
-                .filter(|n| n.has_payload != 0)
-                .map(|n| decode(&n.payload)),
-        );
+        self.scratch.extend(s.neighbours.iter().filter(|n| n.has_payload != 0).map(|n| decode(&n.payload)));
         let reference = match (prm.protocol, s.reference) {
             (Protocol::TimeVarying, Some(r)) => Some(RefState {
                 p: r.position,
@@ -128,14 +98,7 @@ impl Behaviour for FormationBrain {
             }),
             _ => None,
         };
-        let me = negotiation::step(
-            &me,
-            &self.scratch,
-            reference.as_ref(),
-            prm.protocol,
-            &prm.gains,
-            s.dt,
-        );
+        let me = negotiation::step(&me, &self.scratch, reference.as_ref(), prm.protocol, &prm.gains, s.dt);
         self.state = Some(me);
 
         let shape = &self.shapes[(s.target as usize).min(self.shapes.len() - 1)];
@@ -145,38 +108,18 @@ impl Behaviour for FormationBrain {
 
         let f_form = forces::forming(shape, &pl, p, prm.r_sense, prm.kappa1);
         let f_stab = forces::stabilizing(shape, &pl, p, prm.r_avoid, prm.kappa2);
-        let f_avoid = forces::avoiding(
-            p,
-            s.neighbours.iter().map(|n| &n.position),
-            prm.r_avoid,
-            prm.kappa3,
-        );
+        let f_avoid = forces::avoiding(p, s.neighbours.iter().map(|n| &n.position), prm.r_avoid, prm.kappa3);
         // The formation's velocity field at the robot, v̂ = v_c + ω_c J r, and
         // its rigid-body derivative v̇_c + ω̇_c J r − ω_c² r.
         let r = [p[0] - me.p[0], p[1] - me.p[1]];
         let jr = rot90(r);
         let v_hat = [me.v[0] + me.w * jr[0], me.v[1] + me.w * jr[1]];
         let w2 = me.w * me.w;
-        let dv_hat = [
-            me.dv[0] + me.dw * jr[0] - w2 * r[0],
-            me.dv[1] + me.dw * jr[1] - w2 * r[1],
-        ];
-        let f_align = forces::aligning(
-            v,
-            s.neighbours.iter().map(|n| &n.velocity),
-            v_hat,
-            dv_hat,
-            prm.kappa4,
-        );
+        let dv_hat = [me.dv[0] + me.dw * jr[0] - w2 * r[0], me.dv[1] + me.dw * jr[1] - w2 * r[1]];
+        let f_align = forces::aligning(v, s.neighbours.iter().map(|n| &n.velocity), v_hat, dv_hat, prm.kappa4);
 
-        let accel = [
-            f_form[0] + f_stab[0] + f_avoid[0] + f_align[0],
-            f_form[1] + f_stab[1] + f_avoid[1] + f_align[1],
-        ];
-        Command {
-            accel,
-            payload: encode(&me),
-        }
+        let accel = [f_form[0] + f_stab[0] + f_avoid[0] + f_align[0], f_form[1] + f_stab[1] + f_avoid[1] + f_align[1]];
+        Command { accel, payload: encode(&me) }
     }
 }
 
@@ -188,14 +131,7 @@ mod tests {
 
     #[test]
     fn payload_round_trips() {
-        let s = Interpretation {
-            p: [1.0, 2.0],
-            v: [3.0, 4.0],
-            dv: [5.0, 6.0],
-            phi: 7.0,
-            w: 8.0,
-            dw: 9.0,
-        };
+        let s = Interpretation { p: [1.0, 2.0], v: [3.0, 4.0], dv: [5.0, 6.0], phi: 7.0, w: 8.0, dw: 9.0 };
         assert_eq!(decode(&encode(&s)), s);
     }
 
@@ -203,10 +139,7 @@ mod tests {
     fn first_interpretation_is_the_robots_own_position() {
         let g = GrayShape::new(&BinaryGrid::parse_ascii("###\n###\n").unwrap(), 3);
         let mut b = FormationBrain::new(Params::default(), Arc::new(vec![g]));
-        let nb = [Neighbour {
-            position: [1.0, 0.0],
-            ..Default::default()
-        }];
+        let nb = [Neighbour { position: [1.0, 0.0], ..Default::default() }];
         let s = Sense {
             tick: 0,
             time: 0.0,

@@ -1,34 +1,26 @@
 //! The four behaviours of the control law u = f_form + f_stab + f_avoid + f_align
 //! (eqs. 7–10).
 
-use super::gray::{GrayShape, Placement};
+use super::gray::{GrayShape, Placement, ceil_i, floor_i};
 use std::f64::consts::PI;
 
 /// ψ(z) = (1 + cos πz) / 2 on [0, 1], 0 beyond: 1 at contact, 0 at r_avoid.
 #[inline]
 pub fn psi(z: f64) -> f64 {
-    if z >= 1.0 {
-        0.0
-    } else {
-        (1.0 + (PI * z.max(0.0)).cos()) / 2.0
-    }
+    if z >= 1.0 { 0.0 } else { (1.0 + (PI * z.max(0.0)).cos()) / 2.0 }
 }
 
 #[inline]
 fn unit(d: [f64; 2]) -> [f64; 2] {
     let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    if n > 0.0 {
-        [d[0] / n, d[1] / n]
-    } else {
-        [0.0, 0.0]
-    }
+    if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] }
 }
 
 /// Integer cell range covering a disc of `radius` cells around `q`, clipped.
 #[inline]
 fn span(q: f64, radius: f64, len: usize) -> std::ops::RangeInclusive<i64> {
-    let lo = ((q - radius).ceil() as i64).max(0);
-    let hi = ((q + radius).floor() as i64).min(len as i64 - 1);
+    let lo = ceil_i(q - radius).max(0);
+    let hi = floor_i(q + radius).min(len as i64 - 1);
     lo..=hi
 }
 
@@ -43,13 +35,7 @@ pub fn own_xi(shape: &GrayShape, pl: &Placement, p: [f64; 2]) -> f64 {
 /// qualifies. Inside the gray shape: among cells whose centres lie within
 /// `r_sense` and are strictly darker than ρ_i, the darkest, ties broken by
 /// distance. Outside it: the nearest gray cell.
-pub fn darkest_cell(
-    shape: &GrayShape,
-    pl: &Placement,
-    p: [f64; 2],
-    xi_i: f64,
-    r_sense: f64,
-) -> Option<(i64, i64)> {
+pub fn darkest_cell(shape: &GrayShape, pl: &Placement, p: [f64; 2], xi_i: f64, r_sense: f64) -> Option<(i64, i64)> {
     let q = pl.to_cells(p);
     let mut best: Option<((i64, i64), f64, f64)> = None;
     let mut consider = |c: (i64, i64), xi: f64, d2: f64| match best {
@@ -80,13 +66,7 @@ pub fn darkest_cell(
 }
 
 /// f_form = κ1 (1 − cos πξ_i) g_ik: down the gray gradient, strongest outside.
-pub fn forming(
-    shape: &GrayShape,
-    pl: &Placement,
-    p: [f64; 2],
-    r_sense: f64,
-    kappa1: f64,
-) -> [f64; 2] {
+pub fn forming(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_sense: f64, kappa1: f64) -> [f64; 2] {
     let xi_i = own_xi(shape, pl, p);
     if xi_i == 0.0 {
         return [0.0; 2];
@@ -102,28 +82,35 @@ pub fn forming(
 
 /// f_stab = κ2 (centroid of the black cells within r_avoid − p_i); zero when
 /// there are none.
-pub fn stabilizing(
-    shape: &GrayShape,
-    pl: &Placement,
-    p: [f64; 2],
-    r_avoid: f64,
-    kappa2: f64,
-) -> [f64; 2] {
+pub fn stabilizing(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_avoid: f64, kappa2: f64) -> [f64; 2] {
     let q = pl.to_cells(p);
     let r = r_avoid / pl.cell;
     let r2 = r * r;
-    let (mut sx, mut sy, mut m) = (0.0, 0.0, 0usize);
+    let (mut sx, mut sy, mut m) = (0.0, 0.0, 0u32);
+    // Row by row: the cells of row y within the disc are an x interval.
     for y in span(q[1], r, shape.height) {
         let dy2 = (y as f64 - q[1]).powi(2);
-        for x in span(q[0], r, shape.width) {
-            if shape.xi[y as usize * shape.width + x as usize] == 0.0
-                && (x as f64 - q[0]).powi(2) + dy2 <= r2
-            {
-                sx += x as f64;
-                sy += y as f64;
-                m += 1;
-            }
+        let half = (r2 - dy2).sqrt();
+        let (mut lo, mut hi) = (ceil_i(q[0] - half), floor_i(q[0] + half));
+        // The square root can round across a cell centre: settle the ends by
+        // the same test the definition uses, d² ≤ r².
+        let inside = |x: i64| (x as f64 - q[0]).powi(2) + dy2 <= r2;
+        while inside(lo - 1) {
+            lo -= 1;
         }
+        while lo <= hi && !inside(lo) {
+            lo += 1;
+        }
+        while inside(hi + 1) {
+            hi += 1;
+        }
+        while hi >= lo && !inside(hi) {
+            hi -= 1;
+        }
+        let (n, x) = shape.black_in_row(y, lo, hi);
+        m += n;
+        sx += x;
+        sy += n as f64 * y as f64;
     }
     if m == 0 {
         return [0.0; 2];
@@ -133,12 +120,7 @@ pub fn stabilizing(
 }
 
 /// f_avoid = −κ3 Σ ψ(‖p_j − p_i‖ / r_avoid) g_ij.
-pub fn avoiding<'a>(
-    p: [f64; 2],
-    others: impl Iterator<Item = &'a [f64; 2]>,
-    r_avoid: f64,
-    kappa3: f64,
-) -> [f64; 2] {
+pub fn avoiding<'a>(p: [f64; 2], others: impl Iterator<Item = &'a [f64; 2]>, r_avoid: f64, kappa3: f64) -> [f64; 2] {
     let mut f = [0.0; 2];
     for q in others {
         let d = [q[0] - p[0], q[1] - p[1]];
@@ -234,6 +216,35 @@ mod tests {
         let f = stabilizing(&g, &pl, [0.0, 1.0], 1.5, 100.0);
         assert!(f[1] < 0.0 && f[0].abs() < 1e-9, "{f:?}");
         assert_eq!(stabilizing(&g, &pl, [0.0, 5.0], 1.5, 100.0), [0.0, 0.0]);
+    }
+
+    /// The row-interval sum equals the plain cell-by-cell definition.
+    #[test]
+    fn stabilizing_matches_the_cell_by_cell_sum() {
+        let g = shape("..####..\n.######.\n########\n###..###\n##....##\n", 2);
+        let pl = Placement::new(&g, [0.3, -0.2], 0.4, 0.45);
+        for i in 0..200 {
+            let p = [-3.0 + 0.031 * i as f64, -2.0 + 0.023 * i as f64];
+            let q = pl.to_cells(p);
+            let r = 1.5 / pl.cell;
+            let (mut sx, mut sy, mut m) = (0.0, 0.0, 0);
+            for y in 0..g.height as i64 {
+                for x in 0..g.width as i64 {
+                    if g.xi_at(x, y) == 0.0 && (x as f64 - q[0]).powi(2) + (y as f64 - q[1]).powi(2) <= r * r {
+                        sx += x as f64;
+                        sy += y as f64;
+                        m += 1;
+                    }
+                }
+            }
+            let expect = if m == 0 {
+                [0.0, 0.0]
+            } else {
+                let c = pl.to_world([sx / m as f64, sy / m as f64]);
+                [100.0 * (c[0] - p[0]), 100.0 * (c[1] - p[1])]
+            };
+            assert_eq!(stabilizing(&g, &pl, p, 1.5, 100.0), expect, "at {p:?}");
+        }
     }
 
     #[test]

@@ -18,6 +18,10 @@ pub struct GrayShape {
     pub centre: (i64, i64),
     /// Cells with ξ < 1, for the nearest-gray-cell search from outside.
     pub gray_cells: Vec<(i64, i64)>,
+    /// Per row, prefix counts of black cells and prefix sums of their x:
+    /// `black_prefix[y * (width + 1) + x]` covers cells `0..x` of row `y`.
+    /// Lets f_stab sum a disc row by row instead of cell by cell.
+    pub black_prefix: Vec<(u32, f64)>,
 }
 
 impl GrayShape {
@@ -62,10 +66,7 @@ impl GrayShape {
                 break;
             }
         }
-        let xi: Vec<f64> = d
-            .iter()
-            .map(|&k| (k as f64 / levels as f64).min(1.0))
-            .collect();
+        let xi: Vec<f64> = d.iter().map(|&k| (k as f64 / levels as f64).min(1.0)).collect();
 
         let mut sum = (0.0, 0.0);
         let mut n_cell = 0;
@@ -97,15 +98,19 @@ impl GrayShape {
                 }
             }
         }
-        GrayShape {
-            width: w,
-            height: h,
-            levels,
-            xi,
-            n_cell,
-            centre,
-            gray_cells,
+        let mut black_prefix = Vec::with_capacity(h * (w + 1));
+        for y in 0..h {
+            let (mut n, mut sx) = (0u32, 0.0f64);
+            black_prefix.push((0, 0.0));
+            for x in 0..w {
+                if xi[y * w + x] == 0.0 {
+                    n += 1;
+                    sx += x as f64;
+                }
+                black_prefix.push((n, sx));
+            }
         }
+        GrayShape { width: w, height: h, levels, xi, n_cell, centre, gray_cells, black_prefix }
     }
 
     /// ξ of a cell, 1 outside the padded grid.
@@ -118,6 +123,22 @@ impl GrayShape {
         }
     }
 
+    /// Number of black cells and the sum of their x in row `y`, columns
+    /// `lo..=hi` (clipped to the grid).
+    #[inline]
+    pub fn black_in_row(&self, y: i64, lo: i64, hi: i64) -> (u32, f64) {
+        if y < 0 || y >= self.height as i64 {
+            return (0, 0.0);
+        }
+        let (lo, hi) = (lo.max(0), hi.min(self.width as i64 - 1));
+        if lo > hi {
+            return (0, 0.0);
+        }
+        let row = y as usize * (self.width + 1);
+        let (a, b) = (self.black_prefix[row + lo as usize], self.black_prefix[row + hi as usize + 1]);
+        (b.0 - a.0, b.1 - a.1)
+    }
+
     /// Cell size of eq. (1): the black cells' area equals the hexagonal area
     /// `n_robot` robots at spacing `r_avoid` occupy.
     pub fn cell_size(&self, n_robot: usize, r_avoid: f64) -> f64 {
@@ -128,6 +149,29 @@ impl GrayShape {
 /// l_cell = sqrt(√3/2 · n_robot / n_cell) · r_avoid (eq. 1).
 pub fn cell_size(n_robot: usize, n_cell: usize, r_avoid: f64) -> f64 {
     (3f64.sqrt() / 2.0 * n_robot.max(1) as f64 / n_cell.max(1) as f64).sqrt() * r_avoid
+}
+
+/// ⌊x⌋ for |x| < 2⁶³ without a libm call (x86-64 without SSE4.1 has no
+/// rounding instruction, and these run for every cell a robot looks at).
+#[inline]
+pub fn floor_i(x: f64) -> i64 {
+    let t = x as i64;
+    t - ((t as f64) > x) as i64
+}
+
+/// ⌈x⌉, likewise.
+#[inline]
+pub fn ceil_i(x: f64) -> i64 {
+    let t = x as i64;
+    t + ((t as f64) < x) as i64
+}
+
+/// Nearest integer, halves away from zero like `f64::round`.
+#[inline]
+pub fn round_i(x: f64) -> i64 {
+    let f = floor_i(x);
+    let d = x - f as f64;
+    if d > 0.5 || (d == 0.5 && x > 0.0) { f + 1 } else { f }
 }
 
 /// A shape's pose in the world: where ρ_cen is, its heading and its cell size.
@@ -145,14 +189,7 @@ pub struct Placement {
 impl Placement {
     pub fn new(shape: &GrayShape, centre: [f64; 2], heading: f64, cell: f64) -> Placement {
         let (sin, cos) = heading.sin_cos();
-        Placement {
-            centre,
-            heading,
-            cell,
-            cos,
-            sin,
-            rho_cen: (shape.centre.0 as f64, shape.centre.1 as f64),
-        }
+        Placement { centre, heading, cell, cos, sin, rho_cen: (shape.centre.0 as f64, shape.centre.1 as f64) }
     }
 
     /// Continuous cell coordinates of a world point: R(φ)⁻¹ (p − p_c) / l + ρ_cen.
@@ -168,21 +205,15 @@ impl Placement {
     /// World position of a point in cell coordinates: R(φ) (ρ − ρ_cen) l + p_c.
     #[inline]
     pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
-        let (x, y) = (
-            (q[0] - self.rho_cen.0) * self.cell,
-            (q[1] - self.rho_cen.1) * self.cell,
-        );
-        [
-            self.cos * x - self.sin * y + self.centre[0],
-            self.sin * x + self.cos * y + self.centre[1],
-        ]
+        let (x, y) = ((q[0] - self.rho_cen.0) * self.cell, (q[1] - self.rho_cen.1) * self.cell);
+        [self.cos * x - self.sin * y + self.centre[0], self.sin * x + self.cos * y + self.centre[1]]
     }
 
     /// The cell a world point lies in (rounding to the nearest cell centre).
     #[inline]
     pub fn cell_of(&self, p: [f64; 2]) -> (i64, i64) {
         let q = self.to_cells(p);
-        (q[0].round() as i64, q[1].round() as i64)
+        (round_i(q[0]), round_i(q[1]))
     }
 }
 
@@ -222,10 +253,7 @@ mod tests {
         assert_eq!(g.xi_at(5, 3), 1.0);
         assert_eq!(g.xi_at(0, 0), 1.0);
         assert!(g.xi.iter().all(|v| (0.0..=1.0).contains(v)));
-        assert_eq!(
-            g.gray_cells.len(),
-            g.xi.iter().filter(|v| **v < 1.0).count()
-        );
+        assert_eq!(g.gray_cells.len(), g.xi.iter().filter(|v| **v < 1.0).count());
     }
 
     #[test]
@@ -244,6 +272,16 @@ mod tests {
         assert!((l * l - 3f64.sqrt() / 2.0 * 32.0 / 132.0 * 2.25).abs() < 1e-12);
         // Areas agree: n_cell l² = √3/2 r² n.
         assert!((132.0 * l * l - 3f64.sqrt() / 2.0 * 2.25 * 32.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn integer_rounding_matches_std() {
+        for i in -400..=400 {
+            let x = i as f64 * 0.125 + if i % 3 == 0 { 1e-9 } else { 0.0 };
+            assert_eq!(floor_i(x), x.floor() as i64, "{x}");
+            assert_eq!(ceil_i(x), x.ceil() as i64, "{x}");
+            assert_eq!(round_i(x), x.round() as i64, "{x}");
+        }
     }
 
     #[test]

@@ -22,13 +22,15 @@ pub struct FormationMetrics {
     pub heading_error: Option<f64>,
 }
 
-/// Computes the metrics for robots at `positions` holding `interps`.
+/// Computes the metrics for robots at `positions` holding `interps`;
+/// coverage (the costly one) only when `coverage` is set, else it is 0.
 pub fn measure(
     shape: &GrayShape,
     positions: &[[f64; 2]],
     interps: &[Interpretation],
     r_avoid: f64,
     reference: Option<&Reference>,
+    coverage: bool,
 ) -> FormationMetrics {
     let n = positions.len();
     if n == 0 || interps.is_empty() {
@@ -46,12 +48,15 @@ pub fn measure(
     let pl = Placement::new(shape, mean, phi, cell);
     let threshold = 1.0 / shape.levels as f64 + 1e-12;
     let reach = (r_avoid / cell).floor() as i64;
-    let mut covered = vec![false; shape.xi.len()];
+    let mut covered = if coverage { vec![false; shape.xi.len()] } else { Vec::new() };
     let mut entered = 0;
     for p in positions {
         let (cx, cy) = pl.cell_of(*p);
         if shape.xi_at(cx, cy) <= threshold {
             entered += 1;
+        }
+        if !coverage {
+            continue;
         }
         for y in (cy - reach).max(0)..=(cy + reach).min(shape.height as i64 - 1) {
             for x in (cx - reach).max(0)..=(cx + reach).min(shape.width as i64 - 1) {
@@ -59,32 +64,12 @@ pub fn measure(
             }
         }
     }
-    let covered_black = shape
-        .xi
-        .iter()
-        .zip(&covered)
-        .filter(|(xi, c)| **xi == 0.0 && **c)
-        .count();
-    let spread = interps
-        .iter()
-        .map(|s| (s.p[0] - mean[0]).hypot(s.p[1] - mean[1]))
-        .fold(0.0, f64::max);
+    let covered_black = shape.xi.iter().zip(&covered).filter(|(xi, c)| **xi == 0.0 && **c).count();
+    let spread = interps.iter().map(|s| (s.p[0] - mean[0]).hypot(s.p[1] - mean[1])).fold(0.0, f64::max);
     let (error, heading_error) = match reference {
         Some(r) => (
-            Some(
-                interps
-                    .iter()
-                    .map(|s| (s.p[0] - r.position[0]).hypot(s.p[1] - r.position[1]))
-                    .sum::<f64>()
-                    / k,
-            ),
-            Some(
-                interps
-                    .iter()
-                    .map(|s| (s.phi - r.heading).abs())
-                    .sum::<f64>()
-                    / k,
-            ),
+            Some(interps.iter().map(|s| (s.p[0] - r.position[0]).hypot(s.p[1] - r.position[1])).sum::<f64>() / k),
+            Some(interps.iter().map(|s| (s.phi - r.heading).abs()).sum::<f64>() / k),
         ),
         None => (None, None),
     };
@@ -111,17 +96,14 @@ mod tests {
         let pl = Placement::new(&g, [0.0, 0.0], 0.0, l);
         let inside = pl.to_world([g.centre.0 as f64, g.centre.1 as f64]);
         let far = [50.0, 50.0];
-        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, None);
+        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, None, true);
         assert_eq!(m.entering, 0.5);
         // Reach ⌊1.5 / 0.99⌋ = 1: the robot covers its cell and one each side.
         assert_eq!(m.coverage, 0.75);
         assert_eq!(m.spread, 0.0);
         assert_eq!(m.error, None);
-        let r = Reference {
-            position: [3.0, 4.0],
-            ..Default::default()
-        };
-        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, Some(&r));
+        let r = Reference { position: [3.0, 4.0], ..Default::default() };
+        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, Some(&r), false);
         assert_eq!(m.error, Some(5.0));
     }
 }

@@ -121,12 +121,7 @@ pub fn step(
 mod tests {
     use super::*;
 
-    const GAINS: Gains = Gains {
-        c1: 1.5,
-        mu1: 3.0,
-        c3: 0.8,
-        mu2: 1.5,
-    };
+    const GAINS: Gains = Gains { c1: 1.5, mu1: 3.0, c3: 0.8, mu2: 1.5 };
 
     /// Runs a fixed graph synchronously: everyone reads last tick's broadcasts.
     fn run(
@@ -176,60 +171,29 @@ mod tests {
     fn stationary_converges_to_the_mean_of_initial_interpretations() {
         let ps = [[0.0, 0.0], [4.0, 1.0], [1.0, 5.0], [-3.0, 2.0], [2.0, -6.0]];
         let phis = [0.0, 0.4, -0.2, 1.0, 0.3];
-        let init: Vec<_> = ps
-            .iter()
-            .zip(phis)
-            .map(|(p, phi)| Interpretation {
-                p: *p,
-                phi,
-                ..Default::default()
-            })
-            .collect();
+        let init: Vec<_> =
+            ps.iter().zip(phis).map(|(p, phi)| Interpretation { p: *p, phi, ..Default::default() }).collect();
         let mean = [0.8, 0.4];
         let mean_phi = 0.3;
-        let out = run(
-            init.clone(),
-            &ring_graph(5),
-            &[],
-            |_| unreachable!(),
-            Protocol::Stationary,
-            120.0,
-        );
+        let out = run(init.clone(), &ring_graph(5), &[], |_| unreachable!(), Protocol::Stationary, 120.0);
         for s in &out {
-            assert!(
-                (s.p[0] - mean[0]).abs() < 1e-3 && (s.p[1] - mean[1]).abs() < 1e-3,
-                "{s:?}"
-            );
+            assert!((s.p[0] - mean[0]).abs() < 1e-3 && (s.p[1] - mean[1]).abs() < 1e-3, "{s:?}");
             assert!((s.phi - mean_phi).abs() < 1e-3, "{s:?}");
             assert!(s.v[0].abs() < 1e-4 && s.w.abs() < 1e-4);
         }
         // On an irregular graph c2 = μ1 + c1/(μ1 γ_i) differs per robot, so the
         // agreed value is a weighted mean: still a consensus, near the mean.
-        let out = run(
-            init,
-            &line_graph(5),
-            &[],
-            |_| unreachable!(),
-            Protocol::Stationary,
-            120.0,
-        );
+        let out = run(init, &line_graph(5), &[], |_| unreachable!(), Protocol::Stationary, 120.0);
         for s in &out {
-            assert!(
-                (s.p[0] - out[0].p[0]).abs() < 1e-6 && (s.phi - out[0].phi).abs() < 1e-6,
-                "{s:?}"
-            );
+            assert!((s.p[0] - out[0].p[0]).abs() < 1e-6 && (s.phi - out[0].phi).abs() < 1e-6, "{s:?}");
             assert!((s.p[0] - mean[0]).hypot(s.p[1] - mean[1]) < 1.0, "{s:?}");
         }
     }
 
     #[test]
     fn time_varying_tracks_a_moving_reference() {
-        let init: Vec<_> = (0..6)
-            .map(|i| Interpretation {
-                p: [i as f64, -(i as f64)],
-                ..Default::default()
-            })
-            .collect();
+        let init: Vec<_> =
+            (0..6).map(|i| Interpretation { p: [i as f64, -(i as f64)], ..Default::default() }).collect();
         let reference = |t: f64| RefState {
             p: [0.5 * t, 2.0 * (0.3 * t).sin()],
             v: [0.5, 0.6 * (0.3 * t).cos()],
@@ -239,33 +203,18 @@ mod tests {
             dw: 0.0,
         };
         let seconds = 40.0;
-        let out = run(
-            init,
-            &line_graph(6),
-            &[0, 3],
-            reference,
-            Protocol::TimeVarying,
-            seconds,
-        );
+        let out = run(init, &line_graph(6), &[0, 3], reference, Protocol::TimeVarying, seconds);
         let r = reference(seconds);
         for s in &out {
             let e = (s.p[0] - r.p[0]).hypot(s.p[1] - r.p[1]);
             assert!(e < 0.05, "position error {e}");
-            assert!(
-                (s.phi - r.phi).abs() < 0.05,
-                "heading error {}",
-                s.phi - r.phi
-            );
+            assert!((s.phi - r.phi).abs() < 0.05, "heading error {}", s.phi - r.phi);
         }
     }
 
     #[test]
     fn an_isolated_robot_damps_out_and_keeps_its_place() {
-        let me = Interpretation {
-            p: [1.0, 2.0],
-            v: [1.0, 0.0],
-            ..Default::default()
-        };
+        let me = Interpretation { p: [1.0, 2.0], v: [1.0, 0.0], ..Default::default() };
         let mut s = me;
         for _ in 0..2000 {
             s = step(&s, &[], None, Protocol::Stationary, &GAINS, 0.01);

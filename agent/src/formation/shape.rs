@@ -31,11 +31,7 @@ impl fmt::Display for ShapeError {
 }
 
 fn err(line: Option<usize>, column: Option<usize>, message: impl Into<String>) -> ShapeError {
-    ShapeError {
-        line,
-        column,
-        message: message.into(),
-    }
+    ShapeError { line, column, message: message.into() }
 }
 
 impl BinaryGrid {
@@ -66,9 +62,7 @@ impl BinaryGrid {
                         return Err(err(
                             Some(ln + 1),
                             Some(col + 1),
-                            format!(
-                                "unexpected {other:?} in shape: use '#' for a black cell and '.' for a white one"
-                            ),
+                            format!("unexpected {other:?} in shape: use '#' for a black cell and '.' for a white one"),
                         ));
                     }
                 }
@@ -92,11 +86,7 @@ impl BinaryGrid {
             rows.push(row);
         }
         if rows.is_empty() {
-            return Err(err(
-                None,
-                None,
-                "the shape has no rows: draw it with '#' (black) and '.' (white)",
-            ));
+            return Err(err(None, None, "the shape has no rows: draw it with '#' (black) and '.' (white)"));
         }
         let (width, height) = (rows[0].len(), rows.len());
         let mut black = vec![false; width * height];
@@ -104,11 +94,7 @@ impl BinaryGrid {
             let y = height - 1 - r;
             black[y * width..(y + 1) * width].copy_from_slice(row);
         }
-        Self::checked(BinaryGrid {
-            width,
-            height,
-            black,
-        })
+        Self::checked(BinaryGrid { width, height, black })
     }
 
     /// Decodes a PNG: each `cell_px`×`cell_px` block of pixels is one cell,
@@ -120,13 +106,9 @@ impl BinaryGrid {
         }
         let mut decoder = png::Decoder::new(bytes);
         decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-        let mut reader = decoder
-            .read_info()
-            .map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
+        let mut reader = decoder.read_info().map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
         let mut buf = vec![0; reader.output_buffer_size()];
-        let info = reader
-            .next_frame(&mut buf)
-            .map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
+        let info = reader.next_frame(&mut buf).map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
         let (w, h) = (info.width as usize, info.height as usize);
         let channels = info.color_type.samples();
         let dark = |x: usize, y: usize| -> bool {
@@ -134,25 +116,15 @@ impl BinaryGrid {
             let (lum, alpha) = match channels {
                 1 => (px[0] as f64, 255.0),
                 2 => (px[0] as f64, px[1] as f64),
-                3 => (
-                    0.299 * px[0] as f64 + 0.587 * px[1] as f64 + 0.114 * px[2] as f64,
-                    255.0,
-                ),
-                _ => (
-                    0.299 * px[0] as f64 + 0.587 * px[1] as f64 + 0.114 * px[2] as f64,
-                    px[3] as f64,
-                ),
+                3 => (0.299 * px[0] as f64 + 0.587 * px[1] as f64 + 0.114 * px[2] as f64, 255.0),
+                _ => (0.299 * px[0] as f64 + 0.587 * px[1] as f64 + 0.114 * px[2] as f64, px[3] as f64),
             };
             let a = alpha / 255.0;
             lum * a + 255.0 * (1.0 - a) < 128.0
         };
         let (width, height) = (w / cell_px, h / cell_px);
         if width == 0 || height == 0 {
-            return Err(err(
-                None,
-                None,
-                format!("image is {w}x{h} pixels, smaller than one {cell_px}-pixel cell"),
-            ));
+            return Err(err(None, None, format!("image is {w}x{h} pixels, smaller than one {cell_px}-pixel cell")));
         }
         let mut black = vec![false; width * height];
         for cy in 0..height {
@@ -167,22 +139,24 @@ impl BinaryGrid {
                 black[(height - 1 - cy) * width + cx] = 2 * n > cell_px * cell_px;
             }
         }
-        Self::checked(BinaryGrid {
-            width,
-            height,
-            black,
-        })
+        Self::checked(BinaryGrid { width, height, black })
     }
 
     fn checked(grid: BinaryGrid) -> Result<BinaryGrid, ShapeError> {
         if grid.black_count() == 0 {
-            return Err(err(
-                None,
-                None,
-                "the shape has no black cells: the robots would have nothing to form",
-            ));
+            return Err(err(None, None, "the shape has no black cells: the robots would have nothing to form"));
         }
         Ok(grid)
+    }
+
+    /// Each cell becomes a `k`×`k` block: a finer grid of the same drawing.
+    /// Finer cells make the shape-stabilizing force smoother (its set of
+    /// black cells within r_avoid changes in smaller steps).
+    pub fn upscale(&self, k: usize) -> BinaryGrid {
+        let k = k.max(1);
+        let (width, height) = (self.width * k, self.height * k);
+        let black = (0..width * height).map(|i| self.get((i % width) / k, (i / width) / k)).collect();
+        BinaryGrid { width, height, black }
     }
 
     /// Number of 8-connected components of black cells. The algorithm needs
@@ -244,6 +218,14 @@ mod tests {
     }
 
     #[test]
+    fn upscale_repeats_cells() {
+        let g = BinaryGrid::parse_ascii("#.\n").unwrap().upscale(2);
+        assert_eq!((g.width, g.height), (4, 2));
+        assert_eq!(g.black, vec![true, true, false, false, true, true, false, false]);
+        assert_eq!(g.black_count(), 4);
+    }
+
+    #[test]
     fn two_islands_are_two_components() {
         let g = BinaryGrid::parse_ascii("#..#\n#..#\n").unwrap();
         assert_eq!(g.components(), 2);
@@ -267,12 +249,7 @@ mod tests {
         let g = BinaryGrid::parse_png(&encode_png(4, 2, &px), 2).unwrap();
         assert_eq!((g.width, g.height), (2, 1));
         assert_eq!(g.black, vec![true, false]);
-        assert!(
-            BinaryGrid::parse_png(b"not a png", 1)
-                .unwrap_err()
-                .message
-                .contains("PNG")
-        );
+        assert!(BinaryGrid::parse_png(b"not a png", 1).unwrap_err().message.contains("PNG"));
         assert!(BinaryGrid::parse_png(&encode_png(2, 2, &[255; 4]), 1).is_err());
     }
 }

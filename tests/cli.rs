@@ -1,0 +1,196 @@
+//! End-to-end tests of the `swarm` binary: the CLI contract scripts rely on,
+//! determinism, and what bad input gets.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn swarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarm"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn shapes() -> PathBuf {
+    repo().join("configs/shapes")
+}
+
+fn run(args: &[&str]) -> Output {
+    swarm().args(args).output().expect("swarm runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Writes `config` into a fresh directory (with a copy of the shapes) and
+/// returns (dir, config path).
+fn config(config: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("test.toml");
+    std::fs::write(&path, config.replace("SHAPES", &shapes().display().to_string())).unwrap();
+    (dir, path)
+}
+
+const SMALL: &str = "[run]\nrobots = 12\nduration = 2.0\nseed = 4\n\n[formation]\nshape = \"SHAPES/triangle.txt\"\n";
+
+fn json(o: &Output) -> serde_json::Value {
+    assert!(o.status.success(), "exit {:?}: {}", o.status, stderr(o));
+    let text = String::from_utf8(o.stdout.clone()).unwrap();
+    assert_eq!(text.trim().lines().count(), 1, "exactly one JSON line: {text}");
+    serde_json::from_str(text.trim()).expect("valid JSON")
+}
+
+#[test]
+fn sim_json_has_the_contracted_keys() {
+    let (_d, cfg) = config(SMALL);
+    let v = json(&run(&["sim", cfg.to_str().unwrap(), "--json"]));
+    for key in [
+        "robots",
+        "duration_s",
+        "ticks",
+        "convergence_time_s",
+        "entering_rate",
+        "coverage_rate",
+        "uniformity",
+        "min_distance_m",
+        "collisions",
+        "negotiation_error_m",
+        "checksum",
+        "wall_s",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key} in {v}");
+    }
+    assert_eq!(v["robots"], 12);
+    assert_eq!(v["ticks"], 200);
+    assert!(u64::from_str_radix(v["checksum"].as_str().unwrap(), 16).is_ok());
+}
+
+#[test]
+fn overrides_change_the_run() {
+    let (_d, cfg) = config(SMALL);
+    let v = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--robots", "7", "--duration", "0.5", "--seed", "9"]));
+    assert_eq!((v["robots"].as_u64(), v["ticks"].as_u64(), v["seed"].as_u64()), (Some(7), Some(50), Some(9)));
+    let other = shapes().join("ring.txt");
+    let w =
+        json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--shape", other.to_str().unwrap(), "--duration", "0.5"]));
+    assert_ne!(w["checksum"], json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--duration", "0.5"]))["checksum"]);
+}
+
+/// Same config and seed: the same result to the bit (the final state's
+/// checksum); another seed: another result.
+#[test]
+fn determinism_same_seed_same_checksum() {
+    let (_d, cfg) = config(SMALL);
+    let a = json(&run(&["sim", cfg.to_str().unwrap(), "--json"]));
+    let b = json(&run(&["sim", cfg.to_str().unwrap(), "--json"]));
+    assert_eq!(a["checksum"], b["checksum"]);
+    let c = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--seed", "5"]));
+    assert_ne!(a["checksum"], c["checksum"]);
+}
+
+#[test]
+fn trials_report_statistics_and_replayable_seeds() {
+    let (_d, cfg) = config(SMALL);
+    let v = json(&run(&["trials", cfg.to_str().unwrap(), "--trials", "3", "--json", "--duration", "1.0"]));
+    assert_eq!(v["trials"], 3);
+    assert!(v["converged"].as_u64().unwrap() <= 3);
+    for key in ["entering_rate", "uniformity", "coverage_rate"] {
+        let s = &v[key];
+        assert!(s["min"].as_f64().unwrap() <= s["median"].as_f64().unwrap(), "{key}: {s}");
+        assert!(s["median"].as_f64().unwrap() <= s["max"].as_f64().unwrap(), "{key}: {s}");
+    }
+    // Trial i ran with seed + i: replaying it through `sim` gives its checksum.
+    let second = &v["runs"][1];
+    let replay = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--duration", "1.0", "--seed", "5"]));
+    assert_eq!(second["checksum"], replay["checksum"]);
+}
+
+#[test]
+fn the_paper_triangle_converges() {
+    // Two seeds of the paper case, in full: it must reach 100 % entering.
+    let cfg = repo().join("configs/paper/triangle.toml");
+    for seed in ["1", "2"] {
+        let v = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--seed", seed, "--duration", "10"]));
+        assert!(v["convergence_time_s"].is_f64(), "seed {seed}: {v}");
+        assert_eq!(v["entering_rate"], 1.0, "seed {seed}: {v}");
+        assert_eq!(v["collisions"], 0, "seed {seed}: {v}");
+    }
+}
+
+#[test]
+fn png_shapes_load() {
+    let (_d, cfg) =
+        config("[run]\nrobots = 10\nduration = 0.5\n\n[formation]\nshape = \"SHAPES/starfish.png\"\npng_cell_px = 8\n");
+    json(&run(&["sim", cfg.to_str().unwrap(), "--json"]));
+}
+
+/// Asserts exit code 2, no panic, and a message that names `place` and says
+/// `what`.
+fn rejects(args: &[&str], place: &str, what: &str) {
+    let o = run(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains(place), "{args:?}: expected {place:?} in {err}");
+    assert!(err.contains(what), "{args:?}: expected {what:?} in {err}");
+    assert!(o.stdout.is_empty(), "nothing on stdout on bad input");
+}
+
+#[test]
+fn bad_configs_get_file_line_column_and_exit_2() {
+    let cases = [
+        (SMALL.replace("seed = 4", "seed = 4\nspeed = 3"), ":5:1:", "unknown field `speed`"),
+        (SMALL.replace("robots = 12", "robots = 0"), ":2:10:", "at least 1"),
+        (format!("{SMALL}\n[robot]\nr_sense = -2.5\n"), ":10:11:", "positive"),
+        (format!("{SMALL}r_avoid = 0.0\n"), ":8:11:", "positive"),
+        (format!("{SMALL}r_avoid = 3.0\n"), ":8:11:", "smaller than `robot.r_sense`"),
+        (SMALL.replace("duration = 2.0", "duration = \"long\""), ":3:12:", "invalid type"),
+        (SMALL.replace("[formation]", "[formation\n"), ":6:", "invalid table header"),
+    ];
+    for (text, place, what) in cases {
+        let (_d, cfg) = config(&text);
+        rejects(&["sim", cfg.to_str().unwrap()], &format!("test.toml{place}"), what);
+    }
+}
+
+#[test]
+fn bad_shapes_and_files_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty.txt");
+    std::fs::write(&empty, "....\n....\n").unwrap();
+    let typo = dir.path().join("typo.txt");
+    std::fs::write(&typo, "##.\n#o.\n").unwrap();
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"this is not a png").unwrap();
+    let (_d, cfg) = config(SMALL);
+    let c = cfg.to_str().unwrap();
+    rejects(&["sim", c, "--shape", empty.to_str().unwrap()], "empty.txt", "no black cells");
+    rejects(&["sim", c, "--shape", typo.to_str().unwrap()], "typo.txt:2:2:", "'#' for a black cell");
+    rejects(&["sim", c, "--shape", junk.to_str().unwrap()], "junk.png", "not a readable PNG");
+    rejects(&["sim", c, "--shape", "/nonexistent/shape.txt"], "/nonexistent/shape.txt", "cannot read shape file");
+    rejects(&["sim", "/nonexistent/config.toml"], "/nonexistent/config.toml", "cannot read config");
+    rejects(&["sim", c, "--robots", "0"], "--robots", "at least 1");
+    rejects(&["sim", c, "--duration=-1"], "--duration", "positive");
+    rejects(&["trials", c, "--trials", "0"], "--trials", "at least 1");
+}
+
+#[test]
+fn a_disconnected_shape_is_a_warning_not_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let two = dir.path().join("two.txt");
+    std::fs::write(&two, "##....##\n##....##\n").unwrap();
+    let (_d, cfg) = config(SMALL);
+    let o = run(&["sim", cfg.to_str().unwrap(), "--shape", two.to_str().unwrap(), "--duration", "0.2", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning: the shape has 2 separate parts"), "{}", stderr(&o));
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let o = run(&["sim"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = run(&["fly", "x.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+}
