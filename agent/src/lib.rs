@@ -15,3 +15,5 @@
 #![deny(unsafe_code)]
 
 pub mod formation;
+pub mod process;
+pub mod spec;

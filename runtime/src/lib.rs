@@ -37,6 +37,7 @@ pub mod message;
 pub mod metrics;
 pub mod reference;
 pub mod rng;
+pub mod transport;
 pub mod world;
 
 pub use executor::{Sim, SimSetup};

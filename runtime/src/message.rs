@@ -1,7 +1,10 @@
 //! The messages that cross the boundary between a robot and the world.
 //!
 //! All of them are `#[repr(C)]`, `Copy` and hold only numbers, so the
-//! multi-process runtime writes them straight into shared-memory samples.
+//! multi-process runtime writes them straight into shared-memory samples
+//! (`ZeroCopySend`).
+
+use iceoryx2::prelude::ZeroCopySend;
 
 /// Number of `f64` words in a broadcast payload (96 bytes).
 pub const PAYLOAD_WORDS: usize = 12;
@@ -9,14 +12,16 @@ pub const PAYLOAD_WORDS: usize = 12;
 /// What a robot broadcasts to whoever senses it at the next tick. Opaque to the
 /// runtime: the behaviour decides what the words mean.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm::Payload")]
 pub struct Payload(pub [f64; PAYLOAD_WORDS]);
 
 /// One sensed neighbour: where it is, how it moves, what it last broadcast.
 /// It carries no identity, and the order of neighbours in a [`Sense`] follows
 /// their positions, never who they are.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm::Neighbour")]
 pub struct Neighbour {
     pub position: [f64; 2],
     pub velocity: [f64; 2],
@@ -30,7 +35,8 @@ pub struct Neighbour {
 /// The user's reference signal for the formation, given only to informed robots:
 /// position, velocity and acceleration; heading, turn rate and its derivative.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm::Reference")]
 pub struct Reference {
     pub position: [f64; 2],
     pub velocity: [f64; 2],
@@ -64,7 +70,8 @@ pub struct Sense<'a> {
 
 /// What a robot answers: its acceleration command and its broadcast.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm::Command")]
 pub struct Command {
     pub accel: [f64; 2],
     pub payload: Payload,

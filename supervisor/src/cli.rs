@@ -1,8 +1,9 @@
 //! The `swarm` command line. Exit codes: 0 ok, 1 the run failed, 2 bad input.
 
-use crate::config::{self, Experiment, Overrides};
+use crate::config::{self, Experiment, Mode, Overrides};
 use crate::error::InputError;
 use crate::experiment::{Summary, simulate};
+use crate::run::{Misbehaviour, RunError};
 use crate::trials::{Spread, TrialsReport, run_trials};
 use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write};
@@ -22,6 +23,41 @@ pub enum Command {
     Sim {
         #[command(flatten)]
         common: Common,
+    },
+    /// Run an experiment with one OS process per robot and a physics process,
+    /// joined by iceoryx2 shared memory.
+    Run {
+        #[command(flatten)]
+        common: Common,
+        /// lockstep (physics waits for every command) or realtime (wall-clock ticks).
+        #[arg(long, value_parser = ["lockstep", "realtime"])]
+        mode: Option<String>,
+        /// Test only: make one robot misbehave, SLOT:crash@TICK, SLOT:nan@TICK or SLOT:hang@TICK.
+        #[arg(long, hide = true)]
+        misbehave: Vec<String>,
+    },
+    /// The physics process of a run (started by `swarm run`).
+    #[command(hide = true)]
+    Physics {
+        config: PathBuf,
+        #[arg(long)]
+        prefix: String,
+        #[arg(long)]
+        root: String,
+        #[arg(long)]
+        parent: u32,
+        #[arg(long)]
+        report: PathBuf,
+        #[arg(long)]
+        mode: String,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long)]
+        robots: Option<u64>,
+        #[arg(long)]
+        duration: Option<f64>,
+        #[arg(long)]
+        shape: Option<PathBuf>,
     },
     /// Run seeded trials of an experiment (on every core) and report statistics.
     Trials {
@@ -63,8 +99,12 @@ pub struct Common {
     pub dump_final: Option<PathBuf>,
 }
 
+fn parse_mode(m: &str) -> Mode {
+    if m == "realtime" { Mode::Realtime } else { Mode::Lockstep }
+}
+
 impl Common {
-    fn load(&self) -> Result<Experiment, InputError> {
+    fn overrides(&self) -> Result<Overrides, InputError> {
         if let Some(d) = self.duration
             && !(d.is_finite() && d > 0.0)
         {
@@ -73,8 +113,17 @@ impl Common {
         if self.robots == Some(0) {
             return Err(InputError::new(None, "--robots must be at least 1"));
         }
-        let over =
-            Overrides { seed: self.seed, robots: self.robots, shape: self.shape.clone(), duration: self.duration };
+        Ok(Overrides {
+            seed: self.seed,
+            robots: self.robots,
+            shape: self.shape.clone(),
+            duration: self.duration,
+            mode: None,
+        })
+    }
+
+    fn load(&self) -> Result<Experiment, InputError> {
+        let over = self.overrides()?;
         let exp = config::load(&self.config, &over)?;
         for w in &exp.warnings {
             eprintln!("{w}");
@@ -100,6 +149,69 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
+        Command::Run { common, mode, misbehave } => {
+            let mut over = common.overrides()?;
+            over.mode = Some(mode.as_deref().map_or(Mode::Lockstep, parse_mode));
+            let mut bad = Vec::new();
+            for m in &misbehave {
+                match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
+                    Some((slot, what)) if swarm_agent::process::Misbehave::parse(what).is_some() => {
+                        bad.push(Misbehaviour { slot, what: what.to_string() })
+                    }
+                    _ => {
+                        return Err(InputError::new(
+                            None,
+                            format!("--misbehave takes SLOT:crash@T, SLOT:nan@T or SLOT:hang@T, got {m}"),
+                        ));
+                    }
+                }
+            }
+            match crate::run::run(&common.config, &over, &bad) {
+                Ok(s) => {
+                    if common.json {
+                        println!("{}", serde_json::to_string(&s).expect("summary serialises"));
+                    } else {
+                        print_summary(&s.summary);
+                        println!(
+                            "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
+                            s.mode,
+                            s.processes_spawned,
+                            s.deadline_misses,
+                            s.robots_lost,
+                            s.tick_latency_us.p50,
+                            s.tick_latency_us.p99,
+                            s.tick_latency_us.max,
+                            s.startup_s
+                        );
+                    }
+                    Ok(match s.stopped_by_signal {
+                        Some(sig) => ExitCode::from(128 + sig as u8),
+                        None => ExitCode::SUCCESS,
+                    })
+                }
+                Err(RunError::Input(e)) => Err(e),
+                Err(RunError::Failed(e)) => {
+                    eprintln!("error: the run failed: {e}");
+                    Ok(ExitCode::from(1))
+                }
+            }
+        }
+        Command::Physics { config, prefix, root, parent, report, mode, seed, robots, duration, shape } => {
+            let args = crate::run::physics::PhysicsArgs {
+                config,
+                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)) },
+                namespace: swarm_runtime::transport::Namespace::from_parts(&prefix, &root),
+                parent,
+                report,
+            };
+            match crate::run::physics::run(&args) {
+                Ok(()) => Ok(ExitCode::SUCCESS),
+                Err(e) => {
+                    eprintln!("physics: {e}");
+                    Ok(ExitCode::from(1))
+                }
+            }
+        }
         Command::Sim { common } => {
             let exp = common.load()?;
             let show = common.progress();

@@ -22,6 +22,55 @@ struct File {
     #[serde(default)]
     init: InitSection,
     reference: Option<ReferenceSection>,
+    #[serde(default)]
+    runtime: RuntimeSection,
+}
+
+#[derive(Deserialize, Debug, Clone, Default)]
+#[serde(deny_unknown_fields)]
+struct RuntimeSection {
+    mode: Option<Mode>,
+    /// Lockstep: how long physics waits for a tick's commands, ms.
+    deadline_ms: Option<f64>,
+    missing: Option<Missing>,
+    /// Services are sized for this many robots (default: `run.robots`).
+    max_robots: Option<i64>,
+    /// How long the robots may take to start, s.
+    ready_timeout_s: Option<f64>,
+}
+
+/// How `swarm run` keeps time.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// Physics waits for every command (or the deadline) before integrating.
+    #[default]
+    Lockstep,
+    /// Physics ticks on the wall clock every dt.
+    Realtime,
+}
+
+/// What a robot whose command is late or missing gets.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Missing {
+    /// Its last command again.
+    #[default]
+    Hold,
+    /// Zero acceleration.
+    Zero,
+}
+
+/// The multi-process runtime's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RuntimeSettings {
+    pub mode: Mode,
+    /// Seconds physics waits for a tick's commands (lockstep); realtime waits
+    /// until the next tick.
+    pub deadline: f64,
+    pub missing: Missing,
+    pub max_robots: usize,
+    pub ready_timeout: f64,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -231,6 +280,9 @@ fn d_k4() -> f64 {
     1.0
 }
 
+/// Most robots one `swarm run` handles (services are sized up front).
+pub const MAX_ROBOTS: usize = 2000;
+
 /// A checked, resolved experiment: what both executors need to run it.
 #[derive(Clone, Debug)]
 pub struct Experiment {
@@ -251,12 +303,16 @@ pub struct Experiment {
     pub init_centre: [f64; 2],
     pub init_heading: InitialHeading,
     pub params: Params,
+    pub gray_levels: u32,
     pub shape_files: Vec<PathBuf>,
+    /// The binary grids the gray shapes were made from (what robots are told).
+    pub grids: Vec<BinaryGrid>,
     pub shapes: Arc<Vec<GrayShape>>,
     /// `(tick, shape index)` switches after the first shape.
     pub targets: Vec<(u64, u32)>,
     pub reference: Option<ReferencePath>,
     pub informed_fraction: f64,
+    pub runtime: RuntimeSettings,
     /// Things worth saying that do not stop the run.
     pub warnings: Vec<String>,
 }
@@ -268,6 +324,7 @@ pub struct Overrides {
     pub robots: Option<u64>,
     pub shape: Option<PathBuf>,
     pub duration: Option<f64>,
+    pub mode: Option<Mode>,
 }
 
 impl Experiment {
@@ -454,6 +511,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         targets.push(((sw.at / dt).round() as u64, (i + 1) as u32));
     }
     let mut shapes = Vec::new();
+    let mut grids = Vec::new();
     for f in &shape_files {
         let grid = load_shape(f, fm.png_cell_px as usize)?.upscale(fm.cell_scale as usize);
         if grid.components() > 1 {
@@ -464,6 +522,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
             ));
         }
         shapes.push(GrayShape::new(&grid, fm.gray_levels as u32));
+        grids.push(grid);
     }
 
     let (reference, informed_fraction) = match &file.reference {
@@ -545,6 +604,44 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         protocol,
         initial_heading: 0.0,
     };
+    let rt = &file.runtime;
+    let max_robots = match rt.max_robots {
+        Some(m) if m < robots => {
+            return Err(ck.err(
+                &["runtime", "max_robots"],
+                format!(
+                    "`runtime.max_robots` ({m}) is below `run.robots` ({robots}): the services must fit every robot"
+                ),
+            ));
+        }
+        Some(m) if m > MAX_ROBOTS as i64 => {
+            return Err(ck.err(&["runtime", "max_robots"], format!("`runtime.max_robots` is at most {MAX_ROBOTS}")));
+        }
+        Some(m) => m as usize,
+        None => robots as usize,
+    };
+    if robots as usize > MAX_ROBOTS && over.mode.is_some() {
+        return Err(ck.err(&["run", "robots"], format!("`swarm run` handles at most {MAX_ROBOTS} robots")));
+    }
+    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(50.0))?;
+    let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
+    let mode = over.mode.or(rt.mode).unwrap_or_default();
+    let runtime = RuntimeSettings {
+        mode,
+        deadline: deadline_ms / 1000.0,
+        missing: rt.missing.unwrap_or_default(),
+        max_robots,
+        ready_timeout,
+    };
+    if (rb.max_neighbours as usize) > swarm_runtime::transport::MAX_NEIGHBOURS {
+        return Err(ck.err(
+            &["robot", "max_neighbours"],
+            format!(
+                "`robot.max_neighbours` is at most {} (the sense message's capacity)",
+                swarm_runtime::transport::MAX_NEIGHBOURS
+            ),
+        ));
+    }
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
     Ok(Experiment {
         config_path: path.to_path_buf(),
@@ -563,11 +660,14 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         init_centre: file.init.centre,
         init_heading,
         params,
+        gray_levels: fm.gray_levels as u32,
         shape_files,
+        grids,
         shapes: Arc::new(shapes),
         targets,
         reference,
         informed_fraction,
+        runtime,
         warnings,
     })
 }
@@ -617,7 +717,7 @@ mod tests {
 
     #[test]
     fn overrides_apply() {
-        let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), shape: None };
+        let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), shape: None, mode: None };
         let e = parse(&shapes_dir(), OK, &over).unwrap();
         assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
     }

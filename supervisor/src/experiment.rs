@@ -1,7 +1,7 @@
 //! Turning an [`Experiment`] into a running swarm, and measuring it.
 
 use crate::config::{Experiment, InitialHeading};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use swarm_agent::formation::brain::decode;
 use swarm_agent::formation::metrics::{FormationMetrics, measure};
 use swarm_agent::formation::negotiation::Interpretation;
@@ -86,7 +86,7 @@ pub struct Sample {
 }
 
 /// The summary `--json` prints.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Summary {
     pub config: String,
     pub robots: usize,

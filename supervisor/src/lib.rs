@@ -8,4 +8,5 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod experiment;
+pub mod run;
 pub mod trials;

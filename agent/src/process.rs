@@ -1,0 +1,190 @@
+//! The agent process: one robot's brain behind its own iceoryx2 ports. It
+//! sleeps on its sense event, acts on each sense message and answers with a
+//! command. It knows its own topics and nothing of any other robot.
+
+use crate::formation::FormationBrain;
+use crate::spec::RobotSpec;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::sync::Arc;
+use swarm_runtime::transport::{self, CmdMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseMsg, sys};
+use swarm_runtime::{Behaviour, Command, Sense};
+
+/// Test-only ways to misbehave, so the runtime's defences can be checked.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Misbehave {
+    /// Exit abruptly when this tick arrives.
+    Crash(u64),
+    /// Send NaN accelerations from this tick on.
+    Nan(u64),
+    /// Stop answering (but stay alive) from this tick on.
+    Hang(u64),
+}
+
+impl Misbehave {
+    /// Parses `crash@T`, `nan@T` or `hang@T`.
+    pub fn parse(s: &str) -> Option<Misbehave> {
+        let (kind, tick) = s.split_once('@')?;
+        let tick = tick.parse().ok()?;
+        match kind {
+            "crash" => Some(Misbehave::Crash(tick)),
+            "nan" => Some(Misbehave::Nan(tick)),
+            "hang" => Some(Misbehave::Hang(tick)),
+            _ => None,
+        }
+    }
+}
+
+/// How the agent was started.
+#[derive(Clone, Debug)]
+pub struct AgentArgs {
+    pub spec: std::path::PathBuf,
+    pub slot: usize,
+    pub heading: f64,
+    pub namespace: Namespace,
+    pub parent: u32,
+    pub misbehave: Option<Misbehave>,
+}
+
+type Svc = ipc::Service;
+
+fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
+    move |e| format!("{what}: {e:?}")
+}
+
+/// Runs the robot until physics says stop, or its parent dies.
+pub fn run(args: &AgentArgs) -> Result<(), String> {
+    sys::close_inherited_fds()?;
+    sys::die_with_parent(args.parent)?;
+    let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
+    let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
+    let mut brain = FormationBrain::new(spec.params(args.heading), Arc::new(spec.gray_shapes()?));
+
+    let config = args.namespace.config()?;
+    let node = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("node"))?;
+    let sense_svc = node
+        .service_builder(&transport::service(&transport::sense_topic(args.slot))?)
+        .publish_subscribe::<SenseMsg>()
+        .open()
+        .map_err(err("open sense topic"))?;
+    let sense_wake = node
+        .service_builder(&transport::service(&transport::sense_wake(args.slot))?)
+        .event()
+        .open()
+        .map_err(err("open sense event"))?;
+    let cmd_svc = node
+        .service_builder(&transport::service(transport::CMD_TOPIC)?)
+        .publish_subscribe::<CmdMsg>()
+        .open()
+        .map_err(err("open command topic"))?;
+    let cmd_wake = node
+        .service_builder(&transport::service(transport::CMD_WAKE)?)
+        .event()
+        .open()
+        .map_err(err("open command event"))?;
+    let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
+    let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
+    let publisher = cmd_svc.publisher_builder().create().map_err(err("publisher"))?;
+    let notifier = cmd_wake.notifier_builder().create().map_err(err("notifier"))?;
+    let waitset = WaitSetBuilder::new().create::<Svc>().map_err(err("waitset"))?;
+    let guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
+
+    let slot = args.slot as u32;
+    let send = |tick: u64, kind: u32, woke_ns: u64, command: Command| -> Result<(), String> {
+        let sample = publisher.loan_uninit().map_err(err("loan"))?;
+        let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), command };
+        sample.write_payload(msg).send().map_err(err("send"))?;
+        notifier.notify().map_err(err("notify"))?;
+        Ok(())
+    };
+    send(0, KIND_READY, 0, Command::default())?;
+
+    let mut failure: Option<String> = None;
+    let mut stop = false;
+    loop {
+        let result = waitset.wait_and_process(|id| {
+            if !id.has_event_from(&guard) {
+                return CallbackProgression::Continue;
+            }
+            // Consume the notification, then every sample (data is sent before the notify).
+            if let Err(e) = listener.try_wait(|_| {}) {
+                failure = Some(format!("listener: {e:?}"));
+                return CallbackProgression::Stop;
+            }
+            loop {
+                let sample = match sub.receive() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(e) => {
+                        failure = Some(format!("receive: {e:?}"));
+                        return CallbackProgression::Stop;
+                    }
+                };
+                let woke = sys::monotonic_ns();
+                let msg = sample.payload();
+                if msg.kind == KIND_STOP {
+                    stop = true;
+                    return CallbackProgression::Stop;
+                }
+                if msg.kind != KIND_TICK {
+                    continue;
+                }
+                let count = (msg.count as usize).min(transport::MAX_NEIGHBOURS);
+                let sense = Sense {
+                    tick: msg.tick,
+                    time: msg.time,
+                    dt: msg.dt,
+                    robots: msg.robots,
+                    target: msg.target,
+                    reference: (msg.informed != 0).then_some(msg.reference),
+                    position: msg.position,
+                    velocity: msg.velocity,
+                    neighbours: &msg.neighbours[..count],
+                };
+                let mut command = brain.act(&sense);
+                match args.misbehave {
+                    Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
+                    Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
+                    Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
+                    _ => {}
+                }
+                if let Err(e) = send(msg.tick, KIND_TICK, woke, command) {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        if let Some(f) = failure.take() {
+            return Err(f);
+        }
+        if stop {
+            return Ok(());
+        }
+        match result {
+            // SIGSTOP/SIGCONT (freeze) and other signals interrupt the wait: carry on.
+            Ok(WaitSetRunResult::Interrupt) | Ok(WaitSetRunResult::StopRequest) => continue,
+            Ok(WaitSetRunResult::TerminationRequest) => return Ok(()),
+            Ok(other) => return Err(format!("waitset: {other:?}")),
+            Err(e) => return Err(format!("waitset: {e:?}")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn misbehaviour_flags_parse() {
+        assert_eq!(Misbehave::parse("crash@30"), Some(Misbehave::Crash(30)));
+        assert_eq!(Misbehave::parse("nan@0"), Some(Misbehave::Nan(0)));
+        assert_eq!(Misbehave::parse("hang@5"), Some(Misbehave::Hang(5)));
+        assert_eq!(Misbehave::parse("dance@5"), None);
+        assert_eq!(Misbehave::parse("crash"), None);
+    }
+}

@@ -1,0 +1,99 @@
+//! What a robot process is told when it starts: the shapes and the parameters,
+//! nothing about any other robot. Serialised by the supervisor, read by
+//! `swarm-agent`.
+
+use crate::formation::negotiation::{Gains, Protocol};
+use crate::formation::{BinaryGrid, GrayShape, Params};
+use serde::{Deserialize, Serialize};
+
+/// The robot's knowledge, as a file.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RobotSpec {
+    pub r_sense: f64,
+    pub r_avoid: f64,
+    pub c1: f64,
+    pub mu1: f64,
+    pub c3: f64,
+    pub mu2: f64,
+    pub kappa1: f64,
+    pub kappa2: f64,
+    pub kappa3: f64,
+    pub kappa4: f64,
+    pub time_varying: bool,
+    pub gray_levels: u32,
+    /// The shapes in target order, rows top to bottom as `#`/`.` text.
+    pub shapes: Vec<Vec<String>>,
+}
+
+impl RobotSpec {
+    pub fn new(params: &Params, gray_levels: u32, grids: &[BinaryGrid]) -> RobotSpec {
+        let shapes = grids
+            .iter()
+            .map(|g| {
+                (0..g.height)
+                    .rev()
+                    .map(|y| (0..g.width).map(|x| if g.get(x, y) { '#' } else { '.' }).collect())
+                    .collect()
+            })
+            .collect();
+        RobotSpec {
+            r_sense: params.r_sense,
+            r_avoid: params.r_avoid,
+            c1: params.gains.c1,
+            mu1: params.gains.mu1,
+            c3: params.gains.c3,
+            mu2: params.gains.mu2,
+            kappa1: params.kappa1,
+            kappa2: params.kappa2,
+            kappa3: params.kappa3,
+            kappa4: params.kappa4,
+            time_varying: params.protocol == Protocol::TimeVarying,
+            gray_levels,
+            shapes,
+        }
+    }
+
+    /// The parameters, with the robot's own initial heading.
+    pub fn params(&self, initial_heading: f64) -> Params {
+        Params {
+            r_sense: self.r_sense,
+            r_avoid: self.r_avoid,
+            gains: Gains { c1: self.c1, mu1: self.mu1, c3: self.c3, mu2: self.mu2 },
+            kappa1: self.kappa1,
+            kappa2: self.kappa2,
+            kappa3: self.kappa3,
+            kappa4: self.kappa4,
+            protocol: if self.time_varying { Protocol::TimeVarying } else { Protocol::Stationary },
+            initial_heading,
+        }
+    }
+
+    /// Rebuilds the gray shapes, exactly as the supervisor built them.
+    pub fn gray_shapes(&self) -> Result<Vec<GrayShape>, String> {
+        self.shapes
+            .iter()
+            .enumerate()
+            .map(|(i, rows)| {
+                let grid = BinaryGrid::parse_ascii(&rows.join("\n")).map_err(|e| format!("shape {i}: {e}"))?;
+                Ok(GrayShape::new(&grid, self.gray_levels))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spec_round_trips_shapes_and_params() {
+        let g = BinaryGrid::parse_ascii("#..\n###\n").unwrap();
+        let spec = RobotSpec::new(&Params::default(), 4, std::slice::from_ref(&g));
+        let text = serde_json::to_string(&spec).unwrap();
+        let back: RobotSpec = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, spec);
+        assert_eq!(back.params(0.0), Params::default());
+        let shapes = back.gray_shapes().unwrap();
+        assert_eq!(shapes[0].xi, GrayShape::new(&g, 4).xi);
+    }
+}

@@ -1,0 +1,99 @@
+//! The few operating-system calls the processes of a run need. Each `unsafe`
+//! block is one libc call on plain values.
+#![allow(unsafe_code)]
+
+/// CLOCK_MONOTONIC in nanoseconds: one clock shared by every process on the
+/// host, so timestamps carried in messages compare across processes.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec we pass and nothing else.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Asks the kernel to SIGKILL this process when its parent dies, then checks
+/// the parent is still `parent` (it may have died before the request).
+pub fn die_with_parent(parent: u32) -> Result<(), String> {
+    // SAFETY: PR_SET_PDEATHSIG takes a signal number, no pointers.
+    let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) };
+    if rc != 0 {
+        return Err(format!("prctl(PR_SET_PDEATHSIG): {}", std::io::Error::last_os_error()));
+    }
+    let now = std::os::unix::process::parent_id();
+    if now != parent {
+        return Err(format!("parent {parent} is gone (parent is now {now})"));
+    }
+    Ok(())
+}
+
+/// Closes every descriptor above stderr. iceoryx2 0.10 opens its files
+/// without O_CLOEXEC, so a child inherits its parent's; call this first thing
+/// in a spawned process, before it opens anything.
+pub fn close_inherited_fds() -> Result<(), String> {
+    // SAFETY: close_range only closes descriptors; nothing in this process
+    // uses one above 2 yet.
+    let rc = unsafe { libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, 0u32) };
+    if rc != 0 {
+        return Err(format!("close_range: {}", std::io::Error::last_os_error()));
+    }
+    Ok(())
+}
+
+/// Raises the soft RLIMIT_NOFILE to at least `want` (up to the hard limit).
+/// Returns the soft limit now in force and the hard limit.
+pub fn raise_nofile(want: u64) -> (u64, u64) {
+    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit/setrlimit read and write only the struct we pass.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) != 0 {
+            return (0, 0);
+        }
+        if lim.rlim_cur < want {
+            let old = lim.rlim_cur;
+            lim.rlim_cur = want.min(lim.rlim_max);
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                return (old, lim.rlim_max);
+            }
+        }
+    }
+    (lim.rlim_cur, lim.rlim_max)
+}
+
+/// Does a process with this pid exist (a zombie counts)?
+pub fn process_exists(pid: u32) -> bool {
+    // SAFETY: kill with signal 0 only checks for existence and permission.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// Sends `signal` to `pid`.
+pub fn signal(pid: u32, signal: i32) -> bool {
+    // SAFETY: kill takes plain integers.
+    unsafe { libc::kill(pid as libc::pid_t, signal) == 0 }
+}
+
+/// Sends `signal` to every process of process group `pgid`.
+pub fn signal_group(pgid: u32, signal: i32) -> bool {
+    // SAFETY: killpg takes plain integers.
+    unsafe { libc::killpg(pgid as libc::pid_t, signal) == 0 }
+}
+
+/// Waits for any child; `block` = false returns `None` at once if none has
+/// exited. Returns (pid, exit status as `waitpid` reports it).
+pub fn wait_any(block: bool) -> Option<(u32, i32)> {
+    let mut status = 0;
+    // SAFETY: waitpid writes the status int we pass.
+    let pid = unsafe { libc::waitpid(-1, &mut status, if block { 0 } else { libc::WNOHANG }) };
+    if pid > 0 { Some((pid as u32, status)) } else { None }
+}
+
+/// A readable account of a `waitpid` status.
+pub fn describe_status(status: i32) -> String {
+    if libc::WIFEXITED(status) {
+        format!("exited with code {}", libc::WEXITSTATUS(status))
+    } else if libc::WIFSIGNALED(status) {
+        format!("killed by signal {}", libc::WTERMSIG(status))
+    } else {
+        format!("status {status}")
+    }
+}

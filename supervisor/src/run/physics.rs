@@ -1,0 +1,442 @@
+//! The physics process of `swarm run`: owns the world, runs the medium, and
+//! exchanges sense and command messages with the agent processes over
+//! iceoryx2. The tick is the in-process executor's, function for function, so
+//! a lockstep run without deadline misses is bit-identical to `swarm sim`.
+
+use crate::config::{self, Experiment, Missing, Mode, Overrides};
+use crate::experiment::{Observer, Start, Summary, start};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use swarm_runtime::executor::{Neighbourhoods, apply_commands};
+use swarm_runtime::medium::Medium;
+use swarm_runtime::transport::{
+    self, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, MAX_NEIGHBOURS, Namespace,
+    SenseMsg, sys,
+};
+use swarm_runtime::{Command, Neighbour, Payload};
+
+type Svc = ipc::Service;
+
+fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
+    move |e| format!("{what}: {e:?}")
+}
+
+/// How the supervisor started the physics process.
+#[derive(Clone, Debug)]
+pub struct PhysicsArgs {
+    pub config: PathBuf,
+    pub over: Overrides,
+    pub namespace: Namespace,
+    pub parent: u32,
+    pub report: PathBuf,
+}
+
+/// Percentiles of a latency, µs.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    pub fn of(values: &mut [f64]) -> Percentiles {
+        if values.is_empty() {
+            return Percentiles::default();
+        }
+        values.sort_by(f64::total_cmp);
+        let at = |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
+        Percentiles { p50: at(0.5), p99: at(0.99), p999: at(0.999), max: values[values.len() - 1] }
+    }
+}
+
+/// What physics reports when it ends.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PhysicsReport {
+    pub summary: Summary,
+    pub mode: Mode,
+    pub deadline_misses: u64,
+    pub late_commands: u64,
+    pub robots_lost: u64,
+    /// Physics publishing a tick to having all its commands, µs.
+    pub tick_latency_us: Percentiles,
+    /// CLOCK_MONOTONIC of the first tick, ns.
+    pub first_tick_ns: u64,
+    /// Whether the run was stopped early.
+    pub stopped: bool,
+}
+
+struct Ports {
+    node: Node<Svc>,
+    sense: Vec<Publisher<Svc, SenseMsg, ()>>,
+    wake: Vec<Notifier<Svc>>,
+    cmd: Subscriber<Svc, CmdMsg, ()>,
+    cmd_wake: Listener<Svc>,
+    control: Subscriber<Svc, ControlMsg, ()>,
+    control_wake: Listener<Svc>,
+}
+
+/// Creates every service of the run, sized for `max` robots.
+fn create_ports(ns: &Namespace, max: usize) -> Result<Ports, String> {
+    let config = ns.config()?;
+    let node = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("physics node"))?;
+    let mut sense = Vec::with_capacity(max);
+    let mut wake = Vec::with_capacity(max);
+    for slot in 0..max {
+        let svc = node
+            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .publish_subscribe::<SenseMsg>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .max_nodes(2)
+            .subscriber_max_buffer_size(2)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(err("create sense topic"))?;
+        sense.push(svc.publisher_builder().max_loaned_samples(1).create().map_err(err("sense publisher"))?);
+        let ev = node
+            .service_builder(&transport::service(&transport::sense_wake(slot))?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(1)
+            .max_nodes(2)
+            .create()
+            .map_err(err("create sense event"))?;
+        wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
+    }
+    let cmd_svc = node
+        .service_builder(&transport::service(transport::CMD_TOPIC)?)
+        .publish_subscribe::<CmdMsg>()
+        .max_publishers(max)
+        .max_subscribers(1)
+        .max_nodes(max + 2)
+        .subscriber_max_buffer_size(2 * max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(err("create command topic"))?;
+    let cmd_ev = node
+        .service_builder(&transport::service(transport::CMD_WAKE)?)
+        .event()
+        .max_notifiers(max)
+        .max_listeners(1)
+        .max_nodes(max + 2)
+        .create()
+        .map_err(err("create command event"))?;
+    let control_svc = node
+        .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
+        .publish_subscribe::<ControlMsg>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        .subscriber_max_buffer_size(max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(err("create control topic"))?;
+    let control_ev = node
+        .service_builder(&transport::service(transport::CONTROL_WAKE)?)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .create()
+        .map_err(err("create control event"))?;
+    Ok(Ports {
+        cmd: cmd_svc.subscriber_builder().create().map_err(err("command subscriber"))?,
+        cmd_wake: cmd_ev.listener_builder().create().map_err(err("command listener"))?,
+        control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
+        control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
+        node,
+        sense,
+        wake,
+    })
+}
+
+/// What arrived while physics slept.
+#[derive(Default)]
+struct Inbox {
+    commands: Vec<CmdMsg>,
+    gone: Vec<usize>,
+    stop: bool,
+}
+
+impl Ports {
+    /// Sleeps until a command or control message arrives or `timeout` passes,
+    /// then drains everything that arrived.
+    fn pump(&self, waitset: &WaitSet<Svc>, timeout: Duration, inbox: &mut Inbox) -> Result<(), String> {
+        waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
+        self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
+        self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
+        while let Some(s) = self.cmd.receive().map_err(err("receive command"))? {
+            inbox.commands.push(*s.payload());
+        }
+        while let Some(s) = self.control.receive().map_err(err("receive control"))? {
+            match s.payload().kind {
+                CONTROL_GONE => inbox.gone.push(s.payload().slot as usize),
+                CONTROL_STOP => inbox.stop = true,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    fn send(&self, slot: usize, msg: &SenseMsg) -> Result<(), String> {
+        let sample = self.sense[slot].loan_uninit().map_err(err("loan sense"))?;
+        sample.write_payload(*msg).send().map_err(err("send sense"))?;
+        self.wake[slot].notify().map_err(err("notify"))?;
+        Ok(())
+    }
+}
+
+/// Runs the physics process to the end of the experiment (or a stop).
+pub fn run(args: &PhysicsArgs) -> Result<(), String> {
+    sys::close_inherited_fds()?;
+    sys::die_with_parent(args.parent)?;
+    let exp = config::load(&args.config, &args.over).map_err(|e| e.to_string())?;
+    let report = simulate(&exp, &args.namespace)?;
+    let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
+    std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
+}
+
+fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
+    let started = Instant::now();
+    let n = exp.robots;
+    let rt = exp.runtime;
+    let ports = create_ports(ns, rt.max_robots)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("waitset"))?;
+    let _g1 = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
+    let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    // Tell the supervisor the services exist: it may start the robots.
+    println!("ready");
+    std::io::stdout().flush().map_err(|e| e.to_string())?;
+
+    let Start { setup, mut world, .. } = start(exp);
+    let mut inbox = Inbox::default();
+    let mut gone = vec![false; n];
+    let mut ready = vec![false; n];
+    let ready_by = Instant::now() + Duration::from_secs_f64(rt.ready_timeout);
+    while (0..n).any(|i| !ready[i] && !gone[i]) {
+        let now = Instant::now();
+        if now >= ready_by {
+            let missing = (0..n).filter(|&i| !ready[i] && !gone[i]).count();
+            return Err(format!(
+                "{missing} robots did not start within {} s (runtime.ready_timeout_s)",
+                rt.ready_timeout
+            ));
+        }
+        ports.pump(&waitset, ready_by - now, &mut inbox)?;
+        for c in inbox.commands.drain(..) {
+            if c.kind == KIND_READY && (c.slot as usize) < n {
+                ready[c.slot as usize] = true;
+            }
+        }
+        for s in inbox.gone.drain(..) {
+            if s < n {
+                gone[s] = true;
+            }
+        }
+        if inbox.stop {
+            break;
+        }
+    }
+    for (i, g) in gone.iter().enumerate() {
+        if *g {
+            world.alive[i] = false;
+        }
+    }
+
+    let mut medium = Medium::new(setup.r_sense, setup.max_neighbours);
+    let mut hoods = Neighbourhoods::default();
+    let mut obs = Observer::new(exp);
+    let mut broadcasts: Vec<Option<Payload>> = vec![None; n];
+    let mut commands: Vec<Option<Command>> = vec![None; n];
+    let mut last: Vec<Option<Command>> = vec![None; n];
+    let mut answered = vec![false; n];
+    let mut accel = Vec::new();
+    let mut msgs: Vec<Neighbour> = Vec::new();
+    let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
+        (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
+    let mut latencies: Vec<f64> = Vec::new();
+    let ticks = exp.ticks();
+    let first_tick_ns = sys::monotonic_ns();
+    let wall0 = Instant::now();
+    let mut tick = 0u64;
+    let mut stopped = inbox.stop;
+    let blank = Neighbour::default();
+    while tick < ticks && !stopped {
+        hoods.build(&world, &mut medium, setup.r_body);
+        overflow += hoods.overflow;
+        let time = tick as f64 * setup.dt;
+        let robots = world.live_count() as u32;
+        let target = setup.target_at(tick);
+        let reference = setup.reference.as_ref().map(|r| r.sample(time));
+        let t0 = sys::monotonic_ns();
+        let mut pending = 0usize;
+        for slot in 0..n {
+            commands[slot] = None;
+            answered[slot] = !world.alive[slot];
+            if !world.alive[slot] {
+                continue;
+            }
+            swarm_runtime::executor::sense_messages(&world, &hoods, &broadcasts, slot, &mut msgs);
+            let mut neighbours = [blank; MAX_NEIGHBOURS];
+            let count = msgs.len().min(MAX_NEIGHBOURS);
+            neighbours[..count].copy_from_slice(&msgs[..count]);
+            let informed = setup.informed[slot] && reference.is_some();
+            let msg = SenseMsg {
+                tick,
+                time,
+                dt: setup.dt,
+                sent_ns: t0,
+                kind: KIND_TICK,
+                robots,
+                target,
+                informed: informed as u32,
+                count: count as u32,
+                _pad: 0,
+                reference: if informed { reference.unwrap_or_default() } else { Default::default() },
+                position: world.position[slot],
+                velocity: world.velocity[slot],
+                neighbours,
+            };
+            ports.send(slot, &msg)?;
+            pending += 1;
+        }
+        let deadline = match rt.mode {
+            Mode::Lockstep => Instant::now() + Duration::from_secs_f64(rt.deadline),
+            Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * setup.dt),
+        };
+        loop {
+            if pending == 0 && rt.mode == Mode::Lockstep {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            ports.pump(&waitset, deadline - now, &mut inbox)?;
+            for c in inbox.commands.drain(..) {
+                let slot = c.slot as usize;
+                if slot >= n || c.kind != KIND_TICK || !world.alive[slot] {
+                    continue;
+                }
+                if c.tick == tick && !answered[slot] {
+                    answered[slot] = true;
+                    commands[slot] = Some(c.command);
+                    pending -= 1;
+                    if pending == 0 {
+                        latencies.push((sys::monotonic_ns() - t0) as f64 / 1e3);
+                    }
+                } else if c.tick < tick {
+                    // Late: it applies from the next tick on, under `hold`.
+                    late += 1;
+                    last[slot] = Some(c.command);
+                }
+            }
+            for s in inbox.gone.drain(..) {
+                if s < n && world.alive[s] {
+                    world.alive[s] = false;
+                    lost += 1;
+                    if !answered[s] {
+                        answered[s] = true;
+                        pending -= 1;
+                    }
+                    let _ = ports.node.try_cleanup_dead_nodes();
+                }
+            }
+            stopped |= inbox.stop;
+        }
+        for slot in 0..n {
+            if !answered[slot] {
+                misses += 1;
+                commands[slot] = match rt.missing {
+                    Missing::Hold => last[slot],
+                    Missing::Zero => None,
+                };
+            } else if commands[slot].is_some() {
+                last[slot] = commands[slot];
+            }
+        }
+        if pending > 0 {
+            latencies.push((sys::monotonic_ns() - t0) as f64 / 1e3);
+        }
+        invalid += apply_commands(&mut world, &commands, &mut broadcasts, &mut accel, &setup);
+        tick += 1;
+        let t = tick as f64 * setup.dt;
+        let r = setup.reference.as_ref().map(|r| r.sample(t));
+        obs.observe(exp, tick, t, &world, &broadcasts, &hoods, target, r.as_ref(), tick == ticks || stopped);
+    }
+    // Tell every robot still there to stop.
+    for slot in 0..n {
+        if world.alive[slot] {
+            let mut msg = blank_sense();
+            msg.kind = KIND_STOP;
+            let _ = ports.send(slot, &msg);
+        }
+    }
+    let end = tick as f64 * setup.dt;
+    let summary = obs.summary(exp, tick, end, &world, (invalid, overflow), started.elapsed().as_secs_f64());
+    Ok(PhysicsReport {
+        summary,
+        mode: rt.mode,
+        deadline_misses: misses,
+        late_commands: late,
+        robots_lost: lost,
+        tick_latency_us: Percentiles::of(&mut latencies),
+        first_tick_ns,
+        stopped,
+    })
+}
+
+/// A sense message with nothing in it.
+fn blank_sense() -> SenseMsg {
+    SenseMsg {
+        tick: 0,
+        time: 0.0,
+        dt: 0.0,
+        sent_ns: 0,
+        kind: KIND_TICK,
+        robots: 0,
+        target: 0,
+        informed: 0,
+        count: 0,
+        _pad: 0,
+        reference: Default::default(),
+        position: [0.0; 2],
+        velocity: [0.0; 2],
+        neighbours: [Neighbour::default(); MAX_NEIGHBOURS],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_ordered() {
+        let mut v: Vec<f64> = (1..=1000).map(|x| x as f64).collect();
+        let p = Percentiles::of(&mut v);
+        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
+    }
+}
