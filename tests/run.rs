@@ -1,0 +1,273 @@
+//! End-to-end tests of `swarm run`: parity with `swarm sim`, teardown, and a
+//! swarm that survives its own robots. Every run gets its own namespace from
+//! the supervisor; a guard kills the supervisor (its children follow it by
+//! parent-death signal) and removes the namespace even when a test fails.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn swarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarm"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A paper config made test-friendly: absolute shape paths and a lockstep
+/// deadline generous enough for a loaded CI machine (parity needs no misses).
+fn config(name: &str, extra: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("configs/paper").join(name)).unwrap();
+    let shapes = repo().join("configs/shapes");
+    let text = text.replace("\"../shapes", &format!("\"{}", shapes.display()));
+    let path = dir.path().join(name);
+    std::fs::write(&path, format!("{text}\n[runtime]\ndeadline_ms = 5000.0\n{extra}")).unwrap();
+    (dir, path)
+}
+
+/// Kills a supervisor and removes what its run may have left when dropped.
+struct Supervisor {
+    child: Option<Child>,
+}
+
+impl Supervisor {
+    fn spawn(args: &[&str]) -> Supervisor {
+        let child = swarm().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("swarm runs");
+        Supervisor { child: Some(child) }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+
+    fn wait(mut self) -> Output {
+        self.child.take().unwrap().wait_with_output().unwrap()
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    }
+}
+
+fn namespace_leftovers(pid: u32) -> Vec<String> {
+    let tag = format!("sw{pid}x");
+    let mut out = Vec::new();
+    for dir in ["/dev/shm", "/tmp/swarm-iox"] {
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(&tag) {
+                    out.push(format!("{dir}/{name}"));
+                }
+            }
+        }
+    }
+    out
+}
+
+fn remove_namespace(pid: u32) {
+    for p in namespace_leftovers(pid) {
+        let _ = std::fs::remove_file(&p);
+        let _ = std::fs::remove_dir_all(&p);
+    }
+}
+
+/// Processes whose parent is `pid`.
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        if let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) {
+            // pid (comm) state ppid ...
+            let after = stat.rsplit_once(')').map(|x| x.1).unwrap_or("");
+            if after.split_whitespace().nth(1).and_then(|p| p.parse::<u32>().ok()) == Some(pid) {
+                out.push(child);
+            }
+        }
+    }
+    out
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
+}
+
+fn json(o: &Output) -> serde_json::Value {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "exit {:?}: {err}", o.status);
+    serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap_or_else(|e| panic!("{e}: {err}"))
+}
+
+fn run_json(args: &[&str]) -> (serde_json::Value, u32) {
+    let sup = Supervisor::spawn(args);
+    let pid = sup.pid();
+    let out = sup.wait();
+    remove_namespace(pid);
+    (json(&out), pid)
+}
+
+fn sim_checksum(cfg: &Path, extra: &[&str]) -> String {
+    let mut args = vec!["sim", cfg.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let out = swarm().args(&args).output().unwrap();
+    json(&out)["checksum"].as_str().unwrap().to_string()
+}
+
+fn assert_clean(v: &serde_json::Value, pid: u32) {
+    assert_eq!(v["processes_alive_at_end"], 0, "{v}");
+    assert_eq!(v["shm_objects_left"], 0, "{v}");
+    assert!(namespace_leftovers(pid).is_empty(), "{:?}", namespace_leftovers(pid));
+}
+
+/// Lockstep with no deadline misses is bit-identical to the in-process
+/// executor: the same checksum, for a stationary case and one with informed
+/// robots following a reference through shape changes.
+#[test]
+fn run_and_sim_agree_to_the_bit() {
+    for (name, duration, robots) in [("triangle.toml", "3", "32"), ("tie.toml", "21", "24")] {
+        let (_d, cfg) = config(name, "");
+        let c = cfg.to_str().unwrap();
+        let (v, pid) = run_json(&["run", c, "--json", "--duration", duration, "--robots", robots]);
+        assert_eq!(v["deadline_misses"], 0, "{name}: {v}");
+        assert_eq!(v["mode"], "lockstep");
+        assert_eq!(v["processes_spawned"].as_u64(), Some(robots.parse::<u64>().unwrap() + 1));
+        assert_clean(&v, pid);
+        let sim = sim_checksum(&cfg, &["--duration", duration, "--robots", robots]);
+        assert_eq!(v["checksum"].as_str().unwrap(), sim, "{name}: run and sim differ");
+        for k in ["p50", "p99", "p999", "max"] {
+            assert!(v["tick_latency_us"][k].as_f64().unwrap() > 0.0, "{v}");
+        }
+    }
+}
+
+#[test]
+fn a_crashing_robot_is_noticed_and_the_run_goes_on() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let (v, pid) = run_json(&["run", c, "--json", "--duration", "3", "--robots", "12", "--misbehave", "4:crash@50"]);
+    assert_eq!(v["robots_lost"], 1, "{v}");
+    assert_eq!(v["robots"], 11, "{v}");
+    assert_eq!(v["ticks"], 300, "{v}");
+    assert_clean(&v, pid);
+}
+
+#[test]
+fn a_nan_sending_robot_is_neutralised() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let (v, pid) = run_json(&["run", c, "--json", "--duration", "2", "--robots", "10", "--misbehave", "2:nan@10"]);
+    assert_eq!(v["invalid_commands"], 190, "one per tick from tick 10: {v}");
+    assert_eq!(v["robots"], 10);
+    assert!(v["min_distance_m"].as_f64().unwrap().is_finite());
+    assert_clean(&v, pid);
+}
+
+#[test]
+fn a_hanging_robot_costs_deadlines_not_the_run() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("deadline_ms = 5000.0", "deadline_ms = 20.0");
+    std::fs::write(&cfg, text).unwrap();
+    let c = cfg.to_str().unwrap();
+    let (v, pid) = run_json(&["run", c, "--json", "--duration", "1", "--robots", "8", "--misbehave", "1:hang@60"]);
+    assert!(v["deadline_misses"].as_u64().unwrap() >= 40, "{v}");
+    assert_eq!(v["ticks"], 100);
+    assert_clean(&v, pid);
+}
+
+/// SIGKILL of the supervisor: every robot and the physics process die with
+/// it, and the next run removes the dead run's namespace.
+#[test]
+fn supervisor_sigkill_leaves_no_orphans() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let mut sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "8"]);
+    let pid = sup.pid();
+    // Wait until the swarm is up: physics plus 8 robots.
+    let until = Instant::now() + Duration::from_secs(30);
+    let mut kids = Vec::new();
+    while Instant::now() < until {
+        kids = children_of(pid);
+        if kids.len() >= 9 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(kids.len() >= 9, "children: {kids:?}");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!namespace_leftovers(pid).is_empty(), "the run has a namespace while it runs");
+    let mut child = sup.child.take().unwrap();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    while kids.iter().any(|k| alive(*k)) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let orphans: Vec<u32> = kids.iter().copied().filter(|k| alive(*k)).collect();
+    for o in &orphans {
+        let _ = Command::new("kill").args(["-9", &o.to_string()]).status();
+    }
+    assert!(orphans.is_empty(), "orphans left: {orphans:?}");
+    // The dead run left its namespace; the next run removes it.
+    let (v, next) = run_json(&["run", c, "--json", "--duration", "0.2", "--robots", "2"]);
+    assert_clean(&v, next);
+    let left = namespace_leftovers(pid);
+    remove_namespace(pid);
+    assert!(left.is_empty(), "not cleaned: {left:?}");
+}
+
+/// SIGINT or SIGTERM: an orderly stop, the summary still printed, exit 130 or 143.
+#[test]
+fn signals_stop_the_run_in_order() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    for (sig, code) in [("-INT", 130), ("-TERM", 143)] {
+        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6"]);
+        let pid = sup.pid();
+        let until = Instant::now() + Duration::from_secs(30);
+        while children_of(pid).len() < 7 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_millis(500));
+        Command::new("kill").args([sig, &pid.to_string()]).status().unwrap();
+        let out = sup.wait();
+        assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+        assert!(v["ticks"].as_u64().unwrap() > 0 && v["ticks"].as_u64().unwrap() < 60000, "{v}");
+        assert_eq!(v["stopped_by_signal"], code - 128);
+        assert_clean(&v, pid);
+    }
+}
+
+#[test]
+fn bad_input_to_run_exits_2_before_anything_starts() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    // Too many robots for the services.
+    let out = swarm().args(["run", c, "--robots", "5000"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("2000"), "{}", String::from_utf8_lossy(&out.stderr));
+    // max_robots below the robot count names the key.
+    let (_e, small) = config("triangle.toml", "max_robots = 4\n");
+    let out = swarm().args(["run", small.to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("runtime.max_robots"));
+    // The agent binary missing: swarm copied where no swarm-agent is.
+    let dir = tempfile::tempdir().unwrap();
+    let lone = dir.path().join("swarm");
+    std::fs::copy(env!("CARGO_BIN_EXE_swarm"), &lone).unwrap();
+    let out = Command::new(&lone).args(["run", c]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("agent binary not found") && err.contains(&dir.path().display().to_string()), "{err}");
+    // Misbehaviour flags are checked too.
+    let out = swarm().args(["run", c, "--misbehave", "x"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
