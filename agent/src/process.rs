@@ -7,7 +7,8 @@ use crate::spec::RobotSpec;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::sync::Arc;
-use swarm_runtime::transport::{self, CmdMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseMsg, sys};
+use swarm_runtime::Neighbour;
+use swarm_runtime::transport::{self, CmdMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys};
 use swarm_runtime::{Behaviour, Command, Sense};
 
 /// Test-only ways to misbehave, so the runtime's defences can be checked.
@@ -68,7 +69,8 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
         .map_err(err("node"))?;
     let sense_svc = node
         .service_builder(&transport::service(&transport::sense_topic(args.slot))?)
-        .publish_subscribe::<SenseMsg>()
+        .publish_subscribe::<[Neighbour]>()
+        .user_header::<SenseHeader>()
         .open()
         .map_err(err("open sense topic"))?;
     let sense_wake = node
@@ -125,7 +127,7 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
                     }
                 };
                 let woke = sys::monotonic_ns();
-                let msg = sample.payload();
+                let msg = sample.user_header();
                 if msg.kind == KIND_STOP {
                     stop = true;
                     return CallbackProgression::Stop;
@@ -133,7 +135,6 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
                 if msg.kind != KIND_TICK {
                     continue;
                 }
-                let count = (msg.count as usize).min(transport::MAX_NEIGHBOURS);
                 let sense = Sense {
                     tick: msg.tick,
                     time: msg.time,
@@ -143,7 +144,7 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
                     reference: (msg.informed != 0).then_some(msg.reference),
                     position: msg.position,
                     velocity: msg.velocity,
-                    neighbours: &msg.neighbours[..count],
+                    neighbours: sample.payload(),
                 };
                 let mut command = brain.act(&sense);
                 match args.misbehave {

@@ -157,17 +157,23 @@ impl Medium {
     }
 }
 
-/// Fills `out` with the anonymous messages of `slots`: their ground-truth state
-/// and their last broadcast (if any).
-pub fn messages(world: &World, broadcasts: &[Option<Payload>], slots: &[usize], out: &mut Vec<Neighbour>) {
-    out.clear();
-    out.extend(slots.iter().map(|&j| Neighbour {
+/// The anonymous message of body `j`: its ground-truth state and its last
+/// broadcast (if any).
+#[inline]
+pub fn message(world: &World, broadcasts: &[Option<Payload>], j: usize) -> Neighbour {
+    Neighbour {
         position: world.position[j],
         velocity: world.velocity[j],
         payload: broadcasts[j].unwrap_or_default(),
         has_payload: broadcasts[j].is_some() as u32,
         _pad: 0,
-    }));
+    }
+}
+
+/// Fills `out` with the anonymous messages of `slots`.
+pub fn messages(world: &World, broadcasts: &[Option<Payload>], slots: &[usize], out: &mut Vec<Neighbour>) {
+    out.clear();
+    out.extend(slots.iter().map(|&j| message(world, broadcasts, j)));
 }
 
 #[cfg(test)]

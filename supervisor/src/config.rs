@@ -623,7 +623,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     if robots as usize > MAX_ROBOTS && over.mode.is_some() {
         return Err(ck.err(&["run", "robots"], format!("`swarm run` handles at most {MAX_ROBOTS} robots")));
     }
-    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(50.0))?;
+    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(100.0))?;
     let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
     let mode = over.mode.or(rt.mode).unwrap_or_default();
     let runtime = RuntimeSettings {

@@ -4,31 +4,34 @@
 //!
 //! Topics (all inside one run's namespace):
 //! - `sense/<slot>` (pub-sub, physics → agent) and `sense/<slot>/wake` (event):
-//!   each robot's own [`SenseMsg`];
+//!   each robot's own sense: a [`SenseHeader`] (user header) and a slice of
+//!   exactly as many [`Neighbour`](crate::Neighbour)s as it senses, written by the medium straight
+//!   into the loaned sample;
 //! - `cmd` (pub-sub, every agent → physics) and `cmd/wake` (event): [`CmdMsg`];
 //! - `control` (pub-sub, supervisor → physics) and `control/wake` (event):
 //!   [`ControlMsg`] (a robot is gone, stop).
 
 pub mod sys;
 
-use crate::message::{Command, Neighbour, Reference};
+use crate::message::{Command, Reference};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use std::path::{Path as StdPath, PathBuf};
 
-/// Capacity of a sense message: neighbours beyond it are counted as overflow.
-pub const MAX_NEIGHBOURS: usize = 64;
+/// Upper bound of `robot.max_neighbours`, the capacity of a sense sample.
+pub const MAX_NEIGHBOURS: usize = 1024;
 
 /// `SenseMsg::kind` / `CmdMsg::kind` values.
 pub const KIND_TICK: u32 = 0;
 pub const KIND_STOP: u32 = 1;
 pub const KIND_READY: u32 = 2;
 
-/// What the physics process sends one robot each tick.
+/// What the physics process sends one robot each tick, besides the
+/// neighbours themselves (the sample's payload slice).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("swarm::SenseMsg")]
-pub struct SenseMsg {
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[type_name("swarm::SenseHeader")]
+pub struct SenseHeader {
     pub tick: u64,
     pub time: f64,
     pub dt: f64,
@@ -38,12 +41,9 @@ pub struct SenseMsg {
     pub robots: u32,
     pub target: u32,
     pub informed: u32,
-    pub count: u32,
-    pub _pad: u32,
     pub reference: Reference,
     pub position: [f64; 2],
     pub velocity: [f64; 2],
-    pub neighbours: [Neighbour; MAX_NEIGHBOURS],
 }
 
 /// What a robot answers.
@@ -198,9 +198,9 @@ mod tests {
     }
 
     #[test]
-    fn messages_are_plain_old_data() {
-        // A sense message carries up to MAX_NEIGHBOURS neighbours of about 136 bytes.
-        assert!(std::mem::size_of::<SenseMsg>() < 10_000);
-        assert_eq!(std::mem::size_of::<Neighbour>(), 136);
+    fn messages_are_small_plain_old_data() {
+        // The medium copies one neighbour's 136 bytes per sensed robot.
+        assert_eq!(std::mem::size_of::<crate::Neighbour>(), 136);
+        assert!(std::mem::size_of::<SenseHeader>() <= 160);
     }
 }

@@ -41,6 +41,8 @@ pub struct RunSummary {
     pub tick_latency_us: Percentiles,
     /// From spawning the first robot to physics starting the first tick, s.
     pub startup_s: f64,
+    /// Ticks per second of wall time in the tick loop.
+    pub ticks_per_s: f64,
     pub stopped_by_signal: Option<i32>,
 }
 
@@ -342,6 +344,7 @@ fn supervise(
         Err(_) => return Err(fail(format!("the physics process {} without a report", sys::describe_status(status)))),
     };
     let sig = signals.load(Ordering::SeqCst);
+    let ticks_per_s = report.summary.ticks as f64 / report.tick_loop_s.max(1e-9);
     Ok(RunSummary {
         summary: report.summary,
         mode: report.mode,
@@ -353,6 +356,7 @@ fn supervise(
         shm_objects_left: 0,
         tick_latency_us: report.tick_latency_us,
         startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
+        ticks_per_s,
         stopped_by_signal: (sig != 0).then_some(sig as i32),
     })
 }

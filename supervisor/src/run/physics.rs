@@ -15,10 +15,9 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_runtime::executor::{Neighbourhoods, apply_commands};
-use swarm_runtime::medium::Medium;
+use swarm_runtime::medium::{self, Medium};
 use swarm_runtime::transport::{
-    self, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, MAX_NEIGHBOURS, Namespace,
-    SenseMsg, sys,
+    self, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys,
 };
 use swarm_runtime::{Command, Neighbour, Payload};
 
@@ -72,11 +71,13 @@ pub struct PhysicsReport {
     pub first_tick_ns: u64,
     /// Whether the run was stopped early.
     pub stopped: bool,
+    /// Wall time of the tick loop alone, s.
+    pub tick_loop_s: f64,
 }
 
 struct Ports {
     node: Node<Svc>,
-    sense: Vec<Publisher<Svc, SenseMsg, ()>>,
+    sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
     wake: Vec<Notifier<Svc>>,
     cmd: Subscriber<Svc, CmdMsg, ()>,
     cmd_wake: Listener<Svc>,
@@ -85,7 +86,7 @@ struct Ports {
 }
 
 /// Creates every service of the run, sized for `max` robots.
-fn create_ports(ns: &Namespace, max: usize) -> Result<Ports, String> {
+fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
     let config = ns.config()?;
     let node = NodeBuilder::new()
         .config(&config)
@@ -97,7 +98,8 @@ fn create_ports(ns: &Namespace, max: usize) -> Result<Ports, String> {
     for slot in 0..max {
         let svc = node
             .service_builder(&transport::service(&transport::sense_topic(slot))?)
-            .publish_subscribe::<SenseMsg>()
+            .publish_subscribe::<[Neighbour]>()
+            .user_header::<SenseHeader>()
             .max_publishers(1)
             .max_subscribers(1)
             .max_nodes(2)
@@ -107,7 +109,13 @@ fn create_ports(ns: &Namespace, max: usize) -> Result<Ports, String> {
             .enable_safe_overflow(true)
             .create()
             .map_err(err("create sense topic"))?;
-        sense.push(svc.publisher_builder().max_loaned_samples(1).create().map_err(err("sense publisher"))?);
+        sense.push(
+            svc.publisher_builder()
+                .max_loaned_samples(1)
+                .initial_max_slice_len(max_neighbours.max(1))
+                .create()
+                .map_err(err("sense publisher"))?,
+        );
         let ev = node
             .service_builder(&transport::service(&transport::sense_wake(slot))?)
             .event()
@@ -197,9 +205,18 @@ impl Ports {
         Ok(())
     }
 
-    fn send(&self, slot: usize, msg: &SenseMsg) -> Result<(), String> {
-        let sample = self.sense[slot].loan_uninit().map_err(err("loan sense"))?;
-        sample.write_payload(*msg).send().map_err(err("send sense"))?;
+    /// Sends robot `slot` its sense: the header, and the `count` neighbour
+    /// messages `neighbour(k)` writes straight into the shared-memory sample.
+    fn send(
+        &self,
+        slot: usize,
+        header: SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) -> Result<(), String> {
+        let mut sample = self.sense[slot].loan_slice_uninit(count).map_err(err("loan sense"))?;
+        *sample.user_header_mut() = header;
+        sample.write_from_fn(neighbour).send().map_err(err("send sense"))?;
         self.wake[slot].notify().map_err(err("notify"))?;
         Ok(())
     }
@@ -219,7 +236,7 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
     let started = Instant::now();
     let n = exp.robots;
     let rt = exp.runtime;
-    let ports = create_ports(ns, rt.max_robots)?;
+    let ports = create_ports(ns, rt.max_robots, exp.max_neighbours)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
@@ -273,7 +290,6 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
     let mut last: Vec<Option<Command>> = vec![None; n];
     let mut answered = vec![false; n];
     let mut accel = Vec::new();
-    let mut msgs: Vec<Neighbour> = Vec::new();
     let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
         (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
     let mut latencies: Vec<f64> = Vec::new();
@@ -282,7 +298,6 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
     let wall0 = Instant::now();
     let mut tick = 0u64;
     let mut stopped = inbox.stop;
-    let blank = Neighbour::default();
     while tick < ticks && !stopped {
         hoods.build(&world, &mut medium, setup.r_body);
         overflow += hoods.overflow;
@@ -298,12 +313,8 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
             if !world.alive[slot] {
                 continue;
             }
-            swarm_runtime::executor::sense_messages(&world, &hoods, &broadcasts, slot, &mut msgs);
-            let mut neighbours = [blank; MAX_NEIGHBOURS];
-            let count = msgs.len().min(MAX_NEIGHBOURS);
-            neighbours[..count].copy_from_slice(&msgs[..count]);
             let informed = setup.informed[slot] && reference.is_some();
-            let msg = SenseMsg {
+            let header = SenseHeader {
                 tick,
                 time,
                 dt: setup.dt,
@@ -312,14 +323,12 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
                 robots,
                 target,
                 informed: informed as u32,
-                count: count as u32,
-                _pad: 0,
                 reference: if informed { reference.unwrap_or_default() } else { Default::default() },
                 position: world.position[slot],
                 velocity: world.velocity[slot],
-                neighbours,
             };
-            ports.send(slot, &msg)?;
+            let near = hoods.of(slot);
+            ports.send(slot, header, near.len(), |k| medium::message(&world, &broadcasts, near[k]))?;
             pending += 1;
         }
         let deadline = match rt.mode {
@@ -386,12 +395,12 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
         let r = setup.reference.as_ref().map(|r| r.sample(t));
         obs.observe(exp, tick, t, &world, &broadcasts, &hoods, target, r.as_ref(), tick == ticks || stopped);
     }
+    let tick_loop = wall0.elapsed();
     // Tell every robot still there to stop.
     for slot in 0..n {
         if world.alive[slot] {
-            let mut msg = blank_sense();
-            msg.kind = KIND_STOP;
-            let _ = ports.send(slot, &msg);
+            let header = SenseHeader { kind: KIND_STOP, ..Default::default() };
+            let _ = ports.send(slot, header, 0, |_| Neighbour::default());
         }
     }
     let end = tick as f64 * setup.dt;
@@ -405,27 +414,8 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
         tick_latency_us: Percentiles::of(&mut latencies),
         first_tick_ns,
         stopped,
+        tick_loop_s: tick_loop.as_secs_f64(),
     })
-}
-
-/// A sense message with nothing in it.
-fn blank_sense() -> SenseMsg {
-    SenseMsg {
-        tick: 0,
-        time: 0.0,
-        dt: 0.0,
-        sent_ns: 0,
-        kind: KIND_TICK,
-        robots: 0,
-        target: 0,
-        informed: 0,
-        count: 0,
-        _pad: 0,
-        reference: Default::default(),
-        position: [0.0; 2],
-        velocity: [0.0; 2],
-        neighbours: [Neighbour::default(); MAX_NEIGHBOURS],
-    }
 }
 
 #[cfg(test)]
