@@ -145,6 +145,20 @@ fn run_and_sim_agree_to_the_bit() {
         for k in ["p50", "p99", "p999", "max"] {
             assert!(v["tick_latency_us"][k].as_f64().unwrap() > 0.0, "{v}");
         }
+        // Every robot-tick is measured on every hop, and percentiles are ordered.
+        let (ticks, n) = (v["ticks"].as_u64().unwrap(), robots.parse::<u64>().unwrap());
+        for hop in ["sense_to_wake", "compute", "command_to_physics", "loop", "tick"] {
+            let h = &v["latency_us"][hop];
+            let want = if hop == "tick" { ticks } else { ticks * n };
+            assert_eq!(h["count"].as_u64(), Some(want), "{hop}: {h}");
+            let p = |k: &str| h[k].as_f64().unwrap();
+            assert!(
+                p("p50") <= p("p90") && p("p90") <= p("p99") && p("p99") <= p("p999") && p("p999") <= p("max"),
+                "{hop}: {h}"
+            );
+        }
+        assert_eq!(v["latency_us"]["jitter"]["count"], 0, "no jitter in lockstep");
+        assert!(v["worst_robot"]["slot"].as_u64().unwrap() < n);
     }
 }
 

@@ -96,14 +96,14 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     let guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
 
     let slot = args.slot as u32;
-    let send = |tick: u64, kind: u32, woke_ns: u64, command: Command| -> Result<(), String> {
+    let send = |tick: u64, kind: u32, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
         let sample = publisher.loan_uninit().map_err(err("loan"))?;
-        let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), command };
+        let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), compute_ns, command };
         sample.write_payload(msg).send().map_err(err("send"))?;
         notifier.notify().map_err(err("notify"))?;
         Ok(())
     };
-    send(0, KIND_READY, 0, Command::default())?;
+    send(0, KIND_READY, 0, 0, Command::default())?;
 
     let mut failure: Option<String> = None;
     let mut stop = false;
@@ -146,14 +146,16 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
                     velocity: msg.velocity,
                     neighbours: sample.payload(),
                 };
+                let before = sys::monotonic_ns();
                 let mut command = brain.act(&sense);
+                let compute = sys::monotonic_ns() - before;
                 match args.misbehave {
                     Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
                     Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
                     Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
                     _ => {}
                 }
-                if let Err(e) = send(msg.tick, KIND_TICK, woke, command) {
+                if let Err(e) = send(msg.tick, KIND_TICK, woke, compute, command) {
                     failure = Some(e);
                     return CallbackProgression::Stop;
                 }

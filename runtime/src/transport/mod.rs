@@ -60,6 +60,8 @@ pub struct CmdMsg {
     /// CLOCK_MONOTONIC when the agent woke and when it published, ns.
     pub woke_ns: u64,
     pub sent_ns: u64,
+    /// How long the behaviour step took, ns.
+    pub compute_ns: u64,
     pub command: Command,
 }
 

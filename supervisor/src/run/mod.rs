@@ -39,6 +39,10 @@ pub struct RunSummary {
     pub processes_alive_at_end: usize,
     pub shm_objects_left: usize,
     pub tick_latency_us: Percentiles,
+    /// Every hop of the control loop (`sense_to_wake`, `compute`,
+    /// `command_to_physics`, `loop`, `tick`, `jitter`), µs.
+    pub latency_us: std::collections::BTreeMap<String, swarm_runtime::latency::HopStats>,
+    pub worst_robot: Option<physics::WorstRobot>,
     /// From spawning the first robot to physics starting the first tick, s.
     pub startup_s: f64,
     /// Ticks per second of wall time in the tick loop.
@@ -355,6 +359,8 @@ fn supervise(
         processes_alive_at_end: alive,
         shm_objects_left: 0,
         tick_latency_us: report.tick_latency_us,
+        latency_us: report.latency_us,
+        worst_robot: report.worst_robot,
         startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
         ticks_per_s,
         stopped_by_signal: (sig != 0).then_some(sig as i32),

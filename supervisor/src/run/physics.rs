@@ -11,10 +11,12 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_runtime::executor::{Neighbourhoods, apply_commands};
+use swarm_runtime::latency::{HOPS, Hop, HopStats, Latency};
 use swarm_runtime::medium::{self, Medium};
 use swarm_runtime::transport::{
     self, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys,
@@ -57,6 +59,14 @@ impl Percentiles {
     }
 }
 
+/// The robot whose control loop was slowest (p99), by slot: for the
+/// operator, never shown to a behaviour.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct WorstRobot {
+    pub slot: usize,
+    pub loop_us: HopStats,
+}
+
 /// What physics reports when it ends.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PhysicsReport {
@@ -67,6 +77,11 @@ pub struct PhysicsReport {
     pub robots_lost: u64,
     /// Physics publishing a tick to having all its commands, µs.
     pub tick_latency_us: Percentiles,
+    /// Every hop of the control loop, µs.
+    pub latency_us: BTreeMap<String, HopStats>,
+    pub worst_robot: Option<WorstRobot>,
+    /// The hops' HDR histograms (V2, base64, `name data` per line).
+    pub histograms: String,
     /// CLOCK_MONOTONIC of the first tick, ns.
     pub first_tick_ns: u64,
     /// Whether the run was stopped early.
@@ -293,6 +308,8 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
     let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
         (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
     let mut latencies: Vec<f64> = Vec::new();
+    let mut latency = Latency::new(n);
+    let mut sent_at = vec![0u64; n];
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
     let wall0 = Instant::now();
@@ -306,6 +323,10 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
         let target = setup.target_at(tick);
         let reference = setup.reference.as_ref().map(|r| r.sample(time));
         let t0 = sys::monotonic_ns();
+        if rt.mode == Mode::Realtime {
+            let scheduled = Duration::from_secs_f64(tick as f64 * setup.dt);
+            latency.record(Hop::Jitter, wall0.elapsed().saturating_sub(scheduled).as_nanos() as u64);
+        }
         let mut pending = 0usize;
         for slot in 0..n {
             commands[slot] = None;
@@ -314,11 +335,12 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
                 continue;
             }
             let informed = setup.informed[slot] && reference.is_some();
+            sent_at[slot] = sys::monotonic_ns();
             let header = SenseHeader {
                 tick,
                 time,
                 dt: setup.dt,
-                sent_ns: t0,
+                sent_ns: sent_at[slot],
                 kind: KIND_TICK,
                 robots,
                 target,
@@ -344,17 +366,23 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
                 break;
             }
             ports.pump(&waitset, deadline - now, &mut inbox)?;
+            let received = sys::monotonic_ns();
             for c in inbox.commands.drain(..) {
                 let slot = c.slot as usize;
                 if slot >= n || c.kind != KIND_TICK || !world.alive[slot] {
                     continue;
                 }
                 if c.tick == tick && !answered[slot] {
+                    latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(sent_at[slot]));
+                    latency.record(Hop::Compute, c.compute_ns);
+                    latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
+                    latency.record_loop(slot, received.saturating_sub(sent_at[slot]));
                     answered[slot] = true;
                     commands[slot] = Some(c.command);
                     pending -= 1;
                     if pending == 0 {
-                        latencies.push((sys::monotonic_ns() - t0) as f64 / 1e3);
+                        latencies.push((received - t0) as f64 / 1e3);
+                        latency.record(Hop::Tick, received - t0);
                     }
                 } else if c.tick < tick {
                     // Late: it applies from the next tick on, under `hold`.
@@ -387,7 +415,9 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
             }
         }
         if pending > 0 {
-            latencies.push((sys::monotonic_ns() - t0) as f64 / 1e3);
+            let waited = sys::monotonic_ns() - t0;
+            latencies.push(waited as f64 / 1e3);
+            latency.record(Hop::Tick, waited);
         }
         invalid += apply_commands(&mut world, &commands, &mut broadcasts, &mut accel, &setup);
         tick += 1;
@@ -412,6 +442,9 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
         late_commands: late,
         robots_lost: lost,
         tick_latency_us: Percentiles::of(&mut latencies),
+        latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
+        worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
+        histograms: latency.serialize(),
         first_tick_ns,
         stopped,
         tick_loop_s: tick_loop.as_secs_f64(),
