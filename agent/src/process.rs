@@ -5,7 +5,6 @@
 use crate::formation::FormationBrain;
 use crate::spec::RobotSpec;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use std::sync::Arc;
 use swarm_runtime::Neighbour;
 use swarm_runtime::transport::{self, CmdMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys};
@@ -48,6 +47,9 @@ pub struct AgentArgs {
 }
 
 type Svc = ipc::Service;
+
+/// Longest sleep without looking at the sense topic (see `run`).
+const IDLE: std::time::Duration = std::time::Duration::from_millis(200);
 
 fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
     move |e| format!("{what}: {e:?}")
@@ -92,8 +94,11 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
     let publisher = cmd_svc.publisher_builder().create().map_err(err("publisher"))?;
     let notifier = cmd_wake.notifier_builder().create().map_err(err("notifier"))?;
-    let waitset = WaitSetBuilder::new().create::<Svc>().map_err(err("waitset"))?;
-    let guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("waitset"))?;
+    let _guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
 
     let slot = args.slot as u32;
     let send = |tick: u64, kind: u32, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
@@ -105,74 +110,46 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     };
     send(0, KIND_READY, 0, 0, Command::default())?;
 
-    let mut failure: Option<String> = None;
-    let mut stop = false;
     loop {
-        let result = waitset.wait_and_process(|id| {
-            if !id.has_event_from(&guard) {
-                return CallbackProgression::Continue;
+        // A bounded wait, then always drain: iceoryx2 0.10 can lose a wake-up
+        // for good, and draining re-arms the listener.
+        let result = waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE);
+        // Consume the notification, then every sample (data is sent before the notify).
+        listener.try_wait(|_| {}).map_err(err("listener"))?;
+        while let Some(sample) = sub.receive().map_err(err("receive"))? {
+            let woke = sys::monotonic_ns();
+            let msg = sample.user_header();
+            if msg.kind == KIND_STOP {
+                return Ok(());
             }
-            // Consume the notification, then every sample (data is sent before the notify).
-            if let Err(e) = listener.try_wait(|_| {}) {
-                failure = Some(format!("listener: {e:?}"));
-                return CallbackProgression::Stop;
+            if msg.kind != KIND_TICK {
+                continue;
             }
-            loop {
-                let sample = match sub.receive() {
-                    Ok(Some(s)) => s,
-                    Ok(None) => break,
-                    Err(e) => {
-                        failure = Some(format!("receive: {e:?}"));
-                        return CallbackProgression::Stop;
-                    }
-                };
-                let woke = sys::monotonic_ns();
-                let msg = sample.user_header();
-                if msg.kind == KIND_STOP {
-                    stop = true;
-                    return CallbackProgression::Stop;
-                }
-                if msg.kind != KIND_TICK {
-                    continue;
-                }
-                let sense = Sense {
-                    tick: msg.tick,
-                    time: msg.time,
-                    dt: msg.dt,
-                    robots: msg.robots,
-                    target: msg.target,
-                    reference: (msg.informed != 0).then_some(msg.reference),
-                    position: msg.position,
-                    velocity: msg.velocity,
-                    neighbours: sample.payload(),
-                };
-                let before = sys::monotonic_ns();
-                let mut command = brain.act(&sense);
-                let compute = sys::monotonic_ns() - before;
-                match args.misbehave {
-                    Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
-                    Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
-                    Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
-                    _ => {}
-                }
-                if let Err(e) = send(msg.tick, KIND_TICK, woke, compute, command) {
-                    failure = Some(e);
-                    return CallbackProgression::Stop;
-                }
+            let sense = Sense {
+                tick: msg.tick,
+                time: msg.time,
+                dt: msg.dt,
+                robots: msg.robots,
+                target: msg.target,
+                reference: (msg.informed != 0).then_some(msg.reference),
+                position: msg.position,
+                velocity: msg.velocity,
+                neighbours: sample.payload(),
+            };
+            let before = sys::monotonic_ns();
+            let mut command = brain.act(&sense);
+            let compute = sys::monotonic_ns() - before;
+            match args.misbehave {
+                Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
+                Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
+                Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
+                _ => {}
             }
-            CallbackProgression::Continue
-        });
-        if let Some(f) = failure.take() {
-            return Err(f);
-        }
-        if stop {
-            return Ok(());
+            send(msg.tick, KIND_TICK, woke, compute, command)?;
         }
         match result {
-            // SIGSTOP/SIGCONT (freeze) and other signals interrupt the wait: carry on.
-            Ok(WaitSetRunResult::Interrupt) | Ok(WaitSetRunResult::StopRequest) => continue,
-            Ok(WaitSetRunResult::TerminationRequest) => return Ok(()),
-            Ok(other) => return Err(format!("waitset: {other:?}")),
+            // A timeout, or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
+            Ok(_) => continue,
             Err(e) => return Err(format!("waitset: {e:?}")),
         }
     }

@@ -32,6 +32,7 @@
 #![deny(unsafe_code)]
 
 pub mod executor;
+pub mod faults;
 pub mod latency;
 pub mod medium;
 pub mod message;

@@ -110,7 +110,17 @@ impl Namespace {
     /// scans off (they make every process's start O(N), the swarm's O(N²)):
     /// dead robots are cleaned explicitly when the supervisor reports them.
     pub fn config(&self) -> Result<Config, String> {
+        self.config_for(0)
+    }
+
+    /// [`Namespace::config`] for a process that subscribes to a topic with
+    /// up to `publishers` publishers (physics and the command topic): iceoryx2
+    /// keeps the unread samples of departed publishers in a buffer of that
+    /// size, and drops them beyond it.
+    pub fn config_for(&self, publishers: usize) -> Result<Config, String> {
         let mut config = Config::default();
+        let expired = &mut config.defaults.publish_subscribe.subscriber_expired_connection_buffer;
+        *expired = (*expired).max(publishers + 8);
         config.global.prefix = FileName::new(self.prefix.as_bytes()).map_err(|e| format!("prefix: {e:?}"))?;
         let root = format!("{}/", self.root.display());
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| format!("root path: {e:?}"))?);

@@ -102,7 +102,7 @@ struct Ports {
 
 /// Creates every service of the run, sized for `max` robots.
 fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    let config = ns.config()?;
+    let config = ns.config_for(max)?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -201,9 +201,12 @@ struct Inbox {
 }
 
 impl Ports {
-    /// Sleeps until a command or control message arrives or `timeout` passes,
-    /// then drains everything that arrived.
+    /// Sleeps until a command or control message arrives or `timeout` passes
+    /// (at most 20 ms), then drains everything that arrived. iceoryx2 0.10 can
+    /// lose a wake-up for good (a race in its event code); draining after
+    /// every bounded wait re-arms the listener and loses nothing.
     fn pump(&self, waitset: &WaitSet<Svc>, timeout: Duration, inbox: &mut Inbox) -> Result<(), String> {
+        let timeout = timeout.min(Duration::from_millis(20));
         waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
         self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
