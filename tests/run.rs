@@ -60,7 +60,7 @@ impl Drop for Supervisor {
 fn namespace_leftovers(pid: u32) -> Vec<String> {
     let tag = format!("sw{pid}x");
     let mut out = Vec::new();
-    for dir in ["/dev/shm", "/tmp/swarm-iox"] {
+    for dir in ["/dev/shm", "/dev/shm/swarm-iox"] {
         if let Ok(rd) = std::fs::read_dir(dir) {
             for e in rd.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();

@@ -88,7 +88,7 @@ pub struct Namespace {
 
 /// Where every run's root folder lives; a folder's name starts with the pid
 /// of the supervisor that owns it, so leftovers of dead runs can be found.
-pub const RUNS_ROOT: &str = "/tmp/swarm-iox";
+pub const RUNS_ROOT: &str = "/dev/shm/swarm-iox";
 
 impl Namespace {
     /// A fresh namespace owned by process `pid`.
