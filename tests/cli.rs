@@ -4,8 +4,14 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The binary, run from a scratch folder so default run directories
+/// (`runs/…`) do not pile up in the source tree.
 fn swarm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_swarm"))
+    let scratch = std::env::temp_dir().join("swarm-test-runs");
+    let _ = std::fs::create_dir_all(&scratch);
+    let mut c = Command::new(env!("CARGO_BIN_EXE_swarm"));
+    c.current_dir(scratch);
+    c
 }
 
 fn repo() -> PathBuf {
@@ -193,4 +199,52 @@ fn usage_errors_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     let o = run(&["fly", "x.toml"]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// A scenario runs under `swarm sim`: every event is in the summary and in
+/// the run directory's `events.csv`, and a bad scenario is refused before
+/// anything runs.
+#[test]
+fn scenarios_play_under_sim_and_bad_ones_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("s.toml");
+    std::fs::write(
+        &sc,
+        "[[event]]\nat = 0.5\naction = \"add\"\ncount = 2\nplace = \"edge\"\n\n[[event]]\nat = 1.0\naction = \"freeze\"\ncount = 2\nduration = 0.5\n\n[[event]]\nat = 1.2\naction = \"kill\"\ncount = 1\n",
+    )
+    .unwrap();
+    let (_d, cfg) = config(&format!("{SMALL}\n[runtime]\nmax_robots = 14\n"));
+    let out_dir = dir.path().join("run");
+    let v = json(&run(&[
+        "sim",
+        cfg.to_str().unwrap(),
+        "--json",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]));
+    assert_eq!(
+        (v["robots_added"].as_u64(), v["robots_killed"].as_u64(), v["robots"].as_u64()),
+        (Some(2), Some(1), Some(13))
+    );
+    let actions: Vec<&str> = v["events"].as_array().unwrap().iter().map(|e| e["action"].as_str().unwrap()).collect();
+    assert_eq!(actions, ["add", "freeze", "kill"]);
+    let csv = std::fs::read_to_string(out_dir.join("events.csv")).unwrap();
+    for row in ["add_start", "freeze_start", "freeze_end", "kill_start"] {
+        assert!(csv.contains(row), "{row} missing in {csv}");
+    }
+    // Bad: adding beyond the maximum, named by file, line and column.
+    std::fs::write(&sc, "[[event]]\nat = 0.5\naction = \"add\"\ncount = 20\n").unwrap();
+    let o = run(&["sim", cfg.to_str().unwrap(), "--scenario", sc.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("s.toml:4:9:") && stderr(&o).contains("beyond the configured maximum"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(&sc, "[[event]]\nat = 0.5\naction = \"teleport\"\n").unwrap();
+    let o = run(&["sim", cfg.to_str().unwrap(), "--scenario", sc.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("s.toml:3:"), "{}", stderr(&o));
 }

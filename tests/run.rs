@@ -7,8 +7,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// The binary, run from a scratch folder so default run directories
+/// (`runs/…`) do not pile up in the source tree.
 fn swarm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_swarm"))
+    let scratch = std::env::temp_dir().join("swarm-test-runs");
+    let _ = std::fs::create_dir_all(&scratch);
+    let mut c = Command::new(env!("CARGO_BIN_EXE_swarm"));
+    c.current_dir(scratch);
+    c
 }
 
 fn repo() -> PathBuf {

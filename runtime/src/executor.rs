@@ -8,6 +8,7 @@
 //! and [`apply_commands`]; only the transport differs.
 
 use crate::Behaviour;
+use crate::faults::Faults;
 use crate::medium::{self, Medium};
 use crate::message::{Command, Neighbour, Payload, Sense};
 use crate::reference::ReferencePath;
@@ -163,6 +164,13 @@ pub struct Sim<B> {
     pub tick: u64,
     pub hoods: Neighbourhoods,
     pub counters: Counters,
+    /// Link faults, partitions and noise in force.
+    pub faults: Faults,
+    /// Per slot: frozen robots do not act (the multi-process runtime's
+    /// SIGSTOP, emulated); they get their last command again if `hold`.
+    pub frozen: Vec<bool>,
+    pub hold: bool,
+    last: Vec<Option<Command>>,
     medium: Medium,
     commands: Vec<Option<Command>>,
     accel: Vec<[f64; 2]>,
@@ -184,6 +192,10 @@ impl<B: Behaviour> Sim<B> {
             tick: 0,
             hoods: Neighbourhoods::default(),
             counters: Counters::default(),
+            faults: Faults::new(0),
+            frozen: vec![false; n],
+            hold: true,
+            last: vec![None; n],
             medium,
             commands: Vec::new(),
             accel: Vec::new(),
@@ -196,6 +208,25 @@ impl<B: Behaviour> Sim<B> {
         self.tick as f64 * self.setup.dt
     }
 
+    /// Adds a robot at rest at `position`; returns its slot.
+    pub fn add(&mut self, position: [f64; 2], brain: B, informed: bool) -> usize {
+        let slot = self.world.add(position);
+        self.brains.push(Some(brain));
+        self.broadcasts.push(None);
+        self.setup.informed.push(informed);
+        self.frozen.push(false);
+        self.last.push(None);
+        slot
+    }
+
+    /// Takes a robot out of the world.
+    pub fn remove(&mut self, slot: usize) {
+        if slot < self.world.len() {
+            self.world.alive[slot] = false;
+            self.brains[slot] = None;
+        }
+    }
+
     /// Runs one tick.
     pub fn step(&mut self) {
         self.hoods.build(&self.world, &mut self.medium, self.setup.r_body);
@@ -206,11 +237,24 @@ impl<B: Behaviour> Sim<B> {
         let reference = self.setup.reference.as_ref().map(|r| r.sample(time));
         self.commands.clear();
         self.commands.resize(self.world.len(), None);
+        let faulty = !self.faults.is_quiet();
+        if faulty {
+            self.faults.remember(&self.world, &self.broadcasts);
+        }
         for i in 0..self.world.len() {
             let Some(brain) = self.brains[i].as_mut().filter(|_| self.world.alive[i]) else {
                 continue;
             };
-            sense_messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs);
+            if self.frozen[i] {
+                self.commands[i] = if self.hold { self.last[i] } else { None };
+                continue;
+            }
+            let (position, velocity) = if faulty {
+                self.faults.messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs)
+            } else {
+                sense_messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs);
+                (self.world.position[i], self.world.velocity[i])
+            };
             let sense = Sense {
                 tick: self.tick,
                 time,
@@ -218,11 +262,13 @@ impl<B: Behaviour> Sim<B> {
                 robots,
                 target,
                 reference: if self.setup.informed[i] { reference } else { None },
-                position: self.world.position[i],
-                velocity: self.world.velocity[i],
+                position,
+                velocity,
                 neighbours: &self.msgs,
             };
-            self.commands[i] = Some(brain.act(&sense));
+            let c = brain.act(&sense);
+            self.commands[i] = Some(c);
+            self.last[i] = Some(c);
         }
         self.counters.invalid_commands +=
             apply_commands(&mut self.world, &self.commands, &mut self.broadcasts, &mut self.accel, &self.setup);

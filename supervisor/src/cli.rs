@@ -2,12 +2,13 @@
 
 use crate::config::{self, Experiment, Mode, Overrides};
 use crate::error::InputError;
-use crate::experiment::{Summary, simulate};
+use crate::experiment::{Summary, simulate_recorded};
+use crate::figure;
+use crate::output::{export, figures, progress, report, rundir};
 use crate::run::{Misbehaviour, RunError};
 use crate::trials::{Spread, TrialsReport, run_trials};
 use clap::{Args, Parser, Subcommand};
-use std::io::{IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
@@ -58,6 +59,8 @@ pub enum Command {
         duration: Option<f64>,
         #[arg(long)]
         shape: Option<PathBuf>,
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Run seeded trials of an experiment (on every core) and report statistics.
     Trials {
@@ -69,6 +72,25 @@ pub enum Command {
         /// Worker threads (default: the number of cores).
         #[arg(long)]
         jobs: Option<usize>,
+    },
+    /// Draw a run directory's figures (PNG and SVG) and write its report.md.
+    Report {
+        /// A run directory written by `swarm sim` or `swarm run`.
+        run_dir: PathBuf,
+        /// Snapshot times, seconds (default: start, middle, end, and before each shape switch).
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        at: Option<Vec<String>>,
+    },
+    /// Export a run directory's recording for other tools.
+    Export {
+        /// A run directory written by `swarm sim` or `swarm run`.
+        run_dir: PathBuf,
+        /// Per-robot trajectories as CSV, one row per robot per frame.
+        #[arg(long)]
+        csv: bool,
+        /// Where to write (default: RUN_DIR/trajectories.csv).
+        #[arg(long)]
+        to: Option<PathBuf>,
     },
 }
 
@@ -94,6 +116,14 @@ pub struct Common {
     /// No progress on stderr.
     #[arg(long, short)]
     pub quiet: bool,
+    /// The output directory (default: runs/<config>-<UTC time>, or
+    /// runs/<config>-trials-<UTC time> for trials).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// A scenario (timeline of membership changes and faults), instead of
+    /// the config's `run.scenario`.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
     /// Write the final positions as CSV (x, y) to this file.
     #[arg(long, hide = true)]
     pub dump_final: Option<PathBuf>,
@@ -118,7 +148,8 @@ impl Common {
             robots: self.robots,
             shape: self.shape.clone(),
             duration: self.duration,
-            mode: None,
+            scenario: self.scenario.clone(),
+            ..Default::default()
         })
     }
 
@@ -132,8 +163,25 @@ impl Common {
     }
 
     fn progress(&self) -> bool {
-        !self.quiet && std::io::stderr().is_terminal()
+        progress::wanted(self.quiet)
     }
+}
+
+/// Claims the run directory and writes what is known before the run.
+fn prepare_run_dir(common: &Common, exp: &Experiment, over: &Overrides, executor: &str) -> Result<PathBuf, InputError> {
+    let dir = rundir::claim(common.out.as_deref(), &exp.name)?;
+    rundir::prepare(&dir, exp, over, executor).map_err(|e| InputError::new(Some(&dir), e))?;
+    Ok(dir)
+}
+
+/// Parses `--at` times.
+fn parse_times(at: &[String]) -> Result<Vec<f64>, InputError> {
+    at.iter()
+        .map(|t| match t.trim().parse::<f64>() {
+            Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+            _ => Err(InputError::new(None, format!("--at takes times in seconds, like --at 0,10,20; got {t:?}"))),
+        })
+        .collect()
 }
 
 pub fn main() -> ExitCode {
@@ -166,8 +214,15 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                     }
                 }
             }
+            // Check the config before making a directory for it.
+            let exp = config::load(&common.config, &over)?;
+            let fresh = common.out.is_none();
+            let dir = prepare_run_dir(&common, &exp, &over, "run")?;
+            over.out = Some(dir.clone());
             match crate::run::run(&common.config, &over, &bad) {
-                Ok(s) => {
+                Ok(mut s) => {
+                    s.summary.run_dir = Some(dir.display().to_string());
+                    rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
                     if common.json {
                         println!("{}", serde_json::to_string(&s).expect("summary serialises"));
                     } else {
@@ -189,17 +244,23 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                         None => ExitCode::SUCCESS,
                     })
                 }
-                Err(RunError::Input(e)) => Err(e),
+                Err(RunError::Input(e)) => {
+                    if fresh {
+                        let _ = std::fs::remove_dir_all(&dir);
+                    }
+                    Err(e)
+                }
                 Err(RunError::Failed(e)) => {
                     eprintln!("error: the run failed: {e}");
+                    eprintln!("what it recorded is in {}", dir.display());
                     Ok(ExitCode::from(1))
                 }
             }
         }
-        Command::Physics { config, prefix, root, parent, report, mode, seed, robots, duration, shape } => {
+        Command::Physics { config, prefix, root, parent, report, mode, seed, robots, duration, shape, out } => {
             let args = crate::run::physics::PhysicsArgs {
                 config,
-                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)) },
+                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)), out, scenario: None },
                 namespace: swarm_runtime::transport::Namespace::from_parts(&prefix, &root),
                 parent,
                 report,
@@ -214,14 +275,23 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
         }
         Command::Sim { common } => {
             let exp = common.load()?;
-            let show = common.progress();
-            let out = simulate(&exp, |f| {
-                if show {
-                    eprint!("\rsim {}: {:5.1} %", exp.name, 100.0 * f);
+            let over = common.overrides()?;
+            let dir = prepare_run_dir(&common, &exp, &over, "sim")?;
+            let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress());
+            let ticks = exp.ticks() as f64;
+            let recorded = simulate_recorded(&exp, &dir, |f| bar.set_position((f * ticks).round() as u64));
+            bar.finish_and_clear();
+            let (mut out, mut obs) = match recorded {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: the run failed: {e}");
+                    return Ok(ExitCode::from(1));
                 }
-            });
-            if show {
-                eprintln!();
+            };
+            out.summary.run_dir = Some(dir.display().to_string());
+            if let Err(e) = obs.finish_run(&out.summary, None) {
+                eprintln!("error: the run failed: {e}");
+                return Ok(ExitCode::from(1));
             }
             if let Some(f) = &common.dump_final {
                 let mut csv = String::from("x,y,pcx,pcy,phi\n");
@@ -247,24 +317,70 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             }
             let exp = common.load()?;
             let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let show = common.progress();
-            let report = run_trials(&exp, trials, workers, |done| {
-                if show {
-                    eprint!("\rtrials {}: {done}/{trials}", exp.name);
-                    let _ = std::io::stderr().flush();
-                }
-            });
-            if show {
-                eprintln!();
-            }
+            let bar = progress::bar(trials as u64, &format!("trials {}", exp.name), "trials", common.progress());
+            let report = run_trials(&exp, trials, workers, |done| bar.set_position(done as u64));
+            bar.finish_and_clear();
+            let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
+            let written = write_trials(&dir, &report);
             if common.json {
                 println!("{}", serde_json::to_string(&report).expect("report serialises"));
             } else {
                 print_trials(&report);
             }
+            match written {
+                Ok(files) if !common.json => println!("  statistics plot      {}", dir.join(&files[0]).display()),
+                Ok(_) => {}
+                Err(e) => {
+                    eprintln!("error: writing the trials plot: {e}");
+                    return Ok(ExitCode::from(1));
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Report { run_dir, at } => {
+            let times = at.as_deref().map(parse_times).transpose()?;
+            let rd = rundir::open(&run_dir)?;
+            let written = report::write(&rd, times.as_deref()).map_err(|e| InputError::new(Some(&run_dir), e));
+            let written = match written {
+                Ok(w) => w,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return Ok(ExitCode::from(1));
+                }
+            };
+            for w in &written.warnings {
+                eprintln!("warning: {w}");
+            }
+            for f in &written.files {
+                println!("{}", run_dir.join(f).display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export { run_dir, csv, to } => {
+            if !csv {
+                return Err(InputError::new(None, "say which format to export: --csv"));
+            }
+            let rd = rundir::open(&run_dir)?;
+            for w in &rd.warnings {
+                eprintln!("warning: {w}");
+            }
+            let path = to.unwrap_or_else(|| run_dir.join(export::TRAJECTORIES));
+            match export::csv(&rd.recording, &path) {
+                Ok(rows) => {
+                    eprintln!("{rows} rows ({} frames)", rd.recording.frames.len());
+                    println!("{}", path.display());
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => Err(InputError::new(Some(&path), format!("cannot write: {e}"))),
+            }
+        }
     }
+}
+
+/// Writes the trials' report (JSON) and their Fig. 3(b)-style plot.
+fn write_trials(dir: &Path, report: &TrialsReport) -> Result<Vec<String>, String> {
+    rundir::write_json(&dir.join("trials.json"), report)?;
+    figure!(dir, "trials", (1200, 760), figures::trials, report)
 }
 
 fn opt(v: Option<f64>, unit: &str) -> String {
@@ -291,6 +407,9 @@ fn print_summary(s: &Summary) {
         println!("  invalid commands   {}, neighbour overflow {}", s.invalid_commands, s.neighbour_overflow);
     }
     println!("  checksum           {}", s.checksum);
+    if let Some(d) = &s.run_dir {
+        println!("  run directory      {d}");
+    }
 }
 
 fn print_trials(r: &TrialsReport) {

@@ -85,6 +85,11 @@ struct RunSection {
     /// Ticks between full metric samples.
     #[serde(default = "d_sample")]
     sample_every: i64,
+    /// Ticks between frames of the recording (`recording.bin`).
+    #[serde(default = "d_record")]
+    record_every: i64,
+    /// A scenario file (timeline of membership changes and faults).
+    scenario: Option<String>,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -216,6 +221,81 @@ struct ReferenceSection {
     turn_rate: f64,
 }
 
+/// A reference trajectory as written (a `[reference]` table without
+/// `informed`, or a scenario's `trajectory`).
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct TrajectorySection {
+    kind: TrajectoryKind,
+    #[serde(default)]
+    position: [f64; 2],
+    #[serde(default)]
+    velocity: [f64; 2],
+    #[serde(default)]
+    drift: [f64; 2],
+    #[serde(default)]
+    amplitude: [f64; 2],
+    period: Option<f64>,
+    #[serde(default)]
+    phase: f64,
+    #[serde(default)]
+    points: Vec<[f64; 3]>,
+    #[serde(default)]
+    heading: f64,
+    #[serde(default)]
+    turn_rate: f64,
+}
+
+/// Builds a reference path; an error names the offending key.
+fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (&'static str, String)> {
+    let trajectory = match r.kind {
+        TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
+        TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
+        TrajectoryKind::Sinusoidal => match r.period {
+            Some(period) if period.is_finite() && period > 0.0 => Trajectory::Sinusoidal {
+                centre: r.position,
+                drift: r.drift,
+                amplitude: r.amplitude,
+                period,
+                phase: r.phase,
+            },
+            Some(p) => return Err(("period", format!("`period` must be a positive number, got {p}"))),
+            None => return Err(("kind", "a sinusoidal reference needs `period` (s)".into())),
+        },
+        TrajectoryKind::Waypoints => {
+            if r.points.is_empty() {
+                return Err(("kind", "a waypoints reference needs `points = [[t, x, y], ...]`".into()));
+            }
+            if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
+                return Err(("points", "waypoint times must increase".into()));
+            }
+            Trajectory::Waypoints { points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect() }
+        }
+    };
+    Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
+}
+
+fn build_reference(r: &ReferenceSection) -> Result<ReferencePath, (&'static str, String)> {
+    build_trajectory(&TrajectorySection {
+        kind: r.kind,
+        position: r.position,
+        velocity: r.velocity,
+        drift: r.drift,
+        amplitude: r.amplitude,
+        period: r.period,
+        phase: r.phase,
+        points: r.points.clone(),
+        heading: r.heading,
+        turn_rate: r.turn_rate,
+    })
+}
+
+/// A reference trajectory from a TOML table (a scenario's `trajectory`).
+pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, String> {
+    let section: TrajectorySection = value.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+    build_trajectory(&section).map_err(|(key, msg)| format!("`{key}`: {msg}"))
+}
+
 #[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
 #[serde(rename_all = "kebab-case")]
 enum TrajectoryKind {
@@ -232,6 +312,9 @@ fn d_seed() -> u64 {
     1
 }
 fn d_sample() -> i64 {
+    10
+}
+fn d_record() -> i64 {
     10
 }
 fn d_r_body() -> f64 {
@@ -295,6 +378,8 @@ pub struct Experiment {
     pub dt: f64,
     pub seed: u64,
     pub sample_every: u64,
+    /// Ticks between recorded frames.
+    pub record_every: u64,
     pub r_body: f64,
     pub limits: Limits,
     pub max_neighbours: usize,
@@ -315,6 +400,9 @@ pub struct Experiment {
     pub runtime: RuntimeSettings,
     /// Things worth saying that do not stop the run.
     pub warnings: Vec<String>,
+    /// The scenario to play, checked against this experiment.
+    pub scenario: Option<crate::scenario::Scenario>,
+    pub scenario_path: Option<PathBuf>,
 }
 
 /// Command-line overrides of a config.
@@ -325,6 +413,11 @@ pub struct Overrides {
     pub shape: Option<PathBuf>,
     pub duration: Option<f64>,
     pub mode: Option<Mode>,
+    /// Where the run directory goes (not part of the experiment: `swarm run`
+    /// hands it on to the physics process).
+    pub out: Option<PathBuf>,
+    /// A scenario file, instead of the config's `run.scenario`.
+    pub scenario: Option<PathBuf>,
 }
 
 impl Experiment {
@@ -335,7 +428,7 @@ impl Experiment {
 
 /// Finds the span of `path` (keys; numbers index arrays of tables) in a TOML
 /// document, as a 1-based (line, column).
-fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
+pub(crate) fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
     let doc = toml_edit::ImDocument::parse(src).ok()?;
     let mut table: &dyn toml_edit::TableLike = doc.as_table();
     let mut array: Option<&toml_edit::ArrayOfTables> = None;
@@ -441,6 +534,9 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     if file.run.sample_every <= 0 {
         return Err(ck.err(&["run", "sample_every"], "`run.sample_every` must be at least 1 tick"));
     }
+    if file.run.record_every <= 0 {
+        return Err(ck.err(&["run", "record_every"], "`run.record_every` must be at least 1 tick"));
+    }
     let rb = &file.robot;
     let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
     let r_sense = ck.positive(&["robot", "r_sense"], rb.r_sense)?;
@@ -540,34 +636,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
                     "a reference needs `formation.negotiation = \"time-varying\"`: the stationary protocol ignores it",
                 ));
             }
-            let trajectory = match r.kind {
-                TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
-                TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
-                TrajectoryKind::Sinusoidal => {
-                    let Some(period) = r.period else {
-                        return Err(ck.err(&["reference", "kind"], "a sinusoidal reference needs `period` (s)"));
-                    };
-                    Trajectory::Sinusoidal {
-                        centre: r.position,
-                        drift: r.drift,
-                        amplitude: r.amplitude,
-                        period: ck.positive(&["reference", "period"], period)?,
-                        phase: r.phase,
-                    }
-                }
-                TrajectoryKind::Waypoints => {
-                    if r.points.is_empty() {
-                        return Err(
-                            ck.err(&["reference", "kind"], "a waypoints reference needs `points = [[t, x, y], ...]`")
-                        );
-                    }
-                    if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
-                        return Err(ck.err(&["reference", "points"], "waypoint times must increase"));
-                    }
-                    Trajectory::Waypoints { points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect() }
-                }
-            };
-            (Some(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate }), r.informed)
+            let path = build_reference(r).map_err(|(key, msg)| ck.err(&["reference", key], msg))?;
+            (Some(path), r.informed)
         }
     };
     if protocol == Protocol::TimeVarying && reference.is_none() {
@@ -642,6 +712,18 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
             ),
         ));
     }
+    let scenario_path = match (&over.scenario, &file.run.scenario) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(p)) => Some(base.join(p)),
+        (None, None) => None,
+    };
+    let scenario = match &scenario_path {
+        Some(p) => Some(crate::scenario::load(
+            p,
+            &crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len() },
+        )?),
+        None => None,
+    };
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
     Ok(Experiment {
         config_path: path.to_path_buf(),
@@ -652,6 +734,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         dt,
         seed: over.seed.unwrap_or(file.run.seed),
         sample_every: file.run.sample_every as u64,
+        record_every: file.run.record_every as u64,
         r_body,
         limits: Limits { max_speed, max_accel },
         max_neighbours: rb.max_neighbours as usize,
@@ -669,6 +752,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         informed_fraction,
         runtime,
         warnings,
+        scenario,
+        scenario_path,
     })
 }
 
@@ -717,7 +802,7 @@ mod tests {
 
     #[test]
     fn overrides_apply() {
-        let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), shape: None, mode: None };
+        let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), ..Default::default() };
         let e = parse(&shapes_dir(), OK, &over).unwrap();
         assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
     }

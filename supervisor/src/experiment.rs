@@ -1,6 +1,8 @@
 //! Turning an [`Experiment`] into a running swarm, and measuring it.
 
 use crate::config::{Experiment, InitialHeading};
+use crate::output::rundir::RunWriter;
+use crate::scenario::SimDriver;
 use serde::{Deserialize, Serialize};
 use swarm_agent::formation::brain::decode;
 use swarm_agent::formation::metrics::{FormationMetrics, measure};
@@ -80,7 +82,10 @@ pub struct Sample {
     pub coverage: f64,
     pub uniformity: f64,
     pub min_distance: Option<f64>,
+    /// Pairs in contact now.
     pub contacts: usize,
+    /// Contact onsets so far.
+    pub collisions: u64,
     pub negotiation_error: f64,
     pub mean_speed: f64,
 }
@@ -117,6 +122,16 @@ pub struct Summary {
     pub invalid_commands: u64,
     pub checksum: String,
     pub wall_s: f64,
+    /// Where the run directory is (absent for trials, which write none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_dir: Option<String>,
+    /// Per scenario event: detection, recovery, worst entering and error.
+    #[serde(default)]
+    pub events: Vec<crate::scenario::EventStats>,
+    #[serde(default)]
+    pub robots_added: u64,
+    #[serde(default)]
+    pub robots_killed: u64,
 }
 
 /// What a finished run hands back.
@@ -144,6 +159,10 @@ pub struct Observer {
     pub last: (FormationMetrics, SwarmStats),
     positions: Vec<[f64; 2]>,
     interps: Vec<Interpretation>,
+    /// Streams the recording and metrics into a run directory, if given.
+    writer: Option<RunWriter>,
+    /// The first error writing it (recording stops there; `finish_run` says).
+    write_error: Option<String>,
 }
 
 impl Observer {
@@ -162,6 +181,39 @@ impl Observer {
             last: Default::default(),
             positions: Vec::new(),
             interps: Vec::new(),
+            writer: None,
+            write_error: None,
+        }
+    }
+
+    /// Also records the run into the run directory `dir` (made ready by
+    /// [`crate::output::rundir::prepare`]): `recording.bin` from the initial
+    /// state on, and `metrics.csv`. Nothing with `None`.
+    pub fn recording_into(mut self, exp: &Experiment, dir: Option<&std::path::Path>) -> Result<Observer, String> {
+        if let Some(d) = dir {
+            self.writer = Some(RunWriter::open(d, exp)?);
+        }
+        Ok(self)
+    }
+
+    /// Ends the recording: writes `summary.json` (and the latency histograms,
+    /// `swarm run` only). Reports the first error met while recording.
+    pub fn finish_run<S: Serialize>(&mut self, summary: &S, latency: Option<&str>) -> Result<(), String> {
+        if let Some(e) = self.write_error.take() {
+            return Err(format!("writing the run directory: {e}"));
+        }
+        match &mut self.writer {
+            Some(w) => w.finish(summary, latency).map_err(|e| format!("writing the run directory: {e}")),
+            None => Ok(()),
+        }
+    }
+
+    fn write(&mut self, what: impl FnOnce(&mut RunWriter) -> Result<(), String>) {
+        if let Some(w) = &mut self.writer
+            && let Err(e) = what(w)
+        {
+            self.write_error = Some(e);
+            self.writer = None;
         }
     }
 
@@ -218,10 +270,14 @@ impl Observer {
                 uniformity: st.uniformity,
                 min_distance: st.min_distance,
                 contacts: self.contacts.current(),
+                collisions: self.contacts.onsets,
                 negotiation_error: err,
                 mean_speed: st.mean_speed,
             });
+            let row = self.samples[self.samples.len() - 1];
+            self.write(|w| w.sample(&row));
         }
+        self.write(|w| w.observe(tick, time, world, broadcasts, target, reference, last));
         self.last = (fm, st);
     }
 
@@ -264,21 +320,64 @@ impl Observer {
             invalid_commands: counters.0,
             checksum: format!("{:016x}", checksum(world)),
             wall_s,
+            run_dir: None,
+            events: Vec::new(),
+            robots_added: 0,
+            robots_killed: 0,
+        }
+    }
+
+    /// Writes the scenario's event history into the run directory, if any.
+    pub fn write_events(&mut self, rows: &[crate::scenario::EventRecord]) {
+        self.write(|w| crate::output::rundir::write_events(w.dir(), rows));
+    }
+
+    /// The figures scenario conditions look at.
+    pub fn live(&self) -> crate::scenario::Live {
+        let (fm, _) = self.last;
+        crate::scenario::Live {
+            entering: fm.entering,
+            coverage: fm.coverage,
+            negotiation_error: fm.error.unwrap_or(fm.spread),
         }
     }
 }
 
 /// Runs an experiment with the in-process executor. `progress` is called
 /// with the share done, now and then.
-pub fn simulate(exp: &Experiment, mut progress: impl FnMut(f64)) -> Outcome {
+pub fn simulate(exp: &Experiment, progress: impl FnMut(f64)) -> Outcome {
+    run_in_process(exp, Observer::new(exp), progress).0
+}
+
+/// Runs an experiment with the in-process executor and records it into the
+/// run directory `dir` (made ready by [`crate::output::rundir::prepare`]).
+/// `summary.json` is left to the caller, who knows the final summary.
+pub fn simulate_recorded(
+    exp: &Experiment,
+    dir: &std::path::Path,
+    progress: impl FnMut(f64),
+) -> Result<(Outcome, Observer), String> {
+    let obs = Observer::new(exp).recording_into(exp, Some(dir))?;
+    Ok(run_in_process(exp, obs, progress))
+}
+
+fn run_in_process(exp: &Experiment, mut obs: Observer, mut progress: impl FnMut(f64)) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
     let Start { setup, world, headings } = start(exp);
     let brains = headings.iter().map(|&h| brain(exp, h)).collect();
     let mut sim = Sim::new(setup, world, brains);
-    let mut obs = Observer::new(exp);
+    sim.hold = exp.runtime.missing == crate::config::Missing::Hold;
+    sim.faults = swarm_runtime::faults::Faults::new(exp.seed);
+    let mut driver = exp.scenario.clone().map(|sc| SimDriver::new(sc, exp));
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
     for _ in 0..ticks {
+        if let Some(d) = &mut driver {
+            d.before_tick(&mut sim, exp, &obs.live());
+            if d.stopped() {
+                break;
+            }
+        }
         let target = sim.setup.target_at(sim.tick);
         sim.step();
         let time = sim.time();
@@ -294,11 +393,21 @@ pub fn simulate(exp: &Experiment, mut progress: impl FnMut(f64)) -> Outcome {
             reference.as_ref(),
             sim.tick == ticks,
         );
+        if let Some(d) = &mut driver {
+            d.after_tick(time, &obs.live());
+        }
         if sim.tick.is_multiple_of(every) {
             progress(sim.tick as f64 / ticks as f64);
         }
     }
     let c = (sim.counters.invalid_commands, sim.counters.neighbour_overflow);
-    let summary = obs.summary(exp, ticks, sim.time(), &sim.world, c, started.elapsed().as_secs_f64());
-    Outcome { summary, samples: obs.samples, world: sim.world, broadcasts: sim.broadcasts }
+    let mut summary = obs.summary(exp, sim.tick, sim.time(), &sim.world, c, started.elapsed().as_secs_f64());
+    if let Some(d) = driver {
+        obs.write_events(&d.records);
+        summary.events = d.stats;
+        summary.robots_added = d.added;
+        summary.robots_killed = d.killed;
+    }
+    let samples = std::mem::take(&mut obs.samples);
+    (Outcome { summary, samples, world: sim.world, broadcasts: sim.broadcasts }, obs)
 }

@@ -8,5 +8,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod experiment;
+pub mod output;
 pub mod run;
+pub mod scenario;
 pub mod trials;

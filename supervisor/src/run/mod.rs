@@ -121,6 +121,13 @@ pub fn run(config_path: &Path, over: &Overrides, misbehave: &[Misbehaviour]) -> 
     for w in &exp.warnings {
         eprintln!("{w}");
     }
+    if let Some(p) = &exp.scenario_path {
+        return Err(InputError::new(
+            Some(p),
+            "`swarm run` does not play scenarios yet: run it with `swarm sim`, which emulates the process faults",
+        )
+        .into());
+    }
     if exp.robots > MAX_ROBOTS {
         return Err(InputError::new(
             Some(config_path),
@@ -205,6 +212,9 @@ fn supervise(
     }
     if let Some(s) = &over.shape {
         cmd.arg("--shape").arg(s);
+    }
+    if let Some(o) = &over.out {
+        cmd.arg("--out").arg(o);
     }
     // A process group of its own, so a terminal's Ctrl-C reaches only the
     // supervisor, which then stops the run in order.

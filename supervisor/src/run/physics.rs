@@ -245,12 +245,12 @@ pub fn run(args: &PhysicsArgs) -> Result<(), String> {
     sys::close_inherited_fds()?;
     sys::die_with_parent(args.parent)?;
     let exp = config::load(&args.config, &args.over).map_err(|e| e.to_string())?;
-    let report = simulate(&exp, &args.namespace)?;
+    let report = simulate(&exp, &args.namespace, args.over.out.as_deref())?;
     let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
     std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
 }
 
-fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
+fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> Result<PhysicsReport, String> {
     let started = Instant::now();
     let n = exp.robots;
     let rt = exp.runtime;
@@ -302,7 +302,7 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
 
     let mut medium = Medium::new(setup.r_sense, setup.max_neighbours);
     let mut hoods = Neighbourhoods::default();
-    let mut obs = Observer::new(exp);
+    let mut obs = Observer::new(exp).recording_into(exp, out)?;
     let mut broadcasts: Vec<Option<Payload>> = vec![None; n];
     let mut commands: Vec<Option<Command>> = vec![None; n];
     let mut last: Vec<Option<Command>> = vec![None; n];
@@ -438,6 +438,7 @@ fn simulate(exp: &Experiment, ns: &Namespace) -> Result<PhysicsReport, String> {
     }
     let end = tick as f64 * setup.dt;
     let summary = obs.summary(exp, tick, end, &world, (invalid, overflow), started.elapsed().as_secs_f64());
+    obs.finish_run(&summary, Some(&latency.serialize()))?;
     Ok(PhysicsReport {
         summary,
         mode: rt.mode,

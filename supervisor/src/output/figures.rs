@@ -1,0 +1,671 @@
+//! The figures of `swarm report` and `swarm trials`, drawn with plotters into
+//! PNG and SVG. Text uses DejaVu Sans embedded in the binary (the `dejavu`
+//! crate), so no system font is needed.
+
+use super::recording::{Frame, RobotState};
+use super::rundir::Event;
+use crate::config::{Experiment, InitialHeading};
+use crate::experiment::Sample;
+use crate::trials::TrialsReport;
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use swarm_agent::formation::GrayShape;
+use swarm_agent::formation::gray::Placement;
+
+const FONT: &str = "sans-serif";
+const CELL: RGBColor = RGBColor(176, 206, 240);
+const ROBOT: RGBColor = RGBColor(25, 25, 35);
+const TRAIL: RGBColor = RGBColor(150, 150, 158);
+const REF: RGBColor = RGBColor(200, 30, 30);
+const FAULT: RGBColor = RGBColor(250, 190, 120);
+
+/// Registers the embedded font with plotters (once).
+pub fn fonts() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+type Out = Result<(), String>;
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws a figure into `dir/name.png` and `dir/name.svg` (one closure per
+/// backend: see [`figure!`](crate::figure)); returns their file names.
+pub fn render<A, B>(dir: &Path, name: &str, size: (u32, u32), png_draw: A, svg_draw: B) -> Result<Vec<String>, String>
+where
+    A: Fn(&DrawingArea<BitMapBackend<'_>, Shift>) -> Out,
+    B: Fn(&DrawingArea<SVGBackend<'_>, Shift>) -> Out,
+{
+    fonts();
+    let png: PathBuf = dir.join(format!("{name}.png"));
+    let svg: PathBuf = dir.join(format!("{name}.svg"));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        png_draw(&root)?;
+        root.present().map_err(|e| format!("{}: {e}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        svg_draw(&root)?;
+        root.present().map_err(|e| format!("{}: {e}", svg.display()))?;
+    }
+    Ok(vec![format!("{name}.png"), format!("{name}.svg")])
+}
+
+/// `figure!(dir, name, size, draw_fn(args…))`: renders `draw_fn(root, args…)`,
+/// generic over the backend, as PNG and SVG.
+#[macro_export]
+macro_rules! figure {
+    ($dir:expr, $name:expr, $size:expr, $f:path, $($arg:expr),* $(,)?) => {
+        $crate::output::figures::render(
+            $dir,
+            $name,
+            $size,
+            |root| $f(root, $($arg),*),
+            |root| $f(root, $($arg),*),
+        )
+    };
+}
+
+/// The initial heading interpretation robots start with (before their first
+/// broadcast the recording has none).
+fn initial_heading(exp: &Experiment) -> f64 {
+    match exp.init_heading {
+        InitialHeading::Fixed(a) => a,
+        InitialHeading::Random => 0.0,
+    }
+}
+
+/// The mean interpretation (position, heading) of a frame; a robot that has not
+/// broadcast yet interprets its own position and the initial heading.
+pub fn mean_interpretation(frame: &Frame, heading0: f64) -> Option<([f64; 2], f64)> {
+    let n = frame.robots.len();
+    if n == 0 {
+        return None;
+    }
+    let (mut p, mut phi) = ([0.0; 2], 0.0);
+    for r in &frame.robots {
+        let (q, a) = r.interp.map_or((r.p, heading0), |i| (i.p, i.phi));
+        p[0] += q[0] / n as f64;
+        p[1] += q[1] / n as f64;
+        phi += a / n as f64;
+    }
+    Some((p, phi))
+}
+
+/// The black cells of the frame's target shape, placed at the mean
+/// interpretation with the cell size of eq. (1) for the live robots, as
+/// world-space quadrilaterals.
+pub fn placed_cells(exp: &Experiment, frame: &Frame) -> Vec<[(f64, f64); 4]> {
+    let Some((centre, phi)) = mean_interpretation(frame, initial_heading(exp)) else {
+        return Vec::new();
+    };
+    let shape: &GrayShape = &exp.shapes[(frame.target as usize).min(exp.shapes.len() - 1)];
+    let cell = shape.cell_size(frame.robots.len(), exp.params.r_avoid);
+    let pl = Placement::new(shape, centre, phi, cell);
+    let mut out = Vec::with_capacity(shape.n_cell);
+    for y in 0..shape.height {
+        for x in 0..shape.width {
+            if shape.xi[y * shape.width + x] == 0.0 {
+                let (cx, cy) = (x as f64, y as f64);
+                let c = |dx: f64, dy: f64| {
+                    let w = pl.to_world([cx + dx, cy + dy]);
+                    (w[0], w[1])
+                };
+                // A hair larger than the cell, so neighbours leave no seam.
+                let h = 0.52;
+                out.push([c(-h, -h), c(h, -h), c(h, h), c(-h, h)]);
+            }
+        }
+    }
+    out
+}
+
+/// Data ranges around `points` with the aspect ratio `w:h` (equal axes).
+fn square_ranges(points: impl Iterator<Item = (f64, f64)>, w: f64, h: f64, pad: f64) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in points {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (mut sx, mut sy) = ((x1 - x0) + 2.0 * pad, (y1 - y0) + 2.0 * pad);
+    if sx / sy < w / h {
+        sx = sy * w / h;
+    } else {
+        sy = sx * h / w;
+    }
+    ((cx - sx / 2.0, cx + sx / 2.0), (cy - sy / 2.0, cy + sy / 2.0))
+}
+
+fn shape_name(exp: &Experiment, target: u32) -> String {
+    let f = &exp.shape_files[(target as usize).min(exp.shape_files.len() - 1)];
+    let stem = f.file_stem().map_or_else(|| format!("shape {target}"), |s| s.to_string_lossy().into_owned());
+    // The run directory's copies are `i-name`.
+    match stem.split_once('-') {
+        Some((i, name)) if !name.is_empty() && i.bytes().all(|b| b.is_ascii_digit()) => name.to_string(),
+        _ => stem,
+    }
+}
+
+/// Per slot, the positions over `frames`.
+fn paths(frames: &[Frame], max_points: usize) -> BTreeMap<u32, Vec<(f64, f64)>> {
+    let step = frames.len().div_ceil(max_points.max(1)).max(1);
+    let mut out: BTreeMap<u32, Vec<(f64, f64)>> = BTreeMap::new();
+    for (k, f) in frames.iter().enumerate() {
+        if k % step != 0 && k + 1 != frames.len() {
+            continue;
+        }
+        for r in &f.robots {
+            out.entry(r.slot).or_default().push((r.p[0], r.p[1]));
+        }
+    }
+    out
+}
+
+const MARGIN: u32 = 12;
+const XLAB: u32 = 36;
+const YLAB: u32 = 52;
+
+/// One snapshot panel: the placed shape, the trails since `from`, the robots.
+fn snapshot_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    exp: &Experiment,
+    frames: &[Frame],
+    from: usize,
+    at: usize,
+) -> Out {
+    let f = &frames[at];
+    let cells = placed_cells(exp, f);
+    let (w, h) = area.dim_in_pixel();
+    let caption = 28;
+    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
+    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
+    let pts = f.robots.iter().map(|r| (r.p[0], r.p[1])).chain(cells.iter().flat_map(|c| c.iter().copied()));
+    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("t = {:.1} s · {}", f.time, shape_name(exp, f.target)), (FONT, 20))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(6)
+        .y_labels(6)
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.filled()))).map_err(err)?;
+    if at > from {
+        for (_, path) in paths(&frames[from..=at], 400) {
+            chart.draw_series(std::iter::once(PathElement::new(path, TRAIL.stroke_width(1)))).map_err(err)?;
+        }
+    }
+    let px_per_m = pw / (x1 - x0);
+    let radius = ((exp.r_body * px_per_m).round() as i32).max(2);
+    chart.draw_series(f.robots.iter().map(|r| Circle::new((r.p[0], r.p[1]), radius, ROBOT.filled()))).map_err(err)?;
+    if let Some(rf) = f.reference {
+        chart.draw_series(std::iter::once(Cross::new((rf[0], rf[1]), 6, REF.stroke_width(2)))).map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Snapshots at the frames `at` (indices), side by side.
+pub fn snapshots<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    exp: &Experiment,
+    frames: &[Frame],
+    at: &[usize],
+) -> Out {
+    let panels = root.split_evenly((1, at.len().max(1)));
+    let mut from = 0;
+    for (area, &k) in panels.iter().zip(at) {
+        snapshot_panel(area, exp, frames, from, k)?;
+        from = k;
+    }
+    Ok(())
+}
+
+/// Every robot's whole trajectory, start (hollow) to end (filled), over the
+/// final shape.
+pub fn trajectories<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, exp: &Experiment, frames: &[Frame]) -> Out {
+    let last = &frames[frames.len() - 1];
+    let cells = placed_cells(exp, last);
+    let all = paths(frames, 600);
+    let (w, h) = root.dim_in_pixel();
+    let caption = 30;
+    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
+    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
+    let pts = all.values().flatten().copied().chain(cells.iter().flat_map(|c| c.iter().copied()));
+    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
+    let mut chart = ChartBuilder::on(root)
+        .caption(format!("Trajectories, t = 0 – {:.1} s ({} robots)", last.time, all.len()), (FONT, 22))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.mix(0.6).filled()))).map_err(err)?;
+    let n = all.len().max(1) as f64;
+    for (k, (_, path)) in all.iter().enumerate() {
+        let colour = HSLColor(k as f64 / n * 0.85, 0.65, 0.42);
+        chart.draw_series(std::iter::once(PathElement::new(path.clone(), colour.stroke_width(1)))).map_err(err)?;
+        if let (Some(a), Some(b)) = (path.first(), path.last()) {
+            chart
+                .draw_series([Circle::new(*a, 3, colour.stroke_width(1)), Circle::new(*b, 3, colour.filled())])
+                .map_err(err)?;
+        }
+    }
+    let reference: Vec<(f64, f64)> = frames.iter().filter_map(|f| f.reference.map(|r| (r[0], r[1]))).collect();
+    if reference.len() > 1 {
+        chart
+            .draw_series(DashedLineSeries::new(reference, 6, 4, REF.stroke_width(2)))
+            .map_err(err)?
+            .label("reference")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], REF.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// A time span to shade: a fault window from events.csv.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Window {
+    pub from: f64,
+    pub to: f64,
+    pub what: String,
+}
+
+/// Fault windows from events: an action `X_start` opens a window that the
+/// next `X_end` (with the same targets) closes; a window still open ends with
+/// the run. Other events are marks.
+pub fn fault_windows(events: &[Event], end: f64) -> (Vec<Window>, Vec<(f64, String)>) {
+    let mut open: Vec<(String, String, f64)> = Vec::new();
+    let mut windows = Vec::new();
+    let mut marks = Vec::new();
+    for e in events {
+        if let Some(what) = e.action.strip_suffix("_start") {
+            open.push((what.to_string(), e.targets.clone(), e.time));
+        } else if let Some(what) = e.action.strip_suffix("_end") {
+            if let Some(i) = open.iter().position(|(w, t, _)| w == what && *t == e.targets) {
+                let (w, _, from) = open.remove(i);
+                windows.push(Window { from, to: e.time, what: w });
+            }
+        } else {
+            marks.push((e.time, e.action.clone()));
+        }
+    }
+    windows.extend(open.into_iter().map(|(what, _, from)| Window { from, to: end, what }));
+    (windows, marks)
+}
+
+/// What the time-series figures share: shape switches, fault windows, marks.
+pub struct Timeline {
+    pub end: f64,
+    pub switches: Vec<(f64, String)>,
+    pub windows: Vec<Window>,
+    pub marks: Vec<(f64, String)>,
+}
+
+impl Timeline {
+    pub fn of(exp: &Experiment, events: &[Event], end: f64) -> Timeline {
+        let switches = exp.targets.iter().map(|&(tick, i)| (tick as f64 * exp.dt, shape_name(exp, i))).collect();
+        let (windows, marks) = fault_windows(events, end);
+        Timeline { end, switches, windows, marks }
+    }
+}
+
+fn timeline<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>, tl: &Timeline, (y0, y1): (f64, f64)) -> Out {
+    chart
+        .draw_series(tl.windows.iter().map(|w| Rectangle::new([(w.from, y0), (w.to, y1)], FAULT.mix(0.35).filled())))
+        .map_err(err)?;
+    for (t, name) in &tl.switches {
+        chart
+            .draw_series(DashedLineSeries::new([(*t, y0), (*t, y1)], 5, 4, BLACK.mix(0.5).stroke_width(1)))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!(" {name}"),
+                (*t, y1),
+                (FONT, 12).into_font().color(&BLACK.mix(0.7)),
+            )))
+            .map_err(err)?;
+    }
+    for (t, _) in &tl.marks {
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(*t, y0), (*t, y1)], FAULT.stroke_width(1))))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Out {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .draw()
+        .map_err(err)
+}
+
+/// The top of a y axis over `values`: 5 % above the largest, or 1 when all
+/// are (nearly) zero.
+fn headroom(values: impl Iterator<Item = f64>) -> f64 {
+    let m = values.filter(|v| v.is_finite()).fold(0.0, f64::max);
+    if m > 1e-9 { m * 1.05 } else { 1.0 }
+}
+
+/// Entering rate and coverage (%), and uniformity, over time.
+pub fn metrics<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, samples: &[Sample], tl: &Timeline) -> Out {
+    let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 * 55 / 100);
+    let end = tl.end.max(1e-9);
+    let mut c = ChartBuilder::on(&top)
+        .caption("Entering rate and coverage", (FONT, 20))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB + 8)
+        .build_cartesian_2d(0.0..end, 0.0..105.0)
+        .map_err(err)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("%")
+        .label_style((FONT, 13))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(err)?;
+    timeline(&mut c, tl, (0.0, 105.0))?;
+    let blue = RGBColor(31, 119, 180);
+    let green = RGBColor(44, 160, 44);
+    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, 100.0 * s.entering)), blue.stroke_width(2)))
+        .map_err(err)?
+        .label("entering rate")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, 100.0 * s.coverage)), green.stroke_width(2)))
+        .map_err(err)?
+        .label("coverage")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
+    legend(&mut c)?;
+
+    let umax = headroom(samples.iter().map(|s| s.uniformity));
+    let mut c = ChartBuilder::on(&bottom)
+        .caption("Uniformity (Σ (d_i − mean d)²)", (FONT, 18))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB + 8)
+        .build_cartesian_2d(0.0..end, 0.0..umax)
+        .map_err(err)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("uniformity (m²)")
+        .label_style((FONT, 13))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(err)?;
+    timeline(&mut c, tl, (0.0, umax))?;
+    let orange = RGBColor(214, 96, 39);
+    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, s.uniformity)), orange.stroke_width(2)))
+        .map_err(err)?;
+    Ok(())
+}
+
+/// Per robot, the distance of its interpretation from the reference (or, with
+/// none, from the mean interpretation) and its heading error, over time.
+pub struct Negotiation {
+    pub against_reference: bool,
+    pub position: BTreeMap<u32, Vec<(f64, f64)>>,
+    pub heading: BTreeMap<u32, Vec<(f64, f64)>>,
+}
+
+impl Negotiation {
+    pub fn of(frames: &[Frame], heading0: f64) -> Negotiation {
+        let against_reference = frames.iter().any(|f| f.reference.is_some());
+        let mut position: BTreeMap<u32, Vec<(f64, f64)>> = BTreeMap::new();
+        let mut heading: BTreeMap<u32, Vec<(f64, f64)>> = BTreeMap::new();
+        for f in frames {
+            let Some((mean, mphi)) = mean_interpretation(f, heading0) else { continue };
+            let (target, tphi) = match f.reference {
+                Some(r) => ([r[0], r[1]], r[2]),
+                None => (mean, mphi),
+            };
+            for r in &f.robots {
+                let RobotState { slot, p, interp, .. } = *r;
+                let (q, a) = interp.map_or((p, heading0), |i| (i.p, i.phi));
+                position.entry(slot).or_default().push((f.time, (q[0] - target[0]).hypot(q[1] - target[1])));
+                heading.entry(slot).or_default().push((f.time, (a - tphi).abs()));
+            }
+        }
+        Negotiation { against_reference, position, heading }
+    }
+}
+
+fn mean_series(series: &BTreeMap<u32, Vec<(f64, f64)>>) -> Vec<(f64, f64)> {
+    let mut acc: BTreeMap<u64, (f64, f64, usize)> = BTreeMap::new();
+    for s in series.values() {
+        for &(t, v) in s {
+            let e = acc.entry(t.to_bits()).or_insert((t, 0.0, 0));
+            e.1 += v;
+            e.2 += 1;
+        }
+    }
+    let mut out: Vec<(f64, f64)> = acc.into_values().map(|(t, s, n)| (t, s / n as f64)).collect();
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// Fig. 3(e): the negotiation error of every robot, and their mean.
+pub fn negotiation<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, neg: &Negotiation, tl: &Timeline) -> Out {
+    let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 / 2);
+    let end = tl.end.max(1e-9);
+    let what = if neg.against_reference { "the reference" } else { "the mean interpretation" };
+    let panels = [
+        (&top, &neg.position, format!("Position error: |p_c,i − p| to {what}"), "error (m)"),
+        (&bottom, &neg.heading, format!("Heading error: |φ_c,i − φ| to {what}"), "error (rad)"),
+    ];
+    for (area, series, title, ylab) in panels {
+        let ymax = headroom(series.values().flatten().map(|p| p.1));
+        let mut c = ChartBuilder::on(area)
+            .caption(title, (FONT, 18))
+            .margin(MARGIN)
+            .x_label_area_size(XLAB)
+            .y_label_area_size(YLAB + 8)
+            .build_cartesian_2d(0.0..end, 0.0..ymax)
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(ylab)
+            .label_style((FONT, 13))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(err)?;
+        timeline(&mut c, tl, (0.0, ymax))?;
+        let faint = RGBColor(70, 110, 180).mix(0.25);
+        for s in series.values() {
+            c.draw_series(std::iter::once(PathElement::new(s.clone(), faint.stroke_width(1)))).map_err(err)?;
+        }
+        c.draw_series(std::iter::once(PathElement::new(vec![], faint.stroke_width(1))))
+            .map_err(err)?
+            .label("each robot")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], faint.stroke_width(2)));
+        c.draw_series(LineSeries::new(mean_series(series), BLACK.stroke_width(2)))
+            .map_err(err)?
+            .label("mean")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        legend(&mut c)?;
+    }
+    Ok(())
+}
+
+/// One hop's latency histogram: `(bucket low µs, bucket high µs, count)`.
+pub struct HopHistogram {
+    pub name: String,
+    pub count: u64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub buckets: Vec<(f64, f64, u64)>,
+}
+
+/// The loop-latency histograms, one panel per hop, log-scaled time.
+pub fn latency<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hops: &[HopHistogram]) -> Out {
+    let panels = root.split_evenly((hops.len().max(1), 1));
+    for (area, h) in panels.iter().zip(hops) {
+        let lo = h.buckets.iter().map(|b| b.0).fold(f64::INFINITY, f64::min).max(0.01);
+        let hi = h.buckets.iter().map(|b| b.1).fold(0.0, f64::max).max(lo * 10.0);
+        let top = h.buckets.iter().map(|b| b.2).max().unwrap_or(1).max(1) as f64 * 1.1;
+        let mut c = ChartBuilder::on(area)
+            .caption(
+                format!(
+                    "{}: {} samples, p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                    h.name, h.count, h.p50, h.p99, h.max
+                ),
+                (FONT, 16),
+            )
+            .margin(MARGIN)
+            .x_label_area_size(XLAB)
+            .y_label_area_size(YLAB + 8)
+            .build_cartesian_2d((lo * 0.9..hi * 1.1).log_scale(), 0.0..top)
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("µs")
+            .y_desc("count")
+            .label_style((FONT, 12))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(err)?;
+        let bar = RGBColor(60, 110, 170);
+        c.draw_series(h.buckets.iter().map(|&(a, b, n)| Rectangle::new([(a, 0.0), (b, n as f64)], bar.filled())))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Fig. 3(b) style: each figure's spread over the trials, as a box (quartiles),
+/// whiskers (min, max), the median, and every trial as a dot.
+pub fn trials<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &TrialsReport) -> Out {
+    let (title, rest) = root.split_vertically(40);
+    title
+        .draw_text(
+            &format!(
+                "{} — {} robots, {} trials (seeds {}–{}), {} converged",
+                r.config.rsplit('/').next().unwrap_or(&r.config),
+                r.robots,
+                r.trials,
+                r.first_seed,
+                r.first_seed + r.trials as u64 - 1,
+                r.converged
+            ),
+            &(FONT, 20).into_font().into(),
+            (16, 10),
+        )
+        .map_err(err)?;
+    type Pick = fn(&crate::experiment::Summary) -> Option<f64>;
+    let figures: [(&str, &str, Pick); 6] = [
+        ("convergence time", "s", |s| s.convergence_time_s),
+        ("entering rate", "%", |s| Some(100.0 * s.entering_rate)),
+        ("coverage rate", "%", |s| Some(100.0 * s.coverage_rate)),
+        ("uniformity", "m²", |s| Some(s.uniformity)),
+        ("min distance", "m", |s| s.min_distance_m),
+        ("negotiation error", "m", |s| Some(s.negotiation_error_m)),
+    ];
+    let panels = rest.split_evenly((2, 3));
+    for (area, (name, unit, pick)) in panels.iter().zip(figures) {
+        let mut v: Vec<f64> = r.runs.iter().filter_map(pick).filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let caption = if v.len() < r.runs.len() {
+            format!("{name} ({}/{} trials)", v.len(), r.runs.len())
+        } else {
+            name.to_string()
+        };
+        let (lo, hi) = match (v.first(), v.last()) {
+            (Some(a), Some(b)) => (*a, *b),
+            _ => (0.0, 1.0),
+        };
+        let pad = ((hi - lo) * 0.15).max(hi.abs() * 0.02).max(1e-3);
+        let mut c = ChartBuilder::on(area)
+            .caption(caption, (FONT, 16))
+            .margin(MARGIN)
+            .x_label_area_size(10)
+            .y_label_area_size(YLAB + 8)
+            .build_cartesian_2d(-1.0..1.0, (lo - pad)..(hi + pad))
+            .map_err(err)?;
+        c.configure_mesh()
+            .disable_x_mesh()
+            .disable_x_axis()
+            .y_desc(unit)
+            .label_style((FONT, 12))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(err)?;
+        if v.is_empty() {
+            continue;
+        }
+        let q = |p: f64| {
+            let x = p * (v.len() - 1) as f64;
+            let (i, f) = (x.floor() as usize, x - x.floor());
+            v[i] + (v[(i + 1).min(v.len() - 1)] - v[i]) * f
+        };
+        let (q1, med, q3) = (q(0.25), q(0.5), q(0.75));
+        let boxc = RGBColor(70, 120, 190);
+        c.draw_series([
+            Rectangle::new([(-0.35, q1), (0.35, q3)], boxc.mix(0.25).filled()),
+            Rectangle::new([(-0.35, q1), (0.35, q3)], boxc.stroke_width(1)),
+        ])
+        .map_err(err)?;
+        c.draw_series([
+            PathElement::new(vec![(-0.35, med), (0.35, med)], BLACK.stroke_width(2)),
+            PathElement::new(vec![(0.0, lo), (0.0, q1)], boxc.stroke_width(1)),
+            PathElement::new(vec![(0.0, q3), (0.0, hi)], boxc.stroke_width(1)),
+            PathElement::new(vec![(-0.15, lo), (0.15, lo)], boxc.stroke_width(1)),
+            PathElement::new(vec![(-0.15, hi), (0.15, hi)], boxc.stroke_width(1)),
+        ])
+        .map_err(err)?;
+        // Trials as dots, spread sideways by a fixed pattern (no randomness).
+        let n = v.len().max(1);
+        c.draw_series(r.runs.iter().filter_map(pick).filter(|x| x.is_finite()).enumerate().map(|(i, y)| {
+            let x = 0.55 + 0.3 * ((i * 7919) % n) as f64 / n as f64;
+            Circle::new((x, y), 3, RGBColor(200, 80, 40).filled())
+        }))
+        .map_err(err)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,367 @@
+//! `swarm report RUN_DIR`: figures (PNG and SVG) and `report.md` linking them
+//! with the summary table.
+
+use super::figures::{self, HopHistogram, Negotiation, Timeline};
+use super::rundir::RunDir;
+use crate::config::InitialHeading;
+use crate::figure;
+use std::fmt::Write as _;
+
+pub const REPORT: &str = "report.md";
+
+/// The default snapshot times: start, middle, end, and the last frame before
+/// each shape switch (the previous shape at its best).
+pub fn default_times(rd: &RunDir) -> Vec<f64> {
+    let frames = &rd.recording.frames;
+    let end = frames[frames.len() - 1].time;
+    let mut t = vec![0.0, end / 2.0, end];
+    for &(tick, _) in &rd.exp.targets {
+        let at = tick as f64 * rd.exp.dt;
+        if at < end {
+            // The last recorded frame before the switch.
+            if let Some(f) = frames.iter().rev().find(|f| f.tick < tick) {
+                t.push(f.time);
+            }
+        }
+    }
+    t.sort_by(f64::total_cmp);
+    // A middle within a second of another time adds nothing.
+    let mut out: Vec<f64> = Vec::new();
+    for x in t {
+        if out.last().is_none_or(|l| x - l > 1.0) {
+            out.push(x);
+        } else if x == end {
+            *out.last_mut().expect("not empty") = x;
+        }
+    }
+    out
+}
+
+/// Indices of the frames nearest `times`, in time order, without repeats.
+pub fn frames_at(rd: &RunDir, times: &[f64]) -> Vec<usize> {
+    let frames = &rd.recording.frames;
+    let mut idx: Vec<usize> = times
+        .iter()
+        .map(|&t| {
+            let k = frames.partition_point(|f| f.time < t);
+            match k {
+                0 => 0,
+                k if k >= frames.len() => frames.len() - 1,
+                k if (frames[k].time - t).abs() < (t - frames[k - 1].time).abs() => k,
+                k => k - 1,
+            }
+        })
+        .collect();
+    idx.sort_unstable();
+    idx.dedup();
+    idx
+}
+
+fn b64_value(c: u8) -> Option<u32> {
+    Some(match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => return None,
+    } as u32)
+}
+
+/// Standard base64 (with padding) to bytes.
+pub fn base64_decode(s: &str) -> Option<Vec<u8>> {
+    let s = s.trim().trim_end_matches('=');
+    let mut out = Vec::with_capacity(s.len() * 3 / 4);
+    let (mut acc, mut bits) = (0u32, 0);
+    for c in s.bytes() {
+        acc = (acc << 6) | b64_value(c)?;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    Some(out)
+}
+
+/// Reads `latency.hdr` (`name base64` per line, HDR V2) into histograms of
+/// log-spaced buckets, µs. Hops with no samples are left out; unreadable
+/// lines are skipped (with a warning).
+pub fn latency_histograms(text: &str, warnings: &mut Vec<String>) -> Vec<HopHistogram> {
+    let mut out = Vec::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let Some((name, data)) = line.split_once(' ') else {
+            warnings.push(format!("latency.hdr: a line without `name data`: {line:.40}"));
+            continue;
+        };
+        let h = base64_decode(data).and_then(|bytes| {
+            hdrhistogram::serialization::Deserializer::new().deserialize::<u64, _>(&mut bytes.as_slice()).ok()
+        });
+        let Some(h) = h else {
+            warnings.push(format!("latency.hdr: the histogram of {name} is unreadable"));
+            continue;
+        };
+        if h.is_empty() {
+            continue;
+        }
+        let us = |ns: u64| ns as f64 / 1e3;
+        let (lo, hi) = (us(h.min().max(1)), us(h.max().max(1)).max(us(h.min().max(1)) * 1.0001));
+        let bins = 48;
+        let ratio = (hi / lo).powf(1.0 / bins as f64);
+        let mut buckets: Vec<(f64, f64, u64)> =
+            (0..bins).map(|i| (lo * ratio.powi(i), lo * ratio.powi(i + 1), 0)).collect();
+        for v in h.iter_recorded() {
+            let x = us(v.value_iterated_to());
+            let i = (((x / lo).ln() / ratio.ln()).floor().max(0.0) as usize).min(bins as usize - 1);
+            buckets[i].2 += v.count_at_value();
+        }
+        out.push(HopHistogram {
+            name: name.to_string(),
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.5)),
+            p99: us(h.value_at_quantile(0.99)),
+            max: us(h.max()),
+            buckets,
+        });
+    }
+    out
+}
+
+fn cell(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Null => "—".into(),
+        serde_json::Value::Number(n) => match (n.as_u64(), n.as_i64(), n.as_f64()) {
+            (Some(u), _, _) => u.to_string(),
+            (_, Some(i), _) => i.to_string(),
+            (_, _, Some(f)) if f != 0.0 && (f.abs() < 1e-3 || f.abs() >= 1e6) => format!("{f:.4e}"),
+            (_, _, Some(f)) => format!("{f:.4}"),
+            _ => n.to_string(),
+        },
+        serde_json::Value::String(s) => format!("`{s}`"),
+        other => format!("`{other}`"),
+    }
+}
+
+/// Table rows of a summary object: nested objects flattened as `a.b`.
+fn rows(prefix: &str, v: &serde_json::Value, out: &mut String) {
+    if let serde_json::Value::Object(m) = v {
+        for (k, v) in m {
+            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            match v {
+                serde_json::Value::Object(_) => rows(&key, v, out),
+                _ => {
+                    let _ = writeln!(out, "| {key} | {} |", cell(v));
+                }
+            }
+        }
+    }
+}
+
+/// The summary's headline figures: key, label, scale (`None`: as is), unit.
+const KEY_FIGURES: [(&str, &str, Option<f64>, &str); 18] = [
+    ("robots", "robots at the end", None, ""),
+    ("duration_s", "simulated", Some(1.0), " s"),
+    ("convergence_time_s", "convergence time (100 % entering)", Some(1.0), " s"),
+    ("entering_rate", "entering rate", Some(100.0), " %"),
+    ("coverage_rate", "coverage rate", Some(100.0), " %"),
+    ("uniformity", "uniformity", Some(1.0), " m²"),
+    ("min_distance_m", "min distance over the run", Some(1.0), " m"),
+    ("collisions", "collisions (contact onsets)", None, ""),
+    ("negotiation_error_m", "negotiation error", Some(1.0), " m"),
+    ("negotiation_settled_s", "negotiation settled (< 0.1 m) from", Some(1.0), " s"),
+    ("heading_error_rad", "heading error", Some(1.0), " rad"),
+    ("mean_speed_mps", "mean speed", Some(1.0), " m/s"),
+    ("invalid_commands", "invalid commands", None, ""),
+    ("mode", "runtime mode", None, ""),
+    ("deadline_misses", "deadline misses", None, ""),
+    ("robots_lost", "robots lost", None, ""),
+    ("tick_latency_us.p99", "tick latency p99", Some(1.0), " µs"),
+    ("checksum", "checksum of the final state", None, ""),
+];
+
+/// What `report` wrote.
+pub struct Written {
+    /// Files written, relative to the run directory (`report.md` last).
+    pub files: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Writes every figure and `report.md` into the run directory. `at`: snapshot
+/// times in seconds (default: see [`default_times`]).
+pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, String> {
+    let dir = rd.path.as_path();
+    let exp = &rd.exp;
+    let frames = &rd.recording.frames;
+    let end = frames[frames.len() - 1].time;
+    let mut warnings = rd.warnings.clone();
+    let times = match at {
+        Some(t) => {
+            for x in t.iter().filter(|x| **x > end + 1e-9) {
+                warnings.push(format!("--at {x}: after the recording's end ({end:.2} s): the last frame is shown"));
+            }
+            t.to_vec()
+        }
+        None => default_times(rd),
+    };
+    let idx = frames_at(rd, &times);
+    let tl = Timeline::of(exp, &rd.events, end);
+    let heading0 = match exp.init_heading {
+        InitialHeading::Fixed(a) => a,
+        InitialHeading::Random => 0.0,
+    };
+    let mut files = Vec::new();
+    let mut md = String::new();
+    let m = &rd.manifest;
+    let _ = writeln!(md, "# Run report: {} (`swarm {}`)\n", m.config_name, m.executor);
+    let _ = writeln!(
+        md,
+        "Config `{}` · {} robots · seed {} · {:.2} s recorded ({} frames, every {} ticks of {} s) · written {} by swarm {}\n",
+        m.config_path,
+        rd.recording.header.robots,
+        rd.recording.header.seed,
+        end,
+        frames.len(),
+        rd.recording.header.record_every,
+        rd.recording.header.dt,
+        m.created_utc,
+        m.swarm_version
+    );
+    if !warnings.is_empty() {
+        let _ = writeln!(md, "**Warnings**\n");
+        for w in &warnings {
+            let _ = writeln!(md, "- {w}");
+        }
+        let _ = writeln!(md);
+    }
+    let _ = writeln!(md, "## Summary\n");
+    match &rd.summary {
+        Some(s) => {
+            let _ = writeln!(md, "| figure | value |\n|---|---|");
+            for (key, label, scale, unit) in KEY_FIGURES {
+                let v = key.split('.').try_fold(s, |v, k| v.get(k));
+                if let Some(v) = v {
+                    let text = match (v.as_f64(), scale) {
+                        (Some(x), Some(k)) if x != 0.0 && (x * k).abs() < 0.01 => format!("{:.2e}{unit}", x * k),
+                        (Some(x), Some(k)) => format!("{:.3}{unit}", x * k),
+                        _ => format!("{}{}", cell(v), if v.is_null() { "" } else { unit }),
+                    };
+                    let _ = writeln!(md, "| {label} | {text} |");
+                }
+            }
+            let _ = writeln!(
+                md,
+                "\n<details><summary>Every field of summary.json</summary>\n\n| field | value |\n|---|---|"
+            );
+            rows("", s, &mut md);
+            let _ = writeln!(md, "\n</details>\n\nThe same object is in [summary.json](summary.json).\n");
+        }
+        None => {
+            let _ = writeln!(md, "The run did not finish: there is no summary.json.\n");
+        }
+    }
+
+    let panels = idx.len() as u32;
+    let f = figure!(dir, "snapshots", (430 * panels, 480), figures::snapshots, exp, frames, &idx)?;
+    let times_s: Vec<String> = idx.iter().map(|&k| format!("{:.1} s", frames[k].time)).collect();
+    let _ = writeln!(
+        md,
+        "## Snapshots\n\nAt {}: robots (dots), their paths since the previous snapshot (grey), and the target shape placed at the mean interpretation (blue cells){}.\n\n![snapshots]({})\n\n[SVG]({})\n",
+        times_s.join(", "),
+        if frames.iter().any(|f| f.reference.is_some()) { "; the red cross is the reference" } else { "" },
+        f[0],
+        f[1]
+    );
+    files.extend(f);
+
+    let f = figure!(dir, "trajectories", (820, 820), figures::trajectories, exp, frames)?;
+    let _ = writeln!(
+        md,
+        "## Trajectories\n\nEvery robot from its start (hollow) to its end (filled), over the final shape.\n\n![trajectories]({})\n\n[SVG]({})\n",
+        f[0], f[1]
+    );
+    files.extend(f);
+
+    match &rd.samples {
+        Some(samples) if !samples.is_empty() => {
+            let f = figure!(dir, "metrics", (1000, 720), figures::metrics, samples, &tl)?;
+            let _ = writeln!(
+                md,
+                "## Formation over time\n\nEntering rate, coverage and uniformity, from [metrics.csv](metrics.csv); dashed lines are shape switches{}.\n\n![metrics]({})\n\n[SVG]({})\n",
+                if tl.windows.is_empty() && tl.marks.is_empty() {
+                    String::new()
+                } else {
+                    format!(", shaded bands fault windows ({} from [events.csv](events.csv))", tl.windows.len())
+                },
+                f[0],
+                f[1]
+            );
+            files.extend(f);
+        }
+        _ => {
+            let _ = writeln!(md, "## Formation over time\n\nNo metric samples (metrics.csv is missing or empty).\n");
+        }
+    }
+
+    let neg = Negotiation::of(frames, heading0);
+    let f = figure!(dir, "negotiation", (1000, 720), figures::negotiation, &neg, &tl)?;
+    let _ = writeln!(
+        md,
+        "## Negotiation error\n\nEach robot's interpretation against {} (Fig. 3(e) of the paper), from the recording.\n\n![negotiation]({})\n\n[SVG]({})\n",
+        if neg.against_reference { "the reference" } else { "the mean interpretation (no reference in this run)" },
+        f[0],
+        f[1]
+    );
+    files.extend(f);
+
+    if let Some(text) = &rd.latency {
+        let hops = latency_histograms(text, &mut warnings);
+        if !hops.is_empty() {
+            let f = figure!(dir, "latency", (1000, 210 * hops.len() as u32), figures::latency, &hops)?;
+            let _ = writeln!(
+                md,
+                "## Loop latency\n\nHDR histograms of each hop of the control loop, from [latency.hdr](latency.hdr).\n\n![latency]({})\n\n[SVG]({})\n",
+                f[0], f[1]
+            );
+            files.extend(f);
+        }
+    }
+    // The data files, those that exist (a crashed run may lack some).
+    let data: Vec<String> = ["config.toml", "overrides.json", "metrics.csv", "events.csv", "recording.bin"]
+        .iter()
+        .filter(|n| dir.join(n).is_file())
+        .map(|n| format!("[{n}]({n})"))
+        .collect();
+    let _ = writeln!(md, "## Data\n\n{} (`swarm export RUN_DIR --csv` turns the recording into CSV)", data.join(" · "));
+    std::fs::write(dir.join(REPORT), md).map_err(|e| format!("{}: {e}", dir.join(REPORT).display()))?;
+    files.push(REPORT.to_string());
+    Ok(Written { files, warnings })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_decodes_the_standard() {
+        assert_eq!(base64_decode("TWFu").unwrap(), b"Man");
+        assert_eq!(base64_decode("TWE=").unwrap(), b"Ma");
+        assert_eq!(base64_decode("TQ==").unwrap(), b"M");
+        assert_eq!(base64_decode("T!=="), None);
+    }
+
+    #[test]
+    fn latency_file_round_trips_through_hdr() {
+        let mut l = swarm_runtime::latency::Latency::new(2);
+        for i in 1..=500u64 {
+            l.record_loop((i % 2) as usize, i * 1000);
+        }
+        let mut w = Vec::new();
+        let hops = latency_histograms(&l.serialize(), &mut w);
+        assert!(w.is_empty(), "{w:?}");
+        let lp = hops.iter().find(|h| h.name == "loop").expect("loop hop");
+        assert_eq!(lp.count, 500);
+        assert_eq!(lp.buckets.iter().map(|b| b.2).sum::<u64>(), 500);
+        assert!((lp.p50 - 250.0).abs() < 2.0, "{}", lp.p50);
+    }
+}

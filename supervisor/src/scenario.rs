@@ -1,0 +1,1070 @@
+//! Scenarios: a TOML timeline of membership changes and faults.
+//!
+//! ```toml
+//! seed = 7                      # random selections (default: the run's seed)
+//!
+//! [[event]]
+//! name = "formed"               # optional, for `after`
+//! when = { metric = "entering", at_least = 1.0, for = 2.0 }
+//! action = "kill"
+//! percent = 10                  # or count = 3
+//! select = "random"             # random | centroid | boundary | region (with region = [x0, y0, x1, y1])
+//!
+//! [[event]]
+//! after = { event = "formed", delay = 5.0 }
+//! action = "add"
+//! count = 2
+//! place = [12.0, 0.0]           # or place = "edge"
+//! ```
+//!
+//! Triggers: `at` (simulated seconds), `when` (a live metric held for a while),
+//! `after` (another event plus a delay). `every` + `times` repeat an event.
+//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape,
+//! reference, stop.
+
+use crate::config::locate;
+use crate::error::{InputError, line_col};
+use serde::Deserialize;
+use std::path::Path;
+
+/// What an event does.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Action {
+    Add,
+    Kill,
+    Remove,
+    Freeze,
+    Restart,
+    Link,
+    Noise,
+    Partition,
+    Shape,
+    Reference,
+    Stop,
+}
+
+impl Action {
+    pub fn name(self) -> &'static str {
+        match self {
+            Action::Add => "add",
+            Action::Kill => "kill",
+            Action::Remove => "remove",
+            Action::Freeze => "freeze",
+            Action::Restart => "restart",
+            Action::Link => "link",
+            Action::Noise => "noise",
+            Action::Partition => "partition",
+            Action::Shape => "shape",
+            Action::Reference => "reference",
+            Action::Stop => "stop",
+        }
+    }
+
+    /// Actions that pick existing robots.
+    fn selects(self) -> bool {
+        matches!(self, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Link | Action::Noise)
+    }
+
+    /// Actions that last `duration` seconds.
+    fn lasts(self) -> bool {
+        matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition)
+    }
+}
+
+/// Which robots an action picks.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Select {
+    #[default]
+    Random,
+    /// Nearest the swarm's centroid.
+    Centroid,
+    /// Farthest from the centroid.
+    Boundary,
+    /// Inside `region`.
+    Region,
+}
+
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct When {
+    /// `entering`, `coverage` or `negotiation_error`.
+    pub metric: String,
+    pub at_least: Option<f64>,
+    pub at_most: Option<f64>,
+    /// Held for this long, s.
+    #[serde(default, rename = "for")]
+    pub hold: f64,
+}
+
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct After {
+    pub event: String,
+    #[serde(default)]
+    pub delay: f64,
+}
+
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+#[serde(untagged)]
+pub enum Place {
+    Point([f64; 2]),
+    Word(String),
+}
+
+/// One event as written.
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Event {
+    pub name: Option<String>,
+    pub at: Option<f64>,
+    pub when: Option<When>,
+    pub after: Option<After>,
+    pub action: Action,
+    pub count: Option<i64>,
+    pub percent: Option<f64>,
+    #[serde(default)]
+    pub select: Select,
+    pub region: Option<[f64; 4]>,
+    pub place: Option<Place>,
+    pub duration: Option<f64>,
+    #[serde(default)]
+    pub inert: bool,
+    pub drop: Option<f64>,
+    pub delay: Option<i64>,
+    pub jitter: Option<i64>,
+    pub duplicate: Option<f64>,
+    pub std: Option<f64>,
+    pub line: Option<[f64; 4]>,
+    pub shape: Option<i64>,
+    pub every: Option<f64>,
+    /// With `every`: how many times in all.
+    pub times: Option<i64>,
+    pub trajectory: Option<toml::Value>,
+}
+
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct File {
+    seed: Option<u64>,
+    #[serde(default)]
+    event: Vec<Event>,
+}
+
+/// A checked scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub seed: Option<u64>,
+    pub events: Vec<Event>,
+    pub source: String,
+}
+
+/// Limits a scenario is checked against.
+pub struct Bounds {
+    pub robots: usize,
+    pub max_robots: usize,
+    pub shapes: usize,
+}
+
+/// Parses and checks a scenario file's text.
+pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputError> {
+    let file: File = toml::from_str(src).map_err(|e| match e.span() {
+        Some(s) => {
+            let (l, c) = line_col(src, s.start);
+            InputError::at(path, l, c, e.message().trim().to_string())
+        }
+        None => InputError::new(Some(path), e.message().trim().to_string()),
+    })?;
+    let at = |i: usize, key: &str, msg: String| -> InputError {
+        let idx = i.to_string();
+        match locate(src, &["event", &idx, key]).or_else(|| locate(src, &["event", &idx])) {
+            Some((l, c)) => InputError::at(path, l, c, msg),
+            None => InputError::new(Some(path), msg),
+        }
+    };
+    let names: Vec<&str> = file.event.iter().filter_map(|e| e.name.as_deref()).collect();
+    // Every added robot takes a new slot (slots of dead robots are not reused).
+    let robots = bounds.robots as i64;
+    let mut slots = robots;
+    for (i, e) in file.event.iter().enumerate() {
+        let triggers = e.at.is_some() as u8 + e.when.is_some() as u8 + e.after.is_some() as u8;
+        if triggers != 1 {
+            return Err(at(i, "action", "each event needs exactly one trigger: `at`, `when` or `after`".into()));
+        }
+        if let Some(t) = e.at
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(at(i, "at", format!("`at` is a time in seconds, at least 0, got {t}")));
+        }
+        if let Some(w) = &e.when {
+            if !["entering", "coverage", "negotiation_error"].contains(&w.metric.as_str()) {
+                return Err(at(
+                    i,
+                    "when",
+                    format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
+                ));
+            }
+            if w.at_least.is_some() == w.at_most.is_some() {
+                return Err(at(i, "when", "`when` needs exactly one of `at_least` and `at_most`".into()));
+            }
+            if w.hold.is_nan() || w.hold < 0.0 {
+                return Err(at(i, "when", "`for` must be at least 0 seconds".into()));
+            }
+        }
+        if let Some(a) = &e.after {
+            if !names.contains(&a.event.as_str()) {
+                return Err(at(i, "after", format!("no event is named {:?}", a.event)));
+            }
+            if a.delay.is_nan() || a.delay < 0.0 {
+                return Err(at(i, "after", "`delay` must be at least 0 seconds".into()));
+            }
+        }
+        let n = match (e.count, e.percent) {
+            (Some(_), Some(_)) => return Err(at(i, "count", "give `count` or `percent`, not both".into())),
+            (Some(c), None) if c <= 0 => return Err(at(i, "count", format!("`count` must be at least 1, got {c}"))),
+            (Some(c), None) => c,
+            (None, Some(p)) if !(p > 0.0 && p <= 100.0) => {
+                return Err(at(i, "percent", format!("`percent` is in (0, 100], got {p}")));
+            }
+            (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
+            (None, None) => 1,
+        };
+        if e.inert {
+            return Err(at(
+                i,
+                "inert",
+                "inert bodies (a killed robot left as an obstacle) are not built yet: leave `inert` out".into(),
+            ));
+        }
+        if e.action.selects() && e.select == Select::Region && e.region.is_none() {
+            return Err(at(i, "select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
+        }
+        if let Some(r) = e.region
+            && !(r[0] < r[2] && r[1] < r[3])
+        {
+            return Err(at(
+                i,
+                "region",
+                "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into(),
+            ));
+        }
+        if e.action.lasts() {
+            match e.duration {
+                Some(d) if d.is_finite() && d > 0.0 => {}
+                _ => return Err(at(i, "action", format!("`{}` needs a positive `duration` (s)", e.action.name()))),
+            }
+        }
+        if e.every.is_some() != e.times.is_some()
+            || e.every.is_some_and(|p| p.is_nan() || p <= 0.0)
+            || e.times.is_some_and(|n| n < 1)
+        {
+            return Err(at(
+                i,
+                "every",
+                "repeat with both `every` (a positive period, s) and `times` (at least 1)".into(),
+            ));
+        }
+        match e.action {
+            Action::Add => {
+                slots += n * e.times.unwrap_or(1);
+                if slots as usize > bounds.max_robots {
+                    return Err(at(
+                        i,
+                        "count",
+                        format!(
+                            "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
+                            bounds.max_robots
+                        ),
+                    ));
+                }
+                if let Some(Place::Word(w)) = &e.place
+                    && w != "edge"
+                {
+                    return Err(at(i, "place", format!("`place` is [x, y] or \"edge\", got {w:?}")));
+                }
+            }
+            Action::Link => {
+                for (k, v) in [("drop", e.drop), ("duplicate", e.duplicate)] {
+                    if let Some(p) = v
+                        && !(0.0..=1.0).contains(&p)
+                    {
+                        return Err(at(i, k, format!("`{k}` is a probability in [0, 1], got {p}")));
+                    }
+                }
+                for (k, v) in [("delay", e.delay), ("jitter", e.jitter)] {
+                    if let Some(d) = v
+                        && !(0..=1000).contains(&d)
+                    {
+                        return Err(at(i, k, format!("`{k}` is a number of ticks in 0..=1000, got {d}")));
+                    }
+                }
+            }
+            Action::Noise if !e.std.is_some_and(|s| s.is_finite() && s >= 0.0) => {
+                return Err(at(i, "action", "`noise` needs `std` (m), at least 0".into()));
+            }
+            Action::Partition if e.line.is_some() == e.region.is_some() => {
+                return Err(at(
+                    i,
+                    "action",
+                    "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into(),
+                ));
+            }
+            Action::Shape => match e.shape {
+                Some(s) if s >= 0 && (s as usize) < bounds.shapes => {}
+                _ => {
+                    return Err(at(
+                        i,
+                        "shape",
+                        format!(
+                            "`shape` is the index of one of the config's {} shapes (0 = formation.shape)",
+                            bounds.shapes
+                        ),
+                    ));
+                }
+            },
+            Action::Reference => match &e.trajectory {
+                None => {
+                    return Err(at(
+                        i,
+                        "action",
+                        "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into(),
+                    ));
+                }
+                Some(v) => {
+                    if let Err(msg) = crate::config::parse_trajectory(v) {
+                        return Err(at(i, "trajectory", format!("bad trajectory: {msg}")));
+                    }
+                }
+            },
+            _ => {}
+        }
+    }
+    Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
+}
+
+/// Reads and checks a scenario file.
+pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
+    let src =
+        std::fs::read_to_string(path).map_err(|e| InputError::new(Some(path), format!("cannot read scenario: {e}")))?;
+    parse(path, &src, bounds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const B: Bounds = Bounds { robots: 10, max_robots: 12, shapes: 2 };
+
+    fn check(src: &str) -> Result<Scenario, InputError> {
+        parse(Path::new("s.toml"), src, &B)
+    }
+
+    #[test]
+    fn a_good_scenario_parses() {
+        let s = check(
+            r#"
+seed = 3
+[[event]]
+name = "formed"
+when = { metric = "entering", at_least = 1.0, for = 2.0 }
+action = "kill"
+percent = 10
+[[event]]
+after = { event = "formed", delay = 1.0 }
+action = "add"
+count = 2
+place = "edge"
+[[event]]
+at = 5.0
+action = "link"
+duration = 3.0
+drop = 0.1
+delay = 2
+[[event]]
+at = 9.0
+action = "shape"
+shape = 1
+"#,
+        )
+        .unwrap();
+        assert_eq!(s.events.len(), 4);
+        assert_eq!(s.seed, Some(3));
+    }
+
+    #[test]
+    fn bad_scenarios_name_the_place() {
+        let cases: &[(&str, usize, &str)] = &[
+            ("[[event]]\nat = 1.0\naction = \"dance\"\n", 3, "unknown variant"),
+            ("[[event]]\nat = -1.0\naction = \"stop\"\n", 2, "at least 0"),
+            ("[[event]]\nat = 1.0\naction = \"stop\"\ncolour = 1\n", 4, "unknown field"),
+            ("[[event]]\nat = 1.0\naction = \"add\"\ncount = 5\n", 4, "beyond the configured maximum"),
+            (
+                "[[event]]\nat = 1.0\naction = \"kill\"\nselect = \"region\"\nregion = [1.0, 1.0, 0.0, 2.0]\n",
+                5,
+                "selects nothing",
+            ),
+            ("[[event]]\naction = \"stop\"\n", 2, "exactly one trigger"),
+            ("[[event]]\nat = 1.0\naction = \"freeze\"\n", 3, "positive `duration`"),
+            ("[[event]]\nafter = { event = \"x\" }\naction = \"stop\"\n", 2, "no event is named"),
+            ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 7\n", 4, "index of one of"),
+        ];
+        for (src, line, what) in cases {
+            let e = check(src).unwrap_err();
+            assert_eq!(e.line, Some(*line), "{src}: {e}");
+            assert!(e.message.contains(what), "{src}: {e}");
+        }
+    }
+}
+
+/// The live figures conditions look at.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Live {
+    pub entering: f64,
+    pub coverage: f64,
+    pub negotiation_error: f64,
+}
+
+/// An event firing now, its targets resolved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Firing {
+    /// Index of the event in the scenario.
+    pub event: usize,
+    pub action: Action,
+    /// The robots it acts on (slots), for actions that select.
+    pub slots: Vec<usize>,
+    /// How many robots it asked for (selecting actions) or adds.
+    pub asked: usize,
+    /// When it ends (lasting actions), s.
+    pub until: Option<f64>,
+}
+
+/// A lasting action that ends now.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ending {
+    pub event: usize,
+    pub action: Action,
+    pub slots: Vec<usize>,
+}
+
+#[derive(Clone, Debug, Default)]
+struct EventState {
+    fired: u32,
+    last_fired: Option<f64>,
+    hold_since: Option<f64>,
+    done: bool,
+}
+
+/// Runs a scenario's timeline: which events fire at each tick, on whom.
+/// Deterministic for its seed; both executors drive it the same way.
+#[derive(Clone, Debug)]
+pub struct Engine {
+    pub scenario: Scenario,
+    state: Vec<EventState>,
+    ending: Vec<(f64, Ending)>,
+    rng: swarm_runtime::rng::Rng,
+}
+
+impl Engine {
+    pub fn new(scenario: Scenario, run_seed: u64) -> Engine {
+        let seed = scenario.seed.unwrap_or(run_seed);
+        let state = vec![EventState::default(); scenario.events.len()];
+        Engine { scenario, state, ending: Vec::new(), rng: swarm_runtime::rng::Rng::stream(seed, 21) }
+    }
+
+    fn fired_at(&self, name: &str) -> Option<f64> {
+        let i = self.scenario.events.iter().position(|e| e.name.as_deref() == Some(name))?;
+        self.state[i].last_fired
+    }
+
+    /// Lasting actions whose time is up at `t`.
+    pub fn endings(&mut self, t: f64) -> Vec<Ending> {
+        let mut out = Vec::new();
+        self.ending.retain(|(end, e)| {
+            if *end <= t + 1e-9 {
+                out.push(e.clone());
+                false
+            } else {
+                true
+            }
+        });
+        out
+    }
+
+    /// Events that fire at `t` given the live figures; `positions` are the
+    /// live robots' (slot, position), `dt` the tick.
+    pub fn due(&mut self, t: f64, dt: f64, live: &Live, positions: &[(usize, [f64; 2])]) -> Vec<Firing> {
+        let mut out = Vec::new();
+        for i in 0..self.scenario.events.len() {
+            let e = self.scenario.events[i].clone();
+            if self.state[i].done {
+                continue;
+            }
+            let fire = if let (Some(every), Some(last)) = (e.every, self.state[i].last_fired) {
+                t + 1e-9 >= last + every
+            } else if self.state[i].fired > 0 {
+                false
+            } else if let Some(at) = e.at {
+                t + 1e-9 >= at
+            } else if let Some(after) = &e.after {
+                self.fired_at(&after.event).is_some_and(|f| t + 1e-9 >= f + after.delay)
+            } else if let Some(w) = &e.when {
+                let value = match w.metric.as_str() {
+                    "entering" => live.entering,
+                    "coverage" => live.coverage,
+                    _ => live.negotiation_error,
+                };
+                let ok = w.at_least.is_none_or(|v| value >= v) && w.at_most.is_none_or(|v| value <= v);
+                let st = &mut self.state[i];
+                if ok {
+                    let since = *st.hold_since.get_or_insert(t);
+                    t + 1e-9 >= since + w.hold
+                } else {
+                    st.hold_since = None;
+                    false
+                }
+            } else {
+                false
+            };
+            if !fire {
+                continue;
+            }
+            let st = &mut self.state[i];
+            st.fired += 1;
+            st.last_fired = Some(t);
+            if st.fired as i64 >= e.times.unwrap_or(1) {
+                st.done = true;
+            }
+            let live_n = positions.len();
+            let asked = match (e.count, e.percent) {
+                (Some(c), _) => c as usize,
+                (None, Some(p)) => ((p / 100.0 * live_n as f64).round() as usize).max(1),
+                _ => 1,
+            };
+            let slots = if e.action.selects() { self.select(&e, asked, positions) } else { Vec::new() };
+            let until = e.duration.filter(|_| e.action.lasts()).map(|d| t + d.max(dt));
+            if let Some(end) = until {
+                self.ending.push((end, Ending { event: i, action: e.action, slots: slots.clone() }));
+            }
+            out.push(Firing { event: i, action: e.action, slots, asked, until });
+        }
+        out
+    }
+
+    fn select(&mut self, e: &Event, n: usize, positions: &[(usize, [f64; 2])]) -> Vec<usize> {
+        let k = positions.len().max(1) as f64;
+        let c = positions.iter().fold([0.0, 0.0], |a, (_, p)| [a[0] + p[0] / k, a[1] + p[1] / k]);
+        let d = |p: [f64; 2]| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
+        let mut pool: Vec<(usize, [f64; 2])> = match (e.select, e.region) {
+            (Select::Region, Some(r)) => positions
+                .iter()
+                .copied()
+                .filter(|(_, p)| p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3])
+                .collect(),
+            _ => positions.to_vec(),
+        };
+        match e.select {
+            Select::Centroid => pool.sort_by(|a, b| d(a.1).total_cmp(&d(b.1))),
+            Select::Boundary => pool.sort_by(|a, b| d(b.1).total_cmp(&d(a.1))),
+            Select::Random | Select::Region => {
+                for i in (1..pool.len()).rev() {
+                    let j = self.rng.below(i + 1);
+                    pool.swap(i, j);
+                }
+            }
+        }
+        pool.into_iter().take(n).map(|(s, _)| s).collect()
+    }
+}
+
+#[cfg(test)]
+mod engine_tests {
+    use super::*;
+
+    fn engine(src: &str) -> Engine {
+        let s = parse(Path::new("s.toml"), src, &Bounds { robots: 10, max_robots: 40, shapes: 2 }).unwrap();
+        Engine::new(s, 1)
+    }
+
+    fn swarm(n: usize) -> Vec<(usize, [f64; 2])> {
+        (0..n).map(|i| (i, [i as f64, 0.0])).collect()
+    }
+
+    #[test]
+    fn at_when_after_and_every() {
+        let mut e = engine(
+            r#"
+[[event]]
+name = "formed"
+when = { metric = "entering", at_least = 0.99, for = 0.5 }
+action = "stop"
+[[event]]
+after = { event = "formed", delay = 1.0 }
+action = "kill"
+count = 2
+select = "boundary"
+[[event]]
+at = 0.2
+every = 0.5
+times = 3
+action = "freeze"
+duration = 0.1
+"#,
+        );
+        let live = |entering| Live { entering, ..Default::default() };
+        let mut fired = Vec::new();
+        for k in 0..400 {
+            let t = k as f64 * 0.01;
+            let ent = if t >= 1.0 { 1.0 } else { 0.5 };
+            for f in e.due(t, 0.01, &live(ent), &swarm(10)) {
+                fired.push((f.event, (t * 100.0).round() / 100.0, f.slots));
+            }
+        }
+        let times = |ev: usize| fired.iter().filter(|f| f.0 == ev).map(|f| f.1).collect::<Vec<_>>();
+        assert_eq!(times(0), vec![1.5], "held 0.5 s from 1.0");
+        assert_eq!(times(1), vec![2.5]);
+        let mut far = fired.iter().find(|f| f.0 == 1).unwrap().2.clone();
+        far.sort();
+        assert_eq!(far, vec![0, 9], "the two farthest from the centroid");
+        assert_eq!(times(2), vec![0.2, 0.7, 1.2]);
+        assert_eq!(e.endings(0.31).len(), 1, "only the first freeze is over at 0.31 s");
+        assert_eq!(e.endings(10.0).len(), 2);
+    }
+
+    #[test]
+    fn random_selection_is_seeded_and_distinct() {
+        let src = "[[event]]\nat = 0.0\naction = \"kill\"\npercent = 50\n";
+        let a = engine(src).due(0.0, 0.01, &Live::default(), &swarm(10));
+        let b = engine(src).due(0.0, 0.01, &Live::default(), &swarm(10));
+        assert_eq!(a, b);
+        let mut s = a[0].slots.clone();
+        s.sort();
+        s.dedup();
+        assert_eq!(s.len(), 5);
+    }
+}
+
+/// One line of the event history (`events.csv`).
+#[derive(Clone, Debug, serde::Serialize, PartialEq)]
+pub struct EventRecord {
+    pub time: f64,
+    /// `start` or `end`.
+    pub phase: &'static str,
+    pub action: &'static str,
+    pub targets: usize,
+    pub selection: String,
+    pub outcome: String,
+}
+
+/// What an event did to the swarm, for the summary.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct EventStats {
+    pub event: usize,
+    pub name: Option<String>,
+    pub action: String,
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+    pub targets: usize,
+    /// From the fault to the supervisor knowing (process faults), s.
+    pub detection_s: Option<f64>,
+    /// From the start back to 100 % entering, s.
+    pub recovery_s: Option<f64>,
+    pub worst_entering: f64,
+    pub worst_negotiation_error_m: f64,
+    #[serde(skip)]
+    open: bool,
+}
+
+impl EventStats {
+    /// Feeds the live figures at `t`; closes once recovered after the end.
+    pub fn observe(&mut self, t: f64, live: &Live) {
+        if !self.open {
+            return;
+        }
+        self.worst_entering = self.worst_entering.min(live.entering);
+        self.worst_negotiation_error_m = self.worst_negotiation_error_m.max(live.negotiation_error);
+        let over = self.end_s.is_none_or(|e| t >= e);
+        if live.entering >= 1.0 && t > self.start_s && over {
+            self.recovery_s.get_or_insert(t - self.start_s);
+            self.open = false;
+        }
+    }
+}
+
+/// Where to put `n` new robots: around `place`, or at the swarm's edge,
+/// each within sensing range of a robot already there and clear of all.
+pub fn placements(
+    place: Option<&Place>,
+    n: usize,
+    live: &[(usize, [f64; 2])],
+    r_sense: f64,
+    r_body: f64,
+    rng: &mut swarm_runtime::rng::Rng,
+) -> Vec<[f64; 2]> {
+    let mut taken: Vec<[f64; 2]> = live.iter().map(|l| l.1).collect();
+    let k = taken.len().max(1) as f64;
+    let c = taken.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0] / k, a[1] + p[1] / k]);
+    let clear = |q: [f64; 2], taken: &[[f64; 2]]| taken.iter().all(|p| (p[0] - q[0]).hypot(p[1] - q[1]) > 4.0 * r_body);
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let mut placed = None;
+        for attempt in 0..200 {
+            let q = match place {
+                Some(Place::Point(p)) => {
+                    let r = 0.3 * r_sense * (attempt as f64).sqrt();
+                    let a = rng.range(0.0, std::f64::consts::TAU);
+                    [p[0] + r * a.cos(), p[1] + r * a.sin()]
+                }
+                _ => {
+                    // Beside one of the outermost robots, facing away from the centroid.
+                    let mut far = taken.clone();
+                    far.sort_by(|a, b| {
+                        let d = |p: &[f64; 2]| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
+                        d(b).total_cmp(&d(a))
+                    });
+                    let Some(base) = far.get(rng.below(far.len().clamp(1, 8).min(far.len().max(1)))).copied() else {
+                        break;
+                    };
+                    let out_dir = (base[1] - c[1]).atan2(base[0] - c[0]);
+                    let a = out_dir + rng.range(-0.8, 0.8);
+                    let r = rng.range(0.45, 0.7) * r_sense;
+                    [base[0] + r * a.cos(), base[1] + r * a.sin()]
+                }
+            };
+            if clear(q, &taken) {
+                placed = Some(q);
+                break;
+            }
+        }
+        let q = placed.unwrap_or_else(|| [c[0] + rng.range(-1.0, 1.0), c[1] + rng.range(-1.0, 1.0)]);
+        taken.push(q);
+        out.push(q);
+    }
+    out
+}
+
+/// Drives a scenario on the in-process executor: fires events at tick
+/// boundaries and applies them, emulating process faults (a frozen robot
+/// does not act, a killed one leaves the world, a restarted one gets a fresh
+/// brain).
+pub struct SimDriver {
+    pub engine: Engine,
+    pub records: Vec<EventRecord>,
+    pub stats: Vec<EventStats>,
+    rng: swarm_runtime::rng::Rng,
+    pub added: u64,
+    pub killed: u64,
+    stopped: bool,
+}
+
+impl SimDriver {
+    pub fn new(scenario: Scenario, exp: &crate::config::Experiment) -> SimDriver {
+        let seed = scenario.seed.unwrap_or(exp.seed);
+        SimDriver {
+            engine: Engine::new(scenario, exp.seed),
+            records: Vec::new(),
+            stats: Vec::new(),
+            rng: swarm_runtime::rng::Rng::stream(seed, 23),
+            added: 0,
+            killed: 0,
+            stopped: false,
+        }
+    }
+
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+
+    fn record(
+        &mut self,
+        time: f64,
+        phase: &'static str,
+        action: Action,
+        targets: usize,
+        selection: String,
+        outcome: String,
+    ) {
+        self.records.push(EventRecord { time, phase, action: action.name(), targets, selection, outcome });
+    }
+
+    /// Fires and applies what is due before the sim's next tick.
+    pub fn before_tick(
+        &mut self,
+        sim: &mut swarm_runtime::Sim<swarm_agent::formation::FormationBrain>,
+        exp: &crate::config::Experiment,
+        live: &Live,
+    ) {
+        use swarm_runtime::faults::{LinkFault, Noise, Partition};
+        let (t, tick) = (sim.time(), sim.tick);
+        for end in self.engine.endings(t) {
+            match end.action {
+                Action::Freeze => {
+                    for &s in &end.slots {
+                        if s < sim.frozen.len() {
+                            sim.frozen[s] = false;
+                        }
+                    }
+                }
+                Action::Link => {
+                    sim.faults.links.retain(|l| l.targets.iter().enumerate().any(|(i, t)| *t != end.slots.contains(&i)))
+                }
+                Action::Noise => sim.faults.noise.clear(),
+                Action::Partition => {
+                    let _ = sim.faults.partitions.pop();
+                }
+                _ => {}
+            }
+            self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
+        }
+        let positions: Vec<(usize, [f64; 2])> = (0..sim.world.len())
+            .filter(|&i| sim.world.alive[i] && sim.brains[i].is_some())
+            .map(|i| (i, sim.world.position[i]))
+            .collect();
+        for f in self.engine.due(t, exp.dt, live, &positions) {
+            let e = self.engine.scenario.events[f.event].clone();
+            let selection = if e.action.selects() {
+                format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()
+            } else {
+                String::new()
+            };
+            let mut targets = f.slots.len();
+            let mut outcome = "ok".to_string();
+            match f.action {
+                Action::Add => {
+                    let where_ = placements(
+                        e.place.as_ref(),
+                        f.asked,
+                        &positions,
+                        exp.params.r_sense,
+                        exp.r_body,
+                        &mut self.rng,
+                    );
+                    let room = exp.runtime.max_robots.saturating_sub(sim.world.len());
+                    targets = where_.len().min(room);
+                    for q in where_.into_iter().take(room) {
+                        let heading = match exp.init_heading {
+                            crate::config::InitialHeading::Fixed(a) => a,
+                            crate::config::InitialHeading::Random => {
+                                self.rng.range(-std::f64::consts::PI, std::f64::consts::PI)
+                            }
+                        };
+                        let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
+                        sim.add(q, crate::experiment::brain(exp, heading), informed);
+                    }
+                    self.added += targets as u64;
+                    if targets < f.asked {
+                        outcome = format!("added {targets} of {}: no more slots (runtime.max_robots)", f.asked);
+                    }
+                }
+                Action::Kill | Action::Remove => {
+                    for &s in &f.slots {
+                        sim.remove(s);
+                    }
+                    self.killed += f.slots.len() as u64;
+                }
+                Action::Restart => {
+                    for &s in &f.slots {
+                        let heading = match exp.init_heading {
+                            crate::config::InitialHeading::Fixed(a) => a,
+                            crate::config::InitialHeading::Random => {
+                                self.rng.range(-std::f64::consts::PI, std::f64::consts::PI)
+                            }
+                        };
+                        sim.brains[s] = Some(crate::experiment::brain(exp, heading));
+                    }
+                }
+                Action::Freeze => {
+                    for &s in &f.slots {
+                        sim.frozen[s] = true;
+                    }
+                }
+                Action::Link => {
+                    let mut mark = vec![false; sim.world.len()];
+                    for &s in &f.slots {
+                        mark[s] = true;
+                    }
+                    sim.faults.links.push(LinkFault {
+                        drop: e.drop.unwrap_or(0.0),
+                        delay: e.delay.unwrap_or(0) as u32,
+                        jitter: e.jitter.unwrap_or(0) as u32,
+                        duplicate: e.duplicate.unwrap_or(0.0),
+                        targets: mark,
+                    });
+                }
+                Action::Noise => {
+                    let mut mark = vec![false; sim.world.len()];
+                    for &s in &f.slots {
+                        mark[s] = true;
+                    }
+                    sim.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark });
+                }
+                Action::Partition => {
+                    let p = match (e.line, e.region) {
+                        (Some(l), _) => Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] },
+                        (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
+                        _ => unreachable!("checked when parsed"),
+                    };
+                    sim.faults.partitions.push(p);
+                }
+                Action::Shape => {
+                    let shape = e.shape.unwrap_or(0) as u32;
+                    sim.setup.targets.retain(|(k, _)| *k < tick);
+                    sim.setup.targets.push((tick, shape));
+                }
+                Action::Reference => match e.trajectory.as_ref().map(crate::config::parse_trajectory) {
+                    Some(Ok(path)) => sim.setup.reference = Some(path),
+                    Some(Err(msg)) => outcome = format!("ignored: {msg}"),
+                    None => {}
+                },
+                Action::Stop => self.stopped = true,
+            }
+            if f.slots.is_empty() && e.action.selects() {
+                outcome = "selected nothing".into();
+            }
+            self.record(t, "start", f.action, targets, selection, outcome);
+            let process = matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart);
+            self.stats.push(EventStats {
+                event: f.event,
+                name: e.name.clone(),
+                action: f.action.name().to_string(),
+                start_s: t,
+                end_s: f.until,
+                targets,
+                detection_s: process.then_some(0.0),
+                recovery_s: None,
+                worst_entering: live.entering,
+                worst_negotiation_error_m: live.negotiation_error,
+                open: f.action != Action::Stop,
+            });
+        }
+    }
+
+    /// Feeds the figures after a tick to the events still being judged.
+    pub fn after_tick(&mut self, t: f64, live: &Live) {
+        for s in &mut self.stats {
+            s.observe(t, live);
+        }
+    }
+}
+
+#[cfg(test)]
+mod driver_tests {
+    use super::*;
+    use crate::config::{Overrides, parse as parse_config};
+    use crate::experiment::{Observer, Start, brain, start};
+    use swarm_runtime::Sim;
+
+    fn experiment(robots: usize) -> crate::config::Experiment {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/x.toml");
+        let src = format!(
+            "[run]\nrobots = {robots}\nduration = 6.0\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n",
+            robots + 4
+        );
+        parse_config(&dir, &src, &Overrides::default()).unwrap()
+    }
+
+    /// Runs `scenario` on the in-process executor; returns the driver and sim.
+    fn drive(scenario: &str, robots: usize, seconds: f64) -> (SimDriver, Sim<swarm_agent::formation::FormationBrain>) {
+        let exp = experiment(robots);
+        let sc = parse(Path::new("s.toml"), scenario, &Bounds { robots, max_robots: robots + 4, shapes: 1 }).unwrap();
+        let Start { setup, world, headings } = start(&exp);
+        let mut sim = Sim::new(setup, world, headings.iter().map(|&h| brain(&exp, h)).collect());
+        let mut obs = Observer::new(&exp);
+        let mut driver = SimDriver::new(sc, &exp);
+        let ticks = (seconds / exp.dt) as u64;
+        for _ in 0..ticks {
+            let (fm, _) = obs.last;
+            let live =
+                Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.error.unwrap_or(fm.spread) };
+            driver.before_tick(&mut sim, &exp, &live);
+            if driver.stopped() {
+                break;
+            }
+            let target = sim.setup.target_at(sim.tick);
+            sim.step();
+            obs.observe(&exp, sim.tick, sim.time(), &sim.world, &sim.broadcasts, &sim.hoods, target, None, false);
+            let (fm, _) = obs.last;
+            driver.after_tick(
+                sim.time(),
+                &Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.spread },
+            );
+        }
+        (driver, sim)
+    }
+
+    #[test]
+    fn each_action_on_a_small_swarm() {
+        let (d, sim) = drive(
+            r#"
+[[event]]
+at = 0.5
+action = "add"
+count = 2
+place = "edge"
+[[event]]
+at = 1.0
+action = "kill"
+count = 1
+[[event]]
+at = 1.5
+action = "freeze"
+count = 2
+duration = 0.5
+[[event]]
+at = 2.0
+action = "restart"
+count = 1
+[[event]]
+at = 2.5
+action = "link"
+percent = 100
+drop = 0.5
+delay = 2
+duration = 0.5
+[[event]]
+at = 3.0
+action = "noise"
+percent = 50
+std = 0.05
+duration = 0.5
+[[event]]
+at = 3.5
+action = "partition"
+line = [0.0, -50.0, 0.0, 50.0]
+duration = 0.5
+[[event]]
+at = 4.0
+action = "remove"
+count = 1
+select = "boundary"
+[[event]]
+at = 5.0
+action = "stop"
+"#,
+            8,
+            6.0,
+        );
+        assert_eq!(sim.world.len(), 10, "two added");
+        assert_eq!(sim.world.live_count(), 8, "one killed, one removed");
+        assert_eq!((d.added, d.killed), (2, 2));
+        assert!((sim.time() - 5.0).abs() < 1e-9, "stopped at 5 s, got {}", sim.time());
+        let starts: Vec<&str> = d.records.iter().filter(|r| r.phase == "start").map(|r| r.action).collect();
+        assert_eq!(starts, ["add", "kill", "freeze", "restart", "link", "noise", "partition", "remove", "stop"]);
+        let ends: Vec<&str> = d.records.iter().filter(|r| r.phase == "end").map(|r| r.action).collect();
+        assert_eq!(ends, ["freeze", "link", "noise", "partition"]);
+        assert!(sim.faults.is_quiet(), "every fault ended");
+        assert!(sim.frozen.iter().all(|f| !f));
+        let kill = d.stats.iter().find(|s| s.action == "kill").unwrap();
+        assert_eq!(kill.detection_s, Some(0.0));
+        assert!(kill.worst_entering <= 1.0);
+    }
+
+    #[test]
+    fn the_same_scenario_replays_identically() {
+        let sc = "[[event]]\nat = 0.3\naction = \"kill\"\npercent = 25\n[[event]]\nat = 0.6\naction = \"link\"\npercent = 50\ndrop = 0.2\nduration = 1.0\n";
+        let (a, sa) = drive(sc, 8, 2.0);
+        let (b, sb) = drive(sc, 8, 2.0);
+        assert_eq!(a.records, b.records);
+        assert_eq!(swarm_runtime::executor::checksum(&sa.world), swarm_runtime::executor::checksum(&sb.world));
+    }
+}

@@ -1,0 +1,336 @@
+//! Run outputs: the run directory `swarm sim` and `swarm run` write, its
+//! recording, `swarm report`, `swarm export`, and what bad run directories get.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use swarm_supervisor::output::recording::{self, Frame, Header, Interp, RobotState};
+
+fn swarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarm"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn run(args: &[&str]) -> Output {
+    swarm().args(args).output().expect("swarm runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn ok(o: Output) -> Output {
+    assert!(o.status.success(), "exit {:?}: {}", o.status, stderr(&o));
+    o
+}
+
+/// 12 robots for 1 s (100 ticks), a frame every 10 ticks, a shape switch at 0.6 s.
+const SMALL: &str = "[run]\nrobots = 12\nduration = 1.0\nseed = 4\nrecord_every = 10\n\n[formation]\nshape = \"SHAPES/triangle.txt\"\n\n[[formation.switch]]\nat = 0.6\nshape = \"SHAPES/ring.txt\"\n";
+
+/// A fresh directory holding `test.toml` (shapes from the repo) and an empty
+/// `out` path for the run directory.
+fn setup(config: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("test.toml");
+    let shapes = repo().join("configs/shapes");
+    std::fs::write(&cfg, config.replace("SHAPES", &shapes.display().to_string())).unwrap();
+    let out = dir.path().join("out");
+    (dir, cfg, out)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `swarm sim` of SMALL into a run directory.
+fn sim_dir() -> (tempfile::TempDir, PathBuf) {
+    let (d, cfg, out) = setup(SMALL);
+    ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet"]));
+    (d, out)
+}
+
+#[test]
+fn a_recording_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.bin");
+    let header = Header {
+        config: "x".into(),
+        robots: 3,
+        seed: 9,
+        dt: 0.01,
+        record_every: 5,
+        ticks: 50,
+        shape_files: vec!["shapes/0-a.txt".into(), "shapes/1-b.txt".into()],
+        switches: vec![(25, 1)],
+    };
+    let frames: Vec<Frame> = (0..11u64)
+        .map(|k| Frame {
+            tick: 5 * k,
+            time: 0.05 * k as f64,
+            target: (k >= 5) as u32,
+            reference: (k % 2 == 0).then_some([k as f64, -1.5, 0.3]),
+            robots: (0..3u32)
+                .filter(|&i| !(k > 7 && i == 1))
+                .map(|i| RobotState {
+                    slot: i,
+                    p: [i as f64 + 0.1 * k as f64, -(i as f64)],
+                    v: [0.25, f64::MIN_POSITIVE],
+                    interp: (k > 0).then_some(Interp {
+                        p: [1.0, 2.0],
+                        phi: 0.1 * i as f64,
+                        w: -3.5,
+                        ..Default::default()
+                    }),
+                })
+                .collect(),
+        })
+        .collect();
+    let mut w = recording::Writer::create(&path, &header).unwrap();
+    for f in &frames {
+        w.frame(f).unwrap();
+    }
+    w.flush().unwrap();
+    let back = recording::read(&path).unwrap();
+    assert_eq!(back.header, header);
+    assert_eq!(back.frames, frames);
+    assert_eq!(back.cut_short, None);
+}
+
+#[test]
+fn sim_writes_the_run_directory() {
+    let (_d, cfg, out) = setup(SMALL);
+    let o = ok(run(&["sim", s(&cfg), "--out", s(&out), "--json", "--seed", "5"]));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let stored: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(printed, stored, "summary.json is the --json object");
+    assert_eq!(printed["run_dir"].as_str().map(PathBuf::from), Some(std::path::absolute(&out).unwrap()));
+    assert_eq!(std::fs::read_to_string(out.join("config.toml")).unwrap(), std::fs::read_to_string(&cfg).unwrap());
+    let over: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("overrides.json")).unwrap()).unwrap();
+    assert_eq!(over["seed"], 5);
+    assert!(out.join("shapes/0-triangle.txt").is_file() && out.join("shapes/1-ring.txt").is_file());
+    assert_eq!(std::fs::read_to_string(out.join("events.csv")).unwrap(), "time,action,targets,selection,outcome\n");
+    // A metric sample every 10 ticks of 100.
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let mut lines = metrics.lines();
+    assert!(lines.next().unwrap().starts_with("time_s,robots,entering,coverage,uniformity,min_distance_m"));
+    assert_eq!(lines.count(), 10);
+    // Frames at ticks 0, 10, ..., 100, all 12 robots, interpretations after tick 0.
+    let rec = recording::read(&out.join("recording.bin")).unwrap();
+    assert_eq!(rec.frames.iter().map(|f| f.tick).collect::<Vec<_>>(), (0..=10).map(|k| 10 * k).collect::<Vec<_>>());
+    assert!(rec.frames.iter().all(|f| f.robots.len() == 12));
+    assert!(rec.frames[0].robots.iter().all(|r| r.interp.is_none()));
+    assert!(rec.frames[1..].iter().all(|f| f.robots.iter().all(|r| r.interp.is_some())));
+    assert_eq!(rec.frames.last().unwrap().target, 1, "the switch at 0.6 s is recorded");
+    assert_eq!((rec.header.robots, rec.header.seed, rec.header.switches.clone()), (12, 5, vec![(60, 1)]));
+}
+
+#[test]
+fn the_recording_rate_is_configurable() {
+    let (_d, cfg, out) = setup(&SMALL.replace("record_every = 10", "record_every = 30"));
+    ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet"]));
+    let rec = recording::read(&out.join("recording.bin")).unwrap();
+    // 0, 30, 60, 90 and always the last tick.
+    assert_eq!(rec.frames.iter().map(|f| f.tick).collect::<Vec<_>>(), vec![0, 30, 60, 90, 100]);
+    let (_d, cfg, _) = setup(&SMALL.replace("record_every = 10", "record_every = 0"));
+    let o = run(&["sim", s(&cfg)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("test.toml:5:16: `run.record_every` must be at least 1 tick"), "{}", stderr(&o));
+}
+
+/// The files report.md links to (relative links only).
+fn links(md: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for part in md.split("](").skip(1) {
+        let target = part.split(')').next().unwrap();
+        if !target.contains("://") {
+            out.push(target.to_string());
+        }
+    }
+    out
+}
+
+#[test]
+fn report_writes_every_file_it_lists() {
+    let (_d, out) = sim_dir();
+    // A latency file as `swarm run` leaves it.
+    let mut l = swarm_runtime::latency::Latency::new(12);
+    for i in 1..=600u64 {
+        l.record_loop((i % 12) as usize, 20_000 + 37 * i * i);
+    }
+    std::fs::write(out.join("latency.hdr"), l.serialize()).unwrap();
+    let o = ok(run(&["report", s(&out)]));
+    let printed: Vec<PathBuf> = String::from_utf8(o.stdout).unwrap().lines().map(PathBuf::from).collect();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let listed = links(&md);
+    for figure in ["snapshots", "trajectories", "metrics", "negotiation", "latency"] {
+        for ext in ["png", "svg"] {
+            let name = format!("{figure}.{ext}");
+            assert!(listed.contains(&name), "report.md lists {name}: {md}");
+            assert!(printed.contains(&out.join(&name)), "report prints {name}");
+        }
+    }
+    for name in &listed {
+        let bytes = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name} is listed but: {e}"));
+        assert!(!bytes.is_empty(), "{name} is empty");
+        if name.ends_with(".png") {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+        }
+        if name.ends_with(".svg") {
+            assert!(String::from_utf8_lossy(&bytes).contains("<svg"), "{name}");
+        }
+    }
+    assert!(listed.contains(&"summary.json".to_string()) && listed.contains(&"recording.bin".to_string()));
+    assert!(md.contains("| entering rate |"), "{md}");
+}
+
+#[test]
+fn report_takes_snapshot_times() {
+    let (_d, out) = sim_dir();
+    ok(run(&["report", s(&out), "--at", "0,0.5"]));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("At 0.0 s, 0.5 s:"), "{md}");
+    for bad in ["ten", "-1", "1,,2"] {
+        let o = run(&["report", s(&out), "--at", bad]);
+        assert_eq!(o.status.code(), Some(2), "--at {bad}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--at takes times in seconds"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+fn a_recording_cut_short_still_reports_what_it_holds() {
+    let (_d, out) = sim_dir();
+    let path = out.join("recording.bin");
+    let full = recording::read(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    // Cut the last frame in half, and drop the summary, as a crash would.
+    std::fs::write(&path, &bytes[..bytes.len() - 200]).unwrap();
+    std::fs::remove_file(out.join("summary.json")).unwrap();
+    let cut = recording::read(&path).unwrap();
+    assert_eq!(cut.frames.len(), full.frames.len() - 1);
+    assert_eq!(cut.frames[..], full.frames[..full.frames.len() - 1]);
+    assert!(cut.cut_short.is_some());
+    let o = ok(run(&["report", s(&out)]));
+    assert!(stderr(&o).contains("cut short"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("the run did not finish"), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("there is no summary.json"), "{md}");
+    for name in links(&md) {
+        assert!(out.join(&name).is_file(), "{name}");
+    }
+}
+
+/// Exit 2, no panic, a message naming `place` and saying `what`.
+fn rejects(args: &[&str], place: &str, what: &str) {
+    let o = run(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains(place) && err.contains(what), "{args:?}: expected {place:?} and {what:?} in {err}");
+    assert!(o.stdout.is_empty());
+}
+
+#[test]
+fn missing_truncated_or_other_version_run_dirs_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let nothing = dir.path().join("nothing");
+    for cmd in ["report", "export"] {
+        let extra: &[&str] = if cmd == "export" { &["--csv"] } else { &[] };
+        fn args<'a>(cmd: &'a str, p: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+            [&[cmd, s(p)][..], extra].concat()
+        }
+        rejects(&args(cmd, &nothing, extra), "nothing", "no such run directory");
+        rejects(&args(cmd, dir.path(), extra), "manifest.json", "not a run directory");
+
+        let (_d, out) = sim_dir();
+        let manifest = out.join("manifest.json");
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        std::fs::write(&manifest, text.replace("\"version\": 1", "\"version\": 99")).unwrap();
+        rejects(&args(cmd, &out, extra), "manifest.json", "format version 99; this swarm reads version 1");
+        std::fs::write(&manifest, &text).unwrap();
+
+        let rec = out.join("recording.bin");
+        let bytes = std::fs::read(&rec).unwrap();
+        let mut other = bytes.clone();
+        other[8] = 2;
+        std::fs::write(&rec, &other).unwrap();
+        rejects(&args(cmd, &out, extra), "recording.bin", "format version 2; this swarm reads version 1");
+        std::fs::write(&rec, &bytes[..20]).unwrap();
+        rejects(&args(cmd, &out, extra), "recording.bin", "header");
+        std::fs::write(&rec, b"garbage").unwrap();
+        rejects(&args(cmd, &out, extra), "recording.bin", "not a swarm recording");
+        std::fs::remove_file(&rec).unwrap();
+        rejects(&args(cmd, &out, extra), "recording.bin", "cannot read the recording");
+    }
+    let (_d, out) = sim_dir();
+    rejects(&["export", s(&out)], "", "--csv");
+}
+
+#[test]
+fn export_csv_has_one_row_per_robot_per_frame() {
+    let (_d, out) = sim_dir();
+    let o = ok(run(&["export", s(&out), "--csv"]));
+    let path = PathBuf::from(String::from_utf8(o.stdout).unwrap().trim());
+    assert_eq!(path, out.join("trajectories.csv"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let rec = recording::read(&out.join("recording.bin")).unwrap();
+    assert_eq!(rows.len(), 12 * rec.frames.len());
+    assert!(rows.iter().all(|r| r.len() == 14));
+    // Every (frame, slot) exactly once, and the values are the recording's.
+    let mut seen: Vec<(u64, u32)> = rows.iter().map(|r| (r[0].parse().unwrap(), r[2].parse().unwrap())).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), rows.len());
+    let last = rec.frames.last().unwrap();
+    let r = rows.iter().find(|r| r[0] == last.tick.to_string() && r[2] == "3").unwrap();
+    assert_eq!(r[3].parse::<f64>().unwrap(), last.robots[3].p[0]);
+    let other = out.join("elsewhere.csv");
+    ok(run(&["export", s(&out), "--csv", "--to", s(&other)]));
+    assert_eq!(std::fs::read_to_string(other).unwrap(), text);
+}
+
+#[test]
+fn trials_write_their_statistics_plot() {
+    let (_d, cfg, out) = setup(SMALL);
+    let o = ok(run(&["trials", s(&cfg), "--trials", "3", "--duration", "0.3", "--out", s(&out)]));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("trials.png"));
+    for name in ["trials.png", "trials.svg", "trials.json"] {
+        assert!(std::fs::metadata(out.join(name)).map(|m| m.len() > 0).unwrap_or(false), "{name}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trials.json")).unwrap()).unwrap();
+    assert_eq!(report["trials"], 3);
+}
+
+/// `swarm run` writes the same directory through its physics process; in
+/// lockstep its recording is the very bytes of `swarm sim`'s.
+#[test]
+fn run_and_sim_record_the_same_bits() {
+    let (_d, cfg, out) = setup(SMALL);
+    let run_out = out.with_file_name("run-out");
+    ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet", "--robots", "8"]));
+    let o = ok(run(&["run", s(&cfg), "--out", s(&run_out), "--quiet", "--robots", "8", "--json"]));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let stored: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(printed, stored, "summary.json is the --json object of swarm run");
+    assert!(stored.get("deadline_misses").is_some());
+    let a = std::fs::read(out.join("recording.bin")).unwrap();
+    let b = std::fs::read(run_out.join("recording.bin")).unwrap();
+    assert!(a == b, "swarm run and swarm sim recordings differ");
+    assert_eq!(
+        std::fs::read_to_string(out.join("metrics.csv")).unwrap(),
+        std::fs::read_to_string(run_out.join("metrics.csv")).unwrap()
+    );
+    assert!(run_out.join("latency.hdr").is_file());
+    let manifest = std::fs::read_to_string(run_out.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"executor\": \"run\""), "{manifest}");
+    ok(run(&["report", s(&run_out)]));
+    assert!(run_out.join("latency.png").is_file());
+}
