@@ -21,6 +21,8 @@ pub struct LinkFault {
     pub duplicate: f64,
     /// Per slot: is this robot a target?
     pub targets: Vec<bool>,
+    /// Who put it there (a scenario event), to take it away again.
+    pub tag: usize,
 }
 
 /// A barrier messages cannot cross.
@@ -52,13 +54,15 @@ impl Partition {
 pub struct Noise {
     pub std: f64,
     pub targets: Vec<bool>,
+    pub tag: usize,
 }
 
 /// The faults in force, and what they need to remember.
 #[derive(Clone, Debug)]
 pub struct Faults {
     pub links: Vec<LinkFault>,
-    pub partitions: Vec<Partition>,
+    /// Partitions, each with the tag of who put it there.
+    pub partitions: Vec<(usize, Partition)>,
     pub noise: Vec<Noise>,
     rng: Rng,
     /// Past messages of every slot, newest last, for delayed delivery.
@@ -76,6 +80,13 @@ impl Faults {
             history: Vec::new(),
             depth: 0,
         }
+    }
+
+    /// Takes away every fault tagged `tag`.
+    pub fn clear(&mut self, tag: usize) {
+        self.links.retain(|l| l.tag != tag);
+        self.noise.retain(|n| n.tag != tag);
+        self.partitions.retain(|(t, _)| *t != tag);
     }
 
     /// True when no fault is in force: the medium's fast path applies.
@@ -114,7 +125,7 @@ impl Faults {
         out.clear();
         let me = world.position[slot];
         for &j in hoods.of(slot) {
-            if self.partitions.iter().any(|p| p.blocks(me, world.position[j])) {
+            if self.partitions.iter().any(|(_, p)| p.blocks(me, world.position[j])) {
                 continue;
             }
             let mut msg = crate::medium::message(world, broadcasts, j);
@@ -186,15 +197,19 @@ mod tests {
     fn partitions_block_across_and_not_along() {
         let (w, h, b) = setup(vec![[-0.5, 0.0], [0.5, 0.0], [-0.5, 1.0]]);
         let mut f = Faults::new(1);
-        f.partitions.push(Partition::Line { a: [0.0, -5.0], b: [0.0, 5.0] });
+        f.partitions.push((0, Partition::Line { a: [0.0, -5.0], b: [0.0, 5.0] }));
         let mut out = Vec::new();
         f.messages(&w, &h, &b, 0, &mut out);
         assert_eq!(out.len(), 1, "hears only the robot on its side");
         assert_eq!(out[0].position, [-0.5, 1.0]);
         let mut f = Faults::new(1);
-        f.partitions.push(Partition::Region { min: [0.0, -1.0], max: [1.0, 1.0] });
+        f.partitions.push((1, Partition::Region { min: [0.0, -1.0], max: [1.0, 1.0] }));
         f.messages(&w, &h, &b, 1, &mut out);
         assert!(out.is_empty(), "inside hears no one outside");
+        f.clear(1);
+        assert!(f.is_quiet());
+        f.messages(&w, &h, &b, 1, &mut out);
+        assert_eq!(out.len(), 2, "hears both again once the partition is gone");
     }
 
     #[test]
@@ -202,7 +217,14 @@ mod tests {
         let (w, h, b) = setup(vec![[0.0, 0.0], [1.0, 0.0]]);
         let count = |seed| {
             let mut f = Faults::new(seed);
-            f.links.push(LinkFault { drop: 0.3, delay: 0, jitter: 0, duplicate: 0.0, targets: vec![true, true] });
+            f.links.push(LinkFault {
+                drop: 0.3,
+                delay: 0,
+                jitter: 0,
+                duplicate: 0.0,
+                targets: vec![true, true],
+                tag: 0,
+            });
             let mut out = Vec::new();
             let mut lost = 0;
             for _ in 0..10_000 {
@@ -223,7 +245,7 @@ mod tests {
         let mut h = Neighbourhoods::default();
         let b = vec![None; 2];
         let mut f = Faults::new(1);
-        f.links.push(LinkFault { drop: 0.0, delay: 2, jitter: 0, duplicate: 1.0, targets: vec![true, false] });
+        f.links.push(LinkFault { drop: 0.0, delay: 2, jitter: 0, duplicate: 1.0, targets: vec![true, false], tag: 0 });
         let mut out = Vec::new();
         for t in 0..5 {
             w.position[1] = [1.0 + 0.1 * t as f64, 0.0];

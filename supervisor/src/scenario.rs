@@ -437,6 +437,8 @@ pub struct Firing {
     pub asked: usize,
     /// When it ends (lasting actions), s.
     pub until: Option<f64>,
+    /// Identifies this firing's faults, to take them away when it ends.
+    pub tag: usize,
 }
 
 /// A lasting action that ends now.
@@ -445,6 +447,8 @@ pub struct Ending {
     pub event: usize,
     pub action: Action,
     pub slots: Vec<usize>,
+    /// Identifies this firing's faults (unique per firing).
+    pub tag: usize,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -463,13 +467,14 @@ pub struct Engine {
     state: Vec<EventState>,
     ending: Vec<(f64, Ending)>,
     rng: swarm_runtime::rng::Rng,
+    firings: usize,
 }
 
 impl Engine {
     pub fn new(scenario: Scenario, run_seed: u64) -> Engine {
         let seed = scenario.seed.unwrap_or(run_seed);
         let state = vec![EventState::default(); scenario.events.len()];
-        Engine { scenario, state, ending: Vec::new(), rng: swarm_runtime::rng::Rng::stream(seed, 21) }
+        Engine { scenario, state, ending: Vec::new(), rng: swarm_runtime::rng::Rng::stream(seed, 21), firings: 0 }
     }
 
     fn fired_at(&self, name: &str) -> Option<f64> {
@@ -543,10 +548,12 @@ impl Engine {
             };
             let slots = if e.action.selects() { self.select(&e, asked, positions) } else { Vec::new() };
             let until = e.duration.filter(|_| e.action.lasts()).map(|d| t + d.max(dt));
+            let tag = self.firings;
+            self.firings += 1;
             if let Some(end) = until {
-                self.ending.push((end, Ending { event: i, action: e.action, slots: slots.clone() }));
+                self.ending.push((end, Ending { event: i, action: e.action, slots: slots.clone(), tag }));
             }
-            out.push(Firing { event: i, action: e.action, slots, asked, until });
+            out.push(Firing { event: i, action: e.action, slots, asked, until, tag });
         }
         out
     }
@@ -889,6 +896,7 @@ impl SimDriver {
                         jitter: e.jitter.unwrap_or(0) as u32,
                         duplicate: e.duplicate.unwrap_or(0.0),
                         targets: mark,
+                        tag: f.tag,
                     });
                 }
                 Action::Noise => {
@@ -896,7 +904,7 @@ impl SimDriver {
                     for &s in &f.slots {
                         mark[s] = true;
                     }
-                    sim.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark });
+                    sim.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
                 }
                 Action::Partition => {
                     let p = match (e.line, e.region) {
@@ -904,7 +912,7 @@ impl SimDriver {
                         (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
                         _ => unreachable!("checked when parsed"),
                     };
-                    sim.faults.partitions.push(p);
+                    sim.faults.partitions.push((f.tag, p));
                 }
                 Action::Shape => {
                     let shape = e.shape.unwrap_or(0) as u32;
