@@ -116,7 +116,17 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
         let result = waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE);
         // Consume the notification, then every sample (data is sent before the notify).
         listener.try_wait(|_| {}).map_err(err("listener"))?;
+        // Only the newest sense counts: after a stall (a freeze, a missed
+        // deadline) older ones are stale, and acting on each would integrate
+        // the negotiation twice.
+        let mut newest = None;
         while let Some(sample) = sub.receive().map_err(err("receive"))? {
+            if sample.user_header().kind == KIND_STOP {
+                return Ok(());
+            }
+            newest = Some(sample);
+        }
+        if let Some(sample) = newest {
             let woke = sys::monotonic_ns();
             let msg = sample.user_header();
             if msg.kind == KIND_STOP {

@@ -168,7 +168,8 @@ pub struct Sim<B> {
     pub faults: Faults,
     /// Per slot: frozen robots do not act (the multi-process runtime's
     /// SIGSTOP, emulated); they get their last command again if `hold`.
-    pub frozen: Vec<bool>,
+    /// (A count: freezes nest.)
+    pub frozen: Vec<u32>,
     pub hold: bool,
     last: Vec<Option<Command>>,
     medium: Medium,
@@ -193,7 +194,7 @@ impl<B: Behaviour> Sim<B> {
             hoods: Neighbourhoods::default(),
             counters: Counters::default(),
             faults: Faults::new(0),
-            frozen: vec![false; n],
+            frozen: vec![0; n],
             hold: true,
             last: vec![None; n],
             medium,
@@ -214,7 +215,7 @@ impl<B: Behaviour> Sim<B> {
         self.brains.push(Some(brain));
         self.broadcasts.push(None);
         self.setup.informed.push(informed);
-        self.frozen.push(false);
+        self.frozen.push(0);
         self.last.push(None);
         slot
     }
@@ -238,23 +239,23 @@ impl<B: Behaviour> Sim<B> {
         self.commands.clear();
         self.commands.resize(self.world.len(), None);
         let faulty = !self.faults.is_quiet();
-        if faulty {
-            self.faults.remember(&self.world, &self.broadcasts);
-        }
+        self.faults.remember(&self.world, &self.broadcasts);
         for i in 0..self.world.len() {
             let Some(brain) = self.brains[i].as_mut().filter(|_| self.world.alive[i]) else {
                 continue;
             };
-            if self.frozen[i] {
-                self.commands[i] = if self.hold { self.last[i] } else { None };
-                continue;
-            }
+            // Every live robot's sense is built, frozen or not: the medium
+            // cannot tell, and the faults' random draws stay in one order.
             let (position, velocity) = if faulty {
                 self.faults.messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs)
             } else {
                 sense_messages(&self.world, &self.hoods, &self.broadcasts, i, &mut self.msgs);
                 (self.world.position[i], self.world.velocity[i])
             };
+            if self.frozen[i] > 0 {
+                self.commands[i] = if self.hold { self.last[i] } else { None };
+                continue;
+            }
             let sense = Sense {
                 tick: self.tick,
                 time,

@@ -66,7 +66,7 @@ pub struct Faults {
     pub noise: Vec<Noise>,
     rng: Rng,
     /// Past messages of every slot, newest last, for delayed delivery.
-    history: Vec<Vec<Neighbour>>,
+    history: Vec<std::collections::VecDeque<Neighbour>>,
     depth: usize,
 }
 
@@ -95,7 +95,8 @@ impl Faults {
     }
 
     /// Remembers every slot's current message, for delays up to the longest
-    /// in force. Call once per tick before [`Faults::messages`].
+    /// in force (and forgets all when none is). Call every tick, faults or
+    /// not, before [`Faults::messages`].
     pub fn remember(&mut self, world: &World, broadcasts: &[Option<Payload>]) {
         let depth = self.links.iter().map(|l| (l.delay + l.jitter) as usize).max().unwrap_or(0);
         self.depth = depth;
@@ -103,11 +104,11 @@ impl Faults {
             self.history.clear();
             return;
         }
-        self.history.resize_with(world.len(), Vec::new);
+        self.history.resize_with(world.len(), Default::default);
         for (j, h) in self.history.iter_mut().enumerate() {
-            h.push(crate::medium::message(world, broadcasts, j));
-            if h.len() > depth + 1 {
-                h.remove(0);
+            h.push_back(crate::medium::message(world, broadcasts, j));
+            while h.len() > depth + 1 {
+                h.pop_front();
             }
         }
     }

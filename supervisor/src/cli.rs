@@ -199,7 +199,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
         Command::Run { common, mode, misbehave } => {
             let mut over = common.overrides()?;
-            over.mode = Some(mode.as_deref().map_or(Mode::Lockstep, parse_mode));
+            over.mode = mode.as_deref().map(parse_mode);
             let mut bad = Vec::new();
             for m in &misbehave {
                 match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {

@@ -531,6 +531,16 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     }
     let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(file.run.duration))?;
     let dt = ck.positive(&["run", "dt"], file.run.dt)?;
+    let ticks = (duration / dt).round();
+    if !(1.0..=1e9).contains(&ticks) {
+        return Err(ck.err(
+            &["run", "duration"],
+            format!("`run.duration` / `run.dt` makes {ticks} ticks: it must be between 1 and 10^9"),
+        ));
+    }
+    if dt > 10.0 {
+        return Err(ck.err(&["run", "dt"], "`run.dt` is at most 10 s"));
+    }
     if file.run.sample_every <= 0 {
         return Err(ck.err(&["run", "sample_every"], "`run.sample_every` must be at least 1 tick"));
     }
@@ -609,7 +619,18 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     let mut shapes = Vec::new();
     let mut grids = Vec::new();
     for f in &shape_files {
-        let grid = load_shape(f, fm.png_cell_px as usize)?.upscale(fm.cell_scale as usize);
+        let grid = load_shape(f, fm.png_cell_px as usize)?;
+        let cells = (grid.width + 2 * fm.gray_levels as usize) * (grid.height + 2 * fm.gray_levels as usize);
+        if cells * (fm.cell_scale * fm.cell_scale) as usize > 4_000_000 {
+            return Err(ck.err(
+                &["formation", "cell_scale"],
+                format!(
+                    "{}: the gray grid would have over 4 million cells: draw it smaller or lower `formation.cell_scale`",
+                    f.display()
+                ),
+            ));
+        }
+        let grid = grid.upscale(fm.cell_scale as usize);
         if grid.components() > 1 {
             warnings.push(format!(
                 "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
@@ -690,11 +711,14 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         Some(m) => m as usize,
         None => robots as usize,
     };
-    if robots as usize > MAX_ROBOTS && over.mode.is_some() {
-        return Err(ck.err(&["run", "robots"], format!("`swarm run` handles at most {MAX_ROBOTS} robots")));
-    }
     let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(100.0))?;
+    if deadline_ms > 3_600_000.0 {
+        return Err(ck.err(&["runtime", "deadline_ms"], "`runtime.deadline_ms` is at most an hour (3600000)"));
+    }
     let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
+    if ready_timeout > 86_400.0 {
+        return Err(ck.err(&["runtime", "ready_timeout_s"], "`runtime.ready_timeout_s` is at most a day (86400)"));
+    }
     let mode = over.mode.or(rt.mode).unwrap_or_default();
     let runtime = RuntimeSettings {
         mode,

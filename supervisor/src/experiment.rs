@@ -156,6 +156,8 @@ pub struct Observer {
     r_avoid: f64,
     r_sense: f64,
     pub samples: Vec<Sample>,
+    /// Observations so far.
+    observed: u64,
     pub last: (FormationMetrics, SwarmStats),
     positions: Vec<[f64; 2]>,
     interps: Vec<Interpretation>,
@@ -178,6 +180,7 @@ impl Observer {
             r_avoid: exp.params.r_avoid,
             r_sense: exp.params.r_sense,
             samples: Vec::new(),
+            observed: 0,
             last: Default::default(),
             positions: Vec::new(),
             interps: Vec::new(),
@@ -234,6 +237,7 @@ impl Observer {
         last: bool,
     ) {
         let sample = last || tick.is_multiple_of(self.sample_every);
+        self.observed += 1;
         self.contacts.update(hoods.contacts.iter().copied());
         self.positions.clear();
         self.interps.clear();
@@ -333,13 +337,17 @@ impl Observer {
     }
 
     /// The figures scenario conditions look at.
-    pub fn live(&self) -> crate::scenario::Live {
+    /// `None` before the first observation.
+    pub fn live(&self) -> Option<crate::scenario::Live> {
+        if self.observed == 0 {
+            return None;
+        }
         let (fm, _) = self.last;
-        crate::scenario::Live {
+        Some(crate::scenario::Live {
             entering: fm.entering,
             coverage: fm.coverage,
             negotiation_error: fm.error.unwrap_or(fm.spread),
-        }
+        })
     }
 }
 
@@ -373,7 +381,7 @@ fn run_in_process(exp: &Experiment, mut obs: Observer, mut progress: impl FnMut(
     let every = (ticks / 100).max(1);
     for _ in 0..ticks {
         if let Some(d) = &mut driver {
-            d.before_tick(&mut sim, exp, &obs.live());
+            d.before_tick(&mut sim, exp, obs.live().as_ref());
             if d.stopped() {
                 break;
             }
@@ -393,8 +401,8 @@ fn run_in_process(exp: &Experiment, mut obs: Observer, mut progress: impl FnMut(
             reference.as_ref(),
             sim.tick == ticks,
         );
-        if let Some(d) = &mut driver {
-            d.after_tick(time, &obs.live());
+        if let (Some(d), Some(live)) = (&mut driver, obs.live()) {
+            d.after_tick(time, &live);
         }
         if sim.tick.is_multiple_of(every) {
             progress(sim.tick as f64 / ticks as f64);

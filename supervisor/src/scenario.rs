@@ -205,6 +205,9 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
                     format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
                 ));
             }
+            if w.at_least.or(w.at_most).is_some_and(|v| !v.is_finite()) {
+                return Err(at(i, "when", "the threshold must be a finite number".into()));
+            }
             if w.at_least.is_some() == w.at_most.is_some() {
                 return Err(at(i, "when", "`when` needs exactly one of `at_least` and `at_most`".into()));
             }
@@ -240,6 +243,24 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
         if e.action.selects() && e.select == Select::Region && e.region.is_none() {
             return Err(at(i, "select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
         }
+        for (key, v) in [("line", e.line), ("region", e.region)] {
+            if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
+                return Err(at(i, key, format!("`{key}` must hold finite numbers")));
+            }
+        }
+        if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
+            return Err(at(i, "line", "`line` needs two different points".into()));
+        }
+        if let Some(Place::Point(p)) = &e.place
+            && p.iter().any(|x| !x.is_finite())
+        {
+            return Err(at(i, "place", "`place` must hold finite numbers".into()));
+        }
+        if let Some(name) = &e.name
+            && names.iter().filter(|n| *n == name).count() > 1
+        {
+            return Err(at(i, "name", format!("two events are named {name:?}")));
+        }
         if let Some(r) = e.region
             && !(r[0] < r[2] && r[1] < r[3])
         {
@@ -267,7 +288,7 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
         }
         match e.action {
             Action::Add => {
-                slots += n * e.times.unwrap_or(1);
+                slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
                 if slots as usize > bounds.max_robots {
                     return Err(at(
                         i,
@@ -454,6 +475,7 @@ pub struct Ending {
 #[derive(Clone, Debug, Default)]
 struct EventState {
     fired: u32,
+    first_fired: Option<f64>,
     last_fired: Option<f64>,
     hold_since: Option<f64>,
     done: bool,
@@ -498,22 +520,23 @@ impl Engine {
 
     /// Events that fire at `t` given the live figures; `positions` are the
     /// live robots' (slot, position), `dt` the tick.
-    pub fn due(&mut self, t: f64, dt: f64, live: &Live, positions: &[(usize, [f64; 2])]) -> Vec<Firing> {
+    pub fn due(&mut self, t: f64, dt: f64, live: Option<&Live>, positions: &[(usize, [f64; 2])]) -> Vec<Firing> {
         let mut out = Vec::new();
         for i in 0..self.scenario.events.len() {
             let e = self.scenario.events[i].clone();
             if self.state[i].done {
                 continue;
             }
-            let fire = if let (Some(every), Some(last)) = (e.every, self.state[i].last_fired) {
-                t + 1e-9 >= last + every
+            let fire = if let (Some(every), Some(first)) = (e.every, self.state[i].first_fired) {
+                // On a fixed grid from the first firing: no drift by tick rounding.
+                t + 1e-9 >= first + self.state[i].fired as f64 * every
             } else if self.state[i].fired > 0 {
                 false
             } else if let Some(at) = e.at {
                 t + 1e-9 >= at
             } else if let Some(after) = &e.after {
                 self.fired_at(&after.event).is_some_and(|f| t + 1e-9 >= f + after.delay)
-            } else if let Some(w) = &e.when {
+            } else if let (Some(w), Some(live)) = (&e.when, live) {
                 let value = match w.metric.as_str() {
                     "entering" => live.entering,
                     "coverage" => live.coverage,
@@ -536,6 +559,7 @@ impl Engine {
             }
             let st = &mut self.state[i];
             st.fired += 1;
+            st.first_fired.get_or_insert(t);
             st.last_fired = Some(t);
             if st.fired as i64 >= e.times.unwrap_or(1) {
                 st.done = true;
@@ -623,7 +647,7 @@ duration = 0.1
         for k in 0..400 {
             let t = k as f64 * 0.01;
             let ent = if t >= 1.0 { 1.0 } else { 0.5 };
-            for f in e.due(t, 0.01, &live(ent), &swarm(10)) {
+            for f in e.due(t, 0.01, Some(&live(ent)), &swarm(10)) {
                 fired.push((f.event, (t * 100.0).round() / 100.0, f.slots));
             }
         }
@@ -641,8 +665,8 @@ duration = 0.1
     #[test]
     fn random_selection_is_seeded_and_distinct() {
         let src = "[[event]]\nat = 0.0\naction = \"kill\"\npercent = 50\n";
-        let a = engine(src).due(0.0, 0.01, &Live::default(), &swarm(10));
-        let b = engine(src).due(0.0, 0.01, &Live::default(), &swarm(10));
+        let a = engine(src).due(0.0, 0.01, None, &swarm(10));
+        let b = engine(src).due(0.0, 0.01, None, &swarm(10));
         assert_eq!(a, b);
         let mut s = a[0].slots.clone();
         s.sort();
@@ -799,26 +823,21 @@ impl SimDriver {
         &mut self,
         sim: &mut swarm_runtime::Sim<swarm_agent::formation::FormationBrain>,
         exp: &crate::config::Experiment,
-        live: &Live,
+        live: Option<&Live>,
     ) {
         use swarm_runtime::faults::{LinkFault, Noise, Partition};
         let (t, tick) = (sim.time(), sim.tick);
         for end in self.engine.endings(t) {
             match end.action {
                 Action::Freeze => {
+                    // Freezes nest: a robot thaws when its last freeze ends.
                     for &s in &end.slots {
-                        if s < sim.frozen.len() {
-                            sim.frozen[s] = false;
+                        if let Some(f) = sim.frozen.get_mut(s) {
+                            *f = f.saturating_sub(1);
                         }
                     }
                 }
-                Action::Link => {
-                    sim.faults.links.retain(|l| l.targets.iter().enumerate().any(|(i, t)| *t != end.slots.contains(&i)))
-                }
-                Action::Noise => sim.faults.noise.clear(),
-                Action::Partition => {
-                    let _ = sim.faults.partitions.pop();
-                }
+                Action::Link | Action::Noise | Action::Partition => sim.faults.clear(end.tag),
                 _ => {}
             }
             self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
@@ -838,15 +857,10 @@ impl SimDriver {
             let mut outcome = "ok".to_string();
             match f.action {
                 Action::Add => {
-                    let where_ = placements(
-                        e.place.as_ref(),
-                        f.asked,
-                        &positions,
-                        exp.params.r_sense,
-                        exp.r_body,
-                        &mut self.rng,
-                    );
                     let room = exp.runtime.max_robots.saturating_sub(sim.world.len());
+                    let want = f.asked.min(room);
+                    let where_ =
+                        placements(e.place.as_ref(), want, &positions, exp.params.r_sense, exp.r_body, &mut self.rng);
                     targets = where_.len().min(room);
                     for q in where_.into_iter().take(room) {
                         let heading = match exp.init_heading {
@@ -882,7 +896,7 @@ impl SimDriver {
                 }
                 Action::Freeze => {
                     for &s in &f.slots {
-                        sim.frozen[s] = true;
+                        sim.frozen[s] += 1;
                     }
                 }
                 Action::Link => {
@@ -916,8 +930,9 @@ impl SimDriver {
                 }
                 Action::Shape => {
                     let shape = e.shape.unwrap_or(0) as u32;
-                    sim.setup.targets.retain(|(k, _)| *k < tick);
-                    sim.setup.targets.push((tick, shape));
+                    // In force from now until the next scheduled switch.
+                    let at = sim.setup.targets.partition_point(|(k, _)| *k <= tick);
+                    sim.setup.targets.insert(at, (tick, shape));
                 }
                 Action::Reference => match e.trajectory.as_ref().map(crate::config::parse_trajectory) {
                     Some(Ok(path)) => sim.setup.reference = Some(path),
@@ -940,8 +955,8 @@ impl SimDriver {
                 targets,
                 detection_s: process.then_some(0.0),
                 recovery_s: None,
-                worst_entering: live.entering,
-                worst_negotiation_error_m: live.negotiation_error,
+                worst_entering: live.map_or(1.0, |l| l.entering),
+                worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
                 open: f.action != Action::Stop,
             });
         }
@@ -981,10 +996,7 @@ mod driver_tests {
         let mut driver = SimDriver::new(sc, &exp);
         let ticks = (seconds / exp.dt) as u64;
         for _ in 0..ticks {
-            let (fm, _) = obs.last;
-            let live =
-                Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.error.unwrap_or(fm.spread) };
-            driver.before_tick(&mut sim, &exp, &live);
+            driver.before_tick(&mut sim, &exp, obs.live().as_ref());
             if driver.stopped() {
                 break;
             }
@@ -1061,7 +1073,7 @@ action = "stop"
         let ends: Vec<&str> = d.records.iter().filter(|r| r.phase == "end").map(|r| r.action).collect();
         assert_eq!(ends, ["freeze", "link", "noise", "partition"]);
         assert!(sim.faults.is_quiet(), "every fault ended");
-        assert!(sim.frozen.iter().all(|f| !f));
+        assert!(sim.frozen.iter().all(|f| *f == 0));
         let kill = d.stats.iter().find(|s| s.action == "kill").unwrap();
         assert_eq!(kill.detection_s, Some(0.0));
         assert!(kill.worst_entering <= 1.0);

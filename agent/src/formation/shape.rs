@@ -3,6 +3,9 @@
 
 use std::fmt;
 
+/// Largest PNG a shape may come from, pixels.
+pub const MAX_PIXELS: u64 = 16_000_000;
+
 /// A binary grid: `black[y * width + x]`, row `y = 0` at the bottom.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BinaryGrid {
@@ -107,6 +110,10 @@ impl BinaryGrid {
         let mut decoder = png::Decoder::new(bytes);
         decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = decoder.read_info().map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
+        let (w0, h0) = (reader.info().width as u64, reader.info().height as u64);
+        if w0 * h0 > MAX_PIXELS {
+            return Err(err(None, None, format!("image is {w0}x{h0} pixels; shapes are at most {MAX_PIXELS} pixels")));
+        }
         let mut buf = vec![0; reader.output_buffer_size()];
         let info = reader.next_frame(&mut buf).map_err(|e| err(None, None, format!("not a readable PNG: {e}")))?;
         let (w, h) = (info.width as usize, info.height as usize);

@@ -221,6 +221,8 @@ fn supervise(
     let mut physics = cmd.process_group(0).stdin(Stdio::null()).stdout(Stdio::piped()).spawn().map_err(fail)?;
     let physics_pid = physics.id();
     let pgid = physics_pid;
+    // Whatever way this function ends, nothing of the run outlives it.
+    let _group = GroupGuard(pgid);
     let mut spawned = 1usize;
     let (tx, rx) = mpsc::channel::<Event>();
     let stdout = physics.stdout.take().expect("piped");
@@ -245,10 +247,16 @@ fn supervise(
     }
     let mut children: HashMap<u32, Option<usize>> = HashMap::from([(physics_pid, None)]);
     let mut physics_status = None;
-    match rx.recv_timeout(Duration::from_secs(60)) {
+    match rx.recv_timeout(Duration::from_secs_f64(exp.runtime.ready_timeout)) {
         Ok(Event::PhysicsReady(true)) => {}
         Ok(Event::Exited(_, status)) => physics_status = Some(status),
-        _ => {}
+        Ok(Event::PhysicsReady(false)) => return Err(fail("the physics process did not report ready")),
+        Err(_) => {
+            return Err(fail(format!(
+                "the physics process did not start within {} s (runtime.ready_timeout_s)",
+                exp.runtime.ready_timeout
+            )));
+        }
     }
     if let Some(status) = physics_status {
         return Err(fail(format!("the physics process {} before the run started", sys::describe_status(status))));
@@ -305,8 +313,6 @@ fn supervise(
     }
 
     let mut stop_sent = false;
-    let mut agents_exited = 0usize;
-    let mut deaths: Vec<(u32, i32)> = Vec::new();
     loop {
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(Event::Exited(pid, status)) => match children.remove(&pid) {
@@ -314,11 +320,7 @@ fn supervise(
                     physics_status = Some(status);
                     break;
                 }
-                Some(Some(slot)) => {
-                    agents_exited += 1;
-                    deaths.push((pid, status));
-                    tell(CONTROL_GONE, slot);
-                }
+                Some(Some(slot)) => tell(CONTROL_GONE, slot),
                 None => {}
             },
             Ok(Event::PhysicsReady(_)) => {}
@@ -330,7 +332,6 @@ fn supervise(
             stop_sent = true;
         }
     }
-    let _ = agents_exited;
 
     // Physics has ended and told the robots to stop; give them a moment, then
     // make sure.
@@ -341,7 +342,7 @@ fn supervise(
         }
     }
     if !children.is_empty() {
-        sys::signal_group(pgid, libc_sigkill());
+        sys::signal_group(pgid, signal_hook::consts::SIGKILL);
         let until = Instant::now() + Duration::from_secs(5);
         while !children.is_empty() && Instant::now() < until {
             if let Ok(Event::Exited(pid, _)) = rx.recv_timeout(Duration::from_millis(20)) {
@@ -377,8 +378,13 @@ fn supervise(
     })
 }
 
-fn libc_sigkill() -> i32 {
-    9
+/// Kills a run's process group when dropped (a no-op once it is empty).
+struct GroupGuard(u32);
+
+impl Drop for GroupGuard {
+    fn drop(&mut self) {
+        sys::signal_group(self.0, signal_hook::consts::SIGKILL);
+    }
 }
 
 enum Event {

@@ -119,7 +119,8 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
             .max_subscribers(1)
             .max_nodes(2)
             .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(1)
+            // The agent holds the newest sample while it looks for a newer one.
+            .subscriber_max_borrowed_samples(2)
             .history_size(0)
             .enable_safe_overflow(true)
             .create()
@@ -360,15 +361,17 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             Mode::Lockstep => Instant::now() + Duration::from_secs_f64(rt.deadline),
             Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * setup.dt),
         };
+        // Always read the inbox at least once per tick (robots gone, a stop),
+        // even when nothing is pending or the tick started late.
+        let mut drained = false;
         loop {
-            if pending == 0 && rt.mode == Mode::Lockstep {
-                break;
-            }
             let now = Instant::now();
-            if now >= deadline {
+            let done = (pending == 0 && rt.mode == Mode::Lockstep) || now >= deadline;
+            if done && drained {
                 break;
             }
-            ports.pump(&waitset, deadline - now, &mut inbox)?;
+            ports.pump(&waitset, if done { Duration::ZERO } else { deadline - now }, &mut inbox)?;
+            drained = true;
             let received = sys::monotonic_ns();
             for c in inbox.commands.drain(..) {
                 let slot = c.slot as usize;
@@ -423,6 +426,8 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             latency.record(Hop::Tick, waited);
         }
         invalid += apply_commands(&mut world, &commands, &mut broadcasts, &mut accel, &setup);
+        // Nobody left to run: end here rather than tick an empty world.
+        stopped |= world.live_count() == 0;
         tick += 1;
         let t = tick as f64 * setup.dt;
         let r = setup.reference.as_ref().map(|r| r.sample(t));
