@@ -131,7 +131,10 @@ pub fn run(config_path: &Path, over: &Overrides, misbehave: &[Misbehaviour]) -> 
     if exp.robots > MAX_ROBOTS {
         return Err(InputError::new(
             Some(config_path),
-            format!("{} robots is more than `swarm run` sizes its services for ({MAX_ROBOTS})", exp.robots),
+            format!(
+                "{} robots is more than `swarm run` sizes its services for: `runtime.max_robots` is at most {MAX_ROBOTS}",
+                exp.robots
+            ),
         )
         .into());
     }
