@@ -2,12 +2,11 @@
 //! recording, `swarm report`, `swarm export`, and what bad run directories get.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use swarm_supervisor::output::recording::{self, Frame, Header, Interp, RobotState};
 
-fn swarm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_swarm"))
-}
+mod common;
+use common::swarm;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -7,15 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-/// The binary, run from a scratch folder so default run directories
-/// (`runs/…`) do not pile up in the source tree.
-fn swarm() -> Command {
-    let scratch = std::env::temp_dir().join("swarm-test-runs");
-    let _ = std::fs::create_dir_all(&scratch);
-    let mut c = Command::new(env!("CARGO_BIN_EXE_swarm"));
-    c.current_dir(scratch);
-    c
-}
+mod common;
+use common::swarm;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

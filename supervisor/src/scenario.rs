@@ -774,6 +774,14 @@ pub fn placements(
     out
 }
 
+/// The initial heading interpretation of a robot that joins or restarts.
+fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_runtime::rng::Rng) -> f64 {
+    match exp.init_heading {
+        crate::config::InitialHeading::Fixed(a) => a,
+        crate::config::InitialHeading::Random => rng.range(-std::f64::consts::PI, std::f64::consts::PI),
+    }
+}
+
 /// Drives a scenario on the in-process executor: fires events at tick
 /// boundaries and applies them, emulating process faults (a frozen robot
 /// does not act, a killed one leaves the world, a restarted one gets a fresh
@@ -863,12 +871,7 @@ impl SimDriver {
                         placements(e.place.as_ref(), want, &positions, exp.params.r_sense, exp.r_body, &mut self.rng);
                     targets = where_.len().min(room);
                     for q in where_.into_iter().take(room) {
-                        let heading = match exp.init_heading {
-                            crate::config::InitialHeading::Fixed(a) => a,
-                            crate::config::InitialHeading::Random => {
-                                self.rng.range(-std::f64::consts::PI, std::f64::consts::PI)
-                            }
-                        };
+                        let heading = fresh_heading(exp, &mut self.rng);
                         let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
                         sim.add(q, crate::experiment::brain(exp, heading), informed);
                     }
@@ -885,12 +888,7 @@ impl SimDriver {
                 }
                 Action::Restart => {
                     for &s in &f.slots {
-                        let heading = match exp.init_heading {
-                            crate::config::InitialHeading::Fixed(a) => a,
-                            crate::config::InitialHeading::Random => {
-                                self.rng.range(-std::f64::consts::PI, std::f64::consts::PI)
-                            }
-                        };
+                        let heading = fresh_heading(exp, &mut self.rng);
                         sim.brains[s] = Some(crate::experiment::brain(exp, heading));
                     }
                 }

@@ -48,14 +48,9 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-impl Percentiles {
-    pub fn of(values: &mut [f64]) -> Percentiles {
-        if values.is_empty() {
-            return Percentiles::default();
-        }
-        values.sort_by(f64::total_cmp);
-        let at = |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
-        Percentiles { p50: at(0.5), p99: at(0.99), p999: at(0.999), max: values[values.len() - 1] }
+impl From<HopStats> for Percentiles {
+    fn from(h: HopStats) -> Percentiles {
+        Percentiles { p50: h.p50, p99: h.p99, p999: h.p999, max: h.max }
     }
 }
 
@@ -311,7 +306,6 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut accel = Vec::new();
     let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
         (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
-    let mut latencies: Vec<f64> = Vec::new();
     let mut latency = Latency::new(n);
     let mut sent_at = vec![0u64; n];
     let ticks = exp.ticks();
@@ -387,7 +381,6 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                     commands[slot] = Some(c.command);
                     pending -= 1;
                     if pending == 0 {
-                        latencies.push((received - t0) as f64 / 1e3);
                         latency.record(Hop::Tick, received - t0);
                     }
                 } else if c.tick < tick {
@@ -422,7 +415,6 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         }
         if pending > 0 {
             let waited = sys::monotonic_ns() - t0;
-            latencies.push(waited as f64 / 1e3);
             latency.record(Hop::Tick, waited);
         }
         invalid += apply_commands(&mut world, &commands, &mut broadcasts, &mut accel, &setup);
@@ -450,7 +442,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         deadline_misses: misses,
         late_commands: late,
         robots_lost: lost,
-        tick_latency_us: Percentiles::of(&mut latencies),
+        tick_latency_us: latency.stats(Hop::Tick).into(),
         latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
         histograms: latency.serialize(),
@@ -458,17 +450,4 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         stopped,
         tick_loop_s: tick_loop.as_secs_f64(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn percentiles_are_ordered() {
-        let mut v: Vec<f64> = (1..=1000).map(|x| x as f64).collect();
-        let p = Percentiles::of(&mut v);
-        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
-        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
-    }
 }
