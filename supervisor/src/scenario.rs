@@ -747,13 +747,15 @@ pub fn placements(
                     [p[0] + r * a.cos(), p[1] + r * a.sin()]
                 }
                 _ => {
-                    // Beside one of the outermost robots, facing away from the centroid.
+                    // Beside one of the outer quarter of the robots (by distance from the
+                    // centroid), facing away from it: always the very outermost would pile
+                    // newcomers onto a few stragglers, which then split off as a group.
                     let mut far = taken.clone();
                     far.sort_by(|a, b| {
                         let d = |p: &[f64; 2]| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
                         d(b).total_cmp(&d(a))
                     });
-                    let Some(base) = far.get(rng.below(far.len().clamp(1, 8).min(far.len().max(1)))).copied() else {
+                    let Some(base) = far.get(rng.below((far.len() / 4).max(1))).copied() else {
                         break;
                     };
                     let out_dir = (base[1] - c[1]).atan2(base[0] - c[0]);
