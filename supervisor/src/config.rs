@@ -21,7 +21,7 @@ struct File {
     formation: FormationSection,
     #[serde(default)]
     init: InitSection,
-    reference: Option<ReferenceSection>,
+    reference: Option<TrajectorySection>,
     #[serde(default)]
     runtime: RuntimeSection,
 }
@@ -195,11 +195,13 @@ pub enum InitialHeading {
     Fixed(f64),
 }
 
+/// A reference trajectory as written: the `[reference]` table (with
+/// `informed`) or a scenario's `trajectory` (without).
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
-struct ReferenceSection {
-    /// Share of robots that are informed, in (0, 1].
-    informed: f64,
+struct TrajectorySection {
+    /// Share of robots that are informed, in (0, 1]: `[reference]` only.
+    informed: Option<f64>,
     kind: TrajectoryKind,
     #[serde(default)]
     position: [f64; 2],
@@ -213,31 +215,6 @@ struct ReferenceSection {
     #[serde(default)]
     phase: f64,
     /// `[[t, x, y], ...]` for waypoints.
-    #[serde(default)]
-    points: Vec<[f64; 3]>,
-    #[serde(default)]
-    heading: f64,
-    #[serde(default)]
-    turn_rate: f64,
-}
-
-/// A reference trajectory as written (a `[reference]` table without
-/// `informed`, or a scenario's `trajectory`).
-#[derive(Deserialize, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-struct TrajectorySection {
-    kind: TrajectoryKind,
-    #[serde(default)]
-    position: [f64; 2],
-    #[serde(default)]
-    velocity: [f64; 2],
-    #[serde(default)]
-    drift: [f64; 2],
-    #[serde(default)]
-    amplitude: [f64; 2],
-    period: Option<f64>,
-    #[serde(default)]
-    phase: f64,
     #[serde(default)]
     points: Vec<[f64; 3]>,
     #[serde(default)]
@@ -275,24 +252,12 @@ fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (&'static st
     Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
 }
 
-fn build_reference(r: &ReferenceSection) -> Result<ReferencePath, (&'static str, String)> {
-    build_trajectory(&TrajectorySection {
-        kind: r.kind,
-        position: r.position,
-        velocity: r.velocity,
-        drift: r.drift,
-        amplitude: r.amplitude,
-        period: r.period,
-        phase: r.phase,
-        points: r.points.clone(),
-        heading: r.heading,
-        turn_rate: r.turn_rate,
-    })
-}
-
 /// A reference trajectory from a TOML table (a scenario's `trajectory`).
 pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, String> {
     let section: TrajectorySection = value.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+    if section.informed.is_some() {
+        return Err("`informed` belongs in the config's [reference], not in a scenario's trajectory".into());
+    }
     build_trajectory(&section).map_err(|(key, msg)| format!("`{key}`: {msg}"))
 }
 
@@ -645,10 +610,11 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     let (reference, informed_fraction) = match &file.reference {
         None => (None, 0.0),
         Some(r) => {
-            if !(r.informed > 0.0 && r.informed <= 1.0) {
+            let informed = r.informed.unwrap_or(f64::NAN);
+            if !(informed > 0.0 && informed <= 1.0) {
                 return Err(ck.err(
                     &["reference", "informed"],
-                    "`reference.informed` is the share of informed robots, in (0, 1]",
+                    "`reference.informed` (required) is the share of informed robots, in (0, 1]",
                 ));
             }
             if protocol != Protocol::TimeVarying {
@@ -657,8 +623,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
                     "a reference needs `formation.negotiation = \"time-varying\"`: the stationary protocol ignores it",
                 ));
             }
-            let path = build_reference(r).map_err(|(key, msg)| ck.err(&["reference", key], msg))?;
-            (Some(path), r.informed)
+            let path = build_trajectory(r).map_err(|(key, msg)| ck.err(&["reference", key], msg))?;
+            (Some(path), informed)
         }
     };
     if protocol == Protocol::TimeVarying && reference.is_none() {
