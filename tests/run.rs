@@ -284,3 +284,170 @@ fn bad_input_to_run_exits_2_before_anything_starts() {
     let out = swarm().args(["run", c, "--misbehave", "x"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// Writes a scenario next to a test config.
+fn scenario(dir: &Path, text: &str) -> PathBuf {
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Every scenario action on a small swarm with real processes: a robot
+/// joins, is SIGKILLed (gone, or left inert), SIGSTOPped, restarted, has its
+/// links and fix disturbed, is cut off, leaves; and since every action is
+/// applied at a tick boundary in lockstep, `swarm sim` (which emulates the
+/// process faults) ends with the same bits.
+#[test]
+fn each_scenario_action_runs_with_processes_and_matches_sim() {
+    let (d, cfg) = config("triangle.toml", "max_robots = 12\n");
+    let sc = scenario(
+        d.path(),
+        r#"
+seed = 5
+[[event]]
+at = 0.5
+action = "add"
+count = 2
+place = "edge"
+[[event]]
+at = 1.0
+action = "kill"
+count = 1
+[[event]]
+at = 1.2
+action = "kill"
+count = 1
+inert = true
+select = "boundary"
+[[event]]
+at = 1.5
+action = "freeze"
+count = 2
+duration = 0.5
+[[event]]
+at = 2.0
+action = "restart"
+count = 1
+[[event]]
+at = 2.5
+action = "link"
+percent = 100
+drop = 0.3
+delay = 2
+jitter = 1
+duplicate = 0.1
+duration = 0.5
+[[event]]
+at = 3.0
+action = "noise"
+percent = 50
+std = 0.05
+duration = 0.5
+[[event]]
+at = 3.5
+action = "partition"
+line = [0.0, -50.0, 0.0, 50.0]
+duration = 0.5
+[[event]]
+at = 4.0
+action = "remove"
+count = 1
+select = "centroid"
+[[event]]
+at = 5.0
+action = "stop"
+"#,
+    );
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let out = d.path().join("run");
+    let args = ["run", c, "--json", "--robots", "8", "--duration", "6", "--scenario", s, "--out"];
+    let (v, pid) = run_json(&[&args[..], &[out.to_str().unwrap()]].concat());
+    assert_clean(&v, pid);
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_eq!(v["robots_lost"], 0, "scenario kills are not losses: {v}");
+    assert_eq!((v["robots_added"].as_u64(), v["robots_killed"].as_u64()), (Some(2), Some(3)), "{v}");
+    // 8 robots, 2 added, 1 restarted, and physics.
+    assert_eq!(v["processes_spawned"], 12, "{v}");
+    assert_eq!(v["robots"], 7, "8 + 2 - 2 killed (one inert) - 1 removed");
+    assert!((v["duration_s"].as_f64().unwrap() - 5.0).abs() < 1e-9, "stopped at 5 s: {v}");
+    let events = v["events"].as_array().unwrap();
+    let actions: Vec<&str> = events.iter().map(|e| e["action"].as_str().unwrap()).collect();
+    assert_eq!(actions, ["add", "kill", "kill", "freeze", "restart", "link", "noise", "partition", "remove", "stop"]);
+    for e in events {
+        let process = ["kill", "freeze", "restart", "remove"].contains(&e["action"].as_str().unwrap());
+        // Detection is measured for process faults: the supervisor learnt of it.
+        assert_eq!(e["detection_s"].as_f64().is_some_and(|d| d > 0.0 && d < 5.0), process, "{e}");
+    }
+    let m = &v["membership"];
+    assert_eq!(m["join_us"]["count"], 2, "{m}");
+    assert_eq!(m["kill_cleanup_us"]["count"], 3, "two kills and a restart, each a SIGKILL: {m}");
+    let csv = std::fs::read_to_string(out.join("events.csv")).unwrap();
+    assert!(csv.contains("freeze_end") && csv.contains("kill_start"), "{csv}");
+    let sim = sim_checksum(&cfg, &["--robots", "8", "--duration", "6", "--scenario", s]);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
+}
+
+/// The issue's parity case: a scenario of deterministic actions (robots
+/// added, the shape switched, the reference changed, seeded link faults)
+/// prints the same checksum under `swarm run` and `swarm sim`.
+#[test]
+fn a_deterministic_scenario_runs_bit_identical_to_sim() {
+    let (d, cfg) = config("tie.toml", "max_robots = 40\n");
+    let sc = scenario(
+        d.path(),
+        r#"
+seed = 9
+[[event]]
+at = 1.0
+action = "add"
+count = 4
+place = "edge"
+[[event]]
+at = 1.5
+action = "link"
+percent = 50
+drop = 0.2
+delay = 3
+jitter = 2
+duplicate = 0.05
+duration = 2.0
+[[event]]
+at = 2.0
+action = "shape"
+shape = 1
+[[event]]
+at = 3.0
+action = "reference"
+trajectory = { kind = "linear", position = [1.0, 0.0], velocity = [0.2, 0.1] }
+[[event]]
+at = 3.5
+action = "add"
+count = 2
+place = [0.0, 0.0]
+"#,
+    );
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let (v, pid) = run_json(&["run", c, "--json", "--robots", "24", "--duration", "5", "--scenario", s]);
+    assert_clean(&v, pid);
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_eq!(v["robots"], 30, "{v}");
+    let sim = sim_checksum(&cfg, &["--robots", "24", "--duration", "5", "--scenario", s]);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
+}
+
+#[test]
+fn a_bad_scenario_stops_run_before_anything_starts() {
+    let (d, cfg) = config("triangle.toml", "max_robots = 34\n");
+    let c = cfg.to_str().unwrap();
+    for (text, line, what) in [
+        ("[[event]]\nat = 1.0\naction = \"dance\"\n", ":3:", "unknown variant"),
+        ("[[event]]\nat = 1.0\naction = \"add\"\ncount = 5\n", ":4:", "maximum"),
+        ("[[event]]\nat = 1.0\naction = \"freeze\"\ninert = true\nduration = 1.0\n", ":4:", "inert"),
+    ] {
+        let s = scenario(d.path(), text);
+        let out = swarm().args(["run", c, "--scenario", s.to_str().unwrap()]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("scenario.toml") && err.contains(line) && err.contains(what), "{err}");
+    }
+}

@@ -228,6 +228,15 @@ impl<B: Behaviour> Sim<B> {
         }
     }
 
+    /// Kills a robot but leaves its body where it is, as an obstacle.
+    pub fn make_inert(&mut self, slot: usize) {
+        if slot < self.world.len() && self.world.alive[slot] {
+            self.world.make_inert(slot);
+            self.brains[slot] = None;
+            self.broadcasts[slot] = None;
+        }
+    }
+
     /// Runs one tick.
     pub fn step(&mut self) {
         self.hoods.build(&self.world, &mut self.medium, self.setup.r_body);

@@ -126,6 +126,27 @@ impl Latency {
     }
 }
 
+/// A histogram of one kind of event's duration outside the tick (a join, a
+/// kill's clean-up), ns.
+#[derive(Clone, Debug)]
+pub struct Durations(Histogram<u64>);
+
+impl Default for Durations {
+    fn default() -> Self {
+        Durations(histogram())
+    }
+}
+
+impl Durations {
+    pub fn record(&mut self, ns: u64) {
+        let _ = self.0.record(ns.clamp(1, self.0.high()));
+    }
+
+    pub fn stats(&self) -> HopStats {
+        stats_of(&self.0)
+    }
+}
+
 fn stats_of(h: &Histogram<u64>) -> HopStats {
     if h.is_empty() {
         return HopStats::default();

@@ -22,7 +22,7 @@ pub struct SwarmStats {
 /// Computes [`SwarmStats`] from each live robot's nearest-neighbour distance
 /// (`nearest[slot]`, `None` for robots that sense nobody).
 pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> SwarmStats {
-    let live: Vec<usize> = (0..world.len()).filter(|&i| world.alive[i]).collect();
+    let live: Vec<usize> = (0..world.len()).filter(|&i| world.acts(i)).collect();
     let n = live.len();
     if n == 0 {
         return SwarmStats::default();

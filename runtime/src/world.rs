@@ -19,12 +19,16 @@ pub struct World {
     pub position: Vec<[f64; 2]>,
     pub velocity: Vec<[f64; 2]>,
     pub alive: Vec<bool>,
+    /// An inert body (a killed robot left where it died): still in the world
+    /// and sensed as an obstacle without a message, but it neither moves nor
+    /// counts as a robot.
+    pub inert: Vec<bool>,
 }
 
 impl World {
     pub fn new(positions: Vec<[f64; 2]>) -> World {
         let n = positions.len();
-        World { position: positions, velocity: vec![[0.0; 2]; n], alive: vec![true; n] }
+        World { position: positions, velocity: vec![[0.0; 2]; n], alive: vec![true; n], inert: vec![false; n] }
     }
 
     pub fn len(&self) -> usize {
@@ -35,8 +39,20 @@ impl World {
         self.position.is_empty()
     }
 
+    /// Robots in the world (inert bodies are not robots).
     pub fn live_count(&self) -> usize {
-        self.alive.iter().filter(|a| **a).count()
+        (0..self.len()).filter(|&i| self.acts(i)).count()
+    }
+
+    /// Is slot `i` a robot in the world (alive and not inert)?
+    pub fn acts(&self, i: usize) -> bool {
+        self.alive[i] && !self.inert[i]
+    }
+
+    /// Leaves the body in `slot` where it is, at rest, as an obstacle.
+    pub fn make_inert(&mut self, slot: usize) {
+        self.inert[slot] = true;
+        self.velocity[slot] = [0.0; 2];
     }
 
     /// Places a new body at rest and returns its slot.
@@ -44,13 +60,14 @@ impl World {
         self.position.push(position);
         self.velocity.push([0.0; 2]);
         self.alive.push(true);
+        self.inert.push(false);
         self.position.len() - 1
     }
 
     /// Integrates every live body over `dt` under its command `accel[slot]`.
     pub fn step(&mut self, accel: &[[f64; 2]], dt: f64, limits: Limits) {
         for i in 0..self.position.len() {
-            if !self.alive[i] {
+            if !self.acts(i) {
                 continue;
             }
             let u = clamp_norm(accel[i], limits.max_accel);

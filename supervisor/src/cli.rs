@@ -61,6 +61,8 @@ pub enum Command {
         shape: Option<PathBuf>,
         #[arg(long)]
         out: Option<PathBuf>,
+        #[arg(long)]
+        scenario: Option<PathBuf>,
     },
     /// Run seeded trials of an experiment (on every core) and report statistics.
     Trials {
@@ -257,10 +259,23 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                 }
             }
         }
-        Command::Physics { config, prefix, root, parent, report, mode, seed, robots, duration, shape, out } => {
+        Command::Physics {
+            config,
+            prefix,
+            root,
+            parent,
+            report,
+            mode,
+            seed,
+            robots,
+            duration,
+            shape,
+            out,
+            scenario,
+        } => {
             let args = crate::run::physics::PhysicsArgs {
                 config,
-                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)), out, scenario: None },
+                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)), out, scenario },
                 namespace: swarm_runtime::transport::Namespace::from_parts(&prefix, &root),
                 parent,
                 report,

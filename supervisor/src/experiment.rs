@@ -2,7 +2,7 @@
 
 use crate::config::{Experiment, InitialHeading};
 use crate::output::rundir::RunWriter;
-use crate::scenario::SimDriver;
+use crate::scenario::{Driver, SimStage};
 use serde::{Deserialize, Serialize};
 use swarm_agent::formation::brain::decode;
 use swarm_agent::formation::metrics::{FormationMetrics, measure};
@@ -242,7 +242,7 @@ impl Observer {
         self.positions.clear();
         self.interps.clear();
         for i in 0..world.len() {
-            if world.alive[i] {
+            if world.acts(i) {
                 self.positions.push(world.position[i]);
                 if let Some(b) = &broadcasts[i] {
                     self.interps.push(decode(b));
@@ -376,12 +376,13 @@ fn run_in_process(exp: &Experiment, mut obs: Observer, mut progress: impl FnMut(
     let mut sim = Sim::new(setup, world, brains);
     sim.hold = exp.runtime.missing == crate::config::Missing::Hold;
     sim.faults = swarm_runtime::faults::Faults::new(exp.seed);
-    let mut driver = exp.scenario.clone().map(|sc| SimDriver::new(sc, exp));
+    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
     for _ in 0..ticks {
         if let Some(d) = &mut driver {
-            d.before_tick(&mut sim, exp, obs.live().as_ref());
+            let tick = sim.tick;
+            d.before_tick(&mut SimStage { sim: &mut sim, exp }, tick, exp, obs.live().as_ref());
             if d.stopped() {
                 break;
             }

@@ -233,12 +233,8 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
             (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
             (None, None) => 1,
         };
-        if e.inert {
-            return Err(at(
-                i,
-                "inert",
-                "inert bodies (a killed robot left as an obstacle) are not built yet: leave `inert` out".into(),
-            ));
+        if e.inert && e.action != Action::Kill {
+            return Err(at(i, "inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
         }
         if e.action.selects() && e.select == Select::Region && e.region.is_none() {
             return Err(at(i, "select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
@@ -784,11 +780,80 @@ fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_runtime::rng::
     }
 }
 
-/// Drives a scenario on the in-process executor: fires events at tick
-/// boundaries and applies them, emulating process faults (a frozen robot
+/// What a scenario acts on: the in-process executor, or the physics process
+/// of `swarm run`, which applies the world's side at once and asks the
+/// supervisor for the process's side (spawn, SIGKILL, SIGSTOP, SIGCONT).
+/// Both see the same calls in the same order, so both stay identical.
+pub trait Stage {
+    fn world(&self) -> &swarm_runtime::world::World;
+    fn setup_mut(&mut self) -> &mut swarm_runtime::SimSetup;
+    fn faults_mut(&mut self) -> &mut swarm_runtime::faults::Faults;
+    /// A new robot at rest at `position`, with a fresh brain; its slot.
+    fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize;
+    /// SIGKILL: the body leaves the world, or stays as an obstacle if `inert`.
+    /// `stat` is the event's entry in the driver's stats (for detection).
+    fn kill(&mut self, slot: usize, inert: bool, stat: usize);
+    /// A graceful leave: the robot is told to stop, the body leaves.
+    fn remove(&mut self, slot: usize, stat: usize);
+    /// SIGKILL and respawn in place with a fresh brain.
+    fn restart(&mut self, slot: usize, heading: f64, stat: usize);
+    /// SIGSTOP (freezes nest: `thaw` once per `freeze`, SIGCONT on the last).
+    fn freeze(&mut self, slot: usize, stat: usize);
+    fn thaw(&mut self, slot: usize);
+    /// Whether process faults are emulated (their detection is immediate).
+    fn emulated(&self) -> bool;
+}
+
+/// The in-process executor as a [`Stage`]: process faults emulated.
+pub struct SimStage<'a> {
+    pub sim: &'a mut swarm_runtime::Sim<swarm_agent::formation::FormationBrain>,
+    pub exp: &'a crate::config::Experiment,
+}
+
+impl Stage for SimStage<'_> {
+    fn world(&self) -> &swarm_runtime::world::World {
+        &self.sim.world
+    }
+    fn setup_mut(&mut self) -> &mut swarm_runtime::SimSetup {
+        &mut self.sim.setup
+    }
+    fn faults_mut(&mut self) -> &mut swarm_runtime::faults::Faults {
+        &mut self.sim.faults
+    }
+    fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize {
+        self.sim.add(position, crate::experiment::brain(self.exp, heading), informed)
+    }
+    fn kill(&mut self, slot: usize, inert: bool, _: usize) {
+        if inert {
+            self.sim.make_inert(slot);
+        } else {
+            self.sim.remove(slot);
+        }
+    }
+    fn remove(&mut self, slot: usize, _: usize) {
+        self.sim.remove(slot);
+    }
+    fn restart(&mut self, slot: usize, heading: f64, _: usize) {
+        self.sim.brains[slot] = Some(crate::experiment::brain(self.exp, heading));
+    }
+    fn freeze(&mut self, slot: usize, _: usize) {
+        self.sim.frozen[slot] += 1;
+    }
+    fn thaw(&mut self, slot: usize) {
+        if let Some(f) = self.sim.frozen.get_mut(slot) {
+            *f = f.saturating_sub(1);
+        }
+    }
+    fn emulated(&self) -> bool {
+        true
+    }
+}
+
+/// Drives a scenario on a [`Stage`]: fires events at tick boundaries and
+/// applies them. Under `swarm sim` process faults are emulated (a frozen robot
 /// does not act, a killed one leaves the world, a restarted one gets a fresh
-/// brain).
-pub struct SimDriver {
+/// brain); under `swarm run` they are real.
+pub struct Driver {
     pub engine: Engine,
     pub records: Vec<EventRecord>,
     pub stats: Vec<EventStats>,
@@ -798,10 +863,10 @@ pub struct SimDriver {
     stopped: bool,
 }
 
-impl SimDriver {
-    pub fn new(scenario: Scenario, exp: &crate::config::Experiment) -> SimDriver {
+impl Driver {
+    pub fn new(scenario: Scenario, exp: &crate::config::Experiment) -> Driver {
         let seed = scenario.seed.unwrap_or(exp.seed);
-        SimDriver {
+        Driver {
             engine: Engine::new(scenario, exp.seed),
             records: Vec::new(),
             stats: Vec::new(),
@@ -828,83 +893,95 @@ impl SimDriver {
         self.records.push(EventRecord { time, phase, action: action.name(), targets, selection, outcome });
     }
 
-    /// Fires and applies what is due before the sim's next tick.
-    pub fn before_tick(
+    /// The supervisor learnt, `seconds` after the fault, that a target of
+    /// event `stat` is down: the event's detection time is its slowest.
+    pub fn detected(&mut self, stat: usize, seconds: f64) {
+        if let Some(s) = self.stats.get_mut(stat) {
+            s.detection_s = Some(s.detection_s.map_or(seconds, |d: f64| d.max(seconds)));
+        }
+    }
+
+    /// Fires and applies what is due before tick `tick` (at `tick · dt`).
+    pub fn before_tick<S: Stage>(
         &mut self,
-        sim: &mut swarm_runtime::Sim<swarm_agent::formation::FormationBrain>,
+        stage: &mut S,
+        tick: u64,
         exp: &crate::config::Experiment,
         live: Option<&Live>,
     ) {
         use swarm_runtime::faults::{LinkFault, Noise, Partition};
-        let (t, tick) = (sim.time(), sim.tick);
+        let t = tick as f64 * exp.dt;
         for end in self.engine.endings(t) {
             match end.action {
                 Action::Freeze => {
-                    // Freezes nest: a robot thaws when its last freeze ends.
                     for &s in &end.slots {
-                        if let Some(f) = sim.frozen.get_mut(s) {
-                            *f = f.saturating_sub(1);
-                        }
+                        stage.thaw(s);
                     }
                 }
-                Action::Link | Action::Noise | Action::Partition => sim.faults.clear(end.tag),
+                Action::Link | Action::Noise | Action::Partition => stage.faults_mut().clear(end.tag),
                 _ => {}
             }
             self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
         }
-        let positions: Vec<(usize, [f64; 2])> = (0..sim.world.len())
-            .filter(|&i| sim.world.alive[i] && sim.brains[i].is_some())
-            .map(|i| (i, sim.world.position[i]))
-            .collect();
+        let world = stage.world();
+        let positions: Vec<(usize, [f64; 2])> =
+            (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i])).collect();
         for f in self.engine.due(t, exp.dt, live, &positions) {
-            let e = self.engine.scenario.events[f.event].clone();
+            let e = &self.engine.scenario.events[f.event];
             let selection = if e.action.selects() {
                 format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()
             } else {
                 String::new()
             };
+            let stat = self.stats.len();
             let mut targets = f.slots.len();
             let mut outcome = "ok".to_string();
             match f.action {
                 Action::Add => {
-                    let room = exp.runtime.max_robots.saturating_sub(sim.world.len());
+                    let room = exp.runtime.max_robots.saturating_sub(stage.world().len());
                     let want = f.asked.min(room);
                     let where_ =
                         placements(e.place.as_ref(), want, &positions, exp.params.r_sense, exp.r_body, &mut self.rng);
-                    targets = where_.len().min(room);
-                    for q in where_.into_iter().take(room) {
+                    targets = where_.len();
+                    for q in where_ {
                         let heading = fresh_heading(exp, &mut self.rng);
                         let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
-                        sim.add(q, crate::experiment::brain(exp, heading), informed);
+                        stage.add(q, heading, informed);
                     }
                     self.added += targets as u64;
                     if targets < f.asked {
                         outcome = format!("added {targets} of {}: no more slots (runtime.max_robots)", f.asked);
                     }
                 }
-                Action::Kill | Action::Remove => {
+                Action::Kill => {
                     for &s in &f.slots {
-                        sim.remove(s);
+                        stage.kill(s, e.inert, stat);
+                    }
+                    self.killed += f.slots.len() as u64;
+                }
+                Action::Remove => {
+                    for &s in &f.slots {
+                        stage.remove(s, stat);
                     }
                     self.killed += f.slots.len() as u64;
                 }
                 Action::Restart => {
                     for &s in &f.slots {
                         let heading = fresh_heading(exp, &mut self.rng);
-                        sim.brains[s] = Some(crate::experiment::brain(exp, heading));
+                        stage.restart(s, heading, stat);
                     }
                 }
                 Action::Freeze => {
                     for &s in &f.slots {
-                        sim.frozen[s] += 1;
+                        stage.freeze(s, stat);
                     }
                 }
                 Action::Link => {
-                    let mut mark = vec![false; sim.world.len()];
+                    let mut mark = vec![false; stage.world().len()];
                     for &s in &f.slots {
                         mark[s] = true;
                     }
-                    sim.faults.links.push(LinkFault {
+                    stage.faults_mut().links.push(LinkFault {
                         drop: e.drop.unwrap_or(0.0),
                         delay: e.delay.unwrap_or(0) as u32,
                         jitter: e.jitter.unwrap_or(0) as u32,
@@ -914,11 +991,11 @@ impl SimDriver {
                     });
                 }
                 Action::Noise => {
-                    let mut mark = vec![false; sim.world.len()];
+                    let mut mark = vec![false; stage.world().len()];
                     for &s in &f.slots {
                         mark[s] = true;
                     }
-                    sim.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
+                    stage.faults_mut().noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
                 }
                 Action::Partition => {
                     let p = match (e.line, e.region) {
@@ -926,16 +1003,17 @@ impl SimDriver {
                         (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
                         _ => unreachable!("checked when parsed"),
                     };
-                    sim.faults.partitions.push((f.tag, p));
+                    stage.faults_mut().partitions.push((f.tag, p));
                 }
                 Action::Shape => {
                     let shape = e.shape.unwrap_or(0) as u32;
                     // In force from now until the next scheduled switch.
-                    let at = sim.setup.targets.partition_point(|(k, _)| *k <= tick);
-                    sim.setup.targets.insert(at, (tick, shape));
+                    let targets = &mut stage.setup_mut().targets;
+                    let at = targets.partition_point(|(k, _)| *k <= tick);
+                    targets.insert(at, (tick, shape));
                 }
                 Action::Reference => match e.trajectory.as_ref().map(crate::config::parse_trajectory) {
-                    Some(Ok(path)) => sim.setup.reference = Some(path),
+                    Some(Ok(path)) => stage.setup_mut().reference = Some(path),
                     Some(Err(msg)) => outcome = format!("ignored: {msg}"),
                     None => {}
                 },
@@ -944,16 +1022,17 @@ impl SimDriver {
             if f.slots.is_empty() && e.action.selects() {
                 outcome = "selected nothing".into();
             }
+            let name = e.name.clone();
             self.record(t, "start", f.action, targets, selection, outcome);
             let process = matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart);
             self.stats.push(EventStats {
                 event: f.event,
-                name: e.name.clone(),
+                name,
                 action: f.action.name().to_string(),
                 start_s: t,
                 end_s: f.until,
                 targets,
-                detection_s: process.then_some(0.0),
+                detection_s: (process && stage.emulated()).then_some(0.0),
                 recovery_s: None,
                 worst_entering: live.map_or(1.0, |l| l.entering),
                 worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
@@ -987,16 +1066,17 @@ mod driver_tests {
     }
 
     /// Runs `scenario` on the in-process executor; returns the driver and sim.
-    fn drive(scenario: &str, robots: usize, seconds: f64) -> (SimDriver, Sim<swarm_agent::formation::FormationBrain>) {
+    fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driver, Sim<swarm_agent::formation::FormationBrain>) {
         let exp = experiment(robots);
         let sc = parse(Path::new("s.toml"), scenario, &Bounds { robots, max_robots: robots + 4, shapes: 1 }).unwrap();
         let Start { setup, world, headings } = start(&exp);
         let mut sim = Sim::new(setup, world, headings.iter().map(|&h| brain(&exp, h)).collect());
         let mut obs = Observer::new(&exp);
-        let mut driver = SimDriver::new(sc, &exp);
+        let mut driver = Driver::new(sc, &exp);
         let ticks = (seconds / exp.dt) as u64;
         for _ in 0..ticks {
-            driver.before_tick(&mut sim, &exp, obs.live().as_ref());
+            let tick = sim.tick;
+            driver.before_tick(&mut SimStage { sim: &mut sim, exp: &exp }, tick, &exp, obs.live().as_ref());
             if driver.stopped() {
                 break;
             }

@@ -9,7 +9,10 @@
 //!   into the loaned sample;
 //! - `cmd` (pub-sub, every agent → physics) and `cmd/wake` (event): [`CmdMsg`];
 //! - `control` (pub-sub, supervisor → physics) and `control/wake` (event):
-//!   [`ControlMsg`] (a robot is gone, stop).
+//!   [`ControlMsg`] (a robot is gone, stop);
+//! - `request` (pub-sub, physics → supervisor) and `request/wake` (event):
+//!   [`ProcRequest`] (a scenario's process actions: spawn, kill, freeze, thaw,
+//!   restart).
 
 pub mod sys;
 
@@ -68,14 +71,42 @@ pub struct CmdMsg {
 /// `ControlMsg::kind` values.
 pub const CONTROL_GONE: u32 = 1;
 pub const CONTROL_STOP: u32 = 2;
+/// A freeze was applied (the SIGSTOP went out at `seen_ns`).
+pub const CONTROL_FROZEN: u32 = 3;
 
 /// Supervisor → physics.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
 #[type_name("swarm::ControlMsg")]
 pub struct ControlMsg {
     pub kind: u32,
     pub slot: u32,
+    /// `CONTROL_GONE`: CLOCK_MONOTONIC when the supervisor learnt the
+    /// process ended, ns.
+    pub seen_ns: u64,
+    /// `CONTROL_GONE` after a scenario's kill: when the SIGKILL went out, ns
+    /// (0 otherwise).
+    pub killed_ns: u64,
+}
+
+/// `ProcRequest::kind` values.
+pub const REQUEST_SPAWN: u32 = 1;
+pub const REQUEST_KILL: u32 = 2;
+pub const REQUEST_FREEZE: u32 = 3;
+pub const REQUEST_THAW: u32 = 4;
+pub const REQUEST_RESTART: u32 = 5;
+
+/// Physics → supervisor: a scenario's process action on robot `slot`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[type_name("swarm::ProcRequest")]
+pub struct ProcRequest {
+    pub kind: u32,
+    pub slot: u32,
+    /// The new brain's initial heading interpretation (spawn, restart).
+    pub heading: f64,
+    /// CLOCK_MONOTONIC when physics asked, ns.
+    pub sent_ns: u64,
 }
 
 /// One run's private iceoryx2 namespace: a unique prefix for its shared-memory
@@ -196,6 +227,8 @@ pub const CMD_TOPIC: &str = "cmd";
 pub const CMD_WAKE: &str = "cmd/wake";
 pub const CONTROL_TOPIC: &str = "control";
 pub const CONTROL_WAKE: &str = "control/wake";
+pub const REQUEST_TOPIC: &str = "request";
+pub const REQUEST_WAKE: &str = "request/wake";
 
 #[cfg(test)]
 mod tests {

@@ -11,17 +11,22 @@ use crate::experiment::{Start, Summary, start};
 use iceoryx2::prelude::*;
 use physics::{Percentiles, PhysicsReport};
 use serde::Serialize;
+use signal_hook::iterator::Signals;
 use std::collections::HashMap;
 use std::io::BufRead;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_agent::spec::RobotSpec;
-use swarm_runtime::transport::{self, CONTROL_GONE, CONTROL_STOP, ControlMsg, Namespace, sys};
+use swarm_runtime::latency::{Durations, HopStats};
+use swarm_runtime::transport::{
+    self, CONTROL_FROZEN, CONTROL_GONE, CONTROL_STOP, ControlMsg, Namespace, ProcRequest, REQUEST_FREEZE, REQUEST_KILL,
+    REQUEST_RESTART, REQUEST_SPAWN, REQUEST_THAW, sys,
+};
 
 type Svc = ipc::Service;
 
@@ -48,6 +53,18 @@ pub struct RunSummary {
     /// Ticks per second of wall time in the tick loop.
     pub ticks_per_s: f64,
     pub stopped_by_signal: Option<i32>,
+    /// A scenario's membership changes, timed.
+    pub membership: Membership,
+}
+
+/// How long a scenario's membership changes take, µs.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Membership {
+    /// `add`: physics asking for the new process -> its first command.
+    pub join_us: HopStats,
+    /// `kill`: SIGKILL -> the supervisor has removed the robot's iceoryx2
+    /// resources.
+    pub kill_cleanup_us: HopStats,
 }
 
 /// Why `swarm run` failed.
@@ -99,34 +116,11 @@ fn fds_needed(max: usize) -> u64 {
     256 + 24 * max as u64
 }
 
-/// Signals that ask for an orderly stop (SIGINT, SIGTERM): the first one seen.
-fn watch_signals() -> Result<Arc<AtomicUsize>, RunError> {
-    let flag = Arc::new(AtomicUsize::new(0));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        let f = flag.clone();
-        // The handler only stores the signal number, which is async-signal-safe.
-        let action = move || {
-            let _ = f.compare_exchange(0, sig as usize, Ordering::SeqCst, Ordering::SeqCst);
-        };
-        #[allow(unsafe_code)]
-        // SAFETY: the closure only does an atomic compare-exchange.
-        unsafe { signal_hook::low_level::register(sig, action) }.map_err(|e| fail(format!("signal handler: {e}")))?;
-    }
-    Ok(flag)
-}
-
 /// Runs an experiment with one process per robot.
 pub fn run(config_path: &Path, over: &Overrides, misbehave: &[Misbehaviour]) -> Result<RunSummary, RunError> {
     let exp = config::load(config_path, over)?;
     for w in &exp.warnings {
         eprintln!("{w}");
-    }
-    if let Some(p) = &exp.scenario_path {
-        return Err(InputError::new(
-            Some(p),
-            "`swarm run` does not play scenarios yet: run it with `swarm sim`, which emulates the process faults",
-        )
-        .into());
     }
     if exp.robots > MAX_ROBOTS {
         return Err(InputError::new(
@@ -157,12 +151,16 @@ pub fn run(config_path: &Path, over: &Overrides, misbehave: &[Misbehaviour]) -> 
             eprintln!("removed {n} shared-memory objects of a dead run ({})", ns.prefix);
         }
     }
-    let signals = watch_signals()?;
+    // SIGINT and SIGTERM ask for an orderly stop: caught from here on.
+    let signals = Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
+        .map_err(|e| fail(format!("signal handler: {e}")))?;
     let nonce = (sys::monotonic_ns() as u32) ^ std::process::id().rotate_left(13);
     let ns = Namespace::fresh(std::process::id(), nonce);
     let files = PathBuf::from(format!("{}.files", ns.root.display()));
     std::fs::create_dir_all(&files).map_err(|e| fail(format!("{}: {e}", files.display())))?;
-    let result = supervise(&exp, config_path, over, &ns, &files, &agent, misbehave, &signals);
+    let handle = signals.handle();
+    let result = supervise(&exp, config_path, over, &ns, &files, &agent, misbehave, signals);
+    handle.close();
     ns.remove();
     let _ = std::fs::remove_dir_all(&files);
     let mut summary = result?;
@@ -179,7 +177,7 @@ fn supervise(
     files: &Path,
     agent: &Path,
     misbehave: &[Misbehaviour],
-    signals: &AtomicUsize,
+    mut signals: Signals,
 ) -> Result<RunSummary, RunError> {
     let Start { headings, .. } = start(exp);
     let spec = RobotSpec::new(&exp.params, exp.gray_levels, &exp.grids);
@@ -219,6 +217,9 @@ fn supervise(
     if let Some(o) = &over.out {
         cmd.arg("--out").arg(o);
     }
+    if let Some(sc) = &over.scenario {
+        cmd.arg("--scenario").arg(sc);
+    }
     // A process group of its own, so a terminal's Ctrl-C reaches only the
     // supervisor, which then stops the run in order.
     let mut physics = cmd.process_group(0).stdin(Stdio::null()).stdout(Stdio::piped()).spawn().map_err(fail)?;
@@ -237,12 +238,22 @@ fn supervise(
             let _ = tx.send(Event::PhysicsReady(ok));
         });
     }
+    {
+        let tx = tx.clone();
+        std::thread::spawn(move || {
+            for sig in signals.forever() {
+                if tx.send(Event::Signal(sig)).is_err() {
+                    break;
+                }
+            }
+        });
+    }
     // The reaper: every child that exits comes through here.
     {
         let tx = tx.clone();
         std::thread::spawn(move || {
             while let Some((pid, status)) = sys::wait_any(true) {
-                if tx.send(Event::Exited(pid, status)).is_err() {
+                if tx.send(Event::Exited(pid, status, sys::monotonic_ns())).is_err() {
                     break;
                 }
             }
@@ -250,21 +261,44 @@ fn supervise(
     }
     let mut children: HashMap<u32, Option<usize>> = HashMap::from([(physics_pid, None)]);
     let mut physics_status = None;
-    match rx.recv_timeout(Duration::from_secs_f64(exp.runtime.ready_timeout)) {
-        Ok(Event::PhysicsReady(true)) => {}
-        Ok(Event::Exited(_, status)) => physics_status = Some(status),
-        Ok(Event::PhysicsReady(false)) => return Err(fail("the physics process did not report ready")),
-        Err(_) => {
-            return Err(fail(format!(
-                "the physics process did not start within {} s (runtime.ready_timeout_s)",
-                exp.runtime.ready_timeout
-            )));
+    let mut signal = None;
+    let ready_by = Instant::now() + Duration::from_secs_f64(exp.runtime.ready_timeout);
+    loop {
+        match rx.recv_timeout(ready_by.saturating_duration_since(Instant::now())) {
+            Ok(Event::PhysicsReady(true)) => break,
+            Ok(Event::Exited(_, status, _)) => {
+                physics_status = Some(status);
+                break;
+            }
+            Ok(Event::PhysicsReady(false)) => return Err(fail("the physics process did not report ready")),
+            // Stopped as soon as the run has started.
+            Ok(Event::Signal(sig)) => signal = Some(sig),
+            Ok(_) => {}
+            Err(_) => {
+                return Err(fail(format!(
+                    "the physics process did not start within {} s (runtime.ready_timeout_s)",
+                    exp.runtime.ready_timeout
+                )));
+            }
         }
     }
     if let Some(status) = physics_status {
         return Err(fail(format!("the physics process {} before the run started", sys::describe_status(status))));
     }
 
+    // The scenario's process actions arrive on the request topic; a thread
+    // of its own sleeps on it and hands them over.
+    let requests_done = Arc::new(AtomicBool::new(false));
+    {
+        let tx = tx.clone();
+        let ns = ns.clone();
+        let done = requests_done.clone();
+        std::thread::spawn(move || {
+            if let Err(e) = forward_requests(&ns, &tx, &done) {
+                let _ = tx.send(Event::RequestsFailed(e));
+            }
+        });
+    }
     let node = NodeBuilder::new()
         .config(&ns.config().map_err(fail)?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -286,15 +320,20 @@ fn supervise(
         .notifier_builder()
         .create()
         .map_err(|e| fail(format!("control notifier: {e:?}")))?;
-    let tell = |kind: u32, slot: usize| {
+    let tell = |msg: ControlMsg| {
         if let Ok(s) = control.loan_uninit() {
-            let _ = s.write_payload(ControlMsg { kind, slot: slot as u32 }).send();
+            let _ = s.write_payload(msg).send();
             let _ = control_wake.notify();
         }
     };
+    let gone = |slot: usize, seen_ns: u64, killed_ns: u64| ControlMsg {
+        kind: CONTROL_GONE,
+        slot: slot as u32,
+        seen_ns,
+        killed_ns,
+    };
 
-    let spawn_ns = sys::monotonic_ns();
-    for (slot, heading) in headings.iter().enumerate() {
+    let spawn_agent = |slot: usize, heading: f64| -> std::io::Result<u32> {
         let mut a = Command::new(agent);
         a.arg("--spec")
             .arg(&spec_path)
@@ -303,44 +342,145 @@ fn supervise(
         if let Some(m) = misbehave.iter().find(|m| m.slot == slot) {
             a.args(["--misbehave", &m.what]);
         }
-        match a.process_group(pgid as i32).stdin(Stdio::null()).stdout(Stdio::null()).spawn() {
-            Ok(child) => {
-                children.insert(child.id(), Some(slot));
+        Ok(a.process_group(pgid as i32).stdin(Stdio::null()).stdout(Stdio::null()).spawn()?.id())
+    };
+    // Each robot's current process, by slot.
+    let mut pid_of: HashMap<usize, u32> = HashMap::new();
+    let spawn_ns = sys::monotonic_ns();
+    for (slot, heading) in headings.iter().enumerate() {
+        match spawn_agent(slot, *heading) {
+            Ok(pid) => {
+                children.insert(pid, Some(slot));
+                pid_of.insert(slot, pid);
                 spawned += 1;
             }
             Err(e) => {
                 eprintln!("robot {slot} could not start: {e}");
-                tell(CONTROL_GONE, slot);
+                tell(gone(slot, sys::monotonic_ns(), 0));
             }
         }
     }
 
     let mut stop_sent = false;
-    loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(Event::Exited(pid, status)) => match children.remove(&pid) {
-                Some(None) => {
-                    physics_status = Some(status);
-                    break;
-                }
-                Some(Some(slot)) => tell(CONTROL_GONE, slot),
-                None => {}
-            },
-            Ok(Event::PhysicsReady(_)) => {}
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+    if signal.is_some() {
+        tell(ControlMsg { kind: CONTROL_STOP, ..Default::default() });
+        stop_sent = true;
+    }
+    // Per slot: when the scenario's SIGKILL went out, and the heading of the
+    // process that replaces it (restart).
+    let mut killed_at: HashMap<usize, u64> = HashMap::new();
+    let mut respawn: HashMap<usize, f64> = HashMap::new();
+    let mut cleanup = Durations::default();
+    let mut ended: Vec<(usize, u64)> = Vec::new();
+    while let Ok(first) = rx.recv() {
+        // Take everything already there: the robots of one kill end together,
+        // and one dead-node clean-up serves them all.
+        let mut batch = vec![first];
+        while let Ok(e) = rx.try_recv() {
+            batch.push(e);
         }
-        if !stop_sent && signals.load(Ordering::SeqCst) != 0 {
-            tell(CONTROL_STOP, 0);
-            stop_sent = true;
+        for event in batch {
+            match event {
+                Event::Exited(pid, status, seen) => match children.remove(&pid) {
+                    // Physics has ended: the run is over (but the rest of
+                    // the batch is still read: robots that exited with it).
+                    Some(None) => physics_status = Some(status),
+                    Some(Some(slot)) => {
+                        if pid_of.get(&slot) == Some(&pid) {
+                            pid_of.remove(&slot);
+                        }
+                        ended.push((slot, seen));
+                    }
+                    None => {}
+                },
+                Event::Request(r) => {
+                    let slot = r.slot as usize;
+                    match r.kind {
+                        REQUEST_SPAWN => match spawn_agent(slot, r.heading) {
+                            Ok(pid) => {
+                                children.insert(pid, Some(slot));
+                                pid_of.insert(slot, pid);
+                                spawned += 1;
+                            }
+                            Err(e) => {
+                                eprintln!("robot {slot} could not start: {e}");
+                                tell(gone(slot, sys::monotonic_ns(), 0));
+                            }
+                        },
+                        REQUEST_KILL | REQUEST_RESTART => {
+                            if r.kind == REQUEST_RESTART {
+                                respawn.insert(slot, r.heading);
+                            }
+                            match pid_of.get(&slot) {
+                                Some(&pid) => {
+                                    killed_at.insert(slot, sys::monotonic_ns());
+                                    sys::signal(pid, signal_hook::consts::SIGKILL);
+                                }
+                                // Already dead (its exit is on its way or
+                                // came): recorded by physics, nothing to do.
+                                None => {
+                                    if let Some(h) = respawn.remove(&slot) {
+                                        start_again(slot, h, &spawn_agent, &mut children, &mut pid_of, &mut spawned);
+                                    }
+                                }
+                            }
+                        }
+                        REQUEST_FREEZE | REQUEST_THAW => {
+                            if let Some(&pid) = pid_of.get(&slot) {
+                                let freeze = r.kind == REQUEST_FREEZE;
+                                let sig =
+                                    if freeze { signal_hook::consts::SIGSTOP } else { signal_hook::consts::SIGCONT };
+                                sys::signal(pid, sig);
+                                if freeze {
+                                    let seen_ns = sys::monotonic_ns();
+                                    tell(ControlMsg { kind: CONTROL_FROZEN, slot: r.slot, seen_ns, killed_ns: 0 });
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                Event::Signal(sig) => {
+                    signal.get_or_insert(sig);
+                    if !stop_sent {
+                        tell(ControlMsg { kind: CONTROL_STOP, ..Default::default() });
+                        stop_sent = true;
+                    }
+                }
+                Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
+                Event::PhysicsReady(_) => {}
+            }
+        }
+        if physics_status.is_some() {
+            break;
+        }
+        if ended.is_empty() {
+            continue;
+        }
+        // Free the dead robots' iceoryx2 resources (a restarted robot's new
+        // process needs its sense topic's subscriber place), then tell physics.
+        node.try_cleanup_dead_nodes();
+        let cleaned = sys::monotonic_ns();
+        for (slot, seen) in ended.drain(..) {
+            let killed = killed_at.remove(&slot).unwrap_or(0);
+            if killed != 0 {
+                cleanup.record(cleaned.saturating_sub(killed));
+            }
+            tell(gone(slot, seen, killed));
+            if let Some(h) = respawn.remove(&slot) {
+                start_again(slot, h, &spawn_agent, &mut children, &mut pid_of, &mut spawned);
+            }
         }
     }
+    requests_done.store(true, Ordering::SeqCst);
+    // Frozen robots must run to hear the stop.
+    sys::signal_group(pgid, signal_hook::consts::SIGCONT);
 
     // Physics has ended and told the robots to stop; give them a moment, then
     // make sure.
     let grace = Instant::now() + Duration::from_secs(3);
     while children.values().any(|c| c.is_some()) && Instant::now() < grace {
-        if let Ok(Event::Exited(pid, _)) = rx.recv_timeout(Duration::from_millis(20)) {
+        if let Ok(Event::Exited(pid, ..)) = rx.recv_timeout(Duration::from_millis(20)) {
             children.remove(&pid);
         }
     }
@@ -348,7 +488,7 @@ fn supervise(
         sys::signal_group(pgid, signal_hook::consts::SIGKILL);
         let until = Instant::now() + Duration::from_secs(5);
         while !children.is_empty() && Instant::now() < until {
-            if let Ok(Event::Exited(pid, _)) = rx.recv_timeout(Duration::from_millis(20)) {
+            if let Ok(Event::Exited(pid, ..)) = rx.recv_timeout(Duration::from_millis(20)) {
                 children.remove(&pid);
             }
         }
@@ -361,7 +501,6 @@ fn supervise(
         Ok(text) => serde_json::from_str(&text).map_err(|e| fail(format!("physics report: {e}")))?,
         Err(_) => return Err(fail(format!("the physics process {} without a report", sys::describe_status(status)))),
     };
-    let sig = signals.load(Ordering::SeqCst);
     let ticks_per_s = report.summary.ticks as f64 / report.tick_loop_s.max(1e-9);
     Ok(RunSummary {
         summary: report.summary,
@@ -377,7 +516,8 @@ fn supervise(
         worst_robot: report.worst_robot,
         startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
         ticks_per_s,
-        stopped_by_signal: (sig != 0).then_some(sig as i32),
+        stopped_by_signal: signal,
+        membership: Membership { join_us: report.join_us, kill_cleanup_us: cleanup.stats() },
     })
 }
 
@@ -392,5 +532,72 @@ impl Drop for GroupGuard {
 
 enum Event {
     PhysicsReady(bool),
-    Exited(u32, i32),
+    /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
+    Exited(u32, i32, u64),
+    Request(ProcRequest),
+    RequestsFailed(String),
+    Signal(i32),
+}
+
+/// Starts a restarted robot's new process.
+fn start_again(
+    slot: usize,
+    heading: f64,
+    spawn_agent: &dyn Fn(usize, f64) -> std::io::Result<u32>,
+    children: &mut HashMap<u32, Option<usize>>,
+    pid_of: &mut HashMap<usize, u32>,
+    spawned: &mut usize,
+) {
+    match spawn_agent(slot, heading) {
+        Ok(pid) => {
+            children.insert(pid, Some(slot));
+            pid_of.insert(slot, pid);
+            *spawned += 1;
+        }
+        // Physics waits for it in vain and counts it lost.
+        Err(e) => eprintln!("robot {slot} could not restart: {e}"),
+    }
+}
+
+/// Hands the physics process's requests to the supervisor's loop until
+/// `done`. Sleeps on the request event (bounded, then drains: iceoryx2 0.10
+/// can lose a wake-up).
+fn forward_requests(ns: &Namespace, tx: &mpsc::Sender<Event>, done: &AtomicBool) -> Result<(), String> {
+    let node = NodeBuilder::new()
+        .config(&ns.config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("request node: {e:?}"))?;
+    let sub = node
+        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .publish_subscribe::<ProcRequest>()
+        .open()
+        .map_err(|e| format!("request topic: {e:?}"))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("request subscriber: {e:?}"))?;
+    let listener = node
+        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .event()
+        .open()
+        .map_err(|e| format!("request event: {e:?}"))?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("request listener: {e:?}"))?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("request waitset: {e:?}"))?;
+    let _guard = waitset.attach_notification(&listener).map_err(|e| format!("request attach: {e:?}"))?;
+    while !done.load(Ordering::SeqCst) {
+        let _ =
+            waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(50));
+        listener.try_wait(|_| {}).map_err(|e| format!("request listener: {e:?}"))?;
+        while let Some(s) = sub.receive().map_err(|e| format!("receive request: {e:?}"))? {
+            if tx.send(Event::Request(*s.payload())).is_err() {
+                return Ok(());
+            }
+        }
+    }
+    Ok(())
 }

@@ -5,6 +5,7 @@
 
 use crate::config::{self, Experiment, Missing, Mode, Overrides};
 use crate::experiment::{Observer, Start, Summary, start};
+use crate::scenario::{Driver, Stage};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -15,12 +16,16 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use swarm_runtime::SimSetup;
 use swarm_runtime::executor::{Neighbourhoods, apply_commands};
-use swarm_runtime::latency::{HOPS, Hop, HopStats, Latency};
+use swarm_runtime::faults::Faults;
+use swarm_runtime::latency::{Durations, HOPS, Hop, HopStats, Latency};
 use swarm_runtime::medium::{self, Medium};
 use swarm_runtime::transport::{
-    self, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys,
+    self, CONTROL_FROZEN, CONTROL_GONE, CONTROL_STOP, CmdMsg, ControlMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace,
+    ProcRequest, REQUEST_FREEZE, REQUEST_KILL, REQUEST_RESTART, REQUEST_SPAWN, REQUEST_THAW, SenseHeader, sys,
 };
+use swarm_runtime::world::World;
 use swarm_runtime::{Command, Neighbour, Payload};
 
 type Svc = ipc::Service;
@@ -77,6 +82,9 @@ pub struct PhysicsReport {
     pub worst_robot: Option<WorstRobot>,
     /// The hops' HDR histograms (V2, base64, `name data` per line).
     pub histograms: String,
+    /// A scenario's `add`: physics asking for the process -> its first
+    /// command, µs.
+    pub join_us: HopStats,
     /// CLOCK_MONOTONIC of the first tick, ns.
     pub first_tick_ns: u64,
     /// Whether the run was stopped early.
@@ -86,13 +94,16 @@ pub struct PhysicsReport {
 }
 
 struct Ports {
-    node: Node<Svc>,
+    // Owns every port above.
+    _node: Node<Svc>,
     sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
     wake: Vec<Notifier<Svc>>,
     cmd: Subscriber<Svc, CmdMsg, ()>,
     cmd_wake: Listener<Svc>,
     control: Subscriber<Svc, ControlMsg, ()>,
     control_wake: Listener<Svc>,
+    request: Publisher<Svc, ProcRequest, ()>,
+    request_wake: Notifier<Svc>,
 }
 
 /// Creates every service of the run, sized for `max` robots.
@@ -177,12 +188,36 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
         .max_nodes(2)
         .create()
         .map_err(err("create control event"))?;
+    let request_svc = node
+        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .publish_subscribe::<ProcRequest>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        // Never drop a request: a scenario's event asks for at most
+        // max_robots processes at once.
+        .subscriber_max_buffer_size(2 * max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .create()
+        .map_err(err("create request topic"))?;
+    let request_ev = node
+        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .create()
+        .map_err(err("create request event"))?;
     Ok(Ports {
+        request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
+        request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
         cmd: cmd_svc.subscriber_builder().create().map_err(err("command subscriber"))?,
         cmd_wake: cmd_ev.listener_builder().create().map_err(err("command listener"))?,
         control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
         control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
-        node,
+        _node: node,
         sense,
         wake,
     })
@@ -192,7 +227,7 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
 #[derive(Default)]
 struct Inbox {
     commands: Vec<CmdMsg>,
-    gone: Vec<usize>,
+    gone: Vec<ControlMsg>,
     stop: bool,
 }
 
@@ -211,11 +246,19 @@ impl Ports {
         }
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
             match s.payload().kind {
-                CONTROL_GONE => inbox.gone.push(s.payload().slot as usize),
+                CONTROL_GONE | CONTROL_FROZEN => inbox.gone.push(*s.payload()),
                 CONTROL_STOP => inbox.stop = true,
                 _ => {}
             }
         }
+        Ok(())
+    }
+
+    /// Asks the supervisor for a process action.
+    fn ask(&self, r: ProcRequest) -> Result<(), String> {
+        let sample = self.request.loan_uninit().map_err(err("loan request"))?;
+        sample.write_payload(r).send().map_err(err("send request"))?;
+        self.request_wake.notify().map_err(err("notify request"))?;
         Ok(())
     }
 
@@ -246,9 +289,239 @@ pub fn run(args: &PhysicsArgs) -> Result<(), String> {
     std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
 }
 
+/// The world as physics holds it, and what each slot's process is doing:
+/// the scenario's [`Stage`] under `swarm run`. The world's side of an action
+/// happens here at once, exactly as in `swarm sim`; the process's side is a
+/// request to the supervisor.
+struct Bodies {
+    world: World,
+    setup: SimSetup,
+    faults: Faults,
+    broadcasts: Vec<Option<Payload>>,
+    /// Freezes in force (they nest): a frozen robot gets no sense and its
+    /// last command is held, as `swarm sim` emulates it.
+    frozen: Vec<u32>,
+    /// Its current process has said it is ready.
+    ready: Vec<bool>,
+    /// A process is starting for it (spawn, restart).
+    starting: Vec<bool>,
+    /// When physics asked for an added robot's process (0 once it answered).
+    join_ns: Vec<u64>,
+    /// The scenario ended or replaced this process: its exit is no loss.
+    expected_exit: Vec<bool>,
+    /// The event (its index in the driver's stats) that took the process
+    /// down, and when physics asked: for the detection time.
+    fault: Vec<Option<(usize, u64)>>,
+    /// Requests for the supervisor and robots to tell to stop, not yet sent.
+    requests: Vec<ProcRequest>,
+    stops: Vec<usize>,
+}
+
+impl Bodies {
+    fn new(world: World, setup: SimSetup) -> Bodies {
+        let n = world.len();
+        Bodies {
+            world,
+            setup,
+            faults: Faults::new(0),
+            broadcasts: vec![None; n],
+            frozen: vec![0; n],
+            ready: vec![false; n],
+            starting: vec![true; n],
+            join_ns: vec![0; n],
+            expected_exit: vec![false; n],
+            fault: vec![None; n],
+            requests: Vec::new(),
+            stops: Vec::new(),
+        }
+    }
+
+    fn ask(&mut self, kind: u32, slot: usize, heading: f64) {
+        self.requests.push(ProcRequest { kind, slot: slot as u32, heading, sent_ns: sys::monotonic_ns() });
+    }
+
+    /// The scenario takes `slot`'s process down.
+    fn down(&mut self, slot: usize, stat: usize) {
+        self.expected_exit[slot] = true;
+        self.fault[slot] = Some((stat, sys::monotonic_ns()));
+    }
+
+    /// Robots whose process is starting and has not said ready.
+    fn waiting(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.world.len()).filter(|&i| self.world.acts(i) && self.starting[i] && !self.ready[i])
+    }
+
+    fn ready(&mut self, slot: usize) {
+        if slot < self.world.len() {
+            self.ready[slot] = true;
+            self.starting[slot] = false;
+        }
+    }
+
+    /// The supervisor says `msg.slot`'s process ended. True if that was a
+    /// loss (not the scenario's doing).
+    fn gone(&mut self, msg: &ControlMsg, driver: Option<&mut Driver>) -> bool {
+        let slot = msg.slot as usize;
+        if slot >= self.world.len() {
+            return false;
+        }
+        if let Some((stat, asked)) = self.fault[slot].take()
+            && let Some(d) = driver
+        {
+            let from = if msg.killed_ns != 0 { msg.killed_ns } else { asked };
+            d.detected(stat, msg.seen_ns.saturating_sub(from) as f64 / 1e9);
+        }
+        if std::mem::take(&mut self.expected_exit[slot]) {
+            return false;
+        }
+        self.ready[slot] = false;
+        self.starting[slot] = false;
+        let lost = self.world.acts(slot);
+        self.world.alive[slot] = false;
+        lost
+    }
+}
+
+impl Stage for Bodies {
+    fn world(&self) -> &World {
+        &self.world
+    }
+    fn setup_mut(&mut self) -> &mut SimSetup {
+        &mut self.setup
+    }
+    fn faults_mut(&mut self) -> &mut Faults {
+        &mut self.faults
+    }
+    fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize {
+        let slot = self.world.add(position);
+        self.setup.informed.push(informed);
+        self.broadcasts.push(None);
+        self.frozen.push(0);
+        self.ready.push(false);
+        self.starting.push(true);
+        self.join_ns.push(sys::monotonic_ns());
+        self.expected_exit.push(false);
+        self.fault.push(None);
+        self.ask(REQUEST_SPAWN, slot, heading);
+        slot
+    }
+    fn kill(&mut self, slot: usize, inert: bool, stat: usize) {
+        if inert {
+            self.world.make_inert(slot);
+            self.broadcasts[slot] = None;
+        } else {
+            self.world.alive[slot] = false;
+        }
+        self.down(slot, stat);
+        self.ask(REQUEST_KILL, slot, 0.0);
+    }
+    fn remove(&mut self, slot: usize, stat: usize) {
+        self.world.alive[slot] = false;
+        self.down(slot, stat);
+        self.stops.push(slot);
+    }
+    fn restart(&mut self, slot: usize, heading: f64, stat: usize) {
+        self.down(slot, stat);
+        self.ready[slot] = false;
+        self.starting[slot] = true;
+        self.ask(REQUEST_RESTART, slot, heading);
+    }
+    fn freeze(&mut self, slot: usize, stat: usize) {
+        self.frozen[slot] += 1;
+        if self.frozen[slot] == 1 {
+            self.fault[slot] = Some((stat, sys::monotonic_ns()));
+            self.ask(REQUEST_FREEZE, slot, 0.0);
+        }
+    }
+    fn thaw(&mut self, slot: usize) {
+        if let Some(f) = self.frozen.get_mut(slot) {
+            *f = f.saturating_sub(1);
+            if *f == 0 {
+                self.ask(REQUEST_THAW, slot, 0.0);
+            }
+        }
+    }
+    fn emulated(&self) -> bool {
+        false
+    }
+}
+
+/// Sends the scenario's requests to the supervisor and its stops to robots.
+fn flush(ports: &Ports, bodies: &mut Bodies) -> Result<(), String> {
+    for r in bodies.requests.drain(..) {
+        ports.ask(r)?;
+    }
+    for slot in bodies.stops.drain(..) {
+        ports.send(slot, SenseHeader { kind: KIND_STOP, ..Default::default() }, 0, |_| Neighbour::default())?;
+    }
+    Ok(())
+}
+
+/// Counters of the tick loop.
+#[derive(Default)]
+struct Tally {
+    invalid: u64,
+    overflow: u64,
+    misses: u64,
+    late: u64,
+    lost: u64,
+}
+
+/// Handles what the inbox holds besides this tick's commands: robots that
+/// said ready, processes that ended, freezes applied.
+fn admin(inbox: &mut Inbox, bodies: &mut Bodies, mut driver: Option<&mut Driver>, tally: &mut Tally) -> Vec<usize> {
+    for c in &inbox.commands {
+        if c.kind == KIND_READY {
+            bodies.ready(c.slot as usize);
+        }
+    }
+    let mut ended = Vec::new();
+    for g in inbox.gone.drain(..) {
+        match g.kind {
+            CONTROL_GONE => {
+                tally.lost += bodies.gone(&g, driver.as_deref_mut()) as u64;
+                ended.push(g.slot as usize);
+            }
+            CONTROL_FROZEN => {
+                let slot = g.slot as usize;
+                if let Some((stat, asked)) = bodies.fault.get_mut(slot).and_then(|f| f.take())
+                    && let Some(d) = driver.as_deref_mut()
+                {
+                    d.detected(stat, g.seen_ns.saturating_sub(asked) as f64 / 1e9);
+                }
+            }
+            _ => {}
+        }
+    }
+    ended
+}
+
+/// Waits until every starting robot has said ready (or is gone), at most
+/// `timeout`. Returns the robots that did not make it, and whether a stop came.
+fn wait_ready(
+    ports: &Ports,
+    waitset: &WaitSet<Svc>,
+    bodies: &mut Bodies,
+    timeout: Duration,
+    mut driver: Option<&mut Driver>,
+    tally: &mut Tally,
+) -> Result<(Vec<usize>, bool), String> {
+    let by = Instant::now() + timeout;
+    let mut inbox = Inbox::default();
+    loop {
+        let missing: Vec<usize> = bodies.waiting().collect();
+        let now = Instant::now();
+        if missing.is_empty() || now >= by || inbox.stop {
+            return Ok((missing, inbox.stop));
+        }
+        ports.pump(waitset, by - now, &mut inbox)?;
+        admin(&mut inbox, bodies, driver.as_deref_mut(), tally);
+        inbox.commands.clear();
+    }
+}
+
 fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> Result<PhysicsReport, String> {
     let started = Instant::now();
-    let n = exp.robots;
     let rt = exp.runtime;
     let ports = create_ports(ns, rt.max_robots, exp.max_neighbours)?;
     let waitset = WaitSetBuilder::new()
@@ -261,99 +534,133 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
-    let Start { setup, mut world, .. } = start(exp);
-    let mut inbox = Inbox::default();
-    let mut gone = vec![false; n];
-    let mut ready = vec![false; n];
-    let ready_by = Instant::now() + Duration::from_secs_f64(rt.ready_timeout);
-    while (0..n).any(|i| !ready[i] && !gone[i]) {
-        let now = Instant::now();
-        if now >= ready_by {
-            let missing = (0..n).filter(|&i| !ready[i] && !gone[i]).count();
-            return Err(format!(
-                "{missing} robots did not start within {} s (runtime.ready_timeout_s)",
-                rt.ready_timeout
-            ));
-        }
-        ports.pump(&waitset, ready_by - now, &mut inbox)?;
-        for c in inbox.commands.drain(..) {
-            if c.kind == KIND_READY && (c.slot as usize) < n {
-                ready[c.slot as usize] = true;
-            }
-        }
-        for s in inbox.gone.drain(..) {
-            if s < n {
-                gone[s] = true;
-            }
-        }
-        if inbox.stop {
-            break;
-        }
-    }
-    for (i, g) in gone.iter().enumerate() {
-        if *g {
-            world.alive[i] = false;
-        }
+    let Start { setup, world, .. } = start(exp);
+    let mut bodies = Bodies::new(world, setup);
+    // The same seed as `swarm sim`'s faults: the same draws in the same order.
+    bodies.faults = Faults::new(exp.seed);
+    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
+    let mut tally = Tally::default();
+    let ready_timeout = Duration::from_secs_f64(rt.ready_timeout);
+    let (missing, mut stopped) = wait_ready(&ports, &waitset, &mut bodies, ready_timeout, driver.as_mut(), &mut tally)?;
+    if !missing.is_empty() {
+        return Err(format!(
+            "{} robots did not start within {} s (runtime.ready_timeout_s)",
+            missing.len(),
+            rt.ready_timeout
+        ));
     }
 
-    let mut medium = Medium::new(setup.r_sense, setup.max_neighbours);
+    let mut medium = Medium::new(bodies.setup.r_sense, bodies.setup.max_neighbours);
     let mut hoods = Neighbourhoods::default();
     let mut obs = Observer::new(exp).recording_into(exp, out)?;
-    let mut broadcasts: Vec<Option<Payload>> = vec![None; n];
-    let mut commands: Vec<Option<Command>> = vec![None; n];
-    let mut last: Vec<Option<Command>> = vec![None; n];
-    let mut answered = vec![false; n];
+    let mut commands: Vec<Option<Command>> = Vec::new();
+    let mut last: Vec<Option<Command>> = Vec::new();
+    let mut answered = Vec::new();
+    let mut quiet = Vec::new();
+    let mut sent_at = Vec::new();
     let mut accel = Vec::new();
-    let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
-        (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
-    let mut latency = Latency::new(n);
-    let mut sent_at = vec![0u64; n];
+    let mut msgs = Vec::new();
+    let mut inbox = Inbox::default();
+    let mut latency = Latency::new(bodies.world.len());
+    let mut joins = Durations::default();
+    let hold = rt.missing == Missing::Hold;
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
     let wall0 = Instant::now();
     let mut tick = 0u64;
-    let mut stopped = inbox.stop;
     while tick < ticks && !stopped {
-        hoods.build(&world, &mut medium, setup.r_body);
-        overflow += hoods.overflow;
-        let time = tick as f64 * setup.dt;
+        if let Some(d) = &mut driver {
+            d.before_tick(&mut bodies, tick, exp, obs.live().as_ref());
+            flush(&ports, &mut bodies)?;
+            if d.stopped() {
+                stopped = true;
+                break;
+            }
+            // Lockstep: a new or restarted robot acts from this very tick, as
+            // in `swarm sim`. Realtime: it acts once it is up.
+            if rt.mode == Mode::Lockstep && bodies.waiting().next().is_some() {
+                let (missing, stop) =
+                    wait_ready(&ports, &waitset, &mut bodies, ready_timeout, driver.as_mut(), &mut tally)?;
+                for slot in missing {
+                    eprintln!("robot {slot} did not start within {} s: counted as lost", rt.ready_timeout);
+                    bodies.world.alive[slot] = false;
+                    tally.lost += 1;
+                }
+                if stop {
+                    stopped = true;
+                    break;
+                }
+            }
+        }
+        let n = bodies.world.len();
+        for v in [&mut commands, &mut last] {
+            v.resize(n, None);
+        }
+        answered.resize(n, false);
+        quiet.resize(n, false);
+        sent_at.resize(n, 0u64);
+        let world = &bodies.world;
+        hoods.build(world, &mut medium, bodies.setup.r_body);
+        tally.overflow += hoods.overflow;
+        let time = tick as f64 * bodies.setup.dt;
         let robots = world.live_count() as u32;
-        let target = setup.target_at(tick);
-        let reference = setup.reference.as_ref().map(|r| r.sample(time));
+        let target = bodies.setup.target_at(tick);
+        let reference = bodies.setup.reference.as_ref().map(|r| r.sample(time));
         let t0 = sys::monotonic_ns();
         if rt.mode == Mode::Realtime {
-            let scheduled = Duration::from_secs_f64(tick as f64 * setup.dt);
+            let scheduled = Duration::from_secs_f64(tick as f64 * bodies.setup.dt);
             latency.record(Hop::Jitter, wall0.elapsed().saturating_sub(scheduled).as_nanos() as u64);
         }
+        // As `Sim::step`: remember every tick, and draw every live robot's
+        // faulty messages, asked this tick or not.
+        bodies.faults.remember(&bodies.world, &bodies.broadcasts);
+        let faulty = !bodies.faults.is_quiet();
         let mut pending = 0usize;
         for slot in 0..n {
             commands[slot] = None;
-            answered[slot] = !world.alive[slot];
-            if !world.alive[slot] {
+            quiet[slot] = false;
+            answered[slot] = !bodies.world.acts(slot);
+            if answered[slot] {
                 continue;
             }
-            let informed = setup.informed[slot] && reference.is_some();
+            let (position, velocity) = if faulty {
+                bodies.faults.messages(&bodies.world, &hoods, &bodies.broadcasts, slot, &mut msgs)
+            } else {
+                (bodies.world.position[slot], bodies.world.velocity[slot])
+            };
+            if bodies.frozen[slot] > 0 || !bodies.ready[slot] {
+                // Frozen, or (realtime) not up yet: nobody to ask.
+                answered[slot] = true;
+                quiet[slot] = true;
+                continue;
+            }
+            let informed = bodies.setup.informed[slot] && reference.is_some();
             sent_at[slot] = sys::monotonic_ns();
             let header = SenseHeader {
                 tick,
                 time,
-                dt: setup.dt,
+                dt: bodies.setup.dt,
                 sent_ns: sent_at[slot],
                 kind: KIND_TICK,
                 robots,
                 target,
                 informed: informed as u32,
                 reference: if informed { reference.unwrap_or_default() } else { Default::default() },
-                position: world.position[slot],
-                velocity: world.velocity[slot],
+                position,
+                velocity,
             };
-            let near = hoods.of(slot);
-            ports.send(slot, header, near.len(), |k| medium::message(&world, &broadcasts, near[k]))?;
+            if faulty {
+                ports.send(slot, header, msgs.len(), |k| msgs[k])?;
+            } else {
+                let near = hoods.of(slot);
+                ports
+                    .send(slot, header, near.len(), |k| medium::message(&bodies.world, &bodies.broadcasts, near[k]))?;
+            }
             pending += 1;
         }
         let deadline = match rt.mode {
             Mode::Lockstep => Instant::now() + Duration::from_secs_f64(rt.deadline),
-            Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * setup.dt),
+            Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * bodies.setup.dt),
         };
         // Always read the inbox at least once per tick (robots gone, a stop),
         // even when nothing is pending or the tick started late.
@@ -367,9 +674,15 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             ports.pump(&waitset, if done { Duration::ZERO } else { deadline - now }, &mut inbox)?;
             drained = true;
             let received = sys::monotonic_ns();
+            for slot in admin(&mut inbox, &mut bodies, driver.as_mut(), &mut tally) {
+                if slot < n && !answered[slot] {
+                    answered[slot] = true;
+                    pending -= 1;
+                }
+            }
             for c in inbox.commands.drain(..) {
                 let slot = c.slot as usize;
-                if slot >= n || c.kind != KIND_TICK || !world.alive[slot] {
+                if slot >= n || c.kind != KIND_TICK || !bodies.world.acts(slot) || quiet[slot] {
                     continue;
                 }
                 if c.tick == tick && !answered[slot] {
@@ -377,6 +690,10 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                     latency.record(Hop::Compute, c.compute_ns);
                     latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
                     latency.record_loop(slot, received.saturating_sub(sent_at[slot]));
+                    if bodies.join_ns[slot] != 0 {
+                        joins.record(received.saturating_sub(bodies.join_ns[slot]));
+                        bodies.join_ns[slot] = 0;
+                    }
                     answered[slot] = true;
                     commands[slot] = Some(c.command);
                     pending -= 1;
@@ -385,30 +702,18 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                     }
                 } else if c.tick < tick {
                     // Late: it applies from the next tick on, under `hold`.
-                    late += 1;
+                    tally.late += 1;
                     last[slot] = Some(c.command);
-                }
-            }
-            for s in inbox.gone.drain(..) {
-                if s < n && world.alive[s] {
-                    world.alive[s] = false;
-                    lost += 1;
-                    if !answered[s] {
-                        answered[s] = true;
-                        pending -= 1;
-                    }
-                    let _ = ports.node.try_cleanup_dead_nodes();
                 }
             }
             stopped |= inbox.stop;
         }
         for slot in 0..n {
-            if !answered[slot] {
-                misses += 1;
-                commands[slot] = match rt.missing {
-                    Missing::Hold => last[slot],
-                    Missing::Zero => None,
-                };
+            if quiet[slot] {
+                commands[slot] = if hold { last[slot] } else { None };
+            } else if !answered[slot] {
+                tally.misses += 1;
+                commands[slot] = if hold { last[slot] } else { None };
             } else if commands[slot].is_some() {
                 last[slot] = commands[slot];
             }
@@ -417,35 +722,49 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             let waited = sys::monotonic_ns() - t0;
             latency.record(Hop::Tick, waited);
         }
-        invalid += apply_commands(&mut world, &commands, &mut broadcasts, &mut accel, &setup);
-        // Nobody left to run: end here rather than tick an empty world.
-        stopped |= world.live_count() == 0;
+        tally.invalid +=
+            apply_commands(&mut bodies.world, &commands, &mut bodies.broadcasts, &mut accel, &bodies.setup);
+        // Nobody left to run (and no scenario to bring anyone): end here
+        // rather than tick an empty world.
+        stopped |= driver.is_none() && bodies.world.live_count() == 0;
         tick += 1;
-        let t = tick as f64 * setup.dt;
-        let r = setup.reference.as_ref().map(|r| r.sample(t));
-        obs.observe(exp, tick, t, &world, &broadcasts, &hoods, target, r.as_ref(), tick == ticks || stopped);
+        let t = tick as f64 * bodies.setup.dt;
+        let r = bodies.setup.reference.as_ref().map(|r| r.sample(t));
+        let last_tick = tick == ticks || stopped;
+        obs.observe(exp, tick, t, &bodies.world, &bodies.broadcasts, &hoods, target, r.as_ref(), last_tick);
+        if let (Some(d), Some(live)) = (&mut driver, obs.live()) {
+            d.after_tick(t, &live);
+        }
     }
     let tick_loop = wall0.elapsed();
     // Tell every robot still there to stop.
-    for slot in 0..n {
-        if world.alive[slot] {
+    for slot in 0..bodies.world.len() {
+        if bodies.world.acts(slot) {
             let header = SenseHeader { kind: KIND_STOP, ..Default::default() };
             let _ = ports.send(slot, header, 0, |_| Neighbour::default());
         }
     }
-    let end = tick as f64 * setup.dt;
-    let summary = obs.summary(exp, tick, end, &world, (invalid, overflow), started.elapsed().as_secs_f64());
+    let end = tick as f64 * bodies.setup.dt;
+    let counters = (tally.invalid, tally.overflow);
+    let mut summary = obs.summary(exp, tick, end, &bodies.world, counters, started.elapsed().as_secs_f64());
+    if let Some(d) = driver {
+        obs.write_events(&d.records);
+        summary.events = d.stats;
+        summary.robots_added = d.added;
+        summary.robots_killed = d.killed;
+    }
     obs.finish_run(&summary, Some(&latency.serialize()))?;
     Ok(PhysicsReport {
         summary,
         mode: rt.mode,
-        deadline_misses: misses,
-        late_commands: late,
-        robots_lost: lost,
+        deadline_misses: tally.misses,
+        late_commands: tally.late,
+        robots_lost: tally.lost,
         tick_latency_us: latency.stats(Hop::Tick).into(),
         latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
         histograms: latency.serialize(),
+        join_us: joins.stats(),
         first_tick_ns,
         stopped,
         tick_loop_s: tick_loop.as_secs_f64(),
