@@ -718,8 +718,12 @@ impl EventStats {
     }
 }
 
+/// Live robots a newcomer at the swarm's edge should sense: with fewer, its
+/// own interpretation can win over theirs and pull it away with others.
+const EDGE_CONTACTS: usize = 10;
+
 /// Where to put `n` new robots: around `place`, or at the swarm's edge,
-/// each within sensing range of a robot already there and clear of all.
+/// each within sensing range of robots already there and clear of all.
 pub fn placements(
     place: Option<&Place>,
     n: usize,
@@ -731,10 +735,18 @@ pub fn placements(
     let mut taken: Vec<[f64; 2]> = live.iter().map(|l| l.1).collect();
     let k = taken.len().max(1) as f64;
     let c = taken.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0] / k, a[1] + p[1] / k]);
-    let clear = |q: [f64; 2], taken: &[[f64; 2]]| taken.iter().all(|p| (p[0] - q[0]).hypot(p[1] - q[1]) > 4.0 * r_body);
+    let dist = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let clear = |q: &[f64; 2], taken: &[[f64; 2]]| taken.iter().all(|p| dist(p, q) > 4.0 * r_body);
+    // The outer quarter of the live robots (by distance from the centroid):
+    // always the very outermost would pile newcomers onto a few stragglers.
+    let mut far: Vec<[f64; 2]> = taken.clone();
+    far.sort_by(|a, b| dist(b, &c).total_cmp(&dist(a, &c)));
+    far.truncate((far.len() / 4).max(1));
+    let contacts = |q: &[f64; 2]| live.iter().filter(|l| dist(&l.1, q) < r_sense).count();
     let mut out = Vec::new();
     for _ in 0..n {
-        let mut placed = None;
+        // The first clear spot with enough contacts, else the best clear one.
+        let mut best: Option<([f64; 2], usize)> = None;
         for attempt in 0..200 {
             let q = match place {
                 Some(Place::Point(p)) => {
@@ -743,29 +755,30 @@ pub fn placements(
                     [p[0] + r * a.cos(), p[1] + r * a.sin()]
                 }
                 _ => {
-                    // Beside one of the outer quarter of the robots (by distance from the
-                    // centroid), facing away from it: always the very outermost would pile
-                    // newcomers onto a few stragglers, which then split off as a group.
-                    let mut far = taken.clone();
-                    far.sort_by(|a, b| {
-                        let d = |p: &[f64; 2]| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
-                        d(b).total_cmp(&d(a))
-                    });
-                    let Some(base) = far.get(rng.below((far.len() / 4).max(1))).copied() else {
-                        break;
-                    };
+                    let Some(base) = far.get(rng.below(far.len())).copied() else { break };
+                    // Beside it, facing away from the centroid.
                     let out_dir = (base[1] - c[1]).atan2(base[0] - c[0]);
-                    let a = out_dir + rng.range(-0.8, 0.8);
-                    let r = rng.range(0.45, 0.7) * r_sense;
+                    let a = out_dir + rng.range(-1.2, 1.2);
+                    let r = rng.range(0.4, 0.7) * r_sense;
                     [base[0] + r * a.cos(), base[1] + r * a.sin()]
                 }
             };
-            if clear(q, &taken) {
-                placed = Some(q);
+            if !clear(&q, &taken) {
+                continue;
+            }
+            if matches!(place, Some(Place::Point(_))) {
+                best = Some((q, 0));
+                break;
+            }
+            let m = contacts(&q);
+            if best.is_none_or(|b| m > b.1) {
+                best = Some((q, m));
+            }
+            if m >= EDGE_CONTACTS {
                 break;
             }
         }
-        let q = placed.unwrap_or_else(|| [c[0] + rng.range(-1.0, 1.0), c[1] + rng.range(-1.0, 1.0)]);
+        let q = best.map_or_else(|| [c[0] + rng.range(-1.0, 1.0), c[1] + rng.range(-1.0, 1.0)], |b| b.0);
         taken.push(q);
         out.push(q);
     }
