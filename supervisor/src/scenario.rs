@@ -698,8 +698,23 @@ pub struct EventStats {
     pub recovery_s: Option<f64>,
     pub worst_entering: f64,
     pub worst_negotiation_error_m: f64,
+    /// `swarm run`: the control loop's latency (sense published -> command
+    /// received) within the event's window, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_us: Option<swarm_runtime::latency::HopStats>,
     #[serde(skip)]
     open: bool,
+}
+
+/// How long after an instantaneous event (add, kill, remove, restart) its
+/// latency window lasts, s; a lasting one's window is its duration.
+pub const EVENT_WINDOW_S: f64 = 1.0;
+
+impl EventStats {
+    /// Is `t` inside this event's latency window?
+    pub fn in_window(&self, t: f64) -> bool {
+        self.action != "stop" && t >= self.start_s && t < self.end_s.unwrap_or(self.start_s + EVENT_WINDOW_S)
+    }
 }
 
 impl EventStats {
@@ -1049,6 +1064,7 @@ impl Driver {
                 recovery_s: None,
                 worst_entering: live.map_or(1.0, |l| l.entering),
                 worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
+                loop_us: None,
                 open: f.action != Action::Stop,
             });
         }

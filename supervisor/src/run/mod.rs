@@ -55,6 +55,10 @@ pub struct RunSummary {
     pub stopped_by_signal: Option<i32>,
     /// A scenario's membership changes, timed.
     pub membership: Membership,
+    /// With a scenario: loop latency inside event windows (see
+    /// `events[].loop_us`) and outside them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub event_windows: Option<physics::EventWindows>,
 }
 
 /// How long a scenario's membership changes take, µs.
@@ -65,6 +69,8 @@ pub struct Membership {
     /// `kill`: SIGKILL -> the supervisor has removed the robot's iceoryx2
     /// resources.
     pub kill_cleanup_us: HopStats,
+    /// Of that: one scan for dead nodes and their removal.
+    pub cleanup_scan_us: HopStats,
 }
 
 /// Why `swarm run` failed.
@@ -370,7 +376,17 @@ fn supervise(
     // process that replaces it (restart).
     let mut killed_at: HashMap<usize, u64> = HashMap::new();
     let mut respawn: HashMap<usize, f64> = HashMap::new();
-    let mut cleanup = Durations::default();
+    let (mut cleanup, mut scans) = (Durations::default(), Durations::default());
+    let clean_tx = {
+        let (clean_tx, clean_rx) = mpsc::channel::<Vec<usize>>();
+        let (tx, ns) = (tx.clone(), ns.clone());
+        std::thread::spawn(move || {
+            if let Err(e) = clean_dead(&ns, &clean_rx, &tx) {
+                let _ = tx.send(Event::RequestsFailed(e));
+            }
+        });
+        clean_tx
+    };
     let mut ended: Vec<(usize, u64)> = Vec::new();
     while let Ok(first) = rx.recv() {
         // Take everything already there: the robots of one kill end together,
@@ -447,6 +463,14 @@ fn supervise(
                         stop_sent = true;
                     }
                 }
+                Event::Cleaned(slots, at, scan) => {
+                    scans.record(scan);
+                    for slot in slots {
+                        if let Some(killed) = killed_at.remove(&slot) {
+                            cleanup.record(at.saturating_sub(killed));
+                        }
+                    }
+                }
                 Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
                 Event::PhysicsReady(_) => {}
             }
@@ -457,21 +481,21 @@ fn supervise(
         if ended.is_empty() {
             continue;
         }
-        // Free the dead robots' iceoryx2 resources (a restarted robot's new
-        // process needs its sense topic's subscriber place), then tell physics.
-        node.try_cleanup_dead_nodes();
-        let cleaned = sys::monotonic_ns();
+        // Tell physics at once; free the dead robots' iceoryx2 resources on
+        // the cleaner thread (it takes a scan of every node).
+        let mut slots = Vec::new();
         for (slot, seen) in ended.drain(..) {
-            let killed = killed_at.remove(&slot).unwrap_or(0);
-            if killed != 0 {
-                cleanup.record(cleaned.saturating_sub(killed));
-            }
-            tell(gone(slot, seen, killed));
+            tell(gone(slot, seen, killed_at.get(&slot).copied().unwrap_or(0)));
+            // A restarted robot's new process need not wait for the clean-up:
+            // its topics have room for it beside the dead one.
             if let Some(h) = respawn.remove(&slot) {
                 start_again(slot, h, &spawn_agent, &mut children, &mut pid_of, &mut spawned);
             }
+            slots.push(slot);
         }
+        let _ = clean_tx.send(slots);
     }
+    drop(clean_tx);
     requests_done.store(true, Ordering::SeqCst);
     // Frozen robots must run to hear the stop.
     sys::signal_group(pgid, signal_hook::consts::SIGCONT);
@@ -517,7 +541,12 @@ fn supervise(
         startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
         ticks_per_s,
         stopped_by_signal: signal,
-        membership: Membership { join_us: report.join_us, kill_cleanup_us: cleanup.stats() },
+        membership: Membership {
+            join_us: report.join_us,
+            kill_cleanup_us: cleanup.stats(),
+            cleanup_scan_us: scans.stats(),
+        },
+        event_windows: report.event_windows,
     })
 }
 
@@ -535,8 +564,33 @@ enum Event {
     /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
     Exited(u32, i32, u64),
     Request(ProcRequest),
+    /// The cleaner removed these robots' iceoryx2 resources: when it was
+    /// done, and how long its scan took, ns.
+    Cleaned(Vec<usize>, u64, u64),
     RequestsFailed(String),
     Signal(i32),
+}
+
+/// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
+/// batch at a time, until the supervisor hangs up.
+fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<usize>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
+    let node = NodeBuilder::new()
+        .config(&ns.config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("cleaner node: {e:?}"))?;
+    while let Ok(mut slots) = batches.recv() {
+        while let Ok(more) = batches.try_recv() {
+            slots.extend(more);
+        }
+        let t0 = sys::monotonic_ns();
+        node.try_cleanup_dead_nodes();
+        let t1 = sys::monotonic_ns();
+        if tx.send(Event::Cleaned(slots, t1, t1 - t0)).is_err() {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// Starts a restarted robot's new process.

@@ -67,6 +67,13 @@ pub struct WorstRobot {
     pub loop_us: HopStats,
 }
 
+/// The control loop's latency while scenario events act and while none do, µs.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct EventWindows {
+    pub during_us: HopStats,
+    pub outside_us: HopStats,
+}
+
 /// What physics reports when it ends.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PhysicsReport {
@@ -85,6 +92,8 @@ pub struct PhysicsReport {
     /// A scenario's `add`: physics asking for the process -> its first
     /// command, µs.
     pub join_us: HopStats,
+    /// With a scenario: loop latency inside any event's window and outside.
+    pub event_windows: Option<EventWindows>,
     /// CLOCK_MONOTONIC of the first tick, ns.
     pub first_tick_ns: u64,
     /// Whether the run was stopped early.
@@ -122,8 +131,10 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .max_publishers(1)
-            .max_subscribers(1)
-            .max_nodes(2)
+            // A restarted robot's new process subscribes before the old
+            // one's node is cleaned up.
+            .max_subscribers(2)
+            .max_nodes(3)
             .subscriber_max_buffer_size(2)
             // The agent holds the newest sample while it looks for a newer one.
             .subscriber_max_borrowed_samples(2)
@@ -142,8 +153,8 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
             .service_builder(&transport::service(&transport::sense_wake(slot))?)
             .event()
             .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(2)
+            .max_listeners(2)
+            .max_nodes(3)
             .create()
             .map_err(err("create sense event"))?;
         wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
@@ -563,6 +574,10 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut inbox = Inbox::default();
     let mut latency = Latency::new(bodies.world.len());
     let mut joins = Durations::default();
+    // Loop latency inside each scenario event's window, and outside all.
+    let mut windows: Vec<Durations> = Vec::new();
+    let (mut during, mut outside) = (Durations::default(), Durations::default());
+    let mut active = Vec::new();
     let hold = rt.missing == Missing::Hold;
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
@@ -591,6 +606,12 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                     break;
                 }
             }
+        }
+        active.clear();
+        if let Some(d) = &driver {
+            let t = tick as f64 * exp.dt;
+            active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
+            windows.resize_with(d.stats.len(), Durations::default);
         }
         let n = bodies.world.len();
         for v in [&mut commands, &mut last] {
@@ -689,7 +710,18 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                     latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(sent_at[slot]));
                     latency.record(Hop::Compute, c.compute_ns);
                     latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
-                    latency.record_loop(slot, received.saturating_sub(sent_at[slot]));
+                    let looped = received.saturating_sub(sent_at[slot]);
+                    latency.record_loop(slot, looped);
+                    if driver.is_some() {
+                        if active.is_empty() {
+                            outside.record(looped);
+                        } else {
+                            during.record(looped);
+                        }
+                        for &i in &active {
+                            windows[i].record(looped);
+                        }
+                    }
                     if bodies.join_ns[slot] != 0 {
                         joins.record(received.saturating_sub(bodies.join_ns[slot]));
                         bodies.join_ns[slot] = 0;
@@ -747,9 +779,14 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let end = tick as f64 * bodies.setup.dt;
     let counters = (tally.invalid, tally.overflow);
     let mut summary = obs.summary(exp, tick, end, &bodies.world, counters, started.elapsed().as_secs_f64());
+    let event_windows =
+        driver.as_ref().map(|_| EventWindows { during_us: during.stats(), outside_us: outside.stats() });
     if let Some(d) = driver {
         obs.write_events(&d.records);
         summary.events = d.stats;
+        for (e, w) in summary.events.iter_mut().zip(&windows) {
+            e.loop_us = Some(w.stats());
+        }
         summary.robots_added = d.added;
         summary.robots_killed = d.killed;
     }
@@ -765,6 +802,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
         histograms: latency.serialize(),
         join_us: joins.stats(),
+        event_windows,
         first_tick_ns,
         stopped,
         tick_loop_s: tick_loop.as_secs_f64(),
