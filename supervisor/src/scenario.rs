@@ -519,10 +519,10 @@ impl Engine {
     pub fn due(&mut self, t: f64, dt: f64, live: Option<&Live>, positions: &[(usize, [f64; 2])]) -> Vec<Firing> {
         let mut out = Vec::new();
         for i in 0..self.scenario.events.len() {
-            let e = self.scenario.events[i].clone();
             if self.state[i].done {
                 continue;
             }
+            let e = &self.scenario.events[i];
             let fire = if let (Some(every), Some(first)) = (e.every, self.state[i].first_fired) {
                 // On a fixed grid from the first firing: no drift by tick rounding.
                 t + 1e-9 >= first + self.state[i].fired as f64 * every
@@ -553,6 +553,8 @@ impl Engine {
             if !fire {
                 continue;
             }
+            // Only a firing event is copied (selection needs `self` mutably).
+            let e = e.clone();
             let st = &mut self.state[i];
             st.fired += 1;
             st.first_fired.get_or_insert(t);
