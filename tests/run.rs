@@ -381,6 +381,14 @@ action = "stop"
     let m = &v["membership"];
     assert_eq!(m["join_us"]["count"], 2, "{m}");
     assert_eq!(m["kill_cleanup_us"]["count"], 3, "two kills and a restart, each a SIGKILL: {m}");
+    // Loop latency is split by event window: every measured loop is in or out.
+    let w = &v["event_windows"];
+    let count = |h: &serde_json::Value| h["count"].as_u64().unwrap();
+    assert_eq!(count(&w["during_us"]) + count(&w["outside_us"]), count(&v["latency_us"]["loop"]), "{w}");
+    for h in [&w["during_us"], &w["outside_us"], &events[1]["loop_us"]] {
+        let p = |k: &str| h[k].as_f64().unwrap();
+        assert!(count(h) > 0 && p("p50") <= p("p99") && p("p99") <= p("max"), "{h}");
+    }
     let csv = std::fs::read_to_string(out.join("events.csv")).unwrap();
     assert!(csv.contains("freeze_end") && csv.contains("kill_start"), "{csv}");
     let sim = sim_checksum(&cfg, &["--robots", "8", "--duration", "6", "--scenario", s]);
