@@ -12,6 +12,9 @@
 //! * `swarm-fanout follow ...` is a follower (spawned by the leader, not meant for humans).
 //! * `swarm-fanout clean --prefix P` removes leftovers (/dev/shm/P*, /tmp/P*/) of crashed runs.
 //!
+//! `--pace-ms MS` turns the lockstep loop into the realtime one: a tick every MS ms of wall time,
+//! replies counted until the next tick is due, each follower's round trip measured (`rt_us`).
+//!
 //! Variants (how the leader reaches the followers):
 //! * `shared`: one tick pub-sub service with N subscribers + one event service with N
 //!   listeners; every follower receives the same sample.
@@ -309,11 +312,15 @@ const USAGE: &str = "usage:
       --scan              keep iceoryx2's automatic dead-node scans on (to measure them)
       --root-base DIR     where the per-run root folder is created (default /tmp)
       --kill-at K         SIGKILL follower 0 before tick K, clean its dead node, go on with N-1
+      --pace-ms MS        paced instead of lockstep: a tick every MS ms of wall time (10 = 100 Hz),
+                          replies of a tick count until the next tick starts (as `swarm run
+                          --mode realtime`); reports every follower's round trip (rt_us);
+                          SFO_DEBUG=1 names the followers that missed each tick
       --reply R           shared (one reply service, N publishers; default) | per (one reply
                           service per follower; the reply event id names the follower)
       --json              one JSON object instead of the table
       --header            print the table header first
-  swarm-fanout clean --prefix P    remove /dev/shm/P* and /tmp/P*/ (after a crashed run)
+  swarm-fanout clean --prefix P    remove /dev/shm/P*, /dev/shm/P*/ and /tmp/P*/ (after a crashed run)
   swarm-fanout follow ...          (internal: started by bench)";
 
 fn main() {
@@ -536,6 +543,8 @@ struct Run {
     kill_at: u64,
     /// one reply service per follower + event ids as follower index (instead of one shared)
     reply_per: bool,
+    /// paced: a tick every this long on the wall clock (None = lockstep)
+    pace: Option<Duration>,
 }
 
 #[derive(Default, Debug, Clone)]
@@ -580,6 +589,48 @@ struct RunResult {
     kill_listed_nodes: u64,
     leftover_files: usize,
     leftover_shm: usize,
+    /// paced: per-follower round trip (tick sent to that follower -> its reply read), µs
+    rt: Pcts,
+    /// paced: how late each tick started against its wall-clock schedule, µs
+    jitter: Pcts,
+    /// paced: replies that arrived after their tick's deadline (the next tick's start)
+    late_replies: u64,
+    /// paced: (follower, tick) pairs without a reply by the deadline
+    missed_replies: u64,
+}
+
+/// Percentiles of a sample of durations, µs.
+#[derive(Default, Debug, Clone, Copy)]
+struct Pcts {
+    count: usize,
+    p50: f64,
+    p90: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+}
+
+impl Pcts {
+    /// Of durations in ns (sorted in place).
+    fn of(ns: &mut [u64]) -> Pcts {
+        ns.sort_unstable();
+        let us = |q: f64| percentile(ns, q) as f64 / 1000.0;
+        Pcts {
+            count: ns.len(),
+            p50: us(0.50),
+            p90: us(0.90),
+            p99: us(0.99),
+            p999: us(0.999),
+            max: ns.last().map_or(0.0, |&m| m as f64 / 1000.0),
+        }
+    }
+
+    fn json(&self) -> String {
+        format!(
+            "{{\"count\":{},\"p50\":{:.1},\"p90\":{:.1},\"p99\":{:.1},\"p999\":{:.1},\"max\":{:.1}}}",
+            self.count, self.p50, self.p90, self.p99, self.p999, self.max
+        )
+    }
 }
 
 fn parse_variants(s: &str) -> Result<Vec<Variant>> {
@@ -611,6 +662,13 @@ fn bench(mut a: Args) -> Result<()> {
     let heal_ms: u64 = a.num("--heal-ms", 200)?;
     let scan = a.flag("--scan");
     let kill_at: u64 = a.num("--kill-at", 0)?;
+    let pace = match a.opt("--pace-ms")? {
+        None => None,
+        Some(v) => match v.parse::<f64>() {
+            Ok(ms) if ms.is_finite() && ms > 0.0 && ms <= 10_000.0 => Some(Duration::from_secs_f64(ms / 1000.0)),
+            _ => bail!("--pace-ms takes a period in milliseconds in (0, 10000], got {v:?}"),
+        },
+    };
     let reply_per = match a.opt("--reply")?.as_deref().unwrap_or("shared") {
         "shared" => false,
         "per" => true,
@@ -657,6 +715,7 @@ fn bench(mut a: Args) -> Result<()> {
                     heal_ms,
                     kill_at,
                     reply_per,
+                    pace,
                 };
                 let r = run_one(&run).with_context(|| format!("{} n={n}", variant.name()))?;
                 if r.bad_replies > 0 {
@@ -689,7 +748,7 @@ fn bench(mut a: Args) -> Result<()> {
             }
             write!(
                 s,
-                "{{\"variant\":\"{}\",\"n\":{},\"rep\":{rep},\"ticks_per_s\":{:.1},\"mean_us\":{:.1},\"p50_us\":{:.1},\"p99_us\":{:.1},\"max_us\":{:.1},\"spawn_ms\":{:.1},\"startup_ms\":{:.1},\"shutdown_ms\":{:.1},\"leader_cpu_us_per_tick\":{:.1},\"leader_wakes_per_tick\":{:.2},\"follower_cpu_us_per_tick\":{:.1},\"follower_preempt_per_tick\":{:.3},\"leader_fds\":{},\"follower_fds_ready\":{},\"follower_fds\":{},\"bad_replies\":{},\"short_deliveries\":{},\"short_notifies\":{},\"follower_heals\":{},\"stall_slices\":{},\"found_without_wakeup\":{},\"kicks\":{},\"byes\":{},\"killed\":{},\"dead_nodes_cleaned\":{},\"kill_dead_found\":{},\"kill_cleanup_ms\":{:.2},\"kill_reap_ms\":{:.2},\"kill_list_ms\":{:.2},\"kill_listed_nodes\":{},\"leftover_files\":{},\"leftover_shm\":{}}}",
+                "{{\"variant\":\"{}\",\"n\":{},\"rep\":{rep},\"ticks_per_s\":{:.1},\"mean_us\":{:.1},\"p50_us\":{:.1},\"p99_us\":{:.1},\"max_us\":{:.1},\"spawn_ms\":{:.1},\"startup_ms\":{:.1},\"shutdown_ms\":{:.1},\"leader_cpu_us_per_tick\":{:.1},\"leader_wakes_per_tick\":{:.2},\"follower_cpu_us_per_tick\":{:.1},\"follower_preempt_per_tick\":{:.3},\"leader_fds\":{},\"follower_fds_ready\":{},\"follower_fds\":{},\"bad_replies\":{},\"short_deliveries\":{},\"short_notifies\":{},\"follower_heals\":{},\"stall_slices\":{},\"found_without_wakeup\":{},\"kicks\":{},\"byes\":{},\"killed\":{},\"dead_nodes_cleaned\":{},\"kill_dead_found\":{},\"kill_cleanup_ms\":{:.2},\"kill_reap_ms\":{:.2},\"kill_list_ms\":{:.2},\"kill_listed_nodes\":{},\"leftover_files\":{},\"leftover_shm\":{},\"pace_ms\":{},\"rt_us\":{},\"jitter_us\":{},\"late_replies\":{},\"missed_replies\":{}}}",
                 run.variant.name(),
                 run.n,
                 r.ticks_per_s,
@@ -723,7 +782,12 @@ fn bench(mut a: Args) -> Result<()> {
                 r.kill_list_ms,
                 r.kill_listed_nodes,
                 r.leftover_files,
-                r.leftover_shm
+                r.leftover_shm,
+                run.pace.map_or("null".to_string(), |p| format!("{:.3}", p.as_secs_f64() * 1000.0)),
+                r.rt.json(),
+                r.jitter.json(),
+                r.late_replies,
+                r.missed_replies
             )?;
         }
         s.push_str("]}");
@@ -951,11 +1015,19 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
     };
     // (samples delivered, listeners notified) short of the expected counts, summed over ticks
     let short = std::cell::Cell::new((0u64, 0u64));
+    // when each follower's tick message went out (paced round trips)
+    let sent: Vec<Cell<Instant>> = (0..n).map(|_| Cell::new(Instant::now())).collect();
     let send_all = |k: u64, kind: u32| -> Result<()> {
         let per_service = if data_services == 1 { alive.iter().filter(|a| a.get()).count() } else { 1 };
         for (i, p) in pubs.iter().enumerate() {
             if data_services > 1 && !alive[i].get() {
                 continue; // a killed follower's service: nobody to wake
+            }
+            let now = Instant::now();
+            if data_services == 1 {
+                sent.iter().for_each(|c| c.set(now));
+            } else {
+                sent[i].set(now);
             }
             let target = if data_services == 1 { ALL } else { i as u32 };
             let sample = sem(p.loan_uninit(), "loan_uninit")?;
@@ -1009,12 +1081,16 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
         Ok(kicks)
     };
 
-    // --- lockstep loop ---
+    // --- the tick loop: lockstep, or paced on the wall clock ---
     let mut lat = Vec::with_capacity(run.ticks);
     let mut bad = 0u64;
     let mut fds_max = 0u32;
     let mut t_measure = Instant::now();
     let mut u_measure = usage_self();
+    let mut rtt: Vec<u64> = Vec::with_capacity(if run.pace.is_some() { run.ticks * n } else { 0 });
+    let mut jitter: Vec<u64> = Vec::new();
+    let mut batch: Vec<Reply> = Vec::with_capacity(n);
+    let t_start = Instant::now();
     for k in 1..=(run.warmup + run.ticks) as u64 {
         if k == run.warmup as u64 + 1 {
             out.leader_fds = count_fds();
@@ -1043,6 +1119,70 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
             out.dead_nodes_cleaned += cleaned;
             out.kill_cleanup_ms = ms(t.elapsed());
         }
+        let measuring = k > run.warmup as u64;
+        if let Some(pace) = run.pace {
+            // What `swarm run --mode realtime` does: tick k starts at t_start + (k-1)·pace (or at
+            // once when behind), its replies count until tick k+1 is due, later ones are late.
+            let scheduled = t_start + pace.mul_f64((k - 1) as f64);
+            let deadline = scheduled + pace;
+            let now = Instant::now();
+            if now < scheduled {
+                std::thread::sleep(scheduled - now);
+            }
+            let t0 = Instant::now();
+            if measuring {
+                jitter.push(t0.saturating_duration_since(scheduled).as_nanos() as u64);
+            }
+            send_all(k, KIND_TICK)?;
+            let mut answered: Vec<bool> = alive.iter().map(|a| !a.get()).collect();
+            let mut pending = answered.iter().filter(|a| !**a).count();
+            while pending > 0 {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                // bounded sleeps, then drain whatever is there: a lost wake-up costs at most 20 ms
+                let slice = (deadline - now).min(Duration::from_millis(20));
+                match waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, slice) {
+                    Ok(WaitSetRunResult::TerminationRequest) => bail!("terminated by SIGINT/SIGTERM"),
+                    Ok(_) => {}
+                    Err(e) => bail!("waitset: {e:?}"),
+                }
+                sem(reply_listener.try_wait(|_| {}), "listener.try_wait")?;
+                batch.clear();
+                for sub in &reply_subs {
+                    while let Some(s) = sem(sub.receive(), "receive")? {
+                        batch.push(*s.payload());
+                    }
+                }
+                let received = Instant::now();
+                for r in &batch {
+                    let i = r.index as usize;
+                    if r.tick == k && i < n && !answered[i] {
+                        answered[i] = true;
+                        pending -= 1;
+                        if r.data[0] != k as f64 || r.data[2] != 1.0 || r.data[3] != 1.0 {
+                            bad += 1;
+                        }
+                        fds_max = fds_max.max(r.fds);
+                        if measuring {
+                            rtt.push(received.saturating_duration_since(sent[i].get()).as_nanos() as u64);
+                        }
+                    } else if r.tick < k && measuring {
+                        out.late_replies += 1;
+                    }
+                }
+            }
+            if measuring && pending > 0 && std::env::var_os("SFO_DEBUG").is_some() {
+                let who: Vec<usize> = (0..n).filter(|&i| !answered[i]).collect();
+                eprintln!("tick {k}: missed {who:?} at {:?}", t0.duration_since(t_start));
+            }
+            if measuring {
+                out.missed_replies += pending as u64;
+                lat.push(t0.elapsed().as_nanos() as u64);
+            }
+            continue;
+        }
         let t0 = Instant::now();
         send_all(k, KIND_TICK)?;
         waiter.wait(k, &alive, Duration::from_secs(10), children, false, &mut stalls, &kick, |r| {
@@ -1052,10 +1192,12 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
             }
             fds_max = fds_max.max(r.fds);
         })?;
-        if k > run.warmup as u64 {
+        if measuring {
             lat.push(t0.elapsed().as_nanos() as u64);
         }
     }
+    out.rt = Pcts::of(&mut rtt);
+    out.jitter = Pcts::of(&mut jitter);
     let total = t_measure.elapsed();
     let lu = usage_self().since(u_measure);
     let t = run.ticks as f64;
@@ -1356,9 +1498,15 @@ fn clean_cmd(mut a: Args) -> Result<()> {
         bail!("refusing to clean such a broad prefix {base:?}");
     }
     let mut removed = 0;
+    // /dev/shm holds the shm objects, and the root folders of runs made with --root-base /dev/shm
     if let Ok(rd) = std::fs::read_dir("/dev/shm") {
         for e in rd.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&base) && std::fs::remove_file(e.path()).is_ok() {
+            if !e.file_name().to_string_lossy().starts_with(&base) {
+                continue;
+            }
+            let is_dir = e.file_type().map(|t| t.is_dir()).unwrap_or(false);
+            let gone = if is_dir { std::fs::remove_dir_all(e.path()) } else { std::fs::remove_file(e.path()) };
+            if gone.is_ok() {
                 removed += 1;
             }
         }
