@@ -1136,13 +1136,18 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
             send_all(k, KIND_TICK)?;
             let mut answered: Vec<bool> = alive.iter().map(|a| !a.get()).collect();
             let mut pending = answered.iter().filter(|a| !**a).count();
-            while pending > 0 {
+            // Read the replies at least once per tick, even when sending alone took past the
+            // deadline (as physics does): what is there by then counts as on time.
+            let mut drained = false;
+            loop {
                 let now = Instant::now();
-                if now >= deadline {
+                let done = pending == 0 || now >= deadline;
+                if done && drained {
                     break;
                 }
+                drained = true;
                 // bounded sleeps, then drain whatever is there: a lost wake-up costs at most 20 ms
-                let slice = (deadline - now).min(Duration::from_millis(20));
+                let slice = if done { Duration::ZERO } else { (deadline - now).min(Duration::from_millis(20)) };
                 match waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, slice) {
                     Ok(WaitSetRunResult::TerminationRequest) => bail!("terminated by SIGINT/SIGTERM"),
                     Ok(_) => {}
