@@ -81,6 +81,10 @@ pub enum Command {
         #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
         at: Option<Vec<String>>,
     },
+    /// Run the measurement suite (lockstep scaling, realtime capacity and
+    /// latency, join and kill, memory) against baselines measured in the same
+    /// run; writes bench.csv and prints a table.
+    Bench(crate::bench::BenchArgs),
     /// Export a run directory's recording for other tools.
     Export {
         /// A run directory written by `swarm sim` or `swarm run`.
@@ -356,6 +360,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Bench(args) => crate::bench::main(&args),
         Command::Export { run_dir, csv, to } => {
             if !csv {
                 return Err(InputError::new(None, "say which format to export: --csv"));

@@ -4,6 +4,7 @@
 //! call every piece directly.
 #![deny(unsafe_code)]
 
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod error;

@@ -1,0 +1,275 @@
+//! End-to-end test of `swarm bench`: a tiny suite (a few robots, fractions of
+//! a second) must write every section of `bench.csv` with figures that agree
+//! with each other. No wall-clock figure is asserted: speed is what the bench
+//! reports, not what a test checks.
+//!
+//! The bench runs in a process group of its own; a guard kills the group
+//! (the `swarm run` supervisors and fan-out leaders in it take their robots
+//! and followers with them by parent-death signal) and removes what their
+//! runs may have left, even when the test fails.
+
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Output, Stdio};
+use std::time::Duration;
+
+mod common;
+use common::swarm;
+use swarm_runtime::transport::{Namespace, sys};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+struct Bench {
+    child: Option<Child>,
+    pid: u32,
+}
+
+impl Bench {
+    fn spawn(args: &[&str]) -> Bench {
+        let child = swarm()
+            .arg("bench")
+            .args(args)
+            .process_group(0)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("swarm runs");
+        let pid = child.id();
+        Bench { child: Some(child), pid }
+    }
+
+    fn wait(&mut self) -> Output {
+        self.child.take().unwrap().wait_with_output().unwrap()
+    }
+
+    /// What the bench's raw fan-outs may have left in /dev/shm.
+    fn fanout_leftovers(&self) -> Vec<PathBuf> {
+        let tag = swarm_supervisor::bench::fanout_tag(self.pid);
+        std::fs::read_dir("/dev/shm")
+            .map(|rd| {
+                rd.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&tag)).map(|e| e.path()).collect()
+            })
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for Bench {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            sys::signal_group(self.pid, 9);
+            let _ = c.wait();
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        for p in self.fanout_leftovers() {
+            let _ = std::fs::remove_file(&p);
+            let _ = std::fs::remove_dir_all(&p);
+        }
+        // Namespaces of `swarm run` supervisors that are gone (what every run
+        // also removes when it starts).
+        for ns in Namespace::stale() {
+            ns.remove();
+        }
+    }
+}
+
+/// `bench.csv` as (section, n, metric) -> (value, note).
+type Figures = BTreeMap<(String, String, String), (Option<f64>, String)>;
+
+fn read_csv(path: &Path) -> Figures {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("section,n,metric,value,note"));
+    let mut out = Figures::new();
+    for line in lines {
+        let f = swarm_supervisor::output::rundir::csv_fields(line);
+        assert_eq!(f.len(), 5, "{line}");
+        let value = (!f[3].is_empty()).then(|| f[3].parse::<f64>().unwrap_or_else(|e| panic!("{line}: {e}")));
+        let key = (f[0].clone(), f[1].clone(), f[2].clone());
+        assert!(out.insert(key, (value, f[4].clone())).is_none(), "a figure twice: {line}");
+    }
+    out
+}
+
+fn get(f: &Figures, section: &str, n: &str, metric: &str) -> Option<f64> {
+    f.get(&(section.into(), n.into(), metric.into()))
+        .unwrap_or_else(|| panic!("bench.csv has no {section},{n},{metric}"))
+        .0
+}
+
+fn need(f: &Figures, section: &str, n: &str, metric: &str) -> f64 {
+    let v = get(f, section, n, metric).unwrap_or_else(|| {
+        panic!("{section},{n},{metric} is n/a: {}", f[&(section.into(), n.into(), metric.into())].1)
+    });
+    assert!(v.is_finite(), "{section},{n},{metric} = {v}");
+    v
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-6 * a.abs().max(b.abs()).max(1.0)
+}
+
+/// Sizes of a section, as written.
+fn sizes(f: &Figures, section: &str) -> Vec<String> {
+    let mut v: Vec<String> = f.keys().filter(|k| k.0 == section).map(|k| k.1.clone()).collect();
+    v.dedup();
+    v
+}
+
+#[test]
+fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench");
+    let config = repo().join("configs/paper/letter-g.toml");
+    let mut b = Bench::spawn(&[
+        "--quick",
+        "--config",
+        config.to_str().unwrap(),
+        "--sizes",
+        "4,8",
+        "--seconds",
+        "0.3",
+        "--window",
+        "0.5",
+        "--probes",
+        "2",
+        "--capacity-start",
+        "4",
+        "--capacity-max",
+        "8",
+        "--robots",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let o = b.wait();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "exit {:?}: {stderr}", o.status);
+    let table = String::from_utf8_lossy(&o.stdout);
+    for heading in ["1. lockstep scaling", "2. realtime capacity", "3. join and kill", "4. memory"] {
+        assert!(table.contains(heading), "no {heading:?} in\n{table}");
+    }
+    assert_eq!(std::fs::read_to_string(out.join("bench.txt")).unwrap(), table);
+    let f = read_csv(&out.join("bench.csv"));
+
+    // 1. Every size, all three executors, and ratios that are what they say.
+    assert_eq!(sizes(&f, "lockstep"), ["4", "8"]);
+    for n in ["4", "8"] {
+        let nf: f64 = n.parse().unwrap();
+        let run = need(&f, "lockstep", n, "run_ticks_per_s");
+        let sim = need(&f, "lockstep", n, "sim_ticks_per_s");
+        let raw = need(&f, "lockstep", n, "raw_ticks_per_s");
+        for (v, what) in [(run, "run"), (sim, "sim"), (raw, "raw")] {
+            assert!(v > 0.0, "{what} ticks/s at {n}: {v}");
+        }
+        assert!(close(need(&f, "lockstep", n, "run_robot_ticks_per_s"), run * nf));
+        assert!(close(need(&f, "lockstep", n, "sim_robot_ticks_per_s"), sim * nf));
+        assert!(close(need(&f, "lockstep", n, "raw_robot_ticks_per_s"), raw * nf));
+        assert!(close(need(&f, "lockstep", n, "run_vs_raw"), run / raw));
+        assert!(close(need(&f, "lockstep", n, "run_vs_sim"), run / sim));
+        assert_eq!(need(&f, "lockstep", n, "ticks"), 30.0);
+        assert!(need(&f, "lockstep", n, "run_tick_p50_us") <= need(&f, "lockstep", n, "run_tick_p99_us"));
+        assert!(need(&f, "lockstep", n, "raw_tick_p50_us") <= need(&f, "lockstep", n, "raw_tick_p99_us"));
+        // Without deadline misses the run is the in-process executor's, bit for bit.
+        if need(&f, "lockstep", n, "run_deadline_misses") == 0.0 {
+            assert_eq!(get(&f, "lockstep", n, "same_bits"), Some(1.0), "lockstep run at {n} differs from sim");
+        }
+    }
+
+    // 2. Probes within the bounds, passes as the rule says, capacity from them.
+    for (probe, cap) in [("capacity_probe", "capacity"), ("raw_capacity_probe", "raw_capacity")] {
+        let probed = sizes(&f, probe);
+        assert!(!probed.is_empty() && probed.len() <= 2, "{probe}: {probed:?}");
+        let mut best = 0.0f64;
+        for n in &probed {
+            let nf: f64 = n.parse().unwrap();
+            assert!((1.0..=8.0).contains(&nf), "{probe} at {n}");
+            let rate = need(&f, probe, n, "miss_rate");
+            assert!((0.0..=1.0).contains(&rate));
+            let ticks = need(&f, probe, n, "robot_ticks");
+            assert!(close(rate, need(&f, probe, n, "deadline_misses") / ticks));
+            let passed = need(&f, probe, n, "passed");
+            assert_eq!(passed, if rate <= 0.001 { 1.0 } else { 0.0 }, "{probe} at {n}");
+            if let (Some(p50), Some(p99)) = (get(&f, probe, n, "loop_p50_us"), get(&f, probe, n, "loop_p99_us")) {
+                assert!(0.0 < p50 && p50 <= p99, "{probe} at {n}: {p50} {p99}");
+            }
+            if passed == 1.0 {
+                best = best.max(nf);
+            }
+        }
+        let n = sizes(&f, cap);
+        assert_eq!(n.len(), 1, "{cap}: {n:?}");
+        assert_eq!(need(&f, cap, &n[0], "capacity"), best);
+    }
+
+    // The loop latency at --robots, against the paced fan-out.
+    let (run, raw) = (
+        ["p50", "p99", "max"].map(|q| need(&f, "latency", "8", &format!("run_loop_{q}_us"))),
+        ["p50", "p99", "max"].map(|q| need(&f, "latency", "8", &format!("raw_loop_{q}_us"))),
+    );
+    for (what, [p50, p99, max]) in [("run", run), ("raw", raw)] {
+        assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{what}: {p50} {p99} {max}");
+    }
+    let ratio = need(&f, "latency", "8", "p99_ratio");
+    assert!(ratio > 0.0 && close(ratio, run[1] / raw[1]));
+    assert_eq!(need(&f, "latency", "8", "met"), (ratio <= 2.0) as u8 as f64);
+    for m in ["run_miss_rate", "raw_miss_rate"] {
+        assert!((0.0..=1.0).contains(&need(&f, "latency", "8", m)));
+    }
+
+    // 3. Join and kill: figures that agree, or n/a with the reason.
+    match get(&f, "membership", "8", "join_p50_us") {
+        Some(p50) => {
+            assert!(need(&f, "membership", "8", "join_count") >= 1.0);
+            assert!(p50 <= need(&f, "membership", "8", "join_max_us"));
+            assert!(
+                need(&f, "membership", "8", "kill_cleanup_p50_us")
+                    <= need(&f, "membership", "8", "kill_cleanup_max_us")
+            );
+        }
+        None => {
+            let why = &f[&("membership".into(), "8".into(), "join_p50_us".into())].1;
+            assert!(!why.is_empty(), "membership n/a without a reason");
+            assert!(table.contains(&format!("n/a: {why}")), "{table}");
+        }
+    }
+
+    // 4. Every agent sampled; PSS never above RSS, means never above maxima.
+    assert_eq!(need(&f, "memory", "8", "agents_sampled"), 8.0);
+    assert_eq!(need(&f, "memory", "8", "raw_followers_sampled"), 8.0);
+    let pss = need(&f, "memory", "8", "agent_pss_mean_kib");
+    assert!(0.0 < pss && pss <= need(&f, "memory", "8", "agent_pss_max_kib"));
+    assert!(pss <= need(&f, "memory", "8", "agent_rss_mean_kib"));
+    assert!(need(&f, "memory", "8", "agent_rss_mean_kib") <= need(&f, "memory", "8", "agent_rss_max_kib"));
+    assert!(need(&f, "memory", "8", "physics_pss_kib") <= need(&f, "memory", "8", "physics_rss_kib"));
+    let raw_pss = need(&f, "memory", "8", "raw_pss_mean_kib");
+    assert!(0.0 < raw_pss && raw_pss <= need(&f, "memory", "8", "raw_rss_mean_kib"));
+
+    assert!(need(&f, "meta", "", "wall_s") > 0.0);
+    assert_eq!(need(&f, "meta", "", "quick"), 1.0);
+
+    // Nothing of the fan-outs is left behind (the runs' own teardown is tested in run.rs).
+    assert_eq!(b.fanout_leftovers(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn bad_bench_input_exits_2_and_says_what_is_wrong() {
+    let config = repo().join("configs/paper/letter-g.toml");
+    let config = config.to_str().unwrap();
+    for (args, says) in [
+        (vec!["--config", config, "--sizes", "10,ten"], "--sizes"),
+        (vec!["--config", config, "--sizes", "0"], "--sizes"),
+        (vec!["--config", config, "--seconds", "0"], "--seconds"),
+        (vec!["--config", config, "--window=-1"], "--window"),
+        (vec!["--config", config, "--robots", "0"], "--robots"),
+        (vec!["--config", "/nonexistent/bench.toml"], "cannot read config"),
+    ] {
+        let mut b = Bench::spawn(&args);
+        let o = b.wait();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
