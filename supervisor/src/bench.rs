@@ -843,8 +843,9 @@ fn sim_ticks_per_s(exp: &Experiment) -> (f64, String) {
         (out.summary, t.elapsed().as_secs_f64())
     };
     let one = Experiment { duration: exp.dt, ..exp.clone() };
-    let (_, t1) = time(&one);
+    time(&one); // warm the caches and the allocator
     let (s, t) = time(exp);
+    let (_, t1) = time(&one);
     let tps = if s.ticks > 1 && t > t1 { (s.ticks - 1) as f64 / (t - t1) } else { s.ticks as f64 / t.max(1e-9) };
     (tps, s.checksum)
 }
