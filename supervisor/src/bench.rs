@@ -434,6 +434,9 @@ pub struct Report {
     pub membership: Membership,
     pub memory: MemoryPart,
     pub wall_s: f64,
+    /// The machine's 1-minute load average when the bench started and ended
+    /// (other work shares the cores).
+    pub load: (f64, f64),
 }
 
 /// The largest size that passed (0 if none), and the smallest above it that
@@ -1041,6 +1044,8 @@ fn rows(r: &Report) -> Vec<Row> {
     put("meta", None, "quick", Some(r.plan.quick as u8 as f64), "");
     put("meta", None, "dt_s", Some(r.dt), "");
     put("meta", None, "wall_s", Some(r.wall_s), "");
+    put("meta", None, "load_start", Some(r.load.0), "1-minute load average");
+    put("meta", None, "load_end", Some(r.load.1), "1-minute load average");
     out
 }
 
@@ -1058,6 +1063,13 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
         );
     }
     std::fs::write(path, s).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(f64::NAN)
 }
 
 fn cores() -> usize {
@@ -1097,12 +1109,14 @@ pub fn table(r: &Report) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "swarm bench{} — {}, {} cores ({}), {:.0} s wall",
+        "swarm bench{} — {}, {} cores ({}), {:.0} s wall, load average {:.1} at the start, {:.1} at the end",
         if p.quick { " --quick" } else { "" },
         p.config.display(),
         cores(),
         cpu_model(),
-        r.wall_s
+        r.wall_s,
+        r.load.0,
+        r.load.1
     );
     let _ = writeln!(t, "results: {}", r.dir.join("bench.csv").display());
 
@@ -1307,6 +1321,7 @@ pub fn table(r: &Report) -> String {
 /// Runs the whole suite.
 pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     let started = Instant::now();
+    let load_start = load_average();
     let over = |n: usize, seconds: f64, mode: Mode| Overrides {
         robots: Some(n as u64),
         duration: Some(seconds),
@@ -1354,6 +1369,7 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
         membership,
         memory,
         wall_s: started.elapsed().as_secs_f64(),
+        load: (load_start, load_average()),
     })
 }
 
