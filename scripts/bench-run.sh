@@ -21,7 +21,7 @@ for n in $sizes; do
   ticks=$(python3 -c "print(int($secs / 0.01))")
   raws=(); runs=()
   for _ in $(seq "$repeat"); do
-    raws+=("$(./target/release/swarm-fanout bench --n "$n" --ticks "$ticks" --variant per --json 2>/dev/null)")
+    raws+=("$(./target/release/swarm-fanout bench --n "$n" --ticks "$ticks" --variant per --root-base /dev/shm --json 2>/dev/null)")
     runs+=("$(./target/release/swarm run configs/paper/letter-g.toml --robots "$n" --duration "$secs" --json 2>/dev/null)")
   done
   python3 - "$n" "${raws[@]}" "${runs[@]}" <<'PY'
