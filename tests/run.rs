@@ -366,8 +366,9 @@ action = "stop"
     assert_eq!(v["deadline_misses"], 0, "{v}");
     assert_eq!(v["robots_lost"], 0, "scenario kills are not losses: {v}");
     assert_eq!((v["robots_added"].as_u64(), v["robots_killed"].as_u64()), (Some(2), Some(3)), "{v}");
-    // 8 robots, 2 added, 1 restarted, and physics.
-    assert_eq!(v["processes_spawned"], 12, "{v}");
+    // 8 robots, 2 added, 1 restarted; plus physics and the standby pool.
+    assert_eq!(v["robot_processes"], 11, "{v}");
+    assert!(v["processes_spawned"].as_u64().unwrap() > 12, "{v}");
     assert_eq!(v["robots"], 7, "8 + 2 - 2 killed (one inert) - 1 removed");
     assert!((v["duration_s"].as_f64().unwrap() - 5.0).abs() < 1e-9, "stopped at 5 s: {v}");
     let events = v["events"].as_array().unwrap();

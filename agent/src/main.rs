@@ -1,6 +1,7 @@
 //! `swarm-agent`: one robot process. Started by `swarm run`, not by hand:
-//! `swarm-agent --spec FILE --slot N --heading BITS --prefix P --root DIR
-//! --parent PID [--misbehave crash@T|nan@T|hang@T]`.
+//! `swarm-agent --spec FILE (--slot N --heading BITS | --standby) --prefix P
+//! --root DIR --parent PID [--misbehave crash@T|nan@T|hang@T]`. A standby
+//! process reads `SLOT HEADING_BITS` on stdin when it is wanted.
 
 use std::process::ExitCode;
 use swarm_agent::process::{AgentArgs, Misbehave, run};
@@ -10,7 +11,12 @@ fn parse() -> Result<AgentArgs, String> {
     let mut it = std::env::args().skip(1);
     let (mut spec, mut slot, mut heading, mut prefix, mut root, mut parent, mut misbehave) =
         (None, None, None, None, None, None, None);
+    let mut standby = false;
     while let Some(flag) = it.next() {
+        if flag == "--standby" {
+            standby = true;
+            continue;
+        }
         let value = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
             "--spec" => spec = Some(value.into()),
@@ -30,7 +36,7 @@ fn parse() -> Result<AgentArgs, String> {
     let need = |what: &str| format!("missing {what} (swarm-agent is started by `swarm run`)");
     Ok(AgentArgs {
         spec: spec.ok_or_else(|| need("--spec"))?,
-        slot: slot.ok_or_else(|| need("--slot"))?,
+        slot: if standby { None } else { Some(slot.ok_or_else(|| need("--slot or --standby"))?) },
         heading: heading.unwrap_or(0.0),
         namespace: Namespace::from_parts(
             &prefix.ok_or_else(|| need("--prefix"))?,
@@ -52,7 +58,7 @@ fn main() -> ExitCode {
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("swarm-agent (slot {}): {e}", args.slot);
+            eprintln!("swarm-agent (slot {:?}): {e}", args.slot);
             ExitCode::FAILURE
         }
     }

@@ -39,7 +39,8 @@ impl Misbehave {
 #[derive(Clone, Debug)]
 pub struct AgentArgs {
     pub spec: std::path::PathBuf,
-    pub slot: usize,
+    /// `None`: a standby process, told its slot and heading on stdin.
+    pub slot: Option<usize>,
     pub heading: f64,
     pub namespace: Namespace,
     pub parent: u32,
@@ -61,7 +62,7 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     sys::die_with_parent(args.parent)?;
     let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let mut brain = FormationBrain::new(spec.params(args.heading), Arc::new(spec.gray_shapes()?));
+    let shapes = Arc::new(spec.gray_shapes()?);
 
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
@@ -69,17 +70,6 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(err("node"))?;
-    let sense_svc = node
-        .service_builder(&transport::service(&transport::sense_topic(args.slot))?)
-        .publish_subscribe::<[Neighbour]>()
-        .user_header::<SenseHeader>()
-        .open()
-        .map_err(err("open sense topic"))?;
-    let sense_wake = node
-        .service_builder(&transport::service(&transport::sense_wake(args.slot))?)
-        .event()
-        .open()
-        .map_err(err("open sense event"))?;
     let cmd_svc = node
         .service_builder(&transport::service(transport::CMD_TOPIC)?)
         .publish_subscribe::<CmdMsg>()
@@ -90,17 +80,38 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
         .event()
         .open()
         .map_err(err("open command event"))?;
-    let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
-    let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
     let publisher = cmd_svc.publisher_builder().create().map_err(err("publisher"))?;
     let notifier = cmd_wake.notifier_builder().create().map_err(err("notifier"))?;
+    // A standby process is ready but for its slot: it sleeps on stdin until
+    // the supervisor gives it one (a robot joining), or hangs up.
+    let (slot, heading) = match args.slot {
+        Some(slot) => (slot, args.heading),
+        None => match activation(std::io::stdin().lock())? {
+            Some(a) => a,
+            None => return Ok(()),
+        },
+    };
+    let mut brain = FormationBrain::new(spec.params(heading), shapes);
+    let sense_svc = node
+        .service_builder(&transport::service(&transport::sense_topic(slot))?)
+        .publish_subscribe::<[Neighbour]>()
+        .user_header::<SenseHeader>()
+        .open()
+        .map_err(err("open sense topic"))?;
+    let sense_wake = node
+        .service_builder(&transport::service(&transport::sense_wake(slot))?)
+        .event()
+        .open()
+        .map_err(err("open sense event"))?;
+    let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
+    let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(err("waitset"))?;
     let _guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
 
-    let slot = args.slot as u32;
+    let slot = slot as u32;
     let send = |tick: u64, kind: u32, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
         let sample = publisher.loan_uninit().map_err(err("loan"))?;
         let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), compute_ns, command };
@@ -165,9 +176,32 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     }
 }
 
+/// Reads a standby process's activation, `SLOT HEADING_BITS_HEX`; `None`
+/// when the supervisor hung up first.
+pub fn activation(mut input: impl std::io::BufRead) -> Result<Option<(usize, f64)>, String> {
+    let mut line = String::new();
+    if input.read_line(&mut line).map_err(|e| format!("stdin: {e}"))? == 0 {
+        return Ok(None);
+    }
+    let bad = || format!("standby: expected `SLOT HEADING_BITS`, got {:?}", line.trim());
+    let mut it = line.split_whitespace();
+    let slot = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
+    let heading = it.next().and_then(|h| u64::from_str_radix(h, 16).ok()).map(f64::from_bits).ok_or_else(bad)?;
+    Ok(Some((slot, heading)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn activation_lines_parse() {
+        let h = 0.25f64;
+        let line = format!("17 {:x}\n", h.to_bits());
+        assert_eq!(activation(line.as_bytes()).unwrap(), Some((17, 0.25)));
+        assert_eq!(activation(&b""[..]).unwrap(), None);
+        assert!(activation(&b"x y\n"[..]).is_err());
+    }
 
     #[test]
     fn misbehaviour_flags_parse() {

@@ -40,7 +40,10 @@ pub struct RunSummary {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Every process started: physics, robots and standby processes.
     pub processes_spawned: usize,
+    /// Processes that served a robot (started for it or a standby given it).
+    pub robot_processes: usize,
     pub processes_alive_at_end: usize,
     pub shm_objects_left: usize,
     pub tick_latency_us: Percentiles,
@@ -233,7 +236,6 @@ fn supervise(
     let pgid = physics_pid;
     // Whatever way this function ends, nothing of the run outlives it.
     let _group = GroupGuard(pgid);
-    let mut spawned = 1usize;
     let (tx, rx) = mpsc::channel::<Event>();
     let stdout = physics.stdout.take().expect("piped");
     {
@@ -265,7 +267,6 @@ fn supervise(
             }
         });
     }
-    let mut children: HashMap<u32, Option<usize>> = HashMap::from([(physics_pid, None)]);
     let mut physics_status = None;
     let mut signal = None;
     let ready_by = Instant::now() + Duration::from_secs_f64(exp.runtime.ready_timeout);
@@ -339,33 +340,22 @@ fn supervise(
         killed_ns,
     };
 
-    let spawn_agent = |slot: usize, heading: f64| -> std::io::Result<u32> {
-        let mut a = Command::new(agent);
-        a.arg("--spec")
-            .arg(&spec_path)
-            .args(["--slot", &slot.to_string(), "--heading", &format!("{:x}", heading.to_bits())])
-            .args(["--prefix", &ns.prefix, "--root", &root, "--parent", &me]);
-        if let Some(m) = misbehave.iter().find(|m| m.slot == slot) {
-            a.args(["--misbehave", &m.what]);
-        }
-        Ok(a.process_group(pgid as i32).stdin(Stdio::null()).stdout(Stdio::null()).spawn()?.id())
-    };
-    // Each robot's current process, by slot.
-    let mut pid_of: HashMap<usize, u32> = HashMap::new();
+    let launcher = Launcher { agent, spec: &spec_path, prefix: &ns.prefix, root: &root, parent: &me, pgid, misbehave };
+    let mut robots = Robots::new(physics_pid);
     let spawn_ns = sys::monotonic_ns();
     for (slot, heading) in headings.iter().enumerate() {
-        match spawn_agent(slot, *heading) {
-            Ok(pid) => {
-                children.insert(pid, Some(slot));
-                pid_of.insert(slot, pid);
-                spawned += 1;
-            }
-            Err(e) => {
-                eprintln!("robot {slot} could not start: {e}");
-                tell(gone(slot, sys::monotonic_ns(), 0));
-            }
+        if let Err(e) = robots.start(&launcher, slot, *heading) {
+            eprintln!("robot {slot} could not start: {e}");
+            tell(gone(slot, sys::monotonic_ns(), 0));
         }
     }
+    // Robots that join later come from a pool of started standby processes,
+    // so a join is not a process start.
+    let joins = exp.scenario.as_ref().is_some_and(|sc| {
+        sc.events.iter().any(|e| matches!(e.action, crate::scenario::Action::Add | crate::scenario::Action::Restart))
+    });
+    robots.pool_target = if joins { POOL } else { 0 };
+    robots.refill(&launcher);
 
     let mut stop_sent = false;
     if signal.is_some() {
@@ -397,37 +387,27 @@ fn supervise(
         }
         for event in batch {
             match event {
-                Event::Exited(pid, status, seen) => match children.remove(&pid) {
+                Event::Exited(pid, status, seen) => match robots.exited(pid) {
                     // Physics has ended: the run is over (but the rest of
                     // the batch is still read: robots that exited with it).
-                    Some(None) => physics_status = Some(status),
-                    Some(Some(slot)) => {
-                        if pid_of.get(&slot) == Some(&pid) {
-                            pid_of.remove(&slot);
-                        }
-                        ended.push((slot, seen));
-                    }
-                    None => {}
+                    Some(Proc::Physics) => physics_status = Some(status),
+                    Some(Proc::Robot(slot)) => ended.push((slot, seen)),
+                    Some(Proc::Standby) | None => {}
                 },
                 Event::Request(r) => {
                     let slot = r.slot as usize;
                     match r.kind {
-                        REQUEST_SPAWN => match spawn_agent(slot, r.heading) {
-                            Ok(pid) => {
-                                children.insert(pid, Some(slot));
-                                pid_of.insert(slot, pid);
-                                spawned += 1;
-                            }
-                            Err(e) => {
+                        REQUEST_SPAWN => {
+                            if let Err(e) = robots.start(&launcher, slot, r.heading) {
                                 eprintln!("robot {slot} could not start: {e}");
                                 tell(gone(slot, sys::monotonic_ns(), 0));
                             }
-                        },
+                        }
                         REQUEST_KILL | REQUEST_RESTART => {
                             if r.kind == REQUEST_RESTART {
                                 respawn.insert(slot, r.heading);
                             }
-                            match pid_of.get(&slot) {
+                            match robots.pid_of.get(&slot) {
                                 Some(&pid) => {
                                     killed_at.insert(slot, sys::monotonic_ns());
                                     sys::signal(pid, signal_hook::consts::SIGKILL);
@@ -436,13 +416,13 @@ fn supervise(
                                 // came): recorded by physics, nothing to do.
                                 None => {
                                     if let Some(h) = respawn.remove(&slot) {
-                                        start_again(slot, h, &spawn_agent, &mut children, &mut pid_of, &mut spawned);
+                                        robots.restart(&launcher, slot, h);
                                     }
                                 }
                             }
                         }
                         REQUEST_FREEZE | REQUEST_THAW => {
-                            if let Some(&pid) = pid_of.get(&slot) {
+                            if let Some(&pid) = robots.pid_of.get(&slot) {
                                 let freeze = r.kind == REQUEST_FREEZE;
                                 let sig =
                                     if freeze { signal_hook::consts::SIGSTOP } else { signal_hook::consts::SIGCONT };
@@ -478,6 +458,7 @@ fn supervise(
         if physics_status.is_some() {
             break;
         }
+        robots.refill(&launcher);
         if ended.is_empty() {
             continue;
         }
@@ -489,7 +470,7 @@ fn supervise(
             // A restarted robot's new process need not wait for the clean-up:
             // its topics have room for it beside the dead one.
             if let Some(h) = respawn.remove(&slot) {
-                start_again(slot, h, &spawn_agent, &mut children, &mut pid_of, &mut spawned);
+                robots.restart(&launcher, slot, h);
             }
             slots.push(slot);
         }
@@ -497,13 +478,15 @@ fn supervise(
     }
     drop(clean_tx);
     requests_done.store(true, Ordering::SeqCst);
-    // Frozen robots must run to hear the stop.
+    // Frozen robots must run to hear the stop; standby ones hear the hang-up.
     sys::signal_group(pgid, signal_hook::consts::SIGCONT);
+    robots.pool.clear();
+    let children = &mut robots.children;
 
     // Physics has ended and told the robots to stop; give them a moment, then
     // make sure.
     let grace = Instant::now() + Duration::from_secs(3);
-    while children.values().any(|c| c.is_some()) && Instant::now() < grace {
+    while !children.is_empty() && Instant::now() < grace {
         if let Ok(Event::Exited(pid, ..)) = rx.recv_timeout(Duration::from_millis(20)) {
             children.remove(&pid);
         }
@@ -532,7 +515,8 @@ fn supervise(
         deadline_misses: report.deadline_misses,
         late_commands: report.late_commands,
         robots_lost: report.robots_lost,
-        processes_spawned: spawned,
+        processes_spawned: robots.spawned,
+        robot_processes: robots.robot_processes,
         processes_alive_at_end: alive,
         shm_objects_left: 0,
         tick_latency_us: report.tick_latency_us,
@@ -593,23 +577,134 @@ fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<usize>>, tx: &mpsc::S
     Ok(())
 }
 
-/// Starts a restarted robot's new process.
-fn start_again(
-    slot: usize,
-    heading: f64,
-    spawn_agent: &dyn Fn(usize, f64) -> std::io::Result<u32>,
-    children: &mut HashMap<u32, Option<usize>>,
-    pid_of: &mut HashMap<usize, u32>,
-    spawned: &mut usize,
-) {
-    match spawn_agent(slot, heading) {
-        Ok(pid) => {
-            children.insert(pid, Some(slot));
-            pid_of.insert(slot, pid);
-            *spawned += 1;
+/// Standby processes kept ready while a scenario may add or restart robots.
+const POOL: usize = 8;
+
+/// How an agent process is started.
+struct Launcher<'a> {
+    agent: &'a Path,
+    spec: &'a Path,
+    prefix: &'a str,
+    root: &'a str,
+    parent: &'a str,
+    pgid: u32,
+    misbehave: &'a [Misbehaviour],
+}
+
+impl Launcher<'_> {
+    /// An agent for `slot` with `heading`, or (`None`) a standby one that
+    /// reads its slot and heading on stdin.
+    fn spawn(&self, robot: Option<(usize, f64)>) -> std::io::Result<std::process::Child> {
+        let mut a = Command::new(self.agent);
+        a.arg("--spec").arg(self.spec);
+        match robot {
+            Some((slot, heading)) => {
+                a.args(["--slot", &slot.to_string(), "--heading", &format!("{:x}", heading.to_bits())]);
+                if let Some(m) = self.misbehave.iter().find(|m| m.slot == slot) {
+                    a.args(["--misbehave", &m.what]);
+                }
+            }
+            None => {
+                a.arg("--standby");
+            }
         }
-        // Physics waits for it in vain and counts it lost.
-        Err(e) => eprintln!("robot {slot} could not restart: {e}"),
+        a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent])
+            .process_group(self.pgid as i32)
+            .stdin(if robot.is_some() { Stdio::null() } else { Stdio::piped() })
+            .stdout(Stdio::null())
+            .spawn()
+    }
+}
+
+/// What a child process of the run is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Proc {
+    Physics,
+    Robot(usize),
+    Standby,
+}
+
+/// The run's processes, each robot's current one, and the standby pool.
+struct Robots {
+    children: HashMap<u32, Proc>,
+    pid_of: HashMap<usize, u32>,
+    pool: Vec<(u32, std::process::ChildStdin)>,
+    pool_target: usize,
+    spawned: usize,
+    robot_processes: usize,
+}
+
+impl Robots {
+    fn new(physics: u32) -> Robots {
+        Robots {
+            children: HashMap::from([(physics, Proc::Physics)]),
+            pid_of: HashMap::new(),
+            pool: Vec::new(),
+            pool_target: 0,
+            spawned: 1,
+            robot_processes: 0,
+        }
+    }
+
+    /// Gives `slot` a process: a standby one if there is one (it only opens
+    /// its own topics), else a new one.
+    fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
+        use std::io::Write;
+        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
+        while !misbehaves && let Some((pid, mut stdin)) = self.pool.pop() {
+            // A standby that died meanwhile fails the write: take the next.
+            if writeln!(stdin, "{slot} {:x}", heading.to_bits()).and_then(|_| stdin.flush()).is_ok() {
+                self.children.insert(pid, Proc::Robot(slot));
+                self.pid_of.insert(slot, pid);
+                self.robot_processes += 1;
+                return Ok(());
+            }
+        }
+        let pid = launcher.spawn(Some((slot, heading)))?.id();
+        self.spawned += 1;
+        self.children.insert(pid, Proc::Robot(slot));
+        self.pid_of.insert(slot, pid);
+        self.robot_processes += 1;
+        Ok(())
+    }
+
+    /// Starts a restarted robot's new process.
+    fn restart(&mut self, launcher: &Launcher, slot: usize, heading: f64) {
+        // If it cannot start, physics waits for it in vain and counts it lost.
+        if let Err(e) = self.start(launcher, slot, heading) {
+            eprintln!("robot {slot} could not restart: {e}");
+        }
+    }
+
+    /// Tops the standby pool up.
+    fn refill(&mut self, launcher: &Launcher) {
+        while self.pool.len() < self.pool_target {
+            match launcher.spawn(None) {
+                Ok(mut child) => {
+                    self.spawned += 1;
+                    self.children.insert(child.id(), Proc::Standby);
+                    let stdin = child.stdin.take().expect("piped");
+                    self.pool.push((child.id(), stdin));
+                }
+                Err(e) => {
+                    eprintln!("a standby robot process could not start: {e}");
+                    self.pool_target = self.pool.len();
+                }
+            }
+        }
+    }
+
+    /// A child ended: what it was.
+    fn exited(&mut self, pid: u32) -> Option<Proc> {
+        let what = self.children.remove(&pid)?;
+        match what {
+            Proc::Robot(slot) if self.pid_of.get(&slot) == Some(&pid) => {
+                self.pid_of.remove(&slot);
+            }
+            Proc::Standby => self.pool.retain(|(p, _)| *p != pid),
+            _ => {}
+        }
+        Some(what)
     }
 }
 

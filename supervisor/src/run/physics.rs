@@ -117,7 +117,7 @@ struct Ports {
 
 /// Creates every service of the run, sized for `max` robots.
 fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    let config = ns.config_for(max)?;
+    let config = ns.config_for(2 * max + 8)?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -159,12 +159,15 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
             .map_err(err("create sense event"))?;
         wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
     }
+    // Room beyond `max` robots: standby processes, and restarted robots'
+    // dead predecessors until they are cleaned up.
+    let ports = 2 * max + 8;
     let cmd_svc = node
         .service_builder(&transport::service(transport::CMD_TOPIC)?)
         .publish_subscribe::<CmdMsg>()
-        .max_publishers(max)
+        .max_publishers(ports)
         .max_subscribers(1)
-        .max_nodes(max + 2)
+        .max_nodes(ports + 8)
         .subscriber_max_buffer_size(2 * max + 8)
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
@@ -174,9 +177,9 @@ fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Por
     let cmd_ev = node
         .service_builder(&transport::service(transport::CMD_WAKE)?)
         .event()
-        .max_notifiers(max)
+        .max_notifiers(ports)
         .max_listeners(1)
-        .max_nodes(max + 2)
+        .max_nodes(ports + 8)
         .create()
         .map_err(err("create command event"))?;
     let control_svc = node
