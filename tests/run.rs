@@ -195,6 +195,41 @@ fn a_hanging_robot_costs_deadlines_not_the_run() {
     assert_clean(&v, pid);
 }
 
+/// Issue 5: a physics process that stalls (here SIGSTOP for 300 ms) slips the
+/// realtime schedule once instead of running the 30 missed ticks back to back
+/// with no time for any robot to answer (each costing every robot a miss).
+/// Every robot-tick is either measured or a miss.
+#[test]
+fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let n = 8u64;
+    let sup = Supervisor::spawn(&["run", c, "--json", "--mode", "realtime", "--duration", "3", "--robots", "8"]);
+    let pid = sup.pid();
+    let until = Instant::now() + Duration::from_secs(30);
+    while children_of(pid).len() < 9 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let comm = |p: &u32| std::fs::read_to_string(format!("/proc/{p}/comm")).unwrap_or_default();
+    let physics = children_of(pid).into_iter().find(|p| comm(p).trim() == "swarm").expect("physics runs");
+    std::thread::sleep(Duration::from_millis(500));
+    Command::new("kill").args(["-STOP", &physics.to_string()]).status().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    Command::new("kill").args(["-CONT", &physics.to_string()]).status().unwrap();
+    let out = sup.wait();
+    remove_namespace(pid);
+    let v = json(&out);
+    assert_eq!(v["mode"], "realtime");
+    assert_eq!(v["ticks"], 300, "{v}");
+    assert!(v["overruns"].as_u64().unwrap() >= 1, "{v}");
+    assert!(v["slip_s"].as_f64().unwrap() >= 0.25, "{v}");
+    let misses = v["deadline_misses"].as_u64().unwrap();
+    assert!(misses < 15 * n, "the stall cost {misses} robot-ticks: {v}");
+    assert_eq!(v["latency_us"]["loop"]["count"].as_u64().unwrap() + misses, 300 * n, "{v}");
+    assert_eq!(v["latency_us"]["jitter"]["count"], 300, "{v}");
+    assert_clean(&v, pid);
+}
+
 /// SIGKILL of the supervisor: every robot and the physics process die with
 /// it, and the next run removes the dead run's namespace.
 #[test]

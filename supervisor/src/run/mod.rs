@@ -35,6 +35,10 @@ pub struct RunSummary {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Realtime only: ticks physics started too far behind the wall clock
+    /// (the schedule slipped), and the slip in all, s.
+    pub overruns: u64,
+    pub slip_s: f64,
     pub processes_spawned: usize,
     pub processes_alive_at_end: usize,
     pub shm_objects_left: usize,
@@ -369,6 +373,8 @@ fn supervise(
         deadline_misses: report.deadline_misses,
         late_commands: report.late_commands,
         robots_lost: report.robots_lost,
+        overruns: report.overruns,
+        slip_s: report.slip_s,
         processes_spawned: spawned,
         processes_alive_at_end: alive,
         shm_objects_left: 0,

@@ -70,6 +70,11 @@ pub struct PhysicsReport {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Realtime only: ticks that physics itself started more than
+    /// [`MAX_LAG`] behind the wall-clock schedule, and how far the schedule
+    /// slipped in all (s).
+    pub overruns: u64,
+    pub slip_s: f64,
     /// Physics publishing a tick to having all its commands, µs.
     pub tick_latency_us: Percentiles,
     /// Every hop of the control loop, µs.
@@ -84,6 +89,14 @@ pub struct PhysicsReport {
     /// Wall time of the tick loop alone, s.
     pub tick_loop_s: f64,
 }
+
+/// How far behind its slot on the wall clock a realtime tick may start before
+/// the schedule slips. Physics waking a little late (timer granularity) keeps
+/// the schedule and shortens the robots' window; physics stalled for longer
+/// (descheduled, its vCPU stolen) starts the schedule anew from now, instead
+/// of running the missed ticks back to back with no time left for any robot
+/// to answer (each stall would otherwise cost every robot stall/dt ticks).
+const MAX_LAG: Duration = Duration::from_millis(2);
 
 struct Ports {
     node: Node<Svc>,
@@ -310,7 +323,10 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut sent_at = vec![0u64; n];
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
-    let wall0 = Instant::now();
+    let loop_start = Instant::now();
+    // Realtime: tick k is due at wall0 + k dt (wall0 moves on an overrun).
+    let mut wall0 = loop_start;
+    let (mut overruns, mut slip) = (0u64, Duration::ZERO);
     let mut tick = 0u64;
     let mut stopped = inbox.stop;
     while tick < ticks && !stopped {
@@ -322,8 +338,14 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         let reference = setup.reference.as_ref().map(|r| r.sample(time));
         let t0 = sys::monotonic_ns();
         if rt.mode == Mode::Realtime {
-            let scheduled = Duration::from_secs_f64(tick as f64 * setup.dt);
-            latency.record(Hop::Jitter, wall0.elapsed().saturating_sub(scheduled).as_nanos() as u64);
+            let scheduled = wall0 + Duration::from_secs_f64(tick as f64 * setup.dt);
+            let lag = Instant::now().saturating_duration_since(scheduled);
+            latency.record(Hop::Jitter, lag.as_nanos() as u64);
+            if lag > MAX_LAG {
+                overruns += 1;
+                slip += lag;
+                wall0 += lag;
+            }
         }
         let mut pending = 0usize;
         for slot in 0..n {
@@ -425,7 +447,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         let r = setup.reference.as_ref().map(|r| r.sample(t));
         obs.observe(exp, tick, t, &world, &broadcasts, &hoods, target, r.as_ref(), tick == ticks || stopped);
     }
-    let tick_loop = wall0.elapsed();
+    let tick_loop = loop_start.elapsed();
     // Tell every robot still there to stop.
     for slot in 0..n {
         if world.alive[slot] {
@@ -442,6 +464,8 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         deadline_misses: misses,
         late_commands: late,
         robots_lost: lost,
+        overruns,
+        slip_s: slip.as_secs_f64(),
         tick_latency_us: latency.stats(Hop::Tick).into(),
         latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
