@@ -227,6 +227,7 @@ fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
     assert!(misses < 15 * n, "the stall cost {misses} robot-ticks: {v}");
     assert_eq!(v["latency_us"]["loop"]["count"].as_u64().unwrap() + misses, 300 * n, "{v}");
     assert_eq!(v["latency_us"]["jitter"]["count"], 300, "{v}");
+    assert_eq!(v["latency_us"]["command_to_physics"]["count"], 0, "realtime reads commands at the deadline");
     assert_clean(&v, pid);
 }
 

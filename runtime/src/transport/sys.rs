@@ -2,6 +2,8 @@
 //! block is one libc call on plain values.
 #![allow(unsafe_code)]
 
+use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiplexing};
+
 /// CLOCK_MONOTONIC in nanoseconds: one clock shared by every process on the
 /// host, so timestamps carried in messages compare across processes.
 pub fn monotonic_ns() -> u64 {
@@ -97,3 +99,50 @@ pub fn describe_status(status: i32) -> String {
         format!("status {status}")
     }
 }
+
+/// A CLOCK_MONOTONIC timer a `WaitSet` can sleep on: the WaitSet's own
+/// timeouts are whole milliseconds, rounded up, so a realtime tick that slept
+/// on them would start up to a millisecond late, every tick.
+#[derive(Debug)]
+pub struct Timer {
+    fd: FileDescriptor,
+    raw: i32,
+}
+
+impl Timer {
+    pub fn new() -> Result<Timer, String> {
+        // SAFETY: timerfd_create takes plain flags and returns a new descriptor.
+        let raw = unsafe { libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC) };
+        let fd =
+            FileDescriptor::new(raw).ok_or_else(|| format!("timerfd_create: {}", std::io::Error::last_os_error()))?;
+        Ok(Timer { fd, raw })
+    }
+
+    /// Arms the timer for [`monotonic_ns`] time `ns` (in the past: at once).
+    /// Re-arming clears an expiry nobody read, so the descriptor is readable
+    /// exactly when the newest deadline has passed.
+    pub fn fire_at(&self, ns: u64) -> Result<(), String> {
+        let ns = ns.max(1);
+        let value = libc::itimerspec {
+            it_interval: libc::timespec { tv_sec: 0, tv_nsec: 0 },
+            it_value: libc::timespec {
+                tv_sec: (ns / 1_000_000_000) as libc::time_t,
+                tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+            },
+        };
+        // SAFETY: timerfd_settime reads the itimerspec we pass; the old value is not asked for.
+        let rc = unsafe { libc::timerfd_settime(self.raw, libc::TFD_TIMER_ABSTIME, &value, std::ptr::null_mut()) };
+        if rc != 0 {
+            return Err(format!("timerfd_settime: {}", std::io::Error::last_os_error()));
+        }
+        Ok(())
+    }
+}
+
+impl FileDescriptorBased for Timer {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for Timer {}

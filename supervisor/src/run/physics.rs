@@ -270,6 +270,24 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         .map_err(err("waitset"))?;
     let _g1 = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    // Realtime ticks sleep on the control event and the clock alone: a
+    // command only counts at the tick's deadline, so waking for each one
+    // (up to once per robot per tick, each wake-up a context switch stolen
+    // from the robots on two cores) buys nothing. The command event is still
+    // drained once per tick, so each tick costs the robots one datagram in
+    // all; every other notify finds the listener already notified and is an
+    // atomic operation.
+    let control_only = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("waitset"))?;
+    let _g3 = control_only.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    let timer = sys::Timer::new()?;
+    let _g4 = control_only.attach_notification(&timer).map_err(err("attach"))?;
+    let tick_waitset = match rt.mode {
+        Mode::Lockstep => &waitset,
+        Mode::Realtime => &control_only,
+    };
     // Tell the supervisor the services exist: it may start the robots.
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
@@ -316,6 +334,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut commands: Vec<Option<Command>> = vec![None; n];
     let mut last: Vec<Option<Command>> = vec![None; n];
     let mut answered = vec![false; n];
+    let mut too_late: Vec<Option<Command>> = vec![None; n];
     let mut accel = Vec::new();
     let (mut invalid, mut overflow, mut misses, mut late, mut lost) =
         (0u64, 0u64, 0u64, 0u64, gone.iter().filter(|g| **g).count() as u64);
@@ -324,9 +343,11 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
     let loop_start = Instant::now();
-    // Realtime: tick k is due at wall0 + k dt (wall0 moves on an overrun).
-    let mut wall0 = loop_start;
-    let (mut overruns, mut slip) = (0u64, Duration::ZERO);
+    // Realtime: tick k is due at wall0 + k dt, CLOCK_MONOTONIC ns (wall0
+    // moves on an overrun).
+    let mut wall0 = sys::monotonic_ns();
+    let due = |wall0: u64, tick: u64| wall0 + (tick as f64 * setup.dt * 1e9) as u64;
+    let (mut overruns, mut slip) = (0u64, 0u64);
     let mut tick = 0u64;
     let mut stopped = inbox.stop;
     while tick < ticks && !stopped {
@@ -338,10 +359,9 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         let reference = setup.reference.as_ref().map(|r| r.sample(time));
         let t0 = sys::monotonic_ns();
         if rt.mode == Mode::Realtime {
-            let scheduled = wall0 + Duration::from_secs_f64(tick as f64 * setup.dt);
-            let lag = Instant::now().saturating_duration_since(scheduled);
-            latency.record(Hop::Jitter, lag.as_nanos() as u64);
-            if lag > MAX_LAG {
+            let lag = sys::monotonic_ns().saturating_sub(due(wall0, tick));
+            latency.record(Hop::Jitter, lag);
+            if lag > MAX_LAG.as_nanos() as u64 {
                 overruns += 1;
                 slip += lag;
                 wall0 += lag;
@@ -373,20 +393,29 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             ports.send(slot, header, near.len(), |k| medium::message(&world, &broadcasts, near[k]))?;
             pending += 1;
         }
+        // Realtime: a command is on time when its robot published it by the
+        // deadline (its own CLOCK_MONOTONIC stamp), however late physics
+        // itself gets to read it.
         let deadline = match rt.mode {
-            Mode::Lockstep => Instant::now() + Duration::from_secs_f64(rt.deadline),
-            Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * setup.dt),
+            Mode::Lockstep => sys::monotonic_ns() + (rt.deadline * 1e9) as u64,
+            Mode::Realtime => {
+                let d = due(wall0, tick + 1);
+                timer.fire_at(d)?;
+                d
+            }
         };
+        let mut last_answer = t0;
         // Always read the inbox at least once per tick (robots gone, a stop),
         // even when nothing is pending or the tick started late.
         let mut drained = false;
         loop {
-            let now = Instant::now();
+            let now = sys::monotonic_ns();
             let done = (pending == 0 && rt.mode == Mode::Lockstep) || now >= deadline;
             if done && drained {
                 break;
             }
-            ports.pump(&waitset, if done { Duration::ZERO } else { deadline - now }, &mut inbox)?;
+            let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
+            ports.pump(tick_waitset, timeout, &mut inbox)?;
             drained = true;
             let received = sys::monotonic_ns();
             for c in inbox.commands.drain(..) {
@@ -394,21 +423,37 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                 if slot >= n || c.kind != KIND_TICK || !world.alive[slot] {
                     continue;
                 }
-                if c.tick == tick && !answered[slot] {
+                let on_time = rt.mode == Mode::Lockstep || c.sent_ns <= deadline;
+                if c.tick == tick && !answered[slot] && on_time {
                     latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(sent_at[slot]));
                     latency.record(Hop::Compute, c.compute_ns);
-                    latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
-                    latency.record_loop(slot, received.saturating_sub(sent_at[slot]));
+                    // Realtime reads commands at the deadline: the loop ends
+                    // when the robot published (the sample is in shared
+                    // memory from then on), and there is no hop to physics.
+                    let arrived = match rt.mode {
+                        Mode::Lockstep => {
+                            latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
+                            received
+                        }
+                        Mode::Realtime => c.sent_ns,
+                    };
+                    latency.record_loop(slot, arrived.saturating_sub(sent_at[slot]));
+                    last_answer = last_answer.max(arrived);
                     answered[slot] = true;
                     commands[slot] = Some(c.command);
                     pending -= 1;
                     if pending == 0 {
-                        latency.record(Hop::Tick, received - t0);
+                        latency.record(Hop::Tick, last_answer - t0);
                     }
                 } else if c.tick < tick {
                     // Late: it applies from the next tick on, under `hold`.
                     late += 1;
                     last[slot] = Some(c.command);
+                } else if c.tick == tick && !answered[slot] {
+                    // Realtime, published after this tick's deadline: the
+                    // same, but `hold` applies the previous command now.
+                    late += 1;
+                    too_late[slot] = Some(c.command);
                 }
             }
             for s in inbox.gone.drain(..) {
@@ -433,6 +478,9 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                 };
             } else if commands[slot].is_some() {
                 last[slot] = commands[slot];
+            }
+            if let Some(c) = too_late[slot].take() {
+                last[slot] = Some(c);
             }
         }
         if pending > 0 {
@@ -465,7 +513,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         late_commands: late,
         robots_lost: lost,
         overruns,
-        slip_s: slip.as_secs_f64(),
+        slip_s: slip as f64 / 1e9,
         tick_latency_us: latency.stats(Hop::Tick).into(),
         latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
