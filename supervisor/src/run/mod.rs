@@ -40,6 +40,10 @@ pub struct RunSummary {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Realtime only: ticks physics started too far behind the wall clock
+    /// (the schedule slipped), and the slip in all, s.
+    pub overruns: u64,
+    pub slip_s: f64,
     /// Every process started: physics, robots and standby processes.
     pub processes_spawned: usize,
     /// Processes that served a robot (started for it or a standby given it).
@@ -515,6 +519,8 @@ fn supervise(
         deadline_misses: report.deadline_misses,
         late_commands: report.late_commands,
         robots_lost: report.robots_lost,
+        overruns: report.overruns,
+        slip_s: report.slip_s,
         processes_spawned: robots.spawned,
         robot_processes: robots.robot_processes,
         processes_alive_at_end: alive,

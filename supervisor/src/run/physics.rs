@@ -82,6 +82,11 @@ pub struct PhysicsReport {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Realtime only: ticks that physics itself started more than
+    /// [`MAX_LAG`] behind the wall-clock schedule, and how far the schedule
+    /// slipped in all (s).
+    pub overruns: u64,
+    pub slip_s: f64,
     /// Physics publishing a tick to having all its commands, µs.
     pub tick_latency_us: Percentiles,
     /// Every hop of the control loop, µs.
@@ -101,6 +106,14 @@ pub struct PhysicsReport {
     /// Wall time of the tick loop alone, s.
     pub tick_loop_s: f64,
 }
+
+/// How far behind its slot on the wall clock a realtime tick may start before
+/// the schedule slips. Physics waking a little late (timer granularity) keeps
+/// the schedule and shortens the robots' window; physics stalled for longer
+/// (descheduled, its vCPU stolen) starts the schedule anew from now, instead
+/// of running the missed ticks back to back with no time left for any robot
+/// to answer (each stall would otherwise cost every robot stall/dt ticks).
+const MAX_LAG: Duration = Duration::from_millis(2);
 
 struct Ports {
     // Owns every port above.
@@ -544,6 +557,24 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         .map_err(err("waitset"))?;
     let _g1 = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    // Realtime ticks sleep on the control event and the clock alone: a
+    // command only counts at the tick's deadline, so waking for each one
+    // (up to once per robot per tick, each wake-up a context switch stolen
+    // from the robots on two cores) buys nothing. The command event is still
+    // drained once per tick, so each tick costs the robots one datagram in
+    // all; every other notify finds the listener already notified and is an
+    // atomic operation.
+    let control_only = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("waitset"))?;
+    let _g3 = control_only.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    let timer = sys::Timer::new()?;
+    let _g4 = control_only.attach_notification(&timer).map_err(err("attach"))?;
+    let tick_waitset = match rt.mode {
+        Mode::Lockstep => &waitset,
+        Mode::Realtime => &control_only,
+    };
     // Tell the supervisor the services exist: it may start the robots.
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
@@ -569,6 +600,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut obs = Observer::new(exp).recording_into(exp, out)?;
     let mut commands: Vec<Option<Command>> = Vec::new();
     let mut last: Vec<Option<Command>> = Vec::new();
+    let mut too_late: Vec<Option<Command>> = Vec::new();
     let mut answered = Vec::new();
     let mut quiet = Vec::new();
     let mut sent_at = Vec::new();
@@ -584,7 +616,12 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let hold = rt.missing == Missing::Hold;
     let ticks = exp.ticks();
     let first_tick_ns = sys::monotonic_ns();
-    let wall0 = Instant::now();
+    let loop_start = Instant::now();
+    // Realtime: tick k is due at wall0 + k dt, CLOCK_MONOTONIC ns (wall0
+    // moves on an overrun).
+    let mut wall0 = sys::monotonic_ns();
+    let due = |wall0: u64, tick: u64| wall0 + (tick as f64 * exp.dt * 1e9) as u64;
+    let (mut overruns, mut slip) = (0u64, 0u64);
     let mut tick = 0u64;
     while tick < ticks && !stopped {
         if let Some(d) = &mut driver {
@@ -617,7 +654,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             windows.resize_with(d.stats.len(), Durations::default);
         }
         let n = bodies.world.len();
-        for v in [&mut commands, &mut last] {
+        for v in [&mut commands, &mut last, &mut too_late] {
             v.resize(n, None);
         }
         answered.resize(n, false);
@@ -632,8 +669,13 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         let reference = bodies.setup.reference.as_ref().map(|r| r.sample(time));
         let t0 = sys::monotonic_ns();
         if rt.mode == Mode::Realtime {
-            let scheduled = Duration::from_secs_f64(tick as f64 * bodies.setup.dt);
-            latency.record(Hop::Jitter, wall0.elapsed().saturating_sub(scheduled).as_nanos() as u64);
+            let lag = sys::monotonic_ns().saturating_sub(due(wall0, tick));
+            latency.record(Hop::Jitter, lag);
+            if lag > MAX_LAG.as_nanos() as u64 {
+                overruns += 1;
+                slip += lag;
+                wall0 += lag;
+            }
         }
         // As `Sim::step`: remember every tick, and draw every live robot's
         // faulty messages, asked this tick or not.
@@ -682,20 +724,29 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             }
             pending += 1;
         }
+        // Realtime: a command is on time when its robot published it by the
+        // deadline (its own CLOCK_MONOTONIC stamp), however late physics
+        // itself gets to read it.
         let deadline = match rt.mode {
-            Mode::Lockstep => Instant::now() + Duration::from_secs_f64(rt.deadline),
-            Mode::Realtime => wall0 + Duration::from_secs_f64((tick + 1) as f64 * bodies.setup.dt),
+            Mode::Lockstep => sys::monotonic_ns() + (rt.deadline * 1e9) as u64,
+            Mode::Realtime => {
+                let d = due(wall0, tick + 1);
+                timer.fire_at(d)?;
+                d
+            }
         };
+        let mut last_answer = t0;
         // Always read the inbox at least once per tick (robots gone, a stop),
         // even when nothing is pending or the tick started late.
         let mut drained = false;
         loop {
-            let now = Instant::now();
+            let now = sys::monotonic_ns();
             let done = (pending == 0 && rt.mode == Mode::Lockstep) || now >= deadline;
             if done && drained {
                 break;
             }
-            ports.pump(&waitset, if done { Duration::ZERO } else { deadline - now }, &mut inbox)?;
+            let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
+            ports.pump(tick_waitset, timeout, &mut inbox)?;
             drained = true;
             let received = sys::monotonic_ns();
             for slot in admin(&mut inbox, &mut bodies, driver.as_mut(), &mut tally) {
@@ -709,12 +760,23 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                 if slot >= n || c.kind != KIND_TICK || !bodies.world.acts(slot) || quiet[slot] {
                     continue;
                 }
-                if c.tick == tick && !answered[slot] {
+                let on_time = rt.mode == Mode::Lockstep || c.sent_ns <= deadline;
+                if c.tick == tick && !answered[slot] && on_time {
                     latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(sent_at[slot]));
                     latency.record(Hop::Compute, c.compute_ns);
-                    latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
-                    let looped = received.saturating_sub(sent_at[slot]);
+                    // Realtime reads commands at the deadline: the loop ends
+                    // when the robot published (the sample is in shared
+                    // memory from then on), and there is no hop to physics.
+                    let arrived = match rt.mode {
+                        Mode::Lockstep => {
+                            latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
+                            received
+                        }
+                        Mode::Realtime => c.sent_ns,
+                    };
+                    let looped = arrived.saturating_sub(sent_at[slot]);
                     latency.record_loop(slot, looped);
+                    last_answer = last_answer.max(arrived);
                     if driver.is_some() {
                         if active.is_empty() {
                             outside.record(looped);
@@ -726,19 +788,24 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                         }
                     }
                     if bodies.join_ns[slot] != 0 {
-                        joins.record(received.saturating_sub(bodies.join_ns[slot]));
+                        joins.record(arrived.saturating_sub(bodies.join_ns[slot]));
                         bodies.join_ns[slot] = 0;
                     }
                     answered[slot] = true;
                     commands[slot] = Some(c.command);
                     pending -= 1;
                     if pending == 0 {
-                        latency.record(Hop::Tick, received - t0);
+                        latency.record(Hop::Tick, last_answer - t0);
                     }
                 } else if c.tick < tick {
                     // Late: it applies from the next tick on, under `hold`.
                     tally.late += 1;
                     last[slot] = Some(c.command);
+                } else if c.tick == tick && !answered[slot] {
+                    // Realtime, published after this tick's deadline: the
+                    // same, but `hold` applies the previous command now.
+                    tally.late += 1;
+                    too_late[slot] = Some(c.command);
                 }
             }
             stopped |= inbox.stop;
@@ -751,6 +818,9 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
                 commands[slot] = if hold { last[slot] } else { None };
             } else if commands[slot].is_some() {
                 last[slot] = commands[slot];
+            }
+            if let Some(c) = too_late[slot].take() {
+                last[slot] = Some(c);
             }
         }
         if pending > 0 {
@@ -771,7 +841,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             d.after_tick(t, &live);
         }
     }
-    let tick_loop = wall0.elapsed();
+    let tick_loop = loop_start.elapsed();
     // Tell every robot still there to stop.
     for slot in 0..bodies.world.len() {
         if bodies.world.acts(slot) {
@@ -800,6 +870,8 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         deadline_misses: tally.misses,
         late_commands: tally.late,
         robots_lost: tally.lost,
+        overruns,
+        slip_s: slip as f64 / 1e9,
         tick_latency_us: latency.stats(Hop::Tick).into(),
         latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
         worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
