@@ -496,3 +496,58 @@ fn a_bad_scenario_stops_run_before_anything_starts() {
         assert!(err.contains("scenario.toml") && err.contains(line) && err.contains(what), "{err}");
     }
 }
+
+/// A restart when every slot is taken (`max_robots` defaults to `robots`):
+/// the new process registers beside its dead, not yet cleaned, predecessor,
+/// and the run stays `swarm sim`'s twin. (Found by review: 4 runs in 10 lost
+/// the robot when the command topic had no room for both.)
+#[test]
+fn a_restart_with_no_spare_slot_keeps_the_robot() {
+    let (d, cfg) = config("triangle.toml", "");
+    let sc = scenario(d.path(), "seed = 5\n[[event]]\nat = 1.0\naction = \"restart\"\ncount = 1\n");
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let sim = sim_checksum(&cfg, &["--robots", "8", "--duration", "2", "--scenario", s]);
+    for _ in 0..5 {
+        let (v, pid) = run_json(&["run", c, "--json", "--robots", "8", "--duration", "2", "--scenario", s]);
+        assert_clean(&v, pid);
+        assert_eq!(v["robots_lost"], 0, "{v}");
+        assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
+    }
+}
+
+/// Two events of one tick pick the same robot (an inert kill, then a
+/// restart; two kills): the second finds it gone and does nothing, in both
+/// executors alike, and no process is left waiting for a stop.
+#[test]
+fn events_of_one_tick_do_not_act_twice_on_a_robot() {
+    let (d, cfg) = config("triangle.toml", "max_robots = 12\n");
+    let sc = scenario(
+        d.path(),
+        "seed = 5\n[[event]]\nat = 1.0\naction = \"kill\"\ncount = 1\ninert = true\nselect = \"centroid\"\n\
+         [[event]]\nat = 1.0\naction = \"restart\"\ncount = 1\nselect = \"centroid\"\n\
+         [[event]]\nat = 1.5\naction = \"kill\"\ncount = 1\nselect = \"boundary\"\n\
+         [[event]]\nat = 1.5\naction = \"kill\"\ncount = 1\nselect = \"boundary\"\n",
+    );
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let (v, pid) = run_json(&["run", c, "--json", "--robots", "8", "--duration", "2", "--scenario", s]);
+    assert_clean(&v, pid);
+    // The restart and the second boundary kill found their robot gone.
+    assert_eq!(v["robots_killed"], 2, "{v}");
+    assert_eq!(v["robots"], 6, "{v}");
+    let sim = sim_checksum(&cfg, &["--robots", "8", "--duration", "2", "--scenario", s]);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
+}
+
+/// SIGINT while the robots are still starting stops the run in order
+/// (exit 130), like a SIGINT later on.
+#[test]
+fn sigint_during_startup_stops_in_order() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let sup = Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--robots", "30", "--duration", "5"]);
+    let pid = sup.pid();
+    std::thread::sleep(Duration::from_millis(40));
+    Command::new("kill").args(["-INT", &pid.to_string()]).status().unwrap();
+    let out = sup.wait();
+    remove_namespace(pid);
+    assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+}

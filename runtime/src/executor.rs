@@ -250,7 +250,7 @@ impl<B: Behaviour> Sim<B> {
         let faulty = !self.faults.is_quiet();
         self.faults.remember(&self.world, &self.broadcasts);
         for i in 0..self.world.len() {
-            let Some(brain) = self.brains[i].as_mut().filter(|_| self.world.alive[i]) else {
+            let Some(brain) = self.brains[i].as_mut().filter(|_| self.world.acts(i)) else {
                 continue;
             };
             // Every live robot's sense is built, frozen or not: the medium

@@ -956,7 +956,10 @@ impl Driver {
         let world = stage.world();
         let positions: Vec<(usize, [f64; 2])> =
             (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i])).collect();
-        for f in self.engine.due(t, exp.dt, live, &positions) {
+        for mut f in self.engine.due(t, exp.dt, live, &positions) {
+            // An earlier event of this tick may have taken a target already
+            // (two kills of the same robot, a kill and a restart).
+            f.slots.retain(|&s| stage.world().acts(s));
             let e = &self.engine.scenario.events[f.event];
             let selection = if e.action.selects() {
                 format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()

@@ -300,16 +300,20 @@ fn supervise(
     // The scenario's process actions arrive on the request topic; a thread
     // of its own sleeps on it and hands them over.
     let requests_done = Arc::new(AtomicBool::new(false));
-    {
+    let (subscribed_tx, subscribed) = mpsc::channel::<()>();
+    let requests_thread = {
         let tx = tx.clone();
         let ns = ns.clone();
         let done = requests_done.clone();
         std::thread::spawn(move || {
-            if let Err(e) = forward_requests(&ns, &tx, &done) {
+            if let Err(e) = forward_requests(&ns, &tx, &done, &subscribed_tx) {
                 let _ = tx.send(Event::RequestsFailed(e));
             }
-        });
-    }
+        })
+    };
+    // Requests are not kept for late subscribers: be subscribed before any
+    // robot (and so any scenario tick) starts.
+    let _ = subscribed.recv_timeout(Duration::from_secs(10));
     let node = NodeBuilder::new()
         .config(&ns.config().map_err(fail)?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -371,15 +375,15 @@ fn supervise(
     let mut killed_at: HashMap<usize, u64> = HashMap::new();
     let mut respawn: HashMap<usize, f64> = HashMap::new();
     let (mut cleanup, mut scans) = (Durations::default(), Durations::default());
-    let clean_tx = {
+    let (clean_tx, cleaner_thread) = {
         let (clean_tx, clean_rx) = mpsc::channel::<Vec<usize>>();
         let (tx, ns) = (tx.clone(), ns.clone());
-        std::thread::spawn(move || {
+        let thread = std::thread::spawn(move || {
             if let Err(e) = clean_dead(&ns, &clean_rx, &tx) {
                 let _ = tx.send(Event::RequestsFailed(e));
             }
         });
-        clean_tx
+        (clean_tx, thread)
     };
     let mut ended: Vec<(usize, u64)> = Vec::new();
     while let Ok(first) = rx.recv() {
@@ -401,6 +405,8 @@ fn supervise(
                 Event::Request(r) => {
                     let slot = r.slot as usize;
                     match r.kind {
+                        // Physics has ended: nobody to start.
+                        REQUEST_SPAWN | REQUEST_RESTART if physics_status.is_some() => {}
                         REQUEST_SPAWN => {
                             if let Err(e) = robots.start(&launcher, slot, r.heading) {
                                 eprintln!("robot {slot} could not start: {e}");
@@ -419,8 +425,10 @@ fn supervise(
                                 // Already dead (its exit is on its way or
                                 // came): recorded by physics, nothing to do.
                                 None => {
-                                    if let Some(h) = respawn.remove(&slot) {
-                                        robots.restart(&launcher, slot, h);
+                                    if let Some(h) = respawn.remove(&slot)
+                                        && !robots.restart(&launcher, slot, h)
+                                    {
+                                        tell(gone(slot, sys::monotonic_ns(), 0));
                                     }
                                 }
                             }
@@ -473,15 +481,22 @@ fn supervise(
             tell(gone(slot, seen, killed_at.get(&slot).copied().unwrap_or(0)));
             // A restarted robot's new process need not wait for the clean-up:
             // its topics have room for it beside the dead one.
-            if let Some(h) = respawn.remove(&slot) {
-                robots.restart(&launcher, slot, h);
+            // (If it cannot start, physics hears it is gone, not waits.)
+            if let Some(h) = respawn.remove(&slot)
+                && !robots.restart(&launcher, slot, h)
+            {
+                tell(gone(slot, sys::monotonic_ns(), 0));
             }
             slots.push(slot);
         }
         let _ = clean_tx.send(slots);
     }
+    // The helper threads end before the namespace goes: a scan must not
+    // race the removal of the services.
     drop(clean_tx);
     requests_done.store(true, Ordering::SeqCst);
+    let _ = cleaner_thread.join();
+    let _ = requests_thread.join();
     // Frozen robots must run to hear the stop; standby ones hear the hang-up.
     sys::signal_group(pgid, signal_hook::consts::SIGCONT);
     robots.pool.clear();
@@ -674,11 +689,14 @@ impl Robots {
         Ok(())
     }
 
-    /// Starts a restarted robot's new process.
-    fn restart(&mut self, launcher: &Launcher, slot: usize, heading: f64) {
-        // If it cannot start, physics waits for it in vain and counts it lost.
-        if let Err(e) = self.start(launcher, slot, heading) {
-            eprintln!("robot {slot} could not restart: {e}");
+    /// Starts a restarted robot's new process; false if it could not.
+    fn restart(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> bool {
+        match self.start(launcher, slot, heading) {
+            Ok(()) => true,
+            Err(e) => {
+                eprintln!("robot {slot} could not restart: {e}");
+                false
+            }
         }
     }
 
@@ -717,7 +735,12 @@ impl Robots {
 /// Hands the physics process's requests to the supervisor's loop until
 /// `done`. Sleeps on the request event (bounded, then drains: iceoryx2 0.10
 /// can lose a wake-up).
-fn forward_requests(ns: &Namespace, tx: &mpsc::Sender<Event>, done: &AtomicBool) -> Result<(), String> {
+fn forward_requests(
+    ns: &Namespace,
+    tx: &mpsc::Sender<Event>,
+    done: &AtomicBool,
+    subscribed: &mpsc::Sender<()>,
+) -> Result<(), String> {
     let node = NodeBuilder::new()
         .config(&ns.config()?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -744,6 +767,7 @@ fn forward_requests(ns: &Namespace, tx: &mpsc::Sender<Event>, done: &AtomicBool)
         .create::<Svc>()
         .map_err(|e| format!("request waitset: {e:?}"))?;
     let _guard = waitset.attach_notification(&listener).map_err(|e| format!("request attach: {e:?}"))?;
+    let _ = subscribed.send(());
     while !done.load(Ordering::SeqCst) {
         let _ =
             waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(50));

@@ -336,9 +336,10 @@ struct Bodies {
     join_ns: Vec<u64>,
     /// The scenario ended or replaced this process: its exit is no loss.
     expected_exit: Vec<bool>,
-    /// The event (its index in the driver's stats) that took the process
-    /// down, and when physics asked: for the detection time.
-    fault: Vec<Option<(usize, u64)>>,
+    /// Process faults the supervisor has not confirmed yet: the event (its
+    /// index in the driver's stats), when physics asked, and whether it is a
+    /// freeze (confirmed by FROZEN) or not (by GONE). For detection times.
+    fault: Vec<Vec<(usize, u64, bool)>>,
     /// Requests for the supervisor and robots to tell to stop, not yet sent.
     requests: Vec<ProcRequest>,
     stops: Vec<usize>,
@@ -357,7 +358,7 @@ impl Bodies {
             starting: vec![true; n],
             join_ns: vec![0; n],
             expected_exit: vec![false; n],
-            fault: vec![None; n],
+            fault: vec![Vec::new(); n],
             requests: Vec::new(),
             stops: Vec::new(),
         }
@@ -370,7 +371,7 @@ impl Bodies {
     /// The scenario takes `slot`'s process down.
     fn down(&mut self, slot: usize, stat: usize) {
         self.expected_exit[slot] = true;
-        self.fault[slot] = Some((stat, sys::monotonic_ns()));
+        self.fault[slot].push((stat, sys::monotonic_ns(), false));
     }
 
     /// Robots whose process is starting and has not said ready.
@@ -392,12 +393,13 @@ impl Bodies {
         if slot >= self.world.len() {
             return false;
         }
-        if let Some((stat, asked)) = self.fault[slot].take()
-            && let Some(d) = driver
-        {
-            let from = if msg.killed_ns != 0 { msg.killed_ns } else { asked };
-            d.detected(stat, msg.seen_ns.saturating_sub(from) as f64 / 1e9);
+        if let Some(d) = driver {
+            for &(stat, asked, _) in self.fault[slot].iter().filter(|f| !f.2) {
+                let from = if msg.killed_ns != 0 { msg.killed_ns } else { asked };
+                d.detected(stat, msg.seen_ns.saturating_sub(from) as f64 / 1e9);
+            }
         }
+        self.fault[slot].retain(|f| f.2);
         if std::mem::take(&mut self.expected_exit[slot]) {
             return false;
         }
@@ -428,11 +430,14 @@ impl Stage for Bodies {
         self.starting.push(true);
         self.join_ns.push(sys::monotonic_ns());
         self.expected_exit.push(false);
-        self.fault.push(None);
+        self.fault.push(Vec::new());
         self.ask(REQUEST_SPAWN, slot, heading);
         slot
     }
     fn kill(&mut self, slot: usize, inert: bool, stat: usize) {
+        if !self.world.acts(slot) {
+            return;
+        }
         if inert {
             self.world.make_inert(slot);
             self.broadcasts[slot] = None;
@@ -443,22 +448,28 @@ impl Stage for Bodies {
         self.ask(REQUEST_KILL, slot, 0.0);
     }
     fn remove(&mut self, slot: usize, stat: usize) {
+        if !self.world.acts(slot) {
+            return;
+        }
         self.world.alive[slot] = false;
         self.down(slot, stat);
         self.stops.push(slot);
     }
     fn restart(&mut self, slot: usize, heading: f64, stat: usize) {
+        if !self.world.acts(slot) {
+            return;
+        }
         self.down(slot, stat);
         self.ready[slot] = false;
         self.starting[slot] = true;
         self.ask(REQUEST_RESTART, slot, heading);
     }
     fn freeze(&mut self, slot: usize, stat: usize) {
+        // Every freeze asks (a nested one finds the process stopped already),
+        // so each gets its detection; the last thaw continues it.
         self.frozen[slot] += 1;
-        if self.frozen[slot] == 1 {
-            self.fault[slot] = Some((stat, sys::monotonic_ns()));
-            self.ask(REQUEST_FREEZE, slot, 0.0);
-        }
+        self.fault[slot].push((stat, sys::monotonic_ns(), true));
+        self.ask(REQUEST_FREEZE, slot, 0.0);
     }
     fn thaw(&mut self, slot: usize) {
         if let Some(f) = self.frozen.get_mut(slot) {
@@ -510,11 +521,14 @@ fn admin(inbox: &mut Inbox, bodies: &mut Bodies, mut driver: Option<&mut Driver>
                 ended.push(g.slot as usize);
             }
             CONTROL_FROZEN => {
-                let slot = g.slot as usize;
-                if let Some((stat, asked)) = bodies.fault.get_mut(slot).and_then(|f| f.take())
-                    && let Some(d) = driver.as_deref_mut()
+                let pending = bodies.fault.get_mut(g.slot as usize);
+                if let Some(k) = pending.as_ref().and_then(|f| f.iter().position(|f| f.2))
+                    && let Some(f) = pending
                 {
-                    d.detected(stat, g.seen_ns.saturating_sub(asked) as f64 / 1e9);
+                    let (stat, asked, _) = f.remove(k);
+                    if let Some(d) = driver.as_deref_mut() {
+                        d.detected(stat, g.seen_ns.saturating_sub(asked) as f64 / 1e9);
+                    }
                 }
             }
             _ => {}
@@ -587,7 +601,8 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     let mut tally = Tally::default();
     let ready_timeout = Duration::from_secs_f64(rt.ready_timeout);
     let (missing, mut stopped) = wait_ready(&ports, &waitset, &mut bodies, ready_timeout, driver.as_mut(), &mut tally)?;
-    if !missing.is_empty() {
+    // A stop while the robots start (SIGINT) ends the run in order.
+    if !missing.is_empty() && !stopped {
         return Err(format!(
             "{} robots did not start within {} s (runtime.ready_timeout_s)",
             missing.len(),
@@ -626,6 +641,11 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     while tick < ticks && !stopped {
         if let Some(d) = &mut driver {
             d.before_tick(&mut bodies, tick, exp, obs.live().as_ref());
+            if d.stopped() {
+                // No process is started for a run that ends now (the bodies
+                // were added all the same, as in `swarm sim`).
+                bodies.requests.retain(|r| r.kind != REQUEST_SPAWN && r.kind != REQUEST_RESTART);
+            }
             flush(&ports, &mut bodies)?;
             if d.stopped() {
                 stopped = true;
@@ -636,7 +656,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             if rt.mode == Mode::Lockstep && bodies.waiting().next().is_some() {
                 let (missing, stop) =
                     wait_ready(&ports, &waitset, &mut bodies, ready_timeout, driver.as_mut(), &mut tally)?;
-                for slot in missing {
+                for slot in missing.into_iter().filter(|_| !stop) {
                     eprintln!("robot {slot} did not start within {} s: counted as lost", rt.ready_timeout);
                     bodies.world.alive[slot] = false;
                     tally.lost += 1;
@@ -842,12 +862,19 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         }
     }
     let tick_loop = loop_start.elapsed();
-    // Tell every robot still there to stop.
+    // Process faults of the last ticks: wait a little for the supervisor to
+    // confirm them, so every event gets its detection time.
+    let settle = Instant::now() + Duration::from_millis(500);
+    while driver.is_some() && bodies.fault.iter().any(|f| !f.is_empty()) && Instant::now() < settle {
+        ports.pump(&waitset, settle.saturating_duration_since(Instant::now()), &mut inbox)?;
+        admin(&mut inbox, &mut bodies, driver.as_mut(), &mut tally);
+        inbox.commands.clear();
+    }
+    // Tell every robot to stop: also a process the scenario started for a
+    // body that is gone by now.
     for slot in 0..bodies.world.len() {
-        if bodies.world.acts(slot) {
-            let header = SenseHeader { kind: KIND_STOP, ..Default::default() };
-            let _ = ports.send(slot, header, 0, |_| Neighbour::default());
-        }
+        let header = SenseHeader { kind: KIND_STOP, ..Default::default() };
+        let _ = ports.send(slot, header, 0, |_| Neighbour::default());
     }
     let end = tick as f64 * bodies.setup.dt;
     let counters = (tally.invalid, tally.overflow);
