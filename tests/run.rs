@@ -336,64 +336,7 @@ fn scenario(dir: &Path, text: &str) -> PathBuf {
 #[test]
 fn each_scenario_action_runs_with_processes_and_matches_sim() {
     let (d, cfg) = config("triangle.toml", "max_robots = 12\n");
-    let sc = scenario(
-        d.path(),
-        r#"
-seed = 5
-[[event]]
-at = 0.5
-action = "add"
-count = 2
-place = "edge"
-[[event]]
-at = 1.0
-action = "kill"
-count = 1
-[[event]]
-at = 1.2
-action = "kill"
-count = 1
-inert = true
-select = "boundary"
-[[event]]
-at = 1.5
-action = "freeze"
-count = 2
-duration = 0.5
-[[event]]
-at = 2.0
-action = "restart"
-count = 1
-[[event]]
-at = 2.5
-action = "link"
-percent = 100
-drop = 0.3
-delay = 2
-jitter = 1
-duplicate = 0.1
-duration = 0.5
-[[event]]
-at = 3.0
-action = "noise"
-percent = 50
-std = 0.05
-duration = 0.5
-[[event]]
-at = 3.5
-action = "partition"
-line = [0.0, -50.0, 0.0, 50.0]
-duration = 0.5
-[[event]]
-at = 4.0
-action = "remove"
-count = 1
-select = "centroid"
-[[event]]
-at = 5.0
-action = "stop"
-"#,
-    );
+    let sc = repo().join("tests/scenarios/each-action.toml");
     let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
     let out = d.path().join("run");
     let args = ["run", c, "--json", "--robots", "8", "--duration", "6", "--scenario", s, "--out"];

@@ -205,19 +205,7 @@ fn find_config(given: Option<&Path>) -> Result<PathBuf, InputError> {
 
 /// `swarm-fanout`, next to the running `swarm`.
 fn fanout_binary() -> Result<PathBuf, InputError> {
-    let exe = std::env::current_exe().map_err(|e| InputError::new(None, format!("cannot locate swarm itself: {e}")))?;
-    let f = exe.parent().unwrap_or(Path::new(".")).join("swarm-fanout");
-    if f.is_file() {
-        Ok(f)
-    } else {
-        Err(InputError::new(
-            None,
-            format!(
-                "the raw fan-out baseline was not found: looked for {} (`cargo build --release` builds it next to swarm)",
-                f.display()
-            ),
-        ))
-    }
+    crate::run::sibling_binary("swarm-fanout", "the raw fan-out baseline")
 }
 
 // ---------------------------------------------------------------------------

@@ -1128,62 +1128,17 @@ mod driver_tests {
 
     #[test]
     fn each_action_on_a_small_swarm() {
-        let (d, sim) = drive(
-            r#"
-[[event]]
-at = 0.5
-action = "add"
-count = 2
-place = "edge"
-[[event]]
-at = 1.0
-action = "kill"
-count = 1
-[[event]]
-at = 1.5
-action = "freeze"
-count = 2
-duration = 0.5
-[[event]]
-at = 2.0
-action = "restart"
-count = 1
-[[event]]
-at = 2.5
-action = "link"
-percent = 100
-drop = 0.5
-delay = 2
-duration = 0.5
-[[event]]
-at = 3.0
-action = "noise"
-percent = 50
-std = 0.05
-duration = 0.5
-[[event]]
-at = 3.5
-action = "partition"
-line = [0.0, -50.0, 0.0, 50.0]
-duration = 0.5
-[[event]]
-at = 4.0
-action = "remove"
-count = 1
-select = "boundary"
-[[event]]
-at = 5.0
-action = "stop"
-"#,
-            8,
-            6.0,
-        );
+        let (d, sim) = drive(include_str!("../../tests/scenarios/each-action.toml"), 8, 6.0);
         assert_eq!(sim.world.len(), 10, "two added");
-        assert_eq!(sim.world.live_count(), 8, "one killed, one removed");
-        assert_eq!((d.added, d.killed), (2, 2));
+        assert_eq!(sim.world.live_count(), 7, "one killed, one left inert, one removed");
+        assert_eq!(sim.world.inert.iter().filter(|i| **i).count(), 1);
+        assert_eq!((d.added, d.killed), (2, 3));
         assert!((sim.time() - 5.0).abs() < 1e-9, "stopped at 5 s, got {}", sim.time());
         let starts: Vec<&str> = d.records.iter().filter(|r| r.phase == "start").map(|r| r.action).collect();
-        assert_eq!(starts, ["add", "kill", "freeze", "restart", "link", "noise", "partition", "remove", "stop"]);
+        assert_eq!(
+            starts,
+            ["add", "kill", "kill", "freeze", "restart", "link", "noise", "partition", "remove", "stop"]
+        );
         let ends: Vec<&str> = d.records.iter().filter(|r| r.phase == "end").map(|r| r.action).collect();
         assert_eq!(ends, ["freeze", "link", "noise", "partition"]);
         assert!(sim.faults.is_quiet(), "every fault ended");

@@ -106,22 +106,27 @@ fn fail(what: impl std::fmt::Display) -> RunError {
     RunError::Failed(what.to_string())
 }
 
-/// Where the agent binary is: next to the running `swarm`.
-pub fn agent_binary() -> Result<PathBuf, InputError> {
+/// The binary `name` next to the running `swarm` (`cargo build --release`
+/// puts them side by side); `what` names it in the error.
+pub fn sibling_binary(name: &str, what: &str) -> Result<PathBuf, InputError> {
     let exe = std::env::current_exe().map_err(|e| InputError::new(None, format!("cannot locate swarm itself: {e}")))?;
-    let dir = exe.parent().unwrap_or(Path::new("."));
-    let agent = dir.join("swarm-agent");
-    if agent.is_file() {
-        Ok(agent)
+    let path = exe.parent().unwrap_or(Path::new(".")).join(name);
+    if path.is_file() {
+        Ok(path)
     } else {
         Err(InputError::new(
             None,
             format!(
-                "agent binary not found: looked for {} (build it with `cargo build --release`, which puts it next to swarm)",
-                agent.display()
+                "{what} not found: looked for {} (build it with `cargo build --release`, which puts it next to swarm)",
+                path.display()
             ),
         ))
     }
+}
+
+/// Where the agent binary is: next to the running `swarm`.
+pub fn agent_binary() -> Result<PathBuf, InputError> {
+    sibling_binary("swarm-agent", "agent binary")
 }
 
 /// Descriptors the physics process needs for `max` robots, with room.
