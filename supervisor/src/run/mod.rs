@@ -377,11 +377,12 @@ fn supervise(
     }
     // Per slot: when the scenario's SIGKILL went out, and the heading of the
     // process that replaces it (restart).
-    let mut killed_at: HashMap<usize, u64> = HashMap::new();
+    // By pid: a slot's next process may be killed before the last is cleaned.
+    let mut killed_at: HashMap<u32, u64> = HashMap::new();
     let mut respawn: HashMap<usize, f64> = HashMap::new();
     let (mut cleanup, mut scans) = (Durations::default(), Durations::default());
     let (clean_tx, cleaner_thread) = {
-        let (clean_tx, clean_rx) = mpsc::channel::<Vec<usize>>();
+        let (clean_tx, clean_rx) = mpsc::channel::<Vec<u64>>();
         let (tx, ns) = (tx.clone(), ns.clone());
         let thread = std::thread::spawn(move || {
             if let Err(e) = clean_dead(&ns, &clean_rx, &tx) {
@@ -390,7 +391,8 @@ fn supervise(
         });
         (clean_tx, thread)
     };
-    let mut ended: Vec<(usize, u64)> = Vec::new();
+    // Robots that exited: slot, when it was seen, when the SIGKILL went out (or 0).
+    let mut ended: Vec<(usize, u64, u64)> = Vec::new();
     while let Ok(first) = rx.recv() {
         // Take everything already there: the robots of one kill end together,
         // and one dead-node clean-up serves them all.
@@ -404,7 +406,7 @@ fn supervise(
                     // Physics has ended: the run is over (but the rest of
                     // the batch is still read: robots that exited with it).
                     Some(Proc::Physics) => physics_status = Some(status),
-                    Some(Proc::Robot(slot)) => ended.push((slot, seen)),
+                    Some(Proc::Robot(slot)) => ended.push((slot, seen, killed_at.remove(&pid).unwrap_or(0))),
                     Some(Proc::Standby) | None => {}
                 },
                 Event::Request(r) => {
@@ -424,7 +426,7 @@ fn supervise(
                             }
                             match robots.pid_of.get(&slot) {
                                 Some(&pid) => {
-                                    killed_at.insert(slot, sys::monotonic_ns());
+                                    killed_at.insert(pid, sys::monotonic_ns());
                                     sys::signal(pid, signal_hook::consts::SIGKILL);
                                 }
                                 // Already dead (its exit is on its way or
@@ -460,12 +462,10 @@ fn supervise(
                         stop_sent = true;
                     }
                 }
-                Event::Cleaned(slots, at, scan) => {
+                Event::Cleaned(kills, at, scan) => {
                     scans.record(scan);
-                    for slot in slots {
-                        if let Some(killed) = killed_at.remove(&slot) {
-                            cleanup.record(at.saturating_sub(killed));
-                        }
+                    for killed in kills.into_iter().filter(|k| *k != 0) {
+                        cleanup.record(at.saturating_sub(killed));
                     }
                 }
                 Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
@@ -481,9 +481,9 @@ fn supervise(
         }
         // Tell physics at once; free the dead robots' iceoryx2 resources on
         // the cleaner thread (it takes a scan of every node).
-        let mut slots = Vec::new();
-        for (slot, seen) in ended.drain(..) {
-            tell(gone(slot, seen, killed_at.get(&slot).copied().unwrap_or(0)));
+        let mut kills = Vec::new();
+        for (slot, seen, killed) in ended.drain(..) {
+            tell(gone(slot, seen, killed));
             // A restarted robot's new process need not wait for the clean-up:
             // its topics have room for it beside the dead one.
             // (If it cannot start, physics hears it is gone, not waits.)
@@ -492,9 +492,9 @@ fn supervise(
             {
                 tell(gone(slot, sys::monotonic_ns(), 0));
             }
-            slots.push(slot);
+            kills.push(killed);
         }
-        let _ = clean_tx.send(slots);
+        let _ = clean_tx.send(kills);
     }
     // The helper threads end before the namespace goes: a scan must not
     // race the removal of the services.
@@ -574,29 +574,29 @@ enum Event {
     /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
     Exited(u32, i32, u64),
     Request(ProcRequest),
-    /// The cleaner removed these robots' iceoryx2 resources: when it was
-    /// done, and how long its scan took, ns.
-    Cleaned(Vec<usize>, u64, u64),
+    /// The cleaner removed dead robots' iceoryx2 resources: their SIGKILL
+    /// times (0: not killed), when it was done, and how long its scan took, ns.
+    Cleaned(Vec<u64>, u64, u64),
     RequestsFailed(String),
     Signal(i32),
 }
 
 /// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
 /// batch at a time, until the supervisor hangs up.
-fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<usize>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
+fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<u64>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
     let node = NodeBuilder::new()
         .config(&ns.config()?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| format!("cleaner node: {e:?}"))?;
-    while let Ok(mut slots) = batches.recv() {
+    while let Ok(mut kills) = batches.recv() {
         while let Ok(more) = batches.try_recv() {
-            slots.extend(more);
+            kills.extend(more);
         }
         let t0 = sys::monotonic_ns();
         node.try_cleanup_dead_nodes();
         let t1 = sys::monotonic_ns();
-        if tx.send(Event::Cleaned(slots, t1, t1 - t0)).is_err() {
+        if tx.send(Event::Cleaned(kills, t1, t1 - t0)).is_err() {
             break;
         }
     }
