@@ -328,10 +328,9 @@ struct Bodies {
     /// Freezes in force (they nest): a frozen robot gets no sense and its
     /// last command is held, as `swarm sim` emulates it.
     frozen: Vec<u32>,
-    /// Its current process has said it is ready.
+    /// Its current process has said it is ready (a robot that is not is
+    /// starting: spawned, or restarted).
     ready: Vec<bool>,
-    /// A process is starting for it (spawn, restart).
-    starting: Vec<bool>,
     /// When physics asked for an added robot's process (0 once it answered).
     join_ns: Vec<u64>,
     /// The scenario ended or replaced this process: its exit is no loss.
@@ -355,7 +354,6 @@ impl Bodies {
             broadcasts: vec![None; n],
             frozen: vec![0; n],
             ready: vec![false; n],
-            starting: vec![true; n],
             join_ns: vec![0; n],
             expected_exit: vec![false; n],
             fault: vec![Vec::new(); n],
@@ -376,13 +374,12 @@ impl Bodies {
 
     /// Robots whose process is starting and has not said ready.
     fn waiting(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..self.world.len()).filter(|&i| self.world.acts(i) && self.starting[i] && !self.ready[i])
+        (0..self.world.len()).filter(|&i| self.world.acts(i) && !self.ready[i])
     }
 
     fn ready(&mut self, slot: usize) {
         if slot < self.world.len() {
             self.ready[slot] = true;
-            self.starting[slot] = false;
         }
     }
 
@@ -404,7 +401,6 @@ impl Bodies {
             return false;
         }
         self.ready[slot] = false;
-        self.starting[slot] = false;
         let lost = self.world.acts(slot);
         self.world.alive[slot] = false;
         lost
@@ -427,7 +423,6 @@ impl Stage for Bodies {
         self.broadcasts.push(None);
         self.frozen.push(0);
         self.ready.push(false);
-        self.starting.push(true);
         self.join_ns.push(sys::monotonic_ns());
         self.expected_exit.push(false);
         self.fault.push(Vec::new());
@@ -461,7 +456,6 @@ impl Stage for Bodies {
         }
         self.down(slot, stat);
         self.ready[slot] = false;
-        self.starting[slot] = true;
         self.ask(REQUEST_RESTART, slot, heading);
     }
     fn freeze(&mut self, slot: usize, stat: usize) {
