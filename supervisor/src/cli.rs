@@ -235,13 +235,13 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                         print_summary(&s.summary);
                         println!(
                             "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
-                            s.mode,
+                            s.figures.mode,
                             s.processes_spawned,
-                            s.deadline_misses,
-                            s.robots_lost,
-                            s.tick_latency_us.p50,
-                            s.tick_latency_us.p99,
-                            s.tick_latency_us.max,
+                            s.figures.deadline_misses,
+                            s.figures.robots_lost,
+                            s.figures.tick_latency_us.p50,
+                            s.figures.tick_latency_us.p99,
+                            s.figures.tick_latency_us.max,
                             s.startup_s
                         );
                     }

@@ -9,7 +9,7 @@ use crate::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides};
 use crate::error::InputError;
 use crate::experiment::{Start, Summary, start};
 use iceoryx2::prelude::*;
-use physics::{Percentiles, PhysicsReport};
+use physics::PhysicsReport;
 use serde::Serialize;
 use signal_hook::iterator::Signals;
 use std::collections::HashMap;
@@ -36,25 +36,15 @@ type Svc = ipc::Service;
 pub struct RunSummary {
     #[serde(flatten)]
     pub summary: Summary,
-    pub mode: Mode,
-    pub deadline_misses: u64,
-    pub late_commands: u64,
-    pub robots_lost: u64,
-    /// Realtime only: ticks physics started too far behind the wall clock
-    /// (the schedule slipped), and the slip in all, s.
-    pub overruns: u64,
-    pub slip_s: f64,
+    /// What physics measured of its tick loop.
+    #[serde(flatten)]
+    pub figures: physics::LoopFigures,
     /// Every process started: physics, robots and standby processes.
     pub processes_spawned: usize,
     /// Processes that served a robot (started for it or a standby given it).
     pub robot_processes: usize,
     pub processes_alive_at_end: usize,
     pub shm_objects_left: usize,
-    pub tick_latency_us: Percentiles,
-    /// Every hop of the control loop (`sense_to_wake`, `compute`,
-    /// `command_to_physics`, `loop`, `tick`, `jitter`), µs.
-    pub latency_us: std::collections::BTreeMap<String, swarm_runtime::latency::HopStats>,
-    pub worst_robot: Option<physics::WorstRobot>,
     /// From spawning the first robot to physics starting the first tick, s.
     pub startup_s: f64,
     /// Ticks per second of wall time in the tick loop.
@@ -535,19 +525,11 @@ fn supervise(
     let ticks_per_s = report.summary.ticks as f64 / report.tick_loop_s.max(1e-9);
     Ok(RunSummary {
         summary: report.summary,
-        mode: report.mode,
-        deadline_misses: report.deadline_misses,
-        late_commands: report.late_commands,
-        robots_lost: report.robots_lost,
-        overruns: report.overruns,
-        slip_s: report.slip_s,
+        figures: report.figures,
         processes_spawned: robots.spawned,
         robot_processes: robots.robot_processes,
         processes_alive_at_end: alive,
         shm_objects_left: 0,
-        tick_latency_us: report.tick_latency_us,
-        latency_us: report.latency_us,
-        worst_robot: report.worst_robot,
         startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
         ticks_per_s,
         stopped_by_signal: signal,

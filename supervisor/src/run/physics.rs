@@ -74,10 +74,9 @@ pub struct EventWindows {
     pub outside_us: HopStats,
 }
 
-/// What physics reports when it ends.
+/// The tick loop's own figures, as `swarm run --json` prints them.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct PhysicsReport {
-    pub summary: Summary,
+pub struct LoopFigures {
     pub mode: Mode,
     pub deadline_misses: u64,
     pub late_commands: u64,
@@ -89,9 +88,18 @@ pub struct PhysicsReport {
     pub slip_s: f64,
     /// Physics publishing a tick to having all its commands, µs.
     pub tick_latency_us: Percentiles,
-    /// Every hop of the control loop, µs.
+    /// Every hop of the control loop (`sense_to_wake`, `compute`,
+    /// `command_to_physics`, `loop`, `tick`, `jitter`), µs.
     pub latency_us: BTreeMap<String, HopStats>,
     pub worst_robot: Option<WorstRobot>,
+}
+
+/// What physics reports when it ends.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PhysicsReport {
+    pub summary: Summary,
+    #[serde(flatten)]
+    pub figures: LoopFigures,
     /// The hops' HDR histograms (V2, base64, `name data` per line).
     pub histograms: String,
     /// A scenario's `add`: physics asking for the process -> its first
@@ -887,15 +895,17 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     obs.finish_run(&summary, Some(&latency.serialize()))?;
     Ok(PhysicsReport {
         summary,
-        mode: rt.mode,
-        deadline_misses: tally.misses,
-        late_commands: tally.late,
-        robots_lost: tally.lost,
-        overruns,
-        slip_s: slip as f64 / 1e9,
-        tick_latency_us: latency.stats(Hop::Tick).into(),
-        latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
-        worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
+        figures: LoopFigures {
+            mode: rt.mode,
+            deadline_misses: tally.misses,
+            late_commands: tally.late,
+            robots_lost: tally.lost,
+            overruns,
+            slip_s: slip as f64 / 1e9,
+            tick_latency_us: latency.stats(Hop::Tick).into(),
+            latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
+            worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
+        },
         histograms: latency.serialize(),
         join_us: joins.stats(),
         event_windows,
