@@ -659,17 +659,23 @@ impl Robots {
     fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
         use std::io::Write;
         let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
-        while !misbehaves && let Some((pid, mut stdin)) = self.pool.pop() {
+        let mut standby = None;
+        while !misbehaves
+            && standby.is_none()
+            && let Some((pid, mut stdin)) = self.pool.pop()
+        {
             // A standby that died meanwhile fails the write: take the next.
-            if writeln!(stdin, "{slot} {:x}", heading.to_bits()).and_then(|_| stdin.flush()).is_ok() {
-                self.children.insert(pid, Proc::Robot(slot));
-                self.pid_of.insert(slot, pid);
-                self.robot_processes += 1;
-                return Ok(());
-            }
+            let told = writeln!(stdin, "{slot} {:x}", heading.to_bits()).and_then(|_| stdin.flush());
+            standby = told.is_ok().then_some(pid);
         }
-        let pid = launcher.spawn(Some((slot, heading)))?.id();
-        self.spawned += 1;
+        let pid = match standby {
+            Some(pid) => pid,
+            None => {
+                let pid = launcher.spawn(Some((slot, heading)))?.id();
+                self.spawned += 1;
+                pid
+            }
+        };
         self.children.insert(pid, Proc::Robot(slot));
         self.pid_of.insert(slot, pid);
         self.robot_processes += 1;
