@@ -814,6 +814,8 @@ fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_runtime::rng::
 /// of `swarm run`, which applies the world's side at once and asks the
 /// supervisor for the process's side (spawn, SIGKILL, SIGSTOP, SIGCONT).
 /// Both see the same calls in the same order, so both stay identical.
+/// The driver passes only slots that act (alive, not inert) to kill,
+/// remove, restart and freeze.
 pub trait Stage {
     fn world(&self) -> &swarm_runtime::world::World;
     fn setup_mut(&mut self) -> &mut swarm_runtime::SimSetup;

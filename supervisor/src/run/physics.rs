@@ -438,9 +438,6 @@ impl Stage for Bodies {
         slot
     }
     fn kill(&mut self, slot: usize, inert: bool, stat: usize) {
-        if !self.world.acts(slot) {
-            return;
-        }
         if inert {
             self.world.make_inert(slot);
             self.broadcasts[slot] = None;
@@ -451,17 +448,11 @@ impl Stage for Bodies {
         self.ask(REQUEST_KILL, slot, 0.0);
     }
     fn remove(&mut self, slot: usize, stat: usize) {
-        if !self.world.acts(slot) {
-            return;
-        }
         self.world.alive[slot] = false;
         self.down(slot, stat);
         self.stops.push(slot);
     }
     fn restart(&mut self, slot: usize, heading: f64, stat: usize) {
-        if !self.world.acts(slot) {
-            return;
-        }
         self.down(slot, stat);
         self.ready[slot] = false;
         self.ask(REQUEST_RESTART, slot, heading);
