@@ -185,6 +185,35 @@ const MARGIN: u32 = 12;
 const XLAB: u32 = 36;
 const YLAB: u32 = 52;
 
+/// A map of the arena in metres, equal scales on both axes, fitting `pts`:
+/// the chart and its pixels per metre. `caption` is (font size, height).
+fn map_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: String,
+    (font, caption): (u32, u32),
+    labels: Option<usize>,
+    pts: impl Iterator<Item = (f64, f64)>,
+) -> Result<(Chart<'a, DB>, f64), String> {
+    let (w, h) = area.dim_in_pixel();
+    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
+    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
+    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, font))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_mesh();
+    if let Some(n) = labels {
+        mesh.x_labels(n).y_labels(n);
+    }
+    mesh.x_desc("x (m)").y_desc("y (m)").label_style((FONT, 13)).draw().map_err(err)?;
+    Ok((chart, pw / (x1 - x0)))
+}
+
 /// One snapshot panel: the placed shape, the trails since `from`, the robots.
 fn snapshot_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -195,36 +224,15 @@ fn snapshot_panel<DB: DrawingBackend>(
 ) -> Out {
     let f = &frames[at];
     let cells = placed_cells(exp, f);
-    let (w, h) = area.dim_in_pixel();
-    let caption = 28;
-    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
-    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
     let pts = f.robots.iter().map(|r| (r.p[0], r.p[1])).chain(cells.iter().flat_map(|c| c.iter().copied()));
-    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
-    let mut chart = ChartBuilder::on(area)
-        .caption(format!("t = {:.1} s · {}", f.time, shape_name(exp, f.target)), (FONT, 20))
-        .margin(MARGIN)
-        .x_label_area_size(XLAB)
-        .y_label_area_size(YLAB)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_labels(6)
-        .y_labels(6)
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .label_style((FONT, 13))
-        .draw()
-        .map_err(err)?;
+    let caption = format!("t = {:.1} s · {}", f.time, shape_name(exp, f.target));
+    let (mut chart, px_per_m) = map_chart(area, caption, (20, 28), Some(6), pts)?;
     chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.filled()))).map_err(err)?;
     if at > from {
         for (_, path) in paths(&frames[from..=at], 400) {
             chart.draw_series(std::iter::once(PathElement::new(path, TRAIL.stroke_width(1)))).map_err(err)?;
         }
     }
-    let px_per_m = pw / (x1 - x0);
     let radius = ((exp.r_body * px_per_m).round() as i32).max(2);
     chart.draw_series(f.robots.iter().map(|r| Circle::new((r.p[0], r.p[1]), radius, ROBOT.filled()))).map_err(err)?;
     if let Some(rf) = f.reference {
@@ -255,27 +263,9 @@ pub fn trajectories<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, exp: &Exp
     let last = &frames[frames.len() - 1];
     let cells = placed_cells(exp, last);
     let all = paths(frames, 600);
-    let (w, h) = root.dim_in_pixel();
-    let caption = 30;
-    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
-    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
     let pts = all.values().flatten().copied().chain(cells.iter().flat_map(|c| c.iter().copied()));
-    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Trajectories, t = 0 – {:.1} s ({} robots)", last.time, all.len()), (FONT, 22))
-        .margin(MARGIN)
-        .x_label_area_size(XLAB)
-        .y_label_area_size(YLAB)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .label_style((FONT, 13))
-        .draw()
-        .map_err(err)?;
+    let caption = format!("Trajectories, t = 0 – {:.1} s ({} robots)", last.time, all.len());
+    let (mut chart, _) = map_chart(root, caption, (22, 30), None, pts)?;
     chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.mix(0.6).filled()))).map_err(err)?;
     let n = all.len().max(1) as f64;
     for (k, (_, path)) in all.iter().enumerate() {
