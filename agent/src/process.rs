@@ -7,8 +7,8 @@ use crate::spec::RobotSpec;
 use iceoryx2::prelude::*;
 use std::sync::Arc;
 use swarm_runtime::Neighbour;
-use swarm_runtime::transport::{self, CmdMsg, KIND_READY, KIND_STOP, KIND_TICK, Namespace, SenseHeader, sys};
-use swarm_runtime::{Behaviour, Command, Sense};
+use swarm_runtime::transport::{self, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
+use swarm_runtime::{Behaviour, Command};
 
 /// Test-only ways to misbehave, so the runtime's defences can be checked.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -112,14 +112,15 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
     let _guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
 
     let slot = slot as u32;
-    let send = |tick: u64, kind: u32, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
+    let send = |tick: u64, kind: CmdKind, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
         let sample = publisher.loan_uninit().map_err(err("loan"))?;
+        let kind = kind.into();
         let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), compute_ns, command };
         sample.write_payload(msg).send().map_err(err("send"))?;
         notifier.notify().map_err(err("notify"))?;
         Ok(())
     };
-    send(0, KIND_READY, 0, 0, Command::default())?;
+    send(0, CmdKind::Ready, 0, 0, Command::default())?;
 
     loop {
         // A bounded wait, then always drain: iceoryx2 0.10 can lose a wake-up
@@ -132,31 +133,18 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
         // the negotiation twice.
         let mut newest = None;
         while let Some(sample) = sub.receive().map_err(err("receive"))? {
-            if sample.user_header().kind == KIND_STOP {
-                return Ok(());
+            match SenseKind::try_from(sample.user_header().kind) {
+                Ok(SenseKind::Stop) => return Ok(()),
+                Ok(SenseKind::Tick) => newest = Some(sample),
+                // Only physics publishes here; a kind it never sends is
+                // nothing to act on.
+                Err(_) => {}
             }
-            newest = Some(sample);
         }
         if let Some(sample) = newest {
             let woke = sys::monotonic_ns();
             let msg = sample.user_header();
-            if msg.kind == KIND_STOP {
-                return Ok(());
-            }
-            if msg.kind != KIND_TICK {
-                continue;
-            }
-            let sense = Sense {
-                tick: msg.tick,
-                time: msg.time,
-                dt: msg.dt,
-                robots: msg.robots,
-                target: msg.target,
-                reference: (msg.informed != 0).then_some(msg.reference),
-                position: msg.position,
-                velocity: msg.velocity,
-                neighbours: sample.payload(),
-            };
+            let sense = msg.sense(sample.payload());
             let before = sys::monotonic_ns();
             let mut command = brain.act(&sense);
             let compute = sys::monotonic_ns() - before;
@@ -166,7 +154,7 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
                 Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
                 _ => {}
             }
-            send(msg.tick, KIND_TICK, woke, compute, command)?;
+            send(msg.tick, CmdKind::Tick, woke, compute, command)?;
         }
         match result {
             // A timeout, or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.

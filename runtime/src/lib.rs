@@ -1,6 +1,6 @@
 //! The swarm runtime's pure core: message types, the world (bodies and their
 //! double-integrator physics), the medium (who senses whom), generic metrics and
-//! the in-process executor.
+//! the tick every executor runs.
 //!
 //! Nothing here does I/O, reads a clock or starts a thread: every function takes
 //! its state, time and random numbers as arguments. The in-process executor
@@ -31,7 +31,6 @@
 //! ```
 #![deny(unsafe_code)]
 
-pub mod executor;
 pub mod faults;
 pub mod latency;
 pub mod medium;
@@ -39,12 +38,13 @@ pub mod message;
 pub mod metrics;
 pub mod reference;
 pub mod rng;
+pub mod tick;
 pub mod transport;
 pub mod world;
 
-pub use executor::{Sim, SimSetup};
 pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
 pub use reference::Trajectory;
+pub use tick::{Exchange, Sim, SimSetup, Swarm, Tick};
 pub use world::{Limits, World};
 
 /// A robot's brain: what it does with what it senses.

@@ -2,17 +2,18 @@
 
 use crate::config::{Experiment, InitialHeading};
 use crate::output::rundir::RunWriter;
-use crate::scenario::{Driver, SimStage};
+use crate::scenario::{Driver, Processes, Stage};
 use serde::{Deserialize, Serialize};
 use swarm_agent::formation::brain::decode;
 use swarm_agent::formation::metrics::{FormationMetrics, measure};
 use swarm_agent::formation::negotiation::Interpretation;
 use swarm_agent::formation::{FormationBrain, Params};
-use swarm_runtime::executor::{Neighbourhoods, checksum};
+use swarm_runtime::latency::HopStats;
 use swarm_runtime::metrics::{Contacts, SwarmStats, swarm_stats};
 use swarm_runtime::rng::Rng;
+use swarm_runtime::tick::{Exchange, InProcess, Neighbourhoods, Outgoing, Reply, Swarm, Tick, checksum};
 use swarm_runtime::world::{World, cluster};
-use swarm_runtime::{Payload, Reference, Sim, SimSetup};
+use swarm_runtime::{Payload, Reference, SimSetup};
 
 /// Negotiation error below which the interpretations count as settled, m.
 pub const SETTLED_ERROR_M: f64 = 0.1;
@@ -351,6 +352,199 @@ impl Observer {
     }
 }
 
+/// An executor: how one tick's senses and commands travel (the core's
+/// [`Exchange`]) and how a scenario's process side is carried out
+/// ([`Processes`]), plus the few moments of a run where the physics process
+/// has work of its own. [`drive`] is the one loop both executors run.
+pub trait Executor: Exchange + Processes {
+    /// The scenario has acted at this tick boundary (`stopping`: it asked
+    /// for the run to end). Physics sends its requests and, in lockstep,
+    /// waits for robots that are starting. True ends the run here.
+    fn prepare(&mut self, _swarm: &mut Swarm, _stopping: bool) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
+
+    /// Asked to stop already (a signal while the robots started): the run
+    /// ends before its first tick.
+    fn stopped(&self) -> bool {
+        false
+    }
+
+    /// The scenario events whose latency window is open this tick (indices
+    /// into the driver's stats), of `events` so far.
+    fn windows(&mut self, _active: &[usize], _events: usize) {}
+
+    /// Process faults confirmed since the last call: (event stat, seconds
+    /// from the fault to the supervisor knowing).
+    fn detections(&mut self) -> Vec<(usize, f64)> {
+        Vec::new()
+    }
+
+    /// The tick loop has ended: last confirmations, robots told to stop.
+    fn finish(&mut self, _swarm: &mut Swarm) -> Result<(), Self::Error> {
+        Ok(())
+    }
+
+    /// The control loop's latency inside scenario event `stat`'s window.
+    fn event_loop_us(&self, _stat: usize) -> Option<HopStats> {
+        None
+    }
+}
+
+/// How a driven run ended.
+pub struct Driven {
+    pub summary: Summary,
+    /// Whether it was stopped before its duration (a scenario's stop, a
+    /// signal, nobody left).
+    pub stopped: bool,
+    /// The scenario's event history (also in the run directory's events.csv).
+    pub records: Vec<crate::scenario::EventRecord>,
+}
+
+/// Runs `exp` from `swarm` (at tick 0) to its end: the scenario at each tick
+/// boundary, the tick through `exec`, then the observer (metrics and the
+/// recording) and the scenario's conditions. The one loop of both executors.
+/// `started` is when the run began (for `wall_s`); `progress` gets the share
+/// done now and then.
+pub fn drive<X: Executor>(
+    exp: &Experiment,
+    swarm: &mut Swarm,
+    exec: &mut X,
+    obs: &mut Observer,
+    started: std::time::Instant,
+    mut progress: impl FnMut(f64),
+) -> Result<Driven, X::Error> {
+    let mut tick = Tick::new(&swarm.setup);
+    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
+    let ticks = exp.ticks();
+    let every = (ticks / 100).max(1);
+    let mut active = Vec::new();
+    let mut stopped = exec.stopped();
+    while swarm.tick < ticks && !stopped {
+        if let Some(d) = &mut driver {
+            let now = swarm.tick;
+            d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, obs.live().as_ref());
+            let end = exec.prepare(swarm, d.stopped())?;
+            for (stat, s) in exec.detections() {
+                d.detected(stat, s);
+            }
+            if d.stopped() || end {
+                stopped = true;
+                break;
+            }
+            let t = swarm.time();
+            active.clear();
+            active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
+            exec.windows(&active, d.stats.len());
+        }
+        let target = swarm.setup.target_at(swarm.tick);
+        stopped |= tick.run(swarm, exec)?;
+        // Nobody left to run (and no scenario to bring anyone): end here
+        // rather than tick an empty world.
+        stopped |= driver.is_none() && swarm.world.live_count() == 0;
+        let time = swarm.time();
+        let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
+        let last = swarm.tick == ticks || stopped;
+        obs.observe(
+            exp,
+            swarm.tick,
+            time,
+            &swarm.world,
+            &swarm.broadcasts,
+            tick.hoods(),
+            target,
+            reference.as_ref(),
+            last,
+        );
+        if let Some(d) = &mut driver {
+            for (stat, s) in exec.detections() {
+                d.detected(stat, s);
+            }
+            if let Some(live) = obs.live() {
+                d.after_tick(time, &live);
+            }
+        }
+        if swarm.tick.is_multiple_of(every) {
+            progress(swarm.tick as f64 / ticks as f64);
+        }
+    }
+    exec.finish(swarm)?;
+    let c = &swarm.counters;
+    let counters = (c.invalid_commands, c.neighbour_overflow);
+    let wall = started.elapsed().as_secs_f64();
+    let mut summary = obs.summary(exp, swarm.tick, swarm.time(), &swarm.world, counters, wall);
+    let mut records = Vec::new();
+    if let Some(mut d) = driver {
+        for (stat, s) in exec.detections() {
+            d.detected(stat, s);
+        }
+        obs.write_events(&d.records);
+        summary.events = d.stats;
+        for (i, e) in summary.events.iter_mut().enumerate() {
+            e.loop_us = exec.event_loop_us(i);
+        }
+        summary.robots_added = d.added;
+        summary.robots_killed = d.killed;
+        records = d.records;
+    }
+    Ok(Driven { summary, stopped, records })
+}
+
+/// The in-process executor: [`InProcess`] brains, process faults emulated
+/// (a frozen robot is not asked, a killed one leaves the world, a restarted
+/// one gets a fresh brain).
+pub struct Emulated<'a> {
+    pub exchange: InProcess<FormationBrain>,
+    pub exp: &'a Experiment,
+}
+
+impl Exchange for Emulated<'_> {
+    type Error = std::convert::Infallible;
+    fn reachable(&self, slot: usize) -> bool {
+        self.exchange.reachable(slot)
+    }
+    fn begin(&mut self, tick: u64, slots: usize) -> Result<(), Self::Error> {
+        self.exchange.begin(tick, slots)
+    }
+    fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), Self::Error> {
+        self.exchange.send(slot, sense)
+    }
+    fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, Self::Error> {
+        self.exchange.gather(tick, world, replies)
+    }
+}
+
+impl Processes for Emulated<'_> {
+    fn added(&mut self, slot: usize, heading: f64) {
+        self.exchange.put(slot, brain(self.exp, heading));
+    }
+    fn killed(&mut self, slot: usize, _: usize) {
+        self.exchange.drop_brain(slot);
+    }
+    fn removed(&mut self, slot: usize, _: usize) {
+        self.exchange.drop_brain(slot);
+    }
+    fn restarted(&mut self, slot: usize, heading: f64, _: usize) {
+        self.exchange.put(slot, brain(self.exp, heading));
+    }
+    fn frozen(&mut self, _: usize, _: usize) {}
+    fn thawed(&mut self, _: usize) {}
+    fn emulated(&self) -> bool {
+        true
+    }
+}
+
+impl Executor for Emulated<'_> {}
+
+/// The swarm at tick 0 of `exp`, and its initial heading interpretations:
+/// what both executors start from.
+pub fn initial_swarm(exp: &Experiment) -> (Swarm, Vec<f64>) {
+    let Start { setup, world, headings } = start(exp);
+    let mut swarm = Swarm::new(setup, world, exp.seed);
+    swarm.hold = exp.runtime.missing == crate::config::Missing::Hold;
+    (swarm, headings)
+}
+
 /// Runs an experiment with the in-process executor. `progress` is called
 /// with the share done, now and then.
 pub fn simulate(exp: &Experiment, progress: impl FnMut(f64)) -> Outcome {
@@ -369,54 +563,12 @@ pub fn simulate_recorded(
     Ok(run_in_process(exp, obs, progress))
 }
 
-fn run_in_process(exp: &Experiment, mut obs: Observer, mut progress: impl FnMut(f64)) -> (Outcome, Observer) {
+fn run_in_process(exp: &Experiment, mut obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
-    let Start { setup, world, headings } = start(exp);
+    let (mut swarm, headings) = initial_swarm(exp);
     let brains = headings.iter().map(|&h| brain(exp, h)).collect();
-    let mut sim = Sim::new(setup, world, brains);
-    sim.hold = exp.runtime.missing == crate::config::Missing::Hold;
-    sim.faults = swarm_runtime::faults::Faults::new(exp.seed);
-    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
-    let ticks = exp.ticks();
-    let every = (ticks / 100).max(1);
-    for _ in 0..ticks {
-        if let Some(d) = &mut driver {
-            let tick = sim.tick;
-            d.before_tick(&mut SimStage { sim: &mut sim, exp }, tick, exp, obs.live().as_ref());
-            if d.stopped() {
-                break;
-            }
-        }
-        let target = sim.setup.target_at(sim.tick);
-        sim.step();
-        let time = sim.time();
-        let reference = sim.setup.reference.as_ref().map(|r| r.sample(time));
-        obs.observe(
-            exp,
-            sim.tick,
-            time,
-            &sim.world,
-            &sim.broadcasts,
-            &sim.hoods,
-            target,
-            reference.as_ref(),
-            sim.tick == ticks,
-        );
-        if let (Some(d), Some(live)) = (&mut driver, obs.live()) {
-            d.after_tick(time, &live);
-        }
-        if sim.tick.is_multiple_of(every) {
-            progress(sim.tick as f64 / ticks as f64);
-        }
-    }
-    let c = (sim.counters.invalid_commands, sim.counters.neighbour_overflow);
-    let mut summary = obs.summary(exp, sim.tick, sim.time(), &sim.world, c, started.elapsed().as_secs_f64());
-    if let Some(d) = driver {
-        obs.write_events(&d.records);
-        summary.events = d.stats;
-        summary.robots_added = d.added;
-        summary.robots_killed = d.killed;
-    }
+    let mut exec = Emulated { exchange: InProcess::new(brains), exp };
+    let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut obs, started, progress);
     let samples = std::mem::take(&mut obs.samples);
-    (Outcome { summary, samples, world: sim.world, broadcasts: sim.broadcasts }, obs)
+    (Outcome { summary, samples, world: swarm.world, broadcasts: swarm.broadcasts }, obs)
 }

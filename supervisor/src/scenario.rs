@@ -26,6 +26,8 @@ use crate::config::locate;
 use crate::error::{InputError, line_col};
 use serde::Deserialize;
 use std::path::Path;
+use swarm_runtime::tick::Swarm;
+use swarm_runtime::world::World;
 
 /// What an event does.
 #[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
@@ -810,74 +812,72 @@ fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_runtime::rng::
     }
 }
 
-/// What a scenario acts on: the in-process executor, or the physics process
-/// of `swarm run`, which applies the world's side at once and asks the
-/// supervisor for the process's side (spawn, SIGKILL, SIGSTOP, SIGCONT).
-/// Both see the same calls in the same order, so both stay identical.
-/// The driver passes only slots that act (alive, not inert) to kill,
-/// remove, restart and freeze.
-pub trait Stage {
-    fn world(&self) -> &swarm_runtime::world::World;
-    fn setup_mut(&mut self) -> &mut swarm_runtime::SimSetup;
-    fn faults_mut(&mut self) -> &mut swarm_runtime::faults::Faults;
-    /// A new robot at rest at `position`, with a fresh brain; its slot.
-    fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize;
-    /// SIGKILL: the body leaves the world, or stays as an obstacle if `inert`.
-    /// `stat` is the event's entry in the driver's stats (for detection).
-    fn kill(&mut self, slot: usize, inert: bool, stat: usize);
-    /// A graceful leave: the robot is told to stop, the body leaves.
-    fn remove(&mut self, slot: usize, stat: usize);
+/// The process side of a scenario's actions: emulated by the in-process
+/// executor, real under `swarm run` (physics asks the supervisor to spawn,
+/// SIGKILL, SIGSTOP, SIGCONT). The world's side is the [`Stage`]'s, the same
+/// for both, so both stay identical. `stat` is the event's entry in the
+/// driver's stats (for detection times).
+pub trait Processes {
+    /// A new robot in `slot` with a fresh brain.
+    fn added(&mut self, slot: usize, heading: f64);
+    /// SIGKILL (the body has left the world, or stays inert).
+    fn killed(&mut self, slot: usize, stat: usize);
+    /// A graceful leave: the robot is told to stop.
+    fn removed(&mut self, slot: usize, stat: usize);
     /// SIGKILL and respawn in place with a fresh brain.
-    fn restart(&mut self, slot: usize, heading: f64, stat: usize);
-    /// SIGSTOP (freezes nest: `thaw` once per `freeze`, SIGCONT on the last).
-    fn freeze(&mut self, slot: usize, stat: usize);
-    fn thaw(&mut self, slot: usize);
+    fn restarted(&mut self, slot: usize, heading: f64, stat: usize);
+    /// SIGSTOP.
+    fn frozen(&mut self, slot: usize, stat: usize);
+    /// The last freeze in force ended: SIGCONT.
+    fn thawed(&mut self, slot: usize);
     /// Whether process faults are emulated (their detection is immediate).
     fn emulated(&self) -> bool;
 }
 
-/// The in-process executor as a [`Stage`]: process faults emulated.
-pub struct SimStage<'a> {
-    pub sim: &'a mut swarm_runtime::Sim<swarm_agent::formation::FormationBrain>,
-    pub exp: &'a crate::config::Experiment,
+/// What a scenario acts on: the swarm (the world's side of every action,
+/// done here at once) and the executor's processes. The driver passes only
+/// slots that act (alive, not inert) to kill, remove, restart and freeze.
+pub struct Stage<'a, P: ?Sized> {
+    pub swarm: &'a mut Swarm,
+    pub procs: &'a mut P,
 }
 
-impl Stage for SimStage<'_> {
-    fn world(&self) -> &swarm_runtime::world::World {
-        &self.sim.world
-    }
-    fn setup_mut(&mut self) -> &mut swarm_runtime::SimSetup {
-        &mut self.sim.setup
-    }
-    fn faults_mut(&mut self) -> &mut swarm_runtime::faults::Faults {
-        &mut self.sim.faults
+impl<P: Processes + ?Sized> Stage<'_, P> {
+    fn world(&self) -> &World {
+        &self.swarm.world
     }
     fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize {
-        self.sim.add(position, crate::experiment::brain(self.exp, heading), informed)
+        let slot = self.swarm.add(position, informed);
+        self.procs.added(slot, heading);
+        slot
     }
-    fn kill(&mut self, slot: usize, inert: bool, _: usize) {
+    fn kill(&mut self, slot: usize, inert: bool, stat: usize) {
         if inert {
-            self.sim.make_inert(slot);
+            self.swarm.make_inert(slot);
         } else {
-            self.sim.remove(slot);
+            self.swarm.remove(slot);
         }
+        self.procs.killed(slot, stat);
     }
-    fn remove(&mut self, slot: usize, _: usize) {
-        self.sim.remove(slot);
+    fn remove(&mut self, slot: usize, stat: usize) {
+        self.swarm.remove(slot);
+        self.procs.removed(slot, stat);
     }
-    fn restart(&mut self, slot: usize, heading: f64, _: usize) {
-        self.sim.brains[slot] = Some(crate::experiment::brain(self.exp, heading));
+    fn restart(&mut self, slot: usize, heading: f64, stat: usize) {
+        self.procs.restarted(slot, heading, stat);
     }
-    fn freeze(&mut self, slot: usize, _: usize) {
-        self.sim.frozen[slot] += 1;
+    /// Freezes nest: `thaw` once per `freeze`, SIGCONT on the last.
+    fn freeze(&mut self, slot: usize, stat: usize) {
+        self.swarm.frozen[slot] += 1;
+        self.procs.frozen(slot, stat);
     }
     fn thaw(&mut self, slot: usize) {
-        if let Some(f) = self.sim.frozen.get_mut(slot) {
+        if let Some(f) = self.swarm.frozen.get_mut(slot) {
             *f = f.saturating_sub(1);
+            if *f == 0 {
+                self.procs.thawed(slot);
+            }
         }
-    }
-    fn emulated(&self) -> bool {
-        true
     }
 }
 
@@ -934,9 +934,9 @@ impl Driver {
     }
 
     /// Fires and applies what is due before tick `tick` (at `tick · dt`).
-    pub fn before_tick<S: Stage>(
+    pub fn before_tick<P: Processes + ?Sized>(
         &mut self,
-        stage: &mut S,
+        stage: &mut Stage<P>,
         tick: u64,
         exp: &crate::config::Experiment,
         live: Option<&Live>,
@@ -950,7 +950,7 @@ impl Driver {
                         stage.thaw(s);
                     }
                 }
-                Action::Link | Action::Noise | Action::Partition => stage.faults_mut().clear(end.tag),
+                Action::Link | Action::Noise | Action::Partition => stage.swarm.faults.clear(end.tag),
                 _ => {}
             }
             self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
@@ -1016,7 +1016,7 @@ impl Driver {
                     for &s in &f.slots {
                         mark[s] = true;
                     }
-                    stage.faults_mut().links.push(LinkFault {
+                    stage.swarm.faults.links.push(LinkFault {
                         drop: e.drop.unwrap_or(0.0),
                         delay: e.delay.unwrap_or(0) as u32,
                         jitter: e.jitter.unwrap_or(0) as u32,
@@ -1030,7 +1030,7 @@ impl Driver {
                     for &s in &f.slots {
                         mark[s] = true;
                     }
-                    stage.faults_mut().noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
+                    stage.swarm.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
                 }
                 Action::Partition => {
                     let p = match (e.line, e.region) {
@@ -1038,17 +1038,17 @@ impl Driver {
                         (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
                         _ => unreachable!("checked when parsed"),
                     };
-                    stage.faults_mut().partitions.push((f.tag, p));
+                    stage.swarm.faults.partitions.push((f.tag, p));
                 }
                 Action::Shape => {
                     let shape = e.shape.unwrap_or(0) as u32;
                     // In force from now until the next scheduled switch.
-                    let targets = &mut stage.setup_mut().targets;
+                    let targets = &mut stage.swarm.setup.targets;
                     let at = targets.partition_point(|(k, _)| *k <= tick);
                     targets.insert(at, (tick, shape));
                 }
                 Action::Reference => match e.trajectory.as_ref().map(crate::config::parse_trajectory) {
-                    Some(Ok(path)) => stage.setup_mut().reference = Some(path),
+                    Some(Ok(path)) => stage.swarm.setup.reference = Some(path),
                     Some(Err(msg)) => outcome = format!("ignored: {msg}"),
                     None => {}
                 },
@@ -1067,7 +1067,7 @@ impl Driver {
                 start_s: t,
                 end_s: f.until,
                 targets,
-                detection_s: (process && stage.emulated()).then_some(0.0),
+                detection_s: (process && stage.procs.emulated()).then_some(0.0),
                 recovery_s: None,
                 worst_entering: live.map_or(1.0, |l| l.entering),
                 worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
@@ -1089,43 +1089,31 @@ impl Driver {
 mod driver_tests {
     use super::*;
     use crate::config::{Overrides, parse as parse_config};
-    use crate::experiment::{Observer, Start, brain, start};
-    use swarm_runtime::Sim;
+    use crate::experiment::{Driven, Emulated, Observer, brain, drive as run, initial_swarm};
+    use swarm_runtime::tick::{InProcess, Swarm};
 
-    fn experiment(robots: usize) -> crate::config::Experiment {
+    fn experiment(robots: usize, seconds: f64, scenario: &str) -> crate::config::Experiment {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/x.toml");
         let src = format!(
-            "[run]\nrobots = {robots}\nduration = 6.0\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n",
+            "[run]\nrobots = {robots}\nduration = {seconds}\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n",
             robots + 4
         );
-        parse_config(&dir, &src, &Overrides::default()).unwrap()
+        let mut exp = parse_config(&dir, &src, &Overrides::default()).unwrap();
+        let bounds = Bounds { robots, max_robots: robots + 4, shapes: 1 };
+        exp.scenario = Some(parse(Path::new("s.toml"), scenario, &bounds).unwrap());
+        exp
     }
 
-    /// Runs `scenario` on the in-process executor; returns the driver and sim.
-    fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driver, Sim<swarm_agent::formation::FormationBrain>) {
-        let exp = experiment(robots);
-        let sc = parse(Path::new("s.toml"), scenario, &Bounds { robots, max_robots: robots + 4, shapes: 1 }).unwrap();
-        let Start { setup, world, headings } = start(&exp);
-        let mut sim = Sim::new(setup, world, headings.iter().map(|&h| brain(&exp, h)).collect());
+    /// Runs `scenario` on the in-process executor through the run loop.
+    fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driven, Swarm) {
+        let exp = experiment(robots, seconds, scenario);
+        let (mut swarm, headings) = initial_swarm(&exp);
+        let brains = headings.iter().map(|&h| brain(&exp, h)).collect();
+        let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp };
         let mut obs = Observer::new(&exp);
-        let mut driver = Driver::new(sc, &exp);
-        let ticks = (seconds / exp.dt) as u64;
-        for _ in 0..ticks {
-            let tick = sim.tick;
-            driver.before_tick(&mut SimStage { sim: &mut sim, exp: &exp }, tick, &exp, obs.live().as_ref());
-            if driver.stopped() {
-                break;
-            }
-            let target = sim.setup.target_at(sim.tick);
-            sim.step();
-            obs.observe(&exp, sim.tick, sim.time(), &sim.world, &sim.broadcasts, &sim.hoods, target, None, false);
-            let (fm, _) = obs.last;
-            driver.after_tick(
-                sim.time(),
-                &Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.spread },
-            );
-        }
-        (driver, sim)
+        let started = std::time::Instant::now();
+        let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut obs, started, |_| {});
+        (driven, swarm)
     }
 
     #[test]
@@ -1134,7 +1122,8 @@ mod driver_tests {
         assert_eq!(sim.world.len(), 10, "two added");
         assert_eq!(sim.world.live_count(), 7, "one killed, one left inert, one removed");
         assert_eq!(sim.world.inert.iter().filter(|i| **i).count(), 1);
-        assert_eq!((d.added, d.killed), (2, 3));
+        assert_eq!((d.summary.robots_added, d.summary.robots_killed), (2, 3));
+        assert!(d.stopped);
         assert!((sim.time() - 5.0).abs() < 1e-9, "stopped at 5 s, got {}", sim.time());
         let starts: Vec<&str> = d.records.iter().filter(|r| r.phase == "start").map(|r| r.action).collect();
         assert_eq!(
@@ -1145,7 +1134,7 @@ mod driver_tests {
         assert_eq!(ends, ["freeze", "link", "noise", "partition"]);
         assert!(sim.faults.is_quiet(), "every fault ended");
         assert!(sim.frozen.iter().all(|f| *f == 0));
-        let kill = d.stats.iter().find(|s| s.action == "kill").unwrap();
+        let kill = d.summary.events.iter().find(|s| s.action == "kill").unwrap();
         assert_eq!(kill.detection_s, Some(0.0));
         assert!(kill.worst_entering <= 1.0);
     }
@@ -1156,6 +1145,6 @@ mod driver_tests {
         let (a, sa) = drive(sc, 8, 2.0);
         let (b, sb) = drive(sc, 8, 2.0);
         assert_eq!(a.records, b.records);
-        assert_eq!(swarm_runtime::executor::checksum(&sa.world), swarm_runtime::executor::checksum(&sb.world));
+        assert_eq!(swarm_runtime::tick::checksum(&sa.world), swarm_runtime::tick::checksum(&sb.world));
     }
 }

@@ -24,10 +24,92 @@ use std::path::{Path as StdPath, PathBuf};
 /// Upper bound of `robot.max_neighbours`, the capacity of a sense sample.
 pub const MAX_NEIGHBOURS: usize = 1024;
 
-/// `SenseMsg::kind` / `CmdMsg::kind` values.
-pub const KIND_TICK: u32 = 0;
-pub const KIND_STOP: u32 = 1;
-pub const KIND_READY: u32 = 2;
+/// A wire enum: sent as its `u32` (a message written by another process may
+/// hold any bits, and an enum with a bad discriminant in shared memory would
+/// be undefined behaviour), read back with `TryFrom<u32>`, which names a
+/// value it does not know.
+macro_rules! wire_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        #[repr(u32)]
+        pub enum $name { $($(#[$vm])* $v = $n),+ }
+
+        impl TryFrom<u32> for $name {
+            type Error = UnknownKind;
+            fn try_from(k: u32) -> Result<$name, UnknownKind> {
+                match k {
+                    $($n => Ok($name::$v),)+
+                    other => Err(UnknownKind { what: stringify!($name), value: other }),
+                }
+            }
+        }
+
+        impl From<$name> for u32 {
+            fn from(k: $name) -> u32 {
+                k as u32
+            }
+        }
+    };
+}
+
+/// A wire message's kind field held a value its type does not define.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownKind {
+    pub what: &'static str,
+    pub value: u32,
+}
+
+impl std::fmt::Display for UnknownKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "unknown {} {}", self.what, self.value)
+    }
+}
+
+impl std::error::Error for UnknownKind {}
+
+wire_enum! {
+    /// [`SenseHeader::kind`]: what physics tells a robot.
+    SenseKind {
+        /// A tick's sense: act on it.
+        Tick = 0,
+        /// The run is over (or the scenario removed the robot): exit.
+        Stop = 1,
+    }
+}
+
+wire_enum! {
+    /// [`CmdMsg::kind`]: what a robot tells physics.
+    CmdKind {
+        /// A tick's command.
+        Tick = 0,
+        /// The robot's ports are open: it can be asked.
+        Ready = 2,
+    }
+}
+
+wire_enum! {
+    /// [`ControlMsg::kind`]: what the supervisor tells physics.
+    ControlKind {
+        /// A robot's process ended.
+        Gone = 1,
+        /// Stop the run in order (SIGINT, SIGTERM).
+        Stop = 2,
+        /// A freeze was applied (the SIGSTOP went out at `seen_ns`).
+        Frozen = 3,
+    }
+}
+
+wire_enum! {
+    /// [`ProcRequest::kind`]: a scenario's process action, physics → supervisor.
+    RequestKind {
+        Spawn = 1,
+        Kill = 2,
+        Freeze = 3,
+        Thaw = 4,
+        Restart = 5,
+    }
+}
 
 /// What the physics process sends one robot each tick, besides the
 /// neighbours themselves (the sample's payload slice).
@@ -54,7 +136,7 @@ pub struct SenseHeader {
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
 #[type_name("swarm::CmdMsg")]
 pub struct CmdMsg {
-    /// The tick this answers (any value for `KIND_READY`).
+    /// The tick this answers (any value for [`CmdKind::Ready`]).
     pub tick: u64,
     /// The sender's own slot: which sense topic it listens on. Physics uses it
     /// to route; it never reaches another robot.
@@ -68,12 +150,6 @@ pub struct CmdMsg {
     pub command: Command,
 }
 
-/// `ControlMsg::kind` values.
-pub const CONTROL_GONE: u32 = 1;
-pub const CONTROL_STOP: u32 = 2;
-/// A freeze was applied (the SIGSTOP went out at `seen_ns`).
-pub const CONTROL_FROZEN: u32 = 3;
-
 /// Supervisor → physics.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
@@ -81,20 +157,64 @@ pub const CONTROL_FROZEN: u32 = 3;
 pub struct ControlMsg {
     pub kind: u32,
     pub slot: u32,
-    /// `CONTROL_GONE`: CLOCK_MONOTONIC when the supervisor learnt the
-    /// process ended, ns.
+    /// [`ControlKind::Gone`], [`ControlKind::Frozen`]: CLOCK_MONOTONIC when
+    /// the supervisor learnt the process ended (or sent SIGSTOP), ns.
     pub seen_ns: u64,
-    /// `CONTROL_GONE` after a scenario's kill: when the SIGKILL went out, ns
-    /// (0 otherwise).
+    /// [`ControlKind::Gone`] after a scenario's kill: when the SIGKILL went
+    /// out, ns (0: not killed by the scenario; see [`ControlMsg::killed_at`]).
     pub killed_ns: u64,
 }
 
-/// `ProcRequest::kind` values.
-pub const REQUEST_SPAWN: u32 = 1;
-pub const REQUEST_KILL: u32 = 2;
-pub const REQUEST_FREEZE: u32 = 3;
-pub const REQUEST_THAW: u32 = 4;
-pub const REQUEST_RESTART: u32 = 5;
+impl ControlMsg {
+    pub fn new(kind: ControlKind, slot: usize, seen_ns: u64, killed_ns: Option<u64>) -> ControlMsg {
+        ControlMsg { kind: kind.into(), slot: slot as u32, seen_ns, killed_ns: killed_ns.unwrap_or(0) }
+    }
+
+    /// When the scenario's SIGKILL went out, if it did.
+    pub fn killed_at(&self) -> Option<u64> {
+        (self.killed_ns != 0).then_some(self.killed_ns)
+    }
+}
+
+impl SenseHeader {
+    /// The header of one tick's sense, as physics sends it at `sent_ns`.
+    pub fn tick(o: &crate::tick::Outgoing, sent_ns: u64) -> SenseHeader {
+        SenseHeader {
+            tick: o.tick,
+            time: o.time,
+            dt: o.dt,
+            sent_ns,
+            kind: SenseKind::Tick.into(),
+            robots: o.robots,
+            target: o.target,
+            informed: o.reference.is_some() as u32,
+            reference: o.reference.unwrap_or_default(),
+            position: o.position,
+            velocity: o.velocity,
+        }
+    }
+
+    /// Tells a robot to exit.
+    pub fn stop() -> SenseHeader {
+        SenseHeader { kind: SenseKind::Stop.into(), ..Default::default() }
+    }
+
+    /// The sense a behaviour gets from this header and its sample's
+    /// neighbours: the inverse of [`SenseHeader::tick`].
+    pub fn sense<'a>(&self, neighbours: &'a [crate::Neighbour]) -> crate::Sense<'a> {
+        crate::Sense {
+            tick: self.tick,
+            time: self.time,
+            dt: self.dt,
+            robots: self.robots,
+            target: self.target,
+            reference: (self.informed != 0).then_some(self.reference),
+            position: self.position,
+            velocity: self.velocity,
+            neighbours,
+        }
+    }
+}
 
 /// Physics → supervisor: a scenario's process action on robot `slot`.
 #[repr(C)]
@@ -240,6 +360,41 @@ mod tests {
         assert_eq!(ns.owner(), Some(4242));
         assert!(ns.prefix.ends_with('_'));
         assert!(ns.config().is_ok());
+    }
+
+    #[test]
+    fn wire_kinds_round_trip_and_unknown_ones_are_named() {
+        for k in [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart] {
+            assert_eq!(RequestKind::try_from(u32::from(k)), Ok(k));
+        }
+        assert_eq!(CmdKind::try_from(2), Ok(CmdKind::Ready));
+        let e = ControlKind::try_from(7).unwrap_err();
+        assert_eq!(e.to_string(), "unknown ControlKind 7");
+        assert!(SenseKind::try_from(u32::MAX).is_err());
+    }
+
+    #[test]
+    fn a_sense_header_carries_what_the_tick_sent() {
+        let world = crate::World::new(vec![[1.0, 2.0]]);
+        let o = crate::tick::Outgoing {
+            tick: 7,
+            time: 0.07,
+            dt: 0.01,
+            robots: 1,
+            target: 2,
+            reference: Some(crate::Reference { position: [3.0, 4.0], ..Default::default() }),
+            position: [1.0, 2.0],
+            velocity: [0.5, 0.0],
+            neighbours: crate::tick::Neighbours::Medium { world: &world, broadcasts: &[None], slots: &[] },
+        };
+        let s = SenseHeader::tick(&o, 99).sense(&[]);
+        assert_eq!((s.tick, s.time, s.dt, s.robots, s.target), (7, 0.07, 0.01, 1, 2));
+        assert_eq!((s.position, s.velocity), ([1.0, 2.0], [0.5, 0.0]));
+        assert_eq!(s.reference.map(|r| r.position), Some([3.0, 4.0]));
+        assert_eq!(
+            SenseHeader::tick(&crate::tick::Outgoing { reference: None, ..o }, 0).sense(&[]).reference.map(|_| ()),
+            None
+        );
     }
 
     #[test]

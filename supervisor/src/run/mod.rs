@@ -23,10 +23,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_agent::spec::RobotSpec;
 use swarm_runtime::latency::{Durations, HopStats};
-use swarm_runtime::transport::{
-    self, CONTROL_FROZEN, CONTROL_GONE, CONTROL_STOP, ControlMsg, Namespace, ProcRequest, REQUEST_FREEZE, REQUEST_KILL,
-    REQUEST_RESTART, REQUEST_SPAWN, REQUEST_THAW, sys,
-};
+use swarm_runtime::transport::{self, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, sys};
 
 type Svc = ipc::Service;
 
@@ -336,11 +333,8 @@ fn supervise(
             let _ = control_wake.notify();
         }
     };
-    let gone = |slot: usize, seen_ns: u64, killed_ns: u64| ControlMsg {
-        kind: CONTROL_GONE,
-        slot: slot as u32,
-        seen_ns,
-        killed_ns,
+    let gone = |slot: usize, seen_ns: u64, killed_ns: Option<u64>| {
+        ControlMsg::new(ControlKind::Gone, slot, seen_ns, killed_ns)
     };
 
     let launcher = Launcher { agent, spec: &spec_path, prefix: &ns.prefix, root: &root, parent: &me, pgid, misbehave };
@@ -349,7 +343,7 @@ fn supervise(
     for (slot, heading) in headings.iter().enumerate() {
         if let Err(e) = robots.start(&launcher, slot, *heading) {
             eprintln!("robot {slot} could not start: {e}");
-            tell(gone(slot, sys::monotonic_ns(), 0));
+            tell(gone(slot, sys::monotonic_ns(), None));
         }
     }
     // Robots that join later come from a pool of started standby processes,
@@ -362,7 +356,7 @@ fn supervise(
 
     let mut stop_sent = false;
     if signal.is_some() {
-        tell(ControlMsg { kind: CONTROL_STOP, ..Default::default() });
+        tell(ControlMsg::new(ControlKind::Stop, 0, 0, None));
         stop_sent = true;
     }
     // Per slot: when the scenario's SIGKILL went out, and the heading of the
@@ -372,7 +366,7 @@ fn supervise(
     let mut respawn: HashMap<usize, f64> = HashMap::new();
     let (mut cleanup, mut scans) = (Durations::default(), Durations::default());
     let (clean_tx, cleaner_thread) = {
-        let (clean_tx, clean_rx) = mpsc::channel::<Vec<u64>>();
+        let (clean_tx, clean_rx) = mpsc::channel::<Vec<Option<u64>>>();
         let (tx, ns) = (tx.clone(), ns.clone());
         let thread = std::thread::spawn(move || {
             if let Err(e) = clean_dead(&ns, &clean_rx, &tx) {
@@ -381,8 +375,7 @@ fn supervise(
         });
         (clean_tx, thread)
     };
-    // Robots that exited: slot, when it was seen, when the SIGKILL went out (or 0).
-    let mut ended: Vec<(usize, u64, u64)> = Vec::new();
+    let mut ended: Vec<Ended> = Vec::new();
     while let Ok(first) = rx.recv() {
         // Take everything already there: the robots of one kill end together,
         // and one dead-node clean-up serves them all.
@@ -396,22 +389,28 @@ fn supervise(
                     // Physics has ended: the run is over (but the rest of
                     // the batch is still read: robots that exited with it).
                     Some(Proc::Physics) => physics_status = Some(status),
-                    Some(Proc::Robot(slot)) => ended.push((slot, seen, killed_at.remove(&pid).unwrap_or(0))),
+                    Some(Proc::Robot(slot)) => {
+                        ended.push(Ended { slot, seen_ns: seen, killed_ns: killed_at.remove(&pid) })
+                    }
                     Some(Proc::Standby) | None => {}
                 },
                 Event::Request(r) => {
                     let slot = r.slot as usize;
-                    match r.kind {
+                    let Ok(kind) = RequestKind::try_from(r.kind) else {
+                        eprintln!("physics sent a request of unknown kind {}: ignored", r.kind);
+                        continue;
+                    };
+                    match kind {
                         // Physics has ended: nobody to start.
-                        REQUEST_SPAWN | REQUEST_RESTART if physics_status.is_some() => {}
-                        REQUEST_SPAWN => {
+                        RequestKind::Spawn | RequestKind::Restart if physics_status.is_some() => {}
+                        RequestKind::Spawn => {
                             if let Err(e) = robots.start(&launcher, slot, r.heading) {
                                 eprintln!("robot {slot} could not start: {e}");
-                                tell(gone(slot, sys::monotonic_ns(), 0));
+                                tell(gone(slot, sys::monotonic_ns(), None));
                             }
                         }
-                        REQUEST_KILL | REQUEST_RESTART => {
-                            if r.kind == REQUEST_RESTART {
+                        RequestKind::Kill | RequestKind::Restart => {
+                            if kind == RequestKind::Restart {
                                 respawn.insert(slot, r.heading);
                             }
                             match robots.pid_of.get(&slot) {
@@ -425,36 +424,35 @@ fn supervise(
                                     if let Some(h) = respawn.remove(&slot)
                                         && !robots.restart(&launcher, slot, h)
                                     {
-                                        tell(gone(slot, sys::monotonic_ns(), 0));
+                                        tell(gone(slot, sys::monotonic_ns(), None));
                                     }
                                 }
                             }
                         }
-                        REQUEST_FREEZE | REQUEST_THAW => {
+                        RequestKind::Freeze | RequestKind::Thaw => {
                             if let Some(&pid) = robots.pid_of.get(&slot) {
-                                let freeze = r.kind == REQUEST_FREEZE;
+                                let freeze = kind == RequestKind::Freeze;
                                 let sig =
                                     if freeze { signal_hook::consts::SIGSTOP } else { signal_hook::consts::SIGCONT };
                                 sys::signal(pid, sig);
                                 if freeze {
                                     let seen_ns = sys::monotonic_ns();
-                                    tell(ControlMsg { kind: CONTROL_FROZEN, slot: r.slot, seen_ns, killed_ns: 0 });
+                                    tell(ControlMsg::new(ControlKind::Frozen, slot, seen_ns, None));
                                 }
                             }
                         }
-                        _ => {}
                     }
                 }
                 Event::Signal(sig) => {
                     signal.get_or_insert(sig);
                     if !stop_sent {
-                        tell(ControlMsg { kind: CONTROL_STOP, ..Default::default() });
+                        tell(ControlMsg::new(ControlKind::Stop, 0, 0, None));
                         stop_sent = true;
                     }
                 }
                 Event::Cleaned(kills, at, scan) => {
                     scans.record(scan);
-                    for killed in kills.into_iter().filter(|k| *k != 0) {
+                    for killed in kills.into_iter().flatten() {
                         cleanup.record(at.saturating_sub(killed));
                     }
                 }
@@ -472,17 +470,17 @@ fn supervise(
         // Tell physics at once; free the dead robots' iceoryx2 resources on
         // the cleaner thread (it takes a scan of every node).
         let mut kills = Vec::new();
-        for (slot, seen, killed) in ended.drain(..) {
-            tell(gone(slot, seen, killed));
+        for Ended { slot, seen_ns, killed_ns } in ended.drain(..) {
+            tell(gone(slot, seen_ns, killed_ns));
             // A restarted robot's new process need not wait for the clean-up:
             // its topics have room for it beside the dead one.
             // (If it cannot start, physics hears it is gone, not waits.)
             if let Some(h) = respawn.remove(&slot)
                 && !robots.restart(&launcher, slot, h)
             {
-                tell(gone(slot, sys::monotonic_ns(), 0));
+                tell(gone(slot, sys::monotonic_ns(), None));
             }
-            kills.push(killed);
+            kills.push(killed_ns);
         }
         let _ = clean_tx.send(kills);
     }
@@ -542,6 +540,15 @@ fn supervise(
     })
 }
 
+/// A robot's process that exited.
+struct Ended {
+    slot: usize,
+    /// When the supervisor saw it, CLOCK_MONOTONIC ns.
+    seen_ns: u64,
+    /// When the scenario's SIGKILL went out, if it was one.
+    killed_ns: Option<u64>,
+}
+
 /// Kills a run's process group when dropped (a no-op once it is empty).
 struct GroupGuard(u32);
 
@@ -557,15 +564,19 @@ enum Event {
     Exited(u32, i32, u64),
     Request(ProcRequest),
     /// The cleaner removed dead robots' iceoryx2 resources: their SIGKILL
-    /// times (0: not killed), when it was done, and how long its scan took, ns.
-    Cleaned(Vec<u64>, u64, u64),
+    /// times (`None`: not killed), when it was done, and how long its scan took, ns.
+    Cleaned(Vec<Option<u64>>, u64, u64),
     RequestsFailed(String),
     Signal(i32),
 }
 
 /// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
 /// batch at a time, until the supervisor hangs up.
-fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<u64>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
+fn clean_dead(
+    ns: &Namespace,
+    batches: &mpsc::Receiver<Vec<Option<u64>>>,
+    tx: &mpsc::Sender<Event>,
+) -> Result<(), String> {
     let node = NodeBuilder::new()
         .config(&ns.config()?)
         .signal_handling_mode(SignalHandlingMode::Disabled)

@@ -1,0 +1,194 @@
+//! The physics process of `swarm run`: owns the world, runs the medium, and
+//! exchanges sense and command messages with the agent processes over
+//! iceoryx2. It runs the experiment's one loop ([`drive`]) with its own
+//! [`Exchange`](swarm_runtime::tick::Exchange), [`wire::Wire`], so a lockstep
+//! run without deadline misses is bit-identical to `swarm sim` by
+//! construction.
+
+mod ports;
+mod wire;
+
+use crate::config::{self, Experiment, Mode, Overrides};
+use crate::experiment::{Driven, Observer, Summary, drive, initial_swarm};
+use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use swarm_runtime::latency::{HOPS, Hop, HopStats};
+use swarm_runtime::transport::{Namespace, sys};
+use wire::Wire;
+
+fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
+    move |e| format!("{what}: {e:?}")
+}
+
+/// How the supervisor started the physics process.
+#[derive(Clone, Debug)]
+pub struct PhysicsArgs {
+    pub config: PathBuf,
+    pub over: Overrides,
+    pub namespace: Namespace,
+    pub parent: u32,
+    pub report: PathBuf,
+}
+
+/// Percentiles of a latency, µs.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl From<HopStats> for Percentiles {
+    fn from(h: HopStats) -> Percentiles {
+        Percentiles { p50: h.p50, p99: h.p99, p999: h.p999, max: h.max }
+    }
+}
+
+/// The robot whose control loop was slowest (p99), by slot: for the
+/// operator, never shown to a behaviour.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct WorstRobot {
+    pub slot: usize,
+    pub loop_us: HopStats,
+}
+
+/// The control loop's latency while scenario events act and while none do, µs.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct EventWindows {
+    pub during_us: HopStats,
+    pub outside_us: HopStats,
+}
+
+/// The tick loop's own figures, as `swarm run --json` prints them.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LoopFigures {
+    pub mode: Mode,
+    pub deadline_misses: u64,
+    pub late_commands: u64,
+    pub robots_lost: u64,
+    /// Realtime only: ticks that physics itself started more than
+    /// [`MAX_LAG`] behind the wall-clock schedule, and how far the schedule
+    /// slipped in all (s).
+    pub overruns: u64,
+    pub slip_s: f64,
+    /// Physics publishing a tick to having all its commands, µs.
+    pub tick_latency_us: Percentiles,
+    /// Every hop of the control loop (`sense_to_wake`, `compute`,
+    /// `command_to_physics`, `loop`, `tick`, `jitter`), µs.
+    pub latency_us: BTreeMap<String, HopStats>,
+    pub worst_robot: Option<WorstRobot>,
+}
+
+/// What physics reports when it ends.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PhysicsReport {
+    pub summary: Summary,
+    #[serde(flatten)]
+    pub figures: LoopFigures,
+    /// The hops' HDR histograms (V2, base64, `name data` per line).
+    pub histograms: String,
+    /// A scenario's `add`: physics asking for the process -> its first
+    /// command, µs.
+    pub join_us: HopStats,
+    /// With a scenario: loop latency inside any event's window and outside.
+    pub event_windows: Option<EventWindows>,
+    /// CLOCK_MONOTONIC of the first tick, ns.
+    pub first_tick_ns: u64,
+    /// Whether the run was stopped early.
+    pub stopped: bool,
+    /// Wall time of the tick loop alone, s.
+    pub tick_loop_s: f64,
+}
+
+/// How far behind its slot on the wall clock a realtime tick may start before
+/// the schedule slips. Physics waking a little late (timer granularity) keeps
+/// the schedule and shortens the robots' window; physics stalled for longer
+/// (descheduled, its vCPU stolen) starts the schedule anew from now, instead
+/// of running the missed ticks back to back with no time left for any robot
+/// to answer (each stall would otherwise cost every robot stall/dt ticks).
+pub(crate) const MAX_LAG: Duration = Duration::from_millis(2);
+
+/// Runs the physics process to the end of the experiment (or a stop).
+pub fn run(args: &PhysicsArgs) -> Result<(), String> {
+    sys::close_inherited_fds()?;
+    sys::die_with_parent(args.parent)?;
+    let exp = config::load(&args.config, &args.over).map_err(|e| e.to_string())?;
+    let report = simulate(&exp, &args.namespace, args.over.out.as_deref())?;
+    let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
+    std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
+}
+
+fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> Result<PhysicsReport, String> {
+    let started = Instant::now();
+    let rt = exp.runtime;
+    let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ports::Svc>()
+        .map_err(err("waitset"))?;
+    let _g1 = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
+    let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    // Realtime ticks sleep on the control event and the clock alone: a
+    // command only counts at the tick's deadline, so waking for each one
+    // (up to once per robot per tick, each wake-up a context switch stolen
+    // from the robots on two cores) buys nothing. The command event is still
+    // drained once per tick, so each tick costs the robots one datagram in
+    // all; every other notify finds the listener already notified and is an
+    // atomic operation.
+    let control_only = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ports::Svc>()
+        .map_err(err("waitset"))?;
+    let _g3 = control_only.attach_notification(&ports.control_wake).map_err(err("attach"))?;
+    let timer = sys::Timer::new()?;
+    let _g4 = control_only.attach_notification(&timer).map_err(err("attach"))?;
+    // Tell the supervisor the services exist: it may start the robots.
+    println!("ready");
+    std::io::stdout().flush().map_err(|e| e.to_string())?;
+
+    let (mut swarm, _) = initial_swarm(exp);
+    let mut wire = Wire::new(&ports, &waitset, &control_only, &timer, exp);
+    let missing = wire.wait_ready(&mut swarm.world)?;
+    // A stop while the robots start (SIGINT) ends the run in order.
+    if !missing.is_empty() && !wire.stop {
+        return Err(format!(
+            "{} robots did not start within {} s (runtime.ready_timeout_s)",
+            missing.len(),
+            rt.ready_timeout
+        ));
+    }
+    let mut obs = Observer::new(exp).recording_into(exp, out)?;
+    let first_tick_ns = sys::monotonic_ns();
+    let loop_start = Instant::now();
+    wire.start_clock();
+    let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut obs, started, |_| {})?;
+    let tick_loop = wire.loop_end.unwrap_or_else(Instant::now) - loop_start;
+    let histograms = wire.latency.serialize();
+    obs.finish_run(&summary, Some(&histograms))?;
+    let latency = &wire.latency;
+    Ok(PhysicsReport {
+        summary,
+        figures: LoopFigures {
+            mode: rt.mode,
+            deadline_misses: swarm.counters.deadline_misses,
+            late_commands: wire.tally.late,
+            robots_lost: wire.tally.lost,
+            overruns: wire.overruns,
+            slip_s: wire.slip_ns as f64 / 1e9,
+            tick_latency_us: latency.stats(Hop::Tick).into(),
+            latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
+            worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
+        },
+        histograms,
+        join_us: wire.joins.stats(),
+        event_windows: wire.event_windows(),
+        first_tick_ns,
+        stopped: stopped || wire.stop,
+        tick_loop_s: tick_loop.as_secs_f64(),
+    })
+}

@@ -1,0 +1,213 @@
+//! The physics process's iceoryx2 ports: it creates every service of the
+//! run, sized for the most robots it may hold, before any robot starts.
+
+use super::err;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::Duration;
+use swarm_runtime::Neighbour;
+use swarm_runtime::transport::{self, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
+
+pub type Svc = ipc::Service;
+
+pub struct Ports {
+    // Owns every port above.
+    _node: Node<Svc>,
+    sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
+    wake: Vec<Notifier<Svc>>,
+    cmd: Subscriber<Svc, CmdMsg, ()>,
+    pub cmd_wake: Listener<Svc>,
+    control: Subscriber<Svc, ControlMsg, ()>,
+    pub control_wake: Listener<Svc>,
+    request: Publisher<Svc, ProcRequest, ()>,
+    request_wake: Notifier<Svc>,
+}
+
+/// Creates every service of the run, sized for `max` robots.
+pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
+    let config = ns.config_for(2 * max + 8)?;
+    let node = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(err("physics node"))?;
+    let mut sense = Vec::with_capacity(max);
+    let mut wake = Vec::with_capacity(max);
+    for slot in 0..max {
+        let svc = node
+            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .publish_subscribe::<[Neighbour]>()
+            .user_header::<SenseHeader>()
+            .max_publishers(1)
+            // A restarted robot's new process subscribes before the old
+            // one's node is cleaned up.
+            .max_subscribers(2)
+            .max_nodes(3)
+            .subscriber_max_buffer_size(2)
+            // The agent holds the newest sample while it looks for a newer one.
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(err("create sense topic"))?;
+        sense.push(
+            svc.publisher_builder()
+                .max_loaned_samples(1)
+                .initial_max_slice_len(max_neighbours.max(1))
+                .create()
+                .map_err(err("sense publisher"))?,
+        );
+        let ev = node
+            .service_builder(&transport::service(&transport::sense_wake(slot))?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(2)
+            .max_nodes(3)
+            .create()
+            .map_err(err("create sense event"))?;
+        wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
+    }
+    // Room beyond `max` robots: standby processes, and restarted robots'
+    // dead predecessors until they are cleaned up.
+    let ports = 2 * max + 8;
+    let cmd_svc = node
+        .service_builder(&transport::service(transport::CMD_TOPIC)?)
+        .publish_subscribe::<CmdMsg>()
+        .max_publishers(ports)
+        .max_subscribers(1)
+        .max_nodes(ports + 8)
+        .subscriber_max_buffer_size(2 * max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(err("create command topic"))?;
+    let cmd_ev = node
+        .service_builder(&transport::service(transport::CMD_WAKE)?)
+        .event()
+        .max_notifiers(ports)
+        .max_listeners(1)
+        .max_nodes(ports + 8)
+        .create()
+        .map_err(err("create command event"))?;
+    let control_svc = node
+        .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
+        .publish_subscribe::<ControlMsg>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        .subscriber_max_buffer_size(max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(err("create control topic"))?;
+    let control_ev = node
+        .service_builder(&transport::service(transport::CONTROL_WAKE)?)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .create()
+        .map_err(err("create control event"))?;
+    let request_svc = node
+        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .publish_subscribe::<ProcRequest>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        // Never drop a request: a scenario's event asks for at most
+        // max_robots processes at once.
+        .subscriber_max_buffer_size(2 * max + 8)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .create()
+        .map_err(err("create request topic"))?;
+    let request_ev = node
+        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .create()
+        .map_err(err("create request event"))?;
+    Ok(Ports {
+        request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
+        request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
+        cmd: cmd_svc.subscriber_builder().create().map_err(err("command subscriber"))?,
+        cmd_wake: cmd_ev.listener_builder().create().map_err(err("command listener"))?,
+        control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
+        control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
+        _node: node,
+        sense,
+        wake,
+    })
+}
+
+/// What arrived while physics slept.
+#[derive(Default)]
+pub struct Inbox {
+    pub commands: Vec<CmdMsg>,
+    /// Robots gone and freezes applied.
+    pub control: Vec<ControlMsg>,
+    pub stop: bool,
+    /// Control messages of a kind physics does not know (dropped).
+    pub unknown: u64,
+}
+
+impl Ports {
+    /// Sleeps until a command or control message arrives or `timeout` passes
+    /// (at most 20 ms), then drains everything that arrived. iceoryx2 0.10 can
+    /// lose a wake-up for good (a race in its event code); draining after
+    /// every bounded wait re-arms the listener and loses nothing.
+    pub fn pump(&self, waitset: &WaitSet<Svc>, timeout: Duration, inbox: &mut Inbox) -> Result<(), String> {
+        let timeout = timeout.min(Duration::from_millis(20));
+        waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
+        self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
+        self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
+        while let Some(s) = self.cmd.receive().map_err(err("receive command"))? {
+            inbox.commands.push(*s.payload());
+        }
+        while let Some(s) = self.control.receive().map_err(err("receive control"))? {
+            match ControlKind::try_from(s.payload().kind) {
+                Ok(ControlKind::Gone | ControlKind::Frozen) => inbox.control.push(*s.payload()),
+                Ok(ControlKind::Stop) => inbox.stop = true,
+                Err(_) => inbox.unknown += 1,
+            }
+        }
+        Ok(())
+    }
+
+    /// Asks the supervisor for a process action.
+    pub fn ask(&self, r: ProcRequest) -> Result<(), String> {
+        let sample = self.request.loan_uninit().map_err(err("loan request"))?;
+        sample.write_payload(r).send().map_err(err("send request"))?;
+        self.request_wake.notify().map_err(err("notify request"))?;
+        Ok(())
+    }
+
+    /// Sends robot `slot` its sense: the header, and the `count` neighbour
+    /// messages `neighbour(k)` writes straight into the shared-memory sample.
+    pub fn send(
+        &self,
+        slot: usize,
+        header: SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) -> Result<(), String> {
+        let mut sample = self.sense[slot].loan_slice_uninit(count).map_err(err("loan sense"))?;
+        *sample.user_header_mut() = header;
+        sample.write_from_fn(neighbour).send().map_err(err("send sense"))?;
+        self.wake[slot].notify().map_err(err("notify"))?;
+        Ok(())
+    }
+
+    /// Tells robot `slot` to exit.
+    pub fn stop(&self, slot: usize) -> Result<(), String> {
+        self.send(slot, SenseHeader::stop(), 0, |_| Neighbour::default())
+    }
+}

@@ -1,0 +1,497 @@
+//! The physics process's executor: each tick's senses go out over iceoryx2
+//! and the agents' commands come back ([`Exchange`]); a scenario's process
+//! side becomes requests to the supervisor ([`Processes`]).
+
+use super::ports::{Inbox, Ports, Svc};
+use super::{EventWindows, MAX_LAG};
+use crate::config::Mode;
+use crate::experiment::Executor;
+use crate::scenario::Processes;
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+use swarm_runtime::latency::{Durations, Hop, HopStats, Latency};
+use swarm_runtime::tick::{Exchange, Outgoing, Reply, Swarm};
+use swarm_runtime::transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, SenseHeader, sys};
+use swarm_runtime::world::World;
+
+/// A process fault the supervisor has not confirmed yet.
+#[derive(Clone, Copy, Debug)]
+struct Unconfirmed {
+    /// The event's entry in the driver's stats.
+    stat: usize,
+    /// When physics asked for it, CLOCK_MONOTONIC ns.
+    asked_ns: u64,
+    /// A freeze (confirmed by FROZEN), else a kill, removal or restart
+    /// (confirmed by GONE).
+    freeze: bool,
+}
+
+/// Counters of the exchange.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Tally {
+    /// Commands that came after their tick's deadline.
+    pub late: u64,
+    /// Robots whose process ended that the scenario did not end.
+    pub lost: u64,
+    /// Control messages of an unknown kind, and commands that said neither
+    /// tick nor ready.
+    pub malformed: u64,
+}
+
+/// Loop latency while scenario events act and while none do.
+#[derive(Default)]
+struct Windows {
+    scenario: bool,
+    active: Vec<usize>,
+    per_event: Vec<Durations>,
+    during: Durations,
+    outside: Durations,
+}
+
+impl Windows {
+    fn record(&mut self, ns: u64) {
+        if !self.scenario {
+            return;
+        }
+        if self.active.is_empty() {
+            self.outside.record(ns);
+        } else {
+            self.during.record(ns);
+        }
+        for &i in &self.active {
+            self.per_event[i].record(ns);
+        }
+    }
+}
+
+/// Each slot's process, as physics knows it.
+#[derive(Clone, Debug, Default)]
+struct Proc {
+    /// Its current process has said it is ready (one that is not is
+    /// starting: spawned, or restarted).
+    ready: bool,
+    /// When physics asked for this added robot's process, until its first
+    /// command.
+    join_ns: Option<u64>,
+    /// The scenario ended or replaced this process: its exit is no loss.
+    expected_exit: bool,
+    unconfirmed: Vec<Unconfirmed>,
+}
+
+/// The physics process's side of every tick and scenario action.
+pub struct Wire<'a> {
+    ports: &'a Ports,
+    /// Wakes on commands and control messages.
+    waitset: &'a WaitSet<Svc>,
+    /// Wakes on control messages and the realtime timer only.
+    control_only: &'a WaitSet<Svc>,
+    timer: &'a sys::Timer,
+    mode: Mode,
+    /// Lockstep: how long a tick waits for its commands.
+    deadline: Duration,
+    ready_timeout: Duration,
+    procs: Vec<Proc>,
+    requests: Vec<ProcRequest>,
+    stops: Vec<usize>,
+    detected: Vec<(usize, f64)>,
+    inbox: Inbox,
+    /// This tick: when each robot's sense went out, how many answers are
+    /// still to come, when the tick started, its deadline.
+    sent_at: Vec<u64>,
+    pending: usize,
+    t0: u64,
+    /// Realtime: tick k is due at wall0 + k dt, CLOCK_MONOTONIC ns (wall0
+    /// moves on an overrun).
+    wall0: u64,
+    dt_ns: f64,
+    pub overruns: u64,
+    pub slip_ns: u64,
+    pub stop: bool,
+    pub tally: Tally,
+    pub latency: Latency,
+    pub joins: Durations,
+    windows: Windows,
+    /// When the tick loop ended.
+    pub loop_end: Option<Instant>,
+}
+
+impl<'a> Wire<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ports: &'a Ports,
+        waitset: &'a WaitSet<Svc>,
+        control_only: &'a WaitSet<Svc>,
+        timer: &'a sys::Timer,
+        exp: &crate::config::Experiment,
+    ) -> Wire<'a> {
+        let rt = exp.runtime;
+        Wire {
+            ports,
+            waitset,
+            control_only,
+            timer,
+            mode: rt.mode,
+            deadline: Duration::from_secs_f64(rt.deadline),
+            ready_timeout: Duration::from_secs_f64(rt.ready_timeout),
+            procs: vec![Proc::default(); exp.robots],
+            requests: Vec::new(),
+            stops: Vec::new(),
+            detected: Vec::new(),
+            inbox: Inbox::default(),
+            sent_at: Vec::new(),
+            pending: 0,
+            t0: 0,
+            wall0: sys::monotonic_ns(),
+            dt_ns: exp.dt * 1e9,
+            overruns: 0,
+            slip_ns: 0,
+            stop: false,
+            tally: Tally::default(),
+            latency: Latency::new(exp.robots),
+            joins: Durations::default(),
+            windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
+            loop_end: None,
+        }
+    }
+
+    /// The realtime schedule starts now.
+    pub fn start_clock(&mut self) {
+        self.wall0 = sys::monotonic_ns();
+    }
+
+    fn due(&self, tick: u64) -> u64 {
+        self.wall0 + (tick as f64 * self.dt_ns) as u64
+    }
+
+    fn ask(&mut self, kind: RequestKind, slot: usize, heading: f64) {
+        self.requests.push(ProcRequest { kind: kind.into(), slot: slot as u32, heading, sent_ns: sys::monotonic_ns() });
+    }
+
+    /// The scenario takes `slot`'s process down.
+    fn down(&mut self, slot: usize, stat: usize) {
+        let p = &mut self.procs[slot];
+        p.expected_exit = true;
+        p.unconfirmed.push(Unconfirmed { stat, asked_ns: sys::monotonic_ns(), freeze: false });
+    }
+
+    /// The supervisor says `msg.slot`'s process ended. True if that was a
+    /// loss (not the scenario's doing).
+    fn gone(&mut self, msg: &ControlMsg, world: &mut World) -> bool {
+        let slot = msg.slot as usize;
+        let Some(p) = self.procs.get_mut(slot).filter(|_| slot < world.len()) else { return false };
+        for f in p.unconfirmed.iter().filter(|f| !f.freeze) {
+            let from = msg.killed_at().unwrap_or(f.asked_ns);
+            self.detected.push((f.stat, msg.seen_ns.saturating_sub(from) as f64 / 1e9));
+        }
+        p.unconfirmed.retain(|f| f.freeze);
+        if std::mem::take(&mut p.expected_exit) {
+            return false;
+        }
+        p.ready = false;
+        let lost = world.acts(slot);
+        world.alive[slot] = false;
+        lost
+    }
+
+    /// Handles what the inbox holds besides this tick's commands: robots
+    /// that said ready, processes that ended, freezes applied. Marks the
+    /// ended ones in `replies` (if given) as gone.
+    fn admin(&mut self, world: &mut World, mut replies: Option<&mut [Reply]>) {
+        for c in &self.inbox.commands {
+            if CmdKind::try_from(c.kind) == Ok(CmdKind::Ready)
+                && let Some(p) = self.procs.get_mut(c.slot as usize)
+            {
+                p.ready = true;
+            }
+        }
+        self.tally.malformed += std::mem::take(&mut self.inbox.unknown);
+        for g in std::mem::take(&mut self.inbox.control) {
+            match ControlKind::try_from(g.kind) {
+                Ok(ControlKind::Gone) => {
+                    self.tally.lost += self.gone(&g, world) as u64;
+                    if let Some(r) = replies.as_deref_mut().and_then(|r| r.get_mut(g.slot as usize))
+                        && r.pending()
+                    {
+                        *r = Reply::Gone;
+                        self.pending -= 1;
+                    }
+                }
+                Ok(ControlKind::Frozen) => {
+                    let Some(p) = self.procs.get_mut(g.slot as usize) else { continue };
+                    if let Some(k) = p.unconfirmed.iter().position(|f| f.freeze) {
+                        let f = p.unconfirmed.remove(k);
+                        self.detected.push((f.stat, g.seen_ns.saturating_sub(f.asked_ns) as f64 / 1e9));
+                    }
+                }
+                Ok(ControlKind::Stop) | Err(_) => {}
+            }
+        }
+    }
+
+    /// Robots whose process is starting and has not said ready.
+    fn waiting(&self, world: &World) -> Vec<usize> {
+        (0..world.len()).filter(|&i| world.acts(i) && !self.procs[i].ready).collect()
+    }
+
+    /// Waits until every starting robot has said ready (or is gone), at most
+    /// the ready timeout. Returns the robots that did not make it; a stop
+    /// (SIGINT) ends the wait early.
+    pub fn wait_ready(&mut self, world: &mut World) -> Result<Vec<usize>, String> {
+        let by = Instant::now() + self.ready_timeout;
+        loop {
+            let missing = self.waiting(world);
+            let now = Instant::now();
+            if missing.is_empty() || now >= by || self.inbox.stop {
+                self.stop |= self.inbox.stop;
+                return Ok(missing);
+            }
+            self.ports.pump(self.waitset, by - now, &mut self.inbox)?;
+            self.admin(world, None);
+            self.inbox.commands.clear();
+        }
+    }
+
+    /// Sends the scenario's requests to the supervisor and its stops to robots.
+    fn flush(&mut self) -> Result<(), String> {
+        for r in std::mem::take(&mut self.requests) {
+            self.ports.ask(r)?;
+        }
+        for slot in std::mem::take(&mut self.stops) {
+            self.ports.stop(slot)?;
+        }
+        Ok(())
+    }
+
+    /// Takes this tick's commands from the inbox into `replies`.
+    fn take_commands(&mut self, tick: u64, deadline: u64, world: &World, replies: &mut [Reply], last: &mut u64) {
+        let received = sys::monotonic_ns();
+        for c in std::mem::take(&mut self.inbox.commands) {
+            let slot = c.slot as usize;
+            match CmdKind::try_from(c.kind) {
+                Ok(CmdKind::Tick) => {}
+                Ok(CmdKind::Ready) => continue,
+                Err(_) => {
+                    self.tally.malformed += 1;
+                    continue;
+                }
+            }
+            // Only a robot asked this tick may answer.
+            let Some(reply) = replies.get_mut(slot).filter(|r| world.acts(slot) && r.asked()) else { continue };
+            let on_time = self.mode == Mode::Lockstep || c.sent_ns <= deadline;
+            if c.tick == tick && reply.pending() && on_time {
+                self.latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(self.sent_at[slot]));
+                self.latency.record(Hop::Compute, c.compute_ns);
+                // Realtime reads commands at the deadline: the loop ends when
+                // the robot published (the sample is in shared memory from
+                // then on), and there is no hop to physics.
+                let arrived = match self.mode {
+                    Mode::Lockstep => {
+                        self.latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
+                        received
+                    }
+                    Mode::Realtime => c.sent_ns,
+                };
+                let looped = arrived.saturating_sub(self.sent_at[slot]);
+                self.latency.record_loop(slot, looped);
+                self.windows.record(looped);
+                *last = (*last).max(arrived);
+                if let Some(asked) = self.procs[slot].join_ns.take() {
+                    self.joins.record(arrived.saturating_sub(asked));
+                }
+                *reply = Reply::Answered(c.command);
+                self.pending -= 1;
+                if self.pending == 0 {
+                    self.latency.record(Hop::Tick, *last - self.t0);
+                }
+            } else if c.tick < tick {
+                // An earlier tick's: held from now on (unless this tick's
+                // answer came already).
+                self.tally.late += 1;
+                if let Reply::Waiting { late, .. } = reply {
+                    *late = Some(c.command);
+                }
+            } else if c.tick == tick
+                && let Reply::Waiting { after, .. } = reply
+            {
+                // Realtime, published after this tick's deadline: held from
+                // the next tick on.
+                self.tally.late += 1;
+                *after = Some(c.command);
+            }
+        }
+    }
+
+    /// The figures of the event windows, if the run has a scenario.
+    pub fn event_windows(&self) -> Option<EventWindows> {
+        let w = &self.windows;
+        w.scenario.then(|| EventWindows { during_us: w.during.stats(), outside_us: w.outside.stats() })
+    }
+}
+
+impl Exchange for Wire<'_> {
+    type Error = String;
+
+    fn reachable(&self, slot: usize) -> bool {
+        self.procs.get(slot).is_some_and(|p| p.ready)
+    }
+
+    fn begin(&mut self, tick: u64, slots: usize) -> Result<(), String> {
+        self.sent_at.resize(slots, 0);
+        self.pending = 0;
+        self.t0 = sys::monotonic_ns();
+        if self.mode == Mode::Realtime {
+            let lag = self.t0.saturating_sub(self.due(tick));
+            self.latency.record(Hop::Jitter, lag);
+            if lag > MAX_LAG.as_nanos() as u64 {
+                self.overruns += 1;
+                self.slip_ns += lag;
+                self.wall0 += lag;
+            }
+        }
+        Ok(())
+    }
+
+    fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), String> {
+        let now = sys::monotonic_ns();
+        self.sent_at[slot] = now;
+        let n = &sense.neighbours;
+        self.ports.send(slot, SenseHeader::tick(sense, now), n.len(), |k| n.get(k))?;
+        self.pending += 1;
+        Ok(())
+    }
+
+    fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, String> {
+        // Realtime: a command is on time when its robot published it by the
+        // deadline (its own CLOCK_MONOTONIC stamp), however late physics
+        // itself gets to read it.
+        let deadline = match self.mode {
+            Mode::Lockstep => sys::monotonic_ns() + self.deadline.as_nanos() as u64,
+            Mode::Realtime => {
+                let d = self.due(tick + 1);
+                self.timer.fire_at(d)?;
+                d
+            }
+        };
+        let waitset = match self.mode {
+            Mode::Lockstep => self.waitset,
+            Mode::Realtime => self.control_only,
+        };
+        let mut last_answer = self.t0;
+        // Always read the inbox at least once per tick (robots gone, a stop),
+        // even when nothing is pending or the tick started late.
+        let mut drained = false;
+        loop {
+            let now = sys::monotonic_ns();
+            let done = (self.pending == 0 && self.mode == Mode::Lockstep) || now >= deadline;
+            if done && drained {
+                break;
+            }
+            let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
+            self.ports.pump(waitset, timeout, &mut self.inbox)?;
+            drained = true;
+            self.admin(world, Some(replies));
+            self.take_commands(tick, deadline, world, replies, &mut last_answer);
+            self.stop |= self.inbox.stop;
+        }
+        if self.pending > 0 {
+            self.latency.record(Hop::Tick, sys::monotonic_ns() - self.t0);
+        }
+        Ok(self.stop)
+    }
+}
+
+impl Processes for Wire<'_> {
+    fn added(&mut self, slot: usize, heading: f64) {
+        self.procs.resize_with(slot + 1, Proc::default);
+        self.procs[slot].join_ns = Some(sys::monotonic_ns());
+        self.ask(RequestKind::Spawn, slot, heading);
+    }
+    fn killed(&mut self, slot: usize, stat: usize) {
+        self.down(slot, stat);
+        self.ask(RequestKind::Kill, slot, 0.0);
+    }
+    fn removed(&mut self, slot: usize, stat: usize) {
+        self.down(slot, stat);
+        self.stops.push(slot);
+    }
+    fn restarted(&mut self, slot: usize, heading: f64, stat: usize) {
+        self.down(slot, stat);
+        self.procs[slot].ready = false;
+        self.ask(RequestKind::Restart, slot, heading);
+    }
+    fn frozen(&mut self, slot: usize, stat: usize) {
+        // Every freeze asks (a nested one finds the process stopped
+        // already), so each gets its detection; the last thaw continues it.
+        self.procs[slot].unconfirmed.push(Unconfirmed { stat, asked_ns: sys::monotonic_ns(), freeze: true });
+        self.ask(RequestKind::Freeze, slot, 0.0);
+    }
+    fn thawed(&mut self, slot: usize) {
+        self.ask(RequestKind::Thaw, slot, 0.0);
+    }
+    fn emulated(&self) -> bool {
+        false
+    }
+}
+
+impl Executor for Wire<'_> {
+    fn stopped(&self) -> bool {
+        self.stop
+    }
+
+    fn prepare(&mut self, swarm: &mut Swarm, stopping: bool) -> Result<bool, String> {
+        if stopping {
+            // No process is started for a run that ends now (the bodies were
+            // added all the same, as in `swarm sim`).
+            self.requests
+                .retain(|r| !matches!(RequestKind::try_from(r.kind), Ok(RequestKind::Spawn | RequestKind::Restart)));
+        }
+        self.flush()?;
+        // Lockstep: a new or restarted robot acts from this very tick, as in
+        // `swarm sim`. Realtime: it acts once it is up.
+        if stopping || self.mode != Mode::Lockstep || self.waiting(&swarm.world).is_empty() {
+            return Ok(false);
+        }
+        let missing = self.wait_ready(&mut swarm.world)?;
+        if self.stop {
+            return Ok(true);
+        }
+        for slot in missing {
+            eprintln!("robot {slot} did not start within {} s: counted as lost", self.ready_timeout.as_secs_f64());
+            swarm.world.alive[slot] = false;
+            self.tally.lost += 1;
+        }
+        Ok(false)
+    }
+
+    fn windows(&mut self, active: &[usize], events: usize) {
+        self.windows.active.clear();
+        self.windows.active.extend_from_slice(active);
+        self.windows.per_event.resize_with(events, Durations::default);
+    }
+
+    fn detections(&mut self) -> Vec<(usize, f64)> {
+        std::mem::take(&mut self.detected)
+    }
+
+    fn finish(&mut self, swarm: &mut Swarm) -> Result<(), String> {
+        self.loop_end = Some(Instant::now());
+        // Process faults of the last ticks: wait a little for the supervisor
+        // to confirm them, so every event gets its detection time.
+        let settle = Instant::now() + Duration::from_millis(500);
+        while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
+            self.ports.pump(self.waitset, settle.saturating_duration_since(Instant::now()), &mut self.inbox)?;
+            self.admin(&mut swarm.world, None);
+            self.inbox.commands.clear();
+        }
+        // Tell every robot to stop: also a process the scenario started for a
+        // body that is gone by now.
+        for slot in 0..swarm.world.len() {
+            let _ = self.ports.stop(slot);
+        }
+        Ok(())
+    }
+
+    fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
+        self.windows.per_event.get(stat).map(|d| d.stats())
+    }
+}
