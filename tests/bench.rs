@@ -16,7 +16,7 @@ use std::time::Duration;
 
 mod common;
 use common::swarm;
-use swarm_runtime::transport::{Namespace, sys};
+use swarm_transport::{Namespace, sys};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

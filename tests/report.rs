@@ -156,7 +156,7 @@ fn links(md: &str) -> Vec<String> {
 fn report_writes_every_file_it_lists() {
     let (_d, out) = sim_dir();
     // A latency file as `swarm run` leaves it.
-    let mut l = swarm_runtime::latency::Latency::new(12);
+    let mut l = swarm_core::latency::Latency::new(12);
     for i in 1..=600u64 {
         l.record_loop((i % 12) as usize, 20_000 + 37 * i * i);
     }

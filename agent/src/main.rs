@@ -4,8 +4,11 @@
 //! process reads `SLOT HEADING_BITS` on stdin when it is wanted.
 
 use std::process::ExitCode;
-use swarm_agent::process::{AgentArgs, Misbehave, run};
-use swarm_runtime::transport::Namespace;
+use std::sync::Arc;
+use swarm_formation::FormationBrain;
+use swarm_formation::spec::RobotSpec;
+use swarm_transport::Namespace;
+use swarm_transport::agent::{AgentArgs, Misbehave, prepare, run};
 
 fn parse() -> Result<AgentArgs, String> {
     let mut it = std::env::args().skip(1);
@@ -55,11 +58,21 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(&args) {
+    match serve(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("swarm-agent (slot {:?}): {e}", args.slot);
             ExitCode::FAILURE
         }
     }
+}
+
+/// The formation robot: its spec (shapes and parameters) read before it is
+/// needed, so a standby process joins without reading a file.
+fn serve(args: &AgentArgs) -> Result<(), String> {
+    prepare(args)?;
+    let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
+    let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
+    let shapes = Arc::new(spec.gray_shapes()?);
+    run(args, |heading| FormationBrain::new(spec.params(heading), shapes))
 }

@@ -209,7 +209,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             let mut bad = Vec::new();
             for m in &misbehave {
                 match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
-                    Some((slot, what)) if swarm_agent::process::Misbehave::parse(what).is_some() => {
+                    Some((slot, what)) if swarm_transport::agent::Misbehave::parse(what).is_some() => {
                         bad.push(Misbehaviour { slot, what: what.to_string() })
                     }
                     _ => {
@@ -280,7 +280,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             let args = crate::run::physics::PhysicsArgs {
                 config,
                 over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)), out, scenario },
-                namespace: swarm_runtime::transport::Namespace::from_parts(&prefix, &root),
+                namespace: swarm_transport::Namespace::from_parts(&prefix, &root),
                 parent,
                 report,
             };
@@ -316,8 +316,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                 let mut csv = String::from("x,y,pcx,pcy,phi\n");
                 for (i, p) in out.world.position.iter().enumerate() {
                     if out.world.alive[i] {
-                        let c =
-                            out.broadcasts[i].map(|b| swarm_agent::formation::brain::decode(&b)).unwrap_or_default();
+                        let c = out.broadcasts[i].map(|b| swarm_formation::brain::decode(&b)).unwrap_or_default();
                         csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
                     }
                 }

@@ -7,10 +7,10 @@ use crate::error::{InputError, line_col};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use swarm_agent::formation::negotiation::{Gains, Protocol};
-use swarm_agent::formation::{BinaryGrid, GrayShape, Params};
-use swarm_runtime::reference::{ReferencePath, Trajectory};
-use swarm_runtime::world::Limits;
+use swarm_core::reference::{ReferencePath, Trajectory};
+use swarm_core::world::Limits;
+use swarm_formation::negotiation::{Gains, Protocol};
+use swarm_formation::{BinaryGrid, GrayShape, Params};
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -693,12 +693,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         max_robots,
         ready_timeout,
     };
-    if (rb.max_neighbours as usize) > swarm_runtime::transport::MAX_NEIGHBOURS {
+    if (rb.max_neighbours as usize) > swarm_transport::MAX_NEIGHBOURS {
         return Err(ck.err(
             &["robot", "max_neighbours"],
             format!(
                 "`robot.max_neighbours` is at most {} (the sense message's capacity)",
-                swarm_runtime::transport::MAX_NEIGHBOURS
+                swarm_transport::MAX_NEIGHBOURS
             ),
         ));
     }

@@ -4,16 +4,16 @@ use crate::config::{Experiment, InitialHeading};
 use crate::output::rundir::RunWriter;
 use crate::scenario::{Driver, Processes, Stage};
 use serde::{Deserialize, Serialize};
-use swarm_agent::formation::brain::decode;
-use swarm_agent::formation::metrics::{FormationMetrics, measure};
-use swarm_agent::formation::negotiation::Interpretation;
-use swarm_agent::formation::{FormationBrain, Params};
-use swarm_runtime::latency::HopStats;
-use swarm_runtime::metrics::{Contacts, SwarmStats, swarm_stats};
-use swarm_runtime::rng::Rng;
-use swarm_runtime::tick::{Exchange, InProcess, Neighbourhoods, Outgoing, Reply, Swarm, Tick, checksum};
-use swarm_runtime::world::{World, cluster};
-use swarm_runtime::{Payload, Reference, SimSetup};
+use swarm_core::latency::HopStats;
+use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
+use swarm_core::rng::Rng;
+use swarm_core::tick::{Exchange, InProcess, Neighbourhoods, Outgoing, Reply, Swarm, Tick, checksum};
+use swarm_core::world::{World, cluster};
+use swarm_core::{Payload, Reference, SimSetup};
+use swarm_formation::brain::decode;
+use swarm_formation::metrics::{FormationMetrics, measure};
+use swarm_formation::negotiation::Interpretation;
+use swarm_formation::{FormationBrain, Params};
 
 /// Negotiation error below which the interpretations count as settled, m.
 pub const SETTLED_ERROR_M: f64 = 0.1;

@@ -26,8 +26,8 @@ use crate::config::locate;
 use crate::error::{InputError, line_col};
 use serde::Deserialize;
 use std::path::Path;
-use swarm_runtime::tick::Swarm;
-use swarm_runtime::world::World;
+use swarm_core::tick::Swarm;
+use swarm_core::world::World;
 
 /// What an event does.
 #[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
@@ -486,7 +486,7 @@ pub struct Engine {
     pub scenario: Scenario,
     state: Vec<EventState>,
     ending: Vec<(f64, Ending)>,
-    rng: swarm_runtime::rng::Rng,
+    rng: swarm_core::rng::Rng,
     firings: usize,
 }
 
@@ -494,7 +494,7 @@ impl Engine {
     pub fn new(scenario: Scenario, run_seed: u64) -> Engine {
         let seed = scenario.seed.unwrap_or(run_seed);
         let state = vec![EventState::default(); scenario.events.len()];
-        Engine { scenario, state, ending: Vec::new(), rng: swarm_runtime::rng::Rng::stream(seed, 21), firings: 0 }
+        Engine { scenario, state, ending: Vec::new(), rng: swarm_core::rng::Rng::stream(seed, 21), firings: 0 }
     }
 
     fn fired_at(&self, name: &str) -> Option<f64> {
@@ -705,7 +705,7 @@ pub struct EventStats {
     /// `swarm run`: the control loop's latency (sense published -> command
     /// received) within the event's window, µs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub loop_us: Option<swarm_runtime::latency::HopStats>,
+    pub loop_us: Option<swarm_core::latency::HopStats>,
     #[serde(skip)]
     open: bool,
 }
@@ -749,7 +749,7 @@ pub fn placements(
     live: &[(usize, [f64; 2])],
     r_sense: f64,
     r_body: f64,
-    rng: &mut swarm_runtime::rng::Rng,
+    rng: &mut swarm_core::rng::Rng,
 ) -> Vec<[f64; 2]> {
     let mut taken: Vec<[f64; 2]> = live.iter().map(|l| l.1).collect();
     let k = taken.len().max(1) as f64;
@@ -805,7 +805,7 @@ pub fn placements(
 }
 
 /// The initial heading interpretation of a robot that joins or restarts.
-fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_runtime::rng::Rng) -> f64 {
+fn fresh_heading(exp: &crate::config::Experiment, rng: &mut swarm_core::rng::Rng) -> f64 {
     match exp.init_heading {
         crate::config::InitialHeading::Fixed(a) => a,
         crate::config::InitialHeading::Random => rng.range(-std::f64::consts::PI, std::f64::consts::PI),
@@ -889,7 +889,7 @@ pub struct Driver {
     pub engine: Engine,
     pub records: Vec<EventRecord>,
     pub stats: Vec<EventStats>,
-    rng: swarm_runtime::rng::Rng,
+    rng: swarm_core::rng::Rng,
     pub added: u64,
     pub killed: u64,
     stopped: bool,
@@ -902,7 +902,7 @@ impl Driver {
             engine: Engine::new(scenario, exp.seed),
             records: Vec::new(),
             stats: Vec::new(),
-            rng: swarm_runtime::rng::Rng::stream(seed, 23),
+            rng: swarm_core::rng::Rng::stream(seed, 23),
             added: 0,
             killed: 0,
             stopped: false,
@@ -941,7 +941,7 @@ impl Driver {
         exp: &crate::config::Experiment,
         live: Option<&Live>,
     ) {
-        use swarm_runtime::faults::{LinkFault, Noise, Partition};
+        use swarm_core::faults::{LinkFault, Noise, Partition};
         let t = tick as f64 * exp.dt;
         for end in self.engine.endings(t) {
             match end.action {
@@ -1090,7 +1090,7 @@ mod driver_tests {
     use super::*;
     use crate::config::{Overrides, parse as parse_config};
     use crate::experiment::{Driven, Emulated, Observer, brain, drive as run, initial_swarm};
-    use swarm_runtime::tick::{InProcess, Swarm};
+    use swarm_core::tick::{InProcess, Swarm};
 
     fn experiment(robots: usize, seconds: f64, scenario: &str) -> crate::config::Experiment {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/x.toml");
@@ -1145,6 +1145,6 @@ mod driver_tests {
         let (a, sa) = drive(sc, 8, 2.0);
         let (b, sb) = drive(sc, 8, 2.0);
         assert_eq!(a.records, b.records);
-        assert_eq!(swarm_runtime::tick::checksum(&sa.world), swarm_runtime::tick::checksum(&sb.world));
+        assert_eq!(swarm_core::tick::checksum(&sa.world), swarm_core::tick::checksum(&sb.world));
     }
 }

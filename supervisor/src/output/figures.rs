@@ -12,8 +12,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use swarm_agent::formation::GrayShape;
-use swarm_agent::formation::gray::Placement;
+use swarm_formation::GrayShape;
+use swarm_formation::gray::Placement;
 
 const FONT: &str = "sans-serif";
 const CELL: RGBColor = RGBColor(176, 206, 240);

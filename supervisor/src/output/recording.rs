@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{Read, Write};
 use std::path::Path;
-use swarm_agent::formation::negotiation::Interpretation;
+use swarm_formation::negotiation::Interpretation;
 
 pub const MAGIC: [u8; 8] = *b"SWARMREC";
 /// The format version this build writes and reads.

@@ -352,7 +352,7 @@ mod tests {
 
     #[test]
     fn latency_file_round_trips_through_hdr() {
-        let mut l = swarm_runtime::latency::Latency::new(2);
+        let mut l = swarm_core::latency::Latency::new(2);
         for i in 1..=500u64 {
             l.record_loop((i % 2) as usize, i * 1000);
         }

@@ -22,8 +22,8 @@ use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use swarm_agent::formation::brain::decode;
-use swarm_runtime::{Payload, Reference, World};
+use swarm_core::{Payload, Reference, World};
+use swarm_formation::brain::decode;
 
 /// Names the run directory format.
 pub const FORMAT: &str = "swarm-run";

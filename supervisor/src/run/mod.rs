@@ -21,9 +21,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use swarm_agent::spec::RobotSpec;
-use swarm_runtime::latency::{Durations, HopStats};
-use swarm_runtime::transport::{self, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, sys};
+use swarm_core::latency::{Durations, HopStats};
+use swarm_formation::spec::RobotSpec;
+use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, sys};
 
 type Svc = ipc::Service;
 

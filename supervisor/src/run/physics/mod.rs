@@ -1,7 +1,7 @@
 //! The physics process of `swarm run`: owns the world, runs the medium, and
 //! exchanges sense and command messages with the agent processes over
 //! iceoryx2. It runs the experiment's one loop ([`drive`]) with its own
-//! [`Exchange`](swarm_runtime::tick::Exchange), [`wire::Wire`], so a lockstep
+//! [`Exchange`](swarm_core::tick::Exchange), [`wire::Wire`], so a lockstep
 //! run without deadline misses is bit-identical to `swarm sim` by
 //! construction.
 
@@ -16,8 +16,8 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use swarm_runtime::latency::{HOPS, Hop, HopStats};
-use swarm_runtime::transport::{Namespace, sys};
+use swarm_core::latency::{HOPS, Hop, HopStats};
+use swarm_transport::{Namespace, sys};
 use wire::Wire;
 
 fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {

@@ -8,8 +8,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::time::Duration;
-use swarm_runtime::Neighbour;
-use swarm_runtime::transport::{self, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
+use swarm_core::Neighbour;
+use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
 
 pub type Svc = ipc::Service;
 

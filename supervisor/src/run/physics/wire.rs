@@ -9,10 +9,10 @@ use crate::experiment::Executor;
 use crate::scenario::Processes;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
-use swarm_runtime::latency::{Durations, Hop, HopStats, Latency};
-use swarm_runtime::tick::{Exchange, Outgoing, Reply, Swarm};
-use swarm_runtime::transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, SenseHeader, sys};
-use swarm_runtime::world::World;
+use swarm_core::latency::{Durations, Hop, HopStats, Latency};
+use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
+use swarm_core::world::World;
+use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, SenseHeader, sys};
 
 /// A process fault the supervisor has not confirmed yet.
 #[derive(Clone, Copy, Debug)]

@@ -13,7 +13,7 @@
 //! acceleration and a fixed-size [`Payload`] broadcast to whoever senses it next).
 //!
 //! ```
-//! use swarm_runtime::{Behaviour, Command, Sense, Payload};
+//! use swarm_core::{Behaviour, Command, Sense, Payload};
 //!
 //! /// Moves towards the centroid of what it senses.
 //! struct Gather;
@@ -39,7 +39,6 @@ pub mod metrics;
 pub mod reference;
 pub mod rng;
 pub mod tick;
-pub mod transport;
 pub mod world;
 
 pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};

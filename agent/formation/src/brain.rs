@@ -4,7 +4,7 @@ use super::forces;
 use super::gray::{GrayShape, Placement};
 use super::negotiation::{self, Gains, Interpretation, Protocol, RefState};
 use std::sync::Arc;
-use swarm_runtime::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense};
+use swarm_core::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense};
 
 /// Every parameter of the algorithm; `Default` gives the paper's simulation
 /// values.
@@ -125,9 +125,9 @@ impl Behaviour for FormationBrain {
 
 #[cfg(test)]
 mod tests {
-    use super::super::shape::BinaryGrid;
     use super::*;
-    use swarm_runtime::Neighbour;
+    use crate::shape::BinaryGrid;
+    use swarm_core::Neighbour;
 
     #[test]
     fn payload_round_trips() {

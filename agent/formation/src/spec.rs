@@ -2,8 +2,8 @@
 //! nothing about any other robot. Serialised by the supervisor, read by
 //! `swarm-agent`.
 
-use crate::formation::negotiation::{Gains, Protocol};
-use crate::formation::{BinaryGrid, GrayShape, Params};
+use crate::negotiation::{Gains, Protocol};
+use crate::{BinaryGrid, GrayShape, Params};
 use serde::{Deserialize, Serialize};
 
 /// The robot's knowledge, as a file.

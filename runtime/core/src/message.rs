@@ -4,7 +4,8 @@
 //! multi-process runtime writes them straight into shared-memory samples
 //! (`ZeroCopySend`).
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Number of `f64` words in a broadcast payload (96 bytes).
 pub const PAYLOAD_WORDS: usize = 12;

@@ -156,8 +156,8 @@ pub fn aligning<'a>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::shape::BinaryGrid;
     use super::*;
+    use crate::shape::BinaryGrid;
 
     fn shape(ascii: &str, h: u32) -> GrayShape {
         GrayShape::new(&BinaryGrid::parse_ascii(ascii).unwrap(), h)

@@ -1,14 +1,12 @@
-//! The agent process: one robot's brain behind its own iceoryx2 ports. It
-//! sleeps on its sense event, acts on each sense message and answers with a
-//! command. It knows its own topics and nothing of any other robot.
+//! The agent loop: one robot's brain, any [`Behaviour`], behind its own
+//! iceoryx2 ports. It sleeps on its sense event, acts on each sense message
+//! and answers with a command. It knows its own topics and nothing of any
+//! other robot.
 
-use crate::formation::FormationBrain;
-use crate::spec::RobotSpec;
+use crate::{self as transport, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
 use iceoryx2::prelude::*;
-use std::sync::Arc;
-use swarm_runtime::Neighbour;
-use swarm_runtime::transport::{self, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
-use swarm_runtime::{Behaviour, Command};
+use swarm_core::Neighbour;
+use swarm_core::{Behaviour, Command};
 
 /// Test-only ways to misbehave, so the runtime's defences can be checked.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -38,6 +36,8 @@ impl Misbehave {
 /// How the agent was started.
 #[derive(Clone, Debug)]
 pub struct AgentArgs {
+    /// What the robot is told (its behaviour's parameters; read by the
+    /// behaviour's own binary).
     pub spec: std::path::PathBuf,
     /// `None`: a standby process, told its slot and heading on stdin.
     pub slot: Option<usize>,
@@ -56,14 +56,17 @@ fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
     move |e| format!("{what}: {e:?}")
 }
 
-/// Runs the robot until physics says stop, or its parent dies.
-pub fn run(args: &AgentArgs) -> Result<(), String> {
+/// What every agent process does first: drop descriptors it inherited and
+/// die with the supervisor that started it.
+pub fn prepare(args: &AgentArgs) -> Result<(), String> {
     sys::close_inherited_fds()?;
-    sys::die_with_parent(args.parent)?;
-    let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let shapes = Arc::new(spec.gray_shapes()?);
+    sys::die_with_parent(args.parent)
+}
 
+/// Runs the robot until physics says stop, or its parent dies. `brain`
+/// makes its behaviour once its initial heading interpretation is known
+/// (at once, or when a standby process is given its slot).
+pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), String> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
         .config(&config)
@@ -91,7 +94,7 @@ pub fn run(args: &AgentArgs) -> Result<(), String> {
             None => return Ok(()),
         },
     };
-    let mut brain = FormationBrain::new(spec.params(heading), shapes);
+    let mut brain = brain(heading);
     let sense_svc = node
         .service_builder(&transport::service(&transport::sense_topic(slot))?)
         .publish_subscribe::<[Neighbour]>()

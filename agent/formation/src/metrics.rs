@@ -3,7 +3,7 @@
 
 use super::gray::{GrayShape, Placement};
 use super::negotiation::Interpretation;
-use swarm_runtime::Reference;
+use swarm_core::Reference;
 
 /// Formation quality at one instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -84,8 +84,8 @@ pub fn measure(
 
 #[cfg(test)]
 mod tests {
-    use super::super::shape::BinaryGrid;
     use super::*;
+    use crate::shape::BinaryGrid;
 
     #[test]
     fn entering_and_coverage_of_a_placed_swarm() {

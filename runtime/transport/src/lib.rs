@@ -1,0 +1,25 @@
+//! The transport of the multi-process runtime: iceoryx2 namespaces, service
+//! names, the wire messages, the system calls ([`sys`]) and the agent loop
+//! ([`agent`]). This crate is the runtime's I/O edge; `swarm-core` stays pure.
+//!
+//! Topics (all inside one run's namespace):
+//! - `sense/<slot>` (pub-sub, physics → agent) and `sense/<slot>/wake` (event):
+//!   each robot's own sense: a [`SenseHeader`] (user header) and a slice of
+//!   exactly as many [`Neighbour`](swarm_core::Neighbour)s as it senses, written by the medium straight
+//!   into the loaned sample;
+//! - `cmd` (pub-sub, every agent → physics) and `cmd/wake` (event): [`CmdMsg`];
+//! - `control` (pub-sub, supervisor → physics) and `control/wake` (event):
+//!   [`ControlMsg`] (a robot is gone, stop);
+//! - `request` (pub-sub, physics → supervisor) and `request/wake` (event):
+//!   [`ProcRequest`] (a scenario's process actions: spawn, kill, freeze, thaw,
+//!   restart).
+
+#![deny(unsafe_code)]
+
+pub mod agent;
+pub mod namespace;
+pub mod sys;
+pub mod wire;
+
+pub use namespace::*;
+pub use wire::*;
