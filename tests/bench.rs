@@ -84,7 +84,7 @@ fn read_csv(path: &Path) -> Figures {
     assert_eq!(lines.next(), Some("section,n,metric,value,note"));
     let mut out = Figures::new();
     for line in lines {
-        let f = swarm_supervisor::output::rundir::csv_fields(line);
+        let f = swarm_output::rundir::csv_fields(line);
         assert_eq!(f.len(), 5, "{line}");
         let value = (!f[3].is_empty()).then(|| f[3].parse::<f64>().unwrap_or_else(|e| panic!("{line}: {e}")));
         let key = (f[0].clone(), f[1].clone(), f[2].clone());

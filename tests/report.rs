@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
-use swarm_supervisor::output::recording::{self, Frame, Header, Interp, RobotState};
+use swarm_output::recording::{self, Frame, Header, Interp, RobotState};
 
 mod common;
 use common::swarm;

@@ -211,7 +211,7 @@ fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let comm = |p: &u32| std::fs::read_to_string(format!("/proc/{p}/comm")).unwrap_or_default();
-    let physics = children_of(pid).into_iter().find(|p| comm(p).trim() == "swarm").expect("physics runs");
+    let physics = children_of(pid).into_iter().find(|p| comm(p).trim() == "swarm-physics").expect("physics runs");
     std::thread::sleep(Duration::from_millis(500));
     Command::new("kill").args(["-STOP", &physics.to_string()]).status().unwrap();
     std::thread::sleep(Duration::from_millis(300));

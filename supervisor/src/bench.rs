@@ -21,16 +21,16 @@
 //! a table on stdout. A part that cannot be measured says `n/a` and why; the
 //! bench itself only fails on bad input (exit 2) or when it cannot write.
 
-use crate::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides};
-use crate::error::InputError;
-use crate::experiment::simulate;
-use crate::output::rundir;
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use swarm_experiment::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides};
+use swarm_experiment::error::InputError;
+use swarm_experiment::in_process::simulate;
+use swarm_output::rundir;
 
 /// Share of robot-ticks that must meet the deadline for a size to count as
 /// realtime-capable.
@@ -205,7 +205,7 @@ fn find_config(given: Option<&Path>) -> Result<PathBuf, InputError> {
 
 /// `swarm-fanout`, next to the running `swarm`.
 fn fanout_binary() -> Result<PathBuf, InputError> {
-    crate::run::sibling_binary("swarm-fanout", "the raw fan-out baseline")
+    crate::supervise::sibling_binary("swarm-fanout", "the raw fan-out baseline")
 }
 
 // ---------------------------------------------------------------------------
@@ -543,10 +543,6 @@ fn rss_pss(pid: u32) -> Option<(u64, u64)> {
     Some((field("Rss:")?, field("Pss:")?))
 }
 
-fn is_physics(pid: u32) -> bool {
-    std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| c.split(|b| *b == 0).nth(1) == Some(b"physics"))
-}
-
 fn run_to_end(cmd: &mut Command) -> Result<Finished, String> {
     Running::spawn(cmd)?.finish()
 }
@@ -583,7 +579,7 @@ fn run_sampled(
         {
             let at_s = f.elapsed().as_secs_f64();
             let procs = kids.iter().filter_map(|&p| rss_pss(p)).collect();
-            let physics = children_named(child.pid(), "swarm").into_iter().find(|&p| is_physics(p)).and_then(rss_pss);
+            let physics = children_named(child.pid(), "swarm-physics").into_iter().next().and_then(rss_pss);
             got = Some(Sampled { procs, physics, at_s });
             break;
         }
@@ -1327,7 +1323,7 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     for w in &exp.warnings {
         eprintln!("{w}");
     }
-    crate::run::agent_binary()?;
+    crate::supervise::agent_binary()?;
     let fanout = fanout_binary()?;
     let exe = std::env::current_exe().map_err(|e| InputError::new(None, format!("cannot locate swarm itself: {e}")))?;
     let dir = rundir::claim(out, "bench")?;

@@ -1,15 +1,16 @@
 //! The `swarm` command line. Exit codes: 0 ok, 1 the run failed, 2 bad input.
 
-use crate::config::{self, Experiment, Mode, Overrides};
-use crate::error::InputError;
-use crate::experiment::{Summary, simulate_recorded};
-use crate::figure;
-use crate::output::{export, figures, progress, report, rundir};
-use crate::run::{Misbehaviour, RunError};
-use crate::trials::{Spread, TrialsReport, run_trials};
+use crate::supervise::{Misbehaviour, RunError};
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use swarm_experiment::config::{self, Experiment, Mode, Overrides};
+use swarm_experiment::error::InputError;
+use swarm_experiment::in_process::simulate_recorded;
+use swarm_experiment::observer::Summary;
+use swarm_experiment::trials::{Spread, TrialsReport, run_trials};
+use swarm_output::figure;
+use swarm_output::{export, figures, progress, report, rundir};
 
 #[derive(Parser, Debug)]
 #[command(name = "swarm", version, about = "A multi-process runtime for robot swarms")]
@@ -36,33 +37,6 @@ pub enum Command {
         /// Test only: make one robot misbehave, SLOT:crash@TICK, SLOT:nan@TICK or SLOT:hang@TICK.
         #[arg(long, hide = true)]
         misbehave: Vec<String>,
-    },
-    /// The physics process of a run (started by `swarm run`).
-    #[command(hide = true)]
-    Physics {
-        config: PathBuf,
-        #[arg(long)]
-        prefix: String,
-        #[arg(long)]
-        root: String,
-        #[arg(long)]
-        parent: u32,
-        #[arg(long)]
-        report: PathBuf,
-        #[arg(long)]
-        mode: String,
-        #[arg(long)]
-        seed: Option<u64>,
-        #[arg(long)]
-        robots: Option<u64>,
-        #[arg(long)]
-        duration: Option<f64>,
-        #[arg(long)]
-        shape: Option<PathBuf>,
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long)]
-        scenario: Option<PathBuf>,
     },
     /// Run seeded trials of an experiment (on every core) and report statistics.
     Trials {
@@ -225,7 +199,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
             let fresh = common.out.is_none();
             let dir = prepare_run_dir(&common, &exp, &over, "run")?;
             over.out = Some(dir.clone());
-            match crate::run::run(&common.config, &over, &bad) {
+            match crate::supervise::run(&exp, Some(&dir), &bad) {
                 Ok(mut s) => {
                     s.summary.run_dir = Some(dir.display().to_string());
                     rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
@@ -263,52 +237,26 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
                 }
             }
         }
-        Command::Physics {
-            config,
-            prefix,
-            root,
-            parent,
-            report,
-            mode,
-            seed,
-            robots,
-            duration,
-            shape,
-            out,
-            scenario,
-        } => {
-            let args = crate::run::physics::PhysicsArgs {
-                config,
-                over: Overrides { seed, robots, shape, duration, mode: Some(parse_mode(&mode)), out, scenario },
-                namespace: swarm_transport::Namespace::from_parts(&prefix, &root),
-                parent,
-                report,
-            };
-            match crate::run::physics::run(&args) {
-                Ok(()) => Ok(ExitCode::SUCCESS),
-                Err(e) => {
-                    eprintln!("physics: {e}");
-                    Ok(ExitCode::from(1))
-                }
-            }
-        }
         Command::Sim { common } => {
             let exp = common.load()?;
             let over = common.overrides()?;
             let dir = prepare_run_dir(&common, &exp, &over, "sim")?;
             let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress());
             let ticks = exp.ticks() as f64;
-            let recorded = simulate_recorded(&exp, &dir, |f| bar.set_position((f * ticks).round() as u64));
-            bar.finish_and_clear();
-            let (mut out, mut obs) = match recorded {
-                Ok(r) => r,
+            let writer = match rundir::RunWriter::open(&dir, &exp) {
+                Ok(w) => w,
                 Err(e) => {
                     eprintln!("error: the run failed: {e}");
                     return Ok(ExitCode::from(1));
                 }
             };
+            let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
+            let (mut out, mut obs) = simulate_recorded(&exp, Box::new(writer), progress);
+            bar.finish_and_clear();
             out.summary.run_dir = Some(dir.display().to_string());
-            if let Err(e) = obs.finish_run(&out.summary, None) {
+            let written =
+                obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));
+            if let Err(e) = written {
                 eprintln!("error: the run failed: {e}");
                 return Ok(ExitCode::from(1));
             }

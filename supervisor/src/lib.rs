@@ -1,15 +1,11 @@
-//! The supervisor: configs, executors' set-up, trials and the `swarm` CLI.
+//! The `swarm` binary's library: the CLI, the supervision of `swarm run`
+//! (spawning, reaping, the standby pool, signals) and `swarm bench`.
 //!
-//! The binary (`src/main.rs`) is a thin shell over this library so tests can
-//! call every piece directly.
+//! The binary (`src/main.rs`) is a thin shell over this library. What an
+//! experiment is and how it runs lives in `swarm-experiment`; what a run
+//! leaves behind in `swarm-output`; the physics process in `swarm-physics`.
 #![deny(unsafe_code)]
 
 pub mod bench;
 pub mod cli;
-pub mod config;
-pub mod error;
-pub mod experiment;
-pub mod output;
-pub mod run;
-pub mod scenario;
-pub mod trials;
+pub mod supervise;

@@ -8,7 +8,7 @@ use swarm_core::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense};
 
 /// Every parameter of the algorithm; `Default` gives the paper's simulation
 /// values.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Params {
     pub r_sense: f64,
     pub r_avoid: f64,

@@ -17,7 +17,7 @@ pub struct Interpretation {
 }
 
 /// Gains of the negotiation.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Gains {
     pub c1: f64,
     pub mu1: f64,
@@ -26,7 +26,7 @@ pub struct Gains {
 }
 
 /// Which protocol runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Protocol {
     /// Eqs. (2)–(3): converge to the mean of the initial interpretations.
     Stationary,

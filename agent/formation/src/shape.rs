@@ -7,7 +7,7 @@ use std::fmt;
 pub const MAX_PIXELS: u64 = 16_000_000;
 
 /// A binary grid: `black[y * width + x]`, row `y = 0` at the bottom.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct BinaryGrid {
     pub width: usize,
     pub height: usize,

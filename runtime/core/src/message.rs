@@ -7,6 +7,9 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
+/// Upper bound of `robot.max_neighbours`, the capacity of a sense message.
+pub const MAX_NEIGHBOURS: usize = 1024;
+
 /// Number of `f64` words in a broadcast payload (96 bytes).
 pub const PAYLOAD_WORDS: usize = 12;
 

@@ -4,7 +4,7 @@ use crate::message::Reference;
 
 /// Where the formation should be, as a function of time. The heading is
 /// `heading + turn_rate · t` for every kind.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Trajectory {
     /// A fixed point.
     Fixed { position: [f64; 2] },
@@ -18,7 +18,7 @@ pub enum Trajectory {
 }
 
 /// A trajectory with its heading profile.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReferencePath {
     pub trajectory: Trajectory,
     pub heading: f64,

@@ -4,12 +4,27 @@
 use crate::rng::Rng;
 
 /// Physical limits of every robot.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Limits {
     /// Speed clamp, m/s.
     pub max_speed: f64,
-    /// Acceleration clamp, m/s² (`f64::INFINITY` for none).
+    /// Acceleration clamp, m/s² (`f64::INFINITY` for none; `null` when
+    /// serialised, since JSON has no infinity).
+    #[serde(with = "unbounded")]
     pub max_accel: f64,
+}
+
+/// An `f64` bound whose infinity (no bound) is written as `None`.
+mod unbounded {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        v.is_finite().then_some(*v).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 /// Ground truth: one slot per body ever placed. A slot is the operator's handle

@@ -5,8 +5,7 @@ use iceoryx2::prelude::*;
 use swarm_core::message::{Command, Reference};
 use swarm_core::tick::Outgoing;
 
-/// Upper bound of `robot.max_neighbours`, the capacity of a sense sample.
-pub const MAX_NEIGHBOURS: usize = 1024;
+pub use swarm_core::message::MAX_NEIGHBOURS;
 
 /// A wire enum: sent as its `u32` (a message written by another process may
 /// hold any bits, and an enum with a bad discriminant in shared memory would

@@ -49,6 +49,38 @@ pub fn line_col(src: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
+/// Finds the span of `path` (keys; numbers index arrays of tables) in a TOML
+/// document, as a 1-based (line, column).
+pub fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
+    let doc = toml_edit::ImDocument::parse(src).ok()?;
+    let mut table: &dyn toml_edit::TableLike = doc.as_table();
+    let mut array: Option<&toml_edit::ArrayOfTables> = None;
+    let mut span = None;
+    for seg in path {
+        match (array, seg.parse::<usize>()) {
+            (Some(a), Ok(i)) => {
+                let Some(t) = a.get(i) else { break };
+                span = t.span().or(span);
+                table = t;
+                array = None;
+            }
+            _ => {
+                let Some((k, v)) = table.get_key_value(seg) else {
+                    break;
+                };
+                span = v.span().or(k.span()).or(span);
+                array = v.as_array_of_tables();
+                match v.as_table_like() {
+                    Some(t) => table = t,
+                    None if array.is_some() => {}
+                    None => break,
+                }
+            }
+        }
+    }
+    span.map(|s| line_col(src, s.start))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,9 +3,9 @@
 
 use super::figures::{self, HopHistogram, Negotiation, Timeline};
 use super::rundir::RunDir;
-use crate::config::InitialHeading;
 use crate::figure;
 use std::fmt::Write as _;
+use swarm_experiment::config::InitialHeading;
 
 pub const REPORT: &str = "report.md";
 

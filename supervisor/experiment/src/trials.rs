@@ -2,7 +2,8 @@
 //! statistics of Fig. 3(b).
 
 use crate::config::Experiment;
-use crate::experiment::{Summary, simulate};
+use crate::in_process::simulate;
+use crate::observer::Summary;
 use serde::Serialize;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -4,14 +4,14 @@
 
 use super::ports::{Inbox, Ports, Svc};
 use super::{EventWindows, MAX_LAG};
-use crate::config::Mode;
-use crate::experiment::Executor;
-use crate::scenario::Processes;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
 use swarm_core::world::World;
+use swarm_experiment::config::{Experiment, Mode};
+use swarm_experiment::drive::Executor;
+use swarm_experiment::driver::Processes;
 use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, SenseHeader, sys};
 
 /// A process fault the supervisor has not confirmed yet.
@@ -122,7 +122,7 @@ impl<'a> Wire<'a> {
         waitset: &'a WaitSet<Svc>,
         control_only: &'a WaitSet<Svc>,
         timer: &'a sys::Timer,
-        exp: &crate::config::Experiment,
+        exp: &Experiment,
     ) -> Wire<'a> {
         let rt = exp.runtime;
         Wire {

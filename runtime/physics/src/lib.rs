@@ -4,12 +4,11 @@
 //! [`Exchange`](swarm_core::tick::Exchange), [`wire::Wire`], so a lockstep
 //! run without deadline misses is bit-identical to `swarm sim` by
 //! construction.
+#![deny(unsafe_code)]
 
 mod ports;
 mod wire;
 
-use crate::config::{self, Experiment, Mode, Overrides};
-use crate::experiment::{Driven, Observer, Summary, drive, initial_swarm};
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -17,6 +16,11 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{HOPS, Hop, HopStats};
+use swarm_experiment::config::{Experiment, Mode};
+use swarm_experiment::drive::{Driven, drive};
+use swarm_experiment::observer::{Observer, Summary};
+use swarm_experiment::start::initial_swarm;
+use swarm_output::rundir::RunWriter;
 use swarm_transport::{Namespace, sys};
 use wire::Wire;
 
@@ -27,8 +31,8 @@ fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
 /// How the supervisor started the physics process.
 #[derive(Clone, Debug)]
 pub struct PhysicsArgs {
-    pub config: PathBuf,
-    pub over: Overrides,
+    /// Where the run directory is (made ready by the supervisor).
+    pub out: Option<PathBuf>,
     pub namespace: Namespace,
     pub parent: u32,
     pub report: PathBuf,
@@ -113,12 +117,10 @@ pub struct PhysicsReport {
 /// to answer (each stall would otherwise cost every robot stall/dt ticks).
 pub(crate) const MAX_LAG: Duration = Duration::from_millis(2);
 
-/// Runs the physics process to the end of the experiment (or a stop).
-pub fn run(args: &PhysicsArgs) -> Result<(), String> {
-    sys::close_inherited_fds()?;
-    sys::die_with_parent(args.parent)?;
-    let exp = config::load(&args.config, &args.over).map_err(|e| e.to_string())?;
-    let report = simulate(&exp, &args.namespace, args.over.out.as_deref())?;
+/// Runs the physics process to the end of `exp` (or a stop). The
+/// supervisor resolved the experiment and handed it over on stdin.
+pub fn run(args: &PhysicsArgs, exp: &Experiment) -> Result<(), String> {
+    let report = simulate(exp, &args.namespace, args.out.as_deref())?;
     let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
     std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
 }
@@ -162,14 +164,17 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             rt.ready_timeout
         ));
     }
-    let mut obs = Observer::new(exp).recording_into(exp, out)?;
+    let mut obs = Observer::new(exp);
+    if let Some(dir) = out {
+        obs = obs.recording(Box::new(RunWriter::open(dir, exp)?));
+    }
     let first_tick_ns = sys::monotonic_ns();
     let loop_start = Instant::now();
     wire.start_clock();
     let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut obs, started, |_| {})?;
     let tick_loop = wire.loop_end.unwrap_or_else(Instant::now) - loop_start;
     let histograms = wire.latency.serialize();
-    obs.finish_run(&summary, Some(&histograms))?;
+    obs.finish_run(Some(&histograms))?;
     let latency = &wire.latency;
     Ok(PhysicsReport {
         summary,

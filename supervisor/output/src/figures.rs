@@ -4,14 +4,14 @@
 
 use super::recording::{Frame, RobotState};
 use super::rundir::Event;
-use crate::config::{Experiment, InitialHeading};
-use crate::experiment::Sample;
-use crate::trials::TrialsReport;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use swarm_experiment::config::{Experiment, InitialHeading};
+use swarm_experiment::observer::Sample;
+use swarm_experiment::trials::TrialsReport;
 use swarm_formation::GrayShape;
 use swarm_formation::gray::Placement;
 
@@ -68,7 +68,7 @@ where
 #[macro_export]
 macro_rules! figure {
     ($dir:expr, $name:expr, $size:expr, $f:path, $($arg:expr),* $(,)?) => {
-        $crate::output::figures::render(
+        $crate::figures::render(
             $dir,
             $name,
             $size,
@@ -588,7 +588,7 @@ pub fn trials<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &TrialsRepor
             (16, 10),
         )
         .map_err(err)?;
-    type Pick = fn(&crate::experiment::Summary) -> Option<f64>;
+    type Pick = fn(&swarm_experiment::observer::Summary) -> Option<f64>;
     let figures: [(&str, &str, Pick); 6] = [
         ("convergence time", "s", |s| s.convergence_time_s),
         ("entering rate", "%", |s| Some(100.0 * s.entering_rate)),

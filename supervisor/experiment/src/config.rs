@@ -3,11 +3,12 @@
 //! Unknown keys are errors, and every error names the file, line and column.
 //! Shape files are resolved relative to the config file.
 
-use crate::error::{InputError, line_col};
+use crate::error::{InputError, line_col, locate};
+use crate::trajectory::{TrajectorySection, build_trajectory};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use swarm_core::reference::{ReferencePath, Trajectory};
+use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
 use swarm_formation::negotiation::{Gains, Protocol};
 use swarm_formation::{BinaryGrid, GrayShape, Params};
@@ -62,7 +63,7 @@ pub enum Missing {
 }
 
 /// The multi-process runtime's settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
 pub struct RuntimeSettings {
     pub mode: Mode,
     /// Seconds physics waits for a tick's commands (lockstep); realtime waits
@@ -188,86 +189,11 @@ enum HeadingInit {
 }
 
 /// How the robots' heading interpretations start.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
 pub enum InitialHeading {
     /// Uniform in [0, 2π), shifted so the mean is zero.
     Random,
     Fixed(f64),
-}
-
-/// A reference trajectory as written: the `[reference]` table (with
-/// `informed`) or a scenario's `trajectory` (without).
-#[derive(Deserialize, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-struct TrajectorySection {
-    /// Share of robots that are informed, in (0, 1]: `[reference]` only.
-    informed: Option<f64>,
-    kind: TrajectoryKind,
-    #[serde(default)]
-    position: [f64; 2],
-    #[serde(default)]
-    velocity: [f64; 2],
-    #[serde(default)]
-    drift: [f64; 2],
-    #[serde(default)]
-    amplitude: [f64; 2],
-    period: Option<f64>,
-    #[serde(default)]
-    phase: f64,
-    /// `[[t, x, y], ...]` for waypoints.
-    #[serde(default)]
-    points: Vec<[f64; 3]>,
-    #[serde(default)]
-    heading: f64,
-    #[serde(default)]
-    turn_rate: f64,
-}
-
-/// Builds a reference path; an error names the offending key.
-fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (&'static str, String)> {
-    let trajectory = match r.kind {
-        TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
-        TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
-        TrajectoryKind::Sinusoidal => match r.period {
-            Some(period) if period.is_finite() && period > 0.0 => Trajectory::Sinusoidal {
-                centre: r.position,
-                drift: r.drift,
-                amplitude: r.amplitude,
-                period,
-                phase: r.phase,
-            },
-            Some(p) => return Err(("period", format!("`period` must be a positive number, got {p}"))),
-            None => return Err(("kind", "a sinusoidal reference needs `period` (s)".into())),
-        },
-        TrajectoryKind::Waypoints => {
-            if r.points.is_empty() {
-                return Err(("kind", "a waypoints reference needs `points = [[t, x, y], ...]`".into()));
-            }
-            if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
-                return Err(("points", "waypoint times must increase".into()));
-            }
-            Trajectory::Waypoints { points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect() }
-        }
-    };
-    Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
-}
-
-/// A reference trajectory from a TOML table (a scenario's `trajectory`).
-pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, String> {
-    let section: TrajectorySection = value.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
-    if section.informed.is_some() {
-        return Err("`informed` belongs in the config's [reference], not in a scenario's trajectory".into());
-    }
-    build_trajectory(&section).map_err(|(key, msg)| format!("`{key}`: {msg}"))
-}
-
-#[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
-#[serde(rename_all = "kebab-case")]
-enum TrajectoryKind {
-    Fixed,
-    Linear,
-    Sinusoidal,
-    Waypoints,
 }
 
 fn d_dt() -> f64 {
@@ -331,8 +257,10 @@ fn d_k4() -> f64 {
 /// Most robots one `swarm run` handles (services are sized up front).
 pub const MAX_ROBOTS: usize = 2000;
 
-/// A checked, resolved experiment: what both executors need to run it.
-#[derive(Clone, Debug)]
+/// A checked, resolved experiment: what both executors need to run it. It
+/// crosses to the physics process as JSON once ([`Experiment::to_wire`],
+/// [`Experiment::from_wire`]); nothing is parsed or read from disk again.
+#[derive(Clone, Debug, serde::Serialize, Deserialize)]
 pub struct Experiment {
     pub config_path: PathBuf,
     /// The config file's text, as read.
@@ -357,6 +285,8 @@ pub struct Experiment {
     pub shape_files: Vec<PathBuf>,
     /// The binary grids the gray shapes were made from (what robots are told).
     pub grids: Vec<BinaryGrid>,
+    /// Made from `grids` (and rebuilt from them on the other side of the wire).
+    #[serde(skip)]
     pub shapes: Arc<Vec<GrayShape>>,
     /// `(tick, shape index)` switches after the first shape.
     pub targets: Vec<(u64, u32)>,
@@ -389,38 +319,18 @@ impl Experiment {
     pub fn ticks(&self) -> u64 {
         (self.duration / self.dt).round() as u64
     }
-}
 
-/// Finds the span of `path` (keys; numbers index arrays of tables) in a TOML
-/// document, as a 1-based (line, column).
-pub(crate) fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
-    let doc = toml_edit::ImDocument::parse(src).ok()?;
-    let mut table: &dyn toml_edit::TableLike = doc.as_table();
-    let mut array: Option<&toml_edit::ArrayOfTables> = None;
-    let mut span = None;
-    for seg in path {
-        match (array, seg.parse::<usize>()) {
-            (Some(a), Ok(i)) => {
-                let Some(t) = a.get(i) else { break };
-                span = t.span().or(span);
-                table = t;
-                array = None;
-            }
-            _ => {
-                let Some((k, v)) = table.get_key_value(seg) else {
-                    break;
-                };
-                span = v.span().or(k.span()).or(span);
-                array = v.as_array_of_tables();
-                match v.as_table_like() {
-                    Some(t) => table = t,
-                    None if array.is_some() => {}
-                    None => break,
-                }
-            }
-        }
+    /// The experiment as the physics process receives it.
+    pub fn to_wire(&self) -> String {
+        serde_json::to_string(self).expect("an experiment serialises")
     }
-    span.map(|s| line_col(src, s.start))
+
+    /// Reads [`Experiment::to_wire`]'s text back, with its gray shapes.
+    pub fn from_wire(text: &str) -> Result<Experiment, String> {
+        let mut exp: Experiment = serde_json::from_str(text).map_err(|e| format!("the resolved experiment: {e}"))?;
+        exp.shapes = Arc::new(exp.grids.iter().map(|g| GrayShape::new(g, exp.gray_levels)).collect());
+        Ok(exp)
+    }
 }
 
 struct Checker<'a> {
@@ -693,12 +603,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         max_robots,
         ready_timeout,
     };
-    if (rb.max_neighbours as usize) > swarm_transport::MAX_NEIGHBOURS {
+    if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
         return Err(ck.err(
             &["robot", "max_neighbours"],
             format!(
                 "`robot.max_neighbours` is at most {} (the sense message's capacity)",
-                swarm_transport::MAX_NEIGHBOURS
+                swarm_core::message::MAX_NEIGHBOURS
             ),
         ));
     }
@@ -752,7 +662,7 @@ mod tests {
     use super::*;
 
     fn shapes_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/x.toml")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml")
     }
 
     fn parse_str(src: &str) -> Result<Experiment, InputError> {

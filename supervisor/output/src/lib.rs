@@ -3,8 +3,10 @@
 //! ([`figures`], [`report`]), `swarm export` ([`export`]) and progress bars
 //! ([`progress`]).
 //!
-//! Only the supervisor does I/O: the runtime and the formation code stay pure,
-//! and the recording is taken from what the observer already sees.
+//! The runtime and the formation code stay pure; the recording is taken from
+//! what the observer already sees, through [`swarm_experiment::observer::Recorder`],
+//! which [`rundir::RunWriter`] implements.
+#![deny(unsafe_code)]
 
 pub mod export;
 pub mod figures;

@@ -15,14 +15,15 @@
 //! ```
 
 use super::recording::{self, Frame, Header, Interp, Recording, RobotState};
-use crate::config::{self, Experiment, Mode, Overrides};
-use crate::error::InputError;
-use crate::experiment::{Sample, start};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use swarm_core::{Payload, Reference, World};
+use swarm_experiment::config::{self, Experiment, Mode, Overrides};
+use swarm_experiment::error::InputError;
+use swarm_experiment::observer::{Observed, Recorder, Sample};
+use swarm_experiment::start::start;
 use swarm_formation::brain::decode;
 
 /// Names the run directory format.
@@ -183,7 +184,7 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
 }
 
 /// Writes the event history (`events.csv`), replacing what is there.
-pub fn write_events(dir: &Path, rows: &[crate::scenario::EventRecord]) -> Result<(), String> {
+pub fn write_events(dir: &Path, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
     let quote =
         |f: &str| if f.contains([',', '"']) { format!("\"{}\"", f.replace('"', "\"\"")) } else { f.to_string() };
     let mut text = format!("{EVENTS_HEADER}\n");
@@ -289,34 +290,31 @@ impl RunWriter {
     pub fn dir(&self) -> &Path {
         &self.dir
     }
+}
 
-    /// Records the state after `tick` ticks if it is a recording tick (or the last).
-    #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        tick: u64,
-        time: f64,
-        world: &World,
-        broadcasts: &[Option<Payload>],
-        target: u32,
-        reference: Option<&Reference>,
-        last: bool,
-    ) -> Result<(), String> {
-        if last || tick.is_multiple_of(self.every) {
-            self.recording.frame(&frame_of(tick, time, world, broadcasts, target, reference))?;
+impl Recorder for RunWriter {
+    /// Records the state after a tick if it is a recording tick (or the last).
+    fn observe(&mut self, at: &Observed) -> Result<(), String> {
+        if at.last || at.tick.is_multiple_of(self.every) {
+            let frame = frame_of(at.tick, at.time, at.world, at.broadcasts, at.target, at.reference);
+            self.recording.frame(&frame)?;
         }
         Ok(())
     }
 
-    pub fn sample(&mut self, s: &Sample) -> Result<(), String> {
+    fn sample(&mut self, s: &Sample) -> Result<(), String> {
         self.metrics.write_all(metrics_row(s).as_bytes()).map_err(|e| format!("{METRICS}: {e}"))
     }
 
-    /// Ends the run: the summary, and the latency histograms if there are any.
-    pub fn finish<S: Serialize>(&mut self, summary: &S, latency: Option<&str>) -> Result<(), String> {
+    fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
+        write_events(&self.dir, rows)
+    }
+
+    /// Ends the run: flushes, and writes the latency histograms if there are
+    /// any. `summary.json` is the caller's, who knows the final summary.
+    fn finish(&mut self, latency: Option<&str>) -> Result<(), String> {
         self.recording.flush()?;
         self.metrics.flush().map_err(|e| format!("{METRICS}: {e}"))?;
-        write_json(&self.dir.join(SUMMARY), summary)?;
         if let Some(text) = latency {
             std::fs::write(self.dir.join(LATENCY), text).map_err(io(&self.dir.join(LATENCY)))?;
         }

@@ -1,0 +1,146 @@
+//! The one loop both executors run: the scenario at each tick boundary, the
+//! core's tick through the executor, then the observer.
+
+use crate::config::Experiment;
+use crate::driver::{Driver, EventRecord, Processes, Stage};
+use crate::observer::{Observer, Summary};
+use swarm_core::latency::HopStats;
+use swarm_core::tick::{Exchange, Swarm, Tick};
+
+/// An executor: how one tick's senses and commands travel (the core's
+/// [`Exchange`]) and how a scenario's process side is carried out
+/// ([`Processes`]), plus the few moments of a run where the physics process
+/// has work of its own. [`drive`] is the one loop both executors run.
+pub trait Executor: Exchange + Processes {
+    /// The scenario has acted at this tick boundary (`stopping`: it asked
+    /// for the run to end). Physics sends its requests and, in lockstep,
+    /// waits for robots that are starting. True ends the run here.
+    fn prepare(&mut self, _swarm: &mut Swarm, _stopping: bool) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
+
+    /// Asked to stop already (a signal while the robots started): the run
+    /// ends before its first tick.
+    fn stopped(&self) -> bool {
+        false
+    }
+
+    /// The scenario events whose latency window is open this tick (indices
+    /// into the driver's stats), of `events` so far.
+    fn windows(&mut self, _active: &[usize], _events: usize) {}
+
+    /// Process faults confirmed since the last call: (event stat, seconds
+    /// from the fault to the supervisor knowing).
+    fn detections(&mut self) -> Vec<(usize, f64)> {
+        Vec::new()
+    }
+
+    /// The tick loop has ended: last confirmations, robots told to stop.
+    fn finish(&mut self, _swarm: &mut Swarm) -> Result<(), Self::Error> {
+        Ok(())
+    }
+
+    /// The control loop's latency inside scenario event `stat`'s window.
+    fn event_loop_us(&self, _stat: usize) -> Option<HopStats> {
+        None
+    }
+}
+
+/// How a driven run ended.
+pub struct Driven {
+    pub summary: Summary,
+    /// Whether it was stopped before its duration (a scenario's stop, a
+    /// signal, nobody left).
+    pub stopped: bool,
+    /// The scenario's event history (also in the run directory's events.csv).
+    pub records: Vec<EventRecord>,
+}
+
+/// Runs `exp` from `swarm` (at tick 0) to its end: the scenario at each tick
+/// boundary, the tick through `exec`, then the observer (metrics and the
+/// recording) and the scenario's conditions. The one loop of both executors.
+/// `started` is when the run began (for `wall_s`); `progress` gets the share
+/// done now and then.
+pub fn drive<X: Executor>(
+    exp: &Experiment,
+    swarm: &mut Swarm,
+    exec: &mut X,
+    obs: &mut Observer,
+    started: std::time::Instant,
+    mut progress: impl FnMut(f64),
+) -> Result<Driven, X::Error> {
+    let mut tick = Tick::new(&swarm.setup);
+    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
+    let ticks = exp.ticks();
+    let every = (ticks / 100).max(1);
+    let mut active = Vec::new();
+    let mut stopped = exec.stopped();
+    while swarm.tick < ticks && !stopped {
+        if let Some(d) = &mut driver {
+            let now = swarm.tick;
+            d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, obs.live().as_ref());
+            let end = exec.prepare(swarm, d.stopped())?;
+            for (stat, s) in exec.detections() {
+                d.detected(stat, s);
+            }
+            if d.stopped() || end {
+                stopped = true;
+                break;
+            }
+            let t = swarm.time();
+            active.clear();
+            active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
+            exec.windows(&active, d.stats.len());
+        }
+        let target = swarm.setup.target_at(swarm.tick);
+        stopped |= tick.run(swarm, exec)?;
+        // Nobody left to run (and no scenario to bring anyone): end here
+        // rather than tick an empty world.
+        stopped |= driver.is_none() && swarm.world.live_count() == 0;
+        let time = swarm.time();
+        let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
+        let last = swarm.tick == ticks || stopped;
+        obs.observe(
+            exp,
+            swarm.tick,
+            time,
+            &swarm.world,
+            &swarm.broadcasts,
+            tick.hoods(),
+            target,
+            reference.as_ref(),
+            last,
+        );
+        if let Some(d) = &mut driver {
+            for (stat, s) in exec.detections() {
+                d.detected(stat, s);
+            }
+            if let Some(live) = obs.live() {
+                d.after_tick(time, &live);
+            }
+        }
+        if swarm.tick.is_multiple_of(every) {
+            progress(swarm.tick as f64 / ticks as f64);
+        }
+    }
+    exec.finish(swarm)?;
+    let c = &swarm.counters;
+    let counters = (c.invalid_commands, c.neighbour_overflow);
+    let wall = started.elapsed().as_secs_f64();
+    let mut summary = obs.summary(exp, swarm.tick, swarm.time(), &swarm.world, counters, wall);
+    let mut records = Vec::new();
+    if let Some(mut d) = driver {
+        for (stat, s) in exec.detections() {
+            d.detected(stat, s);
+        }
+        obs.write_events(&d.records);
+        summary.events = d.stats;
+        for (i, e) in summary.events.iter_mut().enumerate() {
+            e.loop_us = exec.event_loop_us(i);
+        }
+        summary.robots_added = d.added;
+        summary.robots_killed = d.killed;
+        records = d.records;
+    }
+    Ok(Driven { summary, stopped, records })
+}

@@ -1,0 +1,489 @@
+//! Drives a scenario on a swarm: fires its events at tick boundaries and
+//! applies them, the world's side at once and the process side through the
+//! executor's [`Processes`].
+
+use crate::config::{Experiment, InitialHeading};
+use crate::scenario::{Action, Engine, Live, Place, Scenario};
+use crate::trajectory::parse_trajectory;
+use swarm_core::rng::Rng;
+use swarm_core::tick::Swarm;
+use swarm_core::world::World;
+
+/// One line of the event history (`events.csv`).
+#[derive(Clone, Debug, serde::Serialize, PartialEq)]
+pub struct EventRecord {
+    pub time: f64,
+    /// `start` or `end`.
+    pub phase: &'static str,
+    pub action: &'static str,
+    pub targets: usize,
+    pub selection: String,
+    pub outcome: String,
+}
+
+/// What an event did to the swarm, for the summary.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct EventStats {
+    pub event: usize,
+    pub name: Option<String>,
+    pub action: String,
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+    pub targets: usize,
+    /// From the fault to the supervisor knowing (process faults), s.
+    pub detection_s: Option<f64>,
+    /// From the start back to 100 % entering, s.
+    pub recovery_s: Option<f64>,
+    pub worst_entering: f64,
+    pub worst_negotiation_error_m: f64,
+    /// `swarm run`: the control loop's latency (sense published -> command
+    /// received) within the event's window, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_us: Option<swarm_core::latency::HopStats>,
+    #[serde(skip)]
+    open: bool,
+}
+
+/// How long after an instantaneous event (add, kill, remove, restart) its
+/// latency window lasts, s; a lasting one's window is its duration.
+pub const EVENT_WINDOW_S: f64 = 1.0;
+
+impl EventStats {
+    /// Is `t` inside this event's latency window?
+    pub fn in_window(&self, t: f64) -> bool {
+        self.action != "stop" && t >= self.start_s && t < self.end_s.unwrap_or(self.start_s + EVENT_WINDOW_S)
+    }
+}
+
+impl EventStats {
+    /// Feeds the live figures at `t`; closes once recovered after the end.
+    pub fn observe(&mut self, t: f64, live: &Live) {
+        if !self.open {
+            return;
+        }
+        self.worst_entering = self.worst_entering.min(live.entering);
+        self.worst_negotiation_error_m = self.worst_negotiation_error_m.max(live.negotiation_error);
+        let over = self.end_s.is_none_or(|e| t >= e);
+        if live.entering >= 1.0 && t > self.start_s && over {
+            self.recovery_s.get_or_insert(t - self.start_s);
+            self.open = false;
+        }
+    }
+}
+
+/// Live robots a newcomer at the swarm's edge should sense: with fewer, its
+/// own interpretation can win over theirs and pull it away with others.
+const EDGE_CONTACTS: usize = 10;
+
+/// Where to put `n` new robots: around `place`, or at the swarm's edge,
+/// each within sensing range of robots already there and clear of all.
+pub fn placements(
+    place: Option<&Place>,
+    n: usize,
+    live: &[(usize, [f64; 2])],
+    r_sense: f64,
+    r_body: f64,
+    rng: &mut Rng,
+) -> Vec<[f64; 2]> {
+    let mut taken: Vec<[f64; 2]> = live.iter().map(|l| l.1).collect();
+    let k = taken.len().max(1) as f64;
+    let c = taken.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0] / k, a[1] + p[1] / k]);
+    let dist = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let clear = |q: &[f64; 2], taken: &[[f64; 2]]| taken.iter().all(|p| dist(p, q) > 4.0 * r_body);
+    // The outer quarter of the live robots (by distance from the centroid):
+    // always the very outermost would pile newcomers onto a few stragglers.
+    let mut far: Vec<[f64; 2]> = taken.clone();
+    far.sort_by(|a, b| dist(b, &c).total_cmp(&dist(a, &c)));
+    far.truncate((far.len() / 4).max(1));
+    let contacts = |q: &[f64; 2]| live.iter().filter(|l| dist(&l.1, q) < r_sense).count();
+    let mut out = Vec::new();
+    for _ in 0..n {
+        // The first clear spot with enough contacts, else the best clear one.
+        let mut best: Option<([f64; 2], usize)> = None;
+        for attempt in 0..200 {
+            let q = match place {
+                Some(Place::Point(p)) => {
+                    let r = 0.3 * r_sense * (attempt as f64).sqrt();
+                    let a = rng.range(0.0, std::f64::consts::TAU);
+                    [p[0] + r * a.cos(), p[1] + r * a.sin()]
+                }
+                _ => {
+                    let Some(base) = far.get(rng.below(far.len())).copied() else { break };
+                    // Beside it, facing away from the centroid.
+                    let out_dir = (base[1] - c[1]).atan2(base[0] - c[0]);
+                    let a = out_dir + rng.range(-1.2, 1.2);
+                    let r = rng.range(0.4, 0.7) * r_sense;
+                    [base[0] + r * a.cos(), base[1] + r * a.sin()]
+                }
+            };
+            if !clear(&q, &taken) {
+                continue;
+            }
+            if matches!(place, Some(Place::Point(_))) {
+                best = Some((q, 0));
+                break;
+            }
+            let m = contacts(&q);
+            if best.is_none_or(|b| m > b.1) {
+                best = Some((q, m));
+            }
+            if m >= EDGE_CONTACTS {
+                break;
+            }
+        }
+        let q = best.map_or_else(|| [c[0] + rng.range(-1.0, 1.0), c[1] + rng.range(-1.0, 1.0)], |b| b.0);
+        taken.push(q);
+        out.push(q);
+    }
+    out
+}
+
+/// The initial heading interpretation of a robot that joins or restarts.
+fn fresh_heading(exp: &Experiment, rng: &mut Rng) -> f64 {
+    match exp.init_heading {
+        InitialHeading::Fixed(a) => a,
+        InitialHeading::Random => rng.range(-std::f64::consts::PI, std::f64::consts::PI),
+    }
+}
+
+/// The process side of a scenario's actions: emulated by the in-process
+/// executor, real under `swarm run` (physics asks the supervisor to spawn,
+/// SIGKILL, SIGSTOP, SIGCONT). The world's side is the [`Stage`]'s, the same
+/// for both, so both stay identical. `stat` is the event's entry in the
+/// driver's stats (for detection times).
+pub trait Processes {
+    /// A new robot in `slot` with a fresh brain.
+    fn added(&mut self, slot: usize, heading: f64);
+    /// SIGKILL (the body has left the world, or stays inert).
+    fn killed(&mut self, slot: usize, stat: usize);
+    /// A graceful leave: the robot is told to stop.
+    fn removed(&mut self, slot: usize, stat: usize);
+    /// SIGKILL and respawn in place with a fresh brain.
+    fn restarted(&mut self, slot: usize, heading: f64, stat: usize);
+    /// SIGSTOP.
+    fn frozen(&mut self, slot: usize, stat: usize);
+    /// The last freeze in force ended: SIGCONT.
+    fn thawed(&mut self, slot: usize);
+    /// Whether process faults are emulated (their detection is immediate).
+    fn emulated(&self) -> bool;
+}
+
+/// What a scenario acts on: the swarm (the world's side of every action,
+/// done here at once) and the executor's processes. The driver passes only
+/// slots that act (alive, not inert) to kill, remove, restart and freeze.
+pub struct Stage<'a, P: ?Sized> {
+    pub swarm: &'a mut Swarm,
+    pub procs: &'a mut P,
+}
+
+impl<P: Processes + ?Sized> Stage<'_, P> {
+    fn world(&self) -> &World {
+        &self.swarm.world
+    }
+    fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize {
+        let slot = self.swarm.add(position, informed);
+        self.procs.added(slot, heading);
+        slot
+    }
+    fn kill(&mut self, slot: usize, inert: bool, stat: usize) {
+        if inert {
+            self.swarm.make_inert(slot);
+        } else {
+            self.swarm.remove(slot);
+        }
+        self.procs.killed(slot, stat);
+    }
+    fn remove(&mut self, slot: usize, stat: usize) {
+        self.swarm.remove(slot);
+        self.procs.removed(slot, stat);
+    }
+    fn restart(&mut self, slot: usize, heading: f64, stat: usize) {
+        self.procs.restarted(slot, heading, stat);
+    }
+    /// Freezes nest: `thaw` once per `freeze`, SIGCONT on the last.
+    fn freeze(&mut self, slot: usize, stat: usize) {
+        self.swarm.frozen[slot] += 1;
+        self.procs.frozen(slot, stat);
+    }
+    fn thaw(&mut self, slot: usize) {
+        if let Some(f) = self.swarm.frozen.get_mut(slot) {
+            *f = f.saturating_sub(1);
+            if *f == 0 {
+                self.procs.thawed(slot);
+            }
+        }
+    }
+}
+
+/// Drives a scenario on a [`Stage`]: fires events at tick boundaries and
+/// applies them. Under `swarm sim` process faults are emulated (a frozen robot
+/// does not act, a killed one leaves the world, a restarted one gets a fresh
+/// brain); under `swarm run` they are real.
+pub struct Driver {
+    pub engine: Engine,
+    pub records: Vec<EventRecord>,
+    pub stats: Vec<EventStats>,
+    rng: Rng,
+    pub added: u64,
+    pub killed: u64,
+    stopped: bool,
+}
+
+impl Driver {
+    pub fn new(scenario: Scenario, exp: &Experiment) -> Driver {
+        let seed = scenario.seed.unwrap_or(exp.seed);
+        Driver {
+            engine: Engine::new(scenario, exp.seed),
+            records: Vec::new(),
+            stats: Vec::new(),
+            rng: Rng::stream(seed, 23),
+            added: 0,
+            killed: 0,
+            stopped: false,
+        }
+    }
+
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+
+    fn record(
+        &mut self,
+        time: f64,
+        phase: &'static str,
+        action: Action,
+        targets: usize,
+        selection: String,
+        outcome: String,
+    ) {
+        self.records.push(EventRecord { time, phase, action: action.name(), targets, selection, outcome });
+    }
+
+    /// The supervisor learnt, `seconds` after the fault, that a target of
+    /// event `stat` is down: the event's detection time is its slowest.
+    pub fn detected(&mut self, stat: usize, seconds: f64) {
+        if let Some(s) = self.stats.get_mut(stat) {
+            s.detection_s = Some(s.detection_s.map_or(seconds, |d: f64| d.max(seconds)));
+        }
+    }
+
+    /// Fires and applies what is due before tick `tick` (at `tick · dt`).
+    pub fn before_tick<P: Processes + ?Sized>(
+        &mut self,
+        stage: &mut Stage<P>,
+        tick: u64,
+        exp: &Experiment,
+        live: Option<&Live>,
+    ) {
+        use swarm_core::faults::{LinkFault, Noise, Partition};
+        let t = tick as f64 * exp.dt;
+        for end in self.engine.endings(t) {
+            match end.action {
+                Action::Freeze => {
+                    for &s in &end.slots {
+                        stage.thaw(s);
+                    }
+                }
+                Action::Link | Action::Noise | Action::Partition => stage.swarm.faults.clear(end.tag),
+                _ => {}
+            }
+            self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
+        }
+        let world = stage.world();
+        let positions: Vec<(usize, [f64; 2])> =
+            (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i])).collect();
+        for mut f in self.engine.due(t, exp.dt, live, &positions) {
+            // An earlier event of this tick may have taken a target already
+            // (two kills of the same robot, a kill and a restart).
+            f.slots.retain(|&s| stage.world().acts(s));
+            let e = &self.engine.scenario.events[f.event];
+            let selection = if e.action.selects() {
+                format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()
+            } else {
+                String::new()
+            };
+            let stat = self.stats.len();
+            let mut targets = f.slots.len();
+            let mut outcome = "ok".to_string();
+            match f.action {
+                Action::Add => {
+                    let room = exp.runtime.max_robots.saturating_sub(stage.world().len());
+                    let want = f.asked.min(room);
+                    let where_ =
+                        placements(e.place.as_ref(), want, &positions, exp.params.r_sense, exp.r_body, &mut self.rng);
+                    targets = where_.len();
+                    for q in where_ {
+                        let heading = fresh_heading(exp, &mut self.rng);
+                        let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
+                        stage.add(q, heading, informed);
+                    }
+                    self.added += targets as u64;
+                    if targets < f.asked {
+                        outcome = format!("added {targets} of {}: no more slots (runtime.max_robots)", f.asked);
+                    }
+                }
+                Action::Kill => {
+                    for &s in &f.slots {
+                        stage.kill(s, e.inert, stat);
+                    }
+                    self.killed += f.slots.len() as u64;
+                }
+                Action::Remove => {
+                    for &s in &f.slots {
+                        stage.remove(s, stat);
+                    }
+                    self.killed += f.slots.len() as u64;
+                }
+                Action::Restart => {
+                    for &s in &f.slots {
+                        let heading = fresh_heading(exp, &mut self.rng);
+                        stage.restart(s, heading, stat);
+                    }
+                }
+                Action::Freeze => {
+                    for &s in &f.slots {
+                        stage.freeze(s, stat);
+                    }
+                }
+                Action::Link => {
+                    let mut mark = vec![false; stage.world().len()];
+                    for &s in &f.slots {
+                        mark[s] = true;
+                    }
+                    stage.swarm.faults.links.push(LinkFault {
+                        drop: e.drop.unwrap_or(0.0),
+                        delay: e.delay.unwrap_or(0) as u32,
+                        jitter: e.jitter.unwrap_or(0) as u32,
+                        duplicate: e.duplicate.unwrap_or(0.0),
+                        targets: mark,
+                        tag: f.tag,
+                    });
+                }
+                Action::Noise => {
+                    let mut mark = vec![false; stage.world().len()];
+                    for &s in &f.slots {
+                        mark[s] = true;
+                    }
+                    stage.swarm.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
+                }
+                Action::Partition => {
+                    let p = match (e.line, e.region) {
+                        (Some(l), _) => Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] },
+                        (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
+                        _ => unreachable!("checked when parsed"),
+                    };
+                    stage.swarm.faults.partitions.push((f.tag, p));
+                }
+                Action::Shape => {
+                    let shape = e.shape.unwrap_or(0) as u32;
+                    // In force from now until the next scheduled switch.
+                    let targets = &mut stage.swarm.setup.targets;
+                    let at = targets.partition_point(|(k, _)| *k <= tick);
+                    targets.insert(at, (tick, shape));
+                }
+                Action::Reference => match e.trajectory.as_ref().map(parse_trajectory) {
+                    Some(Ok(path)) => stage.swarm.setup.reference = Some(path),
+                    Some(Err(msg)) => outcome = format!("ignored: {msg}"),
+                    None => {}
+                },
+                Action::Stop => self.stopped = true,
+            }
+            if f.slots.is_empty() && e.action.selects() {
+                outcome = "selected nothing".into();
+            }
+            let name = e.name.clone();
+            self.record(t, "start", f.action, targets, selection, outcome);
+            let process = matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart);
+            self.stats.push(EventStats {
+                event: f.event,
+                name,
+                action: f.action.name().to_string(),
+                start_s: t,
+                end_s: f.until,
+                targets,
+                detection_s: (process && stage.procs.emulated()).then_some(0.0),
+                recovery_s: None,
+                worst_entering: live.map_or(1.0, |l| l.entering),
+                worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
+                loop_us: None,
+                open: f.action != Action::Stop,
+            });
+        }
+    }
+
+    /// Feeds the figures after a tick to the events still being judged.
+    pub fn after_tick(&mut self, t: f64, live: &Live) {
+        for s in &mut self.stats {
+            s.observe(t, live);
+        }
+    }
+}
+
+#[cfg(test)]
+mod driver_tests {
+    use super::*;
+    use crate::config::{Overrides, parse as parse_config};
+    use crate::drive::{Driven, drive as run};
+    use crate::in_process::Emulated;
+    use crate::observer::Observer;
+    use crate::scenario::{Bounds, parse};
+    use crate::start::{brain, initial_swarm};
+    use std::path::Path;
+    use swarm_core::tick::{InProcess, Swarm};
+
+    fn experiment(robots: usize, seconds: f64, scenario: &str) -> Experiment {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+        let src = format!(
+            "[run]\nrobots = {robots}\nduration = {seconds}\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n",
+            robots + 4
+        );
+        let mut exp = parse_config(&dir, &src, &Overrides::default()).unwrap();
+        let bounds = Bounds { robots, max_robots: robots + 4, shapes: 1 };
+        exp.scenario = Some(parse(Path::new("s.toml"), scenario, &bounds).unwrap());
+        exp
+    }
+
+    /// Runs `scenario` on the in-process executor through the run loop.
+    fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driven, Swarm) {
+        let exp = experiment(robots, seconds, scenario);
+        let (mut swarm, headings) = initial_swarm(&exp);
+        let brains = headings.iter().map(|&h| brain(&exp, h)).collect();
+        let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp };
+        let mut obs = Observer::new(&exp);
+        let started = std::time::Instant::now();
+        let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut obs, started, |_| {});
+        (driven, swarm)
+    }
+
+    #[test]
+    fn each_action_on_a_small_swarm() {
+        let (d, sim) = drive(include_str!("../../../tests/scenarios/each-action.toml"), 8, 6.0);
+        assert_eq!(sim.world.len(), 10, "two added");
+        assert_eq!(sim.world.live_count(), 7, "one killed, one left inert, one removed");
+        assert_eq!(sim.world.inert.iter().filter(|i| **i).count(), 1);
+        assert_eq!((d.summary.robots_added, d.summary.robots_killed), (2, 3));
+        assert!(d.stopped);
+        assert!((sim.time() - 5.0).abs() < 1e-9, "stopped at 5 s, got {}", sim.time());
+        let starts: Vec<&str> = d.records.iter().filter(|r| r.phase == "start").map(|r| r.action).collect();
+        assert_eq!(
+            starts,
+            ["add", "kill", "kill", "freeze", "restart", "link", "noise", "partition", "remove", "stop"]
+        );
+        let ends: Vec<&str> = d.records.iter().filter(|r| r.phase == "end").map(|r| r.action).collect();
+        assert_eq!(ends, ["freeze", "link", "noise", "partition"]);
+        assert!(sim.faults.is_quiet(), "every fault ended");
+        assert!(sim.frozen.iter().all(|f| *f == 0));
+        let kill = d.summary.events.iter().find(|s| s.action == "kill").unwrap();
+        assert_eq!(kill.detection_s, Some(0.0));
+        assert!(kill.worst_entering <= 1.0);
+    }
+
+    #[test]
+    fn the_same_scenario_replays_identically() {
+        let sc = "[[event]]\nat = 0.3\naction = \"kill\"\npercent = 25\n[[event]]\nat = 0.6\naction = \"link\"\npercent = 50\ndrop = 0.2\nduration = 1.0\n";
+        let (a, sa) = drive(sc, 8, 2.0);
+        let (b, sb) = drive(sc, 8, 2.0);
+        assert_eq!(a.records, b.records);
+        assert_eq!(swarm_core::tick::checksum(&sa.world), swarm_core::tick::checksum(&sb.world));
+    }
+}

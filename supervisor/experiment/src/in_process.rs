@@ -1,0 +1,83 @@
+//! The in-process executor: every brain in one process (`swarm sim`).
+
+use crate::config::Experiment;
+use crate::drive::{Driven, Executor, drive};
+use crate::driver::Processes;
+use crate::observer::{Observer, Outcome, Recorder};
+use crate::start::{brain, initial_swarm};
+use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
+use swarm_core::world::World;
+use swarm_formation::FormationBrain;
+
+/// The in-process executor: [`InProcess`] brains, process faults emulated
+/// (a frozen robot is not asked, a killed one leaves the world, a restarted
+/// one gets a fresh brain).
+pub struct Emulated<'a> {
+    pub exchange: InProcess<FormationBrain>,
+    pub exp: &'a Experiment,
+}
+
+impl Exchange for Emulated<'_> {
+    type Error = std::convert::Infallible;
+    fn reachable(&self, slot: usize) -> bool {
+        self.exchange.reachable(slot)
+    }
+    fn begin(&mut self, tick: u64, slots: usize) -> Result<(), Self::Error> {
+        self.exchange.begin(tick, slots)
+    }
+    fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), Self::Error> {
+        self.exchange.send(slot, sense)
+    }
+    fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, Self::Error> {
+        self.exchange.gather(tick, world, replies)
+    }
+}
+
+impl Processes for Emulated<'_> {
+    fn added(&mut self, slot: usize, heading: f64) {
+        self.exchange.put(slot, brain(self.exp, heading));
+    }
+    fn killed(&mut self, slot: usize, _: usize) {
+        self.exchange.drop_brain(slot);
+    }
+    fn removed(&mut self, slot: usize, _: usize) {
+        self.exchange.drop_brain(slot);
+    }
+    fn restarted(&mut self, slot: usize, heading: f64, _: usize) {
+        self.exchange.put(slot, brain(self.exp, heading));
+    }
+    fn frozen(&mut self, _: usize, _: usize) {}
+    fn thawed(&mut self, _: usize) {}
+    fn emulated(&self) -> bool {
+        true
+    }
+}
+
+impl Executor for Emulated<'_> {}
+
+/// Runs an experiment with the in-process executor. `progress` is called
+/// with the share done, now and then.
+pub fn simulate(exp: &Experiment, progress: impl FnMut(f64)) -> Outcome {
+    run_in_process(exp, Observer::new(exp), progress).0
+}
+
+/// Runs an experiment with the in-process executor and records it into
+/// `recorder` (the run directory's writer). The caller ends the recording
+/// ([`Observer::finish_run`]) and writes the summary.
+pub fn simulate_recorded(
+    exp: &Experiment,
+    recorder: Box<dyn Recorder>,
+    progress: impl FnMut(f64),
+) -> (Outcome, Observer) {
+    run_in_process(exp, Observer::new(exp).recording(recorder), progress)
+}
+
+fn run_in_process(exp: &Experiment, mut obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
+    let started = std::time::Instant::now();
+    let (mut swarm, headings) = initial_swarm(exp);
+    let brains = headings.iter().map(|&h| brain(exp, h)).collect();
+    let mut exec = Emulated { exchange: InProcess::new(brains), exp };
+    let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut obs, started, progress);
+    let samples = std::mem::take(&mut obs.samples);
+    (Outcome { summary, samples, world: swarm.world, broadcasts: swarm.broadcasts }, obs)
+}

@@ -1,0 +1,35 @@
+//! An experiment, from its config to its summary: what both executors share.
+//!
+//! - [`config`]: TOML in, a checked [`config::Experiment`] out (file:line:column
+//!   errors, [`error::InputError`]); [`scenario`] does the same for timelines;
+//! - [`start`]: the swarm at tick 0 from the seed;
+//! - [`drive`]: the one run loop: the scenario's [`driver`] at each tick
+//!   boundary, the core's tick through an [`drive::Executor`], then the
+//!   [`observer`] (metrics, and the recording through a [`observer::Recorder`]);
+//! - [`in_process`]: the in-process executor (`swarm sim`), and [`trials`].
+//!
+//! The multi-process runtime's physics process is another [`drive::Executor`]
+//! over the very same loop, so a lockstep run ends with `swarm sim`'s bits.
+//!
+//! ```
+//! use swarm_experiment::config::{Overrides, parse};
+//! use swarm_experiment::in_process::simulate;
+//!
+//! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+//! let src = "[run]\nrobots = 6\nduration = 0.5\n[formation]\nshape = \"../shapes/triangle.txt\"\n";
+//! let exp = parse(&dir, src, &Overrides::default()).unwrap();
+//! let out = simulate(&exp, |_| {});
+//! assert_eq!(out.summary.ticks, 50);
+//! ```
+#![deny(unsafe_code)]
+
+pub mod config;
+pub mod drive;
+pub mod driver;
+pub mod error;
+pub mod in_process;
+pub mod observer;
+pub mod scenario;
+pub mod start;
+pub mod trajectory;
+pub mod trials;

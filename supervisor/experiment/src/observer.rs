@@ -1,0 +1,314 @@
+//! Watching a run tick by tick: the metrics, the summary, and the recording.
+
+use crate::config::Experiment;
+use crate::driver::{EventRecord, EventStats};
+use crate::scenario::Live;
+use serde::{Deserialize, Serialize};
+use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
+use swarm_core::tick::{Neighbourhoods, checksum};
+use swarm_core::world::World;
+use swarm_core::{Payload, Reference};
+use swarm_formation::brain::decode;
+use swarm_formation::metrics::{FormationMetrics, measure};
+use swarm_formation::negotiation::Interpretation;
+
+/// Negotiation error below which the interpretations count as settled, m.
+pub const SETTLED_ERROR_M: f64 = 0.1;
+
+/// The state after a tick, as the observer hands it to a [`Recorder`].
+pub struct Observed<'a> {
+    /// Ticks done.
+    pub tick: u64,
+    pub time: f64,
+    pub world: &'a World,
+    pub broadcasts: &'a [Option<Payload>],
+    /// The target shape in force.
+    pub target: u32,
+    pub reference: Option<&'a Reference>,
+    /// The run's last observation.
+    pub last: bool,
+}
+
+/// Where an observed run is recorded. The run directory's writer
+/// (`swarm-output`) is one; the observer never blocks on anything else.
+pub trait Recorder {
+    /// The state after a tick (the recorder keeps what it wants of it).
+    fn observe(&mut self, at: &Observed) -> Result<(), String>;
+    /// A row of the metric time series.
+    fn sample(&mut self, row: &Sample) -> Result<(), String>;
+    /// The scenario's event history, when the run ends.
+    fn events(&mut self, rows: &[EventRecord]) -> Result<(), String>;
+    /// The run has ended: flush; keep the latency histograms if given.
+    fn finish(&mut self, latency: Option<&str>) -> Result<(), String>;
+}
+
+/// One row of the metric time series.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Sample {
+    pub time: f64,
+    pub robots: usize,
+    pub entering: f64,
+    pub coverage: f64,
+    pub uniformity: f64,
+    pub min_distance: Option<f64>,
+    /// Pairs in contact now.
+    pub contacts: usize,
+    /// Contact onsets so far.
+    pub collisions: u64,
+    pub negotiation_error: f64,
+    pub mean_speed: f64,
+}
+
+/// The summary `--json` prints.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Summary {
+    pub config: String,
+    pub robots: usize,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub ticks: u64,
+    pub convergence_time_s: Option<f64>,
+    pub entering_rate: f64,
+    pub coverage_rate: f64,
+    pub uniformity: f64,
+    pub uniformity_per_robot: f64,
+    /// Smallest distance between two robots over the whole run.
+    pub min_distance_m: Option<f64>,
+    /// Contact onsets (pairs closer than 2·r_body) over the whole run.
+    pub collisions: u64,
+    /// Mean distance of the interpretations from the reference (with a
+    /// reference), else from their own mean, at the end.
+    pub negotiation_error_m: f64,
+    pub negotiation_spread_m: f64,
+    pub heading_error_rad: Option<f64>,
+    /// Time from which the negotiation error stayed below 0.1 m.
+    pub negotiation_settled_s: Option<f64>,
+    /// Largest negotiation error over the second half of the run, m.
+    pub negotiation_error_late_max_m: f64,
+    pub polarisation: f64,
+    pub mean_speed_mps: f64,
+    pub neighbour_overflow: u64,
+    pub invalid_commands: u64,
+    pub checksum: String,
+    pub wall_s: f64,
+    /// Where the run directory is (absent for trials, which write none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_dir: Option<String>,
+    /// Per scenario event: detection, recovery, worst entering and error.
+    #[serde(default)]
+    pub events: Vec<EventStats>,
+    #[serde(default)]
+    pub robots_added: u64,
+    #[serde(default)]
+    pub robots_killed: u64,
+}
+
+/// What a finished run hands back.
+pub struct Outcome {
+    pub summary: Summary,
+    pub samples: Vec<Sample>,
+    /// The final world and broadcasts.
+    pub world: World,
+    pub broadcasts: Vec<Option<Payload>>,
+}
+
+/// Watches a run tick by tick and accumulates the summary's figures. Both
+/// executors feed it the same world and broadcasts, so they report the same.
+pub struct Observer {
+    contacts: Contacts,
+    min_distance: Option<f64>,
+    convergence: Option<f64>,
+    last_unsettled: Option<f64>,
+    late_max: f64,
+    late_from: f64,
+    sample_every: u64,
+    r_avoid: f64,
+    r_sense: f64,
+    pub samples: Vec<Sample>,
+    /// Observations so far.
+    observed: u64,
+    pub last: (FormationMetrics, SwarmStats),
+    positions: Vec<[f64; 2]>,
+    interps: Vec<Interpretation>,
+    /// Streams the recording and metrics into a run directory, if given.
+    writer: Option<Box<dyn Recorder>>,
+    /// The first error writing it (recording stops there; `finish_run` says).
+    write_error: Option<String>,
+}
+
+impl Observer {
+    pub fn new(exp: &Experiment) -> Observer {
+        Observer {
+            contacts: Contacts::default(),
+            min_distance: None,
+            convergence: None,
+            last_unsettled: Some(0.0),
+            late_max: 0.0,
+            late_from: exp.duration / 2.0,
+            sample_every: exp.sample_every,
+            r_avoid: exp.params.r_avoid,
+            r_sense: exp.params.r_sense,
+            samples: Vec::new(),
+            observed: 0,
+            last: Default::default(),
+            positions: Vec::new(),
+            interps: Vec::new(),
+            writer: None,
+            write_error: None,
+        }
+    }
+
+    /// Also records the run (its frames, samples and events) into
+    /// `recorder`: the run directory's writer, for one.
+    pub fn recording(mut self, recorder: Box<dyn Recorder>) -> Observer {
+        self.writer = Some(recorder);
+        self
+    }
+
+    /// Ends the recording (with the latency histograms, `swarm run` only).
+    /// Reports the first error met while recording.
+    pub fn finish_run(&mut self, latency: Option<&str>) -> Result<(), String> {
+        if let Some(e) = self.write_error.take() {
+            return Err(format!("writing the run directory: {e}"));
+        }
+        match &mut self.writer {
+            Some(w) => w.finish(latency).map_err(|e| format!("writing the run directory: {e}")),
+            None => Ok(()),
+        }
+    }
+
+    fn write(&mut self, what: impl FnOnce(&mut dyn Recorder) -> Result<(), String>) {
+        if let Some(w) = &mut self.writer
+            && let Err(e) = what(w.as_mut())
+        {
+            self.write_error = Some(e);
+            self.writer = None;
+        }
+    }
+
+    /// Observes the state after a tick: `tick` ticks done, the world at
+    /// `time`, the hoods the tick was sensed with. Samples (with coverage)
+    /// every `sample_every` ticks and when `last` is set.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        exp: &Experiment,
+        tick: u64,
+        time: f64,
+        world: &World,
+        broadcasts: &[Option<Payload>],
+        hoods: &Neighbourhoods,
+        target: u32,
+        reference: Option<&Reference>,
+        last: bool,
+    ) {
+        let sample = last || tick.is_multiple_of(self.sample_every);
+        self.observed += 1;
+        self.contacts.update(hoods.contacts.iter().copied());
+        self.positions.clear();
+        self.interps.clear();
+        for i in 0..world.len() {
+            if world.acts(i) {
+                self.positions.push(world.position[i]);
+                if let Some(b) = &broadcasts[i] {
+                    self.interps.push(decode(b));
+                }
+            }
+        }
+        let shape = &exp.shapes[(target as usize).min(exp.shapes.len() - 1)];
+        let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
+        let st = swarm_stats(world, &hoods.nearest, self.r_sense);
+        if let Some(d) = st.min_distance {
+            self.min_distance = Some(self.min_distance.map_or(d, |m: f64| m.min(d)));
+        }
+        if self.convergence.is_none() && fm.entering >= 1.0 {
+            self.convergence = Some(time);
+        }
+        let err = fm.error.unwrap_or(fm.spread);
+        if err >= SETTLED_ERROR_M {
+            self.last_unsettled = Some(time);
+        }
+        if time >= self.late_from {
+            self.late_max = self.late_max.max(err);
+        }
+        if sample {
+            self.samples.push(Sample {
+                time,
+                robots: self.positions.len(),
+                entering: fm.entering,
+                coverage: fm.coverage,
+                uniformity: st.uniformity,
+                min_distance: st.min_distance,
+                contacts: self.contacts.current(),
+                collisions: self.contacts.onsets,
+                negotiation_error: err,
+                mean_speed: st.mean_speed,
+            });
+            let row = self.samples[self.samples.len() - 1];
+            self.write(|w| w.sample(&row));
+        }
+        self.write(|w| w.observe(&Observed { tick, time, world, broadcasts, target, reference, last }));
+        self.last = (fm, st);
+    }
+
+    pub fn summary(
+        &self,
+        exp: &Experiment,
+        ticks: u64,
+        end: f64,
+        world: &World,
+        counters: (u64, u64),
+        wall_s: f64,
+    ) -> Summary {
+        let (fm, st) = self.last;
+        let settled = match self.last_unsettled {
+            Some(t) if t >= end => None,
+            Some(t) => Some(t),
+            None => Some(0.0),
+        };
+        Summary {
+            config: exp.config_path.display().to_string(),
+            robots: world.live_count(),
+            seed: exp.seed,
+            duration_s: end,
+            ticks,
+            convergence_time_s: self.convergence,
+            entering_rate: fm.entering,
+            coverage_rate: fm.coverage,
+            uniformity: st.uniformity,
+            uniformity_per_robot: st.uniformity_mean,
+            min_distance_m: self.min_distance,
+            collisions: self.contacts.onsets,
+            negotiation_error_m: fm.error.unwrap_or(fm.spread),
+            negotiation_spread_m: fm.spread,
+            heading_error_rad: fm.heading_error,
+            negotiation_settled_s: settled,
+            negotiation_error_late_max_m: self.late_max,
+            polarisation: st.polarisation,
+            mean_speed_mps: st.mean_speed,
+            neighbour_overflow: counters.1,
+            invalid_commands: counters.0,
+            checksum: format!("{:016x}", checksum(world)),
+            wall_s,
+            run_dir: None,
+            events: Vec::new(),
+            robots_added: 0,
+            robots_killed: 0,
+        }
+    }
+
+    /// Writes the scenario's event history into the run directory, if any.
+    pub fn write_events(&mut self, rows: &[EventRecord]) {
+        self.write(|w| w.events(rows));
+    }
+
+    /// The figures scenario conditions look at.
+    /// `None` before the first observation.
+    pub fn live(&self) -> Option<Live> {
+        if self.observed == 0 {
+            return None;
+        }
+        let (fm, _) = self.last;
+        Some(Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.error.unwrap_or(fm.spread) })
+    }
+}

@@ -1,0 +1,180 @@
+//! Scenarios: a TOML timeline of membership changes and faults.
+//!
+//! ```toml
+//! seed = 7                      # random selections (default: the run's seed)
+//!
+//! [[event]]
+//! name = "formed"               # optional, for `after`
+//! when = { metric = "entering", at_least = 1.0, for = 2.0 }
+//! action = "kill"
+//! percent = 10                  # or count = 3
+//! select = "random"             # random | centroid | boundary | region (with region = [x0, y0, x1, y1])
+//!
+//! [[event]]
+//! after = { event = "formed", delay = 5.0 }
+//! action = "add"
+//! count = 2
+//! place = [12.0, 0.0]           # or place = "edge"
+//! ```
+//!
+//! Triggers: `at` (simulated seconds), `when` (a live metric held for a while),
+//! `after` (another event plus a delay). `every` + `times` repeat an event.
+//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape,
+//! reference, stop.
+
+use crate::error::{InputError, line_col, locate};
+use serde::Deserialize;
+use std::path::Path;
+
+/// What an event does.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Action {
+    Add,
+    Kill,
+    Remove,
+    Freeze,
+    Restart,
+    Link,
+    Noise,
+    Partition,
+    Shape,
+    Reference,
+    Stop,
+}
+
+impl Action {
+    pub fn name(self) -> &'static str {
+        match self {
+            Action::Add => "add",
+            Action::Kill => "kill",
+            Action::Remove => "remove",
+            Action::Freeze => "freeze",
+            Action::Restart => "restart",
+            Action::Link => "link",
+            Action::Noise => "noise",
+            Action::Partition => "partition",
+            Action::Shape => "shape",
+            Action::Reference => "reference",
+            Action::Stop => "stop",
+        }
+    }
+
+    /// Actions that pick existing robots.
+    pub fn selects(self) -> bool {
+        matches!(self, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Link | Action::Noise)
+    }
+
+    /// Actions that last `duration` seconds.
+    fn lasts(self) -> bool {
+        matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition)
+    }
+}
+
+/// Which robots an action picks.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Select {
+    #[default]
+    Random,
+    /// Nearest the swarm's centroid.
+    Centroid,
+    /// Farthest from the centroid.
+    Boundary,
+    /// Inside `region`.
+    Region,
+}
+
+#[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct When {
+    /// `entering`, `coverage` or `negotiation_error`.
+    pub metric: String,
+    pub at_least: Option<f64>,
+    pub at_most: Option<f64>,
+    /// Held for this long, s.
+    #[serde(default, rename = "for")]
+    pub hold: f64,
+}
+
+#[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct After {
+    pub event: String,
+    #[serde(default)]
+    pub delay: f64,
+}
+
+#[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
+#[serde(untagged)]
+pub enum Place {
+    Point([f64; 2]),
+    Word(String),
+}
+
+/// One event as written.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Event {
+    pub name: Option<String>,
+    pub at: Option<f64>,
+    pub when: Option<When>,
+    pub after: Option<After>,
+    pub action: Action,
+    pub count: Option<i64>,
+    pub percent: Option<f64>,
+    #[serde(default)]
+    pub select: Select,
+    pub region: Option<[f64; 4]>,
+    pub place: Option<Place>,
+    pub duration: Option<f64>,
+    #[serde(default)]
+    pub inert: bool,
+    pub drop: Option<f64>,
+    pub delay: Option<i64>,
+    pub jitter: Option<i64>,
+    pub duplicate: Option<f64>,
+    pub std: Option<f64>,
+    pub line: Option<[f64; 4]>,
+    pub shape: Option<i64>,
+    pub every: Option<f64>,
+    /// With `every`: how many times in all.
+    pub times: Option<i64>,
+    pub trajectory: Option<toml::Value>,
+}
+
+#[derive(serde::Serialize, Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+struct File {
+    seed: Option<u64>,
+    #[serde(default)]
+    event: Vec<Event>,
+}
+
+/// A checked scenario.
+#[derive(Clone, Debug, serde::Serialize, Deserialize)]
+pub struct Scenario {
+    pub seed: Option<u64>,
+    pub events: Vec<Event>,
+    pub source: String,
+}
+
+/// Limits a scenario is checked against.
+pub struct Bounds {
+    pub robots: usize,
+    pub max_robots: usize,
+    pub shapes: usize,
+}
+
+/// Reads and checks a scenario file.
+pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
+    let src =
+        std::fs::read_to_string(path).map_err(|e| InputError::new(Some(path), format!("cannot read scenario: {e}")))?;
+    parse(path, &src, bounds)
+}
+
+mod engine;
+mod parse;
+
+pub use engine::{Ending, Engine, Firing, Live};
+pub use parse::parse;

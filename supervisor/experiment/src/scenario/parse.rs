@@ -1,0 +1,263 @@
+//! Reading a scenario file: TOML in, a checked [`Scenario`] out.
+
+use super::*;
+
+/// Parses and checks a scenario file's text.
+pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputError> {
+    let file: File = toml::from_str(src).map_err(|e| match e.span() {
+        Some(s) => {
+            let (l, c) = line_col(src, s.start);
+            InputError::at(path, l, c, e.message().trim().to_string())
+        }
+        None => InputError::new(Some(path), e.message().trim().to_string()),
+    })?;
+    let at = |i: usize, key: &str, msg: String| -> InputError {
+        let idx = i.to_string();
+        match locate(src, &["event", &idx, key]).or_else(|| locate(src, &["event", &idx])) {
+            Some((l, c)) => InputError::at(path, l, c, msg),
+            None => InputError::new(Some(path), msg),
+        }
+    };
+    let names: Vec<&str> = file.event.iter().filter_map(|e| e.name.as_deref()).collect();
+    // Every added robot takes a new slot (slots of dead robots are not reused).
+    let robots = bounds.robots as i64;
+    let mut slots = robots;
+    for (i, e) in file.event.iter().enumerate() {
+        let triggers = e.at.is_some() as u8 + e.when.is_some() as u8 + e.after.is_some() as u8;
+        if triggers != 1 {
+            return Err(at(i, "action", "each event needs exactly one trigger: `at`, `when` or `after`".into()));
+        }
+        if let Some(t) = e.at
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(at(i, "at", format!("`at` is a time in seconds, at least 0, got {t}")));
+        }
+        if let Some(w) = &e.when {
+            if !["entering", "coverage", "negotiation_error"].contains(&w.metric.as_str()) {
+                return Err(at(
+                    i,
+                    "when",
+                    format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
+                ));
+            }
+            if w.at_least.or(w.at_most).is_some_and(|v| !v.is_finite()) {
+                return Err(at(i, "when", "the threshold must be a finite number".into()));
+            }
+            if w.at_least.is_some() == w.at_most.is_some() {
+                return Err(at(i, "when", "`when` needs exactly one of `at_least` and `at_most`".into()));
+            }
+            if w.hold.is_nan() || w.hold < 0.0 {
+                return Err(at(i, "when", "`for` must be at least 0 seconds".into()));
+            }
+        }
+        if let Some(a) = &e.after {
+            if !names.contains(&a.event.as_str()) {
+                return Err(at(i, "after", format!("no event is named {:?}", a.event)));
+            }
+            if a.delay.is_nan() || a.delay < 0.0 {
+                return Err(at(i, "after", "`delay` must be at least 0 seconds".into()));
+            }
+        }
+        let n = match (e.count, e.percent) {
+            (Some(_), Some(_)) => return Err(at(i, "count", "give `count` or `percent`, not both".into())),
+            (Some(c), None) if c <= 0 => return Err(at(i, "count", format!("`count` must be at least 1, got {c}"))),
+            (Some(c), None) => c,
+            (None, Some(p)) if !(p > 0.0 && p <= 100.0) => {
+                return Err(at(i, "percent", format!("`percent` is in (0, 100], got {p}")));
+            }
+            (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
+            (None, None) => 1,
+        };
+        if e.inert && e.action != Action::Kill {
+            return Err(at(i, "inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
+        }
+        if e.action.selects() && e.select == Select::Region && e.region.is_none() {
+            return Err(at(i, "select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
+        }
+        for (key, v) in [("line", e.line), ("region", e.region)] {
+            if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
+                return Err(at(i, key, format!("`{key}` must hold finite numbers")));
+            }
+        }
+        if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
+            return Err(at(i, "line", "`line` needs two different points".into()));
+        }
+        if let Some(Place::Point(p)) = &e.place
+            && p.iter().any(|x| !x.is_finite())
+        {
+            return Err(at(i, "place", "`place` must hold finite numbers".into()));
+        }
+        if let Some(name) = &e.name
+            && names.iter().filter(|n| *n == name).count() > 1
+        {
+            return Err(at(i, "name", format!("two events are named {name:?}")));
+        }
+        if let Some(r) = e.region
+            && !(r[0] < r[2] && r[1] < r[3])
+        {
+            return Err(at(
+                i,
+                "region",
+                "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into(),
+            ));
+        }
+        if e.action.lasts() {
+            match e.duration {
+                Some(d) if d.is_finite() && d > 0.0 => {}
+                _ => return Err(at(i, "action", format!("`{}` needs a positive `duration` (s)", e.action.name()))),
+            }
+        }
+        if e.every.is_some() != e.times.is_some()
+            || e.every.is_some_and(|p| p.is_nan() || p <= 0.0)
+            || e.times.is_some_and(|n| n < 1)
+        {
+            return Err(at(
+                i,
+                "every",
+                "repeat with both `every` (a positive period, s) and `times` (at least 1)".into(),
+            ));
+        }
+        match e.action {
+            Action::Add => {
+                slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
+                if slots as usize > bounds.max_robots {
+                    return Err(at(
+                        i,
+                        "count",
+                        format!(
+                            "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
+                            bounds.max_robots
+                        ),
+                    ));
+                }
+                if let Some(Place::Word(w)) = &e.place
+                    && w != "edge"
+                {
+                    return Err(at(i, "place", format!("`place` is [x, y] or \"edge\", got {w:?}")));
+                }
+            }
+            Action::Link => {
+                for (k, v) in [("drop", e.drop), ("duplicate", e.duplicate)] {
+                    if let Some(p) = v
+                        && !(0.0..=1.0).contains(&p)
+                    {
+                        return Err(at(i, k, format!("`{k}` is a probability in [0, 1], got {p}")));
+                    }
+                }
+                for (k, v) in [("delay", e.delay), ("jitter", e.jitter)] {
+                    if let Some(d) = v
+                        && !(0..=1000).contains(&d)
+                    {
+                        return Err(at(i, k, format!("`{k}` is a number of ticks in 0..=1000, got {d}")));
+                    }
+                }
+            }
+            Action::Noise if !e.std.is_some_and(|s| s.is_finite() && s >= 0.0) => {
+                return Err(at(i, "action", "`noise` needs `std` (m), at least 0".into()));
+            }
+            Action::Partition if e.line.is_some() == e.region.is_some() => {
+                return Err(at(
+                    i,
+                    "action",
+                    "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into(),
+                ));
+            }
+            Action::Shape => match e.shape {
+                Some(s) if s >= 0 && (s as usize) < bounds.shapes => {}
+                _ => {
+                    return Err(at(
+                        i,
+                        "shape",
+                        format!(
+                            "`shape` is the index of one of the config's {} shapes (0 = formation.shape)",
+                            bounds.shapes
+                        ),
+                    ));
+                }
+            },
+            Action::Reference => match &e.trajectory {
+                None => {
+                    return Err(at(
+                        i,
+                        "action",
+                        "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into(),
+                    ));
+                }
+                Some(v) => {
+                    if let Err(msg) = crate::trajectory::parse_trajectory(v) {
+                        return Err(at(i, "trajectory", format!("bad trajectory: {msg}")));
+                    }
+                }
+            },
+            _ => {}
+        }
+    }
+    Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const B: Bounds = Bounds { robots: 10, max_robots: 12, shapes: 2 };
+
+    fn check(src: &str) -> Result<Scenario, InputError> {
+        parse(Path::new("s.toml"), src, &B)
+    }
+
+    #[test]
+    fn a_good_scenario_parses() {
+        let s = check(
+            r#"
+seed = 3
+[[event]]
+name = "formed"
+when = { metric = "entering", at_least = 1.0, for = 2.0 }
+action = "kill"
+percent = 10
+[[event]]
+after = { event = "formed", delay = 1.0 }
+action = "add"
+count = 2
+place = "edge"
+[[event]]
+at = 5.0
+action = "link"
+duration = 3.0
+drop = 0.1
+delay = 2
+[[event]]
+at = 9.0
+action = "shape"
+shape = 1
+"#,
+        )
+        .unwrap();
+        assert_eq!(s.events.len(), 4);
+        assert_eq!(s.seed, Some(3));
+    }
+
+    #[test]
+    fn bad_scenarios_name_the_place() {
+        let cases: &[(&str, usize, &str)] = &[
+            ("[[event]]\nat = 1.0\naction = \"dance\"\n", 3, "unknown variant"),
+            ("[[event]]\nat = -1.0\naction = \"stop\"\n", 2, "at least 0"),
+            ("[[event]]\nat = 1.0\naction = \"stop\"\ncolour = 1\n", 4, "unknown field"),
+            ("[[event]]\nat = 1.0\naction = \"add\"\ncount = 5\n", 4, "beyond the configured maximum"),
+            (
+                "[[event]]\nat = 1.0\naction = \"kill\"\nselect = \"region\"\nregion = [1.0, 1.0, 0.0, 2.0]\n",
+                5,
+                "selects nothing",
+            ),
+            ("[[event]]\naction = \"stop\"\n", 2, "exactly one trigger"),
+            ("[[event]]\nat = 1.0\naction = \"freeze\"\n", 3, "positive `duration`"),
+            ("[[event]]\nafter = { event = \"x\" }\naction = \"stop\"\n", 2, "no event is named"),
+            ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 7\n", 4, "index of one of"),
+        ];
+        for (src, line, what) in cases {
+            let e = check(src).unwrap_err();
+            assert_eq!(e.line, Some(*line), "{src}: {e}");
+            assert!(e.message.contains(what), "{src}: {e}");
+        }
+    }
+}

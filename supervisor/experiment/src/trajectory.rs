@@ -1,0 +1,80 @@
+//! Reference trajectories as written: the config's `[reference]` and a
+//! scenario's `reference` action read the same table.
+
+use serde::Deserialize;
+use swarm_core::reference::{ReferencePath, Trajectory};
+
+/// A reference trajectory as written: the `[reference]` table (with
+/// `informed`) or a scenario's `trajectory` (without).
+#[derive(Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct TrajectorySection {
+    /// Share of robots that are informed, in (0, 1]: `[reference]` only.
+    pub informed: Option<f64>,
+    kind: TrajectoryKind,
+    #[serde(default)]
+    position: [f64; 2],
+    #[serde(default)]
+    velocity: [f64; 2],
+    #[serde(default)]
+    drift: [f64; 2],
+    #[serde(default)]
+    amplitude: [f64; 2],
+    period: Option<f64>,
+    #[serde(default)]
+    phase: f64,
+    /// `[[t, x, y], ...]` for waypoints.
+    #[serde(default)]
+    points: Vec<[f64; 3]>,
+    #[serde(default)]
+    heading: f64,
+    #[serde(default)]
+    turn_rate: f64,
+}
+
+/// Builds a reference path; an error names the offending key.
+pub(crate) fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (&'static str, String)> {
+    let trajectory = match r.kind {
+        TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
+        TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
+        TrajectoryKind::Sinusoidal => match r.period {
+            Some(period) if period.is_finite() && period > 0.0 => Trajectory::Sinusoidal {
+                centre: r.position,
+                drift: r.drift,
+                amplitude: r.amplitude,
+                period,
+                phase: r.phase,
+            },
+            Some(p) => return Err(("period", format!("`period` must be a positive number, got {p}"))),
+            None => return Err(("kind", "a sinusoidal reference needs `period` (s)".into())),
+        },
+        TrajectoryKind::Waypoints => {
+            if r.points.is_empty() {
+                return Err(("kind", "a waypoints reference needs `points = [[t, x, y], ...]`".into()));
+            }
+            if r.points.windows(2).any(|w| w[1][0] <= w[0][0]) {
+                return Err(("points", "waypoint times must increase".into()));
+            }
+            Trajectory::Waypoints { points: r.points.iter().map(|p| (p[0], [p[1], p[2]])).collect() }
+        }
+    };
+    Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
+}
+
+/// A reference trajectory from a TOML table (a scenario's `trajectory`).
+pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, String> {
+    let section: TrajectorySection = value.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+    if section.informed.is_some() {
+        return Err("`informed` belongs in the config's [reference], not in a scenario's trajectory".into());
+    }
+    build_trajectory(&section).map_err(|(key, msg)| format!("`{key}`: {msg}"))
+}
+
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
+#[serde(rename_all = "kebab-case")]
+enum TrajectoryKind {
+    Fixed,
+    Linear,
+    Sinusoidal,
+    Waypoints,
+}

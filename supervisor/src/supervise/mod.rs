@@ -1,0 +1,615 @@
+//! `swarm run`: the supervisor side of the multi-process runtime. It gives the
+//! run a fresh iceoryx2 namespace, starts the physics process and one agent
+//! process per robot, reaps whoever dies (telling physics), and tears
+//! everything down: no process left, no shared-memory object left.
+
+mod robots;
+mod threads;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use robots::{Launcher, POOL, Proc, Robots};
+use serde::Serialize;
+use signal_hook::consts::{SIGCONT, SIGKILL, SIGSTOP};
+use signal_hook::iterator::Signals;
+use std::collections::HashMap;
+use std::io::Write;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use swarm_core::latency::{Durations, HopStats};
+use swarm_experiment::config::{Experiment, MAX_ROBOTS};
+use swarm_experiment::error::InputError;
+use swarm_experiment::observer::Summary;
+use swarm_experiment::scenario::Action;
+use swarm_experiment::start::start;
+use swarm_formation::spec::RobotSpec;
+use swarm_physics::PhysicsReport;
+use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, sys};
+use threads::Event;
+
+type Svc = ipc::Service;
+
+/// What `swarm run --json` prints: the `swarm sim` summary plus the runtime's
+/// own figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    #[serde(flatten)]
+    pub summary: Summary,
+    /// What physics measured of its tick loop.
+    #[serde(flatten)]
+    pub figures: swarm_physics::LoopFigures,
+    /// Every process started: physics, robots and standby processes.
+    pub processes_spawned: usize,
+    /// Processes that served a robot (started for it or a standby given it).
+    pub robot_processes: usize,
+    pub processes_alive_at_end: usize,
+    pub shm_objects_left: usize,
+    /// From spawning the first robot to physics starting the first tick, s.
+    pub startup_s: f64,
+    /// Ticks per second of wall time in the tick loop.
+    pub ticks_per_s: f64,
+    pub stopped_by_signal: Option<i32>,
+    /// A scenario's membership changes, timed.
+    pub membership: Membership,
+    /// With a scenario: loop latency inside event windows (see
+    /// `events[].loop_us`) and outside them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub event_windows: Option<swarm_physics::EventWindows>,
+}
+
+/// How long a scenario's membership changes take, µs.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Membership {
+    /// `add`: physics asking for the new process -> its first command.
+    pub join_us: HopStats,
+    /// `kill`: SIGKILL -> the supervisor has removed the robot's iceoryx2
+    /// resources.
+    pub kill_cleanup_us: HopStats,
+    /// Of that: one scan for dead nodes and their removal.
+    pub cleanup_scan_us: HopStats,
+}
+
+/// Why `swarm run` failed.
+#[derive(Debug)]
+pub enum RunError {
+    /// Exit 2.
+    Input(InputError),
+    /// Exit 1.
+    Failed(String),
+}
+
+impl From<InputError> for RunError {
+    fn from(e: InputError) -> Self {
+        RunError::Input(e)
+    }
+}
+
+/// Test-only: make the agent in `slot` misbehave (`crash@T`, `nan@T`, `hang@T`).
+#[derive(Clone, Debug)]
+pub struct Misbehaviour {
+    pub slot: usize,
+    pub what: String,
+}
+
+fn fail(what: impl std::fmt::Display) -> RunError {
+    RunError::Failed(what.to_string())
+}
+
+/// The binary `name` next to the running `swarm` (`cargo build --release`
+/// puts them side by side); `what` names it in the error.
+pub fn sibling_binary(name: &str, what: &str) -> Result<PathBuf, InputError> {
+    let exe = std::env::current_exe().map_err(|e| InputError::new(None, format!("cannot locate swarm itself: {e}")))?;
+    let path = exe.parent().unwrap_or(Path::new(".")).join(name);
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(InputError::new(
+            None,
+            format!(
+                "{what} not found: looked for {} (build it with `cargo build --release`, which puts it next to swarm)",
+                path.display()
+            ),
+        ))
+    }
+}
+
+/// Where the agent binary is: next to the running `swarm`.
+pub fn agent_binary() -> Result<PathBuf, InputError> {
+    sibling_binary("swarm-agent", "agent binary")
+}
+
+/// Descriptors the physics process needs for `max` robots, with room.
+fn fds_needed(max: usize) -> u64 {
+    256 + 24 * max as u64
+}
+
+/// Runs an experiment with one process per robot, recording into the run
+/// directory `out` (made ready by the caller).
+pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> Result<RunSummary, RunError> {
+    for w in &exp.warnings {
+        eprintln!("{w}");
+    }
+    if exp.robots > MAX_ROBOTS {
+        return Err(InputError::new(
+            Some(&exp.config_path),
+            format!(
+                "{} robots is more than `swarm run` sizes its services for: `runtime.max_robots` is at most {MAX_ROBOTS}",
+                exp.robots
+            ),
+        )
+        .into());
+    }
+    let binaries = Binaries { agent: agent_binary()?, physics: sibling_binary("swarm-physics", "physics binary")? };
+    let need = fds_needed(exp.runtime.max_robots);
+    let (soft, hard) = sys::raise_nofile(need);
+    if soft < need {
+        return Err(InputError::new(
+            None,
+            format!(
+                "the file-descriptor limit is too low: {} robots need about {need}, the hard limit is {hard}; raise it (as root: `ulimit -Hn {need}; ulimit -n {need}`, or in /etc/security/limits.conf)",
+                exp.runtime.max_robots
+            ),
+        )
+        .into());
+    }
+    for ns in Namespace::stale() {
+        let n = ns.remove();
+        if n > 0 {
+            eprintln!("removed {n} shared-memory objects of a dead run ({})", ns.prefix);
+        }
+    }
+    // SIGINT and SIGTERM ask for an orderly stop: caught from here on.
+    let signals = Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
+        .map_err(|e| fail(format!("signal handler: {e}")))?;
+    let nonce = (sys::monotonic_ns() as u32) ^ std::process::id().rotate_left(13);
+    let ns = Namespace::fresh(std::process::id(), nonce);
+    let files = PathBuf::from(format!("{}.files", ns.root.display()));
+    std::fs::create_dir_all(&files).map_err(|e| fail(format!("{}: {e}", files.display())))?;
+    let handle = signals.handle();
+    let run = Run { exp, out, ns: &ns, files: &files, binaries: &binaries, misbehave };
+    let result = run.supervise(signals);
+    handle.close();
+    ns.remove();
+    let _ = std::fs::remove_dir_all(&files);
+    let mut summary = result?;
+    summary.shm_objects_left = ns.leftovers().len();
+    Ok(summary)
+}
+
+/// The programs a run starts.
+struct Binaries {
+    agent: PathBuf,
+    physics: PathBuf,
+}
+
+/// One run being supervised.
+struct Run<'a> {
+    exp: &'a Experiment,
+    out: Option<&'a Path>,
+    ns: &'a Namespace,
+    /// The run's private files (the robot spec, physics' report).
+    files: &'a Path,
+    binaries: &'a Binaries,
+    misbehave: &'a [Misbehaviour],
+}
+
+impl Run<'_> {
+    fn supervise(&self, signals: Signals) -> Result<RunSummary, RunError> {
+        let Run { exp, ns, files, .. } = *self;
+        let headings = start(exp).headings;
+        let spec = RobotSpec::new(&exp.params, exp.gray_levels, &exp.grids);
+        let spec_path = files.join("robot.json");
+        std::fs::write(&spec_path, serde_json::to_string(&spec).map_err(fail)?).map_err(fail)?;
+        let me = std::process::id().to_string();
+        let root = format!("{}", ns.root.display());
+        // Physics first: it creates every service, sized for the maximum.
+        let mut physics = self.start_physics(&me, &root)?;
+        let pgid = physics.id();
+        // Whatever way this function ends, nothing of the run outlives it.
+        let _group = GroupGuard(pgid);
+        let (tx, rx) = mpsc::channel::<Event>();
+        threads::watch(&tx, physics.stdout.take().expect("piped"), signals);
+        let mut signal = wait_ready(&rx, exp)?;
+
+        // The scenario's process actions arrive on the request topic; a thread
+        // of its own sleeps on it and hands them over.
+        let requests_done = Arc::new(AtomicBool::new(false));
+        let (subscribed_tx, subscribed) = mpsc::channel::<()>();
+        let requests_thread = {
+            let (tx, ns, done) = (tx.clone(), ns.clone(), requests_done.clone());
+            std::thread::spawn(move || {
+                if let Err(e) = threads::forward_requests(&ns, &tx, &done, &subscribed_tx) {
+                    let _ = tx.send(Event::RequestsFailed(e));
+                }
+            })
+        };
+        // Requests are not kept for late subscribers: be subscribed before any
+        // robot (and so any scenario tick) starts.
+        let _ = subscribed.recv_timeout(Duration::from_secs(10));
+        let control = Control::open(ns)?;
+        let launcher = Launcher {
+            agent: &self.binaries.agent,
+            spec: &spec_path,
+            prefix: &ns.prefix,
+            root: &root,
+            parent: &me,
+            pgid,
+            misbehave: self.misbehave,
+        };
+        let mut robots = Robots::new(pgid);
+        let spawn_ns = sys::monotonic_ns();
+        for (slot, heading) in headings.iter().enumerate() {
+            if let Err(e) = robots.start(&launcher, slot, *heading) {
+                eprintln!("robot {slot} could not start: {e}");
+                control.gone(slot, sys::monotonic_ns(), None);
+            }
+        }
+        // Robots that join later come from a pool of started standby
+        // processes, so a join is not a process start.
+        let joins = exp
+            .scenario
+            .as_ref()
+            .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
+        robots.pool_target = if joins { POOL } else { 0 };
+        robots.refill(&launcher);
+        if signal.is_some() {
+            control.stop();
+        }
+        let (clean_tx, cleaner_thread) = {
+            let (clean_tx, clean_rx) = mpsc::channel::<Vec<Option<u64>>>();
+            let (tx, ns) = (tx.clone(), ns.clone());
+            let thread = std::thread::spawn(move || {
+                if let Err(e) = threads::clean_dead(&ns, &clean_rx, &tx) {
+                    let _ = tx.send(Event::RequestsFailed(e));
+                }
+            });
+            (clean_tx, thread)
+        };
+        let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx);
+        serving.serve(&rx);
+        signal = signal.or(serving.signal);
+        // The helper threads end before the namespace goes: a scan must not
+        // race the removal of the services.
+        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, .. } = serving;
+        drop(clean_tx);
+        requests_done.store(true, Ordering::SeqCst);
+        let _ = cleaner_thread.join();
+        let _ = requests_thread.join();
+        // Standby processes hear the hang-up.
+        robots.pool.clear();
+        let alive = teardown(pgid, robots.children.clone(), &rx);
+        drop(control);
+
+        let status = physics_status.unwrap_or(-1);
+        let report: PhysicsReport = match std::fs::read_to_string(files.join("physics.json")) {
+            Ok(text) => serde_json::from_str(&text).map_err(|e| fail(format!("physics report: {e}")))?,
+            Err(_) => {
+                return Err(fail(format!("the physics process {} without a report", sys::describe_status(status))));
+            }
+        };
+        let ticks_per_s = report.summary.ticks as f64 / report.tick_loop_s.max(1e-9);
+        Ok(RunSummary {
+            summary: report.summary,
+            figures: report.figures,
+            processes_spawned: robots.spawned,
+            robot_processes: robots.robot_processes,
+            processes_alive_at_end: alive,
+            shm_objects_left: 0,
+            startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
+            ticks_per_s,
+            stopped_by_signal: signal,
+            membership: Membership {
+                join_us: report.join_us,
+                kill_cleanup_us: cleanup.stats(),
+                cleanup_scan_us: scans.stats(),
+            },
+            event_windows: report.event_windows,
+        })
+    }
+
+    /// Starts the physics process in a process group of its own (so a
+    /// terminal's Ctrl-C reaches only the supervisor, which then stops the
+    /// run in order) and hands it the resolved experiment on stdin.
+    fn start_physics(&self, me: &str, root: &str) -> Result<std::process::Child, RunError> {
+        let mut cmd = Command::new(&self.binaries.physics);
+        cmd.args(["--prefix", &self.ns.prefix, "--root", root, "--parent", me])
+            .arg("--report")
+            .arg(self.files.join("physics.json"));
+        if let Some(o) = self.out {
+            cmd.arg("--out").arg(o);
+        }
+        let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
+        let mut stdin = physics.stdin.take().expect("piped");
+        // Physics reads to the end: the pipe closes when `stdin` drops.
+        if let Err(e) = stdin.write_all(self.exp.to_wire().as_bytes()) {
+            let _ = physics.kill();
+            let _ = physics.wait();
+            return Err(fail(format!("handing the experiment to physics: {e}")));
+        }
+        Ok(physics)
+    }
+}
+
+/// Waits for physics to say its services exist. Returns the signal that came
+/// meanwhile, if any (the run is then stopped as soon as it has started).
+fn wait_ready(rx: &mpsc::Receiver<Event>, exp: &Experiment) -> Result<Option<i32>, RunError> {
+    let ready_by = Instant::now() + Duration::from_secs_f64(exp.runtime.ready_timeout);
+    let mut signal = None;
+    loop {
+        match rx.recv_timeout(ready_by.saturating_duration_since(Instant::now())) {
+            Ok(Event::PhysicsReady(true)) => return Ok(signal),
+            Ok(Event::Exited(_, status, _)) => {
+                return Err(fail(format!(
+                    "the physics process {} before the run started",
+                    sys::describe_status(status)
+                )));
+            }
+            Ok(Event::PhysicsReady(false)) => return Err(fail("the physics process did not report ready")),
+            Ok(Event::Signal(sig)) => signal = Some(sig),
+            Ok(_) => {}
+            Err(_) => {
+                return Err(fail(format!(
+                    "the physics process did not start within {} s (runtime.ready_timeout_s)",
+                    exp.runtime.ready_timeout
+                )));
+            }
+        }
+    }
+}
+
+/// The supervisor's side of the control topic: what it tells physics.
+struct Control {
+    publisher: Publisher<Svc, ControlMsg, ()>,
+    notifier: Notifier<Svc>,
+    // Owns the ports above.
+    _node: Node<Svc>,
+}
+
+impl Control {
+    fn open(ns: &Namespace) -> Result<Control, RunError> {
+        let node = NodeBuilder::new()
+            .config(&ns.config().map_err(fail)?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| fail(format!("supervisor node: {e:?}")))?;
+        let publisher = node
+            .service_builder(&transport::service(transport::CONTROL_TOPIC).map_err(fail)?)
+            .publish_subscribe::<ControlMsg>()
+            .open()
+            .map_err(|e| fail(format!("control topic: {e:?}")))?
+            .publisher_builder()
+            .create()
+            .map_err(|e| fail(format!("control publisher: {e:?}")))?;
+        let notifier = node
+            .service_builder(&transport::service(transport::CONTROL_WAKE).map_err(fail)?)
+            .event()
+            .open()
+            .map_err(|e| fail(format!("control event: {e:?}")))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(format!("control notifier: {e:?}")))?;
+        Ok(Control { publisher, notifier, _node: node })
+    }
+
+    fn tell(&self, msg: ControlMsg) {
+        if let Ok(s) = self.publisher.loan_uninit() {
+            let _ = s.write_payload(msg).send();
+            let _ = self.notifier.notify();
+        }
+    }
+
+    /// `slot`'s process ended (seen at `seen_ns`; the scenario's SIGKILL
+    /// went out at `killed_ns`).
+    fn gone(&self, slot: usize, seen_ns: u64, killed_ns: Option<u64>) {
+        self.tell(ControlMsg::new(ControlKind::Gone, slot, seen_ns, killed_ns));
+    }
+
+    fn stop(&self) {
+        self.tell(ControlMsg::new(ControlKind::Stop, 0, 0, None));
+    }
+}
+
+/// The supervisor's main loop, from the robots' start until physics ends.
+struct Serving<'a> {
+    control: &'a Control,
+    launcher: &'a Launcher<'a>,
+    robots: Robots,
+    physics_status: Option<i32>,
+    signal: Option<i32>,
+    stop_sent: bool,
+    /// By pid (a slot's next process may die before the last is cleaned):
+    /// when the scenario's SIGKILL went out.
+    killed_at: HashMap<u32, u64>,
+    /// Restarted slots: the heading of the process that replaces the dead one.
+    respawn: HashMap<usize, f64>,
+    cleanup: Durations,
+    scans: Durations,
+    ended: Vec<Ended>,
+    clean_tx: mpsc::Sender<Vec<Option<u64>>>,
+}
+
+impl<'a> Serving<'a> {
+    fn new(
+        control: &'a Control,
+        launcher: &'a Launcher<'a>,
+        robots: Robots,
+        stop_sent: bool,
+        clean_tx: mpsc::Sender<Vec<Option<u64>>>,
+    ) -> Serving<'a> {
+        Serving {
+            control,
+            launcher,
+            robots,
+            physics_status: None,
+            signal: None,
+            stop_sent,
+            killed_at: HashMap::new(),
+            respawn: HashMap::new(),
+            cleanup: Durations::default(),
+            scans: Durations::default(),
+            ended: Vec::new(),
+            clean_tx,
+        }
+    }
+
+    fn serve(&mut self, rx: &mpsc::Receiver<Event>) {
+        while let Ok(first) = rx.recv() {
+            // Take everything already there: the robots of one kill end
+            // together, and one dead-node clean-up serves them all.
+            self.on(first);
+            while let Ok(e) = rx.try_recv() {
+                self.on(e);
+            }
+            if self.physics_status.is_some() {
+                break;
+            }
+            self.robots.refill(self.launcher);
+            self.report_ended();
+        }
+    }
+
+    fn on(&mut self, event: Event) {
+        match event {
+            Event::Exited(pid, status, seen_ns) => match self.robots.exited(pid) {
+                // Physics has ended: the run is over (but the rest of the
+                // batch is still read: robots that exited with it).
+                Some(Proc::Physics) => self.physics_status = Some(status),
+                Some(Proc::Robot(slot)) => {
+                    self.ended.push(Ended { slot, seen_ns, killed_ns: self.killed_at.remove(&pid) })
+                }
+                Some(Proc::Standby) | None => {}
+            },
+            Event::Request(r) => self.on_request(r),
+            Event::Signal(sig) => {
+                self.signal.get_or_insert(sig);
+                if !self.stop_sent {
+                    self.control.stop();
+                    self.stop_sent = true;
+                }
+            }
+            Event::Cleaned(kills, at, scan) => {
+                self.scans.record(scan);
+                for killed in kills.into_iter().flatten() {
+                    self.cleanup.record(at.saturating_sub(killed));
+                }
+            }
+            Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
+            Event::PhysicsReady(_) => {}
+        }
+    }
+
+    /// A scenario's process action, asked by physics.
+    fn on_request(&mut self, r: ProcRequest) {
+        let slot = r.slot as usize;
+        let Ok(kind) = RequestKind::try_from(r.kind) else {
+            eprintln!("physics sent a request of unknown kind {}: ignored", r.kind);
+            return;
+        };
+        match kind {
+            // Physics has ended: nobody to start.
+            RequestKind::Spawn | RequestKind::Restart if self.physics_status.is_some() => {}
+            RequestKind::Spawn => {
+                if let Err(e) = self.robots.start(self.launcher, slot, r.heading) {
+                    eprintln!("robot {slot} could not start: {e}");
+                    self.control.gone(slot, sys::monotonic_ns(), None);
+                }
+            }
+            RequestKind::Kill | RequestKind::Restart => {
+                if kind == RequestKind::Restart {
+                    self.respawn.insert(slot, r.heading);
+                }
+                match self.robots.pid_of.get(&slot) {
+                    Some(&pid) => {
+                        self.killed_at.insert(pid, sys::monotonic_ns());
+                        sys::signal(pid, SIGKILL);
+                    }
+                    // Already dead (its exit is on its way or came):
+                    // recorded by physics, nothing to do.
+                    None => {
+                        if let Some(h) = self.respawn.remove(&slot)
+                            && !self.robots.restart(self.launcher, slot, h)
+                        {
+                            self.control.gone(slot, sys::monotonic_ns(), None);
+                        }
+                    }
+                }
+            }
+            RequestKind::Freeze | RequestKind::Thaw => {
+                if let Some(&pid) = self.robots.pid_of.get(&slot) {
+                    let freeze = kind == RequestKind::Freeze;
+                    sys::signal(pid, if freeze { SIGSTOP } else { SIGCONT });
+                    if freeze {
+                        self.control.tell(ControlMsg::new(ControlKind::Frozen, slot, sys::monotonic_ns(), None));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Tells physics at once of robots that ended; frees their iceoryx2
+    /// resources on the cleaner thread (it takes a scan of every node).
+    fn report_ended(&mut self) {
+        if self.ended.is_empty() {
+            return;
+        }
+        let mut kills = Vec::new();
+        for Ended { slot, seen_ns, killed_ns } in std::mem::take(&mut self.ended) {
+            self.control.gone(slot, seen_ns, killed_ns);
+            // A restarted robot's new process need not wait for the clean-up:
+            // its topics have room for it beside the dead one. (If it cannot
+            // start, physics hears it is gone, not waits.)
+            if let Some(h) = self.respawn.remove(&slot)
+                && !self.robots.restart(self.launcher, slot, h)
+            {
+                self.control.gone(slot, sys::monotonic_ns(), None);
+            }
+            kills.push(killed_ns);
+        }
+        let _ = self.clean_tx.send(kills);
+    }
+}
+
+/// Physics has ended and told the robots to stop: frozen robots must run to
+/// hear it, standby ones hear the hang-up. Gives them a moment, then makes
+/// sure. Returns how many of the run's processes are still alive.
+fn teardown(pgid: u32, mut children: HashMap<u32, Proc>, rx: &mpsc::Receiver<Event>) -> usize {
+    sys::signal_group(pgid, SIGCONT);
+    let reap = |children: &mut HashMap<u32, Proc>, within: Duration| {
+        let until = Instant::now() + within;
+        while !children.is_empty() && Instant::now() < until {
+            if let Ok(Event::Exited(pid, ..)) = rx.recv_timeout(Duration::from_millis(20)) {
+                children.remove(&pid);
+            }
+        }
+    };
+    reap(&mut children, Duration::from_secs(3));
+    if !children.is_empty() {
+        sys::signal_group(pgid, SIGKILL);
+        reap(&mut children, Duration::from_secs(5));
+    }
+    children.keys().filter(|pid| sys::process_exists(**pid)).count()
+}
+
+/// A robot's process that exited.
+struct Ended {
+    slot: usize,
+    /// When the supervisor saw it, CLOCK_MONOTONIC ns.
+    seen_ns: u64,
+    /// When the scenario's SIGKILL went out, if it was one.
+    killed_ns: Option<u64>,
+}
+
+/// Kills a run's process group when dropped (a no-op once it is empty).
+struct GroupGuard(u32);
+
+impl Drop for GroupGuard {
+    fn drop(&mut self) {
+        sys::signal_group(self.0, signal_hook::consts::SIGKILL);
+    }
+}

@@ -1,0 +1,148 @@
+//! The run's agent processes: how one is started, which is which, and the
+//! pool of standby processes joining robots come from.
+
+use super::Misbehaviour;
+use std::collections::HashMap;
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+/// Standby processes kept ready while a scenario may add or restart robots.
+pub const POOL: usize = 8;
+
+/// How an agent process is started.
+pub struct Launcher<'a> {
+    pub agent: &'a Path,
+    pub spec: &'a Path,
+    pub prefix: &'a str,
+    pub root: &'a str,
+    pub parent: &'a str,
+    pub pgid: u32,
+    pub misbehave: &'a [Misbehaviour],
+}
+
+impl Launcher<'_> {
+    /// An agent for `slot` with `heading`, or (`None`) a standby one that
+    /// reads its slot and heading on stdin.
+    fn spawn(&self, robot: Option<(usize, f64)>) -> std::io::Result<std::process::Child> {
+        let mut a = Command::new(self.agent);
+        a.arg("--spec").arg(self.spec);
+        match robot {
+            Some((slot, heading)) => {
+                a.args(["--slot", &slot.to_string(), "--heading", &format!("{:x}", heading.to_bits())]);
+                if let Some(m) = self.misbehave.iter().find(|m| m.slot == slot) {
+                    a.args(["--misbehave", &m.what]);
+                }
+            }
+            None => {
+                a.arg("--standby");
+            }
+        }
+        a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent])
+            .process_group(self.pgid as i32)
+            .stdin(if robot.is_some() { Stdio::null() } else { Stdio::piped() })
+            .stdout(Stdio::null())
+            .spawn()
+    }
+}
+
+/// What a child process of the run is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Proc {
+    Physics,
+    Robot(usize),
+    Standby,
+}
+
+/// The run's processes, each robot's current one, and the standby pool.
+pub struct Robots {
+    pub children: HashMap<u32, Proc>,
+    pub pid_of: HashMap<usize, u32>,
+    pub pool: Vec<(u32, std::process::ChildStdin)>,
+    pub pool_target: usize,
+    pub spawned: usize,
+    pub robot_processes: usize,
+}
+
+impl Robots {
+    pub fn new(physics: u32) -> Robots {
+        Robots {
+            children: HashMap::from([(physics, Proc::Physics)]),
+            pid_of: HashMap::new(),
+            pool: Vec::new(),
+            pool_target: 0,
+            spawned: 1,
+            robot_processes: 0,
+        }
+    }
+
+    /// Gives `slot` a process: a standby one if there is one (it only opens
+    /// its own topics), else a new one.
+    pub fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
+        use std::io::Write;
+        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
+        let mut standby = None;
+        while !misbehaves
+            && standby.is_none()
+            && let Some((pid, mut stdin)) = self.pool.pop()
+        {
+            // A standby that died meanwhile fails the write: take the next.
+            let told = writeln!(stdin, "{slot} {:x}", heading.to_bits()).and_then(|_| stdin.flush());
+            standby = told.is_ok().then_some(pid);
+        }
+        let pid = match standby {
+            Some(pid) => pid,
+            None => {
+                let pid = launcher.spawn(Some((slot, heading)))?.id();
+                self.spawned += 1;
+                pid
+            }
+        };
+        self.children.insert(pid, Proc::Robot(slot));
+        self.pid_of.insert(slot, pid);
+        self.robot_processes += 1;
+        Ok(())
+    }
+
+    /// Starts a restarted robot's new process; false if it could not.
+    pub fn restart(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> bool {
+        match self.start(launcher, slot, heading) {
+            Ok(()) => true,
+            Err(e) => {
+                eprintln!("robot {slot} could not restart: {e}");
+                false
+            }
+        }
+    }
+
+    /// Tops the standby pool up.
+    pub fn refill(&mut self, launcher: &Launcher) {
+        while self.pool.len() < self.pool_target {
+            match launcher.spawn(None) {
+                Ok(mut child) => {
+                    self.spawned += 1;
+                    self.children.insert(child.id(), Proc::Standby);
+                    let stdin = child.stdin.take().expect("piped");
+                    self.pool.push((child.id(), stdin));
+                }
+                Err(e) => {
+                    eprintln!("a standby robot process could not start: {e}");
+                    self.pool_target = self.pool.len();
+                }
+            }
+        }
+    }
+
+    /// A child ended: what it was.
+    pub fn exited(&mut self, pid: u32) -> Option<Proc> {
+        let what = self.children.remove(&pid)?;
+        match what {
+            Proc::Robot(slot) if self.pid_of.get(&slot) == Some(&pid) => {
+                self.pid_of.remove(&slot);
+            }
+            Proc::Standby => self.pool.retain(|(p, _)| *p != pid),
+            _ => {}
+        }
+        Some(what)
+    }
+}

@@ -1,0 +1,128 @@
+//! The supervisor's helper threads: each sleeps on one source and feeds the
+//! main loop's channel (physics' requests, dead-node clean-up).
+
+use iceoryx2::prelude::*;
+use signal_hook::iterator::Signals;
+use std::io::BufRead;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+use swarm_transport::{self as transport, Namespace, ProcRequest, sys};
+
+type Svc = ipc::Service;
+
+/// Starts the threads that watch the run's processes: physics' `ready`
+/// line, the signals, and the reaper (every child that exits comes through
+/// it, with the time it was seen).
+pub fn watch(tx: &mpsc::Sender<Event>, physics_stdout: std::process::ChildStdout, signals: Signals) {
+    let t = tx.clone();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let ok = std::io::BufReader::new(physics_stdout).read_line(&mut line).is_ok() && line.trim() == "ready";
+        let _ = t.send(Event::PhysicsReady(ok));
+    });
+    let t = tx.clone();
+    let mut signals = signals;
+    std::thread::spawn(move || {
+        for sig in signals.forever() {
+            if t.send(Event::Signal(sig)).is_err() {
+                break;
+            }
+        }
+    });
+    let t = tx.clone();
+    std::thread::spawn(move || {
+        while let Some((pid, status)) = sys::wait_any(true) {
+            if t.send(Event::Exited(pid, status, sys::monotonic_ns())).is_err() {
+                break;
+            }
+        }
+    });
+}
+
+pub enum Event {
+    PhysicsReady(bool),
+    /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
+    Exited(u32, i32, u64),
+    Request(ProcRequest),
+    /// The cleaner removed dead robots' iceoryx2 resources: their SIGKILL
+    /// times (`None`: not killed), when it was done, and how long its scan took, ns.
+    Cleaned(Vec<Option<u64>>, u64, u64),
+    RequestsFailed(String),
+    Signal(i32),
+}
+
+/// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
+/// batch at a time, until the supervisor hangs up.
+pub fn clean_dead(
+    ns: &Namespace,
+    batches: &mpsc::Receiver<Vec<Option<u64>>>,
+    tx: &mpsc::Sender<Event>,
+) -> Result<(), String> {
+    let node = NodeBuilder::new()
+        .config(&ns.config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("cleaner node: {e:?}"))?;
+    while let Ok(mut kills) = batches.recv() {
+        while let Ok(more) = batches.try_recv() {
+            kills.extend(more);
+        }
+        let t0 = sys::monotonic_ns();
+        node.try_cleanup_dead_nodes();
+        let t1 = sys::monotonic_ns();
+        if tx.send(Event::Cleaned(kills, t1, t1 - t0)).is_err() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// Hands the physics process's requests to the supervisor's loop until
+/// `done`. Sleeps on the request event (bounded, then drains: iceoryx2 0.10
+/// can lose a wake-up).
+pub fn forward_requests(
+    ns: &Namespace,
+    tx: &mpsc::Sender<Event>,
+    done: &AtomicBool,
+    subscribed: &mpsc::Sender<()>,
+) -> Result<(), String> {
+    let node = NodeBuilder::new()
+        .config(&ns.config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("request node: {e:?}"))?;
+    let sub = node
+        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .publish_subscribe::<ProcRequest>()
+        .open()
+        .map_err(|e| format!("request topic: {e:?}"))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("request subscriber: {e:?}"))?;
+    let listener = node
+        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .event()
+        .open()
+        .map_err(|e| format!("request event: {e:?}"))?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("request listener: {e:?}"))?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("request waitset: {e:?}"))?;
+    let _guard = waitset.attach_notification(&listener).map_err(|e| format!("request attach: {e:?}"))?;
+    let _ = subscribed.send(());
+    while !done.load(Ordering::SeqCst) {
+        let _ =
+            waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(50));
+        listener.try_wait(|_| {}).map_err(|e| format!("request listener: {e:?}"))?;
+        while let Some(s) = sub.receive().map_err(|e| format!("receive request: {e:?}"))? {
+            if tx.send(Event::Request(*s.payload())).is_err() {
+                return Ok(());
+            }
+        }
+    }
+    Ok(())
+}
