@@ -2,9 +2,9 @@
 //! duplicated links, partitions, and positioning noise. Pure and seeded: both
 //! executors apply the same faults in the same order and stay identical.
 
+use crate::medium::Neighbourhoods;
 use crate::message::{Neighbour, Payload};
 use crate::rng::Rng;
-use crate::tick::Neighbourhoods;
 use crate::world::World;
 
 /// One link fault, on the links that touch its target robots.

@@ -14,6 +14,7 @@
 
 use crate::Behaviour;
 use crate::faults::Faults;
+pub use crate::medium::Neighbourhoods;
 use crate::medium::{self, Medium};
 use crate::message::{Command, Neighbour, Payload, Reference, Sense};
 use crate::reference::ReferencePath;
@@ -42,54 +43,6 @@ impl SimSetup {
     /// Target index in force at `tick`.
     pub fn target_at(&self, tick: u64) -> u32 {
         self.targets.iter().rev().find(|(t, _)| *t <= tick).map_or(0, |(_, k)| *k)
-    }
-}
-
-/// Who senses whom at one tick, for every live slot.
-#[derive(Clone, Debug, Default)]
-pub struct Neighbourhoods {
-    /// `slots[start[i]..start[i + 1]]` are the robots slot `i` senses.
-    pub start: Vec<usize>,
-    pub slots: Vec<usize>,
-    /// Distance to the nearest sensed robot, per slot.
-    pub nearest: Vec<Option<f64>>,
-    /// Pairs (a < b) closer than 2·r_body.
-    pub contacts: Vec<(u32, u32)>,
-    /// Neighbours dropped because a sense message was full.
-    pub overflow: u64,
-}
-
-impl Neighbourhoods {
-    pub fn of(&self, slot: usize) -> &[usize] {
-        &self.slots[self.start[slot]..self.start[slot + 1]]
-    }
-
-    /// Rebuilds every neighbourhood from the world's ground truth.
-    pub fn build(&mut self, world: &World, medium: &mut Medium, r_body: f64) {
-        medium.index(world);
-        self.start.clear();
-        self.slots.clear();
-        self.nearest.clear();
-        self.contacts.clear();
-        self.overflow = 0;
-        let mut near = Vec::new();
-        let contact = 2.0 * r_body;
-        for i in 0..world.len() {
-            self.start.push(self.slots.len());
-            if !world.alive[i] {
-                self.nearest.push(None);
-                continue;
-            }
-            self.overflow += medium.near(world, i, &mut near) as u64;
-            self.nearest.push(near.iter().map(|e| e.1).reduce(f64::min).map(f64::sqrt));
-            for &(j, d2) in &near {
-                if d2 < contact * contact && i < j {
-                    self.contacts.push((i as u32, j as u32));
-                }
-            }
-            self.slots.extend(near.iter().map(|e| e.0));
-        }
-        self.start.push(self.slots.len());
     }
 }
 
