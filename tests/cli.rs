@@ -94,7 +94,11 @@ fn trials_report_statistics_and_replayable_seeds() {
     let (_d, cfg) = config(SMALL);
     let v = json(&run(&["trials", cfg.to_str().unwrap(), "--trials", "3", "--json", "--duration", "1.0"]));
     assert_eq!(v["trials"], 3);
-    assert!(v["converged"].as_u64().unwrap() <= 3);
+    // The count agrees with the runs it summarises.
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3);
+    let converged = runs.iter().filter(|r| r["convergence_time_s"].is_f64()).count() as u64;
+    assert_eq!(v["converged"].as_u64(), Some(converged), "{v}");
     for key in ["entering_rate", "uniformity", "coverage_rate"] {
         let s = &v[key];
         assert!(s["min"].as_f64().unwrap() <= s["median"].as_f64().unwrap(), "{key}: {s}");

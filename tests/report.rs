@@ -311,7 +311,8 @@ fn trials_write_their_statistics_plot() {
 /// lockstep its recording is the very bytes of `swarm sim`'s.
 #[test]
 fn run_and_sim_record_the_same_bits() {
-    let (_d, cfg, out) = setup(SMALL);
+    // A deadline no loaded machine misses: a miss makes another (valid) run.
+    let (_d, cfg, out) = setup(&format!("{SMALL}\n[runtime]\ndeadline_ms = 10000.0\n"));
     let run_out = out.with_file_name("run-out");
     ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet", "--robots", "8"]));
     let o = ok(run(&["run", s(&cfg), "--out", s(&run_out), "--quiet", "--robots", "8", "--json"]));

@@ -177,170 +177,184 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, misbehave } => {
-            let mut over = common.overrides()?;
-            over.mode = mode.as_deref().map(parse_mode);
-            let mut bad = Vec::new();
-            for m in &misbehave {
-                match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
-                    Some((slot, what)) if swarm_transport::agent::Misbehave::parse(what).is_some() => {
-                        bad.push(Misbehaviour { slot, what: what.to_string() })
-                    }
-                    _ => {
-                        return Err(InputError::new(
-                            None,
-                            format!("--misbehave takes SLOT:crash@T, SLOT:nan@T or SLOT:hang@T, got {m}"),
-                        ));
-                    }
-                }
-            }
-            // Check the config before making a directory for it.
-            let exp = config::load(&common.config, &over)?;
-            let fresh = common.out.is_none();
-            let dir = prepare_run_dir(&common, &exp, &over, "run")?;
-            over.out = Some(dir.clone());
-            match crate::supervise::run(&exp, Some(&dir), &bad) {
-                Ok(mut s) => {
-                    s.summary.run_dir = Some(dir.display().to_string());
-                    rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
-                    if common.json {
-                        println!("{}", serde_json::to_string(&s).expect("summary serialises"));
-                    } else {
-                        print_summary(&s.summary);
-                        println!(
-                            "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
-                            s.figures.mode,
-                            s.processes_spawned,
-                            s.figures.deadline_misses,
-                            s.figures.robots_lost,
-                            s.figures.tick_latency_us.p50,
-                            s.figures.tick_latency_us.p99,
-                            s.figures.tick_latency_us.max,
-                            s.startup_s
-                        );
-                    }
-                    Ok(match s.stopped_by_signal {
-                        Some(sig) => ExitCode::from(128 + sig as u8),
-                        None => ExitCode::SUCCESS,
-                    })
-                }
-                Err(RunError::Input(e)) => {
-                    if fresh {
-                        let _ = std::fs::remove_dir_all(&dir);
-                    }
-                    Err(e)
-                }
-                Err(RunError::Failed(e)) => {
-                    eprintln!("error: the run failed: {e}");
-                    eprintln!("what it recorded is in {}", dir.display());
-                    Ok(ExitCode::from(1))
-                }
-            }
-        }
-        Command::Sim { common } => {
-            let exp = common.load()?;
-            let over = common.overrides()?;
-            let dir = prepare_run_dir(&common, &exp, &over, "sim")?;
-            let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress());
-            let ticks = exp.ticks() as f64;
-            let writer = match rundir::RunWriter::open(&dir, &exp) {
-                Ok(w) => w,
-                Err(e) => {
-                    eprintln!("error: the run failed: {e}");
-                    return Ok(ExitCode::from(1));
-                }
-            };
-            let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
-            let (mut out, mut obs) = simulate_recorded(&exp, Box::new(writer), progress);
-            bar.finish_and_clear();
-            out.summary.run_dir = Some(dir.display().to_string());
-            let written =
-                obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));
-            if let Err(e) = written {
-                eprintln!("error: the run failed: {e}");
-                return Ok(ExitCode::from(1));
-            }
-            if let Some(f) = &common.dump_final {
-                let mut csv = String::from("x,y,pcx,pcy,phi\n");
-                for (i, p) in out.world.position.iter().enumerate() {
-                    if out.world.alive[i] {
-                        let c = out.broadcasts[i].map(|b| swarm_formation::brain::decode(&b)).unwrap_or_default();
-                        csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
-                    }
-                }
-                std::fs::write(f, csv).map_err(|e| InputError::new(Some(f), format!("cannot write: {e}")))?;
-            }
-            if common.json {
-                println!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
-            } else {
-                print_summary(&out.summary);
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Trials { common, trials, jobs } => {
-            if trials == 0 {
-                return Err(InputError::new(None, "--trials must be at least 1"));
-            }
-            let exp = common.load()?;
-            let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let bar = progress::bar(trials as u64, &format!("trials {}", exp.name), "trials", common.progress());
-            let report = run_trials(&exp, trials, workers, |done| bar.set_position(done as u64));
-            bar.finish_and_clear();
-            let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
-            let written = write_trials(&dir, &report);
-            if common.json {
-                println!("{}", serde_json::to_string(&report).expect("report serialises"));
-            } else {
-                print_trials(&report);
-            }
-            match written {
-                Ok(files) if !common.json => println!("  statistics plot      {}", dir.join(&files[0]).display()),
-                Ok(_) => {}
-                Err(e) => {
-                    eprintln!("error: writing the trials plot: {e}");
-                    return Ok(ExitCode::from(1));
-                }
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Report { run_dir, at } => {
-            let times = at.as_deref().map(parse_times).transpose()?;
-            let rd = rundir::open(&run_dir)?;
-            let written = report::write(&rd, times.as_deref()).map_err(|e| InputError::new(Some(&run_dir), e));
-            let written = match written {
-                Ok(w) => w,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return Ok(ExitCode::from(1));
-                }
-            };
-            for w in &written.warnings {
-                eprintln!("warning: {w}");
-            }
-            for f in &written.files {
-                println!("{}", run_dir.join(f).display());
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::Run { common, mode, misbehave } => run_cmd(&common, mode.as_deref(), &misbehave),
+        Command::Sim { common } => sim_cmd(&common),
+        Command::Trials { common, trials, jobs } => trials_cmd(&common, trials, jobs),
+        Command::Report { run_dir, at } => report_cmd(&run_dir, at.as_deref()),
         Command::Bench(args) => crate::bench::main(&args),
-        Command::Export { run_dir, csv, to } => {
-            if !csv {
-                return Err(InputError::new(None, "say which format to export: --csv"));
+        Command::Export { run_dir, csv, to } => export_cmd(&run_dir, csv, to),
+    }
+}
+
+/// `swarm run`.
+fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<ExitCode, InputError> {
+    let mut over = common.overrides()?;
+    over.mode = mode.map(parse_mode);
+    let mut bad = Vec::new();
+    for m in misbehave {
+        match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
+            Some((slot, what)) if swarm_transport::agent::Misbehave::parse(what).is_some() => {
+                bad.push(Misbehaviour { slot, what: what.to_string() })
             }
-            let rd = rundir::open(&run_dir)?;
-            for w in &rd.warnings {
-                eprintln!("warning: {w}");
-            }
-            let path = to.unwrap_or_else(|| run_dir.join(export::TRAJECTORIES));
-            match export::csv(&rd.recording, &path) {
-                Ok(rows) => {
-                    eprintln!("{rows} rows ({} frames)", rd.recording.frames.len());
-                    println!("{}", path.display());
-                    Ok(ExitCode::SUCCESS)
-                }
-                Err(e) => Err(InputError::new(Some(&path), format!("cannot write: {e}"))),
+            _ => {
+                return Err(InputError::new(
+                    None,
+                    format!("--misbehave takes SLOT:crash@T, SLOT:nan@T or SLOT:hang@T, got {m}"),
+                ));
             }
         }
+    }
+    // Check the config before making a directory for it.
+    let exp = config::load(&common.config, &over)?;
+    let fresh = common.out.is_none();
+    let dir = prepare_run_dir(common, &exp, &over, "run")?;
+    over.out = Some(dir.clone());
+    match crate::supervise::run(&exp, Some(&dir), &bad) {
+        Ok(mut s) => {
+            s.summary.run_dir = Some(dir.display().to_string());
+            rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
+            if common.json {
+                println!("{}", serde_json::to_string(&s).expect("summary serialises"));
+            } else {
+                print_summary(&s.summary);
+                println!(
+                    "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
+                    s.figures.mode,
+                    s.processes_spawned,
+                    s.figures.deadline_misses,
+                    s.figures.robots_lost,
+                    s.figures.tick_latency_us.p50,
+                    s.figures.tick_latency_us.p99,
+                    s.figures.tick_latency_us.max,
+                    s.startup_s
+                );
+            }
+            Ok(match s.stopped_by_signal {
+                Some(sig) => ExitCode::from(128 + sig as u8),
+                None => ExitCode::SUCCESS,
+            })
+        }
+        Err(RunError::Input(e)) => {
+            if fresh {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            Err(e)
+        }
+        Err(RunError::Failed(e)) => {
+            eprintln!("error: the run failed: {e}");
+            eprintln!("what it recorded is in {}", dir.display());
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// `swarm sim`.
+fn sim_cmd(common: &Common) -> Result<ExitCode, InputError> {
+    let exp = common.load()?;
+    let over = common.overrides()?;
+    let dir = prepare_run_dir(common, &exp, &over, "sim")?;
+    let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress());
+    let ticks = exp.ticks() as f64;
+    let writer = match rundir::RunWriter::open(&dir, &exp) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("error: the run failed: {e}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
+    let (mut out, mut obs) = simulate_recorded(&exp, Box::new(writer), progress);
+    bar.finish_and_clear();
+    out.summary.run_dir = Some(dir.display().to_string());
+    let written = obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));
+    if let Err(e) = written {
+        eprintln!("error: the run failed: {e}");
+        return Ok(ExitCode::from(1));
+    }
+    if let Some(f) = &common.dump_final {
+        let mut csv = String::from("x,y,pcx,pcy,phi\n");
+        for (i, p) in out.world.position.iter().enumerate() {
+            if out.world.alive[i] {
+                let c = out.broadcasts[i].map(|b| swarm_formation::brain::decode(&b)).unwrap_or_default();
+                csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
+            }
+        }
+        std::fs::write(f, csv).map_err(|e| InputError::new(Some(f), format!("cannot write: {e}")))?;
+    }
+    if common.json {
+        println!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
+    } else {
+        print_summary(&out.summary);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `swarm trials`.
+fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) -> Result<ExitCode, InputError> {
+    if trials == 0 {
+        return Err(InputError::new(None, "--trials must be at least 1"));
+    }
+    let exp = common.load()?;
+    let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let bar = progress::bar(trials as u64, &format!("trials {}", exp.name), "trials", common.progress());
+    let report = run_trials(&exp, trials, workers, |done| bar.set_position(done as u64));
+    bar.finish_and_clear();
+    let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
+    let written = write_trials(&dir, &report);
+    if common.json {
+        println!("{}", serde_json::to_string(&report).expect("report serialises"));
+    } else {
+        print_trials(&report);
+    }
+    match written {
+        Ok(files) if !common.json => println!("  statistics plot      {}", dir.join(&files[0]).display()),
+        Ok(_) => {}
+        Err(e) => {
+            eprintln!("error: writing the trials plot: {e}");
+            return Ok(ExitCode::from(1));
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `swarm report`.
+fn report_cmd(run_dir: &Path, at: Option<&[String]>) -> Result<ExitCode, InputError> {
+    let times = at.map(parse_times).transpose()?;
+    let rd = rundir::open(run_dir)?;
+    let written = report::write(&rd, times.as_deref()).map_err(|e| InputError::new(Some(run_dir), e));
+    let written = match written {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    for w in &written.warnings {
+        eprintln!("warning: {w}");
+    }
+    for f in &written.files {
+        println!("{}", run_dir.join(f).display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `swarm export`.
+fn export_cmd(run_dir: &Path, csv: bool, to: Option<PathBuf>) -> Result<ExitCode, InputError> {
+    if !csv {
+        return Err(InputError::new(None, "say which format to export: --csv"));
+    }
+    let rd = rundir::open(run_dir)?;
+    for w in &rd.warnings {
+        eprintln!("warning: {w}");
+    }
+    let path = to.unwrap_or_else(|| run_dir.join(export::TRAJECTORIES));
+    match export::csv(&rd.recording, &path) {
+        Ok(rows) => {
+            eprintln!("{rows} rows ({} frames)", rd.recording.frames.len());
+            println!("{}", path.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => Err(InputError::new(Some(&path), format!("cannot write: {e}"))),
     }
 }
 

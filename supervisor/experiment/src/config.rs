@@ -381,6 +381,192 @@ pub fn load(path: &Path, over: &Overrides) -> Result<Experiment, InputError> {
     parse(path, &src, over)
 }
 
+/// The `[run]` section: robots, duration and tick, with the overrides.
+fn check_run(ck: &Checker, run: &RunSection, over: &Overrides) -> Result<(i64, f64, f64), InputError> {
+    let robots = match over.robots {
+        Some(n) => n as i64,
+        None => run.robots,
+    };
+    if robots <= 0 {
+        return Err(ck.err(&["run", "robots"], format!("`run.robots` must be at least 1, got {robots}")));
+    }
+    let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(run.duration))?;
+    let dt = ck.positive(&["run", "dt"], run.dt)?;
+    let ticks = (duration / dt).round();
+    if !(1.0..=1e9).contains(&ticks) {
+        return Err(ck.err(
+            &["run", "duration"],
+            format!("`run.duration` / `run.dt` makes {ticks} ticks: it must be between 1 and 10^9"),
+        ));
+    }
+    if dt > 10.0 {
+        return Err(ck.err(&["run", "dt"], "`run.dt` is at most 10 s"));
+    }
+    if run.sample_every <= 0 {
+        return Err(ck.err(&["run", "sample_every"], "`run.sample_every` must be at least 1 tick"));
+    }
+    if run.record_every <= 0 {
+        return Err(ck.err(&["run", "record_every"], "`run.record_every` must be at least 1 tick"));
+    }
+    Ok((robots, duration, dt))
+}
+
+/// Reads every shape file and makes its gray shape.
+fn load_shapes(
+    ck: &Checker,
+    fm: &FormationSection,
+    shape_files: &[PathBuf],
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<GrayShape>, Vec<BinaryGrid>), InputError> {
+    let mut shapes = Vec::new();
+    let mut grids = Vec::new();
+    for f in shape_files {
+        let grid = load_shape(f, fm.png_cell_px as usize)?;
+        let cells = (grid.width + 2 * fm.gray_levels as usize) * (grid.height + 2 * fm.gray_levels as usize);
+        if cells * (fm.cell_scale * fm.cell_scale) as usize > 4_000_000 {
+            return Err(ck.err(
+                &["formation", "cell_scale"],
+                format!(
+                    "{}: the gray grid would have over 4 million cells: draw it smaller or lower `formation.cell_scale`",
+                    f.display()
+                ),
+            ));
+        }
+        let grid = grid.upscale(fm.cell_scale as usize);
+        if grid.components() > 1 {
+            warnings.push(format!(
+                "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
+                f.display(),
+                grid.components()
+            ));
+        }
+        shapes.push(GrayShape::new(&grid, fm.gray_levels as u32));
+        grids.push(grid);
+    }
+    Ok((shapes, grids))
+}
+
+/// The `[reference]` section: the trajectory and the share of informed robots.
+fn check_reference(
+    ck: &Checker,
+    reference: Option<&TrajectorySection>,
+    protocol: Protocol,
+    warnings: &mut Vec<String>,
+) -> Result<(Option<ReferencePath>, f64), InputError> {
+    let (reference, informed_fraction) = match reference {
+        None => (None, 0.0),
+        Some(r) => {
+            let informed = r.informed.unwrap_or(f64::NAN);
+            if !(informed > 0.0 && informed <= 1.0) {
+                return Err(ck.err(
+                    &["reference", "informed"],
+                    "`reference.informed` (required) is the share of informed robots, in (0, 1]",
+                ));
+            }
+            if protocol != Protocol::TimeVarying {
+                return Err(ck.err(
+                    &["reference"],
+                    "a reference needs `formation.negotiation = \"time-varying\"`: the stationary protocol ignores it",
+                ));
+            }
+            let path = build_trajectory(r).map_err(|(key, msg)| ck.err(&["reference", key], msg))?;
+            (Some(path), informed)
+        }
+    };
+    if protocol == Protocol::TimeVarying && reference.is_none() {
+        warnings.push(format!(
+            "{}: warning: time-varying negotiation without a [reference]: nobody is informed, so the interpretations only agree with each other",
+            ck.file.display()
+        ));
+    }
+    Ok((reference, informed_fraction))
+}
+
+/// The `[runtime]` section, checked.
+fn check_runtime(
+    ck: &Checker,
+    rt: &RuntimeSection,
+    robots: i64,
+    over: &Overrides,
+) -> Result<RuntimeSettings, InputError> {
+    let max_robots = match rt.max_robots {
+        Some(m) if m < robots => {
+            return Err(ck.err(
+                &["runtime", "max_robots"],
+                format!(
+                    "`runtime.max_robots` ({m}) is below `run.robots` ({robots}): the services must fit every robot"
+                ),
+            ));
+        }
+        Some(m) if m > MAX_ROBOTS as i64 => {
+            return Err(ck.err(&["runtime", "max_robots"], format!("`runtime.max_robots` is at most {MAX_ROBOTS}")));
+        }
+        Some(m) => m as usize,
+        None => robots as usize,
+    };
+    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(100.0))?;
+    if deadline_ms > 3_600_000.0 {
+        return Err(ck.err(&["runtime", "deadline_ms"], "`runtime.deadline_ms` is at most an hour (3600000)"));
+    }
+    let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
+    if ready_timeout > 86_400.0 {
+        return Err(ck.err(&["runtime", "ready_timeout_s"], "`runtime.ready_timeout_s` is at most a day (86400)"));
+    }
+    let mode = over.mode.or(rt.mode).unwrap_or_default();
+    Ok(RuntimeSettings {
+        mode,
+        deadline: deadline_ms / 1000.0,
+        missing: rt.missing.unwrap_or_default(),
+        max_robots,
+        ready_timeout,
+    })
+}
+
+/// The `[init]` section: the initial cluster's pitch and jitter, and how
+/// the heading interpretations start.
+fn check_init(ck: &Checker, init: &InitSection, r_sense: f64) -> Result<(f64, f64, InitialHeading), InputError> {
+    let pitch = match init.pitch {
+        Some(p) => ck.positive(&["init", "pitch"], p)?,
+        None => r_sense / (1.5 * 2f64.sqrt()),
+    };
+    let init_heading = match &init.heading {
+        None => InitialHeading::Fixed(0.0),
+        Some(HeadingInit::Angle(a)) if a.is_finite() => InitialHeading::Fixed(*a),
+        Some(HeadingInit::Word(w)) if w == "random" => InitialHeading::Random,
+        Some(_) => {
+            return Err(ck.err(&["init", "heading"], "`init.heading` is \"random\" or an angle in radians"));
+        }
+    };
+    let jitter = init.jitter.unwrap_or(0.18);
+    if !(0.0..0.5).contains(&jitter) {
+        return Err(ck.err(&["init", "jitter"], "`init.jitter` is a share of the pitch, in [0, 0.5)"));
+    }
+    Ok((pitch, jitter, init_heading))
+}
+
+/// The formation's gains and grid settings, checked.
+fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError> {
+    let gains = Gains {
+        c1: ck.positive(&["formation", "c1"], fm.c1)?,
+        mu1: ck.positive(&["formation", "mu1"], fm.mu1)?,
+        c3: ck.positive(&["formation", "c3"], fm.c3)?,
+        mu2: ck.positive(&["formation", "mu2"], fm.mu2)?,
+    };
+    for (k, v) in [("kappa1", fm.kappa1), ("kappa2", fm.kappa2), ("kappa3", fm.kappa3), ("kappa4", fm.kappa4)] {
+        ck.positive(&["formation", k], v)?;
+    }
+    if !(1..=1000).contains(&fm.gray_levels) {
+        return Err(ck.err(&["formation", "gray_levels"], "`formation.gray_levels` must be between 1 and 1000"));
+    }
+    if !(1..=16).contains(&fm.cell_scale) {
+        return Err(ck.err(&["formation", "cell_scale"], "`formation.cell_scale` must be between 1 and 16"));
+    }
+    if !(1..=4096).contains(&fm.png_cell_px) {
+        return Err(ck.err(&["formation", "png_cell_px"], "`formation.png_cell_px` must be between 1 and 4096"));
+    }
+    Ok(gains)
+}
+
 /// Parses and checks config text that came from `path`.
 pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
     let file: File = toml::from_str(src).map_err(|e| {
@@ -397,31 +583,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     let base = path.parent().unwrap_or(Path::new("."));
     let mut warnings = Vec::new();
 
-    let robots = match over.robots {
-        Some(n) => n as i64,
-        None => file.run.robots,
-    };
-    if robots <= 0 {
-        return Err(ck.err(&["run", "robots"], format!("`run.robots` must be at least 1, got {robots}")));
-    }
-    let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(file.run.duration))?;
-    let dt = ck.positive(&["run", "dt"], file.run.dt)?;
-    let ticks = (duration / dt).round();
-    if !(1.0..=1e9).contains(&ticks) {
-        return Err(ck.err(
-            &["run", "duration"],
-            format!("`run.duration` / `run.dt` makes {ticks} ticks: it must be between 1 and 10^9"),
-        ));
-    }
-    if dt > 10.0 {
-        return Err(ck.err(&["run", "dt"], "`run.dt` is at most 10 s"));
-    }
-    if file.run.sample_every <= 0 {
-        return Err(ck.err(&["run", "sample_every"], "`run.sample_every` must be at least 1 tick"));
-    }
-    if file.run.record_every <= 0 {
-        return Err(ck.err(&["run", "record_every"], "`run.record_every` must be at least 1 tick"));
-    }
+    let (robots, duration, dt) = check_run(&ck, &file.run, over)?;
     let rb = &file.robot;
     let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
     let r_sense = ck.positive(&["robot", "r_sense"], rb.r_sense)?;
@@ -448,24 +610,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
             2.0 * r_body
         ));
     }
-    let gains = Gains {
-        c1: ck.positive(&["formation", "c1"], fm.c1)?,
-        mu1: ck.positive(&["formation", "mu1"], fm.mu1)?,
-        c3: ck.positive(&["formation", "c3"], fm.c3)?,
-        mu2: ck.positive(&["formation", "mu2"], fm.mu2)?,
-    };
-    for (k, v) in [("kappa1", fm.kappa1), ("kappa2", fm.kappa2), ("kappa3", fm.kappa3), ("kappa4", fm.kappa4)] {
-        ck.positive(&["formation", k], v)?;
-    }
-    if !(1..=1000).contains(&fm.gray_levels) {
-        return Err(ck.err(&["formation", "gray_levels"], "`formation.gray_levels` must be between 1 and 1000"));
-    }
-    if !(1..=16).contains(&fm.cell_scale) {
-        return Err(ck.err(&["formation", "cell_scale"], "`formation.cell_scale` must be between 1 and 16"));
-    }
-    if !(1..=4096).contains(&fm.png_cell_px) {
-        return Err(ck.err(&["formation", "png_cell_px"], "`formation.png_cell_px` must be between 1 and 4096"));
-    }
+    let gains = check_gains(&ck, fm)?;
     let protocol = match fm.negotiation {
         NegotiationKind::Stationary => Protocol::Stationary,
         NegotiationKind::TimeVarying => Protocol::TimeVarying,
@@ -491,75 +636,11 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         shape_files.push(base.join(&sw.shape));
         targets.push(((sw.at / dt).round() as u64, (i + 1) as u32));
     }
-    let mut shapes = Vec::new();
-    let mut grids = Vec::new();
-    for f in &shape_files {
-        let grid = load_shape(f, fm.png_cell_px as usize)?;
-        let cells = (grid.width + 2 * fm.gray_levels as usize) * (grid.height + 2 * fm.gray_levels as usize);
-        if cells * (fm.cell_scale * fm.cell_scale) as usize > 4_000_000 {
-            return Err(ck.err(
-                &["formation", "cell_scale"],
-                format!(
-                    "{}: the gray grid would have over 4 million cells: draw it smaller or lower `formation.cell_scale`",
-                    f.display()
-                ),
-            ));
-        }
-        let grid = grid.upscale(fm.cell_scale as usize);
-        if grid.components() > 1 {
-            warnings.push(format!(
-                "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
-                f.display(),
-                grid.components()
-            ));
-        }
-        shapes.push(GrayShape::new(&grid, fm.gray_levels as u32));
-        grids.push(grid);
-    }
+    let (shapes, grids) = load_shapes(&ck, fm, &shape_files, &mut warnings)?;
 
-    let (reference, informed_fraction) = match &file.reference {
-        None => (None, 0.0),
-        Some(r) => {
-            let informed = r.informed.unwrap_or(f64::NAN);
-            if !(informed > 0.0 && informed <= 1.0) {
-                return Err(ck.err(
-                    &["reference", "informed"],
-                    "`reference.informed` (required) is the share of informed robots, in (0, 1]",
-                ));
-            }
-            if protocol != Protocol::TimeVarying {
-                return Err(ck.err(
-                    &["reference"],
-                    "a reference needs `formation.negotiation = \"time-varying\"`: the stationary protocol ignores it",
-                ));
-            }
-            let path = build_trajectory(r).map_err(|(key, msg)| ck.err(&["reference", key], msg))?;
-            (Some(path), informed)
-        }
-    };
-    if protocol == Protocol::TimeVarying && reference.is_none() {
-        warnings.push(format!(
-            "{}: warning: time-varying negotiation without a [reference]: nobody is informed, so the interpretations only agree with each other",
-            path.display()
-        ));
-    }
+    let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
 
-    let pitch = match file.init.pitch {
-        Some(p) => ck.positive(&["init", "pitch"], p)?,
-        None => r_sense / (1.5 * 2f64.sqrt()),
-    };
-    let init_heading = match &file.init.heading {
-        None => InitialHeading::Fixed(0.0),
-        Some(HeadingInit::Angle(a)) if a.is_finite() => InitialHeading::Fixed(*a),
-        Some(HeadingInit::Word(w)) if w == "random" => InitialHeading::Random,
-        Some(_) => {
-            return Err(ck.err(&["init", "heading"], "`init.heading` is \"random\" or an angle in radians"));
-        }
-    };
-    let jitter = file.init.jitter.unwrap_or(0.18);
-    if !(0.0..0.5).contains(&jitter) {
-        return Err(ck.err(&["init", "jitter"], "`init.jitter` is a share of the pitch, in [0, 0.5)"));
-    }
+    let (pitch, jitter, init_heading) = check_init(&ck, &file.init, r_sense)?;
     let params = Params {
         r_sense,
         r_avoid,
@@ -571,38 +652,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         protocol,
         initial_heading: 0.0,
     };
-    let rt = &file.runtime;
-    let max_robots = match rt.max_robots {
-        Some(m) if m < robots => {
-            return Err(ck.err(
-                &["runtime", "max_robots"],
-                format!(
-                    "`runtime.max_robots` ({m}) is below `run.robots` ({robots}): the services must fit every robot"
-                ),
-            ));
-        }
-        Some(m) if m > MAX_ROBOTS as i64 => {
-            return Err(ck.err(&["runtime", "max_robots"], format!("`runtime.max_robots` is at most {MAX_ROBOTS}")));
-        }
-        Some(m) => m as usize,
-        None => robots as usize,
-    };
-    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(100.0))?;
-    if deadline_ms > 3_600_000.0 {
-        return Err(ck.err(&["runtime", "deadline_ms"], "`runtime.deadline_ms` is at most an hour (3600000)"));
-    }
-    let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
-    if ready_timeout > 86_400.0 {
-        return Err(ck.err(&["runtime", "ready_timeout_s"], "`runtime.ready_timeout_s` is at most a day (86400)"));
-    }
-    let mode = over.mode.or(rt.mode).unwrap_or_default();
-    let runtime = RuntimeSettings {
-        mode,
-        deadline: deadline_ms / 1000.0,
-        missing: rt.missing.unwrap_or_default(),
-        max_robots,
-        ready_timeout,
-    };
+    let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
+    let max_robots = runtime.max_robots;
     if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
         return Err(ck.err(
             &["robot", "max_neighbours"],

@@ -10,7 +10,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use robots::{Launcher, POOL, Proc, Robots};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use signal_hook::consts::{SIGCONT, SIGKILL, SIGSTOP};
 use signal_hook::iterator::Signals;
 use std::collections::HashMap;
@@ -36,8 +36,8 @@ use threads::Event;
 type Svc = ipc::Service;
 
 /// What `swarm run --json` prints: the `swarm sim` summary plus the runtime's
-/// own figures.
-#[derive(Clone, Debug, Serialize)]
+/// own figures (read back by `swarm bench`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunSummary {
     #[serde(flatten)]
     pub summary: Summary,
@@ -64,7 +64,7 @@ pub struct RunSummary {
 }
 
 /// How long a scenario's membership changes take, µs.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Membership {
     /// `add`: physics asking for the new process -> its first command.
     pub join_us: HopStats,

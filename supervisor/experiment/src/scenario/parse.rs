@@ -23,176 +23,182 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     let robots = bounds.robots as i64;
     let mut slots = robots;
     for (i, e) in file.event.iter().enumerate() {
-        let triggers = e.at.is_some() as u8 + e.when.is_some() as u8 + e.after.is_some() as u8;
-        if triggers != 1 {
-            return Err(at(i, "action", "each event needs exactly one trigger: `at`, `when` or `after`".into()));
-        }
-        if let Some(t) = e.at
-            && !(t.is_finite() && t >= 0.0)
-        {
-            return Err(at(i, "at", format!("`at` is a time in seconds, at least 0, got {t}")));
-        }
-        if let Some(w) = &e.when {
-            if !["entering", "coverage", "negotiation_error"].contains(&w.metric.as_str()) {
-                return Err(at(
-                    i,
-                    "when",
-                    format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
-                ));
-            }
-            if w.at_least.or(w.at_most).is_some_and(|v| !v.is_finite()) {
-                return Err(at(i, "when", "the threshold must be a finite number".into()));
-            }
-            if w.at_least.is_some() == w.at_most.is_some() {
-                return Err(at(i, "when", "`when` needs exactly one of `at_least` and `at_most`".into()));
-            }
-            if w.hold.is_nan() || w.hold < 0.0 {
-                return Err(at(i, "when", "`for` must be at least 0 seconds".into()));
-            }
-        }
-        if let Some(a) = &e.after {
-            if !names.contains(&a.event.as_str()) {
-                return Err(at(i, "after", format!("no event is named {:?}", a.event)));
-            }
-            if a.delay.is_nan() || a.delay < 0.0 {
-                return Err(at(i, "after", "`delay` must be at least 0 seconds".into()));
-            }
-        }
-        let n = match (e.count, e.percent) {
-            (Some(_), Some(_)) => return Err(at(i, "count", "give `count` or `percent`, not both".into())),
-            (Some(c), None) if c <= 0 => return Err(at(i, "count", format!("`count` must be at least 1, got {c}"))),
-            (Some(c), None) => c,
-            (None, Some(p)) if !(p > 0.0 && p <= 100.0) => {
-                return Err(at(i, "percent", format!("`percent` is in (0, 100], got {p}")));
-            }
-            (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
-            (None, None) => 1,
-        };
-        if e.inert && e.action != Action::Kill {
-            return Err(at(i, "inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
-        }
-        if e.action.selects() && e.select == Select::Region && e.region.is_none() {
-            return Err(at(i, "select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
-        }
-        for (key, v) in [("line", e.line), ("region", e.region)] {
-            if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
-                return Err(at(i, key, format!("`{key}` must hold finite numbers")));
-            }
-        }
-        if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
-            return Err(at(i, "line", "`line` needs two different points".into()));
-        }
-        if let Some(Place::Point(p)) = &e.place
-            && p.iter().any(|x| !x.is_finite())
-        {
-            return Err(at(i, "place", "`place` must hold finite numbers".into()));
-        }
-        if let Some(name) = &e.name
-            && names.iter().filter(|n| *n == name).count() > 1
-        {
-            return Err(at(i, "name", format!("two events are named {name:?}")));
-        }
-        if let Some(r) = e.region
-            && !(r[0] < r[2] && r[1] < r[3])
-        {
-            return Err(at(
-                i,
-                "region",
-                "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into(),
-            ));
-        }
-        if e.action.lasts() {
-            match e.duration {
-                Some(d) if d.is_finite() && d > 0.0 => {}
-                _ => return Err(at(i, "action", format!("`{}` needs a positive `duration` (s)", e.action.name()))),
-            }
-        }
-        if e.every.is_some() != e.times.is_some()
-            || e.every.is_some_and(|p| p.is_nan() || p <= 0.0)
-            || e.times.is_some_and(|n| n < 1)
-        {
-            return Err(at(
-                i,
-                "every",
-                "repeat with both `every` (a positive period, s) and `times` (at least 1)".into(),
-            ));
-        }
-        match e.action {
-            Action::Add => {
-                slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
-                if slots as usize > bounds.max_robots {
-                    return Err(at(
-                        i,
-                        "count",
-                        format!(
-                            "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
-                            bounds.max_robots
-                        ),
-                    ));
-                }
-                if let Some(Place::Word(w)) = &e.place
-                    && w != "edge"
-                {
-                    return Err(at(i, "place", format!("`place` is [x, y] or \"edge\", got {w:?}")));
-                }
-            }
-            Action::Link => {
-                for (k, v) in [("drop", e.drop), ("duplicate", e.duplicate)] {
-                    if let Some(p) = v
-                        && !(0.0..=1.0).contains(&p)
-                    {
-                        return Err(at(i, k, format!("`{k}` is a probability in [0, 1], got {p}")));
-                    }
-                }
-                for (k, v) in [("delay", e.delay), ("jitter", e.jitter)] {
-                    if let Some(d) = v
-                        && !(0..=1000).contains(&d)
-                    {
-                        return Err(at(i, k, format!("`{k}` is a number of ticks in 0..=1000, got {d}")));
-                    }
-                }
-            }
-            Action::Noise if !e.std.is_some_and(|s| s.is_finite() && s >= 0.0) => {
-                return Err(at(i, "action", "`noise` needs `std` (m), at least 0".into()));
-            }
-            Action::Partition if e.line.is_some() == e.region.is_some() => {
-                return Err(at(
-                    i,
-                    "action",
-                    "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into(),
-                ));
-            }
-            Action::Shape => match e.shape {
-                Some(s) if s >= 0 && (s as usize) < bounds.shapes => {}
-                _ => {
-                    return Err(at(
-                        i,
-                        "shape",
-                        format!(
-                            "`shape` is the index of one of the config's {} shapes (0 = formation.shape)",
-                            bounds.shapes
-                        ),
-                    ));
-                }
-            },
-            Action::Reference => match &e.trajectory {
-                None => {
-                    return Err(at(
-                        i,
-                        "action",
-                        "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into(),
-                    ));
-                }
-                Some(v) => {
-                    if let Err(msg) = crate::trajectory::parse_trajectory(v) {
-                        return Err(at(i, "trajectory", format!("bad trajectory: {msg}")));
-                    }
-                }
-            },
-            _ => {}
-        }
+        let place = |(key, msg): (&str, String)| at(i, key, msg);
+        check_trigger(e, &names).map_err(place)?;
+        let n = count_of(e, robots).map_err(place)?;
+        check_common(e, &names).map_err(place)?;
+        check_action(e, n, bounds, &mut slots).map_err(place)?;
     }
     Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
+}
+
+/// An event's trigger: exactly one of `at`, `when` and `after`, each sound.
+fn check_trigger(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)> {
+    let triggers = e.at.is_some() as u8 + e.when.is_some() as u8 + e.after.is_some() as u8;
+    if triggers != 1 {
+        return Err(("action", "each event needs exactly one trigger: `at`, `when` or `after`".into()));
+    }
+    if let Some(t) = e.at
+        && !(t.is_finite() && t >= 0.0)
+    {
+        return Err(("at", format!("`at` is a time in seconds, at least 0, got {t}")));
+    }
+    if let Some(w) = &e.when {
+        if !["entering", "coverage", "negotiation_error"].contains(&w.metric.as_str()) {
+            return Err((
+                "when",
+                format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
+            ));
+        }
+        if w.at_least.or(w.at_most).is_some_and(|v| !v.is_finite()) {
+            return Err(("when", "the threshold must be a finite number".into()));
+        }
+        if w.at_least.is_some() == w.at_most.is_some() {
+            return Err(("when", "`when` needs exactly one of `at_least` and `at_most`".into()));
+        }
+        if w.hold.is_nan() || w.hold < 0.0 {
+            return Err(("when", "`for` must be at least 0 seconds".into()));
+        }
+    }
+    if let Some(a) = &e.after {
+        if !names.contains(&a.event.as_str()) {
+            return Err(("after", format!("no event is named {:?}", a.event)));
+        }
+        if a.delay.is_nan() || a.delay < 0.0 {
+            return Err(("after", "`delay` must be at least 0 seconds".into()));
+        }
+    }
+    Ok(())
+}
+
+/// How many robots an event asks for (`count`, or `percent` of `robots`).
+fn count_of(e: &Event, robots: i64) -> Result<i64, (&'static str, String)> {
+    Ok(match (e.count, e.percent) {
+        (Some(_), Some(_)) => return Err(("count", "give `count` or `percent`, not both".into())),
+        (Some(c), None) if c <= 0 => return Err(("count", format!("`count` must be at least 1, got {c}"))),
+        (Some(c), None) => c,
+        (None, Some(p)) if !(p > 0.0 && p <= 100.0) => {
+            return Err(("percent", format!("`percent` is in (0, 100], got {p}")));
+        }
+        (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
+        (None, None) => 1,
+    })
+}
+
+/// The keys every action shares: targets, places, durations, repeats.
+fn check_common(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)> {
+    if e.inert && e.action != Action::Kill {
+        return Err(("inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
+    }
+    if e.action.selects() && e.select == Select::Region && e.region.is_none() {
+        return Err(("select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
+    }
+    for (key, v) in [("line", e.line), ("region", e.region)] {
+        if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
+            return Err((key, format!("`{key}` must hold finite numbers")));
+        }
+    }
+    if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
+        return Err(("line", "`line` needs two different points".into()));
+    }
+    if let Some(Place::Point(p)) = &e.place
+        && p.iter().any(|x| !x.is_finite())
+    {
+        return Err(("place", "`place` must hold finite numbers".into()));
+    }
+    if let Some(name) = &e.name
+        && names.iter().filter(|n| *n == name).count() > 1
+    {
+        return Err(("name", format!("two events are named {name:?}")));
+    }
+    if let Some(r) = e.region
+        && !(r[0] < r[2] && r[1] < r[3])
+    {
+        return Err(("region", "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into()));
+    }
+    if e.action.lasts() {
+        match e.duration {
+            Some(d) if d.is_finite() && d > 0.0 => {}
+            _ => return Err(("action", format!("`{}` needs a positive `duration` (s)", e.action.name()))),
+        }
+    }
+    if e.every.is_some() != e.times.is_some()
+        || e.every.is_some_and(|p| p.is_nan() || p <= 0.0)
+        || e.times.is_some_and(|n| n < 1)
+    {
+        return Err(("every", "repeat with both `every` (a positive period, s) and `times` (at least 1)".into()));
+    }
+    Ok(())
+}
+
+/// What belongs to the event's own action; `slots` counts the robot slots
+/// the adds so far need.
+fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(), (&'static str, String)> {
+    match e.action {
+        Action::Add => {
+            *slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
+            if *slots as usize > bounds.max_robots {
+                return Err((
+                    "count",
+                    format!(
+                        "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
+                        bounds.max_robots
+                    ),
+                ));
+            }
+            if let Some(Place::Word(w)) = &e.place
+                && w != "edge"
+            {
+                return Err(("place", format!("`place` is [x, y] or \"edge\", got {w:?}")));
+            }
+        }
+        Action::Link => {
+            for (k, v) in [("drop", e.drop), ("duplicate", e.duplicate)] {
+                if let Some(p) = v
+                    && !(0.0..=1.0).contains(&p)
+                {
+                    return Err((k, format!("`{k}` is a probability in [0, 1], got {p}")));
+                }
+            }
+            for (k, v) in [("delay", e.delay), ("jitter", e.jitter)] {
+                if let Some(d) = v
+                    && !(0..=1000).contains(&d)
+                {
+                    return Err((k, format!("`{k}` is a number of ticks in 0..=1000, got {d}")));
+                }
+            }
+        }
+        Action::Noise if !e.std.is_some_and(|s| s.is_finite() && s >= 0.0) => {
+            return Err(("action", "`noise` needs `std` (m), at least 0".into()));
+        }
+        Action::Partition if e.line.is_some() == e.region.is_some() => {
+            return Err(("action", "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into()));
+        }
+        Action::Shape => match e.shape {
+            Some(s) if s >= 0 && (s as usize) < bounds.shapes => {}
+            _ => {
+                return Err((
+                    "shape",
+                    format!(
+                        "`shape` is the index of one of the config's {} shapes (0 = formation.shape)",
+                        bounds.shapes
+                    ),
+                ));
+            }
+        },
+        Action::Reference => match &e.trajectory {
+            None => {
+                return Err(("action", "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into()));
+            }
+            Some(v) => {
+                if let Err(msg) = crate::trajectory::parse_trajectory(v) {
+                    return Err(("trajectory", format!("bad trajectory: {msg}")));
+                }
+            }
+        },
+        _ => {}
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@
 //! a table on stdout. A part that cannot be measured says `n/a` and why; the
 //! bench itself only fails on bad input (exit 2) or when it cannot write.
 
+use crate::supervise::RunSummary;
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::io::Read;
@@ -31,6 +32,13 @@ use swarm_experiment::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate;
 use swarm_output::rundir;
+
+mod figures;
+mod table;
+
+pub use figures::*;
+pub use table::table;
+use table::{load_average, rows, write_csv};
 
 /// Share of robot-ticks that must meet the deadline for a size to count as
 /// realtime-capable.
@@ -209,233 +217,6 @@ fn fanout_binary() -> Result<PathBuf, InputError> {
 }
 
 // ---------------------------------------------------------------------------
-// What was measured
-
-/// Percentiles of one latency, µs.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Pcts {
-    pub count: f64,
-    pub p50: f64,
-    pub p99: f64,
-    pub max: f64,
-}
-
-impl Pcts {
-    fn of(v: &Value) -> Option<Pcts> {
-        Some(Pcts {
-            count: v.get("count").and_then(Value::as_f64).unwrap_or(f64::NAN),
-            p50: v.get("p50")?.as_f64()?,
-            p99: v.get("p99")?.as_f64()?,
-            max: v.get("max")?.as_f64()?,
-        })
-    }
-}
-
-/// One `swarm run --json`.
-#[derive(Clone, Debug, Default)]
-pub struct RunFigures {
-    pub ticks: f64,
-    pub robots: f64,
-    pub ticks_per_s: f64,
-    pub deadline_misses: f64,
-    pub startup_s: f64,
-    pub checksum: String,
-    pub tick: Option<Pcts>,
-    pub loop_: Option<Pcts>,
-    pub jitter: Option<Pcts>,
-}
-
-impl RunFigures {
-    fn of(v: &Value) -> Result<RunFigures, String> {
-        let num = |k: &str| v.get(k).and_then(Value::as_f64).ok_or_else(|| format!("its summary has no `{k}`"));
-        let hop = |h: &str| v.get("latency_us").and_then(|l| l.get(h)).and_then(Pcts::of);
-        Ok(RunFigures {
-            ticks: num("ticks")?,
-            robots: num("robots")?,
-            ticks_per_s: num("ticks_per_s")?,
-            deadline_misses: num("deadline_misses")?,
-            startup_s: num("startup_s")?,
-            checksum: v.get("checksum").and_then(Value::as_str).unwrap_or_default().to_string(),
-            tick: hop("tick"),
-            loop_: hop("loop"),
-            jitter: hop("jitter"),
-        })
-    }
-
-    /// Deadline misses per robot-tick.
-    pub fn miss_rate(&self) -> f64 {
-        self.deadline_misses / (self.ticks * self.robots).max(1.0)
-    }
-}
-
-/// One `swarm-fanout bench --json` run.
-#[derive(Clone, Debug, Default)]
-pub struct RawFigures {
-    pub ticks: f64,
-    pub ticks_per_s: f64,
-    pub tick: Pcts,
-    pub startup_s: f64,
-    /// Paced only: per-follower round trip and tick-start jitter.
-    pub rt: Option<Pcts>,
-    pub jitter: Option<Pcts>,
-    pub missed: f64,
-}
-
-impl RawFigures {
-    fn of(v: &Value, ticks: usize) -> Result<RawFigures, String> {
-        let r = v.get("runs").and_then(|r| r.get(0)).ok_or("its report has no run")?;
-        let num = |k: &str| r.get(k).and_then(Value::as_f64).ok_or_else(|| format!("its report has no `{k}`"));
-        let paced = r.get("pace_ms").is_some_and(|p| !p.is_null());
-        Ok(RawFigures {
-            ticks: ticks as f64,
-            ticks_per_s: num("ticks_per_s")?,
-            tick: Pcts { count: ticks as f64, p50: num("p50_us")?, p99: num("p99_us")?, max: num("max_us")? },
-            startup_s: num("startup_ms")? / 1000.0,
-            rt: if paced { r.get("rt_us").and_then(Pcts::of) } else { None },
-            jitter: if paced { r.get("jitter_us").and_then(Pcts::of) } else { None },
-            missed: r.get("missed_replies").and_then(Value::as_f64).unwrap_or(0.0),
-        })
-    }
-
-    pub fn miss_rate(&self, n: usize) -> f64 {
-        self.missed / (self.ticks * n as f64).max(1.0)
-    }
-}
-
-/// Resident and proportional set size of a group of processes, KiB.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Memory {
-    pub processes: usize,
-    pub rss_mean: f64,
-    pub rss_max: f64,
-    pub pss_mean: f64,
-    pub pss_max: f64,
-}
-
-impl Memory {
-    fn of(samples: &[(u64, u64)]) -> Option<Memory> {
-        if samples.is_empty() {
-            return None;
-        }
-        let n = samples.len() as f64;
-        Some(Memory {
-            processes: samples.len(),
-            rss_mean: samples.iter().map(|s| s.0 as f64).sum::<f64>() / n,
-            rss_max: samples.iter().map(|s| s.0).max().unwrap_or(0) as f64,
-            pss_mean: samples.iter().map(|s| s.1 as f64).sum::<f64>() / n,
-            pss_max: samples.iter().map(|s| s.1).max().unwrap_or(0) as f64,
-        })
-    }
-}
-
-/// One size of the lockstep scaling.
-#[derive(Clone, Debug)]
-pub struct Scaling {
-    pub n: usize,
-    pub ticks: u64,
-    pub run: Result<RunFigures, String>,
-    /// In-process executor: ticks/s and its checksum.
-    pub sim: (f64, String),
-    pub raw: Result<RawFigures, String>,
-}
-
-/// What a realtime run (of the swarm or of the paced raw fan-out) says
-/// about one size.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Realtime {
-    pub robot_ticks: f64,
-    pub misses: f64,
-    /// The control loop: sense sent -> command back (raw: tick sent to a
-    /// follower -> its reply read), on-time ones only.
-    pub loop_: Option<Pcts>,
-    /// How late ticks started against the wall-clock schedule.
-    pub jitter: Option<Pcts>,
-}
-
-impl Realtime {
-    pub fn miss_rate(&self) -> f64 {
-        self.misses / self.robot_ticks.max(1.0)
-    }
-}
-
-impl From<&RunFigures> for Realtime {
-    fn from(r: &RunFigures) -> Realtime {
-        Realtime { robot_ticks: r.ticks * r.robots, misses: r.deadline_misses, loop_: r.loop_, jitter: r.jitter }
-    }
-}
-
-impl RawFigures {
-    fn realtime(&self, n: usize) -> Realtime {
-        Realtime { robot_ticks: self.ticks * n as f64, misses: self.missed, loop_: self.rt, jitter: self.jitter }
-    }
-}
-
-/// One realtime run of the capacity search.
-#[derive(Clone, Debug)]
-pub struct Probe {
-    pub n: usize,
-    pub run: Result<Realtime, String>,
-}
-
-impl Probe {
-    pub fn passed(&self) -> bool {
-        self.run.as_ref().is_ok_and(|r| r.robot_ticks > 0.0 && r.miss_rate() <= 1.0 - ON_TIME)
-    }
-}
-
-/// The realtime loop latency at `--robots`, against the paced raw fan-out.
-#[derive(Clone, Debug)]
-pub struct Latency {
-    pub n: usize,
-    pub run: Result<RunFigures, String>,
-    pub raw: Result<RawFigures, String>,
-}
-
-#[derive(Clone, Debug)]
-pub struct Membership {
-    pub n: usize,
-    /// (join, kill → cleanup), or why not.
-    pub figures: Result<(Pcts, Pcts), String>,
-}
-
-#[derive(Clone, Debug)]
-pub struct MemoryPart {
-    pub n: usize,
-    pub agents: Result<Memory, String>,
-    pub physics: Option<Memory>,
-    pub raw: Result<Memory, String>,
-    /// Seconds after the first robot started when the agents were sampled.
-    pub sampled_at_s: f64,
-}
-
-/// Everything `swarm bench` measured.
-#[derive(Clone, Debug)]
-pub struct Report {
-    pub plan: Plan,
-    pub dir: PathBuf,
-    pub dt: f64,
-    pub scaling: Vec<Scaling>,
-    /// The capacity search of `swarm run`, and of the raw fan-out.
-    pub probes: Vec<Probe>,
-    pub raw_probes: Vec<Probe>,
-    pub latency: Latency,
-    pub membership: Membership,
-    pub memory: MemoryPart,
-    pub wall_s: f64,
-    /// The machine's 1-minute load average when the bench started and ended
-    /// (other work shares the cores).
-    pub load: (f64, f64),
-}
-
-/// The largest size that passed (0 if none), and the smallest above it that
-/// failed.
-pub fn capacity_of(probes: &[Probe]) -> (usize, Option<usize>) {
-    let lo = probes.iter().filter(|p| p.passed()).map(|p| p.n).max().unwrap_or(0);
-    let hi = probes.iter().filter(|p| !p.passed() && p.n > lo).map(|p| p.n).min();
-    (lo, hi)
-}
-
-// ---------------------------------------------------------------------------
 // Running things
 
 /// A measured subprocess: killed if the bench lets go of it early.
@@ -505,7 +286,7 @@ fn last_words(f: &Finished) -> String {
     }
 }
 
-fn parse_json(f: &Finished) -> Result<Value, String> {
+fn parse_json<T: serde::de::DeserializeOwned>(f: &Finished) -> Result<T, String> {
     if !f.status.success() {
         return Err(last_words(f));
     }
@@ -626,7 +407,7 @@ impl Bench<'_> {
     fn run(&self, n: usize, seconds: f64, mode: &str, sub: &str) -> Result<RunFigures, String> {
         let f = run_to_end(&mut self.swarm_run(n, seconds, mode, sub))?;
         trim(&self.dir.join(sub));
-        RunFigures::of(&parse_json(&f)?)
+        Ok(RunFigures::of(&parse_json(&f)?))
     }
 
     /// The raw fan-out: lockstep, or paced every `dt` when `paced`.
@@ -645,7 +426,7 @@ impl Bench<'_> {
     fn raw(&self, n: usize, ticks: usize, paced: bool, name: &str) -> Result<RawFigures, String> {
         let f = run_to_end(&mut self.fanout(n, ticks, paced))?;
         let _ = std::fs::write(self.dir.join(name), &f.stdout);
-        RawFigures::of(&parse_json(&f)?, ticks)
+        RawFigures::of(&parse_json::<Value>(&f)?, ticks)
     }
 
     fn ticks(&self, seconds: f64) -> usize {
@@ -780,10 +561,8 @@ impl Bench<'_> {
             .arg(self.dir.join(&sub));
         let f = run_to_end(&mut c)?;
         trim(&self.dir.join(&sub));
-        let v = parse_json(&f)?;
-        let m = v.get("membership").ok_or("`swarm run` reported no `membership` figures")?;
-        let hop = |k: &str| m.get(k).and_then(Pcts::of).ok_or_else(|| format!("`membership.{k}` is missing"));
-        Ok((hop("join_us")?, hop("kill_cleanup_us")?))
+        let s: RunSummary = parse_json(&f)?;
+        Ok((Pcts::from(s.membership.join_us), Pcts::from(s.membership.kill_cleanup_us)))
     }
 
     fn memory(&self) -> MemoryPart {
@@ -877,6 +656,11 @@ fn derived_config(exp: &Experiment, max_robots: usize) -> Result<String, String>
     }
     let rt = doc["runtime"].as_table_like_mut().ok_or("config: `runtime` is not a table")?;
     rt.insert("max_robots", toml_edit::value(max_robots as i64));
+    // Lockstep throughput and parity need every command: a deadline no loaded
+    // machine misses, unless the config names one (realtime ignores it).
+    if !rt.contains_key("deadline_ms") {
+        rt.insert("deadline_ms", toml_edit::value(10_000.0));
+    }
     Ok(doc.to_string())
 }
 
@@ -891,413 +675,6 @@ fn churn_scenario(rounds: usize) -> String {
         }
     }
     s
-}
-
-// ---------------------------------------------------------------------------
-// Output
-
-/// One figure of `bench.csv`.
-struct Row {
-    section: &'static str,
-    n: Option<usize>,
-    metric: &'static str,
-    value: Option<f64>,
-    note: String,
-}
-
-/// A CSV field: one line, quoted if it holds a comma or a quote.
-fn csv_field(s: &str) -> String {
-    let s = s.replace(['\n', '\r'], " ");
-    if s.contains([',', '"']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s }
-}
-
-/// Every figure of the report as rows; a figure that could not be measured
-/// has no value and says why in `note`.
-fn why<T>(e: &Result<T, String>) -> String {
-    e.as_ref().err().cloned().unwrap_or_default()
-}
-
-fn rows(r: &Report) -> Vec<Row> {
-    let mut out = Vec::new();
-    let mut put = |section: &'static str, n: Option<usize>, metric: &'static str, value: Option<f64>, note: &str| {
-        out.push(Row { section, n, metric, value: value.filter(|v| v.is_finite()), note: note.to_string() })
-    };
-    for s in &r.scaling {
-        let n = Some(s.n);
-        let (run, raw) = (s.run.as_ref().ok(), s.raw.as_ref().ok());
-        let (rn, bn) = (why(&s.run), why(&s.raw));
-        let nf = s.n as f64;
-        put("lockstep", n, "ticks", Some(s.ticks as f64), "");
-        put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
-        put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
-        put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
-        put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
-        put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
-        put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
-        put("lockstep", n, "run_vs_raw", run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s), "");
-        put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
-        put("lockstep", n, "run_tick_p50_us", run.and_then(|r| r.tick).map(|t| t.p50), &rn);
-        put("lockstep", n, "run_tick_p99_us", run.and_then(|r| r.tick).map(|t| t.p99), &rn);
-        put("lockstep", n, "raw_tick_p50_us", raw.map(|r| r.tick.p50), &bn);
-        put("lockstep", n, "raw_tick_p99_us", raw.map(|r| r.tick.p99), &bn);
-        put("lockstep", n, "run_deadline_misses", run.map(|r| r.deadline_misses), &rn);
-        put("lockstep", n, "run_startup_s", run.map(|r| r.startup_s), &rn);
-        put("lockstep", n, "raw_startup_s", raw.map(|r| r.startup_s), &bn);
-        let same = run.filter(|r| r.deadline_misses == 0.0).map(|r| (r.checksum == s.sim.1) as u8 as f64);
-        put("lockstep", n, "same_bits", same, if same.is_none() { "only without deadline misses" } else { "" });
-    }
-    for (section, probes) in [("capacity_probe", &r.probes), ("raw_capacity_probe", &r.raw_probes)] {
-        for p in probes {
-            let n = Some(p.n);
-            let run = p.run.as_ref().ok();
-            let e = why(&p.run);
-            put(section, n, "window_s", Some(r.plan.window), "");
-            put(section, n, "robot_ticks", run.map(|r| r.robot_ticks), &e);
-            put(section, n, "deadline_misses", run.map(|r| r.misses), &e);
-            put(section, n, "miss_rate", run.map(|r| r.miss_rate()), &e);
-            put(section, n, "loop_p50_us", run.and_then(|r| r.loop_).map(|l| l.p50), &e);
-            put(section, n, "loop_p99_us", run.and_then(|r| r.loop_).map(|l| l.p99), &e);
-            put(section, n, "jitter_p99_us", run.and_then(|r| r.jitter).map(|l| l.p99), &e);
-            put(section, n, "passed", Some(p.passed() as u8 as f64), "");
-        }
-    }
-    for (section, probes) in [("capacity", &r.probes), ("raw_capacity", &r.raw_probes)] {
-        let (lo, hi) = capacity_of(probes);
-        let at = probes.iter().find(|p| p.n == lo && lo > 0).and_then(|p| p.run.as_ref().ok());
-        let none = if lo == 0 { "no size passed" } else { "" };
-        put(section, Some(lo), "capacity", Some(lo as f64), none);
-        put(section, Some(lo), "first_failed", hi.map(|h| h as f64), if hi.is_none() { "none failed" } else { "" });
-        put(section, Some(lo), "loop_p99_us", at.and_then(|r| r.loop_).map(|l| l.p99), none);
-        put(section, Some(lo), "miss_rate", at.map(|r| r.miss_rate()), none);
-    }
-    let (lo, _) = capacity_of(&r.probes);
-    put("capacity", Some(lo), "target", Some(TARGET_CAPACITY as f64), "");
-    put("capacity", Some(lo), "met", Some((lo >= TARGET_CAPACITY) as u8 as f64), "");
-
-    let l = &r.latency;
-    let n = Some(l.n);
-    let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
-    let (rn, bn) = (why(&l.run), why(&l.raw));
-    let rl = run.and_then(|r| r.loop_);
-    let bl = raw.and_then(|r| r.rt);
-    put("latency", n, "run_loop_p50_us", rl.map(|x| x.p50), &rn);
-    put("latency", n, "run_loop_p99_us", rl.map(|x| x.p99), &rn);
-    put("latency", n, "run_loop_max_us", rl.map(|x| x.max), &rn);
-    put("latency", n, "raw_loop_p50_us", bl.map(|x| x.p50), &bn);
-    put("latency", n, "raw_loop_p99_us", bl.map(|x| x.p99), &bn);
-    put("latency", n, "raw_loop_max_us", bl.map(|x| x.max), &bn);
-    let ratio = rl.zip(bl).map(|(a, b)| a.p99 / b.p99);
-    put("latency", n, "p99_ratio", ratio, "");
-    put("latency", n, "target", Some(TARGET_P99_RATIO), "");
-    put("latency", n, "met", ratio.map(|x| (x <= TARGET_P99_RATIO) as u8 as f64), "");
-    put("latency", n, "run_miss_rate", run.map(|r| r.miss_rate()), &rn);
-    put("latency", n, "raw_miss_rate", raw.map(|r| r.miss_rate(l.n)), &bn);
-    put("latency", n, "run_jitter_p99_us", run.and_then(|r| r.jitter).map(|j| j.p99), &rn);
-    put("latency", n, "raw_jitter_p99_us", raw.and_then(|r| r.jitter).map(|j| j.p99), &bn);
-
-    let m = &r.membership;
-    let n = Some(m.n);
-    let (f, e) = (m.figures.as_ref().ok(), why(&m.figures));
-    put("membership", n, "join_count", f.map(|x| x.0.count), &e);
-    put("membership", n, "join_p50_us", f.map(|x| x.0.p50), &e);
-    put("membership", n, "join_max_us", f.map(|x| x.0.max), &e);
-    put("membership", n, "kill_count", f.map(|x| x.1.count), &e);
-    put("membership", n, "kill_cleanup_p50_us", f.map(|x| x.1.p50), &e);
-    put("membership", n, "kill_cleanup_max_us", f.map(|x| x.1.max), &e);
-
-    let m = &r.memory;
-    let n = Some(m.n);
-    let (a, b) = (m.agents.as_ref().ok(), m.raw.as_ref().ok());
-    let (ae, be) = (why(&m.agents), why(&m.raw));
-    put("memory", n, "agents_sampled", a.map(|x| x.processes as f64), &ae);
-    put("memory", n, "sampled_at_s", a.map(|_| m.sampled_at_s), &ae);
-    put("memory", n, "agent_rss_mean_kib", a.map(|x| x.rss_mean), &ae);
-    put("memory", n, "agent_rss_max_kib", a.map(|x| x.rss_max), &ae);
-    put("memory", n, "agent_pss_mean_kib", a.map(|x| x.pss_mean), &ae);
-    put("memory", n, "agent_pss_max_kib", a.map(|x| x.pss_max), &ae);
-    put("memory", n, "physics_rss_kib", m.physics.as_ref().map(|x| x.rss_mean), "");
-    put("memory", n, "physics_pss_kib", m.physics.as_ref().map(|x| x.pss_mean), "");
-    put("memory", n, "raw_followers_sampled", b.map(|x| x.processes as f64), &be);
-    put("memory", n, "raw_rss_mean_kib", b.map(|x| x.rss_mean), &be);
-    put("memory", n, "raw_pss_mean_kib", b.map(|x| x.pss_mean), &be);
-    put("memory", n, "raw_pss_max_kib", b.map(|x| x.pss_max), &be);
-    put("memory", n, "target_pss_kib", Some(TARGET_PSS_MIB * 1024.0), "");
-    put("memory", n, "met", a.map(|x| (x.pss_mean < TARGET_PSS_MIB * 1024.0) as u8 as f64), &ae);
-
-    put("meta", None, "cores", Some(cores() as f64), "");
-    put("meta", None, "quick", Some(r.plan.quick as u8 as f64), "");
-    put("meta", None, "dt_s", Some(r.dt), "");
-    put("meta", None, "wall_s", Some(r.wall_s), "");
-    put("meta", None, "load_start", Some(r.load.0), "1-minute load average");
-    put("meta", None, "load_end", Some(r.load.1), "1-minute load average");
-    out
-}
-
-fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
-    let mut s = String::from("section,n,metric,value,note\n");
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{}",
-            r.section,
-            r.n.map_or(String::new(), |n| n.to_string()),
-            r.metric,
-            r.value.map_or(String::new(), |v| format!("{v}")),
-            csv_field(&r.note)
-        );
-    }
-    std::fs::write(path, s).map_err(|e| format!("{}: {e}", path.display()))
-}
-
-fn load_average() -> f64 {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|l| l.split_whitespace().next().and_then(|v| v.parse().ok()))
-        .unwrap_or(f64::NAN)
-}
-
-fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find_map(|l| l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string()))
-        })
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
-fn f0(v: Option<f64>) -> String {
-    v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.0}"))
-}
-
-fn f2(v: Option<f64>) -> String {
-    v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.2}"))
-}
-
-fn verdict(met: Option<bool>) -> &'static str {
-    match met {
-        Some(true) => "met",
-        Some(false) => "NOT met",
-        None => "n/a",
-    }
-}
-
-/// The table `swarm bench` prints.
-pub fn table(r: &Report) -> String {
-    let p = &r.plan;
-    let hz = 1.0 / r.dt;
-    let mut t = String::new();
-    let _ = writeln!(
-        t,
-        "swarm bench{} — {}, {} cores ({}), {:.0} s wall, load average {:.1} at the start, {:.1} at the end",
-        if p.quick { " --quick" } else { "" },
-        p.config.display(),
-        cores(),
-        cpu_model(),
-        r.wall_s,
-        r.load.0,
-        r.load.1
-    );
-    let _ = writeln!(t, "results: {}", r.dir.join("bench.csv").display());
-
-    let _ = writeln!(
-        t,
-        "\n1. lockstep scaling ({} s simulated per size; run = swarm run, sim = in-process, raw = iceoryx2 fan-out)",
-        p.seconds
-    );
-    let _ = writeln!(
-        t,
-        "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
-        "N",
-        "run_tick/s",
-        "run_robot_t/s",
-        "sim_tick/s",
-        "raw_tick/s",
-        "run/raw",
-        "run/sim",
-        "run_p99us",
-        "raw_p99us",
-        "misses",
-        "startup_s",
-        "same_bits"
-    );
-    for s in &r.scaling {
-        let run = s.run.as_ref().ok();
-        let raw = s.raw.as_ref().ok();
-        let same = match run {
-            Some(x) if x.deadline_misses == 0.0 => {
-                if x.checksum == s.sim.1 {
-                    "yes"
-                } else {
-                    "NO"
-                }
-            }
-            Some(_) => "-",
-            None => "n/a",
-        };
-        let _ = writeln!(
-            t,
-            "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
-            s.n,
-            f0(run.map(|x| x.ticks_per_s)),
-            f0(run.map(|x| x.ticks_per_s * s.n as f64)),
-            f0(Some(s.sim.0)),
-            f0(raw.map(|x| x.ticks_per_s)),
-            f2(run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s)),
-            f2(run.map(|a| a.ticks_per_s / s.sim.0)),
-            f0(run.and_then(|x| x.tick).map(|x| x.p99)),
-            f0(raw.map(|x| x.tick.p99)),
-            f0(run.map(|x| x.deadline_misses)),
-            f2(run.map(|x| x.startup_s)),
-            same
-        );
-        for e in [s.run.as_ref().err(), s.raw.as_ref().err()].into_iter().flatten() {
-            let _ = writeln!(t, "      n/a: {e}");
-        }
-    }
-
-    let _ = writeln!(
-        t,
-        "\n2. realtime capacity at {hz:.0} Hz (≥ {:.1} % of robot-ticks within dt = {} s; {} s per probe)",
-        100.0 * ON_TIME,
-        r.dt,
-        p.window
-    );
-    let _ = writeln!(
-        t,
-        "{:>5} {:>5} {:>10} {:>12} {:>12} {:>12} {:>7}",
-        "exec", "N", "missed_%", "loop_p50us", "loop_p99us", "jitter_p99us", "passed"
-    );
-    for (name, probes) in [("run", &r.probes), ("raw", &r.raw_probes)] {
-        for pr in probes {
-            let run = pr.run.as_ref().ok();
-            let _ = writeln!(
-                t,
-                "{:>5} {:>5} {:>10} {:>12} {:>12} {:>12} {:>7}",
-                name,
-                pr.n,
-                run.map_or("n/a".into(), |x| format!("{:.3}", 100.0 * x.miss_rate())),
-                f0(run.and_then(|x| x.loop_).map(|x| x.p50)),
-                f0(run.and_then(|x| x.loop_).map(|x| x.p99)),
-                f0(run.and_then(|x| x.jitter).map(|x| x.p99)),
-                if pr.passed() { "yes" } else { "no" }
-            );
-            if let Err(e) = &pr.run {
-                let _ = writeln!(t, "      n/a: {e}");
-            }
-        }
-    }
-    for (name, probes) in [("swarm run", &r.probes), ("raw fan-out", &r.raw_probes)] {
-        let (lo, hi) = capacity_of(probes);
-        let at = probes.iter().find(|q| q.n == lo && lo > 0).and_then(|q| q.run.as_ref().ok());
-        let _ = writeln!(
-            t,
-            "   capacity of {name:<11} {:>5} robots (first failed: {}){}",
-            lo,
-            hi.map_or("none".into(), |h| h.to_string()),
-            at.and_then(|x| x.loop_).map_or(String::new(), |x| format!(", loop p99 there {:.0} µs", x.p99)),
-        );
-    }
-    let (lo, _) = capacity_of(&r.probes);
-    let _ = writeln!(t, "   target ≥ {TARGET_CAPACITY}: {}", verdict(Some(lo >= TARGET_CAPACITY)));
-    let l = &r.latency;
-    let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
-    let (rl, bl) = (run.and_then(|x| x.loop_), raw.and_then(|x| x.rt));
-    let ratio = rl.zip(bl).map(|(a, b)| a.p99 / b.p99);
-    let _ = writeln!(t, "   loop latency at N = {}, {hz:.0} Hz realtime, µs (raw = fan-out paced every dt):", l.n);
-    let _ = writeln!(t, "   {:>6} {:>9} {:>9} {:>9} {:>10} {:>12}", "", "p50", "p99", "max", "missed_%", "jitter_p99");
-    for (name, lat, miss, jit) in [
-        ("run", rl, run.map(|x| x.miss_rate()), run.and_then(|x| x.jitter)),
-        ("raw", bl, raw.map(|x| x.miss_rate(l.n)), raw.and_then(|x| x.jitter)),
-    ] {
-        let _ = writeln!(
-            t,
-            "   {:>6} {:>9} {:>9} {:>9} {:>10} {:>12}",
-            name,
-            f0(lat.map(|x| x.p50)),
-            f0(lat.map(|x| x.p99)),
-            f0(lat.map(|x| x.max)),
-            miss.map_or("n/a".into(), |m| format!("{:.3}", 100.0 * m)),
-            f0(jit.map(|x| x.p99))
-        );
-    }
-    for e in [l.run.as_ref().err(), l.raw.as_ref().err()].into_iter().flatten() {
-        let _ = writeln!(t, "      n/a: {e}");
-    }
-    let _ = writeln!(
-        t,
-        "   p99 run/raw = {} — target ≤ {TARGET_P99_RATIO}: {}",
-        f2(ratio),
-        verdict(ratio.map(|x| x <= TARGET_P99_RATIO))
-    );
-
-    let m = &r.membership;
-    let _ = writeln!(
-        t,
-        "\n3. join and kill at N = {} ({} × add {CHURN} at the edge, kill {CHURN} at random; realtime)",
-        m.n, p.rounds
-    );
-    match &m.figures {
-        Ok((j, k)) => {
-            let _ = writeln!(t, "   {:>28} {:>6} {:>10} {:>10}", "", "count", "p50_us", "max_us");
-            let _ = writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "add → first command", j.count, j.p50, j.max);
-            let _ =
-                writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "SIGKILL → resources removed", k.count, k.p50, k.max);
-        }
-        Err(e) => {
-            let _ = writeln!(t, "   n/a: {e}");
-        }
-    }
-
-    let m = &r.memory;
-    let _ = writeln!(
-        t,
-        "\n4. memory per process at N = {} (from /proc/PID/smaps_rollup, {:.1} s after the first robot started), MiB",
-        m.n, m.sampled_at_s
-    );
-    let _ = writeln!(
-        t,
-        "   {:>22} {:>6} {:>9} {:>9} {:>9} {:>9}",
-        "", "procs", "PSS mean", "PSS max", "RSS mean", "RSS max"
-    );
-    let mib = |v: f64| format!("{:.2}", v / 1024.0);
-    for (name, mem) in [
-        ("agent (swarm-agent)", m.agents.as_ref().ok()),
-        ("physics", m.physics.as_ref()),
-        ("raw fan-out follower", m.raw.as_ref().ok()),
-    ] {
-        match mem {
-            Some(x) => {
-                let _ = writeln!(
-                    t,
-                    "   {:>22} {:>6} {:>9} {:>9} {:>9} {:>9}",
-                    name,
-                    x.processes,
-                    mib(x.pss_mean),
-                    mib(x.pss_max),
-                    mib(x.rss_mean),
-                    mib(x.rss_max)
-                );
-            }
-            None => {
-                let _ = writeln!(t, "   {name:>22}    n/a");
-            }
-        }
-    }
-    for e in [m.agents.as_ref().err(), m.raw.as_ref().err()].into_iter().flatten() {
-        let _ = writeln!(t, "      n/a: {e}");
-    }
-    let _ = writeln!(
-        t,
-        "   agent PSS mean {} MiB — target < {TARGET_PSS_MIB} MiB: {}",
-        m.agents.as_ref().map_or("n/a".into(), |a| mib(a.pss_mean)),
-        verdict(m.agents.as_ref().ok().map(|a| a.pss_mean < TARGET_PSS_MIB * 1024.0))
-    );
-    t
 }
 
 // ---------------------------------------------------------------------------
@@ -1377,6 +754,7 @@ pub fn main(args: &BenchArgs) -> Result<ExitCode, InputError> {
 
 #[cfg(test)]
 mod tests {
+    use super::table::csv_field;
     use super::*;
 
     #[test]

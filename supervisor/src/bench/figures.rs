@@ -1,0 +1,235 @@
+//! What the bench measured: the figures of each part, read from the
+//! measured processes' own reports.
+
+use super::*;
+use swarm_core::latency::HopStats;
+
+/// Percentiles of one latency, µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pcts {
+    pub count: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Pcts {
+    pub(super) fn of(v: &Value) -> Option<Pcts> {
+        Some(Pcts {
+            count: v.get("count").and_then(Value::as_f64).unwrap_or(f64::NAN),
+            p50: v.get("p50")?.as_f64()?,
+            p99: v.get("p99")?.as_f64()?,
+            max: v.get("max")?.as_f64()?,
+        })
+    }
+}
+
+/// One `swarm run --json`.
+#[derive(Clone, Debug, Default)]
+pub struct RunFigures {
+    pub ticks: f64,
+    pub robots: f64,
+    pub ticks_per_s: f64,
+    pub deadline_misses: f64,
+    pub startup_s: f64,
+    pub checksum: String,
+    pub tick: Option<Pcts>,
+    pub loop_: Option<Pcts>,
+    pub jitter: Option<Pcts>,
+}
+
+impl From<HopStats> for Pcts {
+    fn from(h: HopStats) -> Pcts {
+        Pcts { count: h.count as f64, p50: h.p50, p99: h.p99, max: h.max }
+    }
+}
+
+impl RunFigures {
+    /// The figures of a `swarm run --json` summary.
+    pub(super) fn of(s: &RunSummary) -> RunFigures {
+        let hop = |h: &str| s.figures.latency_us.get(h).copied().map(Pcts::from);
+        RunFigures {
+            ticks: s.summary.ticks as f64,
+            robots: s.summary.robots as f64,
+            ticks_per_s: s.ticks_per_s,
+            deadline_misses: s.figures.deadline_misses as f64,
+            startup_s: s.startup_s,
+            checksum: s.summary.checksum.clone(),
+            tick: hop("tick"),
+            loop_: hop("loop"),
+            jitter: hop("jitter"),
+        }
+    }
+
+    /// Deadline misses per robot-tick.
+    pub fn miss_rate(&self) -> f64 {
+        self.deadline_misses / (self.ticks * self.robots).max(1.0)
+    }
+}
+
+/// One `swarm-fanout bench --json` run.
+#[derive(Clone, Debug, Default)]
+pub struct RawFigures {
+    pub ticks: f64,
+    pub ticks_per_s: f64,
+    pub tick: Pcts,
+    pub startup_s: f64,
+    /// Paced only: per-follower round trip and tick-start jitter.
+    pub rt: Option<Pcts>,
+    pub jitter: Option<Pcts>,
+    pub missed: f64,
+}
+
+impl RawFigures {
+    pub(super) fn of(v: &Value, ticks: usize) -> Result<RawFigures, String> {
+        let r = v.get("runs").and_then(|r| r.get(0)).ok_or("its report has no run")?;
+        let num = |k: &str| r.get(k).and_then(Value::as_f64).ok_or_else(|| format!("its report has no `{k}`"));
+        let paced = r.get("pace_ms").is_some_and(|p| !p.is_null());
+        Ok(RawFigures {
+            ticks: ticks as f64,
+            ticks_per_s: num("ticks_per_s")?,
+            tick: Pcts { count: ticks as f64, p50: num("p50_us")?, p99: num("p99_us")?, max: num("max_us")? },
+            startup_s: num("startup_ms")? / 1000.0,
+            rt: if paced { r.get("rt_us").and_then(Pcts::of) } else { None },
+            jitter: if paced { r.get("jitter_us").and_then(Pcts::of) } else { None },
+            missed: r.get("missed_replies").and_then(Value::as_f64).unwrap_or(0.0),
+        })
+    }
+
+    pub fn miss_rate(&self, n: usize) -> f64 {
+        self.missed / (self.ticks * n as f64).max(1.0)
+    }
+}
+
+/// Resident and proportional set size of a group of processes, KiB.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Memory {
+    pub processes: usize,
+    pub rss_mean: f64,
+    pub rss_max: f64,
+    pub pss_mean: f64,
+    pub pss_max: f64,
+}
+
+impl Memory {
+    pub(super) fn of(samples: &[(u64, u64)]) -> Option<Memory> {
+        if samples.is_empty() {
+            return None;
+        }
+        let n = samples.len() as f64;
+        Some(Memory {
+            processes: samples.len(),
+            rss_mean: samples.iter().map(|s| s.0 as f64).sum::<f64>() / n,
+            rss_max: samples.iter().map(|s| s.0).max().unwrap_or(0) as f64,
+            pss_mean: samples.iter().map(|s| s.1 as f64).sum::<f64>() / n,
+            pss_max: samples.iter().map(|s| s.1).max().unwrap_or(0) as f64,
+        })
+    }
+}
+
+/// One size of the lockstep scaling.
+#[derive(Clone, Debug)]
+pub struct Scaling {
+    pub n: usize,
+    pub ticks: u64,
+    pub run: Result<RunFigures, String>,
+    /// In-process executor: ticks/s and its checksum.
+    pub sim: (f64, String),
+    pub raw: Result<RawFigures, String>,
+}
+
+/// What a realtime run (of the swarm or of the paced raw fan-out) says
+/// about one size.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Realtime {
+    pub robot_ticks: f64,
+    pub misses: f64,
+    /// The control loop: sense sent -> command back (raw: tick sent to a
+    /// follower -> its reply read), on-time ones only.
+    pub loop_: Option<Pcts>,
+    /// How late ticks started against the wall-clock schedule.
+    pub jitter: Option<Pcts>,
+}
+
+impl Realtime {
+    pub fn miss_rate(&self) -> f64 {
+        self.misses / self.robot_ticks.max(1.0)
+    }
+}
+
+impl From<&RunFigures> for Realtime {
+    fn from(r: &RunFigures) -> Realtime {
+        Realtime { robot_ticks: r.ticks * r.robots, misses: r.deadline_misses, loop_: r.loop_, jitter: r.jitter }
+    }
+}
+
+impl RawFigures {
+    pub(super) fn realtime(&self, n: usize) -> Realtime {
+        Realtime { robot_ticks: self.ticks * n as f64, misses: self.missed, loop_: self.rt, jitter: self.jitter }
+    }
+}
+
+/// One realtime run of the capacity search.
+#[derive(Clone, Debug)]
+pub struct Probe {
+    pub n: usize,
+    pub run: Result<Realtime, String>,
+}
+
+impl Probe {
+    pub fn passed(&self) -> bool {
+        self.run.as_ref().is_ok_and(|r| r.robot_ticks > 0.0 && r.miss_rate() <= 1.0 - ON_TIME)
+    }
+}
+
+/// The realtime loop latency at `--robots`, against the paced raw fan-out.
+#[derive(Clone, Debug)]
+pub struct Latency {
+    pub n: usize,
+    pub run: Result<RunFigures, String>,
+    pub raw: Result<RawFigures, String>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Membership {
+    pub n: usize,
+    /// (join, kill → cleanup), or why not.
+    pub figures: Result<(Pcts, Pcts), String>,
+}
+
+#[derive(Clone, Debug)]
+pub struct MemoryPart {
+    pub n: usize,
+    pub agents: Result<Memory, String>,
+    pub physics: Option<Memory>,
+    pub raw: Result<Memory, String>,
+    /// Seconds after the first robot started when the agents were sampled.
+    pub sampled_at_s: f64,
+}
+
+/// Everything `swarm bench` measured.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub plan: Plan,
+    pub dir: PathBuf,
+    pub dt: f64,
+    pub scaling: Vec<Scaling>,
+    /// The capacity search of `swarm run`, and of the raw fan-out.
+    pub probes: Vec<Probe>,
+    pub raw_probes: Vec<Probe>,
+    pub latency: Latency,
+    pub membership: Membership,
+    pub memory: MemoryPart,
+    pub wall_s: f64,
+    /// The machine's 1-minute load average when the bench started and ended
+    /// (other work shares the cores).
+    pub load: (f64, f64),
+}
+
+/// The largest size that passed (0 if none), and the smallest above it that
+/// failed.
+pub fn capacity_of(probes: &[Probe]) -> (usize, Option<usize>) {
+    let lo = probes.iter().filter(|p| p.passed()).map(|p| p.n).max().unwrap_or(0);
+    let hi = probes.iter().filter(|p| !p.passed() && p.n > lo).map(|p| p.n).min();
+    (lo, hi)
+}

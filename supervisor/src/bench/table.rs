@@ -1,0 +1,429 @@
+//! The bench's outputs: `bench.csv` rows and the table on stdout.
+
+use super::*;
+
+// Output
+
+/// One figure of `bench.csv`.
+pub(super) struct Row {
+    section: &'static str,
+    n: Option<usize>,
+    metric: &'static str,
+    value: Option<f64>,
+    note: String,
+}
+
+/// A CSV field: one line, quoted if it holds a comma or a quote.
+pub(super) fn csv_field(s: &str) -> String {
+    let s = s.replace(['\n', '\r'], " ");
+    if s.contains([',', '"']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s }
+}
+
+/// Every figure of the report as rows; a figure that could not be measured
+/// has no value and says why in `note`.
+pub(super) fn why<T>(e: &Result<T, String>) -> String {
+    e.as_ref().err().cloned().unwrap_or_default()
+}
+
+pub(super) fn rows(r: &Report) -> Vec<Row> {
+    let mut out = Vec::new();
+    let mut put = |section: &'static str, n: Option<usize>, metric: &'static str, value: Option<f64>, note: &str| {
+        out.push(Row { section, n, metric, value: value.filter(|v| v.is_finite()), note: note.to_string() })
+    };
+    for s in &r.scaling {
+        let n = Some(s.n);
+        let (run, raw) = (s.run.as_ref().ok(), s.raw.as_ref().ok());
+        let (rn, bn) = (why(&s.run), why(&s.raw));
+        let nf = s.n as f64;
+        put("lockstep", n, "ticks", Some(s.ticks as f64), "");
+        put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
+        put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
+        put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
+        put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
+        put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
+        put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
+        put("lockstep", n, "run_vs_raw", run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s), "");
+        put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
+        put("lockstep", n, "run_tick_p50_us", run.and_then(|r| r.tick).map(|t| t.p50), &rn);
+        put("lockstep", n, "run_tick_p99_us", run.and_then(|r| r.tick).map(|t| t.p99), &rn);
+        put("lockstep", n, "raw_tick_p50_us", raw.map(|r| r.tick.p50), &bn);
+        put("lockstep", n, "raw_tick_p99_us", raw.map(|r| r.tick.p99), &bn);
+        put("lockstep", n, "run_deadline_misses", run.map(|r| r.deadline_misses), &rn);
+        put("lockstep", n, "run_startup_s", run.map(|r| r.startup_s), &rn);
+        put("lockstep", n, "raw_startup_s", raw.map(|r| r.startup_s), &bn);
+        let same = run.filter(|r| r.deadline_misses == 0.0).map(|r| (r.checksum == s.sim.1) as u8 as f64);
+        put("lockstep", n, "same_bits", same, if same.is_none() { "only without deadline misses" } else { "" });
+    }
+    for (section, probes) in [("capacity_probe", &r.probes), ("raw_capacity_probe", &r.raw_probes)] {
+        for p in probes {
+            let n = Some(p.n);
+            let run = p.run.as_ref().ok();
+            let e = why(&p.run);
+            put(section, n, "window_s", Some(r.plan.window), "");
+            put(section, n, "robot_ticks", run.map(|r| r.robot_ticks), &e);
+            put(section, n, "deadline_misses", run.map(|r| r.misses), &e);
+            put(section, n, "miss_rate", run.map(|r| r.miss_rate()), &e);
+            put(section, n, "loop_p50_us", run.and_then(|r| r.loop_).map(|l| l.p50), &e);
+            put(section, n, "loop_p99_us", run.and_then(|r| r.loop_).map(|l| l.p99), &e);
+            put(section, n, "jitter_p99_us", run.and_then(|r| r.jitter).map(|l| l.p99), &e);
+            put(section, n, "passed", Some(p.passed() as u8 as f64), "");
+        }
+    }
+    for (section, probes) in [("capacity", &r.probes), ("raw_capacity", &r.raw_probes)] {
+        let (lo, hi) = capacity_of(probes);
+        let at = probes.iter().find(|p| p.n == lo && lo > 0).and_then(|p| p.run.as_ref().ok());
+        let none = if lo == 0 { "no size passed" } else { "" };
+        put(section, Some(lo), "capacity", Some(lo as f64), none);
+        put(section, Some(lo), "first_failed", hi.map(|h| h as f64), if hi.is_none() { "none failed" } else { "" });
+        put(section, Some(lo), "loop_p99_us", at.and_then(|r| r.loop_).map(|l| l.p99), none);
+        put(section, Some(lo), "miss_rate", at.map(|r| r.miss_rate()), none);
+    }
+    let (lo, _) = capacity_of(&r.probes);
+    put("capacity", Some(lo), "target", Some(TARGET_CAPACITY as f64), "");
+    put("capacity", Some(lo), "met", Some((lo >= TARGET_CAPACITY) as u8 as f64), "");
+
+    let l = &r.latency;
+    let n = Some(l.n);
+    let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
+    let (rn, bn) = (why(&l.run), why(&l.raw));
+    let rl = run.and_then(|r| r.loop_);
+    let bl = raw.and_then(|r| r.rt);
+    put("latency", n, "run_loop_p50_us", rl.map(|x| x.p50), &rn);
+    put("latency", n, "run_loop_p99_us", rl.map(|x| x.p99), &rn);
+    put("latency", n, "run_loop_max_us", rl.map(|x| x.max), &rn);
+    put("latency", n, "raw_loop_p50_us", bl.map(|x| x.p50), &bn);
+    put("latency", n, "raw_loop_p99_us", bl.map(|x| x.p99), &bn);
+    put("latency", n, "raw_loop_max_us", bl.map(|x| x.max), &bn);
+    let ratio = rl.zip(bl).map(|(a, b)| a.p99 / b.p99);
+    put("latency", n, "p99_ratio", ratio, "");
+    put("latency", n, "target", Some(TARGET_P99_RATIO), "");
+    put("latency", n, "met", ratio.map(|x| (x <= TARGET_P99_RATIO) as u8 as f64), "");
+    put("latency", n, "run_miss_rate", run.map(|r| r.miss_rate()), &rn);
+    put("latency", n, "raw_miss_rate", raw.map(|r| r.miss_rate(l.n)), &bn);
+    put("latency", n, "run_jitter_p99_us", run.and_then(|r| r.jitter).map(|j| j.p99), &rn);
+    put("latency", n, "raw_jitter_p99_us", raw.and_then(|r| r.jitter).map(|j| j.p99), &bn);
+
+    let m = &r.membership;
+    let n = Some(m.n);
+    let (f, e) = (m.figures.as_ref().ok(), why(&m.figures));
+    put("membership", n, "join_count", f.map(|x| x.0.count), &e);
+    put("membership", n, "join_p50_us", f.map(|x| x.0.p50), &e);
+    put("membership", n, "join_max_us", f.map(|x| x.0.max), &e);
+    put("membership", n, "kill_count", f.map(|x| x.1.count), &e);
+    put("membership", n, "kill_cleanup_p50_us", f.map(|x| x.1.p50), &e);
+    put("membership", n, "kill_cleanup_max_us", f.map(|x| x.1.max), &e);
+
+    let m = &r.memory;
+    let n = Some(m.n);
+    let (a, b) = (m.agents.as_ref().ok(), m.raw.as_ref().ok());
+    let (ae, be) = (why(&m.agents), why(&m.raw));
+    put("memory", n, "agents_sampled", a.map(|x| x.processes as f64), &ae);
+    put("memory", n, "sampled_at_s", a.map(|_| m.sampled_at_s), &ae);
+    put("memory", n, "agent_rss_mean_kib", a.map(|x| x.rss_mean), &ae);
+    put("memory", n, "agent_rss_max_kib", a.map(|x| x.rss_max), &ae);
+    put("memory", n, "agent_pss_mean_kib", a.map(|x| x.pss_mean), &ae);
+    put("memory", n, "agent_pss_max_kib", a.map(|x| x.pss_max), &ae);
+    put("memory", n, "physics_rss_kib", m.physics.as_ref().map(|x| x.rss_mean), "");
+    put("memory", n, "physics_pss_kib", m.physics.as_ref().map(|x| x.pss_mean), "");
+    put("memory", n, "raw_followers_sampled", b.map(|x| x.processes as f64), &be);
+    put("memory", n, "raw_rss_mean_kib", b.map(|x| x.rss_mean), &be);
+    put("memory", n, "raw_pss_mean_kib", b.map(|x| x.pss_mean), &be);
+    put("memory", n, "raw_pss_max_kib", b.map(|x| x.pss_max), &be);
+    put("memory", n, "target_pss_kib", Some(TARGET_PSS_MIB * 1024.0), "");
+    put("memory", n, "met", a.map(|x| (x.pss_mean < TARGET_PSS_MIB * 1024.0) as u8 as f64), &ae);
+
+    put("meta", None, "cores", Some(cores() as f64), "");
+    put("meta", None, "quick", Some(r.plan.quick as u8 as f64), "");
+    put("meta", None, "dt_s", Some(r.dt), "");
+    put("meta", None, "wall_s", Some(r.wall_s), "");
+    put("meta", None, "load_start", Some(r.load.0), "1-minute load average");
+    put("meta", None, "load_end", Some(r.load.1), "1-minute load average");
+    out
+}
+
+pub(super) fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
+    let mut s = String::from("section,n,metric,value,note\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{}",
+            r.section,
+            r.n.map_or(String::new(), |n| n.to_string()),
+            r.metric,
+            r.value.map_or(String::new(), |v| format!("{v}")),
+            csv_field(&r.note)
+        );
+    }
+    std::fs::write(path, s).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+pub(super) fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find_map(|l| l.strip_prefix("model name").map(|v| v.trim_start_matches([' ', '\t', ':']).to_string()))
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+fn f0(v: Option<f64>) -> String {
+    v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.0}"))
+}
+
+fn f2(v: Option<f64>) -> String {
+    v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.2}"))
+}
+
+fn verdict(met: Option<bool>) -> &'static str {
+    match met {
+        Some(true) => "met",
+        Some(false) => "NOT met",
+        None => "n/a",
+    }
+}
+
+/// The table `swarm bench` prints.
+pub fn table(r: &Report) -> String {
+    let p = &r.plan;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "swarm bench{} — {}, {} cores ({}), {:.0} s wall, load average {:.1} at the start, {:.1} at the end",
+        if p.quick { " --quick" } else { "" },
+        p.config.display(),
+        cores(),
+        cpu_model(),
+        r.wall_s,
+        r.load.0,
+        r.load.1
+    );
+    let _ = writeln!(t, "results: {}", r.dir.join("bench.csv").display());
+
+    scaling_table(&mut t, r);
+    realtime_table(&mut t, r);
+    membership_table(&mut t, r);
+    memory_table(&mut t, r);
+    t
+}
+
+/// Part 1: lockstep scaling.
+fn scaling_table(t: &mut String, r: &Report) {
+    let p = &r.plan;
+    let _ = writeln!(
+        t,
+        "\n1. lockstep scaling ({} s simulated per size; run = swarm run, sim = in-process, raw = iceoryx2 fan-out)",
+        p.seconds
+    );
+    let _ = writeln!(
+        t,
+        "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+        "N",
+        "run_tick/s",
+        "run_robot_t/s",
+        "sim_tick/s",
+        "raw_tick/s",
+        "run/raw",
+        "run/sim",
+        "run_p99us",
+        "raw_p99us",
+        "misses",
+        "startup_s",
+        "same_bits"
+    );
+    for s in &r.scaling {
+        let run = s.run.as_ref().ok();
+        let raw = s.raw.as_ref().ok();
+        let same = match run {
+            Some(x) if x.deadline_misses == 0.0 => {
+                if x.checksum == s.sim.1 {
+                    "yes"
+                } else {
+                    "NO"
+                }
+            }
+            Some(_) => "-",
+            None => "n/a",
+        };
+        let _ = writeln!(
+            t,
+            "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+            s.n,
+            f0(run.map(|x| x.ticks_per_s)),
+            f0(run.map(|x| x.ticks_per_s * s.n as f64)),
+            f0(Some(s.sim.0)),
+            f0(raw.map(|x| x.ticks_per_s)),
+            f2(run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s)),
+            f2(run.map(|a| a.ticks_per_s / s.sim.0)),
+            f0(run.and_then(|x| x.tick).map(|x| x.p99)),
+            f0(raw.map(|x| x.tick.p99)),
+            f0(run.map(|x| x.deadline_misses)),
+            f2(run.map(|x| x.startup_s)),
+            same
+        );
+        for e in [s.run.as_ref().err(), s.raw.as_ref().err()].into_iter().flatten() {
+            let _ = writeln!(t, "      n/a: {e}");
+        }
+    }
+}
+
+/// Part 2: realtime capacity and loop latency.
+fn realtime_table(t: &mut String, r: &Report) {
+    let p = &r.plan;
+    let hz = 1.0 / r.dt;
+    let _ = writeln!(
+        t,
+        "\n2. realtime capacity at {hz:.0} Hz (≥ {:.1} % of robot-ticks within dt = {} s; {} s per probe)",
+        100.0 * ON_TIME,
+        r.dt,
+        p.window
+    );
+    let _ = writeln!(
+        t,
+        "{:>5} {:>5} {:>10} {:>12} {:>12} {:>12} {:>7}",
+        "exec", "N", "missed_%", "loop_p50us", "loop_p99us", "jitter_p99us", "passed"
+    );
+    for (name, probes) in [("run", &r.probes), ("raw", &r.raw_probes)] {
+        for pr in probes {
+            let run = pr.run.as_ref().ok();
+            let _ = writeln!(
+                t,
+                "{:>5} {:>5} {:>10} {:>12} {:>12} {:>12} {:>7}",
+                name,
+                pr.n,
+                run.map_or("n/a".into(), |x| format!("{:.3}", 100.0 * x.miss_rate())),
+                f0(run.and_then(|x| x.loop_).map(|x| x.p50)),
+                f0(run.and_then(|x| x.loop_).map(|x| x.p99)),
+                f0(run.and_then(|x| x.jitter).map(|x| x.p99)),
+                if pr.passed() { "yes" } else { "no" }
+            );
+            if let Err(e) = &pr.run {
+                let _ = writeln!(t, "      n/a: {e}");
+            }
+        }
+    }
+    for (name, probes) in [("swarm run", &r.probes), ("raw fan-out", &r.raw_probes)] {
+        let (lo, hi) = capacity_of(probes);
+        let at = probes.iter().find(|q| q.n == lo && lo > 0).and_then(|q| q.run.as_ref().ok());
+        let _ = writeln!(
+            t,
+            "   capacity of {name:<11} {:>5} robots (first failed: {}){}",
+            lo,
+            hi.map_or("none".into(), |h| h.to_string()),
+            at.and_then(|x| x.loop_).map_or(String::new(), |x| format!(", loop p99 there {:.0} µs", x.p99)),
+        );
+    }
+    let (lo, _) = capacity_of(&r.probes);
+    let _ = writeln!(t, "   target ≥ {TARGET_CAPACITY}: {}", verdict(Some(lo >= TARGET_CAPACITY)));
+    let l = &r.latency;
+    let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
+    let (rl, bl) = (run.and_then(|x| x.loop_), raw.and_then(|x| x.rt));
+    let ratio = rl.zip(bl).map(|(a, b)| a.p99 / b.p99);
+    let _ = writeln!(t, "   loop latency at N = {}, {hz:.0} Hz realtime, µs (raw = fan-out paced every dt):", l.n);
+    let _ = writeln!(t, "   {:>6} {:>9} {:>9} {:>9} {:>10} {:>12}", "", "p50", "p99", "max", "missed_%", "jitter_p99");
+    for (name, lat, miss, jit) in [
+        ("run", rl, run.map(|x| x.miss_rate()), run.and_then(|x| x.jitter)),
+        ("raw", bl, raw.map(|x| x.miss_rate(l.n)), raw.and_then(|x| x.jitter)),
+    ] {
+        let _ = writeln!(
+            t,
+            "   {:>6} {:>9} {:>9} {:>9} {:>10} {:>12}",
+            name,
+            f0(lat.map(|x| x.p50)),
+            f0(lat.map(|x| x.p99)),
+            f0(lat.map(|x| x.max)),
+            miss.map_or("n/a".into(), |m| format!("{:.3}", 100.0 * m)),
+            f0(jit.map(|x| x.p99))
+        );
+    }
+    for e in [l.run.as_ref().err(), l.raw.as_ref().err()].into_iter().flatten() {
+        let _ = writeln!(t, "      n/a: {e}");
+    }
+    let _ = writeln!(
+        t,
+        "   p99 run/raw = {} — target ≤ {TARGET_P99_RATIO}: {}",
+        f2(ratio),
+        verdict(ratio.map(|x| x <= TARGET_P99_RATIO))
+    );
+}
+
+/// Part 3: join and kill.
+fn membership_table(t: &mut String, r: &Report) {
+    let p = &r.plan;
+    let m = &r.membership;
+    let _ = writeln!(
+        t,
+        "\n3. join and kill at N = {} ({} × add {CHURN} at the edge, kill {CHURN} at random; realtime)",
+        m.n, p.rounds
+    );
+    match &m.figures {
+        Ok((j, k)) => {
+            let _ = writeln!(t, "   {:>28} {:>6} {:>10} {:>10}", "", "count", "p50_us", "max_us");
+            let _ = writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "add → first command", j.count, j.p50, j.max);
+            let _ =
+                writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "SIGKILL → resources removed", k.count, k.p50, k.max);
+        }
+        Err(e) => {
+            let _ = writeln!(t, "   n/a: {e}");
+        }
+    }
+}
+
+/// Part 4: memory.
+fn memory_table(t: &mut String, r: &Report) {
+    let m = &r.memory;
+    let _ = writeln!(
+        t,
+        "\n4. memory per process at N = {} (from /proc/PID/smaps_rollup, {:.1} s after the first robot started), MiB",
+        m.n, m.sampled_at_s
+    );
+    let _ = writeln!(
+        t,
+        "   {:>22} {:>6} {:>9} {:>9} {:>9} {:>9}",
+        "", "procs", "PSS mean", "PSS max", "RSS mean", "RSS max"
+    );
+    let mib = |v: f64| format!("{:.2}", v / 1024.0);
+    for (name, mem) in [
+        ("agent (swarm-agent)", m.agents.as_ref().ok()),
+        ("physics", m.physics.as_ref()),
+        ("raw fan-out follower", m.raw.as_ref().ok()),
+    ] {
+        match mem {
+            Some(x) => {
+                let _ = writeln!(
+                    t,
+                    "   {:>22} {:>6} {:>9} {:>9} {:>9} {:>9}",
+                    name,
+                    x.processes,
+                    mib(x.pss_mean),
+                    mib(x.pss_max),
+                    mib(x.rss_mean),
+                    mib(x.rss_max)
+                );
+            }
+            None => {
+                let _ = writeln!(t, "   {name:>22}    n/a");
+            }
+        }
+    }
+    for e in [m.agents.as_ref().err(), m.raw.as_ref().err()].into_iter().flatten() {
+        let _ = writeln!(t, "      n/a: {e}");
+    }
+    let _ = writeln!(
+        t,
+        "   agent PSS mean {} MiB — target < {TARGET_PSS_MIB} MiB: {}",
+        m.agents.as_ref().map_or("n/a".into(), |a| mib(a.pss_mean)),
+        verdict(m.agents.as_ref().ok().map(|a| a.pss_mean < TARGET_PSS_MIB * 1024.0))
+    );
+}
