@@ -25,7 +25,16 @@ for root, dirs, files in os.walk(top):
             continue
         text = open(path, encoding="utf-8").read()
         text = re.split(r"#\[cfg\(test\)\]", text)[0]
-        uses = set(re.findall(r"crate::([a-z_][a-z0-9_]*)", text)) - {module}
+        uses = set(re.findall(r"crate::([a-z_][a-z0-9_]*)", text))
+        # `use crate::{a, b::c}`: every name at the top of the group.
+        for group in re.findall(r"crate::\{([^}]*)\}", text):
+            uses.update(re.findall(r"(?:^|,)\s*([a-z_][a-z0-9_]*)", group))
+        # In a top-level module file, `super::x` is the crate's module x.
+        if "/" not in rel:
+            uses.update(re.findall(r"super::([a-z_][a-z0-9_]*)", text))
+            for group in re.findall(r"super::\{([^}]*)\}", text):
+                uses.update(re.findall(r"(?:^|,)\s*([a-z_][a-z0-9_]*)", group))
+        uses -= {module, "self"}
         crates.setdefault(crate, {}).setdefault(module, set()).update(uses)
 
 cycles = []

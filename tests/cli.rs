@@ -151,6 +151,16 @@ fn bad_configs_get_file_line_column_and_exit_2() {
         (format!("{SMALL}r_avoid = 3.0\n"), ":8:11:", "smaller than `robot.r_sense`"),
         (SMALL.replace("duration = 2.0", "duration = \"long\""), ":3:12:", "invalid type"),
         (SMALL.replace("[formation]", "[formation\n"), ":6:", "invalid table header"),
+        // Issue 11: non-finite numbers were accepted.
+        (format!("{SMALL}\n[init]\ncentre = [nan, nan]\n"), ":10:10:", "finite numbers"),
+        (format!("{SMALL}\n[init]\ncentre = [inf, 0.0]\n"), ":10:10:", "finite numbers"),
+        (
+            format!(
+                "{SMALL}negotiation = \"time-varying\"\n[reference]\ninformed = 0.5\nkind = \"waypoints\"\npoints = [[0.0, 0.0, 0.0], [nan, 1.0, 1.0]]\n"
+            ),
+            ":12:10:",
+            "`points` must hold finite numbers",
+        ),
     ];
     for (text, place, what) in cases {
         let (_d, cfg) = config(&text);

@@ -198,9 +198,10 @@ fn a_hanging_robot_costs_deadlines_not_the_run() {
 }
 
 /// Issue 5: a physics process that stalls (here SIGSTOP for 300 ms) slips the
-/// realtime schedule once instead of running the 30 missed ticks back to back
-/// with no time for any robot to answer (each costing every robot a miss).
-/// Every robot-tick is either measured or a miss.
+/// realtime schedule (the schedule's own arithmetic is unit-tested in
+/// swarm-physics, `issue_5_a_stall_slips_the_schedule_once`, without a clock);
+/// here the whole run: the slip is reported, every tick runs, and every
+/// robot-tick is either measured or a miss.
 #[test]
 fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
     let (_d, cfg) = config("triangle.toml", "");

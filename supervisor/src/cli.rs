@@ -208,7 +208,6 @@ fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<
     let exp = config::load(&common.config, &over)?;
     let fresh = common.out.is_none();
     let dir = prepare_run_dir(common, &exp, &over, "run")?;
-    over.out = Some(dir.clone());
     match crate::supervise::run(&exp, Some(&dir), &bad) {
         Ok(mut s) => {
             s.summary.run_dir = Some(dir.display().to_string());

@@ -43,7 +43,7 @@ pub mod world;
 
 pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
 pub use reference::Trajectory;
-pub use tick::{Exchange, Sim, SimSetup, Swarm, Tick};
+pub use tick::{Exchange, SimSetup, Swarm, Tick};
 pub use world::{Limits, World};
 
 /// A robot's brain: what it does with what it senses.

@@ -477,31 +477,76 @@ impl<B: Behaviour> Exchange for InProcess<B> {
     }
 }
 
-/// Every brain and the world in one process: a [`Swarm`] ticked through
-/// [`InProcess`]. For tests and benchmarks of the tick alone; `swarm sim`
-/// runs the same through the experiment's loop.
-pub struct Sim<B> {
-    pub swarm: Swarm,
-    pub exchange: InProcess<B>,
-    pub tick: Tick,
-}
-
-impl<B: Behaviour> Sim<B> {
-    pub fn new(setup: SimSetup, world: World, brains: Vec<B>) -> Sim<B> {
-        assert_eq!(world.len(), brains.len(), "one brain per body");
-        let tick = Tick::new(&setup);
-        Sim { swarm: Swarm::new(setup, world, 0), exchange: InProcess::new(brains), tick }
-    }
-
-    /// Runs one tick.
-    pub fn step(&mut self) {
-        let Ok(_) = self.tick.run(&mut self.swarm, &mut self.exchange);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every brain and the world in one process: a [`Swarm`] ticked through
+    /// [`InProcess`], for the tests of the tick alone.
+    pub struct Sim<B> {
+        pub swarm: Swarm,
+        pub exchange: InProcess<B>,
+        pub tick: Tick,
+    }
+
+    impl<B: Behaviour> Sim<B> {
+        pub fn new(setup: SimSetup, world: World, brains: Vec<B>) -> Sim<B> {
+            assert_eq!(world.len(), brains.len(), "one brain per body");
+            let tick = Tick::new(&setup);
+            Sim { swarm: Swarm::new(setup, world, 0), exchange: InProcess::new(brains), tick }
+        }
+
+        /// Runs one tick.
+        pub fn step(&mut self) {
+            let Ok(_) = self.tick.run(&mut self.swarm, &mut self.exchange);
+        }
+    }
+
+    /// Answers as scripted per tick: `Some(reply)` for slot 0.
+    struct Scripted(Vec<Reply>);
+    impl Exchange for Scripted {
+        type Error = ();
+        fn send(&mut self, _: usize, _: &Outgoing) -> Result<(), ()> {
+            Ok(())
+        }
+        fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, ()> {
+            let r = self.0[tick as usize];
+            if r == Reply::Gone {
+                world.alive[0] = false;
+            }
+            replies[0] = r;
+            Ok(false)
+        }
+    }
+
+    /// A late answer to an earlier tick is held from the tick it came; one
+    /// for this tick after the deadline from the next; a gone robot gets
+    /// nothing and is no miss.
+    #[test]
+    fn late_and_after_deadline_answers_are_held_when_they_should_be() {
+        let c = |a: f64| Command { accel: [a, 0.0], payload: Payload::default() };
+        let script = vec![
+            Reply::Answered(c(1.0)),
+            Reply::Waiting { late: Some(c(2.0)), after: None },
+            Reply::Waiting { late: None, after: Some(c(3.0)) },
+            Reply::Waiting { late: None, after: None },
+            Reply::Gone,
+        ];
+        let mut swarm = Swarm::new(setup(1), World::new(vec![[0.0, 0.0]]), 0);
+        let mut tick = Tick::new(&swarm.setup);
+        let mut ex = Scripted(script);
+        let mut v = Vec::new();
+        for _ in 0..5 {
+            let before = swarm.world.velocity[0][0];
+            tick.run(&mut swarm, &mut ex).unwrap();
+            v.push(((swarm.world.velocity[0][0] - before) / 0.01).round());
+        }
+        // Ticks 0-3 applied 1, 2 (late, held now), 2 (this tick's came
+        // after the deadline), 3 (held from then on); tick 4: gone.
+        assert_eq!(&v[..4], &[1.0, 2.0, 2.0, 3.0]);
+        assert_eq!(swarm.counters.deadline_misses, 3, "ticks 1-3 missed; the gone robot did not");
+        assert!(!swarm.world.alive[0]);
+    }
 
     /// Broadcasts its tick; a NaN every third tick.
     struct Echo;

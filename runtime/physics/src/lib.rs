@@ -173,6 +173,9 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     wire.start_clock();
     let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut obs, started, |_| {})?;
     let tick_loop = wire.loop_end.unwrap_or_else(Instant::now) - loop_start;
+    if wire.tally.malformed > 0 {
+        eprintln!("physics: dropped {} messages of a kind it does not know", wire.tally.malformed);
+    }
     let histograms = wire.latency.serialize();
     obs.finish_run(Some(&histograms))?;
     let latency = &wire.latency;

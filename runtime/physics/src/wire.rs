@@ -26,6 +26,32 @@ struct Unconfirmed {
     freeze: bool,
 }
 
+/// The realtime schedule: tick k is due at `wall0 + k·dt` (CLOCK_MONOTONIC
+/// ns). A tick that starts more than [`MAX_LAG`] late moves `wall0` by its lag
+/// (the schedule slips), so the ticks after a stall get their whole window
+/// instead of running back to back with none.
+#[derive(Clone, Copy, Debug)]
+struct Schedule {
+    wall0: u64,
+    dt_ns: f64,
+}
+
+impl Schedule {
+    fn due(&self, tick: u64) -> u64 {
+        self.wall0 + (tick as f64 * self.dt_ns) as u64
+    }
+
+    /// Tick `tick` starts at `now`: its lag, and whether the schedule slipped.
+    fn start(&mut self, tick: u64, now: u64) -> (u64, bool) {
+        let lag = now.saturating_sub(self.due(tick));
+        let slipped = lag > MAX_LAG.as_nanos() as u64;
+        if slipped {
+            self.wall0 += lag;
+        }
+        (lag, slipped)
+    }
+}
+
 /// Counters of the exchange.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Tally {
@@ -95,15 +121,14 @@ pub struct Wire<'a> {
     stops: Vec<usize>,
     detected: Vec<(usize, f64)>,
     inbox: Inbox,
+    /// The commands being taken (the inbox's buffer, swapped: no allocation).
+    scratch: Vec<swarm_transport::CmdMsg>,
     /// This tick: when each robot's sense went out, how many answers are
     /// still to come, when the tick started, its deadline.
     sent_at: Vec<u64>,
     pending: usize,
     t0: u64,
-    /// Realtime: tick k is due at wall0 + k dt, CLOCK_MONOTONIC ns (wall0
-    /// moves on an overrun).
-    wall0: u64,
-    dt_ns: f64,
+    schedule: Schedule,
     pub overruns: u64,
     pub slip_ns: u64,
     pub stop: bool,
@@ -138,11 +163,11 @@ impl<'a> Wire<'a> {
             stops: Vec::new(),
             detected: Vec::new(),
             inbox: Inbox::default(),
+            scratch: Vec::new(),
             sent_at: Vec::new(),
             pending: 0,
             t0: 0,
-            wall0: sys::monotonic_ns(),
-            dt_ns: exp.dt * 1e9,
+            schedule: Schedule { wall0: sys::monotonic_ns(), dt_ns: exp.dt * 1e9 },
             overruns: 0,
             slip_ns: 0,
             stop: false,
@@ -156,11 +181,7 @@ impl<'a> Wire<'a> {
 
     /// The realtime schedule starts now.
     pub fn start_clock(&mut self) {
-        self.wall0 = sys::monotonic_ns();
-    }
-
-    fn due(&self, tick: u64) -> u64 {
-        self.wall0 + (tick as f64 * self.dt_ns) as u64
+        self.schedule.wall0 = sys::monotonic_ns();
     }
 
     fn ask(&mut self, kind: RequestKind, slot: usize, heading: f64) {
@@ -265,7 +286,8 @@ impl<'a> Wire<'a> {
     /// Takes this tick's commands from the inbox into `replies`.
     fn take_commands(&mut self, tick: u64, deadline: u64, world: &World, replies: &mut [Reply], last: &mut u64) {
         let received = sys::monotonic_ns();
-        for c in std::mem::take(&mut self.inbox.commands) {
+        std::mem::swap(&mut self.inbox.commands, &mut self.scratch);
+        for c in self.scratch.drain(..) {
             let slot = c.slot as usize;
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Tick) => {}
@@ -340,12 +362,11 @@ impl Exchange for Wire<'_> {
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
         if self.mode == Mode::Realtime {
-            let lag = self.t0.saturating_sub(self.due(tick));
+            let (lag, slipped) = self.schedule.start(tick, self.t0);
             self.latency.record(Hop::Jitter, lag);
-            if lag > MAX_LAG.as_nanos() as u64 {
+            if slipped {
                 self.overruns += 1;
                 self.slip_ns += lag;
-                self.wall0 += lag;
             }
         }
         Ok(())
@@ -367,7 +388,7 @@ impl Exchange for Wire<'_> {
         let deadline = match self.mode {
             Mode::Lockstep => sys::monotonic_ns() + self.deadline.as_nanos() as u64,
             Mode::Realtime => {
-                let d = self.due(tick + 1);
+                let d = self.schedule.due(tick + 1);
                 self.timer.fire_at(d)?;
                 d
             }
@@ -493,5 +514,24 @@ impl Executor for Wire<'_> {
 
     fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
         self.windows.per_event.get(stat).map(|d| d.stats())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 5: after a 300 ms stall the next tick is due a whole dt after the
+    /// late one started, not in the past (which would run the 30 missed
+    /// ticks back to back, each with no time for any robot to answer).
+    #[test]
+    fn issue_5_a_stall_slips_the_schedule_once() {
+        let ms = 1_000_000;
+        let mut s = Schedule { wall0: 0, dt_ns: 10.0 * ms as f64 };
+        assert_eq!(s.start(0, ms), (ms, false), "1 ms late keeps the schedule");
+        assert_eq!(s.due(1), 10 * ms);
+        assert_eq!(s.start(1, 310 * ms), (300 * ms, true));
+        assert_eq!(s.due(2), 320 * ms, "tick 2 gets a whole dt after tick 1 started");
+        assert_eq!(s.start(2, 320 * ms), (0, false), "on time again: no second slip");
     }
 }

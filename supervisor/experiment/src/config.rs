@@ -308,9 +308,6 @@ pub struct Overrides {
     pub shape: Option<PathBuf>,
     pub duration: Option<f64>,
     pub mode: Option<Mode>,
-    /// Where the run directory goes (not part of the experiment: `swarm run`
-    /// hands it on to the physics process).
-    pub out: Option<PathBuf>,
     /// A scenario file, instead of the config's `run.scenario`.
     pub scenario: Option<PathBuf>,
 }
@@ -320,9 +317,12 @@ impl Experiment {
         (self.duration / self.dt).round() as u64
     }
 
-    /// The experiment as the physics process receives it.
-    pub fn to_wire(&self) -> String {
-        serde_json::to_string(self).expect("an experiment serialises")
+    /// The experiment as the physics process receives it. Every number in
+    /// it is finite (the checks see to that, and JSON has no infinity but
+    /// `Limits`' own); a file name that is not UTF-8 cannot be written.
+    pub fn to_wire(&self) -> Result<String, String> {
+        serde_json::to_string(self)
+            .map_err(|e| format!("the experiment cannot be handed to physics: {e} (swarm run needs UTF-8 file names)"))
     }
 
     /// Reads [`Experiment::to_wire`]'s text back, with its gray shapes.
@@ -358,7 +358,7 @@ impl Checker<'_> {
 /// Reads a shape file (ASCII grid, or PNG by extension).
 pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputError> {
     let is_png = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-    let bytes = std::fs::read(path).map_err(|e| InputError::new(Some(path), format!("cannot read shape file: {e}")))?;
+    let bytes = crate::input::read(path, "shape file", crate::input::Follow::Links)?;
     let parsed = if is_png {
         BinaryGrid::parse_png(&bytes, png_cell_px)
     } else {
@@ -376,8 +376,7 @@ pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputEr
 
 /// Loads and checks a config file.
 pub fn load(path: &Path, over: &Overrides) -> Result<Experiment, InputError> {
-    let src =
-        std::fs::read_to_string(path).map_err(|e| InputError::new(Some(path), format!("cannot read config: {e}")))?;
+    let src = crate::input::read_text(path, "config", crate::input::Follow::Links)?;
     parse(path, &src, over)
 }
 
@@ -540,6 +539,9 @@ fn check_init(ck: &Checker, init: &InitSection, r_sense: f64) -> Result<(f64, f6
     let jitter = init.jitter.unwrap_or(0.18);
     if !(0.0..0.5).contains(&jitter) {
         return Err(ck.err(&["init", "jitter"], "`init.jitter` is a share of the pitch, in [0, 0.5)"));
+    }
+    if init.centre.iter().any(|x| !x.is_finite()) {
+        return Err(ck.err(&["init", "centre"], "`init.centre` must hold finite numbers (no nan or inf)"));
     }
     Ok((pitch, jitter, init_heading))
 }
@@ -711,6 +713,28 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The experiment crosses to the physics process as JSON: everything,
+    /// to the bit, with its gray shapes rebuilt the same.
+    #[test]
+    fn the_resolved_experiment_round_trips() {
+        let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/tie.toml");
+        let mut exp = load(&cfg, &Overrides::default()).unwrap();
+        exp.limits.max_accel = f64::INFINITY;
+        let sc =
+            "[[event]]\nat = 1.0\naction = \"reference\"\ntrajectory = { kind = \"linear\", velocity = [0.1, 0.0] }\n";
+        let bounds = crate::scenario::Bounds { robots: exp.robots, max_robots: exp.robots, shapes: exp.shapes.len() };
+        exp.scenario = Some(crate::scenario::parse(Path::new("s.toml"), sc, &bounds).unwrap());
+        exp.dt = 0.1 + 0.2; // not a short decimal
+        let text = exp.to_wire().unwrap();
+        let back = Experiment::from_wire(&text).unwrap();
+        assert_eq!(back.to_wire().unwrap(), text);
+        assert_eq!(back.dt.to_bits(), exp.dt.to_bits());
+        assert_eq!(back.limits.max_accel, f64::INFINITY);
+        assert_eq!(format!("{:?}", back.shapes), format!("{:?}", exp.shapes));
+        assert_eq!(format!("{:?}", back.scenario), format!("{:?}", exp.scenario));
+        assert_eq!(back.reference, exp.reference);
+    }
 
     fn shapes_dir() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml")

@@ -28,6 +28,7 @@ pub mod drive;
 pub mod driver;
 pub mod error;
 pub mod in_process;
+pub mod input;
 pub mod observer;
 pub mod scenario;
 pub mod start;

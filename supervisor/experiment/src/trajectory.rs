@@ -34,6 +34,20 @@ pub(crate) struct TrajectorySection {
 
 /// Builds a reference path; an error names the offending key.
 pub(crate) fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (&'static str, String)> {
+    let numbers: [(&'static str, &[f64]); 9] = [
+        ("position", &r.position),
+        ("velocity", &r.velocity),
+        ("drift", &r.drift),
+        ("amplitude", &r.amplitude),
+        ("period", r.period.as_slice()),
+        ("phase", std::slice::from_ref(&r.phase)),
+        ("points", r.points.as_flattened()),
+        ("heading", std::slice::from_ref(&r.heading)),
+        ("turn_rate", std::slice::from_ref(&r.turn_rate)),
+    ];
+    if let Some((key, _)) = numbers.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
+        return Err((key, format!("`{key}` must hold finite numbers (no nan or inf)")));
+    }
     let trajectory = match r.kind {
         TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
         TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },

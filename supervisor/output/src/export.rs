@@ -6,7 +6,7 @@ use super::recording::Recording;
 use std::io::Write;
 use std::path::Path;
 
-pub const TRAJECTORIES: &str = "trajectories.csv";
+pub use super::rundir::TRAJECTORIES;
 
 pub const HEADER: &str = "tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target";
 

@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::fs::File;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
 use swarm_formation::negotiation::Interpretation;
 
@@ -226,10 +226,8 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
 
 /// Reads a recording file.
 pub fn read(path: &Path) -> Result<Recording, ReadError> {
-    let mut bytes = Vec::new();
-    File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| ReadError::Missing(format!("{}: {e}", path.display())))?;
+    let bytes = swarm_experiment::input::read(path, "recording", swarm_experiment::input::Follow::NoLinks)
+        .map_err(|e| ReadError::Missing(e.message))?;
     parse(&bytes)
 }
 

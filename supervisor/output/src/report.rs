@@ -7,7 +7,7 @@ use crate::figure;
 use std::fmt::Write as _;
 use swarm_experiment::config::InitialHeading;
 
-pub const REPORT: &str = "report.md";
+pub use super::rundir::REPORT;
 
 /// The default snapshot times: start, middle, end, and the last frame before
 /// each shape switch (the previous shape at its best).

@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use swarm_core::{Payload, Reference, World};
 use swarm_experiment::config::{self, Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
+use swarm_experiment::input::Follow;
 use swarm_experiment::observer::{Observed, Recorder, Sample};
 use swarm_experiment::start::start;
 use swarm_formation::brain::decode;
@@ -41,6 +42,9 @@ pub const SCENARIO: &str = "scenario.toml";
 pub const RECORDING: &str = "recording.bin";
 pub const SUMMARY: &str = "summary.json";
 pub const LATENCY: &str = "latency.hdr";
+/// `swarm report`'s page and `swarm export`'s default file.
+pub const REPORT: &str = "report.md";
+pub const TRAJECTORIES: &str = "trajectories.csv";
 
 pub const METRICS_HEADER: &str =
     "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps";
@@ -144,7 +148,7 @@ pub fn claim(out: Option<&Path>, name: &str) -> Result<PathBuf, InputError> {
 /// config, overrides, shapes and the events header. `executor` is `sim` or `run`.
 pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -> Result<(), String> {
     // Outputs of an earlier run in the same directory would mislead.
-    for stale in [SUMMARY, LATENCY, super::report::REPORT, super::export::TRAJECTORIES] {
+    for stale in [SUMMARY, LATENCY, REPORT, TRAJECTORIES] {
         let _ = std::fs::remove_file(dir.join(stale));
     }
     let shapes_dir = dir.join("shapes");
@@ -376,8 +380,13 @@ pub fn csv_fields(line: &str) -> Vec<String> {
     out
 }
 
+/// A file of the run directory: a regular file, not a link, UTF-8.
+fn read_in(path: &Path, what: &str) -> Result<String, InputError> {
+    swarm_experiment::input::read_text(path, what, Follow::NoLinks)
+}
+
 fn read_metrics(path: &Path) -> Result<Vec<Sample>, InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
+    let text = read_in(path, "metrics file")?;
     let mut lines = text.lines();
     let head = lines.next().unwrap_or_default();
     if head.trim() != METRICS_HEADER {
@@ -412,7 +421,7 @@ fn read_metrics(path: &Path) -> Result<Vec<Sample>, InputError> {
 }
 
 fn read_events(path: &Path) -> Result<Vec<Event>, InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
+    let text = read_in(path, "event history")?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         if line.trim().is_empty() {
@@ -465,9 +474,10 @@ pub fn open(path: &Path) -> Result<RunDir, InputError> {
         return Err(bad(path, "no such run directory"));
     }
     let mpath = path.join(MANIFEST);
-    let text = std::fs::read_to_string(&mpath).map_err(|e| {
-        bad(&mpath, format!("cannot read ({e}): not a run directory (swarm sim and swarm run write one with --out)"))
-    })?;
+    if !mpath.exists() {
+        return Err(bad(&mpath, "missing: not a run directory (swarm sim and swarm run write one with --out)"));
+    }
+    let text = read_in(&mpath, "manifest")?;
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(&mpath, format!("not valid JSON: {e}")))?;
     if value.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
@@ -487,15 +497,25 @@ pub fn open(path: &Path) -> Result<RunDir, InputError> {
     }
     let manifest: Manifest = serde_json::from_value(value).map_err(|e| bad(&mpath, format!("unreadable: {e}")))?;
     let opath = path.join(OVERRIDES);
-    let overrides: StoredOverrides = match std::fs::read_to_string(&opath) {
-        Ok(t) => serde_json::from_str(&t).map_err(|e| bad(&opath, format!("unreadable: {e}")))?,
-        Err(e) => return Err(bad(&opath, format!("cannot read: {e}"))),
-    };
+    let overrides: StoredOverrides =
+        serde_json::from_str(&read_in(&opath, "overrides")?).map_err(|e| bad(&opath, format!("unreadable: {e}")))?;
     let cpath = path.join(CONFIG);
-    let src = std::fs::read_to_string(&cpath).map_err(|e| bad(&cpath, format!("cannot read: {e}")))?;
+    let src = read_in(&cpath, "config")?;
     for s in &manifest.shapes {
-        if !path.join(s).is_file() {
-            return Err(bad(&path.join(s), "the run directory's copy of this shape is missing"));
+        // Only `shapes/NAME` inside the directory: no absolute path, no `..`.
+        let rel = Path::new(s);
+        let inside = rel.components().count() == 2
+            && rel.starts_with("shapes")
+            && rel.components().all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside {
+            return Err(bad(&mpath, format!("the manifest names a shape outside the run directory's shapes/: {s:?}")));
+        }
+        let is_file = std::fs::symlink_metadata(path.join(s)).is_ok_and(|m| m.file_type().is_file());
+        if !is_file {
+            return Err(bad(
+                &path.join(s),
+                "the run directory's copy of this shape is missing (or not a regular file)",
+            ));
         }
     }
     let text = with_copied_shapes(&src, &manifest.shapes).map_err(|e| bad(&cpath, e))?;
@@ -533,14 +553,18 @@ pub fn open(path: &Path) -> Result<RunDir, InputError> {
     let epath = path.join(EVENTS);
     let events = if epath.is_file() { read_events(&epath)? } else { Vec::new() };
     let spath = path.join(SUMMARY);
-    let summary = match std::fs::read_to_string(&spath) {
-        Ok(t) => Some(serde_json::from_str(&t).map_err(|e| bad(&spath, format!("not valid JSON: {e}")))?),
-        Err(_) => {
+    let summary = match spath.exists() {
+        true => Some(
+            serde_json::from_str(&read_in(&spath, "summary")?)
+                .map_err(|e| bad(&spath, format!("not valid JSON: {e}")))?,
+        ),
+        false => {
             warnings.push(format!("{}: missing: the run did not finish", spath.display()));
             None
         }
     };
-    let latency = std::fs::read_to_string(path.join(LATENCY)).ok();
+    let lpath = path.join(LATENCY);
+    let latency = if lpath.exists() { Some(read_in(&lpath, "latency histograms")?) } else { None };
     Ok(RunDir {
         path: path.to_path_buf(),
         manifest,

@@ -324,10 +324,11 @@ impl Run<'_> {
         if let Some(o) = self.out {
             cmd.arg("--out").arg(o);
         }
+        let wire = self.exp.to_wire().map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e)))?;
         let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
         let mut stdin = physics.stdin.take().expect("piped");
         // Physics reads to the end: the pipe closes when `stdin` drops.
-        if let Err(e) = stdin.write_all(self.exp.to_wire().as_bytes()) {
+        if let Err(e) = stdin.write_all(wire.as_bytes()) {
             let _ = physics.kill();
             let _ = physics.wait();
             return Err(fail(format!("handing the experiment to physics: {e}")));

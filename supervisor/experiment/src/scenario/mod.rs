@@ -66,7 +66,7 @@ impl Action {
     }
 
     /// Actions that last `duration` seconds.
-    fn lasts(self) -> bool {
+    pub fn lasts(self) -> bool {
         matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition)
     }
 }
@@ -168,8 +168,7 @@ pub struct Bounds {
 
 /// Reads and checks a scenario file.
 pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
-    let src =
-        std::fs::read_to_string(path).map_err(|e| InputError::new(Some(path), format!("cannot read scenario: {e}")))?;
+    let src = crate::input::read_text(path, "scenario", crate::input::Follow::Links)?;
     parse(path, &src, bounds)
 }
 

@@ -22,14 +22,70 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     // Every added robot takes a new slot (slots of dead robots are not reused).
     let robots = bounds.robots as i64;
     let mut slots = robots;
+    let keys = event_keys(src);
     for (i, e) in file.event.iter().enumerate() {
         let place = |(key, msg): (&str, String)| at(i, key, msg);
+        if let Some(key) = keys.get(i).into_iter().flatten().find(|k| !belongs(e.action, k)) {
+            let msg =
+                format!("`{key}` does not belong to a `{}` event (see the README's scenario keys)", e.action.name());
+            return Err(at(i, key, msg));
+        }
         check_trigger(e, &names).map_err(place)?;
         let n = count_of(e, robots).map_err(place)?;
         check_common(e, &names).map_err(place)?;
         check_action(e, n, bounds, &mut slots).map_err(place)?;
     }
+    if let Some((i, chain)) = after_cycle(&file.event) {
+        return Err(at(i, "after", format!("`after` goes round in a circle ({chain}): these events never fire")));
+    }
     Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
+}
+
+/// The keys each `[[event]]` table holds, as written.
+fn event_keys(src: &str) -> Vec<Vec<String>> {
+    let Ok(doc) = toml_edit::ImDocument::parse(src) else { return Vec::new() };
+    let Some(events) = doc.get("event").and_then(|e| e.as_array_of_tables()) else { return Vec::new() };
+    events.iter().map(|t| t.iter().map(|(k, _)| k.to_string()).collect()).collect()
+}
+
+/// Whether `key` means something for `action`.
+fn belongs(action: Action, key: &str) -> bool {
+    use Action::*;
+    match key {
+        "name" | "at" | "when" | "after" | "action" | "every" | "times" => true,
+        "count" | "percent" => action.selects() || action == Add,
+        "select" => action.selects(),
+        "region" => action.selects() || action == Partition,
+        "place" => action == Add,
+        "inert" => action == Kill,
+        "duration" => action.lasts(),
+        "drop" | "delay" | "jitter" | "duplicate" => action == Link,
+        "std" => action == Noise,
+        "line" => action == Partition,
+        "shape" => action == Shape,
+        "trajectory" => action == Reference,
+        // Unknown keys are serde's to report.
+        _ => true,
+    }
+}
+
+/// An event whose `after` chain comes back to itself, and the chain.
+fn after_cycle(events: &[Event]) -> Option<(usize, String)> {
+    let index = |name: &str| events.iter().position(|e| e.name.as_deref() == Some(name));
+    for (start, e) in events.iter().enumerate() {
+        let mut chain = vec![e.name.clone().unwrap_or_else(|| format!("event {}", start + 1))];
+        let mut at = start;
+        // A chain longer than the events has repeated one.
+        for _ in 0..events.len() {
+            let Some(next) = events[at].after.as_ref().and_then(|a| index(&a.event)) else { break };
+            chain.push(events[next].name.clone().unwrap_or_default());
+            if next == start {
+                return Some((start, chain.join(" -> ")));
+            }
+            at = next;
+        }
+    }
+    None
 }
 
 /// An event's trigger: exactly one of `at`, `when` and `after`, each sound.
@@ -56,7 +112,7 @@ fn check_trigger(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)
         if w.at_least.is_some() == w.at_most.is_some() {
             return Err(("when", "`when` needs exactly one of `at_least` and `at_most`".into()));
         }
-        if w.hold.is_nan() || w.hold < 0.0 {
+        if !(w.hold.is_finite() && w.hold >= 0.0) {
             return Err(("when", "`for` must be at least 0 seconds".into()));
         }
     }
@@ -64,7 +120,7 @@ fn check_trigger(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)
         if !names.contains(&a.event.as_str()) {
             return Err(("after", format!("no event is named {:?}", a.event)));
         }
-        if a.delay.is_nan() || a.delay < 0.0 {
+        if !(a.delay.is_finite() && a.delay >= 0.0) {
             return Err(("after", "`delay` must be at least 0 seconds".into()));
         }
     }
@@ -123,7 +179,7 @@ fn check_common(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)>
         }
     }
     if e.every.is_some() != e.times.is_some()
-        || e.every.is_some_and(|p| p.is_nan() || p <= 0.0)
+        || e.every.is_some_and(|p| !(p.is_finite() && p > 0.0))
         || e.times.is_some_and(|n| n < 1)
     {
         return Err(("every", "repeat with both `every` (a positive period, s) and `times` (at least 1)".into()));
@@ -259,6 +315,21 @@ shape = 1
             ("[[event]]\nat = 1.0\naction = \"freeze\"\n", 3, "positive `duration`"),
             ("[[event]]\nafter = { event = \"x\" }\naction = \"stop\"\n", 2, "no event is named"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 7\n", 4, "index of one of"),
+            // Issue 11: keys of other actions were silently ignored.
+            ("[[event]]\nat = 1.0\naction = \"kill\"\nplace = \"edge\"\n", 4, "does not belong to a `kill`"),
+            ("[[event]]\nat = 1.0\naction = \"kill\"\nstd = 0.1\n", 4, "does not belong"),
+            ("[[event]]\nat = 1.0\naction = \"kill\"\ndrop = 0.5\n", 4, "does not belong"),
+            // Issue 11: an event after itself, or a circle of them, never fires.
+            (
+                "[[event]]\nname = \"x\"\nafter = { event = \"x\" }\naction = \"stop\"\n",
+                3,
+                "goes round in a circle (x -> x)",
+            ),
+            (
+                "[[event]]\nname = \"x\"\nafter = { event = \"y\" }\naction = \"stop\"\n[[event]]\nname = \"y\"\nafter = { event = \"x\" }\naction = \"stop\"\n",
+                3,
+                "x -> y -> x",
+            ),
         ];
         for (src, line, what) in cases {
             let e = check(src).unwrap_err();
