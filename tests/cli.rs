@@ -151,6 +151,14 @@ fn bad_configs_get_file_line_column_and_exit_2() {
         (format!("{SMALL}r_avoid = 3.0\n"), ":8:11:", "smaller than `robot.r_sense`"),
         (SMALL.replace("duration = 2.0", "duration = \"long\""), ":3:12:", "invalid type"),
         (SMALL.replace("[formation]", "[formation\n"), ":6:", "invalid table header"),
+        // Issue 11: sizes that hung or ran for hours fail fast, naming the limit.
+        (SMALL.replace("robots = 12", "robots = 4294967297"), ":2:10:", "at most 100000"),
+        (SMALL.replace("seed = 4", "seed = 4\ndt = 5e-10"), ":3:12:", "between 1 and 100000000"),
+        (
+            SMALL.replace("robots = 12", "robots = 100000").replace("duration = 2.0", "duration = 20000.0"),
+            ":3:12:",
+            "robot-ticks, more than",
+        ),
         // Issue 11: non-finite numbers were accepted.
         (format!("{SMALL}\n[init]\ncentre = [nan, nan]\n"), ":10:10:", "finite numbers"),
         (format!("{SMALL}\n[init]\ncentre = [inf, 0.0]\n"), ":10:10:", "finite numbers"),

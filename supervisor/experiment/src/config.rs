@@ -256,6 +256,12 @@ fn d_k4() -> f64 {
 
 /// Most robots one `swarm run` handles (services are sized up front).
 pub const MAX_ROBOTS: usize = 2000;
+/// Most robots `swarm sim` takes (start-up grows faster than linearly).
+pub const MAX_SIM_ROBOTS: usize = 100_000;
+/// Most ticks of one run.
+pub const MAX_TICKS: u64 = 100_000_000;
+/// Most robot-ticks of one run (robots × ticks).
+pub const MAX_ROBOT_TICKS: f64 = 1e11;
 
 /// A checked, resolved experiment: what both executors need to run it. It
 /// crosses to the physics process as JSON once ([`Experiment::to_wire`],
@@ -389,13 +395,28 @@ fn check_run(ck: &Checker, run: &RunSection, over: &Overrides) -> Result<(i64, f
     if robots <= 0 {
         return Err(ck.err(&["run", "robots"], format!("`run.robots` must be at least 1, got {robots}")));
     }
+    if robots > MAX_SIM_ROBOTS as i64 {
+        return Err(ck.err(
+            &["run", "robots"],
+            format!("`run.robots` is at most {MAX_SIM_ROBOTS} (got {robots}; `swarm run` takes at most {MAX_ROBOTS})"),
+        ));
+    }
     let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(run.duration))?;
     let dt = ck.positive(&["run", "dt"], run.dt)?;
     let ticks = (duration / dt).round();
-    if !(1.0..=1e9).contains(&ticks) {
+    if !(1.0..=MAX_TICKS as f64).contains(&ticks) {
         return Err(ck.err(
             &["run", "duration"],
-            format!("`run.duration` / `run.dt` makes {ticks} ticks: it must be between 1 and 10^9"),
+            format!("`run.duration` / `run.dt` makes {ticks} ticks: it must be between 1 and {MAX_TICKS}"),
+        ));
+    }
+    let work = ticks * robots as f64;
+    if work > MAX_ROBOT_TICKS {
+        return Err(ck.err(
+            &["run", "duration"],
+            format!(
+                "{robots} robots for {ticks} ticks is {work:.1e} robot-ticks, more than the {MAX_ROBOT_TICKS:.0e} one run may take (about a day at 10^6 per second): shorten `run.duration` or raise `run.dt`"
+            ),
         ));
     }
     if dt > 10.0 {
