@@ -10,6 +10,7 @@
 
 pub mod export;
 pub mod figures;
+pub mod files;
 pub mod progress;
 pub mod recording;
 pub mod report;
