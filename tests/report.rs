@@ -254,9 +254,9 @@ fn missing_truncated_or_other_version_run_dirs_exit_2() {
         let rec = out.join("recording.bin");
         let bytes = std::fs::read(&rec).unwrap();
         let mut other = bytes.clone();
-        other[8] = 2;
+        other[8] = 9;
         std::fs::write(&rec, &other).unwrap();
-        rejects(&args(cmd, &out, extra), "recording.bin", "format version 2; this swarm reads version 1");
+        rejects(&args(cmd, &out, extra), "recording.bin", "format version 9; this swarm reads version 2");
         std::fs::write(&rec, &bytes[..20]).unwrap();
         rejects(&args(cmd, &out, extra), "recording.bin", "header");
         std::fs::write(&rec, b"garbage").unwrap();

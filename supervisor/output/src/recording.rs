@@ -1,12 +1,25 @@
 //! `recording.bin`: every live robot's position, velocity and interpretation
 //! over time.
 //!
-//! Layout: the magic `SWARMREC`, the format version (u32, little-endian), then
-//! length-prefixed records (u32 little-endian byte count, then the record in
-//! bincode 2 with serde, standard config): first the [`Header`], then one
-//! [`Frame`] after another. Each frame is written whole with one `write`, so a
-//! recording cut short by a crash still reads up to its last whole frame.
+//! Layout (format version 2): the magic `SWARMREC`, the format version (u32,
+//! little-endian), then records: first the [`Header`], then one [`Frame`]
+//! after another. A record is
+//!
+//! ```text
+//! len: u32 LE | head: u32 LE | body: len bytes (bincode 2, serde, standard) | check: u32 LE
+//! head  = CRC-32(chain, len)      check = CRC-32(head, body)
+//! chain = CRC-32 of the magic and version for the header, else the previous record's check
+//! ```
+//!
+//! So every byte is under a checksum: a flipped bit anywhere is found, and
+//! since each record's checksums start from the one before, so is a record
+//! dropped, repeated or moved. The length has its own check (`head`), which
+//! tells a damaged length from a file that simply ends early: each frame is
+//! written whole with one `write`, and a recording cut short by a crash reads
+//! up to its last whole frame. Frames must also come in time order (tick and
+//! time strictly increasing) with finite values.
 
+use super::files::{self, WriteError};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::Write;
@@ -14,10 +27,13 @@ use std::path::Path;
 use swarm_formation::negotiation::Interpretation;
 
 pub const MAGIC: [u8; 8] = *b"SWARMREC";
-/// The format version this build writes and reads.
-pub const VERSION: u32 = 1;
+/// The format version this build writes and reads. Version 1 had no
+/// checksums.
+pub const VERSION: u32 = 2;
 /// Largest record a reader accepts (a frame of 2000 robots is ~250 kB).
 const MAX_RECORD: u32 = 1 << 28;
+/// Bytes a record adds to its body: length, head and check.
+pub const RECORD_OVERHEAD: usize = 12;
 
 /// What the whole recording shares.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,40 +96,82 @@ pub struct Frame {
     pub robots: Vec<RobotState>,
 }
 
+/// CRC-32 (IEEE 802.3, as zlib and PNG), table by table entry at compile time.
+const CRC_TABLE: [u32; 256] = {
+    let mut table = [0u32; 256];
+    let mut n = 0;
+    while n < 256 {
+        let mut c = n as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            k += 1;
+        }
+        table[n] = c;
+        n += 1;
+    }
+    table
+};
+
+/// Continues the CRC-32 `crc` over `bytes` (`crc32(crc32(0, a), b)` is the
+/// CRC of `a` then `b`).
+pub fn crc32(crc: u32, bytes: &[u8]) -> u32 {
+    let mut c = !crc;
+    for &b in bytes {
+        c = CRC_TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
+/// The checksum chain's start: the magic and version.
+fn chain_start() -> u32 {
+    crc32(crc32(0, &MAGIC), &VERSION.to_le_bytes())
+}
+
 fn config() -> bincode::config::Configuration {
     bincode::config::standard()
 }
 
-fn record<T: Serialize>(value: &T) -> Result<Vec<u8>, String> {
+/// A record's bytes, chained to `chain`; returns them and the new chain.
+fn record<T: Serialize>(value: &T, chain: u32) -> Result<(Vec<u8>, u32), String> {
     let body = bincode::serde::encode_to_vec(value, config()).map_err(|e| format!("encoding a record: {e}"))?;
-    let len = u32::try_from(body.len()).map_err(|_| "a record over 4 GiB".to_string())?;
-    let mut out = Vec::with_capacity(4 + body.len());
+    let len = u32::try_from(body.len()).ok().filter(|&l| l <= MAX_RECORD).ok_or("a record over 256 MiB")?;
+    let head = crc32(chain, &len.to_le_bytes());
+    let check = crc32(head, &body);
+    let mut out = Vec::with_capacity(RECORD_OVERHEAD + body.len());
     out.extend_from_slice(&len.to_le_bytes());
+    out.extend_from_slice(&head.to_le_bytes());
     out.extend_from_slice(&body);
-    Ok(out)
+    out.extend_from_slice(&check.to_le_bytes());
+    Ok((out, check))
 }
 
 /// Streams a recording to a file.
 pub struct Writer {
     file: File,
-    buf: Vec<u8>,
+    chain: u32,
 }
 
 impl Writer {
-    /// Creates (or truncates) `path` and writes the magic, version and header.
-    pub fn create(path: &Path, header: &Header) -> Result<Writer, String> {
-        let mut file = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    /// Creates `path` anew (an earlier file is replaced, a link refused) and
+    /// writes the magic, version and header.
+    pub fn create(path: &Path, header: &Header) -> Result<Writer, WriteError> {
+        let mut file = files::create_fresh(path)?;
         let mut start = MAGIC.to_vec();
         start.extend_from_slice(&VERSION.to_le_bytes());
-        start.extend_from_slice(&record(header)?);
-        file.write_all(&start).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(Writer { file, buf: Vec::new() })
+        let (rec, chain) = record(header, chain_start()).map_err(WriteError::Failed)?;
+        start.extend_from_slice(&rec);
+        file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
+        Ok(Writer { file, chain })
     }
 
-    /// Appends one frame, whole.
+    /// Appends one frame, whole. The writer records what it is given; the
+    /// reader is the one that refuses frames out of order.
     pub fn frame(&mut self, frame: &Frame) -> Result<(), String> {
-        self.buf = record(frame)?;
-        self.file.write_all(&self.buf).map_err(|e| format!("recording.bin: {e}"))
+        let (rec, chain) = record(frame, self.chain)?;
+        self.file.write_all(&rec).map_err(|e| format!("recording.bin: {e}"))?;
+        self.chain = chain;
+        Ok(())
     }
 
     pub fn flush(&mut self) -> Result<(), String> {
@@ -121,15 +179,33 @@ impl Writer {
     }
 }
 
-/// Why a recording could not be read at all.
+/// What to do about a damaged recording.
+const RECORD_AGAIN: &str = "the file changed after it was written (a flipped bit, a bad copy or an edit); \
+     run the experiment again to record it (swarm sim or swarm run with --out)";
+
+/// Why a recording could not be read.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ReadError {
     Missing(String),
     NotARecording(String),
     /// Written by another format version.
     Version(u32),
-    /// The header is cut short or unreadable.
+    /// The header is cut short, damaged or unreadable.
     BadHeader(String),
+    /// Frame `frame` (0: the first after the header), starting at byte
+    /// `offset`, does not match its checksum or does not decode.
+    Damaged {
+        frame: usize,
+        offset: usize,
+        why: String,
+    },
+    /// Frame `frame` at byte `offset` is whole but its values are wrong: out
+    /// of time order, repeated, or not finite.
+    BadFrame {
+        frame: usize,
+        offset: usize,
+        why: String,
+    },
 }
 
 impl std::fmt::Display for ReadError {
@@ -137,17 +213,26 @@ impl std::fmt::Display for ReadError {
         match self {
             ReadError::Missing(e) => write!(f, "cannot read the recording: {e}"),
             ReadError::NotARecording(why) => write!(f, "not a swarm recording ({why})"),
+            ReadError::Version(1) => write!(
+                f,
+                "the recording is in format version 1, which has no checksums; this swarm reads version {VERSION} \
+                 (run the experiment again to record it, or read it with the swarm that wrote it)"
+            ),
             ReadError::Version(v) => write!(
                 f,
                 "the recording is in format version {v}; this swarm reads version {VERSION} (use the swarm that wrote it)"
             ),
             ReadError::BadHeader(why) => write!(f, "the recording's header is unreadable ({why})"),
+            ReadError::Damaged { frame, offset, why } => {
+                write!(f, "frame {frame} (at byte {offset}) is damaged: {why}: {RECORD_AGAIN}")
+            }
+            ReadError::BadFrame { frame, offset, why } => write!(f, "frame {frame} (at byte {offset}): {why}"),
         }
     }
 }
 
 /// A recording as read: the header, every whole frame, and whether it ended
-/// early (a crash cut it: its last frame is incomplete or unreadable).
+/// early (a crash cut it: its last frame is incomplete).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Recording {
     pub header: Header,
@@ -156,33 +241,113 @@ pub struct Recording {
     pub cut_short: Option<String>,
 }
 
-/// Reads one length-prefixed record: `Ok(None)` at a clean end of file.
-fn next_record<'a>(bytes: &'a [u8], at: &mut usize) -> Result<Option<&'a [u8]>, String> {
-    let rest = &bytes[*at..];
-    if rest.is_empty() {
-        return Ok(None);
-    }
-    if rest.len() < 4 {
-        return Err(format!("{} stray bytes at the end", rest.len()));
-    }
-    let len = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]);
-    if len > MAX_RECORD {
-        return Err(format!("a record claims {len} bytes"));
-    }
-    let len = len as usize;
-    if rest.len() < 4 + len {
-        return Err(format!("the last record has {} of its {len} bytes", rest.len() - 4));
-    }
-    *at += 4 + len;
-    Ok(Some(&rest[4..4 + len]))
+/// What reading one record found.
+enum Next<'a> {
+    /// The file ends cleanly here.
+    End,
+    /// The file ends inside this record (a crash while it was written).
+    Cut(String),
+    /// A whole record whose checksums match: its body.
+    Body(&'a [u8]),
+    /// A whole record that does not match its checksums.
+    Damaged(String),
 }
 
+/// Reads the record at `*at`, chained to `*chain`; on a whole, matching
+/// record moves both past it.
+fn next_record<'a>(bytes: &'a [u8], at: &mut usize, chain: &mut u32) -> Next<'a> {
+    let rest = &bytes[*at..];
+    if rest.is_empty() {
+        return Next::End;
+    }
+    if rest.len() < 8 {
+        return Next::Cut(format!("the file ends {} bytes into a record's length", rest.len()));
+    }
+    let word = |k: usize| u32::from_le_bytes([rest[k], rest[k + 1], rest[k + 2], rest[k + 3]]);
+    let (len, head) = (word(0), word(4));
+    if head != crc32(*chain, &rest[..4]) {
+        return Next::Damaged("its length does not match its checksum".into());
+    }
+    if len > MAX_RECORD {
+        return Next::Damaged(format!("it claims {len} bytes"));
+    }
+    let len = len as usize;
+    if rest.len() < RECORD_OVERHEAD + len {
+        return Next::Cut(format!("the last record has {} of its {len} bytes", rest.len().saturating_sub(8)));
+    }
+    let body = &rest[8..8 + len];
+    let check = word(8 + len);
+    if check != crc32(head, body) {
+        return Next::Damaged("its bytes do not match their checksum".into());
+    }
+    *at += RECORD_OVERHEAD + len;
+    *chain = check;
+    Next::Body(body)
+}
+
+/// Decodes a record whose checksum matched: it can fail only for a file
+/// made by something other than swarm (bincode's own message is Debug text,
+/// so it is not shown).
 fn decode<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, String> {
     match bincode::serde::decode_from_slice::<T, _>(body, config()) {
         Ok((v, used)) if used == body.len() => Ok(v),
-        Ok((_, used)) => Err(format!("{} bytes left over in a record", body.len() - used)),
-        Err(e) => Err(e.to_string()),
+        Ok((_, used)) => Err(format!("{} bytes are left over after it", body.len() - used)),
+        Err(_) => Err("its checksum matches but its bytes are not a record of this version".into()),
     }
+}
+
+fn finite(what: &str, xs: &[f64]) -> Result<(), String> {
+    match xs.iter().find(|x| !x.is_finite()) {
+        Some(x) => Err(format!("{what} is {x}, not a finite number")),
+        None => Ok(()),
+    }
+}
+
+fn check_header(h: &Header) -> Result<(), String> {
+    if !(h.dt.is_finite() && h.dt > 0.0) {
+        return Err(format!("the tick length dt = {} is not a positive number", h.dt));
+    }
+    if h.record_every == 0 {
+        return Err("record_every is 0".into());
+    }
+    Ok(())
+}
+
+/// Range checks of a frame and its order after `prev`.
+fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), String> {
+    if !(f.time.is_finite() && f.time >= 0.0) {
+        return Err(format!("its time {} is not a finite time from 0", f.time));
+    }
+    if let Some(p) = prev
+        && !(f.tick > p.tick && f.time > p.time)
+    {
+        return Err(format!(
+            "tick {} at {} s does not come after the previous frame's tick {} at {} s (frames out of order or repeated)",
+            f.tick, f.time, p.tick, p.time
+        ));
+    }
+    if f.tick > h.ticks {
+        return Err(format!("tick {} is past the run's last tick {}", f.tick, h.ticks));
+    }
+    if (f.target as usize) >= h.shape_files.len().max(1) {
+        return Err(format!("its target shape {} is not one of the {} shapes", f.target, h.shape_files.len()));
+    }
+    if let Some(r) = &f.reference {
+        finite("the reference", r)?;
+    }
+    let mut last_slot = None;
+    for r in &f.robots {
+        if last_slot.is_some_and(|s| r.slot <= s) {
+            return Err(format!("robot slot {} is repeated or out of order", r.slot));
+        }
+        last_slot = Some(r.slot);
+        let what = format!("robot {}'s state", r.slot);
+        finite(&what, &[r.p[0], r.p[1], r.v[0], r.v[1]])?;
+        if let Some(i) = &r.interp {
+            finite(&what, &[i.p[0], i.p[1], i.v[0], i.v[1], i.dv[0], i.dv[1], i.phi, i.w, i.dw])?;
+        }
+    }
+    Ok(())
 }
 
 /// Reads a recording from its bytes.
@@ -197,27 +362,28 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
     if version != VERSION {
         return Err(ReadError::Version(version));
     }
-    let mut at = 12;
-    let header: Header = match next_record(bytes, &mut at) {
-        Ok(Some(body)) => decode(body).map_err(ReadError::BadHeader)?,
-        Ok(None) => return Err(ReadError::BadHeader("the file ends before the header".into())),
-        Err(e) => return Err(ReadError::BadHeader(e)),
+    let (mut at, mut chain) = (12, chain_start());
+    let header: Header = match next_record(bytes, &mut at, &mut chain) {
+        Next::Body(body) => decode(body).and_then(|h| check_header(&h).map(|()| h)).map_err(ReadError::BadHeader)?,
+        Next::End => return Err(ReadError::BadHeader("the file ends before the header".into())),
+        Next::Cut(why) => return Err(ReadError::BadHeader(why)),
+        Next::Damaged(why) => return Err(ReadError::BadHeader(format!("it is damaged: {why}: {RECORD_AGAIN}"))),
     };
-    let mut frames = Vec::new();
+    let mut frames: Vec<Frame> = Vec::new();
     let mut cut_short = None;
     loop {
-        match next_record(bytes, &mut at) {
-            Ok(None) => break,
-            Ok(Some(body)) => match decode::<Frame>(body) {
-                Ok(f) => frames.push(f),
-                Err(e) => {
-                    cut_short = Some(format!("frame {} is unreadable: {e}", frames.len()));
-                    break;
-                }
-            },
-            Err(e) => {
-                cut_short = Some(e);
+        let (frame, offset) = (frames.len(), at);
+        match next_record(bytes, &mut at, &mut chain) {
+            Next::End => break,
+            Next::Cut(why) => {
+                cut_short = Some(why);
                 break;
+            }
+            Next::Damaged(why) => return Err(ReadError::Damaged { frame, offset, why }),
+            Next::Body(body) => {
+                let f: Frame = decode(body).map_err(|why| ReadError::Damaged { frame, offset, why })?;
+                check_frame(&header, frames.last(), &f).map_err(|why| ReadError::BadFrame { frame, offset, why })?;
+                frames.push(f);
             }
         }
     }
@@ -243,7 +409,7 @@ mod tests {
             dt: 0.01,
             record_every: 10,
             ticks: 100,
-            shape_files: vec!["shapes/0-a.txt".into()],
+            shape_files: vec!["shapes/0-a.txt".into(), "shapes/1-b.txt".into()],
             switches: vec![(50, 1)],
         }
     }
@@ -266,15 +432,25 @@ mod tests {
         }
     }
 
-    fn bytes(frames: usize) -> Vec<u8> {
+    fn write(frames: &[Frame]) -> Vec<u8> {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("r.bin");
         let mut w = Writer::create(&path, &header()).unwrap();
-        for k in 0..frames {
-            w.frame(&frame(10 * k as u64)).unwrap();
+        for f in frames {
+            w.frame(f).unwrap();
         }
         drop(w);
         std::fs::read(path).unwrap()
+    }
+
+    fn bytes(frames: usize) -> Vec<u8> {
+        write(&(0..frames).map(|k| frame(10 * k as u64)).collect::<Vec<_>>())
+    }
+
+    #[test]
+    fn crc32_is_the_ieee_one() {
+        assert_eq!(crc32(0, b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(crc32(0, b"1234"), b"56789"), 0xCBF4_3926);
     }
 
     #[test]
@@ -283,7 +459,7 @@ mod tests {
         let whole = parse(&full).unwrap();
         assert_eq!(whole.frames.len(), 3);
         assert_eq!(whole.cut_short, None);
-        let header_end = 12 + 4 + bincode::serde::encode_to_vec(header(), config()).unwrap().len();
+        let header_end = 12 + RECORD_OVERHEAD + bincode::serde::encode_to_vec(header(), config()).unwrap().len();
         let frame_len = (full.len() - header_end) / 3;
         for cut in header_end..full.len() {
             let r = parse(&full[..cut]).unwrap();
@@ -297,12 +473,87 @@ mod tests {
     }
 
     #[test]
+    fn every_flipped_bit_is_found() {
+        let full = bytes(3);
+        let mut missed = Vec::new();
+        for at in 0..full.len() {
+            for bit in 0..8 {
+                let mut b = full.clone();
+                b[at] ^= 1 << bit;
+                if parse(&b).is_ok() {
+                    missed.push((at, bit));
+                }
+            }
+        }
+        assert!(missed.is_empty(), "{} of {} flips read as a good recording: {missed:?}", missed.len(), 8 * full.len());
+    }
+
+    #[test]
+    fn frames_out_of_order_repeated_or_not_finite_are_refused() {
+        let (a, b, c) = (frame(0), frame(10), frame(20));
+        for (frames, bad) in [
+            (vec![a.clone(), c.clone(), b.clone()], 2),
+            (vec![a.clone(), b.clone(), b.clone()], 2),
+            (vec![a.clone(), Frame { time: 0.0, ..b.clone() }], 1),
+        ] {
+            match parse(&write(&frames)) {
+                Err(ReadError::BadFrame { frame, why, .. }) => {
+                    assert_eq!(frame, bad, "{why}");
+                    assert!(why.contains("does not come after"), "{why}");
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        let mut nan = b.clone();
+        nan.robots[1].p[0] = f64::NAN;
+        let e = parse(&write(&[a.clone(), nan])).unwrap_err();
+        assert!(e.to_string().contains("frame 1") && e.to_string().contains("not a finite number"), "{e}");
+        let e = parse(&write(&[Frame { target: 2, ..a.clone() }])).unwrap_err();
+        assert!(e.to_string().contains("target shape 2"), "{e}");
+        let e = parse(&write(&[Frame { tick: 101, ..a }])).unwrap_err();
+        assert!(e.to_string().contains("past the run's last tick"), "{e}");
+    }
+
+    /// Whole records moved, dropped or repeated, each with its own checksums
+    /// intact, still break the chain.
+    #[test]
+    fn records_moved_dropped_or_repeated_break_the_chain() {
+        let full = bytes(3);
+        let header_end = 12 + RECORD_OVERHEAD + bincode::serde::encode_to_vec(header(), config()).unwrap().len();
+        let n = (full.len() - header_end) / 3;
+        let rec = |k: usize| &full[header_end + k * n..header_end + (k + 1) * n];
+        let head = &full[..header_end];
+        for order in [[0, 2, 1].as_slice(), &[0, 1, 1], &[0, 2], &[1, 2]] {
+            let b: Vec<u8> = order.iter().fold(head.to_vec(), |mut b, &k| {
+                b.extend_from_slice(rec(k));
+                b
+            });
+            assert!(matches!(parse(&b), Err(ReadError::Damaged { .. })), "{order:?}");
+        }
+    }
+
+    #[test]
     fn another_version_is_named() {
         let mut b = bytes(1);
         b[8] = 7;
         assert_eq!(parse(&b), Err(ReadError::Version(7)));
         assert!(ReadError::Version(7).to_string().contains("version 7"));
+        b[8] = 1;
+        let e = parse(&b).unwrap_err().to_string();
+        assert!(e.contains("version 1, which has no checksums") && e.contains("reads version 2"), "{e}");
         b[0] = b'X';
         assert!(matches!(parse(&b), Err(ReadError::NotARecording(_))));
+    }
+
+    #[test]
+    fn a_damaged_frame_is_named_with_its_place_and_no_debug_text() {
+        let mut b = bytes(3);
+        let at = b.len() - 30;
+        b[at] ^= 0x10;
+        let e = parse(&b).unwrap_err();
+        let text = e.to_string();
+        assert!(matches!(e, ReadError::Damaged { frame: 2, .. }), "{text}");
+        assert!(text.contains("frame 2 (at byte ") && text.contains("run the experiment again"), "{text}");
+        assert!(!text.contains('{'), "{text}");
     }
 }
