@@ -320,9 +320,9 @@ fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) -> Result<Exi
 fn report_cmd(run_dir: &Path, at: Option<&[String]>) -> Result<ExitCode, InputError> {
     let times = at.map(parse_times).transpose()?;
     let rd = rundir::open(run_dir)?;
-    let written = report::write(&rd, times.as_deref()).map_err(|e| InputError::new(Some(run_dir), e));
-    let written = match written {
+    let written = match report::write(&rd, times.as_deref()) {
         Ok(w) => w,
+        Err(swarm_output::files::WriteError::Refused(e)) => return Err(e),
         Err(e) => {
             eprintln!("error: {e}");
             return Ok(ExitCode::from(1));
@@ -353,14 +353,14 @@ fn export_cmd(run_dir: &Path, csv: bool, to: Option<PathBuf>) -> Result<ExitCode
             println!("{}", path.display());
             Ok(ExitCode::SUCCESS)
         }
-        Err(e) => Err(InputError::new(Some(&path), format!("cannot write: {e}"))),
+        Err(e) => Err(e.into()),
     }
 }
 
 /// Writes the trials' report (JSON) and their Fig. 3(b)-style plot.
 fn write_trials(dir: &Path, report: &TrialsReport) -> Result<Vec<String>, String> {
     rundir::write_json(&dir.join("trials.json"), report)?;
-    figure!(dir, "trials", (1200, 760), figures::trials, report)
+    Ok(figure!(dir, "trials", (1200, 760), figures::trials, report)?)
 }
 
 fn opt(v: Option<f64>, unit: &str) -> String {

@@ -2,6 +2,7 @@
 //! CSV, one row per robot per frame, for pandas and spreadsheets. Slots are the
 //! operator's handles, so they are in here.
 
+use super::files::{Pending, WriteError};
 use super::recording::Recording;
 use std::io::Write;
 use std::path::Path;
@@ -10,12 +11,13 @@ pub use super::rundir::TRAJECTORIES;
 
 pub const HEADER: &str = "tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target";
 
-/// Writes the trajectories CSV to `path`; returns the number of rows.
-pub fn csv(rec: &Recording, path: &Path) -> Result<usize, String> {
-    let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
+/// Writes the trajectories CSV to `path` (under a temporary name, renamed
+/// into place: never through a link); returns the number of rows.
+pub fn csv(rec: &Recording, path: &Path) -> Result<usize, WriteError> {
+    let mut out = Pending::create(path, super::files::DEFAULT_MODE)?;
+    let w = out.writer();
     let mut rows = 0;
-    let wr = |e: std::io::Error| format!("{}: {e}", path.display());
+    let wr = |e: std::io::Error| WriteError::Failed(format!("{}: {e}", path.display()));
     writeln!(w, "{HEADER}").map_err(wr)?;
     for f in &rec.frames {
         for r in &f.robots {
@@ -28,6 +30,6 @@ pub fn csv(rec: &Recording, path: &Path) -> Result<usize, String> {
             rows += 1;
         }
     }
-    w.flush().map_err(wr)?;
+    out.commit()?;
     Ok(rows)
 }

@@ -2,6 +2,7 @@
 //! PNG and SVG. Text uses DejaVu Sans embedded in the binary (the `dejavu`
 //! crate), so no system font is needed.
 
+use super::files::{self, WriteError};
 use super::recording::{Frame, RobotState};
 use super::rundir::Event;
 use plotters::coord::Shift;
@@ -40,27 +41,43 @@ type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoor
 
 /// Draws a figure into `dir/name.png` and `dir/name.svg` (one closure per
 /// backend: see [`figure!`](crate::figure)); returns their file names.
-pub fn render<A, B>(dir: &Path, name: &str, size: (u32, u32), png_draw: A, svg_draw: B) -> Result<Vec<String>, String>
+/// Neither is written through a link: the SVG is drawn into memory, the PNG
+/// into a private staging folder, and both are renamed into place.
+pub fn render<A, B>(
+    dir: &Path,
+    name: &str,
+    size: (u32, u32),
+    png_draw: A,
+    svg_draw: B,
+) -> Result<Vec<String>, WriteError>
 where
     A: Fn(&DrawingArea<BitMapBackend<'_>, Shift>) -> Out,
     B: Fn(&DrawingArea<SVGBackend<'_>, Shift>) -> Out,
 {
     fonts();
-    let png: PathBuf = dir.join(format!("{name}.png"));
-    let svg: PathBuf = dir.join(format!("{name}.svg"));
+    let (png_name, svg_name) = (format!("{name}.png"), format!("{name}.svg"));
+    let (png, svg): (PathBuf, PathBuf) = (dir.join(&png_name), dir.join(&svg_name));
+    files::check_target(&png)?;
+    files::check_target(&svg)?;
+    let failed = |path: &Path, e: String| WriteError::Failed(format!("{}: {e}", path.display()));
+    let staging = files::Staging::new(dir)?;
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        png_draw(&root)?;
-        root.present().map_err(|e| format!("{}: {e}", png.display()))?;
+        let staged = staging.path(&png_name);
+        let root = BitMapBackend::new(&staged, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| failed(&png, err(e)))?;
+        png_draw(&root).map_err(|e| failed(&png, e))?;
+        root.present().map_err(|e| failed(&png, err(e)))?;
     }
+    let mut text = String::new();
     {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        svg_draw(&root)?;
-        root.present().map_err(|e| format!("{}: {e}", svg.display()))?;
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| failed(&svg, err(e)))?;
+        svg_draw(&root).map_err(|e| failed(&svg, e))?;
+        root.present().map_err(|e| failed(&svg, err(e)))?;
     }
-    Ok(vec![format!("{name}.png"), format!("{name}.svg")])
+    staging.place(&png_name, &png)?;
+    files::replace(&svg, text.as_bytes())?;
+    Ok(vec![png_name, svg_name])
 }
 
 /// `figure!(dir, name, size, draw_fn(args…))`: renders `draw_fn(root, args…)`,

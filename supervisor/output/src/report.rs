@@ -2,6 +2,7 @@
 //! with the summary table.
 
 use super::figures::{self, HopHistogram, Negotiation, Timeline};
+use super::files::{self, WriteError};
 use super::rundir::RunDir;
 use crate::figure;
 use std::fmt::Write as _;
@@ -180,6 +181,36 @@ const KEY_FIGURES: [(&str, &str, Option<f64>, &str); 18] = [
     ("checksum", "checksum of the final state", None, ""),
 ];
 
+/// The summary's headline figures, then every field, as Markdown.
+fn summary_section(md: &mut String, summary: Option<&serde_json::Value>) {
+    let _ = writeln!(md, "## Summary\n");
+    match summary {
+        Some(s) => {
+            let _ = writeln!(md, "| figure | value |\n|---|---|");
+            for (key, label, scale, unit) in KEY_FIGURES {
+                let v = key.split('.').try_fold(s, |v, k| v.get(k));
+                if let Some(v) = v {
+                    let text = match (v.as_f64(), scale) {
+                        (Some(x), Some(k)) if x != 0.0 && (x * k).abs() < 0.01 => format!("{:.2e}{unit}", x * k),
+                        (Some(x), Some(k)) => format!("{:.3}{unit}", x * k),
+                        _ => format!("{}{}", cell(v), if v.is_null() { "" } else { unit }),
+                    };
+                    let _ = writeln!(md, "| {label} | {text} |");
+                }
+            }
+            let _ = writeln!(
+                md,
+                "\n<details><summary>Every field of summary.json</summary>\n\n| field | value |\n|---|---|"
+            );
+            rows("", s, md);
+            let _ = writeln!(md, "\n</details>\n\nThe same object is in [summary.json](summary.json).\n");
+        }
+        None => {
+            let _ = writeln!(md, "The run did not finish: there is no summary.json.\n");
+        }
+    }
+}
+
 /// What `report` wrote.
 pub struct Written {
     /// Files written, relative to the run directory (`report.md` last).
@@ -187,10 +218,13 @@ pub struct Written {
     pub warnings: Vec<String>,
 }
 
-/// Writes every figure and `report.md` into the run directory. `at`: snapshot
-/// times in seconds (default: see [`default_times`]).
-pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, String> {
+/// Writes every figure and `report.md` into the run directory, none through
+/// a link (a link at an output's name is [`WriteError::Refused`]). `at`:
+/// snapshot times in seconds (default: see [`default_times`]).
+pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
     let dir = rd.path.as_path();
+    // Refused before any figure is drawn.
+    files::check_target(&dir.join(REPORT))?;
     let exp = &rd.exp;
     let frames = &rd.recording.frames;
     let end = frames[frames.len() - 1].time;
@@ -234,32 +268,7 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, String> {
         }
         let _ = writeln!(md);
     }
-    let _ = writeln!(md, "## Summary\n");
-    match &rd.summary {
-        Some(s) => {
-            let _ = writeln!(md, "| figure | value |\n|---|---|");
-            for (key, label, scale, unit) in KEY_FIGURES {
-                let v = key.split('.').try_fold(s, |v, k| v.get(k));
-                if let Some(v) = v {
-                    let text = match (v.as_f64(), scale) {
-                        (Some(x), Some(k)) if x != 0.0 && (x * k).abs() < 0.01 => format!("{:.2e}{unit}", x * k),
-                        (Some(x), Some(k)) => format!("{:.3}{unit}", x * k),
-                        _ => format!("{}{}", cell(v), if v.is_null() { "" } else { unit }),
-                    };
-                    let _ = writeln!(md, "| {label} | {text} |");
-                }
-            }
-            let _ = writeln!(
-                md,
-                "\n<details><summary>Every field of summary.json</summary>\n\n| field | value |\n|---|---|"
-            );
-            rows("", s, &mut md);
-            let _ = writeln!(md, "\n</details>\n\nThe same object is in [summary.json](summary.json).\n");
-        }
-        None => {
-            let _ = writeln!(md, "The run did not finish: there is no summary.json.\n");
-        }
-    }
+    summary_section(&mut md, rd.summary.as_ref());
 
     let panels = idx.len() as u32;
     let f = figure!(dir, "snapshots", (430 * panels, 480), figures::snapshots, exp, frames, &idx)?;
@@ -333,7 +342,7 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, String> {
         .map(|n| format!("[{n}]({n})"))
         .collect();
     let _ = writeln!(md, "## Data\n\n{} (`swarm export RUN_DIR --csv` turns the recording into CSV)", data.join(" · "));
-    std::fs::write(dir.join(REPORT), md).map_err(|e| format!("{}: {e}", dir.join(REPORT).display()))?;
+    files::replace(&dir.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_string());
     Ok(Written { files, warnings })
 }
