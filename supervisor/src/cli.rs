@@ -150,7 +150,7 @@ impl Common {
 /// Claims the run directory and writes what is known before the run.
 fn prepare_run_dir(common: &Common, exp: &Experiment, over: &Overrides, executor: &str) -> Result<PathBuf, InputError> {
     let dir = rundir::claim(common.out.as_deref(), &exp.name)?;
-    rundir::prepare(&dir, exp, over, executor).map_err(|e| InputError::new(Some(&dir), e))?;
+    rundir::prepare(&dir, exp, over, executor)?;
     Ok(dir)
 }
 

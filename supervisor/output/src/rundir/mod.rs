@@ -1,0 +1,396 @@
+//! The run directory: what `swarm sim` and `swarm run` write, and reading it
+//! back for `swarm report` and `swarm export`.
+//!
+//! ```text
+//! RUN_DIR/
+//!   manifest.json    format name and version, executor, original config path, shapes
+//!   config.toml      the config's text, as read
+//!   overrides.json   the command-line overrides (seed, robots, shape, duration, mode)
+//!   shapes/          copies of every shape file (i-name), so the run reloads anywhere
+//!   metrics.csv      one row per metric sample
+//!   events.csv       time,action,targets,selection,outcome (scenarios; header only for now)
+//!   recording.bin    frames of positions, velocities, interpretations (see `recording`)
+//!   summary.json     the `--json` object (written when the run ends)
+//!   latency.hdr      `swarm run` only: loop-latency HDR histograms, `name base64` per line
+//! ```
+
+//!
+//! Every file is written without following a link (see [`crate::files`]);
+//! [`open`] reads a directory back as untrusted data (see [`read`]).
+
+mod read;
+mod values;
+
+pub use read::{Event, RunDir, csv_fields, open};
+
+use super::files;
+use super::recording::{self, Frame, Header, Interp, RobotState};
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::Write;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use swarm_core::{Payload, Reference, World};
+use swarm_experiment::config::{Experiment, Mode, Overrides};
+use swarm_experiment::error::InputError;
+use swarm_experiment::input::Follow;
+use swarm_experiment::observer::{Observed, Recorder, Sample};
+use swarm_experiment::start::start;
+use swarm_formation::brain::decode;
+
+/// Names the run directory format.
+pub const FORMAT: &str = "swarm-run";
+/// The run directory version this build writes and reads.
+pub const VERSION: u32 = 1;
+
+pub const MANIFEST: &str = "manifest.json";
+pub const CONFIG: &str = "config.toml";
+pub const OVERRIDES: &str = "overrides.json";
+pub const METRICS: &str = "metrics.csv";
+pub const EVENTS: &str = "events.csv";
+/// The scenario the run played, as it was written.
+pub const SCENARIO: &str = "scenario.toml";
+pub const RECORDING: &str = "recording.bin";
+pub const SUMMARY: &str = "summary.json";
+pub const LATENCY: &str = "latency.hdr";
+/// `swarm report`'s page and `swarm export`'s default file.
+pub const REPORT: &str = "report.md";
+pub const TRAJECTORIES: &str = "trajectories.csv";
+
+pub const METRICS_HEADER: &str =
+    "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps";
+pub const EVENTS_HEADER: &str = "time,action,targets,selection,outcome";
+
+/// What `manifest.json` holds.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    /// `sim` or `run`.
+    pub executor: String,
+    /// The config file as given, and made absolute.
+    pub config_path: String,
+    pub config_name: String,
+    pub created_utc: String,
+    pub swarm_version: String,
+    /// The copied shapes, relative to the run directory: the first, then one
+    /// per switch.
+    pub shapes: Vec<String>,
+}
+
+/// The overrides of a run, as stored.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct StoredOverrides {
+    pub seed: Option<u64>,
+    pub robots: Option<u64>,
+    /// The shape file given with `--shape` (its copy is `shapes/0-…`).
+    pub shape: Option<String>,
+    pub duration: Option<f64>,
+    pub mode: Option<Mode>,
+}
+
+impl StoredOverrides {
+    pub fn of(over: &Overrides) -> StoredOverrides {
+        StoredOverrides {
+            seed: over.seed,
+            robots: over.robots,
+            shape: over.shape.as_ref().map(|p| p.display().to_string()),
+            duration: over.duration,
+            mode: over.mode,
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> String + '_ {
+    move |e| format!("{}: {e}", path.display())
+}
+
+/// Every file a run writes into its directory.
+const OUTPUTS: [&str; 11] =
+    [MANIFEST, CONFIG, OVERRIDES, METRICS, EVENTS, SCENARIO, RECORDING, SUMMARY, LATENCY, REPORT, TRAJECTORIES];
+
+/// The permission bits of a file the user gave (a copy keeps them).
+fn mode_of(path: &Path) -> u32 {
+    std::fs::metadata(path).map_or(files::DEFAULT_MODE, |m| m.permissions().mode() & 0o777)
+}
+
+/// `YYYYMMDDTHHMMSSZ` of a Unix time, UTC.
+pub fn utc_stamp(secs: u64) -> String {
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+fn now_stamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    utc_stamp(secs)
+}
+
+/// Makes the output directory: `out` if given (created if need be), else a
+/// fresh `runs/<name>-<UTC time>` (with `-2`, `-3`, … if that exists). Returns
+/// it as an absolute path.
+pub fn claim(out: Option<&Path>, name: &str) -> Result<PathBuf, InputError> {
+    let dir = match out {
+        Some(d) => {
+            std::fs::create_dir_all(d)
+                .map_err(|e| InputError::new(Some(d), format!("cannot create the output directory: {e}")))?;
+            d.to_path_buf()
+        }
+        None => {
+            let runs = Path::new("runs");
+            std::fs::create_dir_all(runs)
+                .map_err(|e| InputError::new(Some(runs), format!("cannot create the runs directory: {e}")))?;
+            let stem = format!("{name}-{}", now_stamp());
+            let mut k = 1;
+            loop {
+                let d = if k == 1 { runs.join(&stem) } else { runs.join(format!("{stem}-{k}")) };
+                match std::fs::create_dir(&d) {
+                    Ok(()) => break d,
+                    Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
+                    Err(e) => return Err(InputError::new(Some(&d), format!("cannot create the run directory: {e}"))),
+                }
+            }
+        }
+    };
+    std::path::absolute(&dir).map_err(|e| InputError::new(Some(&dir), format!("cannot resolve the directory: {e}")))
+}
+
+/// Writes the parts of a run directory known before the run: manifest,
+/// config, overrides, shapes and the events header. `executor` is `sim` or
+/// `run`. A link (or folder) at any name the run writes is refused here,
+/// before the run, and left alone. Copies keep their source's permission bits.
+pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -> Result<(), InputError> {
+    for name in OUTPUTS {
+        files::check_target(&dir.join(name))?;
+    }
+    // Outputs of an earlier run in the same directory would mislead.
+    for stale in [SUMMARY, LATENCY, REPORT, TRAJECTORIES] {
+        files::remove_stale(&dir.join(stale))?;
+    }
+    let shapes_dir = dir.join("shapes");
+    match std::fs::symlink_metadata(&shapes_dir) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => {
+            return Err(InputError::new(
+                Some(&shapes_dir),
+                "is not a folder (a link or a file): swarm writes the shape copies only into a folder of its own",
+            ));
+        }
+        Err(_) => std::fs::create_dir(&shapes_dir).map_err(|e| InputError::new(None, io(&shapes_dir)(e)))?,
+    }
+    let mut shapes = Vec::new();
+    for (i, f) in exp.shape_files.iter().enumerate() {
+        let name = f.file_name().map_or_else(|| "shape".into(), |n| n.to_string_lossy().into_owned());
+        let rel = format!("shapes/{i}-{name}");
+        let bytes = swarm_experiment::input::read(f, "shape file", Follow::Links)?;
+        files::replace_with_mode(&dir.join(&rel), &bytes, mode_of(f))?;
+        shapes.push(rel);
+    }
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        version: VERSION,
+        executor: executor.into(),
+        config_path: std::path::absolute(&exp.config_path)
+            .unwrap_or_else(|_| exp.config_path.clone())
+            .display()
+            .to_string(),
+        config_name: exp.name.clone(),
+        created_utc: now_stamp(),
+        swarm_version: env!("CARGO_PKG_VERSION").into(),
+        shapes,
+    };
+    let fail = |e: String| InputError::new(None, e);
+    write_json(&dir.join(MANIFEST), &manifest).map_err(fail)?;
+    write_json(&dir.join(OVERRIDES), &StoredOverrides::of(over)).map_err(fail)?;
+    files::replace_with_mode(&dir.join(CONFIG), exp.source.as_bytes(), mode_of(&exp.config_path))?;
+    files::replace(&dir.join(EVENTS), format!("{EVENTS_HEADER}\n").as_bytes())?;
+    let scenario = dir.join(SCENARIO);
+    match (&exp.scenario, &exp.scenario_path) {
+        (Some(sc), path) => {
+            let mode = path.as_deref().map_or(files::DEFAULT_MODE, mode_of);
+            files::replace_with_mode(&scenario, sc.source.as_bytes(), mode)?;
+        }
+        (None, _) => files::remove_stale(&scenario)?,
+    }
+    Ok(())
+}
+
+/// Writes the event history (`events.csv`), replacing what is there.
+pub fn write_events(dir: &Path, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
+    // One event, one line: a line break in a field would split it.
+    let quote = |f: &str| {
+        let f = f.replace(['\n', '\r'], " ");
+        if f.contains([',', '"']) { format!("\"{}\"", f.replace('"', "\"\"")) } else { f }
+    };
+    let mut text = format!("{EVENTS_HEADER}\n");
+    for r in rows {
+        text.push_str(&format!(
+            "{},{}_{},{},{},{}\n",
+            r.time,
+            r.action,
+            r.phase,
+            r.targets,
+            quote(&r.selection),
+            quote(&r.outcome)
+        ));
+    }
+    Ok(files::replace(&dir.join(EVENTS), text.as_bytes())?)
+}
+
+/// Writes `value` as pretty JSON to `path`, never through a link.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    Ok(files::replace(path, (text + "\n").as_bytes())?)
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| v.to_string())
+}
+
+/// The metrics row of a sample.
+pub fn metrics_row(s: &Sample) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{}\n",
+        s.time,
+        s.robots,
+        s.entering,
+        s.coverage,
+        s.uniformity,
+        opt(s.min_distance),
+        s.contacts,
+        s.collisions,
+        s.negotiation_error,
+        s.mean_speed
+    )
+}
+
+/// Streams a run's time series into its directory while it runs: frames into
+/// `recording.bin`, samples into `metrics.csv`, each written whole as it comes.
+pub struct RunWriter {
+    dir: PathBuf,
+    recording: recording::Writer,
+    metrics: File,
+    every: u64,
+}
+
+/// A frame of the world as the observer sees it.
+pub fn frame_of(
+    tick: u64,
+    time: f64,
+    world: &World,
+    broadcasts: &[Option<Payload>],
+    target: u32,
+    reference: Option<&Reference>,
+) -> Frame {
+    let robots = (0..world.len())
+        .filter(|&i| world.alive[i])
+        .map(|i| RobotState {
+            slot: i as u32,
+            p: world.position[i],
+            v: world.velocity[i],
+            interp: broadcasts.get(i).copied().flatten().map(|b| Interp::from(&decode(&b))),
+        })
+        .collect();
+    Frame { tick, time, target, reference: reference.map(|r| [r.position[0], r.position[1], r.heading]), robots }
+}
+
+impl RunWriter {
+    /// Opens `recording.bin` and `metrics.csv` in `dir` and records the
+    /// initial state (tick 0), which both executors start from.
+    pub fn open(dir: &Path, exp: &Experiment) -> Result<RunWriter, String> {
+        let header = Header {
+            config: exp.name.clone(),
+            robots: exp.robots as u32,
+            seed: exp.seed,
+            dt: exp.dt,
+            record_every: exp.record_every,
+            ticks: exp.ticks(),
+            shape_files: exp
+                .shape_files
+                .iter()
+                .enumerate()
+                .map(|(i, f)| format!("shapes/{i}-{}", f.file_name().map_or("shape".into(), |n| n.to_string_lossy())))
+                .collect(),
+            switches: exp.targets.clone(),
+        };
+        let mut rec = recording::Writer::create(&dir.join(RECORDING), &header).map_err(String::from)?;
+        let world = start(exp).world;
+        let reference = exp.reference.as_ref().map(|r| r.sample(0.0));
+        rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref()))?;
+        let path = dir.join(METRICS);
+        let mut metrics = files::create_fresh(&path).map_err(String::from)?;
+        metrics.write_all(format!("{METRICS_HEADER}\n").as_bytes()).map_err(io(&path))?;
+        Ok(RunWriter { dir: dir.to_path_buf(), recording: rec, metrics, every: exp.record_every.max(1) })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+}
+
+impl Recorder for RunWriter {
+    /// Records the state after a tick if it is a recording tick (or the last).
+    fn observe(&mut self, at: &Observed) -> Result<(), String> {
+        if at.last || at.tick.is_multiple_of(self.every) {
+            let frame = frame_of(at.tick, at.time, at.world, at.broadcasts, at.target, at.reference);
+            self.recording.frame(&frame)?;
+        }
+        Ok(())
+    }
+
+    fn sample(&mut self, s: &Sample) -> Result<(), String> {
+        self.metrics.write_all(metrics_row(s).as_bytes()).map_err(|e| format!("{METRICS}: {e}"))
+    }
+
+    fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
+        write_events(&self.dir, rows)
+    }
+
+    /// Ends the run: flushes, and writes the latency histograms if there are
+    /// any. `summary.json` is the caller's, who knows the final summary.
+    fn finish(&mut self, latency: Option<&str>) -> Result<(), String> {
+        self.recording.flush()?;
+        self.metrics.flush().map_err(|e| format!("{METRICS}: {e}"))?;
+        if let Some(text) = latency {
+            files::replace(&self.dir.join(LATENCY), text.as_bytes()).map_err(String::from)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps() {
+        assert_eq!(utc_stamp(0), "19700101T000000Z");
+        assert_eq!(utc_stamp(951_782_400), "20000229T000000Z");
+        assert_eq!(utc_stamp(1_797_000_000 + 3661), "20261211T154101Z");
+    }
+
+    #[test]
+    fn event_fields_stay_on_their_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let row = swarm_experiment::driver::EventRecord {
+            time: 0.5,
+            phase: "start",
+            action: "kill",
+            targets: 2,
+            selection: "random\n2, \"far\"".into(),
+            outcome: "ok".into(),
+        };
+        write_events(dir.path(), &[row]).unwrap();
+        let text = std::fs::read_to_string(dir.path().join(EVENTS)).unwrap();
+        assert_eq!(text, format!("{EVENTS_HEADER}\n0.5,kill_start,2,\"random 2, \"\"far\"\"\",ok\n"));
+    }
+}
