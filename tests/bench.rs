@@ -69,9 +69,7 @@ impl Drop for Bench {
         }
         // Namespaces of `swarm run` supervisors that are gone (what every run
         // also removes when it starts).
-        for ns in Namespace::stale() {
-            ns.remove();
-        }
+        Namespace::sweep(&swarm_transport::runs_root());
     }
 }
 

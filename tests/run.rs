@@ -59,12 +59,13 @@ impl Drop for Supervisor {
 fn namespace_leftovers(pid: u32) -> Vec<String> {
     let tag = format!("sw{pid}x");
     let mut out = Vec::new();
-    for dir in ["/dev/shm", "/dev/shm/swarm-iox"] {
+    let runs = swarm_transport::runs_root();
+    for dir in [std::path::Path::new("/dev/shm"), runs.as_path()] {
         if let Ok(rd) = std::fs::read_dir(dir) {
             for e in rd.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
                 if name.starts_with(&tag) {
-                    out.push(format!("{dir}/{name}"));
+                    out.push(format!("{}/{name}", dir.display()));
                 }
             }
         }

@@ -21,7 +21,7 @@ use swarm_experiment::drive::{Driven, drive};
 use swarm_experiment::observer::{Observer, Summary};
 use swarm_experiment::start::initial_swarm;
 use swarm_output::rundir::RunWriter;
-use swarm_transport::{Namespace, sys};
+use swarm_transport::{Namespace, Secret, sys};
 use wire::Wire;
 
 fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
@@ -75,6 +75,10 @@ pub struct LoopFigures {
     pub deadline_misses: u64,
     pub late_commands: u64,
     pub robots_lost: u64,
+    /// Commands (and READYs) not taken: from a process that did not carry
+    /// its slot's token, or not from the publisher admitted for the slot.
+    #[serde(default)]
+    pub rejected_commands: u64,
     /// Realtime only: ticks that physics itself started more than
     /// [`MAX_LAG`] behind the wall-clock schedule, and how far the schedule
     /// slipped in all (s).
@@ -119,13 +123,20 @@ pub(crate) const MAX_LAG: Duration = Duration::from_millis(2);
 
 /// Runs the physics process to the end of `exp` (or a stop). The
 /// supervisor resolved the experiment and handed it over on stdin.
-pub fn run(args: &PhysicsArgs, exp: &Experiment) -> Result<(), String> {
-    let report = simulate(exp, &args.namespace, args.out.as_deref())?;
+pub fn run(args: &PhysicsArgs, exp: &Experiment, secret: Secret) -> Result<(), String> {
+    let report = simulate(exp, &args.namespace, args.out.as_deref(), secret)?;
     let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
-    std::fs::write(&args.report, text).map_err(|e| format!("{}: {e}", args.report.display()))
+    // A new owner-only file in the run's private folder, never through a link.
+    let mut file = swarm_transport::create_private(&args.report)?;
+    std::io::Write::write_all(&mut file, text.as_bytes()).map_err(|e| format!("{}: {e}", args.report.display()))
 }
 
-fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> Result<PhysicsReport, String> {
+fn simulate(
+    exp: &Experiment,
+    ns: &Namespace,
+    out: Option<&std::path::Path>,
+    secret: Secret,
+) -> Result<PhysicsReport, String> {
     let started = Instant::now();
     let rt = exp.runtime;
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
@@ -133,7 +144,12 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ports::Svc>()
         .map_err(err("waitset"))?;
-    let _g1 = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
+    let mut cmd_guards = Vec::with_capacity(ports.cmd_wake.len());
+    for listener in &ports.cmd_wake {
+        cmd_guards.push(waitset.attach_notification(listener).map_err(err("attach"))?);
+    }
+    let wakes: ports::Wakes =
+        cmd_guards.iter().enumerate().map(|(slot, g)| (WaitSetAttachmentId::from_guard(g), slot)).collect();
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     // Realtime ticks sleep on the control event and the clock alone: a
     // command only counts at the tick's deadline, so waking for each one
@@ -154,7 +170,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
     let (mut swarm, _) = initial_swarm(exp);
-    let mut wire = Wire::new(&ports, &waitset, &control_only, &timer, exp);
+    let mut wire = Wire::new(&ports, &waitset, &wakes, &control_only, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
     // A stop while the robots start (SIGINT) ends the run in order.
     if !missing.is_empty() && !wire.stop {
@@ -176,6 +192,12 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
     if wire.tally.malformed > 0 {
         eprintln!("physics: dropped {} messages of a kind it does not know", wire.tally.malformed);
     }
+    if wire.tally.rejected > 0 {
+        eprintln!(
+            "physics: rejected {} commands from processes that are not the run's robots (a wrong token or publisher)",
+            wire.tally.rejected
+        );
+    }
     let histograms = wire.latency.serialize();
     obs.finish_run(Some(&histograms))?;
     let latency = &wire.latency;
@@ -186,6 +208,7 @@ fn simulate(exp: &Experiment, ns: &Namespace, out: Option<&std::path::Path>) -> 
             deadline_misses: swarm.counters.deadline_misses,
             late_commands: wire.tally.late,
             robots_lost: wire.tally.lost,
+            rejected_commands: wire.tally.rejected,
             overruns: wire.overruns,
             slip_s: wire.slip_ns as f64 / 1e9,
             tick_latency_us: latency.stats(Hop::Tick).into(),

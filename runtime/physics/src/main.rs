@@ -1,13 +1,14 @@
 //! `swarm-physics`: the physics process of one `swarm run`. Started by the
 //! supervisor, not by hand: `swarm-physics --prefix P --root DIR --parent PID
-//! --report FILE [--out DIR]`, with the resolved experiment (JSON) on stdin.
+//! --report FILE [--out DIR]`, with the run's secret (a line of hex) and the
+//! resolved experiment (JSON) on stdin.
 //! It prints `ready` once every service exists.
 
 use std::io::Read;
 use std::process::ExitCode;
 use swarm_experiment::config::Experiment;
 use swarm_physics::{PhysicsArgs, run};
-use swarm_transport::{Namespace, sys};
+use swarm_transport::{Namespace, Secret, sys};
 
 fn parse() -> Result<PhysicsArgs, String> {
     let mut it = std::env::args().skip(1);
@@ -35,11 +36,13 @@ fn parse() -> Result<PhysicsArgs, String> {
     })
 }
 
-/// Reads the experiment the supervisor resolved (stdin, to its end).
-fn experiment() -> Result<Experiment, String> {
+/// Reads the run's secret and the experiment the supervisor resolved
+/// (stdin, to its end).
+fn experiment() -> Result<(Secret, Experiment), String> {
     let mut text = String::new();
     std::io::stdin().read_to_string(&mut text).map_err(|e| format!("stdin: {e}"))?;
-    Experiment::from_wire(&text)
+    let (secret, exp) = text.split_once('\n').ok_or("stdin: expected the run's secret, then the experiment")?;
+    Ok((Secret::from_hex(secret)?, Experiment::from_wire(exp)?))
 }
 
 fn main() -> ExitCode {
@@ -51,7 +54,7 @@ fn main() -> ExitCode {
         }
     };
     let started = sys::close_inherited_fds().and_then(|()| sys::die_with_parent(args.parent));
-    match started.and_then(|()| experiment()).and_then(|exp| run(&args, &exp)) {
+    match started.and_then(|()| experiment()).and_then(|(secret, exp)| run(&args, &exp, secret)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("physics: {e}");

@@ -7,11 +7,15 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::identifiers::UniquePublisherId;
 use std::time::Duration;
 use swarm_core::Neighbour;
 use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
 
 pub type Svc = ipc::Service;
+
+/// The waitset attachments of the command listeners, to their slots.
+pub type Wakes = std::collections::HashMap<WaitSetAttachmentId<Svc>, usize>;
 
 pub struct Ports {
     // Owns every port above.
@@ -19,7 +23,8 @@ pub struct Ports {
     sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
     wake: Vec<Notifier<Svc>>,
     cmd: Subscriber<Svc, CmdMsg, ()>,
-    pub cmd_wake: Listener<Svc>,
+    /// Robot `slot` wakes physics on `cmd_wake[slot]`.
+    pub cmd_wake: Vec<Listener<Svc>>,
     control: Subscriber<Svc, ControlMsg, ()>,
     pub control_wake: Listener<Svc>,
     request: Publisher<Svc, ProcRequest, ()>,
@@ -36,16 +41,17 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .map_err(err("physics node"))?;
     let mut sense = Vec::with_capacity(max);
     let mut wake = Vec::with_capacity(max);
+    let mut cmd_wake = Vec::with_capacity(max);
     for slot in 0..max {
         let svc = node
             .service_builder(&transport::service(&transport::sense_topic(slot))?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .max_publishers(1)
-            // A restarted robot's new process subscribes before the old
-            // one's node is cleaned up.
-            .max_subscribers(2)
-            .max_nodes(3)
+            // The robot alone: a restarted robot's new process starts once
+            // the supervisor has cleaned up the old one's node.
+            .max_subscribers(1)
+            .max_nodes(2)
             .subscriber_max_buffer_size(2)
             // The agent holds the newest sample while it looks for a newer one.
             .subscriber_max_borrowed_samples(2)
@@ -64,11 +70,20 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
             .service_builder(&transport::service(&transport::sense_wake(slot))?)
             .event()
             .max_notifiers(1)
-            .max_listeners(2)
-            .max_nodes(3)
+            .max_listeners(1)
+            .max_nodes(2)
             .create()
             .map_err(err("create sense event"))?;
         wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
+        let ev = node
+            .service_builder(&transport::service(&transport::cmd_wake(slot))?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(1)
+            .max_nodes(2)
+            .create()
+            .map_err(err("create command event"))?;
+        cmd_wake.push(ev.listener_builder().create().map_err(err("command listener"))?);
     }
     // Room beyond `max` robots: standby processes, and restarted robots'
     // dead predecessors until they are cleaned up.
@@ -85,14 +100,6 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .enable_safe_overflow(true)
         .create()
         .map_err(err("create command topic"))?;
-    let cmd_ev = node
-        .service_builder(&transport::service(transport::CMD_WAKE)?)
-        .event()
-        .max_notifiers(ports)
-        .max_listeners(1)
-        .max_nodes(ports + 8)
-        .create()
-        .map_err(err("create command event"))?;
     let control_svc = node
         .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
         .publish_subscribe::<ControlMsg>()
@@ -139,7 +146,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
         request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
         cmd: cmd_svc.subscriber_builder().create().map_err(err("command subscriber"))?,
-        cmd_wake: cmd_ev.listener_builder().create().map_err(err("command listener"))?,
+        cmd_wake,
         control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
         control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
         _node: node,
@@ -148,10 +155,17 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     })
 }
 
+/// A command and the publisher it came from.
+#[derive(Clone, Copy, Debug)]
+pub struct Received {
+    pub msg: CmdMsg,
+    pub from: UniquePublisherId,
+}
+
 /// What arrived while physics slept.
 #[derive(Default)]
 pub struct Inbox {
-    pub commands: Vec<CmdMsg>,
+    pub commands: Vec<Received>,
     /// Robots gone and freezes applied.
     pub control: Vec<ControlMsg>,
     pub stop: bool,
@@ -161,16 +175,37 @@ pub struct Inbox {
 
 impl Ports {
     /// Sleeps until a command or control message arrives or `timeout` passes
-    /// (at most 20 ms), then drains everything that arrived. iceoryx2 0.10 can
-    /// lose a wake-up for good (a race in its event code); draining after
-    /// every bounded wait re-arms the listener and loses nothing.
-    pub fn pump(&self, waitset: &WaitSet<Svc>, timeout: Duration, inbox: &mut Inbox) -> Result<(), String> {
+    /// (at most 20 ms), then drains everything that arrived: the command
+    /// listeners that fired (`wakes` maps their attachments to slots) and
+    /// every sample. iceoryx2 0.10 can lose a wake-up for good (a race in its
+    /// event code); draining every sample after each bounded wait loses
+    /// nothing.
+    pub fn pump(
+        &self,
+        waitset: &WaitSet<Svc>,
+        wakes: &Wakes,
+        timeout: Duration,
+        inbox: &mut Inbox,
+    ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
-        waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
-        self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
+        let mut fired = Vec::new();
+        waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if let Some(&slot) = wakes.get(&id) {
+                        fired.push(slot);
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(err("wait"))?;
+        for slot in fired {
+            self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
+        }
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
         while let Some(s) = self.cmd.receive().map_err(err("receive command"))? {
-            inbox.commands.push(*s.payload());
+            inbox.commands.push(Received { msg: *s.payload(), from: s.origin() });
         }
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
             match ControlKind::try_from(s.payload().kind) {

@@ -2,7 +2,9 @@
 //! and the agents' commands come back ([`Exchange`]); a scenario's process
 //! side becomes requests to the supervisor ([`Processes`]).
 
-use super::ports::{Inbox, Ports, Svc};
+use super::ports::{Inbox, Ports, Received, Svc, Wakes};
+use iceoryx2::identifiers::UniquePublisherId;
+use std::collections::HashSet;
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
@@ -12,7 +14,7 @@ use swarm_core::world::World;
 use swarm_experiment::config::{Experiment, Mode};
 use swarm_experiment::drive::Executor;
 use swarm_experiment::driver::Processes;
-use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, SenseHeader, sys};
+use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, Secret, SenseHeader, sys};
 
 /// A process fault the supervisor has not confirmed yet.
 #[derive(Clone, Copy, Debug)]
@@ -62,6 +64,8 @@ pub struct Tally {
     /// Control messages of an unknown kind, and commands that said neither
     /// tick nor ready.
     pub malformed: u64,
+    /// Commands and READYs from processes that are not the slot's robot.
+    pub rejected: u64,
 }
 
 /// Loop latency while scenario events act and while none do.
@@ -102,13 +106,21 @@ struct Proc {
     /// The scenario ended or replaced this process: its exit is no loss.
     expected_exit: bool,
     unconfirmed: Vec<Unconfirmed>,
+    /// The publisher whose READY carried this slot's token: the slot's
+    /// commands are taken from it alone.
+    publisher: Option<UniquePublisherId>,
 }
 
 /// The physics process's side of every tick and scenario action.
 pub struct Wire<'a> {
     ports: &'a Ports,
+    secret: Secret,
+    /// Every publisher ever admitted: a dead robot's last commands, after its
+    /// slot has a new process, are stale, not forged.
+    admitted: HashSet<UniquePublisherId>,
     /// Wakes on commands and control messages.
     waitset: &'a WaitSet<Svc>,
+    wakes: &'a Wakes,
     /// Wakes on control messages and the realtime timer only.
     control_only: &'a WaitSet<Svc>,
     timer: &'a sys::Timer,
@@ -122,7 +134,7 @@ pub struct Wire<'a> {
     detected: Vec<(usize, f64)>,
     inbox: Inbox,
     /// The commands being taken (the inbox's buffer, swapped: no allocation).
-    scratch: Vec<swarm_transport::CmdMsg>,
+    scratch: Vec<Received>,
     /// This tick: when each robot's sense went out, how many answers are
     /// still to come, when the tick started, its deadline.
     sent_at: Vec<u64>,
@@ -145,13 +157,18 @@ impl<'a> Wire<'a> {
     pub fn new(
         ports: &'a Ports,
         waitset: &'a WaitSet<Svc>,
+        wakes: &'a Wakes,
         control_only: &'a WaitSet<Svc>,
         timer: &'a sys::Timer,
         exp: &Experiment,
+        secret: Secret,
     ) -> Wire<'a> {
         let rt = exp.runtime;
         Wire {
             ports,
+            wakes,
+            secret,
+            admitted: HashSet::new(),
             waitset,
             control_only,
             timer,
@@ -185,7 +202,11 @@ impl<'a> Wire<'a> {
     }
 
     fn ask(&mut self, kind: RequestKind, slot: usize, heading: f64) {
-        self.requests.push(ProcRequest { kind: kind.into(), slot: slot as u32, heading, sent_ns: sys::monotonic_ns() });
+        self.ask_with(kind, slot, ProcRequest { heading, ..Default::default() });
+    }
+
+    fn ask_with(&mut self, kind: RequestKind, slot: usize, r: ProcRequest) {
+        self.requests.push(ProcRequest { kind: kind.into(), slot: slot as u32, sent_ns: sys::monotonic_ns(), ..r });
     }
 
     /// The scenario takes `slot`'s process down.
@@ -218,11 +239,23 @@ impl<'a> Wire<'a> {
     /// that said ready, processes that ended, freezes applied. Marks the
     /// ended ones in `replies` (if given) as gone.
     fn admin(&mut self, world: &mut World, mut replies: Option<&mut [Reply]>) {
-        for c in &self.inbox.commands {
-            if CmdKind::try_from(c.kind) == Ok(CmdKind::Ready)
-                && let Some(p) = self.procs.get_mut(c.slot as usize)
-            {
-                p.ready = true;
+        for k in 0..self.inbox.commands.len() {
+            let Received { msg: c, from } = self.inbox.commands[k];
+            if CmdKind::try_from(c.kind) != Ok(CmdKind::Ready) {
+                continue;
+            }
+            let slot = c.slot as usize;
+            match self.procs.get_mut(slot) {
+                // Admitted: the slot's commands come from this publisher now
+                // (a restarted robot's new process replaces the old one).
+                Some(p) if c.token == self.secret.token(slot) => {
+                    p.ready = true;
+                    p.publisher = Some(from);
+                    self.admitted.insert(from);
+                    let node = ProcRequest { pid: c.pid, node: c.node, ..Default::default() };
+                    self.ask_with(RequestKind::Node, slot, node);
+                }
+                _ => self.tally.rejected += 1,
             }
         }
         self.tally.malformed += std::mem::take(&mut self.inbox.unknown);
@@ -266,7 +299,7 @@ impl<'a> Wire<'a> {
                 self.stop |= self.inbox.stop;
                 return Ok(missing);
             }
-            self.ports.pump(self.waitset, by - now, &mut self.inbox)?;
+            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox)?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -287,7 +320,7 @@ impl<'a> Wire<'a> {
     fn take_commands(&mut self, tick: u64, deadline: u64, world: &World, replies: &mut [Reply], last: &mut u64) {
         let received = sys::monotonic_ns();
         std::mem::swap(&mut self.inbox.commands, &mut self.scratch);
-        for c in self.scratch.drain(..) {
+        for Received { msg: c, from } in self.scratch.drain(..) {
             let slot = c.slot as usize;
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Tick) => {}
@@ -296,6 +329,15 @@ impl<'a> Wire<'a> {
                     self.tally.malformed += 1;
                     continue;
                 }
+            }
+            // Only the slot's admitted publisher, with the slot's token, acts
+            // for it; a predecessor's leftovers are stale, anything else forged.
+            let admitted = self.procs.get(slot).is_some_and(|p| p.publisher == Some(from));
+            if !admitted || c.token != self.secret.token(slot) {
+                if !self.admitted.contains(&from) || c.token != self.secret.token(slot) {
+                    self.tally.rejected += 1;
+                }
+                continue;
             }
             // Only a robot asked this tick may answer.
             let Some(reply) = replies.get_mut(slot).filter(|r| world.acts(slot) && r.asked()) else { continue };
@@ -358,6 +400,9 @@ impl Exchange for Wire<'_> {
     }
 
     fn begin(&mut self, tick: u64, slots: usize) -> Result<(), String> {
+        // Admitted robots' nodes (and, without a scenario, nothing else:
+        // `prepare` sends a scenario's requests).
+        self.flush()?;
         self.sent_at.resize(slots, 0);
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
@@ -376,7 +421,8 @@ impl Exchange for Wire<'_> {
         let now = sys::monotonic_ns();
         self.sent_at[slot] = now;
         let n = &sense.neighbours;
-        self.ports.send(slot, SenseHeader::tick(sense, now), n.len(), |k| n.get(k))?;
+        let wake = self.mode == Mode::Lockstep;
+        self.ports.send(slot, SenseHeader::tick(sense, now, wake), n.len(), |k| n.get(k))?;
         self.pending += 1;
         Ok(())
     }
@@ -408,7 +454,7 @@ impl Exchange for Wire<'_> {
                 break;
             }
             let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
-            self.ports.pump(waitset, timeout, &mut self.inbox)?;
+            self.ports.pump(waitset, self.wakes, timeout, &mut self.inbox)?;
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, &mut last_answer);
@@ -500,7 +546,8 @@ impl Executor for Wire<'_> {
         // to confirm them, so every event gets its detection time.
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
-            self.ports.pump(self.waitset, settle.saturating_duration_since(Instant::now()), &mut self.inbox)?;
+            let timeout = settle.saturating_duration_since(Instant::now());
+            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox)?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

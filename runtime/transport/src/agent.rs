@@ -3,8 +3,13 @@
 //! and answers with a command. It knows its own topics and nothing of any
 //! other robot.
 
-use crate::{self as transport, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
+use crate::{self as transport, Activation, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use swarm_core::Neighbour;
 use swarm_core::{Behaviour, Command};
 
@@ -17,6 +22,11 @@ pub enum Misbehave {
     Nan(u64),
     /// Stop answering (but stay alive) from this tick on.
     Hang(u64),
+    /// Not a robot of the run: an impostor claiming its slot (started by a
+    /// test by hand, with a guessed token). It subscribes to the slot's
+    /// sense if it can and answers every tick with NaN; if it cannot, it
+    /// publishes NaN commands for ticks 0..T over and over, for T/100 s.
+    Forge(u64),
 }
 
 impl Misbehave {
@@ -28,6 +38,7 @@ impl Misbehave {
             "crash" => Some(Misbehave::Crash(tick)),
             "nan" => Some(Misbehave::Nan(tick)),
             "hang" => Some(Misbehave::Hang(tick)),
+            "forge" => Some(Misbehave::Forge(tick)),
             _ => None,
         }
     }
@@ -39,9 +50,6 @@ pub struct AgentArgs {
     /// What the robot is told (its behaviour's parameters; read by the
     /// behaviour's own binary).
     pub spec: std::path::PathBuf,
-    /// `None`: a standby process, told its slot and heading on stdin.
-    pub slot: Option<usize>,
-    pub heading: f64,
     pub namespace: Namespace,
     pub parent: u32,
     pub misbehave: Option<Misbehave>,
@@ -63,9 +71,10 @@ pub fn prepare(args: &AgentArgs) -> Result<(), String> {
     sys::die_with_parent(args.parent)
 }
 
-/// Runs the robot until physics says stop, or its parent dies. `brain`
-/// makes its behaviour once its initial heading interpretation is known
-/// (at once, or when a standby process is given its slot).
+/// Runs the robot until physics says stop, or its parent dies. The process
+/// opens its node and command port first, then waits on stdin for its
+/// [`Activation`] (at once, or when a standby process is wanted); `brain`
+/// makes its behaviour from the initial heading interpretation.
 pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), String> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
@@ -78,107 +87,180 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         .publish_subscribe::<CmdMsg>()
         .open()
         .map_err(err("open command topic"))?;
-    let cmd_wake = node
-        .service_builder(&transport::service(transport::CMD_WAKE)?)
-        .event()
-        .open()
-        .map_err(err("open command event"))?;
     let publisher = cmd_svc.publisher_builder().create().map_err(err("publisher"))?;
-    let notifier = cmd_wake.notifier_builder().create().map_err(err("notifier"))?;
-    // A standby process is ready but for its slot: it sleeps on stdin until
-    // the supervisor gives it one (a robot joining), or hangs up.
-    let (slot, heading) = match args.slot {
-        Some(slot) => (slot, args.heading),
-        None => match activation(std::io::stdin().lock())? {
-            Some(a) => a,
-            None => return Ok(()),
-        },
-    };
-    let mut brain = brain(heading);
-    let sense_svc = node
-        .service_builder(&transport::service(&transport::sense_topic(slot))?)
-        .publish_subscribe::<[Neighbour]>()
-        .user_header::<SenseHeader>()
-        .open()
-        .map_err(err("open sense topic"))?;
-    let sense_wake = node
-        .service_builder(&transport::service(&transport::sense_wake(slot))?)
+    let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
+    let notifier = node
+        .service_builder(&transport::service(&transport::cmd_wake(me.slot))?)
         .event()
         .open()
-        .map_err(err("open sense event"))?;
-    let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
-    let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
-        .map_err(err("waitset"))?;
-    let _guard = waitset.attach_notification(&listener).map_err(err("attach"))?;
-
-    let slot = slot as u32;
-    let send = |tick: u64, kind: CmdKind, woke_ns: u64, compute_ns: u64, command: Command| -> Result<(), String> {
-        let sample = publisher.loan_uninit().map_err(err("loan"))?;
-        let kind = kind.into();
-        let msg = CmdMsg { tick, slot, kind, woke_ns, sent_ns: sys::monotonic_ns(), compute_ns, command };
-        sample.write_payload(msg).send().map_err(err("send"))?;
-        notifier.notify().map_err(err("notify"))?;
-        Ok(())
+        .map_err(err("open command event"))
+        .and_then(|ev| ev.notifier_builder().create().map_err(err("notifier")));
+    // An impostor goes on without (the slot's one notifier is the robot's).
+    let notifier = match (notifier, args.misbehave) {
+        (Ok(n), _) => Some(n),
+        (Err(_), Some(Misbehave::Forge(_))) => None,
+        (Err(e), _) => return Err(e),
     };
-    send(0, CmdKind::Ready, 0, 0, Command::default())?;
-
+    let out = Out { publisher: &publisher, notifier: notifier.as_ref(), me };
+    // The process's node and pid go with its READY: once it is reaped, the
+    // supervisor cleans that node alone.
+    let ready = |out: &Out| {
+        let origin = (std::process::id(), node.id().value());
+        out.send(0, CmdKind::Ready, [0, 0], Command::default(), origin, true)
+    };
+    if let Some(Misbehave::Forge(ticks)) = args.misbehave {
+        return forge(&node, &out, ready, ticks);
+    }
+    let mut brain = brain(me.heading);
+    let sense = Sense::open(&node, me.slot)?;
+    let waitset = waitset()?;
+    let _guard = waitset.attach_notification(&sense.listener).map_err(err("attach"))?;
+    ready(&out)?;
     loop {
-        // A bounded wait, then always drain: iceoryx2 0.10 can lose a wake-up
-        // for good, and draining re-arms the listener.
-        let result = waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE);
-        // Consume the notification, then every sample (data is sent before the notify).
-        listener.try_wait(|_| {}).map_err(err("listener"))?;
-        // Only the newest sense counts: after a stall (a freeze, a missed
-        // deadline) older ones are stale, and acting on each would integrate
-        // the negotiation twice.
-        let mut newest = None;
-        while let Some(sample) = sub.receive().map_err(err("receive"))? {
-            match SenseKind::try_from(sample.user_header().kind) {
-                Ok(SenseKind::Stop) => return Ok(()),
-                Ok(SenseKind::Tick) => newest = Some(sample),
-                // Only physics publishes here; a kind it never sends is
-                // nothing to act on.
-                Err(_) => {}
-            }
+        let Some(sample) = sense.next(&waitset)? else { return Ok(()) };
+        let woke = sys::monotonic_ns();
+        let msg = sample.user_header();
+        let sense = msg.sense(sample.payload());
+        let before = sys::monotonic_ns();
+        let mut command = brain.act(&sense);
+        let compute = sys::monotonic_ns() - before;
+        match args.misbehave {
+            Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
+            Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
+            Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
+            _ => {}
         }
-        if let Some(sample) = newest {
-            let woke = sys::monotonic_ns();
-            let msg = sample.user_header();
-            let sense = msg.sense(sample.payload());
-            let before = sys::monotonic_ns();
-            let mut command = brain.act(&sense);
-            let compute = sys::monotonic_ns() - before;
-            match args.misbehave {
-                Some(Misbehave::Crash(t)) if msg.tick >= t => std::process::exit(101),
-                Some(Misbehave::Hang(t)) if msg.tick >= t => continue,
-                Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
-                _ => {}
-            }
-            send(msg.tick, CmdKind::Tick, woke, compute, command)?;
+        out.send(msg.tick, CmdKind::Tick, [woke, compute], command, (0, 0), msg.wake != 0)?;
+    }
+}
+
+/// The robot's command port and who it is.
+struct Out<'a> {
+    publisher: &'a Publisher<Svc, CmdMsg, ()>,
+    notifier: Option<&'a Notifier<Svc>>,
+    me: Activation,
+}
+
+impl Out<'_> {
+    /// Publishes one command (`[woke_ns, compute_ns]`, `(pid, node)` for
+    /// READY), and wakes physics if `wake`.
+    fn send(
+        &self,
+        tick: u64,
+        kind: CmdKind,
+        times: [u64; 2],
+        command: Command,
+        origin: (u32, u128),
+        wake: bool,
+    ) -> Result<(), String> {
+        let sample = self.publisher.loan_uninit().map_err(err("loan"))?;
+        let msg = CmdMsg {
+            tick,
+            slot: self.me.slot as u32,
+            kind: kind.into(),
+            woke_ns: times[0],
+            sent_ns: sys::monotonic_ns(),
+            compute_ns: times[1],
+            command,
+            token: self.me.token,
+            pid: origin.0,
+            node: origin.1,
+        };
+        sample.write_payload(msg).send().map_err(err("send"))?;
+        if wake && let Some(n) = self.notifier {
+            n.notify().map_err(err("notify"))?;
         }
-        match result {
-            // A timeout, or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
-            Ok(_) => continue,
-            Err(e) => return Err(format!("waitset: {e:?}")),
+        Ok(())
+    }
+}
+
+/// The robot's sense topic: its subscriber and the wake-up it sleeps on.
+struct Sense {
+    sub: Subscriber<Svc, [Neighbour], SenseHeader>,
+    listener: Listener<Svc>,
+}
+
+impl Sense {
+    fn open(node: &Node<Svc>, slot: usize) -> Result<Sense, String> {
+        let sense_svc = node
+            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .publish_subscribe::<[Neighbour]>()
+            .user_header::<SenseHeader>()
+            .open()
+            .map_err(err("open sense topic"))?;
+        let sense_wake = node
+            .service_builder(&transport::service(&transport::sense_wake(slot))?)
+            .event()
+            .open()
+            .map_err(err("open sense event"))?;
+        let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
+        let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
+        Ok(Sense { sub, listener })
+    }
+
+    /// Sleeps until the next tick's sense (`None`: physics said stop). Only
+    /// the newest sense counts: after a stall (a freeze, a missed deadline)
+    /// older ones are stale, and acting on each would integrate the
+    /// negotiation twice.
+    fn next(&self, waitset: &WaitSet<Svc>) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, String> {
+        loop {
+            // A bounded wait, then always drain: iceoryx2 0.10 can lose a
+            // wake-up for good, and draining re-arms the listener. A timeout,
+            // or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
+            waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
+                .map_err(err("waitset"))?;
+            // Consume the notification, then every sample (data is sent before the notify).
+            self.listener.try_wait(|_| {}).map_err(err("listener"))?;
+            let mut newest = None;
+            while let Some(sample) = self.sub.receive().map_err(err("receive"))? {
+                match SenseKind::try_from(sample.user_header().kind) {
+                    Ok(SenseKind::Stop) => return Ok(None),
+                    Ok(SenseKind::Tick) => newest = Some(sample),
+                    // Only physics publishes here; a kind it never sends is
+                    // nothing to act on.
+                    Err(_) => {}
+                }
+            }
+            if newest.is_some() {
+                return Ok(newest);
+            }
         }
     }
 }
 
-/// Reads a standby process's activation, `SLOT HEADING_BITS_HEX`; `None`
-/// when the supervisor hung up first.
-pub fn activation(mut input: impl std::io::BufRead) -> Result<Option<(usize, f64)>, String> {
-    let mut line = String::new();
-    if input.read_line(&mut line).map_err(|e| format!("stdin: {e}"))? == 0 {
-        return Ok(None);
+fn waitset() -> Result<WaitSet<Svc>, String> {
+    WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>().map_err(err("waitset"))
+}
+
+/// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
+fn forge(
+    node: &Node<Svc>,
+    out: &Out,
+    ready: impl Fn(&Out) -> Result<(), String>,
+    ticks: u64,
+) -> Result<(), String> {
+    let nan = Command { accel: [f64::NAN, f64::INFINITY], ..Command::default() };
+    ready(out)?;
+    match Sense::open(node, out.me.slot) {
+        Ok(sense) => {
+            let waitset = waitset()?;
+            let _guard = waitset.attach_notification(&sense.listener).map_err(err("attach"))?;
+            while let Some(sample) = sense.next(&waitset)? {
+                out.send(sample.user_header().tick, CmdKind::Tick, [0, 0], nan, (0, 0), true)?;
+            }
+        }
+        Err(_) => {
+            let until = std::time::Instant::now() + std::time::Duration::from_millis(10 * ticks.max(1));
+            while std::time::Instant::now() < until {
+                for tick in 0..ticks.max(1) {
+                    out.send(tick, CmdKind::Tick, [0, 0], nan, (0, 0), false)?;
+                    std::thread::sleep(std::time::Duration::from_micros(500));
+                }
+            }
+        }
     }
-    let bad = || format!("standby: expected `SLOT HEADING_BITS`, got {:?}", line.trim());
-    let mut it = line.split_whitespace();
-    let slot = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
-    let heading = it.next().and_then(|h| u64::from_str_radix(h, 16).ok()).map(f64::from_bits).ok_or_else(bad)?;
-    Ok(Some((slot, heading)))
+    Ok(())
 }
 
 #[cfg(test)]
@@ -186,19 +268,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn activation_lines_parse() {
-        let h = 0.25f64;
-        let line = format!("17 {:x}\n", h.to_bits());
-        assert_eq!(activation(line.as_bytes()).unwrap(), Some((17, 0.25)));
-        assert_eq!(activation(&b""[..]).unwrap(), None);
-        assert!(activation(&b"x y\n"[..]).is_err());
-    }
-
-    #[test]
     fn misbehaviour_flags_parse() {
         assert_eq!(Misbehave::parse("crash@30"), Some(Misbehave::Crash(30)));
         assert_eq!(Misbehave::parse("nan@0"), Some(Misbehave::Nan(0)));
         assert_eq!(Misbehave::parse("hang@5"), Some(Misbehave::Hang(5)));
+        assert_eq!(Misbehave::parse("forge@300"), Some(Misbehave::Forge(300)));
         assert_eq!(Misbehave::parse("dance@5"), None);
         assert_eq!(Misbehave::parse("crash"), None);
     }

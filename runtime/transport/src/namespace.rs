@@ -1,8 +1,16 @@
 //! One run's iceoryx2 namespace and the names of its services.
+//!
+//! Every run of a user lives under that user's private runtime root (see
+//! [`runs_root`]): a directory only its owner can enter, checked before
+//! use. A run holds an exclusive `flock` on its lock file for as long as it
+//! lives; the stale sweep removes a namespace only when it can take that
+//! lock, which proves the owner dead in any PID namespace.
 
 use crate::sys;
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
+use std::fs::File;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
 use std::path::{Path as StdPath, PathBuf};
 
 /// One run's private iceoryx2 namespace: a unique prefix for its shared-memory
@@ -13,19 +21,112 @@ pub struct Namespace {
     pub root: PathBuf,
 }
 
-/// Where every run's root folder lives; a folder's name starts with the pid
-/// of the supervisor that owns it, so leftovers of dead runs can be found.
-pub const RUNS_ROOT: &str = "/dev/shm/swarm-iox";
+/// Overrides where the runtime root is (tests give each their own).
+pub const RUNTIME_DIR_VAR: &str = "SWARM_RUNTIME_DIR";
+
+/// The runtime root of this user: `$SWARM_RUNTIME_DIR`, else
+/// `/dev/shm/swarm-iox-<uid>` (tmpfs: iceoryx2's event sockets and files
+/// are cheaper there than on /tmp).
+pub fn runs_root() -> PathBuf {
+    match std::env::var_os(RUNTIME_DIR_VAR) {
+        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+        _ => PathBuf::from(format!("/dev/shm/swarm-iox-{}", sys::euid())),
+    }
+}
+
+/// Makes `dir` a directory only this user can use: creates it (mode 0700) if
+/// it is missing; refuses it if it is a symlink, not a directory, owned by
+/// someone else, or open to group or others. (Its parent must exist.)
+pub fn private_dir(dir: &StdPath) -> Result<(), String> {
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(format!("{}: cannot create the runtime directory: {e}", dir.display())),
+    }
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let fix = format!(
+        "remove it (`rm -rf {0}`) if it is not yours, or choose another folder with {RUNTIME_DIR_VAR}",
+        dir.display()
+    );
+    if meta.file_type().is_symlink() || !meta.is_dir() {
+        return Err(format!("{}: the runtime directory is not a directory but a link or a file: {fix}", dir.display()));
+    }
+    if meta.uid() != sys::euid() {
+        return Err(format!(
+            "{}: the runtime directory belongs to uid {}, not to you (uid {}): {fix}",
+            dir.display(),
+            meta.uid(),
+            sys::euid()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Err(format!(
+            "{}: the runtime directory is open to other users (mode {:04o}; it must be 0700): {fix}",
+            dir.display(),
+            meta.mode() & 0o7777
+        ));
+    }
+    Ok(())
+}
+
+/// Creates a file that must not exist yet (no symlink followed), readable and
+/// writable by its owner only.
+pub fn create_private(path: &StdPath) -> Result<File, String> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A run's hold on its namespace: an exclusive `flock` on `<tag>.lock` in the
+/// runtime root, released when the owner exits however it exits.
+#[derive(Debug)]
+pub struct Lease {
+    _file: File,
+    path: PathBuf,
+}
+
+impl Lease {
+    /// Ends the hold for good: the lock file goes (after the namespace has).
+    pub fn release(self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
 
 impl Namespace {
-    /// A fresh namespace owned by process `pid`.
-    pub fn fresh(pid: u32, nonce: u32) -> Namespace {
-        let tag = format!("sw{pid}x{nonce:x}");
-        Namespace { prefix: format!("{tag}_"), root: StdPath::new(RUNS_ROOT).join(&tag) }
+    /// A fresh namespace of process `pid` in the private runtime root
+    /// `runs`, held by the returned lease: its lock file, its iceoryx2 root
+    /// folder and its own files' folder ([`Namespace::files`]) are created
+    /// here, each new (never an existing one), owner-only.
+    pub fn create(runs: &StdPath, pid: u32) -> Result<(Namespace, Lease), String> {
+        private_dir(runs)?;
+        let tag = format!("sw{pid}x{:x}", sys::random_u64()? as u32);
+        let ns = Namespace { prefix: format!("{tag}_"), root: runs.join(&tag) };
+        // Locked under a temporary name, then renamed: a sweep never sees
+        // this run's lock file unlocked.
+        let tmp = runs.join(format!("{tag}.lock.new"));
+        let file = create_private(&tmp)?;
+        file.lock().map_err(|e| format!("{}: flock: {e}", tmp.display()))?;
+        let path = runs.join(format!("{tag}.lock"));
+        std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let lease = Lease { _file: file, path };
+        for dir in [ns.root.clone(), ns.files()] {
+            std::fs::DirBuilder::new().mode(0o700).create(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+        Ok((ns, lease))
     }
 
     pub fn from_parts(prefix: &str, root: &str) -> Namespace {
         Namespace { prefix: prefix.to_string(), root: PathBuf::from(root) }
+    }
+
+    /// The run's own files (the robot spec, physics' report), beside its
+    /// iceoryx2 root.
+    pub fn files(&self) -> PathBuf {
+        PathBuf::from(format!("{}.files", self.root.display()))
     }
 
     /// The supervisor pid encoded in the namespace's name.
@@ -57,51 +158,80 @@ impl Namespace {
         Ok(config)
     }
 
-    /// Removes every shared-memory object and file of the namespace. Returns
-    /// how many shared-memory objects there were.
+    /// Removes the namespace: this user's shared-memory objects with its
+    /// prefix, its iceoryx2 root and its files' folder. Returns how many
+    /// shared-memory objects there were.
     pub fn remove(&self) -> usize {
         let mut n = 0;
-        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
-            for e in rd.flatten() {
-                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
-                    n += 1;
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
+        for path in self.shm_objects() {
+            n += 1;
+            let _ = std::fs::remove_file(path);
         }
         let _ = std::fs::remove_dir_all(&self.root);
+        let _ = std::fs::remove_dir_all(self.files());
         n
     }
 
-    /// Shared-memory objects of the namespace that still exist.
-    pub fn leftovers(&self) -> Vec<String> {
+    /// This user's objects in /dev/shm with the namespace's prefix (another
+    /// user's are none of ours to touch, whatever their name).
+    fn shm_objects(&self) -> Vec<PathBuf> {
         let mut out = Vec::new();
         if let Ok(rd) = std::fs::read_dir("/dev/shm") {
             for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(&self.prefix) {
-                    out.push(name);
+                let ours = e.metadata().is_ok_and(|m| m.uid() == sys::euid());
+                if ours && e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    out.push(e.path());
                 }
             }
-        }
-        if self.root.exists() {
-            out.push(self.root.display().to_string());
         }
         out
     }
 
-    /// Namespaces under [`RUNS_ROOT`] whose owning supervisor no longer runs.
-    pub fn stale() -> Vec<Namespace> {
-        let mut out = Vec::new();
-        let Ok(rd) = std::fs::read_dir(RUNS_ROOT) else { return out };
-        for e in rd.flatten() {
-            let tag = e.file_name().to_string_lossy().into_owned();
-            let ns = Namespace { prefix: format!("{tag}_"), root: e.path() };
-            if let Some(pid) = ns.owner()
-                && !sys::process_exists(pid)
-            {
-                out.push(ns);
+    /// Shared-memory objects and folders of the namespace that still exist.
+    pub fn leftovers(&self) -> Vec<String> {
+        let mut out: Vec<String> = self.shm_objects().iter().map(|p| p.display().to_string()).collect();
+        for dir in [self.root.clone(), self.files()] {
+            if dir.exists() {
+                out.push(dir.display().to_string());
             }
+        }
+        out
+    }
+
+    /// Namespaces in the runtime root `runs` whose owner is provably gone:
+    /// their lock could be taken (it is held until the namespace is removed
+    /// and the lease released). A run whose owner lives, in this PID
+    /// namespace or another, holds its lock and is never among them.
+    pub fn stale(runs: &StdPath) -> Vec<(Namespace, Lease)> {
+        let mut out = Vec::new();
+        if private_dir(runs).is_err() {
+            return out;
+        }
+        let Ok(rd) = std::fs::read_dir(runs) else { return out };
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(tag) = name.strip_suffix(".lock").filter(|t| t.starts_with("sw")) else { continue };
+            let path = e.path();
+            let Ok(file) = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(&path) else {
+                continue;
+            };
+            let ours = file.metadata().is_ok_and(|m| m.is_file() && m.uid() == sys::euid());
+            if ours && file.try_lock().is_ok() {
+                let ns = Namespace { prefix: format!("{tag}_"), root: runs.join(tag) };
+                out.push((ns, Lease { _file: file, path }));
+            }
+        }
+        out
+    }
+
+    /// Removes every stale namespace in `runs` (see [`Namespace::stale`]);
+    /// returns each one's prefix and how many shared-memory objects it had.
+    pub fn sweep(runs: &StdPath) -> Vec<(String, usize)> {
+        let mut out = Vec::new();
+        for (ns, lease) in Namespace::stale(runs) {
+            let n = ns.remove();
+            lease.release();
+            out.push((ns.prefix, n));
         }
         out
     }
@@ -120,7 +250,12 @@ pub fn sense_wake(slot: usize) -> String {
 }
 
 pub const CMD_TOPIC: &str = "cmd";
-pub const CMD_WAKE: &str = "cmd/wake";
+/// Robot `slot` wakes physics here (one per slot: a dead robot's notifier is
+/// then cleaned up among two nodes, not among every robot's).
+pub fn cmd_wake(slot: usize) -> String {
+    format!("cmd/{slot}/wake")
+}
+
 pub const CONTROL_TOPIC: &str = "control";
 pub const CONTROL_WAKE: &str = "control/wake";
 pub const REQUEST_TOPIC: &str = "request";
@@ -129,12 +264,81 @@ pub const REQUEST_WAKE: &str = "request/wake";
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("swarm-ns-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
 
     #[test]
     fn namespace_names_its_owner() {
-        let ns = Namespace::fresh(4242, 0xbeef);
+        let runs = scratch("owner");
+        let (ns, lease) = Namespace::create(&runs, 4242).unwrap();
         assert_eq!(ns.owner(), Some(4242));
         assert!(ns.prefix.ends_with('_'));
         assert!(ns.config().is_ok());
+        for dir in [&runs, &ns.root, &ns.files()] {
+            assert_eq!(std::fs::metadata(dir).unwrap().mode() & 0o777, 0o700, "{}", dir.display());
+        }
+        ns.remove();
+        lease.release();
+        assert!(ns.leftovers().is_empty());
+        std::fs::remove_dir_all(&runs).unwrap();
+    }
+
+    /// Issue 11: a runtime root that others can write, a link, or a file is
+    /// refused with what to do; an own 0700 one is used.
+    #[test]
+    fn issue_11_a_runtime_root_others_can_use_is_refused() {
+        let runs = scratch("open");
+        std::fs::create_dir(&runs).unwrap();
+        std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = Namespace::create(&runs, 1).unwrap_err();
+        assert!(e.contains("open to other users (mode 0777") && e.contains(RUNTIME_DIR_VAR), "{e}");
+        std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o700)).unwrap();
+        assert!(private_dir(&runs).is_ok());
+        let link = scratch("link");
+        std::os::unix::fs::symlink(&runs, &link).unwrap();
+        let e = private_dir(&link).unwrap_err();
+        assert!(e.contains("not a directory but a link"), "{e}");
+        std::fs::remove_file(&link).unwrap();
+        std::fs::remove_dir_all(&runs).unwrap();
+    }
+
+    /// Issue 11: the sweep takes "its lock is held" as "alive", whatever the
+    /// pid in its name says (the old sweep removed this one: pid 999999999
+    /// does not exist here, but its owner may run in another PID namespace).
+    #[test]
+    fn issue_11_the_sweep_removes_only_namespaces_whose_lock_is_free() {
+        let runs = scratch("sweep");
+        let (alive, lease) = Namespace::create(&runs, 999_999_999).unwrap();
+        let (dead, dead_lease) = Namespace::create(&runs, 999_999_998).unwrap();
+        // The owner of `dead` exits: its lock goes with its descriptor.
+        drop(dead_lease);
+        let swept = Namespace::sweep(&runs);
+        assert_eq!(swept.iter().map(|s| s.0.clone()).collect::<Vec<_>>(), vec![dead.prefix.clone()]);
+        assert!(dead.leftovers().is_empty(), "{:?}", dead.leftovers());
+        assert!(!runs.join(format!("{}.lock", dead.prefix.trim_end_matches('_'))).exists(), "its lock file went last");
+        assert!(alive.root.is_dir() && alive.files().is_dir(), "a held namespace survives the sweep");
+        assert!(Namespace::sweep(&runs).is_empty());
+        alive.remove();
+        lease.release();
+        std::fs::remove_dir_all(&runs).unwrap();
+    }
+
+    #[test]
+    fn private_files_are_new_and_owner_only() {
+        let runs = scratch("files");
+        private_dir(&runs).unwrap();
+        let f = runs.join("x.json");
+        create_private(&f).unwrap();
+        assert_eq!(std::fs::metadata(&f).unwrap().mode() & 0o777, 0o600);
+        assert!(create_private(&f).is_err(), "never an existing file");
+        let link = runs.join("link");
+        std::os::unix::fs::symlink("/etc/hostname", &link).unwrap();
+        assert!(create_private(&link).is_err(), "never through a link");
+        std::fs::remove_dir_all(&runs).unwrap();
     }
 }

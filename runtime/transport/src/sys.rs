@@ -61,6 +61,36 @@ pub fn raise_nofile(want: u64) -> (u64, u64) {
     (lim.rlim_cur, lim.rlim_max)
 }
 
+/// This process's effective user id.
+pub fn euid() -> u32 {
+    // SAFETY: geteuid takes nothing and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// `n` bytes from the kernel's random source (getrandom(2)).
+pub fn random_bytes<const N: usize>() -> Result<[u8; N], String> {
+    let mut buf = [0u8; N];
+    let mut got = 0;
+    while got < N {
+        // SAFETY: getrandom writes at most the `N - got` bytes we give it.
+        let rc = unsafe { libc::getrandom(buf[got..].as_mut_ptr().cast(), N - got, 0) };
+        if rc < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(format!("getrandom: {e}"));
+            }
+        } else {
+            got += rc as usize;
+        }
+    }
+    Ok(buf)
+}
+
+/// A random u64 (see [`random_bytes`]).
+pub fn random_u64() -> Result<u64, String> {
+    random_bytes::<8>().map(u64::from_le_bytes)
+}
+
 /// Does a process with this pid exist (a zombie counts)?
 pub fn process_exists(pid: u32) -> bool {
     // SAFETY: kill with signal 0 only checks for existence and permission.

@@ -91,6 +91,9 @@ wire_enum! {
         Freeze = 3,
         Thaw = 4,
         Restart = 5,
+        /// An admitted robot's iceoryx2 node (`pid`, `node`): the supervisor
+        /// cleans it alone once the process has been reaped.
+        Node = 6,
     }
 }
 
@@ -109,6 +112,9 @@ pub struct SenseHeader {
     pub robots: u32,
     pub target: u32,
     pub informed: u32,
+    /// Non-zero: notify `cmd/<slot>/wake` after answering (lockstep, where
+    /// physics sleeps on it; realtime reads commands at the deadline).
+    pub wake: u32,
     pub reference: Reference,
     pub position: [f64; 2],
     pub velocity: [f64; 2],
@@ -131,6 +137,13 @@ pub struct CmdMsg {
     /// How long the behaviour step took, ns.
     pub compute_ns: u64,
     pub command: Command,
+    /// The slot's token (see [`crate::admission`]): physics drops what does
+    /// not carry it.
+    pub token: u64,
+    /// [`CmdKind::Ready`]: the sender's pid and its iceoryx2 node's id
+    /// (`UniqueNodeId::value`), for the clean-up after it dies.
+    pub pid: u32,
+    pub node: u128,
 }
 
 /// Supervisor → physics.
@@ -160,8 +173,9 @@ impl ControlMsg {
 }
 
 impl SenseHeader {
-    /// The header of one tick's sense, as physics sends it at `sent_ns`.
-    pub fn tick(o: &Outgoing, sent_ns: u64) -> SenseHeader {
+    /// The header of one tick's sense, as physics sends it at `sent_ns`;
+    /// `wake`: the robot notifies physics when it has answered.
+    pub fn tick(o: &Outgoing, sent_ns: u64, wake: bool) -> SenseHeader {
         SenseHeader {
             tick: o.tick,
             time: o.time,
@@ -171,6 +185,7 @@ impl SenseHeader {
             robots: o.robots,
             target: o.target,
             informed: o.reference.is_some() as u32,
+            wake: wake as u32,
             reference: o.reference.unwrap_or_default(),
             position: o.position,
             velocity: o.velocity,
@@ -210,6 +225,16 @@ pub struct ProcRequest {
     pub heading: f64,
     /// CLOCK_MONOTONIC when physics asked, ns.
     pub sent_ns: u64,
+    /// [`RequestKind::Node`]: the robot process and its node's id.
+    pub pid: u32,
+    pub node: u128,
+}
+
+/// A node id as iceoryx2 makes it from its raw value (it has no public
+/// constructor but its serde form, `{payload_value, unique_value}`).
+pub fn node_id(raw: u128) -> Option<iceoryx2::identifiers::UniqueNodeId> {
+    let v = serde_json::json!({ "payload_value": raw as u64, "unique_value": (raw >> 64) as u64 });
+    serde_json::from_value(v).ok()
 }
 
 #[cfg(test)]
@@ -218,7 +243,8 @@ mod tests {
 
     #[test]
     fn wire_kinds_round_trip_and_unknown_ones_are_named() {
-        for k in [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart] {
+        let kinds = [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart];
+        for k in kinds.into_iter().chain([RequestKind::Node]) {
             assert_eq!(RequestKind::try_from(u32::from(k)), Ok(k));
         }
         assert_eq!(CmdKind::try_from(2), Ok(CmdKind::Ready));
@@ -241,14 +267,31 @@ mod tests {
             velocity: [0.5, 0.0],
             neighbours: swarm_core::tick::Neighbours::Medium { world: &world, broadcasts: &[None], slots: &[] },
         };
-        let s = SenseHeader::tick(&o, 99).sense(&[]);
+        let s = SenseHeader::tick(&o, 99, true).sense(&[]);
         assert_eq!((s.tick, s.time, s.dt, s.robots, s.target), (7, 0.07, 0.01, 1, 2));
         assert_eq!((s.position, s.velocity), ([1.0, 2.0], [0.5, 0.0]));
         assert_eq!(s.reference.map(|r| r.position), Some([3.0, 4.0]));
         assert_eq!(
-            SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, ..o }, 0).sense(&[]).reference.map(|_| ()),
+            SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, ..o }, 0, true).sense(&[]).reference.map(|_| ()),
             None
         );
+    }
+
+    #[test]
+    fn a_node_id_survives_its_raw_value() {
+        let runs = std::env::temp_dir().join(format!("swarm-wire-test-{}", std::process::id()));
+        let (ns, lease) = crate::Namespace::create(&runs, std::process::id()).unwrap();
+        let node = NodeBuilder::new()
+            .config(&ns.config().unwrap())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        assert_eq!(node_id(node.id().value()), Some(*node.id()));
+        assert_eq!(node_id(node.id().value()).unwrap().pid::<ipc::Service>().unwrap().value() as u32, std::process::id());
+        drop(node);
+        ns.remove();
+        lease.release();
+        let _ = std::fs::remove_dir_all(&runs);
     }
 
     #[test]

@@ -30,8 +30,8 @@ use swarm_experiment::scenario::Action;
 use swarm_experiment::start::start;
 use swarm_formation::spec::RobotSpec;
 use swarm_physics::PhysicsReport;
-use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, sys};
-use threads::Event;
+use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, Secret, sys};
+use threads::{Dead, Event, Leftover};
 
 type Svc = ipc::Service;
 
@@ -71,8 +71,16 @@ pub struct Membership {
     /// `kill`: SIGKILL -> the supervisor has removed the robot's iceoryx2
     /// resources.
     pub kill_cleanup_us: HopStats,
-    /// Of that: one scan for dead nodes and their removal.
+    /// Of that: one clean-up (by node id, or a scan of every node) and
+    /// its removals.
     pub cleanup_scan_us: HopStats,
+    /// Dead robots' nodes removed by their id alone.
+    #[serde(default)]
+    pub nodes_cleaned_by_id: usize,
+    /// Clean-ups that scanned every node (a robot that died before it was
+    /// admitted, or an id that could not be used).
+    #[serde(default)]
+    pub node_scans: usize,
 }
 
 /// Why `swarm run` failed.
@@ -158,25 +166,27 @@ pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> 
         )
         .into());
     }
-    for ns in Namespace::stale() {
-        let n = ns.remove();
+    // Every run of this user lives in its private runtime root; what dead
+    // runs left there goes first.
+    let runs = transport::runs_root();
+    transport::private_dir(&runs).map_err(|e| InputError::new(None, e))?;
+    for (prefix, n) in Namespace::sweep(&runs) {
         if n > 0 {
-            eprintln!("removed {n} shared-memory objects of a dead run ({})", ns.prefix);
+            eprintln!("removed {n} shared-memory objects of a dead run ({prefix})");
         }
     }
     // SIGINT and SIGTERM ask for an orderly stop: caught from here on.
     let signals = Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
         .map_err(|e| fail(format!("signal handler: {e}")))?;
-    let nonce = (sys::monotonic_ns() as u32) ^ std::process::id().rotate_left(13);
-    let ns = Namespace::fresh(std::process::id(), nonce);
-    let files = PathBuf::from(format!("{}.files", ns.root.display()));
-    std::fs::create_dir_all(&files).map_err(|e| fail(format!("{}: {e}", files.display())))?;
+    let (ns, lease) = Namespace::create(&runs, std::process::id()).map_err(fail)?;
+    let secret = Secret::fresh().map_err(fail)?;
+    let files = ns.files();
     let handle = signals.handle();
-    let run = Run { exp, out, ns: &ns, files: &files, binaries: &binaries, misbehave };
+    let run = Run { exp, out, ns: &ns, files: &files, binaries: &binaries, misbehave, secret };
     let result = run.supervise(signals);
     handle.close();
     ns.remove();
-    let _ = std::fs::remove_dir_all(&files);
+    lease.release();
     let mut summary = result?;
     summary.shm_objects_left = ns.leftovers().len();
     Ok(summary)
@@ -197,6 +207,8 @@ struct Run<'a> {
     files: &'a Path,
     binaries: &'a Binaries,
     misbehave: &'a [Misbehaviour],
+    /// Handed to physics and (as each slot's token) to the robots.
+    secret: Secret,
 }
 
 impl Run<'_> {
@@ -205,7 +217,12 @@ impl Run<'_> {
         let headings = start(exp).headings;
         let spec = RobotSpec::new(&exp.params, exp.gray_levels, &exp.grids);
         let spec_path = files.join("robot.json");
-        std::fs::write(&spec_path, serde_json::to_string(&spec).map_err(fail)?).map_err(fail)?;
+        transport::create_private(&spec_path)
+            .and_then(|mut f| {
+                f.write_all(serde_json::to_string(&spec).map_err(|e| e.to_string())?.as_bytes())
+                    .map_err(|e| format!("{}: {e}", spec_path.display()))
+            })
+            .map_err(fail)?;
         let me = std::process::id().to_string();
         let root = format!("{}", ns.root.display());
         // Physics first: it creates every service, sized for the maximum.
@@ -241,6 +258,7 @@ impl Run<'_> {
             parent: &me,
             pgid,
             misbehave: self.misbehave,
+            secret: self.secret,
         };
         let mut robots = Robots::new(pgid);
         let spawn_ns = sys::monotonic_ns();
@@ -262,13 +280,16 @@ impl Run<'_> {
             control.stop();
         }
         let (clean_tx, cleaner_thread) = {
-            let (clean_tx, clean_rx) = mpsc::channel::<Vec<Option<u64>>>();
+            let (clean_tx, clean_rx) = mpsc::channel::<Vec<Dead>>();
             let (tx, ns) = (tx.clone(), ns.clone());
-            let thread = std::thread::spawn(move || {
-                if let Err(e) = threads::clean_dead(&ns, &clean_rx, &tx) {
-                    let _ = tx.send(Event::RequestsFailed(e));
-                }
-            });
+            let thread = std::thread::Builder::new()
+                .name("cleaner".into())
+                .spawn(move || {
+                    if let Err(e) = threads::clean_dead(&ns, &clean_rx, &tx) {
+                        let _ = tx.send(Event::RequestsFailed(e));
+                    }
+                })
+                .map_err(|e| fail(format!("cleaner thread: {e}")))?;
             (clean_tx, thread)
         };
         let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx);
@@ -276,7 +297,7 @@ impl Run<'_> {
         signal = signal.or(serving.signal);
         // The helper threads end before the namespace goes: a scan must not
         // race the removal of the services.
-        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, .. } = serving;
+        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, .. } = serving;
         drop(clean_tx);
         requests_done.store(true, Ordering::SeqCst);
         let _ = cleaner_thread.join();
@@ -308,6 +329,8 @@ impl Run<'_> {
                 join_us: report.join_us,
                 kill_cleanup_us: cleanup.stats(),
                 cleanup_scan_us: scans.stats(),
+                nodes_cleaned_by_id: by_id,
+                node_scans,
             },
             event_windows: report.event_windows,
         })
@@ -325,6 +348,7 @@ impl Run<'_> {
             cmd.arg("--out").arg(o);
         }
         let wire = self.exp.to_wire().map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e)))?;
+        let wire = format!("{}\n{wire}", self.secret.to_hex());
         let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
         let mut stdin = physics.stdin.take().expect("piped");
         // Physics reads to the end: the pipe closes when `stdin` drops.
@@ -431,8 +455,10 @@ struct Serving<'a> {
     respawn: HashMap<usize, f64>,
     cleanup: Durations,
     scans: Durations,
+    by_id: usize,
+    node_scans: usize,
     ended: Vec<Ended>,
-    clean_tx: mpsc::Sender<Vec<Option<u64>>>,
+    clean_tx: mpsc::Sender<Vec<Dead>>,
 }
 
 impl<'a> Serving<'a> {
@@ -441,7 +467,7 @@ impl<'a> Serving<'a> {
         launcher: &'a Launcher<'a>,
         robots: Robots,
         stop_sent: bool,
-        clean_tx: mpsc::Sender<Vec<Option<u64>>>,
+        clean_tx: mpsc::Sender<Vec<Dead>>,
     ) -> Serving<'a> {
         Serving {
             control,
@@ -454,6 +480,8 @@ impl<'a> Serving<'a> {
             respawn: HashMap::new(),
             cleanup: Durations::default(),
             scans: Durations::default(),
+            by_id: 0,
+            node_scans: 0,
             ended: Vec::new(),
             clean_tx,
         }
@@ -482,7 +510,11 @@ impl<'a> Serving<'a> {
                 // batch is still read: robots that exited with it).
                 Some(Proc::Physics) => self.physics_status = Some(status),
                 Some(Proc::Robot(slot)) => {
-                    self.ended.push(Ended { slot, seen_ns, killed_ns: self.killed_at.remove(&pid) })
+                    let leftover = match self.robots.node_of.remove(&pid) {
+                        Some(raw) => Leftover::Node { pid, raw },
+                        None => Leftover::Unknown,
+                    };
+                    self.ended.push(Ended { slot, seen_ns, killed_ns: self.killed_at.remove(&pid), leftover })
                 }
                 Some(Proc::Standby) | None => {}
             },
@@ -494,10 +526,22 @@ impl<'a> Serving<'a> {
                     self.stop_sent = true;
                 }
             }
-            Event::Cleaned(kills, at, scan) => {
-                self.scans.record(scan);
-                for killed in kills.into_iter().flatten() {
-                    self.cleanup.record(at.saturating_sub(killed));
+            Event::Cleaned(c) => {
+                self.scans.record(c.took_ns);
+                self.by_id += c.by_id;
+                self.node_scans += c.scanned as usize;
+                for (d, done) in c.dead.into_iter().zip(c.done_ns) {
+                    if let Some(killed) = d.killed_ns {
+                        self.cleanup.record(done.saturating_sub(killed));
+                    }
+                    // The old process's node is gone: its sense topic has
+                    // room for the new one.
+                    if let Some((slot, heading)) = d.respawn
+                        && self.physics_status.is_none()
+                        && !self.robots.restart(self.launcher, slot, heading)
+                    {
+                        self.control.gone(slot, sys::monotonic_ns(), None);
+                    }
                 }
             }
             Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
@@ -513,6 +557,7 @@ impl<'a> Serving<'a> {
             return;
         };
         match kind {
+            RequestKind::Node => self.robots.admitted(slot, r.pid, r.node),
             // Physics has ended: nobody to start.
             RequestKind::Spawn | RequestKind::Restart if self.physics_status.is_some() => {}
             RequestKind::Spawn => {
@@ -531,12 +576,12 @@ impl<'a> Serving<'a> {
                         sys::signal(pid, SIGKILL);
                     }
                     // Already dead (its exit is on its way or came):
-                    // recorded by physics, nothing to do.
+                    // recorded by physics; a restart waits in line behind
+                    // that process's clean-up.
                     None => {
-                        if let Some(h) = self.respawn.remove(&slot)
-                            && !self.robots.restart(self.launcher, slot, h)
-                        {
-                            self.control.gone(slot, sys::monotonic_ns(), None);
+                        if let Some(h) = self.respawn.remove(&slot) {
+                            let dead = Dead { leftover: Leftover::Nothing, killed_ns: None, respawn: Some((slot, h)) };
+                            let _ = self.clean_tx.send(vec![dead]);
                         }
                     }
                 }
@@ -554,25 +599,18 @@ impl<'a> Serving<'a> {
     }
 
     /// Tells physics at once of robots that ended; frees their iceoryx2
-    /// resources on the cleaner thread (it takes a scan of every node).
+    /// resources on the cleaner thread, which then starts restarted robots'
+    /// new processes.
     fn report_ended(&mut self) {
         if self.ended.is_empty() {
             return;
         }
-        let mut kills = Vec::new();
-        for Ended { slot, seen_ns, killed_ns } in std::mem::take(&mut self.ended) {
+        let mut dead = Vec::new();
+        for Ended { slot, seen_ns, killed_ns, leftover } in std::mem::take(&mut self.ended) {
             self.control.gone(slot, seen_ns, killed_ns);
-            // A restarted robot's new process need not wait for the clean-up:
-            // its topics have room for it beside the dead one. (If it cannot
-            // start, physics hears it is gone, not waits.)
-            if let Some(h) = self.respawn.remove(&slot)
-                && !self.robots.restart(self.launcher, slot, h)
-            {
-                self.control.gone(slot, sys::monotonic_ns(), None);
-            }
-            kills.push(killed_ns);
+            dead.push(Dead { leftover, killed_ns, respawn: self.respawn.remove(&slot).map(|h| (slot, h)) });
         }
-        let _ = self.clean_tx.send(kills);
+        let _ = self.clean_tx.send(dead);
     }
 }
 
@@ -604,6 +642,7 @@ struct Ended {
     seen_ns: u64,
     /// When the scenario's SIGKILL went out, if it was one.
     killed_ns: Option<u64>,
+    leftover: Leftover,
 }
 
 /// Kills a run's process group when dropped (a no-op once it is empty).

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
+use swarm_transport::{Activation, Secret};
 
 /// Standby processes kept ready while a scenario may add or restart robots.
 pub const POOL: usize = 8;
@@ -19,30 +20,29 @@ pub struct Launcher<'a> {
     pub parent: &'a str,
     pub pgid: u32,
     pub misbehave: &'a [Misbehaviour],
+    /// The run's secret: each robot is handed its slot's token on stdin.
+    pub secret: Secret,
 }
 
 impl Launcher<'_> {
-    /// An agent for `slot` with `heading`, or (`None`) a standby one that
-    /// reads its slot and heading on stdin.
-    fn spawn(&self, robot: Option<(usize, f64)>) -> std::io::Result<std::process::Child> {
+    /// An agent process (for `slot`, if it is to misbehave): it opens its
+    /// ports, then waits for its activation on stdin.
+    fn spawn(&self, slot: Option<usize>) -> std::io::Result<std::process::Child> {
         let mut a = Command::new(self.agent);
         a.arg("--spec").arg(self.spec);
-        match robot {
-            Some((slot, heading)) => {
-                a.args(["--slot", &slot.to_string(), "--heading", &format!("{:x}", heading.to_bits())]);
-                if let Some(m) = self.misbehave.iter().find(|m| m.slot == slot) {
-                    a.args(["--misbehave", &m.what]);
-                }
-            }
-            None => {
-                a.arg("--standby");
-            }
+        if let Some(m) = slot.and_then(|slot| self.misbehave.iter().find(|m| m.slot == slot)) {
+            a.args(["--misbehave", &m.what]);
         }
         a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent])
             .process_group(self.pgid as i32)
-            .stdin(if robot.is_some() { Stdio::null() } else { Stdio::piped() })
+            .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .spawn()
+    }
+
+    /// What robot `slot` is told on stdin: its slot, heading and token.
+    fn activation(&self, slot: usize, heading: f64) -> String {
+        Activation { slot, heading, token: self.secret.token(slot) }.line()
     }
 }
 
@@ -62,6 +62,8 @@ pub struct Robots {
     pub pool_target: usize,
     pub spawned: usize,
     pub robot_processes: usize,
+    /// By pid: the iceoryx2 node (raw id) an admitted robot process reported.
+    pub node_of: HashMap<u32, u128>,
 }
 
 impl Robots {
@@ -73,6 +75,7 @@ impl Robots {
             pool_target: 0,
             spawned: 1,
             robot_processes: 0,
+            node_of: HashMap::new(),
         }
     }
 
@@ -81,21 +84,28 @@ impl Robots {
     pub fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
         use std::io::Write;
         let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
+        let line = launcher.activation(slot, heading);
         let mut standby = None;
         while !misbehaves
             && standby.is_none()
             && let Some((pid, mut stdin)) = self.pool.pop()
         {
             // A standby that died meanwhile fails the write: take the next.
-            let told = writeln!(stdin, "{slot} {:x}", heading.to_bits()).and_then(|_| stdin.flush());
+            let told = stdin.write_all(line.as_bytes()).and_then(|_| stdin.flush());
             standby = told.is_ok().then_some(pid);
         }
         let pid = match standby {
             Some(pid) => pid,
             None => {
-                let pid = launcher.spawn(Some((slot, heading)))?.id();
+                let mut child = launcher.spawn(Some(slot))?;
                 self.spawned += 1;
-                pid
+                // Dropped after the line: the agent reads one line only.
+                let mut stdin = child.stdin.take().expect("piped");
+                if let Err(e) = stdin.write_all(line.as_bytes()) {
+                    // It will not start as the robot: it is reaped as one that ended.
+                    eprintln!("robot {slot}: its process did not take its activation: {e}");
+                }
+                child.id()
             }
         };
         self.children.insert(pid, Proc::Robot(slot));
@@ -130,6 +140,14 @@ impl Robots {
                     self.pool_target = self.pool.len();
                 }
             }
+        }
+    }
+
+    /// Physics admitted robot `slot`'s process `pid`, whose node is `node`:
+    /// kept while `pid` is that robot's process.
+    pub fn admitted(&mut self, slot: usize, pid: u32, node: u128) {
+        if self.children.get(&pid) == Some(&Proc::Robot(slot)) {
+            self.node_of.insert(pid, node);
         }
     }
 

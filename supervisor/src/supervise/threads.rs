@@ -45,37 +45,103 @@ pub enum Event {
     /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
     Exited(u32, i32, u64),
     Request(ProcRequest),
-    /// The cleaner removed dead robots' iceoryx2 resources: their SIGKILL
-    /// times (`None`: not killed), when it was done, and how long its scan took, ns.
-    Cleaned(Vec<Option<u64>>, u64, u64),
+    /// The cleaner removed dead robots' iceoryx2 resources.
+    Cleaned(Cleaned),
     RequestsFailed(String),
     Signal(i32),
 }
 
+/// What one clean-up did.
+#[derive(Debug)]
+pub struct Cleaned {
+    pub dead: Vec<Dead>,
+    /// CLOCK_MONOTONIC when each one's resources were gone, ns.
+    pub done_ns: Vec<u64>,
+    /// How long the whole batch took, ns.
+    pub took_ns: u64,
+    /// Nodes removed by their id, and whether it had to scan every node.
+    pub by_id: usize,
+    pub scanned: bool,
+}
+
+/// A robot process that was reaped, for the cleaner.
+#[derive(Clone, Copy, Debug)]
+pub struct Dead {
+    pub leftover: Leftover,
+    /// When the scenario's SIGKILL went out, if it did.
+    pub killed_ns: Option<u64>,
+    /// A restarted robot (slot, heading): its new process starts once the
+    /// old one's node is gone (its sense topic admits one subscriber).
+    pub respawn: Option<(usize, f64)>,
+}
+
+/// What a dead robot process left in the namespace.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Leftover {
+    /// Its node, as it reported it when it was admitted.
+    Node { pid: u32, raw: u128 },
+    /// A node it never reported: found by a scan of every node.
+    Unknown,
+    /// Nothing left to clean (it is only here to keep its place in line).
+    Nothing,
+}
+
 /// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
-/// batch at a time, until the supervisor hangs up.
-pub fn clean_dead(
-    ns: &Namespace,
-    batches: &mpsc::Receiver<Vec<Option<u64>>>,
-    tx: &mpsc::Sender<Event>,
-) -> Result<(), String> {
+/// batch at a time, until the supervisor hangs up. A node the robot
+/// reported is removed by its id alone; any other takes a scan of every
+/// node (which iceoryx2 0.10 makes O(nodes)).
+pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
+    let config = ns.config()?;
     let node = NodeBuilder::new()
-        .config(&ns.config()?)
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| format!("cleaner node: {e:?}"))?;
-    while let Ok(mut kills) = batches.recv() {
+    while let Ok(mut dead) = batches.recv() {
         while let Ok(more) = batches.try_recv() {
-            kills.extend(more);
+            dead.extend(more);
         }
         let t0 = sys::monotonic_ns();
-        node.try_cleanup_dead_nodes();
-        let t1 = sys::monotonic_ns();
-        if tx.send(Event::Cleaned(kills, t1, t1 - t0)).is_err() {
+        // When each one's resources were gone (`None`: at the scan's end).
+        let mut done: Vec<Option<u64>> = Vec::with_capacity(dead.len());
+        for d in &dead {
+            let removed = match d.leftover {
+                Leftover::Node { pid, raw } => remove_node(&config, pid, raw),
+                Leftover::Unknown => false,
+                Leftover::Nothing => true,
+            };
+            done.push(removed.then(sys::monotonic_ns));
+        }
+        let by_id = dead.iter().zip(&done).filter(|(d, t)| matches!(d.leftover, Leftover::Node { .. }) && t.is_some()).count();
+        let scan = done.iter().any(Option::is_none);
+        if scan {
+            node.try_cleanup_dead_nodes();
+        }
+        let end = sys::monotonic_ns();
+        let done_ns = done.into_iter().map(|t| t.unwrap_or(end)).collect();
+        let took_ns = sys::monotonic_ns() - t0;
+        if tx.send(Event::Cleaned(Cleaned { dead, done_ns, took_ns, by_id, scanned: scan })).is_err() {
             break;
         }
     }
     Ok(())
+}
+
+/// Removes the node `raw` of the reaped process `pid` by its id. Only for a
+/// node whose process is gone (iceoryx2 aborts the caller on a live one): the
+/// id must name `pid` as its creator, and `pid` has been reaped. False if it
+/// could not (the caller then scans).
+fn remove_node(config: &iceoryx2::config::Config, pid: u32, raw: u128) -> bool {
+    use iceoryx2::node::{DeadNodeView, NodeCleanupFailure, NodeDetails};
+    let Some(id) = transport::node_id(raw) else { return false };
+    if id.pid::<Svc>().ok().map(|p| p.value() as u32) != Some(pid) {
+        return false;
+    }
+    let details = NodeDetails::__internal_new(&None, config);
+    matches!(
+        DeadNodeView::<Svc>::__internal_try_remove_stale_resources(id, details),
+        Ok(()) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp)
+    )
 }
 
 /// Hands the physics process's requests to the supervisor's loop until

@@ -1,0 +1,105 @@
+//! Who may act in a run: a secret the supervisor draws for each run and
+//! hands to the processes it starts (on their stdin, never on argv, which
+//! `ps` shows anyone). Each robot gets only its own slot's token, a keyed
+//! hash of the secret; physics, which holds the secret, takes a slot's
+//! commands only from the one publisher whose READY carried that token.
+
+/// A run's secret: 128 bits from the kernel's random source.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Secret([u8; 16]);
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("Secret(..)")
+    }
+}
+
+impl Secret {
+    pub fn fresh() -> Result<Secret, String> {
+        crate::sys::random_bytes().map(Secret)
+    }
+
+    /// The token of robot `slot`: SipHash-2-4 of the slot keyed with the
+    /// secret (a robot knowing its own token learns nothing of another's).
+    pub fn token(&self, slot: usize) -> u64 {
+        use std::hash::Hasher;
+        let mut h = siphasher::sip::SipHasher24::new_with_key(&self.0);
+        h.write(&(slot as u64).to_le_bytes());
+        h.finish()
+    }
+
+    /// 32 hex digits, as handed over.
+    pub fn to_hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    pub fn from_hex(s: &str) -> Result<Secret, String> {
+        let s = s.trim();
+        let bad = || "the run's secret must be 32 hex digits".to_string();
+        if s.len() != 32 || !s.is_ascii() {
+            return Err(bad());
+        }
+        let mut out = [0u8; 16];
+        for (i, b) in out.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+        }
+        Ok(Secret(out))
+    }
+}
+
+/// What the supervisor hands a robot process on stdin: one line,
+/// `SLOT HEADING_BITS TOKEN` (the heading's f64 bits and the token in hex).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Activation {
+    pub slot: usize,
+    /// The brain's initial heading interpretation.
+    pub heading: f64,
+    pub token: u64,
+}
+
+impl Activation {
+    pub fn line(&self) -> String {
+        format!("{} {:x} {:x}\n", self.slot, self.heading.to_bits(), self.token)
+    }
+
+    /// Reads the line; `None` when the supervisor hung up first (a standby
+    /// process that was never needed).
+    pub fn read(mut input: impl std::io::BufRead) -> Result<Option<Activation>, String> {
+        let mut line = String::new();
+        if input.read_line(&mut line).map_err(|e| format!("stdin: {e}"))? == 0 {
+            return Ok(None);
+        }
+        let bad = || format!("stdin: expected `SLOT HEADING_BITS TOKEN`, got {:?}", line.trim());
+        let mut it = line.split_whitespace();
+        let slot = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
+        let mut hex = || it.next().and_then(|h| u64::from_str_radix(h, 16).ok()).ok_or_else(bad);
+        let heading = f64::from_bits(hex()?);
+        let token = hex()?;
+        Ok(Some(Activation { slot, heading, token }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_differ_per_slot_and_per_run() {
+        let (a, b) = (Secret::fresh().unwrap(), Secret::fresh().unwrap());
+        assert_ne!(a, b);
+        assert_ne!(a.token(0), a.token(1));
+        assert_ne!(a.token(3), b.token(3));
+        assert_eq!(Secret::from_hex(&a.to_hex()).unwrap(), a);
+        assert_eq!(format!("{a:?}"), "Secret(..)", "never printed");
+        assert!(Secret::from_hex("abc").is_err() && Secret::from_hex(&"g".repeat(32)).is_err());
+    }
+
+    #[test]
+    fn activation_lines_round_trip() {
+        let a = Activation { slot: 17, heading: 0.25, token: 0xdead_beef };
+        assert_eq!(Activation::read(a.line().as_bytes()).unwrap(), Some(a));
+        assert_eq!(Activation::read(&b""[..]).unwrap(), None);
+        assert!(Activation::read(&b"x y z\n"[..]).is_err());
+        assert!(Activation::read(&b"1 0\n"[..]).is_err(), "a token is required");
+    }
+}

@@ -1,0 +1,262 @@
+//! Issue 11 under `swarm run`: the runtime root is private, the stale sweep
+//! removes only runs that are provably dead, a run admits only its own
+//! robots, and dead robots' nodes are cleaned by their id. Each test gives
+//! its runs a runtime root of their own (`SWARM_RUNTIME_DIR`), and a guard
+//! kills what it started even when it fails.
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::swarm;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A scratch folder that others can read (an unprivileged user runs from it)
+/// with the triangle config in it, shape paths absolute.
+fn setup(name: &str) -> (tempfile::TempDir, PathBuf) {
+    setup_with(name, "")
+}
+
+fn setup_with(name: &str, runtime: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::Builder::new().prefix(&format!("swarm-sec-{name}-")).tempdir().unwrap();
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let text = std::fs::read_to_string(repo().join("configs/paper/triangle.toml")).unwrap();
+    let shapes = repo().join("configs/shapes");
+    let text = text.replace("\"../shapes", &format!("\"{}", shapes.display()));
+    let path = dir.path().join("triangle.toml");
+    std::fs::write(&path, format!("{text}\n[runtime]\ndeadline_ms = 5000.0\n{runtime}")).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    (dir, path)
+}
+
+/// Kills a process's group and reaps it when dropped.
+struct Guard(Option<Child>);
+
+impl Guard {
+    fn spawn(mut cmd: Command) -> Guard {
+        use std::os::unix::process::CommandExt;
+        Guard(Some(cmd.process_group(0).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("starts")))
+    }
+
+    fn wait(mut self) -> Output {
+        self.0.take().unwrap().wait_with_output().unwrap()
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            // The group is the child's own (process_group(0)).
+            let _ = Command::new("kill").args(["-KILL", "--", &format!("-{}", c.id())]).status();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn run_cmd(runs: &Path, cfg: &Path, extra: &[&str]) -> Command {
+    let mut c = swarm();
+    c.env("SWARM_RUNTIME_DIR", runs).args(["run", cfg.to_str().unwrap(), "--json"]).args(extra);
+    c
+}
+
+fn json(o: &Output) -> serde_json::Value {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "exit {:?}: {err}", o.status);
+    serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap_or_else(|e| panic!("{e}: {err}"))
+}
+
+fn sim_checksum(cfg: &Path, extra: &[&str]) -> String {
+    let out = swarm().args(["sim", cfg.to_str().unwrap(), "--json"]).args(extra).output().unwrap();
+    json(&out)["checksum"].as_str().unwrap().to_string()
+}
+
+/// The namespace folder of a live run in `runs` (waits for it), and its name.
+fn live_namespace(runs: &Path, within: Duration) -> Option<(PathBuf, String)> {
+    let until = Instant::now() + within;
+    while Instant::now() < until {
+        for e in std::fs::read_dir(runs).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("sw") && !name.contains('.') && runs.join(format!("{name}.files/robot.json")).exists() {
+                return Some((e.path(), name));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap()
+        .lines()
+        .find(|l| l.starts_with("Uid:"))
+        .is_some_and(|l| l.split_whitespace().nth(2) == Some("0"))
+}
+
+/// Issue 11, item 1: another user pre-creates the runtime root, open to all,
+/// with a link where the run would write. The run refuses it (exit 2, what
+/// to do) before it writes anything; the link's target is untouched.
+#[test]
+fn issue_11_a_runtime_root_that_others_can_use_is_refused() {
+    let (dir, cfg) = setup("root");
+    let runs = dir.path().join("rt");
+    std::fs::create_dir(&runs).unwrap();
+    std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let victim = dir.path().join("victim");
+    std::fs::write(&victim, "untouched").unwrap();
+    std::os::unix::fs::symlink(&victim, runs.join("physics.json")).unwrap();
+    if is_root() {
+        // Owned by nobody, as if that user had made it first.
+        assert!(Command::new("chown").args(["-h", "65534:65534"]).arg(&runs).status().unwrap().success());
+    }
+    let out = run_cmd(&runs, &cfg, &["--duration", "0.2", "--robots", "2"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&runs.display().to_string()) && err.contains("runtime directory"), "{err}");
+    assert!(err.contains("SWARM_RUNTIME_DIR"), "says what to do: {err}");
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "untouched");
+    assert_eq!(std::fs::read_dir(&runs).unwrap().count(), 1, "nothing was created in it");
+}
+
+/// Issue 11, item 1: an unprivileged user runs swarm beside root (each in
+/// their own `/dev/shm/swarm-iox-<uid>`).
+#[test]
+fn issue_11_an_unprivileged_user_runs_beside_root() {
+    if !is_root() {
+        eprintln!("not root: this test runs the swarm as `nobody` and needs root to switch to it");
+        return;
+    }
+    let (dir, cfg) = setup("nobody");
+    let runs = dir.path().join("root-rt");
+    // Where nobody's run writes its run directory.
+    let theirs_out = dir.path().join("nobody");
+    std::fs::create_dir(&theirs_out).unwrap();
+    std::fs::set_permissions(&theirs_out, std::fs::Permissions::from_mode(0o777)).unwrap();
+    // Root's run, alive meanwhile.
+    let rooted = Guard::spawn(run_cmd(&runs, &cfg, &["--duration", "3", "--robots", "4"]));
+    assert!(live_namespace(&runs, Duration::from_secs(30)).is_some(), "root's run started");
+    let mut c = Command::new("setpriv");
+    c.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(env!("CARGO_BIN_EXE_swarm"))
+        .args(["run", cfg.to_str().unwrap(), "--json", "--duration", "0.3", "--robots", "4"])
+        .current_dir(&theirs_out)
+        .env_remove("SWARM_RUNTIME_DIR");
+    let nobody = c.output().expect("setpriv runs");
+    let v = json(&nobody);
+    assert_eq!(v["ticks"], 30, "{v}");
+    assert_eq!(v["shm_objects_left"], 0, "{v}");
+    let theirs = Path::new("/dev/shm/swarm-iox-65534");
+    let meta = std::fs::metadata(theirs).unwrap();
+    assert_eq!(std::os::unix::fs::MetadataExt::uid(&meta), 65534);
+    assert_eq!(meta.permissions().mode() & 0o777, 0o700);
+    let _ = std::fs::remove_dir(theirs);
+    json(&rooted.wait());
+}
+
+/// Issue 11, item 2: a run in another PID namespace sharing /dev/shm (its
+/// supervisor's pid means nothing here) survives another run's stale
+/// sweep, and ends as `swarm sim` does.
+#[test]
+fn issue_11_a_run_in_another_pid_namespace_survives_the_sweep() {
+    if !is_root() {
+        eprintln!("not root: `unshare --pid` needs root");
+        return;
+    }
+    let (dir, cfg) = setup("pidns");
+    let runs = dir.path().join("rt");
+    let mut inner = Command::new("unshare");
+    inner
+        .args(["--pid", "--fork", "--kill-child"])
+        .arg(env!("CARGO_BIN_EXE_swarm"))
+        .args(["run", cfg.to_str().unwrap(), "--json", "--duration", "4", "--robots", "8"])
+        .env("SWARM_RUNTIME_DIR", &runs)
+        .current_dir(dir.path());
+    let inner = Guard::spawn(inner);
+    let (root, _) = live_namespace(&runs, Duration::from_secs(30)).expect("the inner run started");
+    // Its pid is its PID namespace's: not a process here, or another one.
+    let sweeper = run_cmd(&runs, &cfg, &["--duration", "0.2", "--robots", "2"]).output().unwrap();
+    let err = String::from_utf8_lossy(&sweeper.stderr);
+    json(&sweeper);
+    assert!(!err.contains("dead run"), "the sweep took the live run for dead: {err}");
+    assert!(root.is_dir(), "the inner run's namespace is still there");
+    let v = json(&inner.wait());
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &["--duration", "4", "--robots", "8"]), "{v}");
+    assert_eq!(v["shm_objects_left"], 0, "{v}");
+}
+
+/// Issue 11, item 3: a process of the same user, started by hand as a robot
+/// with another robot's slot and a guessed token, publishes NaN commands
+/// for it. Physics counts and drops every one: the run ends bit-identical
+/// to `swarm sim`. (Before, it subscribed beside the robot and 98 of its
+/// NaN commands were taken.)
+#[test]
+fn issue_11_a_foreign_process_cannot_act_for_a_robot() {
+    let (dir, cfg) = setup("forge");
+    let runs = dir.path().join("rt");
+    // Long enough in wall time for the forger to start and try (lockstep
+    // runs as fast as the robots answer: ~0.1 ms a tick here).
+    let args = ["--duration", "120", "--robots", "8"];
+    let run = Guard::spawn(run_cmd(&runs, &cfg, &args));
+    let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
+    // The robots are up (physics, the supervisor's three threads and the 8
+    // robots have nodes).
+    let until = Instant::now() + Duration::from_secs(30);
+    while std::fs::read_dir(root.join("nodes")).map_or(0, |d| d.count()) < 12 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // And have subscribed (an impostor first in line would take the robot's
+    // place: the robot is then lost, counted, and the run goes on).
+    std::thread::sleep(Duration::from_millis(500));
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let mut forger = Command::new(agent);
+    forger
+        .arg("--spec")
+        .arg(runs.join(format!("{tag}.files/robot.json")))
+        .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
+        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
+        .stdin(Stdio::piped());
+    let mut forger = Guard::spawn(forger);
+    {
+        use std::io::Write;
+        let mut stdin = forger.0.as_mut().unwrap().stdin.take().unwrap();
+        // Slot 3, heading 0, a guessed token.
+        stdin.write_all(b"3 0 1234\n").unwrap();
+    }
+    let v = json(&run.wait());
+    let forged = forger.wait();
+    let err = String::from_utf8_lossy(&forged.stderr);
+    assert!(v["rejected_commands"].as_u64().unwrap() > 0, "the forger's commands were counted: {err} {v}");
+    assert_eq!(v["robots_lost"], 0, "{v}");
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Issue 11, item 8: a killed robot's node is removed by its id alone (no
+/// scan of every node), and a restarted robot's new process takes the one
+/// subscriber place its sense topic has once the old node is gone.
+#[test]
+fn issue_11_killed_robots_are_cleaned_by_node_id() {
+    let (dir, cfg) = setup_with("byid", "max_robots = 16\n");
+    let runs = dir.path().join("rt");
+    let scenario = dir.path().join("kills.toml");
+    std::fs::write(
+        &scenario,
+        "[[event]]\nat = 1.0\naction = \"kill\"\ncount = 3\n\n\
+         [[event]]\nat = 1.5\naction = \"restart\"\ncount = 2\n",
+    )
+    .unwrap();
+    let args = ["--duration", "3", "--robots", "10", "--scenario", scenario.to_str().unwrap()];
+    let v = json(&run_cmd(&runs, &cfg, &args).output().unwrap());
+    let m = &v["membership"];
+    assert!(m["nodes_cleaned_by_id"].as_u64().unwrap() >= 5, "3 kills and 2 restarts, each by its node id: {v}");
+    assert_eq!(m["node_scans"], 0, "{v}");
+    assert_eq!(v["robots_lost"], 0, "{v}");
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
+    assert_eq!(v["shm_objects_left"], 0, "{v}");
+}
