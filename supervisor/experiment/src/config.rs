@@ -593,7 +593,7 @@ fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError>
 /// Parses and checks config text that came from `path`.
 pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
     let file: File = toml::from_str(src).map_err(|e| {
-        let msg = e.message().trim().to_string();
+        let msg = crate::error::toml_message(src, &e);
         match e.span() {
             Some(s) => {
                 let (l, c) = line_col(src, s.start);
@@ -801,5 +801,15 @@ mod tests {
         let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), ..Default::default() };
         let e = parse(&shapes_dir(), OK, &over).unwrap();
         assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
+    }
+
+    #[test]
+    fn toml_syntax_errors_have_words() {
+        // toml's own message is empty for both (fuzz case config-240).
+        let e = parse_str("[run]\nrobots = ").unwrap_err();
+        assert_eq!(e.to_string(), format!("{}:2:10: a value is missing after `robots =`", shapes_dir().display()));
+        let e = parse_str(&format!("# \x7f\n{OK}")).unwrap_err();
+        assert_eq!((e.line, e.column), (Some(1), Some(3)));
+        assert_eq!(e.message, "a control character (0x7f) is not allowed in a comment");
     }
 }

@@ -7,9 +7,9 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     let file: File = toml::from_str(src).map_err(|e| match e.span() {
         Some(s) => {
             let (l, c) = line_col(src, s.start);
-            InputError::at(path, l, c, e.message().trim().to_string())
+            InputError::at(path, l, c, crate::error::toml_message(src, &e))
         }
-        None => InputError::new(Some(path), e.message().trim().to_string()),
+        None => InputError::new(Some(path), crate::error::toml_message(src, &e)),
     })?;
     let at = |i: usize, key: &str, msg: String| -> InputError {
         let idx = i.to_string();
@@ -336,5 +336,13 @@ shape = 1
             assert_eq!(e.line, Some(*line), "{src}: {e}");
             assert!(e.message.contains(what), "{src}: {e}");
         }
+    }
+
+    #[test]
+    fn toml_syntax_errors_have_words() {
+        let e = check("[[event]]\nat = ").unwrap_err();
+        assert_eq!(e.to_string(), "s.toml:2:6: a value is missing after `at =`");
+        let e = check("seed = 3 # \x01\n").unwrap_err();
+        assert_eq!(e.to_string(), "s.toml:1:12: a control character (0x01) is not allowed in a comment");
     }
 }
