@@ -212,6 +212,14 @@ fn issue_11_a_foreign_process_cannot_act_for_a_robot() {
     // And have subscribed (an impostor first in line would take the robot's
     // place: the robot is then lost, counted, and the run goes on).
     std::thread::sleep(Duration::from_millis(500));
+    // Nothing of the run is open to other users (iceoryx2 makes one segment
+    // 0666; the supervisor takes that back).
+    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        let mode = e.metadata().unwrap().permissions().mode();
+        if e.file_name().to_string_lossy().starts_with(&format!("{tag}_")) {
+            assert_eq!(mode & 0o077, 0, "{:?} is {:o}", e.path(), mode);
+        }
+    }
     let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
     let mut forger = Command::new(agent);
     forger

@@ -2,12 +2,12 @@
 //! run, sized for the most robots it may hold, before any robot starts.
 
 use super::err;
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::identifiers::UniquePublisherId;
 use std::time::Duration;
 use swarm_core::Neighbour;
 use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};

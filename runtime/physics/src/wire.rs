@@ -3,10 +3,10 @@
 //! side becomes requests to the supervisor ([`Processes`]).
 
 use super::ports::{Inbox, Ports, Received, Svc, Wakes};
-use iceoryx2::identifiers::UniquePublisherId;
-use std::collections::HashSet;
 use super::{EventWindows, MAX_LAG};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
+use std::collections::HashSet;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};

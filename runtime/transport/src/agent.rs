@@ -234,12 +234,7 @@ fn waitset() -> Result<WaitSet<Svc>, String> {
 }
 
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
-fn forge(
-    node: &Node<Svc>,
-    out: &Out,
-    ready: impl Fn(&Out) -> Result<(), String>,
-    ticks: u64,
-) -> Result<(), String> {
+fn forge(node: &Node<Svc>, out: &Out, ready: impl Fn(&Out) -> Result<(), String>, ticks: u64) -> Result<(), String> {
     let nan = Command { accel: [f64::NAN, f64::INFINITY], ..Command::default() };
     ready(out)?;
     match Sense::open(node, out.me.slot) {

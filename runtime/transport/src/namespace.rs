@@ -187,6 +187,23 @@ impl Namespace {
         out
     }
 
+    /// Takes group and others' access away from the namespace's objects in
+    /// /dev/shm: iceoryx2 0.10 makes its global management segment
+    /// (`<prefix>…_node.0_10_0.global_mgmt`) 0666; everything else it makes
+    /// is 0600, or lives in the private root. Returns how many it changed.
+    pub fn tighten(&self) -> usize {
+        use std::os::unix::fs::PermissionsExt;
+        let mut n = 0;
+        for path in self.shm_objects() {
+            let Ok(meta) = std::fs::symlink_metadata(&path) else { continue };
+            if meta.is_file() && meta.mode() & 0o077 != 0 {
+                let mode = std::fs::Permissions::from_mode(meta.mode() & 0o700);
+                n += std::fs::set_permissions(&path, mode).is_ok() as usize;
+            }
+        }
+        n
+    }
+
     /// Shared-memory objects and folders of the namespace that still exist.
     pub fn leftovers(&self) -> Vec<String> {
         let mut out: Vec<String> = self.shm_objects().iter().map(|p| p.display().to_string()).collect();

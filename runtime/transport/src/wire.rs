@@ -243,7 +243,8 @@ mod tests {
 
     #[test]
     fn wire_kinds_round_trip_and_unknown_ones_are_named() {
-        let kinds = [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart];
+        let kinds =
+            [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart];
         for k in kinds.into_iter().chain([RequestKind::Node]) {
             assert_eq!(RequestKind::try_from(u32::from(k)), Ok(k));
         }
@@ -272,7 +273,10 @@ mod tests {
         assert_eq!((s.position, s.velocity), ([1.0, 2.0], [0.5, 0.0]));
         assert_eq!(s.reference.map(|r| r.position), Some([3.0, 4.0]));
         assert_eq!(
-            SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, ..o }, 0, true).sense(&[]).reference.map(|_| ()),
+            SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, ..o }, 0, true)
+                .sense(&[])
+                .reference
+                .map(|_| ()),
             None
         );
     }
@@ -287,7 +291,10 @@ mod tests {
             .create::<ipc::Service>()
             .unwrap();
         assert_eq!(node_id(node.id().value()), Some(*node.id()));
-        assert_eq!(node_id(node.id().value()).unwrap().pid::<ipc::Service>().unwrap().value() as u32, std::process::id());
+        assert_eq!(
+            node_id(node.id().value()).unwrap().pid::<ipc::Service>().unwrap().value() as u32,
+            std::process::id()
+        );
         drop(node);
         ns.remove();
         lease.release();

@@ -233,6 +233,8 @@ impl Run<'_> {
         let (tx, rx) = mpsc::channel::<Event>();
         threads::watch(&tx, physics.stdout.take().expect("piped"), signals);
         let mut signal = wait_ready(&rx, exp)?;
+        // Physics' node made iceoryx2's global segment world-writable.
+        ns.tighten();
 
         // The scenario's process actions arrive on the request topic; a thread
         // of its own sleeps on it and hands them over.

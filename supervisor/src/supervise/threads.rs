@@ -112,7 +112,8 @@ pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc
             };
             done.push(removed.then(sys::monotonic_ns));
         }
-        let by_id = dead.iter().zip(&done).filter(|(d, t)| matches!(d.leftover, Leftover::Node { .. }) && t.is_some()).count();
+        let by_id =
+            dead.iter().zip(&done).filter(|(d, t)| matches!(d.leftover, Leftover::Node { .. }) && t.is_some()).count();
         let scan = done.iter().any(Option::is_none);
         if scan {
             node.try_cleanup_dead_nodes();

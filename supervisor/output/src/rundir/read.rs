@@ -183,7 +183,7 @@ fn set_keeping_decor(v: &mut toml_edit::Value, to: &str) {
 /// file the config names must be a copy inside the directory.
 fn with_copied_shapes(path: &Path, src: &str, shapes: &[String], has_scenario: bool) -> Result<String, InputError> {
     let mut doc: toml_edit::DocumentMut = src.parse().map_err(|e: toml_edit::TomlError| {
-        let what = e.message().trim().replace('\n', "; ");
+        let what = swarm_experiment::error::toml_words(src, e.span(), e.message());
         match e.span() {
             Some(s) => {
                 let (line, column) = line_col(src, s.start);
