@@ -257,30 +257,13 @@ fn guarded<T>(decode: impl FnOnce() -> Result<T, ShapeError>) -> Result<T, Shape
 
 const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
 
-/// CRC-32 (IEEE, reflected, as PNG chunks use) of `parts` in sequence.
+/// CRC-32 (IEEE, as PNG chunks use) of `parts` in sequence.
 fn crc32(parts: &[&[u8]]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut t = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-                k += 1;
-            }
-            t[i] = c;
-            i += 1;
-        }
-        t
-    };
-    let mut c = !0u32;
-    for part in parts {
-        for &b in *part {
-            c = TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
-        }
+    let mut h = crc32fast::Hasher::new();
+    for p in parts {
+        h.update(p);
     }
-    !c
+    h.finalize()
 }
 
 /// Checks a PNG's structure before the png crate sees it: the signature;
@@ -305,40 +288,8 @@ pub fn check_png(bytes: &[u8]) -> Result<(), String> {
     let mut once: Vec<[u8; 4]> = Vec::new();
     for number in 1.. {
         let rest = &bytes[at..];
-        if rest.is_empty() {
-            return Err(if idat {
-                "it ends without an IEND chunk".into()
-            } else {
-                "it ends before its image data (there is no IDAT chunk)".into()
-            });
-        }
-        if rest.len() < 8 {
-            return Err(format!("it ends in the middle of a chunk header (chunk {number}, at byte {at})"));
-        }
-        let length = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]);
-        let kind = [rest[4], rest[5], rest[6], rest[7]];
-        if !kind.iter().all(u8::is_ascii_alphabetic) {
-            let hex: Vec<String> = kind.iter().map(|b| format!("{b:02x}")).collect();
-            return Err(format!(
-                "chunk {number} (at byte {at}) has no valid name: its type bytes are {} (hex), not four letters",
-                hex.join(" ")
-            ));
-        }
-        let name: String = kind.iter().map(|&b| b as char).collect();
-        if length > 0x7fff_ffff {
-            return Err(format!(
-                "its {name} chunk (at byte {at}) claims {length} bytes, more than a PNG chunk may hold"
-            ));
-        }
-        let length = length as usize;
-        if rest.len() - 8 < length + 4 {
-            return Err(format!("it is cut short inside its {name} chunk (at byte {at})"));
-        }
-        let data = &rest[8..8 + length];
-        let stored = u32::from_be_bytes(rest[8 + length..12 + length].try_into().expect("4 bytes"));
-        if crc32(&[&kind, data]) != stored {
-            return Err(format!("its {name} chunk (at byte {at}) is damaged (checksum)"));
-        }
+        let Chunk { kind, name, data } = read_chunk(rest, at, number, idat)?;
+        let length = data.len();
         let is_idat = &kind == b"IDAT";
         if idat && !is_idat {
             idat_ended = true;
@@ -435,25 +386,7 @@ pub fn check_png(bytes: &[u8]) -> Result<(), String> {
             b"pHYs" | b"gAMA" | b"cHRM" | b"sRGB" => {
                 one(&mut once)?;
                 before_idat(&name)?;
-                match &kind {
-                    b"pHYs" => {
-                        size(9)?;
-                        if data[8] > 1 {
-                            return Err(format!(
-                                "its pHYs chunk names unit {}; PNG has 0 (none) and 1 (metre)",
-                                data[8]
-                            ));
-                        }
-                    }
-                    b"gAMA" => size(4)?,
-                    b"cHRM" => size(32)?,
-                    _ => {
-                        size(1)?;
-                        if data[0] > 3 {
-                            return Err(format!("its sRGB chunk names rendering intent {}; PNG has 0 to 3", data[0]));
-                        }
-                    }
-                }
+                check_ancillary(&kind, &name, data)?;
             }
             _ if kind[0].is_ascii_uppercase() => {
                 return Err(format!(
@@ -465,6 +398,76 @@ pub fn check_png(bytes: &[u8]) -> Result<(), String> {
         at += 12 + length;
     }
     unreachable!("the loop returns")
+}
+
+/// One chunk of a PNG: its type, its name (the type as text) and its data.
+struct Chunk<'a> {
+    kind: [u8; 4],
+    name: String,
+    data: &'a [u8],
+}
+
+/// Reads chunk `number` at the start of `rest` (byte `at` of the file) and
+/// checks its length, name and CRC; `idat`: image data has been seen.
+fn read_chunk(rest: &[u8], at: usize, number: usize, idat: bool) -> Result<Chunk<'_>, String> {
+    if rest.is_empty() {
+        return Err(if idat {
+            "it ends without an IEND chunk".into()
+        } else {
+            "it ends before its image data (there is no IDAT chunk)".into()
+        });
+    }
+    if rest.len() < 8 {
+        return Err(format!("it ends in the middle of a chunk header (chunk {number}, at byte {at})"));
+    }
+    let length = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]);
+    let kind = [rest[4], rest[5], rest[6], rest[7]];
+    if !kind.iter().all(u8::is_ascii_alphabetic) {
+        let hex: Vec<String> = kind.iter().map(|b| format!("{b:02x}")).collect();
+        return Err(format!(
+            "chunk {number} (at byte {at}) has no valid name: its type bytes are {} (hex), not four letters",
+            hex.join(" ")
+        ));
+    }
+    let name: String = kind.iter().map(|&b| b as char).collect();
+    if length > 0x7fff_ffff {
+        return Err(format!("its {name} chunk (at byte {at}) claims {length} bytes, more than a PNG chunk may hold"));
+    }
+    let length = length as usize;
+    if rest.len() - 8 < length + 4 {
+        return Err(format!("it is cut short inside its {name} chunk (at byte {at})"));
+    }
+    let data = &rest[8..8 + length];
+    let stored = u32::from_be_bytes(rest[8 + length..12 + length].try_into().expect("4 bytes"));
+    if crc32(&[&kind, data]) != stored {
+        return Err(format!("its {name} chunk (at byte {at}) is damaged (checksum)"));
+    }
+    Ok(Chunk { kind, name, data })
+}
+
+/// The ancillary chunks the png crate reads and refuses when malformed.
+fn check_ancillary(kind: &[u8; 4], name: &str, data: &[u8]) -> Result<(), String> {
+    let size = |want: usize| -> Result<(), String> {
+        let length = data.len();
+        if length == want { Ok(()) } else { Err(format!("its {name} chunk is {length} bytes long, not {want}")) }
+    };
+    match kind {
+        b"pHYs" => {
+            size(9)?;
+            if data[8] > 1 {
+                return Err(format!("its pHYs chunk names unit {}; PNG has 0 (none) and 1 (metre)", data[8]));
+            }
+        }
+        b"gAMA" => size(4)?,
+        b"cHRM" => size(32)?,
+        _ => {
+            size(1)?;
+            if data[0] > 3 {
+                return Err(format!("its sRGB chunk names rendering intent {}; PNG has 0 to 3", data[0]));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// IHDR's fields, checked; its colour type.

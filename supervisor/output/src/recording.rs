@@ -96,31 +96,12 @@ pub struct Frame {
     pub robots: Vec<RobotState>,
 }
 
-/// CRC-32 (IEEE 802.3, as zlib and PNG), table by table entry at compile time.
-const CRC_TABLE: [u32; 256] = {
-    let mut table = [0u32; 256];
-    let mut n = 0;
-    while n < 256 {
-        let mut c = n as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-            k += 1;
-        }
-        table[n] = c;
-        n += 1;
-    }
-    table
-};
-
 /// Continues the CRC-32 `crc` over `bytes` (`crc32(crc32(0, a), b)` is the
 /// CRC of `a` then `b`).
 pub fn crc32(crc: u32, bytes: &[u8]) -> u32 {
-    let mut c = !crc;
-    for &b in bytes {
-        c = CRC_TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
+    let mut h = crc32fast::Hasher::new_with_initial(crc);
+    h.update(bytes);
+    h.finalize()
 }
 
 /// The checksum chain's start: the magic and version.
