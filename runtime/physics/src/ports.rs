@@ -171,6 +171,9 @@ pub struct Inbox {
     pub stop: bool,
     /// Control messages of a kind physics does not know (dropped).
     pub unknown: u64,
+    /// The command listeners that fired in the last wait (a buffer kept
+    /// across ticks).
+    fired: Vec<usize>,
 }
 
 impl Ports {
@@ -188,7 +191,8 @@ impl Ports {
         inbox: &mut Inbox,
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
-        let mut fired = Vec::new();
+        let fired = &mut inbox.fired;
+        fired.clear();
         waitset
             .wait_and_process_once_with_timeout(
                 |id| {
@@ -200,7 +204,7 @@ impl Ports {
                 timeout,
             )
             .map_err(err("wait"))?;
-        for slot in fired {
+        for &slot in fired.iter() {
             self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
         }
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;

@@ -114,7 +114,8 @@ struct Proc {
 /// The physics process's side of every tick and scenario action.
 pub struct Wire<'a> {
     ports: &'a Ports,
-    secret: Secret,
+    /// Each slot's token (see `swarm_transport::admission`), drawn once.
+    tokens: Vec<u64>,
     /// Every publisher ever admitted: a dead robot's last commands, after its
     /// slot has a new process, are stale, not forged.
     admitted: HashSet<UniquePublisherId>,
@@ -167,7 +168,7 @@ impl<'a> Wire<'a> {
         Wire {
             ports,
             wakes,
-            secret,
+            tokens: (0..rt.max_robots.max(exp.robots)).map(|slot| secret.token(slot)).collect(),
             admitted: HashSet::new(),
             waitset,
             control_only,
@@ -248,7 +249,7 @@ impl<'a> Wire<'a> {
             match self.procs.get_mut(slot) {
                 // Admitted: the slot's commands come from this publisher now
                 // (a restarted robot's new process replaces the old one).
-                Some(p) if c.token == self.secret.token(slot) => {
+                Some(p) if self.tokens.get(slot) == Some(&c.token) => {
                     p.ready = true;
                     p.publisher = Some(from);
                     self.admitted.insert(from);
@@ -333,8 +334,9 @@ impl<'a> Wire<'a> {
             // Only the slot's admitted publisher, with the slot's token, acts
             // for it; a predecessor's leftovers are stale, anything else forged.
             let admitted = self.procs.get(slot).is_some_and(|p| p.publisher == Some(from));
-            if !admitted || c.token != self.secret.token(slot) {
-                if !self.admitted.contains(&from) || c.token != self.secret.token(slot) {
+            let token = self.tokens.get(slot) == Some(&c.token);
+            if !admitted || !token {
+                if !self.admitted.contains(&from) || !token {
                     self.tally.rejected += 1;
                 }
                 continue;
