@@ -162,6 +162,11 @@ fn bad_configs_get_file_line_column_and_exit_2() {
         // Issue 11: non-finite numbers were accepted.
         (format!("{SMALL}\n[init]\ncentre = [nan, nan]\n"), ":10:10:", "finite numbers"),
         (format!("{SMALL}\n[init]\ncentre = [inf, 0.0]\n"), ":10:10:", "finite numbers"),
+        // Issue 12: where the interpretations start.
+        (format!("{SMALL}\n[init]\ninterpretation = \"mine\"\n"), ":10:18:", "\"own\""),
+        (format!("{SMALL}\n[init]\ninterpretation = \"common\"\nshape_at = [nan, 1.0]\n"), ":11:12:", "two finite"),
+        (format!("{SMALL}\n[init]\ninterpretation = \"common\"\nshape_at = [1.0]\n"), ":11:12:", "two finite"),
+        (format!("{SMALL}\n[init]\ninterpretation = \"own\"\nshape_at = [1.0, 2.0]\n"), ":11:12:", "needs"),
         (
             format!(
                 "{SMALL}negotiation = \"time-varying\"\n[reference]\ninformed = 0.5\nkind = \"waypoints\"\npoints = [[0.0, 0.0, 0.0], [nan, 1.0, 1.0]]\n"

@@ -164,6 +164,24 @@ fn run_and_sim_agree_to_the_bit() {
     }
 }
 
+/// A common start (`[init] interpretation = "common"`) reaches every robot
+/// process through its spec, to the bit: the default (the initial cluster's
+/// centroid, not a short decimal) and a given place.
+#[test]
+fn run_and_sim_agree_from_a_common_start() {
+    for init in ["interpretation = \"common\"\n", "interpretation = \"common\"\nshape_at = [0.3, -1.7]\n"] {
+        let (_d, cfg) = config("triangle.toml", &format!("[init]\n{init}"));
+        let c = cfg.to_str().unwrap();
+        let (v, pid) = run_json(&["run", c, "--json", "--duration", "3", "--robots", "16"]);
+        assert_eq!(v["deadline_misses"], 0, "{init}: {v}");
+        assert_clean(&v, pid);
+        let sim = sim_checksum(&cfg, &["--duration", "3", "--robots", "16"]);
+        assert_eq!(v["checksum"].as_str().unwrap(), sim, "{init}: run and sim differ");
+        let own = sim_checksum(&config("triangle.toml", "").1, &["--duration", "3", "--robots", "16"]);
+        assert_ne!(sim, own, "{init}: the common start made no difference");
+    }
+}
+
 #[test]
 fn a_crashing_robot_is_noticed_and_the_run_goes_on() {
     let (_d, cfg) = config("triangle.toml", "");

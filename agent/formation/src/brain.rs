@@ -20,6 +20,10 @@ pub struct Params {
     pub protocol: Protocol,
     /// Initial heading interpretation φ_c(t0).
     pub initial_heading: f64,
+    /// Initial position interpretation p_c(t0) when every robot starts from
+    /// the same one (`[init] interpretation = "common"`); `None`: each robot
+    /// starts from its own position, as the paper's eq. (2) case does.
+    pub initial_position: Option<[f64; 2]>,
 }
 
 impl Default for Params {
@@ -34,6 +38,7 @@ impl Default for Params {
             kappa4: 1.0,
             protocol: Protocol::Stationary,
             initial_heading: 0.0,
+            initial_position: None,
         }
     }
 }
@@ -80,10 +85,11 @@ fn rot90(x: [f64; 2]) -> [f64; 2] {
 impl Behaviour for FormationBrain {
     fn act(&mut self, s: &Sense) -> Command {
         let prm = &self.params;
-        // The interpretation starts at the robot's own position (also for a
-        // robot that joins mid-run), heading as configured, at rest.
-        let me =
-            *self.state.get_or_insert(Interpretation { p: s.position, phi: prm.initial_heading, ..Default::default() });
+        // The interpretation starts at the robot's own position, or at the
+        // common one every robot is told (also for a robot that joins
+        // mid-run), heading as configured, at rest.
+        let p0 = prm.initial_position.unwrap_or(s.position);
+        let me = *self.state.get_or_insert(Interpretation { p: p0, phi: prm.initial_heading, ..Default::default() });
 
         self.scratch.clear();
         self.scratch.extend(s.neighbours.iter().filter(|n| n.has_payload != 0).map(|n| decode(&n.payload)));
@@ -155,5 +161,11 @@ mod tests {
         // The neighbour had no payload yet, so no negotiation happened.
         assert_eq!(decode(&c.payload).p, [5.0, 5.0]);
         assert!(c.accel.iter().all(|a| a.is_finite()));
+
+        // Told a common start, it starts there instead.
+        let prm = Params { initial_position: Some([-1.5, 0.25]), ..Params::default() };
+        let mut b = FormationBrain::new(prm, b.shapes.clone());
+        assert_eq!(decode(&b.act(&s).payload).p, [-1.5, 0.25]);
+        assert_eq!(b.interpretation().unwrap().p, [-1.5, 0.25]);
     }
 }

@@ -21,6 +21,10 @@ pub struct RobotSpec {
     pub kappa4: f64,
     pub time_varying: bool,
     pub gray_levels: u32,
+    /// Where every robot's interpretation of the shape's position starts
+    /// (`[init] interpretation = "common"`, resolved by the supervisor), or
+    /// `None`: at the robot's own position.
+    pub shape_at: Option<[f64; 2]>,
     /// The shapes in target order, rows top to bottom as `#`/`.` text.
     pub shapes: Vec<Vec<String>>,
 }
@@ -49,6 +53,7 @@ impl RobotSpec {
             kappa4: params.kappa4,
             time_varying: params.protocol == Protocol::TimeVarying,
             gray_levels,
+            shape_at: params.initial_position,
             shapes,
         }
     }
@@ -65,6 +70,7 @@ impl RobotSpec {
             kappa4: self.kappa4,
             protocol: if self.time_varying { Protocol::TimeVarying } else { Protocol::Stationary },
             initial_heading,
+            initial_position: self.shape_at,
         }
     }
 
@@ -95,5 +101,14 @@ mod tests {
         assert_eq!(back.params(0.0), Params::default());
         let shapes = back.gray_shapes().unwrap();
         assert_eq!(shapes[0].xi, GrayShape::new(&g, 4).xi);
+
+        // A common start crosses to the robot to the bit.
+        let at = [0.1 + 0.2, -1.0 / 3.0];
+        let prm = Params { initial_position: Some(at), initial_heading: 0.7, ..Params::default() };
+        let spec = RobotSpec::new(&prm, 4, std::slice::from_ref(&g));
+        let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+        let got = back.params(0.7).initial_position.unwrap();
+        assert_eq!(got.map(f64::to_bits), at.map(f64::to_bits));
+        assert_eq!(back.params(0.7), prm);
     }
 }

@@ -169,7 +169,7 @@ fn simulate(
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
-    let (mut swarm, _) = initial_swarm(exp);
+    let mut swarm = initial_swarm(exp).swarm;
     let mut wire = Wire::new(&ports, &waitset, &wakes, &control_only, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
     // A stop while the robots start (SIGINT) ends the run in order.

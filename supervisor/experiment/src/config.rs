@@ -5,6 +5,8 @@
 
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
+use init::{InitSection, check_init};
+pub use init::{InitialHeading, InitialInterpretation};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -12,6 +14,8 @@ use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
 use swarm_formation::negotiation::{Gains, Protocol};
 use swarm_formation::{BinaryGrid, GrayShape, Params};
+
+mod init;
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -169,33 +173,6 @@ struct SwitchSection {
     shape: String,
 }
 
-#[derive(Deserialize, Debug, Clone, Default)]
-#[serde(deny_unknown_fields)]
-struct InitSection {
-    pitch: Option<f64>,
-    jitter: Option<f64>,
-    #[serde(default)]
-    centre: [f64; 2],
-    /// Initial heading interpretations: one angle for all, rad (default 0, as
-    /// in the paper's flights), or `"random"` (uniform, shifted to zero mean).
-    heading: Option<HeadingInit>,
-}
-
-#[derive(Deserialize, Debug, Clone)]
-#[serde(untagged)]
-enum HeadingInit {
-    Angle(f64),
-    Word(String),
-}
-
-/// How the robots' heading interpretations start.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
-pub enum InitialHeading {
-    /// Uniform in [0, 2π), shifted so the mean is zero.
-    Random,
-    Fixed(f64),
-}
-
 fn d_dt() -> f64 {
     0.01
 }
@@ -286,6 +263,9 @@ pub struct Experiment {
     pub init_jitter: f64,
     pub init_centre: [f64; 2],
     pub init_heading: InitialHeading,
+    /// Where the position interpretations start; resolved into
+    /// `Params::initial_position` by `start::start`.
+    pub init_interpretation: InitialInterpretation,
     pub params: Params,
     pub gray_levels: u32,
     pub shape_files: Vec<PathBuf>,
@@ -542,31 +522,6 @@ fn check_runtime(
     })
 }
 
-/// The `[init]` section: the initial cluster's pitch and jitter, and how
-/// the heading interpretations start.
-fn check_init(ck: &Checker, init: &InitSection, r_sense: f64) -> Result<(f64, f64, InitialHeading), InputError> {
-    let pitch = match init.pitch {
-        Some(p) => ck.positive(&["init", "pitch"], p)?,
-        None => r_sense / (1.5 * 2f64.sqrt()),
-    };
-    let init_heading = match &init.heading {
-        None => InitialHeading::Fixed(0.0),
-        Some(HeadingInit::Angle(a)) if a.is_finite() => InitialHeading::Fixed(*a),
-        Some(HeadingInit::Word(w)) if w == "random" => InitialHeading::Random,
-        Some(_) => {
-            return Err(ck.err(&["init", "heading"], "`init.heading` is \"random\" or an angle in radians"));
-        }
-    };
-    let jitter = init.jitter.unwrap_or(0.18);
-    if !(0.0..0.5).contains(&jitter) {
-        return Err(ck.err(&["init", "jitter"], "`init.jitter` is a share of the pitch, in [0, 0.5)"));
-    }
-    if init.centre.iter().any(|x| !x.is_finite()) {
-        return Err(ck.err(&["init", "centre"], "`init.centre` must hold finite numbers (no nan or inf)"));
-    }
-    Ok((pitch, jitter, init_heading))
-}
-
 /// The formation's gains and grid settings, checked.
 fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError> {
     let gains = Gains {
@@ -663,7 +618,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
 
     let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
 
-    let (pitch, jitter, init_heading) = check_init(&ck, &file.init, r_sense)?;
+    let init = check_init(&ck, &file.init, r_sense)?;
     let params = Params {
         r_sense,
         r_avoid,
@@ -674,6 +629,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         kappa4: fm.kappa4,
         protocol,
         initial_heading: 0.0,
+        initial_position: None,
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
     let max_robots = runtime.max_robots;
@@ -712,10 +668,11 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         r_body,
         limits: Limits { max_speed, max_accel },
         max_neighbours: rb.max_neighbours as usize,
-        init_pitch: pitch,
-        init_jitter: jitter,
+        init_pitch: init.pitch,
+        init_jitter: init.jitter,
         init_centre: file.init.centre,
-        init_heading,
+        init_heading: init.heading,
+        init_interpretation: init.interpretation,
         params,
         gray_levels: fm.gray_levels as u32,
         shape_files,
@@ -794,6 +751,43 @@ mod tests {
 
         let e = parse_str(&format!("{OK}[[switch]]\n")).unwrap_err();
         assert!(e.line.is_some(), "{e}");
+    }
+
+    #[test]
+    fn interpretations_start_own_or_common() {
+        assert_eq!(parse_str(OK).unwrap().init_interpretation, InitialInterpretation::Own);
+        let own = parse_str(&format!("{OK}[init]\ninterpretation = \"own\"\n")).unwrap();
+        assert_eq!(own.init_interpretation, InitialInterpretation::Own);
+        let common = parse_str(&format!("{OK}[init]\ninterpretation = \"common\"\n")).unwrap();
+        assert_eq!(common.init_interpretation, InitialInterpretation::Common(None));
+        let at = parse_str(&format!("{OK}[init]\ninterpretation = \"common\"\nshape_at = [1.5, -2]\n")).unwrap();
+        assert_eq!(at.init_interpretation, InitialInterpretation::Common(Some([1.5, -2.0])));
+        // The resolved start is left to `start`: the parameters say "own".
+        assert_eq!(at.params.initial_position, None);
+    }
+
+    #[test]
+    fn bad_interpretations_are_located() {
+        let cases = [
+            ("interpretation = \"mine\"\n", (8, 18), "`init.interpretation` is \"own\""),
+            ("interpretation = \"Common\"\n", (8, 18), "got \"Common\""),
+            ("interpretation = \"common\"\nshape_at = [1.0]\n", (9, 12), "two finite numbers, got [1.0]"),
+            ("interpretation = \"common\"\nshape_at = [1.0, 2.0, 3.0]\n", (9, 12), "two finite numbers"),
+            ("interpretation = \"common\"\nshape_at = [nan, 0.0]\n", (9, 12), "two finite numbers"),
+            ("interpretation = \"common\"\nshape_at = [0.0, -inf]\n", (9, 12), "two finite numbers"),
+            ("interpretation = \"common\"\nshape_at = [\"a\", 0.0]\n", (9, 12), "two finite numbers"),
+            ("interpretation = \"common\"\nshape_at = 3.0\n", (9, 12), "two finite numbers"),
+            ("interpretation = \"own\"\nshape_at = [1.0, 2.0]\n", (9, 12), "needs `init.interpretation = \"common\"`"),
+            ("shape_at = [1.0, 2.0]\n", (8, 12), "needs `init.interpretation = \"common\"`"),
+        ];
+        for (init, (line, column), what) in cases {
+            let e = parse_str(&format!("{OK}[init]\n{init}")).unwrap_err();
+            assert_eq!((e.line, e.column), (Some(line), Some(column)), "{init}: {e}");
+            assert!(e.message.contains(what), "{init}: {e}");
+        }
+        // Not a string at all: toml's type error, located.
+        let e = parse_str(&format!("{OK}[init]\ninterpretation = 1\n")).unwrap_err();
+        assert_eq!(e.line, Some(8), "{e}");
     }
 
     #[test]

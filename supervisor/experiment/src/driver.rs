@@ -427,7 +427,7 @@ mod driver_tests {
     use crate::in_process::Emulated;
     use crate::observer::Observer;
     use crate::scenario::{Bounds, parse};
-    use crate::start::{brain, initial_swarm};
+    use crate::start::{Initial, brain, initial_swarm};
     use std::path::Path;
     use swarm_core::tick::{InProcess, Swarm};
 
@@ -446,9 +446,9 @@ mod driver_tests {
     /// Runs `scenario` on the in-process executor through the run loop.
     fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driven, Swarm) {
         let exp = experiment(robots, seconds, scenario);
-        let (mut swarm, headings) = initial_swarm(&exp);
-        let brains = headings.iter().map(|&h| brain(&exp, h)).collect();
-        let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp };
+        let Initial { mut swarm, headings, shape_at } = initial_swarm(&exp);
+        let brains = headings.iter().map(|&h| brain(&exp, shape_at, h)).collect();
+        let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp, shape_at };
         let mut obs = Observer::new(&exp);
         let started = std::time::Instant::now();
         let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut obs, started, |_| {});

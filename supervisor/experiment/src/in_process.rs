@@ -4,7 +4,7 @@ use crate::config::Experiment;
 use crate::drive::{Driven, Executor, drive};
 use crate::driver::Processes;
 use crate::observer::{Observer, Outcome, Recorder};
-use crate::start::{brain, initial_swarm};
+use crate::start::{Initial, brain, initial_swarm};
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
 use swarm_formation::FormationBrain;
@@ -15,6 +15,8 @@ use swarm_formation::FormationBrain;
 pub struct Emulated<'a> {
     pub exchange: InProcess<FormationBrain>,
     pub exp: &'a Experiment,
+    /// The run's common start, told to every brain (also a joining one).
+    pub shape_at: Option<[f64; 2]>,
 }
 
 impl Exchange for Emulated<'_> {
@@ -35,7 +37,7 @@ impl Exchange for Emulated<'_> {
 
 impl Processes for Emulated<'_> {
     fn added(&mut self, slot: usize, heading: f64) {
-        self.exchange.put(slot, brain(self.exp, heading));
+        self.exchange.put(slot, brain(self.exp, self.shape_at, heading));
     }
     fn killed(&mut self, slot: usize, _: usize) {
         self.exchange.drop_brain(slot);
@@ -44,7 +46,7 @@ impl Processes for Emulated<'_> {
         self.exchange.drop_brain(slot);
     }
     fn restarted(&mut self, slot: usize, heading: f64, _: usize) {
-        self.exchange.put(slot, brain(self.exp, heading));
+        self.exchange.put(slot, brain(self.exp, self.shape_at, heading));
     }
     fn frozen(&mut self, _: usize, _: usize) {}
     fn thawed(&mut self, _: usize) {}
@@ -74,9 +76,9 @@ pub fn simulate_recorded(
 
 fn run_in_process(exp: &Experiment, mut obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
-    let (mut swarm, headings) = initial_swarm(exp);
-    let brains = headings.iter().map(|&h| brain(exp, h)).collect();
-    let mut exec = Emulated { exchange: InProcess::new(brains), exp };
+    let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
+    let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
+    let mut exec = Emulated { exchange: InProcess::new(brains), exp, shape_at };
     let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut obs, started, progress);
     let samples = std::mem::take(&mut obs.samples);
     (Outcome { summary, samples, world: swarm.world, broadcasts: swarm.broadcasts }, obs)

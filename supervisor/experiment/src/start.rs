@@ -1,6 +1,6 @@
 //! The start of a run from its seed: what both executors begin with.
 
-use crate::config::{Experiment, InitialHeading, Missing};
+use crate::config::{Experiment, InitialHeading, InitialInterpretation, Missing};
 use swarm_core::SimSetup;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
@@ -8,12 +8,17 @@ use swarm_core::world::{World, cluster};
 use swarm_formation::{FormationBrain, Params};
 
 /// The executor-independent start of a run, from its seed: tick rules, the
-/// initial world, and each robot's initial heading interpretation. Both
-/// executors start from exactly this.
+/// initial world, each robot's initial heading interpretation and the common
+/// initial position interpretation, if any. Both executors start from exactly
+/// this.
 pub struct Start {
     pub setup: SimSetup,
     pub world: World,
     pub headings: Vec<f64>,
+    /// Where every robot's interpretation of the shape's position starts
+    /// (`[init] interpretation = "common"`), or `None`: at its own position.
+    /// Robots that join later are told the same.
+    pub shape_at: Option<[f64; 2]>,
 }
 
 pub fn start(exp: &Experiment) -> Start {
@@ -44,6 +49,11 @@ pub fn start(exp: &Experiment) -> Start {
             h.into_iter().map(|a| a - mean).collect()
         }
     };
+    let shape_at = match exp.init_interpretation {
+        InitialInterpretation::Own => None,
+        InitialInterpretation::Common(Some(at)) => Some(at),
+        InitialInterpretation::Common(None) => Some(centroid(&positions)),
+    };
     let setup = SimSetup {
         dt: exp.dt,
         limits: exp.limits,
@@ -55,19 +65,72 @@ pub fn start(exp: &Experiment) -> Start {
         reference: exp.reference.clone(),
         targets: exp.targets.clone(),
     };
-    Start { setup, world: World::new(positions), headings }
+    Start { setup, world: World::new(positions), headings, shape_at }
 }
 
-/// A fresh brain, as every robot starts, with its initial heading.
-pub fn brain(exp: &Experiment, heading: f64) -> FormationBrain {
-    FormationBrain::new(Params { initial_heading: heading, ..exp.params }, exp.shapes.clone())
+/// The mean of the initial positions, summed in slot order.
+fn centroid(positions: &[[f64; 2]]) -> [f64; 2] {
+    let n = positions.len().max(1) as f64;
+    let sum = positions.iter().fold([0.0; 2], |s, p| [s[0] + p[0], s[1] + p[1]]);
+    [sum[0] / n, sum[1] / n]
 }
 
-/// The swarm at tick 0 of `exp`, and its initial heading interpretations:
-/// what both executors start from.
-pub fn initial_swarm(exp: &Experiment) -> (Swarm, Vec<f64>) {
-    let Start { setup, world, headings } = start(exp);
+/// The parameters every robot is told: the experiment's, with the common
+/// start (`Start::shape_at`) resolved.
+pub fn robot_params(exp: &Experiment, shape_at: Option<[f64; 2]>) -> Params {
+    Params { initial_position: shape_at, ..exp.params }
+}
+
+/// A fresh brain, as every robot starts, with its initial heading and the
+/// run's common start, if any.
+pub fn brain(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> FormationBrain {
+    FormationBrain::new(Params { initial_heading: heading, ..robot_params(exp, shape_at) }, exp.shapes.clone())
+}
+
+/// What both executors start from: the swarm at tick 0 of `exp`, its initial
+/// heading interpretations and the common start, if any.
+pub struct Initial {
+    pub swarm: Swarm,
+    pub headings: Vec<f64>,
+    pub shape_at: Option<[f64; 2]>,
+}
+
+/// The swarm at tick 0 of `exp`, with what its brains start from.
+pub fn initial_swarm(exp: &Experiment) -> Initial {
+    let Start { setup, world, headings, shape_at } = start(exp);
     let mut swarm = Swarm::new(setup, world, exp.seed);
     swarm.hold = exp.runtime.missing == Missing::Hold;
-    (swarm, headings)
+    Initial { swarm, headings, shape_at }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Overrides, parse};
+    use std::path::Path;
+
+    fn experiment(init: &str) -> Experiment {
+        let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+        let src = format!(
+            "[run]\nrobots = 20\nduration = 1.0\nseed = 3\n[formation]\nshape = \"../shapes/triangle.txt\"\n[init]\ncentre = [4.0, -1.0]\n{init}"
+        );
+        parse(&cfg, &src, &Overrides::default()).unwrap()
+    }
+
+    #[test]
+    fn the_common_start_is_the_clusters_centroid_or_the_given_place() {
+        assert_eq!(start(&experiment("")).shape_at, None);
+        let st = start(&experiment("interpretation = \"common\"\n"));
+        let n = st.world.len() as f64;
+        let mean = |k: usize| st.world.position.iter().map(|p| p[k]).sum::<f64>() / n;
+        let at = st.shape_at.unwrap();
+        assert!((at[0] - mean(0)).abs() < 1e-12 && (at[1] - mean(1)).abs() < 1e-12, "{at:?}");
+        assert!((at[0] - 4.0).abs() < 3.0 && (at[1] + 1.0).abs() < 3.0, "near the cluster's centre: {at:?}");
+        let given = start(&experiment("interpretation = \"common\"\nshape_at = [7.0, 8.5]\n"));
+        assert_eq!(given.shape_at, Some([7.0, 8.5]));
+        // Same seed, same start, to the bit; and the brains are told it.
+        assert_eq!(start(&experiment("interpretation = \"common\"\n")).shape_at, st.shape_at);
+        let exp = experiment("interpretation = \"common\"\n");
+        assert_eq!(robot_params(&exp, st.shape_at).initial_position, st.shape_at);
+    }
 }

@@ -27,7 +27,7 @@ use swarm_experiment::config::{Experiment, MAX_ROBOTS};
 use swarm_experiment::error::InputError;
 use swarm_experiment::observer::Summary;
 use swarm_experiment::scenario::Action;
-use swarm_experiment::start::start;
+use swarm_experiment::start::{robot_params, start};
 use swarm_formation::spec::RobotSpec;
 use swarm_physics::PhysicsReport;
 use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, Secret, sys};
@@ -214,8 +214,11 @@ struct Run<'a> {
 impl Run<'_> {
     fn supervise(&self, signals: Signals) -> Result<RunSummary, RunError> {
         let Run { exp, ns, files, .. } = *self;
-        let headings = start(exp).headings;
-        let spec = RobotSpec::new(&exp.params, exp.gray_levels, &exp.grids);
+        // Every robot is told the same spec: the parameters, the shapes and
+        // the common start, if any (so a joining robot is told it too).
+        let begin = start(exp);
+        let headings = begin.headings;
+        let spec = RobotSpec::new(&robot_params(exp, begin.shape_at), exp.gray_levels, &exp.grids);
         let spec_path = files.join("robot.json");
         transport::create_private(&spec_path)
             .and_then(|mut f| {
