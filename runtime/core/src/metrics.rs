@@ -10,7 +10,9 @@ pub struct SwarmStats {
     /// Smallest distance between two live robots within sensing range, m
     /// (`None` when no robot senses another).
     pub min_distance: Option<f64>,
-    /// Σ (d_i − mean d)², d_i the nearest-neighbour distance (r_sense if none).
+    /// Σ (d_i − mean d)², d_i the nearest-neighbour distance within r_sense
+    /// (r_sense if none): a sum over robots, not normalised by n. This is the
+    /// authors' M3 ("dist_var", Fcn_GetPerformMetric.m of Sun et al. 2023).
     pub uniformity: f64,
     /// `uniformity / n`.
     pub uniformity_mean: f64,
@@ -96,6 +98,31 @@ mod tests {
         // d = 1, 1, 2.5: mean 1.5, Σ = 0.25 + 0.25 + 1 = 1.5.
         assert!((s.uniformity - 1.5).abs() < 1e-12);
         assert!((s.uniformity_mean - 0.5).abs() < 1e-12);
+    }
+
+    /// The authors' M3 (Fcn_GetPerformMetric.m, Sun et al. 2023) from
+    /// positions, through the real neighbourhood build: robots at x = 0, 1, 3
+    /// and 10 on a line, r_sense = 2.5. Nearest neighbours within r_sense:
+    /// 1, 1, 2, and none for the robot at 10, which counts r_sense = 2.5.
+    /// Mean 6.5 / 4 = 1.625; deviations −0.625, −0.625, 0.375, 0.875;
+    /// Σ squares = 0.390625 + 0.390625 + 0.140625 + 0.765625 = 1.6875
+    /// (a sum, not a mean); per robot 1.6875 / 4 = 0.421875. All dyadic, so exact.
+    #[test]
+    fn uniformity_is_the_authors_sum_from_positions() {
+        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [10.0, 0.0]]);
+        let mut medium = crate::medium::Medium::new(2.5, 1000);
+        let mut hoods = crate::medium::Neighbourhoods::default();
+        hoods.build(&w, &mut medium, 0.2);
+        assert_eq!(hoods.nearest, vec![Some(1.0), Some(1.0), Some(2.0), None]);
+        let s = swarm_stats(&w, &hoods.nearest, 2.5);
+        assert_eq!(s.uniformity, 1.6875);
+        assert_eq!(s.uniformity_mean, 0.421875);
+        // A unit square: every nearest neighbour at 1 (the diagonal √2 is not
+        // the nearest), so the distribution is perfectly even.
+        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]);
+        hoods.build(&w, &mut medium, 0.2);
+        assert_eq!(hoods.nearest, vec![Some(1.0); 4]);
+        assert_eq!(swarm_stats(&w, &hoods.nearest, 2.5).uniformity, 0.0);
     }
 
     #[test]
