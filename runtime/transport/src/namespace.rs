@@ -129,11 +129,6 @@ impl Namespace {
         PathBuf::from(format!("{}.files", self.root.display()))
     }
 
-    /// The supervisor pid encoded in the namespace's name.
-    pub fn owner(&self) -> Option<u32> {
-        self.prefix.strip_prefix("sw")?.split('x').next()?.parse().ok()
-    }
-
     /// The iceoryx2 config of this namespace, with the automatic dead-node
     /// scans off (they make every process's start O(N), the swarm's O(N²)):
     /// dead robots are cleaned explicitly when the supervisor reports them.
@@ -293,7 +288,7 @@ mod tests {
     fn namespace_names_its_owner() {
         let runs = scratch("owner");
         let (ns, lease) = Namespace::create(&runs, 4242).unwrap();
-        assert_eq!(ns.owner(), Some(4242));
+        assert!(ns.prefix.starts_with("sw4242x"), "the tag names its supervisor: {}", ns.prefix);
         assert!(ns.prefix.ends_with('_'));
         assert!(ns.config().is_ok());
         for dir in [&runs, &ns.root, &ns.files()] {
