@@ -162,6 +162,11 @@ fn bad_configs_get_file_line_column_and_exit_2() {
         // Issue 11: non-finite numbers were accepted.
         (format!("{SMALL}\n[init]\ncentre = [nan, nan]\n"), ":10:10:", "finite numbers"),
         (format!("{SMALL}\n[init]\ncentre = [inf, 0.0]\n"), ":10:10:", "finite numbers"),
+        // Issue 12: the exploration option and its gain.
+        (format!("{SMALL}explore_gain = -1.0\n"), ":8:16:", "finite number >= 0"),
+        (format!("{SMALL}explore_gain = nan\n"), ":8:16:", "finite number >= 0"),
+        (format!("{SMALL}explore = 1\n"), ":8:11:", "invalid type"),
+        (format!("{SMALL}explore_rate = 1.0\n"), ":8:1:", "unknown field `explore_rate`"),
         // Issue 12: where the interpretations start.
         (format!("{SMALL}\n[init]\ninterpretation = \"mine\"\n"), ":10:18:", "\"own\""),
         (format!("{SMALL}\n[init]\ninterpretation = \"common\"\nshape_at = [nan, 1.0]\n"), ":11:12:", "two finite"),

@@ -164,6 +164,25 @@ fn run_and_sim_agree_to_the_bit() {
     }
 }
 
+/// `[formation] explore = true` (and its gain) reaches every robot process
+/// through its spec: `swarm run` agents explore exactly as `swarm sim` does.
+#[test]
+fn run_and_sim_agree_with_exploration() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("[formation]\n"), "triangle.toml has a [formation] section");
+    std::fs::write(&cfg, text.replacen("[formation]\n", "[formation]\nexplore = true\nexplore_gain = 21.5\n", 1))
+        .unwrap();
+    let c = cfg.to_str().unwrap();
+    let (v, pid) = run_json(&["run", c, "--json", "--duration", "3", "--robots", "16"]);
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_clean(&v, pid);
+    let sim = sim_checksum(&cfg, &["--duration", "3", "--robots", "16"]);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ with exploration");
+    let plain = sim_checksum(&config("triangle.toml", "").1, &["--duration", "3", "--robots", "16"]);
+    assert_ne!(sim, plain, "exploration made no difference");
+}
+
 /// A common start (`[init] interpretation = "common"`) reaches every robot
 /// process through its spec, to the bit: the default (the initial cluster's
 /// centroid, not a short decimal) and a given place.

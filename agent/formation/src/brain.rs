@@ -24,7 +24,15 @@ pub struct Params {
     /// the same one (`[init] interpretation = "common"`); `None`: each robot
     /// starts from its own position, as the paper's eq. (2) case does.
     pub initial_position: Option<[f64; 2]>,
+    /// Adds the mean-shift exploration term (`[formation] explore`, beyond
+    /// the paper; off by default: the paper's law).
+    pub explore: bool,
+    /// Its gain (`[formation] explore_gain`).
+    pub explore_gain: f64,
 }
+
+/// The default `explore_gain`.
+pub const EXPLORE_GAIN: f64 = 25.0;
 
 impl Default for Params {
     fn default() -> Params {
@@ -39,6 +47,8 @@ impl Default for Params {
             protocol: Protocol::Stationary,
             initial_heading: 0.0,
             initial_position: None,
+            explore: false,
+            explore_gain: EXPLORE_GAIN,
         }
     }
 }
@@ -64,12 +74,13 @@ pub struct FormationBrain {
     shapes: Arc<Vec<GrayShape>>,
     state: Option<Interpretation>,
     scratch: Vec<Interpretation>,
+    occupied: Vec<bool>,
 }
 
 impl FormationBrain {
     pub fn new(params: Params, shapes: Arc<Vec<GrayShape>>) -> FormationBrain {
         assert!(!shapes.is_empty(), "a formation brain needs at least one shape");
-        FormationBrain { params, shapes, state: None, scratch: Vec::new() }
+        FormationBrain { params, shapes, state: None, scratch: Vec::new(), occupied: Vec::new() }
     }
 
     pub fn interpretation(&self) -> Option<&Interpretation> {
@@ -124,7 +135,16 @@ impl Behaviour for FormationBrain {
         let dv_hat = [me.dv[0] + me.dw * jr[0] - w2 * r[0], me.dv[1] + me.dw * jr[1] - w2 * r[1]];
         let f_align = forces::aligning(v, s.neighbours.iter().map(|n| &n.velocity), v_hat, dv_hat, prm.kappa4);
 
-        let accel = [f_form[0] + f_stab[0] + f_avoid[0] + f_align[0], f_form[1] + f_stab[1] + f_avoid[1] + f_align[1]];
+        let mut accel =
+            [f_form[0] + f_stab[0] + f_avoid[0] + f_align[0], f_form[1] + f_stab[1] + f_avoid[1] + f_align[1]];
+        if prm.explore {
+            // Occupied: within r_avoid / 2 of a neighbour, at least one cell
+            // (the authors' choice, r_avoid / 2 ≥ 2 r_body here).
+            let occupy = ((prm.r_avoid / 2.0 / cell).floor() as i64).max(1);
+            let others = s.neighbours.iter().map(|n| &n.position);
+            let f = forces::exploring(shape, &pl, p, others, prm.r_sense, occupy, prm.explore_gain, &mut self.occupied);
+            accel = [accel[0] + f[0], accel[1] + f[1]];
+        }
         Command { accel, payload: encode(&me) }
     }
 }

@@ -154,6 +154,72 @@ pub fn aligning<'a>(
     f
 }
 
+/// The mean-shift exploration term (Sun et al., Nat. Commun. 2023, beyond this
+/// paper's law): `gain` (m − p_i), m the mean of the *unoccupied* black cells
+/// whose centres lie within `r_sense`, each weighted by ψ(d / r_sense). A cell
+/// is occupied when it lies within `occupy` cells (Chebyshev) of a
+/// neighbour's cell, as the authors mark it; the robot's own body does not
+/// count. Zero when no cell qualifies. `scratch` is the occupancy window,
+/// reused across calls.
+#[allow(clippy::too_many_arguments)]
+pub fn exploring<'a>(
+    shape: &GrayShape,
+    pl: &Placement,
+    p: [f64; 2],
+    others: impl Iterator<Item = &'a [f64; 2]>,
+    r_sense: f64,
+    occupy: i64,
+    gain: f64,
+    scratch: &mut Vec<bool>,
+) -> [f64; 2] {
+    let q = pl.to_cells(p);
+    let r = r_sense / pl.cell;
+    let (xs, ys) = (span(q[0], r, shape.width), span(q[1], r, shape.height));
+    if xs.is_empty() || ys.is_empty() {
+        return [0.0; 2];
+    }
+    let (x0, y0) = (*xs.start(), *ys.start());
+    let w = (xs.end() - x0 + 1) as usize;
+    let h = (ys.end() - y0 + 1) as usize;
+    scratch.clear();
+    scratch.resize(w * h, false);
+    for o in others {
+        let (cx, cy) = pl.cell_of(*o);
+        let lx = (cx - occupy).max(x0);
+        let hx = (cx + occupy).min(*xs.end());
+        let ly = (cy - occupy).max(y0);
+        let hy = (cy + occupy).min(*ys.end());
+        for y in ly..=hy {
+            for x in lx..=hx {
+                scratch[(y - y0) as usize * w + (x - x0) as usize] = true;
+            }
+        }
+    }
+    let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+    for y in ys {
+        let dy2 = (y as f64 - q[1]).powi(2);
+        for x in xs.clone() {
+            if scratch[(y - y0) as usize * w + (x - x0) as usize]
+                || shape.xi[y as usize * shape.width + x as usize] != 0.0
+            {
+                continue;
+            }
+            let d = ((x as f64 - q[0]).powi(2) + dy2).sqrt();
+            let k = psi(d / r);
+            if k > 0.0 {
+                sx += k * x as f64;
+                sy += k * y as f64;
+                sw += k;
+            }
+        }
+    }
+    if sw == 0.0 {
+        return [0.0; 2];
+    }
+    let m = pl.to_world([sx / sw, sy / sw]);
+    [gain * (m[0] - p[0]), gain * (m[1] - p[1])]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -260,5 +326,23 @@ mod tests {
         assert_eq!(f, [-2.0, 0.0]);
         let f = aligning([0.0, 0.0], [].iter(), [0.5, 0.0], [0.0, 0.1], 2.0);
         assert_eq!(f, [1.0, 0.1]);
+    }
+
+    #[test]
+    fn exploring_pulls_towards_unoccupied_black_cells() {
+        let g = shape("#########\n#########\n#########\n", 2);
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let mut scratch = Vec::new();
+        // Nobody around, in the middle of a symmetric bar: no pull.
+        let f = exploring(&g, &pl, [0.0, 0.0], [].iter(), 2.5, 1, 5.0, &mut scratch);
+        assert!(f[0].abs() < 1e-9 && f[1].abs() < 1e-9, "{f:?}");
+        // A neighbour on the left occupies cells there: pulled right.
+        let f = exploring(&g, &pl, [0.0, 0.0], [[-2.0, 0.0]].iter(), 2.5, 1, 5.0, &mut scratch);
+        assert!(f[0] > 0.0 && f[1].abs() < 1e-9, "{f:?}");
+        // Every cell in range occupied: nothing to explore.
+        let all: Vec<[f64; 2]> = (-3..=3).map(|x| [x as f64, 0.0]).collect();
+        assert_eq!(exploring(&g, &pl, [0.0, 0.0], all.iter(), 2.5, 1, 5.0, &mut scratch), [0.0, 0.0]);
+        // Zero gain: zero term.
+        assert_eq!(exploring(&g, &pl, [0.0, 0.0], [[-2.0, 0.0]].iter(), 2.5, 1, 0.0, &mut scratch), [0.0, 0.0]);
     }
 }

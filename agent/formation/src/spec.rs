@@ -25,8 +25,17 @@ pub struct RobotSpec {
     /// (`[init] interpretation = "common"`, resolved by the supervisor), or
     /// `None`: at the robot's own position.
     pub shape_at: Option<[f64; 2]>,
+    /// The mean-shift exploration term (`[formation] explore`) and its gain.
+    #[serde(default)]
+    pub explore: bool,
+    #[serde(default = "explore_gain")]
+    pub explore_gain: f64,
     /// The shapes in target order, rows top to bottom as `#`/`.` text.
     pub shapes: Vec<Vec<String>>,
+}
+
+fn explore_gain() -> f64 {
+    crate::brain::EXPLORE_GAIN
 }
 
 impl RobotSpec {
@@ -54,6 +63,8 @@ impl RobotSpec {
             time_varying: params.protocol == Protocol::TimeVarying,
             gray_levels,
             shape_at: params.initial_position,
+            explore: params.explore,
+            explore_gain: params.explore_gain,
             shapes,
         }
     }
@@ -71,6 +82,8 @@ impl RobotSpec {
             protocol: if self.time_varying { Protocol::TimeVarying } else { Protocol::Stationary },
             initial_heading,
             initial_position: self.shape_at,
+            explore: self.explore,
+            explore_gain: self.explore_gain,
         }
     }
 
@@ -110,5 +123,11 @@ mod tests {
         let got = back.params(0.7).initial_position.unwrap();
         assert_eq!(got.map(f64::to_bits), at.map(f64::to_bits));
         assert_eq!(back.params(0.7), prm);
+
+        // So does exploration.
+        let prm = Params { explore: true, explore_gain: 0.1 + 0.2, ..Params::default() };
+        let spec = RobotSpec::new(&prm, 4, std::slice::from_ref(&g));
+        let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+        assert_eq!(back.params(0.0), prm);
     }
 }

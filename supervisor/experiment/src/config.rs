@@ -154,8 +154,17 @@ struct FormationSection {
     kappa4: f64,
     #[serde(default)]
     negotiation: NegotiationKind,
+    /// Adds the mean-shift exploration term (beyond the paper).
+    #[serde(default)]
+    explore: bool,
+    #[serde(default = "d_explore_gain")]
+    explore_gain: f64,
     #[serde(default)]
     switch: Vec<SwitchSection>,
+}
+
+fn d_explore_gain() -> f64 {
+    swarm_formation::brain::EXPLORE_GAIN
 }
 
 #[derive(Deserialize, Debug, Clone, Copy, Default, PartialEq)]
@@ -533,6 +542,12 @@ fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError>
     for (k, v) in [("kappa1", fm.kappa1), ("kappa2", fm.kappa2), ("kappa3", fm.kappa3), ("kappa4", fm.kappa4)] {
         ck.positive(&["formation", k], v)?;
     }
+    if !(fm.explore_gain.is_finite() && fm.explore_gain >= 0.0) {
+        return Err(ck.err(
+            &["formation", "explore_gain"],
+            format!("`formation.explore_gain` must be a finite number >= 0, got {}", fm.explore_gain),
+        ));
+    }
     if !(1..=1000).contains(&fm.gray_levels) {
         return Err(ck.err(&["formation", "gray_levels"], "`formation.gray_levels` must be between 1 and 1000"));
     }
@@ -630,6 +645,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         protocol,
         initial_heading: 0.0,
         initial_position: None,
+        explore: fm.explore,
+        explore_gain: fm.explore_gain,
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
     let max_robots = runtime.max_robots;
