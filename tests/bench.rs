@@ -15,12 +15,8 @@ use std::process::{Child, Output, Stdio};
 use std::time::Duration;
 
 mod common;
-use common::swarm;
+use common::{repo, swarm};
 use swarm_transport::{Namespace, sys};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 struct Bench {
     child: Option<Child>,

@@ -1,26 +1,14 @@
 //! End-to-end tests of the `swarm` binary: the CLI contract scripts rely on,
 //! determinism, and what bad input gets.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Output;
 
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use common::{repo, run, stderr};
 
 fn shapes() -> PathBuf {
     repo().join("configs/shapes")
-}
-
-fn run(args: &[&str]) -> Output {
-    swarm().args(args).output().expect("swarm runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Writes `config` into a fresh directory (with a copy of the shapes) and

@@ -5,14 +5,8 @@
 //! (rapier's `issue_868_same_machine_determinism`): a change that alters any
 //! trajectory must update them on purpose, and say why in its commit.
 
-use std::path::{Path, PathBuf};
-
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use common::{repo, swarm};
 
 fn checksum(args: &[&str]) -> String {
     let out_dir = tempfile::tempdir().unwrap();

@@ -6,19 +6,7 @@ use std::process::Output;
 use swarm_output::recording::{self, Frame, Header, Interp, RobotState};
 
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn run(args: &[&str]) -> Output {
-    swarm().args(args).output().expect("swarm runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{repo, run, stderr};
 
 fn ok(o: Output) -> Output {
     assert!(o.status.success(), "exit {:?}: {}", o.status, stderr(&o));

@@ -8,11 +8,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use common::{repo, swarm};
 
 /// A paper config made test-friendly: absolute shape paths and a lockstep
 /// deadline generous enough for a loaded CI machine (parity needs no misses).
@@ -127,6 +123,20 @@ fn sim_checksum(cfg: &Path, extra: &[&str]) -> String {
     json(&out)["checksum"].as_str().unwrap().to_string()
 }
 
+/// 16 robots for 3 s: a parity case that runs in a moment.
+const SMALL: [&str; 4] = ["--duration", "3", "--robots", "16"];
+
+/// `swarm run` of `cfg` (`SMALL`) ends clean, without misses, with `swarm
+/// sim`'s checksum; returns it. `what` names the case in failures.
+fn run_matches_sim(cfg: &Path, what: &str) -> String {
+    let (v, pid) = run_json(&[&["run", cfg.to_str().unwrap(), "--json"][..], &SMALL[..]].concat());
+    assert_eq!(v["deadline_misses"], 0, "{what}: {v}");
+    assert_clean(&v, pid);
+    let sim = sim_checksum(cfg, &SMALL);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "{what}: run and sim differ");
+    sim
+}
+
 fn assert_clean(v: &serde_json::Value, pid: u32) {
     assert_eq!(v["processes_alive_at_end"], 0, "{v}");
     assert_eq!(v["shm_objects_left"], 0, "{v}");
@@ -173,13 +183,8 @@ fn run_and_sim_agree_with_exploration() {
     assert!(text.contains("[formation]\n"), "triangle.toml has a [formation] section");
     std::fs::write(&cfg, text.replacen("[formation]\n", "[formation]\nexplore = true\nexplore_gain = 21.5\n", 1))
         .unwrap();
-    let c = cfg.to_str().unwrap();
-    let (v, pid) = run_json(&["run", c, "--json", "--duration", "3", "--robots", "16"]);
-    assert_eq!(v["deadline_misses"], 0, "{v}");
-    assert_clean(&v, pid);
-    let sim = sim_checksum(&cfg, &["--duration", "3", "--robots", "16"]);
-    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ with exploration");
-    let plain = sim_checksum(&config("triangle.toml", "").1, &["--duration", "3", "--robots", "16"]);
+    let sim = run_matches_sim(&cfg, "exploration");
+    let plain = sim_checksum(&config("triangle.toml", "").1, &SMALL);
     assert_ne!(sim, plain, "exploration made no difference");
 }
 
@@ -190,13 +195,8 @@ fn run_and_sim_agree_with_exploration() {
 fn run_and_sim_agree_from_a_common_start() {
     for init in ["interpretation = \"common\"\n", "interpretation = \"common\"\nshape_at = [0.3, -1.7]\n"] {
         let (_d, cfg) = config("triangle.toml", &format!("[init]\n{init}"));
-        let c = cfg.to_str().unwrap();
-        let (v, pid) = run_json(&["run", c, "--json", "--duration", "3", "--robots", "16"]);
-        assert_eq!(v["deadline_misses"], 0, "{init}: {v}");
-        assert_clean(&v, pid);
-        let sim = sim_checksum(&cfg, &["--duration", "3", "--robots", "16"]);
-        assert_eq!(v["checksum"].as_str().unwrap(), sim, "{init}: run and sim differ");
-        let own = sim_checksum(&config("triangle.toml", "").1, &["--duration", "3", "--robots", "16"]);
+        let sim = run_matches_sim(&cfg, init);
+        let own = sim_checksum(&config("triangle.toml", "").1, &SMALL);
         assert_ne!(sim, own, "{init}: the common start made no difference");
     }
 }

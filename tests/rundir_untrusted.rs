@@ -6,23 +6,10 @@
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
-use std::process::Output;
 use swarm_output::recording::{self, ReadError};
 
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn run(args: &[&str]) -> Output {
-    swarm().args(args).output().expect("swarm runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{repo, run, stderr};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -10,11 +10,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::swarm;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use common::{repo, swarm};
 
 /// A scratch folder that others can read (an unprivileged user runs from it)
 /// with the triangle config in it, shape paths absolute.

@@ -1,6 +1,9 @@
 //! What the end-to-end tests share.
 
-use std::process::Command;
+#![allow(dead_code)] // each test crate uses some of these
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 /// The `swarm` binary, run from a scratch folder so default run directories
 /// (`runs/…`) do not pile up in the source tree.
@@ -10,4 +13,18 @@ pub fn swarm() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_swarm"));
     c.current_dir(scratch);
     c
+}
+
+/// The repository (the tests are the supervisor crate's).
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `swarm ARGS`, run to the end.
+pub fn run(args: &[&str]) -> Output {
+    swarm().args(args).output().expect("swarm runs")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
 }

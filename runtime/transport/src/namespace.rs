@@ -216,7 +216,8 @@ impl Namespace {
     /// namespace or another, holds its lock and is never among them.
     pub fn stale(runs: &StdPath) -> Vec<(Namespace, Lease)> {
         let mut out = Vec::new();
-        if private_dir(runs).is_err() {
+        // Nothing to sweep in a root that is missing (not made here) or not private.
+        if std::fs::symlink_metadata(runs).is_err() || private_dir(runs).is_err() {
             return out;
         }
         let Ok(rd) = std::fs::read_dir(runs) else { return out };
