@@ -210,9 +210,14 @@ fn issue_11_a_foreign_process_cannot_act_for_a_robot() {
     std::thread::sleep(Duration::from_millis(500));
     // Nothing of the run is open to other users (iceoryx2 makes one segment
     // 0666; the supervisor takes that back).
+    // Other tests' objects come and go meanwhile: only ours are looked at,
+    // and one that is gone by the time it is looked at is not open to anyone.
     for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
-        let mode = e.metadata().unwrap().permissions().mode();
-        if e.file_name().to_string_lossy().starts_with(&format!("{tag}_")) {
+        if !e.file_name().to_string_lossy().starts_with(&format!("{tag}_")) {
+            continue;
+        }
+        if let Ok(meta) = e.metadata() {
+            let mode = meta.permissions().mode();
             assert_eq!(mode & 0o077, 0, "{:?} is {:o}", e.path(), mode);
         }
     }
