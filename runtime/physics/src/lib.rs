@@ -6,6 +6,7 @@
 //! construction.
 #![deny(unsafe_code)]
 
+pub mod phases;
 mod ports;
 mod wire;
 
@@ -90,6 +91,13 @@ pub struct LoopFigures {
     /// `command_to_physics`, `loop`, `tick`, `jitter`), µs.
     pub latency_us: BTreeMap<String, HopStats>,
     pub worst_robot: Option<WorstRobot>,
+    /// Each phase of physics' tick (`1_prelude`: scenario and
+    /// neighbourhoods, `2_sense`, `3_wait`, `4_apply`, `5_observe`), µs.
+    #[serde(default)]
+    pub phases_us: BTreeMap<String, HopStats>,
+    /// Where the deadline misses fell.
+    #[serde(default)]
+    pub misses: phases::Misses,
 }
 
 /// What physics reports when it ends.
@@ -214,6 +222,8 @@ fn simulate(
             tick_latency_us: latency.stats(Hop::Tick).into(),
             latency_us: HOPS.iter().map(|h| (h.name().to_string(), latency.stats(*h))).collect(),
             worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
+            phases_us: wire.phases.stats(),
+            misses: wire.phases.misses,
         },
         histograms,
         join_us: wire.joins.stats(),

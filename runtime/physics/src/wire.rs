@@ -2,6 +2,7 @@
 //! and the agents' commands come back ([`Exchange`]); a scenario's process
 //! side becomes requests to the supervisor ([`Processes`]).
 
+use super::phases::Phases;
 use super::ports::{Inbox, Ports, Received, Svc, Wakes};
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
@@ -12,7 +13,7 @@ use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
 use swarm_core::world::World;
 use swarm_experiment::config::{Experiment, Mode};
-use swarm_experiment::drive::Executor;
+use swarm_experiment::drive::{Executor, Mark};
 use swarm_experiment::driver::Processes;
 use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, Secret, SenseHeader, sys};
 
@@ -149,6 +150,9 @@ pub struct Wire<'a> {
     pub latency: Latency,
     pub joins: Durations,
     windows: Windows,
+    /// Where each tick's time goes, and where its misses fall.
+    pub phases: Phases,
+    sample_every: u64,
     /// When the tick loop ended.
     pub loop_end: Option<Instant>,
 }
@@ -193,6 +197,8 @@ impl<'a> Wire<'a> {
             latency: Latency::new(exp.robots),
             joins: Durations::default(),
             windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
+            phases: Phases::default(),
+            sample_every: exp.sample_every.max(1),
             loop_end: None,
         }
     }
@@ -408,20 +414,24 @@ impl Exchange for Wire<'_> {
         self.sent_at.resize(slots, 0);
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
+        let mut lag = 0;
         if self.mode == Mode::Realtime {
-            let (lag, slipped) = self.schedule.start(tick, self.t0);
+            let slipped;
+            (lag, slipped) = self.schedule.start(tick, self.t0);
             self.latency.record(Hop::Jitter, lag);
             if slipped {
                 self.overruns += 1;
                 self.slip_ns += lag;
             }
         }
+        self.phases.begin(self.t0, lag, slots);
         Ok(())
     }
 
     fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), String> {
         let now = sys::monotonic_ns();
         self.sent_at[slot] = now;
+        self.phases.sent(slot);
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
         self.ports.send(slot, SenseHeader::tick(sense, now, wake), n.len(), |k| n.get(k))?;
@@ -430,6 +440,7 @@ impl Exchange for Wire<'_> {
     }
 
     fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, String> {
+        self.phases.gathering(sys::monotonic_ns());
         // Realtime: a command is on time when its robot published it by the
         // deadline (its own CLOCK_MONOTONIC stamp), however late physics
         // itself gets to read it.
@@ -464,7 +475,14 @@ impl Exchange for Wire<'_> {
         }
         if self.pending > 0 {
             self.latency.record(Hop::Tick, sys::monotonic_ns() - self.t0);
+            let sample = (tick + 1).is_multiple_of(self.sample_every);
+            for (slot, r) in replies.iter().enumerate() {
+                if r.pending() {
+                    self.phases.missed(slot, sample);
+                }
+            }
         }
+        self.phases.gathered(sys::monotonic_ns(), (self.mode == Mode::Realtime).then_some(deadline));
         Ok(self.stop)
     }
 }
@@ -563,6 +581,14 @@ impl Executor for Wire<'_> {
 
     fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
         self.windows.per_event.get(stat).map(|d| d.stats())
+    }
+
+    fn mark(&mut self, mark: Mark) {
+        let now = sys::monotonic_ns();
+        match mark {
+            Mark::Ticked => self.phases.ticked(now),
+            Mark::Observed => self.phases.observed(now),
+        }
     }
 }
 

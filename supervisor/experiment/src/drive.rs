@@ -44,6 +44,19 @@ pub trait Executor: Exchange + Processes {
     fn event_loop_us(&self, _stat: usize) -> Option<HopStats> {
         None
     }
+
+    /// The loop has reached `mark` in this tick (physics times its phases
+    /// with these; the in-process executor has no use for them).
+    fn mark(&mut self, _mark: Mark) {}
+}
+
+/// The moments of a tick outside the core's tick that an executor may time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mark {
+    /// The core's tick is done: commands applied, the world stepped.
+    Ticked,
+    /// The observer has seen the tick (metrics, recording).
+    Observed,
 }
 
 /// How a driven run ended.
@@ -94,6 +107,7 @@ pub fn drive<X: Executor>(
         }
         let target = swarm.setup.target_at(swarm.tick);
         stopped |= tick.run(swarm, exec)?;
+        exec.mark(Mark::Ticked);
         // Nobody left to run (and no scenario to bring anyone): end here
         // rather than tick an empty world.
         stopped |= driver.is_none() && swarm.world.live_count() == 0;
@@ -111,6 +125,7 @@ pub fn drive<X: Executor>(
             reference.as_ref(),
             last,
         );
+        exec.mark(Mark::Observed);
         if let Some(d) = &mut driver {
             for (stat, s) in exec.detections() {
                 d.detected(stat, s);
