@@ -17,7 +17,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{HOPS, Hop, HopStats};
-use swarm_experiment::config::{Experiment, Mode};
+use swarm_experiment::config::{Experiment, Mode, Priority};
 use swarm_experiment::drive::{Driven, drive};
 use swarm_experiment::observer::{Observer, Summary};
 use swarm_experiment::start::initial_swarm;
@@ -98,6 +98,10 @@ pub struct LoopFigures {
     /// Where the deadline misses fell.
     #[serde(default)]
     pub misses: phases::Misses,
+    /// The scheduling physics asked for and got (`[runtime]
+    /// physics_priority`): `fifo 10`, `nice -10` or `normal`, with why not.
+    #[serde(default)]
+    pub physics_sched: String,
 }
 
 /// What physics reports when it ends.
@@ -129,6 +133,26 @@ pub struct PhysicsReport {
 /// to answer (each stall would otherwise cost every robot stall/dt ticks).
 pub(crate) const MAX_LAG: Duration = Duration::from_millis(2);
 
+/// SCHED_FIFO priority and nice value physics asks for: above every robot
+/// (they run at the default), below the kernel's own real-time threads.
+const FIFO_PRIORITY: i32 = 10;
+const NICE: i32 = -10;
+
+/// Asks for the scheduling `[runtime] physics_priority` names and says what
+/// it got (and why not, when refused). Physics sleeps on its input between
+/// ticks, so a raised priority never starves the robots of their cores.
+fn raise_priority(want: Priority) -> String {
+    let fifo = || sys::set_fifo(FIFO_PRIORITY).map(|()| format!("fifo {FIFO_PRIORITY}"));
+    let nice = || sys::set_nice(NICE).map(|()| format!("nice {NICE}"));
+    let got = match want {
+        Priority::Normal => return "normal".into(),
+        Priority::Fifo => fifo().map_err(|e| format!("SCHED_FIFO refused: {e}")),
+        Priority::Nice => nice().map_err(|e| format!("nice {NICE} refused: {e}")),
+        Priority::Auto => fifo().or_else(|f| nice().map_err(|n| format!("SCHED_FIFO refused: {f}; nice {NICE}: {n}"))),
+    };
+    got.unwrap_or_else(|why| format!("normal ({why})"))
+}
+
 /// Runs the physics process to the end of `exp` (or a stop). The
 /// supervisor resolved the experiment and handed it over on stdin.
 pub fn run(args: &PhysicsArgs, exp: &Experiment, secret: Secret) -> Result<(), String> {
@@ -147,6 +171,7 @@ fn simulate(
 ) -> Result<PhysicsReport, String> {
     let started = Instant::now();
     let rt = exp.runtime;
+    let sched = raise_priority(rt.physics_priority);
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -224,6 +249,7 @@ fn simulate(
             worst_robot: latency.worst_robot().map(|(slot, loop_us)| WorstRobot { slot, loop_us }),
             phases_us: wire.phases.stats(),
             misses: wire.phases.misses,
+            physics_sched: sched,
         },
         histograms,
         join_us: wire.joins.stats(),

@@ -22,7 +22,8 @@ pub struct Ports {
     _node: Node<Svc>,
     sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
     wake: Vec<Notifier<Svc>>,
-    cmd: Subscriber<Svc, CmdMsg, ()>,
+    /// Robot `slot`'s commands.
+    cmd: Vec<Subscriber<Svc, CmdMsg, ()>>,
     /// Robot `slot` wakes physics on `cmd_wake[slot]`.
     pub cmd_wake: Vec<Listener<Svc>>,
     control: Subscriber<Svc, ControlMsg, ()>,
@@ -33,7 +34,9 @@ pub struct Ports {
 
 /// Creates every service of the run, sized for `max` robots.
 pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    let config = ns.config_for(2 * max + 8)?;
+    // Every topic has at most two publishers: its robot, and an impostor or a
+    // predecessor not cleaned up yet (counted and rejected).
+    let config = ns.config_for(2)?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -42,6 +45,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     let mut sense = Vec::with_capacity(max);
     let mut wake = Vec::with_capacity(max);
     let mut cmd_wake = Vec::with_capacity(max);
+    let mut cmd = Vec::with_capacity(max);
     for slot in 0..max {
         let svc = node
             .service_builder(&transport::service(&transport::sense_topic(slot))?)
@@ -84,22 +88,21 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
             .create()
             .map_err(err("create command event"))?;
         cmd_wake.push(ev.listener_builder().create().map_err(err("command listener"))?);
+        let svc = node
+            .service_builder(&transport::service(&transport::cmd_topic(slot))?)
+            .publish_subscribe::<CmdMsg>()
+            .max_publishers(2)
+            .max_subscribers(1)
+            .max_nodes(3)
+            // A READY and a command, or a late command and the next one.
+            .subscriber_max_buffer_size(4)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(err("create command topic"))?;
+        cmd.push(svc.subscriber_builder().create().map_err(err("command subscriber"))?);
     }
-    // Room beyond `max` robots: standby processes, and restarted robots'
-    // dead predecessors until they are cleaned up.
-    let ports = 2 * max + 8;
-    let cmd_svc = node
-        .service_builder(&transport::service(transport::CMD_TOPIC)?)
-        .publish_subscribe::<CmdMsg>()
-        .max_publishers(ports)
-        .max_subscribers(1)
-        .max_nodes(ports + 8)
-        .subscriber_max_buffer_size(2 * max + 8)
-        .subscriber_max_borrowed_samples(1)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .create()
-        .map_err(err("create command topic"))?;
     let control_svc = node
         .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
         .publish_subscribe::<ControlMsg>()
@@ -145,7 +148,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     Ok(Ports {
         request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
         request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
-        cmd: cmd_svc.subscriber_builder().create().map_err(err("command subscriber"))?,
+        cmd,
         cmd_wake,
         control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
         control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
@@ -178,20 +181,23 @@ pub struct Inbox {
 
 impl Ports {
     /// Sleeps until a command or control message arrives or `timeout` passes
-    /// (at most 20 ms), then drains everything that arrived: the command
-    /// listeners that fired (`wakes` maps their attachments to slots) and
-    /// every sample. iceoryx2 0.10 can lose a wake-up for good (a race in its
-    /// event code); draining every sample after each bounded wait loses
-    /// nothing.
+    /// (at most 20 ms), then drains what arrived: the command topics of the
+    /// listeners that fired (`wakes` maps their attachments to slots), every
+    /// command topic when none fired (a timeout), and every control message.
+    /// iceoryx2 0.10 can lose a wake-up for good (a race in its event code):
+    /// a lost one costs at most that one bounded wait. Realtime waits on a
+    /// waitset without the command listeners and reads the commands by
+    /// [`Ports::sweep`] instead (`sweep` false).
     pub fn pump(
         &self,
         waitset: &WaitSet<Svc>,
         wakes: &Wakes,
         timeout: Duration,
         inbox: &mut Inbox,
+        sweep: bool,
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
-        let fired = &mut inbox.fired;
+        let Inbox { fired, commands, .. } = inbox;
         fired.clear();
         waitset
             .wait_and_process_once_with_timeout(
@@ -206,17 +212,37 @@ impl Ports {
             .map_err(err("wait"))?;
         for &slot in fired.iter() {
             self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
+            self.receive(slot, commands)?;
+        }
+        if sweep && fired.is_empty() {
+            self.sweep(commands, |_| true)?;
         }
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
-        while let Some(s) = self.cmd.receive().map_err(err("receive command"))? {
-            inbox.commands.push(Received { msg: *s.payload(), from: s.origin() });
-        }
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
             match ControlKind::try_from(s.payload().kind) {
                 Ok(ControlKind::Gone | ControlKind::Frozen) => inbox.control.push(*s.payload()),
                 Ok(ControlKind::Stop) => inbox.stop = true,
                 Err(_) => inbox.unknown += 1,
             }
+        }
+        Ok(())
+    }
+
+    /// Reads the command topics of every slot `wanted` says, whether or not
+    /// its robot woke physics. O(1) per slot: each topic has its robot's
+    /// publisher alone (or one more, rejected).
+    pub fn sweep(&self, into: &mut Vec<Received>, wanted: impl Fn(usize) -> bool) -> Result<(), String> {
+        for slot in (0..self.cmd.len()).filter(|&s| wanted(s)) {
+            self.receive(slot, into)?;
+        }
+        Ok(())
+    }
+
+    /// Takes what robot `slot`'s command topic holds. The slot is the
+    /// topic's, whatever the message says.
+    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<(), String> {
+        while let Some(s) = self.cmd[slot].receive().map_err(err("receive command"))? {
+            into.push(Received { msg: CmdMsg { slot: slot as u32, ..*s.payload() }, from: s.origin() });
         }
         Ok(())
     }

@@ -55,6 +55,14 @@ impl Schedule {
     }
 }
 
+/// Realtime: the first read of a tick's commands comes this long before its
+/// deadline (a quarter of the tick, at least 1 ms, at most 5 ms): by then
+/// most robots have answered, and reading 200 command topics takes about
+/// 0.5 ms that the next tick would otherwise wait for.
+fn early_read_ns(dt: f64) -> u64 {
+    ((dt * 1e9 / 4.0) as u64).clamp(1_000_000, 5_000_000)
+}
+
 /// Counters of the exchange.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Tally {
@@ -129,6 +137,8 @@ pub struct Wire<'a> {
     mode: Mode,
     /// Lockstep: how long a tick waits for its commands.
     deadline: Duration,
+    /// Realtime: how long before the deadline the commands are read first.
+    early_read_ns: u64,
     ready_timeout: Duration,
     procs: Vec<Proc>,
     requests: Vec<ProcRequest>,
@@ -179,6 +189,7 @@ impl<'a> Wire<'a> {
             timer,
             mode: rt.mode,
             deadline: Duration::from_secs_f64(rt.deadline),
+            early_read_ns: early_read_ns(exp.dt),
             ready_timeout: Duration::from_secs_f64(rt.ready_timeout),
             procs: vec![Proc::default(); exp.robots],
             requests: Vec::new(),
@@ -306,7 +317,7 @@ impl<'a> Wire<'a> {
                 self.stop |= self.inbox.stop;
                 return Ok(missing);
             }
-            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox)?;
+            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox, true)?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -441,38 +452,19 @@ impl Exchange for Wire<'_> {
 
     fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, String> {
         self.phases.gathering(sys::monotonic_ns());
-        // Realtime: a command is on time when its robot published it by the
-        // deadline (its own CLOCK_MONOTONIC stamp), however late physics
-        // itself gets to read it.
-        let deadline = match self.mode {
-            Mode::Lockstep => sys::monotonic_ns() + self.deadline.as_nanos() as u64,
-            Mode::Realtime => {
-                let d = self.schedule.due(tick + 1);
-                self.timer.fire_at(d)?;
-                d
-            }
-        };
-        let waitset = match self.mode {
-            Mode::Lockstep => self.waitset,
-            Mode::Realtime => self.control_only,
-        };
         let mut last_answer = self.t0;
-        // Always read the inbox at least once per tick (robots gone, a stop),
-        // even when nothing is pending or the tick started late.
-        let mut drained = false;
-        loop {
-            let now = sys::monotonic_ns();
-            let done = (self.pending == 0 && self.mode == Mode::Lockstep) || now >= deadline;
-            if done && drained {
-                break;
+        let deadline = match self.mode {
+            Mode::Lockstep => {
+                let deadline = sys::monotonic_ns() + self.deadline.as_nanos() as u64;
+                self.lockstep_gather(tick, deadline, world, replies, &mut last_answer)?;
+                deadline
             }
-            let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
-            self.ports.pump(waitset, self.wakes, timeout, &mut self.inbox)?;
-            drained = true;
-            self.admin(world, Some(replies));
-            self.take_commands(tick, deadline, world, replies, &mut last_answer);
-            self.stop |= self.inbox.stop;
-        }
+            Mode::Realtime => {
+                let deadline = self.schedule.due(tick + 1);
+                self.realtime_gather(tick, deadline, world, replies, &mut last_answer)?;
+                deadline
+            }
+        };
         if self.pending > 0 {
             self.latency.record(Hop::Tick, sys::monotonic_ns() - self.t0);
             let sample = (tick + 1).is_multiple_of(self.sample_every);
@@ -484,6 +476,75 @@ impl Exchange for Wire<'_> {
         }
         self.phases.gathered(sys::monotonic_ns(), (self.mode == Mode::Realtime).then_some(deadline));
         Ok(self.stop)
+    }
+}
+
+impl Wire<'_> {
+    /// Lockstep: sleeps on the robots' wake-ups until every command is in or
+    /// the deadline passes. Reads the inbox at least once (robots gone, a
+    /// stop), even when nothing is pending.
+    fn lockstep_gather(
+        &mut self,
+        tick: u64,
+        deadline: u64,
+        world: &mut World,
+        replies: &mut [Reply],
+        last: &mut u64,
+    ) -> Result<(), String> {
+        let mut drained = false;
+        loop {
+            let now = sys::monotonic_ns();
+            let done = self.pending == 0 || now >= deadline;
+            if done && drained {
+                return Ok(());
+            }
+            let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
+            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, true)?;
+            drained = true;
+            self.admin(world, Some(replies));
+            self.take_commands(tick, deadline, world, replies, last);
+            self.stop |= self.inbox.stop;
+        }
+    }
+
+    /// Realtime: a command is on time when its robot published it by the
+    /// deadline (its own CLOCK_MONOTONIC stamp), however late physics gets to
+    /// read it. Physics sleeps on the clock and control messages alone (a
+    /// wake-up per command would steal the robots' cores) and reads the
+    /// commands twice: a quarter of a tick before the deadline ([`early_read_ns`]), when most are
+    /// in, and at the deadline only the slots still unanswered, so the next
+    /// tick waits for that short read alone.
+    fn realtime_gather(
+        &mut self,
+        tick: u64,
+        deadline: u64,
+        world: &mut World,
+        replies: &mut [Reply],
+        last: &mut u64,
+    ) -> Result<(), String> {
+        let early = deadline.saturating_sub(self.early_read_ns);
+        for (at, all) in [(early, true), (deadline, false)] {
+            self.timer.fire_at(at)?;
+            // Control messages (robots gone, a stop) are read at least once
+            // per read, even when the tick started too late to wait at all.
+            let mut waited = false;
+            loop {
+                let now = sys::monotonic_ns();
+                if now >= at && waited {
+                    break;
+                }
+                let timeout = Duration::from_nanos(at.saturating_sub(now));
+                self.ports.pump(self.control_only, self.wakes, timeout, &mut self.inbox, false)?;
+                self.admin(world, Some(replies));
+                self.stop |= self.inbox.stop;
+                waited = true;
+            }
+            let unanswered = |slot: usize| replies.get(slot).is_none_or(|r| !matches!(r, Reply::Answered(_)));
+            self.ports.sweep(&mut self.inbox.commands, |s| all || unanswered(s))?;
+            self.admin(world, Some(replies));
+            self.take_commands(tick, deadline, world, replies, last);
+        }
+        Ok(())
     }
 }
 
@@ -567,7 +628,7 @@ impl Executor for Wire<'_> {
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
-            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox)?;
+            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, true)?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

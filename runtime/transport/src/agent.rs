@@ -72,9 +72,9 @@ pub fn prepare(args: &AgentArgs) -> Result<(), String> {
 }
 
 /// Runs the robot until physics says stop, or its parent dies. The process
-/// opens its node and command port first, then waits on stdin for its
-/// [`Activation`] (at once, or when a standby process is wanted); `brain`
-/// makes its behaviour from the initial heading interpretation.
+/// opens its node first, then waits on stdin for its [`Activation`] (at
+/// once, or when a standby process is wanted) and opens its slot's topics;
+/// `brain` makes its behaviour from the initial heading interpretation.
 pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), String> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
@@ -82,13 +82,15 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(err("node"))?;
-    let cmd_svc = node
-        .service_builder(&transport::service(transport::CMD_TOPIC)?)
+    let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
+    let publisher = node
+        .service_builder(&transport::service(&transport::cmd_topic(me.slot))?)
         .publish_subscribe::<CmdMsg>()
         .open()
-        .map_err(err("open command topic"))?;
-    let publisher = cmd_svc.publisher_builder().create().map_err(err("publisher"))?;
-    let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
+        .map_err(err("open command topic"))?
+        .publisher_builder()
+        .create()
+        .map_err(err("publisher"))?;
     let notifier = node
         .service_builder(&transport::service(&transport::cmd_wake(me.slot))?)
         .event()

@@ -262,7 +262,13 @@ pub fn sense_wake(slot: usize) -> String {
     format!("sense/{slot}/wake")
 }
 
-pub const CMD_TOPIC: &str = "cmd";
+/// Robot `slot`'s commands: one service per slot, so physics reads each
+/// robot's command in O(1) (one subscriber among all robots' publishers
+/// walks every connection per `receive`: O(N²) per tick).
+pub fn cmd_topic(slot: usize) -> String {
+    format!("cmd/{slot}")
+}
+
 /// Robot `slot` wakes physics here (one per slot: a dead robot's notifier is
 /// then cleaned up among two nodes, not among every robot's).
 pub fn cmd_wake(slot: usize) -> String {

@@ -98,6 +98,27 @@ pub fn process_exists(pid: u32) -> bool {
     rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
+/// Puts the calling thread (a single-threaded process: the process) under
+/// SCHED_FIFO at `priority` (1–99). Needs CAP_SYS_NICE or an RLIMIT_RTPRIO.
+pub fn set_fifo(priority: i32) -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: plain syscall on the calling thread with a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Sets this process's nice value (below 0 needs CAP_SYS_NICE or an
+/// RLIMIT_NICE).
+pub fn set_nice(nice: i32) -> std::io::Result<()> {
+    // SAFETY: setpriority takes plain integers; 0 is the calling process.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Sends `signal` to `pid`.
 pub fn signal(pid: u32, signal: i32) -> bool {
     // SAFETY: kill takes plain integers.

@@ -42,6 +42,26 @@ struct RuntimeSection {
     max_robots: Option<i64>,
     /// How long the robots may take to start, s.
     ready_timeout_s: Option<f64>,
+    physics_priority: Option<Priority>,
+}
+
+/// How the physics process asks the kernel to schedule it (`swarm run`).
+/// Raised, it is not preempted by the robots it has just woken while it
+/// sends a tick's senses: on 2 cores that halves the send phase at 200
+/// robots and cuts realtime deadline misses about tenfold (issue 13).
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Priority {
+    /// SCHED_FIFO (priority 10) where permitted, else nice -10 where
+    /// permitted, else as started.
+    #[default]
+    Auto,
+    /// SCHED_FIFO or nothing.
+    Fifo,
+    /// nice -10 or nothing.
+    Nice,
+    /// As started.
+    Normal,
 }
 
 /// How `swarm run` keeps time.
@@ -76,6 +96,8 @@ pub struct RuntimeSettings {
     pub missing: Missing,
     pub max_robots: usize,
     pub ready_timeout: f64,
+    #[serde(default)]
+    pub physics_priority: Priority,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -528,6 +550,7 @@ fn check_runtime(
         missing: rt.missing.unwrap_or_default(),
         max_robots,
         ready_timeout,
+        physics_priority: rt.physics_priority.unwrap_or_default(),
     })
 }
 
