@@ -34,9 +34,7 @@ pub struct Ports {
 
 /// Creates every service of the run, sized for `max` robots.
 pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    // Every topic has at most two publishers: its robot, and an impostor or a
-    // predecessor not cleaned up yet (counted and rejected).
-    let config = ns.config_for(2)?;
+    let config = ns.config()?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)

@@ -24,6 +24,10 @@ pub struct Namespace {
 /// Overrides where the runtime root is (tests give each their own).
 pub const RUNTIME_DIR_VAR: &str = "SWARM_RUNTIME_DIR";
 
+/// Departed publishers whose unread samples a subscriber keeps (see
+/// [`Namespace::config`]).
+pub const EXPIRED_CONNECTIONS: usize = 4;
+
 /// The runtime root of this user: `$SWARM_RUNTIME_DIR`, else
 /// `/dev/shm/swarm-iox-<uid>` (tmpfs: iceoryx2's event sockets and files
 /// are cheaper there than on /tmp).
@@ -132,18 +136,14 @@ impl Namespace {
     /// The iceoryx2 config of this namespace, with the automatic dead-node
     /// scans off (they make every process's start O(N), the swarm's O(N²)):
     /// dead robots are cleaned explicitly when the supervisor reports them.
+    /// Every topic has at most two publishers (its robot or physics, and an
+    /// impostor or a predecessor not cleaned up yet), so a subscriber keeps
+    /// the unread samples of at most [`EXPIRED_CONNECTIONS`] departed ones:
+    /// iceoryx2's default of 128 costs each subscriber 464 KiB of
+    /// connection slots (93 MiB in physics at 200 robots).
     pub fn config(&self) -> Result<Config, String> {
-        self.config_for(0)
-    }
-
-    /// [`Namespace::config`] for a process that subscribes to a topic with
-    /// up to `publishers` publishers (physics and the command topic): iceoryx2
-    /// keeps the unread samples of departed publishers in a buffer of that
-    /// size, and drops them beyond it.
-    pub fn config_for(&self, publishers: usize) -> Result<Config, String> {
         let mut config = Config::default();
-        let expired = &mut config.defaults.publish_subscribe.subscriber_expired_connection_buffer;
-        *expired = (*expired).max(publishers + 8);
+        config.defaults.publish_subscribe.subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
         config.global.prefix = FileName::new(self.prefix.as_bytes()).map_err(|e| format!("prefix: {e:?}"))?;
         let root = format!("{}/", self.root.display());
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| format!("root path: {e:?}"))?);

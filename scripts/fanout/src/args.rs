@@ -179,6 +179,9 @@ pub enum Sched {
     Batch,
     /// SCHED_IDLE.
     Idle,
+    /// SCHED_FIFO at priority 10, as `swarm run`'s physics asks for (reset
+    /// on fork: followers the leader spawns run at the default).
+    Fifo,
 }
 
 impl Sched {
@@ -187,6 +190,7 @@ impl Sched {
             Sched::Other => "other",
             Sched::Batch => "batch",
             Sched::Idle => "idle",
+            Sched::Fifo => "fifo",
         }
     }
 }

@@ -44,14 +44,16 @@ pub fn count_fds() -> u32 {
     std::fs::read_dir("/proc/self/fd").map(|d| d.count().saturating_sub(1) as u32).unwrap_or(0)
 }
 
-/// Switch this process to SCHED_BATCH (no wakeup preemption) or SCHED_IDLE; `Other` leaves it.
+/// Switch this process to SCHED_BATCH (no wakeup preemption), SCHED_IDLE or SCHED_FIFO 10
+/// (reset on fork); `Other` leaves it.
 pub fn set_sched(policy: Sched) -> Result<()> {
-    let pol = match policy {
+    let (pol, priority) = match policy {
         Sched::Other => return Ok(()),
-        Sched::Batch => libc::SCHED_BATCH,
-        Sched::Idle => libc::SCHED_IDLE,
+        Sched::Batch => (libc::SCHED_BATCH, 0),
+        Sched::Idle => (libc::SCHED_IDLE, 0),
+        Sched::Fifo => (libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, 10),
     };
-    let param = libc::sched_param { sched_priority: 0 };
+    let param = libc::sched_param { sched_priority: priority };
     // SAFETY: plain syscall on the calling process with a valid sched_param.
     let rc = unsafe { libc::sched_setscheduler(0, pol, &param) };
     if rc != 0 {

@@ -224,6 +224,9 @@ pub struct Report {
     /// The machine's 1-minute load average when the bench started and ended
     /// (other work shares the cores).
     pub load: (f64, f64),
+    /// The raw fan-out leader's scheduling: the one `swarm run`'s physics
+    /// gets (`fifo` where permitted), so the two are compared like for like.
+    pub leader_sched: &'static str,
 }
 
 /// The largest size that passed (0 if none), and the smallest above it that

@@ -28,7 +28,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use swarm_experiment::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides};
+use swarm_experiment::config::{self, Experiment, MAX_ROBOTS, Mode, Overrides, Priority};
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate;
 use swarm_output::rundir;
@@ -43,10 +43,18 @@ use table::{load_average, rows, write_csv};
 /// Share of robot-ticks that must meet the deadline for a size to count as
 /// realtime-capable.
 pub const ON_TIME: f64 = 0.999;
-/// The issue's targets, printed next to the figures.
-pub const TARGET_CAPACITY: usize = 500;
+/// The targets (issue 13 and before), printed next to the figures: every
+/// ratio against the baseline measured in the same invocation.
 pub const TARGET_P99_RATIO: f64 = 2.0;
 pub const TARGET_PSS_MIB: f64 = 4.0;
+/// Lockstep: `swarm run` at least this share of the raw fan-out's ticks/s,
+/// at every size.
+pub const TARGET_LOCKSTEP_RATIO: f64 = 0.9;
+/// Realtime at `--robots`: the run's share of late robot-ticks at most the
+/// fan-out's plus this (percentage points).
+pub const TARGET_MISS_PP: f64 = 0.1;
+/// A realtime join: add -> first command, p50, µs.
+pub const TARGET_JOIN_US: f64 = 20_000.0;
 /// The config the bench scales when none is given.
 pub const DEFAULT_CONFIG: &str = "configs/paper/letter-g.toml";
 /// Robots added and killed in each round of the join/kill scenario.
@@ -384,6 +392,8 @@ struct Bench<'a> {
     startups: Vec<(usize, f64, f64)>,
     /// Fan-out runs so far (each gets its own iceoryx2 prefix).
     fanouts: std::cell::Cell<usize>,
+    /// The fan-out leader's `--leader-sched`.
+    leader_sched: &'static str,
 }
 
 impl Bench<'_> {
@@ -415,7 +425,8 @@ impl Bench<'_> {
         let mut c = Command::new(&self.fanout);
         c.args(["bench", "--n", &n.to_string(), "--ticks", &ticks.to_string(), "--variant", "per", "--json"])
             // the runtime's roots live on tmpfs too
-            .args(["--root-base", "/dev/shm", "--prefix", &fanout_prefix(std::process::id(), self.fanouts.get())]);
+            .args(["--root-base", "/dev/shm", "--prefix", &fanout_prefix(std::process::id(), self.fanouts.get())])
+            .args(["--leader-sched", self.leader_sched]);
         self.fanouts.set(self.fanouts.get() + 1);
         if paced {
             c.args(["--pace-ms", &format!("{}", self.dt * 1000.0)]);
@@ -704,8 +715,17 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     let fanout = fanout_binary()?;
     let exe = std::env::current_exe().map_err(|e| InputError::new(None, format!("cannot locate swarm itself: {e}")))?;
     let dir = rundir::claim(out, "bench")?;
-    let mut b =
-        Bench { plan, dir: dir.clone(), exe, fanout, dt: exp.dt, startups: Vec::new(), fanouts: Default::default() };
+    let leader_sched = leader_sched(exp.runtime.physics_priority);
+    let mut b = Bench {
+        plan,
+        dir: dir.clone(),
+        exe,
+        fanout,
+        dt: exp.dt,
+        startups: Vec::new(),
+        fanouts: Default::default(),
+        leader_sched,
+    };
     b.say(format!("writing to {}", dir.display()));
 
     let exp_of = |n: usize| config::load(&plan.config, &over(n, plan.seconds, Mode::Lockstep));
@@ -731,7 +751,19 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
         memory,
         wall_s: started.elapsed().as_secs_f64(),
         load: (load_start, load_average()),
+        leader_sched,
     })
+}
+
+/// The fan-out leader's scheduling: SCHED_FIFO when `swarm run`'s physics
+/// asks for it and this user may have it (tried on a thread of its own,
+/// which then ends), else the default. (Physics' nice fallback has no
+/// fan-out counterpart; where only nice is permitted the leader runs at the
+/// default and the table says so.)
+fn leader_sched(physics: Priority) -> &'static str {
+    let wants_fifo = matches!(physics, Priority::Auto | Priority::Fifo);
+    let permitted = std::thread::spawn(|| swarm_transport::sys::set_fifo(10).is_ok()).join().unwrap_or(false);
+    if wants_fifo && permitted { "fifo" } else { "other" }
 }
 
 /// `swarm bench`: 0 when the suite ran (whatever it measured), 1 when its

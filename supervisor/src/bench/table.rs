@@ -79,8 +79,9 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         put(section, Some(lo), "miss_rate", at.map(|r| r.miss_rate()), none);
     }
     let (lo, _) = capacity_of(&r.probes);
-    put("capacity", Some(lo), "target", Some(TARGET_CAPACITY as f64), "");
-    put("capacity", Some(lo), "met", Some((lo >= TARGET_CAPACITY) as u8 as f64), "");
+    let (raw_lo, _) = capacity_of(&r.raw_probes);
+    put("capacity", Some(lo), "target", Some(raw_lo as f64), "the raw fan-out's capacity");
+    put("capacity", Some(lo), "met", Some((lo >= raw_lo) as u8 as f64), "");
 
     let l = &r.latency;
     let n = Some(l.n);
@@ -100,6 +101,9 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
     put("latency", n, "met", ratio.map(|x| (x <= TARGET_P99_RATIO) as u8 as f64), "");
     put("latency", n, "run_miss_rate", run.map(|r| r.miss_rate()), &rn);
     put("latency", n, "raw_miss_rate", raw.map(|r| r.miss_rate(l.n)), &bn);
+    let miss_pp = run.zip(raw).map(|(a, b)| 100.0 * (a.miss_rate() - b.miss_rate(l.n)));
+    put("latency", n, "miss_pp_over_raw", miss_pp, "");
+    put("latency", n, "miss_met", miss_pp.map(|x| (x <= TARGET_MISS_PP) as u8 as f64), "");
     put("latency", n, "run_jitter_p99_us", run.and_then(|r| r.jitter).map(|j| j.p99), &rn);
     put("latency", n, "raw_jitter_p99_us", raw.and_then(|r| r.jitter).map(|j| j.p99), &bn);
 
@@ -210,6 +214,11 @@ pub fn table(r: &Report) -> String {
         r.load.1
     );
     let _ = writeln!(t, "results: {}", r.dir.join("bench.csv").display());
+    let _ = writeln!(
+        t,
+        "scheduling: swarm run's physics asks for physics_priority (see its physics_sched); the fan-out leader runs {}",
+        r.leader_sched
+    );
 
     scaling_table(&mut t, r);
     realtime_table(&mut t, r);
@@ -276,6 +285,18 @@ fn scaling_table(t: &mut String, r: &Report) {
             let _ = writeln!(t, "      n/a: {e}");
         }
     }
+    let ratios: Vec<Option<f64>> = r
+        .scaling
+        .iter()
+        .map(|s| s.run.as_ref().ok().zip(s.raw.as_ref().ok()).map(|(a, b)| a.ticks_per_s / b.ticks_per_s))
+        .collect();
+    let lowest = ratios.iter().copied().try_fold(f64::INFINITY, |m, x| x.map(|x| m.min(x)));
+    let _ = writeln!(
+        t,
+        "   lowest run/raw {} — target ≥ {TARGET_LOCKSTEP_RATIO} at every N: {}",
+        f2(lowest.filter(|x| x.is_finite())),
+        verdict(lowest.filter(|x| x.is_finite()).map(|x| x >= TARGET_LOCKSTEP_RATIO))
+    );
 }
 
 /// Part 2: realtime capacity and loop latency.
@@ -325,7 +346,8 @@ fn realtime_table(t: &mut String, r: &Report) {
         );
     }
     let (lo, _) = capacity_of(&r.probes);
-    let _ = writeln!(t, "   target ≥ {TARGET_CAPACITY}: {}", verdict(Some(lo >= TARGET_CAPACITY)));
+    let (raw_lo, _) = capacity_of(&r.raw_probes);
+    let _ = writeln!(t, "   target: at least the raw fan-out's ({raw_lo}): {}", verdict(Some(lo >= raw_lo)));
     let l = &r.latency;
     let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
     let (rl, bl) = (run.and_then(|x| x.loop_), raw.and_then(|x| x.rt));
@@ -356,6 +378,13 @@ fn realtime_table(t: &mut String, r: &Report) {
         f2(ratio),
         verdict(ratio.map(|x| x <= TARGET_P99_RATIO))
     );
+    let miss_pp = run.zip(raw).map(|(a, b)| 100.0 * (a.miss_rate() - b.miss_rate(l.n)));
+    let _ = writeln!(
+        t,
+        "   missed run − raw = {} percentage points — target ≤ {TARGET_MISS_PP}: {}",
+        miss_pp.map_or("n/a".into(), |x| format!("{x:+.3}")),
+        verdict(miss_pp.map(|x| x <= TARGET_MISS_PP))
+    );
 }
 
 /// Part 3: join and kill.
@@ -373,6 +402,8 @@ fn membership_table(t: &mut String, r: &Report) {
             let _ = writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "add → first command", j.count, j.p50, j.max);
             let _ =
                 writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "SIGKILL → resources removed", k.count, k.p50, k.max);
+            let met = j.count > 0.0 && j.p50 < TARGET_JOIN_US;
+            let _ = writeln!(t, "   join p50 — target < {:.0} ms: {}", TARGET_JOIN_US / 1e3, verdict(Some(met)));
         }
         Err(e) => {
             let _ = writeln!(t, "   n/a: {e}");
