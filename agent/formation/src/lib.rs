@@ -1,33 +1,52 @@
-//! The identity-less formation shape control of Sun, Xu, Liu and Lü, as a
-//! [`swarm_core::Behaviour`]: pure code that both executors run unchanged.
+//! Shape assembly for robot swarms as [`swarm_core::Behaviour`]s: the
+//! identity-less formation shape control of Sun, Xu, Liu and Lü, and the
+//! mean-shift method of Sun et al. (Nat. Commun. 2023) as its baseline. Pure
+//! code that both executors run unchanged.
 //!
+//! Shared by both laws:
 //! - [`shape`]: binary grids from ASCII or PNG;
 //! - [`gray`]: gray conversion (eq. 6), cell size (eq. 1) and shape placement;
+//! - [`metrics`]: entering rate, coverage and negotiation error of a swarm;
+//! - [`robot`]: which law a robot runs ([`Law`]) and its [`Brain`];
+//! - [`spec`]: what a robot process is told (law, shapes and parameters).
+//!
+//! The identity-less law:
 //! - [`negotiation`]: consensus on the shape's position and heading (eqs. 2–5);
 //! - [`forces`]: the control law (eqs. 7–10);
-//! - [`brain`]: one robot, a [`swarm_core::Behaviour`];
-//! - [`metrics`]: entering rate, coverage and negotiation error of a swarm;
-//! - [`spec`]: what a robot process is told (shapes and parameters).
+//! - [`brain`]: one robot, a [`swarm_core::Behaviour`].
+//!
+//! The baseline: [`mean_shift`] (its law, term by term, and its brain). It
+//! uses the shared modules, ψ and the nearest-gray-cell search of [`forces`]
+//! and the payload layout of [`brain`], nothing of the negotiation.
 //!
 //! ```
 //! use std::sync::Arc;
-//! use swarm_formation::{BinaryGrid, FormationBrain, GrayShape, Params};
+//! use swarm_formation::{BinaryGrid, Brain, FormationBrain, GrayShape, Law, Params};
 //!
 //! let grid = BinaryGrid::parse_ascii("###\n###\n").unwrap();
 //! let shapes = Arc::new(vec![GrayShape::new(&grid, 5)]);
-//! let brain = FormationBrain::new(Params::default(), shapes);
+//! let brain = FormationBrain::new(Params::default(), shapes.clone());
 //! assert!(brain.interpretation().is_none());
+//!
+//! // The baseline, told where the shape is (its law's gains: the authors').
+//! let known = Params { initial_position: Some([0.0, 0.0]), ..Params::default() };
+//! let baseline = Brain::new(&Law::MeanShift(Default::default()), known, shapes);
+//! assert!(matches!(baseline, Brain::MeanShift(_)));
 //! ```
 #![deny(unsafe_code)]
 
 pub mod brain;
 pub mod forces;
 pub mod gray;
+pub mod mean_shift;
 pub mod metrics;
 pub mod negotiation;
+pub mod robot;
 pub mod shape;
 pub mod spec;
 
 pub use brain::{FormationBrain, Params};
 pub use gray::GrayShape;
+pub use mean_shift::MeanShiftBrain;
+pub use robot::{Brain, Law};
 pub use shape::{BinaryGrid, ShapeError};

@@ -1,0 +1,203 @@
+//! The mean-shift shape assembly of Sun, Zhou, Ma et al., "Mean-shift
+//! exploration in shape assembly of robot swarms" (Nat. Commun. 14, 3476,
+//! 2023), as a second [`Behaviour`]: the baseline the identity-less law is
+//! run against (`[run] behaviour = "mean-shift"`).
+//!
+//! Read from the authors' Matlab code (WindyLab/Shape-assembly-code), and
+//! written anew. Each robot sums three velocity commands:
+//! - shape-entering (`Fcn_CalEnteringCmd.m`): κ_enter ξ_i towards the nearest
+//!   darker cell ([`law::entering`]);
+//! - exploration (`Fcn_CalExplorationCmd.m`): κ_fill towards the weighted mean
+//!   of the black cells it senses, plus κ_explore towards the weighted mean of
+//!   those no neighbour occupies: the mean shift into free space
+//!   ([`law::mean_points`]);
+//! - interaction (`Fcn_CalInteractionCmd.m`): κ_avoid repulsion within
+//!   r_avoid and κ_consensus velocity consensus ([`law::repelling`],
+//!   [`law::consensus`]).
+//!
+//! **Velocity commands on a double integrator.** The authors' robots follow
+//! their command with a first-order lag (`UpdateRobotMotion`: each 0.01 s
+//! step v ← v + 0.1 (u − v), u clamped to v_max), i.e. v̇ = k_v (u − v) with
+//! k_v = 0.1 / 0.01 s = 10 s⁻¹. Our robots take accelerations, so the brain
+//! commands exactly that, a = k_v (u − v) with u clamped to the robot's
+//! `max_speed`: semi-implicit Euler at Δt = 0.01 s then reproduces their
+//! update, and their velocity-level gains hold unscaled. (The identity-less
+//! law is force-level, which is why its `[formation] explore` option adds
+//! the exploration term as a force, with its own gain.)
+//!
+//! **Where the shape is.** The authors' code negotiates the shape's position
+//! and heading by finite-time consensus (`Fcn_NegotPositState.m`,
+//! `Fcn_NegotOrientState.m`). This baseline does not: as in the paper's
+//! Fig. 3(c) comparison ("all the robots know the location of the target
+//! shape"), every robot is told the common start (`[init] interpretation =
+//! "common"`, `shape_at`) and the heading, and keeps them. It broadcasts
+//! them in the identity-less layout ([`crate::brain::encode`]) so that the
+//! runtime measures both behaviours alike, but reads no neighbour's payload.
+//!
+//! **Grid.** The shape's cells, gray field and cell size are the ones the
+//! identity-less law and the metrics use (eq. 1, l = √(√3/2 · n/n_cell) ·
+//! r_avoid; the authors' mean-shift code takes √(π/4 · n/n_cell) · r_avoid,
+//! 5 % smaller), so both behaviours fill the very shape that is measured.
+
+pub mod law;
+
+use crate::brain::encode;
+use crate::gray::{GrayShape, Placement, ceil_i, floor_i};
+use crate::negotiation::Interpretation;
+use std::sync::Arc;
+use swarm_core::{Behaviour, Command, Sense};
+
+/// The mean-shift law's gains (`[mean_shift]`) and what it needs of the
+/// robot's body; `Default` gives the authors' values and our robot's.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Params {
+    /// κ of shape-entering, m/s at ξ = 1 (`Fcn_CalEnteringCmd.m`: 10).
+    pub enter_gain: f64,
+    /// κ_1 towards the mean of the sensed black cells, s⁻¹ (5).
+    pub fill_gain: f64,
+    /// κ_2 towards the mean of the unoccupied ones, s⁻¹ (15).
+    pub explore_gain: f64,
+    /// κ_1 of repulsion, m/s per unit of (r_avoid − d)/d (25).
+    pub avoid_gain: f64,
+    /// κ_2 of velocity consensus (1).
+    pub consensus_gain: f64,
+    /// k_v, how fast the velocity follows its command, s⁻¹ (`UpdateRobotMotion`:
+    /// 0.1 per 0.01 s step = 10).
+    pub velocity_gain: f64,
+    /// The body's radius (`[robot] r_body`): a neighbour occupies at least
+    /// 2 r_body around it.
+    pub r_body: f64,
+    /// The command's speed limit (`[robot] max_speed`; the authors' v_max).
+    pub max_speed: f64,
+}
+
+impl Default for Params {
+    fn default() -> Params {
+        Params {
+            enter_gain: 10.0,
+            fill_gain: 5.0,
+            explore_gain: 15.0,
+            avoid_gain: 25.0,
+            consensus_gain: 1.0,
+            velocity_gain: 10.0,
+            r_body: 0.2,
+            max_speed: 3.0,
+        }
+    }
+}
+
+/// One robot running the mean-shift law. It knows the shapes, where the
+/// shape is and its heading; it keeps no other state between ticks.
+#[derive(Clone, Debug)]
+pub struct MeanShiftBrain {
+    law: Params,
+    r_sense: f64,
+    r_avoid: f64,
+    /// Where ρ_cen is: the common start, or (never with a checked config)
+    /// the robot's own first position.
+    at: Option<[f64; 2]>,
+    heading: f64,
+    shapes: Arc<Vec<GrayShape>>,
+    occupied: Vec<bool>,
+}
+
+impl MeanShiftBrain {
+    /// `robot` gives what both behaviours share: r_sense, r_avoid and the
+    /// known pose of the shape (`initial_position`, `initial_heading`); its
+    /// identity-less gains are not read.
+    pub fn new(law: Params, robot: &crate::Params, shapes: Arc<Vec<GrayShape>>) -> MeanShiftBrain {
+        assert!(!shapes.is_empty(), "a mean-shift brain needs at least one shape");
+        MeanShiftBrain {
+            law,
+            r_sense: robot.r_sense,
+            r_avoid: robot.r_avoid,
+            at: robot.initial_position,
+            heading: robot.initial_heading,
+            shapes,
+            occupied: Vec::new(),
+        }
+    }
+
+    /// The velocity command u: the sum of the five terms, speed-limited.
+    pub fn velocity_command(&mut self, s: &Sense) -> [f64; 2] {
+        let law = self.law;
+        let at = *self.at.get_or_insert(s.position);
+        let shape = &self.shapes[(s.target as usize).min(self.shapes.len() - 1)];
+        let cell = shape.cell_size(s.robots.max(1) as usize, self.r_avoid);
+        let pl = Placement::new(shape, at, self.heading, cell);
+        let p = s.position;
+        let others = || s.neighbours.iter().map(|n| &n.position);
+        // The authors' windows, in cells: a step's travel plus 3 for
+        // entering; r_sense for the mean points; a neighbour occupies
+        // max(r_avoid/2, 2 r_body) around it, at least one cell.
+        let reach = ceil_i(law.max_speed * s.dt / cell) + 3;
+        let sense = ceil_i(self.r_sense / cell).max(1);
+        let occupy = floor_i((self.r_avoid / 2.0).max(2.0 * law.r_body) / cell).max(1);
+
+        let enter = law::entering(shape, &pl, p, reach, law.enter_gain);
+        let m = law::mean_points(shape, &pl, p, others(), sense, occupy, &mut self.occupied);
+        let fill = law::towards(m.fill, p, law.fill_gain);
+        let explore = law::towards(m.explore, p, law.explore_gain);
+        let avoid = law::repelling(p, others(), self.r_avoid, law.avoid_gain);
+        let agree = law::consensus(s.velocity, s.neighbours.iter().map(|n| &n.velocity), law.consensus_gain);
+        let mut u = [0.0; 2];
+        for t in [enter, fill, explore, avoid, agree] {
+            u = [u[0] + t[0], u[1] + t[1]];
+        }
+        law::clamp_speed(u, law.max_speed)
+    }
+}
+
+impl Behaviour for MeanShiftBrain {
+    fn act(&mut self, s: &Sense) -> Command {
+        let u = self.velocity_command(s);
+        let k = self.law.velocity_gain;
+        let accel = [k * (u[0] - s.velocity[0]), k * (u[1] - s.velocity[1])];
+        let known = Interpretation { p: self.at.unwrap_or(s.position), phi: self.heading, ..Default::default() };
+        Command { accel, payload: encode(&known) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::brain::decode;
+    use crate::shape::BinaryGrid;
+    use swarm_core::Neighbour;
+
+    fn sense<'a>(position: [f64; 2], velocity: [f64; 2], neighbours: &'a [Neighbour]) -> Sense<'a> {
+        Sense { tick: 0, time: 0.0, dt: 0.01, robots: 1, target: 0, reference: None, position, velocity, neighbours }
+    }
+
+    /// One robot far outside a shape placed at the origin: entering alone
+    /// acts, at 10 m/s clamped to 3 m/s, and the acceleration is k_v (u − v).
+    #[test]
+    fn the_velocity_command_is_followed_with_the_authors_lag() {
+        let g = GrayShape::new(&BinaryGrid::parse_ascii("###\n###\n###\n").unwrap(), 2);
+        let robot = crate::Params { initial_position: Some([0.0, 0.0]), ..crate::Params::default() };
+        let mut b = MeanShiftBrain::new(Params::default(), &robot, Arc::new(vec![g]));
+        let s = sense([0.0, 40.0], [1.0, 0.0], &[]);
+        let u = b.velocity_command(&s);
+        assert!(u[0].abs() < 1e-12 && (u[1] + 3.0).abs() < 1e-12, "{u:?}");
+        let c = b.act(&s);
+        assert!((c.accel[0] + 10.0).abs() < 1e-12 && (c.accel[1] + 30.0).abs() < 1e-9, "{:?}", c.accel);
+        // It broadcasts the shape's known pose, never its own position.
+        let known = decode(&c.payload);
+        assert_eq!((known.p, known.phi, known.v), ([0.0, 0.0], 0.0, [0.0, 0.0]));
+    }
+
+    /// In the middle of a black block, alone and at rest: nothing pulls.
+    /// A neighbour close on the right pushes left (25 (1.5 − 0.5)/0.5 = 50,
+    /// clamped), and its cells are no longer free, which pulls left too.
+    #[test]
+    fn inside_the_shape_only_neighbours_move_a_robot() {
+        let g = GrayShape::new(&BinaryGrid::parse_ascii(&"#########\n".repeat(9)).unwrap(), 2);
+        let robot = crate::Params { initial_position: Some([0.0, 0.0]), ..crate::Params::default() };
+        let mut b = MeanShiftBrain::new(Params::default(), &robot, Arc::new(vec![g]));
+        let u = b.velocity_command(&sense([0.0, 0.0], [0.0, 0.0], &[]));
+        assert!(u[0].abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
+        let nb = [Neighbour { position: [0.5, 0.0], ..Default::default() }];
+        let u = b.velocity_command(&Sense { robots: 2, ..sense([0.0, 0.0], [0.0, 0.0], &nb) });
+        assert!((u[0] + 3.0).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
+    }
+}
