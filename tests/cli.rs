@@ -174,6 +174,32 @@ fn bad_configs_get_file_line_column_and_exit_2() {
     }
 }
 
+/// Issue 12: `[run] behaviour` and `[mean_shift]`, and what the mean-shift
+/// baseline cannot be asked for, through the binary.
+#[test]
+fn bad_behaviours_get_file_line_column_and_exit_2() {
+    // Lines: 5 the behaviour, 8 the shape, 10 [init], 11 the interpretation.
+    let ms = SMALL.replace("seed = 4\n", "seed = 4\nbehaviour = \"mean-shift\"\n")
+        + "\n[init]\ninterpretation = \"common\"\n";
+    let cases = [
+        (ms.replace("\"mean-shift\"", "\"meanshift\""), ":5:13:", "\"identity-less\""),
+        (format!("{SMALL}[mean_shift]\nexplore_gain = 5.0\n"), ":8:1:", "needs `run.behaviour = \"mean-shift\"`"),
+        (format!("{ms}[mean_shift]\nexplore_gian = 5.0\n"), ":13:1:", "unknown field `explore_gian`"),
+        (format!("{ms}[mean_shift]\nenter_gain = -10.0\n"), ":13:14:", "finite number >= 0"),
+        (ms.replace("triangle.txt\"\n", "triangle.txt\"\nexplore = true\n"), ":9:11:", "explores by itself"),
+        (ms.replace("\"common\"", "\"own\""), ":11:18:", "known to every robot"),
+    ];
+    for (text, place, what) in cases {
+        let (_d, cfg) = config(&text);
+        rejects(&["sim", cfg.to_str().unwrap()], &format!("test.toml{place}"), what);
+        rejects(&["run", cfg.to_str().unwrap()], &format!("test.toml{place}"), what);
+    }
+    // And the good one runs.
+    let (_d, cfg) = config(&ms);
+    let v = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--duration", "0.5"]));
+    assert_eq!(v["invalid_commands"], 0, "{v}");
+}
+
 #[test]
 fn bad_shapes_and_files_exit_2() {
     let dir = tempfile::tempdir().unwrap();

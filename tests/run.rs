@@ -188,6 +188,19 @@ fn run_and_sim_agree_with_exploration() {
     assert_ne!(sim, plain, "exploration made no difference");
 }
 
+/// `[run] behaviour = "mean-shift"` and its `[mean_shift]` gains reach every
+/// robot process through its spec: the agents run the mean-shift brain
+/// exactly as `swarm sim` does (the shipped letter G case, scaled down).
+#[test]
+fn run_and_sim_agree_with_mean_shift() {
+    let (_d, cfg) = config("letter-g-mean-shift.toml", "");
+    let authors = run_matches_sim(&cfg, "mean-shift");
+    let (_d2, tuned) = config("letter-g-mean-shift.toml", "[mean_shift]\nexplore_gain = 12.5\nconsensus_gain = 0.5\n");
+    assert_ne!(run_matches_sim(&tuned, "mean-shift, tuned"), authors, "the gains made no difference");
+    let identity_less = sim_checksum(&config("letter-g.toml", "").1, &SMALL);
+    assert_ne!(authors, identity_less, "the behaviour made no difference");
+}
+
 /// A common start (`[init] interpretation = "common"`) reaches every robot
 /// process through its spec, to the bit: the default (the initial cluster's
 /// centroid, not a short decimal) and a given place.

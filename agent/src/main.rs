@@ -6,7 +6,6 @@
 
 use std::process::ExitCode;
 use std::sync::Arc;
-use swarm_formation::FormationBrain;
 use swarm_formation::spec::RobotSpec;
 use swarm_transport::Namespace;
 use swarm_transport::agent::{AgentArgs, Misbehave, prepare, run};
@@ -56,12 +55,13 @@ fn main() -> ExitCode {
     }
 }
 
-/// The formation robot: its spec (shapes and parameters) read before it is
-/// needed, so a standby process joins without reading a file.
+/// The robot: its spec (law, shapes and parameters) read before it is
+/// needed, so a standby process joins without reading a file; the brain is
+/// the one the spec's law names.
 fn serve(args: &AgentArgs) -> Result<(), String> {
     prepare(args)?;
     let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let shapes = Arc::new(spec.gray_shapes()?);
-    run(args, |heading| FormationBrain::new(spec.params(heading), shapes))
+    run(args, |heading| spec.brain(heading, shapes))
 }

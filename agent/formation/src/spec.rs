@@ -1,14 +1,18 @@
-//! What a robot process is told when it starts: the shapes and the parameters,
-//! nothing about any other robot. Serialised by the supervisor, read by
-//! `swarm-agent`.
+//! What a robot process is told when it starts: its law, the shapes and the
+//! parameters, nothing about any other robot. Serialised by the supervisor,
+//! read by `swarm-agent`, which builds the [`Brain`] it names.
 
 use crate::negotiation::{Gains, Protocol};
-use crate::{BinaryGrid, GrayShape, Params};
+use crate::{BinaryGrid, Brain, GrayShape, Law, Params};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The robot's knowledge, as a file.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RobotSpec {
+    /// Which law the robot runs (`[run] behaviour`), with its own parameters.
+    #[serde(default)]
+    pub law: Law,
     pub r_sense: f64,
     pub r_avoid: f64,
     pub c1: f64,
@@ -39,7 +43,7 @@ fn explore_gain() -> f64 {
 }
 
 impl RobotSpec {
-    pub fn new(params: &Params, gray_levels: u32, grids: &[BinaryGrid]) -> RobotSpec {
+    pub fn new(params: &Params, law: &Law, gray_levels: u32, grids: &[BinaryGrid]) -> RobotSpec {
         let shapes = grids
             .iter()
             .map(|g| {
@@ -50,6 +54,7 @@ impl RobotSpec {
             })
             .collect();
         RobotSpec {
+            law: *law,
             r_sense: params.r_sense,
             r_avoid: params.r_avoid,
             c1: params.gains.c1,
@@ -87,6 +92,11 @@ impl RobotSpec {
         }
     }
 
+    /// A fresh brain of the spec's law, with the robot's own initial heading.
+    pub fn brain(&self, initial_heading: f64, shapes: Arc<Vec<GrayShape>>) -> Brain {
+        Brain::new(&self.law, self.params(initial_heading), shapes)
+    }
+
     /// Rebuilds the gray shapes, exactly as the supervisor built them.
     pub fn gray_shapes(&self) -> Result<Vec<GrayShape>, String> {
         self.shapes
@@ -107,7 +117,7 @@ mod tests {
     #[test]
     fn spec_round_trips_shapes_and_params() {
         let g = BinaryGrid::parse_ascii("#..\n###\n").unwrap();
-        let spec = RobotSpec::new(&Params::default(), 4, std::slice::from_ref(&g));
+        let spec = RobotSpec::new(&Params::default(), &Law::IdentityLess, 4, std::slice::from_ref(&g));
         let text = serde_json::to_string(&spec).unwrap();
         let back: RobotSpec = serde_json::from_str(&text).unwrap();
         assert_eq!(back, spec);
@@ -118,7 +128,7 @@ mod tests {
         // A common start crosses to the robot to the bit.
         let at = [0.1 + 0.2, -1.0 / 3.0];
         let prm = Params { initial_position: Some(at), initial_heading: 0.7, ..Params::default() };
-        let spec = RobotSpec::new(&prm, 4, std::slice::from_ref(&g));
+        let spec = RobotSpec::new(&prm, &Law::IdentityLess, 4, std::slice::from_ref(&g));
         let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
         let got = back.params(0.7).initial_position.unwrap();
         assert_eq!(got.map(f64::to_bits), at.map(f64::to_bits));
@@ -126,8 +136,29 @@ mod tests {
 
         // So does exploration.
         let prm = Params { explore: true, explore_gain: 0.1 + 0.2, ..Params::default() };
-        let spec = RobotSpec::new(&prm, 4, std::slice::from_ref(&g));
+        let spec = RobotSpec::new(&prm, &Law::IdentityLess, 4, std::slice::from_ref(&g));
         let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
         assert_eq!(back.params(0.0), prm);
+    }
+
+    /// The law and its parameters cross to the robot to the bit, and the
+    /// robot builds the brain they name.
+    #[test]
+    fn spec_carries_the_law() {
+        let g = BinaryGrid::parse_ascii("###\n").unwrap();
+        let ms = crate::mean_shift::Params { explore_gain: 0.1 + 0.2, max_speed: 2.5, ..Default::default() };
+        let prm = Params { initial_position: Some([1.0 / 3.0, 2.0]), ..Params::default() };
+        let spec = RobotSpec::new(&prm, &Law::MeanShift(ms), 4, std::slice::from_ref(&g));
+        let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+        assert_eq!(back, spec);
+        assert_eq!(back.law, Law::MeanShift(ms));
+        let shapes = Arc::new(back.gray_shapes().unwrap());
+        assert!(matches!(back.brain(0.0, shapes.clone()), Brain::MeanShift(_)));
+        // A spec written before the law existed means the identity-less law.
+        let mut v: serde_json::Value = serde_json::to_value(RobotSpec::new(&prm, &Law::IdentityLess, 4, &[g])).unwrap();
+        v.as_object_mut().unwrap().remove("law");
+        let old: RobotSpec = serde_json::from_value(v).unwrap();
+        assert_eq!(old.law, Law::IdentityLess);
+        assert!(matches!(old.brain(0.0, shapes), Brain::IdentityLess(_)));
     }
 }

@@ -5,6 +5,7 @@
 
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
+use behaviour::{MeanShiftSection, check_law};
 use init::{InitSection, check_init};
 pub use init::{InitialHeading, InitialInterpretation};
 use serde::Deserialize;
@@ -13,8 +14,9 @@ use std::sync::Arc;
 use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
 use swarm_formation::negotiation::{Gains, Protocol};
-use swarm_formation::{BinaryGrid, GrayShape, Params};
+use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
 
+mod behaviour;
 mod init;
 
 #[derive(Deserialize, Debug, Clone)]
@@ -29,6 +31,8 @@ struct File {
     reference: Option<TrajectorySection>,
     #[serde(default)]
     runtime: RuntimeSection,
+    /// The mean-shift behaviour's gains (`run.behaviour = "mean-shift"` only).
+    mean_shift: Option<MeanShiftSection>,
 }
 
 #[derive(Deserialize, Debug, Clone, Default)]
@@ -95,6 +99,8 @@ struct RunSection {
     record_every: i64,
     /// A scenario file (timeline of membership changes and faults).
     scenario: Option<String>,
+    /// Which law the robots run: "identity-less" (default) or "mean-shift".
+    behaviour: Option<String>,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -275,7 +281,10 @@ pub struct Experiment {
     /// Where the position interpretations start; resolved into
     /// `Params::initial_position` by `start::start`.
     pub init_interpretation: InitialInterpretation,
+    /// The shared robot settings and the identity-less law's gains.
     pub params: Params,
+    /// Which law the robots run (`[run] behaviour`), with its own parameters.
+    pub law: Law,
     pub gray_levels: u32,
     pub shape_files: Vec<PathBuf>,
     /// The binary grids the gray shapes were made from (what robots are told).
@@ -631,9 +640,15 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     }
     let (shapes, grids) = load_shapes(&ck, fm, &shape_files, &mut warnings)?;
 
-    let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
-
     let init = check_init(&ck, &file.init, r_sense)?;
+    // Before the reference: with mean-shift, a [reference] is the error.
+    let law = check_law(
+        &ck,
+        file.run.behaviour.as_deref(),
+        file.mean_shift.as_ref(),
+        &behaviour::Context { init: &init, has_reference: file.reference.is_some(), dt, r_body, max_speed },
+    )?;
+    let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
     let params = Params {
         r_sense,
         r_avoid,
@@ -691,6 +706,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         init_heading: init.heading,
         init_interpretation: init.interpretation,
         params,
+        law,
         gray_levels: fm.gray_levels as u32,
         shape_files,
         grids,

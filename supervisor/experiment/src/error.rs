@@ -176,9 +176,35 @@ pub fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
     span.map(|s| line_col(src, s.start))
 }
 
+/// Whether the table keys of `path` are all written in a TOML document
+/// (unlike [`locate`], which falls back to the nearest enclosing key).
+pub fn present(src: &str, path: &[&str]) -> bool {
+    let Ok(doc) = toml_edit::ImDocument::parse(src) else { return false };
+    let mut table: &dyn toml_edit::TableLike = doc.as_table();
+    for (i, seg) in path.iter().enumerate() {
+        let Some(v) = table.get(seg) else { return false };
+        if i + 1 == path.len() {
+            return true;
+        }
+        match v.as_table_like() {
+            Some(t) => table = t,
+            None => return false,
+        }
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn present_sees_written_keys_only() {
+        let src = "[a]\nb = 1\nc = { d = 2 }\n";
+        assert!(present(src, &["a", "b"]) && present(src, &["a", "c", "d"]) && present(src, &["a"]));
+        assert!(!present(src, &["a", "x"]) && !present(src, &["b"]) && !present(src, &["a", "b", "c"]));
+        assert_eq!(locate(src, &["a", "x"]), locate(src, &["a"]), "locate falls back; present does not");
+    }
 
     #[test]
     fn line_col_counts_from_one() {

@@ -7,13 +7,13 @@ use crate::observer::{Observer, Outcome, Recorder};
 use crate::start::{Initial, brain, initial_swarm};
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
-use swarm_formation::FormationBrain;
+use swarm_formation::Brain;
 
-/// The in-process executor: [`InProcess`] brains, process faults emulated
+/// The in-process executor: [`InProcess`] brains (of the run's law), process faults emulated
 /// (a frozen robot is not asked, a killed one leaves the world, a restarted
 /// one gets a fresh brain).
 pub struct Emulated<'a> {
-    pub exchange: InProcess<FormationBrain>,
+    pub exchange: InProcess<Brain>,
     pub exp: &'a Experiment,
     /// The run's common start, told to every brain (also a joining one).
     pub shape_at: Option<[f64; 2]>,

@@ -5,7 +5,7 @@ use swarm_core::SimSetup;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::{World, cluster};
-use swarm_formation::{FormationBrain, Params};
+use swarm_formation::{Brain, Params};
 
 /// The executor-independent start of a run, from its seed: tick rules, the
 /// initial world, each robot's initial heading interpretation and the common
@@ -81,10 +81,10 @@ pub fn robot_params(exp: &Experiment, shape_at: Option<[f64; 2]>) -> Params {
     Params { initial_position: shape_at, ..exp.params }
 }
 
-/// A fresh brain, as every robot starts, with its initial heading and the
-/// run's common start, if any.
-pub fn brain(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> FormationBrain {
-    FormationBrain::new(Params { initial_heading: heading, ..robot_params(exp, shape_at) }, exp.shapes.clone())
+/// A fresh brain of the run's law, as every robot starts, with its initial
+/// heading and the run's common start, if any.
+pub fn brain(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> Brain {
+    Brain::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, exp.shapes.clone())
 }
 
 /// What both executors start from: the swarm at tick 0 of `exp`, its initial

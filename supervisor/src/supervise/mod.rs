@@ -218,7 +218,7 @@ impl Run<'_> {
         // the common start, if any (so a joining robot is told it too).
         let begin = start(exp);
         let headings = begin.headings;
-        let spec = RobotSpec::new(&robot_params(exp, begin.shape_at), exp.gray_levels, &exp.grids);
+        let spec = RobotSpec::new(&robot_params(exp, begin.shape_at), &exp.law, exp.gray_levels, &exp.grids);
         let spec_path = files.join("robot.json");
         transport::create_private(&spec_path)
             .and_then(|mut f| {
