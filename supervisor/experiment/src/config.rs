@@ -569,6 +569,39 @@ fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError>
     Ok(gains)
 }
 
+/// The `[robot]` section, checked (`max_neighbours` is read from it as is).
+struct Body {
+    r_body: f64,
+    r_sense: f64,
+    max_speed: f64,
+    max_accel: f64,
+}
+
+fn check_robot(ck: &Checker, rb: &RobotSection) -> Result<Body, InputError> {
+    let body = Body {
+        r_body: ck.positive(&["robot", "r_body"], rb.r_body)?,
+        r_sense: ck.positive(&["robot", "r_sense"], rb.r_sense)?,
+        max_speed: ck.positive(&["robot", "max_speed"], rb.max_speed)?,
+        max_accel: match rb.max_accel {
+            Some(a) => ck.positive(&["robot", "max_accel"], a)?,
+            None => f64::INFINITY,
+        },
+    };
+    if rb.max_neighbours <= 0 {
+        return Err(ck.err(&["robot", "max_neighbours"], "`robot.max_neighbours` must be at least 1"));
+    }
+    if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
+        return Err(ck.err(
+            &["robot", "max_neighbours"],
+            format!(
+                "`robot.max_neighbours` is at most {} (the sense message's capacity)",
+                swarm_core::message::MAX_NEIGHBOURS
+            ),
+        ));
+    }
+    Ok(body)
+}
+
 /// Parses and checks config text that came from `path`.
 pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
     let file: File = toml::from_str(src).map_err(|e| {
@@ -587,16 +620,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
 
     let (robots, duration, dt) = check_run(&ck, &file.run, over)?;
     let rb = &file.robot;
-    let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
-    let r_sense = ck.positive(&["robot", "r_sense"], rb.r_sense)?;
-    let max_speed = ck.positive(&["robot", "max_speed"], rb.max_speed)?;
-    let max_accel = match rb.max_accel {
-        Some(a) => ck.positive(&["robot", "max_accel"], a)?,
-        None => f64::INFINITY,
-    };
-    if rb.max_neighbours <= 0 {
-        return Err(ck.err(&["robot", "max_neighbours"], "`robot.max_neighbours` must be at least 1"));
-    }
+    let Body { r_body, r_sense, max_speed, max_accel } = check_robot(&ck, rb)?;
     let fm = &file.formation;
     let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
     if r_avoid >= r_sense {
@@ -665,15 +689,6 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
     let max_robots = runtime.max_robots;
-    if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
-        return Err(ck.err(
-            &["robot", "max_neighbours"],
-            format!(
-                "`robot.max_neighbours` is at most {} (the sense message's capacity)",
-                swarm_core::message::MAX_NEIGHBOURS
-            ),
-        ));
-    }
     let scenario_path = match (&over.scenario, &file.run.scenario) {
         (Some(p), _) => Some(p.clone()),
         (None, Some(p)) => Some(base.join(p)),
