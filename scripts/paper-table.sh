@@ -8,7 +8,7 @@ trials=${1:-20}
 cargo build --release -q
 printf '| case | robots | converged | convergence time s (min / median / max) | final entering %% (min) | coverage %% (median) | uniformity (median) | min distance m (min) | negotiation settled s (max) |\n'
 printf '|---|---|---|---|---|---|---|---|---|\n'
-for case in triangle ring starfish letter-r letter-g letter-g-own tie; do
+for case in triangle ring starfish letter-r letter-g letter-g-own letter-g-mean-shift tie; do
   ./target/release/swarm trials "configs/paper/$case.toml" --trials "$trials" --json --quiet | python3 -c '
 import json, sys
 d = json.load(sys.stdin)

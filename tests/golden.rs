@@ -28,14 +28,16 @@ fn config(rel: &str) -> String {
 
 /// Paper cases, in full: a stationary formation, the letter G from a common
 /// start (Fig. 3(c)) and from each robot's own (the same bits as before
-/// `[init] interpretation` existed), and T-I-E with informed robots following
-/// a sinusoidal reference through shape changes.
+/// `[init] interpretation` existed), the same G by the mean-shift baseline,
+/// and T-I-E with informed robots following a sinusoidal reference through
+/// shape changes.
 #[test]
 fn golden_paper_cases() {
     for (case, want) in [
         ("configs/paper/triangle.toml", "aeca79249d5aa280"),
         ("configs/paper/letter-g.toml", "ba9c5e009f707d10"),
         ("configs/paper/letter-g-own.toml", "4b95778980fe484f"),
+        ("configs/paper/letter-g-mean-shift.toml", "674612433b283d90"),
         ("configs/paper/tie.toml", "97e7a2ced6eb3cc9"),
     ] {
         assert_eq!(checksum(&["sim", &config(case)]), want, "{case}");
