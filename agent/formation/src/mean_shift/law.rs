@@ -17,10 +17,11 @@ fn unit(d: [f64; 2]) -> [f64; 2] {
 }
 
 /// The square window of `radius` cells (Chebyshev) around cell `c`, clipped to
-/// the grid; `None` when it misses the grid.
+/// the grid; `None` when it misses the grid. Saturating: a robot placed
+/// absurdly far away has a saturated cell, not an overflow.
 fn window(shape: &GrayShape, c: (i64, i64), radius: i64) -> Option<(RangeInclusive<i64>, RangeInclusive<i64>)> {
-    let xs = (c.0 - radius).max(0)..=(c.0 + radius).min(shape.width as i64 - 1);
-    let ys = (c.1 - radius).max(0)..=(c.1 + radius).min(shape.height as i64 - 1);
+    let span = |c: i64, len: usize| c.saturating_sub(radius).max(0)..=c.saturating_add(radius).min(len as i64 - 1);
+    let (xs, ys) = (span(c.0, shape.width), span(c.1, shape.height));
     if xs.is_empty() || ys.is_empty() { None } else { Some((xs, ys)) }
 }
 
@@ -110,8 +111,8 @@ pub fn mean_points<'a>(
     scratch.resize(w * (ys.end() - y0 + 1) as usize, false);
     for o in others {
         let (cx, cy) = pl.cell_of(*o);
-        for y in (cy - occupy).max(y0)..=(cy + occupy).min(*ys.end()) {
-            for x in (cx - occupy).max(x0)..=(cx + occupy).min(*xs.end()) {
+        for y in cy.saturating_sub(occupy).max(y0)..=cy.saturating_add(occupy).min(*ys.end()) {
+            for x in cx.saturating_sub(occupy).max(x0)..=cx.saturating_add(occupy).min(*xs.end()) {
                 scratch[(y - y0) as usize * w + (x - x0) as usize] = true;
             }
         }

@@ -129,10 +129,12 @@ impl MeanShiftBrain {
         let others = || s.neighbours.iter().map(|n| &n.position);
         // The authors' windows, in cells: a step's travel plus 3 for
         // entering; r_sense for the mean points; a neighbour occupies
-        // max(r_avoid/2, 2 r_body) around it, at least one cell.
-        let reach = ceil_i(law.max_speed * s.dt / cell) + 3;
-        let sense = ceil_i(self.r_sense / cell).max(1);
-        let occupy = floor_i((self.r_avoid / 2.0).max(2.0 * law.r_body) / cell).max(1);
+        // max(r_avoid/2, 2 r_body) around it, at least one cell. None need
+        // be wider than the grid (which also keeps absurd inputs finite).
+        let cap = |x: f64| x.min((shape.width + shape.height) as f64);
+        let reach = ceil_i(cap(law.max_speed * s.dt / cell)) + 3;
+        let sense = ceil_i(cap(self.r_sense / cell)).max(1);
+        let occupy = floor_i(cap((self.r_avoid / 2.0).max(2.0 * law.r_body) / cell)).max(1);
 
         let enter = law::entering(shape, &pl, p, reach, law.enter_gain);
         let m = law::mean_points(shape, &pl, p, others(), sense, occupy, &mut self.occupied);
