@@ -5,6 +5,7 @@
 
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
+use behaviour::{MeanShiftSection, check_law};
 use init::{InitSection, check_init};
 pub use init::{InitialHeading, InitialInterpretation};
 use serde::Deserialize;
@@ -13,8 +14,9 @@ use std::sync::Arc;
 use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
 use swarm_formation::negotiation::{Gains, Protocol};
-use swarm_formation::{BinaryGrid, GrayShape, Params};
+use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
 
+mod behaviour;
 mod init;
 
 #[derive(Deserialize, Debug, Clone)]
@@ -29,6 +31,8 @@ struct File {
     reference: Option<TrajectorySection>,
     #[serde(default)]
     runtime: RuntimeSection,
+    /// The mean-shift behaviour's gains (`run.behaviour = "mean-shift"` only).
+    mean_shift: Option<MeanShiftSection>,
 }
 
 #[derive(Deserialize, Debug, Clone, Default)]
@@ -117,6 +121,8 @@ struct RunSection {
     record_every: i64,
     /// A scenario file (timeline of membership changes and faults).
     scenario: Option<String>,
+    /// Which law the robots run: "identity-less" (default) or "mean-shift".
+    behaviour: Option<String>,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -297,7 +303,10 @@ pub struct Experiment {
     /// Where the position interpretations start; resolved into
     /// `Params::initial_position` by `start::start`.
     pub init_interpretation: InitialInterpretation,
+    /// The shared robot settings and the identity-less law's gains.
     pub params: Params,
+    /// Which law the robots run (`[run] behaviour`), with its own parameters.
+    pub law: Law,
     pub gray_levels: u32,
     pub shape_files: Vec<PathBuf>,
     /// The binary grids the gray shapes were made from (what robots are told).
@@ -583,6 +592,39 @@ fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError>
     Ok(gains)
 }
 
+/// The `[robot]` section, checked (`max_neighbours` is read from it as is).
+struct Body {
+    r_body: f64,
+    r_sense: f64,
+    max_speed: f64,
+    max_accel: f64,
+}
+
+fn check_robot(ck: &Checker, rb: &RobotSection) -> Result<Body, InputError> {
+    let body = Body {
+        r_body: ck.positive(&["robot", "r_body"], rb.r_body)?,
+        r_sense: ck.positive(&["robot", "r_sense"], rb.r_sense)?,
+        max_speed: ck.positive(&["robot", "max_speed"], rb.max_speed)?,
+        max_accel: match rb.max_accel {
+            Some(a) => ck.positive(&["robot", "max_accel"], a)?,
+            None => f64::INFINITY,
+        },
+    };
+    if rb.max_neighbours <= 0 {
+        return Err(ck.err(&["robot", "max_neighbours"], "`robot.max_neighbours` must be at least 1"));
+    }
+    if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
+        return Err(ck.err(
+            &["robot", "max_neighbours"],
+            format!(
+                "`robot.max_neighbours` is at most {} (the sense message's capacity)",
+                swarm_core::message::MAX_NEIGHBOURS
+            ),
+        ));
+    }
+    Ok(body)
+}
+
 /// Parses and checks config text that came from `path`.
 pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
     let file: File = toml::from_str(src).map_err(|e| {
@@ -601,16 +643,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
 
     let (robots, duration, dt) = check_run(&ck, &file.run, over)?;
     let rb = &file.robot;
-    let r_body = ck.positive(&["robot", "r_body"], rb.r_body)?;
-    let r_sense = ck.positive(&["robot", "r_sense"], rb.r_sense)?;
-    let max_speed = ck.positive(&["robot", "max_speed"], rb.max_speed)?;
-    let max_accel = match rb.max_accel {
-        Some(a) => ck.positive(&["robot", "max_accel"], a)?,
-        None => f64::INFINITY,
-    };
-    if rb.max_neighbours <= 0 {
-        return Err(ck.err(&["robot", "max_neighbours"], "`robot.max_neighbours` must be at least 1"));
-    }
+    let Body { r_body, r_sense, max_speed, max_accel } = check_robot(&ck, rb)?;
     let fm = &file.formation;
     let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
     if r_avoid >= r_sense {
@@ -654,9 +687,15 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     }
     let (shapes, grids) = load_shapes(&ck, fm, &shape_files, &mut warnings)?;
 
-    let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
-
     let init = check_init(&ck, &file.init, r_sense)?;
+    // Before the reference: with mean-shift, a [reference] is the error.
+    let law = check_law(
+        &ck,
+        file.run.behaviour.as_deref(),
+        file.mean_shift.as_ref(),
+        &behaviour::Context { init: &init, has_reference: file.reference.is_some(), dt, r_body, max_speed },
+    )?;
+    let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
     let params = Params {
         r_sense,
         r_avoid,
@@ -673,15 +712,6 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
     let max_robots = runtime.max_robots;
-    if (rb.max_neighbours as usize) > swarm_core::message::MAX_NEIGHBOURS {
-        return Err(ck.err(
-            &["robot", "max_neighbours"],
-            format!(
-                "`robot.max_neighbours` is at most {} (the sense message's capacity)",
-                swarm_core::message::MAX_NEIGHBOURS
-            ),
-        ));
-    }
     let scenario_path = match (&over.scenario, &file.run.scenario) {
         (Some(p), _) => Some(p.clone()),
         (None, Some(p)) => Some(base.join(p)),
@@ -714,6 +744,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         init_heading: init.heading,
         init_interpretation: init.interpretation,
         params,
+        law,
         gray_levels: fm.gray_levels as u32,
         shape_files,
         grids,
