@@ -3,7 +3,7 @@
 
 use crate::config::Experiment;
 use crate::in_process::simulate;
-use crate::observer::Summary;
+use crate::observer::{Sample, Summary};
 use serde::Serialize;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -29,6 +29,28 @@ impl Spread {
     }
 }
 
+/// One trial's entering and coverage rates at its metric samples (every
+/// `sample_every` ticks and the last tick), for figures over time. Kept from
+/// the samples the observer takes anyway, so keeping it costs no simulation.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Series {
+    /// Seconds since the start.
+    pub time: Vec<f64>,
+    /// Shares, 0 to 1.
+    pub entering: Vec<f64>,
+    pub coverage: Vec<f64>,
+}
+
+impl Series {
+    pub fn of(samples: &[Sample]) -> Series {
+        Series {
+            time: samples.iter().map(|s| s.time).collect(),
+            entering: samples.iter().map(|s| s.entering).collect(),
+            coverage: samples.iter().map(|s| s.coverage).collect(),
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct TrialsReport {
     pub config: String,
@@ -47,6 +69,10 @@ pub struct TrialsReport {
     pub negotiation_error_m: Spread,
     pub wall_s: f64,
     pub runs: Vec<Summary>,
+    /// Each run's series, in the order of `runs` (not in `trials.json`: the
+    /// figures of `swarm compare` draw them).
+    #[serde(skip)]
+    pub series: Vec<Series>,
 }
 
 /// Runs `trials` trials with seeds `exp.seed`, `exp.seed + 1`, … on `workers`
@@ -55,7 +81,7 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
     let started = std::time::Instant::now();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<(usize, Summary)>> = Mutex::new(Vec::new());
+    let results: Mutex<Vec<(usize, Summary, Series)>> = Mutex::new(Vec::new());
     std::thread::scope(|s| {
         for _ in 0..workers.clamp(1, trials.max(1)) {
             s.spawn(|| {
@@ -67,7 +93,8 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
                     let mut e = exp.clone();
                     e.seed = exp.seed.wrapping_add(i as u64);
                     let out = simulate(&e, |_| {});
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push((i, out.summary));
+                    let series = Series::of(&out.samples);
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push((i, out.summary, series));
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                 }
             });
@@ -75,7 +102,7 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
     });
     let mut runs = results.into_inner().unwrap_or_else(|p| p.into_inner());
     runs.sort_by_key(|r| r.0);
-    let runs: Vec<Summary> = runs.into_iter().map(|r| r.1).collect();
+    let (runs, series): (Vec<Summary>, Vec<Series>) = runs.into_iter().map(|r| (r.1, r.2)).unzip();
     let pick =
         |f: fn(&Summary) -> f64| Spread::of(&runs.iter().map(f).collect::<Vec<_>>()).expect("at least one trial");
     let conv: Vec<f64> = runs.iter().filter_map(|r| r.convergence_time_s).collect();
@@ -96,6 +123,7 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
         negotiation_error_m: pick(|r| r.negotiation_error_m),
         wall_s: started.elapsed().as_secs_f64(),
         runs,
+        series,
     }
 }
 
