@@ -6,7 +6,8 @@
 //! - [`drive`]: the one run loop: the scenario's [`driver`] at each tick
 //!   boundary, the core's tick through an [`drive::Executor`], then the
 //!   [`observer`] (metrics, and the recording through a [`observer::Recorder`]);
-//! - [`in_process`]: the in-process executor (`swarm sim`), and [`trials`].
+//! - [`in_process`]: the in-process executor (`swarm sim`), [`trials`], and
+//!   [`compare`] (several configs on the same seeds).
 //!
 //! The multi-process runtime's physics process is another [`drive::Executor`]
 //! over the very same loop, so a lockstep run ends with `swarm sim`'s bits.
@@ -23,6 +24,7 @@
 //! ```
 #![deny(unsafe_code)]
 
+pub mod compare;
 pub mod config;
 pub mod drive;
 pub mod driver;
