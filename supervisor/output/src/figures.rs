@@ -1,4 +1,5 @@
-//! The figures of `swarm report` and `swarm trials`, drawn with plotters into
+//! The figures of `swarm report` and `swarm trials` (`swarm compare`'s are in
+//! [`compare`](crate::compare)), drawn with plotters into
 //! PNG and SVG. Text uses DejaVu Sans embedded in the binary (the `dejavu`
 //! crate), so no system font is needed.
 
@@ -16,7 +17,7 @@ use swarm_experiment::trials::TrialsReport;
 use swarm_formation::GrayShape;
 use swarm_formation::gray::Placement;
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const CELL: RGBColor = RGBColor(176, 206, 240);
 const ROBOT: RGBColor = RGBColor(25, 25, 35);
 const TRAIL: RGBColor = RGBColor(150, 150, 158);
@@ -32,7 +33,7 @@ pub fn fonts() {
     });
 }
 
-fn err(e: impl std::fmt::Display) -> String {
+pub(crate) fn err(e: impl std::fmt::Display) -> String {
     e.to_string()
 }
 
@@ -198,9 +199,9 @@ fn paths(frames: &[Frame], max_points: usize) -> BTreeMap<u32, Vec<(f64, f64)>> 
     out
 }
 
-const MARGIN: u32 = 12;
-const XLAB: u32 = 36;
-const YLAB: u32 = 52;
+pub(crate) const MARGIN: u32 = 12;
+pub(crate) const XLAB: u32 = 36;
+pub(crate) const YLAB: u32 = 52;
 
 /// A map of the arena in metres, equal scales on both axes, fitting `pts`:
 /// the chart and its pixels per metre. `caption` is (font size, height).

@@ -1,13 +1,14 @@
 //! What a run leaves behind for people and tools: the run directory
 //! ([`rundir`]), its recording ([`recording`]), `swarm report`'s figures
-//! ([`figures`], [`report`]), `swarm export` ([`export`]) and progress bars
-//! ([`progress`]).
+//! ([`figures`], [`report`]), `swarm export` ([`export`]), `swarm compare`'s
+//! figure and table ([`compare`]) and progress bars ([`progress`]).
 //!
 //! The runtime and the formation code stay pure; the recording is taken from
 //! what the observer already sees, through [`swarm_experiment::observer::Recorder`],
 //! which [`rundir::RunWriter`] implements.
 #![deny(unsafe_code)]
 
+pub mod compare;
 pub mod export;
 pub mod figures;
 pub mod files;
