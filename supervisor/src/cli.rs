@@ -4,6 +4,7 @@ use crate::supervise::{Misbehaviour, RunError};
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use swarm_experiment::compare::{self, CompareError, compare};
 use swarm_experiment::config::{self, Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate_recorded;
@@ -49,6 +50,10 @@ pub enum Command {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Run several configs on the same seeds and compare them: entering and
+    /// coverage rate over time (mean and min–max band per config, Fig. 3(c))
+    /// and the Fig. 3(b) table of each.
+    Compare(CompareArgs),
     /// Draw a run directory's figures (PNG and SVG) and write its report.md.
     Report {
         /// A run directory written by `swarm sim` or `swarm run`.
@@ -109,27 +114,62 @@ pub struct Common {
     pub dump_final: Option<PathBuf>,
 }
 
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// Experiment configs (TOML), at least two, of one robot count and
+    /// duration; the legend names each by its file stem.
+    #[arg(required = true, value_name = "CONFIG")]
+    pub configs: Vec<PathBuf>,
+    /// Trials per config; trial i of every config uses seed + i.
+    #[arg(long, default_value_t = 20)]
+    pub trials: usize,
+    /// First seed, for every config (default: the first config's seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of robots, for every config instead of its own.
+    #[arg(long)]
+    pub robots: Option<u64>,
+    /// Simulated seconds, for every config instead of its own.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Worker threads (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// The output directory (default: runs/compare-<A>-vs-<B>…-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress on stderr.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// The overrides every command shares, checked: a duration must be a
+/// positive number of seconds, a swarm at least one robot.
+fn checked_overrides(seed: Option<u64>, robots: Option<u64>, duration: Option<f64>) -> Result<Overrides, InputError> {
+    if let Some(d) = duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(InputError::new(None, format!("--duration must be a positive number of seconds, got {d}")));
+    }
+    if robots == Some(0) {
+        return Err(InputError::new(None, "--robots must be at least 1"));
+    }
+    Ok(Overrides { seed, robots, duration, ..Default::default() })
+}
+
 fn parse_mode(m: &str) -> Mode {
     if m == "realtime" { Mode::Realtime } else { Mode::Lockstep }
 }
 
 impl Common {
     fn overrides(&self) -> Result<Overrides, InputError> {
-        if let Some(d) = self.duration
-            && !(d.is_finite() && d > 0.0)
-        {
-            return Err(InputError::new(None, format!("--duration must be a positive number of seconds, got {d}")));
-        }
-        if self.robots == Some(0) {
-            return Err(InputError::new(None, "--robots must be at least 1"));
-        }
         Ok(Overrides {
-            seed: self.seed,
-            robots: self.robots,
             shape: self.shape.clone(),
-            duration: self.duration,
             scenario: self.scenario.clone(),
-            ..Default::default()
+            ..checked_overrides(self.seed, self.robots, self.duration)?
         })
     }
 
@@ -180,6 +220,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
         Command::Run { common, mode, misbehave } => run_cmd(&common, mode.as_deref(), &misbehave),
         Command::Sim { common } => sim_cmd(&common),
         Command::Trials { common, trials, jobs } => trials_cmd(&common, trials, jobs),
+        Command::Compare(args) => compare_cmd(&args),
         Command::Report { run_dir, at } => report_cmd(&run_dir, at.as_deref()),
         Command::Bench(args) => crate::bench::main(&args),
         Command::Export { run_dir, csv, to } => export_cmd(&run_dir, csv, to),
@@ -312,6 +353,84 @@ fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) -> Result<Exi
             eprintln!("error: writing the trials plot: {e}");
             return Ok(ExitCode::from(1));
         }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The default output directory's name: `compare-A-vs-B`, or
+/// `compare-A-vs-B-and-N-more` beyond two configs (a folder name stays short).
+fn compare_dir_name(names: &[String]) -> String {
+    let mut name = format!("compare-{}", names.iter().take(2).cloned().collect::<Vec<_>>().join("-vs-"));
+    if names.len() > 2 {
+        name.push_str(&format!("-and-{}-more", names.len() - 2));
+    }
+    name.replace(|c: char| c.is_whitespace() || c == '/', "_")
+}
+
+/// `swarm compare`: every config loaded and checked before any trial runs,
+/// so bad input costs nothing.
+fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
+    if a.configs.len() < 2 {
+        return Err(InputError::new(None, CompareError::TooFew(a.configs.len()).to_string()));
+    }
+    if a.trials == 0 {
+        return Err(InputError::new(None, "--trials must be at least 1"));
+    }
+    let over = checked_overrides(a.seed, a.robots, a.duration)?;
+    let mut exps = Vec::with_capacity(a.configs.len());
+    for path in &a.configs {
+        let exp = config::load(path, &over)?;
+        for w in &exp.warnings {
+            eprintln!("{w}");
+        }
+        exps.push(exp);
+    }
+    compare::check(&exps).map_err(|e| InputError::new(None, e.to_string()))?;
+    let seed = a.seed.unwrap_or(exps[0].seed);
+    for e in exps.iter().filter(|e| e.seed != seed) {
+        eprintln!(
+            "note: {} runs seeds {seed}.. like the others, not its own seed {} (--seed chooses)",
+            e.config_path.display(),
+            e.seed
+        );
+    }
+    let names = compare::names(&a.configs.iter().map(PathBuf::as_path).collect::<Vec<_>>());
+    let dir = rundir::claim(a.out.as_deref(), &compare_dir_name(&names))?;
+    let png = format!("{}.png", swarm_output::compare::FIGURE);
+    let svg = format!("{}.svg", swarm_output::compare::FIGURE);
+    for f in [png.as_str(), svg.as_str(), swarm_output::compare::MARKDOWN, swarm_output::compare::JSON] {
+        swarm_output::files::check_target(&dir.join(f))?;
+    }
+    let workers = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let total = (a.trials * exps.len()) as u64;
+    let bar = progress::bar(total, "compare", "trials", progress::wanted(a.quiet));
+    let entries: Vec<(String, Experiment)> = names.into_iter().zip(exps).collect();
+    let mut cmp = compare(&entries, seed, a.trials, workers, |done| bar.set_position(done as u64));
+    bar.finish_and_clear();
+    cmp.dir = Some(dir.display().to_string());
+    match swarm_output::compare::write(&dir, &cmp) {
+        Ok(_) => {}
+        Err(swarm_output::files::WriteError::Refused(e)) => return Err(e),
+        Err(e) => {
+            eprintln!("error: writing the comparison: {e}");
+            return Ok(ExitCode::from(1));
+        }
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&cmp).expect("comparison serialises"));
+    } else {
+        println!(
+            "{}
+",
+            swarm_output::compare::heading(&cmp)
+        );
+        print!("{}", swarm_output::compare::table(&cmp));
+        println!(
+            "
+  figure   {}",
+            dir.join(&png).display()
+        );
+        println!("  table    {}", dir.join(swarm_output::compare::MARKDOWN).display());
     }
     Ok(ExitCode::SUCCESS)
 }
