@@ -98,7 +98,12 @@ pub fn markdown(c: &Comparison) -> String {
         md,
         "\n![Entering and coverage rate over time: mean over trials (line), min–max (shaded)]({FIGURE}.png)\n"
     );
-    md.push_str("Configs (trial i ran with seed first + i; `swarm sim CONFIG --seed S` replays it):\n\n");
+    let _ = writeln!(
+        md,
+        "Trial i (from 0) of each config ran with seed {} + i; `swarm sim CONFIG --seed S --robots {} --duration {}` \
+         replays the trial of seed S:\n",
+        c.first_seed, c.robots, c.duration_s
+    );
     for k in &c.configs {
         let _ = writeln!(md, "- {}: `{}`", k.name, k.config);
     }
