@@ -250,10 +250,14 @@ fn panel<DB: DrawingBackend>(
             chart.draw_series(std::iter::once(Polygon::new(outline, colour(k).mix(0.2).filled()))).map_err(err)?;
         }
     }
+    // Earlier configs draw wider, so a later line on the same values (every
+    // config at 100 % entering, say) leaves the earlier one's edges showing.
+    let n = c.configs.len();
     for (k, cfg) in c.configs.iter().enumerate() {
         let (t, b) = (&cfg.series.time_s, band(cfg));
         let mean = t.iter().zip(&b.mean).map(|(&t, &v)| (t, 100.0 * v));
-        chart.draw_series(LineSeries::new(mean, colour(k).stroke_width(2))).map_err(err)?;
+        let width = 2 + (n - 1 - k).min(3) as u32;
+        chart.draw_series(LineSeries::new(mean, colour(k).stroke_width(width))).map_err(err)?;
     }
     Ok(())
 }
