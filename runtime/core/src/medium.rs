@@ -20,6 +20,10 @@ pub struct Medium {
     start: Vec<u32>,
     order: Vec<u32>,
     scratch: Vec<(f64, u32)>,
+    /// `index`'s buffers, kept across ticks: the tick path allocates nothing
+    /// in steady state (`tests/no_alloc.rs`).
+    cell_ids: Vec<(usize, u32)>,
+    fill: Vec<u32>,
 }
 
 impl Medium {
@@ -36,6 +40,8 @@ impl Medium {
             start: Vec::new(),
             order: Vec::new(),
             scratch: Vec::new(),
+            cell_ids: Vec::new(),
+            fill: Vec::new(),
         }
     }
 
@@ -79,7 +85,8 @@ impl Medium {
         let cells = self.width * self.height;
         self.start.clear();
         self.start.resize(cells + 1, 0);
-        let mut cell_ids = Vec::with_capacity(live);
+        let mut cell_ids = std::mem::take(&mut self.cell_ids);
+        cell_ids.clear();
         for (i, p) in world.position.iter().enumerate() {
             if world.alive[i] && p[0].is_finite() && p[1].is_finite() {
                 let (x, y) = self.cell_of(*p);
@@ -93,11 +100,12 @@ impl Medium {
         }
         self.order.clear();
         self.order.resize(cell_ids.len(), 0);
-        let mut fill = self.start.clone();
-        for (c, i) in cell_ids {
-            self.order[fill[c] as usize] = i;
-            fill[c] += 1;
+        self.fill.clone_from(&self.start);
+        for &(c, i) in &cell_ids {
+            self.order[self.fill[c] as usize] = i;
+            self.fill[c] += 1;
         }
+        self.cell_ids = cell_ids;
         // Within a cell, order by position, so that the order a robot's
         // neighbours come in says where they are, never who they are.
         let pos = &world.position;
@@ -188,6 +196,8 @@ pub struct Neighbourhoods {
     pub contacts: Vec<(u32, u32)>,
     /// Neighbours dropped because a sense message was full.
     pub overflow: u64,
+    /// One robot's neighbours while building (kept: no allocation a tick).
+    near: Vec<(usize, f64)>,
 }
 
 impl Neighbourhoods {
@@ -203,7 +213,7 @@ impl Neighbourhoods {
         self.nearest.clear();
         self.contacts.clear();
         self.overflow = 0;
-        let mut near = Vec::new();
+        let mut near = std::mem::take(&mut self.near);
         let contact = 2.0 * r_body;
         for i in 0..world.len() {
             self.start.push(self.slots.len());
@@ -221,6 +231,7 @@ impl Neighbourhoods {
             self.slots.extend(near.iter().map(|e| e.0));
         }
         self.start.push(self.slots.len());
+        self.near = near;
     }
 }
 
