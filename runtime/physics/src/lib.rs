@@ -141,11 +141,12 @@ const NICE: i32 = -10;
 /// Asks for the scheduling `[runtime] physics_priority` names and says what
 /// it got (and why not, when refused). Physics sleeps on its input between
 /// ticks, so a raised priority never starves the robots of their cores.
-fn raise_priority(want: Priority) -> String {
+fn raise_priority(want: Priority, mode: Mode) -> String {
     let fifo = || sys::set_fifo(FIFO_PRIORITY).map(|()| format!("fifo {FIFO_PRIORITY}"));
     let nice = || sys::set_nice(NICE).map(|()| format!("nice {NICE}"));
     let got = match want {
         Priority::Normal => return "normal".into(),
+        Priority::Auto if mode == Mode::Lockstep => return "normal (lockstep)".into(),
         Priority::Fifo => fifo().map_err(|e| format!("SCHED_FIFO refused: {e}")),
         Priority::Nice => nice().map_err(|e| format!("nice {NICE} refused: {e}")),
         Priority::Auto => fifo().or_else(|f| nice().map_err(|n| format!("SCHED_FIFO refused: {f}; nice {NICE}: {n}"))),
@@ -171,7 +172,7 @@ fn simulate(
 ) -> Result<PhysicsReport, String> {
     let started = Instant::now();
     let rt = exp.runtime;
-    let sched = raise_priority(rt.physics_priority);
+    let sched = raise_priority(rt.physics_priority, rt.mode);
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)

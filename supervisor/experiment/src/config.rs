@@ -51,13 +51,16 @@ struct RuntimeSection {
 
 /// How the physics process asks the kernel to schedule it (`swarm run`).
 /// Raised, it is not preempted by the robots it has just woken while it
-/// sends a tick's senses: on 2 cores that halves the send phase at 200
-/// robots and cuts realtime deadline misses about tenfold (issue 13).
+/// sends a tick's senses: in realtime on 2 cores that cuts the send phase at
+/// 200 robots from 5.8 to 2.2 ms and deadline misses about tenfold (issue
+/// 13). In lockstep it costs: physics wakes on every command and, raised,
+/// takes the core from a robot each time (200 robots: 110 ticks/s against
+/// 128; 10 robots: 1500 against 1790).
 #[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Priority {
-    /// SCHED_FIFO (priority 10) where permitted, else nice -10 where
-    /// permitted, else as started.
+    /// Realtime: SCHED_FIFO (priority 10) where permitted, else nice -10
+    /// where permitted, else as started. Lockstep: as started.
     #[default]
     Auto,
     /// SCHED_FIFO or nothing.

@@ -226,7 +226,7 @@ pub struct Report {
     pub load: (f64, f64),
     /// The raw fan-out leader's scheduling: the one `swarm run`'s physics
     /// gets (`fifo` where permitted), so the two are compared like for like.
-    pub leader_sched: &'static str,
+    pub leader_sched: super::LeaderSched,
 }
 
 /// The largest size that passed (0 if none), and the smallest above it that

@@ -392,8 +392,8 @@ struct Bench<'a> {
     startups: Vec<(usize, f64, f64)>,
     /// Fan-out runs so far (each gets its own iceoryx2 prefix).
     fanouts: std::cell::Cell<usize>,
-    /// The fan-out leader's `--leader-sched`.
-    leader_sched: &'static str,
+    /// The fan-out leader's `--leader-sched` when paced (realtime) and not.
+    leader_sched: LeaderSched,
 }
 
 impl Bench<'_> {
@@ -426,7 +426,7 @@ impl Bench<'_> {
         c.args(["bench", "--n", &n.to_string(), "--ticks", &ticks.to_string(), "--variant", "per", "--json"])
             // the runtime's roots live on tmpfs too
             .args(["--root-base", "/dev/shm", "--prefix", &fanout_prefix(std::process::id(), self.fanouts.get())])
-            .args(["--leader-sched", self.leader_sched]);
+            .args(["--leader-sched", if paced { self.leader_sched.paced } else { self.leader_sched.lockstep }]);
         self.fanouts.set(self.fanouts.get() + 1);
         if paced {
             c.args(["--pace-ms", &format!("{}", self.dt * 1000.0)]);
@@ -755,15 +755,25 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     })
 }
 
-/// The fan-out leader's scheduling: SCHED_FIFO when `swarm run`'s physics
-/// asks for it and this user may have it (tried on a thread of its own,
-/// which then ends), else the default. (Physics' nice fallback has no
-/// fan-out counterpart; where only nice is permitted the leader runs at the
-/// default and the table says so.)
-fn leader_sched(physics: Priority) -> &'static str {
-    let wants_fifo = matches!(physics, Priority::Auto | Priority::Fifo);
+/// The fan-out leader's scheduling, lockstep and paced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LeaderSched {
+    pub lockstep: &'static str,
+    pub paced: &'static str,
+}
+
+/// The fan-out leader gets the scheduling `swarm run`'s physics gets in the
+/// same mode: SCHED_FIFO where physics asks for it and this user may have
+/// it (tried on a thread of its own, which then ends), else the default.
+/// (Physics' nice fallback has no fan-out counterpart; where only nice is
+/// permitted the leader runs at the default.)
+fn leader_sched(physics: Priority) -> LeaderSched {
     let permitted = std::thread::spawn(|| swarm_transport::sys::set_fifo(10).is_ok()).join().unwrap_or(false);
-    if wants_fifo && permitted { "fifo" } else { "other" }
+    let fifo = |wanted: bool| if wanted && permitted { "fifo" } else { "other" };
+    LeaderSched {
+        lockstep: fifo(physics == Priority::Fifo),
+        paced: fifo(matches!(physics, Priority::Auto | Priority::Fifo)),
+    }
 }
 
 /// `swarm bench`: 0 when the suite ran (whatever it measured), 1 when its

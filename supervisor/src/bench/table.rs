@@ -216,8 +216,8 @@ pub fn table(r: &Report) -> String {
     let _ = writeln!(t, "results: {}", r.dir.join("bench.csv").display());
     let _ = writeln!(
         t,
-        "scheduling: swarm run's physics asks for physics_priority (see its physics_sched); the fan-out leader runs {}",
-        r.leader_sched
+        "scheduling: swarm run's physics asks for physics_priority (its physics_sched); the fan-out leader runs {} in lockstep, {} paced",
+        r.leader_sched.lockstep, r.leader_sched.paced
     );
 
     scaling_table(&mut t, r);
