@@ -115,6 +115,9 @@ pub struct PhysicsReport {
     /// A scenario's `add`: physics asking for the process -> its first
     /// command, µs.
     pub join_us: HopStats,
+    /// Of that: asking -> its READY read.
+    #[serde(default)]
+    pub join_ready_us: HopStats,
     /// With a scenario: loop latency inside any event's window and outside.
     pub event_windows: Option<EventWindows>,
     /// CLOCK_MONOTONIC of the first tick, ns.
@@ -254,6 +257,7 @@ fn simulate(
         },
         histograms,
         join_us: wire.joins.stats(),
+        join_ready_us: wire.joins_ready.stats(),
         event_windows: wire.event_windows(),
         first_tick_ns,
         stopped: stopped || wire.stop,

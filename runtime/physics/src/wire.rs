@@ -159,6 +159,8 @@ pub struct Wire<'a> {
     pub tally: Tally,
     pub latency: Latency,
     pub joins: Durations,
+    /// Of a join: asking -> its READY read.
+    pub joins_ready: Durations,
     windows: Windows,
     /// Where each tick's time goes, and where its misses fall.
     pub phases: Phases,
@@ -207,6 +209,7 @@ impl<'a> Wire<'a> {
             tally: Tally::default(),
             latency: Latency::new(exp.robots),
             joins: Durations::default(),
+            joins_ready: Durations::default(),
             windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
             phases: Phases::default(),
             sample_every: exp.sample_every.max(1),
@@ -267,6 +270,9 @@ impl<'a> Wire<'a> {
                 // Admitted: the slot's commands come from this publisher now
                 // (a restarted robot's new process replaces the old one).
                 Some(p) if self.tokens.get(slot) == Some(&c.token) => {
+                    if let Some(asked) = p.join_ns {
+                        self.joins_ready.record(sys::monotonic_ns().saturating_sub(asked));
+                    }
                     p.ready = true;
                     p.publisher = Some(from);
                     self.admitted.insert(from);

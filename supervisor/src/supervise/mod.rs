@@ -22,6 +22,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+
+/// The supervisor tops its standby pool up after this long without an
+/// event (see `Serving::serve`).
+const REFILL_AFTER: Duration = Duration::from_millis(20);
 use swarm_core::latency::{Durations, HopStats};
 use swarm_experiment::config::{Experiment, MAX_ROBOTS};
 use swarm_experiment::error::InputError;
@@ -68,6 +72,10 @@ pub struct RunSummary {
 pub struct Membership {
     /// `add`: physics asking for the new process -> its first command.
     pub join_us: HopStats,
+    /// Of that: physics asking -> physics reading its READY (the process
+    /// given its slot, its topics open).
+    #[serde(default)]
+    pub join_ready_us: HopStats,
     /// `kill`: SIGKILL -> the supervisor has removed the robot's iceoryx2
     /// resources.
     pub kill_cleanup_us: HopStats,
@@ -332,6 +340,7 @@ impl Run<'_> {
             stopped_by_signal: signal,
             membership: Membership {
                 join_us: report.join_us,
+                join_ready_us: report.join_ready_us,
                 kill_cleanup_us: cleanup.stats(),
                 cleanup_scan_us: scans.stats(),
                 nodes_cleaned_by_id: by_id,
@@ -493,7 +502,26 @@ impl<'a> Serving<'a> {
     }
 
     fn serve(&mut self, rx: &mpsc::Receiver<Event>) {
-        while let Ok(first) = rx.recv() {
+        loop {
+            // The standby pool is topped up once nothing has come for
+            // REFILL_AFTER: starting a process takes milliseconds, and the
+            // other robots of a join (their requests come one by one) wait
+            // for none of them.
+            let first = if self.robots.short() {
+                match rx.recv_timeout(REFILL_AFTER) {
+                    Ok(e) => e,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        self.robots.refill(self.launcher);
+                        continue;
+                    }
+                    Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                }
+            } else {
+                match rx.recv() {
+                    Ok(e) => e,
+                    Err(_) => break,
+                }
+            };
             // Take everything already there: the robots of one kill end
             // together, and one dead-node clean-up serves them all.
             self.on(first);
@@ -503,7 +531,6 @@ impl<'a> Serving<'a> {
             if self.physics_status.is_some() {
                 break;
             }
-            self.robots.refill(self.launcher);
             self.report_ended();
         }
     }

@@ -125,6 +125,11 @@ impl Robots {
         }
     }
 
+    /// The standby pool is short of its size.
+    pub fn short(&self) -> bool {
+        self.pool.len() < self.pool_target
+    }
+
     /// Tops the standby pool up.
     pub fn refill(&mut self, launcher: &Launcher) {
         while self.pool.len() < self.pool_target {
