@@ -1,5 +1,5 @@
-//! The figures of `swarm report` and `swarm trials` (`swarm compare`'s are in
-//! [`compare`](crate::compare)), drawn with plotters into
+//! The figures of `swarm report` and `swarm trials` (`swarm compare`'s are in the
+//! `compare` module), drawn with plotters into
 //! PNG and SVG. Text uses DejaVu Sans embedded in the binary (the `dejavu`
 //! crate), so no system font is needed.
 
