@@ -322,7 +322,7 @@ mod tests {
             &["--n", "1", "--ticks", "1", "--prefix", "a/b"],
             &["--n", "1", "--ticks", "1", "--prefix", "abcdefghijklmnopqrstuvwxy"],
             &["--n", "1", "--ticks", "1", "--reply", "both"],
-            &["--n", "1", "--ticks", "1", "--sched", "fifo"],
+            &["--n", "1", "--ticks", "1", "--sched", "deadline"],
             &["--ticks", "1"],
         ] {
             assert!(bench(bad).is_err(), "{bad:?} was accepted");
