@@ -142,8 +142,12 @@ const FIFO_PRIORITY: i32 = 10;
 const NICE: i32 = -10;
 
 /// Asks for the scheduling `[runtime] physics_priority` names and says what
-/// it got (and why not, when refused). Physics sleeps on its input between
-/// ticks, so a raised priority never starves the robots of their cores.
+/// it got (and why not, when refused). Realtime physics sleeps between its
+/// reads of a tick's commands, and a tick that starts late slips the
+/// schedule instead of running back to back, so raised it holds a core only
+/// while it works; only a tick whose own work took longer than dt (far
+/// above the capacity: 400 robots send in about 4.5 ms) would keep it busy,
+/// and the kernel's real-time throttling still leaves the others 5 %.
 fn raise_priority(want: Priority, mode: Mode) -> String {
     let fifo = || sys::set_fifo(FIFO_PRIORITY).map(|()| format!("fifo {FIFO_PRIORITY}"));
     let nice = || sys::set_nice(NICE).map(|()| format!("nice {NICE}"));
@@ -189,12 +193,11 @@ fn simulate(
         cmd_guards.iter().enumerate().map(|(slot, g)| (WaitSetAttachmentId::from_guard(g), slot)).collect();
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     // Realtime ticks sleep on the control event and the clock alone: a
-    // command only counts at the tick's deadline, so waking for each one
+    // command only counts by its robot's own stamp, so waking for each one
     // (up to once per robot per tick, each wake-up a context switch stolen
-    // from the robots on two cores) buys nothing. The command event is still
-    // drained once per tick, so each tick costs the robots one datagram in
-    // all; every other notify finds the listener already notified and is an
-    // atomic operation.
+    // from the robots on two cores) buys nothing. Realtime robots do not
+    // notify their commands at all (`SenseHeader.wake`); physics reads the
+    // command topics a quarter tick before the deadline and at it.
     let control_only = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ports::Svc>()

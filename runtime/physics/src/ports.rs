@@ -182,10 +182,14 @@ impl Ports {
     /// (at most 20 ms), then drains what arrived: the command topics of the
     /// listeners that fired (`wakes` maps their attachments to slots), every
     /// command topic when none fired (a timeout), and every control message.
-    /// iceoryx2 0.10 can lose a wake-up for good (a race in its event code):
-    /// a lost one costs at most that one bounded wait. Realtime waits on a
-    /// waitset without the command listeners and reads the commands by
-    /// [`Ports::sweep`] instead (`sweep` false).
+    /// iceoryx2 0.10 can lose a wake-up for good: a notify during the
+    /// listener's `try_wait` leaves the listener marked notified with no
+    /// datagram, and every later notify on it is then a no-op until the
+    /// next `try_wait`. So the timeout sweep also clears the listener of
+    /// every slot it finds a command in that did not fire: a lost wake-up
+    /// costs that one bounded wait, not one per tick from then on. Realtime
+    /// waits on a waitset without the command listeners and reads the
+    /// commands by [`Ports::sweep`] instead (`sweep` false).
     pub fn pump(
         &self,
         waitset: &WaitSet<Svc>,
@@ -213,7 +217,11 @@ impl Ports {
             self.receive(slot, commands)?;
         }
         if sweep && fired.is_empty() {
-            self.sweep(commands, |_| true)?;
+            for slot in 0..self.cmd.len() {
+                if self.receive(slot, commands)? > 0 {
+                    self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
+                }
+            }
         }
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
@@ -236,13 +244,14 @@ impl Ports {
         Ok(())
     }
 
-    /// Takes what robot `slot`'s command topic holds. The slot is the
-    /// topic's, whatever the message says.
-    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<(), String> {
+    /// Takes what robot `slot`'s command topic holds; says how many. The
+    /// slot is the topic's, whatever the message says.
+    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+        let before = into.len();
         while let Some(s) = self.cmd[slot].receive().map_err(err("receive command"))? {
             into.push(Received { msg: CmdMsg { slot: slot as u32, ..*s.payload() }, from: s.origin() });
         }
-        Ok(())
+        Ok(into.len() - before)
     }
 
     /// Asks the supervisor for a process action.

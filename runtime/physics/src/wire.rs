@@ -370,9 +370,10 @@ impl<'a> Wire<'a> {
             if c.tick == tick && reply.pending() && on_time {
                 self.latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(self.sent_at[slot]));
                 self.latency.record(Hop::Compute, c.compute_ns);
-                // Realtime reads commands at the deadline: the loop ends when
-                // the robot published (the sample is in shared memory from
-                // then on), and there is no hop to physics.
+                // Realtime reads commands at set times (a quarter tick before
+                // the deadline, and at it): the loop ends when the robot
+                // published (the sample is in shared memory from then on),
+                // and there is no hop to physics.
                 let arrived = match self.mode {
                     Mode::Lockstep => {
                         self.latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));

@@ -288,7 +288,7 @@ impl Run<'_> {
             .as_ref()
             .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
         robots.pool_target = if joins { POOL } else { 0 };
-        robots.refill(&launcher);
+        robots.refill(&launcher, POOL);
         if signal.is_some() {
             control.stop();
         }
@@ -511,7 +511,9 @@ impl<'a> Serving<'a> {
                 match rx.recv_timeout(REFILL_AFTER) {
                     Ok(e) => e,
                     Err(mpsc::RecvTimeoutError::Timeout) => {
-                        self.robots.refill(self.launcher);
+                        // One at a time: a request that comes meanwhile
+                        // waits for one process start at most.
+                        self.robots.refill(self.launcher, 1);
                         continue;
                     }
                     Err(mpsc::RecvTimeoutError::Disconnected) => break,

@@ -130,9 +130,12 @@ impl Robots {
         self.pool.len() < self.pool_target
     }
 
-    /// Tops the standby pool up.
-    pub fn refill(&mut self, launcher: &Launcher) {
-        while self.pool.len() < self.pool_target {
+    /// Tops the standby pool up by at most `most` processes.
+    pub fn refill(&mut self, launcher: &Launcher, most: usize) {
+        for _ in 0..most {
+            if !self.short() {
+                break;
+            }
             match launcher.spawn(None) {
                 Ok(mut child) => {
                     self.spawned += 1;
