@@ -14,6 +14,25 @@ use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namesp
 
 pub type Svc = ipc::Service;
 
+/// A one-to-one wake-up event. It carries no event id worth the name (the
+/// default, 0), so it has room for that one: a listener's `try_wait` resets
+/// every id the event can carry (iceoryx2's default is 256), and physics
+/// calls it once per robot and tick.
+fn wake_event(
+    node: &Node<Svc>,
+    name: &str,
+    what: &'static str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, String> {
+    node.service_builder(&transport::service(name)?)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .event_id_max_value(0)
+        .create()
+        .map_err(err(what))
+}
+
 /// The waitset attachments of the command listeners, to their slots.
 pub type Wakes = std::collections::HashMap<WaitSetAttachmentId<Svc>, usize>;
 
@@ -68,23 +87,9 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
                 .create()
                 .map_err(err("sense publisher"))?,
         );
-        let ev = node
-            .service_builder(&transport::service(&transport::sense_wake(slot))?)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(2)
-            .create()
-            .map_err(err("create sense event"))?;
+        let ev = wake_event(&node, &transport::sense_wake(slot), "create sense event")?;
         wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
-        let ev = node
-            .service_builder(&transport::service(&transport::cmd_wake(slot))?)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(2)
-            .create()
-            .map_err(err("create command event"))?;
+        let ev = wake_event(&node, &transport::cmd_wake(slot), "create command event")?;
         cmd_wake.push(ev.listener_builder().create().map_err(err("command listener"))?);
         let svc = node
             .service_builder(&transport::service(&transport::cmd_topic(slot))?)
@@ -113,14 +118,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .enable_safe_overflow(true)
         .create()
         .map_err(err("create control topic"))?;
-    let control_ev = node
-        .service_builder(&transport::service(transport::CONTROL_WAKE)?)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(2)
-        .create()
-        .map_err(err("create control event"))?;
+    let control_ev = wake_event(&node, transport::CONTROL_WAKE, "create control event")?;
     let request_svc = node
         .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
         .publish_subscribe::<ProcRequest>()
@@ -135,14 +133,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .enable_safe_overflow(false)
         .create()
         .map_err(err("create request topic"))?;
-    let request_ev = node
-        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(2)
-        .create()
-        .map_err(err("create request event"))?;
+    let request_ev = wake_event(&node, transport::REQUEST_WAKE, "create request event")?;
     Ok(Ports {
         request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
         request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
