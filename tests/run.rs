@@ -116,11 +116,14 @@ fn run_json(args: &[&str]) -> (serde_json::Value, u32) {
     (json(&out), pid)
 }
 
-fn sim_checksum(cfg: &Path, extra: &[&str]) -> String {
+fn sim_json(cfg: &Path, extra: &[&str]) -> serde_json::Value {
     let mut args = vec!["sim", cfg.to_str().unwrap(), "--json"];
     args.extend_from_slice(extra);
-    let out = swarm().args(&args).output().unwrap();
-    json(&out)["checksum"].as_str().unwrap().to_string()
+    json(&swarm().args(&args).output().unwrap())
+}
+
+fn sim_checksum(cfg: &Path, extra: &[&str]) -> String {
+    sim_json(cfg, extra)["checksum"].as_str().unwrap().to_string()
 }
 
 /// 16 robots for 3 s: a parity case that runs in a moment.
@@ -156,8 +159,17 @@ fn run_and_sim_agree_to_the_bit() {
         assert_eq!(v["mode"], "lockstep");
         assert_eq!(v["processes_spawned"].as_u64(), Some(robots.parse::<u64>().unwrap() + 1));
         assert_clean(&v, pid);
-        let sim = sim_checksum(&cfg, &["--duration", duration, "--robots", robots]);
-        assert_eq!(v["checksum"].as_str().unwrap(), sim, "{name}: run and sim differ");
+        let sim = sim_json(&cfg, &["--duration", duration, "--robots", robots]);
+        assert_eq!(v["checksum"], sim["checksum"], "{name}: run and sim differ");
+        // The observer ran on its own thread and saw every frame: the
+        // figures are sim's.
+        assert_eq!((v["observer"].as_str(), v["observer_frames_dropped"].as_u64()), (Some("thread"), Some(0)));
+        for k in ["convergence_time_s", "entering_rate", "coverage_rate", "uniformity", "min_distance_m"] {
+            assert_eq!(v[k], sim[k], "{name}: {k}");
+        }
+        for k in ["collisions", "negotiation_error_m", "negotiation_settled_s", "negotiation_error_late_max_m"] {
+            assert_eq!(v[k], sim[k], "{name}: {k}");
+        }
         for k in ["p50", "p99", "p999", "max"] {
             assert!(v["tick_latency_us"][k].as_f64().unwrap() > 0.0, "{v}");
         }

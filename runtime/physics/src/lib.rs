@@ -21,6 +21,7 @@ use swarm_experiment::config::{Experiment, Mode, Priority};
 use swarm_experiment::drive::{Driven, drive};
 use swarm_experiment::observer::{Observer, Summary};
 use swarm_experiment::start::initial_swarm;
+use swarm_experiment::watch::{Watch, WhenFull};
 use swarm_output::rundir::RunWriter;
 use swarm_transport::{Namespace, Secret, sys};
 use wire::Wire;
@@ -102,6 +103,13 @@ pub struct LoopFigures {
     /// physics_priority`): `fifo 10`, `nice -10` or `normal`, with why not.
     #[serde(default)]
     pub physics_sched: String,
+    /// Where the observer ran (`thread`, or `inline` when a scenario's
+    /// conditions read its figures) and the frames it never saw: a full
+    /// queue drops them in realtime rather than hold the tick.
+    #[serde(default)]
+    pub observer: String,
+    #[serde(default)]
+    pub observer_frames_dropped: u64,
 }
 
 /// What physics reports when it ends.
@@ -227,7 +235,14 @@ fn simulate(
     let first_tick_ns = sys::monotonic_ns();
     let loop_start = Instant::now();
     wire.start_clock();
-    let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut obs, started, |_| {})?;
+    // Lockstep waits for a full queue (every frame seen, the summary equals
+    // `swarm sim`'s); realtime drops and counts (the tick never waits).
+    let when_full = if rt.mode == Mode::Realtime { WhenFull::Drop } else { WhenFull::Wait };
+    let mut watch = Watch::for_run(exp, obs, when_full)?;
+    let observer = if exp.scenario.is_some() { "inline" } else { "thread" };
+    let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut watch, started, |_| {})?;
+    let observer_frames_dropped = watch.dropped();
+    let mut obs = watch.into_observer();
     let tick_loop = wire.loop_end.unwrap_or_else(Instant::now) - loop_start;
     if wire.tally.malformed > 0 {
         eprintln!("physics: dropped {} messages of a kind it does not know", wire.tally.malformed);
@@ -257,6 +272,8 @@ fn simulate(
             phases_us: wire.phases.stats(),
             misses: wire.phases.misses,
             physics_sched: sched,
+            observer: observer.to_string(),
+            observer_frames_dropped,
         },
         histograms,
         join_us: wire.joins.stats(),

@@ -3,7 +3,8 @@
 
 use crate::config::Experiment;
 use crate::driver::{Driver, EventRecord, Processes, Stage};
-use crate::observer::{Observer, Summary};
+use crate::observer::{Seen, Summary};
+use crate::watch::Watch;
 use swarm_core::latency::HopStats;
 use swarm_core::tick::{Exchange, Swarm, Tick};
 
@@ -71,14 +72,15 @@ pub struct Driven {
 
 /// Runs `exp` from `swarm` (at tick 0) to its end: the scenario at each tick
 /// boundary, the tick through `exec`, then the observer (metrics and the
-/// recording) and the scenario's conditions. The one loop of both executors.
+/// recording; inline or on its thread, [`Watch`]) and the scenario's
+/// conditions. The one loop of both executors.
 /// `started` is when the run began (for `wall_s`); `progress` gets the share
 /// done now and then.
 pub fn drive<X: Executor>(
     exp: &Experiment,
     swarm: &mut Swarm,
     exec: &mut X,
-    obs: &mut Observer,
+    watch: &mut Watch,
     started: std::time::Instant,
     mut progress: impl FnMut(f64),
 ) -> Result<Driven, X::Error> {
@@ -91,7 +93,7 @@ pub fn drive<X: Executor>(
     while swarm.tick < ticks && !stopped {
         if let Some(d) = &mut driver {
             let now = swarm.tick;
-            d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, obs.live().as_ref());
+            d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, watch.live().as_ref());
             let end = exec.prepare(swarm, d.stopped())?;
             for (stat, s) in exec.detections() {
                 d.detected(stat, s);
@@ -114,23 +116,27 @@ pub fn drive<X: Executor>(
         let time = swarm.time();
         let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
         let last = swarm.tick == ticks || stopped;
-        obs.observe(
+        let hoods = tick.hoods();
+        watch.observe(
             exp,
-            swarm.tick,
-            time,
-            &swarm.world,
-            &swarm.broadcasts,
-            tick.hoods(),
-            target,
-            reference.as_ref(),
-            last,
+            &Seen {
+                tick: swarm.tick,
+                time,
+                world: &swarm.world,
+                broadcasts: &swarm.broadcasts,
+                contacts: &hoods.contacts,
+                nearest: &hoods.nearest,
+                target,
+                reference: reference.as_ref(),
+                last,
+            },
         );
         exec.mark(Mark::Observed);
         if let Some(d) = &mut driver {
             for (stat, s) in exec.detections() {
                 d.detected(stat, s);
             }
-            if let Some(live) = obs.live() {
+            if let Some(live) = watch.live() {
                 d.after_tick(time, &live);
             }
         }
@@ -142,6 +148,7 @@ pub fn drive<X: Executor>(
     let c = &swarm.counters;
     let counters = (c.invalid_commands, c.neighbour_overflow);
     let wall = started.elapsed().as_secs_f64();
+    let obs = watch.settle();
     let mut summary = obs.summary(exp, swarm.tick, swarm.time(), &swarm.world, counters, wall);
     let mut records = Vec::new();
     if let Some(mut d) = driver {

@@ -428,6 +428,7 @@ mod driver_tests {
     use crate::observer::Observer;
     use crate::scenario::{Bounds, parse};
     use crate::start::{Initial, brain, initial_swarm};
+    use crate::watch::Watch;
     use std::path::Path;
     use swarm_core::tick::{InProcess, Swarm};
 
@@ -449,9 +450,9 @@ mod driver_tests {
         let Initial { mut swarm, headings, shape_at } = initial_swarm(&exp);
         let brains = headings.iter().map(|&h| brain(&exp, shape_at, h)).collect();
         let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp, shape_at };
-        let mut obs = Observer::new(&exp);
+        let mut watch = Watch::inline(Observer::new(&exp));
         let started = std::time::Instant::now();
-        let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut obs, started, |_| {});
+        let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut watch, started, |_| {});
         (driven, swarm)
     }
 

@@ -5,6 +5,7 @@ use crate::drive::{Driven, Executor, drive};
 use crate::driver::Processes;
 use crate::observer::{Observer, Outcome, Recorder};
 use crate::start::{Initial, brain, initial_swarm};
+use crate::watch::Watch;
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
 use swarm_formation::Brain;
@@ -74,12 +75,14 @@ pub fn simulate_recorded(
     run_in_process(exp, Observer::new(exp).recording(recorder), progress)
 }
 
-fn run_in_process(exp: &Experiment, mut obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
+fn run_in_process(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
     let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
     let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
     let mut exec = Emulated { exchange: InProcess::new(brains), exp, shape_at };
-    let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut obs, started, progress);
+    let mut watch = Watch::inline(obs);
+    let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut watch, started, progress);
+    let mut obs = watch.into_observer();
     let samples = std::mem::take(&mut obs.samples);
     (Outcome { summary, samples, world: swarm.world, broadcasts: swarm.broadcasts }, obs)
 }

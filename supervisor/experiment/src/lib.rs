@@ -5,7 +5,8 @@
 //! - [`start`]: the swarm at tick 0 from the seed;
 //! - [`drive`]: the one run loop: the scenario's [`driver`] at each tick
 //!   boundary, the core's tick through an [`drive::Executor`], then the
-//!   [`observer`] (metrics, and the recording through a [`observer::Recorder`]);
+//!   [`observer`] (metrics, and the recording through a [`observer::Recorder`]),
+//!   inline or on a thread of its own fed through a bounded queue ([`watch`]);
 //! - [`in_process`]: the in-process executor (`swarm sim`), [`trials`], and
 //!   [`compare`] (several configs on the same seeds).
 //!
@@ -36,3 +37,4 @@ pub mod scenario;
 pub mod start;
 pub mod trajectory;
 pub mod trials;
+pub mod watch;

@@ -5,7 +5,7 @@ use crate::driver::{EventRecord, EventStats};
 use crate::scenario::Live;
 use serde::{Deserialize, Serialize};
 use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
-use swarm_core::tick::{Neighbourhoods, checksum};
+use swarm_core::tick::checksum;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
 use swarm_formation::brain::decode;
@@ -31,7 +31,7 @@ pub struct Observed<'a> {
 
 /// Where an observed run is recorded. The run directory's writer
 /// (`swarm-output`) is one; the observer never blocks on anything else.
-pub trait Recorder {
+pub trait Recorder: Send {
     /// The state after a tick (the recorder keeps what it wants of it).
     fn observe(&mut self, at: &Observed) -> Result<(), String>;
     /// A row of the metric time series.
@@ -40,6 +40,28 @@ pub trait Recorder {
     fn events(&mut self, rows: &[EventRecord]) -> Result<(), String>;
     /// The run has ended: flush; keep the latency histograms if given.
     fn finish(&mut self, latency: Option<&str>) -> Result<(), String>;
+}
+
+/// What the observer looks at after a tick: the world, the broadcasts, and
+/// of the neighbourhoods the tick was sensed with only the contacts and the
+/// nearest distances. Borrowed from the tick's own state, or from a
+/// frame on the observer's own thread (the `watch` module).
+#[derive(Clone, Copy)]
+pub struct Seen<'a> {
+    /// Ticks done.
+    pub tick: u64,
+    pub time: f64,
+    pub world: &'a World,
+    pub broadcasts: &'a [Option<Payload>],
+    /// Pairs closer than 2·r_body.
+    pub contacts: &'a [(u32, u32)],
+    /// Distance to the nearest sensed robot, per slot.
+    pub nearest: &'a [Option<f64>],
+    /// The target shape in force.
+    pub target: u32,
+    pub reference: Option<&'a Reference>,
+    /// The run's last observation.
+    pub last: bool,
 }
 
 /// One row of the metric time series.
@@ -186,25 +208,13 @@ impl Observer {
         }
     }
 
-    /// Observes the state after a tick: `tick` ticks done, the world at
-    /// `time`, the hoods the tick was sensed with. Samples (with coverage)
-    /// every `sample_every` ticks and when `last` is set.
-    #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        exp: &Experiment,
-        tick: u64,
-        time: f64,
-        world: &World,
-        broadcasts: &[Option<Payload>],
-        hoods: &Neighbourhoods,
-        target: u32,
-        reference: Option<&Reference>,
-        last: bool,
-    ) {
+    /// Observes the state after a tick (`seen.tick` ticks done). Samples
+    /// (with coverage) every `sample_every` ticks and at the last.
+    pub fn observe(&mut self, exp: &Experiment, seen: &Seen) {
+        let Seen { tick, time, world, broadcasts, contacts, nearest, target, reference, last } = *seen;
         let sample = last || tick.is_multiple_of(self.sample_every);
         self.observed += 1;
-        self.contacts.update(hoods.contacts.iter().copied());
+        self.contacts.update(contacts.iter().copied());
         self.positions.clear();
         self.interps.clear();
         for i in 0..world.len() {
@@ -217,7 +227,7 @@ impl Observer {
         }
         let shape = &exp.shapes[(target as usize).min(exp.shapes.len() - 1)];
         let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
-        let st = swarm_stats(world, &hoods.nearest, self.r_sense);
+        let st = swarm_stats(world, nearest, self.r_sense);
         if let Some(d) = st.min_distance {
             self.min_distance = Some(self.min_distance.map_or(d, |m: f64| m.min(d)));
         }
