@@ -122,16 +122,23 @@ pub fn mean_interpretation(frame: &Frame, heading0: f64) -> Option<([f64; 2], f6
     Some((p, phi))
 }
 
+/// The frame's target shape and where it is drawn: at the mean
+/// interpretation, with the cell size of eq. (1) for the live robots. `None`
+/// with no robot alive.
+pub fn placement<'a>(exp: &'a Experiment, frame: &Frame) -> Option<(&'a GrayShape, Placement)> {
+    let (centre, phi) = mean_interpretation(frame, initial_heading(exp))?;
+    let shape: &GrayShape = exp.shapes.get((frame.target as usize).min(exp.shapes.len().saturating_sub(1)))?;
+    let cell = shape.cell_size(frame.robots.len(), exp.params.r_avoid);
+    Some((shape, Placement::new(shape, centre, phi, cell)))
+}
+
 /// The black cells of the frame's target shape, placed at the mean
 /// interpretation with the cell size of eq. (1) for the live robots, as
 /// world-space quadrilaterals.
 pub fn placed_cells(exp: &Experiment, frame: &Frame) -> Vec<[(f64, f64); 4]> {
-    let Some((centre, phi)) = mean_interpretation(frame, initial_heading(exp)) else {
+    let Some((shape, pl)) = placement(exp, frame) else {
         return Vec::new();
     };
-    let shape: &GrayShape = &exp.shapes[(frame.target as usize).min(exp.shapes.len() - 1)];
-    let cell = shape.cell_size(frame.robots.len(), exp.params.r_avoid);
-    let pl = Placement::new(shape, centre, phi, cell);
     let mut out = Vec::with_capacity(shape.n_cell);
     for y in 0..shape.height {
         for x in 0..shape.width {

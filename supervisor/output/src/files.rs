@@ -15,7 +15,7 @@
 //! with `O_EXCL`.
 
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{Seek, Write};
 use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -153,8 +153,9 @@ impl Pending {
         &self.dest
     }
 
-    /// The file, to write into.
-    pub fn writer(&mut self) -> &mut impl Write {
+    /// The file, to write into (seekable: the MCAP writer goes back to fill
+    /// in chunk lengths).
+    pub fn writer(&mut self) -> &mut (impl Write + Seek) {
         self.file.as_mut().expect("an uncommitted file is open")
     }
 
