@@ -12,6 +12,7 @@
 //!   recording.bin    frames of positions, velocities, interpretations (see `recording`)
 //!   summary.json     the `--json` object (written when the run ends)
 //!   latency.hdr      `swarm run` only: loop-latency HDR histograms, `name base64` per line
+//!   (later)          report.md and figures (`swarm report`), trajectories.csv and run.mcap (`swarm export`)
 //! ```
 
 //!
@@ -56,6 +57,8 @@ pub const LATENCY: &str = "latency.hdr";
 /// `swarm report`'s page and `swarm export`'s default file.
 pub const REPORT: &str = "report.md";
 pub const TRAJECTORIES: &str = "trajectories.csv";
+/// `swarm export --mcap`'s default file.
+pub const MCAP: &str = "run.mcap";
 
 pub const METRICS_HEADER: &str =
     "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps";
@@ -106,8 +109,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> String + '_ {
 }
 
 /// Every file a run writes into its directory.
-const OUTPUTS: [&str; 11] =
-    [MANIFEST, CONFIG, OVERRIDES, METRICS, EVENTS, SCENARIO, RECORDING, SUMMARY, LATENCY, REPORT, TRAJECTORIES];
+const OUTPUTS: [&str; 12] =
+    [MANIFEST, CONFIG, OVERRIDES, METRICS, EVENTS, SCENARIO, RECORDING, SUMMARY, LATENCY, REPORT, TRAJECTORIES, MCAP];
 
 /// The permission bits of a file the user gave (a copy keeps them).
 fn mode_of(path: &Path) -> u32 {
@@ -173,7 +176,7 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
         files::check_target(&dir.join(name))?;
     }
     // Outputs of an earlier run in the same directory would mislead.
-    for stale in [SUMMARY, LATENCY, REPORT, TRAJECTORIES] {
+    for stale in [SUMMARY, LATENCY, REPORT, TRAJECTORIES, MCAP] {
         files::remove_stale(&dir.join(stale))?;
     }
     let shapes_dir = dir.join("shapes");
