@@ -11,7 +11,7 @@ use swarm_experiment::in_process::simulate_recorded;
 use swarm_experiment::observer::Summary;
 use swarm_experiment::trials::{Spread, TrialsReport, run_trials};
 use swarm_output::figure;
-use swarm_output::{export, figures, progress, report, rundir};
+use swarm_output::{export, figures, foxglove, progress, report, rundir};
 
 #[derive(Parser, Debug)]
 #[command(name = "swarm", version, about = "A multi-process runtime for robot swarms")]
@@ -73,7 +73,11 @@ pub enum Command {
         /// Per-robot trajectories as CSV, one row per robot per frame.
         #[arg(long)]
         csv: bool,
-        /// Where to write (default: RUN_DIR/trajectories.csv).
+        /// The run as MCAP for Foxglove: robots and the placed shape (3D),
+        /// metrics (Plot) and scenario events (Log).
+        #[arg(long)]
+        mcap: bool,
+        /// Where to write (default: RUN_DIR/trajectories.csv or RUN_DIR/run.mcap).
         #[arg(long)]
         to: Option<PathBuf>,
     },
@@ -223,7 +227,7 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
         Command::Compare(args) => compare_cmd(&args),
         Command::Report { run_dir, at } => report_cmd(&run_dir, at.as_deref()),
         Command::Bench(args) => crate::bench::main(&args),
-        Command::Export { run_dir, csv, to } => export_cmd(&run_dir, csv, to),
+        Command::Export { run_dir, csv, mcap, to } => export_cmd(&run_dir, csv, mcap, to),
     }
 }
 
@@ -456,23 +460,53 @@ fn report_cmd(run_dir: &Path, at: Option<&[String]>) -> Result<ExitCode, InputEr
     Ok(ExitCode::SUCCESS)
 }
 
-/// `swarm export`.
-fn export_cmd(run_dir: &Path, csv: bool, to: Option<PathBuf>) -> Result<ExitCode, InputError> {
-    if !csv {
-        return Err(InputError::new(None, "say which format to export: --csv"));
+/// `swarm export`: one format a call. Bad input (no format or two, a bad
+/// run directory, a link at the output) exits 2; a failed write exits 1.
+fn export_cmd(run_dir: &Path, csv: bool, mcap: bool, to: Option<PathBuf>) -> Result<ExitCode, InputError> {
+    match (csv, mcap) {
+        (false, false) => return Err(InputError::new(None, "say which format to export: --csv or --mcap")),
+        (true, true) => {
+            return Err(InputError::new(None, "export one format at a time: --csv or --mcap, not both"));
+        }
+        _ => {}
     }
     let rd = rundir::open(run_dir)?;
     for w in &rd.warnings {
         eprintln!("warning: {w}");
     }
-    let path = to.unwrap_or_else(|| run_dir.join(export::TRAJECTORIES));
-    match export::csv(&rd.recording, &path) {
-        Ok(rows) => {
-            eprintln!("{rows} rows ({} frames)", rd.recording.frames.len());
+    let frames = rd.recording.frames.len();
+    let (path, written) = if csv {
+        let path = to.unwrap_or_else(|| run_dir.join(export::TRAJECTORIES));
+        let rows = export::csv(&rd.recording, &path).map(|rows| format!("{rows} rows ({frames} frames)"));
+        (path, rows)
+    } else {
+        let path = to.unwrap_or_else(|| run_dir.join(foxglove::MCAP));
+        let counts = foxglove::mcap(&rd, &path).map(|n| {
+            format!(
+                "{} {}, {} {}, {} {}, {} {} ({frames} frames)",
+                foxglove::ROBOTS,
+                n.robots,
+                foxglove::SHAPE,
+                n.shape,
+                foxglove::METRICS,
+                n.metrics,
+                foxglove::EVENTS_TOPIC,
+                n.events
+            )
+        });
+        (path, counts)
+    };
+    match written {
+        Ok(what) => {
+            eprintln!("{what}");
             println!("{}", path.display());
             Ok(ExitCode::SUCCESS)
         }
-        Err(e) => Err(e.into()),
+        Err(swarm_output::files::WriteError::Refused(e)) => Err(e),
+        Err(e) => {
+            eprintln!("error: {e}");
+            Ok(ExitCode::from(1))
+        }
     }
 }
 

@@ -1,7 +1,8 @@
 //! What a run leaves behind for people and tools: the run directory
 //! ([`rundir`]), its recording ([`recording`]), `swarm report`'s figures
-//! ([`figures`], [`report`]), `swarm export` ([`export`]), `swarm compare`'s
-//! figure and table ([`compare`]) and progress bars ([`progress`]).
+//! ([`figures`], [`report`]), `swarm export` ([`export`]: CSV; [`foxglove`]:
+//! MCAP for Foxglove), `swarm compare`'s figure and table ([`compare`]) and
+//! progress bars ([`progress`]).
 //!
 //! The runtime and the formation code stay pure; the recording is taken from
 //! what the observer already sees, through [`swarm_experiment::observer::Recorder`],
@@ -12,6 +13,7 @@ pub mod compare;
 pub mod export;
 pub mod figures;
 pub mod files;
+pub mod foxglove;
 pub mod progress;
 pub mod recording;
 pub mod report;
