@@ -1428,6 +1428,8 @@ fn build_run_dir(rng: &mut Rng, c: &Corpus, dir: &Path) -> (String, Steps) {
         done.push(format!("t.csv: {}", special_file(rng, &dir.join("t.csv"), dir, b"")));
     }
     commands.push(strings(&["export", "run", "--csv", "--to", "t.csv"]));
+    // No draw from `rng` here: the cases stay the ones they were.
+    commands.push(strings(&["export", "run", "--mcap", "--to", "t.mcap"]));
     if rng.chance(40) {
         commands.push(strings(&["export", "run", "--csv"]));
     }
