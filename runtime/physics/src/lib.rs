@@ -212,8 +212,11 @@ fn simulate(
     let mut swarm = initial_swarm(exp).swarm;
     let mut wire = Wire::new(&ports, &waitset, &wakes, &control_only, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
-    // A stop while the robots start (SIGINT) ends the run in order.
-    if !missing.is_empty() && !wire.stop {
+    // A stop while the robots start (SIGINT) ends the run in order; robots
+    // that never said ready are lost, unless none did.
+    if !missing.is_empty() && !wire.stop && missing.len() < swarm.world.len() {
+        wire.give_up(&mut swarm.world, &missing);
+    } else if !missing.is_empty() && !wire.stop {
         return Err(format!(
             "{} robots did not start within {} s (runtime.ready_timeout_s)",
             missing.len(),

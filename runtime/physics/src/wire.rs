@@ -311,6 +311,19 @@ impl<'a> Wire<'a> {
         (0..world.len()).filter(|&i| world.acts(i) && !self.procs[i].ready).collect()
     }
 
+    /// Robots whose process never said ready within the ready timeout (a
+    /// program that hangs before its READY, or opened the wrong topics):
+    /// counted as lost, their processes stopped; the run goes on.
+    pub fn give_up(&mut self, world: &mut World, slots: &[usize]) {
+        for &slot in slots {
+            eprintln!("robot {slot} did not start within {} s: counted as lost", self.ready_timeout.as_secs_f64());
+            world.alive[slot] = false;
+            self.tally.lost += 1;
+            self.procs[slot].expected_exit = true;
+            self.ask(RequestKind::Kill, slot, 0.0);
+        }
+    }
+
     /// Waits until every starting robot has said ready (or is gone), at most
     /// the ready timeout. Returns the robots that did not make it; a stop
     /// (SIGINT) ends the wait early.
@@ -610,11 +623,7 @@ impl Executor for Wire<'_> {
         if self.stop {
             return Ok(true);
         }
-        for slot in missing {
-            eprintln!("robot {slot} did not start within {} s: counted as lost", self.ready_timeout.as_secs_f64());
-            swarm.world.alive[slot] = false;
-            self.tally.lost += 1;
-        }
+        self.give_up(&mut swarm.world, &missing);
         Ok(false)
     }
 
