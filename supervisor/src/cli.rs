@@ -35,6 +35,11 @@ pub enum Command {
         /// lockstep (physics waits for every command) or realtime (wall-clock ticks).
         #[arg(long, value_parser = ["lockstep", "realtime"])]
         mode: Option<String>,
+        /// Every robot runs this program: its words, split as a shell would
+        /// (no shell runs), like "python3 -m swarm_robot.formation";
+        /// instead of the config's `runtime.agent` and `[[runtime.agents]]`.
+        #[arg(long, value_name = "CMD ARGS")]
+        agent: Option<String>,
         /// Test only: make one robot misbehave, SLOT:crash@TICK, SLOT:nan@TICK or SLOT:hang@TICK.
         #[arg(long, hide = true)]
         misbehave: Vec<String>,
@@ -217,7 +222,9 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, misbehave } => run_cmd(&common, mode.as_deref(), &misbehave),
+        Command::Run { common, mode, agent, misbehave } => {
+            run_cmd(&common, mode.as_deref(), agent.as_deref(), &misbehave)
+        }
         Command::Sim { common } => sim_cmd(&common),
         Command::Trials { common, trials, jobs } => trials_cmd(&common, trials, jobs),
         Command::Compare(args) => compare_cmd(&args),
@@ -228,9 +235,15 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
 }
 
 /// `swarm run`.
-fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<ExitCode, InputError> {
+fn run_cmd(
+    common: &Common,
+    mode: Option<&str>,
+    agent: Option<&str>,
+    misbehave: &[String],
+) -> Result<ExitCode, InputError> {
     let mut over = common.overrides()?;
     over.mode = mode.map(parse_mode);
+    over.agent = agent.map(split_agent).transpose()?;
     let mut bad = Vec::new();
     for m in misbehave {
         match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
@@ -285,6 +298,21 @@ fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<
             eprintln!("what it recorded is in {}", dir.display());
             Ok(ExitCode::from(1))
         }
+    }
+}
+
+/// `--agent "CMD ARGS"`: the words a POSIX shell would make of it.
+fn split_agent(text: &str) -> Result<Vec<String>, InputError> {
+    match shlex::split(text) {
+        Some(words) if !words.is_empty() => Ok(words),
+        Some(_) => Err(InputError::new(
+            None,
+            "--agent takes a program and its arguments, like \"python3 -m swarm_robot.formation\"",
+        )),
+        None => Err(InputError::new(
+            None,
+            format!("--agent {text:?}: a quote is not closed (or it ends in a lone backslash)"),
+        )),
     }
 }
 

@@ -197,3 +197,11 @@ impl FileDescriptorBased for Timer {
 }
 
 impl SynchronousMultiplexing for Timer {}
+
+/// Could this process execute `path` (access(2) with X_OK, following links)?
+pub fn executable(path: &std::path::Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(c) = std::ffi::CString::new(path.as_os_str().as_bytes()) else { return false };
+    // SAFETY: access reads the NUL-terminated path we pass and nothing else.
+    unsafe { libc::access(c.as_ptr(), libc::X_OK) == 0 }
+}

@@ -5,6 +5,7 @@
 
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
+use agents::{AgentEntry, Agents, check_agents};
 use behaviour::{MeanShiftSection, check_law};
 use init::{InitSection, check_init};
 pub use init::{InitialHeading, InitialInterpretation};
@@ -16,6 +17,7 @@ use swarm_core::world::Limits;
 use swarm_formation::negotiation::{Gains, Protocol};
 use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
 
+pub mod agents;
 mod behaviour;
 mod init;
 
@@ -47,6 +49,10 @@ struct RuntimeSection {
     /// How long the robots may take to start, s.
     ready_timeout_s: Option<f64>,
     physics_priority: Option<Priority>,
+    /// The program every robot runs (`swarm run`; default: swarm-agent).
+    agent: Option<Vec<String>>,
+    /// A mix of programs (see [`agents`]).
+    agents: Option<Vec<AgentEntry>>,
 }
 
 /// How the physics process asks the kernel to schedule it (`swarm run`).
@@ -327,6 +333,9 @@ pub struct Experiment {
     /// The scenario to play, checked against this experiment.
     pub scenario: Option<crate::scenario::Scenario>,
     pub scenario_path: Option<PathBuf>,
+    /// The program of each robot (`swarm run`; see [`agents`]).
+    #[serde(default)]
+    pub agents: Agents,
 }
 
 /// Command-line overrides of a config.
@@ -339,6 +348,8 @@ pub struct Overrides {
     pub mode: Option<Mode>,
     /// A scenario file, instead of the config's `run.scenario`.
     pub scenario: Option<PathBuf>,
+    /// `swarm run --agent`: every robot runs this program (split into words).
+    pub agent: Option<Vec<String>>,
 }
 
 impl Experiment {
@@ -714,6 +725,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         explore_gain: fm.explore_gain,
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
+    let rt = &file.runtime;
+    let agents = check_agents(&ck, rt.agent.as_ref(), rt.agents.as_ref(), robots as usize, over.agent.as_ref())?;
     let max_robots = runtime.max_robots;
     let scenario_path = match (&over.scenario, &file.run.scenario) {
         (Some(p), _) => Some(p.clone()),
@@ -759,6 +772,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         warnings,
         scenario,
         scenario_path,
+        agents,
     })
 }
 

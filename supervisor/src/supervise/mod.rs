@@ -3,6 +3,7 @@
 //! process per robot, reaps whoever dies (telling physics), and tears
 //! everything down: no process left, no shared-memory object left.
 
+mod programs;
 mod robots;
 mod threads;
 
@@ -52,6 +53,10 @@ pub struct RunSummary {
     pub processes_spawned: usize,
     /// Processes that served a robot (started for it or a standby given it).
     pub robot_processes: usize,
+    /// The robot programs: each one's robots at the start and the
+    /// processes that served a robot.
+    #[serde(default)]
+    pub programs: Vec<ProgramCount>,
     pub processes_alive_at_end: usize,
     pub shm_objects_left: usize,
     /// From spawning the first robot to physics starting the first tick, s.
@@ -65,6 +70,15 @@ pub struct RunSummary {
     /// `events[].loop_us`) and outside them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub event_windows: Option<swarm_physics::EventWindows>,
+}
+
+/// One robot program of a run.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ProgramCount {
+    /// As the user wrote it (`swarm-agent` for the default).
+    pub program: String,
+    pub robots_at_start: usize,
+    pub robot_processes: usize,
 }
 
 /// How long a scenario's membership changes take, µs.
@@ -161,7 +175,10 @@ pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> 
         )
         .into());
     }
-    let binaries = Binaries { agent: agent_binary()?, physics: sibling_binary("swarm-physics", "physics binary")? };
+    let binaries = Binaries {
+        agents: programs::resolve(exp, agent_binary)?,
+        physics: sibling_binary("swarm-physics", "physics binary")?,
+    };
     let need = fds_needed(exp.runtime.max_robots);
     let (soft, hard) = sys::raise_nofile(need);
     if soft < need {
@@ -202,7 +219,8 @@ pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> 
 
 /// The programs a run starts.
 struct Binaries {
-    agent: PathBuf,
+    /// The robot programs, as `exp.agents` names them.
+    agents: Vec<programs::Resolved>,
     physics: PathBuf,
 }
 
@@ -263,8 +281,10 @@ impl Run<'_> {
         // robot (and so any scenario tick) starts.
         let _ = subscribed.recv_timeout(Duration::from_secs(10));
         let control = Control::open(ns)?;
+        let slot_program = exp.agents.assign(exp.runtime.max_robots.max(exp.robots));
         let launcher = Launcher {
-            agent: &self.binaries.agent,
+            programs: &self.binaries.agents,
+            slot_program: &slot_program,
             spec: &spec_path,
             prefix: &ns.prefix,
             root: &root,
@@ -273,7 +293,7 @@ impl Run<'_> {
             misbehave: self.misbehave,
             secret: self.secret,
         };
-        let mut robots = Robots::new(pgid);
+        let mut robots = Robots::new(pgid, self.binaries.agents.len());
         let spawn_ns = sys::monotonic_ns();
         for (slot, heading) in headings.iter().enumerate() {
             if let Err(e) = robots.start(&launcher, slot, *heading) {
@@ -287,7 +307,7 @@ impl Run<'_> {
             .scenario
             .as_ref()
             .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
-        robots.pool_target = if joins { POOL } else { 0 };
+        robots.set_pool(if joins { POOL } else { 0 }, &exp.agents.quotas);
         robots.refill(&launcher, POOL);
         if signal.is_some() {
             control.stop();
@@ -316,7 +336,7 @@ impl Run<'_> {
         let _ = cleaner_thread.join();
         let _ = requests_thread.join();
         // Standby processes hear the hang-up.
-        robots.pool.clear();
+        robots.pool.iter_mut().for_each(Vec::clear);
         let alive = teardown(pgid, robots.children.clone(), &rx);
         drop(control);
 
@@ -333,6 +353,7 @@ impl Run<'_> {
             figures: report.figures,
             processes_spawned: robots.spawned,
             robot_processes: robots.robot_processes,
+            programs: self.program_counts(&robots.by_program),
             processes_alive_at_end: alive,
             shm_objects_left: 0,
             startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
@@ -348,6 +369,18 @@ impl Run<'_> {
             },
             event_windows: report.event_windows,
         })
+    }
+
+    /// Each robot program's robots at the start and processes.
+    fn program_counts(&self, processes: &[usize]) -> Vec<ProgramCount> {
+        let a = &self.exp.agents;
+        (0..a.programs.len())
+            .map(|i| ProgramCount {
+                program: self.binaries.agents[i].shown.clone(),
+                robots_at_start: a.quotas[i],
+                robot_processes: processes[i],
+            })
+            .collect()
     }
 
     /// Starts the physics process in a process group of its own (so a

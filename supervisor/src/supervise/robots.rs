@@ -1,7 +1,9 @@
 //! The run's agent processes: how one is started, which is which, and the
-//! pool of standby processes joining robots come from.
+//! pools of standby processes joining robots come from (one pool per robot
+//! program: a slot's program is fixed, see `config::agents`).
 
 use super::Misbehaviour;
+use super::programs::Resolved;
 use std::collections::HashMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
@@ -13,7 +15,9 @@ pub const POOL: usize = 8;
 
 /// How an agent process is started.
 pub struct Launcher<'a> {
-    pub agent: &'a Path,
+    /// The run's robot programs, and each slot's (an index into them).
+    pub programs: &'a [Resolved],
+    pub slot_program: &'a [usize],
     pub spec: &'a Path,
     pub prefix: &'a str,
     pub root: &'a str,
@@ -25,11 +29,18 @@ pub struct Launcher<'a> {
 }
 
 impl Launcher<'_> {
-    /// An agent process (for `slot`, if it is to misbehave): it opens its
-    /// ports, then waits for its activation on stdin.
-    fn spawn(&self, slot: Option<usize>) -> std::io::Result<std::process::Child> {
-        let mut a = Command::new(self.agent);
-        a.arg("--spec").arg(self.spec);
+    /// The program slot `slot` runs.
+    pub fn program_of(&self, slot: usize) -> usize {
+        self.slot_program.get(slot).copied().unwrap_or(0)
+    }
+
+    /// An agent process of `program` (for `slot`, if it is to misbehave):
+    /// it opens its ports, then waits for its activation on stdin. Every
+    /// program is started alike: its own words, then swarm-agent's flags.
+    fn spawn(&self, program: usize, slot: Option<usize>) -> std::io::Result<std::process::Child> {
+        let p = &self.programs[program];
+        let mut a = Command::new(&p.exe);
+        a.arg0(&p.argv0).args(&p.args).arg("--spec").arg(self.spec);
         if let Some(m) = slot.and_then(|slot| self.misbehave.iter().find(|m| m.slot == slot)) {
             a.args(["--misbehave", &m.what]);
         }
@@ -58,23 +69,27 @@ pub enum Proc {
 pub struct Robots {
     pub children: HashMap<u32, Proc>,
     pub pid_of: HashMap<usize, u32>,
-    pub pool: Vec<(u32, std::process::ChildStdin)>,
-    pub pool_target: usize,
+    /// Per program: its standby processes, and how many it keeps.
+    pub pool: Vec<Vec<(u32, std::process::ChildStdin)>>,
+    pub pool_target: Vec<usize>,
     pub spawned: usize,
     pub robot_processes: usize,
+    /// Of those, by program.
+    pub by_program: Vec<usize>,
     /// By pid: the iceoryx2 node (raw id) an admitted robot process reported.
     pub node_of: HashMap<u32, u128>,
 }
 
 impl Robots {
-    pub fn new(physics: u32) -> Robots {
+    pub fn new(physics: u32, programs: usize) -> Robots {
         Robots {
             children: HashMap::from([(physics, Proc::Physics)]),
             pid_of: HashMap::new(),
-            pool: Vec::new(),
-            pool_target: 0,
+            pool: (0..programs).map(|_| Vec::new()).collect(),
+            pool_target: vec![0; programs],
             spawned: 1,
             robot_processes: 0,
+            by_program: vec![0; programs],
             node_of: HashMap::new(),
         }
     }
@@ -85,10 +100,11 @@ impl Robots {
         use std::io::Write;
         let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
         let line = launcher.activation(slot, heading);
+        let program = launcher.program_of(slot);
         let mut standby = None;
         while !misbehaves
             && standby.is_none()
-            && let Some((pid, mut stdin)) = self.pool.pop()
+            && let Some((pid, mut stdin)) = self.pool[program].pop()
         {
             // A standby that died meanwhile fails the write: take the next.
             let told = stdin.write_all(line.as_bytes()).and_then(|_| stdin.flush());
@@ -97,7 +113,7 @@ impl Robots {
         let pid = match standby {
             Some(pid) => pid,
             None => {
-                let mut child = launcher.spawn(Some(slot))?;
+                let mut child = launcher.spawn(program, Some(slot))?;
                 self.spawned += 1;
                 // Dropped after the line: the agent reads one line only.
                 let mut stdin = child.stdin.take().expect("piped");
@@ -111,6 +127,7 @@ impl Robots {
         self.children.insert(pid, Proc::Robot(slot));
         self.pid_of.insert(slot, pid);
         self.robot_processes += 1;
+        self.by_program[program] += 1;
         Ok(())
     }
 
@@ -125,27 +142,41 @@ impl Robots {
         }
     }
 
-    /// The standby pool is short of its size.
-    pub fn short(&self) -> bool {
-        self.pool.len() < self.pool_target
+    /// Keeps `total` standby processes, shared among the programs in
+    /// proportion to `quotas` (at least one for each that runs).
+    pub fn set_pool(&mut self, total: usize, quotas: &[usize]) {
+        let robots: usize = quotas.iter().sum::<usize>().max(1);
+        for (t, &q) in self.pool_target.iter_mut().zip(quotas) {
+            *t = if total == 0 || q == 0 { 0 } else { (total * q).div_ceil(robots) };
+        }
     }
 
-    /// Tops the standby pool up by at most `most` processes.
+    /// The program whose standby pool is furthest below its size, if any is.
+    fn shortest(&self) -> Option<usize> {
+        (0..self.pool.len())
+            .filter(|&p| self.pool[p].len() < self.pool_target[p])
+            .max_by_key(|&p| (self.pool_target[p] - self.pool[p].len(), std::cmp::Reverse(p)))
+    }
+
+    /// A standby pool is short of its size.
+    pub fn short(&self) -> bool {
+        self.shortest().is_some()
+    }
+
+    /// Tops the standby pools up by at most `most` processes.
     pub fn refill(&mut self, launcher: &Launcher, most: usize) {
         for _ in 0..most {
-            if !self.short() {
-                break;
-            }
-            match launcher.spawn(None) {
+            let Some(program) = self.shortest() else { break };
+            match launcher.spawn(program, None) {
                 Ok(mut child) => {
                     self.spawned += 1;
                     self.children.insert(child.id(), Proc::Standby);
                     let stdin = child.stdin.take().expect("piped");
-                    self.pool.push((child.id(), stdin));
+                    self.pool[program].push((child.id(), stdin));
                 }
                 Err(e) => {
-                    eprintln!("a standby robot process could not start: {e}");
-                    self.pool_target = self.pool.len();
+                    eprintln!("a standby process of {} could not start: {e}", launcher.programs[program].shown);
+                    self.pool_target[program] = self.pool[program].len();
                 }
             }
         }
@@ -166,7 +197,7 @@ impl Robots {
             Proc::Robot(slot) if self.pid_of.get(&slot) == Some(&pid) => {
                 self.pid_of.remove(&slot);
             }
-            Proc::Standby => self.pool.retain(|(p, _)| *p != pid),
+            Proc::Standby => self.pool.iter_mut().for_each(|pool| pool.retain(|(p, _)| *p != pid)),
             _ => {}
         }
         Some(what)
