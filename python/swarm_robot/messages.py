@@ -155,15 +155,15 @@ ALL = {
 
 
 def layout():
-    """Each type's size, alignment and fields (name, offset, size), as the
-    Rust layout test reads them: one line per type,
-    `Name size align field:offset:size ...`."""
+    """Each type's iceoryx2 type name, size, alignment and fields (name,
+    offset, size), as the Rust layout test reads them: one line per type,
+    `Name type_name size align field:offset:size ...`."""
     lines = []
     for name, t in ALL.items():
         fields = " ".join(
             f"{f}:{getattr(t, f).offset}:{getattr(t, f).size}" for f, _ in t._fields_
         )
-        lines.append(f"{name} {ctypes.sizeof(t)} {ctypes.alignment(t)} {fields}")
+        lines.append(f"{name} {t.type_name()} {ctypes.sizeof(t)} {ctypes.alignment(t)} {fields}")
     return "\n".join(lines)
 
 

@@ -1,0 +1,297 @@
+//! Robots written in Python (`python/swarm_robot`), run by `swarm run` as
+//! one process each beside, or instead of, `swarm-agent`: their message
+//! layouts are the Rust ones, the triangle forms with 32 of them, a mixed
+//! swarm and a scenario's every action account for every process, a
+//! program that is missing stops the run before anything starts, and a
+//! Python robot that sends garbage is counted and contained.
+//!
+//! The tests that run Python robots need `python3` with `iceoryx2==0.10.0`
+//! and `numpy` (`.ci/run` installs them); without them they print
+//! `skipped: ...` and check nothing, except on CI (CI=true), where that is a
+//! failure. The robots run the working tree's package (PYTHONPATH=python/).
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+
+mod common;
+use common::{repo, stderr, swarm};
+
+/// Whether this machine can run Python robots; prints why not.
+fn python_ready(test: &str) -> bool {
+    let out = Command::new("python3").args(["-c", "import iceoryx2, numpy"]).output();
+    let why = match out {
+        Err(e) => format!("no python3 ({e})"),
+        Ok(o) if !o.status.success() => {
+            format!("python3 lacks iceoryx2 or numpy: {}", String::from_utf8_lossy(&o.stderr).trim())
+        }
+        Ok(_) => return true,
+    };
+    let fix = "pip install iceoryx2==0.10.0 numpy ./python";
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "{test}: {why}; .ci/run must `{fix}`");
+    eprintln!("skipped: {test}: {why} (`{fix}` to run it)");
+    false
+}
+
+/// A shipped config made test-friendly (absolute shapes, a lockstep
+/// deadline generous for a loaded machine), with `runtime` lines added.
+fn config(name: &str, runtime: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("configs/paper").join(name)).unwrap();
+    let text = text.replace("\"../shapes", &format!("\"{}", repo().join("configs/shapes").display()));
+    let path = dir.path().join(name);
+    std::fs::write(&path, format!("{text}\n[runtime]\ndeadline_ms = 5000.0\n{runtime}")).unwrap();
+    (dir, path)
+}
+
+/// A `swarm` run of its own: killed with its process group, and its
+/// namespace removed, however the test ends.
+struct Run {
+    child: Option<Child>,
+}
+
+impl Run {
+    fn start(args: &[&str]) -> Run {
+        let child = swarm()
+            .args(args)
+            .env("PYTHONPATH", repo().join("python"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("swarm runs");
+        Run { child: Some(child) }
+    }
+
+    fn finish(mut self) -> Output {
+        let child = self.child.take().unwrap();
+        let pid = child.id();
+        let out = child.wait_with_output().unwrap();
+        remove_namespace(pid);
+        out
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+            std::thread::sleep(Duration::from_millis(300));
+            remove_namespace(c.id());
+        }
+    }
+}
+
+fn remove_namespace(pid: u32) {
+    let tag = format!("sw{pid}x");
+    for dir in [PathBuf::from("/dev/shm"), swarm_transport::runs_root()] {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&tag) {
+                let _ = std::fs::remove_file(e.path());
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}
+
+/// `swarm run ARGS --json`: its summary, after checking it ended clean.
+fn run_json(args: &[&str]) -> serde_json::Value {
+    let out = Run::start(&[args, &["--json"]].concat()).finish();
+    let err = stderr(&out);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
+    assert_eq!(v["processes_alive_at_end"], 0, "{v}");
+    assert_eq!(v["shm_objects_left"], 0, "{v}");
+    v
+}
+
+/// The size of a field's type, without a value of the struct.
+fn field_size<T, F>(_: fn(&T) -> &F) -> usize {
+    std::mem::size_of::<F>()
+}
+
+/// One line of `python3 python/swarm_robot/messages.py` for type `T`.
+macro_rules! rust_layout {
+    ($t:ty, $name:literal, $($field:tt as $pyname:literal),+) => {{
+        use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
+        let fields: Vec<String> = vec![$(format!(
+            "{}:{}:{}",
+            $pyname,
+            std::mem::offset_of!($t, $field),
+            field_size(|m: &$t| &m.$field)
+        )),+];
+        format!(
+            "{} {} {} {} {}",
+            $name,
+            TypeDetail::new::<$t>(TypeVariant::FixedSize).type_name(),
+            std::mem::size_of::<$t>(),
+            std::mem::align_of::<$t>(),
+            fields.join(" ")
+        )
+    }};
+}
+
+/// The ctypes mirrors in `python/swarm_robot/messages.py` have the Rust
+/// messages' iceoryx2 type names, sizes, alignments and fields (names and
+/// offsets): a Rust message that changes fails here, naming its field.
+#[test]
+fn python_messages_match_the_rust_layouts() {
+    use swarm_core::message::{Command as Cmd, Neighbour, Payload, Reference};
+    use swarm_transport::{CmdMsg, SenseHeader};
+    let rust = [
+        rust_layout!(Payload, "Payload", 0 as "words"),
+        rust_layout!(Neighbour, "Neighbour", position as "position", velocity as "velocity", payload as "payload",
+            has_payload as "has_payload", _pad as "_pad"),
+        rust_layout!(Reference, "Reference", position as "position", velocity as "velocity", accel as "accel",
+            heading as "heading", turn_rate as "turn_rate", turn_accel as "turn_accel"),
+        rust_layout!(Cmd, "Command", accel as "accel", payload as "payload"),
+        rust_layout!(SenseHeader, "SenseHeader", tick as "tick", time as "time", dt as "dt", sent_ns as "sent_ns",
+            kind as "kind", robots as "robots", target as "target", informed as "informed", wake as "wake",
+            reference as "reference", position as "position", velocity as "velocity"),
+        rust_layout!(CmdMsg, "CmdMsg", tick as "tick", slot as "slot", kind as "kind", woke_ns as "woke_ns",
+            sent_ns as "sent_ns", compute_ns as "compute_ns", command as "command", token as "token", pid as "pid",
+            node as "node"),
+    ];
+    // messages.py needs nothing but python3's ctypes.
+    let out = match Command::new("python3").arg(repo().join("python/swarm_robot/messages.py")).output() {
+        Ok(o) => o,
+        Err(e) => {
+            assert!(std::env::var("CI").as_deref() != Ok("true"), "no python3 on CI: {e}");
+            eprintln!("skipped: python_messages_match_the_rust_layouts: no python3 ({e})");
+            return;
+        }
+    };
+    assert!(out.status.success(), "{}", stderr(&out));
+    let python: Vec<String> = String::from_utf8_lossy(&out.stdout).lines().map(str::to_string).collect();
+    assert_eq!(python.len(), rust.len(), "{python:?}");
+    for (r, p) in rust.iter().zip(&python) {
+        assert_eq!(p, r, "python (left) and Rust (right) differ");
+    }
+    // The kinds' numbers, too.
+    let text = std::fs::read_to_string(repo().join("python/swarm_robot/messages.py")).unwrap();
+    use swarm_transport::{CmdKind, SenseKind};
+    for (name, v) in [
+        ("SENSE_TICK", u32::from(SenseKind::Tick)),
+        ("SENSE_STOP", u32::from(SenseKind::Stop)),
+        ("CMD_TICK", u32::from(CmdKind::Tick)),
+        ("CMD_READY", u32::from(CmdKind::Ready)),
+    ] {
+        assert!(text.contains(&format!("\n{name} = {v}\n")), "{name} is not {v} in messages.py");
+    }
+    assert!(text.contains(&format!("PAYLOAD_WORDS = {}\n", swarm_core::PAYLOAD_WORDS)));
+}
+
+/// The paper's triangle with 32 Python robots (`swarm_robot.formation`, a
+/// numpy port of the law) forms as 32 `swarm-agent`s do: 100 % entering,
+/// about when `swarm sim` converges. Bits differ (numpy sums in another
+/// order), so the check is a tolerance, not a checksum.
+#[test]
+fn a_python_triangle_forms() {
+    if !python_ready("a_python_triangle_forms") {
+        return;
+    }
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let v = run_json(&["run", c, "--duration", "5", "--agent", "python3 -m swarm_robot formation"]);
+    let sim = swarm().args(["sim", c, "--duration", "5", "--json", "--quiet"]).output().unwrap();
+    let sim: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    assert_eq!(v["programs"][0]["program"], "python3 -m swarm_robot formation", "{v}");
+    assert_eq!(v["programs"][0]["robot_processes"], 32, "{v}");
+    assert_eq!((v["robots_lost"].as_u64(), v["deadline_misses"].as_u64()), (Some(0), Some(0)), "{v}");
+    assert_eq!(v["entering_rate"], 1.0, "{v}");
+    let (conv, want) = (v["convergence_time_s"].as_f64().unwrap(), sim["convergence_time_s"].as_f64().unwrap());
+    assert!((conv - want).abs() <= 0.3, "converged at {conv} s, swarm sim at {want} s");
+    let coverage = v["coverage_rate"].as_f64().unwrap();
+    assert!((coverage - sim["coverage_rate"].as_f64().unwrap()).abs() <= 0.05, "coverage {coverage}: {sim}");
+    assert_eq!(v["invalid_commands"], 0, "{v}");
+}
+
+/// 28 `swarm-agent`s and 4 Python robots in one swarm
+/// (`[[runtime.agents]]`): every process is accounted for, per program.
+#[test]
+fn a_mixed_swarm_accounts_for_every_process() {
+    if !python_ready("a_mixed_swarm_accounts_for_every_process") {
+        return;
+    }
+    let mix = "[[runtime.agents]]\nprogram = [\"python3\", \"-m\", \"swarm_robot.formation\"]\ncount = 4\n";
+    let (_d, cfg) = config("triangle.toml", mix);
+    let v = run_json(&["run", cfg.to_str().unwrap(), "--duration", "2"]);
+    let programs = v["programs"].as_array().unwrap();
+    let count = |i: usize, k: &str| programs[i][k].as_u64().unwrap();
+    assert_eq!(programs[0]["program"], "python3 -m swarm_robot.formation", "{v}");
+    assert_eq!(programs[1]["program"], "swarm-agent", "{v}");
+    assert_eq!((count(0, "robots_at_start"), count(0, "robot_processes")), (4, 4), "{v}");
+    assert_eq!((count(1, "robots_at_start"), count(1, "robot_processes")), (28, 28), "{v}");
+    assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64()), (Some(32), Some(0)), "{v}");
+    assert_eq!(v["processes_spawned"], 33, "{v}");
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+}
+
+/// Every scenario action (join from the standby pool, kill, freeze with
+/// SIGSTOP, restart, remove) on a swarm of Python robots alone.
+#[test]
+fn every_scenario_action_works_on_python_robots() {
+    if !python_ready("every_scenario_action_works_on_python_robots") {
+        return;
+    }
+    let (_d, cfg) = config("triangle.toml", "max_robots = 12\n");
+    let sc = repo().join("tests/scenarios/each-action.toml");
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let agent = "python3 -m swarm_robot.formation";
+    let v = run_json(&["run", c, "--robots", "8", "--duration", "6", "--scenario", s, "--agent", agent]);
+    assert_eq!(v["robots_lost"], 0, "scenario kills are not losses: {v}");
+    assert_eq!((v["robots_added"].as_u64(), v["robots_killed"].as_u64()), (Some(2), Some(3)), "{v}");
+    assert_eq!(v["robots"], 7, "8 + 2 - 2 killed (one inert) - 1 removed: {v}");
+    // 8 robots, 2 added, 1 restarted, every one a Python process.
+    assert_eq!(v["robot_processes"], 11, "{v}");
+    assert_eq!(v["programs"][0]["robot_processes"], 11, "{v}");
+    assert_eq!(v["membership"]["join_us"]["count"], 2, "{v}");
+}
+
+/// A program that cannot run stops `swarm run` with exit 2 before any
+/// process starts, naming it (and, from a config, where it is written).
+#[test]
+fn a_missing_program_exits_2_naming_it() {
+    let (d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    let check = |out: &Output, what: &[&str]| {
+        let err = stderr(out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        for w in what {
+            assert!(err.contains(w), "{w:?} not in: {err}");
+        }
+        assert!(!err.contains("robot 0"), "nothing started: {err}");
+    };
+    let out = Run::start(&["run", c, "--agent", "no-such-robot-program --fast"]).finish();
+    check(&out, &["--agent", "`no-such-robot-program` was not found in any folder of PATH"]);
+    let plain = d.path().join("robot.py");
+    std::fs::write(&plain, "print('hi')\n").unwrap();
+    let out = Run::start(&["run", c, "--agent", plain.to_str().unwrap()]).finish();
+    check(&out, &["is not executable", "chmod +x"]);
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let line = text.lines().count() + 3;
+    let mix = "[[runtime.agents]]\ncount = 2\nprogram = [\"./robots/none.py\"]\n";
+    std::fs::write(&cfg, format!("{text}{mix}")).unwrap();
+    let out = Run::start(&["run", c]).finish();
+    check(&out, &[&format!("triangle.toml:{line}:11:"), "`./robots/none.py`", "was not found"]);
+    let out = Run::start(&["run", c, "--agent", "python3 'unclosed"]).finish();
+    check(&out, &["a quote is not closed"]);
+}
+
+/// A Python robot that publishes garbage (`swarm_robot.misbehave`, from
+/// tick 10: a command of random bytes, then one with a NaN acceleration and
+/// random payload) is counted, both ways, and the run goes on.
+#[test]
+fn a_python_robot_sending_garbage_is_counted() {
+    if !python_ready("a_python_robot_sending_garbage_is_counted") {
+        return;
+    }
+    let bad =
+        "[[runtime.agents]]\nprogram = [\"python3\", \"-m\", \"swarm_robot.misbehave\", \"garbage@10\"]\ncount = 1\n";
+    let (_d, cfg) = config("triangle.toml", bad);
+    let v = run_json(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "2"]);
+    assert_eq!(v["invalid_commands"], 190, "one per tick from tick 10: {v}");
+    assert_eq!(v["rejected_commands"], 190, "the forged one of each tick: {v}");
+    assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()), (Some(6), Some(0), Some(200)));
+    assert!(v["min_distance_m"].as_f64().unwrap().is_finite(), "{v}");
+}
