@@ -190,6 +190,25 @@ class Ports:
                 return newest
 
 
+#: The iceoryx2 release the runtime speaks (its shared-memory layouts are per release).
+ICEORYX2 = "0.10.0"
+
+
+def binding():
+    """The iceoryx2 Python binding, of the release the runtime speaks."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("iceoryx2")
+    except metadata.PackageNotFoundError:
+        raise RuntimeError(f"the iceoryx2 Python binding is missing: pip install iceoryx2=={ICEORYX2}") from None
+    if version != ICEORYX2:
+        raise RuntimeError(f"iceoryx2 {version} is installed; swarm speaks {ICEORYX2}: pip install iceoryx2=={ICEORYX2}")
+    import iceoryx2
+
+    return iceoryx2
+
+
 def read_spec(path):
     with open(path, encoding="utf-8") as f:
         return json.load(f)
@@ -211,7 +230,7 @@ def run(act=None, *, make=None, argv=None, misbehave=None):
     system.close_inherited_fds()
     system.die_with_parent(args.parent)
     spec = read_spec(args.spec)
-    import iceoryx2 as iox
+    iox = binding()
 
     node = (
         iox.NodeBuilder.new()
