@@ -295,3 +295,20 @@ fn a_python_robot_sending_garbage_is_counted() {
     assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()), (Some(6), Some(0), Some(200)));
     assert!(v["min_distance_m"].as_f64().unwrap().is_finite(), "{v}");
 }
+
+/// A robot program that starts but never says ready (here a shell that
+/// sleeps) and one that exits at once are each a lost robot (the sleeper's
+/// process is stopped after `ready_timeout_s`); the others run on.
+#[test]
+fn a_program_that_never_gets_ready_is_lost_and_stopped() {
+    let mix = "ready_timeout_s = 1.0\n[[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"exec sleep 30\", \"sleeper\"]\ncount = 1\n\
+               [[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"exit 3\", \"quitter\"]\ncount = 1\n";
+    let (_d, cfg) = config("triangle.toml", mix);
+    let v = run_json(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "0.5"]);
+    assert_eq!(
+        (v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()),
+        (Some(4), Some(2), Some(50)),
+        "{v}"
+    );
+    assert_eq!(v["programs"][0]["robot_processes"], 1, "{v}");
+}
