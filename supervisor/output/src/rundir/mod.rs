@@ -5,7 +5,7 @@
 //! RUN_DIR/
 //!   manifest.json    format name and version, executor, original config path, shapes
 //!   config.toml      the config's text, as read
-//!   overrides.json   the command-line overrides (seed, robots, shape, duration, mode)
+//!   overrides.json   the command-line overrides (seed, robots, shape, duration, mode, agent)
 //!   shapes/          copies of every shape file (i-name), so the run reloads anywhere
 //!   metrics.csv      one row per metric sample
 //!   events.csv       time,action,targets,selection,outcome (scenarios; header only for now)
@@ -87,6 +87,10 @@ pub struct StoredOverrides {
     pub shape: Option<String>,
     pub duration: Option<f64>,
     pub mode: Option<Mode>,
+    /// `swarm run --agent`, as its words (for the record: nothing reads a
+    /// run directory to start a program).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agent: Option<Vec<String>>,
 }
 
 impl StoredOverrides {
@@ -97,6 +101,7 @@ impl StoredOverrides {
             shape: over.shape.as_ref().map(|p| p.display().to_string()),
             duration: over.duration,
             mode: over.mode,
+            agent: over.agent.clone(),
         }
     }
 }
