@@ -287,3 +287,24 @@ fn scenarios_play_under_sim_and_bad_ones_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("s.toml:3:"), "{}", stderr(&o));
 }
+
+/// A reader that has gone (`swarm sim … | head`) ends the output quietly:
+/// no panic, exit 0.
+#[test]
+fn a_closed_stdout_pipe_is_no_panic() {
+    let cfg = repo().join("configs/paper/triangle.toml");
+    for json in [false, true] {
+        let mut c = common::swarm();
+        c.args(["sim", cfg.to_str().unwrap(), "--duration", "1", "--quiet"]);
+        if json {
+            c.arg("--json");
+        }
+        let mut child =
+            c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().expect("swarm runs");
+        // Close the read end before swarm writes anything.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().expect("swarm ends");
+        assert!(!stderr(&out).contains("panicked"), "json {json}: {}", stderr(&out));
+        assert!(out.status.success(), "json {json}: {:?} {}", out.status, stderr(&out));
+    }
+}

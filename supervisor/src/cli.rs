@@ -271,10 +271,10 @@ fn run_cmd(
             s.summary.run_dir = Some(dir.display().to_string());
             rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
             if common.json {
-                println!("{}", serde_json::to_string(&s).expect("summary serialises"));
+                out!("{}", serde_json::to_string(&s).expect("summary serialises"));
             } else {
                 print_summary(&s.summary);
-                println!(
+                out!(
                     "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
                     s.figures.mode,
                     s.processes_spawned,
@@ -354,7 +354,7 @@ fn sim_cmd(common: &Common) -> Result<ExitCode, InputError> {
         std::fs::write(f, csv).map_err(|e| InputError::new(Some(f), format!("cannot write: {e}")))?;
     }
     if common.json {
-        println!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
+        out!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
     } else {
         print_summary(&out.summary);
     }
@@ -374,12 +374,12 @@ fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) -> Result<Exi
     let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
     let written = write_trials(&dir, &report);
     if common.json {
-        println!("{}", serde_json::to_string(&report).expect("report serialises"));
+        out!("{}", serde_json::to_string(&report).expect("report serialises"));
     } else {
         print_trials(&report);
     }
     match written {
-        Ok(files) if !common.json => println!("  statistics plot      {}", dir.join(&files[0]).display()),
+        Ok(files) if !common.json => out!("  statistics plot      {}", dir.join(&files[0]).display()),
         Ok(_) => {}
         Err(e) => {
             eprintln!("error: writing the trials plot: {e}");
@@ -449,20 +449,20 @@ fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
         }
     }
     if a.json {
-        println!("{}", serde_json::to_string(&cmp).expect("comparison serialises"));
+        out!("{}", serde_json::to_string(&cmp).expect("comparison serialises"));
     } else {
-        println!(
+        out!(
             "{}
 ",
             swarm_output::compare::heading(&cmp)
         );
-        print!("{}", swarm_output::compare::table(&cmp));
-        println!(
+        out_raw!("{}", swarm_output::compare::table(&cmp));
+        out!(
             "
   figure   {}",
             dir.join(&png).display()
         );
-        println!("  table    {}", dir.join(swarm_output::compare::MARKDOWN).display());
+        out!("  table    {}", dir.join(swarm_output::compare::MARKDOWN).display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -483,7 +483,7 @@ fn report_cmd(run_dir: &Path, at: Option<&[String]>) -> Result<ExitCode, InputEr
         eprintln!("warning: {w}");
     }
     for f in &written.files {
-        println!("{}", run_dir.join(f).display());
+        out!("{}", run_dir.join(f).display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -527,7 +527,7 @@ fn export_cmd(run_dir: &Path, csv: bool, mcap: bool, to: Option<PathBuf>) -> Res
     match written {
         Ok(what) => {
             eprintln!("{what}");
-            println!("{}", path.display());
+            out!("{}", path.display());
             Ok(ExitCode::SUCCESS)
         }
         Err(swarm_output::files::WriteError::Refused(e)) => Err(e),
@@ -549,38 +549,42 @@ fn opt(v: Option<f64>, unit: &str) -> String {
 }
 
 fn print_summary(s: &Summary) {
-    println!(
+    out!(
         "{} — {} robots, seed {}, {:.2} s simulated in {:.2} s wall",
-        s.config, s.robots, s.seed, s.duration_s, s.wall_s
+        s.config,
+        s.robots,
+        s.seed,
+        s.duration_s,
+        s.wall_s
     );
-    println!("  convergence time   {}", opt(s.convergence_time_s, " s"));
-    println!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
-    println!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
-    println!("  uniformity         {:.4} (per robot {:.5})", s.uniformity, s.uniformity_per_robot);
-    println!("  min distance       {}", opt(s.min_distance_m, " m"));
-    println!("  collisions         {}", s.collisions);
-    println!(
+    out!("  convergence time   {}", opt(s.convergence_time_s, " s"));
+    out!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
+    out!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
+    out!("  uniformity         {:.4} (per robot {:.5})", s.uniformity, s.uniformity_per_robot);
+    out!("  min distance       {}", opt(s.min_distance_m, " m"));
+    out!("  collisions         {}", s.collisions);
+    out!(
         "  negotiation error  {:.4} m (settled below 0.1 m from {})",
         s.negotiation_error_m,
         opt(s.negotiation_settled_s, " s")
     );
     if s.invalid_commands > 0 || s.neighbour_overflow > 0 {
-        println!("  invalid commands   {}, neighbour overflow {}", s.invalid_commands, s.neighbour_overflow);
+        out!("  invalid commands   {}, neighbour overflow {}", s.invalid_commands, s.neighbour_overflow);
     }
-    println!("  checksum           {}", s.checksum);
+    out!("  checksum           {}", s.checksum);
     if let Some(d) = &s.run_dir {
-        println!("  run directory      {d}");
+        out!("  run directory      {d}");
     }
 }
 
 fn print_trials(r: &TrialsReport) {
     let row = |name: &str, s: Option<Spread>, scale: f64, unit: &str| match s {
         Some(s) => {
-            println!("  {name:<20} {:>10.3} {:>10.3} {:>10.3} {unit}", s.min * scale, s.median * scale, s.max * scale)
+            out!("  {name:<20} {:>10.3} {:>10.3} {:>10.3} {unit}", s.min * scale, s.median * scale, s.max * scale)
         }
-        None => println!("  {name:<20} {:>10} {:>10} {:>10}", "-", "-", "-"),
+        None => out!("  {name:<20} {:>10} {:>10} {:>10}", "-", "-", "-"),
     };
-    println!(
+    out!(
         "{} — {} robots, {} trials (seeds {}..{}), {:.1} s wall",
         r.config,
         r.robots,
@@ -589,8 +593,8 @@ fn print_trials(r: &TrialsReport) {
         r.first_seed + r.trials as u64 - 1,
         r.wall_s
     );
-    println!("  converged            {}/{}", r.converged, r.trials);
-    println!("  {:<20} {:>10} {:>10} {:>10}", "", "min", "median", "max");
+    out!("  converged            {}/{}", r.converged, r.trials);
+    out!("  {:<20} {:>10} {:>10} {:>10}", "", "min", "median", "max");
     row("convergence time", r.convergence_time_s, 1.0, "s");
     row("entering rate", Some(r.entering_rate), 100.0, "%");
     row("coverage rate", Some(r.coverage_rate), 100.0, "%");

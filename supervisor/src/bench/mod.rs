@@ -784,7 +784,7 @@ pub fn main(args: &BenchArgs) -> Result<ExitCode, InputError> {
     let text = table(&report);
     let written = write_csv(&report.dir.join("bench.csv"), &rows(&report))
         .and_then(|()| std::fs::write(report.dir.join("bench.txt"), &text).map_err(|e| e.to_string()));
-    print!("{text}");
+    out_raw!("{text}");
     match written {
         Ok(()) => Ok(ExitCode::SUCCESS),
         Err(e) => {
