@@ -71,7 +71,7 @@ pub fn decode(p: &Payload) -> Interpretation {
 #[derive(Clone, Debug)]
 pub struct FormationBrain {
     params: Params,
-    shapes: Arc<Vec<GrayShape>>,
+    pub(crate) shapes: Arc<Vec<GrayShape>>,
     state: Option<Interpretation>,
     scratch: Vec<Interpretation>,
     occupied: Vec<bool>,

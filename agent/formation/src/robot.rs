@@ -36,6 +36,17 @@ impl Brain {
             Law::MeanShift(ms) => Brain::MeanShift(MeanShiftBrain::new(*ms, &params, shapes)),
         }
     }
+
+    /// The shapes a target index names, now: told to every robot when a
+    /// person draws a new one (a superset of what the brain knew, so the
+    /// targets in force keep their shapes).
+    pub fn learn_shapes(&mut self, shapes: Arc<Vec<GrayShape>>) {
+        assert!(!shapes.is_empty(), "a brain needs at least one shape");
+        match self {
+            Brain::IdentityLess(b) => b.shapes = shapes,
+            Brain::MeanShift(b) => b.shapes = shapes,
+        }
+    }
 }
 
 impl Behaviour for Brain {

@@ -586,6 +586,11 @@ impl Processes for Wire<'_> {
     fn emulated(&self) -> bool {
         false
     }
+    fn shapes(&mut self, _: &std::sync::Arc<Vec<swarm_formation::gray::GrayShape>>) -> bool {
+        // The robots' spec holds the config's shapes only (`swarm run`
+        // refuses a scenario with a drawn grid).
+        false
+    }
 }
 
 impl Executor for Wire<'_> {

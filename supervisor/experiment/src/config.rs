@@ -311,6 +311,9 @@ pub struct Experiment {
     /// Which law the robots run (`[run] behaviour`), with its own parameters.
     pub law: Law,
     pub gray_levels: u32,
+    /// `formation.cell_scale`: a drawn cell is this many grid cells a side
+    /// (a scenario's drawn `grid` is scaled the same as the shape files).
+    pub cell_scale: usize,
     pub shape_files: Vec<PathBuf>,
     /// The binary grids the gray shapes were made from (what robots are told).
     pub grids: Vec<BinaryGrid>,
@@ -749,6 +752,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         params,
         law,
         gray_levels: fm.gray_levels as u32,
+        cell_scale: fm.cell_scale as usize,
         shape_files,
         grids,
         shapes: Arc::new(shapes),

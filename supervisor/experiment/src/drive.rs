@@ -4,6 +4,7 @@
 use crate::config::Experiment;
 use crate::driver::{Driver, EventRecord, Processes, Stage};
 use crate::observer::{Seen, Summary};
+use crate::scenario::{Event, Live, Scenario};
 use crate::watch::Watch;
 use swarm_core::latency::HopStats;
 use swarm_core::tick::{Exchange, Swarm, Tick};
@@ -70,6 +71,19 @@ pub struct Driven {
     pub records: Vec<EventRecord>,
 }
 
+/// A person at the tick boundary (`swarm sim --serve`): the loop asks it for
+/// the events that take effect now, which go through the scenario's
+/// [`Driver`] like scripted ones, and shows it each tick's state. It may
+/// sleep on its own clock (pacing) but never waits for anyone else.
+pub trait Hook {
+    /// Before tick `tick` (at `time`): the events to fire now. The loop sets
+    /// their `at` to `time`.
+    fn boundary(&mut self, tick: u64, time: f64) -> Vec<Event>;
+    /// The tick's state, after the observer saw it; `live` is the observer's
+    /// figures (inline observer only).
+    fn shown(&mut self, seen: &Seen, live: Option<&Live>);
+}
+
 /// Runs `exp` from `swarm` (at tick 0) to its end: the scenario at each tick
 /// boundary, the tick through `exec`, then the observer (metrics and the
 /// recording; inline or on its thread, [`Watch`]) and the scenario's
@@ -82,10 +96,29 @@ pub fn drive<X: Executor>(
     exec: &mut X,
     watch: &mut Watch,
     started: std::time::Instant,
+    progress: impl FnMut(f64),
+) -> Result<Driven, X::Error> {
+    drive_with(exp, swarm, exec, watch, None, started, progress)
+}
+
+/// [`drive`], with a person at the tick boundary ([`Hook`]); a run with one
+/// has a scenario driver even without a scenario.
+pub fn drive_with<X: Executor>(
+    exp: &Experiment,
+    swarm: &mut Swarm,
+    exec: &mut X,
+    watch: &mut Watch,
+    mut hook: Option<&mut dyn Hook>,
+    started: std::time::Instant,
     mut progress: impl FnMut(f64),
 ) -> Result<Driven, X::Error> {
     let mut tick = Tick::new(&swarm.setup);
-    let mut driver = exp.scenario.clone().map(|sc| Driver::new(sc, exp));
+    let scenario = match (&exp.scenario, &hook) {
+        (Some(sc), _) => Some(sc.clone()),
+        (None, Some(_)) => Some(Scenario { seed: None, events: Vec::new(), source: String::new() }),
+        (None, None) => None,
+    };
+    let mut driver = scenario.map(|sc| Driver::new(sc, exp));
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
     let mut active = Vec::new();
@@ -93,6 +126,12 @@ pub fn drive<X: Executor>(
     while swarm.tick < ticks && !stopped {
         if let Some(d) = &mut driver {
             let now = swarm.tick;
+            if let Some(h) = hook.as_deref_mut() {
+                for mut e in h.boundary(now, swarm.time()) {
+                    e.at = Some(swarm.time());
+                    d.inject(e);
+                }
+            }
             d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, watch.live().as_ref());
             let end = exec.prepare(swarm, d.stopped())?;
             for (stat, s) in exec.detections() {
@@ -117,20 +156,22 @@ pub fn drive<X: Executor>(
         let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
         let last = swarm.tick == ticks || stopped;
         let hoods = tick.hoods();
-        watch.observe(
-            exp,
-            &Seen {
-                tick: swarm.tick,
-                time,
-                world: &swarm.world,
-                broadcasts: &swarm.broadcasts,
-                contacts: &hoods.contacts,
-                nearest: &hoods.nearest,
-                target,
-                reference: reference.as_ref(),
-                last,
-            },
-        );
+        let seen = Seen {
+            tick: swarm.tick,
+            time,
+            world: &swarm.world,
+            broadcasts: &swarm.broadcasts,
+            contacts: &hoods.contacts,
+            nearest: &hoods.nearest,
+            target,
+            reference: reference.as_ref(),
+            shapes: driver.as_ref().map_or(&exp.shapes, |d| &d.shapes),
+            last,
+        };
+        watch.observe(exp, &seen);
+        if let Some(h) = hook.as_deref_mut() {
+            h.shown(&seen, watch.live().as_ref());
+        }
         exec.mark(Mark::Observed);
         if let Some(d) = &mut driver {
             for (stat, s) in exec.detections() {

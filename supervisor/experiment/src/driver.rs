@@ -5,9 +5,11 @@
 use crate::config::{Experiment, InitialHeading};
 use crate::scenario::{Action, Engine, Live, Place, Scenario};
 use crate::trajectory::parse_trajectory;
+use std::sync::Arc;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::World;
+use swarm_formation::gray::GrayShape;
 
 /// One line of the event history (`events.csv`).
 #[derive(Clone, Debug, serde::Serialize, PartialEq)]
@@ -138,6 +140,25 @@ pub fn placements(
     out
 }
 
+/// A drawn shape (checked when parsed) becomes the next target index,
+/// told to every robot first.
+fn drawn<P: Processes + ?Sized>(
+    known: &mut Arc<Vec<GrayShape>>,
+    rows: &[String],
+    exp: &Experiment,
+    procs: &mut P,
+) -> Result<u32, String> {
+    let grid = crate::scenario::grid_of(rows).map_err(|m| format!("ignored: {m}"))?.upscale(exp.cell_scale.max(1));
+    let mut shapes = known.as_ref().clone();
+    shapes.push(GrayShape::new(&grid, exp.gray_levels));
+    let shapes = Arc::new(shapes);
+    if !procs.shapes(&shapes) {
+        return Err("ignored: this executor cannot tell its robots a drawn shape".into());
+    }
+    *known = shapes;
+    Ok(known.len() as u32 - 1)
+}
+
 /// The initial heading interpretation of a robot that joins or restarts.
 fn fresh_heading(exp: &Experiment, rng: &mut Rng) -> f64 {
     match exp.init_heading {
@@ -166,6 +187,9 @@ pub trait Processes {
     fn thawed(&mut self, slot: usize);
     /// Whether process faults are emulated (their detection is immediate).
     fn emulated(&self) -> bool;
+    /// Every robot is told `shapes` (a person drew a new one; the switch to
+    /// it follows). False if this executor cannot tell its robots.
+    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool;
 }
 
 /// What a scenario acts on: the swarm (the world's side of every action,
@@ -221,6 +245,8 @@ impl<P: Processes + ?Sized> Stage<'_, P> {
 /// brain); under `swarm run` they are real.
 pub struct Driver {
     pub engine: Engine,
+    /// The shapes target indices name: the config's, then those drawn.
+    pub shapes: Arc<Vec<GrayShape>>,
     pub records: Vec<EventRecord>,
     pub stats: Vec<EventStats>,
     rng: Rng,
@@ -234,6 +260,7 @@ impl Driver {
         let seed = scenario.seed.unwrap_or(exp.seed);
         Driver {
             engine: Engine::new(scenario, exp.seed),
+            shapes: exp.shapes.clone(),
             records: Vec::new(),
             stats: Vec::new(),
             rng: Rng::stream(seed, 23),
@@ -375,11 +402,16 @@ impl Driver {
                     stage.swarm.faults.partitions.push((f.tag, p));
                 }
                 Action::Shape => {
-                    let shape = e.shape.unwrap_or(0) as u32;
+                    let shape = match &e.grid {
+                        None => Some(e.shape.unwrap_or(0) as u32),
+                        Some(rows) => drawn(&mut self.shapes, rows, exp, stage.procs).map_err(|m| outcome = m).ok(),
+                    };
                     // In force from now until the next scheduled switch.
-                    let targets = &mut stage.swarm.setup.targets;
-                    let at = targets.partition_point(|(k, _)| *k <= tick);
-                    targets.insert(at, (tick, shape));
+                    if let Some(shape) = shape {
+                        let targets = &mut stage.swarm.setup.targets;
+                        let at = targets.partition_point(|(k, _)| *k <= tick);
+                        targets.insert(at, (tick, shape));
+                    }
                 }
                 Action::Reference => match e.trajectory.as_ref().map(parse_trajectory) {
                     Some(Ok(path)) => stage.swarm.setup.reference = Some(path),
@@ -409,6 +441,11 @@ impl Driver {
                 open: f.action != Action::Stop,
             });
         }
+    }
+
+    /// A live event (the `--serve` interface), to fire at its `at`.
+    pub fn inject(&mut self, event: crate::scenario::Event) {
+        self.engine.push(event);
     }
 
     /// Feeds the figures after a tick to the events still being judged.
@@ -449,7 +486,7 @@ mod driver_tests {
         let exp = experiment(robots, seconds, scenario);
         let Initial { mut swarm, headings, shape_at } = initial_swarm(&exp);
         let brains = headings.iter().map(|&h| brain(&exp, shape_at, h)).collect();
-        let mut exec = Emulated { exchange: InProcess::new(brains), exp: &exp, shape_at };
+        let mut exec = Emulated::new(InProcess::new(brains), &exp, shape_at);
         let mut watch = Watch::inline(Observer::new(&exp));
         let started = std::time::Instant::now();
         let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut watch, started, |_| {});

@@ -4,11 +4,13 @@ use crate::config::Experiment;
 use crate::drive::{Driven, Executor, drive};
 use crate::driver::Processes;
 use crate::observer::{Observer, Outcome, Recorder};
-use crate::start::{Initial, brain, initial_swarm};
+use crate::start::{Initial, brain, brain_knowing, initial_swarm};
 use crate::watch::Watch;
+use std::sync::Arc;
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
 use swarm_formation::Brain;
+use swarm_formation::gray::GrayShape;
 
 /// The in-process executor: [`InProcess`] brains (of the run's law), process faults emulated
 /// (a frozen robot is not asked, a killed one leaves the world, a restarted
@@ -18,6 +20,18 @@ pub struct Emulated<'a> {
     pub exp: &'a Experiment,
     /// The run's common start, told to every brain (also a joining one).
     pub shape_at: Option<[f64; 2]>,
+    /// The shapes every brain knows (the config's, and any drawn since).
+    shapes: Arc<Vec<GrayShape>>,
+}
+
+impl<'a> Emulated<'a> {
+    pub fn new(exchange: InProcess<Brain>, exp: &'a Experiment, shape_at: Option<[f64; 2]>) -> Emulated<'a> {
+        Emulated { exchange, exp, shape_at, shapes: exp.shapes.clone() }
+    }
+
+    fn fresh(&self, heading: f64) -> Brain {
+        brain_knowing(self.exp, &self.shapes, self.shape_at, heading)
+    }
 }
 
 impl Exchange for Emulated<'_> {
@@ -38,7 +52,7 @@ impl Exchange for Emulated<'_> {
 
 impl Processes for Emulated<'_> {
     fn added(&mut self, slot: usize, heading: f64) {
-        self.exchange.put(slot, brain(self.exp, self.shape_at, heading));
+        self.exchange.put(slot, self.fresh(heading));
     }
     fn killed(&mut self, slot: usize, _: usize) {
         self.exchange.drop_brain(slot);
@@ -47,11 +61,18 @@ impl Processes for Emulated<'_> {
         self.exchange.drop_brain(slot);
     }
     fn restarted(&mut self, slot: usize, heading: f64, _: usize) {
-        self.exchange.put(slot, brain(self.exp, self.shape_at, heading));
+        self.exchange.put(slot, self.fresh(heading));
     }
     fn frozen(&mut self, _: usize, _: usize) {}
     fn thawed(&mut self, _: usize) {}
     fn emulated(&self) -> bool {
+        true
+    }
+    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool {
+        self.shapes = shapes.clone();
+        for b in self.exchange.brains.iter_mut().flatten() {
+            b.learn_shapes(shapes.clone());
+        }
         true
     }
 }
@@ -79,7 +100,7 @@ fn run_in_process(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) ->
     let started = std::time::Instant::now();
     let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
     let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
-    let mut exec = Emulated { exchange: InProcess::new(brains), exp, shape_at };
+    let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
     let mut watch = Watch::inline(obs);
     let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut watch, started, progress);
     let mut obs = watch.into_observer();

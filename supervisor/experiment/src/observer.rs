@@ -4,11 +4,13 @@ use crate::config::Experiment;
 use crate::driver::{EventRecord, EventStats};
 use crate::scenario::Live;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
 use swarm_core::tick::checksum;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
 use swarm_formation::brain::decode;
+use swarm_formation::gray::GrayShape;
 use swarm_formation::metrics::{FormationMetrics, measure};
 use swarm_formation::negotiation::Interpretation;
 
@@ -60,6 +62,8 @@ pub struct Seen<'a> {
     /// The target shape in force.
     pub target: u32,
     pub reference: Option<&'a Reference>,
+    /// The shapes `target` indexes: the config's, and any a scenario drew.
+    pub shapes: &'a Arc<Vec<GrayShape>>,
     /// The run's last observation.
     pub last: bool,
 }
@@ -210,8 +214,8 @@ impl Observer {
 
     /// Observes the state after a tick (`seen.tick` ticks done). Samples
     /// (with coverage) every `sample_every` ticks and at the last.
-    pub fn observe(&mut self, exp: &Experiment, seen: &Seen) {
-        let Seen { tick, time, world, broadcasts, contacts, nearest, target, reference, last } = *seen;
+    pub fn observe(&mut self, _exp: &Experiment, seen: &Seen) {
+        let Seen { tick, time, world, broadcasts, contacts, nearest, target, reference, shapes, last } = *seen;
         let sample = last || tick.is_multiple_of(self.sample_every);
         self.observed += 1;
         self.contacts.update(contacts.iter().copied());
@@ -225,7 +229,7 @@ impl Observer {
                 }
             }
         }
-        let shape = &exp.shapes[(target as usize).min(exp.shapes.len() - 1)];
+        let shape = &shapes[(target as usize).min(shapes.len() - 1)];
         let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
         let st = swarm_stats(world, nearest, self.r_sense);
         if let Some(d) = st.min_distance {

@@ -1,10 +1,12 @@
 //! The start of a run from its seed: what both executors begin with.
 
 use crate::config::{Experiment, InitialHeading, InitialInterpretation, Missing};
+use std::sync::Arc;
 use swarm_core::SimSetup;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::{World, cluster};
+use swarm_formation::gray::GrayShape;
 use swarm_formation::{Brain, Params};
 
 /// The executor-independent start of a run, from its seed: tick rules, the
@@ -84,7 +86,17 @@ pub fn robot_params(exp: &Experiment, shape_at: Option<[f64; 2]>) -> Params {
 /// A fresh brain of the run's law, as every robot starts, with its initial
 /// heading and the run's common start, if any.
 pub fn brain(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> Brain {
-    Brain::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, exp.shapes.clone())
+    brain_knowing(exp, &exp.shapes, shape_at, heading)
+}
+
+/// [`brain`], knowing `shapes` (the config's and any drawn since).
+pub fn brain_knowing(
+    exp: &Experiment,
+    shapes: &Arc<Vec<GrayShape>>,
+    shape_at: Option<[f64; 2]>,
+    heading: f64,
+) -> Brain {
+    Brain::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, shapes.clone())
 }
 
 /// What both executors start from: the swarm at tick 0 of `exp`, its initial

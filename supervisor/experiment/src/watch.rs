@@ -17,10 +17,12 @@
 use crate::config::Experiment;
 use crate::observer::{Observer, Seen};
 use crate::scenario::Live;
+use std::sync::Arc;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
+use swarm_formation::gray::GrayShape;
 
 /// Frames per batch: the observer's thread wakes once per batch.
 pub const BATCH: usize = 10;
@@ -47,6 +49,7 @@ struct Frame {
     nearest: Vec<Option<f64>>,
     target: u32,
     reference: Option<Reference>,
+    shapes: Arc<Vec<GrayShape>>,
     last: bool,
 }
 
@@ -67,6 +70,9 @@ impl Frame {
         self.nearest.extend_from_slice(seen.nearest);
         (self.tick, self.time, self.target, self.last) = (seen.tick, seen.time, seen.target, seen.last);
         self.reference = seen.reference.copied();
+        if !Arc::ptr_eq(&self.shapes, seen.shapes) {
+            self.shapes = seen.shapes.clone();
+        }
     }
 
     fn seen(&self) -> Seen<'_> {
@@ -79,6 +85,7 @@ impl Frame {
             nearest: &self.nearest,
             target: self.target,
             reference: self.reference.as_ref(),
+            shapes: &self.shapes,
             last: self.last,
         }
     }
@@ -275,7 +282,7 @@ mod tests {
     fn run(exp: &Experiment, mut watch: Watch) -> (String, Vec<String>) {
         let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
         let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
-        let mut exec = Emulated { exchange: InProcess::new(brains), exp, shape_at };
+        let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
         let Ok(d) = drive(exp, &mut swarm, &mut exec, &mut watch, std::time::Instant::now(), |_| {});
         let obs = watch.into_observer();
         let summary = serde_json::to_value(d.summary).unwrap();
@@ -342,6 +349,7 @@ mod tests {
                 nearest: &[None, None],
                 target: 0,
                 reference: None,
+                shapes: &exp.shapes,
                 last: last && tick == to,
             };
             watch.observe(exp, &seen);

@@ -97,7 +97,7 @@ pub struct MeanShiftBrain {
     /// the robot's own first position.
     at: Option<[f64; 2]>,
     heading: f64,
-    shapes: Arc<Vec<GrayShape>>,
+    pub(crate) shapes: Arc<Vec<GrayShape>>,
     occupied: Vec<bool>,
 }
 

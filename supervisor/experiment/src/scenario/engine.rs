@@ -63,6 +63,12 @@ impl Engine {
         Engine { scenario, state, ending: Vec::new(), rng: swarm_core::rng::Rng::stream(seed, 21), firings: 0 }
     }
 
+    /// Adds an event to the timeline (a live one, fired at its `at`).
+    pub fn push(&mut self, event: Event) {
+        self.scenario.events.push(event);
+        self.state.push(EventState::default());
+    }
+
     fn fired_at(&self, name: &str) -> Option<f64> {
         let i = self.scenario.events.iter().position(|e| e.name.as_deref() == Some(name))?;
         self.state[i].last_fired

@@ -19,8 +19,9 @@
 //!
 //! Triggers: `at` (simulated seconds), `when` (a live metric held for a while),
 //! `after` (another event plus a delay). `every` + `times` repeat an event.
-//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape,
-//! reference, stop.
+//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape
+//! (`shape = 1`, or a drawn `grid = ["##.", ".##"]`), reference, stop.
+//! [`write`] turns events back into a file (the live session's record).
 
 use crate::error::{InputError, line_col, locate};
 use serde::Deserialize;
@@ -137,6 +138,9 @@ pub struct Event {
     pub std: Option<f64>,
     pub line: Option<[f64; 4]>,
     pub shape: Option<i64>,
+    /// A shape drawn in place of `shape`'s index: rows top to bottom, `#`
+    /// black and `.` white (what the live interface's grid editor sends).
+    pub grid: Option<Vec<String>>,
     pub every: Option<f64>,
     /// With `every`: how many times in all.
     pub times: Option<i64>,
@@ -172,8 +176,13 @@ pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
     parse(path, &src, bounds)
 }
 
+/// Largest drawn shape (`grid`), cells a side.
+pub const MAX_GRID_SIDE: usize = 128;
+
 mod engine;
 mod parse;
+mod write;
 
 pub use engine::{Ending, Engine, Firing, Live};
-pub use parse::parse;
+pub use parse::{grid_of, parse};
+pub use write::write;

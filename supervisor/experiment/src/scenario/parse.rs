@@ -49,7 +49,7 @@ fn event_keys(src: &str) -> Vec<Vec<String>> {
 }
 
 /// Whether `key` means something for `action`.
-fn belongs(action: Action, key: &str) -> bool {
+pub(super) fn belongs(action: Action, key: &str) -> bool {
     use Action::*;
     match key {
         "name" | "at" | "when" | "after" | "action" | "every" | "times" => true,
@@ -62,7 +62,7 @@ fn belongs(action: Action, key: &str) -> bool {
         "drop" | "delay" | "jitter" | "duplicate" => action == Link,
         "std" => action == Noise,
         "line" => action == Partition,
-        "shape" => action == Shape,
+        "shape" | "grid" => action == Shape,
         "trajectory" => action == Reference,
         // Unknown keys are serde's to report.
         _ => true,
@@ -230,8 +230,14 @@ fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(
         Action::Partition if e.line.is_some() == e.region.is_some() => {
             return Err(("action", "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into()));
         }
-        Action::Shape => match e.shape {
-            Some(s) if s >= 0 && (s as usize) < bounds.shapes => {}
+        Action::Shape => match (e.shape, &e.grid) {
+            (Some(_), Some(_)) => {
+                return Err(("grid", "give `shape` (an index) or `grid` (a drawing), not both".into()));
+            }
+            (None, Some(rows)) => {
+                grid_of(rows).map_err(|m| ("grid", m))?;
+            }
+            (Some(s), None) if s >= 0 && (s as usize) < bounds.shapes => {}
             _ => {
                 return Err((
                     "shape",
@@ -255,6 +261,25 @@ fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(
         _ => {}
     }
     Ok(())
+}
+
+/// A drawn shape's grid, checked: rows of `#` and `.`, at most
+/// [`MAX_GRID_SIDE`] a side, with a black cell.
+pub fn grid_of(rows: &[String]) -> Result<swarm_formation::shape::BinaryGrid, String> {
+    let (h, w) = (rows.len(), rows.iter().map(|r| r.chars().count()).max().unwrap_or(0));
+    if h > MAX_GRID_SIDE || w > MAX_GRID_SIDE {
+        return Err(format!("the drawn shape is {w}x{h} cells; draw at most {MAX_GRID_SIDE}x{MAX_GRID_SIDE}"));
+    }
+    if let Some((y, r)) = rows.iter().enumerate().find(|(_, r)| r.chars().any(|c| c != '#' && c != '.')) {
+        return Err(format!("row {} of the drawn shape holds {r:?}: use only `#` (black) and `.` (white)", y + 1));
+    }
+    if !rows.iter().any(|r| r.contains('#')) {
+        return Err("the drawn shape has no black cell".into());
+    }
+    if rows.iter().any(|r| r.chars().count() != w) {
+        return Err(format!("every row of the drawn shape must be {w} cells long"));
+    }
+    swarm_formation::shape::BinaryGrid::parse_ascii(&rows.join("\n")).map_err(|e| format!("the drawn shape: {e}"))
 }
 
 #[cfg(test)]
@@ -315,6 +340,9 @@ shape = 1
             ("[[event]]\nat = 1.0\naction = \"freeze\"\n", 3, "positive `duration`"),
             ("[[event]]\nafter = { event = \"x\" }\naction = \"stop\"\n", 2, "no event is named"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 7\n", 4, "index of one of"),
+            ("[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"#x\"]\n", 4, "use only `#`"),
+            ("[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"..\"]\n", 4, "no black cell"),
+            ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 0\ngrid = [\"#\"]\n", 5, "not both"),
             // Issue 11: keys of other actions were silently ignored.
             ("[[event]]\nat = 1.0\naction = \"kill\"\nplace = \"edge\"\n", 4, "does not belong to a `kill`"),
             ("[[event]]\nat = 1.0\naction = \"kill\"\nstd = 0.1\n", 4, "does not belong"),
