@@ -26,6 +26,11 @@ pub enum Command {
     Sim {
         #[command(flatten)]
         common: Common,
+        /// Watch and steer the run in a browser: serve a page on ADDR
+        /// (default 127.0.0.1:8080; port 0 picks a free one), pace the run to
+        /// real time, and print the page's URL with its token.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+        serve: Option<String>,
     },
     /// Run an experiment with one OS process per robot and a physics process,
     /// joined by iceoryx2 shared memory.
@@ -218,7 +223,7 @@ pub fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
         Command::Run { common, mode, misbehave } => run_cmd(&common, mode.as_deref(), &misbehave),
-        Command::Sim { common } => sim_cmd(&common),
+        Command::Sim { common, serve } => sim_cmd(&common, serve.as_deref()),
         Command::Trials { common, trials, jobs } => trials_cmd(&common, trials, jobs),
         Command::Compare(args) => compare_cmd(&args),
         Command::Report { run_dir, at } => report_cmd(&run_dir, at.as_deref()),
@@ -247,6 +252,15 @@ fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<
     }
     // Check the config before making a directory for it.
     let exp = config::load(&common.config, &over)?;
+    if let Some(sc) = &exp.scenario
+        && sc.events.iter().any(|e| e.grid.is_some())
+    {
+        let path = exp.scenario_path.as_deref();
+        return Err(InputError::new(
+            path,
+            "a drawn shape (`grid`) reaches robots under `swarm sim` only: swarm run's robots know the config's shapes; use `swarm sim` or a shape file in `formation.shapes`",
+        ));
+    }
     let fresh = common.out.is_none();
     let dir = prepare_run_dir(common, &exp, &over, "run")?;
     match crate::supervise::run(&exp, Some(&dir), &bad) {
@@ -289,11 +303,12 @@ fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<
 }
 
 /// `swarm sim`.
-fn sim_cmd(common: &Common) -> Result<ExitCode, InputError> {
+fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, InputError> {
     let exp = common.load()?;
     let over = common.overrides()?;
+    let addr = serve.map(crate::serve::address).transpose()?;
     let dir = prepare_run_dir(common, &exp, &over, "sim")?;
-    let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress());
+    let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress() && serve.is_none());
     let ticks = exp.ticks() as f64;
     let writer = match rundir::RunWriter::open(&dir, &exp) {
         Ok(w) => w,
@@ -303,7 +318,18 @@ fn sim_cmd(common: &Common) -> Result<ExitCode, InputError> {
         }
     };
     let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
-    let (mut out, mut obs) = simulate_recorded(&exp, Box::new(writer), progress);
+    let (mut out, mut obs) = match addr {
+        None => simulate_recorded(&exp, Box::new(writer), progress),
+        Some(addr) => match crate::serve::sim(&exp, addr, &dir, Box::new(writer), progress) {
+            Ok(done) => done,
+            Err(e) => {
+                if common.out.is_none() {
+                    let _ = std::fs::remove_dir_all(&dir);
+                }
+                return Err(e);
+            }
+        },
+    };
     bar.finish_and_clear();
     out.summary.run_dir = Some(dir.display().to_string());
     let written = obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));

@@ -1,7 +1,7 @@
 //! The in-process executor: every brain in one process (`swarm sim`).
 
 use crate::config::Experiment;
-use crate::drive::{Driven, Executor, drive};
+use crate::drive::{Driven, Executor, Hook, drive_with};
 use crate::driver::Processes;
 use crate::observer::{Observer, Outcome, Recorder};
 use crate::start::{Initial, brain, brain_knowing, initial_swarm};
@@ -96,13 +96,32 @@ pub fn simulate_recorded(
     run_in_process(exp, Observer::new(exp).recording(recorder), progress)
 }
 
+/// [`simulate_recorded`] with a person at the tick boundary (`--serve`).
+pub fn simulate_live(
+    exp: &Experiment,
+    recorder: Box<dyn Recorder>,
+    hook: &mut dyn Hook,
+    progress: impl FnMut(f64),
+) -> (Outcome, Observer) {
+    run_hooked(exp, Observer::new(exp).recording(recorder), Some(hook), progress)
+}
+
 fn run_in_process(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
+    run_hooked(exp, obs, None, progress)
+}
+
+fn run_hooked(
+    exp: &Experiment,
+    obs: Observer,
+    hook: Option<&mut dyn Hook>,
+    progress: impl FnMut(f64),
+) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
     let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
     let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
     let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
     let mut watch = Watch::inline(obs);
-    let Ok(Driven { summary, .. }) = drive(exp, &mut swarm, &mut exec, &mut watch, started, progress);
+    let Ok(Driven { summary, .. }) = drive_with(exp, &mut swarm, &mut exec, &mut watch, hook, started, progress);
     let mut obs = watch.into_observer();
     let samples = std::mem::take(&mut obs.samples);
     (Outcome { summary, samples, world: swarm.world, broadcasts: swarm.broadcasts }, obs)

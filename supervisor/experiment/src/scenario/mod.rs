@@ -147,6 +147,37 @@ pub struct Event {
     pub trajectory: Option<toml::Value>,
 }
 
+impl Event {
+    /// An event of `action` with every other key left out.
+    pub fn new(action: Action) -> Event {
+        Event {
+            name: None,
+            at: None,
+            when: None,
+            after: None,
+            action,
+            count: None,
+            percent: None,
+            select: Select::Random,
+            region: None,
+            place: None,
+            duration: None,
+            inert: false,
+            drop: None,
+            delay: None,
+            jitter: None,
+            duplicate: None,
+            std: None,
+            line: None,
+            shape: None,
+            grid: None,
+            every: None,
+            times: None,
+            trajectory: None,
+        }
+    }
+}
+
 #[derive(serde::Serialize, Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
 struct File {

@@ -1,0 +1,195 @@
+//! The HTTP side: the page, its API and the frame stream, on a current-thread
+//! tokio runtime on the server's own thread.
+//!
+//! | route | what |
+//! |---|---|
+//! | `GET /`, `/app.js`, `/app.css` | the page (embedded; no token needed) |
+//! | `GET /api/state` | the run, its shapes, the actions applied, counters |
+//! | `GET /api/events` | the actions applied, with the tick of each |
+//! | `POST /api/action` | one action as a scenario event in JSON: 202, or 4xx/503 with `{"error": ...}` |
+//! | `GET /api/frames` | WebSocket: one JSON frame per 1/30 s of simulated time |
+//!
+//! Every `/api` route needs the token: `Authorization: Bearer TOKEN`, or
+//! `?token=TOKEN` (a browser's WebSocket cannot send headers).
+
+use crate::state::{Queued, Shared};
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::mpsc::TrySendError;
+use tokio::sync::broadcast::error::RecvError;
+
+/// Largest request body: a 128×128 drawing is about 17 KB.
+const BODY_LIMIT: usize = 256 * 1024;
+
+const INDEX: &str = include_str!("page/index.html");
+const APP_JS: &str = include_str!("page/app.js");
+const APP_CSS: &str = include_str!("page/app.css");
+
+/// Runs the server until `stop` fires (or its sender is gone), then drops
+/// every connection with the runtime.
+pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::sync::oneshot::Receiver<()>) {
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_io().build() {
+        Ok(rt) => rt,
+        Err(e) => return eprintln!("error: the live server cannot start: {e}"),
+    };
+    let app = Router::new()
+        .route("/", get(|| async { page(INDEX, "text/html; charset=utf-8") }))
+        .route("/app.js", get(|| async { page(APP_JS, "text/javascript; charset=utf-8") }))
+        .route("/app.css", get(|| async { page(APP_CSS, "text/css; charset=utf-8") }))
+        .route("/api/state", get(state))
+        .route("/api/events", get(events))
+        .route("/api/action", axum::routing::post(action))
+        .route("/api/frames", get(frames))
+        .fallback(|| async {
+            error(StatusCode::NOT_FOUND, "no such page: the API is /api/state, /api/events, /api/action, /api/frames")
+        })
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .with_state(shared);
+    rt.block_on(async move {
+        let listener = match tokio::net::TcpListener::from_std(listener) {
+            Ok(l) => l,
+            Err(e) => return eprintln!("error: the live server cannot listen: {e}"),
+        };
+        let server = tokio::spawn(async move { axum::serve(listener, app).await });
+        let _ = stop.await;
+        server.abort();
+    });
+}
+
+fn page(body: &'static str, kind: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, kind), (header::CACHE_CONTROL, "no-store")], body).into_response()
+}
+
+fn json(status: StatusCode, body: String) -> Response {
+    (status, [(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+fn error(status: StatusCode, msg: &str) -> Response {
+    json(status, serde_json::json!({ "error": msg }).to_string())
+}
+
+/// A refused request: counted, and told why.
+fn refuse(sh: &Shared, status: StatusCode, msg: &str) -> Response {
+    sh.counters.rejected.fetch_add(1, Relaxed);
+    error(status, msg)
+}
+
+/// Whether the request carries the run's token (compared in constant time).
+fn authorised(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> bool {
+    let bearer =
+        headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+    let query = uri.query().into_iter().flat_map(|q| q.split('&')).find_map(|kv| kv.strip_prefix("token="));
+    let same = |t: &str| {
+        t.len() == sh.token.len() && t.bytes().zip(sh.token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
+    };
+    bearer.or(query).is_some_and(same)
+}
+
+const NO_TOKEN: &str = "this needs the run's token (the one in the URL swarm printed): Authorization: Bearer TOKEN";
+
+async fn state(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> Response {
+    if !authorised(&sh, &headers, &uri) {
+        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    }
+    let status = sh.status().clone();
+    let c = &sh.counters;
+    let body = serde_json::json!({
+        "run": status,
+        "accepted": c.accepted.load(Relaxed),
+        "rejected": c.rejected.load(Relaxed),
+        "frames_sent": c.frames_sent.load(Relaxed),
+        "frames_lost": c.frames_lost.load(Relaxed),
+    });
+    json(StatusCode::OK, body.to_string())
+}
+
+async fn events(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> Response {
+    if !authorised(&sh, &headers, &uri) {
+        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    }
+    let applied = sh.status().applied.clone();
+    json(StatusCode::OK, serde_json::json!({ "applied": applied }).to_string())
+}
+
+async fn action(
+    State(sh): State<Arc<Shared>>,
+    headers: HeaderMap,
+    uri: Uri,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    if !authorised(&sh, &headers, &uri) {
+        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    }
+    let body = match body {
+        Ok(b) => b,
+        Err(e) => {
+            return refuse(&sh, e.status(), &format!("{} (an action is at most {BODY_LIMIT} bytes)", e.body_text()));
+        }
+    };
+    if sh.status().ended {
+        return refuse(&sh, StatusCode::CONFLICT, "the run has ended");
+    }
+    let mut checker = sh.checker();
+    let event = match checker.check(&body) {
+        Ok(e) => e,
+        Err(msg) => return refuse(&sh, StatusCode::BAD_REQUEST, &msg),
+    };
+    let name = event.action.name();
+    let id = sh.counters.accepted.load(Relaxed) + 1;
+    match sh.control.try_send(Queued { id, event }) {
+        Ok(()) => {
+            sh.counters.accepted.store(id, Relaxed);
+            json(StatusCode::ACCEPTED, serde_json::json!({ "id": id, "action": name }).to_string())
+        }
+        Err(e) => {
+            checker.forget_last();
+            match e {
+                TrySendError::Full(_) => refuse(
+                    &sh,
+                    StatusCode::SERVICE_UNAVAILABLE,
+                    "too many actions waiting for the next tick: try again",
+                ),
+                TrySendError::Disconnected(_) => refuse(&sh, StatusCode::CONFLICT, "the run has ended"),
+            }
+        }
+    }
+}
+
+async fn frames(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri, ws: WebSocketUpgrade) -> Response {
+    if !authorised(&sh, &headers, &uri) {
+        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    }
+    let rx = sh.frames.subscribe();
+    ws.on_upgrade(move |socket| stream(socket, rx, sh))
+}
+
+/// Sends frames to one client until either side is gone; a client that
+/// falls behind the queue skips to the newest, and the frames it missed are
+/// counted.
+async fn stream(
+    mut socket: WebSocket,
+    mut rx: tokio::sync::broadcast::Receiver<axum::extract::ws::Utf8Bytes>,
+    sh: Arc<Shared>,
+) {
+    loop {
+        match rx.recv().await {
+            Ok(frame) => {
+                if socket.send(Message::Text(frame)).await.is_err() {
+                    break;
+                }
+            }
+            Err(RecvError::Lagged(n)) => {
+                sh.counters.frames_lost.fetch_add(n, Relaxed);
+            }
+            Err(RecvError::Closed) => break,
+        }
+    }
+}

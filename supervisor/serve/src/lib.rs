@@ -1,0 +1,111 @@
+//! The live interface of a run (`swarm sim --serve`): a local web server with
+//! one page that shows the swarm as it runs and takes a person's actions
+//! (kill, add, freeze, link loss, a partition line, a drawn shape, the
+//! reference) as scenario events.
+//!
+//! Two sides, joined only by queues that never block the tick:
+//! - [`Live`], on the tick's thread, is the loop's [`Hook`]: at each tick
+//!   boundary it paces the run to real time, takes the actions queued since
+//!   (they go through the scenario `Driver` like scripted events) and writes
+//!   them to the run directory as `live-scenario.toml`, with the ticks they
+//!   took effect at; after the tick it publishes a frame (positions, the
+//!   shape placed at the mean interpretation, entering and coverage) into a
+//!   bounded broadcast queue, where a slow browser loses frames (counted),
+//!   not the swarm's time.
+//! - [`Server`], on a thread of its own: axum on a current-thread tokio
+//!   runtime. It serves the page (embedded, no CDN), streams frames over a
+//!   WebSocket and checks each action like a scenario file is checked before
+//!   queueing it; control needs the printed token.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), String> {
+//! # let exp: swarm_experiment::config::Experiment = todo!();
+//! let opts = swarm_serve::Options { addr: "127.0.0.1:0".parse().unwrap(), run_dir: "runs/x".into(), paced: true };
+//! let (server, live) = swarm_serve::start(&exp, &opts)?;
+//! eprintln!("{}", server.url());
+//! // drive_with(&exp, .., Some(&mut live), ..); then:
+//! server.stop();
+//! # drop(live); Ok(()) }
+//! ```
+//!
+//! [`Hook`]: swarm_experiment::drive::Hook
+#![deny(unsafe_code)]
+
+mod http;
+mod live;
+mod request;
+mod state;
+
+pub use live::{LIVE_SCENARIO, Live};
+pub use state::Options;
+
+use state::Shared;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use swarm_experiment::config::Experiment;
+
+/// The web server's thread; [`Server::stop`] ends it.
+pub struct Server {
+    addr: SocketAddr,
+    token: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// Binds `opts.addr` and starts the server on its own thread; hands back the
+/// tick's side ([`Live`]). Fails if the address cannot be bound.
+pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), String> {
+    let listener =
+        std::net::TcpListener::bind(opts.addr).map_err(|e| format!("cannot listen on {}: {e}", opts.addr))?;
+    let addr = listener.local_addr().map_err(|e| format!("cannot listen on {}: {e}", opts.addr))?;
+    listener.set_nonblocking(true).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    let token = state::token()?;
+    let (shared, control) = Shared::new(exp, token.clone());
+    let shared = Arc::new(shared);
+    let live = Live::new(exp, opts, shared.clone(), control);
+    let (stop, stopped) = tokio::sync::oneshot::channel();
+    let thread = std::thread::Builder::new()
+        .name("serve".into())
+        .spawn(move || http::serve(listener, shared, stopped))
+        .map_err(|e| format!("cannot start the server's thread: {e}"))?;
+    Ok((Server { addr, token, stop: Some(stop), thread: Some(thread) }, live))
+}
+
+impl Server {
+    /// Where the server listens.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The run's control token (also in [`Server::url`]).
+    pub fn token(&self) -> &str {
+        &self.token
+    }
+
+    /// The page's address with the token (in the fragment, which browsers
+    /// never send to a server or in a Referer).
+    pub fn url(&self) -> String {
+        format!("http://{}/#token={}", self.addr, self.token)
+    }
+
+    /// Ends the server: open connections are dropped, the thread joined.
+    pub fn stop(mut self) {
+        self.end();
+    }
+
+    fn end(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.end();
+    }
+}

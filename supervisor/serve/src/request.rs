@@ -1,0 +1,112 @@
+//! A person's action, as the page sends it: one scenario event in JSON
+//! (`{"action": "kill", "count": 3}`), checked exactly as a scenario file's
+//! events are, against the run's bounds and every event before it.
+
+use std::path::Path;
+use swarm_experiment::config::Experiment;
+use swarm_experiment::scenario::{Bounds, Event, Select, parse, write};
+
+/// Keys a person does not set: the server times every action.
+const TIMING: &str =
+    "an action takes effect at the next tick boundary: leave out `name`, `at`, `when`, `after`, `every` and `times`";
+
+/// Checks actions against the run: its bounds, the scripted events and the
+/// actions accepted so far (adds share the free robot slots).
+pub struct Checker {
+    bounds: Bounds,
+    seed: Option<u64>,
+    events: Vec<Event>,
+}
+
+impl Checker {
+    pub fn new(exp: &Experiment) -> Checker {
+        let sc = exp.scenario.as_ref();
+        Checker {
+            bounds: Bounds { robots: exp.robots, max_robots: exp.runtime.max_robots, shapes: exp.shapes.len() },
+            seed: sc.and_then(|s| s.seed),
+            events: sc.map(|s| s.events.clone()).unwrap_or_default(),
+        }
+    }
+
+    /// The event a request's body asks for, or why not (for a 400).
+    pub fn check(&mut self, body: &[u8]) -> Result<Event, String> {
+        let mut e: Event = serde_json::from_slice(body).map_err(|e| match e.classify() {
+            serde_json::error::Category::Data => format!("not an action: {e}"),
+            _ => format!("malformed JSON: {e}"),
+        })?;
+        if e.name.is_some() || e.at.is_some() || e.when.is_some() || e.after.is_some() || e.every.is_some() {
+            return Err(TIMING.into());
+        }
+        if e.times.is_some() {
+            return Err(TIMING.into());
+        }
+        if e.action.selects() && e.region.is_some() && e.select == Select::Random {
+            e.select = Select::Region;
+        }
+        // A rectangle with no count: every robot in it.
+        if e.select == Select::Region && e.count.is_none() && e.percent.is_none() {
+            e.count = Some(self.bounds.max_robots as i64);
+        }
+        e.at = Some(0.0);
+        self.events.push(e.clone());
+        let text = write(self.seed, &self.events);
+        let checked = parse(Path::new("request"), &text, &self.bounds);
+        if let Err(err) = checked {
+            self.events.pop();
+            return Err(err.message);
+        }
+        if e.grid.is_some() {
+            // A later `shape = k` may name the drawn one.
+            self.bounds.shapes += 1;
+        }
+        Ok(e)
+    }
+
+    /// Takes back the last action checked (it could not be queued).
+    pub fn forget_last(&mut self) {
+        if let Some(e) = self.events.pop()
+            && e.grid.is_some()
+        {
+            self.bounds.shapes -= 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_experiment::config::{Overrides, parse as parse_config};
+
+    fn checker() -> Checker {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+        let src = "[run]\nrobots = 8\nduration = 1.0\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = 10\n";
+        Checker::new(&parse_config(&dir, src, &Overrides::default()).unwrap())
+    }
+
+    #[test]
+    fn actions_are_checked_like_scenario_events() {
+        let mut c = checker();
+        let e = c.check(br#"{"action": "kill", "region": [0, 0, 1, 1]}"#).unwrap();
+        assert_eq!((e.select, e.count), (Select::Region, Some(10)));
+        c.check(br#"{"action": "add", "count": 2}"#).unwrap();
+        let cases: &[(&[u8], &str)] = &[
+            (b"{\"action\": ", "malformed JSON"),
+            (br#"{"action": "dance"}"#, "unknown variant `dance`"),
+            (br#"{"action": "kill", "colour": 1}"#, "unknown field `colour`"),
+            (br#"{"action": "add", "count": 1}"#, "beyond the configured maximum of 10"),
+            (br#"{"action": "kill", "at": 3}"#, "next tick boundary"),
+            (br#"{"action": "freeze", "count": 1}"#, "positive `duration`"),
+            (br###"{"action": "shape", "grid": ["#.", "#"]}"###, "every row"),
+            (br#"{"action": "shape", "shape": 1}"#, "index of one of"),
+        ];
+        for (body, what) in cases {
+            let err = c.check(body).unwrap_err();
+            assert!(err.contains(what), "{}: {err}", String::from_utf8_lossy(body));
+        }
+        let big =
+            format!(r#"{{"action": "shape", "grid": [{}]}}"#, vec![format!("\"{}\"", "#".repeat(200)); 2].join(","));
+        assert!(c.check(big.as_bytes()).unwrap_err().contains("draw at most 128x128"));
+        c.check(br###"{"action": "shape", "grid": ["##", "#."]}"###).unwrap();
+        c.check(br#"{"action": "shape", "shape": 1}"#).unwrap();
+    }
+}
