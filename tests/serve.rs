@@ -1,0 +1,124 @@
+//! `swarm sim --serve`: every endpoint of the live interface, bad input
+//! included, and a live session replayed to its checksum (issue 15).
+//! Each test runs its own served sim on a free port, in its own temp dir,
+//! killed on drop even if the test fails.
+
+mod served;
+
+use served::{Served, http};
+use std::time::Duration;
+
+#[test]
+fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
+    let s = Served::start(&["--duration", "60"]);
+    let (status, kind, body) = http(&s.addr, "GET", "/", None, "");
+    assert_eq!((status, kind.as_str()), (200, "text/html; charset=utf-8"));
+    assert!(body.contains("<canvas id=\"view\""), "{body}");
+    assert!(!body.contains("https://"), "nothing from a CDN");
+    assert!(http(&s.addr, "GET", "/app.js", None, "").2.contains("/api/frames"));
+    assert_eq!(http(&s.addr, "GET", "/app.css", None, "").1, "text/css; charset=utf-8");
+    assert_eq!(http(&s.addr, "GET", "/nothing", None, "").0, 404);
+
+    // Without the token, or with a wrong one: 401 on every API route.
+    for path in ["/api/state", "/api/events"] {
+        assert_eq!(http(&s.addr, "GET", path, None, "").0, 401, "{path}");
+        assert_eq!(http(&s.addr, "GET", path, Some("0123"), "").0, 401, "{path}");
+    }
+    assert_eq!(http(&s.addr, "POST", "/api/action", None, r#"{"action": "stop"}"#).0, 401);
+    assert!(served::ws(&s.addr, None).is_err(), "frames need the token");
+
+    let t = Some(s.token.as_str());
+    let (status, _, state) = http(&s.addr, "GET", "/api/state", t, "");
+    assert_eq!(status, 200);
+    let state: serde_json::Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(state["run"]["robots"], 12);
+    assert!(!state["run"]["shapes"][0]["black"].as_array().unwrap().is_empty());
+    let bad: &[(&str, u16, &str)] = &[
+        ("{\"action\": ", 400, "malformed JSON"),
+        ("[1, 2]", 400, "not an action"),
+        (r#"{"action": "dance"}"#, 400, "unknown variant `dance`"),
+        (r#"{"action": "kill", "colour": 2}"#, 400, "unknown field `colour`"),
+        (r#"{"action": "kill", "at": 1.0}"#, 400, "next tick boundary"),
+        (r#"{"action": "link", "percent": 50, "drop": 2.0, "duration": 1}"#, 400, "probability"),
+        (r#"{"action": "add", "count": 1000}"#, 400, "beyond the configured maximum"),
+        (r#"{"action": "partition", "line": [0, 0, 0, 0], "duration": 1}"#, 400, "two different points"),
+        (r#"{"action": "shape", "grid": ["..", ".."]}"#, 400, "no black cell"),
+    ];
+    for (body, code, what) in bad {
+        let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, body);
+        assert_eq!(status, *code, "{body}: {answer}");
+        assert!(answer.contains(what), "{body}: {answer}");
+    }
+    let huge = format!(r#"{{"action": "shape", "grid": [{}]}}"#, vec![format!("\"{}\"", "#".repeat(129)); 3].join(","));
+    let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, &huge);
+    assert_eq!(status, 400);
+    assert!(answer.contains("draw at most 128x128"), "{answer}");
+    let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, &"x".repeat(300 * 1024));
+    assert_eq!(status, 413, "{answer}");
+
+    // The frame stream.
+    let mut ws = served::ws(&s.addr, t).expect("frames with the token");
+    let frame = served::next_frame(&mut ws);
+    assert_eq!(frame["robots"].as_array().unwrap().len(), 12);
+    assert!(frame["shape"]["cell"].as_f64().unwrap() > 0.0);
+
+    let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, r#"{"action": "kill", "count": 2}"#);
+    assert_eq!(status, 202, "{answer}");
+    let applied = s.wait_applied(1);
+    assert_eq!(applied[0]["action"], "kill");
+    let (_, _, state) = http(&s.addr, "GET", "/api/state", t, "");
+    let state: serde_json::Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(state["rejected"], 2 * 2 + 2 + bad.len() + 2, "every refusal counted");
+    assert_eq!(state["accepted"], 1);
+
+    assert_eq!(http(&s.addr, "POST", "/api/action", t, r#"{"action": "stop"}"#).0, 202);
+    let out = s.finish(Duration::from_secs(30));
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert!(out.stderr.contains("2 actions applied"), "{}", out.stderr);
+    assert_eq!(out.summary["robots"], 10);
+}
+
+#[test]
+fn a_live_session_replays_to_its_checksum() {
+    let s = Served::start(&["--duration", "3"]);
+    let t = Some(s.token.as_str());
+    let actions = [
+        r#"{"action": "kill", "count": 2}"#,
+        "{\"action\": \"shape\", \"grid\": [\"###.\", \"####\", \".###\"]}",
+        r#"{"action": "freeze", "region": [-100, -100, 100, 0], "duration": 0.5}"#,
+        r#"{"action": "link", "percent": 50, "drop": 0.3, "duration": 0.5}"#,
+        r#"{"action": "partition", "line": [0, -50, 0, 50], "duration": 0.4}"#,
+        r#"{"action": "add", "count": 2}"#,
+        r#"{"action": "reference", "trajectory": {"kind": "fixed", "position": [1.5, -0.5], "heading": 0.7}}"#,
+    ];
+    for (i, a) in actions.iter().enumerate() {
+        let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, a);
+        assert_eq!(status, 202, "{a}: {answer}");
+        s.wait_applied(i + 1);
+    }
+    let out = s.finish(Duration::from_secs(30));
+    let dir = out.dir.path().join("run");
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    let live = dir.join("live-scenario.toml");
+    let text = std::fs::read_to_string(&live).unwrap();
+    assert_eq!(text.matches("[[event]]").count(), actions.len(), "{text}");
+    let replay = served::swarm(&[
+        "sim",
+        served::CONFIG,
+        "--robots",
+        "12",
+        "--duration",
+        "3",
+        "--seed",
+        "1",
+        "--json",
+        "-q",
+        "--scenario",
+        live.to_str().unwrap(),
+        "--out",
+        dir.parent().unwrap().join("replay").to_str().unwrap(),
+    ]);
+    assert_eq!(replay["checksum"], out.summary["checksum"], "the replay ends where the live session did");
+    assert_eq!(replay["robots_added"], 2);
+    assert_eq!(replay["robots_killed"], out.summary["robots_killed"]);
+}

@@ -1,0 +1,183 @@
+//! A served `swarm sim` for tests: started on a free port in a temp dir,
+//! killed on drop; a raw HTTP/1.1 client and a WebSocket client for it.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+pub const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/live/steer.toml");
+
+pub struct Served {
+    child: Option<Child>,
+    pub addr: String,
+    pub token: String,
+    stderr: Arc<Mutex<String>>,
+    dir: Option<tempfile::TempDir>,
+}
+
+pub struct Finished {
+    /// The temp dir the run directory is in (`run`), removed on drop.
+    pub dir: tempfile::TempDir,
+    pub code: Option<i32>,
+    pub summary: serde_json::Value,
+    pub stderr: String,
+}
+
+impl Served {
+    /// `swarm sim CONFIG --robots 12 --serve 127.0.0.1:0 --json` with `args`.
+    pub fn start(args: &[&str]) -> Served {
+        let dir = tempfile::Builder::new().prefix("swarm-serve-test-").tempdir().unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_swarm"))
+            .args(["sim", CONFIG, "--robots", "12", "--json", "--serve", "127.0.0.1:0", "--out"])
+            .arg(dir.path().join("run"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let (tx, rx) = mpsc::channel();
+        let (err, all) = (child.stderr.take().unwrap(), stderr.clone());
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                if let Some(url) = line.strip_prefix("live view: http://") {
+                    let _ = tx.send(url.to_string());
+                }
+                all.lock().unwrap().push_str(&format!("{line}\n"));
+            }
+        });
+        let mut served =
+            Served { child: Some(child), addr: String::new(), token: String::new(), stderr, dir: Some(dir) };
+        let url = rx.recv_timeout(Duration::from_secs(30)).unwrap_or_else(|_| {
+            panic!("no URL printed: {}", served.stderr.lock().unwrap());
+        });
+        let (addr, token) = url.split_once("/#token=").expect("URL with a token");
+        (served.addr, served.token) = (addr.to_string(), token.to_string());
+        served
+    }
+
+    pub fn run_dir(&self) -> PathBuf {
+        self.dir.as_ref().expect("not finished").path().join("run")
+    }
+
+    /// Waits until `n` actions have taken effect; their records.
+    pub fn wait_applied(&self, n: usize) -> Vec<serde_json::Value> {
+        let until = Instant::now() + Duration::from_secs(20);
+        loop {
+            let (_, _, body) = http(&self.addr, "GET", "/api/events", Some(&self.token), "");
+            let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+            let applied = v["applied"].as_array().unwrap().clone();
+            if applied.len() >= n {
+                return applied;
+            }
+            assert!(Instant::now() < until, "only {} of {n} actions applied", applied.len());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits for the run to end (killing it past `limit`).
+    pub fn finish(mut self, limit: Duration) -> Finished {
+        let mut child = self.child.take().unwrap();
+        let mut out = String::new();
+        let mut stdout = child.stdout.take().unwrap();
+        let reader = std::thread::spawn(move || {
+            let _ = stdout.read_to_string(&mut out);
+            out
+        });
+        let until = Instant::now() + limit;
+        let code = loop {
+            if let Some(st) = child.try_wait().unwrap() {
+                break st.code();
+            }
+            if Instant::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the served sim did not end: {}", self.stderr.lock().unwrap());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let out = reader.join().unwrap();
+        let stderr = self.stderr.lock().unwrap().clone();
+        let summary = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{stderr}"));
+        Finished { dir: self.dir.take().expect("finished once"), code, summary, stderr }
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// One HTTP/1.1 request (Connection: close): status, content type, body.
+pub fn http(addr: &str, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String, String) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    );
+    s.write_all(req.as_bytes()).unwrap();
+    // A server may answer (413) before reading a large body: a failed write is fine.
+    let _ = s.write_all(body.as_bytes());
+    let mut raw = Vec::new();
+    let _ = s.read_to_end(&mut raw);
+    let raw = String::from_utf8_lossy(&raw).into_owned();
+    let (head, rest) = raw.split_once("\r\n\r\n").unwrap_or_else(|| panic!("no response: {raw:?}"));
+    let status = head.split(' ').nth(1).and_then(|c| c.parse().ok()).expect("a status line");
+    let kind = head
+        .lines()
+        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-type: ").map(str::to_string))
+        .unwrap_or_default();
+    let body =
+        if head.to_ascii_lowercase().contains("transfer-encoding: chunked") { unchunk(rest) } else { rest.into() };
+    (status, kind, body)
+}
+
+fn unchunk(mut s: &str) -> String {
+    let mut out = String::new();
+    while let Some((len, rest)) = s.split_once("\r\n") {
+        let n = usize::from_str_radix(len.trim(), 16).unwrap_or(0);
+        if n == 0 {
+            break;
+        }
+        out.push_str(&rest[..n]);
+        s = &rest[n + 2..];
+    }
+    out
+}
+
+pub type Socket = tungstenite::WebSocket<TcpStream>;
+
+/// The frame stream, with `token` if given.
+pub fn ws(addr: &str, token: Option<&str>) -> Result<Socket, String> {
+    let stream = TcpStream::connect(addr).map_err(|e| e.to_string())?;
+    stream.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let q = token.map_or(String::new(), |t| format!("?token={t}"));
+    tungstenite::client(format!("ws://{addr}/api/frames{q}"), stream).map(|(s, _)| s).map_err(|e| e.to_string())
+}
+
+pub fn next_frame(ws: &mut Socket) -> serde_json::Value {
+    loop {
+        if let tungstenite::Message::Text(t) = ws.read().unwrap() {
+            return serde_json::from_str(&t).unwrap();
+        }
+    }
+}
+
+/// Runs `swarm ARGS` to its end; its `--json` summary.
+pub fn swarm(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_swarm")).args(args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
