@@ -31,9 +31,13 @@ pub struct Finished {
 impl Served {
     /// `swarm sim CONFIG --robots 12 --serve 127.0.0.1:0 --json` with `args`.
     pub fn start(args: &[&str]) -> Served {
+        Served::with_robots(12, args)
+    }
+
+    pub fn with_robots(robots: usize, args: &[&str]) -> Served {
         let dir = tempfile::Builder::new().prefix("swarm-serve-test-").tempdir().unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_swarm"))
-            .args(["sim", CONFIG, "--robots", "12", "--json", "--serve", "127.0.0.1:0", "--out"])
+            .args(["sim", CONFIG, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
             .arg(dir.path().join("run"))
             .args(args)
             .stdin(Stdio::null())

@@ -34,6 +34,10 @@ pub struct Live {
     path: PathBuf,
     write_error: Option<String>,
     every: u64,
+    /// The observer measures coverage only every `sample_every` ticks: the
+    /// page is shown the last measured value.
+    sample_every: u64,
+    coverage: Option<f64>,
     r_avoid: f64,
     shapes: Weak<Vec<GrayShape>>,
     stop: Option<Arc<AtomicBool>>,
@@ -79,6 +83,8 @@ impl Live {
             path: opts.run_dir.join(LIVE_SCENARIO),
             write_error: None,
             every: ((1.0 / FPS / exp.dt).round() as u64).max(1),
+            sample_every: exp.sample_every.max(1),
+            coverage: None,
             r_avoid: exp.params.r_avoid,
             shapes: Weak::new(),
             stop: None,
@@ -154,7 +160,7 @@ impl Live {
             shape,
             shapes: shapes.len(),
             entering: live.map(|l| l.entering),
-            coverage: live.map(|l| l.coverage),
+            coverage: self.coverage,
             reference: seen.reference.map(|r| [r.position[0], r.position[1], r.heading]),
             frames_lost: counters.frames_lost.load(Relaxed),
             rejected: counters.rejected.load(Relaxed),
@@ -208,6 +214,9 @@ impl Hook for Live {
             let cells: Vec<Cells> = seen.shapes.iter().map(cells).collect();
             self.shapes = Arc::downgrade(seen.shapes);
             self.shared.status().shapes = cells;
+        }
+        if seen.last || seen.tick.is_multiple_of(self.sample_every) {
+            self.coverage = live.map(|l| l.coverage);
         }
         {
             let mut st = self.shared.status();
