@@ -19,8 +19,9 @@
 //!
 //! Triggers: `at` (simulated seconds), `when` (a live metric held for a while),
 //! `after` (another event plus a delay). `every` + `times` repeat an event.
-//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape,
-//! reference, stop.
+//! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape
+//! (`shape = 1`, or a drawn `grid = ["##.", ".##"]`), reference, stop.
+//! [`write`] turns events back into a file (the live session's record).
 
 use crate::error::{InputError, line_col, locate};
 use serde::Deserialize;
@@ -137,10 +138,44 @@ pub struct Event {
     pub std: Option<f64>,
     pub line: Option<[f64; 4]>,
     pub shape: Option<i64>,
+    /// A shape drawn in place of `shape`'s index: rows top to bottom, `#`
+    /// black and `.` white (what the live interface's grid editor sends).
+    pub grid: Option<Vec<String>>,
     pub every: Option<f64>,
     /// With `every`: how many times in all.
     pub times: Option<i64>,
     pub trajectory: Option<toml::Value>,
+}
+
+impl Event {
+    /// An event of `action` with every other key left out.
+    pub fn new(action: Action) -> Event {
+        Event {
+            name: None,
+            at: None,
+            when: None,
+            after: None,
+            action,
+            count: None,
+            percent: None,
+            select: Select::Random,
+            region: None,
+            place: None,
+            duration: None,
+            inert: false,
+            drop: None,
+            delay: None,
+            jitter: None,
+            duplicate: None,
+            std: None,
+            line: None,
+            shape: None,
+            grid: None,
+            every: None,
+            times: None,
+            trajectory: None,
+        }
+    }
 }
 
 #[derive(serde::Serialize, Deserialize, Debug, Clone)]
@@ -172,8 +207,13 @@ pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
     parse(path, &src, bounds)
 }
 
+/// Largest drawn shape (`grid`), cells a side.
+pub const MAX_GRID_SIDE: usize = 128;
+
 mod engine;
 mod parse;
+mod write;
 
 pub use engine::{Ending, Engine, Firing, Live};
-pub use parse::parse;
+pub use parse::{grid_of, parse};
+pub use write::write;
