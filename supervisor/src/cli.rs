@@ -38,7 +38,20 @@ pub enum Command {
         /// Test only: make one robot misbehave, SLOT:crash@TICK, SLOT:nan@TICK or SLOT:hang@TICK.
         #[arg(long, hide = true)]
         misbehave: Vec<String>,
+        /// Run robots on these `swarm host` daemons too (tcp/HOST:PORT,...),
+        /// instead of the config's `runtime.hosts`: slot s runs at place
+        /// s mod (1 + hosts) of this machine, then the hosts in order.
+        #[arg(long, value_delimiter = ',', value_name = "ENDPOINT")]
+        hosts: Option<Vec<String>>,
+        /// The hosts' key file (the one `swarm host --key` made), instead
+        /// of the config's `runtime.host_key`.
+        #[arg(long, value_name = "FILE")]
+        host_key: Option<PathBuf>,
     },
+    /// Run robots for runs started on other machines: a daemon (a Zenoh
+    /// router) that takes the robots a `swarm run --hosts` offers it and
+    /// runs them with its own swarm-agent.
+    Host(HostArgs),
     /// Run seeded trials of an experiment (on every core) and report statistics.
     Trials {
         #[command(flatten)]
@@ -116,6 +129,27 @@ pub struct Common {
     /// Write the final positions as CSV (x, y) to this file.
     #[arg(long, hide = true)]
     pub dump_final: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct HostArgs {
+    /// Where runs reach this host.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Also connect to this Zenoh endpoint (a router between networks).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// The host key: a run's offer must be signed with it. Made (0600) if
+    /// the file does not exist; give `swarm run --host-key` a copy.
+    #[arg(long, value_name = "FILE")]
+    pub key: PathBuf,
+    /// Robots this host runs at most, over every run it holds.
+    #[arg(long, default_value_t = 256)]
+    pub max_robots: usize,
+    /// The robot program (default: the swarm-agent beside this swarm). It
+    /// is the only program the host starts: a run never names one.
+    #[arg(long, value_name = "PATH")]
+    pub agent: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -221,7 +255,10 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, misbehave } => run_cmd(&common, mode.as_deref(), &misbehave),
+        Command::Run { common, mode, misbehave, hosts, host_key } => {
+            run_cmd(&common, mode.as_deref(), &misbehave, hosts, host_key)
+        }
+        Command::Host(args) => host_cmd(&args),
         Command::Sim { common } => sim_cmd(&common),
         Command::Trials { common, trials, jobs } => trials_cmd(&common, trials, jobs),
         Command::Compare(args) => compare_cmd(&args),
@@ -232,9 +269,20 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
 }
 
 /// `swarm run`.
-fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<ExitCode, InputError> {
+fn run_cmd(
+    common: &Common,
+    mode: Option<&str>,
+    misbehave: &[String],
+    hosts: Option<Vec<String>>,
+    host_key: Option<PathBuf>,
+) -> Result<ExitCode, InputError> {
     let mut over = common.overrides()?;
     over.mode = mode.map(parse_mode);
+    for h in hosts.iter().flatten() {
+        config::check_endpoint(h).map_err(|e| InputError::new(None, format!("--hosts: {e}")))?;
+    }
+    over.hosts = hosts;
+    over.host_key = host_key;
     let mut bad = Vec::new();
     for m in misbehave {
         match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
@@ -287,6 +335,48 @@ fn run_cmd(common: &Common, mode: Option<&str>, misbehave: &[String]) -> Result<
         Err(RunError::Failed(e)) => {
             eprintln!("error: the run failed: {e}");
             eprintln!("what it recorded is in {}", dir.display());
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// `swarm host`: runs until SIGINT or SIGTERM. Prints `listening on
+/// ENDPOINT` once runs can reach it.
+fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
+    for e in a.listen.iter().chain(&a.connect) {
+        config::check_endpoint(e).map_err(|e| InputError::new(None, e))?;
+    }
+    if a.max_robots == 0 {
+        return Err(InputError::new(None, "--max-robots must be at least 1"));
+    }
+    if !a.key.exists() {
+        let key = swarm_transport::Secret::fresh().map_err(|e| InputError::new(None, e))?;
+        let mut f = swarm_transport::create_private(&a.key).map_err(|e| InputError::new(Some(&a.key), e))?;
+        std::io::Write::write_all(&mut f, format!("{}\n", key.to_hex()).as_bytes())
+            .map_err(|e| InputError::new(Some(&a.key), e.to_string()))?;
+        eprintln!("swarm host: made a new host key in {}: give `swarm run --host-key` a copy", a.key.display());
+    }
+    let key = swarm_hosts::protocol::read_key(&a.key).map_err(|e| InputError::new(None, e))?;
+    let agent = match &a.agent {
+        Some(p) if p.is_file() => p.clone(),
+        Some(p) => return Err(InputError::new(Some(p), "--agent: no such program")),
+        None => crate::supervise::agent_binary()?,
+    };
+    let args = swarm_hosts::host::HostArgs {
+        listen: a.listen.clone(),
+        connect: a.connect.clone(),
+        key,
+        agent,
+        max_robots: a.max_robots,
+    };
+    let listen = a.listen.join(", ");
+    match swarm_hosts::host::serve(args, || {
+        println!("listening on {listen}");
+        let _ = std::io::Write::flush(&mut std::io::stdout());
+    }) {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(e) => {
+            eprintln!("error: swarm host: {e}");
             Ok(ExitCode::from(1))
         }
     }

@@ -7,7 +7,7 @@
 #![deny(unsafe_code)]
 
 pub mod phases;
-mod ports;
+pub mod ports;
 mod wire;
 
 use iceoryx2::prelude::*;

@@ -64,47 +64,11 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     let mut cmd_wake = Vec::with_capacity(max);
     let mut cmd = Vec::with_capacity(max);
     for slot in 0..max {
-        let svc = node
-            .service_builder(&transport::service(&transport::sense_topic(slot))?)
-            .publish_subscribe::<[Neighbour]>()
-            .user_header::<SenseHeader>()
-            .max_publishers(1)
-            // The robot alone: a restarted robot's new process starts once
-            // the supervisor has cleaned up the old one's node.
-            .max_subscribers(1)
-            .max_nodes(2)
-            .subscriber_max_buffer_size(2)
-            // The agent holds the newest sample while it looks for a newer one.
-            .subscriber_max_borrowed_samples(2)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(err("create sense topic"))?;
-        sense.push(
-            svc.publisher_builder()
-                .max_loaned_samples(1)
-                .initial_max_slice_len(max_neighbours.max(1))
-                .create()
-                .map_err(err("sense publisher"))?,
-        );
-        let ev = wake_event(&node, &transport::sense_wake(slot), "create sense event")?;
-        wake.push(ev.notifier_builder().create().map_err(err("sense notifier"))?);
-        let ev = wake_event(&node, &transport::cmd_wake(slot), "create command event")?;
-        cmd_wake.push(ev.listener_builder().create().map_err(err("command listener"))?);
-        let svc = node
-            .service_builder(&transport::service(&transport::cmd_topic(slot))?)
-            .publish_subscribe::<CmdMsg>()
-            .max_publishers(2)
-            .max_subscribers(1)
-            .max_nodes(3)
-            // A READY and a command, or a late command and the next one.
-            .subscriber_max_buffer_size(4)
-            .subscriber_max_borrowed_samples(1)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(err("create command topic"))?;
-        cmd.push(svc.subscriber_builder().create().map_err(err("command subscriber"))?);
+        let p = SlotPorts::create(&node, slot, max_neighbours)?;
+        sense.push(p.sense);
+        wake.push(p.wake);
+        cmd_wake.push(p.cmd_wake);
+        cmd.push(p.cmd);
     }
     let control_svc = node
         .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
@@ -145,6 +109,105 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         sense,
         wake,
     })
+}
+
+/// One robot's four services, as their creator (physics, or a host's
+/// bridge for the robots it runs) makes them: the robot's sense topic and
+/// wake-up, its command topic and wake-up.
+pub struct SlotPorts {
+    pub sense: Publisher<Svc, [Neighbour], SenseHeader>,
+    pub wake: Notifier<Svc>,
+    pub cmd_wake: Listener<Svc>,
+    pub cmd: Subscriber<Svc, CmdMsg, ()>,
+}
+
+impl SlotPorts {
+    /// Creates robot `slot`'s services on `node`, its sense samples sized
+    /// for `max_neighbours`.
+    pub fn create(node: &Node<Svc>, slot: usize, max_neighbours: usize) -> Result<SlotPorts, String> {
+        let svc = node
+            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .publish_subscribe::<[Neighbour]>()
+            .user_header::<SenseHeader>()
+            .max_publishers(1)
+            // The robot alone: a restarted robot's new process starts once
+            // the supervisor has cleaned up the old one's node.
+            .max_subscribers(1)
+            .max_nodes(2)
+            .subscriber_max_buffer_size(2)
+            // The agent holds the newest sample while it looks for a newer one.
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(err("create sense topic"))?;
+        let sense = svc
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .initial_max_slice_len(max_neighbours.max(1))
+            .create()
+            .map_err(err("sense publisher"))?;
+        let ev = wake_event(node, &transport::sense_wake(slot), "create sense event")?;
+        let wake = ev.notifier_builder().create().map_err(err("sense notifier"))?;
+        let ev = wake_event(node, &transport::cmd_wake(slot), "create command event")?;
+        let cmd_wake = ev.listener_builder().create().map_err(err("command listener"))?;
+        let svc = node
+            .service_builder(&transport::service(&transport::cmd_topic(slot))?)
+            .publish_subscribe::<CmdMsg>()
+            .max_publishers(2)
+            .max_subscribers(1)
+            .max_nodes(3)
+            // A READY and a command, or a late command and the next one.
+            .subscriber_max_buffer_size(4)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(err("create command topic"))?;
+        let cmd = svc.subscriber_builder().create().map_err(err("command subscriber"))?;
+        Ok(SlotPorts { sense, wake, cmd_wake, cmd })
+    }
+
+    /// Sends the robot its sense: the header, and the `count` neighbour
+    /// messages `neighbour(k)` writes straight into the shared-memory sample.
+    pub fn send(
+        &self,
+        header: SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) -> Result<(), String> {
+        send_sense(&self.sense, &self.wake, header, count, neighbour)
+    }
+
+    /// Takes what the command topic holds (the slot is the topic's, whatever
+    /// the message says); says how many.
+    pub fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+        receive_cmd(&self.cmd, slot, into)
+    }
+}
+
+/// Sends a sense on `publisher` and wakes its robot on `wake`.
+pub fn send_sense(
+    publisher: &Publisher<Svc, [Neighbour], SenseHeader>,
+    wake: &Notifier<Svc>,
+    header: SenseHeader,
+    count: usize,
+    neighbour: impl FnMut(usize) -> Neighbour,
+) -> Result<(), String> {
+    let mut sample = publisher.loan_slice_uninit(count).map_err(err("loan sense"))?;
+    *sample.user_header_mut() = header;
+    sample.write_from_fn(neighbour).send().map_err(err("send sense"))?;
+    wake.notify().map_err(err("notify"))?;
+    Ok(())
+}
+
+/// Takes what a command topic holds, as robot `slot`'s.
+pub fn receive_cmd(sub: &Subscriber<Svc, CmdMsg, ()>, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+    let before = into.len();
+    while let Some(s) = sub.receive().map_err(err("receive command"))? {
+        into.push(Received { msg: CmdMsg { slot: slot as u32, ..*s.payload() }, from: s.origin() });
+    }
+    Ok(into.len() - before)
 }
 
 /// A command and the publisher it came from.
@@ -238,11 +301,7 @@ impl Ports {
     /// Takes what robot `slot`'s command topic holds; says how many. The
     /// slot is the topic's, whatever the message says.
     fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
-        let before = into.len();
-        while let Some(s) = self.cmd[slot].receive().map_err(err("receive command"))? {
-            into.push(Received { msg: CmdMsg { slot: slot as u32, ..*s.payload() }, from: s.origin() });
-        }
-        Ok(into.len() - before)
+        receive_cmd(&self.cmd[slot], slot, into)
     }
 
     /// Asks the supervisor for a process action.
@@ -262,11 +321,7 @@ impl Ports {
         count: usize,
         neighbour: impl FnMut(usize) -> Neighbour,
     ) -> Result<(), String> {
-        let mut sample = self.sense[slot].loan_slice_uninit(count).map_err(err("loan sense"))?;
-        *sample.user_header_mut() = header;
-        sample.write_from_fn(neighbour).send().map_err(err("send sense"))?;
-        self.wake[slot].notify().map_err(err("notify"))?;
-        Ok(())
+        send_sense(&self.sense[slot], &self.wake[slot], header, count, neighbour)
     }
 
     /// Tells robot `slot` to exit.

@@ -28,6 +28,11 @@ impl Secret {
         h.finish()
     }
 
+    /// The key itself (to key another MAC with it, as a host key is).
+    pub fn bytes(&self) -> [u8; 16] {
+        self.0
+    }
+
     /// 32 hex digits, as handed over.
     pub fn to_hex(&self) -> String {
         self.0.iter().map(|b| format!("{b:02x}")).collect()

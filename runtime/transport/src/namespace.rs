@@ -250,6 +250,23 @@ impl Namespace {
     }
 }
 
+/// Removes the node `raw` of the reaped process `pid` by its id. Only for a
+/// node whose process is gone (iceoryx2 aborts the caller on a live one): the
+/// id must name `pid` as its creator, and `pid` has been reaped. False if it
+/// could not (the caller then scans).
+pub fn remove_dead_node(config: &iceoryx2::config::Config, pid: u32, raw: u128) -> bool {
+    use iceoryx2::node::{DeadNodeView, NodeCleanupFailure, NodeDetails};
+    let Some(id) = crate::node_id(raw) else { return false };
+    if id.pid::<ipc::Service>().ok().map(|p| p.value() as u32) != Some(pid) {
+        return false;
+    }
+    let details = NodeDetails::__internal_new(&None, config);
+    matches!(
+        DeadNodeView::<ipc::Service>::__internal_try_remove_stale_resources(id, details),
+        Ok(()) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp)
+    )
+}
+
 pub fn service(name: &str) -> Result<ServiceName, String> {
     ServiceName::new(name).map_err(|e| format!("service name {name:?}: {e:?}"))
 }

@@ -197,3 +197,64 @@ impl FileDescriptorBased for Timer {
 }
 
 impl SynchronousMultiplexing for Timer {}
+
+/// An eventfd a `WaitSet` can sleep on beside its iceoryx2 events, rung
+/// from any thread through a [`Ringer`] (a Zenoh callback hands data to the
+/// thread that owns the iceoryx2 ports, which are not `Send`).
+#[derive(Debug)]
+pub struct Doorbell {
+    fd: FileDescriptor,
+    raw: i32,
+}
+
+/// Rings a [`Doorbell`]: its own duplicate of the descriptor, so it stays
+/// valid whichever of the two is dropped first.
+#[derive(Debug)]
+pub struct Ringer(std::os::fd::OwnedFd);
+
+impl Doorbell {
+    pub fn new() -> Result<Doorbell, String> {
+        // SAFETY: eventfd takes plain flags and returns a new descriptor.
+        let raw = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+        let fd = FileDescriptor::new(raw).ok_or_else(|| format!("eventfd: {}", std::io::Error::last_os_error()))?;
+        Ok(Doorbell { fd, raw })
+    }
+
+    /// A ringer for another thread.
+    pub fn ringer(&self) -> Result<Ringer, String> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: fcntl(F_DUPFD_CLOEXEC) returns a new descriptor or -1.
+        let dup = unsafe { libc::fcntl(self.raw, libc::F_DUPFD_CLOEXEC, 3) };
+        if dup < 0 {
+            return Err(format!("dup eventfd: {}", std::io::Error::last_os_error()));
+        }
+        // SAFETY: `dup` is a fresh descriptor that nothing else owns.
+        Ok(Ringer(unsafe { std::os::fd::OwnedFd::from_raw_fd(dup) }))
+    }
+
+    /// Takes the rings so far (the descriptor is readable again only after
+    /// the next one).
+    pub fn clear(&self) {
+        let mut v = 0u64;
+        // SAFETY: read writes at most the 8 bytes of `v`; non-blocking.
+        unsafe { libc::read(self.raw, (&mut v as *mut u64).cast(), 8) };
+    }
+}
+
+impl Ringer {
+    pub fn ring(&self) {
+        use std::os::fd::AsRawFd;
+        let one = 1u64;
+        // SAFETY: write reads the 8 bytes of `one`; an eventfd never blocks
+        // a non-blocking writer short of 2^64 - 1 unread rings.
+        unsafe { libc::write(self.0.as_raw_fd(), (&one as *const u64).cast(), 8) };
+    }
+}
+
+impl FileDescriptorBased for Doorbell {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for Doorbell {}

@@ -18,6 +18,9 @@ use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
 
 mod behaviour;
 mod init;
+mod runtime;
+pub use runtime::{Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint};
+use runtime::{RuntimeSection, check_hosts, check_runtime};
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -33,78 +36,6 @@ struct File {
     runtime: RuntimeSection,
     /// The mean-shift behaviour's gains (`run.behaviour = "mean-shift"` only).
     mean_shift: Option<MeanShiftSection>,
-}
-
-#[derive(Deserialize, Debug, Clone, Default)]
-#[serde(deny_unknown_fields)]
-struct RuntimeSection {
-    mode: Option<Mode>,
-    /// Lockstep: how long physics waits for a tick's commands, ms.
-    deadline_ms: Option<f64>,
-    missing: Option<Missing>,
-    /// Services are sized for this many robots (default: `run.robots`).
-    max_robots: Option<i64>,
-    /// How long the robots may take to start, s.
-    ready_timeout_s: Option<f64>,
-    physics_priority: Option<Priority>,
-}
-
-/// How the physics process asks the kernel to schedule it (`swarm run`).
-/// Raised, it is not preempted by the robots it has just woken while it
-/// sends a tick's senses: in realtime on 2 cores that cuts the send phase at
-/// 200 robots from 5.8 to 2.2 ms and deadline misses about tenfold (issue
-/// 13). In lockstep it costs: physics wakes on every command and, raised,
-/// takes the core from a robot each time (200 robots: 110 ticks/s against
-/// 128; 10 robots: 1500 against 1790).
-#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Priority {
-    /// Realtime: SCHED_FIFO (priority 10) where permitted, else nice -10
-    /// where permitted, else as started. Lockstep: as started.
-    #[default]
-    Auto,
-    /// SCHED_FIFO or nothing.
-    Fifo,
-    /// nice -10 or nothing.
-    Nice,
-    /// As started.
-    Normal,
-}
-
-/// How `swarm run` keeps time.
-#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    /// Physics waits for every command (or the deadline) before integrating.
-    #[default]
-    Lockstep,
-    /// Physics ticks on the wall clock every dt.
-    Realtime,
-}
-
-/// What a robot whose command is late or missing gets.
-#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Missing {
-    /// Its last command again.
-    #[default]
-    Hold,
-    /// Zero acceleration.
-    Zero,
-}
-
-/// The multi-process runtime's settings.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
-pub struct RuntimeSettings {
-    pub mode: Mode,
-    /// Seconds physics waits for a tick's commands (lockstep); realtime waits
-    /// until the next tick.
-    pub deadline: f64,
-    pub missing: Missing,
-    pub max_robots: usize,
-    pub ready_timeout: f64,
-    #[serde(default)]
-    pub physics_priority: Priority,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -327,6 +258,9 @@ pub struct Experiment {
     /// The scenario to play, checked against this experiment.
     pub scenario: Option<crate::scenario::Scenario>,
     pub scenario_path: Option<PathBuf>,
+    /// Where robots run besides this machine (`swarm run` only).
+    #[serde(default)]
+    pub hosts: Hosts,
 }
 
 /// Command-line overrides of a config.
@@ -339,6 +273,9 @@ pub struct Overrides {
     pub mode: Option<Mode>,
     /// A scenario file, instead of the config's `run.scenario`.
     pub scenario: Option<PathBuf>,
+    /// `--hosts` and `--host-key`, instead of the config's.
+    pub hosts: Option<Vec<String>>,
+    pub host_key: Option<PathBuf>,
 }
 
 impl Experiment {
@@ -525,47 +462,6 @@ fn check_reference(
     Ok((reference, informed_fraction))
 }
 
-/// The `[runtime]` section, checked.
-fn check_runtime(
-    ck: &Checker,
-    rt: &RuntimeSection,
-    robots: i64,
-    over: &Overrides,
-) -> Result<RuntimeSettings, InputError> {
-    let max_robots = match rt.max_robots {
-        Some(m) if m < robots => {
-            return Err(ck.err(
-                &["runtime", "max_robots"],
-                format!(
-                    "`runtime.max_robots` ({m}) is below `run.robots` ({robots}): the services must fit every robot"
-                ),
-            ));
-        }
-        Some(m) if m > MAX_ROBOTS as i64 => {
-            return Err(ck.err(&["runtime", "max_robots"], format!("`runtime.max_robots` is at most {MAX_ROBOTS}")));
-        }
-        Some(m) => m as usize,
-        None => robots as usize,
-    };
-    let deadline_ms = ck.positive(&["runtime", "deadline_ms"], rt.deadline_ms.unwrap_or(100.0))?;
-    if deadline_ms > 3_600_000.0 {
-        return Err(ck.err(&["runtime", "deadline_ms"], "`runtime.deadline_ms` is at most an hour (3600000)"));
-    }
-    let ready_timeout = ck.positive(&["runtime", "ready_timeout_s"], rt.ready_timeout_s.unwrap_or(60.0))?;
-    if ready_timeout > 86_400.0 {
-        return Err(ck.err(&["runtime", "ready_timeout_s"], "`runtime.ready_timeout_s` is at most a day (86400)"));
-    }
-    let mode = over.mode.or(rt.mode).unwrap_or_default();
-    Ok(RuntimeSettings {
-        mode,
-        deadline: deadline_ms / 1000.0,
-        missing: rt.missing.unwrap_or_default(),
-        max_robots,
-        ready_timeout,
-        physics_priority: rt.physics_priority.unwrap_or_default(),
-    })
-}
-
 /// The formation's gains and grid settings, checked.
 fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError> {
     let gains = Gains {
@@ -714,6 +610,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         explore_gain: fm.explore_gain,
     };
     let runtime = check_runtime(&ck, &file.runtime, robots, over)?;
+    let hosts = check_hosts(&ck, &file.runtime, base, over)?;
     let max_robots = runtime.max_robots;
     let scenario_path = match (&over.scenario, &file.run.scenario) {
         (Some(p), _) => Some(p.clone()),
@@ -759,6 +656,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         warnings,
         scenario,
         scenario_path,
+        hosts,
     })
 }
 

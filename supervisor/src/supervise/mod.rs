@@ -3,8 +3,11 @@
 //! process per robot, reaps whoever dies (telling physics), and tears
 //! everything down: no process left, no shared-memory object left.
 
+mod hosts;
 mod robots;
 mod threads;
+
+pub use hosts::HostFigures;
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -65,6 +68,9 @@ pub struct RunSummary {
     /// `events[].loop_us`) and outside them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub event_windows: Option<swarm_physics::EventWindows>,
+    /// `--hosts`: each host's robots, processes and network time.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostFigures>,
 }
 
 /// How long a scenario's membership changes take, µs.
@@ -234,6 +240,9 @@ impl Run<'_> {
                     .map_err(|e| format!("{}: {e}", spec_path.display()))
             })
             .map_err(fail)?;
+        // Every host takes the run before physics or any robot starts.
+        let spec_text = std::fs::read_to_string(&spec_path).map_err(fail)?;
+        let remote = hosts::offer(exp, &self.secret, &spec_text)?;
         let me = std::process::id().to_string();
         let root = format!("{}", ns.root.display());
         // Physics first: it creates every service, sized for the maximum.
@@ -272,6 +281,9 @@ impl Run<'_> {
             pgid,
             misbehave: self.misbehave,
             secret: self.secret,
+            hosts: remote.as_ref(),
+            files,
+            ready_timeout_ms: (exp.runtime.ready_timeout * 1000.0) as u64,
         };
         let mut robots = Robots::new(pgid);
         let spawn_ns = sys::monotonic_ns();
@@ -319,6 +331,7 @@ impl Run<'_> {
         robots.pool.clear();
         let alive = teardown(pgid, robots.children.clone(), &rx);
         drop(control);
+        let host_figures = remote.as_ref().map(|h| hosts::finish(h, exp, files)).unwrap_or_default();
 
         let status = physics_status.unwrap_or(-1);
         let report: PhysicsReport = match std::fs::read_to_string(files.join("physics.json")) {
@@ -347,6 +360,7 @@ impl Run<'_> {
                 node_scans,
             },
             event_windows: report.event_windows,
+            hosts: host_figures,
         })
     }
 

@@ -22,12 +22,28 @@ pub struct Launcher<'a> {
     pub misbehave: &'a [Misbehaviour],
     /// The run's secret: each robot is handed its slot's token on stdin.
     pub secret: Secret,
+    /// Robots on other hosts: their relays are started here instead.
+    pub hosts: Option<&'a super::hosts::HostRun>,
+    pub files: &'a Path,
+    pub ready_timeout_ms: u64,
 }
 
 impl Launcher<'_> {
     /// An agent process (for `slot`, if it is to misbehave): it opens its
     /// ports, then waits for its activation on stdin.
     fn spawn(&self, slot: Option<usize>) -> std::io::Result<std::process::Child> {
+        if let Some((h, host)) = self.hosts.zip(slot).and_then(|(h, s)| Some((h, h.host_of(s)?))) {
+            // A remote robot's stand-in here: its relay.
+            return Command::new(&h.relay)
+                .args(["--host", host, "--run", &h.run, "--prefix", self.prefix, "--root", self.root])
+                .args(["--parent", self.parent, "--ready-timeout-ms", &self.ready_timeout_ms.to_string()])
+                .arg("--files")
+                .arg(self.files)
+                .process_group(self.pgid as i32)
+                .stdin(Stdio::piped())
+                .stdout(Stdio::null())
+                .spawn();
+        }
         let mut a = Command::new(self.agent);
         a.arg("--spec").arg(self.spec);
         if let Some(m) = slot.and_then(|slot| self.misbehave.iter().find(|m| m.slot == slot)) {
@@ -83,7 +99,9 @@ impl Robots {
     /// its own topics), else a new one.
     pub fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
         use std::io::Write;
-        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
+        // A remote robot's relay is started for its slot (a standby process is an agent).
+        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot)
+            || launcher.hosts.is_some_and(|h| h.host_of(slot).is_some());
         let line = launcher.activation(slot, heading);
         let mut standby = None;
         while !misbehaves

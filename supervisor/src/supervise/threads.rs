@@ -106,7 +106,7 @@ pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc
         let mut done: Vec<Option<u64>> = Vec::with_capacity(dead.len());
         for d in &dead {
             let removed = match d.leftover {
-                Leftover::Node { pid, raw } => remove_node(&config, pid, raw),
+                Leftover::Node { pid, raw } => transport::remove_dead_node(&config, pid, raw),
                 Leftover::Unknown => false,
                 Leftover::Nothing => true,
             };
@@ -126,23 +126,6 @@ pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc
         }
     }
     Ok(())
-}
-
-/// Removes the node `raw` of the reaped process `pid` by its id. Only for a
-/// node whose process is gone (iceoryx2 aborts the caller on a live one): the
-/// id must name `pid` as its creator, and `pid` has been reaped. False if it
-/// could not (the caller then scans).
-fn remove_node(config: &iceoryx2::config::Config, pid: u32, raw: u128) -> bool {
-    use iceoryx2::node::{DeadNodeView, NodeCleanupFailure, NodeDetails};
-    let Some(id) = transport::node_id(raw) else { return false };
-    if id.pid::<Svc>().ok().map(|p| p.value() as u32) != Some(pid) {
-        return false;
-    }
-    let details = NodeDetails::__internal_new(&None, config);
-    matches!(
-        DeadNodeView::<Svc>::__internal_try_remove_stale_resources(id, details),
-        Ok(()) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp)
-    )
 }
 
 /// Hands the physics process's requests to the supervisor's loop until

@@ -1,0 +1,287 @@
+//! The bytes of a sense and a command on the network: every field written
+//! little-endian, floats by their bits, so a remote robot acts on exactly
+//! the numbers physics sent (lockstep across hosts keeps `swarm sim`'s
+//! checksum). Decoding is bounds-checked and never panics: a frame from the
+//! network is untrusted, and a bad one is a counted [`FrameError`].
+
+use swarm_core::Neighbour;
+use swarm_core::message::{Command, PAYLOAD_WORDS, Payload, Reference};
+use swarm_transport::SenseHeader;
+
+/// A sense frame starts with this (`SWS1`).
+const SENSE_MAGIC: u32 = 0x3153_5753;
+/// A command frame starts with this (`SWC1`).
+const CMD_MAGIC: u32 = 0x3143_5753;
+
+/// Bytes of a sense frame's header, and of one neighbour on the wire.
+pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 5 * 4 + 9 * 8 + 4 * 8 + 4;
+pub const NEIGHBOUR_BYTES: usize = (4 + PAYLOAD_WORDS) * 8 + 4;
+/// Bytes of a command frame.
+pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 3 * 8;
+
+/// The largest sense frame with `max_neighbours` neighbours.
+pub fn max_sense_bytes(max_neighbours: usize) -> usize {
+    SENSE_HEAD_BYTES + max_neighbours * NEIGHBOUR_BYTES
+}
+
+/// Why a frame was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameError {
+    /// Shorter than its fields, or longer.
+    Length { got: usize, want: usize },
+    /// Not a frame of this kind (or of another version).
+    Magic(u32),
+    /// More neighbours than the run's `max_neighbours`.
+    Neighbours { got: usize, most: usize },
+}
+
+impl std::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            FrameError::Length { got, want } => write!(f, "a frame of {got} bytes where {want} were due"),
+            FrameError::Magic(m) => write!(f, "not a frame of this kind (it starts {m:#010x})"),
+            FrameError::Neighbours { got, most } => write!(f, "{got} neighbours, the run allows {most}"),
+        }
+    }
+}
+
+/// What a host's bridge sends back for one tick's command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CmdFrame {
+    pub tick: u64,
+    /// A [`swarm_transport::CmdKind`] as its `u32`.
+    pub kind: u32,
+    pub command: Command,
+    pub compute_ns: u64,
+    /// On the host's clock: the bridge had the sense -> it sent this command.
+    pub residence_ns: u64,
+    /// On the host's clock: the robot woke -> the bridge sent this command.
+    pub since_woke_ns: u64,
+}
+
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        for x in v {
+            self.u64(x.to_bits());
+        }
+    }
+}
+
+struct Reader<'a>(&'a [u8]);
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        // Callers check the length first: a short frame reads zeros, never panics.
+        let mut out = [0u8; N];
+        if let Some((head, rest)) = self.0.split_first_chunk::<N>() {
+            out = *head;
+            self.0 = rest;
+        }
+        out
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_bits(self.u64())
+    }
+    fn pair(&mut self) -> [f64; 2] {
+        [self.f64(), self.f64()]
+    }
+    fn payload(&mut self) -> Payload {
+        let mut p = Payload::default();
+        for w in p.0.iter_mut() {
+            *w = self.f64();
+        }
+        p
+    }
+}
+
+/// A sense as physics sent it: its header and neighbours.
+pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
+    let mut w = Writer(Vec::with_capacity(SENSE_HEAD_BYTES + neighbours.len() * NEIGHBOUR_BYTES));
+    w.u32(SENSE_MAGIC);
+    w.u64(h.tick);
+    w.f64s(&[h.time, h.dt]);
+    w.u64(h.sent_ns);
+    for v in [h.kind, h.robots, h.target, h.informed, h.wake] {
+        w.u32(v);
+    }
+    let r = &h.reference;
+    w.f64s(&r.position);
+    w.f64s(&r.velocity);
+    w.f64s(&r.accel);
+    w.f64s(&[r.heading, r.turn_rate, r.turn_accel]);
+    w.f64s(&h.position);
+    w.f64s(&h.velocity);
+    w.u32(neighbours.len() as u32);
+    for n in neighbours {
+        w.f64s(&n.position);
+        w.f64s(&n.velocity);
+        w.f64s(&n.payload.0);
+        w.u32(n.has_payload);
+    }
+    w.0
+}
+
+/// The inverse of [`encode_sense`]; `neighbours` is cleared and refilled.
+pub fn decode_sense(
+    bytes: &[u8],
+    max_neighbours: usize,
+    neighbours: &mut Vec<Neighbour>,
+) -> Result<SenseHeader, FrameError> {
+    if bytes.len() < SENSE_HEAD_BYTES {
+        return Err(FrameError::Length { got: bytes.len(), want: SENSE_HEAD_BYTES });
+    }
+    let mut r = Reader(bytes);
+    let magic = r.u32();
+    if magic != SENSE_MAGIC {
+        return Err(FrameError::Magic(magic));
+    }
+    let mut h = SenseHeader { tick: r.u64(), time: r.f64(), dt: r.f64(), sent_ns: r.u64(), ..Default::default() };
+    [h.kind, h.robots, h.target, h.informed, h.wake] = [r.u32(), r.u32(), r.u32(), r.u32(), r.u32()];
+    h.reference = Reference {
+        position: r.pair(),
+        velocity: r.pair(),
+        accel: r.pair(),
+        heading: r.f64(),
+        turn_rate: r.f64(),
+        turn_accel: r.f64(),
+    };
+    h.position = r.pair();
+    h.velocity = r.pair();
+    let count = r.u32() as usize;
+    if count > max_neighbours {
+        return Err(FrameError::Neighbours { got: count, most: max_neighbours });
+    }
+    let want = SENSE_HEAD_BYTES + count * NEIGHBOUR_BYTES;
+    if bytes.len() != want {
+        return Err(FrameError::Length { got: bytes.len(), want });
+    }
+    neighbours.clear();
+    for _ in 0..count {
+        let (position, velocity, payload) = (r.pair(), r.pair(), r.payload());
+        neighbours.push(Neighbour { position, velocity, payload, has_payload: r.u32(), _pad: 0 });
+    }
+    Ok(h)
+}
+
+pub fn encode_cmd(c: &CmdFrame) -> Vec<u8> {
+    let mut w = Writer(Vec::with_capacity(CMD_BYTES));
+    w.u32(CMD_MAGIC);
+    w.u64(c.tick);
+    w.u32(c.kind);
+    w.f64s(&c.command.accel);
+    w.f64s(&c.command.payload.0);
+    for v in [c.compute_ns, c.residence_ns, c.since_woke_ns] {
+        w.u64(v);
+    }
+    w.0
+}
+
+pub fn decode_cmd(bytes: &[u8]) -> Result<CmdFrame, FrameError> {
+    if bytes.len() != CMD_BYTES {
+        return Err(FrameError::Length { got: bytes.len(), want: CMD_BYTES });
+    }
+    let mut r = Reader(bytes);
+    let magic = r.u32();
+    if magic != CMD_MAGIC {
+        return Err(FrameError::Magic(magic));
+    }
+    let (tick, kind) = (r.u64(), r.u32());
+    let command = Command { accel: r.pair(), payload: r.payload() };
+    Ok(CmdFrame { tick, kind, command, compute_ns: r.u64(), residence_ns: r.u64(), since_woke_ns: r.u64() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> SenseHeader {
+        SenseHeader {
+            tick: 7,
+            time: 0.07,
+            dt: 0.01,
+            sent_ns: 99,
+            kind: 0,
+            robots: 32,
+            target: 1,
+            informed: 1,
+            wake: 1,
+            reference: Reference {
+                position: [1.0, -2.0],
+                heading: 0.3,
+                turn_accel: f64::MIN_POSITIVE,
+                ..Default::default()
+            },
+            position: [0.1 + 0.2, f64::MAX],
+            velocity: [-0.0, 1e-300],
+        }
+    }
+
+    #[test]
+    fn a_sense_crosses_the_network_bit_for_bit() {
+        let mut p = Payload::default();
+        p.0[11] = std::f64::consts::PI;
+        let ns = vec![
+            Neighbour { position: [1.5, 2.5], velocity: [0.0, -1.0], payload: p, has_payload: 1, _pad: 0 },
+            Neighbour::default(),
+        ];
+        let bytes = encode_sense(&header(), &ns);
+        assert_eq!(bytes.len(), max_sense_bytes(2));
+        let mut back = Vec::new();
+        let h = decode_sense(&bytes, 48, &mut back).unwrap();
+        assert_eq!(format!("{h:?}"), format!("{:?}", header()));
+        assert_eq!(h.velocity[0].to_bits(), (-0.0f64).to_bits());
+        assert_eq!(back, ns);
+    }
+
+    #[test]
+    fn a_command_crosses_the_network_bit_for_bit() {
+        let c = CmdFrame {
+            tick: 3,
+            kind: 0,
+            command: Command { accel: [0.1, -7.25], payload: Payload([0.5; PAYLOAD_WORDS]) },
+            compute_ns: 11,
+            residence_ns: 22,
+            since_woke_ns: 33,
+        };
+        assert_eq!(decode_cmd(&encode_cmd(&c)), Ok(c));
+    }
+
+    /// Issue 14: a frame from the network may be anything; each kind of bad
+    /// frame is refused by name, none panics.
+    #[test]
+    fn issue_14_bad_frames_are_refused_never_a_panic() {
+        let good = encode_sense(&header(), &[Neighbour::default(); 3]);
+        let mut v = Vec::new();
+        assert!(matches!(decode_sense(&good, 2, &mut v), Err(FrameError::Neighbours { got: 3, most: 2 })));
+        assert!(matches!(decode_sense(&good[..good.len() - 1], 48, &mut v), Err(FrameError::Length { .. })));
+        assert!(matches!(decode_sense(&[], 48, &mut v), Err(FrameError::Length { .. })));
+        let mut bad = good.clone();
+        bad[0] ^= 1;
+        assert!(matches!(decode_sense(&bad, 48, &mut v), Err(FrameError::Magic(_))));
+        // A count that claims 4 billion neighbours.
+        let mut huge = good.clone();
+        let at = SENSE_HEAD_BYTES - 4;
+        huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode_sense(&huge, usize::MAX, &mut v).is_err());
+        assert!(decode_cmd(&good).is_err() && decode_cmd(&[0; CMD_BYTES]).is_err());
+        for len in 0..200 {
+            let junk: Vec<u8> = (0..len).map(|i| (i * 37 % 256) as u8).collect();
+            let _ = decode_sense(&junk, 48, &mut v);
+            let _ = decode_cmd(&junk);
+        }
+    }
+}

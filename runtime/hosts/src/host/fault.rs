@@ -1,0 +1,75 @@
+//! A scenario's `host` faults, as the host carries them out: `kill` (the
+//! daemon and every robot it runs die at once, as if the machine lost
+//! power), `partition MS` (the run's link drops: senses and commands are
+//! lost both ways for MS) and `delay MS` (each command waits MS before it
+//! leaves the host, for MS... until a `delay 0`). Each is signed with the
+//! host key over `WHAT RUN`.
+
+use super::bridge::Bridge;
+use crate::protocol::{self, Fault};
+use zenoh::Wait;
+use zenoh::query::Query;
+
+/// What a fault asks, parsed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HostFault {
+    Kill,
+    Partition(std::time::Duration),
+    Delay(std::time::Duration),
+}
+
+pub fn parse(what: &str) -> Option<HostFault> {
+    let mut it = what.split_whitespace();
+    let kind = it.next()?;
+    let ms = |v: Option<&str>| v.and_then(|v| v.parse::<u64>().ok()).filter(|&m| m <= 3_600_000);
+    let f = match kind {
+        "kill" => HostFault::Kill,
+        "partition" => HostFault::Partition(std::time::Duration::from_millis(ms(it.next())?)),
+        "delay" => HostFault::Delay(std::time::Duration::from_millis(ms(it.next())?)),
+        _ => return None,
+    };
+    it.next().is_none().then_some(f)
+}
+
+pub fn apply(b: &mut Bridge, q: Query) {
+    let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    let fault = protocol::parse::<Fault>(&bytes, "fault").ok().filter(|f| {
+        let msg = format!("{} {}", f.what, b.run());
+        protocol::verify(b.key(), msg.as_bytes(), &f.mac)
+    });
+    let Some(f) = fault.and_then(|f| parse(&f.what)) else {
+        b.reject();
+        let _ = q.reply_err("not a fault signed with this host's key").wait();
+        return;
+    };
+    let _ = q.reply(q.key_expr().clone(), "ok").wait();
+    match f {
+        HostFault::Kill => {
+            // The robots go first (their parent-death signal would follow
+            // the daemon anyway), then the daemon, with no clean-up: what a
+            // dead machine leaves is swept at its next start.
+            for pid in b.slot_pids() {
+                swarm_transport::sys::signal(pid, libc::SIGKILL);
+            }
+            swarm_transport::sys::signal(std::process::id(), libc::SIGKILL);
+        }
+        HostFault::Partition(d) => b.cut_for(d),
+        HostFault::Delay(d) => b.delay(d),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn faults_parse_and_junk_does_not() {
+        assert_eq!(parse("kill"), Some(HostFault::Kill));
+        assert_eq!(parse("partition 500"), Some(HostFault::Partition(Duration::from_millis(500))));
+        assert_eq!(parse("delay 20"), Some(HostFault::Delay(Duration::from_millis(20))));
+        for bad in ["", "kill 3", "partition", "partition -1", "delay 99999999999", "reboot"] {
+            assert_eq!(parse(bad), None, "{bad}");
+        }
+    }
+}

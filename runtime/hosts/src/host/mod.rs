@@ -1,0 +1,206 @@
+//! `swarm host`: the daemon on a machine that runs robots for runs started
+//! elsewhere. It is a Zenoh router on its `--listen` endpoint; a run's
+//! supervisor offers it robots, signed with the host key both sides were
+//! given (`--key`), and each accepted run gets a [`bridge`] thread of its
+//! own. It starts only its own `swarm-agent` (the `--agent` its own command
+//! line names), never a program named over the network. Every robot it
+//! starts dies with it (parent-death signal); a run's namespace goes when
+//! the run ends, its supervisor goes, or (for a daemon that was killed) at
+//! the daemon's next start.
+
+pub mod bridge;
+mod fault;
+
+use crate::protocol::{self, Answer, Offer, OfferBody};
+use crate::{Mailbox, err};
+use std::collections::{HashMap, HashSet};
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use swarm_transport::{Namespace, Secret, sys};
+use zenoh::Wait;
+use zenoh::query::Query;
+
+/// How the daemon was started.
+#[derive(Clone, Debug)]
+pub struct HostArgs {
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub key: Secret,
+    /// The robot program: its own swarm-agent.
+    pub agent: PathBuf,
+    /// Robots it runs at most, over every run it holds.
+    pub max_robots: usize,
+}
+
+/// What a run's bridge is told by Zenoh's threads and the reaper.
+pub enum ToBridge {
+    Sense {
+        slot: usize,
+        bytes: Vec<u8>,
+        at_ns: u64,
+    },
+    Start {
+        slot: usize,
+        query: Query,
+    },
+    RelayGone {
+        slot: usize,
+        nonce: u64,
+    },
+    Exited {
+        pid: u32,
+    },
+    /// A frame or query refused before it got here (counted).
+    Rejected,
+    Fault(Query),
+    /// The supervisor's end (a query to answer), or the supervisor gone.
+    End(Option<Query>),
+}
+
+/// Which run's bridge each robot process belongs to, for the reaper.
+pub type Routes = Arc<Mutex<HashMap<u32, Arc<Mailbox<ToBridge>>>>>;
+
+/// Spawns `cmd` with its exit routed to `inbox` (registered before the
+/// reaper can see it end).
+fn spawn_routed(
+    routes: &Routes,
+    cmd: &mut std::process::Command,
+    inbox: &Arc<Mailbox<ToBridge>>,
+) -> std::io::Result<std::process::Child> {
+    let mut r = routes.lock().map_err(|_| std::io::Error::other("routes poisoned"))?;
+    let child = cmd.spawn()?;
+    r.insert(child.id(), inbox.clone());
+    Ok(child)
+}
+
+/// The reaper: sleeps on its channel until a robot was started, then in
+/// `waitpid` until the daemon has no child left.
+fn reaper(routes: Routes) -> mpsc::Sender<()> {
+    let (tx, rx) = mpsc::channel::<()>();
+    std::thread::spawn(move || {
+        while rx.recv().is_ok() {
+            while let Some((pid, _status)) = sys::wait_any(true) {
+                let to = routes.lock().ok().and_then(|mut r| r.remove(&pid));
+                if let Some(inbox) = to {
+                    inbox.post(ToBridge::Exited { pid });
+                }
+            }
+        }
+    });
+    tx
+}
+
+fn answer(q: &Query, a: &Answer) {
+    let text = serde_json::to_string(a).unwrap_or_default();
+    let _ = q.reply(protocol::OFFER_KEY, text).wait();
+}
+
+/// Runs the daemon until SIGINT or SIGTERM (the runs it holds end in order)
+/// or until it is killed. `ready` is told once it listens.
+pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
+    // What a killed daemon left here goes first.
+    for (prefix, n) in Namespace::sweep(&swarm_transport::runs_root()) {
+        eprintln!("swarm host: removed {n} shared-memory objects of a run a dead daemon held ({prefix})");
+    }
+    let session = Arc::new(crate::open_router(&args.listen, &args.connect)?);
+    let routes: Routes = Arc::default();
+    let reap = reaper(routes.clone());
+    let (tx, rx) = mpsc::channel::<Option<Query>>();
+    let offers = tx.clone();
+    let _queryable = session
+        .declare_queryable(protocol::OFFER_KEY)
+        .callback(move |q| {
+            let _ = offers.send(Some(q));
+        })
+        .wait()
+        .map_err(err("offer queryable"))?;
+    let mut signals = signal_hook::iterator::Signals::new([libc::SIGINT, libc::SIGTERM]).map_err(err("signals"))?;
+    std::thread::spawn(move || {
+        if signals.forever().next().is_some() {
+            let _ = tx.send(None);
+        }
+    });
+    ready();
+    let mut held = Held::default();
+    while let Ok(Some(q)) = rx.recv() {
+        held.finished();
+        let body = match check_offer(&args, &q, &held) {
+            Ok(b) => b,
+            Err(why) => {
+                eprintln!("swarm host: refused a run: {why}");
+                answer(&q, &Answer::Refused(why));
+                continue;
+            }
+        };
+        held.seen.insert(body.run.clone());
+        let grants = body.grants.len();
+        let bargs = bridge::BridgeArgs {
+            offer: body,
+            session: session.clone(),
+            agent: args.agent.clone(),
+            key: args.key,
+            routes: routes.clone(),
+            reaper: reap.clone(),
+        };
+        // The bridge thread owns the run's iceoryx2 ports (which are not
+        // `Send`) and the robots it starts (their parent-death signal is
+        // this thread's end).
+        let thread = std::thread::spawn(move || bridge::run(bargs, q));
+        held.runs.push((grants, thread));
+    }
+    // Signalled: every run's bridge ends (its supervisor learns it when its
+    // robots' liveliness tokens go).
+    for inbox in routes.lock().map(|r| r.values().cloned().collect::<Vec<_>>()).unwrap_or_default() {
+        inbox.post(ToBridge::End(None));
+    }
+    for (_, t) in held.runs {
+        let _ = t.join();
+    }
+    Ok(())
+}
+
+/// The runs a daemon holds, and every run id it ever accepted.
+#[derive(Default)]
+struct Held {
+    runs: Vec<(usize, std::thread::JoinHandle<()>)>,
+    seen: HashSet<String>,
+}
+
+impl Held {
+    fn finished(&mut self) {
+        self.runs.retain(|(_, t)| !t.is_finished());
+    }
+    fn robots(&self) -> usize {
+        self.runs.iter().map(|(n, _)| n).sum()
+    }
+}
+
+/// An offer is taken if it is signed with this host's key, fresh, for a
+/// run not seen before, and fits.
+fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, String> {
+    let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    let offer: Offer = protocol::parse(&bytes, "offer")?;
+    if !protocol::verify(&args.key, offer.body.as_bytes(), &offer.mac) {
+        return Err("the offer is not signed with this host's key (--key): give the run the same host key file".into());
+    }
+    let body: OfferBody = protocol::parse(offer.body.as_bytes(), "offer")?;
+    if !protocol::is_run_id(&body.run) || held.seen.contains(&body.run) {
+        return Err(format!("run {:?} is not a new run", body.run));
+    }
+    if protocol::now_s().abs_diff(body.issued_s) > protocol::OFFER_TTL_S {
+        return Err("the offer is stale (or this host's clock is off by minutes)".into());
+    }
+    if body.max_neighbours == 0 || body.max_neighbours > swarm_core::message::MAX_NEIGHBOURS {
+        return Err(format!("max_neighbours {} is out of range", body.max_neighbours));
+    }
+    let free = args.max_robots.saturating_sub(held.robots());
+    if body.grants.len() > free {
+        return Err(format!(
+            "it takes {free} more robots (--max-robots {}), the run asks for {}",
+            args.max_robots,
+            body.grants.len()
+        ));
+    }
+    Ok(body)
+}

@@ -1,0 +1,188 @@
+//! What the supervisor, the relays and the host daemons say to each other
+//! over Zenoh besides the senses and commands themselves: the key
+//! expressions (every one of a run under `swarm/<run>/`), the run's offer
+//! to a host and its answer, a robot's start, the run's end. All of it is
+//! JSON of bounded size, checked before it is believed.
+
+use serde::{Deserialize, Serialize};
+use swarm_transport::Secret;
+
+/// The largest control message a host reads (an offer carries the robot
+/// spec: shapes as grids).
+pub const MAX_CONTROL_BYTES: usize = 8 << 20;
+
+/// Offers go here (each host is reached by a session of its own, so the
+/// key need not name it).
+pub const OFFER_KEY: &str = "swarm/host/offer";
+
+/// A run's id: 32 hex digits, drawn by the supervisor.
+pub fn run_id() -> Result<String, String> {
+    Ok(Secret::fresh()?.to_hex())
+}
+
+/// Whether `s` can be a run id (it becomes part of key expressions).
+pub fn is_run_id(s: &str) -> bool {
+    s.len() == 32 && s.bytes().all(|b| b.is_ascii_hexdigit())
+}
+
+pub fn sense_key(run: &str, slot: usize) -> String {
+    format!("swarm/{run}/{slot}/sense")
+}
+pub fn cmd_key(run: &str, slot: usize) -> String {
+    format!("swarm/{run}/{slot}/cmd")
+}
+pub fn start_key(run: &str, slot: usize) -> String {
+    format!("swarm/{run}/{slot}/start")
+}
+/// The relay of `slot` (liveliness): the host stops the slot's robot when it goes.
+pub fn relay_key(run: &str, slot: usize, nonce: u64) -> String {
+    format!("swarm/{run}/{slot}/relay/{nonce:x}")
+}
+/// The robot of `slot` (liveliness, declared by its host while it runs): the
+/// relay ends when it goes, which is how the run learns a host died.
+pub fn robot_key(run: &str, slot: usize) -> String {
+    format!("swarm/{run}/{slot}/robot")
+}
+/// The supervisor of a run (liveliness): a host ends the run when it goes.
+pub fn supervisor_key(run: &str) -> String {
+    format!("swarm/{run}/supervisor")
+}
+pub fn end_key(run: &str) -> String {
+    format!("swarm/{run}/end")
+}
+/// A scenario's `host` action (kill, partition, delay).
+pub fn fault_key(run: &str) -> String {
+    format!("swarm/{run}/fault")
+}
+
+/// One slot a host may run: its number and the token its relay proves
+/// itself with.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Grant {
+    pub slot: usize,
+    pub token: u64,
+}
+
+/// What a host is asked to take on (the signed part of an [`Offer`]).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct OfferBody {
+    pub run: String,
+    /// Seconds since the Unix epoch when the supervisor made it: a host
+    /// refuses an offer older than [`OFFER_TTL_S`] (a replayed one).
+    pub issued_s: u64,
+    pub grants: Vec<Grant>,
+    /// Robots it runs at the start (the rest of the grants are for robots a
+    /// scenario adds).
+    pub robots: usize,
+    pub max_neighbours: usize,
+    /// The robot spec, as every robot of the run is told it (JSON).
+    pub spec: String,
+    pub ready_timeout_s: f64,
+}
+
+/// How long an offer is good for, s.
+pub const OFFER_TTL_S: u64 = 120;
+
+/// An offer: its body (JSON) and the body's MAC under the host key.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Offer {
+    pub body: String,
+    pub mac: String,
+}
+
+/// A host's answer to an offer.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub enum Answer {
+    Accepted { robots_max: usize },
+    Refused(String),
+}
+
+/// A relay asks its host to start `slot`'s robot.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StartRequest {
+    pub token: u64,
+    pub heading_bits: u64,
+    /// The relay's liveliness key's last part (see [`relay_key`]).
+    pub relay: u64,
+}
+
+/// A host's account of a run, sent when the run ends.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct HostCount {
+    pub processes_spawned: usize,
+    pub processes_alive_at_end: usize,
+    /// Frames and control messages refused (malformed, oversized, forged).
+    pub rejected: u64,
+}
+
+/// A scenario's `host` fault, signed like an offer (`mac` over `what`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Fault {
+    pub what: String,
+    pub mac: String,
+}
+
+/// A 128-bit MAC of `msg` under `key`: SipHash-2-4 with a 128-bit output
+/// (`siphasher`'s `SipHasher24` keyed with the host key), hex.
+pub fn mac(key: &Secret, msg: &[u8]) -> String {
+    use siphasher::sip128::Hasher128;
+    use std::hash::Hasher;
+    let mut h = siphasher::sip128::SipHasher24::new_with_key(&key.bytes());
+    h.write(msg);
+    format!("{:032x}", h.finish128().as_u128())
+}
+
+/// Whether `mac` is `msg`'s MAC under `key` (compared in constant time).
+pub fn verify(key: &Secret, msg: &[u8], mac_hex: &str) -> bool {
+    let want = mac(key, msg);
+    want.len() == mac_hex.len() && want.bytes().zip(mac_hex.bytes()).fold(0u8, |d, (a, b)| d | (a ^ b)) == 0
+}
+
+/// Parses a control message: bounded, JSON, of type `T`.
+pub fn parse<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, String> {
+    if bytes.len() > MAX_CONTROL_BYTES {
+        return Err(format!("{what}: {} bytes is more than {MAX_CONTROL_BYTES}", bytes.len()));
+    }
+    serde_json::from_slice(bytes).map_err(|e| format!("{what}: {e}"))
+}
+
+pub fn now_s() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
+}
+
+/// Reads a host key file (32 hex digits, like a run's secret).
+pub fn read_key(path: &std::path::Path) -> Result<Secret, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: the host key: {e}", path.display()))?;
+    Secret::from_hex(&text).map_err(|_| format!("{}: a host key is 32 hex digits on one line", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mac_needs_the_key_and_the_message() {
+        let (k, other) = (Secret::fresh().unwrap(), Secret::fresh().unwrap());
+        let m = mac(&k, b"offer");
+        assert_eq!(m.len(), 32);
+        assert!(verify(&k, b"offer", &m));
+        assert!(!verify(&other, b"offer", &m), "another host's key");
+        assert!(!verify(&k, b"offer!", &m), "another message");
+        assert!(!verify(&k, b"offer", &m[..31]));
+    }
+
+    #[test]
+    fn run_ids_are_safe_in_key_expressions() {
+        let id = run_id().unwrap();
+        assert!(is_run_id(&id));
+        assert!(!is_run_id("**") && !is_run_id(&format!("{}/", &id[..31])));
+        assert_eq!(sense_key(&id, 3), format!("swarm/{id}/3/sense"));
+    }
+
+    #[test]
+    fn control_messages_are_bounded() {
+        let big = vec![b' '; MAX_CONTROL_BYTES + 1];
+        assert!(parse::<Offer>(&big, "offer").unwrap_err().contains("more than"));
+        assert!(parse::<Offer>(b"{", "offer").is_err());
+    }
+}

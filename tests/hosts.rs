@@ -1,0 +1,252 @@
+//! Issue 14: robots on several hosts, over loopback. Each test starts its
+//! own `swarm host` daemons on ports of its own, each with its own runtime
+//! root (so their namespaces never meet), and guards that kill every
+//! daemon's process group and remove what it left, even when a test fails.
+
+use std::io::BufRead;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+
+mod common;
+use common::{repo, stderr, swarm};
+
+/// A `swarm host` daemon in a process group of its own.
+struct Host {
+    child: Child,
+    endpoint: String,
+    runtime: tempfile::TempDir,
+}
+
+impl Host {
+    fn start(port: u16, key: &Path, extra: &[&str]) -> Host {
+        let runtime = tempfile::tempdir().unwrap();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut child = swarm()
+            .args(["host", "--listen", &endpoint, "--key"])
+            .arg(key)
+            .args(extra)
+            .env("SWARM_RUNTIME_DIR", runtime.path().join("iox"))
+            .process_group(0)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("swarm host runs");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        assert!(line.starts_with("listening on"), "swarm host said {line:?}");
+        Host { child, endpoint, runtime }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// What the daemon's runs left: namespaces in its runtime root and
+    /// shared-memory objects its pid names.
+    fn leftovers(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let tag = format!("sw{}x", self.pid());
+        for dir in [Path::new("/dev/shm"), &self.runtime.path().join("iox")] {
+            for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(&tag) {
+                    out.push(format!("{}/{name}", dir.display()));
+                }
+            }
+        }
+        out
+    }
+
+    /// Processes of the daemon's group besides itself (its robots).
+    fn robots(&self) -> usize {
+        group_members(self.pid()).into_iter().filter(|&p| p != self.pid()).count()
+    }
+}
+
+impl Drop for Host {
+    fn drop(&mut self) {
+        // SAFETY-free: kill(2) through the standard library is per pid; the
+        // group goes by `kill -KILL -PGID`.
+        let _ = Command::new("kill").args(["-KILL", &format!("-{}", self.pid())]).status();
+        let _ = self.child.wait();
+        for p in self.leftovers() {
+            let _ = std::fs::remove_file(&p);
+            let _ = std::fs::remove_dir_all(&p);
+        }
+    }
+}
+
+/// Pids whose process group is `pgid`.
+fn group_members(pgid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        // Fields after the command's closing parenthesis: state ppid pgrp.
+        let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+        if rest.split_whitespace().nth(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+fn key(dir: &Path) -> PathBuf {
+    let k = dir.join("host.key");
+    std::fs::write(&k, "00112233445566778899aabbccddeeff\n").unwrap();
+    k
+}
+
+/// The triangle, test-friendly: absolute shape path, a generous deadline.
+fn triangle(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("configs/paper/triangle.toml")).unwrap();
+    let shapes = repo().join("configs/shapes");
+    let text = text.replace("\"../shapes", &format!("\"{}", shapes.display()));
+    let path = dir.join("triangle.toml");
+    std::fs::write(&path, format!("{text}\n[runtime]\ndeadline_ms = 5000.0\n")).unwrap();
+    path
+}
+
+/// `swarm ARGS` with a runtime root of its own.
+fn run_in(dir: &Path, args: &[&str]) -> Output {
+    swarm().args(args).env("SWARM_RUNTIME_DIR", dir.join("iox-run")).output().expect("swarm runs")
+}
+
+fn json(o: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&o.stdout);
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}\n{}", stderr(o)))
+}
+
+/// Issue 14: two hosts and this machine split a triangle run three ways in
+/// lockstep and end with `swarm sim`'s checksum; nothing is left anywhere.
+#[test]
+fn issue_14_three_ways_in_lockstep_is_swarm_sim() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let cfg = cfg.to_str().unwrap();
+    let (a, b) = (Host::start(17451, &key, &[]), Host::start(17452, &key, &[]));
+    let hosts = format!("{},{}", a.endpoint, b.endpoint);
+    let out = dir.path().join("run");
+    let o = run_in(
+        dir.path(),
+        &[
+            "run",
+            cfg,
+            "--duration",
+            "1",
+            "--json",
+            "--quiet",
+            "--hosts",
+            &hosts,
+            "--host-key",
+            key.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = json(&o);
+    let sim = json(&run_in(
+        dir.path(),
+        &["sim", cfg, "--duration", "1", "--json", "--quiet", "--out", dir.path().join("sim").to_str().unwrap()],
+    ));
+    assert_eq!(run["checksum"], sim["checksum"], "lockstep across hosts is swarm sim");
+    eprintln!("checksum {} (run over two hosts and sim)", run["checksum"]);
+    assert_eq!(run["deadline_misses"], 0);
+    assert_eq!(run["robots_lost"], 0);
+    assert_eq!(run["processes_alive_at_end"], 0);
+    assert_eq!(run["shm_objects_left"], 0);
+    let h = run["hosts"].as_array().expect("hosts in --json");
+    assert_eq!(h.len(), 2);
+    for (k, want) in [(0, 11), (1, 10)] {
+        assert_eq!(h[k]["endpoint"], [&a, &b][k].endpoint.as_str());
+        assert_eq!(h[k]["robots"], want);
+        assert_eq!(h[k]["processes_spawned"], want);
+        assert_eq!(h[k]["processes_alive_at_end"], 0);
+        assert!(h[k]["network_us"]["count"].as_u64().unwrap() > 0, "{}", h[k]);
+        eprintln!("host {k}: network p50 {} µs p99 {} µs", h[k]["network_us"]["p50"], h[k]["network_us"]["p99"]);
+    }
+    for host in [&a, &b] {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0, "a host's robots end with the run");
+    }
+}
+
+/// Issue 14's bad input: an endpoint that is not one, a host nobody
+/// listens on, a host with another key, a host too small: exit 2, naming
+/// the host, before any robot starts.
+#[test]
+fn issue_14_bad_hosts_exit_2_naming_the_host() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let cfg = cfg.to_str().unwrap();
+    let k = key.to_str().unwrap();
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", "127.0.0.1:7447", "--host-key", k]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("tcp/HOST:PORT"), "{}", stderr(&o));
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", "tcp/127.0.0.1:17460", "--host-key", k]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("host tcp/127.0.0.1:17460: cannot reach"), "{}", stderr(&o));
+    let other = dir.path().join("other.key");
+    std::fs::write(&other, "ffeeddccbbaa99887766554433221100\n").unwrap();
+    let small = Host::start(17461, &key, &["--max-robots", "3"]);
+    let stranger = Host::start(17462, &other, &[]);
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", &stranger.endpoint, "--host-key", k]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("host tcp/127.0.0.1:17462: refused the run: the offer is not signed"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", &small.endpoint, "--host-key", k]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("host tcp/127.0.0.1:17461: refused the run: it takes 3 more robots"), "{}", stderr(&o));
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", &small.endpoint]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("host_key"), "{}", stderr(&o));
+    // No robot started anywhere.
+    assert_eq!(small.robots() + stranger.robots(), 0);
+    assert!(small.leftovers().is_empty() && stranger.leftovers().is_empty());
+}
+
+/// Issue 14: a host SIGKILLed mid-run is noticed (its robots' liveliness
+/// tokens go with its sessions), its robots count as lost, and the run goes
+/// on to its end with the other host's and this machine's robots.
+#[test]
+fn issue_14_a_killed_host_loses_its_robots_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let (a, b) = (Host::start(17471, &key, &[]), Host::start(17472, &key, &[]));
+    let hosts = format!("{},{}", a.endpoint, b.endpoint);
+    let run = swarm()
+        .args(["run", cfg.to_str().unwrap(), "--mode", "realtime", "--duration", "4", "--json", "--quiet"])
+        .args(["--hosts", &hosts, "--host-key", key.to_str().unwrap()])
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once b runs its robots, kill it (and them: its process group).
+    let mut waited = 0;
+    while b.robots() < 10 && waited < 600 {
+        std::thread::sleep(Duration::from_millis(50));
+        waited += 1;
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    let killed = std::time::Instant::now();
+    let _ = Command::new("kill").args(["-KILL", &b.pid().to_string()]).status();
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    eprintln!("host killed {:.1} s before the run ended", killed.elapsed().as_secs_f64());
+    assert_eq!(v["robots_lost"], 10, "b's robots are lost, no other: {}", stderr(&o));
+    assert_eq!(v["processes_alive_at_end"], 0);
+    assert_eq!(v["hosts"][1]["processes_spawned"], serde_json::Value::Null, "b never answered the end");
+    assert_eq!(v["hosts"][0]["processes_alive_at_end"], 0);
+    assert!(a.leftovers().is_empty(), "{:?}", a.leftovers());
+    assert_eq!(b.robots(), 0, "a dead host's robots die with it");
+}
