@@ -6,7 +6,7 @@
 use std::io::BufRead;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Output, Stdio};
 use std::time::Duration;
 
 mod common;
@@ -67,9 +67,9 @@ impl Host {
 
 impl Drop for Host {
     fn drop(&mut self) {
-        // SAFETY-free: kill(2) through the standard library is per pid; the
-        // group goes by `kill -KILL -PGID`.
-        let _ = Command::new("kill").args(["-KILL", &format!("-{}", self.pid())]).status();
+        // killpg(2) itself: this machine's /usr/bin/kill reads `-PGID` as a
+        // signal number and kills every process it may (pid -1).
+        swarm_transport::sys::signal_group(self.pid(), SIGKILL);
         let _ = self.child.wait();
         for p in self.leftovers() {
             let _ = std::fs::remove_file(&p);
@@ -77,6 +77,8 @@ impl Drop for Host {
         }
     }
 }
+
+const SIGKILL: i32 = 9;
 
 /// Pids whose process group is `pgid`.
 fn group_members(pgid: u32) -> Vec<u32> {
@@ -238,12 +240,17 @@ fn issue_14_a_killed_host_loses_its_robots_and_the_run_goes_on() {
     }
     std::thread::sleep(Duration::from_millis(1000));
     let killed = std::time::Instant::now();
-    let _ = Command::new("kill").args(["-KILL", &b.pid().to_string()]).status();
+    let killed_ns = swarm_transport::sys::monotonic_ns();
+    swarm_transport::sys::signal(b.pid(), SIGKILL);
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     eprintln!("host killed {:.1} s before the run ended", killed.elapsed().as_secs_f64());
     assert_eq!(v["robots_lost"], 10, "b's robots are lost, no other: {}", stderr(&o));
+    let lost = &v["hosts"][1]["lost_ns"];
+    assert_eq!(v["hosts"][1]["robots_lost"], 10);
+    let ms = |i: usize| (lost[i].as_u64().unwrap().saturating_sub(killed_ns)) as f64 / 1e6;
+    eprintln!("host kill detected by its first robot's relay after {:.1} ms, by the last after {:.1} ms", ms(0), ms(1));
     assert_eq!(v["processes_alive_at_end"], 0);
     assert_eq!(v["hosts"][1]["processes_spawned"], serde_json::Value::Null, "b never answered the end");
     assert_eq!(v["hosts"][0]["processes_alive_at_end"], 0);

@@ -52,6 +52,9 @@ pub struct RelayFigures {
     pub network_ns: Vec<u64>,
     /// Frames from the host refused (malformed or oversized).
     pub rejected: u64,
+    /// CLOCK_MONOTONIC when the relay learnt its host no longer runs the
+    /// robot (it died, or its host did), ns.
+    pub lost_ns: Option<u64>,
 }
 
 enum FromHost {
@@ -117,6 +120,9 @@ pub fn run(args: &RelayArgs) -> Result<(), String> {
     let mut relay = Relay { figures: RelayFigures { slot, host: args.host.clone(), ..Default::default() }, last: None };
     let ended = relay
         .serve(&waitset, &ports, &bell, &inbox, &me, |bytes| sense_out.put(bytes).wait().map_err(err("send sense")));
+    if ended.is_err() {
+        relay.figures.lost_ns = Some(sys::monotonic_ns());
+    }
     let file = args.files.join(format!("relay-{}.json", std::process::id()));
     if let Ok(text) = serde_json::to_string(&relay.figures)
         && let Ok(mut f) = transport::create_private(&file)

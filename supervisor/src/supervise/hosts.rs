@@ -32,6 +32,11 @@ pub struct HostFigures {
     /// The network's share of each remote robot's loop: the sense leaving
     /// this machine -> its command back, less the time on the host, µs.
     pub network_us: HopStats,
+    /// Its robots whose relay learnt the host no longer runs them, and when
+    /// the first and the last did (CLOCK_MONOTONIC, ns): after a host's
+    /// death, how long the run took to know.
+    pub robots_lost: usize,
+    pub lost_ns: Option<[u64; 2]>,
 }
 
 /// The hosts of a run being supervised.
@@ -95,8 +100,10 @@ pub fn finish(h: &HostRun, exp: &Experiment, files: &Path) -> Vec<HostFigures> {
         .map(|(k, endpoint)| {
             let mut network = Durations::default();
             let mut relay_rejected = 0;
+            let mut lost: Vec<u64> = Vec::new();
             for r in relays.iter().filter(|r| &r.host == endpoint) {
                 relay_rejected += r.rejected;
+                lost.extend(r.lost_ns);
                 for &ns in &r.network_ns {
                     network.record(ns);
                 }
@@ -110,6 +117,8 @@ pub fn finish(h: &HostRun, exp: &Experiment, files: &Path) -> Vec<HostFigures> {
                 rejected: count.map(|c| c.rejected),
                 relay_rejected,
                 network_us: network.stats(),
+                robots_lost: lost.len(),
+                lost_ns: lost.iter().min().zip(lost.iter().max()).map(|(a, b)| [*a, *b]),
             }
         })
         .collect()
