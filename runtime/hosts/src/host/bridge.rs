@@ -26,6 +26,9 @@ use swarm_transport::{self as transport, Activation, CmdKind, Lease, Namespace, 
 use zenoh::Wait;
 use zenoh::query::Query;
 
+/// What a Zenoh sample of the run becomes in the bridge's mailbox.
+type OnSample = dyn Fn(&Mailbox<ToBridge>, zenoh::sample::Sample) + Send + Sync;
+
 /// What a bridge is given.
 pub struct BridgeArgs {
     pub offer: OfferBody,
@@ -174,7 +177,7 @@ impl Bridge {
         let run = self.args.offer.run.clone();
         let s = self.args.session.clone();
         let max = codec::max_sense_bytes(self.args.offer.max_neighbours);
-        let post = |f: Box<dyn Fn(&Mailbox<ToBridge>, zenoh::sample::Sample) + Send + Sync>| {
+        let post = |f: Box<OnSample>| {
             let inbox = self.inbox.clone();
             move |sample| f(&inbox, sample)
         };
