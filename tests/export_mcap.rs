@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use swarm_output::recording;
 
 mod common;
-use common::{repo, run, stderr};
+use common::{rejects, repo, run, stderr};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -176,16 +176,6 @@ fn python_mcap_reads_the_same_counts() {
     let o = check(&counts(n + 1));
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains(&format!("/robots: {n} messages, expected {}", n + 1)), "{}", stderr(&o));
-}
-
-/// Exit 2, no panic, nothing on stdout, a message naming `place` and saying `what`.
-fn rejects(args: &[&str], place: &str, what: &str) {
-    let o = run(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(err.contains(place) && err.contains(what), "{args:?}: expected {place:?} and {what:?} in {err}");
-    assert!(o.stdout.is_empty());
 }
 
 #[test]

@@ -6,7 +6,7 @@ use std::process::Output;
 use swarm_output::recording::{self, Frame, Header, Interp, RobotState};
 
 mod common;
-use common::{repo, run, stderr};
+use common::{rejects, repo, run, stderr};
 
 fn ok(o: Output) -> Output {
     assert!(o.status.success(), "exit {:?}: {}", o.status, stderr(&o));
@@ -208,16 +208,6 @@ fn a_recording_cut_short_still_reports_what_it_holds() {
     for name in links(&md) {
         assert!(out.join(&name).is_file(), "{name}");
     }
-}
-
-/// Exit 2, no panic, a message naming `place` and saying `what`.
-fn rejects(args: &[&str], place: &str, what: &str) {
-    let o = run(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(err.contains(place) && err.contains(what), "{args:?}: expected {place:?} and {what:?} in {err}");
-    assert!(o.stdout.is_empty());
 }
 
 #[test]

@@ -28,3 +28,13 @@ pub fn run(args: &[&str]) -> Output {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// Exit 2, no panic, nothing on stdout, a message naming `place` and saying `what`.
+pub fn rejects(args: &[&str], place: &str, what: &str) {
+    let o = run(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains(place) && err.contains(what), "{args:?}: expected {place:?} and {what:?} in {err}");
+    assert!(o.stdout.is_empty());
+}

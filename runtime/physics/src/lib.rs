@@ -242,7 +242,7 @@ fn simulate(
     // `swarm sim`'s); realtime drops and counts (the tick never waits).
     let when_full = if rt.mode == Mode::Realtime { WhenFull::Drop } else { WhenFull::Wait };
     let mut watch = Watch::for_run(exp, obs, when_full)?;
-    let observer = if exp.scenario.is_some() { "inline" } else { "thread" };
+    let observer = watch.place();
     let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut watch, started, |_| {})?;
     let observer_frames_dropped = watch.dropped();
     let mut obs = watch.into_observer();

@@ -178,6 +178,11 @@ impl Watch {
         self.obs.as_ref().and_then(Observer::live)
     }
 
+    /// Where the observer runs: `thread` or `inline` (the run's `observer`).
+    pub fn place(&self) -> &'static str {
+        if self.off.is_some() { "thread" } else { "inline" }
+    }
+
     /// Frames dropped at a full queue so far.
     pub fn dropped(&self) -> u64 {
         self.off.as_ref().map_or(self.dropped, |off| off.dropped)
