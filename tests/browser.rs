@@ -4,7 +4,8 @@
 //! the view, and the run's events, its live-scenario.toml and a screenshot
 //! show it happened. Where chromium cannot start, the test says
 //! "skipped: chromium not available" and checks nothing.
-//! `SWARM_SCREENSHOT=path` keeps the screenshot (docs/live-ui.png is one).
+//! `SWARM_SCREENSHOT=path` keeps the sim's screenshot (docs/live-ui.png is
+//! one), `SWARM_RUN_SCREENSHOT=path` the run's (docs/live-ui-run.png).
 
 mod served;
 
@@ -153,6 +154,23 @@ fn base64(s: &str) -> Vec<u8> {
 
 #[test]
 fn the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle() {
+    session(Executor::Sim);
+}
+
+/// The same under `swarm run` (realtime): the robot processes get the drawn
+/// shape, and the page shows the control loop's latency.
+#[test]
+fn the_page_steers_a_run_of_robot_processes_too() {
+    session(Executor::Run);
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Executor {
+    Sim,
+    Run,
+}
+
+fn session(executor: Executor) {
     let (_browser, devtools) = match chromium() {
         Ok(b) => b,
         Err(why) => {
@@ -161,8 +179,13 @@ fn the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle() {
             return;
         }
     };
-    let keep = std::env::var("SWARM_SCREENSHOT").ok();
-    let s = Served::with_robots(if keep.is_some() { 40 } else { 16 }, &["--duration", "120"]);
+    // SWARM_SCREENSHOT keeps the sim's screenshot, SWARM_RUN_SCREENSHOT the run's.
+    let keep = std::env::var(if executor == Executor::Run { "SWARM_RUN_SCREENSHOT" } else { "SWARM_SCREENSHOT" }).ok();
+    let robots = if keep.is_some() { 40 } else { 16 };
+    let s = match executor {
+        Executor::Sim => Served::with_robots(robots, &["--duration", "120"]),
+        Executor::Run => Served::run(robots, &["--duration", "120", "--mode", "realtime"]),
+    };
     let mut cdp = Cdp::connect(&devtools);
     let page = format!("http://{}/#token={}", s.addr, s.token);
     let target = cdp.call("Target.createTarget", json!({ "url": page }));
@@ -209,6 +232,9 @@ fn the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle() {
     // Long enough for paths to show (and, for the docs, for the swarm to re-form).
     std::thread::sleep(Duration::from_millis(if keep.is_some() { 6000 } else { 1500 }));
     cdp.wait_for("document.getElementById('log').children.length === 2");
+    if executor == Executor::Run {
+        cdp.wait_for("frame.loop_us !== null && document.getElementById('loop').textContent.includes('/')");
+    }
 
     let shot = cdp.call("Page.captureScreenshot", json!({ "format": "png" }));
     let png = base64(shot["data"].as_str().unwrap());
@@ -228,4 +254,9 @@ fn the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle() {
     let live = std::fs::read_to_string(run.join("live-scenario.toml")).unwrap();
     assert!(live.contains("grid = [") && live.contains("select = \"region\""), "{live}");
     assert_eq!(out.summary["robots"].as_u64().unwrap(), after);
+    if executor == Executor::Run {
+        assert!(!events.contains("ignored"), "the robot processes took the drawn shape: {events}");
+        assert_eq!(out.summary["processes_alive_at_end"], 0, "{}", out.summary);
+        assert_eq!(out.summary["shm_objects_left"], 0, "{}", out.summary);
+    }
 }

@@ -248,6 +248,44 @@ fn every_scenario_action_works_on_python_robots() {
     assert_eq!(v["membership"]["join_us"]["count"], 2, "{v}");
 }
 
+/// A shape drawn during the run reaches Python robots too (joiners
+/// included): they read it beside their spec and form it about as well as
+/// `swarm sim`'s brains do (Python's floating point is not Rust's, so not
+/// to the bit).
+#[test]
+fn python_robots_learn_a_drawn_shape() {
+    if !python_ready("python_robots_learn_a_drawn_shape") {
+        return;
+    }
+    let (_d, cfg) = config("triangle.toml", "max_robots = 12\n");
+    let sc = repo().join("tests/scenarios/drawn-shape.toml");
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let agent = "python3 -m swarm_robot.formation";
+    let out = Run::start(&["run", c, "--robots", "8", "--duration", "6", "--scenario", s, "--agent", agent, "--json"])
+        .finish();
+    let err = stderr(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(!err.contains("swarm_robot.formation: target"), "a robot could not read the drawn shape: {err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let sim = serde_json::from_slice::<serde_json::Value>(
+        &swarm()
+            .args(["sim", c, "--robots", "8", "--duration", "6", "--scenario", s, "--json", "-q"])
+            .output()
+            .unwrap()
+            .stdout,
+    )
+    .unwrap();
+    // Robots still forming the triangle enter and cover a cup far less
+    // (measured: entering 0.7, coverage 0.45, against 1.0 and 1.0).
+    for figure in ["entering_rate", "coverage_rate"] {
+        let (py, rs) = (v[figure].as_f64().unwrap(), sim[figure].as_f64().unwrap());
+        assert!(
+            rs > 0.9 && py > rs - 0.15,
+            "Python robots form the drawn shape: {figure} {py} against sim's {rs}: {v}"
+        );
+    }
+}
+
 /// A program that cannot run stops `swarm run` with exit 2 before any
 /// process starts, naming it (and, from a config, where it is written).
 #[test]

@@ -393,6 +393,24 @@ fn scenario(dir: &Path, text: &str) -> PathBuf {
     path
 }
 
+/// A shape drawn during the run reaches every robot process (those that
+/// join after it too): lockstep `swarm run` ends with `swarm sim`'s bits.
+#[test]
+fn a_drawn_shape_reaches_every_robot_process_and_matches_sim() {
+    let (d, cfg) = config("triangle.toml", "max_robots = 12\n");
+    let sc = repo().join("tests/scenarios/drawn-shape.toml");
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let out = d.path().join("run");
+    let args = ["run", c, "--json", "--robots", "8", "--duration", "4", "--scenario", s, "--out"];
+    let (v, pid) = run_json(&[&args[..], &[out.to_str().unwrap()]].concat());
+    assert_clean(&v, pid);
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    let csv = std::fs::read_to_string(out.join("events.csv")).unwrap();
+    assert!(csv.contains("shape_start") && !csv.contains("ignored"), "{csv}");
+    let sim = sim_checksum(&cfg, &["--robots", "8", "--duration", "4", "--scenario", s]);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ: a robot did not learn the drawn shape");
+}
+
 /// Every scenario action on a small swarm with real processes: a robot
 /// joins, is SIGKILLed (gone, or left inert), SIGSTOPped, restarted, has its
 /// links and fix disturbed, is cut off, leaves; and since every action is

@@ -1,11 +1,12 @@
-//! `swarm sim --serve`: every endpoint of the live interface, bad input
-//! included, and a live session replayed to its checksum (issue 15).
+//! `swarm sim --serve` and `swarm run --serve`: every endpoint of the live
+//! interface, bad input included, and a live session replayed to its
+//! checksum (issue 15).
 //! Each test runs its own served sim on a free port, in its own temp dir,
 //! killed on drop even if the test fails.
 
 mod served;
 
-use served::{Served, http};
+use served::{Served, http, http_with};
 use std::time::Duration;
 
 #[test]
@@ -26,6 +27,13 @@ fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
     }
     assert_eq!(http(&s.addr, "POST", "/api/action", None, r#"{"action": "stop"}"#).0, 401);
     assert!(served::ws(&s.addr, None).is_err(), "frames need the token");
+    // Another site's page: 403, even with the token; this server's own: fine.
+    let t = Some(s.token.as_str());
+    let evil = "Origin: http://evil.example\r\n";
+    assert_eq!(http_with(&s.addr, "GET", "/api/state", t, "", evil).0, 403);
+    assert_eq!(http_with(&s.addr, "POST", "/api/action", t, r#"{"action": "stop"}"#, evil).0, 403);
+    let own = format!("Origin: http://{}\r\n", s.addr);
+    assert_eq!(http_with(&s.addr, "GET", "/api/state", t, "", &own).0, 200);
 
     let t = Some(s.token.as_str());
     let (status, _, state) = http(&s.addr, "GET", "/api/state", t, "");
@@ -68,7 +76,7 @@ fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
     assert_eq!(applied[0]["action"], "kill");
     let (_, _, state) = http(&s.addr, "GET", "/api/state", t, "");
     let state: serde_json::Value = serde_json::from_str(&state).unwrap();
-    assert_eq!(state["rejected"], 2 * 2 + 2 + bad.len() + 2, "every refusal counted");
+    assert_eq!(state["rejected"], 2 * 2 + 2 + 2 + bad.len() + 2, "every refusal counted");
     assert_eq!(state["accepted"], 1);
 
     assert_eq!(http(&s.addr, "POST", "/api/action", t, r#"{"action": "stop"}"#).0, 202);
@@ -121,4 +129,74 @@ fn a_live_session_replays_to_its_checksum() {
     assert_eq!(replay["checksum"], out.summary["checksum"], "the replay ends where the live session did");
     assert_eq!(replay["robots_added"], 2);
     assert_eq!(replay["robots_killed"], out.summary["robots_killed"]);
+}
+
+/// `swarm run --serve`: the same page and API on the physics process's tick
+/// boundary; the page sees the loop's latency and who is frozen; a drawn
+/// shape reaches every robot process (a joining one too); the session
+/// replays under `swarm sim` to the run's checksum (lockstep).
+#[test]
+fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
+    let s = Served::run(12, &["--duration", "4", "--seed", "1", "--mode", "lockstep"]);
+    let t = Some(s.token.as_str());
+    let mut ws = served::ws(&s.addr, t).expect("frames with the token");
+    let mut frame = served::next_frame(&mut ws);
+    while frame["loop_us"].is_null() {
+        frame = served::next_frame(&mut ws);
+    }
+    let loop_us = frame["loop_us"].as_array().unwrap();
+    let (p50, p99, n) = (loop_us[0].as_f64().unwrap(), loop_us[1].as_f64().unwrap(), loop_us[2].as_f64().unwrap());
+    assert!(p50 > 0.0 && p99 >= p50 && n >= 12.0, "{frame}");
+    let actions = [
+        r#"{"action": "kill", "count": 2}"#,
+        "{\"action\": \"shape\", \"grid\": [\"###.\", \"####\", \".###\"]}",
+        r#"{"action": "freeze", "region": [-100, -100, 100, 100], "duration": 0.5}"#,
+        r#"{"action": "add", "count": 2}"#,
+        r#"{"action": "link", "percent": 50, "drop": 0.3, "duration": 0.5}"#,
+    ];
+    for (i, a) in actions.iter().enumerate() {
+        let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, a);
+        assert_eq!(status, 202, "{a}: {answer}");
+        s.wait_applied(i + 1);
+    }
+    // Frozen robots are told apart on the page (the freeze lasts 0.5 s).
+    let applied = s.wait_applied(actions.len());
+    let frozen_at = applied[2]["time"].as_f64().unwrap();
+    let mut seen_frozen = false;
+    for _ in 0..400 {
+        let f = served::next_frame(&mut ws);
+        if f["time"].as_f64().unwrap() > frozen_at + 0.45 {
+            break;
+        }
+        seen_frozen |= f["robots"].as_array().unwrap().iter().any(|r| r[4] == 1.0);
+    }
+    drop(ws);
+    let out = s.finish(Duration::from_secs(60));
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    let dir = out.dir.path().join("run");
+    let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
+    assert!(!events.contains("ignored"), "every action took effect in the run: {events}");
+    assert_eq!(out.summary["processes_alive_at_end"], 0, "{}", out.summary);
+    assert_eq!(out.summary["shm_objects_left"], 0, "{}", out.summary);
+    assert_eq!(out.summary["deadline_misses"], 0, "lockstep: {}", out.summary);
+    let live = dir.join("live-scenario.toml");
+    let replay = served::swarm(&[
+        "sim",
+        served::CONFIG,
+        "--robots",
+        "12",
+        "--duration",
+        "4",
+        "--seed",
+        "1",
+        "--json",
+        "-q",
+        "--scenario",
+        live.to_str().unwrap(),
+        "--out",
+        dir.parent().unwrap().join("replay").to_str().unwrap(),
+    ]);
+    assert_eq!(replay["checksum"], out.summary["checksum"], "the run's session replays in process to the bit");
+    assert_eq!(replay["robots_added"], 2);
+    assert!(seen_frozen, "a frame during the freeze marks frozen robots");
 }

@@ -4,9 +4,15 @@
 //! heading and token (`SLOT HEADING_BITS TOKEN`) on stdin: at once, or,
 //! for a standby process, when it is wanted.
 
+use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use swarm_formation::spec::RobotSpec;
+use swarm_core::Behaviour;
+use swarm_core::message::{Command, Sense};
+use swarm_formation::Brain;
+use swarm_formation::gray::GrayShape;
+use swarm_formation::spec::{RobotSpec, drawn_path};
 use swarm_transport::Namespace;
 use swarm_transport::agent::{AgentArgs, Misbehave, prepare, run};
 
@@ -63,5 +69,63 @@ fn serve(args: &AgentArgs) -> Result<(), String> {
     let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let shapes = Arc::new(spec.gray_shapes()?);
-    run(args, |heading| spec.brain(heading, shapes))
+    let dir = args.spec.parent().unwrap_or(Path::new(".")).to_path_buf();
+    run(args, move |heading| Learning {
+        brain: spec.brain(heading, shapes.clone()),
+        spec,
+        dir,
+        shapes,
+        unreadable: None,
+    })
+}
+
+/// The brain, and the shapes a person draws while the run goes on: physics
+/// writes each beside the spec before the first sense whose target names it
+/// (`spec::drawn_path`), and a robot reads the ones it does not know when it
+/// meets such a target.
+struct Learning {
+    brain: Brain,
+    spec: RobotSpec,
+    dir: PathBuf,
+    shapes: Arc<Vec<GrayShape>>,
+    /// The first index that could not be read: not tried again (the brain
+    /// goes on with the last shape it knows, as for any unknown target).
+    unreadable: Option<usize>,
+}
+
+/// A drawn shape's file is a grid of at most this many bytes.
+const MAX_SHAPE_BYTES: u64 = 4 << 20;
+
+impl Learning {
+    fn learn(&mut self, target: usize) {
+        let mut shapes = self.shapes.as_ref().clone();
+        while shapes.len() <= target && self.unreadable.is_none_or(|u| shapes.len() < u) {
+            let path = drawn_path(&self.dir, shapes.len());
+            let mut text = String::new();
+            let read = std::fs::File::open(&path)
+                .and_then(|f| f.take(MAX_SHAPE_BYTES).read_to_string(&mut text))
+                .map_err(|e| e.to_string())
+                .and_then(|_| self.spec.gray_shape(&text));
+            match read {
+                Ok(shape) => shapes.push(shape),
+                Err(e) => {
+                    eprintln!("swarm-agent {}: target {target}: {}: {e}", std::process::id(), path.display());
+                    self.unreadable = Some(shapes.len());
+                }
+            }
+        }
+        if shapes.len() > self.shapes.len() {
+            self.shapes = Arc::new(shapes);
+            self.brain.learn_shapes(self.shapes.clone());
+        }
+    }
+}
+
+impl Behaviour for Learning {
+    fn act(&mut self, sense: &Sense) -> Command {
+        if sense.target as usize >= self.shapes.len() {
+            self.learn(sense.target as usize);
+        }
+        self.brain.act(sense)
+    }
 }

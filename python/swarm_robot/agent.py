@@ -210,8 +210,13 @@ def binding():
 
 
 def read_spec(path):
+    """The run's robot spec, with `spec_dir`: its folder, where physics
+    writes the shapes a person draws during the run (`shape-K.txt`, target
+    index K, rows as in `shapes`) before the first sense that names them."""
     with open(path, encoding="utf-8") as f:
-        return json.load(f)
+        spec = json.load(f)
+    spec["spec_dir"] = os.path.dirname(os.path.abspath(path))
+    return spec
 
 
 def run(act=None, *, make=None, argv=None, misbehave=None):

@@ -11,6 +11,8 @@ another order); behaviour does not.
 """
 
 import math
+import os
+import sys
 
 import numpy as np
 
@@ -194,9 +196,27 @@ class FormationBrain:
         self.shapes = [GrayShape(parse_rows(rows), spec["gray_levels"]) for rows in spec["shapes"]]
         self.heading = heading
         self.state = None
+        self.unreadable = None
+
+    def learn(self, target):
+        """Reads the shapes drawn during the run up to `target` (see
+        `agent.read_spec`); one that cannot be read is not tried again and
+        the robot goes on with the last shape it knows."""
+        d = self.spec.get("spec_dir")
+        while d and len(self.shapes) <= target and (self.unreadable is None or len(self.shapes) < self.unreadable):
+            path = os.path.join(d, f"shape-{len(self.shapes)}.txt")
+            try:
+                with open(path, encoding="utf-8") as f:
+                    rows = f.read(4 << 20).splitlines()
+                self.shapes.append(GrayShape(parse_rows(rows), self.spec["gray_levels"]))
+            except (OSError, ValueError) as e:
+                print(f"swarm_robot.formation: target {target}: {path}: {e}", file=sys.stderr)
+                self.unreadable = len(self.shapes)
 
     def act(self, s):
         sp = self.spec
+        if s.target >= len(self.shapes):
+            self.learn(s.target)
         if self.state is None:
             p0 = sp["shape_at"] if sp.get("shape_at") is not None else s.position
             self.state = np.array([p0[0], p0[1], 0, 0, 0, 0, self.heading, 0, 0], dtype=np.float64)

@@ -57,6 +57,12 @@ pub enum Command {
         /// of the config's `runtime.host_key`.
         #[arg(long, value_name = "FILE")]
         host_key: Option<PathBuf>,
+        /// Watch and steer the run in a browser: serve a page on ADDR
+        /// (default 127.0.0.1:8080; port 0 picks a free one) with the loop's
+        /// latency, and print the page's URL with its token. Lockstep is
+        /// paced to real time while serving.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+        serve: Option<String>,
     },
     /// Run robots for runs started on other machines: a daemon (a Zenoh
     /// router) that takes the robots a `swarm run --hosts` offers it and
@@ -265,8 +271,14 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, agent, misbehave, hosts, host_key } => {
-            run_cmd(&common, mode.as_deref(), agent.as_deref(), &misbehave, hosts, host_key)
+        Command::Run { common, mode, agent, misbehave, hosts, host_key, serve } => {
+            let how = RunHow {
+                mode: mode.as_deref(),
+                agent: agent.as_deref(),
+                misbehave: &misbehave,
+                serve: serve.as_deref(),
+            };
+            run_cmd(&common, &how, hosts, host_key)
         }
         Command::Host(args) => host_cmd(&args),
         Command::Sim { common, serve } => sim_cmd(&common, serve.as_deref()),
@@ -278,15 +290,23 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
     }
 }
 
+/// `swarm run`'s own options, as given.
+struct RunHow<'a> {
+    mode: Option<&'a str>,
+    agent: Option<&'a str>,
+    misbehave: &'a [String],
+    serve: Option<&'a str>,
+}
+
 /// `swarm run`.
 fn run_cmd(
     common: &Common,
-    mode: Option<&str>,
-    agent: Option<&str>,
-    misbehave: &[String],
+    how: &RunHow,
     hosts: Option<Vec<String>>,
     host_key: Option<PathBuf>,
 ) -> Result<ExitCode, InputError> {
+    let RunHow { mode, agent, misbehave, serve } = *how;
+    let serve = serve.map(crate::serve::address).transpose()?;
     let mut over = common.overrides()?;
     over.mode = mode.map(parse_mode);
     over.agent = agent.map(split_agent).transpose()?;
@@ -313,16 +333,20 @@ fn run_cmd(
     let exp = config::load(&common.config, &over)?;
     if let Some(sc) = &exp.scenario
         && sc.events.iter().any(|e| e.grid.is_some())
+        && !exp.hosts.endpoints.is_empty()
     {
         let path = exp.scenario_path.as_deref();
         return Err(InputError::new(
             path,
-            "a drawn shape (`grid`) reaches robots under `swarm sim` only: swarm run's robots know the config's shapes; use `swarm sim` or a shape file in `formation.shapes`",
+            "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or use a shape file in `formation.shapes`",
         ));
+    }
+    if let Some(addr) = serve {
+        crate::serve::can_listen(addr)?;
     }
     let fresh = common.out.is_none();
     let dir = prepare_run_dir(common, &exp, &over, "run")?;
-    match crate::supervise::run(&exp, Some(&dir), &bad) {
+    match crate::supervise::run(&exp, Some(&dir), &bad, serve) {
         Ok(mut s) => {
             s.summary.run_dir = Some(dir.display().to_string());
             rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;

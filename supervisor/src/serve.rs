@@ -1,5 +1,6 @@
-//! `swarm sim --serve`: the run paced to real time with the live interface
-//! (`swarm-serve`) at its tick boundary.
+//! `--serve`: `swarm sim` paced to real time with the live interface
+//! (`swarm-serve`) at its tick boundary; `swarm run` hands the address to its
+//! physics process, which runs the same interface at the same boundary.
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -17,6 +18,18 @@ pub fn address(s: &str) -> Result<SocketAddr, InputError> {
     })
 }
 
+/// Whether `addr` can be listened on now (`swarm run` checks before any
+/// process starts; physics listens on it again, at once).
+/// Warns when the page would be reachable from other machines.
+pub fn can_listen(addr: SocketAddr) -> Result<(), InputError> {
+    std::net::TcpListener::bind(addr)
+        .map_err(|e| InputError::new(None, format!("--serve: cannot listen on {addr}: {e}")))?;
+    if !addr.ip().is_loopback() {
+        eprintln!("warning: serving on {addr}, reachable from other machines; control still needs the token");
+    }
+    Ok(())
+}
+
 /// Serves the page on `addr` and runs `exp` in process, paced, with every
 /// action a person takes applied at a tick boundary and written to
 /// `dir/live-scenario.toml`. Ctrl-C ends the run at the next boundary (as a
@@ -28,6 +41,7 @@ pub fn sim(
     recorder: Box<dyn Recorder>,
     progress: impl FnMut(f64),
 ) -> Result<(Outcome, Observer), InputError> {
+    can_listen(addr)?;
     let opts = swarm_serve::Options { addr, run_dir: dir.to_path_buf(), paced: true };
     let (server, mut live) = swarm_serve::start(exp, &opts).map_err(|e| InputError::new(None, e))?;
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -35,9 +49,6 @@ pub fn sim(
     let _ = signal_hook::flag::register_conditional_shutdown(signal_hook::consts::SIGINT, 1, interrupted.clone());
     let _ = signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted.clone());
     live.stop_on(interrupted);
-    if !addr.ip().is_loopback() {
-        eprintln!("warning: serving on {addr}, reachable from other machines; control still needs the token");
-    }
     eprintln!("live view: {}", server.url());
     eprintln!("actions are recorded in {}", dir.join(swarm_serve::LIVE_SCENARIO).display());
     let done = simulate_live(exp, recorder, &mut live, progress);

@@ -1,5 +1,6 @@
-//! A served `swarm sim` for tests: started on a free port in a temp dir,
-//! killed on drop; a raw HTTP/1.1 client and a WebSocket client for it.
+//! A served `swarm sim` or `swarm run` for tests: started on a free port in
+//! a temp dir, killed on drop (a run's iceoryx2 namespace removed too); a raw
+//! HTTP/1.1 client and a WebSocket client for it.
 
 #![allow(dead_code)]
 
@@ -14,6 +15,8 @@ pub const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/live/s
 
 pub struct Served {
     child: Option<Child>,
+    /// The swarm process: a run's namespace is named after it.
+    pid: u32,
     pub addr: String,
     pub token: String,
     stderr: Arc<Mutex<String>>,
@@ -35,9 +38,18 @@ impl Served {
     }
 
     pub fn with_robots(robots: usize, args: &[&str]) -> Served {
+        Served::spawn("sim", robots, args)
+    }
+
+    /// `swarm run CONFIG --robots N --serve 127.0.0.1:0 --json` with `args`.
+    pub fn run(robots: usize, args: &[&str]) -> Served {
+        Served::spawn("run", robots, args)
+    }
+
+    fn spawn(executor: &str, robots: usize, args: &[&str]) -> Served {
         let dir = tempfile::Builder::new().prefix("swarm-serve-test-").tempdir().unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_swarm"))
-            .args(["sim", CONFIG, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
+            .args([executor, CONFIG, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
             .arg(dir.path().join("run"))
             .args(args)
             .stdin(Stdio::null())
@@ -56,8 +68,9 @@ impl Served {
                 all.lock().unwrap().push_str(&format!("{line}\n"));
             }
         });
+        let pid = child.id();
         let mut served =
-            Served { child: Some(child), addr: String::new(), token: String::new(), stderr, dir: Some(dir) };
+            Served { child: Some(child), pid, addr: String::new(), token: String::new(), stderr, dir: Some(dir) };
         let url = rx.recv_timeout(Duration::from_secs(30)).unwrap_or_else(|_| {
             panic!("no URL printed: {}", served.stderr.lock().unwrap());
         });
@@ -118,17 +131,45 @@ impl Drop for Served {
         if let Some(mut c) = self.child.take() {
             let _ = c.kill();
             let _ = c.wait();
+            // A run's physics and robots die with it; then its shared memory goes.
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        remove_namespace(self.pid);
+    }
+}
+
+/// Whatever a run of the swarm process `pid` left in shared memory.
+fn remove_namespace(pid: u32) {
+    let tag = format!("sw{pid}x");
+    for dir in [PathBuf::from("/dev/shm"), swarm_transport::runs_root()] {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&tag) {
+                let _ = std::fs::remove_file(e.path());
+                let _ = std::fs::remove_dir_all(e.path());
+            }
         }
     }
 }
 
 /// One HTTP/1.1 request (Connection: close): status, content type, body.
 pub fn http(addr: &str, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String, String) {
+    http_with(addr, method, path, token, body, "")
+}
+
+/// [`http`] with more header lines (each ending in CRLF).
+pub fn http_with(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &str,
+    headers: &str,
+) -> (u16, String, String) {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
     let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
     let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}{headers}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
         body.len()
     );
     s.write_all(req.as_bytes()).unwrap();

@@ -5,6 +5,7 @@
 use crate::negotiation::{Gains, Protocol};
 use crate::{BinaryGrid, Brain, GrayShape, Law, Params};
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// The robot's knowledge, as a file.
@@ -44,15 +45,7 @@ fn explore_gain() -> f64 {
 
 impl RobotSpec {
     pub fn new(params: &Params, law: &Law, gray_levels: u32, grids: &[BinaryGrid]) -> RobotSpec {
-        let shapes = grids
-            .iter()
-            .map(|g| {
-                (0..g.height)
-                    .rev()
-                    .map(|y| (0..g.width).map(|x| if g.get(x, y) { '#' } else { '.' }).collect())
-                    .collect()
-            })
-            .collect();
+        let shapes = grids.iter().map(rows_of).collect();
         RobotSpec {
             law: *law,
             r_sense: params.r_sense,
@@ -102,12 +95,28 @@ impl RobotSpec {
         self.shapes
             .iter()
             .enumerate()
-            .map(|(i, rows)| {
-                let grid = BinaryGrid::parse_ascii(&rows.join("\n")).map_err(|e| format!("shape {i}: {e}"))?;
-                Ok(GrayShape::new(&grid, self.gray_levels))
-            })
+            .map(|(i, rows)| self.gray_shape(&rows.join("\n")).map_err(|e| format!("shape {i}: {e}")))
             .collect()
     }
+
+    /// One shape from its rows (`#`/`.` text, top to bottom), as the
+    /// supervisor built it.
+    pub fn gray_shape(&self, rows: &str) -> Result<GrayShape, String> {
+        let grid = BinaryGrid::parse_ascii(rows).map_err(|e| e.to_string())?;
+        Ok(GrayShape::new(&grid, self.gray_levels))
+    }
+}
+
+/// A grid as the spec writes shapes: rows top to bottom, `#` black, `.` white.
+pub fn rows_of(g: &BinaryGrid) -> Vec<String> {
+    (0..g.height).rev().map(|y| (0..g.width).map(|x| if g.get(x, y) { '#' } else { '.' }).collect()).collect()
+}
+
+/// Where a shape a person drew during a `swarm run` is written for the
+/// robots, beside their spec: target index `index`, as [`rows_of`] lines.
+/// Physics writes it before the first sense that names the index.
+pub fn drawn_path(spec_dir: &Path, index: usize) -> PathBuf {
+    spec_dir.join(format!("shape-{index}.txt"))
 }
 
 #[cfg(test)]

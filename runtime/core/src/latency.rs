@@ -145,6 +145,16 @@ impl Durations {
     pub fn stats(&self) -> HopStats {
         stats_of(&self.0)
     }
+
+    /// The stats so far, and a fresh start (None if nothing was recorded).
+    pub fn drain(&mut self) -> Option<HopStats> {
+        if self.0.is_empty() {
+            return None;
+        }
+        let s = self.stats();
+        self.0.reset();
+        Some(s)
+    }
 }
 
 fn stats_of(h: &Histogram<u64>) -> HopStats {

@@ -16,9 +16,9 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use swarm_core::latency::{HOPS, Hop, HopStats};
+use swarm_core::latency::{Durations, HOPS, Hop, HopStats};
 use swarm_experiment::config::{Experiment, Mode, Priority};
-use swarm_experiment::drive::{Driven, drive};
+use swarm_experiment::drive::{Driven, Hook, drive_with};
 use swarm_experiment::observer::{Observer, Summary};
 use swarm_experiment::start::initial_swarm;
 use swarm_experiment::watch::{Watch, WhenFull};
@@ -38,6 +38,8 @@ pub struct PhysicsArgs {
     pub namespace: Namespace,
     pub parent: u32,
     pub report: PathBuf,
+    /// `swarm run --serve`: the live page's address.
+    pub serve: Option<std::net::SocketAddr>,
 }
 
 /// Percentiles of a latency, µs.
@@ -172,19 +174,15 @@ fn raise_priority(want: Priority, mode: Mode) -> String {
 /// Runs the physics process to the end of `exp` (or a stop). The
 /// supervisor resolved the experiment and handed it over on stdin.
 pub fn run(args: &PhysicsArgs, exp: &Experiment, secret: Secret) -> Result<(), String> {
-    let report = simulate(exp, &args.namespace, args.out.as_deref(), secret)?;
+    let report = simulate(exp, args, secret)?;
     let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
     // A new owner-only file in the run's private folder, never through a link.
     let mut file = swarm_transport::create_private(&args.report)?;
     std::io::Write::write_all(&mut file, text.as_bytes()).map_err(|e| format!("{}: {e}", args.report.display()))
 }
 
-fn simulate(
-    exp: &Experiment,
-    ns: &Namespace,
-    out: Option<&std::path::Path>,
-    secret: Secret,
-) -> Result<PhysicsReport, String> {
+fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<PhysicsReport, String> {
+    let (ns, out) = (&args.namespace, args.out.as_deref());
     let started = Instant::now();
     let rt = exp.runtime;
     let sched = raise_priority(rt.physics_priority, rt.mode);
@@ -213,6 +211,18 @@ fn simulate(
     let _g3 = control_only.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     let timer = sys::Timer::new()?;
     let _g4 = control_only.attach_notification(&timer).map_err(err("attach"))?;
+    // The live page listens before any robot starts (lockstep is paced to
+    // real time while a person watches; realtime keeps its own clock).
+    let mut serving = match (args.serve, out) {
+        (Some(addr), Some(dir)) => {
+            let opts = swarm_serve::Options { addr, run_dir: dir.to_path_buf(), paced: rt.mode == Mode::Lockstep };
+            let (server, live) = swarm_serve::start(exp, &opts)?;
+            println!("serve {}", server.url());
+            Some((server, live))
+        }
+        (Some(_), None) => return Err("--serve needs the run directory (--out)".into()),
+        (None, _) => None,
+    };
     // Tell the supervisor the services exist: it may start the robots.
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
@@ -241,9 +251,29 @@ fn simulate(
     // Lockstep waits for a full queue (every frame seen, the summary equals
     // `swarm sim`'s); realtime drops and counts (the tick never waits).
     let when_full = if rt.mode == Mode::Realtime { WhenFull::Drop } else { WhenFull::Wait };
-    let mut watch = Watch::for_run(exp, obs, when_full)?;
+    // A person watching sees this tick's figures: the observer runs inline.
+    let mut watch = if serving.is_some() { Watch::inline(obs) } else { Watch::for_run(exp, obs, when_full)? };
     let observer = watch.place();
-    let Driven { summary, stopped, .. } = drive(exp, &mut swarm, &mut wire, &mut watch, started, |_| {})?;
+    if serving.is_some() {
+        wire.recent = Some(Durations::default());
+    }
+    // The robots' spec is beside physics' report, in the run's private folder.
+    if exp.hosts.endpoints.is_empty() {
+        wire.shapes_dir = args.report.parent().map(std::path::Path::to_path_buf);
+    }
+    let hook = serving.as_mut().map(|(_, live)| live as &mut dyn Hook);
+    let Driven { summary, stopped, .. } = drive_with(exp, &mut swarm, &mut wire, &mut watch, hook, started, |_| {})?;
+    if let Some((server, mut live)) = serving {
+        live.finish(swarm.time(), stopped || wire.stop);
+        server.stop();
+        let (accepted, rejected, lost) = live.counters();
+        eprintln!(
+            "live view: {accepted} actions applied, {rejected} requests refused, {lost} frames a slow client lost"
+        );
+        if let Some(e) = live.write_error() {
+            eprintln!("error: writing the live session: {e}");
+        }
+    }
     let observer_frames_dropped = watch.dropped();
     let mut obs = watch.into_observer();
     let tick_loop = wire.loop_end.unwrap_or_else(Instant::now) - loop_start;

@@ -1,8 +1,9 @@
 //! `swarm-physics`: the physics process of one `swarm run`. Started by the
 //! supervisor, not by hand: `swarm-physics --prefix P --root DIR --parent PID
-//! --report FILE [--out DIR]`, with the run's secret (a line of hex) and the
-//! resolved experiment (JSON) on stdin.
-//! It prints `ready` once every service exists.
+//! --report FILE [--out DIR] [--serve ADDR]`, with the run's secret (a line
+//! of hex) and the resolved experiment (JSON) on stdin.
+//! It prints `ready` once every service exists; with `--serve`, the live
+//! page's URL first (`serve URL`).
 
 use std::io::Read;
 use std::process::ExitCode;
@@ -12,7 +13,7 @@ use swarm_transport::{Namespace, Secret, sys};
 
 fn parse() -> Result<PhysicsArgs, String> {
     let mut it = std::env::args().skip(1);
-    let (mut prefix, mut root, mut parent, mut report, mut out) = (None, None, None, None, None);
+    let (mut prefix, mut root, mut parent, mut report, mut out, mut serve) = (None, None, None, None, None, None);
     while let Some(flag) = it.next() {
         let value = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
@@ -21,6 +22,7 @@ fn parse() -> Result<PhysicsArgs, String> {
             "--parent" => parent = Some(value.parse().map_err(|_| "--parent takes a pid")?),
             "--report" => report = Some(value.into()),
             "--out" => out = Some(value.into()),
+            "--serve" => serve = Some(value.parse().map_err(|_| format!("--serve takes an address, got {value:?}"))?),
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -33,6 +35,7 @@ fn parse() -> Result<PhysicsArgs, String> {
         ),
         parent: parent.ok_or_else(|| need("--parent"))?,
         report: report.ok_or_else(|| need("--report"))?,
+        serve,
     })
 }
 

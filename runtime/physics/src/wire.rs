@@ -8,6 +8,8 @@ use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
 use std::collections::HashSet;
+use std::io::Write;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
@@ -15,6 +17,9 @@ use swarm_core::world::World;
 use swarm_experiment::config::{Experiment, Mode};
 use swarm_experiment::drive::{Executor, Mark};
 use swarm_experiment::driver::Processes;
+use swarm_formation::BinaryGrid;
+use swarm_formation::gray::GrayShape;
+use swarm_formation::spec::{drawn_path, rows_of};
 use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, Secret, SenseHeader, sys};
 
 /// A process fault the supervisor has not confirmed yet.
@@ -167,6 +172,11 @@ pub struct Wire<'a> {
     sample_every: u64,
     /// When the tick loop ended.
     pub loop_end: Option<Instant>,
+    /// Loop latency since a person watching last asked (`--serve` only).
+    pub recent: Option<Durations>,
+    /// Where shapes drawn during the run go for the robots (the folder of
+    /// their spec); None when some robots could not read it (other hosts).
+    pub shapes_dir: Option<PathBuf>,
 }
 
 impl<'a> Wire<'a> {
@@ -214,6 +224,8 @@ impl<'a> Wire<'a> {
             phases: Phases::default(),
             sample_every: exp.sample_every.max(1),
             loop_end: None,
+            recent: None,
+            shapes_dir: None,
         }
     }
 
@@ -397,6 +409,9 @@ impl<'a> Wire<'a> {
                 let looped = arrived.saturating_sub(self.sent_at[slot]);
                 self.latency.record_loop(slot, looped);
                 self.windows.record(looped);
+                if let Some(r) = &mut self.recent {
+                    r.record(looped);
+                }
                 *last = (*last).max(arrived);
                 if let Some(asked) = self.procs[slot].join_ns.take() {
                     self.joins.record(arrived.saturating_sub(asked));
@@ -599,10 +614,23 @@ impl Processes for Wire<'_> {
     fn emulated(&self) -> bool {
         false
     }
-    fn shapes(&mut self, _: &std::sync::Arc<Vec<swarm_formation::gray::GrayShape>>) -> bool {
-        // The robots' spec holds the config's shapes only (`swarm run`
-        // refuses a scenario with a drawn grid).
-        false
+    fn shapes(&mut self, shapes: &std::sync::Arc<Vec<GrayShape>>, drawn: &BinaryGrid) -> bool {
+        // Beside the robots' spec, before the sense that names it: a robot
+        // that meets a target it does not know reads it from there. Robots
+        // on other hosts have no such folder.
+        let Some(dir) = self.shapes_dir.as_deref() else { return false };
+        let path = drawn_path(dir, shapes.len() - 1);
+        let tmp = path.with_extension("new");
+        let mut text = rows_of(drawn).join("\n");
+        text.push('\n');
+        let written = swarm_transport::create_private(&tmp)
+            .and_then(|mut f| f.write_all(text.as_bytes()).map_err(|e| e.to_string()))
+            .and_then(|()| std::fs::rename(&tmp, &path).map_err(|e| e.to_string()));
+        if let Err(e) = written {
+            eprintln!("physics: cannot write the drawn shape for the robots: {}: {e}", path.display());
+            return false;
+        }
+        true
     }
 }
 
@@ -663,6 +691,10 @@ impl Executor for Wire<'_> {
 
     fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
         self.windows.per_event.get(stat).map(|d| d.stats())
+    }
+
+    fn recent_loop_us(&mut self) -> Option<HopStats> {
+        self.recent.as_mut().and_then(Durations::drain)
     }
 
     fn mark(&mut self, mark: Mark) {

@@ -50,6 +50,13 @@ pub trait Executor: Exchange + Processes {
     /// The loop has reached `mark` in this tick (physics times its phases
     /// with these; the in-process executor has no use for them).
     fn mark(&mut self, _mark: Mark) {}
+
+    /// The control loop's latency since the last call, for a person
+    /// watching (`--serve`): None where there is no loop to time (in
+    /// process) or nothing was recorded since.
+    fn recent_loop_us(&mut self) -> Option<HopStats> {
+        None
+    }
 }
 
 /// The moments of a tick outside the core's tick that an executor may time.
@@ -71,7 +78,7 @@ pub struct Driven {
     pub records: Vec<EventRecord>,
 }
 
-/// A person at the tick boundary (`swarm sim --serve`): the loop asks it for
+/// A person at the tick boundary (`swarm sim --serve`, `swarm run --serve`): the loop asks it for
 /// the events that take effect now, which go through the scenario's
 /// [`Driver`] like scripted ones, and shows it each tick's state. It may
 /// sleep on its own clock (pacing) but never waits for anyone else.
@@ -79,9 +86,19 @@ pub trait Hook {
     /// Before tick `tick` (at `time`): the events to fire now. The loop sets
     /// their `at` to `time`.
     fn boundary(&mut self, tick: u64, time: f64) -> Vec<Event>;
-    /// The tick's state, after the observer saw it; `live` is the observer's
-    /// figures (inline observer only).
-    fn shown(&mut self, seen: &Seen, live: Option<&Live>);
+    /// The tick's state, after the observer saw it.
+    fn shown(&mut self, shown: Shown<'_>);
+}
+
+/// What a [`Hook`] is shown after each tick.
+pub struct Shown<'a> {
+    pub seen: &'a Seen<'a>,
+    /// The observer's figures (inline observer only).
+    pub live: Option<&'a Live>,
+    /// Per slot: freezes in force (a frozen robot is not asked).
+    pub frozen: &'a [u32],
+    /// The executor's [`Executor::recent_loop_us`], asked only when wanted.
+    pub loop_us: &'a mut dyn FnMut() -> Option<HopStats>,
 }
 
 /// Runs `exp` from `swarm` (at tick 0) to its end: the scenario at each tick
@@ -170,7 +187,13 @@ pub fn drive_with<X: Executor>(
         };
         watch.observe(exp, &seen);
         if let Some(h) = hook.as_deref_mut() {
-            h.shown(&seen, watch.live().as_ref());
+            let live = watch.live();
+            h.shown(Shown {
+                seen: &seen,
+                live: live.as_ref(),
+                frozen: &swarm.frozen,
+                loop_us: &mut || exec.recent_loop_us(),
+            });
         }
         exec.mark(Mark::Observed);
         if let Some(d) = &mut driver {

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::World;
+use swarm_formation::BinaryGrid;
 use swarm_formation::gray::GrayShape;
 
 /// One line of the event history (`events.csv`).
@@ -152,7 +153,7 @@ fn drawn<P: Processes + ?Sized>(
     let mut shapes = known.as_ref().clone();
     shapes.push(GrayShape::new(&grid, exp.gray_levels));
     let shapes = Arc::new(shapes);
-    if !procs.shapes(&shapes) {
+    if !procs.shapes(&shapes, &grid) {
         return Err("ignored: this executor cannot tell its robots a drawn shape".into());
     }
     *known = shapes;
@@ -187,9 +188,10 @@ pub trait Processes {
     fn thawed(&mut self, slot: usize);
     /// Whether process faults are emulated (their detection is immediate).
     fn emulated(&self) -> bool;
-    /// Every robot is told `shapes` (a person drew a new one; the switch to
-    /// it follows). False if this executor cannot tell its robots.
-    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool;
+    /// Every robot is told `shapes` (a person drew a new one, the last,
+    /// from `drawn`; the switch to it follows). False if this executor
+    /// cannot tell its robots.
+    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>, drawn: &BinaryGrid) -> bool;
 }
 
 /// What a scenario acts on: the swarm (the world's side of every action,

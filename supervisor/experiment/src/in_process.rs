@@ -9,6 +9,7 @@ use crate::watch::Watch;
 use std::sync::Arc;
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
+use swarm_formation::BinaryGrid;
 use swarm_formation::Brain;
 use swarm_formation::gray::GrayShape;
 
@@ -68,7 +69,7 @@ impl Processes for Emulated<'_> {
     fn emulated(&self) -> bool {
         true
     }
-    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool {
+    fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>, _: &BinaryGrid) -> bool {
         self.shapes = shapes.clone();
         for b in self.exchange.brains.iter_mut().flatten() {
             b.learn_shapes(shapes.clone());

@@ -10,7 +10,9 @@
 //! | `GET /api/frames` | WebSocket: one JSON frame per 1/30 s of simulated time |
 //!
 //! Every `/api` route needs the token: `Authorization: Bearer TOKEN`, or
-//! `?token=TOKEN` (a browser's WebSocket cannot send headers).
+//! `?token=TOKEN` (a browser's WebSocket cannot send headers); a request a
+//! browser sends from another site's page (its `Origin` is not this server)
+//! gets 403 whatever it carries.
 
 use crate::state::{Queued, Shared};
 use axum::Router;
@@ -93,11 +95,32 @@ fn authorised(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> bool {
     bearer.or(query).is_some_and(same)
 }
 
+/// Whether a browser sent this from another site's page: its `Origin` is
+/// not this server as the request names it (`Host`). A page elsewhere can
+/// make a browser send requests here; the token stops it, and this refuses
+/// it before the token is even looked at.
+fn cross_site(headers: &HeaderMap) -> bool {
+    let Some(origin) = headers.get(header::ORIGIN) else { return false };
+    let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
+    match (origin.to_str(), host) {
+        (Ok(o), Some(h)) => o.strip_prefix("http://") != Some(h),
+        _ => true,
+    }
+}
+
+/// Refuses a cross-site request (403) or one without the token (401).
+fn admit(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> Option<Response> {
+    if cross_site(headers) {
+        return Some(refuse(sh, StatusCode::FORBIDDEN, "a request from another site's page is refused"));
+    }
+    (!authorised(sh, headers, uri)).then(|| refuse(sh, StatusCode::UNAUTHORIZED, NO_TOKEN))
+}
+
 const NO_TOKEN: &str = "this needs the run's token (the one in the URL swarm printed): Authorization: Bearer TOKEN";
 
 async fn state(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> Response {
-    if !authorised(&sh, &headers, &uri) {
-        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    if let Some(no) = admit(&sh, &headers, &uri) {
+        return no;
     }
     let status = sh.status().clone();
     let c = &sh.counters;
@@ -112,8 +135,8 @@ async fn state(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> R
 }
 
 async fn events(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> Response {
-    if !authorised(&sh, &headers, &uri) {
-        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    if let Some(no) = admit(&sh, &headers, &uri) {
+        return no;
     }
     let applied = sh.status().applied.clone();
     json(StatusCode::OK, serde_json::json!({ "applied": applied }).to_string())
@@ -125,8 +148,8 @@ async fn action(
     uri: Uri,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
-    if !authorised(&sh, &headers, &uri) {
-        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    if let Some(no) = admit(&sh, &headers, &uri) {
+        return no;
     }
     let body = match body {
         Ok(b) => b,
@@ -164,8 +187,8 @@ async fn action(
 }
 
 async fn frames(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri, ws: WebSocketUpgrade) -> Response {
-    if !authorised(&sh, &headers, &uri) {
-        return refuse(&sh, StatusCode::UNAUTHORIZED, NO_TOKEN);
+    if let Some(no) = admit(&sh, &headers, &uri) {
+        return no;
     }
     let rx = sh.frames.subscribe();
     ws.on_upgrade(move |socket| stream(socket, rx, sh))

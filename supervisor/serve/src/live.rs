@@ -9,7 +9,7 @@ use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Weak};
 use std::time::{Duration, Instant};
 use swarm_experiment::config::Experiment;
-use swarm_experiment::drive::Hook;
+use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::observer::Seen;
 use swarm_experiment::scenario::{Action, Event, Live as Figures, write};
 use swarm_formation::brain::decode;
@@ -20,6 +20,9 @@ pub const LIVE_SCENARIO: &str = "live-scenario.toml";
 
 /// Frames a second the page is sent, at most.
 const FPS: f64 = 30.0;
+
+/// The loop latency the page shows is over this much simulated time.
+const LATENCY_WINDOW_S: f64 = 1.0;
 
 /// The loop's [`Hook`] under `--serve`: paces the run, applies queued
 /// actions at the boundary, records them, publishes frames.
@@ -42,6 +45,10 @@ pub struct Live {
     shapes: Weak<Vec<GrayShape>>,
     stop: Option<Arc<AtomicBool>>,
     stopping: bool,
+    /// The control loop's latency over the last window (`swarm run`): p50,
+    /// p99 µs, and the robot-ticks it covers; when the window began.
+    loop_us: Option<[f64; 3]>,
+    window_from: f64,
 }
 
 /// One frame for the page.
@@ -50,8 +57,8 @@ struct Frame {
     tick: u64,
     time: f64,
     /// Per live robot: x, y, 1 if it is an inert body, its slot (the page
-    /// draws each slot's path).
-    robots: Vec<[f64; 4]>,
+    /// draws each slot's path), 1 if it is frozen.
+    robots: Vec<[f64; 5]>,
     /// The target shape placed at the mean interpretation.
     shape: Option<Placed>,
     shapes: usize,
@@ -60,6 +67,9 @@ struct Frame {
     reference: Option<[f64; 3]>,
     frames_lost: u64,
     rejected: u64,
+    /// `swarm run`: loop latency p50, p99 (µs) and robot-ticks over the
+    /// last [`LATENCY_WINDOW_S`] of simulated time.
+    loop_us: Option<[f64; 3]>,
 }
 
 #[derive(Serialize)]
@@ -89,6 +99,8 @@ impl Live {
             shapes: Weak::new(),
             stop: None,
             stopping: false,
+            loop_us: None,
+            window_from: 0.0,
         }
     }
 
@@ -96,6 +108,17 @@ impl Live {
     /// recorded `stop`, so the session's file replays to its end.
     pub fn stop_on(&mut self, flag: Arc<AtomicBool>) {
         self.stop = Some(flag);
+    }
+
+    /// The run has ended at `time`: a stop that did not come through the
+    /// page (the supervisor's, on a signal) is recorded too, so the session
+    /// replays to the same tick.
+    pub fn finish(&mut self, time: f64, stopped: bool) {
+        if stopped && !self.stopping {
+            self.stopping = true;
+            self.log.push(Event { at: Some(time), ..Event::new(Action::Stop) });
+            self.record();
+        }
     }
 
     /// The first error writing `live-scenario.toml`, if any.
@@ -130,7 +153,7 @@ impl Live {
         }
     }
 
-    fn frame(&self, seen: &Seen, live: Option<&Figures>) -> Frame {
+    fn frame(&self, seen: &Seen, live: Option<&Figures>, frozen: &[u32]) -> Frame {
         let w = seen.world;
         let (mut p, mut c, mut s, mut n) = ([0.0, 0.0], 0.0, 0.0, 0usize);
         let mut robots = Vec::with_capacity(w.len());
@@ -138,7 +161,8 @@ impl Live {
             if !w.alive[i] {
                 continue;
             }
-            robots.push([w.position[i][0], w.position[i][1], w.inert[i] as u8 as f64, i as f64]);
+            let still = frozen.get(i).is_some_and(|&f| f > 0) as u8 as f64;
+            robots.push([w.position[i][0], w.position[i][1], w.inert[i] as u8 as f64, i as f64, still]);
             if let (true, Some(b)) = (w.acts(i), &seen.broadcasts[i]) {
                 let it = decode(b);
                 (p[0], p[1], c, s, n) = (p[0] + it.p[0], p[1] + it.p[1], c + it.phi.cos(), s + it.phi.sin(), n + 1);
@@ -164,6 +188,7 @@ impl Live {
             reference: seen.reference.map(|r| [r.position[0], r.position[1], r.heading]),
             frames_lost: counters.frames_lost.load(Relaxed),
             rejected: counters.rejected.load(Relaxed),
+            loop_us: self.loop_us,
         }
     }
 }
@@ -201,6 +226,7 @@ impl Hook for Live {
             return due;
         }
         for e in &due {
+            self.stopping |= e.action == Action::Stop;
             self.log.push(Event { at: Some(time), ..e.clone() });
         }
         self.record();
@@ -208,7 +234,8 @@ impl Hook for Live {
         due
     }
 
-    fn shown(&mut self, seen: &Seen, live: Option<&Figures>) {
+    fn shown(&mut self, shown: Shown<'_>) {
+        let Shown { seen, live, frozen, loop_us } = shown;
         let known = self.shapes.upgrade().is_some_and(|s| Arc::ptr_eq(&s, seen.shapes));
         if !known {
             let cells: Vec<Cells> = seen.shapes.iter().map(cells).collect();
@@ -218,6 +245,10 @@ impl Hook for Live {
         if seen.last || seen.tick.is_multiple_of(self.sample_every) {
             self.coverage = live.map(|l| l.coverage);
         }
+        if seen.time - self.window_from >= LATENCY_WINDOW_S - 1e-9 {
+            self.window_from = seen.time;
+            self.loop_us = loop_us().map(|h| [h.p50, h.p99, h.count as f64]);
+        }
         {
             let mut st = self.shared.status();
             st.tick = seen.tick;
@@ -226,7 +257,7 @@ impl Hook for Live {
         if !(seen.tick.is_multiple_of(self.every) || seen.last) || self.shared.frames.receiver_count() == 0 {
             return;
         }
-        let json = serde_json::to_string(&self.frame(seen, live)).expect("a frame serialises");
+        let json = serde_json::to_string(&self.frame(seen, live, frozen)).expect("a frame serialises");
         // Never waits: a full queue drops the oldest frame for a lagging client.
         if self.shared.frames.send(Utf8Bytes::from(json)).is_ok() {
             self.shared.counters.frames_sent.fetch_add(1, Relaxed);

@@ -19,6 +19,7 @@ use signal_hook::consts::{SIGCONT, SIGKILL, SIGSTOP};
 use signal_hook::iterator::Signals;
 use std::collections::HashMap;
 use std::io::Write;
+use std::net::SocketAddr;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -167,7 +168,13 @@ fn fds_needed(max: usize) -> u64 {
 
 /// Runs an experiment with one process per robot, recording into the run
 /// directory `out` (made ready by the caller).
-pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> Result<RunSummary, RunError> {
+/// `serve`: the live page's address (`--serve`), checked by the caller.
+pub fn run(
+    exp: &Experiment,
+    out: Option<&Path>,
+    misbehave: &[Misbehaviour],
+    serve: Option<SocketAddr>,
+) -> Result<RunSummary, RunError> {
     for w in &exp.warnings {
         eprintln!("{w}");
     }
@@ -213,7 +220,7 @@ pub fn run(exp: &Experiment, out: Option<&Path>, misbehave: &[Misbehaviour]) -> 
     let secret = Secret::fresh().map_err(fail)?;
     let files = ns.files();
     let handle = signals.handle();
-    let run = Run { exp, out, ns: &ns, files: &files, binaries: &binaries, misbehave, secret };
+    let run = Run { exp, out, ns: &ns, files: &files, binaries: &binaries, misbehave, secret, serve };
     let result = run.supervise(signals);
     handle.close();
     ns.remove();
@@ -241,6 +248,7 @@ struct Run<'a> {
     misbehave: &'a [Misbehaviour],
     /// Handed to physics and (as each slot's token) to the robots.
     secret: Secret,
+    serve: Option<SocketAddr>,
 }
 
 impl Run<'_> {
@@ -314,11 +322,13 @@ impl Run<'_> {
             }
         }
         // Robots that join later come from a pool of started standby
-        // processes, so a join is not a process start.
-        let joins = exp
-            .scenario
-            .as_ref()
-            .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
+        // processes, so a join is not a process start (a person at the page
+        // may add some at any time).
+        let joins = self.serve.is_some()
+            || exp
+                .scenario
+                .as_ref()
+                .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
         robots.set_pool(if joins { POOL } else { 0 }, &exp.agents.quotas);
         robots.refill(&launcher, POOL);
         if signal.is_some() {
@@ -407,6 +417,9 @@ impl Run<'_> {
             .arg(self.files.join("physics.json"));
         if let Some(o) = self.out {
             cmd.arg("--out").arg(o);
+        }
+        if let Some(addr) = self.serve {
+            cmd.arg("--serve").arg(addr.to_string());
         }
         let wire = self.exp.to_wire().map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e)))?;
         let wire = format!("{}\n{wire}", self.secret.to_hex());

@@ -17,8 +17,19 @@ type Svc = ipc::Service;
 pub fn watch(tx: &mpsc::Sender<Event>, physics_stdout: std::process::ChildStdout, signals: Signals) {
     let t = tx.clone();
     std::thread::spawn(move || {
+        let mut out = std::io::BufReader::new(physics_stdout);
         let mut line = String::new();
-        let ok = std::io::BufReader::new(physics_stdout).read_line(&mut line).is_ok() && line.trim() == "ready";
+        // `serve URL` (the live page, with `--serve`) comes before `ready`.
+        let ok = loop {
+            line.clear();
+            match out.read_line(&mut line) {
+                Ok(n) if n > 0 => match line.trim().strip_prefix("serve ") {
+                    Some(url) => eprintln!("live view: {url}"),
+                    None => break line.trim() == "ready",
+                },
+                _ => break false,
+            }
+        };
         let _ = t.send(Event::PhysicsReady(ok));
     });
     let t = tx.clone();

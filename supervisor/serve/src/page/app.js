@@ -44,7 +44,8 @@ async function refresh() {
   const r = await api("/api/state");
   if (!r.ok) { say(r.status + ": " + r.data.error, true); return; }
   run = r.data.run;
-  $("config").textContent = run.config;
+  $("config").textContent = run.config.split("/").pop();
+  $("config").title = run.config;
   const log = $("log");
   log.innerHTML = "";
   for (const a of run.applied) {
@@ -82,10 +83,20 @@ function connect() {
     $("robots").textContent = f.robots.filter((r) => !r[2]).length;
     $("entering").textContent = f.entering === null ? "–" : (100 * f.entering).toFixed(1) + " %";
     $("coverage").textContent = f.coverage === null ? "–" : (100 * f.coverage).toFixed(1) + " %";
+    $("frozen").textContent = f.robots.filter((r) => r[4] && !r[2]).length;
+    if (f.loop_us) {
+      $("loop-box").style.visibility = "visible";
+      $("loop").textContent = fmtUs(f.loop_us[0]) + " / " + fmtUs(f.loop_us[1]);
+    }
     $("lost").textContent = f.frames_lost;
     $("rejected").textContent = f.rejected;
     if (shapesChanged || f.tick % 30 === 0 || applied === 0) refresh();
   };
+}
+
+// Microseconds for a person: µs below 10 ms, ms above.
+function fmtUs(us) {
+  return us < 10000 ? us.toFixed(0) + " µs" : (us / 1000).toFixed(1) + " ms";
 }
 
 // ---- the view ------------------------------------------------------------
@@ -153,9 +164,9 @@ function drawView() {
     }
   }
   const r = Math.max(2.5, scale().s * 0.05);
-  for (const [x, y, inert] of frame.robots) {
+  for (const [x, y, inert, , frozen] of frame.robots) {
     const [sx, sy] = toScreen([x, y]);
-    vctx.fillStyle = inert ? "#9ca3af" : "#1d2330";
+    vctx.fillStyle = inert ? "#9ca3af" : frozen ? "#0ea5e9" : "#1d2330";
     vctx.beginPath();
     vctx.arc(sx, sy, r, 0, 2 * Math.PI);
     vctx.fill();
