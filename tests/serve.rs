@@ -150,22 +150,24 @@ fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
     let actions = [
         r#"{"action": "kill", "count": 2}"#,
         "{\"action\": \"shape\", \"grid\": [\"###.\", \"####\", \".###\"]}",
-        r#"{"action": "freeze", "region": [-100, -100, 100, 100], "duration": 0.5}"#,
+        r#"{"action": "freeze", "region": [-100, -100, 100, 100], "duration": 1.5}"#,
         r#"{"action": "add", "count": 2}"#,
         r#"{"action": "link", "percent": 50, "drop": 0.3, "duration": 0.5}"#,
+        r#"{"action": "partition", "line": [0, -50, 0, 50], "duration": 0.4}"#,
+        r#"{"action": "reference", "trajectory": {"kind": "fixed", "position": [1.5, -0.5], "heading": 0.7}}"#,
     ];
     for (i, a) in actions.iter().enumerate() {
         let (status, _, answer) = http(&s.addr, "POST", "/api/action", t, a);
         assert_eq!(status, 202, "{a}: {answer}");
         s.wait_applied(i + 1);
     }
-    // Frozen robots are told apart on the page (the freeze lasts 0.5 s).
+    // Frozen robots are told apart on the page (the freeze lasts 1.5 s).
     let applied = s.wait_applied(actions.len());
     let frozen_at = applied[2]["time"].as_f64().unwrap();
     let mut seen_frozen = false;
     for _ in 0..400 {
         let f = served::next_frame(&mut ws);
-        if f["time"].as_f64().unwrap() > frozen_at + 0.45 {
+        if f["time"].as_f64().unwrap() > frozen_at + 1.4 {
             break;
         }
         seen_frozen |= f["robots"].as_array().unwrap().iter().any(|r| r[4] == 1.0);
