@@ -8,7 +8,7 @@ The supervisor starts every robot program the same way:
 it is wanted. The token never appears on argv.
 
 The process opens its node first, then waits for that line; opens
-`cmd/<slot>` (publisher) and `cmd/<slot>/wake` (notifier), then
+`cmd/<slot>` (publisher) and `cmd/wake` (notifier, every robot's), then
 `sense/<slot>` (subscriber, `SenseHeader` user header, a slice of
 `Neighbour`) and `sense/<slot>/wake` (listener); says READY with its pid
 and node id; then sleeps on its sense event, acts on the newest sense and
@@ -117,7 +117,7 @@ class Ports:
         self.me = me
         cmd = node.service_builder(svc(f"cmd/{me.slot}")).publish_subscribe(m.CmdMsg).open()
         self.publisher = cmd.publisher_builder().create()
-        wake = node.service_builder(svc(f"cmd/{me.slot}/wake")).event().open()
+        wake = node.service_builder(svc("cmd/wake")).event().open()
         self.notifier = wake.notifier_builder().create()
         sense = (
             node.service_builder(svc(f"sense/{me.slot}"))

@@ -195,7 +195,7 @@ impl Ports {
             .create()
             .map_err(dbg("publisher"))?;
         let notifier = node
-            .service_builder(&open(transport::cmd_wake(slot))?)
+            .service_builder(&open(transport::CMD_WAKE.to_string())?)
             .event()
             .open()
             .map_err(dbg("open command event"))?

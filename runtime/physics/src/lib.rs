@@ -191,12 +191,8 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ports::Svc>()
         .map_err(err("waitset"))?;
-    let mut cmd_guards = Vec::with_capacity(ports.cmd_wake.len());
-    for listener in &ports.cmd_wake {
-        cmd_guards.push(waitset.attach_notification(listener).map_err(err("attach"))?);
-    }
-    let wakes: ports::Wakes =
-        cmd_guards.iter().enumerate().map(|(slot, g)| (WaitSetAttachmentId::from_guard(g), slot)).collect();
+    let cmd_guard = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
+    let wakes: ports::Wakes = WaitSetAttachmentId::from_guard(&cmd_guard);
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     // Realtime ticks sleep on the control event and the clock alone: a
     // command only counts by its robot's own stamp, so waking for each one

@@ -33,8 +33,28 @@ fn wake_event(
         .map_err(err(what))
 }
 
-/// The waitset attachments of the command listeners, to their slots.
-pub type Wakes = std::collections::HashMap<WaitSetAttachmentId<Svc>, usize>;
+/// The one event every robot wakes its commands' reader on (physics, or a
+/// host's bridge), as that reader creates it for `max` robots: room for a
+/// restarted robot's notifier beside its old one's. A notify that finds it
+/// notified already costs no syscall, so robots answering while the reader
+/// has not yet looked add nothing; the reader then reads every command topic
+/// it still waits on (shared memory, no syscall each).
+pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, String> {
+    node.service_builder(&transport::service(transport::CMD_WAKE)?)
+        .event()
+        .max_notifiers(2 * max + 8)
+        .max_listeners(1)
+        .max_nodes(2 * max + 8)
+        .event_id_max_value(0)
+        .create()
+        .map_err(err("create command event"))?
+        .listener_builder()
+        .create()
+        .map_err(err("command listener"))
+}
+
+/// The waitset attachment of the command listener.
+pub type Wakes = WaitSetAttachmentId<Svc>;
 
 pub struct Ports {
     // Owns every port above.
@@ -43,8 +63,11 @@ pub struct Ports {
     wake: Vec<Notifier<Svc>>,
     /// Robot `slot`'s commands.
     cmd: Vec<Subscriber<Svc, CmdMsg, ()>>,
-    /// Robot `slot` wakes physics on `cmd_wake[slot]`.
-    pub cmd_wake: Vec<Listener<Svc>>,
+    /// Every robot wakes physics on this one event.
+    pub cmd_wake: Listener<Svc>,
+    /// Slots below this may hold commands (the world's size), swept when
+    /// `cmd_wake` fires.
+    pub in_use: std::cell::Cell<usize>,
     control: Subscriber<Svc, ControlMsg, ()>,
     pub control_wake: Listener<Svc>,
     request: Publisher<Svc, ProcRequest, ()>,
@@ -61,15 +84,14 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .map_err(err("physics node"))?;
     let mut sense = Vec::with_capacity(max);
     let mut wake = Vec::with_capacity(max);
-    let mut cmd_wake = Vec::with_capacity(max);
     let mut cmd = Vec::with_capacity(max);
     for slot in 0..max {
         let p = SlotPorts::create(&node, slot, max_neighbours)?;
         sense.push(p.sense);
         wake.push(p.wake);
-        cmd_wake.push(p.cmd_wake);
         cmd.push(p.cmd);
     }
+    let cmd_wake = command_event(&node, max)?;
     let control_svc = node
         .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
         .publish_subscribe::<ControlMsg>()
@@ -103,6 +125,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
         cmd,
         cmd_wake,
+        in_use: std::cell::Cell::new(max),
         control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
         control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
         _node: node,
@@ -111,13 +134,13 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     })
 }
 
-/// One robot's four services, as their creator (physics, or a host's
+/// One robot's three services, as their creator (physics, or a host's
 /// bridge for the robots it runs) makes them: the robot's sense topic and
-/// wake-up, its command topic and wake-up.
+/// wake-up, its command topic (the wake-up for commands is everybody's one
+/// [`command_event`]).
 pub struct SlotPorts {
     pub sense: Publisher<Svc, [Neighbour], SenseHeader>,
     pub wake: Notifier<Svc>,
-    pub cmd_wake: Listener<Svc>,
     pub cmd: Subscriber<Svc, CmdMsg, ()>,
 }
 
@@ -149,8 +172,6 @@ impl SlotPorts {
             .map_err(err("sense publisher"))?;
         let ev = wake_event(node, &transport::sense_wake(slot), "create sense event")?;
         let wake = ev.notifier_builder().create().map_err(err("sense notifier"))?;
-        let ev = wake_event(node, &transport::cmd_wake(slot), "create command event")?;
-        let cmd_wake = ev.listener_builder().create().map_err(err("command listener"))?;
         let svc = node
             .service_builder(&transport::service(&transport::cmd_topic(slot))?)
             .publish_subscribe::<CmdMsg>()
@@ -165,7 +186,7 @@ impl SlotPorts {
             .create()
             .map_err(err("create command topic"))?;
         let cmd = svc.subscriber_builder().create().map_err(err("command subscriber"))?;
-        Ok(SlotPorts { sense, wake, cmd_wake, cmd })
+        Ok(SlotPorts { sense, wake, cmd })
     }
 
     /// Sends the robot its sense: the header, and the `count` neighbour
@@ -226,9 +247,6 @@ pub struct Inbox {
     pub stop: bool,
     /// Control messages of a kind physics does not know (dropped).
     pub unknown: u64,
-    /// The command listeners that fired in the last wait (a buffer kept
-    /// across ticks).
-    fired: Vec<usize>,
 }
 
 impl Ports {
@@ -250,31 +268,26 @@ impl Ports {
         wakes: &Wakes,
         timeout: Duration,
         inbox: &mut Inbox,
-        sweep: bool,
+        read: Option<&dyn Fn(usize) -> bool>,
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
-        let Inbox { fired, commands, .. } = inbox;
-        fired.clear();
+        let Inbox { commands, .. } = inbox;
+        let mut fired = false;
         waitset
             .wait_and_process_once_with_timeout(
                 |id| {
-                    if let Some(&slot) = wakes.get(&id) {
-                        fired.push(slot);
-                    }
+                    fired |= id == *wakes;
                     CallbackProgression::Continue
                 },
                 timeout,
             )
             .map_err(err("wait"))?;
-        for &slot in fired.iter() {
-            self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
-            self.receive(slot, commands)?;
-        }
-        if sweep && fired.is_empty() {
-            for slot in 0..self.cmd.len() {
-                if self.receive(slot, commands)? > 0 {
-                    self.cmd_wake[slot].try_wait(|_| {}).map_err(err("command listener"))?;
-                }
+        if let Some(wanted) = read {
+            if fired {
+                self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
+            }
+            for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
+                self.receive(slot, commands)?;
             }
         }
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;

@@ -341,6 +341,7 @@ impl<'a> Wire<'a> {
     /// (SIGINT) ends the wait early.
     pub fn wait_ready(&mut self, world: &mut World) -> Result<Vec<usize>, String> {
         let by = Instant::now() + self.ready_timeout;
+        self.ports.in_use.set(world.len());
         loop {
             let missing = self.waiting(world);
             let now = Instant::now();
@@ -348,7 +349,7 @@ impl<'a> Wire<'a> {
                 self.stop |= self.inbox.stop;
                 return Ok(missing);
             }
-            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox, true)?;
+            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox, Some(&|_| true))?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -527,6 +528,7 @@ impl Wire<'_> {
         last: &mut u64,
     ) -> Result<(), String> {
         let mut drained = false;
+        self.ports.in_use.set(world.len());
         loop {
             let now = sys::monotonic_ns();
             let done = self.pending == 0 || now >= deadline;
@@ -534,7 +536,9 @@ impl Wire<'_> {
                 return Ok(());
             }
             let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
-            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, true)?;
+            // The robots that answered this tick have nothing more to say.
+            let wanted = |s: usize| replies.get(s).is_none_or(|r| !matches!(r, Reply::Answered(_)));
+            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, Some(&wanted))?;
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);
@@ -569,7 +573,7 @@ impl Wire<'_> {
                     break;
                 }
                 let timeout = Duration::from_nanos(at.saturating_sub(now));
-                self.ports.pump(self.control_only, self.wakes, timeout, &mut self.inbox, false)?;
+                self.ports.pump(self.control_only, self.wakes, timeout, &mut self.inbox, None)?;
                 self.admin(world, Some(replies));
                 self.stop |= self.inbox.stop;
                 waited = true;
@@ -677,7 +681,7 @@ impl Executor for Wire<'_> {
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
-            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, true)?;
+            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, Some(&|_| true))?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

@@ -92,12 +92,13 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         .create()
         .map_err(err("publisher"))?;
     let notifier = node
-        .service_builder(&transport::service(&transport::cmd_wake(me.slot))?)
+        .service_builder(&transport::service(transport::CMD_WAKE)?)
         .event()
         .open()
         .map_err(err("open command event"))
         .and_then(|ev| ev.notifier_builder().create().map_err(err("notifier")));
-    // An impostor goes on without (the slot's one notifier is the robot's).
+    // An impostor goes on without, if it cannot have one (the event holds a
+    // notifier per robot and restart).
     let notifier = match (notifier, args.misbehave) {
         (Ok(n), _) => Some(n),
         (Err(_), Some(Misbehave::Forge(_))) => None,

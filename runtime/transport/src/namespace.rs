@@ -286,11 +286,10 @@ pub fn cmd_topic(slot: usize) -> String {
     format!("cmd/{slot}")
 }
 
-/// Robot `slot` wakes physics here (one per slot: a dead robot's notifier is
-/// then cleaned up among two nodes, not among every robot's).
-pub fn cmd_wake(slot: usize) -> String {
-    format!("cmd/{slot}/wake")
-}
+/// Every robot wakes physics on this one event: a notify finds it already
+/// notified (no syscall) while physics has not yet looked, and physics waits
+/// on one listener, not one per robot.
+pub const CMD_WAKE: &str = "cmd/wake";
 
 pub const CONTROL_TOPIC: &str = "control";
 pub const CONTROL_WAKE: &str = "control/wake";

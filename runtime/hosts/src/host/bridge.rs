@@ -71,7 +71,8 @@ struct Slot {
 /// doorbell of its mailbox (apart from the bridge, which they wake).
 pub struct Wakers {
     bell: sys::Doorbell,
-    cmd_wake: HashMap<usize, Listener<Svc>>,
+    /// Every robot of the run here wakes the bridge on this one event.
+    cmd_wake: Listener<Svc>,
     /// When the next delayed command is due.
     timer: sys::Timer,
 }
@@ -132,7 +133,8 @@ impl Bridge {
             .create::<Svc>()
             .map_err(dbg("host node"))?;
         let mut slots = HashMap::new();
-        let mut wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake: HashMap::new(), timer: sys::Timer::new()? };
+        let cmd_wake = swarm_physics::ports::command_event(&node, args.offer.grants.len())?;
+        let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
         for g in &args.offer.grants {
             let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours)?;
             let cmd_out = args
@@ -142,8 +144,7 @@ impl Bridge {
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
                 .map_err(err("command publisher"))?;
-            let SlotPorts { sense, wake, cmd_wake, cmd } = ports;
-            wakers.cmd_wake.insert(g.slot, cmd_wake);
+            let SlotPorts { sense, wake, cmd } = ports;
             let slot = Slot { sense, wake, cmd, token: g.token, robot: None, pending: None, sensed_ns: 0, cmd_out };
             slots.insert(g.slot, slot);
         }
@@ -259,36 +260,20 @@ impl Bridge {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(dbg("waitset"))?;
-        let mut guards = Vec::new();
-        let mut wakes = HashMap::new();
-        for (&slot, l) in &w.cmd_wake {
-            let g = waitset.attach_notification(l).map_err(dbg("attach"))?;
-            wakes.insert(WaitSetAttachmentId::from_guard(&g), slot);
-            guards.push(g);
-        }
+        let _cmds = waitset.attach_notification(&w.cmd_wake).map_err(dbg("attach"))?;
         let _bell = waitset.attach_notification(&w.bell).map_err(dbg("attach"))?;
         let _timer = waitset.attach_notification(&w.timer).map_err(dbg("attach"))?;
-        let mut fired = Vec::new();
         let mut events = Vec::new();
+        let mut slots: Vec<usize> = self.slots.keys().copied().collect();
+        slots.sort_unstable();
         loop {
-            fired.clear();
             waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        if let Some(&slot) = wakes.get(&id) {
-                            fired.push(slot);
-                        }
-                        CallbackProgression::Continue
-                    },
-                    Duration::from_millis(200),
-                )
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
                 .map_err(dbg("wait"))?;
-            // A timeout: every slot (a wake-up iceoryx2 lost).
-            let all: Vec<usize> = if fired.is_empty() { self.slots.keys().copied().collect() } else { fired.clone() };
-            for slot in all {
-                if let Some(l) = w.cmd_wake.get(&slot) {
-                    l.try_wait(|_| {}).map_err(dbg("command listener"))?;
-                }
+            // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
+            // robot's command topic: a few of them, shared memory each.
+            w.cmd_wake.try_wait(|_| {}).map_err(dbg("command listener"))?;
+            for &slot in &slots {
                 self.commands(slot)?;
             }
             w.bell.clear();
