@@ -16,12 +16,19 @@ use common::{repo, stderr, swarm};
 struct Host {
     child: Child,
     endpoint: String,
-    runtime: tempfile::TempDir,
+    /// Its runtime root (`None` once handed to the daemon that replaced it).
+    runtime: Option<tempfile::TempDir>,
+    /// Daemons this one replaced in the same runtime root: what they left
+    /// is this one's to sweep, and this guard's to remove.
+    earlier: Vec<u32>,
 }
 
 impl Host {
     fn start(port: u16, key: &Path, extra: &[&str]) -> Host {
-        let runtime = tempfile::tempdir().unwrap();
+        Host::start_in(port, key, extra, tempfile::tempdir().unwrap(), Vec::new())
+    }
+
+    fn start_in(port: u16, key: &Path, extra: &[&str], runtime: tempfile::TempDir, earlier: Vec<u32>) -> Host {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let mut child = swarm()
             .args(["host", "--listen", &endpoint, "--key"])
@@ -36,23 +43,38 @@ impl Host {
         let mut line = String::new();
         std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
         assert!(line.starts_with("listening on"), "swarm host said {line:?}");
-        Host { child, endpoint, runtime }
+        Host { child, endpoint, runtime: Some(runtime), earlier }
+    }
+
+    /// A new daemon in place of this one, which has died: the same port and
+    /// runtime root.
+    fn restart(mut self, key: &Path) -> Host {
+        let port = self.endpoint.rsplit(':').next().and_then(|p| p.parse().ok()).unwrap();
+        let mut earlier = std::mem::take(&mut self.earlier);
+        earlier.push(self.pid());
+        let runtime = self.runtime.take().unwrap();
+        drop(self);
+        Host::start_in(port, key, &[], runtime, earlier)
     }
 
     fn pid(&self) -> u32 {
         self.child.id()
     }
 
-    /// What the daemon's runs left: namespaces in its runtime root and
-    /// shared-memory objects its pid names.
+    /// What this daemon's runs (and those of the daemons it replaced) left:
+    /// namespaces in its runtime root and shared-memory objects their pids
+    /// name.
     fn leftovers(&self) -> Vec<String> {
+        let Some(runtime) = &self.runtime else { return Vec::new() };
         let mut out = Vec::new();
-        let tag = format!("sw{}x", self.pid());
-        for dir in [Path::new("/dev/shm"), &self.runtime.path().join("iox")] {
-            for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(&tag) {
-                    out.push(format!("{}/{name}", dir.display()));
+        for pid in self.earlier.iter().copied().chain([self.pid()]) {
+            let tag = format!("sw{pid}x");
+            for dir in [Path::new("/dev/shm"), &runtime.path().join("iox")] {
+                for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    if name.starts_with(&tag) {
+                        out.push(format!("{}/{name}", dir.display()));
+                    }
                 }
             }
         }
@@ -80,15 +102,16 @@ impl Drop for Host {
 
 const SIGKILL: i32 = 9;
 
-/// Pids whose process group is `pgid`.
+/// Pids whose process group is `pgid`, but for the dead (zombies: this
+/// machine's init reaps the orphans of a killed daemon within seconds).
 fn group_members(pgid: u32) -> Vec<u32> {
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
         let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
         let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
         // Fields after the command's closing parenthesis: state ppid pgrp.
-        let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-        if rest.split_whitespace().nth(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
+        let rest: Vec<&str> = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("").split_whitespace().collect();
+        if rest.first() != Some(&"Z") && rest.get(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
             out.push(pid);
         }
     }
@@ -256,4 +279,143 @@ fn issue_14_a_killed_host_loses_its_robots_and_the_run_goes_on() {
     assert_eq!(v["hosts"][0]["processes_alive_at_end"], 0);
     assert!(a.leftovers().is_empty(), "{:?}", a.leftovers());
     assert_eq!(b.robots(), 0, "a dead host's robots die with it");
+}
+
+/// The triangle on this machine and `hosts` (in `[runtime]`, so that
+/// `swarm sim` places its robots the same way to emulate host faults),
+/// with `extra` lines of `[runtime]`.
+fn triangle_on(dir: &Path, hosts: &[&Host], key: &Path, extra: &str) -> String {
+    let text = std::fs::read_to_string(triangle(dir)).unwrap();
+    let list: Vec<String> = hosts.iter().map(|h| format!("{:?}", h.endpoint)).collect();
+    let text = format!("{text}hosts = [{}]\nhost_key = {:?}\n{extra}\n", list.join(", "), key.display().to_string());
+    let path = dir.join("triangle-hosts.toml");
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// `swarm run` and then `swarm sim` of `cfg` with scenario `sc` for
+/// `seconds`, each with `--json` and a run directory of its own.
+fn run_and_sim(dir: &Path, cfg: &str, sc: &str, seconds: &str) -> (serde_json::Value, serde_json::Value) {
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, sc).unwrap();
+    let go = |cmd: &str| {
+        let out = dir.join(cmd);
+        let (sc, out) = (scenario.to_str().unwrap(), out.to_str().unwrap());
+        let o = run_in(dir, &[cmd, cfg, "--duration", seconds, "--json", "--quiet", "--scenario", sc, "--out", out]);
+        assert!(o.status.success(), "{cmd}: {}", stderr(&o));
+        json(&o)
+    };
+    (go("run"), go("sim"))
+}
+
+/// Issue 14: a scenario `host` event with a bad key, a fault it does not
+/// know, no duration, or a host the run does not have exits 2 with the
+/// file, line and column, before anything starts (no host is contacted).
+#[test]
+fn issue_14_bad_host_events_exit_2_with_their_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let (cfg, k) = (cfg.to_str().unwrap(), key.to_str().unwrap());
+    let sc = dir.path().join("s.toml");
+    let event = |keys: &str| format!("[[event]]\nat = 0.5\naction = \"host\"\n{keys}\n");
+    let cases = [
+        (event("host = 1\nfault = \"partition\"\nduration = 1.0"), false, "s.toml:4:8:", "this run has no hosts"),
+        (event("host = 2\nfault = \"kill\""), true, "s.toml:4:8:", "host 2: this run has 1 host(s)"),
+        (event("host = 0\nfault = \"kill\""), true, "s.toml:4:8:", "this machine is not one"),
+        (event("host = 1\nfault = \"reboot\""), true, "s.toml:5:9:", "unknown variant `reboot`"),
+        (
+            event("host = 1\nfault = \"partition\""),
+            true,
+            "s.toml:3:10:",
+            "a host `partition` needs a positive `duration`",
+        ),
+        (event("host = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = -5"), true, "s.toml:7:12:", "`delay_ms` is in"),
+        (event("host = 1\nfault = \"kill\"\ncount = 3"), true, "s.toml:6:", "does not belong to a `host` event"),
+    ];
+    for (text, with_host, place, what) in cases {
+        std::fs::write(&sc, &text).unwrap();
+        let mut args = vec!["run", cfg, "--scenario", sc.to_str().unwrap()];
+        if with_host {
+            // Nobody listens there: the scenario is refused before any host is asked.
+            args.extend(["--hosts", "tcp/127.0.0.1:17489", "--host-key", k]);
+        }
+        let o = run_in(dir.path(), &args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{text}: {err}");
+        assert!(err.contains(place) && err.contains(what), "{text}: expected {place:?} and {what:?} in {err}");
+        assert!(!err.contains("panicked") && !err.contains("cannot reach"), "{err}");
+    }
+}
+
+/// Issue 14's "a scenario `host` partition heals": in lockstep, host 2's
+/// link is cut for 40 ticks (its robots are asked, the host drops their
+/// senses: 40 misses each, their last commands held), then its robots
+/// answer again; host 1's commands are held 30 ms for 20 ticks, which
+/// lockstep waits for. The run ends with `swarm sim`'s checksum (sim does
+/// not ask a cut robot and holds its command alike); nothing is left.
+#[test]
+fn issue_14_a_scenario_host_partition_heals_as_in_swarm_sim() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let (a, b) = (Host::start(17481, &key, &[]), Host::start(17482, &key, &[]));
+    let cfg = triangle_on(dir.path(), &[&a, &b], &key, "");
+    let sc = "[[event]]\nat = 0.2\naction = \"host\"\nhost = 1\nfault = \"delay\"\ndelay_ms = 30\nduration = 0.2\n\
+              [[event]]\nat = 0.3\naction = \"host\"\nhost = 2\nfault = \"partition\"\nduration = 0.4\n";
+    let (run, sim) = run_and_sim(dir.path(), &cfg, sc, "1");
+    assert_eq!(run["checksum"], sim["checksum"], "a healed partition in lockstep is swarm sim's");
+    assert_eq!(run["deadline_misses"], 10 * 40, "host 2's 10 robots missed the 40 cut ticks, no one else any");
+    let h = &run["hosts"];
+    assert_eq!(h[1]["network_us"]["count"], 10 * 60, "host 2's robots answered every tick but the cut ones");
+    assert_eq!(h[0]["network_us"]["count"], 11 * 100);
+    assert!(h[0]["network_us"]["p90"].as_f64().unwrap() >= 30_000.0, "the delay is on host 1's hop: {}", h[0]);
+    let ev = run["events"].as_array().unwrap();
+    for e in ev {
+        eprintln!("{} in force {:.1} ms after physics asked", e["action"], e["detection_s"].as_f64().unwrap() * 1e3);
+    }
+    assert_eq!((run["robots_lost"].as_u64(), run["processes_alive_at_end"].as_u64()), (Some(0), Some(0)));
+    assert_eq!(run["shm_objects_left"], 0);
+    let csv = std::fs::read_to_string(dir.path().join("run/events.csv")).unwrap();
+    assert!(csv.contains("host_start,10,host 2: partition,ok"), "{csv}");
+    assert_eq!(csv.matches("host_end").count(), 2, "{csv}");
+    assert_eq!(csv, std::fs::read_to_string(dir.path().join("sim/events.csv")).unwrap());
+    for host in [&a, &b] {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0);
+    }
+}
+
+/// Issue 14: a scenario `host` kill SIGKILLs the daemon and its robots;
+/// its robots leave the world at that tick (as a `kill` does, so lockstep
+/// stays `swarm sim`'s) and the relays learn it from the robots' liveliness
+/// (the event's `detection_s`). Robots added later that the placement gives
+/// the dead host run on this machine; the run completes, nothing is left
+/// but what the dead daemon held, which its next start sweeps.
+#[test]
+fn issue_14_a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let (a, b) = (Host::start(17483, &key, &[]), Host::start(17484, &key, &[]));
+    let cfg = triangle_on(dir.path(), &[&a, &b], &key, "max_robots = 36");
+    // Slots 32, 33, 34 go to host 2 (dead: here instead), here, host 1.
+    let sc = "[[event]]\nat = 0.3\naction = \"host\"\nhost = 2\nfault = \"kill\"\n\
+              [[event]]\nat = 0.5\naction = \"add\"\ncount = 3\nplace = \"edge\"\n";
+    let (run, sim) = run_and_sim(dir.path(), &cfg, sc, "1");
+    assert_eq!(run["checksum"], sim["checksum"]);
+    assert_eq!((run["robots_killed"].as_u64(), run["robots_added"].as_u64()), (Some(10), Some(3)));
+    assert_eq!((run["robots_lost"].as_u64(), run["deadline_misses"].as_u64()), (Some(0), Some(0)));
+    let h = &run["hosts"];
+    assert_eq!(h[1]["processes_spawned"], serde_json::Value::Null, "the killed host never answered the end");
+    assert_eq!(h[0]["processes_spawned"], 12, "host 1 took slot 34 too");
+    assert_eq!(h[1]["robots_lost"], 10, "each of its relays learnt it");
+    let detected = run["events"][0]["detection_s"].as_f64().unwrap();
+    eprintln!("host kill: all its 10 robots known gone {:.1} ms after the kill went out", detected * 1e3);
+    assert!(detected > 0.0);
+    assert_eq!((run["processes_alive_at_end"].as_u64(), run["shm_objects_left"].as_u64()), (Some(0), Some(0)));
+    assert!(a.leftovers().is_empty(), "{:?}", a.leftovers());
+    assert_eq!(b.robots(), 0, "its robots died with it");
+    let csv = std::fs::read_to_string(dir.path().join("run/events.csv")).unwrap();
+    assert!(csv.contains("host_start,10,host 2: kill,ok"), "{csv}");
+    // A daemon started again in its place sweeps what the killed one held.
+    let b = b.restart(&key);
+    assert!(b.leftovers().is_empty(), "{:?}", b.leftovers());
 }

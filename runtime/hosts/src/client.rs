@@ -1,29 +1,17 @@
 //! The supervisor's side: where each robot goes, the run offered to every
 //! host before any robot starts, the run's end told to each, and its faults.
 //!
-//! Placement: slot `s` goes to place `s mod (1 + H)` of this machine
-//! followed by the `H` hosts in the order given: this machine is included,
-//! so three places split 32 robots 11/11/10, and a robot a scenario adds
-//! goes by the same rule.
+//! Placement ([`place`], from the experiment): slot `s` goes to place
+//! `s mod (1 + H)` of this machine followed by the `H` hosts in the order
+//! given: this machine is included, so three places split 32 robots
+//! 11/11/10, and a robot a scenario adds goes by the same rule.
 
 use crate::err;
 use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody};
 use std::time::Duration;
+pub use swarm_experiment::config::{place, slots_of};
 use swarm_transport::Secret;
 use zenoh::Wait;
-
-/// Where robot `slot` runs: `None` here, `Some(k)` on host `k`.
-pub fn place(slot: usize, hosts: usize) -> Option<usize> {
-    match slot % (1 + hosts) {
-        0 => None,
-        k => Some(k - 1),
-    }
-}
-
-/// Slots `0..n` that go to host `k`.
-pub fn slots_of(k: usize, hosts: usize, n: usize) -> Vec<usize> {
-    (0..n).filter(|&s| place(s, hosts) == Some(k)).collect()
-}
 
 /// What the run tells each host.
 pub struct Plan<'a> {

@@ -280,7 +280,9 @@ impl Ports {
         self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
             match ControlKind::try_from(s.payload().kind) {
-                Ok(ControlKind::Gone | ControlKind::Frozen) => inbox.control.push(*s.payload()),
+                Ok(ControlKind::Gone | ControlKind::Frozen | ControlKind::HostFault) => {
+                    inbox.control.push(*s.payload())
+                }
                 Ok(ControlKind::Stop) => inbox.stop = true,
                 Err(_) => inbox.unknown += 1,
             }

@@ -7,15 +7,17 @@ use super::ports::{Inbox, Ports, Received, Svc, Wakes};
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
-use std::collections::HashSet;
+use std::collections::{HashSet, VecDeque};
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
 use swarm_core::world::World;
-use swarm_experiment::config::{Experiment, Mode};
+use swarm_experiment::config::{Experiment, Mode, place};
 use swarm_experiment::drive::{Executor, Mark};
-use swarm_experiment::driver::Processes;
-use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, Secret, SenseHeader, sys};
+use swarm_experiment::driver::{HostChange, Processes};
+use swarm_transport::{
+    CmdKind, ControlKind, ControlMsg, HostFaultKind, ProcRequest, RequestKind, Secret, SenseHeader, sys,
+};
 
 /// A process fault the supervisor has not confirmed yet.
 #[derive(Clone, Copy, Debug)]
@@ -27,6 +29,23 @@ struct Unconfirmed {
     /// A freeze (confirmed by FROZEN), else a kill, removal or restart
     /// (confirmed by GONE).
     freeze: bool,
+}
+
+/// A scenario's host fault the supervisor has not carried out yet (each
+/// host's are carried out in order).
+#[derive(Clone, Copy, Debug)]
+struct HostAsk {
+    /// The event's entry in the driver's stats (a fault's start).
+    stat: Option<usize>,
+    asked_ns: u64,
+    /// Lockstep waits for it before the next tick (a cut, heal or delay:
+    /// the link must be as the scenario says when the senses go out).
+    wait: bool,
+}
+
+/// [`Wire::awaited`], of the fields it reads.
+fn awaited(mode: Mode, cut: &[bool], slot: usize) -> bool {
+    mode != Mode::Lockstep || !place(slot, cut.len()).is_some_and(|k| cut[k])
 }
 
 /// The realtime schedule: tick k is due at `wall0 + k·dt` (CLOCK_MONOTONIC
@@ -141,6 +160,10 @@ pub struct Wire<'a> {
     early_read_ns: u64,
     ready_timeout: Duration,
     procs: Vec<Proc>,
+    /// Per host of the run: the faults asked and not yet carried out, and
+    /// whether its link is cut.
+    host_asks: Vec<VecDeque<HostAsk>>,
+    cut: Vec<bool>,
     requests: Vec<ProcRequest>,
     stops: Vec<usize>,
     detected: Vec<(usize, f64)>,
@@ -194,6 +217,8 @@ impl<'a> Wire<'a> {
             early_read_ns: early_read_ns(exp.dt),
             ready_timeout: Duration::from_secs_f64(rt.ready_timeout),
             procs: vec![Proc::default(); exp.robots],
+            host_asks: vec![VecDeque::new(); exp.hosts.endpoints.len()],
+            cut: vec![false; exp.hosts.endpoints.len()],
             requests: Vec::new(),
             stops: Vec::new(),
             detected: Vec::new(),
@@ -228,6 +253,28 @@ impl<'a> Wire<'a> {
 
     fn ask_with(&mut self, kind: RequestKind, slot: usize, r: ProcRequest) {
         self.requests.push(ProcRequest { kind: kind.into(), slot: slot as u32, sent_ns: sys::monotonic_ns(), ..r });
+    }
+
+    /// Whether this tick waits for `slot`'s answer: lockstep does not wait
+    /// for a robot of a host the scenario has cut. Its sense still goes out
+    /// and the host drops it, so its ticks are deadline misses and it holds
+    /// its last command, as `swarm sim` has it.
+    fn awaited(&self, slot: usize) -> bool {
+        awaited(self.mode, &self.cut, slot)
+    }
+
+    /// Host faults lockstep waits for before the next tick.
+    fn host_waiting(&self) -> bool {
+        self.host_asks.iter().flatten().any(|a| a.wait)
+    }
+
+    /// The supervisor has carried out the next fault asked of host `msg.slot`.
+    fn host_done(&mut self, msg: &ControlMsg) {
+        let Some(ask) = self.host_asks.get_mut(msg.slot as usize).and_then(VecDeque::pop_front) else { return };
+        // A kill's detection is its robots' (their relays end).
+        if let Some(stat) = ask.stat.filter(|_| ask.wait) {
+            self.detected.push((stat, msg.seen_ns.saturating_sub(ask.asked_ns) as f64 / 1e9));
+        }
     }
 
     /// The scenario takes `slot`'s process down.
@@ -287,13 +334,15 @@ impl<'a> Wire<'a> {
             match ControlKind::try_from(g.kind) {
                 Ok(ControlKind::Gone) => {
                     self.tally.lost += self.gone(&g, world) as u64;
+                    let awaited = self.awaited(g.slot as usize);
                     if let Some(r) = replies.as_deref_mut().and_then(|r| r.get_mut(g.slot as usize))
                         && r.pending()
                     {
                         *r = Reply::Gone;
-                        self.pending -= 1;
+                        self.pending -= awaited as usize;
                     }
                 }
+                Ok(ControlKind::HostFault) => self.host_done(&g),
                 Ok(ControlKind::Frozen) => {
                     let Some(p) = self.procs.get_mut(g.slot as usize) else { continue };
                     if let Some(k) = p.unconfirmed.iter().position(|f| f.freeze) {
@@ -324,16 +373,24 @@ impl<'a> Wire<'a> {
         }
     }
 
-    /// Waits until every starting robot has said ready (or is gone), at most
-    /// the ready timeout. Returns the robots that did not make it; a stop
-    /// (SIGINT) ends the wait early.
+    /// Waits until every starting robot has said ready (or is gone) and
+    /// every host fault lockstep waits for is carried out, at most the ready
+    /// timeout. Returns the robots that did not make it; a stop (SIGINT)
+    /// ends the wait early.
     pub fn wait_ready(&mut self, world: &mut World) -> Result<Vec<usize>, String> {
         let by = Instant::now() + self.ready_timeout;
         loop {
             let missing = self.waiting(world);
             let now = Instant::now();
-            if missing.is_empty() || now >= by || self.inbox.stop {
+            if (missing.is_empty() && !self.host_waiting()) || now >= by || self.inbox.stop {
                 self.stop |= self.inbox.stop;
+                if self.host_waiting() && now >= by {
+                    eprintln!(
+                        "a scenario's host fault was not carried out within {} s: the run goes on",
+                        self.ready_timeout.as_secs_f64()
+                    );
+                    self.host_asks.iter_mut().flatten().for_each(|a| a.wait = false);
+                }
                 return Ok(missing);
             }
             self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox, true)?;
@@ -402,7 +459,8 @@ impl<'a> Wire<'a> {
                     self.joins.record(arrived.saturating_sub(asked));
                 }
                 *reply = Reply::Answered(c.command);
-                self.pending -= 1;
+                // A cut robot's answer leaked through: taken, never awaited.
+                self.pending -= awaited(self.mode, &self.cut, slot) as usize;
                 if self.pending == 0 {
                     self.latency.record(Hop::Tick, *last - self.t0);
                 }
@@ -466,7 +524,7 @@ impl Exchange for Wire<'_> {
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
         self.ports.send(slot, SenseHeader::tick(sense, now, wake), n.len(), |k| n.get(k))?;
-        self.pending += 1;
+        self.pending += self.awaited(slot) as usize;
         Ok(())
     }
 
@@ -489,7 +547,8 @@ impl Exchange for Wire<'_> {
             self.latency.record(Hop::Tick, sys::monotonic_ns() - self.t0);
             let sample = (tick + 1).is_multiple_of(self.sample_every);
             for (slot, r) in replies.iter().enumerate() {
-                if r.pending() {
+                // A cut host's robots miss by the scenario, not the deadline.
+                if r.pending() && self.awaited(slot) {
                     self.phases.missed(slot, sample);
                 }
             }
@@ -604,6 +663,34 @@ impl Processes for Wire<'_> {
         // refuses a scenario with a drawn grid).
         false
     }
+    fn host(&mut self, k: usize, change: HostChange, stat: Option<usize>) {
+        let (fault, ms) = match change {
+            HostChange::Kill(slots) => {
+                for slot in slots {
+                    match stat {
+                        Some(stat) => self.down(slot, stat),
+                        None => self.procs[slot].expected_exit = true,
+                    }
+                }
+                (HostFaultKind::Kill, 0)
+            }
+            HostChange::Cut => (HostFaultKind::Cut, 0),
+            HostChange::Heal => (HostFaultKind::Heal, 0),
+            HostChange::Delay(ms) => (HostFaultKind::Delay, ms),
+        };
+        if let Some(c) = self.cut.get_mut(k) {
+            match fault {
+                HostFaultKind::Cut => *c = true,
+                HostFaultKind::Heal => *c = false,
+                HostFaultKind::Kill | HostFaultKind::Delay => {}
+            }
+        }
+        let wait = fault != HostFaultKind::Kill;
+        if let Some(q) = self.host_asks.get_mut(k) {
+            q.push_back(HostAsk { stat, asked_ns: sys::monotonic_ns(), wait });
+        }
+        self.ask_with(RequestKind::Host, k, ProcRequest { fault: fault.into(), ms, ..Default::default() });
+    }
 }
 
 impl Executor for Wire<'_> {
@@ -620,8 +707,9 @@ impl Executor for Wire<'_> {
         }
         self.flush()?;
         // Lockstep: a new or restarted robot acts from this very tick, as in
-        // `swarm sim`. Realtime: it acts once it is up.
-        if stopping || self.mode != Mode::Lockstep || self.waiting(&swarm.world).is_empty() {
+        // `swarm sim`, and a host's link is as the scenario says. Realtime:
+        // a robot acts once it is up, a link changes when it does.
+        if stopping || self.mode != Mode::Lockstep || (self.waiting(&swarm.world).is_empty() && !self.host_waiting()) {
             return Ok(false);
         }
         let missing = self.wait_ready(&mut swarm.world)?;

@@ -80,6 +80,9 @@ wire_enum! {
         Stop = 2,
         /// A freeze was applied (the SIGSTOP went out at `seen_ns`).
         Frozen = 3,
+        /// A scenario's host fault on host `slot` has been carried out (or
+        /// failed, which the supervisor says on stderr): seen at `seen_ns`.
+        HostFault = 4,
     }
 }
 
@@ -94,6 +97,22 @@ wire_enum! {
         /// An admitted robot's iceoryx2 node (`pid`, `node`): the supervisor
         /// cleans it alone once the process has been reaped.
         Node = 6,
+        /// A scenario's `host` event: `slot` is the host (0 = the first
+        /// given), `fault` what it does ([`HostFaultKind`]), `ms` a delay's.
+        Host = 7,
+    }
+}
+
+wire_enum! {
+    /// [`ProcRequest::fault`]: what a scenario's `host` event does.
+    HostFaultKind {
+        /// SIGKILL of the host's daemon and its robots.
+        Kill = 1,
+        /// Its link drops until a [`HostFaultKind::Heal`].
+        Cut = 2,
+        Heal = 3,
+        /// Its commands leave it `ms` late (0: on time again).
+        Delay = 4,
     }
 }
 
@@ -227,6 +246,9 @@ pub struct ProcRequest {
     pub sent_ns: u64,
     /// [`RequestKind::Node`]: the robot process and its node's id.
     pub pid: u32,
+    /// [`RequestKind::Host`]: a [`HostFaultKind`], and a delay's ms.
+    pub fault: u32,
+    pub ms: u32,
     pub node: u128,
 }
 
@@ -245,7 +267,7 @@ mod tests {
     fn wire_kinds_round_trip_and_unknown_ones_are_named() {
         let kinds =
             [RequestKind::Spawn, RequestKind::Kill, RequestKind::Freeze, RequestKind::Thaw, RequestKind::Restart];
-        for k in kinds.into_iter().chain([RequestKind::Node]) {
+        for k in kinds.into_iter().chain([RequestKind::Node, RequestKind::Host]) {
             assert_eq!(RequestKind::try_from(u32::from(k)), Ok(k));
         }
         assert_eq!(CmdKind::try_from(2), Ok(CmdKind::Ready));

@@ -21,7 +21,7 @@ pub mod agents;
 mod behaviour;
 mod init;
 mod runtime;
-pub use runtime::{Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint};
+pub use runtime::{Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, slots_of};
 use runtime::{RuntimeSection, check_hosts, check_runtime};
 
 #[derive(Deserialize, Debug, Clone)]
@@ -630,10 +630,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         (None, None) => None,
     };
     let scenario = match &scenario_path {
-        Some(p) => Some(crate::scenario::load(
-            p,
-            &crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len() },
-        )?),
+        Some(p) => {
+            let bounds = crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len() };
+            let sc = crate::scenario::load(p, &bounds)?;
+            sc.check_hosts(p, hosts.endpoints.len())?;
+            Some(sc)
+        }
         None => None,
     };
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());

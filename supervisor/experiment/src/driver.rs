@@ -2,8 +2,8 @@
 //! applies them, the world's side at once and the process side through the
 //! executor's [`Processes`].
 
-use crate::config::{Experiment, InitialHeading};
-use crate::scenario::{Action, Engine, Live, Place, Scenario};
+use crate::config::{Experiment, InitialHeading, place};
+use crate::scenario::{Action, Engine, Event, HostFault, Live, Place, Scenario};
 use crate::trajectory::parse_trajectory;
 use std::sync::Arc;
 use swarm_core::rng::Rng;
@@ -167,6 +167,20 @@ fn fresh_heading(exp: &Experiment, rng: &mut Rng) -> f64 {
     }
 }
 
+/// What a scenario's `host` event changes on one of the run's hosts.
+#[derive(Clone, Debug, PartialEq)]
+pub enum HostChange {
+    /// The host is killed with the robots it ran (these slots, out of the
+    /// world already).
+    Kill(Vec<usize>),
+    /// Its link drops: senses and commands are lost both ways.
+    Cut,
+    /// Its link is back.
+    Heal,
+    /// Its robots' commands leave it this many ms late (0: on time again).
+    Delay(u32),
+}
+
 /// The process side of a scenario's actions: emulated by the in-process
 /// executor, real under `swarm run` (physics asks the supervisor to spawn,
 /// SIGKILL, SIGSTOP, SIGCONT). The world's side is the [`Stage`]'s, the same
@@ -190,6 +204,115 @@ pub trait Processes {
     /// Every robot is told `shapes` (a person drew a new one; the switch to
     /// it follows). False if this executor cannot tell its robots.
     fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool;
+    /// A `host` event changes host `k` of the run (0 = the first given;
+    /// robots are placed by [`place`]). `stat` is the event's entry when it
+    /// starts, `None` when it ends.
+    fn host(&mut self, k: usize, change: HostChange, stat: Option<usize>);
+}
+
+/// One of the run's hosts as the scenario has left it.
+#[derive(Clone, Debug, Default)]
+struct HostState {
+    killed: bool,
+    /// Partitions in force (they nest: the link is back when the last ends).
+    cuts: u32,
+    /// Delays in force, by firing: (tag, ms). The longest applies.
+    delays: Vec<(usize, u32)>,
+}
+
+impl HostState {
+    fn delay(&self) -> u32 {
+        self.delays.iter().map(|d| d.1).max().unwrap_or(0)
+    }
+}
+
+/// What a `host` event did when it fired: its robots, how it is shown.
+struct HostFired {
+    targets: usize,
+    selection: String,
+    outcome: String,
+    killed: usize,
+}
+
+/// Fires `host` event `e` (firing `tag`, stats entry `stat`) on the hosts
+/// as the scenario has left them. A kill takes the host's robots out of the
+/// world at once, as `kill` does; a partition or delay is the executor's.
+fn host_fires<P: Processes + ?Sized>(
+    hosts: &mut [HostState],
+    stage: &mut Stage<P>,
+    e: &Event,
+    tag: usize,
+    stat: usize,
+) -> HostFired {
+    let (h, fault) = (e.host.unwrap_or(0), e.fault.unwrap_or(HostFault::Kill));
+    let selection = match fault {
+        HostFault::Delay => format!("host {h}: delay {} ms", e.delay_ms.unwrap_or(0)),
+        f => format!("host {h}: {}", f.name()),
+    };
+    let mut fired = HostFired { targets: 0, selection, outcome: "ok".into(), killed: 0 };
+    let n = hosts.len();
+    let Some(k) = e.host_index().filter(|&k| k < n) else {
+        // Only a live event can get here (a file's are checked against the run).
+        fired.outcome = format!("ignored: the run has no host {h}");
+        return fired;
+    };
+    let state = &mut hosts[k];
+    if state.killed {
+        fired.outcome = format!("ignored: host {h} was killed");
+        return fired;
+    }
+    let world = &stage.swarm.world;
+    let slots: Vec<usize> = (0..world.len()).filter(|&s| world.acts(s) && place(s, n) == Some(k)).collect();
+    fired.targets = slots.len();
+    match fault {
+        HostFault::Kill => {
+            for &s in &slots {
+                stage.swarm.remove(s);
+            }
+            state.killed = true;
+            fired.killed = slots.len();
+            stage.procs.host(k, HostChange::Kill(slots), Some(stat));
+        }
+        HostFault::Partition => {
+            state.cuts += 1;
+            if state.cuts == 1 {
+                stage.procs.host(k, HostChange::Cut, Some(stat));
+            }
+        }
+        HostFault::Delay => {
+            let before = state.delay();
+            state.delays.push((tag, e.delay_ms.unwrap_or(0).clamp(0, u32::MAX as i64) as u32));
+            if state.delay() != before {
+                stage.procs.host(k, HostChange::Delay(state.delay()), Some(stat));
+            }
+        }
+    }
+    fired
+}
+
+/// A `host` partition or delay (firing `tag`) ends.
+fn host_ends<P: Processes + ?Sized>(hosts: &mut [HostState], stage: &mut Stage<P>, e: &Event, tag: usize) {
+    let Some(k) = e.host_index().filter(|&k| k < hosts.len()) else { return };
+    let state = &mut hosts[k];
+    if state.killed {
+        return;
+    }
+    match e.fault {
+        Some(HostFault::Partition) if state.cuts > 0 => {
+            state.cuts -= 1;
+            if state.cuts == 0 {
+                stage.procs.host(k, HostChange::Heal, None);
+            }
+        }
+        Some(HostFault::Delay) => {
+            let before = state.delay();
+            state.delays.retain(|d| d.0 != tag);
+            if state.delay() != before {
+                stage.procs.host(k, HostChange::Delay(state.delay()), None);
+            }
+        }
+        _ => {}
+    }
 }
 
 /// What a scenario acts on: the swarm (the world's side of every action,
@@ -253,6 +376,9 @@ pub struct Driver {
     pub added: u64,
     pub killed: u64,
     stopped: bool,
+    /// The run's hosts (`swarm run --hosts`, or `[runtime] hosts`, which
+    /// `swarm sim` places robots by to emulate their faults).
+    hosts: Vec<HostState>,
 }
 
 impl Driver {
@@ -267,6 +393,7 @@ impl Driver {
             added: 0,
             killed: 0,
             stopped: false,
+            hosts: vec![HostState::default(); exp.hosts.endpoints.len()],
         }
     }
 
@@ -312,6 +439,7 @@ impl Driver {
                     }
                 }
                 Action::Link | Action::Noise | Action::Partition => stage.swarm.faults.clear(end.tag),
+                Action::Host => host_ends(&mut self.hosts, stage, &self.engine.scenario.events[end.event], end.tag),
                 _ => {}
             }
             self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
@@ -324,7 +452,7 @@ impl Driver {
             // (two kills of the same robot, a kill and a restart).
             f.slots.retain(|&s| stage.world().acts(s));
             let e = &self.engine.scenario.events[f.event];
-            let selection = if e.action.selects() {
+            let mut selection = if e.action.selects() {
                 format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()
             } else {
                 String::new()
@@ -419,13 +547,19 @@ impl Driver {
                     None => {}
                 },
                 Action::Stop => self.stopped = true,
+                Action::Host => {
+                    let fired = host_fires(&mut self.hosts, stage, e, f.tag, stat);
+                    (targets, selection, outcome) = (fired.targets, fired.selection, fired.outcome);
+                    self.killed += fired.killed as u64;
+                }
             }
             if f.slots.is_empty() && e.action.selects() {
                 outcome = "selected nothing".into();
             }
             let name = e.name.clone();
             self.record(t, "start", f.action, targets, selection, outcome);
-            let process = matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart);
+            let process =
+                matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Host);
             self.stats.push(EventStats {
                 event: f.event,
                 name,
@@ -470,9 +604,14 @@ mod driver_tests {
     use swarm_core::tick::{InProcess, Swarm};
 
     fn experiment(robots: usize, seconds: f64, scenario: &str) -> Experiment {
+        experiment_on(robots, seconds, scenario, "")
+    }
+
+    /// [`experiment`] with `runtime` lines added (hosts).
+    fn experiment_on(robots: usize, seconds: f64, scenario: &str, runtime: &str) -> Experiment {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
         let src = format!(
-            "[run]\nrobots = {robots}\nduration = {seconds}\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n",
+            "[run]\nrobots = {robots}\nduration = {seconds}\n[formation]\nshape = \"../shapes/triangle.txt\"\n[runtime]\nmax_robots = {}\n{runtime}\n",
             robots + 4
         );
         let mut exp = parse_config(&dir, &src, &Overrides::default()).unwrap();
@@ -483,13 +622,16 @@ mod driver_tests {
 
     /// Runs `scenario` on the in-process executor through the run loop.
     fn drive(scenario: &str, robots: usize, seconds: f64) -> (Driven, Swarm) {
-        let exp = experiment(robots, seconds, scenario);
-        let Initial { mut swarm, headings, shape_at } = initial_swarm(&exp);
-        let brains = headings.iter().map(|&h| brain(&exp, shape_at, h)).collect();
-        let mut exec = Emulated::new(InProcess::new(brains), &exp, shape_at);
-        let mut watch = Watch::inline(Observer::new(&exp));
+        drive_exp(&experiment(robots, seconds, scenario))
+    }
+
+    fn drive_exp(exp: &Experiment) -> (Driven, Swarm) {
+        let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
+        let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
+        let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
+        let mut watch = Watch::inline(Observer::new(exp));
         let started = std::time::Instant::now();
-        let Ok(driven) = run(&exp, &mut swarm, &mut exec, &mut watch, started, |_| {});
+        let Ok(driven) = run(exp, &mut swarm, &mut exec, &mut watch, started, |_| {});
         (driven, swarm)
     }
 
@@ -514,6 +656,38 @@ mod driver_tests {
         let kill = d.summary.events.iter().find(|s| s.action == "kill").unwrap();
         assert_eq!(kill.detection_s, Some(0.0));
         assert!(kill.worst_entering <= 1.0);
+    }
+
+    /// Issue 14: `swarm sim` emulates host faults by the placement (slot s
+    /// on place s mod 2 with one host: the odd slots are host 1's).
+    #[test]
+    fn host_faults_act_on_the_robots_placed_there() {
+        let hosts = "hosts = [\"tcp/127.0.0.1:7447\"]\nhost_key = \"host.key\"";
+        let cut = "[[event]]\nat = 0.2\naction = \"host\"\nhost = 1\nfault = \"partition\"\nduration = 0.3\n";
+        let rest = "[[event]]\nat = 1.0\naction = \"host\"\nhost = 1\nfault = \"kill\"\n\
+                    [[event]]\nat = 1.2\naction = \"add\"\ncount = 2\n\
+                    [[event]]\nat = 1.5\naction = \"host\"\nhost = 1\nfault = \"partition\"\nduration = 0.2\n";
+        let (d, sim) = drive_exp(&experiment_on(8, 2.0, &format!("{cut}{rest}"), hosts));
+        assert_eq!(sim.world.live_count(), 6, "host 1's 4 robots killed, 2 added");
+        assert!((1..8).step_by(2).all(|s| !sim.world.alive[s]) && (0..8).step_by(2).all(|s| sim.world.alive[s]));
+        assert_eq!(d.summary.robots_killed, 4);
+        assert_eq!(sim.counters.deadline_misses, 0, "a cut robot is not asked");
+        let rows: Vec<(&str, usize, &str, &str)> =
+            d.records.iter().map(|r| (r.phase, r.targets, r.selection.as_str(), r.outcome.as_str())).collect();
+        assert_eq!(
+            rows,
+            [
+                ("start", 4, "host 1: partition", "ok"),
+                ("end", 0, "", "ended"),
+                ("start", 4, "host 1: kill", "ok"),
+                ("start", 2, "", "ok"),
+                ("start", 0, "host 1: partition", "ignored: host 1 was killed"),
+                ("end", 0, "", "ended"),
+            ]
+        );
+        // The cut held host 1's robots still for 0.3 s: another run.
+        let (_, uncut) = drive_exp(&experiment_on(8, 2.0, rest, hosts));
+        assert_ne!(swarm_core::tick::checksum(&sim.world), swarm_core::tick::checksum(&uncut.world));
     }
 
     #[test]

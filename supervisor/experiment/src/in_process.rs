@@ -1,8 +1,9 @@
 //! The in-process executor: every brain in one process (`swarm sim`).
 
 use crate::config::Experiment;
+use crate::config::place;
 use crate::drive::{Driven, Executor, Hook, drive_with};
-use crate::driver::Processes;
+use crate::driver::{HostChange, Processes};
 use crate::observer::{Observer, Outcome, Recorder};
 use crate::start::{Initial, brain, brain_knowing, initial_swarm};
 use crate::watch::Watch;
@@ -14,7 +15,10 @@ use swarm_formation::gray::GrayShape;
 
 /// The in-process executor: [`InProcess`] brains (of the run's law), process faults emulated
 /// (a frozen robot is not asked, a killed one leaves the world, a restarted
-/// one gets a fresh brain).
+/// one gets a fresh brain), and host faults by the robots' placement: a
+/// killed host's robots leave the world, a cut one's are not asked (they
+/// hold their last command) until its link is back, a delay changes nothing
+/// (lockstep waits for a late command; see the README).
 pub struct Emulated<'a> {
     pub exchange: InProcess<Brain>,
     pub exp: &'a Experiment,
@@ -22,11 +26,14 @@ pub struct Emulated<'a> {
     pub shape_at: Option<[f64; 2]>,
     /// The shapes every brain knows (the config's, and any drawn since).
     shapes: Arc<Vec<GrayShape>>,
+    /// Per host of the run (`[runtime] hosts`): whether a scenario has cut
+    /// its link.
+    cut: Vec<bool>,
 }
 
 impl<'a> Emulated<'a> {
     pub fn new(exchange: InProcess<Brain>, exp: &'a Experiment, shape_at: Option<[f64; 2]>) -> Emulated<'a> {
-        Emulated { exchange, exp, shape_at, shapes: exp.shapes.clone() }
+        Emulated { exchange, exp, shape_at, shapes: exp.shapes.clone(), cut: vec![false; exp.hosts.endpoints.len()] }
     }
 
     fn fresh(&self, heading: f64) -> Brain {
@@ -37,7 +44,7 @@ impl<'a> Emulated<'a> {
 impl Exchange for Emulated<'_> {
     type Error = std::convert::Infallible;
     fn reachable(&self, slot: usize) -> bool {
-        self.exchange.reachable(slot)
+        self.exchange.reachable(slot) && !place(slot, self.cut.len()).is_some_and(|k| self.cut[k])
     }
     fn begin(&mut self, tick: u64, slots: usize) -> Result<(), Self::Error> {
         self.exchange.begin(tick, slots)
@@ -67,6 +74,14 @@ impl Processes for Emulated<'_> {
     fn thawed(&mut self, _: usize) {}
     fn emulated(&self) -> bool {
         true
+    }
+    fn host(&mut self, k: usize, change: HostChange, _: Option<usize>) {
+        match change {
+            HostChange::Kill(slots) => slots.into_iter().for_each(|s| self.exchange.drop_brain(s)),
+            HostChange::Cut => self.cut[k] = true,
+            HostChange::Heal => self.cut[k] = false,
+            HostChange::Delay(_) => {}
+        }
     }
     fn shapes(&mut self, shapes: &Arc<Vec<GrayShape>>) -> bool {
         self.shapes = shapes.clone();

@@ -1,19 +1,23 @@
 //! A run's robots on other hosts, from the supervisor's side: the run is
 //! offered to every host before physics or any robot starts (a host that
 //! cannot be reached or refuses is bad input, exit 2), a remote robot's
-//! process here is its relay, and at the end each host's account is
-//! collected for `--json`'s `hosts`.
+//! process here is its relay, a scenario's `host` events are carried out
+//! on a thread per host, and at the end each host's account is collected
+//! for `--json`'s `hosts`.
 
+use super::threads::Event;
 use super::{RunError, fail};
 use serde::{Deserialize, Serialize};
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, mpsc};
 use std::time::Duration;
 use swarm_core::latency::{Durations, HopStats};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::error::InputError;
 use swarm_hosts::client::{self, Links, Plan};
 use swarm_hosts::relay::RelayFigures;
-use swarm_transport::Secret;
+use swarm_transport::{HostFaultKind, Secret};
 
 /// What `--json` says of one host.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -41,16 +45,78 @@ pub struct HostFigures {
 
 /// The hosts of a run being supervised.
 pub struct HostRun {
-    pub links: Links,
+    pub links: Arc<Links>,
     pub run: String,
     pub relay: PathBuf,
     pub endpoints: Vec<String>,
+    /// Per host: a scenario has killed it. It takes no more robots: those
+    /// placed there run here.
+    killed: Vec<Cell<bool>>,
 }
 
 impl HostRun {
     /// The host robot `slot` runs on, if not here.
     pub fn host_of(&self, slot: usize) -> Option<&str> {
-        client::place(slot, self.endpoints.len()).map(|k| self.endpoints[k].as_str())
+        client::place(slot, self.endpoints.len()).filter(|&k| !self.killed[k].get()).map(|k| self.endpoints[k].as_str())
+    }
+
+    /// Whether robot `slot` runs on host `k` (as placed, not redirected).
+    pub fn placed_on(&self, slot: usize, k: usize) -> bool {
+        client::place(slot, self.endpoints.len()) == Some(k)
+    }
+
+    pub fn killed(&self, k: usize) {
+        if let Some(c) = self.killed.get(k) {
+            c.set(true);
+        }
+    }
+}
+
+/// The host daemon's words for a scenario's host fault (a cut lasts until
+/// its heal: the host's own limit, an hour, is only a backstop).
+pub fn fault_words(kind: HostFaultKind, ms: u32) -> String {
+    match kind {
+        HostFaultKind::Kill => "kill".into(),
+        HostFaultKind::Cut => "partition 3600000".into(),
+        HostFaultKind::Heal => "partition 0".into(),
+        HostFaultKind::Delay => format!("delay {ms}"),
+    }
+}
+
+/// Carries out a run's scenario host faults, a thread per host: a query to
+/// a host that is dying can take seconds, and must hold up neither the
+/// supervisor's loop nor another host's faults. Each host's are carried out
+/// in the order asked; each one done is an [`Event::HostFaulted`].
+pub struct FaultWorkers {
+    to: Vec<mpsc::Sender<String>>,
+}
+
+impl FaultWorkers {
+    pub fn start(h: &HostRun, events: &mpsc::Sender<Event>) -> FaultWorkers {
+        let to = (0..h.endpoints.len())
+            .map(|k| {
+                let (tx, rx) = mpsc::channel::<String>();
+                let (links, events) = (h.links.clone(), events.clone());
+                let spawned = std::thread::Builder::new().name(format!("host-fault-{k}")).spawn(move || {
+                    for what in rx {
+                        let error = links.fault(k, &what).err();
+                        if events.send(Event::HostFaulted { host: k, error }).is_err() {
+                            break;
+                        }
+                    }
+                });
+                if let Err(e) = spawned {
+                    eprintln!("host {k}: no thread for its faults: {e}");
+                }
+                tx
+            })
+            .collect();
+        FaultWorkers { to }
+    }
+
+    /// Asks host `k` to carry out `what`; false if it cannot be asked.
+    pub fn send(&self, k: usize, what: String) -> bool {
+        self.to.get(k).is_some_and(|t| t.send(what).is_ok())
     }
 }
 
@@ -75,7 +141,8 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
         .map_err(|e| RunError::Input(InputError::new(Some(&exp.config_path), e.to_string())))?;
-    Ok(Some(HostRun { links, run, relay, endpoints: hosts.endpoints.clone() }))
+    let killed = hosts.endpoints.iter().map(|_| Cell::new(false)).collect();
+    Ok(Some(HostRun { links: Arc::new(links), run, relay, endpoints: hosts.endpoints.clone(), killed }))
 }
 
 /// Ends the run on every host and gathers each one's figures (with its

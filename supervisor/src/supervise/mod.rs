@@ -38,7 +38,9 @@ use swarm_experiment::scenario::Action;
 use swarm_experiment::start::{robot_params, start};
 use swarm_formation::spec::RobotSpec;
 use swarm_physics::PhysicsReport;
-use swarm_transport::{self as transport, ControlKind, ControlMsg, Namespace, ProcRequest, RequestKind, Secret, sys};
+use swarm_transport::{
+    self as transport, ControlKind, ControlMsg, HostFaultKind, Namespace, ProcRequest, RequestKind, Secret, sys,
+};
 use threads::{Dead, Event, Leftover};
 
 type Svc = ipc::Service;
@@ -337,7 +339,8 @@ impl Run<'_> {
                 .map_err(|e| fail(format!("cleaner thread: {e}")))?;
             (clean_tx, thread)
         };
-        let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx);
+        let faults = remote.as_ref().map(|h| hosts::FaultWorkers::start(h, &tx));
+        let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx, faults);
         serving.serve(&rx);
         signal = signal.or(serving.signal);
         // The helper threads end before the namespace goes: a scan must not
@@ -520,6 +523,8 @@ struct Serving<'a> {
     node_scans: usize,
     ended: Vec<Ended>,
     clean_tx: mpsc::Sender<Vec<Dead>>,
+    /// `--hosts`: carries out the scenario's `host` events.
+    faults: Option<hosts::FaultWorkers>,
 }
 
 impl<'a> Serving<'a> {
@@ -529,6 +534,7 @@ impl<'a> Serving<'a> {
         robots: Robots,
         stop_sent: bool,
         clean_tx: mpsc::Sender<Vec<Dead>>,
+        faults: Option<hosts::FaultWorkers>,
     ) -> Serving<'a> {
         Serving {
             control,
@@ -545,6 +551,7 @@ impl<'a> Serving<'a> {
             node_scans: 0,
             ended: Vec::new(),
             clean_tx,
+            faults,
         }
     }
 
@@ -627,6 +634,12 @@ impl<'a> Serving<'a> {
             }
             Event::RequestsFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
             Event::PhysicsReady(_) => {}
+            Event::HostFaulted { host, error } => {
+                if let Some(e) = error {
+                    eprintln!("a scenario's fault of host {} was not carried out: {e}", host + 1);
+                }
+                self.control.tell(ControlMsg::new(ControlKind::HostFault, host, sys::monotonic_ns(), None));
+            }
         }
     }
 
@@ -667,6 +680,7 @@ impl<'a> Serving<'a> {
                     }
                 }
             }
+            RequestKind::Host => self.host_fault(r),
             RequestKind::Freeze | RequestKind::Thaw => {
                 if let Some(&pid) = self.robots.pid_of.get(&slot) {
                     let freeze = kind == RequestKind::Freeze;
@@ -676,6 +690,32 @@ impl<'a> Serving<'a> {
                     }
                 }
             }
+        }
+    }
+
+    /// A scenario's `host` event (`r.slot` names the host), carried out by
+    /// that host's fault thread. A kill first marks the host's relays as
+    /// killed now (their ends are its robots' detection), and sends the
+    /// robots placed there from now on to this machine.
+    fn host_fault(&mut self, r: ProcRequest) {
+        let k = r.slot as usize;
+        let (Ok(kind), Some(h), Some(faults)) = (HostFaultKind::try_from(r.fault), self.launcher.hosts, &self.faults)
+        else {
+            let error = Some(format!("physics asked for a fault this run cannot carry out ({})", r.fault));
+            self.on(Event::HostFaulted { host: k, error });
+            return;
+        };
+        if kind == HostFaultKind::Kill {
+            h.killed(k);
+            let now = sys::monotonic_ns();
+            for (&slot, &pid) in &self.robots.pid_of {
+                if h.placed_on(slot, k) {
+                    self.killed_at.insert(pid, now);
+                }
+            }
+        }
+        if !faults.send(k, hosts::fault_words(kind, r.ms)) {
+            self.on(Event::HostFaulted { host: k, error: Some("its fault thread has ended".into()) });
         }
     }
 

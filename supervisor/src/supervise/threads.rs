@@ -49,6 +49,12 @@ pub enum Event {
     Cleaned(Cleaned),
     RequestsFailed(String),
     Signal(i32),
+    /// A scenario's fault of host `host` was carried out, or `error` says
+    /// why not.
+    HostFaulted {
+        host: usize,
+        error: Option<String>,
+    },
 }
 
 /// What one clean-up did.

@@ -134,6 +134,23 @@ pub struct Hosts {
     pub key: Option<PathBuf>,
 }
 
+/// Where robot `slot` runs among this machine and `hosts` others: `None`
+/// here, `Some(k)` on host `k` (0 = the first given). Slot `s` goes to place
+/// `s mod (1 + hosts)` of this machine followed by the hosts in order, so
+/// three places split 32 robots 11/11/10, and a robot a scenario adds goes
+/// by the same rule.
+pub fn place(slot: usize, hosts: usize) -> Option<usize> {
+    match slot % (1 + hosts) {
+        0 => None,
+        k => Some(k - 1),
+    }
+}
+
+/// Slots `0..n` that go to host `k`.
+pub fn slots_of(k: usize, hosts: usize, n: usize) -> Vec<usize> {
+    (0..n).filter(|&s| place(s, hosts) == Some(k)).collect()
+}
+
 /// `[runtime] hosts` and `host_key` (the command line's `--hosts` and
 /// `--host-key` replace them). The key file is resolved relative to the
 /// config; with hosts it is required.

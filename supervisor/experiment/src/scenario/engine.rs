@@ -143,7 +143,7 @@ impl Engine {
                 _ => 1,
             };
             let slots = if e.action.selects() { self.select(&e, asked, positions) } else { Vec::new() };
-            let until = e.duration.filter(|_| e.action.lasts()).map(|d| t + d.max(dt));
+            let until = e.duration.filter(|_| e.lasts()).map(|d| t + d.max(dt));
             let tag = self.firings;
             self.firings += 1;
             if let Some(end) = until {

@@ -20,7 +20,9 @@
 //! Triggers: `at` (simulated seconds), `when` (a live metric held for a while),
 //! `after` (another event plus a delay). `every` + `times` repeat an event.
 //! Actions: add, kill, remove, freeze, restart, link, noise, partition, shape
-//! (`shape = 1`, or a drawn `grid = ["##.", ".##"]`), reference, stop.
+//! (`shape = 1`, or a drawn `grid = ["##.", ".##"]`), reference, stop, and
+//! `host` (`host = 1`, `fault = "kill"`, `"partition"` or `"delay"` with
+//! `duration` and, for a delay, `delay_ms`): a fault of one of the run's hosts.
 //! [`write`] turns events back into a file (the live session's record).
 
 use crate::error::{InputError, line_col, locate};
@@ -42,6 +44,9 @@ pub enum Action {
     Shape,
     Reference,
     Stop,
+    /// A fault of one of the run's hosts (`swarm run --hosts`): its robots'
+    /// machine dies, or its link drops or slows.
+    Host,
 }
 
 impl Action {
@@ -58,6 +63,7 @@ impl Action {
             Action::Shape => "shape",
             Action::Reference => "reference",
             Action::Stop => "stop",
+            Action::Host => "host",
         }
     }
 
@@ -66,9 +72,33 @@ impl Action {
         matches!(self, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Link | Action::Noise)
     }
 
-    /// Actions that last `duration` seconds.
+    /// Actions that last `duration` seconds (and `host`, but for a kill:
+    /// see [`Event::lasts`]).
     pub fn lasts(self) -> bool {
-        matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition)
+        matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition | Action::Host)
+    }
+}
+
+/// What a `host` event does to its host.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum HostFault {
+    /// SIGKILL of the host's daemon and every robot it runs (a machine that
+    /// loses power).
+    Kill,
+    /// The host's link drops (senses and commands lost both ways) for `duration`.
+    Partition,
+    /// The host's commands leave it `delay_ms` late, for `duration`.
+    Delay,
+}
+
+impl HostFault {
+    pub fn name(self) -> &'static str {
+        match self {
+            HostFault::Kill => "kill",
+            HostFault::Partition => "partition",
+            HostFault::Delay => "delay",
+        }
     }
 }
 
@@ -145,9 +175,24 @@ pub struct Event {
     /// With `every`: how many times in all.
     pub times: Option<i64>,
     pub trajectory: Option<toml::Value>,
+    /// `host`: which of the run's hosts, 1 for the first given.
+    pub host: Option<i64>,
+    pub fault: Option<HostFault>,
+    /// A `host` delay: how late each command leaves the host, ms.
+    pub delay_ms: Option<i64>,
 }
 
 impl Event {
+    /// Whether this event lasts `duration` seconds (then ends).
+    pub fn lasts(&self) -> bool {
+        self.action.lasts() && !(self.action == Action::Host && self.fault == Some(HostFault::Kill))
+    }
+
+    /// A `host` event's host as an index into the run's hosts (0 = the first).
+    pub fn host_index(&self) -> Option<usize> {
+        self.host.filter(|&h| h >= 1).map(|h| h as usize - 1)
+    }
+
     /// An event of `action` with every other key left out.
     pub fn new(action: Action) -> Event {
         Event {
@@ -174,6 +219,9 @@ impl Event {
             every: None,
             times: None,
             trajectory: None,
+            host: None,
+            fault: None,
+            delay_ms: None,
         }
     }
 }
@@ -215,5 +263,5 @@ mod parse;
 mod write;
 
 pub use engine::{Ending, Engine, Firing, Live};
-pub use parse::{grid_of, parse};
+pub use parse::{MAX_HOST_DELAY_MS, grid_of, parse};
 pub use write::write;

@@ -11,13 +11,7 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
         }
         None => InputError::new(Some(path), crate::error::toml_message(src, &e)),
     })?;
-    let at = |i: usize, key: &str, msg: String| -> InputError {
-        let idx = i.to_string();
-        match locate(src, &["event", &idx, key]).or_else(|| locate(src, &["event", &idx])) {
-            Some((l, c)) => InputError::at(path, l, c, msg),
-            None => InputError::new(Some(path), msg),
-        }
-    };
+    let at = |i: usize, key: &str, msg: String| event_error(path, src, i, key, msg);
     let names: Vec<&str> = file.event.iter().filter_map(|e| e.name.as_deref()).collect();
     // Every added robot takes a new slot (slots of dead robots are not reused).
     let robots = bounds.robots as i64;
@@ -40,6 +34,40 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     }
     Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
 }
+
+/// An error at event `i`'s `key` (or the event, if the key is not written).
+fn event_error(path: &Path, src: &str, i: usize, key: &str, msg: String) -> InputError {
+    let idx = i.to_string();
+    match locate(src, &["event", &idx, key]).or_else(|| locate(src, &["event", &idx])) {
+        Some((l, c)) => InputError::at(path, l, c, msg),
+        None => InputError::new(Some(path), msg),
+    }
+}
+
+impl Scenario {
+    /// Checks its `host` events against the run's `hosts` (how many
+    /// `--hosts` or `[runtime] hosts` gives): each must name one of them.
+    pub fn check_hosts(&self, path: &Path, hosts: usize) -> Result<(), InputError> {
+        for (i, e) in self.events.iter().enumerate() {
+            let Some(h) = e.host.filter(|_| e.action == Action::Host) else { continue };
+            if h as usize > hosts {
+                let msg = match hosts {
+                    0 => format!(
+                        "host {h}: this run has no hosts (give them with `swarm run --hosts` or `[runtime] hosts`)"
+                    ),
+                    n => {
+                        format!("host {h}: this run has {n} host(s) (`--hosts` or `[runtime] hosts`), numbered from 1")
+                    }
+                };
+                return Err(event_error(path, &self.source, i, "host", msg));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The longest `delay_ms` of a `host` delay (what a host carries out).
+pub const MAX_HOST_DELAY_MS: i64 = 3_600_000;
 
 /// The keys each `[[event]]` table holds, as written.
 fn event_keys(src: &str) -> Vec<Vec<String>> {
@@ -64,6 +92,7 @@ pub(super) fn belongs(action: Action, key: &str) -> bool {
         "line" => action == Partition,
         "shape" | "grid" => action == Shape,
         "trajectory" => action == Reference,
+        "host" | "fault" | "delay_ms" => action == Host,
         // Unknown keys are serde's to report.
         _ => true,
     }
@@ -172,11 +201,15 @@ fn check_common(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)>
     {
         return Err(("region", "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into()));
     }
-    if e.action.lasts() {
-        match e.duration {
-            Some(d) if d.is_finite() && d > 0.0 => {}
-            _ => return Err(("action", format!("`{}` needs a positive `duration` (s)", e.action.name()))),
-        }
+    if e.action == Action::Host && e.fault.is_none() {
+        return Err(("action", "a `host` event needs `fault = \"kill\"`, `\"partition\"` or `\"delay\"`".into()));
+    }
+    if e.lasts() && !e.duration.is_some_and(|d| d.is_finite() && d > 0.0) {
+        let what = match e.fault.filter(|_| e.action == Action::Host) {
+            Some(f) => format!("a host `{}`", f.name()),
+            None => format!("`{}`", e.action.name()),
+        };
+        return Err(("action", format!("{what} needs a positive `duration` (s)")));
     }
     if e.every.is_some() != e.times.is_some()
         || e.every.is_some_and(|p| !(p.is_finite() && p > 0.0))
@@ -248,6 +281,7 @@ fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(
                 ));
             }
         },
+        Action::Host => check_host(e)?,
         Action::Reference => match &e.trajectory {
             None => {
                 return Err(("action", "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into()));
@@ -261,6 +295,39 @@ fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(
         _ => {}
     }
     Ok(())
+}
+
+/// A `host` event's own keys (its `fault` is there, checked before).
+fn check_host(e: &Event) -> Result<(), (&'static str, String)> {
+    match e.host {
+        None => {
+            return Err((
+                "action",
+                "a `host` event needs `host = N`: 1 for the first of the run's hosts (`--hosts`, `[runtime] hosts`)"
+                    .into(),
+            ));
+        }
+        Some(h) if h < 1 => {
+            return Err((
+                "host",
+                format!("`host` is 1 for the first of the run's hosts (this machine is not one), got {h}"),
+            ));
+        }
+        Some(_) => {}
+    }
+    match (e.fault, e.delay_ms) {
+        (Some(HostFault::Kill), _) if e.duration.is_some() => {
+            Err(("duration", "a host `kill` is over at once: `duration` belongs to `partition` and `delay`".into()))
+        }
+        (Some(HostFault::Delay), None) => Err(("action", "a host `delay` needs `delay_ms` (ms)".into())),
+        (Some(HostFault::Delay), Some(ms)) if !(1..=MAX_HOST_DELAY_MS).contains(&ms) => {
+            Err(("delay_ms", format!("`delay_ms` is in 1..={MAX_HOST_DELAY_MS} ms, got {ms}")))
+        }
+        (Some(HostFault::Kill | HostFault::Partition), Some(_)) => {
+            Err(("delay_ms", "`delay_ms` belongs to a host `delay`".into()))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// A drawn shape's grid, checked: rows of `#` and `.`, at most
@@ -324,6 +391,29 @@ shape = 1
         assert_eq!(s.seed, Some(3));
     }
 
+    /// A `host` event on host 1 with `keys`.
+    fn host(keys: &str) -> String {
+        format!("[[event]]\nat = 1.0\naction = \"host\"\nhost = 1\n{keys}\n")
+    }
+
+    #[test]
+    fn host_events_parse_and_name_a_host_of_the_run() {
+        let src = "[[event]]\nat = 1.0\naction = \"host\"\nhost = 2\nfault = \"partition\"\nduration = 0.5\n\
+                   [[event]]\nat = 2.0\naction = \"host\"\nhost = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = 30\n\
+                   [[event]]\nat = 3.0\naction = \"host\"\nhost = 1\nfault = \"kill\"\n";
+        let s = check(src).unwrap();
+        assert_eq!(s.events.iter().map(Event::lasts).collect::<Vec<_>>(), [true, true, false]);
+        assert_eq!(s.events[0].host_index(), Some(1));
+        assert!(s.check_hosts(Path::new("s.toml"), 2).is_ok());
+        let e = s.check_hosts(Path::new("s.toml"), 1).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "s.toml:4:8: host 2: this run has 1 host(s) (`--hosts` or `[runtime] hosts`), numbered from 1"
+        );
+        let e = s.check_hosts(Path::new("s.toml"), 0).unwrap_err();
+        assert!(e.message.contains("this run has no hosts"), "{e}");
+    }
+
     #[test]
     fn bad_scenarios_name_the_place() {
         let cases: &[(&str, usize, &str)] = &[
@@ -358,6 +448,18 @@ shape = 1
                 3,
                 "x -> y -> x",
             ),
+            // Issue 14: host faults.
+            (&host("fault = \"reboot\""), 5, "unknown variant `reboot`"),
+            ("[[event]]\nat = 1.0\naction = \"host\"\nhost = 0\nfault = \"kill\"\n", 4, "`host` is 1 for the first"),
+            ("[[event]]\nat = 1.0\naction = \"host\"\nfault = \"kill\"\n", 3, "needs `host = N`"),
+            (&host(""), 3, "needs `fault = \"kill\"`"),
+            (&host("fault = \"partition\""), 3, "a host `partition` needs a positive `duration`"),
+            (&host("fault = \"partition\"\nduration = -1.0"), 3, "positive `duration`"),
+            (&host("fault = \"delay\"\nduration = 1.0"), 3, "needs `delay_ms`"),
+            (&host("fault = \"delay\"\nduration = 1.0\ndelay_ms = -5"), 7, "`delay_ms` is in 1..=3600000 ms, got -5"),
+            (&host("fault = \"kill\"\nduration = 1.0"), 6, "over at once"),
+            (&host("fault = \"partition\"\nduration = 1.0\ndelay_ms = 5"), 7, "belongs to a host `delay`"),
+            ("[[event]]\nat = 1.0\naction = \"kill\"\nhost = 1\n", 4, "does not belong to a `kill`"),
         ];
         for (src, line, what) in cases {
             let e = check(src).unwrap_err();

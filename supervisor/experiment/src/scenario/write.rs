@@ -56,6 +56,18 @@ action = "partition"
 line = [0.0, -5.0, 0.0, 5.0]
 duration = 3.0
 [[event]]
+at = 2.5
+action = "host"
+host = 2
+fault = "delay"
+duration = 1.0
+delay_ms = 25
+[[event]]
+at = 2.75
+action = "host"
+host = 1
+fault = "kill"
+[[event]]
 name = "x"
 when = { metric = "entering", at_least = 0.9, for = 1.0 }
 action = "add"
