@@ -419,3 +419,52 @@ fn issue_14_a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
     let b = b.restart(&key);
     assert!(b.leftovers().is_empty(), "{:?}", b.leftovers());
 }
+
+/// Issue 14: a host partition in realtime, 1 s of a 3 s run. Physics asks
+/// for the cut and the heal at their ticks and waits for neither, so the
+/// host cuts a few ms after the tick and the ticks it covers vary by a few:
+/// the figures are bounds, not counts. Host 1's 11 robots miss most of the
+/// 100 cut ticks, are not lost, and answer again after it.
+#[test]
+fn issue_14_a_realtime_host_partition_heals() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let (a, b) = (Host::start(17485, &key, &[]), Host::start(17486, &key, &[]));
+    let cfg = triangle_on(dir.path(), &[&a, &b], &key, "");
+    let sc = dir.path().join("partition.toml");
+    std::fs::write(&sc, "[[event]]\nat = 1.0\naction = \"host\"\nhost = 1\nfault = \"partition\"\nduration = 1.0\n")
+        .unwrap();
+    let out = dir.path().join("run");
+    let o = run_in(
+        dir.path(),
+        &[
+            "run",
+            &cfg,
+            "--mode",
+            "realtime",
+            "--duration",
+            "3",
+            "--json",
+            "--quiet",
+            "--scenario",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let answered = v["hosts"][0]["network_us"]["count"].as_u64().unwrap();
+    eprintln!("host 1's robots answered {answered} of 11 x 300 ticks; {} deadline misses in all", v["deadline_misses"]);
+    assert!(answered <= 11 * (300 - 80), "the cut dropped most of its 100 ticks: {answered}");
+    // Before the cut (ticks 0..100, and a few while it takes effect) at most
+    // 11 x 105: any more came after the heal.
+    assert!(answered > 11 * 105, "its robots answered again after the heal: {answered}");
+    assert!(v["deadline_misses"].as_u64().unwrap() >= 11 * 80);
+    assert_eq!((v["robots_lost"].as_u64(), v["processes_alive_at_end"].as_u64()), (Some(0), Some(0)));
+    assert_eq!(v["shm_objects_left"], 0);
+    for host in [&a, &b] {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0);
+    }
+}
