@@ -163,9 +163,11 @@ pub fn agent_binary() -> Result<PathBuf, InputError> {
     sibling_binary("swarm-agent", "agent binary")
 }
 
-/// Descriptors the physics process needs for `max` robots, with room.
+/// Descriptors the physics process needs for `max` robots, with room:
+/// 15 a robot measured (37 + 15·max open at 100 and at 400 robots, since
+/// every robot wakes physics on one event).
 fn fds_needed(max: usize) -> u64 {
-    256 + 24 * max as u64
+    256 + 16 * max as u64
 }
 
 /// Runs an experiment with one process per robot, recording into the run
