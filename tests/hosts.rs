@@ -231,6 +231,15 @@ fn issue_14_bad_hosts_exit_2_naming_the_host() {
     let o = run_in(dir.path(), &["run", cfg, "--hosts", &small.endpoint]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("host_key"), "{}", stderr(&o));
+    // A drawn shape cannot reach robots on other hosts: refused before any
+    // host is asked.
+    let drawn = dir.path().join("drawn.toml");
+    std::fs::write(&drawn, "[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"##\", \"##\"]\n").unwrap();
+    let args = ["run", cfg, "--hosts", &small.endpoint, "--host-key", k, "--scenario", drawn.to_str().unwrap()];
+    let o = run_in(dir.path(), &args);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("drawn.toml") && err.contains("not those on other hosts"), "{err}");
     // No robot started anywhere.
     assert_eq!(small.robots() + stranger.robots(), 0);
     assert!(small.leftovers().is_empty() && stranger.leftovers().is_empty());

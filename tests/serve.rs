@@ -34,6 +34,24 @@ fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
     assert_eq!(http_with(&s.addr, "POST", "/api/action", t, r#"{"action": "stop"}"#, evil).0, 403);
     let own = format!("Origin: http://{}\r\n", s.addr);
     assert_eq!(http_with(&s.addr, "GET", "/api/state", t, "", &own).0, 200);
+    // A page that rebinds its own name to 127.0.0.1 names itself in Host
+    // and Origin alike: refused by name; the frame stream too.
+    let port = s.addr.rsplit_once(':').unwrap().1;
+    let token = &s.token;
+    let rebound = format!(
+        "GET /api/state HTTP/1.1\r\nHost: evil.example:{port}\r\nOrigin: http://evil.example:{port}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n"
+    );
+    assert_eq!(raw_status(&s.addr, &rebound), 403);
+    let local = format!(
+        "GET /api/state HTTP/1.1\r\nHost: localhost:{port}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n"
+    );
+    assert_eq!(raw_status(&s.addr, &local), 200, "a loopback name of the port is this server's");
+    let upgrade = "Connection: Upgrade\r\nUpgrade: websocket\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n";
+    let ws_evil = format!(
+        "GET /api/frames?token={token} HTTP/1.1\r\nHost: {}\r\nOrigin: http://evil.example\r\n{upgrade}\r\n",
+        s.addr
+    );
+    assert_eq!(raw_status(&s.addr, &ws_evil), 403, "frames to another site's page");
 
     let t = Some(s.token.as_str());
     let (status, _, state) = http(&s.addr, "GET", "/api/state", t, "");
@@ -76,7 +94,7 @@ fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
     assert_eq!(applied[0]["action"], "kill");
     let (_, _, state) = http(&s.addr, "GET", "/api/state", t, "");
     let state: serde_json::Value = serde_json::from_str(&state).unwrap();
-    assert_eq!(state["rejected"], 2 * 2 + 2 + 2 + bad.len() + 2, "every refusal counted");
+    assert_eq!(state["rejected"], 2 * 2 + 2 + 2 + 2 + bad.len() + 2, "every refusal counted");
     assert_eq!(state["accepted"], 1);
 
     assert_eq!(http(&s.addr, "POST", "/api/action", t, r#"{"action": "stop"}"#).0, 202);
@@ -201,4 +219,16 @@ fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
     assert_eq!(replay["checksum"], out.summary["checksum"], "the run's session replays in process to the bit");
     assert_eq!(replay["robots_added"], 2);
     assert!(seen_frozen, "a frame during the freeze marks frozen robots");
+}
+
+/// Sends `request` as it is; the status of the answer.
+fn raw_status(addr: &str, request: &str) -> u16 {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    s.write_all(request.as_bytes()).unwrap();
+    let mut head = [0u8; 64];
+    let n = s.read(&mut head).unwrap();
+    let line = String::from_utf8_lossy(&head[..n]).into_owned();
+    line.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("no status: {line:?}"))
 }

@@ -88,8 +88,9 @@ struct Learning {
     spec: RobotSpec,
     dir: PathBuf,
     shapes: Arc<Vec<GrayShape>>,
-    /// The first index that could not be read: not tried again (the brain
-    /// goes on with the last shape it knows, as for any unknown target).
+    /// The target whose shapes could not be read: not tried again while it
+    /// lasts (the brain goes on with the last shape it knows, as for any
+    /// unknown target); a new target tries again.
     unreadable: Option<usize>,
 }
 
@@ -99,7 +100,7 @@ const MAX_SHAPE_BYTES: u64 = 4 << 20;
 impl Learning {
     fn learn(&mut self, target: usize) {
         let mut shapes = self.shapes.as_ref().clone();
-        while shapes.len() <= target && self.unreadable.is_none_or(|u| shapes.len() < u) {
+        while shapes.len() <= target {
             let path = drawn_path(&self.dir, shapes.len());
             let mut text = String::new();
             let read = std::fs::File::open(&path)
@@ -110,7 +111,8 @@ impl Learning {
                 Ok(shape) => shapes.push(shape),
                 Err(e) => {
                     eprintln!("swarm-agent {}: target {target}: {}: {e}", std::process::id(), path.display());
-                    self.unreadable = Some(shapes.len());
+                    self.unreadable = Some(target);
+                    break;
                 }
             }
         }
@@ -123,8 +125,9 @@ impl Learning {
 
 impl Behaviour for Learning {
     fn act(&mut self, sense: &Sense) -> Command {
-        if sense.target as usize >= self.shapes.len() {
-            self.learn(sense.target as usize);
+        let target = sense.target as usize;
+        if target >= self.shapes.len() && self.unreadable != Some(target) {
+            self.learn(target);
         }
         self.brain.act(sense)
     }

@@ -200,22 +200,23 @@ class FormationBrain:
 
     def learn(self, target):
         """Reads the shapes drawn during the run up to `target` (see
-        `agent.read_spec`); one that cannot be read is not tried again and
-        the robot goes on with the last shape it knows."""
+        `agent.read_spec`); if one cannot be read, the robot goes on with the
+        last shape it knows and tries again when the target changes."""
         d = self.spec.get("spec_dir")
-        while d and len(self.shapes) <= target and (self.unreadable is None or len(self.shapes) < self.unreadable):
+        while d and len(self.shapes) <= target:
             path = os.path.join(d, f"shape-{len(self.shapes)}.txt")
             try:
-                with open(path, encoding="utf-8") as f:
-                    rows = f.read(4 << 20).splitlines()
+                with open(path, "rb") as f:
+                    rows = f.read(4 << 20).decode("utf-8").splitlines()
                 self.shapes.append(GrayShape(parse_rows(rows), self.spec["gray_levels"]))
             except (OSError, ValueError) as e:
                 print(f"swarm_robot.formation: target {target}: {path}: {e}", file=sys.stderr)
-                self.unreadable = len(self.shapes)
+                self.unreadable = target
+                break
 
     def act(self, s):
         sp = self.spec
-        if s.target >= len(self.shapes):
+        if s.target >= len(self.shapes) and self.unreadable != s.target:
             self.learn(s.target)
         if self.state is None:
             p0 = sp["shape_at"] if sp.get("shape_at") is not None else s.position

@@ -185,14 +185,12 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let (ns, out) = (&args.namespace, args.out.as_deref());
     let started = Instant::now();
     let rt = exp.runtime;
-    let sched = raise_priority(rt.physics_priority, rt.mode);
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ports::Svc>()
         .map_err(err("waitset"))?;
-    let cmd_guard = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
-    let wakes: ports::Wakes = WaitSetAttachmentId::from_guard(&cmd_guard);
+    let _cmd_guard = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
     let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     // Realtime ticks sleep on the control event and the clock alone: a
     // command only counts by its robot's own stamp, so waking for each one
@@ -219,12 +217,15 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
         (Some(_), None) => return Err("--serve needs the run directory (--out)".into()),
         (None, _) => None,
     };
+    // After the server's thread started: it keeps the normal policy (threads
+    // inherit it), so serving a page never outranks a robot.
+    let sched = raise_priority(rt.physics_priority, rt.mode);
     // Tell the supervisor the services exist: it may start the robots.
     println!("ready");
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
     let mut swarm = initial_swarm(exp).swarm;
-    let mut wire = Wire::new(&ports, &waitset, &wakes, &control_only, &timer, exp, secret);
+    let mut wire = Wire::new(&ports, &waitset, &control_only, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
     // A stop while the robots start (SIGINT) ends the run in order; robots
     // that never said ready are lost, unless none did.

@@ -16,8 +16,7 @@ pub type Svc = ipc::Service;
 
 /// A one-to-one wake-up event. It carries no event id worth the name (the
 /// default, 0), so it has room for that one: a listener's `try_wait` resets
-/// every id the event can carry (iceoryx2's default is 256), and physics
-/// calls it once per robot and tick.
+/// every id the event can carry (iceoryx2's default is 256).
 fn wake_event(
     node: &Node<Svc>,
     name: &str,
@@ -52,9 +51,6 @@ pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, Stri
         .create()
         .map_err(err("command listener"))
 }
-
-/// The waitset attachment of the command listener.
-pub type Wakes = WaitSetAttachmentId<Svc>;
 
 pub struct Ports {
     // Owns every port above.
@@ -251,41 +247,29 @@ pub struct Inbox {
 
 impl Ports {
     /// Sleeps until a command or control message arrives or `timeout` passes
-    /// (at most 20 ms), then drains what arrived: the command topics of the
-    /// listeners that fired (`wakes` maps their attachments to slots), every
-    /// command topic when none fired (a timeout), and every control message.
-    /// iceoryx2 0.10 can lose a wake-up for good: a notify during the
-    /// listener's `try_wait` leaves the listener marked notified with no
-    /// datagram, and every later notify on it is then a no-op until the
-    /// next `try_wait`. So the timeout sweep also clears the listener of
-    /// every slot it finds a command in that did not fire: a lost wake-up
-    /// costs that one bounded wait, not one per tick from then on. Realtime
-    /// waits on a waitset without the command listeners and reads the
-    /// commands by [`Ports::sweep`] instead (`sweep` false).
+    /// (at most 20 ms), then drains what arrived: with `read`, the command
+    /// topics of the slots it wants (below `in_use`), whatever woke it, and
+    /// every control message. The command listener is reset on every pass
+    /// that reads, fired or not: iceoryx2 0.10 can lose a wake-up for good
+    /// (a notify during the listener's `try_wait` leaves the event marked
+    /// notified with no datagram, and every later notify is then a no-op
+    /// until the next `try_wait`), and with one event for every robot a
+    /// listener reset only when it fires would leave each later tick to its
+    /// timeout. Realtime waits on a waitset without the command listener
+    /// and reads the commands by [`Ports::sweep`] instead (`read` None).
     pub fn pump(
         &self,
         waitset: &WaitSet<Svc>,
-        wakes: &Wakes,
         timeout: Duration,
         inbox: &mut Inbox,
         read: Option<&dyn Fn(usize) -> bool>,
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        let mut fired = false;
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    fired |= id == *wakes;
-                    CallbackProgression::Continue
-                },
-                timeout,
-            )
-            .map_err(err("wait"))?;
+        waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
         if let Some(wanted) = read {
-            if fired {
-                self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
-            }
+            // Before the reads: a command sent after it wakes the next wait.
+            self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
             for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
                 self.receive(slot, commands)?;
             }
@@ -307,7 +291,7 @@ impl Ports {
     /// its robot woke physics. O(1) per slot: each topic has its robot's
     /// publisher alone (or one more, rejected).
     pub fn sweep(&self, into: &mut Vec<Received>, wanted: impl Fn(usize) -> bool) -> Result<(), String> {
-        for slot in (0..self.cmd.len()).filter(|&s| wanted(s)) {
+        for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
             self.receive(slot, into)?;
         }
         Ok(())

@@ -3,7 +3,7 @@
 //! side becomes requests to the supervisor ([`Processes`]).
 
 use super::phases::Phases;
-use super::ports::{Inbox, Ports, Received, Svc, Wakes};
+use super::ports::{Inbox, Ports, Received, Svc};
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
@@ -154,7 +154,6 @@ pub struct Wire<'a> {
     admitted: HashSet<UniquePublisherId>,
     /// Wakes on commands and control messages.
     waitset: &'a WaitSet<Svc>,
-    wakes: &'a Wakes,
     /// Wakes on control messages and the realtime timer only.
     control_only: &'a WaitSet<Svc>,
     timer: &'a sys::Timer,
@@ -207,7 +206,6 @@ impl<'a> Wire<'a> {
     pub fn new(
         ports: &'a Ports,
         waitset: &'a WaitSet<Svc>,
-        wakes: &'a Wakes,
         control_only: &'a WaitSet<Svc>,
         timer: &'a sys::Timer,
         exp: &Experiment,
@@ -216,7 +214,6 @@ impl<'a> Wire<'a> {
         let rt = exp.runtime;
         Wire {
             ports,
-            wakes,
             tokens: (0..rt.max_robots.max(exp.robots)).map(|slot| secret.token(slot)).collect(),
             admitted: HashSet::new(),
             waitset,
@@ -406,7 +403,7 @@ impl<'a> Wire<'a> {
                 }
                 return Ok(missing);
             }
-            self.ports.pump(self.waitset, self.wakes, by - now, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(self.waitset, by - now, &mut self.inbox, Some(&|_| true))?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -595,9 +592,11 @@ impl Wire<'_> {
                 return Ok(());
             }
             let timeout = if done { Duration::ZERO } else { Duration::from_nanos(deadline - now) };
-            // The robots that answered this tick have nothing more to say.
-            let wanted = |s: usize| replies.get(s).is_none_or(|r| !matches!(r, Reply::Answered(_)));
-            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, Some(&wanted))?;
+            // Only the robots still awaited this tick: the others (answered,
+            // gone, frozen, held, on a cut host) may say what they like.
+            let (mode, cut) = (self.mode, &self.cut);
+            let wanted = |s: usize| replies.get(s).is_some_and(Reply::pending) && awaited(mode, cut, s);
+            self.ports.pump(self.waitset, timeout, &mut self.inbox, Some(&wanted))?;
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);
@@ -621,6 +620,7 @@ impl Wire<'_> {
         last: &mut u64,
     ) -> Result<(), String> {
         let early = deadline.saturating_sub(self.early_read_ns);
+        self.ports.in_use.set(world.len());
         for (at, all) in [(early, true), (deadline, false)] {
             self.timer.fire_at(at)?;
             // Control messages (robots gone, a stop) are read at least once
@@ -632,7 +632,7 @@ impl Wire<'_> {
                     break;
                 }
                 let timeout = Duration::from_nanos(at.saturating_sub(now));
-                self.ports.pump(self.control_only, self.wakes, timeout, &mut self.inbox, None)?;
+                self.ports.pump(self.control_only, timeout, &mut self.inbox, None)?;
                 self.admin(world, Some(replies));
                 self.stop |= self.inbox.stop;
                 waited = true;
@@ -769,7 +769,7 @@ impl Executor for Wire<'_> {
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
-            self.ports.pump(self.waitset, self.wakes, timeout, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(self.waitset, timeout, &mut self.inbox, Some(&|_| true))?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

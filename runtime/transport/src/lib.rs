@@ -7,9 +7,9 @@
 //!   each robot's own sense: a [`SenseHeader`] (user header) and a slice of
 //!   exactly as many [`Neighbour`](swarm_core::Neighbour)s as it senses, written by the medium straight
 //!   into the loaned sample;
-//! - `cmd` (pub-sub, every agent → physics): [`CmdMsg`], and `cmd/<slot>/wake`
-//!   (event, one per robot; notified only when the sense asked for it:
-//!   lockstep);
+//! - `cmd/<slot>` (pub-sub, the slot's agent → physics): [`CmdMsg`], and
+//!   `cmd/wake` (event, every robot's; notified only when the sense asked
+//!   for it: lockstep);
 //! - `control` (pub-sub, supervisor → physics) and `control/wake` (event):
 //!   [`ControlMsg`] (a robot is gone, stop);
 //! - `request` (pub-sub, physics → supervisor) and `request/wake` (event):

@@ -131,7 +131,7 @@ pub struct SenseHeader {
     pub robots: u32,
     pub target: u32,
     pub informed: u32,
-    /// Non-zero: notify `cmd/<slot>/wake` after answering (lockstep, where
+    /// Non-zero: notify `cmd/wake` after answering (lockstep, where
     /// physics sleeps on it; realtime reads commands at the deadline).
     pub wake: u32,
     pub reference: Reference,

@@ -10,9 +10,10 @@
 //! | `GET /api/frames` | WebSocket: one JSON frame per 1/30 s of simulated time |
 //!
 //! Every `/api` route needs the token: `Authorization: Bearer TOKEN`, or
-//! `?token=TOKEN` (a browser's WebSocket cannot send headers); a request a
-//! browser sends from another site's page (its `Origin` is not this server)
-//! gets 403 whatever it carries.
+//! `?token=TOKEN` (a browser's WebSocket cannot send headers); a request
+//! that names the server by another name than its own (`Host`: its address
+//! or a loopback name of its port, unless it listens on every address) or
+//! comes from another site's page (`Origin`) gets 403 whatever it carries.
 
 use crate::state::{Queued, Shared};
 use axum::Router;
@@ -95,23 +96,28 @@ fn authorised(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> bool {
     bearer.or(query).is_some_and(same)
 }
 
-/// Whether a browser sent this from another site's page: its `Origin` is
-/// not this server as the request names it (`Host`). A page elsewhere can
-/// make a browser send requests here; the token stops it, and this refuses
-/// it before the token is even looked at.
-fn cross_site(headers: &HeaderMap) -> bool {
-    let Some(origin) = headers.get(header::ORIGIN) else { return false };
+/// Whether a browser sent this from another site's page, or by a name that
+/// is not this server's: its `Host` is not one of the server's own names
+/// (a page that rebinds its own name to 127.0.0.1 sends its own), or its
+/// `Origin` is not this server as the request names it. A page elsewhere
+/// can make a browser send requests here; the token stops it, and this
+/// refuses it before the token is even looked at.
+fn cross_site(sh: &Shared, headers: &HeaderMap) -> bool {
     let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
-    match (origin.to_str(), host) {
-        (Ok(o), Some(h)) => o.strip_prefix("http://") != Some(h),
-        _ => true,
-    }
+    let ours = |h: &str| sh.hosts.is_empty() || sh.hosts.iter().any(|o| o.eq_ignore_ascii_case(h));
+    let Some(host) = host.filter(|h| ours(h)) else { return true };
+    let Some(origin) = headers.get(header::ORIGIN) else { return false };
+    origin.to_str().ok().and_then(|o| o.strip_prefix("http://")).is_none_or(|o| !o.eq_ignore_ascii_case(host))
 }
 
 /// Refuses a cross-site request (403) or one without the token (401).
 fn admit(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> Option<Response> {
-    if cross_site(headers) {
-        return Some(refuse(sh, StatusCode::FORBIDDEN, "a request from another site's page is refused"));
+    if cross_site(sh, headers) {
+        return Some(refuse(
+            sh,
+            StatusCode::FORBIDDEN,
+            "refused: a request from another site's page, or by a name that is not this server's (use the printed URL)",
+        ));
     }
     (!authorised(sh, headers, uri)).then(|| refuse(sh, StatusCode::UNAUTHORIZED, NO_TOKEN))
 }

@@ -61,7 +61,7 @@ pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), String>
     let addr = listener.local_addr().map_err(|e| format!("cannot listen on {}: {e}", opts.addr))?;
     listener.set_nonblocking(true).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let token = state::token()?;
-    let (shared, control) = Shared::new(exp, token.clone());
+    let (shared, control) = Shared::new(exp, token.clone(), addr);
     let shared = Arc::new(shared);
     let live = Live::new(exp, opts, shared.clone(), control);
     let (stop, stopped) = tokio::sync::oneshot::channel();

@@ -77,6 +77,10 @@ pub struct Counters {
 
 pub struct Shared {
     pub token: String,
+    /// The names a request may give this server by (`Host`, and `Origin`
+    /// after `http://`): its address, and the loopback names of its port;
+    /// empty when it listens on every address (any name may reach it).
+    pub hosts: Vec<String>,
     pub frames: tokio::sync::broadcast::Sender<Utf8Bytes>,
     pub control: SyncSender<Queued>,
     pub checker: Mutex<Checker>,
@@ -85,7 +89,7 @@ pub struct Shared {
 }
 
 impl Shared {
-    pub fn new(exp: &Experiment, token: String) -> (Shared, Receiver<Queued>) {
+    pub fn new(exp: &Experiment, token: String, addr: SocketAddr) -> (Shared, Receiver<Queued>) {
         let (frames, _) = tokio::sync::broadcast::channel(FRAME_QUEUE);
         let (control, rx) = sync_channel(ACTION_QUEUE);
         let status = Status {
@@ -96,8 +100,15 @@ impl Shared {
             duration: exp.duration,
             ..Status::default()
         };
+        let port = addr.port();
+        let hosts = if addr.ip().is_unspecified() {
+            Vec::new()
+        } else {
+            vec![addr.to_string(), format!("localhost:{port}"), format!("127.0.0.1:{port}"), format!("[::1]:{port}")]
+        };
         let shared = Shared {
             token,
+            hosts,
             frames,
             control,
             checker: Mutex::new(Checker::new(exp)),

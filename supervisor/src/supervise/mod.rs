@@ -196,7 +196,10 @@ pub fn run(
         agents: programs::resolve(exp, agent_binary)?,
         physics: sibling_binary("swarm-physics", "physics binary")?,
     };
-    let need = fds_needed(exp.runtime.max_robots);
+    // The live page's connections are physics' too: room for a browser's
+    // tabs and more (a local process can open connections before it shows
+    // the token; past the limit it would take descriptors from joins).
+    let need = fds_needed(exp.runtime.max_robots) + if serve.is_some() { 1024 } else { 0 };
     let (soft, hard) = sys::raise_nofile(need);
     if soft < need {
         return Err(InputError::new(
