@@ -55,6 +55,8 @@ pub const TARGET_LOCKSTEP_RATIO: f64 = 0.9;
 pub const TARGET_MISS_PP: f64 = 0.1;
 /// A realtime join: add -> first command, p50, µs.
 pub const TARGET_JOIN_US: f64 = 20_000.0;
+/// SIGKILL -> the robot's iceoryx2 resources removed, p50: within this many ticks (issue 11).
+pub const TARGET_KILL_CLEANUP_TICKS: f64 = 2.0;
 /// The config the bench scales when none is given.
 pub const DEFAULT_CONFIG: &str = "configs/paper/letter-g.toml";
 /// Robots added and killed in each round of the join/kill scenario.

@@ -116,6 +116,9 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
     put("membership", n, "kill_count", f.map(|x| x.1.count), &e);
     put("membership", n, "kill_cleanup_p50_us", f.map(|x| x.1.p50), &e);
     put("membership", n, "kill_cleanup_max_us", f.map(|x| x.1.max), &e);
+    let kill_target = TARGET_KILL_CLEANUP_TICKS * r.dt * 1e6;
+    put("membership", n, "kill_cleanup_target_us", Some(kill_target), "");
+    put("membership", n, "kill_cleanup_met", f.map(|x| (x.1.count > 0.0 && x.1.p50 <= kill_target) as u8 as f64), &e);
 
     let m = &r.memory;
     let n = Some(m.n);
@@ -404,6 +407,14 @@ fn membership_table(t: &mut String, r: &Report) {
                 writeln!(t, "   {:>28} {:>6} {:>10.0} {:>10.0}", "SIGKILL → resources removed", k.count, k.p50, k.max);
             let met = j.count > 0.0 && j.p50 < TARGET_JOIN_US;
             let _ = writeln!(t, "   join p50 — target < {:.0} ms: {}", TARGET_JOIN_US / 1e3, verdict(Some(met)));
+            let target = TARGET_KILL_CLEANUP_TICKS * r.dt * 1e6;
+            let met = k.count > 0.0 && k.p50 <= target;
+            let _ = writeln!(
+                t,
+                "   clean-up p50 — target ≤ {TARGET_KILL_CLEANUP_TICKS} ticks ({:.0} ms): {}",
+                target / 1e3,
+                verdict(Some(met))
+            );
         }
         Err(e) => {
             let _ = writeln!(t, "   n/a: {e}");
