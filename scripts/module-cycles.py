@@ -12,7 +12,8 @@ import sys
 top = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 crates = {}
 for root, dirs, files in os.walk(top):
-    dirs[:] = [d for d in dirs if d not in ("target", ".git", "node_modules")]
+    # vendor/: third-party crates (vendor/README.md), not ours to arrange.
+    dirs[:] = [d for d in dirs if d not in ("target", ".git", "node_modules", "vendor")]
     if "/src" not in root + "/":
         continue
     for f in files:
