@@ -7,6 +7,7 @@
 //! `SWARM_SCREENSHOT=path` keeps the sim's screenshot (docs/live-ui.png is
 //! one), `SWARM_RUN_SCREENSHOT=path` the run's (docs/live-ui-run.png).
 
+mod common;
 mod served;
 
 use serde_json::{Value, json};

@@ -15,7 +15,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
 mod common;
-use common::{repo, stderr, swarm};
+use common::{remove_namespace, repo, stderr, swarm};
 
 /// Whether this machine can run Python robots; prints why not.
 fn python_ready(test: &str) -> bool {
@@ -78,18 +78,6 @@ impl Drop for Run {
             let _ = c.wait();
             std::thread::sleep(Duration::from_millis(300));
             remove_namespace(c.id());
-        }
-    }
-}
-
-fn remove_namespace(pid: u32) {
-    let tag = format!("sw{pid}x");
-    for dir in [PathBuf::from("/dev/shm"), swarm_transport::runs_root()] {
-        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
-            if e.file_name().to_string_lossy().starts_with(&tag) {
-                let _ = std::fs::remove_file(e.path());
-                let _ = std::fs::remove_dir_all(e.path());
-            }
         }
     }
 }

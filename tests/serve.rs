@@ -4,6 +4,7 @@
 //! Each test runs its own served sim on a free port, in its own temp dir,
 //! killed on drop even if the test fails.
 
+mod common;
 mod served;
 
 use served::{Served, http, http_with};
@@ -128,22 +129,7 @@ fn a_live_session_replays_to_its_checksum() {
     let live = dir.join("live-scenario.toml");
     let text = std::fs::read_to_string(&live).unwrap();
     assert_eq!(text.matches("[[event]]").count(), actions.len(), "{text}");
-    let replay = served::swarm(&[
-        "sim",
-        served::CONFIG,
-        "--robots",
-        "12",
-        "--duration",
-        "3",
-        "--seed",
-        "1",
-        "--json",
-        "-q",
-        "--scenario",
-        live.to_str().unwrap(),
-        "--out",
-        dir.parent().unwrap().join("replay").to_str().unwrap(),
-    ]);
+    let replay = served::replay(&dir, "3");
     assert_eq!(replay["checksum"], out.summary["checksum"], "the replay ends where the live session did");
     assert_eq!(replay["robots_added"], 2);
     assert_eq!(replay["robots_killed"], out.summary["robots_killed"]);
@@ -199,23 +185,7 @@ fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
     assert_eq!(out.summary["processes_alive_at_end"], 0, "{}", out.summary);
     assert_eq!(out.summary["shm_objects_left"], 0, "{}", out.summary);
     assert_eq!(out.summary["deadline_misses"], 0, "lockstep: {}", out.summary);
-    let live = dir.join("live-scenario.toml");
-    let replay = served::swarm(&[
-        "sim",
-        served::CONFIG,
-        "--robots",
-        "12",
-        "--duration",
-        "4",
-        "--seed",
-        "1",
-        "--json",
-        "-q",
-        "--scenario",
-        live.to_str().unwrap(),
-        "--out",
-        dir.parent().unwrap().join("replay").to_str().unwrap(),
-    ]);
+    let replay = served::replay(&dir, "4");
     assert_eq!(replay["checksum"], out.summary["checksum"], "the run's session replays in process to the bit");
     assert_eq!(replay["robots_added"], 2);
     assert!(seen_frozen, "a frame during the freeze marks frozen robots");

@@ -38,3 +38,17 @@ pub fn rejects(args: &[&str], place: &str, what: &str) {
     assert!(err.contains(place) && err.contains(what), "{args:?}: expected {place:?} and {what:?} in {err}");
     assert!(o.stdout.is_empty());
 }
+
+/// Removes whatever a run of the swarm process `pid` left in shared memory
+/// (its namespace is named after it), for a test that killed it.
+pub fn remove_namespace(pid: u32) {
+    let tag = format!("sw{pid}x");
+    for dir in [PathBuf::from("/dev/shm"), swarm_transport::runs_root()] {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&tag) {
+                let _ = std::fs::remove_file(e.path());
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}

@@ -11,6 +11,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
+use crate::common::remove_namespace;
+
 pub const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/live/steer.toml");
 
 pub struct Served {
@@ -138,19 +140,6 @@ impl Drop for Served {
     }
 }
 
-/// Whatever a run of the swarm process `pid` left in shared memory.
-fn remove_namespace(pid: u32) {
-    let tag = format!("sw{pid}x");
-    for dir in [PathBuf::from("/dev/shm"), swarm_transport::runs_root()] {
-        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
-            if e.file_name().to_string_lossy().starts_with(&tag) {
-                let _ = std::fs::remove_file(e.path());
-                let _ = std::fs::remove_dir_all(e.path());
-            }
-        }
-    }
-}
-
 /// One HTTP/1.1 request (Connection: close): status, content type, body.
 pub fn http(addr: &str, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String, String) {
     http_with(addr, method, path, token, body, "")
@@ -218,6 +207,16 @@ pub fn next_frame(ws: &mut Socket) -> serde_json::Value {
             return serde_json::from_str(&t).unwrap();
         }
     }
+}
+
+/// `swarm sim` of the served config (12 robots, seed 1, `duration` s) with
+/// the session `dir/live-scenario.toml`, into `dir/../replay`: its summary.
+pub fn replay(dir: &std::path::Path, duration: &str) -> serde_json::Value {
+    let live = dir.join("live-scenario.toml");
+    let out = dir.parent().unwrap().join("replay");
+    let (live, out) = (live.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["--robots", "12", "--duration", duration, "--seed", "1", "--json", "-q"];
+    swarm(&[&["sim", CONFIG][..], &args, &["--scenario", live, "--out", out]].concat())
 }
 
 /// Runs `swarm ARGS` to its end; its `--json` summary.
