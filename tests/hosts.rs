@@ -477,3 +477,72 @@ fn issue_14_a_realtime_host_partition_heals() {
         assert_eq!(host.robots(), 0);
     }
 }
+
+/// Issue 14's "a host that comes back can take robots again": in realtime,
+/// a scenario kills host 2 at 1 s; the test starts a new daemon at its
+/// endpoint once the old one is dead; the supervisor, which saw the host's
+/// liveliness token go, offers it the run again, and of the 6 robots added
+/// at 5 s the two the placement gives host 2 (slots 32 and 35) run there.
+#[test]
+fn issue_14_a_killed_host_that_comes_back_takes_robots_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let (a, mut b) = (Host::start(17487, &key, &[]), Host::start(17488, &key, &[]));
+    let cfg = triangle_on(dir.path(), &[&a, &b], &key, "max_robots = 38");
+    let sc = dir.path().join("back.toml");
+    std::fs::write(
+        &sc,
+        "[[event]]\nat = 1.0\naction = \"host\"\nhost = 2\nfault = \"kill\"\n\
+         [[event]]\nat = 5.0\naction = \"add\"\ncount = 6\nplace = \"edge\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let run = swarm()
+        .args(["run", &cfg, "--mode", "realtime", "--duration", "7", "--json", "--quiet", "--scenario"])
+        .arg(&sc)
+        .arg("--out")
+        .arg(&out)
+        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
+        .process_group(0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("swarm runs");
+    let guard = Group(run.id());
+    let mut dead = false;
+    for _ in 0..200 {
+        if b.child.try_wait().unwrap().is_some() {
+            dead = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(dead, "the scenario killed host 2's daemon");
+    let b = b.restart(&key);
+    let o = run.wait_with_output().unwrap();
+    drop(guard);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("host 2 (tcp/127.0.0.1:17488) took the run again"), "{}", stderr(&o));
+    let v = json(&o);
+    let h = &v["hosts"][1];
+    assert_eq!((h["went"].as_u64(), h["came_back"].as_u64()), (Some(1), Some(1)), "{h}");
+    assert_eq!(h["processes_spawned"], 2, "the new daemon ran slots 32 and 35: {h}");
+    assert_eq!(h["processes_alive_at_end"], 0);
+    assert_eq!((v["robots_killed"].as_u64(), v["robots_added"].as_u64()), (Some(10), Some(6)));
+    assert_eq!(v["robots_lost"], 0, "every added robot started, and none was lost");
+    assert_eq!((v["processes_alive_at_end"].as_u64(), v["shm_objects_left"].as_u64()), (Some(0), Some(0)));
+    assert_eq!(v["hosts"][0]["processes_spawned"], 13, "host 1 ran its 11, slots 34 and 37: {}", v["hosts"][0]);
+    for host in [&a, &b] {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0);
+    }
+}
+
+/// Kills a process group when dropped (a test that fails leaves no run).
+struct Group(u32);
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        swarm_transport::sys::signal_group(self.0, SIGKILL);
+    }
+}

@@ -8,12 +8,15 @@
 
 use crate::err;
 use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 pub use swarm_experiment::config::{place, slots_of};
 use swarm_transport::Secret;
 use zenoh::Wait;
 
 /// What the run tells each host.
+#[derive(Clone)]
 pub struct Plan<'a> {
     pub run: &'a str,
     pub secret: &'a Secret,
@@ -24,19 +27,37 @@ pub struct Plan<'a> {
     pub ready_timeout: Duration,
 }
 
-/// One host that took the run: its session, and the supervisor's
-/// liveliness token there (the host ends the run when it goes).
+/// One host that took the run: its session, the supervisor's liveliness
+/// token there (the host ends the run when it goes), and what watches the
+/// host's own token ([`Links::watch`]).
 struct Link {
-    endpoint: String,
     session: zenoh::Session,
+    tag: u64,
     _alive: zenoh::liveliness::LivelinessToken,
+    _watch: Option<zenoh::pubsub::Subscriber<()>>,
 }
 
-/// The hosts of one run.
+/// What an offer to host `k` says but for the time it is made and its tag.
+#[derive(Clone)]
+struct Terms {
+    run: String,
+    grants: Vec<Grant>,
+    robots: usize,
+    max_neighbours: usize,
+    spec: String,
+    ready_timeout_s: f64,
+}
+
+/// The hosts of one run. Each link is replaced when its host comes back
+/// ([`Links::reoffer`]); the supervisor's threads share it.
 pub struct Links {
     run: String,
     key: Secret,
-    links: Vec<Link>,
+    endpoints: Vec<String>,
+    terms: Vec<Terms>,
+    links: Vec<Mutex<Option<Link>>>,
+    /// Set by [`Links::end`]: a host leaving now is the run's end, not a loss.
+    ending: AtomicBool,
 }
 
 /// Why a host did not take the run: its endpoint and what it said.
@@ -55,36 +76,30 @@ impl std::fmt::Display for HostError {
 /// Offers the run to every host in turn; the first that cannot be reached
 /// or refuses ends it (and the hosts that took it hear it end).
 pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostError> {
-    let mut links = Links { run: plan.run.to_string(), key: *key, links: Vec::new() };
-    for (k, endpoint) in hosts.iter().enumerate() {
-        let fail = |why: String| HostError { endpoint: endpoint.clone(), why };
-        let session = crate::open_client(endpoint).map_err(fail)?;
-        let alive = session
-            .liveliness()
-            .declare_token(protocol::supervisor_key(plan.run))
-            .wait()
-            .map_err(|e| fail(format!("liveliness: {e}")))?;
-        let grants = slots_of(k, hosts.len(), plan.max_robots)
-            .into_iter()
-            .map(|slot| Grant { slot, token: plan.secret.token(slot) })
-            .collect();
-        let body = OfferBody {
+    let terms = (0..hosts.len())
+        .map(|k| Terms {
             run: plan.run.to_string(),
-            issued_s: protocol::now_s(),
-            grants,
+            grants: slots_of(k, hosts.len(), plan.max_robots)
+                .into_iter()
+                .map(|slot| Grant { slot, token: plan.secret.token(slot) })
+                .collect(),
             robots: slots_of(k, hosts.len(), plan.robots).len(),
             max_neighbours: plan.max_neighbours,
             spec: plan.spec.to_string(),
             ready_timeout_s: plan.ready_timeout.as_secs_f64(),
-        };
-        let body = serde_json::to_string(&body).map_err(|e| fail(e.to_string()))?;
-        let offer = Offer { mac: protocol::mac(key, body.as_bytes()), body };
-        let answer =
-            ask(&session, protocol::OFFER_KEY, serde_json::to_vec(&offer).unwrap_or_default()).map_err(fail)?;
-        match protocol::parse::<Answer>(&answer, "the host's answer").map_err(fail)? {
-            Answer::Accepted { .. } => links.links.push(Link { endpoint: endpoint.clone(), session, _alive: alive }),
-            Answer::Refused(why) => return Err(fail(format!("refused the run: {why}"))),
-        }
+        })
+        .collect();
+    let links = Links {
+        run: plan.run.to_string(),
+        key: *key,
+        endpoints: hosts.to_vec(),
+        terms,
+        links: hosts.iter().map(|_| Mutex::new(None)).collect(),
+        ending: AtomicBool::new(false),
+    };
+    for (k, endpoint) in hosts.iter().enumerate() {
+        let link = links.link(k).map_err(|why| HostError { endpoint: endpoint.clone(), why })?;
+        *links.slot(k) = Some(link);
     }
     Ok(links)
 }
@@ -103,17 +118,88 @@ fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>,
 
 impl Links {
     pub fn endpoints(&self) -> Vec<String> {
-        self.links.iter().map(|l| l.endpoint.clone()).collect()
+        self.endpoints.clone()
+    }
+
+    fn slot(&self, k: usize) -> std::sync::MutexGuard<'_, Option<Link>> {
+        self.links[k].lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A session to host `k` that has taken the run (offered afresh: a new
+    /// time and tag).
+    fn link(&self, k: usize) -> Result<Link, String> {
+        let session = crate::open_client(&self.endpoints[k])?;
+        let alive = session
+            .liveliness()
+            .declare_token(protocol::supervisor_key(&self.run))
+            .wait()
+            .map_err(|e| format!("liveliness: {e}"))?;
+        let t = &self.terms[k];
+        let tag = swarm_transport::sys::random_u64()?;
+        let body = OfferBody {
+            run: t.run.clone(),
+            issued_s: protocol::now_s(),
+            grants: t.grants.clone(),
+            robots: t.robots,
+            max_neighbours: t.max_neighbours,
+            spec: t.spec.clone(),
+            ready_timeout_s: t.ready_timeout_s,
+            tag,
+        };
+        let body = serde_json::to_string(&body).map_err(|e| e.to_string())?;
+        let offer = Offer { mac: protocol::mac(&self.key, body.as_bytes()), body };
+        let answer = ask(&session, protocol::OFFER_KEY, serde_json::to_vec(&offer).unwrap_or_default())?;
+        match protocol::parse::<Answer>(&answer, "the host's answer")? {
+            Answer::Accepted { .. } => Ok(Link { session, tag, _alive: alive, _watch: None }),
+            Answer::Refused(why) => Err(format!("refused the run: {why}")),
+        }
+    }
+
+    /// Calls `gone` once when host `k` no longer holds the run (its daemon
+    /// died, or its link did) before the run's end.
+    pub fn watch(self: &std::sync::Arc<Self>, k: usize, gone: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
+        let mut slot = self.slot(k);
+        let link = slot.as_mut().ok_or("no link")?;
+        let me = std::sync::Arc::downgrade(self);
+        let fired = AtomicBool::new(false);
+        let sub = link
+            .session
+            .liveliness()
+            .declare_subscriber(protocol::host_key(&self.run, link.tag))
+            .history(true)
+            .callback(move |s| {
+                let ending = me.upgrade().is_none_or(|l| l.ending.load(Ordering::SeqCst));
+                if s.kind() == zenoh::sample::SampleKind::Delete && !ending && !fired.swap(true, Ordering::SeqCst) {
+                    gone()
+                }
+            })
+            .wait()
+            .map_err(err("host liveliness"))?;
+        link._watch = Some(sub);
+        Ok(())
+    }
+
+    /// Offers the run again to host `k`, which has gone: true once a
+    /// daemon there has taken it (a new daemon: the one that held the run
+    /// refuses a run it has seen).
+    pub fn reoffer(&self, k: usize) -> Result<(), String> {
+        if self.ending.load(Ordering::SeqCst) {
+            return Err("the run is ending".into());
+        }
+        let link = self.link(k)?;
+        *self.slot(k) = Some(link);
+        Ok(())
     }
 
     /// Tells every host the run is over; what each counted (`None`: it did
     /// not answer: killed, or cut off).
     pub fn end(&self) -> Vec<Option<HostCount>> {
+        self.ending.store(true, Ordering::SeqCst);
         let mac = protocol::mac(&self.key, format!("end {}", self.run).as_bytes());
-        self.links
-            .iter()
-            .map(|l| {
-                let got = ask(&l.session, &protocol::end_key(&self.run), mac.clone().into_bytes()).ok()?;
+        (0..self.links.len())
+            .map(|k| {
+                let slot = self.slot(k);
+                let got = ask(&slot.as_ref()?.session, &protocol::end_key(&self.run), mac.clone().into_bytes()).ok()?;
                 protocol::parse(&got, "end").ok()
             })
             .collect()
@@ -121,7 +207,9 @@ impl Links {
 
     /// A scenario's fault on host `k` (`kill`, `partition MS`, `delay MS`).
     pub fn fault(&self, k: usize, what: &str) -> Result<(), String> {
-        let l = self.links.get(k).ok_or_else(|| format!("no host {k}"))?;
+        let endpoint = self.endpoints.get(k).ok_or_else(|| format!("no host {k}"))?;
+        let slot = self.slot(k);
+        let l = slot.as_ref().ok_or_else(|| format!("no host {k}"))?;
         let mac = protocol::mac(&self.key, format!("{what} {}", self.run).as_bytes());
         let f = Fault { what: what.to_string(), mac };
         let bytes = serde_json::to_vec(&f).map_err(|e| e.to_string())?;
@@ -129,7 +217,7 @@ impl Links {
         match ask(&l.session, &protocol::fault_key(&self.run), bytes) {
             Ok(_) => Ok(()),
             Err(_) if what == "kill" => Ok(()),
-            Err(e) => Err(format!("host {}: {e}", l.endpoint)),
+            Err(e) => Err(format!("host {endpoint}: {e}")),
         }
     }
 }

@@ -43,6 +43,12 @@ pub fn relay_key(run: &str, slot: usize, nonce: u64) -> String {
 pub fn robot_key(run: &str, slot: usize) -> String {
     format!("swarm/{run}/{slot}/robot")
 }
+/// A host holding a run (liveliness, declared by its bridge with the `tag`
+/// of the offer it took): the run's supervisor learns from it that the
+/// host is gone, and offers the run again until a daemon there takes it.
+pub fn host_key(run: &str, tag: u64) -> String {
+    format!("swarm/{run}/host/{tag:016x}")
+}
 /// The supervisor of a run (liveliness): a host ends the run when it goes.
 pub fn supervisor_key(run: &str) -> String {
     format!("swarm/{run}/supervisor")
@@ -78,6 +84,10 @@ pub struct OfferBody {
     /// The robot spec, as every robot of the run is told it (JSON).
     pub spec: String,
     pub ready_timeout_s: f64,
+    /// The last part of the host's liveliness key for this run
+    /// ([`host_key`]): fresh for each offer.
+    #[serde(default)]
+    pub tag: u64,
 }
 
 /// How long an offer is good for, s.

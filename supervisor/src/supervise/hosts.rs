@@ -41,6 +41,10 @@ pub struct HostFigures {
     /// death, how long the run took to know.
     pub robots_lost: usize,
     pub lost_ns: Option<[u64; 2]>,
+    /// How often the host was seen to stop holding the run (killed, or its
+    /// link lost), and how often a daemon there took it again.
+    pub went: usize,
+    pub came_back: usize,
 }
 
 /// The hosts of a run being supervised.
@@ -49,9 +53,12 @@ pub struct HostRun {
     pub run: String,
     pub relay: PathBuf,
     pub endpoints: Vec<String>,
-    /// Per host: a scenario has killed it. It takes no more robots: those
-    /// placed there run here.
+    /// Per host: a scenario has killed it, or it was seen to go. It takes
+    /// no more robots (those placed there run here) until it is back.
     killed: Vec<Cell<bool>>,
+    /// Per host: how often it went, and came back.
+    downs: Vec<Cell<usize>>,
+    backs: Vec<Cell<usize>>,
 }
 
 impl HostRun {
@@ -70,6 +77,22 @@ impl HostRun {
             c.set(true);
         }
     }
+
+    /// Host `k` no longer holds the run.
+    pub fn down(&self, k: usize) {
+        self.killed(k);
+        if let Some(c) = self.downs.get(k) {
+            c.set(c.get() + 1);
+        }
+    }
+
+    /// Host `k` holds the run again: robots placed there go there.
+    pub fn back(&self, k: usize) {
+        if let (Some(c), Some(b)) = (self.killed.get(k), self.backs.get(k)) {
+            c.set(false);
+            b.set(b.get() + 1);
+        }
+    }
 }
 
 /// The host daemon's words for a scenario's host fault (a cut lasts until
@@ -83,28 +106,39 @@ pub fn fault_words(kind: HostFaultKind, ms: u32) -> String {
     }
 }
 
-/// Carries out a run's scenario host faults, a thread per host: a query to
-/// a host that is dying can take seconds, and must hold up neither the
-/// supervisor's loop nor another host's faults. Each host's are carried out
-/// in the order asked; each one done is an [`Event::HostFaulted`].
+/// How often a host that has gone is offered the run again.
+const REOFFER_EVERY: Duration = Duration::from_millis(250);
+
+/// What a host's thread is given to do.
+enum Job {
+    Fault(String),
+    /// The host no longer holds the run (its liveliness token went).
+    Gone,
+    Stop,
+}
+
+/// A thread per host: it carries out the run's scenario host faults (a
+/// query to a host that is dying can take seconds, and must hold up
+/// neither the supervisor's loop nor another host's faults; each host's
+/// are carried out in the order asked, each one done is an
+/// [`Event::HostFaulted`]), and watches that the host still holds the run.
+/// When it goes ([`Event::HostDown`]: its daemon died, or its link) the
+/// thread offers the run there again every [`REOFFER_EVERY`] until a
+/// daemon takes it ([`Event::HostBack`]): robots placed there from then on
+/// run there again.
 pub struct FaultWorkers {
-    to: Vec<mpsc::Sender<String>>,
+    to: Vec<mpsc::Sender<Job>>,
 }
 
 impl FaultWorkers {
     pub fn start(h: &HostRun, events: &mpsc::Sender<Event>) -> FaultWorkers {
         let to = (0..h.endpoints.len())
             .map(|k| {
-                let (tx, rx) = mpsc::channel::<String>();
-                let (links, events) = (h.links.clone(), events.clone());
-                let spawned = std::thread::Builder::new().name(format!("host-fault-{k}")).spawn(move || {
-                    for what in rx {
-                        let error = links.fault(k, &what).err();
-                        if events.send(Event::HostFaulted { host: k, error }).is_err() {
-                            break;
-                        }
-                    }
-                });
+                let (tx, rx) = mpsc::channel::<Job>();
+                let (links, events, gone) = (h.links.clone(), events.clone(), tx.clone());
+                let spawned = std::thread::Builder::new()
+                    .name(format!("host-{k}"))
+                    .spawn(move || host_thread(k, &links, &rx, &gone, &events));
                 if let Err(e) = spawned {
                     eprintln!("host {k}: no thread for its faults: {e}");
                 }
@@ -116,7 +150,58 @@ impl FaultWorkers {
 
     /// Asks host `k` to carry out `what`; false if it cannot be asked.
     pub fn send(&self, k: usize, what: String) -> bool {
-        self.to.get(k).is_some_and(|t| t.send(what).is_ok())
+        self.to.get(k).is_some_and(|t| t.send(Job::Fault(what)).is_ok())
+    }
+}
+
+impl Drop for FaultWorkers {
+    fn drop(&mut self) {
+        for t in &self.to {
+            let _ = t.send(Job::Stop);
+        }
+    }
+}
+
+fn host_thread(
+    k: usize,
+    links: &Arc<Links>,
+    rx: &mpsc::Receiver<Job>,
+    me: &mpsc::Sender<Job>,
+    events: &mpsc::Sender<Event>,
+) {
+    let watch = |links: &Arc<Links>| {
+        let me = me.clone();
+        if let Err(e) = links.watch(k, move || drop(me.send(Job::Gone))) {
+            eprintln!("host {}: cannot watch it ({e}): a loss of it will not be seen", k + 1);
+        }
+    };
+    watch(links);
+    let mut down = false;
+    loop {
+        let job = if down { rx.recv_timeout(REOFFER_EVERY).ok() } else { rx.recv().ok() };
+        let sent = match job {
+            Some(Job::Fault(what)) => {
+                let error = links.fault(k, &what).err();
+                events.send(Event::HostFaulted { host: k, error })
+            }
+            Some(Job::Gone) => {
+                down = true;
+                events.send(Event::HostDown { host: k })
+            }
+            Some(Job::Stop) => break,
+            None if !down => break,
+            None => match links.reoffer(k) {
+                Ok(()) => {
+                    down = false;
+                    watch(links);
+                    events.send(Event::HostBack { host: k })
+                }
+                Err(_) => Ok(()),
+            },
+        };
+        if sent.is_err() {
+            break;
+        }
     }
 }
 
@@ -141,8 +226,15 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
         .map_err(|e| RunError::Input(InputError::new(Some(&exp.config_path), e.to_string())))?;
-    let killed = hosts.endpoints.iter().map(|_| Cell::new(false)).collect();
-    Ok(Some(HostRun { links: Arc::new(links), run, relay, endpoints: hosts.endpoints.clone(), killed }))
+    Ok(Some(HostRun {
+        links: Arc::new(links),
+        run,
+        relay,
+        endpoints: hosts.endpoints.clone(),
+        killed: hosts.endpoints.iter().map(|_| Cell::new(false)).collect(),
+        downs: hosts.endpoints.iter().map(|_| Cell::new(0)).collect(),
+        backs: hosts.endpoints.iter().map(|_| Cell::new(0)).collect(),
+    }))
 }
 
 /// Ends the run on every host and gathers each one's figures (with its
@@ -186,6 +278,8 @@ pub fn finish(h: &HostRun, exp: &Experiment, files: &Path) -> Vec<HostFigures> {
                 network_us: network.stats(),
                 robots_lost: lost.len(),
                 lost_ns: lost.iter().min().zip(lost.iter().max()).map(|(a, b)| [*a, *b]),
+                went: h.downs[k].get(),
+                came_back: h.backs[k].get(),
             }
         })
         .collect()

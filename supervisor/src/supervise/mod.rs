@@ -658,6 +658,28 @@ impl<'a> Serving<'a> {
                 }
                 self.control.tell(ControlMsg::new(ControlKind::HostFault, host, sys::monotonic_ns(), None));
             }
+            Event::HostDown { host } => {
+                if let Some(h) = self.launcher.hosts {
+                    h.down(host);
+                    if self.physics_status.is_none() {
+                        eprintln!(
+                            "host {} ({}) no longer holds the run: robots placed there run here until it is back",
+                            host + 1,
+                            h.endpoints[host]
+                        );
+                    }
+                }
+            }
+            Event::HostBack { host } => {
+                if let Some(h) = self.launcher.hosts {
+                    h.back(host);
+                    eprintln!(
+                        "host {} ({}) took the run again: robots placed there run there",
+                        host + 1,
+                        h.endpoints[host]
+                    );
+                }
+            }
         }
     }
 

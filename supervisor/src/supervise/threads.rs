@@ -66,6 +66,14 @@ pub enum Event {
         host: usize,
         error: Option<String>,
     },
+    /// Host `host` no longer holds the run (killed, or its link lost).
+    HostDown {
+        host: usize,
+    },
+    /// A daemon at host `host`'s endpoint has taken the run again.
+    HostBack {
+        host: usize,
+    },
 }
 
 /// What one clean-up did.

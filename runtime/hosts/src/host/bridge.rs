@@ -243,7 +243,15 @@ impl Bridge {
             .callback(move |q| inbox.post(ToBridge::Fault(q)))
             .wait()
             .map_err(err("fault queryable"))?;
+        // Last: the supervisor sees the host hold the run once it can take
+        // robots, and sees it go when the daemon or its link dies.
+        let here = s
+            .liveliness()
+            .declare_token(protocol::host_key(&run, self.args.offer.tag))
+            .wait()
+            .map_err(err("host liveliness"))?;
         self._zenoh = vec![
+            Box::new(here),
             Box::new(sense),
             Box::new(relays),
             Box::new(supervisor),

@@ -133,8 +133,8 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
                 continue;
             }
         };
-        held.seen.insert(body.run.clone());
-        let grants = body.grants.len();
+        held.seen.insert((body.run.clone(), body.tag));
+        let (grants, run) = (body.grants.len(), body.run.clone());
         let bargs = bridge::BridgeArgs {
             offer: body,
             session: session.clone(),
@@ -147,37 +147,47 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
         // `Send`) and the robots it starts (their parent-death signal is
         // this thread's end).
         let thread = std::thread::spawn(move || bridge::run(bargs, q));
-        held.runs.push((grants, thread));
+        held.runs.push(Holding { run, grants, thread });
     }
     // Signalled: every run's bridge ends (its supervisor learns it when its
     // robots' liveliness tokens go).
     for inbox in routes.lock().map(|r| r.values().cloned().collect::<Vec<_>>()).unwrap_or_default() {
         inbox.post(ToBridge::End(None));
     }
-    for (_, t) in held.runs {
-        let _ = t.join();
+    for h in held.runs {
+        let _ = h.thread.join();
     }
     Ok(())
 }
 
-/// The runs a daemon holds, and every run id it ever accepted.
+/// A run a daemon holds: its id, the robots it may run, its bridge.
+struct Holding {
+    run: String,
+    grants: usize,
+    thread: std::thread::JoinHandle<()>,
+}
+
+/// The runs a daemon holds, and every offer (run id and tag) it ever took.
 #[derive(Default)]
 struct Held {
-    runs: Vec<(usize, std::thread::JoinHandle<()>)>,
-    seen: HashSet<String>,
+    runs: Vec<Holding>,
+    seen: HashSet<(String, u64)>,
 }
 
 impl Held {
     fn finished(&mut self) {
-        self.runs.retain(|(_, t)| !t.is_finished());
+        self.runs.retain(|h| !h.thread.is_finished());
     }
     fn robots(&self) -> usize {
-        self.runs.iter().map(|(n, _)| n).sum()
+        self.runs.iter().map(|h| h.grants).sum()
+    }
+    fn holds(&self, run: &str) -> bool {
+        self.runs.iter().any(|h| h.run == run)
     }
 }
 
-/// An offer is taken if it is signed with this host's key, fresh, for a
-/// run not seen before, and fits.
+/// An offer is taken if it is signed with this host's key, fresh, not seen
+/// before, for a run this daemon does not hold, and fits.
 fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, String> {
     let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
     let offer: Offer = protocol::parse(&bytes, "offer")?;
@@ -185,8 +195,14 @@ fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, Str
         return Err("the offer is not signed with this host's key (--key): give the run the same host key file".into());
     }
     let body: OfferBody = protocol::parse(offer.body.as_bytes(), "offer")?;
-    if !protocol::is_run_id(&body.run) || held.seen.contains(&body.run) {
+    // A run is offered again (a new tag) when its supervisor lost this
+    // host: taken if this daemon no longer holds it. An offer seen before
+    // is a replay.
+    if !protocol::is_run_id(&body.run) || held.seen.contains(&(body.run.clone(), body.tag)) {
         return Err(format!("run {:?} is not a new run", body.run));
+    }
+    if held.holds(&body.run) {
+        return Err(format!("run {:?} is held here already", body.run));
     }
     if protocol::now_s().abs_diff(body.issued_s) > protocol::OFFER_TTL_S {
         return Err("the offer is stale (or this host's clock is off by minutes)".into());
