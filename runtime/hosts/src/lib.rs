@@ -25,6 +25,7 @@ pub mod codec;
 pub mod host;
 pub mod protocol;
 pub mod relay;
+pub mod rtt;
 
 use std::collections::VecDeque;
 use std::sync::Mutex;

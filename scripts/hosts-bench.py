@@ -1,0 +1,182 @@
+#!/usr/bin/env python3
+"""The hosts benchmark (issue 14): lockstep ticks/s and the network hop of
+`swarm run` over 1, 2 and 3 local `swarm host` daemons, against a raw Zenoh
+round trip of the same robots measured in the same invocation.
+
+    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--json FILE]
+
+For each N and H: H `swarm host` daemons on loopback (each in a process
+group and runtime root of its own), `swarm run configs/paper/letter-g.toml
+--robots N --mode lockstep` over them (placement as documented: this machine
+takes N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
+sense leaving this machine -> its command back, less the time on the host);
+then H `swarm-zenoh-rtt echo` routers and `swarm-zenoh-rtt lead` with the
+same N and H: one sense-sized frame to each remote robot's host and back
+per tick, nothing else (no relay, no iceoryx2, no robot, one session per
+host). Prints a table, the ratio run/raw of ticks/s, and writes every
+figure to --json. Needs `cargo build --release` first. The daemons are
+stopped with SIGTERM (they remove their runs' shared memory) and killed if
+they do not go; /dev/shm objects their pids name are removed after.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")), "release")
+PORT = 17620
+
+
+def started(cmd, env, stdin=None):
+    """A process in a group of its own that says `listening on` first."""
+    p = subprocess.Popen(
+        cmd, env=env, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True, text=True
+    )
+    line = p.stdout.readline()
+    if not line.startswith("listening on"):
+        stop([p])
+        sys.exit(f"{cmd[0]} did not start: {line!r}")
+    return p
+
+
+def stop(procs):
+    for p in procs:
+        try:
+            os.killpg(p.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        if p.stdin:
+            p.stdin.close()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        for name in os.listdir("/dev/shm"):
+            if name.startswith(f"sw{p.pid}x"):
+                os.remove(os.path.join("/dev/shm", name))
+
+
+def swarm_run(tmp, n, h, seconds):
+    key = os.path.join(tmp, "host.key")
+    daemons = []
+    try:
+        for k in range(h):
+            env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, f"iox-host-{k}"))
+            cmd = [f"{BIN}/swarm", "host", "--listen", f"tcp/127.0.0.1:{PORT + k}", "--key", key]
+            daemons.append(started(cmd + ["--max-robots", "5000"], env))
+        hosts = ",".join(f"tcp/127.0.0.1:{PORT + k}" for k in range(h))
+        env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, "iox-run"))
+        cmd = [f"{BIN}/swarm", "run", os.path.join(REPO, "configs/paper/letter-g.toml"), "--robots", str(n)]
+        cmd += ["--hosts", hosts, "--host-key", key, "--mode", "lockstep", "--duration", str(seconds)]
+        cmd += ["--json", "--quiet", "--out", os.path.join(tmp, f"run-{n}-{h}")]
+        o = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+        if o.returncode != 0:
+            sys.exit(f"swarm run --robots {n} over {h} hosts failed ({o.returncode}): {o.stderr[-2000:]}")
+        return json.loads(o.stdout)
+    finally:
+        stop(daemons)
+
+
+def raw(n, h, ticks):
+    echoes = []
+    try:
+        for k in range(h):
+            cmd = [f"{BIN}/swarm-zenoh-rtt", "echo", f"tcp/127.0.0.1:{PORT + 10 + k}"]
+            echoes.append(started(cmd, dict(os.environ), stdin=subprocess.PIPE))
+        hosts = ",".join(f"tcp/127.0.0.1:{PORT + 10 + k}" for k in range(h))
+        cmd = [f"{BIN}/swarm-zenoh-rtt", "lead", "--hosts", hosts, "--robots", str(n), "--ticks", str(ticks)]
+        o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        if o.returncode != 0:
+            sys.exit(f"swarm-zenoh-rtt lead --robots {n} over {h} failed: {o.stderr[-2000:]}")
+        return json.loads(o.stdout)
+    finally:
+        stop(echoes)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", default="50,200,800")
+    ap.add_argument("--hosts", default="1,2,3")
+    ap.add_argument("--json", help="write every figure here")
+    a = ap.parse_args()
+    try:
+        ns = [int(x) for x in a.robots.split(",")]
+        hs = [int(x) for x in a.hosts.split(",")]
+    except ValueError:
+        print("--robots and --hosts take comma-separated whole numbers", file=sys.stderr)
+        sys.exit(2)
+    if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs):
+        print("--robots above 0, --hosts from 1 to 8", file=sys.stderr)
+        sys.exit(2)
+    for b in ["swarm", "swarm-zenoh-rtt", "swarm-relay"]:
+        if not os.access(f"{BIN}/{b}", os.X_OK):
+            sys.exit(f"{BIN}/{b} is missing: cargo build --release first")
+    rows = []
+    tmp = tempfile.mkdtemp(prefix="hosts-bench.")
+    try:
+        with open(os.path.join(tmp, "host.key"), "w") as f:
+            f.write("00112233445566778899aabbccddeeff\n")
+        os.chmod(os.path.join(tmp, "host.key"), 0o600)
+        load = os.getloadavg()[0]
+        for n in ns:
+            seconds = 2.0 if n <= 200 else 1.0
+            for h in hs:
+                run = swarm_run(tmp, n, h, seconds)
+                r = raw(n, h, int(seconds * 100))
+                hops = [x["network_us"] for x in run["hosts"]]
+                row = {
+                    "robots": n,
+                    "hosts": h,
+                    "remote": r["remote"],
+                    "run_ticks_per_s": run["ticks_per_s"],
+                    "raw_ticks_per_s": r["ticks_per_s"],
+                    "ratio": run["ticks_per_s"] / r["ticks_per_s"],
+                    "run_network_p50_us": max(x["p50"] for x in hops),
+                    "run_network_p99_us": max(x["p99"] for x in hops),
+                    "run_loop_p50_us": run["latency_us"]["loop"]["p50"],
+                    "raw_rtt_p50_us": r["rtt_us"]["p50"],
+                    "raw_rtt_p99_us": r["rtt_us"]["p99"],
+                    "checksum": run["checksum"],
+                    "deadline_misses": run["deadline_misses"],
+                    "robots_lost": run["robots_lost"],
+                    "processes_alive_at_end": run["processes_alive_at_end"],
+                    "shm_objects_left": run["shm_objects_left"],
+                    "per_host": run["hosts"],
+                    "raw": r,
+                }
+                rows.append(row)
+                print(
+                    f"N={n:4} hosts={h}: run {row['run_ticks_per_s']:7.1f} ticks/s, raw Zenoh {row['raw_ticks_per_s']:7.1f}"
+                    f" (run/raw {row['ratio']:.2f}); network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
+                    f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
+                    f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
+                    f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm",
+                    flush=True,
+                )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"\nload average at the start {load:.1f}; {len(rows)} runs\n")
+    print("| robots | hosts | remote | run ticks/s | raw Zenoh ticks/s | run/raw | network hop p50 / p99 ms | raw round trip p50 / p99 ms |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(
+            f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['raw_ticks_per_s']:.1f} |"
+            f" {r['ratio']:.2f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
+            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} |"
+        )
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"load_at_start": load, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
