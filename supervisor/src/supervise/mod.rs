@@ -164,10 +164,11 @@ pub fn agent_binary() -> Result<PathBuf, InputError> {
 }
 
 /// Descriptors the physics process needs for `max` robots, with room:
-/// 15 a robot measured (37 + 15·max open at 100 and at 400 robots, since
-/// every robot wakes physics on one event).
+/// 9 a robot measured (26 + 9·max open at 100 and at 400 robots: every
+/// robot wakes physics on one event, and the patched iceoryx2-cal keeps no
+/// file of a service or port open, vendor/README.md).
 fn fds_needed(max: usize) -> u64 {
-    256 + 16 * max as u64
+    256 + 10 * max as u64
 }
 
 /// Runs an experiment with one process per robot, recording into the run
