@@ -9,7 +9,7 @@
 use crate::err;
 use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 pub use swarm_experiment::config::{place, slots_of};
 use swarm_transport::Secret;
@@ -58,6 +58,8 @@ pub struct Links {
     links: Vec<Mutex<Option<Link>>>,
     /// Set by [`Links::end`]: a host leaving now is the run's end, not a loss.
     ending: AtomicBool,
+    /// The last fault's number ([`protocol::Fault`]).
+    fault_seq: AtomicU64,
 }
 
 /// Why a host did not take the run: its endpoint and what it said.
@@ -96,6 +98,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
         terms,
         links: hosts.iter().map(|_| Mutex::new(None)).collect(),
         ending: AtomicBool::new(false),
+        fault_seq: AtomicU64::new(0),
     };
     for (k, endpoint) in hosts.iter().enumerate() {
         let link = links.link(k).map_err(|why| HostError { endpoint: endpoint.clone(), why })?;
@@ -210,8 +213,9 @@ impl Links {
         let endpoint = self.endpoints.get(k).ok_or_else(|| format!("no host {k}"))?;
         let slot = self.slot(k);
         let l = slot.as_ref().ok_or_else(|| format!("no host {k}"))?;
-        let mac = protocol::mac(&self.key, format!("{what} {}", self.run).as_bytes());
-        let f = Fault { what: what.to_string(), mac };
+        let seq = self.fault_seq.fetch_add(1, Ordering::SeqCst) + 1;
+        let mac = protocol::mac(&self.key, protocol::fault_message(what, &self.run, seq).as_bytes());
+        let f = Fault { what: what.to_string(), seq, mac };
         let bytes = serde_json::to_vec(&f).map_err(|e| e.to_string())?;
         // A killed host may die before it answers.
         match ask(&l.session, &protocol::fault_key(&self.run), bytes) {

@@ -125,11 +125,20 @@ pub struct HostCount {
     pub rejected: u64,
 }
 
-/// A scenario's `host` fault, signed like an offer (`mac` over `what`).
+/// A scenario's `host` fault, signed like an offer (`mac` over
+/// [`fault_message`]). `seq` grows with each fault of the run: a host
+/// carries out a fault only if its `seq` is above every one it has seen, so
+/// a recorded fault cannot be replayed within the run.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Fault {
     pub what: String,
+    pub seq: u64,
     pub mac: String,
+}
+
+/// What a fault's MAC covers: the fault, the run and the fault's number.
+pub fn fault_message(what: &str, run: &str, seq: u64) -> String {
+    format!("{what} {run} {seq}")
 }
 
 /// A 128-bit MAC of `msg` under `key`: SipHash-2-4 with a 128-bit output

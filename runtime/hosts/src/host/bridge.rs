@@ -92,6 +92,8 @@ pub struct Bridge {
     received: Vec<Received>,
     cut_until: Option<Instant>,
     delay: Duration,
+    /// The number of the last fault carried out (a replay's is not above it).
+    pub(super) last_fault: u64,
     /// Commands held by a delay: when each leaves, its slot, its bytes.
     delayed: std::collections::VecDeque<(u64, usize, Vec<u8>)>,
     /// Keeps the run's Zenoh subscribers and queryables declared.
@@ -164,6 +166,7 @@ impl Bridge {
             received: Vec::new(),
             _zenoh: Vec::new(),
             cut_until: None,
+            last_fault: 0,
             delay: Duration::ZERO,
             delayed: Default::default(),
             args,
