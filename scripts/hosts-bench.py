@@ -3,18 +3,20 @@
 `swarm run` over 1, 2 and 3 local `swarm host` daemons, against a raw Zenoh
 round trip of the same robots measured in the same invocation.
 
-    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--json FILE]
+    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--json FILE]
 
 For each N and H: H `swarm host` daemons on loopback (each in a process
 group and runtime root of its own), `swarm run configs/paper/letter-g.toml
---robots N --mode lockstep` over them (placement as documented: this machine
-takes N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
+--robots N --mode lockstep` over them for S simulated seconds (default 2 up
+to 200 robots, else 1; placement as documented: this machine takes
+N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
 sense leaving this machine -> its command back, less the time on the host);
 then H `swarm-zenoh-rtt echo` routers and `swarm-zenoh-rtt lead` with the
 same N and H: one sense-sized frame to each remote robot's host and back
 per tick, nothing else (no relay, no iceoryx2, no robot, one session per
-host). Prints a table, the ratio run/raw of ticks/s, and writes every
-figure to --json. Needs `cargo build --release` first. The daemons are
+host). Prints a table, the ratio run/raw of ticks/s, whether each run
+ended with `swarm sim`'s checksum (lockstep waits for every command: the
+deadline is 20 s), and writes every figure to --json. Needs `cargo build --release` first. The daemons are
 stopped with SIGTERM (they remove their runs' shared memory) and killed if
 they do not go; /dev/shm objects their pids name are removed after.
 """
@@ -65,17 +67,36 @@ def stop(procs):
                 os.remove(os.path.join("/dev/shm", name))
 
 
-def swarm_run(tmp, n, h, seconds):
+def config(tmp):
+    """letter-g with its shape found from anywhere and a lockstep deadline
+    that waits for every command (so the run is `swarm sim`'s, checked)."""
+    with open(os.path.join(REPO, "configs/paper/letter-g.toml")) as f:
+        text = f.read().replace('"../shapes', '"' + os.path.join(REPO, "configs/shapes"))
+    path = os.path.join(tmp, "letter-g.toml")
+    with open(path, "w") as f:
+        f.write(text + "\n[runtime]\ndeadline_ms = 20000.0\n")
+    return path
+
+
+def sim(cfg, n, seconds):
+    cmd = [f"{BIN}/swarm", "sim", cfg, "--robots", str(n), "--duration", str(seconds), "--json", "--quiet"]
+    o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    if o.returncode != 0:
+        sys.exit(f"swarm sim --robots {n} failed ({o.returncode}): {o.stderr[-2000:]}")
+    return json.loads(o.stdout)
+
+
+def swarm_run(tmp, cfg, n, h, seconds):
     key = os.path.join(tmp, "host.key")
     daemons = []
     try:
         for k in range(h):
-            env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, f"iox-host-{k}"))
+            env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, f"h{k}"))
             cmd = [f"{BIN}/swarm", "host", "--listen", f"tcp/127.0.0.1:{PORT + k}", "--key", key]
             daemons.append(started(cmd + ["--max-robots", "5000"], env))
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + k}" for k in range(h))
-        env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, "iox-run"))
-        cmd = [f"{BIN}/swarm", "run", os.path.join(REPO, "configs/paper/letter-g.toml"), "--robots", str(n)]
+        env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, "r"))
+        cmd = [f"{BIN}/swarm", "run", cfg, "--robots", str(n)]
         cmd += ["--hosts", hosts, "--host-key", key, "--mode", "lockstep", "--duration", str(seconds)]
         cmd += ["--json", "--quiet", "--out", os.path.join(tmp, f"run-{n}-{h}")]
         o = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
@@ -106,6 +127,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", default="50,200,800")
     ap.add_argument("--hosts", default="1,2,3")
+    ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:
@@ -114,23 +136,28 @@ def main():
     except ValueError:
         print("--robots and --hosts take comma-separated whole numbers", file=sys.stderr)
         sys.exit(2)
-    if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs):
-        print("--robots above 0, --hosts from 1 to 8", file=sys.stderr)
+    if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs) or (a.seconds is not None and not 0 < a.seconds <= 60):
+        print("--robots above 0, --hosts from 1 to 8, --seconds above 0 and at most 60", file=sys.stderr)
         sys.exit(2)
     for b in ["swarm", "swarm-zenoh-rtt", "swarm-relay"]:
         if not os.access(f"{BIN}/{b}", os.X_OK):
             sys.exit(f"{BIN}/{b} is missing: cargo build --release first")
     rows = []
-    tmp = tempfile.mkdtemp(prefix="hosts-bench.")
+    # Runtime roots and run folders on tmpfs, as the default root is: iceoryx2
+    # writes (and syncs) a file per service there, far slower on a disk.
+    # (Short: a runtime root has at most 29 bytes.)
+    tmp = tempfile.mkdtemp(prefix="hb", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
     try:
         with open(os.path.join(tmp, "host.key"), "w") as f:
             f.write("00112233445566778899aabbccddeeff\n")
         os.chmod(os.path.join(tmp, "host.key"), 0o600)
         load = os.getloadavg()[0]
+        cfg = config(tmp)
         for n in ns:
-            seconds = 2.0 if n <= 200 else 1.0
+            seconds = a.seconds or (2.0 if n <= 200 else 1.0)
+            expected = sim(cfg, n, seconds)["checksum"]
             for h in hs:
-                run = swarm_run(tmp, n, h, seconds)
+                run = swarm_run(tmp, cfg, n, h, seconds)
                 r = raw(n, h, int(seconds * 100))
                 hops = [x["network_us"] for x in run["hosts"]]
                 row = {
@@ -146,6 +173,9 @@ def main():
                     "raw_rtt_p50_us": r["rtt_us"]["p50"],
                     "raw_rtt_p99_us": r["rtt_us"]["p99"],
                     "checksum": run["checksum"],
+                    "sim_checksum": expected,
+                    "as_sim": run["checksum"] == expected,
+                    "wall_s": run["wall_s"],
                     "deadline_misses": run["deadline_misses"],
                     "robots_lost": run["robots_lost"],
                     "processes_alive_at_end": run["processes_alive_at_end"],
@@ -159,19 +189,23 @@ def main():
                     f" (run/raw {row['ratio']:.2f}); network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
                     f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
                     f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
-                    f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm",
+                    f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
+                    f" checksum {'= swarm sim' if row['as_sim'] else '!= swarm sim'}; {row['wall_s']:.0f} s",
                     flush=True,
                 )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\nload average at the start {load:.1f}; {len(rows)} runs\n")
-    print("| robots | hosts | remote | run ticks/s | raw Zenoh ticks/s | run/raw | network hop p50 / p99 ms | raw round trip p50 / p99 ms |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(
+        "| robots | hosts | remote | run ticks/s | raw Zenoh ticks/s | run/raw | network hop p50 / p99 ms"
+        " | raw round trip p50 / p99 ms | = swarm sim |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
     for r in rows:
         print(
             f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['raw_ticks_per_s']:.1f} |"
             f" {r['ratio']:.2f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
-            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} |"
+            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} | {'yes' if r['as_sim'] else 'no'} |"
         )
     if a.json:
         with open(a.json, "w") as f:

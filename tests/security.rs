@@ -269,3 +269,29 @@ fn issue_11_killed_robots_are_cleaned_by_node_id() {
     assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
     assert_eq!(v["shm_objects_left"], 0, "{v}");
 }
+
+/// A runtime root whose path leaves no room for iceoryx2's socket names
+/// beneath it (a socket's path has at most 108 bytes) is refused by `swarm
+/// run` and by `swarm host` with exit 2 and what to do, before anything is
+/// made in it (it failed inside iceoryx2 at the first event, a host's at
+/// the first run it was offered).
+#[test]
+fn a_runtime_root_too_long_for_sockets_is_refused_with_exit_2() {
+    let (dir, cfg) = setup("long");
+    let runs = dir.path().join("a-runtime-root-far-too-long-for-sockets");
+    let out = run_cmd(&runs, &cfg, &["--duration", "0.2", "--robots", "2"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("at most 29 fit") && err.contains("SWARM_RUNTIME_DIR"), "{err}");
+    let key = dir.path().join("host.key");
+    let out = swarm()
+        .args(["host", "--listen", "tcp/127.0.0.1:17497", "--key"])
+        .arg(&key)
+        .env("SWARM_RUNTIME_DIR", &runs)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("at most 29 fit"), "{err}");
+    assert!(!runs.exists(), "nothing was made");
+}

@@ -409,6 +409,7 @@ fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
     if a.max_robots == 0 {
         return Err(InputError::new(None, "--max-robots must be at least 1"));
     }
+    swarm_transport::private_dir(&swarm_transport::runs_root()).map_err(|e| InputError::new(None, e))?;
     if !a.key.exists() {
         let key = swarm_transport::Secret::fresh().map_err(|e| InputError::new(None, e))?;
         let mut f = swarm_transport::create_private(&a.key).map_err(|e| InputError::new(Some(&a.key), e))?;

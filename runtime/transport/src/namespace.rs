@@ -38,10 +38,24 @@ pub fn runs_root() -> PathBuf {
     }
 }
 
+/// The longest runtime root: beneath it iceoryx2 makes each event's socket
+/// as `ROOT/TAG/TAG_ID.event`, TAG `sw<pid>x<8 hex>` (at most 18 bytes with
+/// a 7-digit pid) and ID a decimal u128 (34 digits at most with such a pid),
+/// 79 bytes past the root in all; a socket's path has at most 108.
+pub const MAX_ROOT_BYTES: usize = 108 - 79;
+
 /// Makes `dir` a directory only this user can use: creates it (mode 0700) if
 /// it is missing; refuses it if it is a symlink, not a directory, owned by
 /// someone else, or open to group or others. (Its parent must exist.)
 pub fn private_dir(dir: &StdPath) -> Result<(), String> {
+    let long = dir.as_os_str().len();
+    if long > MAX_ROOT_BYTES {
+        return Err(format!(
+            "{}: the runtime directory's path is {long} bytes long, at most {MAX_ROOT_BYTES} fit: iceoryx2 makes \
+             sockets beneath it, and a socket's path has at most 108 bytes; choose a shorter one with {RUNTIME_DIR_VAR}",
+            dir.display()
+        ));
+    }
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
@@ -302,7 +316,7 @@ mod tests {
     use std::os::unix::fs::PermissionsExt;
 
     fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("swarm-ns-test-{name}-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("swns-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         dir
     }
@@ -334,6 +348,10 @@ mod tests {
         assert!(e.contains("open to other users (mode 0777") && e.contains(RUNTIME_DIR_VAR), "{e}");
         std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o700)).unwrap();
         assert!(private_dir(&runs).is_ok());
+        let long = std::env::temp_dir().join("a-runtime-root-past-the-sockets-limit");
+        let e = private_dir(&long).unwrap_err();
+        assert!(e.contains("at most 29 fit") && e.contains(RUNTIME_DIR_VAR), "{e}");
+        assert!(!long.exists(), "refused before it is made");
         let link = scratch("link");
         std::os::unix::fs::symlink(&runs, &link).unwrap();
         let e = private_dir(&link).unwrap_err();

@@ -84,7 +84,7 @@ fn issue_11_a_killed_nodes_ports_and_objects_go_by_its_id() {
     if std::env::var_os(CHILD).is_some() {
         return;
     }
-    let runs = std::env::temp_dir().join(format!("swarm-dead-node-{}", std::process::id()));
+    let runs = std::env::temp_dir().join(format!("swdn-{}", std::process::id()));
     let (ns, lease) = Namespace::create(&runs, std::process::id()).unwrap();
     let config = ns.config().unwrap();
     let physics = node(&ns);

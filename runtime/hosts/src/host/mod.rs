@@ -99,6 +99,8 @@ fn answer(q: &Query, a: &Answer) {
 /// Runs the daemon until SIGINT or SIGTERM (the runs it holds end in order)
 /// or until it is killed. `ready` is told once it listens.
 pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
+    // A runtime root it cannot use is said now, not at a run's offer.
+    swarm_transport::private_dir(&swarm_transport::runs_root())?;
     // What a killed daemon left here goes first.
     for (prefix, n) in Namespace::sweep(&swarm_transport::runs_root()) {
         eprintln!("swarm host: removed {n} shared-memory objects of a run a dead daemon held ({prefix})");
