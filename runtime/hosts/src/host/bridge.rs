@@ -108,10 +108,14 @@ pub fn run(args: BridgeArgs, offer: Query) {
             let robots_max = b.slots.len();
             super::answer(&offer, &protocol::Answer::Accepted { robots_max });
             drop(offer);
-            if let Err(e) = b.serve(&w) {
+            let query = b.serve(&w).unwrap_or_else(|e| {
                 eprintln!("swarm host: run {}: {e}", b.args.offer.run);
-            }
-            b.end(None, &w);
+                None
+            });
+            b.stop_robots(&w);
+            // Its listener goes before the namespace it lives in.
+            drop(w);
+            b.finish(query);
         }
         Err(e) => super::answer(&offer, &protocol::Answer::Refused(e)),
     }
@@ -265,8 +269,9 @@ impl Bridge {
         Ok(())
     }
 
-    /// Until the run ends: senses in, commands out, robots started and reaped.
-    fn serve(&mut self, w: &Wakers) -> Result<(), String> {
+    /// Until the run ends: senses in, commands out, robots started and
+    /// reaped. Returns the supervisor's end query, if it asked.
+    fn serve(&mut self, w: &Wakers) -> Result<Option<Query>, String> {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -291,8 +296,7 @@ impl Bridge {
             self.inbox.drain(&mut events);
             for e in std::mem::take(&mut events) {
                 if let Some(end) = self.on(e)? {
-                    self.end(end, w);
-                    return Ok(());
+                    return Ok(end);
                 }
             }
             self.send_delayed(&w.timer)?;
@@ -505,12 +509,9 @@ impl Bridge {
         self.slots.values().filter_map(|s| s.robot.as_ref().map(|r| r.pid)).collect()
     }
 
-    /// Ends the run: stops its robots (SIGKILL after a grace), removes the
-    /// namespace, and answers the supervisor's end with what it counted.
-    fn end(&mut self, query: Option<Query>, w: &Wakers) {
-        if self.lease.is_none() {
-            return;
-        }
+    /// Ends the run here: stops its robots (SIGKILL after a grace), counts
+    /// those still alive, and drops its Zenoh keys and robots' services.
+    fn stop_robots(&mut self, w: &Wakers) {
         for s in self.slots.values() {
             if s.robot.is_some() {
                 let _ = send_sense(&s.sense, &s.wake, transport::SenseHeader::stop(), 0, |_| Neighbour::default());
@@ -524,6 +525,11 @@ impl Bridge {
         self.count.processes_alive_at_end = self.alive().iter().filter(|p| sys::process_exists(**p)).count();
         self._zenoh.clear();
         self.slots.clear();
+    }
+
+    /// Removes the run's namespace (every port of it gone first) and
+    /// answers the supervisor's end query with the host's account.
+    fn finish(&mut self, query: Option<Query>) {
         self.ns.remove();
         if let Some(l) = self.lease.take() {
             l.release();
