@@ -19,7 +19,8 @@ fn setup(name: &str) -> (tempfile::TempDir, PathBuf) {
 }
 
 fn setup_with(name: &str, runtime: &str) -> (tempfile::TempDir, PathBuf) {
-    let dir = tempfile::Builder::new().prefix(&format!("swarm-sec-{name}-")).tempdir().unwrap();
+    // Short: a runtime root beneath it has at most 29 bytes.
+    let dir = tempfile::Builder::new().prefix(&format!("s{}", &name[..2])).tempdir().unwrap();
     std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
     let text = std::fs::read_to_string(repo().join("configs/paper/triangle.toml")).unwrap();
     let shapes = repo().join("configs/shapes");
