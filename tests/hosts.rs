@@ -546,3 +546,62 @@ impl Drop for Group {
         swarm_transport::sys::signal_group(self.0, SIGKILL);
     }
 }
+
+/// Issue 14: a host never runs a program named over the network other than
+/// its own swarm-agent and those its own command line allows. A run whose
+/// robots are another program (here swarm-agent behind a script that marks
+/// where it ran) is refused, exit 2 naming the host and the program, by a
+/// host that does not allow it; one started with `--allow-agent` runs its
+/// robots with it, and the run is still `swarm sim`'s.
+#[test]
+fn issue_14_a_host_runs_only_the_robot_programs_it_allows() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let marks = dir.path().join("marks");
+    std::fs::create_dir(&marks).unwrap();
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let script = dir.path().join("robot.sh");
+    std::fs::write(
+        &script,
+        format!("#!/bin/sh\ntouch \"{}/$PPID-$$\"\nexec \"{}\" \"$@\"\n", marks.display(), agent.display()),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let words = script.to_str().unwrap();
+    let marked = |by: Option<u32>| {
+        let names: Vec<String> = std::fs::read_dir(&marks)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        names.iter().filter(|n| by.is_none_or(|p| n.starts_with(&format!("{p}-")))).count()
+    };
+
+    let plain = Host::start(17493, &key, &[]);
+    let cfg = triangle_on(dir.path(), &[&plain], &key, "");
+    let o = run_in(dir.path(), &["run", &cfg, "--duration", "0.2", "--agent", words, "--json", "--quiet"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("tcp/127.0.0.1:17493") && err.contains(&format!("does not run the robot program `{words}`")));
+    assert!(err.contains("--allow-agent"), "says what to do: {err}");
+    assert_eq!(marked(None), 0, "no robot started anywhere");
+    drop(plain);
+
+    let host = Host::start(17494, &key, &["--allow-agent", words]);
+    let cfg = triangle_on(dir.path(), &[&host], &key, "");
+    let sim = json(&run_in(dir.path(), &["sim", &cfg, "--duration", "0.3", "--json", "--quiet"]));
+    let out = dir.path().join("run-allowed");
+    let o = run_in(
+        dir.path(),
+        &["run", &cfg, "--duration", "0.3", "--agent", words, "--json", "--quiet", "--out", out.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    assert_eq!(v["hosts"][0]["processes_spawned"], 16, "{}", v["hosts"][0]);
+    assert_eq!(marked(Some(host.pid())), 16, "the host ran its 16 robots with the allowed program");
+    assert_eq!(marked(None), 32, "and this machine its 16");
+    assert_eq!(v["checksum"], sim["checksum"]);
+    assert_eq!((v["processes_alive_at_end"].as_u64(), v["shm_objects_left"].as_u64()), (Some(0), Some(0)));
+    assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+}

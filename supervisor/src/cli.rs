@@ -166,6 +166,11 @@ pub struct HostArgs {
     /// is the only program the host starts: a run never names one.
     #[arg(long, value_name = "PATH")]
     pub agent: Option<PathBuf>,
+    /// Also runs this robot program when a run asks for it by the same
+    /// words (`swarm run --agent`, `[runtime] agent`): its words, split as a
+    /// shell would. Repeat for more. No other program is ever started.
+    #[arg(long, value_name = "WORDS")]
+    pub allow_agent: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -423,11 +428,19 @@ fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
         Some(p) => return Err(InputError::new(Some(p), "--agent: no such program")),
         None => crate::supervise::agent_binary()?,
     };
+    let mut allowed = Vec::new();
+    for words in &a.allow_agent {
+        let argv = split_agent(words)?;
+        let exe = crate::supervise::programs::find(&argv[0], std::env::var_os("PATH").as_deref())
+            .map_err(|why| InputError::new(None, format!("--allow-agent `{words}`: {why}")))?;
+        allowed.push(swarm_hosts::host::Allowed { argv, exe });
+    }
     let args = swarm_hosts::host::HostArgs {
         listen: a.listen.clone(),
         connect: a.connect.clone(),
         key,
         agent,
+        allowed,
         max_robots: a.max_robots,
     };
     let listen = a.listen.join(", ");

@@ -25,6 +25,9 @@ pub struct Plan<'a> {
     pub max_neighbours: usize,
     pub spec: &'a str,
     pub ready_timeout: Duration,
+    /// The run's robot programs (`None`: swarm-agent), and each slot's.
+    pub programs: &'a [Option<Vec<String>>],
+    pub slot_program: &'a [usize],
 }
 
 /// One host that took the run: its session, the supervisor's liveliness
@@ -46,6 +49,7 @@ struct Terms {
     max_neighbours: usize,
     spec: String,
     ready_timeout_s: f64,
+    programs: Vec<Option<Vec<String>>>,
 }
 
 /// The hosts of one run. Each link is replaced when its host comes back
@@ -83,12 +87,17 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             run: plan.run.to_string(),
             grants: slots_of(k, hosts.len(), plan.max_robots)
                 .into_iter()
-                .map(|slot| Grant { slot, token: plan.secret.token(slot) })
+                .map(|slot| Grant {
+                    slot,
+                    token: plan.secret.token(slot),
+                    program: plan.slot_program.get(slot).copied().unwrap_or(0),
+                })
                 .collect(),
             robots: slots_of(k, hosts.len(), plan.robots).len(),
             max_neighbours: plan.max_neighbours,
             spec: plan.spec.to_string(),
             ready_timeout_s: plan.ready_timeout.as_secs_f64(),
+            programs: plan.programs.to_vec(),
         })
         .collect();
     let links = Links {
@@ -148,6 +157,7 @@ impl Links {
             spec: t.spec.clone(),
             ready_timeout_s: t.ready_timeout_s,
             tag,
+            programs: t.programs.clone(),
         };
         let body = serde_json::to_string(&body).map_err(|e| e.to_string())?;
         let offer = Offer { mac: protocol::mac(&self.key, body.as_bytes()), body };

@@ -67,6 +67,9 @@ pub fn fault_key(run: &str) -> String {
 pub struct Grant {
     pub slot: usize,
     pub token: u64,
+    /// The robot program it runs: an index into [`OfferBody::programs`].
+    #[serde(default)]
+    pub program: usize,
 }
 
 /// What a host is asked to take on (the signed part of an [`Offer`]).
@@ -88,6 +91,10 @@ pub struct OfferBody {
     /// ([`host_key`]): fresh for each offer.
     #[serde(default)]
     pub tag: u64,
+    /// The run's robot programs, by their words (`None`: the host's own
+    /// swarm-agent). A host runs only those its own command line allows.
+    #[serde(default)]
+    pub programs: Vec<Option<Vec<String>>>,
 }
 
 /// How long an offer is good for, s.

@@ -215,6 +215,7 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     let key_path = hosts.key.as_deref().unwrap_or(Path::new(""));
     let key = swarm_hosts::protocol::read_key(key_path).map_err(|e| RunError::Input(InputError::new(None, e)))?;
     let run = swarm_hosts::protocol::run_id().map_err(fail)?;
+    let programs: Vec<_> = exp.agents.programs.iter().map(|p| p.argv.clone()).collect();
     let plan = Plan {
         run: &run,
         secret,
@@ -223,6 +224,8 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
         max_neighbours: exp.max_neighbours,
         spec,
         ready_timeout: Duration::from_secs_f64(exp.runtime.ready_timeout),
+        programs: &programs,
+        slot_program: &exp.agents.assign(exp.runtime.max_robots.max(exp.robots)),
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
         .map_err(|e| RunError::Input(InputError::new(Some(&exp.config_path), e.to_string())))?;

@@ -4,7 +4,7 @@
 //! everything down: no process left, no shared-memory object left.
 
 mod hosts;
-mod programs;
+pub mod programs;
 mod robots;
 mod threads;
 

@@ -34,6 +34,7 @@ pub struct BridgeArgs {
     pub offer: OfferBody,
     pub session: Arc<zenoh::Session>,
     pub agent: PathBuf,
+    pub allowed: Vec<super::Allowed>,
     pub key: Secret,
     pub routes: Routes,
     pub reaper: std::sync::mpsc::Sender<()>,
@@ -402,7 +403,22 @@ impl Bridge {
     fn spawn(&mut self, slot: usize, req: StartRequest, query: Query) {
         let heading = f64::from_bits(req.heading_bits);
         let line = Activation { slot, heading, token: self.local.token(slot) }.line();
-        let mut cmd = std::process::Command::new(&self.args.agent);
+        // The slot's program: checked against the host's own list when the
+        // offer was taken.
+        let program = self.args.offer.grants.iter().find(|g| g.slot == slot).map_or(0, |g| g.program);
+        let allowed = self.args.offer.programs.get(program).cloned().flatten().and_then(|argv| {
+            let allowed = self.args.allowed.iter().find(|a| a.argv == argv)?;
+            Some((allowed.exe.clone(), argv))
+        });
+        let mut cmd = match &allowed {
+            Some((exe, argv)) => {
+                let mut c = std::process::Command::new(exe);
+                std::os::unix::process::CommandExt::arg0(&mut c, &argv[0]);
+                c.args(&argv[1..]);
+                c
+            }
+            None => std::process::Command::new(&self.args.agent),
+        };
         cmd.arg("--spec").arg(&self.spec);
         cmd.args(["--prefix", &self.ns.prefix, "--root", &self.ns.root.display().to_string()]);
         cmd.args(["--parent", &std::process::id().to_string()]);

@@ -29,8 +29,18 @@ pub struct HostArgs {
     pub key: Secret,
     /// The robot program: its own swarm-agent.
     pub agent: PathBuf,
+    /// Other robot programs it runs when a run asks for them by these
+    /// words (`--allow-agent`), found as `execvp` finds them.
+    pub allowed: Vec<Allowed>,
     /// Robots it runs at most, over every run it holds.
     pub max_robots: usize,
+}
+
+/// A robot program a host runs when asked for by its words.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Allowed {
+    pub argv: Vec<String>,
+    pub exe: PathBuf,
 }
 
 /// What a run's bridge is told by Zenoh's threads and the reaper.
@@ -141,6 +151,7 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
             offer: body,
             session: session.clone(),
             agent: args.agent.clone(),
+            allowed: args.allowed.clone(),
             key: args.key,
             routes: routes.clone(),
             reaper: reap.clone(),
@@ -211,6 +222,20 @@ fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, Str
     }
     if body.max_neighbours == 0 || body.max_neighbours > swarm_core::message::MAX_NEIGHBOURS {
         return Err(format!("max_neighbours {} is out of range", body.max_neighbours));
+    }
+    for g in &body.grants {
+        match body.programs.get(g.program) {
+            None if g.program == 0 => {}
+            None => return Err(format!("robot {} runs program {}, which the offer does not name", g.slot, g.program)),
+            Some(None) => {}
+            Some(Some(argv)) if args.allowed.iter().any(|a| &a.argv == argv) => {}
+            Some(Some(argv)) => {
+                let words = argv.join(" ");
+                return Err(format!(
+                    "it does not run the robot program `{words}` (start the host with --allow-agent '{words}')"
+                ));
+            }
+        }
     }
     let free = args.max_robots.saturating_sub(held.robots());
     if body.grants.len() > free {
