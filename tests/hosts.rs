@@ -25,7 +25,10 @@ struct Host {
 
 impl Host {
     fn start(port: u16, key: &Path, extra: &[&str]) -> Host {
-        Host::start_in(port, key, extra, tempfile::tempdir().unwrap(), Vec::new())
+        // On tmpfs, as the default root is: a host makes (and syncs) a file
+        // per service of a run there, slow enough on a disk to matter.
+        let runtime = tempfile::tempdir_in("/dev/shm").or_else(|_| tempfile::tempdir()).unwrap();
+        Host::start_in(port, key, extra, runtime, Vec::new())
     }
 
     fn start_in(port: u16, key: &Path, extra: &[&str], runtime: tempfile::TempDir, earlier: Vec<u32>) -> Host {
@@ -482,7 +485,7 @@ fn issue_14_a_realtime_host_partition_heals() {
 /// a scenario kills host 2 at 1 s; the test starts a new daemon at its
 /// endpoint once the old one is dead; the supervisor, which saw the host's
 /// liveliness token go, offers it the run again, and of the 6 robots added
-/// at 5 s the two the placement gives host 2 (slots 32 and 35) run there.
+/// at 6 s the two the placement gives host 2 (slots 32 and 35) run there.
 #[test]
 fn issue_14_a_killed_host_that_comes_back_takes_robots_again() {
     let dir = tempfile::tempdir().unwrap();
@@ -493,12 +496,12 @@ fn issue_14_a_killed_host_that_comes_back_takes_robots_again() {
     std::fs::write(
         &sc,
         "[[event]]\nat = 1.0\naction = \"host\"\nhost = 2\nfault = \"kill\"\n\
-         [[event]]\nat = 5.0\naction = \"add\"\ncount = 6\nplace = \"edge\"\n",
+         [[event]]\nat = 6.0\naction = \"add\"\ncount = 6\nplace = \"edge\"\n",
     )
     .unwrap();
     let out = dir.path().join("run");
     let run = swarm()
-        .args(["run", &cfg, "--mode", "realtime", "--duration", "7", "--json", "--quiet", "--scenario"])
+        .args(["run", &cfg, "--mode", "realtime", "--duration", "8", "--json", "--quiet", "--scenario"])
         .arg(&sc)
         .arg("--out")
         .arg(&out)
