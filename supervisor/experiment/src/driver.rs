@@ -236,6 +236,40 @@ struct HostFired {
     killed: usize,
 }
 
+/// A `link`, `noise` or `partition` event's fault (firing `tag`, on
+/// `slots`), into the world's faults until its end clears it.
+fn world_fault<P: Processes + ?Sized>(stage: &mut Stage<P>, e: &Event, action: Action, slots: &[usize], tag: usize) {
+    use swarm_core::faults::{LinkFault, Noise, Partition};
+    let len = stage.world().len();
+    let marked = || {
+        let mut mark = vec![false; len];
+        for &s in slots {
+            mark[s] = true;
+        }
+        mark
+    };
+    match action {
+        Action::Link => stage.swarm.faults.links.push(LinkFault {
+            drop: e.drop.unwrap_or(0.0),
+            delay: e.delay.unwrap_or(0) as u32,
+            jitter: e.jitter.unwrap_or(0) as u32,
+            duplicate: e.duplicate.unwrap_or(0.0),
+            targets: marked(),
+            tag,
+        }),
+        Action::Noise => stage.swarm.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: marked(), tag }),
+        Action::Partition => {
+            let p = match (e.line, e.region) {
+                (Some(l), _) => Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] },
+                (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
+                _ => unreachable!("checked when parsed"),
+            };
+            stage.swarm.faults.partitions.push((tag, p));
+        }
+        _ => {}
+    }
+}
+
 /// Fires `host` event `e` (firing `tag`, stats entry `stat`) on the hosts
 /// as the scenario has left them. A kill takes the host's robots out of the
 /// world at once, as `kill` does; a partition or delay is the executor's.
@@ -431,7 +465,6 @@ impl Driver {
         exp: &Experiment,
         live: Option<&Live>,
     ) {
-        use swarm_core::faults::{LinkFault, Noise, Partition};
         let t = tick as f64 * exp.dt;
         for end in self.engine.endings(t) {
             match end.action {
@@ -502,35 +535,7 @@ impl Driver {
                         stage.freeze(s, stat);
                     }
                 }
-                Action::Link => {
-                    let mut mark = vec![false; stage.world().len()];
-                    for &s in &f.slots {
-                        mark[s] = true;
-                    }
-                    stage.swarm.faults.links.push(LinkFault {
-                        drop: e.drop.unwrap_or(0.0),
-                        delay: e.delay.unwrap_or(0) as u32,
-                        jitter: e.jitter.unwrap_or(0) as u32,
-                        duplicate: e.duplicate.unwrap_or(0.0),
-                        targets: mark,
-                        tag: f.tag,
-                    });
-                }
-                Action::Noise => {
-                    let mut mark = vec![false; stage.world().len()];
-                    for &s in &f.slots {
-                        mark[s] = true;
-                    }
-                    stage.swarm.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: mark, tag: f.tag });
-                }
-                Action::Partition => {
-                    let p = match (e.line, e.region) {
-                        (Some(l), _) => Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] },
-                        (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
-                        _ => unreachable!("checked when parsed"),
-                    };
-                    stage.swarm.faults.partitions.push((f.tag, p));
-                }
+                Action::Link | Action::Noise | Action::Partition => world_fault(stage, e, f.action, &f.slots, f.tag),
                 Action::Shape => {
                     let shape = match &e.grid {
                         None => Some(e.shape.unwrap_or(0) as u32),
