@@ -18,7 +18,7 @@ MODE="${MODE:-realtime}"
 BIN="${CARGO_TARGET_DIR:-target}/release/swarm"
 PORT_A="${PORT_A:-17491}"
 PORT_B="${PORT_B:-17492}"
-DIR="$(mktemp -d /tmp/hk.XXXXXX)" # short: a runtime root has at most 29 bytes
+DIR="$(mktemp -d /tmp/hk.XXXXXX)" # short: a runtime root has at most 27 bytes
 PGIDS=()
 cleanup() {
     for g in "${PGIDS[@]}"; do

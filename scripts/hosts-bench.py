@@ -24,6 +24,7 @@ they do not go; /dev/shm objects their pids name are removed after.
 import argparse
 import json
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -145,12 +146,13 @@ def main():
     rows = []
     # Runtime roots and run folders on tmpfs, as the default root is: iceoryx2
     # writes (and syncs) a file per service there, far slower on a disk.
-    # (Short: a runtime root has at most 29 bytes.)
+    # (Short: a runtime root has at most 27 bytes.)
     tmp = tempfile.mkdtemp(prefix="hb", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
     try:
-        with open(os.path.join(tmp, "host.key"), "w") as f:
-            f.write("00112233445566778899aabbccddeeff\n")
-        os.chmod(os.path.join(tmp, "host.key"), 0o600)
+        # A key of this invocation's own (0600 before it is written).
+        fd = os.open(os.path.join(tmp, "host.key"), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(secrets.token_hex(16) + "\n")
         load = os.getloadavg()[0]
         cfg = config(tmp)
         for n in ns:

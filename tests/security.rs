@@ -19,7 +19,7 @@ fn setup(name: &str) -> (tempfile::TempDir, PathBuf) {
 }
 
 fn setup_with(name: &str, runtime: &str) -> (tempfile::TempDir, PathBuf) {
-    // Short: a runtime root beneath it has at most 29 bytes.
+    // Short: a runtime root beneath it has at most 27 bytes.
     let dir = tempfile::Builder::new().prefix(&format!("s{}", &name[..2])).tempdir().unwrap();
     std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
     let text = std::fs::read_to_string(repo().join("configs/paper/triangle.toml")).unwrap();
@@ -283,7 +283,7 @@ fn a_runtime_root_too_long_for_sockets_is_refused_with_exit_2() {
     let out = run_cmd(&runs, &cfg, &["--duration", "0.2", "--robots", "2"]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("at most 29 fit") && err.contains("SWARM_RUNTIME_DIR"), "{err}");
+    assert!(err.contains("at most 27 fit") && err.contains("SWARM_RUNTIME_DIR"), "{err}");
     let key = dir.path().join("host.key");
     let out = swarm()
         .args(["host", "--listen", "tcp/127.0.0.1:17497", "--key"])
@@ -293,6 +293,6 @@ fn a_runtime_root_too_long_for_sockets_is_refused_with_exit_2() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("at most 29 fit"), "{err}");
+    assert!(err.contains("at most 27 fit"), "{err}");
     assert!(!runs.exists(), "nothing was made");
 }

@@ -8,8 +8,8 @@
 
 use crate::err;
 use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 pub use swarm_experiment::config::{place, slots_of};
 use swarm_transport::Secret;
@@ -61,7 +61,7 @@ pub struct Links {
     terms: Vec<Terms>,
     links: Vec<Mutex<Option<Link>>>,
     /// Set by [`Links::end`]: a host leaving now is the run's end, not a loss.
-    ending: AtomicBool,
+    ending: Arc<AtomicBool>,
     /// The last fault's number ([`protocol::Fault`]).
     fault_seq: AtomicU64,
 }
@@ -106,7 +106,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
         endpoints: hosts.to_vec(),
         terms,
         links: hosts.iter().map(|_| Mutex::new(None)).collect(),
-        ending: AtomicBool::new(false),
+        ending: Arc::new(AtomicBool::new(false)),
         fault_seq: AtomicU64::new(0),
     };
     for (k, endpoint) in hosts.iter().enumerate() {
@@ -169,39 +169,75 @@ impl Links {
     }
 
     /// Calls `gone` once when host `k` no longer holds the run (its daemon
-    /// died, or its link did) before the run's end.
-    pub fn watch(self: &std::sync::Arc<Self>, k: usize, gone: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
+    /// died, or its link did) before the run's end, also if it went before
+    /// this was asked (its token is looked for once the watch is in place).
+    pub fn watch(&self, k: usize, gone: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
         let mut slot = self.slot(k);
         let link = slot.as_mut().ok_or("no link")?;
-        let me = std::sync::Arc::downgrade(self);
-        let fired = AtomicBool::new(false);
+        let key = protocol::host_key(&self.run, link.tag);
+        let fire = {
+            let (ending, fired) = (self.ending.clone(), AtomicBool::new(false));
+            Arc::new(move || {
+                if !ending.load(Ordering::SeqCst) && !fired.swap(true, Ordering::SeqCst) {
+                    gone()
+                }
+            })
+        };
+        let (on_sample, seen) = (fire.clone(), Arc::new(AtomicBool::new(false)));
+        let saw = seen.clone();
         let sub = link
             .session
             .liveliness()
-            .declare_subscriber(protocol::host_key(&self.run, link.tag))
+            .declare_subscriber(&key)
             .history(true)
-            .callback(move |s| {
-                let ending = me.upgrade().is_none_or(|l| l.ending.load(Ordering::SeqCst));
-                if s.kind() == zenoh::sample::SampleKind::Delete && !ending && !fired.swap(true, Ordering::SeqCst) {
-                    gone()
-                }
+            .callback(move |s| match s.kind() {
+                zenoh::sample::SampleKind::Put => saw.store(true, Ordering::SeqCst),
+                zenoh::sample::SampleKind::Delete => on_sample(),
             })
             .wait()
             .map_err(err("host liveliness"))?;
         link._watch = Some(sub);
+        drop(slot);
+        // The token as it is now comes first (history): none within 2 s, and
+        // the host is gone already.
+        let until = std::time::Instant::now() + Duration::from_secs(2);
+        while !seen.load(Ordering::SeqCst) && std::time::Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if !seen.load(Ordering::SeqCst) {
+            fire();
+        }
         Ok(())
     }
 
-    /// Offers the run again to host `k`, which has gone: true once a
-    /// daemon there has taken it (a new daemon: the one that held the run
-    /// refuses a run it has seen).
+    /// Host `k` has gone: its session goes too (a client session would go
+    /// on trying to reach the endpoint, and meet the daemon started there).
+    pub fn lost(&self, k: usize) {
+        let old = self.slot(k).take();
+        drop(old);
+    }
+
+    /// Offers the run again to host `k`, which has gone: Ok once a daemon
+    /// there has taken it (a new daemon: the one that held the run refuses
+    /// an offer it has seen, or a run it holds). A link made while the run
+    /// ended is dropped (its host then ends the run: its supervisor's token
+    /// went with it).
     pub fn reoffer(&self, k: usize) -> Result<(), String> {
-        if self.ending.load(Ordering::SeqCst) {
+        if self.ending() {
             return Err("the run is ending".into());
         }
         let link = self.link(k)?;
-        *self.slot(k) = Some(link);
+        let mut slot = self.slot(k);
+        if self.ending() {
+            return Err("the run is ending".into());
+        }
+        *slot = Some(link);
         Ok(())
+    }
+
+    /// Whether the run is ending.
+    pub fn ending(&self) -> bool {
+        self.ending.load(Ordering::SeqCst)
     }
 
     /// Tells every host the run is over; what each counted (`None`: it did
@@ -222,9 +258,11 @@ impl Links {
     pub fn fault(&self, k: usize, what: &str) -> Result<(), String> {
         let endpoint = self.endpoints.get(k).ok_or_else(|| format!("no host {k}"))?;
         let slot = self.slot(k);
-        let l = slot.as_ref().ok_or_else(|| format!("no host {k}"))?;
+        let l = slot.as_ref().ok_or_else(|| format!("host {endpoint} is gone"))?;
         let seq = self.fault_seq.fetch_add(1, Ordering::SeqCst) + 1;
-        let mac = protocol::mac(&self.key, protocol::fault_message(what, &self.run, seq).as_bytes());
+        // Signed for this link's offer (its tag): good for no other host,
+        // and for no daemon that takes the run again.
+        let mac = protocol::mac(&self.key, protocol::fault_message(what, &self.run, l.tag, seq).as_bytes());
         let f = Fault { what: what.to_string(), seq, mac };
         let bytes = serde_json::to_vec(&f).map_err(|e| e.to_string())?;
         // A killed host may die before it answers.

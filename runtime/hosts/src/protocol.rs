@@ -143,9 +143,11 @@ pub struct Fault {
     pub mac: String,
 }
 
-/// What a fault's MAC covers: the fault, the run and the fault's number.
-pub fn fault_message(what: &str, run: &str, seq: u64) -> String {
-    format!("{what} {run} {seq}")
+/// What a fault's MAC covers: the fault, the run, the tag of the offer the
+/// host took (so it is good for that host's bridge alone) and the fault's
+/// number.
+pub fn fault_message(what: &str, run: &str, tag: u64, seq: u64) -> String {
+    format!("{what} {run} {tag:016x} {seq}")
 }
 
 /// A 128-bit MAC of `msg` under `key`: SipHash-2-4 with a 128-bit output

@@ -1,6 +1,7 @@
 //! The raw Zenoh round trip the hosts benchmark (`scripts/hosts-bench.py`)
 //! measures a run's network hops against: what Zenoh alone costs to carry
-//! one sense-sized frame to each remote robot's host and one back, per
+//! one sense-sized frame to each remote robot's host and a command-sized one
+//! back, per
 //! lockstep tick, with nothing else in the way (no relay, no iceoryx2, no
 //! robot). Placed as a run places robots ([`crate::client::place`]): the
 //! robots "here" send nothing. Echoes are routers, as `swarm host` is; the
@@ -33,12 +34,13 @@ pub fn echo(listen: &str) -> Result<(), String> {
     let _sub = session
         .declare_subscriber("rtt/*/sense")
         .callback(move |s| {
+            // Answered as a host answers a sense: with a command-sized frame.
             let key = s.key_expr().as_str().replace("/sense", "/cmd");
-            let _ = out
-                .put(key, s.payload().clone())
-                .express(true)
-                .congestion_control(zenoh::qos::CongestionControl::Block)
-                .wait();
+            let mut reply = vec![0u8; crate::codec::CMD_BYTES.max(16)];
+            let sense = s.payload().to_bytes();
+            let n = sense.len().min(16);
+            reply[..n].copy_from_slice(&sense[..n]);
+            let _ = out.put(key, reply).express(true).congestion_control(zenoh::qos::CongestionControl::Block).wait();
         })
         .wait()
         .map_err(err("echo subscriber"))?;

@@ -40,9 +40,12 @@ pub fn runs_root() -> PathBuf {
 
 /// The longest runtime root: beneath it iceoryx2 makes each event's socket
 /// as `ROOT/TAG/TAG_ID.event`, TAG `sw<pid>x<8 hex>` (at most 18 bytes with
-/// a 7-digit pid) and ID a decimal u128 (34 digits at most with such a pid),
-/// 79 bytes past the root in all; a socket's path has at most 108.
-pub const MAX_ROOT_BYTES: usize = 108 - 79;
+/// a 7-digit pid) and ID the decimal of a u128 whose top 32 bits count the
+/// ids the process has made (36 digits until about 1.2 million: a host
+/// daemon makes some hundred a run), 81 bytes past the root in all; a
+/// socket's path has at most 108. The default root fits for uids of up to
+/// 8 digits.
+pub const MAX_ROOT_BYTES: usize = 108 - 81;
 
 /// Makes `dir` a directory only this user can use: creates it (mode 0700) if
 /// it is missing; refuses it if it is a symlink, not a directory, owned by
@@ -350,7 +353,7 @@ mod tests {
         assert!(private_dir(&runs).is_ok());
         let long = std::env::temp_dir().join("a-runtime-root-past-the-sockets-limit");
         let e = private_dir(&long).unwrap_err();
-        assert!(e.contains("at most 29 fit") && e.contains(RUNTIME_DIR_VAR), "{e}");
+        assert!(e.contains("at most 27 fit") && e.contains(RUNTIME_DIR_VAR), "{e}");
         assert!(!long.exists(), "refused before it is made");
         let link = scratch("link");
         std::os::unix::fs::symlink(&runs, &link).unwrap();

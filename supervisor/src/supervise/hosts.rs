@@ -114,6 +114,8 @@ enum Job {
     Fault(String),
     /// The host no longer holds the run (its liveliness token went).
     Gone,
+    /// A daemon at its endpoint has taken the run again.
+    Back,
     Stop,
 }
 
@@ -122,10 +124,11 @@ enum Job {
 /// neither the supervisor's loop nor another host's faults; each host's
 /// are carried out in the order asked, each one done is an
 /// [`Event::HostFaulted`]), and watches that the host still holds the run.
-/// When it goes ([`Event::HostDown`]: its daemon died, or its link) the
-/// thread offers the run there again every [`REOFFER_EVERY`] until a
-/// daemon takes it ([`Event::HostBack`]): robots placed there from then on
-/// run there again.
+/// When it goes ([`Event::HostDown`]: its daemon died, or its link) its
+/// session is dropped, a fault for it fails at once, and another thread
+/// offers the run there again every [`REOFFER_EVERY`] until a daemon takes
+/// it ([`Event::HostBack`]): robots placed there from then on run there
+/// again.
 pub struct FaultWorkers {
     to: Vec<mpsc::Sender<Job>>,
 }
@@ -135,10 +138,10 @@ impl FaultWorkers {
         let to = (0..h.endpoints.len())
             .map(|k| {
                 let (tx, rx) = mpsc::channel::<Job>();
-                let (links, events, gone) = (h.links.clone(), events.clone(), tx.clone());
+                let (links, events, me) = (h.links.clone(), events.clone(), tx.clone());
                 let spawned = std::thread::Builder::new()
                     .name(format!("host-{k}"))
-                    .spawn(move || host_thread(k, &links, &rx, &gone, &events));
+                    .spawn(move || host_thread(k, &links, &rx, &me, &events));
                 if let Err(e) = spawned {
                     eprintln!("host {k}: no thread for its faults: {e}");
                 }
@@ -162,6 +165,31 @@ impl Drop for FaultWorkers {
     }
 }
 
+/// Watches host `k`'s hold of the run: `Job::Gone` to `me` when it goes.
+fn watch(k: usize, links: &Links, me: &mpsc::Sender<Job>) {
+    let me = me.clone();
+    if let Err(e) = links.watch(k, move || drop(me.send(Job::Gone))) {
+        eprintln!("host {}: cannot watch it ({e}): a loss of it will not be seen", k + 1);
+    }
+}
+
+/// Offers the run to host `k` until a daemon there takes it (`Job::Back`),
+/// the run ends, or the host's thread has stopped.
+fn reoffer(k: usize, links: Arc<Links>, me: mpsc::Sender<Job>) {
+    let spawned = std::thread::Builder::new().name(format!("host-{k}-offer")).spawn(move || {
+        while !links.ending() {
+            if links.reoffer(k).is_ok() {
+                let _ = me.send(Job::Back);
+                return;
+            }
+            std::thread::sleep(REOFFER_EVERY);
+        }
+    });
+    if let Err(e) = spawned {
+        eprintln!("host {}: no thread to offer it the run again: {e}", k + 1);
+    }
+}
+
 fn host_thread(
     k: usize,
     links: &Arc<Links>,
@@ -169,35 +197,31 @@ fn host_thread(
     me: &mpsc::Sender<Job>,
     events: &mpsc::Sender<Event>,
 ) {
-    let watch = |links: &Arc<Links>| {
-        let me = me.clone();
-        if let Err(e) = links.watch(k, move || drop(me.send(Job::Gone))) {
-            eprintln!("host {}: cannot watch it ({e}): a loss of it will not be seen", k + 1);
-        }
-    };
-    watch(links);
+    watch(k, links, me);
     let mut down = false;
-    loop {
-        let job = if down { rx.recv_timeout(REOFFER_EVERY).ok() } else { rx.recv().ok() };
+    while let Ok(job) = rx.recv() {
         let sent = match job {
-            Some(Job::Fault(what)) => {
+            Job::Fault(_) if down => {
+                let error = Some(format!("host {} is gone (it is offered the run again)", k + 1));
+                events.send(Event::HostFaulted { host: k, error })
+            }
+            Job::Fault(what) => {
                 let error = links.fault(k, &what).err();
                 events.send(Event::HostFaulted { host: k, error })
             }
-            Some(Job::Gone) => {
+            Job::Gone if down => Ok(()),
+            Job::Gone => {
                 down = true;
+                links.lost(k);
+                reoffer(k, links.clone(), me.clone());
                 events.send(Event::HostDown { host: k })
             }
-            Some(Job::Stop) => break,
-            None if !down => break,
-            None => match links.reoffer(k) {
-                Ok(()) => {
-                    down = false;
-                    watch(links);
-                    events.send(Event::HostBack { host: k })
-                }
-                Err(_) => Ok(()),
-            },
+            Job::Back => {
+                down = false;
+                watch(k, links, me);
+                events.send(Event::HostBack { host: k })
+            }
+            Job::Stop => break,
         };
         if sent.is_err() {
             break;

@@ -102,8 +102,19 @@ pub struct Bridge {
 }
 
 /// Runs the bridge of an accepted offer; answers the offer (accepted once
-/// every service exists, or refused with why).
-pub fn run(args: BridgeArgs, offer: Query) {
+/// every service exists, or refused with why). True if the run ended by
+/// its supervisor's end (it is over for good: no offer of it is taken
+/// again).
+pub fn run(args: BridgeArgs, offer: Query) -> bool {
+    // An offer whose supervisor is not there (a replayed one, or one for a
+    // run that is over) is refused: its bridge would wait for an end that
+    // never comes.
+    let supervisor = protocol::supervisor_key(&args.offer.run);
+    let present = args.session.liveliness().get(&supervisor).timeout(Duration::from_secs(2)).wait();
+    if !present.is_ok_and(|r| r.recv().is_ok()) {
+        super::answer(&offer, &protocol::Answer::Refused("no supervisor of the run is there".into()));
+        return false;
+    }
     match Bridge::open(args) {
         Ok((mut b, w)) => {
             let robots_max = b.slots.len();
@@ -116,9 +127,14 @@ pub fn run(args: BridgeArgs, offer: Query) {
             b.stop_robots(&w);
             // Its listener goes before the namespace it lives in.
             drop(w);
+            let ended = query.is_some();
             b.finish(query);
+            ended
         }
-        Err(e) => super::answer(&offer, &protocol::Answer::Refused(e)),
+        Err(e) => {
+            super::answer(&offer, &protocol::Answer::Refused(e));
+            false
+        }
     }
 }
 
@@ -586,6 +602,10 @@ impl Bridge {
 
     pub(super) fn key(&self) -> &Secret {
         &self.args.key
+    }
+
+    pub(super) fn tag(&self) -> u64 {
+        self.args.offer.tag
     }
 
     pub(super) fn reject(&mut self) {

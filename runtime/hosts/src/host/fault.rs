@@ -3,8 +3,9 @@
 //! power), `partition MS` (the run's link drops: senses and commands are
 //! lost both ways for MS) and `delay MS` (each command waits MS before it
 //! leaves the host, for MS... until a `delay 0`). Each is signed with the
-//! host key over `WHAT RUN SEQ` and carried out only if its SEQ is above
-//! every one this run's bridge has seen (a replay is refused).
+//! host key over `WHAT RUN TAG SEQ` (TAG: the offer this bridge took) and
+//! carried out only if its SEQ is above every one this bridge has seen (a
+//! replay, or a fault signed for another host, is refused).
 
 use super::bridge::Bridge;
 use crate::protocol::{self, Fault};
@@ -34,15 +35,15 @@ pub fn parse(what: &str) -> Option<HostFault> {
 
 /// A fault to carry out, and its number: signed with `key` for `run`, and
 /// newer than the `last` one carried out.
-fn accept(key: &swarm_transport::Secret, run: &str, last: u64, f: &Fault) -> Option<(HostFault, u64)> {
-    let msg = protocol::fault_message(&f.what, run, f.seq);
+fn accept(key: &swarm_transport::Secret, run: &str, tag: u64, last: u64, f: &Fault) -> Option<(HostFault, u64)> {
+    let msg = protocol::fault_message(&f.what, run, tag, f.seq);
     (protocol::verify(key, msg.as_bytes(), &f.mac) && f.seq > last).then_some((parse(&f.what)?, f.seq))
 }
 
 pub fn apply(b: &mut Bridge, q: Query) {
     let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
     let fault = protocol::parse::<Fault>(&bytes, "fault").ok();
-    let Some((f, seq)) = fault.and_then(|f| accept(b.key(), b.run(), b.last_fault, &f)) else {
+    let Some((f, seq)) = fault.and_then(|f| accept(b.key(), b.run(), b.tag(), b.last_fault, &f)) else {
         b.reject();
         let _ = q.reply_err("not a new fault signed with this host's key").wait();
         return;
@@ -75,17 +76,18 @@ mod tests {
         let signed = |what: &str, run: &str, seq| Fault {
             what: what.into(),
             seq,
-            mac: protocol::mac(&key, protocol::fault_message(what, run, seq).as_bytes()),
+            mac: protocol::mac(&key, protocol::fault_message(what, run, 7, seq).as_bytes()),
         };
         let f = signed("partition 500", "r1", 3);
-        assert_eq!(accept(&key, "r1", 2, &f), Some((HostFault::Partition(Duration::from_millis(500)), 3)));
-        assert_eq!(accept(&key, "r1", 3, &f), None, "a replay of the last one");
-        assert_eq!(accept(&key, "r2", 0, &f), None, "another run's");
+        assert_eq!(accept(&key, "r1", 7, 2, &f), Some((HostFault::Partition(Duration::from_millis(500)), 3)));
+        assert_eq!(accept(&key, "r1", 7, 3, &f), None, "a replay of the last one");
+        assert_eq!(accept(&key, "r2", 7, 0, &f), None, "another run's");
+        assert_eq!(accept(&key, "r1", 8, 0, &f), None, "another host's, or an earlier daemon's");
         let other = swarm_transport::Secret::fresh().unwrap();
-        assert_eq!(accept(&other, "r1", 0, &f), None, "another key");
+        assert_eq!(accept(&other, "r1", 7, 0, &f), None, "another key");
         let forged = Fault { seq: 9, ..f.clone() };
-        assert_eq!(accept(&key, "r1", 0, &forged), None, "its number changed");
-        assert_eq!(accept(&key, "r1", 0, &signed("reboot", "r1", 1)), None, "signed, not a fault");
+        assert_eq!(accept(&key, "r1", 7, 0, &forged), None, "its number changed");
+        assert_eq!(accept(&key, "r1", 7, 0, &signed("reboot", "r1", 1)), None, "signed, not a fault");
     }
 
     #[test]

@@ -173,23 +173,32 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
     Ok(())
 }
 
-/// A run a daemon holds: its id, the robots it may run, its bridge.
+/// A run a daemon holds: its id, the robots it may run, its bridge (which
+/// says whether the run ended by its supervisor's end).
 struct Holding {
     run: String,
     grants: usize,
-    thread: std::thread::JoinHandle<()>,
+    thread: std::thread::JoinHandle<bool>,
 }
 
-/// The runs a daemon holds, and every offer (run id and tag) it ever took.
+/// The runs a daemon holds, every offer (run id and tag) it ever took, and
+/// the runs that are over.
 #[derive(Default)]
 struct Held {
     runs: Vec<Holding>,
     seen: HashSet<(String, u64)>,
+    over: HashSet<String>,
 }
 
 impl Held {
     fn finished(&mut self) {
-        self.runs.retain(|h| !h.thread.is_finished());
+        let (done, live): (Vec<Holding>, Vec<Holding>) = self.runs.drain(..).partition(|h| h.thread.is_finished());
+        self.runs = live;
+        for h in done {
+            if h.thread.join().unwrap_or(false) {
+                self.over.insert(h.run);
+            }
+        }
     }
     fn robots(&self) -> usize {
         self.runs.iter().map(|h| h.grants).sum()
@@ -216,6 +225,9 @@ fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, Str
     }
     if held.holds(&body.run) {
         return Err(format!("run {:?} is held here already", body.run));
+    }
+    if held.over.contains(&body.run) {
+        return Err(format!("run {:?} is over", body.run));
     }
     if protocol::now_s().abs_diff(body.issued_s) > protocol::OFFER_TTL_S {
         return Err("the offer is stale (or this host's clock is off by minutes)".into());
