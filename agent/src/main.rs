@@ -1,8 +1,9 @@
 //! `swarm-agent`: one robot process. Started by `swarm run`, not by hand:
 //! `swarm-agent --spec FILE --prefix P --root DIR --parent PID
-//! [--misbehave crash@T|nan@T|hang@T|forge@T]`. It reads its slot, initial
-//! heading and token (`SLOT HEADING_BITS TOKEN`) on stdin: at once, or,
-//! for a standby process, when it is wanted.
+//! [--misbehave crash@T|nan@T|hang@T|forge@T] [--slot N]`. It reads its slot,
+//! initial heading and token (`SLOT HEADING_BITS TOKEN`) on stdin: at once,
+//! or, for a standby process, when it is wanted (a standby told `--slot`
+//! opens that slot's topics while it waits).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -18,7 +19,7 @@ use swarm_transport::agent::{AgentArgs, Misbehave, prepare, run};
 
 fn parse() -> Result<AgentArgs, String> {
     let mut it = std::env::args().skip(1);
-    let (mut spec, mut prefix, mut root, mut parent, mut misbehave) = (None, None, None, None, None);
+    let (mut spec, mut prefix, mut root, mut parent, mut misbehave, mut slot) = (None, None, None, None, None, None);
     while let Some(flag) = it.next() {
         let value = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
@@ -29,6 +30,7 @@ fn parse() -> Result<AgentArgs, String> {
             "--misbehave" => {
                 misbehave = Some(Misbehave::parse(&value).ok_or("--misbehave takes crash@T, nan@T, hang@T or forge@T")?)
             }
+            "--slot" => slot = Some(value.parse().map_err(|_| "--slot takes a slot number")?),
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -41,6 +43,7 @@ fn parse() -> Result<AgentArgs, String> {
         ),
         parent: parent.ok_or_else(|| need("--parent"))?,
         misbehave,
+        slot,
     })
 }
 

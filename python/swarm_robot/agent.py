@@ -3,7 +3,7 @@
 
 The supervisor starts every robot program the same way:
 `PROGRAM ARGS... --spec FILE --prefix P --root DIR --parent PID
-[--misbehave WHAT]`, with the robot's activation line on stdin
+[--misbehave WHAT] [--slot N]`, with the robot's activation line on stdin
 (`SLOT HEADING_BITS TOKEN`, hex): at once, or, for a standby process, when
 it is wanted. The token never appears on argv.
 
@@ -12,7 +12,10 @@ The process opens its node first, then waits for that line; opens
 `sense/<slot>` (subscriber, `SenseHeader` user header, a slice of
 `Neighbour`) and `sense/<slot>/wake` (listener); says READY with its pid
 and node id; then sleeps on its sense event, acts on the newest sense and
-answers with a command, waking physics when the sense asks it to.
+answers with a command, waking physics when the sense asks it to. A
+standby told `--slot N` (the slot a join will most likely give it) opens
+slot N's topics before it waits; an activation for another slot opens
+that slot's instead.
 """
 
 import ctypes
@@ -33,12 +36,13 @@ IDLE_MS = 200
 class Args:
     """How the robot was started (argv after the program's own)."""
 
-    def __init__(self, spec, prefix, root, parent, misbehave):
+    def __init__(self, spec, prefix, root, parent, misbehave, slot=None):
         self.spec = spec
         self.prefix = prefix
         self.root = root
         self.parent = parent
         self.misbehave = misbehave
+        self.slot = slot
 
 
 def parse_args(argv):
@@ -47,7 +51,7 @@ def parse_args(argv):
     vals = {}
     rest = []
     i = 0
-    known = ("--spec", "--prefix", "--root", "--parent", "--misbehave")
+    known = ("--spec", "--prefix", "--root", "--parent", "--misbehave", "--slot")
     while i < len(argv):
         flag = argv[i]
         if flag in known:
@@ -65,7 +69,11 @@ def parse_args(argv):
         parent = int(vals["--parent"])
     except ValueError:
         raise SystemExit("swarm_robot: --parent takes a pid") from None
-    args = Args(vals["--spec"], vals["--prefix"], vals["--root"], parent, vals.get("--misbehave"))
+    try:
+        slot = int(vals["--slot"]) if "--slot" in vals else None
+    except ValueError:
+        raise SystemExit("swarm_robot: --slot takes a slot number") from None
+    args = Args(vals["--spec"], vals["--prefix"], vals["--root"], parent, vals.get("--misbehave"), slot)
     return args, rest
 
 
@@ -109,24 +117,26 @@ def namespace_config(iox, prefix, root):
 
 
 class Ports:
-    """The robot's own topics: its command port and its sense port."""
+    """Robot `slot`'s own topics: its command port and its sense port
+    (`me`, the activation, is set before the first send)."""
 
-    def __init__(self, iox, node, me):
+    def __init__(self, iox, node, slot):
         svc = lambda name: iox.ServiceName.new(name)  # noqa: E731
         self.iox = iox
-        self.me = me
-        cmd = node.service_builder(svc(f"cmd/{me.slot}")).publish_subscribe(m.CmdMsg).open()
+        self.slot = slot
+        self.me = None
+        cmd = node.service_builder(svc(f"cmd/{slot}")).publish_subscribe(m.CmdMsg).open()
         self.publisher = cmd.publisher_builder().create()
         wake = node.service_builder(svc("cmd/wake")).event().open()
         self.notifier = wake.notifier_builder().create()
         sense = (
-            node.service_builder(svc(f"sense/{me.slot}"))
+            node.service_builder(svc(f"sense/{slot}"))
             .publish_subscribe(iox.Slice[m.Neighbour])
             .user_header(m.SenseHeader)
             .open()
         )
         self.subscriber = sense.subscriber_builder().create()
-        ev = node.service_builder(svc(f"sense/{me.slot}/wake")).event().open()
+        ev = node.service_builder(svc(f"sense/{slot}/wake")).event().open()
         self.listener = ev.listener_builder().create()
         self.waitset = (
             iox.WaitSetBuilder.new().signal_handling_mode(iox.SignalHandlingMode.Disabled).create(iox.ServiceType.Ipc)
@@ -243,15 +253,28 @@ def run(act=None, *, make=None, argv=None, misbehave=None):
         .signal_handling_mode(iox.SignalHandlingMode.Disabled)
         .create(iox.ServiceType.Ipc)
     )
+    prepared = None
+    if args.slot is not None:
+        try:
+            prepared = Ports(iox, node, args.slot)
+        except Exception:  # a predecessor's subscriber not gone yet: opened once activated
+            prepared = None
     me = Activation.read(sys.stdin)
     if me is None:
         return 0
-    ports = Ports(iox, node, me)
+    if prepared is not None and prepared.slot == me.slot:
+        ports = prepared
+    else:
+        prepared = None
+        ports = Ports(iox, node, me.slot)
+    ports.me = me
+    ports.send(0, m.CMD_READY, 0, 0, (0.0, 0.0), (), True, pid=os.getpid(), node=node.id.value)
+    # Made after the READY: physics admits the robot meanwhile (its first
+    # sense waits in the topic).
     behave = make(spec, me.heading) if make is not None else act
     from .misbehave import Misbehaviour
 
     bad = Misbehaviour.parse(args.misbehave or misbehave)
-    ports.send(0, m.CMD_READY, 0, 0, (0.0, 0.0), (), True, pid=os.getpid(), node=node.id.value)
     while True:
         sample = ports.next()
         if sample is None:

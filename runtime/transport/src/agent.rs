@@ -53,6 +53,10 @@ pub struct AgentArgs {
     pub namespace: Namespace,
     pub parent: u32,
     pub misbehave: Option<Misbehave>,
+    /// A standby's likely slot (`--slot`): the next one a join will take.
+    /// Its topics are opened before the activation, which may still name
+    /// another slot. Only the token proves the robot: the slot is no secret.
+    pub slot: Option<usize>,
 }
 
 type Svc = ipc::Service;
@@ -74,7 +78,10 @@ pub fn prepare(args: &AgentArgs) -> Result<(), String> {
 /// Runs the robot until physics says stop, or its parent dies. The process
 /// opens its node first, then waits on stdin for its [`Activation`] (at
 /// once, or when a standby process is wanted) and opens its slot's topics;
-/// `brain` makes its behaviour from the initial heading interpretation.
+/// a standby told its likely slot ([`AgentArgs::slot`]) opens that slot's
+/// topics before it waits, so its activation only hands it the token and
+/// heading. `brain` makes its behaviour from the initial heading
+/// interpretation.
 pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), String> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
@@ -82,45 +89,38 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(err("node"))?;
-    let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
-    let publisher = node
-        .service_builder(&transport::service(&transport::cmd_topic(me.slot))?)
-        .publish_subscribe::<CmdMsg>()
-        .open()
-        .map_err(err("open command topic"))?
-        .publisher_builder()
-        .create()
-        .map_err(err("publisher"))?;
-    let notifier = node
-        .service_builder(&transport::service(transport::CMD_WAKE)?)
-        .event()
-        .open()
-        .map_err(err("open command event"))
-        .and_then(|ev| ev.notifier_builder().create().map_err(err("notifier")));
-    // An impostor goes on without, if it cannot have one (the event holds a
-    // notifier per robot and restart).
-    let notifier = match (notifier, args.misbehave) {
-        (Ok(n), _) => Some(n),
-        (Err(_), Some(Misbehave::Forge(_))) => None,
-        (Err(e), _) => return Err(e),
+    let forger = match args.misbehave {
+        Some(Misbehave::Forge(ticks)) => Some(ticks),
+        _ => None,
     };
-    let out = Out { publisher: &publisher, notifier: notifier.as_ref(), me };
+    // Topics it cannot open yet (a predecessor's subscriber not gone) it
+    // opens once activated, as a process that prepared none.
+    let opened =
+        args.slot.filter(|_| forger.is_none()).and_then(|slot| Some((slot, SlotPorts::open(&node, slot).ok()?)));
+    let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
+    if let Some(ticks) = forger {
+        return forge(&node, me, ticks);
+    }
+    // Wanted for another slot than the one it prepared (a restart): those
+    // topics go back first, then it opens its own.
+    let ports = match opened {
+        Some((slot, ports)) if slot == me.slot => ports,
+        other => {
+            drop(other);
+            SlotPorts::open(&node, me.slot)?
+        }
+    };
+    let out = Out { publisher: &ports.publisher, notifier: Some(&ports.notifier), me };
+    let waitset = waitset()?;
+    let _guard = waitset.attach_notification(&ports.sense.listener).map_err(err("attach"))?;
     // The process's node and pid go with its READY: once it is reaped, the
     // supervisor cleans that node alone.
-    let ready = |out: &Out| {
-        let origin = (std::process::id(), node.id().value());
-        out.send(0, CmdKind::Ready, [0, 0], Command::default(), origin, true)
-    };
-    if let Some(Misbehave::Forge(ticks)) = args.misbehave {
-        return forge(&node, &out, ready, ticks);
-    }
+    out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
+    // Made after the READY: physics admits the robot meanwhile (its first
+    // sense waits in the topic).
     let mut brain = brain(me.heading);
-    let sense = Sense::open(&node, me.slot)?;
-    let waitset = waitset()?;
-    let _guard = waitset.attach_notification(&sense.listener).map_err(err("attach"))?;
-    ready(&out)?;
     loop {
-        let Some(sample) = sense.next(&waitset)? else { return Ok(()) };
+        let Some(sample) = ports.sense.next(&waitset)? else { return Ok(()) };
         let woke = sys::monotonic_ns();
         let msg = sample.user_header();
         let sense = msg.sense(sample.payload());
@@ -135,6 +135,44 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         }
         out.send(msg.tick, CmdKind::Tick, [woke, compute], command, (0, 0), msg.wake != 0)?;
     }
+}
+
+/// Robot `slot`'s ports: its command topic, everybody's command wake-up
+/// event and its sense topic.
+struct SlotPorts {
+    publisher: Publisher<Svc, CmdMsg, ()>,
+    notifier: Notifier<Svc>,
+    sense: Sense,
+}
+
+impl SlotPorts {
+    fn open(node: &Node<Svc>, slot: usize) -> Result<SlotPorts, String> {
+        Ok(SlotPorts {
+            publisher: command_publisher(node, slot)?,
+            notifier: command_notifier(node)?,
+            sense: Sense::open(node, slot)?,
+        })
+    }
+}
+
+fn command_publisher(node: &Node<Svc>, slot: usize) -> Result<Publisher<Svc, CmdMsg, ()>, String> {
+    node.service_builder(&transport::service(&transport::cmd_topic(slot))?)
+        .publish_subscribe::<CmdMsg>()
+        .open()
+        .map_err(err("open command topic"))?
+        .publisher_builder()
+        .create()
+        .map_err(err("publisher"))
+}
+
+fn command_notifier(node: &Node<Svc>) -> Result<Notifier<Svc>, String> {
+    node.service_builder(&transport::service(transport::CMD_WAKE)?)
+        .event()
+        .open()
+        .map_err(err("open command event"))?
+        .notifier_builder()
+        .create()
+        .map_err(err("notifier"))
 }
 
 /// The robot's command port and who it is.
@@ -237,10 +275,15 @@ fn waitset() -> Result<WaitSet<Svc>, String> {
 }
 
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
-fn forge(node: &Node<Svc>, out: &Out, ready: impl Fn(&Out) -> Result<(), String>, ticks: u64) -> Result<(), String> {
+/// It goes on without a command wake-up if it cannot have one (the event
+/// holds a notifier per robot and restart).
+fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), String> {
+    let publisher = command_publisher(node, me.slot)?;
+    let notifier = command_notifier(node).ok();
+    let out = Out { publisher: &publisher, notifier: notifier.as_ref(), me };
     let nan = Command { accel: [f64::NAN, f64::INFINITY], ..Command::default() };
-    ready(out)?;
-    match Sense::open(node, out.me.slot) {
+    out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
+    match Sense::open(node, me.slot) {
         Ok(sense) => {
             let waitset = waitset()?;
             let _guard = waitset.attach_notification(&sense.listener).map_err(err("attach"))?;

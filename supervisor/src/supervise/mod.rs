@@ -614,15 +614,22 @@ impl<'a> Serving<'a> {
             Event::Exited(pid, status, seen_ns) => match self.robots.exited(pid) {
                 // Physics has ended: the run is over (but the rest of the
                 // batch is still read: robots that exited with it).
-                Some(Proc::Physics) => self.physics_status = Some(status),
-                Some(Proc::Robot(slot)) => {
+                Some((Proc::Physics, _)) => self.physics_status = Some(status),
+                Some((Proc::Robot(slot), _)) => {
                     let leftover = match self.robots.node_of.remove(&pid) {
                         Some(raw) => Leftover::Node { pid, raw },
                         None => Leftover::Unknown,
                     };
                     self.ended.push(Ended { slot, seen_ns, killed_ns: self.killed_at.remove(&pid), leftover })
                 }
-                Some(Proc::Standby) | None => {}
+                // A standby that had prepared a slot and died (not one that
+                // heard the hang-up and closed its ports) leaves that slot's
+                // sense subscriber behind: cleaned, so the slot can be had.
+                Some((Proc::Standby, true)) if status != 0 && self.physics_status.is_none() => {
+                    let dead = Dead { leftover: Leftover::Unknown, killed_ns: None, respawn: None };
+                    let _ = self.clean_tx.send(vec![dead]);
+                }
+                Some((Proc::Standby, _)) | None => {}
             },
             Event::Request(r) => self.on_request(r),
             Event::Signal(sig) => {

@@ -1,6 +1,9 @@
 //! The run's agent processes: how one is started, which is which, and the
 //! pools of standby processes joining robots come from (one pool per robot
-//! program: a slot's program is fixed, see `config::agents`).
+//! program: a slot's program is fixed, see `config::agents`). Joins take the
+//! slots after the last one started, in order, so each standby is told the
+//! slot it will most likely take (`--slot`) and opens its topics while it
+//! waits: its activation then only hands it the token and heading.
 
 use super::Misbehaviour;
 use super::programs::Resolved;
@@ -39,10 +42,16 @@ impl Launcher<'_> {
     }
 
     /// An agent process of `program` (for `slot`, if it is to misbehave):
-    /// it opens its ports, then waits for its activation on stdin. Every
-    /// program is started alike: its own words, then swarm-agent's flags.
+    /// it opens its node, then waits for its activation on stdin. Every
+    /// program is started alike: its own words, then swarm-agent's flags
+    /// (and `--slot` for a standby that prepares `prepared`'s topics).
     /// A robot on another host is started here as its relay.
-    fn spawn(&self, program: usize, slot: Option<usize>) -> std::io::Result<std::process::Child> {
+    fn spawn(
+        &self,
+        program: usize,
+        slot: Option<usize>,
+        prepared: Option<usize>,
+    ) -> std::io::Result<std::process::Child> {
         if let Some((h, host)) = self.hosts.zip(slot).and_then(|(h, s)| Some((h, h.host_of(s)?))) {
             // A remote robot's stand-in here: its relay.
             return Command::new(&h.relay)
@@ -61,17 +70,40 @@ impl Launcher<'_> {
         if let Some(m) = slot.and_then(|slot| self.misbehave.iter().find(|m| m.slot == slot)) {
             a.args(["--misbehave", &m.what]);
         }
-        a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent])
-            .process_group(self.pgid as i32)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::null())
-            .spawn()
+        a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent]);
+        if let Some(p) = prepared {
+            a.args(["--slot", &p.to_string()]);
+        }
+        a.process_group(self.pgid as i32).stdin(Stdio::piped()).stdout(Stdio::null()).spawn()
+    }
+
+    /// Whether a standby may prepare `slot` for a join: a slot that will run
+    /// `program` here, as a well-behaved robot (a misbehaving one and a
+    /// remote one's relay are started for their slot).
+    fn preparable(&self, slot: usize, program: usize) -> bool {
+        slot < self.slot_program.len()
+            && self.program_of(slot) == program
+            && !self.misbehave.iter().any(|m| m.slot == slot)
+            && self.hosts.is_none_or(|h| h.host_of(slot).is_none())
     }
 
     /// What robot `slot` is told on stdin: its slot, heading and token.
     fn activation(&self, slot: usize, heading: f64) -> String {
         Activation { slot, heading, token: self.secret.token(slot) }.line()
     }
+}
+
+/// Which standby (by index) takes `slot`, given the slot each prepared: the
+/// one that prepared it, else one that prepared none, else the one whose
+/// slot is furthest off (a join is least likely to want that one soon, and
+/// the next top-up prepares it again).
+fn pick(prepared: impl Iterator<Item = Option<usize>>, slot: usize) -> Option<usize> {
+    let rank = |p: Option<usize>| match p {
+        Some(p) if p == slot => (2, 0),
+        None => (1, 0),
+        Some(p) => (0, p),
+    };
+    prepared.map(rank).enumerate().max_by_key(|&(k, r)| (r, std::cmp::Reverse(k))).map(|(k, _)| k)
 }
 
 /// What a child process of the run is.
@@ -82,12 +114,20 @@ pub enum Proc {
     Standby,
 }
 
+/// A started process waiting for its activation on stdin.
+pub struct Standby {
+    pid: u32,
+    stdin: std::process::ChildStdin,
+    /// The slot whose topics it opened, the one a join will likely give it.
+    prepared: Option<usize>,
+}
+
 /// The run's processes, each robot's current one, and the standby pool.
 pub struct Robots {
     pub children: HashMap<u32, Proc>,
     pub pid_of: HashMap<usize, u32>,
     /// Per program: its standby processes, and how many it keeps.
-    pub pool: Vec<Vec<(u32, std::process::ChildStdin)>>,
+    pub pool: Vec<Vec<Standby>>,
     pub pool_target: Vec<usize>,
     pub spawned: usize,
     pub robot_processes: usize,
@@ -95,6 +135,9 @@ pub struct Robots {
     pub by_program: Vec<usize>,
     /// By pid: the iceoryx2 node (raw id) an admitted robot process reported.
     pub node_of: HashMap<u32, u128>,
+    /// The slot after the highest one a process was started for: the next
+    /// join's (the world's bodies are appended, never reused).
+    next_join: usize,
 }
 
 impl Robots {
@@ -108,11 +151,13 @@ impl Robots {
             robot_processes: 0,
             by_program: vec![0; programs],
             node_of: HashMap::new(),
+            next_join: 0,
         }
     }
 
-    /// Gives `slot` a process: a standby one if there is one (it only opens
-    /// its own topics), else a new one.
+    /// Gives `slot` a process: a standby one if there is one (the one that
+    /// prepared `slot`, else the one whose prepared slot is furthest off,
+    /// which opens `slot`'s topics instead), else a new one.
     pub fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
         use std::io::Write;
         // A remote robot's relay is started for its slot (a standby process is an agent).
@@ -120,19 +165,20 @@ impl Robots {
             || launcher.hosts.is_some_and(|h| h.host_of(slot).is_some());
         let line = launcher.activation(slot, heading);
         let program = launcher.program_of(slot);
+        self.next_join = self.next_join.max(slot + 1);
         let mut standby = None;
-        while !misbehaves
-            && standby.is_none()
-            && let Some((pid, mut stdin)) = self.pool[program].pop()
-        {
+        while !misbehaves && standby.is_none() {
+            let pool = &mut self.pool[program];
+            let Some(k) = pick(pool.iter().map(|s| s.prepared), slot) else { break };
+            let mut s = pool.swap_remove(k);
             // A standby that died meanwhile fails the write: take the next.
-            let told = stdin.write_all(line.as_bytes()).and_then(|_| stdin.flush());
-            standby = told.is_ok().then_some(pid);
+            let told = s.stdin.write_all(line.as_bytes()).and_then(|_| s.stdin.flush());
+            standby = told.is_ok().then_some(s.pid);
         }
         let pid = match standby {
             Some(pid) => pid,
             None => {
-                let mut child = launcher.spawn(program, Some(slot))?;
+                let mut child = launcher.spawn(program, Some(slot), None)?;
                 self.spawned += 1;
                 // Dropped after the line: the agent reads one line only.
                 let mut stdin = child.stdin.take().expect("piped");
@@ -182,16 +228,24 @@ impl Robots {
         self.shortest().is_some()
     }
 
+    /// The first slot from the next join's on that `program` will run here
+    /// and no standby has prepared yet.
+    fn to_prepare(&self, launcher: &Launcher, program: usize) -> Option<usize> {
+        let taken = |slot: usize| self.pool.iter().flatten().any(|s| s.prepared == Some(slot));
+        (self.next_join..launcher.slot_program.len()).find(|&slot| launcher.preparable(slot, program) && !taken(slot))
+    }
+
     /// Tops the standby pools up by at most `most` processes.
     pub fn refill(&mut self, launcher: &Launcher, most: usize) {
         for _ in 0..most {
             let Some(program) = self.shortest() else { break };
-            match launcher.spawn(program, None) {
+            let prepared = self.to_prepare(launcher, program);
+            match launcher.spawn(program, None, prepared) {
                 Ok(mut child) => {
                     self.spawned += 1;
                     self.children.insert(child.id(), Proc::Standby);
                     let stdin = child.stdin.take().expect("piped");
-                    self.pool[program].push((child.id(), stdin));
+                    self.pool[program].push(Standby { pid: child.id(), stdin, prepared });
                 }
                 Err(e) => {
                     eprintln!("a standby process of {} could not start: {e}", launcher.programs[program].shown);
@@ -209,16 +263,43 @@ impl Robots {
         }
     }
 
-    /// A child ended: what it was.
-    pub fn exited(&mut self, pid: u32) -> Option<Proc> {
+    /// A child ended: what it was, and for a standby, whether it had
+    /// prepared a slot (its node holds that slot's sense subscriber until
+    /// it is cleaned).
+    pub fn exited(&mut self, pid: u32) -> Option<(Proc, bool)> {
         let what = self.children.remove(&pid)?;
+        let mut prepared = false;
         match what {
             Proc::Robot(slot) if self.pid_of.get(&slot) == Some(&pid) => {
                 self.pid_of.remove(&slot);
             }
-            Proc::Standby => self.pool.iter_mut().for_each(|pool| pool.retain(|(p, _)| *p != pid)),
+            Proc::Standby => {
+                for pool in &mut self.pool {
+                    prepared |= pool.iter().any(|s| s.pid == pid && s.prepared.is_some());
+                    pool.retain(|s| s.pid != pid);
+                }
+            }
             _ => {}
         }
-        Some(what)
+        Some((what, prepared))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pick;
+
+    /// Issue 13: a join takes the standby that opened its slot's topics; a
+    /// restart (an earlier slot) one that opened none, else the one whose
+    /// slot a join will want last.
+    #[test]
+    fn issue_13_a_join_takes_the_standby_that_prepared_its_slot() {
+        let pool = [Some(12), Some(10), None, Some(11)];
+        assert_eq!(pick(pool.into_iter(), 10), Some(1));
+        assert_eq!(pick(pool.into_iter(), 11), Some(3));
+        assert_eq!(pick(pool.into_iter(), 3), Some(2), "a restart: the unprepared one");
+        assert_eq!(pick([Some(12), Some(10), Some(11)].into_iter(), 3), Some(0), "else the furthest slot");
+        assert_eq!(pick([None, None].into_iter(), 5), Some(0));
+        assert_eq!(pick(std::iter::empty(), 5), None);
     }
 }
