@@ -119,6 +119,19 @@ pub fn set_nice(nice: i32) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Raises the calling thread alone to nice `nice` (below 0 needs
+/// CAP_SYS_NICE or an RLIMIT_NICE) with SCHED_RESET_ON_FORK: the processes
+/// and threads it starts from then on run at the default again.
+pub fn raise_thread(nice: i32) -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread (0) with a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER | libc::SCHED_RESET_ON_FORK, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // On Linux, PRIO_PROCESS with 0 is the calling thread, not its process.
+    set_nice(nice)
+}
+
 /// Sends `signal` to `pid`.
 pub fn signal(pid: u32, signal: i32) -> bool {
     // SAFETY: kill takes plain integers.
@@ -265,3 +278,31 @@ impl FileDescriptorBased for Doorbell {
 }
 
 impl SynchronousMultiplexing for Doorbell {}
+
+#[cfg(test)]
+mod tests {
+    /// The nice value field of a `/proc/<pid>/stat` line.
+    fn nice_of(stat: &str) -> i32 {
+        let after = stat.rsplit_once(')').expect("a stat line").1;
+        after.split_whitespace().nth(16).and_then(|n| n.parse().ok()).expect("a nice field")
+    }
+
+    /// Issue 13: the supervisor's raised threads start every robot process;
+    /// those must run at the default, or the joining robots would outrank
+    /// the others (and physics' share of the cores).
+    #[test]
+    fn issue_13_a_raised_thread_starts_processes_at_the_default_nice() {
+        std::thread::spawn(|| {
+            if super::raise_thread(-5).is_err() {
+                eprintln!("skipped: raising the nice value is not permitted here");
+                return;
+            }
+            let own = std::fs::read_to_string("/proc/thread-self/stat").expect("own stat");
+            assert_eq!(nice_of(&own), -5, "the thread itself is raised");
+            let child = std::process::Command::new("cat").arg("/proc/self/stat").output().expect("cat runs");
+            assert_eq!(nice_of(&String::from_utf8_lossy(&child.stdout)), 0, "its child runs at the default");
+        })
+        .join()
+        .expect("the test thread");
+    }
+}

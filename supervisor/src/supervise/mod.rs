@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 /// event (see `Serving::serve`).
 const REFILL_AFTER: Duration = Duration::from_millis(20);
 use swarm_core::latency::{Durations, HopStats};
-use swarm_experiment::config::{Experiment, MAX_ROBOTS};
+use swarm_experiment::config::{Experiment, MAX_ROBOTS, Mode, Priority};
 use swarm_experiment::error::InputError;
 use swarm_experiment::observer::Summary;
 use swarm_experiment::scenario::Action;
@@ -45,6 +45,19 @@ use swarm_transport::{
 use threads::{Dead, Event, Leftover};
 
 type Svc = ipc::Service;
+
+/// Realtime: the request thread and the loop that hands a joining robot its
+/// activation run at this nice value where permitted (reset on fork: the
+/// processes they start run at the default). A join's request otherwise
+/// waits behind the robots the tick has just woken (4.7 ms median at 200
+/// robots, 100 Hz) and its READY risks missing the tick.
+const SERVE_NICE: i32 = -10;
+
+/// Whether the supervisor raises its serving threads: realtime, where
+/// physics itself may be raised (`physics_priority` not `normal`).
+fn raises(exp: &Experiment) -> bool {
+    exp.runtime.mode == Mode::Realtime && exp.runtime.physics_priority != Priority::Normal
+}
 
 /// What `swarm run --json` prints: the `swarm sim` summary plus the runtime's
 /// own figures (read back by `swarm bench`).
@@ -293,9 +306,13 @@ impl Run<'_> {
         // of its own sleeps on it and hands them over.
         let requests_done = Arc::new(AtomicBool::new(false));
         let (subscribed_tx, subscribed) = mpsc::channel::<()>();
+        let raise = raises(exp);
         let requests_thread = {
             let (tx, ns, done) = (tx.clone(), ns.clone(), requests_done.clone());
             std::thread::spawn(move || {
+                if raise {
+                    let _ = sys::raise_thread(SERVE_NICE);
+                }
                 if let Err(e) = threads::forward_requests(&ns, &tx, &done, &subscribed_tx) {
                     let _ = tx.send(Event::RequestsFailed(e));
                 }
@@ -356,6 +373,9 @@ impl Run<'_> {
         };
         let faults = remote.as_ref().map(|h| hosts::FaultWorkers::start(h, &tx));
         let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx, faults);
+        if raise {
+            let _ = sys::raise_thread(SERVE_NICE);
+        }
         serving.serve(&rx);
         signal = signal.or(serving.signal);
         // The helper threads end before the namespace goes: a scan must not
