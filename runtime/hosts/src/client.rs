@@ -40,25 +40,14 @@ struct Link {
     _watch: Option<zenoh::pubsub::Subscriber<()>>,
 }
 
-/// What an offer to host `k` says but for the time it is made and its tag.
-#[derive(Clone)]
-struct Terms {
-    run: String,
-    grants: Vec<Grant>,
-    robots: usize,
-    max_neighbours: usize,
-    spec: String,
-    ready_timeout_s: f64,
-    programs: Vec<Option<Vec<String>>>,
-}
-
 /// The hosts of one run. Each link is replaced when its host comes back
 /// ([`Links::reoffer`]); the supervisor's threads share it.
 pub struct Links {
     run: String,
     key: Secret,
     endpoints: Vec<String>,
-    terms: Vec<Terms>,
+    /// Per host, its offer: each one sent gets a fresh time and tag.
+    offers: Vec<OfferBody>,
     links: Vec<Mutex<Option<Link>>>,
     /// Set by [`Links::end`]: a host leaving now is the run's end, not a loss.
     ending: Arc<AtomicBool>,
@@ -82,9 +71,10 @@ impl std::fmt::Display for HostError {
 /// Offers the run to every host in turn; the first that cannot be reached
 /// or refuses ends it (and the hosts that took it hear it end).
 pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostError> {
-    let terms = (0..hosts.len())
-        .map(|k| Terms {
+    let offers = (0..hosts.len())
+        .map(|k| OfferBody {
             run: plan.run.to_string(),
+            issued_s: 0,
             grants: slots_of(k, hosts.len(), plan.max_robots)
                 .into_iter()
                 .map(|slot| Grant {
@@ -97,6 +87,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             max_neighbours: plan.max_neighbours,
             spec: plan.spec.to_string(),
             ready_timeout_s: plan.ready_timeout.as_secs_f64(),
+            tag: 0,
             programs: plan.programs.to_vec(),
         })
         .collect();
@@ -104,7 +95,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
         run: plan.run.to_string(),
         key: *key,
         endpoints: hosts.to_vec(),
-        terms,
+        offers,
         links: hosts.iter().map(|_| Mutex::new(None)).collect(),
         ending: Arc::new(AtomicBool::new(false)),
         fault_seq: AtomicU64::new(0),
@@ -146,19 +137,8 @@ impl Links {
             .declare_token(protocol::supervisor_key(&self.run))
             .wait()
             .map_err(|e| format!("liveliness: {e}"))?;
-        let t = &self.terms[k];
         let tag = swarm_transport::sys::random_u64()?;
-        let body = OfferBody {
-            run: t.run.clone(),
-            issued_s: protocol::now_s(),
-            grants: t.grants.clone(),
-            robots: t.robots,
-            max_neighbours: t.max_neighbours,
-            spec: t.spec.clone(),
-            ready_timeout_s: t.ready_timeout_s,
-            tag,
-            programs: t.programs.clone(),
-        };
+        let body = OfferBody { issued_s: protocol::now_s(), tag, ..self.offers[k].clone() };
         let body = serde_json::to_string(&body).map_err(|e| e.to_string())?;
         let offer = Offer { mac: protocol::mac(&self.key, body.as_bytes()), body };
         let answer = ask(&session, protocol::OFFER_KEY, serde_json::to_vec(&offer).unwrap_or_default())?;
