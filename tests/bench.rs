@@ -130,6 +130,11 @@ fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
         "4,8",
         "--seconds",
         "0.3",
+        "--pairs",
+        "3",
+        // 4 robots then run 60 ticks (more than 0.3 s), 8 robots 30
+        "--robot-ticks",
+        "240",
         "--window",
         "0.5",
         "--probes",
@@ -155,7 +160,7 @@ fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
 
     // 1. Every size, all three executors, and ratios that are what they say.
     assert_eq!(sizes(&f, "lockstep"), ["4", "8"]);
-    for n in ["4", "8"] {
+    for (n, ticks) in [("4", 60), ("8", 30)] {
         let nf: f64 = n.parse().unwrap();
         let run = need(&f, "lockstep", n, "run_ticks_per_s");
         let sim = need(&f, "lockstep", n, "sim_ticks_per_s");
@@ -166,17 +171,38 @@ fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
         assert!(close(need(&f, "lockstep", n, "run_robot_ticks_per_s"), run * nf));
         assert!(close(need(&f, "lockstep", n, "sim_robot_ticks_per_s"), sim * nf));
         assert!(close(need(&f, "lockstep", n, "raw_robot_ticks_per_s"), raw * nf));
-        // The figures are the measured runs' own: swarm run's summary and the
-        // fan-out's report, each in the bench's directory.
-        let summary = read_json(&out.join(format!("lockstep-{n}/summary.json")));
-        assert!(close(run, summary["ticks_per_s"].as_f64().unwrap()), "{n}: {run} vs {summary}");
-        assert_eq!(summary["ticks"], 30, "{n}");
-        let fanout = read_json(&out.join(format!("raw-lockstep-{n}.json")));
-        assert!(close(raw, fanout["runs"][0]["ticks_per_s"].as_f64().unwrap()), "{n}: {raw} vs {fanout}");
-        let ratio = summary["ticks_per_s"].as_f64().unwrap() / fanout["runs"][0]["ticks_per_s"].as_f64().unwrap();
-        assert!(close(need(&f, "lockstep", n, "run_vs_raw"), ratio));
+        // The figures are the medians of the measured runs' own: swarm run's
+        // summaries and the fan-out's reports, each pair's in the bench's
+        // directory.
+        let tags = ["", "-2", "-3"];
+        let runs: Vec<f64> = tags
+            .iter()
+            .map(|t| {
+                let summary = read_json(&out.join(format!("lockstep-{n}{t}/summary.json")));
+                assert_eq!(summary["ticks"], ticks, "{n}{t}");
+                summary["ticks_per_s"].as_f64().unwrap()
+            })
+            .collect();
+        let raws: Vec<f64> = tags
+            .iter()
+            .map(|t| {
+                read_json(&out.join(format!("raw-lockstep-{n}{t}.json")))["runs"][0]["ticks_per_s"].as_f64().unwrap()
+            })
+            .collect();
+        let median = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            v[1]
+        };
+        assert!(close(run, median(&runs)), "{n}: {run} vs {runs:?}");
+        assert!(close(raw, median(&raws)), "{n}: {raw} vs {raws:?}");
+        assert!(close(need(&f, "lockstep", n, "run_vs_raw"), median(&runs) / median(&raws)));
+        assert_eq!(need(&f, "lockstep", n, "pairs"), 3.0);
+        let pair: Vec<f64> = runs.iter().zip(&raws).map(|(a, b)| a / b).collect();
+        assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_min"), pair.iter().copied().fold(f64::MAX, f64::min)));
+        assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_max"), pair.iter().copied().fold(0.0, f64::max)));
         assert!(close(need(&f, "lockstep", n, "run_vs_sim"), run / sim));
-        assert_eq!(need(&f, "lockstep", n, "ticks"), 30.0);
+        assert_eq!(need(&f, "lockstep", n, "ticks"), ticks as f64);
         // The bench's lockstep deadline is generous: no misses, so the run is
         // the in-process executor's, bit for bit.
         assert_eq!(need(&f, "lockstep", n, "run_deadline_misses"), 0.0, "{n}");

@@ -127,15 +127,83 @@ impl Memory {
     }
 }
 
-/// One size of the lockstep scaling.
+/// One size of the lockstep scaling: alternating pairs of the raw fan-out
+/// and `swarm run`, and each side's median.
 #[derive(Clone, Debug)]
 pub struct Scaling {
     pub n: usize,
     pub ticks: u64,
+    /// The median run by ticks/s (the lower middle one of an even count), or
+    /// why a pair's run failed.
     pub run: Result<RunFigures, String>,
     /// In-process executor: ticks/s and its checksum.
     pub sim: (f64, String),
+    /// The median fan-out, as `run`.
     pub raw: Result<RawFigures, String>,
+    /// Every pair, in the order measured.
+    pub runs: Vec<Result<RunFigures, String>>,
+    pub raws: Vec<Result<RawFigures, String>>,
+}
+
+/// The median of `v` by `key` (the lower middle one of an even count), or
+/// the first failure.
+fn median<T: Clone>(v: &[Result<T, String>], key: impl Fn(&T) -> f64) -> Result<T, String> {
+    let mut ok = Vec::with_capacity(v.len());
+    for x in v {
+        ok.push(x.as_ref().map_err(Clone::clone)?);
+    }
+    ok.sort_by(|a, b| key(a).total_cmp(&key(b)));
+    ok.get(ok.len().saturating_sub(1) / 2).map(|x| (*x).clone()).ok_or_else(|| "nothing was measured".into())
+}
+
+impl Scaling {
+    pub(super) fn of(
+        n: usize,
+        ticks: u64,
+        sim: (f64, String),
+        runs: Vec<Result<RunFigures, String>>,
+        raws: Vec<Result<RawFigures, String>>,
+    ) -> Scaling {
+        Scaling {
+            n,
+            ticks,
+            run: median(&runs, |r| r.ticks_per_s),
+            sim,
+            raw: median(&raws, |r| r.ticks_per_s),
+            runs,
+            raws,
+        }
+    }
+
+    /// A size that could not be set up.
+    pub(super) fn failed(n: usize, why: String) -> Scaling {
+        Scaling::of(n, 0, (f64::NAN, String::new()), vec![Err(why.clone())], vec![Err(why)])
+    }
+
+    /// Median run over median fan-out, ticks/s.
+    pub fn ratio(&self) -> Option<f64> {
+        self.run.as_ref().ok().zip(self.raw.as_ref().ok()).map(|(a, b)| a.ticks_per_s / b.ticks_per_s)
+    }
+
+    /// The lowest and highest run/raw of a single pair.
+    pub fn pair_range(&self) -> Option<(f64, f64)> {
+        let r: Vec<f64> = self
+            .runs
+            .iter()
+            .zip(&self.raws)
+            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
+            .collect();
+        let lo = r.iter().copied().reduce(f64::min)?;
+        Some((lo, r.iter().copied().fold(lo, f64::max)))
+    }
+
+    /// Whether every run without deadline misses ended with the in-process
+    /// executor's checksum (None: no run qualifies).
+    pub fn same_bits(&self) -> Option<bool> {
+        let clean: Vec<&RunFigures> =
+            self.runs.iter().filter_map(|r| r.as_ref().ok()).filter(|r| r.deadline_misses == 0.0).collect();
+        (!clean.is_empty()).then(|| clean.iter().all(|r| r.checksum == self.sim.1))
+    }
 }
 
 /// What a realtime run (of the swarm or of the paced raw fan-out) says

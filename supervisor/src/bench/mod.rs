@@ -57,6 +57,10 @@ pub const TARGET_MISS_PP: f64 = 0.1;
 pub const TARGET_JOIN_US: f64 = 20_000.0;
 /// SIGKILL -> the robot's iceoryx2 resources removed, p50: within this many ticks (issue 11).
 pub const TARGET_KILL_CLEANUP_TICKS: f64 = 2.0;
+/// Most alternating pairs per lockstep size.
+const MAX_PAIRS: usize = 20;
+/// Most robot-ticks `--robot-ticks` may ask of one lockstep run.
+const MAX_ROBOT_TICKS: u64 = 100_000_000;
 /// The config the bench scales when none is given.
 pub const DEFAULT_CONFIG: &str = "configs/paper/letter-g.toml";
 /// Robots added and killed in each round of the join/kill scenario.
@@ -76,9 +80,18 @@ pub struct BenchArgs {
     /// Swarm sizes of the lockstep scaling (default 10,50,100,200,400).
     #[arg(long, value_delimiter = ',', value_name = "N,N..")]
     pub sizes: Option<Vec<String>>,
-    /// Simulated seconds of each lockstep run (default 5, quick 1).
+    /// Simulated seconds of each lockstep run, at least (default 5, quick 1).
     #[arg(long, value_name = "S")]
     pub seconds: Option<f64>,
+    /// Robot-ticks of each lockstep run, at least: small swarms run more
+    /// ticks, so that start-up and warm-up weigh little (default 100000,
+    /// quick 0).
+    #[arg(long, value_name = "R")]
+    pub robot_ticks: Option<u64>,
+    /// Alternating pairs (fan-out, run) measured at each lockstep size; the
+    /// figures are each side's median (default 3, quick 1).
+    #[arg(long, value_name = "K")]
+    pub pairs: Option<usize>,
     /// Wall seconds of each realtime run: capacity probes and the latency
     /// comparison (default 60, quick 3).
     #[arg(long, value_name = "S")]
@@ -110,6 +123,10 @@ pub struct Plan {
     pub quick: bool,
     pub sizes: Vec<usize>,
     pub seconds: f64,
+    /// Each lockstep run's robot-ticks, at least.
+    pub robot_ticks: u64,
+    /// Alternating (fan-out, run) pairs per lockstep size.
+    pub pairs: usize,
     pub window: f64,
     pub probes: usize,
     pub capacity_start: usize,
@@ -141,6 +158,13 @@ fn size(name: &str, v: usize) -> Result<usize, InputError> {
 }
 
 impl Plan {
+    /// Simulated seconds of each lockstep run of `n` robots: `--seconds`, or
+    /// longer where `--robot-ticks` asks for more ticks.
+    pub fn lockstep_seconds(&self, n: usize, dt: f64) -> f64 {
+        let ticks = self.robot_ticks.div_ceil(n.max(1) as u64);
+        self.seconds.max(ticks as f64 * dt)
+    }
+
     pub fn new(a: &BenchArgs) -> Result<Plan, InputError> {
         let sizes = match &a.sizes {
             None => vec![10, 50, 100, 200, 400],
@@ -188,11 +212,26 @@ impl Plan {
             ));
         }
         let window = positive("window", a.window, if q { 3.0 } else { 60.0 })?;
+        let pairs = a.pairs.unwrap_or(if q { 1 } else { 3 });
+        if !(1..=MAX_PAIRS).contains(&pairs) {
+            return Err(InputError::new(None, format!("--pairs takes 1 to {MAX_PAIRS}; got {pairs}")));
+        }
+        let robot_ticks = a.robot_ticks.unwrap_or(if q { 0 } else { 100_000 });
+        if robot_ticks > MAX_ROBOT_TICKS {
+            return Err(InputError::new(
+                None,
+                format!(
+                    "--robot-ticks is at most {MAX_ROBOT_TICKS} (a lockstep run per size and pair); got {robot_ticks}"
+                ),
+            ));
+        }
         Ok(Plan {
             config: find_config(a.config.as_deref())?,
             quick: q,
             sizes,
             seconds: positive("seconds", a.seconds, if q { 1.0 } else { 5.0 })?,
+            robot_ticks,
+            pairs,
             window,
             probes,
             capacity_start,
@@ -446,36 +485,59 @@ impl Bench<'_> {
         ((seconds / self.dt).round() as usize).max(1)
     }
 
-    fn scaling(&mut self, exp_of: &dyn Fn(usize) -> Result<Experiment, InputError>) -> Vec<Scaling> {
+    fn scaling(&mut self, exp_of: &dyn Fn(usize, f64) -> Result<Experiment, InputError>) -> Vec<Scaling> {
         let mut rows = Vec::new();
         for &n in &self.plan.sizes {
-            let exp = match exp_of(n) {
+            let seconds = self.plan.seconds;
+            let exp = exp_of(n, seconds).and_then(|e| {
+                let longer = self.plan.lockstep_seconds(n, e.dt);
+                if longer > seconds { exp_of(n, longer) } else { Ok(e) }
+            });
+            let exp = match exp {
                 Ok(e) => e,
                 Err(e) => {
                     let why = e.to_string();
-                    rows.push(Scaling {
-                        n,
-                        ticks: 0,
-                        run: Err(why.clone()),
-                        sim: (f64::NAN, String::new()),
-                        raw: Err(why),
-                    });
+                    rows.push(Scaling::failed(n, why));
                     continue;
                 }
             };
             let ticks = exp.ticks();
             let (sim_tps, checksum) = sim_ticks_per_s(&exp);
-            let raw = self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}.json"));
-            let run = self.run(n, self.plan.seconds, "lockstep", &format!("lockstep-{n}"));
-            if let (Ok(r), Ok(b)) = (&run, &raw) {
+            let (mut runs, mut raws) = (Vec::new(), Vec::new());
+            for k in 0..self.plan.pairs {
+                let tag = if k == 0 { String::new() } else { format!("-{}", k + 1) };
+                let raw = || self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}{tag}.json"));
+                let run = || self.run(n, exp.duration, "lockstep", &format!("lockstep-{n}{tag}"));
+                // Which goes first alternates: a drift of the machine's speed
+                // during the pairs then favours neither.
+                let (run, raw) = if k % 2 == 0 {
+                    let b = raw();
+                    (run(), b)
+                } else {
+                    let a = run();
+                    (a, raw())
+                };
+                self.say(format!(
+                    "lockstep N={n} pair {}/{}: run {} ticks/s, raw {}",
+                    k + 1,
+                    self.plan.pairs,
+                    run.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                    raw.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                ));
+                runs.push(run);
+                raws.push(raw);
+            }
+            let s = Scaling::of(n, ticks, (sim_tps, checksum), runs, raws);
+            if let (Ok(r), Ok(b)) = (&s.run, &s.raw) {
                 self.startups.push((n, r.startup_s, b.startup_s));
             }
             self.say(format!(
-                "lockstep N={n}: run {} ticks/s, in-process {sim_tps:.0}, raw {}",
-                run.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
-                raw.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                "lockstep N={n}: run {} ticks/s, in-process {sim_tps:.0}, raw {} (medians of {})",
+                s.run.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                s.raw.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                self.plan.pairs,
             ));
-            rows.push(Scaling { n, ticks, run, sim: (sim_tps, checksum), raw });
+            rows.push(s);
         }
         rows
     }
@@ -730,7 +792,7 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     };
     b.say(format!("writing to {}", dir.display()));
 
-    let exp_of = |n: usize| config::load(&plan.config, &over(n, plan.seconds, Mode::Lockstep));
+    let exp_of = |n: usize, seconds: f64| config::load(&plan.config, &over(n, seconds, Mode::Lockstep));
     let scaling = b.scaling(&exp_of);
     let window = plan.window;
     let probes = b
@@ -810,14 +872,24 @@ mod tests {
             (BenchArgs { seconds: Some(0.0), ..base.clone() }, "--seconds"),
             (BenchArgs { window: Some(f64::NAN), ..base.clone() }, "--window"),
             (BenchArgs { probes: Some(0), ..base.clone() }, "--probes"),
+            (BenchArgs { pairs: Some(0), ..base.clone() }, "--pairs"),
+            (BenchArgs { pairs: Some(MAX_PAIRS + 1), ..base.clone() }, "--pairs"),
+            (BenchArgs { robot_ticks: Some(MAX_ROBOT_TICKS + 1), ..base.clone() }, "--robot-ticks"),
             (BenchArgs { robots: Some(0), ..base.clone() }, "--robots"),
             (BenchArgs { capacity_start: Some(50), capacity_max: Some(10), ..base.clone() }, "--capacity-start"),
         ] {
             let e = Plan::new(&args).unwrap_err();
             assert!(e.message.contains(says), "{says}: {e}");
         }
-        let p = Plan::new(&BenchArgs { quick: true, ..base }).unwrap();
-        assert_eq!((p.sizes.len(), p.window, p.probes, p.robots), (5, 3.0, 5, 200));
+        let p = Plan::new(&BenchArgs { quick: true, ..base.clone() }).unwrap();
+        assert_eq!((p.sizes.len(), p.window, p.probes, p.robots, p.pairs), (5, 3.0, 5, 200, 1));
+        assert_eq!(p.lockstep_seconds(10, 0.01), 1.0);
+        // The full suite: small swarms run longer, to 100000 robot-ticks.
+        let p = Plan::new(&base).unwrap();
+        assert_eq!((p.pairs, p.robot_ticks), (3, 100_000));
+        for (n, seconds) in [(10, 100.0), (50, 20.0), (200, 5.0), (400, 5.0), (300, 5.0)] {
+            assert!((p.lockstep_seconds(n, 0.01) - seconds).abs() < 1e-9, "{n}: {}", p.lockstep_seconds(n, 0.01));
+        }
     }
 
     #[test]

@@ -35,14 +35,18 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         let (run, raw) = (s.run.as_ref().ok(), s.raw.as_ref().ok());
         let (rn, bn) = (why(&s.run), why(&s.raw));
         let nf = s.n as f64;
+        let range = s.pair_range();
         put("lockstep", n, "ticks", Some(s.ticks as f64), "");
+        put("lockstep", n, "pairs", Some(s.runs.len() as f64), "medians of alternating (fan-out, run) pairs");
         put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
         put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
         put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
         put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
         put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
         put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
-        put("lockstep", n, "run_vs_raw", run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s), "");
+        put("lockstep", n, "run_vs_raw", s.ratio(), "");
+        put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
+        put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
         put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
         put("lockstep", n, "run_tick_p50_us", run.and_then(|r| r.tick).map(|t| t.p50), &rn);
         put("lockstep", n, "run_tick_p99_us", run.and_then(|r| r.tick).map(|t| t.p99), &rn);
@@ -51,7 +55,7 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         put("lockstep", n, "run_deadline_misses", run.map(|r| r.deadline_misses), &rn);
         put("lockstep", n, "run_startup_s", run.map(|r| r.startup_s), &rn);
         put("lockstep", n, "raw_startup_s", raw.map(|r| r.startup_s), &bn);
-        let same = run.filter(|r| r.deadline_misses == 0.0).map(|r| (r.checksum == s.sim.1) as u8 as f64);
+        let same = s.same_bits().map(|b| b as u8 as f64);
         put("lockstep", n, "same_bits", same, if same.is_none() { "only without deadline misses" } else { "" });
     }
     for (section, probes) in [("capacity_probe", &r.probes), ("raw_capacity_probe", &r.raw_probes)] {
@@ -235,18 +239,21 @@ fn scaling_table(t: &mut String, r: &Report) {
     let p = &r.plan;
     let _ = writeln!(
         t,
-        "\n1. lockstep scaling ({} s simulated per size; run = swarm run, sim = in-process, raw = iceoryx2 fan-out)",
-        p.seconds
+        "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; medians of {} alternating pairs; \
+         run = swarm run, sim = in-process, raw = iceoryx2 fan-out)",
+        p.seconds, p.robot_ticks, p.pairs
     );
     let _ = writeln!(
         t,
-        "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+        "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
         "N",
+        "ticks",
         "run_tick/s",
         "run_robot_t/s",
         "sim_tick/s",
         "raw_tick/s",
         "run/raw",
+        "pairs",
         "run/sim",
         "run_p99us",
         "raw_p99us",
@@ -257,26 +264,24 @@ fn scaling_table(t: &mut String, r: &Report) {
     for s in &r.scaling {
         let run = s.run.as_ref().ok();
         let raw = s.raw.as_ref().ok();
-        let same = match run {
-            Some(x) if x.deadline_misses == 0.0 => {
-                if x.checksum == s.sim.1 {
-                    "yes"
-                } else {
-                    "NO"
-                }
-            }
-            Some(_) => "-",
-            None => "n/a",
+        let same = match (s.same_bits(), run) {
+            (Some(true), _) => "yes",
+            (Some(false), _) => "NO",
+            (None, Some(_)) => "-",
+            (None, None) => "n/a",
         };
+        let range = s.pair_range().map_or("n/a".into(), |(lo, hi)| format!("{lo:.2}-{hi:.2}"));
         let _ = writeln!(
             t,
-            "{:>5} {:>10} {:>13} {:>10} {:>10} {:>8} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+            "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
             s.n,
+            s.ticks,
             f0(run.map(|x| x.ticks_per_s)),
             f0(run.map(|x| x.ticks_per_s * s.n as f64)),
             f0(Some(s.sim.0)),
             f0(raw.map(|x| x.ticks_per_s)),
-            f2(run.zip(raw).map(|(a, b)| a.ticks_per_s / b.ticks_per_s)),
+            f2(s.ratio()),
+            range,
             f2(run.map(|a| a.ticks_per_s / s.sim.0)),
             f0(run.and_then(|x| x.tick).map(|x| x.p99)),
             f0(raw.map(|x| x.tick.p99)),
@@ -288,11 +293,7 @@ fn scaling_table(t: &mut String, r: &Report) {
             let _ = writeln!(t, "      n/a: {e}");
         }
     }
-    let ratios: Vec<Option<f64>> = r
-        .scaling
-        .iter()
-        .map(|s| s.run.as_ref().ok().zip(s.raw.as_ref().ok()).map(|(a, b)| a.ticks_per_s / b.ticks_per_s))
-        .collect();
+    let ratios: Vec<Option<f64>> = r.scaling.iter().map(Scaling::ratio).collect();
     let lowest = ratios.iter().copied().try_fold(f64::INFINITY, |m, x| x.map(|x| m.min(x)));
     let _ = writeln!(
         t,
