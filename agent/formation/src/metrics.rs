@@ -49,7 +49,11 @@ pub fn measure(
     let threshold = 1.0 / shape.levels as f64 + 1e-12;
     let reach = (r_avoid / cell).floor() as i64;
     let mut covered = if coverage { vec![false; shape.xi.len()] } else { Vec::new() };
+    // Black cells covered, counted as they are first marked (a pass over
+    // the whole shape at every sample cost more than the marking).
+    let mut covered_black = 0usize;
     let mut entered = 0;
+    let (w, h) = (shape.width as i64, shape.height as i64);
     for p in positions {
         let (cx, cy) = pl.cell_of(*p);
         if shape.xi_at(cx, cy) <= threshold {
@@ -58,13 +62,18 @@ pub fn measure(
         if !coverage {
             continue;
         }
-        for y in (cy - reach).max(0)..=(cy + reach).min(shape.height as i64 - 1) {
-            for x in (cx - reach).max(0)..=(cx + reach).min(shape.width as i64 - 1) {
-                covered[y as usize * shape.width + x as usize] = true;
+        let xs = (cx - reach).max(0)..(cx + reach + 1).min(w);
+        for y in (cy - reach).max(0)..(cy + reach + 1).min(h) {
+            let row = y as usize * shape.width;
+            for x in xs.clone() {
+                let i = row + x as usize;
+                if !covered[i] {
+                    covered[i] = true;
+                    covered_black += (shape.xi[i] == 0.0) as usize;
+                }
             }
         }
     }
-    let covered_black = shape.xi.iter().zip(&covered).filter(|(xi, c)| **xi == 0.0 && **c).count();
     let spread = interps.iter().map(|s| (s.p[0] - mean[0]).hypot(s.p[1] - mean[1])).fold(0.0, f64::max);
     let (error, heading_error) = match reference {
         Some(r) => (

@@ -11,6 +11,7 @@ pub mod ports;
 mod wire;
 
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetAttachmentId;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -225,7 +226,9 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
     let mut swarm = initial_swarm(exp).swarm;
-    let mut wire = Wire::new(&ports, &waitset, &control_only, &timer, exp, secret);
+    let sleep = ports::Sleep { set: &waitset, control: WaitSetAttachmentId::from_guard(&_g2) };
+    let sleep_realtime = ports::Sleep { set: &control_only, control: WaitSetAttachmentId::from_guard(&_g3) };
+    let mut wire = Wire::new(&ports, sleep, sleep_realtime, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
     // A stop while the robots start (SIGINT) ends the run in order; robots
     // that never said ready are lost, unless none did.

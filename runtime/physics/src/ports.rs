@@ -8,6 +8,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetAttachmentId;
 use std::time::Duration;
 use swarm_core::Neighbour;
 use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
@@ -66,8 +67,21 @@ pub struct Ports {
     pub in_use: std::cell::Cell<usize>,
     control: Subscriber<Svc, ControlMsg, ()>,
     pub control_wake: Listener<Svc>,
+    /// Passes of [`Ports::pump`] since the control listener was last reset.
+    control_unreset: std::cell::Cell<u32>,
     request: Publisher<Svc, ProcRequest, ()>,
     request_wake: Notifier<Svc>,
+}
+
+/// Idle passes of [`Ports::pump`] between two resets of the control
+/// listener (a lost wake-up of it is healed within this many).
+pub const CONTROL_RESET_EVERY: u32 = 64;
+
+/// A waitset physics sleeps on, and which of its attachments is the control
+/// event's.
+pub struct Sleep<'a> {
+    pub set: &'a WaitSet<Svc>,
+    pub control: WaitSetAttachmentId<Svc>,
 }
 
 /// Creates every service of the run, sized for `max` robots.
@@ -122,6 +136,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         cmd,
         cmd_wake,
         in_use: std::cell::Cell::new(max),
+        control_unreset: std::cell::Cell::new(0),
         control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
         control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
         _node: node,
@@ -255,18 +270,34 @@ impl Ports {
     /// notified with no datagram, and every later notify is then a no-op
     /// until the next `try_wait`), and with one event for every robot a
     /// listener reset only when it fires would leave each later tick to its
-    /// timeout. Realtime waits on a waitset without the command listener
-    /// and reads the commands by [`Ports::sweep`] instead (`read` None).
+    /// timeout. The control topic is read on every pass too, but its
+    /// listener is reset only when it fired and on every
+    /// [`CONTROL_RESET_EVERY`]th pass: resetting an idle listener costs two
+    /// reads of its socket (one for each tick, the most of physics' own
+    /// system calls after the senses' wake-ups), and a control message
+    /// never waits for its wake-up (every tick passes here). Realtime waits
+    /// on a waitset without the command listener and reads the commands by
+    /// [`Ports::sweep`] instead (`read` None).
     pub fn pump(
         &self,
-        waitset: &WaitSet<Svc>,
+        sleep: &Sleep<'_>,
         timeout: Duration,
         inbox: &mut Inbox,
         read: Option<&dyn Fn(usize) -> bool>,
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout).map_err(err("wait"))?;
+        let mut control_fired = false;
+        sleep
+            .set
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    control_fired |= id == sleep.control;
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(err("wait"))?;
         if let Some(wanted) = read {
             // Before the reads: a command sent after it wakes the next wait.
             self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
@@ -274,7 +305,13 @@ impl Ports {
                 self.receive(slot, commands)?;
             }
         }
-        self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
+        let unreset = self.control_unreset.get() + 1;
+        if control_fired || unreset >= CONTROL_RESET_EVERY {
+            self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
+            self.control_unreset.set(0);
+        } else {
+            self.control_unreset.set(unreset);
+        }
         while let Some(s) = self.control.receive().map_err(err("receive control"))? {
             match ControlKind::try_from(s.payload().kind) {
                 Ok(ControlKind::Gone | ControlKind::Frozen | ControlKind::HostFault) => {

@@ -3,10 +3,9 @@
 //! side becomes requests to the supervisor ([`Processes`]).
 
 use super::phases::Phases;
-use super::ports::{Inbox, Ports, Received, Svc};
+use super::ports::{Inbox, Ports, Received, Sleep};
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::prelude::*;
 use std::collections::{HashSet, VecDeque};
 use std::io::Write;
 use std::path::PathBuf;
@@ -153,9 +152,9 @@ pub struct Wire<'a> {
     /// slot has a new process, are stale, not forged.
     admitted: HashSet<UniquePublisherId>,
     /// Wakes on commands and control messages.
-    waitset: &'a WaitSet<Svc>,
+    waitset: Sleep<'a>,
     /// Wakes on control messages and the realtime timer only.
-    control_only: &'a WaitSet<Svc>,
+    control_only: Sleep<'a>,
     timer: &'a sys::Timer,
     mode: Mode,
     /// Lockstep: how long a tick waits for its commands.
@@ -205,8 +204,8 @@ impl<'a> Wire<'a> {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ports: &'a Ports,
-        waitset: &'a WaitSet<Svc>,
-        control_only: &'a WaitSet<Svc>,
+        waitset: Sleep<'a>,
+        control_only: Sleep<'a>,
         timer: &'a sys::Timer,
         exp: &Experiment,
         secret: Secret,
@@ -403,7 +402,7 @@ impl<'a> Wire<'a> {
                 }
                 return Ok(missing);
             }
-            self.ports.pump(self.waitset, by - now, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(&self.waitset, by - now, &mut self.inbox, Some(&|_| true))?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -596,7 +595,7 @@ impl Wire<'_> {
             // gone, frozen, held, on a cut host) may say what they like.
             let (mode, cut) = (self.mode, &self.cut);
             let wanted = |s: usize| replies.get(s).is_some_and(Reply::pending) && awaited(mode, cut, s);
-            self.ports.pump(self.waitset, timeout, &mut self.inbox, Some(&wanted))?;
+            self.ports.pump(&self.waitset, timeout, &mut self.inbox, Some(&wanted))?;
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);
@@ -632,7 +631,7 @@ impl Wire<'_> {
                     break;
                 }
                 let timeout = Duration::from_nanos(at.saturating_sub(now));
-                self.ports.pump(self.control_only, timeout, &mut self.inbox, None)?;
+                self.ports.pump(&self.control_only, timeout, &mut self.inbox, None)?;
                 self.admin(world, Some(replies));
                 self.stop |= self.inbox.stop;
                 waited = true;
@@ -769,7 +768,7 @@ impl Executor for Wire<'_> {
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
-            self.ports.pump(self.waitset, timeout, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(&self.waitset, timeout, &mut self.inbox, Some(&|_| true))?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

@@ -129,7 +129,8 @@ fn record<T: Serialize>(value: &T, chain: u32) -> Result<(Vec<u8>, u32), String>
 
 /// Streams a recording to a file.
 pub struct Writer {
-    file: File,
+    /// Buffered: a write per frame cost the observer a system call each.
+    file: std::io::BufWriter<File>,
     chain: u32,
 }
 
@@ -143,7 +144,7 @@ impl Writer {
         let (rec, chain) = record(header, chain_start()).map_err(WriteError::Failed)?;
         start.extend_from_slice(&rec);
         file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
-        Ok(Writer { file, chain })
+        Ok(Writer { file: std::io::BufWriter::with_capacity(64 * 1024, file), chain })
     }
 
     /// Appends one frame, whole. The writer records what it is given; the

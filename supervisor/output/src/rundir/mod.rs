@@ -283,10 +283,13 @@ pub fn metrics_row(s: &Sample) -> String {
 
 /// Streams a run's time series into its directory while it runs: frames into
 /// `recording.bin`, samples into `metrics.csv`, each written whole as it comes.
+/// Bytes a run directory's streamed files buffer before they write.
+pub const WRITE_BUFFER: usize = 64 * 1024;
+
 pub struct RunWriter {
     dir: PathBuf,
     recording: recording::Writer,
-    metrics: File,
+    metrics: std::io::BufWriter<File>,
     every: u64,
 }
 
@@ -335,7 +338,9 @@ impl RunWriter {
         let reference = exp.reference.as_ref().map(|r| r.sample(0.0));
         rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref()))?;
         let path = dir.join(METRICS);
-        let mut metrics = files::create_fresh(&path).map_err(String::from)?;
+        // Buffered: a system call per row cost the observer more than the row.
+        let mut metrics =
+            std::io::BufWriter::with_capacity(WRITE_BUFFER, files::create_fresh(&path).map_err(String::from)?);
         metrics.write_all(format!("{METRICS_HEADER}\n").as_bytes()).map_err(io(&path))?;
         Ok(RunWriter { dir: dir.to_path_buf(), recording: rec, metrics, every: exp.record_every.max(1) })
     }
