@@ -10,8 +10,6 @@ pub mod phases;
 pub mod ports;
 mod wire;
 
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetAttachmentId;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -187,25 +185,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let started = Instant::now();
     let rt = exp.runtime;
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ports::Svc>()
-        .map_err(err("waitset"))?;
-    let _cmd_guard = waitset.attach_notification(&ports.cmd_wake).map_err(err("attach"))?;
-    let _g2 = waitset.attach_notification(&ports.control_wake).map_err(err("attach"))?;
-    // Realtime ticks sleep on the control event and the clock alone: a
-    // command only counts by its robot's own stamp, so waking for each one
-    // (up to once per robot per tick, each wake-up a context switch stolen
-    // from the robots on two cores) buys nothing. Realtime robots do not
-    // notify their commands at all (`SenseHeader.wake`); physics reads the
-    // command topics a quarter tick before the deadline and at it.
-    let control_only = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ports::Svc>()
-        .map_err(err("waitset"))?;
-    let _g3 = control_only.attach_notification(&ports.control_wake).map_err(err("attach"))?;
     let timer = sys::Timer::new()?;
-    let _g4 = control_only.attach_notification(&timer).map_err(err("attach"))?;
     // The live page listens before any robot starts (lockstep is paced to
     // real time while a person watches; realtime keeps its own clock).
     let mut serving = match (args.serve, out) {
@@ -226,8 +206,15 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
     let mut swarm = initial_swarm(exp).swarm;
-    let sleep = ports::Sleep { set: &waitset, control: WaitSetAttachmentId::from_guard(&_g2) };
-    let sleep_realtime = ports::Sleep { set: &control_only, control: WaitSetAttachmentId::from_guard(&_g3) };
+    // Lockstep sleeps on the robots' one command event and the control
+    // event. Realtime ticks sleep on the control event and the clock alone:
+    // a command only counts by its robot's own stamp, so waking for each one
+    // (up to once per robot per tick, each wake-up a context switch stolen
+    // from the robots on two cores) buys nothing. Realtime robots do not
+    // notify their commands at all (`SenseHeader.wake`); physics reads the
+    // command topics a quarter tick before the deadline and at it.
+    let sleep = ports::Sleep { on: [&ports.cmd_wake, &ports.control_wake], control: 1 };
+    let sleep_realtime = ports::Sleep { on: [&ports.control_wake, &timer], control: 0 };
     let mut wire = Wire::new(&ports, sleep, sleep_realtime, &timer, exp, secret);
     let missing = wire.wait_ready(&mut swarm.world)?;
     // A stop while the robots start (SIGINT) ends the run in order; robots

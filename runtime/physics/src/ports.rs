@@ -8,7 +8,6 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetAttachmentId;
 use std::time::Duration;
 use swarm_core::Neighbour;
 use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
@@ -77,11 +76,11 @@ pub struct Ports {
 /// listener (a lost wake-up of it is healed within this many).
 pub const CONTROL_RESET_EVERY: u32 = 64;
 
-/// A waitset physics sleeps on, and which of its attachments is the control
-/// event's.
+/// What physics sleeps on ([`swarm_transport::sys::sleep_on`]), and which
+/// of them is the control event.
 pub struct Sleep<'a> {
-    pub set: &'a WaitSet<Svc>,
-    pub control: WaitSetAttachmentId<Svc>,
+    pub on: [&'a dyn FileDescriptorBased; 2],
+    pub control: usize,
 }
 
 /// Creates every service of the run, sized for `max` robots.
@@ -287,17 +286,7 @@ impl Ports {
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        let mut control_fired = false;
-        sleep
-            .set
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    control_fired |= id == sleep.control;
-                    CallbackProgression::Continue
-                },
-                timeout,
-            )
-            .map_err(err("wait"))?;
+        let control_fired = swarm_transport::sys::sleep_on(&sleep.on, timeout)? & (1 << sleep.control) != 0;
         if let Some(wanted) = read {
             // Before the reads: a command sent after it wakes the next wait.
             self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;

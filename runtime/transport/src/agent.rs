@@ -111,8 +111,6 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         }
     };
     let out = Out { publisher: &ports.publisher, notifier: Some(&ports.notifier), me };
-    let waitset = waitset()?;
-    let _guard = waitset.attach_notification(&ports.sense.listener).map_err(err("attach"))?;
     // The process's node and pid go with its READY: once it is reaped, the
     // supervisor cleans that node alone.
     out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
@@ -120,7 +118,7 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
     // sense waits in the topic).
     let mut brain = brain(me.heading);
     loop {
-        let Some(sample) = ports.sense.next(&waitset)? else { return Ok(()) };
+        let Some(sample) = ports.sense.next()? else { return Ok(()) };
         let woke = sys::monotonic_ns();
         let msg = sample.user_header();
         let sense = msg.sense(sample.payload());
@@ -243,14 +241,12 @@ impl Sense {
     /// the newest sense counts: after a stall (a freeze, a missed deadline)
     /// older ones are stale, and acting on each would integrate the
     /// negotiation twice.
-    fn next(&self, waitset: &WaitSet<Svc>) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, String> {
+    fn next(&self) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, String> {
         loop {
             // A bounded wait, then always drain: iceoryx2 0.10 can lose a
             // wake-up for good, and draining re-arms the listener. A timeout,
             // or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
-            waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
-                .map_err(err("waitset"))?;
+            sys::sleep_on(&[&self.listener], IDLE)?;
             // Consume the notification, then every sample (data is sent before the notify).
             self.listener.try_wait(|_| {}).map_err(err("listener"))?;
             let mut newest = None;
@@ -270,10 +266,6 @@ impl Sense {
     }
 }
 
-fn waitset() -> Result<WaitSet<Svc>, String> {
-    WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>().map_err(err("waitset"))
-}
-
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
 /// It goes on without a command wake-up if it cannot have one (the event
 /// holds a notifier per robot and restart).
@@ -285,9 +277,7 @@ fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), String> {
     out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
     match Sense::open(node, me.slot) {
         Ok(sense) => {
-            let waitset = waitset()?;
-            let _guard = waitset.attach_notification(&sense.listener).map_err(err("attach"))?;
-            while let Some(sample) = sense.next(&waitset)? {
+            while let Some(sample) = sense.next()? {
                 out.send(sample.user_header().tick, CmdKind::Tick, [0, 0], nan, (0, 0), true)?;
             }
         }

@@ -164,6 +164,43 @@ pub fn describe_status(status: i32) -> String {
     }
 }
 
+/// Sleeps until one of `fds` is readable or `timeout` passes (poll(2),
+/// rounded up to whole milliseconds); says which are readable, bit k for
+/// `fds[k]` (at most 32). An interrupted sleep (SIGSTOP/SIGCONT, a caught
+/// signal) reads as a timeout: callers read their sources either way.
+///
+/// One system call a sleep: an iceoryx2 `WaitSet` pays an `epoll_wait`,
+/// an `fcntl` per ready descriptor (checking it is still open) and an
+/// allocation, and a robot sleeps once per tick.
+pub fn sleep_on(fds: &[&dyn FileDescriptorBased], timeout: std::time::Duration) -> Result<u32, String> {
+    let mut polled = [libc::pollfd { fd: -1, events: 0, revents: 0 }; 32];
+    if fds.len() > polled.len() {
+        return Err(format!("sleep_on: {} descriptors, at most {}", fds.len(), polled.len()));
+    }
+    for (p, f) in polled.iter_mut().zip(fds) {
+        // SAFETY: the descriptor is borrowed for the poll alone; its owner outlives the call.
+        p.fd = unsafe { f.file_descriptor().native_handle() };
+        p.events = libc::POLLIN;
+    }
+    let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as libc::c_int;
+    // SAFETY: poll reads and writes the first `fds.len()` entries of the array we own.
+    let rc = unsafe { libc::poll(polled.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.raw_os_error() == Some(libc::EINTR) { Ok(0) } else { Err(format!("poll: {e}")) };
+    }
+    let mut ready = 0;
+    for (k, p) in polled.iter().take(fds.len()).enumerate() {
+        if p.revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0 {
+            ready |= 1 << k;
+        }
+        if p.revents & libc::POLLNVAL != 0 {
+            return Err(format!("poll: descriptor {} is not open", p.fd));
+        }
+    }
+    Ok(ready)
+}
+
 /// A CLOCK_MONOTONIC timer a `WaitSet` can sleep on: the WaitSet's own
 /// timeouts are whole milliseconds, rounded up, so a realtime tick that slept
 /// on them would start up to a millisecond late, every tick.
