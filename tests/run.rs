@@ -157,6 +157,7 @@ fn run_and_sim_agree_to_the_bit() {
         let (v, pid) = run_json(&["run", c, "--json", "--duration", duration, "--robots", robots]);
         assert_eq!(v["deadline_misses"], 0, "{name}: {v}");
         assert_eq!(v["mode"], "lockstep");
+        assert_eq!(v["supervisor_sched"], "normal (lockstep)");
         assert_eq!(v["processes_spawned"].as_u64(), Some(robots.parse::<u64>().unwrap() + 1));
         assert_clean(&v, pid);
         let sim = sim_json(&cfg, &["--duration", duration, "--robots", robots]);
@@ -286,6 +287,9 @@ fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
     remove_namespace(pid);
     let v = json(&out);
     assert_eq!(v["mode"], "realtime");
+    // Raised where permitted (this suite may run without CAP_SYS_NICE).
+    let sched = v["supervisor_sched"].as_str().unwrap();
+    assert!(sched == "nice -10" || sched.starts_with("normal (nice -10 refused"), "{sched}");
     assert_eq!(v["ticks"], 300, "{v}");
     assert!(v["overruns"].as_u64().unwrap() >= 1, "{v}");
     assert!(v["slip_s"].as_f64().unwrap() >= 0.25, "{v}");

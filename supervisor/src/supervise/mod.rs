@@ -82,6 +82,10 @@ pub struct RunSummary {
     pub startup_s: f64,
     /// Ticks per second of wall time in the tick loop.
     pub ticks_per_s: f64,
+    /// The supervisor's request thread and loop: raised in realtime where
+    /// permitted (`nice -10`), else why not.
+    #[serde(default)]
+    pub supervisor_sched: String,
     pub stopped_by_signal: Option<i32>,
     /// A scenario's membership changes, timed.
     pub membership: Membership,
@@ -374,9 +378,14 @@ impl Run<'_> {
         };
         let faults = remote.as_ref().map(|h| hosts::FaultWorkers::start(h, &tx));
         let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx, faults);
-        if raise {
-            let _ = sys::raise_thread(SERVE_NICE);
-        }
+        let supervisor_sched = match (raise, exp.runtime.mode) {
+            (true, _) => match sys::raise_thread(SERVE_NICE) {
+                Ok(()) => format!("nice {SERVE_NICE}"),
+                Err(e) => format!("normal (nice {SERVE_NICE} refused: {e})"),
+            },
+            (false, Mode::Lockstep) => "normal (lockstep)".to_string(),
+            (false, Mode::Realtime) => "normal".to_string(),
+        };
         serving.serve(&rx);
         signal = signal.or(serving.signal);
         // The helper threads end before the namespace goes: a scan must not
@@ -410,6 +419,7 @@ impl Run<'_> {
             shm_objects_left: 0,
             startup_s: report.first_tick_ns.saturating_sub(spawn_ns) as f64 / 1e9,
             ticks_per_s,
+            supervisor_sched,
             stopped_by_signal: signal,
             membership: Membership {
                 join_us: report.join_us,
