@@ -89,7 +89,7 @@ pub struct BenchArgs {
     #[arg(long, value_name = "R")]
     pub robot_ticks: Option<u64>,
     /// Alternating pairs (fan-out, run) measured at each lockstep size; the
-    /// figures are each side's median (default 3, quick 1).
+    /// figures are each side's median (default 5, quick 1).
     #[arg(long, value_name = "K")]
     pub pairs: Option<usize>,
     /// Wall seconds of each realtime run: capacity probes and the latency
@@ -212,7 +212,7 @@ impl Plan {
             ));
         }
         let window = positive("window", a.window, if q { 3.0 } else { 60.0 })?;
-        let pairs = a.pairs.unwrap_or(if q { 1 } else { 3 });
+        let pairs = a.pairs.unwrap_or(if q { 1 } else { 5 });
         if !(1..=MAX_PAIRS).contains(&pairs) {
             return Err(InputError::new(None, format!("--pairs takes 1 to {MAX_PAIRS}; got {pairs}")));
         }
@@ -886,7 +886,7 @@ mod tests {
         assert_eq!(p.lockstep_seconds(10, 0.01), 1.0);
         // The full suite: small swarms run longer, to 100000 robot-ticks.
         let p = Plan::new(&base).unwrap();
-        assert_eq!((p.pairs, p.robot_ticks), (3, 100_000));
+        assert_eq!((p.pairs, p.robot_ticks), (5, 100_000));
         for (n, seconds) in [(10, 100.0), (50, 20.0), (200, 5.0), (400, 5.0), (300, 5.0)] {
             assert!((p.lockstep_seconds(n, 0.01) - seconds).abs() < 1e-9, "{n}: {}", p.lockstep_seconds(n, 0.01));
         }
