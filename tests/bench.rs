@@ -196,9 +196,10 @@ fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
         };
         assert!(close(run, median(&runs)), "{n}: {run} vs {runs:?}");
         assert!(close(raw, median(&raws)), "{n}: {raw} vs {raws:?}");
-        assert!(close(need(&f, "lockstep", n, "run_vs_raw"), median(&runs) / median(&raws)));
         assert_eq!(need(&f, "lockstep", n, "pairs"), 3.0);
+        // run/raw: the median of the pairs' ratios, each pair back to back.
         let pair: Vec<f64> = runs.iter().zip(&raws).map(|(a, b)| a / b).collect();
+        assert!(close(need(&f, "lockstep", n, "run_vs_raw"), median(&pair)));
         assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_min"), pair.iter().copied().fold(f64::MAX, f64::min)));
         assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_max"), pair.iter().copied().fold(0.0, f64::max)));
         assert!(close(need(&f, "lockstep", n, "run_vs_sim"), run / sim));

@@ -128,7 +128,7 @@ impl Memory {
 }
 
 /// One size of the lockstep scaling: alternating pairs of the raw fan-out
-/// and `swarm run`, and each side's median.
+/// and `swarm run`, each side's median, and the median of the pairs' ratios.
 #[derive(Clone, Debug)]
 pub struct Scaling {
     pub n: usize,
@@ -180,19 +180,30 @@ impl Scaling {
         Scaling::of(n, 0, (f64::NAN, String::new()), vec![Err(why.clone())], vec![Err(why)])
     }
 
-    /// Median run over median fan-out, ticks/s.
+    /// Each pair's run/raw, ticks/s, in the order measured (pairs where
+    /// either side failed left out).
+    pub fn pair_ratios(&self) -> Vec<f64> {
+        self.runs
+            .iter()
+            .zip(&self.raws)
+            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
+            .collect()
+    }
+
+    /// run/raw: the median of the pairs' ratios (the lower middle one of an
+    /// even count). Each pair is measured back to back, so a drift of the
+    /// machine's speed over the pairs cancels within a pair, not across the
+    /// two sides' medians. None if any run or fan-out failed.
     pub fn ratio(&self) -> Option<f64> {
-        self.run.as_ref().ok().zip(self.raw.as_ref().ok()).map(|(a, b)| a.ticks_per_s / b.ticks_per_s)
+        self.run.as_ref().ok()?;
+        self.raw.as_ref().ok()?;
+        let r: Vec<Result<f64, String>> = self.pair_ratios().into_iter().map(Ok).collect();
+        median(&r, |x| *x).ok()
     }
 
     /// The lowest and highest run/raw of a single pair.
     pub fn pair_range(&self) -> Option<(f64, f64)> {
-        let r: Vec<f64> = self
-            .runs
-            .iter()
-            .zip(&self.raws)
-            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
-            .collect();
+        let r = self.pair_ratios();
         let lo = r.iter().copied().reduce(f64::min)?;
         Some((lo, r.iter().copied().fold(lo, f64::max)))
     }

@@ -37,14 +37,14 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         let nf = s.n as f64;
         let range = s.pair_range();
         put("lockstep", n, "ticks", Some(s.ticks as f64), "");
-        put("lockstep", n, "pairs", Some(s.runs.len() as f64), "medians of alternating (fan-out, run) pairs");
+        put("lockstep", n, "pairs", Some(s.runs.len() as f64), "alternating (fan-out, run) pairs");
         put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
         put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
         put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
         put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
         put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
         put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
-        put("lockstep", n, "run_vs_raw", s.ratio(), "");
+        put("lockstep", n, "run_vs_raw", s.ratio(), "median of the pairs' ratios");
         put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
         put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
         put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
@@ -239,8 +239,9 @@ fn scaling_table(t: &mut String, r: &Report) {
     let p = &r.plan;
     let _ = writeln!(
         t,
-        "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; medians of {} alternating pairs; \
-         run = swarm run, sim = in-process, raw = iceoryx2 fan-out)",
+        "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; {} alternating pairs: ticks/s are \
+         each side's median, run/raw the median of the pairs' ratios; run = swarm run, sim = in-process, raw = iceoryx2 \
+         fan-out)",
         p.seconds, p.robot_ticks, p.pairs
     );
     let _ = writeln!(
