@@ -274,8 +274,8 @@ impl Ports {
     /// [`CONTROL_RESET_EVERY`]th pass: resetting an idle listener costs two
     /// reads of its socket (one for each tick, the most of physics' own
     /// system calls after the senses' wake-ups), and a control message
-    /// never waits for its wake-up (every tick passes here). Realtime waits
-    /// on a waitset without the command listener and reads the commands by
+    /// never waits for its wake-up (every tick passes here). Realtime sleeps
+    /// on the control event and its timer alone and reads the commands by
     /// [`Ports::sweep`] instead (`read` None).
     pub fn pump(
         &self,

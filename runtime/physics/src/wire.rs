@@ -152,7 +152,7 @@ pub struct Wire<'a> {
     /// slot has a new process, are stale, not forged.
     admitted: HashSet<UniquePublisherId>,
     /// Wakes on commands and control messages.
-    waitset: Sleep<'a>,
+    sleep: Sleep<'a>,
     /// Wakes on control messages and the realtime timer only.
     control_only: Sleep<'a>,
     timer: &'a sys::Timer,
@@ -204,7 +204,7 @@ impl<'a> Wire<'a> {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ports: &'a Ports,
-        waitset: Sleep<'a>,
+        sleep: Sleep<'a>,
         control_only: Sleep<'a>,
         timer: &'a sys::Timer,
         exp: &Experiment,
@@ -215,7 +215,7 @@ impl<'a> Wire<'a> {
             ports,
             tokens: (0..rt.max_robots.max(exp.robots)).map(|slot| secret.token(slot)).collect(),
             admitted: HashSet::new(),
-            waitset,
+            sleep,
             control_only,
             timer,
             mode: rt.mode,
@@ -402,7 +402,7 @@ impl<'a> Wire<'a> {
                 }
                 return Ok(missing);
             }
-            self.ports.pump(&self.waitset, by - now, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(&self.sleep, by - now, &mut self.inbox, Some(&|_| true))?;
             self.admin(world, None);
             self.inbox.commands.clear();
         }
@@ -595,7 +595,7 @@ impl Wire<'_> {
             // gone, frozen, held, on a cut host) may say what they like.
             let (mode, cut) = (self.mode, &self.cut);
             let wanted = |s: usize| replies.get(s).is_some_and(Reply::pending) && awaited(mode, cut, s);
-            self.ports.pump(&self.waitset, timeout, &mut self.inbox, Some(&wanted))?;
+            self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&wanted))?;
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);
@@ -768,7 +768,7 @@ impl Executor for Wire<'_> {
         let settle = Instant::now() + Duration::from_millis(500);
         while self.windows.scenario && self.procs.iter().any(|p| !p.unconfirmed.is_empty()) && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
-            self.ports.pump(&self.waitset, timeout, &mut self.inbox, Some(&|_| true))?;
+            self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&|_| true))?;
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }

@@ -166,8 +166,9 @@ pub fn describe_status(status: i32) -> String {
 
 /// Sleeps until one of `fds` is readable or `timeout` passes (poll(2),
 /// rounded up to whole milliseconds); says which are readable, bit k for
-/// `fds[k]` (at most 32). An interrupted sleep (SIGSTOP/SIGCONT, a caught
-/// signal) reads as a timeout: callers read their sources either way.
+/// `fds[k]` (at most 32). A sleep a caught signal interrupts (EINTR) reads
+/// as a timeout: callers read their sources either way. (SIGSTOP/SIGCONT
+/// without a handler only pause it: the kernel restarts the poll.)
 ///
 /// One system call a sleep: an iceoryx2 `WaitSet` pays an `epoll_wait`,
 /// an `fcntl` per ready descriptor (checking it is still open) and an
@@ -201,9 +202,9 @@ pub fn sleep_on(fds: &[&dyn FileDescriptorBased], timeout: std::time::Duration) 
     Ok(ready)
 }
 
-/// A CLOCK_MONOTONIC timer a `WaitSet` can sleep on: the WaitSet's own
-/// timeouts are whole milliseconds, rounded up, so a realtime tick that slept
-/// on them would start up to a millisecond late, every tick.
+/// A CLOCK_MONOTONIC timer [`sleep_on`] (or a `WaitSet`) can sleep on:
+/// their own timeouts are whole milliseconds, rounded up, so a realtime tick
+/// that slept on them would start up to a millisecond late, every tick.
 #[derive(Debug)]
 pub struct Timer {
     fd: FileDescriptor,

@@ -266,6 +266,18 @@ impl Offloaded {
     }
 }
 
+/// A run that ends by an error never calls `end`: the queue still closes
+/// and the thread is waited for, so the observer (and the run directory's
+/// buffered files, flushed as it drops) is done before the process exits.
+impl Drop for Offloaded {
+    fn drop(&mut self) {
+        self.to = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,9 +14,10 @@
 //! So every byte is under a checksum: a flipped bit anywhere is found, and
 //! since each record's checksums start from the one before, so is a record
 //! dropped, repeated or moved. The length has its own check (`head`), which
-//! tells a damaged length from a file that simply ends early: each frame is
-//! written whole with one `write`, and a recording cut short by a crash reads
-//! up to its last whole frame. Frames must also come in time order (tick and
+//! tells a damaged length from a file that simply ends early: frames are
+//! buffered and each buffer written whole (a frame never spans two writes
+//! unless it alone outgrows the buffer), and a recording cut short by a
+//! crash reads up to its last whole frame. Frames must also come in time order (tick and
 //! time strictly increasing) with finite values.
 
 use super::files::{self, WriteError};
@@ -144,7 +145,7 @@ impl Writer {
         let (rec, chain) = record(header, chain_start()).map_err(WriteError::Failed)?;
         start.extend_from_slice(&rec);
         file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
-        Ok(Writer { file: std::io::BufWriter::with_capacity(64 * 1024, file), chain })
+        Ok(Writer { file: std::io::BufWriter::with_capacity(super::rundir::WRITE_BUFFER, file), chain })
     }
 
     /// Appends one frame, whole. The writer records what it is given; the

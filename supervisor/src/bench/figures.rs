@@ -129,12 +129,14 @@ impl Memory {
 
 /// One size of the lockstep scaling: alternating pairs of the raw fan-out
 /// and `swarm run`, each side's median, and the median of the pairs' ratios.
+/// The figures are over the pairs that succeeded; `failures` names the
+/// others.
 #[derive(Clone, Debug)]
 pub struct Scaling {
     pub n: usize,
     pub ticks: u64,
-    /// The median run by ticks/s (the lower middle one of an even count), or
-    /// why a pair's run failed.
+    /// The median run by ticks/s over the pairs whose run succeeded (the
+    /// lower middle one of an even count), or why none did.
     pub run: Result<RunFigures, String>,
     /// In-process executor: ticks/s and its checksum.
     pub sim: (f64, String),
@@ -145,15 +147,26 @@ pub struct Scaling {
     pub raws: Vec<Result<RawFigures, String>>,
 }
 
-/// The median of `v` by `key` (the lower middle one of an even count), or
-/// the first failure.
+/// The median of the successes in `v` by `key` (the lower middle one of an
+/// even count: a measured one), or the first failure if none succeeded.
 fn median<T: Clone>(v: &[Result<T, String>], key: impl Fn(&T) -> f64) -> Result<T, String> {
-    let mut ok = Vec::with_capacity(v.len());
-    for x in v {
-        ok.push(x.as_ref().map_err(Clone::clone)?);
-    }
+    let mut ok: Vec<&T> = v.iter().filter_map(|x| x.as_ref().ok()).collect();
     ok.sort_by(|a, b| key(a).total_cmp(&key(b)));
-    ok.get(ok.len().saturating_sub(1) / 2).map(|x| (*x).clone()).ok_or_else(|| "nothing was measured".into())
+    match ok.get(ok.len().saturating_sub(1) / 2) {
+        Some(x) => Ok((*x).clone()),
+        None => Err(v.iter().find_map(|x| x.as_ref().err().cloned()).unwrap_or_else(|| "nothing was measured".into())),
+    }
+}
+
+/// The median of `v` (the mean of the middle two of an even count).
+fn median_of(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let k = v.len();
+    match k {
+        0 => None,
+        _ if k % 2 == 1 => Some(v[k / 2]),
+        _ => Some((v[k / 2 - 1] + v[k / 2]) / 2.0),
+    }
 }
 
 impl Scaling {
@@ -190,15 +203,25 @@ impl Scaling {
             .collect()
     }
 
-    /// run/raw: the median of the pairs' ratios (the lower middle one of an
-    /// even count). Each pair is measured back to back, so a drift of the
+    /// run/raw: the median of the ratios of the pairs where both sides
+    /// succeeded. Each pair is measured back to back, so a drift of the
     /// machine's speed over the pairs cancels within a pair, not across the
-    /// two sides' medians. None if any run or fan-out failed.
+    /// two sides' medians.
     pub fn ratio(&self) -> Option<f64> {
-        self.run.as_ref().ok()?;
-        self.raw.as_ref().ok()?;
-        let r: Vec<Result<f64, String>> = self.pair_ratios().into_iter().map(Ok).collect();
-        median(&r, |x| *x).ok()
+        median_of(self.pair_ratios())
+    }
+
+    /// What failed, pair by pair (a failed run is never left out silently).
+    pub fn failures(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (k, (a, b)) in self.runs.iter().zip(&self.raws).enumerate() {
+            for (what, e) in [("swarm run", a.as_ref().err()), ("fan-out", b.as_ref().err())] {
+                if let Some(e) = e {
+                    out.push(format!("pair {} of {}, {what}: {e}", k + 1, self.runs.len()));
+                }
+            }
+        }
+        out
     }
 
     /// The lowest and highest run/raw of a single pair.
@@ -314,4 +337,32 @@ pub fn capacity_of(probes: &[Probe]) -> (usize, Option<usize>) {
     let lo = probes.iter().filter(|p| p.passed()).map(|p| p.n).max().unwrap_or(0);
     let hi = probes.iter().filter(|p| !p.passed() && p.n > lo).map(|p| p.n).min();
     (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_pair_is_named_and_left_out_and_an_even_count_takes_the_middle_two() {
+        let run = |t: f64| Ok(RunFigures { ticks_per_s: t, ..Default::default() });
+        let raw = |t: f64| Ok(RawFigures { ticks_per_s: t, ..Default::default() });
+        let s = Scaling::of(
+            10,
+            100,
+            (1.0, String::new()),
+            vec![run(100.0), Err("it crashed".into()), run(300.0), run(200.0)],
+            vec![raw(100.0), raw(100.0), raw(100.0), Err("no fan-out".into())],
+        );
+        assert_eq!(s.pair_ratios(), [1.0, 3.0]);
+        assert_eq!(s.ratio(), Some(2.0));
+        assert_eq!(s.pair_range(), Some((1.0, 3.0)));
+        assert_eq!(s.run.as_ref().unwrap().ticks_per_s, 200.0);
+        assert_eq!(s.raw.as_ref().unwrap().ticks_per_s, 100.0);
+        let f = s.failures();
+        assert_eq!(f.len(), 2, "{f:?}");
+        assert!(f[0].contains("pair 2 of 4, swarm run: it crashed") && f[1].contains("pair 4 of 4, fan-out"), "{f:?}");
+        let none = Scaling::failed(10, "bad config".into());
+        assert_eq!((none.ratio(), none.run.unwrap_err()), (None, "bad config".to_string()));
+    }
 }

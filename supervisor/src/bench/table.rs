@@ -37,7 +37,15 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         let nf = s.n as f64;
         let range = s.pair_range();
         put("lockstep", n, "ticks", Some(s.ticks as f64), "");
-        put("lockstep", n, "pairs", Some(s.runs.len() as f64), "alternating (fan-out, run) pairs");
+        put("lockstep", n, "pairs", Some(s.pair_ratios().len() as f64), "alternating (fan-out, run) pairs measured");
+        let failed = s.failures();
+        put(
+            "lockstep",
+            n,
+            "failed_pairs",
+            Some((s.runs.len() - s.pair_ratios().len()) as f64),
+            failed.first().map_or("", |e| e.as_str()),
+        );
         put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
         put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
         put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
@@ -290,7 +298,7 @@ fn scaling_table(t: &mut String, r: &Report) {
             f2(run.map(|x| x.startup_s)),
             same
         );
-        for e in [s.run.as_ref().err(), s.raw.as_ref().err()].into_iter().flatten() {
+        for e in s.failures() {
             let _ = writeln!(t, "      n/a: {e}");
         }
     }

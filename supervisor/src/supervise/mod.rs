@@ -312,11 +312,12 @@ impl Run<'_> {
         let requests_done = Arc::new(AtomicBool::new(false));
         let (subscribed_tx, subscribed) = mpsc::channel::<()>();
         let raise = raises(exp);
+        let (raised_tx, raised_rx) = mpsc::channel::<std::io::Result<()>>();
         let requests_thread = {
             let (tx, ns, done) = (tx.clone(), ns.clone(), requests_done.clone());
             std::thread::spawn(move || {
                 if raise {
-                    let _ = sys::raise_thread(SERVE_NICE);
+                    let _ = raised_tx.send(sys::raise_thread(SERVE_NICE));
                 }
                 if let Err(e) = threads::forward_requests(&ns, &tx, &done, &subscribed_tx) {
                     let _ = tx.send(Event::RequestsFailed(e));
@@ -379,7 +380,12 @@ impl Run<'_> {
         let faults = remote.as_ref().map(|h| hosts::FaultWorkers::start(h, &tx));
         let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx, faults);
         let supervisor_sched = match (raise, exp.runtime.mode) {
-            (true, _) => match sys::raise_thread(SERVE_NICE) {
+            // Both threads, the request thread's first (it has asked by now).
+            (true, _) => match raised_rx
+                .recv_timeout(Duration::from_secs(1))
+                .map_or(Ok(()), |r| r)
+                .and_then(|()| sys::raise_thread(SERVE_NICE))
+            {
                 Ok(()) => format!("nice {SERVE_NICE}"),
                 Err(e) => format!("normal (nice {SERVE_NICE} refused: {e})"),
             },

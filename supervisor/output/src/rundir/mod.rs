@@ -281,16 +281,23 @@ pub fn metrics_row(s: &Sample) -> String {
     )
 }
 
-/// Streams a run's time series into its directory while it runs: frames into
-/// `recording.bin`, samples into `metrics.csv`, each written whole as it comes.
-/// Bytes a run directory's streamed files buffer before they write.
+/// Bytes a run directory's streamed files buffer before they write (a
+/// write per frame and per row cost the observer a system call each).
 pub const WRITE_BUFFER: usize = 64 * 1024;
 
+/// The longest a frame or row waits in the buffers: what a run that dies
+/// without ending (SIGKILL) may lose of its time series.
+pub const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// Streams a run's time series into its directory while it runs: frames into
+/// `recording.bin`, samples into `metrics.csv`, buffered, each record whole
+/// in one write, written at least every [`FLUSH_EVERY`].
 pub struct RunWriter {
     dir: PathBuf,
     recording: recording::Writer,
     metrics: std::io::BufWriter<File>,
     every: u64,
+    flushed: std::time::Instant,
 }
 
 /// A frame of the world as the observer sees it.
@@ -342,7 +349,13 @@ impl RunWriter {
         let mut metrics =
             std::io::BufWriter::with_capacity(WRITE_BUFFER, files::create_fresh(&path).map_err(String::from)?);
         metrics.write_all(format!("{METRICS_HEADER}\n").as_bytes()).map_err(io(&path))?;
-        Ok(RunWriter { dir: dir.to_path_buf(), recording: rec, metrics, every: exp.record_every.max(1) })
+        Ok(RunWriter {
+            dir: dir.to_path_buf(),
+            recording: rec,
+            metrics,
+            every: exp.record_every.max(1),
+            flushed: std::time::Instant::now(),
+        })
     }
 
     pub fn dir(&self) -> &Path {
@@ -361,7 +374,13 @@ impl Recorder for RunWriter {
     }
 
     fn sample(&mut self, s: &Sample) -> Result<(), String> {
-        self.metrics.write_all(metrics_row(s).as_bytes()).map_err(|e| format!("{METRICS}: {e}"))
+        self.metrics.write_all(metrics_row(s).as_bytes()).map_err(|e| format!("{METRICS}: {e}"))?;
+        if self.flushed.elapsed() >= FLUSH_EVERY {
+            self.recording.flush()?;
+            self.metrics.flush().map_err(|e| format!("{METRICS}: {e}"))?;
+            self.flushed = std::time::Instant::now();
+        }
+        Ok(())
     }
 
     fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
