@@ -21,6 +21,10 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use swarm_experiment::error::InputError;
 
+/// Bytes a run directory's streamed files buffer before they write (a
+/// write per frame and per row cost the observer a system call each).
+pub const WRITE_BUFFER: usize = 64 * 1024;
+
 /// Permission bits of a new output file, before the umask.
 pub const DEFAULT_MODE: u32 = 0o666;
 

@@ -145,7 +145,7 @@ impl Writer {
         let (rec, chain) = record(header, chain_start()).map_err(WriteError::Failed)?;
         start.extend_from_slice(&rec);
         file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
-        Ok(Writer { file: std::io::BufWriter::with_capacity(super::rundir::WRITE_BUFFER, file), chain })
+        Ok(Writer { file: std::io::BufWriter::with_capacity(files::WRITE_BUFFER, file), chain })
     }
 
     /// Appends one frame, whole. The writer records what it is given; the

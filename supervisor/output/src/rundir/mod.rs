@@ -281,9 +281,7 @@ pub fn metrics_row(s: &Sample) -> String {
     )
 }
 
-/// Bytes a run directory's streamed files buffer before they write (a
-/// write per frame and per row cost the observer a system call each).
-pub const WRITE_BUFFER: usize = 64 * 1024;
+pub use crate::files::WRITE_BUFFER;
 
 /// The longest a frame or row waits in the buffers: what a run that dies
 /// without ending (SIGKILL) may lose of its time series.
