@@ -59,6 +59,21 @@ fn raises(exp: &Experiment) -> bool {
     exp.runtime.mode == Mode::Realtime && exp.runtime.physics_priority != Priority::Normal
 }
 
+/// Raises the calling thread (the supervisor's loop) when `raise`, and says
+/// what both raised threads got: the request thread's result arrives on
+/// `request_thread` (it asked as it started, before it subscribed).
+fn raise_loop(raise: bool, mode: Mode, request_thread: &mpsc::Receiver<std::io::Result<()>>) -> String {
+    if !raise {
+        return if mode == Mode::Lockstep { "normal (lockstep)".into() } else { "normal".into() };
+    }
+    let this = sys::raise_thread(SERVE_NICE);
+    let other = request_thread.recv_timeout(Duration::from_secs(1)).unwrap_or(Ok(()));
+    match this.and(other) {
+        Ok(()) => format!("nice {SERVE_NICE}"),
+        Err(e) => format!("normal (nice {SERVE_NICE} refused: {e})"),
+    }
+}
+
 /// What `swarm run --json` prints: the `swarm sim` summary plus the runtime's
 /// own figures (read back by `swarm bench`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -379,19 +394,7 @@ impl Run<'_> {
         };
         let faults = remote.as_ref().map(|h| hosts::FaultWorkers::start(h, &tx));
         let mut serving = Serving::new(&control, &launcher, robots, signal.is_some(), clean_tx, faults);
-        let supervisor_sched = match (raise, exp.runtime.mode) {
-            // Both threads, the request thread's first (it has asked by now).
-            (true, _) => match raised_rx
-                .recv_timeout(Duration::from_secs(1))
-                .map_or(Ok(()), |r| r)
-                .and_then(|()| sys::raise_thread(SERVE_NICE))
-            {
-                Ok(()) => format!("nice {SERVE_NICE}"),
-                Err(e) => format!("normal (nice {SERVE_NICE} refused: {e})"),
-            },
-            (false, Mode::Lockstep) => "normal (lockstep)".to_string(),
-            (false, Mode::Realtime) => "normal".to_string(),
-        };
+        let supervisor_sched = raise_loop(raise, exp.runtime.mode, &raised_rx);
         serving.serve(&rx);
         signal = signal.or(serving.signal);
         // The helper threads end before the namespace goes: a scan must not
