@@ -272,9 +272,9 @@ impl Ports {
     /// timeout. The control topic is read on every pass too, but its
     /// listener is reset only when it fired and on every
     /// [`CONTROL_RESET_EVERY`]th pass: resetting an idle listener costs two
-    /// reads of its socket (one for each tick, the most of physics' own
-    /// system calls after the senses' wake-ups), and a control message
-    /// never waits for its wake-up (every tick passes here). Realtime sleeps
+    /// reads of its socket (at 10 robots two of a tick's 15 system calls),
+    /// and a control message never waits for its wake-up (every tick passes
+    /// here). Realtime sleeps
     /// on the control event and its timer alone and reads the commands by
     /// [`Ports::sweep`] instead (`read` None).
     pub fn pump(
