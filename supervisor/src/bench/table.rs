@@ -36,16 +36,12 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         let (rn, bn) = (why(&s.run), why(&s.raw));
         let nf = s.n as f64;
         let range = s.pair_range();
+        let measured = s.pair_ratios().len();
         put("lockstep", n, "ticks", Some(s.ticks as f64), "");
-        put("lockstep", n, "pairs", Some(s.pair_ratios().len() as f64), "alternating (fan-out, run) pairs measured");
+        put("lockstep", n, "pairs", Some(measured as f64), "alternating (fan-out, run) pairs measured");
         let failed = s.failures();
-        put(
-            "lockstep",
-            n,
-            "failed_pairs",
-            Some((s.runs.len() - s.pair_ratios().len()) as f64),
-            failed.first().map_or("", |e| e.as_str()),
-        );
+        let first = failed.first().map_or("", |e| e.as_str());
+        put("lockstep", n, "failed_pairs", Some((s.runs.len() - measured) as f64), first);
         put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
         put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
         put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");

@@ -281,7 +281,7 @@ pub fn metrics_row(s: &Sample) -> String {
     )
 }
 
-pub use crate::files::WRITE_BUFFER;
+use crate::files::WRITE_BUFFER;
 
 /// The longest a frame or row waits in the buffers: what a run that dies
 /// without ending (SIGKILL) may lose of its time series.
