@@ -75,12 +75,20 @@ pub struct FormationBrain {
     state: Option<Interpretation>,
     scratch: Vec<Interpretation>,
     occupied: Vec<bool>,
+    stab: forces::DiscMemo,
 }
 
 impl FormationBrain {
     pub fn new(params: Params, shapes: Arc<Vec<GrayShape>>) -> FormationBrain {
         assert!(!shapes.is_empty(), "a formation brain needs at least one shape");
-        FormationBrain { params, shapes, state: None, scratch: Vec::new(), occupied: Vec::new() }
+        FormationBrain {
+            params,
+            shapes,
+            state: None,
+            scratch: Vec::new(),
+            occupied: Vec::new(),
+            stab: Default::default(),
+        }
     }
 
     pub fn interpretation(&self) -> Option<&Interpretation> {
@@ -118,13 +126,14 @@ impl Behaviour for FormationBrain {
         let me = negotiation::step(&me, &self.scratch, reference.as_ref(), prm.protocol, &prm.gains, s.dt);
         self.state = Some(me);
 
-        let shape = &self.shapes[(s.target as usize).min(self.shapes.len() - 1)];
+        let target = (s.target as usize).min(self.shapes.len() - 1);
+        let shape = &self.shapes[target];
         let cell = shape.cell_size(s.robots.max(1) as usize, prm.r_avoid);
         let pl = Placement::new(shape, me.p, me.phi, cell);
         let (p, v) = (s.position, s.velocity);
 
         let f_form = forces::forming(shape, &pl, p, prm.r_sense, prm.kappa1);
-        let f_stab = forces::stabilizing(shape, &pl, p, prm.r_avoid, prm.kappa2);
+        let f_stab = forces::stabilizing_memo(shape, target, &pl, p, prm.r_avoid, prm.kappa2, &mut self.stab);
         let f_avoid = forces::avoiding(p, s.neighbours.iter().map(|n| &n.position), prm.r_avoid, prm.kappa3);
         // The formation's velocity field at the robot, v̂ = v_c + ω_c J r, and
         // its rigid-body derivative v̇_c + ω̇_c J r − ω_c² r.

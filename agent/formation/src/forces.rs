@@ -1,7 +1,7 @@
 //! The four behaviours of the control law u = f_form + f_stab + f_avoid + f_align
 //! (eqs. 7–10).
 
-use super::gray::{GrayShape, Placement, ceil_i, floor_i};
+use super::gray::{GrayShape, Placement, ceil_i, floor_i, round_i};
 use std::f64::consts::PI;
 
 /// ψ(z) = (1 + cos πz) / 2 on [0, 1], 0 beyond: 1 at contact, 0 at r_avoid.
@@ -83,40 +83,132 @@ pub fn forming(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_sense: f64, kap
 /// f_stab = κ2 (centroid of the black cells within r_avoid − p_i); zero when
 /// there are none.
 pub fn stabilizing(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_avoid: f64, kappa2: f64) -> [f64; 2] {
-    let q = pl.to_cells(p);
-    let r = r_avoid / pl.cell;
-    let r2 = r * r;
-    let (mut sx, mut sy, mut m) = (0.0, 0.0, 0u32);
-    // Row by row: the cells of row y within the disc are an x interval.
-    for y in span(q[1], r, shape.height) {
-        let dy2 = (y as f64 - q[1]).powi(2);
-        let half = (r2 - dy2).sqrt();
-        let (mut lo, mut hi) = (ceil_i(q[0] - half), floor_i(q[0] + half));
-        // The square root can round across a cell centre: settle the ends by
-        // the same test the definition uses, d² ≤ r².
-        let inside = |x: i64| (x as f64 - q[0]).powi(2) + dy2 <= r2;
-        while inside(lo - 1) {
-            lo -= 1;
+    let disc = BlackDisc::of(shape, pl.to_cells(p), r_avoid / pl.cell);
+    disc.pull(pl, p, kappa2)
+}
+
+/// [`stabilizing`] that remembers the last disc: the set of cells within
+/// r_avoid of a robot changes only when the robot (in cell coordinates) has
+/// moved as far as the nearest cell centre is from the disc's rim, so a robot
+/// at rest or creeping is answered from the last sums. Bit for bit the same
+/// force as [`stabilizing`]: the sums are the same integers and floats, added
+/// in the same order. `shape_id` names the shape `shape` is (the brain's
+/// target index).
+pub fn stabilizing_memo(
+    shape: &GrayShape,
+    shape_id: usize,
+    pl: &Placement,
+    p: [f64; 2],
+    r_avoid: f64,
+    kappa2: f64,
+    memo: &mut DiscMemo,
+) -> [f64; 2] {
+    let (q, r) = (pl.to_cells(p), r_avoid / pl.cell);
+    match memo.last {
+        Some((id, rb, ref d)) if id == shape_id && rb == r.to_bits() && d.holds_at(q, r) => {}
+        _ => {
+            memo.last = Some((shape_id, r.to_bits(), BlackDisc::of(shape, q, r)));
+            memo.counted += 1;
         }
-        while lo <= hi && !inside(lo) {
-            lo += 1;
-        }
-        while inside(hi + 1) {
-            hi += 1;
-        }
-        while hi >= lo && !inside(hi) {
-            hi -= 1;
-        }
-        let (n, x) = shape.black_in_row(y, lo, hi);
-        m += n;
-        sx += x;
-        sy += n as f64 * y as f64;
     }
-    if m == 0 {
-        return [0.0; 2];
+    memo.last.as_ref().map_or([0.0; 2], |(_, _, d)| d.pull(pl, p, kappa2))
+}
+
+/// The last [`BlackDisc`] a robot's f_stab counted, with the shape and radius
+/// it was counted for.
+#[derive(Clone, Debug, Default)]
+pub struct DiscMemo {
+    last: Option<(usize, u64, BlackDisc)>,
+    counted: u64,
+}
+
+impl DiscMemo {
+    /// How many times the cells were counted (the calls it could not answer).
+    pub fn counted(&self) -> u64 {
+        self.counted
     }
-    let c = pl.to_world([sx / m as f64, sy / m as f64]);
-    [kappa2 * (c[0] - p[0]), kappa2 * (c[1] - p[1])]
+}
+
+/// The black cells whose centres lie within `r` cells of `q`: how many, the
+/// sums of their coordinates, and how far `q` may move before a cell centre
+/// could cross the rim (a lower bound, in cells).
+#[derive(Clone, Debug)]
+struct BlackDisc {
+    q: [f64; 2],
+    m: u32,
+    sx: f64,
+    sy: f64,
+    margin: f64,
+}
+
+impl BlackDisc {
+    fn of(shape: &GrayShape, q: [f64; 2], r: f64) -> BlackDisc {
+        let r2 = r * r;
+        let (mut sx, mut sy, mut m) = (0.0, 0.0, 0u32);
+        // The margin: the farthest cell centre inside and the nearest outside
+        // (squared distances; the rim lies between them).
+        let (mut in_d2, mut out_d2) = (None::<f64>, f64::INFINITY);
+        // The shape's nearest rows beyond the disc's on either side: every
+        // centre in them is at least the row's distance away.
+        let last = shape.height as i64 - 1;
+        for y in [(ceil_i(q[1] - r) - 1).min(last), (floor_i(q[1] + r) + 1).max(0)] {
+            if (0..=last).contains(&y) {
+                out_d2 = out_d2.min((y as f64 - q[1]).powi(2));
+            }
+        }
+        let rows = span(q[1], r, shape.height);
+        // Row by row: the cells of row y within the disc are an x interval.
+        for y in rows {
+            let dy2 = (y as f64 - q[1]).powi(2);
+            let half = (r2 - dy2).sqrt();
+            let (mut lo, mut hi) = (ceil_i(q[0] - half), floor_i(q[0] + half));
+            // The square root can round across a cell centre: settle the ends by
+            // the same test the definition uses, d² ≤ r².
+            let d2 = |x: i64| (x as f64 - q[0]).powi(2) + dy2;
+            let inside = |x: i64| d2(x) <= r2;
+            while inside(lo - 1) {
+                lo -= 1;
+            }
+            while lo <= hi && !inside(lo) {
+                lo += 1;
+            }
+            while inside(hi + 1) {
+                hi += 1;
+            }
+            while hi >= lo && !inside(hi) {
+                hi -= 1;
+            }
+            if lo <= hi {
+                // Distance along a row is convex: the ends are the centres
+                // nearest the rim on either side of it.
+                in_d2 = Some(in_d2.unwrap_or(0.0).max(d2(lo)).max(d2(hi)));
+                out_d2 = out_d2.min(d2(lo - 1)).min(d2(hi + 1));
+            } else {
+                out_d2 = out_d2.min(d2(round_i(q[0])));
+            }
+            let (n, x) = shape.black_in_row(y, lo, hi);
+            m += n;
+            sx += x;
+            sy += n as f64 * y as f64;
+        }
+        let margin = in_d2.map_or(f64::INFINITY, |d2| r - d2.sqrt()).min(out_d2.sqrt() - r);
+        BlackDisc { q, m, sx, sy, margin }
+    }
+
+    /// Whether the disc of radius `r` around `q` holds the same cells. The
+    /// slack covers the rounding of the squared distances (relative 1e-16).
+    fn holds_at(&self, q: [f64; 2], r: f64) -> bool {
+        let moved = ((q[0] - self.q[0]).powi(2) + (q[1] - self.q[1]).powi(2)).sqrt();
+        moved + 1e-9 * (1.0 + r) < self.margin
+    }
+
+    fn pull(&self, pl: &Placement, p: [f64; 2], kappa2: f64) -> [f64; 2] {
+        if self.m == 0 {
+            return [0.0; 2];
+        }
+        let c = pl.to_world([self.sx / self.m as f64, self.sy / self.m as f64]);
+        [kappa2 * (c[0] - p[0]), kappa2 * (c[1] - p[1])]
+    }
 }
 
 /// f_avoid = −κ3 Σ ψ(‖p_j − p_i‖ / r_avoid) g_ij.
@@ -311,6 +403,43 @@ mod tests {
             };
             assert_eq!(stabilizing(&g, &pl, p, 1.5, 100.0), expect, "at {p:?}");
         }
+    }
+
+    /// The memo answers as the full count does, bit for bit, along walks of
+    /// every step size (creeping, crossing the rim, jumping), over a change
+    /// of radius and of shape; and it does skip the count when creeping.
+    #[test]
+    fn stabilizing_memo_is_the_full_count_bit_for_bit() {
+        let shapes =
+            [shape("..####..\n.######.\n########\n###..###\n##....##\n", 2), shape("#.#.#\n.#.#.\n#.#.#\n", 1)];
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rng = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut memo = DiscMemo::default();
+        let (mut calls, mut p) = (0u64, [0.1, 0.2]);
+        for walk in 0..60 {
+            let id = walk % 2;
+            let g = &shapes[id];
+            let cell = [0.45, 0.2, 1.0, 2.2, 3.1][walk % 5];
+            let pl = Placement::new(g, [0.3, -0.2], 0.4 + walk as f64, cell);
+            let step = 10f64.powi(-(walk as i32 % 16));
+            for _ in 0..400 {
+                p = [p[0] + step * (rng() - 0.5), p[1] + step * (rng() - 0.5)];
+                if p[0].abs() > 6.0 || p[1].abs() > 6.0 {
+                    p = [rng() * 4.0 - 2.0, rng() * 4.0 - 2.0];
+                }
+                let want = stabilizing(g, &pl, p, 1.5, 100.0);
+                let got = stabilizing_memo(g, id, &pl, p, 1.5, 100.0, &mut memo);
+                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "walk {walk} at {p:?}");
+                calls += 1;
+            }
+        }
+        assert!(memo.counted() < calls / 2, "counted {} of {calls}", memo.counted());
+        assert!(memo.counted() > 60, "every change of shape or radius counts again: {}", memo.counted());
     }
 
     #[test]
