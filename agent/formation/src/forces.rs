@@ -34,8 +34,38 @@ pub fn own_xi(shape: &GrayShape, pl: &Placement, p: [f64; 2]) -> f64 {
 /// The local target cell ρ_k in cell coordinates, or `None` when no cell
 /// qualifies. Inside the gray shape: among cells whose centres lie within
 /// `r_sense` and are strictly darker than ρ_i, the darkest, ties broken by
-/// distance. Outside it: the nearest gray cell.
+/// distance. Outside it: the nearest gray cell. Ties left, the first in
+/// row-major order. Answered level by level, row by row outwards from the
+/// robot ([`crate::gray::Rows::nearest`]), exactly as [`darkest_cell_scan`] answers
+/// cell by cell (which it falls back on for a point that is not finite).
 pub fn darkest_cell(shape: &GrayShape, pl: &Placement, p: [f64; 2], xi_i: f64, r_sense: f64) -> Option<(i64, i64)> {
+    let q = pl.to_cells(p);
+    let r = r_sense / pl.cell;
+    if !(q[0].is_finite() && q[1].is_finite() && r.is_finite()) {
+        return darkest_cell_scan(shape, pl, p, xi_i, r_sense);
+    }
+    if xi_i < 1.0 {
+        let (ys, xs) = (span(q[1], r, shape.height), span(q[0], r, shape.width));
+        shape
+            .level_rows
+            .iter()
+            .take_while(|(xi, _)| *xi < xi_i)
+            .find_map(|(_, rows)| rows.nearest(q, ys.clone(), xs.clone(), r * r))
+            .map(|b| b.0)
+    } else {
+        shape.gray_rows.nearest(q, 0..=i64::MAX, i64::MIN..=i64::MAX, f64::INFINITY).map(|b| b.0)
+    }
+}
+
+/// [`darkest_cell`] by the definition: every cell within `r_sense` (every
+/// gray cell, from outside), keeping the first strict minimum.
+pub fn darkest_cell_scan(
+    shape: &GrayShape,
+    pl: &Placement,
+    p: [f64; 2],
+    xi_i: f64,
+    r_sense: f64,
+) -> Option<(i64, i64)> {
     let q = pl.to_cells(p);
     let mut best: Option<((i64, i64), f64, f64)> = None;
     let mut consider = |c: (i64, i64), xi: f64, d2: f64| match best {
@@ -440,6 +470,55 @@ mod tests {
         }
         assert!(memo.counted() < calls / 2, "counted {} of {calls}", memo.counted());
         assert!(memo.counted() > 60, "every change of shape or radius counts again: {}", memo.counted());
+    }
+
+    /// The row search answers as the cell-by-cell scan does, ties included:
+    /// random shapes and gray levels, points inside, on exact half cells
+    /// (where distances tie), just outside and far away.
+    #[test]
+    fn darkest_cell_is_the_scan_cell_for_cell() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rng = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut answered = 0;
+        for case in 0..300 {
+            let (w, h) = (2 + (rng() * 12.0) as usize, 2 + (rng() * 12.0) as usize);
+            let ascii: String = (0..h)
+                .map(|_| (0..w).map(|_| if rng() < 0.45 { '#' } else { '.' }).collect::<String>() + "\n")
+                .collect();
+            let Ok(grid) = BinaryGrid::parse_ascii(&ascii) else { continue };
+            let g = GrayShape::new(&grid, 1 + (rng() * 4.0) as u32);
+            let exact = case % 3 == 0;
+            let (heading, cell) = if exact { (0.0, 1.0) } else { (rng() * 6.3, 0.2 + rng()) };
+            let pl = Placement::new(&g, [rng() - 0.5, rng() - 0.5], heading, cell);
+            for _ in 0..40 {
+                let spread = [2.0, 10.0, 60.0, 1e9][(rng() * 4.0) as usize];
+                let mut p = [(rng() - 0.5) * spread, (rng() - 0.5) * spread];
+                if exact {
+                    p = [(p[0] * 2.0).round() / 2.0 + pl.centre[0], (p[1] * 2.0).round() / 2.0 + pl.centre[1]];
+                }
+                if rng() < 0.1 {
+                    // Far above or below: every cell of a row rounds to the same distance.
+                    p[1] = if rng() < 0.5 { 1e9 } else { -1e9 };
+                }
+                let r_sense = 0.3 + rng() * 4.0;
+                let own = own_xi(&g, &pl, p);
+                for xi_i in [own, 1.0, (rng() * 4.0).floor() / 4.0] {
+                    let want = darkest_cell_scan(&g, &pl, p, xi_i, r_sense);
+                    assert_eq!(
+                        darkest_cell(&g, &pl, p, xi_i, r_sense),
+                        want,
+                        "case {case} at {p:?}, xi {xi_i}\n{ascii}"
+                    );
+                    answered += want.is_some() as usize;
+                }
+            }
+        }
+        assert!(answered > 10_000, "{answered} answers");
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Gray conversion (eq. 6) and the geometry of a shape placed in the world.
 
 use super::shape::BinaryGrid;
+use std::ops::RangeInclusive;
 
 /// A shape after gray conversion: the binary grid padded by `levels` cells on
 /// every side, each cell holding ξ = min(1, D8 / h), D8 the chessboard distance
@@ -16,8 +17,13 @@ pub struct GrayShape {
     pub n_cell: usize,
     /// ρ_cen: the black cell nearest the black cells' centroid (padded coords).
     pub centre: (i64, i64),
-    /// Cells with ξ < 1, for the nearest-gray-cell search from outside.
+    /// Cells with ξ < 1 in row-major order, for the nearest-gray-cell search
+    /// from outside.
     pub gray_cells: Vec<(i64, i64)>,
+    /// The same cells row by row, for a search that skips the rows too far.
+    pub gray_rows: Rows,
+    /// Each gray level below 1, darkest first: its ξ and its cells.
+    pub level_rows: Vec<(f64, Rows)>,
     /// Per row, prefix counts of black cells and prefix sums of their x:
     /// `black_prefix[y * (width + 1) + x]` covers cells `0..x` of row `y`.
     /// Lets f_stab sum a disc row by row instead of cell by cell.
@@ -110,7 +116,13 @@ impl GrayShape {
                 black_prefix.push((n, sx));
             }
         }
-        GrayShape { width: w, height: h, levels, xi, n_cell, centre, gray_cells, black_prefix }
+        let gray_rows = Rows::of(w, h, |x, y| xi[y * w + x] < 1.0);
+        let level_rows = (0..levels)
+            .map(|k| (k as f64 / levels as f64).min(1.0))
+            .filter(|v| *v < 1.0)
+            .map(|v| (v, Rows::of(w, h, |x, y| xi[y * w + x] == v)))
+            .collect();
+        GrayShape { width: w, height: h, levels, xi, n_cell, centre, gray_cells, gray_rows, level_rows, black_prefix }
     }
 
     /// ξ of a cell, 1 outside the padded grid.
@@ -143,6 +155,102 @@ impl GrayShape {
     /// `n_robot` robots at spacing `r_avoid` occupy.
     pub fn cell_size(&self, n_robot: usize, r_avoid: f64) -> f64 {
         cell_size(n_robot, self.n_cell, r_avoid)
+    }
+}
+
+/// Some cells of a grid, row by row: row `y`'s x coordinates, ascending, are
+/// `xs[starts[y]..starts[y + 1]]`.
+#[derive(Clone, Debug, Default)]
+pub struct Rows {
+    xs: Vec<i64>,
+    starts: Vec<usize>,
+}
+
+impl Rows {
+    fn of(w: usize, h: usize, keep: impl Fn(usize, usize) -> bool) -> Rows {
+        let mut rows = Rows { xs: Vec::new(), starts: vec![0] };
+        for y in 0..h {
+            rows.xs.extend((0..w).filter(|&x| keep(x, y)).map(|x| x as i64));
+            rows.starts.push(rows.xs.len());
+        }
+        rows
+    }
+
+    /// The cell nearest `q` among these, with its squared distance
+    /// `(x − q₀)² + (y − q₁)²` as a row-major scan computes it: rows within
+    /// `ys`, columns within `xs`, `d² ≤ limit`; of equal distances the first
+    /// in row-major order, as that scan keeping the first strict minimum
+    /// would answer. `q` must be finite. The rows are visited outwards from
+    /// `q`, and a row whose own distance exceeds the best so far ends its
+    /// side: the rounded squared distance grows with |x − q₀| and |y − q₁|.
+    pub fn nearest(
+        &self,
+        q: [f64; 2],
+        ys: RangeInclusive<i64>,
+        xs: RangeInclusive<i64>,
+        limit: f64,
+    ) -> Option<((i64, i64), f64)> {
+        let last = self.starts.len() as i64 - 2;
+        let (lo, hi) = ((*ys.start()).max(0), (*ys.end()).min(last));
+        if lo > hi {
+            return None;
+        }
+        let mut best: Option<((i64, i64), f64)> = None;
+        // Visits row y; false once it and every row beyond it on its side
+        // are too far.
+        let mut visit = |y: i64| {
+            let dy2 = (y as f64 - q[1]).powi(2);
+            if dy2 > best.map_or(limit, |(_, bd): ((i64, i64), f64)| bd.min(limit)) {
+                return false;
+            }
+            if let Some((x, d2)) = self.nearest_in_row(y, q[0], dy2, &xs) {
+                let wins = match best {
+                    _ if d2 > limit => false,
+                    Some(((bx, by), bd)) => d2 < bd || (d2 == bd && (y, x) < (by, bx)),
+                    None => true,
+                };
+                if wins {
+                    best = Some(((x, y), d2));
+                }
+            }
+            true
+        };
+        // Downwards from the row below q, then upwards from the row at or above it.
+        let up = ceil_i(q[1]).clamp(lo, hi + 1);
+        for y in (lo..up).rev() {
+            if !visit(y) {
+                break;
+            }
+        }
+        for y in up..=hi {
+            if !visit(y) {
+                break;
+            }
+        }
+        best
+    }
+
+    /// Row `y`'s nearest cell within `xs` to `q0` (its squared distance with
+    /// the row's `dy2` added), the leftmost of equal distances.
+    fn nearest_in_row(&self, y: i64, q0: f64, dy2: f64, xs: &RangeInclusive<i64>) -> Option<(i64, f64)> {
+        let row = &self.xs[self.starts[y as usize]..self.starts[y as usize + 1]];
+        let row = &row[row.partition_point(|&x| x < *xs.start())..row.partition_point(|&x| x <= *xs.end())];
+        let d2 = |x: i64| (x as f64 - q0).powi(2) + dy2;
+        let i = row.partition_point(|&x| (x as f64) < q0);
+        let left = i.checked_sub(1).map(|j| d2(row[j]));
+        let right = row.get(i).map(|&x| d2(x));
+        match (left, right) {
+            (Some(l), r) if r.is_none_or(|r| l <= r) => {
+                // Equal rounded distances further left come first in the row.
+                let mut j = i - 1;
+                while j > 0 && d2(row[j - 1]) == l {
+                    j -= 1;
+                }
+                Some((row[j], l))
+            }
+            (_, Some(r)) => Some((row[i], r)),
+            _ => None,
+        }
     }
 }
 
