@@ -181,7 +181,7 @@ impl BlackDisc {
         // The shape's nearest rows beyond the disc's on either side: every
         // centre in them is at least the row's distance away.
         let last = shape.height as i64 - 1;
-        for y in [(ceil_i(q[1] - r) - 1).min(last), (floor_i(q[1] + r) + 1).max(0)] {
+        for y in [ceil_i(q[1] - r).saturating_sub(1).min(last), floor_i(q[1] + r).saturating_add(1).max(0)] {
             if (0..=last).contains(&y) {
                 out_d2 = out_d2.min((y as f64 - q[1]).powi(2));
             }
@@ -226,10 +226,12 @@ impl BlackDisc {
     }
 
     /// Whether the disc of radius `r` around `q` holds the same cells. The
-    /// slack covers the rounding of the squared distances (relative 1e-16).
+    /// slack covers the rounding (relative 1e-16) of the distances, the
+    /// margin and the move, each at most about r + |q| + |q_then| cells.
     fn holds_at(&self, q: [f64; 2], r: f64) -> bool {
         let moved = ((q[0] - self.q[0]).powi(2) + (q[1] - self.q[1]).powi(2)).sqrt();
-        moved + 1e-9 * (1.0 + r) < self.margin
+        let scale = 1.0 + r + q[0].abs() + q[1].abs() + self.q[0].abs() + self.q[1].abs();
+        moved + 1e-9 * scale < self.margin
     }
 
     fn pull(&self, pl: &Placement, p: [f64; 2], kappa2: f64) -> [f64; 2] {
@@ -462,6 +464,10 @@ mod tests {
                 if p[0].abs() > 6.0 || p[1].abs() > 6.0 {
                     p = [rng() * 4.0 - 2.0, rng() * 4.0 - 2.0];
                 }
+                if rng() < 0.01 {
+                    // A jump far away (and the next step back near the shape).
+                    p = [(rng() - 0.5) * 1e7, (rng() - 0.5) * 1e7];
+                }
                 let want = stabilizing(g, &pl, p, 1.5, 100.0);
                 let got = stabilizing_memo(g, id, &pl, p, 1.5, 100.0, &mut memo);
                 assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "walk {walk} at {p:?}");
@@ -470,6 +476,24 @@ mod tests {
         }
         assert!(memo.counted() < calls / 2, "counted {} of {calls}", memo.counted());
         assert!(memo.counted() > 60, "every change of shape or radius counts again: {}", memo.counted());
+    }
+
+    /// Far from the shape the margin is huge, and so is the rounding of
+    /// the move: a jump back next to the shape must count again (found in
+    /// review: the slack once scaled with r alone).
+    #[test]
+    fn stabilizing_memo_counts_again_after_a_jump_from_far_away() {
+        let g = shape("#\n#\n#\n#\n#\n#\n", 1);
+        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let to = |q: [f64; 2]| pl.to_world([q[0], q[1]]);
+        let mut memo = DiscMemo::default();
+        for (far, near) in [(2f64.powi(56) + 16.0, 12.5), (1e6, 12.5), (-1e12, -5.5)] {
+            let (pf, pn) = (to([1.0, far]), to([1.0, near]));
+            assert_eq!(stabilizing_memo(&g, 0, &pl, pf, 7.0, 1.0, &mut memo), stabilizing(&g, &pl, pf, 7.0, 1.0));
+            let want = stabilizing(&g, &pl, pn, 7.0, 1.0);
+            assert_ne!(want, [0.0, 0.0], "the near point sees black cells");
+            assert_eq!(stabilizing_memo(&g, 0, &pl, pn, 7.0, 1.0, &mut memo), want, "after {far}");
+        }
     }
 
     /// The row search answers as the cell-by-cell scan does, ties included:

@@ -260,18 +260,19 @@ pub fn cell_size(n_robot: usize, n_cell: usize, r_avoid: f64) -> f64 {
 }
 
 /// ⌊x⌋ for |x| < 2⁶³ without a libm call (x86-64 without SSE4.1 has no
-/// rounding instruction, and these run for every cell a robot looks at).
+/// rounding instruction, and these run for every cell a robot looks at);
+/// beyond, the nearest i64.
 #[inline]
 pub fn floor_i(x: f64) -> i64 {
     let t = x as i64;
-    t - ((t as f64) > x) as i64
+    t.saturating_sub(((t as f64) > x) as i64)
 }
 
 /// ⌈x⌉, likewise.
 #[inline]
 pub fn ceil_i(x: f64) -> i64 {
     let t = x as i64;
-    t + ((t as f64) < x) as i64
+    t.saturating_add(((t as f64) < x) as i64)
 }
 
 /// Nearest integer, halves away from zero like `f64::round`.
@@ -279,7 +280,7 @@ pub fn ceil_i(x: f64) -> i64 {
 pub fn round_i(x: f64) -> i64 {
     let f = floor_i(x);
     let d = x - f as f64;
-    if d > 0.5 || (d == 0.5 && x > 0.0) { f + 1 } else { f }
+    if d > 0.5 || (d == 0.5 && x > 0.0) { f.saturating_add(1) } else { f }
 }
 
 /// A shape's pose in the world: where ρ_cen is, its heading and its cell size.
