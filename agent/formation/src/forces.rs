@@ -353,6 +353,16 @@ mod tests {
         GrayShape::new(&BinaryGrid::parse_ascii(ascii).unwrap(), h)
     }
 
+    /// Uniform draws in [0, 1) from a xorshift of `seed` (the tests' own, fixed).
+    fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     #[test]
     fn psi_is_monotone_from_one_to_zero() {
         assert_eq!(psi(0.0), 1.0);
@@ -444,13 +454,7 @@ mod tests {
     fn stabilizing_memo_is_the_full_count_bit_for_bit() {
         let shapes =
             [shape("..####..\n.######.\n########\n###..###\n##....##\n", 2), shape("#.#.#\n.#.#.\n#.#.#\n", 1)];
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rng = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = uniform(0x9e37_79b9_7f4a_7c15u64);
         let mut memo = DiscMemo::default();
         let (mut calls, mut p) = (0u64, [0.1, 0.2]);
         for walk in 0..60 {
@@ -501,13 +505,7 @@ mod tests {
     /// (where distances tie), just outside and far away.
     #[test]
     fn darkest_cell_is_the_scan_cell_for_cell() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rng = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = uniform(0x2545_f491_4f6c_dd1du64);
         let mut answered = 0;
         for case in 0..300 {
             let (w, h) = (2 + (rng() * 12.0) as usize, 2 + (rng() * 12.0) as usize);
