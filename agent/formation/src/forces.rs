@@ -86,7 +86,7 @@ pub fn darkest_cell_scan(
             }
         }
     } else {
-        for &(x, y) in &shape.gray_cells {
+        for (x, y) in shape.gray_rows.cells() {
             let d2 = (x as f64 - q[0]).powi(2) + (y as f64 - q[1]).powi(2);
             // Every gray cell counts the same here: nearest wins.
             consider((x, y), 0.0, d2);

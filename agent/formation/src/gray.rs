@@ -17,10 +17,8 @@ pub struct GrayShape {
     pub n_cell: usize,
     /// ρ_cen: the black cell nearest the black cells' centroid (padded coords).
     pub centre: (i64, i64),
-    /// Cells with ξ < 1 in row-major order, for the nearest-gray-cell search
-    /// from outside.
-    pub gray_cells: Vec<(i64, i64)>,
-    /// The same cells row by row, for a search that skips the rows too far.
+    /// Cells with ξ < 1 row by row, for the nearest-gray-cell search from
+    /// outside (a search that skips the rows too far).
     pub gray_rows: Rows,
     /// Each gray level below 1, darkest first: its ξ and its cells.
     pub level_rows: Vec<(f64, Rows)>,
@@ -88,13 +86,9 @@ impl GrayShape {
         let c = (sum.0 / n_cell.max(1) as f64, sum.1 / n_cell.max(1) as f64);
         let mut centre = (0, 0);
         let mut best = f64::INFINITY;
-        let mut gray_cells = Vec::new();
         for y in 0..h {
             for x in 0..w {
                 let v = xi[y * w + x];
-                if v < 1.0 {
-                    gray_cells.push((x as i64, y as i64));
-                }
                 if v == 0.0 {
                     let dist = (x as f64 - c.0).powi(2) + (y as f64 - c.1).powi(2);
                     if dist < best {
@@ -122,7 +116,7 @@ impl GrayShape {
             .filter(|v| *v < 1.0)
             .map(|v| (v, Rows::of(w, h, |x, y| xi[y * w + x] == v)))
             .collect();
-        GrayShape { width: w, height: h, levels, xi, n_cell, centre, gray_cells, gray_rows, level_rows, black_prefix }
+        GrayShape { width: w, height: h, levels, xi, n_cell, centre, gray_rows, level_rows, black_prefix }
     }
 
     /// ξ of a cell, 1 outside the padded grid.
@@ -174,6 +168,11 @@ impl Rows {
             rows.starts.push(rows.xs.len());
         }
         rows
+    }
+
+    /// Every cell, in row-major order.
+    pub fn cells(&self) -> impl Iterator<Item = (i64, i64)> + '_ {
+        self.starts.windows(2).enumerate().flat_map(|(y, w)| self.xs[w[0]..w[1]].iter().map(move |&x| (x, y as i64)))
     }
 
     /// The cell nearest `q` among these, with its squared distance
@@ -362,7 +361,7 @@ mod tests {
         assert_eq!(g.xi_at(5, 3), 1.0);
         assert_eq!(g.xi_at(0, 0), 1.0);
         assert!(g.xi.iter().all(|v| (0.0..=1.0).contains(v)));
-        assert_eq!(g.gray_cells.len(), g.xi.iter().filter(|v| **v < 1.0).count());
+        assert_eq!(g.gray_rows.cells().count(), g.xi.iter().filter(|v| **v < 1.0).count());
     }
 
     #[test]
