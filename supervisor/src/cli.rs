@@ -197,6 +197,12 @@ pub struct CompareArgs {
     /// The output directory (default: runs/compare-<A>-vs-<B>…-<UTC time>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// A scenario for every config (instead of each config's own
+    /// `run.scenario`): adds the per-event recovery table. Repeat it for a
+    /// study: one comparison per scenario, each in a folder of its own, and
+    /// the recovery of every scenario side by side.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Vec<PathBuf>,
     /// Print exactly one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -355,6 +361,7 @@ fn run_cmd(
         Ok(mut s) => {
             s.summary.run_dir = Some(dir.display().to_string());
             rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
+            warn_short_events(&s.summary);
             if common.json {
                 out!("{}", serde_json::to_string(&s).expect("summary serialises"));
             } else {
@@ -501,12 +508,30 @@ fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, InputError>
         }
         std::fs::write(f, csv).map_err(|e| InputError::new(Some(f), format!("cannot write: {e}")))?;
     }
+    warn_short_events(&out.summary);
     if common.json {
         out!("{}", serde_json::to_string(&out.summary).expect("summary serialises"));
     } else {
         print_summary(&out.summary);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Says on stderr which events asked for more robots than they could act on
+/// (events.csv's outcome says it too).
+fn warn_short_events(s: &Summary) {
+    for e in s.events.iter().filter(|e| e.short) {
+        let what = e.name.clone().map_or_else(|| format!("event {}", e.event + 1), |n| format!("event {n:?}"));
+        eprintln!(
+            "warning: {what} ({} at {} s) asked for {} robots, hit {}: only {} could be {}",
+            e.action,
+            e.start_s,
+            e.asked,
+            e.targets,
+            e.targets,
+            if e.action == "add" { "added (runtime.max_robots)" } else { "selected" }
+        );
+    }
 }
 
 /// `swarm trials`.
@@ -525,6 +550,10 @@ fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) -> Result<Exi
         out!("{}", serde_json::to_string(&report).expect("report serialises"));
     } else {
         print_trials(&report);
+        if !report.events.is_empty() {
+            out!("  per event ({} in {}):", swarm_output::recovery::CSV, dir.display());
+            out_raw!("{}", swarm_output::recovery::table(&[(report.config.as_str(), &report.events)]));
+        }
     }
     match written {
         Ok(files) if !common.json => out!("  statistics plot      {}", dir.join(&files[0]).display()),
@@ -548,7 +577,9 @@ fn compare_dir_name(names: &[String]) -> String {
 }
 
 /// `swarm compare`: every config loaded and checked before any trial runs,
-/// so bad input costs nothing.
+/// so bad input costs nothing. With several `--scenario`s, one comparison per
+/// scenario, each in a folder named by the scenario's stem, and the study's
+/// recovery table over all of them.
 fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     if a.configs.len() < 2 {
         return Err(InputError::new(None, CompareError::TooFew(a.configs.len()).to_string()));
@@ -557,17 +588,25 @@ fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
         return Err(InputError::new(None, "--trials must be at least 1"));
     }
     let over = checked_overrides(a.seed, a.robots, a.duration)?;
-    let mut exps = Vec::with_capacity(a.configs.len());
-    for path in &a.configs {
-        let exp = config::load(path, &over)?;
-        for w in &exp.warnings {
-            eprintln!("{w}");
+    let scenarios: Vec<Option<PathBuf>> =
+        if a.scenario.is_empty() { vec![None] } else { a.scenario.iter().cloned().map(Some).collect() };
+    let mut studies = Vec::with_capacity(scenarios.len());
+    let mut warned = std::collections::HashSet::new();
+    for sc in &scenarios {
+        let over = Overrides { scenario: sc.clone(), ..over.clone() };
+        let mut exps = Vec::with_capacity(a.configs.len());
+        for path in &a.configs {
+            let exp = config::load(path, &over)?;
+            for w in exp.warnings.iter().filter(|w| warned.insert(w.to_string())) {
+                eprintln!("{w}");
+            }
+            exps.push(exp);
         }
-        exps.push(exp);
+        compare::check(&exps).map_err(|e| InputError::new(None, e.to_string()))?;
+        studies.push(exps);
     }
-    compare::check(&exps).map_err(|e| InputError::new(None, e.to_string()))?;
-    let seed = a.seed.unwrap_or(exps[0].seed);
-    for e in exps.iter().filter(|e| e.seed != seed) {
+    let seed = a.seed.unwrap_or(studies[0][0].seed);
+    for e in studies[0].iter().filter(|e| e.seed != seed) {
         eprintln!(
             "note: {} runs seeds {seed}.. like the others, not its own seed {} (--seed chooses)",
             e.config_path.display(),
@@ -576,43 +615,73 @@ fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     }
     let names = compare::names(&a.configs.iter().map(PathBuf::as_path).collect::<Vec<_>>());
     let dir = rundir::claim(a.out.as_deref(), &compare_dir_name(&names))?;
+    let stems = scenario_stems(&scenarios);
+    let dirs: Vec<PathBuf> =
+        if scenarios.len() > 1 { stems.iter().map(|s| dir.join(s)).collect() } else { vec![dir.clone()] };
     let png = format!("{}.png", swarm_output::compare::FIGURE);
     let svg = format!("{}.svg", swarm_output::compare::FIGURE);
-    for f in [png.as_str(), svg.as_str(), swarm_output::compare::MARKDOWN, swarm_output::compare::JSON] {
-        swarm_output::files::check_target(&dir.join(f))?;
-    }
-    let workers = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let total = (a.trials * exps.len()) as u64;
-    let bar = progress::bar(total, "compare", "trials", progress::wanted(a.quiet));
-    let entries: Vec<(String, Experiment)> = names.into_iter().zip(exps).collect();
-    let mut cmp = compare(&entries, seed, a.trials, workers, |done| bar.set_position(done as u64));
-    bar.finish_and_clear();
-    cmp.dir = Some(dir.display().to_string());
-    match swarm_output::compare::write(&dir, &cmp) {
-        Ok(_) => {}
-        Err(swarm_output::files::WriteError::Refused(e)) => return Err(e),
-        Err(e) => {
-            eprintln!("error: writing the comparison: {e}");
-            return Ok(ExitCode::from(1));
+    for d in &dirs {
+        std::fs::create_dir_all(d)
+            .map_err(|e| InputError::new(Some(d), format!("cannot create the directory: {e}")))?;
+        for f in [png.as_str(), svg.as_str(), swarm_output::compare::MARKDOWN, swarm_output::compare::JSON] {
+            swarm_output::files::check_target(&d.join(f))?;
         }
     }
+    let workers = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let total = (a.trials * a.configs.len() * scenarios.len()) as u64;
+    let bar = progress::bar(total, "compare", "trials", progress::wanted(a.quiet));
+    let per = (a.trials * a.configs.len()) as u64;
+    let mut done = Vec::with_capacity(studies.len());
+    for (k, (exps, d)) in studies.into_iter().zip(&dirs).enumerate() {
+        let entries: Vec<(String, Experiment)> = names.iter().cloned().zip(exps).collect();
+        let mut cmp = compare(&entries, seed, a.trials, workers, |n| bar.set_position(k as u64 * per + n as u64));
+        cmp.dir = Some(d.display().to_string());
+        match swarm_output::compare::write(d, &cmp) {
+            Ok(_) => {}
+            Err(swarm_output::files::WriteError::Refused(e)) => return Err(e),
+            Err(e) => {
+                eprintln!("error: writing the comparison: {e}");
+                return Ok(ExitCode::from(1));
+            }
+        }
+        done.push(cmp);
+    }
+    bar.finish_and_clear();
+    if scenarios.len() > 1
+        && let Err(e) = swarm_output::compare::write_study(&dir, &stems, &done)
+    {
+        eprintln!("error: writing the study: {e}");
+        return Ok(ExitCode::from(1));
+    }
     if a.json {
-        out!("{}", serde_json::to_string(&cmp).expect("comparison serialises"));
-    } else {
-        out!(
-            "{}
-",
-            swarm_output::compare::heading(&cmp)
-        );
-        out_raw!("{}", swarm_output::compare::table(&cmp));
-        out!(
-            "
-  figure   {}",
-            dir.join(&png).display()
-        );
-        out!("  table    {}", dir.join(swarm_output::compare::MARKDOWN).display());
+        let json = if done.len() == 1 { serde_json::to_string(&done[0]) } else { serde_json::to_string(&done) };
+        out!("{}", json.expect("comparison serialises"));
+        return Ok(ExitCode::SUCCESS);
+    }
+    for (cmp, (d, stem)) in done.iter().zip(dirs.iter().zip(&stems)) {
+        if scenarios.len() > 1 {
+            out!("== scenario {stem}");
+        }
+        out!("{}\n", swarm_output::compare::heading(cmp));
+        out_raw!("{}", swarm_output::compare::table(cmp));
+        let blocks = swarm_output::compare::event_blocks(cmp);
+        if !blocks.is_empty() {
+            out!("\n  recovery per event:");
+            out_raw!("{}", swarm_output::recovery::table(&blocks));
+        }
+        out!("\n  figure   {}", d.join(&png).display());
+        out!("  table    {}", d.join(swarm_output::compare::MARKDOWN).display());
+    }
+    if scenarios.len() > 1 {
+        out!("\n  study    {}", dir.join(swarm_output::compare::STUDY_MARKDOWN).display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Each scenario's folder name in a study: its file stem, made unique.
+fn scenario_stems(scenarios: &[Option<PathBuf>]) -> Vec<String> {
+    let paths: Vec<&Path> = scenarios.iter().flatten().map(PathBuf::as_path).collect();
+    if paths.len() == scenarios.len() { compare::names(&paths) } else { vec![String::from("run")] }
 }
 
 /// `swarm report`.
@@ -689,6 +758,11 @@ fn export_cmd(run_dir: &Path, csv: bool, mcap: bool, to: Option<PathBuf>) -> Res
 /// Writes the trials' report (JSON) and their Fig. 3(b)-style plot.
 fn write_trials(dir: &Path, report: &TrialsReport) -> Result<Vec<String>, String> {
     rundir::write_json(&dir.join("trials.json"), report)?;
+    if !report.events.is_empty() {
+        let blocks = [(report.config.as_str(), report.events.as_slice())];
+        swarm_output::recovery::write_csv(&dir.join(swarm_output::recovery::CSV), &blocks)
+            .map_err(|e| e.to_string())?;
+    }
     Ok(figure!(dir, "trials", (1200, 760), figures::trials, report)?)
 }
 

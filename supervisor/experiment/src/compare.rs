@@ -11,7 +11,7 @@
 //! config's times, so no config's curve gets detail another lacks.
 
 use crate::config::Experiment;
-use crate::trials::{Series, Spread, TrialsReport, run_trials};
+use crate::trials::{EventRow, Series, Spread, TrialsReport, run_trials};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -132,6 +132,9 @@ pub struct Compared {
     pub checksums: Vec<String>,
     pub wall_s: f64,
     pub series: Bands,
+    /// Per scenario event: recovered k/N, time to recover, dip, detection.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<EventRow>,
 }
 
 /// A whole comparison, as `--json` prints it and `compare.json` holds it.
@@ -211,6 +214,7 @@ impl Comparison {
                     checksums: r.runs.iter().map(|s| s.checksum.clone()).collect(),
                     wall_s: r.wall_s,
                     series: bands(&r.series, &times),
+                    events: r.events.clone(),
                 }
             })
             .collect();

@@ -631,9 +631,11 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     };
     let scenario = match &scenario_path {
         Some(p) => {
-            let bounds = crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len() };
+            let bounds =
+                crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len(), duration };
             let sc = crate::scenario::load(p, &bounds)?;
             sc.check_hosts(p, hosts.endpoints.len())?;
+            warnings.extend(sc.warnings.iter().cloned());
             Some(sc)
         }
         None => None,
@@ -689,7 +691,12 @@ mod tests {
         exp.limits.max_accel = f64::INFINITY;
         let sc =
             "[[event]]\nat = 1.0\naction = \"reference\"\ntrajectory = { kind = \"linear\", velocity = [0.1, 0.0] }\n";
-        let bounds = crate::scenario::Bounds { robots: exp.robots, max_robots: exp.robots, shapes: exp.shapes.len() };
+        let bounds = crate::scenario::Bounds {
+            robots: exp.robots,
+            max_robots: exp.robots,
+            shapes: exp.shapes.len(),
+            duration: exp.duration,
+        };
         exp.scenario = Some(crate::scenario::parse(Path::new("s.toml"), sc, &bounds).unwrap());
         exp.dt = 0.1 + 0.2; // not a short decimal
         let text = exp.to_wire().unwrap();

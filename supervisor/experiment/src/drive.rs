@@ -132,7 +132,7 @@ pub fn drive_with<X: Executor>(
     let mut tick = Tick::new(&swarm.setup);
     let scenario = match (&exp.scenario, &hook) {
         (Some(sc), _) => Some(sc.clone()),
-        (None, Some(_)) => Some(Scenario { seed: None, events: Vec::new(), source: String::new() }),
+        (None, Some(_)) => Some(Scenario::empty()),
         (None, None) => None,
     };
     let mut driver = scenario.map(|sc| Driver::new(sc, exp));
@@ -200,9 +200,6 @@ pub fn drive_with<X: Executor>(
             for (stat, s) in exec.detections() {
                 d.detected(stat, s);
             }
-            if let Some(live) = watch.live() {
-                d.after_tick(time, &live);
-            }
         }
         if swarm.tick.is_multiple_of(every) {
             progress(swarm.tick as f64 / ticks as f64);
@@ -213,6 +210,7 @@ pub fn drive_with<X: Executor>(
     let counters = (c.invalid_commands, c.neighbour_overflow);
     let wall = started.elapsed().as_secs_f64();
     let obs = watch.settle();
+    obs.close();
     let mut summary = obs.summary(exp, swarm.tick, swarm.time(), &swarm.world, counters, wall);
     let mut records = Vec::new();
     if let Some(mut d) = driver {
@@ -220,6 +218,10 @@ pub fn drive_with<X: Executor>(
             d.detected(stat, s);
         }
         obs.write_events(&d.records);
+        let study = *d.study();
+        for s in &mut d.stats {
+            s.judge(&obs.samples, &study);
+        }
         summary.events = d.stats;
         for (i, e) in summary.events.iter_mut().enumerate() {
             e.loop_us = exec.event_loop_us(i);

@@ -3,7 +3,9 @@
 //! executor's [`Processes`].
 
 use crate::config::{Experiment, InitialHeading, place};
-use crate::scenario::{Action, Engine, Event, HostFault, Live, Place, Scenario};
+use crate::observer::Sample;
+use crate::recovery::{Effect, Judged, Membership, judge};
+use crate::scenario::{Action, Engine, Event, HostFault, Live, Place, Scenario, Study};
 use crate::trajectory::parse_trajectory;
 use std::sync::Arc;
 use swarm_core::rng::Rng;
@@ -32,19 +34,32 @@ pub struct EventStats {
     pub action: String,
     pub start_s: f64,
     pub end_s: Option<f64>,
+    /// How many robots it asked for (selecting actions and `add`).
+    #[serde(default)]
+    pub asked: usize,
+    /// How many it acted on.
     pub targets: usize,
+    /// It acted on fewer than it asked for (more than were alive, or no
+    /// free slot for a joiner).
+    #[serde(default)]
+    pub short: bool,
     /// From the fault to the supervisor knowing (process faults), s.
     pub detection_s: Option<f64>,
-    /// From the start back to 100 % entering, s.
-    pub recovery_s: Option<f64>,
-    pub worst_entering: f64,
-    pub worst_negotiation_error_m: f64,
+    /// What it did to the formation ([`crate::recovery`]): the level before,
+    /// when it took effect, the dip, whether and when it recovered.
+    #[serde(flatten)]
+    pub effect: Effect,
     /// `swarm run`: the control loop's latency (sense published -> command
     /// received) within the event's window, µs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loop_us: Option<swarm_core::latency::HopStats>,
-    #[serde(skip)]
-    open: bool,
+    /// Which sample first reflects it.
+    #[serde(skip, default = "same")]
+    membership: Membership,
+}
+
+fn same() -> Membership {
+    Membership::Same
 }
 
 /// How long after an instantaneous event (add, kill, remove, restart) its
@@ -56,21 +71,15 @@ impl EventStats {
     pub fn in_window(&self, t: f64) -> bool {
         self.action != "stop" && t >= self.start_s && t < self.end_s.unwrap_or(self.start_s + EVENT_WINDOW_S)
     }
-}
 
-impl EventStats {
-    /// Feeds the live figures at `t`; closes once recovered after the end.
-    pub fn observe(&mut self, t: f64, live: &Live) {
-        if !self.open {
+    /// Judges what the event did from the run's metric `samples`
+    /// ([`crate::recovery::judge`]); a `stop` has nothing to judge.
+    pub fn judge(&mut self, samples: &[Sample], study: &Study) {
+        if self.action == Action::Stop.name() {
             return;
         }
-        self.worst_entering = self.worst_entering.min(live.entering);
-        self.worst_negotiation_error_m = self.worst_negotiation_error_m.max(live.negotiation_error);
-        let over = self.end_s.is_none_or(|e| t >= e);
-        if live.entering >= 1.0 && t > self.start_s && over {
-            self.recovery_s.get_or_insert(t - self.start_s);
-            self.open = false;
-        }
+        let ev = Judged { start_s: self.start_s, end_s: self.end_s, membership: self.membership };
+        self.effect = judge(samples, ev, study);
     }
 }
 
@@ -560,26 +569,43 @@ impl Driver {
                     self.killed += fired.killed as u64;
                 }
             }
+            // Fewer robots than asked for: said in events.csv and on stderr,
+            // except a region's "every robot in it" (a count above the
+            // robots in the region, not above those alive).
+            let short = e.action.selects()
+                && f.slots.len() < f.asked
+                && (e.select != crate::scenario::Select::Region || f.asked > positions.len());
             if f.slots.is_empty() && e.action.selects() {
                 outcome = "selected nothing".into();
+            } else if short {
+                outcome =
+                    format!("hit {} of {} asked: only {} could be selected", f.slots.len(), f.asked, f.slots.len());
             }
             let name = e.name.clone();
+            let host_kill = e.fault == Some(HostFault::Kill);
+            let asked = if e.action.selects() || f.action == Action::Add { f.asked } else { 0 };
             self.record(t, "start", f.action, targets, selection, outcome);
             let process =
                 matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Host);
+            let membership = match f.action {
+                Action::Add => Membership::Grows,
+                Action::Kill | Action::Remove => Membership::Shrinks,
+                Action::Host if host_kill => Membership::Shrinks,
+                _ => Membership::Same,
+            };
             self.stats.push(EventStats {
                 event: f.event,
                 name,
                 action: f.action.name().to_string(),
                 start_s: t,
                 end_s: f.until,
+                asked,
+                short: short || (f.action == Action::Add && targets < f.asked),
                 targets,
                 detection_s: (process && stage.procs.emulated()).then_some(0.0),
-                recovery_s: None,
-                worst_entering: live.map_or(1.0, |l| l.entering),
-                worst_negotiation_error_m: live.map_or(0.0, |l| l.negotiation_error),
+                effect: Effect::default(),
                 loop_us: None,
-                open: f.action != Action::Stop,
+                membership,
             });
         }
     }
@@ -589,11 +615,9 @@ impl Driver {
         self.engine.push(event);
     }
 
-    /// Feeds the figures after a tick to the events still being judged.
-    pub fn after_tick(&mut self, t: f64, live: &Live) {
-        for s in &mut self.stats {
-            s.observe(t, live);
-        }
+    /// How the scenario's events are judged (`[study]`).
+    pub fn study(&self) -> &Study {
+        &self.engine.scenario.study
     }
 }
 
@@ -622,7 +646,7 @@ mod driver_tests {
             robots + 4
         );
         let mut exp = parse_config(&dir, &src, &Overrides::default()).unwrap();
-        let bounds = Bounds { robots, max_robots: robots + 4, shapes: 1 };
+        let bounds = Bounds { robots, max_robots: robots + 4, shapes: 1, duration: seconds };
         exp.scenario = Some(parse(Path::new("s.toml"), scenario, &bounds).unwrap());
         exp
     }
@@ -662,7 +686,7 @@ mod driver_tests {
         assert!(sim.frozen.iter().all(|f| *f == 0));
         let kill = d.summary.events.iter().find(|s| s.action == "kill").unwrap();
         assert_eq!(kill.detection_s, Some(0.0));
-        assert!(kill.worst_entering <= 1.0);
+        assert!(kill.effect.dip.is_some_and(|d| d.entering <= 1.0));
     }
 
     /// Issue 14: `swarm sim` emulates host faults by the placement (slot s

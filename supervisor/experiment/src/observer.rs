@@ -138,6 +138,14 @@ pub struct Outcome {
     pub broadcasts: Vec<Option<Payload>>,
 }
 
+/// The last observation's shape and reference, for [`Observer::close`].
+struct Unsampled {
+    time: f64,
+    shapes: Arc<Vec<GrayShape>>,
+    target: u32,
+    reference: Option<Reference>,
+}
+
 /// Watches a run tick by tick and accumulates the summary's figures. Both
 /// executors feed it the same world and broadcasts, so they report the same.
 pub struct Observer {
@@ -156,6 +164,12 @@ pub struct Observer {
     pub last: (FormationMetrics, SwarmStats),
     positions: Vec<[f64; 2]>,
     interps: Vec<Interpretation>,
+    /// The last sampled coverage: what conditions and the live page see
+    /// between samples.
+    coverage: f64,
+    /// What the last observation was measured against, kept while it was
+    /// not a sample so that [`Observer::close`] can measure the final state.
+    unsampled: Option<Unsampled>,
     /// Streams the recording and metrics into a run directory, if given.
     writer: Option<Box<dyn Recorder>>,
     /// The first error writing it (recording stops there; `finish_run` says).
@@ -179,6 +193,8 @@ impl Observer {
             last: Default::default(),
             positions: Vec::new(),
             interps: Vec::new(),
+            coverage: 0.0,
+            unsampled: None,
             writer: None,
             write_error: None,
         }
@@ -246,23 +262,48 @@ impl Observer {
             self.late_max = self.late_max.max(err);
         }
         if sample {
-            self.samples.push(Sample {
-                time,
-                robots: self.positions.len(),
-                entering: fm.entering,
-                coverage: fm.coverage,
-                uniformity: st.uniformity,
-                min_distance: st.min_distance,
-                contacts: self.contacts.current(),
-                collisions: self.contacts.onsets,
-                negotiation_error: err,
-                mean_speed: st.mean_speed,
-            });
-            let row = self.samples[self.samples.len() - 1];
-            self.write(|w| w.sample(&row));
+            self.coverage = fm.coverage;
+            self.unsampled = None;
+            self.push_sample(time, &fm, &st);
+        } else {
+            self.unsampled = Some(Unsampled { time, shapes: shapes.clone(), target, reference: reference.copied() });
         }
         self.write(|w| w.observe(&Observed { tick, time, world, broadcasts, target, reference, last }));
         self.last = (fm, st);
+    }
+
+    fn push_sample(&mut self, time: f64, fm: &FormationMetrics, st: &SwarmStats) {
+        self.samples.push(Sample {
+            time,
+            robots: self.positions.len(),
+            entering: fm.entering,
+            coverage: fm.coverage,
+            uniformity: st.uniformity,
+            min_distance: st.min_distance,
+            contacts: self.contacts.current(),
+            collisions: self.contacts.onsets,
+            negotiation_error: fm.error.unwrap_or(fm.spread),
+            mean_speed: st.mean_speed,
+        });
+        let row = self.samples[self.samples.len() - 1];
+        self.write(|w| w.sample(&row));
+    }
+
+    /// The run has ended. If its last observation was not a metric sample
+    /// (a scenario's `stop`, a signal, between two samples), the final
+    /// state is measured now (coverage too) and becomes the last row, so
+    /// the final figures are the final state's whatever tick the run ended on.
+    pub fn close(&mut self) {
+        let Some(u) = self.unsampled.take() else { return };
+        if self.observed == 0 {
+            return;
+        }
+        let shape = &u.shapes[(u.target as usize).min(u.shapes.len() - 1)];
+        let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, u.reference.as_ref(), true);
+        let st = self.last.1;
+        self.coverage = fm.coverage;
+        self.push_sample(u.time, &fm, &st);
+        self.last.0 = fm;
     }
 
     pub fn summary(
@@ -323,6 +364,6 @@ impl Observer {
             return None;
         }
         let (fm, _) = self.last;
-        Some(Live { entering: fm.entering, coverage: fm.coverage, negotiation_error: fm.error.unwrap_or(fm.spread) })
+        Some(Live { entering: fm.entering, coverage: self.coverage, negotiation_error: fm.error.unwrap_or(fm.spread) })
     }
 }

@@ -2,8 +2,10 @@
 //! statistics of Fig. 3(b).
 
 use crate::config::Experiment;
+use crate::driver::EventStats;
 use crate::in_process::simulate;
 use crate::observer::{Sample, Summary};
+use crate::recovery::Quantiles;
 use serde::Serialize;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -68,6 +70,9 @@ pub struct TrialsReport {
     pub collisions: Spread,
     pub negotiation_error_m: Spread,
     pub wall_s: f64,
+    /// Per scenario event (each firing of it): what it did over the trials.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<EventRow>,
     pub runs: Vec<Summary>,
     /// Each run's series, in the order of `runs` (not in `trials.json`: the
     /// figures of `swarm compare` draw them).
@@ -122,8 +127,88 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
         collisions: pick(|r| r.collisions as f64),
         negotiation_error_m: pick(|r| r.negotiation_error_m),
         wall_s: started.elapsed().as_secs_f64(),
+        events: event_rows(&runs),
         runs,
         series,
+    }
+}
+
+/// One scenario event over many trials: how often and how fast the swarm
+/// recovered from it, how deep the dip went, how long detection took.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EventRow {
+    /// The event's index in the scenario, and which firing of it (0 for the
+    /// first: `every` repeats it).
+    pub event: usize,
+    pub firing: usize,
+    /// Its name, or `event <k>`, with its action (`kill 30 %`-like labels
+    /// come from the scenario's name).
+    pub label: String,
+    pub action: String,
+    /// When it fired and, for a lasting one, ended (medians over the
+    /// trials), s.
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+    /// Trials in which it fired.
+    pub trials: usize,
+    /// Of those, the trials in which the swarm recovered before the end.
+    pub recovered: usize,
+    /// Over the recovered trials, s.
+    pub recovery_s: Option<Quantiles>,
+    /// The dip's lowest entering and coverage (shares) over the trials.
+    pub dip_entering: Option<Quantiles>,
+    pub dip_coverage: Option<Quantiles>,
+    /// From the fault to the supervisor knowing (process faults), s.
+    pub detection_s: Option<Quantiles>,
+}
+
+/// The per-event rows of many runs of one scenario. A firing is matched
+/// across runs by its event and its order among that event's firings.
+pub fn event_rows(runs: &[Summary]) -> Vec<EventRow> {
+    let mut keys: Vec<(usize, usize)> = Vec::new();
+    let mut groups: Vec<Vec<&EventStats>> = Vec::new();
+    for run in runs {
+        let mut seen: Vec<usize> = Vec::new();
+        for e in run.events.iter().filter(|e| e.action != "stop") {
+            let firing = seen.iter().filter(|&&k| k == e.event).count();
+            seen.push(e.event);
+            let key = (e.event, firing);
+            match keys.iter().position(|&k| k == key) {
+                Some(i) => groups[i].push(e),
+                None => {
+                    keys.push(key);
+                    groups.push(vec![e]);
+                }
+            }
+        }
+    }
+    let mut rows: Vec<EventRow> =
+        keys.into_iter().zip(groups).map(|((event, firing), g)| row(event, firing, &g)).collect();
+    rows.sort_by(|a, b| a.start_s.total_cmp(&b.start_s).then(a.event.cmp(&b.event)).then(a.firing.cmp(&b.firing)));
+    rows
+}
+
+fn row(event: usize, firing: usize, g: &[&EventStats]) -> EventRow {
+    let pick =
+        |f: &dyn Fn(&EventStats) -> Option<f64>| Quantiles::of(&g.iter().filter_map(|e| f(e)).collect::<Vec<_>>());
+    let first = g[0];
+    let mut label = first.name.clone().unwrap_or_else(|| format!("event {} ({})", event + 1, first.action));
+    if firing > 0 {
+        label = format!("{label} #{}", firing + 1);
+    }
+    EventRow {
+        event,
+        firing,
+        label,
+        action: first.action.clone(),
+        start_s: pick(&|e| Some(e.start_s)).map_or(first.start_s, |q| q.median),
+        end_s: pick(&|e| e.end_s).map(|q| q.median),
+        trials: g.len(),
+        recovered: g.iter().filter(|e| e.effect.recovered).count(),
+        recovery_s: pick(&|e| e.effect.recovery_s),
+        dip_entering: pick(&|e| e.effect.dip.map(|d| d.entering)),
+        dip_coverage: pick(&|e| e.effect.dip.map(|d| d.coverage)),
+        detection_s: pick(&|e| e.detection_s),
     }
 }
 

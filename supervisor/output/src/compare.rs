@@ -11,11 +11,58 @@ use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
 use swarm_experiment::compare::{Band, Compared, Comparison};
-use swarm_experiment::trials::Spread;
+use swarm_experiment::trials::{EventRow, Spread};
 
 pub const FIGURE: &str = "compare";
 pub const MARKDOWN: &str = "compare.md";
 pub const JSON: &str = "compare.json";
+/// A study's (several scenarios') table, figure and CSV, in the top folder.
+pub const STUDY_MARKDOWN: &str = "study.md";
+pub const STUDY_FIGURE: &str = "study";
+pub const STUDY_CSV: &str = "study.csv";
+
+/// Each config's per-event recovery rows (configs without a scenario left out).
+pub fn event_blocks(c: &Comparison) -> Vec<(&str, &[EventRow])> {
+    c.configs.iter().filter(|k| !k.events.is_empty()).map(|k| (k.name.as_str(), k.events.as_slice())).collect()
+}
+
+/// Writes a study's `study.md` (per scenario, the recovery of every config)
+/// and `study.csv` (the same rows with a `scenario` column) into `dir`.
+pub fn write_study(dir: &Path, scenarios: &[String], done: &[Comparison]) -> Result<(), StudyError> {
+    let mut md = String::from("# Fault study\n\n");
+    let first = done.first();
+    let _ = writeln!(
+        md,
+        "{} configs, {} trials each ({}), {} robots, {} s; per event: recovered k/N, then min / median / p90 / max \
+         over the trials.\n",
+        first.map_or(0, |c| c.configs.len()),
+        first.map_or(0, |c| c.trials),
+        first.map_or(String::new(), seeds),
+        first.map_or(0, |c| c.robots),
+        first.map_or(0.0, |c| c.duration_s),
+    );
+    let mut all: Vec<(String, &[EventRow])> = Vec::new();
+    for (stem, c) in scenarios.iter().zip(done) {
+        let blocks = event_blocks(c);
+        let _ = writeln!(md, "## {stem}\n\n![{stem}]({stem}/{FIGURE}.png)\n");
+        md.push_str(&crate::recovery::markdown(&blocks));
+        md.push('\n');
+        all.extend(blocks.into_iter().map(|(name, rows)| (format!("{stem}/{name}"), rows)));
+    }
+    files::replace(&dir.join(STUDY_MARKDOWN), md.as_bytes())?;
+    let blocks: Vec<(&str, &[EventRow])> = all.iter().map(|(n, r)| (n.as_str(), *r)).collect();
+    crate::recovery::write_csv(&dir.join(STUDY_CSV), &blocks)?;
+    Ok(())
+}
+
+/// Writing a study's outputs failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error(transparent)]
+    Csv(#[from] crate::recovery::RecoveryCsvError),
+}
 
 /// Writes `compare.png`, `compare.svg`, `compare.md` and `compare.json` into
 /// `dir`; returns their names, the PNG first.
@@ -94,6 +141,11 @@ pub fn markdown(c: &Comparison) -> String {
         format!("# Comparison: {}\n\n", c.configs.iter().map(|k| k.name.as_str()).collect::<Vec<_>>().join(", "));
     let _ = writeln!(md, "{}.\n", heading(c));
     md.push_str(&table(c));
+    let blocks = event_blocks(c);
+    if !blocks.is_empty() {
+        md.push_str("\n## Recovery per event\n\nmin / median / p90 / max over the trials (docs/fault-studies.md defines each figure).\n\n");
+        md.push_str(&crate::recovery::markdown(&blocks));
+    }
     let _ = writeln!(
         md,
         "\n![Entering and coverage rate over time: mean over trials (line), min–max (shaded)]({FIGURE}.png)\n"

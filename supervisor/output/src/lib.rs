@@ -1,7 +1,8 @@
 //! What a run leaves behind for people and tools: the run directory
 //! ([`rundir`]), its recording ([`recording`]), `swarm report`'s figures
 //! ([`figures`], [`report`]), `swarm export` ([`export`]: CSV; [`foxglove`]:
-//! MCAP for Foxglove), `swarm compare`'s figure and table ([`compare`]) and
+//! MCAP for Foxglove), `swarm compare`'s figure and table ([`compare`]), the per-event
+//! recovery table ([`recovery`]) and
 //! progress bars ([`progress`]).
 //!
 //! The runtime and the formation code stay pure; the recording is taken from
@@ -16,5 +17,6 @@ pub mod files;
 pub mod foxglove;
 pub mod progress;
 pub mod recording;
+pub mod recovery;
 pub mod report;
 pub mod rundir;

@@ -22,7 +22,12 @@ impl Checker {
     pub fn new(exp: &Experiment) -> Checker {
         let sc = exp.scenario.as_ref();
         Checker {
-            bounds: Bounds { robots: exp.robots, max_robots: exp.runtime.max_robots, shapes: exp.shapes.len() },
+            bounds: Bounds {
+                robots: exp.robots,
+                max_robots: exp.runtime.max_robots,
+                shapes: exp.shapes.len(),
+                duration: exp.duration,
+            },
             seed: sc.and_then(|s| s.seed),
             events: sc.map(|s| s.events.clone()).unwrap_or_default(),
         }
@@ -45,7 +50,7 @@ impl Checker {
         }
         // A rectangle with no count: every robot in it.
         if e.select == Select::Region && e.count.is_none() && e.percent.is_none() {
-            e.count = Some(self.bounds.max_robots as i64);
+            e.percent = Some(100.0);
         }
         e.at = Some(0.0);
         self.events.push(e.clone());
@@ -87,7 +92,7 @@ mod tests {
     fn actions_are_checked_like_scenario_events() {
         let mut c = checker();
         let e = c.check(br#"{"action": "kill", "region": [0, 0, 1, 1]}"#).unwrap();
-        assert_eq!((e.select, e.count), (Select::Region, Some(10)));
+        assert_eq!((e.select, e.count, e.percent), (Select::Region, None, Some(100.0)));
         c.check(br#"{"action": "add", "count": 2}"#).unwrap();
         let cases: &[(&[u8], &str)] = &[
             (b"{\"action\": ", "malformed JSON"),

@@ -185,7 +185,8 @@ mod engine_tests {
     use super::*;
 
     fn engine(src: &str) -> Engine {
-        let s = parse(Path::new("s.toml"), src, &Bounds { robots: 10, max_robots: 40, shapes: 2 }).unwrap();
+        let s = parse(Path::new("s.toml"), src, &Bounds { robots: 10, max_robots: 40, shapes: 2, duration: 100.0 })
+            .unwrap();
         Engine::new(s, 1)
     }
 
@@ -211,6 +212,7 @@ at = 0.2
 every = 0.5
 times = 3
 action = "freeze"
+count = 1
 duration = 0.1
 "#,
         );

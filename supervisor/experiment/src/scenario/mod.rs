@@ -230,8 +230,40 @@ impl Event {
 #[serde(deny_unknown_fields)]
 struct File {
     seed: Option<u64>,
+    study: Option<StudySection>,
     #[serde(default)]
     event: Vec<Event>,
+}
+
+/// `[study]` as written: how each event's recovery is judged.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Default)]
+#[serde(deny_unknown_fields)]
+struct StudySection {
+    tolerance: Option<f64>,
+    hold_s: Option<f64>,
+}
+
+/// How an event's recovery is judged (`[study]`; see `crate::recovery`).
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct Study {
+    /// How far below its level before the event (a share, 0 to 1) entering
+    /// and coverage may stay and still count as recovered.
+    pub tolerance: f64,
+    /// How long both must stay there, s.
+    pub hold_s: f64,
+}
+
+impl Default for Study {
+    fn default() -> Study {
+        Study { tolerance: Study::TOLERANCE, hold_s: Study::HOLD_S }
+    }
+}
+
+impl Study {
+    /// The default `[study] tolerance`: 2 percentage points.
+    pub const TOLERANCE: f64 = 0.02;
+    /// The default `[study] hold_s`, s.
+    pub const HOLD_S: f64 = 2.0;
 }
 
 /// A checked scenario.
@@ -240,6 +272,26 @@ pub struct Scenario {
     pub seed: Option<u64>,
     pub events: Vec<Event>,
     pub source: String,
+    /// How recovery is judged.
+    #[serde(default)]
+    pub study: Study,
+    /// What is suspicious but allowed (an event after the run's end), each
+    /// `file:line:column: warning: ...`: printed by whoever loads it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+impl Scenario {
+    /// A scenario with no events (a live session's start).
+    pub fn empty() -> Scenario {
+        Scenario {
+            seed: None,
+            events: Vec::new(),
+            source: String::new(),
+            study: Study::default(),
+            warnings: Vec::new(),
+        }
+    }
 }
 
 /// Limits a scenario is checked against.
@@ -247,6 +299,8 @@ pub struct Bounds {
     pub robots: usize,
     pub max_robots: usize,
     pub shapes: usize,
+    /// The run's duration, s: an event timed after it never fires (a warning).
+    pub duration: f64,
 }
 
 /// Reads and checks a scenario file.

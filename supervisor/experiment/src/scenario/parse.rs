@@ -32,7 +32,63 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     if let Some((i, chain)) = after_cycle(&file.event) {
         return Err(at(i, "after", format!("`after` goes round in a circle ({chain}): these events never fire")));
     }
-    Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string() })
+    let study = check_study(path, src, file.study.as_ref())?;
+    let warnings = late_events(path, src, &file.event, bounds.duration);
+    Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string(), study, warnings })
+}
+
+/// `[study]`: each key a finite number at least 0, else the default.
+fn check_study(path: &Path, src: &str, section: Option<&StudySection>) -> Result<Study, InputError> {
+    let Some(section) = section else { return Ok(Study::default()) };
+    let check = |key: &str, v: Option<f64>, default: f64, unit: &str| match v {
+        None => Ok(default),
+        Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        Some(x) => {
+            let msg = format!("`study.{key}` is {unit}, at least 0 (default {default}), got {x}");
+            Err(match locate(src, &["study", key]) {
+                Some((l, c)) => InputError::at(path, l, c, msg),
+                None => InputError::new(Some(path), msg),
+            })
+        }
+    };
+    let tolerance = check("tolerance", section.tolerance, Study::TOLERANCE, "a share of 1 (0.02 = 2 points)")?;
+    if tolerance > 1.0 {
+        let msg = format!("`study.tolerance` is a share of 1 (0.02 = 2 points), at most 1, got {tolerance}");
+        let (l, c) = locate(src, &["study", "tolerance"]).unwrap_or((1, 1));
+        return Err(InputError::at(path, l, c, msg));
+    }
+    Ok(Study { tolerance, hold_s: check("hold_s", section.hold_s, Study::HOLD_S, "a time in seconds")? })
+}
+
+/// Warnings for events whose first firing is known to come at or after the
+/// run's end (`at`, or an `after` chain rooted in one): they never fire.
+fn late_events(path: &Path, src: &str, events: &[Event], duration: f64) -> Vec<String> {
+    let index = |name: &str| events.iter().position(|e| e.name.as_deref() == Some(name));
+    let mut out = Vec::new();
+    for (i, e) in events.iter().enumerate() {
+        // Walk the chain back to its root (checked acyclic before).
+        let (mut t, mut at) = (0.0, i);
+        let first = loop {
+            let ev = &events[at];
+            if let Some(a) = ev.at {
+                break Some(t + a);
+            }
+            match ev.after.as_ref().and_then(|a| index(&a.event).map(|k| (k, a.delay))) {
+                Some((k, delay)) => (t, at) = (t + delay, k),
+                None => break None,
+            }
+        };
+        if let Some(first) = first.filter(|&f| f >= duration) {
+            let place = event_error(path, src, i, if e.at.is_some() { "at" } else { "after" }, String::new());
+            let what = e.name.clone().map_or_else(|| format!("event {}", i + 1), |n| format!("event {n:?}"));
+            out.push(format!(
+                "{}warning: {what} ({}) would first fire at {first} s, at or after the run's end ({duration} s): it never fires",
+                place,
+                e.action.name()
+            ));
+        }
+    }
+    out
 }
 
 /// An error at event `i`'s `key` (or the event, if the key is not written).
@@ -166,7 +222,11 @@ fn count_of(e: &Event, robots: i64) -> Result<i64, (&'static str, String)> {
             return Err(("percent", format!("`percent` is in (0, 100], got {p}")));
         }
         (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
-        (None, None) => 1,
+        (None, None) if e.action.selects() || e.action == Action::Add => {
+            let what = if e.action == Action::Add { "how many robots it adds" } else { "how many robots it hits" };
+            return Err(("action", format!("a `{}` event needs `count` or `percent`: {what}", e.action.name())));
+        }
+        (None, None) => 0,
     })
 }
 
@@ -228,7 +288,7 @@ fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(
             *slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
             if *slots as usize > bounds.max_robots {
                 return Err((
-                    "count",
+                    if e.count.is_some() { "count" } else { "percent" },
                     format!(
                         "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
                         bounds.max_robots
@@ -353,7 +413,7 @@ pub fn grid_of(rows: &[String]) -> Result<swarm_formation::shape::BinaryGrid, St
 mod tests {
     use super::*;
 
-    const B: Bounds = Bounds { robots: 10, max_robots: 12, shapes: 2 };
+    const B: Bounds = Bounds { robots: 10, max_robots: 12, shapes: 2, duration: 100.0 };
 
     fn check(src: &str) -> Result<Scenario, InputError> {
         parse(Path::new("s.toml"), src, &B)
@@ -377,6 +437,7 @@ place = "edge"
 [[event]]
 at = 5.0
 action = "link"
+percent = 50
 duration = 3.0
 drop = 0.1
 delay = 2
@@ -422,12 +483,19 @@ shape = 1
             ("[[event]]\nat = 1.0\naction = \"stop\"\ncolour = 1\n", 4, "unknown field"),
             ("[[event]]\nat = 1.0\naction = \"add\"\ncount = 5\n", 4, "beyond the configured maximum"),
             (
-                "[[event]]\nat = 1.0\naction = \"kill\"\nselect = \"region\"\nregion = [1.0, 1.0, 0.0, 2.0]\n",
-                5,
+                "[[event]]\nat = 1.0\naction = \"kill\"\ncount = 1\nselect = \"region\"\nregion = [1.0, 1.0, 0.0, 2.0]\n",
+                6,
                 "selects nothing",
             ),
             ("[[event]]\naction = \"stop\"\n", 2, "exactly one trigger"),
-            ("[[event]]\nat = 1.0\naction = \"freeze\"\n", 3, "positive `duration`"),
+            ("[[event]]\nat = 1.0\naction = \"freeze\"\ncount = 1\n", 3, "positive `duration`"),
+            // A targeted action says how many it hits; nothing is silently one.
+            ("[[event]]\nat = 1.0\naction = \"link\"\nduration = 1.0\n", 3, "needs `count` or `percent`"),
+            ("[[event]]\nat = 1.0\naction = \"add\"\n", 3, "needs `count` or `percent`: how many robots it adds"),
+            ("[study]\ntolerance = -0.1\n", 2, "`study.tolerance` is a share of 1"),
+            ("[study]\nhold_s = nan\n", 2, "`study.hold_s` is a time in seconds"),
+            ("[study]\ntolerance = 2.0\n", 2, "at most 1"),
+            ("[study]\nhold = 2.0\n", 2, "unknown field `hold`"),
             ("[[event]]\nafter = { event = \"x\" }\naction = \"stop\"\n", 2, "no event is named"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 7\n", 4, "index of one of"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"#x\"]\n", 4, "use only `#`"),
@@ -466,6 +534,28 @@ shape = 1
             assert_eq!(e.line, Some(*line), "{src}: {e}");
             assert!(e.message.contains(what), "{src}: {e}");
         }
+    }
+
+    #[test]
+    fn a_study_section_sets_tolerance_and_hold_with_defaults_for_the_rest() {
+        let s = check("[study]\nhold_s = 3.5\n").unwrap();
+        assert_eq!(s.study, Study { tolerance: Study::TOLERANCE, hold_s: 3.5 });
+        assert_eq!(check("").unwrap().study, Study::default());
+    }
+
+    #[test]
+    fn an_event_timed_after_the_run_ends_is_a_warning_with_its_place() {
+        let src = "[[event]]\nname = \"k\"\nat = 99.0\naction = \"kill\"\ncount = 1\n\
+                   [[event]]\nafter = { event = \"k\", delay = 2.0 }\naction = \"stop\"\n\
+                   [[event]]\nat = 5.0\naction = \"stop\"\n";
+        let s = check(src).unwrap();
+        assert_eq!(s.warnings.len(), 1, "{:?}", s.warnings);
+        assert!(
+            s.warnings[0].starts_with("s.toml:7:9: warning: event 2 (stop) would first fire at 101 s"),
+            "{}",
+            s.warnings[0]
+        );
+        assert!(s.warnings[0].contains("at or after the run's end (100 s)"));
     }
 
     #[test]

@@ -74,7 +74,7 @@ action = "add"
 count = 2
 place = "edge"
 "###;
-        let bounds = Bounds { robots: 10, max_robots: 20, shapes: 1 };
+        let bounds = Bounds { robots: 10, max_robots: 20, shapes: 1, duration: 100.0 };
         let a = parse(Path::new("a.toml"), src, &bounds).unwrap();
         let text = write(a.seed, &a.events);
         let b = parse(Path::new("b.toml"), &text, &bounds).unwrap_or_else(|e| panic!("{e}\n{text}"));
