@@ -112,9 +112,11 @@ class SenseHeader(ctypes.Structure):
         ("target", ctypes.c_uint32),
         ("informed", ctypes.c_uint32),
         ("wake", ctypes.c_uint32),
+        ("has_goal", ctypes.c_uint32),
         ("reference", Reference),
         ("position", Vec2),
         ("velocity", Vec2),
+        ("goal", Vec2),
     ]
 
     @staticmethod

@@ -38,6 +38,8 @@ class Sense:
 
     - `tick`, `time` (s), `dt` (s), `robots` (live count), `target` (shape index)
     - `reference`: a `Reference`, or None for a robot that is not informed
+    - `goal`: what a central planner told this robot, shape (2,), or None
+      (identity-less laws ignore it; only the assignment baseline sets it)
     - `position`, `velocity`: own, shape (2,)
     - `neighbours`: a numpy structured array, one row per robot in range,
       fields `position` (2), `velocity` (2), `payload` (12), `has_payload`
@@ -45,7 +47,7 @@ class Sense:
       positions only.
     """
 
-    __slots__ = ("tick", "time", "dt", "robots", "target", "reference", "position", "velocity", "neighbours")
+    __slots__ = ("tick", "time", "dt", "robots", "target", "reference", "goal", "position", "velocity", "neighbours")
 
     @staticmethod
     def read(header, ptr, count):
@@ -60,6 +62,7 @@ class Sense:
         s.robots = header.robots
         s.target = header.target
         s.reference = Reference(header.reference) if header.informed != 0 else None
+        s.goal = np.array(header.goal[:]) if header.has_goal != 0 else None
         s.position = np.array(header.position[:])
         s.velocity = np.array(header.velocity[:])
         if count == 0:

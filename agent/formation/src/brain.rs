@@ -182,6 +182,7 @@ mod tests {
             robots: 2,
             target: 0,
             reference: None,
+            goal: None,
             position: [5.0, 5.0],
             velocity: [0.0, 0.0],
             neighbours: &nb,

@@ -65,6 +65,10 @@ pub struct Sense<'a> {
     pub target: u32,
     /// The reference signal, for informed robots only.
     pub reference: Option<Reference>,
+    /// What a central planner told this robot: the world point it is to
+    /// reach (the assignment baseline). `None` for identity-less laws, which
+    /// ignore it, and for a robot the planner gave no goal.
+    pub goal: Option<[f64; 2]>,
     /// Own position and velocity, from the positioning system.
     pub position: [f64; 2],
     pub velocity: [f64; 2],

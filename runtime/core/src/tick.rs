@@ -72,6 +72,9 @@ pub struct Swarm {
     /// Per slot: the last command it answered, for robots that are not asked
     /// or do not answer (with `hold`).
     pub held: Vec<Option<Command>>,
+    /// Per slot: the goal a central planner told it (`Sense::goal`); `None`
+    /// for every slot under the identity-less laws.
+    pub goal: Vec<Option<[f64; 2]>>,
     /// `hold` the last command for a robot that sends none, else zero.
     pub hold: bool,
     /// Ticks done.
@@ -92,6 +95,7 @@ impl Swarm {
             faults: Faults::new(seed),
             frozen: vec![0; n],
             held: vec![None; n],
+            goal: vec![None; n],
             hold: true,
             tick: 0,
             counters: Counters::default(),
@@ -110,6 +114,7 @@ impl Swarm {
         self.broadcasts.push(None);
         self.frozen.push(0);
         self.held.push(None);
+        self.goal.push(None);
         slot
     }
 
@@ -181,6 +186,7 @@ pub struct Outgoing<'a> {
     pub robots: u32,
     pub target: u32,
     pub reference: Option<Reference>,
+    pub goal: Option<[f64; 2]>,
     pub position: [f64; 2],
     pub velocity: [f64; 2],
     pub neighbours: Neighbours<'a>,
@@ -196,6 +202,7 @@ impl Outgoing<'_> {
             robots: self.robots,
             target: self.target,
             reference: self.reference,
+            goal: self.goal,
             position: self.position,
             velocity: self.velocity,
             neighbours,
@@ -329,6 +336,7 @@ impl Tick {
                 robots,
                 target,
                 reference: if swarm.setup.informed[slot] { reference } else { None },
+                goal: swarm.goal[slot],
                 position,
                 velocity,
                 neighbours,
@@ -586,6 +594,30 @@ mod tests {
         assert_eq!(sim.tick.hoods().contacts, vec![(0, 2)]);
         assert_eq!(sim.swarm.setup.target_at(4), 0);
         assert_eq!(sim.swarm.setup.target_at(5), 1);
+    }
+
+    /// Broadcasts the goal it was told, 99 for none.
+    struct Told;
+    impl Behaviour for Told {
+        fn act(&mut self, s: &Sense) -> Command {
+            let mut p = Payload::default();
+            p.0[..2].copy_from_slice(&s.goal.unwrap_or([99.0; 2]));
+            Command { accel: [0.0; 2], payload: p }
+        }
+    }
+
+    /// A slot's goal reaches that robot's sense and no other's; a robot
+    /// added later starts without one.
+    #[test]
+    fn a_planners_goal_reaches_its_own_robot() {
+        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
+        let mut sim = Sim::new(setup(2), world, vec![Told, Told]);
+        sim.swarm.goal[1] = Some([3.0, -4.0]);
+        let slot = sim.swarm.add([0.5, 0.5], false);
+        sim.exchange.put(slot, Told);
+        sim.step();
+        let told = |s: usize| sim.swarm.broadcasts[s].map(|b| [b.0[0], b.0[1]]);
+        assert_eq!((told(0), told(1), told(2)), (Some([99.0; 2]), Some([3.0, -4.0]), Some([99.0; 2])));
     }
 
     #[test]

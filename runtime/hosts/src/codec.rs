@@ -8,13 +8,14 @@ use swarm_core::Neighbour;
 use swarm_core::message::{Command, PAYLOAD_WORDS, Payload, Reference};
 use swarm_transport::SenseHeader;
 
-/// A sense frame starts with this (`SWS1`).
-const SENSE_MAGIC: u32 = 0x3153_5753;
+/// A sense frame starts with this (`SWS2`: version 2 carries the planner's
+/// goal; a version-1 frame is refused by its magic).
+const SENSE_MAGIC: u32 = 0x3253_5753;
 /// A command frame starts with this (`SWC1`).
 const CMD_MAGIC: u32 = 0x3143_5753;
 
 /// Bytes of a sense frame's header, and of one neighbour on the wire.
-pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 5 * 4 + 9 * 8 + 4 * 8 + 4;
+pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 6 * 4 + 9 * 8 + 6 * 8 + 4;
 pub const NEIGHBOUR_BYTES: usize = (4 + PAYLOAD_WORDS) * 8 + 4;
 /// Bytes of a command frame.
 pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 3 * 8;
@@ -115,7 +116,7 @@ pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
     w.u64(h.tick);
     w.f64s(&[h.time, h.dt]);
     w.u64(h.sent_ns);
-    for v in [h.kind, h.robots, h.target, h.informed, h.wake] {
+    for v in [h.kind, h.robots, h.target, h.informed, h.wake, h.has_goal] {
         w.u32(v);
     }
     let r = &h.reference;
@@ -125,6 +126,7 @@ pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
     w.f64s(&[r.heading, r.turn_rate, r.turn_accel]);
     w.f64s(&h.position);
     w.f64s(&h.velocity);
+    w.f64s(&h.goal);
     w.u32(neighbours.len() as u32);
     for n in neighbours {
         w.f64s(&n.position);
@@ -150,7 +152,8 @@ pub fn decode_sense(
         return Err(FrameError::Magic(magic));
     }
     let mut h = SenseHeader { tick: r.u64(), time: r.f64(), dt: r.f64(), sent_ns: r.u64(), ..Default::default() };
-    [h.kind, h.robots, h.target, h.informed, h.wake] = [r.u32(), r.u32(), r.u32(), r.u32(), r.u32()];
+    [h.kind, h.robots, h.target, h.informed, h.wake, h.has_goal] =
+        [r.u32(), r.u32(), r.u32(), r.u32(), r.u32(), r.u32()];
     h.reference = Reference {
         position: r.pair(),
         velocity: r.pair(),
@@ -161,6 +164,7 @@ pub fn decode_sense(
     };
     h.position = r.pair();
     h.velocity = r.pair();
+    h.goal = r.pair();
     let count = r.u32() as usize;
     if count > max_neighbours {
         return Err(FrameError::Neighbours { got: count, most: max_neighbours });
@@ -219,6 +223,7 @@ mod tests {
             target: 1,
             informed: 1,
             wake: 1,
+            has_goal: 1,
             reference: Reference {
                 position: [1.0, -2.0],
                 heading: 0.3,
@@ -227,6 +232,7 @@ mod tests {
             },
             position: [0.1 + 0.2, f64::MAX],
             velocity: [-0.0, 1e-300],
+            goal: [-1.0 / 3.0, f64::MIN],
         }
     }
 
@@ -245,6 +251,22 @@ mod tests {
         assert_eq!(format!("{h:?}"), format!("{:?}", header()));
         assert_eq!(h.velocity[0].to_bits(), (-0.0f64).to_bits());
         assert_eq!(back, ns);
+    }
+
+    /// The planner's goal crosses with the sense, bit for bit, and so does
+    /// its absence; a frame of the layout before the goal is refused.
+    #[test]
+    fn a_planners_goal_crosses_the_network_and_old_frames_are_refused() {
+        let mut v = Vec::new();
+        let h = decode_sense(&encode_sense(&header(), &[]), 48, &mut v).unwrap();
+        assert_eq!((h.has_goal, h.goal.map(f64::to_bits)), (1, header().goal.map(f64::to_bits)));
+        let none = SenseHeader { has_goal: 0, goal: [0.0; 2], ..header() };
+        let h = decode_sense(&encode_sense(&none, &[]), 48, &mut v).unwrap();
+        assert_eq!(h.sense(&[]).goal, None);
+        assert_eq!(header().sense(&[]).goal, Some(header().goal));
+        let mut old = encode_sense(&header(), &[]);
+        old[..4].copy_from_slice(&0x3153_5753u32.to_le_bytes());
+        assert_eq!(decode_sense(&old, 48, &mut v).unwrap_err(), FrameError::Magic(0x3153_5753));
     }
 
     #[test]

@@ -134,9 +134,14 @@ pub struct SenseHeader {
     /// Non-zero: notify `cmd/wake` after answering (lockstep, where
     /// physics sleeps on it; realtime reads commands at the deadline).
     pub wake: u32,
+    /// Non-zero: `goal` holds what a central planner told this robot
+    /// (`Sense::goal`). It fills the four bytes that would otherwise pad
+    /// the u32s to `reference`'s 8-byte alignment.
+    pub has_goal: u32,
     pub reference: Reference,
     pub position: [f64; 2],
     pub velocity: [f64; 2],
+    pub goal: [f64; 2],
 }
 
 /// What a robot answers.
@@ -205,9 +210,11 @@ impl SenseHeader {
             target: o.target,
             informed: o.reference.is_some() as u32,
             wake: wake as u32,
+            has_goal: o.goal.is_some() as u32,
             reference: o.reference.unwrap_or_default(),
             position: o.position,
             velocity: o.velocity,
+            goal: o.goal.unwrap_or_default(),
         }
     }
 
@@ -226,6 +233,7 @@ impl SenseHeader {
             robots: self.robots,
             target: self.target,
             reference: (self.informed != 0).then_some(self.reference),
+            goal: (self.has_goal != 0).then_some(self.goal),
             position: self.position,
             velocity: self.velocity,
             neighbours,
@@ -286,6 +294,7 @@ mod tests {
             robots: 1,
             target: 2,
             reference: Some(swarm_core::Reference { position: [3.0, 4.0], ..Default::default() }),
+            goal: Some([-5.0, 0.25]),
             position: [1.0, 2.0],
             velocity: [0.5, 0.0],
             neighbours: swarm_core::tick::Neighbours::Medium { world: &world, broadcasts: &[None], slots: &[] },
@@ -294,13 +303,10 @@ mod tests {
         assert_eq!((s.tick, s.time, s.dt, s.robots, s.target), (7, 0.07, 0.01, 1, 2));
         assert_eq!((s.position, s.velocity), ([1.0, 2.0], [0.5, 0.0]));
         assert_eq!(s.reference.map(|r| r.position), Some([3.0, 4.0]));
-        assert_eq!(
-            SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, ..o }, 0, true)
-                .sense(&[])
-                .reference
-                .map(|_| ()),
-            None
-        );
+        assert_eq!(s.goal, Some([-5.0, 0.25]));
+        let bare = SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, goal: None, ..o }, 0, true);
+        assert_eq!(bare.sense(&[]).reference.map(|_| ()), None);
+        assert_eq!((bare.has_goal, bare.sense(&[]).goal), (0, None));
     }
 
     #[test]
@@ -327,6 +333,10 @@ mod tests {
     fn messages_are_small_plain_old_data() {
         // The medium copies one neighbour's 136 bytes per sensed robot.
         assert_eq!(std::mem::size_of::<swarm_core::Neighbour>(), 136);
-        assert!(std::mem::size_of::<SenseHeader>() <= 160);
+        assert!(std::mem::size_of::<SenseHeader>() <= 176);
+        // No implicit padding: the u32s fill the bytes before `reference`,
+        // and the header is a whole number of its 8-byte words.
+        assert_eq!(std::mem::offset_of!(SenseHeader, reference), std::mem::offset_of!(SenseHeader, has_goal) + 4);
+        assert_eq!(std::mem::size_of::<SenseHeader>(), std::mem::offset_of!(SenseHeader, goal) + 16);
     }
 }
