@@ -15,9 +15,11 @@
 //! - [`forces`]: the control law (eqs. 7–10);
 //! - [`brain`]: one robot, a [`swarm_core::Behaviour`].
 //!
-//! The baseline: [`mean_shift`] (its law, term by term, and its brain). It
+//! The baselines: [`mean_shift`] (its law, term by term, and its brain). It
 //! uses the shared modules, ψ and the nearest-gray-cell search of [`forces`]
-//! and the payload layout of [`brain`], nothing of the negotiation.
+//! and the payload layout of [`brain`], nothing of the negotiation. And
+//! [`assignment`], identity-based: a central planner's goals ([`assignment::plan`])
+//! and a robot that goes to its own ([`AssignmentBrain`]), with f_avoid.
 //!
 //! ```
 //! use std::sync::Arc;
@@ -35,6 +37,7 @@
 //! ```
 #![deny(unsafe_code)]
 
+pub mod assignment;
 pub mod brain;
 pub mod forces;
 pub mod gray;
@@ -45,6 +48,7 @@ pub mod robot;
 pub mod shape;
 pub mod spec;
 
+pub use assignment::AssignmentBrain;
 pub use brain::{FormationBrain, Params};
 pub use gray::GrayShape;
 pub use mean_shift::MeanShiftBrain;

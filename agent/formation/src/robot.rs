@@ -2,6 +2,7 @@
 //! what both executors hold for every robot, so the tick loop is the same
 //! whatever the law.
 
+use crate::assignment::{self, AssignmentBrain};
 use crate::brain::{FormationBrain, Params};
 use crate::gray::GrayShape;
 use crate::mean_shift::{self, MeanShiftBrain};
@@ -16,6 +17,9 @@ pub enum Law {
     IdentityLess,
     /// The mean-shift baseline of Sun et al. 2023 ([`MeanShiftBrain`]).
     MeanShift(mean_shift::Params),
+    /// The identity-based baseline: a central planner's goals
+    /// ([`AssignmentBrain`], [`assignment::plan`]).
+    Assignment(assignment::Params),
 }
 
 /// One robot's brain, of either law. An enum rather than a generic so that
@@ -24,6 +28,7 @@ pub enum Law {
 pub enum Brain {
     IdentityLess(FormationBrain),
     MeanShift(MeanShiftBrain),
+    Assignment(AssignmentBrain),
 }
 
 impl Brain {
@@ -34,6 +39,7 @@ impl Brain {
         match law {
             Law::IdentityLess => Brain::IdentityLess(FormationBrain::new(params, shapes)),
             Law::MeanShift(ms) => Brain::MeanShift(MeanShiftBrain::new(*ms, &params, shapes)),
+            Law::Assignment(a) => Brain::Assignment(AssignmentBrain::new(*a, &params)),
         }
     }
 
@@ -45,6 +51,8 @@ impl Brain {
         match self {
             Brain::IdentityLess(b) => b.shapes = shapes,
             Brain::MeanShift(b) => b.shapes = shapes,
+            // Its goals come placed in the world: the planner knows the shapes.
+            Brain::Assignment(_) => {}
         }
     }
 }
@@ -55,6 +63,7 @@ impl Behaviour for Brain {
         match self {
             Brain::IdentityLess(b) => b.act(sense),
             Brain::MeanShift(b) => b.act(sense),
+            Brain::Assignment(b) => b.act(sense),
         }
     }
 }

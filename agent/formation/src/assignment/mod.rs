@@ -1,0 +1,205 @@
+//! The identity-based baseline (`[run] behaviour = "assignment"`): a central
+//! planner that knows who every robot is gives each one a goal in the shape
+//! ([`plan`]), and each robot goes to its own. This is the kind of method
+//! the paper contrasts with: it works while the swarm is the one planned
+//! for, and a robot killed leaves its goal empty until the planner notices
+//! and plans again (`[assignment] reassign`).
+//!
+//! **The law.** a = k_p (g − p) − k_d v + f_avoid, g the robot's goal
+//! (`Sense::goal`), f_avoid the identity-less law's collision avoidance
+//! ([`forces::avoiding`], r_avoid and κ3). Speed-limited as the mean-shift
+//! baseline limits its command: written a = k_d (u − v) + f_avoid with the
+//! velocity command u = (k_p / k_d)(g − p) clamped to `max_speed`, which is
+//! the PD law itself wherever the clamp does not bite. Without a goal: u = 0,
+//! damping to rest, still avoiding.
+//!
+//! **Where the shape is.** Like the mean-shift baseline the robot is told the
+//! shape's pose (`[init] interpretation = "common"`, its heading) and
+//! broadcasts it in the identity-less layout ([`crate::brain::encode`]), so
+//! the runtime measures all behaviours alike; the planner places its goals
+//! with that same pose.
+
+pub mod plan;
+
+use crate::brain::encode;
+use crate::forces;
+use crate::mean_shift::law::clamp_speed;
+use crate::negotiation::Interpretation;
+use swarm_core::{Behaviour, Command, Sense};
+
+/// The most robots the planner plans for: the Hungarian method is O(n³).
+pub const MAX_PLANNED: usize = 2000;
+
+/// When the planner plans again (`[assignment] reassign`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Reassign {
+    /// Never: one plan before the first tick. A dead robot's goal stays
+    /// empty; a robot that joins gets none.
+    #[default]
+    Never,
+    /// Once a change of membership is detected (`detect_s` after it): over
+    /// the robots alive then.
+    OnDetect,
+}
+
+/// The assignment baseline's settings (`[assignment]`): the robot's gains
+/// and what it needs of its body, and the planner's policy (which the robot
+/// does not read). `Default` gives the documented defaults.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Params {
+    /// k_p, s⁻² (`position_gain`, 4).
+    pub position_gain: f64,
+    /// k_d, s⁻¹ (`damping_gain`, 4: critically damped with k_p = 4).
+    pub damping_gain: f64,
+    /// The velocity command's speed limit (`[robot] max_speed`), m/s.
+    pub max_speed: f64,
+    /// The planner's policy (`reassign`, default never).
+    pub reassign: Reassign,
+    /// How long after a change of membership the planner knows of it
+    /// (`detect_s`, a heartbeat timeout, 0.5 s), simulated seconds.
+    pub detect_s: f64,
+}
+
+/// The default `position_gain`, `damping_gain` and `detect_s`.
+pub const POSITION_GAIN: f64 = 4.0;
+pub const DAMPING_GAIN: f64 = 4.0;
+pub const DETECT_S: f64 = 0.5;
+
+impl Default for Params {
+    fn default() -> Params {
+        Params {
+            position_gain: POSITION_GAIN,
+            damping_gain: DAMPING_GAIN,
+            max_speed: 3.0,
+            reassign: Reassign::Never,
+            detect_s: DETECT_S,
+        }
+    }
+}
+
+/// One robot of the assignment baseline: it goes to the goal it is told,
+/// avoiding its neighbours. It keeps no state between ticks.
+#[derive(Clone, Debug)]
+pub struct AssignmentBrain {
+    law: Params,
+    r_avoid: f64,
+    kappa3: f64,
+    /// The shape's known pose, broadcast (the robot's own first position if
+    /// none is told, which a checked config never leaves).
+    at: Option<[f64; 2]>,
+    heading: f64,
+}
+
+impl AssignmentBrain {
+    /// `robot` gives r_avoid, κ3 and the known pose of the shape; its other
+    /// identity-less gains are not read.
+    pub fn new(law: Params, robot: &crate::Params) -> AssignmentBrain {
+        AssignmentBrain {
+            law,
+            r_avoid: robot.r_avoid,
+            kappa3: robot.kappa3,
+            at: robot.initial_position,
+            heading: robot.initial_heading,
+        }
+    }
+
+    /// The acceleration: towards the goal (speed-limited), damped, avoiding.
+    pub fn accel(&self, s: &Sense) -> [f64; 2] {
+        let (kp, kd) = (self.law.position_gain, self.law.damping_gain);
+        let p = s.position;
+        let u = match s.goal {
+            Some(g) if kd > 0.0 => clamp_speed([kp / kd * (g[0] - p[0]), kp / kd * (g[1] - p[1])], self.law.max_speed),
+            _ => [0.0; 2],
+        };
+        let avoid = forces::avoiding(p, s.neighbours.iter().map(|n| &n.position), self.r_avoid, self.kappa3);
+        [kd * (u[0] - s.velocity[0]) + avoid[0], kd * (u[1] - s.velocity[1]) + avoid[1]]
+    }
+}
+
+impl Behaviour for AssignmentBrain {
+    fn act(&mut self, s: &Sense) -> Command {
+        let at = *self.at.get_or_insert(s.position);
+        let known = Interpretation { p: at, phi: self.heading, ..Default::default() };
+        Command { accel: self.accel(s), payload: encode(&known) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::brain::decode;
+    use swarm_core::Neighbour;
+
+    fn sense<'a>(position: [f64; 2], velocity: [f64; 2], goal: Option<[f64; 2]>, nb: &'a [Neighbour]) -> Sense<'a> {
+        Sense {
+            tick: 0,
+            time: 0.0,
+            dt: 0.01,
+            robots: 1,
+            target: 0,
+            reference: None,
+            goal,
+            position,
+            velocity,
+            neighbours: nb,
+        }
+    }
+
+    fn brain() -> AssignmentBrain {
+        let robot = crate::Params { initial_position: Some([1.0, 2.0]), initial_heading: 0.5, ..Default::default() };
+        AssignmentBrain::new(Params::default(), &robot)
+    }
+
+    /// A double integrator under the law, alone: it settles on its goal, and
+    /// never faster than max_speed asks (the clamp on the command).
+    #[test]
+    fn a_robot_reaches_its_goal() {
+        let mut b = brain();
+        let (mut p, mut v, goal) = ([0.0, 0.0], [0.0, 0.0], [12.0, -5.0]);
+        let mut fastest: f64 = 0.0;
+        for _ in 0..1500 {
+            let a = b.act(&sense(p, v, Some(goal), &[])).accel;
+            v = [v[0] + a[0] * 0.01, v[1] + a[1] * 0.01];
+            p = [p[0] + v[0] * 0.01, p[1] + v[1] * 0.01];
+            fastest = fastest.max(v[0].hypot(v[1]));
+        }
+        assert!((p[0] - goal[0]).hypot(p[1] - goal[1]) < 1e-3, "{p:?}");
+        assert!(v[0].hypot(v[1]) < 1e-3, "{v:?}");
+        assert!(fastest <= 3.0 + 1e-9, "{fastest}");
+        // It broadcasts the shape's known pose, not its goal nor itself.
+        let known = decode(&b.act(&sense(p, v, Some(goal), &[])).payload);
+        assert_eq!((known.p, known.phi), ([1.0, 2.0], 0.5));
+    }
+
+    /// Without a goal it damps to rest; a neighbour inside r_avoid pushes it
+    /// away, goal or not.
+    #[test]
+    fn a_robot_avoids_a_neighbour() {
+        let b = brain();
+        assert_eq!(b.accel(&sense([0.0, 0.0], [1.0, -2.0], None, &[])), [-4.0, 8.0]);
+        assert_eq!(b.accel(&sense([0.0, 0.0], [0.0, 0.0], None, &[])), [0.0, 0.0]);
+        let nb = [Neighbour { position: [0.5, 0.0], ..Default::default() }];
+        let a = b.accel(&sense([0.0, 0.0], [0.0, 0.0], None, &nb));
+        assert!(a[0] < -1.0 && a[1] == 0.0, "{a:?}");
+        // At its goal, the neighbour still pushes it off.
+        let a = b.accel(&sense([0.0, 0.0], [0.0, 0.0], Some([0.0, 0.0]), &nb));
+        assert!(a[0] < -1.0, "{a:?}");
+        // Two robots sent to goals 0.2 m apart (inside r_avoid) end farther
+        // apart than their goals: avoidance wins over the pull.
+        let (mut p, mut v) = ([[-3.0, 0.0], [3.0, 0.0]], [[0.0; 2]; 2]);
+        let goals = [[-0.1, 0.0], [0.1, 0.0]];
+        for _ in 0..2000 {
+            let mut a = [[0.0; 2]; 2];
+            for i in 0..2 {
+                let nb = [Neighbour { position: p[1 - i], ..Default::default() }];
+                a[i] = b.accel(&sense(p[i], v[i], Some(goals[i]), &nb));
+            }
+            for i in 0..2 {
+                v[i] = [v[i][0] + a[i][0] * 0.01, v[i][1] + a[i][1] * 0.01];
+                p[i] = [p[i][0] + v[i][0] * 0.01, p[i][1] + v[i][1] * 0.01];
+            }
+        }
+        let gap = (p[0][0] - p[1][0]).hypot(p[0][1] - p[1][1]);
+        assert!(gap > 0.6, "{p:?}");
+    }
+}
