@@ -6,7 +6,7 @@
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
 use agents::{Agents, check_agents};
-use behaviour::{MeanShiftSection, check_law};
+use behaviour::{AssignmentSection, MeanShiftSection, check_law};
 use init::{InitSection, check_init};
 pub use init::{InitialHeading, InitialInterpretation};
 use serde::Deserialize;
@@ -38,6 +38,8 @@ struct File {
     runtime: RuntimeSection,
     /// The mean-shift behaviour's gains (`run.behaviour = "mean-shift"` only).
     mean_shift: Option<MeanShiftSection>,
+    /// The assignment baseline's planner and gains (`run.behaviour = "assignment"` only).
+    assignment: Option<AssignmentSection>,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -57,7 +59,7 @@ struct RunSection {
     record_every: i64,
     /// A scenario file (timeline of membership changes and faults).
     scenario: Option<String>,
-    /// Which law the robots run: "identity-less" (default) or "mean-shift".
+    /// Which law the robots run: "identity-less" (default), "mean-shift" or "assignment".
     behaviour: Option<String>,
 }
 
@@ -602,7 +604,17 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         &ck,
         file.run.behaviour.as_deref(),
         file.mean_shift.as_ref(),
-        &behaviour::Context { init: &init, has_reference: file.reference.is_some(), dt, r_body, max_speed },
+        file.assignment.as_ref(),
+        &behaviour::Context {
+            init: &init,
+            robots: robots as usize,
+            shapes: &shapes,
+            shape_files: &shape_files,
+            has_reference: file.reference.is_some(),
+            dt,
+            r_body,
+            max_speed,
+        },
     )?;
     let (reference, informed_fraction) = check_reference(&ck, file.reference.as_ref(), protocol, &mut warnings)?;
     let params = Params {

@@ -4,6 +4,7 @@
 use crate::config::Experiment;
 use crate::driver::{Driver, EventRecord, Processes, Stage};
 use crate::observer::{Seen, Summary};
+use crate::planner::Planner;
 use crate::scenario::{Event, Live, Scenario};
 use crate::watch::Watch;
 use swarm_core::latency::HopStats;
@@ -136,6 +137,11 @@ pub fn drive_with<X: Executor>(
         (None, None) => None,
     };
     let mut driver = scenario.map(|sc| Driver::new(sc, exp));
+    // The assignment baseline's central planner (no other law has one).
+    let mut planner = Planner::new(exp);
+    if let Some(p) = &mut planner {
+        p.start(swarm, &exp.shapes);
+    }
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
     let mut active = Vec::new();
@@ -162,6 +168,9 @@ pub fn drive_with<X: Executor>(
             active.clear();
             active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
             exec.windows(&active, d.stats.len());
+        }
+        if let Some(p) = &mut planner {
+            p.boundary(swarm, driver.as_ref().map_or(&exp.shapes, |d| &d.shapes));
         }
         let target = swarm.setup.target_at(swarm.tick);
         stopped |= tick.run(swarm, exec)?;
@@ -214,6 +223,7 @@ pub fn drive_with<X: Executor>(
     let wall = started.elapsed().as_secs_f64();
     let obs = watch.settle();
     let mut summary = obs.summary(exp, swarm.tick, swarm.time(), &swarm.world, counters, wall);
+    summary.planner = planner.map(|p| p.stats());
     let mut records = Vec::new();
     if let Some(mut d) = driver {
         for (stat, s) in exec.detections() {

@@ -7,6 +7,7 @@
 //!   boundary, the core's tick through an [`drive::Executor`], then the
 //!   [`observer`] (metrics, and the recording through a [`observer::Recorder`]),
 //!   inline or on a thread of its own fed through a bounded queue ([`watch`]);
+//! - [`planner`]: the assignment baseline's central planner, in that loop;
 //! - [`in_process`]: the in-process executor (`swarm sim`), [`trials`], and
 //!   [`compare`] (several configs on the same seeds).
 //!
@@ -33,6 +34,7 @@ pub mod error;
 pub mod in_process;
 pub mod input;
 pub mod observer;
+pub mod planner;
 pub mod scenario;
 pub mod start;
 pub mod trajectory;

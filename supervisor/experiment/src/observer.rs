@@ -127,6 +127,9 @@ pub struct Summary {
     pub robots_added: u64,
     #[serde(default)]
     pub robots_killed: u64,
+    /// The assignment baseline's planner (that law only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planner: Option<crate::planner::PlannerStats>,
 }
 
 /// What a finished run hands back.
@@ -308,6 +311,7 @@ impl Observer {
             events: Vec::new(),
             robots_added: 0,
             robots_killed: 0,
+            planner: None,
         }
     }
 

@@ -1,12 +1,13 @@
-//! `[run] behaviour` and the `[mean_shift]` section: which law the robots run,
-//! checked against what the rest of the config asks of it.
+//! `[run] behaviour`, the `[mean_shift]` and `[assignment]` sections: which
+//! law the robots run, checked against what the rest of the config asks of it.
 
 use super::init::Init;
 use super::{Checker, InitialHeading, InitialInterpretation};
 use crate::error::{InputError, present};
 use serde::Deserialize;
-use swarm_formation::Law;
+use swarm_formation::assignment::{self, Reassign};
 use swarm_formation::mean_shift::Params;
+use swarm_formation::{GrayShape, Law};
 
 /// `[mean_shift]`: the gains, each defaulting to the authors' value.
 #[derive(Deserialize, Debug, Clone, Default)]
@@ -20,14 +21,67 @@ pub(super) struct MeanShiftSection {
     velocity_gain: Option<f64>,
 }
 
-/// Keys of `[formation]` only the identity-less law reads: given with the
-/// mean-shift behaviour they would silently do nothing, so they are errors.
+/// `[assignment]`: the planner's policy and the robot's gains, each with a
+/// default ([`assignment::Params::default`]).
+#[derive(Deserialize, Debug, Clone, Default)]
+#[serde(deny_unknown_fields)]
+pub(super) struct AssignmentSection {
+    reassign: Option<ReassignKind>,
+    detect_s: Option<f64>,
+    position_gain: Option<f64>,
+    damping_gain: Option<f64>,
+}
+
+#[derive(Deserialize, Debug, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum ReassignKind {
+    Never,
+    OnDetect,
+}
+
+/// Keys of `[formation]` only the identity-less law reads: given with a
+/// baseline they would silently do nothing, so they are errors. (The
+/// assignment baseline reads `kappa3`: it avoids as the identity-less law.)
 const IDENTITY_LESS_ONLY: [&str; 11] =
     ["c1", "mu1", "c3", "mu2", "kappa1", "kappa2", "kappa3", "kappa4", "negotiation", "explore", "explore_gain"];
+
+/// A baseline told the shape's pose, in the words of its errors.
+struct Baseline {
+    /// `run.behaviour`'s value.
+    name: &'static str,
+    /// Its section (where its gains are).
+    section: &'static str,
+    /// Why `[formation] explore` does not apply.
+    explore: &'static str,
+    /// Why a `[reference]` does not apply.
+    reference: &'static str,
+    /// `[formation]` keys it reads after all.
+    reads: &'static [&'static str],
+}
+
+const MEAN_SHIFT: Baseline = Baseline {
+    name: "mean-shift",
+    section: "mean_shift",
+    explore: "the mean-shift behaviour explores by itself (its gain is `mean_shift.explore_gain`)",
+    reference: "the mean-shift behaviour keeps the shape where every robot is told it is (`init.shape_at`)",
+    reads: &[],
+};
+
+const ASSIGNMENT: Baseline = Baseline {
+    name: "assignment",
+    section: "assignment",
+    explore: "the assignment behaviour does not explore: its planner gives every robot a goal in the shape",
+    reference: "the assignment behaviour's goals are fixed in the world, in the shape where every robot is told it is (`init.shape_at`): remove the [reference]",
+    reads: &["kappa3"],
+};
 
 /// What the law check needs from the rest of the config, already checked.
 pub(super) struct Context<'a> {
     pub(super) init: &'a Init,
+    /// `run.robots`, and the shapes (after `cell_scale`) with their files.
+    pub(super) robots: usize,
+    pub(super) shapes: &'a [GrayShape],
+    pub(super) shape_files: &'a [std::path::PathBuf],
     pub(super) has_reference: bool,
     pub(super) dt: f64,
     pub(super) r_body: f64,
@@ -40,16 +94,28 @@ pub(super) fn check_law(
     ck: &Checker,
     behaviour: Option<&str>,
     section: Option<&MeanShiftSection>,
+    assigned: Option<&AssignmentSection>,
     cx: &Context,
 ) -> Result<Law, InputError> {
+    if behaviour != Some("assignment") && assigned.is_some() {
+        let at: &[&str] =
+            if present(ck.src, &["assignment", "reassign"]) { &["assignment", "reassign"] } else { &["assignment"] };
+        return Err(ck.err(
+            at,
+            "`[assignment]` (and its `reassign`) set the assignment baseline's planner and gains: it needs `run.behaviour = \"assignment\"`",
+        ));
+    }
     let Some(ms) = (match behaviour {
         Some("mean-shift") => Some(section.cloned().unwrap_or_default()),
-        None | Some("identity-less") => None,
+        Some("assignment") if section.is_none() => {
+            return check_assignment(ck, assigned.cloned().unwrap_or_default(), cx);
+        }
+        None | Some("identity-less") | Some("assignment") => None,
         Some(other) => {
             return Err(ck.err(
                 &["run", "behaviour"],
                 format!(
-                    "`run.behaviour` is \"identity-less\" (the paper's law, the default) or \"mean-shift\" (the baseline of Sun et al. 2023), got {other:?}"
+                    "`run.behaviour` is \"identity-less\" (the paper's law, the default), \"mean-shift\" (the baseline of Sun et al. 2023) or \"assignment\" (the identity-based baseline), got {other:?}"
                 ),
             ));
         }
@@ -62,7 +128,7 @@ pub(super) fn check_law(
         }
         return Ok(Law::IdentityLess);
     };
-    check_mean_shift_context(ck, cx)?;
+    check_known_pose(ck, cx, &MEAN_SHIFT)?;
     let d = Params::default();
     let gain = |key: &str, v: Option<f64>, default: f64| -> Result<f64, InputError> {
         match v {
@@ -96,25 +162,74 @@ pub(super) fn check_law(
     }))
 }
 
-/// The mean-shift baseline does not negotiate: every robot must be told one
-/// shape pose, and nothing of the identity-less law may be asked for.
-fn check_mean_shift_context(ck: &Checker, cx: &Context) -> Result<(), InputError> {
-    for key in IDENTITY_LESS_ONLY {
+/// `[assignment]` resolved: its policy, its gains, and a swarm the planner
+/// can place (no more robots than any shape has black cells).
+fn check_assignment(ck: &Checker, a: AssignmentSection, cx: &Context) -> Result<Law, InputError> {
+    check_known_pose(ck, cx, &ASSIGNMENT)?;
+    let d = assignment::Params::default();
+    let detect_s = match a.detect_s {
+        None => d.detect_s,
+        Some(s) if s.is_finite() && s >= 0.0 => s,
+        Some(s) => {
+            return Err(ck.err(
+                &["assignment", "detect_s"],
+                format!(
+                    "`assignment.detect_s` is how long the planner takes to notice a robot gone or joined, simulated seconds: a finite number >= 0, got {s}"
+                ),
+            ));
+        }
+    };
+    let position_gain = ck.positive(&["assignment", "position_gain"], a.position_gain.unwrap_or(d.position_gain))?;
+    let damping_gain = ck.positive(&["assignment", "damping_gain"], a.damping_gain.unwrap_or(d.damping_gain))?;
+    if damping_gain * cx.dt > 1.0 {
+        return Err(ck.err(
+            &["assignment", "damping_gain"],
+            format!(
+                "`assignment.damping_gain` × `run.dt` is {}: it must be at most 1, or each tick's step overshoots",
+                damping_gain * cx.dt
+            ),
+        ));
+    }
+    for (shape, file) in cx.shapes.iter().zip(cx.shape_files) {
+        let most = shape.n_cell.min(assignment::MAX_PLANNED);
+        if cx.robots > most {
+            return Err(ck.err(
+                &["run", "robots"],
+                format!(
+                    "the assignment planner gives each robot a black cell of its own, and {} holds {} (after `formation.cell_scale`; the planner takes at most {}): use at most {most} robots, or a larger `cell_scale`",
+                    file.display(),
+                    shape.n_cell,
+                    assignment::MAX_PLANNED
+                ),
+            ));
+        }
+    }
+    let reassign = match a.reassign {
+        None | Some(ReassignKind::Never) => Reassign::Never,
+        Some(ReassignKind::OnDetect) => Reassign::OnDetect,
+    };
+    Ok(Law::Assignment(assignment::Params { position_gain, damping_gain, max_speed: cx.max_speed, reassign, detect_s }))
+}
+
+/// A baseline does not negotiate: every robot must be told one shape pose,
+/// and nothing of the identity-less law it does not read may be asked for.
+fn check_known_pose(ck: &Checker, cx: &Context, b: &Baseline) -> Result<(), InputError> {
+    for key in IDENTITY_LESS_ONLY.iter().filter(|k| !b.reads.contains(k)) {
         if !present(ck.src, &["formation", key]) {
             continue;
         }
         let why = if key.starts_with("explore") {
-            "adds mean-shift exploration to the identity-less law; the mean-shift behaviour explores by itself (its gain is `mean_shift.explore_gain`)"
+            format!("adds mean-shift exploration to the identity-less law; {}", b.explore)
         } else {
-            "belongs to the identity-less law, which `run.behaviour = \"mean-shift\"` does not run (its gains are in [mean_shift])"
+            format!(
+                "belongs to the identity-less law, which `run.behaviour = \"{}\"` does not run (its gains are in [{}])",
+                b.name, b.section
+            )
         };
         return Err(ck.err(&["formation", key], format!("`formation.{key}` {why}")));
     }
     if cx.has_reference {
-        return Err(ck.err(
-            &["reference"],
-            "a [reference] steers the identity-less law's negotiation; the mean-shift behaviour keeps the shape where every robot is told it is (`init.shape_at`)",
-        ));
+        return Err(ck.err(&["reference"], format!("a [reference] steers the identity-less law's negotiation; {}", b.reference)));
     }
     if cx.init.interpretation == InitialInterpretation::Own {
         let at: &[&str] = if present(ck.src, &["init", "interpretation"]) {
@@ -124,13 +239,19 @@ fn check_mean_shift_context(ck: &Checker, cx: &Context) -> Result<(), InputError
         };
         return Err(ck.err(
             at,
-            "the mean-shift behaviour needs the shape's place known to every robot: set `[init] interpretation = \"common\"` (and `shape_at`, or the initial cluster's centroid); it does not negotiate it",
+            format!(
+                "the {} behaviour needs the shape's place known to every robot: set `[init] interpretation = \"common\"` (and `shape_at`, or the initial cluster's centroid); it does not negotiate it",
+                b.name
+            ),
         ));
     }
     if cx.init.heading == InitialHeading::Random {
         return Err(ck.err(
             &["init", "heading"],
-            "the mean-shift behaviour needs one known heading for every robot: `init.heading` must be an angle, not \"random\"",
+            format!(
+                "the {} behaviour needs one known heading for every robot: `init.heading` must be an angle, not \"random\"",
+                b.name
+            ),
         ));
     }
     Ok(())
@@ -201,6 +322,65 @@ mod tests {
             let e = parse_str(&src).unwrap_err();
             assert_eq!((e.line, e.column), (Some(line), Some(column)), "{src}: {e}");
             assert!(e.message.contains(&what), "{src}: {e}");
+        }
+    }
+
+    /// Lines as in [`MS`]: 2 the robots, 4 the behaviour, 7 the shape (132
+    /// black cells), 10 the interpretation; 11 on free.
+    const AS: &str = "[run]\nrobots = 32\nduration = 10.0\nbehaviour = \"assignment\"\n\n[formation]\nshape = \"../shapes/triangle.txt\"\n\n[init]\ninterpretation = \"common\"\n";
+
+    #[test]
+    fn assignment_takes_its_defaults_and_its_section() {
+        let d = assignment::Params::default();
+        assert_eq!(parse_str(AS).unwrap().law, Law::Assignment(d));
+        assert_eq!((d.position_gain, d.damping_gain, d.detect_s, d.reassign), (4.0, 4.0, 0.5, Reassign::Never));
+        let e = parse_str(&format!(
+            "{AS}[robot]\nmax_speed = 2.0\n[assignment]\nreassign = \"on-detect\"\ndetect_s = 0.0\nposition_gain = 9\ndamping_gain = 6\n"
+        ))
+        .unwrap();
+        let want = assignment::Params {
+            position_gain: 9.0,
+            damping_gain: 6.0,
+            max_speed: 2.0,
+            reassign: Reassign::OnDetect,
+            detect_s: 0.0,
+        };
+        assert_eq!(e.law, Law::Assignment(want));
+        // It avoids as the identity-less law: kappa3 and r_avoid are read.
+        let shared = AS.replace("triangle.txt\"\n", "triangle.txt\"\nkappa3 = 40.0\nr_avoid = 1.2\n");
+        assert!(matches!(parse_str(&shared).unwrap().law, Law::Assignment(_)));
+        // Exactly as many robots as black cells is fine.
+        assert!(parse_str(&AS.replace("robots = 32", "robots = 132")).is_ok());
+        assert!(parse_str(&AS.replace("robots = 32", "robots = 200").replace("triangle.txt\"\n", "triangle.txt\"\ncell_scale = 2\n")).is_ok());
+    }
+
+    #[test]
+    fn bad_assignment_configs_are_located() {
+        let il = AS.replace("assignment", "identity-less");
+        let ms = AS.replace("assignment", "mean-shift");
+        let at_shape = |extra: &str| AS.replace("triangle.txt\"\n", &format!("triangle.txt\"\n{extra}"));
+        let cases = [
+            (format!("{AS}[assignment]\nspeed = 1.0\n"), (12, 1), "unknown field `speed`"),
+            (format!("{AS}[assignment]\nreassign = \"always\"\n"), (12, 12), "unknown variant `always`"),
+            (format!("{il}[assignment]\nreassign = \"on-detect\"\n"), (12, 12), "needs `run.behaviour = \"assignment\"`"),
+            (format!("{ms}[assignment]\ndetect_s = 1.0\n"), (11, 1), "needs `run.behaviour = \"assignment\"`"),
+            (format!("{AS}[assignment]\ndetect_s = -0.5\n"), (12, 12), "finite number >= 0"),
+            (format!("{AS}[assignment]\ndetect_s = inf\n"), (12, 12), "finite number >= 0"),
+            (format!("{AS}[assignment]\nposition_gain = -1.0\n"), (12, 17), "positive"),
+            (format!("{AS}[assignment]\ndamping_gain = nan\n"), (12, 16), "positive"),
+            (format!("{AS}[assignment]\ndamping_gain = 200.0\n"), (12, 16), "at most 1"),
+            (AS.replace("robots = 32", "robots = 133"), (2, 10), "use at most 132 robots, or a larger `cell_scale`"),
+            (at_shape("kappa1 = 30.0\n"), (8, 10), "which `run.behaviour = \"assignment\"` does not run"),
+            (at_shape("explore = true\n"), (8, 11), "does not explore"),
+            (format!("{AS}[reference]\ninformed = 0.5\nkind = \"fixed\"\n"), (11, 1), "remove the [reference]"),
+            (AS.replace("\"common\"", "\"own\""), (10, 18), "the assignment behaviour needs the shape's place"),
+            (format!("{AS}heading = \"random\"\n"), (11, 11), "not \"random\""),
+            (AS.replace("\"assignment\"", "\"assign\""), (4, 13), "\"assignment\" (the identity-based baseline)"),
+        ];
+        for (src, (line, column), what) in cases {
+            let e = parse_str(&src).unwrap_err();
+            assert_eq!((e.line, e.column), (Some(line), Some(column)), "{src}: {e}");
+            assert!(e.message.contains(what), "{src}: {e}");
         }
     }
 }
