@@ -18,9 +18,9 @@ use crate::config::{Experiment, InitialHeading};
 use std::time::{Duration, Instant};
 use swarm_core::tick::Swarm;
 use swarm_formation::GrayShape;
+use swarm_formation::Law;
 use swarm_formation::assignment::plan::{Target, plan};
 use swarm_formation::assignment::{self, MAX_PLANNED, Reassign};
-use swarm_formation::Law;
 
 /// What the planner did in a run (`summary.json`'s `planner`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -166,4 +166,76 @@ fn apply(swarm: &mut Swarm, goals: &[Option<[f64; 2]>]) {
 
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Overrides, parse};
+    use crate::start::initial_swarm;
+    use std::path::Path;
+
+    fn experiment(extra: &str) -> Experiment {
+        let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+        let src = format!(
+            "[run]\nrobots = 8\nduration = 1.0\nbehaviour = \"assignment\"\n[formation]\nshape = \"../shapes/triangle.txt\"\n[init]\ninterpretation = \"common\"\n{extra}"
+        );
+        parse(&cfg, &src, &Overrides::default()).unwrap()
+    }
+
+    /// Boundaries from the swarm's tick up to `to`, as the loop calls them.
+    fn tick_to(p: &mut Planner, swarm: &mut Swarm, shapes: &[GrayShape], to: u64) {
+        while swarm.tick < to {
+            swarm.tick += 1;
+            p.boundary(swarm, shapes);
+        }
+    }
+
+    /// A kill is noticed detect_s after it (5 ticks), planned for then, and
+    /// the goals reach the robots one tick later: the dead slot's is gone.
+    #[test]
+    fn a_failure_is_replanned_for_once_detected_and_applied_a_tick_later() {
+        let exp = experiment("[assignment]\nreassign = \"on-detect\"\ndetect_s = 0.05\n");
+        let mut swarm = initial_swarm(&exp).swarm;
+        let mut p = Planner::new(&exp).unwrap();
+        p.start(&mut swarm, &exp.shapes);
+        assert!(swarm.goal.iter().all(|g| g.is_some()), "every robot a goal before tick 0");
+        let first = swarm.goal.clone();
+        tick_to(&mut p, &mut swarm, &exp.shapes, 9);
+        // The scenario kills at the boundary of tick 10, before the planner looks.
+        swarm.tick = 10;
+        swarm.remove(3);
+        p.boundary(&mut swarm, &exp.shapes);
+        tick_to(&mut p, &mut swarm, &exp.shapes, 15);
+        assert_eq!((swarm.goal.clone(), p.stats().replans), (first.clone(), 1), "planned at 15, not applied yet");
+        tick_to(&mut p, &mut swarm, &exp.shapes, 16);
+        assert_eq!(swarm.goal[3], None);
+        assert_eq!(swarm.goal.iter().filter(|g| g.is_some()).count(), 7);
+        assert_ne!(swarm.goal, first, "placed for 7 robots");
+        // A robot that joins (seen at 17) is planned for at 22, told at 23.
+        let slot = swarm.add([0.0, 0.0], false);
+        tick_to(&mut p, &mut swarm, &exp.shapes, 22);
+        assert_eq!((swarm.goal[slot], p.stats().replans), (None, 2));
+        tick_to(&mut p, &mut swarm, &exp.shapes, 23);
+        assert!(swarm.goal[slot].is_some());
+    }
+
+    /// `never`: the first plan stays; a dead robot keeps its (empty) goal
+    /// and a newcomer gets none. Other laws have no planner at all.
+    #[test]
+    fn never_keeps_the_first_plan() {
+        let exp = experiment("");
+        let mut swarm = initial_swarm(&exp).swarm;
+        let mut p = Planner::new(&exp).unwrap();
+        p.start(&mut swarm, &exp.shapes);
+        let first = swarm.goal.clone();
+        swarm.remove(3);
+        let slot = swarm.add([0.0, 0.0], false);
+        tick_to(&mut p, &mut swarm, &exp.shapes, 100);
+        assert_eq!(swarm.goal[..8], first[..]);
+        assert_eq!((swarm.goal[slot], p.stats().replans), (None, 0));
+        let mut il = experiment("");
+        il.law = Law::IdentityLess;
+        assert!(Planner::new(&il).is_none());
+    }
 }

@@ -168,7 +168,18 @@ mod tests {
     use swarm_core::Neighbour;
 
     fn sense<'a>(position: [f64; 2], velocity: [f64; 2], neighbours: &'a [Neighbour]) -> Sense<'a> {
-        Sense { tick: 0, time: 0.0, dt: 0.01, robots: 1, target: 0, reference: None, goal: None, position, velocity, neighbours }
+        Sense {
+            tick: 0,
+            time: 0.0,
+            dt: 0.01,
+            robots: 1,
+            target: 0,
+            reference: None,
+            goal: None,
+            position,
+            velocity,
+            neighbours,
+        }
     }
 
     /// One robot far outside a shape placed at the origin: entering alone

@@ -229,7 +229,10 @@ fn check_known_pose(ck: &Checker, cx: &Context, b: &Baseline) -> Result<(), Inpu
         return Err(ck.err(&["formation", key], format!("`formation.{key}` {why}")));
     }
     if cx.has_reference {
-        return Err(ck.err(&["reference"], format!("a [reference] steers the identity-less law's negotiation; {}", b.reference)));
+        return Err(ck.err(
+            &["reference"],
+            format!("a [reference] steers the identity-less law's negotiation; {}", b.reference),
+        ));
     }
     if cx.init.interpretation == InitialInterpretation::Own {
         let at: &[&str] = if present(ck.src, &["init", "interpretation"]) {
@@ -351,7 +354,13 @@ mod tests {
         assert!(matches!(parse_str(&shared).unwrap().law, Law::Assignment(_)));
         // Exactly as many robots as black cells is fine.
         assert!(parse_str(&AS.replace("robots = 32", "robots = 132")).is_ok());
-        assert!(parse_str(&AS.replace("robots = 32", "robots = 200").replace("triangle.txt\"\n", "triangle.txt\"\ncell_scale = 2\n")).is_ok());
+        assert!(
+            parse_str(
+                &AS.replace("robots = 32", "robots = 200")
+                    .replace("triangle.txt\"\n", "triangle.txt\"\ncell_scale = 2\n")
+            )
+            .is_ok()
+        );
     }
 
     #[test]
@@ -362,7 +371,11 @@ mod tests {
         let cases = [
             (format!("{AS}[assignment]\nspeed = 1.0\n"), (12, 1), "unknown field `speed`"),
             (format!("{AS}[assignment]\nreassign = \"always\"\n"), (12, 12), "unknown variant `always`"),
-            (format!("{il}[assignment]\nreassign = \"on-detect\"\n"), (12, 12), "needs `run.behaviour = \"assignment\"`"),
+            (
+                format!("{il}[assignment]\nreassign = \"on-detect\"\n"),
+                (12, 12),
+                "needs `run.behaviour = \"assignment\"`",
+            ),
             (format!("{ms}[assignment]\ndetect_s = 1.0\n"), (11, 1), "needs `run.behaviour = \"assignment\"`"),
             (format!("{AS}[assignment]\ndetect_s = -0.5\n"), (12, 12), "finite number >= 0"),
             (format!("{AS}[assignment]\ndetect_s = inf\n"), (12, 12), "finite number >= 0"),
