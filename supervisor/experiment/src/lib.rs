@@ -9,6 +9,7 @@
 //!   inline or on a thread of its own fed through a bounded queue ([`watch`]);
 //! - [`recovery`]: what each scenario event did (level before, effect, dip,
 //!   recovery), judged from the metric samples;
+//! - [`planner`]: the assignment baseline's central planner, in that loop;
 //! - [`in_process`]: the in-process executor (`swarm sim`), [`trials`], and
 //!   [`compare`] (several configs on the same seeds).
 //!
@@ -35,6 +36,7 @@ pub mod error;
 pub mod in_process;
 pub mod input;
 pub mod observer;
+pub mod planner;
 pub mod recovery;
 pub mod scenario;
 pub mod start;
