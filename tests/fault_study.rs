@@ -203,3 +203,33 @@ fn bad_study_sections_exit_2_with_their_place() {
         assert!(stderr(&o).contains(place), "{sc}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn implausible_parameters_warn_naming_their_key_and_a_missing_shape_names_the_config_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("odd.toml");
+    let shape = repo().join("configs/shapes/triangle.txt");
+    let text = format!(
+        "[run]\nrobots = 500\ndt = 0.5\nduration = 5.0\n[robot]\nr_sense = 250.0\n[formation]\nshape = \"{}\"\n",
+        shape.display()
+    );
+    std::fs::write(&cfg, &text).unwrap();
+    let o = run(&["sim", p(&cfg), "--out", p(&dir.path().join("run")), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    for (place, key) in [
+        ("odd.toml:3:6", "`run.dt`"),
+        ("odd.toml:6:11", "`robot.r_sense`"),
+        ("odd.toml:8:9", "black cells for 500 robots"),
+    ] {
+        assert!(
+            err.lines().any(|l| l.contains(place) && l.contains("warning") && l.contains(key)),
+            "{place} {key}: {err}"
+        );
+    }
+    std::fs::write(&cfg, text.replace(&shape.display().to_string(), "nowhere/shape.txt")).unwrap();
+    let o = run(&["sim", p(&cfg), "-q"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("odd.toml:8:9: cannot read shape file") && err.contains("nowhere/shape.txt"), "{err}");
+}

@@ -352,6 +352,49 @@ pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputEr
     })
 }
 
+/// Warnings for values that run but are unlikely to be meant: a tick above
+/// 0.1 s, sensing far beyond the avoidance range, more robots than a shape
+/// has black cells. Each names its key, `file:line:column: warning: ...`.
+fn implausible(
+    ck: &Checker,
+    robots: usize,
+    dt: f64,
+    r_sense: f64,
+    r_avoid: f64,
+    shapes: &[GrayShape],
+    warnings: &mut Vec<String>,
+) {
+    let mut warn = |key: &[&str], msg: String| warnings.push(format!("{}", ck.err(key, format!("warning: {msg}"))));
+    if dt > 0.1 {
+        warn(
+            &["run", "dt"],
+            format!(
+                "`run.dt` is {dt} s: the robots' control loop runs at 10 Hz or faster (the paper's 0.01 s); a coarse tick makes the law overshoot"
+            ),
+        );
+    }
+    if r_sense > 20.0 * r_avoid {
+        warn(
+            &["robot", "r_sense"],
+            format!(
+                "`robot.r_sense` ({r_sense} m) is over 20 × `formation.r_avoid` ({r_avoid} m): each robot senses most of the swarm, and the law is meant for local sensing"
+            ),
+        );
+    }
+    for (k, sh) in shapes.iter().enumerate() {
+        if robots > sh.n_cell {
+            let key: &[&str] = if k == 0 { &["formation", "shape"] } else { &["formation", "switch"] };
+            warn(
+                key,
+                format!(
+                    "shape {k} has {} black cells for {robots} robots: at `formation.r_avoid` they cannot each hold a cell (raise `formation.cell_scale` or draw it larger)",
+                    sh.n_cell
+                ),
+            );
+        }
+    }
+}
+
 /// Loads and checks a config file.
 pub fn load(path: &Path, over: &Overrides) -> Result<Experiment, InputError> {
     let src = crate::input::read_text(path, "config", crate::input::Follow::Links)?;
@@ -408,11 +451,23 @@ fn load_shapes(
     ck: &Checker,
     fm: &FormationSection,
     shape_files: &[PathBuf],
+    from_cli: bool,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<GrayShape>, Vec<BinaryGrid>), InputError> {
     let mut shapes = Vec::new();
     let mut grids = Vec::new();
-    for f in shape_files {
+    for (i, f) in shape_files.iter().enumerate() {
+        // A file that cannot be opened is named with the key that gave it
+        // (the config's line and column) and the path tried.
+        if let Err(e) = std::fs::metadata(f).map_err(|e| (e, i == 0 && from_cli)) {
+            let (e, from_cli) = e;
+            if from_cli {
+                return Err(InputError::new(Some(f), format!("cannot read shape file (--shape): {e}")));
+            }
+            let idx = i.saturating_sub(1).to_string();
+            let key: &[&str] = if i == 0 { &["formation", "shape"] } else { &["formation", "switch", &idx, "shape"] };
+            return Err(ck.err(key, format!("cannot read shape file {}: {e}", f.display())));
+        }
         let grid = load_shape(f, fm.png_cell_px as usize)?;
         let cells = (grid.width + 2 * fm.gray_levels as usize) * (grid.height + 2 * fm.gray_levels as usize);
         if cells * (fm.cell_scale * fm.cell_scale) as usize > 4_000_000 {
@@ -596,7 +651,8 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         shape_files.push(base.join(&sw.shape));
         targets.push(((sw.at / dt).round() as u64, (i + 1) as u32));
     }
-    let (shapes, grids) = load_shapes(&ck, fm, &shape_files, &mut warnings)?;
+    let (shapes, grids) = load_shapes(&ck, fm, &shape_files, over.shape.is_some(), &mut warnings)?;
+    implausible(&ck, robots as usize, dt, r_sense, r_avoid, &shapes, &mut warnings);
 
     let init = check_init(&ck, &file.init, r_sense)?;
     // Before the reference: with mean-shift, a [reference] is the error.
