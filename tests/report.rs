@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
-use swarm_output::recording::{self, Frame, Header, Interp, RobotState};
+use swarm_output::recording::{self, Activity, Frame, Header, Interp, RobotState};
 
 mod common;
 use common::{rejects, repo, run, stderr};
@@ -70,6 +70,7 @@ fn a_recording_round_trips() {
                         w: -3.5,
                         ..Default::default()
                     }),
+                    activity: if k == 3 && i == 2 { Activity::Frozen } else { Activity::Acting },
                 })
                 .collect(),
         })
@@ -234,7 +235,7 @@ fn missing_truncated_or_other_version_run_dirs_exit_2() {
         let mut other = bytes.clone();
         other[8] = 9;
         std::fs::write(&rec, &other).unwrap();
-        rejects(&args(cmd, &out, extra), "recording.bin", "format version 9; this swarm reads version 2");
+        rejects(&args(cmd, &out, extra), "recording.bin", "format version 9; this swarm reads versions 2 to 3");
         std::fs::write(&rec, &bytes[..20]).unwrap();
         rejects(&args(cmd, &out, extra), "recording.bin", "header");
         std::fs::write(&rec, b"garbage").unwrap();
@@ -307,8 +308,123 @@ fn run_and_sim_record_the_same_bits() {
         std::fs::read_to_string(run_out.join("metrics.csv")).unwrap()
     );
     assert!(run_out.join("latency.hdr").is_file());
+    assert!(!out.join("latency.csv").exists(), "swarm sim has no loop to time");
+    // The loop's latency at each metric sample, read back as report reads it.
+    let series = std::fs::read_to_string(run_out.join("latency.csv")).unwrap();
+    assert_eq!(series.lines().next(), Some("time_s,p50_us,p99_us,count"));
+    let metrics = std::fs::read_to_string(run_out.join("metrics.csv")).unwrap();
+    let times = |text: &str| text.lines().skip(1).map(|l| l.split(',').next().unwrap().to_string()).collect::<Vec<_>>();
+    assert_eq!(times(&series), times(&metrics), "a latency row per metric sample");
+    let rd = swarm_output::rundir::open(&run_out).unwrap();
+    let rows = rd.latency_series.expect("latency.csv read back");
+    assert_eq!(rows.iter().map(|r| r.count).sum::<u64>(), 8 * 100, "every robot-tick's loop, once");
+    assert!(rows.iter().all(|r| r.loop_us.is_some_and(|p| p.p50 > 0.0 && p.p50 <= p.p99)), "{rows:?}");
     let manifest = std::fs::read_to_string(run_out.join("manifest.json")).unwrap();
     assert!(manifest.contains("\"executor\": \"run\""), "{manifest}");
     ok(run(&["report", s(&run_out)]));
     assert!(run_out.join("latency.png").is_file());
+    let md = std::fs::read_to_string(run_out.join("report.md")).unwrap();
+    assert!(md.contains("from [latency.csv](latency.csv)"), "{md}");
+}
+
+/// A kill, an add, a freeze and a partition on 12 robots for 4 s.
+const FAULTS: &str = "[[event]]\nat = 0.8\naction = \"kill\"\ncount = 2\n\
+[[event]]\nat = 1.2\naction = \"add\"\ncount = 2\nplace = \"edge\"\n\
+[[event]]\nat = 1.6\naction = \"freeze\"\ncount = 3\nduration = 0.8\n\
+[[event]]\nat = 2.6\naction = \"partition\"\nline = [0.0, -50.0, 0.0, 50.0]\nduration = 0.8\n";
+
+/// `swarm sim` of SMALL for 4 s with FAULTS into a run directory.
+fn fault_dir() -> (tempfile::TempDir, PathBuf) {
+    let (d, cfg, out) =
+        setup(&format!("{}\n[runtime]\nmax_robots = 16\n", SMALL.replace("duration = 1.0", "duration = 4.0")));
+    let sc = d.path().join("faults.toml");
+    std::fs::write(&sc, FAULTS).unwrap();
+    ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet", "--scenario", s(&sc)]));
+    (d, out)
+}
+
+#[test]
+fn instantaneous_events_are_lines_and_lasting_ones_bands_that_close() {
+    use swarm_output::marks::{Mark, marks};
+    let (_d, out) = fault_dir();
+    let rd = swarm_output::rundir::open(&out).unwrap();
+    let m = marks(&rd.events, 4.0);
+    assert_eq!(m.len(), 4, "{m:?}");
+    assert!(
+        matches!(&m[0], Mark::Line { t, label } if (*t - 0.8).abs() < 1e-9 && label == "kill 2 of 12 (17 %)"),
+        "{m:?}"
+    );
+    assert!(matches!(&m[1], Mark::Line { t, label } if (*t - 1.2).abs() < 1e-9 && label == "add 2"), "{m:?}");
+    assert!(
+        matches!(&m[2], Mark::Band { from, to, label } if (*from - 1.6).abs() < 1e-9 && (*to - 2.4).abs() < 1e-9 && label.starts_with("freeze 3 of 12")),
+        "{m:?}"
+    );
+    assert!(
+        matches!(&m[3], Mark::Band { from, to, label } if (*from - 2.6).abs() < 1e-9 && (*to - 3.4).abs() < 1e-9 && label == "partition"),
+        "{m:?}"
+    );
+    ok(run(&["report", s(&out)]));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("the 4 events of [events.csv](events.csv) are lines"), "{md}");
+    assert!(out.join("metrics.png").is_file() && out.join("snapshots.png").is_file());
+}
+
+#[test]
+fn the_recording_marks_the_robots_frozen_during_a_freeze() {
+    let (_d, out) = fault_dir();
+    let rec = recording::read(&out.join("recording.bin")).unwrap();
+    assert_eq!(rec.version, recording::VERSION);
+    for f in &rec.frames {
+        let frozen = f.robots.iter().filter(|r| r.activity == Activity::Frozen).count();
+        // Frozen before tick 160, thawed before tick 240: the frames after
+        // ticks 161..=240 ran frozen.
+        let want = if (161..=240).contains(&f.tick) { 3 } else { 0 };
+        assert_eq!(frozen, want, "tick {}", f.tick);
+    }
+    // Two robots killed at 0.8 s, two joined at 1.2 s.
+    let first: Vec<u32> = rec.frames[0].robots.iter().map(|r| r.slot).collect();
+    let last: Vec<u32> = rec.frames.last().unwrap().robots.iter().map(|r| r.slot).collect();
+    assert_eq!(first.iter().filter(|s| !last.contains(s)).count(), 2);
+    assert_eq!(last.iter().filter(|s| !first.contains(s)).count(), 2);
+}
+
+#[test]
+fn default_snapshots_are_taken_around_each_event() {
+    let (_d, out) = fault_dir();
+    ok(run(&["report", s(&out)]));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let at = md.split("\nAt ").nth(1).unwrap().split(':').next().unwrap();
+    let times: Vec<f64> = at.split(", ").map(|t| t.trim_end_matches(" s").parse().unwrap()).collect();
+    // Start and end, and for each event the frame before it and 1 s after
+    // (merged when within a second).
+    assert_eq!(times.first(), Some(&0.0), "{at}");
+    assert_eq!(times.last(), Some(&4.0), "{at}");
+    for event in [0.8, 1.2, 1.6, 2.6] {
+        assert!(
+            times.iter().any(|&t| (t - (event - 0.1)).abs() < 0.05 || (t - (event + 1.0)).abs() < 0.05),
+            "no snapshot around {event}: {at}"
+        );
+    }
+    assert!(times.len() <= 8 && times.windows(2).all(|w| w[0] < w[1]), "{at}");
+}
+
+#[test]
+fn a_hostile_latency_series_is_refused_with_its_place() {
+    let (_d, out) = sim_dir();
+    assert!(!out.join("latency.csv").exists(), "swarm sim writes no latency.csv");
+    let path = out.join("latency.csv");
+    let head = "time_s,p50_us,p99_us,count\n";
+    for (rows, place, what) in [
+        ("0.1,NaN,30,5\n", "latency.csv:2:5", "`p50_us` must be a number from 0 up"),
+        ("0.1,20,30\n", "latency.csv:2:1", "3 fields where the header has 4"),
+        ("0.1,20,30,5\n0.2,20,30,5,6\n", "latency.csv:3:1", "5 fields where the header has 4"),
+    ] {
+        std::fs::write(&path, format!("{head}{rows}")).unwrap();
+        rejects(&["report", s(&out)], place, what);
+    }
+    std::fs::remove_file(&path).unwrap();
+    let elsewhere = out.with_file_name("elsewhere.csv");
+    std::fs::write(&elsewhere, format!("{head}0.1,20,30,5\n")).unwrap();
+    std::os::unix::fs::symlink(&elsewhere, &path).unwrap();
+    rejects(&["report", s(&out)], "latency.csv", "link");
 }

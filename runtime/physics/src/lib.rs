@@ -8,6 +8,7 @@
 
 pub mod phases;
 pub mod ports;
+mod series;
 mod wire;
 
 use serde::{Deserialize, Serialize};
@@ -18,10 +19,10 @@ use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, HOPS, Hop, HopStats};
 use swarm_experiment::config::{Experiment, Mode, Priority};
 use swarm_experiment::drive::{Driven, Hook, drive_with};
-use swarm_experiment::observer::{Observer, Summary};
+use swarm_experiment::observer::{Observer, Recorder, Summary};
 use swarm_experiment::start::initial_swarm;
 use swarm_experiment::watch::{Watch, WhenFull};
-use swarm_output::rundir::RunWriter;
+use swarm_output::rundir::{RunWriter, write_latency_series};
 use swarm_transport::{Namespace, Secret, sys};
 use wire::Wire;
 
@@ -230,7 +231,9 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     }
     let mut obs = Observer::new(exp);
     if let Some(dir) = out {
-        obs = obs.recording(Box::new(RunWriter::open(dir, exp)?));
+        let mut writer = RunWriter::open(dir, exp)?;
+        writer.freezes(wire.freezes.clone());
+        obs = obs.recording(Box::new(writer));
     }
     let first_tick_ns = sys::monotonic_ns();
     let loop_start = Instant::now();
@@ -275,6 +278,10 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     }
     let histograms = wire.latency.serialize();
     obs.finish_run(Some(&histograms))?;
+    if let Some(dir) = out {
+        wire.series.end(swarm.tick);
+        write_latency_series(dir, &wire.series.rows).map_err(String::from)?;
+    }
     let latency = &wire.latency;
     Ok(PhysicsReport {
         summary,

@@ -4,6 +4,7 @@
 
 use super::phases::Phases;
 use super::ports::{Inbox, Ports, Received, Sleep};
+use super::series::LoopSeries;
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
 use std::collections::{HashSet, VecDeque};
@@ -16,6 +17,7 @@ use swarm_core::world::World;
 use swarm_experiment::config::{Experiment, Mode, place};
 use swarm_experiment::drive::{Executor, Mark};
 use swarm_experiment::driver::{HostChange, Processes};
+use swarm_experiment::freezes::Freezes;
 use swarm_formation::BinaryGrid;
 use swarm_formation::gray::GrayShape;
 use swarm_formation::spec::{drawn_path, rows_of};
@@ -195,6 +197,10 @@ pub struct Wire<'a> {
     pub loop_end: Option<Instant>,
     /// Loop latency since a person watching last asked (`--serve` only).
     pub recent: Option<Durations>,
+    /// Loop latency per metric sample (`latency.csv`).
+    pub series: LoopSeries,
+    /// The freezes in force (the run directory's writer marks them).
+    pub freezes: Freezes,
     /// Where shapes drawn during the run go for the robots (the folder of
     /// their spec); None when some robots could not read it (other hosts).
     pub shapes_dir: Option<PathBuf>,
@@ -246,6 +252,8 @@ impl<'a> Wire<'a> {
             sample_every: exp.sample_every.max(1),
             loop_end: None,
             recent: None,
+            series: LoopSeries::new(exp.sample_every, exp.dt),
+            freezes: Freezes::default(),
             shapes_dir: None,
         }
     }
@@ -463,6 +471,7 @@ impl<'a> Wire<'a> {
                 let looped = arrived.saturating_sub(self.sent_at[slot]);
                 self.latency.record_loop(slot, looped);
                 self.windows.record(looped);
+                self.series.record(looped);
                 if let Some(r) = &mut self.recent {
                     r.record(looped);
                 }
@@ -566,6 +575,7 @@ impl Exchange for Wire<'_> {
             }
         }
         self.phases.gathered(sys::monotonic_ns(), (self.mode == Mode::Realtime).then_some(deadline));
+        self.series.ticked(tick + 1);
         Ok(self.stop)
     }
 }
@@ -669,9 +679,11 @@ impl Processes for Wire<'_> {
         // already), so each gets its detection; the last thaw continues it.
         self.procs[slot].unconfirmed.push(Unconfirmed { stat, asked_ns: sys::monotonic_ns(), freeze: true });
         self.ask(RequestKind::Freeze, slot, 0.0);
+        self.freezes.freeze(slot);
     }
     fn thawed(&mut self, slot: usize) {
         self.ask(RequestKind::Thaw, slot, 0.0);
+        self.freezes.thaw(slot);
     }
     fn emulated(&self) -> bool {
         false

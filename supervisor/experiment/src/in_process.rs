@@ -4,6 +4,7 @@ use crate::config::Experiment;
 use crate::config::place;
 use crate::drive::{Driven, Executor, Hook, drive_with};
 use crate::driver::{HostChange, Processes};
+use crate::freezes::Freezes;
 use crate::observer::{Observer, Outcome, Recorder};
 use crate::start::{Initial, brain, brain_knowing, initial_swarm};
 use crate::watch::Watch;
@@ -30,11 +31,20 @@ pub struct Emulated<'a> {
     /// Per host of the run (`[runtime] hosts`): whether a scenario has cut
     /// its link.
     cut: Vec<bool>,
+    /// The freezes in force (the run directory's writer marks them).
+    pub freezes: Freezes,
 }
 
 impl<'a> Emulated<'a> {
     pub fn new(exchange: InProcess<Brain>, exp: &'a Experiment, shape_at: Option<[f64; 2]>) -> Emulated<'a> {
-        Emulated { exchange, exp, shape_at, shapes: exp.shapes.clone(), cut: vec![false; exp.hosts.endpoints.len()] }
+        Emulated {
+            exchange,
+            exp,
+            shape_at,
+            shapes: exp.shapes.clone(),
+            cut: vec![false; exp.hosts.endpoints.len()],
+            freezes: Freezes::default(),
+        }
     }
 
     fn fresh(&self, heading: f64) -> Brain {
@@ -71,8 +81,12 @@ impl Processes for Emulated<'_> {
     fn restarted(&mut self, slot: usize, heading: f64, _: usize) {
         self.exchange.put(slot, self.fresh(heading));
     }
-    fn frozen(&mut self, _: usize, _: usize) {}
-    fn thawed(&mut self, _: usize) {}
+    fn frozen(&mut self, slot: usize, _: usize) {
+        self.freezes.freeze(slot);
+    }
+    fn thawed(&mut self, slot: usize) {
+        self.freezes.thaw(slot);
+    }
     fn emulated(&self) -> bool {
         true
     }
@@ -109,7 +123,16 @@ pub fn simulate_recorded(
     recorder: Box<dyn Recorder>,
     progress: impl FnMut(f64),
 ) -> (Outcome, Observer) {
-    run_in_process(exp, Observer::new(exp).recording(recorder), progress)
+    let (obs, freezes) = recording(exp, recorder);
+    run_hooked(exp, obs, None, freezes, progress)
+}
+
+/// An observer recording into `recorder`, which is told where the freezes
+/// in force are kept.
+fn recording(exp: &Experiment, mut recorder: Box<dyn Recorder>) -> (Observer, Freezes) {
+    let freezes = Freezes::default();
+    recorder.freezes(freezes.clone());
+    (Observer::new(exp).recording(recorder), freezes)
 }
 
 /// [`simulate_recorded`] with a person at the tick boundary (`--serve`).
@@ -119,23 +142,26 @@ pub fn simulate_live(
     hook: &mut dyn Hook,
     progress: impl FnMut(f64),
 ) -> (Outcome, Observer) {
-    run_hooked(exp, Observer::new(exp).recording(recorder), Some(hook), progress)
+    let (obs, freezes) = recording(exp, recorder);
+    run_hooked(exp, obs, Some(hook), freezes, progress)
 }
 
 fn run_in_process(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
-    run_hooked(exp, obs, None, progress)
+    run_hooked(exp, obs, None, Freezes::default(), progress)
 }
 
 fn run_hooked(
     exp: &Experiment,
     obs: Observer,
     hook: Option<&mut dyn Hook>,
+    freezes: Freezes,
     progress: impl FnMut(f64),
 ) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
     let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
     let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
     let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
+    exec.freezes = freezes;
     let mut watch = Watch::inline(obs);
     let Ok(Driven { summary, .. }) = drive_with(exp, &mut swarm, &mut exec, &mut watch, hook, started, progress);
     let mut obs = watch.into_observer();

@@ -30,6 +30,7 @@ pub mod config;
 pub mod drive;
 pub mod driver;
 pub mod error;
+pub mod freezes;
 pub mod in_process;
 pub mod input;
 pub mod observer;

@@ -42,6 +42,9 @@ pub trait Recorder: Send {
     fn events(&mut self, rows: &[EventRecord]) -> Result<(), String>;
     /// The run has ended: flush; keep the latency histograms if given.
     fn finish(&mut self, latency: Option<&str>) -> Result<(), String>;
+    /// Where the executor keeps the freezes in force, for a recorder that
+    /// marks frozen robots (read when it records a frame).
+    fn freezes(&mut self, _in_force: crate::freezes::Freezes) {}
 }
 
 /// What the observer looks at after a tick: the world, the broadcasts, and

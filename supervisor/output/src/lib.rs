@@ -1,6 +1,6 @@
 //! What a run leaves behind for people and tools: the run directory
 //! ([`rundir`]), its recording ([`recording`]), `swarm report`'s figures
-//! ([`figures`], [`report`]), `swarm export` ([`export`]: CSV; [`foxglove`]:
+//! ([`figures`], [`marks`]: events as lines and bands, [`report`]), `swarm export` ([`export`]: CSV; [`foxglove`]:
 //! MCAP for Foxglove), `swarm compare`'s figure and table ([`compare`]) and
 //! progress bars ([`progress`]).
 //!
@@ -14,6 +14,7 @@ pub mod export;
 pub mod figures;
 pub mod files;
 pub mod foxglove;
+pub mod marks;
 pub mod progress;
 pub mod recording;
 pub mod report;

@@ -1,7 +1,7 @@
 //! `recording.bin`: every live robot's position, velocity and interpretation
 //! over time.
 //!
-//! Layout (format version 2): the magic `SWARMREC`, the format version (u32,
+//! Layout (format version 3): the magic `SWARMREC`, the format version (u32,
 //! little-endian), then records: first the [`Header`], then one [`Frame`]
 //! after another. A record is
 //!
@@ -19,6 +19,9 @@
 //! unless it alone outgrows the buffer), and a recording cut short by a
 //! crash reads up to its last whole frame. Frames must also come in time order (tick and
 //! time strictly increasing) with finite values.
+//!
+//! Version 3 added each robot's [`Activity`] (acting, frozen by a scenario,
+//! or an inert body); version 2 files are still read, every robot acting.
 
 use super::files::{self, WriteError};
 use serde::{Deserialize, Serialize};
@@ -29,8 +32,10 @@ use swarm_formation::negotiation::Interpretation;
 
 pub const MAGIC: [u8; 8] = *b"SWARMREC";
 /// The format version this build writes and reads. Version 1 had no
-/// checksums.
-pub const VERSION: u32 = 2;
+/// checksums; version 2 (still read) no [`Activity`].
+pub const VERSION: u32 = 3;
+/// The oldest version this build reads.
+pub const OLDEST: u32 = 2;
 /// Largest record a reader accepts (a frame of 2000 robots is ~250 kB).
 const MAX_RECORD: u32 = 1 << 28;
 /// Bytes a record adds to its body: length, head and check.
@@ -73,6 +78,18 @@ impl From<&Interpretation> for Interp {
     }
 }
 
+/// What a live robot is doing when its frame is recorded.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Activity {
+    /// Sensing and commanding as usual (also every robot of a version 2 file).
+    #[default]
+    Acting,
+    /// Frozen by a scenario's `freeze` (not asked; SIGSTOP under `swarm run`).
+    Frozen,
+    /// Killed with `inert = true`: its body stays, it no longer acts.
+    Inert,
+}
+
 /// One live robot in a frame. The slot is the operator's handle (robots never
 /// see it).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,6 +99,47 @@ pub struct RobotState {
     pub v: [f64; 2],
     /// `None` before the robot's first broadcast.
     pub interp: Option<Interp>,
+    pub activity: Activity,
+}
+
+/// Format version 2's frame: robots without their [`Activity`].
+mod v2 {
+    use super::{Activity, Interp};
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    pub struct RobotState {
+        slot: u32,
+        p: [f64; 2],
+        v: [f64; 2],
+        interp: Option<Interp>,
+    }
+
+    #[derive(Deserialize)]
+    pub struct Frame {
+        tick: u64,
+        time: f64,
+        target: u32,
+        reference: Option<[f64; 3]>,
+        robots: Vec<RobotState>,
+    }
+
+    impl From<Frame> for super::Frame {
+        fn from(f: Frame) -> super::Frame {
+            let robots = f
+                .robots
+                .into_iter()
+                .map(|r| super::RobotState {
+                    slot: r.slot,
+                    p: r.p,
+                    v: r.v,
+                    interp: r.interp,
+                    activity: Activity::Acting,
+                })
+                .collect();
+            super::Frame { tick: f.tick, time: f.time, target: f.target, reference: f.reference, robots }
+        }
+    }
 }
 
 /// The swarm at one instant.
@@ -106,8 +164,8 @@ pub fn crc32(crc: u32, bytes: &[u8]) -> u32 {
 }
 
 /// The checksum chain's start: the magic and version.
-fn chain_start() -> u32 {
-    crc32(crc32(0, &MAGIC), &VERSION.to_le_bytes())
+fn chain_start(version: u32) -> u32 {
+    crc32(crc32(0, &MAGIC), &version.to_le_bytes())
 }
 
 fn config() -> bincode::config::Configuration {
@@ -142,7 +200,7 @@ impl Writer {
         let mut file = files::create_fresh(path)?;
         let mut start = MAGIC.to_vec();
         start.extend_from_slice(&VERSION.to_le_bytes());
-        let (rec, chain) = record(header, chain_start()).map_err(WriteError::Failed)?;
+        let (rec, chain) = record(header, chain_start(VERSION)).map_err(WriteError::Failed)?;
         start.extend_from_slice(&rec);
         file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
         Ok(Writer { file: std::io::BufWriter::with_capacity(files::WRITE_BUFFER, file), chain })
@@ -198,12 +256,12 @@ impl std::fmt::Display for ReadError {
             ReadError::NotARecording(why) => write!(f, "not a swarm recording ({why})"),
             ReadError::Version(1) => write!(
                 f,
-                "the recording is in format version 1, which has no checksums; this swarm reads version {VERSION} \
+                "the recording is in format version 1, which has no checksums; this swarm reads versions {OLDEST} to {VERSION} \
                  (run the experiment again to record it, or read it with the swarm that wrote it)"
             ),
             ReadError::Version(v) => write!(
                 f,
-                "the recording is in format version {v}; this swarm reads version {VERSION} (use the swarm that wrote it)"
+                "the recording is in format version {v}; this swarm reads versions {OLDEST} to {VERSION} (use the swarm that wrote it)"
             ),
             ReadError::BadHeader(why) => write!(f, "the recording's header is unreadable ({why})"),
             ReadError::Damaged { frame, offset, why } => {
@@ -218,6 +276,8 @@ impl std::fmt::Display for ReadError {
 /// early (a crash cut it: its last frame is incomplete).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Recording {
+    /// The file's format version ([`OLDEST`] to [`VERSION`]).
+    pub version: u32,
     pub header: Header,
     pub frames: Vec<Frame>,
     /// `Some(why)` when the file ends inside a frame.
@@ -342,10 +402,10 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
         return Err(ReadError::NotARecording("it does not start with SWARMREC".into()));
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-    if version != VERSION {
+    if !(OLDEST..=VERSION).contains(&version) {
         return Err(ReadError::Version(version));
     }
-    let (mut at, mut chain) = (12, chain_start());
+    let (mut at, mut chain) = (12, chain_start(version));
     let header: Header = match next_record(bytes, &mut at, &mut chain) {
         Next::Body(body) => decode(body).and_then(|h| check_header(&h).map(|()| h)).map_err(ReadError::BadHeader)?,
         Next::End => return Err(ReadError::BadHeader("the file ends before the header".into())),
@@ -364,13 +424,17 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
             }
             Next::Damaged(why) => return Err(ReadError::Damaged { frame, offset, why }),
             Next::Body(body) => {
-                let f: Frame = decode(body).map_err(|why| ReadError::Damaged { frame, offset, why })?;
+                let f: Frame = match version {
+                    2 => decode::<v2::Frame>(body).map(Frame::from),
+                    _ => decode(body),
+                }
+                .map_err(|why| ReadError::Damaged { frame, offset, why })?;
                 check_frame(&header, frames.last(), &f).map_err(|why| ReadError::BadFrame { frame, offset, why })?;
                 frames.push(f);
             }
         }
     }
-    Ok(Recording { header, frames, cut_short })
+    Ok(Recording { version, header, frames, cut_short })
 }
 
 /// Reads a recording file.
@@ -404,12 +468,13 @@ mod tests {
             target: 0,
             reference: Some([1.0, 2.0, 0.3]),
             robots: vec![
-                RobotState { slot: 0, p: [1.0, 2.0], v: [0.5, 0.0], interp: None },
+                RobotState { slot: 0, p: [1.0, 2.0], v: [0.5, 0.0], interp: None, activity: Activity::Acting },
                 RobotState {
                     slot: 1,
                     p: [-1.0, 0.25],
                     v: [0.0, 0.5],
                     interp: Some(Interp { phi: 0.1, ..Default::default() }),
+                    activity: Activity::Frozen,
                 },
             ],
         }
@@ -523,7 +588,7 @@ mod tests {
         assert!(ReadError::Version(7).to_string().contains("version 7"));
         b[8] = 1;
         let e = parse(&b).unwrap_err().to_string();
-        assert!(e.contains("version 1, which has no checksums") && e.contains("reads version 2"), "{e}");
+        assert!(e.contains("version 1, which has no checksums") && e.contains("reads versions 2 to 3"), "{e}");
         b[0] = b'X';
         assert!(matches!(parse(&b), Err(ReadError::NotARecording(_))));
     }
@@ -538,5 +603,46 @@ mod tests {
         assert!(matches!(e, ReadError::Damaged { frame: 2, .. }), "{text}");
         assert!(text.contains("frame 2 (at byte ") && text.contains("run the experiment again"), "{text}");
         assert!(!text.contains('{'), "{text}");
+    }
+
+    /// A version 2 file (no activity per robot) is still read: every robot acting.
+    #[test]
+    fn a_version_2_recording_reads_with_every_robot_acting() {
+        #[derive(Serialize)]
+        struct OldRobot {
+            slot: u32,
+            p: [f64; 2],
+            v: [f64; 2],
+            interp: Option<Interp>,
+        }
+        #[derive(Serialize)]
+        struct OldFrame {
+            tick: u64,
+            time: f64,
+            target: u32,
+            reference: Option<[f64; 3]>,
+            robots: Vec<OldRobot>,
+        }
+        let old = |tick: u64| OldFrame {
+            tick,
+            time: tick as f64 * 0.01,
+            target: 0,
+            reference: None,
+            robots: vec![OldRobot { slot: 3, p: [1.0, 2.0], v: [0.0; 2], interp: None }],
+        };
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&2u32.to_le_bytes());
+        let (rec, mut chain) = record(&header(), chain_start(2)).unwrap();
+        b.extend_from_slice(&rec);
+        for tick in [0, 10] {
+            let (rec, next) = record(&old(tick), chain).unwrap();
+            b.extend_from_slice(&rec);
+            chain = next;
+        }
+        let r = parse(&b).unwrap();
+        assert_eq!(r.version, 2);
+        assert_eq!(r.frames.len(), 2);
+        assert_eq!(r.frames[1].robots[0].activity, Activity::Acting);
+        assert_eq!(r.frames[1].robots[0].p, [1.0, 2.0]);
     }
 }

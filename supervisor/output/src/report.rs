@@ -1,8 +1,9 @@
 //! `swarm report RUN_DIR`: figures (PNG and SVG) and `report.md` linking them
 //! with the summary table.
 
-use super::figures::{self, HopHistogram, Negotiation, Timeline};
+use super::figures::{self, Fates, HopHistogram, Negotiation, Timeline};
 use super::files::{self, WriteError};
+use super::marks;
 use super::rundir::RunDir;
 use crate::figure;
 use std::fmt::Write as _;
@@ -10,32 +11,26 @@ use swarm_experiment::config::InitialHeading;
 
 pub use super::rundir::REPORT;
 
-/// The default snapshot times: start, middle, end, and the last frame before
-/// each shape switch (the previous shape at its best).
+/// The default snapshot times ([`marks::snapshot_times`]): the start, the
+/// end, the last frame before each shape switch (the previous shape at its
+/// best), and the story of each event: the last frame before it and a
+/// second after it (the middle too, for a run without events); at most
+/// [`marks::MAX_SNAPSHOTS`].
 pub fn default_times(rd: &RunDir) -> Vec<f64> {
     let frames = &rd.recording.frames;
     let end = frames[frames.len() - 1].time;
-    let mut t = vec![0.0, end / 2.0, end];
+    let mut before_switches = Vec::new();
     for &(tick, _) in &rd.exp.targets {
         let at = tick as f64 * rd.exp.dt;
-        if at < end {
-            // The last recorded frame before the switch.
-            if let Some(f) = frames.iter().rev().find(|f| f.tick < tick) {
-                t.push(f.time);
-            }
+        // The last recorded frame before the switch.
+        if at < end
+            && let Some(f) = frames.iter().rev().find(|f| f.tick < tick)
+        {
+            before_switches.push(f.time);
         }
     }
-    t.sort_by(f64::total_cmp);
-    // A middle within a second of another time adds nothing.
-    let mut out: Vec<f64> = Vec::new();
-    for x in t {
-        if out.last().is_none_or(|l| x - l > 1.0) {
-            out.push(x);
-        } else if x == end {
-            *out.last_mut().expect("not empty") = x;
-        }
-    }
-    out
+    let times: Vec<f64> = frames.iter().map(|f| f.time).collect();
+    marks::snapshot_times(&times, &before_switches, &marks::marks(&rd.events, end))
 }
 
 /// Indices of the frames nearest `times`, in time order, without repeats.
@@ -218,6 +213,97 @@ pub struct Written {
     pub warnings: Vec<String>,
 }
 
+/// The snapshots figure and its section.
+fn snapshots_section(
+    rd: &RunDir,
+    idx: &[usize],
+    tl: &Timeline,
+    md: &mut String,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<String>, WriteError> {
+    let (dir, exp, frames) = (rd.path.as_path(), &rd.exp, &rd.recording.frames);
+    let (cuts, unknown) = marks::partitions(&rd.events, tl.end, exp.scenario.as_ref(), rd.summary.as_ref());
+    warnings.extend(unknown);
+    if rd.recording.version < 3 && tl.marks.iter().any(|m| m.action() == "freeze") {
+        warnings.push(format!(
+            "recording.bin is in format version {}: it does not say which robots were frozen",
+            rd.recording.version
+        ));
+    }
+    let fates = Fates::of(frames, &tl.marks, cuts);
+    let size = figures::snapshots_size(idx.len());
+    let f = figure!(dir, "snapshots", size, figures::snapshots, exp, frames, idx, &fates)?;
+    let times_s: Vec<String> = idx.iter().map(|&k| format!("{:.1} s", frames[k].time)).collect();
+    let _ = writeln!(
+        md,
+        "## Snapshots\n\nAt {}: robots (dots), their paths since the previous snapshot (grey), and the target shape placed at the mean interpretation (blue cells){}. Robots that joined after the start are cyan, frozen ones blue with a ring, killed or removed ones a red × where they were last, inert bodies grey; a partition in force is a dashed purple line or box; the lasting events in force are named above each panel.\n\n![snapshots]({})\n\n[SVG]({})\n",
+        times_s.join(", "),
+        if frames.iter().any(|f| f.reference.is_some()) { "; the red cross in a ring is the reference" } else { "" },
+        f[0],
+        f[1]
+    );
+    Ok(f)
+}
+
+/// The metrics figure (with the loop latency over time if the directory has
+/// it) and its section.
+fn metrics_section(rd: &RunDir, tl: &Timeline, md: &mut String) -> Result<Vec<String>, WriteError> {
+    let dir = rd.path.as_path();
+    let Some(samples) = rd.samples.as_ref().filter(|s| !s.is_empty()) else {
+        let _ = writeln!(md, "## Formation over time\n\nNo metric samples (metrics.csv is missing or empty).\n");
+        return Ok(Vec::new());
+    };
+    let latency = rd.latency_series.as_deref().filter(|rows| !rows.is_empty());
+    let size = figures::metrics_size(tl, latency.is_some());
+    let f = figure!(dir, "metrics", size, figures::metrics, samples, latency, tl)?;
+    let events = if tl.marks.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; the {} events of [events.csv](events.csv) are lines (instantaneous: add, kill, remove, restart, shape, reference, stop, a host's kill) or shaded bands from start to end (freeze, link, noise, partition, a host's partition or delay), each named above the charts where there is room and in the legend",
+            tl.marks.len()
+        )
+    };
+    let _ = writeln!(
+        md,
+        "## Formation over time\n\nEntering rate, coverage, uniformity and live robots, from [metrics.csv](metrics.csv){}; dashed lines are shape switches{events}.\n\n![metrics]({})\n\n[SVG]({})\n",
+        if latency.is_some() {
+            ", and the control loop's latency (p50 and p99 since the sample before, log scale) from [latency.csv](latency.csv)"
+        } else {
+            ""
+        },
+        f[0],
+        f[1]
+    );
+    Ok(f)
+}
+
+/// The report's heading: the run, what it recorded, the warnings.
+fn heading(rd: &RunDir, end: f64, warnings: &[String], md: &mut String) {
+    let m = &rd.manifest;
+    let _ = writeln!(md, "# Run report: {} (`swarm {}`)\n", m.config_name, m.executor);
+    let _ = writeln!(
+        md,
+        "Config `{}` · {} robots · seed {} · {:.2} s recorded ({} frames, every {} ticks of {} s) · written {} by swarm {}\n",
+        m.config_path,
+        rd.recording.header.robots,
+        rd.recording.header.seed,
+        end,
+        rd.recording.frames.len(),
+        rd.recording.header.record_every,
+        rd.recording.header.dt,
+        m.created_utc,
+        m.swarm_version
+    );
+    if !warnings.is_empty() {
+        let _ = writeln!(md, "**Warnings**\n");
+        for w in warnings {
+            let _ = writeln!(md, "- {w}");
+        }
+        let _ = writeln!(md);
+    }
+}
+
 /// Writes every figure and `report.md` into the run directory, none through
 /// a link (a link at an output's name is [`WriteError::Refused`]). `at`:
 /// snapshot times in seconds (default: see [`default_times`]).
@@ -245,78 +331,24 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
         InitialHeading::Random => 0.0,
     };
     let mut files = Vec::new();
-    let mut md = String::new();
-    let m = &rd.manifest;
-    let _ = writeln!(md, "# Run report: {} (`swarm {}`)\n", m.config_name, m.executor);
-    let _ = writeln!(
-        md,
-        "Config `{}` · {} robots · seed {} · {:.2} s recorded ({} frames, every {} ticks of {} s) · written {} by swarm {}\n",
-        m.config_path,
-        rd.recording.header.robots,
-        rd.recording.header.seed,
-        end,
-        frames.len(),
-        rd.recording.header.record_every,
-        rd.recording.header.dt,
-        m.created_utc,
-        m.swarm_version
-    );
-    if !warnings.is_empty() {
-        let _ = writeln!(md, "**Warnings**\n");
-        for w in &warnings {
-            let _ = writeln!(md, "- {w}");
-        }
-        let _ = writeln!(md);
-    }
-    summary_section(&mut md, rd.summary.as_ref());
-
-    let panels = idx.len() as u32;
-    let f = figure!(dir, "snapshots", (430 * panels, 480), figures::snapshots, exp, frames, &idx)?;
-    let times_s: Vec<String> = idx.iter().map(|&k| format!("{:.1} s", frames[k].time)).collect();
-    let _ = writeln!(
-        md,
-        "## Snapshots\n\nAt {}: robots (dots), their paths since the previous snapshot (grey), and the target shape placed at the mean interpretation (blue cells){}.\n\n![snapshots]({})\n\n[SVG]({})\n",
-        times_s.join(", "),
-        if frames.iter().any(|f| f.reference.is_some()) { "; the red cross is the reference" } else { "" },
-        f[0],
-        f[1]
-    );
-    files.extend(f);
+    // The figures first: their warnings go into the heading.
+    let mut body = String::new();
+    files.extend(snapshots_section(rd, &idx, &tl, &mut body, &mut warnings)?);
 
     let f = figure!(dir, "trajectories", (820, 820), figures::trajectories, exp, frames)?;
     let _ = writeln!(
-        md,
-        "## Trajectories\n\nEvery robot from its start (hollow) to its end (filled), over the final shape.\n\n![trajectories]({})\n\n[SVG]({})\n",
+        body,
+        "## Trajectories\n\nEvery robot from its start (hollow) to its end (filled; a red × for one that left before the end), over the final shape.\n\n![trajectories]({})\n\n[SVG]({})\n",
         f[0], f[1]
     );
     files.extend(f);
-
-    match &rd.samples {
-        Some(samples) if !samples.is_empty() => {
-            let f = figure!(dir, "metrics", (1000, 720), figures::metrics, samples, &tl)?;
-            let _ = writeln!(
-                md,
-                "## Formation over time\n\nEntering rate, coverage and uniformity, from [metrics.csv](metrics.csv); dashed lines are shape switches{}.\n\n![metrics]({})\n\n[SVG]({})\n",
-                if tl.windows.is_empty() && tl.marks.is_empty() {
-                    String::new()
-                } else {
-                    format!(", shaded bands fault windows ({} from [events.csv](events.csv))", tl.windows.len())
-                },
-                f[0],
-                f[1]
-            );
-            files.extend(f);
-        }
-        _ => {
-            let _ = writeln!(md, "## Formation over time\n\nNo metric samples (metrics.csv is missing or empty).\n");
-        }
-    }
+    files.extend(metrics_section(rd, &tl, &mut body)?);
 
     let neg = Negotiation::of(frames, heading0);
     let f = figure!(dir, "negotiation", (1000, 720), figures::negotiation, &neg, &tl)?;
     let _ = writeln!(
-        md,
-        "## Negotiation error\n\nEach robot's interpretation against {} (Fig. 3(e) of the paper), from the recording.\n\n![negotiation]({})\n\n[SVG]({})\n",
+        body,
+        "## Negotiation error\n\nEach robot's interpretation against {} (Fig. 3(e) of the paper), from the recording; the events marked as in the metrics figure.\n\n![negotiation]({})\n\n[SVG]({})\n",
         if neg.against_reference { "the reference" } else { "the mean interpretation (no reference in this run)" },
         f[0],
         f[1]
@@ -328,20 +360,26 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
         if !hops.is_empty() {
             let f = figure!(dir, "latency", (1000, 210 * hops.len() as u32), figures::latency, &hops)?;
             let _ = writeln!(
-                md,
-                "## Loop latency\n\nHDR histograms of each hop of the control loop, from [latency.hdr](latency.hdr).\n\n![latency]({})\n\n[SVG]({})\n",
+                body,
+                "## Loop latency\n\nHDR histograms of each hop of the control loop over the whole run, from [latency.hdr](latency.hdr).\n\n![latency]({})\n\n[SVG]({})\n",
                 f[0], f[1]
             );
             files.extend(f);
         }
     }
     // The data files, those that exist (a crashed run may lack some).
-    let data: Vec<String> = ["config.toml", "overrides.json", "metrics.csv", "events.csv", "recording.bin"]
-        .iter()
-        .filter(|n| dir.join(n).is_file())
-        .map(|n| format!("[{n}]({n})"))
-        .collect();
-    let _ = writeln!(md, "## Data\n\n{} (`swarm export RUN_DIR --csv` turns the recording into CSV)", data.join(" · "));
+    let data: Vec<String> =
+        ["config.toml", "overrides.json", "scenario.toml", "metrics.csv", "events.csv", "latency.csv", "recording.bin"]
+            .iter()
+            .filter(|n| dir.join(n).is_file())
+            .map(|n| format!("[{n}]({n})"))
+            .collect();
+    let _ =
+        writeln!(body, "## Data\n\n{} (`swarm export RUN_DIR --csv` turns the recording into CSV)", data.join(" · "));
+    let mut md = String::new();
+    heading(rd, end, &warnings, &mut md);
+    summary_section(&mut md, rd.summary.as_ref());
+    md.push_str(&body);
     files::replace(&dir.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_string());
     Ok(Written { files, warnings })

@@ -12,6 +12,8 @@
 //!   recording.bin    frames of positions, velocities, interpretations (see `recording`)
 //!   summary.json     the `--json` object (written when the run ends)
 //!   latency.hdr      `swarm run` only: loop-latency HDR histograms, `name base64` per line
+//!   latency.csv      `swarm run` only: the loop's p50 and p99 per metric sample (see `latency`)
+//!   scenario.toml    the scenario the run played, as written (runs with one)
 //!   (later)          report.md and figures (`swarm report`), trajectories.csv and run.mcap (`swarm export`)
 //! ```
 
@@ -19,13 +21,15 @@
 //! Every file is written without following a link (see [`crate::files`]);
 //! [`open`] reads a directory back as untrusted data (see [`read`]).
 
+mod latency;
 mod read;
 mod values;
 
+pub use latency::{LATENCY_SERIES, LATENCY_SERIES_HEADER, LatencyRow, Percentiles, write_latency_series};
 pub use read::{Event, RunDir, csv_fields, open};
 
 use super::files;
-use super::recording::{self, Frame, Header, Interp, RobotState};
+use super::recording::{self, Activity, Frame, Header, Interp, RobotState};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::Write;
@@ -34,6 +38,7 @@ use std::path::{Path, PathBuf};
 use swarm_core::{Payload, Reference, World};
 use swarm_experiment::config::{Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
+use swarm_experiment::freezes::Freezes;
 use swarm_experiment::input::Follow;
 use swarm_experiment::observer::{Observed, Recorder, Sample};
 use swarm_experiment::start::start;
@@ -114,8 +119,21 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> String + '_ {
 }
 
 /// Every file a run writes into its directory.
-const OUTPUTS: [&str; 12] =
-    [MANIFEST, CONFIG, OVERRIDES, METRICS, EVENTS, SCENARIO, RECORDING, SUMMARY, LATENCY, REPORT, TRAJECTORIES, MCAP];
+const OUTPUTS: [&str; 13] = [
+    MANIFEST,
+    CONFIG,
+    OVERRIDES,
+    METRICS,
+    EVENTS,
+    SCENARIO,
+    RECORDING,
+    SUMMARY,
+    LATENCY,
+    LATENCY_SERIES,
+    REPORT,
+    TRAJECTORIES,
+    MCAP,
+];
 
 /// The permission bits of a file the user gave (a copy keeps them).
 fn mode_of(path: &Path) -> u32 {
@@ -181,7 +199,7 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
         files::check_target(&dir.join(name))?;
     }
     // Outputs of an earlier run in the same directory would mislead.
-    for stale in [SUMMARY, LATENCY, REPORT, TRAJECTORIES, MCAP] {
+    for stale in [SUMMARY, LATENCY, LATENCY_SERIES, REPORT, TRAJECTORIES, MCAP] {
         files::remove_stale(&dir.join(stale))?;
     }
     let shapes_dir = dir.join("shapes");
@@ -296,9 +314,12 @@ pub struct RunWriter {
     metrics: std::io::BufWriter<File>,
     every: u64,
     flushed: std::time::Instant,
+    /// The freezes in force, as the executor keeps them.
+    freezes: Freezes,
 }
 
-/// A frame of the world as the observer sees it.
+/// A frame of the world as the observer sees it; `frozen[slot]`: the
+/// freezes in force (slots past its end are not frozen).
 pub fn frame_of(
     tick: u64,
     time: f64,
@@ -306,6 +327,7 @@ pub fn frame_of(
     broadcasts: &[Option<Payload>],
     target: u32,
     reference: Option<&Reference>,
+    frozen: &[bool],
 ) -> Frame {
     let robots = (0..world.len())
         .filter(|&i| world.alive[i])
@@ -314,6 +336,11 @@ pub fn frame_of(
             p: world.position[i],
             v: world.velocity[i],
             interp: broadcasts.get(i).copied().flatten().map(|b| Interp::from(&decode(&b))),
+            activity: match (world.inert[i], frozen.get(i).copied().unwrap_or(false)) {
+                (true, _) => Activity::Inert,
+                (false, true) => Activity::Frozen,
+                (false, false) => Activity::Acting,
+            },
         })
         .collect();
     Frame { tick, time, target, reference: reference.map(|r| [r.position[0], r.position[1], r.heading]), robots }
@@ -341,7 +368,7 @@ impl RunWriter {
         let mut rec = recording::Writer::create(&dir.join(RECORDING), &header).map_err(String::from)?;
         let world = start(exp).world;
         let reference = exp.reference.as_ref().map(|r| r.sample(0.0));
-        rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref()))?;
+        rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref(), &[]))?;
         let path = dir.join(METRICS);
         // Buffered: a system call per row cost the observer more than the row.
         let mut metrics =
@@ -353,6 +380,7 @@ impl RunWriter {
             metrics,
             every: exp.record_every.max(1),
             flushed: std::time::Instant::now(),
+            freezes: Freezes::default(),
         })
     }
 
@@ -365,7 +393,9 @@ impl Recorder for RunWriter {
     /// Records the state after a tick if it is a recording tick (or the last).
     fn observe(&mut self, at: &Observed) -> Result<(), String> {
         if at.last || at.tick.is_multiple_of(self.every) {
-            let frame = frame_of(at.tick, at.time, at.world, at.broadcasts, at.target, at.reference);
+            let frame = self
+                .freezes
+                .with(|frozen| frame_of(at.tick, at.time, at.world, at.broadcasts, at.target, at.reference, frozen));
             self.recording.frame(&frame)?;
         }
         Ok(())
@@ -383,6 +413,10 @@ impl Recorder for RunWriter {
 
     fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
         write_events(&self.dir, rows)
+    }
+
+    fn freezes(&mut self, in_force: Freezes) {
+        self.freezes = in_force;
     }
 
     /// Ends the run: flushes, and writes the latency histograms if there are

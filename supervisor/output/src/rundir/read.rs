@@ -3,6 +3,7 @@
 //! value is range-checked, and every error is `file:line:column: what is
 //! wrong` without the content of any other file.
 
+use super::latency::{LATENCY_SERIES, LatencyRow, read_latency_series};
 use super::values::{self, Field};
 use super::{CONFIG, EVENTS, FORMAT, LATENCY, MANIFEST, METRICS, METRICS_HEADER, OVERRIDES, RECORDING, SCENARIO};
 use super::{Manifest, SUMMARY, StoredOverrides, VERSION};
@@ -38,6 +39,8 @@ pub struct RunDir {
     pub summary: Option<serde_json::Value>,
     /// The `latency.hdr` text, if there is one.
     pub latency: Option<String>,
+    /// `latency.csv` (`swarm run`), if there is one.
+    pub latency_series: Option<Vec<LatencyRow>>,
     /// What is missing or cut short, for the reader.
     pub warnings: Vec<String>,
 }
@@ -84,14 +87,14 @@ fn present(path: &Path) -> bool {
 }
 
 /// A file of the run directory: a regular file, not a link, UTF-8.
-fn read_in(path: &Path, what: &str) -> Result<String, InputError> {
+pub(super) fn read_in(path: &Path, what: &str) -> Result<String, InputError> {
     swarm_experiment::input::read_text(path, what, Follow::NoLinks)
 }
 
 /// The rows of a CSV file after its header, with their line numbers. A last
 /// line without its line break was cut short by a crash: it is left out,
 /// with a warning.
-fn csv_rows<'a>(path: &Path, text: &'a str, warnings: &mut Vec<String>) -> Vec<(usize, &'a str)> {
+pub(super) fn csv_rows<'a>(path: &Path, text: &'a str, warnings: &mut Vec<String>) -> Vec<(usize, &'a str)> {
     let mut rows: Vec<(usize, &str)> = text.lines().enumerate().skip(1).map(|(i, l)| (i + 1, l)).collect();
     if !text.is_empty()
         && !text.ends_with('\n')
@@ -104,7 +107,12 @@ fn csv_rows<'a>(path: &Path, text: &'a str, warnings: &mut Vec<String>) -> Vec<(
 }
 
 /// The fields of a row, each with its place; exactly `names.len()` of them.
-fn fields<'a>(path: &'a Path, line: usize, row: &str, names: &'a [&'a str]) -> Result<Vec<Field<'a>>, InputError> {
+pub(super) fn fields<'a>(
+    path: &'a Path,
+    line: usize,
+    row: &str,
+    names: &'a [&'a str],
+) -> Result<Vec<Field<'a>>, InputError> {
     let found = csv_fields_at(row);
     if found.len() != names.len() {
         return Err(InputError::at(
@@ -366,6 +374,9 @@ pub fn open(path: &Path) -> Result<RunDir, InputError> {
     };
     let lpath = path.join(LATENCY);
     let latency = if present(&lpath) { Some(read_in(&lpath, "latency histograms")?) } else { None };
+    let series_path = path.join(LATENCY_SERIES);
+    let latency_series =
+        if present(&series_path) { Some(read_latency_series(&series_path, &mut warnings)?) } else { None };
     Ok(RunDir {
         path: path.to_path_buf(),
         manifest,
@@ -376,6 +387,7 @@ pub fn open(path: &Path) -> Result<RunDir, InputError> {
         events,
         summary,
         latency,
+        latency_series,
         warnings,
     })
 }

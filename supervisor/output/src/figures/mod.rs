@@ -2,17 +2,24 @@
 //! `compare` module), drawn with plotters into
 //! PNG and SVG. Text uses DejaVu Sans embedded in the binary (the `dejavu`
 //! crate), so no system font is needed.
+//!
+//! [`map`]: the arena (snapshots, trajectories); [`series`]: the figures over
+//! time and the events' marks.
+
+mod map;
+mod series;
+
+pub use map::{Fates, snapshots, snapshots_size, trajectories};
+pub use series::{Entry, Timeline, entries, metrics, metrics_size};
 
 use super::files::{self, WriteError};
 use super::recording::{Frame, RobotState};
-use super::rundir::Event;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use swarm_experiment::config::{Experiment, InitialHeading};
-use swarm_experiment::observer::Sample;
 use swarm_experiment::trials::TrialsReport;
 use swarm_formation::GrayShape;
 use swarm_formation::gray::Placement;
@@ -22,7 +29,6 @@ const CELL: RGBColor = RGBColor(176, 206, 240);
 const ROBOT: RGBColor = RGBColor(25, 25, 35);
 const TRAIL: RGBColor = RGBColor(150, 150, 158);
 const REF: RGBColor = RGBColor(200, 30, 30);
-const FAULT: RGBColor = RGBColor(250, 190, 120);
 
 /// Registers the embedded font with plotters (once).
 pub fn fonts() {
@@ -157,30 +163,6 @@ pub fn placed_cells(exp: &Experiment, frame: &Frame) -> Vec<[(f64, f64); 4]> {
     out
 }
 
-/// Data ranges around `points` with the aspect ratio `w:h` (equal axes).
-fn square_ranges(points: impl Iterator<Item = (f64, f64)>, w: f64, h: f64, pad: f64) -> ((f64, f64), (f64, f64)) {
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for (x, y) in points {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
-    }
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let (mut sx, mut sy) = ((x1 - x0) + 2.0 * pad, (y1 - y0) + 2.0 * pad);
-    if sx / sy < w / h {
-        sx = sy * w / h;
-    } else {
-        sy = sx * h / w;
-    }
-    ((cx - sx / 2.0, cx + sx / 2.0), (cy - sy / 2.0, cy + sy / 2.0))
-}
-
 fn shape_name(exp: &Experiment, target: u32) -> String {
     let f = &exp.shape_files[(target as usize).min(exp.shape_files.len() - 1)];
     let stem = f.file_stem().map_or_else(|| format!("shape {target}"), |s| s.to_string_lossy().into_owned());
@@ -191,206 +173,9 @@ fn shape_name(exp: &Experiment, target: u32) -> String {
     }
 }
 
-/// Per slot, the positions over `frames`.
-fn paths(frames: &[Frame], max_points: usize) -> BTreeMap<u32, Vec<(f64, f64)>> {
-    let step = frames.len().div_ceil(max_points.max(1)).max(1);
-    let mut out: BTreeMap<u32, Vec<(f64, f64)>> = BTreeMap::new();
-    for (k, f) in frames.iter().enumerate() {
-        if k % step != 0 && k + 1 != frames.len() {
-            continue;
-        }
-        for r in &f.robots {
-            out.entry(r.slot).or_default().push((r.p[0], r.p[1]));
-        }
-    }
-    out
-}
-
 pub(crate) const MARGIN: u32 = 12;
 pub(crate) const XLAB: u32 = 36;
 pub(crate) const YLAB: u32 = 52;
-
-/// A map of the arena in metres, equal scales on both axes, fitting `pts`:
-/// the chart and its pixels per metre. `caption` is (font size, height).
-fn map_chart<'a, DB: DrawingBackend>(
-    area: &'a DrawingArea<DB, Shift>,
-    title: String,
-    (font, caption): (u32, u32),
-    labels: Option<usize>,
-    pts: impl Iterator<Item = (f64, f64)>,
-) -> Result<(Chart<'a, DB>, f64), String> {
-    let (w, h) = area.dim_in_pixel();
-    let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
-    let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
-    let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT, font))
-        .margin(MARGIN)
-        .x_label_area_size(XLAB)
-        .y_label_area_size(YLAB)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    let mut mesh = chart.configure_mesh();
-    mesh.disable_mesh();
-    if let Some(n) = labels {
-        mesh.x_labels(n).y_labels(n);
-    }
-    mesh.x_desc("x (m)").y_desc("y (m)").label_style((FONT, 13)).draw().map_err(err)?;
-    Ok((chart, pw / (x1 - x0)))
-}
-
-/// One snapshot panel: the placed shape, the trails since `from`, the robots.
-fn snapshot_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    exp: &Experiment,
-    frames: &[Frame],
-    from: usize,
-    at: usize,
-) -> Out {
-    let f = &frames[at];
-    let cells = placed_cells(exp, f);
-    let pts = f.robots.iter().map(|r| (r.p[0], r.p[1])).chain(cells.iter().flat_map(|c| c.iter().copied()));
-    let caption = format!("t = {:.1} s · {}", f.time, shape_name(exp, f.target));
-    let (mut chart, px_per_m) = map_chart(area, caption, (20, 28), Some(6), pts)?;
-    chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.filled()))).map_err(err)?;
-    if at > from {
-        for (_, path) in paths(&frames[from..=at], 400) {
-            chart.draw_series(std::iter::once(PathElement::new(path, TRAIL.stroke_width(1)))).map_err(err)?;
-        }
-    }
-    let radius = ((exp.r_body * px_per_m).round() as i32).max(2);
-    chart.draw_series(f.robots.iter().map(|r| Circle::new((r.p[0], r.p[1]), radius, ROBOT.filled()))).map_err(err)?;
-    if let Some(rf) = f.reference {
-        chart.draw_series(std::iter::once(Cross::new((rf[0], rf[1]), 6, REF.stroke_width(2)))).map_err(err)?;
-    }
-    Ok(())
-}
-
-/// Snapshots at the frames `at` (indices), side by side.
-pub fn snapshots<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    exp: &Experiment,
-    frames: &[Frame],
-    at: &[usize],
-) -> Out {
-    let panels = root.split_evenly((1, at.len().max(1)));
-    let mut from = 0;
-    for (area, &k) in panels.iter().zip(at) {
-        snapshot_panel(area, exp, frames, from, k)?;
-        from = k;
-    }
-    Ok(())
-}
-
-/// Every robot's whole trajectory, start (hollow) to end (filled), over the
-/// final shape.
-pub fn trajectories<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, exp: &Experiment, frames: &[Frame]) -> Out {
-    let last = &frames[frames.len() - 1];
-    let cells = placed_cells(exp, last);
-    let all = paths(frames, 600);
-    let pts = all.values().flatten().copied().chain(cells.iter().flat_map(|c| c.iter().copied()));
-    let caption = format!("Trajectories, t = 0 – {:.1} s ({} robots)", last.time, all.len());
-    let (mut chart, _) = map_chart(root, caption, (22, 30), None, pts)?;
-    chart.draw_series(cells.iter().map(|c| Polygon::new(c.to_vec(), CELL.mix(0.6).filled()))).map_err(err)?;
-    let n = all.len().max(1) as f64;
-    for (k, (_, path)) in all.iter().enumerate() {
-        let colour = HSLColor(k as f64 / n * 0.85, 0.65, 0.42);
-        chart.draw_series(std::iter::once(PathElement::new(path.clone(), colour.stroke_width(1)))).map_err(err)?;
-        if let (Some(a), Some(b)) = (path.first(), path.last()) {
-            chart
-                .draw_series([Circle::new(*a, 3, colour.stroke_width(1)), Circle::new(*b, 3, colour.filled())])
-                .map_err(err)?;
-        }
-    }
-    let reference: Vec<(f64, f64)> = frames.iter().filter_map(|f| f.reference.map(|r| (r[0], r[1]))).collect();
-    if reference.len() > 1 {
-        chart
-            .draw_series(DashedLineSeries::new(reference, 6, 4, REF.stroke_width(2)))
-            .map_err(err)?
-            .label("reference")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], REF.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-    }
-    Ok(())
-}
-
-/// A time span to shade: a fault window from events.csv.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Window {
-    pub from: f64,
-    pub to: f64,
-    pub what: String,
-}
-
-/// Fault windows from events: an action `X_start` opens a window that the
-/// next `X_end` (with the same targets) closes; a window still open ends with
-/// the run. Other events are marks.
-pub fn fault_windows(events: &[Event], end: f64) -> (Vec<Window>, Vec<(f64, String)>) {
-    let mut open: Vec<(String, String, f64)> = Vec::new();
-    let mut windows = Vec::new();
-    let mut marks = Vec::new();
-    for e in events {
-        if let Some(what) = e.action.strip_suffix("_start") {
-            open.push((what.to_string(), e.targets.clone(), e.time));
-        } else if let Some(what) = e.action.strip_suffix("_end") {
-            if let Some(i) = open.iter().position(|(w, t, _)| w == what && *t == e.targets) {
-                let (w, _, from) = open.remove(i);
-                windows.push(Window { from, to: e.time, what: w });
-            }
-        } else {
-            marks.push((e.time, e.action.clone()));
-        }
-    }
-    windows.extend(open.into_iter().map(|(what, _, from)| Window { from, to: end, what }));
-    (windows, marks)
-}
-
-/// What the time-series figures share: shape switches, fault windows, marks.
-pub struct Timeline {
-    pub end: f64,
-    pub switches: Vec<(f64, String)>,
-    pub windows: Vec<Window>,
-    pub marks: Vec<(f64, String)>,
-}
-
-impl Timeline {
-    pub fn of(exp: &Experiment, events: &[Event], end: f64) -> Timeline {
-        let switches = exp.targets.iter().map(|&(tick, i)| (tick as f64 * exp.dt, shape_name(exp, i))).collect();
-        let (windows, marks) = fault_windows(events, end);
-        Timeline { end, switches, windows, marks }
-    }
-}
-
-fn timeline<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>, tl: &Timeline, (y0, y1): (f64, f64)) -> Out {
-    chart
-        .draw_series(tl.windows.iter().map(|w| Rectangle::new([(w.from, y0), (w.to, y1)], FAULT.mix(0.35).filled())))
-        .map_err(err)?;
-    for (t, name) in &tl.switches {
-        chart
-            .draw_series(DashedLineSeries::new([(*t, y0), (*t, y1)], 5, 4, BLACK.mix(0.5).stroke_width(1)))
-            .map_err(err)?;
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!(" {name}"),
-                (*t, y1),
-                (FONT, 12).into_font().color(&BLACK.mix(0.7)),
-            )))
-            .map_err(err)?;
-    }
-    for (t, _) in &tl.marks {
-        chart
-            .draw_series(std::iter::once(PathElement::new(vec![(*t, y0), (*t, y1)], FAULT.stroke_width(1))))
-            .map_err(err)?;
-    }
-    Ok(())
-}
 
 fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Out {
     chart
@@ -408,59 +193,6 @@ fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Out {
 fn headroom(values: impl Iterator<Item = f64>) -> f64 {
     let m = values.filter(|v| v.is_finite()).fold(0.0, f64::max);
     if m > 1e-9 { m * 1.05 } else { 1.0 }
-}
-
-/// Entering rate and coverage (%), and uniformity, over time.
-pub fn metrics<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, samples: &[Sample], tl: &Timeline) -> Out {
-    let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 * 55 / 100);
-    let end = tl.end.max(1e-9);
-    let mut c = ChartBuilder::on(&top)
-        .caption("Entering rate and coverage", (FONT, 20))
-        .margin(MARGIN)
-        .x_label_area_size(XLAB)
-        .y_label_area_size(YLAB + 8)
-        .build_cartesian_2d(0.0..end, 0.0..105.0)
-        .map_err(err)?;
-    c.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("%")
-        .label_style((FONT, 13))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(err)?;
-    timeline(&mut c, tl, (0.0, 105.0))?;
-    let blue = RGBColor(31, 119, 180);
-    let green = RGBColor(44, 160, 44);
-    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, 100.0 * s.entering)), blue.stroke_width(2)))
-        .map_err(err)?
-        .label("entering rate")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
-    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, 100.0 * s.coverage)), green.stroke_width(2)))
-        .map_err(err)?
-        .label("coverage")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
-    legend(&mut c)?;
-
-    let umax = headroom(samples.iter().map(|s| s.uniformity));
-    let mut c = ChartBuilder::on(&bottom)
-        .caption("Uniformity (Σ (d_i − mean d)²)", (FONT, 18))
-        .margin(MARGIN)
-        .x_label_area_size(XLAB)
-        .y_label_area_size(YLAB + 8)
-        .build_cartesian_2d(0.0..end, 0.0..umax)
-        .map_err(err)?;
-    c.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("uniformity (m²)")
-        .label_style((FONT, 13))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(err)?;
-    timeline(&mut c, tl, (0.0, umax))?;
-    let orange = RGBColor(214, 96, 39);
-    c.draw_series(LineSeries::new(samples.iter().map(|s| (s.time, s.uniformity)), orange.stroke_width(2)))
-        .map_err(err)?;
-    Ok(())
 }
 
 /// Per robot, the distance of its interpretation from the reference (or, with
@@ -532,7 +264,7 @@ pub fn negotiation<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, neg: &Nego
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(err)?;
-        timeline(&mut c, tl, (0.0, ymax))?;
+        series::draw_marks(&mut c, tl, (0.0, ymax))?;
         let faint = RGBColor(70, 110, 180).mix(0.25);
         for s in series.values() {
             c.draw_series(std::iter::once(PathElement::new(s.clone(), faint.stroke_width(1)))).map_err(err)?;
