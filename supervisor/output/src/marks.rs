@@ -215,10 +215,11 @@ enum Why {
 /// The default snapshot times. Without events: the start, the middle, the
 /// end and the last frame before each shape switch (`before_switches`).
 /// With events: the start, the end, the last frame before each switch, and
-/// for each event the last frame before it and [`AFTER_EVENT_S`] after it
-/// (clamped to the run). Times closer than [`merge_within`] merge (the end
-/// and the kinds above first kept); past [`MAX_SNAPSHOTS`] the later kinds go
-/// first, each time the one closest to the time before it.
+/// for each event (the first of those with one label) the last frame before
+/// it and [`AFTER_EVENT_S`] after it (clamped to the run). Times closer than
+/// [`merge_within`] merge (the end and the kinds above first kept); past
+/// [`MAX_SNAPSHOTS`] the later kinds go first, each time the one closest to
+/// the time before it.
 pub fn snapshot_times(frame_times: &[f64], before_switches: &[f64], marks: &[Mark]) -> Vec<f64> {
     let Some(&end) = frame_times.last() else { return Vec::new() };
     let before = |t: f64| frame_times.iter().rev().find(|&&f| f < t).copied();
@@ -227,7 +228,13 @@ pub fn snapshot_times(frame_times: &[f64], before_switches: &[f64], marks: &[Mar
     if marks.is_empty() {
         c.push((end / 2.0, Why::Middle));
     }
+    // A repeated event (one label again) tells no new story.
+    let mut seen: Vec<&str> = Vec::new();
     for m in marks.iter().filter(|m| m.start() < end) {
+        if seen.contains(&m.label()) {
+            continue;
+        }
+        seen.push(m.label());
         if let Some(t) = before(m.start()) {
             c.push((t, Why::BeforeEvent));
         }
@@ -342,12 +349,16 @@ mod tests {
     #[test]
     fn many_events_keep_at_most_eight_snapshots_with_the_start_and_end() {
         let frames: Vec<f64> = (0..=600).map(|k| k as f64 * 0.1).collect();
-        let m: Vec<Mark> = (1..15).map(|k| Mark::Line { t: 4.0 * k as f64, label: "kill".into() }).collect();
+        let m: Vec<Mark> = (1..15).map(|k| Mark::Line { t: 4.0 * k as f64, label: format!("kill {k}") }).collect();
         let t = snapshot_times(&frames, &[], &m);
         assert_eq!(t.len(), MAX_SNAPSHOTS, "{t:?}");
         assert_eq!((t[0], *t.last().unwrap()), (0.0, 60.0));
         assert!(t.windows(2).all(|w| w[1] - w[0] > merge_within(60.0, true)), "{t:?}");
         assert_eq!(snapshot_times(&frames, &[], &m), t, "deterministic");
+        // The same kill again and again: the first one's story only.
+        let again: Vec<Mark> = (1..15).map(|k| Mark::Line { t: 4.0 * k as f64, label: "kill 5 %".into() }).collect();
+        let t = snapshot_times(&frames, &[], &again);
+        assert_eq!(t.len(), 4, "{t:?}");
     }
 
     #[test]

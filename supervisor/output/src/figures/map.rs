@@ -134,15 +134,18 @@ impl Fates {
         last.into_iter().map(|(slot, (p, k))| (slot, p, k)).collect()
     }
 
-    /// The partitions in force at `t`.
+    /// The partitions in force in the frame at `t`. A frame shows the tick
+    /// before its time: an event that starts at `t` acts after it, one that
+    /// ends at `t` was still in force.
     fn cuts_at(&self, t: f64) -> impl Iterator<Item = &Partition> {
-        self.partitions.iter().filter(move |p| p.from <= t && t < p.to).map(|p| &p.geometry)
+        self.partitions.iter().filter(move |p| p.from < t && t <= p.to).map(|p| &p.geometry)
     }
 
-    /// The lasting events in force at `t`, by action, once each.
+    /// The lasting events in force in the frame at `t` (as [`Fates::cuts_at`]),
+    /// by action, once each.
     fn in_force(&self, t: f64) -> Vec<&str> {
         let mut out: Vec<&str> = Vec::new();
-        for (_, _, a) in self.bands.iter().filter(|b| b.0 <= t && t < b.1) {
+        for (_, _, a) in self.bands.iter().filter(|b| b.0 < t && t <= b.1) {
             if !out.contains(&a.as_str()) {
                 out.push(a);
             }
@@ -276,7 +279,8 @@ fn snapshot_panel<DB: DrawingBackend>(
         .robots
         .iter()
         .map(|r| (r.p[0], r.p[1]))
-        .chain(gone.iter().map(|g| (g.1[0], g.1[1])))
+        // Robots gone before the previous snapshot do not widen the map.
+        .chain(gone.iter().filter(|g| g.2 >= from).map(|g| (g.1[0], g.1[1])))
         .chain(cells.iter().flat_map(|c| c.iter().copied()));
     let mut caption = format!("t = {:.1} s · {}", f.time, shape_name(exp, f.target));
     let in_force = fates.in_force(f.time);
@@ -297,9 +301,12 @@ fn snapshot_panel<DB: DrawingBackend>(
         }
     }
     let radius = ((exp.r_body * px_per_m).round() as i32).max(2);
-    // Gone since the previous snapshot: a red ×; gone before it: a faint one.
+    // Gone since the previous snapshot: a red ×; gone before it: a faint
+    // one, if it is on the map.
+    let ((x0, x1), (y0, y1)) = ranges;
+    let on_map = |p: [f64; 2]| (x0..=x1).contains(&p[0]) && (y0..=y1).contains(&p[1]);
     chart
-        .draw_series(gone.iter().map(|&(_, p, last)| {
+        .draw_series(gone.iter().filter(|g| g.2 >= from || on_map(g.1)).map(|&(_, p, last)| {
             let colour = if last >= from { GONE.to_rgba() } else { GONE.mix(0.3) };
             Cross::new((p[0], p[1]), radius.max(3) + 1, colour.stroke_width(2))
         }))

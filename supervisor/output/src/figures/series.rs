@@ -115,34 +115,58 @@ pub(super) fn draw_marks<'a, DB: DrawingBackend + 'a>(
             )))
             .map_err(err)?;
     }
-    for e in legend.iter().filter(|e| !e.band) {
-        for &(t, _) in &e.spans {
-            chart
-                .draw_series(std::iter::once(PathElement::new(vec![(t, y0), (t, y1)], e.colour.stroke_width(2))))
-                .map_err(err)?;
-        }
+    // Lines at one time side by side, 3 px apart.
+    let px = tl.end.max(1e-9) / chart.plotting_area().dim_in_pixel().0.max(1) as f64;
+    for (t, k, e) in lines(&legend) {
+        let t = t + 3.0 * k as f64 * px;
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(t, y0), (t, y1)], e.colour.stroke_width(2))))
+            .map_err(err)?;
     }
     Ok(())
+}
+
+/// Every line (instantaneous mark) as (time, how many lines come before it
+/// at that very time, its entry), in legend order.
+fn lines(legend: &[Entry]) -> Vec<(f64, usize, &Entry)> {
+    let mut out: Vec<(f64, usize, &Entry)> = Vec::new();
+    for e in legend.iter().filter(|e| !e.band) {
+        for &(t, _) in &e.spans {
+            let k = out.iter().filter(|l| l.0 == t).count();
+            out.push((t, k, e));
+        }
+    }
+    out
 }
 
 /// Rows of labels above the charts.
 const LABEL_ROWS: u32 = 3;
 const LABEL_ROW_PX: u32 = 16;
 
-/// Each mark's label above its line or band's start, in the first of
-/// [`LABEL_ROWS`] rows where it overlaps no other (a label with no room is
-/// left to the legend). `x_of` maps a time to its pixel column.
+/// Each entry's label above the first of its lines or bands that has room,
+/// in the first of [`LABEL_ROWS`] rows where it overlaps no other (a label
+/// with no room is left to the legend). `x_of` maps a time to its pixel
+/// column.
 fn draw_labels<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, tl: &Timeline, x_of: impl Fn(f64) -> i32) -> Out {
     let legend = entries(&tl.marks);
     let mut placed: Vec<Vec<(i32, i32)>> = vec![Vec::new(); LABEL_ROWS as usize];
-    let mut starts: Vec<(f64, &Entry)> = legend.iter().flat_map(|e| e.spans.iter().map(move |s| (s.0, e))).collect();
-    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (t, e) in starts {
-        let x = x_of(t);
-        let w = (e.label.chars().count() as f64 * 6.6) as i32 + 6;
+    let bands = legend.iter().filter(|e| e.band).flat_map(|e| e.spans.iter().map(move |s| (s.0, 0, e)));
+    let mut starts: Vec<(f64, usize, &Entry)> = lines(&legend).into_iter().chain(bands).collect();
+    starts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let font: TextStyle = (FONT, 12).into();
+    // Each name once, at the first of its marks with room.
+    let mut named: Vec<&str> = Vec::new();
+    for (t, k, e) in starts {
+        if named.contains(&e.label.as_str()) {
+            continue;
+        }
+        let x = x_of(t) + 3 * k as i32;
+        let text = area.estimate_text_size(&e.label, &font).map_or(e.label.len() as u32 * 7, |(w, _)| w);
+        let w = text as i32 + 10;
         let row = placed.iter().position(|row| row.iter().all(|&(a, b)| x + w < a || x > b));
         let Some(row) = row else { continue };
         placed[row].push((x, x + w));
+        named.push(&e.label);
         let y = (LABEL_ROWS - 1 - row as u32) as i32 * LABEL_ROW_PX as i32 + 2;
         area.draw(&PathElement::new(vec![(x, y), (x, y + LABEL_ROW_PX as i32 - 2)], e.colour.stroke_width(2)))
             .map_err(err)?;
@@ -241,21 +265,14 @@ fn latency_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, rows: &[Late
     let (y0, y1) =
         if known.is_empty() { (0.0, 2.0) } else { (lo.log10() - 0.15, hi.log10().max(lo.log10() + 0.5) + 0.15) };
     let mut c = ChartBuilder::on(area)
-        .caption("Control loop latency (latency.csv), per metric sample", (FONT, 17))
+        .caption("Control loop latency (latency.csv): p50 (blue) and p99 (orange) since the sample before", (FONT, 17))
         .margin(MARGIN)
         .margin_top(4)
         .x_label_area_size(XLAB)
         .y_label_area_size(YLAB + 8)
         .build_cartesian_2d(0.0..tl.end.max(1e-9), y0..y1)
         .map_err(err)?;
-    let us = |v: &f64| {
-        let x = 10f64.powf(*v);
-        if x >= 100.0 {
-            format!("{:.0}", (x / 10.0).round() * 10.0)
-        } else {
-            format!("{x:.2}").trim_end_matches('0').trim_end_matches('.').to_string()
-        }
-    };
+    let us = |v: &f64| two_digits(10f64.powf(*v));
     c.configure_mesh()
         .x_desc("t (s)")
         .y_desc("µs (log)")
@@ -275,17 +292,26 @@ fn latency_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, rows: &[Late
         }
     }
     let (p50c, p99c) = (RGBColor(31, 119, 180), RGBColor(214, 96, 39));
-    for (k, run) in runs.iter().enumerate() {
+    for run in &runs {
         let (a, b): (Vec<_>, Vec<_>) = run.iter().map(|&(t, a, b)| ((t, a), (t, b))).unzip();
-        if k == 0 {
-            curve(&mut c, a, p50c, "p50")?;
-            curve(&mut c, b, p99c, "p99")?;
-        } else {
-            c.draw_series(LineSeries::new(a, p50c.stroke_width(2))).map_err(err)?;
-            c.draw_series(LineSeries::new(b, p99c.stroke_width(2))).map_err(err)?;
-        }
+        c.draw_series(LineSeries::new(b, p99c.stroke_width(2))).map_err(err)?;
+        c.draw_series(LineSeries::new(a, p50c.stroke_width(2))).map_err(err)?;
     }
-    legend(&mut c)
+    Ok(())
+}
+
+/// `x` to two significant digits (an axis label in µs: 3162 -> 3200).
+fn two_digits(x: f64) -> String {
+    if !(x.is_finite() && x > 0.0) {
+        return "0".into();
+    }
+    let p = 10f64.powf(x.log10().floor() - 1.0);
+    let v = (x / p).round() * p;
+    if v >= 10.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}").trim_end_matches('0').trim_end_matches('.').to_string()
+    }
 }
 
 /// Entering rate and coverage (%), uniformity, live robots and (`swarm run`)
@@ -360,5 +386,14 @@ mod tests {
         assert!(e[1].band && !e[0].band);
         assert_eq!(e[2].when(), "at 6.0 s");
         assert_ne!(e[0].colour, e[2].colour, "two kills, two shades");
+    }
+
+    #[test]
+    fn latency_axis_labels_have_two_digits() {
+        assert_eq!(two_digits(3162.3), "3200");
+        assert_eq!(two_digits(316.2), "320");
+        assert_eq!(two_digits(100.0), "100");
+        assert_eq!(two_digits(3.162), "3.2");
+        assert_eq!(two_digits(0.5), "0.5");
     }
 }
