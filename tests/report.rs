@@ -396,15 +396,17 @@ fn default_snapshots_are_taken_around_each_event() {
     let at = md.split("\nAt ").nth(1).unwrap().split(':').next().unwrap();
     let times: Vec<f64> = at.split(", ").map(|t| t.trim_end_matches(" s").parse().unwrap()).collect();
     // Start and end, and for each event the frame before it and 1 s after
-    // (merged when within a second).
+    // it, or for a short lasting one a time inside it (close times merge).
     assert_eq!(times.first(), Some(&0.0), "{at}");
     assert_eq!(times.last(), Some(&4.0), "{at}");
-    for event in [0.8, 1.2, 1.6, 2.6] {
+    for (from, to) in [(0.8, 1.8), (1.2, 2.2), (1.6, 2.4), (2.6, 3.4)] {
         assert!(
-            times.iter().any(|&t| (t - (event - 0.1)).abs() < 0.05 || (t - (event + 1.0)).abs() < 0.05),
-            "no snapshot around {event}: {at}"
+            times.iter().any(|&t| (t - (from - 0.1)).abs() < 0.05 || (t > from + 0.05 && t <= to + 0.05)),
+            "no snapshot around {from}: {at}"
         );
     }
+    // The freeze and the partition are each seen in force.
+    assert!(times.iter().any(|&t| t > 1.65 && t <= 2.4) && times.iter().any(|&t| t > 2.65 && t <= 3.4), "{at}");
     assert!(times.len() <= 8 && times.windows(2).all(|w| w[0] < w[1]), "{at}");
 }
 

@@ -216,7 +216,8 @@ enum Why {
 /// end and the last frame before each shape switch (`before_switches`).
 /// With events: the start, the end, the last frame before each switch, and
 /// for each event (the first of those with one label) the last frame before
-/// it and [`AFTER_EVENT_S`] after it (clamped to the run). Times closer than
+/// it and [`AFTER_EVENT_S`] after it (a band shorter than twice that: its
+/// middle; clamped to the run). Times closer than
 /// [`merge_within`] merge (the end and the kinds above first kept); past
 /// [`MAX_SNAPSHOTS`] the later kinds go first, each time the one closest to
 /// the time before it.
@@ -238,7 +239,12 @@ pub fn snapshot_times(frame_times: &[f64], before_switches: &[f64], marks: &[Mar
         if let Some(t) = before(m.start()) {
             c.push((t, Why::BeforeEvent));
         }
-        c.push(((m.start() + AFTER_EVENT_S).min(end), Why::AfterEvent));
+        // Within a short band, its middle: the snapshot shows it in force.
+        let after = match m {
+            Mark::Band { from, to, .. } => AFTER_EVENT_S.min((to - from) / 2.0),
+            Mark::Line { .. } => AFTER_EVENT_S,
+        };
+        c.push(((m.start() + after).min(end), Why::AfterEvent));
     }
     c.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     // Merge close times, keeping the end and the earlier kinds.
@@ -342,6 +348,10 @@ mod tests {
             assert!(near(at + AFTER_EVENT_S), "after {at}: {t:?}");
         }
         assert!(!near(15.0), "no middle with events: {t:?}");
+        // A short band's snapshot falls inside it.
+        let short = [Mark::Band { from: 12.0, to: 12.6, label: "freeze".into() }];
+        let ts = snapshot_times(&frames, &[], &short);
+        assert!(ts.iter().any(|&y| (y - 12.3).abs() < 1e-9), "{ts:?}");
         // No events: start, middle, end, as before.
         assert_eq!(snapshot_times(&frames, &[], &[]), vec![0.0, 15.0, 30.0]);
     }

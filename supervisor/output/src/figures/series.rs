@@ -163,14 +163,17 @@ fn draw_labels<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, tl: &Timeline,
         let x = x_of(t) + 3 * k as i32;
         let text = area.estimate_text_size(&e.label, &font).map_or(e.label.len() as u32 * 7, |(w, _)| w);
         let w = text as i32 + 10;
-        let row = placed.iter().position(|row| row.iter().all(|&(a, b)| x + w < a || x > b));
+        // Near the right edge the label goes left of its mark.
+        let (from, to) = if x + w > area.dim_in_pixel().0 as i32 { (x - w, x) } else { (x, x + w) };
+        let row = placed.iter().position(|row| row.iter().all(|&(a, b)| to < a || from > b));
         let Some(row) = row else { continue };
-        placed[row].push((x, x + w));
+        placed[row].push((from, to));
         named.push(&e.label);
         let y = (LABEL_ROWS - 1 - row as u32) as i32 * LABEL_ROW_PX as i32 + 2;
         area.draw(&PathElement::new(vec![(x, y), (x, y + LABEL_ROW_PX as i32 - 2)], e.colour.stroke_width(2)))
             .map_err(err)?;
-        area.draw(&Text::new(e.label.clone(), (x + 3, y + 1), (FONT, 12).into_font().color(&e.colour))).map_err(err)?;
+        let tx = if from < x { x - text as i32 - 4 } else { x + 3 };
+        area.draw(&Text::new(e.label.clone(), (tx, y + 1), (FONT, 12).into_font().color(&e.colour))).map_err(err)?;
     }
     Ok(())
 }
