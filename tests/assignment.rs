@@ -180,3 +180,25 @@ fn bad_assignment_configs_exit_2_naming_the_place() {
     std::fs::write(&c, format!("{text}\n[assignment]\nreassign = \"on-detect\"\n")).unwrap();
     rejects(&["sim", c.to_str().unwrap()], &format!("{}:17:12", c.display()), "needs `run.behaviour = \"assignment\"`");
 }
+
+/// The shipped study's 30 % kill, on 30 robots of its letter G, in lockstep:
+/// the same bits as `swarm sim`, and so the same per-event figures, for the
+/// identity-less law and for the assignment baseline that replans.
+#[test]
+fn a_study_scenario_in_lockstep_equals_sim_with_its_event_figures() {
+    let studies = common::repo().join("configs/studies");
+    let sc = studies.join("kill-30.toml");
+    for cfg in ["letter-g.toml", "letter-g-reassign.toml"] {
+        let cfg = studies.join(cfg);
+        let extra = ["--robots", "30", "--duration", "14", "--scenario", sc.to_str().unwrap()];
+        let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--mode", "lockstep"];
+        args.extend_from_slice(&extra);
+        let v = json(&Supervisor::spawn(&args).wait());
+        assert_eq!((v["deadline_misses"].as_u64(), v["processes_alive_at_end"].as_u64()), (Some(0), Some(0)), "{v}");
+        let s = sim(&cfg, &extra);
+        assert_eq!(v["checksum"], s["checksum"], "{}: run and sim differ", cfg.display());
+        for key in ["before", "effect_s", "dip", "recovered", "recovery_s", "targets"] {
+            assert_eq!(v["events"][0][key], s["events"][0][key], "{}: {key}", cfg.display());
+        }
+    }
+}

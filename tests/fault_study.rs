@@ -233,3 +233,35 @@ fn implausible_parameters_warn_naming_their_key_and_a_missing_shape_names_the_co
     let err = stderr(&o);
     assert!(err.contains("odd.toml:8:9: cannot read shape file") && err.contains("nowhere/shape.txt"), "{err}");
 }
+
+/// The paper's contrast: on the same seeds, after the same 30 % kill, the
+/// identity-less law refills the letter and the assignment baseline that
+/// never replans does not (its dead robots' goals stay empty).
+#[test]
+fn assignment_without_reassignment_does_not_recover_a_kill_the_identity_less_law_recovers_from() {
+    let studies = repo().join("configs/studies");
+    let sc = studies.join("kill-30.toml");
+    for seed in ["1", "2"] {
+        let judge = |cfg: &str| {
+            let o = run(&[
+                "sim",
+                p(&studies.join(cfg)),
+                "--scenario",
+                p(&sc),
+                "--seed",
+                seed,
+                "--duration",
+                "20",
+                "--json",
+                "-q",
+            ]);
+            json(&o)["events"][0].clone()
+        };
+        let free = judge("letter-g.toml");
+        let fixed = judge("letter-g-assignment.toml");
+        assert_eq!(free["recovered"], true, "seed {seed}: {free}");
+        assert_eq!(fixed["recovered"], false, "seed {seed}: {fixed}");
+        assert!(fixed["recovery_s"].is_null(), "never a number when not recovered: {fixed}");
+        assert!(f(&fixed["dip"]["coverage"]) < f(&fixed["before"]["coverage"]) - 0.02, "{fixed}");
+    }
+}
