@@ -155,6 +155,11 @@ pub struct EventRow {
     pub recovered: usize,
     /// Over the recovered trials, s.
     pub recovery_s: Option<Quantiles>,
+    /// Each trial's time to recover, s, in trial order: one per trial in
+    /// which it fired (so `trials` of them; the i-th is trial i whenever it
+    /// fired in every trial), `None` where the swarm did not recover. The
+    /// points of the recovery figure.
+    pub recovery_each_s: Vec<Option<f64>>,
     /// The dip's lowest entering and coverage (shares) over the trials.
     pub dip_entering: Option<Quantiles>,
     pub dip_coverage: Option<Quantiles>,
@@ -206,6 +211,7 @@ fn row(event: usize, firing: usize, g: &[&EventStats]) -> EventRow {
         trials: g.len(),
         recovered: g.iter().filter(|e| e.effect.recovered).count(),
         recovery_s: pick(&|e| e.effect.recovery_s),
+        recovery_each_s: g.iter().map(|e| e.effect.recovery_s.filter(|_| e.effect.recovered)).collect(),
         dip_entering: pick(&|e| e.effect.dip.map(|d| d.entering)),
         dip_coverage: pick(&|e| e.effect.dip.map(|d| d.coverage)),
         detection_s: pick(&|e| e.detection_s),
@@ -221,5 +227,26 @@ mod tests {
         assert_eq!(Spread::of(&[3.0, 1.0, 2.0]), Some(Spread { min: 1.0, median: 2.0, max: 3.0 }));
         assert_eq!(Spread::of(&[4.0, 1.0, 2.0, 3.0]).unwrap().median, 2.5);
         assert_eq!(Spread::of(&[]), None);
+    }
+
+    /// One trial's firing of a kill at 10 s: recovered after `recovery_s`,
+    /// or not at all.
+    fn fired(recovery_s: Option<f64>) -> EventStats {
+        serde_json::from_value(serde_json::json!({
+            "event": 0, "name": "kill 30 %", "action": "kill", "start_s": 10.0, "end_s": null,
+            "targets": 6, "detection_s": null, "before": null, "effect_s": 10.1, "dip": null,
+            "recovered": recovery_s.is_some(), "recovery_s": recovery_s,
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn per_trial_recovery_times_line_up_with_the_trials_and_are_none_where_not_recovered() {
+        let g = [fired(Some(4.0)), fired(None), fired(Some(2.5)), fired(None)];
+        let r = row(0, 0, &g.iter().collect::<Vec<_>>());
+        assert_eq!(r.recovery_each_s, [Some(4.0), None, Some(2.5), None]);
+        assert_eq!((r.trials, r.recovered), (4, 2));
+        let q = r.recovery_s.unwrap();
+        assert_eq!((q.min, q.max), (2.5, 4.0), "the quantiles are over the same values");
     }
 }

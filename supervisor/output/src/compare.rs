@@ -8,10 +8,16 @@ use super::files::{self, WriteError};
 use crate::figure;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::fmt::Write as _;
 use std::path::Path;
 use swarm_experiment::compare::{Band, Compared, Comparison};
 use swarm_experiment::trials::{EventRow, Spread};
+
+mod marks;
+mod recover;
+pub use marks::{Mark, label_rows};
+pub use recover::{Group, RECOVERY_FIGURE, groups};
 
 pub const FIGURE: &str = "compare";
 pub const MARKDOWN: &str = "compare.md";
@@ -41,10 +47,20 @@ pub fn write_study(dir: &Path, scenarios: &[String], done: &[Comparison]) -> Res
         first.map_or(0, |c| c.robots),
         first.map_or(0.0, |c| c.duration_s),
     );
+    figure!(dir, STUDY_FIGURE, recover::study_size(done), recover::draw_study, scenarios, done)?;
+    let _ = writeln!(
+        md,
+        "![study]({STUDY_FIGURE}.png)\n\nPer scenario and event, each config's median time to recover (dot) on the \
+         min–max of its recovered trials, the share recovered above; a cross in the top strip: trials that did not \
+         recover.\n"
+    );
     let mut all: Vec<(String, &[EventRow])> = Vec::new();
     for (stem, c) in scenarios.iter().zip(done) {
         let blocks = event_blocks(c);
         let _ = writeln!(md, "## {stem}\n\n![{stem}]({stem}/{FIGURE}.png)\n");
+        if !groups(c).is_empty() {
+            let _ = writeln!(md, "![{stem}: time to recover]({stem}/{RECOVERY_FIGURE}.png)\n");
+        }
         md.push_str(&crate::recovery::markdown(&blocks));
         md.push('\n');
         all.extend(blocks.into_iter().map(|(name, rows)| (format!("{stem}/{name}"), rows)));
@@ -64,10 +80,14 @@ pub enum StudyError {
     Csv(#[from] crate::recovery::RecoveryCsvError),
 }
 
-/// Writes `compare.png`, `compare.svg`, `compare.md` and `compare.json` into
-/// `dir`; returns their names, the PNG first.
+/// Writes `compare.png`, `compare.svg`, with a scenario `recovery.png` and
+/// `recovery.svg`, then `compare.md` and `compare.json` into `dir`; returns
+/// their names, compare.png first.
 pub fn write(dir: &Path, c: &Comparison) -> Result<Vec<String>, WriteError> {
     let mut names = figure!(dir, FIGURE, (1500, 660), draw, c)?;
+    if !groups(c).is_empty() {
+        names.extend(figure!(dir, RECOVERY_FIGURE, recover::recovery_size(c), recover::draw_recovery, c)?);
+    }
     files::replace(&dir.join(MARKDOWN), markdown(c).as_bytes())?;
     let json = serde_json::to_string_pretty(c).map_err(|e| WriteError::Failed(format!("{JSON}: {e}")))?;
     files::replace(&dir.join(JSON), (json + "\n").as_bytes())?;
@@ -145,6 +165,11 @@ pub fn markdown(c: &Comparison) -> String {
     if !blocks.is_empty() {
         md.push_str("\n## Recovery per event\n\nmin / median / p90 / max over the trials (docs/fault-studies.md defines each figure).\n\n");
         md.push_str(&crate::recovery::markdown(&blocks));
+        let _ = writeln!(
+            md,
+            "\n![Time to recover per event and config: each trial a dot, the median a bar, a cross in the top strip \
+             for a trial that did not recover]({RECOVERY_FIGURE}.png)"
+        );
     }
     let _ = writeln!(
         md,
@@ -176,22 +201,37 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-fn colour(k: usize) -> RGBColor {
+pub(crate) fn colour(k: usize) -> RGBColor {
     PALETTE[k % PALETTE.len()]
 }
 
-type Out = Result<(), String>;
+/// What the drawing functions return: [`figures::render`](super::figures::render)
+/// takes a plotters error as its text.
+pub(crate) type Out = Result<(), String>;
 
 /// The figure: a title, the legend in a strip of its own (so it never covers
-/// a curve), then the entering and the coverage panel side by side.
+/// a curve: a line of configs, then a line of the scenario's events), then
+/// the entering and the coverage panel side by side, each with the events
+/// marked.
 pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, c: &Comparison) -> Out {
     let title =
         format!("Entering and coverage rate — {} robots, {} trials per config ({})", c.robots, c.trials, seeds(c));
     let (head, rest) = root.split_vertically(36);
     head.draw_text(&title, &(FONT, 20).into_font().into(), (16, 10)).map_err(err)?;
-    let legend_h = legend_height(&rest, c)?;
-    let (strip, panels) = rest.split_vertically(legend_h);
-    legend(&strip, c)?;
+    let marks = marks::of(c);
+    let mut lines = vec![LegendLine {
+        note: LEGEND_NOTE.into(),
+        entries: c.configs.iter().enumerate().map(|(k, cfg)| (Swatch::Curve(colour(k)), cfg.name.clone())).collect(),
+    }];
+    if !marks.is_empty() {
+        let entries = marks
+            .iter()
+            .map(|m| (if matches!(m, Mark::Band { .. }) { Swatch::Band } else { Swatch::Line }, m.legend()))
+            .collect();
+        lines.push(LegendLine { note: "scenario events:".into(), entries });
+    }
+    let (strip, panels) = rest.split_vertically(legend_height(&rest, &lines)?);
+    legend(&strip, &lines)?;
     let halves = panels.split_evenly((1, 2));
     type Pick = fn(&Compared) -> &Band;
     let pick: [(&str, &str, Pick); 2] = [
@@ -199,7 +239,7 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, c: &Comparison) -
         ("Coverage rate", "coverage rate (%)", |k| &k.series.coverage),
     ];
     for (area, (title, label, band)) in halves.iter().zip(pick) {
-        panel(area, c, (title, label), band)?;
+        panel(area, c, (title, label), band, &marks)?;
     }
     Ok(())
 }
@@ -208,13 +248,26 @@ const SWATCH: i32 = 34;
 const LEGEND_FONT: u32 = 15;
 const LEGEND_ROW: i32 = 24;
 
-/// Each legend entry's width in pixels: swatch, gap, name, gap.
-fn legend_widths<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, c: &Comparison) -> Result<Vec<i32>, String> {
-    let style = legend_text(BLACK);
-    c.configs
-        .iter()
-        .map(|k| Ok(SWATCH + 8 + area.estimate_text_size(&k.name, &style).map_err(err)?.0 as i32 + 28))
-        .collect()
+/// What a legend entry shows before its name.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Swatch {
+    /// A config's mean (a line) over its min–max (shaded).
+    Curve(RGBColor),
+    /// A config's points.
+    Dot(RGBColor),
+    /// A trial that did not recover.
+    Cross,
+    /// An instantaneous event: a dashed line.
+    Line,
+    /// A lasting event: a band.
+    Band,
+}
+
+/// One line of a legend: a note, then its entries (wrapped to more rows
+/// where they do not fit).
+pub(crate) struct LegendLine {
+    pub note: String,
+    pub entries: Vec<(Swatch, String)>,
 }
 
 /// Rows of legend entries that fit the width: `(row, x)` of each entry.
@@ -239,46 +292,111 @@ fn legend_text(colour: RGBColor) -> TextStyle<'static> {
 
 const LEGEND_NOTE: &str = "mean over trials (line), min–max (shaded):";
 
-fn legend_note_width<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>) -> Result<i32, String> {
-    Ok(area.estimate_text_size(LEGEND_NOTE, &legend_text(BLACK)).map_err(err)?.0 as i32 + 16)
+/// Every entry's `(row, x)` over all lines (each line starting a row of its
+/// own, every line's entries after the widest note), and the rows in all.
+fn legend_places<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lines: &[LegendLine],
+) -> Result<(Vec<Vec<(i32, i32)>>, i32), String> {
+    let style = legend_text(BLACK);
+    let size = |t: &str| area.estimate_text_size(t, &style).map(|s| s.0 as i32).map_err(err);
+    let mut note = 0;
+    for l in lines {
+        note = note.max(size(&l.note)? + 16);
+    }
+    let width = area.dim_in_pixel().0 as i32 - 16;
+    let (mut places, mut rows) = (Vec::with_capacity(lines.len()), 0);
+    for l in lines {
+        let widths: Vec<i32> =
+            l.entries.iter().map(|(_, t)| Ok(SWATCH + 8 + size(t)? + 28)).collect::<Result<_, String>>()?;
+        let layout: Vec<(i32, i32)> =
+            legend_layout(&widths, width, note).into_iter().map(|(r, x)| (rows + r, x)).collect();
+        rows = layout.last().map_or(rows + 1, |l| l.0 + 1);
+        places.push(layout);
+    }
+    Ok((places, rows.max(1)))
 }
 
-fn legend_height<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, c: &Comparison) -> Result<u32, String> {
-    let widths = legend_widths(area, c)?;
-    let layout = legend_layout(&widths, area.dim_in_pixel().0 as i32 - 16, legend_note_width(area)?);
-    let rows = layout.last().map_or(1, |l| l.0 + 1);
+pub(crate) fn legend_height<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lines: &[LegendLine],
+) -> Result<u32, String> {
+    let (_, rows) = legend_places(area, lines)?;
     Ok((rows * LEGEND_ROW + 10) as u32)
 }
 
-fn legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, c: &Comparison) -> Out {
-    area.draw_text(LEGEND_NOTE, &legend_text(RGBColor(90, 90, 90)), (16, 4)).map_err(err)?;
-    let widths = legend_widths(area, c)?;
-    let note = legend_note_width(area)?;
-    let layout = legend_layout(&widths, area.dim_in_pixel().0 as i32 - 16, note);
-    for (k, (cfg, (row, x))) in c.configs.iter().zip(layout).enumerate() {
-        let y = 2 + row * LEGEND_ROW;
-        let col = colour(k);
-        area.draw(&Rectangle::new([(x, y + 2), (x + SWATCH, y + 16)], col.mix(0.22).filled())).map_err(err)?;
-        area.draw(&PathElement::new(vec![(x, y + 9), (x + SWATCH, y + 9)], col.stroke_width(3))).map_err(err)?;
-        area.draw_text(&cfg.name, &legend_text(BLACK), (x + SWATCH + 8, y + 2)).map_err(err)?;
+pub(crate) fn legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, lines: &[LegendLine]) -> Out {
+    let (places, _) = legend_places(area, lines)?;
+    for (l, at) in lines.iter().zip(places) {
+        let first = at.first().map_or(0, |a| a.0);
+        area.draw_text(&l.note, &legend_text(RGBColor(90, 90, 90)), (16, 4 + first * LEGEND_ROW)).map_err(err)?;
+        for ((swatch, name), (row, x)) in l.entries.iter().zip(at) {
+            let y = 2 + row * LEGEND_ROW;
+            draw_swatch(area, *swatch, (x, y))?;
+            area.draw_text(name, &legend_text(BLACK), (x + SWATCH + 8, y + 2)).map_err(err)?;
+        }
     }
     Ok(())
 }
 
-/// One panel: every config's min–max band first, then every mean on top, so
-/// no band hides a line.
+fn draw_swatch<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, swatch: Swatch, (x, y): (i32, i32)) -> Out {
+    let mid = (x + SWATCH / 2, y + 9);
+    match swatch {
+        Swatch::Curve(col) => {
+            area.draw(&Rectangle::new([(x, y + 2), (x + SWATCH, y + 16)], col.mix(0.22).filled())).map_err(err)?;
+            area.draw(&PathElement::new(vec![(x, y + 9), (x + SWATCH, y + 9)], col.stroke_width(3))).map_err(err)?;
+        }
+        Swatch::Dot(col) => area.draw(&Circle::new(mid, 5, col.filled())).map_err(err)?,
+        Swatch::Cross => area.draw(&Cross::new(mid, 5, RGBColor(90, 90, 90).stroke_width(2))).map_err(err)?,
+        Swatch::Line => {
+            for (a, b) in [(y, y + 6), (y + 11, y + 18)] {
+                let dash = PathElement::new(vec![(mid.0, a), (mid.0, b)], marks::LINE.stroke_width(2));
+                area.draw(&dash).map_err(err)?;
+            }
+        }
+        Swatch::Band => {
+            let r = [(x + 6, y + 1), (x + SWATCH - 6, y + 17)];
+            area.draw(&Rectangle::new(r, marks::BAND.mix(marks::BAND_ALPHA * 1.6).filled())).map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// Draws a panel's `title` centred at its top; returns the margin above the
+/// plot that leaves room for it and for `strip` px of text under it (a
+/// caption of plotters' own would leave none between it and the plot, and
+/// a top label area would draw an axis there).
+pub(crate) fn titled<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: Option<&str>,
+    strip: u32,
+) -> Result<u32, String> {
+    let Some(title) = title else { return Ok(MARGIN + strip) };
+    let style = TextStyle::from((FONT, 18).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+    area.draw_text(title, &style, (area.dim_in_pixel().0 as i32 / 2, MARGIN as i32)).map_err(err)?;
+    Ok(MARGIN + 26 + strip)
+}
+
+/// One panel: the lasting events' bands, every config's min–max band, the
+/// instantaneous events' lines, then every mean on top, so nothing hides a
+/// line; the events' labels in a strip above the plot.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     c: &Comparison,
     (title, label): (&str, &str),
     band: fn(&Compared) -> &Band,
+    marks: &[Mark],
 ) -> Out {
     let end = c.configs.iter().filter_map(|k| k.series.time_s.last().copied()).fold(c.duration_s, f64::max).max(1e-9);
+    let ylab = YLAB + 12;
+    let plot_w = area.dim_in_pixel().0 as i32 - 2 * MARGIN as i32 - ylab as i32;
+    let labels = marks::Labels::of(area, marks, (plot_w, end))?;
+    let top = titled(area, Some(title), labels.height())?;
     let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT, 18))
         .margin(MARGIN)
+        .margin_top(top)
         .x_label_area_size(XLAB + 8)
-        .y_label_area_size(YLAB + 12)
+        .y_label_area_size(ylab)
         .build_cartesian_2d(0.0..end, 0.0..105.0)
         .map_err(err)?;
     chart
@@ -293,6 +411,7 @@ fn panel<DB: DrawingBackend>(
         .bold_line_style(BLACK.mix(0.08))
         .draw()
         .map_err(err)?;
+    marks::draw_bands(&mut chart, marks, (0.0, 105.0))?;
     for (k, cfg) in c.configs.iter().enumerate() {
         let (t, b) = (&cfg.series.time_s, band(cfg));
         let upper = t.iter().zip(&b.max).map(|(&t, &v)| (t, 100.0 * v));
@@ -302,6 +421,7 @@ fn panel<DB: DrawingBackend>(
             chart.draw_series(std::iter::once(Polygon::new(outline, colour(k).mix(0.2).filled()))).map_err(err)?;
         }
     }
+    marks::draw_lines(&mut chart, marks, (0.0, 105.0))?;
     // Earlier configs draw wider, so a later line on the same values (every
     // config at 100 % entering, say) leaves the earlier one's edges showing.
     let n = c.configs.len();
@@ -311,7 +431,7 @@ fn panel<DB: DrawingBackend>(
         let width = 2 + (n - 1 - k).min(3) as u32;
         chart.draw_series(LineSeries::new(mean, colour(k).stroke_width(width))).map_err(err)?;
     }
-    Ok(())
+    marks::draw_labels(area, &chart, marks, &labels, 105.0)
 }
 
 #[cfg(test)]

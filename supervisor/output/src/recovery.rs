@@ -131,6 +131,7 @@ mod tests {
             trials: 20,
             recovered: 19,
             recovery_s: q(1.0),
+            recovery_each_s: Vec::new(),
             dip_entering: q(0.5),
             dip_coverage: None,
             detection_s: q(0.001),
