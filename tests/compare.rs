@@ -210,3 +210,42 @@ fn compare_never_writes_through_a_link() {
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
     assert!(!out.join("compare.png").exists());
 }
+
+/// A kill at 0.5 s and a 0.3 s freeze at 0.4 s, judged over a short hold.
+const KILL: &str =
+    "[study]\ntolerance = 0.05\nhold_s = 0.2\n\n[[event]]\nname = \"kill 3\"\nat = 0.5\naction = \"kill\"\ncount = 3\n";
+const FREEZE: &str = "[study]\ntolerance = 0.05\nhold_s = 0.2\n\n[[event]]\nname = \"freeze 3\"\nat = 0.4\n\
+                      action = \"freeze\"\ncount = 3\nduration = 0.3\n";
+
+/// A study of two scenarios: each scenario's folder has the curves with the
+/// events marked and the recovery figure, the top folder study.png linked
+/// from study.md; every event row carries one time to recover per trial,
+/// `null` exactly where it did not recover.
+#[test]
+fn a_study_draws_the_recovery_and_study_figures_with_a_time_per_trial() {
+    let (dir, cfgs) = configs(&[("tri.toml", A), ("ring.toml", B), ("kill.toml", KILL), ("freeze.toml", FREEZE)]);
+    let out = dir.path().join("out");
+    let (a, b, kill, freeze) = (s(&cfgs[0]), s(&cfgs[1]), s(&cfgs[2]), s(&cfgs[3]));
+    let args = ["compare", a, b, "--scenario", kill, "--scenario", freeze, "--trials", "2", "--out", s(&out)];
+    let v = json(&run(&[&args[..], &["--json", "-q"]].concat()));
+    for (cmp, stem, lasting) in [(&v[0], "kill", false), (&v[1], "freeze", true)] {
+        for k in cmp["configs"].as_array().unwrap() {
+            let row = &k["events"][0];
+            assert_eq!(row["end_s"].is_number(), lasting, "{stem}: {row}");
+            let each = row["recovery_each_s"].as_array().unwrap();
+            assert_eq!(each.len() as u64, row["trials"].as_u64().unwrap(), "one per trial: {row}");
+            let recovered = each.iter().filter(|t| t.is_number()).count() as u64;
+            assert_eq!(recovered, row["recovered"].as_u64().unwrap(), "null where not recovered: {row}");
+        }
+        for figure in ["compare.png", "recovery.png"] {
+            let (_, _, ink) = png_ink(&out.join(stem).join(figure));
+            assert!(ink > 0.01 && ink < 0.5, "{stem}/{figure} is drawn: {ink}");
+        }
+        let svg = std::fs::read_to_string(out.join(stem).join("compare.svg")).unwrap();
+        assert!(svg.contains(if lasting { "freeze 3 0.4–0.7 s" } else { "kill 3 at 0.5 s" }), "the event's legend");
+    }
+    let (w, _, ink) = png_ink(&out.join("study.png"));
+    assert!(w >= 1500 && ink > 0.01 && ink < 0.5, "study.png is drawn: {w} px, {ink}");
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    assert!(md.contains("![study](study.png)") && md.contains("](kill/recovery.png)"), "{md}");
+}

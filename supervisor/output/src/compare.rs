@@ -292,12 +292,15 @@ fn legend_text(colour: RGBColor) -> TextStyle<'static> {
 
 const LEGEND_NOTE: &str = "mean over trials (line), min–max (shaded):";
 
+/// One legend line's entries: `(row, x)` of each.
+type Places = Vec<(i32, i32)>;
+
 /// Every entry's `(row, x)` over all lines (each line starting a row of its
 /// own, every line's entries after the widest note), and the rows in all.
 fn legend_places<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     lines: &[LegendLine],
-) -> Result<(Vec<Vec<(i32, i32)>>, i32), String> {
+) -> Result<(Vec<Places>, i32), String> {
     let style = legend_text(BLACK);
     let size = |t: &str| area.estimate_text_size(t, &style).map(|s| s.0 as i32).map_err(err);
     let mut note = 0;
@@ -445,5 +448,61 @@ mod tests {
         assert_eq!(at, [(0, 116), (0, 416), (1, 116)]);
         // One entry wider than the room still gets a row of its own.
         assert_eq!(legend_layout(&[2000], 800, 100), [(0, 116)]);
+    }
+}
+
+#[cfg(test)]
+mod written {
+    use super::recover::tests::comparison;
+    use super::*;
+
+    /// The PNG's size, read from its header; its bytes must be more than a
+    /// header.
+    fn png_size(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"), "{}: {} bytes", path.display(), bytes.len());
+        let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+        (be(16), be(20))
+    }
+
+    #[test]
+    fn a_comparison_with_a_scenario_writes_the_recovery_figure_and_links_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = write(dir.path(), &comparison()).unwrap();
+        assert_eq!(names[..4], ["compare.png", "compare.svg", "recovery.png", "recovery.svg"]);
+        assert_eq!(png_size(&dir.path().join("compare.png")), (1500, 660));
+        assert_eq!(png_size(&dir.path().join("recovery.png")), (1200, 640), "two events of three configs");
+        let svg = std::fs::read_to_string(dir.path().join("recovery.svg")).unwrap();
+        assert!(svg.contains("not recovered") && svg.contains("kill 30 % at 1 s"), "the strip and the group named");
+        assert!(svg.contains("3/3"), "the config that never recovers says so above its column");
+        let md = std::fs::read_to_string(dir.path().join(MARKDOWN)).unwrap();
+        assert!(md.contains("](recovery.png)"), "{md}");
+        let curves = std::fs::read_to_string(dir.path().join("compare.svg")).unwrap();
+        assert!(curves.contains("kill 30 % at 1 s") && curves.contains("freeze 2–3.5 s"), "events in the legend");
+    }
+
+    #[test]
+    fn a_comparison_without_a_scenario_writes_no_recovery_figure() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = comparison();
+        c.configs.iter_mut().for_each(|k| k.events.clear());
+        let names = write(dir.path(), &c).unwrap();
+        assert!(!names.iter().any(|n| n.starts_with("recovery")), "{names:?}");
+        assert!(!dir.path().join("recovery.png").exists());
+        assert!(!std::fs::read_to_string(dir.path().join(MARKDOWN)).unwrap().contains("recovery.png"));
+    }
+
+    #[test]
+    fn a_study_writes_its_figure_and_study_md_links_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let stems = ["kill-30".to_string(), "add-20".to_string()];
+        write_study(dir.path(), &stems, &[comparison(), comparison()]).unwrap();
+        let (w, h) = png_size(&dir.path().join("study.png"));
+        assert_eq!((w, h), (1680, 650), "two panels of six columns");
+        let svg = std::fs::read_to_string(dir.path().join("study.svg")).unwrap();
+        assert!(svg.contains("kill-30") && svg.contains("add-20") && svg.contains("not recovered"));
+        let md = std::fs::read_to_string(dir.path().join(STUDY_MARKDOWN)).unwrap();
+        assert!(md.contains("![study](study.png)"), "{md}");
+        assert!(md.contains("](kill-30/recovery.png)"), "{md}");
     }
 }

@@ -152,7 +152,7 @@ fn panel<DB: DrawingBackend>(
 }
 
 /// Every trial as a point (spread sideways by a fixed pattern, so nothing
-/// random), the median as a bar, and a cross in the strip for each trial
+/// random) over the median's bar, and a cross in the strip for each trial
 /// that did not recover.
 fn trial_points<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
@@ -164,6 +164,11 @@ fn trial_points<DB: DrawingBackend>(
     let n = row.recovery_each_s.len().max(1);
     let dx = |i: usize| x + half * (2.0 * ((i * 7919) % n) as f64 / n as f64 - 1.0) * 0.8;
     let col = colour(k);
+    // The bar first, so the dots on it stay whole.
+    if let Some(q) = row.recovery_s {
+        let bar = PathElement::new(vec![(x - half, q.median), (x + half, q.median)], BLACK.stroke_width(2));
+        chart.draw_series(std::iter::once(bar)).map_err(err)?;
+    }
     let each = row.recovery_each_s.iter().enumerate();
     chart
         .draw_series(each.clone().filter_map(|(i, v)| v.map(|v| Circle::new((dx(i), v), 4, col.mix(0.85).filled()))))
@@ -173,10 +178,6 @@ fn trial_points<DB: DrawingBackend>(
             each.filter(|(_, v)| v.is_none()).map(|(i, _)| Cross::new((dx(i), unrecovered_y), 5, col.stroke_width(2))),
         )
         .map_err(err)?;
-    if let Some(q) = row.recovery_s {
-        let bar = PathElement::new(vec![(x - half, q.median), (x + half, q.median)], BLACK.stroke_width(2));
-        chart.draw_series(std::iter::once(bar)).map_err(err)?;
-    }
     Ok(())
 }
 
@@ -333,4 +334,102 @@ pub fn draw_study<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, scenarios: 
         panel(area, Some(stem), g, (c.configs.len(), top), Style::Summary)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+    use swarm_experiment::compare::{Bands, Compared};
+    use swarm_experiment::recovery::Quantiles;
+    use swarm_experiment::trials::Spread;
+
+    /// An event row over `each` (one time per trial, `None`: not recovered).
+    pub(crate) fn row(event: usize, label: &str, end_s: Option<f64>, each: &[Option<f64>]) -> EventRow {
+        let times: Vec<f64> = each.iter().flatten().copied().collect();
+        EventRow {
+            event,
+            firing: 0,
+            label: label.into(),
+            action: if end_s.is_some() { "freeze" } else { "kill" }.into(),
+            start_s: 1.0 + event as f64,
+            end_s,
+            trials: each.len(),
+            recovered: times.len(),
+            recovery_s: Quantiles::of(&times),
+            recovery_each_s: each.to_vec(),
+            dip_entering: None,
+            dip_coverage: None,
+            detection_s: None,
+        }
+    }
+
+    pub(crate) fn config(name: &str, events: Vec<EventRow>) -> Compared {
+        let s = Spread { min: 0.9, median: 0.95, max: 1.0 };
+        let mut series = Bands { time_s: vec![0.0, 2.0, 4.0], ..Bands::default() };
+        for b in [&mut series.entering, &mut series.coverage] {
+            (b.mean, b.min, b.max) = (vec![0.5, 0.9, 1.0], vec![0.4, 0.8, 1.0], vec![0.6, 1.0, 1.0]);
+        }
+        Compared {
+            name: name.into(),
+            config: format!("{name}.toml"),
+            sample_step_s: 0.1,
+            converged: 3,
+            convergence_time_s: Some(s),
+            entering_rate: s,
+            coverage_rate: s,
+            uniformity: s,
+            min_distance_m: None,
+            checksums: vec!["0".into(); 3],
+            wall_s: 0.1,
+            series,
+            events,
+        }
+    }
+
+    /// Three configs, three trials: a kill and a freeze; `never` never
+    /// recovers, `none` ran no scenario.
+    pub(crate) fn comparison() -> Comparison {
+        let events = |a: Option<f64>| {
+            vec![row(0, "kill 30 %", None, &[Some(1.5), a, Some(2.5)]), row(1, "freeze", Some(3.5), &[Some(1.0); 3])]
+        };
+        let never = vec![row(0, "kill 30 %", None, &[None; 3]), row(1, "freeze", Some(3.5), &[None; 3])];
+        Comparison {
+            trials: 3,
+            first_seed: 1,
+            robots: 20,
+            duration_s: 4.0,
+            resampled: false,
+            configs: vec![config("none", Vec::new()), config("fast", events(None)), config("never", never)],
+            dir: None,
+        }
+    }
+
+    #[test]
+    fn each_event_is_a_group_with_a_column_per_config_that_ran_it() {
+        let c = comparison();
+        let g = groups(&c);
+        assert_eq!(g.iter().map(|g| g.label.as_str()).collect::<Vec<_>>(), ["kill 30 % at 1 s", "freeze 2–3.5 s"]);
+        // The config without a scenario has no column; the one that never
+        // recovers has one, with every trial unrecovered.
+        assert_eq!(g[0].columns.iter().map(|(k, _)| *k).collect::<Vec<_>>(), [1, 2]);
+        let (_, never) = g[0].columns[1];
+        assert_eq!((never.trials - never.recovered, never.recovery_each_s.as_slice()), (3, [None; 3].as_slice()));
+        assert!(groups(&Comparison { configs: vec![config("a", Vec::new())], ..comparison() }).is_empty());
+    }
+
+    #[test]
+    fn the_axis_tops_the_longest_time_shown_and_never_falls_under_a_second() {
+        let c = comparison();
+        assert!((axis_top(groups(&c).iter()) - 2.75).abs() < 1e-12, "2.5 s and a tenth");
+        let never = Comparison { configs: vec![c.configs[2].clone()], ..comparison() };
+        assert_eq!(axis_top(groups(&never).iter()), 1.0, "nothing recovered: a 1 s axis, not 0");
+    }
+
+    #[test]
+    fn a_study_panel_widens_with_its_columns() {
+        let c = comparison();
+        assert_eq!(panel_weight(&c), 180 + 110 * 2 * 3);
+        let (w, h) = study_size(&[c.clone(), c.clone(), c.clone(), c]);
+        assert_eq!((w, h), (3 * (180 + 660), 110 + 2 * 540), "three a row, a second row for the fourth");
+    }
 }
