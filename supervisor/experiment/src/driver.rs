@@ -3,8 +3,8 @@
 //! executor's [`Processes`].
 
 use crate::config::{Experiment, InitialHeading, place};
-use crate::observer::Sample;
 use crate::recovery::{Effect, Judged, Membership, judge};
+use crate::sample::Sample;
 use crate::scenario::{Action, Engine, Event, HostFault, Live, Place, Scenario, Study};
 use crate::trajectory::parse_trajectory;
 use std::sync::Arc;
@@ -45,7 +45,7 @@ pub struct EventStats {
     pub short: bool,
     /// From the fault to the supervisor knowing (process faults), s.
     pub detection_s: Option<f64>,
-    /// What it did to the formation ([`crate::recovery`]): the level before,
+    /// What it did to the formation (the recovery module): the level before,
     /// when it took effect, the dip, whether and when it recovered.
     #[serde(flatten)]
     pub effect: Effect,
@@ -73,7 +73,7 @@ impl EventStats {
     }
 
     /// Judges what the event did from the run's metric `samples`
-    /// ([`crate::recovery::judge`]); a `stop` has nothing to judge.
+    /// (the recovery module's `judge`); a `stop` has nothing to judge.
     pub fn judge(&mut self, samples: &[Sample], study: &Study) {
         if self.action == Action::Stop.name() {
             return;

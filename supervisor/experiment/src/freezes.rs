@@ -2,11 +2,11 @@
 //! with the run directory's writer, which marks frozen robots in the
 //! recording's frames.
 //!
-//! The executor sets a slot when it freezes it ([`crate::driver::Processes::frozen`])
+//! The executor sets a slot when it freezes it (`Processes::frozen`)
 //! and clears it on the last thaw; the recorder reads the set when it records a
 //! frame. Both happen on the tick's thread whenever a freeze can happen: a
 //! scenario or a person at the boundary runs the observer inline (see
-//! [`crate::watch::Watch::for_run`]), so a frame shows the freezes the tick
+//! `Watch::for_run`), so a frame shows the freezes the tick
 //! that made it ran under.
 
 use std::sync::{Arc, Mutex, PoisonError};

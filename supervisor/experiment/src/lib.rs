@@ -39,6 +39,7 @@ pub mod input;
 pub mod observer;
 pub mod planner;
 pub mod recovery;
+pub mod sample;
 pub mod scenario;
 pub mod start;
 pub mod trajectory;

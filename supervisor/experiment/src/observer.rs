@@ -71,22 +71,7 @@ pub struct Seen<'a> {
     pub last: bool,
 }
 
-/// One row of the metric time series.
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct Sample {
-    pub time: f64,
-    pub robots: usize,
-    pub entering: f64,
-    pub coverage: f64,
-    pub uniformity: f64,
-    pub min_distance: Option<f64>,
-    /// Pairs in contact now.
-    pub contacts: usize,
-    /// Contact onsets so far.
-    pub collisions: u64,
-    pub negotiation_error: f64,
-    pub mean_speed: f64,
-}
+pub use crate::sample::Sample;
 
 /// The summary `--json` prints.
 #[derive(Clone, Debug, Serialize, Deserialize)]

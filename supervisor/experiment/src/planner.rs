@@ -5,7 +5,7 @@
 //! `Sense::goal`), and, with `[assignment] reassign = "on-detect"`, plans
 //! again when it notices that a robot has gone or joined.
 //!
-//! It is held by [`crate::drive::drive_with`], the loop both executors run
+//! It is held by `drive_with`, the loop both executors run
 //! (under `swarm run`, in the physics process), and reads only the world at
 //! tick boundaries, so lockstep stays bit-identical to `swarm sim`. Its
 //! delays are modelled, not measured: a change of membership is known

@@ -4,7 +4,7 @@
 //! and a worked example). Pure: both executors' samples give the same
 //! figures, and a run directory's metrics.csv could give them again.
 
-use crate::observer::Sample;
+use crate::sample::Sample;
 use crate::scenario::Study;
 use serde::{Deserialize, Serialize};
 

@@ -243,7 +243,7 @@ struct StudySection {
     hold_s: Option<f64>,
 }
 
-/// How an event's recovery is judged (`[study]`; see `crate::recovery`).
+/// How an event's recovery is judged (`[study]`; the recovery module judges by it).
 #[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct Study {
     /// How far below its level before the event (a share, 0 to 1) entering
