@@ -19,15 +19,9 @@ pub struct Spread {
 }
 
 impl Spread {
+    /// [`Quantiles::of`] without the 90th percentile (one median rule).
     pub fn of(values: &[f64]) -> Option<Spread> {
-        if values.is_empty() {
-            return None;
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        let median = if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 };
-        Some(Spread { min: v[0], median, max: v[n - 1] })
+        Quantiles::of(values).map(|q| Spread { min: q.min, median: q.median, max: q.max })
     }
 }
 
