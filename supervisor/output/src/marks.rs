@@ -6,6 +6,12 @@
 //! scenario; and the snapshot times that tell a fault's story.
 
 use super::rundir::Event;
+
+/// `10`, `12.5`: a time without a trailing `.0`.
+fn secs(t: f64) -> String {
+    let s = format!("{t:.1}");
+    s.strip_suffix(".0").map_or(s.clone(), str::to_string)
+}
 use swarm_core::faults::Partition;
 use swarm_experiment::scenario::{Action, Scenario};
 
@@ -36,6 +42,14 @@ impl Mark {
         match self {
             Mark::Line { t, .. } => *t,
             Mark::Band { from, .. } => *from,
+        }
+    }
+
+    /// The legend's words: `kill 30 % at 10 s`, `freeze 8–12 s`.
+    pub fn legend(&self) -> String {
+        match self {
+            Mark::Line { t, label } => format!("{label} at {} s", secs(*t)),
+            Mark::Band { from, to, label } => format!("{label} {}–{} s", secs(*from), secs(*to)),
         }
     }
 }

@@ -11,6 +11,8 @@ use plotters::prelude::*;
 use swarm_experiment::compare::Comparison;
 use swarm_experiment::trials::EventRow;
 
+pub use crate::marks::Mark;
+
 /// The dashed line of an instantaneous event, its label's colour.
 pub(super) const LINE: RGBColor = RGBColor(70, 70, 70);
 /// A lasting event's band (drawn at [`BAND_ALPHA`]).
@@ -22,50 +24,12 @@ const LABEL_FONT: u32 = 13;
 /// At most this many rows of labels; more share the least crowded row.
 const MAX_ROWS: usize = 3;
 
-/// One event as the figure marks it.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Mark {
-    /// An instantaneous event at `at_s`.
-    Line { at_s: f64, label: String },
-    /// A lasting event from `from_s` to `to_s`.
-    Band { from_s: f64, to_s: f64, label: String },
-}
-
-impl Mark {
-    pub fn label(&self) -> &str {
-        match self {
-            Mark::Line { label, .. } | Mark::Band { label, .. } => label,
-        }
-    }
-
-    pub fn start_s(&self) -> f64 {
-        match *self {
-            Mark::Line { at_s, .. } => at_s,
-            Mark::Band { from_s, .. } => from_s,
-        }
-    }
-
-    /// The legend's words: `kill 30 % at 10 s`, `freeze 8–12 s`.
-    pub fn legend(&self) -> String {
-        match self {
-            Mark::Line { at_s, label } => format!("{label} at {} s", secs(*at_s)),
-            Mark::Band { from_s, to_s, label } => format!("{label} {}–{} s", secs(*from_s), secs(*to_s)),
-        }
-    }
-}
-
-/// `10`, `12.5`: a time without a trailing `.0`.
-fn secs(t: f64) -> String {
-    let s = format!("{t:.1}");
-    s.strip_suffix(".0").map_or(s.clone(), str::to_string)
-}
-
 /// The marks of one config's event rows, in their order (by start).
 pub fn of_rows(rows: &[EventRow]) -> Vec<Mark> {
     rows.iter()
         .map(|r| match r.end_s {
-            None => Mark::Line { at_s: r.start_s, label: r.label.clone() },
-            Some(end) => Mark::Band { from_s: r.start_s, to_s: end, label: r.label.clone() },
+            None => Mark::Line { t: r.start_s, label: r.label.clone() },
+            Some(end) => Mark::Band { from: r.start_s, to: end, label: r.label.clone() },
         })
         .collect()
 }
@@ -115,7 +79,7 @@ fn spans<DB: DrawingBackend>(
         .iter()
         .map(|m| {
             let w = area.estimate_text_size(m.label(), &label_style(LINE)).map_err(err)?.0 as i32;
-            let x = (m.start_s() / end * width as f64).round() as i32;
+            let x = (m.start() / end * width as f64).round() as i32;
             Ok(if x + 4 + w > width { (x - 4 - w, x - 4) } else { (x + 4, x + 4 + w) })
         })
         .collect()
@@ -153,8 +117,8 @@ type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoor
 pub(super) fn draw_bands<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, marks: &[Mark], (y0, y1): (f64, f64)) -> Out {
     let end = chart.x_range().end;
     let bands = marks.iter().filter_map(|m| match *m {
-        Mark::Band { from_s, to_s, .. } => {
-            Some(Rectangle::new([(from_s, y0), (to_s.min(end), y1)], BAND.mix(BAND_ALPHA).filled()))
+        Mark::Band { from, to, .. } => {
+            Some(Rectangle::new([(from, y0), (to.min(end), y1)], BAND.mix(BAND_ALPHA).filled()))
         }
         Mark::Line { .. } => None,
     });
@@ -165,7 +129,7 @@ pub(super) fn draw_bands<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, marks: &
 /// The instantaneous events' dashed lines, over the bands.
 pub(super) fn draw_lines<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, marks: &[Mark], (y0, y1): (f64, f64)) -> Out {
     for m in marks {
-        if let Mark::Line { at_s, .. } = *m {
+        if let Mark::Line { t: at_s, .. } = *m {
             chart
                 .draw_series(DashedLineSeries::new([(at_s, y0), (at_s, y1)], 6, 4, LINE.stroke_width(2)))
                 .map_err(err)?;
@@ -190,7 +154,7 @@ pub(super) fn draw_labels<DB: DrawingBackend>(
     let (left, top) = (left - base.0, top - base.1);
     let row_y = |row: usize| top - 4 - (row as i32 + 1) * LABEL_ROW;
     for (m, &row) in marks.iter().zip(&labels.rows) {
-        let x = chart.backend_coord(&(m.start_s(), y1)).0 - base.0;
+        let x = chart.backend_coord(&(m.start(), y1)).0 - base.0;
         let tick = vec![(x, row_y(row) + LABEL_ROW / 2), (x, top)];
         area.draw(&PathElement::new(tick, LINE.mix(0.6).stroke_width(1))).map_err(err)?;
     }
@@ -229,8 +193,8 @@ mod tests {
     #[test]
     fn a_lasting_event_is_a_band_with_its_end_and_an_instantaneous_one_a_line() {
         let marks = of_rows(&[row("kill 30 %", 10.0, None), row("freeze", 12.0, Some(15.5))]);
-        assert_eq!(marks[0], Mark::Line { at_s: 10.0, label: "kill 30 %".into() });
-        assert_eq!(marks[1], Mark::Band { from_s: 12.0, to_s: 15.5, label: "freeze".into() });
+        assert_eq!(marks[0], Mark::Line { t: 10.0, label: "kill 30 %".into() });
+        assert_eq!(marks[1], Mark::Band { from: 12.0, to: 15.5, label: "freeze".into() });
         assert_eq!(marks[0].legend(), "kill 30 % at 10 s");
         assert_eq!(marks[1].legend(), "freeze 12–15.5 s");
     }

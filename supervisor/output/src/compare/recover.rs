@@ -264,21 +264,36 @@ pub(super) fn recovery_size(c: &Comparison) -> (u32, u32) {
     ((300 + 150 * columns as u32).clamp(1000, 2400), 640)
 }
 
+/// A figure's title and its legend (a dot per config, then a cross for the
+/// unrecovered trials) across the top of `root`, then `below` draws the rest.
+fn header<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    c: &Comparison,
+    (note, cross): (&str, &str),
+    below: impl FnOnce(&DrawingArea<DB, Shift>) -> Out,
+) -> Out {
+    let (head, rest) = root.split_vertically(36);
+    head.draw_text(title, &(FONT, 20).into_font().into(), (16, 10)).map_err(err)?;
+    let mut entries: Vec<(Swatch, String)> =
+        c.configs.iter().enumerate().map(|(k, cfg)| (Swatch::Dot(colour(k)), cfg.name.clone())).collect();
+    entries.push((Swatch::Cross, cross.into()));
+    let lines = [LegendLine { note: note.into(), entries }];
+    let (strip, rest) = rest.split_vertically(legend_height(&rest, &lines)?);
+    legend(&strip, &lines)?;
+    below(&rest)
+}
+
 /// recovery.png: one comparison's time to recover, per event a group, per
 /// config a column of its trials.
 pub fn draw_recovery<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, c: &Comparison) -> Out {
     let title =
         format!("Time to recover per event — {} robots, {} trials per config ({})", c.robots, c.trials, seeds(c));
-    let (head, rest) = root.split_vertically(36);
-    head.draw_text(&title, &(FONT, 20).into_font().into(), (16, 10)).map_err(err)?;
-    let mut entries: Vec<(Swatch, String)> =
-        c.configs.iter().enumerate().map(|(k, cfg)| (Swatch::Dot(colour(k)), cfg.name.clone())).collect();
-    entries.push((Swatch::Cross, "a trial that did not recover".into()));
-    let lines = [LegendLine { note: "each trial a dot, the median a bar:".into(), entries }];
-    let (strip, plot) = rest.split_vertically(legend_height(&rest, &lines)?);
-    legend(&strip, &lines)?;
-    let groups = groups(c);
-    panel(&plot, None, &groups, (c.configs.len(), axis_top(groups.iter())), Style::Trials)
+    let words = ("each trial a dot, the median a bar:", "a trial that did not recover");
+    header(root, &title, c, words, |plot| {
+        let groups = groups(c);
+        panel(plot, None, &groups, (c.configs.len(), axis_top(groups.iter())), Style::Trials)
+    })
 }
 
 /// A study panel's share of its row: room for the y axis and for a
@@ -306,34 +321,29 @@ pub fn draw_study<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, scenarios: 
         first.trials,
         seeds(first)
     );
-    let (head, rest) = root.split_vertically(36);
-    head.draw_text(&title, &(FONT, 20).into_font().into(), (16, 10)).map_err(err)?;
-    let mut entries: Vec<(Swatch, String)> =
-        first.configs.iter().enumerate().map(|(k, cfg)| (Swatch::Dot(colour(k)), cfg.name.clone())).collect();
-    entries.push((Swatch::Cross, "some or all trials did not recover".into()));
-    let lines = [LegendLine { note: "median (dot), min–max of the recovered trials:".into(), entries }];
-    let (strip, plots) = rest.split_vertically(legend_height(&rest, &lines)?);
-    legend(&strip, &lines)?;
-    let all: Vec<Vec<Group>> = done.iter().map(groups).collect();
-    let top = axis_top(all.iter().flatten());
-    let rows = plots.split_evenly((done.len().div_ceil(3).max(1), 1));
-    let mut areas = Vec::with_capacity(done.len());
-    for (row, chunk) in rows.iter().zip(done.chunks(3)) {
-        let weights: Vec<u32> = chunk.iter().map(panel_weight).collect();
-        let (total, width) = (weights.iter().sum::<u32>().max(1), row.dim_in_pixel().0);
-        let breaks: Vec<i32> = weights[..weights.len() - 1]
-            .iter()
-            .scan(0, |acc, w| {
-                *acc += w;
-                Some((*acc as u64 * width as u64 / total as u64) as i32)
-            })
-            .collect();
-        areas.extend(row.split_by_breakpoints(breaks, Vec::<i32>::new()));
-    }
-    for ((area, stem), (g, c)) in areas.iter().zip(scenarios).zip(all.iter().zip(done)) {
-        panel(area, Some(stem), g, (c.configs.len(), top), Style::Summary)?;
-    }
-    Ok(())
+    let words = ("median (dot), min–max of the recovered trials:", "some or all trials did not recover");
+    header(root, &title, first, words, |plots| {
+        let all: Vec<Vec<Group>> = done.iter().map(groups).collect();
+        let top = axis_top(all.iter().flatten());
+        let rows = plots.split_evenly((done.len().div_ceil(3).max(1), 1));
+        let mut areas = Vec::with_capacity(done.len());
+        for (row, chunk) in rows.iter().zip(done.chunks(3)) {
+            let weights: Vec<u32> = chunk.iter().map(panel_weight).collect();
+            let (total, width) = (weights.iter().sum::<u32>().max(1), row.dim_in_pixel().0);
+            let breaks: Vec<i32> = weights[..weights.len() - 1]
+                .iter()
+                .scan(0, |acc, w| {
+                    *acc += w;
+                    Some((*acc as u64 * width as u64 / total as u64) as i32)
+                })
+                .collect();
+            areas.extend(row.split_by_breakpoints(breaks, Vec::<i32>::new()));
+        }
+        for ((area, stem), (g, c)) in areas.iter().zip(scenarios).zip(all.iter().zip(done)) {
+            panel(area, Some(stem), g, (c.configs.len(), top), Style::Summary)?;
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]
