@@ -69,15 +69,14 @@ pub struct Effect {
 pub fn judge(samples: &[Sample], event: Judged, study: &Study) -> Effect {
     let t0 = event.start_s;
     let eps = 1e-9;
-    let before_all: Vec<&Sample> = samples.iter().take_while(|s| s.time <= t0 + eps).collect();
-    let window: Vec<&Sample> = before_all.iter().copied().filter(|s| s.time >= t0 - BEFORE_S - eps).collect();
-    let last_before = before_all.last().copied();
+    let (before_all, after) = samples.split_at(samples.partition_point(|s| s.time <= t0 + eps));
+    let window = &before_all[before_all.partition_point(|s| s.time < t0 - BEFORE_S - eps)..];
+    let last_before = before_all.last();
     let before = match (window.is_empty(), last_before) {
-        (false, _) => Some(mean(&window)),
+        (false, _) => Some(mean(window)),
         (true, Some(s)) => Some(level(s)),
         (true, None) => None,
     };
-    let after = &samples[before_all.len()..];
     let reflects = |s: &Sample| match (event.membership, last_before) {
         (Membership::Grows, Some(b)) => s.robots > b.robots,
         (Membership::Shrinks, Some(b)) => s.robots < b.robots,
@@ -121,7 +120,7 @@ fn level(s: &Sample) -> Level {
     Level { entering: s.entering, coverage: s.coverage, negotiation_error_m: s.negotiation_error }
 }
 
-fn mean(samples: &[&Sample]) -> Level {
+fn mean(samples: &[Sample]) -> Level {
     let k = samples.len().max(1) as f64;
     samples.iter().fold(Level::default(), |m, s| Level {
         entering: m.entering + s.entering / k,
