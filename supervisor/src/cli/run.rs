@@ -1,0 +1,125 @@
+//! `swarm run`: one process per robot, supervised.
+
+use super::sim::{print_summary, warn_short_events};
+use super::{Common, prepare_run_dir};
+use crate::supervise::{Misbehaviour, RunError};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use swarm_experiment::config::{self, Mode};
+use swarm_experiment::error::InputError;
+use swarm_output::rundir;
+
+/// `swarm run`'s own options, as given.
+pub(super) struct RunHow<'a> {
+    pub(super) mode: Option<&'a str>,
+    pub(super) agent: Option<&'a str>,
+    pub(super) misbehave: &'a [String],
+    pub(super) serve: Option<&'a str>,
+}
+
+fn parse_mode(m: &str) -> Mode {
+    if m == "realtime" { Mode::Realtime } else { Mode::Lockstep }
+}
+
+/// `swarm run`.
+pub(super) fn run_cmd(
+    common: &Common,
+    how: &RunHow,
+    hosts: Option<Vec<String>>,
+    host_key: Option<PathBuf>,
+) -> Result<ExitCode, InputError> {
+    let RunHow { mode, agent, misbehave, serve } = *how;
+    let serve = serve.map(crate::serve::address).transpose()?;
+    let mut over = common.overrides()?;
+    over.mode = mode.map(parse_mode);
+    over.agent = agent.map(split_agent).transpose()?;
+    for h in hosts.iter().flatten() {
+        config::check_endpoint(h).map_err(|e| InputError::new(None, format!("--hosts: {e}")))?;
+    }
+    over.hosts = hosts;
+    over.host_key = host_key;
+    let mut bad = Vec::new();
+    for m in misbehave {
+        match m.split_once(':').and_then(|(s, w)| Some((s.parse().ok()?, w))) {
+            Some((slot, what)) if swarm_transport::agent::Misbehave::parse(what).is_some() => {
+                bad.push(Misbehaviour { slot, what: what.to_string() })
+            }
+            _ => {
+                return Err(InputError::new(
+                    None,
+                    format!("--misbehave takes SLOT:crash@T, SLOT:nan@T or SLOT:hang@T, got {m}"),
+                ));
+            }
+        }
+    }
+    // Check the config before making a directory for it.
+    let exp = config::load(&common.config, &over)?;
+    if let Some(sc) = &exp.scenario
+        && sc.events.iter().any(|e| e.grid.is_some())
+        && !exp.hosts.endpoints.is_empty()
+    {
+        let path = exp.scenario_path.as_deref();
+        return Err(InputError::new(
+            path,
+            "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or use a shape file in `formation.shapes`",
+        ));
+    }
+    if let Some(addr) = serve {
+        crate::serve::can_listen(addr)?;
+    }
+    let fresh = common.out.is_none();
+    let dir = prepare_run_dir(common, &exp, &over, "run")?;
+    match crate::supervise::run(&exp, Some(&dir), &bad, serve) {
+        Ok(mut s) => {
+            s.summary.run_dir = Some(dir.display().to_string());
+            rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
+            warn_short_events(&s.summary);
+            if common.json {
+                out!("{}", serde_json::to_string(&s).expect("summary serialises"));
+            } else {
+                print_summary(&s.summary);
+                out!(
+                    "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
+                    s.figures.mode,
+                    s.processes_spawned,
+                    s.figures.deadline_misses,
+                    s.figures.robots_lost,
+                    s.figures.tick_latency_us.p50,
+                    s.figures.tick_latency_us.p99,
+                    s.figures.tick_latency_us.max,
+                    s.startup_s
+                );
+            }
+            Ok(match s.stopped_by_signal {
+                Some(sig) => ExitCode::from(128 + sig as u8),
+                None => ExitCode::SUCCESS,
+            })
+        }
+        Err(RunError::Input(e)) => {
+            if fresh {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            Err(e)
+        }
+        Err(RunError::Failed(e)) => {
+            eprintln!("error: the run failed: {e}");
+            eprintln!("what it recorded is in {}", dir.display());
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// `--agent "CMD ARGS"`: the words a POSIX shell would make of it.
+pub(super) fn split_agent(text: &str) -> Result<Vec<String>, InputError> {
+    match shlex::split(text) {
+        Some(words) if !words.is_empty() => Ok(words),
+        Some(_) => Err(InputError::new(
+            None,
+            "--agent takes a program and its arguments, like \"python3 -m swarm_robot.formation\"",
+        )),
+        None => Err(InputError::new(
+            None,
+            format!("--agent {text:?}: a quote is not closed (or it ends in a lone backslash)"),
+        )),
+    }
+}
