@@ -5,12 +5,13 @@
 //! on a thread per host, and at the end each host's account is collected
 //! for `--json`'s `hosts`.
 
-use super::threads::Event;
+use super::threads::HostEvent;
 use super::{RunError, fail};
+use crossbeam_channel::{Receiver, Sender, unbounded};
 use serde::{Deserialize, Serialize};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, mpsc};
+use std::sync::Arc;
 use std::time::Duration;
 use swarm_core::latency::{Durations, HopStats};
 use swarm_experiment::config::Experiment;
@@ -123,21 +124,21 @@ enum Job {
 /// query to a host that is dying can take seconds, and must hold up
 /// neither the supervisor's loop nor another host's faults; each host's
 /// are carried out in the order asked, each one done is an
-/// [`Event::HostFaulted`]), and watches that the host still holds the run.
-/// When it goes ([`Event::HostDown`]: its daemon died, or its link) its
+/// [`HostEvent::Faulted`]), and watches that the host still holds the run.
+/// When it goes ([`HostEvent::Down`]: its daemon died, or its link) its
 /// session is dropped, a fault for it fails at once, and another thread
 /// offers the run there again every [`REOFFER_EVERY`] until a daemon takes
-/// it ([`Event::HostBack`]): robots placed there from then on run there
+/// it ([`HostEvent::Back`]): robots placed there from then on run there
 /// again.
 pub struct FaultWorkers {
-    to: Vec<mpsc::Sender<Job>>,
+    to: Vec<Sender<Job>>,
 }
 
 impl FaultWorkers {
-    pub fn start(h: &HostRun, events: &mpsc::Sender<Event>) -> FaultWorkers {
+    pub fn start(h: &HostRun, events: &Sender<HostEvent>) -> FaultWorkers {
         let to = (0..h.endpoints.len())
             .map(|k| {
-                let (tx, rx) = mpsc::channel::<Job>();
+                let (tx, rx) = unbounded::<Job>();
                 let (links, events, me) = (h.links.clone(), events.clone(), tx.clone());
                 let spawned = std::thread::Builder::new()
                     .name(format!("host-{k}"))
@@ -166,7 +167,7 @@ impl Drop for FaultWorkers {
 }
 
 /// Watches host `k`'s hold of the run: `Job::Gone` to `me` when it goes.
-fn watch(k: usize, links: &Links, me: &mpsc::Sender<Job>) {
+fn watch(k: usize, links: &Links, me: &Sender<Job>) {
     let me = me.clone();
     if let Err(e) = links.watch(k, move || drop(me.send(Job::Gone))) {
         eprintln!("host {}: cannot watch it ({e}): a loss of it will not be seen", k + 1);
@@ -175,7 +176,7 @@ fn watch(k: usize, links: &Links, me: &mpsc::Sender<Job>) {
 
 /// Offers the run to host `k` until a daemon there takes it (`Job::Back`),
 /// the run ends, or the host's thread has stopped.
-fn reoffer(k: usize, links: Arc<Links>, me: mpsc::Sender<Job>) {
+fn reoffer(k: usize, links: Arc<Links>, me: Sender<Job>) {
     let spawned = std::thread::Builder::new().name(format!("host-{k}-offer")).spawn(move || {
         while !links.ending() {
             if links.reoffer(k).is_ok() {
@@ -190,36 +191,30 @@ fn reoffer(k: usize, links: Arc<Links>, me: mpsc::Sender<Job>) {
     }
 }
 
-fn host_thread(
-    k: usize,
-    links: &Arc<Links>,
-    rx: &mpsc::Receiver<Job>,
-    me: &mpsc::Sender<Job>,
-    events: &mpsc::Sender<Event>,
-) {
+fn host_thread(k: usize, links: &Arc<Links>, rx: &Receiver<Job>, me: &Sender<Job>, events: &Sender<HostEvent>) {
     watch(k, links, me);
     let mut down = false;
     while let Ok(job) = rx.recv() {
         let sent = match job {
             Job::Fault(_) if down => {
                 let error = Some(format!("host {} is gone (it is offered the run again)", k + 1));
-                events.send(Event::HostFaulted { host: k, error })
+                events.send(HostEvent::Faulted { host: k, error })
             }
             Job::Fault(what) => {
                 let error = links.fault(k, &what).err();
-                events.send(Event::HostFaulted { host: k, error })
+                events.send(HostEvent::Faulted { host: k, error })
             }
             Job::Gone if down => Ok(()),
             Job::Gone => {
                 down = true;
                 links.lost(k);
                 reoffer(k, links.clone(), me.clone());
-                events.send(Event::HostDown { host: k })
+                events.send(HostEvent::Down { host: k })
             }
             Job::Back => {
                 down = false;
                 watch(k, links, me);
-                events.send(Event::HostBack { host: k })
+                events.send(HostEvent::Back { host: k })
             }
             Job::Stop => break,
         };

@@ -1,21 +1,88 @@
-//! The supervisor's helper threads: each sleeps on one source and feeds the
-//! main loop's channel (physics' requests, dead-node clean-up).
+//! The supervisor's helper threads: each sleeps on its own source and
+//! feeds a channel of its own, which the loop (`Serving::serve`) selects
+//! over: physics' `ready` line, the reaper (waitpid), the signals, physics'
+//! requests, the dead-node cleaner and (`--hosts`) each host's thread.
 
+use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
 use iceoryx2::prelude::*;
 use signal_hook::iterator::Signals;
 use std::io::BufRead;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc;
-use std::time::Duration;
+use swarm_transport::sys::{Doorbell, Ringer};
 use swarm_transport::{self as transport, Namespace, ProcRequest, sys};
 
 type Svc = ipc::Service;
 
+/// A child that ended.
+#[derive(Clone, Copy, Debug)]
+pub struct Exit {
+    pub pid: u32,
+    /// Its waitpid status.
+    pub status: i32,
+    /// CLOCK_MONOTONIC when the reaper saw it, ns.
+    pub seen_ns: u64,
+}
+
+/// What a host's thread tells the loop.
+#[derive(Debug)]
+pub enum HostEvent {
+    /// A scenario's fault of host `host` was carried out, or `error` says
+    /// why not.
+    Faulted { host: usize, error: Option<String> },
+    /// Host `host` no longer holds the run (killed, or its link lost).
+    Down { host: usize },
+    /// A daemon at host `host`'s endpoint has taken the run again.
+    Back { host: usize },
+}
+
+/// The sending ends, one per source; the threads take clones. The run
+/// keeps these until it has read its last input, so no receiver ever finds
+/// its channel closed while the loop selects over it.
+#[derive(Clone)]
+pub struct Senders {
+    pub ready: Sender<bool>,
+    pub exits: Sender<Exit>,
+    pub signals: Sender<i32>,
+    pub requests: Sender<Result<ProcRequest, RequestsError>>,
+    pub cleaned: Sender<Result<Cleaned, CleanError>>,
+    pub hosts: Sender<HostEvent>,
+}
+
+/// The receiving ends: what the supervisor's loop sleeps on.
+pub struct Inputs {
+    pub ready: Receiver<bool>,
+    pub exits: Receiver<Exit>,
+    pub signals: Receiver<i32>,
+    pub requests: Receiver<Result<ProcRequest, RequestsError>>,
+    pub cleaned: Receiver<Result<Cleaned, CleanError>>,
+    pub hosts: Receiver<HostEvent>,
+}
+
+/// Every channel the loop listens to.
+pub fn channels() -> (Senders, Inputs) {
+    let (ready_tx, ready) = bounded(1);
+    let (exits_tx, exits) = unbounded();
+    let (signals_tx, signals) = unbounded();
+    let (requests_tx, requests) = unbounded();
+    let (cleaned_tx, cleaned) = unbounded();
+    let (hosts_tx, hosts) = unbounded();
+    let senders = Senders {
+        ready: ready_tx,
+        exits: exits_tx,
+        signals: signals_tx,
+        requests: requests_tx,
+        cleaned: cleaned_tx,
+        hosts: hosts_tx,
+    };
+    (senders, Inputs { ready, exits, signals, requests, cleaned, hosts })
+}
+
 /// Starts the threads that watch the run's processes: physics' `ready`
 /// line, the signals, and the reaper (every child that exits comes through
 /// it, with the time it was seen).
-pub fn watch(tx: &mpsc::Sender<Event>, physics_stdout: std::process::ChildStdout, signals: Signals) {
-    let t = tx.clone();
+pub fn watch(to: &Senders, physics_stdout: std::process::ChildStdout, signals: Signals) {
+    let t = to.ready.clone();
     std::thread::spawn(move || {
         let mut out = std::io::BufReader::new(physics_stdout);
         let mut line = String::new();
@@ -30,50 +97,25 @@ pub fn watch(tx: &mpsc::Sender<Event>, physics_stdout: std::process::ChildStdout
                 _ => break false,
             }
         };
-        let _ = t.send(Event::PhysicsReady(ok));
+        let _ = t.send(ok);
     });
-    let t = tx.clone();
+    let t = to.signals.clone();
     let mut signals = signals;
     std::thread::spawn(move || {
         for sig in signals.forever() {
-            if t.send(Event::Signal(sig)).is_err() {
+            if t.send(sig).is_err() {
                 break;
             }
         }
     });
-    let t = tx.clone();
+    let t = to.exits.clone();
     std::thread::spawn(move || {
         while let Some((pid, status)) = sys::wait_any(true) {
-            if t.send(Event::Exited(pid, status, sys::monotonic_ns())).is_err() {
+            if t.send(Exit { pid, status, seen_ns: sys::monotonic_ns() }).is_err() {
                 break;
             }
         }
     });
-}
-
-pub enum Event {
-    PhysicsReady(bool),
-    /// A child ended: pid, waitpid status, CLOCK_MONOTONIC when it was seen.
-    Exited(u32, i32, u64),
-    Request(ProcRequest),
-    /// The cleaner removed dead robots' iceoryx2 resources.
-    Cleaned(Cleaned),
-    RequestsFailed(String),
-    Signal(i32),
-    /// A scenario's fault of host `host` was carried out, or `error` says
-    /// why not.
-    HostFaulted {
-        host: usize,
-        error: Option<String>,
-    },
-    /// Host `host` no longer holds the run (killed, or its link lost).
-    HostDown {
-        host: usize,
-    },
-    /// A daemon at host `host`'s endpoint has taken the run again.
-    HostBack {
-        host: usize,
-    },
 }
 
 /// What one clean-up did.
@@ -111,21 +153,32 @@ pub enum Leftover {
     Nothing,
 }
 
+/// Why the cleaner could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum CleanError {
+    #[error("{0}")]
+    Config(String),
+    #[error("cleaner node: {0:?}")]
+    Node(iceoryx2::node::NodeCreationFailure),
+}
+
 /// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
 /// batch at a time, until the supervisor hangs up. A node the robot
 /// reported is removed by its id alone; any other takes a scan of every
 /// node (which iceoryx2 0.10 makes O(nodes)).
-pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
-    let config = ns.config()?;
+pub fn clean_dead(
+    ns: &Namespace,
+    batches: &Receiver<Vec<Dead>>,
+    tx: &Sender<Result<Cleaned, CleanError>>,
+) -> Result<(), CleanError> {
+    let config = ns.config().map_err(|e| CleanError::Config(e.to_string()))?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| format!("cleaner node: {e:?}"))?;
+        .map_err(CleanError::Node)?;
     while let Ok(mut dead) = batches.recv() {
-        while let Ok(more) = batches.try_recv() {
-            dead.extend(more);
-        }
+        dead.extend(batches.try_iter().flatten());
         let t0 = sys::monotonic_ns();
         // When each one's resources were gone (`None`: at the scan's end).
         let mut done: Vec<Option<u64>> = Vec::with_capacity(dead.len());
@@ -146,58 +199,131 @@ pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc
         let end = sys::monotonic_ns();
         let done_ns = done.into_iter().map(|t| t.unwrap_or(end)).collect();
         let took_ns = sys::monotonic_ns() - t0;
-        if tx.send(Event::Cleaned(Cleaned { dead, done_ns, took_ns, by_id, scanned: scan })).is_err() {
+        if tx.send(Ok(Cleaned { dead, done_ns, took_ns, by_id, scanned: scan })).is_err() {
             break;
         }
     }
     Ok(())
 }
 
-/// Hands the physics process's requests to the supervisor's loop until
-/// `done`. Sleeps on the request event (bounded, then drains: iceoryx2 0.10
-/// can lose a wake-up).
+/// Tells the request thread to end: it sleeps on this beside its event.
+pub struct StopRequests {
+    stopped: Arc<AtomicBool>,
+    ringer: Ringer,
+}
+
+impl StopRequests {
+    pub fn stop(&self) {
+        self.stopped.store(true, Ordering::SeqCst);
+        self.ringer.ring();
+    }
+}
+
+/// What the request thread sleeps on to hear it must end.
+pub struct StopBell {
+    stopped: Arc<AtomicBool>,
+    bell: Doorbell,
+}
+
+/// A stop for the request thread: the ringing end and the bell.
+pub fn stop_bell() -> Result<(StopRequests, StopBell), RequestsError> {
+    let bell = Doorbell::new().map_err(|e| RequestsError::Bell(e.to_string()))?;
+    let ringer = bell.ringer().map_err(|e| RequestsError::Bell(e.to_string()))?;
+    let stopped = Arc::new(AtomicBool::new(false));
+    Ok((StopRequests { stopped: stopped.clone(), ringer }, StopBell { stopped, bell }))
+}
+
+/// Why the request thread stopped forwarding physics' requests.
+#[derive(Debug, thiserror::Error)]
+pub enum RequestsError {
+    #[error("{0}")]
+    Config(String),
+    #[error("request stop bell: {0}")]
+    Bell(String),
+    #[error("request node: {0:?}")]
+    Node(iceoryx2::node::NodeCreationFailure),
+    #[error("request topic: {0:?}")]
+    Topic(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError),
+    #[error("request subscriber: {0:?}")]
+    Subscriber(iceoryx2::port::subscriber::SubscriberCreateError),
+    #[error("request event: {0:?}")]
+    Event(iceoryx2::service::builder::event::EventOpenError),
+    #[error("request listener: {0:?}")]
+    Listener(iceoryx2::port::listener::ListenerCreateError),
+    #[error("request waitset: {0:?}")]
+    WaitSet(iceoryx2::waitset::WaitSetCreateError),
+    #[error("request attach: {0:?}")]
+    Attach(iceoryx2::waitset::WaitSetAttachmentError),
+    #[error("request wait: {0:?}")]
+    Wait(iceoryx2::waitset::WaitSetRunError),
+    #[error("request listener: {0:?}")]
+    Drain(iceoryx2::port::listener::ListenerWaitError),
+    #[error("receive request: {0:?}")]
+    Receive(iceoryx2::port::ReceiveError),
+}
+
+/// Hands the physics process's requests to the supervisor's loop until it
+/// is stopped. Sleeps on the request event and the stop bell, no timeout.
+///
+/// iceoryx2 0.10 can lose a wake-up: a notify that lands while the
+/// listener's `try_wait` drains leaves the event marked notified with no
+/// datagram, and later notifies then send none. That notify counts its
+/// activation before it sends, so the same `try_wait` reports it: the
+/// thread drains (event, then topic) until a `try_wait` reports nothing,
+/// which leaves the event re-armed before it sleeps again.
 pub fn forward_requests(
     ns: &Namespace,
-    tx: &mpsc::Sender<Event>,
-    done: &AtomicBool,
-    subscribed: &mpsc::Sender<()>,
-) -> Result<(), String> {
+    tx: &Sender<Result<ProcRequest, RequestsError>>,
+    stop: &StopBell,
+    subscribed: &Sender<()>,
+) -> Result<(), RequestsError> {
     let node = NodeBuilder::new()
-        .config(&ns.config()?)
+        .config(&ns.config().map_err(|e| RequestsError::Config(e.to_string()))?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| format!("request node: {e:?}"))?;
+        .map_err(RequestsError::Node)?;
+    let service = |name| transport::service(name).map_err(|e| RequestsError::Config(e.to_string()));
     let sub = node
-        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .service_builder(&service(transport::REQUEST_TOPIC)?)
         .publish_subscribe::<ProcRequest>()
         .open()
-        .map_err(|e| format!("request topic: {e:?}"))?
+        .map_err(RequestsError::Topic)?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("request subscriber: {e:?}"))?;
+        .map_err(RequestsError::Subscriber)?;
     let listener = node
-        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .service_builder(&service(transport::REQUEST_WAKE)?)
         .event()
         .open()
-        .map_err(|e| format!("request event: {e:?}"))?
+        .map_err(RequestsError::Event)?
         .listener_builder()
         .create()
-        .map_err(|e| format!("request listener: {e:?}"))?;
+        .map_err(RequestsError::Listener)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| format!("request waitset: {e:?}"))?;
-    let _guard = waitset.attach_notification(&listener).map_err(|e| format!("request attach: {e:?}"))?;
+        .map_err(RequestsError::WaitSet)?;
+    let _requests = waitset.attach_notification(&listener).map_err(RequestsError::Attach)?;
+    let _stop = waitset.attach_notification(&stop.bell).map_err(RequestsError::Attach)?;
     let _ = subscribed.send(());
-    while !done.load(Ordering::SeqCst) {
-        let _ =
-            waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(50));
-        listener.try_wait(|_| {}).map_err(|e| format!("request listener: {e:?}"))?;
-        while let Some(s) = sub.receive().map_err(|e| format!("receive request: {e:?}"))? {
-            if tx.send(Event::Request(*s.payload())).is_err() {
-                return Ok(());
+    loop {
+        // Requests sent before the subscriber existed are not kept; any
+        // sent since are read before the first sleep.
+        loop {
+            let notified = listener.try_wait(|_| {}).map_err(RequestsError::Drain)?;
+            while let Some(s) = sub.receive().map_err(RequestsError::Receive)? {
+                if tx.send(Ok(*s.payload())).is_err() {
+                    return Ok(());
+                }
+            }
+            if notified == 0 {
+                break;
             }
         }
+        if stop.stopped.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        // An interrupted wait (a signal) only comes round again.
+        waitset.wait_and_process_once(|_| CallbackProgression::Continue).map_err(RequestsError::Wait)?;
     }
-    Ok(())
 }
