@@ -2,7 +2,46 @@
 //! measured processes' own reports.
 
 use super::*;
+use crate::supervise::RunSummary;
+use serde_json::Value;
+use std::path::PathBuf;
 use swarm_core::latency::HopStats;
+
+/// Why a figure could not be measured: the bench's tables say `n/a` and
+/// this.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Unmeasured {
+    #[error("cannot start {program}: {error}")]
+    Start { program: String, error: String },
+    #[error("{0}")]
+    Wait(String),
+    /// The measured process failed: its exit and last words.
+    #[error("{0}")]
+    Failed(String),
+    #[error("unreadable report ({error}): {last}")]
+    Unreadable { error: String, last: String },
+    #[error("its report has no run")]
+    NoRun,
+    #[error("its report has no `{0}`")]
+    NoField(String),
+    /// The experiment of a size could not be set up.
+    #[error("{0}")]
+    Setup(String),
+    #[error("{}: {error}", path.display())]
+    Write { path: PathBuf, error: String },
+    #[error("config: {0}")]
+    Config(String),
+    #[error("config: `runtime` is not a table")]
+    RuntimeNotATable,
+    #[error("the generated scenario does not load: {0}")]
+    Scenario(String),
+    #[error("the run ended before it could be sampled ({0})")]
+    RunEndedEarly(String),
+    #[error("the fan-out ended before it could be sampled ({0})")]
+    FanoutEndedEarly(String),
+    #[error("nothing was measured")]
+    Nothing,
+}
 
 /// Percentiles of one latency, µs.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -81,9 +120,9 @@ pub struct RawFigures {
 }
 
 impl RawFigures {
-    pub(super) fn of(v: &Value, ticks: usize) -> Result<RawFigures, String> {
-        let r = v.get("runs").and_then(|r| r.get(0)).ok_or("its report has no run")?;
-        let num = |k: &str| r.get(k).and_then(Value::as_f64).ok_or_else(|| format!("its report has no `{k}`"));
+    pub(super) fn of(v: &Value, ticks: usize) -> Result<RawFigures, Unmeasured> {
+        let r = v.get("runs").and_then(|r| r.get(0)).ok_or(Unmeasured::NoRun)?;
+        let num = |k: &str| r.get(k).and_then(Value::as_f64).ok_or_else(|| Unmeasured::NoField(k.to_string()));
         let paced = r.get("pace_ms").is_some_and(|p| !p.is_null());
         Ok(RawFigures {
             ticks: ticks as f64,
@@ -137,24 +176,24 @@ pub struct Scaling {
     pub ticks: u64,
     /// The median run by ticks/s over the pairs whose run succeeded (the
     /// lower middle one of an even count), or why none did.
-    pub run: Result<RunFigures, String>,
+    pub run: Result<RunFigures, Unmeasured>,
     /// In-process executor: ticks/s and its checksum.
     pub sim: (f64, String),
     /// The median fan-out, as `run`.
-    pub raw: Result<RawFigures, String>,
+    pub raw: Result<RawFigures, Unmeasured>,
     /// Every pair, in the order measured.
-    pub runs: Vec<Result<RunFigures, String>>,
-    pub raws: Vec<Result<RawFigures, String>>,
+    pub runs: Vec<Result<RunFigures, Unmeasured>>,
+    pub raws: Vec<Result<RawFigures, Unmeasured>>,
 }
 
 /// The median of the successes in `v` by `key` (the lower middle one of an
 /// even count: a measured one), or the first failure if none succeeded.
-fn median<T: Clone>(v: &[Result<T, String>], key: impl Fn(&T) -> f64) -> Result<T, String> {
+fn median<T: Clone>(v: &[Result<T, Unmeasured>], key: impl Fn(&T) -> f64) -> Result<T, Unmeasured> {
     let mut ok: Vec<&T> = v.iter().filter_map(|x| x.as_ref().ok()).collect();
     ok.sort_by(|a, b| key(a).total_cmp(&key(b)));
     match ok.get(ok.len().saturating_sub(1) / 2) {
         Some(x) => Ok((*x).clone()),
-        None => Err(v.iter().find_map(|x| x.as_ref().err().cloned()).unwrap_or_else(|| "nothing was measured".into())),
+        None => Err(v.iter().find_map(|x| x.as_ref().err().cloned()).unwrap_or(Unmeasured::Nothing)),
     }
 }
 
@@ -174,8 +213,8 @@ impl Scaling {
         n: usize,
         ticks: u64,
         sim: (f64, String),
-        runs: Vec<Result<RunFigures, String>>,
-        raws: Vec<Result<RawFigures, String>>,
+        runs: Vec<Result<RunFigures, Unmeasured>>,
+        raws: Vec<Result<RawFigures, Unmeasured>>,
     ) -> Scaling {
         Scaling {
             n,
@@ -189,7 +228,7 @@ impl Scaling {
     }
 
     /// A size that could not be set up.
-    pub(super) fn failed(n: usize, why: String) -> Scaling {
+    pub(super) fn failed(n: usize, why: Unmeasured) -> Scaling {
         Scaling::of(n, 0, (f64::NAN, String::new()), vec![Err(why.clone())], vec![Err(why)])
     }
 
@@ -275,7 +314,7 @@ impl RawFigures {
 #[derive(Clone, Debug)]
 pub struct Probe {
     pub n: usize,
-    pub run: Result<Realtime, String>,
+    pub run: Result<Realtime, Unmeasured>,
 }
 
 impl Probe {
@@ -288,23 +327,23 @@ impl Probe {
 #[derive(Clone, Debug)]
 pub struct Latency {
     pub n: usize,
-    pub run: Result<RunFigures, String>,
-    pub raw: Result<RawFigures, String>,
+    pub run: Result<RunFigures, Unmeasured>,
+    pub raw: Result<RawFigures, Unmeasured>,
 }
 
 #[derive(Clone, Debug)]
 pub struct Membership {
     pub n: usize,
     /// (join, kill → cleanup), or why not.
-    pub figures: Result<(Pcts, Pcts), String>,
+    pub figures: Result<(Pcts, Pcts), Unmeasured>,
 }
 
 #[derive(Clone, Debug)]
 pub struct MemoryPart {
     pub n: usize,
-    pub agents: Result<Memory, String>,
+    pub agents: Result<Memory, Unmeasured>,
     pub physics: Option<Memory>,
-    pub raw: Result<Memory, String>,
+    pub raw: Result<Memory, Unmeasured>,
     /// Seconds after the first robot started when the agents were sampled.
     pub sampled_at_s: f64,
 }
@@ -351,8 +390,8 @@ mod tests {
             10,
             100,
             (1.0, String::new()),
-            vec![run(100.0), Err("it crashed".into()), run(300.0), run(200.0)],
-            vec![raw(100.0), raw(100.0), raw(100.0), Err("no fan-out".into())],
+            vec![run(100.0), Err(Unmeasured::Failed("it crashed".into())), run(300.0), run(200.0)],
+            vec![raw(100.0), raw(100.0), raw(100.0), Err(Unmeasured::Failed("no fan-out".into()))],
         );
         assert_eq!(s.pair_ratios(), [1.0, 3.0]);
         assert_eq!(s.ratio(), Some(2.0));
@@ -362,7 +401,7 @@ mod tests {
         let f = s.failures();
         assert_eq!(f.len(), 2, "{f:?}");
         assert!(f[0].contains("pair 2 of 4, swarm run: it crashed") && f[1].contains("pair 4 of 4, fan-out"), "{f:?}");
-        let none = Scaling::failed(10, "bad config".into());
-        assert_eq!((none.ratio(), none.run.unwrap_err()), (None, "bad config".to_string()));
+        let none = Scaling::failed(10, Unmeasured::Setup("bad config".into()));
+        assert_eq!((none.ratio(), none.run.unwrap_err().to_string()), (None, "bad config".to_string()));
     }
 }

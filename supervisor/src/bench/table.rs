@@ -1,6 +1,8 @@
 //! The bench's outputs: `bench.csv` rows and the table on stdout.
 
 use super::*;
+use std::fmt::Write as _;
+use std::path::Path;
 
 // Output
 
@@ -21,15 +23,33 @@ pub(super) fn csv_field(s: &str) -> String {
 
 /// Every figure of the report as rows; a figure that could not be measured
 /// has no value and says why in `note`.
-pub(super) fn why<T>(e: &Result<T, String>) -> String {
-    e.as_ref().err().cloned().unwrap_or_default()
+pub(super) fn why<T>(e: &Result<T, Unmeasured>) -> String {
+    e.as_ref().err().map(Unmeasured::to_string).unwrap_or_default()
+}
+
+/// The rows of `bench.csv` as they are put.
+#[derive(Default)]
+pub(super) struct Rows(Vec<Row>);
+
+impl Rows {
+    fn put(&mut self, section: &'static str, n: Option<usize>, metric: &'static str, value: Option<f64>, note: &str) {
+        self.0.push(Row { section, n, metric, value: value.filter(|v| v.is_finite()), note: note.to_string() })
+    }
 }
 
 pub(super) fn rows(r: &Report) -> Vec<Row> {
-    let mut out = Vec::new();
-    let mut put = |section: &'static str, n: Option<usize>, metric: &'static str, value: Option<f64>, note: &str| {
-        out.push(Row { section, n, metric, value: value.filter(|v| v.is_finite()), note: note.to_string() })
-    };
+    let mut out = Rows::default();
+    scaling_rows(&mut out, r);
+    capacity_rows(&mut out, r);
+    latency_rows(&mut out, r);
+    membership_rows(&mut out, r);
+    memory_rows(&mut out, r);
+    meta_rows(&mut out, r);
+    out.0
+}
+
+/// The lockstep scaling, size by size.
+fn scaling_rows(out: &mut Rows, r: &Report) {
     for s in &r.scaling {
         let n = Some(s.n);
         let (run, raw) = (s.run.as_ref().ok(), s.raw.as_ref().ok());
@@ -37,126 +57,147 @@ pub(super) fn rows(r: &Report) -> Vec<Row> {
         let nf = s.n as f64;
         let range = s.pair_range();
         let measured = s.pair_ratios().len();
-        put("lockstep", n, "ticks", Some(s.ticks as f64), "");
-        put("lockstep", n, "pairs", Some(measured as f64), "alternating (fan-out, run) pairs measured");
+        out.put("lockstep", n, "ticks", Some(s.ticks as f64), "");
+        out.put("lockstep", n, "pairs", Some(measured as f64), "alternating (fan-out, run) pairs measured");
         let failed = s.failures();
         let first = failed.first().map_or("", |e| e.as_str());
-        put("lockstep", n, "failed_pairs", Some((s.runs.len() - measured) as f64), first);
-        put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
-        put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
-        put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
-        put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
-        put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
-        put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
-        put("lockstep", n, "run_vs_raw", s.ratio(), "median of the pairs' ratios");
-        put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
-        put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
-        put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
-        put("lockstep", n, "run_tick_p50_us", run.and_then(|r| r.tick).map(|t| t.p50), &rn);
-        put("lockstep", n, "run_tick_p99_us", run.and_then(|r| r.tick).map(|t| t.p99), &rn);
-        put("lockstep", n, "raw_tick_p50_us", raw.map(|r| r.tick.p50), &bn);
-        put("lockstep", n, "raw_tick_p99_us", raw.map(|r| r.tick.p99), &bn);
-        put("lockstep", n, "run_deadline_misses", run.map(|r| r.deadline_misses), &rn);
-        put("lockstep", n, "run_startup_s", run.map(|r| r.startup_s), &rn);
-        put("lockstep", n, "raw_startup_s", raw.map(|r| r.startup_s), &bn);
+        out.put("lockstep", n, "failed_pairs", Some((s.runs.len() - measured) as f64), first);
+        out.put("lockstep", n, "run_ticks_per_s", run.map(|r| r.ticks_per_s), &rn);
+        out.put("lockstep", n, "run_robot_ticks_per_s", run.map(|r| r.ticks_per_s * nf), &rn);
+        out.put("lockstep", n, "sim_ticks_per_s", Some(s.sim.0), "");
+        out.put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
+        out.put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
+        out.put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
+        out.put("lockstep", n, "run_vs_raw", s.ratio(), "median of the pairs' ratios");
+        out.put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
+        out.put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
+        out.put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
+        out.put("lockstep", n, "run_tick_p50_us", run.and_then(|r| r.tick).map(|t| t.p50), &rn);
+        out.put("lockstep", n, "run_tick_p99_us", run.and_then(|r| r.tick).map(|t| t.p99), &rn);
+        out.put("lockstep", n, "raw_tick_p50_us", raw.map(|r| r.tick.p50), &bn);
+        out.put("lockstep", n, "raw_tick_p99_us", raw.map(|r| r.tick.p99), &bn);
+        out.put("lockstep", n, "run_deadline_misses", run.map(|r| r.deadline_misses), &rn);
+        out.put("lockstep", n, "run_startup_s", run.map(|r| r.startup_s), &rn);
+        out.put("lockstep", n, "raw_startup_s", raw.map(|r| r.startup_s), &bn);
         let same = s.same_bits().map(|b| b as u8 as f64);
-        put("lockstep", n, "same_bits", same, if same.is_none() { "only without deadline misses" } else { "" });
+        out.put("lockstep", n, "same_bits", same, if same.is_none() { "only without deadline misses" } else { "" });
     }
+}
+
+/// The capacity probes and what they found.
+fn capacity_rows(out: &mut Rows, r: &Report) {
     for (section, probes) in [("capacity_probe", &r.probes), ("raw_capacity_probe", &r.raw_probes)] {
         for p in probes {
             let n = Some(p.n);
             let run = p.run.as_ref().ok();
             let e = why(&p.run);
-            put(section, n, "window_s", Some(r.plan.window), "");
-            put(section, n, "robot_ticks", run.map(|r| r.robot_ticks), &e);
-            put(section, n, "deadline_misses", run.map(|r| r.misses), &e);
-            put(section, n, "miss_rate", run.map(|r| r.miss_rate()), &e);
-            put(section, n, "loop_p50_us", run.and_then(|r| r.loop_).map(|l| l.p50), &e);
-            put(section, n, "loop_p99_us", run.and_then(|r| r.loop_).map(|l| l.p99), &e);
-            put(section, n, "jitter_p99_us", run.and_then(|r| r.jitter).map(|l| l.p99), &e);
-            put(section, n, "passed", Some(p.passed() as u8 as f64), "");
+            out.put(section, n, "window_s", Some(r.plan.window), "");
+            out.put(section, n, "robot_ticks", run.map(|r| r.robot_ticks), &e);
+            out.put(section, n, "deadline_misses", run.map(|r| r.misses), &e);
+            out.put(section, n, "miss_rate", run.map(|r| r.miss_rate()), &e);
+            out.put(section, n, "loop_p50_us", run.and_then(|r| r.loop_).map(|l| l.p50), &e);
+            out.put(section, n, "loop_p99_us", run.and_then(|r| r.loop_).map(|l| l.p99), &e);
+            out.put(section, n, "jitter_p99_us", run.and_then(|r| r.jitter).map(|l| l.p99), &e);
+            out.put(section, n, "passed", Some(p.passed() as u8 as f64), "");
         }
     }
     for (section, probes) in [("capacity", &r.probes), ("raw_capacity", &r.raw_probes)] {
         let (lo, hi) = capacity_of(probes);
         let at = probes.iter().find(|p| p.n == lo && lo > 0).and_then(|p| p.run.as_ref().ok());
         let none = if lo == 0 { "no size passed" } else { "" };
-        put(section, Some(lo), "capacity", Some(lo as f64), none);
-        put(section, Some(lo), "first_failed", hi.map(|h| h as f64), if hi.is_none() { "none failed" } else { "" });
-        put(section, Some(lo), "loop_p99_us", at.and_then(|r| r.loop_).map(|l| l.p99), none);
-        put(section, Some(lo), "miss_rate", at.map(|r| r.miss_rate()), none);
+        out.put(section, Some(lo), "capacity", Some(lo as f64), none);
+        out.put(section, Some(lo), "first_failed", hi.map(|h| h as f64), if hi.is_none() { "none failed" } else { "" });
+        out.put(section, Some(lo), "loop_p99_us", at.and_then(|r| r.loop_).map(|l| l.p99), none);
+        out.put(section, Some(lo), "miss_rate", at.map(|r| r.miss_rate()), none);
     }
     let (lo, _) = capacity_of(&r.probes);
     let (raw_lo, _) = capacity_of(&r.raw_probes);
-    put("capacity", Some(lo), "target", Some(raw_lo as f64), "the raw fan-out's capacity");
-    put("capacity", Some(lo), "met", Some((lo >= raw_lo) as u8 as f64), "");
+    out.put("capacity", Some(lo), "target", Some(raw_lo as f64), "the raw fan-out's capacity");
+    out.put("capacity", Some(lo), "met", Some((lo >= raw_lo) as u8 as f64), "");
+}
 
+/// The realtime latency at `--robots`.
+fn latency_rows(out: &mut Rows, r: &Report) {
     let l = &r.latency;
     let n = Some(l.n);
     let (run, raw) = (l.run.as_ref().ok(), l.raw.as_ref().ok());
     let (rn, bn) = (why(&l.run), why(&l.raw));
     let rl = run.and_then(|r| r.loop_);
     let bl = raw.and_then(|r| r.rt);
-    put("latency", n, "run_loop_p50_us", rl.map(|x| x.p50), &rn);
-    put("latency", n, "run_loop_p99_us", rl.map(|x| x.p99), &rn);
-    put("latency", n, "run_loop_max_us", rl.map(|x| x.max), &rn);
-    put("latency", n, "raw_loop_p50_us", bl.map(|x| x.p50), &bn);
-    put("latency", n, "raw_loop_p99_us", bl.map(|x| x.p99), &bn);
-    put("latency", n, "raw_loop_max_us", bl.map(|x| x.max), &bn);
+    out.put("latency", n, "run_loop_p50_us", rl.map(|x| x.p50), &rn);
+    out.put("latency", n, "run_loop_p99_us", rl.map(|x| x.p99), &rn);
+    out.put("latency", n, "run_loop_max_us", rl.map(|x| x.max), &rn);
+    out.put("latency", n, "raw_loop_p50_us", bl.map(|x| x.p50), &bn);
+    out.put("latency", n, "raw_loop_p99_us", bl.map(|x| x.p99), &bn);
+    out.put("latency", n, "raw_loop_max_us", bl.map(|x| x.max), &bn);
     let ratio = rl.zip(bl).map(|(a, b)| a.p99 / b.p99);
-    put("latency", n, "p99_ratio", ratio, "");
-    put("latency", n, "target", Some(TARGET_P99_RATIO), "");
-    put("latency", n, "met", ratio.map(|x| (x <= TARGET_P99_RATIO) as u8 as f64), "");
-    put("latency", n, "run_miss_rate", run.map(|r| r.miss_rate()), &rn);
-    put("latency", n, "raw_miss_rate", raw.map(|r| r.miss_rate(l.n)), &bn);
+    out.put("latency", n, "p99_ratio", ratio, "");
+    out.put("latency", n, "target", Some(TARGET_P99_RATIO), "");
+    out.put("latency", n, "met", ratio.map(|x| (x <= TARGET_P99_RATIO) as u8 as f64), "");
+    out.put("latency", n, "run_miss_rate", run.map(|r| r.miss_rate()), &rn);
+    out.put("latency", n, "raw_miss_rate", raw.map(|r| r.miss_rate(l.n)), &bn);
     let miss_pp = run.zip(raw).map(|(a, b)| 100.0 * (a.miss_rate() - b.miss_rate(l.n)));
-    put("latency", n, "miss_pp_over_raw", miss_pp, "");
-    put("latency", n, "miss_met", miss_pp.map(|x| (x <= TARGET_MISS_PP) as u8 as f64), "");
-    put("latency", n, "run_jitter_p99_us", run.and_then(|r| r.jitter).map(|j| j.p99), &rn);
-    put("latency", n, "raw_jitter_p99_us", raw.and_then(|r| r.jitter).map(|j| j.p99), &bn);
+    out.put("latency", n, "miss_pp_over_raw", miss_pp, "");
+    out.put("latency", n, "miss_met", miss_pp.map(|x| (x <= TARGET_MISS_PP) as u8 as f64), "");
+    out.put("latency", n, "run_jitter_p99_us", run.and_then(|r| r.jitter).map(|j| j.p99), &rn);
+    out.put("latency", n, "raw_jitter_p99_us", raw.and_then(|r| r.jitter).map(|j| j.p99), &bn);
+}
 
+/// Join and kill.
+fn membership_rows(out: &mut Rows, r: &Report) {
     let m = &r.membership;
     let n = Some(m.n);
     let (f, e) = (m.figures.as_ref().ok(), why(&m.figures));
-    put("membership", n, "join_count", f.map(|x| x.0.count), &e);
-    put("membership", n, "join_p50_us", f.map(|x| x.0.p50), &e);
-    put("membership", n, "join_max_us", f.map(|x| x.0.max), &e);
-    put("membership", n, "kill_count", f.map(|x| x.1.count), &e);
-    put("membership", n, "kill_cleanup_p50_us", f.map(|x| x.1.p50), &e);
-    put("membership", n, "kill_cleanup_max_us", f.map(|x| x.1.max), &e);
+    out.put("membership", n, "join_count", f.map(|x| x.0.count), &e);
+    out.put("membership", n, "join_p50_us", f.map(|x| x.0.p50), &e);
+    out.put("membership", n, "join_max_us", f.map(|x| x.0.max), &e);
+    out.put("membership", n, "kill_count", f.map(|x| x.1.count), &e);
+    out.put("membership", n, "kill_cleanup_p50_us", f.map(|x| x.1.p50), &e);
+    out.put("membership", n, "kill_cleanup_max_us", f.map(|x| x.1.max), &e);
     let kill_target = TARGET_KILL_CLEANUP_TICKS * r.dt * 1e6;
-    put("membership", n, "kill_cleanup_target_us", Some(kill_target), "");
-    put("membership", n, "kill_cleanup_met", f.map(|x| (x.1.count > 0.0 && x.1.p50 <= kill_target) as u8 as f64), &e);
+    out.put("membership", n, "kill_cleanup_target_us", Some(kill_target), "");
+    out.put(
+        "membership",
+        n,
+        "kill_cleanup_met",
+        f.map(|x| (x.1.count > 0.0 && x.1.p50 <= kill_target) as u8 as f64),
+        &e,
+    );
+}
 
+/// Memory.
+fn memory_rows(out: &mut Rows, r: &Report) {
     let m = &r.memory;
     let n = Some(m.n);
     let (a, b) = (m.agents.as_ref().ok(), m.raw.as_ref().ok());
     let (ae, be) = (why(&m.agents), why(&m.raw));
-    put("memory", n, "agents_sampled", a.map(|x| x.processes as f64), &ae);
-    put("memory", n, "sampled_at_s", a.map(|_| m.sampled_at_s), &ae);
-    put("memory", n, "agent_rss_mean_kib", a.map(|x| x.rss_mean), &ae);
-    put("memory", n, "agent_rss_max_kib", a.map(|x| x.rss_max), &ae);
-    put("memory", n, "agent_pss_mean_kib", a.map(|x| x.pss_mean), &ae);
-    put("memory", n, "agent_pss_max_kib", a.map(|x| x.pss_max), &ae);
-    put("memory", n, "physics_rss_kib", m.physics.as_ref().map(|x| x.rss_mean), "");
-    put("memory", n, "physics_pss_kib", m.physics.as_ref().map(|x| x.pss_mean), "");
-    put("memory", n, "raw_followers_sampled", b.map(|x| x.processes as f64), &be);
-    put("memory", n, "raw_rss_mean_kib", b.map(|x| x.rss_mean), &be);
-    put("memory", n, "raw_pss_mean_kib", b.map(|x| x.pss_mean), &be);
-    put("memory", n, "raw_pss_max_kib", b.map(|x| x.pss_max), &be);
-    put("memory", n, "target_pss_kib", Some(TARGET_PSS_MIB * 1024.0), "");
-    put("memory", n, "met", a.map(|x| (x.pss_mean < TARGET_PSS_MIB * 1024.0) as u8 as f64), &ae);
-
-    put("meta", None, "cores", Some(cores() as f64), "");
-    put("meta", None, "quick", Some(r.plan.quick as u8 as f64), "");
-    put("meta", None, "dt_s", Some(r.dt), "");
-    put("meta", None, "wall_s", Some(r.wall_s), "");
-    put("meta", None, "load_start", Some(r.load.0), "1-minute load average");
-    put("meta", None, "load_end", Some(r.load.1), "1-minute load average");
-    out
+    out.put("memory", n, "agents_sampled", a.map(|x| x.processes as f64), &ae);
+    out.put("memory", n, "sampled_at_s", a.map(|_| m.sampled_at_s), &ae);
+    out.put("memory", n, "agent_rss_mean_kib", a.map(|x| x.rss_mean), &ae);
+    out.put("memory", n, "agent_rss_max_kib", a.map(|x| x.rss_max), &ae);
+    out.put("memory", n, "agent_pss_mean_kib", a.map(|x| x.pss_mean), &ae);
+    out.put("memory", n, "agent_pss_max_kib", a.map(|x| x.pss_max), &ae);
+    out.put("memory", n, "physics_rss_kib", m.physics.as_ref().map(|x| x.rss_mean), "");
+    out.put("memory", n, "physics_pss_kib", m.physics.as_ref().map(|x| x.pss_mean), "");
+    out.put("memory", n, "raw_followers_sampled", b.map(|x| x.processes as f64), &be);
+    out.put("memory", n, "raw_rss_mean_kib", b.map(|x| x.rss_mean), &be);
+    out.put("memory", n, "raw_pss_mean_kib", b.map(|x| x.pss_mean), &be);
+    out.put("memory", n, "raw_pss_max_kib", b.map(|x| x.pss_max), &be);
+    out.put("memory", n, "target_pss_kib", Some(TARGET_PSS_MIB * 1024.0), "");
+    out.put("memory", n, "met", a.map(|x| (x.pss_mean < TARGET_PSS_MIB * 1024.0) as u8 as f64), &ae);
 }
 
-pub(super) fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
+/// The machine and the bench itself.
+fn meta_rows(out: &mut Rows, r: &Report) {
+    out.put("meta", None, "cores", Some(cores() as f64), "");
+    out.put("meta", None, "quick", Some(r.plan.quick as u8 as f64), "");
+    out.put("meta", None, "dt_s", Some(r.dt), "");
+    out.put("meta", None, "wall_s", Some(r.wall_s), "");
+    out.put("meta", None, "load_start", Some(r.load.0), "1-minute load average");
+    out.put("meta", None, "load_end", Some(r.load.1), "1-minute load average");
+}
+
+pub(super) fn write_csv(path: &Path, rows: &[Row]) -> Result<(), WriteResultsError> {
     let mut s = String::from("section,n,metric,value,note\n");
     for r in rows {
         let _ = writeln!(
@@ -169,7 +210,7 @@ pub(super) fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
             csv_field(&r.note)
         );
     }
-    std::fs::write(path, s).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(path, s).map_err(|source| WriteResultsError::Csv { path: path.to_path_buf(), source })
 }
 
 pub(super) fn load_average() -> f64 {
