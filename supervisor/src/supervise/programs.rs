@@ -49,8 +49,27 @@ pub fn resolve(
     Ok(out)
 }
 
+/// Why a robot program cannot be run, as `execvp` would find it.
+#[derive(Debug, thiserror::Error)]
+pub enum FindError {
+    #[error("{} was not found: no such file", .0.display())]
+    Missing(PathBuf),
+    #[error("{} cannot be used: {source}", path.display())]
+    Unusable { path: PathBuf, source: std::io::Error },
+    #[error("{} is not a program: not a file", .0.display())]
+    NotAFile(PathBuf),
+    #[error(
+        "{} is not executable (make it so with `chmod +x`, or name its interpreter first, like [\"python3\", \"{}\"])",
+        .0.display(),
+        .0.display()
+    )]
+    NotExecutable(PathBuf),
+    #[error("`{0}` was not found in any folder of PATH")]
+    NotInPath(String),
+}
+
 /// The error for program `p`, at the place its config names it.
-fn located(exp: &Experiment, p: &Program, why: String) -> InputError {
+fn located(exp: &Experiment, p: &Program, why: FindError) -> InputError {
     let what = format!("the robot program `{}`: {why}", p.display());
     match p.at {
         Some((line, column)) => InputError::at(&exp.config_path, line, column, what),
@@ -60,13 +79,11 @@ fn located(exp: &Experiment, p: &Program, why: String) -> InputError {
 
 /// Where `execvp` would find `name` in `path` (`$PATH`; unset: its default,
 /// `/bin:/usr/bin`), or why it would not.
-pub fn find(name: &str, path: Option<&std::ffi::OsStr>) -> Result<PathBuf, String> {
+pub fn find(name: &str, path: Option<&std::ffi::OsStr>) -> Result<PathBuf, FindError> {
     if name.contains('/') {
         let p = PathBuf::from(name);
-        return match check(&p) {
-            Ok(()) => Ok(std::path::absolute(&p).unwrap_or(p)),
-            Err(why) => Err(why),
-        };
+        check(&p)?;
+        return Ok(std::path::absolute(&p).unwrap_or(p));
     }
     let dirs = path.map_or_else(|| "/bin:/usr/bin".into(), |p| p.to_string_lossy().into_owned());
     let mut refused = None;
@@ -79,22 +96,16 @@ pub fn find(name: &str, path: Option<&std::ffi::OsStr>) -> Result<PathBuf, Strin
             Err(_) => {}
         }
     }
-    Err(refused.unwrap_or_else(|| format!("`{name}` was not found in any folder of PATH")))
+    Err(refused.unwrap_or_else(|| FindError::NotInPath(name.to_string())))
 }
 
 /// A program is a file this process may execute.
-fn check(p: &Path) -> Result<(), String> {
+fn check(p: &Path) -> Result<(), FindError> {
     match std::fs::metadata(p) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            Err(format!("{} was not found: no such file", p.display()))
-        }
-        Err(e) => Err(format!("{} cannot be used: {e}", p.display())),
-        Ok(m) if !m.is_file() => Err(format!("{} is not a program: not a file", p.display())),
-        Ok(_) if !sys::executable(p) => Err(format!(
-            "{} is not executable (make it so with `chmod +x`, or name its interpreter first, like [\"python3\", \"{}\"])",
-            p.display(),
-            p.display()
-        )),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(FindError::Missing(p.to_path_buf())),
+        Err(source) => Err(FindError::Unusable { path: p.to_path_buf(), source }),
+        Ok(m) if !m.is_file() => Err(FindError::NotAFile(p.to_path_buf())),
+        Ok(_) if !sys::executable(p) => Err(FindError::NotExecutable(p.to_path_buf())),
         Ok(_) => Ok(()),
     }
 }
@@ -118,14 +129,14 @@ mod tests {
         let path = format!("{}:{}", other.display(), bin.display());
         // A non-executable file earlier in PATH is passed over, as by execvp.
         assert_eq!(find("robot", Some(path.as_ref())).unwrap(), robot);
-        let e = find("robot", Some(other.as_os_str())).unwrap_err();
+        let e = find("robot", Some(other.as_os_str())).unwrap_err().to_string();
         assert!(e.contains("is not executable") && e.contains("chmod +x"), "{e}");
-        let e = find("no-such-robot", Some(path.as_ref())).unwrap_err();
+        let e = find("no-such-robot", Some(path.as_ref())).unwrap_err().to_string();
         assert!(e.contains("not found") && e.contains("PATH"), "{e}");
         assert_eq!(find(robot.to_str().unwrap(), None).unwrap(), robot);
-        let e = find(bin.to_str().unwrap(), None).map(|_| ()).unwrap_err();
+        let e = find(bin.to_str().unwrap(), None).map(|_| ()).unwrap_err().to_string();
         assert!(e.contains("not a file"), "{e}");
-        let e = find("./surely/missing", None).unwrap_err();
+        let e = find("./surely/missing", None).unwrap_err().to_string();
         assert!(e.contains("./surely/missing was not found"), "{e}");
     }
 }

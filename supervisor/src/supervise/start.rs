@@ -138,13 +138,9 @@ impl Run<'_> {
         let exp = self.exp;
         let spec = RobotSpec::new(&robot_params(exp, shape_at), &exp.law, exp.gray_levels, &exp.grids);
         let spec_path = self.files.join("robot.json");
-        transport::create_private(&spec_path)
-            .map_err(|e| e.to_string())
-            .and_then(|mut f| {
-                f.write_all(serde_json::to_string(&spec).map_err(|e| e.to_string())?.as_bytes())
-                    .map_err(|e| format!("{}: {e}", spec_path.display()))
-            })
-            .map_err(fail)?;
+        let text = serde_json::to_string(&spec).map_err(fail)?;
+        let mut file = transport::create_private(&spec_path).map_err(fail)?;
+        file.write_all(text.as_bytes()).map_err(|e| fail(format!("{}: {e}", spec_path.display())))?;
         let spec_text = std::fs::read_to_string(&spec_path).map_err(fail)?;
         Ok((spec_path, spec_text))
     }
