@@ -72,21 +72,7 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     let over = checked_overrides(a.seed, a.robots, a.duration)?;
     let scenarios: Vec<Option<PathBuf>> =
         if a.scenario.is_empty() { vec![None] } else { a.scenario.iter().cloned().map(Some).collect() };
-    let mut studies = Vec::with_capacity(scenarios.len());
-    let mut warned = std::collections::HashSet::new();
-    for sc in &scenarios {
-        let over = Overrides { scenario: sc.clone(), ..over.clone() };
-        let mut exps = Vec::with_capacity(a.configs.len());
-        for path in &a.configs {
-            let exp = config::load(path, &over)?;
-            for w in exp.warnings.iter().filter(|w| warned.insert(w.to_string())) {
-                eprintln!("{w}");
-            }
-            exps.push(exp);
-        }
-        compare::check(&exps).map_err(|e| InputError::new(None, e.to_string()))?;
-        studies.push(exps);
-    }
+    let studies = load_studies(a, &over, &scenarios)?;
     let seed = a.seed.unwrap_or(studies[0][0].seed);
     for e in studies[0].iter().filter(|e| e.seed != seed) {
         eprintln!(
@@ -100,15 +86,7 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     let stems = scenario_stems(&scenarios);
     let dirs: Vec<PathBuf> =
         if scenarios.len() > 1 { stems.iter().map(|s| dir.join(s)).collect() } else { vec![dir.clone()] };
-    let png = format!("{}.png", swarm_output::compare::FIGURE);
-    let svg = format!("{}.svg", swarm_output::compare::FIGURE);
-    for d in &dirs {
-        std::fs::create_dir_all(d)
-            .map_err(|e| InputError::new(Some(d), format!("cannot create the directory: {e}")))?;
-        for f in [png.as_str(), svg.as_str(), swarm_output::compare::MARKDOWN, swarm_output::compare::JSON] {
-            swarm_output::files::check_target(&d.join(f))?;
-        }
-    }
+    prepare_dirs(&dirs)?;
     let workers = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let total = (a.trials * a.configs.len() * scenarios.len()) as u64;
     let bar = progress::bar(total, "compare", "trials", progress::wanted(a.quiet));
@@ -140,8 +118,64 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
         out!("{}", json.expect("comparison serialises"));
         return Ok(ExitCode::SUCCESS);
     }
-    for (cmp, (d, stem)) in done.iter().zip(dirs.iter().zip(&stems)) {
-        if scenarios.len() > 1 {
+    print_comparisons(&done, &dirs, &stems);
+    if scenarios.len() > 1 {
+        out!("\n  study    {}", dir.join(swarm_output::compare::STUDY_MARKDOWN).display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Each scenario's folder name in a study: its file stem, made unique.
+fn scenario_stems(scenarios: &[Option<PathBuf>]) -> Vec<String> {
+    let paths: Vec<&Path> = scenarios.iter().flatten().map(PathBuf::as_path).collect();
+    if paths.len() == scenarios.len() { compare::names(&paths) } else { vec![String::from("run")] }
+}
+
+/// Every config for every scenario, loaded and checked (each warning said
+/// once).
+fn load_studies(
+    a: &CompareArgs,
+    over: &Overrides,
+    scenarios: &[Option<PathBuf>],
+) -> Result<Vec<Vec<Experiment>>, InputError> {
+    let mut studies = Vec::with_capacity(scenarios.len());
+    let mut warned = std::collections::HashSet::new();
+    for sc in scenarios {
+        let over = Overrides { scenario: sc.clone(), ..over.clone() };
+        let mut exps = Vec::with_capacity(a.configs.len());
+        for path in &a.configs {
+            let exp = config::load(path, &over)?;
+            for w in exp.warnings.iter().filter(|w| warned.insert(w.to_string())) {
+                eprintln!("{w}");
+            }
+            exps.push(exp);
+        }
+        compare::check(&exps).map_err(|e| InputError::new(None, e.to_string()))?;
+        studies.push(exps);
+    }
+    Ok(studies)
+}
+
+/// Makes each comparison's folder and checks that none of its outputs is
+/// a link (bad input, before any trial runs).
+fn prepare_dirs(dirs: &[PathBuf]) -> Result<(), InputError> {
+    let png = format!("{}.png", swarm_output::compare::FIGURE);
+    let svg = format!("{}.svg", swarm_output::compare::FIGURE);
+    for d in dirs {
+        std::fs::create_dir_all(d)
+            .map_err(|e| InputError::new(Some(d), format!("cannot create the directory: {e}")))?;
+        for f in [png.as_str(), svg.as_str(), swarm_output::compare::MARKDOWN, swarm_output::compare::JSON] {
+            swarm_output::files::check_target(&d.join(f))?;
+        }
+    }
+    Ok(())
+}
+
+/// Each comparison's heading, table, recovery and where its files are.
+fn print_comparisons(done: &[swarm_experiment::compare::Comparison], dirs: &[PathBuf], stems: &[String]) {
+    let png = format!("{}.png", swarm_output::compare::FIGURE);
+    for (cmp, (d, stem)) in done.iter().zip(dirs.iter().zip(stems)) {
+        if done.len() > 1 {
             out!("== scenario {stem}");
         }
         out!("{}\n", swarm_output::compare::heading(cmp));
@@ -154,14 +188,4 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
         out!("\n  figure   {}", d.join(&png).display());
         out!("  table    {}", d.join(swarm_output::compare::MARKDOWN).display());
     }
-    if scenarios.len() > 1 {
-        out!("\n  study    {}", dir.join(swarm_output::compare::STUDY_MARKDOWN).display());
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// Each scenario's folder name in a study: its file stem, made unique.
-fn scenario_stems(scenarios: &[Option<PathBuf>]) -> Vec<String> {
-    let paths: Vec<&Path> = scenarios.iter().flatten().map(PathBuf::as_path).collect();
-    if paths.len() == scenarios.len() { compare::names(&paths) } else { vec![String::from("run")] }
 }
