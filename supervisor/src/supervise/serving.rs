@@ -115,8 +115,7 @@ impl<'a> Serving<'a> {
             };
             // The run holds a sender of every channel until the loop ends.
             let Ok(first) = first else { break };
-            self.on(first);
-            self.drain(inputs);
+            self.drain(inputs, first);
             if self.physics_status.is_some() {
                 break;
             }
@@ -124,20 +123,23 @@ impl<'a> Serving<'a> {
         }
     }
 
-    /// Takes everything already there: the robots of one kill end
-    /// together, and one dead-node clean-up serves them all. Requests come
-    /// first: a robot's admission (its node) is read before its end.
-    fn drain(&mut self, inputs: &Inputs) {
+    /// Acts on `first` and everything already there: the robots of one
+    /// kill end together, and one dead-node clean-up serves them all. Exits
+    /// come first: a request (a kill, a freeze) never signals a pid already
+    /// reaped.
+    fn drain(&mut self, inputs: &Inputs, first: Input) {
+        let mut first = Some(first);
         loop {
-            let batch: Vec<Input> = inputs
-                .requests
-                .try_iter()
-                .map(Input::from)
-                .chain(inputs.exits.try_iter().map(Input::Exited))
-                .chain(inputs.cleaned.try_iter().map(Input::from))
-                .chain(inputs.signals.try_iter().map(Input::Signal))
-                .chain(inputs.hosts.try_iter().map(Input::Host))
-                .collect();
+            let mut batch: Vec<Input> = Vec::new();
+            if matches!(first, Some(Input::Exited(_))) {
+                batch.extend(first.take());
+            }
+            batch.extend(inputs.exits.try_iter().map(Input::Exited));
+            batch.extend(first.take());
+            batch.extend(inputs.requests.try_iter().map(Input::from));
+            batch.extend(inputs.cleaned.try_iter().map(Input::from));
+            batch.extend(inputs.signals.try_iter().map(Input::Signal));
+            batch.extend(inputs.hosts.try_iter().map(Input::Host));
             if batch.is_empty() {
                 return;
             }
