@@ -240,3 +240,20 @@ fn run(cli: Cli) -> Result<ExitCode, InputError> {
         Command::Export { run_dir, csv, mcap, to } => report::export_cmd(&run_dir, csv, mcap, to),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_commands_help_ends_with_where_the_reference_is() {
+        let mut cli = Cli::command();
+        for name in ["sim", "run", "trials", "compare", "report", "export", "bench", "host"] {
+            let sub = cli.find_subcommand_mut(name).unwrap_or_else(|| panic!("no command {name}"));
+            for help in [sub.render_help().to_string(), sub.render_long_help().to_string()] {
+                assert!(help.trim_end().ends_with(REFERENCE), "{name}: {help}");
+            }
+        }
+    }
+}
