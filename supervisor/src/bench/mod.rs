@@ -44,7 +44,7 @@ use table::{load_average, rows, write_csv};
 /// Share of robot-ticks that must meet the deadline for a size to count as
 /// realtime-capable.
 pub const ON_TIME: f64 = 0.999;
-/// The targets (issue 13 and before), printed next to the figures: every
+/// The targets, printed next to the figures: every
 /// ratio against the baseline measured in the same invocation.
 pub const TARGET_P99_RATIO: f64 = 2.0;
 pub const TARGET_PSS_MIB: f64 = 4.0;
@@ -56,7 +56,7 @@ pub const TARGET_LOCKSTEP_RATIO: f64 = 0.9;
 pub const TARGET_MISS_PP: f64 = 0.1;
 /// A realtime join: add -> first command, p50, µs.
 pub const TARGET_JOIN_US: f64 = 20_000.0;
-/// SIGKILL -> the robot's iceoryx2 resources removed, p50: within this many ticks (issue 11).
+/// SIGKILL -> the robot's iceoryx2 resources removed, p50: within this many ticks.
 pub const TARGET_KILL_CLEANUP_TICKS: f64 = 2.0;
 /// Most alternating pairs per lockstep size.
 const MAX_PAIRS: usize = 20;

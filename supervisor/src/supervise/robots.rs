@@ -289,11 +289,11 @@ impl Robots {
 mod tests {
     use super::pick;
 
-    /// Issue 13: a join takes the standby that opened its slot's topics; a
+    /// A join takes the standby that opened its slot's topics; a
     /// restart (an earlier slot) one that opened none, else the one whose
     /// slot a join will want last.
     #[test]
-    fn issue_13_a_join_takes_the_standby_that_prepared_its_slot() {
+    fn a_join_takes_the_standby_that_prepared_its_slot() {
         let pool = [Some(12), Some(10), None, Some(11)];
         assert_eq!(pick(pool.into_iter(), 10), Some(1));
         assert_eq!(pick(pool.into_iter(), 11), Some(3));
