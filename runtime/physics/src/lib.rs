@@ -7,7 +7,6 @@
 #![deny(unsafe_code)]
 
 pub mod phases;
-pub mod ports;
 mod series;
 mod wire;
 
@@ -23,12 +22,8 @@ use swarm_experiment::observer::{Observer, Recorder, Summary};
 use swarm_experiment::start::initial_swarm;
 use swarm_experiment::watch::{Watch, WhenFull};
 use swarm_output::rundir::{RunWriter, write_latency_series};
-use swarm_transport::{Namespace, Secret, sys};
+use swarm_transport::{Namespace, Secret, ports, sys};
 use wire::Wire;
-
-fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
-    move |e| format!("{what}: {e:?}")
-}
 
 /// How the supervisor started the physics process.
 #[derive(Clone, Debug)]
@@ -185,7 +180,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let (ns, out) = (&args.namespace, args.out.as_deref());
     let started = Instant::now();
     let rt = exp.runtime;
-    let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
+    let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours).map_err(|e| e.to_string())?;
     let timer = sys::Timer::new()?;
     // The live page listens before any robot starts (lockstep is paced to
     // real time while a person watches; realtime keeps its own clock).
@@ -217,7 +212,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let sleep = ports::Sleep { on: [&ports.cmd_wake, &ports.control_wake], control: 1 };
     let sleep_realtime = ports::Sleep { on: [&ports.control_wake, &timer], control: 0 };
     let mut wire = Wire::new(&ports, sleep, sleep_realtime, &timer, exp, secret);
-    let missing = wire.wait_ready(&mut swarm.world)?;
+    let missing = wire.wait_ready(&mut swarm.world).map_err(|e| e.to_string())?;
     // A stop while the robots start (SIGINT) ends the run in order; robots
     // that never said ready are lost, unless none did.
     if !missing.is_empty() && !wire.stop && missing.len() < swarm.world.len() {
@@ -252,7 +247,8 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
         wire.shapes_dir = args.report.parent().map(std::path::Path::to_path_buf);
     }
     let hook = serving.as_mut().map(|(_, live)| live as &mut dyn Hook);
-    let Driven { summary, stopped, .. } = drive_with(exp, &mut swarm, &mut wire, &mut watch, hook, started, |_| {})?;
+    let Driven { summary, stopped, .. } =
+        drive_with(exp, &mut swarm, &mut wire, &mut watch, hook, started, |_| {}).map_err(|e| e.to_string())?;
     if let Some((server, mut live)) = serving {
         live.finish(swarm.time(), stopped || wire.stop);
         server.stop();

@@ -3,7 +3,6 @@
 //! side becomes requests to the supervisor ([`Processes`]).
 
 use super::phases::Phases;
-use super::ports::{Inbox, Ports, Received, Sleep};
 use super::series::LoopSeries;
 use super::{EventWindows, MAX_LAG};
 use iceoryx2::identifiers::UniquePublisherId;
@@ -21,9 +20,29 @@ use swarm_experiment::freezes::Freezes;
 use swarm_formation::BinaryGrid;
 use swarm_formation::gray::GrayShape;
 use swarm_formation::spec::{drawn_path, rows_of};
+use swarm_transport::ports::{
+    AskError, Cause, Inbox, Ports, PumpError, ReceiveCommandError, Received, SendSenseError, Sleep,
+};
 use swarm_transport::{
     CmdKind, ControlKind, ControlMsg, HostFaultKind, ProcRequest, RequestKind, Secret, SenseHeader, sys,
 };
+
+/// A tick's exchange, a wait for robots or a request to the supervisor
+/// failed in the transport.
+#[derive(Debug, thiserror::Error)]
+pub enum ExchangeError {
+    #[error(transparent)]
+    Pump(#[from] PumpError),
+    #[error(transparent)]
+    Receive(#[from] ReceiveCommandError),
+    #[error(transparent)]
+    Send(#[from] SendSenseError),
+    #[error(transparent)]
+    Ask(#[from] AskError),
+    /// Arming the realtime timer.
+    #[error(transparent)]
+    Timer(Cause),
+}
 
 /// A process fault the supervisor has not confirmed yet.
 #[derive(Clone, Copy, Debug)]
@@ -393,7 +412,7 @@ impl<'a> Wire<'a> {
     /// every host fault lockstep waits for is carried out, at most the ready
     /// timeout. Returns the robots that did not make it; a stop (SIGINT)
     /// ends the wait early.
-    pub fn wait_ready(&mut self, world: &mut World) -> Result<Vec<usize>, String> {
+    pub fn wait_ready(&mut self, world: &mut World) -> Result<Vec<usize>, ExchangeError> {
         let by = Instant::now() + self.ready_timeout;
         self.ports.in_use.set(world.len());
         loop {
@@ -417,7 +436,7 @@ impl<'a> Wire<'a> {
     }
 
     /// Sends the scenario's requests to the supervisor and its stops to robots.
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), ExchangeError> {
         for r in std::mem::take(&mut self.requests) {
             self.ports.ask(r)?;
         }
@@ -511,13 +530,13 @@ impl<'a> Wire<'a> {
 }
 
 impl Exchange for Wire<'_> {
-    type Error = String;
+    type Error = ExchangeError;
 
     fn reachable(&self, slot: usize) -> bool {
         self.procs.get(slot).is_some_and(|p| p.ready)
     }
 
-    fn begin(&mut self, tick: u64, slots: usize) -> Result<(), String> {
+    fn begin(&mut self, tick: u64, slots: usize) -> Result<(), ExchangeError> {
         // Admitted robots' nodes (and, without a scenario, nothing else:
         // `prepare` sends a scenario's requests).
         self.flush()?;
@@ -538,7 +557,7 @@ impl Exchange for Wire<'_> {
         Ok(())
     }
 
-    fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), String> {
+    fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), ExchangeError> {
         let now = sys::monotonic_ns();
         self.sent_at[slot] = now;
         self.phases.sent(slot);
@@ -549,7 +568,7 @@ impl Exchange for Wire<'_> {
         Ok(())
     }
 
-    fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, String> {
+    fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, ExchangeError> {
         self.phases.gathering(sys::monotonic_ns());
         let mut last_answer = self.t0;
         let deadline = match self.mode {
@@ -591,7 +610,7 @@ impl Wire<'_> {
         world: &mut World,
         replies: &mut [Reply],
         last: &mut u64,
-    ) -> Result<(), String> {
+    ) -> Result<(), ExchangeError> {
         let mut drained = false;
         self.ports.in_use.set(world.len());
         loop {
@@ -627,11 +646,11 @@ impl Wire<'_> {
         world: &mut World,
         replies: &mut [Reply],
         last: &mut u64,
-    ) -> Result<(), String> {
+    ) -> Result<(), ExchangeError> {
         let early = deadline.saturating_sub(self.early_read_ns);
         self.ports.in_use.set(world.len());
         for (at, all) in [(early, true), (deadline, false)] {
-            self.timer.fire_at(at)?;
+            self.timer.fire_at(at).map_err(|e| ExchangeError::Timer(e.into()))?;
             // Control messages (robots gone, a stop) are read at least once
             // per read, even when the tick started too late to wait at all.
             let mut waited = false;
@@ -741,7 +760,7 @@ impl Executor for Wire<'_> {
         self.stop
     }
 
-    fn prepare(&mut self, swarm: &mut Swarm, stopping: bool) -> Result<bool, String> {
+    fn prepare(&mut self, swarm: &mut Swarm, stopping: bool) -> Result<bool, ExchangeError> {
         if stopping {
             // No process is started for a run that ends now (the bodies were
             // added all the same, as in `swarm sim`).
@@ -773,7 +792,7 @@ impl Executor for Wire<'_> {
         std::mem::take(&mut self.detected)
     }
 
-    fn finish(&mut self, swarm: &mut Swarm) -> Result<(), String> {
+    fn finish(&mut self, swarm: &mut Swarm) -> Result<(), ExchangeError> {
         self.loop_end = Some(Instant::now());
         // Process faults of the last ticks: wait a little for the supervisor
         // to confirm them, so every event gets its detection time.

@@ -1,6 +1,6 @@
 //! The transport of the multi-process runtime: iceoryx2 namespaces, service
-//! names, the wire messages, the system calls ([`sys`]) and the agent loop
-//! ([`agent`]). This crate is the runtime's I/O edge; `swarm-core` stays pure.
+//! names, the wire messages, the system calls ([`sys`]), the services of a
+//! run and of each robot's slot ([`ports`]) and the agent loop ([`agent`]). This crate is the runtime's I/O edge; `swarm-core` stays pure.
 //!
 //! Topics (all inside one run's namespace):
 //! - `sense/<slot>` (pub-sub, physics → agent) and `sense/<slot>/wake` (event):
@@ -21,6 +21,7 @@
 pub mod admission;
 pub mod agent;
 pub mod namespace;
+pub mod ports;
 pub mod sys;
 pub mod wire;
 

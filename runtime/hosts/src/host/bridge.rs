@@ -1,6 +1,6 @@
 //! One run on a host: its private iceoryx2 namespace, the services of the
 //! robots granted to this host (made as physics makes them,
-//! [`swarm_physics::ports::SlotPorts`]), their `swarm-agent` processes, and
+//! [`swarm_transport::ports::SlotPorts`]), their `swarm-agent` processes, and
 //! the bridge between those services and the run's Zenoh keys. One thread
 //! owns it all and sleeps on the robots' command events and a doorbell the
 //! Zenoh callbacks ring.
@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm_core::Neighbour;
-use swarm_physics::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
+use swarm_transport::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
 use swarm_transport::{self as transport, Activation, CmdKind, Lease, Namespace, Secret, SenseKind, sys};
 use zenoh::Wait;
 use zenoh::query::Query;
@@ -156,10 +156,10 @@ impl Bridge {
             .create::<Svc>()
             .map_err(dbg("host node"))?;
         let mut slots = HashMap::new();
-        let cmd_wake = swarm_physics::ports::command_event(&node, args.offer.grants.len())?;
+        let cmd_wake = transport::ports::command_event(&node, args.offer.grants.len()).map_err(|e| e.to_string())?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
         for g in &args.offer.grants {
-            let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours)?;
+            let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours).map_err(|e| e.to_string())?;
             let cmd_out = args
                 .session
                 .declare_publisher(protocol::cmd_key(&args.offer.run, g.slot))
@@ -396,7 +396,7 @@ impl Bridge {
         h.wake = 1;
         s.sensed_ns = at_ns;
         let n = &self.neighbours;
-        send_sense(&s.sense, &s.wake, h, n.len(), |k| n[k])
+        send_sense(&s.sense, &s.wake, h, n.len(), |k| n[k]).map_err(|e| e.to_string())
     }
 
     /// A relay asks for its robot: the token must be the slot's.
@@ -472,7 +472,7 @@ impl Bridge {
         let delay = self.delay.as_nanos() as u64;
         let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
         self.received.clear();
-        receive_cmd(&s.cmd, slot, &mut self.received)?;
+        receive_cmd(&s.cmd, slot, &mut self.received).map_err(|e| e.to_string())?;
         let token = self.local.token(slot);
         for Received { msg: c, from } in self.received.drain(..) {
             let Some(r) = s.robot.as_mut() else { continue };

@@ -1,18 +1,120 @@
-//! The physics process's iceoryx2 ports: it creates every service of the
-//! run, sized for the most robots it may hold, before any robot starts.
+//! The iceoryx2 edge of a run's robots: every service physics creates
+//! before any robot starts, sized for the most robots it may hold
+//! ([`create_ports`]), and one robot's services as their creator makes them
+//! ([`SlotPorts`]: physics, or a host's bridge for the robots it runs).
 
-use super::err;
+use crate::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
 use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
 use std::time::Duration;
 use swarm_core::Neighbour;
-use swarm_transport::{self as transport, CmdMsg, ControlKind, ControlMsg, Namespace, ProcRequest, SenseHeader};
 
 pub type Svc = ipc::Service;
+
+/// What went wrong in the transport beneath a port (a service name, the
+/// namespace's config, a poll): kept whole, its message as it was.
+pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+/// Creating a one-to-one wake-up event or the command event.
+#[derive(Debug, thiserror::Error)]
+pub enum EventError {
+    #[error(transparent)]
+    Name(Cause),
+    #[error("{what}: {source:?}")]
+    Create { what: &'static str, source: EventCreateError },
+    #[error("{what}: {source:?}")]
+    Listener { what: &'static str, source: ListenerCreateError },
+    #[error("{what}: {source:?}")]
+    Notifier { what: &'static str, source: NotifierCreateError },
+}
+
+/// Creating one robot's services ([`SlotPorts::create`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SlotPortsError {
+    #[error(transparent)]
+    Name(Cause),
+    #[error("{what}: {source:?}")]
+    Topic { what: &'static str, source: PublishSubscribeCreateError },
+    #[error("sense publisher: {0:?}")]
+    Publisher(#[source] PublisherCreateError),
+    #[error("command subscriber: {0:?}")]
+    Subscriber(#[source] SubscriberCreateError),
+    #[error(transparent)]
+    Event(#[from] EventError),
+}
+
+/// Creating every service of the run ([`create_ports`]).
+#[derive(Debug, thiserror::Error)]
+pub enum CreatePortsError {
+    /// The namespace's iceoryx2 config, or a service's name.
+    #[error(transparent)]
+    Namespace(Cause),
+    #[error("physics node: {0:?}")]
+    Node(#[source] NodeCreationFailure),
+    #[error(transparent)]
+    Slot(#[from] SlotPortsError),
+    #[error(transparent)]
+    Event(#[from] EventError),
+    #[error("{what}: {source:?}")]
+    Topic { what: &'static str, source: PublishSubscribeCreateError },
+    #[error("request publisher: {0:?}")]
+    Publisher(#[source] PublisherCreateError),
+    #[error("control subscriber: {0:?}")]
+    Subscriber(#[source] SubscriberCreateError),
+}
+
+/// Sending a robot its sense ([`send_sense`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SendSenseError {
+    #[error("loan sense: {0:?}")]
+    Loan(#[source] LoanError),
+    #[error("send sense: {0:?}")]
+    Send(#[source] SendError),
+    #[error("notify: {0:?}")]
+    Notify(#[source] NotifierNotifyError),
+}
+
+/// Reading a command topic ([`receive_cmd`]).
+#[derive(Debug, thiserror::Error)]
+#[error("receive command: {0:?}")]
+pub struct ReceiveCommandError(#[source] pub ReceiveError);
+
+/// Sleeping on physics' events and draining what arrived ([`Ports::pump`]).
+#[derive(Debug, thiserror::Error)]
+pub enum PumpError {
+    #[error(transparent)]
+    Sleep(Cause),
+    #[error("{what}: {source:?}")]
+    Listener { what: &'static str, source: ListenerWaitError },
+    #[error(transparent)]
+    Command(#[from] ReceiveCommandError),
+    #[error("receive control: {0:?}")]
+    Control(#[source] ReceiveError),
+}
+
+/// Asking the supervisor for a process action ([`Ports::ask`]).
+#[derive(Debug, thiserror::Error)]
+pub enum AskError {
+    #[error("loan request: {0:?}")]
+    Loan(#[source] LoanError),
+    #[error("send request: {0:?}")]
+    Send(#[source] SendError),
+    #[error("notify request: {0:?}")]
+    Notify(#[source] NotifierNotifyError),
+}
+
+/// `transport::service(name)`, its error kept as the cause.
+fn service_name(name: &str) -> Result<ServiceName, Cause> {
+    transport::service(name).map_err(Cause::from)
+}
 
 /// A one-to-one wake-up event. It carries no event id worth the name (the
 /// default, 0), so it has room for that one: a listener's `try_wait` resets
@@ -21,15 +123,15 @@ fn wake_event(
     node: &Node<Svc>,
     name: &str,
     what: &'static str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, String> {
-    node.service_builder(&transport::service(name)?)
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, EventError> {
+    node.service_builder(&service_name(name).map_err(EventError::Name)?)
         .event()
         .max_notifiers(1)
         .max_listeners(1)
         .max_nodes(2)
         .event_id_max_value(0)
         .create()
-        .map_err(err(what))
+        .map_err(|source| EventError::Create { what, source })
 }
 
 /// The one event every robot wakes its commands' reader on (physics, or a
@@ -38,18 +140,18 @@ fn wake_event(
 /// notified already costs no syscall, so robots answering while the reader
 /// has not yet looked add nothing; the reader then reads every command topic
 /// it still waits on (shared memory, no syscall each).
-pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, String> {
-    node.service_builder(&transport::service(transport::CMD_WAKE)?)
+pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, EventError> {
+    node.service_builder(&service_name(transport::CMD_WAKE).map_err(EventError::Name)?)
         .event()
         .max_notifiers(2 * max + 8)
         .max_listeners(1)
         .max_nodes(2 * max + 8)
         .event_id_max_value(0)
         .create()
-        .map_err(err("create command event"))?
+        .map_err(|source| EventError::Create { what: "create command event", source })?
         .listener_builder()
         .create()
-        .map_err(err("command listener"))
+        .map_err(|source| EventError::Listener { what: "command listener", source })
 }
 
 pub struct Ports {
@@ -76,7 +178,7 @@ pub struct Ports {
 /// listener (a lost wake-up of it is healed within this many).
 pub const CONTROL_RESET_EVERY: u32 = 64;
 
-/// What physics sleeps on ([`swarm_transport::sys::sleep_on`]), and which
+/// What physics sleeps on ([`crate::sys::sleep_on`]), and which
 /// of them is the control event.
 pub struct Sleep<'a> {
     pub on: [&'a dyn FileDescriptorBased; 2],
@@ -84,13 +186,13 @@ pub struct Sleep<'a> {
 }
 
 /// Creates every service of the run, sized for `max` robots.
-pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    let config = ns.config()?;
+pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, CreatePortsError> {
+    let config = ns.config().map_err(|e| CreatePortsError::Namespace(e.into()))?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(err("physics node"))?;
+        .map_err(CreatePortsError::Node)?;
     let mut sense = Vec::with_capacity(max);
     let mut wake = Vec::with_capacity(max);
     let mut cmd = Vec::with_capacity(max);
@@ -102,7 +204,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     }
     let cmd_wake = command_event(&node, max)?;
     let control_svc = node
-        .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
+        .service_builder(&service_name(transport::CONTROL_TOPIC).map_err(CreatePortsError::Namespace)?)
         .publish_subscribe::<ControlMsg>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -112,10 +214,10 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .history_size(0)
         .enable_safe_overflow(true)
         .create()
-        .map_err(err("create control topic"))?;
+        .map_err(|source| CreatePortsError::Topic { what: "create control topic", source })?;
     let control_ev = wake_event(&node, transport::CONTROL_WAKE, "create control event")?;
     let request_svc = node
-        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .service_builder(&service_name(transport::REQUEST_TOPIC).map_err(CreatePortsError::Namespace)?)
         .publish_subscribe::<ProcRequest>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -127,17 +229,23 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .history_size(0)
         .enable_safe_overflow(false)
         .create()
-        .map_err(err("create request topic"))?;
+        .map_err(|source| CreatePortsError::Topic { what: "create request topic", source })?;
     let request_ev = wake_event(&node, transport::REQUEST_WAKE, "create request event")?;
     Ok(Ports {
-        request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(err("request publisher"))?,
-        request_wake: request_ev.notifier_builder().create().map_err(err("request notifier"))?,
+        request: request_svc.publisher_builder().max_loaned_samples(4).create().map_err(CreatePortsError::Publisher)?,
+        request_wake: request_ev
+            .notifier_builder()
+            .create()
+            .map_err(|source| EventError::Notifier { what: "request notifier", source })?,
         cmd,
         cmd_wake,
         in_use: std::cell::Cell::new(max),
         control_unreset: std::cell::Cell::new(0),
-        control: control_svc.subscriber_builder().create().map_err(err("control subscriber"))?,
-        control_wake: control_ev.listener_builder().create().map_err(err("control listener"))?,
+        control: control_svc.subscriber_builder().create().map_err(CreatePortsError::Subscriber)?,
+        control_wake: control_ev
+            .listener_builder()
+            .create()
+            .map_err(|source| EventError::Listener { what: "control listener", source })?,
         _node: node,
         sense,
         wake,
@@ -157,9 +265,9 @@ pub struct SlotPorts {
 impl SlotPorts {
     /// Creates robot `slot`'s services on `node`, its sense samples sized
     /// for `max_neighbours`.
-    pub fn create(node: &Node<Svc>, slot: usize, max_neighbours: usize) -> Result<SlotPorts, String> {
+    pub fn create(node: &Node<Svc>, slot: usize, max_neighbours: usize) -> Result<SlotPorts, SlotPortsError> {
         let svc = node
-            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .service_builder(&service_name(&transport::sense_topic(slot)).map_err(SlotPortsError::Name)?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .max_publishers(1)
@@ -173,17 +281,18 @@ impl SlotPorts {
             .history_size(0)
             .enable_safe_overflow(true)
             .create()
-            .map_err(err("create sense topic"))?;
+            .map_err(|source| SlotPortsError::Topic { what: "create sense topic", source })?;
         let sense = svc
             .publisher_builder()
             .max_loaned_samples(1)
             .initial_max_slice_len(max_neighbours.max(1))
             .create()
-            .map_err(err("sense publisher"))?;
+            .map_err(SlotPortsError::Publisher)?;
         let ev = wake_event(node, &transport::sense_wake(slot), "create sense event")?;
-        let wake = ev.notifier_builder().create().map_err(err("sense notifier"))?;
+        let wake =
+            ev.notifier_builder().create().map_err(|source| EventError::Notifier { what: "sense notifier", source })?;
         let svc = node
-            .service_builder(&transport::service(&transport::cmd_topic(slot))?)
+            .service_builder(&service_name(&transport::cmd_topic(slot)).map_err(SlotPortsError::Name)?)
             .publish_subscribe::<CmdMsg>()
             .max_publishers(2)
             .max_subscribers(1)
@@ -194,8 +303,8 @@ impl SlotPorts {
             .history_size(0)
             .enable_safe_overflow(true)
             .create()
-            .map_err(err("create command topic"))?;
-        let cmd = svc.subscriber_builder().create().map_err(err("command subscriber"))?;
+            .map_err(|source| SlotPortsError::Topic { what: "create command topic", source })?;
+        let cmd = svc.subscriber_builder().create().map_err(SlotPortsError::Subscriber)?;
         Ok(SlotPorts { sense, wake, cmd })
     }
 
@@ -206,13 +315,13 @@ impl SlotPorts {
         header: SenseHeader,
         count: usize,
         neighbour: impl FnMut(usize) -> Neighbour,
-    ) -> Result<(), String> {
+    ) -> Result<(), SendSenseError> {
         send_sense(&self.sense, &self.wake, header, count, neighbour)
     }
 
     /// Takes what the command topic holds (the slot is the topic's, whatever
     /// the message says); says how many.
-    pub fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+    pub fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, ReceiveCommandError> {
         receive_cmd(&self.cmd, slot, into)
     }
 }
@@ -224,18 +333,22 @@ pub fn send_sense(
     header: SenseHeader,
     count: usize,
     neighbour: impl FnMut(usize) -> Neighbour,
-) -> Result<(), String> {
-    let mut sample = publisher.loan_slice_uninit(count).map_err(err("loan sense"))?;
+) -> Result<(), SendSenseError> {
+    let mut sample = publisher.loan_slice_uninit(count).map_err(SendSenseError::Loan)?;
     *sample.user_header_mut() = header;
-    sample.write_from_fn(neighbour).send().map_err(err("send sense"))?;
-    wake.notify().map_err(err("notify"))?;
+    sample.write_from_fn(neighbour).send().map_err(SendSenseError::Send)?;
+    wake.notify().map_err(SendSenseError::Notify)?;
     Ok(())
 }
 
 /// Takes what a command topic holds, as robot `slot`'s.
-pub fn receive_cmd(sub: &Subscriber<Svc, CmdMsg, ()>, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+pub fn receive_cmd(
+    sub: &Subscriber<Svc, CmdMsg, ()>,
+    slot: usize,
+    into: &mut Vec<Received>,
+) -> Result<usize, ReceiveCommandError> {
     let before = into.len();
-    while let Some(s) = sub.receive().map_err(err("receive command"))? {
+    while let Some(s) = sub.receive().map_err(ReceiveCommandError)? {
         into.push(Received { msg: CmdMsg { slot: slot as u32, ..*s.payload() }, from: s.origin() });
     }
     Ok(into.len() - before)
@@ -283,25 +396,30 @@ impl Ports {
         timeout: Duration,
         inbox: &mut Inbox,
         read: Option<&dyn Fn(usize) -> bool>,
-    ) -> Result<(), String> {
+    ) -> Result<(), PumpError> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        let control_fired = swarm_transport::sys::sleep_on(&sleep.on, timeout)? & (1 << sleep.control) != 0;
+        let fired = transport::sys::sleep_on(&sleep.on, timeout).map_err(|e| PumpError::Sleep(e.into()))?;
+        let control_fired = fired & (1 << sleep.control) != 0;
         if let Some(wanted) = read {
             // Before the reads: a command sent after it wakes the next wait.
-            self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;
+            self.cmd_wake
+                .try_wait(|_| {})
+                .map_err(|source| PumpError::Listener { what: "command listener", source })?;
             for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
                 self.receive(slot, commands)?;
             }
         }
         let unreset = self.control_unreset.get() + 1;
         if control_fired || unreset >= CONTROL_RESET_EVERY {
-            self.control_wake.try_wait(|_| {}).map_err(err("control listener"))?;
+            self.control_wake
+                .try_wait(|_| {})
+                .map_err(|source| PumpError::Listener { what: "control listener", source })?;
             self.control_unreset.set(0);
         } else {
             self.control_unreset.set(unreset);
         }
-        while let Some(s) = self.control.receive().map_err(err("receive control"))? {
+        while let Some(s) = self.control.receive().map_err(PumpError::Control)? {
             match ControlKind::try_from(s.payload().kind) {
                 Ok(ControlKind::Gone | ControlKind::Frozen | ControlKind::HostFault) => {
                     inbox.control.push(*s.payload())
@@ -316,7 +434,7 @@ impl Ports {
     /// Reads the command topics of every slot `wanted` says, whether or not
     /// its robot woke physics. O(1) per slot: each topic has its robot's
     /// publisher alone (or one more, rejected).
-    pub fn sweep(&self, into: &mut Vec<Received>, wanted: impl Fn(usize) -> bool) -> Result<(), String> {
+    pub fn sweep(&self, into: &mut Vec<Received>, wanted: impl Fn(usize) -> bool) -> Result<(), ReceiveCommandError> {
         for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
             self.receive(slot, into)?;
         }
@@ -325,15 +443,15 @@ impl Ports {
 
     /// Takes what robot `slot`'s command topic holds; says how many. The
     /// slot is the topic's, whatever the message says.
-    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, String> {
+    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, ReceiveCommandError> {
         receive_cmd(&self.cmd[slot], slot, into)
     }
 
     /// Asks the supervisor for a process action.
-    pub fn ask(&self, r: ProcRequest) -> Result<(), String> {
-        let sample = self.request.loan_uninit().map_err(err("loan request"))?;
-        sample.write_payload(r).send().map_err(err("send request"))?;
-        self.request_wake.notify().map_err(err("notify request"))?;
+    pub fn ask(&self, r: ProcRequest) -> Result<(), AskError> {
+        let sample = self.request.loan_uninit().map_err(AskError::Loan)?;
+        sample.write_payload(r).send().map_err(AskError::Send)?;
+        self.request_wake.notify().map_err(AskError::Notify)?;
         Ok(())
     }
 
@@ -345,12 +463,12 @@ impl Ports {
         header: SenseHeader,
         count: usize,
         neighbour: impl FnMut(usize) -> Neighbour,
-    ) -> Result<(), String> {
+    ) -> Result<(), SendSenseError> {
         send_sense(&self.sense[slot], &self.wake[slot], header, count, neighbour)
     }
 
     /// Tells robot `slot` to exit.
-    pub fn stop(&self, slot: usize) -> Result<(), String> {
+    pub fn stop(&self, slot: usize) -> Result<(), SendSenseError> {
         self.send(slot, SenseHeader::stop(), 0, |_| Neighbour::default())
     }
 }
