@@ -180,6 +180,7 @@ pub const CONTROL_RESET_EVERY: u32 = 64;
 
 /// What physics sleeps on ([`crate::sys::sleep_on`]), and which
 /// of them is the control event.
+#[derive(Clone, Copy)]
 pub struct Sleep<'a> {
     pub on: [&'a dyn FileDescriptorBased; 2],
     pub control: usize,

@@ -11,8 +11,9 @@ use std::sync::Arc;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::World;
-use swarm_formation::BinaryGrid;
-use swarm_formation::gray::GrayShape;
+/// The shapes [`Processes::shapes`] hands an executor, named here so that an
+/// executor needs no formation crate of its own to implement it.
+pub use swarm_formation::{BinaryGrid, gray::GrayShape};
 
 /// One line of the event history (`events.csv`).
 #[derive(Clone, Debug, serde::Serialize, PartialEq)]

@@ -1,0 +1,132 @@
+//! What the exchange measures while the run goes: its counters, the control
+//! loop's latency (per hop, inside and outside scenario events, per metric
+//! sample, since a person last looked), joins, the realtime schedule's slips
+//! and where each tick's time goes. Read once the run has ended.
+
+use crate::EventWindows;
+use crate::phases::Phases;
+use crate::series::LoopSeries;
+use std::time::Instant;
+use swarm_core::latency::{Durations, HopStats, Latency};
+use swarm_experiment::config::Experiment;
+
+/// Counters of the exchange.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Tally {
+    /// Commands that came after their tick's deadline.
+    pub late: u64,
+    /// Robots whose process ended that the scenario did not end.
+    pub lost: u64,
+    /// Control messages of an unknown kind, and commands that said neither
+    /// tick nor ready.
+    pub malformed: u64,
+    /// Commands and READYs from processes that are not the slot's robot.
+    pub rejected: u64,
+}
+
+/// Loop latency while scenario events act and while none do.
+#[derive(Default)]
+struct Windows {
+    scenario: bool,
+    active: Vec<usize>,
+    per_event: Vec<Durations>,
+    during: Durations,
+    outside: Durations,
+}
+
+impl Windows {
+    fn record(&mut self, ns: u64) {
+        if !self.scenario {
+            return;
+        }
+        if self.active.is_empty() {
+            self.outside.record(ns);
+        } else {
+            self.during.record(ns);
+        }
+        for &i in &self.active {
+            self.per_event[i].record(ns);
+        }
+    }
+}
+
+/// The exchange's figures.
+pub struct Figures {
+    pub tally: Tally,
+    pub latency: Latency,
+    /// Of a scenario's `add`: asking for the process -> its first command.
+    pub joins: Durations,
+    /// Of a join: asking -> its READY read.
+    pub joins_ready: Durations,
+    windows: Windows,
+    /// Where each tick's time goes, and where its misses fall.
+    pub phases: Phases,
+    /// Loop latency since a person watching last asked (`--serve` only).
+    recent: Option<Durations>,
+    /// Loop latency per metric sample (`latency.csv`).
+    pub series: LoopSeries,
+    /// Realtime: ticks whose start slipped the schedule, and by how much
+    /// in all, ns.
+    pub overruns: u64,
+    pub slip_ns: u64,
+    /// When the tick loop ended.
+    pub loop_end: Option<Instant>,
+}
+
+impl Figures {
+    /// Nothing measured yet; `watched`: a person watches (`--serve`), who is
+    /// shown the loop's recent latency.
+    pub(super) fn new(exp: &Experiment, watched: bool) -> Figures {
+        Figures {
+            tally: Tally::default(),
+            latency: Latency::new(exp.robots),
+            joins: Durations::default(),
+            joins_ready: Durations::default(),
+            windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
+            phases: Phases::default(),
+            recent: watched.then(Durations::default),
+            series: LoopSeries::new(exp.sample_every, exp.dt),
+            overruns: 0,
+            slip_ns: 0,
+            loop_end: None,
+        }
+    }
+
+    /// Robot `slot`'s control loop closed after `ns`.
+    pub(super) fn looped(&mut self, slot: usize, ns: u64) {
+        self.latency.record_loop(slot, ns);
+        self.windows.record(ns);
+        self.series.record(ns);
+        if let Some(r) = &mut self.recent {
+            r.record(ns);
+        }
+    }
+
+    /// Whether the run has a scenario (its events have latency windows).
+    pub(super) fn scenario(&self) -> bool {
+        self.windows.scenario
+    }
+
+    /// The scenario events whose window is open (of `events` so far).
+    pub(super) fn open_windows(&mut self, active: &[usize], events: usize) {
+        self.windows.active.clear();
+        self.windows.active.extend_from_slice(active);
+        self.windows.per_event.resize_with(events, Durations::default);
+    }
+
+    /// The control loop's latency inside event `stat`'s window.
+    pub(super) fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
+        self.windows.per_event.get(stat).map(|d| d.stats())
+    }
+
+    /// The control loop's latency since the last call (`--serve` only).
+    pub(super) fn recent_loop_us(&mut self) -> Option<HopStats> {
+        self.recent.as_mut().and_then(Durations::drain)
+    }
+
+    /// The figures of the event windows, if the run has a scenario.
+    pub fn event_windows(&self) -> Option<EventWindows> {
+        let w = &self.windows;
+        w.scenario.then(|| EventWindows { during_us: w.during.stats(), outside_us: w.outside.stats() })
+    }
+}

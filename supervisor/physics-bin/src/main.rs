@@ -1,0 +1,117 @@
+//! `swarm-physics`: the physics process of one `swarm run`. Started by the
+//! supervisor, not by hand: `swarm-physics --prefix P --root DIR --parent PID
+//! --report FILE [--out DIR] [--serve ADDR]`, with the run's secret (a line
+//! of hex) and the resolved experiment (JSON) on stdin.
+//! It prints `ready` once every service exists; with `--serve`, the live
+//! page's URL first (`serve URL`).
+//!
+//! Thin: the physics library runs the loop; this hands it the run
+//! directory's writers, the live page and the drawn shapes' files
+//! ([`ends`]). Exit codes: 0 the run ended, 1 it failed, 2 bad arguments.
+
+mod ends;
+
+use clap::Parser;
+use ends::{DrawnFiles, RunFiles, Serving};
+use std::io::Read;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use swarm_experiment::config::Experiment;
+use swarm_physics::ends::{Ends, Foreign, LiveView, RunDir, ShapeSink};
+use swarm_physics::{RunError, run};
+use swarm_transport::{Namespace, Secret, sys};
+
+/// The physics process of one `swarm run`.
+#[derive(Parser, Debug)]
+#[command(
+    name = "swarm-physics",
+    about = "The physics process of one `swarm run`",
+    after_help = "swarm-physics is started by `swarm run`, with the run's secret and experiment on stdin."
+)]
+struct Args {
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    prefix: String,
+    /// The run's iceoryx2 root folder.
+    #[arg(long)]
+    root: String,
+    /// The supervisor's pid: physics ends when it does.
+    #[arg(long)]
+    parent: u32,
+    /// Where physics writes its report (JSON).
+    #[arg(long)]
+    report: PathBuf,
+    /// The run directory, made ready by the supervisor.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// `swarm run --serve`: the live page's address (needs the run directory).
+    #[arg(long, requires = "out")]
+    serve: Option<SocketAddr>,
+}
+
+/// Starting and running the physics process.
+#[derive(Debug, thiserror::Error)]
+enum PhysicsError {
+    /// Closing inherited descriptors, or tying physics' life to its parent.
+    #[error(transparent)]
+    Process(Foreign),
+    #[error("stdin: {0}")]
+    Stdin(#[source] std::io::Error),
+    #[error("stdin: expected the run's secret, then the experiment")]
+    NoSecret,
+    #[error(transparent)]
+    Secret(Foreign),
+    #[error(transparent)]
+    Experiment(Foreign),
+    #[error(transparent)]
+    Serve(Foreign),
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// Reads the run's secret and the experiment the supervisor resolved
+/// (stdin, to its end).
+fn experiment() -> Result<(Secret, Experiment), PhysicsError> {
+    let mut text = String::new();
+    std::io::stdin().read_to_string(&mut text).map_err(PhysicsError::Stdin)?;
+    let (secret, exp) = text.split_once('\n').ok_or(PhysicsError::NoSecret)?;
+    let secret = Secret::from_hex(secret).map_err(|e| PhysicsError::Secret(e.into()))?;
+    let exp = Experiment::from_wire(exp).map_err(|e| PhysicsError::Experiment(e.into()))?;
+    Ok((secret, exp))
+}
+
+fn physics(args: &Args) -> Result<(), PhysicsError> {
+    sys::close_inherited_fds().map_err(|e| PhysicsError::Process(e.into()))?;
+    sys::die_with_parent(args.parent).map_err(|e| PhysicsError::Process(e.into()))?;
+    let (secret, exp) = experiment()?;
+    let ns = Namespace::from_parts(&args.prefix, &args.root);
+    let mut run_dir = args.out.clone().map(RunFiles::new);
+    // The live page listens before any robot starts (lockstep is paced to
+    // real time while a person watches; realtime keeps its own clock).
+    let mut serving = match (args.serve, &args.out) {
+        (Some(addr), Some(dir)) => Some(Serving::start(&exp, addr, dir).map_err(PhysicsError::Serve)?),
+        _ => None,
+    };
+    // The robots' spec is beside physics' report, in the run's private folder.
+    let shapes = args.report.parent().map(|dir| Box::new(DrawnFiles::new(dir)) as Box<dyn ShapeSink>);
+    let ends = Ends {
+        run_dir: run_dir.as_mut().map(|d| d as &mut dyn RunDir),
+        live: serving.as_mut().map(|s| s as &mut dyn LiveView),
+        shapes,
+    };
+    run(&exp, &secret, &ns, &args.report, ends)?;
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    // Bad arguments: clap says what is wrong and exits 2.
+    let args = Args::parse();
+    match physics(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("physics: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
