@@ -1,6 +1,6 @@
 //! Where a physics tick's time goes, phase by phase, and where the robot-ticks
 //! that missed their deadline fall: the answer to "why is the run less
-//! punctual than the raw fan-out" (issue 13), printed by `swarm run --json`
+//! punctual than the raw fan-out", printed by `swarm run --json`
 //! as `phases_us` and `misses`.
 
 use serde::{Deserialize, Serialize};

@@ -88,3 +88,31 @@ impl HostFaults {
         (fault, ms)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_transport::ControlKind;
+
+    #[test]
+    fn lockstep_waits_for_no_robot_of_a_cut_host_and_a_carried_out_cut_is_detected() {
+        let mut hosts = HostFaults::new(2);
+        let on_host_1: Vec<usize> = (0..8).filter(|&s| place(s, 2) == Some(1)).collect();
+        assert!(!on_host_1.is_empty());
+        let (fault, _) = hosts.change(1, &HostChange::Cut, Some(7));
+        assert!(matches!(fault, HostFaultKind::Cut));
+        assert!(hosts.waiting(), "lockstep waits for the cut before the next tick");
+        for &slot in &on_host_1 {
+            assert!(!awaited(Mode::Lockstep, hosts.cut(), slot), "slot {slot}");
+            assert!(awaited(Mode::Realtime, hosts.cut(), slot), "realtime awaits every robot");
+        }
+        let seen = sys::monotonic_ns() + 1_000_000;
+        let (stat, s) = hosts.done(&ControlMsg::new(ControlKind::HostFault, 1, seen, None)).expect("a detection");
+        assert_eq!(stat, 7);
+        assert!(s >= 0.001, "{s}");
+        assert!(!hosts.waiting());
+        hosts.change(1, &HostChange::Heal, None);
+        assert!(on_host_1.iter().all(|&slot| awaited(Mode::Lockstep, hosts.cut(), slot)));
+        assert_eq!(hosts.done(&ControlMsg::new(ControlKind::HostFault, 1, seen, None)), None, "a heal ends no event");
+    }
+}

@@ -295,8 +295,8 @@ impl Executor for Wire<'_> {
         // Lockstep: a new or restarted robot acts from this very tick, as in
         // `swarm sim`, and a host's link is as the scenario says. Realtime:
         // a robot acts once it is up, a link changes when it does.
-        let settled = self.admission.starting(&swarm.world).is_empty() && !self.hosts.waiting();
-        if stopping || self.mode != Mode::Lockstep || settled {
+        let settled = || self.admission.starting(&swarm.world).is_empty() && !self.hosts.waiting();
+        if stopping || self.mode != Mode::Lockstep || settled() {
             return Ok(false);
         }
         let missing = self.wait_ready(&mut swarm.world)?;
