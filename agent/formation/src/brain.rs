@@ -4,7 +4,7 @@ use super::forces;
 use super::gray::{GrayShape, Placement};
 use super::negotiation::{self, Gains, Interpretation, Protocol, RefState};
 use std::sync::Arc;
-use swarm_core::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense};
+use swarm_core::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense, Vec2};
 
 /// Every parameter of the algorithm; `Default` gives the paper's simulation
 /// values.
@@ -63,7 +63,14 @@ pub fn encode(s: &Interpretation) -> Payload {
 /// Decodes a payload written by [`encode`].
 pub fn decode(p: &Payload) -> Interpretation {
     let w = &p.0;
-    Interpretation { p: [w[0], w[1]], v: [w[2], w[3]], dv: [w[4], w[5]], phi: w[6], w: w[7], dw: w[8] }
+    Interpretation {
+        p: Vec2::new(w[0], w[1]),
+        v: Vec2::new(w[2], w[3]),
+        dv: Vec2::new(w[4], w[5]),
+        phi: w[6],
+        w: w[7],
+        dw: w[8],
+    }
 }
 
 /// One robot's brain. It knows the shapes (shared, read-only), the parameters,
@@ -96,9 +103,10 @@ impl FormationBrain {
     }
 }
 
+/// `x` turned by +90°: J x.
 #[inline]
-fn rot90(x: [f64; 2]) -> [f64; 2] {
-    [-x[1], x[0]]
+fn rot90(x: Vec2) -> Vec2 {
+    Vec2::new(-x.y, x.x)
 }
 
 impl Behaviour for FormationBrain {
@@ -107,16 +115,16 @@ impl Behaviour for FormationBrain {
         // The interpretation starts at the robot's own position, or at the
         // common one every robot is told (also for a robot that joins
         // mid-run), heading as configured, at rest.
-        let p0 = prm.initial_position.unwrap_or(s.position);
+        let p0 = prm.initial_position.map_or(s.position, Vec2::from);
         let me = *self.state.get_or_insert(Interpretation { p: p0, phi: prm.initial_heading, ..Default::default() });
 
         self.scratch.clear();
         self.scratch.extend(s.neighbours.iter().filter(|n| n.has_payload != 0).map(|n| decode(&n.payload)));
         let reference = match (prm.protocol, s.reference) {
             (Protocol::TimeVarying, Some(r)) => Some(RefState {
-                p: r.position,
-                v: r.velocity,
-                dv: r.accel,
+                p: r.position.into(),
+                v: r.velocity.into(),
+                dv: r.accel.into(),
                 phi: r.heading,
                 w: r.turn_rate,
                 dw: r.turn_accel,
@@ -134,27 +142,26 @@ impl Behaviour for FormationBrain {
 
         let f_form = forces::forming(shape, &pl, p, prm.r_sense, prm.kappa1);
         let f_stab = forces::stabilizing_memo(shape, target, &pl, p, prm.r_avoid, prm.kappa2, &mut self.stab);
-        let f_avoid = forces::avoiding(p, s.neighbours.iter().map(|n| &n.position), prm.r_avoid, prm.kappa3);
+        let positions = || s.neighbours.iter().map(|n| Vec2::from(n.position));
+        let f_avoid = forces::avoiding(p, positions(), prm.r_avoid, prm.kappa3);
         // The formation's velocity field at the robot, v̂ = v_c + ω_c J r, and
         // its rigid-body derivative v̇_c + ω̇_c J r − ω_c² r.
-        let r = [p[0] - me.p[0], p[1] - me.p[1]];
+        let r = p - me.p;
         let jr = rot90(r);
-        let v_hat = [me.v[0] + me.w * jr[0], me.v[1] + me.w * jr[1]];
-        let w2 = me.w * me.w;
-        let dv_hat = [me.dv[0] + me.dw * jr[0] - w2 * r[0], me.dv[1] + me.dw * jr[1] - w2 * r[1]];
-        let f_align = forces::aligning(v, s.neighbours.iter().map(|n| &n.velocity), v_hat, dv_hat, prm.kappa4);
+        let v_hat = me.v + me.w * jr;
+        let dv_hat = me.dv + me.dw * jr - me.w * me.w * r;
+        let f_align =
+            forces::aligning(v, s.neighbours.iter().map(|n| Vec2::from(n.velocity)), v_hat, dv_hat, prm.kappa4);
 
-        let mut accel =
-            [f_form[0] + f_stab[0] + f_avoid[0] + f_align[0], f_form[1] + f_stab[1] + f_avoid[1] + f_align[1]];
+        let mut accel = f_form + f_stab + f_avoid + f_align;
         if prm.explore {
             // Occupied: within r_avoid / 2 of a neighbour, at least one cell
             // (the authors' choice, r_avoid / 2 ≥ 2 r_body here).
             let occupy = ((prm.r_avoid / 2.0 / cell).floor() as i64).max(1);
-            let others = s.neighbours.iter().map(|n| &n.position);
-            let f = forces::exploring(shape, &pl, p, others, prm.r_sense, occupy, prm.explore_gain, &mut self.occupied);
-            accel = [accel[0] + f[0], accel[1] + f[1]];
+            let (gain, scratch) = (prm.explore_gain, &mut self.occupied);
+            accel += forces::exploring(shape, &pl, p, positions(), prm.r_sense, occupy, gain, scratch);
         }
-        Command { accel, payload: encode(&me) }
+        Command { accel: accel.into(), payload: encode(&me) }
     }
 }
 
@@ -166,7 +173,14 @@ mod tests {
 
     #[test]
     fn payload_round_trips() {
-        let s = Interpretation { p: [1.0, 2.0], v: [3.0, 4.0], dv: [5.0, 6.0], phi: 7.0, w: 8.0, dw: 9.0 };
+        let s = Interpretation {
+            p: Vec2::new(1.0, 2.0),
+            v: Vec2::new(3.0, 4.0),
+            dv: Vec2::new(5.0, 6.0),
+            phi: 7.0,
+            w: 8.0,
+            dw: 9.0,
+        };
         assert_eq!(decode(&encode(&s)), s);
     }
 
@@ -183,19 +197,19 @@ mod tests {
             target: 0,
             reference: None,
             goal: None,
-            position: [5.0, 5.0],
-            velocity: [0.0, 0.0],
+            position: Vec2::new(5.0, 5.0),
+            velocity: Vec2::zeros(),
             neighbours: &nb,
         };
         let c = b.act(&s);
         // The neighbour had no payload yet, so no negotiation happened.
-        assert_eq!(decode(&c.payload).p, [5.0, 5.0]);
+        assert_eq!(decode(&c.payload).p, Vec2::new(5.0, 5.0));
         assert!(c.accel.iter().all(|a| a.is_finite()));
 
         // Told a common start, it starts there instead.
         let prm = Params { initial_position: Some([-1.5, 0.25]), ..Params::default() };
         let mut b = FormationBrain::new(prm, b.shapes.clone());
-        assert_eq!(decode(&b.act(&s).payload).p, [-1.5, 0.25]);
-        assert_eq!(b.interpretation().unwrap().p, [-1.5, 0.25]);
+        assert_eq!(decode(&b.act(&s).payload).p, Vec2::new(-1.5, 0.25));
+        assert_eq!(b.interpretation().unwrap().p, Vec2::new(-1.5, 0.25));
     }
 }

@@ -3,6 +3,7 @@
 
 use super::gray::{GrayShape, Placement, ceil_i, floor_i, round_i};
 use std::f64::consts::PI;
+use swarm_core::Vec2;
 
 /// ψ(z) = (1 + cos πz) / 2 on [0, 1], 0 beyond: 1 at contact, 0 at r_avoid.
 #[inline]
@@ -10,10 +11,11 @@ pub fn psi(z: f64) -> f64 {
     if z >= 1.0 { 0.0 } else { (1.0 + (PI * z.max(0.0)).cos()) / 2.0 }
 }
 
+/// `d` over its length; zero for zero.
 #[inline]
-fn unit(d: [f64; 2]) -> [f64; 2] {
-    let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] }
+pub(crate) fn unit(d: Vec2) -> Vec2 {
+    let n = d.norm();
+    if n > 0.0 { d / n } else { Vec2::zeros() }
 }
 
 /// Integer cell range covering a disc of `radius` cells around `q`, clipped.
@@ -26,7 +28,7 @@ fn span(q: f64, radius: f64, len: usize) -> std::ops::RangeInclusive<i64> {
 
 /// ξ of the robot's own cell ρ_i.
 #[inline]
-pub fn own_xi(shape: &GrayShape, pl: &Placement, p: [f64; 2]) -> f64 {
+pub fn own_xi(shape: &GrayShape, pl: &Placement, p: Vec2) -> f64 {
     let c = pl.cell_of(p);
     shape.xi_at(c.0, c.1)
 }
@@ -38,14 +40,14 @@ pub fn own_xi(shape: &GrayShape, pl: &Placement, p: [f64; 2]) -> f64 {
 /// row-major order. Answered level by level, row by row outwards from the
 /// robot ([`crate::gray::Rows::nearest`]), exactly as [`darkest_cell_scan`] answers
 /// cell by cell (which it falls back on for a point that is not finite).
-pub fn darkest_cell(shape: &GrayShape, pl: &Placement, p: [f64; 2], xi_i: f64, r_sense: f64) -> Option<(i64, i64)> {
+pub fn darkest_cell(shape: &GrayShape, pl: &Placement, p: Vec2, xi_i: f64, r_sense: f64) -> Option<(i64, i64)> {
     let q = pl.to_cells(p);
     let r = r_sense / pl.cell;
-    if !(q[0].is_finite() && q[1].is_finite() && r.is_finite()) {
+    if !(q.x.is_finite() && q.y.is_finite() && r.is_finite()) {
         return darkest_cell_scan(shape, pl, p, xi_i, r_sense);
     }
     if xi_i < 1.0 {
-        let (ys, xs) = (span(q[1], r, shape.height), span(q[0], r, shape.width));
+        let (ys, xs) = (span(q.y, r, shape.height), span(q.x, r, shape.width));
         shape
             .level_rows
             .iter()
@@ -59,13 +61,7 @@ pub fn darkest_cell(shape: &GrayShape, pl: &Placement, p: [f64; 2], xi_i: f64, r
 
 /// [`darkest_cell`] by the definition: every cell within `r_sense` (every
 /// gray cell, from outside), keeping the first strict minimum.
-pub fn darkest_cell_scan(
-    shape: &GrayShape,
-    pl: &Placement,
-    p: [f64; 2],
-    xi_i: f64,
-    r_sense: f64,
-) -> Option<(i64, i64)> {
+pub fn darkest_cell_scan(shape: &GrayShape, pl: &Placement, p: Vec2, xi_i: f64, r_sense: f64) -> Option<(i64, i64)> {
     let q = pl.to_cells(p);
     let mut best: Option<((i64, i64), f64, f64)> = None;
     let mut consider = |c: (i64, i64), xi: f64, d2: f64| match best {
@@ -75,10 +71,10 @@ pub fn darkest_cell_scan(
     if xi_i < 1.0 {
         let r = r_sense / pl.cell;
         let r2 = r * r;
-        for y in span(q[1], r, shape.height) {
-            let dy2 = (y as f64 - q[1]).powi(2);
-            for x in span(q[0], r, shape.width) {
-                let d2 = (x as f64 - q[0]).powi(2) + dy2;
+        for y in span(q.y, r, shape.height) {
+            let dy2 = (y as f64 - q.y).powi(2);
+            for x in span(q.x, r, shape.width) {
+                let d2 = (x as f64 - q.x).powi(2) + dy2;
                 let xi = shape.xi[y as usize * shape.width + x as usize];
                 if d2 <= r2 && xi < xi_i {
                     consider((x, y), xi, d2);
@@ -87,7 +83,7 @@ pub fn darkest_cell_scan(
         }
     } else {
         for (x, y) in shape.gray_rows.cells() {
-            let d2 = (x as f64 - q[0]).powi(2) + (y as f64 - q[1]).powi(2);
+            let d2 = (x as f64 - q.x).powi(2) + (y as f64 - q.y).powi(2);
             // Every gray cell counts the same here: nearest wins.
             consider((x, y), 0.0, d2);
         }
@@ -96,23 +92,21 @@ pub fn darkest_cell_scan(
 }
 
 /// f_form = κ1 (1 − cos πξ_i) g_ik: down the gray gradient, strongest outside.
-pub fn forming(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_sense: f64, kappa1: f64) -> [f64; 2] {
+pub fn forming(shape: &GrayShape, pl: &Placement, p: Vec2, r_sense: f64, kappa1: f64) -> Vec2 {
     let xi_i = own_xi(shape, pl, p);
     if xi_i == 0.0 {
-        return [0.0; 2];
+        return Vec2::zeros();
     }
     let Some(k) = darkest_cell(shape, pl, p, xi_i, r_sense) else {
-        return [0.0; 2];
+        return Vec2::zeros();
     };
-    let pk = pl.to_world([k.0 as f64, k.1 as f64]);
-    let g = unit([pk[0] - p[0], pk[1] - p[1]]);
-    let s = kappa1 * (1.0 - (PI * xi_i).cos());
-    [s * g[0], s * g[1]]
+    let g = unit(pl.to_world(Vec2::new(k.0 as f64, k.1 as f64)) - p);
+    kappa1 * (1.0 - (PI * xi_i).cos()) * g
 }
 
 /// f_stab = κ2 (centroid of the black cells within r_avoid − p_i); zero when
 /// there are none.
-pub fn stabilizing(shape: &GrayShape, pl: &Placement, p: [f64; 2], r_avoid: f64, kappa2: f64) -> [f64; 2] {
+pub fn stabilizing(shape: &GrayShape, pl: &Placement, p: Vec2, r_avoid: f64, kappa2: f64) -> Vec2 {
     let disc = BlackDisc::of(shape, pl.to_cells(p), r_avoid / pl.cell);
     disc.pull(pl, p, kappa2)
 }
@@ -128,11 +122,11 @@ pub fn stabilizing_memo(
     shape: &GrayShape,
     shape_id: usize,
     pl: &Placement,
-    p: [f64; 2],
+    p: Vec2,
     r_avoid: f64,
     kappa2: f64,
     memo: &mut DiscMemo,
-) -> [f64; 2] {
+) -> Vec2 {
     let (q, r) = (pl.to_cells(p), r_avoid / pl.cell);
     match memo.last {
         Some((id, rb, ref d)) if id == shape_id && rb == r.to_bits() && d.holds_at(q, r) => {}
@@ -141,7 +135,7 @@ pub fn stabilizing_memo(
             memo.counted += 1;
         }
     }
-    memo.last.as_ref().map_or([0.0; 2], |(_, _, d)| d.pull(pl, p, kappa2))
+    memo.last.as_ref().map_or(Vec2::zeros(), |(_, _, d)| d.pull(pl, p, kappa2))
 }
 
 /// The last [`BlackDisc`] a robot's f_stab counted, with the shape and radius
@@ -164,7 +158,7 @@ impl DiscMemo {
 /// could cross the rim (a lower bound, in cells).
 #[derive(Clone, Debug)]
 struct BlackDisc {
-    q: [f64; 2],
+    q: Vec2,
     m: u32,
     sx: f64,
     sy: f64,
@@ -172,7 +166,7 @@ struct BlackDisc {
 }
 
 impl BlackDisc {
-    fn of(shape: &GrayShape, q: [f64; 2], r: f64) -> BlackDisc {
+    fn of(shape: &GrayShape, q: Vec2, r: f64) -> BlackDisc {
         let r2 = r * r;
         let (mut sx, mut sy, mut m) = (0.0, 0.0, 0u32);
         // The margin: the farthest cell centre inside and the nearest outside
@@ -181,20 +175,20 @@ impl BlackDisc {
         // The shape's nearest rows beyond the disc's on either side: every
         // centre in them is at least the row's distance away.
         let last = shape.height as i64 - 1;
-        for y in [ceil_i(q[1] - r).saturating_sub(1).min(last), floor_i(q[1] + r).saturating_add(1).max(0)] {
+        for y in [ceil_i(q.y - r).saturating_sub(1).min(last), floor_i(q.y + r).saturating_add(1).max(0)] {
             if (0..=last).contains(&y) {
-                out_d2 = out_d2.min((y as f64 - q[1]).powi(2));
+                out_d2 = out_d2.min((y as f64 - q.y).powi(2));
             }
         }
-        let rows = span(q[1], r, shape.height);
+        let rows = span(q.y, r, shape.height);
         // Row by row: the cells of row y within the disc are an x interval.
         for y in rows {
-            let dy2 = (y as f64 - q[1]).powi(2);
+            let dy2 = (y as f64 - q.y).powi(2);
             let half = (r2 - dy2).sqrt();
-            let (mut lo, mut hi) = (ceil_i(q[0] - half), floor_i(q[0] + half));
+            let (mut lo, mut hi) = (ceil_i(q.x - half), floor_i(q.x + half));
             // The square root can round across a cell centre: settle the ends by
             // the same test the definition uses, d² ≤ r².
-            let d2 = |x: i64| (x as f64 - q[0]).powi(2) + dy2;
+            let d2 = |x: i64| (x as f64 - q.x).powi(2) + dy2;
             let inside = |x: i64| d2(x) <= r2;
             while inside(lo - 1) {
                 lo -= 1;
@@ -214,7 +208,7 @@ impl BlackDisc {
                 in_d2 = Some(in_d2.unwrap_or(0.0).max(d2(lo)).max(d2(hi)));
                 out_d2 = out_d2.min(d2(lo - 1)).min(d2(hi + 1));
             } else {
-                out_d2 = out_d2.min(d2(round_i(q[0])));
+                out_d2 = out_d2.min(d2(round_i(q.x)));
             }
             let (n, x) = shape.black_in_row(y, lo, hi);
             m += n;
@@ -228,54 +222,43 @@ impl BlackDisc {
     /// Whether the disc of radius `r` around `q` holds the same cells. The
     /// slack covers the rounding (relative 1e-16) of the distances, the
     /// margin and the move, each at most about r + |q| + |q_then| cells.
-    fn holds_at(&self, q: [f64; 2], r: f64) -> bool {
-        let moved = ((q[0] - self.q[0]).powi(2) + (q[1] - self.q[1]).powi(2)).sqrt();
-        let scale = 1.0 + r + q[0].abs() + q[1].abs() + self.q[0].abs() + self.q[1].abs();
+    fn holds_at(&self, q: Vec2, r: f64) -> bool {
+        let moved = (q - self.q).norm();
+        let scale = 1.0 + r + q.x.abs() + q.y.abs() + self.q.x.abs() + self.q.y.abs();
         moved + 1e-9 * scale < self.margin
     }
 
-    fn pull(&self, pl: &Placement, p: [f64; 2], kappa2: f64) -> [f64; 2] {
+    fn pull(&self, pl: &Placement, p: Vec2, kappa2: f64) -> Vec2 {
         if self.m == 0 {
-            return [0.0; 2];
+            return Vec2::zeros();
         }
-        let c = pl.to_world([self.sx / self.m as f64, self.sy / self.m as f64]);
-        [kappa2 * (c[0] - p[0]), kappa2 * (c[1] - p[1])]
+        let c = pl.to_world(Vec2::new(self.sx / self.m as f64, self.sy / self.m as f64));
+        kappa2 * (c - p)
     }
 }
 
 /// f_avoid = −κ3 Σ ψ(‖p_j − p_i‖ / r_avoid) g_ij.
-pub fn avoiding<'a>(p: [f64; 2], others: impl Iterator<Item = &'a [f64; 2]>, r_avoid: f64, kappa3: f64) -> [f64; 2] {
-    let mut f = [0.0; 2];
+pub fn avoiding(p: Vec2, others: impl Iterator<Item = Vec2>, r_avoid: f64, kappa3: f64) -> Vec2 {
+    let mut f = Vec2::zeros();
     for q in others {
-        let d = [q[0] - p[0], q[1] - p[1]];
-        let d2 = d[0] * d[0] + d[1] * d[1];
+        let d = q - p;
+        let d2 = d.norm_squared();
         if d2 >= r_avoid * r_avoid || d2 == 0.0 {
             continue;
         }
         let dist = d2.sqrt();
-        let s = kappa3 * psi(dist / r_avoid) / dist;
-        f[0] -= s * d[0];
-        f[1] -= s * d[1];
+        f -= kappa3 * psi(dist / r_avoid) / dist * d;
     }
     f
 }
 
 /// f_align = −Σ (v_i − v_j) + κ4 (v̂_c − v_i) + v̂̇_c.
-pub fn aligning<'a>(
-    v: [f64; 2],
-    others: impl Iterator<Item = &'a [f64; 2]>,
-    v_hat: [f64; 2],
-    dv_hat: [f64; 2],
-    kappa4: f64,
-) -> [f64; 2] {
-    let mut f = [0.0; 2];
+pub fn aligning(v: Vec2, others: impl Iterator<Item = Vec2>, v_hat: Vec2, dv_hat: Vec2, kappa4: f64) -> Vec2 {
+    let mut f = Vec2::zeros();
     for w in others {
-        f[0] -= v[0] - w[0];
-        f[1] -= v[1] - w[1];
+        f -= v - w;
     }
-    f[0] += kappa4 * (v_hat[0] - v[0]) + dv_hat[0];
-    f[1] += kappa4 * (v_hat[1] - v[1]) + dv_hat[1];
-    f
+    f + (kappa4 * (v_hat - v) + dv_hat)
 }
 
 /// The mean-shift exploration term (Sun et al., Nat. Commun. 2023, beyond this
@@ -286,21 +269,21 @@ pub fn aligning<'a>(
 /// count. Zero when no cell qualifies. `scratch` is the occupancy window,
 /// reused across calls.
 #[allow(clippy::too_many_arguments)]
-pub fn exploring<'a>(
+pub fn exploring(
     shape: &GrayShape,
     pl: &Placement,
-    p: [f64; 2],
-    others: impl Iterator<Item = &'a [f64; 2]>,
+    p: Vec2,
+    others: impl Iterator<Item = Vec2>,
     r_sense: f64,
     occupy: i64,
     gain: f64,
     scratch: &mut Vec<bool>,
-) -> [f64; 2] {
+) -> Vec2 {
     let q = pl.to_cells(p);
     let r = r_sense / pl.cell;
-    let (xs, ys) = (span(q[0], r, shape.width), span(q[1], r, shape.height));
+    let (xs, ys) = (span(q.x, r, shape.width), span(q.y, r, shape.height));
     if xs.is_empty() || ys.is_empty() {
-        return [0.0; 2];
+        return Vec2::zeros();
     }
     let (x0, y0) = (*xs.start(), *ys.start());
     let w = (xs.end() - x0 + 1) as usize;
@@ -308,7 +291,7 @@ pub fn exploring<'a>(
     scratch.clear();
     scratch.resize(w * h, false);
     for o in others {
-        let (cx, cy) = pl.cell_of(*o);
+        let (cx, cy) = pl.cell_of(o);
         let lx = (cx - occupy).max(x0);
         let hx = (cx + occupy).min(*xs.end());
         let ly = (cy - occupy).max(y0);
@@ -321,14 +304,14 @@ pub fn exploring<'a>(
     }
     let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
     for y in ys {
-        let dy2 = (y as f64 - q[1]).powi(2);
+        let dy2 = (y as f64 - q.y).powi(2);
         for x in xs.clone() {
             if scratch[(y - y0) as usize * w + (x - x0) as usize]
                 || shape.xi[y as usize * shape.width + x as usize] != 0.0
             {
                 continue;
             }
-            let d = ((x as f64 - q[0]).powi(2) + dy2).sqrt();
+            let d = ((x as f64 - q.x).powi(2) + dy2).sqrt();
             let k = psi(d / r);
             if k > 0.0 {
                 sx += k * x as f64;
@@ -338,10 +321,9 @@ pub fn exploring<'a>(
         }
     }
     if sw == 0.0 {
-        return [0.0; 2];
+        return Vec2::zeros();
     }
-    let m = pl.to_world([sx / sw, sy / sw]);
-    [gain * (m[0] - p[0]), gain * (m[1] - p[1])]
+    gain * (pl.to_world(Vec2::new(sx / sw, sy / sw)) - p)
 }
 
 #[cfg(test)]
@@ -381,29 +363,29 @@ mod tests {
     fn forming_points_into_the_shape_and_vanishes_on_black() {
         // A 3x3 black block; pose: ρ_cen at the origin, unit cells.
         let g = shape("###\n###\n###\n", 5);
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), 0.0, 1.0);
         // Inside the gray ring to the right: pushed left (towards black).
-        let f = forming(&g, &pl, [3.0, 0.0], 2.5, 30.0);
+        let f = forming(&g, &pl, Vec2::new(3.0, 0.0), 2.5, 30.0);
         assert!(f[0] < 0.0 && f[1].abs() < 1e-9, "{f:?}");
         // Outside the gray grid far up: pushed down at full strength 2κ1.
-        let f = forming(&g, &pl, [0.0, 30.0], 2.5, 30.0);
+        let f = forming(&g, &pl, Vec2::new(0.0, 30.0), 2.5, 30.0);
         assert!(f[1] < 0.0 && (f[1] + 60.0).abs() < 1e-9, "{f:?}");
         // On a black cell: no force.
-        assert_eq!(forming(&g, &pl, [0.4, 0.4], 2.5, 30.0), [0.0, 0.0]);
+        assert_eq!(forming(&g, &pl, Vec2::new(0.4, 0.4), 2.5, 30.0), Vec2::zeros());
         // Rotated by 90°: the same gray field turns with the shape.
-        let pl = Placement::new(&g, [0.0, 0.0], std::f64::consts::FRAC_PI_2, 1.0);
-        let f = forming(&g, &pl, [0.0, 3.0], 2.5, 30.0);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), std::f64::consts::FRAC_PI_2, 1.0);
+        let f = forming(&g, &pl, Vec2::new(0.0, 3.0), 2.5, 30.0);
         assert!(f[1] < 0.0 && f[0].abs() < 1e-9, "{f:?}");
     }
 
     #[test]
     fn darkest_cell_prefers_darker_then_nearer() {
         let g = shape("#####\n", 4);
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), 0.0, 1.0);
         // Two cells below row: ξ = 2/4; darker cells within 2.5 are ξ=1/4 and 0.
-        let xi = own_xi(&g, &pl, [0.0, -2.0]);
+        let xi = own_xi(&g, &pl, Vec2::new(0.0, -2.0));
         assert_eq!(xi, 0.5);
-        let k = darkest_cell(&g, &pl, [0.0, -2.0], xi, 2.5).unwrap();
+        let k = darkest_cell(&g, &pl, Vec2::new(0.0, -2.0), xi, 2.5).unwrap();
         assert_eq!(g.xi_at(k.0, k.1), 0.0);
         assert_eq!(k, g.centre, "straight up is the nearest black cell");
     }
@@ -411,26 +393,26 @@ mod tests {
     #[test]
     fn stabilizing_pulls_towards_black_cells_only_when_near() {
         let g = shape("###\n", 3);
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), 0.0, 1.0);
         // Just above the bar: pulled down, the centroid of cells within 1.5.
-        let f = stabilizing(&g, &pl, [0.0, 1.0], 1.5, 100.0);
+        let f = stabilizing(&g, &pl, Vec2::new(0.0, 1.0), 1.5, 100.0);
         assert!(f[1] < 0.0 && f[0].abs() < 1e-9, "{f:?}");
-        assert_eq!(stabilizing(&g, &pl, [0.0, 5.0], 1.5, 100.0), [0.0, 0.0]);
+        assert_eq!(stabilizing(&g, &pl, Vec2::new(0.0, 5.0), 1.5, 100.0), Vec2::zeros());
     }
 
     /// The row-interval sum equals the plain cell-by-cell definition.
     #[test]
     fn stabilizing_matches_the_cell_by_cell_sum() {
         let g = shape("..####..\n.######.\n########\n###..###\n##....##\n", 2);
-        let pl = Placement::new(&g, [0.3, -0.2], 0.4, 0.45);
+        let pl = Placement::new(&g, Vec2::new(0.3, -0.2), 0.4, 0.45);
         for i in 0..200 {
-            let p = [-3.0 + 0.031 * i as f64, -2.0 + 0.023 * i as f64];
+            let p = Vec2::new(-3.0 + 0.031 * i as f64, -2.0 + 0.023 * i as f64);
             let q = pl.to_cells(p);
             let r = 1.5 / pl.cell;
             let (mut sx, mut sy, mut m) = (0.0, 0.0, 0);
             for y in 0..g.height as i64 {
                 for x in 0..g.width as i64 {
-                    if g.xi_at(x, y) == 0.0 && (x as f64 - q[0]).powi(2) + (y as f64 - q[1]).powi(2) <= r * r {
+                    if g.xi_at(x, y) == 0.0 && (x as f64 - q.x).powi(2) + (y as f64 - q.y).powi(2) <= r * r {
                         sx += x as f64;
                         sy += y as f64;
                         m += 1;
@@ -438,10 +420,10 @@ mod tests {
                 }
             }
             let expect = if m == 0 {
-                [0.0, 0.0]
+                Vec2::zeros()
             } else {
-                let c = pl.to_world([sx / m as f64, sy / m as f64]);
-                [100.0 * (c[0] - p[0]), 100.0 * (c[1] - p[1])]
+                let c = pl.to_world(Vec2::new(sx / m as f64, sy / m as f64));
+                Vec2::new(100.0 * (c.x - p.x), 100.0 * (c.y - p.y))
             };
             assert_eq!(stabilizing(&g, &pl, p, 1.5, 100.0), expect, "at {p:?}");
         }
@@ -456,21 +438,21 @@ mod tests {
             [shape("..####..\n.######.\n########\n###..###\n##....##\n", 2), shape("#.#.#\n.#.#.\n#.#.#\n", 1)];
         let mut rng = uniform(0x9e37_79b9_7f4a_7c15u64);
         let mut memo = DiscMemo::default();
-        let (mut calls, mut p) = (0u64, [0.1, 0.2]);
+        let (mut calls, mut p) = (0u64, Vec2::new(0.1, 0.2));
         for walk in 0..60 {
             let id = walk % 2;
             let g = &shapes[id];
             let cell = [0.45, 0.2, 1.0, 2.2, 3.1][walk % 5];
-            let pl = Placement::new(g, [0.3, -0.2], 0.4 + walk as f64, cell);
+            let pl = Placement::new(g, Vec2::new(0.3, -0.2), 0.4 + walk as f64, cell);
             let step = 10f64.powi(-(walk as i32 % 16));
             for _ in 0..400 {
-                p = [p[0] + step * (rng() - 0.5), p[1] + step * (rng() - 0.5)];
-                if p[0].abs() > 6.0 || p[1].abs() > 6.0 {
-                    p = [rng() * 4.0 - 2.0, rng() * 4.0 - 2.0];
+                p = Vec2::new(p.x + step * (rng() - 0.5), p.y + step * (rng() - 0.5));
+                if p.x.abs() > 6.0 || p.y.abs() > 6.0 {
+                    p = Vec2::new(rng() * 4.0 - 2.0, rng() * 4.0 - 2.0);
                 }
                 if rng() < 0.01 {
                     // A jump far away (and the next step back near the shape).
-                    p = [(rng() - 0.5) * 1e7, (rng() - 0.5) * 1e7];
+                    p = Vec2::new((rng() - 0.5) * 1e7, (rng() - 0.5) * 1e7);
                 }
                 let want = stabilizing(g, &pl, p, 1.5, 100.0);
                 let got = stabilizing_memo(g, id, &pl, p, 1.5, 100.0, &mut memo);
@@ -488,14 +470,14 @@ mod tests {
     #[test]
     fn stabilizing_memo_counts_again_after_a_jump_from_far_away() {
         let g = shape("#\n#\n#\n#\n#\n#\n", 1);
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
-        let to = |q: [f64; 2]| pl.to_world([q[0], q[1]]);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), 0.0, 1.0);
+        let to = |q: [f64; 2]| pl.to_world(q.into());
         let mut memo = DiscMemo::default();
         for (far, near) in [(2f64.powi(56) + 16.0, 12.5), (1e6, 12.5), (-1e12, -5.5)] {
             let (pf, pn) = (to([1.0, far]), to([1.0, near]));
             assert_eq!(stabilizing_memo(&g, 0, &pl, pf, 7.0, 1.0, &mut memo), stabilizing(&g, &pl, pf, 7.0, 1.0));
             let want = stabilizing(&g, &pl, pn, 7.0, 1.0);
-            assert_ne!(want, [0.0, 0.0], "the near point sees black cells");
+            assert_ne!(want, Vec2::zeros(), "the near point sees black cells");
             assert_eq!(stabilizing_memo(&g, 0, &pl, pn, 7.0, 1.0, &mut memo), want, "after {far}");
         }
     }
@@ -516,16 +498,16 @@ mod tests {
             let g = GrayShape::new(&grid, 1 + (rng() * 4.0) as u32);
             let exact = case % 3 == 0;
             let (heading, cell) = if exact { (0.0, 1.0) } else { (rng() * 6.3, 0.2 + rng()) };
-            let pl = Placement::new(&g, [rng() - 0.5, rng() - 0.5], heading, cell);
+            let pl = Placement::new(&g, Vec2::new(rng() - 0.5, rng() - 0.5), heading, cell);
             for _ in 0..40 {
                 let spread = [2.0, 10.0, 60.0, 1e9][(rng() * 4.0) as usize];
-                let mut p = [(rng() - 0.5) * spread, (rng() - 0.5) * spread];
+                let mut p = Vec2::new((rng() - 0.5) * spread, (rng() - 0.5) * spread);
                 if exact {
-                    p = [(p[0] * 2.0).round() / 2.0 + pl.centre[0], (p[1] * 2.0).round() / 2.0 + pl.centre[1]];
+                    p = p.map(|x| (x * 2.0).round() / 2.0) + pl.centre;
                 }
                 if rng() < 0.1 {
                     // Far above or below: every cell of a row rounds to the same distance.
-                    p[1] = if rng() < 0.5 { 1e9 } else { -1e9 };
+                    p.y = if rng() < 0.5 { 1e9 } else { -1e9 };
                 }
                 let r_sense = 0.3 + rng() * 4.0;
                 let own = own_xi(&g, &pl, p);
@@ -545,34 +527,35 @@ mod tests {
 
     #[test]
     fn avoiding_pushes_away_within_r_avoid() {
-        let f = avoiding([0.0, 0.0], [[1.0, 0.0], [0.0, 2.0]].iter(), 1.5, 80.0);
+        let f = avoiding(Vec2::zeros(), [Vec2::new(1.0, 0.0), Vec2::new(0.0, 2.0)].into_iter(), 1.5, 80.0);
         assert!(f[0] < 0.0 && f[1] == 0.0, "{f:?}");
         assert!((f[0] + 80.0 * psi(1.0 / 1.5)).abs() < 1e-12);
     }
 
     #[test]
     fn aligning_matches_neighbours_and_the_formation() {
-        let f = aligning([1.0, 0.0], [[0.0, 0.0]].iter(), [0.0, 0.0], [0.0, 0.0], 1.0);
-        assert_eq!(f, [-2.0, 0.0]);
-        let f = aligning([0.0, 0.0], [].iter(), [0.5, 0.0], [0.0, 0.1], 2.0);
-        assert_eq!(f, [1.0, 0.1]);
+        let f = aligning(Vec2::new(1.0, 0.0), [Vec2::zeros()].into_iter(), Vec2::zeros(), Vec2::zeros(), 1.0);
+        assert_eq!(f, Vec2::new(-2.0, 0.0));
+        let f = aligning(Vec2::zeros(), std::iter::empty(), Vec2::new(0.5, 0.0), Vec2::new(0.0, 0.1), 2.0);
+        assert_eq!(f, Vec2::new(1.0, 0.1));
     }
 
     #[test]
     fn exploring_pulls_towards_unoccupied_black_cells() {
         let g = shape("#########\n#########\n#########\n", 2);
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, 1.0);
+        let pl = Placement::new(&g, Vec2::new(0.0, 0.0), 0.0, 1.0);
         let mut scratch = Vec::new();
         // Nobody around, in the middle of a symmetric bar: no pull.
-        let f = exploring(&g, &pl, [0.0, 0.0], [].iter(), 2.5, 1, 5.0, &mut scratch);
+        let f = exploring(&g, &pl, Vec2::new(0.0, 0.0), std::iter::empty(), 2.5, 1, 5.0, &mut scratch);
         assert!(f[0].abs() < 1e-9 && f[1].abs() < 1e-9, "{f:?}");
         // A neighbour on the left occupies cells there: pulled right.
-        let f = exploring(&g, &pl, [0.0, 0.0], [[-2.0, 0.0]].iter(), 2.5, 1, 5.0, &mut scratch);
+        let left = || std::iter::once(Vec2::new(-2.0, 0.0));
+        let f = exploring(&g, &pl, Vec2::new(0.0, 0.0), left(), 2.5, 1, 5.0, &mut scratch);
         assert!(f[0] > 0.0 && f[1].abs() < 1e-9, "{f:?}");
         // Every cell in range occupied: nothing to explore.
-        let all: Vec<[f64; 2]> = (-3..=3).map(|x| [x as f64, 0.0]).collect();
-        assert_eq!(exploring(&g, &pl, [0.0, 0.0], all.iter(), 2.5, 1, 5.0, &mut scratch), [0.0, 0.0]);
+        let all = (-3..=3).map(|x| Vec2::new(x as f64, 0.0));
+        assert_eq!(exploring(&g, &pl, Vec2::new(0.0, 0.0), all, 2.5, 1, 5.0, &mut scratch), Vec2::zeros());
         // Zero gain: zero term.
-        assert_eq!(exploring(&g, &pl, [0.0, 0.0], [[-2.0, 0.0]].iter(), 2.5, 1, 0.0, &mut scratch), [0.0, 0.0]);
+        assert_eq!(exploring(&g, &pl, Vec2::new(0.0, 0.0), left(), 2.5, 1, 0.0, &mut scratch), Vec2::zeros());
     }
 }

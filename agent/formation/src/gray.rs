@@ -2,6 +2,7 @@
 
 use super::shape::BinaryGrid;
 use std::ops::RangeInclusive;
+use swarm_core::Vec2;
 
 /// A shape after gray conversion: the binary grid padded by `levels` cells on
 /// every side, each cell holding ξ = min(1, D8 / h), D8 the chessboard distance
@@ -184,7 +185,7 @@ impl Rows {
     /// side: the rounded squared distance grows with |x − q₀| and |y − q₁|.
     pub fn nearest(
         &self,
-        q: [f64; 2],
+        q: Vec2,
         ys: RangeInclusive<i64>,
         xs: RangeInclusive<i64>,
         limit: f64,
@@ -198,11 +199,11 @@ impl Rows {
         // Visits row y; false once it and every row beyond it on its side
         // are too far.
         let mut visit = |y: i64| {
-            let dy2 = (y as f64 - q[1]).powi(2);
+            let dy2 = (y as f64 - q.y).powi(2);
             if dy2 > best.map_or(limit, |(_, bd): ((i64, i64), f64)| bd.min(limit)) {
                 return false;
             }
-            if let Some((x, d2)) = self.nearest_in_row(y, q[0], dy2, &xs) {
+            if let Some((x, d2)) = self.nearest_in_row(y, q.x, dy2, &xs) {
                 let wins = match best {
                     _ if d2 > limit => false,
                     Some(((bx, by), bd)) => d2 < bd || (d2 == bd && (y, x) < (by, bx)),
@@ -215,7 +216,7 @@ impl Rows {
             true
         };
         // Downwards from the row below q, then upwards from the row at or above it.
-        let up = ceil_i(q[1]).clamp(lo, hi + 1);
+        let up = ceil_i(q.y).clamp(lo, hi + 1);
         for y in (lo..up).rev() {
             if !visit(y) {
                 break;
@@ -286,42 +287,40 @@ pub fn round_i(x: f64) -> i64 {
 /// Maps between world positions and continuous cell coordinates.
 #[derive(Clone, Copy, Debug)]
 pub struct Placement {
-    pub centre: [f64; 2],
+    pub centre: Vec2,
     pub heading: f64,
     pub cell: f64,
     cos: f64,
     sin: f64,
-    rho_cen: (f64, f64),
+    rho_cen: Vec2,
 }
 
 impl Placement {
-    pub fn new(shape: &GrayShape, centre: [f64; 2], heading: f64, cell: f64) -> Placement {
+    pub fn new(shape: &GrayShape, centre: Vec2, heading: f64, cell: f64) -> Placement {
         let (sin, cos) = heading.sin_cos();
-        Placement { centre, heading, cell, cos, sin, rho_cen: (shape.centre.0 as f64, shape.centre.1 as f64) }
+        let rho_cen = Vec2::new(shape.centre.0 as f64, shape.centre.1 as f64);
+        Placement { centre, heading, cell, cos, sin, rho_cen }
     }
 
     /// Continuous cell coordinates of a world point: R(φ)⁻¹ (p − p_c) / l + ρ_cen.
     #[inline]
-    pub fn to_cells(&self, p: [f64; 2]) -> [f64; 2] {
-        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
-        [
-            (self.cos * dx + self.sin * dy) / self.cell + self.rho_cen.0,
-            (-self.sin * dx + self.cos * dy) / self.cell + self.rho_cen.1,
-        ]
+    pub fn to_cells(&self, p: Vec2) -> Vec2 {
+        let d = p - self.centre;
+        Vec2::new(self.cos * d.x + self.sin * d.y, -self.sin * d.x + self.cos * d.y) / self.cell + self.rho_cen
     }
 
     /// World position of a point in cell coordinates: R(φ) (ρ − ρ_cen) l + p_c.
     #[inline]
-    pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
-        let (x, y) = ((q[0] - self.rho_cen.0) * self.cell, (q[1] - self.rho_cen.1) * self.cell);
-        [self.cos * x - self.sin * y + self.centre[0], self.sin * x + self.cos * y + self.centre[1]]
+    pub fn to_world(&self, q: Vec2) -> Vec2 {
+        let r = (q - self.rho_cen) * self.cell;
+        Vec2::new(self.cos * r.x - self.sin * r.y, self.sin * r.x + self.cos * r.y) + self.centre
     }
 
     /// The cell a world point lies in (rounding to the nearest cell centre).
     #[inline]
-    pub fn cell_of(&self, p: [f64; 2]) -> (i64, i64) {
+    pub fn cell_of(&self, p: Vec2) -> (i64, i64) {
         let q = self.to_cells(p);
-        (round_i(q[0]), round_i(q[1]))
+        (round_i(q.x), round_i(q.y))
     }
 }
 
@@ -395,10 +394,10 @@ mod tests {
     #[test]
     fn placement_round_trips() {
         let g = gray("###\n###\n", 1);
-        let pl = Placement::new(&g, [3.0, -2.0], 0.7, 0.5);
-        let q = pl.to_cells([4.0, 1.0]);
+        let pl = Placement::new(&g, Vec2::new(3.0, -2.0), 0.7, 0.5);
+        let q = pl.to_cells(Vec2::new(4.0, 1.0));
         let p = pl.to_world(q);
-        assert!((p[0] - 4.0).abs() < 1e-12 && (p[1] - 1.0).abs() < 1e-12);
-        assert_eq!(pl.cell_of([3.0, -2.0]), g.centre);
+        assert!((p.x - 4.0).abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12);
+        assert_eq!(pl.cell_of(Vec2::new(3.0, -2.0)), g.centre);
     }
 }

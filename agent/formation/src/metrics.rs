@@ -3,7 +3,7 @@
 
 use super::gray::{GrayShape, Placement};
 use super::negotiation::Interpretation;
-use swarm_core::Reference;
+use swarm_core::{Reference, Vec2};
 
 /// Formation quality at one instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -26,7 +26,7 @@ pub struct FormationMetrics {
 /// coverage (the costly one) only when `coverage` is set, else it is 0.
 pub fn measure(
     shape: &GrayShape,
-    positions: &[[f64; 2]],
+    positions: &[Vec2],
     interps: &[Interpretation],
     r_avoid: f64,
     reference: Option<&Reference>,
@@ -37,11 +37,10 @@ pub fn measure(
         return FormationMetrics::default();
     }
     let k = interps.len() as f64;
-    let mut mean = [0.0; 2];
+    let mut mean = Vec2::zeros();
     let mut phi = 0.0;
     for s in interps {
-        mean[0] += s.p[0] / k;
-        mean[1] += s.p[1] / k;
+        mean += s.p / k;
         phi += s.phi / k;
     }
     let cell = shape.cell_size(n, r_avoid);
@@ -74,10 +73,11 @@ pub fn measure(
             }
         }
     }
-    let spread = interps.iter().map(|s| (s.p[0] - mean[0]).hypot(s.p[1] - mean[1])).fold(0.0, f64::max);
+    let distance = |a: Vec2, b: Vec2| (a.x - b.x).hypot(a.y - b.y);
+    let spread = interps.iter().map(|s| distance(s.p, mean)).fold(0.0, f64::max);
     let (error, heading_error) = match reference {
         Some(r) => (
-            Some(interps.iter().map(|s| (s.p[0] - r.position[0]).hypot(s.p[1] - r.position[1])).sum::<f64>() / k),
+            Some(interps.iter().map(|s| distance(s.p, r.position.into())).sum::<f64>() / k),
             Some(interps.iter().map(|s| (s.phi - r.heading).abs()).sum::<f64>() / k),
         ),
         None => (None, None),
@@ -102,9 +102,9 @@ mod tests {
         let g = GrayShape::new(&BinaryGrid::parse_ascii("####\n").unwrap(), 2);
         let l = g.cell_size(2, 1.5);
         let interp = Interpretation::default();
-        let pl = Placement::new(&g, [0.0, 0.0], 0.0, l);
-        let inside = pl.to_world([g.centre.0 as f64, g.centre.1 as f64]);
-        let far = [50.0, 50.0];
+        let pl = Placement::new(&g, Vec2::zeros(), 0.0, l);
+        let inside = pl.to_world(Vec2::new(g.centre.0 as f64, g.centre.1 as f64));
+        let far = Vec2::new(50.0, 50.0);
         let m = measure(&g, &[inside, far], &[interp, interp], 1.5, None, true);
         assert_eq!(m.entering, 0.5);
         // Reach ⌊1.5 / 0.99⌋ = 1: the robot covers its cell and one each side.

@@ -4,13 +4,15 @@
 //! centre cell is and how it moves, and corrects it from its neighbours' last
 //! broadcasts. Second-order consensus, integrated by semi-implicit Euler.
 
+use swarm_core::Vec2;
+
 /// One robot's interpretation of the target formation's pose.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Interpretation {
-    pub p: [f64; 2],
-    pub v: [f64; 2],
+    pub p: Vec2,
+    pub v: Vec2,
     /// v̇_c from the last update (broadcast for the 1/γ Σ v̇_c,j term).
-    pub dv: [f64; 2],
+    pub dv: Vec2,
     pub phi: f64,
     pub w: f64,
     pub dw: f64,
@@ -37,9 +39,9 @@ pub enum Protocol {
 /// The reference as an informed robot knows it, in interpretation form.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RefState {
-    pub p: [f64; 2],
-    pub v: [f64; 2],
-    pub dv: [f64; 2],
+    pub p: Vec2,
+    pub v: Vec2,
+    pub dv: Vec2,
     pub phi: f64,
     pub w: f64,
     pub dw: f64,
@@ -47,7 +49,7 @@ pub struct RefState {
 
 /// One negotiation step of robot `me` given its neighbours' last broadcasts.
 ///
-/// Decisions where the paper is unclear (see DESIGN.md): eq. (3) uses `− Σ`
+/// Decisions where the paper is unclear: eq. (3) uses `− Σ`
 /// like eq. (2); informed robots count the reference as one more neighbour
 /// (γ + 1, as in the proof of Theorem 2), which also puts v̇_ref inside the
 /// 1/γ average; angles are not wrapped.
@@ -60,58 +62,46 @@ pub fn step(
     dt: f64,
 ) -> Interpretation {
     let gamma = neighbours.len() as f64 + reference.is_some() as u8 as f64;
-    let (mut sp, mut sv, mut sdv) = ([0.0f64; 2], [0.0f64; 2], [0.0f64; 2]);
+    let (mut sp, mut sv, mut sdv) = (Vec2::zeros(), Vec2::zeros(), Vec2::zeros());
     let (mut sphi, mut sw, mut sdw) = (0.0, 0.0, 0.0);
     for j in neighbours {
-        for k in 0..2 {
-            sp[k] += me.p[k] - j.p[k];
-            sv[k] += me.v[k] - j.v[k];
-            sdv[k] += j.dv[k];
-        }
+        sp += me.p - j.p;
+        sv += me.v - j.v;
+        sdv += j.dv;
         sphi += me.phi - j.phi;
         sw += me.w - j.w;
         sdw += j.dw;
     }
     if let Some(r) = reference {
-        for k in 0..2 {
-            sp[k] += me.p[k] - r.p[k];
-            sv[k] += me.v[k] - r.v[k];
-            sdv[k] += r.dv[k];
-        }
+        sp += me.p - r.p;
+        sv += me.v - r.v;
+        sdv += r.dv;
         sphi += me.phi - r.phi;
         sw += me.w - r.w;
         sdw += r.dw;
     }
-    let mut dv = [0.0; 2];
+    let mut dv = Vec2::zeros();
     let mut dw = 0.0;
     if gamma > 0.0 {
         let c2 = g.mu1 + g.c1 / (g.mu1 * gamma);
         let c4 = g.mu2 + g.c3 / (g.mu2 * gamma);
-        for k in 0..2 {
-            dv[k] = -(g.c1 * sp[k] + c2 * sv[k]);
-        }
+        dv = -(g.c1 * sp + c2 * sv);
         dw = -(g.c3 * sphi + c4 * sw);
     }
     match protocol {
         Protocol::Stationary => {
-            for k in 0..2 {
-                dv[k] -= me.v[k];
-            }
+            dv -= me.v;
             dw -= me.w;
         }
         Protocol::TimeVarying if gamma > 0.0 => {
-            for k in 0..2 {
-                dv[k] += sdv[k] / gamma;
-            }
+            dv += sdv / gamma;
             dw += sdw / gamma;
         }
         Protocol::TimeVarying => {}
     }
     let mut next = Interpretation { dv, dw, ..*me };
-    for k in 0..2 {
-        next.v[k] += dv[k] * dt;
-        next.p[k] += next.v[k] * dt;
-    }
+    next.v += dv * dt;
+    next.p += next.v * dt;
     next.w += dw * dt;
     next.phi += next.w * dt;
     next
@@ -171,13 +161,16 @@ mod tests {
     fn stationary_converges_to_the_mean_of_initial_interpretations() {
         let ps = [[0.0, 0.0], [4.0, 1.0], [1.0, 5.0], [-3.0, 2.0], [2.0, -6.0]];
         let phis = [0.0, 0.4, -0.2, 1.0, 0.3];
-        let init: Vec<_> =
-            ps.iter().zip(phis).map(|(p, phi)| Interpretation { p: *p, phi, ..Default::default() }).collect();
-        let mean = [0.8, 0.4];
+        let init: Vec<_> = ps
+            .iter()
+            .zip(phis)
+            .map(|(p, phi)| Interpretation { p: Vec2::from(*p), phi, ..Default::default() })
+            .collect();
+        let mean = Vec2::new(0.8, 0.4);
         let mean_phi = 0.3;
         let out = run(init.clone(), &ring_graph(5), &[], |_| unreachable!(), Protocol::Stationary, 120.0);
         for s in &out {
-            assert!((s.p[0] - mean[0]).abs() < 1e-3 && (s.p[1] - mean[1]).abs() < 1e-3, "{s:?}");
+            assert!((s.p - mean).abs().max() < 1e-3, "{s:?}");
             assert!((s.phi - mean_phi).abs() < 1e-3, "{s:?}");
             assert!(s.v[0].abs() < 1e-4 && s.w.abs() < 1e-4);
         }
@@ -186,18 +179,18 @@ mod tests {
         let out = run(init, &line_graph(5), &[], |_| unreachable!(), Protocol::Stationary, 120.0);
         for s in &out {
             assert!((s.p[0] - out[0].p[0]).abs() < 1e-6 && (s.phi - out[0].phi).abs() < 1e-6, "{s:?}");
-            assert!((s.p[0] - mean[0]).hypot(s.p[1] - mean[1]) < 1.0, "{s:?}");
+            assert!((s.p - mean).norm() < 1.0, "{s:?}");
         }
     }
 
     #[test]
     fn time_varying_tracks_a_moving_reference() {
         let init: Vec<_> =
-            (0..6).map(|i| Interpretation { p: [i as f64, -(i as f64)], ..Default::default() }).collect();
+            (0..6).map(|i| Interpretation { p: Vec2::new(i as f64, -(i as f64)), ..Default::default() }).collect();
         let reference = |t: f64| RefState {
-            p: [0.5 * t, 2.0 * (0.3 * t).sin()],
-            v: [0.5, 0.6 * (0.3 * t).cos()],
-            dv: [0.0, -0.18 * (0.3 * t).sin()],
+            p: Vec2::new(0.5 * t, 2.0 * (0.3 * t).sin()),
+            v: Vec2::new(0.5, 0.6 * (0.3 * t).cos()),
+            dv: Vec2::new(0.0, -0.18 * (0.3 * t).sin()),
             phi: 0.5 + 0.1 * t,
             w: 0.1,
             dw: 0.0,
@@ -206,7 +199,7 @@ mod tests {
         let out = run(init, &line_graph(6), &[0, 3], reference, Protocol::TimeVarying, seconds);
         let r = reference(seconds);
         for s in &out {
-            let e = (s.p[0] - r.p[0]).hypot(s.p[1] - r.p[1]);
+            let e = (s.p - r.p).norm();
             assert!(e < 0.05, "position error {e}");
             assert!((s.phi - r.phi).abs() < 0.05, "heading error {}", s.phi - r.phi);
         }
@@ -214,7 +207,7 @@ mod tests {
 
     #[test]
     fn an_isolated_robot_damps_out_and_keeps_its_place() {
-        let me = Interpretation { p: [1.0, 2.0], v: [1.0, 0.0], ..Default::default() };
+        let me = Interpretation { p: Vec2::new(1.0, 2.0), v: Vec2::new(1.0, 0.0), ..Default::default() };
         let mut s = me;
         for _ in 0..2000 {
             s = step(&s, &[], None, Protocol::Stationary, &GAINS, 0.01);

@@ -2,6 +2,7 @@
 //! duplicated links, partitions, and positioning noise. Pure and seeded: both
 //! executors apply the same faults in the same order and stay identical.
 
+use crate::Vec2;
 use crate::medium::Neighbourhoods;
 use crate::message::{Neighbour, Payload};
 use crate::rng::Rng;
@@ -36,15 +37,19 @@ pub enum Partition {
 }
 
 impl Partition {
-    fn side(&self, p: [f64; 2]) -> bool {
+    fn side(&self, p: Vec2) -> bool {
         match self {
-            Partition::Line { a, b } => (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0.0,
-            Partition::Region { min, max } => p[0] >= min[0] && p[0] <= max[0] && p[1] >= min[1] && p[1] <= max[1],
+            Partition::Line { a, b } => {
+                let a = Vec2::from(*a);
+                // The z of (b − a) × (p − a): which side of the line p is on.
+                (Vec2::from(*b) - a).perp(&(p - a)) >= 0.0
+            }
+            Partition::Region { min, max } => p.x >= min[0] && p.x <= max[0] && p.y >= min[1] && p.y <= max[1],
         }
     }
 
     /// Does this partition block the message between positions `p` and `q`?
-    pub fn blocks(&self, p: [f64; 2], q: [f64; 2]) -> bool {
+    pub fn blocks(&self, p: Vec2, q: Vec2) -> bool {
         self.side(p) != self.side(q)
     }
 }
@@ -122,7 +127,7 @@ impl Faults {
         broadcasts: &[Option<Payload>],
         slot: usize,
         out: &mut Vec<Neighbour>,
-    ) -> ([f64; 2], [f64; 2]) {
+    ) -> (Vec2, Vec2) {
         out.clear();
         let me = world.position[slot];
         for &j in hoods.of(slot) {
@@ -161,8 +166,7 @@ impl Faults {
             // A noisy robot reports a noisy fix of itself to everyone.
             for n in &self.noise {
                 if n.std > 0.0 && n.targets.get(j).copied().unwrap_or(false) {
-                    msg.position[0] += n.std * self.rng.normal();
-                    msg.position[1] += n.std * self.rng.normal();
+                    msg.position = (Vec2::from(msg.position) + noise(&mut self.rng, n.std)).into();
                 }
             }
             for _ in 0..copies {
@@ -172,12 +176,17 @@ impl Faults {
         let mut p = world.position[slot];
         for n in &self.noise {
             if n.std > 0.0 && n.targets.get(slot).copied().unwrap_or(false) {
-                p[0] += n.std * self.rng.normal();
-                p[1] += n.std * self.rng.normal();
+                p += noise(&mut self.rng, n.std);
             }
         }
         (p, world.velocity[slot])
     }
+}
+
+/// One draw of positioning noise: x first, then y.
+fn noise(rng: &mut Rng, std: f64) -> Vec2 {
+    let x = std * rng.normal();
+    Vec2::new(x, std * rng.normal())
 }
 
 #[cfg(test)]
@@ -186,7 +195,7 @@ mod tests {
     use crate::medium::Medium;
 
     fn setup(pts: Vec<[f64; 2]>) -> (World, Neighbourhoods, Vec<Option<Payload>>) {
-        let world = World::new(pts);
+        let world = World::new(pts.into_iter().map(Vec2::from).collect());
         let mut m = Medium::new(2.5, 32);
         let mut h = Neighbourhoods::default();
         h.build(&world, &mut m, 0.2);
@@ -241,7 +250,7 @@ mod tests {
 
     #[test]
     fn delay_delivers_the_old_message_and_duplicates_double() {
-        let mut w = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
+        let mut w = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0)]);
         let mut m = Medium::new(2.5, 32);
         let mut h = Neighbourhoods::default();
         let b = vec![None; 2];
@@ -249,7 +258,7 @@ mod tests {
         f.links.push(LinkFault { drop: 0.0, delay: 2, jitter: 0, duplicate: 1.0, targets: vec![true, false], tag: 0 });
         let mut out = Vec::new();
         for t in 0..5 {
-            w.position[1] = [1.0 + 0.1 * t as f64, 0.0];
+            w.position[1] = Vec2::new(1.0 + 0.1 * t as f64, 0.0);
             h.build(&w, &mut m, 0.2);
             f.remember(&w, &b);
             f.messages(&w, &h, &b, 0, &mut out);

@@ -13,19 +13,18 @@
 //! acceleration and a fixed-size [`Payload`] broadcast to whoever senses it next).
 //!
 //! ```
-//! use swarm_core::{Behaviour, Command, Sense, Payload};
+//! use swarm_core::{Behaviour, Command, Sense, Payload, Vec2};
 //!
 //! /// Moves towards the centroid of what it senses.
 //! struct Gather;
 //! impl Behaviour for Gather {
 //!     fn act(&mut self, sense: &Sense) -> Command {
 //!         let k = sense.neighbours.len().max(1) as f64;
-//!         let mut u = [0.0, 0.0];
+//!         let mut u = Vec2::zeros();
 //!         for n in sense.neighbours {
-//!             u[0] += (n.position[0] - sense.position[0]) / k;
-//!             u[1] += (n.position[1] - sense.position[1]) / k;
+//!             u += (Vec2::from(n.position) - sense.position) / k;
 //!         }
-//!         Command { accel: u, payload: Payload::default() }
+//!         Command { accel: u.into(), payload: Payload::default() }
 //!     }
 //! }
 //! ```
@@ -45,6 +44,11 @@ pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
 pub use reference::Trajectory;
 pub use tick::{Exchange, SimSetup, Swarm, Tick};
 pub use world::{Limits, World};
+
+/// A vector of the plane: a position (m), a velocity (m/s), an acceleration
+/// or a force (m/s²). The `#[repr(C)]` messages keep `[f64; 2]`: they convert
+/// at the edge (`Vec2::from`, `.into()`), with the same bits.
+pub type Vec2 = nalgebra::Vector2<f64>;
 
 /// A robot's brain: what it does with what it senses.
 ///

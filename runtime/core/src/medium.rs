@@ -2,6 +2,7 @@
 //! robot, the anonymous set of robots within `r_sense`, through a uniform grid of
 //! cell size `r_sense` (O(n·k) queries, k = neighbours).
 
+use crate::Vec2;
 use crate::message::{Neighbour, Payload};
 use crate::world::World;
 
@@ -13,7 +14,7 @@ pub struct Medium {
     r_sense: f64,
     max_neighbours: usize,
     cell: f64,
-    origin: [f64; 2],
+    origin: Vec2,
     width: usize,
     height: usize,
     /// Bodies of cell c are `order[start[c]..start[c + 1]]`.
@@ -34,7 +35,7 @@ impl Medium {
             r_sense,
             max_neighbours,
             cell: r_sense,
-            origin: [0.0; 2],
+            origin: Vec2::zeros(),
             width: 0,
             height: 0,
             start: Vec::new(),
@@ -50,45 +51,43 @@ impl Medium {
     }
 
     #[inline]
-    fn cell_of(&self, p: [f64; 2]) -> (usize, usize) {
-        let x = ((p[0] - self.origin[0]) / self.cell) as usize;
-        let y = ((p[1] - self.origin[1]) / self.cell) as usize;
-        (x.min(self.width - 1), y.min(self.height - 1))
+    fn cell_of(&self, p: Vec2) -> (usize, usize) {
+        let c = (p - self.origin) / self.cell;
+        ((c.x as usize).min(self.width - 1), (c.y as usize).min(self.height - 1))
     }
 
     /// Rebuilds the index from the live bodies' positions (counting sort).
     pub fn index(&mut self, world: &World) {
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
         let mut live = 0usize;
         for (i, p) in world.position.iter().enumerate() {
-            if world.alive[i] && p[0].is_finite() && p[1].is_finite() {
+            if world.alive[i] && finite(p) {
                 live += 1;
-                for k in 0..2 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
+                lo = lo.zip_map(p, f64::min);
+                hi = hi.zip_map(p, f64::max);
             }
         }
         if live == 0 {
-            lo = [0.0; 2];
-            hi = [0.0; 2];
+            lo = Vec2::zeros();
+            hi = Vec2::zeros();
         }
         let cap = (16 * live + 1024) as f64;
         let mut cell = self.r_sense;
-        while ((hi[0] - lo[0]) / cell + 1.0) * ((hi[1] - lo[1]) / cell + 1.0) > cap {
+        let extent = hi - lo;
+        while (extent.x / cell + 1.0) * (extent.y / cell + 1.0) > cap {
             cell *= 2.0;
         }
         self.cell = cell;
         self.origin = lo;
-        self.width = ((hi[0] - lo[0]) / cell) as usize + 1;
-        self.height = ((hi[1] - lo[1]) / cell) as usize + 1;
+        self.width = (extent.x / cell) as usize + 1;
+        self.height = (extent.y / cell) as usize + 1;
         let cells = self.width * self.height;
         self.start.clear();
         self.start.resize(cells + 1, 0);
         let mut cell_ids = std::mem::take(&mut self.cell_ids);
         cell_ids.clear();
         for (i, p) in world.position.iter().enumerate() {
-            if world.alive[i] && p[0].is_finite() && p[1].is_finite() {
+            if world.alive[i] && finite(p) {
                 let (x, y) = self.cell_of(*p);
                 let c = y * self.width + x;
                 self.start[c + 1] += 1;
@@ -112,10 +111,7 @@ impl Medium {
         for c in 0..cells {
             let cell = &mut self.order[self.start[c] as usize..self.start[c + 1] as usize];
             if cell.len() > 1 {
-                cell.sort_unstable_by(|&a, &b| {
-                    let (pa, pb) = (pos[a as usize], pos[b as usize]);
-                    pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
-                });
+                cell.sort_unstable_by(|&a, &b| by_position(&pos[a as usize], &pos[b as usize]));
             }
         }
     }
@@ -129,7 +125,7 @@ impl Medium {
         out.clear();
         self.scratch.clear();
         let p = world.position[slot];
-        if !(p[0].is_finite() && p[1].is_finite()) || self.width == 0 {
+        if !finite(&p) || self.width == 0 {
             return 0;
         }
         let (cx, cy) = self.cell_of(p);
@@ -141,9 +137,7 @@ impl Medium {
                 if j as usize == slot {
                     continue;
                 }
-                let q = world.position[j as usize];
-                let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
-                let d2 = dx * dx + dy * dy;
+                let d2 = (world.position[j as usize] - p).norm_squared();
                 if d2 < r2 {
                     self.scratch.push((d2, j));
                 }
@@ -154,10 +148,7 @@ impl Medium {
             // Keep the nearest; ties in distance by position, never by slot.
             let pos = &world.position;
             self.scratch.sort_unstable_by(|a, b| {
-                a.0.total_cmp(&b.0).then_with(|| {
-                    let (pa, pb) = (pos[a.1 as usize], pos[b.1 as usize]);
-                    pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1]))
-                })
+                a.0.total_cmp(&b.0).then_with(|| by_position(&pos[a.1 as usize], &pos[b.1 as usize]))
             });
         }
         out.extend(self.scratch.iter().take(self.max_neighbours).map(|e| (e.1 as usize, e.0)));
@@ -165,13 +156,22 @@ impl Medium {
     }
 }
 
+fn finite(p: &Vec2) -> bool {
+    p.x.is_finite() && p.y.is_finite()
+}
+
+/// Positions ordered by x, then y: the order neighbours come in.
+fn by_position(a: &Vec2, b: &Vec2) -> std::cmp::Ordering {
+    a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y))
+}
+
 /// The anonymous message of body `j`: its ground-truth state and its last
 /// broadcast (if any).
 #[inline]
 pub fn message(world: &World, broadcasts: &[Option<Payload>], j: usize) -> Neighbour {
     Neighbour {
-        position: world.position[j],
-        velocity: world.velocity[j],
+        position: world.position[j].into(),
+        velocity: world.velocity[j].into(),
         payload: broadcasts[j].unwrap_or_default(),
         has_payload: broadcasts[j].is_some() as u32,
         _pad: 0,
@@ -240,10 +240,14 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
+    fn points(xy: &[[f64; 2]]) -> Vec<Vec2> {
+        xy.iter().map(|&p| p.into()).collect()
+    }
+
     #[test]
     fn grid_matches_brute_force() {
         let mut rng = Rng::new(11);
-        let pts: Vec<[f64; 2]> = (0..300).map(|_| [rng.range(-20.0, 20.0), rng.range(-20.0, 20.0)]).collect();
+        let pts: Vec<Vec2> = (0..300).map(|_| Vec2::new(rng.range(-20.0, 20.0), rng.range(-20.0, 20.0))).collect();
         let mut world = World::new(pts.clone());
         world.alive[5] = false;
         let mut m = Medium::new(2.5, 1000);
@@ -256,7 +260,7 @@ mod tests {
             assert_eq!(m.near(&world, i, &mut out), 0);
             let mut brute: Vec<usize> = (0..pts.len())
                 .filter(|&j| j != i && world.alive[j])
-                .filter(|&j| (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]) < 2.5)
+                .filter(|&j| (pts[i].x - pts[j].x).hypot(pts[i].y - pts[j].y) < 2.5)
                 .collect();
             let mut got: Vec<usize> = out.iter().map(|e| e.0).collect();
             got.sort();
@@ -270,9 +274,9 @@ mod tests {
     #[test]
     fn order_depends_on_positions_not_slots() {
         let mut rng = Rng::new(5);
-        let pts: Vec<[f64; 2]> = (0..80).map(|_| [rng.range(-6.0, 6.0), rng.range(-6.0, 6.0)]).collect();
+        let pts: Vec<Vec2> = (0..80).map(|_| Vec2::new(rng.range(-6.0, 6.0), rng.range(-6.0, 6.0))).collect();
         let perm: Vec<usize> = (0..80).rev().collect();
-        let shuffled: Vec<[f64; 2]> = perm.iter().map(|&i| pts[i]).collect();
+        let shuffled: Vec<Vec2> = perm.iter().map(|&i| pts[i]).collect();
         let (a, b) = (World::new(pts.clone()), World::new(shuffled));
         let (mut ma, mut mb) = (Medium::new(2.5, 100), Medium::new(2.5, 100));
         ma.index(&a);
@@ -281,8 +285,8 @@ mod tests {
         for (k, &i) in perm.iter().enumerate() {
             ma.near(&a, i, &mut oa);
             mb.near(&b, k, &mut ob);
-            let pa: Vec<[f64; 2]> = oa.iter().map(|e| a.position[e.0]).collect();
-            let pb: Vec<[f64; 2]> = ob.iter().map(|e| b.position[e.0]).collect();
+            let pa: Vec<Vec2> = oa.iter().map(|e| a.position[e.0]).collect();
+            let pb: Vec<Vec2> = ob.iter().map(|e| b.position[e.0]).collect();
             assert_eq!(pa, pb);
         }
     }
@@ -290,7 +294,7 @@ mod tests {
     #[test]
     fn a_far_straggler_is_still_found() {
         // The grid coarsens instead of growing without bound.
-        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0], [1e7, 1e7], [1e7 + 1.0, 1e7]]);
+        let world = World::new(points(&[[0.0, 0.0], [1.0, 0.0], [1e7, 1e7], [1e7 + 1.0, 1e7]]));
         let mut m = Medium::new(2.5, 8);
         m.index(&world);
         let mut out = Vec::new();
@@ -302,7 +306,7 @@ mod tests {
 
     #[test]
     fn overflow_keeps_the_nearest() {
-        let world = World::new(vec![[0.0, 0.0], [0.3, 0.0], [0.1, 0.0], [0.2, 0.0], [-5.0, -5.0]]);
+        let world = World::new(points(&[[0.0, 0.0], [0.3, 0.0], [0.1, 0.0], [0.2, 0.0], [-5.0, -5.0]]));
         let mut m = Medium::new(2.5, 2);
         m.index(&world);
         let mut out = Vec::new();

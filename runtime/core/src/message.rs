@@ -4,6 +4,7 @@
 //! multi-process runtime writes them straight into shared-memory samples
 //! (`ZeroCopySend`).
 
+use crate::Vec2;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
@@ -68,10 +69,10 @@ pub struct Sense<'a> {
     /// What a central planner told this robot: the world point it is to
     /// reach (the assignment baseline). `None` for identity-less laws, which
     /// ignore it, and for a robot the planner gave no goal.
-    pub goal: Option<[f64; 2]>,
+    pub goal: Option<Vec2>,
     /// Own position and velocity, from the positioning system.
-    pub position: [f64; 2],
-    pub velocity: [f64; 2],
+    pub position: Vec2,
+    pub velocity: Vec2,
     /// Robots within sensing range, in an order given by their positions.
     pub neighbours: &'a [Neighbour],
 }
@@ -94,10 +95,10 @@ impl Command {
         if !finite {
             return (Command::default(), true);
         }
-        let norm = (self.accel[0] * self.accel[0] + self.accel[1] * self.accel[1]).sqrt();
+        let accel = Vec2::from(self.accel);
+        let norm = accel.norm();
         if norm > max_accel {
-            let s = max_accel / norm;
-            let accel = [self.accel[0] * s, self.accel[1] * s];
+            let accel = (accel * (max_accel / norm)).into();
             return (Command { accel, ..self }, true);
         }
         (self, false)

@@ -1,6 +1,7 @@
 //! Generic swarm metrics: spacing, contacts, uniformity, polarisation, speed.
 //! Formation-specific ones (entering rate, coverage) belong to the behaviour.
 
+use crate::Vec2;
 use crate::world::World;
 use std::collections::HashSet;
 
@@ -33,16 +34,15 @@ pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> Swar
     let mean_d = d.iter().sum::<f64>() / n as f64;
     let uniformity: f64 = d.iter().map(|x| (x - mean_d).powi(2)).sum();
     let min_distance = live.iter().filter_map(|&i| nearest[i]).reduce(f64::min);
-    let mut heading = [0.0, 0.0];
+    let mut heading = Vec2::zeros();
     let mut speed = 0.0;
     let mut moving = 0;
     for &i in &live {
         let v = world.velocity[i];
-        let s = v[0].hypot(v[1]);
+        let s = v.x.hypot(v.y);
         speed += s;
         if s > 1e-9 {
-            heading[0] += v[0] / s;
-            heading[1] += v[1] / s;
+            heading += v / s;
             moving += 1;
         }
     }
@@ -50,7 +50,7 @@ pub fn swarm_stats(world: &World, nearest: &[Option<f64>], r_sense: f64) -> Swar
         min_distance,
         uniformity,
         uniformity_mean: uniformity / n as f64,
-        polarisation: if moving > 0 { heading[0].hypot(heading[1]) / moving as f64 } else { 0.0 },
+        polarisation: if moving > 0 { heading.x.hypot(heading.y) / moving as f64 } else { 0.0 },
         mean_speed: speed / n as f64,
     }
 }
@@ -88,9 +88,13 @@ impl Contacts {
 mod tests {
     use super::*;
 
+    fn points(xy: &[[f64; 2]]) -> Vec<Vec2> {
+        xy.iter().map(|&p| p.into()).collect()
+    }
+
     #[test]
     fn uniformity_is_zero_for_equal_spacing() {
-        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]);
+        let w = World::new(points(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]));
         let s = swarm_stats(&w, &[Some(1.0), Some(1.0), Some(1.0)], 2.5);
         assert_eq!(s.uniformity, 0.0);
         assert_eq!(s.min_distance, Some(1.0));
@@ -109,7 +113,7 @@ mod tests {
     /// (a sum, not a mean); per robot 1.6875 / 4 = 0.421875. All dyadic, so exact.
     #[test]
     fn uniformity_is_the_authors_sum_from_positions() {
-        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [10.0, 0.0]]);
+        let w = World::new(points(&[[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [10.0, 0.0]]));
         let mut medium = crate::medium::Medium::new(2.5, 1000);
         let mut hoods = crate::medium::Neighbourhoods::default();
         hoods.build(&w, &mut medium, 0.2);
@@ -119,7 +123,7 @@ mod tests {
         assert_eq!(s.uniformity_mean, 0.421875);
         // A unit square: every nearest neighbour at 1 (the diagonal √2 is not
         // the nearest), so the distribution is perfectly even.
-        let w = World::new(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]);
+        let w = World::new(points(&[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]));
         hoods.build(&w, &mut medium, 0.2);
         assert_eq!(hoods.nearest, vec![Some(1.0); 4]);
         assert_eq!(swarm_stats(&w, &hoods.nearest, 2.5).uniformity, 0.0);
@@ -127,10 +131,10 @@ mod tests {
 
     #[test]
     fn polarisation_of_aligned_and_opposed_motion() {
-        let mut w = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
-        w.velocity = vec![[1.0, 0.0], [2.0, 0.0]];
+        let mut w = World::new(points(&[[0.0, 0.0], [1.0, 0.0]]));
+        w.velocity = points(&[[1.0, 0.0], [2.0, 0.0]]);
         assert!((swarm_stats(&w, &[None, None], 2.5).polarisation - 1.0).abs() < 1e-12);
-        w.velocity = vec![[1.0, 0.0], [-1.0, 0.0]];
+        w.velocity = points(&[[1.0, 0.0], [-1.0, 0.0]]);
         assert!(swarm_stats(&w, &[None, None], 2.5).polarisation.abs() < 1e-12);
     }
 

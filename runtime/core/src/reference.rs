@@ -1,5 +1,6 @@
 //! Reference trajectories the user gives the informed robots.
 
+use crate::Vec2;
 use crate::message::Reference;
 
 /// Where the formation should be, as a function of time. The heading is
@@ -29,9 +30,9 @@ impl ReferencePath {
     pub fn sample(&self, t: f64) -> Reference {
         let (position, velocity, accel) = self.trajectory.sample(t);
         Reference {
-            position,
-            velocity,
-            accel,
+            position: position.into(),
+            velocity: velocity.into(),
+            accel: accel.into(),
             heading: self.heading + self.turn_rate * t,
             turn_rate: self.turn_rate,
             turn_accel: 0.0,
@@ -41,42 +42,39 @@ impl ReferencePath {
 
 impl Trajectory {
     /// Position, velocity and acceleration at `t`.
-    pub fn sample(&self, t: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+    pub fn sample(&self, t: f64) -> (Vec2, Vec2, Vec2) {
+        let zero = Vec2::zeros();
         match self {
-            Trajectory::Fixed { position } => (*position, [0.0; 2], [0.0; 2]),
+            Trajectory::Fixed { position } => (Vec2::from(*position), zero, zero),
             Trajectory::Linear { start, velocity } => {
-                ([start[0] + velocity[0] * t, start[1] + velocity[1] * t], *velocity, [0.0; 2])
+                let v = Vec2::from(*velocity);
+                (Vec2::from(*start) + v * t, v, zero)
             }
             Trajectory::Sinusoidal { centre, drift, amplitude, period, phase } => {
                 let w = std::f64::consts::TAU / period;
                 let (s, c) = (w * t + phase).sin_cos();
-                let mut p = [0.0; 2];
-                let mut v = [0.0; 2];
-                let mut a = [0.0; 2];
-                for k in 0..2 {
-                    p[k] = centre[k] + drift[k] * t + amplitude[k] * s;
-                    v[k] = drift[k] + amplitude[k] * w * c;
-                    a[k] = -amplitude[k] * w * w * s;
-                }
+                let (drift, amplitude) = (Vec2::from(*drift), Vec2::from(*amplitude));
+                let p = Vec2::from(*centre) + drift * t + amplitude * s;
+                let v = drift + amplitude * w * c;
+                let a = -amplitude * w * w * s;
                 (p, v, a)
             }
             Trajectory::Waypoints { points } => {
                 let Some(first) = points.first() else {
-                    return ([0.0; 2], [0.0; 2], [0.0; 2]);
+                    return (zero, zero, zero);
                 };
                 if t <= first.0 {
-                    return (first.1, [0.0; 2], [0.0; 2]);
+                    return (Vec2::from(first.1), zero, zero);
                 }
                 for w in points.windows(2) {
                     let ((t0, p0), (t1, p1)) = (w[0], w[1]);
                     if t < t1 {
-                        let span = t1 - t0;
+                        let (span, p0, step) = (t1 - t0, Vec2::from(p0), Vec2::from(p1) - Vec2::from(p0));
                         let f = (t - t0) / span;
-                        let v = [(p1[0] - p0[0]) / span, (p1[1] - p0[1]) / span];
-                        return ([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1])], v, [0.0; 2]);
+                        return (p0 + step * f, step / span, zero);
                     }
                 }
-                (points[points.len() - 1].1, [0.0; 2], [0.0; 2])
+                (Vec2::from(points[points.len() - 1].1), zero, zero)
             }
         }
     }
@@ -109,9 +107,9 @@ mod tests {
     #[test]
     fn waypoints_interpolate_and_hold() {
         let tr = Trajectory::Waypoints { points: vec![(0.0, [0.0, 0.0]), (10.0, [10.0, 0.0]), (20.0, [10.0, 5.0])] };
-        assert_eq!(tr.sample(-1.0).0, [0.0, 0.0]);
-        assert_eq!(tr.sample(5.0), ([5.0, 0.0], [1.0, 0.0], [0.0, 0.0]));
-        assert_eq!(tr.sample(15.0).0, [10.0, 2.5]);
-        assert_eq!(tr.sample(30.0).0, [10.0, 5.0]);
+        assert_eq!(tr.sample(-1.0).0, Vec2::new(0.0, 0.0));
+        assert_eq!(tr.sample(5.0), (Vec2::new(5.0, 0.0), Vec2::new(1.0, 0.0), Vec2::zeros()));
+        assert_eq!(tr.sample(15.0).0, Vec2::new(10.0, 2.5));
+        assert_eq!(tr.sample(30.0).0, Vec2::new(10.0, 5.0));
     }
 }

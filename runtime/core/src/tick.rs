@@ -12,13 +12,13 @@
 //! goes over iceoryx2. Because both run [`Tick::run`], a lockstep run without
 //! deadline misses is bit-identical to `swarm sim` by construction.
 
-use crate::Behaviour;
 use crate::faults::Faults;
 pub use crate::medium::Neighbourhoods;
 use crate::medium::{self, Medium};
 use crate::message::{Command, Neighbour, Payload, Reference, Sense};
 use crate::reference::ReferencePath;
 use crate::world::{Limits, World};
+use crate::{Behaviour, Vec2};
 
 /// Everything that defines how a run ticks, apart from the brains.
 #[derive(Clone, Debug)]
@@ -74,7 +74,7 @@ pub struct Swarm {
     pub held: Vec<Option<Command>>,
     /// Per slot: the goal a central planner told it (`Sense::goal`); `None`
     /// for every slot under the identity-less laws.
-    pub goal: Vec<Option<[f64; 2]>>,
+    pub goal: Vec<Option<Vec2>>,
     /// `hold` the last command for a robot that sends none, else zero.
     pub hold: bool,
     /// Ticks done.
@@ -108,7 +108,7 @@ impl Swarm {
     }
 
     /// Adds a robot at rest at `position`; returns its slot.
-    pub fn add(&mut self, position: [f64; 2], informed: bool) -> usize {
+    pub fn add(&mut self, position: Vec2, informed: bool) -> usize {
         let slot = self.world.add(position);
         self.setup.informed.push(informed);
         self.broadcasts.push(None);
@@ -186,9 +186,9 @@ pub struct Outgoing<'a> {
     pub robots: u32,
     pub target: u32,
     pub reference: Option<Reference>,
-    pub goal: Option<[f64; 2]>,
-    pub position: [f64; 2],
-    pub velocity: [f64; 2],
+    pub goal: Option<Vec2>,
+    pub position: Vec2,
+    pub velocity: Vec2,
     pub neighbours: Neighbours<'a>,
 }
 
@@ -273,7 +273,7 @@ pub struct Tick {
     msgs: Vec<Neighbour>,
     replies: Vec<Reply>,
     commands: Vec<Option<Command>>,
-    accel: Vec<[f64; 2]>,
+    accel: Vec<Vec2>,
 }
 
 impl Tick {
@@ -384,12 +384,12 @@ fn apply_commands(
     world: &mut World,
     commands: &[Option<Command>],
     broadcasts: &mut [Option<Payload>],
-    accel: &mut Vec<[f64; 2]>,
+    accel: &mut Vec<Vec2>,
     setup: &SimSetup,
 ) -> u64 {
     let mut invalid = 0;
     accel.clear();
-    accel.resize(world.len(), [0.0; 2]);
+    accel.resize(world.len(), Vec2::zeros());
     for (i, c) in commands.iter().enumerate() {
         if !world.alive[i] {
             continue;
@@ -397,7 +397,7 @@ fn apply_commands(
         if let Some(c) = c {
             let (c, bad) = c.sanitized(setup.max_command_accel);
             invalid += bad as u64;
-            accel[i] = c.accel;
+            accel[i] = c.accel.into();
             broadcasts[i] = Some(c.payload);
         }
     }
@@ -540,7 +540,7 @@ mod tests {
             Reply::Waiting { late: None, after: None },
             Reply::Gone,
         ];
-        let mut swarm = Swarm::new(setup(1), World::new(vec![[0.0, 0.0]]), 0);
+        let mut swarm = Swarm::new(setup(1), World::new(vec![Vec2::zeros()]), 0);
         let mut tick = Tick::new(&swarm.setup);
         let mut ex = Scripted(script);
         let mut v = Vec::new();
@@ -583,7 +583,7 @@ mod tests {
 
     #[test]
     fn neighbours_see_last_ticks_payload_and_nan_is_counted() {
-        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0], [0.1, 0.1]]);
+        let world = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0), Vec2::new(0.1, 0.1)]);
         let mut sim = Sim::new(setup(3), world, vec![Echo, Echo, Echo]);
         sim.step();
         assert!(sim.swarm.broadcasts.iter().all(|b| b.unwrap().0[0] == 0.0));
@@ -601,7 +601,7 @@ mod tests {
     impl Behaviour for Told {
         fn act(&mut self, s: &Sense) -> Command {
             let mut p = Payload::default();
-            p.0[..2].copy_from_slice(&s.goal.unwrap_or([99.0; 2]));
+            p.0[..2].copy_from_slice(s.goal.unwrap_or(Vec2::repeat(99.0)).as_slice());
             Command { accel: [0.0; 2], payload: p }
         }
     }
@@ -610,10 +610,10 @@ mod tests {
     /// added later starts without one.
     #[test]
     fn a_planners_goal_reaches_its_own_robot() {
-        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
+        let world = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0)]);
         let mut sim = Sim::new(setup(2), world, vec![Told, Told]);
-        sim.swarm.goal[1] = Some([3.0, -4.0]);
-        let slot = sim.swarm.add([0.5, 0.5], false);
+        sim.swarm.goal[1] = Some(Vec2::new(3.0, -4.0));
+        let slot = sim.swarm.add(Vec2::new(0.5, 0.5), false);
         sim.exchange.put(slot, Told);
         sim.step();
         let told = |s: usize| sim.swarm.broadcasts[s].map(|b| [b.0[0], b.0[1]]);
@@ -623,7 +623,7 @@ mod tests {
     #[test]
     fn same_inputs_same_checksum() {
         let run = || {
-            let world = World::new(vec![[0.0, 0.0], [1.0, 0.5]]);
+            let world = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.5)]);
             let mut sim = Sim::new(setup(2), world, vec![Echo, Echo]);
             for _ in 0..50 {
                 sim.step();
@@ -647,7 +647,7 @@ mod tests {
 
     #[test]
     fn misses_are_counted_and_held_commands_applied() {
-        let mut swarm = Swarm::new(setup(2), World::new(vec![[0.0, 0.0], [1.0, 0.0]]), 0);
+        let mut swarm = Swarm::new(setup(2), World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0)]), 0);
         let mut tick = Tick::new(&swarm.setup);
         let push = Command { accel: [1.0, 0.0], payload: Payload::default() };
         swarm.held = vec![Some(push), None];
@@ -655,7 +655,7 @@ mod tests {
         tick.run(&mut swarm, &mut Silent).unwrap();
         assert_eq!(swarm.counters.deadline_misses, 1, "slot 0 was asked and missed; slot 1 was frozen");
         assert!(swarm.world.velocity[0][0] > 0.0, "slot 0 got its held command");
-        assert_eq!(swarm.world.velocity[1], [0.0, 0.0]);
+        assert_eq!(swarm.world.velocity[1], Vec2::zeros());
         swarm.hold = false;
         let v = swarm.world.velocity[0][0];
         tick.run(&mut swarm, &mut Silent).unwrap();

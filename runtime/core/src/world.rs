@@ -1,6 +1,7 @@
 //! The world: bodies with double-integrator dynamics, integrated by
 //! semi-implicit Euler with speed and acceleration clamps.
 
+use crate::Vec2;
 use crate::rng::Rng;
 
 /// Physical limits of every robot.
@@ -31,8 +32,8 @@ mod unbounded {
 /// on a body; robots never see it.
 #[derive(Clone, Debug, Default)]
 pub struct World {
-    pub position: Vec<[f64; 2]>,
-    pub velocity: Vec<[f64; 2]>,
+    pub position: Vec<Vec2>,
+    pub velocity: Vec<Vec2>,
     pub alive: Vec<bool>,
     /// An inert body (a killed robot left where it died): still in the world
     /// and sensed as an obstacle without a message, but it neither moves nor
@@ -41,9 +42,9 @@ pub struct World {
 }
 
 impl World {
-    pub fn new(positions: Vec<[f64; 2]>) -> World {
+    pub fn new(positions: Vec<Vec2>) -> World {
         let n = positions.len();
-        World { position: positions, velocity: vec![[0.0; 2]; n], alive: vec![true; n], inert: vec![false; n] }
+        World { position: positions, velocity: vec![Vec2::zeros(); n], alive: vec![true; n], inert: vec![false; n] }
     }
 
     pub fn len(&self) -> usize {
@@ -67,44 +68,36 @@ impl World {
     /// Leaves the body in `slot` where it is, at rest, as an obstacle.
     pub fn make_inert(&mut self, slot: usize) {
         self.inert[slot] = true;
-        self.velocity[slot] = [0.0; 2];
+        self.velocity[slot] = Vec2::zeros();
     }
 
     /// Places a new body at rest and returns its slot.
-    pub fn add(&mut self, position: [f64; 2]) -> usize {
+    pub fn add(&mut self, position: Vec2) -> usize {
         self.position.push(position);
-        self.velocity.push([0.0; 2]);
+        self.velocity.push(Vec2::zeros());
         self.alive.push(true);
         self.inert.push(false);
         self.position.len() - 1
     }
 
     /// Integrates every live body over `dt` under its command `accel[slot]`.
-    pub fn step(&mut self, accel: &[[f64; 2]], dt: f64, limits: Limits) {
+    pub fn step(&mut self, accel: &[Vec2], dt: f64, limits: Limits) {
         for i in 0..self.position.len() {
             if !self.acts(i) {
                 continue;
             }
             let u = clamp_norm(accel[i], limits.max_accel);
-            let v = &mut self.velocity[i];
-            v[0] += u[0] * dt;
-            v[1] += u[1] * dt;
-            *v = clamp_norm(*v, limits.max_speed);
-            let p = &mut self.position[i];
-            p[0] += v[0] * dt;
-            p[1] += v[1] * dt;
+            let v = clamp_norm(self.velocity[i] + u * dt, limits.max_speed);
+            self.velocity[i] = v;
+            self.position[i] += v * dt;
         }
     }
 }
 
-fn clamp_norm(x: [f64; 2], max: f64) -> [f64; 2] {
-    let n = (x[0] * x[0] + x[1] * x[1]).sqrt();
-    if n > max {
-        let s = max / n;
-        [x[0] * s, x[1] * s]
-    } else {
-        x
-    }
+/// `x` scaled down to length `max` if longer.
+fn clamp_norm(x: Vec2, max: f64) -> Vec2 {
+    let n = x.norm();
+    if n > max { x * (max / n) } else { x }
 }
 
 /// A random connected cluster of `n` bodies centred on the origin, grown on a
@@ -114,7 +107,7 @@ fn clamp_norm(x: [f64; 2], max: f64) -> [f64; 2] {
 /// body is jittered uniformly by up to `jitter · pitch` per axis. Diagonal
 /// lattice neighbours stay within `pitch · √2 · (1 + 2·jitter)`: keep that
 /// inside the sensing range and the cluster's graph is connected.
-pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<[f64; 2]> {
+pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<Vec2> {
     use std::collections::HashSet;
     let mut taken: HashSet<(i64, i64)> = HashSet::from([(0, 0)]);
     let mut sites: Vec<(i64, i64)> = vec![(0, 0)];
@@ -137,20 +130,18 @@ pub fn cluster(n: usize, pitch: f64, jitter: f64, rng: &mut Rng) -> Vec<[f64; 2]
         taken.insert(site);
         sites.push(site);
     }
-    let mut out: Vec<[f64; 2]> = sites
+    let mut out: Vec<Vec2> = sites
         .iter()
         .map(|&(x, y)| {
-            [(x as f64 + rng.range(-jitter, jitter)) * pitch, (y as f64 + rng.range(-jitter, jitter)) * pitch]
+            Vec2::new((x as f64 + rng.range(-jitter, jitter)) * pitch, (y as f64 + rng.range(-jitter, jitter)) * pitch)
         })
         .collect();
-    let mut c = [0.0, 0.0];
+    let mut c = Vec2::zeros();
     for p in &out {
-        c[0] += p[0] / n as f64;
-        c[1] += p[1] / n as f64;
+        c += p / n as f64;
     }
     for p in &mut out {
-        p[0] -= c[0];
-        p[1] -= c[1];
+        *p -= c;
     }
     out
 }
@@ -161,21 +152,21 @@ mod tests {
 
     #[test]
     fn semi_implicit_euler_with_clamps() {
-        let mut w = World::new(vec![[0.0, 0.0], [5.0, 5.0]]);
+        let mut w = World::new(vec![Vec2::new(0.0, 0.0), Vec2::new(5.0, 5.0)]);
         let limits = Limits { max_speed: 3.0, max_accel: f64::INFINITY };
-        w.step(&[[1.0, 0.0], [0.0, 0.0]], 0.5, limits);
+        w.step(&[Vec2::new(1.0, 0.0), Vec2::zeros()], 0.5, limits);
         // v = 0.5 first, then p moves by the new v (semi-implicit).
-        assert_eq!(w.velocity[0], [0.5, 0.0]);
-        assert_eq!(w.position[0], [0.25, 0.0]);
-        w.step(&[[1000.0, 0.0], [0.0, 0.0]], 0.5, limits);
-        assert!((w.velocity[0][0] - 3.0).abs() < 1e-12, "speed clamp");
+        assert_eq!(w.velocity[0], Vec2::new(0.5, 0.0));
+        assert_eq!(w.position[0], Vec2::new(0.25, 0.0));
+        w.step(&[Vec2::new(1000.0, 0.0), Vec2::zeros()], 0.5, limits);
+        assert!((w.velocity[0].x - 3.0).abs() < 1e-12, "speed clamp");
         let limits = Limits { max_speed: 3.0, max_accel: 2.0 };
-        let mut w = World::new(vec![[0.0, 0.0]]);
-        w.step(&[[0.0, 100.0]], 0.1, limits);
-        assert!((w.velocity[0][1] - 0.2).abs() < 1e-12, "accel clamp");
+        let mut w = World::new(vec![Vec2::zeros()]);
+        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits);
+        assert!((w.velocity[0].y - 0.2).abs() < 1e-12, "accel clamp");
         w.alive[0] = false;
-        w.step(&[[0.0, 100.0]], 0.1, limits);
-        assert!((w.velocity[0][1] - 0.2).abs() < 1e-12, "dead bodies do not move");
+        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits);
+        assert!((w.velocity[0].y - 0.2).abs() < 1e-12, "dead bodies do not move");
     }
 
     #[test]
@@ -187,8 +178,8 @@ mod tests {
         let mut min = f64::INFINITY;
         for i in 0..pts.len() {
             for j in 0..i {
-                let d = (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]);
-                min = min.min(d);
+                let d = pts[i] - pts[j];
+                min = min.min(d.x.hypot(d.y));
             }
         }
         assert!(min > 0.65 * pitch, "min spacing {min}");
@@ -198,8 +189,8 @@ mod tests {
         seen[0] = true;
         while let Some(i) = stack.pop() {
             for j in 0..pts.len() {
-                let d = (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]);
-                if !seen[j] && d < 2.5 {
+                let d = pts[i] - pts[j];
+                if !seen[j] && d.x.hypot(d.y) < 2.5 {
                     seen[j] = true;
                     stack.push(j);
                 }

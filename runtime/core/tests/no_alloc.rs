@@ -12,7 +12,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use swarm_core::tick::{InProcess, SimSetup, Swarm, Tick};
 use swarm_core::world::{Limits, World};
-use swarm_core::{Behaviour, Command, Payload, Sense};
+use swarm_core::{Behaviour, Command, Payload, Sense, Vec2};
 
 struct Counting;
 
@@ -61,7 +61,7 @@ impl Behaviour for Gather {
 #[test]
 fn issue_13_the_tick_path_allocates_nothing_in_steady_state() {
     let n = 150;
-    let positions = (0..n).map(|i| [(i % 15) as f64 * 1.1, (i / 15) as f64 * 1.1]).collect();
+    let positions = (0..n).map(|i| Vec2::new((i % 15) as f64 * 1.1, (i / 15) as f64 * 1.1)).collect();
     let setup = SimSetup {
         dt: 0.01,
         limits: Limits { max_speed: 3.0, max_accel: f64::INFINITY },

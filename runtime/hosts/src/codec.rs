@@ -263,7 +263,7 @@ mod tests {
         let none = SenseHeader { has_goal: 0, goal: [0.0; 2], ..header() };
         let h = decode_sense(&encode_sense(&none, &[]), 48, &mut v).unwrap();
         assert_eq!(h.sense(&[]).goal, None);
-        assert_eq!(header().sense(&[]).goal, Some(header().goal));
+        assert_eq!(header().sense(&[]).goal, Some(header().goal.into()));
         let mut old = encode_sense(&header(), &[]);
         old[..4].copy_from_slice(&0x3153_5753u32.to_le_bytes());
         assert_eq!(decode_sense(&old, 48, &mut v).unwrap_err(), FrameError::Magic(0x3153_5753));

@@ -212,9 +212,9 @@ impl SenseHeader {
             wake: wake as u32,
             has_goal: o.goal.is_some() as u32,
             reference: o.reference.unwrap_or_default(),
-            position: o.position,
-            velocity: o.velocity,
-            goal: o.goal.unwrap_or_default(),
+            position: o.position.into(),
+            velocity: o.velocity.into(),
+            goal: o.goal.unwrap_or_default().into(),
         }
     }
 
@@ -233,9 +233,9 @@ impl SenseHeader {
             robots: self.robots,
             target: self.target,
             reference: (self.informed != 0).then_some(self.reference),
-            goal: (self.has_goal != 0).then_some(self.goal),
-            position: self.position,
-            velocity: self.velocity,
+            goal: (self.has_goal != 0).then_some(self.goal.into()),
+            position: self.position.into(),
+            velocity: self.velocity.into(),
             neighbours,
         }
     }
@@ -286,7 +286,7 @@ mod tests {
 
     #[test]
     fn a_sense_header_carries_what_the_tick_sent() {
-        let world = swarm_core::World::new(vec![[1.0, 2.0]]);
+        let world = swarm_core::World::new(vec![[1.0, 2.0].into()]);
         let o = swarm_core::tick::Outgoing {
             tick: 7,
             time: 0.07,
@@ -294,16 +294,16 @@ mod tests {
             robots: 1,
             target: 2,
             reference: Some(swarm_core::Reference { position: [3.0, 4.0], ..Default::default() }),
-            goal: Some([-5.0, 0.25]),
-            position: [1.0, 2.0],
-            velocity: [0.5, 0.0],
+            goal: Some([-5.0, 0.25].into()),
+            position: [1.0, 2.0].into(),
+            velocity: [0.5, 0.0].into(),
             neighbours: swarm_core::tick::Neighbours::Medium { world: &world, broadcasts: &[None], slots: &[] },
         };
         let s = SenseHeader::tick(&o, 99, true).sense(&[]);
         assert_eq!((s.tick, s.time, s.dt, s.robots, s.target), (7, 0.07, 0.01, 1, 2));
-        assert_eq!((s.position, s.velocity), ([1.0, 2.0], [0.5, 0.0]));
+        assert_eq!((s.position, s.velocity), ([1.0, 2.0].into(), [0.5, 0.0].into()));
         assert_eq!(s.reference.map(|r| r.position), Some([3.0, 4.0]));
-        assert_eq!(s.goal, Some([-5.0, 0.25]));
+        assert_eq!(s.goal, Some([-5.0, 0.25].into()));
         let bare = SenseHeader::tick(&swarm_core::tick::Outgoing { reference: None, goal: None, ..o }, 0, true);
         assert_eq!(bare.sense(&[]).reference.map(|_| ()), None);
         assert_eq!((bare.has_goal, bare.sense(&[]).goal), (0, None));

@@ -373,7 +373,7 @@ impl<P: Processes + ?Sized> Stage<'_, P> {
         &self.swarm.world
     }
     fn add(&mut self, position: [f64; 2], heading: f64, informed: bool) -> usize {
-        let slot = self.swarm.add(position, informed);
+        let slot = self.swarm.add(position.into(), informed);
         self.procs.added(slot, heading);
         slot
     }
@@ -490,7 +490,7 @@ impl Driver {
         }
         let world = stage.world();
         let positions: Vec<(usize, [f64; 2])> =
-            (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i])).collect();
+            (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i].into())).collect();
         for mut f in self.engine.due(t, exp.dt, live, &positions) {
             // An earlier event of this tick may have taken a target already
             // (two kills of the same robot, a kill and a restart).

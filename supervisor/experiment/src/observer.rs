@@ -153,7 +153,7 @@ pub struct Observer {
     /// Observations so far.
     observed: u64,
     pub last: (FormationMetrics, SwarmStats),
-    positions: Vec<[f64; 2]>,
+    positions: Vec<swarm_core::Vec2>,
     interps: Vec<Interpretation>,
     /// The last sampled coverage: what conditions and the live page see
     /// between samples.

@@ -16,6 +16,7 @@
 
 use crate::config::{Experiment, InitialHeading};
 use std::time::{Duration, Instant};
+use swarm_core::Vec2;
 use swarm_core::tick::Swarm;
 use swarm_formation::GrayShape;
 use swarm_formation::Law;
@@ -51,7 +52,7 @@ pub struct Planner {
     /// The target index its goals are for.
     target: u32,
     /// A plan made at the last boundary, applied at this one: per slot.
-    pending: Option<Vec<Option<[f64; 2]>>>,
+    pending: Option<Vec<Option<Vec2>>>,
     stats: PlannerStats,
 }
 
@@ -139,13 +140,13 @@ impl Planner {
 
     /// One plan over `members` (at most [`MAX_PLANNED`], in slot order) for
     /// the target in force: per slot, its goal. Timed.
-    fn plan(&mut self, swarm: &Swarm, shapes: &[GrayShape]) -> Vec<Option<[f64; 2]>> {
+    fn plan(&mut self, swarm: &Swarm, shapes: &[GrayShape]) -> Vec<Option<Vec2>> {
         let began = Instant::now();
         let mut goals = vec![None; swarm.world.len()];
         if let Some(shape) = shapes.get((self.target as usize).min(shapes.len().saturating_sub(1))) {
             let slots = &self.members[..self.members.len().min(MAX_PLANNED)];
-            let at: Vec<[f64; 2]> = slots.iter().map(|&s| swarm.world.position[s]).collect();
-            let target = Target { shape, centre: self.centre, heading: self.heading, r_avoid: self.r_avoid };
+            let at: Vec<Vec2> = slots.iter().map(|&s| swarm.world.position[s]).collect();
+            let target = Target { shape, centre: self.centre.into(), heading: self.heading, r_avoid: self.r_avoid };
             for (&slot, goal) in slots.iter().zip(plan(&target, &at)) {
                 goals[slot] = goal;
             }
@@ -158,7 +159,7 @@ impl Planner {
 }
 
 /// Every slot's goal from `goals` (a slot past its end, joined since: none).
-fn apply(swarm: &mut Swarm, goals: &[Option<[f64; 2]>]) {
+fn apply(swarm: &mut Swarm, goals: &[Option<Vec2>]) {
     for (slot, g) in swarm.goal.iter_mut().enumerate() {
         *g = goals.get(slot).copied().flatten();
     }
@@ -213,7 +214,7 @@ mod tests {
         assert_eq!(swarm.goal.iter().filter(|g| g.is_some()).count(), 7);
         assert_ne!(swarm.goal, first, "placed for 7 robots");
         // A robot that joins (seen at 17) is planned for at 22, told at 23.
-        let slot = swarm.add([0.0, 0.0], false);
+        let slot = swarm.add(Vec2::zeros(), false);
         tick_to(&mut p, &mut swarm, &exp.shapes, 22);
         assert_eq!((swarm.goal[slot], p.stats().replans), (None, 2));
         tick_to(&mut p, &mut swarm, &exp.shapes, 23);
@@ -230,7 +231,7 @@ mod tests {
         p.start(&mut swarm, &exp.shapes);
         let first = swarm.goal.clone();
         swarm.remove(3);
-        let slot = swarm.add([0.0, 0.0], false);
+        let slot = swarm.add(Vec2::zeros(), false);
         tick_to(&mut p, &mut swarm, &exp.shapes, 100);
         assert_eq!(swarm.goal[..8], first[..]);
         assert_eq!((swarm.goal[slot], p.stats().replans), (None, 0));

@@ -71,7 +71,7 @@ pub fn start(exp: &Experiment) -> Start {
 }
 
 /// The mean of the initial positions, summed in slot order.
-fn centroid(positions: &[[f64; 2]]) -> [f64; 2] {
+fn centroid(positions: &[swarm_core::Vec2]) -> [f64; 2] {
     let n = positions.len().max(1) as f64;
     let sum = positions.iter().fold([0.0; 2], |s, p| [s[0] + p[0], s[1] + p[1]]);
     [sum[0] / n, sum[1] / n]

@@ -355,7 +355,7 @@ mod tests {
 
     /// Frames of ticks `from..=to`; the last of them the run's last if `last`.
     fn push(watch: &mut Watch, exp: &Experiment, from: u64, to: u64, last: bool) {
-        let world = World::new(vec![[0.0, 0.0], [1.0, 0.0]]);
+        let world = World::new(vec![[0.0, 0.0].into(), [1.0, 0.0].into()]);
         for tick in from..=to {
             let seen = Seen {
                 tick,

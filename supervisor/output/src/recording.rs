@@ -74,7 +74,7 @@ pub struct Interp {
 
 impl From<&Interpretation> for Interp {
     fn from(s: &Interpretation) -> Interp {
-        Interp { p: s.p, v: s.v, dv: s.dv, phi: s.phi, w: s.w, dw: s.dw }
+        Interp { p: s.p.into(), v: s.v.into(), dv: s.dv.into(), phi: s.phi, w: s.w, dw: s.dw }
     }
 }
 

@@ -25,7 +25,7 @@ use crate::brain::encode;
 use crate::forces;
 use crate::mean_shift::law::clamp_speed;
 use crate::negotiation::Interpretation;
-use swarm_core::{Behaviour, Command, Sense};
+use swarm_core::{Behaviour, Command, Sense, Vec2};
 
 /// The most robots the planner plans for: the Hungarian method is O(n³).
 pub const MAX_PLANNED: usize = 2000;
@@ -86,7 +86,7 @@ pub struct AssignmentBrain {
     kappa3: f64,
     /// The shape's known pose, broadcast (the robot's own first position if
     /// none is told, which a checked config never leaves).
-    at: Option<[f64; 2]>,
+    at: Option<Vec2>,
     heading: f64,
 }
 
@@ -98,21 +98,21 @@ impl AssignmentBrain {
             law,
             r_avoid: robot.r_avoid,
             kappa3: robot.kappa3,
-            at: robot.initial_position,
+            at: robot.initial_position.map(Vec2::from),
             heading: robot.initial_heading,
         }
     }
 
     /// The acceleration: towards the goal (speed-limited), damped, avoiding.
-    pub fn accel(&self, s: &Sense) -> [f64; 2] {
+    pub fn accel(&self, s: &Sense) -> Vec2 {
         let (kp, kd) = (self.law.position_gain, self.law.damping_gain);
         let p = s.position;
         let u = match s.goal {
-            Some(g) if kd > 0.0 => clamp_speed([kp / kd * (g[0] - p[0]), kp / kd * (g[1] - p[1])], self.law.max_speed),
-            _ => [0.0; 2],
+            Some(g) if kd > 0.0 => clamp_speed(kp / kd * (g - p), self.law.max_speed),
+            _ => Vec2::zeros(),
         };
-        let avoid = forces::avoiding(p, s.neighbours.iter().map(|n| &n.position), self.r_avoid, self.kappa3);
-        [kd * (u[0] - s.velocity[0]) + avoid[0], kd * (u[1] - s.velocity[1]) + avoid[1]]
+        let avoid = forces::avoiding(p, s.neighbours.iter().map(|n| Vec2::from(n.position)), self.r_avoid, self.kappa3);
+        kd * (u - s.velocity) + avoid
     }
 }
 
@@ -120,7 +120,7 @@ impl Behaviour for AssignmentBrain {
     fn act(&mut self, s: &Sense) -> Command {
         let at = *self.at.get_or_insert(s.position);
         let known = Interpretation { p: at, phi: self.heading, ..Default::default() };
-        Command { accel: self.accel(s), payload: encode(&known) }
+        Command { accel: self.accel(s).into(), payload: encode(&known) }
     }
 }
 
@@ -130,7 +130,7 @@ mod tests {
     use crate::brain::decode;
     use swarm_core::Neighbour;
 
-    fn sense<'a>(position: [f64; 2], velocity: [f64; 2], goal: Option<[f64; 2]>, nb: &'a [Neighbour]) -> Sense<'a> {
+    fn sense<'a>(position: Vec2, velocity: Vec2, goal: Option<Vec2>, nb: &'a [Neighbour]) -> Sense<'a> {
         Sense {
             tick: 0,
             time: 0.0,
@@ -155,20 +155,20 @@ mod tests {
     #[test]
     fn a_robot_reaches_its_goal() {
         let mut b = brain();
-        let (mut p, mut v, goal) = ([0.0, 0.0], [0.0, 0.0], [12.0, -5.0]);
+        let (mut p, mut v, goal) = (Vec2::zeros(), Vec2::zeros(), Vec2::new(12.0, -5.0));
         let mut fastest: f64 = 0.0;
         for _ in 0..1500 {
-            let a = b.act(&sense(p, v, Some(goal), &[])).accel;
-            v = [v[0] + a[0] * 0.01, v[1] + a[1] * 0.01];
-            p = [p[0] + v[0] * 0.01, p[1] + v[1] * 0.01];
-            fastest = fastest.max(v[0].hypot(v[1]));
+            let a = Vec2::from(b.act(&sense(p, v, Some(goal), &[])).accel);
+            v += a * 0.01;
+            p += v * 0.01;
+            fastest = fastest.max(v.norm());
         }
-        assert!((p[0] - goal[0]).hypot(p[1] - goal[1]) < 1e-3, "{p:?}");
-        assert!(v[0].hypot(v[1]) < 1e-3, "{v:?}");
+        assert!((p - goal).norm() < 1e-3, "{p:?}");
+        assert!(v.norm() < 1e-3, "{v:?}");
         assert!(fastest <= 3.0 + 1e-9, "{fastest}");
         // It broadcasts the shape's known pose, not its goal nor itself.
         let known = decode(&b.act(&sense(p, v, Some(goal), &[])).payload);
-        assert_eq!((known.p, known.phi), ([1.0, 2.0], 0.5));
+        assert_eq!((known.p, known.phi), (Vec2::new(1.0, 2.0), 0.5));
     }
 
     /// Without a goal it damps to rest; a neighbour inside r_avoid pushes it
@@ -176,30 +176,31 @@ mod tests {
     #[test]
     fn a_robot_avoids_a_neighbour() {
         let b = brain();
-        assert_eq!(b.accel(&sense([0.0, 0.0], [1.0, -2.0], None, &[])), [-4.0, 8.0]);
-        assert_eq!(b.accel(&sense([0.0, 0.0], [0.0, 0.0], None, &[])), [0.0, 0.0]);
+        let zero = Vec2::zeros();
+        assert_eq!(b.accel(&sense(zero, Vec2::new(1.0, -2.0), None, &[])), Vec2::new(-4.0, 8.0));
+        assert_eq!(b.accel(&sense(zero, zero, None, &[])), zero);
         let nb = [Neighbour { position: [0.5, 0.0], ..Default::default() }];
-        let a = b.accel(&sense([0.0, 0.0], [0.0, 0.0], None, &nb));
-        assert!(a[0] < -1.0 && a[1] == 0.0, "{a:?}");
+        let a = b.accel(&sense(zero, zero, None, &nb));
+        assert!(a.x < -1.0 && a.y == 0.0, "{a:?}");
         // At its goal, the neighbour still pushes it off.
-        let a = b.accel(&sense([0.0, 0.0], [0.0, 0.0], Some([0.0, 0.0]), &nb));
-        assert!(a[0] < -1.0, "{a:?}");
+        let a = b.accel(&sense(zero, zero, Some(zero), &nb));
+        assert!(a.x < -1.0, "{a:?}");
         // Two robots sent to goals 0.2 m apart (inside r_avoid) end farther
         // apart than their goals: avoidance wins over the pull.
-        let (mut p, mut v) = ([[-3.0, 0.0], [3.0, 0.0]], [[0.0; 2]; 2]);
-        let goals = [[-0.1, 0.0], [0.1, 0.0]];
+        let (mut p, mut v) = ([Vec2::new(-3.0, 0.0), Vec2::new(3.0, 0.0)], [zero; 2]);
+        let goals = [Vec2::new(-0.1, 0.0), Vec2::new(0.1, 0.0)];
         for _ in 0..2000 {
-            let mut a = [[0.0; 2]; 2];
+            let mut a = [zero; 2];
             for i in 0..2 {
-                let nb = [Neighbour { position: p[1 - i], ..Default::default() }];
+                let nb = [Neighbour { position: p[1 - i].into(), ..Default::default() }];
                 a[i] = b.accel(&sense(p[i], v[i], Some(goals[i]), &nb));
             }
             for i in 0..2 {
-                v[i] = [v[i][0] + a[i][0] * 0.01, v[i][1] + a[i][1] * 0.01];
-                p[i] = [p[i][0] + v[i][0] * 0.01, p[i][1] + v[i][1] * 0.01];
+                v[i] += a[i] * 0.01;
+                p[i] += v[i] * 0.01;
             }
         }
-        let gap = (p[0][0] - p[1][0]).hypot(p[0][1] - p[1][1]);
+        let gap = (p[0] - p[1]).norm();
         assert!(gap > 0.6, "{p:?}");
     }
 }

@@ -17,6 +17,7 @@
 
 use crate::gray::{GrayShape, Placement};
 use pathfinding::prelude::{Matrix, kuhn_munkres_min};
+use swarm_core::Vec2;
 
 /// Lloyd iterations after the farthest-point start.
 pub const LLOYD_ITERATIONS: usize = 8;
@@ -30,7 +31,7 @@ pub const MAX_COST: i64 = 1_000_000_000_000_000;
 pub struct Target<'a> {
     pub shape: &'a GrayShape,
     /// Where ρ_cen is in the world, m.
-    pub centre: [f64; 2],
+    pub centre: Vec2,
     /// The shape's heading, rad.
     pub heading: f64,
     /// r_avoid, m (the cell size of eq. (1) follows from it).
@@ -38,12 +39,12 @@ pub struct Target<'a> {
 }
 
 /// The black cells of `shape` in row order (x fastest), as cell coordinates.
-pub fn black_cells(shape: &GrayShape) -> Vec<[f64; 2]> {
+pub fn black_cells(shape: &GrayShape) -> Vec<Vec2> {
     let mut cells = Vec::with_capacity(shape.n_cell);
     for y in 0..shape.height {
         for x in 0..shape.width {
             if shape.xi[y * shape.width + x] == 0.0 {
-                cells.push([x as f64, y as f64]);
+                cells.push(Vec2::new(x as f64, y as f64));
             }
         }
     }
@@ -51,12 +52,12 @@ pub fn black_cells(shape: &GrayShape) -> Vec<[f64; 2]> {
 }
 
 #[inline]
-fn d2(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
+fn d2(a: Vec2, b: Vec2) -> f64 {
+    (a - b).norm_squared()
 }
 
 /// The index of the point of `among` nearest `q` (the first on a tie).
-fn nearest(q: [f64; 2], among: impl Iterator<Item = [f64; 2]>) -> usize {
+fn nearest(q: Vec2, among: impl Iterator<Item = Vec2>) -> usize {
     let mut best = (0, f64::INFINITY);
     for (i, c) in among.enumerate() {
         let d = d2(q, c);
@@ -69,7 +70,7 @@ fn nearest(q: [f64; 2], among: impl Iterator<Item = [f64; 2]>) -> usize {
 
 /// `k` indices into `cells`: the cell nearest `start`, then each time the
 /// cell farthest from those chosen (the first on a tie).
-fn farthest_points(cells: &[[f64; 2]], start: [f64; 2], k: usize) -> Vec<usize> {
+fn farthest_points(cells: &[Vec2], start: Vec2, k: usize) -> Vec<usize> {
     let mut chosen = Vec::with_capacity(k);
     if k == 0 || cells.is_empty() {
         return chosen;
@@ -96,17 +97,17 @@ fn farthest_points(cells: &[[f64; 2]], start: [f64; 2], k: usize) -> Vec<usize> 
 /// One Lloyd iteration: every cell to its nearest goal, each goal moved to
 /// the cell of its own cluster nearest the cluster's mean. `goals` are
 /// indices into `cells`; `owner` is scratch. Returns whether a goal moved.
-fn lloyd(cells: &[[f64; 2]], goals: &mut [usize], owner: &mut Vec<usize>) -> bool {
+fn lloyd(cells: &[Vec2], goals: &mut [usize], owner: &mut Vec<usize>) -> bool {
     owner.clear();
     owner.extend(cells.iter().map(|c| nearest(*c, goals.iter().map(|&g| cells[g]))));
-    let mut sum = vec![[0.0; 3]; goals.len()];
+    // Per goal: the sum of its cells and how many they are.
+    let mut sum = vec![(Vec2::zeros(), 0.0); goals.len()];
     for (c, &o) in cells.iter().zip(owner.iter()) {
-        sum[o] = [sum[o][0] + c[0], sum[o][1] + c[1], sum[o][2] + 1.0];
+        sum[o] = (sum[o].0 + c, sum[o].1 + 1.0);
     }
     let mut snap = vec![(usize::MAX, f64::INFINITY); goals.len()];
     for (i, (c, &o)) in cells.iter().zip(owner.iter()).enumerate() {
-        let mean = [sum[o][0] / sum[o][2], sum[o][1] / sum[o][2]];
-        let d = d2(*c, mean);
+        let d = d2(*c, sum[o].0 / sum[o].1);
         if d < snap[o].1 {
             snap[o] = (i, d);
         }
@@ -126,9 +127,9 @@ fn lloyd(cells: &[[f64; 2]], goals: &mut [usize], owner: &mut Vec<usize>) -> boo
 /// `k` goal points over the black cells of the shape, in cell coordinates:
 /// distinct black cells' centres, spread evenly (at most one per cell, so
 /// at most `n_cell`).
-pub fn goal_cells(shape: &GrayShape, k: usize) -> Vec<[f64; 2]> {
+pub fn goal_cells(shape: &GrayShape, k: usize) -> Vec<Vec2> {
     let cells = black_cells(shape);
-    let start = [shape.centre.0 as f64, shape.centre.1 as f64];
+    let start = Vec2::new(shape.centre.0 as f64, shape.centre.1 as f64);
     let mut goals = farthest_points(&cells, start, k);
     let mut owner = Vec::new();
     for _ in 0..LLOYD_ITERATIONS {
@@ -141,7 +142,7 @@ pub fn goal_cells(shape: &GrayShape, k: usize) -> Vec<[f64; 2]> {
 
 /// The cost of sending a robot at `p` to `goal`: the squared distance in
 /// mm², rounded, capped at [`MAX_COST`] (a NaN costs the cap too).
-pub fn cost(p: [f64; 2], goal: [f64; 2]) -> i64 {
+pub fn cost(p: Vec2, goal: Vec2) -> i64 {
     let mm2 = (d2(p, goal) * 1e6).round();
     if mm2 < MAX_COST as f64 { mm2 as i64 } else { MAX_COST }
 }
@@ -149,7 +150,7 @@ pub fn cost(p: [f64; 2], goal: [f64; 2]) -> i64 {
 /// The assignment with the least total [`cost`]: for each robot (in the
 /// order given) the index of its goal, `None` when there are more robots
 /// than goals and it gets none.
-pub fn assign(robots: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<Option<usize>> {
+pub fn assign(robots: &[Vec2], goals: &[Vec2]) -> Vec<Option<usize>> {
     let mut out = vec![None; robots.len()];
     if robots.is_empty() || goals.is_empty() {
         return out;
@@ -173,14 +174,14 @@ pub fn assign(robots: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<Option<usize>> {
 /// per black cell when there are more robots than cells), placed in the
 /// world at the cell size for `robots.len()`, and each robot's goal (in the
 /// order given; `None`: no goal left for it).
-pub fn plan(target: &Target, robots: &[[f64; 2]]) -> Vec<Option<[f64; 2]>> {
+pub fn plan(target: &Target, robots: &[Vec2]) -> Vec<Option<Vec2>> {
     let n = robots.len();
     if n == 0 {
         return Vec::new();
     }
     let cell = target.shape.cell_size(n, target.r_avoid);
     let pl = Placement::new(target.shape, target.centre, target.heading, cell);
-    let goals: Vec<[f64; 2]> = goal_cells(target.shape, n).into_iter().map(|q| pl.to_world(q)).collect();
+    let goals: Vec<Vec2> = goal_cells(target.shape, n).into_iter().map(|q| pl.to_world(q)).collect();
     assign(robots, &goals).into_iter().map(|g| g.map(|g| goals[g])).collect()
 }
 
@@ -224,16 +225,16 @@ mod tests {
 
     /// The farthest a black cell is from its nearest goal, and the least
     /// distance between two goals, in cells.
-    fn spread(g: &GrayShape, goals: &[[f64; 2]]) -> (f64, f64) {
-        let near = |c: [f64; 2], among: &[[f64; 2]]| among.iter().map(|q| d2(c, *q)).fold(f64::MAX, f64::min);
+    fn spread(g: &GrayShape, goals: &[Vec2]) -> (f64, f64) {
+        let near = |c: Vec2, among: &[Vec2]| among.iter().map(|q| d2(c, *q)).fold(f64::MAX, f64::min);
         let reach = black_cells(g).into_iter().map(|c| near(c, goals)).fold(0.0, f64::max).sqrt();
         let gap = (1..goals.len()).map(|i| near(goals[i], &goals[..i])).fold(f64::MAX, f64::min).sqrt();
         (reach, gap)
     }
 
     /// Every permutation's total cost, the least of them.
-    fn brute_force(robots: &[[f64; 2]], goals: &[[f64; 2]]) -> i64 {
-        fn go(r: usize, robots: &[[f64; 2]], goals: &[[f64; 2]], used: &mut Vec<bool>) -> i64 {
+    fn brute_force(robots: &[Vec2], goals: &[Vec2]) -> i64 {
+        fn go(r: usize, robots: &[Vec2], goals: &[Vec2], used: &mut Vec<bool>) -> i64 {
             if r == robots.len() {
                 return 0;
             }
@@ -260,8 +261,8 @@ mod tests {
         };
         for case in 0..20 {
             let (nr, ng) = (2 + case % 5, 2 + (case * 3) % 5);
-            let robots: Vec<[f64; 2]> = (0..nr).map(|_| [next(), next()]).collect();
-            let goals: Vec<[f64; 2]> = (0..ng).map(|_| [next(), next()]).collect();
+            let robots: Vec<Vec2> = (0..nr).map(|_| Vec2::from([next(), next()])).collect();
+            let goals: Vec<Vec2> = (0..ng).map(|_| Vec2::from([next(), next()])).collect();
             let got = assign(&robots, &goals);
             let given: Vec<usize> = got.iter().flatten().copied().collect();
             assert_eq!(given.len(), nr.min(ng), "every robot a goal, or every goal a robot");
@@ -275,11 +276,11 @@ mod tests {
     #[test]
     fn a_plan_is_deterministic_and_in_the_shape_where_it_stands() {
         let g = shape(ELL);
-        let t = Target { shape: &g, centre: [10.0, -3.0], heading: 0.7, r_avoid: 1.5 };
-        let robots: Vec<[f64; 2]> = (0..9).map(|i| [i as f64 * 0.8, 2.0 - i as f64 * 0.3]).collect();
+        let t = Target { shape: &g, centre: Vec2::new(10.0, -3.0), heading: 0.7, r_avoid: 1.5 };
+        let robots: Vec<Vec2> = (0..9).map(|i| Vec2::new(i as f64 * 0.8, 2.0 - i as f64 * 0.3)).collect();
         let a = plan(&t, &robots);
         let b = plan(&t, &robots);
-        let bits = |v: &[Option<[f64; 2]>]| v.iter().map(|g| g.map(|g| g.map(f64::to_bits))).collect::<Vec<_>>();
+        let bits = |v: &[Option<Vec2>]| v.iter().map(|g| g.map(|g| g.map(f64::to_bits))).collect::<Vec<_>>();
         assert_eq!(bits(&a), bits(&b));
         let pl = Placement::new(&g, t.centre, t.heading, g.cell_size(9, 1.5));
         for goal in a.iter().map(|g| g.unwrap()) {
@@ -287,15 +288,15 @@ mod tests {
             assert_eq!(g.xi_at(c.0, c.1), 0.0, "{goal:?} lies in a black cell");
         }
         // 20 robots on 16 cells: 16 get a goal, 4 none.
-        let many: Vec<[f64; 2]> = (0..20).map(|i| [i as f64, 0.0]).collect();
+        let many: Vec<Vec2> = (0..20).map(|i| Vec2::new(i as f64, 0.0)).collect();
         assert_eq!(plan(&t, &many).iter().filter(|g| g.is_some()).count(), 16);
         assert!(plan(&t, &[]).is_empty());
     }
 
     #[test]
     fn absurd_distances_cost_the_cap_not_an_overflow() {
-        assert_eq!(cost([0.0, 0.0], [3.0, 4.0]), 25_000_000);
-        assert_eq!(cost([0.0, 0.0], [1e300, 0.0]), MAX_COST);
-        assert_eq!(cost([f64::NAN, 0.0], [0.0, 0.0]), MAX_COST);
+        assert_eq!(cost(Vec2::zeros(), Vec2::new(3.0, 4.0)), 25_000_000);
+        assert_eq!(cost(Vec2::zeros(), Vec2::new(1e300, 0.0)), MAX_COST);
+        assert_eq!(cost(Vec2::new(f64::NAN, 0.0), Vec2::zeros()), MAX_COST);
     }
 }

@@ -45,7 +45,7 @@ use crate::brain::encode;
 use crate::gray::{GrayShape, Placement, ceil_i, floor_i};
 use crate::negotiation::Interpretation;
 use std::sync::Arc;
-use swarm_core::{Behaviour, Command, Sense};
+use swarm_core::{Behaviour, Command, Sense, Vec2};
 
 /// The mean-shift law's gains (`[mean_shift]`) and what it needs of the
 /// robot's body; `Default` gives the authors' values and our robot's.
@@ -95,7 +95,7 @@ pub struct MeanShiftBrain {
     r_avoid: f64,
     /// Where ρ_cen is: the common start, or (never with a checked config)
     /// the robot's own first position.
-    at: Option<[f64; 2]>,
+    at: Option<Vec2>,
     heading: f64,
     pub(crate) shapes: Arc<Vec<GrayShape>>,
     occupied: Vec<bool>,
@@ -111,7 +111,7 @@ impl MeanShiftBrain {
             law,
             r_sense: robot.r_sense,
             r_avoid: robot.r_avoid,
-            at: robot.initial_position,
+            at: robot.initial_position.map(Vec2::from),
             heading: robot.initial_heading,
             shapes,
             occupied: Vec::new(),
@@ -119,14 +119,14 @@ impl MeanShiftBrain {
     }
 
     /// The velocity command u: the sum of the five terms, speed-limited.
-    pub fn velocity_command(&mut self, s: &Sense) -> [f64; 2] {
+    pub fn velocity_command(&mut self, s: &Sense) -> Vec2 {
         let law = self.law;
         let at = *self.at.get_or_insert(s.position);
         let shape = &self.shapes[(s.target as usize).min(self.shapes.len() - 1)];
         let cell = shape.cell_size(s.robots.max(1) as usize, self.r_avoid);
         let pl = Placement::new(shape, at, self.heading, cell);
         let p = s.position;
-        let others = || s.neighbours.iter().map(|n| &n.position);
+        let others = || s.neighbours.iter().map(|n| Vec2::from(n.position));
         // The authors' windows, in cells: a step's travel plus 3 for
         // entering; r_sense for the mean points; a neighbour occupies
         // max(r_avoid/2, 2 r_body) around it, at least one cell. None need
@@ -141,10 +141,10 @@ impl MeanShiftBrain {
         let fill = law::towards(m.fill, p, law.fill_gain);
         let explore = law::towards(m.explore, p, law.explore_gain);
         let avoid = law::repelling(p, others(), self.r_avoid, law.avoid_gain);
-        let agree = law::consensus(s.velocity, s.neighbours.iter().map(|n| &n.velocity), law.consensus_gain);
-        let mut u = [0.0; 2];
+        let agree = law::consensus(s.velocity, s.neighbours.iter().map(|n| Vec2::from(n.velocity)), law.consensus_gain);
+        let mut u = Vec2::zeros();
         for t in [enter, fill, explore, avoid, agree] {
-            u = [u[0] + t[0], u[1] + t[1]];
+            u += t;
         }
         law::clamp_speed(u, law.max_speed)
     }
@@ -154,7 +154,7 @@ impl Behaviour for MeanShiftBrain {
     fn act(&mut self, s: &Sense) -> Command {
         let u = self.velocity_command(s);
         let k = self.law.velocity_gain;
-        let accel = [k * (u[0] - s.velocity[0]), k * (u[1] - s.velocity[1])];
+        let accel = (k * (u - s.velocity)).into();
         let known = Interpretation { p: self.at.unwrap_or(s.position), phi: self.heading, ..Default::default() };
         Command { accel, payload: encode(&known) }
     }
@@ -168,6 +168,7 @@ mod tests {
     use swarm_core::Neighbour;
 
     fn sense<'a>(position: [f64; 2], velocity: [f64; 2], neighbours: &'a [Neighbour]) -> Sense<'a> {
+        let (position, velocity) = (position.into(), velocity.into());
         Sense {
             tick: 0,
             time: 0.0,
@@ -196,7 +197,7 @@ mod tests {
         assert!((c.accel[0] + 10.0).abs() < 1e-12 && (c.accel[1] + 30.0).abs() < 1e-9, "{:?}", c.accel);
         // It broadcasts the shape's known pose, never its own position.
         let known = decode(&c.payload);
-        assert_eq!((known.p, known.phi, known.v), ([0.0, 0.0], 0.0, [0.0, 0.0]));
+        assert_eq!((known.p, known.phi, known.v), (Vec2::zeros(), 0.0, Vec2::zeros()));
     }
 
     /// In the middle of a black block, alone and at rest: nothing pulls.

@@ -135,7 +135,7 @@ pub fn placement<'a>(exp: &'a Experiment, frame: &Frame) -> Option<(&'a GrayShap
     let (centre, phi) = mean_interpretation(frame, initial_heading(exp))?;
     let shape: &GrayShape = exp.shapes.get((frame.target as usize).min(exp.shapes.len().saturating_sub(1)))?;
     let cell = shape.cell_size(frame.robots.len(), exp.params.r_avoid);
-    Some((shape, Placement::new(shape, centre, phi, cell)))
+    Some((shape, Placement::new(shape, centre.into(), phi, cell)))
 }
 
 /// The black cells of the frame's target shape, placed at the mean
@@ -151,7 +151,7 @@ pub fn placed_cells(exp: &Experiment, frame: &Frame) -> Vec<[(f64, f64); 4]> {
             if shape.xi[y * shape.width + x] == 0.0 {
                 let (cx, cy) = (x as f64, y as f64);
                 let c = |dx: f64, dy: f64| {
-                    let w = pl.to_world([cx + dx, cy + dy]);
+                    let w = pl.to_world([cx + dx, cy + dy].into());
                     (w[0], w[1])
                 };
                 // A hair larger than the cell, so neighbours leave no seam.

@@ -145,7 +145,7 @@ fn shape(exp: &Experiment, frame: &Frame) -> SceneUpdate {
     if let Some((shape, pl)) = placement(exp, frame) {
         let mut cells = entity(frame.time, "shape".into());
         for (y, first, last) in black_runs(shape) {
-            let centre = pl.to_world([(first + last) as f64 / 2.0, y as f64]);
+            let centre = pl.to_world([(first + last) as f64 / 2.0, y as f64].into());
             cells.cubes.push(Solid {
                 pose: flat(centre[0], centre[1], -SLAB / 2.0, pl.heading),
                 size: Vector3 { x: (last - first + 1) as f64 * pl.cell, y: pl.cell, z: SLAB },

@@ -333,8 +333,8 @@ pub fn frame_of(
         .filter(|&i| world.alive[i])
         .map(|i| RobotState {
             slot: i as u32,
-            p: world.position[i],
-            v: world.velocity[i],
+            p: world.position[i].into(),
+            v: world.velocity[i].into(),
             interp: broadcasts.get(i).copied().flatten().map(|b| Interp::from(&decode(&b))),
             activity: match (world.inert[i], frozen.get(i).copied().unwrap_or(false)) {
                 (true, _) => Activity::Inert,
