@@ -71,7 +71,7 @@ fn serve(args: &AgentArgs) -> Result<(), String> {
     prepare(args)?;
     let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
     let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let shapes = Arc::new(spec.gray_shapes()?);
+    let shapes = Arc::new(spec.gray_shapes().map_err(|e| e.to_string())?);
     let dir = args.spec.parent().unwrap_or(Path::new(".")).to_path_buf();
     run(args, move |heading| Learning {
         brain: spec.brain(heading, shapes.clone()),
@@ -109,7 +109,7 @@ impl Learning {
             let read = std::fs::File::open(&path)
                 .and_then(|f| f.take(MAX_SHAPE_BYTES).read_to_string(&mut text))
                 .map_err(|e| e.to_string())
-                .and_then(|_| self.spec.gray_shape(&text));
+                .and_then(|_| self.spec.gray_shape(&text).map_err(|e| e.to_string()));
             match read {
                 Ok(shape) => shapes.push(shape),
                 Err(e) => {

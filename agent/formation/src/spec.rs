@@ -3,6 +3,7 @@
 //! read by `swarm-agent`, which builds the [`Brain`] it names.
 
 use crate::negotiation::{Gains, Protocol};
+use crate::shape::ShapeError;
 use crate::{BinaryGrid, Brain, GrayShape, Law, Params};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -91,20 +92,29 @@ impl RobotSpec {
     }
 
     /// Rebuilds the gray shapes, exactly as the supervisor built them.
-    pub fn gray_shapes(&self) -> Result<Vec<GrayShape>, String> {
+    pub fn gray_shapes(&self) -> Result<Vec<GrayShape>, SpecShapeError> {
         self.shapes
             .iter()
             .enumerate()
-            .map(|(i, rows)| self.gray_shape(&rows.join("\n")).map_err(|e| format!("shape {i}: {e}")))
+            .map(|(index, rows)| self.gray_shape(&rows.join("\n")).map_err(|source| SpecShapeError { index, source }))
             .collect()
     }
 
     /// One shape from its rows (`#`/`.` text, top to bottom), as the
     /// supervisor built it.
-    pub fn gray_shape(&self, rows: &str) -> Result<GrayShape, String> {
-        let grid = BinaryGrid::parse_ascii(rows).map_err(|e| e.to_string())?;
+    pub fn gray_shape(&self, rows: &str) -> Result<GrayShape, ShapeError> {
+        let grid = BinaryGrid::parse_ascii(rows)?;
         Ok(GrayShape::new(&grid, self.gray_levels))
     }
+}
+
+/// A shape of the spec that does not read as a grid.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("shape {index}: {source}")]
+pub struct SpecShapeError {
+    /// The shape's index in the spec (the target index).
+    pub index: usize,
+    pub source: ShapeError,
 }
 
 /// A grid as the spec writes shapes: rows top to bottom, `#` black, `.` white.

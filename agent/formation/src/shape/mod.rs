@@ -1,6 +1,11 @@
 //! Target shapes as users draw them: ASCII grids and PNG images, read into a
 //! binary grid with y pointing up.
 
+mod chunks;
+
+pub use chunks::{
+    AncillaryError, ChunkError, ChunkOrderError, ChunkSizeError, IhdrError, PaletteError, PngCheckError, check_png,
+};
 use std::fmt;
 
 /// Largest PNG a shape may come from, pixels.
@@ -32,6 +37,8 @@ impl fmt::Display for ShapeError {
         }
     }
 }
+
+impl std::error::Error for ShapeError {}
 
 fn err(line: Option<usize>, column: Option<usize>, message: impl Into<String>) -> ShapeError {
     ShapeError { line, column, message: message.into() }
@@ -255,262 +262,6 @@ fn guarded<T>(decode: impl FnOnce() -> Result<T, ShapeError>) -> Result<T, Shape
     })
 }
 
-const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
-
-/// CRC-32 (IEEE, as PNG chunks use) of `parts` in sequence.
-fn crc32(parts: &[&[u8]]) -> u32 {
-    let mut h = crc32fast::Hasher::new();
-    for p in parts {
-        h.update(p);
-    }
-    h.finalize()
-}
-
-/// Checks a PNG's structure before the png crate sees it: the signature;
-/// each chunk's length, name and CRC; IHDR first, once, 13 bytes, with
-/// values PNG defines; PLTE at most once, before the image data, a multiple
-/// of 3 bytes and 1 to 256 entries (more, or a remainder, panics png 0.17's
-/// palette expansion), and present for a palette image; tRNS fitting the
-/// colour type and palette; consecutive IDAT chunks; IEND last and empty;
-/// no unknown critical chunk and no animation (a shape is one still image).
-/// The rules the png crate enforces on the ancillary chunks it reads (pHYs,
-/// gAMA, cHRM, sRGB) are checked too, so that their errors are in words.
-/// What is left for the crate to find is in the image data itself.
-pub fn check_png(bytes: &[u8]) -> Result<(), String> {
-    if !bytes.starts_with(&PNG_SIGNATURE) {
-        return Err("it does not start with the 8-byte PNG signature".into());
-    }
-    let mut at = PNG_SIGNATURE.len();
-    // IHDR's colour type once read; what has been seen so far.
-    let mut colour: Option<u8> = None;
-    let mut palette: Option<usize> = None;
-    let (mut idat, mut idat_ended) = (false, false);
-    let mut once: Vec<[u8; 4]> = Vec::new();
-    for number in 1.. {
-        let rest = &bytes[at..];
-        let Chunk { kind, name, data } = read_chunk(rest, at, number, idat)?;
-        let length = data.len();
-        let is_idat = &kind == b"IDAT";
-        if idat && !is_idat {
-            idat_ended = true;
-        }
-        let Some(colour_type) = colour else {
-            if &kind != b"IHDR" {
-                return Err(format!("a chunk appears before IHDR: the first chunk is {name}, and it must be IHDR"));
-            }
-            colour = Some(check_ihdr(data)?);
-            at += 12 + length;
-            continue;
-        };
-        let before_idat = |what: &str| -> Result<(), String> {
-            if idat {
-                Err(format!("its {what} chunk comes after the image data (IDAT); it must come before"))
-            } else {
-                Ok(())
-            }
-        };
-        let one = |once: &mut Vec<[u8; 4]>| -> Result<(), String> {
-            if once.contains(&kind) {
-                return Err(format!("it has more than one {name} chunk"));
-            }
-            once.push(kind);
-            Ok(())
-        };
-        let size = |want: usize| -> Result<(), String> {
-            if length == want { Ok(()) } else { Err(format!("its {name} chunk is {length} bytes long, not {want}")) }
-        };
-        match &kind {
-            b"IHDR" => return Err("it has more than one IHDR chunk".into()),
-            b"PLTE" => {
-                one(&mut once)?;
-                before_idat("PLTE")?;
-                if colour_type == 0 || colour_type == 4 {
-                    return Err("it has a PLTE chunk, but it is a grayscale image, which has no palette".into());
-                }
-                if !length.is_multiple_of(3) {
-                    return Err(format!(
-                        "its PLTE chunk is {length} bytes long, not a multiple of 3 (each palette entry is 3 bytes: red, green, blue)"
-                    ));
-                }
-                let entries = length / 3;
-                if !(1..=256).contains(&entries) {
-                    return Err(format!("its PLTE chunk has {entries} entries; a palette has 1 to 256"));
-                }
-                palette = Some(entries);
-            }
-            b"tRNS" => {
-                one(&mut once)?;
-                before_idat("tRNS")?;
-                match colour_type {
-                    0 => size(2)?,
-                    2 => size(6)?,
-                    3 => match palette {
-                        None => return Err("its tRNS chunk comes before its PLTE chunk; it must come after".into()),
-                        Some(entries) if length > entries => {
-                            return Err(format!(
-                                "its tRNS chunk has {length} entries, more than the {entries} of its palette"
-                            ));
-                        }
-                        Some(_) => {}
-                    },
-                    _ => {
-                        return Err("it has a tRNS chunk, but its pixels already carry transparency (alpha)".into());
-                    }
-                }
-            }
-            b"IDAT" => {
-                if idat_ended {
-                    return Err("its IDAT chunks are not consecutive: another chunk comes between them".into());
-                }
-                if colour_type == 3 && palette.is_none() {
-                    return Err(
-                        "it is a palette image (colour type 3) without a PLTE chunk before its image data".into()
-                    );
-                }
-                idat = true;
-            }
-            b"IEND" => {
-                if !idat {
-                    return Err("it has no image data (no IDAT chunk before IEND)".into());
-                }
-                size(0)?;
-                let after = rest.len() - 12;
-                if after > 0 {
-                    return Err(format!("there are {after} bytes after its IEND chunk, which must be the last"));
-                }
-                return Ok(());
-            }
-            b"acTL" | b"fcTL" | b"fdAT" => {
-                return Err(format!("it is an animated PNG (it has an {name} chunk); a shape is one still image"));
-            }
-            b"pHYs" | b"gAMA" | b"cHRM" | b"sRGB" => {
-                one(&mut once)?;
-                before_idat(&name)?;
-                check_ancillary(&kind, &name, data)?;
-            }
-            _ if kind[0].is_ascii_uppercase() => {
-                return Err(format!(
-                    "it has a {name} chunk, which is marked critical (first letter upper case) but is not one PNG defines"
-                ));
-            }
-            _ => {}
-        }
-        at += 12 + length;
-    }
-    unreachable!("the loop returns")
-}
-
-/// One chunk of a PNG: its type, its name (the type as text) and its data.
-struct Chunk<'a> {
-    kind: [u8; 4],
-    name: String,
-    data: &'a [u8],
-}
-
-/// Reads chunk `number` at the start of `rest` (byte `at` of the file) and
-/// checks its length, name and CRC; `idat`: image data has been seen.
-fn read_chunk(rest: &[u8], at: usize, number: usize, idat: bool) -> Result<Chunk<'_>, String> {
-    if rest.is_empty() {
-        return Err(if idat {
-            "it ends without an IEND chunk".into()
-        } else {
-            "it ends before its image data (there is no IDAT chunk)".into()
-        });
-    }
-    if rest.len() < 8 {
-        return Err(format!("it ends in the middle of a chunk header (chunk {number}, at byte {at})"));
-    }
-    let length = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]);
-    let kind = [rest[4], rest[5], rest[6], rest[7]];
-    if !kind.iter().all(u8::is_ascii_alphabetic) {
-        let hex: Vec<String> = kind.iter().map(|b| format!("{b:02x}")).collect();
-        return Err(format!(
-            "chunk {number} (at byte {at}) has no valid name: its type bytes are {} (hex), not four letters",
-            hex.join(" ")
-        ));
-    }
-    let name: String = kind.iter().map(|&b| b as char).collect();
-    if length > 0x7fff_ffff {
-        return Err(format!("its {name} chunk (at byte {at}) claims {length} bytes, more than a PNG chunk may hold"));
-    }
-    let length = length as usize;
-    if rest.len() - 8 < length + 4 {
-        return Err(format!("it is cut short inside its {name} chunk (at byte {at})"));
-    }
-    let data = &rest[8..8 + length];
-    let stored = u32::from_be_bytes(rest[8 + length..12 + length].try_into().expect("4 bytes"));
-    if crc32(&[&kind, data]) != stored {
-        return Err(format!("its {name} chunk (at byte {at}) is damaged (checksum)"));
-    }
-    Ok(Chunk { kind, name, data })
-}
-
-/// The ancillary chunks the png crate reads and refuses when malformed.
-fn check_ancillary(kind: &[u8; 4], name: &str, data: &[u8]) -> Result<(), String> {
-    let size = |want: usize| -> Result<(), String> {
-        let length = data.len();
-        if length == want { Ok(()) } else { Err(format!("its {name} chunk is {length} bytes long, not {want}")) }
-    };
-    match kind {
-        b"pHYs" => {
-            size(9)?;
-            if data[8] > 1 {
-                return Err(format!("its pHYs chunk names unit {}; PNG has 0 (none) and 1 (metre)", data[8]));
-            }
-        }
-        b"gAMA" => size(4)?,
-        b"cHRM" => size(32)?,
-        _ => {
-            size(1)?;
-            if data[0] > 3 {
-                return Err(format!("its sRGB chunk names rendering intent {}; PNG has 0 to 3", data[0]));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// IHDR's fields, checked; its colour type.
-fn check_ihdr(data: &[u8]) -> Result<u8, String> {
-    if data.len() != 13 {
-        return Err(format!("its IHDR chunk is {} bytes long, not 13", data.len()));
-    }
-    let width = u32::from_be_bytes(data[0..4].try_into().expect("4 bytes"));
-    let height = u32::from_be_bytes(data[4..8].try_into().expect("4 bytes"));
-    let (depth, colour, compression, filter, interlace) = (data[8], data[9], data[10], data[11], data[12]);
-    if width == 0 || height == 0 {
-        return Err(format!("its IHDR chunk says the image is {width}x{height} pixels; both must be at least 1"));
-    }
-    if width > 0x7fff_ffff || height > 0x7fff_ffff {
-        return Err(format!("its IHDR chunk says the image is {width}x{height} pixels; PNG allows at most 2147483647"));
-    }
-    let (kind, depths): (&str, &[u8]) = match colour {
-        0 => ("grayscale", &[1, 2, 4, 8, 16]),
-        2 => ("RGB", &[8, 16]),
-        3 => ("palette", &[1, 2, 4, 8]),
-        4 => ("grayscale with alpha", &[8, 16]),
-        6 => ("RGBA", &[8, 16]),
-        _ => return Err(format!("its IHDR chunk names colour type {colour}; PNG has 0, 2, 3, 4 and 6")),
-    };
-    if !depths.contains(&depth) {
-        let allowed: Vec<String> = depths.iter().map(u8::to_string).collect();
-        return Err(format!(
-            "its IHDR chunk names bit depth {depth}, which a {kind} image (colour type {colour}) cannot have: it takes {}",
-            allowed.join(", ")
-        ));
-    }
-    if compression != 0 {
-        return Err(format!("its IHDR chunk names compression method {compression}; PNG has only 0"));
-    }
-    if filter != 0 {
-        return Err(format!("its IHDR chunk names filter method {filter}; PNG has only 0"));
-    }
-    if interlace > 1 {
-        return Err(format!("its IHDR chunk names interlace method {interlace}; PNG has 0 (none) and 1 (Adam7)"));
-    }
-    Ok(colour)
-}
-
 /// The png crate's error in plain words. Its own text has Rust Debug dumps
 /// (`ChunkType { type: IDAT, critical: true, .. }`, `BadCodeLengthHuffmanTree`)
 /// and its detail is private, so its text is matched; [`check_png`] has
@@ -676,6 +427,7 @@ mod tests {
 
 #[cfg(test)]
 mod png_tests {
+    use super::chunks::{PNG_SIGNATURE, crc32};
     use super::*;
 
     /// One chunk with its right CRC.
