@@ -360,7 +360,8 @@ fn run_cmd(
     match crate::supervise::run(&exp, Some(&dir), &bad, serve) {
         Ok(mut s) => {
             s.summary.run_dir = Some(dir.display().to_string());
-            rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;
+            rundir::write_json(&dir.join(rundir::SUMMARY), &s)
+                .map_err(|e| InputError::new(Some(&dir), e.to_string()))?;
             warn_short_events(&s.summary);
             if common.json {
                 out!("{}", serde_json::to_string(&s).expect("summary serialises"));
@@ -493,7 +494,9 @@ fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, InputError>
     };
     bar.finish_and_clear();
     out.summary.run_dir = Some(dir.display().to_string());
-    let written = obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));
+    let written = obs
+        .finish_run(None)
+        .and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary).map_err(|e| e.to_string()));
     if let Err(e) = written {
         eprintln!("error: the run failed: {e}");
         return Ok(ExitCode::from(1));
@@ -757,7 +760,7 @@ fn export_cmd(run_dir: &Path, csv: bool, mcap: bool, to: Option<PathBuf>) -> Res
 
 /// Writes the trials' report (JSON) and their Fig. 3(b)-style plot.
 fn write_trials(dir: &Path, report: &TrialsReport) -> Result<Vec<String>, String> {
-    rundir::write_json(&dir.join("trials.json"), report)?;
+    rundir::write_json(&dir.join("trials.json"), report).map_err(|e| e.to_string())?;
     if !report.events.is_empty() {
         let blocks = [(report.config.as_str(), report.events.as_slice())];
         swarm_output::recovery::write_csv(&dir.join(swarm_output::recovery::CSV), &blocks)

@@ -43,7 +43,7 @@ pub fn sim(
 ) -> Result<(Outcome, Observer), InputError> {
     can_listen(addr)?;
     let opts = swarm_serve::Options { addr, run_dir: dir.to_path_buf(), paced: true };
-    let (server, mut live) = swarm_serve::start(exp, &opts).map_err(|e| InputError::new(None, e))?;
+    let (server, mut live) = swarm_serve::start(exp, &opts).map_err(|e| InputError::new(None, e.to_string()))?;
     let interrupted = Arc::new(AtomicBool::new(false));
     // A second Ctrl-C while the run ends kills the process as usual.
     let _ = signal_hook::flag::register_conditional_shutdown(signal_hook::consts::SIGINT, 1, interrupted.clone());

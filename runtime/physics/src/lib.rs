@@ -192,7 +192,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let mut serving = match (args.serve, out) {
         (Some(addr), Some(dir)) => {
             let opts = swarm_serve::Options { addr, run_dir: dir.to_path_buf(), paced: rt.mode == Mode::Lockstep };
-            let (server, live) = swarm_serve::start(exp, &opts)?;
+            let (server, live) = swarm_serve::start(exp, &opts).map_err(|e| e.to_string())?;
             println!("serve {}", server.url());
             Some((server, live))
         }
@@ -231,7 +231,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     }
     let mut obs = Observer::new(exp);
     if let Some(dir) = out {
-        let mut writer = RunWriter::open(dir, exp)?;
+        let mut writer = RunWriter::open(dir, exp).map_err(|e| e.to_string())?;
         writer.freezes(wire.freezes.clone());
         obs = obs.recording(Box::new(writer));
     }
@@ -280,7 +280,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     obs.finish_run(Some(&histograms))?;
     if let Some(dir) = out {
         wire.series.end(swarm.tick);
-        write_latency_series(dir, &wire.series.rows).map_err(String::from)?;
+        write_latency_series(dir, &wire.series.rows).map_err(|e| e.to_string())?;
     }
     let latency = &wire.latency;
     Ok(PhysicsReport {

@@ -3,7 +3,7 @@
 //! min–max band shaded), the Fig. 3(b)-style table as Markdown, and the whole
 //! comparison as JSON, each written through [`files`] (never through a link).
 
-use super::figures::{FONT, MARGIN, XLAB, YLAB, err};
+use super::figures::{DrawError, FONT, MARGIN, XLAB, YLAB, err};
 use super::files::{self, WriteError};
 use crate::figure;
 use plotters::coord::Shift;
@@ -207,7 +207,7 @@ pub(crate) fn colour(k: usize) -> RGBColor {
 
 /// What the drawing functions return: [`figures::render`](super::figures::render)
 /// takes a plotters error as its text.
-pub(crate) type Out = Result<(), String>;
+pub(crate) type Out = Result<(), DrawError>;
 
 /// The figure: a title, the legend in a strip of its own (so it never covers
 /// a curve: a line of configs, then a line of the scenario's events), then
@@ -300,7 +300,7 @@ type Places = Vec<(i32, i32)>;
 fn legend_places<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     lines: &[LegendLine],
-) -> Result<(Vec<Places>, i32), String> {
+) -> Result<(Vec<Places>, i32), DrawError> {
     let style = legend_text(BLACK);
     let size = |t: &str| area.estimate_text_size(t, &style).map(|s| s.0 as i32).map_err(err);
     let mut note = 0;
@@ -311,7 +311,7 @@ fn legend_places<DB: DrawingBackend>(
     let (mut places, mut rows) = (Vec::with_capacity(lines.len()), 0);
     for l in lines {
         let widths: Vec<i32> =
-            l.entries.iter().map(|(_, t)| Ok(SWATCH + 8 + size(t)? + 28)).collect::<Result<_, String>>()?;
+            l.entries.iter().map(|(_, t)| Ok(SWATCH + 8 + size(t)? + 28)).collect::<Result<_, DrawError>>()?;
         let layout: Vec<(i32, i32)> =
             legend_layout(&widths, width, note).into_iter().map(|(r, x)| (rows + r, x)).collect();
         rows = layout.last().map_or(rows + 1, |l| l.0 + 1);
@@ -323,7 +323,7 @@ fn legend_places<DB: DrawingBackend>(
 pub(crate) fn legend_height<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     lines: &[LegendLine],
-) -> Result<u32, String> {
+) -> Result<u32, DrawError> {
     let (_, rows) = legend_places(area, lines)?;
     Ok((rows * LEGEND_ROW + 10) as u32)
 }
@@ -373,7 +373,7 @@ pub(crate) fn titled<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: Option<&str>,
     strip: u32,
-) -> Result<u32, String> {
+) -> Result<u32, DrawError> {
     let Some(title) = title else { return Ok(MARGIN + strip) };
     let style = TextStyle::from((FONT, 18).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
     area.draw_text(title, &style, (area.dim_in_pixel().0 as i32 / 2, MARGIN as i32)).map_err(err)?;

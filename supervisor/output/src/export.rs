@@ -4,7 +4,6 @@
 
 use super::files::{Pending, WriteError};
 use super::recording::Recording;
-use std::io::Write;
 use std::path::Path;
 
 pub use super::rundir::TRAJECTORIES;
@@ -12,23 +11,32 @@ pub use super::rundir::TRAJECTORIES;
 pub const HEADER: &str = "tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target";
 
 /// Writes the trajectories CSV to `path` (under a temporary name, renamed
-/// into place: never through a link); returns the number of rows.
+/// into place: never through a link); returns the number of rows. Floats
+/// are formatted by `Display`, the shortest text that reads back to the
+/// same bits (the csv crate's serde writer would write `1.0` for `1`).
 pub fn csv(rec: &Recording, path: &Path) -> Result<usize, WriteError> {
     let mut out = Pending::create(path, super::files::DEFAULT_MODE)?;
-    let w = out.writer();
     let mut rows = 0;
-    let wr = |e: std::io::Error| WriteError::Failed(format!("{}: {e}", path.display()));
-    writeln!(w, "{HEADER}").map_err(wr)?;
-    for f in &rec.frames {
-        for r in &f.robots {
-            write!(w, "{},{},{},{},{},{},{},", f.tick, f.time, r.slot, r.p[0], r.p[1], r.v[0], r.v[1]).map_err(wr)?;
-            match r.interp {
-                Some(i) => write!(w, "{},{},{},{},{},{},", i.p[0], i.p[1], i.v[0], i.v[1], i.phi, i.w).map_err(wr)?,
-                None => write!(w, ",,,,,,").map_err(wr)?,
+    let wr = |e: csv::Error| WriteError::Failed(format!("{}: {e}", path.display()));
+    {
+        let mut w = csv::Writer::from_writer(out.writer());
+        w.write_record(HEADER.split(',')).map_err(wr)?;
+        let mut fields: Vec<String> = Vec::with_capacity(14);
+        for f in &rec.frames {
+            for r in &f.robots {
+                fields.clear();
+                fields.extend([f.tick.to_string(), f.time.to_string(), r.slot.to_string()]);
+                fields.extend([r.p[0], r.p[1], r.v[0], r.v[1]].map(|x| x.to_string()));
+                match r.interp {
+                    Some(i) => fields.extend([i.p[0], i.p[1], i.v[0], i.v[1], i.phi, i.w].map(|x| x.to_string())),
+                    None => fields.extend(std::iter::repeat_n(String::new(), 6)),
+                }
+                fields.push(f.target.to_string());
+                w.write_record(&fields).map_err(wr)?;
+                rows += 1;
             }
-            writeln!(w, "{}", f.target).map_err(wr)?;
-            rows += 1;
         }
+        w.flush().map_err(|e| wr(e.into()))?;
     }
     out.commit()?;
     Ok(rows)

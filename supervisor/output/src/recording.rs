@@ -172,10 +172,33 @@ fn config() -> bincode::config::Configuration {
     bincode::config::standard()
 }
 
+/// Why a record could not be encoded.
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    #[error("encoding a record: {0}")]
+    Bincode(#[from] bincode::error::EncodeError),
+    #[error("a record over 256 MiB")]
+    TooLarge,
+}
+
+/// Why a frame could not be appended to the recording.
+#[derive(Debug, thiserror::Error)]
+pub enum AppendError {
+    #[error(transparent)]
+    Encode(#[from] EncodeError),
+    #[error("recording.bin: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The recording's buffered frames could not be written out.
+#[derive(Debug, thiserror::Error)]
+#[error("recording.bin: {0}")]
+pub struct FlushError(#[from] std::io::Error);
+
 /// A record's bytes, chained to `chain`; returns them and the new chain.
-fn record<T: Serialize>(value: &T, chain: u32) -> Result<(Vec<u8>, u32), String> {
-    let body = bincode::serde::encode_to_vec(value, config()).map_err(|e| format!("encoding a record: {e}"))?;
-    let len = u32::try_from(body.len()).ok().filter(|&l| l <= MAX_RECORD).ok_or("a record over 256 MiB")?;
+fn record<T: Serialize>(value: &T, chain: u32) -> Result<(Vec<u8>, u32), EncodeError> {
+    let body = bincode::serde::encode_to_vec(value, config())?;
+    let len = u32::try_from(body.len()).ok().filter(|&l| l <= MAX_RECORD).ok_or(EncodeError::TooLarge)?;
     let head = crc32(chain, &len.to_le_bytes());
     let check = crc32(head, &body);
     let mut out = Vec::with_capacity(RECORD_OVERHEAD + body.len());
@@ -200,7 +223,7 @@ impl Writer {
         let mut file = files::create_fresh(path)?;
         let mut start = MAGIC.to_vec();
         start.extend_from_slice(&VERSION.to_le_bytes());
-        let (rec, chain) = record(header, chain_start(VERSION)).map_err(WriteError::Failed)?;
+        let (rec, chain) = record(header, chain_start(VERSION)).map_err(|e| WriteError::Failed(e.to_string()))?;
         start.extend_from_slice(&rec);
         file.write_all(&start).map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
         Ok(Writer { file: std::io::BufWriter::with_capacity(files::WRITE_BUFFER, file), chain })
@@ -208,15 +231,15 @@ impl Writer {
 
     /// Appends one frame, whole. The writer records what it is given; the
     /// reader is the one that refuses frames out of order.
-    pub fn frame(&mut self, frame: &Frame) -> Result<(), String> {
+    pub fn frame(&mut self, frame: &Frame) -> Result<(), AppendError> {
         let (rec, chain) = record(frame, self.chain)?;
-        self.file.write_all(&rec).map_err(|e| format!("recording.bin: {e}"))?;
+        self.file.write_all(&rec)?;
         self.chain = chain;
         Ok(())
     }
 
-    pub fn flush(&mut self) -> Result<(), String> {
-        self.file.flush().map_err(|e| format!("recording.bin: {e}"))
+    pub fn flush(&mut self) -> Result<(), FlushError> {
+        Ok(self.file.flush()?)
     }
 }
 
@@ -225,51 +248,124 @@ const RECORD_AGAIN: &str = "the file changed after it was written (a flipped bit
      run the experiment again to record it (swarm sim or swarm run with --out)";
 
 /// Why a recording could not be read.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ReadError {
+    /// The file could not be read (the reader's own message).
+    #[error("cannot read the recording: {0}")]
     Missing(String),
-    NotARecording(String),
+    #[error("not a swarm recording ({0})")]
+    NotARecording(NotARecording),
     /// Written by another format version.
+    #[error("{}", version_words(*.0))]
     Version(u32),
     /// The header is cut short, damaged or unreadable.
-    BadHeader(String),
+    #[error("the recording's header is unreadable ({0})")]
+    BadHeader(HeaderError),
     /// Frame `frame` (0: the first after the header), starting at byte
     /// `offset`, does not match its checksum or does not decode.
-    Damaged {
-        frame: usize,
-        offset: usize,
-        why: String,
-    },
+    #[error("frame {frame} (at byte {offset}) is damaged: {why}: {RECORD_AGAIN}")]
+    Damaged { frame: usize, offset: usize, why: Damage },
     /// Frame `frame` at byte `offset` is whole but its values are wrong: out
     /// of time order, repeated, or not finite.
-    BadFrame {
-        frame: usize,
-        offset: usize,
-        why: String,
-    },
+    #[error("frame {frame} (at byte {offset}): {why}")]
+    BadFrame { frame: usize, offset: usize, why: FrameError },
 }
 
-impl std::fmt::Display for ReadError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ReadError::Missing(e) => write!(f, "cannot read the recording: {e}"),
-            ReadError::NotARecording(why) => write!(f, "not a swarm recording ({why})"),
-            ReadError::Version(1) => write!(
-                f,
-                "the recording is in format version 1, which has no checksums; this swarm reads versions {OLDEST} to {VERSION} \
-                 (run the experiment again to record it, or read it with the swarm that wrote it)"
-            ),
-            ReadError::Version(v) => write!(
-                f,
-                "the recording is in format version {v}; this swarm reads versions {OLDEST} to {VERSION} (use the swarm that wrote it)"
-            ),
-            ReadError::BadHeader(why) => write!(f, "the recording's header is unreadable ({why})"),
-            ReadError::Damaged { frame, offset, why } => {
-                write!(f, "frame {frame} (at byte {offset}) is damaged: {why}: {RECORD_AGAIN}")
-            }
-            ReadError::BadFrame { frame, offset, why } => write!(f, "frame {frame} (at byte {offset}): {why}"),
-        }
+fn version_words(v: u32) -> String {
+    match v {
+        1 => format!(
+            "the recording is in format version 1, which has no checksums; this swarm reads versions {OLDEST} to {VERSION} \
+             (run the experiment again to record it, or read it with the swarm that wrote it)"
+        ),
+        v => format!(
+            "the recording is in format version {v}; this swarm reads versions {OLDEST} to {VERSION} (use the swarm that wrote it)"
+        ),
     }
+}
+
+/// Why a file is not a recording at all.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum NotARecording {
+    #[error("{0} bytes, shorter than the magic and version")]
+    Short(usize),
+    #[error("it does not start with SWARMREC")]
+    Magic,
+}
+
+/// Why the recording's header could not be read.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum HeaderError {
+    #[error("the file ends before the header")]
+    Missing,
+    #[error(transparent)]
+    Cut(CutShort),
+    #[error("it is damaged: {0}: {RECORD_AGAIN}")]
+    Damaged(Damage),
+    #[error(transparent)]
+    Decode(DecodeError),
+    #[error(transparent)]
+    Value(HeaderValueError),
+}
+
+/// Where a file ends inside a record (a crash while it was written).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CutShort {
+    #[error("the file ends {0} bytes into a record's length")]
+    InLength(usize),
+    #[error("the last record has {have} of its {len} bytes")]
+    InBody { have: usize, len: usize },
+}
+
+/// A whole record that does not match its checksums, or does not decode.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum Damage {
+    #[error("its length does not match its checksum")]
+    Length,
+    #[error("it claims {0} bytes")]
+    TooLong(u32),
+    #[error("its bytes do not match their checksum")]
+    Bytes,
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+}
+
+/// A record whose checksum matched but whose bytes do not decode: a file
+/// made by something other than swarm.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("{0} bytes are left over after it")]
+    LeftOver(usize),
+    /// bincode's own message is Debug text, so it is not shown.
+    #[error("its checksum matches but its bytes are not a record of this version")]
+    NotThisVersion,
+}
+
+/// A header whose values no run has.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum HeaderValueError {
+    #[error("the tick length dt = {0} is not a positive number")]
+    Dt(f64),
+    #[error("record_every is 0")]
+    RecordEvery,
+}
+
+/// A frame whose values are out of range or out of order.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FrameError {
+    #[error("its time {0} is not a finite time from 0")]
+    Time(f64),
+    #[error(
+        "tick {tick} at {time} s does not come after the previous frame's tick {prev_tick} at {prev_time} s (frames out of order or repeated)"
+    )]
+    Order { tick: u64, time: f64, prev_tick: u64, prev_time: f64 },
+    #[error("tick {tick} is past the run's last tick {last}")]
+    PastEnd { tick: u64, last: u64 },
+    #[error("its target shape {target} is not one of the {shapes} shapes")]
+    Target { target: u32, shapes: usize },
+    #[error("robot slot {0} is repeated or out of order")]
+    Slot(u32),
+    #[error("{what} is {value}, not a finite number")]
+    NotFinite { what: String, value: f64 },
 }
 
 /// A recording as read: the header, every whole frame, and whether it ended
@@ -280,8 +376,8 @@ pub struct Recording {
     pub version: u32,
     pub header: Header,
     pub frames: Vec<Frame>,
-    /// `Some(why)` when the file ends inside a frame.
-    pub cut_short: Option<String>,
+    /// `Some(where)` when the file ends inside a frame.
+    pub cut_short: Option<CutShort>,
 }
 
 /// What reading one record found.
@@ -289,11 +385,11 @@ enum Next<'a> {
     /// The file ends cleanly here.
     End,
     /// The file ends inside this record (a crash while it was written).
-    Cut(String),
+    Cut(CutShort),
     /// A whole record whose checksums match: its body.
     Body(&'a [u8]),
     /// A whole record that does not match its checksums.
-    Damaged(String),
+    Damaged(Damage),
 }
 
 /// Reads the record at `*at`, chained to `*chain`; on a whole, matching
@@ -304,24 +400,24 @@ fn next_record<'a>(bytes: &'a [u8], at: &mut usize, chain: &mut u32) -> Next<'a>
         return Next::End;
     }
     if rest.len() < 8 {
-        return Next::Cut(format!("the file ends {} bytes into a record's length", rest.len()));
+        return Next::Cut(CutShort::InLength(rest.len()));
     }
     let word = |k: usize| u32::from_le_bytes([rest[k], rest[k + 1], rest[k + 2], rest[k + 3]]);
     let (len, head) = (word(0), word(4));
     if head != crc32(*chain, &rest[..4]) {
-        return Next::Damaged("its length does not match its checksum".into());
+        return Next::Damaged(Damage::Length);
     }
     if len > MAX_RECORD {
-        return Next::Damaged(format!("it claims {len} bytes"));
+        return Next::Damaged(Damage::TooLong(len));
     }
     let len = len as usize;
     if rest.len() < RECORD_OVERHEAD + len {
-        return Next::Cut(format!("the last record has {} of its {len} bytes", rest.len().saturating_sub(8)));
+        return Next::Cut(CutShort::InBody { have: rest.len().saturating_sub(8), len });
     }
     let body = &rest[8..8 + len];
     let check = word(8 + len);
     if check != crc32(head, body) {
-        return Next::Damaged("its bytes do not match their checksum".into());
+        return Next::Damaged(Damage::Bytes);
     }
     *at += RECORD_OVERHEAD + len;
     *chain = check;
@@ -329,51 +425,47 @@ fn next_record<'a>(bytes: &'a [u8], at: &mut usize, chain: &mut u32) -> Next<'a>
 }
 
 /// Decodes a record whose checksum matched: it can fail only for a file
-/// made by something other than swarm (bincode's own message is Debug text,
-/// so it is not shown).
-fn decode<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, String> {
+/// made by something other than swarm.
+fn decode<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, DecodeError> {
     match bincode::serde::decode_from_slice::<T, _>(body, config()) {
         Ok((v, used)) if used == body.len() => Ok(v),
-        Ok((_, used)) => Err(format!("{} bytes are left over after it", body.len() - used)),
-        Err(_) => Err("its checksum matches but its bytes are not a record of this version".into()),
+        Ok((_, used)) => Err(DecodeError::LeftOver(body.len() - used)),
+        Err(_) => Err(DecodeError::NotThisVersion),
     }
 }
 
-fn finite(what: &str, xs: &[f64]) -> Result<(), String> {
+fn finite(what: &str, xs: &[f64]) -> Result<(), FrameError> {
     match xs.iter().find(|x| !x.is_finite()) {
-        Some(x) => Err(format!("{what} is {x}, not a finite number")),
+        Some(&value) => Err(FrameError::NotFinite { what: what.into(), value }),
         None => Ok(()),
     }
 }
 
-fn check_header(h: &Header) -> Result<(), String> {
+fn check_header(h: &Header) -> Result<(), HeaderValueError> {
     if !(h.dt.is_finite() && h.dt > 0.0) {
-        return Err(format!("the tick length dt = {} is not a positive number", h.dt));
+        return Err(HeaderValueError::Dt(h.dt));
     }
     if h.record_every == 0 {
-        return Err("record_every is 0".into());
+        return Err(HeaderValueError::RecordEvery);
     }
     Ok(())
 }
 
 /// Range checks of a frame and its order after `prev`.
-fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), String> {
+fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), FrameError> {
     if !(f.time.is_finite() && f.time >= 0.0) {
-        return Err(format!("its time {} is not a finite time from 0", f.time));
+        return Err(FrameError::Time(f.time));
     }
     if let Some(p) = prev
         && !(f.tick > p.tick && f.time > p.time)
     {
-        return Err(format!(
-            "tick {} at {} s does not come after the previous frame's tick {} at {} s (frames out of order or repeated)",
-            f.tick, f.time, p.tick, p.time
-        ));
+        return Err(FrameError::Order { tick: f.tick, time: f.time, prev_tick: p.tick, prev_time: p.time });
     }
     if f.tick > h.ticks {
-        return Err(format!("tick {} is past the run's last tick {}", f.tick, h.ticks));
+        return Err(FrameError::PastEnd { tick: f.tick, last: h.ticks });
     }
     if (f.target as usize) >= h.shape_files.len().max(1) {
-        return Err(format!("its target shape {} is not one of the {} shapes", f.target, h.shape_files.len()));
+        return Err(FrameError::Target { target: f.target, shapes: h.shape_files.len() });
     }
     if let Some(r) = &f.reference {
         finite("the reference", r)?;
@@ -381,7 +473,7 @@ fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), String
     let mut last_slot = None;
     for r in &f.robots {
         if last_slot.is_some_and(|s| r.slot <= s) {
-            return Err(format!("robot slot {} is repeated or out of order", r.slot));
+            return Err(FrameError::Slot(r.slot));
         }
         last_slot = Some(r.slot);
         let what = format!("robot {}'s state", r.slot);
@@ -396,10 +488,10 @@ fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), String
 /// Reads a recording from its bytes.
 pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
     if bytes.len() < 12 {
-        return Err(ReadError::NotARecording(format!("{} bytes, shorter than the magic and version", bytes.len())));
+        return Err(ReadError::NotARecording(NotARecording::Short(bytes.len())));
     }
     if bytes[..8] != MAGIC {
-        return Err(ReadError::NotARecording("it does not start with SWARMREC".into()));
+        return Err(ReadError::NotARecording(NotARecording::Magic));
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
     if !(OLDEST..=VERSION).contains(&version) {
@@ -407,10 +499,14 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
     }
     let (mut at, mut chain) = (12, chain_start(version));
     let header: Header = match next_record(bytes, &mut at, &mut chain) {
-        Next::Body(body) => decode(body).and_then(|h| check_header(&h).map(|()| h)).map_err(ReadError::BadHeader)?,
-        Next::End => return Err(ReadError::BadHeader("the file ends before the header".into())),
-        Next::Cut(why) => return Err(ReadError::BadHeader(why)),
-        Next::Damaged(why) => return Err(ReadError::BadHeader(format!("it is damaged: {why}: {RECORD_AGAIN}"))),
+        Next::Body(body) => {
+            let h: Header = decode(body).map_err(|e| ReadError::BadHeader(HeaderError::Decode(e)))?;
+            check_header(&h).map_err(|e| ReadError::BadHeader(HeaderError::Value(e)))?;
+            h
+        }
+        Next::End => return Err(ReadError::BadHeader(HeaderError::Missing)),
+        Next::Cut(why) => return Err(ReadError::BadHeader(HeaderError::Cut(why))),
+        Next::Damaged(why) => return Err(ReadError::BadHeader(HeaderError::Damaged(why))),
     };
     let mut frames: Vec<Frame> = Vec::new();
     let mut cut_short = None;
@@ -428,7 +524,7 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
                     2 => decode::<v2::Frame>(body).map(Frame::from),
                     _ => decode(body),
                 }
-                .map_err(|why| ReadError::Damaged { frame, offset, why })?;
+                .map_err(|e| ReadError::Damaged { frame, offset, why: e.into() })?;
                 check_frame(&header, frames.last(), &f).map_err(|why| ReadError::BadFrame { frame, offset, why })?;
                 frames.push(f);
             }
@@ -547,7 +643,7 @@ mod tests {
             match parse(&write(&frames)) {
                 Err(ReadError::BadFrame { frame, why, .. }) => {
                     assert_eq!(frame, bad, "{why}");
-                    assert!(why.contains("does not come after"), "{why}");
+                    assert!(why.to_string().contains("does not come after"), "{why}");
                 }
                 other => panic!("{other:?}"),
             }

@@ -169,7 +169,7 @@ async fn action(
     let mut checker = sh.checker();
     let event = match checker.check(&body) {
         Ok(e) => e,
-        Err(msg) => return refuse(&sh, StatusCode::BAD_REQUEST, &msg),
+        Err(e) => return refuse(&sh, StatusCode::BAD_REQUEST, &e.to_string()),
     };
     let name = event.action.name();
     let id = sh.counters.accepted.load(Relaxed) + 1;

@@ -18,7 +18,7 @@
 //!   queueing it; control needs the printed token.
 //!
 //! ```no_run
-//! # fn main() -> Result<(), String> {
+//! # fn main() -> Result<(), swarm_serve::StartError> {
 //! # let exp: swarm_experiment::config::Experiment = todo!();
 //! let opts = swarm_serve::Options { addr: "127.0.0.1:0".parse().unwrap(), run_dir: "runs/x".into(), paced: true };
 //! let (server, live) = swarm_serve::start(&exp, &opts)?;
@@ -37,7 +37,8 @@ mod request;
 mod state;
 
 pub use live::{LIVE_SCENARIO, Live};
-pub use state::Options;
+pub use request::ActionError;
+pub use state::{Options, TokenError};
 
 use state::Shared;
 use std::net::SocketAddr;
@@ -53,13 +54,24 @@ pub struct Server {
     thread: Option<JoinHandle<()>>,
 }
 
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("cannot listen on {addr}: {source}")]
+    Listen { addr: SocketAddr, source: std::io::Error },
+    #[error(transparent)]
+    Token(#[from] state::TokenError),
+    #[error("cannot start the server's thread: {0}")]
+    Thread(#[source] std::io::Error),
+}
+
 /// Binds `opts.addr` and starts the server on its own thread; hands back the
 /// tick's side ([`Live`]). Fails if the address cannot be bound.
-pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), String> {
-    let listener =
-        std::net::TcpListener::bind(opts.addr).map_err(|e| format!("cannot listen on {}: {e}", opts.addr))?;
-    let addr = listener.local_addr().map_err(|e| format!("cannot listen on {}: {e}", opts.addr))?;
-    listener.set_nonblocking(true).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), StartError> {
+    let listen = |addr: SocketAddr| move |source| StartError::Listen { addr, source };
+    let listener = std::net::TcpListener::bind(opts.addr).map_err(listen(opts.addr))?;
+    let addr = listener.local_addr().map_err(listen(opts.addr))?;
+    listener.set_nonblocking(true).map_err(listen(addr))?;
     let token = state::token()?;
     let (shared, control) = Shared::new(exp, token.clone(), addr);
     let shared = Arc::new(shared);
@@ -68,7 +80,7 @@ pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), String>
     let thread = std::thread::Builder::new()
         .name("serve".into())
         .spawn(move || http::serve(listener, shared, stopped))
-        .map_err(|e| format!("cannot start the server's thread: {e}"))?;
+        .map_err(StartError::Thread)?;
     Ok((Server { addr, token, stop: Some(stop), thread: Some(thread) }, live))
 }
 

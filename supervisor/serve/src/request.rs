@@ -4,11 +4,26 @@
 
 use std::path::Path;
 use swarm_experiment::config::Experiment;
+use swarm_experiment::error::InputError;
 use swarm_experiment::scenario::{Bounds, Event, Select, parse, write};
 
 /// Keys a person does not set: the server times every action.
 const TIMING: &str =
     "an action takes effect at the next tick boundary: leave out `name`, `at`, `when`, `after`, `every` and `times`";
+
+/// Why an action was refused (the text of the 400 answer).
+#[derive(Debug, thiserror::Error)]
+pub enum ActionError {
+    #[error("malformed JSON: {0}")]
+    Malformed(#[source] serde_json::Error),
+    #[error("not an action: {0}")]
+    NotAnAction(#[source] serde_json::Error),
+    #[error("{TIMING}")]
+    Timed,
+    /// Refused as the same event in a scenario file would be.
+    #[error("{}", .0.message)]
+    Refused(InputError),
+}
 
 /// Checks actions against the run: its bounds, the scripted events and the
 /// actions accepted so far (adds share the free robot slots).
@@ -34,16 +49,16 @@ impl Checker {
     }
 
     /// The event a request's body asks for, or why not (for a 400).
-    pub fn check(&mut self, body: &[u8]) -> Result<Event, String> {
+    pub fn check(&mut self, body: &[u8]) -> Result<Event, ActionError> {
         let mut e: Event = serde_json::from_slice(body).map_err(|e| match e.classify() {
-            serde_json::error::Category::Data => format!("not an action: {e}"),
-            _ => format!("malformed JSON: {e}"),
+            serde_json::error::Category::Data => ActionError::NotAnAction(e),
+            _ => ActionError::Malformed(e),
         })?;
         if e.name.is_some() || e.at.is_some() || e.when.is_some() || e.after.is_some() || e.every.is_some() {
-            return Err(TIMING.into());
+            return Err(ActionError::Timed);
         }
         if e.times.is_some() {
-            return Err(TIMING.into());
+            return Err(ActionError::Timed);
         }
         if e.action.selects() && e.region.is_some() && e.select == Select::Random {
             e.select = Select::Region;
@@ -58,7 +73,7 @@ impl Checker {
         let checked = parse(Path::new("request"), &text, &self.bounds);
         if let Err(err) = checked {
             self.events.pop();
-            return Err(err.message);
+            return Err(ActionError::Refused(err));
         }
         if e.grid.is_some() {
             // A later `shape = k` may name the drawn one.
@@ -105,12 +120,12 @@ mod tests {
             (br#"{"action": "shape", "shape": 1}"#, "index of one of"),
         ];
         for (body, what) in cases {
-            let err = c.check(body).unwrap_err();
+            let err = c.check(body).unwrap_err().to_string();
             assert!(err.contains(what), "{}: {err}", String::from_utf8_lossy(body));
         }
         let big =
             format!(r#"{{"action": "shape", "grid": [{}]}}"#, vec![format!("\"{}\"", "#".repeat(200)); 2].join(","));
-        assert!(c.check(big.as_bytes()).unwrap_err().contains("draw at most 128x128"));
+        assert!(c.check(big.as_bytes()).unwrap_err().to_string().contains("draw at most 128x128"));
         c.check(br###"{"action": "shape", "grid": ["##", "#."]}"###).unwrap();
         c.check(br#"{"action": "shape", "shape": 1}"#).unwrap();
     }

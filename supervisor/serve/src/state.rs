@@ -128,12 +128,15 @@ impl Shared {
     }
 }
 
+/// The kernel's random bytes could not be read for the control token.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot read /dev/urandom for the token: {0}")]
+pub struct TokenError(#[source] std::io::Error);
+
 /// A fresh random token: 16 bytes from the kernel, in hex.
-pub fn token() -> Result<String, String> {
+pub fn token() -> Result<String, TokenError> {
     use std::io::Read;
     let mut b = [0u8; 16];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut f| f.read_exact(&mut b))
-        .map_err(|e| format!("cannot read /dev/urandom for the token: {e}"))?;
+    std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut b)).map_err(TokenError)?;
     Ok(b.iter().map(|x| format!("{x:02x}")).collect())
 }

@@ -3,7 +3,7 @@
 //! lasting one (a freeze, a partition) as a light band from start to end,
 //! each with its label in a strip above the plot, where no curve runs.
 
-use super::super::figures::{FONT, err};
+use super::super::figures::{DrawError, FONT, err};
 use super::Out;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
@@ -74,7 +74,7 @@ fn spans<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     marks: &[Mark],
     (width, end): (i32, f64),
-) -> Result<Vec<(i32, i32)>, String> {
+) -> Result<Vec<(i32, i32)>, DrawError> {
     marks
         .iter()
         .map(|m| {
@@ -98,7 +98,7 @@ impl Labels {
         area: &DrawingArea<DB, Shift>,
         marks: &[Mark],
         plot: (i32, f64),
-    ) -> Result<Labels, String> {
+    ) -> Result<Labels, DrawError> {
         let spans = spans(area, marks, plot)?;
         let rows = label_rows(&spans);
         let count = rows.iter().max().map_or(0, |r| r + 1);

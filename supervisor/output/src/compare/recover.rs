@@ -5,7 +5,7 @@
 //! "not recovered" (never at a number), and above every column its count
 //! is written, so a config that never recovers is seen, not missing.
 
-use super::super::figures::{FONT, MARGIN, err};
+use super::super::figures::{DrawError, FONT, MARGIN, err};
 use super::{LegendLine, Out, Swatch, colour, legend, legend_height, seeds, titled};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
@@ -89,7 +89,7 @@ fn fitting<DB: DrawingBackend>(
     text: &str,
     room: i32,
     sizes: &[u32],
-) -> Result<Option<u32>, String> {
+) -> Result<Option<u32>, DrawError> {
     for &s in sizes {
         if area.estimate_text_size(text, &(FONT, s).into()).map_err(err)?.0 as i32 <= room {
             return Ok(Some(s));

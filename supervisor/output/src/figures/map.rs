@@ -2,7 +2,7 @@
 //! gone, joined, frozen or inert, partitions in force) and every robot's
 //! trajectory.
 
-use super::{CELL, Chart, FONT, MARGIN, Out, REF, ROBOT, TRAIL, XLAB, YLAB, err, placed_cells, shape_name};
+use super::{CELL, Chart, DrawError, FONT, MARGIN, Out, REF, ROBOT, TRAIL, XLAB, YLAB, err, placed_cells, shape_name};
 use crate::marks::{Mark, PartitionSpan};
 use crate::recording::{Activity, Frame};
 use plotters::coord::Shift;
@@ -67,7 +67,7 @@ fn map_chart<'a, DB: DrawingBackend>(
     (font, caption): (u32, u32),
     labels: Option<usize>,
     pts: impl Iterator<Item = (f64, f64)>,
-) -> Result<(Chart<'a, DB>, f64, ((f64, f64), (f64, f64))), String> {
+) -> Result<(Chart<'a, DB>, f64, ((f64, f64), (f64, f64))), DrawError> {
     let (w, h) = area.dim_in_pixel();
     let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
     let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
@@ -232,7 +232,7 @@ fn draw_robots<'a, DB: DrawingBackend + 'a>(
     f: &Frame,
     fates: &Fates,
     radius: i32,
-) -> Result<Shown, String> {
+) -> Result<Shown, DrawError> {
     let mut shown = Shown::default();
     for r in &f.robots {
         let at = (r.p[0], r.p[1]);
@@ -271,7 +271,7 @@ fn snapshot_panel<DB: DrawingBackend>(
     frames: &[Frame],
     (from, at): (usize, usize),
     fates: &Fates,
-) -> Result<Shown, String> {
+) -> Result<Shown, DrawError> {
     let f = &frames[at];
     let cells = placed_cells(exp, f);
     let gone = Fates::gone_since(frames, at);

@@ -39,11 +39,18 @@ pub fn fonts() {
     });
 }
 
-pub(crate) fn err(e: impl std::fmt::Display) -> String {
-    e.to_string()
+/// A figure that could not be drawn: the plotting backend's error as its
+/// text (every backend has an error type of its own, and the figures are
+/// drawn by the same code for each).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct DrawError(String);
+
+pub(crate) fn err(e: impl std::fmt::Display) -> DrawError {
+    DrawError(e.to_string())
 }
 
-type Out = Result<(), String>;
+type Out = Result<(), DrawError>;
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Draws a figure into `dir/name.png` and `dir/name.svg` (one closure per
@@ -66,7 +73,7 @@ where
     let (png, svg): (PathBuf, PathBuf) = (dir.join(&png_name), dir.join(&svg_name));
     files::check_target(&png)?;
     files::check_target(&svg)?;
-    let failed = |path: &Path, e: String| WriteError::Failed(format!("{}: {e}", path.display()));
+    let failed = |path: &Path, e: DrawError| WriteError::Failed(format!("{}: {e}", path.display()));
     let staging = files::Staging::new(dir)?;
     {
         let staged = staging.path(&png_name);

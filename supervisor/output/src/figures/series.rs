@@ -2,7 +2,7 @@
 //! legend), entering rate and coverage, uniformity, live robots and, under
 //! `swarm run`, the control loop's latency.
 
-use super::{Chart, FONT, MARGIN, Out, XLAB, YLAB, err, headroom, legend, shape_name};
+use super::{Chart, DrawError, FONT, MARGIN, Out, XLAB, YLAB, err, headroom, legend, shape_name};
 use crate::marks::{self, Mark};
 use crate::rundir::{Event, LatencyRow};
 use plotters::coord::Shift;
@@ -225,7 +225,7 @@ fn time_chart<'a, DB: DrawingBackend>(
     (y0, y1): (f64, f64),
     ydesc: &str,
     whole: bool,
-) -> Result<Chart<'a, DB>, String> {
+) -> Result<Chart<'a, DB>, DrawError> {
     let mut c = ChartBuilder::on(area)
         .caption(caption, (FONT, 17))
         .margin(MARGIN)

@@ -202,6 +202,15 @@ fn log(e: &Event, index: usize) -> Log {
     Log { timestamp: at(e.time), level: INFO, message: event_text(e), name: "scenario", file: EVENTS, line: index + 2 }
 }
 
+/// Why a message or record could not be written into the MCAP file.
+#[derive(Debug, thiserror::Error)]
+enum McapWriteError {
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Mcap(#[from] mcap::McapError),
+}
+
 /// The MCAP writer with its channels, counting what goes on each.
 struct Sink<W: Write + Seek> {
     mcap: mcap::Writer<W>,
@@ -230,15 +239,15 @@ impl<W: Write + Seek> Sink<W> {
     }
 
     /// Writes `message` on topic `k` (an index into [`TOPICS`]) at `time`.
-    fn put<T: Serialize>(&mut self, k: usize, time: f64, message: &T) -> Result<(), String> {
-        let data = serde_json::to_vec(message).map_err(|e| e.to_string())?;
+    fn put<T: Serialize>(&mut self, k: usize, time: f64, message: &T) -> Result<(), McapWriteError> {
+        let data = serde_json::to_vec(message)?;
         let header = mcap::records::MessageHeader {
             channel_id: self.channels[k],
             sequence: self.sequence[k],
             log_time: nanos(time),
             publish_time: nanos(time),
         };
-        self.mcap.write_to_known_channel(&header, &data).map_err(|e| e.to_string())?;
+        self.mcap.write_to_known_channel(&header, &data)?;
         self.sequence[k] += 1;
         Ok(())
     }
@@ -270,11 +279,11 @@ fn run_metadata(rd: &RunDir) -> mcap::records::Metadata {
 
 /// Every message in time order: before each frame, the metric rows and
 /// events up to its time.
-fn write_all<W: Write + Seek>(sink: &mut Sink<W>, rd: &RunDir) -> Result<(), String> {
-    sink.mcap.write_metadata(&run_metadata(rd)).map_err(|e| e.to_string())?;
+fn write_all<W: Write + Seek>(sink: &mut Sink<W>, rd: &RunDir) -> Result<(), McapWriteError> {
+    sink.mcap.write_metadata(&run_metadata(rd))?;
     let samples = rd.samples.as_deref().unwrap_or_default();
     let (mut s, mut e) = (0, 0);
-    let mut until = |sink: &mut Sink<W>, t: f64| -> Result<(), String> {
+    let mut until = |sink: &mut Sink<W>, t: f64| -> Result<(), McapWriteError> {
         while let Some(row) = samples.get(s).filter(|r| r.time <= t) {
             sink.put(2, row.time, &metrics(row))?;
             s += 1;
@@ -297,11 +306,11 @@ fn write_all<W: Write + Seek>(sink: &mut Sink<W>, rd: &RunDir) -> Result<(), Str
 /// place: never through a link); returns the messages per topic.
 pub fn mcap(rd: &RunDir, path: &Path) -> Result<Written, WriteError> {
     let mut out = Pending::create(path, DEFAULT_MODE)?;
-    let failed = |e: String| WriteError::Failed(format!("{}: {e}", path.display()));
+    let failed = |e: McapWriteError| WriteError::Failed(format!("{}: {e}", path.display()));
     let written = {
-        let mut sink = Sink::open(out.writer()).map_err(|e| failed(e.to_string()))?;
+        let mut sink = Sink::open(out.writer()).map_err(|e| failed(e.into()))?;
         write_all(&mut sink, rd).map_err(failed)?;
-        sink.mcap.finish().map_err(|e| failed(e.to_string()))?;
+        sink.mcap.finish().map_err(|e| failed(e.into()))?;
         sink.written()
     };
     out.commit()?;

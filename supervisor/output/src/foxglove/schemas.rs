@@ -246,17 +246,32 @@ mod tests {
     use super::*;
     use serde_json::Value;
 
+    /// Where a value does not fit its schema: the value's path, and what.
+    #[derive(Debug, thiserror::Error)]
+    enum Mismatch {
+        #[error("{at}: {v} is none of the schema's constants")]
+        NotAConstant { at: String, v: Value },
+        #[error("{at}: the schema has no type")]
+        Untyped { at: String },
+        #[error("{at}: {v} is not of type {ty}")]
+        Type { at: String, v: Value, ty: String },
+        #[error("{at}: not in the schema")]
+        Unknown { at: String },
+        #[error("{at}: the required {field} is missing")]
+        Missing { at: String, field: String },
+    }
+
     /// Checks `v` against the subset of JSON Schema these use: `type`,
     /// `properties` (no other field allowed), `required`, `items`, `const`
     /// in `oneOf`. Returns what is wrong, with its path.
-    fn check(schema: &Value, v: &Value, at: &str) -> Result<(), String> {
+    fn check(schema: &Value, v: &Value, at: &str) -> Result<(), Mismatch> {
         if let Some(options) = schema.get("oneOf").and_then(Value::as_array) {
             return match options.iter().any(|o| o.get("const") == Some(v)) {
                 true => Ok(()),
-                false => Err(format!("{at}: {v} is none of the schema's constants")),
+                false => Err(Mismatch::NotAConstant { at: at.into(), v: v.clone() }),
             };
         }
-        let ty = schema["type"].as_str().ok_or(format!("{at}: the schema has no type"))?;
+        let ty = schema["type"].as_str().ok_or_else(|| Mismatch::Untyped { at: at.into() })?;
         let fits = match ty {
             "object" => v.is_object(),
             "array" => v.is_array(),
@@ -267,17 +282,17 @@ mod tests {
             _ => false,
         };
         if !fits {
-            return Err(format!("{at}: {v} is not of type {ty}"));
+            return Err(Mismatch::Type { at: at.into(), v: v.clone(), ty: ty.into() });
         }
         if let (Some(obj), Some(props)) = (v.as_object(), schema.get("properties")) {
             for (k, item) in obj {
-                let sub = props.get(k).ok_or(format!("{at}.{k}: not in the schema"))?;
+                let sub = props.get(k).ok_or_else(|| Mismatch::Unknown { at: format!("{at}.{k}") })?;
                 check(sub, item, &format!("{at}.{k}"))?;
             }
             for r in schema["required"].as_array().into_iter().flatten() {
                 let r = r.as_str().unwrap_or_default();
                 if !obj.contains_key(r) {
-                    return Err(format!("{at}: the required {r} is missing"));
+                    return Err(Mismatch::Missing { at: at.into(), field: r.into() });
                 }
             }
         }

@@ -30,20 +30,30 @@ pub struct LatencyRow {
     pub loop_us: Option<Percentiles>,
 }
 
-fn text_of(rows: &[LatencyRow]) -> String {
-    let mut text = format!("{LATENCY_SERIES_HEADER}\n");
+/// The file's bytes. Floats are formatted by `Display` (see
+/// [`csv_record`](super::csv_record)).
+fn text_of(rows: &[LatencyRow]) -> Result<Vec<u8>, csv::Error> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(LATENCY_SERIES_HEADER.split(','))?;
     for r in rows {
-        match r.loop_us {
-            Some(p) => text.push_str(&format!("{},{},{},{}\n", r.time, p.p50, p.p99, r.count)),
-            None => text.push_str(&format!("{},,,{}\n", r.time, r.count)),
-        }
+        let (p50, p99) = r.loop_us.map_or((String::new(), String::new()), |p| (p.p50.to_string(), p.p99.to_string()));
+        w.write_record([r.time.to_string(), p50, p99, r.count.to_string()])?;
     }
-    text
+    w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+}
+
+/// Why `latency.csv` could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteLatencyError {
+    #[error("{LATENCY_SERIES}: {0}")]
+    Encode(#[from] csv::Error),
+    #[error(transparent)]
+    Write(#[from] WriteError),
 }
 
 /// Writes `latency.csv` into `dir`, never through a link.
-pub fn write_latency_series(dir: &Path, rows: &[LatencyRow]) -> Result<(), WriteError> {
-    files::replace(&dir.join(LATENCY_SERIES), text_of(rows).as_bytes())
+pub fn write_latency_series(dir: &Path, rows: &[LatencyRow]) -> Result<(), WriteLatencyError> {
+    Ok(files::replace(&dir.join(LATENCY_SERIES), &text_of(rows)?)?)
 }
 
 /// Reads `latency.csv` as untrusted data: its header, each row's field
@@ -56,8 +66,9 @@ pub(super) fn read_latency_series(path: &Path, warnings: &mut Vec<String>) -> Re
     }
     let names: Vec<&str> = LATENCY_SERIES_HEADER.split(',').collect();
     let mut out: Vec<LatencyRow> = Vec::new();
-    for (line, row) in csv_rows(path, &text, warnings) {
-        let f = fields(path, line, row, &names)?;
+    for row in csv_rows(path, &text, warnings)? {
+        let line = row.line;
+        let f = fields(path, row, &names)?;
         let time = f[0].non_negative()?;
         if let Some(prev) = out.last()
             && time <= prev.time

@@ -28,7 +28,7 @@ mod values;
 pub use latency::{LATENCY_SERIES, LATENCY_SERIES_HEADER, LatencyRow, Percentiles, write_latency_series};
 pub use read::{Event, RunDir, csv_fields, open};
 
-use super::files;
+use super::files::{self, WriteError};
 use super::recording::{self, Activity, Frame, Header, Interp, RobotState};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
@@ -112,10 +112,6 @@ impl StoredOverrides {
             agent: over.agent.clone(),
         }
     }
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> String + '_ {
-    move |e| format!("{}: {e}", path.display())
 }
 
 /// Every file a run writes into its directory.
@@ -211,7 +207,8 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
                 "is not a folder (a link or a file): swarm writes the shape copies only into a folder of its own",
             ));
         }
-        Err(_) => std::fs::create_dir(&shapes_dir).map_err(|e| InputError::new(None, io(&shapes_dir)(e)))?,
+        Err(_) => std::fs::create_dir(&shapes_dir)
+            .map_err(|e| InputError::new(None, format!("{}: {e}", shapes_dir.display())))?,
     }
     let mut shapes = Vec::new();
     for (i, f) in exp.shape_files.iter().enumerate() {
@@ -234,11 +231,11 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
         swarm_version: env!("CARGO_PKG_VERSION").into(),
         shapes,
     };
-    let fail = |e: String| InputError::new(None, e);
+    let fail = |e: WriteJsonError| InputError::new(None, e.to_string());
     write_json(&dir.join(MANIFEST), &manifest).map_err(fail)?;
     write_json(&dir.join(OVERRIDES), &StoredOverrides::of(over)).map_err(fail)?;
     files::replace_with_mode(&dir.join(CONFIG), exp.source.as_bytes(), mode_of(&exp.config_path))?;
-    files::replace(&dir.join(EVENTS), format!("{EVENTS_HEADER}\n").as_bytes())?;
+    write_events(dir, &[]).map_err(|e| InputError::new(None, e.to_string()))?;
     let scenario = dir.join(SCENARIO);
     match (&exp.scenario, &exp.scenario_path) {
         (Some(sc), path) => {
@@ -250,53 +247,84 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
     Ok(())
 }
 
+/// Why `events.csv` could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteEventsError {
+    #[error("{EVENTS}: {0}")]
+    Encode(#[from] csv::Error),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
 /// Writes the event history (`events.csv`), replacing what is there.
-pub fn write_events(dir: &Path, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
-    // One event, one line: a line break in a field would split it.
-    let quote = |f: &str| {
-        let f = f.replace(['\n', '\r'], " ");
-        if f.contains([',', '"']) { format!("\"{}\"", f.replace('"', "\"\"")) } else { f }
-    };
-    let mut text = format!("{EVENTS_HEADER}\n");
+pub fn write_events(dir: &Path, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), WriteEventsError> {
+    // One event, one line: a line break in a field would split it (the csv
+    // crate would quote it, but line-oriented readers would not).
+    let one_line = |f: &str| f.replace(['\n', '\r'], " ");
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(EVENTS_HEADER.split(','))?;
     for r in rows {
-        text.push_str(&format!(
-            "{},{}_{},{},{},{}\n",
-            r.time,
-            r.action,
-            r.phase,
-            r.targets,
-            quote(&r.selection),
-            quote(&r.outcome)
-        ));
+        w.write_record([
+            r.time.to_string(),
+            format!("{}_{}", r.action, r.phase),
+            r.targets.to_string(),
+            one_line(&r.selection),
+            one_line(&r.outcome),
+        ])?;
     }
-    Ok(files::replace(&dir.join(EVENTS), text.as_bytes())?)
+    let text = w.into_inner().map_err(|e| csv::Error::from(e.into_error()))?;
+    Ok(files::replace(&dir.join(EVENTS), &text)?)
+}
+
+/// Why a JSON file could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteJsonError {
+    #[error(transparent)]
+    Encode(#[from] serde_json::Error),
+    #[error(transparent)]
+    Write(#[from] WriteError),
 }
 
 /// Writes `value` as pretty JSON to `path`, never through a link.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), WriteJsonError> {
+    let text = serde_json::to_string_pretty(value)?;
     Ok(files::replace(path, (text + "\n").as_bytes())?)
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or(String::new(), |v| v.to_string())
+/// One CSV record as the csv crate writes it: quoted where a field needs
+/// it, ended by `\n`. Floats come in formatted by `Display`, the shortest
+/// text that reads back to the same bits; the crate's serde writer would
+/// format them its own way (`1.0` for `1`, `1e-7` for `0.0000001`) and
+/// change the files' bytes.
+pub(crate) fn csv_record<I, T>(fields: I) -> Result<Vec<u8>, csv::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: AsRef<[u8]>,
+{
+    let mut w = csv::WriterBuilder::new().buffer_capacity(256).from_writer(Vec::new());
+    w.write_record(fields)?;
+    w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
 }
 
-/// The metrics row of a sample.
-pub fn metrics_row(s: &Sample) -> String {
-    format!(
-        "{},{},{},{},{},{},{},{},{},{}\n",
-        s.time,
-        s.robots,
-        s.entering,
-        s.coverage,
-        s.uniformity,
-        opt(s.min_distance),
-        s.contacts,
-        s.collisions,
-        s.negotiation_error,
-        s.mean_speed
-    )
+/// The fields of a sample's metrics row, in [`METRICS_HEADER`]'s order.
+fn metrics_fields(s: &Sample) -> [String; 10] {
+    [
+        s.time.to_string(),
+        s.robots.to_string(),
+        s.entering.to_string(),
+        s.coverage.to_string(),
+        s.uniformity.to_string(),
+        s.min_distance.map_or(String::new(), |v| v.to_string()),
+        s.contacts.to_string(),
+        s.collisions.to_string(),
+        s.negotiation_error.to_string(),
+        s.mean_speed.to_string(),
+    ]
+}
+
+/// The metrics row of a sample, its line break included.
+pub fn metrics_row(s: &Sample) -> Result<Vec<u8>, csv::Error> {
+    csv_record(metrics_fields(s))
 }
 
 use crate::files::WRITE_BUFFER;
@@ -316,6 +344,39 @@ pub struct RunWriter {
     flushed: std::time::Instant,
     /// The freezes in force, as the executor keeps them.
     freezes: Freezes,
+}
+
+/// Why a run directory's streamed files could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenRunError {
+    #[error(transparent)]
+    Create(#[from] WriteError),
+    #[error(transparent)]
+    Frame(#[from] recording::AppendError),
+    #[error("{METRICS}: {0}")]
+    Metrics(#[from] csv::Error),
+}
+
+/// Why a metrics row could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error("{METRICS}: {0}")]
+    Encode(#[from] csv::Error),
+    #[error("{METRICS}: {0}")]
+    Write(#[from] std::io::Error),
+    #[error(transparent)]
+    Flush(#[from] recording::FlushError),
+}
+
+/// Why the end of a run could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FinishError {
+    #[error(transparent)]
+    Recording(#[from] recording::FlushError),
+    #[error("{METRICS}: {0}")]
+    Metrics(#[from] std::io::Error),
+    #[error(transparent)]
+    Latency(#[from] WriteError),
 }
 
 /// A frame of the world as the observer sees it; `frozen[slot]`: the
@@ -349,7 +410,7 @@ pub fn frame_of(
 impl RunWriter {
     /// Opens `recording.bin` and `metrics.csv` in `dir` and records the
     /// initial state (tick 0), which both executors start from.
-    pub fn open(dir: &Path, exp: &Experiment) -> Result<RunWriter, String> {
+    pub fn open(dir: &Path, exp: &Experiment) -> Result<RunWriter, OpenRunError> {
         let header = Header {
             config: exp.name.clone(),
             robots: exp.robots as u32,
@@ -365,15 +426,16 @@ impl RunWriter {
                 .collect(),
             switches: exp.targets.clone(),
         };
-        let mut rec = recording::Writer::create(&dir.join(RECORDING), &header).map_err(String::from)?;
+        let mut rec = recording::Writer::create(&dir.join(RECORDING), &header)?;
         let world = start(exp).world;
         let reference = exp.reference.as_ref().map(|r| r.sample(0.0));
         rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref(), &[]))?;
         let path = dir.join(METRICS);
         // Buffered: a system call per row cost the observer more than the row.
-        let mut metrics =
-            std::io::BufWriter::with_capacity(WRITE_BUFFER, files::create_fresh(&path).map_err(String::from)?);
-        metrics.write_all(format!("{METRICS_HEADER}\n").as_bytes()).map_err(io(&path))?;
+        let mut metrics = std::io::BufWriter::with_capacity(WRITE_BUFFER, files::create_fresh(&path)?);
+        metrics
+            .write_all(&csv_record(METRICS_HEADER.split(','))?)
+            .map_err(|e| WriteError::Failed(format!("{}: {e}", path.display())))?;
         Ok(RunWriter {
             dir: dir.to_path_buf(),
             recording: rec,
@@ -389,9 +451,9 @@ impl RunWriter {
     }
 }
 
-impl Recorder for RunWriter {
+impl RunWriter {
     /// Records the state after a tick if it is a recording tick (or the last).
-    fn observe(&mut self, at: &Observed) -> Result<(), String> {
+    pub fn observe(&mut self, at: &Observed) -> Result<(), recording::AppendError> {
         if at.last || at.tick.is_multiple_of(self.every) {
             let frame = self
                 .freezes
@@ -401,33 +463,49 @@ impl Recorder for RunWriter {
         Ok(())
     }
 
-    fn sample(&mut self, s: &Sample) -> Result<(), String> {
-        self.metrics.write_all(metrics_row(s).as_bytes()).map_err(|e| format!("{METRICS}: {e}"))?;
+    /// Appends a sample's row to `metrics.csv`.
+    pub fn sample(&mut self, s: &Sample) -> Result<(), SampleError> {
+        self.metrics.write_all(&metrics_row(s)?)?;
         if self.flushed.elapsed() >= FLUSH_EVERY {
             self.recording.flush()?;
-            self.metrics.flush().map_err(|e| format!("{METRICS}: {e}"))?;
+            self.metrics.flush()?;
             self.flushed = std::time::Instant::now();
         }
         Ok(())
     }
 
+    /// Ends the run: flushes, and writes the latency histograms if there are
+    /// any. `summary.json` is the caller's, who knows the final summary.
+    pub fn finish(&mut self, latency: Option<&str>) -> Result<(), FinishError> {
+        self.recording.flush()?;
+        self.metrics.flush()?;
+        if let Some(text) = latency {
+            files::replace(&self.dir.join(LATENCY), text.as_bytes())?;
+        }
+        Ok(())
+    }
+}
+
+/// The observer's side: its errors reach the run's summary as text.
+impl Recorder for RunWriter {
+    fn observe(&mut self, at: &Observed) -> Result<(), String> {
+        RunWriter::observe(self, at).map_err(|e| e.to_string())
+    }
+
+    fn sample(&mut self, s: &Sample) -> Result<(), String> {
+        RunWriter::sample(self, s).map_err(|e| e.to_string())
+    }
+
     fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
-        write_events(&self.dir, rows)
+        write_events(&self.dir, rows).map_err(|e| e.to_string())
     }
 
     fn freezes(&mut self, in_force: Freezes) {
         self.freezes = in_force;
     }
 
-    /// Ends the run: flushes, and writes the latency histograms if there are
-    /// any. `summary.json` is the caller's, who knows the final summary.
     fn finish(&mut self, latency: Option<&str>) -> Result<(), String> {
-        self.recording.flush()?;
-        self.metrics.flush().map_err(|e| format!("{METRICS}: {e}"))?;
-        if let Some(text) = latency {
-            files::replace(&self.dir.join(LATENCY), text.as_bytes()).map_err(String::from)?;
-        }
-        Ok(())
+        RunWriter::finish(self, latency).map_err(|e| e.to_string())
     }
 }
 

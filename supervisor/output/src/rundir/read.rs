@@ -51,34 +51,92 @@ fn bad(path: &Path, message: impl Into<String>) -> InputError {
 
 /// Splits a CSV line into fields (double quotes group, `""` is a quote).
 pub fn csv_fields(line: &str) -> Vec<String> {
-    csv_fields_at(line).into_iter().map(|(_, f)| f).collect()
+    let mut r = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(line.as_bytes());
+    let mut record = csv::StringRecord::new();
+    match r.read_record(&mut record) {
+        Ok(true) => record.iter().map(str::to_string).collect(),
+        _ => vec![String::new()],
+    }
 }
 
-/// [`csv_fields`] with the 1-based column (in characters) each starts at.
-fn csv_fields_at(line: &str) -> Vec<(usize, String)> {
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    let (mut start, mut col) = (1, 1);
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        col += 1;
-        match c {
-            '"' if quoted && chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-                col += 1;
+/// One record of a run directory's CSV file: its line, and its fields, each
+/// with the 1-based column (in characters) it starts at.
+pub(super) struct Row {
+    pub line: usize,
+    fields: Vec<(usize, String)>,
+}
+
+/// The columns the fields of a record starting at byte `start` of `text`
+/// begin at. The csv crate gives a record's place, not its fields': each
+/// field's extent is its text, with its quotes and doubled quotes if it
+/// was quoted (as the crate and every writer of these files quote).
+fn columns(text: &str, start: usize, record: &csv::StringRecord) -> Vec<usize> {
+    let raw = text.as_bytes();
+    let mut at = start;
+    let column = |at: usize| text[start..].char_indices().take_while(|&(i, _)| i < at - start).count() + 1;
+    record
+        .iter()
+        .map(|f| {
+            let here = column(at);
+            let quoted = raw.get(at) == Some(&b'"');
+            at += f.len() + if quoted { 2 + f.matches('"').count() } else { 0 } + 1;
+            here
+        })
+        .collect()
+}
+
+/// The records of a CSV file after its header (read with the csv crate),
+/// with their line numbers. A last line without its line break was cut
+/// short by a crash: it is left out, with a warning.
+pub(super) fn csv_rows(path: &Path, text: &str, warnings: &mut Vec<String>) -> Result<Vec<Row>, InputError> {
+    let mut reader = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(text.as_bytes());
+    let mut rows = Vec::new();
+    let mut record = csv::StringRecord::new();
+    loop {
+        let start = reader.position().clone();
+        match reader.read_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                let line = e.position().map_or(start.line(), |p| p.line()) as usize;
+                return Err(InputError::at(path, line, 1, format!("not CSV: {e}")));
             }
-            '"' => quoted = !quoted,
-            ',' if !quoted => {
-                out.push((start, std::mem::take(&mut cur)));
-                start = col;
-            }
-            c => cur.push(c),
         }
+        let place = record.position().unwrap_or(&start);
+        let fields = columns(text, place.byte() as usize, &record).into_iter().zip(record.iter().map(str::to_string));
+        rows.push(Row { line: place.line() as usize, fields: fields.collect() });
     }
-    out.push((start, cur));
-    out
+    // The header.
+    if !rows.is_empty() {
+        rows.remove(0);
+    }
+    if !text.is_empty()
+        && !text.ends_with('\n')
+        && let Some(Row { line, .. }) = rows.pop()
+    {
+        warnings
+            .push(format!("{}:{line}: the last line is cut short (the run ended inside it): left out", path.display()));
+    }
+    Ok(rows)
+}
+
+/// The fields of a row, each with its place; exactly `names.len()` of them.
+pub(super) fn fields<'a>(path: &'a Path, row: Row, names: &'a [&'a str]) -> Result<Vec<Field<'a>>, InputError> {
+    let line = row.line;
+    if row.fields.len() != names.len() {
+        return Err(InputError::at(
+            path,
+            line,
+            1,
+            format!("{} fields where the header has {} ({})", row.fields.len(), names.len(), names.join(",")),
+        ));
+    }
+    Ok(row
+        .fields
+        .into_iter()
+        .zip(names)
+        .map(|((column, text), name)| Field { path, line, column, name, text })
+        .collect())
 }
 
 /// Whether anything (a file, a link, a folder) has this name.
@@ -91,40 +149,6 @@ pub(super) fn read_in(path: &Path, what: &str) -> Result<String, InputError> {
     swarm_experiment::input::read_text(path, what, Follow::NoLinks)
 }
 
-/// The rows of a CSV file after its header, with their line numbers. A last
-/// line without its line break was cut short by a crash: it is left out,
-/// with a warning.
-pub(super) fn csv_rows<'a>(path: &Path, text: &'a str, warnings: &mut Vec<String>) -> Vec<(usize, &'a str)> {
-    let mut rows: Vec<(usize, &str)> = text.lines().enumerate().skip(1).map(|(i, l)| (i + 1, l)).collect();
-    if !text.is_empty()
-        && !text.ends_with('\n')
-        && let Some((line, _)) = rows.pop()
-    {
-        warnings
-            .push(format!("{}:{line}: the last line is cut short (the run ended inside it): left out", path.display()));
-    }
-    rows
-}
-
-/// The fields of a row, each with its place; exactly `names.len()` of them.
-pub(super) fn fields<'a>(
-    path: &'a Path,
-    line: usize,
-    row: &str,
-    names: &'a [&'a str],
-) -> Result<Vec<Field<'a>>, InputError> {
-    let found = csv_fields_at(row);
-    if found.len() != names.len() {
-        return Err(InputError::at(
-            path,
-            line,
-            1,
-            format!("{} fields where the header has {} ({})", found.len(), names.len(), names.join(",")),
-        ));
-    }
-    Ok(found.into_iter().zip(names).map(|((column, text), name)| Field { path, line, column, name, text }).collect())
-}
-
 fn read_metrics(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Sample>, InputError> {
     let text = read_in(path, "metrics file")?;
     let head = text.lines().next().unwrap_or_default();
@@ -133,8 +157,11 @@ fn read_metrics(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Sample>, 
     }
     let names: Vec<&str> = METRICS_HEADER.split(',').collect();
     let mut out: Vec<Sample> = Vec::new();
-    for (line, row) in csv_rows(path, &text, warnings) {
-        let f = fields(path, line, row, &names)?;
+    // Read as text records, not deserialised with serde: every field is
+    // range-checked with its line and column, which serde's errors lack.
+    for row in csv_rows(path, &text, warnings)? {
+        let line = row.line;
+        let f = fields(path, row, &names)?;
         let time = f[0].non_negative()?;
         if let Some(prev) = out.last()
             && time <= prev.time
@@ -169,8 +196,8 @@ fn read_events(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Event>, In
     let text = read_in(path, "event history")?;
     let names: Vec<&str> = super::EVENTS_HEADER.split(',').collect();
     let mut out = Vec::new();
-    for (line, row) in csv_rows(path, &text, warnings) {
-        let f = fields(path, line, row, &names)?;
+    for row in csv_rows(path, &text, warnings)? {
+        let f = fields(path, row, &names)?;
         let time = f[0].non_negative()?;
         let get = |k: usize| f[k].text.clone();
         out.push(Event { time, action: get(1), targets: get(2), selection: get(3), outcome: get(4) });
@@ -399,8 +426,85 @@ mod tests {
     #[test]
     fn csv_fields_respect_quotes() {
         assert_eq!(csv_fields("1,a,\"b,c\",\"say \"\"hi\"\"\","), vec!["1", "a", "b,c", "say \"hi\"", ""]);
-        let cols: Vec<usize> = csv_fields_at("1,ab,\"c,d\",e").into_iter().map(|(c, _)| c).collect();
-        assert_eq!(cols, vec![1, 3, 6, 12]);
+        let text = "time,a,b,c\n1,ab,\"c,d\",e\n2,é,\"x\"\"y\",z\n3,cut";
+        let mut warnings = Vec::new();
+        let rows = csv_rows(Path::new("x.csv"), text, &mut warnings).unwrap();
+        let cols: Vec<(usize, Vec<usize>)> =
+            rows.iter().map(|r| (r.line, r.fields.iter().map(|(c, _)| *c).collect())).collect();
+        assert_eq!(cols, vec![(2, vec![1, 3, 6, 12]), (3, vec![1, 3, 5, 12])]);
+        assert_eq!(rows[1].fields[2].1, "x\"y");
+        assert_eq!(warnings, vec!["x.csv:4: the last line is cut short (the run ended inside it): left out"]);
+    }
+
+    #[test]
+    fn metrics_rows_read_back_bit_for_bit_in_their_old_format() {
+        let samples = [
+            Sample {
+                time: 0.1,
+                robots: 3,
+                entering: 1.0,
+                coverage: 1e-7,
+                uniformity: 123_456_789.125,
+                min_distance: None,
+                contacts: 0,
+                collisions: 2,
+                negotiation_error: f64::MIN_POSITIVE,
+                mean_speed: 5e-324,
+            },
+            Sample {
+                time: 0.30000000000000004,
+                robots: 0,
+                entering: 0.0,
+                coverage: 0.999_999_999_999_999_9,
+                uniformity: 1e300,
+                min_distance: Some(2.0 / 3.0),
+                contacts: 7,
+                collisions: u64::MAX,
+                negotiation_error: 0.0,
+                mean_speed: 1.5,
+            },
+        ];
+        let mut text = format!("{METRICS_HEADER}\n");
+        for s in &samples {
+            let row = String::from_utf8(super::super::metrics_row(s).unwrap()).unwrap();
+            // The format the rows had when they were written by hand.
+            let md = s.min_distance.map_or(String::new(), |v| v.to_string());
+            let old = format!(
+                "{},{},{},{},{},{md},{},{},{},{}\n",
+                s.time,
+                s.robots,
+                s.entering,
+                s.coverage,
+                s.uniformity,
+                s.contacts,
+                s.collisions,
+                s.negotiation_error,
+                s.mean_speed
+            );
+            assert_eq!(row, old);
+            text.push_str(&row);
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(METRICS);
+        std::fs::write(&path, &text).unwrap();
+        let back = read_metrics(&path, &mut Vec::new()).unwrap();
+        let bits = |s: &Sample| {
+            [
+                s.time,
+                s.entering,
+                s.coverage,
+                s.uniformity,
+                s.min_distance.unwrap_or(-1.0),
+                s.negotiation_error,
+                s.mean_speed,
+            ]
+            .map(f64::to_bits)
+        };
+        assert_eq!(back.len(), samples.len());
+        for (b, s) in back.iter().zip(&samples) {
+            assert_eq!(bits(b), bits(s));
+            assert_eq!((b.robots, b.contacts, b.collisions), (s.robots, s.contacts, s.collisions));
+        }
     }
 
     #[test]
