@@ -809,29 +809,12 @@ fn mutate_binary(rng: &mut Rng, b: &mut Vec<u8>) -> String {
     }
 }
 
-/// CRC-32 (IEEE), as PNG and the recording use.
-const CRC_TABLE: [u32; 256] = {
-    let mut t = [0u32; 256];
-    let mut n = 0;
-    while n < 256 {
-        let mut c = n as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-            k += 1;
-        }
-        t[n] = c;
-        n += 1;
-    }
-    t
-};
-
+/// CRC-32 (IEEE) of `bytes`, chained from `crc` (0 to start), as PNG and
+/// the recording use it.
 fn crc32(crc: u32, bytes: &[u8]) -> u32 {
-    let mut c = !crc;
-    for &b in bytes {
-        c = CRC_TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
+    let mut h = crc32fast::Hasher::new_with_initial(crc);
+    h.update(bytes);
+    h.finalize()
 }
 
 // ---------------------------------------------------------------- PNG
@@ -955,24 +938,25 @@ fn mutate_chunk_list(rng: &mut Rng, chunks: &mut Vec<Chunk>) -> String {
     }
 }
 
-/// zlib with stored (uncompressed) deflate blocks.
-fn zlib_stored(data: &[u8]) -> Vec<u8> {
-    let mut out = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = if data.is_empty() { vec![&[]] } else { data.chunks(65535).collect() };
-    for (i, blk) in blocks.iter().enumerate() {
-        out.push((i + 1 == blocks.len()) as u8);
-        let len = blk.len() as u16;
-        out.extend(len.to_le_bytes());
-        out.extend((!len).to_le_bytes());
-        out.extend(*blk);
-    }
-    let (mut a, mut b) = (1u32, 0u32);
-    for &x in data {
-        a = (a + x as u32) % 65521;
-        b = (b + a) % 65521;
-    }
-    out.extend(((b << 16) | a).to_be_bytes());
-    out
+/// `scanlines` (each row's filter byte and its samples, as a decoder
+/// inflates them) deflated by the png crate: the zlib stream of a one-row
+/// 8-bit grey picture written unfiltered is that row after a filter byte 0,
+/// so the picture's row is `scanlines` but its first byte, which must be 0.
+fn zlib(scanlines: &[u8]) -> Vec<u8> {
+    assert!(scanlines.len() > 1 && scanlines[0] == 0, "a row of samples after a filter byte 0");
+    let row = &scanlines[1..];
+    let mut file = Vec::new();
+    let mut e = png::Encoder::new(&mut file, row.len() as u32, 1);
+    e.set_color(png::ColorType::Grayscale);
+    e.set_depth(png::BitDepth::Eight);
+    e.set_filter(png::FilterType::NoFilter);
+    e.set_adaptive_filter(png::AdaptiveFilterType::NonAdaptive);
+    e.set_compression(png::Compression::Fast);
+    let mut w = e.write_header().expect("a PNG header in memory");
+    w.write_image_data(row).expect("a picture in memory");
+    w.finish().expect("a PNG in memory");
+    let chunks = png_chunks(&file).expect("the png crate writes a PNG");
+    chunks.into_iter().filter(|(kind, _)| kind == b"IDAT").flat_map(|(_, data)| data).collect()
 }
 
 /// A new PNG: random size, colour type, depth and picture (a dark disc, all
@@ -1014,7 +998,10 @@ fn synth_png(rng: &mut Rng) -> (Vec<u8>, String) {
     let row_bytes = (w * channels * depth as u32).div_ceil(8) as usize;
     let mut raw = Vec::with_capacity((row_bytes + 1) * h as usize);
     for y in 0..h {
-        raw.push(if rng.chance(90) { 0 } else { *rng.pick(&[1u8, 2, 3, 4, 5]) });
+        // Filter bytes that do not match the samples, now and then one no
+        // decoder knows (5); the first is 0 (see `zlib`).
+        let filter = if rng.chance(90) { 0 } else { *rng.pick(&[1u8, 2, 3, 4, 5]) };
+        raw.push(if y == 0 { 0 } else { filter });
         let mut bits = BitWriter::default();
         for x in 0..w {
             let (dx, dy) = (x as f64 / w as f64 - 0.5, y as f64 / h as f64 - 0.5);
@@ -1042,7 +1029,7 @@ fn synth_png(rng: &mut Rng) -> (Vec<u8>, String) {
         let n = *rng.pick(&[0usize, 1, 2, 16, 256, 300]);
         chunks.push((*b"PLTE", (0..n).flat_map(|i| [(i * 37) as u8, (i * 11) as u8, (i * 3) as u8]).collect()));
     }
-    let z = zlib_stored(&raw);
+    let z = zlib(&raw);
     let parts = if rng.chance(20) { 7 } else { 1 };
     for part in z.chunks(z.len().div_ceil(parts).max(1)) {
         chunks.push((*b"IDAT", part.to_vec()));
