@@ -7,7 +7,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Output, Stdio};
-use std::time::Duration;
 
 mod common;
 use common::{rejects, repo, swarm};
@@ -75,11 +74,7 @@ impl Supervisor {
 impl Drop for Supervisor {
     fn drop(&mut self) {
         if let Some(mut c) = self.0.take() {
-            let pid = c.id();
-            let _ = c.kill();
-            let _ = c.wait();
-            std::thread::sleep(Duration::from_millis(300));
-            common::remove_namespace(pid);
+            common::kill_run(&mut c);
         }
     }
 }

@@ -12,7 +12,6 @@ use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Output, Stdio};
-use std::time::Duration;
 
 mod common;
 use common::{repo, swarm};
@@ -55,9 +54,14 @@ impl Bench {
 impl Drop for Bench {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
-            sys::signal_group(self.pid, 9);
+            // Stopped first, so that nothing starts meanwhile; then what the
+            // bench started (its supervisors' physics and robots too) is gone
+            // before the sweep looks for dead runs.
+            sys::signal_group(self.pid, common::SIGSTOP);
+            let started = common::descendants_of(self.pid);
+            sys::signal_group(self.pid, common::SIGKILL);
             let _ = c.wait();
-            std::thread::sleep(Duration::from_millis(300));
+            common::wait_gone(&started);
         }
         for p in self.fanout_leftovers() {
             let _ = std::fs::remove_file(&p);

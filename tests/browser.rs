@@ -1,9 +1,10 @@
-//! The live page in a real browser (issue 15): Debian's chromium, headless,
+//! The live page in a real browser: Debian's chromium, headless,
 //! driven over the DevTools protocol (a WebSocket, JSON commands), draws a
 //! shape in the grid editor, sends it, kills robots in a rectangle drawn on
 //! the view, and the run's events, its live-scenario.toml and a screenshot
 //! show it happened. Where chromium cannot start, the test says
-//! "skipped: chromium not available" and checks nothing.
+//! "skipped: ..." and checks nothing, except on CI (CI=true), where that
+//! is a failure (`.ci/run` installs chromium).
 //! `SWARM_SCREENSHOT=path` keeps the sim's screenshot (docs/live-ui.png is
 //! one), `SWARM_RUN_SCREENSHOT=path` the run's (docs/live-ui-run.png).
 
@@ -99,7 +100,7 @@ impl Cdp {
     }
 
     fn wait_for(&mut self, js: &str) {
-        let until = Instant::now() + Duration::from_secs(20);
+        let until = Instant::now() + common::HANG_GUARD;
         // Before the page's script ran, its names are not there yet: false.
         let guarded = format!("(() => {{ try {{ return !!({js}); }} catch (e) {{ return false; }} }})()");
         while self.eval(&guarded) != json!(true) {
@@ -155,14 +156,14 @@ fn base64(s: &str) -> Vec<u8> {
 
 #[test]
 fn the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle() {
-    session(Executor::Sim);
+    session("the_page_draws_a_shape_sends_it_and_kills_robots_in_a_rectangle", Executor::Sim);
 }
 
 /// The same under `swarm run` (realtime): the robot processes get the drawn
 /// shape, and the page shows the control loop's latency.
 #[test]
 fn the_page_steers_a_run_of_robot_processes_too() {
-    session(Executor::Run);
+    session("the_page_steers_a_run_of_robot_processes_too", Executor::Run);
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -171,12 +172,11 @@ enum Executor {
     Run,
 }
 
-fn session(executor: Executor) {
+fn session(test: &str, executor: Executor) {
     let (_browser, devtools) = match chromium() {
         Ok(b) => b,
         Err(why) => {
-            println!("skipped: chromium not available ({why})");
-            eprintln!("skipped: chromium not available ({why})");
+            common::skip_without_tool(test, &format!("chromium not available ({why})"), "install chromium");
             return;
         }
     };
@@ -230,8 +230,10 @@ fn session(executor: Executor) {
     cdp.wait_for(&format!("frame.robots.length < {before} && frame.tick > {}", applied[1]["tick"]));
     let after = cdp.eval("frame.robots.length").as_u64().unwrap();
     assert!(after <= before - 3, "robots in the rectangle were killed: {before} -> {after}");
-    // Long enough for paths to show (and, for the docs, for the swarm to re-form).
-    std::thread::sleep(Duration::from_millis(if keep.is_some() { 6000 } else { 1500 }));
+    // 1.5 s of the run after the kill, for paths to show (and 6 s, for the
+    // docs, for the swarm to re-form).
+    let settle = applied[1]["time"].as_f64().unwrap() + if keep.is_some() { 6.0 } else { 1.5 };
+    cdp.wait_for(&format!("frame.time > {settle}"));
     cdp.wait_for("document.getElementById('log').children.length === 2");
     if executor == Executor::Run {
         cdp.wait_for("frame.loop_us !== null && document.getElementById('loop').textContent.includes('/')");

@@ -139,7 +139,7 @@ fn bad_configs_get_file_line_column_and_exit_2() {
         (format!("{SMALL}r_avoid = 3.0\n"), ":8:11:", "smaller than `robot.r_sense`"),
         (SMALL.replace("duration = 2.0", "duration = \"long\""), ":3:12:", "invalid type"),
         (SMALL.replace("[formation]", "[formation\n"), ":6:", "invalid table header"),
-        // Issue 11: sizes that hung or ran for hours fail fast, naming the limit.
+        // Sizes that would hang or run for hours fail fast, naming the limit.
         (SMALL.replace("robots = 12", "robots = 4294967297"), ":2:10:", "at most 100000"),
         (SMALL.replace("seed = 4", "seed = 4\ndt = 5e-10"), ":3:12:", "between 1 and 100000000"),
         (
@@ -147,15 +147,15 @@ fn bad_configs_get_file_line_column_and_exit_2() {
             ":3:12:",
             "robot-ticks, more than",
         ),
-        // Issue 11: non-finite numbers were accepted.
+        // Non-finite numbers are refused.
         (format!("{SMALL}\n[init]\ncentre = [nan, nan]\n"), ":10:10:", "finite numbers"),
         (format!("{SMALL}\n[init]\ncentre = [inf, 0.0]\n"), ":10:10:", "finite numbers"),
-        // Issue 12: the exploration option and its gain.
+        // The exploration option and its gain.
         (format!("{SMALL}explore_gain = -1.0\n"), ":8:16:", "finite number >= 0"),
         (format!("{SMALL}explore_gain = nan\n"), ":8:16:", "finite number >= 0"),
         (format!("{SMALL}explore = 1\n"), ":8:11:", "invalid type"),
         (format!("{SMALL}explore_rate = 1.0\n"), ":8:1:", "unknown field `explore_rate`"),
-        // Issue 12: where the interpretations start.
+        // Where the interpretations start.
         (format!("{SMALL}\n[init]\ninterpretation = \"mine\"\n"), ":10:18:", "\"own\""),
         (format!("{SMALL}\n[init]\ninterpretation = \"common\"\nshape_at = [nan, 1.0]\n"), ":11:12:", "two finite"),
         (format!("{SMALL}\n[init]\ninterpretation = \"common\"\nshape_at = [1.0]\n"), ":11:12:", "two finite"),
@@ -174,7 +174,7 @@ fn bad_configs_get_file_line_column_and_exit_2() {
     }
 }
 
-/// Issue 12: `[run] behaviour` and `[mean_shift]`, and what the mean-shift
+/// `[run] behaviour` and `[mean_shift]`, and what the mean-shift
 /// baseline cannot be asked for, through the binary.
 #[test]
 fn bad_behaviours_get_file_line_column_and_exit_2() {

@@ -1,8 +1,9 @@
-//! Issue 16: `swarm export RUN --mcap` for Foxglove. A short run of the
-//! paper's triangle (with a scenario, so there are events) is exported and
-//! read back with the `mcap` crate, and with the `mcap` Python package where
-//! it is installed; the counts expected are taken from the run directory's own
-//! files, not from the exporter.
+//! `swarm export RUN --mcap` for Foxglove. A short run of the paper's
+//! triangle (with a scenario, so there are events) is exported and read back
+//! with the `mcap` crate, and with the `mcap` Python package; the counts
+//! expected are taken from the run directory's own files, not from the
+//! exporter. Without the Python package its test says it skipped, except on
+//! CI (CI=true), where that is a failure (`.ci/run` installs it).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -136,9 +137,15 @@ fn mcap_holds_a_message_per_frame_row_and_event() {
 /// `scripts/check_mcap.py`: a second reader of the same file.
 #[test]
 fn python_mcap_reads_the_same_counts() {
-    let has_mcap = Command::new("python3").args(["-c", "import mcap"]).output().is_ok_and(|o| o.status.success());
-    if !has_mcap {
-        println!("skipped: python mcap package not installed");
+    let why = match Command::new("python3").args(["-c", "import mcap"]).output() {
+        Err(e) => Some(format!("no python3 ({e})")),
+        Ok(o) if !o.status.success() => {
+            Some(format!("python3 lacks the mcap package: {}", String::from_utf8_lossy(&o.stderr).trim()))
+        }
+        Ok(_) => None,
+    };
+    if let Some(why) = why {
+        common::skip_without_tool("python_mcap_reads_the_same_counts", &why, "`pip install mcap==1.6.0`");
         return;
     }
     let (_d, out) = sim_dir();

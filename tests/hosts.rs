@@ -1,16 +1,15 @@
-//! Issue 14: robots on several hosts, over loopback. Each test starts its
-//! own `swarm host` daemons on ports of its own, each with its own runtime
-//! root (so their namespaces never meet), and guards that kill every
-//! daemon's process group and remove what it left, even when a test fails.
+//! Robots on several hosts, over loopback. Each test starts its own `swarm
+//! host` daemons on free ports, each with its own runtime root (so their
+//! namespaces never meet), and guards that kill every daemon's process group
+//! and remove what it left, even when a test fails.
 
 use std::io::BufRead;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Output, Stdio};
-use std::time::Duration;
 
 mod common;
-use common::{repo, stderr, swarm};
+use common::{SIGKILL, free_port, repo, stderr, swarm, ticking, wait_until};
 
 /// A `swarm host` daemon in a process group of its own.
 struct Host {
@@ -24,40 +23,57 @@ struct Host {
 }
 
 impl Host {
-    fn start(port: u16, key: &Path, extra: &[&str]) -> Host {
+    /// A daemon on a free port (another one if a process took it first).
+    fn start(key: &Path, extra: &[&str]) -> Host {
         // On tmpfs, as the default root is: a host makes (and syncs) a file
         // per service of a run there, slow enough on a disk to matter.
         let runtime = tempfile::tempdir_in("/dev/shm").or_else(|_| tempfile::tempdir()).unwrap();
-        Host::start_in(port, key, extra, runtime, Vec::new())
+        let mut tries = 0;
+        loop {
+            let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+            match Host::spawn(&endpoint, key, extra, runtime.path()) {
+                Ok(child) => return Host { child, endpoint, runtime: Some(runtime), earlier: Vec::new() },
+                Err(why) if common::address_in_use(&why) && tries < 5 => tries += 1,
+                Err(why) => panic!("swarm host on {endpoint}: {why}"),
+            }
+        }
     }
 
-    fn start_in(port: u16, key: &Path, extra: &[&str], runtime: tempfile::TempDir, earlier: Vec<u32>) -> Host {
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+    /// Starts `swarm host --listen endpoint` and waits until it listens; what
+    /// it said on stderr if it did not.
+    fn spawn(endpoint: &str, key: &Path, extra: &[&str], runtime: &Path) -> Result<Child, String> {
+        let log = runtime.join("host.log");
         let mut child = swarm()
-            .args(["host", "--listen", &endpoint, "--key"])
+            .args(["host", "--listen", endpoint, "--key"])
             .arg(key)
             .args(extra)
-            .env("SWARM_RUNTIME_DIR", runtime.path().join("iox"))
+            .env("SWARM_RUNTIME_DIR", runtime.join("iox"))
             .process_group(0)
             .stdout(Stdio::piped())
-            .stderr(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
             .spawn()
             .expect("swarm host runs");
         let mut line = String::new();
         std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-        assert!(line.starts_with("listening on"), "swarm host said {line:?}");
-        Host { child, endpoint, runtime: Some(runtime), earlier }
+        if line.starts_with("listening on") {
+            return Ok(child);
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        Err(format!("said {line:?}, and on stderr: {}", std::fs::read_to_string(&log).unwrap_or_default()))
     }
 
-    /// A new daemon in place of this one, which has died: the same port and
-    /// runtime root.
+    /// A new daemon in place of this one, which has died: the same endpoint
+    /// and runtime root.
     fn restart(mut self, key: &Path) -> Host {
-        let port = self.endpoint.rsplit(':').next().and_then(|p| p.parse().ok()).unwrap();
         let mut earlier = std::mem::take(&mut self.earlier);
         earlier.push(self.pid());
         let runtime = self.runtime.take().unwrap();
+        let endpoint = self.endpoint.clone();
         drop(self);
-        Host::start_in(port, key, &[], runtime, earlier)
+        let child = Host::spawn(&endpoint, key, &[], runtime.path())
+            .unwrap_or_else(|why| panic!("swarm host again on {endpoint}: {why}"));
+        Host { child, endpoint, runtime: Some(runtime), earlier }
     }
 
     fn pid(&self) -> u32 {
@@ -86,7 +102,7 @@ impl Host {
 
     /// Processes of the daemon's group besides itself (its robots).
     fn robots(&self) -> usize {
-        group_members(self.pid()).into_iter().filter(|&p| p != self.pid()).count()
+        common::group_members(self.pid()).into_iter().filter(|&p| p != self.pid()).count()
     }
 }
 
@@ -101,24 +117,6 @@ impl Drop for Host {
             let _ = std::fs::remove_dir_all(&p);
         }
     }
-}
-
-const SIGKILL: i32 = 9;
-
-/// Pids whose process group is `pgid`, but for the dead (zombies: this
-/// machine's init reaps the orphans of a killed daemon within seconds).
-fn group_members(pgid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
-        // Fields after the command's closing parenthesis: state ppid pgrp.
-        let rest: Vec<&str> = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("").split_whitespace().collect();
-        if rest.first() != Some(&"Z") && rest.get(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
-            out.push(pid);
-        }
-    }
-    out
 }
 
 fn key(dir: &Path) -> PathBuf {
@@ -147,14 +145,13 @@ fn json(o: &Output) -> serde_json::Value {
     serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}\n{}", stderr(o)))
 }
 
-/// Issue 14: two hosts and this machine split a triangle run three ways in
-/// lockstep and end with `swarm sim`'s checksum; nothing is left anywhere.
+/// Two hosts and this machine split a triangle run three ways in lockstep and end with `swarm sim`'s checksum; nothing is left anywhere.
 #[test]
-fn issue_14_three_ways_in_lockstep_is_swarm_sim() {
+fn three_ways_over_two_hosts_in_lockstep_is_swarm_sim() {
     let dir = tempfile::tempdir().unwrap();
     let (cfg, key) = (triangle(dir.path()), key(dir.path()));
     let cfg = cfg.to_str().unwrap();
-    let (a, b) = (Host::start(17451, &key, &[]), Host::start(17452, &key, &[]));
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let hosts = format!("{},{}", a.endpoint, b.endpoint);
     let out = dir.path().join("run");
     let o = run_in(
@@ -202,11 +199,10 @@ fn issue_14_three_ways_in_lockstep_is_swarm_sim() {
     }
 }
 
-/// Issue 14's bad input: an endpoint that is not one, a host nobody
-/// listens on, a host with another key, a host too small: exit 2, naming
+/// Bad hosts: an endpoint that is not one, a host nobody listens on, a host with another key, a host too small: exit 2, naming
 /// the host, before any robot starts.
 #[test]
-fn issue_14_bad_hosts_exit_2_naming_the_host() {
+fn bad_hosts_exit_2_naming_the_host() {
     let dir = tempfile::tempdir().unwrap();
     let (cfg, key) = (triangle(dir.path()), key(dir.path()));
     let cfg = cfg.to_str().unwrap();
@@ -214,23 +210,25 @@ fn issue_14_bad_hosts_exit_2_naming_the_host() {
     let o = run_in(dir.path(), &["run", cfg, "--hosts", "127.0.0.1:7447", "--host-key", k]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("tcp/HOST:PORT"), "{}", stderr(&o));
-    let o = run_in(dir.path(), &["run", cfg, "--hosts", "tcp/127.0.0.1:17460", "--host-key", k]);
+    let nobody = format!("tcp/127.0.0.1:{}", free_port());
+    let o = run_in(dir.path(), &["run", cfg, "--hosts", &nobody, "--host-key", k]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("host tcp/127.0.0.1:17460: cannot reach"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&format!("host {nobody}: cannot reach")), "{}", stderr(&o));
     let other = dir.path().join("other.key");
     std::fs::write(&other, "ffeeddccbbaa99887766554433221100\n").unwrap();
-    let small = Host::start(17461, &key, &["--max-robots", "3"]);
-    let stranger = Host::start(17462, &other, &[]);
+    let small = Host::start(&key, &["--max-robots", "3"]);
+    let stranger = Host::start(&other, &[]);
     let o = run_in(dir.path(), &["run", cfg, "--hosts", &stranger.endpoint, "--host-key", k]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
-        stderr(&o).contains("host tcp/127.0.0.1:17462: refused the run: the offer is not signed"),
+        stderr(&o).contains(&format!("host {}: refused the run: the offer is not signed", stranger.endpoint)),
         "{}",
         stderr(&o)
     );
     let o = run_in(dir.path(), &["run", cfg, "--hosts", &small.endpoint, "--host-key", k]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("host tcp/127.0.0.1:17461: refused the run: it takes 3 more robots"), "{}", stderr(&o));
+    let too_small = format!("host {}: refused the run: it takes 3 more robots", small.endpoint);
+    assert!(stderr(&o).contains(&too_small), "{}", stderr(&o));
     let o = run_in(dir.path(), &["run", cfg, "--hosts", &small.endpoint]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("host_key"), "{}", stderr(&o));
@@ -248,36 +246,37 @@ fn issue_14_bad_hosts_exit_2_naming_the_host() {
     assert!(small.leftovers().is_empty() && stranger.leftovers().is_empty());
 }
 
-/// Issue 14: a host SIGKILLed mid-run is noticed (its robots' liveliness
+/// A host SIGKILLed mid-run is noticed (its robots' liveliness
 /// tokens go with its sessions), its robots count as lost, and the run goes
 /// on to its end with the other host's and this machine's robots.
 #[test]
-fn issue_14_a_killed_host_loses_its_robots_and_the_run_goes_on() {
+fn a_killed_host_loses_its_robots_and_the_run_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let (cfg, key) = (triangle(dir.path()), key(dir.path()));
-    let (a, b) = (Host::start(17471, &key, &[]), Host::start(17472, &key, &[]));
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let hosts = format!("{},{}", a.endpoint, b.endpoint);
+    let out = dir.path().join("run");
     let run = swarm()
         .args(["run", cfg.to_str().unwrap(), "--mode", "realtime", "--duration", "4", "--json", "--quiet"])
         .args(["--hosts", &hosts, "--host-key", key.to_str().unwrap()])
         .arg("--out")
-        .arg(dir.path().join("run"))
+        .arg(&out)
         .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
+        .process_group(0)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Once b runs its robots, kill it (and them: its process group).
-    let mut waited = 0;
-    while b.robots() < 10 && waited < 600 {
-        std::thread::sleep(Duration::from_millis(50));
-        waited += 1;
-    }
-    std::thread::sleep(Duration::from_millis(1000));
+    let guard = Group(run.id());
+    // Once b runs its robots and the run ticks with them, kill b (its
+    // robots die with it).
+    wait_until("host 2's 10 robots", || b.robots() >= 10);
+    wait_until("the run's first ticks", || ticking(&out));
     let killed = std::time::Instant::now();
     let killed_ns = swarm_transport::sys::monotonic_ns();
     swarm_transport::sys::signal(b.pid(), SIGKILL);
     let o = run.wait_with_output().unwrap();
+    drop(guard);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     eprintln!("host killed {:.1} s before the run ended", killed.elapsed().as_secs_f64());
@@ -320,15 +319,16 @@ fn run_and_sim(dir: &Path, cfg: &str, sc: &str, seconds: &str) -> (serde_json::V
     (go("run"), go("sim"))
 }
 
-/// Issue 14: a scenario `host` event with a bad key, a fault it does not
+/// A scenario `host` event with a bad key, a fault it does not
 /// know, no duration, or a host the run does not have exits 2 with the
 /// file, line and column, before anything starts (no host is contacted).
 #[test]
-fn issue_14_bad_host_events_exit_2_with_their_place() {
+fn bad_host_events_exit_2_with_their_place() {
     let dir = tempfile::tempdir().unwrap();
     let (cfg, key) = (triangle(dir.path()), key(dir.path()));
     let (cfg, k) = (cfg.to_str().unwrap(), key.to_str().unwrap());
     let sc = dir.path().join("s.toml");
+    let nobody = format!("tcp/127.0.0.1:{}", free_port());
     let event = |keys: &str| format!("[[event]]\nat = 0.5\naction = \"host\"\n{keys}\n");
     let cases = [
         (event("host = 1\nfault = \"partition\"\nduration = 1.0"), false, "s.toml:4:8:", "this run has no hosts"),
@@ -349,7 +349,7 @@ fn issue_14_bad_host_events_exit_2_with_their_place() {
         let mut args = vec!["run", cfg, "--scenario", sc.to_str().unwrap()];
         if with_host {
             // Nobody listens there: the scenario is refused before any host is asked.
-            args.extend(["--hosts", "tcp/127.0.0.1:17489", "--host-key", k]);
+            args.extend(["--hosts", &nobody, "--host-key", k]);
         }
         let o = run_in(dir.path(), &args);
         let err = stderr(&o);
@@ -359,17 +359,17 @@ fn issue_14_bad_host_events_exit_2_with_their_place() {
     }
 }
 
-/// Issue 14's "a scenario `host` partition heals": in lockstep, host 2's
+/// A scenario `host` partition heals: in lockstep, host 2's
 /// link is cut for 40 ticks (its robots are asked, the host drops their
 /// senses: 40 misses each, their last commands held), then its robots
 /// answer again; host 1's commands are held 30 ms for 20 ticks, which
 /// lockstep waits for. The run ends with `swarm sim`'s checksum (sim does
 /// not ask a cut robot and holds its command alike); nothing is left.
 #[test]
-fn issue_14_a_scenario_host_partition_heals_as_in_swarm_sim() {
+fn a_scenario_host_partition_heals_as_in_swarm_sim() {
     let dir = tempfile::tempdir().unwrap();
     let key = key(dir.path());
-    let (a, b) = (Host::start(17481, &key, &[]), Host::start(17482, &key, &[]));
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let cfg = triangle_on(dir.path(), &[&a, &b], &key, "");
     let sc = "[[event]]\nat = 0.2\naction = \"host\"\nhost = 1\nfault = \"delay\"\ndelay_ms = 30\nduration = 0.2\n\
               [[event]]\nat = 0.3\naction = \"host\"\nhost = 2\nfault = \"partition\"\nduration = 0.4\n";
@@ -396,17 +396,17 @@ fn issue_14_a_scenario_host_partition_heals_as_in_swarm_sim() {
     }
 }
 
-/// Issue 14: a scenario `host` kill SIGKILLs the daemon and its robots;
+/// A scenario `host` kill SIGKILLs the daemon and its robots;
 /// its robots leave the world at that tick (as a `kill` does, so lockstep
 /// stays `swarm sim`'s) and the relays learn it from the robots' liveliness
 /// (the event's `detection_s`). Robots added later that the placement gives
 /// the dead host run on this machine; the run completes, nothing is left
 /// but what the dead daemon held, which its next start sweeps.
 #[test]
-fn issue_14_a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
+fn a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
     let dir = tempfile::tempdir().unwrap();
     let key = key(dir.path());
-    let (a, b) = (Host::start(17483, &key, &[]), Host::start(17484, &key, &[]));
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let cfg = triangle_on(dir.path(), &[&a, &b], &key, "max_robots = 36");
     // Slots 32, 33, 34 go to host 2 (dead: here instead), here, host 1.
     let sc = "[[event]]\nat = 0.3\naction = \"host\"\nhost = 2\nfault = \"kill\"\n\
@@ -432,16 +432,16 @@ fn issue_14_a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
     assert!(b.leftovers().is_empty(), "{:?}", b.leftovers());
 }
 
-/// Issue 14: a host partition in realtime, 1 s of a 3 s run. Physics asks
+/// A host partition in realtime, 1 s of a 3 s run. Physics asks
 /// for the cut and the heal at their ticks and waits for neither, so the
 /// host cuts a few ms after the tick and the ticks it covers vary by a few:
 /// the figures are bounds, not counts. Host 1's 11 robots miss most of the
 /// 100 cut ticks, are not lost, and answer again after it.
 #[test]
-fn issue_14_a_realtime_host_partition_heals() {
+fn a_realtime_host_partition_heals() {
     let dir = tempfile::tempdir().unwrap();
     let key = key(dir.path());
-    let (a, b) = (Host::start(17485, &key, &[]), Host::start(17486, &key, &[]));
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let cfg = triangle_on(dir.path(), &[&a, &b], &key, "");
     let sc = dir.path().join("partition.toml");
     std::fs::write(&sc, "[[event]]\nat = 1.0\naction = \"host\"\nhost = 1\nfault = \"partition\"\nduration = 1.0\n")
@@ -481,16 +481,16 @@ fn issue_14_a_realtime_host_partition_heals() {
     }
 }
 
-/// Issue 14's "a host that comes back can take robots again": in realtime,
+/// A host that comes back can take robots again: in realtime,
 /// a scenario kills host 2 at 1 s; the test starts a new daemon at its
 /// endpoint once the old one is dead; the supervisor, which saw the host's
 /// liveliness token go, offers it the run again, and of the 6 robots added
 /// at 6 s the two the placement gives host 2 (slots 32 and 35) run there.
 #[test]
-fn issue_14_a_killed_host_that_comes_back_takes_robots_again() {
+fn a_killed_host_that_comes_back_takes_robots_again() {
     let dir = tempfile::tempdir().unwrap();
     let key = key(dir.path());
-    let (a, mut b) = (Host::start(17487, &key, &[]), Host::start(17488, &key, &[]));
+    let (a, mut b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let cfg = triangle_on(dir.path(), &[&a, &b], &key, "max_robots = 38");
     let sc = dir.path().join("back.toml");
     std::fs::write(
@@ -512,20 +512,13 @@ fn issue_14_a_killed_host_that_comes_back_takes_robots_again() {
         .spawn()
         .expect("swarm runs");
     let guard = Group(run.id());
-    let mut dead = false;
-    for _ in 0..200 {
-        if b.child.try_wait().unwrap().is_some() {
-            dead = true;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    assert!(dead, "the scenario killed host 2's daemon");
+    wait_until("the scenario to kill host 2's daemon", || b.child.try_wait().unwrap().is_some());
     let b = b.restart(&key);
     let o = run.wait_with_output().unwrap();
     drop(guard);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("host 2 (tcp/127.0.0.1:17488) took the run again"), "{}", stderr(&o));
+    let again = format!("host 2 ({}) took the run again", b.endpoint);
+    assert!(stderr(&o).contains(&again), "{}", stderr(&o));
     let v = json(&o);
     let h = &v["hosts"][1];
     assert_eq!((h["went"].as_u64(), h["came_back"].as_u64()), (Some(1), Some(1)), "{h}");
@@ -550,14 +543,14 @@ impl Drop for Group {
     }
 }
 
-/// Issue 14: a host never runs a program named over the network other than
+/// A host never runs a program named over the network other than
 /// its own swarm-agent and those its own command line allows. A run whose
 /// robots are another program (here swarm-agent behind a script that marks
 /// where it ran) is refused, exit 2 naming the host and the program, by a
 /// host that does not allow it; one started with `--allow-agent` runs its
 /// robots with it, and the run is still `swarm sim`'s.
 #[test]
-fn issue_14_a_host_runs_only_the_robot_programs_it_allows() {
+fn a_host_runs_only_the_robot_programs_it_allows() {
     use std::os::unix::fs::PermissionsExt;
     let dir = tempfile::tempdir().unwrap();
     let key = key(dir.path());
@@ -581,17 +574,17 @@ fn issue_14_a_host_runs_only_the_robot_programs_it_allows() {
         names.iter().filter(|n| by.is_none_or(|p| n.starts_with(&format!("{p}-")))).count()
     };
 
-    let plain = Host::start(17493, &key, &[]);
+    let plain = Host::start(&key, &[]);
     let cfg = triangle_on(dir.path(), &[&plain], &key, "");
     let o = run_in(dir.path(), &["run", &cfg, "--duration", "0.2", "--agent", words, "--json", "--quiet"]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("tcp/127.0.0.1:17493") && err.contains(&format!("does not run the robot program `{words}`")));
+    assert!(err.contains(&plain.endpoint) && err.contains(&format!("does not run the robot program `{words}`")));
     assert!(err.contains("--allow-agent"), "says what to do: {err}");
     assert_eq!(marked(None), 0, "no robot started anywhere");
     drop(plain);
 
-    let host = Host::start(17494, &key, &["--allow-agent", words]);
+    let host = Host::start(&key, &["--allow-agent", words]);
     let cfg = triangle_on(dir.path(), &[&host], &key, "");
     let sim = json(&run_in(dir.path(), &["sim", &cfg, "--duration", "0.3", "--json", "--quiet"]));
     let out = dir.path().join("run-allowed");

@@ -12,10 +12,9 @@
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
-use std::time::Duration;
 
 mod common;
-use common::{remove_namespace, repo, stderr, swarm};
+use common::{kill_run, remove_namespace, repo, skip_without_tool, stderr, swarm};
 
 /// Whether this machine can run Python robots; prints why not.
 fn python_ready(test: &str) -> bool {
@@ -27,9 +26,7 @@ fn python_ready(test: &str) -> bool {
         }
         Ok(_) => return true,
     };
-    let fix = "pip install iceoryx2==0.10.0 numpy ./python";
-    assert!(std::env::var("CI").as_deref() != Ok("true"), "{test}: {why}; .ci/run must `{fix}`");
-    eprintln!("skipped: {test}: {why} (`{fix}` to run it)");
+    skip_without_tool(test, &why, "`pip install iceoryx2==0.10.0 numpy ./python`");
     false
 }
 
@@ -74,10 +71,7 @@ impl Run {
 impl Drop for Run {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-            std::thread::sleep(Duration::from_millis(300));
-            remove_namespace(c.id());
+            kill_run(&mut c);
         }
     }
 }
@@ -145,8 +139,11 @@ fn python_messages_match_the_rust_layouts() {
     let out = match Command::new("python3").arg(repo().join("python/swarm_robot/messages.py")).output() {
         Ok(o) => o,
         Err(e) => {
-            assert!(std::env::var("CI").as_deref() != Ok("true"), "no python3 on CI: {e}");
-            eprintln!("skipped: python_messages_match_the_rust_layouts: no python3 ({e})");
+            skip_without_tool(
+                "python_messages_match_the_rust_layouts",
+                &format!("no python3 ({e})"),
+                "install python3",
+            );
             return;
         }
     };

@@ -5,10 +5,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 mod common;
-use common::{repo, swarm};
+use common::{
+    alive, children_of, kill_run, namespace_leftovers, remove_namespace, repo, swarm, ticking, wait_for, wait_until,
+};
 
 /// A paper config made test-friendly: absolute shape paths and a lockstep
 /// deadline generous enough for a loaded CI machine (parity needs no misses).
@@ -45,55 +47,9 @@ impl Supervisor {
 impl Drop for Supervisor {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-            std::thread::sleep(Duration::from_millis(300));
+            kill_run(&mut c);
         }
     }
-}
-
-fn namespace_leftovers(pid: u32) -> Vec<String> {
-    let tag = format!("sw{pid}x");
-    let mut out = Vec::new();
-    let runs = swarm_transport::runs_root();
-    for dir in [std::path::Path::new("/dev/shm"), runs.as_path()] {
-        if let Ok(rd) = std::fs::read_dir(dir) {
-            for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with(&tag) {
-                    out.push(format!("{}/{name}", dir.display()));
-                }
-            }
-        }
-    }
-    out
-}
-
-fn remove_namespace(pid: u32) {
-    for p in namespace_leftovers(pid) {
-        let _ = std::fs::remove_file(&p);
-        let _ = std::fs::remove_dir_all(&p);
-    }
-}
-
-/// Processes whose parent is `pid`.
-fn children_of(pid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        if let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) {
-            // pid (comm) state ppid ...
-            let after = stat.rsplit_once(')').map(|x| x.1).unwrap_or("");
-            if after.split_whitespace().nth(1).and_then(|p| p.parse::<u32>().ok()) == Some(pid) {
-                out.push(child);
-            }
-        }
-    }
-    out
-}
-
-fn alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
 }
 
 fn json(o: &Output) -> serde_json::Value {
@@ -261,26 +217,26 @@ fn a_hanging_robot_costs_deadlines_not_the_run() {
     assert_clean(&v, pid);
 }
 
-/// Issue 5: a physics process that stalls (here SIGSTOP for 300 ms) slips the
+/// A physics process that stalls (here SIGSTOP for 300 ms) slips the
 /// realtime schedule (the schedule's own arithmetic is unit-tested in
-/// swarm-physics, `issue_5_a_stall_slips_the_schedule_once`, without a clock);
-/// here the whole run: the slip is reported, every tick runs, and every
-/// robot-tick is either measured or a miss.
+/// swarm-physics without a clock); here the whole run: the slip is reported,
+/// every tick runs, and every robot-tick is either measured or a miss.
 #[test]
-fn issue_5_a_stalled_physics_slips_the_realtime_schedule() {
-    let (_d, cfg) = config("triangle.toml", "");
+fn a_stalled_physics_slips_the_realtime_schedule() {
+    let (d, cfg) = config("triangle.toml", "");
     let c = cfg.to_str().unwrap();
     let n = 8u64;
-    let sup = Supervisor::spawn(&["run", c, "--json", "--mode", "realtime", "--duration", "3", "--robots", "8"]);
+    let out = d.path().join("run");
+    let o = out.to_str().unwrap();
+    let sup =
+        Supervisor::spawn(&["run", c, "--json", "--mode", "realtime", "--duration", "3", "--robots", "8", "--out", o]);
     let pid = sup.pid();
-    let until = Instant::now() + Duration::from_secs(30);
-    while children_of(pid).len() < 9 && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(50));
-    }
     let comm = |p: &u32| std::fs::read_to_string(format!("/proc/{p}/comm")).unwrap_or_default();
-    let physics = children_of(pid).into_iter().find(|p| comm(p).trim() == "swarm-physics").expect("physics runs");
-    std::thread::sleep(Duration::from_millis(500));
+    let physics = wait_for("physics", || children_of(pid).into_iter().find(|p| comm(p).trim() == "swarm-physics"));
+    // The stall falls in the ticks, not in the start.
+    wait_until("the run's first ticks", || ticking(&out));
     Command::new("kill").args(["-STOP", &physics.to_string()]).status().unwrap();
+    // The stall itself: how long physics is stopped, not a wait for anything.
     std::thread::sleep(Duration::from_millis(300));
     Command::new("kill").args(["-CONT", &physics.to_string()]).status().unwrap();
     let out = sup.wait();
@@ -308,26 +264,13 @@ fn supervisor_sigkill_leaves_no_orphans() {
     let c = cfg.to_str().unwrap();
     let mut sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "8"]);
     let pid = sup.pid();
-    // Wait until the swarm is up: physics plus 8 robots.
-    let until = Instant::now() + Duration::from_secs(30);
-    let mut kids = Vec::new();
-    while Instant::now() < until {
-        kids = children_of(pid);
-        if kids.len() >= 9 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    assert!(kids.len() >= 9, "children: {kids:?}");
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(!namespace_leftovers(pid).is_empty(), "the run has a namespace while it runs");
+    // Wait until the swarm is up: physics plus 8 robots, in their namespace.
+    let kids = wait_for("physics and 8 robots", || Some(children_of(pid)).filter(|k| k.len() >= 9));
+    wait_until("the run's namespace", || !namespace_leftovers(pid).is_empty());
     let mut child = sup.child.take().unwrap();
     child.kill().unwrap();
     child.wait().unwrap();
-    let until = Instant::now() + Duration::from_secs(10);
-    while kids.iter().any(|k| alive(*k)) && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    common::wait_gone(&kids);
     let orphans: Vec<u32> = kids.iter().copied().filter(|k| alive(*k)).collect();
     for o in &orphans {
         let _ = Command::new("kill").args(["-9", &o.to_string()]).status();
@@ -347,13 +290,14 @@ fn signals_stop_the_run_in_order() {
     let (_d, cfg) = config("triangle.toml", "");
     let c = cfg.to_str().unwrap();
     for (sig, code) in [("-INT", 130), ("-TERM", 143)] {
-        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6"]);
+        let out = tempfile::tempdir().unwrap();
+        let run = out.path().join("run");
+        let o = run.to_str().unwrap();
+        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6", "--out", o]);
         let pid = sup.pid();
-        let until = Instant::now() + Duration::from_secs(30);
-        while children_of(pid).len() < 7 && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        std::thread::sleep(Duration::from_millis(500));
+        // The signal comes once the run ticks (a signal during the start is
+        // the test below).
+        wait_until("the run's first ticks", || ticking(&run));
         Command::new("kill").args([sig, &pid.to_string()]).status().unwrap();
         let out = sup.wait();
         assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
@@ -461,7 +405,7 @@ fn each_scenario_action_runs_with_processes_and_matches_sim() {
     assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
 }
 
-/// The issue's parity case: a scenario of deterministic actions (robots
+/// Parity under a scenario: deterministic actions (robots
 /// added, the shape switched, the reference changed, seeded link faults)
 /// prints the same checksum under `swarm run` and `swarm sim`.
 #[test]
@@ -574,9 +518,11 @@ fn sigint_during_startup_stops_in_order() {
     let (_d, cfg) = config("triangle.toml", "");
     let sup = Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--robots", "30", "--duration", "5"]);
     let pid = sup.pid();
-    // As soon as physics is up, before the 30 robots are.
-    let until = Instant::now() + Duration::from_secs(30);
-    while children_of(pid).is_empty() && Instant::now() < until {
+    // As soon as physics is up, before the 30 robots are (so this polls
+    // often, not every 20 ms as `wait_until` does).
+    let until = std::time::Instant::now() + common::HANG_GUARD;
+    while children_of(pid).is_empty() {
+        assert!(std::time::Instant::now() < until, "physics never started");
         std::thread::sleep(Duration::from_millis(1));
     }
     Command::new("kill").args(["-INT", &pid.to_string()]).status().unwrap();

@@ -1,4 +1,4 @@
-//! Issue 11, items 6 and 7: run directories are untrusted data. A damaged or
+//! Run directories are untrusted data. A damaged or
 //! reordered recording, NaN or wrong types in metrics.csv and summary.json,
 //! links placed at output names, and broken files all exit 2 with one line
 //! `file:line:column: what is wrong`; outputs never write through a link;
@@ -55,7 +55,7 @@ fn placed(line: &str, file: &Path, at: (usize, usize)) -> bool {
 /// single-bit flip of a real recording is now refused, each as an error (no
 /// panic), and so are seeded multi-bit flips.
 #[test]
-fn issue_11_every_bit_flip_in_a_recording_is_refused() {
+fn every_bit_flip_in_a_recording_is_refused() {
     let (_d, out) = sim_dir();
     let path = out.join("recording.bin");
     let good = std::fs::read(&path).unwrap();
@@ -107,7 +107,7 @@ fn issue_11_every_bit_flip_in_a_recording_is_refused() {
 /// Why: frames out of order or repeated were accepted, and time ran
 /// backwards in the figures. Each is written here with good checksums.
 #[test]
-fn issue_11_frames_swapped_or_repeated_are_refused() {
+fn frames_swapped_or_repeated_are_refused() {
     let (_d, out) = sim_dir();
     let path = out.join("recording.bin");
     let rec = recording::read(&path).unwrap();
@@ -142,7 +142,7 @@ fn edit(path: &Path, from: &str, to: &str) {
 /// Why: NaN, inf and wrong types in metrics.csv and summary.json were read
 /// as numbers (or shown as they were).
 #[test]
-fn issue_11_nan_and_wrong_types_in_metrics_and_summary_exit_2() {
+fn nan_and_wrong_types_in_metrics_and_summary_exit_2() {
     let (_d, out) = sim_dir();
     let metrics = out.join("metrics.csv");
     let good = std::fs::read_to_string(&metrics).unwrap();
@@ -205,7 +205,7 @@ fn victim(dir: &Path) -> PathBuf {
 /// output name, overwriting its target; so could a run into an `--out` with
 /// links in it.
 #[test]
-fn issue_11_outputs_never_write_through_links() {
+fn outputs_never_write_through_links() {
     let (d, out) = sim_dir();
     let v = victim(d.path());
     for name in ["report.md", "snapshots.png", "metrics.svg"] {
@@ -243,7 +243,7 @@ fn issue_11_outputs_never_write_through_links() {
 
 /// Why: a 0600 config (or shape, or scenario) was copied into the run as 0644.
 #[test]
-fn issue_11_copies_keep_their_permission_bits() {
+fn copies_keep_their_permission_bits() {
     let dir = tempfile::tempdir().unwrap();
     let shape = dir.path().join("tri.txt");
     std::fs::copy(repo().join("configs/shapes/triangle.txt"), &shape).unwrap();
@@ -269,7 +269,7 @@ fn issue_11_copies_keep_their_permission_bits() {
 /// Why: run-dir readers printed toml's multi-line block, serde_json's "at
 /// line N column M", Debug text, or the content of a linked file.
 #[test]
-fn issue_11_run_dir_errors_are_one_placed_line() {
+fn run_dir_errors_are_one_placed_line() {
     let (d, out) = sim_dir();
     let secret = d.path().join("secret");
     std::fs::write(&secret, "TOPSECRET = [[[\nhunter2\n").unwrap();

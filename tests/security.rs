@@ -1,4 +1,4 @@
-//! Issue 11 under `swarm run`: the runtime root is private, the stale sweep
+//! `swarm run` among other users and processes: the runtime root is private, the stale sweep
 //! removes only runs that are provably dead, a run admits only its own
 //! robots, and dead robots' nodes are cleaned by their id. Each test gives
 //! its runs a runtime root of their own (`SWARM_RUNTIME_DIR`), and a guard
@@ -10,7 +10,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{repo, swarm};
+use common::{SIGKILL, free_port, repo, swarm, ticking, wait_until};
 
 /// A scratch folder that others can read (an unprivileged user runs from it)
 /// with the triangle config in it, shape paths absolute.
@@ -48,8 +48,9 @@ impl Guard {
 impl Drop for Guard {
     fn drop(&mut self) {
         if let Some(mut c) = self.0.take() {
-            // The group is the child's own (process_group(0)).
-            let _ = Command::new("kill").args(["-KILL", "--", &format!("-{}", c.id())]).status();
+            // The group is the child's own (process_group(0)); killpg(2)
+            // itself, not /usr/bin/kill, which may read `-PGID` as a signal.
+            swarm_transport::sys::signal_group(c.id(), SIGKILL);
             let _ = c.wait();
         }
     }
@@ -95,11 +96,11 @@ fn is_root() -> bool {
         .is_some_and(|l| l.split_whitespace().nth(2) == Some("0"))
 }
 
-/// Issue 11, item 1: another user pre-creates the runtime root, open to all,
+/// Another user pre-creates the runtime root, open to all,
 /// with a link where the run would write. The run refuses it (exit 2, what
 /// to do) before it writes anything; the link's target is untouched.
 #[test]
-fn issue_11_a_runtime_root_that_others_can_use_is_refused() {
+fn a_runtime_root_that_others_can_use_is_refused() {
     let (dir, cfg) = setup("root");
     let runs = dir.path().join("rt");
     std::fs::create_dir(&runs).unwrap();
@@ -120,10 +121,10 @@ fn issue_11_a_runtime_root_that_others_can_use_is_refused() {
     assert_eq!(std::fs::read_dir(&runs).unwrap().count(), 1, "nothing was created in it");
 }
 
-/// Issue 11, item 1: an unprivileged user runs swarm beside root (each in
+/// An unprivileged user runs swarm beside root (each in
 /// their own `/dev/shm/swarm-iox-<uid>`).
 #[test]
-fn issue_11_an_unprivileged_user_runs_beside_root() {
+fn an_unprivileged_user_runs_beside_root() {
     if !is_root() {
         eprintln!("not root: this test runs the swarm as `nobody` and needs root to switch to it");
         return;
@@ -155,11 +156,11 @@ fn issue_11_an_unprivileged_user_runs_beside_root() {
     json(&rooted.wait());
 }
 
-/// Issue 11, item 2: a run in another PID namespace sharing /dev/shm (its
+/// A run in another PID namespace sharing /dev/shm (its
 /// supervisor's pid means nothing here) survives another run's stale
 /// sweep, and ends as `swarm sim` does.
 #[test]
-fn issue_11_a_run_in_another_pid_namespace_survives_the_sweep() {
+fn a_run_in_another_pid_namespace_survives_the_sweep() {
     if !is_root() {
         eprintln!("not root: `unshare --pid` needs root");
         return;
@@ -186,29 +187,25 @@ fn issue_11_a_run_in_another_pid_namespace_survives_the_sweep() {
     assert_eq!(v["shm_objects_left"], 0, "{v}");
 }
 
-/// Issue 11, item 3: a process of the same user, started by hand as a robot
+/// A process of the same user, started by hand as a robot
 /// with another robot's slot and a guessed token, publishes NaN commands
 /// for it. Physics counts and drops every one: the run ends bit-identical
 /// to `swarm sim`. (Before, it subscribed beside the robot and 98 of its
 /// NaN commands were taken.)
 #[test]
-fn issue_11_a_foreign_process_cannot_act_for_a_robot() {
+fn a_foreign_process_cannot_act_for_a_robot() {
     let (dir, cfg) = setup("forge");
     let runs = dir.path().join("rt");
     // Long enough in wall time for the forger to start and try (lockstep
     // runs as fast as the robots answer: ~0.1 ms a tick here).
     let args = ["--duration", "120", "--robots", "8"];
-    let run = Guard::spawn(run_cmd(&runs, &cfg, &args));
+    let out = dir.path().join("run");
+    let run = Guard::spawn(run_cmd(&runs, &cfg, &[&args[..], &["--out", out.to_str().unwrap()]].concat()));
     let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
-    // The robots are up (physics, the supervisor's three threads and the 8
-    // robots have nodes).
-    let until = Instant::now() + Duration::from_secs(30);
-    while std::fs::read_dir(root.join("nodes")).map_or(0, |d| d.count()) < 12 && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    // And have subscribed (an impostor first in line would take the robot's
-    // place: the robot is then lost, counted, and the run goes on).
-    std::thread::sleep(Duration::from_millis(500));
+    // The robots have subscribed (an impostor first in line would take the
+    // robot's place: the robot is then lost, counted, and the run goes on):
+    // the run ticks only once every robot said it is ready.
+    wait_until("the run's first ticks", || ticking(&out));
     // Nothing of the run is open to other users (iceoryx2 makes one segment
     // 0666; the supervisor takes that back).
     // Other tests' objects come and go meanwhile: only ours are looked at,
@@ -247,11 +244,11 @@ fn issue_11_a_foreign_process_cannot_act_for_a_robot() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// Issue 11, item 8: a killed robot's node is removed by its id alone (no
+/// A killed robot's node is removed by its id alone (no
 /// scan of every node), and a restarted robot's new process takes the one
 /// subscriber place its sense topic has once the old node is gone.
 #[test]
-fn issue_11_killed_robots_are_cleaned_by_node_id() {
+fn killed_robots_are_cleaned_by_node_id() {
     let (dir, cfg) = setup_with("byid", "max_robots = 16\n");
     let runs = dir.path().join("rt");
     let scenario = dir.path().join("kills.toml");
@@ -286,7 +283,7 @@ fn a_runtime_root_too_long_for_sockets_is_refused_with_exit_2() {
     assert!(err.contains("at most 27 fit") && err.contains("SWARM_RUNTIME_DIR"), "{err}");
     let key = dir.path().join("host.key");
     let out = swarm()
-        .args(["host", "--listen", "tcp/127.0.0.1:17497", "--key"])
+        .args(["host", "--listen", &format!("tcp/127.0.0.1:{}", free_port()), "--key"])
         .arg(&key)
         .env("SWARM_RUNTIME_DIR", &runs)
         .output()

@@ -1,6 +1,6 @@
 //! `swarm sim --serve` and `swarm run --serve`: every endpoint of the live
 //! interface, bad input included, and a live session replayed to its
-//! checksum (issue 15).
+//! checksum.
 //! Each test runs its own served sim on a free port, in its own temp dir,
 //! killed on drop even if the test fails.
 

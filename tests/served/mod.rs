@@ -11,7 +11,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
-use crate::common::remove_namespace;
+use crate::common::{kill_run, remove_namespace};
 
 pub const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/live/steer.toml");
 
@@ -87,7 +87,7 @@ impl Served {
 
     /// Waits until `n` actions have taken effect; their records.
     pub fn wait_applied(&self, n: usize) -> Vec<serde_json::Value> {
-        let until = Instant::now() + Duration::from_secs(20);
+        let until = Instant::now() + crate::common::HANG_GUARD;
         loop {
             let (_, _, body) = http(&self.addr, "GET", "/api/events", Some(&self.token), "");
             let v: serde_json::Value = serde_json::from_str(&body).unwrap();
@@ -130,13 +130,11 @@ impl Served {
 
 impl Drop for Served {
     fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-            // A run's physics and robots die with it; then its shared memory goes.
-            std::thread::sleep(Duration::from_millis(300));
+        // A run's physics and robots die with it; then its shared memory goes.
+        match self.child.take() {
+            Some(mut c) => kill_run(&mut c),
+            None => remove_namespace(self.pid),
         }
-        remove_namespace(self.pid);
     }
 }
 

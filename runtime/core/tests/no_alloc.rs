@@ -1,4 +1,4 @@
-//! Issue 13: the tick path allocates nothing in steady state. The core's
+//! The tick path allocates nothing in steady state. The core's
 //! tick (neighbourhoods, senses, faults, commands, the world's step) runs
 //! through the in-process exchange under a counting allocator; after a
 //! warm-up in which every buffer reaches its size, 100 more ticks must not
@@ -59,7 +59,7 @@ impl Behaviour for Gather {
 }
 
 #[test]
-fn issue_13_the_tick_path_allocates_nothing_in_steady_state() {
+fn the_tick_path_allocates_nothing_in_steady_state() {
     let n = 150;
     let positions = (0..n).map(|i| [(i % 15) as f64 * 1.1, (i / 15) as f64 * 1.1]).collect();
     let setup = SimSetup {

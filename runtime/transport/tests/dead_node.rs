@@ -1,4 +1,4 @@
-//! Issue 11: a SIGKILLed process's iceoryx2 node is removed by its id alone
+//! A SIGKILLed process's iceoryx2 node is removed by its id alone
 //! ([`remove_dead_node`]): its ports leave their services, so a topic's one
 //! subscriber place can be taken again, and its shared-memory objects go.
 //! The patched iceoryx2 (vendor/README.md) finds its connections by name
@@ -80,7 +80,7 @@ fn objects_naming(ns: &Namespace, ids: &[&str]) -> Vec<String> {
 }
 
 #[test]
-fn issue_11_a_killed_nodes_ports_and_objects_go_by_its_id() {
+fn a_killed_nodes_ports_and_objects_go_by_its_id() {
     if std::env::var_os(CHILD).is_some() {
         return;
     }
