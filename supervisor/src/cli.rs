@@ -9,6 +9,7 @@ use swarm_experiment::config::{self, Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate_recorded;
 use swarm_experiment::observer::Summary;
+use swarm_experiment::scenario::{Action, ShapeChange};
 use swarm_experiment::trials::{Spread, TrialsReport, run_trials};
 use swarm_output::figure;
 use swarm_output::{export, figures, foxglove, progress, report, rundir};
@@ -343,7 +344,7 @@ fn run_cmd(
     // Check the config before making a directory for it.
     let exp = config::load(&common.config, &over)?;
     if let Some(sc) = &exp.scenario
-        && sc.events.iter().any(|e| e.grid.is_some())
+        && sc.events.iter().any(|e| matches!(e.action, Action::Shape(ShapeChange::Drawn(_))))
         && !exp.hosts.endpoints.is_empty()
     {
         let path = exp.scenario_path.as_deref();
@@ -416,7 +417,7 @@ fn split_agent(text: &str) -> Result<Vec<String>, InputError> {
 /// ENDPOINT` once runs can reach it.
 fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
     for e in a.listen.iter().chain(&a.connect) {
-        config::check_endpoint(e).map_err(|e| InputError::new(None, e))?;
+        config::check_endpoint(e).map_err(|e| InputError::new(None, e.to_string()))?;
     }
     if a.max_robots == 0 {
         return Err(InputError::new(None, "--max-robots must be at least 1"));

@@ -106,7 +106,7 @@ fn base_config(mode: &str) -> Result<zenoh::Config, String> {
 /// fails at once when the host cannot be reached.
 pub fn open_client(endpoint: &str) -> Result<zenoh::Session, String> {
     use zenoh::Wait;
-    check_endpoint(endpoint)?;
+    check_endpoint(endpoint).map_err(|e| e.to_string())?;
     let mut c = base_config("client")?;
     set(&mut c, "connect/endpoints", &quoted(&[endpoint.to_string()]))?;
     set(&mut c, "connect/timeout_ms", "5000")?;
@@ -119,7 +119,7 @@ pub fn open_client(endpoint: &str) -> Result<zenoh::Session, String> {
 pub fn open_router(listen: &[String], connect: &[String]) -> Result<zenoh::Session, String> {
     use zenoh::Wait;
     for e in listen.iter().chain(connect) {
-        check_endpoint(e)?;
+        check_endpoint(e).map_err(|e| e.to_string())?;
     }
     let mut c = base_config("router")?;
     set(&mut c, "listen/endpoints", &quoted(listen))?;

@@ -242,7 +242,11 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     // `swarm sim`'s); realtime drops and counts (the tick never waits).
     let when_full = if rt.mode == Mode::Realtime { WhenFull::Drop } else { WhenFull::Wait };
     // A person watching sees this tick's figures: the observer runs inline.
-    let mut watch = if serving.is_some() { Watch::inline(obs) } else { Watch::for_run(exp, obs, when_full)? };
+    let mut watch = if serving.is_some() {
+        Watch::inline(obs)
+    } else {
+        Watch::for_run(exp, obs, when_full).map_err(|e| e.to_string())?
+    };
     let observer = watch.place();
     if serving.is_some() {
         wire.recent = Some(Durations::default());

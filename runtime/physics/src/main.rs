@@ -45,7 +45,7 @@ fn experiment() -> Result<(Secret, Experiment), String> {
     let mut text = String::new();
     std::io::stdin().read_to_string(&mut text).map_err(|e| format!("stdin: {e}"))?;
     let (secret, exp) = text.split_once('\n').ok_or("stdin: expected the run's secret, then the experiment")?;
-    Ok((Secret::from_hex(secret)?, Experiment::from_wire(exp)?))
+    Ok((Secret::from_hex(secret)?, Experiment::from_wire(exp).map_err(|e| e.to_string())?))
 }
 
 fn main() -> ExitCode {

@@ -14,14 +14,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
-use swarm_formation::negotiation::{Gains, Protocol};
+use swarm_formation::negotiation::Protocol;
 use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
 
 pub mod agents;
 mod behaviour;
+mod formation;
 mod init;
 mod runtime;
-pub use runtime::{Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, slots_of};
+pub use formation::load_shape;
+use formation::{Formation, FormationSection, check_formation};
+pub use runtime::{EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, slots_of};
 use runtime::{RuntimeSection, check_hosts, check_runtime};
 
 #[derive(Deserialize, Debug, Clone)]
@@ -89,65 +92,6 @@ impl Default for RobotSection {
     }
 }
 
-#[derive(Deserialize, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-struct FormationSection {
-    shape: String,
-    #[serde(default = "d_png_cell")]
-    png_cell_px: i64,
-    #[serde(default = "d_levels")]
-    gray_levels: i64,
-    /// Each drawn cell becomes `cell_scale`×`cell_scale` grid cells.
-    #[serde(default = "d_png_cell")]
-    cell_scale: i64,
-    #[serde(default = "d_r_avoid")]
-    r_avoid: f64,
-    #[serde(default = "d_c1")]
-    c1: f64,
-    #[serde(default = "d_mu1")]
-    mu1: f64,
-    #[serde(default = "d_c3")]
-    c3: f64,
-    #[serde(default = "d_mu2")]
-    mu2: f64,
-    #[serde(default = "d_k1")]
-    kappa1: f64,
-    #[serde(default = "d_k2")]
-    kappa2: f64,
-    #[serde(default = "d_k3")]
-    kappa3: f64,
-    #[serde(default = "d_k4")]
-    kappa4: f64,
-    #[serde(default)]
-    negotiation: NegotiationKind,
-    /// Adds the mean-shift exploration term (beyond the paper).
-    #[serde(default)]
-    explore: bool,
-    #[serde(default = "d_explore_gain")]
-    explore_gain: f64,
-    #[serde(default)]
-    switch: Vec<SwitchSection>,
-}
-
-fn d_explore_gain() -> f64 {
-    swarm_formation::brain::EXPLORE_GAIN
-}
-
-#[derive(Deserialize, Debug, Clone, Copy, Default, PartialEq)]
-#[serde(rename_all = "kebab-case")]
-enum NegotiationKind {
-    #[default]
-    Stationary,
-    TimeVarying,
-}
-
-#[derive(Deserialize, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-struct SwitchSection {
-    at: f64,
-    shape: String,
-}
-
 fn d_dt() -> f64 {
     0.01
 }
@@ -172,40 +116,6 @@ fn d_max_speed() -> f64 {
 fn d_max_neighbours() -> i64 {
     48
 }
-fn d_png_cell() -> i64 {
-    1
-}
-fn d_levels() -> i64 {
-    5
-}
-fn d_r_avoid() -> f64 {
-    1.5
-}
-fn d_c1() -> f64 {
-    1.5
-}
-fn d_mu1() -> f64 {
-    3.0
-}
-fn d_c3() -> f64 {
-    0.8
-}
-fn d_mu2() -> f64 {
-    1.5
-}
-fn d_k1() -> f64 {
-    30.0
-}
-fn d_k2() -> f64 {
-    100.0
-}
-fn d_k3() -> f64 {
-    80.0
-}
-fn d_k4() -> f64 {
-    1.0
-}
-
 /// Most robots one `swarm run` handles (services are sized up front).
 pub const MAX_ROBOTS: usize = 2000;
 /// Most robots `swarm sim` takes (start-up grows faster than linearly).
@@ -298,18 +208,27 @@ impl Experiment {
     /// The experiment as the physics process receives it. Every number in
     /// it is finite (the checks see to that, and JSON has no infinity but
     /// `Limits`' own); a file name that is not UTF-8 cannot be written.
-    pub fn to_wire(&self) -> Result<String, String> {
-        serde_json::to_string(self)
-            .map_err(|e| format!("the experiment cannot be handed to physics: {e} (swarm run needs UTF-8 file names)"))
+    pub fn to_wire(&self) -> Result<String, ToWireError> {
+        serde_json::to_string(self).map_err(ToWireError)
     }
 
     /// Reads [`Experiment::to_wire`]'s text back, with its gray shapes.
-    pub fn from_wire(text: &str) -> Result<Experiment, String> {
-        let mut exp: Experiment = serde_json::from_str(text).map_err(|e| format!("the resolved experiment: {e}"))?;
+    pub fn from_wire(text: &str) -> Result<Experiment, FromWireError> {
+        let mut exp: Experiment = serde_json::from_str(text).map_err(FromWireError)?;
         exp.shapes = Arc::new(exp.grids.iter().map(|g| GrayShape::new(g, exp.gray_levels)).collect());
         Ok(exp)
     }
 }
+
+/// Why [`Experiment::to_wire`] could not write the experiment.
+#[derive(Debug, thiserror::Error)]
+#[error("the experiment cannot be handed to physics: {0} (swarm run needs UTF-8 file names)")]
+pub struct ToWireError(#[source] serde_json::Error);
+
+/// Why [`Experiment::from_wire`] could not read the experiment.
+#[derive(Debug, thiserror::Error)]
+#[error("the resolved experiment: {0}")]
+pub struct FromWireError(#[source] serde_json::Error);
 
 struct Checker<'a> {
     file: &'a Path,
@@ -329,68 +248,6 @@ impl Checker<'_> {
             Ok(v)
         } else {
             Err(self.err(path, format!("`{}` must be a positive number, got {v}", path.join("."))))
-        }
-    }
-}
-
-/// Reads a shape file (ASCII grid, or PNG by extension).
-pub fn load_shape(path: &Path, png_cell_px: usize) -> Result<BinaryGrid, InputError> {
-    let is_png = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-    let bytes = crate::input::read(path, "shape file", crate::input::Follow::Links)?;
-    let parsed = if is_png {
-        BinaryGrid::parse_png(&bytes, png_cell_px)
-    } else {
-        let text = String::from_utf8(bytes)
-            .map_err(|_| InputError::new(Some(path), "shape file is not UTF-8 text (PNG files need a .png name)"))?;
-        BinaryGrid::parse_ascii(&text)
-    };
-    parsed.map_err(|e| InputError {
-        file: Some(path.to_path_buf()),
-        line: e.line,
-        column: e.column,
-        message: e.message,
-    })
-}
-
-/// Warnings for values that run but are unlikely to be meant: a tick above
-/// 0.1 s, sensing far beyond the avoidance range, more robots than a shape
-/// has black cells. Each names its key, `file:line:column: warning: ...`.
-fn implausible(
-    ck: &Checker,
-    robots: usize,
-    dt: f64,
-    r_sense: f64,
-    r_avoid: f64,
-    shapes: &[GrayShape],
-    warnings: &mut Vec<String>,
-) {
-    let mut warn = |key: &[&str], msg: String| warnings.push(format!("{}", ck.err(key, format!("warning: {msg}"))));
-    if dt > 0.1 {
-        warn(
-            &["run", "dt"],
-            format!(
-                "`run.dt` is {dt} s: the robots' control loop runs at 10 Hz or faster (the paper's 0.01 s); a coarse tick makes the law overshoot"
-            ),
-        );
-    }
-    if r_sense > 20.0 * r_avoid {
-        warn(
-            &["robot", "r_sense"],
-            format!(
-                "`robot.r_sense` ({r_sense} m) is over 20 × `formation.r_avoid` ({r_avoid} m): each robot senses most of the swarm, and the law is meant for local sensing"
-            ),
-        );
-    }
-    for (k, sh) in shapes.iter().enumerate() {
-        if robots > sh.n_cell {
-            let key: &[&str] = if k == 0 { &["formation", "shape"] } else { &["formation", "switch"] };
-            warn(
-                key,
-                format!(
-                    "shape {k} has {} black cells for {robots} robots: at `formation.r_avoid` they cannot each hold a cell (raise `formation.cell_scale` or draw it larger)",
-                    sh.n_cell
-                ),
-            );
         }
     }
 }
@@ -446,53 +303,6 @@ fn check_run(ck: &Checker, run: &RunSection, over: &Overrides) -> Result<(i64, f
     Ok((robots, duration, dt))
 }
 
-/// Reads every shape file and makes its gray shape.
-fn load_shapes(
-    ck: &Checker,
-    fm: &FormationSection,
-    shape_files: &[PathBuf],
-    from_cli: bool,
-    warnings: &mut Vec<String>,
-) -> Result<(Vec<GrayShape>, Vec<BinaryGrid>), InputError> {
-    let mut shapes = Vec::new();
-    let mut grids = Vec::new();
-    for (i, f) in shape_files.iter().enumerate() {
-        // A file that cannot be opened is named with the key that gave it
-        // (the config's line and column) and the path tried.
-        if let Err(e) = std::fs::metadata(f).map_err(|e| (e, i == 0 && from_cli)) {
-            let (e, from_cli) = e;
-            if from_cli {
-                return Err(InputError::new(Some(f), format!("cannot read shape file (--shape): {e}")));
-            }
-            let idx = i.saturating_sub(1).to_string();
-            let key: &[&str] = if i == 0 { &["formation", "shape"] } else { &["formation", "switch", &idx, "shape"] };
-            return Err(ck.err(key, format!("cannot read shape file {}: {e}", f.display())));
-        }
-        let grid = load_shape(f, fm.png_cell_px as usize)?;
-        let cells = (grid.width + 2 * fm.gray_levels as usize) * (grid.height + 2 * fm.gray_levels as usize);
-        if cells * (fm.cell_scale * fm.cell_scale) as usize > 4_000_000 {
-            return Err(ck.err(
-                &["formation", "cell_scale"],
-                format!(
-                    "{}: the gray grid would have over 4 million cells: draw it smaller or lower `formation.cell_scale`",
-                    f.display()
-                ),
-            ));
-        }
-        let grid = grid.upscale(fm.cell_scale as usize);
-        if grid.components() > 1 {
-            warnings.push(format!(
-                "{}: warning: the shape has {} separate parts; the algorithm needs one connected shape (robots cannot sense cells across a gap)",
-                f.display(),
-                grid.components()
-            ));
-        }
-        shapes.push(GrayShape::new(&grid, fm.gray_levels as u32));
-        grids.push(grid);
-    }
-    Ok((shapes, grids))
-}
-
 /// The `[reference]` section: the trajectory and the share of informed robots.
 fn check_reference(
     ck: &Checker,
@@ -529,35 +339,6 @@ fn check_reference(
     Ok((reference, informed_fraction))
 }
 
-/// The formation's gains and grid settings, checked.
-fn check_gains(ck: &Checker, fm: &FormationSection) -> Result<Gains, InputError> {
-    let gains = Gains {
-        c1: ck.positive(&["formation", "c1"], fm.c1)?,
-        mu1: ck.positive(&["formation", "mu1"], fm.mu1)?,
-        c3: ck.positive(&["formation", "c3"], fm.c3)?,
-        mu2: ck.positive(&["formation", "mu2"], fm.mu2)?,
-    };
-    for (k, v) in [("kappa1", fm.kappa1), ("kappa2", fm.kappa2), ("kappa3", fm.kappa3), ("kappa4", fm.kappa4)] {
-        ck.positive(&["formation", k], v)?;
-    }
-    if !(fm.explore_gain.is_finite() && fm.explore_gain >= 0.0) {
-        return Err(ck.err(
-            &["formation", "explore_gain"],
-            format!("`formation.explore_gain` must be a finite number >= 0, got {}", fm.explore_gain),
-        ));
-    }
-    if !(1..=1000).contains(&fm.gray_levels) {
-        return Err(ck.err(&["formation", "gray_levels"], "`formation.gray_levels` must be between 1 and 1000"));
-    }
-    if !(1..=16).contains(&fm.cell_scale) {
-        return Err(ck.err(&["formation", "cell_scale"], "`formation.cell_scale` must be between 1 and 16"));
-    }
-    if !(1..=4096).contains(&fm.png_cell_px) {
-        return Err(ck.err(&["formation", "png_cell_px"], "`formation.png_cell_px` must be between 1 and 4096"));
-    }
-    Ok(gains)
-}
-
 /// The `[robot]` section, checked (`max_neighbours` is read from it as is).
 struct Body {
     r_body: f64,
@@ -591,6 +372,20 @@ fn check_robot(ck: &Checker, rb: &RobotSection) -> Result<Body, InputError> {
     Ok(body)
 }
 
+/// Reads and checks the scenario at `p` for a run of `hosts` hosts; its
+/// warnings join the config's.
+fn load_scenario(
+    p: &Path,
+    bounds: &crate::scenario::Bounds,
+    hosts: usize,
+    warnings: &mut Vec<String>,
+) -> Result<crate::scenario::Scenario, InputError> {
+    let sc = crate::scenario::load(p, bounds)?;
+    sc.check_hosts(p, hosts)?;
+    warnings.extend(sc.warnings.iter().cloned());
+    Ok(sc)
+}
+
 /// Parses and checks config text that came from `path`.
 pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
     let file: File = toml::from_str(src).map_err(|e| {
@@ -611,48 +406,9 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     let rb = &file.robot;
     let Body { r_body, r_sense, max_speed, max_accel } = check_robot(&ck, rb)?;
     let fm = &file.formation;
-    let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
-    if r_avoid >= r_sense {
-        return Err(ck.err(
-            &["formation", "r_avoid"],
-            format!("`formation.r_avoid` ({r_avoid}) must be smaller than `robot.r_sense` ({r_sense}): robots must sense who they avoid"),
-        ));
-    }
-    if r_avoid <= 2.0 * r_body {
-        warnings.push(format!(
-            "{}: warning: r_avoid ({r_avoid}) is not above 2·r_body ({}): robots may touch in formation",
-            path.display(),
-            2.0 * r_body
-        ));
-    }
-    let gains = check_gains(&ck, fm)?;
-    let protocol = match fm.negotiation {
-        NegotiationKind::Stationary => Protocol::Stationary,
-        NegotiationKind::TimeVarying => Protocol::TimeVarying,
-    };
-
-    // Shapes: the first, then one per switch.
-    let first = match &over.shape {
-        Some(p) => p.clone(),
-        None => base.join(&fm.shape),
-    };
-    let mut shape_files = vec![first];
-    let mut targets = Vec::new();
-    let mut last_at = 0.0;
-    for (i, sw) in fm.switch.iter().enumerate() {
-        let idx = i.to_string();
-        if !(sw.at.is_finite() && sw.at > last_at) {
-            return Err(ck.err(
-                &["formation", "switch", &idx, "at"],
-                format!("switch times must be positive and increasing, got {} after {last_at}", sw.at),
-            ));
-        }
-        last_at = sw.at;
-        shape_files.push(base.join(&sw.shape));
-        targets.push(((sw.at / dt).round() as u64, (i + 1) as u32));
-    }
-    let (shapes, grids) = load_shapes(&ck, fm, &shape_files, over.shape.is_some(), &mut warnings)?;
-    implausible(&ck, robots as usize, dt, r_sense, r_avoid, &shapes, &mut warnings);
+    let swarm = formation::Swarm { robots: robots as usize, dt, r_body, r_sense };
+    let Formation { r_avoid, gains, protocol, shape_files, targets, shapes, grids } =
+        check_formation(&ck, fm, &swarm, base, over.shape.as_ref(), &mut warnings)?;
 
     let init = check_init(&ck, &file.init, r_sense)?;
     // Before the reference: with mean-shift, a [reference] is the error.
@@ -697,15 +453,9 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
         (None, Some(p)) => Some(base.join(p)),
         (None, None) => None,
     };
+    let bounds = crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len(), duration };
     let scenario = match &scenario_path {
-        Some(p) => {
-            let bounds =
-                crate::scenario::Bounds { robots: robots as usize, max_robots, shapes: shape_files.len(), duration };
-            let sc = crate::scenario::load(p, &bounds)?;
-            sc.check_hosts(p, hosts.endpoints.len())?;
-            warnings.extend(sc.warnings.iter().cloned());
-            Some(sc)
-        }
+        Some(p) => Some(load_scenario(p, &bounds, hosts.endpoints.len(), &mut warnings)?),
         None => None,
     };
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());

@@ -5,7 +5,7 @@ use crate::config::Experiment;
 use crate::driver::{Driver, EventRecord, Processes, Stage};
 use crate::observer::{Seen, Summary};
 use crate::planner::Planner;
-use crate::scenario::{Event, Live, Scenario};
+use crate::scenario::{Event, Live, Scenario, Trigger};
 use crate::watch::Watch;
 use swarm_core::latency::HopStats;
 use swarm_core::tick::{Exchange, Swarm, Tick};
@@ -119,6 +119,40 @@ pub fn drive<X: Executor>(
     drive_with(exp, swarm, exec, watch, None, started, progress)
 }
 
+/// The scenario's side of a tick boundary: a person's actions (`hook`),
+/// the events due, what the executor learnt; the events in force marked in
+/// `active`. True when the run ends here.
+fn scenario_boundary<'h, X: Executor>(
+    d: &mut Driver,
+    hook: Option<&mut (dyn Hook + 'h)>,
+    swarm: &mut Swarm,
+    exec: &mut X,
+    exp: &Experiment,
+    live: Option<Live>,
+    active: &mut Vec<usize>,
+) -> Result<bool, X::Error> {
+    let now = swarm.tick;
+    if let Some(h) = hook {
+        for mut e in h.boundary(now, swarm.time()) {
+            e.trigger = Trigger::At(swarm.time());
+            d.inject(e);
+        }
+    }
+    d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, live.as_ref());
+    let end = exec.prepare(swarm, d.stopped())?;
+    for (stat, s) in exec.detections() {
+        d.detected(stat, s);
+    }
+    if d.stopped() || end {
+        return Ok(true);
+    }
+    let t = swarm.time();
+    active.clear();
+    active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
+    exec.windows(active, d.stats.len());
+    Ok(false)
+}
+
 /// [`drive`], with a person at the tick boundary ([`Hook`]); a run with one
 /// has a scenario driver even without a scenario.
 pub fn drive_with<X: Executor>(
@@ -147,27 +181,11 @@ pub fn drive_with<X: Executor>(
     let mut active = Vec::new();
     let mut stopped = exec.stopped();
     while swarm.tick < ticks && !stopped {
-        if let Some(d) = &mut driver {
-            let now = swarm.tick;
-            if let Some(h) = hook.as_deref_mut() {
-                for mut e in h.boundary(now, swarm.time()) {
-                    e.at = Some(swarm.time());
-                    d.inject(e);
-                }
-            }
-            d.before_tick(&mut Stage { swarm, procs: exec }, now, exp, watch.live().as_ref());
-            let end = exec.prepare(swarm, d.stopped())?;
-            for (stat, s) in exec.detections() {
-                d.detected(stat, s);
-            }
-            if d.stopped() || end {
-                stopped = true;
-                break;
-            }
-            let t = swarm.time();
-            active.clear();
-            active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
-            exec.windows(&active, d.stats.len());
+        if let Some(d) = &mut driver
+            && scenario_boundary(d, hook.as_deref_mut(), swarm, exec, exp, watch.live(), &mut active)?
+        {
+            stopped = true;
+            break;
         }
         if let Some(p) = &mut planner {
             p.boundary(swarm, driver.as_ref().map_or(&exp.shapes, |d| &d.shapes));

@@ -75,13 +75,66 @@ pub(crate) fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (
     Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
 }
 
+/// Why a scenario's `trajectory` table is not a reference path.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    /// Not a trajectory table (toml's words: an unknown key, a wrong type).
+    #[error("{0}")]
+    Table(String),
+    #[error("`informed` belongs in the config's [reference], not in a scenario's trajectory")]
+    Informed,
+    /// A key's value is wrong.
+    #[error("`{key}`: {message}")]
+    Key { key: &'static str, message: String },
+}
+
 /// A reference trajectory from a TOML table (a scenario's `trajectory`).
-pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, String> {
-    let section: TrajectorySection = value.clone().try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+pub fn parse_trajectory(value: &toml::Value) -> Result<ReferencePath, TrajectoryError> {
+    let section: TrajectorySection =
+        value.clone().try_into().map_err(|e: toml::de::Error| TrajectoryError::Table(e.message().to_string()))?;
     if section.informed.is_some() {
-        return Err("`informed` belongs in the config's [reference], not in a scenario's trajectory".into());
+        return Err(TrajectoryError::Informed);
     }
-    build_trajectory(&section).map_err(|(key, msg)| format!("`{key}`: {msg}"))
+    build_trajectory(&section).map_err(|(key, message)| TrajectoryError::Key { key, message })
+}
+
+/// A reference path as a scenario's `trajectory` table: the keys its kind
+/// reads, so [`parse_trajectory`] gives the same path back.
+pub fn written(path: &ReferencePath) -> toml::Value {
+    let pair = |p: [f64; 2]| toml::Value::Array(p.iter().map(|&x| toml::Value::Float(x)).collect());
+    let mut t = toml::Table::new();
+    let mut put = |k: &str, v: toml::Value| {
+        t.insert(k.into(), v);
+    };
+    match &path.trajectory {
+        Trajectory::Fixed { position } => {
+            put("kind", "fixed".into());
+            put("position", pair(*position));
+        }
+        Trajectory::Linear { start, velocity } => {
+            put("kind", "linear".into());
+            put("position", pair(*start));
+            put("velocity", pair(*velocity));
+        }
+        Trajectory::Sinusoidal { centre, drift, amplitude, period, phase } => {
+            put("kind", "sinusoidal".into());
+            put("position", pair(*centre));
+            put("drift", pair(*drift));
+            put("amplitude", pair(*amplitude));
+            put("period", toml::Value::Float(*period));
+            put("phase", toml::Value::Float(*phase));
+        }
+        Trajectory::Waypoints { points } => {
+            put("kind", "waypoints".into());
+            let rows = points.iter().map(|&(s, [x, y])| {
+                toml::Value::Array(vec![toml::Value::Float(s), toml::Value::Float(x), toml::Value::Float(y)])
+            });
+            put("points", toml::Value::Array(rows.collect()));
+        }
+    }
+    put("heading", toml::Value::Float(path.heading));
+    put("turn_rate", toml::Value::Float(path.turn_rate));
+    toml::Value::Table(t)
 }
 
 #[derive(Deserialize, Debug, Clone, Copy, PartialEq)]

@@ -118,6 +118,11 @@ pub struct Watch {
     dropped: u64,
 }
 
+/// The observer's thread could not be started.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot start the observer's thread: {0}")]
+pub struct ObserverThreadError(#[source] std::io::Error);
+
 impl Watch {
     /// The observer on the tick's thread.
     pub fn inline(obs: Observer) -> Watch {
@@ -126,7 +131,7 @@ impl Watch {
 
     /// The observer of a `swarm run`: on its own thread, unless a scenario's
     /// conditions need this tick's figures at the next boundary.
-    pub fn for_run(exp: &Experiment, obs: Observer, when_full: WhenFull) -> Result<Watch, String> {
+    pub fn for_run(exp: &Experiment, obs: Observer, when_full: WhenFull) -> Result<Watch, ObserverThreadError> {
         if exp.scenario.is_some() {
             return Ok(Watch::inline(obs));
         }
@@ -134,7 +139,7 @@ impl Watch {
     }
 
     /// The observer on a thread of its own.
-    pub fn thread(exp: &Experiment, mut obs: Observer, when_full: WhenFull) -> Result<Watch, String> {
+    pub fn thread(exp: &Experiment, mut obs: Observer, when_full: WhenFull) -> Result<Watch, ObserverThreadError> {
         let (to, from) = sync_channel::<Batch>(QUEUE);
         let (done, back) = sync_channel::<Batch>(QUEUE + 2);
         let exp = exp.clone();
@@ -150,7 +155,7 @@ impl Watch {
                 }
                 obs
             })
-            .map_err(|e| format!("cannot start the observer's thread: {e}"))?;
+            .map_err(ObserverThreadError)?;
         let off = Offloaded {
             to: Some(to),
             back,

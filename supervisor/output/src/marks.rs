@@ -158,9 +158,8 @@ pub struct PartitionSpan {
 }
 
 fn geometry(e: &swarm_experiment::scenario::Event) -> Option<Partition> {
-    match (e.line, e.region) {
-        (Some(l), _) => Some(Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] }),
-        (None, Some(r)) => Some(Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] }),
+    match e.action {
+        Action::Partition { split, .. } => Some(split.partition()),
         _ => None,
     }
 }
@@ -178,7 +177,7 @@ pub fn partitions(
 ) -> (Vec<PartitionSpan>, Option<String>) {
     let Some(sc) = scenario else { return (Vec::new(), None) };
     let stats = summary.and_then(|s| s.get("events")).and_then(|e| e.as_array());
-    let mut shapes = sc.events.iter().filter(|e| e.action == Action::Partition).filter_map(geometry);
+    let mut shapes = sc.events.iter().filter_map(geometry);
     let only = match (shapes.next(), shapes.next()) {
         (Some(g), None) => Some(g),
         (Some(g), Some(h)) if g == h && shapes.all(|x| x == g) => Some(g),

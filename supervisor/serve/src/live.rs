@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::observer::Seen;
-use swarm_experiment::scenario::{Action, Event, Live as Figures, write};
+use swarm_experiment::scenario::{Action, Event, Live as Figures, Trigger, write};
 use swarm_formation::brain::decode;
 use swarm_formation::gray::GrayShape;
 
@@ -116,7 +116,7 @@ impl Live {
     pub fn finish(&mut self, time: f64, stopped: bool) {
         if stopped && !self.stopping {
             self.stopping = true;
-            self.log.push(Event { at: Some(time), ..Event::new(Action::Stop) });
+            self.log.push(Event::at(time, Action::Stop));
             self.record();
         }
     }
@@ -218,7 +218,7 @@ impl Hook for Live {
         }
         if !self.stopping && self.stop.as_ref().is_some_and(|f| f.load(Relaxed)) {
             self.stopping = true;
-            let stop = Event::new(Action::Stop);
+            let stop = Event::at(time, Action::Stop);
             applied.push(Applied { id: 0, action: "stop", tick, time });
             due.push(stop);
         }
@@ -227,7 +227,7 @@ impl Hook for Live {
         }
         for e in &due {
             self.stopping |= e.action == Action::Stop;
-            self.log.push(Event { at: Some(time), ..e.clone() });
+            self.log.push(Event { trigger: Trigger::At(time), ..e.clone() });
         }
         self.record();
         self.shared.status().applied.extend(applied);

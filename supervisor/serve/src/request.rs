@@ -4,7 +4,7 @@
 
 use std::path::Path;
 use swarm_experiment::config::Experiment;
-use swarm_experiment::scenario::{Bounds, Event, Select, parse, write};
+use swarm_experiment::scenario::{Bounds, Event, EventKeys, Select, parse, write_keys};
 
 /// Keys a person does not set: the server times every action.
 const TIMING: &str =
@@ -15,7 +15,7 @@ const TIMING: &str =
 pub struct Checker {
     bounds: Bounds,
     seed: Option<u64>,
-    events: Vec<Event>,
+    events: Vec<EventKeys>,
 }
 
 impl Checker {
@@ -29,13 +29,13 @@ impl Checker {
                 duration: exp.duration,
             },
             seed: sc.and_then(|s| s.seed),
-            events: sc.map(|s| s.events.clone()).unwrap_or_default(),
+            events: sc.map(|s| s.events.iter().map(EventKeys::from).collect()).unwrap_or_default(),
         }
     }
 
     /// The event a request's body asks for, or why not (for a 400).
     pub fn check(&mut self, body: &[u8]) -> Result<Event, String> {
-        let mut e: Event = serde_json::from_slice(body).map_err(|e| match e.classify() {
+        let mut e: EventKeys = serde_json::from_slice(body).map_err(|e| match e.classify() {
             serde_json::error::Category::Data => format!("not an action: {e}"),
             _ => format!("malformed JSON: {e}"),
         })?;
@@ -54,17 +54,21 @@ impl Checker {
         }
         e.at = Some(0.0);
         self.events.push(e.clone());
-        let text = write(self.seed, &self.events);
-        let checked = parse(Path::new("request"), &text, &self.bounds);
-        if let Err(err) = checked {
-            self.events.pop();
-            return Err(err.message);
-        }
+        let text = write_keys(self.seed, &self.events);
+        // The last event parsed is this one.
+        let checked = match parse(Path::new("request"), &text, &self.bounds).map(|mut sc| sc.events.pop()) {
+            Ok(Some(checked)) => checked,
+            Ok(None) => unreachable!("the text holds this event"),
+            Err(err) => {
+                self.events.pop();
+                return Err(err.message);
+            }
+        };
         if e.grid.is_some() {
             // A later `shape = k` may name the drawn one.
             self.bounds.shapes += 1;
         }
-        Ok(e)
+        Ok(checked)
     }
 
     /// Takes back the last action checked (it could not be queued).
@@ -81,6 +85,7 @@ impl Checker {
 mod tests {
     use super::*;
     use swarm_experiment::config::{Overrides, parse as parse_config};
+    use swarm_experiment::scenario::{Action, Count, Selection, Targets};
 
     fn checker() -> Checker {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
@@ -92,7 +97,8 @@ mod tests {
     fn actions_are_checked_like_scenario_events() {
         let mut c = checker();
         let e = c.check(br#"{"action": "kill", "region": [0, 0, 1, 1]}"#).unwrap();
-        assert_eq!((e.select, e.count, e.percent), (Select::Region, None, Some(100.0)));
+        let targets = Targets { count: Count::Percent(100.0), select: Selection::Region([0.0, 0.0, 1.0, 1.0]) };
+        assert_eq!(e.action, Action::Kill { targets, inert: false });
         c.check(br#"{"action": "add", "count": 2}"#).unwrap();
         let cases: &[(&[u8], &str)] = &[
             (b"{\"action\": ", "malformed JSON"),

@@ -370,10 +370,9 @@ impl Run<'_> {
         // processes, so a join is not a process start (a person at the page
         // may add some at any time).
         let joins = self.serve.is_some()
-            || exp
-                .scenario
-                .as_ref()
-                .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
+            || exp.scenario.as_ref().is_some_and(|sc| {
+                sc.events.iter().any(|e| matches!(e.action, Action::Add { .. } | Action::Restart { .. }))
+            });
         robots.set_pool(if joins { POOL } else { 0 }, &exp.agents.quotas);
         robots.refill(&launcher, POOL);
         if signal.is_some() {
@@ -469,7 +468,10 @@ impl Run<'_> {
         if let Some(addr) = self.serve {
             cmd.arg("--serve").arg(addr.to_string());
         }
-        let wire = self.exp.to_wire().map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e)))?;
+        let wire = self
+            .exp
+            .to_wire()
+            .map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e.to_string())))?;
         let wire = format!("{}\n{wire}", self.secret.to_hex());
         let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
         let mut stdin = physics.stdin.take().expect("piped");

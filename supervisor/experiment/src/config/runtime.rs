@@ -185,15 +185,21 @@ pub(super) fn check_hosts(
     Ok(Hosts { endpoints, key })
 }
 
+/// An endpoint this build does not speak (not `tcp/HOST:PORT`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{endpoint:?} is not an endpoint: write tcp/HOST:PORT, like tcp/127.0.0.1:7447")]
+pub struct EndpointError {
+    pub endpoint: String,
+}
+
 /// Whether `s` is an endpoint this build speaks: `tcp/HOST:PORT`.
-pub fn check_endpoint(s: &str) -> Result<(), String> {
-    let Some(addr) = s.strip_prefix("tcp/") else {
-        return Err(format!("{s:?} is not an endpoint: write tcp/HOST:PORT, like tcp/127.0.0.1:7447"));
-    };
+pub fn check_endpoint(s: &str) -> Result<(), EndpointError> {
+    let bad = || EndpointError { endpoint: s.to_string() };
+    let addr = s.strip_prefix("tcp/").ok_or_else(bad)?;
     let port = addr.rsplit_once(':').map(|(h, p)| (h, p.parse::<u16>()));
     match port {
         Some((h, Ok(p))) if !h.is_empty() && p > 0 && !addr.contains(['/', '#', '?', ' ']) => Ok(()),
-        _ => Err(format!("{s:?} is not an endpoint: write tcp/HOST:PORT, like tcp/127.0.0.1:7447")),
+        _ => Err(bad()),
     }
 }
 
@@ -207,7 +213,7 @@ mod tests {
         assert!(check_endpoint("tcp/robot-7.lab:9000").is_ok());
         for bad in ["127.0.0.1:7447", "udp/1.2.3.4:5", "tcp/1.2.3.4", "tcp/:80", "tcp/h:0", "tcp/h:99999", "tcp/a/b:1"]
         {
-            assert!(check_endpoint(bad).unwrap_err().contains("tcp/HOST:PORT"), "{bad}");
+            assert!(check_endpoint(bad).unwrap_err().to_string().contains("tcp/HOST:PORT"), "{bad}");
         }
     }
 }

@@ -15,6 +15,7 @@ pub struct Live {
 pub struct Firing {
     /// Index of the event in the scenario.
     pub event: usize,
+    /// What it does (the event's own, copied).
     pub action: Action,
     /// The robots it acts on (slots), for actions that select.
     pub slots: Vec<usize>,
@@ -97,79 +98,67 @@ impl Engine {
                 continue;
             }
             let e = &self.scenario.events[i];
-            let fire = if let (Some(every), Some(first)) = (e.every, self.state[i].first_fired) {
+            let fire = match (e.repeat, self.state[i].first_fired) {
                 // On a fixed grid from the first firing: no drift by tick rounding.
-                t + 1e-9 >= first + self.state[i].fired as f64 * every
-            } else if self.state[i].fired > 0 {
-                false
-            } else if let Some(at) = e.at {
-                t + 1e-9 >= at
-            } else if let Some(after) = &e.after {
-                self.fired_at(&after.event).is_some_and(|f| t + 1e-9 >= f + after.delay)
-            } else if let (Some(w), Some(live)) = (&e.when, live) {
-                let value = match w.metric.as_str() {
-                    "entering" => live.entering,
-                    "coverage" => live.coverage,
-                    _ => live.negotiation_error,
-                };
-                let ok = w.at_least.is_none_or(|v| value >= v) && w.at_most.is_none_or(|v| value <= v);
-                let st = &mut self.state[i];
-                if ok {
-                    let since = *st.hold_since.get_or_insert(t);
-                    t + 1e-9 >= since + w.hold
-                } else {
-                    st.hold_since = None;
-                    false
-                }
-            } else {
-                false
+                (Some(r), Some(first)) => t + 1e-9 >= first + self.state[i].fired as f64 * r.every,
+                _ if self.state[i].fired > 0 => false,
+                _ => match &e.trigger {
+                    Trigger::At(at) => t + 1e-9 >= *at,
+                    Trigger::After(after) => self.fired_at(&after.event).is_some_and(|f| t + 1e-9 >= f + after.delay),
+                    Trigger::When(w) => match live {
+                        Some(live) => held(&mut self.state[i], w, live, t),
+                        None => false,
+                    },
+                },
             };
             if !fire {
                 continue;
             }
-            // Only a firing event is copied (selection needs `self` mutably).
-            let e = e.clone();
+            // Only a firing event's action is copied (selection needs `self` mutably).
+            let (action, times) = (e.action.clone(), e.repeat.map_or(1, |r| r.times));
             let st = &mut self.state[i];
             st.fired += 1;
             st.first_fired.get_or_insert(t);
             st.last_fired = Some(t);
-            if st.fired as i64 >= e.times.unwrap_or(1) {
+            if st.fired as u64 >= times {
                 st.done = true;
             }
             let live_n = positions.len();
-            let asked = match (e.count, e.percent) {
-                (Some(c), _) => c as usize,
-                (None, Some(p)) => ((p / 100.0 * live_n as f64).round() as usize).max(1),
-                _ => 1,
+            let (asked, slots) = match (action.targets(), &action) {
+                (Some(targets), _) => {
+                    let asked = targets.count.of(live_n);
+                    (asked, self.select(targets.select, asked, positions))
+                }
+                (None, Action::Add { count, .. }) => (count.of(live_n), Vec::new()),
+                (None, _) => (1, Vec::new()),
             };
-            let slots = if e.action.selects() { self.select(&e, asked, positions) } else { Vec::new() };
-            let until = e.duration.filter(|_| e.lasts()).map(|d| t + d.max(dt));
+            let until = action.duration().map(|d| t + d.max(dt));
             let tag = self.firings;
             self.firings += 1;
             if let Some(end) = until {
-                self.ending.push((end, Ending { event: i, action: e.action, slots: slots.clone(), tag }));
+                self.ending.push((end, Ending { event: i, action: action.clone(), slots: slots.clone(), tag }));
             }
-            out.push(Firing { event: i, action: e.action, slots, asked, until, tag });
+            out.push(Firing { event: i, action, slots, asked, until, tag });
         }
         out
     }
 
-    fn select(&mut self, e: &Event, n: usize, positions: &[(usize, [f64; 2])]) -> Vec<usize> {
+    fn select(&mut self, select: Selection, n: usize, positions: &[(usize, [f64; 2])]) -> Vec<usize> {
         let k = positions.len().max(1) as f64;
         let c = positions.iter().fold([0.0, 0.0], |a, (_, p)| [a[0] + p[0] / k, a[1] + p[1] / k]);
         let d = |p: [f64; 2]| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
-        let mut pool: Vec<(usize, [f64; 2])> = match (e.select, e.region) {
-            (Select::Region, Some(r)) => positions
+        let mut pool: Vec<(usize, [f64; 2])> = match select {
+            Selection::Region(r) => positions
                 .iter()
                 .copied()
                 .filter(|(_, p)| p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3])
                 .collect(),
             _ => positions.to_vec(),
         };
-        match e.select {
-            Select::Centroid => pool.sort_by(|a, b| d(a.1).total_cmp(&d(b.1))),
-            Select::Boundary => pool.sort_by(|a, b| d(b.1).total_cmp(&d(a.1))),
-            Select::Random | Select::Region => {
+        match select {
+            Selection::Centroid => pool.sort_by(|a, b| d(a.1).total_cmp(&d(b.1))),
+            Selection::Boundary => pool.sort_by(|a, b| d(b.1).total_cmp(&d(a.1))),
+            Selection::Random | Selection::Region(_) => {
                 for i in (1..pool.len()).rev() {
                     let j = self.rng.below(i + 1);
                     pool.swap(i, j);
@@ -177,6 +166,23 @@ impl Engine {
             }
         }
         pool.into_iter().take(n).map(|(s, _)| s).collect()
+    }
+}
+
+/// Whether a `when` has held at `t` for its time (`st` keeps since when it holds).
+fn held(st: &mut EventState, w: &When, live: &Live, t: f64) -> bool {
+    let value = match w.metric.as_str() {
+        "entering" => live.entering,
+        "coverage" => live.coverage,
+        _ => live.negotiation_error,
+    };
+    let ok = w.at_least.is_none_or(|v| value >= v) && w.at_most.is_none_or(|v| value <= v);
+    if ok {
+        let since = *st.hold_since.get_or_insert(t);
+        t + 1e-9 >= since + w.hold
+    } else {
+        st.hold_since = None;
+        false
     }
 }
 

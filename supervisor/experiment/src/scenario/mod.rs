@@ -23,99 +23,16 @@
 //! (`shape = 1`, or a drawn `grid = ["##.", ".##"]`), reference, stop, and
 //! `host` (`host = 1`, `fault = "kill"`, `"partition"` or `"delay"` with
 //! `duration` and, for a delay, `delay_ms`): a fault of one of the run's hosts.
-//! [`write`] turns events back into a file (the live session's record).
+//! The parser reads each `[[event]]` as written ([`EventKeys`]), checks it
+//! and builds its [`Event`]: a [`Trigger`] and an [`Action`] holding exactly
+//! the keys it reads. [`write`] turns events back into a file (the live
+//! session's record).
 
 use crate::error::{InputError, line_col, locate};
 use serde::Deserialize;
 use std::path::Path;
 
-/// What an event does.
-#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
-#[serde(rename_all = "kebab-case")]
-pub enum Action {
-    Add,
-    Kill,
-    Remove,
-    Freeze,
-    Restart,
-    Link,
-    Noise,
-    Partition,
-    Shape,
-    Reference,
-    Stop,
-    /// A fault of one of the run's hosts (`swarm run --hosts`): its robots'
-    /// machine dies, or its link drops or slows.
-    Host,
-}
-
-impl Action {
-    pub fn name(self) -> &'static str {
-        match self {
-            Action::Add => "add",
-            Action::Kill => "kill",
-            Action::Remove => "remove",
-            Action::Freeze => "freeze",
-            Action::Restart => "restart",
-            Action::Link => "link",
-            Action::Noise => "noise",
-            Action::Partition => "partition",
-            Action::Shape => "shape",
-            Action::Reference => "reference",
-            Action::Stop => "stop",
-            Action::Host => "host",
-        }
-    }
-
-    /// Actions that pick existing robots.
-    pub fn selects(self) -> bool {
-        matches!(self, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Link | Action::Noise)
-    }
-
-    /// Actions that last `duration` seconds (and `host`, but for a kill:
-    /// see [`Event::lasts`]).
-    pub fn lasts(self) -> bool {
-        matches!(self, Action::Freeze | Action::Link | Action::Noise | Action::Partition | Action::Host)
-    }
-}
-
-/// What a `host` event does to its host.
-#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
-#[serde(rename_all = "kebab-case")]
-pub enum HostFault {
-    /// SIGKILL of the host's daemon and every robot it runs (a machine that
-    /// loses power).
-    Kill,
-    /// The host's link drops (senses and commands lost both ways) for `duration`.
-    Partition,
-    /// The host's commands leave it `delay_ms` late, for `duration`.
-    Delay,
-}
-
-impl HostFault {
-    pub fn name(self) -> &'static str {
-        match self {
-            HostFault::Kill => "kill",
-            HostFault::Partition => "partition",
-            HostFault::Delay => "delay",
-        }
-    }
-}
-
-/// Which robots an action picks.
-#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Select {
-    #[default]
-    Random,
-    /// Nearest the swarm's centroid.
-    Centroid,
-    /// Farthest from the centroid.
-    Boundary,
-    /// Inside `region`.
-    Region,
-}
-
+/// A `when` trigger: a live metric past a threshold, held for a while.
 #[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct When {
@@ -128,6 +45,7 @@ pub struct When {
     pub hold: f64,
 }
 
+/// An `after` trigger: another event (by name) plus a delay.
 #[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct After {
@@ -136,111 +54,39 @@ pub struct After {
     pub delay: f64,
 }
 
+/// When an event fires (first).
 #[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
-#[serde(untagged)]
-pub enum Place {
-    Point([f64; 2]),
-    Word(String),
+pub enum Trigger {
+    /// At this simulated time, s.
+    At(f64),
+    When(When),
+    After(After),
 }
 
-/// One event as written.
+/// `every` + `times`: an event that fires again on a fixed period.
+#[derive(serde::Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct Repeat {
+    /// The period, s (positive).
+    pub every: f64,
+    /// How many times in all (at least 1).
+    pub times: u64,
+}
+
+/// One event, checked: when it fires and what it does.
 #[derive(serde::Serialize, Deserialize, Debug, Clone, PartialEq)]
-#[serde(deny_unknown_fields)]
 pub struct Event {
+    /// For `after`.
     pub name: Option<String>,
-    pub at: Option<f64>,
-    pub when: Option<When>,
-    pub after: Option<After>,
+    pub trigger: Trigger,
+    pub repeat: Option<Repeat>,
     pub action: Action,
-    pub count: Option<i64>,
-    pub percent: Option<f64>,
-    #[serde(default)]
-    pub select: Select,
-    pub region: Option<[f64; 4]>,
-    pub place: Option<Place>,
-    pub duration: Option<f64>,
-    #[serde(default)]
-    pub inert: bool,
-    pub drop: Option<f64>,
-    pub delay: Option<i64>,
-    pub jitter: Option<i64>,
-    pub duplicate: Option<f64>,
-    pub std: Option<f64>,
-    pub line: Option<[f64; 4]>,
-    pub shape: Option<i64>,
-    /// A shape drawn in place of `shape`'s index: rows top to bottom, `#`
-    /// black and `.` white (what the live interface's grid editor sends).
-    pub grid: Option<Vec<String>>,
-    pub every: Option<f64>,
-    /// With `every`: how many times in all.
-    pub times: Option<i64>,
-    pub trajectory: Option<toml::Value>,
-    /// `host`: which of the run's hosts, 1 for the first given.
-    pub host: Option<i64>,
-    pub fault: Option<HostFault>,
-    /// A `host` delay: how late each command leaves the host, ms.
-    pub delay_ms: Option<i64>,
 }
 
 impl Event {
-    /// Whether this event lasts `duration` seconds (then ends).
-    pub fn lasts(&self) -> bool {
-        self.action.lasts() && !(self.action == Action::Host && self.fault == Some(HostFault::Kill))
+    /// `action` at `time` s, once, unnamed (a live action, a stop).
+    pub fn at(time: f64, action: Action) -> Event {
+        Event { name: None, trigger: Trigger::At(time), repeat: None, action }
     }
-
-    /// A `host` event's host as an index into the run's hosts (0 = the first).
-    pub fn host_index(&self) -> Option<usize> {
-        self.host.filter(|&h| h >= 1).map(|h| h as usize - 1)
-    }
-
-    /// An event of `action` with every other key left out.
-    pub fn new(action: Action) -> Event {
-        Event {
-            name: None,
-            at: None,
-            when: None,
-            after: None,
-            action,
-            count: None,
-            percent: None,
-            select: Select::Random,
-            region: None,
-            place: None,
-            duration: None,
-            inert: false,
-            drop: None,
-            delay: None,
-            jitter: None,
-            duplicate: None,
-            std: None,
-            line: None,
-            shape: None,
-            grid: None,
-            every: None,
-            times: None,
-            trajectory: None,
-            host: None,
-            fault: None,
-            delay_ms: None,
-        }
-    }
-}
-
-#[derive(serde::Serialize, Deserialize, Debug, Clone)]
-#[serde(deny_unknown_fields)]
-struct File {
-    seed: Option<u64>,
-    study: Option<StudySection>,
-    #[serde(default)]
-    event: Vec<Event>,
-}
-
-/// `[study]` as written: how each event's recovery is judged.
-#[derive(serde::Serialize, Deserialize, Debug, Clone, Default)]
-#[serde(deny_unknown_fields)]
-struct StudySection {
-    tolerance: Option<f64>,
-    hold_s: Option<f64>,
 }
 
 /// How an event's recovery is judged (`[study]`; the recovery module judges by it).
@@ -312,10 +158,17 @@ pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
 /// Largest drawn shape (`grid`), cells a side.
 pub const MAX_GRID_SIDE: usize = 128;
 
+mod action;
+mod build;
 mod engine;
+mod keys;
 mod parse;
 mod write;
 
+pub use action::{Action, ActionKind, Count, HostFault, Place, Selection, ShapeChange, Split, Targets};
+pub use build::{GridError, MAX_HOST_DELAY_MS, grid_of};
 pub use engine::{Ending, Engine, Firing, Live};
-pub use parse::{MAX_HOST_DELAY_MS, grid_of, parse};
-pub use write::write;
+pub use keys::{EventKeys, FaultKind, Select, WrittenPlace};
+use keys::{File, StudySection};
+pub use parse::parse;
+pub use write::{write, write_keys};

@@ -1,5 +1,6 @@
 //! Reading a scenario file: TOML in, a checked [`Scenario`] out.
 
+use super::build::{belongs, event_of};
 use super::*;
 
 /// Parses and checks a scenario file's text.
@@ -17,24 +18,21 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     let robots = bounds.robots as i64;
     let mut slots = robots;
     let keys = event_keys(src);
+    let mut events = Vec::with_capacity(file.event.len());
     for (i, e) in file.event.iter().enumerate() {
-        let place = |(key, msg): (&str, String)| at(i, key, msg);
         if let Some(key) = keys.get(i).into_iter().flatten().find(|k| !belongs(e.action, k)) {
             let msg =
                 format!("`{key}` does not belong to a `{}` event (see the README's scenario keys)", e.action.name());
             return Err(at(i, key, msg));
         }
-        check_trigger(e, &names).map_err(place)?;
-        let n = count_of(e, robots).map_err(place)?;
-        check_common(e, &names).map_err(place)?;
-        check_action(e, n, bounds, &mut slots).map_err(place)?;
+        events.push(event_of(e, &names, robots, bounds, &mut slots).map_err(|(key, msg)| at(i, key, msg))?);
     }
-    if let Some((i, chain)) = after_cycle(&file.event) {
+    if let Some((i, chain)) = after_cycle(&events) {
         return Err(at(i, "after", format!("`after` goes round in a circle ({chain}): these events never fire")));
     }
     let study = check_study(path, src, file.study.as_ref())?;
-    let warnings = late_events(path, src, &file.event, bounds.duration);
-    Ok(Scenario { seed: file.seed, events: file.event, source: src.to_string(), study, warnings })
+    let warnings = late_events(path, src, &events, bounds.duration);
+    Ok(Scenario { seed: file.seed, events, source: src.to_string(), study, warnings })
 }
 
 /// `[study]`: each key a finite number at least 0, else the default.
@@ -70,16 +68,18 @@ fn late_events(path: &Path, src: &str, events: &[Event], duration: f64) -> Vec<S
         let (mut t, mut at) = (0.0, i);
         let first = loop {
             let ev = &events[at];
-            if let Some(a) = ev.at {
-                break Some(t + a);
-            }
-            match ev.after.as_ref().and_then(|a| index(&a.event).map(|k| (k, a.delay))) {
-                Some((k, delay)) => (t, at) = (t + delay, k),
-                None => break None,
+            match &ev.trigger {
+                Trigger::At(a) => break Some(t + a),
+                Trigger::After(a) => match index(&a.event) {
+                    Some(k) => (t, at) = (t + a.delay, k),
+                    None => break None,
+                },
+                Trigger::When(_) => break None,
             }
         };
         if let Some(first) = first.filter(|&f| f >= duration) {
-            let place = event_error(path, src, i, if e.at.is_some() { "at" } else { "after" }, String::new());
+            let key = if matches!(e.trigger, Trigger::At(_)) { "at" } else { "after" };
+            let place = event_error(path, src, i, key, String::new());
             let what = e.name.clone().map_or_else(|| format!("event {}", i + 1), |n| format!("event {n:?}"));
             out.push(format!(
                 "{}warning: {what} ({}) would first fire at {first} s, at or after the run's end ({duration} s): it never fires",
@@ -105,8 +105,8 @@ impl Scenario {
     /// `--hosts` or `[runtime] hosts` gives): each must name one of them.
     pub fn check_hosts(&self, path: &Path, hosts: usize) -> Result<(), InputError> {
         for (i, e) in self.events.iter().enumerate() {
-            let Some(h) = e.host.filter(|_| e.action == Action::Host) else { continue };
-            if h as usize > hosts {
+            let Action::Host { host: h, .. } = e.action else { continue };
+            if h > hosts {
                 let msg = match hosts {
                     0 => format!(
                         "host {h}: this run has no hosts (give them with `swarm run --hosts` or `[runtime] hosts`)"
@@ -122,36 +122,11 @@ impl Scenario {
     }
 }
 
-/// The longest `delay_ms` of a `host` delay (what a host carries out).
-pub const MAX_HOST_DELAY_MS: i64 = 3_600_000;
-
 /// The keys each `[[event]]` table holds, as written.
 fn event_keys(src: &str) -> Vec<Vec<String>> {
     let Ok(doc) = toml_edit::ImDocument::parse(src) else { return Vec::new() };
     let Some(events) = doc.get("event").and_then(|e| e.as_array_of_tables()) else { return Vec::new() };
     events.iter().map(|t| t.iter().map(|(k, _)| k.to_string()).collect()).collect()
-}
-
-/// Whether `key` means something for `action`.
-pub(super) fn belongs(action: Action, key: &str) -> bool {
-    use Action::*;
-    match key {
-        "name" | "at" | "when" | "after" | "action" | "every" | "times" => true,
-        "count" | "percent" => action.selects() || action == Add,
-        "select" => action.selects(),
-        "region" => action.selects() || action == Partition,
-        "place" => action == Add,
-        "inert" => action == Kill,
-        "duration" => action.lasts(),
-        "drop" | "delay" | "jitter" | "duplicate" => action == Link,
-        "std" => action == Noise,
-        "line" => action == Partition,
-        "shape" | "grid" => action == Shape,
-        "trajectory" => action == Reference,
-        "host" | "fault" | "delay_ms" => action == Host,
-        // Unknown keys are serde's to report.
-        _ => true,
-    }
 }
 
 /// An event whose `after` chain comes back to itself, and the chain.
@@ -162,7 +137,8 @@ fn after_cycle(events: &[Event]) -> Option<(usize, String)> {
         let mut at = start;
         // A chain longer than the events has repeated one.
         for _ in 0..events.len() {
-            let Some(next) = events[at].after.as_ref().and_then(|a| index(&a.event)) else { break };
+            let Trigger::After(a) = &events[at].trigger else { break };
+            let Some(next) = index(&a.event) else { break };
             chain.push(events[next].name.clone().unwrap_or_default());
             if next == start {
                 return Some((start, chain.join(" -> ")));
@@ -171,242 +147,6 @@ fn after_cycle(events: &[Event]) -> Option<(usize, String)> {
         }
     }
     None
-}
-
-/// An event's trigger: exactly one of `at`, `when` and `after`, each sound.
-fn check_trigger(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)> {
-    let triggers = e.at.is_some() as u8 + e.when.is_some() as u8 + e.after.is_some() as u8;
-    if triggers != 1 {
-        return Err(("action", "each event needs exactly one trigger: `at`, `when` or `after`".into()));
-    }
-    if let Some(t) = e.at
-        && !(t.is_finite() && t >= 0.0)
-    {
-        return Err(("at", format!("`at` is a time in seconds, at least 0, got {t}")));
-    }
-    if let Some(w) = &e.when {
-        if !["entering", "coverage", "negotiation_error"].contains(&w.metric.as_str()) {
-            return Err((
-                "when",
-                format!("unknown metric {:?}: use entering, coverage or negotiation_error", w.metric),
-            ));
-        }
-        if w.at_least.or(w.at_most).is_some_and(|v| !v.is_finite()) {
-            return Err(("when", "the threshold must be a finite number".into()));
-        }
-        if w.at_least.is_some() == w.at_most.is_some() {
-            return Err(("when", "`when` needs exactly one of `at_least` and `at_most`".into()));
-        }
-        if !(w.hold.is_finite() && w.hold >= 0.0) {
-            return Err(("when", "`for` must be at least 0 seconds".into()));
-        }
-    }
-    if let Some(a) = &e.after {
-        if !names.contains(&a.event.as_str()) {
-            return Err(("after", format!("no event is named {:?}", a.event)));
-        }
-        if !(a.delay.is_finite() && a.delay >= 0.0) {
-            return Err(("after", "`delay` must be at least 0 seconds".into()));
-        }
-    }
-    Ok(())
-}
-
-/// How many robots an event asks for (`count`, or `percent` of `robots`).
-fn count_of(e: &Event, robots: i64) -> Result<i64, (&'static str, String)> {
-    Ok(match (e.count, e.percent) {
-        (Some(_), Some(_)) => return Err(("count", "give `count` or `percent`, not both".into())),
-        (Some(c), None) if c <= 0 => return Err(("count", format!("`count` must be at least 1, got {c}"))),
-        (Some(c), None) => c,
-        (None, Some(p)) if !(p > 0.0 && p <= 100.0) => {
-            return Err(("percent", format!("`percent` is in (0, 100], got {p}")));
-        }
-        (None, Some(p)) => ((p / 100.0 * robots as f64).round() as i64).max(1),
-        (None, None) if e.action.selects() || e.action == Action::Add => {
-            let what = if e.action == Action::Add { "how many robots it adds" } else { "how many robots it hits" };
-            return Err(("action", format!("a `{}` event needs `count` or `percent`: {what}", e.action.name())));
-        }
-        (None, None) => 0,
-    })
-}
-
-/// The keys every action shares: targets, places, durations, repeats.
-fn check_common(e: &Event, names: &[&str]) -> Result<(), (&'static str, String)> {
-    if e.inert && e.action != Action::Kill {
-        return Err(("inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
-    }
-    if e.action.selects() && e.select == Select::Region && e.region.is_none() {
-        return Err(("select", "`select = \"region\"` needs `region = [x0, y0, x1, y1]`".into()));
-    }
-    for (key, v) in [("line", e.line), ("region", e.region)] {
-        if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
-            return Err((key, format!("`{key}` must hold finite numbers")));
-        }
-    }
-    if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
-        return Err(("line", "`line` needs two different points".into()));
-    }
-    if let Some(Place::Point(p)) = &e.place
-        && p.iter().any(|x| !x.is_finite())
-    {
-        return Err(("place", "`place` must hold finite numbers".into()));
-    }
-    if let Some(name) = &e.name
-        && names.iter().filter(|n| *n == name).count() > 1
-    {
-        return Err(("name", format!("two events are named {name:?}")));
-    }
-    if let Some(r) = e.region
-        && !(r[0] < r[2] && r[1] < r[3])
-    {
-        return Err(("region", "`region` is [x0, y0, x1, y1] with x0 < x1 and y0 < y1: it selects nothing".into()));
-    }
-    if e.action == Action::Host && e.fault.is_none() {
-        return Err(("action", "a `host` event needs `fault = \"kill\"`, `\"partition\"` or `\"delay\"`".into()));
-    }
-    if e.lasts() && !e.duration.is_some_and(|d| d.is_finite() && d > 0.0) {
-        let what = match e.fault.filter(|_| e.action == Action::Host) {
-            Some(f) => format!("a host `{}`", f.name()),
-            None => format!("`{}`", e.action.name()),
-        };
-        return Err(("action", format!("{what} needs a positive `duration` (s)")));
-    }
-    if e.every.is_some() != e.times.is_some()
-        || e.every.is_some_and(|p| !(p.is_finite() && p > 0.0))
-        || e.times.is_some_and(|n| n < 1)
-    {
-        return Err(("every", "repeat with both `every` (a positive period, s) and `times` (at least 1)".into()));
-    }
-    Ok(())
-}
-
-/// What belongs to the event's own action; `slots` counts the robot slots
-/// the adds so far need.
-fn check_action(e: &Event, n: i64, bounds: &Bounds, slots: &mut i64) -> Result<(), (&'static str, String)> {
-    match e.action {
-        Action::Add => {
-            *slots = n.checked_mul(e.times.unwrap_or(1)).and_then(|k| slots.checked_add(k)).unwrap_or(i64::MAX);
-            if *slots as usize > bounds.max_robots {
-                return Err((
-                    if e.count.is_some() { "count" } else { "percent" },
-                    format!(
-                        "adding {n} robots would need {slots} robot slots, beyond the configured maximum of {} (raise `runtime.max_robots`)",
-                        bounds.max_robots
-                    ),
-                ));
-            }
-            if let Some(Place::Word(w)) = &e.place
-                && w != "edge"
-            {
-                return Err(("place", format!("`place` is [x, y] or \"edge\", got {w:?}")));
-            }
-        }
-        Action::Link => {
-            for (k, v) in [("drop", e.drop), ("duplicate", e.duplicate)] {
-                if let Some(p) = v
-                    && !(0.0..=1.0).contains(&p)
-                {
-                    return Err((k, format!("`{k}` is a probability in [0, 1], got {p}")));
-                }
-            }
-            for (k, v) in [("delay", e.delay), ("jitter", e.jitter)] {
-                if let Some(d) = v
-                    && !(0..=1000).contains(&d)
-                {
-                    return Err((k, format!("`{k}` is a number of ticks in 0..=1000, got {d}")));
-                }
-            }
-        }
-        Action::Noise if !e.std.is_some_and(|s| s.is_finite() && s >= 0.0) => {
-            return Err(("action", "`noise` needs `std` (m), at least 0".into()));
-        }
-        Action::Partition if e.line.is_some() == e.region.is_some() => {
-            return Err(("action", "`partition` needs exactly one of `line = [x0, y0, x1, y1]` and `region`".into()));
-        }
-        Action::Shape => match (e.shape, &e.grid) {
-            (Some(_), Some(_)) => {
-                return Err(("grid", "give `shape` (an index) or `grid` (a drawing), not both".into()));
-            }
-            (None, Some(rows)) => {
-                grid_of(rows).map_err(|m| ("grid", m))?;
-            }
-            (Some(s), None) if s >= 0 && (s as usize) < bounds.shapes => {}
-            _ => {
-                return Err((
-                    "shape",
-                    format!(
-                        "`shape` is the index of one of the config's {} shapes (0 = formation.shape)",
-                        bounds.shapes
-                    ),
-                ));
-            }
-        },
-        Action::Host => check_host(e)?,
-        Action::Reference => match &e.trajectory {
-            None => {
-                return Err(("action", "`reference` needs `trajectory = { kind = ..., ... }` like [reference]".into()));
-            }
-            Some(v) => {
-                if let Err(msg) = crate::trajectory::parse_trajectory(v) {
-                    return Err(("trajectory", format!("bad trajectory: {msg}")));
-                }
-            }
-        },
-        _ => {}
-    }
-    Ok(())
-}
-
-/// A `host` event's own keys (its `fault` is there, checked before).
-fn check_host(e: &Event) -> Result<(), (&'static str, String)> {
-    match e.host {
-        None => {
-            return Err((
-                "action",
-                "a `host` event needs `host = N`: 1 for the first of the run's hosts (`--hosts`, `[runtime] hosts`)"
-                    .into(),
-            ));
-        }
-        Some(h) if h < 1 => {
-            return Err((
-                "host",
-                format!("`host` is 1 for the first of the run's hosts (this machine is not one), got {h}"),
-            ));
-        }
-        Some(_) => {}
-    }
-    match (e.fault, e.delay_ms) {
-        (Some(HostFault::Kill), _) if e.duration.is_some() => {
-            Err(("duration", "a host `kill` is over at once: `duration` belongs to `partition` and `delay`".into()))
-        }
-        (Some(HostFault::Delay), None) => Err(("action", "a host `delay` needs `delay_ms` (ms)".into())),
-        (Some(HostFault::Delay), Some(ms)) if !(1..=MAX_HOST_DELAY_MS).contains(&ms) => {
-            Err(("delay_ms", format!("`delay_ms` is in 1..={MAX_HOST_DELAY_MS} ms, got {ms}")))
-        }
-        (Some(HostFault::Kill | HostFault::Partition), Some(_)) => {
-            Err(("delay_ms", "`delay_ms` belongs to a host `delay`".into()))
-        }
-        _ => Ok(()),
-    }
-}
-
-/// A drawn shape's grid, checked: rows of `#` and `.`, at most
-/// [`MAX_GRID_SIDE`] a side, with a black cell.
-pub fn grid_of(rows: &[String]) -> Result<swarm_formation::shape::BinaryGrid, String> {
-    let (h, w) = (rows.len(), rows.iter().map(|r| r.chars().count()).max().unwrap_or(0));
-    if h > MAX_GRID_SIDE || w > MAX_GRID_SIDE {
-        return Err(format!("the drawn shape is {w}x{h} cells; draw at most {MAX_GRID_SIDE}x{MAX_GRID_SIDE}"));
-    }
-    if let Some((y, r)) = rows.iter().enumerate().find(|(_, r)| r.chars().any(|c| c != '#' && c != '.')) {
-        return Err(format!("row {} of the drawn shape holds {r:?}: use only `#` (black) and `.` (white)", y + 1));
-    }
-    if !rows.iter().any(|r| r.contains('#')) {
-        return Err("the drawn shape has no black cell".into());
-    }
-    if rows.iter().any(|r| r.chars().count() != w) {
-        return Err(format!("every row of the drawn shape must be {w} cells long"));
-    }
-    swarm_formation::shape::BinaryGrid::parse_ascii(&rows.join("\n")).map_err(|e| format!("the drawn shape: {e}"))
 }
 
 #[cfg(test)]
@@ -463,8 +203,9 @@ shape = 1
                    [[event]]\nat = 2.0\naction = \"host\"\nhost = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = 30\n\
                    [[event]]\nat = 3.0\naction = \"host\"\nhost = 1\nfault = \"kill\"\n";
         let s = check(src).unwrap();
-        assert_eq!(s.events.iter().map(Event::lasts).collect::<Vec<_>>(), [true, true, false]);
-        assert_eq!(s.events[0].host_index(), Some(1));
+        let lasting: Vec<Option<f64>> = s.events.iter().map(|e| e.action.duration()).collect();
+        assert_eq!(lasting, [Some(0.5), Some(1.0), None]);
+        assert_eq!(s.events[0].action, Action::Host { host: 2, fault: HostFault::Partition { duration: 0.5 } });
         assert!(s.check_hosts(Path::new("s.toml"), 2).is_ok());
         let e = s.check_hosts(Path::new("s.toml"), 1).unwrap_err();
         assert_eq!(
@@ -501,11 +242,11 @@ shape = 1
             ("[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"#x\"]\n", 4, "use only `#`"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\ngrid = [\"..\"]\n", 4, "no black cell"),
             ("[[event]]\nat = 1.0\naction = \"shape\"\nshape = 0\ngrid = [\"#\"]\n", 5, "not both"),
-            // Issue 11: keys of other actions were silently ignored.
+            // Keys of other actions are errors, not silently ignored.
             ("[[event]]\nat = 1.0\naction = \"kill\"\nplace = \"edge\"\n", 4, "does not belong to a `kill`"),
             ("[[event]]\nat = 1.0\naction = \"kill\"\nstd = 0.1\n", 4, "does not belong"),
             ("[[event]]\nat = 1.0\naction = \"kill\"\ndrop = 0.5\n", 4, "does not belong"),
-            // Issue 11: an event after itself, or a circle of them, never fires.
+            // An event after itself, or a circle of them, never fires.
             (
                 "[[event]]\nname = \"x\"\nafter = { event = \"x\" }\naction = \"stop\"\n",
                 3,
@@ -516,7 +257,7 @@ shape = 1
                 3,
                 "x -> y -> x",
             ),
-            // Issue 14: host faults.
+            // Host faults.
             (&host("fault = \"reboot\""), 5, "unknown variant `reboot`"),
             ("[[event]]\nat = 1.0\naction = \"host\"\nhost = 0\nfault = \"kill\"\n", 4, "`host` is 1 for the first"),
             ("[[event]]\nat = 1.0\naction = \"host\"\nfault = \"kill\"\n", 3, "needs `host = N`"),

@@ -6,6 +6,13 @@ use super::*;
 /// The scenario file of `events` (with `seed`, if given): each event with
 /// only the keys its action reads, so [`parse`] takes the text back.
 pub fn write(seed: Option<u64>, events: &[Event]) -> String {
+    let keys: Vec<EventKeys> = events.iter().map(EventKeys::from).collect();
+    write_keys(seed, &keys)
+}
+
+/// [`write`] for events as written (the live interface's, before they are
+/// checked): each with only the keys its action reads.
+pub fn write_keys(seed: Option<u64>, events: &[EventKeys]) -> String {
     let mut file = toml::Table::new();
     if let Some(s) = seed {
         // TOML integers are i64; a seed past that cannot be written as given.
@@ -18,7 +25,7 @@ pub fn write(seed: Option<u64>, events: &[Event]) -> String {
                 Ok(toml::Value::Table(t)) => t,
                 _ => unreachable!("an event is a table of finite numbers and strings"),
             };
-            t.retain(|k, v| parse::belongs(e.action, k) && !(k == "inert" && v.as_bool() == Some(false)));
+            t.retain(|k, v| build::belongs(e.action, k) && !(k == "inert" && v.as_bool() == Some(false)));
             toml::Value::Table(t)
         })
         .collect();
@@ -80,6 +87,7 @@ place = "edge"
         let b = parse(Path::new("b.toml"), &text, &bounds).unwrap_or_else(|e| panic!("{e}\n{text}"));
         assert_eq!(a.events, b.events, "{text}");
         assert_eq!(b.seed, Some(4));
-        assert_eq!(b.events[0].at.unwrap().to_bits(), 0.30000000000000004f64.to_bits());
+        let Trigger::At(at) = b.events[0].trigger else { panic!("{:?}", b.events[0]) };
+        assert_eq!(at.to_bits(), 0.30000000000000004f64.to_bits());
     }
 }

@@ -2,17 +2,24 @@
 //! applies them, the world's side at once and the process side through the
 //! executor's [`Processes`].
 
-use crate::config::{Experiment, InitialHeading, place};
+use crate::config::{Experiment, InitialHeading};
 use crate::recovery::{Effect, Judged, Membership, judge};
 use crate::sample::Sample;
-use crate::scenario::{Action, Engine, Event, HostFault, Live, Place, Scenario, Study};
-use crate::trajectory::parse_trajectory;
+use crate::scenario::{ActionKind, Engine, Event, Live, Scenario, Study};
+use host::HostState;
 use std::sync::Arc;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::World;
 use swarm_formation::BinaryGrid;
 use swarm_formation::gray::GrayShape;
+
+mod fire;
+mod host;
+mod placement;
+
+pub use fire::DrawError;
+pub use placement::placements;
 
 /// One line of the event history (`events.csv`).
 #[derive(Clone, Debug, serde::Serialize, PartialEq)]
@@ -75,98 +82,12 @@ impl EventStats {
     /// Judges what the event did from the run's metric `samples`
     /// (the recovery module's `judge`); a `stop` has nothing to judge.
     pub fn judge(&mut self, samples: &[Sample], study: &Study) {
-        if self.action == Action::Stop.name() {
+        if self.action == ActionKind::Stop.name() {
             return;
         }
         let ev = Judged { start_s: self.start_s, end_s: self.end_s, membership: self.membership };
         self.effect = judge(samples, ev, study);
     }
-}
-
-/// Live robots a newcomer at the swarm's edge should sense: with fewer, its
-/// own interpretation can win over theirs and pull it away with others.
-const EDGE_CONTACTS: usize = 10;
-
-/// Where to put `n` new robots: around `place`, or at the swarm's edge,
-/// each within sensing range of robots already there and clear of all.
-pub fn placements(
-    place: Option<&Place>,
-    n: usize,
-    live: &[(usize, [f64; 2])],
-    r_sense: f64,
-    r_body: f64,
-    rng: &mut Rng,
-) -> Vec<[f64; 2]> {
-    let mut taken: Vec<[f64; 2]> = live.iter().map(|l| l.1).collect();
-    let k = taken.len().max(1) as f64;
-    let c = taken.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0] / k, a[1] + p[1] / k]);
-    let dist = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
-    let clear = |q: &[f64; 2], taken: &[[f64; 2]]| taken.iter().all(|p| dist(p, q) > 4.0 * r_body);
-    // The outer quarter of the live robots (by distance from the centroid):
-    // always the very outermost would pile newcomers onto a few stragglers.
-    let mut far: Vec<[f64; 2]> = taken.clone();
-    far.sort_by(|a, b| dist(b, &c).total_cmp(&dist(a, &c)));
-    far.truncate((far.len() / 4).max(1));
-    let contacts = |q: &[f64; 2]| live.iter().filter(|l| dist(&l.1, q) < r_sense).count();
-    let mut out = Vec::new();
-    for _ in 0..n {
-        // The first clear spot with enough contacts, else the best clear one.
-        let mut best: Option<([f64; 2], usize)> = None;
-        for attempt in 0..200 {
-            let q = match place {
-                Some(Place::Point(p)) => {
-                    let r = 0.3 * r_sense * (attempt as f64).sqrt();
-                    let a = rng.range(0.0, std::f64::consts::TAU);
-                    [p[0] + r * a.cos(), p[1] + r * a.sin()]
-                }
-                _ => {
-                    let Some(base) = far.get(rng.below(far.len())).copied() else { break };
-                    // Beside it, facing away from the centroid.
-                    let out_dir = (base[1] - c[1]).atan2(base[0] - c[0]);
-                    let a = out_dir + rng.range(-1.2, 1.2);
-                    let r = rng.range(0.4, 0.7) * r_sense;
-                    [base[0] + r * a.cos(), base[1] + r * a.sin()]
-                }
-            };
-            if !clear(&q, &taken) {
-                continue;
-            }
-            if matches!(place, Some(Place::Point(_))) {
-                best = Some((q, 0));
-                break;
-            }
-            let m = contacts(&q);
-            if best.is_none_or(|b| m > b.1) {
-                best = Some((q, m));
-            }
-            if m >= EDGE_CONTACTS {
-                break;
-            }
-        }
-        let q = best.map_or_else(|| [c[0] + rng.range(-1.0, 1.0), c[1] + rng.range(-1.0, 1.0)], |b| b.0);
-        taken.push(q);
-        out.push(q);
-    }
-    out
-}
-
-/// A drawn shape (checked when parsed) becomes the next target index,
-/// told to every robot first.
-fn drawn<P: Processes + ?Sized>(
-    known: &mut Arc<Vec<GrayShape>>,
-    rows: &[String],
-    exp: &Experiment,
-    procs: &mut P,
-) -> Result<u32, String> {
-    let grid = crate::scenario::grid_of(rows).map_err(|m| format!("ignored: {m}"))?.upscale(exp.cell_scale.max(1));
-    let mut shapes = known.as_ref().clone();
-    shapes.push(GrayShape::new(&grid, exp.gray_levels));
-    let shapes = Arc::new(shapes);
-    if !procs.shapes(&shapes, &grid) {
-        return Err("ignored: this executor cannot tell its robots a drawn shape".into());
-    }
-    *known = shapes;
-    Ok(known.len() as u32 - 1)
 }
 
 /// The initial heading interpretation of a robot that joins or restarts.
@@ -219,145 +140,6 @@ pub trait Processes {
     /// robots are placed by [`place`]). `stat` is the event's entry when it
     /// starts, `None` when it ends.
     fn host(&mut self, k: usize, change: HostChange, stat: Option<usize>);
-}
-
-/// One of the run's hosts as the scenario has left it.
-#[derive(Clone, Debug, Default)]
-struct HostState {
-    killed: bool,
-    /// Partitions in force (they nest: the link is back when the last ends).
-    cuts: u32,
-    /// Delays in force, by firing: (tag, ms). The longest applies.
-    delays: Vec<(usize, u32)>,
-}
-
-impl HostState {
-    fn delay(&self) -> u32 {
-        self.delays.iter().map(|d| d.1).max().unwrap_or(0)
-    }
-}
-
-/// What a `host` event did when it fired: its robots, how it is shown.
-struct HostFired {
-    targets: usize,
-    selection: String,
-    outcome: String,
-    killed: usize,
-}
-
-/// A `link`, `noise` or `partition` event's fault (firing `tag`, on
-/// `slots`), into the world's faults until its end clears it.
-fn world_fault<P: Processes + ?Sized>(stage: &mut Stage<P>, e: &Event, action: Action, slots: &[usize], tag: usize) {
-    use swarm_core::faults::{LinkFault, Noise, Partition};
-    let len = stage.world().len();
-    let marked = || {
-        let mut mark = vec![false; len];
-        for &s in slots {
-            mark[s] = true;
-        }
-        mark
-    };
-    match action {
-        Action::Link => stage.swarm.faults.links.push(LinkFault {
-            drop: e.drop.unwrap_or(0.0),
-            delay: e.delay.unwrap_or(0) as u32,
-            jitter: e.jitter.unwrap_or(0) as u32,
-            duplicate: e.duplicate.unwrap_or(0.0),
-            targets: marked(),
-            tag,
-        }),
-        Action::Noise => stage.swarm.faults.noise.push(Noise { std: e.std.unwrap_or(0.0), targets: marked(), tag }),
-        Action::Partition => {
-            let p = match (e.line, e.region) {
-                (Some(l), _) => Partition::Line { a: [l[0], l[1]], b: [l[2], l[3]] },
-                (None, Some(r)) => Partition::Region { min: [r[0], r[1]], max: [r[2], r[3]] },
-                _ => unreachable!("checked when parsed"),
-            };
-            stage.swarm.faults.partitions.push((tag, p));
-        }
-        _ => {}
-    }
-}
-
-/// Fires `host` event `e` (firing `tag`, stats entry `stat`) on the hosts
-/// as the scenario has left them. A kill takes the host's robots out of the
-/// world at once, as `kill` does; a partition or delay is the executor's.
-fn host_fires<P: Processes + ?Sized>(
-    hosts: &mut [HostState],
-    stage: &mut Stage<P>,
-    e: &Event,
-    tag: usize,
-    stat: usize,
-) -> HostFired {
-    let (h, fault) = (e.host.unwrap_or(0), e.fault.unwrap_or(HostFault::Kill));
-    let selection = match fault {
-        HostFault::Delay => format!("host {h}: delay {} ms", e.delay_ms.unwrap_or(0)),
-        f => format!("host {h}: {}", f.name()),
-    };
-    let mut fired = HostFired { targets: 0, selection, outcome: "ok".into(), killed: 0 };
-    let n = hosts.len();
-    let Some(k) = e.host_index().filter(|&k| k < n) else {
-        // Only a live event can get here (a file's are checked against the run).
-        fired.outcome = format!("ignored: the run has no host {h}");
-        return fired;
-    };
-    let state = &mut hosts[k];
-    if state.killed {
-        fired.outcome = format!("ignored: host {h} was killed");
-        return fired;
-    }
-    let world = &stage.swarm.world;
-    let slots: Vec<usize> = (0..world.len()).filter(|&s| world.acts(s) && place(s, n) == Some(k)).collect();
-    fired.targets = slots.len();
-    match fault {
-        HostFault::Kill => {
-            for &s in &slots {
-                stage.swarm.remove(s);
-            }
-            state.killed = true;
-            fired.killed = slots.len();
-            stage.procs.host(k, HostChange::Kill(slots), Some(stat));
-        }
-        HostFault::Partition => {
-            state.cuts += 1;
-            if state.cuts == 1 {
-                stage.procs.host(k, HostChange::Cut, Some(stat));
-            }
-        }
-        HostFault::Delay => {
-            let before = state.delay();
-            state.delays.push((tag, e.delay_ms.unwrap_or(0).clamp(0, u32::MAX as i64) as u32));
-            if state.delay() != before {
-                stage.procs.host(k, HostChange::Delay(state.delay()), Some(stat));
-            }
-        }
-    }
-    fired
-}
-
-/// A `host` partition or delay (firing `tag`) ends.
-fn host_ends<P: Processes + ?Sized>(hosts: &mut [HostState], stage: &mut Stage<P>, e: &Event, tag: usize) {
-    let Some(k) = e.host_index().filter(|&k| k < hosts.len()) else { return };
-    let state = &mut hosts[k];
-    if state.killed {
-        return;
-    }
-    match e.fault {
-        Some(HostFault::Partition) if state.cuts > 0 => {
-            state.cuts -= 1;
-            if state.cuts == 0 {
-                stage.procs.host(k, HostChange::Heal, None);
-            }
-        }
-        Some(HostFault::Delay) => {
-            let before = state.delay();
-            state.delays.retain(|d| d.0 != tag);
-            if state.delay() != before {
-                stage.procs.host(k, HostChange::Delay(state.delay()), None);
-            }
-        }
-        _ => {}
-    }
 }
 
 /// What a scenario acts on: the swarm (the world's side of every action,
@@ -450,7 +232,7 @@ impl Driver {
         &mut self,
         time: f64,
         phase: &'static str,
-        action: Action,
+        action: ActionKind,
         targets: usize,
         selection: String,
         outcome: String,
@@ -476,17 +258,8 @@ impl Driver {
     ) {
         let t = tick as f64 * exp.dt;
         for end in self.engine.endings(t) {
-            match end.action {
-                Action::Freeze => {
-                    for &s in &end.slots {
-                        stage.thaw(s);
-                    }
-                }
-                Action::Link | Action::Noise | Action::Partition => stage.swarm.faults.clear(end.tag),
-                Action::Host => host_ends(&mut self.hosts, stage, &self.engine.scenario.events[end.event], end.tag),
-                _ => {}
-            }
-            self.record(t, "end", end.action, end.slots.len(), String::new(), "ended".into());
+            self.end(stage, &end);
+            self.record(t, "end", end.action.kind(), end.slots.len(), String::new(), "ended".into());
         }
         let world = stage.world();
         let positions: Vec<(usize, [f64; 2])> =
@@ -495,123 +268,12 @@ impl Driver {
             // An earlier event of this tick may have taken a target already
             // (two kills of the same robot, a kill and a restart).
             f.slots.retain(|&s| stage.world().acts(s));
-            let e = &self.engine.scenario.events[f.event];
-            let mut selection = if e.action.selects() {
-                format!("{:?} {} of {}", e.select, f.slots.len(), positions.len()).to_lowercase()
-            } else {
-                String::new()
-            };
-            let stat = self.stats.len();
-            let mut targets = f.slots.len();
-            let mut outcome = "ok".to_string();
-            match f.action {
-                Action::Add => {
-                    let room = exp.runtime.max_robots.saturating_sub(stage.world().len());
-                    let want = f.asked.min(room);
-                    let where_ =
-                        placements(e.place.as_ref(), want, &positions, exp.params.r_sense, exp.r_body, &mut self.rng);
-                    targets = where_.len();
-                    for q in where_ {
-                        let heading = fresh_heading(exp, &mut self.rng);
-                        let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
-                        stage.add(q, heading, informed);
-                    }
-                    self.added += targets as u64;
-                    if targets < f.asked {
-                        outcome = format!("added {targets} of {}: no more slots (runtime.max_robots)", f.asked);
-                    }
-                }
-                Action::Kill => {
-                    for &s in &f.slots {
-                        stage.kill(s, e.inert, stat);
-                    }
-                    self.killed += f.slots.len() as u64;
-                }
-                Action::Remove => {
-                    for &s in &f.slots {
-                        stage.remove(s, stat);
-                    }
-                    self.killed += f.slots.len() as u64;
-                }
-                Action::Restart => {
-                    for &s in &f.slots {
-                        let heading = fresh_heading(exp, &mut self.rng);
-                        stage.restart(s, heading, stat);
-                    }
-                }
-                Action::Freeze => {
-                    for &s in &f.slots {
-                        stage.freeze(s, stat);
-                    }
-                }
-                Action::Link | Action::Noise | Action::Partition => world_fault(stage, e, f.action, &f.slots, f.tag),
-                Action::Shape => {
-                    let shape = match &e.grid {
-                        None => Some(e.shape.unwrap_or(0) as u32),
-                        Some(rows) => drawn(&mut self.shapes, rows, exp, stage.procs).map_err(|m| outcome = m).ok(),
-                    };
-                    // In force from now until the next scheduled switch.
-                    if let Some(shape) = shape {
-                        let targets = &mut stage.swarm.setup.targets;
-                        let at = targets.partition_point(|(k, _)| *k <= tick);
-                        targets.insert(at, (tick, shape));
-                    }
-                }
-                Action::Reference => match e.trajectory.as_ref().map(parse_trajectory) {
-                    Some(Ok(path)) => stage.swarm.setup.reference = Some(path),
-                    Some(Err(msg)) => outcome = format!("ignored: {msg}"),
-                    None => {}
-                },
-                Action::Stop => self.stopped = true,
-                Action::Host => {
-                    let fired = host_fires(&mut self.hosts, stage, e, f.tag, stat);
-                    (targets, selection, outcome) = (fired.targets, fired.selection, fired.outcome);
-                    self.killed += fired.killed as u64;
-                }
-            }
-            // Fewer robots than asked for: said in events.csv and on stderr,
-            // except a region's "every robot in it" (a count above the
-            // robots in the region, not above those alive).
-            let short = e.action.selects()
-                && f.slots.len() < f.asked
-                && (e.select != crate::scenario::Select::Region || f.asked > positions.len());
-            if f.slots.is_empty() && e.action.selects() {
-                outcome = "selected nothing".into();
-            } else if short {
-                outcome =
-                    format!("hit {} of {} asked: only {} could be selected", f.slots.len(), f.asked, f.slots.len());
-            }
-            let name = e.name.clone();
-            let host_kill = e.fault == Some(HostFault::Kill);
-            let asked = if e.action.selects() || f.action == Action::Add { f.asked } else { 0 };
-            self.record(t, "start", f.action, targets, selection, outcome);
-            let process =
-                matches!(f.action, Action::Kill | Action::Remove | Action::Freeze | Action::Restart | Action::Host);
-            let membership = match f.action {
-                Action::Add => Membership::Grows,
-                Action::Kill | Action::Remove => Membership::Shrinks,
-                Action::Host if host_kill => Membership::Shrinks,
-                _ => Membership::Same,
-            };
-            self.stats.push(EventStats {
-                event: f.event,
-                name,
-                action: f.action.name().to_string(),
-                start_s: t,
-                end_s: f.until,
-                asked,
-                short: short || (f.action == Action::Add && targets < f.asked),
-                targets,
-                detection_s: (process && stage.procs.emulated()).then_some(0.0),
-                effect: Effect::default(),
-                loop_us: None,
-                membership,
-            });
+            self.fire(stage, f, tick, exp, &positions);
         }
     }
 
     /// A live event (the `--serve` interface), to fire at its `at`.
-    pub fn inject(&mut self, event: crate::scenario::Event) {
+    pub fn inject(&mut self, event: Event) {
         self.engine.push(event);
     }
 
@@ -621,8 +283,9 @@ impl Driver {
     }
 }
 
+/// The driver on small swarms, through the run loop.
 #[cfg(test)]
-mod driver_tests {
+mod tests {
     use super::*;
     use crate::config::{Overrides, parse as parse_config};
     use crate::drive::{Driven, drive as run};
@@ -668,7 +331,7 @@ mod driver_tests {
 
     #[test]
     fn each_action_on_a_small_swarm() {
-        let (d, sim) = drive(include_str!("../../../tests/scenarios/each-action.toml"), 8, 6.0);
+        let (d, sim) = drive(include_str!("../../../../tests/scenarios/each-action.toml"), 8, 6.0);
         assert_eq!(sim.world.len(), 10, "two added");
         assert_eq!(sim.world.live_count(), 7, "one killed, one left inert, one removed");
         assert_eq!(sim.world.inert.iter().filter(|i| **i).count(), 1);
@@ -689,7 +352,7 @@ mod driver_tests {
         assert!(kill.effect.dip.is_some_and(|d| d.entering <= 1.0));
     }
 
-    /// Issue 14: `swarm sim` emulates host faults by the placement (slot s
+    /// `swarm sim` emulates host faults by the placement (slot s
     /// on place s mod 2 with one host: the odd slots are host 1's).
     #[test]
     fn host_faults_act_on_the_robots_placed_there() {
