@@ -5,6 +5,7 @@
 //! or, for a standby process, when it is wanted (a standby told `--slot`
 //! opens that slot's topics while it waits).
 
+use clap::Parser;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,46 +16,49 @@ use swarm_formation::Brain;
 use swarm_formation::gray::GrayShape;
 use swarm_formation::spec::{RobotSpec, drawn_path};
 use swarm_transport::Namespace;
-use swarm_transport::agent::{AgentArgs, Misbehave, prepare, run};
+use swarm_transport::agent::{AgentArgs, AgentError, Misbehave, prepare, run};
+use swarm_transport::sys::StartError;
 
-fn parse() -> Result<AgentArgs, String> {
-    let mut it = std::env::args().skip(1);
-    let (mut spec, mut prefix, mut root, mut parent, mut misbehave, mut slot) = (None, None, None, None, None, None);
-    while let Some(flag) = it.next() {
-        let value = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
-        match flag.as_str() {
-            "--spec" => spec = Some(value.into()),
-            "--prefix" => prefix = Some(value),
-            "--root" => root = Some(value),
-            "--parent" => parent = Some(value.parse().map_err(|_| "--parent takes a pid")?),
-            "--misbehave" => {
-                misbehave = Some(Misbehave::parse(&value).ok_or("--misbehave takes crash@T, nan@T, hang@T or forge@T")?)
-            }
-            "--slot" => slot = Some(value.parse().map_err(|_| "--slot takes a slot number")?),
-            other => return Err(format!("unknown option {other}")),
-        }
-    }
-    let need = |what: &str| format!("missing {what} (swarm-agent is started by `swarm run`)");
-    Ok(AgentArgs {
-        spec: spec.ok_or_else(|| need("--spec"))?,
-        namespace: Namespace::from_parts(
-            &prefix.ok_or_else(|| need("--prefix"))?,
-            &root.ok_or_else(|| need("--root"))?,
-        ),
-        parent: parent.ok_or_else(|| need("--parent"))?,
-        misbehave,
-        slot,
-    })
+/// The command line, as the supervisor (and a host's bridge) writes it.
+#[derive(Parser, Debug)]
+#[command(name = "swarm-agent", about = "One robot process: started by `swarm run`, not by hand")]
+struct Cli {
+    /// The robot spec the run wrote (JSON).
+    #[arg(long, value_name = "FILE")]
+    spec: PathBuf,
+    /// The run's iceoryx2 prefix.
+    #[arg(long, value_name = "P")]
+    prefix: String,
+    /// The run's iceoryx2 root folder.
+    #[arg(long, value_name = "DIR")]
+    root: String,
+    /// The supervisor's pid: the robot dies with it.
+    #[arg(long, value_name = "PID")]
+    parent: u32,
+    /// Misbehave on purpose (tests of the runtime's defences).
+    #[arg(long, value_name = "crash@T|nan@T|hang@T|forge@T")]
+    misbehave: Option<Misbehave>,
+    /// A standby's likely slot: its topics are opened while it waits.
+    #[arg(long, value_name = "N")]
+    slot: Option<usize>,
 }
 
-fn main() -> ExitCode {
-    let args = match parse() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("swarm-agent: {e}");
-            return ExitCode::from(2);
+impl Cli {
+    fn resolve(self) -> AgentArgs {
+        AgentArgs {
+            spec: self.spec,
+            namespace: Namespace::from_parts(&self.prefix, &self.root),
+            parent: self.parent,
+            misbehave: self.misbehave,
+            slot: self.slot,
         }
-    };
+    }
+}
+
+/// Exit codes: 0 done (physics said stop), 1 the robot failed, 2 bad
+/// arguments (clap's).
+fn main() -> ExitCode {
+    let args = Cli::parse().resolve();
     match serve(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -64,14 +68,31 @@ fn main() -> ExitCode {
     }
 }
 
+/// Why the robot could not serve.
+#[derive(Debug, thiserror::Error)]
+enum ServeError {
+    #[error(transparent)]
+    Start(#[from] StartError),
+    #[error("{}: {source}", .path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{}: {source}", .path.display())]
+    Spec { path: PathBuf, source: serde_json::Error },
+    /// The spec's shapes, in the spec's own words.
+    #[error("{0}")]
+    Shapes(String),
+    #[error(transparent)]
+    Agent(#[from] AgentError),
+}
+
 /// The robot: its spec (law, shapes and parameters) read before it is
 /// needed, so a standby process joins without reading a file; the brain is
 /// the one the spec's law names.
-fn serve(args: &AgentArgs) -> Result<(), String> {
+fn serve(args: &AgentArgs) -> Result<(), ServeError> {
     prepare(args)?;
-    let text = std::fs::read_to_string(&args.spec).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let spec: RobotSpec = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", args.spec.display()))?;
-    let shapes = Arc::new(spec.gray_shapes()?);
+    let path = || args.spec.clone();
+    let text = std::fs::read_to_string(&args.spec).map_err(|source| ServeError::Read { path: path(), source })?;
+    let spec: RobotSpec = serde_json::from_str(&text).map_err(|source| ServeError::Spec { path: path(), source })?;
+    let shapes = Arc::new(spec.gray_shapes().map_err(|e| ServeError::Shapes(e.to_string()))?);
     let dir = args.spec.parent().unwrap_or(Path::new(".")).to_path_buf();
     run(args, move |heading| Learning {
         brain: spec.brain(heading, shapes.clone()),
@@ -79,7 +100,8 @@ fn serve(args: &AgentArgs) -> Result<(), String> {
         dir,
         shapes,
         unreadable: None,
-    })
+    })?;
+    Ok(())
 }
 
 /// The brain, and the shapes a person draws while the run goes on: physics
@@ -109,7 +131,7 @@ impl Learning {
             let read = std::fs::File::open(&path)
                 .and_then(|f| f.take(MAX_SHAPE_BYTES).read_to_string(&mut text))
                 .map_err(|e| e.to_string())
-                .and_then(|_| self.spec.gray_shape(&text));
+                .and_then(|_| self.spec.gray_shape(&text).map_err(|e| e.to_string()));
             match read {
                 Ok(shape) => shapes.push(shape),
                 Err(e) => {

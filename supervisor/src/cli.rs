@@ -421,15 +421,16 @@ fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
     if a.max_robots == 0 {
         return Err(InputError::new(None, "--max-robots must be at least 1"));
     }
-    swarm_transport::private_dir(&swarm_transport::runs_root()).map_err(|e| InputError::new(None, e))?;
+    swarm_transport::private_dir(&swarm_transport::runs_root()).map_err(|e| InputError::new(None, e.to_string()))?;
     if !a.key.exists() {
-        let key = swarm_transport::Secret::fresh().map_err(|e| InputError::new(None, e))?;
-        let mut f = swarm_transport::create_private(&a.key).map_err(|e| InputError::new(Some(&a.key), e))?;
+        let key = swarm_transport::Secret::fresh().map_err(|e| InputError::new(None, e.to_string()))?;
+        let mut f =
+            swarm_transport::create_private(&a.key).map_err(|e| InputError::new(Some(&a.key), e.to_string()))?;
         std::io::Write::write_all(&mut f, format!("{}\n", key.to_hex()).as_bytes())
             .map_err(|e| InputError::new(Some(&a.key), e.to_string()))?;
         eprintln!("swarm host: made a new host key in {}: give `swarm run --host-key` a copy", a.key.display());
     }
-    let key = swarm_hosts::protocol::read_key(&a.key).map_err(|e| InputError::new(None, e))?;
+    let key = swarm_hosts::protocol::read_key(&a.key).map_err(|e| InputError::new(None, e.to_string()))?;
     let agent = match &a.agent {
         Some(p) if p.is_file() => p.clone(),
         Some(p) => return Err(InputError::new(Some(p), "--agent: no such program")),

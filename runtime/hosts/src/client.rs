@@ -6,13 +6,14 @@
 //! given: this machine is included, so three places split 32 robots
 //! 11/11/10, and a robot a scenario adds goes by the same rule.
 
-use crate::err;
-use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody};
+use crate::protocol::{self, Answer, Fault, Grant, HostCount, Offer, OfferBody, ParseError};
+use crate::{SessionError, ZenohError, zenoh_err};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 pub use swarm_experiment::config::{place, slots_of};
 use swarm_transport::Secret;
+use swarm_transport::sys::RandomError;
 use zenoh::Wait;
 
 /// What the run tells each host.
@@ -56,16 +57,67 @@ pub struct Links {
 }
 
 /// Why a host did not take the run: its endpoint and what it said.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Debug, thiserror::Error)]
+#[error("host {endpoint}: {why}")]
 pub struct HostError {
     pub endpoint: String,
-    pub why: String,
+    #[source]
+    pub why: LinkError,
 }
 
-impl std::fmt::Display for HostError {
-    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(f, "host {}: {}", self.endpoint, self.why)
-    }
+/// A host did not take the run ([`Links::reoffer`], and each host of [`offer`]).
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error("liveliness: {0}")]
+    Liveliness(zenoh::Error),
+    #[error(transparent)]
+    Random(#[from] RandomError),
+    #[error("{0}")]
+    Encode(serde_json::Error),
+    #[error(transparent)]
+    Ask(#[from] AskError),
+    #[error(transparent)]
+    Answer(#[from] ParseError),
+    #[error("refused the run: {0}")]
+    Refused(String),
+    #[error("the run is ending")]
+    Ending,
+}
+
+/// A query to a host that got no good answer ([`ask`]).
+#[derive(Debug, thiserror::Error)]
+pub enum AskError {
+    #[error(transparent)]
+    Query(#[from] ZenohError),
+    /// The host's error reply, as it said it.
+    #[error("{0}")]
+    Refused(String),
+    #[error("no answer (is a `swarm host` listening there?)")]
+    NoAnswer,
+}
+
+/// A host's hold on the run cannot be watched ([`Links::watch`]).
+#[derive(Debug, thiserror::Error)]
+pub enum WatchError {
+    #[error("no link")]
+    NoLink,
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+}
+
+/// A scenario's fault did not reach its host ([`Links::fault`]).
+#[derive(Debug, thiserror::Error)]
+pub enum FaultError {
+    #[error("no host {0}")]
+    NoHost(usize),
+    #[error("host {0} is gone")]
+    Gone(String),
+    #[error("{0}")]
+    Encode(serde_json::Error),
+    #[error("host {endpoint}: {source}")]
+    Ask { endpoint: String, source: AskError },
 }
 
 /// Offers the run to every host in turn; the first that cannot be reached
@@ -108,14 +160,15 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
 }
 
 /// One query, one answer.
-fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>, String> {
-    let replies = session.get(key).payload(payload).timeout(Duration::from_secs(10)).wait().map_err(err("query"))?;
+fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>, AskError> {
+    let replies =
+        session.get(key).payload(payload).timeout(Duration::from_secs(10)).wait().map_err(zenoh_err("query"))?;
     match replies.recv() {
         Ok(r) => match r.result() {
             Ok(s) => Ok(s.payload().to_bytes().into_owned()),
-            Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+            Err(e) => Err(AskError::Refused(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned())),
         },
-        Err(_) => Err("no answer (is a `swarm host` listening there?)".into()),
+        Err(_) => Err(AskError::NoAnswer),
     }
 }
 
@@ -130,30 +183,30 @@ impl Links {
 
     /// A session to host `k` that has taken the run (offered afresh: a new
     /// time and tag).
-    fn link(&self, k: usize) -> Result<Link, String> {
+    fn link(&self, k: usize) -> Result<Link, LinkError> {
         let session = crate::open_client(&self.endpoints[k])?;
         let alive = session
             .liveliness()
             .declare_token(protocol::supervisor_key(&self.run))
             .wait()
-            .map_err(|e| format!("liveliness: {e}"))?;
+            .map_err(LinkError::Liveliness)?;
         let tag = swarm_transport::sys::random_u64()?;
         let body = OfferBody { issued_s: protocol::now_s(), tag, ..self.offers[k].clone() };
-        let body = serde_json::to_string(&body).map_err(|e| e.to_string())?;
+        let body = serde_json::to_string(&body).map_err(LinkError::Encode)?;
         let offer = Offer { mac: protocol::mac(&self.key, body.as_bytes()), body };
         let answer = ask(&session, protocol::OFFER_KEY, serde_json::to_vec(&offer).unwrap_or_default())?;
         match protocol::parse::<Answer>(&answer, "the host's answer")? {
             Answer::Accepted { .. } => Ok(Link { session, tag, _alive: alive, _watch: None }),
-            Answer::Refused(why) => Err(format!("refused the run: {why}")),
+            Answer::Refused(why) => Err(LinkError::Refused(why)),
         }
     }
 
     /// Calls `gone` once when host `k` no longer holds the run (its daemon
     /// died, or its link did) before the run's end, also if it went before
     /// this was asked (its token is looked for once the watch is in place).
-    pub fn watch(&self, k: usize, gone: impl Fn() + Send + Sync + 'static) -> Result<(), String> {
+    pub fn watch(&self, k: usize, gone: impl Fn() + Send + Sync + 'static) -> Result<(), WatchError> {
         let mut slot = self.slot(k);
-        let link = slot.as_mut().ok_or("no link")?;
+        let link = slot.as_mut().ok_or(WatchError::NoLink)?;
         let key = protocol::host_key(&self.run, link.tag);
         let fire = {
             let (ending, fired) = (self.ending.clone(), AtomicBool::new(false));
@@ -175,7 +228,7 @@ impl Links {
                 zenoh::sample::SampleKind::Delete => on_sample(),
             })
             .wait()
-            .map_err(err("host liveliness"))?;
+            .map_err(zenoh_err("host liveliness"))?;
         link._watch = Some(sub);
         drop(slot);
         // The token as it is now comes first (history): none within 2 s, and
@@ -202,14 +255,14 @@ impl Links {
     /// an offer it has seen, or a run it holds). A link made while the run
     /// ended is dropped (its host then ends the run: its supervisor's token
     /// went with it).
-    pub fn reoffer(&self, k: usize) -> Result<(), String> {
+    pub fn reoffer(&self, k: usize) -> Result<(), LinkError> {
         if self.ending() {
-            return Err("the run is ending".into());
+            return Err(LinkError::Ending);
         }
         let link = self.link(k)?;
         let mut slot = self.slot(k);
         if self.ending() {
-            return Err("the run is ending".into());
+            return Err(LinkError::Ending);
         }
         *slot = Some(link);
         Ok(())
@@ -235,21 +288,21 @@ impl Links {
     }
 
     /// A scenario's fault on host `k` (`kill`, `partition MS`, `delay MS`).
-    pub fn fault(&self, k: usize, what: &str) -> Result<(), String> {
-        let endpoint = self.endpoints.get(k).ok_or_else(|| format!("no host {k}"))?;
+    pub fn fault(&self, k: usize, what: &str) -> Result<(), FaultError> {
+        let endpoint = self.endpoints.get(k).ok_or(FaultError::NoHost(k))?;
         let slot = self.slot(k);
-        let l = slot.as_ref().ok_or_else(|| format!("host {endpoint} is gone"))?;
+        let l = slot.as_ref().ok_or_else(|| FaultError::Gone(endpoint.clone()))?;
         let seq = self.fault_seq.fetch_add(1, Ordering::SeqCst) + 1;
         // Signed for this link's offer (its tag): good for no other host,
         // and for no daemon that takes the run again.
         let mac = protocol::mac(&self.key, protocol::fault_message(what, &self.run, l.tag, seq).as_bytes());
         let f = Fault { what: what.to_string(), seq, mac };
-        let bytes = serde_json::to_vec(&f).map_err(|e| e.to_string())?;
+        let bytes = serde_json::to_vec(&f).map_err(FaultError::Encode)?;
         // A killed host may die before it answers.
         match ask(&l.session, &protocol::fault_key(&self.run), bytes) {
             Ok(_) => Ok(()),
             Err(_) if what == "kill" => Ok(()),
-            Err(e) => Err(format!("host {endpoint}: {e}")),
+            Err(source) => Err(FaultError::Ask { endpoint: endpoint.clone(), source }),
         }
     }
 }

@@ -1,4 +1,4 @@
-//! Robots on several hosts (issue 14). A robot on another machine looks to
+//! Robots on several hosts. A robot on another machine looks to
 //! physics exactly like a local one: the supervisor starts a [`relay`] in
 //! the remote robot's place, which opens that slot's iceoryx2 topics,
 //! proves itself with the slot's token and carries each sense's bytes over
@@ -30,14 +30,20 @@ pub mod rtt;
 use std::collections::VecDeque;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
-use swarm_transport::sys::{Doorbell, Ringer};
+use swarm_transport::sys::{Doorbell, DoorbellError, Ringer};
 
-fn err<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> String + '_ {
-    move |e| format!("{what}: {e}")
+/// A Zenoh call that failed, and what it was for (a subscriber, a
+/// liveliness token, a put...).
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {source}")]
+pub struct ZenohError {
+    pub what: &'static str,
+    pub source: zenoh::Error,
 }
 
-fn dbg<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
-    move |e| format!("{what}: {e:?}")
+/// `.map_err(zenoh_err("what"))`: a Zenoh error, named.
+fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> ZenohError {
+    move |source| ZenohError { what, source }
 }
 
 /// Messages handed from Zenoh's threads to the thread that owns the
@@ -53,7 +59,7 @@ pub struct Mailbox<T> {
 impl<T> Mailbox<T> {
     pub const LIMIT: usize = 4096;
 
-    pub fn new(bell: &Doorbell) -> Result<std::sync::Arc<Mailbox<T>>, String> {
+    pub fn new(bell: &Doorbell) -> Result<std::sync::Arc<Mailbox<T>>, DoorbellError> {
         Ok(std::sync::Arc::new(Mailbox {
             queue: Mutex::new(VecDeque::new()),
             ringer: bell.ringer()?,
@@ -82,8 +88,26 @@ impl<T> Mailbox<T> {
 
 pub use swarm_experiment::config::check_endpoint;
 
-fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<(), String> {
-    c.insert_json5(key, value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
+/// A Zenoh session could not be opened ([`open_client`], [`open_router`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// An endpoint that is not `tcp/HOST:PORT`, in the check's own words.
+    #[error("{0}")]
+    Endpoint(String),
+    #[error("zenoh config {key} = {value}: {source}")]
+    Config { key: &'static str, value: String, source: zenoh::Error },
+    #[error("cannot reach {endpoint}: {source}")]
+    Reach { endpoint: String, source: zenoh::Error },
+    #[error("cannot open the host's Zenoh router: {0}")]
+    Router(zenoh::Error),
+}
+
+fn set(c: &mut zenoh::Config, key: &'static str, value: &str) -> Result<(), SessionError> {
+    c.insert_json5(key, value).map_err(|source| SessionError::Config { key, value: value.to_string(), source })
+}
+
+fn checked(endpoint: &str) -> Result<(), SessionError> {
+    check_endpoint(endpoint).map_err(|e| SessionError::Endpoint(e.to_string()))
 }
 
 fn quoted(endpoints: &[String]) -> String {
@@ -92,7 +116,7 @@ fn quoted(endpoints: &[String]) -> String {
 
 /// Common to every session of a run: no scouting (a run reaches only the
 /// endpoints it names), no timestamps, no admin space.
-fn base_config(mode: &str) -> Result<zenoh::Config, String> {
+fn base_config(mode: &str) -> Result<zenoh::Config, SessionError> {
     let mut c = zenoh::Config::default();
     set(&mut c, "mode", &format!("\"{mode}\""))?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
@@ -104,25 +128,25 @@ fn base_config(mode: &str) -> Result<zenoh::Config, String> {
 
 /// A session that reaches one host only: a client of its router. Opening
 /// fails at once when the host cannot be reached.
-pub fn open_client(endpoint: &str) -> Result<zenoh::Session, String> {
+pub fn open_client(endpoint: &str) -> Result<zenoh::Session, SessionError> {
     use zenoh::Wait;
-    check_endpoint(endpoint)?;
+    checked(endpoint)?;
     let mut c = base_config("client")?;
     set(&mut c, "connect/endpoints", &quoted(&[endpoint.to_string()]))?;
     set(&mut c, "connect/timeout_ms", "5000")?;
     set(&mut c, "connect/exit_on_failure", "true")?;
-    zenoh::open(c).wait().map_err(|e| format!("cannot reach {endpoint}: {e}"))
+    zenoh::open(c).wait().map_err(|source| SessionError::Reach { endpoint: endpoint.to_string(), source })
 }
 
 /// A host's session: a Zenoh router listening on `listen` (and connecting
 /// to `connect`, if given).
-pub fn open_router(listen: &[String], connect: &[String]) -> Result<zenoh::Session, String> {
+pub fn open_router(listen: &[String], connect: &[String]) -> Result<zenoh::Session, SessionError> {
     use zenoh::Wait;
     for e in listen.iter().chain(connect) {
-        check_endpoint(e)?;
+        checked(e)?;
     }
     let mut c = base_config("router")?;
     set(&mut c, "listen/endpoints", &quoted(listen))?;
     set(&mut c, "connect/endpoints", &quoted(connect))?;
-    zenoh::open(c).wait().map_err(err("cannot open the host's Zenoh router"))
+    zenoh::open(c).wait().map_err(SessionError::Router)
 }

@@ -5,7 +5,9 @@
 //! JSON of bounded size, checked before it is believed.
 
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use swarm_transport::Secret;
+use swarm_transport::sys::RandomError;
 
 /// The largest control message a host reads (an offer carries the robot
 /// spec: shapes as grids).
@@ -16,7 +18,7 @@ pub const MAX_CONTROL_BYTES: usize = 8 << 20;
 pub const OFFER_KEY: &str = "swarm/host/offer";
 
 /// A run's id: 32 hex digits, drawn by the supervisor.
-pub fn run_id() -> Result<String, String> {
+pub fn run_id() -> Result<String, RandomError> {
     Ok(Secret::fresh()?.to_hex())
 }
 
@@ -166,22 +168,40 @@ pub fn verify(key: &Secret, msg: &[u8], mac_hex: &str) -> bool {
     want.len() == mac_hex.len() && want.bytes().zip(mac_hex.bytes()).fold(0u8, |d, (a, b)| d | (a ^ b)) == 0
 }
 
+/// A control message refused ([`parse`]); `what` names the message.
+#[derive(Debug, thiserror::Error)]
+pub enum ParseError {
+    #[error("{what}: {len} bytes is more than {MAX_CONTROL_BYTES}")]
+    TooLong { what: &'static str, len: usize },
+    #[error("{what}: {source}")]
+    Json { what: &'static str, source: serde_json::Error },
+}
+
 /// Parses a control message: bounded, JSON, of type `T`.
-pub fn parse<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, String> {
+pub fn parse<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &'static str) -> Result<T, ParseError> {
     if bytes.len() > MAX_CONTROL_BYTES {
-        return Err(format!("{what}: {} bytes is more than {MAX_CONTROL_BYTES}", bytes.len()));
+        return Err(ParseError::TooLong { what, len: bytes.len() });
     }
-    serde_json::from_slice(bytes).map_err(|e| format!("{what}: {e}"))
+    serde_json::from_slice(bytes).map_err(|source| ParseError::Json { what, source })
 }
 
 pub fn now_s() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
 }
 
+/// A host key file that cannot be used ([`read_key`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReadKeyError {
+    #[error("{}: the host key: {source}", .path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{}: a host key is 32 hex digits on one line", .path.display())]
+    Malformed { path: PathBuf },
+}
+
 /// Reads a host key file (32 hex digits, like a run's secret).
-pub fn read_key(path: &std::path::Path) -> Result<Secret, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: the host key: {e}", path.display()))?;
-    Secret::from_hex(&text).map_err(|_| format!("{}: a host key is 32 hex digits on one line", path.display()))
+pub fn read_key(path: &std::path::Path) -> Result<Secret, ReadKeyError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ReadKeyError::Read { path: path.into(), source })?;
+    Secret::from_hex(&text).map_err(|_| ReadKeyError::Malformed { path: path.into() })
 }
 
 #[cfg(test)]
@@ -210,7 +230,8 @@ mod tests {
     #[test]
     fn control_messages_are_bounded() {
         let big = vec![b' '; MAX_CONTROL_BYTES + 1];
-        assert!(parse::<Offer>(&big, "offer").unwrap_err().contains("more than"));
+        let e = parse::<Offer>(&big, "offer").unwrap_err().to_string();
+        assert_eq!(e, format!("offer: {} bytes is more than {MAX_CONTROL_BYTES}", MAX_CONTROL_BYTES + 1));
         assert!(parse::<Offer>(b"{", "offer").is_err());
     }
 }

@@ -10,15 +10,22 @@
 
 use crate::codec::{self, CmdFrame};
 use crate::protocol::{self, StartRequest};
-use crate::{Mailbox, dbg, err};
-use iceoryx2::port::listener::Listener;
+use crate::{Mailbox, SessionError, ZenohError, zenoh_err};
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::ReceiveError;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use std::path::PathBuf;
 use std::time::Duration;
 use swarm_core::Neighbour;
+use swarm_transport::admission::ActivationError;
+use swarm_transport::agent::{OpenError, SendCmdError};
+use swarm_transport::namespace::ConfigError;
+use swarm_transport::sys::{DoorbellError, RandomError};
 use swarm_transport::{self as transport, Activation, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
 use zenoh::Wait;
 
@@ -57,6 +64,56 @@ pub struct RelayFigures {
     pub lost_ns: Option<u64>,
 }
 
+/// Why a relay ended before physics said stop ([`run`]).
+#[derive(Debug, thiserror::Error)]
+pub enum RelayError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("node: {0:?}")]
+    Node(NodeCreationFailure),
+    #[error(transparent)]
+    Activation(#[from] ActivationError),
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(transparent)]
+    Doorbell(#[from] DoorbellError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error(transparent)]
+    Random(#[from] RandomError),
+    #[error(transparent)]
+    Start(#[from] RobotStartError),
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    #[error(transparent)]
+    Send(#[from] SendCmdError),
+    #[error("waitset: {0:?}")]
+    WaitSet(WaitSetCreateError),
+    #[error("attach: {0:?}")]
+    Attach(WaitSetAttachmentError),
+    #[error("waitset: {0:?}")]
+    Wait(WaitSetRunError),
+    #[error("listener: {0:?}")]
+    Listener(ListenerWaitError),
+    #[error("receive: {0:?}")]
+    Receive(ReceiveError),
+    #[error("its host no longer runs the robot")]
+    HostLost,
+}
+
+/// The robot's host did not start it ([`start`]).
+#[derive(Debug, thiserror::Error)]
+pub enum RobotStartError {
+    #[error("{0}")]
+    Encode(serde_json::Error),
+    #[error(transparent)]
+    Query(#[from] ZenohError),
+    #[error("{host} refused robot {slot}: {why}")]
+    Refused { host: String, slot: usize, why: String },
+    #[error("{host} did not start robot {slot} within {timeout:?}")]
+    NoAnswer { host: String, slot: usize, timeout: Duration },
+}
+
 enum FromHost {
     Cmd(Vec<u8>),
     /// The robot's liveliness token went.
@@ -65,13 +122,13 @@ enum FromHost {
 
 /// Runs the relay of one remote robot until physics says stop, or the host
 /// loses the robot.
-pub fn run(args: &RelayArgs) -> Result<(), String> {
+pub fn run(args: &RelayArgs) -> Result<(), RelayError> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| format!("node: {e:?}"))?;
+        .map_err(RelayError::Node)?;
     let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
     let session = crate::open_client(&args.host)?;
     let bell = sys::Doorbell::new()?;
@@ -82,7 +139,7 @@ pub fn run(args: &RelayArgs) -> Result<(), String> {
         .declare_subscriber(protocol::cmd_key(run, slot))
         .callback(move |s| posted.post(FromHost::Cmd(s.payload().to_bytes().into_owned())))
         .wait()
-        .map_err(err("command subscriber"))?;
+        .map_err(zenoh_err("command subscriber"))?;
     let posted = inbox.clone();
     let _robot = session
         .liveliness()
@@ -94,13 +151,13 @@ pub fn run(args: &RelayArgs) -> Result<(), String> {
             }
         })
         .wait()
-        .map_err(err("robot liveliness"))?;
+        .map_err(zenoh_err("robot liveliness"))?;
     let nonce = sys::random_u64()?;
     let _alive = session
         .liveliness()
         .declare_token(protocol::relay_key(run, slot, nonce))
         .wait()
-        .map_err(err("relay liveliness"))?;
+        .map_err(zenoh_err("relay liveliness"))?;
     start(&session, args, &me, nonce)?;
     let ports = Ports::open(&node, slot)?;
     let sense_out = session
@@ -108,18 +165,19 @@ pub fn run(args: &RelayArgs) -> Result<(), String> {
         .express(true)
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .wait()
-        .map_err(err("sense publisher"))?;
+        .map_err(zenoh_err("sense publisher"))?;
     let origin = (std::process::id(), node.id().value());
     ports.send(&me, CmdKind::Ready, &CmdFrame::ready(), [0, 0], origin, true)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| format!("waitset: {e:?}"))?;
-    let _g1 = waitset.attach_notification(&ports.listener).map_err(|e| format!("attach: {e:?}"))?;
-    let _g2 = waitset.attach_notification(&bell).map_err(|e| format!("attach: {e:?}"))?;
+        .map_err(RelayError::WaitSet)?;
+    let _g1 = waitset.attach_notification(&ports.listener).map_err(RelayError::Attach)?;
+    let _g2 = waitset.attach_notification(&bell).map_err(RelayError::Attach)?;
     let mut relay = Relay { figures: RelayFigures { slot, host: args.host.clone(), ..Default::default() }, last: None };
-    let ended = relay
-        .serve(&waitset, &ports, &bell, &inbox, &me, |bytes| sense_out.put(bytes).wait().map_err(err("send sense")));
+    let ended = relay.serve(&waitset, &ports, &bell, &inbox, &me, |bytes| {
+        sense_out.put(bytes).wait().map_err(zenoh_err("send sense")).map_err(RelayError::from)
+    });
     if ended.is_err() {
         relay.figures.lost_ns = Some(sys::monotonic_ns());
     }
@@ -135,26 +193,26 @@ pub fn run(args: &RelayArgs) -> Result<(), String> {
 }
 
 /// Asks the host to start the robot and waits until it runs.
-fn start(session: &zenoh::Session, args: &RelayArgs, me: &Activation, nonce: u64) -> Result<(), String> {
+fn start(session: &zenoh::Session, args: &RelayArgs, me: &Activation, nonce: u64) -> Result<(), RobotStartError> {
     let req = StartRequest { token: me.token, heading_bits: me.heading.to_bits(), relay: nonce };
-    let body = serde_json::to_vec(&req).map_err(|e| e.to_string())?;
+    let body = serde_json::to_vec(&req).map_err(RobotStartError::Encode)?;
     let replies = session
         .get(protocol::start_key(&args.run, me.slot))
         .payload(body)
         .timeout(args.ready_timeout)
         .wait()
-        .map_err(err("start"))?;
+        .map_err(zenoh_err("start"))?;
+    let (host, slot) = (args.host.clone(), me.slot);
     match replies.recv() {
         Ok(reply) => match reply.result() {
             Ok(_) => Ok(()),
-            Err(e) => Err(format!(
-                "{} refused robot {}: {}",
-                args.host,
-                me.slot,
-                String::from_utf8_lossy(&e.payload().to_bytes())
-            )),
+            Err(e) => Err(RobotStartError::Refused {
+                host,
+                slot,
+                why: String::from_utf8_lossy(&e.payload().to_bytes()).into(),
+            }),
         },
-        Err(_) => Err(format!("{} did not start robot {} within {:?}", args.host, me.slot, args.ready_timeout)),
+        Err(_) => Err(RobotStartError::NoAnswer { host, slot, timeout: args.ready_timeout }),
     }
 }
 
@@ -167,41 +225,41 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(node: &Node<Svc>, slot: usize) -> Result<Ports, String> {
+    fn open(node: &Node<Svc>, slot: usize) -> Result<Ports, OpenError> {
         let open = |name: String| transport::service(&name);
         let sub = node
             .service_builder(&open(transport::sense_topic(slot))?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .open()
-            .map_err(dbg("open sense topic"))?
+            .map_err(OpenError::SenseTopic)?
             .subscriber_builder()
             .create()
-            .map_err(dbg("subscriber"))?;
+            .map_err(OpenError::Subscriber)?;
         let listener = node
             .service_builder(&open(transport::sense_wake(slot))?)
             .event()
             .open()
-            .map_err(dbg("open sense event"))?
+            .map_err(OpenError::SenseEvent)?
             .listener_builder()
             .create()
-            .map_err(dbg("listener"))?;
+            .map_err(OpenError::Listener)?;
         let publisher = node
             .service_builder(&open(transport::cmd_topic(slot))?)
             .publish_subscribe::<CmdMsg>()
             .open()
-            .map_err(dbg("open command topic"))?
+            .map_err(OpenError::CommandTopic)?
             .publisher_builder()
             .create()
-            .map_err(dbg("publisher"))?;
+            .map_err(OpenError::Publisher)?;
         let notifier = node
             .service_builder(&open(transport::CMD_WAKE.to_string())?)
             .event()
             .open()
-            .map_err(dbg("open command event"))?
+            .map_err(OpenError::CommandEvent)?
             .notifier_builder()
             .create()
-            .map_err(dbg("notifier"))?;
+            .map_err(OpenError::Notifier)?;
         Ok(Ports { sub, listener, publisher, notifier })
     }
 
@@ -215,8 +273,8 @@ impl Ports {
         times: [u64; 2],
         origin: (u32, u128),
         wake: bool,
-    ) -> Result<(), String> {
-        let sample = self.publisher.loan_uninit().map_err(|e| format!("loan: {e:?}"))?;
+    ) -> Result<(), SendCmdError> {
+        let sample = self.publisher.loan_uninit().map_err(SendCmdError::Loan)?;
         let msg = CmdMsg {
             tick: c.tick,
             slot: me.slot as u32,
@@ -229,9 +287,9 @@ impl Ports {
             pid: origin.0,
             node: origin.1,
         };
-        sample.write_payload(msg).send().map_err(|e| format!("send: {e:?}"))?;
+        sample.write_payload(msg).send().map_err(SendCmdError::Send)?;
         if wake {
-            self.notifier.notify().map_err(|e| format!("notify: {e:?}"))?;
+            self.notifier.notify().map_err(SendCmdError::Notify)?;
         }
         Ok(())
     }
@@ -271,15 +329,15 @@ impl Relay {
         bell: &sys::Doorbell,
         inbox: &Mailbox<FromHost>,
         me: &Activation,
-        forward: impl Fn(Vec<u8>) -> Result<(), String>,
-    ) -> Result<(), String> {
+        forward: impl Fn(Vec<u8>) -> Result<(), RelayError>,
+    ) -> Result<(), RelayError> {
         let mut from_host = Vec::new();
         loop {
             waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
-                .map_err(|e| format!("waitset: {e:?}"))?;
-            ports.listener.try_wait(|_| {}).map_err(|e| format!("listener: {e:?}"))?;
-            while let Some(sample) = ports.sub.receive().map_err(|e| format!("receive: {e:?}"))? {
+                .map_err(RelayError::Wait)?;
+            ports.listener.try_wait(|_| {}).map_err(RelayError::Listener)?;
+            while let Some(sample) = ports.sub.receive().map_err(RelayError::Receive)? {
                 let h = *sample.user_header();
                 let stop = SenseKind::try_from(h.kind) == Ok(SenseKind::Stop);
                 forward(codec::encode_sense(&h, sample.payload()))?;
@@ -293,7 +351,7 @@ impl Relay {
             for m in from_host.drain(..) {
                 match m {
                     FromHost::Cmd(bytes) => self.command(&bytes, ports, me)?,
-                    FromHost::Gone => return Err("its host no longer runs the robot".into()),
+                    FromHost::Gone => return Err(RelayError::HostLost),
                 }
             }
         }
@@ -301,7 +359,7 @@ impl Relay {
 
     /// A command from the host: to physics, stamped on this host's clock
     /// (the host's own clock is another machine's).
-    fn command(&mut self, bytes: &[u8], ports: &Ports, me: &Activation) -> Result<(), String> {
+    fn command(&mut self, bytes: &[u8], ports: &Ports, me: &Activation) -> Result<(), SendCmdError> {
         let c = match codec::decode_cmd(bytes) {
             Ok(c) if CmdKind::try_from(c.kind) == Ok(CmdKind::Tick) => c,
             _ => {

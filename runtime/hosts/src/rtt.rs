@@ -8,7 +8,7 @@
 //! leader is a client of each, as a relay is (but one session per host,
 //! where a run has one per robot: the best case).
 
-use crate::err;
+use crate::{SessionError, ZenohError, zenoh_err};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, HopStats};
@@ -26,9 +26,31 @@ fn read_stamp(frame: &[u8]) -> Option<(u64, u64)> {
     Some((slot, tick))
 }
 
+/// Why an echo ended early ([`echo`]).
+#[derive(Debug, thiserror::Error)]
+pub enum EchoError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error("stdin: {0}")]
+    Stdin(std::io::Error),
+}
+
+/// Why the leader did not measure ([`lead`]).
+#[derive(Debug, thiserror::Error)]
+pub enum LeadError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error("tick {0}: no echo in 10 s")]
+    NoEcho(u64),
+}
+
 /// Echoes every `rtt/<slot>/sense` frame back on `rtt/<slot>/cmd` until
 /// its stdin closes. Says `listening on ENDPOINT` once it does.
-pub fn echo(listen: &str) -> Result<(), String> {
+pub fn echo(listen: &str) -> Result<(), EchoError> {
     let session = std::sync::Arc::new(crate::open_router(&[listen.to_string()], &[])?);
     let out = session.clone();
     let _sub = session
@@ -43,10 +65,10 @@ pub fn echo(listen: &str) -> Result<(), String> {
             let _ = out.put(key, reply).express(true).congestion_control(zenoh::qos::CongestionControl::Block).wait();
         })
         .wait()
-        .map_err(err("echo subscriber"))?;
+        .map_err(zenoh_err("echo subscriber"))?;
     println!("listening on {listen}");
     let mut sink = String::new();
-    while std::io::stdin().read_line(&mut sink).map_err(err("stdin"))? > 0 {}
+    while std::io::stdin().read_line(&mut sink).map_err(EchoError::Stdin)? > 0 {}
     Ok(())
 }
 
@@ -66,7 +88,7 @@ pub struct RttFigures {
 
 /// `ticks` lockstep ticks: a frame of `bytes` to every remote robot's
 /// host, then wait for every echo.
-pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result<RttFigures, String> {
+pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result<RttFigures, LeadError> {
     let (tx, rx) = mpsc::channel::<(u64, u64, Instant)>();
     let mut sessions = Vec::new();
     let mut subs = Vec::new();
@@ -81,7 +103,7 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
                     }
                 })
                 .wait()
-                .map_err(err("echo subscriber"))?,
+                .map_err(zenoh_err("echo subscriber"))?,
         );
         sessions.push(s);
     }
@@ -95,9 +117,9 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
                 .express(true)
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
-                .map_err(err("sense publisher"))
+                .map_err(zenoh_err("sense publisher"))
         })
-        .collect::<Result<Vec<_>, String>>()?;
+        .collect::<Result<Vec<_>, ZenohError>>()?;
     // Every echo's route is in place before the clock starts.
     std::thread::sleep(Duration::from_millis(500));
     let mut frame = vec![0u8; bytes.max(16)];
@@ -108,12 +130,11 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
         for (p, &(s, _)) in publishers.iter().zip(&remote) {
             stamp(&mut frame, s as u64, tick);
             sent_at[s] = Instant::now();
-            p.put(frame.clone()).wait().map_err(err("send"))?;
+            p.put(frame.clone()).wait().map_err(zenoh_err("send"))?;
         }
         let mut got = 0;
         while got < remote.len() {
-            let (slot, t, at) =
-                rx.recv_timeout(Duration::from_secs(10)).map_err(|_| format!("tick {tick}: no echo in 10 s"))?;
+            let (slot, t, at) = rx.recv_timeout(Duration::from_secs(10)).map_err(|_| LeadError::NoEcho(tick))?;
             if t == tick && (slot as usize) < robots {
                 rtt.record(at.duration_since(sent_at[slot as usize]).as_nanos() as u64);
                 got += 1;

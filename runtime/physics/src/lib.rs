@@ -177,7 +177,7 @@ pub fn run(args: &PhysicsArgs, exp: &Experiment, secret: Secret) -> Result<(), S
     let report = simulate(exp, args, secret)?;
     let text = serde_json::to_string(&report).map_err(|e| e.to_string())?;
     // A new owner-only file in the run's private folder, never through a link.
-    let mut file = swarm_transport::create_private(&args.report)?;
+    let mut file = swarm_transport::create_private(&args.report).map_err(|e| e.to_string())?;
     std::io::Write::write_all(&mut file, text.as_bytes()).map_err(|e| format!("{}: {e}", args.report.display()))
 }
 
@@ -186,7 +186,7 @@ fn simulate(exp: &Experiment, args: &PhysicsArgs, secret: Secret) -> Result<Phys
     let started = Instant::now();
     let rt = exp.runtime;
     let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
-    let timer = sys::Timer::new()?;
+    let timer = sys::Timer::new().map_err(|e| e.to_string())?;
     // The live page listens before any robot starts (lockstep is paced to
     // real time while a person watches; realtime keeps its own clock).
     let mut serving = match (args.serve, out) {

@@ -45,7 +45,7 @@ fn experiment() -> Result<(Secret, Experiment), String> {
     let mut text = String::new();
     std::io::stdin().read_to_string(&mut text).map_err(|e| format!("stdin: {e}"))?;
     let (secret, exp) = text.split_once('\n').ok_or("stdin: expected the run's secret, then the experiment")?;
-    Ok((Secret::from_hex(secret)?, Experiment::from_wire(exp)?))
+    Ok((Secret::from_hex(secret).map_err(|e| e.to_string())?, Experiment::from_wire(exp)?))
 }
 
 fn main() -> ExitCode {
@@ -56,7 +56,8 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let started = sys::close_inherited_fds().and_then(|()| sys::die_with_parent(args.parent));
+    let started =
+        sys::close_inherited_fds().and_then(|()| sys::die_with_parent(args.parent)).map_err(|e| e.to_string());
     match started.and_then(|()| experiment()).and_then(|(secret, exp)| run(&args, &exp, secret)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

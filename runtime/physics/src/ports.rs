@@ -22,7 +22,7 @@ fn wake_event(
     name: &str,
     what: &'static str,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, String> {
-    node.service_builder(&transport::service(name)?)
+    node.service_builder(&transport::service(name).map_err(|e| e.to_string())?)
         .event()
         .max_notifiers(1)
         .max_listeners(1)
@@ -39,7 +39,7 @@ fn wake_event(
 /// has not yet looked add nothing; the reader then reads every command topic
 /// it still waits on (shared memory, no syscall each).
 pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, String> {
-    node.service_builder(&transport::service(transport::CMD_WAKE)?)
+    node.service_builder(&transport::service(transport::CMD_WAKE).map_err(|e| e.to_string())?)
         .event()
         .max_notifiers(2 * max + 8)
         .max_listeners(1)
@@ -85,7 +85,7 @@ pub struct Sleep<'a> {
 
 /// Creates every service of the run, sized for `max` robots.
 pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, String> {
-    let config = ns.config()?;
+    let config = ns.config().map_err(|e| e.to_string())?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -102,7 +102,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
     }
     let cmd_wake = command_event(&node, max)?;
     let control_svc = node
-        .service_builder(&transport::service(transport::CONTROL_TOPIC)?)
+        .service_builder(&transport::service(transport::CONTROL_TOPIC).map_err(|e| e.to_string())?)
         .publish_subscribe::<ControlMsg>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -115,7 +115,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
         .map_err(err("create control topic"))?;
     let control_ev = wake_event(&node, transport::CONTROL_WAKE, "create control event")?;
     let request_svc = node
-        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .service_builder(&transport::service(transport::REQUEST_TOPIC).map_err(|e| e.to_string())?)
         .publish_subscribe::<ProcRequest>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -159,7 +159,7 @@ impl SlotPorts {
     /// for `max_neighbours`.
     pub fn create(node: &Node<Svc>, slot: usize, max_neighbours: usize) -> Result<SlotPorts, String> {
         let svc = node
-            .service_builder(&transport::service(&transport::sense_topic(slot))?)
+            .service_builder(&transport::service(&transport::sense_topic(slot)).map_err(|e| e.to_string())?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .max_publishers(1)
@@ -183,7 +183,7 @@ impl SlotPorts {
         let ev = wake_event(node, &transport::sense_wake(slot), "create sense event")?;
         let wake = ev.notifier_builder().create().map_err(err("sense notifier"))?;
         let svc = node
-            .service_builder(&transport::service(&transport::cmd_topic(slot))?)
+            .service_builder(&transport::service(&transport::cmd_topic(slot)).map_err(|e| e.to_string())?)
             .publish_subscribe::<CmdMsg>()
             .max_publishers(2)
             .max_subscribers(1)
@@ -286,7 +286,8 @@ impl Ports {
     ) -> Result<(), String> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        let control_fired = swarm_transport::sys::sleep_on(&sleep.on, timeout)? & (1 << sleep.control) != 0;
+        let control_fired =
+            swarm_transport::sys::sleep_on(&sleep.on, timeout).map_err(|e| e.to_string())? & (1 << sleep.control) != 0;
         if let Some(wanted) = read {
             // Before the reads: a command sent after it wakes the next wait.
             self.cmd_wake.try_wait(|_| {}).map_err(err("command listener"))?;

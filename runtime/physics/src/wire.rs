@@ -631,7 +631,7 @@ impl Wire<'_> {
         let early = deadline.saturating_sub(self.early_read_ns);
         self.ports.in_use.set(world.len());
         for (at, all) in [(early, true), (deadline, false)] {
-            self.timer.fire_at(at)?;
+            self.timer.fire_at(at).map_err(|e| e.to_string())?;
             // Control messages (robots gone, a stop) are read at least once
             // per read, even when the tick started too late to wait at all.
             let mut waited = false;
@@ -698,6 +698,7 @@ impl Processes for Wire<'_> {
         let mut text = rows_of(drawn).join("\n");
         text.push('\n');
         let written = swarm_transport::create_private(&tmp)
+            .map_err(|e| e.to_string())
             .and_then(|mut f| f.write_all(text.as_bytes()).map_err(|e| e.to_string()))
             .and_then(|()| std::fs::rename(&tmp, &path).map_err(|e| e.to_string()));
         if let Err(e) = written {

@@ -4,6 +4,22 @@
 //! hash of the secret; physics, which holds the secret, takes a slot's
 //! commands only from the one publisher whose READY carried that token.
 
+use crate::sys::RandomError;
+
+/// A run's secret that is not 32 hex digits ([`Secret::from_hex`]).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("the run's secret must be 32 hex digits")]
+pub struct SecretHexError;
+
+/// The activation line could not be read ([`Activation::read`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ActivationError {
+    #[error("stdin: {0}")]
+    Read(#[source] std::io::Error),
+    #[error("stdin: expected `SLOT HEADING_BITS TOKEN`, got {0:?}")]
+    Malformed(String),
+}
+
 /// A run's secret: 128 bits from the kernel's random source.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub struct Secret([u8; 16]);
@@ -15,7 +31,7 @@ impl std::fmt::Debug for Secret {
 }
 
 impl Secret {
-    pub fn fresh() -> Result<Secret, String> {
+    pub fn fresh() -> Result<Secret, RandomError> {
         crate::sys::random_bytes().map(Secret)
     }
 
@@ -38,15 +54,14 @@ impl Secret {
         self.0.iter().map(|b| format!("{b:02x}")).collect()
     }
 
-    pub fn from_hex(s: &str) -> Result<Secret, String> {
+    pub fn from_hex(s: &str) -> Result<Secret, SecretHexError> {
         let s = s.trim();
-        let bad = || "the run's secret must be 32 hex digits".to_string();
         if s.len() != 32 || !s.is_ascii() {
-            return Err(bad());
+            return Err(SecretHexError);
         }
         let mut out = [0u8; 16];
         for (i, b) in out.iter_mut().enumerate() {
-            *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+            *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).map_err(|_| SecretHexError)?;
         }
         Ok(Secret(out))
     }
@@ -69,12 +84,12 @@ impl Activation {
 
     /// Reads the line; `None` when the supervisor hung up first (a standby
     /// process that was never needed).
-    pub fn read(mut input: impl std::io::BufRead) -> Result<Option<Activation>, String> {
+    pub fn read(mut input: impl std::io::BufRead) -> Result<Option<Activation>, ActivationError> {
         let mut line = String::new();
-        if input.read_line(&mut line).map_err(|e| format!("stdin: {e}"))? == 0 {
+        if input.read_line(&mut line).map_err(ActivationError::Read)? == 0 {
             return Ok(None);
         }
-        let bad = || format!("stdin: expected `SLOT HEADING_BITS TOKEN`, got {:?}", line.trim());
+        let bad = || ActivationError::Malformed(line.trim().to_string());
         let mut it = line.split_whitespace();
         let slot = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
         let mut hex = || it.next().and_then(|h| u64::from_str_radix(h, 16).ok()).ok_or_else(bad);
@@ -104,7 +119,8 @@ mod tests {
         let a = Activation { slot: 17, heading: 0.25, token: 0xdead_beef };
         assert_eq!(Activation::read(a.line().as_bytes()).unwrap(), Some(a));
         assert_eq!(Activation::read(&b""[..]).unwrap(), None);
-        assert!(Activation::read(&b"x y z\n"[..]).is_err());
+        let e = Activation::read(&b"x y z\n"[..]).unwrap_err();
+        assert_eq!(e.to_string(), "stdin: expected `SLOT HEADING_BITS TOKEN`, got \"x y z\"");
         assert!(Activation::read(&b"1 0\n"[..]).is_err(), "a token is required");
     }
 }

@@ -3,13 +3,20 @@
 //! and answers with a command. It knows its own topics and nothing of any
 //! other robot.
 
+use crate::admission::ActivationError;
+use crate::namespace::{ConfigError, ServiceNameError};
+use crate::sys::{SleepError, StartError};
 use crate::{self as transport, Activation, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use swarm_core::Neighbour;
 use swarm_core::{Behaviour, Command};
 
@@ -44,6 +51,18 @@ impl Misbehave {
     }
 }
 
+/// A `--misbehave` that is none of the ways ([`Misbehave::parse`]).
+#[derive(Debug, thiserror::Error)]
+#[error("takes crash@T, nan@T, hang@T or forge@T")]
+pub struct MisbehaveError;
+
+impl std::str::FromStr for Misbehave {
+    type Err = MisbehaveError;
+    fn from_str(s: &str) -> Result<Misbehave, MisbehaveError> {
+        Misbehave::parse(s).ok_or(MisbehaveError)
+    }
+}
+
 /// How the agent was started.
 #[derive(Clone, Debug)]
 pub struct AgentArgs {
@@ -64,13 +83,72 @@ type Svc = ipc::Service;
 /// Longest sleep without looking at the sense topic (see `run`).
 const IDLE: std::time::Duration = std::time::Duration::from_millis(200);
 
-fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
-    move |e| format!("{what}: {e:?}")
+/// Why the agent stopped short of physics' stop ([`run`]).
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("node: {0:?}")]
+    Node(NodeCreationFailure),
+    #[error(transparent)]
+    Activation(#[from] ActivationError),
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    #[error(transparent)]
+    Send(#[from] SendCmdError),
+    #[error(transparent)]
+    Sense(#[from] SenseError),
+}
+
+/// A slot's topics could not be opened (the agent's, or a relay's that
+/// opens the same ones).
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error(transparent)]
+    Name(#[from] ServiceNameError),
+    #[error("open command topic: {0:?}")]
+    CommandTopic(PublishSubscribeOpenError),
+    #[error("publisher: {0:?}")]
+    Publisher(PublisherCreateError),
+    #[error("open command event: {0:?}")]
+    CommandEvent(EventOpenError),
+    #[error("notifier: {0:?}")]
+    Notifier(NotifierCreateError),
+    #[error("open sense topic: {0:?}")]
+    SenseTopic(PublishSubscribeOpenError),
+    #[error("open sense event: {0:?}")]
+    SenseEvent(EventOpenError),
+    #[error("subscriber: {0:?}")]
+    Subscriber(SubscriberCreateError),
+    #[error("listener: {0:?}")]
+    Listener(ListenerCreateError),
+}
+
+/// A command could not be published (or physics not woken).
+#[derive(Debug, thiserror::Error)]
+pub enum SendCmdError {
+    #[error("loan: {0:?}")]
+    Loan(LoanError),
+    #[error("send: {0:?}")]
+    Send(SendError),
+    #[error("notify: {0:?}")]
+    Notify(NotifierNotifyError),
+}
+
+/// The sense topic could not be waited on or read.
+#[derive(Debug, thiserror::Error)]
+pub enum SenseError {
+    #[error(transparent)]
+    Sleep(#[from] SleepError),
+    #[error("listener: {0:?}")]
+    Listener(ListenerWaitError),
+    #[error("receive: {0:?}")]
+    Receive(ReceiveError),
 }
 
 /// What every agent process does first: drop descriptors it inherited and
 /// die with the supervisor that started it.
-pub fn prepare(args: &AgentArgs) -> Result<(), String> {
+pub fn prepare(args: &AgentArgs) -> Result<(), StartError> {
     sys::close_inherited_fds()?;
     sys::die_with_parent(args.parent)
 }
@@ -82,13 +160,13 @@ pub fn prepare(args: &AgentArgs) -> Result<(), String> {
 /// topics before it waits, so its activation only hands it the token and
 /// heading. `brain` makes its behaviour from the initial heading
 /// interpretation.
-pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), String> {
+pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Result<(), AgentError> {
     let config = args.namespace.config()?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(err("node"))?;
+        .map_err(AgentError::Node)?;
     let forger = match args.misbehave {
         Some(Misbehave::Forge(ticks)) => Some(ticks),
         _ => None,
@@ -144,7 +222,7 @@ struct SlotPorts {
 }
 
 impl SlotPorts {
-    fn open(node: &Node<Svc>, slot: usize) -> Result<SlotPorts, String> {
+    fn open(node: &Node<Svc>, slot: usize) -> Result<SlotPorts, OpenError> {
         Ok(SlotPorts {
             publisher: command_publisher(node, slot)?,
             notifier: command_notifier(node)?,
@@ -153,24 +231,24 @@ impl SlotPorts {
     }
 }
 
-fn command_publisher(node: &Node<Svc>, slot: usize) -> Result<Publisher<Svc, CmdMsg, ()>, String> {
+fn command_publisher(node: &Node<Svc>, slot: usize) -> Result<Publisher<Svc, CmdMsg, ()>, OpenError> {
     node.service_builder(&transport::service(&transport::cmd_topic(slot))?)
         .publish_subscribe::<CmdMsg>()
         .open()
-        .map_err(err("open command topic"))?
+        .map_err(OpenError::CommandTopic)?
         .publisher_builder()
         .create()
-        .map_err(err("publisher"))
+        .map_err(OpenError::Publisher)
 }
 
-fn command_notifier(node: &Node<Svc>) -> Result<Notifier<Svc>, String> {
+fn command_notifier(node: &Node<Svc>) -> Result<Notifier<Svc>, OpenError> {
     node.service_builder(&transport::service(transport::CMD_WAKE)?)
         .event()
         .open()
-        .map_err(err("open command event"))?
+        .map_err(OpenError::CommandEvent)?
         .notifier_builder()
         .create()
-        .map_err(err("notifier"))
+        .map_err(OpenError::Notifier)
 }
 
 /// The robot's command port and who it is.
@@ -191,8 +269,8 @@ impl Out<'_> {
         command: Command,
         origin: (u32, u128),
         wake: bool,
-    ) -> Result<(), String> {
-        let sample = self.publisher.loan_uninit().map_err(err("loan"))?;
+    ) -> Result<(), SendCmdError> {
+        let sample = self.publisher.loan_uninit().map_err(SendCmdError::Loan)?;
         let msg = CmdMsg {
             tick,
             slot: self.me.slot as u32,
@@ -205,9 +283,9 @@ impl Out<'_> {
             pid: origin.0,
             node: origin.1,
         };
-        sample.write_payload(msg).send().map_err(err("send"))?;
+        sample.write_payload(msg).send().map_err(SendCmdError::Send)?;
         if wake && let Some(n) = self.notifier {
-            n.notify().map_err(err("notify"))?;
+            n.notify().map_err(SendCmdError::Notify)?;
         }
         Ok(())
     }
@@ -220,20 +298,20 @@ struct Sense {
 }
 
 impl Sense {
-    fn open(node: &Node<Svc>, slot: usize) -> Result<Sense, String> {
+    fn open(node: &Node<Svc>, slot: usize) -> Result<Sense, OpenError> {
         let sense_svc = node
             .service_builder(&transport::service(&transport::sense_topic(slot))?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .open()
-            .map_err(err("open sense topic"))?;
+            .map_err(OpenError::SenseTopic)?;
         let sense_wake = node
             .service_builder(&transport::service(&transport::sense_wake(slot))?)
             .event()
             .open()
-            .map_err(err("open sense event"))?;
-        let sub = sense_svc.subscriber_builder().create().map_err(err("subscriber"))?;
-        let listener = sense_wake.listener_builder().create().map_err(err("listener"))?;
+            .map_err(OpenError::SenseEvent)?;
+        let sub = sense_svc.subscriber_builder().create().map_err(OpenError::Subscriber)?;
+        let listener = sense_wake.listener_builder().create().map_err(OpenError::Listener)?;
         Ok(Sense { sub, listener })
     }
 
@@ -241,16 +319,16 @@ impl Sense {
     /// the newest sense counts: after a stall (a freeze, a missed deadline)
     /// older ones are stale, and acting on each would integrate the
     /// negotiation twice.
-    fn next(&self) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, String> {
+    fn next(&self) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, SenseError> {
         loop {
             // A bounded wait, then always drain: iceoryx2 0.10 can lose a
             // wake-up for good, and draining re-arms the listener. A timeout,
             // or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
             sys::sleep_on(&[&self.listener], IDLE)?;
             // Consume the notification, then every sample (data is sent before the notify).
-            self.listener.try_wait(|_| {}).map_err(err("listener"))?;
+            self.listener.try_wait(|_| {}).map_err(SenseError::Listener)?;
             let mut newest = None;
-            while let Some(sample) = self.sub.receive().map_err(err("receive"))? {
+            while let Some(sample) = self.sub.receive().map_err(SenseError::Receive)? {
                 match SenseKind::try_from(sample.user_header().kind) {
                     Ok(SenseKind::Stop) => return Ok(None),
                     Ok(SenseKind::Tick) => newest = Some(sample),
@@ -269,7 +347,7 @@ impl Sense {
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
 /// It goes on without a command wake-up if it cannot have one (the event
 /// holds a notifier per robot and restart).
-fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), String> {
+fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), AgentError> {
     let publisher = command_publisher(node, me.slot)?;
     let notifier = command_notifier(node).ok();
     let out = Out { publisher: &publisher, notifier: notifier.as_ref(), me };

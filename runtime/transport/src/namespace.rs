@@ -6,7 +6,7 @@
 //! lives; the stale sweep removes a namespace only when it can take that
 //! lock, which proves the owner dead in any PID namespace.
 
-use crate::sys;
+use crate::sys::{self, RandomError};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use std::fs::File;
@@ -47,59 +47,119 @@ pub fn runs_root() -> PathBuf {
 /// 8 digits.
 pub const MAX_ROOT_BYTES: usize = 108 - 81;
 
+/// What to do about a runtime directory that is refused.
+fn fix(dir: &StdPath) -> String {
+    format!(
+        "remove it (`rm -rf {0}`) if it is not yours, or choose another folder with {RUNTIME_DIR_VAR}",
+        dir.display()
+    )
+}
+
+/// Why a runtime directory cannot be used ([`private_dir`]).
+#[derive(Debug, thiserror::Error)]
+pub enum PrivateDirError {
+    #[error(
+        "{}: the runtime directory's path is {long} bytes long, at most {MAX_ROOT_BYTES} fit: iceoryx2 makes \
+         sockets beneath it, and a socket's path has at most 108 bytes; choose a shorter one with {RUNTIME_DIR_VAR}",
+        .dir.display()
+    )]
+    TooLong { dir: PathBuf, long: usize },
+    #[error("{}: cannot create the runtime directory: {source}", .dir.display())]
+    Create { dir: PathBuf, source: std::io::Error },
+    #[error("{}: {source}", .dir.display())]
+    Stat { dir: PathBuf, source: std::io::Error },
+    #[error("{}: the runtime directory is not a directory but a link or a file: {}", .dir.display(), fix(.dir))]
+    NotADirectory { dir: PathBuf },
+    #[error("{}: the runtime directory belongs to uid {uid}, not to you (uid {euid}): {}", .dir.display(), fix(.dir))]
+    NotYours { dir: PathBuf, uid: u32, euid: u32 },
+    #[error(
+        "{}: the runtime directory is open to other users (mode {mode:04o}; it must be 0700): {}",
+        .dir.display(),
+        fix(.dir)
+    )]
+    OpenToOthers { dir: PathBuf, mode: u32 },
+}
+
 /// Makes `dir` a directory only this user can use: creates it (mode 0700) if
 /// it is missing; refuses it if it is a symlink, not a directory, owned by
 /// someone else, or open to group or others. (Its parent must exist.)
-pub fn private_dir(dir: &StdPath) -> Result<(), String> {
+pub fn private_dir(dir: &StdPath) -> Result<(), PrivateDirError> {
     let long = dir.as_os_str().len();
     if long > MAX_ROOT_BYTES {
-        return Err(format!(
-            "{}: the runtime directory's path is {long} bytes long, at most {MAX_ROOT_BYTES} fit: iceoryx2 makes \
-             sockets beneath it, and a socket's path has at most 108 bytes; choose a shorter one with {RUNTIME_DIR_VAR}",
-            dir.display()
-        ));
+        return Err(PrivateDirError::TooLong { dir: dir.into(), long });
     }
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-        Err(e) => return Err(format!("{}: cannot create the runtime directory: {e}", dir.display())),
+        Err(source) => return Err(PrivateDirError::Create { dir: dir.into(), source }),
     }
-    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let fix = format!(
-        "remove it (`rm -rf {0}`) if it is not yours, or choose another folder with {RUNTIME_DIR_VAR}",
-        dir.display()
-    );
+    let meta = std::fs::symlink_metadata(dir).map_err(|source| PrivateDirError::Stat { dir: dir.into(), source })?;
     if meta.file_type().is_symlink() || !meta.is_dir() {
-        return Err(format!("{}: the runtime directory is not a directory but a link or a file: {fix}", dir.display()));
+        return Err(PrivateDirError::NotADirectory { dir: dir.into() });
     }
     if meta.uid() != sys::euid() {
-        return Err(format!(
-            "{}: the runtime directory belongs to uid {}, not to you (uid {}): {fix}",
-            dir.display(),
-            meta.uid(),
-            sys::euid()
-        ));
+        return Err(PrivateDirError::NotYours { dir: dir.into(), uid: meta.uid(), euid: sys::euid() });
     }
     if meta.mode() & 0o077 != 0 {
-        return Err(format!(
-            "{}: the runtime directory is open to other users (mode {:04o}; it must be 0700): {fix}",
-            dir.display(),
-            meta.mode() & 0o7777
-        ));
+        return Err(PrivateDirError::OpenToOthers { dir: dir.into(), mode: meta.mode() & 0o7777 });
     }
     Ok(())
 }
 
+/// A private file could not be created ([`create_private`]).
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", .path.display())]
+pub struct CreatePrivateError {
+    pub path: PathBuf,
+    pub source: std::io::Error,
+}
+
 /// Creates a file that must not exist yet (no symlink followed), readable and
 /// writable by its owner only.
-pub fn create_private(path: &StdPath) -> Result<File, String> {
+pub fn create_private(path: &StdPath) -> Result<File, CreatePrivateError> {
     std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
         .mode(0o600)
-        .custom_flags(libc::O_NOFOLLOW)
+        .custom_flags(NOFOLLOW)
         .open(path)
-        .map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|source| CreatePrivateError { path: path.into(), source })
+}
+
+/// `O_NOFOLLOW`, as `OpenOptions` takes it.
+const NOFOLLOW: i32 = rustix::fs::OFlags::NOFOLLOW.bits() as i32;
+
+/// A run's namespace could not be made ([`Namespace::create`]).
+#[derive(Debug, thiserror::Error)]
+pub enum CreateNamespaceError {
+    #[error(transparent)]
+    Root(#[from] PrivateDirError),
+    #[error(transparent)]
+    Random(#[from] RandomError),
+    #[error(transparent)]
+    LockFile(#[from] CreatePrivateError),
+    #[error("{}: flock: {source}", .path.display())]
+    Lock { path: PathBuf, source: std::io::Error },
+    /// The lock file's rename, or a folder's creation.
+    #[error("{}: {source}", .path.display())]
+    Make { path: PathBuf, source: std::io::Error },
+}
+
+/// A namespace's iceoryx2 config could not be made ([`Namespace::config`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("prefix: {0:?}")]
+    Prefix(SemanticStringError),
+    #[error("root path: {0:?}")]
+    Root(SemanticStringError),
+}
+
+/// A service name iceoryx2 refuses ([`service`]).
+#[derive(Debug, thiserror::Error)]
+#[error("service name {name:?}: {source:?}")]
+pub struct ServiceNameError {
+    pub name: String,
+    pub source: iceoryx2::service::service_name::ServiceNameError,
 }
 
 /// A run's hold on its namespace: an exclusive `flock` on `<tag>.lock` in the
@@ -122,7 +182,7 @@ impl Namespace {
     /// `runs`, held by the returned lease: its lock file, its iceoryx2 root
     /// folder and its own files' folder ([`Namespace::files`]) are created
     /// here, each new (never an existing one), owner-only.
-    pub fn create(runs: &StdPath, pid: u32) -> Result<(Namespace, Lease), String> {
+    pub fn create(runs: &StdPath, pid: u32) -> Result<(Namespace, Lease), CreateNamespaceError> {
         private_dir(runs)?;
         let tag = format!("sw{pid}x{:x}", sys::random_u64()? as u32);
         let ns = Namespace { prefix: format!("{tag}_"), root: runs.join(&tag) };
@@ -130,12 +190,15 @@ impl Namespace {
         // this run's lock file unlocked.
         let tmp = runs.join(format!("{tag}.lock.new"));
         let file = create_private(&tmp)?;
-        file.lock().map_err(|e| format!("{}: flock: {e}", tmp.display()))?;
+        file.lock().map_err(|source| CreateNamespaceError::Lock { path: tmp.clone(), source })?;
         let path = runs.join(format!("{tag}.lock"));
-        std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+        std::fs::rename(&tmp, &path).map_err(|source| CreateNamespaceError::Make { path: path.clone(), source })?;
         let lease = Lease { _file: file, path };
         for dir in [ns.root.clone(), ns.files()] {
-            std::fs::DirBuilder::new().mode(0o700).create(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            std::fs::DirBuilder::new()
+                .mode(0o700)
+                .create(&dir)
+                .map_err(|source| CreateNamespaceError::Make { path: dir.clone(), source })?;
         }
         Ok((ns, lease))
     }
@@ -158,12 +221,12 @@ impl Namespace {
     /// the unread samples of at most [`EXPIRED_CONNECTIONS`] departed ones:
     /// iceoryx2's default of 128 costs each subscriber 464 KiB of
     /// connection slots (93 MiB in physics at 200 robots).
-    pub fn config(&self) -> Result<Config, String> {
+    pub fn config(&self) -> Result<Config, ConfigError> {
         let mut config = Config::default();
         config.defaults.publish_subscribe.subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
-        config.global.prefix = FileName::new(self.prefix.as_bytes()).map_err(|e| format!("prefix: {e:?}"))?;
+        config.global.prefix = FileName::new(self.prefix.as_bytes()).map_err(ConfigError::Prefix)?;
         let root = format!("{}/", self.root.display());
-        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| format!("root path: {e:?}"))?);
+        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(ConfigError::Root)?);
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
         config.global.service.cleanup_dead_nodes_on_open = false;
@@ -242,7 +305,7 @@ impl Namespace {
             let name = e.file_name().to_string_lossy().into_owned();
             let Some(tag) = name.strip_suffix(".lock").filter(|t| t.starts_with("sw")) else { continue };
             let path = e.path();
-            let Ok(file) = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(&path) else {
+            let Ok(file) = std::fs::OpenOptions::new().read(true).custom_flags(NOFOLLOW).open(&path) else {
                 continue;
             };
             let ours = file.metadata().is_ok_and(|m| m.is_file() && m.uid() == sys::euid());
@@ -284,8 +347,8 @@ pub fn remove_dead_node(config: &iceoryx2::config::Config, pid: u32, raw: u128) 
     )
 }
 
-pub fn service(name: &str) -> Result<ServiceName, String> {
-    ServiceName::new(name).map_err(|e| format!("service name {name:?}: {e:?}"))
+pub fn service(name: &str) -> Result<ServiceName, ServiceNameError> {
+    ServiceName::new(name).map_err(|source| ServiceNameError { name: name.to_string(), source })
 }
 
 pub fn sense_topic(slot: usize) -> String {
@@ -340,34 +403,41 @@ mod tests {
         std::fs::remove_dir_all(&runs).unwrap();
     }
 
-    /// Issue 11: a runtime root that others can write, a link, or a file is
-    /// refused with what to do; an own 0700 one is used.
+    /// A runtime root that others can write, a link, or a file is refused
+    /// with what to do; an own 0700 one is used.
     #[test]
-    fn issue_11_a_runtime_root_others_can_use_is_refused() {
+    fn a_runtime_root_others_can_use_is_refused() {
         let runs = scratch("open");
         std::fs::create_dir(&runs).unwrap();
         std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o777)).unwrap();
-        let e = Namespace::create(&runs, 1).unwrap_err();
+        let e = Namespace::create(&runs, 1).unwrap_err().to_string();
         assert!(e.contains("open to other users (mode 0777") && e.contains(RUNTIME_DIR_VAR), "{e}");
         std::fs::set_permissions(&runs, std::fs::Permissions::from_mode(0o700)).unwrap();
         assert!(private_dir(&runs).is_ok());
         let long = std::env::temp_dir().join("a-runtime-root-past-the-sockets-limit");
-        let e = private_dir(&long).unwrap_err();
+        let e = private_dir(&long).unwrap_err().to_string();
         assert!(e.contains("at most 27 fit") && e.contains(RUNTIME_DIR_VAR), "{e}");
         assert!(!long.exists(), "refused before it is made");
         let link = scratch("link");
         std::os::unix::fs::symlink(&runs, &link).unwrap();
-        let e = private_dir(&link).unwrap_err();
-        assert!(e.contains("not a directory but a link"), "{e}");
+        let e = private_dir(&link).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{0}: the runtime directory is not a directory but a link or a file: remove it (`rm -rf {0}`) if it \
+                 is not yours, or choose another folder with {RUNTIME_DIR_VAR}",
+                link.display()
+            )
+        );
         std::fs::remove_file(&link).unwrap();
         std::fs::remove_dir_all(&runs).unwrap();
     }
 
-    /// Issue 11: the sweep takes "its lock is held" as "alive", whatever the
-    /// pid in its name says (the old sweep removed this one: pid 999999999
-    /// does not exist here, but its owner may run in another PID namespace).
+    /// The sweep takes "its lock is held" as "alive", whatever the pid in
+    /// its name says (pid 999999999 does not exist here, but its owner may
+    /// run in another PID namespace).
     #[test]
-    fn issue_11_the_sweep_removes_only_namespaces_whose_lock_is_free() {
+    fn the_sweep_removes_only_namespaces_whose_lock_is_free() {
         let runs = scratch("sweep");
         let (alive, lease) = Namespace::create(&runs, 999_999_999).unwrap();
         let (dead, dead_lease) = Namespace::create(&runs, 999_999_998).unwrap();

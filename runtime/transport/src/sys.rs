@@ -1,29 +1,79 @@
-//! The few operating-system calls the processes of a run need. Each `unsafe`
-//! block is one libc call on plain values.
+//! The few operating-system calls the processes of a run need, through
+//! rustix. libc is left for the two calls rustix does not wrap:
+//! `close_range` ([`close_inherited_fds`]) and `sched_setscheduler`
+//! ([`set_fifo`], [`raise_thread`]); each `unsafe` block is one of those on
+//! plain values, or a descriptor borrowed for one `poll`.
 #![allow(unsafe_code)]
 
 use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiplexing};
+use rustix::event::{EventfdFlags, PollFd, PollFlags, Timespec};
+use rustix::fd::{AsFd, BorrowedFd, OwnedFd};
+use rustix::io::Errno;
+use rustix::process::{Pid, Resource, Rlimit, Signal, WaitOptions};
+use rustix::time::{Itimerspec, TimerfdClockId, TimerfdFlags, TimerfdTimerFlags};
+use std::io;
+
+/// What a spawned process does first failed ([`close_inherited_fds`],
+/// [`die_with_parent`]: one error, as callers chain the two).
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("close_range: {0}")]
+    CloseRange(#[source] io::Error),
+    #[error("prctl(PR_SET_PDEATHSIG): {0}")]
+    DeathSignal(#[source] io::Error),
+    #[error("parent {parent} is gone (parent is now {now})")]
+    ParentGone { parent: u32, now: u32 },
+}
+
+/// The kernel's random source failed ([`random_bytes`]).
+#[derive(Debug, thiserror::Error)]
+#[error("getrandom: {0}")]
+pub struct RandomError(#[source] io::Error);
+
+/// Sleeping on descriptors failed ([`sleep_on`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SleepError {
+    #[error("sleep_on: {given} descriptors, at most {max}")]
+    TooMany { given: usize, max: usize },
+    #[error("poll: {0}")]
+    Poll(#[source] io::Error),
+    #[error("poll: descriptor {0} is not open")]
+    NotOpen(i32),
+}
+
+/// A [`Timer`] could not be made or armed.
+#[derive(Debug, thiserror::Error)]
+pub enum TimerError {
+    #[error("timerfd_create: {0}")]
+    Create(#[source] io::Error),
+    #[error("timerfd_settime: {0}")]
+    Arm(#[source] io::Error),
+}
+
+/// A [`Doorbell`] or its [`Ringer`] could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DoorbellError {
+    #[error("eventfd: {0}")]
+    Create(#[source] io::Error),
+    #[error("dup eventfd: {0}")]
+    Dup(#[source] io::Error),
+}
 
 /// CLOCK_MONOTONIC in nanoseconds: one clock shared by every process on the
 /// host, so timestamps carried in messages compare across processes.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec we pass and nothing else.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// Asks the kernel to SIGKILL this process when its parent dies, then checks
 /// the parent is still `parent` (it may have died before the request).
-pub fn die_with_parent(parent: u32) -> Result<(), String> {
-    // SAFETY: PR_SET_PDEATHSIG takes a signal number, no pointers.
-    let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) };
-    if rc != 0 {
-        return Err(format!("prctl(PR_SET_PDEATHSIG): {}", std::io::Error::last_os_error()));
-    }
+pub fn die_with_parent(parent: u32) -> Result<(), StartError> {
+    rustix::process::set_parent_process_death_signal(Some(Signal::KILL))
+        .map_err(|e| StartError::DeathSignal(e.into()))?;
     let now = std::os::unix::process::parent_id();
     if now != parent {
-        return Err(format!("parent {parent} is gone (parent is now {now})"));
+        return Err(StartError::ParentGone { parent, now });
     }
     Ok(())
 }
@@ -31,219 +81,231 @@ pub fn die_with_parent(parent: u32) -> Result<(), String> {
 /// Closes every descriptor above stderr. iceoryx2 0.10 opens its files
 /// without O_CLOEXEC, so a child inherits its parent's; call this first thing
 /// in a spawned process, before it opens anything.
-pub fn close_inherited_fds() -> Result<(), String> {
+pub fn close_inherited_fds() -> Result<(), StartError> {
     // SAFETY: close_range only closes descriptors; nothing in this process
     // uses one above 2 yet.
     let rc = unsafe { libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, 0u32) };
     if rc != 0 {
-        return Err(format!("close_range: {}", std::io::Error::last_os_error()));
+        return Err(StartError::CloseRange(io::Error::last_os_error()));
     }
     Ok(())
 }
 
 /// Raises the soft RLIMIT_NOFILE to at least `want` (up to the hard limit).
-/// Returns the soft limit now in force and the hard limit.
+/// Returns the soft limit now in force and the hard limit (`u64::MAX`: none).
 pub fn raise_nofile(want: u64) -> (u64, u64) {
-    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
-    // SAFETY: getrlimit/setrlimit read and write only the struct we pass.
-    unsafe {
-        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) != 0 {
-            return (0, 0);
-        }
-        if lim.rlim_cur < want {
-            let old = lim.rlim_cur;
-            lim.rlim_cur = want.min(lim.rlim_max);
-            if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
-                return (old, lim.rlim_max);
-            }
-        }
+    let lim = rustix::process::getrlimit(Resource::Nofile);
+    let (soft, hard) = (lim.current.unwrap_or(u64::MAX), lim.maximum.unwrap_or(u64::MAX));
+    if soft >= want {
+        return (soft, hard);
     }
-    (lim.rlim_cur, lim.rlim_max)
+    let raised = want.min(hard);
+    let new = Rlimit { current: (raised != u64::MAX).then_some(raised), maximum: lim.maximum };
+    match rustix::process::setrlimit(Resource::Nofile, new) {
+        Ok(()) => (raised, hard),
+        Err(_) => (soft, hard),
+    }
 }
 
 /// This process's effective user id.
 pub fn euid() -> u32 {
-    // SAFETY: geteuid takes nothing and cannot fail.
-    unsafe { libc::geteuid() }
+    rustix::process::geteuid().as_raw()
 }
 
 /// `n` bytes from the kernel's random source (getrandom(2)).
-pub fn random_bytes<const N: usize>() -> Result<[u8; N], String> {
+pub fn random_bytes<const N: usize>() -> Result<[u8; N], RandomError> {
     let mut buf = [0u8; N];
     let mut got = 0;
     while got < N {
-        // SAFETY: getrandom writes at most the `N - got` bytes we give it.
-        let rc = unsafe { libc::getrandom(buf[got..].as_mut_ptr().cast(), N - got, 0) };
-        if rc < 0 {
-            let e = std::io::Error::last_os_error();
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return Err(format!("getrandom: {e}"));
-            }
-        } else {
-            got += rc as usize;
+        match rustix::rand::getrandom(&mut buf[got..], rustix::rand::GetRandomFlags::empty()) {
+            Ok(n) => got += n,
+            Err(Errno::INTR) => {}
+            Err(e) => return Err(RandomError(e.into())),
         }
     }
     Ok(buf)
 }
 
 /// A random u64 (see [`random_bytes`]).
-pub fn random_u64() -> Result<u64, String> {
+pub fn random_u64() -> Result<u64, RandomError> {
     random_bytes::<8>().map(u64::from_le_bytes)
 }
 
+/// The pid as rustix takes it (`None`: 0 or past `i32::MAX`, no process's).
+fn pid(pid: u32) -> Option<Pid> {
+    i32::try_from(pid).ok().and_then(Pid::from_raw)
+}
+
 /// Does a process with this pid exist (a zombie counts)?
-pub fn process_exists(pid: u32) -> bool {
-    // SAFETY: kill with signal 0 only checks for existence and permission.
-    let rc = unsafe { libc::kill(pid as libc::pid_t, 0) };
-    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+pub fn process_exists(p: u32) -> bool {
+    pid(p).is_some_and(|p| matches!(rustix::process::test_kill_process(p), Ok(()) | Err(Errno::PERM)))
 }
 
 /// Puts the calling thread (a single-threaded process: the process) under
 /// SCHED_FIFO at `priority` (1–99). Needs CAP_SYS_NICE or an RLIMIT_RTPRIO.
-pub fn set_fifo(priority: i32) -> std::io::Result<()> {
+pub fn set_fifo(priority: i32) -> io::Result<()> {
     let param = libc::sched_param { sched_priority: priority };
     // SAFETY: plain syscall on the calling thread with a valid sched_param.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        return Err(std::io::Error::last_os_error());
+        return Err(io::Error::last_os_error());
     }
     Ok(())
 }
 
 /// Sets this process's nice value (below 0 needs CAP_SYS_NICE or an
 /// RLIMIT_NICE).
-pub fn set_nice(nice: i32) -> std::io::Result<()> {
-    // SAFETY: setpriority takes plain integers; 0 is the calling process.
-    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(())
+pub fn set_nice(nice: i32) -> io::Result<()> {
+    // `None` is the calling process (on Linux: the calling thread).
+    rustix::process::setpriority_process(None, nice).map_err(io::Error::from)
 }
 
 /// Raises the calling thread alone to nice `nice` (below 0 needs
 /// CAP_SYS_NICE or an RLIMIT_NICE) with SCHED_RESET_ON_FORK: the processes
 /// and threads it starts from then on run at the default again.
-pub fn raise_thread(nice: i32) -> std::io::Result<()> {
+pub fn raise_thread(nice: i32) -> io::Result<()> {
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: plain syscall on the calling thread (0) with a valid sched_param.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER | libc::SCHED_RESET_ON_FORK, &param) } != 0 {
-        return Err(std::io::Error::last_os_error());
+        return Err(io::Error::last_os_error());
     }
     // On Linux, PRIO_PROCESS with 0 is the calling thread, not its process.
     set_nice(nice)
 }
 
-/// Sends `signal` to `pid`.
-pub fn signal(pid: u32, signal: i32) -> bool {
-    // SAFETY: kill takes plain integers.
-    unsafe { libc::kill(pid as libc::pid_t, signal) == 0 }
+/// Sends `signal` (a named signal: SIGKILL, SIGSTOP...) to `pid`.
+pub fn signal(p: u32, signal: i32) -> bool {
+    let (Some(p), Some(s)) = (pid(p), Signal::from_named_raw(signal)) else { return false };
+    rustix::process::kill_process(p, s).is_ok()
 }
 
 /// Sends `signal` to every process of process group `pgid`.
 pub fn signal_group(pgid: u32, signal: i32) -> bool {
-    // SAFETY: killpg takes plain integers.
-    unsafe { libc::killpg(pgid as libc::pid_t, signal) == 0 }
+    let (Some(p), Some(s)) = (pid(pgid), Signal::from_named_raw(signal)) else { return false };
+    rustix::process::kill_process_group(p, s).is_ok()
 }
 
 /// Waits for any child; `block` = false returns `None` at once if none has
 /// exited. Returns (pid, exit status as `waitpid` reports it).
 pub fn wait_any(block: bool) -> Option<(u32, i32)> {
-    let mut status = 0;
-    // SAFETY: waitpid writes the status int we pass.
-    let pid = unsafe { libc::waitpid(-1, &mut status, if block { 0 } else { libc::WNOHANG }) };
-    if pid > 0 { Some((pid as u32, status)) } else { None }
+    let options = if block { WaitOptions::empty() } else { WaitOptions::NOHANG };
+    let (pid, status) = rustix::process::wait(options).ok()??;
+    Some((pid.as_raw_nonzero().get() as u32, status.as_raw()))
 }
 
 /// A readable account of a `waitpid` status.
 pub fn describe_status(status: i32) -> String {
-    if libc::WIFEXITED(status) {
-        format!("exited with code {}", libc::WEXITSTATUS(status))
-    } else if libc::WIFSIGNALED(status) {
-        format!("killed by signal {}", libc::WTERMSIG(status))
-    } else {
-        format!("status {status}")
+    use std::os::unix::process::ExitStatusExt;
+    let s = std::process::ExitStatus::from_raw(status);
+    match (s.code(), s.signal()) {
+        (Some(code), _) => format!("exited with code {code}"),
+        (None, Some(signal)) => format!("killed by signal {signal}"),
+        (None, None) => format!("status {status}"),
     }
 }
 
-/// Sleeps until one of `fds` is readable or `timeout` passes (poll(2),
-/// rounded up to whole milliseconds); says which are readable, bit k for
-/// `fds[k]` (at most 32). A sleep a caught signal interrupts (EINTR) reads
-/// as a timeout: callers read their sources either way. (SIGSTOP/SIGCONT
+/// The most descriptors [`sleep_on`] watches.
+const MAX_SLEEP_FDS: usize = 32;
+
+/// Sleeps until one of `fds` is readable or `timeout` passes (rounded up to
+/// whole milliseconds, as poll(2) takes it); says which are readable, bit k
+/// for `fds[k]` (at most 32). A sleep a caught signal interrupts (EINTR)
+/// reads as a timeout: callers read their sources either way. (SIGSTOP/SIGCONT
 /// without a handler only pause it: the kernel restarts the poll.)
 ///
 /// One system call a sleep: an iceoryx2 `WaitSet` pays an `epoll_wait`,
 /// an `fcntl` per ready descriptor (checking it is still open) and an
 /// allocation, and a robot sleeps once per tick.
-pub fn sleep_on(fds: &[&dyn FileDescriptorBased], timeout: std::time::Duration) -> Result<u32, String> {
-    let mut polled = [libc::pollfd { fd: -1, events: 0, revents: 0 }; 32];
-    if fds.len() > polled.len() {
-        return Err(format!("sleep_on: {} descriptors, at most {}", fds.len(), polled.len()));
+pub fn sleep_on(fds: &[&dyn FileDescriptorBased], timeout: std::time::Duration) -> Result<u32, SleepError> {
+    if fds.len() > MAX_SLEEP_FDS {
+        return Err(SleepError::TooMany { given: fds.len(), max: MAX_SLEEP_FDS });
     }
-    for (p, f) in polled.iter_mut().zip(fds) {
-        // SAFETY: the descriptor is borrowed for the poll alone; its owner outlives the call.
-        p.fd = unsafe { f.file_descriptor().native_handle() };
-        p.events = libc::POLLIN;
-    }
-    let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as libc::c_int;
-    // SAFETY: poll reads and writes the first `fds.len()` entries of the array we own.
-    let rc = unsafe { libc::poll(polled.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
-    if rc < 0 {
-        let e = std::io::Error::last_os_error();
-        return if e.raw_os_error() == Some(libc::EINTR) { Ok(0) } else { Err(format!("poll: {e}")) };
+    let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i64;
+    let timeout = Timespec { tv_sec: ms / 1000, tv_nsec: ms % 1000 * 1_000_000 };
+    let Some(&last) = fds.last() else {
+        // Nothing to watch: a plain sleep.
+        return match rustix::event::poll(&mut [], Some(&timeout)) {
+            Ok(_) | Err(Errno::INTR) => Ok(0),
+            Err(e) => Err(SleepError::Poll(e.into())),
+        };
+    };
+    let borrow = |f: &dyn FileDescriptorBased| {
+        // SAFETY: the descriptor is borrowed for the poll alone; its owner
+        // (behind `fds`) outlives the call and keeps it open meanwhile.
+        unsafe { BorrowedFd::borrow_raw(f.file_descriptor().native_handle()) }
+    };
+    // A fixed array, no allocation: the slots past `fds.len()` repeat the
+    // last descriptor and are not polled.
+    let mut polled: [PollFd; MAX_SLEEP_FDS] =
+        std::array::from_fn(|k| PollFd::from_borrowed_fd(borrow(*fds.get(k).unwrap_or(&last)), PollFlags::IN));
+    let polled = &mut polled[..fds.len()];
+    match rustix::event::poll(polled, Some(&timeout)) {
+        Ok(_) => {}
+        Err(Errno::INTR) => return Ok(0),
+        Err(e) => return Err(SleepError::Poll(e.into())),
     }
     let mut ready = 0;
-    for (k, p) in polled.iter().take(fds.len()).enumerate() {
-        if p.revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0 {
+    for (k, (p, f)) in polled.iter().zip(fds).enumerate() {
+        let revents = p.revents();
+        if revents.intersects(PollFlags::IN | PollFlags::ERR | PollFlags::HUP) {
             ready |= 1 << k;
         }
-        if p.revents & libc::POLLNVAL != 0 {
-            return Err(format!("poll: descriptor {} is not open", p.fd));
+        if revents.contains(PollFlags::NVAL) {
+            // SAFETY: the number alone, for the message.
+            return Err(SleepError::NotOpen(unsafe { f.file_descriptor().native_handle() }));
         }
     }
     Ok(ready)
+}
+
+/// An owned descriptor and the non-owning view of it that iceoryx2's
+/// `WaitSet` takes (the `OwnedFd` closes it, once).
+#[derive(Debug)]
+struct Shared {
+    own: OwnedFd,
+    view: FileDescriptor,
+}
+
+impl Shared {
+    fn new(own: OwnedFd) -> io::Result<Shared> {
+        use std::os::fd::AsRawFd;
+        let view = FileDescriptor::non_owning_new(own.as_raw_fd())
+            .ok_or_else(|| io::Error::other("not an open descriptor"))?;
+        Ok(Shared { own, view })
+    }
 }
 
 /// A CLOCK_MONOTONIC timer [`sleep_on`] (or a `WaitSet`) can sleep on:
 /// their own timeouts are whole milliseconds, rounded up, so a realtime tick
 /// that slept on them would start up to a millisecond late, every tick.
 #[derive(Debug)]
-pub struct Timer {
-    fd: FileDescriptor,
-    raw: i32,
-}
+pub struct Timer(Shared);
 
 impl Timer {
-    pub fn new() -> Result<Timer, String> {
-        // SAFETY: timerfd_create takes plain flags and returns a new descriptor.
-        let raw = unsafe { libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC) };
+    pub fn new() -> Result<Timer, TimerError> {
+        let flags = TimerfdFlags::NONBLOCK | TimerfdFlags::CLOEXEC;
         let fd =
-            FileDescriptor::new(raw).ok_or_else(|| format!("timerfd_create: {}", std::io::Error::last_os_error()))?;
-        Ok(Timer { fd, raw })
+            rustix::time::timerfd_create(TimerfdClockId::Monotonic, flags).map_err(|e| TimerError::Create(e.into()))?;
+        Ok(Timer(Shared::new(fd).map_err(TimerError::Create)?))
     }
 
     /// Arms the timer for [`monotonic_ns`] time `ns` (in the past: at once).
     /// Re-arming clears an expiry nobody read, so the descriptor is readable
     /// exactly when the newest deadline has passed.
-    pub fn fire_at(&self, ns: u64) -> Result<(), String> {
+    pub fn fire_at(&self, ns: u64) -> Result<(), TimerError> {
         let ns = ns.max(1);
-        let value = libc::itimerspec {
-            it_interval: libc::timespec { tv_sec: 0, tv_nsec: 0 },
-            it_value: libc::timespec {
-                tv_sec: (ns / 1_000_000_000) as libc::time_t,
-                tv_nsec: (ns % 1_000_000_000) as libc::c_long,
-            },
+        let value = Itimerspec {
+            it_interval: Timespec { tv_sec: 0, tv_nsec: 0 },
+            it_value: Timespec { tv_sec: (ns / 1_000_000_000) as i64, tv_nsec: (ns % 1_000_000_000) as i64 },
         };
-        // SAFETY: timerfd_settime reads the itimerspec we pass; the old value is not asked for.
-        let rc = unsafe { libc::timerfd_settime(self.raw, libc::TFD_TIMER_ABSTIME, &value, std::ptr::null_mut()) };
-        if rc != 0 {
-            return Err(format!("timerfd_settime: {}", std::io::Error::last_os_error()));
-        }
+        rustix::time::timerfd_settime(&self.0.own, TimerfdTimerFlags::ABSTIME, &value)
+            .map_err(|e| TimerError::Arm(e.into()))?;
         Ok(())
     }
 }
 
 impl FileDescriptorBased for Timer {
     fn file_descriptor(&self) -> &FileDescriptor {
-        &self.fd
+        &self.0.view
     }
 }
 
@@ -251,67 +313,53 @@ impl SynchronousMultiplexing for Timer {}
 
 /// Could this process execute `path` (access(2) with X_OK, following links)?
 pub fn executable(path: &std::path::Path) -> bool {
-    use std::os::unix::ffi::OsStrExt;
-    let Ok(c) = std::ffi::CString::new(path.as_os_str().as_bytes()) else { return false };
-    // SAFETY: access reads the NUL-terminated path we pass and nothing else.
-    unsafe { libc::access(c.as_ptr(), libc::X_OK) == 0 }
+    rustix::fs::access(path, rustix::fs::Access::EXEC_OK).is_ok()
 }
+
 /// An eventfd a `WaitSet` can sleep on beside its iceoryx2 events, rung
 /// from any thread through a [`Ringer`] (a Zenoh callback hands data to the
 /// thread that owns the iceoryx2 ports, which are not `Send`).
 #[derive(Debug)]
-pub struct Doorbell {
-    fd: FileDescriptor,
-    raw: i32,
-}
+pub struct Doorbell(Shared);
 
 /// Rings a [`Doorbell`]: its own duplicate of the descriptor, so it stays
 /// valid whichever of the two is dropped first.
 #[derive(Debug)]
-pub struct Ringer(std::os::fd::OwnedFd);
+pub struct Ringer(OwnedFd);
 
 impl Doorbell {
-    pub fn new() -> Result<Doorbell, String> {
-        // SAFETY: eventfd takes plain flags and returns a new descriptor.
-        let raw = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
-        let fd = FileDescriptor::new(raw).ok_or_else(|| format!("eventfd: {}", std::io::Error::last_os_error()))?;
-        Ok(Doorbell { fd, raw })
+    pub fn new() -> Result<Doorbell, DoorbellError> {
+        let fd = rustix::event::eventfd(0, EventfdFlags::NONBLOCK | EventfdFlags::CLOEXEC)
+            .map_err(|e| DoorbellError::Create(e.into()))?;
+        Ok(Doorbell(Shared::new(fd).map_err(DoorbellError::Create)?))
     }
 
     /// A ringer for another thread.
-    pub fn ringer(&self) -> Result<Ringer, String> {
-        use std::os::fd::FromRawFd;
-        // SAFETY: fcntl(F_DUPFD_CLOEXEC) returns a new descriptor or -1.
-        let dup = unsafe { libc::fcntl(self.raw, libc::F_DUPFD_CLOEXEC, 3) };
-        if dup < 0 {
-            return Err(format!("dup eventfd: {}", std::io::Error::last_os_error()));
-        }
-        // SAFETY: `dup` is a fresh descriptor that nothing else owns.
-        Ok(Ringer(unsafe { std::os::fd::OwnedFd::from_raw_fd(dup) }))
+    pub fn ringer(&self) -> Result<Ringer, DoorbellError> {
+        let dup = rustix::io::fcntl_dupfd_cloexec(&self.0.own, 3).map_err(|e| DoorbellError::Dup(e.into()))?;
+        Ok(Ringer(dup))
     }
 
     /// Takes the rings so far (the descriptor is readable again only after
     /// the next one).
     pub fn clear(&self) {
-        let mut v = 0u64;
-        // SAFETY: read writes at most the 8 bytes of `v`; non-blocking.
-        unsafe { libc::read(self.raw, (&mut v as *mut u64).cast(), 8) };
+        let mut v = [0u8; 8];
+        // Non-blocking: nothing to take (EAGAIN) is as good as taken.
+        let _ = rustix::io::read(&self.0.own, &mut v);
     }
 }
 
 impl Ringer {
     pub fn ring(&self) {
-        use std::os::fd::AsRawFd;
-        let one = 1u64;
-        // SAFETY: write reads the 8 bytes of `one`; an eventfd never blocks
-        // a non-blocking writer short of 2^64 - 1 unread rings.
-        unsafe { libc::write(self.0.as_raw_fd(), (&one as *const u64).cast(), 8) };
+        // An eventfd never blocks a non-blocking writer short of 2^64 - 1
+        // unread rings.
+        let _ = rustix::io::write(self.0.as_fd(), &1u64.to_ne_bytes());
     }
 }
 
 impl FileDescriptorBased for Doorbell {
     fn file_descriptor(&self) -> &FileDescriptor {
-        &self.fd
+        &self.0.view
     }
 }
 
@@ -319,19 +367,21 @@ impl SynchronousMultiplexing for Doorbell {}
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     /// The nice value field of a `/proc/<pid>/stat` line.
     fn nice_of(stat: &str) -> i32 {
         let after = stat.rsplit_once(')').expect("a stat line").1;
         after.split_whitespace().nth(16).and_then(|n| n.parse().ok()).expect("a nice field")
     }
 
-    /// Issue 13: the supervisor's raised threads start every robot process;
-    /// those must run at the default, or the joining robots would outrank
-    /// the others (and physics' share of the cores).
+    /// The supervisor's raised threads start every robot process; those
+    /// must run at the default, or the joining robots would outrank the
+    /// others (and physics' share of the cores).
     #[test]
-    fn issue_13_a_raised_thread_starts_processes_at_the_default_nice() {
+    fn a_raised_thread_starts_processes_at_the_default_nice() {
         std::thread::spawn(|| {
-            if super::raise_thread(-5).is_err() {
+            if raise_thread(-5).is_err() {
                 eprintln!("skipped: raising the nice value is not permitted here");
                 return;
             }
@@ -342,5 +392,53 @@ mod tests {
         })
         .join()
         .expect("the test thread");
+    }
+
+    #[test]
+    fn a_doorbell_wakes_a_sleep_until_cleared_and_a_timer_fires_at_its_deadline() {
+        let bell = Doorbell::new().unwrap();
+        let ringer = bell.ringer().unwrap();
+        let timer = Timer::new().unwrap();
+        let short = std::time::Duration::from_millis(1);
+        assert_eq!(sleep_on(&[&bell, &timer], short).unwrap(), 0, "nothing rang");
+        ringer.ring();
+        drop(ringer);
+        assert_eq!(sleep_on(&[&bell, &timer], short).unwrap(), 0b01, "the bell rang, even with its ringer gone");
+        bell.clear();
+        assert_eq!(sleep_on(&[&bell, &timer], short).unwrap(), 0, "cleared");
+        timer.fire_at(monotonic_ns()).unwrap();
+        let long = std::time::Duration::from_secs(60);
+        assert_eq!(sleep_on(&[&bell, &timer], long).unwrap(), 0b10, "a deadline past fires at once");
+        timer.fire_at(monotonic_ns() + 3_600_000_000_000).unwrap();
+        assert_eq!(sleep_on(&[&bell, &timer], short).unwrap(), 0, "re-arming clears the expiry nobody read");
+    }
+
+    #[test]
+    fn statuses_read_as_exits_and_signals() {
+        assert_eq!(describe_status(3 << 8), "exited with code 3");
+        assert_eq!(describe_status(9), "killed by signal 9");
+        assert_eq!(describe_status(0x137f), format!("status {}", 0x137f), "stopped");
+    }
+
+    #[test]
+    fn a_child_is_reaped_with_its_status_and_signals_reach_only_live_processes() {
+        let mut child = std::process::Command::new("sleep").arg("60").spawn().unwrap();
+        let pid = child.id();
+        assert!(process_exists(pid));
+        assert!(!signal(pid, 0), "0 is not a named signal");
+        assert!(signal(pid, libc::SIGKILL));
+        let status = child.wait().unwrap();
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(describe_status(status.into_raw()), "killed by signal 9");
+        assert!(!process_exists(pid), "reaped");
+        assert!(!signal(0, libc::SIGKILL) && !signal(u32::MAX, libc::SIGKILL), "no process's pid");
+    }
+
+    #[test]
+    fn random_draws_differ_and_the_soft_limit_only_rises() {
+        assert_ne!(random_u64().unwrap(), random_u64().unwrap());
+        let (soft, hard) = raise_nofile(0);
+        assert!(soft <= hard);
+        assert_eq!(raise_nofile(soft), (soft, hard), "already enough: unchanged");
     }
 }

@@ -206,7 +206,7 @@ fn host_thread(
                 events.send(Event::HostFaulted { host: k, error })
             }
             Job::Fault(what) => {
-                let error = links.fault(k, &what).err();
+                let error = links.fault(k, &what).err().map(|e| e.to_string());
                 events.send(Event::HostFaulted { host: k, error })
             }
             Job::Gone if down => Ok(()),
@@ -237,7 +237,8 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     }
     let relay = super::sibling_binary("swarm-relay", "relay binary")?;
     let key_path = hosts.key.as_deref().unwrap_or(Path::new(""));
-    let key = swarm_hosts::protocol::read_key(key_path).map_err(|e| RunError::Input(InputError::new(None, e)))?;
+    let key =
+        swarm_hosts::protocol::read_key(key_path).map_err(|e| RunError::Input(InputError::new(None, e.to_string())))?;
     let run = swarm_hosts::protocol::run_id().map_err(fail)?;
     let programs: Vec<_> = exp.agents.programs.iter().map(|p| p.argv.clone()).collect();
     let plan = Plan {

@@ -247,7 +247,7 @@ pub fn run(
     // Every run of this user lives in its private runtime root; what dead
     // runs left there goes first.
     let runs = transport::runs_root();
-    transport::private_dir(&runs).map_err(|e| InputError::new(None, e))?;
+    transport::private_dir(&runs).map_err(|e| InputError::new(None, e.to_string()))?;
     for (prefix, n) in Namespace::sweep(&runs) {
         if n > 0 {
             eprintln!("removed {n} shared-memory objects of a dead run ({prefix})");
@@ -301,6 +301,7 @@ impl Run<'_> {
         let spec = RobotSpec::new(&robot_params(exp, begin.shape_at), &exp.law, exp.gray_levels, &exp.grids);
         let spec_path = files.join("robot.json");
         transport::create_private(&spec_path)
+            .map_err(|e| e.to_string())
             .and_then(|mut f| {
                 f.write_all(serde_json::to_string(&spec).map_err(|e| e.to_string())?.as_bytes())
                     .map_err(|e| format!("{}: {e}", spec_path.display()))

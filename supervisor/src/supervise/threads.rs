@@ -116,7 +116,7 @@ pub enum Leftover {
 /// reported is removed by its id alone; any other takes a scan of every
 /// node (which iceoryx2 0.10 makes O(nodes)).
 pub fn clean_dead(ns: &Namespace, batches: &mpsc::Receiver<Vec<Dead>>, tx: &mpsc::Sender<Event>) -> Result<(), String> {
-    let config = ns.config()?;
+    let config = ns.config().map_err(|e| e.to_string())?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -163,12 +163,12 @@ pub fn forward_requests(
     subscribed: &mpsc::Sender<()>,
 ) -> Result<(), String> {
     let node = NodeBuilder::new()
-        .config(&ns.config()?)
+        .config(&ns.config().map_err(|e| e.to_string())?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| format!("request node: {e:?}"))?;
     let sub = node
-        .service_builder(&transport::service(transport::REQUEST_TOPIC)?)
+        .service_builder(&transport::service(transport::REQUEST_TOPIC).map_err(|e| e.to_string())?)
         .publish_subscribe::<ProcRequest>()
         .open()
         .map_err(|e| format!("request topic: {e:?}"))?
@@ -176,7 +176,7 @@ pub fn forward_requests(
         .create()
         .map_err(|e| format!("request subscriber: {e:?}"))?;
     let listener = node
-        .service_builder(&transport::service(transport::REQUEST_WAKE)?)
+        .service_builder(&transport::service(transport::REQUEST_WAKE).map_err(|e| e.to_string())?)
         .event()
         .open()
         .map_err(|e| format!("request event: {e:?}"))?

@@ -3,50 +3,59 @@
 //!   swarm-zenoh-rtt echo ENDPOINT                        # until stdin closes
 //!   swarm-zenoh-rtt lead --hosts E1[,E2...] --robots N --ticks T [--bytes B]
 //!
-//! `lead` prints one JSON object. Bad arguments: exit 2.
+//! `lead` prints one JSON object. Exit codes: 0 done, 1 the measurement
+//! failed, 2 bad arguments.
 
+use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-fn lead(args: &[String]) -> Result<(), String> {
-    let (mut hosts, mut robots, mut ticks, mut bytes) = (Vec::new(), None, None, None);
-    let mut it = args.iter();
-    while let Some(flag) = it.next() {
-        let v = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
-        let n = || v.parse::<u64>().map_err(|_| format!("{flag} takes a whole number, not {v:?}"));
-        match flag.as_str() {
-            "--hosts" => hosts = v.split(',').map(str::to_string).collect(),
-            "--robots" => robots = Some(n()?),
-            "--ticks" => ticks = Some(n()?),
-            "--bytes" => bytes = Some(n()?),
-            _ => return Err(format!("unknown option {flag}")),
-        }
-    }
-    let (Some(robots), Some(ticks)) = (robots, ticks) else { return Err("lead needs --robots and --ticks".into()) };
-    if hosts.is_empty() || robots == 0 || robots > 100_000 || ticks == 0 {
-        return Err("lead needs --hosts, and --robots and --ticks above 0 (robots at most 100000)".into());
-    }
-    let bytes = bytes.unwrap_or(swarm_hosts::codec::max_sense_bytes(12) as u64).min(1 << 20) as usize;
-    let f = swarm_hosts::rtt::lead(&hosts, robots as usize, ticks, bytes).map_err(|e| format!("run: {e}"))?;
-    println!("{}", serde_json::to_string(&f).map_err(|e| format!("run: {e}"))?);
-    Ok(())
+#[derive(Parser, Debug)]
+#[command(name = "swarm-zenoh-rtt", about = "The raw Zenoh round trip of the hosts benchmark")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// A host's stand-in: a router on ENDPOINT that echoes every frame, until stdin closes.
+    Echo {
+        /// Where it listens (`tcp/HOST:PORT`).
+        endpoint: String,
+    },
+    /// Frames to every remote robot's host each tick, then every echo: prints one JSON object.
+    Lead {
+        /// The echoes, in placement order.
+        #[arg(long, value_name = "E1[,E2...]", required = true, value_delimiter = ',')]
+        hosts: Vec<String>,
+        /// Robots placed over this machine and the hosts.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        robots: u64,
+        /// Lockstep ticks.
+        #[arg(long, value_name = "T", value_parser = clap::value_parser!(u64).range(1..))]
+        ticks: u64,
+        /// A frame's size (default: the largest sense of 12 neighbours; at most 1 MiB).
+        #[arg(long, value_name = "B")]
+        bytes: Option<u64>,
+    },
 }
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let done = match args.first().map(String::as_str) {
-        Some("echo") if args.len() == 2 => swarm_hosts::rtt::echo(&args[1]).map_err(|e| format!("run: {e}")),
-        Some("lead") => lead(&args[1..]),
-        _ => Err("usage: swarm-zenoh-rtt echo ENDPOINT | lead --hosts E,.. --robots N --ticks T [--bytes B]".into()),
+    let done = match Cli::parse().command {
+        Cmd::Echo { endpoint } => swarm_hosts::rtt::echo(&endpoint).map_err(|e| e.to_string()),
+        Cmd::Lead { hosts, robots, ticks, bytes } => {
+            let bytes = bytes.unwrap_or(swarm_hosts::codec::max_sense_bytes(12) as u64).min(1 << 20) as usize;
+            swarm_hosts::rtt::lead(&hosts, robots as usize, ticks, bytes)
+                .map_err(|e| e.to_string())
+                .and_then(|f| serde_json::to_string(&f).map_err(|e| e.to_string()))
+                .map(|json| println!("{json}"))
+        }
     };
     match done {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.starts_with("run: ") => {
-            eprintln!("swarm-zenoh-rtt: {}", &e[5..]);
-            ExitCode::FAILURE
-        }
         Err(e) => {
             eprintln!("swarm-zenoh-rtt: {e}");
-            ExitCode::from(2)
+            ExitCode::FAILURE
         }
     }
 }

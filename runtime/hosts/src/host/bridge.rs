@@ -8,13 +8,15 @@
 use super::{Routes, ToBridge};
 use crate::codec::{self, CmdFrame};
 use crate::protocol::{self, HostCount, OfferBody, StartRequest};
-use crate::{Mailbox, dbg, err};
+use crate::{Mailbox, ZenohError, zenoh_err};
 use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::PathBuf;
@@ -22,9 +24,59 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm_core::Neighbour;
 use swarm_physics::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
+use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
+use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
 use swarm_transport::{self as transport, Activation, CmdKind, Lease, Namespace, Secret, SenseKind, sys};
 use zenoh::Wait;
 use zenoh::query::Query;
+
+/// Why a bridge could not take its run ([`Bridge::open`]); the offer is
+/// refused in these words.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error(transparent)]
+    Namespace(#[from] CreateNamespaceError),
+    #[error(transparent)]
+    SpecFile(#[from] CreatePrivateError),
+    #[error("{0}")]
+    SpecWrite(std::io::Error),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("host node: {0:?}")]
+    Node(NodeCreationFailure),
+    /// A slot's services, in the words of the code that makes them.
+    #[error("{0}")]
+    Ports(String),
+    #[error(transparent)]
+    Doorbell(#[from] DoorbellError),
+    #[error(transparent)]
+    Timer(#[from] TimerError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error(transparent)]
+    Random(#[from] RandomError),
+}
+
+/// Why a bridge stopped before its run ended ([`Bridge::serve`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("waitset: {0:?}")]
+    WaitSet(WaitSetCreateError),
+    #[error("attach: {0:?}")]
+    Attach(WaitSetAttachmentError),
+    #[error("wait: {0:?}")]
+    Wait(WaitSetRunError),
+    #[error("command listener: {0:?}")]
+    Listener(ListenerWaitError),
+    /// A slot's sense or command topic, in the words of the code that reads
+    /// and writes them.
+    #[error("{0}")]
+    Ports(String),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error(transparent)]
+    Timer(#[from] TimerError),
+}
 
 /// What a Zenoh sample of the run becomes in the bridge's mailbox.
 type OnSample = dyn Fn(&Mailbox<ToBridge>, zenoh::sample::Sample) + Send + Sync;
@@ -132,7 +184,7 @@ pub fn run(args: BridgeArgs, offer: Query) -> bool {
             ended
         }
         Err(e) => {
-            super::answer(&offer, &protocol::Answer::Refused(e));
+            super::answer(&offer, &protocol::Answer::Refused(e.to_string()));
             false
         }
     }
@@ -144,29 +196,29 @@ fn slot_of(key: &str) -> Option<usize> {
 }
 
 impl Bridge {
-    fn open(args: BridgeArgs) -> Result<(Bridge, Wakers), String> {
+    fn open(args: BridgeArgs) -> Result<(Bridge, Wakers), OpenError> {
         let (ns, lease) = Namespace::create(&transport::runs_root(), std::process::id())?;
         let spec = ns.files().join("robot.json");
-        transport::create_private(&spec)
-            .and_then(|mut f| f.write_all(args.offer.spec.as_bytes()).map_err(|e| e.to_string()))?;
+        transport::create_private(&spec)?.write_all(args.offer.spec.as_bytes()).map_err(OpenError::SpecWrite)?;
         let config = ns.config()?;
         let node = NodeBuilder::new()
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(dbg("host node"))?;
+            .map_err(OpenError::Node)?;
         let mut slots = HashMap::new();
-        let cmd_wake = swarm_physics::ports::command_event(&node, args.offer.grants.len())?;
+        let port_err = |e: &dyn std::fmt::Display| OpenError::Ports(e.to_string());
+        let cmd_wake = swarm_physics::ports::command_event(&node, args.offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
         for g in &args.offer.grants {
-            let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours)?;
+            let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours).map_err(|e| port_err(&e))?;
             let cmd_out = args
                 .session
                 .declare_publisher(protocol::cmd_key(&args.offer.run, g.slot))
                 .express(true)
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
-                .map_err(err("command publisher"))?;
+                .map_err(zenoh_err("command publisher"))?;
             let SlotPorts { sense, wake, cmd } = ports;
             let slot = Slot { sense, wake, cmd, token: g.token, robot: None, pending: None, sensed_ns: 0, cmd_out };
             slots.insert(g.slot, slot);
@@ -198,7 +250,7 @@ impl Bridge {
 
     /// The run's keys: senses, starts, relays and the supervisor coming and
     /// going, the end, faults.
-    fn declare(&mut self) -> Result<(), String> {
+    fn declare(&mut self) -> Result<(), ZenohError> {
         let run = self.args.offer.run.clone();
         let s = self.args.session.clone();
         let max = codec::max_sense_bytes(self.args.offer.max_neighbours);
@@ -220,7 +272,7 @@ impl Bridge {
                 }
             })))
             .wait()
-            .map_err(err("sense subscriber"))?;
+            .map_err(zenoh_err("sense subscriber"))?;
         let relays = s
             .liveliness()
             .declare_subscriber(format!("swarm/{run}/*/relay/*"))
@@ -234,7 +286,7 @@ impl Bridge {
                 }
             })))
             .wait()
-            .map_err(err("relay liveliness"))?;
+            .map_err(zenoh_err("relay liveliness"))?;
         let supervisor = s
             .liveliness()
             .declare_subscriber(protocol::supervisor_key(&run))
@@ -245,7 +297,7 @@ impl Bridge {
                 }
             })))
             .wait()
-            .map_err(err("supervisor liveliness"))?;
+            .map_err(zenoh_err("supervisor liveliness"))?;
         let inbox = self.inbox.clone();
         let starts = s
             .declare_queryable(format!("swarm/{run}/*/start"))
@@ -254,26 +306,26 @@ impl Bridge {
                 None => inbox.post(ToBridge::Rejected),
             })
             .wait()
-            .map_err(err("start queryable"))?;
+            .map_err(zenoh_err("start queryable"))?;
         let inbox = self.inbox.clone();
         let end = s
             .declare_queryable(protocol::end_key(&run))
             .callback(move |q| inbox.post(ToBridge::End(Some(q))))
             .wait()
-            .map_err(err("end queryable"))?;
+            .map_err(zenoh_err("end queryable"))?;
         let inbox = self.inbox.clone();
         let fault = s
             .declare_queryable(protocol::fault_key(&run))
             .callback(move |q| inbox.post(ToBridge::Fault(q)))
             .wait()
-            .map_err(err("fault queryable"))?;
+            .map_err(zenoh_err("fault queryable"))?;
         // Last: the supervisor sees the host hold the run once it can take
         // robots, and sees it go when the daemon or its link dies.
         let here = s
             .liveliness()
             .declare_token(protocol::host_key(&run, self.args.offer.tag))
             .wait()
-            .map_err(err("host liveliness"))?;
+            .map_err(zenoh_err("host liveliness"))?;
         self._zenoh = vec![
             Box::new(here),
             Box::new(sense),
@@ -288,24 +340,24 @@ impl Bridge {
 
     /// Until the run ends: senses in, commands out, robots started and
     /// reaped. Returns the supervisor's end query, if it asked.
-    fn serve(&mut self, w: &Wakers) -> Result<Option<Query>, String> {
+    fn serve(&mut self, w: &Wakers) -> Result<Option<Query>, ServeError> {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(dbg("waitset"))?;
-        let _cmds = waitset.attach_notification(&w.cmd_wake).map_err(dbg("attach"))?;
-        let _bell = waitset.attach_notification(&w.bell).map_err(dbg("attach"))?;
-        let _timer = waitset.attach_notification(&w.timer).map_err(dbg("attach"))?;
+            .map_err(ServeError::WaitSet)?;
+        let _cmds = waitset.attach_notification(&w.cmd_wake).map_err(ServeError::Attach)?;
+        let _bell = waitset.attach_notification(&w.bell).map_err(ServeError::Attach)?;
+        let _timer = waitset.attach_notification(&w.timer).map_err(ServeError::Attach)?;
         let mut events = Vec::new();
         let mut slots: Vec<usize> = self.slots.keys().copied().collect();
         slots.sort_unstable();
         loop {
             waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
-                .map_err(dbg("wait"))?;
+                .map_err(ServeError::Wait)?;
             // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
             // robot's command topic: a few of them, shared memory each.
-            w.cmd_wake.try_wait(|_| {}).map_err(dbg("command listener"))?;
+            w.cmd_wake.try_wait(|_| {}).map_err(ServeError::Listener)?;
             for &slot in &slots {
                 self.commands(slot)?;
             }
@@ -321,7 +373,7 @@ impl Bridge {
     }
 
     /// Sends the delayed commands that are due; arms the timer for the next.
-    fn send_delayed(&mut self, timer: &sys::Timer) -> Result<(), String> {
+    fn send_delayed(&mut self, timer: &sys::Timer) -> Result<(), ServeError> {
         let now = sys::monotonic_ns();
         while let Some((due, slot, _)) = self.delayed.front()
             && *due <= now
@@ -329,17 +381,17 @@ impl Bridge {
             let slot = *slot;
             let Some((_, _, bytes)) = self.delayed.pop_front() else { break };
             if let Some(s) = self.slots.get(&slot) {
-                s.cmd_out.put(bytes).wait().map_err(err("send command"))?;
+                s.cmd_out.put(bytes).wait().map_err(zenoh_err("send command"))?;
             }
         }
-        match self.delayed.front() {
-            Some((due, ..)) => timer.fire_at(*due),
-            None => Ok(()),
+        if let Some((due, ..)) = self.delayed.front() {
+            timer.fire_at(*due)?;
         }
+        Ok(())
     }
 
     /// One event from Zenoh or the reaper; `Some` when the run ends here.
-    fn on(&mut self, e: ToBridge) -> Result<Option<Option<Query>>, String> {
+    fn on(&mut self, e: ToBridge) -> Result<Option<Option<Query>>, ServeError> {
         match e {
             ToBridge::Sense { slot, bytes, at_ns } => self.sense(slot, &bytes, at_ns)?,
             ToBridge::Start { slot, query } => self.start(slot, query),
@@ -371,7 +423,7 @@ impl Bridge {
         protocol::verify(&self.args.key, msg.as_bytes(), &String::from_utf8_lossy(&mac))
     }
 
-    fn sense(&mut self, slot: usize, bytes: &[u8], at_ns: u64) -> Result<(), String> {
+    fn sense(&mut self, slot: usize, bytes: &[u8], at_ns: u64) -> Result<(), ServeError> {
         let max = self.args.offer.max_neighbours;
         if self.cut() {
             return Ok(());
@@ -396,7 +448,7 @@ impl Bridge {
         h.wake = 1;
         s.sensed_ns = at_ns;
         let n = &self.neighbours;
-        send_sense(&s.sense, &s.wake, h, n.len(), |k| n[k])
+        send_sense(&s.sense, &s.wake, h, n.len(), |k| n[k]).map_err(|e| ServeError::Ports(e.to_string()))
     }
 
     /// A relay asks for its robot: the token must be the slot's.
@@ -467,12 +519,12 @@ impl Bridge {
 
     /// What `slot`'s robot published: its READY, then its commands, each
     /// sent on to the relay at once.
-    fn commands(&mut self, slot: usize) -> Result<(), String> {
+    fn commands(&mut self, slot: usize) -> Result<(), ServeError> {
         let cut = self.cut();
         let delay = self.delay.as_nanos() as u64;
         let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
         self.received.clear();
-        receive_cmd(&s.cmd, slot, &mut self.received)?;
+        receive_cmd(&s.cmd, slot, &mut self.received).map_err(|e| ServeError::Ports(e.to_string()))?;
         let token = self.local.token(slot);
         for Received { msg: c, from } in self.received.drain(..) {
             let Some(r) = s.robot.as_mut() else { continue };
@@ -507,7 +559,7 @@ impl Bridge {
                     } else if delay > 0 {
                         self.delayed.push_back((now + delay, slot, bytes));
                     } else {
-                        s.cmd_out.put(bytes).wait().map_err(err("send command"))?;
+                        s.cmd_out.put(bytes).wait().map_err(zenoh_err("send command"))?;
                     }
                 }
                 _ => self.count.rejected += 1,

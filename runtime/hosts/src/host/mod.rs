@@ -11,12 +11,13 @@
 pub mod bridge;
 mod fault;
 
-use crate::protocol::{self, Answer, Offer, OfferBody};
-use crate::{Mailbox, err};
+use crate::protocol::{self, Answer, Offer, OfferBody, ParseError};
+use crate::{Mailbox, SessionError, ZenohError, zenoh_err};
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
+use swarm_transport::namespace::PrivateDirError;
 use swarm_transport::{Namespace, Secret, sys};
 use zenoh::Wait;
 use zenoh::query::Query;
@@ -106,9 +107,22 @@ fn answer(q: &Query, a: &Answer) {
     let _ = q.reply(protocol::OFFER_KEY, text).wait();
 }
 
+/// Why the daemon could not serve ([`serve`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error(transparent)]
+    Root(#[from] PrivateDirError),
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error("signals: {0}")]
+    Signals(std::io::Error),
+}
+
 /// Runs the daemon until SIGINT or SIGTERM (the runs it holds end in order)
 /// or until it is killed. `ready` is told once it listens.
-pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
+pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), ServeError> {
     // A runtime root it cannot use is said now, not at a run's offer.
     swarm_transport::private_dir(&swarm_transport::runs_root())?;
     // What a killed daemon left here goes first.
@@ -126,8 +140,9 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
             let _ = offers.send(Some(q));
         })
         .wait()
-        .map_err(err("offer queryable"))?;
-    let mut signals = signal_hook::iterator::Signals::new([libc::SIGINT, libc::SIGTERM]).map_err(err("signals"))?;
+        .map_err(zenoh_err("offer queryable"))?;
+    let mut signals =
+        signal_hook::iterator::Signals::new([libc::SIGINT, libc::SIGTERM]).map_err(ServeError::Signals)?;
     std::thread::spawn(move || {
         if signals.forever().next().is_some() {
             let _ = tx.send(None);
@@ -141,7 +156,7 @@ pub fn serve(args: HostArgs, ready: impl FnOnce()) -> Result<(), String> {
             Ok(b) => b,
             Err(why) => {
                 eprintln!("swarm host: refused a run: {why}");
-                answer(&q, &Answer::Refused(why));
+                answer(&q, &Answer::Refused(why.to_string()));
                 continue;
             }
         };
@@ -208,54 +223,71 @@ impl Held {
     }
 }
 
+/// Why a host refuses an offer ([`check_offer`]); said to the run's
+/// supervisor in these words.
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    #[error(transparent)]
+    Malformed(#[from] ParseError),
+    #[error("the offer is not signed with this host's key (--key): give the run the same host key file")]
+    Unsigned,
+    #[error("run {0:?} is not a new run")]
+    NotNew(String),
+    #[error("run {0:?} is held here already")]
+    Held(String),
+    #[error("run {0:?} is over")]
+    Over(String),
+    #[error("the offer is stale (or this host's clock is off by minutes)")]
+    Stale,
+    #[error("max_neighbours {0} is out of range")]
+    Neighbours(usize),
+    #[error("robot {slot} runs program {program}, which the offer does not name")]
+    UnnamedProgram { slot: usize, program: usize },
+    #[error("it does not run the robot program `{0}` (start the host with --allow-agent '{0}')")]
+    NotAllowed(String),
+    #[error("it takes {free} more robots (--max-robots {max}), the run asks for {asked}")]
+    Full { free: usize, max: usize, asked: usize },
+}
+
 /// An offer is taken if it is signed with this host's key, fresh, not seen
 /// before, for a run this daemon does not hold, and fits.
-fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, String> {
+fn check_offer(args: &HostArgs, q: &Query, held: &Held) -> Result<OfferBody, Refusal> {
     let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
     let offer: Offer = protocol::parse(&bytes, "offer")?;
     if !protocol::verify(&args.key, offer.body.as_bytes(), &offer.mac) {
-        return Err("the offer is not signed with this host's key (--key): give the run the same host key file".into());
+        return Err(Refusal::Unsigned);
     }
     let body: OfferBody = protocol::parse(offer.body.as_bytes(), "offer")?;
     // A run is offered again (a new tag) when its supervisor lost this
     // host: taken if this daemon no longer holds it. An offer seen before
     // is a replay.
     if !protocol::is_run_id(&body.run) || held.seen.contains(&(body.run.clone(), body.tag)) {
-        return Err(format!("run {:?} is not a new run", body.run));
+        return Err(Refusal::NotNew(body.run));
     }
     if held.holds(&body.run) {
-        return Err(format!("run {:?} is held here already", body.run));
+        return Err(Refusal::Held(body.run));
     }
     if held.over.contains(&body.run) {
-        return Err(format!("run {:?} is over", body.run));
+        return Err(Refusal::Over(body.run));
     }
     if protocol::now_s().abs_diff(body.issued_s) > protocol::OFFER_TTL_S {
-        return Err("the offer is stale (or this host's clock is off by minutes)".into());
+        return Err(Refusal::Stale);
     }
     if body.max_neighbours == 0 || body.max_neighbours > swarm_core::message::MAX_NEIGHBOURS {
-        return Err(format!("max_neighbours {} is out of range", body.max_neighbours));
+        return Err(Refusal::Neighbours(body.max_neighbours));
     }
     for g in &body.grants {
         match body.programs.get(g.program) {
             None if g.program == 0 => {}
-            None => return Err(format!("robot {} runs program {}, which the offer does not name", g.slot, g.program)),
+            None => return Err(Refusal::UnnamedProgram { slot: g.slot, program: g.program }),
             Some(None) => {}
             Some(Some(argv)) if args.allowed.iter().any(|a| &a.argv == argv) => {}
-            Some(Some(argv)) => {
-                let words = argv.join(" ");
-                return Err(format!(
-                    "it does not run the robot program `{words}` (start the host with --allow-agent '{words}')"
-                ));
-            }
+            Some(Some(argv)) => return Err(Refusal::NotAllowed(argv.join(" "))),
         }
     }
     let free = args.max_robots.saturating_sub(held.robots());
     if body.grants.len() > free {
-        return Err(format!(
-            "it takes {free} more robots (--max-robots {}), the run asks for {}",
-            args.max_robots,
-            body.grants.len()
-        ));
+        return Err(Refusal::Full { free, max: args.max_robots, asked: body.grants.len() });
     }
     Ok(body)
 }
