@@ -239,7 +239,7 @@ impl Checker<'_> {
     fn err(&self, path: &[&str], message: impl Into<String>) -> InputError {
         match locate(self.src, path) {
             Some((l, c)) => InputError::at(self.file, l, c, message),
-            None => InputError::new(Some(self.file), message),
+            None => InputError::new(Some(self.file), message.into()),
         }
     }
 

@@ -13,8 +13,10 @@ pub struct InputError {
 }
 
 impl InputError {
-    pub fn new(file: Option<&Path>, message: impl Into<String>) -> InputError {
-        InputError { file: file.map(Path::to_path_buf), line: None, column: None, message: message.into() }
+    /// Bad input with no place in a file; `message` is anything that says
+    /// what is wrong (a string, or a typed error's words).
+    pub fn new(file: Option<&Path>, message: impl fmt::Display) -> InputError {
+        InputError { file: file.map(Path::to_path_buf), line: None, column: None, message: message.to_string() }
     }
 
     pub fn at(file: &Path, line: usize, column: usize, message: impl Into<String>) -> InputError {

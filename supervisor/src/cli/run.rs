@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use swarm_experiment::config::{self, Mode};
 use swarm_experiment::error::InputError;
+use swarm_experiment::scenario::{Action, ShapeChange};
 use swarm_output::rundir;
 
 /// `swarm run`'s own options, as given.
@@ -55,13 +56,13 @@ pub(super) fn run_cmd(
     // Check the config before making a directory for it.
     let exp = config::load(&common.config, &over)?;
     if let Some(sc) = &exp.scenario
-        && sc.events.iter().any(|e| e.grid.is_some())
+        && sc.events.iter().any(|e| matches!(e.action, Action::Shape(ShapeChange::Drawn(_))))
         && !exp.hosts.endpoints.is_empty()
     {
         let path = exp.scenario_path.as_deref();
         return Err(InputError::new(
             path,
-            "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or use a shape file in `formation.shapes`",
+            "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or name a shape file in `[formation] shape` or `[[formation.switch]]`",
         ));
     }
     if let Some(addr) = serve {

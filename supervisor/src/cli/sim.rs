@@ -41,7 +41,9 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
     };
     bar.finish_and_clear();
     out.summary.run_dir = Some(dir.display().to_string());
-    let written = obs.finish_run(None).and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary));
+    let written = obs
+        .finish_run(None)
+        .and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary).map_err(|e| e.to_string()));
     if let Err(e) = written {
         eprintln!("error: the run failed: {e}");
         return Ok(ExitCode::from(1));

@@ -201,7 +201,7 @@ fn host_thread(k: usize, links: &Arc<Links>, rx: &Receiver<Job>, me: &Sender<Job
                 events.send(HostEvent::Faulted { host: k, error })
             }
             Job::Fault(what) => {
-                let error = links.fault(k, &what).err();
+                let error = links.fault(k, &what).err().map(|e| e.to_string());
                 events.send(HostEvent::Faulted { host: k, error })
             }
             Job::Gone if down => Ok(()),

@@ -199,10 +199,9 @@ impl Run<'_> {
             }
         }
         let joins = self.serve.is_some()
-            || exp
-                .scenario
-                .as_ref()
-                .is_some_and(|sc| sc.events.iter().any(|e| matches!(e.action, Action::Add | Action::Restart)));
+            || exp.scenario.as_ref().is_some_and(|sc| {
+                sc.events.iter().any(|e| matches!(e.action, Action::Add { .. } | Action::Restart { .. }))
+            });
         robots.set_pool(if joins { POOL } else { 0 }, &exp.agents.quotas);
         robots.refill(launcher, POOL);
         robots

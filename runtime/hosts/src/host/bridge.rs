@@ -23,8 +23,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm_core::Neighbour;
-use swarm_transport::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
 use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
+use swarm_transport::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
 use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
 use swarm_transport::{self as transport, Activation, CmdKind, Lease, Namespace, Secret, SenseKind, sys};
 use zenoh::Wait;
@@ -208,7 +208,8 @@ impl Bridge {
             .map_err(OpenError::Node)?;
         let mut slots = HashMap::new();
         let port_err = |e: &dyn std::fmt::Display| OpenError::Ports(e.to_string());
-        let cmd_wake = swarm_transport::ports::command_event(&node, args.offer.grants.len()).map_err(|e| port_err(&e))?;
+        let cmd_wake =
+            swarm_transport::ports::command_event(&node, args.offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
         for g in &args.offer.grants {
             let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours).map_err(|e| port_err(&e))?;

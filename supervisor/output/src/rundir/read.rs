@@ -46,7 +46,7 @@ pub struct RunDir {
 }
 
 fn bad(path: &Path, message: impl Into<String>) -> InputError {
-    InputError::new(Some(path), message)
+    InputError::new(Some(path), message.into())
 }
 
 /// Splits a CSV line into fields (double quotes group, `""` is a quote).
