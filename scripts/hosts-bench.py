@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The hosts benchmark (issue 14): lockstep ticks/s and the network hop of
+"""The hosts benchmark: lockstep ticks/s and the network hop of
 `swarm run` over 1, 2 and 3 local `swarm host` daemons, against a raw Zenoh
 round trip of the same robots measured in the same invocation.
 

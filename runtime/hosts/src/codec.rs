@@ -282,10 +282,10 @@ mod tests {
         assert_eq!(decode_cmd(&encode_cmd(&c)), Ok(c));
     }
 
-    /// Issue 14: a frame from the network may be anything; each kind of bad
+    /// A frame from the network may be anything; each kind of bad
     /// frame is refused by name, none panics.
     #[test]
-    fn issue_14_bad_frames_are_refused_never_a_panic() {
+    fn bad_frames_are_refused_never_a_panic() {
         let good = encode_sense(&header(), &[Neighbour::default(); 3]);
         let mut v = Vec::new();
         assert!(matches!(decode_sense(&good, 2, &mut v), Err(FrameError::Neighbours { got: 3, most: 2 })));

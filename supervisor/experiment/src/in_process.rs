@@ -20,7 +20,7 @@ use swarm_formation::gray::GrayShape;
 /// one gets a fresh brain), and host faults by the robots' placement: a
 /// killed host's robots leave the world, a cut one's are not asked (they
 /// hold their last command) until its link is back, a delay changes nothing
-/// (lockstep waits for a late command; see the README).
+/// (lockstep waits for a late command; see docs/guide.md).
 pub struct Emulated<'a> {
     pub exchange: InProcess<Brain>,
     pub exp: &'a Experiment,

@@ -465,7 +465,7 @@ mod tests {
             ),
             (
                 "action = \"stop\"\ncount = 1",
-                "4:9: `count` does not belong to a `stop` event (see the README's scenario keys)",
+                "4:9: `count` does not belong to a `stop` event (see the scenario keys in docs/guide.md)",
             ),
             (
                 "action = \"host\"\nhost = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = 0",

@@ -21,8 +21,10 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
     let mut events = Vec::with_capacity(file.event.len());
     for (i, e) in file.event.iter().enumerate() {
         if let Some(key) = keys.get(i).into_iter().flatten().find(|k| !belongs(e.action, k)) {
-            let msg =
-                format!("`{key}` does not belong to a `{}` event (see the README's scenario keys)", e.action.name());
+            let msg = format!(
+                "`{key}` does not belong to a `{}` event (see the scenario keys in docs/guide.md)",
+                e.action.name()
+            );
             return Err(at(i, key, msg));
         }
         events.push(event_of(e, &names, robots, bounds, &mut slots).map_err(|(key, msg)| at(i, key, msg))?);
