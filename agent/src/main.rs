@@ -95,7 +95,7 @@ fn serve(args: &AgentArgs) -> Result<(), ServeError> {
     let shapes = Arc::new(spec.gray_shapes().map_err(|e| ServeError::Shapes(e.to_string()))?);
     let dir = args.spec.parent().unwrap_or(Path::new(".")).to_path_buf();
     run(args, move |heading| Learning {
-        brain: spec.brain(heading, shapes.clone()),
+        brain: Brain::from_spec(&spec, heading, shapes.clone()),
         spec,
         dir,
         shapes,

@@ -10,6 +10,7 @@ use swarm_experiment::config::Experiment;
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate_live;
 use swarm_experiment::observer::{Observer, Outcome, Recorder};
+use swarm_formation::Brain;
 
 /// `--serve`'s address, checked.
 pub fn address(s: &str) -> Result<SocketAddr, InputError> {
@@ -51,7 +52,7 @@ pub fn sim(
     live.stop_on(interrupted);
     eprintln!("live view: {}", server.url());
     eprintln!("actions are recorded in {}", dir.join(swarm_serve::LIVE_SCENARIO).display());
-    let done = simulate_live(exp, recorder, &mut live, progress);
+    let done = simulate_live::<Brain>(exp, recorder, &mut live, progress);
     server.stop();
     let (accepted, rejected, lost) = live.counters();
     eprintln!("live view: {accepted} actions applied, {rejected} requests refused, {lost} frames a slow client lost");

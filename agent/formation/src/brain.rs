@@ -2,76 +2,12 @@
 
 use super::forces;
 use super::gray::{GrayShape, Placement};
-use super::negotiation::{self, Gains, Interpretation, Protocol, RefState};
+use super::negotiation::{self, Interpretation, Protocol, RefState};
 use std::sync::Arc;
-use swarm_core::{Behaviour, Command, PAYLOAD_WORDS, Payload, Sense, Vec2};
+use swarm_core::{Behaviour, Command, Sense, Vec2};
 
-/// Every parameter of the algorithm; `Default` gives the paper's simulation
-/// values.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Params {
-    pub r_sense: f64,
-    pub r_avoid: f64,
-    pub gains: Gains,
-    pub kappa1: f64,
-    pub kappa2: f64,
-    pub kappa3: f64,
-    pub kappa4: f64,
-    pub protocol: Protocol,
-    /// Initial heading interpretation φ_c(t0).
-    pub initial_heading: f64,
-    /// Initial position interpretation p_c(t0) when every robot starts from
-    /// the same one (`[init] interpretation = "common"`); `None`: each robot
-    /// starts from its own position, as the paper's eq. (2) case does.
-    pub initial_position: Option<[f64; 2]>,
-    /// Adds the mean-shift exploration term (`[formation] explore`, beyond
-    /// the paper; off by default: the paper's law).
-    pub explore: bool,
-    /// Its gain (`[formation] explore_gain`).
-    pub explore_gain: f64,
-}
-
-/// The default `explore_gain`.
-pub const EXPLORE_GAIN: f64 = 25.0;
-
-impl Default for Params {
-    fn default() -> Params {
-        Params {
-            r_sense: 2.5,
-            r_avoid: 1.5,
-            gains: Gains { c1: 1.5, mu1: 3.0, c3: 0.8, mu2: 1.5 },
-            kappa1: 30.0,
-            kappa2: 100.0,
-            kappa3: 80.0,
-            kappa4: 1.0,
-            protocol: Protocol::Stationary,
-            initial_heading: 0.0,
-            initial_position: None,
-            explore: false,
-            explore_gain: EXPLORE_GAIN,
-        }
-    }
-}
-
-/// Encodes an interpretation into the broadcast payload (words 0–8).
-pub fn encode(s: &Interpretation) -> Payload {
-    let mut w = [0.0; PAYLOAD_WORDS];
-    w[..9].copy_from_slice(&[s.p[0], s.p[1], s.v[0], s.v[1], s.dv[0], s.dv[1], s.phi, s.w, s.dw]);
-    Payload(w)
-}
-
-/// Decodes a payload written by [`encode`].
-pub fn decode(p: &Payload) -> Interpretation {
-    let w = &p.0;
-    Interpretation {
-        p: Vec2::new(w[0], w[1]),
-        v: Vec2::new(w[2], w[3]),
-        dv: Vec2::new(w[4], w[5]),
-        phi: w[6],
-        w: w[7],
-        dw: w[8],
-    }
-}
+pub use swarm_shape::interpretation::{decode, encode};
+pub use swarm_shape::params::{EXPLORE_GAIN, Params};
 
 /// One robot's brain. It knows the shapes (shared, read-only), the parameters,
 /// and its own interpretation; nothing about who its neighbours are.

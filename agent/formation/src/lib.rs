@@ -3,12 +3,11 @@
 //! mean-shift method of Sun et al. (Nat. Commun. 2023) as its baseline. Pure
 //! code that both executors run unchanged.
 //!
-//! Shared by both laws:
-//! - [`shape`]: binary grids from ASCII or PNG;
-//! - [`gray`]: gray conversion (eq. 6), cell size (eq. 1) and shape placement;
-//! - [`metrics`]: entering rate, coverage and negotiation error of a swarm;
-//! - [`robot`]: which law a robot runs ([`Law`]) and its [`Brain`];
-//! - [`spec`]: what a robot process is told (law, shapes and parameters).
+//! Shared by every law, from `swarm-shape` (the task without a law, which the
+//! runtime reaches alone) and re-exported here: [`shape`], [`gray`],
+//! [`metrics`], [`spec`], the laws' parameters and the payload layout. Here:
+//! - [`robot`]: the [`Brain`] of the law a robot runs ([`Law`]), and
+//!   [`Brain::from_spec`].
 //!
 //! The identity-less law:
 //! - [`negotiation`]: consensus on the shape's position and heading (eqs. 2–5);
@@ -40,17 +39,15 @@
 pub mod assignment;
 pub mod brain;
 pub mod forces;
-pub mod gray;
 pub mod mean_shift;
-pub mod metrics;
 pub mod negotiation;
 pub mod robot;
-pub mod shape;
-pub mod spec;
+
+pub use swarm_shape::{gray, metrics, shape, spec};
 
 pub use assignment::AssignmentBrain;
-pub use brain::{FormationBrain, Params};
-pub use gray::GrayShape;
+pub use brain::FormationBrain;
 pub use mean_shift::MeanShiftBrain;
 pub use robot::{Brain, Law};
-pub use shape::{BinaryGrid, ShapeError};
+pub use swarm_shape::{BinaryGrid, ShapeError};
+pub use swarm_shape::{GrayShape, Params};

@@ -6,35 +6,8 @@
 
 use swarm_core::Vec2;
 
-/// One robot's interpretation of the target formation's pose.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Interpretation {
-    pub p: Vec2,
-    pub v: Vec2,
-    /// v̇_c from the last update (broadcast for the 1/γ Σ v̇_c,j term).
-    pub dv: Vec2,
-    pub phi: f64,
-    pub w: f64,
-    pub dw: f64,
-}
-
-/// Gains of the negotiation.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Gains {
-    pub c1: f64,
-    pub mu1: f64,
-    pub c3: f64,
-    pub mu2: f64,
-}
-
-/// Which protocol runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Protocol {
-    /// Eqs. (2)–(3): converge to the mean of the initial interpretations.
-    Stationary,
-    /// Eqs. (4)–(5): follow the informed robots' reference.
-    TimeVarying,
-}
+pub use swarm_shape::interpretation::Interpretation;
+pub use swarm_shape::params::{Gains, Protocol};
 
 /// The reference as an informed robot knows it, in interpretation form.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -2,25 +2,15 @@
 //! what both executors hold for every robot, so the tick loop is the same
 //! whatever the law.
 
-use crate::assignment::{self, AssignmentBrain};
+use crate::assignment::AssignmentBrain;
 use crate::brain::{FormationBrain, Params};
 use crate::gray::GrayShape;
-use crate::mean_shift::{self, MeanShiftBrain};
+use crate::mean_shift::MeanShiftBrain;
+use crate::spec::RobotSpec;
 use std::sync::Arc;
 use swarm_core::{Behaviour, Command, Sense};
 
-/// The control law, with the parameters only it reads.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub enum Law {
-    /// Sun, Xu, Liu and Lü: negotiation plus eqs. (7)–(10) ([`FormationBrain`]).
-    #[default]
-    IdentityLess,
-    /// The mean-shift baseline of Sun et al. 2023 ([`MeanShiftBrain`]).
-    MeanShift(mean_shift::Params),
-    /// The identity-based baseline: a central planner's goals
-    /// ([`AssignmentBrain`], [`assignment::plan`]).
-    Assignment(assignment::Params),
-}
+pub use swarm_shape::params::Law;
 
 /// One robot's brain, of either law. An enum rather than a generic so that
 /// one executor type holds robots of any law the config names.
@@ -43,6 +33,12 @@ impl Brain {
         }
     }
 
+    /// A fresh brain of the law `spec` names, with the robot's own initial
+    /// heading.
+    pub fn from_spec(spec: &RobotSpec, initial_heading: f64, shapes: Arc<Vec<GrayShape>>) -> Brain {
+        Brain::new(&spec.law, spec.params(initial_heading), shapes)
+    }
+
     /// The shapes a target index names, now: told to every robot when a
     /// person draws a new one (a superset of what the brain knew, so the
     /// targets in force keep their shapes).
@@ -57,6 +53,15 @@ impl Brain {
     }
 }
 
+impl swarm_shape::Robot for Brain {
+    fn new(law: &Law, params: Params, shapes: Arc<Vec<GrayShape>>) -> Brain {
+        Brain::new(law, params, shapes)
+    }
+    fn learn_shapes(&mut self, shapes: Arc<Vec<GrayShape>>) {
+        Brain::learn_shapes(self, shapes);
+    }
+}
+
 impl Behaviour for Brain {
     #[inline]
     fn act(&mut self, sense: &Sense) -> Command {
@@ -65,5 +70,26 @@ impl Behaviour for Brain {
             Brain::MeanShift(b) => b.act(sense),
             Brain::Assignment(b) => b.act(sense),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::BinaryGrid;
+
+    /// The robot builds the brain its spec's law names (a spec without a
+    /// law means the identity-less one).
+    #[test]
+    fn a_spec_builds_the_brain_of_its_law() {
+        let g = BinaryGrid::parse_ascii("###\n").unwrap();
+        let ms = crate::mean_shift::Params { max_speed: 2.5, ..Default::default() };
+        let spec = RobotSpec::new(&Params::default(), &Law::MeanShift(ms), 4, std::slice::from_ref(&g));
+        let shapes = Arc::new(spec.gray_shapes().unwrap());
+        assert!(matches!(Brain::from_spec(&spec, 0.0, shapes.clone()), Brain::MeanShift(_)));
+        let mut v = serde_json::to_value(RobotSpec::new(&Params::default(), &Law::IdentityLess, 4, &[g])).unwrap();
+        v.as_object_mut().unwrap().remove("law");
+        let old: RobotSpec = serde_json::from_value(v).unwrap();
+        assert!(matches!(Brain::from_spec(&old, 0.0, shapes), Brain::IdentityLess(_)));
     }
 }

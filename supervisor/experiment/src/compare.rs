@@ -15,6 +15,7 @@ use crate::trials::{EventRow, Series, Spread, TrialsReport, run_trials};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
+use swarm_shape::Robot;
 
 /// Why configs cannot be compared.
 #[derive(Clone, Debug, PartialEq)]
@@ -167,7 +168,7 @@ pub struct Contender {
 /// (every experiment the same), one experiment after the other, each on
 /// `workers` threads. `progress` gets the trials done over all experiments.
 /// The experiments are assumed [`check`]ed.
-pub fn compare(
+pub fn compare<R: Robot>(
     exps: &[(String, Experiment)],
     seed: u64,
     trials: usize,
@@ -180,7 +181,7 @@ pub fn compare(
         .map(|(k, (name, exp))| {
             let mut e = exp.clone();
             e.seed = seed;
-            let report = run_trials(&e, trials, workers, |done| progress(k * trials + done));
+            let report = run_trials::<R>(&e, trials, workers, |done| progress(k * trials + done));
             Contender {
                 name: name.clone(),
                 duration_s: exp.duration,
@@ -356,7 +357,7 @@ mod tests {
     }
 
     fn contender(step: f64, times: &[f64]) -> Contender {
-        let mut report = run_trials(&exp(3, 0.05, "c.toml"), 1, 1, |_| {});
+        let mut report = run_trials::<swarm_formation::Brain>(&exp(3, 0.05, "c.toml"), 1, 1, |_| {});
         report.series = vec![series(times, &vec![1.0; times.len()])];
         Contender { name: "c".into(), duration_s: 0.05, sample_step_s: step, report }
     }

@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
-use swarm_formation::negotiation::Protocol;
-use swarm_formation::{BinaryGrid, GrayShape, Law, Params};
+use swarm_shape::params::Protocol;
+use swarm_shape::{BinaryGrid, GrayShape, Law, Params};
 
 pub mod agents;
 mod behaviour;

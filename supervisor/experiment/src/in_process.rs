@@ -1,4 +1,6 @@
-//! The in-process executor: every brain in one process (`swarm sim`).
+//! The in-process executor: every robot in one process (`swarm sim`), of
+//! any [`Robot`] type the caller names (the supervisor: `swarm-formation`'s
+//! `Brain`).
 
 use crate::config::Experiment;
 use crate::config::place;
@@ -6,14 +8,14 @@ use crate::drive::{Driven, Executor, Hook, drive_with};
 use crate::driver::{HostChange, Processes};
 use crate::freezes::Freezes;
 use crate::observer::{Observer, Outcome, Recorder};
-use crate::start::{Initial, brain, brain_knowing, initial_swarm};
+use crate::start::{Initial, initial_swarm, robot, robot_knowing};
 use crate::watch::Watch;
 use std::sync::Arc;
 use swarm_core::tick::{Exchange, InProcess, Outgoing, Reply};
 use swarm_core::world::World;
-use swarm_formation::BinaryGrid;
-use swarm_formation::Brain;
-use swarm_formation::gray::GrayShape;
+use swarm_shape::BinaryGrid;
+use swarm_shape::Robot;
+use swarm_shape::gray::GrayShape;
 
 /// The in-process executor: [`InProcess`] brains (of the run's law), process faults emulated
 /// (a frozen robot is not asked, a killed one leaves the world, a restarted
@@ -21,8 +23,8 @@ use swarm_formation::gray::GrayShape;
 /// killed host's robots leave the world, a cut one's are not asked (they
 /// hold their last command) until its link is back, a delay changes nothing
 /// (lockstep waits for a late command; see docs/guide.md).
-pub struct Emulated<'a> {
-    pub exchange: InProcess<Brain>,
+pub struct Emulated<'a, R: Robot> {
+    pub exchange: InProcess<R>,
     pub exp: &'a Experiment,
     /// The run's common start, told to every brain (also a joining one).
     pub shape_at: Option<[f64; 2]>,
@@ -35,8 +37,8 @@ pub struct Emulated<'a> {
     pub freezes: Freezes,
 }
 
-impl<'a> Emulated<'a> {
-    pub fn new(exchange: InProcess<Brain>, exp: &'a Experiment, shape_at: Option<[f64; 2]>) -> Emulated<'a> {
+impl<'a, R: Robot> Emulated<'a, R> {
+    pub fn new(exchange: InProcess<R>, exp: &'a Experiment, shape_at: Option<[f64; 2]>) -> Emulated<'a, R> {
         Emulated {
             exchange,
             exp,
@@ -47,12 +49,12 @@ impl<'a> Emulated<'a> {
         }
     }
 
-    fn fresh(&self, heading: f64) -> Brain {
-        brain_knowing(self.exp, &self.shapes, self.shape_at, heading)
+    fn fresh(&self, heading: f64) -> R {
+        robot_knowing(self.exp, &self.shapes, self.shape_at, heading)
     }
 }
 
-impl Exchange for Emulated<'_> {
+impl<R: Robot> Exchange for Emulated<'_, R> {
     type Error = std::convert::Infallible;
     fn reachable(&self, slot: usize) -> bool {
         self.exchange.reachable(slot) && !place(slot, self.cut.len()).is_some_and(|k| self.cut[k])
@@ -68,7 +70,7 @@ impl Exchange for Emulated<'_> {
     }
 }
 
-impl Processes for Emulated<'_> {
+impl<R: Robot> Processes for Emulated<'_, R> {
     fn added(&mut self, slot: usize, heading: f64) {
         self.exchange.put(slot, self.fresh(heading));
     }
@@ -107,24 +109,24 @@ impl Processes for Emulated<'_> {
     }
 }
 
-impl Executor for Emulated<'_> {}
+impl<R: Robot> Executor for Emulated<'_, R> {}
 
 /// Runs an experiment with the in-process executor. `progress` is called
 /// with the share done, now and then.
-pub fn simulate(exp: &Experiment, progress: impl FnMut(f64)) -> Outcome {
-    run_in_process(exp, Observer::new(exp), progress).0
+pub fn simulate<R: Robot>(exp: &Experiment, progress: impl FnMut(f64)) -> Outcome {
+    run_in_process::<R>(exp, Observer::new(exp), progress).0
 }
 
 /// Runs an experiment with the in-process executor and records it into
 /// `recorder` (the run directory's writer). The caller ends the recording
 /// ([`Observer::finish_run`]) and writes the summary.
-pub fn simulate_recorded(
+pub fn simulate_recorded<R: Robot>(
     exp: &Experiment,
     recorder: Box<dyn Recorder>,
     progress: impl FnMut(f64),
 ) -> (Outcome, Observer) {
     let (obs, freezes) = recording(exp, recorder);
-    run_hooked(exp, obs, None, freezes, progress)
+    run_hooked::<R>(exp, obs, None, freezes, progress)
 }
 
 /// An observer recording into `recorder`, which is told where the freezes
@@ -136,21 +138,21 @@ fn recording(exp: &Experiment, mut recorder: Box<dyn Recorder>) -> (Observer, Fr
 }
 
 /// [`simulate_recorded`] with a person at the tick boundary (`--serve`).
-pub fn simulate_live(
+pub fn simulate_live<R: Robot>(
     exp: &Experiment,
     recorder: Box<dyn Recorder>,
     hook: &mut dyn Hook,
     progress: impl FnMut(f64),
 ) -> (Outcome, Observer) {
     let (obs, freezes) = recording(exp, recorder);
-    run_hooked(exp, obs, Some(hook), freezes, progress)
+    run_hooked::<R>(exp, obs, Some(hook), freezes, progress)
 }
 
-fn run_in_process(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
-    run_hooked(exp, obs, None, Freezes::default(), progress)
+fn run_in_process<R: Robot>(exp: &Experiment, obs: Observer, progress: impl FnMut(f64)) -> (Outcome, Observer) {
+    run_hooked::<R>(exp, obs, None, Freezes::default(), progress)
 }
 
-fn run_hooked(
+fn run_hooked<R: Robot>(
     exp: &Experiment,
     obs: Observer,
     hook: Option<&mut dyn Hook>,
@@ -159,8 +161,8 @@ fn run_hooked(
 ) -> (Outcome, Observer) {
     let started = std::time::Instant::now();
     let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
-    let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
-    let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
+    let robots = headings.iter().map(|&h| robot::<R>(exp, shape_at, h)).collect();
+    let mut exec = Emulated::new(InProcess::new(robots), exp, shape_at);
     exec.freezes = freezes;
     let mut watch = Watch::inline(obs);
     let Ok(Driven { summary, .. }) = drive_with(exp, &mut swarm, &mut exec, &mut watch, hook, started, progress);

@@ -23,7 +23,8 @@
 //! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
 //! let src = "[run]\nrobots = 6\nduration = 0.5\n[formation]\nshape = \"../shapes/triangle.txt\"\n";
 //! let exp = parse(&dir, src, &Overrides::default()).unwrap();
-//! let out = simulate(&exp, |_| {});
+//! // The robots: `swarm-formation`'s brains, of the law the config names.
+//! let out = simulate::<swarm_formation::Brain>(&exp, |_| {});
 //! assert_eq!(out.summary.ticks, 50);
 //! ```
 #![deny(unsafe_code)]

@@ -9,10 +9,10 @@ use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
 use swarm_core::tick::checksum;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
-use swarm_formation::brain::decode;
-use swarm_formation::gray::GrayShape;
-use swarm_formation::metrics::{FormationMetrics, measure};
-use swarm_formation::negotiation::Interpretation;
+use swarm_shape::Interpretation;
+use swarm_shape::gray::GrayShape;
+use swarm_shape::interpretation::decode;
+use swarm_shape::metrics::{FormationMetrics, measure};
 
 /// Negotiation error below which the interpretations count as settled, m.
 pub const SETTLED_ERROR_M: f64 = 0.1;

@@ -1,6 +1,6 @@
 //! The assignment baseline's central planner in the loop
 //! (`run.behaviour = "assignment"`): it knows every robot by its slot, gives
-//! each a goal in the shape ([`swarm_formation::assignment::plan`]) through
+//! each a goal in the shape ([`swarm_shape::plan::plan`]) through
 //! the core's goal channel (`Swarm::goal`, read into each robot's
 //! `Sense::goal`), and, with `[assignment] reassign = "on-detect"`, plans
 //! again when it notices that a robot has gone or joined.
@@ -18,10 +18,10 @@ use crate::config::{Experiment, InitialHeading};
 use std::time::{Duration, Instant};
 use swarm_core::Vec2;
 use swarm_core::tick::Swarm;
-use swarm_formation::GrayShape;
-use swarm_formation::Law;
-use swarm_formation::assignment::plan::{Target, plan};
-use swarm_formation::assignment::{self, MAX_PLANNED, Reassign};
+use swarm_shape::GrayShape;
+use swarm_shape::Law;
+use swarm_shape::params::assignment::{self, MAX_PLANNED, Reassign};
+use swarm_shape::plan::{Target, plan};
 
 /// What the planner did in a run (`summary.json`'s `planner`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -6,8 +6,8 @@ use swarm_core::SimSetup;
 use swarm_core::rng::Rng;
 use swarm_core::tick::Swarm;
 use swarm_core::world::{World, cluster};
-use swarm_formation::gray::GrayShape;
-use swarm_formation::{Brain, Params};
+use swarm_shape::gray::GrayShape;
+use swarm_shape::{Params, Robot};
 
 /// The executor-independent start of a run, from its seed: tick rules, the
 /// initial world, each robot's initial heading interpretation and the common
@@ -83,20 +83,20 @@ pub fn robot_params(exp: &Experiment, shape_at: Option<[f64; 2]>) -> Params {
     Params { initial_position: shape_at, ..exp.params }
 }
 
-/// A fresh brain of the run's law, as every robot starts, with its initial
+/// A fresh robot of the run's law, as every robot starts, with its initial
 /// heading and the run's common start, if any.
-pub fn brain(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> Brain {
-    brain_knowing(exp, &exp.shapes, shape_at, heading)
+pub fn robot<R: Robot>(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> R {
+    robot_knowing(exp, &exp.shapes, shape_at, heading)
 }
 
-/// [`brain`], knowing `shapes` (the config's and any drawn since).
-pub fn brain_knowing(
+/// [`robot`], knowing `shapes` (the config's and any drawn since).
+pub fn robot_knowing<R: Robot>(
     exp: &Experiment,
     shapes: &Arc<Vec<GrayShape>>,
     shape_at: Option<[f64; 2]>,
     heading: f64,
-) -> Brain {
-    Brain::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, shapes.clone())
+) -> R {
+    R::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, shapes.clone())
 }
 
 /// What both executors start from: the swarm at tick 0 of `exp`, its initial

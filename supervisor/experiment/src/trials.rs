@@ -9,6 +9,7 @@ use crate::recovery::Quantiles;
 use serde::Serialize;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use swarm_shape::Robot;
 
 /// Minimum, median and maximum of a figure across trials.
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
@@ -74,9 +75,14 @@ pub struct TrialsReport {
     pub series: Vec<Series>,
 }
 
-/// Runs `trials` trials with seeds `exp.seed`, `exp.seed + 1`, … on `workers`
+/// Runs `trials` trials of robots `R` with seeds `exp.seed`, `exp.seed + 1`, … on `workers`
 /// threads, so that trial `i` can be replayed with `swarm sim --seed`.
-pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: impl Fn(usize) + Sync) -> TrialsReport {
+pub fn run_trials<R: Robot>(
+    exp: &Experiment,
+    trials: usize,
+    workers: usize,
+    progress: impl Fn(usize) + Sync,
+) -> TrialsReport {
     let started = std::time::Instant::now();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
@@ -91,7 +97,7 @@ pub fn run_trials(exp: &Experiment, trials: usize, workers: usize, progress: imp
                     }
                     let mut e = exp.clone();
                     e.seed = exp.seed.wrapping_add(i as u64);
-                    let out = simulate(&e, |_| {});
+                    let out = simulate::<R>(&e, |_| {});
                     let series = Series::of(&out.samples);
                     results.lock().unwrap_or_else(|p| p.into_inner()).push((i, out.summary, series));
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1);

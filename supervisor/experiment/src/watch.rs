@@ -22,7 +22,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
-use swarm_formation::gray::GrayShape;
+use swarm_shape::gray::GrayShape;
 
 /// Frames per batch: the observer's thread wakes once per batch.
 pub const BATCH: usize = 10;
@@ -291,9 +291,10 @@ mod tests {
     use crate::driver::EventRecord;
     use crate::in_process::Emulated;
     use crate::observer::{Observed, Recorder, Sample};
-    use crate::start::{Initial, brain, initial_swarm};
+    use crate::start::{Initial, initial_swarm, robot};
     use std::sync::{Arc, Mutex, mpsc};
     use swarm_core::tick::InProcess;
+    use swarm_formation::Brain;
 
     fn experiment(seconds: f64) -> Experiment {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
@@ -303,7 +304,7 @@ mod tests {
 
     fn run(exp: &Experiment, mut watch: Watch) -> (String, Vec<String>) {
         let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
-        let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
+        let brains: Vec<Brain> = headings.iter().map(|&h| robot(exp, shape_at, h)).collect();
         let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
         let Ok(d) = drive(exp, &mut swarm, &mut exec, &mut watch, std::time::Instant::now(), |_| {});
         let obs = watch.into_observer();

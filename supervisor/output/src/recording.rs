@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::Write;
 use std::path::Path;
-use swarm_formation::negotiation::Interpretation;
+use swarm_shape::Interpretation;
 
 pub const MAGIC: [u8; 8] = *b"SWARMREC";
 /// The format version this build writes and reads. Version 1 had no

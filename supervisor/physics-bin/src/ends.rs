@@ -9,11 +9,11 @@ use swarm_experiment::config::{Experiment, Mode};
 use swarm_experiment::drive::Hook;
 use swarm_experiment::freezes::Freezes;
 use swarm_experiment::observer::Recorder;
-use swarm_formation::BinaryGrid;
-use swarm_formation::spec::{drawn_path, rows_of};
 use swarm_output::rundir::{self, RunWriter, write_latency_series};
 use swarm_physics::ends::{Foreign, LiveView, RunDir, ShapeSink};
 use swarm_physics::series::LatencyRow;
+use swarm_shape::BinaryGrid;
+use swarm_shape::spec::{drawn_path, rows_of};
 
 /// The run directory: `swarm-output`'s writers.
 pub struct RunFiles {

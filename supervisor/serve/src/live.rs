@@ -12,8 +12,8 @@ use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::observer::Seen;
 use swarm_experiment::scenario::{Action, Event, Live as Figures, Trigger, write};
-use swarm_formation::brain::decode;
-use swarm_formation::gray::GrayShape;
+use swarm_shape::gray::GrayShape;
+use swarm_shape::interpretation::decode;
 
 /// The file a live session is written to, in the run directory.
 pub const LIVE_SCENARIO: &str = "live-scenario.toml";

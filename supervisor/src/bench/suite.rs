@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use swarm_experiment::config::{self, Experiment, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate;
+use swarm_formation::Brain;
 
 /// `swarm-fanout`, next to the running `swarm`.
 pub(super) fn fanout_binary() -> Result<PathBuf, InputError> {
@@ -279,7 +280,7 @@ impl Bench<'_> {
 fn sim_ticks_per_s(exp: &Experiment) -> (f64, String) {
     let time = |e: &Experiment| {
         let t = Instant::now();
-        let out = simulate(e, |_| {});
+        let out = simulate::<Brain>(e, |_| {});
         (out.summary, t.elapsed().as_secs_f64())
     };
     let one = Experiment { duration: exp.dt, ..exp.clone() };

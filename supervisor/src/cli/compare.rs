@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use swarm_experiment::compare::{self, CompareError, compare};
 use swarm_experiment::config::{self, Experiment, Overrides};
 use swarm_experiment::error::InputError;
+use swarm_formation::Brain;
 use swarm_output::{progress, rundir};
 
 #[derive(Args, Debug)]
@@ -94,7 +95,8 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     let mut done = Vec::with_capacity(studies.len());
     for (k, (exps, d)) in studies.into_iter().zip(&dirs).enumerate() {
         let entries: Vec<(String, Experiment)> = names.iter().cloned().zip(exps).collect();
-        let mut cmp = compare(&entries, seed, a.trials, workers, |n| bar.set_position(k as u64 * per + n as u64));
+        let mut cmp =
+            compare::<Brain>(&entries, seed, a.trials, workers, |n| bar.set_position(k as u64 * per + n as u64));
         cmp.dir = Some(d.display().to_string());
         match swarm_output::compare::write(d, &cmp) {
             Ok(_) => {}

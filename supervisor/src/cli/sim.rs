@@ -8,6 +8,7 @@ use swarm_experiment::error::InputError;
 use swarm_experiment::in_process::simulate_recorded;
 use swarm_experiment::observer::Summary;
 use swarm_experiment::trials::{Spread, TrialsReport, run_trials};
+use swarm_formation::Brain;
 use swarm_output::figure;
 use swarm_output::{figures, progress, rundir};
 
@@ -28,7 +29,7 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
     };
     let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
     let (mut out, mut obs) = match addr {
-        None => simulate_recorded(&exp, Box::new(writer), progress),
+        None => simulate_recorded::<Brain>(&exp, Box::new(writer), progress),
         Some(addr) => match crate::serve::sim(&exp, addr, &dir, Box::new(writer), progress) {
             Ok(done) => done,
             Err(e) => {
@@ -52,7 +53,7 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
         let mut csv = String::from("x,y,pcx,pcy,phi\n");
         for (i, p) in out.world.position.iter().enumerate() {
             if out.world.alive[i] {
-                let c = out.broadcasts[i].map(|b| swarm_formation::brain::decode(&b)).unwrap_or_default();
+                let c = out.broadcasts[i].map(|b| swarm_shape::interpretation::decode(&b)).unwrap_or_default();
                 csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
             }
         }
@@ -92,7 +93,7 @@ pub(super) fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) ->
     let exp = common.load()?;
     let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let bar = progress::bar(trials as u64, &format!("trials {}", exp.name), "trials", common.progress());
-    let report = run_trials(&exp, trials, workers, |done| bar.set_position(done as u64));
+    let report = run_trials::<Brain>(&exp, trials, workers, |done| bar.set_position(done as u64));
     bar.finish_and_clear();
     let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
     let written = write_trials(&dir, &report);

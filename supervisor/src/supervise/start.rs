@@ -19,7 +19,7 @@ use swarm_experiment::config::{Experiment, Mode, Priority};
 use swarm_experiment::error::InputError;
 use swarm_experiment::scenario::Action;
 use swarm_experiment::start::{robot_params, start};
-use swarm_formation::spec::RobotSpec;
+use swarm_shape::spec::RobotSpec;
 use swarm_transport::{self as transport, sys};
 
 /// Realtime: the request thread and the loop that hands a joining robot its

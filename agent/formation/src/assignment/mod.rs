@@ -19,7 +19,7 @@
 //! the runtime measures all behaviours alike; the planner places its goals
 //! with that same pose.
 
-pub mod plan;
+pub use swarm_shape::plan;
 
 use crate::brain::encode;
 use crate::forces;
@@ -27,55 +27,7 @@ use crate::mean_shift::law::clamp_speed;
 use crate::negotiation::Interpretation;
 use swarm_core::{Behaviour, Command, Sense, Vec2};
 
-/// The most robots the planner plans for: the Hungarian method is O(n³).
-pub const MAX_PLANNED: usize = 2000;
-
-/// When the planner plans again (`[assignment] reassign`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Reassign {
-    /// Never: one plan before the first tick. A dead robot's goal stays
-    /// empty; a robot that joins gets none.
-    #[default]
-    Never,
-    /// Once a change of membership is detected (`detect_s` after it): over
-    /// the robots alive then.
-    OnDetect,
-}
-
-/// The assignment baseline's settings (`[assignment]`): the robot's gains
-/// and what it needs of its body, and the planner's policy (which the robot
-/// does not read). `Default` gives the documented defaults.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Params {
-    /// k_p, s⁻² (`position_gain`, 4).
-    pub position_gain: f64,
-    /// k_d, s⁻¹ (`damping_gain`, 4: critically damped with k_p = 4).
-    pub damping_gain: f64,
-    /// The velocity command's speed limit (`[robot] max_speed`), m/s.
-    pub max_speed: f64,
-    /// The planner's policy (`reassign`, default never).
-    pub reassign: Reassign,
-    /// How long after a change of membership the planner knows of it
-    /// (`detect_s`, a heartbeat timeout, 0.5 s), simulated seconds.
-    pub detect_s: f64,
-}
-
-/// The default `position_gain`, `damping_gain` and `detect_s`.
-pub const POSITION_GAIN: f64 = 4.0;
-pub const DAMPING_GAIN: f64 = 4.0;
-pub const DETECT_S: f64 = 0.5;
-
-impl Default for Params {
-    fn default() -> Params {
-        Params {
-            position_gain: POSITION_GAIN,
-            damping_gain: DAMPING_GAIN,
-            max_speed: 3.0,
-            reassign: Reassign::Never,
-            detect_s: DETECT_S,
-        }
-    }
-}
+pub use swarm_shape::params::assignment::{DAMPING_GAIN, DETECT_S, MAX_PLANNED, POSITION_GAIN, Params, Reassign};
 
 /// One robot of the assignment baseline: it goes to the goal it is told,
 /// avoiding its neighbours. It keeps no state between ticks.

@@ -47,44 +47,7 @@ use crate::negotiation::Interpretation;
 use std::sync::Arc;
 use swarm_core::{Behaviour, Command, Sense, Vec2};
 
-/// The mean-shift law's gains (`[mean_shift]`) and what it needs of the
-/// robot's body; `Default` gives the authors' values and our robot's.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Params {
-    /// κ of shape-entering, m/s at ξ = 1 (`Fcn_CalEnteringCmd.m`: 10).
-    pub enter_gain: f64,
-    /// κ_1 towards the mean of the sensed black cells, s⁻¹ (5).
-    pub fill_gain: f64,
-    /// κ_2 towards the mean of the unoccupied ones, s⁻¹ (15).
-    pub explore_gain: f64,
-    /// κ_1 of repulsion, m/s per unit of (r_avoid − d)/d (25).
-    pub avoid_gain: f64,
-    /// κ_2 of velocity consensus (1).
-    pub consensus_gain: f64,
-    /// k_v, how fast the velocity follows its command, s⁻¹ (`UpdateRobotMotion`:
-    /// 0.1 per 0.01 s step = 10).
-    pub velocity_gain: f64,
-    /// The body's radius (`[robot] r_body`): a neighbour occupies at least
-    /// 2 r_body around it.
-    pub r_body: f64,
-    /// The command's speed limit (`[robot] max_speed`; the authors' v_max).
-    pub max_speed: f64,
-}
-
-impl Default for Params {
-    fn default() -> Params {
-        Params {
-            enter_gain: 10.0,
-            fill_gain: 5.0,
-            explore_gain: 15.0,
-            avoid_gain: 25.0,
-            consensus_gain: 1.0,
-            velocity_gain: 10.0,
-            r_body: 0.2,
-            max_speed: 3.0,
-        }
-    }
-}
+pub use swarm_shape::params::mean_shift::Params;
 
 /// One robot running the mean-shift law. It knows the shapes, where the
 /// shape is and its heading; it keeps no other state between ticks.

@@ -5,9 +5,9 @@ use super::init::Init;
 use super::{Checker, InitialHeading, InitialInterpretation};
 use crate::error::{InputError, present};
 use serde::Deserialize;
-use swarm_formation::assignment::{self, Reassign};
-use swarm_formation::mean_shift::Params;
-use swarm_formation::{GrayShape, Law};
+use swarm_shape::params::assignment::{self, Reassign};
+use swarm_shape::params::mean_shift::Params;
+use swarm_shape::{GrayShape, Law};
 
 /// `[mean_shift]`: the gains, each defaulting to the authors' value.
 #[derive(Deserialize, Debug, Clone, Default)]

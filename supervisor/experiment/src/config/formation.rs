@@ -5,8 +5,8 @@ use super::Checker;
 use crate::error::InputError;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use swarm_formation::negotiation::{Gains, Protocol};
-use swarm_formation::{BinaryGrid, GrayShape};
+use swarm_shape::params::{Gains, Protocol};
+use swarm_shape::{BinaryGrid, GrayShape};
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -49,7 +49,7 @@ pub(super) struct FormationSection {
 }
 
 fn d_explore_gain() -> f64 {
-    swarm_formation::brain::EXPLORE_GAIN
+    swarm_shape::params::EXPLORE_GAIN
 }
 
 #[derive(Deserialize, Debug, Clone, Copy, Default, PartialEq)]

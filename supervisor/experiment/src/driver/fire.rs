@@ -8,7 +8,7 @@ use crate::config::Experiment;
 use crate::recovery::{Effect, Membership};
 use crate::scenario::{Action, Ending, Firing, GridError, Place, Selection, ShapeChange};
 use std::sync::Arc;
-use swarm_formation::gray::GrayShape;
+use swarm_shape::gray::GrayShape;
 
 /// Why a drawn shape did not become the target (events.csv's outcome).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -13,7 +13,7 @@ use swarm_core::tick::Swarm;
 use swarm_core::world::World;
 /// The shapes [`Processes::shapes`] hands an executor, named here so that an
 /// executor needs no formation crate of its own to implement it.
-pub use swarm_formation::{BinaryGrid, gray::GrayShape};
+pub use swarm_shape::{BinaryGrid, gray::GrayShape};
 
 mod fire;
 mod host;
@@ -293,10 +293,11 @@ mod tests {
     use crate::in_process::Emulated;
     use crate::observer::Observer;
     use crate::scenario::{Bounds, parse};
-    use crate::start::{Initial, brain, initial_swarm};
+    use crate::start::{Initial, initial_swarm, robot};
     use crate::watch::Watch;
     use std::path::Path;
     use swarm_core::tick::{InProcess, Swarm};
+    use swarm_formation::Brain;
 
     fn experiment(robots: usize, seconds: f64, scenario: &str) -> Experiment {
         experiment_on(robots, seconds, scenario, "")
@@ -322,7 +323,7 @@ mod tests {
 
     fn drive_exp(exp: &Experiment) -> (Driven, Swarm) {
         let Initial { mut swarm, headings, shape_at } = initial_swarm(exp);
-        let brains = headings.iter().map(|&h| brain(exp, shape_at, h)).collect();
+        let brains: Vec<Brain> = headings.iter().map(|&h| robot(exp, shape_at, h)).collect();
         let mut exec = Emulated::new(InProcess::new(brains), exp, shape_at);
         let mut watch = Watch::inline(Observer::new(exp));
         let started = std::time::Instant::now();

@@ -3,7 +3,7 @@
 //! into `file:line:column`).
 
 use super::*;
-use swarm_formation::shape::{BinaryGrid, ShapeError};
+use swarm_shape::shape::{BinaryGrid, ShapeError};
 
 /// What is wrong with one event, and the key to point at.
 pub(super) type Checked<T> = Result<T, (&'static str, String)>;

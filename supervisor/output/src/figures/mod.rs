@@ -21,8 +21,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use swarm_experiment::config::{Experiment, InitialHeading};
 use swarm_experiment::trials::TrialsReport;
-use swarm_formation::GrayShape;
-use swarm_formation::gray::Placement;
+use swarm_shape::GrayShape;
+use swarm_shape::gray::Placement;
 
 pub(crate) const FONT: &str = "sans-serif";
 const CELL: RGBColor = RGBColor(176, 206, 240);

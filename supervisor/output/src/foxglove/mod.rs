@@ -36,7 +36,7 @@ use std::io::{Seek, Write};
 use std::path::Path;
 use swarm_experiment::config::Experiment;
 use swarm_experiment::observer::Sample;
-use swarm_formation::GrayShape;
+use swarm_shape::GrayShape;
 
 pub use super::rundir::MCAP;
 
@@ -320,7 +320,7 @@ pub fn mcap(rd: &RunDir, path: &Path) -> Result<Written, WriteError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_formation::shape::BinaryGrid;
+    use swarm_shape::shape::BinaryGrid;
 
     #[test]
     fn runs_cover_exactly_the_black_cells() {

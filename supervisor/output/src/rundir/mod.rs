@@ -42,7 +42,7 @@ use swarm_experiment::freezes::Freezes;
 use swarm_experiment::input::Follow;
 use swarm_experiment::observer::{Observed, Recorder, Sample};
 use swarm_experiment::start::start;
-use swarm_formation::brain::decode;
+use swarm_shape::interpretation::decode;
 
 /// Names the run directory format.
 pub const FORMAT: &str = "swarm-run";

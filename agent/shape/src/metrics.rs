@@ -2,7 +2,7 @@
 //! judged against the shape placed at the *mean* of all interpretations.
 
 use super::gray::{GrayShape, Placement};
-use super::negotiation::Interpretation;
+use super::interpretation::Interpretation;
 use swarm_core::{Reference, Vec2};
 
 /// Formation quality at one instant.

@@ -1,13 +1,12 @@
 //! What a robot process is told when it starts: its law, the shapes and the
 //! parameters, nothing about any other robot. Serialised by the supervisor,
-//! read by `swarm-agent`, which builds the [`Brain`] it names.
+//! read by `swarm-agent`, which builds the brain its law names.
 
-use crate::negotiation::{Gains, Protocol};
+use crate::params::{Gains, Protocol};
 use crate::shape::ShapeError;
-use crate::{BinaryGrid, Brain, GrayShape, Law, Params};
+use crate::{BinaryGrid, GrayShape, Law, Params};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// The robot's knowledge, as a file.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -41,7 +40,7 @@ pub struct RobotSpec {
 }
 
 fn explore_gain() -> f64 {
-    crate::brain::EXPLORE_GAIN
+    crate::params::EXPLORE_GAIN
 }
 
 impl RobotSpec {
@@ -84,11 +83,6 @@ impl RobotSpec {
             explore: self.explore,
             explore_gain: self.explore_gain,
         }
-    }
-
-    /// A fresh brain of the spec's law, with the robot's own initial heading.
-    pub fn brain(&self, initial_heading: f64, shapes: Arc<Vec<GrayShape>>) -> Brain {
-        Brain::new(&self.law, self.params(initial_heading), shapes)
     }
 
     /// Rebuilds the gray shapes, exactly as the supervisor built them.
@@ -160,24 +154,21 @@ mod tests {
         assert_eq!(back.params(0.0), prm);
     }
 
-    /// The law and its parameters cross to the robot to the bit, and the
-    /// robot builds the brain they name.
+    /// The law and its parameters cross to the robot to the bit.
     #[test]
     fn spec_carries_the_law() {
         let g = BinaryGrid::parse_ascii("###\n").unwrap();
-        let ms = crate::mean_shift::Params { explore_gain: 0.1 + 0.2, max_speed: 2.5, ..Default::default() };
+        let ms = crate::params::mean_shift::Params { explore_gain: 0.1 + 0.2, max_speed: 2.5, ..Default::default() };
         let prm = Params { initial_position: Some([1.0 / 3.0, 2.0]), ..Params::default() };
         let spec = RobotSpec::new(&prm, &Law::MeanShift(ms), 4, std::slice::from_ref(&g));
         let back: RobotSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
         assert_eq!(back, spec);
         assert_eq!(back.law, Law::MeanShift(ms));
-        let shapes = Arc::new(back.gray_shapes().unwrap());
-        assert!(matches!(back.brain(0.0, shapes.clone()), Brain::MeanShift(_)));
+        assert_eq!(back.gray_shapes().unwrap().len(), 1);
         // A spec written before the law existed means the identity-less law.
         let mut v: serde_json::Value = serde_json::to_value(RobotSpec::new(&prm, &Law::IdentityLess, 4, &[g])).unwrap();
         v.as_object_mut().unwrap().remove("law");
         let old: RobotSpec = serde_json::from_value(v).unwrap();
         assert_eq!(old.law, Law::IdentityLess);
-        assert!(matches!(old.brain(0.0, shapes), Brain::IdentityLess(_)));
     }
 }

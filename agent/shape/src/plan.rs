@@ -23,7 +23,7 @@ use swarm_core::Vec2;
 pub const LLOYD_ITERATIONS: usize = 8;
 
 /// The cost of one pairing is capped here (10⁹ m², in mm²), so that a sum
-/// over [`crate::assignment::MAX_PLANNED`] robots stays far inside an i64.
+/// over [`crate::params::assignment::MAX_PLANNED`] robots stays far inside an i64.
 pub const MAX_COST: i64 = 1_000_000_000_000_000;
 
 /// The shape and where it stands: what the planner is told.
