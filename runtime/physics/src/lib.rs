@@ -109,7 +109,7 @@ fn write_report(path: &Path, report: &PhysicsReport) -> Result<(), WriteReportEr
 fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_>) -> Result<PhysicsReport, RunError> {
     let started = Instant::now();
     let rt = exp.runtime;
-    let ports = ports::create_ports(ns, rt.max_robots, exp.max_neighbours)?;
+    let ports = ports::create_ports(ns, rt.max_robots, exp.robot.max_neighbours)?;
     let timer = sys::Timer::new().map_err(|e| RunError::Timer(e.into()))?;
     // The live page's server thread started before this (the binary started
     // it): it keeps the normal policy, so serving a page never outranks a
@@ -175,7 +175,7 @@ fn wire_options<'a>(exp: &Experiment, ports: &'a Ports, timer: &'a sys::Timer, e
         Mode::Lockstep => Gathering::Lockstep { deadline: Duration::from_secs_f64(rt.deadline) },
         Mode::Realtime => {
             let control_only = Sleep { on: [&ports.control_wake, timer], control: 0 };
-            Gathering::Realtime(Realtime::new(control_only, timer, exp.dt))
+            Gathering::Realtime(Realtime::new(control_only, timer, exp.run.dt))
         }
     };
     // The robots' spec is beside physics' report, in the run's private

@@ -67,12 +67,12 @@ pub fn check(exps: &[Experiment]) -> Result<(), CompareError> {
         return Err(CompareError::TooFew(exps.len()));
     }
     let mut diffs = Vec::new();
-    if exps.iter().any(|e| e.robots != exps[0].robots) {
-        let values = exps.iter().map(|e| (e.config_path.clone(), e.robots.to_string())).collect();
+    if exps.iter().any(|e| e.run.robots != exps[0].run.robots) {
+        let values = exps.iter().map(|e| (e.origin.config_path.clone(), e.run.robots.to_string())).collect();
         diffs.push(Difference { what: "robot count", values });
     }
-    if exps.iter().any(|e| e.duration != exps[0].duration) {
-        let values = exps.iter().map(|e| (e.config_path.clone(), format!("{} s", e.duration))).collect();
+    if exps.iter().any(|e| e.run.duration != exps[0].run.duration) {
+        let values = exps.iter().map(|e| (e.origin.config_path.clone(), format!("{} s", e.run.duration))).collect();
         diffs.push(Difference { what: "duration", values });
     }
     if diffs.is_empty() { Ok(()) } else { Err(CompareError::Differ(diffs)) }
@@ -180,12 +180,12 @@ pub fn compare<R: Robot>(
         .enumerate()
         .map(|(k, (name, exp))| {
             let mut e = exp.clone();
-            e.seed = seed;
+            e.run.seed = seed;
             let report = run_trials::<R>(&e, trials, workers, |done| progress(k * trials + done));
             Contender {
                 name: name.clone(),
-                duration_s: exp.duration,
-                sample_step_s: exp.dt * exp.sample_every as f64,
+                duration_s: exp.run.duration,
+                sample_step_s: exp.run.dt * exp.run.sample_every as f64,
                 report,
             }
         })

@@ -15,17 +15,19 @@ use std::sync::Arc;
 use swarm_core::reference::ReferencePath;
 use swarm_core::world::Limits;
 use swarm_shape::params::Protocol;
-use swarm_shape::{BinaryGrid, GrayShape, Law, Params};
+use swarm_shape::{GrayShape, Params};
 
 pub mod agents;
 mod behaviour;
 mod formation;
 mod init;
 mod runtime;
+mod sections;
 pub use formation::load_shape;
 use formation::{Formation, FormationSection, check_formation};
 pub use runtime::{EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, slots_of};
 use runtime::{RuntimeSection, check_hosts, check_runtime};
+pub use sections::{FormationSettings, InitSettings, Origin, ReferenceSettings, RobotSettings, RunSettings};
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -130,51 +132,15 @@ pub const MAX_ROBOT_TICKS: f64 = 1e11;
 /// [`Experiment::from_wire`]); nothing is parsed or read from disk again.
 #[derive(Clone, Debug, serde::Serialize, Deserialize)]
 pub struct Experiment {
-    pub config_path: PathBuf,
-    /// The config file's text, as read.
-    pub source: String,
-    pub name: String,
-    pub robots: usize,
-    pub duration: f64,
-    pub dt: f64,
-    pub seed: u64,
-    pub sample_every: u64,
-    /// Ticks between recorded frames.
-    pub record_every: u64,
-    pub r_body: f64,
-    pub limits: Limits,
-    pub max_neighbours: usize,
-    pub init_pitch: f64,
-    pub init_jitter: f64,
-    pub init_centre: [f64; 2],
-    pub init_heading: InitialHeading,
-    /// Where the position interpretations start; resolved into
-    /// `Params::initial_position` by `start::start`.
-    pub init_interpretation: InitialInterpretation,
-    /// The shared robot settings and the identity-less law's gains.
-    pub params: Params,
-    /// Which law the robots run (`[run] behaviour`), with its own parameters.
-    pub law: Law,
-    pub gray_levels: u32,
-    /// `formation.cell_scale`: a drawn cell is this many grid cells a side
-    /// (a scenario's drawn `grid` is scaled the same as the shape files).
-    pub cell_scale: usize,
-    pub shape_files: Vec<PathBuf>,
-    /// The binary grids the gray shapes were made from (what robots are told).
-    pub grids: Vec<BinaryGrid>,
-    /// Made from `grids` (and rebuilt from them on the other side of the wire).
-    #[serde(skip)]
-    pub shapes: Arc<Vec<GrayShape>>,
-    /// `(tick, shape index)` switches after the first shape.
-    pub targets: Vec<(u64, u32)>,
-    pub reference: Option<ReferencePath>,
-    pub informed_fraction: f64,
+    pub origin: Origin,
+    pub run: RunSettings,
+    pub robot: RobotSettings,
+    pub init: InitSettings,
+    pub formation: FormationSettings,
+    pub reference: ReferenceSettings,
     pub runtime: RuntimeSettings,
-    /// Things worth saying that do not stop the run.
-    pub warnings: Vec<String>,
     /// The scenario to play, checked against this experiment.
     pub scenario: Option<crate::scenario::Scenario>,
-    pub scenario_path: Option<PathBuf>,
     /// The program of each robot (`swarm run`; see [`agents`]).
     #[serde(default)]
     pub agents: Agents,
@@ -202,7 +168,7 @@ pub struct Overrides {
 
 impl Experiment {
     pub fn ticks(&self) -> u64 {
-        (self.duration / self.dt).round() as u64
+        (self.run.duration / self.run.dt).round() as u64
     }
 
     /// The experiment as the physics process receives it. Every number in
@@ -215,7 +181,8 @@ impl Experiment {
     /// Reads [`Experiment::to_wire`]'s text back, with its gray shapes.
     pub fn from_wire(text: &str) -> Result<Experiment, FromWireError> {
         let mut exp: Experiment = serde_json::from_str(text).map_err(FromWireError)?;
-        exp.shapes = Arc::new(exp.grids.iter().map(|g| GrayShape::new(g, exp.gray_levels)).collect());
+        let f = &mut exp.formation;
+        f.shapes = Arc::new(f.grids.iter().map(|g| GrayShape::new(g, f.gray_levels)).collect());
         Ok(exp)
     }
 }
@@ -460,37 +427,41 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     };
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
     Ok(Experiment {
-        config_path: path.to_path_buf(),
-        source: src.to_string(),
-        name,
-        robots: robots as usize,
-        duration,
-        dt,
-        seed: over.seed.unwrap_or(file.run.seed),
-        sample_every: file.run.sample_every as u64,
-        record_every: file.run.record_every as u64,
-        r_body,
-        limits: Limits { max_speed, max_accel },
-        max_neighbours: rb.max_neighbours as usize,
-        init_pitch: init.pitch,
-        init_jitter: init.jitter,
-        init_centre: file.init.centre,
-        init_heading: init.heading,
-        init_interpretation: init.interpretation,
-        params,
-        law,
-        gray_levels: fm.gray_levels as u32,
-        cell_scale: fm.cell_scale as usize,
-        shape_files,
-        grids,
-        shapes: Arc::new(shapes),
-        targets,
-        reference,
-        informed_fraction,
+        origin: Origin { config_path: path.to_path_buf(), source: src.to_string(), scenario_path, warnings },
+        run: RunSettings {
+            name,
+            robots: robots as usize,
+            duration,
+            dt,
+            seed: over.seed.unwrap_or(file.run.seed),
+            sample_every: file.run.sample_every as u64,
+            record_every: file.run.record_every as u64,
+        },
+        robot: RobotSettings {
+            r_body,
+            limits: Limits { max_speed, max_accel },
+            max_neighbours: rb.max_neighbours as usize,
+        },
+        init: InitSettings {
+            pitch: init.pitch,
+            jitter: init.jitter,
+            centre: file.init.centre,
+            heading: init.heading,
+            interpretation: init.interpretation,
+        },
+        formation: FormationSettings {
+            params,
+            law,
+            gray_levels: fm.gray_levels as u32,
+            cell_scale: fm.cell_scale as usize,
+            shape_files,
+            grids,
+            shapes: Arc::new(shapes),
+            targets,
+        },
+        reference: ReferenceSettings { path: reference, informed_fraction },
         runtime,
-        warnings,
         scenario,
-        scenario_path,
         agents,
         hosts,
     })
@@ -506,25 +477,25 @@ mod tests {
     fn the_resolved_experiment_round_trips() {
         let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/tie.toml");
         let mut exp = load(&cfg, &Overrides::default()).unwrap();
-        exp.limits.max_accel = f64::INFINITY;
+        exp.robot.limits.max_accel = f64::INFINITY;
         let sc =
             "[[event]]\nat = 1.0\naction = \"reference\"\ntrajectory = { kind = \"linear\", velocity = [0.1, 0.0] }\n";
         let bounds = crate::scenario::Bounds {
-            robots: exp.robots,
-            max_robots: exp.robots,
-            shapes: exp.shapes.len(),
-            duration: exp.duration,
+            robots: exp.run.robots,
+            max_robots: exp.run.robots,
+            shapes: exp.formation.shapes.len(),
+            duration: exp.run.duration,
         };
         exp.scenario = Some(crate::scenario::parse(Path::new("s.toml"), sc, &bounds).unwrap());
-        exp.dt = 0.1 + 0.2; // not a short decimal
+        exp.run.dt = 0.1 + 0.2; // not a short decimal
         let text = exp.to_wire().unwrap();
         let back = Experiment::from_wire(&text).unwrap();
         assert_eq!(back.to_wire().unwrap(), text);
-        assert_eq!(back.dt.to_bits(), exp.dt.to_bits());
-        assert_eq!(back.limits.max_accel, f64::INFINITY);
-        assert_eq!(format!("{:?}", back.shapes), format!("{:?}", exp.shapes));
+        assert_eq!(back.run.dt.to_bits(), exp.run.dt.to_bits());
+        assert_eq!(back.robot.limits.max_accel, f64::INFINITY);
+        assert_eq!(format!("{:?}", back.formation.shapes), format!("{:?}", exp.formation.shapes));
         assert_eq!(format!("{:?}", back.scenario), format!("{:?}", exp.scenario));
-        assert_eq!(back.reference, exp.reference);
+        assert_eq!(back.reference.path, exp.reference.path);
     }
 
     fn shapes_dir() -> PathBuf {
@@ -540,9 +511,9 @@ mod tests {
     #[test]
     fn defaults_are_the_papers() {
         let e = parse_str(OK).unwrap();
-        assert_eq!(e.params, Params::default());
-        assert_eq!(e.r_body, 0.2);
-        assert_eq!(e.limits.max_speed, 3.0);
+        assert_eq!(e.formation.params, Params::default());
+        assert_eq!(e.robot.r_body, 0.2);
+        assert_eq!(e.robot.limits.max_speed, 3.0);
         assert_eq!(e.ticks(), 1000);
     }
 
@@ -568,15 +539,15 @@ mod tests {
 
     #[test]
     fn interpretations_start_own_or_common() {
-        assert_eq!(parse_str(OK).unwrap().init_interpretation, InitialInterpretation::Own);
+        assert_eq!(parse_str(OK).unwrap().init.interpretation, InitialInterpretation::Own);
         let own = parse_str(&format!("{OK}[init]\ninterpretation = \"own\"\n")).unwrap();
-        assert_eq!(own.init_interpretation, InitialInterpretation::Own);
+        assert_eq!(own.init.interpretation, InitialInterpretation::Own);
         let common = parse_str(&format!("{OK}[init]\ninterpretation = \"common\"\n")).unwrap();
-        assert_eq!(common.init_interpretation, InitialInterpretation::Common(None));
+        assert_eq!(common.init.interpretation, InitialInterpretation::Common(None));
         let at = parse_str(&format!("{OK}[init]\ninterpretation = \"common\"\nshape_at = [1.5, -2]\n")).unwrap();
-        assert_eq!(at.init_interpretation, InitialInterpretation::Common(Some([1.5, -2.0])));
+        assert_eq!(at.init.interpretation, InitialInterpretation::Common(Some([1.5, -2.0])));
         // The resolved start is left to `start`: the parameters say "own".
-        assert_eq!(at.params.initial_position, None);
+        assert_eq!(at.formation.params.initial_position, None);
     }
 
     #[test]
@@ -607,7 +578,7 @@ mod tests {
     fn overrides_apply() {
         let over = Overrides { seed: Some(9), robots: Some(5), duration: Some(2.0), ..Default::default() };
         let e = parse(&shapes_dir(), OK, &over).unwrap();
-        assert_eq!((e.seed, e.robots, e.duration), (9, 5, 2.0));
+        assert_eq!((e.run.seed, e.run.robots, e.run.duration), (9, 5, 2.0));
     }
 
     #[test]

@@ -174,7 +174,7 @@ pub fn drive_with<X: Executor>(
     // The assignment baseline's central planner (no other law has one).
     let mut planner = Planner::new(exp);
     if let Some(p) = &mut planner {
-        p.start(swarm, &exp.shapes);
+        p.start(swarm, &exp.formation.shapes);
     }
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
@@ -188,7 +188,7 @@ pub fn drive_with<X: Executor>(
             break;
         }
         if let Some(p) = &mut planner {
-            p.boundary(swarm, driver.as_ref().map_or(&exp.shapes, |d| &d.shapes));
+            p.boundary(swarm, driver.as_ref().map_or(&exp.formation.shapes, |d| &d.shapes));
         }
         let target = swarm.setup.target_at(swarm.tick);
         stopped |= tick.run(swarm, exec)?;
@@ -209,7 +209,7 @@ pub fn drive_with<X: Executor>(
             nearest: &hoods.nearest,
             target,
             reference: reference.as_ref(),
-            shapes: driver.as_ref().map_or(&exp.shapes, |d| &d.shapes),
+            shapes: driver.as_ref().map_or(&exp.formation.shapes, |d| &d.shapes),
             last,
         };
         watch.observe(exp, &seen);

@@ -43,7 +43,7 @@ impl<'a, R: Robot> Emulated<'a, R> {
             exchange,
             exp,
             shape_at,
-            shapes: exp.shapes.clone(),
+            shapes: exp.formation.shapes.clone(),
             cut: vec![false; exp.hosts.endpoints.len()],
             freezes: Freezes::default(),
         }

@@ -61,22 +61,22 @@ impl Planner {
     /// the shape where they are told it is: the run's common start (as
     /// `start` resolves it) and heading.
     pub fn new(exp: &Experiment) -> Option<Planner> {
-        let Law::Assignment(law) = exp.law else {
+        let Law::Assignment(law) = exp.formation.law else {
             return None;
         };
         // A checked config has a common start and a fixed heading.
-        let centre = crate::start::start(exp).shape_at.unwrap_or(exp.init_centre);
-        let heading = match exp.init_heading {
+        let centre = crate::start::start(exp).shape_at.unwrap_or(exp.init.centre);
+        let heading = match exp.init.heading {
             InitialHeading::Fixed(a) => a,
             InitialHeading::Random => 0.0,
         };
-        let ticks = law.detect_s / exp.dt;
+        let ticks = law.detect_s / exp.run.dt;
         let detect_ticks = if ticks.is_finite() && ticks > 0.0 { (ticks - 1e-9).ceil() as u64 } else { 0 };
         Some(Planner {
             law,
             centre,
             heading,
-            r_avoid: exp.params.r_avoid,
+            r_avoid: exp.formation.params.r_avoid,
             detect_ticks,
             members: Vec::new(),
             seen: Vec::new(),
@@ -199,25 +199,25 @@ mod tests {
         let exp = experiment("[assignment]\nreassign = \"on-detect\"\ndetect_s = 0.05\n");
         let mut swarm = initial_swarm(&exp).swarm;
         let mut p = Planner::new(&exp).unwrap();
-        p.start(&mut swarm, &exp.shapes);
+        p.start(&mut swarm, &exp.formation.shapes);
         assert!(swarm.goal.iter().all(|g| g.is_some()), "every robot a goal before tick 0");
         let first = swarm.goal.clone();
-        tick_to(&mut p, &mut swarm, &exp.shapes, 9);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 9);
         // The scenario kills at the boundary of tick 10, before the planner looks.
         swarm.tick = 10;
         swarm.remove(3);
-        p.boundary(&mut swarm, &exp.shapes);
-        tick_to(&mut p, &mut swarm, &exp.shapes, 15);
+        p.boundary(&mut swarm, &exp.formation.shapes);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 15);
         assert_eq!((swarm.goal.clone(), p.stats().replans), (first.clone(), 1), "planned at 15, not applied yet");
-        tick_to(&mut p, &mut swarm, &exp.shapes, 16);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 16);
         assert_eq!(swarm.goal[3], None);
         assert_eq!(swarm.goal.iter().filter(|g| g.is_some()).count(), 7);
         assert_ne!(swarm.goal, first, "placed for 7 robots");
         // A robot that joins (seen at 17) is planned for at 22, told at 23.
         let slot = swarm.add(Vec2::zeros(), false);
-        tick_to(&mut p, &mut swarm, &exp.shapes, 22);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 22);
         assert_eq!((swarm.goal[slot], p.stats().replans), (None, 2));
-        tick_to(&mut p, &mut swarm, &exp.shapes, 23);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 23);
         assert!(swarm.goal[slot].is_some());
     }
 
@@ -228,15 +228,15 @@ mod tests {
         let exp = experiment("");
         let mut swarm = initial_swarm(&exp).swarm;
         let mut p = Planner::new(&exp).unwrap();
-        p.start(&mut swarm, &exp.shapes);
+        p.start(&mut swarm, &exp.formation.shapes);
         let first = swarm.goal.clone();
         swarm.remove(3);
         let slot = swarm.add(Vec2::zeros(), false);
-        tick_to(&mut p, &mut swarm, &exp.shapes, 100);
+        tick_to(&mut p, &mut swarm, &exp.formation.shapes, 100);
         assert_eq!(swarm.goal[..8], first[..]);
         assert_eq!((swarm.goal[slot], p.stats().replans), (None, 0));
         let mut il = experiment("");
-        il.law = Law::IdentityLess;
+        il.formation.law = Law::IdentityLess;
         assert!(Planner::new(&il).is_none());
     }
 }

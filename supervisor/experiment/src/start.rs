@@ -24,17 +24,17 @@ pub struct Start {
 }
 
 pub fn start(exp: &Experiment) -> Start {
-    let n = exp.robots;
-    let mut layout = Rng::stream(exp.seed, 1);
-    let mut positions = cluster(n, exp.init_pitch, exp.init_jitter, &mut layout);
+    let n = exp.run.robots;
+    let mut layout = Rng::stream(exp.run.seed, 1);
+    let mut positions = cluster(n, exp.init.pitch, exp.init.jitter, &mut layout);
     for p in &mut positions {
-        p[0] += exp.init_centre[0];
-        p[1] += exp.init_centre[1];
+        p[0] += exp.init.centre[0];
+        p[1] += exp.init.centre[1];
     }
     let mut informed = vec![false; n];
-    if exp.informed_fraction > 0.0 {
-        let k = ((exp.informed_fraction * n as f64).round() as usize).clamp(1, n);
-        let mut pick = Rng::stream(exp.seed, 2);
+    if exp.reference.informed_fraction > 0.0 {
+        let k = ((exp.reference.informed_fraction * n as f64).round() as usize).clamp(1, n);
+        let mut pick = Rng::stream(exp.run.seed, 2);
         let mut slots: Vec<usize> = (0..n).collect();
         for i in 0..k {
             let j = i + pick.below(n - i);
@@ -42,30 +42,30 @@ pub fn start(exp: &Experiment) -> Start {
             informed[slots[i]] = true;
         }
     }
-    let headings = match exp.init_heading {
+    let headings = match exp.init.heading {
         InitialHeading::Fixed(a) => vec![a; n],
         InitialHeading::Random => {
-            let mut r = Rng::stream(exp.seed, 3);
+            let mut r = Rng::stream(exp.run.seed, 3);
             let h: Vec<f64> = (0..n).map(|_| r.range(0.0, std::f64::consts::TAU)).collect();
             let mean = h.iter().sum::<f64>() / n as f64;
             h.into_iter().map(|a| a - mean).collect()
         }
     };
-    let shape_at = match exp.init_interpretation {
+    let shape_at = match exp.init.interpretation {
         InitialInterpretation::Own => None,
         InitialInterpretation::Common(Some(at)) => Some(at),
         InitialInterpretation::Common(None) => Some(centroid(&positions)),
     };
     let setup = SimSetup {
-        dt: exp.dt,
-        limits: exp.limits,
-        r_sense: exp.params.r_sense,
-        r_body: exp.r_body,
-        max_neighbours: exp.max_neighbours,
+        dt: exp.run.dt,
+        limits: exp.robot.limits,
+        r_sense: exp.formation.params.r_sense,
+        r_body: exp.robot.r_body,
+        max_neighbours: exp.robot.max_neighbours,
         max_command_accel: 1e4,
         informed,
-        reference: exp.reference.clone(),
-        targets: exp.targets.clone(),
+        reference: exp.reference.path.clone(),
+        targets: exp.formation.targets.clone(),
     };
     Start { setup, world: World::new(positions), headings, shape_at }
 }
@@ -80,13 +80,13 @@ fn centroid(positions: &[swarm_core::Vec2]) -> [f64; 2] {
 /// The parameters every robot is told: the experiment's, with the common
 /// start (`Start::shape_at`) resolved.
 pub fn robot_params(exp: &Experiment, shape_at: Option<[f64; 2]>) -> Params {
-    Params { initial_position: shape_at, ..exp.params }
+    Params { initial_position: shape_at, ..exp.formation.params }
 }
 
 /// A fresh robot of the run's law, as every robot starts, with its initial
 /// heading and the run's common start, if any.
 pub fn robot<R: Robot>(exp: &Experiment, shape_at: Option<[f64; 2]>, heading: f64) -> R {
-    robot_knowing(exp, &exp.shapes, shape_at, heading)
+    robot_knowing(exp, &exp.formation.shapes, shape_at, heading)
 }
 
 /// [`robot`], knowing `shapes` (the config's and any drawn since).
@@ -96,7 +96,7 @@ pub fn robot_knowing<R: Robot>(
     shape_at: Option<[f64; 2]>,
     heading: f64,
 ) -> R {
-    R::new(&exp.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, shapes.clone())
+    R::new(&exp.formation.law, Params { initial_heading: heading, ..robot_params(exp, shape_at) }, shapes.clone())
 }
 
 /// What both executors start from: the swarm at tick 0 of `exp`, its initial
@@ -110,7 +110,7 @@ pub struct Initial {
 /// The swarm at tick 0 of `exp`, with what its brains start from.
 pub fn initial_swarm(exp: &Experiment) -> Initial {
     let Start { setup, world, headings, shape_at } = start(exp);
-    let mut swarm = Swarm::new(setup, world, exp.seed);
+    let mut swarm = Swarm::new(setup, world, exp.run.seed);
     swarm.hold = exp.runtime.missing == Missing::Hold;
     Initial { swarm, headings, shape_at }
 }

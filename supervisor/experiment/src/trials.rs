@@ -75,7 +75,7 @@ pub struct TrialsReport {
     pub series: Vec<Series>,
 }
 
-/// Runs `trials` trials of robots `R` with seeds `exp.seed`, `exp.seed + 1`, … on `workers`
+/// Runs `trials` trials of robots `R` with seeds `exp.run.seed`, `exp.run.seed + 1`, … on `workers`
 /// threads, so that trial `i` can be replayed with `swarm sim --seed`.
 pub fn run_trials<R: Robot>(
     exp: &Experiment,
@@ -96,7 +96,7 @@ pub fn run_trials<R: Robot>(
                         break;
                     }
                     let mut e = exp.clone();
-                    e.seed = exp.seed.wrapping_add(i as u64);
+                    e.run.seed = exp.run.seed.wrapping_add(i as u64);
                     let out = simulate::<R>(&e, |_| {});
                     let series = Series::of(&out.samples);
                     results.lock().unwrap_or_else(|p| p.into_inner()).push((i, out.summary, series));
@@ -113,10 +113,10 @@ pub fn run_trials<R: Robot>(
     let conv: Vec<f64> = runs.iter().filter_map(|r| r.convergence_time_s).collect();
     let mind: Vec<f64> = runs.iter().filter_map(|r| r.min_distance_m).collect();
     TrialsReport {
-        config: exp.config_path.display().to_string(),
-        robots: exp.robots,
+        config: exp.origin.config_path.display().to_string(),
+        robots: exp.run.robots,
         trials,
-        first_seed: exp.seed,
+        first_seed: exp.run.seed,
         converged: conv.len(),
         convergence_time_s: Spread::of(&conv),
         entering_rate: pick(|r| r.entering_rate),

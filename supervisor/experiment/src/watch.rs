@@ -372,7 +372,7 @@ mod tests {
                 nearest: &[None, None],
                 target: 0,
                 reference: None,
-                shapes: &exp.shapes,
+                shapes: &exp.formation.shapes,
                 last: last && tick == to,
             };
             watch.observe(exp, &seen);

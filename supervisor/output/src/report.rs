@@ -20,8 +20,8 @@ pub fn default_times(rd: &RunDir) -> Vec<f64> {
     let frames = &rd.recording.frames;
     let end = frames[frames.len() - 1].time;
     let mut before_switches = Vec::new();
-    for &(tick, _) in &rd.exp.targets {
-        let at = tick as f64 * rd.exp.dt;
+    for &(tick, _) in &rd.exp.formation.targets {
+        let at = tick as f64 * rd.exp.run.dt;
         // The last recorded frame before the switch.
         if at < end
             && let Some(f) = frames.iter().rev().find(|f| f.tick < tick)
@@ -326,7 +326,7 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
     };
     let idx = frames_at(rd, &times);
     let tl = Timeline::of(exp, &rd.events, end);
-    let heading0 = match exp.init_heading {
+    let heading0 = match exp.init.heading {
         InitialHeading::Fixed(a) => a,
         InitialHeading::Random => 0.0,
     };

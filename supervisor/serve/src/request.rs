@@ -38,10 +38,10 @@ impl Checker {
         let sc = exp.scenario.as_ref();
         Checker {
             bounds: Bounds {
-                robots: exp.robots,
+                robots: exp.run.robots,
                 max_robots: exp.runtime.max_robots,
-                shapes: exp.shapes.len(),
-                duration: exp.duration,
+                shapes: exp.formation.shapes.len(),
+                duration: exp.run.duration,
             },
             seed: sc.and_then(|s| s.seed),
             events: sc.map(|s| s.events.iter().map(EventKeys::from).collect()).unwrap_or_default(),

@@ -93,11 +93,11 @@ impl Shared {
         let (frames, _) = tokio::sync::broadcast::channel(FRAME_QUEUE);
         let (control, rx) = sync_channel(ACTION_QUEUE);
         let status = Status {
-            config: exp.config_path.display().to_string(),
-            robots: exp.robots,
+            config: exp.origin.config_path.display().to_string(),
+            robots: exp.run.robots,
             max_robots: exp.runtime.max_robots,
-            dt: exp.dt,
-            duration: exp.duration,
+            dt: exp.run.dt,
+            duration: exp.run.duration,
             ..Status::default()
         };
         let port = addr.port();

@@ -79,13 +79,13 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     };
     // Check everything a user gave before measuring anything.
     let exp = config::load(&plan.config, &over(plan.robots, plan.window, Mode::Realtime))?;
-    if let Some(p) = &exp.scenario_path {
+    if let Some(p) = &exp.origin.scenario_path {
         return Err(InputError::new(
             Some(&plan.config),
             format!("the bench scales a plain experiment; this config plays a scenario ({})", p.display()),
         ));
     }
-    for w in &exp.warnings {
+    for w in &exp.origin.warnings {
         eprintln!("{w}");
     }
     crate::supervise::agent_binary()?;
@@ -98,7 +98,7 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
         dir: dir.clone(),
         exe,
         fanout,
-        dt: exp.dt,
+        dt: exp.run.dt,
         startups: Vec::new(),
         fanouts: Default::default(),
         leader_sched,
@@ -119,7 +119,7 @@ pub fn bench(plan: &Plan, out: Option<&Path>) -> Result<Report, InputError> {
     Ok(Report {
         plan: plan.clone(),
         dir,
-        dt: exp.dt,
+        dt: exp.run.dt,
         scaling,
         probes,
         raw_probes,

@@ -89,7 +89,7 @@ impl Bench<'_> {
         for &n in &self.plan.sizes {
             let seconds = self.plan.seconds;
             let exp = exp_of(n, seconds).and_then(|e| {
-                let longer = self.plan.lockstep_seconds(n, e.dt);
+                let longer = self.plan.lockstep_seconds(n, e.run.dt);
                 if longer > seconds { exp_of(n, longer) } else { Ok(e) }
             });
             let exp = match exp {
@@ -105,7 +105,7 @@ impl Bench<'_> {
             for k in 0..self.plan.pairs {
                 let tag = if k == 0 { String::new() } else { format!("-{}", k + 1) };
                 let raw = || self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}{tag}.json"));
-                let run = || self.run(n, exp.duration, "lockstep", &format!("lockstep-{n}{tag}"));
+                let run = || self.run(n, exp.run.duration, "lockstep", &format!("lockstep-{n}{tag}"));
                 // Which goes first alternates: a drift of the machine's speed
                 // during the pairs then favours neither.
                 let (run, raw) = if k % 2 == 0 {
@@ -283,7 +283,8 @@ fn sim_ticks_per_s(exp: &Experiment) -> (f64, String) {
         let out = simulate::<Brain>(e, |_| {});
         (out.summary, t.elapsed().as_secs_f64())
     };
-    let one = Experiment { duration: exp.dt, ..exp.clone() };
+    let mut one = exp.clone();
+    one.run.duration = exp.run.dt;
     time(&one); // warm the caches and the allocator
     let (s, t) = time(exp);
     let (_, t1) = time(&one);
@@ -305,8 +306,8 @@ fn fanout_prefix(pid: u32, k: usize) -> String {
 /// The experiment's config made to stand alone in another folder (absolute
 /// shape paths, no scenario of its own) with services sized for `max_robots`.
 pub(super) fn derived_config(exp: &Experiment, max_robots: usize) -> Result<String, Unmeasured> {
-    let mut doc: toml_edit::DocumentMut = exp.source.parse().map_err(|e| Unmeasured::Config(format!("{e}")))?;
-    let base = exp.config_path.parent().unwrap_or(Path::new("."));
+    let mut doc: toml_edit::DocumentMut = exp.origin.source.parse().map_err(|e| Unmeasured::Config(format!("{e}")))?;
+    let base = exp.origin.config_path.parent().unwrap_or(Path::new("."));
     let abs = |p: &str| -> String {
         let p = base.join(p);
         std::path::absolute(&p).unwrap_or(p).display().to_string()

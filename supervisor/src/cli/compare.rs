@@ -74,12 +74,12 @@ pub(super) fn compare_cmd(a: &CompareArgs) -> Result<ExitCode, InputError> {
     let scenarios: Vec<Option<PathBuf>> =
         if a.scenario.is_empty() { vec![None] } else { a.scenario.iter().cloned().map(Some).collect() };
     let studies = load_studies(a, &over, &scenarios)?;
-    let seed = a.seed.unwrap_or(studies[0][0].seed);
-    for e in studies[0].iter().filter(|e| e.seed != seed) {
+    let seed = a.seed.unwrap_or(studies[0][0].run.seed);
+    for e in studies[0].iter().filter(|e| e.run.seed != seed) {
         eprintln!(
             "note: {} runs seeds {seed}.. like the others, not its own seed {} (--seed chooses)",
-            e.config_path.display(),
-            e.seed
+            e.origin.config_path.display(),
+            e.run.seed
         );
     }
     let names = compare::names(&a.configs.iter().map(PathBuf::as_path).collect::<Vec<_>>());
@@ -147,7 +147,7 @@ fn load_studies(
         let mut exps = Vec::with_capacity(a.configs.len());
         for path in &a.configs {
             let exp = config::load(path, &over)?;
-            for w in exp.warnings.iter().filter(|w| warned.insert(w.to_string())) {
+            for w in exp.origin.warnings.iter().filter(|w| warned.insert(w.to_string())) {
                 eprintln!("{w}");
             }
             exps.push(exp);

@@ -191,7 +191,7 @@ impl Common {
     fn load(&self) -> Result<Experiment, InputError> {
         let over = self.overrides()?;
         let exp = config::load(&self.config, &over)?;
-        for w in &exp.warnings {
+        for w in &exp.origin.warnings {
             eprintln!("{w}");
         }
         Ok(exp)
@@ -204,7 +204,7 @@ impl Common {
 
 /// Claims the run directory and writes what is known before the run.
 fn prepare_run_dir(common: &Common, exp: &Experiment, over: &Overrides, executor: &str) -> Result<PathBuf, InputError> {
-    let dir = rundir::claim(common.out.as_deref(), &exp.name)?;
+    let dir = rundir::claim(common.out.as_deref(), &exp.run.name)?;
     rundir::prepare(&dir, exp, over, executor)?;
     Ok(dir)
 }

@@ -59,7 +59,7 @@ pub(super) fn run_cmd(
         && sc.events.iter().any(|e| matches!(e.action, Action::Shape(ShapeChange::Drawn(_))))
         && !exp.hosts.endpoints.is_empty()
     {
-        let path = exp.scenario_path.as_deref();
+        let path = exp.origin.scenario_path.as_deref();
         return Err(InputError::new(
             path,
             "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or name a shape file in `[formation] shape` or `[[formation.switch]]`",

@@ -18,7 +18,8 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
     let over = common.overrides()?;
     let addr = serve.map(crate::serve::address).transpose()?;
     let dir = prepare_run_dir(common, &exp, &over, "sim")?;
-    let bar = progress::bar(exp.ticks(), &format!("sim {}", exp.name), "ticks", common.progress() && serve.is_none());
+    let bar =
+        progress::bar(exp.ticks(), &format!("sim {}", exp.run.name), "ticks", common.progress() && serve.is_none());
     let ticks = exp.ticks() as f64;
     let writer = match rundir::RunWriter::open(&dir, &exp) {
         Ok(w) => w,
@@ -92,10 +93,10 @@ pub(super) fn trials_cmd(common: &Common, trials: usize, jobs: Option<usize>) ->
     }
     let exp = common.load()?;
     let workers = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let bar = progress::bar(trials as u64, &format!("trials {}", exp.name), "trials", common.progress());
+    let bar = progress::bar(trials as u64, &format!("trials {}", exp.run.name), "trials", common.progress());
     let report = run_trials::<Brain>(&exp, trials, workers, |done| bar.set_position(done as u64));
     bar.finish_and_clear();
-    let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.name))?;
+    let dir = rundir::claim(common.out.as_deref(), &format!("{}-trials", exp.run.name))?;
     let written = write_trials(&dir, &report);
     if common.json {
         out!("{}", serde_json::to_string(&report).expect("report serialises"));

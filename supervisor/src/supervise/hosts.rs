@@ -238,16 +238,16 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     let plan = Plan {
         run: &run,
         secret,
-        robots: exp.robots,
-        max_robots: exp.runtime.max_robots.max(exp.robots),
-        max_neighbours: exp.max_neighbours,
+        robots: exp.run.robots,
+        max_robots: exp.runtime.max_robots.max(exp.run.robots),
+        max_neighbours: exp.robot.max_neighbours,
         spec,
         ready_timeout: Duration::from_secs_f64(exp.runtime.ready_timeout),
         programs: &programs,
-        slot_program: &exp.agents.assign(exp.runtime.max_robots.max(exp.robots)),
+        slot_program: &exp.agents.assign(exp.runtime.max_robots.max(exp.run.robots)),
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
-        .map_err(|e| RunError::Input(InputError::new(Some(&exp.config_path), e.to_string())))?;
+        .map_err(|e| RunError::Input(InputError::new(Some(&exp.origin.config_path), e.to_string())))?;
     Ok(Some(HostRun {
         links: Arc::new(links),
         run,
@@ -292,7 +292,7 @@ pub fn finish(h: &HostRun, exp: &Experiment, files: &Path) -> Vec<HostFigures> {
             let count = counts.get(k).copied().flatten();
             HostFigures {
                 endpoint: endpoint.clone(),
-                robots: client::slots_of(k, h.endpoints.len(), exp.robots).len(),
+                robots: client::slots_of(k, h.endpoints.len(), exp.run.robots).len(),
                 processes_spawned: count.map(|c| c.processes_spawned),
                 processes_alive_at_end: count.map(|c| c.processes_alive_at_end),
                 rejected: count.map(|c| c.rejected),

@@ -163,15 +163,15 @@ pub fn run(
     misbehave: &[Misbehaviour],
     serve: Option<SocketAddr>,
 ) -> Result<RunSummary, RunError> {
-    for w in &exp.warnings {
+    for w in &exp.origin.warnings {
         eprintln!("{w}");
     }
-    if exp.robots > MAX_ROBOTS {
+    if exp.run.robots > MAX_ROBOTS {
         return Err(InputError::new(
-            Some(&exp.config_path),
+            Some(&exp.origin.config_path),
             format!(
                 "{} robots is more than `swarm run` sizes its services for: `runtime.max_robots` is at most {MAX_ROBOTS}",
-                exp.robots
+                exp.run.robots
             ),
         )
         .into());

@@ -72,7 +72,7 @@ pub enum FindError {
 fn located(exp: &Experiment, p: &Program, why: FindError) -> InputError {
     let what = format!("the robot program `{}`: {why}", p.display());
     match p.at {
-        Some((line, column)) => InputError::at(&exp.config_path, line, column, what),
+        Some((line, column)) => InputError::at(&exp.origin.config_path, line, column, what),
         None => InputError::new(None, format!("--agent: {what}")),
     }
 }

@@ -91,7 +91,7 @@ impl Run<'_> {
         let (raised_tx, raised) = bounded(1);
         let requests = self.start_requests(&to, raise, raised_tx)?;
         let control = Control::open(ns)?;
-        let slot_program = exp.agents.assign(exp.runtime.max_robots.max(exp.robots));
+        let slot_program = exp.agents.assign(exp.runtime.max_robots.max(exp.run.robots));
         let launcher = Launcher {
             programs: &self.binaries.agents,
             slot_program: &slot_program,
@@ -136,7 +136,12 @@ impl Run<'_> {
     /// its text (for the hosts' offer).
     fn write_spec(&self, shape_at: Option<[f64; 2]>) -> Result<(PathBuf, String), RunError> {
         let exp = self.exp;
-        let spec = RobotSpec::new(&robot_params(exp, shape_at), &exp.law, exp.gray_levels, &exp.grids);
+        let spec = RobotSpec::new(
+            &robot_params(exp, shape_at),
+            &exp.formation.law,
+            exp.formation.gray_levels,
+            &exp.formation.grids,
+        );
         let spec_path = self.files.join("robot.json");
         let text = serde_json::to_string(&spec).map_err(fail)?;
         let mut file = transport::create_private(&spec_path).map_err(fail)?;
@@ -224,7 +229,7 @@ impl Run<'_> {
         let wire = self
             .exp
             .to_wire()
-            .map_err(|e| RunError::Input(InputError::new(Some(&self.exp.config_path), e.to_string())))?;
+            .map_err(|e| RunError::Input(InputError::new(Some(&self.exp.origin.config_path), e.to_string())))?;
         let wire = format!("{}\n{wire}", self.secret.to_hex());
         let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
         let mut stdin = physics.stdin.take().expect("piped");

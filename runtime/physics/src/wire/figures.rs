@@ -79,13 +79,13 @@ impl Figures {
     pub(super) fn new(exp: &Experiment, watched: bool) -> Figures {
         Figures {
             tally: Tally::default(),
-            latency: Latency::new(exp.robots),
+            latency: Latency::new(exp.run.robots),
             joins: Durations::default(),
             joins_ready: Durations::default(),
             windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
             phases: Phases::default(),
             recent: watched.then(Durations::default),
-            series: LoopSeries::new(exp.sample_every, exp.dt),
+            series: LoopSeries::new(exp.run.sample_every, exp.run.dt),
             overruns: 0,
             slip_ns: 0,
             loop_end: None,

@@ -276,23 +276,23 @@ mod tests {
     #[test]
     fn the_default_is_identity_less_and_mean_shift_takes_the_authors_gains() {
         let il = parse_str(&MS.replace("behaviour = \"mean-shift\"\n", "")).unwrap();
-        assert_eq!(il.law, Law::IdentityLess);
+        assert_eq!(il.formation.law, Law::IdentityLess);
         let named = parse_str(&MS.replace("mean-shift", "identity-less")).unwrap();
-        assert_eq!(named.law, Law::IdentityLess);
-        assert_eq!(parse_str(MS).unwrap().law, Law::MeanShift(Params::default()));
+        assert_eq!(named.formation.law, Law::IdentityLess);
+        assert_eq!(parse_str(MS).unwrap().formation.law, Law::MeanShift(Params::default()));
         // Given gains, and the body and speed limit from [robot].
         let e = parse_str(&format!(
             "{MS}\n[robot]\nr_body = 0.1\nmax_speed = 2.0\n[mean_shift]\nexplore_gain = 7\nfill_gain = 0.0\n"
         ))
         .unwrap();
         let want = Params { explore_gain: 7.0, fill_gain: 0.0, r_body: 0.1, max_speed: 2.0, ..Params::default() };
-        assert_eq!(e.law, Law::MeanShift(want));
+        assert_eq!(e.formation.law, Law::MeanShift(want));
         // Shared keys are fine: the shape's grid, r_avoid, shape switches.
         let shared = MS.replace(
             "triangle.txt\"\n",
             "triangle.txt\"\ncell_scale = 2\ngray_levels = 4\nr_avoid = 1.2\n[[formation.switch]]\nat = 5.0\nshape = \"../shapes/ring.txt\"\n",
         );
-        assert!(matches!(parse_str(&shared).unwrap().law, Law::MeanShift(_)));
+        assert!(matches!(parse_str(&shared).unwrap().formation.law, Law::MeanShift(_)));
     }
 
     #[test]
@@ -335,7 +335,7 @@ mod tests {
     #[test]
     fn assignment_takes_its_defaults_and_its_section() {
         let d = assignment::Params::default();
-        assert_eq!(parse_str(AS).unwrap().law, Law::Assignment(d));
+        assert_eq!(parse_str(AS).unwrap().formation.law, Law::Assignment(d));
         assert_eq!((d.position_gain, d.damping_gain, d.detect_s, d.reassign), (4.0, 4.0, 0.5, Reassign::Never));
         let e = parse_str(&format!(
             "{AS}[robot]\nmax_speed = 2.0\n[assignment]\nreassign = \"on-detect\"\ndetect_s = 0.0\nposition_gain = 9\ndamping_gain = 6\n"
@@ -348,10 +348,10 @@ mod tests {
             reassign: Reassign::OnDetect,
             detect_s: 0.0,
         };
-        assert_eq!(e.law, Law::Assignment(want));
+        assert_eq!(e.formation.law, Law::Assignment(want));
         // It avoids as the identity-less law: kappa3 and r_avoid are read.
         let shared = AS.replace("triangle.txt\"\n", "triangle.txt\"\nkappa3 = 40.0\nr_avoid = 1.2\n");
-        assert!(matches!(parse_str(&shared).unwrap().law, Law::Assignment(_)));
+        assert!(matches!(parse_str(&shared).unwrap().formation.law, Law::Assignment(_)));
         // Exactly as many robots as black cells is fine.
         assert!(parse_str(&AS.replace("robots = 32", "robots = 132")).is_ok());
         assert!(

@@ -27,9 +27,9 @@ fn drawn<P: Processes + ?Sized>(
     exp: &Experiment,
     procs: &mut P,
 ) -> Result<u32, DrawError> {
-    let grid = crate::scenario::grid_of(rows)?.upscale(exp.cell_scale.max(1));
+    let grid = crate::scenario::grid_of(rows)?.upscale(exp.formation.cell_scale.max(1));
     let mut shapes = known.as_ref().clone();
-    shapes.push(GrayShape::new(&grid, exp.gray_levels));
+    shapes.push(GrayShape::new(&grid, exp.formation.gray_levels));
     let shapes = Arc::new(shapes);
     if !procs.shapes(&shapes, &grid) {
         return Err(DrawError::Untold);
@@ -138,7 +138,7 @@ impl Driver {
                 self.killed += fired.killed as u64;
             }
         }
-        self.account(stage, f, tick as f64 * exp.dt, positions.len(), shown);
+        self.account(stage, f, tick as f64 * exp.run.dt, positions.len(), shown);
     }
 
     /// An `add`: as many of the robots asked for as there are free slots.
@@ -153,11 +153,12 @@ impl Driver {
     ) {
         let room = exp.runtime.max_robots.saturating_sub(stage.world().len());
         let want = f.asked.min(room);
-        let where_ = super::placements(place, want, positions, exp.params.r_sense, exp.r_body, &mut self.rng);
+        let where_ =
+            super::placements(place, want, positions, exp.formation.params.r_sense, exp.robot.r_body, &mut self.rng);
         shown.targets = where_.len();
         for q in where_ {
             let heading = fresh_heading(exp, &mut self.rng);
-            let informed = exp.informed_fraction > 0.0 && self.rng.unit() < exp.informed_fraction;
+            let informed = exp.reference.informed_fraction > 0.0 && self.rng.unit() < exp.reference.informed_fraction;
             stage.add(q, heading, informed);
         }
         self.added += shown.targets as u64;

@@ -93,7 +93,7 @@ impl EventStats {
 
 /// The initial heading interpretation of a robot that joins or restarts.
 fn fresh_heading(exp: &Experiment, rng: &mut Rng) -> f64 {
-    match exp.init_heading {
+    match exp.init.heading {
         InitialHeading::Fixed(a) => a,
         InitialHeading::Random => rng.range(-std::f64::consts::PI, std::f64::consts::PI),
     }
@@ -211,10 +211,10 @@ pub struct Driver {
 
 impl Driver {
     pub fn new(scenario: Scenario, exp: &Experiment) -> Driver {
-        let seed = scenario.seed.unwrap_or(exp.seed);
+        let seed = scenario.seed.unwrap_or(exp.run.seed);
         Driver {
-            engine: Engine::new(scenario, exp.seed),
-            shapes: exp.shapes.clone(),
+            engine: Engine::new(scenario, exp.run.seed),
+            shapes: exp.formation.shapes.clone(),
             records: Vec::new(),
             stats: Vec::new(),
             rng: Rng::stream(seed, 23),
@@ -257,7 +257,7 @@ impl Driver {
         exp: &Experiment,
         live: Option<&Live>,
     ) {
-        let t = tick as f64 * exp.dt;
+        let t = tick as f64 * exp.run.dt;
         for end in self.engine.endings(t) {
             self.end(stage, &end);
             self.record(t, "end", end.action.kind(), end.slots.len(), String::new(), "ended".into());
@@ -265,7 +265,7 @@ impl Driver {
         let world = stage.world();
         let positions: Vec<(usize, [f64; 2])> =
             (0..world.len()).filter(|&i| world.acts(i)).map(|i| (i, world.position[i].into())).collect();
-        for mut f in self.engine.due(t, exp.dt, live, &positions) {
+        for mut f in self.engine.due(t, exp.run.dt, live, &positions) {
             // An earlier event of this tick may have taken a target already
             // (two kills of the same robot, a kill and a restart).
             f.slots.retain(|&s| stage.world().acts(s));

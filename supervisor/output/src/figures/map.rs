@@ -300,7 +300,7 @@ fn snapshot_panel<DB: DrawingBackend>(
             chart.draw_series(std::iter::once(PathElement::new(path, TRAIL.stroke_width(1)))).map_err(err)?;
         }
     }
-    let radius = ((exp.r_body * px_per_m).round() as i32).max(2);
+    let radius = ((exp.robot.r_body * px_per_m).round() as i32).max(2);
     // Gone since the previous snapshot: a red ×; gone before it: a faint
     // one, if it is on the map.
     let ((x0, x1), (y0, y1)) = ranges;

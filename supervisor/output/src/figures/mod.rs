@@ -112,7 +112,7 @@ macro_rules! figure {
 /// The initial heading interpretation robots start with (before their first
 /// broadcast the recording has none).
 fn initial_heading(exp: &Experiment) -> f64 {
-    match exp.init_heading {
+    match exp.init.heading {
         InitialHeading::Fixed(a) => a,
         InitialHeading::Random => 0.0,
     }
@@ -140,8 +140,9 @@ pub fn mean_interpretation(frame: &Frame, heading0: f64) -> Option<([f64; 2], f6
 /// with no robot alive.
 pub fn placement<'a>(exp: &'a Experiment, frame: &Frame) -> Option<(&'a GrayShape, Placement)> {
     let (centre, phi) = mean_interpretation(frame, initial_heading(exp))?;
-    let shape: &GrayShape = exp.shapes.get((frame.target as usize).min(exp.shapes.len().saturating_sub(1)))?;
-    let cell = shape.cell_size(frame.robots.len(), exp.params.r_avoid);
+    let shape: &GrayShape =
+        exp.formation.shapes.get((frame.target as usize).min(exp.formation.shapes.len().saturating_sub(1)))?;
+    let cell = shape.cell_size(frame.robots.len(), exp.formation.params.r_avoid);
     Some((shape, Placement::new(shape, centre.into(), phi, cell)))
 }
 
@@ -171,7 +172,7 @@ pub fn placed_cells(exp: &Experiment, frame: &Frame) -> Vec<[(f64, f64); 4]> {
 }
 
 fn shape_name(exp: &Experiment, target: u32) -> String {
-    let f = &exp.shape_files[(target as usize).min(exp.shape_files.len() - 1)];
+    let f = &exp.formation.shape_files[(target as usize).min(exp.formation.shape_files.len() - 1)];
     let stem = f.file_stem().map_or_else(|| format!("shape {target}"), |s| s.to_string_lossy().into_owned());
     // The run directory's copies are `i-name`.
     match stem.split_once('-') {

@@ -19,7 +19,8 @@ pub struct Timeline {
 
 impl Timeline {
     pub fn of(exp: &Experiment, events: &[Event], end: f64) -> Timeline {
-        let switches = exp.targets.iter().map(|&(tick, i)| (tick as f64 * exp.dt, shape_name(exp, i))).collect();
+        let switches =
+            exp.formation.targets.iter().map(|&(tick, i)| (tick as f64 * exp.run.dt, shape_name(exp, i))).collect();
         Timeline { end, switches, marks: marks::marks(events, end) }
     }
 }

@@ -156,7 +156,7 @@ fn shape(exp: &Experiment, frame: &Frame) -> SceneUpdate {
     }
     if let Some([x, y, heading]) = frame.reference {
         let mut e = entity(frame.time, "reference".into());
-        let r = exp.r_body;
+        let r = exp.robot.r_body;
         e.arrows.push(Arrow {
             pose: flat(x, y, r, heading),
             shaft_length: 4.0 * r,
@@ -296,7 +296,7 @@ fn write_all<W: Write + Seek>(sink: &mut Sink<W>, rd: &RunDir) -> Result<(), Mca
     };
     for frame in &rd.recording.frames {
         until(sink, frame.time)?;
-        sink.put(0, frame.time, &robots(frame, rd.exp.r_body))?;
+        sink.put(0, frame.time, &robots(frame, rd.exp.robot.r_body))?;
         sink.put(1, frame.time, &shape(&rd.exp, frame))?;
     }
     until(sink, f64::INFINITY)

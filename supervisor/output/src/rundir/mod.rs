@@ -211,7 +211,7 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
             .map_err(|e| InputError::new(None, format!("{}: {e}", shapes_dir.display())))?,
     }
     let mut shapes = Vec::new();
-    for (i, f) in exp.shape_files.iter().enumerate() {
+    for (i, f) in exp.formation.shape_files.iter().enumerate() {
         let name = f.file_name().map_or_else(|| "shape".into(), |n| n.to_string_lossy().into_owned());
         let rel = format!("shapes/{i}-{name}");
         let bytes = swarm_experiment::input::read(f, "shape file", Follow::Links)?;
@@ -222,11 +222,11 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
         format: FORMAT.into(),
         version: VERSION,
         executor: executor.into(),
-        config_path: std::path::absolute(&exp.config_path)
-            .unwrap_or_else(|_| exp.config_path.clone())
+        config_path: std::path::absolute(&exp.origin.config_path)
+            .unwrap_or_else(|_| exp.origin.config_path.clone())
             .display()
             .to_string(),
-        config_name: exp.name.clone(),
+        config_name: exp.run.name.clone(),
         created_utc: now_stamp(),
         swarm_version: env!("CARGO_PKG_VERSION").into(),
         shapes,
@@ -234,10 +234,10 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
     let fail = |e: WriteJsonError| InputError::new(None, e.to_string());
     write_json(&dir.join(MANIFEST), &manifest).map_err(fail)?;
     write_json(&dir.join(OVERRIDES), &StoredOverrides::of(over)).map_err(fail)?;
-    files::replace_with_mode(&dir.join(CONFIG), exp.source.as_bytes(), mode_of(&exp.config_path))?;
+    files::replace_with_mode(&dir.join(CONFIG), exp.origin.source.as_bytes(), mode_of(&exp.origin.config_path))?;
     write_events(dir, &[]).map_err(|e| InputError::new(None, e.to_string()))?;
     let scenario = dir.join(SCENARIO);
-    match (&exp.scenario, &exp.scenario_path) {
+    match (&exp.scenario, &exp.origin.scenario_path) {
         (Some(sc), path) => {
             let mode = path.as_deref().map_or(files::DEFAULT_MODE, mode_of);
             files::replace_with_mode(&scenario, sc.source.as_bytes(), mode)?;
@@ -412,23 +412,24 @@ impl RunWriter {
     /// initial state (tick 0), which both executors start from.
     pub fn open(dir: &Path, exp: &Experiment) -> Result<RunWriter, OpenRunError> {
         let header = Header {
-            config: exp.name.clone(),
-            robots: exp.robots as u32,
-            seed: exp.seed,
-            dt: exp.dt,
-            record_every: exp.record_every,
+            config: exp.run.name.clone(),
+            robots: exp.run.robots as u32,
+            seed: exp.run.seed,
+            dt: exp.run.dt,
+            record_every: exp.run.record_every,
             ticks: exp.ticks(),
             shape_files: exp
+                .formation
                 .shape_files
                 .iter()
                 .enumerate()
                 .map(|(i, f)| format!("shapes/{i}-{}", f.file_name().map_or("shape".into(), |n| n.to_string_lossy())))
                 .collect(),
-            switches: exp.targets.clone(),
+            switches: exp.formation.targets.clone(),
         };
         let mut rec = recording::Writer::create(&dir.join(RECORDING), &header)?;
         let world = start(exp).world;
-        let reference = exp.reference.as_ref().map(|r| r.sample(0.0));
+        let reference = exp.reference.path.as_ref().map(|r| r.sample(0.0));
         rec.frame(&frame_of(0, 0.0, &world, &vec![None; world.len()], 0, reference.as_ref(), &[]))?;
         let path = dir.join(METRICS);
         // Buffered: a system call per row cost the observer more than the row.
@@ -440,7 +441,7 @@ impl RunWriter {
             dir: dir.to_path_buf(),
             recording: rec,
             metrics,
-            every: exp.record_every.max(1),
+            every: exp.run.record_every.max(1),
             flushed: std::time::Instant::now(),
             freezes: Freezes::default(),
         })
