@@ -126,6 +126,25 @@ impl Latency {
     }
 }
 
+/// The loop latency's median and 99th percentile over a span, µs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+}
+
+/// The loop latency over one span of a run (one row of `latency.csv`): at a
+/// metric sample, what was recorded since the row before.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LatencyRow {
+    /// The end of the row's span, s (the metric sample's time).
+    pub time: f64,
+    /// Loop latencies recorded over the span.
+    pub count: u64,
+    /// `None` when nothing was recorded.
+    pub loop_us: Option<Percentiles>,
+}
+
 /// A histogram of one kind of event's duration outside the tick (a join, a
 /// kill's clean-up), ns.
 #[derive(Clone, Debug)]

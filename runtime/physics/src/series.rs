@@ -5,25 +5,7 @@
 //! tick path.
 
 use swarm_core::latency::Durations;
-
-/// The p50 and p99 of a span's loop latencies, µs.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-}
-
-/// One row of the series: at a metric sample, the loop latencies recorded
-/// since the row before.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LatencyRow {
-    /// The end of the row's span, s (the metric sample's time).
-    pub time: f64,
-    /// Loop latencies recorded over the span.
-    pub count: u64,
-    /// `None` when nothing was recorded.
-    pub loop_us: Option<Percentiles>,
-}
+pub use swarm_core::latency::{LatencyRow, Percentiles};
 
 /// The rows so far and the latencies of the row being gathered.
 pub struct LoopSeries {

@@ -35,16 +35,39 @@ pub struct Observed<'a> {
 /// (`swarm-output`) is one; the observer never blocks on anything else.
 pub trait Recorder: Send {
     /// The state after a tick (the recorder keeps what it wants of it).
-    fn observe(&mut self, at: &Observed) -> Result<(), String>;
+    fn observe(&mut self, at: &Observed) -> Result<(), RecordError>;
     /// A row of the metric time series.
-    fn sample(&mut self, row: &Sample) -> Result<(), String>;
+    fn sample(&mut self, row: &Sample) -> Result<(), RecordError>;
     /// The scenario's event history, when the run ends.
-    fn events(&mut self, rows: &[EventRecord]) -> Result<(), String>;
+    fn events(&mut self, rows: &[EventRecord]) -> Result<(), RecordError>;
     /// The run has ended: flush; keep the latency histograms if given.
-    fn finish(&mut self, latency: Option<&str>) -> Result<(), String>;
+    fn finish(&mut self, latency: Option<&str>) -> Result<(), RecordError>;
     /// Where the executor keeps the freezes in force, for a recorder that
     /// marks frozen robots (read when it records a frame).
     fn freezes(&mut self, _in_force: crate::freezes::Freezes) {}
+}
+
+/// Why a [`Recorder`] could not record: its own error, kept whole (the
+/// recorder is another crate's, the run directory's writer).
+#[derive(Debug)]
+pub struct RecordError(Box<dyn std::error::Error + Send + Sync>);
+
+impl RecordError {
+    pub fn new(e: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> RecordError {
+        RecordError(e.into())
+    }
+}
+
+impl std::fmt::Display for RecordError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "writing the run directory: {}", self.0)
+    }
+}
+
+impl std::error::Error for RecordError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        Some(self.0.as_ref())
+    }
 }
 
 /// What the observer looks at after a tick: the world, the broadcasts, and
@@ -164,7 +187,7 @@ pub struct Observer {
     /// Streams the recording and metrics into a run directory, if given.
     writer: Option<Box<dyn Recorder>>,
     /// The first error writing it (recording stops there; `finish_run` says).
-    write_error: Option<String>,
+    write_error: Option<RecordError>,
 }
 
 impl Observer {
@@ -200,17 +223,17 @@ impl Observer {
 
     /// Ends the recording (with the latency histograms, `swarm run` only).
     /// Reports the first error met while recording.
-    pub fn finish_run(&mut self, latency: Option<&str>) -> Result<(), String> {
+    pub fn finish_run(&mut self, latency: Option<&str>) -> Result<(), RecordError> {
         if let Some(e) = self.write_error.take() {
-            return Err(format!("writing the run directory: {e}"));
+            return Err(e);
         }
         match &mut self.writer {
-            Some(w) => w.finish(latency).map_err(|e| format!("writing the run directory: {e}")),
+            Some(w) => w.finish(latency),
             None => Ok(()),
         }
     }
 
-    fn write(&mut self, what: impl FnOnce(&mut dyn Recorder) -> Result<(), String>) {
+    fn write(&mut self, what: impl FnOnce(&mut dyn Recorder) -> Result<(), RecordError>) {
         if let Some(w) = &mut self.writer
             && let Err(e) = what(w.as_mut())
         {

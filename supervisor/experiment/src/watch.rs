@@ -290,7 +290,7 @@ mod tests {
     use crate::drive::drive;
     use crate::driver::EventRecord;
     use crate::in_process::Emulated;
-    use crate::observer::{Observed, Recorder, Sample};
+    use crate::observer::{Observed, RecordError, Recorder, Sample};
     use crate::start::{Initial, initial_swarm, robot};
     use std::sync::{Arc, Mutex, mpsc};
     use swarm_core::tick::InProcess;
@@ -333,20 +333,20 @@ mod tests {
     }
 
     impl Recorder for Slow {
-        fn observe(&mut self, _: &Observed) -> Result<(), String> {
+        fn observe(&mut self, _: &Observed) -> Result<(), RecordError> {
             if let Some(r) = self.release.take() {
                 r.recv().unwrap();
             }
             *self.seen.lock().unwrap() += 1;
             Ok(())
         }
-        fn sample(&mut self, _: &Sample) -> Result<(), String> {
+        fn sample(&mut self, _: &Sample) -> Result<(), RecordError> {
             Ok(())
         }
-        fn events(&mut self, _: &[EventRecord]) -> Result<(), String> {
+        fn events(&mut self, _: &[EventRecord]) -> Result<(), RecordError> {
             Ok(())
         }
-        fn finish(&mut self, _: Option<&str>) -> Result<(), String> {
+        fn finish(&mut self, _: Option<&str>) -> Result<(), RecordError> {
             Ok(())
         }
     }

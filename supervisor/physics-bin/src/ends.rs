@@ -9,7 +9,7 @@ use swarm_experiment::config::{Experiment, Mode};
 use swarm_experiment::drive::Hook;
 use swarm_experiment::freezes::Freezes;
 use swarm_experiment::observer::Recorder;
-use swarm_output::rundir::{self, RunWriter, write_latency_series};
+use swarm_output::rundir::{RunWriter, write_latency_series};
 use swarm_physics::ends::{Foreign, LiveView, RunDir, ShapeSink};
 use swarm_physics::series::LatencyRow;
 use swarm_shape::BinaryGrid;
@@ -34,15 +34,7 @@ impl RunDir for RunFiles {
     }
 
     fn latency_series(&mut self, rows: &[LatencyRow]) -> Result<(), Foreign> {
-        let rows: Vec<rundir::LatencyRow> = rows
-            .iter()
-            .map(|r| rundir::LatencyRow {
-                time: r.time,
-                count: r.count,
-                loop_us: r.loop_us.map(|p| rundir::Percentiles { p50: p.p50, p99: p.p99 }),
-            })
-            .collect();
-        write_latency_series(&self.dir, &rows).map_err(|e| Foreign::from(e.to_string()))
+        write_latency_series(&self.dir, rows).map_err(|e| Foreign::from(e.to_string()))
     }
 }
 

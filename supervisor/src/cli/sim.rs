@@ -45,6 +45,7 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
     out.summary.run_dir = Some(dir.display().to_string());
     let written = obs
         .finish_run(None)
+        .map_err(|e| e.to_string())
         .and_then(|()| rundir::write_json(&dir.join(rundir::SUMMARY), &out.summary).map_err(|e| e.to_string()));
     if let Err(e) = written {
         eprintln!("error: the run failed: {e}");

@@ -7,28 +7,11 @@
 use super::read::{csv_rows, fields, read_in};
 use crate::files::{self, WriteError};
 use std::path::Path;
+use swarm_core::latency::{LatencyRow, Percentiles};
 use swarm_experiment::error::InputError;
 
 pub const LATENCY_SERIES: &str = "latency.csv";
 pub const LATENCY_SERIES_HEADER: &str = "time_s,p50_us,p99_us,count";
-
-/// The loop latency's median and 99th percentile over a row's span, µs.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-}
-
-/// One row of `latency.csv`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LatencyRow {
-    /// The end of the row's span, s (the metric sample's time).
-    pub time: f64,
-    /// Loop latencies recorded over the span.
-    pub count: u64,
-    /// `None` when nothing was recorded (written as empty fields).
-    pub loop_us: Option<Percentiles>,
-}
 
 /// The file's bytes. Floats are formatted by `Display` (see
 /// [`csv_record`](super::csv_record)).

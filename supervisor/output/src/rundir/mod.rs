@@ -25,8 +25,9 @@ mod latency;
 mod read;
 mod values;
 
-pub use latency::{LATENCY_SERIES, LATENCY_SERIES_HEADER, LatencyRow, Percentiles, write_latency_series};
+pub use latency::{LATENCY_SERIES, LATENCY_SERIES_HEADER, write_latency_series};
 pub use read::{Event, RunDir, csv_fields, open};
+pub use swarm_core::latency::{LatencyRow, Percentiles};
 
 use super::files::{self, WriteError};
 use super::recording::{self, Activity, Frame, Header, Interp, RobotState};
@@ -40,7 +41,7 @@ use swarm_experiment::config::{Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::freezes::Freezes;
 use swarm_experiment::input::Follow;
-use swarm_experiment::observer::{Observed, Recorder, Sample};
+use swarm_experiment::observer::{Observed, RecordError, Recorder, Sample};
 use swarm_experiment::start::start;
 use swarm_shape::interpretation::decode;
 
@@ -487,26 +488,26 @@ impl RunWriter {
     }
 }
 
-/// The observer's side: its errors reach the run's summary as text.
+/// The observer's side: its errors, kept whole, end the run's recording.
 impl Recorder for RunWriter {
-    fn observe(&mut self, at: &Observed) -> Result<(), String> {
-        RunWriter::observe(self, at).map_err(|e| e.to_string())
+    fn observe(&mut self, at: &Observed) -> Result<(), RecordError> {
+        RunWriter::observe(self, at).map_err(RecordError::new)
     }
 
-    fn sample(&mut self, s: &Sample) -> Result<(), String> {
-        RunWriter::sample(self, s).map_err(|e| e.to_string())
+    fn sample(&mut self, s: &Sample) -> Result<(), RecordError> {
+        RunWriter::sample(self, s).map_err(RecordError::new)
     }
 
-    fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), String> {
-        write_events(&self.dir, rows).map_err(|e| e.to_string())
+    fn events(&mut self, rows: &[swarm_experiment::driver::EventRecord]) -> Result<(), RecordError> {
+        write_events(&self.dir, rows).map_err(RecordError::new)
     }
 
     fn freezes(&mut self, in_force: Freezes) {
         self.freezes = in_force;
     }
 
-    fn finish(&mut self, latency: Option<&str>) -> Result<(), String> {
-        RunWriter::finish(self, latency).map_err(|e| e.to_string())
+    fn finish(&mut self, latency: Option<&str>) -> Result<(), RecordError> {
+        RunWriter::finish(self, latency).map_err(RecordError::new)
     }
 }
 

@@ -3,12 +3,13 @@
 //! value is range-checked, and every error is `file:line:column: what is
 //! wrong` without the content of any other file.
 
-use super::latency::{LATENCY_SERIES, LatencyRow, read_latency_series};
+use super::latency::{LATENCY_SERIES, read_latency_series};
 use super::values::{self, Field};
 use super::{CONFIG, EVENTS, FORMAT, LATENCY, MANIFEST, METRICS, METRICS_HEADER, OVERRIDES, RECORDING, SCENARIO};
 use super::{Manifest, SUMMARY, StoredOverrides, VERSION};
 use crate::recording::{self, Recording};
 use std::path::{Path, PathBuf};
+use swarm_core::latency::LatencyRow;
 use swarm_experiment::config::{self, Experiment, Overrides};
 use swarm_experiment::error::{InputError, line_col, locate};
 use swarm_experiment::input::Follow;
