@@ -6,6 +6,7 @@ use crate::supervise::RunSummary;
 use serde_json::Value;
 use std::path::PathBuf;
 use swarm_core::latency::HopStats;
+use swarm_experiment::recovery::Quantiles;
 
 /// Why a figure could not be measured: the bench's tables say `n/a` and
 /// this.
@@ -197,17 +198,6 @@ fn median<T: Clone>(v: &[Result<T, Unmeasured>], key: impl Fn(&T) -> f64) -> Res
     }
 }
 
-/// The median of `v` (the mean of the middle two of an even count).
-fn median_of(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    let k = v.len();
-    match k {
-        0 => None,
-        _ if k % 2 == 1 => Some(v[k / 2]),
-        _ => Some((v[k / 2 - 1] + v[k / 2]) / 2.0),
-    }
-}
-
 impl Scaling {
     pub(super) fn of(
         n: usize,
@@ -247,7 +237,9 @@ impl Scaling {
     /// machine's speed over the pairs cancels within a pair, not across the
     /// two sides' medians.
     pub fn ratio(&self) -> Option<f64> {
-        median_of(self.pair_ratios())
+        // The one median of the project (the mean of the middle two of an
+        // even count); `median` above picks a measured run instead.
+        Quantiles::of(&self.pair_ratios()).map(|q| q.median)
     }
 
     /// What failed, pair by pair (a failed run is never left out silently).
