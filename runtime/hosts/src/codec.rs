@@ -46,6 +46,8 @@ impl std::fmt::Display for FrameError {
     }
 }
 
+impl std::error::Error for FrameError {}
+
 /// What a host's bridge sends back for one tick's command.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CmdFrame {
@@ -111,7 +113,14 @@ impl Reader<'_> {
 
 /// A sense as physics sent it: its header and neighbours.
 pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
-    let mut w = Writer(Vec::with_capacity(SENSE_HEAD_BYTES + neighbours.len() * NEIGHBOUR_BYTES));
+    let mut out = Vec::with_capacity(SENSE_HEAD_BYTES + neighbours.len() * NEIGHBOUR_BYTES);
+    write_sense(&mut out, h, neighbours);
+    out
+}
+
+/// [`encode_sense`]'s bytes, appended to `out` (a host frame's buffer).
+pub fn write_sense(out: &mut Vec<u8>, h: &SenseHeader, neighbours: &[Neighbour]) {
+    let mut w = Writer(std::mem::take(out));
     w.u32(SENSE_MAGIC);
     w.u64(h.tick);
     w.f64s(&[h.time, h.dt]);
@@ -134,7 +143,7 @@ pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
         w.f64s(&n.payload.0);
         w.u32(n.has_payload);
     }
-    w.0
+    *out = w.0;
 }
 
 /// The inverse of [`encode_sense`]; `neighbours` is cleared and refilled.
@@ -182,7 +191,14 @@ pub fn decode_sense(
 }
 
 pub fn encode_cmd(c: &CmdFrame) -> Vec<u8> {
-    let mut w = Writer(Vec::with_capacity(CMD_BYTES));
+    let mut out = Vec::with_capacity(CMD_BYTES);
+    write_cmd(&mut out, c);
+    out
+}
+
+/// [`encode_cmd`]'s bytes, appended to `out` (a host frame's buffer).
+pub fn write_cmd(out: &mut Vec<u8>, c: &CmdFrame) {
+    let mut w = Writer(std::mem::take(out));
     w.u32(CMD_MAGIC);
     w.u64(c.tick);
     w.u32(c.kind);
@@ -191,7 +207,7 @@ pub fn encode_cmd(c: &CmdFrame) -> Vec<u8> {
     for v in [c.compute_ns, c.residence_ns, c.since_woke_ns] {
         w.u64(v);
     }
-    w.0
+    *out = w.0;
 }
 
 pub fn decode_cmd(bytes: &[u8]) -> Result<CmdFrame, FrameError> {

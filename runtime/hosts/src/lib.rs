@@ -22,6 +22,7 @@
 
 pub mod client;
 pub mod codec;
+pub mod frame;
 pub mod host;
 pub mod protocol;
 pub mod relay;

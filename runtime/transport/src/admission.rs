@@ -44,6 +44,17 @@ impl Secret {
         h.finish()
     }
 
+    /// A key of its own for one use, named by `context` (SipHash-2-4 with a
+    /// 128-bit output of `context`, keyed with this secret): whoever holds
+    /// this secret derives it, and it reveals nothing of this secret.
+    pub fn derive(&self, context: &[u8]) -> Secret {
+        use siphasher::sip128::Hasher128;
+        use std::hash::Hasher;
+        let mut h = siphasher::sip128::SipHasher24::new_with_key(&self.0);
+        h.write(context);
+        Secret(h.finish128().as_u128().to_le_bytes())
+    }
+
     /// The key itself (to key another MAC with it, as a host key is).
     pub fn bytes(&self) -> [u8; 16] {
         self.0
@@ -112,6 +123,15 @@ mod tests {
         assert_eq!(Secret::from_hex(&a.to_hex()).unwrap(), a);
         assert_eq!(format!("{a:?}"), "Secret(..)", "never printed");
         assert!(Secret::from_hex("abc").is_err() && Secret::from_hex(&"g".repeat(32)).is_err());
+    }
+
+    #[test]
+    fn a_derived_key_is_the_same_for_every_holder_and_differs_by_context() {
+        let a = Secret::from_hex("00112233445566778899aabbccddeeff").unwrap();
+        assert_eq!(a.derive(b"frames r1"), a.derive(b"frames r1"));
+        assert_ne!(a.derive(b"frames r1"), a.derive(b"frames r2"));
+        assert_ne!(a.derive(b"frames r1"), a);
+        assert_ne!(Secret::fresh().unwrap().derive(b"frames r1"), a.derive(b"frames r1"));
     }
 
     #[test]

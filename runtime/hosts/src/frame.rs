@@ -1,0 +1,563 @@
+//! A host's frame: per host and tick, one frame each way between physics
+//! and the host's bridge. To the host it carries the sense of every robot
+//! of that host; back to physics, every command and every change of
+//! membership (a robot ready, a robot gone). Each frame is sealed under a
+//! key of the run and the host ([`FrameKey`], never sent over the network)
+//! with a sequence number: whoever receives one checks its length, its
+//! seal, its sequence, its host and each of its slots before believing a
+//! byte of it, and a bad one is a counted [`HostFrameError`], never a
+//! panic. Senses and commands inside are [`codec`]'s bytes, floats by their
+//! bits, so lockstep across hosts keeps `swarm sim`'s checksum.
+//!
+//! Layout, little-endian:
+//!
+//! ```text
+//! magic u32 "SWH1" | direction u32 | host u32 | seq u64 | tick u64 | items u32
+//! items × ( slot u32 | kind u32 | len u32 | len bytes )
+//! seal 16 bytes: SipHash-2-4 (128-bit) of everything before it, keyed with the FrameKey
+//! ```
+
+use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError};
+use std::collections::HashSet;
+use std::ops::Range;
+use swarm_core::Neighbour;
+use swarm_transport::{Secret, SenseHeader};
+
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH1");
+/// Bytes of a frame's header, of an item's head and of the seal.
+pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4;
+pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
+pub const SEAL_BYTES: usize = 16;
+/// Items per slot a frame may carry: to physics a robot can be ready,
+/// answer and be gone within one tick.
+const ITEMS_PER_SLOT: usize = 3;
+
+/// Which way a frame goes. A frame names it, so one sent to the host
+/// cannot be handed back to physics as if the host had written it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    ToHost = 1,
+    ToPhysics = 2,
+}
+
+/// What one item of a frame is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ItemKind {
+    /// A robot's sense ([`codec::write_sense`]), to the host.
+    Sense = 1,
+    /// A robot's command ([`codec::write_cmd`]), to physics.
+    Command = 2,
+    /// The robot of the slot said READY to its host (no bytes).
+    Ready = 3,
+    /// The robot of the slot is gone: its process ended (no bytes).
+    Gone = 4,
+}
+
+impl ItemKind {
+    fn of(v: u32, direction: Direction) -> Option<ItemKind> {
+        let kind = match v {
+            1 => ItemKind::Sense,
+            2 => ItemKind::Command,
+            3 => ItemKind::Ready,
+            4 => ItemKind::Gone,
+            _ => return None,
+        };
+        let to_host = kind == ItemKind::Sense;
+        (to_host == (direction == Direction::ToHost)).then_some(kind)
+    }
+}
+
+/// The key of one run's frames with one host: derived on both sides from
+/// the host key, the run and the tag of the offer the host took, so it is
+/// never sent, and it is good for that host's bridge of that run alone.
+#[derive(Clone, Copy)]
+pub struct FrameKey(Secret);
+
+impl FrameKey {
+    pub fn new(host_key: &Secret, run: &str, tag: u64) -> FrameKey {
+        FrameKey(host_key.derive(format!("swarm host frames {run} {tag:016x}").as_bytes()))
+    }
+
+    fn seal(&self, bytes: &[u8]) -> [u8; SEAL_BYTES] {
+        use siphasher::sip128::Hasher128;
+        use std::hash::Hasher;
+        let mut h = siphasher::sip128::SipHasher24::new_with_key(&self.0.bytes());
+        h.write(bytes);
+        h.finish128().as_u128().to_le_bytes()
+    }
+}
+
+/// Writes one direction's frames, each with the next sequence number.
+pub struct Sealer {
+    key: FrameKey,
+    direction: Direction,
+    host: u32,
+    seq: u64,
+    buf: Vec<u8>,
+    items: u32,
+}
+
+impl Sealer {
+    pub fn new(key: FrameKey, direction: Direction, host: u32) -> Sealer {
+        Sealer { key, direction, host, seq: 0, buf: Vec::new(), items: 0 }
+    }
+
+    /// Starts the frame of `tick` (anything written and not sealed is dropped).
+    pub fn begin(&mut self, tick: u64) {
+        self.buf.clear();
+        self.items = 0;
+        self.buf.extend_from_slice(&MAGIC.to_le_bytes());
+        self.buf.extend_from_slice(&(self.direction as u32).to_le_bytes());
+        self.buf.extend_from_slice(&self.host.to_le_bytes());
+        self.buf.extend_from_slice(&(self.seq + 1).to_le_bytes());
+        self.buf.extend_from_slice(&tick.to_le_bytes());
+        self.buf.extend_from_slice(&0u32.to_le_bytes());
+    }
+
+    /// `slot`'s sense (a frame to the host).
+    pub fn sense(&mut self, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
+        debug_assert_eq!(self.direction, Direction::ToHost);
+        self.item(slot, ItemKind::Sense, |out| codec::write_sense(out, header, neighbours));
+    }
+
+    /// `slot`'s command (a frame to physics).
+    pub fn command(&mut self, slot: usize, command: &CmdFrame) {
+        debug_assert_eq!(self.direction, Direction::ToPhysics);
+        self.item(slot, ItemKind::Command, |out| codec::write_cmd(out, command));
+    }
+
+    /// `slot`'s robot is ready (a frame to physics).
+    pub fn ready(&mut self, slot: usize) {
+        debug_assert_eq!(self.direction, Direction::ToPhysics);
+        self.item(slot, ItemKind::Ready, |_| {});
+    }
+
+    /// `slot`'s robot is gone (a frame to physics).
+    pub fn gone(&mut self, slot: usize) {
+        debug_assert_eq!(self.direction, Direction::ToPhysics);
+        self.item(slot, ItemKind::Gone, |_| {});
+    }
+
+    fn item(&mut self, slot: usize, kind: ItemKind, body: impl FnOnce(&mut Vec<u8>)) {
+        self.buf.extend_from_slice(&(slot as u32).to_le_bytes());
+        self.buf.extend_from_slice(&(kind as u32).to_le_bytes());
+        let len_at = self.buf.len();
+        self.buf.extend_from_slice(&0u32.to_le_bytes());
+        body(&mut self.buf);
+        let len = (self.buf.len() - len_at - 4) as u32;
+        self.buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
+        self.items += 1;
+    }
+
+    /// Items written since [`Sealer::begin`].
+    pub fn items(&self) -> usize {
+        self.items as usize
+    }
+
+    /// Seals the frame begun last: its bytes, to be sent as they are.
+    pub fn seal(&mut self) -> &[u8] {
+        self.seq += 1;
+        self.buf[HEAD_BYTES - 4..HEAD_BYTES].copy_from_slice(&self.items.to_le_bytes());
+        let seal = self.key.seal(&self.buf);
+        self.buf.extend_from_slice(&seal);
+        &self.buf
+    }
+}
+
+/// Why a frame was refused. Counted by the receiver; the frame is dropped.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum HostFrameError {
+    #[error("a frame of {0} bytes is shorter than its header and seal")]
+    TooShort(usize),
+    #[error("a frame of {got} bytes, more than the {most} a frame of this host may have")]
+    TooLong { got: usize, most: usize },
+    #[error("the frame's seal is not the run's (forged, damaged, or of another run or host)")]
+    Seal,
+    #[error("not a host frame of this version (it starts {0:#010x})")]
+    Magic(u32),
+    #[error("a frame that goes the other way")]
+    Direction,
+    #[error("a frame of host {got} where host {want}'s was due")]
+    Host { got: u32, want: u32 },
+    #[error("sequence number {got} is not above the last one opened ({last}): a replay")]
+    Replay { got: u64, last: u64 },
+    #[error("{got} items, more than the {most} a frame of this host may carry")]
+    Items { got: usize, most: usize },
+    #[error("item {index}: kind {kind} is not one a frame this way carries")]
+    Kind { index: usize, kind: u32 },
+    #[error("item {index}: slot {slot} is not placed on this host")]
+    NotPlaced { index: usize, slot: usize },
+    #[error("item {index}: slot {slot} twice")]
+    Duplicate { index: usize, slot: usize },
+    #[error("item {index}: {len} bytes, past the frame's end")]
+    Truncated { index: usize, len: usize },
+    #[error("item {index}: {source}")]
+    Item { index: usize, source: FrameError },
+    #[error("{0} bytes after the last item")]
+    Trailing(usize),
+}
+
+/// What one frame carried, in the frame's order; refilled by each
+/// [`Opener::open`] (its buffers kept).
+#[derive(Debug, Default)]
+pub struct Opened {
+    pub tick: u64,
+    pub seq: u64,
+    /// Each sense: its slot, its header, its neighbours in [`Opened::neighbours`].
+    pub senses: Vec<(usize, SenseHeader, Range<usize>)>,
+    pub neighbours: Vec<Neighbour>,
+    pub commands: Vec<(usize, CmdFrame)>,
+    pub ready: Vec<usize>,
+    pub gone: Vec<usize>,
+}
+
+impl Opened {
+    fn clear(&mut self) {
+        self.senses.clear();
+        self.neighbours.clear();
+        self.commands.clear();
+        self.ready.clear();
+        self.gone.clear();
+    }
+}
+
+/// Opens one direction's frames from one host, and remembers the last
+/// sequence number opened.
+pub struct Opener {
+    key: FrameKey,
+    direction: Direction,
+    host: u32,
+    last: u64,
+    max_neighbours: usize,
+    max_items: usize,
+    max_bytes: usize,
+    seen: HashSet<(u32, usize)>,
+    scratch: Vec<Neighbour>,
+}
+
+impl Opener {
+    /// Frames of `host` going `direction`, for a host that holds at most
+    /// `slots` robots of a run whose senses carry at most `max_neighbours`.
+    pub fn new(key: FrameKey, direction: Direction, host: u32, slots: usize, max_neighbours: usize) -> Opener {
+        let max_items = slots.saturating_mul(ITEMS_PER_SLOT);
+        let per_slot = codec::max_sense_bytes(max_neighbours).max(CMD_BYTES) + ITEMS_PER_SLOT * ITEM_HEAD_BYTES;
+        let max_bytes = slots.saturating_mul(per_slot).saturating_add(HEAD_BYTES + SEAL_BYTES);
+        Opener {
+            key,
+            direction,
+            host,
+            last: 0,
+            max_neighbours,
+            max_items,
+            max_bytes,
+            seen: HashSet::new(),
+            scratch: Vec::new(),
+        }
+    }
+
+    /// The largest frame this opener takes, bytes.
+    pub fn max_bytes(&self) -> usize {
+        self.max_bytes
+    }
+
+    /// Checks `bytes` and decodes them into `out`; `placed` says whether a
+    /// slot is this host's. Nothing of a refused frame is kept (`out` may
+    /// hold part of it), and the sequence moves on only with a frame opened.
+    pub fn open(
+        &mut self,
+        bytes: &[u8],
+        placed: impl Fn(usize) -> bool,
+        out: &mut Opened,
+    ) -> Result<(), HostFrameError> {
+        out.clear();
+        if bytes.len() < HEAD_BYTES + SEAL_BYTES {
+            return Err(HostFrameError::TooShort(bytes.len()));
+        }
+        if bytes.len() > self.max_bytes {
+            return Err(HostFrameError::TooLong { got: bytes.len(), most: self.max_bytes });
+        }
+        let (body, seal) = bytes.split_at(bytes.len() - SEAL_BYTES);
+        let want = self.key.seal(body);
+        if want.iter().zip(seal).fold(0u8, |d, (a, b)| d | (a ^ b)) != 0 {
+            return Err(HostFrameError::Seal);
+        }
+        let mut r = Reader(body);
+        let magic = r.u32();
+        if magic != MAGIC {
+            return Err(HostFrameError::Magic(magic));
+        }
+        if r.u32() != self.direction as u32 {
+            return Err(HostFrameError::Direction);
+        }
+        let host = r.u32();
+        if host != self.host {
+            return Err(HostFrameError::Host { got: host, want: self.host });
+        }
+        let seq = r.u64();
+        if seq <= self.last {
+            return Err(HostFrameError::Replay { got: seq, last: self.last });
+        }
+        out.tick = r.u64();
+        out.seq = seq;
+        let items = r.u32() as usize;
+        if items > self.max_items {
+            return Err(HostFrameError::Items { got: items, most: self.max_items });
+        }
+        self.seen.clear();
+        for index in 0..items {
+            self.item(index, &mut r, &placed, out)?;
+        }
+        if !r.0.is_empty() {
+            return Err(HostFrameError::Trailing(r.0.len()));
+        }
+        self.last = seq;
+        Ok(())
+    }
+
+    fn item(
+        &mut self,
+        index: usize,
+        r: &mut Reader,
+        placed: &impl Fn(usize) -> bool,
+        out: &mut Opened,
+    ) -> Result<(), HostFrameError> {
+        if r.0.len() < ITEM_HEAD_BYTES {
+            return Err(HostFrameError::Truncated { index, len: ITEM_HEAD_BYTES });
+        }
+        let (slot, kind, len) = (r.u32() as usize, r.u32(), r.u32() as usize);
+        let Some(what) = ItemKind::of(kind, self.direction) else {
+            return Err(HostFrameError::Kind { index, kind });
+        };
+        if !placed(slot) {
+            return Err(HostFrameError::NotPlaced { index, slot });
+        }
+        if !self.seen.insert((kind, slot)) {
+            return Err(HostFrameError::Duplicate { index, slot });
+        }
+        let Some((bytes, rest)) = r.0.split_at_checked(len) else {
+            return Err(HostFrameError::Truncated { index, len });
+        };
+        r.0 = rest;
+        let empty = |bytes: &[u8]| match bytes.len() {
+            0 => Ok(()),
+            got => Err(HostFrameError::Item { index, source: FrameError::Length { got, want: 0 } }),
+        };
+        match what {
+            ItemKind::Sense => {
+                let header = codec::decode_sense(bytes, self.max_neighbours, &mut self.scratch)
+                    .map_err(|source| HostFrameError::Item { index, source })?;
+                let start = out.neighbours.len();
+                out.neighbours.extend_from_slice(&self.scratch);
+                out.senses.push((slot, header, start..out.neighbours.len()));
+            }
+            ItemKind::Command => {
+                let command = codec::decode_cmd(bytes).map_err(|source| HostFrameError::Item { index, source })?;
+                out.commands.push((slot, command));
+            }
+            ItemKind::Ready => {
+                empty(bytes)?;
+                out.ready.push(slot);
+            }
+            ItemKind::Gone => {
+                empty(bytes)?;
+                out.gone.push(slot);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The header's fields, read after the length was checked.
+struct Reader<'a>(&'a [u8]);
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        // Callers check the length first: a short read gives zeros, never panics.
+        let mut out = [0u8; N];
+        if let Some((head, rest)) = self.0.split_first_chunk::<N>() {
+            out = *head;
+            self.0 = rest;
+        }
+        out
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_core::message::{Command, Payload};
+
+    fn key(run: &str) -> FrameKey {
+        FrameKey::new(&Secret::from_hex("00112233445566778899aabbccddeeff").unwrap(), run, 7)
+    }
+
+    fn header(tick: u64) -> SenseHeader {
+        SenseHeader { tick, time: 0.1 + 0.2, dt: 0.01, robots: 3, position: [1.0 / 3.0, -2.5], ..Default::default() }
+    }
+
+    fn neighbour(x: f64) -> Neighbour {
+        Neighbour {
+            position: [x, -x],
+            velocity: [0.5, f64::MIN_POSITIVE],
+            payload: Payload([x; 12]),
+            has_payload: 1,
+            _pad: 0,
+        }
+    }
+
+    fn command(tick: u64) -> CmdFrame {
+        CmdFrame {
+            tick,
+            kind: 0,
+            command: Command { accel: [0.1, -0.7], payload: Payload([2.0; 12]) },
+            compute_ns: 10,
+            residence_ns: 20,
+            since_woke_ns: 30,
+        }
+    }
+
+    fn senses(tick: u64) -> Vec<u8> {
+        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
+        s.begin(tick);
+        s.sense(4, &header(tick), &[neighbour(1.0), neighbour(2.0)]);
+        s.sense(9, &header(tick), &[]);
+        s.seal().to_vec()
+    }
+
+    fn to_host() -> Opener {
+        Opener::new(key("r1"), Direction::ToHost, 1, 10, 48)
+    }
+
+    fn here(slot: usize) -> bool {
+        slot < 10
+    }
+
+    #[test]
+    fn a_sealed_frame_opens_to_the_senses_written_bit_for_bit() {
+        let mut out = Opened::default();
+        to_host().open(&senses(5), here, &mut out).unwrap();
+        assert_eq!((out.tick, out.seq), (5, 1));
+        assert_eq!(out.senses.len(), 2);
+        let (slot, h, range) = out.senses[0].clone();
+        assert_eq!((slot, h.tick, h.time.to_bits(), h.position), (4, 5, (0.1f64 + 0.2).to_bits(), [1.0 / 3.0, -2.5]));
+        assert_eq!(out.neighbours[range], [neighbour(1.0), neighbour(2.0)]);
+        assert_eq!((out.senses[1].0, out.senses[1].2.len()), (9, 0));
+    }
+
+    #[test]
+    fn commands_ready_and_gone_cross_to_physics() {
+        let mut s = Sealer::new(key("r1"), Direction::ToPhysics, 1);
+        s.begin(3);
+        s.ready(2);
+        s.command(2, &command(3));
+        s.gone(8);
+        assert_eq!(s.items(), 3);
+        let bytes = s.seal().to_vec();
+        let mut out = Opened::default();
+        Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48).open(&bytes, here, &mut out).unwrap();
+        assert_eq!(out.commands, [(2, command(3))]);
+        assert_eq!((out.ready.as_slice(), out.gone.as_slice()), (&[2][..], &[8][..]));
+    }
+
+    #[test]
+    fn a_flipped_bit_anywhere_breaks_the_seal() {
+        let bytes = senses(5);
+        for at in 0..bytes.len() {
+            let mut bad = bytes.clone();
+            bad[at] ^= 0x10;
+            assert_eq!(to_host().open(&bad, here, &mut Opened::default()), Err(HostFrameError::Seal), "byte {at}");
+        }
+    }
+
+    #[test]
+    fn a_frame_sealed_for_another_run_or_host_key_is_refused() {
+        let mut s = Sealer::new(key("r2"), Direction::ToHost, 1);
+        s.begin(5);
+        let bytes = s.seal().to_vec();
+        assert_eq!(to_host().open(&bytes, here, &mut Opened::default()), Err(HostFrameError::Seal));
+    }
+
+    #[test]
+    fn a_replayed_frame_is_refused_and_the_next_one_opens() {
+        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
+        let mut o = to_host();
+        let mut out = Opened::default();
+        s.begin(1);
+        let first = s.seal().to_vec();
+        o.open(&first, here, &mut out).unwrap();
+        assert_eq!(o.open(&first, here, &mut out), Err(HostFrameError::Replay { got: 1, last: 1 }));
+        s.begin(2);
+        o.open(s.seal(), here, &mut out).unwrap();
+        assert_eq!((out.tick, out.seq), (2, 2));
+    }
+
+    #[test]
+    fn a_frame_that_goes_the_other_way_or_names_another_host_is_refused() {
+        let mut back = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
+        assert_eq!(back.open(&senses(5), here, &mut Opened::default()), Err(HostFrameError::Direction));
+        let mut other = Opener::new(key("r1"), Direction::ToHost, 2, 10, 48);
+        assert_eq!(other.open(&senses(5), here, &mut Opened::default()), Err(HostFrameError::Host { got: 1, want: 2 }));
+    }
+
+    #[test]
+    fn a_slot_not_placed_here_or_twice_is_refused() {
+        let only_four = |slot| slot == 4;
+        let err = to_host().open(&senses(5), only_four, &mut Opened::default());
+        assert_eq!(err, Err(HostFrameError::NotPlaced { index: 1, slot: 9 }));
+        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
+        s.begin(5);
+        s.sense(4, &header(5), &[]);
+        s.sense(4, &header(5), &[]);
+        let twice = s.seal().to_vec();
+        assert_eq!(
+            to_host().open(&twice, here, &mut Opened::default()),
+            Err(HostFrameError::Duplicate { index: 1, slot: 4 })
+        );
+    }
+
+    #[test]
+    fn frames_past_the_hosts_bound_or_shorter_than_a_header_are_refused() {
+        let mut small = Opener::new(key("r1"), Direction::ToHost, 1, 1, 1);
+        let big = senses(5);
+        assert!(big.len() > small.max_bytes());
+        assert_eq!(
+            small.open(&big, here, &mut Opened::default()),
+            Err(HostFrameError::TooLong { got: big.len(), most: small.max_bytes() })
+        );
+        assert_eq!(to_host().open(&big[..20], here, &mut Opened::default()), Err(HostFrameError::TooShort(20)));
+    }
+
+    /// Whatever a holder of the key seals, opening it returns, never panics:
+    /// item counts, lengths and kinds that lie are refused.
+    #[test]
+    fn sealed_garbage_is_refused_without_a_panic() {
+        let k = key("r1");
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let good = senses(5);
+        for round in 0..2000 {
+            let mut body = good[..good.len() - SEAL_BYTES].to_vec();
+            for _ in 0..(1 + round % 6) {
+                let at = (next() as usize) % body.len();
+                body[at] = next() as u8;
+            }
+            if round % 7 == 0 {
+                body.truncate((next() as usize) % body.len());
+            }
+            let seal = k.seal(&body);
+            body.extend_from_slice(&seal);
+            let _ = to_host().open(&body, here, &mut Opened::default());
+        }
+    }
+}
