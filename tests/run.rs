@@ -140,6 +140,13 @@ fn run_and_sim_agree_to_the_bit() {
         }
         assert_eq!(v["latency_us"]["jitter"]["count"], 0, "no jitter in lockstep");
         assert!(v["worst_robot"]["slot"].as_u64().unwrap() < n);
+        // What a robot costs physics: its tick thread's CPU over the loop,
+        // per robot-tick, and every thread's CPU by name.
+        let (cpu, per) = (v["loop_cpu_s"].as_f64().unwrap(), v["cpu_us_per_robot_tick"].as_f64().unwrap());
+        assert!(cpu > 0.0 && per > 0.0, "{v}");
+        assert!((per - cpu * 1e6 / (ticks * n) as f64).abs() <= 1e-6 * per, "{per} µs vs {cpu} s over {ticks} x {n}");
+        // /proc counts in clock ticks (10 ms): the thread has at least the loop's CPU, less one tick.
+        assert!(v["threads_cpu_s"]["swarm-physics"].as_f64().unwrap() >= cpu - 0.011, "{}", v["threads_cpu_s"]);
     }
 }
 

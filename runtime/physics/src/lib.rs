@@ -146,6 +146,8 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
         live.finish(swarm.time(), stopped);
     }
     let observer_frames_dropped = watch.dropped();
+    // Before the observer's thread ends, so it is counted.
+    let threads_cpu_s = sys::threads_cpu_s();
     let mut obs = watch.into_observer();
     let figures = wire.figures();
     let tick_loop = figures.loop_end.unwrap_or_else(Instant::now) - loop_start;
@@ -155,8 +157,17 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
     if let Some(dir) = ends.run_dir.as_deref_mut() {
         dir.latency_series(&figures.series.rows).map_err(RunError::RunDir)?;
     }
-    let ended =
-        Ended { summary, stopped, sched, observer, observer_frames_dropped, first_tick_ns, tick_loop, histograms };
+    let ended = Ended {
+        summary,
+        stopped,
+        sched,
+        observer,
+        observer_frames_dropped,
+        threads_cpu_s,
+        first_tick_ns,
+        tick_loop,
+        histograms,
+    };
     Ok(report(exp, &swarm, figures, ended))
 }
 
@@ -220,6 +231,7 @@ struct Ended {
     sched: String,
     observer: String,
     observer_frames_dropped: u64,
+    threads_cpu_s: std::collections::BTreeMap<String, f64>,
     first_tick_ns: u64,
     tick_loop: Duration,
     histograms: String,
@@ -245,6 +257,9 @@ fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, end
             physics_sched: ended.sched,
             observer: ended.observer,
             observer_frames_dropped: ended.observer_frames_dropped,
+            loop_cpu_s: figures.loop_cpu_ns.unwrap_or(0) as f64 / 1e9,
+            cpu_us_per_robot_tick: figures.loop_cpu_ns.unwrap_or(0) as f64 / 1e3 / figures.sent.max(1) as f64,
+            threads_cpu_s: ended.threads_cpu_s,
         },
         histograms: ended.histograms,
         join_us: figures.joins.stats(),

@@ -78,6 +78,18 @@ pub struct LoopFigures {
     pub observer: String,
     #[serde(default)]
     pub observer_frames_dropped: u64,
+    /// CPU of physics' tick thread over the tick loop, s, and per robot-tick
+    /// (a sense sent, its command taken), µs: what one robot costs physics.
+    #[serde(default)]
+    pub loop_cpu_s: f64,
+    #[serde(default)]
+    pub cpu_us_per_robot_tick: f64,
+    /// CPU of physics' live threads by name as the tick loop ended, s (the
+    /// tick thread is `swarm-physics`, `serve` beside it), and `process`:
+    /// the whole process's, threads that ended included (the observer's
+    /// thread has ended by then: it is `process` less the others).
+    #[serde(default)]
+    pub threads_cpu_s: BTreeMap<String, f64>,
 }
 
 /// What physics reports when it ends.

@@ -66,6 +66,46 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time of the calling thread, ns (CLOCK_THREAD_CPUTIME_ID).
+pub fn thread_cpu_ns() -> u64 {
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// CPU time of each of this process's live threads so far (user + system,
+/// s), summed by thread name (`/proc/self/task/*/comm` and `stat`), and
+/// under `"process"` the whole process's, threads that ended included. A
+/// file that does not read is left out.
+pub fn threads_cpu_s() -> std::collections::BTreeMap<String, f64> {
+    let mut out = std::collections::BTreeMap::new();
+    if let Some(s) = std::fs::read_to_string("/proc/self/stat").ok().and_then(|s| stat_cpu_s(&s)) {
+        out.insert("process".to_string(), s);
+    }
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return out };
+    for task in tasks.flatten() {
+        let dir = task.path();
+        let (Ok(comm), Ok(stat)) =
+            (std::fs::read_to_string(dir.join("comm")), std::fs::read_to_string(dir.join("stat")))
+        else {
+            continue;
+        };
+        if let Some(s) = stat_cpu_s(&stat) {
+            *out.entry(comm.trim().to_string()).or_insert(0.0) += s;
+        }
+    }
+    out
+}
+
+/// utime + stime of a `/proc/.../stat` line, s. The fields after the
+/// name's closing parenthesis start at field 3 (state); utime and stime are
+/// fields 14 and 15, in clock ticks.
+fn stat_cpu_s(stat: &str) -> Option<f64> {
+    let (_, rest) = stat.rsplit_once(')')?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |k: usize| fields.get(k - 3).and_then(|v| v.parse::<u64>().ok());
+    Some((ticks(14)? + ticks(15)?) as f64 / rustix::param::clock_ticks_per_second() as f64)
+}
+
 /// Asks the kernel to SIGKILL this process when its parent dies, then checks
 /// the parent is still `parent` (it may have died before the request).
 pub fn die_with_parent(parent: u32) -> Result<(), StartError> {
@@ -440,5 +480,29 @@ mod tests {
         let (soft, hard) = raise_nofile(0);
         assert!(soft <= hard);
         assert_eq!(raise_nofile(soft), (soft, hard), "already enough: unchanged");
+    }
+
+    #[test]
+    fn every_live_thread_is_counted_by_its_name() {
+        let (busy, ready) = std::sync::mpsc::channel::<()>();
+        let (go, stop) = std::sync::mpsc::channel::<()>();
+        let probe = std::thread::Builder::new()
+            .name("cpu-probe".into())
+            .spawn(move || {
+                // 50 ms of this thread's own CPU, however loaded the machine.
+                let mut x = 0u64;
+                while thread_cpu_ns() < 50_000_000 {
+                    x = std::hint::black_box(x.wrapping_mul(31).wrapping_add(1));
+                }
+                busy.send(()).unwrap();
+                let _ = stop.recv();
+            })
+            .unwrap();
+        ready.recv().unwrap();
+        let cpu = threads_cpu_s();
+        go.send(()).unwrap();
+        probe.join().unwrap();
+        assert!(cpu.get("cpu-probe").is_some_and(|s| *s > 0.0), "{cpu:?}");
+        assert!(cpu["process"] >= cpu["cpu-probe"], "{cpu:?}");
     }
 }

@@ -80,7 +80,7 @@ pub(super) fn run_cmd(
             } else {
                 print_summary(&s.summary);
                 out!(
-                    "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, start-up {:.2} s",
+                    "  runtime            {:?}, {} processes, {} deadline misses, {} robots lost, tick latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs, physics {:.1} µs CPU a robot-tick, start-up {:.2} s",
                     s.figures.mode,
                     s.processes_spawned,
                     s.figures.deadline_misses,
@@ -88,6 +88,7 @@ pub(super) fn run_cmd(
                     s.figures.tick_latency_us.p50,
                     s.figures.tick_latency_us.p99,
                     s.figures.tick_latency_us.max,
+                    s.figures.cpu_us_per_robot_tick,
                     s.startup_s
                 );
             }

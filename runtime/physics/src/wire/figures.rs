@@ -71,6 +71,11 @@ pub struct Figures {
     pub slip_ns: u64,
     /// When the tick loop ended.
     pub loop_end: Option<Instant>,
+    /// Senses sent (robot-ticks), and the tick thread's CPU over the loop:
+    /// at its start, then its length once it ended, ns.
+    pub sent: u64,
+    pub loop_cpu_start_ns: u64,
+    pub loop_cpu_ns: Option<u64>,
 }
 
 impl Figures {
@@ -89,6 +94,9 @@ impl Figures {
             overruns: 0,
             slip_ns: 0,
             loop_end: None,
+            sent: 0,
+            loop_cpu_start_ns: 0,
+            loop_cpu_ns: None,
         }
     }
 

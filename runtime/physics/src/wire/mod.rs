@@ -133,6 +133,7 @@ impl<'a> Wire<'a> {
 
     /// The realtime schedule starts now.
     pub fn start_clock(&mut self) {
+        self.figures.loop_cpu_start_ns = sys::thread_cpu_ns();
         if let Gathering::Realtime(r) = &mut self.gathering {
             r.start_clock();
         }
@@ -242,6 +243,7 @@ impl Exchange for Wire<'_> {
     fn send(&mut self, slot: usize, sense: &Outgoing) -> Result<(), ExchangeError> {
         let now = sys::monotonic_ns();
         self.sent_at[slot] = now;
+        self.figures.sent += 1;
         self.figures.phases.sent(slot);
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
@@ -317,6 +319,7 @@ impl Executor for Wire<'_> {
 
     fn finish(&mut self, swarm: &mut Swarm) -> Result<(), ExchangeError> {
         self.figures.loop_end = Some(Instant::now());
+        self.figures.loop_cpu_ns = Some(sys::thread_cpu_ns() - self.figures.loop_cpu_start_ns);
         // Process faults of the last ticks: wait a little for the supervisor
         // to confirm them, so every event gets its detection time.
         let settle = Instant::now() + Duration::from_millis(500);
