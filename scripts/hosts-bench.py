@@ -3,7 +3,7 @@
 `swarm run` over 1, 2 and 3 local `swarm host` daemons, against a raw Zenoh
 round trip of the same robots measured in the same invocation.
 
-    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--json FILE]
+    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--raw-per robot|host] [--json FILE]
 
 For each N and H: H `swarm host` daemons on loopback (each in a process
 group and runtime root of its own), `swarm run configs/paper/letter-g.toml
@@ -12,9 +12,12 @@ to 200 robots, else 1; placement as documented: this machine takes
 N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
 sense leaving this machine -> its command back, less the time on the host);
 then H `swarm-zenoh-rtt echo` routers and `swarm-zenoh-rtt lead` with the
-same N and H: one sense-sized frame to each remote robot's host and back
-per tick, nothing else (no relay, no iceoryx2, no robot, one session per
-host). Prints a table, the ratio run/raw of ticks/s, whether each run
+same N and H: per tick one sense-sized frame to each remote robot's host
+and a command-sized one back (`--raw-per robot`, the default: what the
+run's relays send), or one host frame to each host with every sense of its
+robots and one back with every command (`--raw-per host`), nothing else
+(no relay, no iceoryx2, no robot, one session per host). Each row also
+says what a robot costs the run's physics (`cpu_us_per_robot_tick`). Prints a table, the ratio run/raw of ticks/s, whether each run
 ended with `swarm sim`'s checksum (lockstep waits for every command: the
 deadline is 20 s), and writes every figure to --json. Needs `cargo build --release` first. The daemons are
 stopped with SIGTERM (they remove their runs' shared memory) and killed if
@@ -108,14 +111,14 @@ def swarm_run(tmp, cfg, n, h, seconds):
         stop(daemons)
 
 
-def raw(n, h, ticks):
+def raw(n, h, ticks, per):
     echoes = []
     try:
         for k in range(h):
             cmd = [f"{BIN}/swarm-zenoh-rtt", "echo", f"tcp/127.0.0.1:{PORT + 10 + k}"]
             echoes.append(started(cmd, dict(os.environ), stdin=subprocess.PIPE))
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + 10 + k}" for k in range(h))
-        cmd = [f"{BIN}/swarm-zenoh-rtt", "lead", "--hosts", hosts, "--robots", str(n), "--ticks", str(ticks)]
+        cmd = [f"{BIN}/swarm-zenoh-rtt", "lead", "--hosts", hosts, "--robots", str(n), "--ticks", str(ticks), "--per", per]
         o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
         if o.returncode != 0:
             sys.exit(f"swarm-zenoh-rtt lead --robots {n} over {h} failed: {o.stderr[-2000:]}")
@@ -129,6 +132,7 @@ def main():
     ap.add_argument("--robots", default="50,200,800")
     ap.add_argument("--hosts", default="1,2,3")
     ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
+    ap.add_argument("--raw-per", choices=["robot", "host"], default="robot", help="the raw baseline's framing")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:
@@ -160,7 +164,7 @@ def main():
             expected = sim(cfg, n, seconds)["checksum"]
             for h in hs:
                 run = swarm_run(tmp, cfg, n, h, seconds)
-                r = raw(n, h, int(seconds * 100))
+                r = raw(n, h, int(seconds * 100), a.raw_per)
                 hops = [x["network_us"] for x in run["hosts"]]
                 row = {
                     "robots": n,
@@ -172,6 +176,7 @@ def main():
                     "run_network_p50_us": max(x["p50"] for x in hops),
                     "run_network_p99_us": max(x["p99"] for x in hops),
                     "run_loop_p50_us": run["latency_us"]["loop"]["p50"],
+                    "physics_us_per_robot_tick": run["cpu_us_per_robot_tick"],
                     "raw_rtt_p50_us": r["rtt_us"]["p50"],
                     "raw_rtt_p99_us": r["rtt_us"]["p99"],
                     "checksum": run["checksum"],
@@ -192,26 +197,28 @@ def main():
                     f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
                     f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
                     f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
+                    f" physics {row['physics_us_per_robot_tick']:.1f} µs a robot-tick;"
                     f" checksum {'= swarm sim' if row['as_sim'] else '!= swarm sim'}; {row['wall_s']:.0f} s",
                     flush=True,
                 )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"\nload average at the start {load:.1f}; {len(rows)} runs\n")
+    print(f"\nload average at the start {load:.1f}; {len(rows)} runs; raw framed per {a.raw_per}\n")
     print(
         "| robots | hosts | remote | run ticks/s | raw Zenoh ticks/s | run/raw | network hop p50 / p99 ms"
-        " | raw round trip p50 / p99 ms | = swarm sim |"
+        " | raw round trip p50 / p99 ms | physics µs a robot-tick | = swarm sim |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
     for r in rows:
         print(
             f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['raw_ticks_per_s']:.1f} |"
             f" {r['ratio']:.2f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
-            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} | {'yes' if r['as_sim'] else 'no'} |"
+            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} | {r['physics_us_per_robot_tick']:.1f} |"
+            f" {'yes' if r['as_sim'] else 'no'} |"
         )
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"load_at_start": load, "rows": rows}, f, indent=1)
+            json.dump({"load_at_start": load, "raw_per": a.raw_per, "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,14 @@
 //! The raw Zenoh round trip the hosts benchmark (`scripts/hosts-bench.py`)
-//! measures a run's network hops against: what Zenoh alone costs to carry
-//! one sense-sized frame to each remote robot's host and a command-sized one
-//! back, per
-//! lockstep tick, with nothing else in the way (no relay, no iceoryx2, no
-//! robot). Placed as a run places robots ([`crate::client::place`]): the
+//! measures a run's network hops against: what Zenoh alone costs to carry,
+//! per lockstep tick, the senses of the remote robots to their hosts and
+//! their commands back, with nothing else in the way (no relay, no
+//! iceoryx2, no robot). Either as a frame per robot ([`Per::Robot`]: one
+//! sense-sized frame each way, what today's relays send) or as one frame
+//! per host ([`Per::Host`]: the bytes of a host frame, [`crate::frame`],
+//! with every sense of that host's robots, and one with their commands
+//! back). Placed as a run places robots ([`crate::client::place`]): the
 //! robots "here" send nothing. Echoes are routers, as `swarm host` is; the
-//! leader is a client of each, as a relay is (but one session per host,
-//! where a run has one per robot: the best case).
+//! leader is a client of each (one session per host: the best case).
 
 use crate::{SessionError, ZenohError, zenoh_err};
 use std::sync::mpsc;
@@ -14,7 +16,25 @@ use std::time::{Duration, Instant};
 use swarm_core::latency::{Durations, HopStats};
 use zenoh::Wait;
 
-/// A frame's first 16 bytes: its slot and tick, little-endian.
+/// How the leader frames a tick's senses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Per {
+    /// A frame of `bytes` to each remote robot, a command-sized one back.
+    Robot,
+    /// One frame to each host: a host frame's header and seal, and per
+    /// robot there an item head and `bytes`; one back with an item head and
+    /// a command per robot.
+    Host,
+}
+
+/// Bytes of a host frame of `robots` items of `item` bytes each.
+fn host_frame_bytes(robots: usize, item: usize) -> usize {
+    crate::frame::HEAD_BYTES + robots * (crate::frame::ITEM_HEAD_BYTES + item) + crate::frame::SEAL_BYTES
+}
+
+/// A frame's first 16 bytes: its slot and tick, little-endian (per host:
+/// the host's robots in place of the slot).
 fn stamp(frame: &mut [u8], slot: u64, tick: u64) {
     frame[..8].copy_from_slice(&slot.to_le_bytes());
     frame[8..16].copy_from_slice(&tick.to_le_bytes());
@@ -56,10 +76,18 @@ pub fn echo(listen: &str) -> Result<(), EchoError> {
     let _sub = session
         .declare_subscriber("rtt/*/sense")
         .callback(move |s| {
-            // Answered as a host answers a sense: with a command-sized frame.
+            // Answered as a host answers: with a command-sized frame, or
+            // (a host frame, `rtt/h<k>/sense`) one with a command per robot.
             let key = s.key_expr().as_str().replace("/sense", "/cmd");
-            let mut reply = vec![0u8; crate::codec::CMD_BYTES.max(16)];
             let sense = s.payload().to_bytes();
+            let per_host = key.starts_with("rtt/h");
+            let size = match read_stamp(&sense) {
+                Some((robots, _)) if per_host => {
+                    host_frame_bytes(robots.min(1 << 16) as usize, crate::codec::CMD_BYTES)
+                }
+                _ => crate::codec::CMD_BYTES,
+            };
+            let mut reply = vec![0u8; size.max(16)];
             let n = sense.len().min(16);
             reply[..n].copy_from_slice(&sense[..n]);
             let _ = out.put(key, reply).express(true).congestion_control(zenoh::qos::CongestionControl::Block).wait();
@@ -79,6 +107,8 @@ pub struct RttFigures {
     pub hosts: usize,
     /// Robots whose frames crossed the network (the rest are "here").
     pub remote: usize,
+    pub per: Per,
+    /// Bytes of one frame to a host (per host: of the first host's).
     pub frame_bytes: usize,
     pub ticks: u64,
     pub ticks_per_s: f64,
@@ -86,10 +116,11 @@ pub struct RttFigures {
     pub rtt_us: HopStats,
 }
 
-/// `ticks` lockstep ticks: a frame of `bytes` to every remote robot's
-/// host, then wait for every echo.
-pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result<RttFigures, LeadError> {
-    let (tx, rx) = mpsc::channel::<(u64, u64, Instant)>();
+/// `ticks` lockstep ticks: the senses of every remote robot (`bytes` each)
+/// to its host, framed `per`, then wait for every echo.
+pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize, per: Per) -> Result<RttFigures, LeadError> {
+    // Each echo: the key it answers (its `/sense` key), its tick, when.
+    let (tx, rx) = mpsc::channel::<(String, u64, Instant)>();
     let mut sessions = Vec::new();
     let mut subs = Vec::new();
     for h in hosts {
@@ -98,8 +129,9 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
         subs.push(
             s.declare_subscriber("rtt/*/cmd")
                 .callback(move |sample| {
-                    if let Some((slot, tick)) = read_stamp(&sample.payload().to_bytes()) {
-                        let _ = tx.send((slot, tick, Instant::now()));
+                    if let Some((_, tick)) = read_stamp(&sample.payload().to_bytes()) {
+                        let key = sample.key_expr().as_str().replace("/cmd", "/sense");
+                        let _ = tx.send((key, tick, Instant::now()));
                     }
                 })
                 .wait()
@@ -107,13 +139,22 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
         );
         sessions.push(s);
     }
-    let remote: Vec<(usize, usize)> =
+    let placed: Vec<(usize, usize)> =
         (0..robots).filter_map(|s| crate::client::place(s, hosts.len()).map(|k| (s, k))).collect();
+    let on_host = |k: usize| placed.iter().filter(|p| p.1 == k).count();
+    // What goes out each tick: (key, stamp's first word, frame bytes, session).
+    let remote: Vec<(String, usize, usize, usize)> = match per {
+        Per::Robot => placed.iter().map(|&(s, k)| (format!("rtt/{s}/sense"), s, bytes.max(16), k)).collect(),
+        Per::Host => (0..hosts.len())
+            .filter(|&k| on_host(k) > 0)
+            .map(|k| (format!("rtt/h{k}/sense"), k, host_frame_bytes(on_host(k), bytes).max(16), k))
+            .collect(),
+    };
     let publishers = remote
         .iter()
-        .map(|&(s, k)| {
-            sessions[k]
-                .declare_publisher(format!("rtt/{s}/sense"))
+        .map(|(key, _, _, k)| {
+            sessions[*k]
+                .declare_publisher(key.clone())
                 .express(true)
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
@@ -122,21 +163,26 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
         .collect::<Result<Vec<_>, ZenohError>>()?;
     // Every echo's route is in place before the clock starts.
     std::thread::sleep(Duration::from_millis(500));
-    let mut frame = vec![0u8; bytes.max(16)];
-    let mut sent_at = vec![Instant::now(); robots];
+    let index: std::collections::HashMap<&str, usize> =
+        remote.iter().enumerate().map(|(i, r)| (r.0.as_str(), i)).collect();
+    let mut frames: Vec<Vec<u8>> = remote.iter().map(|r| vec![0u8; r.2]).collect();
+    let mut sent_at = vec![Instant::now(); remote.len()];
     let mut rtt = Durations::default();
     let started = Instant::now();
     for tick in 0..ticks {
-        for (p, &(s, _)) in publishers.iter().zip(&remote) {
-            stamp(&mut frame, s as u64, tick);
-            sent_at[s] = Instant::now();
-            p.put(frame.clone()).wait().map_err(zenoh_err("send"))?;
+        for (i, (p, r)) in publishers.iter().zip(&remote).enumerate() {
+            // Per host the stamp carries the host's robots (the echo sizes
+            // its answer by them); the echo's answer is matched by index.
+            let first = if per == Per::Host { on_host(r.1) } else { r.1 };
+            stamp(&mut frames[i], first as u64, tick);
+            sent_at[i] = Instant::now();
+            p.put(frames[i].clone()).wait().map_err(zenoh_err("send"))?;
         }
         let mut got = 0;
         while got < remote.len() {
-            let (slot, t, at) = rx.recv_timeout(Duration::from_secs(10)).map_err(|_| LeadError::NoEcho(tick))?;
-            if t == tick && (slot as usize) < robots {
-                rtt.record(at.duration_since(sent_at[slot as usize]).as_nanos() as u64);
+            let (key, t, at) = rx.recv_timeout(Duration::from_secs(10)).map_err(|_| LeadError::NoEcho(tick))?;
+            if let Some(&i) = index.get(key.as_str()).filter(|_| t == tick) {
+                rtt.record(at.duration_since(sent_at[i]).as_nanos() as u64);
                 got += 1;
             }
         }
@@ -150,8 +196,9 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize) -> Result
     Ok(RttFigures {
         robots,
         hosts: hosts.len(),
-        remote: remote.len(),
-        frame_bytes: frame.len(),
+        remote: placed.len(),
+        per,
+        frame_bytes: remote.first().map_or(0, |r| r.2),
         ticks,
         ticks_per_s: ticks as f64 / took.max(1e-9),
         rtt_us: rtt.stats(),
@@ -168,5 +215,31 @@ mod tests {
         stamp(&mut f, 7, 123);
         assert_eq!(read_stamp(&f), Some((7, 123)));
         assert_eq!(read_stamp(&f[..15]), None);
+    }
+
+    /// Per host the raw baseline sends the very bytes a host frame of that
+    /// many senses (and commands back) has.
+    #[test]
+    fn a_host_frame_baseline_is_as_long_as_a_sealed_host_frame() {
+        use crate::frame::{Direction, FrameKey, Sealer};
+        let key = FrameKey::new(&swarm_transport::Secret::from_hex(&"ab".repeat(16)).unwrap(), "r", 1);
+        let header = swarm_transport::SenseHeader::default();
+        let twelve = [swarm_core::Neighbour::default(); 12];
+        let mut out = Sealer::new(key, Direction::ToHost, 0);
+        out.begin(1);
+        (0..3).for_each(|slot| out.sense(slot, &header, &twelve));
+        assert_eq!(out.seal().len(), host_frame_bytes(3, crate::codec::max_sense_bytes(12)));
+        let mut back = Sealer::new(key, Direction::ToPhysics, 0);
+        back.begin(1);
+        let cmd = crate::codec::CmdFrame {
+            tick: 1,
+            kind: 0,
+            command: Default::default(),
+            compute_ns: 0,
+            residence_ns: 0,
+            since_woke_ns: 0,
+        };
+        (0..3).for_each(|slot| back.command(slot, &cmd));
+        assert_eq!(back.seal().len(), host_frame_bytes(3, crate::codec::CMD_BYTES));
     }
 }

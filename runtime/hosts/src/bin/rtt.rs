@@ -1,7 +1,7 @@
 //! `swarm-zenoh-rtt`: the raw Zenoh round trip of the hosts benchmark.
 //!
 //!   swarm-zenoh-rtt echo ENDPOINT                        # until stdin closes
-//!   swarm-zenoh-rtt lead --hosts E1[,E2...] --robots N --ticks T [--bytes B]
+//!   swarm-zenoh-rtt lead --hosts E1[,E2...] --robots N --ticks T [--bytes B] [--per robot|host]
 //!
 //! `lead` prints one JSON object. Exit codes: 0 done, 1 the measurement
 //! failed, 2 bad arguments.
@@ -34,18 +34,21 @@ enum Cmd {
         /// Lockstep ticks.
         #[arg(long, value_name = "T", value_parser = clap::value_parser!(u64).range(1..))]
         ticks: u64,
-        /// A frame's size (default: the largest sense of 12 neighbours; at most 1 MiB).
+        /// A sense's size (default: the largest sense of 12 neighbours; at most 1 MiB).
         #[arg(long, value_name = "B")]
         bytes: Option<u64>,
+        /// A frame per remote robot (what relays send) or one per host (a host frame).
+        #[arg(long, value_enum, default_value = "robot")]
+        per: swarm_hosts::rtt::Per,
     },
 }
 
 fn main() -> ExitCode {
     let done = match Cli::parse().command {
         Cmd::Echo { endpoint } => swarm_hosts::rtt::echo(&endpoint).map_err(|e| e.to_string()),
-        Cmd::Lead { hosts, robots, ticks, bytes } => {
+        Cmd::Lead { hosts, robots, ticks, bytes, per } => {
             let bytes = bytes.unwrap_or(swarm_hosts::codec::max_sense_bytes(12) as u64).min(1 << 20) as usize;
-            swarm_hosts::rtt::lead(&hosts, robots as usize, ticks, bytes)
+            swarm_hosts::rtt::lead(&hosts, robots as usize, ticks, bytes, per)
                 .map_err(|e| e.to_string())
                 .and_then(|f| serde_json::to_string(&f).map_err(|e| e.to_string()))
                 .map(|json| println!("{json}"))
