@@ -78,7 +78,9 @@ impl Writer {
     }
 }
 
-struct Reader<'a>(&'a [u8]);
+/// Fields read little-endian off the front of a frame (also a host
+/// frame's, [`crate::frame`]).
+pub(crate) struct Reader<'a>(pub(crate) &'a [u8]);
 
 impl Reader<'_> {
     fn take<const N: usize>(&mut self) -> [u8; N] {
@@ -90,10 +92,10 @@ impl Reader<'_> {
         }
         out
     }
-    fn u32(&mut self) -> u32 {
+    pub(crate) fn u32(&mut self) -> u32 {
         u32::from_le_bytes(self.take())
     }
-    fn u64(&mut self) -> u64 {
+    pub(crate) fn u64(&mut self) -> u64 {
         u64::from_le_bytes(self.take())
     }
     fn f64(&mut self) -> f64 {

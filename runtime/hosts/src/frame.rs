@@ -17,7 +17,7 @@
 //! seal 16 bytes: SipHash-2-4 (128-bit) of everything before it, keyed with the FrameKey
 //! ```
 
-use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError};
+use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
@@ -364,27 +364,6 @@ impl Opener {
             }
         }
         Ok(())
-    }
-}
-
-/// The header's fields, read after the length was checked.
-struct Reader<'a>(&'a [u8]);
-
-impl Reader<'_> {
-    fn take<const N: usize>(&mut self) -> [u8; N] {
-        // Callers check the length first: a short read gives zeros, never panics.
-        let mut out = [0u8; N];
-        if let Some((head, rest)) = self.0.split_first_chunk::<N>() {
-            out = *head;
-            self.0 = rest;
-        }
-        out
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take())
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take())
     }
 }
 

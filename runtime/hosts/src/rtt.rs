@@ -142,12 +142,14 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize, per: Per)
     let placed: Vec<(usize, usize)> =
         (0..robots).filter_map(|s| crate::client::place(s, hosts.len()).map(|k| (s, k))).collect();
     let on_host = |k: usize| placed.iter().filter(|p| p.1 == k).count();
-    // What goes out each tick: (key, stamp's first word, frame bytes, session).
+    // What goes out each tick: (key, stamp's first word, frame bytes,
+    // session). Per robot the word is the slot; per host the host's robots
+    // (the echo sizes its answer by them). Echoes are matched by key.
     let remote: Vec<(String, usize, usize, usize)> = match per {
         Per::Robot => placed.iter().map(|&(s, k)| (format!("rtt/{s}/sense"), s, bytes.max(16), k)).collect(),
         Per::Host => (0..hosts.len())
             .filter(|&k| on_host(k) > 0)
-            .map(|k| (format!("rtt/h{k}/sense"), k, host_frame_bytes(on_host(k), bytes).max(16), k))
+            .map(|k| (format!("rtt/h{k}/sense"), on_host(k), host_frame_bytes(on_host(k), bytes).max(16), k))
             .collect(),
     };
     let publishers = remote
@@ -171,10 +173,7 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize, per: Per)
     let started = Instant::now();
     for tick in 0..ticks {
         for (i, (p, r)) in publishers.iter().zip(&remote).enumerate() {
-            // Per host the stamp carries the host's robots (the echo sizes
-            // its answer by them); the echo's answer is matched by index.
-            let first = if per == Per::Host { on_host(r.1) } else { r.1 };
-            stamp(&mut frames[i], first as u64, tick);
+            stamp(&mut frames[i], r.1 as u64, tick);
             sent_at[i] = Instant::now();
             p.put(frames[i].clone()).wait().map_err(zenoh_err("send"))?;
         }
