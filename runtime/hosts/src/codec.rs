@@ -79,7 +79,7 @@ impl Writer {
 }
 
 /// Fields read little-endian off the front of a frame (also a host
-/// frame's, [`crate::frame`]).
+/// frame's).
 pub(crate) struct Reader<'a>(pub(crate) &'a [u8]);
 
 impl Reader<'_> {
