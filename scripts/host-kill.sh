@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # How long a run takes to know a host is gone: a scenario `host` kill of one of two local hosts
-# (the triangle, 32 robots split three ways), from the kill going out to the supervisor having
-# reaped the host's last relay (the event's `detection_s`), and to its first and last relay
-# learning it from the robots' liveliness (`hosts[1].lost_ns`, relative to the first).
+# (the triangle, 32 robots split three ways), from physics asking for the kill to physics knowing
+# every robot of the host gone, all at once, when the host's liveliness token went (the event's
+# `detection_s`).
 #
 #   bash scripts/host-kill.sh               # 5 realtime runs
 #   RUNS=3 MODE=lockstep bash scripts/host-kill.sh
@@ -70,15 +70,13 @@ done
 python3 - "$DIR" "$RUNS" "$MODE" <<'EOF'
 import json, statistics, sys
 d, runs, mode = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-det, spread = [], []
+det = []
 for i in range(1, runs + 1):
     v = json.load(open(f"{d}/run-{i}.json"))
     e = v["events"][0]
-    lost = v["hosts"][1]["lost_ns"]
     det.append(e["detection_s"] * 1e3)
-    spread.append((lost[1] - lost[0]) / 1e6)
     print(f"run {i}: {e['targets']} robots, all known gone {det[-1]:.1f} ms after the kill; "
-          f"first to last relay {spread[-1]:.1f} ms; lost {v['robots_lost']}, killed {v['robots_killed']}, "
+          f"lost {v['robots_lost']}, killed {v['robots_killed']}, "
           f"alive at end {v['processes_alive_at_end']}, shm left {v['shm_objects_left']}")
 print(f"{mode}, {runs} runs: kill -> every robot of the host known gone p50 {statistics.median(det):.1f} ms, "
       f"max {max(det):.1f} ms")

@@ -12,11 +12,11 @@ to 200 robots, else 1; placement as documented: this machine takes
 N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
 sense leaving this machine -> its command back, less the time on the host);
 then H `swarm-zenoh-rtt echo` routers and `swarm-zenoh-rtt lead` with the
-same N and H: per tick one sense-sized frame to each remote robot's host
-and a command-sized one back (`--raw-per robot`, the default: what the
-run's relays send), or one host frame to each host with every sense of its
-robots and one back with every command (`--raw-per host`), nothing else
-(no relay, no iceoryx2, no robot, one session per host). Each row also
+same N and H: per tick one host frame to each host with every sense of its
+robots and one back with every command (`--raw-per host`, the default: the
+bytes the run sends, as a host is one peer of physics), or one sense-sized
+frame to each remote robot's host and a command-sized one back (`--raw-per
+robot`), nothing else (no iceoryx2, no robot, one session per host). Each row also
 says what a robot costs the run's physics (`cpu_us_per_robot_tick`). Prints a table, the ratio run/raw of ticks/s, whether each run
 ended with `swarm sim`'s checksum (lockstep waits for every command: the
 deadline is 20 s), and writes every figure to --json. Needs `cargo build --release` first. The daemons are
@@ -132,7 +132,7 @@ def main():
     ap.add_argument("--robots", default="50,200,800")
     ap.add_argument("--hosts", default="1,2,3")
     ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
-    ap.add_argument("--raw-per", choices=["robot", "host"], default="robot", help="the raw baseline's framing")
+    ap.add_argument("--raw-per", choices=["robot", "host"], default="host", help="the raw baseline's framing")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:
@@ -144,7 +144,7 @@ def main():
     if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs) or (a.seconds is not None and not 0 < a.seconds <= 60):
         print("--robots above 0, --hosts from 1 to 8, --seconds above 0 and at most 60", file=sys.stderr)
         sys.exit(2)
-    for b in ["swarm", "swarm-zenoh-rtt", "swarm-relay"]:
+    for b in ["swarm", "swarm-zenoh-rtt"]:
         if not os.access(f"{BIN}/{b}", os.X_OK):
             sys.exit(f"{BIN}/{b} is missing: cargo build --release first")
     rows = []

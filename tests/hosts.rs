@@ -284,7 +284,7 @@ fn a_killed_host_loses_its_robots_and_the_run_goes_on() {
     let lost = &v["hosts"][1]["lost_ns"];
     assert_eq!(v["hosts"][1]["robots_lost"], 10);
     let ms = |i: usize| (lost[i].as_u64().unwrap().saturating_sub(killed_ns)) as f64 / 1e6;
-    eprintln!("host kill detected by its first robot's relay after {:.1} ms, by the last after {:.1} ms", ms(0), ms(1));
+    eprintln!("host kill known to physics after {:.1} ms", ms(0));
     assert_eq!(v["processes_alive_at_end"], 0);
     assert_eq!(v["hosts"][1]["processes_spawned"], serde_json::Value::Null, "b never answered the end");
     assert_eq!(v["hosts"][0]["processes_alive_at_end"], 0);
@@ -317,6 +317,40 @@ fn run_and_sim(dir: &Path, cfg: &str, sc: &str, seconds: &str) -> (serde_json::V
         json(&o)
     };
     (go("run"), go("sim"))
+}
+
+/// Every process action of a scenario on robots of hosts (the counts make
+/// it near certain that each hits robots there: two of every three robots
+/// are on a host): physics orders them in the host's frame, its bridge
+/// carries them out and tells physics what became of each robot. Lockstep
+/// ends with `swarm sim`'s checksum, no robot is lost and nothing is left.
+#[test]
+fn kills_freezes_restarts_removals_and_joins_of_remote_robots_are_swarm_sims() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
+    let cfg = triangle_on(dir.path(), &[&a, &b], &key, "max_robots = 40");
+    let sc = "seed = 5\n\
+              [[event]]\nat = 0.2\naction = \"add\"\ncount = 6\nplace = \"edge\"\n\
+              [[event]]\nat = 0.3\naction = \"kill\"\ncount = 3\n\
+              [[event]]\nat = 0.4\naction = \"freeze\"\ncount = 4\nduration = 0.2\n\
+              [[event]]\nat = 0.5\naction = \"restart\"\ncount = 3\n\
+              [[event]]\nat = 0.7\naction = \"remove\"\ncount = 3\n";
+    let (run, sim) = run_and_sim(dir.path(), &cfg, sc, "1");
+    assert_eq!(run["checksum"], sim["checksum"], "process actions on remote robots in lockstep are swarm sim's");
+    assert_eq!((run["robots_lost"].as_u64(), run["processes_alive_at_end"].as_u64()), (Some(0), Some(0)));
+    assert_eq!(run["shm_objects_left"], 0);
+    let h = &run["hosts"];
+    let spawned = h[0]["processes_spawned"].as_u64().unwrap() + h[1]["processes_spawned"].as_u64().unwrap();
+    eprintln!("hosts: {} robot processes started; events: {}", spawned, run["events"]);
+    assert!(spawned > 21, "the hosts started the joins or restarts placed there too: {spawned}");
+    for e in run["events"].as_array().unwrap().iter().filter(|e| e["action"] != "add") {
+        assert!(e["detection_s"].as_f64().is_some_and(|d| d >= 0.0), "every fault detected: {e}");
+    }
+    for host in [&a, &b] {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0);
+    }
 }
 
 /// A scenario `host` event with a bad key, a fault it does not
@@ -398,7 +432,7 @@ fn a_scenario_host_partition_heals_as_in_swarm_sim() {
 
 /// A scenario `host` kill SIGKILLs the daemon and its robots;
 /// its robots leave the world at that tick (as a `kill` does, so lockstep
-/// stays `swarm sim`'s) and the relays learn it from the robots' liveliness
+/// stays `swarm sim`'s) and physics learns it from the host's liveliness
 /// (the event's `detection_s`). Robots added later that the placement gives
 /// the dead host run on this machine; the run completes, nothing is left
 /// but what the dead daemon held, which its next start sweeps.
@@ -418,7 +452,7 @@ fn a_scenario_host_kill_loses_its_robots_and_later_ones_run_here() {
     let h = &run["hosts"];
     assert_eq!(h[1]["processes_spawned"], serde_json::Value::Null, "the killed host never answered the end");
     assert_eq!(h[0]["processes_spawned"], 12, "host 1 took slot 34 too");
-    assert_eq!(h[1]["robots_lost"], 10, "each of its relays learnt it");
+    assert_eq!(h[1]["robots_lost"], 10, "physics learnt it of all 10 at once");
     let detected = run["events"][0]["detection_s"].as_f64().unwrap();
     eprintln!("host kill: all its 10 robots known gone {:.1} ms after the kill went out", detected * 1e3);
     assert!(detected > 0.0);

@@ -20,7 +20,6 @@ use zenoh::Wait;
 #[derive(Clone)]
 pub struct Plan<'a> {
     pub run: &'a str,
-    pub secret: &'a Secret,
     pub robots: usize,
     pub max_robots: usize,
     pub max_neighbours: usize,
@@ -29,6 +28,9 @@ pub struct Plan<'a> {
     /// The run's robot programs (`None`: swarm-agent), and each slot's.
     pub programs: &'a [Option<Vec<String>>],
     pub slot_program: &'a [usize],
+    /// How long a host's bridge holds a tick's commands for its robots yet
+    /// to answer before it sends those it has, ms.
+    pub hold_ms: u64,
 }
 
 /// One host that took the run: its session, the supervisor's liveliness
@@ -129,11 +131,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             issued_s: 0,
             grants: slots_of(k, hosts.len(), plan.max_robots)
                 .into_iter()
-                .map(|slot| Grant {
-                    slot,
-                    token: plan.secret.token(slot),
-                    program: plan.slot_program.get(slot).copied().unwrap_or(0),
-                })
+                .map(|slot| Grant { slot, program: plan.slot_program.get(slot).copied().unwrap_or(0) })
                 .collect(),
             robots: slots_of(k, hosts.len(), plan.robots).len(),
             max_neighbours: plan.max_neighbours,
@@ -141,6 +139,8 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             ready_timeout_s: plan.ready_timeout.as_secs_f64(),
             tag: 0,
             programs: plan.programs.to_vec(),
+            host: k,
+            hold_ms: plan.hold_ms,
         })
         .collect();
     let links = Links {
@@ -175,6 +175,22 @@ fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>,
 impl Links {
     pub fn endpoints(&self) -> Vec<String> {
         self.endpoints.clone()
+    }
+
+    /// The tag of the offer host `k` holds now (0: it holds none).
+    pub fn tag(&self, k: usize) -> u64 {
+        self.slot(k).as_ref().map_or(0, |l| l.tag)
+    }
+
+    /// What physics is told of the hosts: its frames' keys derive from the
+    /// host key, the run and each host's tag.
+    pub fn peer_plan(&self) -> crate::peer::PeerPlan {
+        crate::peer::PeerPlan {
+            run: self.run.clone(),
+            key: self.key.to_hex(),
+            endpoints: self.endpoints.clone(),
+            tags: (0..self.endpoints.len()).map(|k| self.tag(k)).collect(),
+        }
     }
 
     fn slot(&self, k: usize) -> std::sync::MutexGuard<'_, Option<Link>> {

@@ -21,7 +21,7 @@ use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
-use swarm_transport::{Secret, SenseHeader};
+use swarm_transport::{HostOrder, Secret, SenseHeader};
 
 const MAGIC: u32 = u32::from_le_bytes(*b"SWH1");
 /// Bytes of a frame's header, of an item's head and of the seal.
@@ -29,8 +29,9 @@ pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
 pub const SEAL_BYTES: usize = 16;
 /// Items per slot a frame may carry: to physics a robot can be ready,
-/// answer and be gone within one tick.
-const ITEMS_PER_SLOT: usize = 3;
+/// answer, be frozen and be gone within one tick; to the host it can be
+/// sensed and given orders.
+const ITEMS_PER_SLOT: usize = 4;
 
 /// Which way a frame goes. A frame names it, so one sent to the host
 /// cannot be handed back to physics as if the host had written it.
@@ -51,19 +52,37 @@ enum ItemKind {
     Ready = 3,
     /// The robot of the slot is gone: its process ended (no bytes).
     Gone = 4,
+    /// Orders to the host ([`HostOrder`]): start (the heading's bits, u64),
+    /// restart (the same), kill, stop, freeze, thaw (no bytes).
+    Start = 5,
+    Restart = 6,
+    Kill = 7,
+    Stop = 8,
+    Freeze = 9,
+    Thaw = 10,
+    /// The robot of the slot was frozen (SIGSTOP sent; no bytes), to physics.
+    Frozen = 11,
 }
 
 impl ItemKind {
     fn of(v: u32, direction: Direction) -> Option<ItemKind> {
-        let kind = match v {
-            1 => ItemKind::Sense,
-            2 => ItemKind::Command,
-            3 => ItemKind::Ready,
-            4 => ItemKind::Gone,
-            _ => return None,
-        };
-        let to_host = kind == ItemKind::Sense;
+        use ItemKind::*;
+        let kind = [Sense, Command, Ready, Gone, Start, Restart, Kill, Stop, Freeze, Thaw, Frozen]
+            .into_iter()
+            .find(|k| *k as u32 == v)?;
+        let to_host = matches!(kind, Sense | Start | Restart | Kill | Stop | Freeze | Thaw);
         (to_host == (direction == Direction::ToHost)).then_some(kind)
+    }
+
+    fn order(order: HostOrder) -> ItemKind {
+        match order {
+            HostOrder::Start { .. } => ItemKind::Start,
+            HostOrder::Restart { .. } => ItemKind::Restart,
+            HostOrder::Kill => ItemKind::Kill,
+            HostOrder::Stop => ItemKind::Stop,
+            HostOrder::Freeze => ItemKind::Freeze,
+            HostOrder::Thaw => ItemKind::Thaw,
+        }
     }
 }
 
@@ -120,6 +139,23 @@ impl Sealer {
         self.item(slot, ItemKind::Sense, |out| codec::write_sense(out, header, neighbours));
     }
 
+    /// An order for `slot`'s robot (a frame to the host).
+    pub fn order(&mut self, slot: usize, order: HostOrder) {
+        debug_assert_eq!(self.direction, Direction::ToHost);
+        self.item(slot, ItemKind::order(order), |out| match order {
+            HostOrder::Start { heading } | HostOrder::Restart { heading } => {
+                out.extend_from_slice(&heading.to_bits().to_le_bytes())
+            }
+            HostOrder::Kill | HostOrder::Stop | HostOrder::Freeze | HostOrder::Thaw => {}
+        });
+    }
+
+    /// `slot`'s robot was frozen (a frame to physics).
+    pub fn frozen(&mut self, slot: usize) {
+        debug_assert_eq!(self.direction, Direction::ToPhysics);
+        self.item(slot, ItemKind::Frozen, |_| {});
+    }
+
     /// `slot`'s command (a frame to physics).
     pub fn command(&mut self, slot: usize, command: &CmdFrame) {
         debug_assert_eq!(self.direction, Direction::ToPhysics);
@@ -147,6 +183,13 @@ impl Sealer {
         let len = (self.buf.len() - len_at - 4) as u32;
         self.buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
         self.items += 1;
+    }
+
+    /// The frame begun last is of `tick` (known only once it is sent).
+    pub fn set_tick(&mut self, tick: u64) {
+        if self.buf.len() >= HEAD_BYTES {
+            self.buf[20..28].copy_from_slice(&tick.to_le_bytes());
+        }
     }
 
     /// Items written since [`Sealer::begin`].
@@ -193,6 +236,8 @@ pub enum HostFrameError {
     Truncated { index: usize, len: usize },
     #[error("item {index}: {source}")]
     Item { index: usize, source: FrameError },
+    #[error("item {index}: a heading that is not a finite number")]
+    Heading { index: usize },
     #[error("{0} bytes after the last item")]
     Trailing(usize),
 }
@@ -209,6 +254,9 @@ pub struct Opened {
     pub commands: Vec<(usize, CmdFrame)>,
     pub ready: Vec<usize>,
     pub gone: Vec<usize>,
+    pub frozen: Vec<usize>,
+    /// Orders to the host, in the frame's order.
+    pub orders: Vec<(usize, HostOrder)>,
 }
 
 impl Opened {
@@ -218,6 +266,8 @@ impl Opened {
         self.commands.clear();
         self.ready.clear();
         self.gone.clear();
+        self.frozen.clear();
+        self.orders.clear();
     }
 }
 
@@ -362,6 +412,33 @@ impl Opener {
                 empty(bytes)?;
                 out.gone.push(slot);
             }
+            ItemKind::Frozen => {
+                empty(bytes)?;
+                out.frozen.push(slot);
+            }
+            ItemKind::Start | ItemKind::Restart => {
+                let bits: [u8; 8] = bytes.try_into().map_err(|_| HostFrameError::Item {
+                    index,
+                    source: FrameError::Length { got: bytes.len(), want: 8 },
+                })?;
+                let heading = f64::from_bits(u64::from_le_bytes(bits));
+                if !heading.is_finite() {
+                    return Err(HostFrameError::Heading { index });
+                }
+                let order =
+                    if what == ItemKind::Start { HostOrder::Start { heading } } else { HostOrder::Restart { heading } };
+                out.orders.push((slot, order));
+            }
+            ItemKind::Kill | ItemKind::Stop | ItemKind::Freeze | ItemKind::Thaw => {
+                empty(bytes)?;
+                let order = match what {
+                    ItemKind::Kill => HostOrder::Kill,
+                    ItemKind::Stop => HostOrder::Stop,
+                    ItemKind::Freeze => HostOrder::Freeze,
+                    _ => HostOrder::Thaw,
+                };
+                out.orders.push((slot, order));
+            }
         }
         Ok(())
     }
@@ -442,6 +519,43 @@ mod tests {
         Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48).open(&bytes, here, &mut out).unwrap();
         assert_eq!(out.commands, [(2, command(3))]);
         assert_eq!((out.ready.as_slice(), out.gone.as_slice()), (&[2][..], &[8][..]));
+    }
+
+    #[test]
+    fn orders_cross_to_the_host_with_their_headings_bit_for_bit() {
+        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
+        s.begin(3);
+        let orders = [
+            (1, HostOrder::Start { heading: 0.1 + 0.2 }),
+            (2, HostOrder::Restart { heading: -f64::MIN_POSITIVE }),
+            (3, HostOrder::Kill),
+            (4, HostOrder::Stop),
+            (5, HostOrder::Freeze),
+            (6, HostOrder::Thaw),
+        ];
+        for (slot, o) in orders {
+            s.order(slot, o);
+        }
+        s.sense(1, &header(3), &[]);
+        let bytes = s.seal().to_vec();
+        let mut out = Opened::default();
+        to_host().open(&bytes, here, &mut out).unwrap();
+        assert_eq!(out.orders, orders);
+        assert_eq!(out.senses.len(), 1, "a sense beside an order of the same slot");
+        // A heading that is no number is refused.
+        s.begin(4);
+        s.order(1, HostOrder::Start { heading: f64::NAN });
+        let bad = s.seal().to_vec();
+        let mut o = to_host();
+        assert_eq!(o.open(&bad, here, &mut out), Err(HostFrameError::Heading { index: 0 }));
+        // An order is not something the host may send back.
+        let mut back = Sealer::new(key("r1"), Direction::ToPhysics, 1);
+        back.begin(3);
+        back.frozen(2);
+        let up = back.seal().to_vec();
+        let mut physics = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
+        physics.open(&up, here, &mut out).unwrap();
+        assert_eq!(out.frozen, [2]);
     }
 
     #[test]

@@ -1,21 +1,23 @@
-//! Robots on several hosts. A robot on another machine looks to
-//! physics exactly like a local one: the supervisor starts a [`relay`] in
-//! the remote robot's place, which opens that slot's iceoryx2 topics,
-//! proves itself with the slot's token and carries each sense's bytes over
-//! Zenoh to the robot's host, and its commands back. On that host the
-//! [`host`] daemon runs the unchanged `swarm-agent` behind a [`host::bridge`]
-//! that creates the slot's services in a private namespace, as physics
-//! does. The robot never learns where it is; every message it gets is the
-//! one physics sent, bit for bit ([`codec`]), so lockstep across hosts ends
-//! with `swarm sim`'s checksum.
+//! Robots on several hosts, each host one peer of physics. Per host and
+//! tick one sealed frame ([`frame`]) goes from physics to the host with
+//! every sense of the robots it runs and the orders for them (start, kill,
+//! freeze...), and one comes back with their commands, READYs and ends
+//! ([`peer`]: physics' side). On the host the [`host`] daemon runs the
+//! unchanged `swarm-agent` behind a [`host::bridge`] that creates each
+//! robot's services in a private namespace as physics does, fans the senses
+//! out to them over iceoryx2 and gathers their commands into its frame. The
+//! robot never learns where it is; every message it gets is the one physics
+//! sent, bit for bit ([`codec`]), so lockstep across hosts ends with `swarm
+//! sim`'s checksum. Physics holds no port of a remote robot.
 //!
 //! ```text
-//! physics --sense/<slot>--> swarm-relay --swarm/<run>/<slot>/sense--> swarm host --sense/<slot>--> swarm-agent
-//!         <--cmd/<slot>----             <--swarm/<run>/<slot>/cmd---             <--cmd/<slot>---
+//! physics --swarm/<run>/frames/<k>/to-host----> swarm host (bridge) --sense/<slot>--> swarm-agent x n
+//!         <--swarm/<run>/frames/<k>/to-physics--                    <--cmd/<slot>---
 //! ```
 //!
 //! The supervisor's side ([`client`]) offers the run to each host before any
-//! robot starts (signed with the host key), and collects what each host
+//! robot starts (signed with the host key), carries out the scenario's host
+//! faults, watches each host's hold of the run, and collects what each host
 //! counted when the run ends.
 
 #![deny(unsafe_code)]
@@ -24,8 +26,8 @@ pub mod client;
 pub mod codec;
 pub mod frame;
 pub mod host;
+pub mod peer;
 pub mod protocol;
-pub mod relay;
 pub mod rtt;
 
 use std::collections::VecDeque;

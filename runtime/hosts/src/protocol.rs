@@ -1,7 +1,7 @@
-//! What the supervisor, the relays and the host daemons say to each other
-//! over Zenoh besides the senses and commands themselves: the key
+//! What the supervisor, physics and the host daemons say to each other
+//! over Zenoh besides the frames themselves ([`crate::frame`]): the key
 //! expressions (every one of a run under `swarm/<run>/`), the run's offer
-//! to a host and its answer, a robot's start, the run's end. All of it is
+//! to a host and its answer, the run's end, faults. All of it is
 //! JSON of bounded size, checked before it is believed.
 
 use serde::{Deserialize, Serialize};
@@ -27,23 +27,11 @@ pub fn is_run_id(s: &str) -> bool {
     s.len() == 32 && s.bytes().all(|b| b.is_ascii_hexdigit())
 }
 
-pub fn sense_key(run: &str, slot: usize) -> String {
-    format!("swarm/{run}/{slot}/sense")
-}
-pub fn cmd_key(run: &str, slot: usize) -> String {
-    format!("swarm/{run}/{slot}/cmd")
-}
-pub fn start_key(run: &str, slot: usize) -> String {
-    format!("swarm/{run}/{slot}/start")
-}
-/// The relay of `slot` (liveliness): the host stops the slot's robot when it goes.
-pub fn relay_key(run: &str, slot: usize, nonce: u64) -> String {
-    format!("swarm/{run}/{slot}/relay/{nonce:x}")
-}
-/// The robot of `slot` (liveliness, declared by its host while it runs): the
-/// relay ends when it goes, which is how the run learns a host died.
-pub fn robot_key(run: &str, slot: usize) -> String {
-    format!("swarm/{run}/{slot}/robot")
+/// Where one host's frames of a run go, one way ([`crate::frame`]): the
+/// host is named by its place in the run's list (0 = the first given).
+pub fn frames_key(run: &str, host: usize, to_host: bool) -> String {
+    let way = if to_host { "to-host" } else { "to-physics" };
+    format!("swarm/{run}/frames/{host}/{way}")
 }
 /// A host holding a run (liveliness, declared by its bridge with the `tag`
 /// of the offer it took): the run's supervisor learns from it that the
@@ -63,12 +51,10 @@ pub fn fault_key(run: &str) -> String {
     format!("swarm/{run}/fault")
 }
 
-/// One slot a host may run: its number and the token its relay proves
-/// itself with.
+/// One slot a host may run.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Grant {
     pub slot: usize,
-    pub token: u64,
     /// The robot program it runs: an index into [`OfferBody::programs`].
     #[serde(default)]
     pub program: usize,
@@ -97,6 +83,11 @@ pub struct OfferBody {
     /// swarm-agent). A host runs only those its own command line allows.
     #[serde(default)]
     pub programs: Vec<Option<Vec<String>>>,
+    /// The host's place in the run's list of hosts: its frames' name.
+    pub host: usize,
+    /// How long the bridge holds a tick's commands for robots that have not
+    /// answered before it sends those it has, ms.
+    pub hold_ms: u64,
 }
 
 /// How long an offer is good for, s.
@@ -114,15 +105,6 @@ pub struct Offer {
 pub enum Answer {
     Accepted { robots_max: usize },
     Refused(String),
-}
-
-/// A relay asks its host to start `slot`'s robot.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct StartRequest {
-    pub token: u64,
-    pub heading_bits: u64,
-    /// The relay's liveliness key's last part (see [`relay_key`]).
-    pub relay: u64,
 }
 
 /// A host's account of a run, sent when the run ends.
@@ -224,7 +206,7 @@ mod tests {
         let id = run_id().unwrap();
         assert!(is_run_id(&id));
         assert!(!is_run_id("**") && !is_run_id(&format!("{}/", &id[..31])));
-        assert_eq!(sense_key(&id, 3), format!("swarm/{id}/3/sense"));
+        assert_eq!(frames_key(&id, 3, true), format!("swarm/{id}/frames/3/to-host"));
     }
 
     #[test]

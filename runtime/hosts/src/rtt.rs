@@ -1,12 +1,11 @@
 //! The raw Zenoh round trip the hosts benchmark (`scripts/hosts-bench.py`)
 //! measures a run's network hops against: what Zenoh alone costs to carry,
 //! per lockstep tick, the senses of the remote robots to their hosts and
-//! their commands back, with nothing else in the way (no relay, no
-//! iceoryx2, no robot). Either as a frame per robot ([`Per::Robot`]: one
-//! sense-sized frame each way, what today's relays send) or as one frame
-//! per host ([`Per::Host`]: the bytes of a host frame, [`crate::frame`],
-//! with every sense of that host's robots, and one with their commands
-//! back). Placed as a run places robots ([`crate::client::place`]): the
+//! their commands back, with nothing else in the way (no
+//! iceoryx2, no robot). Either as one frame per host ([`Per::Host`]: the
+//! bytes of a host frame, [`crate::frame`], with every sense of that host's
+//! robots, and one with their commands back: what a run sends) or as a
+//! frame per robot ([`Per::Robot`]: one sense-sized frame each way). Placed as a run places robots ([`crate::client::place`]): the
 //! robots "here" send nothing. Echoes are routers, as `swarm host` is; the
 //! leader is a client of each (one session per host: the best case).
 

@@ -4,6 +4,8 @@
 //! implements them.
 
 use crate::series::LatencyRow;
+use swarm_core::Neighbour;
+use swarm_core::message::Command;
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::Hook;
 use swarm_experiment::driver::BinaryGrid;
@@ -40,6 +42,73 @@ pub trait ShapeSink {
     fn drawn(&mut self, index: usize, drawn: &BinaryGrid) -> bool;
 }
 
+/// A command a host's robot sent, as its host's frame carries it (times on
+/// the host's clock are spans, never instants).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HostCommand {
+    pub tick: u64,
+    pub command: Command,
+    pub compute_ns: u64,
+    /// The bridge had the sense -> it sent this command, ns.
+    pub residence_ns: u64,
+    /// The robot woke -> the bridge sent this command, ns.
+    pub since_woke_ns: u64,
+}
+
+/// What a host said of one of its robots.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum News {
+    /// Its process said READY there.
+    Ready,
+    /// Its process ended.
+    Gone,
+    /// The freeze asked went out (SIGSTOP).
+    Frozen,
+    Command(HostCommand),
+}
+
+/// One item of a host's frame, opened: whose host, whose slot, when physics
+/// had it (CLOCK_MONOTONIC ns, stamped as the frame arrived).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FromHost {
+    pub host: usize,
+    pub slot: usize,
+    pub at_ns: u64,
+    pub news: News,
+}
+
+/// What one host's link carried, for the run's figures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LinkCount {
+    pub frames_sent: u64,
+    pub bytes_sent: u64,
+    pub frames_received: u64,
+    pub bytes_received: u64,
+    /// Frames refused: a bad seal, size, version, sequence or slot.
+    pub frames_refused: u64,
+}
+
+/// The run's hosts, each one peer of physics: per host and tick one frame
+/// each way carries every sense of that host's robots and every command,
+/// READY and end back (`swarm-hosts` implements it over Zenoh). Physics
+/// holds no port of a robot on another host.
+pub trait HostLink {
+    /// Adds `slot`'s sense to host `host`'s next frame.
+    fn sense(&mut self, host: usize, slot: usize, header: &swarm_transport::SenseHeader, neighbours: &[Neighbour]);
+    /// Adds an order for `slot`'s robot to host `host`'s next frame.
+    fn order(&mut self, host: usize, slot: usize, order: swarm_transport::HostOrder);
+    /// Seals and sends each host's frame that holds anything (of `tick`).
+    fn flush(&mut self, tick: u64) -> Result<(), Foreign>;
+    /// What the hosts sent since the last call, frames opened and checked.
+    fn receive(&mut self, into: &mut Vec<FromHost>);
+    /// Host `host` no longer holds the run: nothing more goes there.
+    fn down(&mut self, host: usize);
+    /// A daemon at host `host` took the run again (the offer tagged `tag`).
+    fn back(&mut self, host: usize, tag: u64) -> Result<(), Foreign>;
+    /// What each host's link carried.
+    fn counts(&self) -> Vec<LinkCount>;
+}
+
 /// The pieces a run is handed; each is absent when its flag is.
 #[derive(Default)]
 pub struct Ends<'a> {
@@ -48,4 +117,13 @@ pub struct Ends<'a> {
     /// Used only when every robot runs on this machine (robots on other
     /// hosts could not read the file).
     pub shapes: Option<Box<dyn ShapeSink>>,
+    /// `swarm run --hosts`: the links to the run's hosts.
+    pub hosts: Option<Hosts>,
+}
+
+/// The links to the run's hosts, and the doorbell they ring when a frame
+/// comes (physics sleeps on it).
+pub struct Hosts {
+    pub link: Box<dyn HostLink>,
+    pub bell: swarm_transport::sys::Doorbell,
 }

@@ -109,7 +109,14 @@ fn write_report(path: &Path, report: &PhysicsReport) -> Result<(), WriteReportEr
 fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_>) -> Result<PhysicsReport, RunError> {
     let started = Instant::now();
     let rt = exp.runtime;
-    let ports = ports::create_ports(ns, rt.max_robots, exp.robot.max_neighbours)?;
+    // A robot placed on a host has no ports here (its host's bridge holds them).
+    let hosts = exp.hosts.endpoints.len();
+    let here = |slot| ends.hosts.is_none() || swarm_experiment::config::place(slot, hosts).is_none();
+    let ports = ports::create_ports(ns, rt.max_robots, exp.robot.max_neighbours, here)?;
+    let (link, bell) = match ends.hosts.take() {
+        Some(h) => (Some(h.link), Some(h.bell)),
+        None => (None, None),
+    };
     let timer = sys::Timer::new().map_err(|e| RunError::Timer(e.into()))?;
     // The live page's server thread started before this (the binary started
     // it): it keeps the normal policy, so serving a page never outranks a
@@ -119,9 +126,11 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
     println!("ready");
     std::io::stdout().flush().map_err(RunError::Ready)?;
 
-    let mut swarm = initial_swarm(exp).swarm;
-    let options = wire_options(exp, &ports, &timer, &mut ends);
+    let initial = initial_swarm(exp);
+    let mut swarm = initial.swarm;
+    let options = wire_options(exp, &ports, &timer, link.zip(bell.as_ref()), &mut ends);
     let mut wire = Wire::new(&ports, exp, secret, options);
+    wire.start_remote(&initial.headings)?;
     start_robots(exp, &mut wire, &mut swarm)?;
     let mut obs = Observer::new(exp);
     if let Some(dir) = ends.run_dir.as_deref_mut() {
@@ -164,6 +173,7 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
         observer,
         observer_frames_dropped,
         threads_cpu_s,
+        hosts: wire.host_reports(),
         first_tick_ns,
         tick_loop,
         histograms,
@@ -179,20 +189,30 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
 /// buys nothing. Realtime robots do not notify their commands at all
 /// (`SenseHeader.wake`); physics reads the command topics a quarter tick
 /// before the deadline and at it.
-fn wire_options<'a>(exp: &Experiment, ports: &'a Ports, timer: &'a sys::Timer, ends: &mut Ends<'_>) -> WireOptions<'a> {
+fn wire_options<'a>(
+    exp: &Experiment,
+    ports: &'a Ports,
+    timer: &'a sys::Timer,
+    hosts: Option<(Box<dyn ends::HostLink>, &'a sys::Doorbell)>,
+    ends: &mut Ends<'_>,
+) -> WireOptions<'a> {
     let rt = exp.runtime;
-    let sleep = Sleep { on: [&ports.cmd_wake, &ports.control_wake], control: 1 };
+    // With hosts, their frames wake physics too.
+    let sleep = match &hosts {
+        Some((_, bell)) => Sleep::new(&[&ports.cmd_wake, &ports.control_wake, *bell], 1),
+        None => Sleep::new(&[&ports.cmd_wake, &ports.control_wake], 1),
+    };
     let gathering = match rt.mode {
         Mode::Lockstep => Gathering::Lockstep { deadline: Duration::from_secs_f64(rt.deadline) },
         Mode::Realtime => {
-            let control_only = Sleep { on: [&ports.control_wake, timer], control: 0 };
+            let control_only = Sleep::new(&[&ports.control_wake, timer], 0);
             Gathering::Realtime(Realtime::new(control_only, timer, exp.run.dt))
         }
     };
     // The robots' spec is beside physics' report, in the run's private
     // folder; robots on other hosts have no such folder.
     let shapes = ends.shapes.take().filter(|_| exp.hosts.endpoints.is_empty());
-    WireOptions { sleep, gathering, watched: ends.live.is_some(), shapes }
+    WireOptions { sleep, gathering, watched: ends.live.is_some(), shapes, hosts }
 }
 
 /// Waits for the robots to say they are ready. A stop while they start
@@ -232,6 +252,7 @@ struct Ended {
     observer: String,
     observer_frames_dropped: u64,
     threads_cpu_s: std::collections::BTreeMap<String, f64>,
+    hosts: Vec<wire::HostReport>,
     first_tick_ns: u64,
     tick_loop: Duration,
     histograms: String,
@@ -266,6 +287,7 @@ fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, end
         join_ready_us: figures.joins_ready.stats(),
         event_windows: figures.event_windows(),
         first_tick_ns: ended.first_tick_ns,
+        hosts: ended.hosts,
         stopped: ended.stopped,
         tick_loop_s: ended.tick_loop.as_secs_f64(),
     }

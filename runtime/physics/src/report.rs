@@ -110,6 +110,9 @@ pub struct PhysicsReport {
     pub event_windows: Option<EventWindows>,
     /// CLOCK_MONOTONIC of the first tick, ns.
     pub first_tick_ns: u64,
+    /// Per host of `--hosts` (in their order): what physics measured of it.
+    #[serde(default)]
+    pub hosts: Vec<crate::wire::HostReport>,
     /// Whether the run was stopped early.
     pub stopped: bool,
     /// Wall time of the tick loop alone, s.

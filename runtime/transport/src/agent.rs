@@ -100,8 +100,7 @@ pub enum AgentError {
     Sense(#[from] SenseError),
 }
 
-/// A slot's topics could not be opened (the agent's, or a relay's that
-/// opens the same ones).
+/// A slot's topics could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
     #[error(transparent)]

@@ -14,6 +14,7 @@ use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
+use std::cell::RefCell;
 use std::time::Duration;
 use swarm_core::Neighbour;
 
@@ -80,6 +81,9 @@ pub enum SendSenseError {
     Send(#[source] SendError),
     #[error("notify: {0:?}")]
     Notify(#[source] NotifierNotifyError),
+    /// Slot `0` has no ports here (its robot runs on another host).
+    #[error("robot {0} has no ports on this machine")]
+    NoPorts(usize),
 }
 
 /// Reading a command topic ([`receive_cmd`]).
@@ -156,11 +160,13 @@ pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, Even
 
 pub struct Ports {
     // Owns every port above.
-    _node: Node<Svc>,
-    sense: Vec<Publisher<Svc, [Neighbour], SenseHeader>>,
-    wake: Vec<Notifier<Svc>>,
-    /// Robot `slot`'s commands.
-    cmd: Vec<Subscriber<Svc, CmdMsg, ()>>,
+    node: Node<Svc>,
+    max_neighbours: usize,
+    /// Each slot's ports, for the slots whose robot runs on this machine
+    /// (a robot on another host has none here: its host's bridge holds
+    /// them). A slot gets its ports when a robot of it first starts here
+    /// ([`Ports::open_slot`]).
+    slots: RefCell<Vec<Option<SlotPorts>>>,
     /// Every robot wakes physics on this one event.
     pub cmd_wake: Listener<Svc>,
     /// Slots below this may hold commands (the world's size), swept when
@@ -182,26 +188,41 @@ pub const CONTROL_RESET_EVERY: u32 = 64;
 /// of them is the control event.
 #[derive(Clone, Copy)]
 pub struct Sleep<'a> {
-    pub on: [&'a dyn FileDescriptorBased; 2],
+    on: [&'a dyn FileDescriptorBased; 3],
+    len: usize,
     pub control: usize,
 }
 
-/// Creates every service of the run, sized for `max` robots.
-pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result<Ports, CreatePortsError> {
+impl<'a> Sleep<'a> {
+    /// Sleeps on `on` (at most three), `on[control]` the control event.
+    pub fn new(on: &[&'a dyn FileDescriptorBased], control: usize) -> Sleep<'a> {
+        let len = on.len().min(3);
+        let last = on[len - 1];
+        Sleep { on: std::array::from_fn(|k| on.get(k).copied().unwrap_or(last)), len, control }
+    }
+
+    fn fds(&self) -> &[&'a dyn FileDescriptorBased] {
+        &self.on[..self.len]
+    }
+}
+
+/// Creates every service of the run, sized for `max` robots, and the
+/// ports of each slot `here` says runs on this machine.
+pub fn create_ports(
+    ns: &Namespace,
+    max: usize,
+    max_neighbours: usize,
+    here: impl Fn(usize) -> bool,
+) -> Result<Ports, CreatePortsError> {
     let config = ns.config().map_err(|e| CreatePortsError::Namespace(e.into()))?;
     let node = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(CreatePortsError::Node)?;
-    let mut sense = Vec::with_capacity(max);
-    let mut wake = Vec::with_capacity(max);
-    let mut cmd = Vec::with_capacity(max);
+    let mut slots = Vec::with_capacity(max);
     for slot in 0..max {
-        let p = SlotPorts::create(&node, slot, max_neighbours)?;
-        sense.push(p.sense);
-        wake.push(p.wake);
-        cmd.push(p.cmd);
+        slots.push(if here(slot) { Some(SlotPorts::create(&node, slot, max_neighbours)?) } else { None });
     }
     let cmd_wake = command_event(&node, max)?;
     let control_svc = node
@@ -238,7 +259,8 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
             .notifier_builder()
             .create()
             .map_err(|source| EventError::Notifier { what: "request notifier", source })?,
-        cmd,
+        slots: RefCell::new(slots),
+        max_neighbours,
         cmd_wake,
         in_use: std::cell::Cell::new(max),
         control_unreset: std::cell::Cell::new(0),
@@ -247,9 +269,7 @@ pub fn create_ports(ns: &Namespace, max: usize, max_neighbours: usize) -> Result
             .listener_builder()
             .create()
             .map_err(|source| EventError::Listener { what: "control listener", source })?,
-        _node: node,
-        sense,
-        wake,
+        node,
     })
 }
 
@@ -400,16 +420,14 @@ impl Ports {
     ) -> Result<(), PumpError> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
-        let fired = transport::sys::sleep_on(&sleep.on, timeout).map_err(|e| PumpError::Sleep(e.into()))?;
+        let fired = transport::sys::sleep_on(sleep.fds(), timeout).map_err(|e| PumpError::Sleep(e.into()))?;
         let control_fired = fired & (1 << sleep.control) != 0;
         if let Some(wanted) = read {
             // Before the reads: a command sent after it wakes the next wait.
             self.cmd_wake
                 .try_wait(|_| {})
                 .map_err(|source| PumpError::Listener { what: "command listener", source })?;
-            for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
-                self.receive(slot, commands)?;
-            }
+            self.sweep(commands, wanted)?;
         }
         let unreset = self.control_unreset.get() + 1;
         if control_fired || unreset >= CONTROL_RESET_EVERY {
@@ -422,9 +440,13 @@ impl Ports {
         }
         while let Some(s) = self.control.receive().map_err(PumpError::Control)? {
             match ControlKind::try_from(s.payload().kind) {
-                Ok(ControlKind::Gone | ControlKind::Frozen | ControlKind::HostFault) => {
-                    inbox.control.push(*s.payload())
-                }
+                Ok(
+                    ControlKind::Gone
+                    | ControlKind::Frozen
+                    | ControlKind::HostFault
+                    | ControlKind::HostDown
+                    | ControlKind::HostBack,
+                ) => inbox.control.push(*s.payload()),
                 Ok(ControlKind::Stop) => inbox.stop = true,
                 Err(_) => inbox.unknown += 1,
             }
@@ -436,16 +458,30 @@ impl Ports {
     /// its robot woke physics. O(1) per slot: each topic has its robot's
     /// publisher alone (or one more, rejected).
     pub fn sweep(&self, into: &mut Vec<Received>, wanted: impl Fn(usize) -> bool) -> Result<(), ReceiveCommandError> {
-        for slot in (0..self.in_use.get().min(self.cmd.len())).filter(|&s| wanted(s)) {
-            self.receive(slot, into)?;
+        let slots = self.slots.borrow();
+        for (slot, p) in slots.iter().enumerate().take(self.in_use.get()) {
+            if let Some(p) = p
+                && wanted(slot)
+            {
+                p.receive(slot, into)?;
+            }
         }
         Ok(())
     }
 
-    /// Takes what robot `slot`'s command topic holds; says how many. The
-    /// slot is the topic's, whatever the message says.
-    fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, ReceiveCommandError> {
-        receive_cmd(&self.cmd[slot], slot, into)
+    /// Whether slot `slot` has its ports here.
+    pub fn has_slot(&self, slot: usize) -> bool {
+        self.slots.borrow().get(slot).is_some_and(Option::is_some)
+    }
+
+    /// Creates slot `slot`'s ports, if it has none yet (a slot placed on a
+    /// host whose robot starts here instead, its host being gone).
+    pub fn open_slot(&self, slot: usize) -> Result<(), SlotPortsError> {
+        let mut slots = self.slots.borrow_mut();
+        if let Some(p @ None) = slots.get_mut(slot) {
+            *p = Some(SlotPorts::create(&self.node, slot, self.max_neighbours)?);
+        }
+        Ok(())
     }
 
     /// Asks the supervisor for a process action.
@@ -465,7 +501,10 @@ impl Ports {
         count: usize,
         neighbour: impl FnMut(usize) -> Neighbour,
     ) -> Result<(), SendSenseError> {
-        send_sense(&self.sense[slot], &self.wake[slot], header, count, neighbour)
+        match self.slots.borrow().get(slot) {
+            Some(Some(p)) => p.send(header, count, neighbour),
+            _ => Err(SendSenseError::NoPorts(slot)),
+        }
     }
 
     /// Tells robot `slot` to exit.

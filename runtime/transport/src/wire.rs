@@ -83,7 +83,33 @@ wire_enum! {
         /// A scenario's host fault on host `slot` has been carried out (or
         /// failed, which the supervisor says on stderr): seen at `seen_ns`.
         HostFault = 4,
+        /// Host `slot` no longer holds the run (its daemon or its link
+        /// died, seen at `seen_ns`): its robots are gone, and robots placed
+        /// there start here until it is back.
+        HostDown = 5,
+        /// A daemon at host `slot`'s endpoint took the run again, with the
+        /// offer tagged `tag`: robots placed there start there again.
+        HostBack = 6,
     }
+}
+
+/// What physics tells a host's bridge to do with one of its robots (an
+/// item of the frame to the host): a scenario's process action, carried
+/// out there as the supervisor carries it out here.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HostOrder {
+    /// Start the slot's robot, facing `heading`.
+    Start { heading: f64 },
+    /// SIGKILL its process, then start a new one facing `heading`.
+    Restart { heading: f64 },
+    /// SIGKILL its process.
+    Kill,
+    /// Tell it to exit (a removal, or the run's end).
+    Stop,
+    /// SIGSTOP, and say when it went out.
+    Freeze,
+    /// SIGCONT.
+    Thaw,
 }
 
 wire_enum! {
@@ -183,11 +209,18 @@ pub struct ControlMsg {
     /// [`ControlKind::Gone`] after a scenario's kill: when the SIGKILL went
     /// out, ns (0: not killed by the scenario; see [`ControlMsg::killed_at`]).
     pub killed_ns: u64,
+    /// [`ControlKind::HostBack`]: the tag of the offer the host took.
+    pub tag: u64,
 }
 
 impl ControlMsg {
     pub fn new(kind: ControlKind, slot: usize, seen_ns: u64, killed_ns: Option<u64>) -> ControlMsg {
-        ControlMsg { kind: kind.into(), slot: slot as u32, seen_ns, killed_ns: killed_ns.unwrap_or(0) }
+        ControlMsg { kind: kind.into(), slot: slot as u32, seen_ns, killed_ns: killed_ns.unwrap_or(0), tag: 0 }
+    }
+
+    /// Host `host` took the run again with the offer tagged `tag`.
+    pub fn host_back(host: usize, tag: u64, seen_ns: u64) -> ControlMsg {
+        ControlMsg { tag, ..ControlMsg::new(ControlKind::HostBack, host, seen_ns, None) }
     }
 
     /// When the scenario's SIGKILL went out, if it did.

@@ -1,7 +1,8 @@
 //! `swarm-physics`: the physics process of one `swarm run`. Started by the
 //! supervisor, not by hand: `swarm-physics --prefix P --root DIR --parent PID
 //! --report FILE [--out DIR] [--serve ADDR]`, with the run's secret (a line
-//! of hex) and the resolved experiment (JSON) on stdin.
+//! of hex), the resolved experiment (JSON, one line) and, with hosts, what
+//! their frames' keys derive from (JSON, one line) on stdin.
 //! It prints `ready` once every service exists; with `--serve`, the live
 //! page's URL first (`serve URL`).
 //!
@@ -18,7 +19,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use swarm_experiment::config::Experiment;
-use swarm_physics::ends::{Ends, Foreign, LiveView, RunDir, ShapeSink};
+use swarm_hosts::peer::{PeerPlan, Peers};
+use swarm_physics::ends::{Ends, Foreign, Hosts, LiveView, RunDir, ShapeSink};
 use swarm_physics::{RunError, run};
 use swarm_transport::{Namespace, Secret, sys};
 
@@ -66,25 +68,46 @@ enum PhysicsError {
     Experiment(Foreign),
     #[error(transparent)]
     Serve(Foreign),
+    #[error("stdin: the hosts' plan: {0}")]
+    HostPlan(serde_json::Error),
+    #[error(transparent)]
+    Hosts(#[from] swarm_hosts::peer::PeersError),
+    #[error("the hosts' doorbell: {0}")]
+    Doorbell(#[from] sys::DoorbellError),
     #[error(transparent)]
     Run(#[from] RunError),
 }
 
-/// Reads the run's secret and the experiment the supervisor resolved
-/// (stdin, to its end).
-fn experiment() -> Result<(Secret, Experiment), PhysicsError> {
+/// Reads the run's secret, the experiment the supervisor resolved and,
+/// with hosts, their plan (stdin, to its end).
+fn experiment() -> Result<(Secret, Experiment, Option<PeerPlan>), PhysicsError> {
     let mut text = String::new();
     std::io::stdin().read_to_string(&mut text).map_err(PhysicsError::Stdin)?;
-    let (secret, exp) = text.split_once('\n').ok_or(PhysicsError::NoSecret)?;
+    let (secret, rest) = text.split_once('\n').ok_or(PhysicsError::NoSecret)?;
     let secret = Secret::from_hex(secret).map_err(|e| PhysicsError::Secret(e.into()))?;
+    let (exp, plan) = match rest.split_once('\n') {
+        Some((exp, plan)) if !plan.trim().is_empty() => {
+            (exp, Some(serde_json::from_str(plan).map_err(PhysicsError::HostPlan)?))
+        }
+        _ => (rest, None),
+    };
     let exp = Experiment::from_wire(exp).map_err(|e| PhysicsError::Experiment(e.into()))?;
-    Ok((secret, exp))
+    Ok((secret, exp, plan))
+}
+
+/// The links to the run's hosts, each one peer.
+fn hosts(exp: &Experiment, plan: &PeerPlan) -> Result<Hosts, PhysicsError> {
+    let bell = sys::Doorbell::new()?;
+    let max = exp.runtime.max_robots.max(exp.run.robots);
+    let link = Peers::connect(plan, &bell, max, exp.robot.max_neighbours)?;
+    Ok(Hosts { link: Box::new(link), bell })
 }
 
 fn physics(args: &Args) -> Result<(), PhysicsError> {
     sys::close_inherited_fds().map_err(|e| PhysicsError::Process(e.into()))?;
     sys::die_with_parent(args.parent).map_err(|e| PhysicsError::Process(e.into()))?;
-    let (secret, exp) = experiment()?;
+    let (secret, exp, plan) = experiment()?;
+    let hosts = plan.map(|p| hosts(&exp, &p)).transpose()?;
     let ns = Namespace::from_parts(&args.prefix, &args.root);
     let mut run_dir = args.out.clone().map(RunFiles::new);
     // The live page listens before any robot starts (lockstep is paced to
@@ -99,6 +122,7 @@ fn physics(args: &Args) -> Result<(), PhysicsError> {
         run_dir: run_dir.as_mut().map(|d| d as &mut dyn RunDir),
         live: serving.as_mut().map(|s| s as &mut dyn LiveView),
         shapes,
+        hosts,
     };
     run(&exp, &secret, &ns, &args.report, ends)?;
     Ok(())

@@ -1,24 +1,28 @@
 //! A run's robots on other hosts, from the supervisor's side: the run is
 //! offered to every host before physics or any robot starts (a host that
-//! cannot be reached or refuses is bad input, exit 2), a remote robot's
-//! process here is its relay, a scenario's `host` events are carried out
-//! on a thread per host, and at the end each host's account is collected
-//! for `--json`'s `hosts`.
+//! cannot be reached or refuses is bad input, exit 2); physics reaches each
+//! host itself, one frame per tick each way, and starts, stops and freezes
+//! the robots there by orders in its frames, so a remote robot has no
+//! process here. A scenario's `host` events are carried out on a thread per
+//! host, which also watches that the host still holds the run (physics is
+//! told when it goes and comes back), and at the end each host's account is
+//! collected for `--json`'s `hosts`.
 
 use super::threads::HostEvent;
 use super::{RunError, fail};
 use crossbeam_channel::{Receiver, Sender, unbounded};
 use serde::{Deserialize, Serialize};
 use std::cell::Cell;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use swarm_core::latency::{Durations, HopStats};
+use swarm_core::latency::HopStats;
 use swarm_experiment::config::Experiment;
+use swarm_experiment::config::Mode;
 use swarm_experiment::error::InputError;
 use swarm_hosts::client::{self, Links, Plan};
-use swarm_hosts::relay::RelayFigures;
-use swarm_transport::{HostFaultKind, Secret};
+use swarm_physics::wire::HostReport;
+use swarm_transport::HostFaultKind;
 
 /// What `--json` says of one host.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -32,13 +36,19 @@ pub struct HostFigures {
     pub processes_alive_at_end: Option<usize>,
     /// Frames and messages the host refused.
     pub rejected: Option<u64>,
-    /// Frames from the host its relays refused.
-    pub relay_rejected: u64,
+    /// Frames from the host physics refused.
+    pub frames_refused: u64,
+    /// Frames and bytes each way (physics' count).
+    pub frames_sent: u64,
+    pub bytes_sent: u64,
+    pub frames_received: u64,
+    pub bytes_received: u64,
     /// The network's share of each remote robot's loop: the sense leaving
-    /// this machine -> its command back, less the time on the host, µs.
+    /// this machine in the host's frame -> its command back, less the time
+    /// on the host, µs.
     pub network_us: HopStats,
-    /// Its robots whose relay learnt the host no longer runs them, and when
-    /// the first and the last did (CLOCK_MONOTONIC, ns): after a host's
+    /// Its robots physics lost when the host was seen to go, and when
+    /// (CLOCK_MONOTONIC, ns, twice: every one at once): after a host's
     /// death, how long the run took to know.
     pub robots_lost: usize,
     pub lost_ns: Option<[u64; 2]>,
@@ -51,8 +61,6 @@ pub struct HostFigures {
 /// The hosts of a run being supervised.
 pub struct HostRun {
     pub links: Arc<Links>,
-    pub run: String,
-    pub relay: PathBuf,
     pub endpoints: Vec<String>,
     /// Per host: a scenario has killed it, or it was seen to go. It takes
     /// no more robots (those placed there run here) until it is back.
@@ -66,11 +74,6 @@ impl HostRun {
     /// The host robot `slot` runs on, if not here.
     pub fn host_of(&self, slot: usize) -> Option<&str> {
         client::place(slot, self.endpoints.len()).filter(|&k| !self.killed[k].get()).map(|k| self.endpoints[k].as_str())
-    }
-
-    /// Whether robot `slot` runs on host `k` (as placed, not redirected).
-    pub fn placed_on(&self, slot: usize, k: usize) -> bool {
-        client::place(slot, self.endpoints.len()) == Some(k)
     }
 
     pub fn killed(&self, k: usize) {
@@ -225,19 +228,24 @@ fn host_thread(k: usize, links: &Arc<Links>, rx: &Receiver<Job>, me: &Sender<Job
 }
 
 /// Offers the run to its hosts (none: `None`).
-pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<HostRun>, RunError> {
+pub fn offer(exp: &Experiment, spec: &str) -> Result<Option<HostRun>, RunError> {
     let hosts = &exp.hosts;
     if hosts.endpoints.is_empty() {
         return Ok(None);
     }
-    let relay = super::sibling_binary("swarm-relay", "relay binary")?;
     let key_path = hosts.key.as_deref().unwrap_or(Path::new(""));
     let key = swarm_hosts::protocol::read_key(key_path).map_err(|e| RunError::Input(InputError::new(None, e)))?;
     let run = swarm_hosts::protocol::run_id().map_err(fail)?;
     let programs: Vec<_> = exp.agents.programs.iter().map(|p| p.argv.clone()).collect();
+    // A bridge sends the commands in hand when a robot is this slow:
+    // lockstep waits for them all anyway, realtime wants them by the
+    // tick's deadline.
+    let hold_ms = match exp.runtime.mode {
+        Mode::Lockstep => HOLD_MS,
+        Mode::Realtime => ((exp.run.dt * 1e3 / 2.0) as u64).clamp(1, HOLD_MS),
+    };
     let plan = Plan {
         run: &run,
-        secret,
         robots: exp.run.robots,
         max_robots: exp.runtime.max_robots.max(exp.run.robots),
         max_neighbours: exp.robot.max_neighbours,
@@ -245,13 +253,12 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
         ready_timeout: Duration::from_secs_f64(exp.runtime.ready_timeout),
         programs: &programs,
         slot_program: &exp.agents.assign(exp.runtime.max_robots.max(exp.run.robots)),
+        hold_ms,
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
         .map_err(|e| RunError::Input(InputError::new(Some(&exp.origin.config_path), e.to_string())))?;
     Ok(Some(HostRun {
         links: Arc::new(links),
-        run,
-        relay,
         endpoints: hosts.endpoints.clone(),
         killed: hosts.endpoints.iter().map(|_| Cell::new(false)).collect(),
         downs: hosts.endpoints.iter().map(|_| Cell::new(0)).collect(),
@@ -259,47 +266,35 @@ pub fn offer(exp: &Experiment, secret: &Secret, spec: &str) -> Result<Option<Hos
     }))
 }
 
-/// Ends the run on every host and gathers each one's figures (with its
-/// relays', which they left in the run's folder `files`).
-pub fn finish(h: &HostRun, exp: &Experiment, files: &Path) -> Vec<HostFigures> {
+/// How long, at most, a host's bridge holds the commands it has for the
+/// robots yet to answer, ms: a slow robot costs its host's others one more
+/// frame, never a tick.
+const HOLD_MS: u64 = 20;
+
+/// Ends the run on every host and gathers each one's figures, with what
+/// physics measured of each (`physics`, in the hosts' order).
+pub fn finish(h: &HostRun, exp: &Experiment, physics: &[HostReport]) -> Vec<HostFigures> {
     let counts = h.links.end();
-    let mut relays: Vec<RelayFigures> = Vec::new();
-    if let Ok(rd) = std::fs::read_dir(files) {
-        for e in rd.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with("relay-")
-                && let Ok(text) = std::fs::read_to_string(e.path())
-                && let Ok(f) = serde_json::from_str(&text)
-            {
-                relays.push(f);
-            }
-        }
-    }
     h.endpoints
         .iter()
         .enumerate()
         .map(|(k, endpoint)| {
-            let mut network = Durations::default();
-            let mut relay_rejected = 0;
-            let mut lost: Vec<u64> = Vec::new();
-            for r in relays.iter().filter(|r| &r.host == endpoint) {
-                relay_rejected += r.rejected;
-                lost.extend(r.lost_ns);
-                for &ns in &r.network_ns {
-                    network.record(ns);
-                }
-            }
             let count = counts.get(k).copied().flatten();
+            let p = physics.get(k).cloned().unwrap_or_default();
             HostFigures {
                 endpoint: endpoint.clone(),
                 robots: client::slots_of(k, h.endpoints.len(), exp.run.robots).len(),
                 processes_spawned: count.map(|c| c.processes_spawned),
                 processes_alive_at_end: count.map(|c| c.processes_alive_at_end),
                 rejected: count.map(|c| c.rejected),
-                relay_rejected,
-                network_us: network.stats(),
-                robots_lost: lost.len(),
-                lost_ns: lost.iter().min().zip(lost.iter().max()).map(|(a, b)| [*a, *b]),
+                frames_refused: p.link.frames_refused,
+                frames_sent: p.link.frames_sent,
+                bytes_sent: p.link.bytes_sent,
+                frames_received: p.link.frames_received,
+                bytes_received: p.link.bytes_received,
+                network_us: p.network_us,
+                robots_lost: p.robots_lost,
+                lost_ns: p.lost_ns,
                 went: h.downs[k].get(),
                 came_back: h.backs[k].get(),
             }

@@ -29,10 +29,8 @@ pub struct Launcher<'a> {
     pub misbehave: &'a [Misbehaviour],
     /// The run's secret: each robot is handed its slot's token on stdin.
     pub secret: Secret,
-    /// Robots on other hosts: their relays are started here instead.
+    /// Robots on other hosts (started there, by physics' orders).
     pub hosts: Option<&'a super::hosts::HostRun>,
-    pub files: &'a Path,
-    pub ready_timeout_ms: u64,
 }
 
 impl Launcher<'_> {
@@ -45,25 +43,12 @@ impl Launcher<'_> {
     /// it opens its node, then waits for its activation on stdin. Every
     /// program is started alike: its own words, then swarm-agent's flags
     /// (and `--slot` for a standby that prepares `prepared`'s topics).
-    /// A robot on another host is started here as its relay.
     fn spawn(
         &self,
         program: usize,
         slot: Option<usize>,
         prepared: Option<usize>,
     ) -> std::io::Result<std::process::Child> {
-        if let Some((h, host)) = self.hosts.zip(slot).and_then(|(h, s)| Some((h, h.host_of(s)?))) {
-            // A remote robot's stand-in here: its relay.
-            return Command::new(&h.relay)
-                .args(["--host", host, "--run", &h.run, "--prefix", self.prefix, "--root", self.root])
-                .args(["--parent", self.parent, "--ready-timeout-ms", &self.ready_timeout_ms.to_string()])
-                .arg("--files")
-                .arg(self.files)
-                .process_group(self.pgid as i32)
-                .stdin(Stdio::piped())
-                .stdout(Stdio::null())
-                .spawn();
-        }
         let p = &self.programs[program];
         let mut a = Command::new(&p.exe);
         a.arg0(&p.argv0).args(&p.args).arg("--spec").arg(self.spec);
@@ -78,8 +63,8 @@ impl Launcher<'_> {
     }
 
     /// Whether a standby may prepare `slot` for a join: a slot that will run
-    /// `program` here, as a well-behaved robot (a misbehaving one and a
-    /// remote one's relay are started for their slot).
+    /// `program` here, as a well-behaved robot (a misbehaving one is
+    /// started for its slot).
     fn preparable(&self, slot: usize, program: usize) -> bool {
         slot < self.slot_program.len()
             && self.program_of(slot) == program
@@ -160,9 +145,7 @@ impl Robots {
     /// which opens `slot`'s topics instead), else a new one.
     pub fn start(&mut self, launcher: &Launcher, slot: usize, heading: f64) -> std::io::Result<()> {
         use std::io::Write;
-        // A remote robot's relay is started for its slot (a standby process is an agent).
-        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot)
-            || launcher.hosts.is_some_and(|h| h.host_of(slot).is_some());
+        let misbehaves = launcher.misbehave.iter().any(|m| m.slot == slot);
         let line = launcher.activation(slot, heading);
         let program = launcher.program_of(slot);
         self.next_join = self.next_join.max(slot + 1);

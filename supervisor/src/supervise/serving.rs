@@ -216,6 +216,9 @@ impl<'a> Serving<'a> {
             HostEvent::Down { host } => {
                 if let Some(h) = self.launcher.hosts {
                     h.down(host);
+                    // Physics counts its robots gone, and starts those
+                    // placed there here from now on.
+                    self.control.tell(ControlMsg::new(ControlKind::HostDown, host, sys::monotonic_ns(), None));
                     if self.physics_status.is_none() {
                         eprintln!(
                             "host {} ({}) no longer holds the run: robots placed there run here until it is back",
@@ -228,6 +231,8 @@ impl<'a> Serving<'a> {
             HostEvent::Back { host } => {
                 if let Some(h) = self.launcher.hosts {
                     h.back(host);
+                    let tag = h.links.tag(host);
+                    self.control.tell(ControlMsg::host_back(host, tag, sys::monotonic_ns()));
                     eprintln!(
                         "host {} ({}) took the run again: robots placed there run there",
                         host + 1,
@@ -289,9 +294,8 @@ impl<'a> Serving<'a> {
     }
 
     /// A scenario's `host` event (`r.slot` names the host), carried out by
-    /// that host's fault thread. A kill first marks the host's relays as
-    /// killed now (their ends are its robots' detection), and sends the
-    /// robots placed there from now on to this machine.
+    /// that host's fault thread. After a kill, robots placed there start on
+    /// this machine (physics knows it too: it asked for the kill).
     fn host_fault(&mut self, r: ProcRequest) {
         let k = r.slot as usize;
         let (Ok(kind), Some(h), Some(faults)) = (HostFaultKind::try_from(r.fault), self.launcher.hosts, &self.faults)
@@ -302,12 +306,6 @@ impl<'a> Serving<'a> {
         };
         if kind == HostFaultKind::Kill {
             h.killed(k);
-            let now = sys::monotonic_ns();
-            for (&slot, &pid) in &self.robots.pid_of {
-                if h.placed_on(slot, k) {
-                    self.killed_at.insert(pid, now);
-                }
-            }
         }
         if !faults.send(k, hosts::fault_words(kind, r.ms)) {
             self.on_host(HostEvent::Faulted { host: k, error: Some("its fault thread has ended".into()) });

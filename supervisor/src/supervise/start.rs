@@ -68,17 +68,18 @@ impl Helpers {
 
 impl Run<'_> {
     pub(super) fn supervise(&self, signals: Signals) -> Result<RunSummary, RunError> {
-        let Run { exp, ns, files, .. } = *self;
+        let Run { exp, ns, .. } = *self;
         // Every robot is told the same spec: the parameters, the shapes and
         // the common start, if any (so a joining robot is told it too).
         let begin = start(exp);
         let (spec_path, spec_text) = self.write_spec(begin.shape_at)?;
         // Every host takes the run before physics or any robot starts.
-        let remote = hosts::offer(exp, &self.secret, &spec_text)?;
+        let remote = hosts::offer(exp, &spec_text)?;
         let me = std::process::id().to_string();
         let root = format!("{}", ns.root.display());
         // Physics first: it creates every service, sized for the maximum.
-        let mut physics = self.start_physics(&me, &root)?;
+        let plan = remote.as_ref().map(|h| h.links.peer_plan());
+        let mut physics = self.start_physics(&me, &root, plan.as_ref())?;
         let pgid = physics.id();
         // Whatever way this function ends, nothing of the run outlives it.
         let _group = GroupGuard(pgid);
@@ -103,8 +104,6 @@ impl Run<'_> {
             misbehave: self.misbehave,
             secret: self.secret,
             hosts: remote.as_ref(),
-            files,
-            ready_timeout_ms: (exp.runtime.ready_timeout * 1000.0) as u64,
         };
         let spawn_ns = sys::monotonic_ns();
         let robots = self.start_robots(&launcher, &control, &begin.headings, pgid);
@@ -127,8 +126,8 @@ impl Run<'_> {
         let alive = teardown::teardown(pgid, robots.children.clone(), &inputs.exits);
         drop(control);
         drop(to);
-        let host_figures = remote.as_ref().map(|h| hosts::finish(h, exp, files)).unwrap_or_default();
         let counted = Counted { robots, alive, spawn_ns, supervisor_sched, signal, cleanup, scans, by_id, node_scans };
+        let host_figures = |physics: &[_]| remote.as_ref().map(|h| hosts::finish(h, exp, physics)).unwrap_or_default();
         self.summary(physics_status, counted, host_figures)
     }
 
@@ -197,7 +196,10 @@ impl Run<'_> {
     fn start_robots(&self, launcher: &Launcher, control: &Control, headings: &[f64], pgid: u32) -> Robots {
         let exp = self.exp;
         let mut robots = Robots::new(pgid, self.binaries.agents.len());
-        for (slot, heading) in headings.iter().enumerate() {
+        // Physics starts the robots placed on hosts (an order in each
+        // host's first frame).
+        let here = |slot: &usize| launcher.hosts.is_none_or(|h| h.host_of(*slot).is_none());
+        for (slot, heading) in headings.iter().enumerate().filter(|(slot, _)| here(slot)) {
             if let Err(e) = robots.start(launcher, slot, *heading) {
                 eprintln!("robot {slot} could not start: {e}");
                 control.gone(slot, sys::monotonic_ns(), None);
@@ -215,7 +217,12 @@ impl Run<'_> {
     /// Starts the physics process in a process group of its own (so a
     /// terminal's Ctrl-C reaches only the supervisor, which then stops the
     /// run in order) and hands it the resolved experiment on stdin.
-    fn start_physics(&self, me: &str, root: &str) -> Result<std::process::Child, RunError> {
+    fn start_physics(
+        &self,
+        me: &str,
+        root: &str,
+        hosts: Option<&swarm_hosts::peer::PeerPlan>,
+    ) -> Result<std::process::Child, RunError> {
         let mut cmd = Command::new(&self.binaries.physics);
         cmd.args(["--prefix", &self.ns.prefix, "--root", root, "--parent", me])
             .arg("--report")
@@ -230,7 +237,13 @@ impl Run<'_> {
             .exp
             .to_wire()
             .map_err(|e| RunError::Input(InputError::new(Some(&self.exp.origin.config_path), e.to_string())))?;
-        let wire = format!("{}\n{wire}", self.secret.to_hex());
+        let mut wire = format!("{}\n{wire}", self.secret.to_hex());
+        // With hosts, physics reaches them itself: what their frames' keys
+        // derive from, on a line of its own.
+        if let Some(plan) = hosts {
+            wire.push('\n');
+            wire.push_str(&serde_json::to_string(plan).map_err(fail)?);
+        }
         let mut physics = cmd.process_group(0).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().map_err(fail)?;
         let mut stdin = physics.stdin.take().expect("piped");
         // Physics reads to the end: the pipe closes when `stdin` drops.

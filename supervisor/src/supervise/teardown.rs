@@ -65,7 +65,7 @@ impl Run<'_> {
         &self,
         physics_status: Option<i32>,
         c: Counted,
-        hosts: Vec<HostFigures>,
+        hosts: impl FnOnce(&[swarm_physics::wire::HostReport]) -> Vec<HostFigures>,
     ) -> Result<RunSummary, RunError> {
         let status = physics_status.unwrap_or(-1);
         let report: PhysicsReport = match std::fs::read_to_string(self.files.join("physics.json")) {
@@ -96,7 +96,7 @@ impl Run<'_> {
                 node_scans: c.node_scans,
             },
             event_windows: report.event_windows,
-            hosts,
+            hosts: hosts(&report.hosts),
         })
     }
 

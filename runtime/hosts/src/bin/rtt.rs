@@ -37,8 +37,8 @@ enum Cmd {
         /// A sense's size (default: the largest sense of 12 neighbours; at most 1 MiB).
         #[arg(long, value_name = "B")]
         bytes: Option<u64>,
-        /// A frame per remote robot (what relays send) or one per host (a host frame).
-        #[arg(long, value_enum, default_value = "robot")]
+        /// One frame per host (a host frame, what a run sends) or one per remote robot.
+        #[arg(long, value_enum, default_value = "host")]
         per: swarm_hosts::rtt::Per,
     },
 }

@@ -1,32 +1,38 @@
 //! One run on a host: its private iceoryx2 namespace, the services of the
 //! robots granted to this host (made as physics makes them,
-//! [`swarm_transport::ports::SlotPorts`]), their `swarm-agent` processes, and
-//! the bridge between those services and the run's Zenoh keys. One thread
-//! owns it all and sleeps on the robots' command events and a doorbell the
-//! Zenoh callbacks ring.
+//! [`swarm_transport::ports::SlotPorts`]), their robot processes, and the
+//! bridge between those services and physics: per tick one sealed frame in
+//! ([`crate::frame`]: every sense of this host's robots, and physics' orders:
+//! start, kill, stop, freeze, thaw) and one out (their commands, READYs,
+//! freezes and ends). The frame out goes once every robot asked has
+//! answered (a frozen or dead one is not asked), at once when it holds news
+//! physics waits for, and after the offer's hold for the commands in hand
+//! when some robot is slow (its command follows in a later frame). One
+//! thread owns it all and sleeps on the robots' command events, a doorbell
+//! the Zenoh callbacks ring and a timer.
 
 use super::{Routes, ToBridge};
-use crate::codec::{self, CmdFrame};
-use crate::protocol::{self, HostCount, OfferBody, StartRequest};
+use crate::codec::CmdFrame;
+use crate::frame::{Direction, FrameKey, Opened, Opener, Sealer};
+use crate::protocol::{self, HostCount, OfferBody};
 use crate::{Mailbox, ZenohError, zenoh_err};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm_core::Neighbour;
 use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
-use swarm_transport::ports::{Received, SlotPorts, Svc, receive_cmd, send_sense};
+use swarm_transport::ports::{Received, SlotPorts, Svc};
 use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
-use swarm_transport::{self as transport, Activation, CmdKind, Lease, Namespace, Secret, SenseKind, sys};
+use swarm_transport::{
+    self as transport, Activation, CmdKind, HostOrder, Lease, Namespace, Secret, SenseHeader, SenseKind, sys,
+};
 use zenoh::Wait;
 use zenoh::query::Query;
 
@@ -95,29 +101,22 @@ pub struct BridgeArgs {
 /// A granted slot's robot process.
 struct Robot {
     pid: u32,
-    /// Its relay's liveliness nonce: when that relay goes, so does the robot.
-    relay: u64,
     /// The agent's publisher, once its READY carried the local token.
     publisher: Option<UniquePublisherId>,
     node: Option<u128>,
-    /// Declared once the robot is ready: its relay ends when it goes.
-    _alive: Option<zenoh::liveliness::LivelinessToken>,
-    /// The relay's start request, answered at READY.
-    starting: Option<Query>,
+    /// Stopped by a scenario's freeze: not waited for.
+    frozen: bool,
 }
 
 struct Slot {
-    sense: Publisher<Svc, [Neighbour], transport::SenseHeader>,
-    wake: Notifier<Svc>,
-    cmd: Subscriber<Svc, transport::CmdMsg, ()>,
-    /// The token the relay must show (from the offer).
-    token: u64,
+    ports: SlotPorts,
     robot: Option<Robot>,
-    /// A start that waits for the previous process to be cleaned up.
-    pending: Option<(StartRequest, Query)>,
-    /// When the bridge published the last sense (this host's clock).
+    /// A start that waits for the previous process to end: its heading.
+    pending: Option<f64>,
+    /// The tick of the sense it was handed and has not answered.
+    asked: Option<u64>,
+    /// When the frame that carried that sense came (this host's clock).
     sensed_ns: u64,
-    cmd_out: zenoh::pubsub::Publisher<'static>,
 }
 
 /// What the bridge's thread sleeps on: the robots' command events and the
@@ -126,8 +125,31 @@ pub struct Wakers {
     bell: sys::Doorbell,
     /// Every robot of the run here wakes the bridge on this one event.
     cmd_wake: Listener<Svc>,
-    /// When the next delayed command is due.
+    /// When the commands in hand go without the robots yet to answer, and
+    /// when the next delayed frame is due.
     timer: sys::Timer,
+}
+
+/// What one item of the frame being written is, for the rule that a frame
+/// names a slot once per kind (a second one waits for the next frame).
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum Item {
+    Ready,
+    Command,
+    Frozen,
+    Gone,
+}
+
+/// The frame to physics being written.
+struct Reply {
+    sealer: Sealer,
+    /// Items were written since the last seal, and which.
+    written: HashSet<(Item, usize)>,
+    /// It holds news physics waits for (a READY, an end, a freeze): it goes
+    /// at once.
+    news: bool,
+    /// Of the tick of the last frame of senses.
+    tick: u64,
 }
 
 pub struct Bridge {
@@ -141,14 +163,21 @@ pub struct Bridge {
     slots: HashMap<usize, Slot>,
     inbox: Arc<Mailbox<ToBridge>>,
     count: HostCount,
-    neighbours: Vec<Neighbour>,
+    opener: Opener,
+    opened: Opened,
+    reply: Reply,
+    out: zenoh::pubsub::Publisher<'static>,
+    /// How long the commands in hand wait for robots yet to answer, and
+    /// until when this frame's do.
+    hold_ns: u64,
+    hold_until: Option<u64>,
     received: Vec<Received>,
     cut_until: Option<Instant>,
     delay: Duration,
     /// The number of the last fault carried out (a replay's is not above it).
     pub(super) last_fault: u64,
-    /// Commands held by a delay: when each leaves, its slot, its bytes.
-    delayed: std::collections::VecDeque<(u64, usize, Vec<u8>)>,
+    /// Frames held by a delay: when each leaves, its bytes.
+    delayed: std::collections::VecDeque<(u64, Vec<u8>)>,
     /// Keeps the run's Zenoh subscribers and queryables declared.
     _zenoh: Vec<Box<dyn std::any::Any + Send>>,
 }
@@ -190,11 +219,6 @@ pub fn run(args: BridgeArgs, offer: Query) -> bool {
     }
 }
 
-/// The slot a run key names (`swarm/<run>/<slot>/...`).
-fn slot_of(key: &str) -> Option<usize> {
-    key.split('/').nth(2)?.parse().ok()
-}
-
 impl Bridge {
     fn open(args: BridgeArgs) -> Result<(Bridge, Wakers), OpenError> {
         let (ns, lease) = Namespace::create(&transport::runs_root(), std::process::id())?;
@@ -208,24 +232,24 @@ impl Bridge {
             .map_err(OpenError::Node)?;
         let mut slots = HashMap::new();
         let port_err = |e: &dyn std::fmt::Display| OpenError::Ports(e.to_string());
-        let cmd_wake =
-            swarm_transport::ports::command_event(&node, args.offer.grants.len()).map_err(|e| port_err(&e))?;
+        let offer = &args.offer;
+        let cmd_wake = swarm_transport::ports::command_event(&node, offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
-        for g in &args.offer.grants {
-            let ports = SlotPorts::create(&node, g.slot, args.offer.max_neighbours).map_err(|e| port_err(&e))?;
-            let cmd_out = args
-                .session
-                .declare_publisher(protocol::cmd_key(&args.offer.run, g.slot))
-                .express(true)
-                .congestion_control(zenoh::qos::CongestionControl::Block)
-                .wait()
-                .map_err(zenoh_err("command publisher"))?;
-            let SlotPorts { sense, wake, cmd } = ports;
-            let slot = Slot { sense, wake, cmd, token: g.token, robot: None, pending: None, sensed_ns: 0, cmd_out };
-            slots.insert(g.slot, slot);
+        for g in &offer.grants {
+            let ports = SlotPorts::create(&node, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
+            slots.insert(g.slot, Slot { ports, robot: None, pending: None, asked: None, sensed_ns: 0 });
         }
         ns.tighten();
         let inbox = Mailbox::new(&wakers.bell)?;
+        let key = FrameKey::new(&args.key, &offer.run, offer.tag);
+        let host = offer.host as u32;
+        let out = args
+            .session
+            .declare_publisher(protocol::frames_key(&offer.run, offer.host, false))
+            .express(true)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .map_err(zenoh_err("frame publisher"))?;
         let mut b = Bridge {
             ns,
             lease: Some(lease),
@@ -233,10 +257,20 @@ impl Bridge {
             node,
             spec,
             local: Secret::fresh()?,
+            opener: Opener::new(key, Direction::ToHost, host, offer.grants.len(), offer.max_neighbours),
+            opened: Opened::default(),
+            reply: Reply {
+                sealer: Sealer::new(key, Direction::ToPhysics, host),
+                written: HashSet::new(),
+                news: false,
+                tick: 0,
+            },
+            out,
+            hold_ns: offer.hold_ms.clamp(1, 1000) * 1_000_000,
+            hold_until: None,
             slots,
             inbox,
             count: HostCount::default(),
-            neighbours: Vec::new(),
             received: Vec::new(),
             _zenoh: Vec::new(),
             cut_until: None,
@@ -249,45 +283,27 @@ impl Bridge {
         Ok((b, wakers))
     }
 
-    /// The run's keys: senses, starts, relays and the supervisor coming and
-    /// going, the end, faults.
+    /// The run's keys: physics' frames, the supervisor coming and going,
+    /// the end, faults.
     fn declare(&mut self) -> Result<(), ZenohError> {
         let run = self.args.offer.run.clone();
         let s = self.args.session.clone();
-        let max = codec::max_sense_bytes(self.args.offer.max_neighbours);
+        let most = self.opener.max_bytes();
         let post = |f: Box<OnSample>| {
             let inbox = self.inbox.clone();
             move |sample| f(&inbox, sample)
         };
-        let sense = s
-            .declare_subscriber(format!("swarm/{run}/*/sense"))
+        let frames = s
+            .declare_subscriber(protocol::frames_key(&run, self.args.offer.host, true))
             .callback(post(Box::new(move |inbox, sample| {
                 let bytes = sample.payload();
-                match slot_of(sample.key_expr().as_str()) {
-                    Some(slot) if bytes.len() <= max => inbox.post(ToBridge::Sense {
-                        slot,
-                        bytes: bytes.to_bytes().into_owned(),
-                        at_ns: sys::monotonic_ns(),
-                    }),
-                    _ => inbox.post(ToBridge::Rejected),
+                if bytes.len() > most {
+                    return inbox.post(ToBridge::Rejected);
                 }
+                inbox.post(ToBridge::Frame { bytes: bytes.to_bytes().into_owned(), at_ns: sys::monotonic_ns() })
             })))
             .wait()
-            .map_err(zenoh_err("sense subscriber"))?;
-        let relays = s
-            .liveliness()
-            .declare_subscriber(format!("swarm/{run}/*/relay/*"))
-            .callback(post(Box::new(|inbox, sample| {
-                let key = sample.key_expr().as_str();
-                let nonce = key.rsplit('/').next().and_then(|n| u64::from_str_radix(n, 16).ok());
-                if sample.kind() == zenoh::sample::SampleKind::Delete
-                    && let (Some(slot), Some(nonce)) = (slot_of(key), nonce)
-                {
-                    inbox.post(ToBridge::RelayGone { slot, nonce });
-                }
-            })))
-            .wait()
-            .map_err(zenoh_err("relay liveliness"))?;
+            .map_err(zenoh_err("frame subscriber"))?;
         let supervisor = s
             .liveliness()
             .declare_subscriber(protocol::supervisor_key(&run))
@@ -299,15 +315,6 @@ impl Bridge {
             })))
             .wait()
             .map_err(zenoh_err("supervisor liveliness"))?;
-        let inbox = self.inbox.clone();
-        let starts = s
-            .declare_queryable(format!("swarm/{run}/*/start"))
-            .callback(move |q| match slot_of(q.key_expr().as_str()) {
-                Some(slot) => inbox.post(ToBridge::Start { slot, query: q }),
-                None => inbox.post(ToBridge::Rejected),
-            })
-            .wait()
-            .map_err(zenoh_err("start queryable"))?;
         let inbox = self.inbox.clone();
         let end = s
             .declare_queryable(protocol::end_key(&run))
@@ -327,20 +334,13 @@ impl Bridge {
             .declare_token(protocol::host_key(&run, self.args.offer.tag))
             .wait()
             .map_err(zenoh_err("host liveliness"))?;
-        self._zenoh = vec![
-            Box::new(here),
-            Box::new(sense),
-            Box::new(relays),
-            Box::new(supervisor),
-            Box::new(starts),
-            Box::new(end),
-            Box::new(fault),
-        ];
+        self._zenoh = vec![Box::new(here), Box::new(frames), Box::new(supervisor), Box::new(end), Box::new(fault)];
         Ok(())
     }
 
-    /// Until the run ends: senses in, commands out, robots started and
-    /// reaped. Returns the supervisor's end query, if it asked.
+    /// Until the run ends: frames in, senses out to the robots, their
+    /// commands gathered into frames back, robots started and reaped.
+    /// Returns the supervisor's end query, if it asked.
     fn serve(&mut self, w: &Wakers) -> Result<Option<Query>, ServeError> {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -356,12 +356,6 @@ impl Bridge {
             waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
                 .map_err(ServeError::Wait)?;
-            // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
-            // robot's command topic: a few of them, shared memory each.
-            w.cmd_wake.try_wait(|_| {}).map_err(ServeError::Listener)?;
-            for &slot in &slots {
-                self.commands(slot)?;
-            }
             w.bell.clear();
             self.inbox.drain(&mut events);
             for e in std::mem::take(&mut events) {
@@ -369,39 +363,82 @@ impl Bridge {
                     return Ok(end);
                 }
             }
-            self.send_delayed(&w.timer)?;
+            // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
+            // robot's command topic: shared memory each.
+            w.cmd_wake.try_wait(|_| {}).map_err(ServeError::Listener)?;
+            for &slot in &slots {
+                self.commands(slot)?;
+            }
+            self.send(&w.timer)?;
         }
     }
 
-    /// Sends the delayed commands that are due; arms the timer for the next.
-    fn send_delayed(&mut self, timer: &sys::Timer) -> Result<(), ServeError> {
+    /// Sends the frame being written when it is due: at once if it holds
+    /// news, once every robot asked has answered, or when the hold of the
+    /// commands in hand is over; then the delayed frames that are due. Arms
+    /// the timer for the next of those.
+    fn send(&mut self, timer: &sys::Timer) -> Result<(), ServeError> {
         let now = sys::monotonic_ns();
-        while let Some((due, slot, _)) = self.delayed.front()
+        let waiting = self.slots.values().any(|s| s.asked.is_some());
+        let held_out = self.hold_until.is_some_and(|t| now >= t);
+        if held_out {
+            self.hold_until = waiting.then_some(now + self.hold_ns);
+        }
+        if !waiting {
+            self.hold_until = None;
+        }
+        if !self.reply.written.is_empty() && (self.reply.news || !waiting || held_out) {
+            self.seal()?;
+        }
+        while let Some((due, _)) = self.delayed.front()
             && *due <= now
         {
-            let slot = *slot;
-            let Some((_, _, bytes)) = self.delayed.pop_front() else { break };
-            if let Some(s) = self.slots.get(&slot) {
-                s.cmd_out.put(bytes).wait().map_err(zenoh_err("send command"))?;
-            }
+            let Some((_, bytes)) = self.delayed.pop_front() else { break };
+            self.out.put(bytes).wait().map_err(zenoh_err("send frame"))?;
         }
-        if let Some((due, ..)) = self.delayed.front() {
-            timer.fire_at(*due)?;
+        let next = self.delayed.front().map(|d| d.0).into_iter().chain(self.hold_until).min();
+        // Re-arming clears an expiry nobody read: with no deadline, far away.
+        timer.fire_at(next.unwrap_or(now + 3_600_000_000_000))?;
+        Ok(())
+    }
+
+    /// Seals the frame being written and sends it (after the delay in force).
+    fn seal(&mut self) -> Result<(), ServeError> {
+        let r = &mut self.reply;
+        r.sealer.set_tick(r.tick);
+        let bytes = r.sealer.seal().to_vec();
+        r.written.clear();
+        r.news = false;
+        let delay = self.delay.as_nanos() as u64;
+        if delay > 0 {
+            self.delayed.push_back((sys::monotonic_ns() + delay, bytes));
+        } else {
+            self.out.put(bytes).wait().map_err(zenoh_err("send frame"))?;
         }
         Ok(())
+    }
+
+    /// The frame being written, with room for `item` of `slot` (a frame
+    /// names a slot once per kind: one that has it goes first).
+    fn item(&mut self, item: Item, slot: usize) -> Result<&mut Sealer, ServeError> {
+        if self.reply.written.contains(&(item, slot)) {
+            self.seal()?;
+        }
+        if self.reply.written.is_empty() {
+            self.reply.sealer.begin(self.reply.tick);
+        }
+        self.reply.written.insert((item, slot));
+        if item != Item::Command {
+            self.reply.news = true;
+        }
+        Ok(&mut self.reply.sealer)
     }
 
     /// One event from Zenoh or the reaper; `Some` when the run ends here.
     fn on(&mut self, e: ToBridge) -> Result<Option<Option<Query>>, ServeError> {
         match e {
-            ToBridge::Sense { slot, bytes, at_ns } => self.sense(slot, &bytes, at_ns)?,
-            ToBridge::Start { slot, query } => self.start(slot, query),
-            ToBridge::RelayGone { slot, nonce } => {
-                if let Some(r) = self.slots.get(&slot).and_then(|s| s.robot.as_ref()).filter(|r| r.relay == nonce) {
-                    sys::signal(r.pid, libc::SIGKILL);
-                }
-            }
-            ToBridge::Exited { pid } => self.exited(pid),
+            ToBridge::Frame { bytes, at_ns } => self.frame(&bytes, at_ns)?,
+            ToBridge::Exited { pid } => self.exited(pid)?,
             ToBridge::Rejected => self.count.rejected += 1,
             ToBridge::Fault(q) => super::fault::apply(self, q),
             ToBridge::End(q) => {
@@ -424,53 +461,88 @@ impl Bridge {
         protocol::verify(&self.args.key, msg.as_bytes(), &String::from_utf8_lossy(&mac))
     }
 
-    fn sense(&mut self, slot: usize, bytes: &[u8], at_ns: u64) -> Result<(), ServeError> {
-        let max = self.args.offer.max_neighbours;
-        if self.cut() {
+    /// A frame from physics: checked whole (its seal, sequence, size and
+    /// slots) before anything in it is done; then its orders, then its
+    /// senses, each handed to its robot.
+    fn frame(&mut self, bytes: &[u8], at_ns: u64) -> Result<(), ServeError> {
+        let mut opened = std::mem::take(&mut self.opened);
+        let slots = &self.slots;
+        if self.opener.open(bytes, |slot| slots.contains_key(&slot), &mut opened).is_err() {
+            self.count.rejected += 1;
+            self.opened = opened;
             return Ok(());
         }
-        let Some(s) = self.slots.get_mut(&slot) else {
-            self.count.rejected += 1;
-            return Ok(());
-        };
-        let mut h = match codec::decode_sense(bytes, max, &mut self.neighbours) {
-            Ok(h) => h,
-            Err(_) => {
-                self.count.rejected += 1;
-                return Ok(());
+        for &(slot, order) in &opened.orders {
+            self.order(slot, order)?;
+        }
+        // A partition drops the senses (the orders are the run's own).
+        if !opened.senses.is_empty() && !self.cut() {
+            self.reply.tick = opened.tick;
+            self.hold_until = Some(at_ns + self.hold_ns);
+            for (slot, header, range) in &opened.senses {
+                self.hand(*slot, *header, &opened.neighbours[range.clone()], at_ns)?;
             }
-        };
+        }
+        self.opened = opened;
+        Ok(())
+    }
+
+    /// Hands `slot`'s robot its sense, if it is ready.
+    fn hand(&mut self, slot: usize, mut h: SenseHeader, n: &[Neighbour], at_ns: u64) -> Result<(), ServeError> {
+        let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
+        let Some(r) = s.robot.as_ref().filter(|r| r.publisher.is_some()) else { return Ok(()) };
         if SenseKind::try_from(h.kind).is_err() {
             self.count.rejected += 1;
             return Ok(());
         }
-        // The bridge reads commands as they come (it forwards them at once):
-        // the robot always wakes it, whatever physics asked.
+        // The bridge gathers commands as they come: the robot always wakes
+        // it, whatever physics asked.
         h.wake = 1;
+        // A frozen robot is not waited for (its sense waits for it).
+        s.asked = (!r.frozen && SenseKind::try_from(h.kind) == Ok(SenseKind::Tick)).then_some(h.tick);
         s.sensed_ns = at_ns;
-        let n = &self.neighbours;
-        send_sense(&s.sense, &s.wake, h, n.len(), |k| n[k]).map_err(|e| ServeError::Ports(e.to_string()))
+        s.ports.send(h, n.len(), |k| n[k]).map_err(|e| ServeError::Ports(e.to_string()))
     }
 
-    /// A relay asks for its robot: the token must be the slot's.
-    fn start(&mut self, slot: usize, query: Query) {
-        let req: Option<StartRequest> = query.payload().and_then(|p| protocol::parse(&p.to_bytes(), "start").ok());
-        let Some((s, req)) = self.slots.get_mut(&slot).zip(req).filter(|(s, r)| s.token == r.token) else {
-            self.count.rejected += 1;
-            let _ = query.reply_err("not a robot of this run on this host").wait();
-            return;
-        };
-        if let Some(r) = &s.robot {
-            // Its predecessor goes first: the sense topic admits one subscriber.
-            sys::signal(r.pid, libc::SIGKILL);
-            s.pending = Some((req, query));
-            return;
+    /// Carries out physics' order for `slot`'s robot.
+    fn order(&mut self, slot: usize, order: HostOrder) -> Result<(), ServeError> {
+        let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
+        match order {
+            HostOrder::Start { heading } | HostOrder::Restart { heading } => match &s.robot {
+                // Its predecessor goes first: the sense topic admits one subscriber.
+                Some(r) => {
+                    sys::signal(r.pid, libc::SIGKILL);
+                    s.pending = Some(heading);
+                }
+                None => self.spawn(slot, heading)?,
+            },
+            HostOrder::Kill => {
+                if let Some(r) = &s.robot {
+                    sys::signal(r.pid, libc::SIGKILL);
+                }
+            }
+            HostOrder::Stop => {
+                if s.robot.is_some() {
+                    let stop = transport::SenseHeader::stop();
+                    let _ = s.ports.send(stop, 0, |_| Neighbour::default());
+                }
+            }
+            HostOrder::Freeze | HostOrder::Thaw => {
+                let freeze = order == HostOrder::Freeze;
+                let Some(r) = s.robot.as_mut() else { return Ok(()) };
+                sys::signal(r.pid, if freeze { libc::SIGSTOP } else { libc::SIGCONT });
+                r.frozen = freeze;
+                if freeze {
+                    s.asked = None;
+                    self.item(Item::Frozen, slot)?.frozen(slot);
+                }
+            }
         }
-        self.spawn(slot, req, query);
+        Ok(())
     }
 
-    fn spawn(&mut self, slot: usize, req: StartRequest, query: Query) {
-        let heading = f64::from_bits(req.heading_bits);
+    /// Starts `slot`'s robot facing `heading`, with a token of this host's.
+    fn spawn(&mut self, slot: usize, heading: f64) -> Result<(), ServeError> {
         let line = Activation { slot, heading, token: self.local.token(slot) }.line();
         // The slot's program: checked against the host's own list when the
         // offer was taken.
@@ -500,33 +572,28 @@ impl Bridge {
                 if let Some(mut stdin) = child.stdin.take() {
                     let _ = stdin.write_all(line.as_bytes());
                 }
-                let robot = Robot {
-                    pid: child.id(),
-                    relay: req.relay,
-                    publisher: None,
-                    node: None,
-                    _alive: None,
-                    starting: Some(query),
-                };
+                let robot = Robot { pid: child.id(), publisher: None, node: None, frozen: false };
                 if let Some(s) = self.slots.get_mut(&slot) {
                     s.robot = Some(robot);
                 }
             }
             Err(e) => {
-                let _ = query.reply_err(format!("the robot could not start: {e}")).wait();
+                eprintln!("swarm host: run {}: robot {slot} could not start: {e}", self.args.offer.run);
+                self.item(Item::Gone, slot)?.gone(slot);
             }
         }
+        Ok(())
     }
 
     /// What `slot`'s robot published: its READY, then its commands, each
-    /// sent on to the relay at once.
+    /// into the frame to physics.
     fn commands(&mut self, slot: usize) -> Result<(), ServeError> {
         let cut = self.cut();
-        let delay = self.delay.as_nanos() as u64;
         let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
         self.received.clear();
-        receive_cmd(&s.cmd, slot, &mut self.received).map_err(|e| ServeError::Ports(e.to_string()))?;
+        s.ports.receive(slot, &mut self.received).map_err(|e| ServeError::Ports(e.to_string()))?;
         let token = self.local.token(slot);
+        let mut items = Vec::new();
         for Received { msg: c, from } in self.received.drain(..) {
             let Some(r) = s.robot.as_mut() else { continue };
             if c.token != token {
@@ -534,59 +601,60 @@ impl Bridge {
                 continue;
             }
             match CmdKind::try_from(c.kind) {
-                Ok(CmdKind::Ready) => {
+                Ok(CmdKind::Ready) if r.publisher.is_none() => {
                     r.publisher = Some(from);
                     r.node = Some(c.node);
-                    let run = &self.args.offer.run;
-                    let alive = self.args.session.liveliness().declare_token(protocol::robot_key(run, slot)).wait();
-                    r._alive = alive.ok();
-                    if let Some(q) = r.starting.take() {
-                        let _ = q.reply(q.key_expr().clone(), "ready").wait();
-                    }
+                    items.push(None);
                 }
                 Ok(CmdKind::Tick) if r.publisher == Some(from) => {
+                    if s.asked == Some(c.tick) {
+                        s.asked = None;
+                    }
+                    // A partition drops the commands.
+                    if cut {
+                        continue;
+                    }
                     let now = sys::monotonic_ns();
-                    let frame = CmdFrame {
+                    items.push(Some(CmdFrame {
                         tick: c.tick,
                         kind: c.kind,
                         command: c.command,
                         compute_ns: c.compute_ns,
                         residence_ns: now.saturating_sub(s.sensed_ns),
                         since_woke_ns: now.saturating_sub(c.woke_ns),
-                    };
-                    let bytes = codec::encode_cmd(&frame);
-                    if cut {
-                        continue;
-                    } else if delay > 0 {
-                        self.delayed.push_back((now + delay, slot, bytes));
-                    } else {
-                        s.cmd_out.put(bytes).wait().map_err(zenoh_err("send command"))?;
-                    }
+                    }));
                 }
                 _ => self.count.rejected += 1,
+            }
+        }
+        for item in items {
+            match item {
+                None => self.item(Item::Ready, slot)?.ready(slot),
+                Some(c) => self.item(Item::Command, slot)?.command(slot, &c),
             }
         }
         Ok(())
     }
 
-    /// A robot process ended: its node goes, its liveliness token with it
-    /// (its relay ends), and a start that waited for it goes ahead.
-    fn exited(&mut self, pid: u32) {
+    /// A robot process ended: its node goes, physics hears it, and a start
+    /// that waited for it goes ahead.
+    fn exited(&mut self, pid: u32) -> Result<(), ServeError> {
         let Some((&slot, s)) = self.slots.iter_mut().find(|(_, s)| s.robot.as_ref().is_some_and(|r| r.pid == pid))
         else {
-            return;
+            return Ok(());
         };
-        let Some(r) = s.robot.take() else { return };
+        let Some(r) = s.robot.take() else { return Ok(()) };
+        s.asked = None;
+        let pending = s.pending.take();
         let cleaned = r.node.is_some_and(|raw| transport::remove_dead_node(&self.config, pid, raw));
         if !cleaned {
             self.node.try_cleanup_dead_nodes();
         }
-        if let Some(q) = r.starting {
-            let _ = q.reply_err("the robot ended before it was ready").wait();
+        self.item(Item::Gone, slot)?.gone(slot);
+        if let Some(heading) = pending {
+            self.spawn(slot, heading)?;
         }
-        if let Some((req, q)) = s.pending.take() {
-            self.spawn(slot, req, q);
-        }
+        Ok(())
     }
 
     /// Robots of the run still running.
@@ -599,7 +667,7 @@ impl Bridge {
     fn stop_robots(&mut self, w: &Wakers) {
         for s in self.slots.values() {
             if s.robot.is_some() {
-                let _ = send_sense(&s.sense, &s.wake, transport::SenseHeader::stop(), 0, |_| Neighbour::default());
+                let _ = s.ports.send(transport::SenseHeader::stop(), 0, |_| Neighbour::default());
             }
         }
         self.reap_for(Duration::from_secs(2), w);
@@ -639,7 +707,8 @@ impl Bridge {
             self.inbox.drain(&mut events);
             for e in events.drain(..) {
                 if let ToBridge::Exited { pid } = e {
-                    self.exited(pid);
+                    // The run is over: nobody to tell.
+                    let _ = self.exited(pid);
                 }
             }
         }

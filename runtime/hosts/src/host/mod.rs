@@ -46,18 +46,10 @@ pub struct Allowed {
 
 /// What a run's bridge is told by Zenoh's threads and the reaper.
 pub enum ToBridge {
-    Sense {
-        slot: usize,
+    /// A frame from physics, and when it came (this host's clock).
+    Frame {
         bytes: Vec<u8>,
         at_ns: u64,
-    },
-    Start {
-        slot: usize,
-        query: Query,
-    },
-    RelayGone {
-        slot: usize,
-        nonce: u64,
     },
     Exited {
         pid: u32,

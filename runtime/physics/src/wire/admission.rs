@@ -79,6 +79,16 @@ impl Admission {
         true
     }
 
+    /// `slot`'s robot on a host said READY there (its host's frame, sealed
+    /// for the run and that host, says so): its commands come in that
+    /// host's frames now.
+    pub(super) fn admit_host(&mut self, slot: usize) {
+        if let Some(s) = self.slots.get_mut(slot) {
+            s.ready = true;
+            s.publisher = None;
+        }
+    }
+
     /// Who sent a command for `slot` from `from` carrying `token`.
     pub(super) fn sender(&self, slot: usize, token: u64, from: UniquePublisherId) -> Sender {
         let token = self.tokens.get(slot) == Some(&token);

@@ -58,7 +58,7 @@ impl HostFaults {
     /// The supervisor has carried out the next fault asked of host
     /// `msg.slot`: the event's detection (stat, seconds), for a fault whose
     /// start lockstep waited for. A kill's detection is its robots' (their
-    /// relays end).
+    /// host's liveliness token goes).
     pub(super) fn done(&mut self, msg: &ControlMsg) -> Option<(usize, f64)> {
         let ask = self.asks.get_mut(msg.slot as usize).and_then(VecDeque::pop_front)?;
         let stat = ask.stat.filter(|_| ask.wait)?;

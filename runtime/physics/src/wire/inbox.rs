@@ -9,7 +9,7 @@ use swarm_core::tick::Reply;
 use swarm_core::world::World;
 use swarm_experiment::config::Mode;
 use swarm_transport::ports::Received;
-use swarm_transport::{CmdKind, ControlKind, ControlMsg, ProcRequest, RequestKind, sys};
+use swarm_transport::{CmdKind, CmdMsg, ControlKind, ControlMsg, ProcRequest, RequestKind, sys};
 
 impl Wire<'_> {
     /// The supervisor says `msg.slot`'s process ended. True if that was a
@@ -57,6 +57,14 @@ impl Wire<'_> {
     pub(super) fn admin(&mut self, world: &mut World, mut replies: Option<&mut [Reply]>) {
         self.readies();
         self.figures.tally.malformed += std::mem::take(&mut self.inbox.unknown);
+        // A host's end hands back its robots' ends: read those too.
+        while !self.inbox.control.is_empty() {
+            self.control(world, replies.as_deref_mut());
+        }
+    }
+
+    /// The control messages the inbox holds.
+    fn control(&mut self, world: &mut World, mut replies: Option<&mut [Reply]>) {
         for g in std::mem::take(&mut self.inbox.control) {
             match ControlKind::try_from(g.kind) {
                 Ok(ControlKind::Gone) => {
@@ -75,12 +83,14 @@ impl Wire<'_> {
                     }
                 }
                 Ok(ControlKind::Frozen) => self.procs.frozen(&g),
+                Ok(ControlKind::HostDown) => self.host_down(&g, world),
+                Ok(ControlKind::HostBack) => self.host_back(&g),
                 Ok(ControlKind::Stop) | Err(_) => {}
             }
         }
     }
 
-    /// Takes this tick's commands from the inbox into `replies`.
+    /// Takes this tick's commands from the inbox (and the hosts') into `replies`.
     pub(super) fn take_commands(
         &mut self,
         tick: u64,
@@ -91,8 +101,8 @@ impl Wire<'_> {
     ) {
         let received = sys::monotonic_ns();
         std::mem::swap(&mut self.inbox.commands, &mut self.scratch);
-        for Received { msg: c, from } in self.scratch.drain(..) {
-            let slot = c.slot as usize;
+        let mut local = std::mem::take(&mut self.scratch);
+        for Received { msg: c, from } in local.drain(..) {
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Tick) => {}
                 Ok(CmdKind::Ready) => continue,
@@ -103,58 +113,89 @@ impl Wire<'_> {
             }
             // Only the slot's admitted publisher, with the slot's token, acts
             // for it; a predecessor's leftovers are stale, anything else forged.
-            match self.admission.sender(slot, c.token, from) {
-                Sender::Robot => {}
-                Sender::Stale => continue,
-                Sender::Forged => {
-                    self.figures.tally.rejected += 1;
-                    continue;
-                }
-            }
-            // Only a robot asked this tick may answer.
-            let Some(reply) = replies.get_mut(slot).filter(|r| world.acts(slot) && r.asked()) else { continue };
-            let on_time = self.mode == Mode::Lockstep || c.sent_ns <= deadline;
-            let figures = &mut self.figures;
-            if c.tick == tick && reply.pending() && on_time {
-                figures.latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(self.sent_at[slot]));
-                figures.latency.record(Hop::Compute, c.compute_ns);
-                // Realtime reads commands at set times (a quarter tick before
-                // the deadline, and at it): the loop ends when the robot
-                // published (the sample is in shared memory from then on),
-                // and there is no hop to physics.
-                let arrived = match self.mode {
-                    Mode::Lockstep => {
-                        figures.latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
-                        received
-                    }
-                    Mode::Realtime => c.sent_ns,
-                };
-                figures.looped(slot, arrived.saturating_sub(self.sent_at[slot]));
-                *last = (*last).max(arrived);
-                if let Some(asked) = self.procs.joined(slot) {
-                    figures.joins.record(arrived.saturating_sub(asked));
-                }
-                *reply = Reply::Answered(c.command);
-                // A cut robot's answer leaked through: taken, never awaited.
-                self.pending -= awaited(self.mode, self.hosts.cut(), slot) as usize;
-                if self.pending == 0 {
-                    figures.latency.record(Hop::Tick, *last - self.t0);
-                }
-            } else if c.tick < tick {
-                // An earlier tick's: held from now on (unless this tick's
-                // answer came already).
-                figures.tally.late += 1;
-                if let Reply::Waiting { late, .. } = reply {
-                    *late = Some(c.command);
-                }
-            } else if c.tick == tick
-                && let Reply::Waiting { after, .. } = reply
-            {
-                // Realtime, published after this tick's deadline: held from
-                // the next tick on.
-                figures.tally.late += 1;
-                *after = Some(c.command);
-            }
+            let sender = self.admission.sender(c.slot as usize, c.token, from);
+            let at = Taken { tick, deadline, received };
+            self.take(&c, sender, at, world, replies, last);
+        }
+        self.scratch = local;
+        let Some(r) = self.remote.as_mut() else { return };
+        let mut remote = std::mem::take(&mut r.commands);
+        for (c, host) in remote.drain(..) {
+            // A host's frame is sealed for the run and that host, and names
+            // only slots placed there.
+            let sender = self.host_sender(c.slot as usize, host);
+            let at = Taken { tick, deadline, received };
+            self.take(&c, sender, at, world, replies, last);
+        }
+        if let Some(r) = self.remote.as_mut() {
+            r.commands = remote;
         }
     }
+
+    /// Takes one command of `sender` into `replies`.
+    fn take(&mut self, c: &CmdMsg, sender: Sender, at: Taken, world: &World, replies: &mut [Reply], last: &mut u64) {
+        let Taken { tick, deadline, received } = at;
+        let slot = c.slot as usize;
+        match sender {
+            Sender::Robot => {}
+            Sender::Stale => return,
+            Sender::Forged => {
+                self.figures.tally.rejected += 1;
+                return;
+            }
+        }
+        // Only a robot asked this tick may answer.
+        let Some(reply) = replies.get_mut(slot).filter(|r| world.acts(slot) && r.asked()) else { return };
+        let on_time = self.mode == Mode::Lockstep || c.sent_ns <= deadline;
+        let figures = &mut self.figures;
+        if c.tick == tick && reply.pending() && on_time {
+            figures.latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(self.sent_at[slot]));
+            figures.latency.record(Hop::Compute, c.compute_ns);
+            // Realtime reads commands at set times (a quarter tick before
+            // the deadline, and at it): the loop ends when the robot
+            // published (the sample is in shared memory from then on),
+            // and there is no hop to physics.
+            let arrived = match self.mode {
+                Mode::Lockstep => {
+                    figures.latency.record(Hop::CommandToPhysics, received.saturating_sub(c.sent_ns));
+                    received
+                }
+                Mode::Realtime => c.sent_ns,
+            };
+            figures.looped(slot, arrived.saturating_sub(self.sent_at[slot]));
+            *last = (*last).max(arrived);
+            if let Some(asked) = self.procs.joined(slot) {
+                figures.joins.record(arrived.saturating_sub(asked));
+            }
+            *reply = Reply::Answered(c.command);
+            // A cut robot's answer leaked through: taken, never awaited.
+            self.pending -= awaited(self.mode, self.hosts.cut(), slot) as usize;
+            if self.pending == 0 {
+                figures.latency.record(Hop::Tick, *last - self.t0);
+            }
+        } else if c.tick < tick {
+            // An earlier tick's: held from now on (unless this tick's
+            // answer came already).
+            figures.tally.late += 1;
+            if let Reply::Waiting { late, .. } = reply {
+                *late = Some(c.command);
+            }
+        } else if c.tick == tick
+            && let Reply::Waiting { after, .. } = reply
+        {
+            // Realtime, published after this tick's deadline: held from
+            // the next tick on.
+            figures.tally.late += 1;
+            *after = Some(c.command);
+        }
+    }
+}
+
+/// When a batch of commands is taken: the tick, its deadline and when
+/// physics read them (CLOCK_MONOTONIC ns).
+#[derive(Clone, Copy)]
+struct Taken {
+    tick: u64,
+    deadline: u64,
+    received: u64,
 }

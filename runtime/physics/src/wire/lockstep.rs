@@ -34,6 +34,7 @@ impl Wire<'_> {
             let (mode, cut) = (self.mode, self.hosts.cut());
             let wanted = |s: usize| replies.get(s).is_some_and(Reply::pending) && awaited(mode, cut, s);
             self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&wanted))?;
+            self.take_news();
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);

@@ -15,13 +15,16 @@ mod lockstep;
 mod processes;
 mod procs;
 pub mod realtime;
+mod remote;
 
-use crate::ends::ShapeSink;
+use crate::ends::{Foreign, HostLink, ShapeSink};
 use admission::Admission;
 use figures::Figures;
 use hosts::{HostFaults, awaited};
 use procs::Procs;
 use realtime::Realtime;
+pub use remote::HostReport;
+use remote::Remote;
 use std::time::{Duration, Instant};
 use swarm_core::latency::{Hop, HopStats};
 use swarm_core::tick::{Exchange, Outgoing, Reply, Swarm};
@@ -49,6 +52,10 @@ pub enum ExchangeError {
     /// Arming the realtime timer.
     #[error(transparent)]
     Timer(Cause),
+    /// The links to the run's hosts, or a slot's ports opened for a robot
+    /// whose host is gone.
+    #[error("hosts: {0}")]
+    Link(Foreign),
 }
 
 /// How a tick gathers its commands.
@@ -71,6 +78,9 @@ pub struct WireOptions<'a> {
     /// Where shapes drawn during the run go for the robots; None when some
     /// robots could not read them (on other hosts).
     pub shapes: Option<Box<dyn ShapeSink>>,
+    /// `--hosts`: the links to the hosts, and the bell they ring when a
+    /// frame comes (also in `sleep`).
+    pub hosts: Option<(Box<dyn HostLink>, &'a sys::Doorbell)>,
 }
 
 /// The physics process's side of every tick and scenario action.
@@ -97,6 +107,11 @@ pub struct Wire<'a> {
     /// The freezes in force (the run directory's writer marks them).
     freezes: Freezes,
     shapes: Option<Box<dyn ShapeSink>>,
+    /// Robots on other hosts.
+    remote: Option<Remote>,
+    bell: Option<&'a sys::Doorbell>,
+    /// The tick whose senses went out last.
+    tick: u64,
 }
 
 impl<'a> Wire<'a> {
@@ -104,7 +119,9 @@ impl<'a> Wire<'a> {
     /// its token from `secret`.
     pub fn new(ports: &'a Ports, exp: &Experiment, secret: &Secret, options: WireOptions<'a>) -> Wire<'a> {
         let rt = exp.runtime;
-        let WireOptions { sleep, gathering, watched, shapes } = options;
+        let WireOptions { sleep, gathering, watched, shapes, hosts } = options;
+        let (link, bell) = hosts.unzip();
+        let remote = link.map(|l| Remote::new(l, exp.hosts.endpoints.len(), exp.run.robots));
         let mode = match gathering {
             Gathering::Lockstep { .. } => Mode::Lockstep,
             Gathering::Realtime(_) => Mode::Realtime,
@@ -128,6 +145,9 @@ impl<'a> Wire<'a> {
             figures: Figures::new(exp, watched),
             freezes: Freezes::default(),
             shapes,
+            remote,
+            bell,
+            tick: 0,
         }
     }
 
@@ -194,19 +214,27 @@ impl<'a> Wire<'a> {
                 return Ok(missing);
             }
             self.ports.pump(&self.sleep, by - now, &mut self.inbox, Some(&|_| true))?;
+            self.take_news();
             self.admin(world, None);
             self.inbox.commands.clear();
+            if let Some(r) = self.remote.as_mut() {
+                r.commands.clear();
+            }
         }
     }
 
     /// Sends the scenario's requests to the supervisor and its stops to robots.
     fn flush(&mut self) -> Result<(), ExchangeError> {
         let (requests, stops) = self.procs.outgoing();
+        let any = !requests.is_empty() || !stops.is_empty();
         for r in requests {
-            self.ports.ask(r)?;
+            self.route(r)?;
         }
         for slot in stops {
-            self.ports.stop(slot)?;
+            self.stop_robot(slot)?;
+        }
+        if any {
+            self.flush_hosts(self.tick)?;
         }
         Ok(())
     }
@@ -224,6 +252,7 @@ impl Exchange for Wire<'_> {
         // `prepare` sends a scenario's requests).
         self.flush()?;
         self.sent_at.resize(slots, 0);
+        self.tick = tick;
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
         let mut lag = 0;
@@ -247,12 +276,17 @@ impl Exchange for Wire<'_> {
         self.figures.phases.sent(slot);
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
-        self.ports.send(slot, SenseHeader::tick(sense, now, wake), n.len(), |k| n.get(k))?;
+        let header = SenseHeader::tick(sense, now, wake);
+        if !self.send_remote(slot, header, sense) {
+            self.ports.send(slot, header, n.len(), |k| n.get(k))?;
+        }
         self.pending += self.awaited(slot) as usize;
         Ok(())
     }
 
     fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, ExchangeError> {
+        // The hosts' senses leave in one frame each.
+        self.flush_hosts(tick)?;
         self.figures.phases.gathering(sys::monotonic_ns());
         let mut last_answer = self.t0;
         let deadline = match self.gathering {
@@ -326,14 +360,16 @@ impl Executor for Wire<'_> {
         while self.figures.scenario() && self.procs.unconfirmed() && Instant::now() < settle {
             let timeout = settle.saturating_duration_since(Instant::now());
             self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&|_| true))?;
+            self.take_news();
             self.admin(&mut swarm.world, None);
             self.inbox.commands.clear();
         }
         // Tell every robot to stop: also a process the scenario started for a
         // body that is gone by now.
         for slot in 0..swarm.world.len() {
-            let _ = self.ports.stop(slot);
+            let _ = self.stop_robot(slot);
         }
+        let _ = self.flush_hosts(swarm.tick);
         self.figures.series.end(swarm.tick);
         Ok(())
     }

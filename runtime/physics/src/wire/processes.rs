@@ -47,6 +47,7 @@ impl Processes for Wire<'_> {
     }
     fn host(&mut self, k: usize, change: HostChange, stat: Option<usize>) {
         if let HostChange::Kill(slots) = &change {
+            self.host_killed(k);
             for &slot in slots {
                 match stat {
                     Some(stat) => self.procs.down(slot, stat),

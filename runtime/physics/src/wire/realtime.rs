@@ -99,12 +99,14 @@ impl Wire<'_> {
                 }
                 let timeout = Duration::from_nanos(at.saturating_sub(now));
                 self.ports.pump(&rt.control_only, timeout, &mut self.inbox, None)?;
+                self.take_news();
                 self.admin(world, Some(replies));
                 self.stop |= self.inbox.stop;
                 waited = true;
             }
             let unanswered = |slot: usize| replies.get(slot).is_none_or(|r| !matches!(r, Reply::Answered(_)));
             self.ports.sweep(&mut self.inbox.commands, |s| all || unanswered(s))?;
+            self.take_news();
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);
         }

@@ -1,0 +1,290 @@
+//! Physics' side of the run's hosts: each host is one peer. Per host and
+//! tick one sealed frame ([`crate::frame`]) goes out with every sense of the
+//! host's robots and the orders for them, and the host's frames come back
+//! with their commands, READYs and ends. Physics opens one Zenoh client
+//! session per host; frames arrive on Zenoh's threads and wait in a bounded
+//! [`Mailbox`] whose doorbell physics sleeps on beside its iceoryx2 events.
+
+use crate::frame::{Direction, FrameKey, Opened, Opener, Sealer};
+use crate::{Mailbox, SessionError, ZenohError, protocol, zenoh_err};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use swarm_core::Neighbour;
+use swarm_experiment::config::place;
+use swarm_physics::ends::{Foreign, FromHost, HostCommand, HostLink, LinkCount, News};
+use swarm_transport::sys::{self, Doorbell, DoorbellError};
+use swarm_transport::{CmdKind, HostOrder, Secret, SenseHeader};
+use zenoh::Wait;
+
+/// What physics is told of the run's hosts (on stdin, after the
+/// experiment): the run's id, the host key its frames' keys derive from,
+/// and per host (in the run's order) its endpoint and the tag of the offer
+/// it took.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PeerPlan {
+    pub run: String,
+    pub key: String,
+    pub endpoints: Vec<String>,
+    pub tags: Vec<u64>,
+}
+
+/// The links could not be made ([`Peers::connect`]).
+#[derive(Debug, thiserror::Error)]
+pub enum PeersError {
+    #[error("the host plan: the key is not 32 hex digits")]
+    Key,
+    #[error("the host plan names {endpoints} hosts and {tags} tags")]
+    Tags { endpoints: usize, tags: usize },
+    #[error(transparent)]
+    Doorbell(#[from] DoorbellError),
+    #[error("host {endpoint}: {source}")]
+    Session { endpoint: String, source: SessionError },
+    #[error("host {endpoint}: {source}")]
+    Zenoh { endpoint: String, source: ZenohError },
+}
+
+/// A frame as it arrived.
+struct Arrived {
+    host: usize,
+    bytes: Vec<u8>,
+    at_ns: u64,
+}
+
+/// One host's link.
+struct Peer {
+    endpoint: String,
+    /// None while the host is gone.
+    zenoh: Option<Zenoh>,
+    sealer: Sealer,
+    opener: Opener,
+    /// Items were written since the last seal.
+    open: bool,
+    count: LinkCount,
+}
+
+struct Zenoh {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    // Dropped last: the session of the two above.
+    _session: zenoh::Session,
+}
+
+/// Every host of the run, from physics.
+pub struct Peers {
+    run: String,
+    key: Secret,
+    hosts: usize,
+    max_robots: usize,
+    max_neighbours: usize,
+    peers: Vec<Peer>,
+    mailbox: Arc<Mailbox<Arrived>>,
+    /// Frames too big to look at, refused in Zenoh's callback.
+    oversized: Arc<Vec<AtomicU64>>,
+    arrived: Vec<Arrived>,
+    opened: Opened,
+}
+
+impl Peers {
+    /// Links to every host of `plan`, ringing `bell` when a frame comes;
+    /// robots up to `max_robots`, senses of at most `max_neighbours`.
+    pub fn connect(
+        plan: &PeerPlan,
+        bell: &Doorbell,
+        max_robots: usize,
+        max_neighbours: usize,
+    ) -> Result<Peers, PeersError> {
+        let key = Secret::from_hex(&plan.key).map_err(|_| PeersError::Key)?;
+        if plan.tags.len() != plan.endpoints.len() {
+            return Err(PeersError::Tags { endpoints: plan.endpoints.len(), tags: plan.tags.len() });
+        }
+        let hosts = plan.endpoints.len();
+        let mut peers = Peers {
+            run: plan.run.clone(),
+            key,
+            hosts,
+            max_robots,
+            max_neighbours,
+            peers: Vec::new(),
+            mailbox: Mailbox::new(bell)?,
+            oversized: Arc::new((0..hosts).map(|_| AtomicU64::new(0)).collect()),
+            arrived: Vec::new(),
+            opened: Opened::default(),
+        };
+        for (k, (endpoint, &tag)) in plan.endpoints.iter().zip(&plan.tags).enumerate() {
+            let (sealer, opener) = peers.keys(k, tag);
+            peers.peers.push(Peer {
+                endpoint: endpoint.clone(),
+                zenoh: None,
+                sealer,
+                opener,
+                open: false,
+                count: LinkCount::default(),
+            });
+            peers.peers[k].zenoh = Some(peers.zenoh(k)?);
+        }
+        Ok(peers)
+    }
+
+    /// The slots placed on host `k`, of at most `max_robots`.
+    fn slots_of(&self, k: usize) -> usize {
+        swarm_experiment::config::slots_of(k, self.hosts, self.max_robots).len()
+    }
+
+    /// Host `k`'s sealer and opener for the offer tagged `tag`.
+    fn keys(&self, k: usize, tag: u64) -> (Sealer, Opener) {
+        let key = FrameKey::new(&self.key, &self.run, tag);
+        let sealer = Sealer::new(key, Direction::ToHost, k as u32);
+        let opener = Opener::new(key, Direction::ToPhysics, k as u32, self.slots_of(k), self.max_neighbours);
+        (sealer, opener)
+    }
+
+    /// A session to host `k`, its frames' publisher and subscriber.
+    fn zenoh(&self, k: usize) -> Result<Zenoh, PeersError> {
+        let endpoint = self.peers[k].endpoint.clone();
+        let session = crate::open_client(&endpoint)
+            .map_err(|source| PeersError::Session { endpoint: endpoint.clone(), source })?;
+        let zerr = |source| PeersError::Zenoh { endpoint: endpoint.clone(), source };
+        let publisher = session
+            .declare_publisher(protocol::frames_key(&self.run, k, true))
+            .express(true)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .map_err(zenoh_err("frame publisher"))
+            .map_err(zerr)?;
+        // The first frame (the robots' starts) goes once the host's bridge
+        // is seen to listen: a frame sent before would be lost.
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while !publisher.matching_status().wait().is_ok_and(|m| m.matching()) && std::time::Instant::now() < until {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        let (mailbox, oversized) = (self.mailbox.clone(), self.oversized.clone());
+        let most = self.peers[k].opener.max_bytes();
+        let subscriber = session
+            .declare_subscriber(protocol::frames_key(&self.run, k, false))
+            .callback(move |sample| {
+                let bytes = sample.payload();
+                if bytes.len() > most {
+                    oversized[k].fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+                mailbox.post(Arrived { host: k, bytes: bytes.to_bytes().into_owned(), at_ns: sys::monotonic_ns() });
+            })
+            .wait()
+            .map_err(zenoh_err("frame subscriber"))
+            .map_err(zerr)?;
+        Ok(Zenoh { publisher, _subscriber: subscriber, _session: session })
+    }
+
+    /// Host `k`'s sealer, its frame begun.
+    fn sealer(&mut self, k: usize) -> Option<&mut Sealer> {
+        let p = self.peers.get_mut(k)?;
+        if !p.open {
+            p.sealer.begin(0);
+            p.open = true;
+        }
+        Some(&mut p.sealer)
+    }
+
+    /// Opens one arrived frame into `into`.
+    fn open(&mut self, a: &Arrived, into: &mut Vec<FromHost>) {
+        let hosts = self.hosts;
+        let Some(p) = self.peers.get_mut(a.host) else { return };
+        p.count.frames_received += 1;
+        p.count.bytes_received += a.bytes.len() as u64;
+        let k = a.host;
+        if p.opener.open(&a.bytes, |slot| place(slot, hosts) == Some(k), &mut self.opened).is_err() {
+            p.count.frames_refused += 1;
+            return;
+        }
+        let o = &self.opened;
+        let news = |slot: usize, news: News| FromHost { host: k, slot, at_ns: a.at_ns, news };
+        // Ends after commands and READYs: a robot that answered and died
+        // within one frame answered first.
+        into.extend(o.ready.iter().map(|&s| news(s, News::Ready)));
+        for &(slot, c) in &o.commands {
+            if CmdKind::try_from(c.kind) != Ok(CmdKind::Tick) {
+                p.count.frames_refused += 1;
+                continue;
+            }
+            let command = HostCommand {
+                tick: c.tick,
+                command: c.command,
+                compute_ns: c.compute_ns,
+                residence_ns: c.residence_ns,
+                since_woke_ns: c.since_woke_ns,
+            };
+            into.push(news(slot, News::Command(command)));
+        }
+        into.extend(o.frozen.iter().map(|&s| news(s, News::Frozen)));
+        into.extend(o.gone.iter().map(|&s| news(s, News::Gone)));
+    }
+}
+
+impl HostLink for Peers {
+    fn sense(&mut self, host: usize, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
+        if let Some(s) = self.sealer(host) {
+            s.sense(slot, header, neighbours);
+        }
+    }
+
+    fn order(&mut self, host: usize, slot: usize, order: HostOrder) {
+        if let Some(s) = self.sealer(host) {
+            s.order(slot, order);
+        }
+    }
+
+    fn flush(&mut self, tick: u64) -> Result<(), Foreign> {
+        for p in &mut self.peers {
+            if !std::mem::take(&mut p.open) {
+                continue;
+            }
+            p.sealer.set_tick(tick);
+            let bytes = p.sealer.seal();
+            // A host that is gone gets nothing (its robots are gone too).
+            if let Some(z) = &p.zenoh {
+                p.count.frames_sent += 1;
+                p.count.bytes_sent += bytes.len() as u64;
+                z.publisher.put(bytes).wait().map_err(|e| Box::new(ZenohError { what: "send frame", source: e }))?;
+            }
+        }
+        Ok(())
+    }
+
+    fn receive(&mut self, into: &mut Vec<FromHost>) {
+        self.mailbox.drain(&mut self.arrived);
+        for a in std::mem::take(&mut self.arrived) {
+            self.open(&a, into);
+        }
+    }
+
+    fn down(&mut self, host: usize) {
+        if let Some(p) = self.peers.get_mut(host) {
+            p.zenoh = None;
+            p.open = false;
+        }
+    }
+
+    fn back(&mut self, host: usize, tag: u64) -> Result<(), Foreign> {
+        if host >= self.peers.len() {
+            return Ok(());
+        }
+        let (sealer, opener) = self.keys(host, tag);
+        let p = &mut self.peers[host];
+        (p.sealer, p.opener, p.open, p.zenoh) = (sealer, opener, false, None);
+        let z = self.zenoh(host)?;
+        self.peers[host].zenoh = Some(z);
+        Ok(())
+    }
+
+    fn counts(&self) -> Vec<LinkCount> {
+        self.peers
+            .iter()
+            .zip(self.oversized.iter())
+            .map(|(p, big)| LinkCount {
+                frames_refused: p.count.frames_refused + big.load(Ordering::Relaxed),
+                ..p.count
+            })
+            .collect()
+    }
+}
