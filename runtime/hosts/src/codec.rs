@@ -122,6 +122,18 @@ pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
 
 /// [`encode_sense`]'s bytes, appended to `out` (a host frame's buffer).
 pub fn write_sense(out: &mut Vec<u8>, h: &SenseHeader, neighbours: &[Neighbour]) {
+    write_sense_with(out, h, neighbours.len(), |k| neighbours[k]);
+}
+
+/// [`write_sense`] of `count` neighbours, the `k`-th as `neighbour(k)`
+/// gives it.
+pub fn write_sense_with(
+    out: &mut Vec<u8>,
+    h: &SenseHeader,
+    count: usize,
+    mut neighbour: impl FnMut(usize) -> Neighbour,
+) {
+    out.reserve(SENSE_HEAD_BYTES + count * NEIGHBOUR_BYTES);
     let mut w = Writer(std::mem::take(out));
     w.u32(SENSE_MAGIC);
     w.u64(h.tick);
@@ -138,14 +150,28 @@ pub fn write_sense(out: &mut Vec<u8>, h: &SenseHeader, neighbours: &[Neighbour])
     w.f64s(&h.position);
     w.f64s(&h.velocity);
     w.f64s(&h.goal);
-    w.u32(neighbours.len() as u32);
-    for n in neighbours {
-        w.f64s(&n.position);
-        w.f64s(&n.velocity);
-        w.f64s(&n.payload.0);
-        w.u32(n.has_payload);
+    w.u32(count as u32);
+    for k in 0..count {
+        w.0.extend_from_slice(&neighbour_bytes(&neighbour(k)));
     }
     *out = w.0;
+}
+
+/// One neighbour's bytes: position, velocity, payload (f64s by their bits)
+/// and `has_payload`, little-endian, at fixed places (one copy each).
+fn neighbour_bytes(n: &Neighbour) -> [u8; NEIGHBOUR_BYTES] {
+    let mut b = [0u8; NEIGHBOUR_BYTES];
+    let (words, tail) = b.split_at_mut(NEIGHBOUR_BYTES - 4);
+    let mut put = |k: usize, x: f64| words[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
+    put(0, n.position[0]);
+    put(1, n.position[1]);
+    put(2, n.velocity[0]);
+    put(3, n.velocity[1]);
+    for (k, &x) in n.payload.0.iter().enumerate() {
+        put(4 + k, x);
+    }
+    tail.copy_from_slice(&n.has_payload.to_le_bytes());
+    b
 }
 
 /// The inverse of [`encode_sense`]; `neighbours` is cleared and refilled.

@@ -12,7 +12,7 @@
 //! Layout, little-endian:
 //!
 //! ```text
-//! magic u32 "SWH1" | direction u32 | host u32 | seq u64 | tick u64 | items u32
+//! magic u32 "SWH2" | direction u32 | host u32 | seq u64 | tick u64 | items u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
 //! seal 16 bytes: SipHash-2-4 (128-bit) of everything before it, keyed with the FrameKey
 //! ```
@@ -23,7 +23,7 @@ use std::ops::Range;
 use swarm_core::Neighbour;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
-const MAGIC: u32 = u32::from_le_bytes(*b"SWH1");
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH2");
 /// Bytes of a frame's header, of an item's head and of the seal.
 pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
@@ -89,20 +89,25 @@ impl ItemKind {
 /// The key of one run's frames with one host: derived on both sides from
 /// the host key, the run and the tag of the offer the host took, so it is
 /// never sent, and it is good for that host's bridge of that run alone.
+/// A frame's seal is keyed BLAKE3 of its bytes, cut to 128 bits: a MAC
+/// that keeps up with the bytes a host's frame carries (a sense is 1.7 KB;
+/// SipHash-2-4, the offers' MAC, cost physics 1.1 µs a remote robot-tick
+/// where BLAKE3 costs a third of that on this machine's AVX2).
 #[derive(Clone, Copy)]
-pub struct FrameKey(Secret);
+pub struct FrameKey([u8; 32]);
 
 impl FrameKey {
     pub fn new(host_key: &Secret, run: &str, tag: u64) -> FrameKey {
-        FrameKey(host_key.derive(format!("swarm host frames {run} {tag:016x}").as_bytes()))
+        let context = "swarm host frames 2026-12 BLAKE3 keyed seal";
+        let secret = host_key.derive(format!("swarm host frames {run} {tag:016x}").as_bytes());
+        FrameKey(blake3::derive_key(context, &secret.bytes()))
     }
 
     fn seal(&self, bytes: &[u8]) -> [u8; SEAL_BYTES] {
-        use siphasher::sip128::Hasher128;
-        use std::hash::Hasher;
-        let mut h = siphasher::sip128::SipHasher24::new_with_key(&self.0.bytes());
-        h.write(bytes);
-        h.finish128().as_u128().to_le_bytes()
+        let hash = blake3::keyed_hash(&self.0, bytes);
+        let mut out = [0u8; SEAL_BYTES];
+        out.copy_from_slice(&hash.as_bytes()[..SEAL_BYTES]);
+        out
     }
 }
 
@@ -135,8 +140,21 @@ impl Sealer {
 
     /// `slot`'s sense (a frame to the host).
     pub fn sense(&mut self, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
+        self.sense_with(slot, header, neighbours.len(), |k| neighbours[k]);
+    }
+
+    /// `slot`'s sense of `count` neighbours, the `k`-th written as
+    /// `neighbour(k)` gives it (straight from the medium, as physics writes
+    /// a local robot's into its sample).
+    pub fn sense_with(
+        &mut self,
+        slot: usize,
+        header: &SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) {
         debug_assert_eq!(self.direction, Direction::ToHost);
-        self.item(slot, ItemKind::Sense, |out| codec::write_sense(out, header, neighbours));
+        self.item(slot, ItemKind::Sense, |out| codec::write_sense_with(out, header, count, neighbour));
     }
 
     /// An order for `slot`'s robot (a frame to the host).

@@ -26,7 +26,7 @@ mod report;
 pub mod series;
 pub mod wire;
 
-pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, WorstRobot};
+pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, RobotCost, WorstRobot};
 
 use ends::{Ends, Foreign};
 use std::io::Write;
@@ -258,6 +258,48 @@ struct Ended {
     histograms: String,
 }
 
+/// Whether a thread is one of Zenoh's (its runtimes name them `app-0`,
+/// `acc-0`, `tx-0`, `rx-1`, `net-0`...).
+fn zenoh_thread(name: &str) -> bool {
+    name.split_once('-').is_some_and(|(pool, n)| {
+        ["app", "acc", "tx", "rx", "net"].contains(&pool) && !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())
+    })
+}
+
+/// What a local and a remote robot-tick cost physics, in a run with robots
+/// on hosts (`threads_end`: each thread's CPU when the loop ended).
+fn robot_cost(
+    figures: &wire::figures::Figures,
+    threads_end: &std::collections::BTreeMap<String, f64>,
+) -> Option<RobotCost> {
+    let c = figures.cost;
+    if c.remote_sent == 0 {
+        return None;
+    }
+    let zenoh = |t: &std::collections::BTreeMap<String, f64>| -> f64 {
+        t.iter().filter(|(name, _)| zenoh_thread(name)).map(|(_, s)| s).sum()
+    };
+    let zenoh_s = (zenoh(threads_end) - zenoh(&figures.threads_at_start)).max(0.0);
+    // Sends timed one in a few: their mean, over every send of the kind.
+    let mean = |ns: u64, sampled: u64| ns as f64 / sampled.max(1) as f64;
+    let local_send = mean(c.local_send_ns, c.local_sampled) * c.local_sent as f64;
+    let remote_send = mean(c.remote_send_ns, c.remote_sampled) * c.remote_sent as f64;
+    let local_ns = local_send + c.gather_cpu_ns.saturating_sub(c.remote_gather_ns) as f64;
+    let remote_ns = remote_send + (c.remote_flush_ns + c.remote_gather_ns) as f64 + zenoh_s * 1e9;
+    let per_remote = |ns: f64| ns / 1e3 / c.remote_sent as f64;
+    Some(RobotCost {
+        local_us: local_ns / 1e3 / c.local_sent.max(1) as f64,
+        remote_us: per_remote(remote_ns),
+        remote_send_us: per_remote(remote_send),
+        remote_flush_us: per_remote(c.remote_flush_ns as f64),
+        remote_gather_us: per_remote(c.remote_gather_ns as f64),
+        remote_zenoh_us: per_remote(zenoh_s * 1e9),
+        local_robot_ticks: c.local_sent,
+        remote_robot_ticks: c.remote_sent,
+        zenoh_threads_cpu_s: zenoh_s,
+    })
+}
+
 fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, ended: Ended) -> PhysicsReport {
     let latency = &figures.latency;
     PhysicsReport {
@@ -280,6 +322,7 @@ fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, end
             observer_frames_dropped: ended.observer_frames_dropped,
             loop_cpu_s: figures.loop_cpu_ns.unwrap_or(0) as f64 / 1e9,
             cpu_us_per_robot_tick: figures.loop_cpu_ns.unwrap_or(0) as f64 / 1e3 / figures.sent.max(1) as f64,
+            robot_cost: robot_cost(figures, &ended.threads_cpu_s),
             threads_cpu_s: ended.threads_cpu_s,
         },
         histograms: ended.histograms,

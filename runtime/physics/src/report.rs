@@ -90,6 +90,32 @@ pub struct LoopFigures {
     /// thread has ended by then: it is `process` less the others).
     #[serde(default)]
     pub threads_cpu_s: BTreeMap<String, f64>,
+    /// With hosts: what a robot of this machine and one on a host cost
+    /// physics, each per robot-tick.
+    #[serde(default)]
+    pub robot_cost: Option<RobotCost>,
+}
+
+/// What one robot-tick of each kind of robot costs physics, µs: its sense
+/// built and sent, its command taken (a local robot's over iceoryx2 with its
+/// wake-up; a remote one's in its host's frame, with its share of the
+/// frames' sealing, sending, opening and of the Zenoh threads' CPU over the
+/// loop). The world's own work (neighbourhoods, the step, the observer) is
+/// neither's.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct RobotCost {
+    pub local_us: f64,
+    pub remote_us: f64,
+    pub local_robot_ticks: u64,
+    pub remote_robot_ticks: u64,
+    /// The Zenoh threads' CPU over the loop, s (in `remote_us`).
+    pub zenoh_threads_cpu_s: f64,
+    /// `remote_us` in parts: senses built into frames; frames sealed and
+    /// handed to Zenoh; frames opened, commands taken; Zenoh's threads.
+    pub remote_send_us: f64,
+    pub remote_flush_us: f64,
+    pub remote_gather_us: f64,
+    pub remote_zenoh_us: f64,
 }
 
 /// What physics reports when it ends.

@@ -24,6 +24,29 @@ pub struct Tally {
     pub rejected: u64,
 }
 
+/// What the exchange's own work for each kind of robot costs physics, on
+/// the loop's thread's CPU clock: a robot of this machine (its sense written
+/// into its iceoryx2 sample, its wake-up, its command read) and one on a
+/// host (its sense written into its host's frame, the frames sealed, sent,
+/// opened), ns. The senses' neighbours are built inside either. Sends are
+/// timed one in a few (the CPU clock is a system call).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ExchangeCost {
+    /// Sends of each kind, and the thread CPU of those of them timed.
+    pub local_send_ns: u64,
+    pub local_sampled: u64,
+    pub local_sent: u64,
+    pub remote_send_ns: u64,
+    pub remote_sampled: u64,
+    pub remote_sent: u64,
+    /// The frames sealed and handed to Zenoh.
+    pub remote_flush_ns: u64,
+    /// The hosts' frames opened and their commands taken, within gathers.
+    pub remote_gather_ns: u64,
+    /// The gathers' thread CPU: the local reads, wake-ups and the remote part.
+    pub gather_cpu_ns: u64,
+}
+
 /// Loop latency while scenario events act and while none do.
 #[derive(Default)]
 struct Windows {
@@ -76,6 +99,10 @@ pub struct Figures {
     pub sent: u64,
     pub loop_cpu_start_ns: u64,
     pub loop_cpu_ns: Option<u64>,
+    pub cost: ExchangeCost,
+    /// Each thread's CPU when the loop started, s (the Zenoh threads' share
+    /// of a remote robot is what they use over the loop).
+    pub threads_at_start: std::collections::BTreeMap<String, f64>,
 }
 
 impl Figures {
@@ -97,6 +124,8 @@ impl Figures {
             sent: 0,
             loop_cpu_start_ns: 0,
             loop_cpu_ns: None,
+            cost: ExchangeCost::default(),
+            threads_at_start: Default::default(),
         }
     }
 

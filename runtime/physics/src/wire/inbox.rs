@@ -119,6 +119,7 @@ impl Wire<'_> {
         }
         self.scratch = local;
         let Some(r) = self.remote.as_mut() else { return };
+        let t0 = sys::thread_cpu_ns();
         let mut remote = std::mem::take(&mut r.commands);
         for (c, host) in remote.drain(..) {
             // A host's frame is sealed for the run and that host, and names
@@ -130,6 +131,7 @@ impl Wire<'_> {
         if let Some(r) = self.remote.as_mut() {
             r.commands = remote;
         }
+        self.figures.cost.remote_gather_ns += sys::thread_cpu_ns() - t0;
     }
 
     /// Takes one command of `sender` into `replies`.

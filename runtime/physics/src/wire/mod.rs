@@ -58,6 +58,9 @@ pub enum ExchangeError {
     Link(Foreign),
 }
 
+/// With hosts, one send in this many is timed on the thread's CPU clock.
+const SAMPLE_EVERY: u64 = 8;
+
 /// How a tick gathers its commands.
 pub enum Gathering<'a> {
     /// Sleeps on the robots' wake-ups until every command is in, at most
@@ -110,8 +113,10 @@ pub struct Wire<'a> {
     /// Robots on other hosts.
     remote: Option<Remote>,
     bell: Option<&'a sys::Doorbell>,
-    /// The tick whose senses went out last.
+    /// The tick whose senses went out last, and whether it is gathering
+    /// (the hosts' part of it is timed).
     tick: u64,
+    in_gather: bool,
 }
 
 impl<'a> Wire<'a> {
@@ -148,11 +153,15 @@ impl<'a> Wire<'a> {
             remote,
             bell,
             tick: 0,
+            in_gather: false,
         }
     }
 
     /// The realtime schedule starts now.
     pub fn start_clock(&mut self) {
+        if self.remote.is_some() {
+            self.figures.threads_at_start = sys::threads_cpu_s();
+        }
         self.figures.loop_cpu_start_ns = sys::thread_cpu_ns();
         if let Gathering::Realtime(r) = &mut self.gathering {
             r.start_clock();
@@ -277,8 +286,28 @@ impl Exchange for Wire<'_> {
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
         let header = SenseHeader::tick(sense, now, wake);
-        if !self.send_remote(slot, header, sense) {
+        // With hosts, one send in SAMPLE_EVERY of each kind is timed on the
+        // thread's CPU clock (a system call each way): what each kind of
+        // robot costs, without the preemption a wall clock would count.
+        let c = &self.figures.cost;
+        let of_kind = if self.host_of(slot).is_some() { c.remote_sent } else { c.local_sent };
+        let sampled = self.remote.is_some() && of_kind.is_multiple_of(SAMPLE_EVERY);
+        let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
+        let remote = self.send_remote(slot, header, sense);
+        if !remote {
             self.ports.send(slot, header, n.len(), |k| n.get(k))?;
+        }
+        let cost = &mut self.figures.cost;
+        let ns = if sampled { sys::thread_cpu_ns() - cpu0 } else { 0 };
+        match remote {
+            true => {
+                (cost.remote_send_ns, cost.remote_sampled, cost.remote_sent) =
+                    (cost.remote_send_ns + ns, cost.remote_sampled + sampled as u64, cost.remote_sent + 1)
+            }
+            false => {
+                (cost.local_send_ns, cost.local_sampled, cost.local_sent) =
+                    (cost.local_send_ns + ns, cost.local_sampled + sampled as u64, cost.local_sent + 1)
+            }
         }
         self.pending += self.awaited(slot) as usize;
         Ok(())
@@ -286,7 +315,11 @@ impl Exchange for Wire<'_> {
 
     fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, ExchangeError> {
         // The hosts' senses leave in one frame each.
+        let flush = if self.remote.is_some() { sys::thread_cpu_ns() } else { 0 };
         self.flush_hosts(tick)?;
+        let gather_cpu = sys::thread_cpu_ns();
+        self.figures.cost.remote_flush_ns += gather_cpu - flush;
+        self.in_gather = true;
         self.figures.phases.gathering(sys::monotonic_ns());
         let mut last_answer = self.t0;
         let deadline = match self.gathering {
@@ -312,6 +345,8 @@ impl Exchange for Wire<'_> {
             }
         }
         let realtime = (self.mode == Mode::Realtime).then_some(deadline);
+        self.in_gather = false;
+        self.figures.cost.gather_cpu_ns += sys::thread_cpu_ns() - gather_cpu;
         self.figures.phases.gathered(sys::monotonic_ns(), realtime);
         self.figures.series.ticked(tick + 1);
         Ok(self.stop)

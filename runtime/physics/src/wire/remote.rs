@@ -14,7 +14,9 @@ use swarm_core::latency::{Durations, HopStats};
 use swarm_core::tick::Outgoing;
 use swarm_core::world::World;
 use swarm_experiment::config::place;
-use swarm_transport::{CmdKind, CmdMsg, ControlKind, ControlMsg, HostOrder, ProcRequest, RequestKind, SenseHeader};
+use swarm_transport::{
+    CmdKind, CmdMsg, ControlKind, ControlMsg, HostOrder, ProcRequest, RequestKind, SenseHeader, sys,
+};
 
 /// What physics measured of one host (`physics.json`'s `hosts`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -185,6 +187,7 @@ impl Wire<'_> {
     /// [`Wire::take_commands`].
     pub(super) fn take_news(&mut self) {
         let Some(r) = self.remote.as_mut() else { return };
+        let t0 = if self.in_gather { sys::thread_cpu_ns() } else { 0 };
         if let Some(bell) = self.bell {
             bell.clear();
         }
@@ -226,6 +229,9 @@ impl Wire<'_> {
                     r.commands.push((msg, host));
                 }
             }
+        }
+        if self.in_gather {
+            self.figures.cost.remote_gather_ns += sys::thread_cpu_ns() - t0;
         }
     }
 
