@@ -16,7 +16,10 @@ same N and H: per tick one host frame to each host with every sense of its
 robots and one back with every command (`--raw-per host`, the default: the
 bytes the run sends, as a host is one peer of physics), or one sense-sized
 frame to each remote robot's host and a command-sized one back (`--raw-per
-robot`), nothing else (no iceoryx2, no robot, one session per host). Each row also
+robot`), nothing else (no iceoryx2, no robot, one session per host). Per N
+the same run with every robot on this machine too (`all here`, the run/here
+ratio), and per row what a robot here and one on a host cost physics
+(`robot_cost`). Each row also
 says what a robot costs the run's physics (`cpu_us_per_robot_tick`). Prints a table, the ratio run/raw of ticks/s, whether each run
 ended with `swarm sim`'s checksum (lockstep waits for every command: the
 deadline is 20 s), and writes every figure to --json. Needs `cargo build --release` first. The daemons are
@@ -100,8 +103,10 @@ def swarm_run(tmp, cfg, n, h, seconds):
             daemons.append(started(cmd + ["--max-robots", "5000"], env))
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + k}" for k in range(h))
         env = dict(os.environ, SWARM_RUNTIME_DIR=os.path.join(tmp, "r"))
-        cmd = [f"{BIN}/swarm", "run", cfg, "--robots", str(n)]
-        cmd += ["--hosts", hosts, "--host-key", key, "--mode", "lockstep", "--duration", str(seconds)]
+        cmd = [f"{BIN}/swarm", "run", cfg, "--robots", str(n), "--mode", "lockstep", "--duration", str(seconds)]
+        # No hosts: every robot on this machine, the run the hosts' is held to.
+        if h > 0:
+            cmd += ["--hosts", hosts, "--host-key", key]
         cmd += ["--json", "--quiet", "--out", os.path.join(tmp, f"run-{n}-{h}")]
         o = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
         if o.returncode != 0:
@@ -162,11 +167,19 @@ def main():
         for n in ns:
             seconds = a.seconds or (2.0 if n <= 200 else 1.0)
             expected = sim(cfg, n, seconds)["checksum"]
+            here = swarm_run(tmp, cfg, n, 0, seconds)
             for h in hs:
                 run = swarm_run(tmp, cfg, n, h, seconds)
                 r = raw(n, h, int(seconds * 100), a.raw_per)
                 hops = [x["network_us"] for x in run["hosts"]]
+                cost = run.get("robot_cost") or {}
                 row = {
+                    "here_ticks_per_s": here["ticks_per_s"],
+                    "vs_here": run["ticks_per_s"] / here["ticks_per_s"],
+                    "here_as_sim": here["checksum"] == expected,
+                    "local_us": cost.get("local_us"),
+                    "remote_us": cost.get("remote_us"),
+                    "robot_cost": cost,
                     "robots": n,
                     "hosts": h,
                     "remote": r["remote"],
@@ -192,12 +205,14 @@ def main():
                 }
                 rows.append(row)
                 print(
-                    f"N={n:4} hosts={h}: run {row['run_ticks_per_s']:7.1f} ticks/s, raw Zenoh {row['raw_ticks_per_s']:7.1f}"
+                    f"N={n:4} hosts={h}: run {row['run_ticks_per_s']:7.1f} ticks/s (all here {row['here_ticks_per_s']:.1f},"
+                    f" {row['vs_here']:.2f} of it), raw Zenoh {row['raw_ticks_per_s']:7.1f}"
                     f" (run/raw {row['ratio']:.2f}); network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
                     f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
                     f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
                     f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
-                    f" physics {row['physics_us_per_robot_tick']:.1f} µs a robot-tick;"
+                    f" physics {row['physics_us_per_robot_tick']:.1f} µs a robot-tick (a robot here"
+                    f" {row['local_us'] or 0:.1f}, on a host {row['remote_us'] or 0:.1f});"
                     f" checksum {'= swarm sim' if row['as_sim'] else '!= swarm sim'}; {row['wall_s']:.0f} s",
                     flush=True,
                 )
@@ -205,16 +220,19 @@ def main():
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\nload average at the start {load:.1f}; {len(rows)} runs; raw framed per {a.raw_per}\n")
     print(
-        "| robots | hosts | remote | run ticks/s | raw Zenoh ticks/s | run/raw | network hop p50 / p99 ms"
-        " | raw round trip p50 / p99 ms | physics µs a robot-tick | = swarm sim |"
+        "| robots | hosts | remote | run ticks/s | all here ticks/s | run/here | raw Zenoh ticks/s | run/raw"
+        " | network hop p50 / p99 ms | raw round trip p50 / p99 ms | physics µs a robot-tick: here / on a host"
+        " | = swarm sim |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
     for r in rows:
         print(
-            f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['raw_ticks_per_s']:.1f} |"
+            f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['here_ticks_per_s']:.1f} |"
+            f" {r['vs_here']:.2f} | {r['raw_ticks_per_s']:.1f} |"
             f" {r['ratio']:.2f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
-            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} | {r['physics_us_per_robot_tick']:.1f} |"
-            f" {'yes' if r['as_sim'] else 'no'} |"
+            f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} |"
+            f" {r['local_us'] or 0:.1f} / {r['remote_us'] or 0:.1f} |"
+            f" {'yes' if r['as_sim'] and r['here_as_sim'] else 'no'} |"
         )
     if a.json:
         with open(a.json, "w") as f:

@@ -280,8 +280,9 @@ fn robot_cost(
         t.iter().filter(|(name, _)| zenoh_thread(name)).map(|(_, s)| s).sum()
     };
     let zenoh_s = (zenoh(threads_end) - zenoh(&figures.threads_at_start)).max(0.0);
-    // Sends timed one in a few: their mean, over every send of the kind.
-    let mean = |ns: u64, sampled: u64| ns as f64 / sampled.max(1) as f64;
+    // Sends timed one in a few: their mean (less the clock's own reading of
+    // an empty interval), over every send of the kind.
+    let mean = |ns: u64, sampled: u64| (ns as f64 / sampled.max(1) as f64 - c.clock_ns as f64).max(0.0);
     let local_send = mean(c.local_send_ns, c.local_sampled) * c.local_sent as f64;
     let remote_send = mean(c.remote_send_ns, c.remote_sampled) * c.remote_sent as f64;
     let local_ns = local_send + c.gather_cpu_ns.saturating_sub(c.remote_gather_ns) as f64;
@@ -297,6 +298,7 @@ fn robot_cost(
         local_robot_ticks: c.local_sent,
         remote_robot_ticks: c.remote_sent,
         zenoh_threads_cpu_s: zenoh_s,
+        clock_us: c.clock_ns as f64 / 1e3,
     })
 }
 

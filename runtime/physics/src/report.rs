@@ -116,6 +116,9 @@ pub struct RobotCost {
     pub remote_flush_us: f64,
     pub remote_gather_us: f64,
     pub remote_zenoh_us: f64,
+    /// An empty interval on the thread's CPU clock, taken off each timed
+    /// send, µs.
+    pub clock_us: f64,
 }
 
 /// What physics reports when it ends.

@@ -25,7 +25,9 @@ mod runtime;
 mod sections;
 pub use formation::load_shape;
 use formation::{Formation, FormationSection, check_formation};
-pub use runtime::{EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, slots_of};
+pub use runtime::{
+    EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, robots_here, slots_of,
+};
 use runtime::{RuntimeSection, check_hosts, check_runtime};
 pub use sections::{FormationSettings, InitSettings, Origin, ReferenceSettings, RobotSettings, RunSettings};
 
@@ -118,8 +120,11 @@ fn d_max_speed() -> f64 {
 fn d_max_neighbours() -> i64 {
     48
 }
-/// Most robots one `swarm run` handles (services are sized up front).
+/// Most robots one `swarm run` runs on this machine (physics sizes their
+/// services up front, about 9 descriptors each; robots on hosts cost it none).
 pub const MAX_ROBOTS: usize = 2000;
+/// Most robots of one `swarm run`, over every host.
+pub const MAX_RUN_ROBOTS: usize = 20_000;
 /// Most robots `swarm sim` takes (start-up grows faster than linearly).
 pub const MAX_SIM_ROBOTS: usize = 100_000;
 /// Most ticks of one run.
@@ -237,7 +242,7 @@ fn check_run(ck: &Checker, run: &RunSection, over: &Overrides) -> Result<(i64, f
     if robots > MAX_SIM_ROBOTS as i64 {
         return Err(ck.err(
             &["run", "robots"],
-            format!("`run.robots` is at most {MAX_SIM_ROBOTS} (got {robots}; `swarm run` takes at most {MAX_ROBOTS})"),
+            format!("`run.robots` is at most {MAX_SIM_ROBOTS} (got {robots}; `swarm run` takes at most {MAX_ROBOTS} on one machine)"),
         ));
     }
     let duration = ck.positive(&["run", "duration"], over.duration.unwrap_or(run.duration))?;

@@ -24,7 +24,7 @@ use signal_hook::iterator::Signals;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use swarm_core::latency::HopStats;
-use swarm_experiment::config::{Experiment, MAX_ROBOTS};
+use swarm_experiment::config::{Experiment, MAX_ROBOTS, MAX_RUN_ROBOTS, robots_here};
 use swarm_experiment::error::InputError;
 use swarm_experiment::observer::Summary;
 use swarm_transport::{self as transport, Namespace, Secret, sys};
@@ -166,15 +166,23 @@ pub fn run(
     for w in &exp.origin.warnings {
         eprintln!("{w}");
     }
-    if exp.run.robots > MAX_ROBOTS {
-        return Err(InputError::new(
-            Some(&exp.origin.config_path),
-            format!(
-                "{} robots is more than `swarm run` sizes its services for: `runtime.max_robots` is at most {MAX_ROBOTS}",
+    // Physics holds the ports of the robots of this machine alone.
+    let hosts = exp.hosts.endpoints.len();
+    let here = robots_here(exp.run.robots.max(exp.runtime.max_robots), hosts);
+    if here > MAX_ROBOTS || exp.run.robots > MAX_RUN_ROBOTS {
+        let why = match hosts {
+            0 => format!(
+                "{} robots is more than `swarm run` sizes its services for on one machine ({MAX_ROBOTS}): \
+                 give it hosts (`--hosts`) or fewer robots",
                 exp.run.robots
             ),
-        )
-        .into());
+            _ => format!(
+                "{here} of the robots would run on this machine (one in {} of `runtime.max_robots`), more than \
+                 physics sizes its services for ({MAX_ROBOTS}, and {MAX_RUN_ROBOTS} in all): give it more hosts",
+                hosts + 1
+            ),
+        };
+        return Err(InputError::new(Some(&exp.origin.config_path), why).into());
     }
     let binaries = Binaries {
         agents: programs::resolve(exp, agent_binary)?,
@@ -183,14 +191,14 @@ pub fn run(
     // The live page's connections are physics' too: room for a browser's
     // tabs and more (a local process can open connections before it shows
     // the token; past the limit it would take descriptors from joins).
-    let need = fds_needed(exp.runtime.max_robots) + if serve.is_some() { 1024 } else { 0 };
+    // Robots on hosts cost this machine's processes no descriptor.
+    let need = fds_needed(here) + if serve.is_some() { 1024 } else { 0 };
     let (soft, hard) = sys::raise_nofile(need);
     if soft < need {
         return Err(InputError::new(
             None,
             format!(
-                "the file-descriptor limit is too low: {} robots need about {need}, the hard limit is {hard}; raise it (as root: `ulimit -Hn {need}; ulimit -n {need}`, or in /etc/security/limits.conf)",
-                exp.runtime.max_robots
+                "the file-descriptor limit is too low: {here} robots on this machine need about {need}, the hard limit is {hard}; raise it (as root: `ulimit -Hn {need}; ulimit -n {need}`, or in /etc/security/limits.conf)"
             ),
         )
         .into());

@@ -45,6 +45,23 @@ pub struct ExchangeCost {
     pub remote_gather_ns: u64,
     /// The gathers' thread CPU: the local reads, wake-ups and the remote part.
     pub gather_cpu_ns: u64,
+    /// What an empty timed interval reads on the CPU clock (a system call
+    /// on this kind of machine, about 1 µs): taken off each timed send.
+    pub clock_ns: u64,
+}
+
+impl ExchangeCost {
+    /// Calibrates [`ExchangeCost::clock_ns`]: the median of 65 empty intervals.
+    pub fn calibrate(&mut self) {
+        let mut d: Vec<u64> = (0..65)
+            .map(|_| {
+                let a = swarm_transport::sys::thread_cpu_ns();
+                swarm_transport::sys::thread_cpu_ns() - a
+            })
+            .collect();
+        d.sort_unstable();
+        self.clock_ns = d[32];
+    }
 }
 
 /// Loop latency while scenario events act and while none do.

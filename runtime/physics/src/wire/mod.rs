@@ -161,6 +161,7 @@ impl<'a> Wire<'a> {
     pub fn start_clock(&mut self) {
         if self.remote.is_some() {
             self.figures.threads_at_start = sys::threads_cpu_s();
+            self.figures.cost.calibrate();
         }
         self.figures.loop_cpu_start_ns = sys::thread_cpu_ns();
         if let Gathering::Realtime(r) = &mut self.gathering {

@@ -1,7 +1,7 @@
 //! The `[runtime]` section: how `swarm run` keeps time, sizes its services
 //! and where its robots run.
 
-use super::{Checker, MAX_ROBOTS, Overrides};
+use super::{Checker, MAX_ROBOTS, MAX_RUN_ROBOTS, Overrides};
 use crate::error::InputError;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -101,8 +101,9 @@ pub(super) fn check_runtime(
                 ),
             ));
         }
-        Some(m) if m > MAX_ROBOTS as i64 => {
-            return Err(ck.err(&["runtime", "max_robots"], format!("`runtime.max_robots` is at most {MAX_ROBOTS}")));
+        Some(m) if m > MAX_RUN_ROBOTS as i64 => {
+            let most = format!("`runtime.max_robots` is at most {MAX_RUN_ROBOTS} ({MAX_ROBOTS} on this machine)");
+            return Err(ck.err(&["runtime", "max_robots"], most));
         }
         Some(m) => m as usize,
         None => robots as usize,
@@ -144,6 +145,11 @@ pub fn place(slot: usize, hosts: usize) -> Option<usize> {
         0 => None,
         k => Some(k - 1),
     }
+}
+
+/// Of slots `0..n`, those that run on this machine.
+pub fn robots_here(n: usize, hosts: usize) -> usize {
+    n.div_ceil(1 + hosts)
 }
 
 /// Slots `0..n` that go to host `k`.
