@@ -321,7 +321,8 @@ fn run_and_sim(dir: &Path, cfg: &str, sc: &str, seconds: &str) -> (serde_json::V
 
 /// Every process action of a scenario on robots of hosts (the counts make
 /// it near certain that each hits robots there: two of every three robots
-/// are on a host): physics orders them in the host's frame, its bridge
+/// are on a host; two freezes of every robot in one tick nest): physics
+/// orders them in the host's frame, its bridge
 /// carries them out and tells physics what became of each robot. Lockstep
 /// ends with `swarm sim`'s checksum, no robot is lost and nothing is left.
 #[test]
@@ -334,6 +335,8 @@ fn kills_freezes_restarts_removals_and_joins_of_remote_robots_are_swarm_sims() {
               [[event]]\nat = 0.2\naction = \"add\"\ncount = 6\nplace = \"edge\"\n\
               [[event]]\nat = 0.3\naction = \"kill\"\ncount = 3\n\
               [[event]]\nat = 0.4\naction = \"freeze\"\ncount = 4\nduration = 0.2\n\
+              [[event]]\nat = 0.45\naction = \"freeze\"\npercent = 100\nduration = 0.05\n\
+              [[event]]\nat = 0.45\naction = \"freeze\"\npercent = 100\nduration = 0.1\n\
               [[event]]\nat = 0.5\naction = \"restart\"\ncount = 3\n\
               [[event]]\nat = 0.7\naction = \"remove\"\ncount = 3\n";
     let (run, sim) = run_and_sim(dir.path(), &cfg, sc, "1");
@@ -344,6 +347,10 @@ fn kills_freezes_restarts_removals_and_joins_of_remote_robots_are_swarm_sims() {
     let spawned = h[0]["processes_spawned"].as_u64().unwrap() + h[1]["processes_spawned"].as_u64().unwrap();
     eprintln!("hosts: {} robot processes started; events: {}", spawned, run["events"]);
     assert!(spawned > 21, "the hosts started the joins or restarts placed there too: {spawned}");
+    for k in 0..2 {
+        // Two freezes of one robot in one tick are two orders, in two frames.
+        assert_eq!((h[k]["frames_refused"].as_u64(), h[k]["rejected"].as_u64()), (Some(0), Some(0)), "{}", h[k]);
+    }
     for e in run["events"].as_array().unwrap().iter().filter(|e| e["action"] != "add") {
         assert!(e["detection_s"].as_f64().is_some_and(|d| d >= 0.0), "every fault detected: {e}");
     }
@@ -351,6 +358,73 @@ fn kills_freezes_restarts_removals_and_joins_of_remote_robots_are_swarm_sims() {
         assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
         assert_eq!(host.robots(), 0);
     }
+}
+
+/// A Zenoh client without the host key on a host's router: it learns the
+/// run from the frames it sees, replays every frame it saw both ways and
+/// sends frames of its own (garbage, and a genuine frame with one bit
+/// flipped) as physics and as the host. Every one is refused and counted at
+/// whichever end it reached; the run keeps `swarm sim`'s checksum (the
+/// audit's forged commands over Zenoh changed it).
+#[test]
+fn forged_and_replayed_frames_are_refused_and_the_run_is_swarm_sims() {
+    use zenoh::Wait;
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let cfg = cfg.to_str().unwrap();
+    let host = Host::start(&key, &[]);
+    let forger = swarm_hosts::open_client(&host.endpoint).unwrap();
+    // Each frame seen: its key and its bytes.
+    type Seen = std::sync::Arc<std::sync::Mutex<Vec<(String, Vec<u8>)>>>;
+    let seen: Seen = Default::default();
+    let saw = seen.clone();
+    let _spy = forger
+        .declare_subscriber("swarm/*/frames/**")
+        .callback(move |s| saw.lock().unwrap().push((s.key_expr().to_string(), s.payload().to_bytes().into_owned())))
+        .wait()
+        .unwrap();
+    let out = dir.path().join("run");
+    let run = swarm()
+        .args(["run", cfg, "--duration", "20", "--json", "--quiet", "--hosts", &host.endpoint])
+        .args(["--host-key", key.to_str().unwrap()])
+        .arg("--out")
+        .arg(&out)
+        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
+        .process_group(0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let guard = Group(run.id());
+    wait_until("frames both ways", || {
+        let s = seen.lock().unwrap();
+        let way = |w: &str| s.iter().filter(|(k, _)| k.ends_with(w)).count();
+        way("to-host") >= 10 && way("to-physics") >= 10
+    });
+    let frames: Vec<(String, Vec<u8>)> = seen.lock().unwrap().iter().take(40).cloned().collect();
+    let mut forged = 0;
+    for (k, bytes) in &frames {
+        let mut flipped = bytes.clone();
+        let at = flipped.len() / 2;
+        flipped[at] ^= 1;
+        for payload in [bytes.clone(), flipped, vec![0x5a; 200], Vec::new()] {
+            forger.put(k.as_str(), payload).wait().unwrap();
+            forged += 1;
+        }
+    }
+    let o = run.wait_with_output().unwrap();
+    drop(guard);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let sim = json(&run_in(dir.path(), &["sim", cfg, "--duration", "20", "--json", "--quiet"]));
+    assert_eq!(v["checksum"], sim["checksum"], "forged frames change nothing");
+    let h = &v["hosts"][0];
+    let (at_physics, at_host) = (h["frames_refused"].as_u64().unwrap(), h["rejected"].as_u64().unwrap());
+    eprintln!("{forged} frames forged or replayed: {at_physics} refused by physics, {at_host} by the host");
+    assert!(at_physics > 0 && at_host > 0, "each end refused what reached it: {h}");
+    assert_eq!(at_physics + at_host, forged, "every forged frame refused, none taken: {h}");
+    assert_eq!((v["robots_lost"].as_u64(), v["rejected_commands"].as_u64()), (Some(0), Some(0)));
+    assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
 }
 
 /// A scenario `host` event with a bad key, a fault it does not

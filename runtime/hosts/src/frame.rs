@@ -14,7 +14,7 @@
 //! ```text
 //! magic u32 "SWH2" | direction u32 | host u32 | seq u64 | tick u64 | items u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
-//! seal 16 bytes: SipHash-2-4 (128-bit) of everything before it, keyed with the FrameKey
+//! seal 16 bytes: keyed BLAKE3 of everything before it (the FrameKey), its first 128 bits
 //! ```
 
 use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};

@@ -58,8 +58,10 @@ struct Peer {
     zenoh: Option<Zenoh>,
     sealer: Sealer,
     opener: Opener,
-    /// Items were written since the last seal.
+    /// Items were written since the last seal, and which (a frame names a
+    /// slot once per kind of item: a second one goes in the next frame).
     open: bool,
+    written: std::collections::HashSet<(u8, usize)>,
     count: LinkCount,
 }
 
@@ -119,6 +121,7 @@ impl Peers {
                 sealer,
                 opener,
                 open: false,
+                written: Default::default(),
                 count: LinkCount::default(),
             });
             peers.peers[k].zenoh = Some(peers.zenoh(k)?);
@@ -176,14 +179,34 @@ impl Peers {
         Ok(Zenoh { publisher, _subscriber: subscriber, _session: session })
     }
 
-    /// Host `k`'s sealer, its frame begun.
-    fn sealer(&mut self, k: usize) -> Option<&mut Sealer> {
-        let p = self.peers.get_mut(k)?;
+    /// Host `k`'s sealer, its frame begun, with room for an item of `kind`
+    /// for `slot` (a frame that has one goes first, as the frame of `tick`).
+    fn sealer(&mut self, k: usize, kind: u8, slot: usize, tick: u64) -> Result<Option<&mut Sealer>, ZenohError> {
+        let Some(p) = self.peers.get_mut(k) else { return Ok(None) };
+        if p.open && !p.written.insert((kind, slot)) {
+            Peers::send(p, tick)?;
+            p.written.insert((kind, slot));
+        }
         if !p.open {
             p.sealer.begin(0);
             p.open = true;
         }
-        Some(&mut p.sealer)
+        Ok(Some(&mut p.sealer))
+    }
+
+    /// Seals host `p`'s frame as the frame of `tick` and sends it (to a host
+    /// that is gone: nothing).
+    fn send(p: &mut Peer, tick: u64) -> Result<(), ZenohError> {
+        p.open = false;
+        p.written.clear();
+        p.sealer.set_tick(tick);
+        let bytes = p.sealer.seal();
+        if let Some(z) = &p.zenoh {
+            p.count.frames_sent += 1;
+            p.count.bytes_sent += bytes.len() as u64;
+            z.publisher.put(bytes).wait().map_err(|source| ZenohError { what: "send frame", source })?;
+        }
+        Ok(())
     }
 
     /// Opens one arrived frame into `into`.
@@ -222,31 +245,37 @@ impl Peers {
 }
 
 impl HostLink for Peers {
-    fn sense(&mut self, host: usize, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
-        if let Some(s) = self.sealer(host) {
+    fn sense(
+        &mut self,
+        host: usize,
+        slot: usize,
+        header: &SenseHeader,
+        neighbours: &[Neighbour],
+    ) -> Result<(), Foreign> {
+        if let Some(s) = self.sealer(host, 0, slot, header.tick)? {
             s.sense(slot, header, neighbours);
         }
+        Ok(())
     }
 
-    fn order(&mut self, host: usize, slot: usize, order: HostOrder) {
-        if let Some(s) = self.sealer(host) {
+    fn order(&mut self, host: usize, slot: usize, order: HostOrder) -> Result<(), Foreign> {
+        let kind = match order {
+            HostOrder::Start { .. } => 1,
+            HostOrder::Restart { .. } => 2,
+            HostOrder::Kill => 3,
+            HostOrder::Stop => 4,
+            HostOrder::Freeze => 5,
+            HostOrder::Thaw => 6,
+        };
+        if let Some(s) = self.sealer(host, kind, slot, 0)? {
             s.order(slot, order);
         }
+        Ok(())
     }
 
     fn flush(&mut self, tick: u64) -> Result<(), Foreign> {
-        for p in &mut self.peers {
-            if !std::mem::take(&mut p.open) {
-                continue;
-            }
-            p.sealer.set_tick(tick);
-            let bytes = p.sealer.seal();
-            // A host that is gone gets nothing (its robots are gone too).
-            if let Some(z) = &p.zenoh {
-                p.count.frames_sent += 1;
-                p.count.bytes_sent += bytes.len() as u64;
-                z.publisher.put(bytes).wait().map_err(|e| Box::new(ZenohError { what: "send frame", source: e }))?;
-            }
+        for p in self.peers.iter_mut().filter(|p| p.open) {
+            Peers::send(p, tick)?;
         }
         Ok(())
     }
@@ -262,6 +291,7 @@ impl HostLink for Peers {
         if let Some(p) = self.peers.get_mut(host) {
             p.zenoh = None;
             p.open = false;
+            p.written.clear();
         }
     }
 
@@ -272,6 +302,7 @@ impl HostLink for Peers {
         let (sealer, opener) = self.keys(host, tag);
         let p = &mut self.peers[host];
         (p.sealer, p.opener, p.open, p.zenoh) = (sealer, opener, false, None);
+        p.written.clear();
         let z = self.zenoh(host)?;
         self.peers[host].zenoh = Some(z);
         Ok(())

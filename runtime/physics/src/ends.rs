@@ -93,10 +93,18 @@ pub struct LinkCount {
 /// READY and end back (`swarm-hosts` implements it over Zenoh). Physics
 /// holds no port of a robot on another host.
 pub trait HostLink {
-    /// Adds `slot`'s sense to host `host`'s next frame.
-    fn sense(&mut self, host: usize, slot: usize, header: &swarm_transport::SenseHeader, neighbours: &[Neighbour]);
-    /// Adds an order for `slot`'s robot to host `host`'s next frame.
-    fn order(&mut self, host: usize, slot: usize, order: swarm_transport::HostOrder);
+    /// Adds `slot`'s sense to host `host`'s next frame (a frame that has
+    /// one for `slot` goes first).
+    fn sense(
+        &mut self,
+        host: usize,
+        slot: usize,
+        header: &swarm_transport::SenseHeader,
+        neighbours: &[Neighbour],
+    ) -> Result<(), Foreign>;
+    /// Adds an order for `slot`'s robot to host `host`'s next frame (a frame
+    /// that has the same order for `slot` goes first: freezes nest).
+    fn order(&mut self, host: usize, slot: usize, order: swarm_transport::HostOrder) -> Result<(), Foreign>;
     /// Seals and sends each host's frame that holds anything (of `tick`).
     fn flush(&mut self, tick: u64) -> Result<(), Foreign>;
     /// What the hosts sent since the last call, frames opened and checked.

@@ -410,8 +410,11 @@ impl Bridge {
         r.written.clear();
         r.news = false;
         let delay = self.delay.as_nanos() as u64;
-        if delay > 0 {
-            self.delayed.push_back((sys::monotonic_ns() + delay, bytes));
+        if delay > 0 || !self.delayed.is_empty() {
+            // In order: a frame never overtakes one held by a longer delay
+            // (physics would refuse the held one as a replay).
+            let due = (sys::monotonic_ns() + delay).max(self.delayed.back().map_or(0, |d| d.0));
+            self.delayed.push_back((due, bytes));
         } else {
             self.out.put(bytes).wait().map_err(zenoh_err("send frame"))?;
         }
@@ -517,11 +520,14 @@ impl Bridge {
                 None => self.spawn(slot, heading)?,
             },
             HostOrder::Kill => {
+                // A restart waiting for its predecessor is off too.
+                s.pending = None;
                 if let Some(r) = &s.robot {
                     sys::signal(r.pid, libc::SIGKILL);
                 }
             }
             HostOrder::Stop => {
+                s.pending = None;
                 if s.robot.is_some() {
                     let stop = transport::SenseHeader::stop();
                     let _ = s.ports.send(stop, 0, |_| Neighbour::default());

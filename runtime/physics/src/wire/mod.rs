@@ -294,7 +294,7 @@ impl Exchange for Wire<'_> {
         let of_kind = if self.host_of(slot).is_some() { c.remote_sent } else { c.local_sent };
         let sampled = self.remote.is_some() && of_kind.is_multiple_of(SAMPLE_EVERY);
         let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
-        let remote = self.send_remote(slot, header, sense);
+        let remote = self.send_remote(slot, header, sense)?;
         if !remote {
             self.ports.send(slot, header, n.len(), |k| n.get(k))?;
         }

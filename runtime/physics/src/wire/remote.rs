@@ -36,8 +36,10 @@ pub(super) struct Remote {
     hosts: usize,
     /// Per host: it holds the run (robots placed there start there).
     up: Vec<bool>,
-    /// Per slot: the host its current process runs on (None: here).
+    /// Per slot: the host its current process runs on (None: here), and
+    /// whether that process said READY there and has not ended.
     at: Vec<Option<usize>>,
+    running: Vec<bool>,
     news: Vec<FromHost>,
     neighbours: Vec<Neighbour>,
     /// Commands from the hosts, to take with the local ones: each with its host.
@@ -55,6 +57,7 @@ impl Remote {
             hosts,
             up: vec![true; hosts],
             at: (0..robots).map(|slot| place(slot, hosts)).collect(),
+            running: vec![false; robots],
             news: Vec::new(),
             neighbours: Vec::new(),
             commands: Vec::new(),
@@ -74,6 +77,7 @@ impl Remote {
     fn start_at(&mut self, slot: usize, restart: bool) -> Option<usize> {
         if self.at.len() <= slot {
             self.at.resize(slot + 1, None);
+            self.running.resize(slot + 1, false);
         }
         let wanted = if restart { self.at[slot] } else { place(slot, self.hosts) };
         let k = wanted.filter(|&k| self.up[k]);
@@ -125,7 +129,7 @@ impl Wire<'_> {
         let Some(r) = self.remote.as_mut() else { return Ok(()) };
         for (slot, &heading) in headings.iter().enumerate() {
             if let Some(k) = r.host_of(slot) {
-                r.link.order(k, slot, HostOrder::Start { heading });
+                r.link.order(k, slot, HostOrder::Start { heading }).map_err(ExchangeError::Link)?;
             }
         }
         r.link.flush(0).map_err(ExchangeError::Link)
@@ -145,10 +149,16 @@ impl Wire<'_> {
             _ => None,
         };
         match (host, kind.and_then(|k| order(&r, k)), self.remote.as_mut()) {
-            (Some(k), Some(o), Some(remote)) => remote.link.order(k, slot, o),
+            (Some(k), Some(o), Some(remote)) => remote.link.order(k, slot, o).map_err(ExchangeError::Link)?,
             _ => {
-                if matches!(kind, Some(RequestKind::Spawn | RequestKind::Restart)) {
-                    self.ports.open_slot(slot).map_err(|e| ExchangeError::Link(e.into()))?;
+                // A slot whose host is gone gets its ports here; one that
+                // cannot (descriptors run out) is a robot lost, not the run.
+                if matches!(kind, Some(RequestKind::Spawn | RequestKind::Restart))
+                    && let Err(e) = self.ports.open_slot(slot)
+                {
+                    eprintln!("physics: robot {slot} cannot start here: {e}");
+                    self.inbox.control.push(ControlMsg::new(ControlKind::Gone, slot, sys::monotonic_ns(), None));
+                    return Ok(());
                 }
                 self.ports.ask(r)?;
             }
@@ -159,19 +169,24 @@ impl Wire<'_> {
     /// Tells `slot`'s robot to exit: over its host's link, or its sense topic.
     pub(super) fn stop_robot(&mut self, slot: usize) -> Result<(), ExchangeError> {
         match (self.host_of(slot), self.remote.as_mut()) {
-            (Some(k), Some(r)) => r.link.order(k, slot, HostOrder::Stop),
+            (Some(k), Some(r)) => r.link.order(k, slot, HostOrder::Stop).map_err(ExchangeError::Link)?,
             _ => self.ports.stop(slot)?,
         }
         Ok(())
     }
 
     /// Sends `slot`'s sense in its host's frame: true if it is on a host.
-    pub(super) fn send_remote(&mut self, slot: usize, header: SenseHeader, sense: &Outgoing) -> bool {
-        let Some(r) = self.remote.as_mut() else { return false };
-        let Some(k) = r.host_of(slot) else { return false };
+    pub(super) fn send_remote(
+        &mut self,
+        slot: usize,
+        header: SenseHeader,
+        sense: &Outgoing,
+    ) -> Result<bool, ExchangeError> {
+        let Some(r) = self.remote.as_mut() else { return Ok(false) };
+        let Some(k) = r.host_of(slot) else { return Ok(false) };
         sense.neighbours.fill(&mut r.neighbours);
-        r.link.sense(k, slot, &header, &r.neighbours);
-        true
+        r.link.sense(k, slot, &header, &r.neighbours).map_err(ExchangeError::Link)?;
+        Ok(true)
     }
 
     /// Seals and sends every host's frame that holds something.
@@ -200,12 +215,16 @@ impl Wire<'_> {
             }
             match news {
                 News::Ready => {
+                    r.running[slot] = true;
                     self.admission.admit_host(slot);
                     if let Some(asked) = self.procs.join_asked(slot) {
                         self.figures.joins_ready.record(at_ns.saturating_sub(asked));
                     }
                 }
-                News::Gone => self.inbox.control.push(ControlMsg::new(ControlKind::Gone, slot, at_ns, None)),
+                News::Gone => {
+                    r.running[slot] = false;
+                    self.inbox.control.push(ControlMsg::new(ControlKind::Gone, slot, at_ns, None));
+                }
                 News::Frozen => self.inbox.control.push(ControlMsg::new(ControlKind::Frozen, slot, at_ns, None)),
                 News::Command(c) => {
                     if c.tick == self.tick
@@ -259,8 +278,10 @@ impl Wire<'_> {
         for slot in 0..world.len().min(r.at.len()) {
             if r.at[slot] == Some(k) {
                 // Its robots running there (a scenario's kill took them out
-                // of the world already).
-                lost += (world.acts(slot) || self.admission.ready(slot)) as usize;
+                // of the world already); what the host still sends of them
+                // is stale from now on, and they start here again.
+                lost += std::mem::take(&mut r.running[slot]) as usize;
+                r.at[slot] = None;
                 self.inbox.control.push(ControlMsg::new(ControlKind::Gone, slot, msg.seen_ns, None));
             }
         }
