@@ -81,6 +81,16 @@ impl<T> Mailbox<T> {
         self.ringer.ring();
     }
 
+    /// Posts `t` however full the mailbox is: for what this process itself
+    /// says (a robot's exit, from its reaper), which a flood from the network
+    /// must not push out.
+    pub fn post_always(&self, t: T) {
+        let Ok(mut q) = self.queue.lock() else { return };
+        q.push_back(t);
+        drop(q);
+        self.ringer.ring();
+    }
+
     /// Moves every message into `into`.
     pub fn drain(&self, into: &mut Vec<T>) {
         if let Ok(mut q) = self.queue.lock() {

@@ -309,12 +309,16 @@ impl HostLink for Peers {
     }
 
     fn counts(&self) -> Vec<LinkCount> {
+        // Frames the full mailbox dropped (from any host: it is shared) count
+        // as refused by the first.
+        let dropped = self.mailbox.dropped.load(Ordering::Relaxed);
         self.peers
             .iter()
             .zip(self.oversized.iter())
-            .map(|(p, big)| LinkCount {
-                frames_refused: p.count.frames_refused + big.load(Ordering::Relaxed),
-                ..p.count
+            .enumerate()
+            .map(|(k, (p, big))| {
+                let refused = p.count.frames_refused + big.load(Ordering::Relaxed) + if k == 0 { dropped } else { 0 };
+                LinkCount { frames_refused: refused, ..p.count }
             })
             .collect()
     }

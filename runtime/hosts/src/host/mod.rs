@@ -86,7 +86,7 @@ fn reaper(routes: Routes) -> mpsc::Sender<()> {
             while let Some((pid, _status)) = sys::wait_any(true) {
                 let to = routes.lock().ok().and_then(|mut r| r.remove(&pid));
                 if let Some(inbox) = to {
-                    inbox.post(ToBridge::Exited { pid });
+                    inbox.post_always(ToBridge::Exited { pid });
                 }
             }
         }
