@@ -106,6 +106,14 @@ impl Host {
     }
 }
 
+/// Nothing of the run is left on `hosts`: no shared memory, no robot.
+fn all_clean(hosts: &[&Host]) {
+    for host in hosts {
+        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+        assert_eq!(host.robots(), 0, "a host's robots end with the run");
+    }
+}
+
 impl Drop for Host {
     fn drop(&mut self) {
         // killpg(2) itself: this machine's /usr/bin/kill reads `-PGID` as a
@@ -193,10 +201,7 @@ fn three_ways_over_two_hosts_in_lockstep_is_swarm_sim() {
         assert!(h[k]["network_us"]["count"].as_u64().unwrap() > 0, "{}", h[k]);
         eprintln!("host {k}: network p50 {} µs p99 {} µs", h[k]["network_us"]["p50"], h[k]["network_us"]["p99"]);
     }
-    for host in [&a, &b] {
-        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
-        assert_eq!(host.robots(), 0, "a host's robots end with the run");
-    }
+    all_clean(&[&a, &b]);
 }
 
 /// Bad hosts: an endpoint that is not one, a host nobody listens on, a host with another key, a host too small: exit 2, naming
@@ -354,10 +359,7 @@ fn kills_freezes_restarts_removals_and_joins_of_remote_robots_are_swarm_sims() {
     for e in run["events"].as_array().unwrap().iter().filter(|e| e["action"] != "add") {
         assert!(e["detection_s"].as_f64().is_some_and(|d| d >= 0.0), "every fault detected: {e}");
     }
-    for host in [&a, &b] {
-        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
-        assert_eq!(host.robots(), 0);
-    }
+    all_clean(&[&a, &b]);
 }
 
 /// A Zenoh client without the host key on a host's router: it learns the
@@ -498,10 +500,7 @@ fn a_scenario_host_partition_heals_as_in_swarm_sim() {
     assert!(csv.contains("host_start,10,host 2: partition,ok"), "{csv}");
     assert_eq!(csv.matches("host_end").count(), 2, "{csv}");
     assert_eq!(csv, std::fs::read_to_string(dir.path().join("sim/events.csv")).unwrap());
-    for host in [&a, &b] {
-        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
-        assert_eq!(host.robots(), 0);
-    }
+    all_clean(&[&a, &b]);
 }
 
 /// A scenario `host` kill SIGKILLs the daemon and its robots;
@@ -583,10 +582,7 @@ fn a_realtime_host_partition_heals() {
     assert!(v["deadline_misses"].as_u64().unwrap() >= 11 * 80);
     assert_eq!((v["robots_lost"].as_u64(), v["processes_alive_at_end"].as_u64()), (Some(0), Some(0)));
     assert_eq!(v["shm_objects_left"], 0);
-    for host in [&a, &b] {
-        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
-        assert_eq!(host.robots(), 0);
-    }
+    all_clean(&[&a, &b]);
 }
 
 /// A host that comes back can take robots again: in realtime,
@@ -636,10 +632,7 @@ fn a_killed_host_that_comes_back_takes_robots_again() {
     assert_eq!(v["robots_lost"], 0, "every added robot started, and none was lost");
     assert_eq!((v["processes_alive_at_end"].as_u64(), v["shm_objects_left"].as_u64()), (Some(0), Some(0)));
     assert_eq!(v["hosts"][0]["processes_spawned"], 13, "host 1 ran its 11, slots 34 and 37: {}", v["hosts"][0]);
-    for host in [&a, &b] {
-        assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
-        assert_eq!(host.robots(), 0);
-    }
+    all_clean(&[&a, &b]);
 }
 
 /// Kills a process group when dropped (a test that fails leaves no run).
