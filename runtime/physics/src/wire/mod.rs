@@ -200,6 +200,7 @@ impl<'a> Wire<'a> {
             self.procs.expect_exit(slot);
             self.procs.ask(RequestKind::Kill, slot, 0.0);
         }
+        self.why_hosts_did_not_start(slots);
     }
 
     /// Waits until every starting robot has said ready (or is gone) and

@@ -308,6 +308,31 @@ impl Wire<'_> {
         }
     }
 
+    /// Says, for each host with a robot among `missing` (which did not start
+    /// in time), what its link saw: frames refused (another build, or
+    /// another key) or none at all.
+    pub(super) fn why_hosts_did_not_start(&self, missing: &[usize]) {
+        let Some(r) = self.remote.as_ref() else { return };
+        let counts = r.link.counts();
+        for (k, c) in counts.iter().enumerate() {
+            let n = missing.iter().filter(|&&s| r.host_of(s) == Some(k)).count();
+            if n == 0 {
+                continue;
+            }
+            let seen = if c.frames_received == 0 {
+                "physics had no frame from it (is its daemon still there, and its link?)".to_string()
+            } else if c.frames_refused > 0 {
+                format!(
+                    "physics refused {} of the {} frames it sent (a host of another build, or with another host key?)",
+                    c.frames_refused, c.frames_received
+                )
+            } else {
+                format!("its {} frames were good: its robots did not say ready (see the host's log)", c.frames_received)
+            };
+            eprintln!("host {}: {n} of its robots did not start: {seen}", k + 1);
+        }
+    }
+
     /// What physics measured of each host.
     pub fn host_reports(&self) -> Vec<HostReport> {
         self.remote.as_ref().map(Remote::report).unwrap_or_default()
