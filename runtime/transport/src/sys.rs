@@ -503,6 +503,10 @@ mod tests {
         go.send(()).unwrap();
         probe.join().unwrap();
         assert!(cpu.get("cpu-probe").is_some_and(|s| *s > 0.0), "{cpu:?}");
-        assert!(cpu["process"] >= cpu["cpu-probe"], "{cpu:?}");
+        // The kernel scales each thread's and the whole process's split of
+        // user and system time apart (`cputime_adjust`), in clock ticks: a
+        // thread may read one tick above the process it is part of.
+        let tick = 1.0 / rustix::param::clock_ticks_per_second() as f64;
+        assert!(cpu["process"] + tick * 1.001 >= cpu["cpu-probe"], "{cpu:?}");
     }
 }
