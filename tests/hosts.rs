@@ -148,6 +148,19 @@ fn run_in(dir: &Path, args: &[&str]) -> Output {
     swarm().args(args).env("SWARM_RUNTIME_DIR", dir.join("iox-run")).output().expect("swarm runs")
 }
 
+/// `swarm ARGS` started as [`run_in`] runs it, in a process group of its own
+/// (for a [`Group`] guard), its output piped.
+fn start_in(dir: &Path, args: &[&str]) -> Child {
+    swarm()
+        .args(args)
+        .env("SWARM_RUNTIME_DIR", dir.join("iox-run"))
+        .process_group(0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("swarm runs")
+}
+
 fn json(o: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&o.stdout);
     serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}\n{}", stderr(o)))
@@ -261,17 +274,9 @@ fn a_killed_host_loses_its_robots_and_the_run_goes_on() {
     let (a, b) = (Host::start(&key, &[]), Host::start(&key, &[]));
     let hosts = format!("{},{}", a.endpoint, b.endpoint);
     let out = dir.path().join("run");
-    let run = swarm()
-        .args(["run", cfg.to_str().unwrap(), "--mode", "realtime", "--duration", "4", "--json", "--quiet"])
-        .args(["--hosts", &hosts, "--host-key", key.to_str().unwrap()])
-        .arg("--out")
-        .arg(&out)
-        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
-        .process_group(0)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (cfg, key_path, out_path) = (cfg.to_str().unwrap(), key.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["run", cfg, "--mode", "realtime", "--duration", "4", "--json", "--quiet", "--hosts", &hosts];
+    let run = start_in(dir.path(), &[&args[..], &["--host-key", key_path, "--out", out_path]].concat());
     let guard = Group(run.id());
     // Once b runs its robots and the run ticks with them, kill b (its
     // robots die with it).
@@ -386,17 +391,9 @@ fn forged_and_replayed_frames_are_refused_and_the_run_is_swarm_sims() {
         .wait()
         .unwrap();
     let out = dir.path().join("run");
-    let run = swarm()
-        .args(["run", cfg, "--duration", "20", "--json", "--quiet", "--hosts", &host.endpoint])
-        .args(["--host-key", key.to_str().unwrap()])
-        .arg("--out")
-        .arg(&out)
-        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
-        .process_group(0)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (key_path, out_path) = (key.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["run", cfg, "--duration", "20", "--json", "--quiet", "--hosts", &host.endpoint];
+    let run = start_in(dir.path(), &[&args[..], &["--host-key", key_path, "--out", out_path]].concat());
     let guard = Group(run.id());
     wait_until("frames both ways", || {
         let s = seen.lock().unwrap();
@@ -604,17 +601,9 @@ fn a_killed_host_that_comes_back_takes_robots_again() {
     )
     .unwrap();
     let out = dir.path().join("run");
-    let run = swarm()
-        .args(["run", &cfg, "--mode", "realtime", "--duration", "8", "--json", "--quiet", "--scenario"])
-        .arg(&sc)
-        .arg("--out")
-        .arg(&out)
-        .env("SWARM_RUNTIME_DIR", dir.path().join("iox-run"))
-        .process_group(0)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("swarm runs");
+    let (sc, out_path) = (sc.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["run", &cfg, "--mode", "realtime", "--duration", "8", "--json", "--quiet", "--scenario", sc];
+    let run = start_in(dir.path(), &[&args[..], &["--out", out_path]].concat());
     let guard = Group(run.id());
     wait_until("the scenario to kill host 2's daemon", || b.child.try_wait().unwrap().is_some());
     let b = b.restart(&key);

@@ -273,30 +273,28 @@ fn robot_cost(
     threads_end: &std::collections::BTreeMap<String, f64>,
 ) -> Option<RobotCost> {
     let c = figures.cost;
-    if c.remote_sent == 0 {
+    if c.remote.sent == 0 {
         return None;
     }
     let zenoh = |t: &std::collections::BTreeMap<String, f64>| -> f64 {
         t.iter().filter(|(name, _)| zenoh_thread(name)).map(|(_, s)| s).sum()
     };
     let zenoh_s = (zenoh(threads_end) - zenoh(&figures.threads_at_start)).max(0.0);
-    // Sends timed one in a few: their mean (less the clock's own reading of
-    // an empty interval), over every send of the kind.
-    let mean = |ns: u64, sampled: u64| (ns as f64 / sampled.max(1) as f64 - c.clock_ns as f64).max(0.0);
-    let local_send = mean(c.local_send_ns, c.local_sampled) * c.local_sent as f64;
-    let remote_send = mean(c.remote_send_ns, c.remote_sampled) * c.remote_sent as f64;
+    // Sends timed one in a few, over every send of the kind.
+    let local_send = c.local.total_ns(c.clock_ns);
+    let remote_send = c.remote.total_ns(c.clock_ns);
     let local_ns = local_send + c.gather_cpu_ns.saturating_sub(c.remote_gather_ns) as f64;
     let remote_ns = remote_send + (c.remote_flush_ns + c.remote_gather_ns) as f64 + zenoh_s * 1e9;
-    let per_remote = |ns: f64| ns / 1e3 / c.remote_sent as f64;
+    let per_remote = |ns: f64| ns / 1e3 / c.remote.sent as f64;
     Some(RobotCost {
-        local_us: local_ns / 1e3 / c.local_sent.max(1) as f64,
+        local_us: local_ns / 1e3 / c.local.sent.max(1) as f64,
         remote_us: per_remote(remote_ns),
         remote_send_us: per_remote(remote_send),
         remote_flush_us: per_remote(c.remote_flush_ns as f64),
         remote_gather_us: per_remote(c.remote_gather_ns as f64),
         remote_zenoh_us: per_remote(zenoh_s * 1e9),
-        local_robot_ticks: c.local_sent,
-        remote_robot_ticks: c.remote_sent,
+        local_robot_ticks: c.local.sent,
+        remote_robot_ticks: c.remote.sent,
         zenoh_threads_cpu_s: zenoh_s,
         clock_us: c.clock_ns as f64 / 1e3,
     })

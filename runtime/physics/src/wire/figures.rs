@@ -32,13 +32,9 @@ pub struct Tally {
 /// timed one in a few (the CPU clock is a system call).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ExchangeCost {
-    /// Sends of each kind, and the thread CPU of those of them timed.
-    pub local_send_ns: u64,
-    pub local_sampled: u64,
-    pub local_sent: u64,
-    pub remote_send_ns: u64,
-    pub remote_sampled: u64,
-    pub remote_sent: u64,
+    /// Sends of each kind.
+    pub local: Sends,
+    pub remote: Sends,
     /// The frames sealed and handed to Zenoh.
     pub remote_flush_ns: u64,
     /// The hosts' frames opened and their commands taken, within gathers.
@@ -48,6 +44,36 @@ pub struct ExchangeCost {
     /// What an empty timed interval reads on the CPU clock (a system call
     /// on this kind of machine, about 1 µs): taken off each timed send.
     pub clock_ns: u64,
+}
+
+/// The sends of one kind of robot: how many, how many of them were timed,
+/// and those timed ones' thread CPU, ns.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sends {
+    pub sent: u64,
+    pub sampled: u64,
+    pub ns: u64,
+}
+
+impl Sends {
+    /// Whether the next send is one to time (one in `every`).
+    pub fn next_sampled(&self, every: u64) -> bool {
+        self.sent.is_multiple_of(every)
+    }
+
+    /// A send, timed at `ns` if `sampled`.
+    pub fn count(&mut self, sampled: bool, ns: u64) {
+        self.sent += 1;
+        self.sampled += sampled as u64;
+        self.ns += ns;
+    }
+
+    /// Every send's CPU: the timed ones' mean, less the clock's own reading
+    /// `clock_ns` of an empty interval, times the sends, ns.
+    pub fn total_ns(&self, clock_ns: u64) -> f64 {
+        let mean = (self.ns as f64 / self.sampled.max(1) as f64 - clock_ns as f64).max(0.0);
+        mean * self.sent as f64
+    }
 }
 
 impl ExchangeCost {

@@ -99,7 +99,7 @@ impl Wire<'_> {
         replies: &mut [Reply],
         last: &mut u64,
     ) {
-        let received = sys::monotonic_ns();
+        let at = Taken { tick, deadline, received: sys::monotonic_ns() };
         std::mem::swap(&mut self.inbox.commands, &mut self.scratch);
         let mut local = std::mem::take(&mut self.scratch);
         for Received { msg: c, from } in local.drain(..) {
@@ -114,7 +114,6 @@ impl Wire<'_> {
             // Only the slot's admitted publisher, with the slot's token, acts
             // for it; a predecessor's leftovers are stale, anything else forged.
             let sender = self.admission.sender(c.slot as usize, c.token, from);
-            let at = Taken { tick, deadline, received };
             self.take(&c, sender, at, world, replies, last);
         }
         self.scratch = local;
@@ -125,7 +124,6 @@ impl Wire<'_> {
             // A host's frame is sealed for the run and that host, and names
             // only slots placed there.
             let sender = self.host_sender(c.slot as usize, host);
-            let at = Taken { tick, deadline, received };
             self.take(&c, sender, at, world, replies, last);
         }
         if let Some(r) = self.remote.as_mut() {

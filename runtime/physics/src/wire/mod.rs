@@ -292,25 +292,16 @@ impl Exchange for Wire<'_> {
         // thread's CPU clock (a system call each way): what each kind of
         // robot costs, without the preemption a wall clock would count.
         let c = &self.figures.cost;
-        let of_kind = if self.host_of(slot).is_some() { c.remote_sent } else { c.local_sent };
-        let sampled = self.remote.is_some() && of_kind.is_multiple_of(SAMPLE_EVERY);
+        let kind = if self.host_of(slot).is_some() { c.remote } else { c.local };
+        let sampled = self.remote.is_some() && kind.next_sampled(SAMPLE_EVERY);
         let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
         let remote = self.send_remote(slot, header, sense)?;
         if !remote {
             self.ports.send(slot, header, n.len(), |k| n.get(k))?;
         }
-        let cost = &mut self.figures.cost;
         let ns = if sampled { sys::thread_cpu_ns() - cpu0 } else { 0 };
-        match remote {
-            true => {
-                (cost.remote_send_ns, cost.remote_sampled, cost.remote_sent) =
-                    (cost.remote_send_ns + ns, cost.remote_sampled + sampled as u64, cost.remote_sent + 1)
-            }
-            false => {
-                (cost.local_send_ns, cost.local_sampled, cost.local_sent) =
-                    (cost.local_send_ns + ns, cost.local_sampled + sampled as u64, cost.local_sent + 1)
-            }
-        }
+        let cost = &mut self.figures.cost;
+        if remote { &mut cost.remote } else { &mut cost.local }.count(sampled, ns);
         self.pending += self.awaited(slot) as usize;
         Ok(())
     }
