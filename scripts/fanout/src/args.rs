@@ -57,7 +57,9 @@ pub struct BenchArgs {
     /// Base of the per-run iceoryx2 prefix, 1..24 chars of [A-Za-z0-9_-] (default sfo<pid>).
     #[arg(long, value_name = "P", value_parser = prefix)]
     pub prefix: Option<String>,
-    /// shared | per | keyed | both (= shared,per) | all, comma-separated.
+    /// shared | per | keyed | per-sem | both (= shared,per) | all (= shared,per,keyed),
+    /// comma-separated. per-sem: per with each tick event on a semaphore instead of a unix
+    /// datagram socket; its followers sleep in sem_wait and ignore --heal-ms.
     #[arg(long = "variant", value_name = "V", default_value = "both", value_parser = variants)]
     pub variants: Variants,
     /// The followers' scheduling policy.
@@ -221,7 +223,9 @@ fn variants(s: &str) -> Result<Variants, String> {
         match part {
             "both" => v.extend([Variant::Shared, Variant::Per]),
             "all" => v.extend([Variant::Shared, Variant::Per, Variant::Keyed]),
-            p => v.push(Variant::from_str(p, false).map_err(|_| format!("unknown variant {p:?} (shared|per|keyed)"))?),
+            p => v.push(
+                Variant::from_str(p, false).map_err(|_| format!("unknown variant {p:?} (shared|per|keyed|per-sem)"))?,
+            ),
         }
     }
     Ok(Variants(v))
@@ -307,6 +311,19 @@ mod tests {
         assert_eq!(b.ns, [10, 50, 100]);
         assert_eq!(b.variants, Variants(vec![Variant::Shared, Variant::Per, Variant::Keyed, Variant::Per]));
         assert_eq!(b.run("x", 1, 10, Variant::Keyed).root, "/dev/shm/x_1k/");
+    }
+
+    /// `all` stays the three socket variants it always meant; the semaphore one is asked for.
+    #[test]
+    fn per_sem_is_named_and_not_in_all() {
+        let b = bench(&["--n", "10", "--ticks", "1", "--variant", "per,per-sem"]).unwrap();
+        assert_eq!(b.variants, Variants(vec![Variant::Per, Variant::PerSem]));
+        let b = bench(&["--n", "10", "--ticks", "1", "--variant", "all"]).unwrap();
+        assert!(!b.variants.0.contains(&Variant::PerSem));
+        let argv = ["swarm-fanout", "follow", "--index", "0", "--warmup", "1", "--variant", "per-sem"];
+        let argv = argv.iter().chain(&["--prefix", "p_1p_", "--root", "/tmp/p_1p/", "--leader-pid", "1"]);
+        let Cmd::Follow(f) = Cli::try_parse_from(argv).unwrap().command else { panic!("not follow") };
+        assert_eq!(f.variant, Variant::PerSem);
     }
 
     #[test]

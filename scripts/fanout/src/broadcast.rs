@@ -8,7 +8,15 @@ use iceoryx2::port::notifier::{ListenerKey, Notifier};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
-use crate::wire::{ALL, KIND_TICK, Svc, Tick, Variant, sem};
+use crate::wire::{ALL, KIND_TICK, SemSvc, Svc, Tick, Variant, sem};
+
+/// The leader's notifiers on the tick events, as `leader::Ports` creates them.
+pub enum TickNotifiers {
+    /// datagram-socket events (`Svc`): one per follower, or one for all
+    Socket(Vec<Notifier<Svc>>),
+    /// semaphore events (`SemSvc`, `per-sem`): one per follower
+    Semaphore(Vec<Notifier<SemSvc>>),
+}
 
 /// How the leader reaches follower i.
 pub enum Wake {
@@ -16,12 +24,18 @@ pub enum Wake {
     Notifiers(Vec<Notifier<Svc>>),
     /// one notifier, one ListenerKey per follower (keyed)
     Keyed(Box<Notifier<Svc>>, Vec<ListenerKey>),
+    /// one semaphore notifier per follower (per-sem)
+    Semaphores(Vec<Notifier<SemSvc>>),
 }
 
 impl Wake {
     /// Once every follower's listener is registered (they are all ready): with `keyed`, look up
     /// each follower's key by its listener's name `f<index>`.
-    pub fn new(variant: Variant, mut notifiers: Vec<Notifier<Svc>>, n: usize) -> Result<Wake> {
+    pub fn new(variant: Variant, notifiers: TickNotifiers, n: usize) -> Result<Wake> {
+        let mut notifiers = match notifiers {
+            TickNotifiers::Semaphore(nts) => return Ok(Wake::Semaphores(nts)),
+            TickNotifiers::Socket(nts) => nts,
+        };
         if variant != Variant::Keyed {
             return Ok(Wake::Notifiers(notifiers));
         }
@@ -47,6 +61,7 @@ impl Wake {
                 sem(nt.notify_single_listener(&keys[i]), "notify_single_listener")?;
                 Ok(1)
             }
+            Wake::Semaphores(nts) => sem(nts[i].notify(), "notify"),
         }
     }
 }

@@ -1,33 +1,37 @@
 //! `swarm-fanout follow`: one follower. It opens the services the leader created, says it is
-//! ready, then sleeps on its tick event and answers every tick with one reply, until the exit
-//! message (answered with its CPU usage) or SIGINT/SIGTERM.
+//! ready, then sleeps on its tick event (in a WaitSet, or with `per-sem` in the semaphore's
+//! `blocking_wait`) and answers every tick with one reply, until the exit message (answered
+//! with its CPU usage) or SIGINT/SIGTERM.
 
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::SignalHandler;
 use swarm_transport::sys;
 
 use crate::args::FollowArgs;
+use crate::semaphore;
 use crate::sys::{Usage, count_fds, set_sched};
-use crate::wire::{ALL, BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, Svc, Tick, Variant};
+use crate::wire::{ALL, BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, SemSvc, Svc, Tick, Variant};
 use crate::wire::{make_config, reply_service, sem, service_name};
 
-/// A follower's ports; its services stay alive through them.
+/// A follower's ports but its tick listener; its services stay alive through them.
 struct Ports {
     sub: Subscriber<Svc, Tick, ()>,
-    listener: Listener<Svc>,
     publisher: Publisher<Svc, Reply, ()>,
     notifier: Notifier<Svc>,
 }
 
 impl Ports {
-    fn open(node: &Node<Svc>, a: &FollowArgs) -> Result<Ports> {
+    /// The ports, and the tick listener on `ev_node` (`node` itself, or the `SemSvc` node of
+    /// `per-sem`), created in the order they always were.
+    fn open<S: Service>(node: &Node<Svc>, ev_node: &Node<S>, a: &FollowArgs) -> Result<(Ports, Listener<S>)> {
         let index = a.index;
         let variant: Variant = a.variant;
         // Opening needs no sizes: only what a builder call sets is verified against the existing
@@ -37,7 +41,7 @@ impl Ports {
             .publish_subscribe::<Tick>()
             .open()
             .context("open tick service")?;
-        let tick_ev = node
+        let tick_ev = ev_node
             .service_builder(&service_name(&variant.tick_event(index))?)
             .event()
             .open()
@@ -57,7 +61,7 @@ impl Ports {
         // with per-follower reply services the event id tells the leader whose reply to read
         let event_id = EventId::new(if a.reply_per { index } else { 0 });
         let notifier = reply_ev.notifier_builder().default_event_id(event_id).create().context("notifier")?;
-        Ok(Ports { sub, listener, publisher, notifier })
+        Ok((Ports { sub, publisher, notifier }, listener))
     }
 
     fn send(&self, reply: Reply) -> Result<()> {
@@ -107,8 +111,13 @@ impl FollowerState {
 
 /// Handle what is there: consume the notification(s) first, then the samples (a sample is
 /// always sent before its notify, so nothing is missed in this order). Returns the samples read.
-fn process(ports: &Ports, st: &mut FollowerState) -> Result<usize> {
-    sem(ports.listener.try_wait(|_| {}), "listener.try_wait")?;
+fn process(ports: &Ports, listener: &Listener<Svc>, st: &mut FollowerState) -> Result<usize> {
+    sem(listener.try_wait(|_| {}), "listener.try_wait")?;
+    answer(ports, st)
+}
+
+/// Answer every tick message there is (until the exit message); returns the samples read.
+fn answer(ports: &Ports, st: &mut FollowerState) -> Result<usize> {
     let mut got = 0;
     while let Some(sample) = sem(ports.sub.receive(), "receive")? {
         let tick = *sample.payload();
@@ -135,16 +144,27 @@ pub fn follow(a: FollowArgs) -> Result<()> {
         .config(&config)
         .create::<Svc>()
         .context("follower node")?;
-    let ports = Ports::open(&node, &a)?;
-
-    let waitset = WaitSetBuilder::new().create::<Svc>().context("waitset")?;
-    let guard = waitset.attach_notification(&ports.listener).context("attach listener")?;
-
     let index = a.index as u32;
-    ports.send(Reply { tick: READY, index, fds: count_fds(), heals: 0, _pad: 0, data: [0.0; 4] }).context("ready")?;
-
+    let ready = Reply { tick: READY, index, fds: 0, heals: 0, _pad: 0, data: [0.0; 4] };
     let mut st =
         FollowerState { index, warmup: a.warmup, fds: 0, exit: false, measure_from: None, measured: 0, heals: 0 };
+    if a.variant.by_semaphore() {
+        let sem_node = NodeBuilder::new()
+            .name(&sem(NodeName::new(&semaphore::node_name(&format!("f{}", a.index))), "node name")?)
+            .config(&config)
+            .create::<SemSvc>()
+            .context("follower semaphore node")?;
+        let (ports, listener) = Ports::open(&node, &sem_node, &a)?;
+        ports.send(Reply { fds: count_fds(), ..ready }).context("ready")?;
+        return sleep_on_semaphore(&listener, &ports, &mut st);
+    }
+    let (ports, listener) = Ports::open(&node, &node, &a)?;
+
+    let waitset = WaitSetBuilder::new().create::<Svc>().context("waitset")?;
+    let guard = waitset.attach_notification(&listener).context("attach listener")?;
+
+    ports.send(Reply { fds: count_fds(), ..ready }).context("ready")?;
+
     let heal = Duration::from_millis(a.heal_ms);
     loop {
         let mut woke = false;
@@ -153,7 +173,7 @@ pub fn follow(a: FollowArgs) -> Result<()> {
             |id: WaitSetAttachmentId<Svc>| {
                 if id.has_event_from(&guard) {
                     woke = true;
-                    if let Err(e) = process(&ports, &mut st) {
+                    if let Err(e) = process(&ports, &listener, &mut st) {
                         err = Some(e);
                         return CallbackProgression::Stop;
                     }
@@ -185,12 +205,38 @@ pub fn follow(a: FollowArgs) -> Result<()> {
             // notification state stuck at NOTIFIED with no datagram queued, so every notifier
             // skips the wake-up): try_wait() inside process() resets it. Count it if it mattered.
             let interrupted = matches!(run, Ok(WaitSetRunResult::Interrupt));
-            if process(&ports, &mut st)? > 0 && !interrupted {
+            if process(&ports, &listener, &mut st)? > 0 && !interrupted {
                 st.heals += 1;
             }
             if st.exit {
                 return Ok(());
             }
+        }
+    }
+}
+
+/// `per-sem`: sleep in `blocking_wait` (sem_wait, a futex: no descriptor to poll, so no WaitSet
+/// and no timeout; `timed_wait` would spin, see `semaphore`), then answer what is there.
+/// No heal pass is needed: the listener's wait first takes a notification state left at
+/// NOTIFIED (the lost wake-up the WaitSet loop above heals) and returns at once, instead of
+/// sleeping on a descriptor nobody will write to.
+fn sleep_on_semaphore(listener: &Listener<SemSvc>, ports: &Ports, st: &mut FollowerState) -> Result<()> {
+    loop {
+        // What the WaitSet does before each wait (a lock and a swap, no system call); the first
+        // call installs iceoryx2's SIGINT/SIGTERM handler, without which SIGTERM would end the
+        // process on the spot and leave its nodes behind. A signal caught during the wait
+        // interrupts sem_wait, one caught while answering is seen here before the next wait.
+        if SignalHandler::termination_requested() {
+            return Ok(());
+        }
+        match listener.blocking_wait(|_| {}) {
+            // InterruptSignal: any caught signal (SIGSTOP+SIGCONT too); looked at above
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(anyhow!("listener.blocking_wait: {e:?}")),
+        }
+        answer(ports, st)?;
+        if st.exit {
+            return Ok(());
         }
     }
 }

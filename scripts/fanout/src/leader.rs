@@ -13,12 +13,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use crate::args::Run;
-use crate::broadcast::{Broadcast, Wake};
+use crate::broadcast::{Broadcast, TickNotifiers, Wake};
 use crate::namespace::{cleanup_dead_nodes, remove_namespace};
 use crate::replies::{ReplyWaiter, Stalls};
 use crate::report::{RunResult, ms};
-use crate::ticks;
-use crate::wire::{BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, Svc, Tick, reply_service, sem, service_name};
+use crate::wire::{BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, SemSvc, Svc, Tick, reply_service, sem, service_name};
+use crate::{semaphore, ticks};
 
 /// One (variant, N) run: always reaps its children and removes its namespace, also on error.
 pub fn run_one(run: &Run) -> Result<RunResult> {
@@ -49,16 +49,37 @@ pub fn run_one(run: &Run) -> Result<RunResult> {
 /// The leader's ports, each service sized for N (whoever creates a service fixes its limits).
 struct Ports {
     pubs: Vec<Publisher<Svc, Tick, ()>>,
-    notifiers: Vec<Notifier<Svc>>,
+    notifiers: TickNotifiers,
     reply_subs: Vec<Subscriber<Svc, Reply, ()>>,
     reply_listener: Listener<Svc>,
 }
 
+/// The tick event services, each with the leader's notifier: on `node`'s service type, so the
+/// same for the socket (`Svc`) and the semaphore (`SemSvc`) events.
+fn tick_notifiers<S: Service>(node: &Node<S>, run: &Run) -> Result<Vec<Notifier<S>>> {
+    let n = run.n;
+    let event_services = if run.variant.per_follower_event() { n } else { 1 };
+    let mut notifiers = Vec::with_capacity(event_services);
+    for i in 0..event_services {
+        let listeners = n / event_services;
+        let ev = node
+            .service_builder(&service_name(&run.variant.tick_event(i))?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(listeners)
+            .max_nodes(listeners + 1)
+            .create()
+            .context("create tick event")?;
+        notifiers.push(ev.notifier_builder().create().context("tick notifier")?);
+    }
+    Ok(notifiers)
+}
+
 impl Ports {
-    fn create(node: &Node<Svc>, run: &Run) -> Result<Ports> {
+    /// `sem_node`: the node the tick events are created on when the run wakes by semaphore.
+    fn create(node: &Node<Svc>, sem_node: Option<&Node<SemSvc>>, run: &Run) -> Result<Ports> {
         let n = run.n;
         let data_services = if run.variant.per_follower_data() { n } else { 1 };
-        let event_services = if run.variant.per_follower_event() { n } else { 1 };
         let mut pubs = Vec::with_capacity(data_services);
         for i in 0..data_services {
             let subs = n / data_services; // N (shared) or 1
@@ -76,19 +97,10 @@ impl Ports {
                 .context("create tick service")?;
             pubs.push(svc.publisher_builder().max_loaned_samples(1).create().context("tick publisher")?);
         }
-        let mut notifiers = Vec::with_capacity(event_services);
-        for i in 0..event_services {
-            let listeners = n / event_services;
-            let ev = node
-                .service_builder(&service_name(&run.variant.tick_event(i))?)
-                .event()
-                .max_notifiers(1)
-                .max_listeners(listeners)
-                .max_nodes(listeners + 1)
-                .create()
-                .context("create tick event")?;
-            notifiers.push(ev.notifier_builder().create().context("tick notifier")?);
-        }
+        let notifiers = match sem_node {
+            Some(sem_node) => TickNotifiers::Semaphore(tick_notifiers(sem_node, run)?),
+            None => TickNotifiers::Socket(tick_notifiers(node, run)?),
+        };
         // replies: one service with N publishers (shared), or one per follower (--reply per)
         let reply_services = if run.reply_per { n } else { 1 };
         let mut reply_subs = Vec::with_capacity(reply_services);
@@ -156,7 +168,14 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
         .config(config)
         .create::<Svc>()
         .context("leader node")?;
-    let Ports { pubs, notifiers, reply_subs, reply_listener } = Ports::create(&node, run)?;
+    // per-sem: a second node, of the semaphore service type, for the tick events alone
+    let sem_node = if run.variant.by_semaphore() {
+        let name = sem(NodeName::new(&semaphore::node_name("leader")), "node name")?;
+        Some(NodeBuilder::new().name(&name).config(config).create::<SemSvc>().context("leader semaphore node")?)
+    } else {
+        None
+    };
+    let Ports { pubs, notifiers, reply_subs, reply_listener } = Ports::create(&node, sem_node.as_ref(), run)?;
 
     let waitset = WaitSetBuilder::new().create::<Svc>().context("waitset")?;
     let guard = waitset.attach_notification(&reply_listener).context("attach reply listener")?;
@@ -185,11 +204,12 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
     let mut fan = Broadcast::new(pubs, Wake::new(run.variant, notifiers, run.n)?, run.n);
     let mut stalls = Stalls::default();
     ticks::run(run, config, &waiter, &mut fan, children, &mut stalls, out)?;
-    shutdown(config, &waiter, &mut fan, children, &mut stalls, out)
+    shutdown(run, config, &waiter, &mut fan, children, &mut stalls, out)
 }
 
 /// Tell the followers to exit, collect their CPU usage, reap them.
 fn shutdown(
+    run: &Run,
     config: &Config,
     waiter: &ReplyWaiter,
     fan: &mut Broadcast,
@@ -246,7 +266,7 @@ fn shutdown(
     out.shutdown_ms = ms(t_stop.elapsed());
     if out.killed > 0 {
         // killed followers left dead nodes behind: remove their stale resources
-        out.dead_nodes_cleaned += cleanup_dead_nodes(config).1;
+        out.dead_nodes_cleaned += cleanup_dead_nodes(config, run.variant.by_semaphore()).1;
     }
     Ok(())
 }

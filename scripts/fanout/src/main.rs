@@ -22,12 +22,20 @@
 //!   (`sfo/sense_ev/i`, 1 listener each): every follower gets its own message.
 //! * `keyed`: N pub-sub services as in `per`, but one event service with N listeners; the
 //!   leader wakes each follower with `Notifier::notify_single_listener(ListenerKey)`.
+//! * `per-sem`: `per` with each event service of `semaphore::Service` (`ipc::Service` but for
+//!   its event: a semaphore in shared memory, `sem_post` to wake, instead of a unix datagram
+//!   socket, one `sendto` a wake). Leader and followers hold a second node of that type for
+//!   these events alone; everything else is `per`'s. Asked for by name (`all` is the other
+//!   three), to compare with `per` in one invocation: `--variant per,per-sem`.
 //!
 //! Replies: one shared reply pub-sub service (N publishers, 1 subscriber) + one shared reply
 //! event service (N notifiers, 1 listener); with `--reply per` one reply service per follower
 //! and the follower index as event id, so the leader reads exactly the subscribers that notified.
 //!
-//! Nobody busy-polls: every process sleeps in `WaitSet::wait_and_process_once_with_timeout`.
+//! Nobody busy-polls: every process sleeps in `WaitSet::wait_and_process_once_with_timeout`,
+//! but a `per-sem` follower: a semaphore has no descriptor to poll, so it sleeps in
+//! `Listener::blocking_wait` (sem_wait, a futex), without a timeout and without the heal below
+//! (which that wait does not need, see `follower::sleep_on_semaphore`).
 //! The timeouts only matter when something went wrong: iceoryx2 0.10 can lose a wake-up (a
 //! listener's shared notification state sticks at NOTIFIED with no datagram queued, so every
 //! later notify is skipped). After the timeout (leader 100 ms without progress, follower
@@ -37,7 +45,8 @@
 //! Modules: `args` (the command line), `wire` (messages, service names, config), `bench` (the
 //! runs of one invocation), `leader` (one run: services, spawn, shutdown), `ticks` (the tick
 //! loop), `broadcast` (ticks out), `replies` (replies in), `follower`, `report` (figures, JSON,
-//! table), `namespace` (clean-up), `sys` (the libc calls `swarm_transport::sys` does not have).
+//! table), `namespace` (clean-up), `semaphore` (the service type of `per-sem`'s events), `sys`
+//! (the libc calls `swarm_transport::sys` does not have).
 //! Exit codes: 0 ok, 1 a run failed, 2 bad command line.
 
 use std::process::ExitCode;
@@ -52,6 +61,7 @@ mod leader;
 mod namespace;
 mod replies;
 mod report;
+mod semaphore;
 mod sys;
 mod ticks;
 mod wire;

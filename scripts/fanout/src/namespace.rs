@@ -2,16 +2,36 @@
 //! end, and `clean` for what crashed runs left behind.
 
 use anyhow::{Result, bail};
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use crate::args::CleanArgs;
-use crate::wire::Svc;
+use crate::semaphore;
+use crate::wire::{SemSvc, Svc};
 
 /// Remove the stale resources of every dead node of the namespace; returns (dead, cleaned).
-pub fn cleanup_dead_nodes(config: &Config) -> (u64, u64) {
+/// `semaphores`: the run's processes also have a `SemSvc` node each (`per-sem`). A node's
+/// resources are removed with the service type that made them (a listener's event is a socket
+/// or a semaphore), and every listing shows every node whatever its type: the `SemSvc` nodes,
+/// told by their names, are cleaned as `SemSvc` in a second pass, the others as `Svc`.
+pub fn cleanup_dead_nodes(config: &Config, semaphores: bool) -> (u64, u64) {
+    let (dead, cleaned) = cleanup_dead_nodes_of::<Svc>(config, |name| !semaphores || !semaphore::is_node(name));
+    if !semaphores {
+        return (dead, cleaned);
+    }
+    let (sem_dead, sem_cleaned) = cleanup_dead_nodes_of::<SemSvc>(config, semaphore::is_node);
+    (dead + sem_dead, cleaned + sem_cleaned)
+}
+
+/// One pass of `cleanup_dead_nodes`: the dead nodes `mine` says are of type `S` (by name; a
+/// node whose details cannot be read is taken as `Svc`'s).
+fn cleanup_dead_nodes_of<S: Service>(config: &Config, mine: impl Fn(&str) -> bool) -> (u64, u64) {
     let (mut dead, mut cleaned) = (0, 0);
-    let listed = Node::<Svc>::list(config, |state| {
+    let listed = Node::<S>::list(config, |state| {
         if let NodeState::Dead(view) = state {
+            if !mine(view.details().as_ref().map_or("", |d| d.name().as_str())) {
+                return CallbackProgression::Continue;
+            }
             dead += 1;
             match view.try_remove_stale_resources() {
                 Ok(()) => cleaned += 1,

@@ -52,7 +52,7 @@ pub fn run(
             u_measure = Usage::now();
         }
         if run.kill_at == Some(k) {
-            kill_first(config, fan, children, out)?;
+            kill_first(config, run.variant.by_semaphore(), fan, children, out)?;
         }
         let measuring = k > run.warmup as u64;
         match run.pace {
@@ -90,7 +90,14 @@ pub fn run(
 
 /// What the supervisor does on `kill`: SIGKILL, waitpid, then remove the dead node's stale
 /// resources (its ports stay registered in the services until then).
-fn kill_first(config: &Config, fan: &mut Broadcast, children: &mut [Child], out: &mut RunResult) -> Result<()> {
+/// `semaphores`: the run's tick events are `SemSvc`'s (see `namespace::cleanup_dead_nodes`).
+fn kill_first(
+    config: &Config,
+    semaphores: bool,
+    fan: &mut Broadcast,
+    children: &mut [Child],
+    out: &mut RunResult,
+) -> Result<()> {
     let t = Instant::now();
     children[0].kill()?;
     children[0].wait()?;
@@ -105,7 +112,7 @@ fn kill_first(config: &Config, fan: &mut Broadcast, children: &mut [Child], out:
     });
     out.kill_list_ms = ms(tl.elapsed());
     out.kill_listed_nodes = listed;
-    let (found, cleaned) = cleanup_dead_nodes(config);
+    let (found, cleaned) = cleanup_dead_nodes(config, semaphores);
     out.kill_dead_found = found;
     out.dead_nodes_cleaned += cleaned;
     out.kill_cleanup_ms = ms(t.elapsed());

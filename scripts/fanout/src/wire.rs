@@ -1,10 +1,13 @@
 //! What leader and followers share: the two message types, the service names of each variant,
-//! and the iceoryx2 config of one run.
+//! the service types (`Svc`, and `SemSvc` for `per-sem`'s tick events) and the iceoryx2 config
+//! of one run.
 
 use anyhow::{Result, anyhow};
 use iceoryx2::prelude::*;
 
 pub type Svc = ipc::Service;
+/// The tick events' service type of `per-sem`.
+pub type SemSvc = crate::semaphore::Service;
 
 /// `Tick::kind` values.
 pub const KIND_TICK: u32 = 0;
@@ -61,6 +64,9 @@ pub enum Variant {
     Per,
     /// One tick service per follower, one event service woken per `ListenerKey`.
     Keyed,
+    /// As `per`, but each follower's event service is a `semaphore::Service` (a semaphore in
+    /// shared memory, no socket), and the follower sleeps in `Listener::blocking_wait`.
+    PerSem,
 }
 
 impl Variant {
@@ -69,6 +75,7 @@ impl Variant {
             Variant::Shared => "shared",
             Variant::Per => "per",
             Variant::Keyed => "keyed",
+            Variant::PerSem => "per-sem",
         }
     }
     /// one pub-sub service per follower?
@@ -77,13 +84,23 @@ impl Variant {
     }
     /// one event service per follower?
     pub fn per_follower_event(self) -> bool {
-        self == Variant::Per
+        matches!(self, Variant::Per | Variant::PerSem)
+    }
+    /// are the tick events `semaphore::Service`'s (the rest stays `Svc`)?
+    pub fn by_semaphore(self) -> bool {
+        self == Variant::PerSem
     }
     pub fn tick_service(self, index: usize) -> String {
         if self.per_follower_data() { format!("sfo/sense/{index}") } else { "sfo/tick".to_string() }
     }
     pub fn tick_event(self, index: usize) -> String {
-        if self.per_follower_event() { format!("sfo/sense_ev/{index}") } else { "sfo/tick_ev".to_string() }
+        if self.by_semaphore() {
+            format!("sfo/sense_sem/{index}")
+        } else if self.per_follower_event() {
+            format!("sfo/sense_ev/{index}")
+        } else {
+            "sfo/tick_ev".to_string()
+        }
     }
 }
 
