@@ -266,14 +266,15 @@ fn zenoh_thread(name: &str) -> bool {
     })
 }
 
-/// What a local and a remote robot-tick cost physics, in a run with robots
-/// on hosts (`threads_end`: each thread's CPU when the loop ended).
+/// What a local and a remote robot-tick cost physics (`threads_end`: each
+/// thread's CPU when the loop ended); the remote figures are 0 in a run
+/// with no robot on a host.
 fn robot_cost(
     figures: &wire::figures::Figures,
     threads_end: &std::collections::BTreeMap<String, f64>,
 ) -> Option<RobotCost> {
     let c = figures.cost;
-    if c.remote.sent == 0 {
+    if c.remote.sent == 0 && c.local.sent == 0 {
         return None;
     }
     let zenoh = |t: &std::collections::BTreeMap<String, f64>| -> f64 {
@@ -285,7 +286,7 @@ fn robot_cost(
     let remote_send = c.remote.total_ns(c.clock_ns);
     let local_ns = local_send + c.gather_cpu_ns.saturating_sub(c.remote_gather_ns) as f64;
     let remote_ns = remote_send + (c.remote_flush_ns + c.remote_gather_ns) as f64 + zenoh_s * 1e9;
-    let per_remote = |ns: f64| ns / 1e3 / c.remote.sent as f64;
+    let per_remote = |ns: f64| ns / 1e3 / c.remote.sent.max(1) as f64;
     Some(RobotCost {
         local_us: local_ns / 1e3 / c.local.sent.max(1) as f64,
         remote_us: per_remote(remote_ns),

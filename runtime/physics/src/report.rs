@@ -90,8 +90,8 @@ pub struct LoopFigures {
     /// thread has ended by then: it is `process` less the others).
     #[serde(default)]
     pub threads_cpu_s: BTreeMap<String, f64>,
-    /// With hosts: what a robot of this machine and one on a host cost
-    /// physics, each per robot-tick.
+    /// What a robot of this machine and one on a host cost physics, each
+    /// per robot-tick (the remote figures 0 without hosts).
     #[serde(default)]
     pub robot_cost: Option<RobotCost>,
 }

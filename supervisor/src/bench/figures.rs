@@ -76,6 +76,8 @@ pub struct RunFigures {
     pub tick: Option<Pcts>,
     pub loop_: Option<Pcts>,
     pub jitter: Option<Pcts>,
+    /// What a robot-tick cost physics' loop thread, µs (`robot_cost.local_us`).
+    pub robot_us: Option<f64>,
 }
 
 impl From<HopStats> for Pcts {
@@ -98,6 +100,7 @@ impl RunFigures {
             tick: hop("tick"),
             loop_: hop("loop"),
             jitter: hop("jitter"),
+            robot_us: s.figures.robot_cost.as_ref().map(|c| c.local_us),
         }
     }
 
@@ -185,6 +188,9 @@ pub struct Scaling {
     /// Every pair, in the order measured.
     pub runs: Vec<Result<RunFigures, Unmeasured>>,
     pub raws: Vec<Result<RawFigures, Unmeasured>>,
+    /// The fan-out woken through semaphores (`per-sem`), measured right
+    /// after each pair's `per` fan-out.
+    pub semaphores: Vec<Result<RawFigures, Unmeasured>>,
 }
 
 /// The median of the successes in `v` by `key` (the lower middle one of an
@@ -205,6 +211,7 @@ impl Scaling {
         sim: (f64, String),
         runs: Vec<Result<RunFigures, Unmeasured>>,
         raws: Vec<Result<RawFigures, Unmeasured>>,
+        semaphores: Vec<Result<RawFigures, Unmeasured>>,
     ) -> Scaling {
         Scaling {
             n,
@@ -214,12 +221,28 @@ impl Scaling {
             raw: median(&raws, |r| r.ticks_per_s),
             runs,
             raws,
+            semaphores,
         }
     }
 
     /// A size that could not be set up.
     pub(super) fn failed(n: usize, why: Unmeasured) -> Scaling {
-        Scaling::of(n, 0, (f64::NAN, String::new()), vec![Err(why.clone())], vec![Err(why)])
+        let (run, raw, sem) = (vec![Err(why.clone())], vec![Err(why.clone())], vec![Err(why)]);
+        Scaling::of(n, 0, (f64::NAN, String::new()), run, raw, sem)
+    }
+
+    /// The median semaphore fan-out, as `raw`.
+    pub fn semaphore(&self) -> Result<RawFigures, Unmeasured> {
+        median(&self.semaphores, |r| r.ticks_per_s)
+    }
+
+    /// per-sem/per, ticks/s: the median of the pairs' ratios (each pair's
+    /// two fan-outs measured back to back).
+    pub fn semaphore_ratio(&self) -> Option<f64> {
+        let r: Vec<f64> = (self.semaphores.iter().zip(&self.raws))
+            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
+            .collect();
+        Quantiles::of(&r).map(|q| q.median)
     }
 
     /// Each pair's run/raw, ticks/s, in the order measured (pairs where
@@ -384,7 +407,10 @@ mod tests {
             (1.0, String::new()),
             vec![run(100.0), Err(Unmeasured::Failed("it crashed".into())), run(300.0), run(200.0)],
             vec![raw(100.0), raw(100.0), raw(100.0), Err(Unmeasured::Failed("no fan-out".into()))],
+            vec![raw(150.0), Err(Unmeasured::Failed("no semaphore".into())), raw(200.0), raw(100.0)],
         );
+        assert_eq!(s.semaphore_ratio(), Some(1.75), "pair 4 has no per fan-out, pair 2 no per-sem");
+        assert_eq!(s.semaphore().unwrap().ticks_per_s, 150.0);
         assert_eq!(s.pair_ratios(), [1.0, 3.0]);
         assert_eq!(s.ratio(), Some(2.0));
         assert_eq!(s.pair_range(), Some((1.0, 3.0)));

@@ -60,10 +60,11 @@ impl Bench<'_> {
         Ok(RunFigures::of(&parse_json(&f)?))
     }
 
-    /// The raw fan-out: lockstep, or paced every `dt` when `paced`.
-    fn fanout(&self, n: usize, ticks: usize, paced: bool) -> Command {
+    /// The raw fan-out (`variant` `per`, or `per-sem`: woken through
+    /// semaphores): lockstep, or paced every `dt` when `paced`.
+    fn fanout(&self, n: usize, ticks: usize, paced: bool, variant: &str) -> Command {
         let mut c = Command::new(&self.fanout);
-        c.args(["bench", "--n", &n.to_string(), "--ticks", &ticks.to_string(), "--variant", "per", "--json"])
+        c.args(["bench", "--n", &n.to_string(), "--ticks", &ticks.to_string(), "--variant", variant, "--json"])
             // the runtime's roots live on tmpfs too
             .args(["--root-base", "/dev/shm", "--prefix", &fanout_prefix(std::process::id(), self.fanouts.get())])
             .args(["--leader-sched", if paced { self.leader_sched.paced } else { self.leader_sched.lockstep }]);
@@ -75,7 +76,11 @@ impl Bench<'_> {
     }
 
     pub(super) fn raw(&self, n: usize, ticks: usize, paced: bool, name: &str) -> Result<RawFigures, Unmeasured> {
-        let f = run_to_end(&mut self.fanout(n, ticks, paced))?;
+        self.raw_of("per", n, ticks, paced, name)
+    }
+
+    fn raw_of(&self, variant: &str, n: usize, ticks: usize, paced: bool, name: &str) -> Result<RawFigures, Unmeasured> {
+        let f = run_to_end(&mut self.fanout(n, ticks, paced, variant))?;
         let _ = std::fs::write(self.dir.join(name), &f.stdout);
         RawFigures::of(&parse_json::<Value>(&f)?, ticks)
     }
@@ -101,14 +106,19 @@ impl Bench<'_> {
             };
             let ticks = exp.ticks();
             let (sim_tps, checksum) = sim_ticks_per_s(&exp);
-            let (mut runs, mut raws) = (Vec::new(), Vec::new());
+            let (mut runs, mut raws, mut semaphores) = (Vec::new(), Vec::new(), Vec::new());
             for k in 0..self.plan.pairs {
                 let tag = if k == 0 { String::new() } else { format!("-{}", k + 1) };
-                let raw = || self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}{tag}.json"));
+                // the semaphore fan-out right after the pair's socket one
+                let raw = || {
+                    let per = self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}{tag}.json"));
+                    let sem = format!("raw-sem-lockstep-{n}{tag}.json");
+                    (per, self.raw_of("per-sem", n, ticks as usize, false, &sem))
+                };
                 let run = || self.run(n, exp.run.duration, "lockstep", &format!("lockstep-{n}{tag}"));
                 // Which goes first alternates: a drift of the machine's speed
                 // during the pairs then favours neither.
-                let (run, raw) = if k % 2 == 0 {
+                let (run, (raw, sem)) = if k % 2 == 0 {
                     let b = raw();
                     (run(), b)
                 } else {
@@ -116,16 +126,18 @@ impl Bench<'_> {
                     (a, raw())
                 };
                 self.say(format!(
-                    "lockstep N={n} pair {}/{}: run {} ticks/s, raw {}",
+                    "lockstep N={n} pair {}/{}: run {} ticks/s, raw {}, raw per-sem {}",
                     k + 1,
                     self.plan.pairs,
                     run.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
                     raw.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                    sem.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
                 ));
                 runs.push(run);
                 raws.push(raw);
+                semaphores.push(sem);
             }
-            let s = Scaling::of(n, ticks, (sim_tps, checksum), runs, raws);
+            let s = Scaling::of(n, ticks, (sim_tps, checksum), runs, raws, semaphores);
             if let (Ok(r), Ok(b)) = (&s.run, &s.raw) {
                 self.startups.push((n, r.startup_s, b.startup_s));
             }
@@ -258,7 +270,7 @@ impl Bench<'_> {
             Ok((f, _)) => (Err(Unmeasured::RunEndedEarly(last_words(&f))), None, 0.0),
             Err(e) => (Err(e), None, 0.0),
         };
-        let mut raw_cmd = self.fanout(n, self.ticks(w), true);
+        let mut raw_cmd = self.fanout(n, self.ticks(w), true, "per");
         let raw = match run_sampled(&mut raw_cmd, "swarm-fanout", n, half + Duration::from_secs_f64(raw_up)) {
             Ok((_, Some(s))) if !s.procs.is_empty() => Ok(Memory::of(&s.procs).expect("not empty")),
             Ok((f, _)) => Err(Unmeasured::FanoutEndedEarly(last_words(&f))),

@@ -69,6 +69,12 @@ fn scaling_rows(out: &mut Rows, r: &Report) {
         out.put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
         out.put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
         out.put("lockstep", n, "run_vs_raw", s.ratio(), "median of the pairs' ratios");
+        let sem = s.semaphore();
+        let sn = why(&sem);
+        out.put("lockstep", n, "raw_sem_ticks_per_s", sem.as_ref().ok().map(|r| r.ticks_per_s), &sn);
+        out.put("lockstep", n, "raw_sem_vs_raw", s.semaphore_ratio(), "per-sem/per, median of the pairs' ratios");
+        let cost = run.and_then(|r| r.robot_us);
+        out.put("lockstep", n, "run_robot_us", cost, "physics' loop-thread CPU per robot-tick");
         out.put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
         out.put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
         out.put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
@@ -238,6 +244,10 @@ fn f0(v: Option<f64>) -> String {
     v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.0}"))
 }
 
+fn f1(v: Option<f64>) -> String {
+    v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.1}"))
+}
+
 fn f2(v: Option<f64>) -> String {
     v.filter(|v| v.is_finite()).map_or("n/a".into(), |v| format!("{v:.2}"))
 }
@@ -286,12 +296,13 @@ fn scaling_table(t: &mut String, r: &Report) {
         t,
         "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; {} alternating pairs: ticks/s are \
          each side's median, run/raw the median of the pairs' ratios; run = swarm run, sim = in-process, raw = iceoryx2 \
-         fan-out)",
+         fan-out; sem = the fan-out woken through semaphores, per-sem, after each pair's raw; robot_us = physics' loop-thread \
+         CPU per robot-tick)",
         p.seconds, p.robot_ticks, p.pairs
     );
     let _ = writeln!(
         t,
-        "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+        "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>10} {:>7} {:>8}",
         "N",
         "ticks",
         "run_tick/s",
@@ -305,7 +316,10 @@ fn scaling_table(t: &mut String, r: &Report) {
         "raw_p99us",
         "misses",
         "startup_s",
-        "same_bits"
+        "same_bits",
+        "sem_tick/s",
+        "sem/raw",
+        "robot_us"
     );
     for s in &r.scaling {
         let run = s.run.as_ref().ok();
@@ -319,7 +333,7 @@ fn scaling_table(t: &mut String, r: &Report) {
         let range = s.pair_range().map_or("n/a".into(), |(lo, hi)| format!("{lo:.2}-{hi:.2}"));
         let _ = writeln!(
             t,
-            "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9}",
+            "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>10} {:>7} {:>8}",
             s.n,
             s.ticks,
             f0(run.map(|x| x.ticks_per_s)),
@@ -333,7 +347,10 @@ fn scaling_table(t: &mut String, r: &Report) {
             f0(raw.map(|x| x.tick.p99)),
             f0(run.map(|x| x.deadline_misses)),
             f2(run.map(|x| x.startup_s)),
-            same
+            same,
+            f0(s.semaphore().ok().map(|x| x.ticks_per_s)),
+            f2(s.semaphore_ratio()),
+            f1(run.and_then(|x| x.robot_us)),
         );
         for e in s.failures() {
             let _ = writeln!(t, "      n/a: {e}");

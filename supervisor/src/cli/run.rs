@@ -91,13 +91,17 @@ pub(super) fn run_cmd(
                     s.figures.cpu_us_per_robot_tick,
                     s.startup_s
                 );
-                if let Some(c) = &s.figures.robot_cost {
-                    out!(
+                match &s.figures.robot_cost {
+                    Some(c) if c.remote_robot_ticks == 0 => {
+                        out!("  robot cost         a robot {:.1} µs of physics' CPU a robot-tick", c.local_us)
+                    }
+                    Some(c) => out!(
                         "  robot cost         a robot here {:.1} µs of physics' CPU a robot-tick, a robot on a host {:.1} µs ({:.0} %)",
                         c.local_us,
                         c.remote_us,
                         100.0 * c.remote_us / c.local_us.max(1e-9)
-                    );
+                    ),
+                    None => {}
                 }
             }
             Ok(match s.stopped_by_signal {

@@ -58,8 +58,11 @@ pub enum ExchangeError {
     Link(Foreign),
 }
 
-/// With hosts, one send in this many is timed on the thread's CPU clock.
+/// With hosts, one send in this many is timed on the thread's CPU clock;
+/// without, one in `SAMPLE_EVERY_HERE` (two system calls a timed send:
+/// about 2 % of a robot-tick at 8, a quarter of that at 32).
 const SAMPLE_EVERY: u64 = 8;
+const SAMPLE_EVERY_HERE: u64 = 32;
 
 /// How a tick gathers its commands.
 pub enum Gathering<'a> {
@@ -161,8 +164,8 @@ impl<'a> Wire<'a> {
     pub fn start_clock(&mut self) {
         if self.remote.is_some() {
             self.figures.threads_at_start = sys::threads_cpu_s();
-            self.figures.cost.calibrate();
         }
+        self.figures.cost.calibrate();
         self.figures.loop_cpu_start_ns = sys::thread_cpu_ns();
         if let Gathering::Realtime(r) = &mut self.gathering {
             r.start_clock();
@@ -288,12 +291,13 @@ impl Exchange for Wire<'_> {
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
         let header = SenseHeader::tick(sense, now, wake);
-        // With hosts, one send in SAMPLE_EVERY of each kind is timed on the
-        // thread's CPU clock (a system call each way): what each kind of
-        // robot costs, without the preemption a wall clock would count.
+        // One send in a few of each kind is timed on the thread's CPU clock
+        // (a system call each way): what each kind of robot costs, without
+        // the preemption a wall clock would count.
         let c = &self.figures.cost;
         let kind = if self.host_of(slot).is_some() { c.remote } else { c.local };
-        let sampled = self.remote.is_some() && kind.next_sampled(SAMPLE_EVERY);
+        let every = if self.remote.is_some() { SAMPLE_EVERY } else { SAMPLE_EVERY_HERE };
+        let sampled = kind.next_sampled(every);
         let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
         let remote = self.send_remote(slot, header, sense)?;
         if !remote {
