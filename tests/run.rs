@@ -315,6 +315,66 @@ fn signals_stop_the_run_in_order() {
     }
 }
 
+/// The supervisor's child named swarm-physics, once it is there.
+fn physics_of(supervisor: u32) -> u32 {
+    wait_for("the physics process", || {
+        children_of(supervisor)
+            .into_iter()
+            .find(|&c| std::fs::read_to_string(format!("/proc/{c}/comm")).is_ok_and(|n| n.trim() == "swarm-physics"))
+    })
+}
+
+/// A SIGTERM or SIGINT sent to physics, not to the supervisor, stops the run
+/// as one sent to the supervisor does: physics' report, the summary, exit
+/// 128 + the signal (it used to end physics on the spot: exit 1, no report).
+#[test]
+fn a_signal_to_physics_stops_the_run_in_order() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let c = cfg.to_str().unwrap();
+    for (sig, code) in [("-TERM", 143), ("-INT", 130)] {
+        let out = tempfile::tempdir().unwrap();
+        let run = out.path().join("run");
+        let o = run.to_str().unwrap();
+        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6", "--out", o]);
+        let pid = sup.pid();
+        wait_until("the run's first ticks", || ticking(&run));
+        Command::new("kill").args([sig, &physics_of(pid).to_string()]).status().unwrap();
+        let out = sup.wait();
+        assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+        assert_eq!(v["stopped_by_signal"], code - 128, "{v}");
+        assert!(v["ticks"].as_u64().unwrap() > 0, "{v}");
+        assert_clean(&v, pid);
+    }
+}
+
+/// SIGTERM to the supervisor while physics is stopped (SIGSTOP): physics is
+/// continued to hear the stop, and the run ends in order with its summary
+/// (it used to hang for good: physics never read the stop).
+#[test]
+fn sigterm_while_physics_is_stopped_ends_the_run_in_order() {
+    let (_d, cfg) = config("triangle.toml", "");
+    let out = tempfile::tempdir().unwrap();
+    let run = out.path().join("run");
+    let o = run.to_str().unwrap();
+    let sup =
+        Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--duration", "600", "--robots", "6", "--out", o]);
+    let pid = sup.pid();
+    wait_until("the run's first ticks", || ticking(&run));
+    let physics = physics_of(pid);
+    Command::new("kill").args(["-STOP", &physics.to_string()]).status().unwrap();
+    wait_until("physics stopped", || {
+        std::fs::read_to_string(format!("/proc/{physics}/stat"))
+            .is_ok_and(|s| s.rsplit_once(')').is_some_and(|(_, rest)| rest.trim_start().starts_with('T')))
+    });
+    Command::new("kill").args(["-TERM", &pid.to_string()]).status().unwrap();
+    let out = sup.wait();
+    assert_eq!(out.status.code(), Some(143), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+    assert_eq!(v["stopped_by_signal"], 15, "{v}");
+    assert_clean(&v, pid);
+}
+
 #[test]
 fn bad_input_to_run_exits_2_before_anything_starts() {
     let (_d, cfg) = config("triangle.toml", "");

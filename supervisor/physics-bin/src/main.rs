@@ -8,7 +8,10 @@
 //!
 //! Thin: the physics library runs the loop; this hands it the run
 //! directory's writers, the live page and the drawn shapes' files
-//! ([`ends`]). Exit codes: 0 the run ended, 1 it failed, 2 bad arguments.
+//! ([`ends`]). A SIGINT or SIGTERM sent to physics is handed to the
+//! supervisor, which stops the run in order (physics writing its report) as
+//! it does for one sent to itself. Exit codes: 0 the run ended, 1 it failed,
+//! 2 bad arguments.
 
 mod ends;
 
@@ -74,6 +77,8 @@ enum PhysicsError {
     Hosts(#[from] swarm_hosts::peer::PeersError),
     #[error("the hosts' doorbell: {0}")]
     Doorbell(#[from] sys::DoorbellError),
+    #[error("signal handler: {0}")]
+    Signals(#[source] std::io::Error),
     #[error(transparent)]
     Run(#[from] RunError),
 }
@@ -103,9 +108,28 @@ fn hosts(exp: &Experiment, plan: &PeerPlan) -> Result<Hosts, PhysicsError> {
     Ok(Hosts { link: Box::new(link), bell })
 }
 
+/// SIGINT and SIGTERM no longer end physics on the spot (the run would end
+/// without a report): each is handed to the supervisor, whose stop reaches
+/// the loop at the next tick's boundary. If the supervisor is gone, physics
+/// dies with it anyway (`die_with_parent`).
+fn hand_signals_to(parent: u32) -> Result<(), PhysicsError> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]).map_err(PhysicsError::Signals)?;
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            for sig in signals.forever() {
+                sys::signal(parent, sig);
+            }
+        })
+        .map_err(PhysicsError::Signals)?;
+    Ok(())
+}
+
 fn physics(args: &Args) -> Result<(), PhysicsError> {
     sys::close_inherited_fds().map_err(|e| PhysicsError::Process(e.into()))?;
     sys::die_with_parent(args.parent).map_err(|e| PhysicsError::Process(e.into()))?;
+    hand_signals_to(args.parent)?;
     let (secret, exp, plan) = experiment()?;
     let hosts = plan.map(|p| hosts(&exp, &p)).transpose()?;
     let ns = Namespace::from_parts(&args.prefix, &args.root);

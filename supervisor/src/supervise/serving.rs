@@ -7,16 +7,21 @@ use super::control::Control;
 use super::hosts;
 use super::robots::{Launcher, Proc, Robots};
 use super::threads::{CleanError, Cleaned, Dead, Exit, HostEvent, Inputs, Leftover, RequestsError};
-use crossbeam_channel::{Sender, after, never, select};
+use crossbeam_channel::{Sender, after, at, never, select};
 use signal_hook::consts::{SIGCONT, SIGKILL, SIGSTOP};
 use std::collections::HashMap;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use swarm_core::latency::Durations;
 use swarm_transport::{ControlKind, ControlMsg, HostFaultKind, ProcRequest, RequestKind, sys};
 
 /// The supervisor tops its standby pool up after this long without an
 /// event (see `Serving::serve`).
 const REFILL_AFTER: Duration = Duration::from_millis(20);
+
+/// After a SIGINT or SIGTERM, physics has this long to end in order
+/// (continued first, if something had stopped it); then it is killed and the
+/// run ends without its report.
+pub const STOP_GRACE: Duration = Duration::from_secs(5);
 
 /// One thing the loop acts on, from whichever channel it came.
 enum Input {
@@ -49,6 +54,10 @@ pub struct Serving<'a> {
     pub(super) physics_status: Option<i32>,
     pub(super) signal: Option<i32>,
     stop_sent: bool,
+    /// A signal came: physics must have ended by then.
+    stop_by: Option<Instant>,
+    /// Physics did not end within [`STOP_GRACE`] of a signal and was killed.
+    pub(super) physics_killed: bool,
     /// By pid (a slot's next process may die before the last is cleaned):
     /// when the scenario's SIGKILL went out.
     killed_at: HashMap<u32, u64>,
@@ -80,6 +89,9 @@ impl<'a> Serving<'a> {
             physics_status: None,
             signal: None,
             stop_sent,
+            // a signal came before the loop: its stop is already sent
+            stop_by: stop_sent.then(|| Instant::now() + STOP_GRACE),
+            physics_killed: false,
             killed_at: HashMap::new(),
             respawn: HashMap::new(),
             cleanup: Durations::default(),
@@ -100,12 +112,20 @@ impl<'a> Serving<'a> {
             // other robots of a join (their requests come one by one) wait
             // for none of them.
             let quiet = if self.robots.short() { after(REFILL_AFTER) } else { never() };
+            let grace = self.stop_by.map_or_else(never, at);
             let first = select! {
                 recv(inputs.exits) -> m => m.map(Input::Exited),
                 recv(inputs.requests) -> m => m.map(Input::from),
                 recv(inputs.cleaned) -> m => m.map(Input::from),
                 recv(inputs.signals) -> m => m.map(Input::Signal),
                 recv(inputs.hosts) -> m => m.map(Input::Host),
+                recv(grace) -> _ => {
+                    eprintln!("physics did not end within {} s of the signal: killed", STOP_GRACE.as_secs());
+                    sys::signal(self.launcher.pgid, SIGKILL);
+                    self.physics_killed = true;
+                    self.stop_by = None;
+                    continue;
+                }
                 recv(quiet) -> _ => {
                     // One at a time: a request that comes meanwhile
                     // waits for one process start at most.
@@ -177,6 +197,13 @@ impl<'a> Serving<'a> {
                 if !self.stop_sent {
                     self.control.stop();
                     self.stop_sent = true;
+                }
+                // Physics hears the stop only if it runs: whatever stopped
+                // it (SIGSTOP, a debugger's stop), it is continued, and
+                // killed if it has not ended within the grace.
+                if self.stop_by.is_none() && !self.physics_killed {
+                    sys::signal(self.launcher.pgid, SIGCONT);
+                    self.stop_by = Some(Instant::now() + STOP_GRACE);
                 }
             }
             Input::Cleaned(c) => {

@@ -118,7 +118,8 @@ impl Run<'_> {
         let supervisor_sched = raise_loop(raise, exp.runtime.mode, &raised);
         serving.serve(&inputs);
         signal = signal.or(serving.signal);
-        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, .. } = serving;
+        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, physics_killed, .. } =
+            serving;
         drop(clean_tx);
         helpers.join();
         // Standby processes hear the hang-up.
@@ -126,7 +127,18 @@ impl Run<'_> {
         let alive = teardown::teardown(pgid, robots.children.clone(), &inputs.exits);
         drop(control);
         drop(to);
-        let counted = Counted { robots, alive, spawn_ns, supervisor_sched, signal, cleanup, scans, by_id, node_scans };
+        let counted = Counted {
+            robots,
+            alive,
+            spawn_ns,
+            supervisor_sched,
+            signal,
+            physics_killed,
+            cleanup,
+            scans,
+            by_id,
+            node_scans,
+        };
         let host_figures = |physics: &[_]| remote.as_ref().map(|h| hosts::finish(h, exp, physics)).unwrap_or_default();
         self.summary(physics_status, counted, host_figures)
     }

@@ -52,6 +52,8 @@ pub struct Counted {
     pub spawn_ns: u64,
     pub supervisor_sched: String,
     pub signal: Option<i32>,
+    /// Physics did not end within the grace after the signal: killed.
+    pub physics_killed: bool,
     pub cleanup: Durations,
     pub scans: Durations,
     pub by_id: usize,
@@ -70,6 +72,12 @@ impl Run<'_> {
         let status = physics_status.unwrap_or(-1);
         let report: PhysicsReport = match std::fs::read_to_string(self.files.join("physics.json")) {
             Ok(text) => serde_json::from_str(&text).map_err(|e| fail(format!("physics report: {e}")))?,
+            Err(_) if c.physics_killed => {
+                return Err(fail(format!(
+                    "the physics process did not end within {} s of the signal and was killed: the run has no report",
+                    super::serving::STOP_GRACE.as_secs()
+                )));
+            }
             Err(_) => {
                 return Err(fail(format!("the physics process {} without a report", sys::describe_status(status))));
             }
