@@ -306,8 +306,14 @@ fn a_killed_host_loses_its_robots_and_the_run_goes_on() {
 /// `swarm sim` places its robots the same way to emulate host faults),
 /// with `extra` lines of `[runtime]`.
 fn triangle_on(dir: &Path, hosts: &[&Host], key: &Path, extra: &str) -> String {
+    let endpoints: Vec<&str> = hosts.iter().map(|h| h.endpoint.as_str()).collect();
+    triangle_at(dir, &endpoints, key, extra)
+}
+
+/// [`triangle_on`] hosts at `endpoints`, whether or not a daemon listens.
+fn triangle_at(dir: &Path, endpoints: &[&str], key: &Path, extra: &str) -> String {
     let text = std::fs::read_to_string(triangle(dir)).unwrap();
-    let list: Vec<String> = hosts.iter().map(|h| format!("{:?}", h.endpoint)).collect();
+    let list: Vec<String> = endpoints.iter().map(|e| format!("{e:?}")).collect();
     let text = format!("{text}hosts = [{}]\nhost_key = {:?}\n{extra}\n", list.join(", "), key.display().to_string());
     let path = dir.join("triangle-hosts.toml");
     std::fs::write(&path, text).unwrap();
@@ -690,4 +696,26 @@ fn a_host_runs_only_the_robot_programs_it_allows() {
     assert_eq!(v["checksum"], sim["checksum"]);
     assert_eq!((v["processes_alive_at_end"].as_u64(), v["shm_objects_left"].as_u64()), (Some(0), Some(0)));
     assert!(host.leftovers().is_empty(), "{:?}", host.leftovers());
+}
+
+/// A run started the moment its host's daemon starts (its port may open
+/// before it answers offers) waits for the daemon instead of failing with
+/// "no answer", and is `swarm sim`'s.
+#[test]
+fn a_run_started_with_its_host_waits_for_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let runtime = tempfile::tempdir_in("/dev/shm").or_else(|_| tempfile::tempdir()).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = triangle_at(dir.path(), &[&endpoint], &key, "");
+    let args = ["run", &cfg, "--duration", "1", "--json", "--quiet"];
+    let run = start_in(dir.path(), &args);
+    let _run_group = Group(run.id());
+    let child = Host::spawn(&endpoint, &key, &[], runtime.path()).expect("the daemon starts");
+    let host = Host { child, endpoint, runtime: Some(runtime), earlier: Vec::new() };
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sim = run_in(dir.path(), &["sim", &cfg, "--duration", "1", "--json", "--quiet"]);
+    assert_eq!(json(&o)["checksum"], json(&sim)["checksum"]);
+    all_clean(&[&host]);
 }

@@ -98,6 +98,8 @@ pub enum AskError {
     Refused(String),
     #[error("no answer (is a `swarm host` listening there?)")]
     NoAnswer,
+    #[error("no answer within {} s (is a `swarm host` listening there?)", .0.as_secs())]
+    NoAnswerWithin(Duration),
 }
 
 /// A host's hold on the run cannot be watched ([`Links::watch`]).
@@ -159,6 +161,28 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
     Ok(links)
 }
 
+/// How long an offer waits for a daemon that is starting: its port may be
+/// open (the session connects) before it answers offers.
+pub const OFFER_WAIT: Duration = Duration::from_secs(10);
+
+/// [`ask`], again while nobody answers (with a back-off of 20 ms doubling
+/// up to 500 ms) until `wait` has passed: a daemon that is starting answers
+/// once its offer queryable is declared.
+fn ask_waiting(session: &zenoh::Session, key: &str, payload: &[u8], wait: Duration) -> Result<Vec<u8>, AskError> {
+    let until = std::time::Instant::now() + wait;
+    let mut pause = Duration::from_millis(20);
+    loop {
+        match ask(session, key, payload.to_vec()) {
+            Err(AskError::NoAnswer) if std::time::Instant::now() + pause < until => {
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_millis(500));
+            }
+            Err(AskError::NoAnswer) => return Err(AskError::NoAnswerWithin(wait)),
+            other => return other,
+        }
+    }
+}
+
 /// One query, one answer.
 fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>, AskError> {
     let replies =
@@ -210,7 +234,8 @@ impl Links {
         let body = OfferBody { issued_s: protocol::now_s(), tag, ..self.offers[k].clone() };
         let body = serde_json::to_string(&body).map_err(LinkError::Encode)?;
         let offer = Offer { mac: protocol::mac(&self.key, body.as_bytes()), body };
-        let answer = ask(&session, protocol::OFFER_KEY, serde_json::to_vec(&offer).unwrap_or_default())?;
+        let offer = serde_json::to_vec(&offer).unwrap_or_default();
+        let answer = ask_waiting(&session, protocol::OFFER_KEY, &offer, OFFER_WAIT)?;
         match protocol::parse::<Answer>(&answer, "the host's answer")? {
             Answer::Accepted { .. } => Ok(Link { session, tag, _alive: alive, _watch: None }),
             Answer::Refused(why) => Err(LinkError::Refused(why)),
