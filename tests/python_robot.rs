@@ -132,7 +132,7 @@ fn python_messages_match_the_rust_layouts() {
             has_goal as "has_goal", reference as "reference", position as "position", velocity as "velocity",
             goal as "goal"),
         rust_layout!(CmdMsg, "CmdMsg", tick as "tick", slot as "slot", kind as "kind", woke_ns as "woke_ns",
-            sent_ns as "sent_ns", compute_ns as "compute_ns", command as "command", token as "token", pid as "pid",
+            sent_ns as "sent_ns", compute_ns as "compute_ns", command as "command", proof as "proof", pid as "pid",
             node as "node"),
     ];
     // messages.py needs nothing but python3's ctypes.

@@ -31,7 +31,8 @@ fn setup_with(name: &str, runtime: &str) -> (tempfile::TempDir, PathBuf) {
     (dir, path)
 }
 
-/// Kills a process's group and reaps it when dropped.
+/// Kills a process's group, reaps it and removes its run's namespace (if it
+/// is a `swarm run`) when dropped.
 struct Guard(Option<Child>);
 
 impl Guard {
@@ -52,6 +53,8 @@ impl Drop for Guard {
             // itself, not /usr/bin/kill, which may read `-PGID` as a signal.
             swarm_transport::sys::signal_group(c.id(), SIGKILL);
             let _ = c.wait();
+            // A run killed so cannot remove its namespace: its guard does.
+            common::remove_namespace(c.id());
         }
     }
 }
@@ -242,6 +245,86 @@ fn a_foreign_process_cannot_act_for_a_robot() {
     assert_eq!(v["deadline_misses"], 0, "{v}");
     assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// What every command of `slot` published in the last minute carries in its
+/// `proof` field, read out of the run's shared memory (`/dev/shm/TAG_*`)
+/// as a same-user process can read it (the audit found the slot's token
+/// there, in every command, and took the slot with it). Distinct values.
+fn proofs_in_shared_memory(tag: &str, slot: u32) -> Vec<u64> {
+    use std::mem::{offset_of, size_of};
+    use swarm_transport::{CmdKind, CmdMsg};
+    let u32_at = |b: &[u8], at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap());
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let kinds = [u32::from(CmdKind::Ready), u32::from(CmdKind::Tick)];
+    let now = swarm_transport::sys::monotonic_ns();
+    let mut found = Vec::new();
+    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        if !e.file_name().to_string_lossy().starts_with(&format!("{tag}_")) {
+            continue;
+        }
+        let Ok(bytes) = std::fs::read(e.path()) else { continue };
+        for at in (0..bytes.len().saturating_sub(size_of::<CmdMsg>())).step_by(8) {
+            let m = &bytes[at..at + size_of::<CmdMsg>()];
+            let sent = u64_at(m, offset_of!(CmdMsg, sent_ns));
+            let proof = u64_at(m, offset_of!(CmdMsg, proof));
+            if u32_at(m, offset_of!(CmdMsg, slot)) == slot
+                && kinds.contains(&u32_at(m, offset_of!(CmdMsg, kind)))
+                && sent <= now
+                && now - sent < 60_000_000_000
+                && proof != 0
+                && !found.contains(&proof)
+            {
+                found.push(proof);
+            }
+        }
+    }
+    found
+}
+
+/// The audit's take-over by a process of the same user: it reads a robot's
+/// commands out of the robot's publisher's data segment in /dev/shm and
+/// claims the slot with what they hold. The message carries a proof bound to
+/// the robot's own publisher, not the token, and the slot stays bound to
+/// the robot while it lives: the impostor's READY and commands are refused
+/// and counted, the robot keeps its slot, and the run is `swarm sim`'s.
+/// (It took the slot 4 of 4 times when every message carried the token.)
+#[test]
+fn a_same_user_process_that_copies_commands_out_of_shared_memory_cannot_take_the_slot() {
+    let (dir, cfg) = setup("steal");
+    let runs = dir.path().join("rt");
+    let args = ["--duration", "120", "--robots", "8"];
+    let out = dir.path().join("run");
+    let run = Guard::spawn(run_cmd(&runs, &cfg, &[&args[..], &["--out", out.to_str().unwrap()]].concat()));
+    let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
+    wait_until("the run's first ticks", || ticking(&out));
+    let copied = proofs_in_shared_memory(&tag, 3);
+    assert!(!copied.is_empty(), "slot 3's commands are in shared memory for anyone of this user to read");
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let mut thieves = Vec::new();
+    for value in copied.iter().take(3) {
+        let mut thief = Command::new(&agent);
+        thief
+            .arg("--spec")
+            .arg(runs.join(format!("{tag}.files/robot.json")))
+            .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
+            .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
+            .stdin(Stdio::piped());
+        let mut thief = Guard::spawn(thief);
+        use std::io::Write;
+        let mut stdin = thief.0.as_mut().unwrap().stdin.take().unwrap();
+        stdin.write_all(format!("3 0 {value:x}\n").as_bytes()).unwrap();
+        thieves.push(thief);
+    }
+    let v = json(&run.wait());
+    for thief in thieves {
+        let err = String::from_utf8_lossy(&thief.wait().stderr).into_owned();
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(v["rejected_commands"].as_u64().unwrap() > 0, "the impostors were counted: {v}");
+    assert_eq!(v["robots_lost"], 0, "{v}");
+    assert_eq!(v["invalid_commands"], 0, "no NaN of an impostor was taken: {v}");
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
 }
 
 /// A killed robot's node is removed by its id alone (no

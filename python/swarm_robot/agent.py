@@ -5,7 +5,8 @@ The supervisor starts every robot program the same way:
 `PROGRAM ARGS... --spec FILE --prefix P --root DIR --parent PID
 [--misbehave WHAT] [--slot N]`, with the robot's activation line on stdin
 (`SLOT HEADING_BITS TOKEN`, hex): at once, or, for a standby process, when
-it is wanted. The token never appears on argv.
+it is wanted. The token never appears on argv, nor in shared memory: each
+message carries the robot's proof instead (`proof.py`).
 
 The process opens its node first, then waits for that line; opens
 `cmd/<slot>` (publisher) and `cmd/wake` (notifier, every robot's), then
@@ -25,6 +26,7 @@ import sys
 import time
 
 from . import messages as m
+from . import proof as proof_mod
 from . import sense as sense_mod
 from . import system
 
@@ -125,6 +127,7 @@ class Ports:
         self.iox = iox
         self.slot = slot
         self.me = None
+        self.proof = None
         cmd = node.service_builder(svc(f"cmd/{slot}")).publish_subscribe(m.CmdMsg).open()
         self.publisher = cmd.publisher_builder().create()
         wake = node.service_builder(svc("cmd/wake")).event().open()
@@ -159,7 +162,7 @@ class Ports:
         words = msg.command.payload.words
         for k in range(min(len(payload), m.PAYLOAD_WORDS)):
             words[k] = payload[k]
-        msg.token = self.me.token
+        msg.proof = self.proof
         msg.pid = pid
         msg.node.set(node)
         msg.sent_ns = time.monotonic_ns()
@@ -268,6 +271,8 @@ def run(act=None, *, make=None, argv=None, misbehave=None):
         prepared = None
         ports = Ports(iox, node, me.slot)
     ports.me = me
+    # What every message carries instead of the token (never in shared memory).
+    ports.proof = proof_mod.proof(me.token, me.slot, ports.publisher.id.value)
     ports.send(0, m.CMD_READY, 0, 0, (0.0, 0.0), (), True, pid=os.getpid(), node=node.id.value)
     # Made after the READY: physics admits the robot meanwhile (its first
     # sense waits in the topic).

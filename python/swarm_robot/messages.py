@@ -135,7 +135,7 @@ class CmdMsg(ctypes.Structure):
         ("sent_ns", ctypes.c_uint64),
         ("compute_ns", ctypes.c_uint64),
         ("command", Command),
-        ("token", ctypes.c_uint64),
+        ("proof", ctypes.c_uint64),
         ("pid", ctypes.c_uint32),
         ("node", U128),
     ]

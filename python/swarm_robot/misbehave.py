@@ -5,7 +5,7 @@ defences can be checked with a real Python process.
 hands the robot in `SLOT`, as it does `swarm-agent`), and `garbage@T`, given
 as the program's own argument: `python3 -m swarm_robot.misbehave garbage@T`
 runs the aggregation robot and, from tick T on, every tick publishes a
-command of random bytes (kind TICK, so physics checks it: its token is
+command of random bytes (kind TICK, so physics checks it: its proof is
 wrong, and it is rejected) and then its real answer with random bytes for
 acceleration and payload and a NaN first word (counted as invalid and
 neutralised).
@@ -50,8 +50,8 @@ class Misbehaviour:
         msg = ctypes.cast(sample.payload_ptr, ctypes.POINTER(m.CmdMsg)).contents
         msg.kind = m.CMD_TICK
         msg.tick = tick
-        if msg.token == ports.me.token:
-            msg.token ^= 1
+        if msg.proof == ports.proof:
+            msg.proof ^= 1
         sample.assume_init().send()
         words = ctypes.cast(os.urandom(8 * (2 + m.PAYLOAD_WORDS)), ctypes.POINTER(ctypes.c_double * 14)).contents
         accel = (float("nan"), words[1])

@@ -1,8 +1,13 @@
 //! Who may act in a run: a secret the supervisor draws for each run and
 //! hands to the processes it starts (on their stdin, never on argv, which
 //! `ps` shows anyone). Each robot gets only its own slot's token, a keyed
-//! hash of the secret; physics, which holds the secret, takes a slot's
-//! commands only from the one publisher whose READY carried that token.
+//! hash of the secret. The token itself never goes into shared memory
+//! (where another process of the same user could read it): each message a
+//! robot publishes carries its [`proof`], a keyed hash of its publisher's
+//! id under the token, which is worth nothing from any other publisher.
+//! Physics, which holds the secret, binds a slot to the publisher whose
+//! READY carried a good proof, refuses another READY while that process
+//! lives, and takes the slot's commands from that publisher alone.
 
 use crate::sys::RandomError;
 
@@ -78,6 +83,22 @@ impl Secret {
     }
 }
 
+/// What a robot of `slot` holding `token` puts in every message it sends
+/// from the publisher whose id (`UniquePublisherId::value`) is `publisher`:
+/// SipHash-2-4 of the id (16 bytes, little-endian) keyed with the token and
+/// the slot (8 bytes each, little-endian). Whoever reads it learns nothing
+/// of the token and cannot use it from another publisher. The Python robot
+/// package computes the same (`swarm_robot.agent.proof`).
+pub fn proof(token: u64, slot: usize, publisher: u128) -> u64 {
+    use std::hash::Hasher;
+    let mut key = [0u8; 16];
+    key[..8].copy_from_slice(&token.to_le_bytes());
+    key[8..].copy_from_slice(&(slot as u64).to_le_bytes());
+    let mut h = siphasher::sip::SipHasher24::new_with_key(&key);
+    h.write(&publisher.to_le_bytes());
+    h.finish()
+}
+
 /// What the supervisor hands a robot process on stdin: one line,
 /// `SLOT HEADING_BITS TOKEN` (the heading's f64 bits and the token in hex).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -132,6 +153,18 @@ mod tests {
         assert_ne!(a.derive(b"frames r1"), a.derive(b"frames r2"));
         assert_ne!(a.derive(b"frames r1"), a);
         assert_ne!(Secret::fresh().unwrap().derive(b"frames r1"), a.derive(b"frames r1"));
+    }
+
+    /// The value the Python package's SipHash must give too (its tests
+    /// check the same vector), and a proof is bound to token, slot and
+    /// publisher alike.
+    #[test]
+    fn a_proof_is_siphash_of_the_publisher_under_token_and_slot() {
+        let (token, publisher) = (0x0123_4567_89ab_cdef, 0x0011_2233_4455_6677_8899_aabb_ccdd_eeff_u128);
+        assert_eq!(proof(token, 3, publisher), 0xc26b_1d23_c276_696f);
+        assert_ne!(proof(token, 3, publisher), proof(token, 3, publisher + 1));
+        assert_ne!(proof(token, 3, publisher), proof(token, 4, publisher));
+        assert_ne!(proof(token, 3, publisher), proof(token ^ 1, 3, publisher));
     }
 
     #[test]

@@ -187,7 +187,7 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
             SlotPorts::open(&node, me.slot)?
         }
     };
-    let out = Out { publisher: &ports.publisher, notifier: Some(&ports.notifier), me };
+    let out = Out::new(&ports.publisher, Some(&ports.notifier), me);
     // The process's node and pid go with its READY: once it is reaped, the
     // supervisor cleans that node alone.
     out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
@@ -255,6 +255,15 @@ struct Out<'a> {
     publisher: &'a Publisher<Svc, CmdMsg, ()>,
     notifier: Option<&'a Notifier<Svc>>,
     me: Activation,
+    /// What every message carries instead of the token.
+    proof: u64,
+}
+
+impl<'a> Out<'a> {
+    fn new(publisher: &'a Publisher<Svc, CmdMsg, ()>, notifier: Option<&'a Notifier<Svc>>, me: Activation) -> Out<'a> {
+        let proof = crate::admission::proof(me.token, me.slot, publisher.id().value());
+        Out { publisher, notifier, me, proof }
+    }
 }
 
 impl Out<'_> {
@@ -278,7 +287,7 @@ impl Out<'_> {
             sent_ns: sys::monotonic_ns(),
             compute_ns: times[1],
             command,
-            token: self.me.token,
+            proof: self.proof,
             pid: origin.0,
             node: origin.1,
         };
@@ -349,7 +358,7 @@ impl Sense {
 fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), AgentError> {
     let publisher = command_publisher(node, me.slot)?;
     let notifier = command_notifier(node).ok();
-    let out = Out { publisher: &publisher, notifier: notifier.as_ref(), me };
+    let out = Out::new(&publisher, notifier.as_ref(), me);
     let nan = Command { accel: [f64::NAN, f64::INFINITY], ..Command::default() };
     out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
     match Sense::open(node, me.slot) {

@@ -187,9 +187,10 @@ pub struct CmdMsg {
     /// How long the behaviour step took, ns.
     pub compute_ns: u64,
     pub command: Command,
-    /// The slot's token (see [`crate::admission`]): physics drops what does
-    /// not carry it.
-    pub token: u64,
+    /// The sender's proof ([`crate::admission::proof`]: its token never
+    /// goes into shared memory): physics drops what does not carry the one
+    /// its publisher makes.
+    pub proof: u64,
     /// [`CmdKind::Ready`]: the sender's pid and its iceoryx2 node's id
     /// (`UniqueNodeId::value`), for the clean-up after it dies.
     pub pid: u32,

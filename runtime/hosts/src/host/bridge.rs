@@ -101,7 +101,9 @@ pub struct BridgeArgs {
 /// A granted slot's robot process.
 struct Robot {
     pid: u32,
-    /// The agent's publisher, once its READY carried the local token.
+    /// The agent's publisher, once its READY proved the local token (each
+    /// of its messages carries that publisher's proof,
+    /// `swarm_transport::admission::proof`).
     publisher: Option<UniquePublisherId>,
     node: Option<u128>,
     /// Stopped by a scenario's freeze: not waited for.
@@ -602,7 +604,10 @@ impl Bridge {
         let mut items = Vec::new();
         for Received { msg: c, from } in self.received.drain(..) {
             let Some(r) = s.robot.as_mut() else { continue };
-            if c.token != token {
+            // What the message must carry: the proof of the publisher the
+            // process proved at READY, or for a READY, the sender's own.
+            let owner = r.publisher.unwrap_or(from);
+            if owner != from || c.proof != swarm_transport::admission::proof(token, slot, from.value()) {
                 self.count.rejected += 1;
                 continue;
             }
@@ -612,7 +617,7 @@ impl Bridge {
                     r.node = Some(c.node);
                     items.push(None);
                 }
-                Ok(CmdKind::Tick) if r.publisher == Some(from) => {
+                Ok(CmdKind::Tick) if r.publisher.is_some() => {
                     if s.asked == Some(c.tick) {
                         s.asked = None;
                     }

@@ -39,7 +39,7 @@ impl Wire<'_> {
                 continue;
             }
             let slot = c.slot as usize;
-            if !self.admission.admit(slot, c.token, from) {
+            if !self.admission.admit(slot, c.proof, from.value()) {
                 self.figures.tally.rejected += 1;
                 continue;
             }
@@ -111,9 +111,9 @@ impl Wire<'_> {
                     continue;
                 }
             }
-            // Only the slot's admitted publisher, with the slot's token, acts
-            // for it; a predecessor's leftovers are stale, anything else forged.
-            let sender = self.admission.sender(c.slot as usize, c.token, from);
+            // Only the slot's admitted publisher, with its proof, acts for
+            // it; a predecessor's leftovers are stale, anything else forged.
+            let sender = self.admission.sender(c.slot as usize, c.proof, from.value());
             self.take(&c, sender, at, world, replies, last);
         }
         self.scratch = local;

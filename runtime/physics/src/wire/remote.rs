@@ -241,7 +241,7 @@ impl Wire<'_> {
                         sent_ns: at_ns,
                         compute_ns: c.compute_ns,
                         command: c.command,
-                        token: 0,
+                        proof: 0,
                         pid: 0,
                         node: 0,
                     };
