@@ -7,7 +7,7 @@
 mod common;
 mod served;
 
-use served::{Served, http, http_with};
+use served::{Flood, Served, Session, http, http_with};
 use std::time::Duration;
 
 #[test]
@@ -189,6 +189,102 @@ fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
     assert_eq!(replay["checksum"], out.summary["checksum"], "the run's session replays in process to the bit");
     assert_eq!(replay["robots_added"], 2);
     assert!(seen_frozen, "a frame during the freeze marks frozen robots");
+}
+
+/// 3 000 connections held at once against a served run, more than physics
+/// has descriptors for (`swarm run` gives it what 64 robots and the page
+/// need, about 1 200; the server used to end at the first `accept` that
+/// failed for want of one, and refuse every connection after): the server
+/// holds `MAX_CONNECTIONS` and closes the rest at once with a 503; the
+/// page's open frame stream and keep-alive connection go on, its robots
+/// still join, and once the flood is gone the page answers new connections
+/// and ends the run, which ends clean.
+#[test]
+fn a_flood_of_connections_is_refused_over_the_cap_and_the_run_goes_on() {
+    const FLOOD: usize = 3000;
+    swarm_transport::sys::raise_nofile(FLOOD as u64 + 1024);
+    let s = Served::with_nofile("run", 12, 1024, &["--duration", "600", "--mode", "lockstep"]);
+    let (addr, token) = (s.addr.clone(), s.token.clone());
+    let mut ws = served::ws(&addr, Some(&token)).expect("frames with the token");
+    served::next_frame(&mut ws);
+    let mut page = Session::open(&addr, &token);
+    page.state();
+
+    let flood = Flood::open(&addr, FLOOD);
+    assert!(flood.failed.is_empty(), "{} of {FLOOD} refused by the kernel: {:?}", flood.failed.len(), flood.failed[0]);
+    // A connection over the cap is told at once (it sent nothing: no race
+    // with a reset).
+    let mut over = std::net::TcpStream::connect(&addr).unwrap();
+    over.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let mut answer = String::new();
+    std::io::Read::read_to_string(&mut over, &mut answer).unwrap();
+    assert!(answer.starts_with("HTTP/1.1 503 "), "{answer:?}");
+    // The page's own connections go on, and robots join.
+    let (status, body) = page.request("POST", "/api/action", r#"{"action": "add", "count": 2}"#);
+    assert_eq!(status, 202, "{body}");
+    common::wait_until("the add applied", || page.state()["run"]["applied"].as_array().unwrap().len() == 1);
+    served::next_frame(&mut ws);
+    let state = page.state();
+    let held = state["connections"]["open"].as_u64().unwrap();
+    assert_eq!(held, swarm_serve::MAX_CONNECTIONS as u64, "{state}");
+    drop(flood);
+
+    // Every connection the server held of the flood's it has seen close.
+    let state = common::wait_for("the flood's connections closed", || {
+        let state = page.state();
+        (state["connections"]["open"] == 2).then_some(state)
+    });
+    let refused = state["connections"]["refused"].as_u64().unwrap();
+    eprintln!("{FLOOD} connections: {refused} refused over the cap; {}", state["connections"]);
+    assert_eq!(refused, (FLOOD + 1 - (swarm_serve::MAX_CONNECTIONS - 2)) as u64, "{state}");
+    assert_eq!(state["connections"]["accept_errors"], 0, "the cap kept physics within its descriptors: {state}");
+    drop((ws, page));
+    let (status, _, body) = http(&addr, "GET", "/api/state", Some(&token), "");
+    assert_eq!(status, 200, "a new connection: {body}");
+    assert_eq!(http(&addr, "POST", "/api/action", Some(&token), r#"{"action": "stop"}"#).0, 202);
+    let out = s.finish(Duration::from_secs(60));
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert_eq!(out.summary["robots_added"], 2, "{}", out.summary);
+    assert_eq!(out.summary["processes_alive_at_end"], 0, "{}", out.summary);
+    assert_eq!(out.summary["shm_objects_left"], 0, "{}", out.summary);
+}
+
+/// A served sim with 64 descriptors: waves of connections, each more than
+/// it has descriptors for, so its `accept` fails (EMFILE) in every wave
+/// (it used to end the server there). It waits each out, the page's open
+/// connections go on meanwhile, and after each wave the page answers a new
+/// connection; 3 000 connections in all.
+#[test]
+fn a_server_out_of_descriptors_waits_and_serves_again() {
+    // 150 > 64 descriptors, and within what the server holds plus its
+    // listen backlog (128): every connect completes.
+    const WAVE: usize = 150;
+    const WAVES: usize = 20;
+    swarm_transport::sys::raise_nofile(WAVE as u64 + 1024);
+    let s = Served::with_nofile("sim", 12, 64, &["--duration", "600"]);
+    let (addr, token) = (s.addr.clone(), s.token.clone());
+    let mut ws = served::ws(&addr, Some(&token)).expect("frames with the token");
+    let mut page = Session::open(&addr, &token);
+    let errors = |page: &mut Session| page.state()["connections"]["accept_errors"].as_u64().unwrap();
+    for wave in 0..WAVES {
+        let before = errors(&mut page);
+        let flood = Flood::open(&addr, WAVE);
+        assert!(flood.failed.is_empty(), "wave {wave}: {:?}", flood.failed);
+        // The server runs out of descriptors (the page's connections go on).
+        common::wait_until("accept to fail", || errors(&mut page) > before);
+        served::next_frame(&mut ws);
+        drop(flood);
+        let (status, _, body) = http(&addr, "GET", "/api/state", Some(&token), "");
+        assert_eq!(status, 200, "wave {wave}, then a new connection: {body}");
+    }
+    let state = page.state();
+    eprintln!("{} connections in {WAVES} waves: {}", WAVE * WAVES, state["connections"]);
+    assert_eq!(state["connections"]["refused"], 0, "never at the cap: the descriptors ran out first");
+    drop((ws, page));
+    assert_eq!(http(&addr, "POST", "/api/action", Some(&token), r#"{"action": "stop"}"#).0, 202);
+    let out = s.finish(Duration::from_secs(60));
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert!(out.stderr.contains("live view: 1 actions applied"), "the stop: {}", out.stderr);
 }
 
 /// Sends `request` as it is; the status of the answer.

@@ -40,17 +40,35 @@ impl Served {
     }
 
     pub fn with_robots(robots: usize, args: &[&str]) -> Served {
-        Served::spawn("sim", robots, args)
+        Served::spawn("sim", robots, None, args)
     }
 
     /// `swarm run CONFIG --robots N --serve 127.0.0.1:0 --json` with `args`.
     pub fn run(robots: usize, args: &[&str]) -> Served {
-        Served::spawn("run", robots, args)
+        Served::spawn("run", robots, None, args)
     }
 
-    fn spawn(executor: &str, robots: usize, args: &[&str]) -> Served {
+    /// [`Served::start`] or [`Served::run`] (`executor`) with the soft
+    /// RLIMIT_NOFILE set to `soft` first (the hard one as it is: `swarm run`
+    /// raises its soft limit to what its robots and the page need).
+    pub fn with_nofile(executor: &str, robots: usize, soft: u64, args: &[&str]) -> Served {
+        Served::spawn(executor, robots, Some(soft), args)
+    }
+
+    fn spawn(executor: &str, robots: usize, soft_nofile: Option<u64>, args: &[&str]) -> Served {
         let dir = tempfile::Builder::new().prefix("swarm-serve-test-").tempdir().unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_swarm"))
+        let swarm = env!("CARGO_BIN_EXE_swarm");
+        // The shell execs swarm: the child's pid is swarm's, and so its
+        // run's namespace is named after it.
+        let mut command = match soft_nofile {
+            None => Command::new(swarm),
+            Some(n) => {
+                let mut c = Command::new("sh");
+                c.args(["-c", "ulimit -S -n \"$0\" && exec \"$@\"", &n.to_string(), swarm]);
+                c
+            }
+        };
+        let mut child = command
             .args([executor, CONFIG, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
             .arg(dir.path().join("run"))
             .args(args)
@@ -187,6 +205,77 @@ fn unchunk(mut s: &str) -> String {
         s = &rest[n + 2..];
     }
     out
+}
+
+/// One keep-alive HTTP/1.1 connection with the token, as a page's fetches
+/// keep one: opened once, each request on it after the last.
+pub struct Session {
+    stream: BufReader<TcpStream>,
+    addr: String,
+    token: String,
+}
+
+impl Session {
+    pub fn open(addr: &str, token: &str) -> Session {
+        let stream = TcpStream::connect(addr).unwrap();
+        stream.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+        Session { stream: BufReader::new(stream), addr: addr.into(), token: token.into() }
+    }
+
+    /// `method path` with `body`: the status and the body of the answer
+    /// (which must say its length: the connection stays open).
+    pub fn request(&mut self, method: &str, path: &str, body: &str) -> (u16, String) {
+        let (addr, token, len) = (&self.addr, &self.token, body.len());
+        let req = format!(
+            "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {len}\r\n\r\n{body}"
+        );
+        self.stream.get_mut().write_all(req.as_bytes()).unwrap();
+        let mut line = String::new();
+        self.stream.read_line(&mut line).unwrap();
+        let status = line.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("{line:?}"));
+        let mut length = None;
+        loop {
+            line.clear();
+            self.stream.read_line(&mut line).unwrap();
+            if line == "\r\n" {
+                break;
+            }
+            let lower = line.to_ascii_lowercase();
+            if let Some(n) = lower.strip_prefix("content-length: ") {
+                length = n.trim().parse::<usize>().ok();
+            }
+        }
+        let mut answer = vec![0; length.expect("a Content-Length")];
+        self.stream.read_exact(&mut answer).unwrap();
+        (status, String::from_utf8(answer).unwrap())
+    }
+
+    /// `GET /api/state`, parsed; it must answer 200.
+    pub fn state(&mut self) -> serde_json::Value {
+        let (status, body) = self.request("GET", "/api/state", "");
+        assert_eq!(status, 200, "{body}");
+        serde_json::from_str(&body).unwrap()
+    }
+}
+
+/// Connections opened to `addr` and held, none of them saying anything.
+pub struct Flood {
+    pub held: Vec<TcpStream>,
+    /// Connections that could not be opened (refused: nothing listens).
+    pub failed: Vec<std::io::Error>,
+}
+
+impl Flood {
+    pub fn open(addr: &str, n: usize) -> Flood {
+        let mut flood = Flood { held: Vec::with_capacity(n), failed: Vec::new() };
+        for _ in 0..n {
+            match TcpStream::connect(addr) {
+                Ok(s) => flood.held.push(s),
+                Err(e) => flood.failed.push(e),
+            }
+        }
+        flood
+    }
 }
 
 pub type Socket = tungstenite::WebSocket<TcpStream>;

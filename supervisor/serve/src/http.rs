@@ -4,7 +4,7 @@
 //! | route | what |
 //! |---|---|
 //! | `GET /`, `/app.js`, `/app.css` | the page (embedded; no token needed) |
-//! | `GET /api/state` | the run, its shapes, the actions applied, counters |
+//! | `GET /api/state` | the run, its shapes, the actions applied, counters (the connections' too) |
 //! | `GET /api/events` | the actions applied, with the tick of each |
 //! | `POST /api/action` | one action as a scenario event in JSON: 202, or 4xx/503 with `{"error": ...}` |
 //! | `GET /api/frames` | WebSocket: one JSON frame per 1/30 s of simulated time |
@@ -14,7 +14,13 @@
 //! that names the server by another name than its own (`Host`: its address
 //! or a loopback name of its port, unless it listens on every address) or
 //! comes from another site's page (`Origin`) gets 403 whatever it carries.
+//!
+//! Connections go through [`Capped`]: at most [`MAX_CONNECTIONS`] at once
+//! (more are closed at once), and an `accept` that fails is retried after a
+//! wait on the runtime's timer, so a flood neither ends the server nor takes
+//! its process's descriptors.
 
+use crate::listener::{Capped, MAX_CONNECTIONS};
 use crate::state::{Queued, Shared};
 use axum::Router;
 use axum::body::Bytes;
@@ -37,9 +43,10 @@ const APP_JS: &str = include_str!("page/app.js");
 const APP_CSS: &str = include_str!("page/app.css");
 
 /// Runs the server until `stop` fires (or its sender is gone), then drops
-/// every connection with the runtime.
+/// every connection with the runtime. The runtime has a timer: the
+/// listener waits on it after a failed accept.
 pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::sync::oneshot::Receiver<()>) {
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_io().build() {
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
         Ok(rt) => rt,
         Err(e) => return eprintln!("error: the live server cannot start: {e}"),
     };
@@ -55,10 +62,10 @@ pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::
             error(StatusCode::NOT_FOUND, "no such page: the API is /api/state, /api/events, /api/action, /api/frames")
         })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
-        .with_state(shared);
+        .with_state(shared.clone());
     rt.block_on(async move {
         let listener = match tokio::net::TcpListener::from_std(listener) {
-            Ok(l) => l,
+            Ok(l) => Capped::new(l, MAX_CONNECTIONS, shared.connections.clone()),
             Err(e) => return eprintln!("error: the live server cannot listen: {e}"),
         };
         let server = tokio::spawn(async move { axum::serve(listener, app).await });
@@ -129,13 +136,19 @@ async fn state(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> R
         return no;
     }
     let status = sh.status().clone();
-    let c = &sh.counters;
+    let (c, conn) = (&sh.counters, &sh.connections);
     let body = serde_json::json!({
         "run": status,
         "accepted": c.accepted.load(Relaxed),
         "rejected": c.rejected.load(Relaxed),
         "frames_sent": c.frames_sent.load(Relaxed),
         "frames_lost": c.frames_lost.load(Relaxed),
+        "connections": {
+            "open": conn.open.load(Relaxed),
+            "cap": MAX_CONNECTIONS,
+            "refused": conn.refused.load(Relaxed),
+            "accept_errors": conn.accept_errors.load(Relaxed),
+        },
     });
     json(StatusCode::OK, body.to_string())
 }

@@ -15,7 +15,10 @@
 //! - [`Server`], on a thread of its own: axum on a current-thread tokio
 //!   runtime. It serves the page (embedded, no CDN), streams frames over a
 //!   WebSocket and checks each action like a scenario file is checked before
-//!   queueing it; control needs the printed token.
+//!   queueing it; control needs the printed token. It holds at most
+//!   [`MAX_CONNECTIONS`] connections (more are closed at once) and waits
+//!   out a failed `accept` (descriptors exhausted): a flood of connections
+//!   neither ends it nor takes more than [`DESCRIPTORS`] descriptors.
 //!
 //! ```no_run
 //! # fn main() -> Result<(), swarm_serve::StartError> {
@@ -32,10 +35,12 @@
 #![deny(unsafe_code)]
 
 mod http;
+mod listener;
 mod live;
 mod request;
 mod state;
 
+pub use listener::{DESCRIPTORS, MAX_CONNECTIONS};
 pub use live::{LIVE_SCENARIO, Live};
 pub use request::ActionError;
 pub use state::{Options, TokenError};

@@ -1,6 +1,7 @@
 //! What the server's and the tick's sides share: the token, the frame queue,
 //! the action queue and its checker, counters and the status the page reads.
 
+use crate::listener::Connections;
 use crate::request::Checker;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
@@ -8,7 +9,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicU64;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Arc, Mutex, MutexGuard};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::scenario::Event;
 
@@ -85,6 +86,8 @@ pub struct Shared {
     pub control: SyncSender<Queued>,
     pub checker: Mutex<Checker>,
     pub counters: Counters,
+    /// The server's listener counts into these.
+    pub connections: Arc<Connections>,
     pub status: Mutex<Status>,
 }
 
@@ -113,6 +116,7 @@ impl Shared {
             control,
             checker: Mutex::new(Checker::new(exp)),
             counters: Counters::default(),
+            connections: Arc::default(),
             status: Mutex::new(status),
         };
         (shared, rx)

@@ -188,11 +188,12 @@ pub fn run(
         agents: programs::resolve(exp, agent_binary)?,
         physics: sibling_binary("swarm-physics", "physics binary")?,
     };
-    // The live page's connections are physics' too: room for a browser's
-    // tabs and more (a local process can open connections before it shows
-    // the token; past the limit it would take descriptors from joins).
+    // The live page's connections are physics' too: the server holds at
+    // most `swarm_serve::MAX_CONNECTIONS` (more are closed at once), so what
+    // it can take is known and a flood of connections cannot take the
+    // descriptors robots join with.
     // Robots on hosts cost this machine's processes no descriptor.
-    let need = fds_needed(here) + if serve.is_some() { 1024 } else { 0 };
+    let need = fds_needed(here) + if serve.is_some() { swarm_serve::DESCRIPTORS } else { 0 };
     let (soft, hard) = sys::raise_nofile(need);
     if soft < need {
         return Err(InputError::new(
