@@ -191,6 +191,30 @@ fn a_served_run_shows_its_loop_and_replays_to_its_checksum() {
     assert!(seen_frozen, "a frame during the freeze marks frozen robots");
 }
 
+/// Two `Host` headers: 400 on every route, whichever of them is the
+/// server's own (the first used to be read, the second ignored).
+#[test]
+fn a_request_with_two_host_headers_gets_400() {
+    let s = Served::start(&["--duration", "60"]);
+    let (addr, token) = (&s.addr, &s.token);
+    let port = addr.rsplit_once(':').unwrap().1;
+    let evil = format!("evil.example:{port}");
+    for (first, second) in [(addr.as_str(), evil.as_str()), (evil.as_str(), addr.as_str()), (addr, addr)] {
+        for path in ["/", "/api/state", &format!("/api/frames?token={token}")] {
+            let request = format!(
+                "GET {path} HTTP/1.1\r\nHost: {first}\r\nHost: {second}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n"
+            );
+            assert_eq!(raw_status(addr, &request), 400, "{path} named {first} and {second}");
+        }
+    }
+    let once = format!(
+        "GET /api/state HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n"
+    );
+    assert_eq!(raw_status(addr, &once), 200, "one Host, the server's own");
+    let state = Session::open(addr, token).state();
+    assert_eq!(state["rejected"], 9, "each counted as refused: {state}");
+}
+
 /// 3 000 connections held at once against a served run, more than physics
 /// has descriptors for (`swarm run` gives it what 64 robots and the page
 /// need, about 1 200; the server used to end at the first `accept` that

@@ -14,6 +14,8 @@
 //! that names the server by another name than its own (`Host`: its address
 //! or a loopback name of its port, unless it listens on every address) or
 //! comes from another site's page (`Origin`) gets 403 whatever it carries.
+//! A request with more than one `Host` gets 400 on every route (which name
+//! it meant is not for the server to guess).
 //!
 //! Connections go through [`Capped`]: at most [`MAX_CONNECTIONS`] at once
 //! (more are closed at once), and an `accept` that fails is retried after a
@@ -26,8 +28,9 @@ use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{DefaultBodyLimit, State};
+use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::middleware::{Next, from_fn_with_state};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use std::sync::Arc;
@@ -62,6 +65,7 @@ pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::
             error(StatusCode::NOT_FOUND, "no such page: the API is /api/state, /api/events, /api/action, /api/frames")
         })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .layer(from_fn_with_state(shared.clone(), one_host))
         .with_state(shared.clone());
     rt.block_on(async move {
         let listener = match tokio::net::TcpListener::from_std(listener) {
@@ -90,6 +94,16 @@ fn error(status: StatusCode, msg: &str) -> Response {
 fn refuse(sh: &Shared, status: StatusCode, msg: &str) -> Response {
     sh.counters.rejected.fetch_add(1, Relaxed);
     error(status, msg)
+}
+
+/// Refuses (400) a request that names its host twice, on every route:
+/// [`cross_site`] reads one `Host`, and which of two a request meant is
+/// not for the server to guess.
+async fn one_host(State(sh): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    if request.headers().get_all(header::HOST).iter().nth(1).is_some() {
+        return refuse(&sh, StatusCode::BAD_REQUEST, "a request names its host once: this one has two Host headers");
+    }
+    next.run(request).await
 }
 
 /// Whether the request carries the run's token (compared in constant time).
