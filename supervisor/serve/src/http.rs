@@ -4,7 +4,7 @@
 //! | route | what |
 //! |---|---|
 //! | `GET /`, `/app.js`, `/app.css` | the page (embedded; no token needed) |
-//! | `GET /api/state` | the run, its shapes, the actions applied, counters |
+//! | `GET /api/state` | the run, its shapes, the actions applied, counters (the connections' too) |
 //! | `GET /api/events` | the actions applied, with the tick of each |
 //! | `POST /api/action` | one action as a scenario event in JSON: 202, or 4xx/503 with `{"error": ...}` |
 //! | `GET /api/frames` | WebSocket: one JSON frame per 1/30 s of simulated time |
@@ -14,14 +14,23 @@
 //! that names the server by another name than its own (`Host`: its address
 //! or a loopback name of its port, unless it listens on every address) or
 //! comes from another site's page (`Origin`) gets 403 whatever it carries.
+//! A request with more than one `Host` gets 400 on every route (which name
+//! it meant is not for the server to guess).
+//!
+//! Connections go through [`Capped`]: at most [`MAX_CONNECTIONS`] at once
+//! (more are closed at once), and an `accept` that fails is retried after a
+//! wait on the runtime's timer, so a flood neither ends the server nor takes
+//! its process's descriptors.
 
+use crate::listener::{Capped, MAX_CONNECTIONS};
 use crate::state::{Queued, Shared};
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{DefaultBodyLimit, State};
+use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::middleware::{Next, from_fn_with_state};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use std::sync::Arc;
@@ -37,9 +46,10 @@ const APP_JS: &str = include_str!("page/app.js");
 const APP_CSS: &str = include_str!("page/app.css");
 
 /// Runs the server until `stop` fires (or its sender is gone), then drops
-/// every connection with the runtime.
+/// every connection with the runtime. The runtime has a timer: the
+/// listener waits on it after a failed accept.
 pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::sync::oneshot::Receiver<()>) {
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_io().build() {
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build() {
         Ok(rt) => rt,
         Err(e) => return eprintln!("error: the live server cannot start: {e}"),
     };
@@ -55,10 +65,11 @@ pub fn serve(listener: std::net::TcpListener, shared: Arc<Shared>, stop: tokio::
             error(StatusCode::NOT_FOUND, "no such page: the API is /api/state, /api/events, /api/action, /api/frames")
         })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
-        .with_state(shared);
+        .layer(from_fn_with_state(shared.clone(), one_host))
+        .with_state(shared.clone());
     rt.block_on(async move {
         let listener = match tokio::net::TcpListener::from_std(listener) {
-            Ok(l) => l,
+            Ok(l) => Capped::new(l, MAX_CONNECTIONS, shared.connections.clone()),
             Err(e) => return eprintln!("error: the live server cannot listen: {e}"),
         };
         let server = tokio::spawn(async move { axum::serve(listener, app).await });
@@ -83,6 +94,16 @@ fn error(status: StatusCode, msg: &str) -> Response {
 fn refuse(sh: &Shared, status: StatusCode, msg: &str) -> Response {
     sh.counters.rejected.fetch_add(1, Relaxed);
     error(status, msg)
+}
+
+/// Refuses (400) a request that names its host twice, on every route:
+/// [`cross_site`] reads one `Host`, and which of two a request meant is
+/// not for the server to guess.
+async fn one_host(State(sh): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    if request.headers().get_all(header::HOST).iter().nth(1).is_some() {
+        return refuse(&sh, StatusCode::BAD_REQUEST, "a request names its host once: this one has two Host headers");
+    }
+    next.run(request).await
 }
 
 /// Whether the request carries the run's token (compared in constant time).
@@ -129,13 +150,19 @@ async fn state(State(sh): State<Arc<Shared>>, headers: HeaderMap, uri: Uri) -> R
         return no;
     }
     let status = sh.status().clone();
-    let c = &sh.counters;
+    let (c, conn) = (&sh.counters, &sh.connections);
     let body = serde_json::json!({
         "run": status,
         "accepted": c.accepted.load(Relaxed),
         "rejected": c.rejected.load(Relaxed),
         "frames_sent": c.frames_sent.load(Relaxed),
         "frames_lost": c.frames_lost.load(Relaxed),
+        "connections": {
+            "open": conn.open.load(Relaxed),
+            "cap": MAX_CONNECTIONS,
+            "refused": conn.refused.load(Relaxed),
+            "accept_errors": conn.accept_errors.load(Relaxed),
+        },
     });
     json(StatusCode::OK, body.to_string())
 }
