@@ -291,28 +291,35 @@ fn supervisor_sigkill_leaves_no_orphans() {
     assert!(left.is_empty(), "not cleaned: {left:?}");
 }
 
+/// A run of 6 robots for 600 s, sent `sig` (`-INT`, `-TERM`) once it ticks,
+/// at the supervisor or at physics (`to_physics`): it stops in order,
+/// the summary printed, exit `code` (130, 143).
+fn stops_in_order_on(sig: &str, code: i32, to_physics: bool) {
+    let (_d, cfg) = config("triangle.toml", "");
+    let out = tempfile::tempdir().unwrap();
+    let run = out.path().join("run");
+    let o = run.to_str().unwrap();
+    let sup =
+        Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--duration", "600", "--robots", "6", "--out", o]);
+    let pid = sup.pid();
+    // The signal comes once the run ticks (a signal during the start is
+    // `sigint_during_startup_stops_in_order`).
+    wait_until("the run's first ticks", || ticking(&run));
+    let to = if to_physics { physics_of(pid) } else { pid };
+    Command::new("kill").args([sig, &to.to_string()]).status().unwrap();
+    let out = sup.wait();
+    assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+    assert!(v["ticks"].as_u64().unwrap() > 0 && v["ticks"].as_u64().unwrap() < 60000, "{v}");
+    assert_eq!(v["stopped_by_signal"], code - 128, "{v}");
+    assert_clean(&v, pid);
+}
+
 /// SIGINT or SIGTERM: an orderly stop, the summary still printed, exit 130 or 143.
 #[test]
 fn signals_stop_the_run_in_order() {
-    let (_d, cfg) = config("triangle.toml", "");
-    let c = cfg.to_str().unwrap();
-    for (sig, code) in [("-INT", 130), ("-TERM", 143)] {
-        let out = tempfile::tempdir().unwrap();
-        let run = out.path().join("run");
-        let o = run.to_str().unwrap();
-        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6", "--out", o]);
-        let pid = sup.pid();
-        // The signal comes once the run ticks (a signal during the start is
-        // the test below).
-        wait_until("the run's first ticks", || ticking(&run));
-        Command::new("kill").args([sig, &pid.to_string()]).status().unwrap();
-        let out = sup.wait();
-        assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
-        assert!(v["ticks"].as_u64().unwrap() > 0 && v["ticks"].as_u64().unwrap() < 60000, "{v}");
-        assert_eq!(v["stopped_by_signal"], code - 128);
-        assert_clean(&v, pid);
-    }
+    stops_in_order_on("-INT", 130, false);
+    stops_in_order_on("-TERM", 143, false);
 }
 
 /// The supervisor's child named swarm-physics, once it is there.
@@ -329,23 +336,8 @@ fn physics_of(supervisor: u32) -> u32 {
 /// 128 + the signal (it used to end physics on the spot: exit 1, no report).
 #[test]
 fn a_signal_to_physics_stops_the_run_in_order() {
-    let (_d, cfg) = config("triangle.toml", "");
-    let c = cfg.to_str().unwrap();
-    for (sig, code) in [("-TERM", 143), ("-INT", 130)] {
-        let out = tempfile::tempdir().unwrap();
-        let run = out.path().join("run");
-        let o = run.to_str().unwrap();
-        let sup = Supervisor::spawn(&["run", c, "--json", "--duration", "600", "--robots", "6", "--out", o]);
-        let pid = sup.pid();
-        wait_until("the run's first ticks", || ticking(&run));
-        Command::new("kill").args([sig, &physics_of(pid).to_string()]).status().unwrap();
-        let out = sup.wait();
-        assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
-        assert_eq!(v["stopped_by_signal"], code - 128, "{v}");
-        assert!(v["ticks"].as_u64().unwrap() > 0, "{v}");
-        assert_clean(&v, pid);
-    }
+    stops_in_order_on("-TERM", 143, true);
+    stops_in_order_on("-INT", 130, true);
 }
 
 /// SIGTERM to the supervisor while physics is stopped (SIGSTOP): physics is

@@ -222,21 +222,8 @@ fn a_foreign_process_cannot_act_for_a_robot() {
             assert_eq!(mode & 0o077, 0, "{:?} is {:o}", e.path(), mode);
         }
     }
-    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
-    let mut forger = Command::new(agent);
-    forger
-        .arg("--spec")
-        .arg(runs.join(format!("{tag}.files/robot.json")))
-        .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
-        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
-        .stdin(Stdio::piped());
-    let mut forger = Guard::spawn(forger);
-    {
-        use std::io::Write;
-        let mut stdin = forger.0.as_mut().unwrap().stdin.take().unwrap();
-        // Slot 3, heading 0, a guessed token.
-        stdin.write_all(b"3 0 1234\n").unwrap();
-    }
+    // Slot 3, a guessed token.
+    let forger = impostor(&runs, &root, &tag, 3, 0x1234);
     let v = json(&run.wait());
     let forged = forger.wait();
     let err = String::from_utf8_lossy(&forged.stderr);
@@ -245,6 +232,24 @@ fn a_foreign_process_cannot_act_for_a_robot() {
     assert_eq!(v["deadline_misses"], 0, "{v}");
     assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// A `swarm-agent --misbehave forge@300` that is not one of the run's robots,
+/// started by hand into the run's namespace and told it is `slot` with
+/// `token` (heading 0).
+fn impostor(runs: &Path, root: &Path, tag: &str, slot: usize, token: u64) -> Guard {
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let mut cmd = Command::new(agent);
+    cmd.arg("--spec")
+        .arg(runs.join(format!("{tag}.files/robot.json")))
+        .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
+        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
+        .stdin(Stdio::piped());
+    let mut guard = Guard::spawn(cmd);
+    use std::io::Write;
+    let mut stdin = guard.0.as_mut().unwrap().stdin.take().unwrap();
+    stdin.write_all(format!("{slot} 0 {token:x}\n").as_bytes()).unwrap();
+    guard
 }
 
 /// What every command of `slot` published in the last minute carries in its
@@ -300,22 +305,7 @@ fn a_same_user_process_that_copies_commands_out_of_shared_memory_cannot_take_the
     wait_until("the run's first ticks", || ticking(&out));
     let copied = proofs_in_shared_memory(&tag, 3);
     assert!(!copied.is_empty(), "slot 3's commands are in shared memory for anyone of this user to read");
-    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
-    let mut thieves = Vec::new();
-    for value in copied.iter().take(3) {
-        let mut thief = Command::new(&agent);
-        thief
-            .arg("--spec")
-            .arg(runs.join(format!("{tag}.files/robot.json")))
-            .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
-            .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
-            .stdin(Stdio::piped());
-        let mut thief = Guard::spawn(thief);
-        use std::io::Write;
-        let mut stdin = thief.0.as_mut().unwrap().stdin.take().unwrap();
-        stdin.write_all(format!("3 0 {value:x}\n").as_bytes()).unwrap();
-        thieves.push(thief);
-    }
+    let thieves: Vec<Guard> = copied.iter().take(3).map(|&value| impostor(&runs, &root, &tag, 3, value)).collect();
     let v = json(&run.wait());
     for thief in thieves {
         let err = String::from_utf8_lossy(&thief.wait().stderr).into_owned();
