@@ -591,3 +591,38 @@ fn sigint_during_startup_stops_in_order() {
     assert_eq!(v["processes_alive_at_end"], 0, "{v}");
     assert!(namespace_leftovers(pid).is_empty(), "{:?}", namespace_leftovers(pid));
 }
+
+/// Physics' open descriptors, once it runs.
+fn descriptors_of(pid: u32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
+}
+
+/// Churn (5 robots added and 5 killed every 0.1 s, realtime): physics drops
+/// an ended robot's ports, so its descriptors do not grow with the joins.
+/// (Each join takes a new slot; before, physics held about 3 descriptors and
+/// the mappings of every ended robot to the run's end: +30 % here.)
+#[test]
+fn churn_does_not_grow_physics_descriptors() {
+    let (d, cfg) = config("triangle.toml", "max_robots = 600\n");
+    let sc = scenario(
+        d.path(),
+        "[[event]]\nat = 0.5\naction = \"add\"\ncount = 5\nevery = 0.1\ntimes = 50\n\n\
+         [[event]]\nat = 0.55\naction = \"kill\"\ncount = 5\nevery = 0.1\ntimes = 50\n",
+    );
+    let out = d.path().join("run");
+    let (o, s) = (out.to_str().unwrap(), sc.to_str().unwrap());
+    let args = ["run", cfg.to_str().unwrap(), "--json", "--mode", "realtime", "--duration", "6", "--robots", "8"];
+    let sup = Supervisor::spawn(&[&args[..], &["--scenario", s, "--out", o]].concat());
+    let physics = physics_of(sup.pid());
+    wait_until("the run's first ticks", || ticking(&out));
+    // The churn runs from 0.5 s to 5.5 s: one count early in it, one late.
+    std::thread::sleep(Duration::from_millis(1500));
+    let early = descriptors_of(physics);
+    std::thread::sleep(Duration::from_millis(3000));
+    let late = descriptors_of(physics);
+    let o = sup.wait();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["robots_added"].as_u64().unwrap() >= 100, "{v}");
+    assert!(late as f64 <= early as f64 * 1.05, "physics' descriptors grew from {early} to {late} with the churn");
+}

@@ -484,6 +484,18 @@ impl Ports {
         Ok(())
     }
 
+    /// Drops slot `slot`'s ports: its robot has ended for good (killed,
+    /// removed or lost; a restart keeps them). Its services go with them,
+    /// and with them every mapping of the dead robot's segments and every
+    /// descriptor this process held for it, which would otherwise stay
+    /// until the run's end (a join takes a new slot, so a run with churn
+    /// grew by about 3 descriptors and 300 KB a join).
+    pub fn close_slot(&self, slot: usize) {
+        if let Some(p) = self.slots.borrow_mut().get_mut(slot) {
+            *p = None;
+        }
+    }
+
     /// Asks the supervisor for a process action.
     pub fn ask(&self, r: ProcRequest) -> Result<(), AskError> {
         let sample = self.request.loan_uninit().map_err(AskError::Loan)?;

@@ -19,7 +19,7 @@ impl Wire<'_> {
         if slot >= world.len() {
             return false;
         }
-        match self.procs.ended(msg) {
+        let lost = match self.procs.ended(msg) {
             None | Some(true) => false,
             Some(false) => {
                 self.admission.unready(slot);
@@ -27,7 +27,13 @@ impl Wire<'_> {
                 world.alive[slot] = false;
                 lost
             }
+        };
+        // A robot that ended for good (a restart's stays alive) never comes
+        // back: a join takes a new slot.
+        if !world.alive[slot] {
+            self.ports.close_slot(slot);
         }
+        lost
     }
 
     /// The READYs the inbox holds: each admitted (its node told to the
