@@ -3,6 +3,7 @@
 //! Unknown keys are errors, and every error names the file, line and column.
 //! Shape files are resolved relative to the config file.
 
+use crate::bounds;
 use crate::error::{InputError, line_col, locate};
 use crate::trajectory::{TrajectorySection, build_trajectory};
 use agents::{Agents, check_agents};
@@ -222,6 +223,27 @@ impl Checker<'_> {
             Err(self.err(path, format!("`{}` must be a positive number, got {v}", path.join("."))))
         }
     }
+
+    /// A positive length within [`bounds::MAX_COORDINATE_M`].
+    fn length(&self, path: &[&str], v: f64) -> Result<f64, InputError> {
+        let v = self.positive(path, v)?;
+        bounds::length(v).map_err(|e| self.bound(path, e))
+    }
+
+    /// A positive speed within [`bounds::MAX_SPEED_MPS`].
+    fn speed(&self, path: &[&str], v: f64) -> Result<f64, InputError> {
+        let v = self.positive(path, v)?;
+        bounds::speed(v).map_err(|e| self.bound(path, e))
+    }
+
+    /// A position's coordinates, each within [`bounds::MAX_COORDINATE_M`].
+    fn position(&self, path: &[&str], xy: &[f64]) -> Result<(), InputError> {
+        bounds::coordinates(xy).map_err(|e| self.bound(path, e))
+    }
+
+    fn bound(&self, path: &[&str], e: bounds::OutOfBounds) -> InputError {
+        self.err(path, format!("`{}`: {e}", path.join(".")))
+    }
 }
 
 /// Loads and checks a config file.
@@ -321,9 +343,9 @@ struct Body {
 
 fn check_robot(ck: &Checker, rb: &RobotSection) -> Result<Body, InputError> {
     let body = Body {
-        r_body: ck.positive(&["robot", "r_body"], rb.r_body)?,
-        r_sense: ck.positive(&["robot", "r_sense"], rb.r_sense)?,
-        max_speed: ck.positive(&["robot", "max_speed"], rb.max_speed)?,
+        r_body: ck.length(&["robot", "r_body"], rb.r_body)?,
+        r_sense: ck.length(&["robot", "r_sense"], rb.r_sense)?,
+        max_speed: ck.speed(&["robot", "max_speed"], rb.max_speed)?,
         max_accel: match rb.max_accel {
             Some(a) => ck.positive(&["robot", "max_accel"], a)?,
             None => f64::INFINITY,
@@ -577,6 +599,44 @@ mod tests {
         // Not a string at all: toml's type error, located.
         let e = parse_str(&format!("{OK}[init]\ninterpretation = 1\n")).unwrap_err();
         assert_eq!(e.line, Some(8), "{e}");
+    }
+
+    /// Whatever places robots or sets their speed is bounded where the config
+    /// gives it (bounds.rs), so no run starts from 1e308.
+    #[test]
+    fn places_lengths_and_speeds_beyond_the_bounds_are_located() {
+        let tv = "negotiation = \"time-varying\"\n[reference]\ninformed = 0.5\n";
+        let cases = [
+            ("[init]\ncentre = [1e308, 1e308]\n".to_string(), (8, 10), "`init.centre`: 1e308 m is beyond the arena"),
+            (
+                "[init]\ninterpretation = \"common\"\nshape_at = [0.0, -2e6]\n".into(),
+                (9, 12),
+                "`init.shape_at`: -2000000 m is beyond the arena",
+            ),
+            ("[init]\npitch = 1e300\n".into(), (8, 9), "`init.pitch`: 1e300 m is longer than any arena"),
+            ("[robot]\nr_sense = 1e7\n".into(), (8, 11), "`robot.r_sense`: 10000000 m is longer"),
+            ("[robot]\nmax_speed = 1e5\n".into(), (8, 13), "`robot.max_speed`: 100000 m/s is faster than any robot"),
+            (format!("{tv}kind = \"fixed\"\nposition = [1e308, 0.0]\n"), (11, 12), "`position`: 1e308 m is beyond"),
+            (format!("{tv}kind = \"linear\"\nvelocity = [2e3, 0.0]\n"), (11, 12), "`velocity`: 2000 m/s is faster"),
+            (
+                format!("{tv}kind = \"sinusoidal\"\namplitude = [1.0, 0.0]\nperiod = 1e-6\n"),
+                (12, 10),
+                "the sinusoid's peak speed",
+            ),
+            (
+                format!("{tv}kind = \"waypoints\"\npoints = [[0.0, 0.0, 0.0], [1e-9, 1.0, 0.0]]\n"),
+                (11, 10),
+                "the leg from t = 0 s to t = 0.000000001 s",
+            ),
+        ];
+        for (extra, (line, column), what) in cases {
+            let e = parse_str(&format!("{OK}{extra}")).unwrap_err();
+            assert_eq!((e.line, e.column), (Some(line), Some(column)), "{extra}: {e}");
+            assert!(e.message.contains(what), "{extra}: {e}");
+        }
+        // At the bound itself: fine.
+        let edge = format!("{OK}[init]\ncentre = [1e6, -1e6]\n[robot]\nmax_speed = 1e3\n");
+        assert_eq!(parse_str(&edge).unwrap().init.centre, [1e6, -1e6]);
     }
 
     #[test]

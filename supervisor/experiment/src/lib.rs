@@ -2,6 +2,7 @@
 //!
 //! - [`config`]: TOML in, a checked [`config::Experiment`] out (file:line:column
 //!   errors, [`error::InputError`]); [`scenario`] does the same for timelines;
+//!   both bound every coordinate, length and speed they take by [`bounds`];
 //! - [`start`]: the swarm at tick 0 from the seed;
 //! - [`drive`]: the one run loop: the scenario's [`driver`] at each tick
 //!   boundary, the core's tick through an [`drive::Executor`], then the
@@ -29,6 +30,7 @@
 //! ```
 #![deny(unsafe_code)]
 
+pub mod bounds;
 pub mod compare;
 pub mod config;
 pub mod drive;

@@ -1,6 +1,7 @@
 //! Reference trajectories as written: the config's `[reference]` and a
 //! scenario's `reference` action read the same table.
 
+use crate::bounds;
 use serde::Deserialize;
 use swarm_core::reference::{ReferencePath, Trajectory};
 
@@ -48,6 +49,7 @@ pub(crate) fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (
     if let Some((key, _)) = numbers.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
         return Err((key, format!("`{key}` must hold finite numbers (no nan or inf)")));
     }
+    check_bounds(r)?;
     let trajectory = match r.kind {
         TrajectoryKind::Fixed => Trajectory::Fixed { position: r.position },
         TrajectoryKind::Linear => Trajectory::Linear { start: r.position, velocity: r.velocity },
@@ -75,6 +77,36 @@ pub(crate) fn build_trajectory(r: &TrajectorySection) -> Result<ReferencePath, (
     Ok(ReferencePath { trajectory, heading: r.heading, turn_rate: r.turn_rate })
 }
 
+/// The trajectory's places within [`bounds::MAX_COORDINATE_M`] and its
+/// speeds within [`bounds::MAX_SPEED_MPS`]: its velocity and drift, the
+/// sinusoid's peak (|drift| + |amplitude| · 2π / period) and each waypoint
+/// leg's (the numbers are finite, checked before).
+fn check_bounds(r: &TrajectorySection) -> Result<(), (&'static str, String)> {
+    let bound = |key: &'static str, e: bounds::OutOfBounds| (key, format!("`{key}`: {e}"));
+    for (key, xy) in [("position", r.position), ("amplitude", r.amplitude)] {
+        bounds::coordinates(&xy).map_err(|e| bound(key, e))?;
+    }
+    for (key, v) in [("velocity", r.velocity), ("drift", r.drift)] {
+        bounds::velocity(v).map_err(|e| bound(key, e))?;
+    }
+    for p in &r.points {
+        bounds::coordinates(&p[1..]).map_err(|e| bound("points", e))?;
+    }
+    if let (TrajectoryKind::Sinusoidal, Some(period)) = (r.kind, r.period.filter(|p| *p > 0.0)) {
+        let peak = r.drift[0].hypot(r.drift[1]) + r.amplitude[0].hypot(r.amplitude[1]) * std::f64::consts::TAU / period;
+        bounds::speed(peak)
+            .map_err(|e| ("period", format!("the sinusoid's peak speed (|drift| + |amplitude| · 2π / period): {e}")))?;
+    }
+    if r.kind == TrajectoryKind::Waypoints {
+        for w in r.points.windows(2).filter(|w| w[1][0] > w[0][0]) {
+            let leg = (w[1][1] - w[0][1]).hypot(w[1][2] - w[0][2]) / (w[1][0] - w[0][0]);
+            bounds::speed(leg)
+                .map_err(|e| ("points", format!("the leg from t = {} s to t = {} s: {e}", w[0][0], w[1][0])))?;
+        }
+    }
+    Ok(())
+}
+
 /// Why a scenario's `trajectory` table is not a reference path.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrajectoryError {
@@ -83,8 +115,8 @@ pub enum TrajectoryError {
     Table(String),
     #[error("`informed` belongs in the config's [reference], not in a scenario's trajectory")]
     Informed,
-    /// A key's value is wrong.
-    #[error("`{key}`: {message}")]
+    /// A key's value is wrong (`message` names it).
+    #[error("{message}")]
     Key { key: &'static str, message: String },
 }
 

@@ -135,4 +135,25 @@ mod tests {
         c.check(br###"{"action": "shape", "grid": ["##", "#."]}"###).unwrap();
         c.check(br#"{"action": "shape", "shape": 1}"#).unwrap();
     }
+
+    /// The page's JSON goes through the scenario's checks, bounds included:
+    /// an add at 1e308 once got its 202 and put a robot there.
+    #[test]
+    fn places_beyond_the_arena_are_refused_and_take_no_slot() {
+        let mut c = checker();
+        for body in [
+            &br#"{"action": "add", "count": 1, "place": [1e308, 1e308]}"#[..],
+            br#"{"action": "add", "count": 1, "place": [0, -2e6]}"#,
+            br#"{"action": "kill", "region": [-1e300, 0, 1, 1]}"#,
+            br#"{"action": "partition", "line": [0, 0, 1e7, 1], "duration": 1}"#,
+            br#"{"action": "reference", "trajectory": {"kind": "linear", "velocity": [5e3, 0]}}"#,
+        ] {
+            let err = c.check(body).unwrap_err();
+            assert!(matches!(err, ActionError::Refused(_)), "{err}");
+            let words = err.to_string();
+            assert!(words.contains("beyond the arena") || words.contains("faster than any robot"), "{words}");
+        }
+        // Nothing refused took a slot: both free ones are still there.
+        c.check(br#"{"action": "add", "count": 2, "place": [1e6, -1e6]}"#).unwrap();
+    }
 }

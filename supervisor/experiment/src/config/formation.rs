@@ -134,7 +134,7 @@ pub(super) fn check_formation(
     warnings: &mut Vec<String>,
 ) -> Result<Formation, InputError> {
     let (path, &Swarm { robots, dt, r_body, r_sense }) = (ck.file, swarm);
-    let r_avoid = ck.positive(&["formation", "r_avoid"], fm.r_avoid)?;
+    let r_avoid = ck.length(&["formation", "r_avoid"], fm.r_avoid)?;
     if r_avoid >= r_sense {
         return Err(ck.err(
             &["formation", "r_avoid"],

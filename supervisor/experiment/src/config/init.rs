@@ -59,7 +59,7 @@ pub(super) struct Init {
 /// the interpretations (heading, and position) start.
 pub(super) fn check_init(ck: &Checker, init: &InitSection, r_sense: f64) -> Result<Init, InputError> {
     let pitch = match init.pitch {
-        Some(p) => ck.positive(&["init", "pitch"], p)?,
+        Some(p) => ck.length(&["init", "pitch"], p)?,
         None => r_sense / (1.5 * 2f64.sqrt()),
     };
     let heading = match &init.heading {
@@ -77,6 +77,7 @@ pub(super) fn check_init(ck: &Checker, init: &InitSection, r_sense: f64) -> Resu
     if init.centre.iter().any(|x| !x.is_finite()) {
         return Err(ck.err(&["init", "centre"], "`init.centre` must hold finite numbers (no nan or inf)"));
     }
+    ck.position(&["init", "centre"], &init.centre)?;
     Ok(Init { pitch, jitter, heading, interpretation: check_interpretation(ck, init)? })
 }
 
@@ -90,7 +91,10 @@ fn check_interpretation(ck: &Checker, init: &InitSection) -> Result<InitialInter
                 .filter(|a| a.len() == 2)
                 .and_then(|a| a.iter().map(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64))).collect());
             match xy {
-                Some(xy) if xy.iter().all(|x| x.is_finite()) => Some([xy[0], xy[1]]),
+                Some(xy) if xy.iter().all(|x| x.is_finite()) => {
+                    ck.position(&["init", "shape_at"], &xy)?;
+                    Some([xy[0], xy[1]])
+                }
                 _ => {
                     return Err(ck.err(
                         &["init", "shape_at"],

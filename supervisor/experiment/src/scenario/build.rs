@@ -109,6 +109,9 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
             return Err((key, format!("`{key}` must hold finite numbers")));
         }
+        if let Some(v) = v {
+            within(key, &v)?;
+        }
     }
     if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
         return Err(("line", "`line` needs two different points".into()));
@@ -117,6 +120,9 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         && p.iter().any(|x| !x.is_finite())
     {
         return Err(("place", "`place` must hold finite numbers".into()));
+    }
+    if let Some(WrittenPlace::Point(p)) = &e.place {
+        within("place", p)?;
     }
     if let Some(name) = &e.name
         && names.iter().filter(|n| *n == name).count() > 1
@@ -141,6 +147,11 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         return Err(("every", "repeat with both `every` (a positive period, s) and `times` (at least 1)".into()));
     }
     Ok(())
+}
+
+/// A key's coordinates, each within [`crate::bounds::MAX_COORDINATE_M`].
+fn within(key: &'static str, xs: &[f64]) -> Checked<()> {
+    crate::bounds::coordinates(xs).map_err(|e| (key, format!("`{key}` {xs:?}: {e}")))
 }
 
 /// A lasting event's `duration`: positive, s.
@@ -185,6 +196,7 @@ fn action_of(e: &EventKeys, n: i64, bounds: &Bounds, slots: &mut i64) -> Checked
         ActionKind::Link => link_of(e, targets())?,
         ActionKind::Noise => match e.std {
             Some(std) if std.is_finite() && std >= 0.0 => {
+                crate::bounds::length(std).map_err(|err| ("std", format!("`std`: {err}")))?;
                 Action::Noise { targets: targets(), duration: duration_of(e)?, std }
             }
             _ => return Err(("action", "`noise` needs `std` (m), at least 0".into())),
@@ -461,7 +473,7 @@ mod tests {
             ),
             (
                 "action = \"reference\"\ntrajectory = { kind = \"sinusoidal\" }",
-                "4:14: bad trajectory: `kind`: a sinusoidal reference needs `period` (s)",
+                "4:14: bad trajectory: a sinusoidal reference needs `period` (s)",
             ),
             (
                 "action = \"stop\"\ncount = 1",
@@ -470,6 +482,27 @@ mod tests {
             (
                 "action = \"host\"\nhost = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = 0",
                 "7:12: `delay_ms` is in 1..=3600000 ms, got 0",
+            ),
+            // Beyond the arena's bound (bounds.rs): the live page's actions too.
+            (
+                "action = \"add\"\ncount = 1\nplace = [1e308, 1e308]",
+                "5:9: `place` [1e308, 1e308]: 1e308 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"partition\"\nline = [0.0, 0.0, 2e6, 1.0]\nduration = 1.0",
+                "4:8: `line` [0.0, 0.0, 2000000.0, 1.0]: 2000000 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"kill\"\ncount = 1\nselect = \"region\"\nregion = [-1e300, 0.0, 1.0, 1.0]",
+                "6:10: `region` [-1e300, 0.0, 1.0, 1.0]: -1e300 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"noise\"\ncount = 1\nduration = 1.0\nstd = 1e9",
+                "6:7: `std`: 1e9 m is longer than any arena: lengths are at most 1e6 m",
+            ),
+            (
+                "action = \"reference\"\ntrajectory = { kind = \"linear\", velocity = [0.0, -1e4] }",
+                "4:14: bad trajectory: `velocity`: 10000 m/s is faster than any robot: speeds are at most 1e3 m/s",
             ),
         ];
         for (keys, want) in cases {
