@@ -147,35 +147,73 @@ fn toml_context(line: &str) -> Context {
 }
 
 /// Finds the span of `path` (keys; numbers index arrays of tables) in a TOML
-/// document, as a 1-based (line, column).
+/// document, as a 1-based (line, column). Parses `src` each call: a reader
+/// that places many errors or warnings keeps one [`Places`].
 pub fn locate(src: &str, path: &[&str]) -> Option<(usize, usize)> {
-    let doc = toml_edit::ImDocument::parse(src).ok()?;
-    let mut table: &dyn toml_edit::TableLike = doc.as_table();
-    let mut array: Option<&toml_edit::ArrayOfTables> = None;
-    let mut span = None;
-    for seg in path {
-        match (array, seg.parse::<usize>()) {
-            (Some(a), Ok(i)) => {
-                let Some(t) = a.get(i) else { break };
-                span = t.span().or(span);
-                table = t;
-                array = None;
-            }
-            _ => {
-                let Some((k, v)) = table.get_key_value(seg) else {
-                    break;
-                };
-                span = v.span().or(k.span()).or(span);
-                array = v.as_array_of_tables();
-                match v.as_table_like() {
-                    Some(t) => table = t,
-                    None if array.is_some() => {}
-                    None => break,
+    Places::new(src).locate(path)
+}
+
+/// A TOML document parsed once, with where each of its lines starts, so
+/// each place found in it costs its path's depth and a binary search, not
+/// another parse and count of the text before it.
+pub struct Places<'a> {
+    doc: Option<toml_edit::ImDocument<&'a str>>,
+    /// The byte offset each line starts at.
+    lines: Vec<usize>,
+}
+
+impl<'a> Places<'a> {
+    pub fn new(src: &'a str) -> Places<'a> {
+        let lines = std::iter::once(0).chain(src.match_indices('\n').map(|(i, _)| i + 1)).collect();
+        Places { doc: toml_edit::ImDocument::parse(src).ok(), lines }
+    }
+
+    /// The document, if it parses.
+    pub fn doc(&self) -> Option<&toml_edit::ImDocument<&'a str>> {
+        self.doc.as_ref()
+    }
+
+    /// How many lines the text has (its steps to index, for a count of work).
+    pub fn lines(&self) -> usize {
+        self.lines.len()
+    }
+
+    /// 1-based line and column of byte `offset`, as [`line_col`].
+    pub fn line_col(&self, offset: usize) -> (usize, usize) {
+        let line = self.lines.partition_point(|&start| start <= offset);
+        (line, offset - self.lines[line - 1] + 1)
+    }
+
+    /// [`locate`] in this document.
+    pub fn locate(&self, path: &[&str]) -> Option<(usize, usize)> {
+        let doc = self.doc.as_ref()?;
+        let mut table: &dyn toml_edit::TableLike = doc.as_table();
+        let mut array: Option<&toml_edit::ArrayOfTables> = None;
+        let mut span = None;
+        for seg in path {
+            match (array, seg.parse::<usize>()) {
+                (Some(a), Ok(i)) => {
+                    let Some(t) = a.get(i) else { break };
+                    span = t.span().or(span);
+                    table = t;
+                    array = None;
+                }
+                _ => {
+                    let Some((k, v)) = table.get_key_value(seg) else {
+                        break;
+                    };
+                    span = v.span().or(k.span()).or(span);
+                    array = v.as_array_of_tables();
+                    match v.as_table_like() {
+                        Some(t) => table = t,
+                        None if array.is_some() => {}
+                        None => break,
+                    }
                 }
             }
         }
+        span.map(|s| self.line_col(s.start))
     }
-    span.map(|s| line_col(src, s.start))
 }
 
 /// Whether the table keys of `path` are all written in a TOML document
@@ -206,6 +244,26 @@ mod tests {
         assert!(present(src, &["a", "b"]) && present(src, &["a", "c", "d"]) && present(src, &["a"]));
         assert!(!present(src, &["a", "x"]) && !present(src, &["b"]) && !present(src, &["a", "b", "c"]));
         assert_eq!(locate(src, &["a", "x"]), locate(src, &["a"]), "locate falls back; present does not");
+    }
+
+    #[test]
+    fn places_are_found_in_one_parse() {
+        let src = "a = 1\n[[event]]\nat = 1.0\n\n[[event]]\n  at = 2.0 # x\nname = \"é\"\n";
+        let places = Places::new(src);
+        let cases: [(&[&str], (usize, usize)); 5] = [
+            (&["a"], (1, 5)),
+            (&["event", "0", "at"], (3, 6)),
+            (&["event", "1", "at"], (6, 8)),
+            (&["event", "1", "name"], (7, 8)),
+            (&["event", "1", "colour"], (5, 1)),
+        ];
+        for (path, want) in cases {
+            assert_eq!(places.locate(path), Some(want), "{path:?}");
+        }
+        assert_eq!(places.lines(), 8);
+        for offset in (0..=src.len()).filter(|&o| src.is_char_boundary(o)) {
+            assert_eq!(places.line_col(offset), line_col(src, offset), "{offset}");
+        }
     }
 
     #[test]

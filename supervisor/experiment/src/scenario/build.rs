@@ -33,9 +33,12 @@ pub(super) fn belongs(action: ActionKind, key: &str) -> bool {
     }
 }
 
+/// Every event's name, with how many events have it.
+pub(super) type Names<'a> = std::collections::HashMap<&'a str, usize>;
+
 /// Checks event `e` (robots in the config: `robots`; `names`: every event's
 /// name; `slots`: the robot slots the adds so far need) and builds it.
-pub(super) fn event_of(e: &EventKeys, names: &[&str], robots: i64, bounds: &Bounds, slots: &mut i64) -> Checked<Event> {
+pub(super) fn event_of(e: &EventKeys, names: &Names, robots: i64, bounds: &Bounds, slots: &mut i64) -> Checked<Event> {
     let trigger = trigger_of(e, names)?;
     let n = count_of(e, robots)?;
     check_common(e, names)?;
@@ -45,14 +48,14 @@ pub(super) fn event_of(e: &EventKeys, names: &[&str], robots: i64, bounds: &Boun
 }
 
 /// An event's trigger: exactly one of `at`, `when` and `after`, each sound.
-fn trigger_of(e: &EventKeys, names: &[&str]) -> Checked<Trigger> {
+fn trigger_of(e: &EventKeys, names: &Names) -> Checked<Trigger> {
     match (e.at, &e.when, &e.after) {
         (Some(t), None, None) if !(t.is_finite() && t >= 0.0) => {
             Err(("at", format!("`at` is a time in seconds, at least 0, got {t}")))
         }
         (Some(t), None, None) => Ok(Trigger::At(t)),
         (None, Some(w), None) => check_when(w).map(|()| Trigger::When(w.clone())),
-        (None, None, Some(a)) if !names.contains(&a.event.as_str()) => {
+        (None, None, Some(a)) if !names.contains_key(a.event.as_str()) => {
             Err(("after", format!("no event is named {:?}", a.event)))
         }
         (None, None, Some(a)) if !(a.delay.is_finite() && a.delay >= 0.0) => {
@@ -98,7 +101,7 @@ fn count_of(e: &EventKeys, robots: i64) -> Checked<i64> {
 }
 
 /// The keys every action shares: targets, places, durations, repeats.
-fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
+fn check_common(e: &EventKeys, names: &Names) -> Checked<()> {
     if e.inert && e.action != ActionKind::Kill {
         return Err(("inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
     }
@@ -125,7 +128,7 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         within("place", p)?;
     }
     if let Some(name) = &e.name
-        && names.iter().filter(|n| *n == name).count() > 1
+        && names.get(name.as_str()).is_some_and(|&n| n > 1)
     {
         return Err(("name", format!("two events are named {name:?}")));
     }

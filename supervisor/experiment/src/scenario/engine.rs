@@ -52,27 +52,53 @@ struct EventState {
 pub struct Engine {
     pub scenario: Scenario,
     state: Vec<EventState>,
+    /// The event each event's `after` names (found once: a search by name
+    /// at every tick made a tick quadratic in the events).
+    after: Vec<Option<usize>>,
+    /// Each event's name, for the `after` of an event pushed later.
+    names: std::collections::HashMap<String, usize>,
     ending: Vec<(f64, Ending)>,
     rng: swarm_core::rng::Rng,
     firings: usize,
 }
 
 impl Engine {
-    pub fn new(scenario: Scenario, run_seed: u64) -> Engine {
+    pub fn new(mut scenario: Scenario, run_seed: u64) -> Engine {
         let seed = scenario.seed.unwrap_or(run_seed);
-        let state = vec![EventState::default(); scenario.events.len()];
-        Engine { scenario, state, ending: Vec::new(), rng: swarm_core::rng::Rng::stream(seed, 21), firings: 0 }
+        let events = std::mem::take(&mut scenario.events);
+        let mut engine = Engine {
+            scenario: Scenario { events: Vec::with_capacity(events.len()), ..scenario },
+            state: Vec::with_capacity(events.len()),
+            after: Vec::with_capacity(events.len()),
+            names: Default::default(),
+            ending: Vec::new(),
+            rng: swarm_core::rng::Rng::stream(seed, 21),
+            firings: 0,
+        };
+        // Names first: an `after` may name an event further down.
+        for (i, e) in events.iter().enumerate() {
+            if let Some(name) = &e.name {
+                engine.names.entry(name.clone()).or_insert(i);
+            }
+        }
+        for e in events {
+            engine.push(e);
+        }
+        engine
     }
 
     /// Adds an event to the timeline (a live one, fired at its `at`).
     pub fn push(&mut self, event: Event) {
+        let i = self.scenario.events.len();
+        if let Some(name) = &event.name {
+            self.names.entry(name.clone()).or_insert(i);
+        }
+        self.after.push(match &event.trigger {
+            Trigger::After(a) => self.names.get(&a.event).copied(),
+            _ => None,
+        });
         self.scenario.events.push(event);
         self.state.push(EventState::default());
-    }
-
-    fn fired_at(&self, name: &str) -> Option<f64> {
-        let i = self.scenario.events.iter().position(|e| e.name.as_deref() == Some(name))?;
-        self.state[i].last_fired
     }
 
     /// Lasting actions whose time is up at `t`.
@@ -104,7 +130,9 @@ impl Engine {
                 _ if self.state[i].fired > 0 => false,
                 _ => match &e.trigger {
                     Trigger::At(at) => t + 1e-9 >= *at,
-                    Trigger::After(after) => self.fired_at(&after.event).is_some_and(|f| t + 1e-9 >= f + after.delay),
+                    Trigger::After(after) => self.after[i]
+                        .and_then(|k| self.state[k].last_fired)
+                        .is_some_and(|f| t + 1e-9 >= f + after.delay),
                     Trigger::When(w) => match live {
                         Some(live) => held(&mut self.state[i], w, live, t),
                         None => false,

@@ -28,7 +28,7 @@
 //! the keys it reads. [`write`] turns events back into a file (the live
 //! session's record).
 
-use crate::error::{InputError, line_col, locate};
+use crate::error::{InputError, line_col};
 use serde::Deserialize;
 use std::path::Path;
 
@@ -158,8 +158,14 @@ pub fn load(path: &Path, bounds: &Bounds) -> Result<Scenario, InputError> {
 /// Largest drawn shape (`grid`), cells a side.
 pub const MAX_GRID_SIDE: usize = 128;
 
+/// Most events a scenario holds (a live session's actions count with the
+/// scripted ones). Its checks are linear in them; past this a file is more
+/// likely a mistake than a plan (`every` and `times` repeat one event).
+pub const MAX_EVENTS: usize = 100_000;
+
 mod action;
 mod build;
+mod chains;
 mod engine;
 mod keys;
 mod parse;

@@ -1,10 +1,23 @@
 //! Reading a scenario file: TOML in, a checked [`Scenario`] out.
 
 use super::build::{belongs, event_of};
+use super::chains::{Chains, Steps, name_counts};
 use super::*;
+use crate::error::Places;
 
 /// Parses and checks a scenario file's text.
 pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputError> {
+    parse_counting(path, src, bounds, &mut Steps::default())
+}
+
+/// [`parse`], counting its steps: every check after the TOML readers' is
+/// linear in the events (the test of that counts them, not a clock).
+pub(crate) fn parse_counting(
+    path: &Path,
+    src: &str,
+    bounds: &Bounds,
+    steps: &mut Steps,
+) -> Result<Scenario, InputError> {
     let file: File = toml::from_str(src).map_err(|e| match e.span() {
         Some(s) => {
             let (l, c) = line_col(src, s.start);
@@ -12,14 +25,24 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
         }
         None => InputError::new(Some(path), crate::error::toml_message(src, &e)),
     })?;
-    let at = |i: usize, key: &str, msg: String| event_error(path, src, i, key, msg);
-    let names: Vec<&str> = file.event.iter().filter_map(|e| e.name.as_deref()).collect();
+    let places = Places::new(src);
+    steps.add(places.lines());
+    let at = |i: usize, key: &str, msg: String| event_error(path, &places, i, key, msg);
+    if file.event.len() > MAX_EVENTS {
+        let msg = format!(
+            "a scenario holds at most {MAX_EVENTS} events and this one has {}: split it into several runs, or repeat one event with `every` and `times`",
+            file.event.len()
+        );
+        return Err(at(MAX_EVENTS, "action", msg));
+    }
+    let names = name_counts(file.event.iter().filter_map(|e| e.name.as_deref()), steps);
     // Every added robot takes a new slot (slots of dead robots are not reused).
     let robots = bounds.robots as i64;
     let mut slots = robots;
-    let keys = event_keys(src);
+    let keys = event_keys(&places, steps);
     let mut events = Vec::with_capacity(file.event.len());
     for (i, e) in file.event.iter().enumerate() {
+        steps.step();
         if let Some(key) = keys.get(i).into_iter().flatten().find(|k| !belongs(e.action, k)) {
             let msg = format!(
                 "`{key}` does not belong to a `{}` event (see the scenario keys in docs/guide.md)",
@@ -29,23 +52,35 @@ pub fn parse(path: &Path, src: &str, bounds: &Bounds) -> Result<Scenario, InputE
         }
         events.push(event_of(e, &names, robots, bounds, &mut slots).map_err(|(key, msg)| at(i, key, msg))?);
     }
-    if let Some((i, chain)) = after_cycle(&events) {
-        return Err(at(i, "after", format!("`after` goes round in a circle ({chain}): these events never fire")));
+    let chains = Chains::new(&events, steps);
+    if let Some(circle) = chains.circle(steps) {
+        let start = circle[0];
+        let words: Vec<String> = circle
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| match &events[i].name {
+                Some(n) => n.clone(),
+                None if k == 0 => format!("event {}", i + 1),
+                None => String::new(),
+            })
+            .collect();
+        let msg = format!("`after` goes round in a circle ({}): these events never fire", words.join(" -> "));
+        return Err(at(start, "after", msg));
     }
-    let study = check_study(path, src, file.study.as_ref())?;
-    let warnings = late_events(path, src, &events, bounds.duration);
+    let study = check_study(path, &places, file.study.as_ref())?;
+    let warnings = late_events(path, &places, &events, &chains.first_firings(&events, steps), bounds.duration, steps);
     Ok(Scenario { seed: file.seed, events, source: src.to_string(), study, warnings })
 }
 
 /// `[study]`: each key a finite number at least 0, else the default.
-fn check_study(path: &Path, src: &str, section: Option<&StudySection>) -> Result<Study, InputError> {
+fn check_study(path: &Path, places: &Places, section: Option<&StudySection>) -> Result<Study, InputError> {
     let Some(section) = section else { return Ok(Study::default()) };
     let check = |key: &str, v: Option<f64>, default: f64, unit: &str| match v {
         None => Ok(default),
         Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
         Some(x) => {
             let msg = format!("`study.{key}` is {unit}, at least 0 (default {default}), got {x}");
-            Err(match locate(src, &["study", key]) {
+            Err(match places.locate(&["study", key]) {
                 Some((l, c)) => InputError::at(path, l, c, msg),
                 None => InputError::new(Some(path), msg),
             })
@@ -54,7 +89,7 @@ fn check_study(path: &Path, src: &str, section: Option<&StudySection>) -> Result
     let tolerance = check("tolerance", section.tolerance, Study::TOLERANCE, "a share of 1 (0.02 = 2 points)")?;
     if tolerance > 1.0 {
         let msg = format!("`study.tolerance` is a share of 1 (0.02 = 2 points), at most 1, got {tolerance}");
-        let (l, c) = locate(src, &["study", "tolerance"]).unwrap_or((1, 1));
+        let (l, c) = places.locate(&["study", "tolerance"]).unwrap_or((1, 1));
         return Err(InputError::at(path, l, c, msg));
     }
     Ok(Study { tolerance, hold_s: check("hold_s", section.hold_s, Study::HOLD_S, "a time in seconds")? })
@@ -62,26 +97,20 @@ fn check_study(path: &Path, src: &str, section: Option<&StudySection>) -> Result
 
 /// Warnings for events whose first firing is known to come at or after the
 /// run's end (`at`, or an `after` chain rooted in one): they never fire.
-fn late_events(path: &Path, src: &str, events: &[Event], duration: f64) -> Vec<String> {
-    let index = |name: &str| events.iter().position(|e| e.name.as_deref() == Some(name));
+fn late_events(
+    path: &Path,
+    places: &Places,
+    events: &[Event],
+    first: &[Option<f64>],
+    duration: f64,
+    steps: &mut Steps,
+) -> Vec<String> {
     let mut out = Vec::new();
-    for (i, e) in events.iter().enumerate() {
-        // Walk the chain back to its root (checked acyclic before).
-        let (mut t, mut at) = (0.0, i);
-        let first = loop {
-            let ev = &events[at];
-            match &ev.trigger {
-                Trigger::At(a) => break Some(t + a),
-                Trigger::After(a) => match index(&a.event) {
-                    Some(k) => (t, at) = (t + a.delay, k),
-                    None => break None,
-                },
-                Trigger::When(_) => break None,
-            }
-        };
+    for (i, (e, first)) in events.iter().zip(first).enumerate() {
+        steps.step();
         if let Some(first) = first.filter(|&f| f >= duration) {
             let key = if matches!(e.trigger, Trigger::At(_)) { "at" } else { "after" };
-            let place = event_error(path, src, i, key, String::new());
+            let place = event_error(path, places, i, key, String::new());
             let what = e.name.clone().map_or_else(|| format!("event {}", i + 1), |n| format!("event {n:?}"));
             out.push(format!(
                 "{}warning: {what} ({}) would first fire at {first} s, at or after the run's end ({duration} s): it never fires",
@@ -94,9 +123,9 @@ fn late_events(path: &Path, src: &str, events: &[Event], duration: f64) -> Vec<S
 }
 
 /// An error at event `i`'s `key` (or the event, if the key is not written).
-fn event_error(path: &Path, src: &str, i: usize, key: &str, msg: String) -> InputError {
+fn event_error(path: &Path, places: &Places, i: usize, key: &str, msg: String) -> InputError {
     let idx = i.to_string();
-    match locate(src, &["event", &idx, key]).or_else(|| locate(src, &["event", &idx])) {
+    match places.locate(&["event", &idx, key]).or_else(|| places.locate(&["event", &idx])) {
         Some((l, c)) => InputError::at(path, l, c, msg),
         None => InputError::new(Some(path), msg),
     }
@@ -117,7 +146,7 @@ impl Scenario {
                         format!("host {h}: this run has {n} host(s) (`--hosts` or `[runtime] hosts`), numbered from 1")
                     }
                 };
-                return Err(event_error(path, &self.source, i, "host", msg));
+                return Err(event_error(path, &Places::new(&self.source), i, "host", msg));
             }
         }
         Ok(())
@@ -125,30 +154,17 @@ impl Scenario {
 }
 
 /// The keys each `[[event]]` table holds, as written.
-fn event_keys(src: &str) -> Vec<Vec<String>> {
-    let Ok(doc) = toml_edit::ImDocument::parse(src) else { return Vec::new() };
-    let Some(events) = doc.get("event").and_then(|e| e.as_array_of_tables()) else { return Vec::new() };
-    events.iter().map(|t| t.iter().map(|(k, _)| k.to_string()).collect()).collect()
-}
-
-/// An event whose `after` chain comes back to itself, and the chain.
-fn after_cycle(events: &[Event]) -> Option<(usize, String)> {
-    let index = |name: &str| events.iter().position(|e| e.name.as_deref() == Some(name));
-    for (start, e) in events.iter().enumerate() {
-        let mut chain = vec![e.name.clone().unwrap_or_else(|| format!("event {}", start + 1))];
-        let mut at = start;
-        // A chain longer than the events has repeated one.
-        for _ in 0..events.len() {
-            let Trigger::After(a) = &events[at].trigger else { break };
-            let Some(next) = index(&a.event) else { break };
-            chain.push(events[next].name.clone().unwrap_or_default());
-            if next == start {
-                return Some((start, chain.join(" -> ")));
-            }
-            at = next;
-        }
-    }
-    None
+fn event_keys(places: &Places, steps: &mut Steps) -> Vec<Vec<String>> {
+    let Some(events) = places.doc().and_then(|d| d.get("event")).and_then(|e| e.as_array_of_tables()) else {
+        return Vec::new();
+    };
+    events
+        .iter()
+        .map(|t| {
+            steps.add(t.len() + 1);
+            t.iter().map(|(k, _)| k.to_string()).collect()
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -299,6 +315,62 @@ shape = 1
             s.warnings[0]
         );
         assert!(s.warnings[0].contains("at or after the run's end (100 s)"));
+    }
+
+    /// `n` events in one `after` chain, written leaf first: event i follows
+    /// event i + 1, the last one fires at 1 s; every one of them after the
+    /// run's end at 100 s (a warning each).
+    fn chain(n: usize, circle: bool) -> String {
+        let mut src = String::new();
+        for i in 0..n {
+            let trigger = match i + 1 {
+                next if next < n => format!("after = {{ event = \"e{next}\", delay = 1.0 }}"),
+                _ if circle => "after = { event = \"e0\" }".to_string(),
+                _ => "at = 1.0".to_string(),
+            };
+            src.push_str(&format!("[[event]]\nname = \"e{i}\"\n{trigger}\naction = \"stop\"\n"));
+        }
+        src
+    }
+
+    fn steps(src: &str) -> (Result<Scenario, InputError>, u64) {
+        let mut steps = Steps::default();
+        let out = parse_counting(Path::new("s.toml"), src, &B, &mut steps);
+        (out, steps.0)
+    }
+
+    /// The checks once took a walk along the whole chain from every event,
+    /// with a search by name at each step: 4 000 events took 38 s, 20 000
+    /// never ended. Now each event is visited a bounded number of times:
+    /// the steps grow with n, not n², whether the chain ends or circles.
+    #[test]
+    fn an_after_chain_is_checked_in_linear_steps() {
+        const N: usize = 20_000;
+        for circle in [false, true] {
+            let (out, n) = steps(&chain(N, circle));
+            let (out2, n2) = steps(&chain(2 * N, circle));
+            match (circle, &out, &out2) {
+                (false, Ok(s), Ok(_)) => {
+                    assert_eq!(s.warnings.len(), N - 99, "all but the last 99 fire after the run's end");
+                    assert!(s.warnings[0].contains(&format!("would first fire at {N} s")), "{}", s.warnings[0]);
+                }
+                (true, Err(e), Err(_)) => assert!(e.message.contains("goes round in a circle (e0 -> e1 -> "), "{e}"),
+                _ => panic!("circle {circle}: {:?} {:?}", out.map(|_| ()), out2.map(|_| ())),
+            }
+            eprintln!("circle {circle}: {n} steps for {N} events, {n2} for {}", 2 * N);
+            assert!(n <= 20 * N as u64, "circle {circle}: {n} steps for {N} events");
+            let ratio = n2 as f64 / n as f64;
+            assert!((1.9..=2.1).contains(&ratio), "circle {circle}: doubling the events made {ratio} times the steps");
+        }
+    }
+
+    #[test]
+    fn more_events_than_the_maximum_are_refused_at_the_first_too_many() {
+        let src = "[[event]]\nat = 1.0\naction = \"stop\"\n".repeat(MAX_EVENTS + 1);
+        let e = check(&src).unwrap_err();
+        assert_eq!((e.line, e.column), (Some(3 * MAX_EVENTS + 3), Some(10)), "{e}");
+        assert!(e.message.starts_with("a scenario holds at most 100000 events and this one has 100001"), "{e}");
+        assert!(check(&src[src.len() / (MAX_EVENTS + 1)..]).is_ok(), "the maximum itself is fine");
     }
 
     #[test]
