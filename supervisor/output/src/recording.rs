@@ -45,6 +45,7 @@ pub const RECORD_OVERHEAD: usize = 12;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     /// The config's name (file stem).
+    #[serde(deserialize_with = "text::one")]
     pub config: String,
     /// Robots (slots) at the start.
     pub robots: u32,
@@ -56,9 +57,51 @@ pub struct Header {
     /// Ticks the run was set to last.
     pub ticks: u64,
     /// The shapes, as copied into the run directory (relative to it).
+    #[serde(deserialize_with = "text::many")]
     pub shape_files: Vec<String>,
     /// `(tick, shape index)` switches after the first shape.
     pub switches: Vec<(u64, u32)>,
+}
+
+/// Strings read where they lie in a record's bytes. bincode reads an owned
+/// string by allocating the length its record claims, then reading: a
+/// CRC-valid record claiming 2^62 bytes aborted the reader. Read through
+/// `deserialize_str` instead, a string borrows its bytes from the record,
+/// which holds them or is refused ([`decode`]), and only then is copied.
+/// (Sequences are safe as they are: serde allocates at most 1 MiB ahead of
+/// the elements it has read, whatever length a record claims.)
+mod text {
+    use serde::de::{Deserialize, Deserializer, Error, Visitor};
+    use std::fmt;
+
+    struct Text(String);
+
+    impl<'de> Deserialize<'de> for Text {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Text, D::Error> {
+            struct Words;
+            impl Visitor<'_> for Words {
+                type Value = Text;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a string")
+                }
+                fn visit_str<E: Error>(self, v: &str) -> Result<Text, E> {
+                    Ok(Text(v.to_owned()))
+                }
+                fn visit_string<E: Error>(self, v: String) -> Result<Text, E> {
+                    Ok(Text(v))
+                }
+            }
+            d.deserialize_str(Words)
+        }
+    }
+
+    pub fn one<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        Text::deserialize(d).map(|t| t.0)
+    }
+
+    pub fn many<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Error> {
+        Vec::<Text>::deserialize(d).map(|v| v.into_iter().map(|t| t.0).collect())
+    }
 }
 
 /// A robot's interpretation of the formation (the decoded payload).
@@ -197,14 +240,18 @@ pub struct FlushError(#[from] std::io::Error);
 
 /// A record's bytes, chained to `chain`; returns them and the new chain.
 fn record<T: Serialize>(value: &T, chain: u32) -> Result<(Vec<u8>, u32), EncodeError> {
-    let body = bincode::serde::encode_to_vec(value, config())?;
+    record_of(&bincode::serde::encode_to_vec(value, config())?, chain)
+}
+
+/// The record of `body`, chained to `chain`, and the new chain.
+fn record_of(body: &[u8], chain: u32) -> Result<(Vec<u8>, u32), EncodeError> {
     let len = u32::try_from(body.len()).ok().filter(|&l| l <= MAX_RECORD).ok_or(EncodeError::TooLarge)?;
     let head = crc32(chain, &len.to_le_bytes());
-    let check = crc32(head, &body);
+    let check = crc32(head, body);
     let mut out = Vec::with_capacity(RECORD_OVERHEAD + body.len());
     out.extend_from_slice(&len.to_le_bytes());
     out.extend_from_slice(&head.to_le_bytes());
-    out.extend_from_slice(&body);
+    out.extend_from_slice(body);
     out.extend_from_slice(&check.to_le_bytes());
     Ok((out, check))
 }
@@ -425,9 +472,11 @@ fn next_record<'a>(bytes: &'a [u8], at: &mut usize, chain: &mut u32) -> Next<'a>
 }
 
 /// Decodes a record whose checksum matched: it can fail only for a file
-/// made by something other than swarm.
-fn decode<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, DecodeError> {
-    match bincode::serde::decode_from_slice::<T, _>(body, config()) {
+/// made by something other than swarm. Borrowed from `body`, so a length a
+/// record claims for a string is checked against the bytes it holds before
+/// anything is allocated (see [`text`]).
+fn decode<'a, T: Deserialize<'a>>(body: &'a [u8]) -> Result<T, DecodeError> {
+    match bincode::serde::borrow_decode_from_slice::<T, _>(body, config()) {
         Ok((v, used)) if used == body.len() => Ok(v),
         Ok((_, used)) => Err(DecodeError::LeftOver(body.len() - used)),
         Err(_) => Err(DecodeError::NotThisVersion),
@@ -699,6 +748,61 @@ mod tests {
         assert!(matches!(e, ReadError::Damaged { frame: 2, .. }), "{text}");
         assert!(text.contains("frame 2 (at byte ") && text.contains("run the experiment again"), "{text}");
         assert!(!text.contains('{'), "{text}");
+    }
+
+    /// A recording of `header_body` and then `frames` (raw bodies), each
+    /// record's checksums right.
+    fn raw(header_body: &[u8], frames: &[Vec<u8>]) -> Vec<u8> {
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        let (rec, mut chain) = record_of(header_body, chain_start(VERSION)).unwrap();
+        b.extend_from_slice(&rec);
+        for f in frames {
+            let (rec, next) = record_of(f, chain).unwrap();
+            b.extend_from_slice(&rec);
+            chain = next;
+        }
+        b
+    }
+
+    /// bincode's varint of `n` (standard config): 253 and 8 bytes past u32.
+    fn varint(n: u64) -> Vec<u8> {
+        bincode::encode_to_vec(n, config()).unwrap()
+    }
+
+    /// Whose lengths claim more than the record holds: once an allocation of
+    /// 2^62 bytes, which aborted `swarm report` and `swarm export` (exit
+    /// 134); now each is a record that does not decode.
+    #[test]
+    fn lengths_a_record_claims_beyond_its_bytes_are_refused_not_allocated() {
+        let good = bincode::serde::encode_to_vec(header(), config()).unwrap();
+        assert_eq!(varint(1 << 62)[0], 253);
+        // The config's name claims 2^62 bytes (its length is the body's start).
+        let mut name = varint(1 << 62);
+        name.extend_from_slice(b"t");
+        // A shape file's name, and the count of shape files, claim as much.
+        let upto_shapes = {
+            let h = Header { shape_files: Vec::new(), switches: Vec::new(), ..header() };
+            let b = bincode::serde::encode_to_vec(&h, config()).unwrap();
+            b[..b.len() - 2].to_vec()
+        };
+        let with = |tail: &[u8]| [upto_shapes.as_slice(), tail].concat();
+        let shape_name = with(&[[1].as_slice(), &varint(1 << 62), b"shapes/0-a.txt"].concat());
+        let shape_count = with(&[varint(1 << 62).as_slice(), &[1, b'a']].concat());
+        for (what, body) in [("the config", name), ("a shape file", shape_name), ("the shape files", shape_count)] {
+            match parse(&raw(&body, &[])) {
+                Err(ReadError::BadHeader(HeaderError::Decode(DecodeError::NotThisVersion))) => {}
+                other => panic!("{what}: {other:?}"),
+            }
+        }
+        // A frame whose robots claim 2^62 entries.
+        let frame = [varint(0), 0f64.to_le_bytes().to_vec(), varint(0), vec![0], varint(1 << 62)].concat();
+        match parse(&raw(&good, &[frame])) {
+            Err(ReadError::Damaged { frame: 0, why: Damage::Decode(DecodeError::NotThisVersion), .. }) => {}
+            other => panic!("{other:?}"),
+        }
+        // The same header, honest, reads.
+        assert_eq!(parse(&raw(&good, &[])).unwrap().header, header());
     }
 
     /// A version 2 file (no activity per robot) is still read: every robot acting.

@@ -81,17 +81,40 @@ pub fn base64_decode(s: &str) -> Option<Vec<u8>> {
     Some(out)
 }
 
+/// The cookie of an uncompressed HDR V2 histogram (what swarm writes).
+const HDR_V2_COOKIE: u32 = 0x1c84_9303 | 0x10;
+/// Bytes of an HDR V2 histogram before its counts.
+const HDR_V2_HEADER: usize = 40;
+/// Most hops `latency.hdr` holds (swarm writes six).
+pub const MAX_HOPS: usize = 64;
+
+/// Whether `bytes` are an uncompressed HDR V2 histogram whose payload is
+/// there: hdrhistogram allocates the payload length a histogram claims
+/// (up to 4 GiB) before it reads a byte of it, and the compressed form
+/// claims the length of what it inflates to.
+fn hdr_whole(bytes: &[u8]) -> bool {
+    let word = |k: usize| bytes.get(k..k + 4).map(|w| u32::from_be_bytes([w[0], w[1], w[2], w[3]]));
+    match (word(0), word(4)) {
+        (Some(HDR_V2_COOKIE), Some(len)) => len as usize <= bytes.len().saturating_sub(HDR_V2_HEADER),
+        _ => false,
+    }
+}
+
 /// Reads `latency.hdr` (`name base64` per line, HDR V2) into histograms of
 /// log-spaced buckets, µs. Hops with no samples are left out; unreadable
-/// lines are skipped (with a warning).
+/// lines are skipped (with a warning), and so are lines past [`MAX_HOPS`].
 pub fn latency_histograms(text: &str, warnings: &mut Vec<String>) -> Vec<HopHistogram> {
     let mut out = Vec::new();
-    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    if lines.len() > MAX_HOPS {
+        warnings.push(format!("latency.hdr: {} lines; only the first {MAX_HOPS} are read", lines.len()));
+    }
+    for line in lines.into_iter().take(MAX_HOPS) {
         let Some((name, data)) = line.split_once(' ') else {
             warnings.push(format!("latency.hdr: a line without `name data`: {line:.40}"));
             continue;
         };
-        let h = base64_decode(data).and_then(|bytes| {
+        let h = base64_decode(data).filter(|bytes| hdr_whole(bytes)).and_then(|bytes| {
             hdrhistogram::serialization::Deserializer::new().deserialize::<u64, _>(&mut bytes.as_slice()).ok()
         });
         let Some(h) = h else {
@@ -395,6 +418,37 @@ mod tests {
         assert_eq!(base64_decode("TWE=").unwrap(), b"Ma");
         assert_eq!(base64_decode("TQ==").unwrap(), b"M");
         assert_eq!(base64_decode("T!=="), None);
+    }
+
+    /// A histogram claiming a 4 GiB payload it does not hold: hdrhistogram
+    /// would allocate (and zero) it first.
+    #[test]
+    fn a_histogram_claiming_more_than_it_holds_is_skipped_with_a_warning() {
+        let mut l = swarm_core::latency::Latency::new(1);
+        l.record_loop(0, 1000);
+        let good = l.serialize();
+        let line = good.lines().find(|l| l.starts_with("loop ")).expect("the loop hop");
+        let mut bytes = base64_decode(line.split_once(' ').unwrap().1).unwrap();
+        assert!(hdr_whole(&bytes));
+        bytes[4..8].copy_from_slice(&u32::MAX.to_be_bytes());
+        let b64 = |b: &[u8]| {
+            const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+            let mut s = String::new();
+            for c in b.chunks(3) {
+                let n = c.iter().enumerate().fold(0u32, |n, (i, &x)| n | (x as u32) << (16 - 8 * i));
+                for k in 0..=c.len() {
+                    s.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
+                }
+            }
+            s
+        };
+        let mut w = Vec::new();
+        assert!(latency_histograms(&format!("loop {}\n", b64(&bytes)), &mut w).is_empty());
+        assert_eq!(w, ["latency.hdr: the histogram of loop is unreadable"]);
+        let mut w = Vec::new();
+        let many = format!("{line}\n").repeat(MAX_HOPS + 1);
+        assert_eq!(latency_histograms(&many, &mut w).len(), MAX_HOPS);
+        assert_eq!(w, [format!("latency.hdr: {} lines; only the first {MAX_HOPS} are read", MAX_HOPS + 1)]);
     }
 
     #[test]
