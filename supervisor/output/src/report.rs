@@ -229,6 +229,42 @@ fn summary_section(md: &mut String, summary: Option<&serde_json::Value>) {
     }
 }
 
+/// A warning for each file whose numbers reach past what a figure shows
+/// ([`figures::PLOT_LIMIT`]): they are drawn at the figure's edge.
+fn extreme_values(rd: &RunDir) -> Vec<String> {
+    let frames = rd.recording.frames.iter().flat_map(|f| {
+        let robots = f.robots.iter().flat_map(|r| {
+            let i = r.interp.unwrap_or_default();
+            [r.p[0], r.p[1], i.p[0], i.p[1], i.phi]
+        });
+        robots.chain(f.reference.into_iter().flatten()).chain([f.time])
+    });
+    let samples = rd.samples.iter().flatten().flat_map(|s| {
+        [s.time, s.uniformity, s.min_distance.unwrap_or(0.0), s.negotiation_error, s.mean_speed, s.robots as f64]
+    });
+    let latency = rd.latency_series.iter().flatten().flat_map(|r| {
+        let p = r.loop_us.map_or([0.0; 2], |p| [p.p50, p.p99]);
+        [r.time, p[0], p[1]]
+    });
+    let events = rd.events.iter().map(|e| e.time);
+    [
+        ("recording.bin", figures::beyond(frames)),
+        ("metrics.csv", figures::beyond(samples)),
+        ("latency.csv", figures::beyond(latency)),
+        ("events.csv", figures::beyond(events)),
+    ]
+    .into_iter()
+    .filter_map(|(file, largest)| {
+        largest.map(|v| {
+            format!(
+                "{file} holds values beyond what a figure shows (±{:e}; the largest {v:e}): they are drawn at the figure's edge",
+                figures::PLOT_LIMIT
+            )
+        })
+    })
+    .collect()
+}
+
 /// What `report` wrote.
 pub struct Written {
     /// Files written, relative to the run directory (`report.md` last).
@@ -338,6 +374,7 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
     let frames = &rd.recording.frames;
     let end = frames[frames.len() - 1].time;
     let mut warnings = rd.warnings.clone();
+    warnings.extend(extreme_values(rd));
     let times = match at {
         Some(t) => {
             for x in t.iter().filter(|x| **x > end + 1e-9) {

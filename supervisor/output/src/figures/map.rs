@@ -2,7 +2,9 @@
 //! gone, joined, frozen or inert, partitions in force) and every robot's
 //! trajectory.
 
-use super::{CELL, Chart, DrawError, FONT, MARGIN, Out, REF, ROBOT, TRAIL, XLAB, YLAB, err, placed_cells, shape_name};
+use super::{
+    Axis, CELL, Chart, DrawError, FONT, MARGIN, Out, REF, ROBOT, TRAIL, XLAB, YLAB, err, placed_cells, shape_name,
+};
 use crate::marks::{Mark, PartitionSpan};
 use crate::recording::{Activity, Frame};
 use plotters::coord::Shift;
@@ -21,7 +23,8 @@ const CUT: RGBColor = RGBColor(148, 103, 189);
 /// Data ranges around `points` with the aspect ratio `w:h` (equal axes).
 fn square_ranges(points: impl Iterator<Item = (f64, f64)>, w: f64, h: f64, pad: f64) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for (x, y) in points {
+    // Within the plot's limit, so the spans below cannot overflow.
+    for (x, y) in points.map(|(x, y)| (super::axis::clamp(x), super::axis::clamp(y))) {
         if x.is_finite() && y.is_finite() {
             x0 = x0.min(x);
             x1 = x1.max(x);
@@ -72,12 +75,14 @@ fn map_chart<'a, DB: DrawingBackend>(
     let pw = w.saturating_sub(2 * MARGIN + YLAB).max(10) as f64;
     let ph = h.saturating_sub(2 * MARGIN + XLAB + caption).max(10) as f64;
     let ((x0, x1), (y0, y1)) = square_ranges(pts, pw, ph, 1.0);
+    let (x, y) = (Axis::new(x0, x1), Axis::new(y0, y1));
+    let ((x0, x1), (y0, y1)) = (x.ends(), y.ends());
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT, font))
         .margin(MARGIN)
         .x_label_area_size(XLAB)
         .y_label_area_size(YLAB)
-        .build_cartesian_2d(x0..x1, y0..y1)
+        .build_cartesian_2d(x, y)
         .map_err(err)?;
     let mut mesh = chart.configure_mesh();
     mesh.disable_mesh();

@@ -6,16 +6,17 @@
 //! [`map`]: the arena (snapshots, trajectories); [`series`]: the figures over
 //! time and the events' marks.
 
+mod axis;
 mod map;
 mod series;
 
+pub use axis::{Axis, PLOT_LIMIT, beyond};
 pub use map::{Fates, snapshots, snapshots_size, trajectories};
 pub use series::{Entry, Timeline, entries, metrics, metrics_size};
 
 use super::files::{self, WriteError};
 use super::recording::{Frame, RobotState};
 use plotters::coord::Shift;
-use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -51,7 +52,8 @@ pub(crate) fn err(e: impl std::fmt::Display) -> DrawError {
 }
 
 type Out = Result<(), DrawError>;
-type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+/// A chart on two [`Axis`]: whatever it is asked to draw, it ends.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<Axis, Axis>>;
 
 /// Draws a figure into `dir/name.png` and `dir/name.svg` (one closure per
 /// backend: see [`figure!`](crate::figure)); returns their file names.
@@ -263,7 +265,7 @@ pub fn negotiation<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, neg: &Nego
             .margin(MARGIN)
             .x_label_area_size(XLAB)
             .y_label_area_size(YLAB + 8)
-            .build_cartesian_2d(0.0..end, 0.0..ymax)
+            .build_cartesian_2d(Axis::new(0.0, end), Axis::new(0.0, ymax))
             .map_err(err)?;
         c.configure_mesh()
             .x_desc("t (s)")
@@ -381,7 +383,7 @@ pub fn trials<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &TrialsRepor
             .margin(MARGIN)
             .x_label_area_size(10)
             .y_label_area_size(YLAB + 8)
-            .build_cartesian_2d(-1.0..1.0, (lo - pad)..(hi + pad))
+            .build_cartesian_2d(Axis::new(-1.0, 1.0), Axis::new(lo - pad, hi + pad))
             .map_err(err)?;
         c.configure_mesh()
             .disable_x_mesh()

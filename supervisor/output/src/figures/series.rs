@@ -2,7 +2,7 @@
 //! legend), entering rate and coverage, uniformity, live robots and, under
 //! `swarm run`, the control loop's latency.
 
-use super::{Chart, DrawError, FONT, MARGIN, Out, XLAB, YLAB, err, headroom, legend, shape_name};
+use super::{Axis, Chart, DrawError, FONT, MARGIN, Out, XLAB, YLAB, err, headroom, legend, shape_name};
 use crate::marks::{self, Mark};
 use crate::rundir::{Event, LatencyRow};
 use plotters::coord::Shift;
@@ -233,7 +233,7 @@ fn time_chart<'a, DB: DrawingBackend>(
         .margin_top(4)
         .x_label_area_size(XLAB)
         .y_label_area_size(YLAB + 8)
-        .build_cartesian_2d(0.0..end, y0..y1)
+        .build_cartesian_2d(Axis::new(0.0, end), Axis::new(y0, y1))
         .map_err(err)?;
     let whole_numbers = |v: &f64| format!("{v:.0}");
     let mut mesh = c.configure_mesh();
@@ -274,7 +274,7 @@ fn latency_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, rows: &[Late
         .margin_top(4)
         .x_label_area_size(XLAB)
         .y_label_area_size(YLAB + 8)
-        .build_cartesian_2d(0.0..tl.end.max(1e-9), y0..y1)
+        .build_cartesian_2d(Axis::new(0.0, tl.end.max(1e-9)), Axis::new(y0, y1))
         .map_err(err)?;
     let us = |v: &f64| two_digits(10f64.powf(*v));
     c.configure_mesh()
