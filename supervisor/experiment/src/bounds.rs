@@ -8,10 +8,9 @@
 //! number the run derives from them (positions after a day of flight,
 //! squared distances, a figure's axis) stays many orders of magnitude away
 //! from overflow. A run moves its robots on from there at most
-//! `robot.max_speed` (itself bounded) for at most [`MAX_TICKS`] ticks of at
-//! most 10 s: within 10¹³ m, finite.
-//!
-//! [`MAX_TICKS`]: crate::config::MAX_TICKS
+//! `robot.max_speed` (itself bounded) for at most 10⁸ ticks (the config's
+//! `MAX_TICKS`) of at most 10 s: within 10¹³ m, finite. This module names
+//! no other: the config and the scenario both depend on it.
 
 /// Largest |x| or |y| of a position, and largest length (a pitch, a body,
 /// a sensing range, a noise's standard deviation), m: 1000 km.
