@@ -33,9 +33,12 @@ pub(super) fn belongs(action: ActionKind, key: &str) -> bool {
     }
 }
 
+/// Every event's name, with how many events have it.
+pub(super) type Names<'a> = std::collections::HashMap<&'a str, usize>;
+
 /// Checks event `e` (robots in the config: `robots`; `names`: every event's
 /// name; `slots`: the robot slots the adds so far need) and builds it.
-pub(super) fn event_of(e: &EventKeys, names: &[&str], robots: i64, bounds: &Bounds, slots: &mut i64) -> Checked<Event> {
+pub(super) fn event_of(e: &EventKeys, names: &Names, robots: i64, bounds: &Bounds, slots: &mut i64) -> Checked<Event> {
     let trigger = trigger_of(e, names)?;
     let n = count_of(e, robots)?;
     check_common(e, names)?;
@@ -45,14 +48,14 @@ pub(super) fn event_of(e: &EventKeys, names: &[&str], robots: i64, bounds: &Boun
 }
 
 /// An event's trigger: exactly one of `at`, `when` and `after`, each sound.
-fn trigger_of(e: &EventKeys, names: &[&str]) -> Checked<Trigger> {
+fn trigger_of(e: &EventKeys, names: &Names) -> Checked<Trigger> {
     match (e.at, &e.when, &e.after) {
         (Some(t), None, None) if !(t.is_finite() && t >= 0.0) => {
             Err(("at", format!("`at` is a time in seconds, at least 0, got {t}")))
         }
         (Some(t), None, None) => Ok(Trigger::At(t)),
         (None, Some(w), None) => check_when(w).map(|()| Trigger::When(w.clone())),
-        (None, None, Some(a)) if !names.contains(&a.event.as_str()) => {
+        (None, None, Some(a)) if !names.contains_key(a.event.as_str()) => {
             Err(("after", format!("no event is named {:?}", a.event)))
         }
         (None, None, Some(a)) if !(a.delay.is_finite() && a.delay >= 0.0) => {
@@ -98,7 +101,7 @@ fn count_of(e: &EventKeys, robots: i64) -> Checked<i64> {
 }
 
 /// The keys every action shares: targets, places, durations, repeats.
-fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
+fn check_common(e: &EventKeys, names: &Names) -> Checked<()> {
     if e.inert && e.action != ActionKind::Kill {
         return Err(("inert", "`inert` belongs to `kill` (the body stays as an obstacle)".into()));
     }
@@ -109,6 +112,9 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         if v.is_some_and(|v| v.iter().any(|x| !x.is_finite())) {
             return Err((key, format!("`{key}` must hold finite numbers")));
         }
+        if let Some(v) = v {
+            within(key, &v)?;
+        }
     }
     if e.line.is_some_and(|l| l[0] == l[2] && l[1] == l[3]) {
         return Err(("line", "`line` needs two different points".into()));
@@ -118,8 +124,11 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
     {
         return Err(("place", "`place` must hold finite numbers".into()));
     }
+    if let Some(WrittenPlace::Point(p)) = &e.place {
+        within("place", p)?;
+    }
     if let Some(name) = &e.name
-        && names.iter().filter(|n| *n == name).count() > 1
+        && names.get(name.as_str()).is_some_and(|&n| n > 1)
     {
         return Err(("name", format!("two events are named {name:?}")));
     }
@@ -141,6 +150,11 @@ fn check_common(e: &EventKeys, names: &[&str]) -> Checked<()> {
         return Err(("every", "repeat with both `every` (a positive period, s) and `times` (at least 1)".into()));
     }
     Ok(())
+}
+
+/// A key's coordinates, each within [`crate::bounds::MAX_COORDINATE_M`].
+fn within(key: &'static str, xs: &[f64]) -> Checked<()> {
+    crate::bounds::coordinates(xs).map_err(|e| (key, format!("`{key}` {xs:?}: {e}")))
 }
 
 /// A lasting event's `duration`: positive, s.
@@ -185,6 +199,7 @@ fn action_of(e: &EventKeys, n: i64, bounds: &Bounds, slots: &mut i64) -> Checked
         ActionKind::Link => link_of(e, targets())?,
         ActionKind::Noise => match e.std {
             Some(std) if std.is_finite() && std >= 0.0 => {
+                crate::bounds::length(std).map_err(|err| ("std", format!("`std`: {err}")))?;
                 Action::Noise { targets: targets(), duration: duration_of(e)?, std }
             }
             _ => return Err(("action", "`noise` needs `std` (m), at least 0".into())),
@@ -461,7 +476,7 @@ mod tests {
             ),
             (
                 "action = \"reference\"\ntrajectory = { kind = \"sinusoidal\" }",
-                "4:14: bad trajectory: `kind`: a sinusoidal reference needs `period` (s)",
+                "4:14: bad trajectory: a sinusoidal reference needs `period` (s)",
             ),
             (
                 "action = \"stop\"\ncount = 1",
@@ -470,6 +485,27 @@ mod tests {
             (
                 "action = \"host\"\nhost = 1\nfault = \"delay\"\nduration = 1.0\ndelay_ms = 0",
                 "7:12: `delay_ms` is in 1..=3600000 ms, got 0",
+            ),
+            // Beyond the arena's bound (bounds.rs): the live page's actions too.
+            (
+                "action = \"add\"\ncount = 1\nplace = [1e308, 1e308]",
+                "5:9: `place` [1e308, 1e308]: 1e308 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"partition\"\nline = [0.0, 0.0, 2e6, 1.0]\nduration = 1.0",
+                "4:8: `line` [0.0, 0.0, 2000000.0, 1.0]: 2000000 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"kill\"\ncount = 1\nselect = \"region\"\nregion = [-1e300, 0.0, 1.0, 1.0]",
+                "6:10: `region` [-1e300, 0.0, 1.0, 1.0]: -1e300 m is beyond the arena: every coordinate is within ±1e6 m of the origin (move it nearer)",
+            ),
+            (
+                "action = \"noise\"\ncount = 1\nduration = 1.0\nstd = 1e9",
+                "6:7: `std`: 1e9 m is longer than any arena: lengths are at most 1e6 m",
+            ),
+            (
+                "action = \"reference\"\ntrajectory = { kind = \"linear\", velocity = [0.0, -1e4] }",
+                "4:14: bad trajectory: `velocity`: 10000 m/s is faster than any robot: speeds are at most 1e3 m/s",
             ),
         ];
         for (keys, want) in cases {
