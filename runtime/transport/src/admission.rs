@@ -88,7 +88,8 @@ impl Secret {
 /// SipHash-2-4 of the id (16 bytes, little-endian) keyed with the token and
 /// the slot (8 bytes each, little-endian). Whoever reads it learns nothing
 /// of the token and cannot use it from another publisher. The Python robot
-/// package computes the same (`swarm_robot.agent.proof`).
+/// package computes the same (`swarm_robot.proof`, whose
+/// `python3 -m swarm_robot.proof` prints the vector the test below checks).
 pub fn proof(token: u64, slot: usize, publisher: u128) -> u64 {
     use std::hash::Hasher;
     let mut key = [0u8; 16];
@@ -155,8 +156,8 @@ mod tests {
         assert_ne!(Secret::fresh().unwrap().derive(b"frames r1"), a.derive(b"frames r1"));
     }
 
-    /// The value the Python package's SipHash must give too (its tests
-    /// check the same vector), and a proof is bound to token, slot and
+    /// The value the Python package's SipHash gives too (`python3 -m
+    /// swarm_robot.proof`), and a proof is bound to token, slot and
     /// publisher alike.
     #[test]
     fn a_proof_is_siphash_of_the_publisher_under_token_and_slot() {

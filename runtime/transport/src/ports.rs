@@ -489,7 +489,7 @@ impl Ports {
     /// and with them every mapping of the dead robot's segments and every
     /// descriptor this process held for it, which would otherwise stay
     /// until the run's end (a join takes a new slot, so a run with churn
-    /// grew by about 3 descriptors and 300 KB a join).
+    /// grew by about 3 descriptors a join).
     pub fn close_slot(&self, slot: usize) {
         if let Some(p) = self.slots.borrow_mut().get_mut(slot) {
             *p = None;

@@ -101,10 +101,10 @@ pub struct BridgeArgs {
 /// A granted slot's robot process.
 struct Robot {
     pid: u32,
-    /// The agent's publisher, once its READY proved the local token (each
-    /// of its messages carries that publisher's proof,
-    /// `swarm_transport::admission::proof`).
-    publisher: Option<UniquePublisherId>,
+    /// The agent's publisher, once its READY proved the local token, and
+    /// the proof each of its messages carries
+    /// (`swarm_transport::admission::proof`).
+    publisher: Option<(UniquePublisherId, u64)>,
     node: Option<u128>,
     /// Stopped by a scenario's freeze: not waited for.
     frozen: bool,
@@ -600,20 +600,22 @@ impl Bridge {
         let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
         self.received.clear();
         s.ports.receive(slot, &mut self.received).map_err(|e| ServeError::Ports(e.to_string()))?;
-        let token = self.local.token(slot);
+        let local = &self.local;
         let mut items = Vec::new();
         for Received { msg: c, from } in self.received.drain(..) {
             let Some(r) = s.robot.as_mut() else { continue };
-            // What the message must carry: the proof of the publisher the
-            // process proved at READY, or for a READY, the sender's own.
-            let owner = r.publisher.unwrap_or(from);
-            if owner != from || c.proof != swarm_transport::admission::proof(token, slot, from.value()) {
+            // From the publisher the process proved at READY with its proof;
+            // before that, a READY with the sender's own.
+            let (owner, proof) = r
+                .publisher
+                .unwrap_or_else(|| (from, swarm_transport::admission::proof(local.token(slot), slot, from.value())));
+            if owner != from || c.proof != proof {
                 self.count.rejected += 1;
                 continue;
             }
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Ready) if r.publisher.is_none() => {
-                    r.publisher = Some(from);
+                    r.publisher = Some((from, proof));
                     r.node = Some(c.node);
                     items.push(None);
                 }

@@ -29,8 +29,9 @@ struct Slot {
     /// Its current process has said it is ready (one that is not is
     /// starting: spawned, or restarted). A READY is taken only then.
     ready: bool,
-    /// Its publisher's id (`UniquePublisherId::value`).
-    publisher: Option<u128>,
+    /// Its publisher's id (`UniquePublisherId::value`) and the proof that
+    /// publisher's messages carry.
+    publisher: Option<(u128, u64)>,
 }
 
 pub(super) struct Admission {
@@ -85,7 +86,7 @@ impl Admission {
             return false;
         }
         s.ready = true;
-        s.publisher = Some(from);
+        s.publisher = Some((from, expected));
         self.admitted.insert(from, expected);
         true
     }
@@ -101,14 +102,15 @@ impl Admission {
     }
 
     /// Who sent a command for `slot` from `from` carrying `claimed`.
+    /// (The slot's own publisher is looked for first: every tick's commands
+    /// are its.)
     pub(super) fn sender(&self, slot: usize, claimed: u64, from: u128) -> Sender {
-        let Some(&proof) = self.admitted.get(&from) else { return Sender::Forged };
-        if proof != claimed {
-            return Sender::Forged;
-        }
-        match self.slots.get(slot).is_some_and(|s| s.publisher == Some(from)) {
-            true => Sender::Robot,
-            false => Sender::Stale,
+        if self.slots.get(slot).is_some_and(|s| s.publisher == Some((from, claimed))) {
+            Sender::Robot
+        } else if self.admitted.get(&from) == Some(&claimed) {
+            Sender::Stale
+        } else {
+            Sender::Forged
         }
     }
 
