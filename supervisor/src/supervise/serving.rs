@@ -23,6 +23,17 @@ const REFILL_AFTER: Duration = Duration::from_millis(20);
 /// run ends without its report.
 pub const STOP_GRACE: Duration = Duration::from_secs(5);
 
+/// Where the run's stop stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Stopping {
+    /// No signal has come.
+    No,
+    /// A signal came and the stop went to physics: it must end by then.
+    Until(Instant),
+    /// Physics did not end within [`STOP_GRACE`] of the signal: killed.
+    Killed,
+}
+
 /// One thing the loop acts on, from whichever channel it came.
 enum Input {
     Exited(Exit),
@@ -53,11 +64,7 @@ pub struct Serving<'a> {
     pub(super) robots: Robots,
     pub(super) physics_status: Option<i32>,
     pub(super) signal: Option<i32>,
-    stop_sent: bool,
-    /// A signal came: physics must have ended by then.
-    stop_by: Option<Instant>,
-    /// Physics did not end within [`STOP_GRACE`] of a signal and was killed.
-    pub(super) physics_killed: bool,
+    pub(super) stopping: Stopping,
     /// By pid (a slot's next process may die before the last is cleaned):
     /// when the scenario's SIGKILL went out.
     killed_at: HashMap<u32, u64>,
@@ -88,10 +95,8 @@ impl<'a> Serving<'a> {
             robots,
             physics_status: None,
             signal: None,
-            stop_sent,
             // a signal came before the loop: its stop is already sent
-            stop_by: stop_sent.then(|| Instant::now() + STOP_GRACE),
-            physics_killed: false,
+            stopping: if stop_sent { Stopping::Until(Instant::now() + STOP_GRACE) } else { Stopping::No },
             killed_at: HashMap::new(),
             respawn: HashMap::new(),
             cleanup: Durations::default(),
@@ -112,7 +117,10 @@ impl<'a> Serving<'a> {
             // other robots of a join (their requests come one by one) wait
             // for none of them.
             let quiet = if self.robots.short() { after(REFILL_AFTER) } else { never() };
-            let grace = self.stop_by.map_or_else(never, at);
+            let grace = match self.stopping {
+                Stopping::Until(t) => at(t),
+                Stopping::No | Stopping::Killed => never(),
+            };
             let first = select! {
                 recv(inputs.exits) -> m => m.map(Input::Exited),
                 recv(inputs.requests) -> m => m.map(Input::from),
@@ -122,8 +130,7 @@ impl<'a> Serving<'a> {
                 recv(grace) -> _ => {
                     eprintln!("physics did not end within {} s of the signal: killed", STOP_GRACE.as_secs());
                     sys::signal(self.launcher.pgid, SIGKILL);
-                    self.physics_killed = true;
-                    self.stop_by = None;
+                    self.stopping = Stopping::Killed;
                     continue;
                 }
                 recv(quiet) -> _ => {
@@ -194,16 +201,13 @@ impl<'a> Serving<'a> {
             Input::Request(r) => self.on_request(r),
             Input::Signal(sig) => {
                 self.signal.get_or_insert(sig);
-                if !self.stop_sent {
-                    self.control.stop();
-                    self.stop_sent = true;
-                }
                 // Physics hears the stop only if it runs: whatever stopped
                 // it (SIGSTOP, a debugger's stop), it is continued, and
                 // killed if it has not ended within the grace.
-                if self.stop_by.is_none() && !self.physics_killed {
+                if self.stopping == Stopping::No {
+                    self.control.stop();
                     sys::signal(self.launcher.pgid, SIGCONT);
-                    self.stop_by = Some(Instant::now() + STOP_GRACE);
+                    self.stopping = Stopping::Until(Instant::now() + STOP_GRACE);
                 }
             }
             Input::Cleaned(c) => {

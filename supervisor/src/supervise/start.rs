@@ -3,7 +3,7 @@
 
 use super::control::Control;
 use super::robots::{Launcher, POOL, Robots};
-use super::serving::Serving;
+use super::serving::{Serving, Stopping};
 use super::teardown::{self, Counted, GroupGuard};
 use super::threads::{self, Dead, Inputs, Senders, StopRequests};
 use super::{Run, RunError, RunSummary, fail, hosts};
@@ -118,8 +118,8 @@ impl Run<'_> {
         let supervisor_sched = raise_loop(raise, exp.runtime.mode, &raised);
         serving.serve(&inputs);
         signal = signal.or(serving.signal);
-        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, physics_killed, .. } =
-            serving;
+        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, stopping, .. } = serving;
+        let physics_killed = stopping == Stopping::Killed;
         drop(clean_tx);
         helpers.join();
         // Standby processes hear the hang-up.
