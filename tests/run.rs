@@ -291,25 +291,35 @@ fn supervisor_sigkill_leaves_no_orphans() {
     assert!(left.is_empty(), "not cleaned: {left:?}");
 }
 
-/// A run of 6 robots for 600 s, sent `sig` (`-INT`, `-TERM`) once it ticks,
-/// at the supervisor or at physics (`to_physics`): it stops in order,
-/// the summary printed, exit `code` (130, 143).
-fn stops_in_order_on(sig: &str, code: i32, to_physics: bool) {
-    let (_d, cfg) = config("triangle.toml", "");
-    let out = tempfile::tempdir().unwrap();
-    let run = out.path().join("run");
+/// A run of 6 robots for 600 s simulated, once it ticks (a signal during
+/// the start is `sigint_during_startup_stops_in_order`): its folder (keep
+/// it), the supervisor.
+fn ticking_run() -> (tempfile::TempDir, Supervisor) {
+    let (d, cfg) = config("triangle.toml", "");
+    let run = d.path().join("run");
     let o = run.to_str().unwrap();
     let sup =
         Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--duration", "600", "--robots", "6", "--out", o]);
-    let pid = sup.pid();
-    // The signal comes once the run ticks (a signal during the start is
-    // `sigint_during_startup_stops_in_order`).
     wait_until("the run's first ticks", || ticking(&run));
-    let to = if to_physics { physics_of(pid) } else { pid };
-    Command::new("kill").args([sig, &to.to_string()]).status().unwrap();
+    (d, sup)
+}
+
+/// A signalled run's end: exit `code` and its summary on stdout.
+fn summary_of_stopped(sup: Supervisor, code: i32) -> serde_json::Value {
     let out = sup.wait();
     assert_eq!(out.status.code(), Some(code), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+    serde_json::from_slice(&out.stdout).expect("summary on stdout")
+}
+
+/// [`ticking_run`] sent `sig` (`-INT`, `-TERM`), at the supervisor or at
+/// physics (`to_physics`): it stops in order, the summary printed, exit
+/// `code` (130, 143).
+fn stops_in_order_on(sig: &str, code: i32, to_physics: bool) {
+    let (_d, sup) = ticking_run();
+    let pid = sup.pid();
+    let to = if to_physics { physics_of(pid) } else { pid };
+    Command::new("kill").args([sig, &to.to_string()]).status().unwrap();
+    let v = summary_of_stopped(sup, code);
     assert!(v["ticks"].as_u64().unwrap() > 0 && v["ticks"].as_u64().unwrap() < 60000, "{v}");
     assert_eq!(v["stopped_by_signal"], code - 128, "{v}");
     assert_clean(&v, pid);
@@ -345,14 +355,8 @@ fn a_signal_to_physics_stops_the_run_in_order() {
 /// (it used to hang for good: physics never read the stop).
 #[test]
 fn sigterm_while_physics_is_stopped_ends_the_run_in_order() {
-    let (_d, cfg) = config("triangle.toml", "");
-    let out = tempfile::tempdir().unwrap();
-    let run = out.path().join("run");
-    let o = run.to_str().unwrap();
-    let sup =
-        Supervisor::spawn(&["run", cfg.to_str().unwrap(), "--json", "--duration", "600", "--robots", "6", "--out", o]);
+    let (_d, sup) = ticking_run();
     let pid = sup.pid();
-    wait_until("the run's first ticks", || ticking(&run));
     let physics = physics_of(pid);
     Command::new("kill").args(["-STOP", &physics.to_string()]).status().unwrap();
     wait_until("physics stopped", || {
@@ -360,9 +364,7 @@ fn sigterm_while_physics_is_stopped_ends_the_run_in_order() {
             .is_ok_and(|s| s.rsplit_once(')').is_some_and(|(_, rest)| rest.trim_start().starts_with('T')))
     });
     Command::new("kill").args(["-TERM", &pid.to_string()]).status().unwrap();
-    let out = sup.wait();
-    assert_eq!(out.status.code(), Some(143), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary on stdout");
+    let v = summary_of_stopped(sup, 143);
     assert_eq!(v["stopped_by_signal"], 15, "{v}");
     assert_clean(&v, pid);
 }

@@ -197,18 +197,11 @@ fn a_run_in_another_pid_namespace_survives_the_sweep() {
 /// NaN commands were taken.)
 #[test]
 fn a_foreign_process_cannot_act_for_a_robot() {
-    let (dir, cfg) = setup("forge");
-    let runs = dir.path().join("rt");
-    // Long enough in wall time for the forger to start and try (lockstep
-    // runs as fast as the robots answer: ~0.1 ms a tick here).
-    let args = ["--duration", "120", "--robots", "8"];
-    let out = dir.path().join("run");
-    let run = Guard::spawn(run_cmd(&runs, &cfg, &[&args[..], &["--out", out.to_str().unwrap()]].concat()));
-    let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
     // The robots have subscribed (an impostor first in line would take the
     // robot's place: the robot is then lost, counted, and the run goes on):
     // the run ticks only once every robot said it is ready.
-    wait_until("the run's first ticks", || ticking(&out));
+    let live = TickingRun::start("forge");
+    let tag = &live.tag;
     // Nothing of the run is open to other users (iceoryx2 makes one segment
     // 0666; the supervisor takes that back).
     // Other tests' objects come and go meanwhile: only ours are looked at,
@@ -223,15 +216,50 @@ fn a_foreign_process_cannot_act_for_a_robot() {
         }
     }
     // Slot 3, a guessed token.
-    let forger = impostor(&runs, &root, &tag, 3, 0x1234);
+    let forger = live.impostor(3, 0x1234);
+    let TickingRun { cfg, run, .. } = live;
     let v = json(&run.wait());
     let forged = forger.wait();
     let err = String::from_utf8_lossy(&forged.stderr);
     assert!(v["rejected_commands"].as_u64().unwrap() > 0, "the forger's commands were counted: {err} {v}");
     assert_eq!(v["robots_lost"], 0, "{v}");
     assert_eq!(v["deadline_misses"], 0, "{v}");
-    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &TICKING_ARGS), "{v}");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// A lockstep run of 8 robots for 120 s simulated (long enough in wall time
+/// for an impostor to start and try: lockstep runs as fast as the robots
+/// answer, ~0.1 ms a tick here), once it ticks: the robots have subscribed
+/// and said ready.
+struct TickingRun {
+    _dir: tempfile::TempDir,
+    cfg: PathBuf,
+    runs: PathBuf,
+    run: Guard,
+    /// The run's namespace folder and name.
+    root: PathBuf,
+    tag: String,
+}
+
+/// `swarm run`'s arguments of a [`TickingRun`] (and of its `swarm sim`).
+const TICKING_ARGS: [&str; 4] = ["--duration", "120", "--robots", "8"];
+
+impl TickingRun {
+    fn start(name: &str) -> TickingRun {
+        let (dir, cfg) = setup(name);
+        let runs = dir.path().join("rt");
+        let out = dir.path().join("run");
+        let run = Guard::spawn(run_cmd(&runs, &cfg, &[&TICKING_ARGS[..], &["--out", out.to_str().unwrap()]].concat()));
+        let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
+        wait_until("the run's first ticks", || ticking(&out));
+        TickingRun { _dir: dir, cfg, runs, run, root, tag }
+    }
+
+    /// An impostor claiming `slot` with `token` in this run.
+    fn impostor(&self, slot: usize, token: u64) -> Guard {
+        impostor(&self.runs, &self.root, &self.tag, slot, token)
+    }
 }
 
 /// A `swarm-agent --misbehave forge@300` that is not one of the run's robots,
@@ -293,19 +321,15 @@ fn proofs_in_shared_memory(tag: &str, slot: u32) -> Vec<u64> {
 /// the robot's own publisher, not the token, and the slot stays bound to
 /// the robot while it lives: the impostor's READY and commands are refused
 /// and counted, the robot keeps its slot, and the run is `swarm sim`'s.
-/// (It took the slot 4 of 4 times when every message carried the token.)
+/// (When every message carried the token, the impostor took the slot and
+/// the run stalled.)
 #[test]
 fn a_same_user_process_that_copies_commands_out_of_shared_memory_cannot_take_the_slot() {
-    let (dir, cfg) = setup("steal");
-    let runs = dir.path().join("rt");
-    let args = ["--duration", "120", "--robots", "8"];
-    let out = dir.path().join("run");
-    let run = Guard::spawn(run_cmd(&runs, &cfg, &[&args[..], &["--out", out.to_str().unwrap()]].concat()));
-    let (root, tag) = live_namespace(&runs, Duration::from_secs(30)).expect("the run started");
-    wait_until("the run's first ticks", || ticking(&out));
-    let copied = proofs_in_shared_memory(&tag, 3);
+    let live = TickingRun::start("steal");
+    let copied = proofs_in_shared_memory(&live.tag, 3);
     assert!(!copied.is_empty(), "slot 3's commands are in shared memory for anyone of this user to read");
-    let thieves: Vec<Guard> = copied.iter().take(3).map(|&value| impostor(&runs, &root, &tag, 3, value)).collect();
+    let thieves: Vec<Guard> = copied.iter().take(3).map(|&value| live.impostor(3, value)).collect();
+    let TickingRun { cfg, run, .. } = live;
     let v = json(&run.wait());
     for thief in thieves {
         let err = String::from_utf8_lossy(&thief.wait().stderr).into_owned();
@@ -314,7 +338,7 @@ fn a_same_user_process_that_copies_commands_out_of_shared_memory_cannot_take_the
     assert!(v["rejected_commands"].as_u64().unwrap() > 0, "the impostors were counted: {v}");
     assert_eq!(v["robots_lost"], 0, "{v}");
     assert_eq!(v["invalid_commands"], 0, "no NaN of an impostor was taken: {v}");
-    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &args), "{v}");
+    assert_eq!(v["checksum"].as_str().unwrap(), sim_checksum(&cfg, &TICKING_ARGS), "{v}");
 }
 
 /// A killed robot's node is removed by its id alone (no
