@@ -599,12 +599,26 @@ fn descriptors_of(pid: u32) -> usize {
     std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
 }
 
+/// A process's anonymous resident memory (its heap, not the shared memory
+/// it maps), KiB.
+fn anonymous_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("RssAnon:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
 /// Churn (5 robots added and 5 killed every 0.1 s, realtime): physics drops
-/// an ended robot's ports, so its descriptors do not grow with the joins.
-/// (Each join takes a new slot; before, physics held about 3 descriptors and
-/// the mappings of every ended robot to the run's end: +30 % here.)
+/// an ended robot's ports and latency histogram, and a scenario event's
+/// histogram once its window closes, so neither its descriptors nor its heap
+/// grow with the joins. (Each join takes a new slot; before, physics held
+/// about 3 descriptors and the mappings of every ended robot to the run's
+/// end, +30 % here, and some 250 KB of heap per event and 35 KB per robot
+/// that ever ran, +17 MB here.)
 #[test]
-fn churn_does_not_grow_physics_descriptors() {
+fn churn_grows_neither_physics_descriptors_nor_its_heap() {
     let (d, cfg) = config("triangle.toml", "max_robots = 600\n");
     let sc = scenario(
         d.path(),
@@ -619,12 +633,14 @@ fn churn_does_not_grow_physics_descriptors() {
     wait_until("the run's first ticks", || ticking(&out));
     // The churn runs from 0.5 s to 5.5 s: one count early in it, one late.
     std::thread::sleep(Duration::from_millis(1500));
-    let early = descriptors_of(physics);
+    let (early, early_kib) = (descriptors_of(physics), anonymous_kib(physics));
     std::thread::sleep(Duration::from_millis(3000));
-    let late = descriptors_of(physics);
+    let (late, late_kib) = (descriptors_of(physics), anonymous_kib(physics));
     let o = sup.wait();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["robots_added"].as_u64().unwrap() >= 100, "{v}");
     assert!(late as f64 <= early as f64 * 1.05, "physics' descriptors grew from {early} to {late} with the churn");
+    assert!(early_kib > 0, "no RssAnon in /proc/{physics}/status");
+    assert!(late_kib <= early_kib + 4096, "physics' heap grew from {early_kib} to {late_kib} KiB with the churn");
 }

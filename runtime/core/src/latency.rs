@@ -55,7 +55,16 @@ fn histogram() -> Histogram<u64> {
 #[derive(Clone, Debug)]
 pub struct Latency {
     hops: Vec<Histogram<u64>>,
-    per_robot: Vec<Histogram<u64>>,
+    /// Each slot's loop latency while its robot may still answer; `None`
+    /// once it has ended for good ([`Latency::retire`]).
+    per_robot: Vec<Option<Histogram<u64>>>,
+    /// The worst of the retired robots: slot, p99 (ns) and figures.
+    retired_worst: Option<(usize, u64, HopStats)>,
+}
+
+/// A robot's loop-latency histogram (some 35 KB).
+fn per_robot() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 600_000_000_000, 2).expect("valid bounds")
 }
 
 impl Default for Latency {
@@ -66,8 +75,11 @@ impl Default for Latency {
 
 impl Latency {
     pub fn new(robots: usize) -> Latency {
-        let per = || Histogram::new_with_bounds(1, 600_000_000_000, 2).expect("valid bounds");
-        Latency { hops: HOPS.iter().map(|_| histogram()).collect(), per_robot: (0..robots).map(|_| per()).collect() }
+        Latency {
+            hops: HOPS.iter().map(|_| histogram()).collect(),
+            per_robot: (0..robots).map(|_| Some(per_robot())).collect(),
+            retired_worst: None,
+        }
     }
 
     fn index(hop: Hop) -> usize {
@@ -84,10 +96,28 @@ impl Latency {
     pub fn record_loop(&mut self, slot: usize, ns: u64) {
         self.record(Hop::Loop, ns);
         if slot >= self.per_robot.len() {
-            self.per_robot.resize_with(slot + 1, || Histogram::new_with_bounds(1, 600_000_000_000, 2).expect("valid"));
+            self.per_robot.resize_with(slot + 1, || Some(per_robot()));
         }
-        let h = &mut self.per_robot[slot];
-        let _ = h.record(ns.clamp(1, h.high()));
+        if let Some(h) = &mut self.per_robot[slot] {
+            let _ = h.record(ns.clamp(1, h.high()));
+        }
+    }
+
+    /// Robot `slot` has ended for good (a join takes a new slot): its
+    /// histogram goes, and only what naming the worst robot needs of it
+    /// stays, so a churn of robots costs what is alive, not every robot
+    /// that ever was.
+    pub fn retire(&mut self, slot: usize) {
+        let Some(h) = self.per_robot.get_mut(slot).and_then(Option::take) else {
+            return;
+        };
+        if h.is_empty() {
+            return;
+        }
+        let p99 = h.value_at_quantile(0.99);
+        if self.retired_worst.is_none_or(|(_, worst, _)| p99 >= worst) {
+            self.retired_worst = Some((slot, p99, stats_of(&h)));
+        }
     }
 
     pub fn histogram(&self, hop: Hop) -> &Histogram<u64> {
@@ -100,12 +130,18 @@ impl Latency {
 
     /// The robot (by slot, for the operator) with the highest p99 loop latency.
     pub fn worst_robot(&self) -> Option<(usize, HopStats)> {
-        self.per_robot
+        let live = self
+            .per_robot
             .iter()
             .enumerate()
-            .filter(|(_, h)| !h.is_empty())
-            .max_by_key(|(_, h)| h.value_at_quantile(0.99))
-            .map(|(i, h)| (i, stats_of(h)))
+            .filter_map(|(i, h)| h.as_ref().filter(|h| !h.is_empty()).map(|h| (i, h.value_at_quantile(0.99), h)))
+            .max_by_key(|(_, p99, _)| *p99);
+        match (live, self.retired_worst) {
+            (Some((i, p99, h)), Some((_, worst, _))) if p99 >= worst => Some((i, stats_of(h))),
+            (Some((i, _, h)), None) => Some((i, stats_of(h))),
+            (_, Some((slot, _, stats))) => Some((slot, stats)),
+            (None, None) => None,
+        }
     }
 
     /// Every hop's histogram in the HDR V2 format, base64, one per line as
@@ -225,6 +261,31 @@ mod tests {
         let (_, worst) = l.worst_robot().unwrap();
         assert!(worst.p99 >= 980.0);
         assert_eq!(l.serialize().lines().count(), HOPS.len());
+    }
+
+    #[test]
+    fn a_retired_robot_is_still_named_the_worst_and_keeps_no_histogram() {
+        let mut l = Latency::new(3);
+        for (slot, us) in [(0, 100), (1, 900), (2, 300)] {
+            for _ in 0..50 {
+                l.record_loop(slot, us * 1000);
+            }
+        }
+        let before = l.worst_robot().unwrap();
+        assert_eq!(before.0, 1);
+        l.retire(1);
+        l.retire(0);
+        assert!(l.per_robot[0].is_none() && l.per_robot[1].is_none());
+        assert_eq!(l.worst_robot(), Some(before));
+        // A retired slot records no more, and a live robot that gets worse
+        // is named instead.
+        l.record_loop(1, 5_000_000);
+        assert!(l.per_robot[1].is_none());
+        for _ in 0..50 {
+            l.record_loop(2, 2_000_000);
+        }
+        assert_eq!(l.worst_robot().unwrap().0, 2);
+        assert_eq!(l.stats(Hop::Loop).count, 201);
     }
 
     #[test]

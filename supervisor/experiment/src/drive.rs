@@ -2,7 +2,7 @@
 //! core's tick through the executor, then the observer.
 
 use crate::config::Experiment;
-use crate::driver::{Driver, EventRecord, Processes, Stage};
+use crate::driver::{Driver, EventRecord, EventStats, Processes, Stage};
 use crate::observer::{Seen, Summary};
 use crate::planner::Planner;
 use crate::scenario::{Event, Live, Scenario, Trigger};
@@ -129,7 +129,7 @@ fn scenario_boundary<'h, X: Executor>(
     exec: &mut X,
     exp: &Experiment,
     live: Option<Live>,
-    active: &mut Vec<usize>,
+    windows: &mut OpenWindows,
 ) -> Result<bool, X::Error> {
     let now = swarm.tick;
     if let Some(h) = hook {
@@ -146,11 +146,29 @@ fn scenario_boundary<'h, X: Executor>(
     if d.stopped() || end {
         return Ok(true);
     }
-    let t = swarm.time();
-    active.clear();
-    active.extend((0..d.stats.len()).filter(|&i| d.stats[i].in_window(t)));
-    exec.windows(active, d.stats.len());
+    exec.windows(windows.update(&d.stats, swarm.time()), d.stats.len());
     Ok(false)
+}
+
+/// The scenario events whose latency window is open. A window is fixed when
+/// its event fires (`[start, end)`, the start that tick), so one that has
+/// closed never opens again: each boundary looks at the open ones and the
+/// new ones alone, not at every event so far.
+#[derive(Default)]
+struct OpenWindows {
+    /// Events looked at so far (`stats[..seen]`).
+    seen: usize,
+    /// Those of them whose window is open, in order.
+    open: Vec<usize>,
+}
+
+impl OpenWindows {
+    fn update(&mut self, stats: &[EventStats], t: f64) -> &[usize] {
+        self.open.extend(self.seen..stats.len());
+        self.seen = stats.len();
+        self.open.retain(|&i| stats[i].in_window(t));
+        &self.open
+    }
 }
 
 /// [`drive`], with a person at the tick boundary ([`Hook`]); a run with one
@@ -178,11 +196,11 @@ pub fn drive_with<X: Executor>(
     }
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
-    let mut active = Vec::new();
+    let mut windows = OpenWindows::default();
     let mut stopped = exec.stopped();
     while swarm.tick < ticks && !stopped {
         if let Some(d) = &mut driver
-            && scenario_boundary(d, hook.as_deref_mut(), swarm, exec, exp, watch.live(), &mut active)?
+            && scenario_boundary(d, hook.as_deref_mut(), swarm, exec, exp, watch.live(), &mut windows)?
         {
             stopped = true;
             break;

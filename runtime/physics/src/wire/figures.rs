@@ -95,9 +95,30 @@ impl ExchangeCost {
 struct Windows {
     scenario: bool,
     active: Vec<usize>,
-    per_event: Vec<Durations>,
+    per_event: Vec<EventWindow>,
     during: Durations,
     outside: Durations,
+}
+
+/// One scenario event's loop latency. A histogram is some 250 KB, so only
+/// an open window holds one: a closed window (it never opens again) keeps
+/// its figures alone, and a churn of events costs what is open at once, not
+/// every event so far.
+enum EventWindow {
+    /// Not open yet.
+    Waiting,
+    Open(Box<Durations>),
+    Closed(HopStats),
+}
+
+impl EventWindow {
+    fn stats(&self) -> HopStats {
+        match self {
+            EventWindow::Waiting => HopStats::default(),
+            EventWindow::Open(d) => d.stats(),
+            EventWindow::Closed(s) => *s,
+        }
+    }
 }
 
 impl Windows {
@@ -111,8 +132,30 @@ impl Windows {
             self.during.record(ns);
         }
         for &i in &self.active {
-            self.per_event[i].record(ns);
+            if let EventWindow::Open(d) = &mut self.per_event[i] {
+                d.record(ns);
+            }
         }
+    }
+
+    /// Events `active` (in order) are open now, of `events` so far: those
+    /// that were open and are not any more are closed.
+    fn open(&mut self, active: &[usize], events: usize) {
+        self.per_event.resize_with(events.max(self.per_event.len()), || EventWindow::Waiting);
+        for &i in &self.active {
+            if active.binary_search(&i).is_err()
+                && let EventWindow::Open(d) = &self.per_event[i]
+            {
+                self.per_event[i] = EventWindow::Closed(d.stats());
+            }
+        }
+        for &i in active {
+            if let Some(w @ EventWindow::Waiting) = self.per_event.get_mut(i) {
+                *w = EventWindow::Open(Box::default());
+            }
+        }
+        self.active.clear();
+        self.active.extend(active.iter().copied().filter(|&i| i < self.per_event.len()));
     }
 }
 
@@ -189,14 +232,12 @@ impl Figures {
 
     /// The scenario events whose window is open (of `events` so far).
     pub(super) fn open_windows(&mut self, active: &[usize], events: usize) {
-        self.windows.active.clear();
-        self.windows.active.extend_from_slice(active);
-        self.windows.per_event.resize_with(events, Durations::default);
+        self.windows.open(active, events);
     }
 
     /// The control loop's latency inside event `stat`'s window.
     pub(super) fn event_loop_us(&self, stat: usize) -> Option<HopStats> {
-        self.windows.per_event.get(stat).map(|d| d.stats())
+        self.windows.per_event.get(stat).map(EventWindow::stats)
     }
 
     /// The control loop's latency since the last call (`--serve` only).

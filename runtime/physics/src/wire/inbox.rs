@@ -29,9 +29,11 @@ impl Wire<'_> {
             }
         };
         // A robot that ended for good (a restart's stays alive) never comes
-        // back: a join takes a new slot.
+        // back: a join takes a new slot. Its ports and its latency histogram
+        // go with it.
         if !world.alive[slot] {
             self.ports.close_slot(slot);
+            self.figures.latency.retire(slot);
         }
         lost
     }
