@@ -10,7 +10,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{SIGKILL, free_port, repo, swarm, ticking, wait_until};
+use common::{SIGKILL, free_port, repo, swarm, ticking, wait_for, wait_until};
 
 /// A scratch folder that others can read (an unprivileged user runs from it)
 /// with the triangle config in it, shape paths absolute.
@@ -326,8 +326,11 @@ fn proofs_in_shared_memory(tag: &str, slot: u32) -> Vec<u64> {
 #[test]
 fn a_same_user_process_that_copies_commands_out_of_shared_memory_cannot_take_the_slot() {
     let live = TickingRun::start("steal");
-    let copied = proofs_in_shared_memory(&live.tag, 3);
-    assert!(!copied.is_empty(), "slot 3's commands are in shared memory for anyone of this user to read");
+    // Slot 3's commands are in shared memory for anyone of this user to
+    // read, once it has sent one.
+    let copied = wait_for("slot 3's commands in shared memory", || {
+        Some(proofs_in_shared_memory(&live.tag, 3)).filter(|p| !p.is_empty())
+    });
     let thieves: Vec<Guard> = copied.iter().take(3).map(|&value| live.impostor(3, value)).collect();
     let TickingRun { cfg, run, .. } = live;
     let v = json(&run.wait());
