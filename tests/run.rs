@@ -640,6 +640,8 @@ fn churn_grows_neither_physics_descriptors_nor_its_heap() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["robots_added"].as_u64().unwrap() >= 100, "{v}");
+    // Joins past the slots opened at the start (8 + 32) get their ports.
+    assert_eq!(v["robots_lost"], 0, "{v}");
     assert!(late as f64 <= early as f64 * 1.05, "physics' descriptors grew from {early} to {late} with the churn");
     assert!(early_kib > 0, "no RssAnon in /proc/{physics}/status");
     assert!(late_kib <= early_kib + 4096, "physics' heap grew from {early_kib} to {late_kib} KiB with the churn");

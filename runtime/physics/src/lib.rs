@@ -112,7 +112,7 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
     // A robot placed on a host has no ports here (its host's bridge holds them).
     let hosts = exp.hosts.endpoints.len();
     let here = |slot| ends.hosts.is_none() || swarm_experiment::config::place(slot, hosts).is_none();
-    let ports = ports::create_ports(ns, rt.max_robots, exp.robot.max_neighbours, here)?;
+    let ports = ports::create_ports(ns, rt.max_robots, exp.run.robots, exp.robot.max_neighbours, here)?;
     let (link, bell) = match ends.hosts.take() {
         Some(h) => (Some(h.link), Some(h.bell)),
         None => (None, None),

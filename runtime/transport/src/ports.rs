@@ -165,8 +165,15 @@ pub struct Ports {
     /// Each slot's ports, for the slots whose robot runs on this machine
     /// (a robot on another host has none here: its host's bridge holds
     /// them). A slot gets its ports when a robot of it first starts here
-    /// ([`Ports::open_slot`]).
+    /// ([`Ports::open_slot`]), or a little before ([`Ports::open_ahead`]).
     slots: RefCell<Vec<Option<SlotPorts>>>,
+    /// Which slots are placed on this machine.
+    placed_here: Vec<bool>,
+    /// Slots below this have been given their ports once (ahead of use).
+    opened_to: std::cell::Cell<usize>,
+    /// The latest join's slot, whose next slots are still to be opened
+    /// ahead ([`Ports::open_ahead_due`]).
+    ahead_due: std::cell::Cell<Option<usize>>,
     /// Every robot wakes physics on this one event.
     pub cmd_wake: Listener<Svc>,
     /// Slots below this may hold commands (the world's size), swept when
@@ -206,11 +213,22 @@ impl<'a> Sleep<'a> {
     }
 }
 
+/// Slots given their ports ahead of the next join: the standby processes
+/// (a pool of 8 per robot program) open the slots they will most likely
+/// take while they wait, which needs those slots' services to exist. A
+/// standby that finds none opens them once activated instead, a little later.
+pub const OPEN_AHEAD: usize = 32;
+
 /// Creates every service of the run, sized for `max` robots, and the
-/// ports of each slot `here` says runs on this machine.
+/// ports of each of the first `robots` slots (and [`OPEN_AHEAD`] more) that
+/// `here` says runs on this machine. Later slots get theirs as joins come
+/// near them, and an ended robot's go ([`Ports::close_slot`]): under churn
+/// physics holds the ports of what runs and what is about to, not one set
+/// per slot of `max`.
 pub fn create_ports(
     ns: &Namespace,
     max: usize,
+    robots: usize,
     max_neighbours: usize,
     here: impl Fn(usize) -> bool,
 ) -> Result<Ports, CreatePortsError> {
@@ -220,9 +238,12 @@ pub fn create_ports(
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(CreatePortsError::Node)?;
+    let placed_here: Vec<bool> = (0..max).map(here).collect();
+    let opened_to = max.min(robots + OPEN_AHEAD);
     let mut slots = Vec::with_capacity(max);
     for slot in 0..max {
-        slots.push(if here(slot) { Some(SlotPorts::create(&node, slot, max_neighbours)?) } else { None });
+        let open = slot < opened_to && placed_here[slot];
+        slots.push(if open { Some(SlotPorts::create(&node, slot, max_neighbours)?) } else { None });
     }
     let cmd_wake = command_event(&node, max)?;
     let control_svc = node
@@ -260,6 +281,9 @@ pub fn create_ports(
             .create()
             .map_err(|source| EventError::Notifier { what: "request notifier", source })?,
         slots: RefCell::new(slots),
+        placed_here,
+        opened_to: std::cell::Cell::new(opened_to),
+        ahead_due: std::cell::Cell::new(None),
         max_neighbours,
         cmd_wake,
         in_use: std::cell::Cell::new(max),
@@ -474,14 +498,50 @@ impl Ports {
         self.slots.borrow().get(slot).is_some_and(Option::is_some)
     }
 
-    /// Creates slot `slot`'s ports, if it has none yet (a slot placed on a
-    /// host whose robot starts here instead, its host being gone).
+    /// Creates slot `slot`'s ports, if it has none yet (a join's slot not
+    /// opened ahead, or a slot placed on a host whose robot starts here
+    /// instead, its host being gone).
     pub fn open_slot(&self, slot: usize) -> Result<(), SlotPortsError> {
         let mut slots = self.slots.borrow_mut();
         if let Some(p @ None) = slots.get_mut(slot) {
             *p = Some(SlotPorts::create(&self.node, slot, self.max_neighbours)?);
         }
         Ok(())
+    }
+
+    /// A join has taken `slot`: the slots after it are to get their ports
+    /// the next time physics waits ([`Ports::open_ahead_due`]), not now. A
+    /// slot's services take about 0.8 ms to make, which on the join's path
+    /// would delay its READY and first command by as much.
+    pub fn want_ahead(&self, slot: usize) {
+        self.ahead_due.set(Some(self.ahead_due.get().map_or(slot, |s| s.max(slot))));
+    }
+
+    /// Gives the slots after the latest join's (up to [`OPEN_AHEAD`] of
+    /// them) placed here their ports, so the standbys that will take them
+    /// can open them while they wait. Physics calls it where it would
+    /// otherwise sleep: realtime once the tick's senses are out, lockstep
+    /// while it waits for a join's READY. Best effort: a slot that cannot
+    /// have them now (its descriptors run out) gets them when its robot
+    /// starts, or says why.
+    pub fn open_ahead_due(&self) {
+        if let Some(slot) = self.ahead_due.take() {
+            self.open_ahead(slot);
+        }
+    }
+
+    fn open_ahead(&self, slot: usize) {
+        let to = self.placed_here.len().min(slot + 1 + OPEN_AHEAD);
+        let mut slots = self.slots.borrow_mut();
+        for s in self.opened_to.get()..to {
+            if self.placed_here[s] && slots[s].is_none() {
+                match SlotPorts::create(&self.node, s, self.max_neighbours) {
+                    Ok(p) => slots[s] = Some(p),
+                    Err(_) => return,
+                }
+            }
+            self.opened_to.set(s + 1);
+        }
     }
 
     /// Drops slot `slot`'s ports: its robot has ended for good (killed,

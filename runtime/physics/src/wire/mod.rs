@@ -227,6 +227,8 @@ impl<'a> Wire<'a> {
                 }
                 return Ok(missing);
             }
+            // While the supervisor hands the joins their processes.
+            self.ports.open_ahead_due();
             self.ports.pump(&self.sleep, by - now, &mut self.inbox, Some(&|_| true))?;
             self.take_news();
             self.admin(world, None);

@@ -87,6 +87,9 @@ impl Wire<'_> {
     ) -> Result<(), ExchangeError> {
         let early = deadline.saturating_sub(rt.early_read_ns);
         self.ports.in_use.set(world.len());
+        // The senses are out and the robots compute: a join's next slots
+        // get their ports now rather than on its path.
+        self.ports.open_ahead_due();
         for (at, all) in [(early, true), (deadline, false)] {
             rt.timer.fire_at(at).map_err(|e| ExchangeError::Timer(e.into()))?;
             // Control messages (robots gone, a stop) are read at least once

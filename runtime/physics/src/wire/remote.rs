@@ -161,6 +161,9 @@ impl Wire<'_> {
                     return Ok(());
                 }
                 self.ports.ask(r)?;
+                if kind == Some(RequestKind::Spawn) {
+                    self.ports.want_ahead(slot);
+                }
             }
         }
         Ok(())
