@@ -200,6 +200,47 @@ fn bad_behaviours_get_file_line_column_and_exit_2() {
     assert_eq!(v["invalid_commands"], 0, "{v}");
 }
 
+/// `[world]`, `[vehicle]`, `[sensing]` and `[radio]`, through the binary:
+/// unknown keys, values no vehicle or sensor has, a vehicle without wings to
+/// fly it (the double integrator), each with its place.
+#[test]
+fn bad_dynamics_vehicles_and_sensing_get_file_line_column_and_exit_2() {
+    // Lines: 9 [world] (or the section), 10 its first key; with the quadrotor, 12 the vehicle's key.
+    let quad = format!("{SMALL}\n[world]\ndynamics = \"quadrotor\"\n[vehicle]\n");
+    let cases = [
+        (format!("{quad}mas = 0.03\n"), ":12:1:", "unknown field `mas`"),
+        (format!("{quad}mass = 0.0\n"), ":12:8:", "`vehicle.mass` must be a positive number"),
+        (format!("{quad}attitude_time_constant = -0.1\n"), ":12:26:", "must be a positive number"),
+        (format!("{quad}max_tilt = 90.0\n"), ":12:12:", "in (0, 90), got 90"),
+        (format!("{quad}max_tilt = 0\n"), ":12:12:", "in (0, 90), got 0"),
+        (format!("{quad}max_thrust = 0.2\n"), ":12:14:", "it could not hover"),
+        (format!("{quad}drag = -1.0\n"), ":12:8:", "finite number >= 0"),
+        (format!("{SMALL}\n[vehicle]\nmass = 0.03\n"), ":9:1:", "needs `[world] dynamics = \"quadrotor\"`"),
+        (
+            format!("{SMALL}\n[world]\ndynamics = \"double-integrator\"\n[vehicle]\n"),
+            ":11:1:",
+            "needs `[world] dynamics = \"quadrotor\"`",
+        ),
+        (format!("{SMALL}\n[world]\ndynamics = \"helicopter\"\n"), ":10:12:", "got \"helicopter\""),
+        (format!("{SMALL}\n[sensing]\nposition_noise = -0.01\n"), ":10:18:", "a finite number >= 0"),
+        (format!("{SMALL}\n[sensing]\nvelocity_noise = -1\n"), ":10:18:", "a finite number >= 0"),
+        (format!("{SMALL}\n[sensing]\nrate = 0.0\n"), ":10:8:", "positive"),
+        (format!("{SMALL}\n[sensing]\nlatncy = 0.01\n"), ":10:1:", "unknown field `latncy`"),
+        (format!("{SMALL}\n[sensing]\nlatency = 2.0\n"), ":10:11:", "from 0 to 1"),
+        (format!("{SMALL}\n[radio]\nloss = 1.0\n"), ":10:8:", "in [0, 1)"),
+        (format!("{SMALL}\n[radio]\nlatency = -0.01\n"), ":10:11:", "from 0 to 1"),
+    ];
+    for (text, place, what) in cases {
+        let (_d, cfg) = config(&text);
+        rejects(&["sim", cfg.to_str().unwrap()], &format!("test.toml{place}"), what);
+    }
+    // And a quadrotor with every section runs.
+    let good = format!("{quad}mass = 0.03\n[sensing]\nposition_noise = 0.01\nrate = 100.0\n[radio]\nloss = 0.1\n");
+    let (_d, cfg) = config(&good);
+    let v = json(&run(&["sim", cfg.to_str().unwrap(), "--json", "--duration", "0.5"]));
+    assert_eq!(v["invalid_commands"], 0, "{v}");
+}
+
 #[test]
 fn bad_shapes_and_files_exit_2() {
     let dir = tempfile::tempdir().unwrap();

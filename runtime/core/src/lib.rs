@@ -1,5 +1,5 @@
 //! The swarm runtime's pure core: message types, the world (bodies and their
-//! double-integrator physics), the medium (who senses whom), generic metrics and
+//! dynamics: double integrators or quadrotors), the medium (who senses whom), generic metrics and
 //! the tick every executor runs.
 //!
 //! Nothing here does I/O, reads a clock or starts a thread: every function takes
@@ -30,6 +30,7 @@
 //! ```
 #![deny(unsafe_code)]
 
+pub mod dynamics;
 pub mod faults;
 pub mod latency;
 pub mod medium;
@@ -37,9 +38,11 @@ pub mod message;
 pub mod metrics;
 pub mod reference;
 pub mod rng;
+pub mod sensing;
 pub mod tick;
 pub mod world;
 
+pub use dynamics::{Dynamics, Vehicle};
 pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
 pub use reference::Trajectory;
 pub use tick::{Exchange, SimSetup, Swarm, Tick};

@@ -12,11 +12,13 @@
 //! goes over iceoryx2. Because both run [`Tick::run`], a lockstep run without
 //! deadline misses is bit-identical to `swarm sim` by construction.
 
+use crate::dynamics::Dynamics;
 use crate::faults::Faults;
 pub use crate::medium::Neighbourhoods;
 use crate::medium::{self, Medium};
 use crate::message::{Command, Neighbour, Payload, Reference, Sense};
 use crate::reference::ReferencePath;
+use crate::sensing::{MotionCapture, Radio, RadioLink, Tracker};
 use crate::world::{Limits, World};
 use crate::{Behaviour, Vec2};
 
@@ -25,6 +27,13 @@ use crate::{Behaviour, Vec2};
 pub struct SimSetup {
     pub dt: f64,
     pub limits: Limits,
+    /// How every robot moves under its command.
+    pub dynamics: Dynamics,
+    /// The motion-capture system robots see the world through (`None`: the
+    /// world itself, exactly and at once).
+    pub sensing: Option<MotionCapture>,
+    /// The radio their setpoints go through (`None`: applied at once).
+    pub radio: Option<RadioLink>,
     pub r_sense: f64,
     pub r_body: f64,
     /// Capacity of a sense message.
@@ -66,6 +75,10 @@ pub struct Swarm {
     pub broadcasts: Vec<Option<Payload>>,
     /// Link faults, partitions and noise in force.
     pub faults: Faults,
+    /// The motion-capture system at work (`SimSetup::sensing`).
+    pub tracker: Option<Tracker>,
+    /// The radio at work (`SimSetup::radio`).
+    pub radio: Option<Radio>,
     /// Per slot: freezes in force (they nest). A frozen robot is not asked;
     /// it gets its held command.
     pub frozen: Vec<u32>,
@@ -89,6 +102,8 @@ impl Swarm {
         let mut informed = setup.informed.clone();
         informed.resize(n, false);
         Swarm {
+            tracker: setup.sensing.map(|m| Tracker::new(m, seed)),
+            radio: setup.radio.map(|r| Radio::new(r, seed)),
             setup: SimSetup { informed, ..setup },
             world,
             broadcasts: vec![None; n],
@@ -305,9 +320,15 @@ impl Tick {
         let target = swarm.setup.target_at(tick);
         let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
         exchange.begin(tick, n)?;
+        // Who senses whom is the world's; what they sense of each other and
+        // of themselves is the motion capture's report, if there is one.
+        if let Some(t) = swarm.tracker.as_mut() {
+            t.observe(tick, &swarm.world);
+        }
+        let seen = swarm.tracker.as_ref().map_or(&swarm.world, Tracker::view);
         // Remember every tick, and draw every acting robot's faulty messages,
         // asked this tick or not: the draws stay in one order.
-        swarm.faults.remember(&swarm.world, &swarm.broadcasts);
+        swarm.faults.remember(seen, &swarm.broadcasts);
         let faulty = !swarm.faults.is_quiet();
         self.replies.clear();
         self.replies.resize(n, Reply::Absent);
@@ -316,9 +337,9 @@ impl Tick {
                 continue;
             }
             let (position, velocity) = if faulty {
-                swarm.faults.messages(&swarm.world, &self.hoods, &swarm.broadcasts, slot, &mut self.msgs)
+                swarm.faults.messages(seen, &self.hoods, &swarm.broadcasts, slot, &mut self.msgs)
             } else {
-                (swarm.world.position[slot], swarm.world.velocity[slot])
+                (seen.position[slot], seen.velocity[slot])
             };
             if swarm.frozen[slot] > 0 || !exchange.reachable(slot) {
                 self.replies[slot] = Reply::Held;
@@ -327,7 +348,7 @@ impl Tick {
             let neighbours = if faulty {
                 Neighbours::Drawn(&self.msgs)
             } else {
-                Neighbours::Medium { world: &swarm.world, broadcasts: &swarm.broadcasts, slots: self.hoods.of(slot) }
+                Neighbours::Medium { world: seen, broadcasts: &swarm.broadcasts, slots: self.hoods.of(slot) }
             };
             let sense = Outgoing {
                 tick,
@@ -369,15 +390,22 @@ impl Tick {
                 }
             };
         }
-        swarm.counters.invalid_commands +=
-            apply_commands(&mut swarm.world, &self.commands, &mut swarm.broadcasts, &mut self.accel, &swarm.setup);
+        swarm.counters.invalid_commands += apply_commands(
+            &mut swarm.world,
+            &self.commands,
+            &mut swarm.broadcasts,
+            &mut self.accel,
+            swarm.radio.as_mut(),
+            &swarm.setup,
+        );
         swarm.tick += 1;
         Ok(stop)
     }
 }
 
 /// Applies this tick's commands: sanitises each (counting the invalid ones),
-/// swaps the broadcasts in and integrates the world over `dt`. `commands[slot]`
+/// swaps the broadcasts in, sends the setpoints through the radio and
+/// integrates the world over `dt`. `commands[slot]`
 /// is `None` for a robot that sent nothing (it then keeps its last broadcast
 /// and gets zero acceleration).
 fn apply_commands(
@@ -385,6 +413,7 @@ fn apply_commands(
     commands: &[Option<Command>],
     broadcasts: &mut [Option<Payload>],
     accel: &mut Vec<Vec2>,
+    radio: Option<&mut Radio>,
     setup: &SimSetup,
 ) -> u64 {
     let mut invalid = 0;
@@ -401,7 +430,11 @@ fn apply_commands(
             broadcasts[i] = Some(c.payload);
         }
     }
-    world.step(accel, setup.dt, setup.limits);
+    // The broadcasts are the workstation's; only the setpoints fly.
+    if let Some(r) = radio {
+        r.carry(world, accel);
+    }
+    world.step(accel, setup.dt, setup.limits, &setup.dynamics);
     invalid
 }
 
@@ -571,6 +604,9 @@ mod tests {
         SimSetup {
             dt: 0.01,
             limits: Limits { max_speed: 3.0, max_accel: f64::INFINITY },
+            dynamics: Dynamics::DoubleIntegrator,
+            sensing: None,
+            radio: None,
             r_sense: 2.5,
             r_body: 0.2,
             max_neighbours: 16,

@@ -1,7 +1,9 @@
-//! The world: bodies with double-integrator dynamics, integrated by
-//! semi-implicit Euler with speed and acceleration clamps.
+//! The world: bodies moved by their [`Dynamics`] (double integrators or
+//! quadrotors), integrated by semi-implicit Euler with speed and
+//! acceleration clamps.
 
 use crate::Vec2;
+use crate::dynamics::{Attitude, Dynamics, follow};
 use crate::rng::Rng;
 
 /// Physical limits of every robot.
@@ -39,12 +41,21 @@ pub struct World {
     /// and sensed as an obstacle without a message, but it neither moves nor
     /// counts as a robot.
     pub inert: Vec<bool>,
+    /// Per slot: the attitude (level, and left so, under the double
+    /// integrator). Not in the checksum: it moves the position the next tick.
+    pub attitude: Vec<Attitude>,
 }
 
 impl World {
     pub fn new(positions: Vec<Vec2>) -> World {
         let n = positions.len();
-        World { position: positions, velocity: vec![Vec2::zeros(); n], alive: vec![true; n], inert: vec![false; n] }
+        World {
+            position: positions,
+            velocity: vec![Vec2::zeros(); n],
+            alive: vec![true; n],
+            inert: vec![false; n],
+            attitude: vec![Attitude::default(); n],
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -69,6 +80,7 @@ impl World {
     pub fn make_inert(&mut self, slot: usize) {
         self.inert[slot] = true;
         self.velocity[slot] = Vec2::zeros();
+        self.attitude[slot] = Attitude::default();
     }
 
     /// Places a new body at rest and returns its slot.
@@ -77,11 +89,33 @@ impl World {
         self.velocity.push(Vec2::zeros());
         self.alive.push(true);
         self.inert.push(false);
+        self.attitude.push(Attitude::default());
         self.position.len() - 1
     }
 
     /// Integrates every live body over `dt` under its command `accel[slot]`.
-    pub fn step(&mut self, accel: &[Vec2], dt: f64, limits: Limits) {
+    pub fn step(&mut self, accel: &[Vec2], dt: f64, limits: Limits, dynamics: &Dynamics) {
+        let Dynamics::Quadrotor(vehicle) = dynamics else {
+            return self.step_double_integrators(accel, dt, limits);
+        };
+        let k = vehicle.lag(dt);
+        for i in 0..self.position.len() {
+            if !self.acts(i) {
+                continue;
+            }
+            let u = clamp_norm(accel[i], limits.max_accel);
+            let now = self.attitude[i];
+            let sp = vehicle.setpoint(u, now);
+            let a = vehicle.acceleration(sp.thrust, now, self.velocity[i]);
+            self.attitude[i] = follow(now, sp.attitude, k);
+            let v = clamp_norm(self.velocity[i] + a * dt, limits.max_speed);
+            self.velocity[i] = v;
+            self.position[i] += v * dt;
+        }
+    }
+
+    /// The double integrator: the command is the acceleration.
+    fn step_double_integrators(&mut self, accel: &[Vec2], dt: f64, limits: Limits) {
         for i in 0..self.position.len() {
             if !self.acts(i) {
                 continue;
@@ -154,19 +188,43 @@ mod tests {
     fn semi_implicit_euler_with_clamps() {
         let mut w = World::new(vec![Vec2::new(0.0, 0.0), Vec2::new(5.0, 5.0)]);
         let limits = Limits { max_speed: 3.0, max_accel: f64::INFINITY };
-        w.step(&[Vec2::new(1.0, 0.0), Vec2::zeros()], 0.5, limits);
+        w.step(&[Vec2::new(1.0, 0.0), Vec2::zeros()], 0.5, limits, &Dynamics::DoubleIntegrator);
         // v = 0.5 first, then p moves by the new v (semi-implicit).
         assert_eq!(w.velocity[0], Vec2::new(0.5, 0.0));
         assert_eq!(w.position[0], Vec2::new(0.25, 0.0));
-        w.step(&[Vec2::new(1000.0, 0.0), Vec2::zeros()], 0.5, limits);
+        w.step(&[Vec2::new(1000.0, 0.0), Vec2::zeros()], 0.5, limits, &Dynamics::DoubleIntegrator);
         assert!((w.velocity[0].x - 3.0).abs() < 1e-12, "speed clamp");
         let limits = Limits { max_speed: 3.0, max_accel: 2.0 };
         let mut w = World::new(vec![Vec2::zeros()]);
-        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits);
+        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits, &Dynamics::DoubleIntegrator);
         assert!((w.velocity[0].y - 0.2).abs() < 1e-12, "accel clamp");
         w.alive[0] = false;
-        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits);
+        w.step(&[Vec2::new(0.0, 100.0)], 0.1, limits, &Dynamics::DoubleIntegrator);
         assert!((w.velocity[0].y - 0.2).abs() < 1e-12, "dead bodies do not move");
+    }
+
+    /// A quadrotor at rest is level: its first tick's thrust is all lift,
+    /// so it moves only once it has leant, and then towards its command.
+    #[test]
+    fn a_quadrotor_leans_before_it_moves() {
+        let quad = Dynamics::Quadrotor(crate::dynamics::Vehicle::CRAZYFLIE);
+        let limits = Limits { max_speed: 3.0, max_accel: f64::INFINITY };
+        let mut w = World::new(vec![Vec2::zeros()]);
+        w.step(&[Vec2::new(1.0, 0.0)], 0.01, limits, &quad);
+        assert_eq!(w.velocity[0], Vec2::zeros(), "level: no horizontal thrust yet");
+        assert!(w.attitude[0].pitch < 0.0, "leaning towards +x: {:?}", w.attitude[0]);
+        for _ in 0..100 {
+            w.step(&[Vec2::new(1.0, 0.0)], 0.01, limits, &quad);
+        }
+        assert!(
+            w.velocity[0].x > 0.5 && w.velocity[0].x < 1.0,
+            "behind the double integrator's 1.01 m/s: {:?}",
+            w.velocity[0]
+        );
+        w.make_inert(0);
+        assert_eq!(w.attitude[0], Attitude::default(), "an inert body is level");
+        let slot = w.add(Vec2::zeros());
+        assert_eq!(w.attitude[slot], Attitude::default(), "a new body starts level");
     }
 
     #[test]

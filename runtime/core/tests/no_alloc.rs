@@ -10,9 +10,10 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use swarm_core::sensing::{MotionCapture, RadioLink};
 use swarm_core::tick::{InProcess, SimSetup, Swarm, Tick};
 use swarm_core::world::{Limits, World};
-use swarm_core::{Behaviour, Command, Payload, Sense, Vec2};
+use swarm_core::{Behaviour, Command, Dynamics, Payload, Sense, Vec2, Vehicle};
 
 struct Counting;
 
@@ -58,13 +59,17 @@ impl Behaviour for Gather {
     }
 }
 
-#[test]
-fn the_tick_path_allocates_nothing_in_steady_state() {
+/// Allocations in 100 ticks after 50, of 150 robots gathering under `dynamics`,
+/// `sensing` and `radio`.
+fn steady_state_allocations(dynamics: Dynamics, sensing: Option<MotionCapture>, radio: Option<RadioLink>) -> u64 {
     let n = 150;
     let positions = (0..n).map(|i| Vec2::new((i % 15) as f64 * 1.1, (i / 15) as f64 * 1.1)).collect();
     let setup = SimSetup {
         dt: 0.01,
         limits: Limits { max_speed: 3.0, max_accel: f64::INFINITY },
+        dynamics,
+        sensing,
+        radio,
         r_sense: 2.5,
         r_body: 0.2,
         max_neighbours: 48,
@@ -79,11 +84,21 @@ fn the_tick_path_allocates_nothing_in_steady_state() {
     for _ in 0..50 {
         tick.run(&mut swarm, &mut exchange).unwrap();
     }
+    ALLOCATIONS.store(0, Ordering::Relaxed);
     COUNTING.store(true, Ordering::Relaxed);
     for _ in 0..100 {
         tick.run(&mut swarm, &mut exchange).unwrap();
     }
     COUNTING.store(false, Ordering::Relaxed);
     assert_eq!(swarm.tick, 150);
-    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations in 100 steady-state ticks");
+    ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+#[test]
+fn the_tick_path_allocates_nothing_in_steady_state() {
+    assert_eq!(steady_state_allocations(Dynamics::DoubleIntegrator, None, None), 0, "double integrators");
+    let mocap = MotionCapture { position_noise: 0.01, velocity_noise: 0.02, period: 2, latency: 3 };
+    let radio = RadioLink { latency: 2, loss: 0.1 };
+    let quad = Dynamics::Quadrotor(Vehicle::CRAZYFLIE);
+    assert_eq!(steady_state_allocations(quad, Some(mocap), Some(radio)), 0, "quadrotors, motion capture and radio");
 }

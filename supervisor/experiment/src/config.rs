@@ -24,13 +24,18 @@ mod formation;
 mod init;
 mod runtime;
 mod sections;
+mod world;
 pub use formation::load_shape;
 use formation::{Formation, FormationSection, check_formation};
 pub use runtime::{
     EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, robots_here, slots_of,
 };
 use runtime::{RuntimeSection, check_hosts, check_runtime};
-pub use sections::{FormationSettings, InitSettings, Origin, ReferenceSettings, RobotSettings, RunSettings};
+pub use sections::{
+    FormationSettings, InitSettings, Origin, ReferenceSettings, RobotSettings, RunSettings, WorldSettings,
+};
+pub use world::MAX_LATENCY_S;
+use world::{RadioSection, Sections, SensingSection, VehicleSection, WorldSection, check_world};
 
 #[derive(Deserialize, Debug, Clone)]
 #[serde(deny_unknown_fields)]
@@ -48,6 +53,14 @@ struct File {
     mean_shift: Option<MeanShiftSection>,
     /// The assignment baseline's planner and gains (`run.behaviour = "assignment"` only).
     assignment: Option<AssignmentSection>,
+    /// How robots move (`dynamics`).
+    world: Option<WorldSection>,
+    /// A quadrotor's parameters (`world.dynamics = "quadrotor"` only).
+    vehicle: Option<VehicleSection>,
+    /// The motion-capture system robots see through.
+    sensing: Option<SensingSection>,
+    /// The radio that carries robots' setpoints.
+    radio: Option<RadioSection>,
 }
 
 #[derive(Deserialize, Debug, Clone)]
@@ -141,6 +154,8 @@ pub struct Experiment {
     pub origin: Origin,
     pub run: RunSettings,
     pub robot: RobotSettings,
+    /// How robots move, see and are told (`[world]`, `[vehicle]`, `[sensing]`, `[radio]`).
+    pub world: WorldSettings,
     pub init: InitSettings,
     pub formation: FormationSettings,
     pub reference: ReferenceSettings,
@@ -399,6 +414,13 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
     let (robots, duration, dt) = check_run(&ck, &file.run, over)?;
     let rb = &file.robot;
     let Body { r_body, r_sense, max_speed, max_accel } = check_robot(&ck, rb)?;
+    let sections = Sections {
+        world: file.world.as_ref(),
+        vehicle: file.vehicle.as_ref(),
+        sensing: file.sensing.as_ref(),
+        radio: file.radio.as_ref(),
+    };
+    let world = check_world(&ck, &sections, dt)?;
     let fm = &file.formation;
     let swarm = formation::Swarm { robots: robots as usize, dt, r_body, r_sense };
     let Formation { r_avoid, gains, protocol, shape_files, targets, shapes, grids } =
@@ -469,6 +491,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
             limits: Limits { max_speed, max_accel },
             max_neighbours: rb.max_neighbours as usize,
         },
+        world,
         init: InitSettings {
             pitch: init.pitch,
             jitter: init.jitter,
@@ -497,6 +520,7 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
 #[cfg(test)]
 mod tests {
     use super::*;
+    use swarm_core::Dynamics;
 
     /// The experiment crosses to the physics process as JSON: everything,
     /// to the bit, with its gray shapes rebuilt the same.
@@ -637,6 +661,32 @@ mod tests {
         // At the bound itself: fine.
         let edge = format!("{OK}[init]\ncentre = [1e6, -1e6]\n[robot]\nmax_speed = 1e3\n");
         assert_eq!(parse_str(&edge).unwrap().init.centre, [1e6, -1e6]);
+    }
+
+    /// The double integrator is the default and has no vehicle; a quadrotor
+    /// without `[vehicle]` is the Crazyflie; sensing and radio resolve to ticks.
+    #[test]
+    fn dynamics_sensing_and_radio_resolve() {
+        let w = parse_str(OK).unwrap().world;
+        assert_eq!((w.dynamics, w.sensing, w.radio), (Dynamics::DoubleIntegrator, None, None));
+        let q = parse_str(&format!("{OK}[world]\ndynamics = \"quadrotor\"\n")).unwrap().world;
+        assert_eq!(q.dynamics, Dynamics::Quadrotor(swarm_core::Vehicle::CRAZYFLIE));
+        let tilted =
+            parse_str(&format!("{OK}[world]\ndynamics = \"quadrotor\"\n[vehicle]\nmax_tilt = 30.0\n")).unwrap();
+        let Dynamics::Quadrotor(v) = tilted.world.dynamics else { panic!("a quadrotor") };
+        assert!((v.max_tilt - std::f64::consts::FRAC_PI_6).abs() < 1e-15, "degrees in, radians out");
+        // dt = 0.01 s: 40 Hz is a fix every 2.5 -> 3 ticks (rounded), 1 kHz every tick.
+        let s = parse_str(&format!("{OK}[sensing]\nrate = 40.0\nlatency = 0.05\nposition_noise = 0.01\n")).unwrap();
+        let m = s.world.sensing.unwrap();
+        assert_eq!((m.period, m.latency, m.position_noise, m.velocity_noise), (3, 5, 0.01, 0.0));
+        assert_eq!(parse_str(&format!("{OK}[sensing]\nrate = 1000.0\n")).unwrap().world.sensing.unwrap().period, 1);
+        let r = parse_str(&format!("{OK}[radio]\nlatency = 0.02\nloss = 0.25\n")).unwrap().world.radio.unwrap();
+        assert_eq!((r.latency, r.loss), (2, 0.25));
+        // It crosses to physics whole.
+        let back = Experiment::from_wire(&s.to_wire().unwrap()).unwrap();
+        assert_eq!(back.world.sensing, s.world.sensing);
+        let back = Experiment::from_wire(&tilted.to_wire().unwrap()).unwrap();
+        assert_eq!(back.world.dynamics, tilted.world.dynamics);
     }
 
     #[test]

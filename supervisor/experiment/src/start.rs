@@ -59,6 +59,9 @@ pub fn start(exp: &Experiment) -> Start {
     let setup = SimSetup {
         dt: exp.run.dt,
         limits: exp.robot.limits,
+        dynamics: exp.world.dynamics,
+        sensing: exp.world.sensing,
+        radio: exp.world.radio,
         r_sense: exp.formation.params.r_sense,
         r_body: exp.robot.r_body,
         max_neighbours: exp.robot.max_neighbours,

@@ -1,13 +1,16 @@
 //! The sections of a resolved [`Experiment`](super::Experiment), one per
 //! part of the config a reader looks for: where it came from, the run, the
-//! robot's body, the start, the formation and the reference. Every value is
-//! checked and in its unit; the config's own sections are `*Section`.
+//! robot's body, its dynamics and senses, the start, the formation and the
+//! reference. Every value is checked and in its unit; the config's own
+//! sections are `*Section`.
 
 use super::init::{InitialHeading, InitialInterpretation};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
+use swarm_core::Dynamics;
 use swarm_core::reference::ReferencePath;
+use swarm_core::sensing::{MotionCapture, RadioLink};
 use swarm_core::world::Limits;
 use swarm_shape::{BinaryGrid, GrayShape, Law, Params};
 
@@ -47,6 +50,17 @@ pub struct RobotSettings {
     pub limits: Limits,
     /// Most neighbours a sense carries.
     pub max_neighbours: usize,
+}
+
+/// `[world]`, `[vehicle]`, `[sensing]` and `[radio]`: how every robot moves
+/// under its command, what it sees of the world and how its commands reach it.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct WorldSettings {
+    pub dynamics: Dynamics,
+    /// The motion-capture system (`None`: robots sense the world exactly, at once).
+    pub sensing: Option<MotionCapture>,
+    /// The radio (`None`: setpoints are applied as sent).
+    pub radio: Option<RadioLink>,
 }
 
 /// `[init]`: where the robots start.
