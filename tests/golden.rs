@@ -56,6 +56,17 @@ fn golden_scenarios() {
     }
 }
 
+/// The paper's flight experiments on quadrotors (configs/flight): T-I-E with
+/// 7 robots, and the T of 4-5-6-5-4 robots, with motion capture and radio.
+#[test]
+fn golden_flight_cases() {
+    for (case, want) in
+        [("configs/flight/tie.toml", "72538b43f15bb3f2"), ("configs/flight/group-scale.toml", "906cbedd874ae0f3")]
+    {
+        assert_eq!(checksum(&["sim", &config(case)]), want, "{case}");
+    }
+}
+
 /// Every scenario action once (tests/run.rs plays the same with processes).
 #[test]
 fn golden_each_action() {
