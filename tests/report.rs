@@ -71,6 +71,7 @@ fn a_recording_round_trips() {
                         ..Default::default()
                     }),
                     activity: if k == 3 && i == 2 { Activity::Frozen } else { Activity::Acting },
+                    attitude: None,
                 })
                 .collect(),
         })
@@ -173,6 +174,33 @@ fn report_writes_every_file_it_lists() {
     }
     assert!(listed.contains(&"summary.json".to_string()) && listed.contains(&"recording.bin".to_string()));
     assert!(md.contains("| entering rate |"), "{md}");
+    assert!(!listed.contains(&"tilt.png".to_string()), "double integrators have no tilt to draw");
+}
+
+/// Quadrotors' attitudes reach the recording, the same bits from `swarm run`
+/// (whose observer copies the world on its own thread) as from `swarm sim`;
+/// their tilt stays within the vehicle's limit and `swarm report` draws it.
+#[test]
+fn a_quadrotor_run_records_its_attitude_and_reports_its_tilt() {
+    let quad = format!(
+        "{SMALL}\n[world]\ndynamics = \"quadrotor\"\n[vehicle]\nmax_tilt = 15.0\n[runtime]\ndeadline_ms = 10000.0\n"
+    );
+    let (_d, cfg, out) = setup(&quad);
+    let run_out = out.with_file_name("run-out");
+    ok(run(&["sim", s(&cfg), "--out", s(&out), "--quiet"]));
+    ok(run(&["run", s(&cfg), "--out", s(&run_out), "--quiet", "--mode", "lockstep"]));
+    let a = std::fs::read(out.join("recording.bin")).unwrap();
+    assert!(a == std::fs::read(run_out.join("recording.bin")).unwrap(), "swarm run and swarm sim recordings differ");
+    let rec = recording::parse(&a).unwrap();
+    assert_eq!(rec.version, recording::VERSION);
+    assert!(rec.frames[0].robots.iter().all(|r| r.attitude.is_none()), "every robot starts level");
+    let tilts: Vec<f64> = rec.frames.iter().flat_map(|f| f.robots.iter().map(RobotState::tilt)).collect();
+    let most = tilts.iter().copied().fold(0.0, f64::max);
+    assert!(most > 0.0 && most <= 15f64.to_radians() + 1e-12, "leaned at most {}°", most.to_degrees());
+    ok(run(&["report", s(&out)]));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(links(&md).contains(&"tilt.png".to_string()), "{md}");
+    assert_eq!(&std::fs::read(out.join("tilt.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
 }
 
 #[test]
@@ -235,7 +263,7 @@ fn missing_truncated_or_other_version_run_dirs_exit_2() {
         let mut other = bytes.clone();
         other[8] = 9;
         std::fs::write(&rec, &other).unwrap();
-        rejects(&args(cmd, &out, extra), "recording.bin", "format version 9; this swarm reads versions 2 to 3");
+        rejects(&args(cmd, &out, extra), "recording.bin", "format version 9; this swarm reads versions 2 to 4");
         std::fs::write(&rec, &bytes[..20]).unwrap();
         rejects(&args(cmd, &out, extra), "recording.bin", "header");
         std::fs::write(&rec, b"garbage").unwrap();

@@ -62,6 +62,7 @@ impl Frame {
         w.velocity.clone_from(&seen.world.velocity);
         w.alive.clone_from(&seen.world.alive);
         w.inert.clone_from(&seen.world.inert);
+        w.attitude.clone_from(&seen.world.attitude);
         self.broadcasts.clear();
         self.broadcasts.extend_from_slice(seen.broadcasts);
         self.contacts.clear();

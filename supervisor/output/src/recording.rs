@@ -1,7 +1,7 @@
 //! `recording.bin`: every live robot's position, velocity and interpretation
 //! over time.
 //!
-//! Layout (format version 3): the magic `SWARMREC`, the format version (u32,
+//! Layout (format version 4): the magic `SWARMREC`, the format version (u32,
 //! little-endian), then records: first the [`Header`], then one [`Frame`]
 //! after another. A record is
 //!
@@ -22,6 +22,9 @@
 //!
 //! Version 3 added each robot's [`Activity`] (acting, frozen by a scenario,
 //! or an inert body); version 2 files are still read, every robot acting.
+//! Version 4 added each robot's attitude (a quadrotor's roll, pitch and yaw;
+//! `None` when level, as a double integrator always is); version 2 and 3
+//! files are read as level.
 
 use super::files::{self, WriteError};
 use serde::{Deserialize, Serialize};
@@ -32,8 +35,9 @@ use swarm_shape::Interpretation;
 
 pub const MAGIC: [u8; 8] = *b"SWARMREC";
 /// The format version this build writes and reads. Version 1 had no
-/// checksums; version 2 (still read) no [`Activity`].
-pub const VERSION: u32 = 3;
+/// checksums; version 2 (still read) no [`Activity`]; version 3 (still
+/// read) no attitude.
+pub const VERSION: u32 = 4;
 /// The oldest version this build reads.
 pub const OLDEST: u32 = 2;
 /// Largest record a reader accepts (a frame of 2000 robots is ~250 kB).
@@ -143,6 +147,58 @@ pub struct RobotState {
     /// `None` before the robot's first broadcast.
     pub interp: Option<Interp>,
     pub activity: Activity,
+    /// Roll, pitch and yaw, rad (the Crazyflie's convention,
+    /// `swarm_core::dynamics`); `None` when level.
+    pub attitude: Option<[f64; 3]>,
+}
+
+impl RobotState {
+    /// The angle between the robot's thrust axis and vertical, rad (0 when level).
+    pub fn tilt(&self) -> f64 {
+        self.attitude.map_or(0.0, |[roll, pitch, _]| (roll.cos() * pitch.cos()).clamp(-1.0, 1.0).acos())
+    }
+}
+
+/// Format version 3's frame: robots without their attitude.
+mod v3 {
+    use super::{Activity, Interp};
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    pub struct RobotState {
+        slot: u32,
+        p: [f64; 2],
+        v: [f64; 2],
+        interp: Option<Interp>,
+        activity: Activity,
+    }
+
+    #[derive(Deserialize)]
+    pub struct Frame {
+        tick: u64,
+        time: f64,
+        target: u32,
+        reference: Option<[f64; 3]>,
+        robots: Vec<RobotState>,
+    }
+
+    impl From<Frame> for super::Frame {
+        fn from(f: Frame) -> super::Frame {
+            let robots = f
+                .robots
+                .into_iter()
+                .map(|r| super::RobotState {
+                    slot: r.slot,
+                    p: r.p,
+                    v: r.v,
+                    interp: r.interp,
+                    activity: r.activity,
+                    attitude: None,
+                })
+                .collect();
+            super::Frame { tick: f.tick, time: f.time, target: f.target, reference: f.reference, robots }
+        }
+    }
 }
 
 /// Format version 2's frame: robots without their [`Activity`].
@@ -178,6 +234,7 @@ mod v2 {
                     v: r.v,
                     interp: r.interp,
                     activity: Activity::Acting,
+                    attitude: None,
                 })
                 .collect();
             super::Frame { tick: f.tick, time: f.time, target: f.target, reference: f.reference, robots }
@@ -530,6 +587,9 @@ fn check_frame(h: &Header, prev: Option<&Frame>, f: &Frame) -> Result<(), FrameE
         if let Some(i) = &r.interp {
             finite(&what, &[i.p[0], i.p[1], i.v[0], i.v[1], i.dv[0], i.dv[1], i.phi, i.w, i.dw])?;
         }
+        if let Some(a) = &r.attitude {
+            finite(&what, a)?;
+        }
     }
     Ok(())
 }
@@ -571,6 +631,7 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
             Next::Body(body) => {
                 let f: Frame = match version {
                     2 => decode::<v2::Frame>(body).map(Frame::from),
+                    3 => decode::<v3::Frame>(body).map(Frame::from),
                     _ => decode(body),
                 }
                 .map_err(|e| ReadError::Damaged { frame, offset, why: e.into() })?;
@@ -613,13 +674,21 @@ mod tests {
             target: 0,
             reference: Some([1.0, 2.0, 0.3]),
             robots: vec![
-                RobotState { slot: 0, p: [1.0, 2.0], v: [0.5, 0.0], interp: None, activity: Activity::Acting },
+                RobotState {
+                    slot: 0,
+                    p: [1.0, 2.0],
+                    v: [0.5, 0.0],
+                    interp: None,
+                    activity: Activity::Acting,
+                    attitude: None,
+                },
                 RobotState {
                     slot: 1,
                     p: [-1.0, 0.25],
                     v: [0.0, 0.5],
                     interp: Some(Interp { phi: 0.1, ..Default::default() }),
                     activity: Activity::Frozen,
+                    attitude: Some([0.1, -0.2, 0.05]),
                 },
             ],
         }
@@ -733,7 +802,7 @@ mod tests {
         assert!(ReadError::Version(7).to_string().contains("version 7"));
         b[8] = 1;
         let e = parse(&b).unwrap_err().to_string();
-        assert!(e.contains("version 1, which has no checksums") && e.contains("reads versions 2 to 3"), "{e}");
+        assert!(e.contains("version 1, which has no checksums") && e.contains("reads versions 2 to 4"), "{e}");
         b[0] = b'X';
         assert!(matches!(parse(&b), Err(ReadError::NotARecording(_))));
     }
@@ -844,5 +913,58 @@ mod tests {
         assert_eq!(r.frames.len(), 2);
         assert_eq!(r.frames[1].robots[0].activity, Activity::Acting);
         assert_eq!(r.frames[1].robots[0].p, [1.0, 2.0]);
+    }
+
+    /// A version 3 file (no attitude per robot) is still read: every robot level.
+    #[test]
+    fn a_version_3_recording_reads_with_every_robot_level() {
+        #[derive(Serialize)]
+        struct OldRobot {
+            slot: u32,
+            p: [f64; 2],
+            v: [f64; 2],
+            interp: Option<Interp>,
+            activity: Activity,
+        }
+        #[derive(Serialize)]
+        struct OldFrame {
+            tick: u64,
+            time: f64,
+            target: u32,
+            reference: Option<[f64; 3]>,
+            robots: Vec<OldRobot>,
+        }
+        let old = |tick: u64| OldFrame {
+            tick,
+            time: tick as f64 * 0.01,
+            target: 0,
+            reference: None,
+            robots: vec![OldRobot { slot: 3, p: [1.0, 2.0], v: [0.0; 2], interp: None, activity: Activity::Frozen }],
+        };
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&3u32.to_le_bytes());
+        let (rec, mut chain) = record(&header(), chain_start(3)).unwrap();
+        b.extend_from_slice(&rec);
+        for tick in [0, 10] {
+            let (rec, next) = record(&old(tick), chain).unwrap();
+            b.extend_from_slice(&rec);
+            chain = next;
+        }
+        let r = parse(&b).unwrap();
+        assert_eq!(r.version, 3);
+        let robot = &r.frames[1].robots[0];
+        assert_eq!((robot.activity, robot.attitude, robot.tilt()), (Activity::Frozen, None, 0.0));
+    }
+
+    /// The tilt is the thrust axis' angle from vertical: roll and pitch
+    /// together, whatever the yaw.
+    #[test]
+    fn a_robots_tilt_is_its_roll_and_pitch_together() {
+        let r = |attitude| RobotState { attitude, ..frame(0).robots[0] };
+        assert_eq!(r(None).tilt(), 0.0);
+        let t = r(Some([0.3, 0.0, 1.0])).tilt();
+        assert!((t - 0.3).abs() < 1e-12, "{t}");
+        let t = r(Some([0.3, -0.4, 0.0])).tilt();
+        assert!((t - (0.3f64.cos() * 0.4f64.cos()).acos()).abs() < 1e-12, "{t}");
     }
 }

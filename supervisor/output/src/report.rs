@@ -1,12 +1,13 @@
 //! `swarm report RUN_DIR`: figures (PNG and SVG) and `report.md` linking them
 //! with the summary table.
 
-use super::figures::{self, Fates, HopHistogram, Negotiation, Timeline};
+use super::figures::{self, Fates, HopHistogram, Negotiation, Tilt, Timeline};
 use super::files::{self, WriteError};
 use super::marks;
 use super::rundir::RunDir;
 use crate::figure;
 use std::fmt::Write as _;
+use swarm_core::Dynamics;
 use swarm_experiment::config::InitialHeading;
 
 pub use super::rundir::REPORT;
@@ -415,6 +416,16 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
     );
     files.extend(f);
 
+    if let Dynamics::Quadrotor(v) = exp.world.dynamics {
+        let tilt = Tilt::of(frames, v.max_tilt);
+        let f = figure!(dir, "tilt", (1000, 400), figures::tilt, &tilt, &tl)?;
+        let _ = writeln!(
+            body,
+            "## Tilt\n\nEach quadrotor's lean from vertical (roll and pitch together), from the recording, against the vehicle's `max_tilt`.\n\n![tilt]({})\n\n[SVG]({})\n",
+            f[0], f[1]
+        );
+        files.extend(f);
+    }
     if let Some(text) = &rd.latency {
         let hops = latency_histograms(text, &mut warnings);
         if !hops.is_empty() {

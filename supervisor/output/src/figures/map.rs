@@ -461,7 +461,14 @@ mod tests {
     fn frame(tick: u64, robots: &[(u32, f64)]) -> Frame {
         let robots = robots
             .iter()
-            .map(|&(slot, x)| RobotState { slot, p: [x, 0.0], v: [0.0; 2], interp: None, activity: Activity::Acting })
+            .map(|&(slot, x)| RobotState {
+                slot,
+                p: [x, 0.0],
+                v: [0.0; 2],
+                interp: None,
+                activity: Activity::Acting,
+                attitude: None,
+            })
             .collect();
         Frame { tick, time: tick as f64 * 0.1, target: 0, reference: None, robots }
     }

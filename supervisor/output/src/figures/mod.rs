@@ -292,6 +292,65 @@ pub fn negotiation<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, neg: &Nego
     Ok(())
 }
 
+/// Per robot, the angle its thrust axis leans from vertical, degrees, over
+/// time (quadrotors; a double integrator stays level).
+pub struct Tilt {
+    pub per_robot: BTreeMap<u32, Vec<(f64, f64)>>,
+    /// The vehicle's limit, degrees.
+    pub limit: f64,
+}
+
+impl Tilt {
+    pub fn of(frames: &[Frame], limit_rad: f64) -> Tilt {
+        let mut per_robot: BTreeMap<u32, Vec<(f64, f64)>> = BTreeMap::new();
+        for f in frames {
+            for r in &f.robots {
+                per_robot.entry(r.slot).or_default().push((f.time, r.tilt().to_degrees()));
+            }
+        }
+        Tilt { per_robot, limit: limit_rad.to_degrees() }
+    }
+}
+
+/// Every robot's tilt over time, their mean and the vehicle's limit.
+pub fn tilt<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, t: &Tilt, tl: &Timeline) -> Out {
+    let end = tl.end.max(1e-9);
+    let ymax = headroom(t.per_robot.values().flatten().map(|p| p.1).chain(std::iter::once(t.limit)));
+    let mut c = ChartBuilder::on(root)
+        .caption("Tilt: each robot's thrust axis from vertical", (FONT, 18))
+        .margin(MARGIN)
+        .x_label_area_size(XLAB)
+        .y_label_area_size(YLAB + 8)
+        .build_cartesian_2d(Axis::new(0.0, end), Axis::new(0.0, ymax))
+        .map_err(err)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("tilt (°)")
+        .label_style((FONT, 13))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(err)?;
+    series::draw_marks(&mut c, tl, (0.0, ymax))?;
+    let faint = RGBColor(70, 110, 180).mix(0.3);
+    for s in t.per_robot.values() {
+        c.draw_series(std::iter::once(PathElement::new(s.clone(), faint.stroke_width(1)))).map_err(err)?;
+    }
+    c.draw_series(std::iter::once(PathElement::new(vec![], faint.stroke_width(1))))
+        .map_err(err)?
+        .label("each robot")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], faint.stroke_width(2)));
+    c.draw_series(LineSeries::new(mean_series(&t.per_robot), BLACK.stroke_width(2)))
+        .map_err(err)?
+        .label("mean")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    let limit = t.limit;
+    c.draw_series(DashedLineSeries::new(vec![(0.0, limit), (end, limit)], 6, 4, RED.stroke_width(2)))
+        .map_err(err)?
+        .label(format!("limit {limit:.0}°"))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+    legend(&mut c)
+}
+
 /// One hop's latency histogram: `(bucket low µs, bucket high µs, count)`.
 pub struct HopHistogram {
     pub name: String,

@@ -2,7 +2,9 @@
 //! Foxglove, on four topics, every message stamped with the simulated time:
 //!
 //! ```text
-//! /robots   foxglove.SceneUpdate  one per frame: a sphere per live robot
+//! /robots   foxglove.SceneUpdate  one per frame: a sphere per live robot (a
+//!                                 quadrotor's posed to its attitude, with an arrow
+//!                                 along its thrust axis)
 //! /shape    foxglove.SceneUpdate  one per frame: the target shape's black cells as
 //!                                 cubes, placed as `swarm report` draws it (at the
 //!                                 mean interpretation), and the reference as an arrow
@@ -100,7 +102,8 @@ fn replacing(time: f64, entities: Vec<SceneEntity>) -> SceneUpdate {
 }
 
 /// `/robots` of a frame: a sphere of the body's diameter per live robot,
-/// resting on the plane.
+/// resting on the plane; a quadrotor's sphere carries its attitude in its
+/// pose, and an arrow along its thrust axis shows its lean.
 fn robots(frame: &Frame, r_body: f64) -> SceneUpdate {
     let d = 2.0 * r_body;
     let entities = frame
@@ -109,7 +112,19 @@ fn robots(frame: &Frame, r_body: f64) -> SceneUpdate {
         .map(|r| {
             let mut e = entity(frame.time, format!("robot/{}", r.slot));
             let size = Vector3 { x: d, y: d, z: d };
-            e.spheres.push(Solid { pose: flat(r.p[0], r.p[1], r_body, 0.0), size, color: ROBOT });
+            let mut pose = flat(r.p[0], r.p[1], r_body, 0.0);
+            if let Some(a) = r.attitude {
+                pose.orientation = Quaternion::of_attitude(a);
+                e.arrows.push(Arrow {
+                    pose: Pose { orientation: Quaternion::thrust_arrow(a), ..pose },
+                    shaft_length: 2.0 * r_body,
+                    shaft_diameter: r_body / 4.0,
+                    head_length: r_body,
+                    head_diameter: r_body / 2.0,
+                    color: ROBOT,
+                });
+            }
+            e.spheres.push(Solid { pose, size, color: ROBOT });
             e
         })
         .collect();

@@ -143,6 +143,38 @@ impl Quaternion {
         let (s, c) = (angle / 2.0).sin_cos();
         Quaternion { x: 0.0, y: 0.0, z: s, w: c }
     }
+
+    /// A quadrotor's attitude, roll, pitch and yaw in the Crazyflie's
+    /// convention (`swarm_core::dynamics`): `Rz(yaw) Ry(−pitch) Rx(roll)`.
+    pub fn of_attitude([roll, pitch, yaw]: [f64; 3]) -> Quaternion {
+        let (sr, cr) = (roll / 2.0).sin_cos();
+        let (sp, cp) = (-pitch / 2.0).sin_cos();
+        let (sy, cy) = (yaw / 2.0).sin_cos();
+        Quaternion {
+            w: cy * cp * cr + sy * sp * sr,
+            x: cy * cp * sr - sy * sp * cr,
+            y: cy * sp * cr + sy * cp * sr,
+            z: sy * cp * cr - cy * sp * sr,
+        }
+    }
+
+    /// `self` then, in its own frame, `then` (the Hamilton product).
+    pub fn then(self, then: Quaternion) -> Quaternion {
+        let (a, b) = (self, then);
+        Quaternion {
+            w: a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z,
+            x: a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
+            y: a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
+            z: a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w,
+        }
+    }
+
+    /// An arrow (which points along its +x) turned to point along the
+    /// thrust axis of a quadrotor at `attitude`.
+    pub fn thrust_arrow(attitude: [f64; 3]) -> Quaternion {
+        let (s, c) = (-std::f64::consts::FRAC_PI_4).sin_cos();
+        Quaternion::of_attitude(attitude).then(Quaternion { x: 0.0, y: s, z: 0.0, w: c })
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -372,5 +404,19 @@ mod tests {
         bad["level"] = 2.into();
         bad["extra"] = 1.into();
         assert!(check(&parsed(LOG_SCHEMA), &bad, "$").is_err());
+    }
+
+    /// The arrow drawn for a quadrotor points where its thrust does.
+    #[test]
+    fn a_thrust_arrow_points_along_the_thrust_axis() {
+        use swarm_core::dynamics::Attitude;
+        for [roll, pitch, yaw] in [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, -0.2, 0.0], [0.25, -0.3, 0.7]] {
+            let q = Quaternion::thrust_arrow([roll, pitch, yaw]);
+            // q x q*, for x = (1, 0, 0).
+            let x = [1.0 - 2.0 * (q.y * q.y + q.z * q.z), 2.0 * (q.x * q.y + q.w * q.z), 2.0 * (q.x * q.z - q.w * q.y)];
+            let want = Attitude { roll, pitch, yaw }.thrust_axis();
+            let d = (x[0] - want.x).hypot(x[1] - want.y).hypot(x[2] - want.z);
+            assert!(d < 1e-12, "{roll} {pitch} {yaw}: {x:?} against {want:?}");
+        }
     }
 }

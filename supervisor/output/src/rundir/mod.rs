@@ -36,6 +36,7 @@ use std::fs::File;
 use std::io::Write;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
+use swarm_core::dynamics::Attitude;
 use swarm_core::{Payload, Reference, World};
 use swarm_experiment::config::{Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
@@ -403,6 +404,7 @@ pub fn frame_of(
                 (false, true) => Activity::Frozen,
                 (false, false) => Activity::Acting,
             },
+            attitude: world.attitude.get(i).filter(|a| **a != Attitude::default()).map(|a| [a.roll, a.pitch, a.yaw]),
         })
         .collect();
     Frame { tick, time, target, reference: reference.map(|r| [r.position[0], r.position[1], r.heading]), robots }
