@@ -10,6 +10,25 @@ mod served;
 use served::{Flood, Served, Session, http, http_with};
 use std::time::Duration;
 
+/// The page is shown where each quadrotor leans (the horizontal part of its
+/// thrust axis, never more than its 20° limit allows); a double integrator's
+/// frames say level.
+#[test]
+fn a_served_quadrotor_run_shows_each_robots_lean() {
+    let s = Served::of_config("configs/flight/tie.toml", 7, &["--duration", "30"]);
+    let mut ws = served::ws(&s.addr, Some(s.token.as_str())).expect("frames with the token");
+    let lean = |f: &serde_json::Value| -> f64 {
+        let robots = f["robots"].as_array().unwrap();
+        robots.iter().map(|r| r[5].as_f64().unwrap().hypot(r[6].as_f64().unwrap())).fold(0.0, f64::max)
+    };
+    let most = (0..200).map(|_| lean(&served::next_frame(&mut ws))).find(|l| *l > 0.0);
+    let most = most.expect("a quadrotor leaning within 200 frames");
+    assert!(most <= 20f64.to_radians().sin() + 1e-12, "leans {most}");
+    let d = Served::start(&["--duration", "30"]);
+    let mut ws = served::ws(&d.addr, Some(d.token.as_str())).expect("frames with the token");
+    assert_eq!(lean(&served::next_frame(&mut ws)), 0.0, "double integrators are level");
+}
+
 #[test]
 fn every_endpoint_answers_and_bad_input_gets_a_4xx() {
     let s = Served::start(&["--duration", "60"]);

@@ -55,7 +55,17 @@ impl Served {
         Served::spawn(executor, robots, Some(soft), args)
     }
 
+    /// `swarm sim` of another config (a path from the repository's root).
+    pub fn of_config(config: &str, robots: usize, args: &[&str]) -> Served {
+        let config = format!("{}/../{config}", env!("CARGO_MANIFEST_DIR"));
+        Served::spawn_config(&config, "sim", robots, None, args)
+    }
+
     fn spawn(executor: &str, robots: usize, soft_nofile: Option<u64>, args: &[&str]) -> Served {
+        Served::spawn_config(CONFIG, executor, robots, soft_nofile, args)
+    }
+
+    fn spawn_config(config: &str, executor: &str, robots: usize, soft_nofile: Option<u64>, args: &[&str]) -> Served {
         let dir = tempfile::Builder::new().prefix("swarm-serve-test-").tempdir().unwrap();
         let swarm = env!("CARGO_BIN_EXE_swarm");
         // The shell execs swarm: the child's pid is swarm's, and so its
@@ -69,7 +79,7 @@ impl Served {
             }
         };
         let mut child = command
-            .args([executor, CONFIG, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
+            .args([executor, config, "--robots", &robots.to_string(), "--json", "--serve", "127.0.0.1:0", "--out"])
             .arg(dir.path().join("run"))
             .args(args)
             .stdin(Stdio::null())

@@ -57,8 +57,9 @@ struct Frame {
     tick: u64,
     time: f64,
     /// Per live robot: x, y, 1 if it is an inert body, its slot (the page
-    /// draws each slot's path), 1 if it is frozen.
-    robots: Vec<[f64; 5]>,
+    /// draws each slot's path), 1 if it is frozen, and the horizontal part of
+    /// its thrust axis (x, y: where and how far a quadrotor leans; 0, 0 level).
+    robots: Vec<[f64; 7]>,
     /// The target shape placed at the mean interpretation.
     shape: Option<Placed>,
     shapes: usize,
@@ -162,7 +163,11 @@ impl Live {
                 continue;
             }
             let still = frozen.get(i).is_some_and(|&f| f > 0) as u8 as f64;
-            robots.push([w.position[i][0], w.position[i][1], w.inert[i] as u8 as f64, i as f64, still]);
+            let (lx, ly) = w.attitude.get(i).map_or((0.0, 0.0), |a| {
+                let axis = a.thrust_axis();
+                (axis.x, axis.y)
+            });
+            robots.push([w.position[i][0], w.position[i][1], w.inert[i] as u8 as f64, i as f64, still, lx, ly]);
             if let (true, Some(b)) = (w.acts(i), &seen.broadcasts[i]) {
                 let it = decode(b);
                 (p[0], p[1], c, s, n) = (p[0] + it.p[0], p[1] + it.p[1], c + it.phi.cos(), s + it.phi.sin(), n + 1);

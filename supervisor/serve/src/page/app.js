@@ -164,12 +164,20 @@ function drawView() {
     }
   }
   const r = Math.max(2.5, scale().s * 0.05);
-  for (const [x, y, inert, , frozen] of frame.robots) {
+  for (const [x, y, inert, , frozen, lx, ly] of frame.robots) {
     const [sx, sy] = toScreen([x, y]);
     vctx.fillStyle = inert ? "#9ca3af" : frozen ? "#0ea5e9" : "#1d2330";
     vctx.beginPath();
     vctx.arc(sx, sy, r, 0, 2 * Math.PI);
     vctx.fill();
+    // A quadrotor's lean: its thrust axis seen from above, 20 degrees about 3 radii.
+    if (lx || ly) {
+      vctx.strokeStyle = "#c2410c";
+      vctx.beginPath();
+      vctx.moveTo(sx, sy);
+      vctx.lineTo(sx + 9 * r * lx, sy - 9 * r * ly);
+      vctx.stroke();
+    }
   }
   if (frame.reference) arrow(frame.reference, "#c2410c");
   if (drag) drawDrag();
