@@ -200,6 +200,14 @@ fn a_quadrotor_run_records_its_attitude_and_reports_its_tilt() {
     ok(run(&["report", s(&out)]));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(links(&md).contains(&"tilt.png".to_string()), "{md}");
+    // The CSV export carries the attitude as recorded.
+    ok(run(&["export", s(&out), "--csv"]));
+    let csv = std::fs::read_to_string(out.join("trajectories.csv")).unwrap();
+    let last = rec.frames.last().unwrap();
+    let want = last.robots[0].attitude.expect("leaning at the end").map(|x| x.to_string()).join(",");
+    let row = format!("{},{},{},", last.tick, last.time, last.robots[0].slot);
+    let line = csv.lines().find(|l| l.starts_with(&row)).unwrap();
+    assert!(line.ends_with(&want), "{line} against {want}");
     assert_eq!(&std::fs::read(out.join("tilt.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
 }
 
@@ -283,11 +291,11 @@ fn export_csv_has_one_row_per_robot_per_frame() {
     assert_eq!(path, out.join("trajectories.csv"));
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target"));
+    assert_eq!(lines.next(), Some("tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target,roll,pitch,yaw"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     let rec = recording::read(&out.join("recording.bin")).unwrap();
     assert_eq!(rows.len(), 12 * rec.frames.len());
-    assert!(rows.iter().all(|r| r.len() == 14));
+    assert!(rows.iter().all(|r| r.len() == 17 && r[14..] == ["0", "0", "0"]), "double integrators are level");
     // Every (frame, slot) exactly once, and the values are the recording's.
     let mut seen: Vec<(u64, u32)> = rows.iter().map(|r| (r[0].parse().unwrap(), r[2].parse().unwrap())).collect();
     seen.sort_unstable();

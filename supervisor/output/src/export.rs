@@ -8,7 +8,9 @@ use std::path::Path;
 
 pub use super::rundir::TRAJECTORIES;
 
-pub const HEADER: &str = "tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target";
+/// The columns; `roll, pitch, yaw` (rad) are 0 for a level robot, as a
+/// double integrator always is.
+pub const HEADER: &str = "tick,time_s,slot,x,y,vx,vy,pc_x,pc_y,pc_vx,pc_vy,phi,omega,target,roll,pitch,yaw";
 
 /// Writes the trajectories CSV to `path` (under a temporary name, renamed
 /// into place: never through a link); returns the number of rows. Floats
@@ -21,7 +23,7 @@ pub fn csv(rec: &Recording, path: &Path) -> Result<usize, WriteError> {
     {
         let mut w = csv::Writer::from_writer(out.writer());
         w.write_record(HEADER.split(',')).map_err(wr)?;
-        let mut fields: Vec<String> = Vec::with_capacity(14);
+        let mut fields: Vec<String> = Vec::with_capacity(17);
         for f in &rec.frames {
             for r in &f.robots {
                 fields.clear();
@@ -32,6 +34,7 @@ pub fn csv(rec: &Recording, path: &Path) -> Result<usize, WriteError> {
                     None => fields.extend(std::iter::repeat_n(String::new(), 6)),
                 }
                 fields.push(f.target.to_string());
+                fields.extend(r.attitude.unwrap_or_default().map(|x| x.to_string()));
                 w.write_record(&fields).map_err(wr)?;
                 rows += 1;
             }
