@@ -413,7 +413,10 @@ fn forged_and_replayed_frames_are_refused_and_the_run_is_swarm_sims() {
         let at = flipped.len() / 2;
         flipped[at] ^= 1;
         for payload in [bytes.clone(), flipped, vec![0x5a; 200], Vec::new()] {
-            forger.put(k.as_str(), payload).wait().unwrap();
+            // Blocking, not dropped when its queue is full (Zenoh's default
+            // for a put): every frame forged reaches an end to be counted.
+            let put = forger.put(k.as_str(), payload);
+            put.congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
             forged += 1;
         }
     }

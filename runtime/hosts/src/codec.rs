@@ -1,28 +1,55 @@
 //! The bytes of a sense and a command on the network: every field written
 //! little-endian, floats by their bits, so a remote robot acts on exactly
 //! the numbers physics sent (lockstep across hosts keeps `swarm sim`'s
-//! checksum). Decoding is bounds-checked and never panics: a frame from the
-//! network is untrusted, and a bad one is a counted [`FrameError`].
+//! checksum). A sense's neighbours name their broadcasts by index in their
+//! host frame's table ([`crate::payloads`]): a broadcast that reaches several
+//! of a host's robots crosses once. Decoding is bounds-checked and never
+//! panics: a frame from the network is untrusted, and a bad one is a counted
+//! [`FrameError`].
+//!
+//! A sense, little-endian:
+//!
+//! ```text
+//! magic u32 "SWS3" | tick u64 | time f64 | dt f64 | sent_ns u64
+//! kind u32 | robots u32 | target u32 | informed u32 | wake u32 | has_goal u32
+//! reference 9 × f64 (only if informed ≠ 0) | position, velocity 4 × f64 | goal 2 × f64 (only if has_goal ≠ 0)
+//! count u32 | count × ( position, velocity 4 × f64 | broadcast u32: its index in the frame's table )
+//! ```
 
+use crate::payloads::{Interner, Table};
 use swarm_core::Neighbour;
 use swarm_core::message::{Command, PAYLOAD_WORDS, Payload, Reference};
 use swarm_transport::SenseHeader;
 
-/// A sense frame starts with this (`SWS2`: version 2 carries the planner's
-/// goal; a version-1 frame is refused by its magic).
-const SENSE_MAGIC: u32 = 0x3253_5753;
+/// A sense frame starts with this (`SWS3`: version 3 names its neighbours'
+/// broadcasts in the frame's table, and carries a reference and a goal only
+/// where there is one; versions 1 and 2 are refused by their magic).
+const SENSE_MAGIC: u32 = u32::from_le_bytes(*b"SWS3");
 /// A command frame starts with this (`SWC1`).
 const CMD_MAGIC: u32 = 0x3143_5753;
 
-/// Bytes of a sense frame's header, and of one neighbour on the wire.
-pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 6 * 4 + 9 * 8 + 6 * 8 + 4;
-pub const NEIGHBOUR_BYTES: usize = (4 + PAYLOAD_WORDS) * 8 + 4;
+/// Bytes of a sense's header with neither reference nor goal; of a
+/// reference and of a goal, where the header has them.
+pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 6 * 4 + 4 * 8 + 4;
+const REFERENCE_BYTES: usize = 9 * 8;
+const GOAL_BYTES: usize = 2 * 8;
+/// Bytes of one neighbour on the wire (its broadcast is in the table).
+pub const NEIGHBOUR_BYTES: usize = 4 * 8 + 4;
 /// Bytes of a command frame.
 pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 3 * 8;
 
-/// The largest sense frame with `max_neighbours` neighbours.
+/// The largest sense with `max_neighbours` neighbours (not counting their
+/// broadcasts in the table).
 pub fn max_sense_bytes(max_neighbours: usize) -> usize {
-    SENSE_HEAD_BYTES + max_neighbours * NEIGHBOUR_BYTES
+    SENSE_HEAD_BYTES + REFERENCE_BYTES + GOAL_BYTES + max_neighbours * NEIGHBOUR_BYTES
+}
+
+/// Bytes of the sense [`write_sense`] writes for `h` with `count` neighbours.
+pub fn sense_bytes(h: &SenseHeader, count: usize) -> usize {
+    SENSE_HEAD_BYTES
+        + if h.informed != 0 { REFERENCE_BYTES } else { 0 }
+        + if h.has_goal != 0 { GOAL_BYTES } else { 0 }
+        + count * NEIGHBOUR_BYTES
 }
 
 /// Why a frame was refused.
@@ -34,6 +61,8 @@ pub enum FrameError {
     Magic(u32),
     /// More neighbours than the run's `max_neighbours`.
     Neighbours { got: usize, most: usize },
+    /// A neighbour names a broadcast past the end of its frame's table.
+    Broadcast { index: u32, len: usize },
 }
 
 impl std::fmt::Display for FrameError {
@@ -42,6 +71,9 @@ impl std::fmt::Display for FrameError {
             FrameError::Length { got, want } => write!(f, "a frame of {got} bytes where {want} were due"),
             FrameError::Magic(m) => write!(f, "not a frame of this kind (it starts {m:#010x})"),
             FrameError::Neighbours { got, most } => write!(f, "{got} neighbours, the run allows {most}"),
+            FrameError::Broadcast { index, len } => {
+                write!(f, "a neighbour names broadcast {index}, the frame's table holds {len}")
+            }
         }
     }
 }
@@ -113,27 +145,25 @@ impl Reader<'_> {
     }
 }
 
-/// A sense as physics sent it: its header and neighbours.
-pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(SENSE_HEAD_BYTES + neighbours.len() * NEIGHBOUR_BYTES);
-    write_sense(&mut out, h, neighbours);
+/// A sense as physics sent it: its header and neighbours, their broadcasts
+/// into `table`.
+pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour], table: &mut Interner) -> Vec<u8> {
+    let mut out = Vec::with_capacity(sense_bytes(h, neighbours.len()));
+    write_sense(&mut out, h, neighbours.len(), |k| neighbours[k], table);
     out
 }
 
-/// [`encode_sense`]'s bytes, appended to `out` (a host frame's buffer).
-pub fn write_sense(out: &mut Vec<u8>, h: &SenseHeader, neighbours: &[Neighbour]) {
-    write_sense_with(out, h, neighbours.len(), |k| neighbours[k]);
-}
-
-/// [`write_sense`] of `count` neighbours, the `k`-th as `neighbour(k)`
-/// gives it.
-pub fn write_sense_with(
+/// A sense of `count` neighbours, the `k`-th as `neighbour(k)` gives it,
+/// appended to `out` (a host frame's buffer); each neighbour's broadcast
+/// goes into `table` (once per frame) and the sense names it there.
+pub fn write_sense(
     out: &mut Vec<u8>,
     h: &SenseHeader,
     count: usize,
     mut neighbour: impl FnMut(usize) -> Neighbour,
+    table: &mut Interner,
 ) {
-    out.reserve(SENSE_HEAD_BYTES + count * NEIGHBOUR_BYTES);
+    out.reserve(sense_bytes(h, count));
     let mut w = Writer(std::mem::take(out));
     w.u32(SENSE_MAGIC);
     w.u64(h.tick);
@@ -142,42 +172,45 @@ pub fn write_sense_with(
     for v in [h.kind, h.robots, h.target, h.informed, h.wake, h.has_goal] {
         w.u32(v);
     }
-    let r = &h.reference;
-    w.f64s(&r.position);
-    w.f64s(&r.velocity);
-    w.f64s(&r.accel);
-    w.f64s(&[r.heading, r.turn_rate, r.turn_accel]);
+    if h.informed != 0 {
+        let r = &h.reference;
+        w.f64s(&r.position);
+        w.f64s(&r.velocity);
+        w.f64s(&r.accel);
+        w.f64s(&[r.heading, r.turn_rate, r.turn_accel]);
+    }
     w.f64s(&h.position);
     w.f64s(&h.velocity);
-    w.f64s(&h.goal);
+    if h.has_goal != 0 {
+        w.f64s(&h.goal);
+    }
     w.u32(count as u32);
     for k in 0..count {
-        w.0.extend_from_slice(&neighbour_bytes(&neighbour(k)));
+        let n = neighbour(k);
+        w.0.extend_from_slice(&neighbour_bytes(&n, table.intern(&n)));
     }
     *out = w.0;
 }
 
-/// One neighbour's bytes: position, velocity, payload (f64s by their bits)
-/// and `has_payload`, little-endian, at fixed places (one copy each).
-fn neighbour_bytes(n: &Neighbour) -> [u8; NEIGHBOUR_BYTES] {
+/// One neighbour's bytes: position, velocity (f64s by their bits) and the
+/// index of its broadcast, little-endian, at fixed places (one copy each).
+fn neighbour_bytes(n: &Neighbour, broadcast: u32) -> [u8; NEIGHBOUR_BYTES] {
     let mut b = [0u8; NEIGHBOUR_BYTES];
-    let (words, tail) = b.split_at_mut(NEIGHBOUR_BYTES - 4);
-    let mut put = |k: usize, x: f64| words[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
-    put(0, n.position[0]);
-    put(1, n.position[1]);
-    put(2, n.velocity[0]);
-    put(3, n.velocity[1]);
-    for (k, &x) in n.payload.0.iter().enumerate() {
-        put(4 + k, x);
+    let words = [n.position[0], n.position[1], n.velocity[0], n.velocity[1]];
+    for (k, x) in words.iter().enumerate() {
+        b[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
     }
-    tail.copy_from_slice(&n.has_payload.to_le_bytes());
+    b[32..].copy_from_slice(&broadcast.to_le_bytes());
     b
 }
 
-/// The inverse of [`encode_sense`]; `neighbours` is cleared and refilled.
+/// The inverse of [`write_sense`], its broadcasts read from `table`;
+/// `neighbours` is cleared and refilled. A header without a reference
+/// (goal) reads a zero one, as physics writes it.
 pub fn decode_sense(
     bytes: &[u8],
     max_neighbours: usize,
+    table: Table,
     neighbours: &mut Vec<Neighbour>,
 ) -> Result<SenseHeader, FrameError> {
     if bytes.len() < SENSE_HEAD_BYTES {
@@ -191,29 +224,40 @@ pub fn decode_sense(
     let mut h = SenseHeader { tick: r.u64(), time: r.f64(), dt: r.f64(), sent_ns: r.u64(), ..Default::default() };
     [h.kind, h.robots, h.target, h.informed, h.wake, h.has_goal] =
         [r.u32(), r.u32(), r.u32(), r.u32(), r.u32(), r.u32()];
-    h.reference = Reference {
-        position: r.pair(),
-        velocity: r.pair(),
-        accel: r.pair(),
-        heading: r.f64(),
-        turn_rate: r.f64(),
-        turn_accel: r.f64(),
-    };
+    let head = sense_bytes(&h, 0);
+    if bytes.len() < head {
+        return Err(FrameError::Length { got: bytes.len(), want: head });
+    }
+    if h.informed != 0 {
+        h.reference = Reference {
+            position: r.pair(),
+            velocity: r.pair(),
+            accel: r.pair(),
+            heading: r.f64(),
+            turn_rate: r.f64(),
+            turn_accel: r.f64(),
+        };
+    }
     h.position = r.pair();
     h.velocity = r.pair();
-    h.goal = r.pair();
+    if h.has_goal != 0 {
+        h.goal = r.pair();
+    }
     let count = r.u32() as usize;
     if count > max_neighbours {
         return Err(FrameError::Neighbours { got: count, most: max_neighbours });
     }
-    let want = SENSE_HEAD_BYTES + count * NEIGHBOUR_BYTES;
+    let want = head + count * NEIGHBOUR_BYTES;
     if bytes.len() != want {
         return Err(FrameError::Length { got: bytes.len(), want });
     }
     neighbours.clear();
     for _ in 0..count {
-        let (position, velocity, payload) = (r.pair(), r.pair(), r.payload());
-        neighbours.push(Neighbour { position, velocity, payload, has_payload: r.u32(), _pad: 0 });
+        let (position, velocity, index) = (r.pair(), r.pair(), r.u32());
+        let Some((payload, has_payload)) = table.get(index) else {
+            return Err(FrameError::Broadcast { index, len: table.len() });
+        };
+        neighbours.push(Neighbour { position, velocity, payload, has_payload, _pad: 0 });
     }
     Ok(h)
 }
@@ -280,6 +324,11 @@ mod tests {
         }
     }
 
+    /// `bytes`' sense, its broadcasts read from `table`.
+    fn decode(bytes: &[u8], most: usize, table: &Interner, v: &mut Vec<Neighbour>) -> Result<SenseHeader, FrameError> {
+        decode_sense(bytes, most, Table::new(table.bytes()).unwrap(), v)
+    }
+
     #[test]
     fn a_sense_crosses_the_network_bit_for_bit() {
         let mut p = Payload::default();
@@ -288,29 +337,77 @@ mod tests {
             Neighbour { position: [1.5, 2.5], velocity: [0.0, -1.0], payload: p, has_payload: 1, _pad: 0 },
             Neighbour::default(),
         ];
-        let bytes = encode_sense(&header(), &ns);
+        let mut table = Interner::default();
+        let bytes = encode_sense(&header(), &ns, &mut table);
         assert_eq!(bytes.len(), max_sense_bytes(2));
         let mut back = Vec::new();
-        let h = decode_sense(&bytes, 48, &mut back).unwrap();
+        let h = decode(&bytes, 48, &table, &mut back).unwrap();
         assert_eq!(format!("{h:?}"), format!("{:?}", header()));
         assert_eq!(h.velocity[0].to_bits(), (-0.0f64).to_bits());
         assert_eq!(back, ns);
     }
 
+    /// Two of a host's robots that hear the same robot carry its broadcast
+    /// once between them; one heard with other bits (a delayed message) is
+    /// a second entry, and each decodes to what was sent.
+    #[test]
+    fn a_broadcast_heard_by_several_robots_crosses_once() {
+        let heard = |x: f64, word: f64| Neighbour {
+            position: [x, -x],
+            velocity: [0.5, 0.25],
+            payload: Payload([word; PAYLOAD_WORDS]),
+            has_payload: 1,
+            _pad: 0,
+        };
+        let (a, b) = (vec![heard(1.0, 7.0), heard(2.0, 8.0)], vec![heard(3.0, 7.0), heard(4.0, 6.5)]);
+        let mut table = Interner::default();
+        let (sa, sb) = (encode_sense(&header(), &a, &mut table), encode_sense(&header(), &b, &mut table));
+        assert_eq!(table.len(), 3, "7.0 once for both robots");
+        let mut back = Vec::new();
+        decode(&sa, 48, &table, &mut back).unwrap();
+        assert_eq!(back, a);
+        decode(&sb, 48, &table, &mut back).unwrap();
+        assert_eq!(back, b);
+    }
+
     /// The planner's goal crosses with the sense, bit for bit, and so does
-    /// its absence; a frame of the layout before the goal is refused.
+    /// its absence (and a reference's: an uninformed robot's sense is
+    /// shorter); a frame of an older layout is refused.
     #[test]
     fn a_planners_goal_crosses_the_network_and_old_frames_are_refused() {
-        let mut v = Vec::new();
-        let h = decode_sense(&encode_sense(&header(), &[]), 48, &mut v).unwrap();
+        let (mut v, mut t) = (Vec::new(), Interner::default());
+        let h = decode(&encode_sense(&header(), &[], &mut t), 48, &t, &mut v).unwrap();
         assert_eq!((h.has_goal, h.goal.map(f64::to_bits)), (1, header().goal.map(f64::to_bits)));
-        let none = SenseHeader { has_goal: 0, goal: [0.0; 2], ..header() };
-        let h = decode_sense(&encode_sense(&none, &[]), 48, &mut v).unwrap();
-        assert_eq!(h.sense(&[]).goal, None);
+        let none =
+            SenseHeader { has_goal: 0, goal: [0.0; 2], informed: 0, reference: Reference::default(), ..header() };
+        let bytes = encode_sense(&none, &[], &mut t);
+        assert_eq!(bytes.len(), SENSE_HEAD_BYTES);
+        let h = decode(&bytes, 48, &t, &mut v).unwrap();
+        assert_eq!(format!("{h:?}"), format!("{none:?}"));
+        assert_eq!((h.sense(&[]).goal, h.sense(&[]).reference), (None, None));
         assert_eq!(header().sense(&[]).goal, Some(header().goal.into()));
-        let mut old = encode_sense(&header(), &[]);
-        old[..4].copy_from_slice(&0x3153_5753u32.to_le_bytes());
-        assert_eq!(decode_sense(&old, 48, &mut v).unwrap_err(), FrameError::Magic(0x3153_5753));
+        for version in [0x3153_5753u32, 0x3253_5753] {
+            let mut old = encode_sense(&header(), &[], &mut t);
+            old[..4].copy_from_slice(&version.to_le_bytes());
+            assert_eq!(decode(&old, 48, &t, &mut v).unwrap_err(), FrameError::Magic(version));
+        }
+    }
+
+    /// A neighbour that names a broadcast the frame's table does not hold
+    /// is refused by name, whatever the index.
+    #[test]
+    fn a_broadcast_index_past_the_table_is_refused() {
+        let mut table = Interner::default();
+        let good = encode_sense(&header(), &[Neighbour::default(); 2], &mut table);
+        let last = good.len() - 4;
+        let mut v = Vec::new();
+        for index in [1u32, 2, 0x0100_0000, u32::MAX] {
+            let mut bad = good.clone();
+            bad[last..].copy_from_slice(&index.to_le_bytes());
+            assert_eq!(decode(&bad, 48, &table, &mut v).unwrap_err(), FrameError::Broadcast { index, len: 1 });
+        }
+        let empty = decode_sense(&good, 48, Table::default(), &mut v).unwrap_err();
+        assert_eq!(empty, FrameError::Broadcast { index: 0, len: 0 });
     }
 
     #[test]
@@ -330,23 +427,28 @@ mod tests {
     /// frame is refused by name, none panics.
     #[test]
     fn bad_frames_are_refused_never_a_panic() {
-        let good = encode_sense(&header(), &[Neighbour::default(); 3]);
+        let mut t = Interner::default();
+        let good = encode_sense(&header(), &[Neighbour::default(); 3], &mut t);
         let mut v = Vec::new();
-        assert!(matches!(decode_sense(&good, 2, &mut v), Err(FrameError::Neighbours { got: 3, most: 2 })));
-        assert!(matches!(decode_sense(&good[..good.len() - 1], 48, &mut v), Err(FrameError::Length { .. })));
-        assert!(matches!(decode_sense(&[], 48, &mut v), Err(FrameError::Length { .. })));
+        assert!(matches!(decode(&good, 2, &t, &mut v), Err(FrameError::Neighbours { got: 3, most: 2 })));
+        assert!(matches!(decode(&good[..good.len() - 1], 48, &t, &mut v), Err(FrameError::Length { .. })));
+        assert!(matches!(decode(&[], 48, &t, &mut v), Err(FrameError::Length { .. })));
         let mut bad = good.clone();
         bad[0] ^= 1;
-        assert!(matches!(decode_sense(&bad, 48, &mut v), Err(FrameError::Magic(_))));
+        assert!(matches!(decode(&bad, 48, &t, &mut v), Err(FrameError::Magic(_))));
         // A count that claims 4 billion neighbours.
         let mut huge = good.clone();
-        let at = SENSE_HEAD_BYTES - 4;
+        let at = max_sense_bytes(0) - 4;
         huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
-        assert!(decode_sense(&huge, usize::MAX, &mut v).is_err());
+        assert!(decode(&huge, usize::MAX, &t, &mut v).is_err());
+        // Flags that claim a reference and a goal the bytes do not hold.
+        let mut flags = encode_sense(&SenseHeader { informed: 0, has_goal: 0, ..header() }, &[], &mut t);
+        flags[4 + 32 + 12..4 + 32 + 24].fill(0xff);
+        assert!(matches!(decode(&flags, 48, &t, &mut v), Err(FrameError::Length { .. })));
         assert!(decode_cmd(&good).is_err() && decode_cmd(&[0; CMD_BYTES]).is_err());
         for len in 0..200 {
             let junk: Vec<u8> = (0..len).map(|i| (i * 37 % 256) as u8).collect();
-            let _ = decode_sense(&junk, 48, &mut v);
+            let _ = decode(&junk, 48, &t, &mut v);
             let _ = decode_cmd(&junk);
         }
     }

@@ -7,31 +7,39 @@
 //! seal, its sequence, its host and each of its slots before believing a
 //! byte of it, and a bad one is a counted [`HostFrameError`], never a
 //! panic. Senses and commands inside are [`codec`]'s bytes, floats by their
-//! bits, so lockstep across hosts keeps `swarm sim`'s checksum.
+//! bits, so lockstep across hosts keeps `swarm sim`'s checksum; a sense's
+//! neighbours name their broadcasts in the frame's table
+//! ([`crate::payloads`]), each distinct broadcast once per frame.
 //!
 //! Layout, little-endian:
 //!
 //! ```text
-//! magic u32 "SWH2" | direction u32 | host u32 | seq u64 | tick u64 | items u32
+//! magic u32 "SWH3" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | payloads u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
+//! payloads × ( payload 12 × f64 | has_payload u32 )       the broadcasts the senses name (none to physics)
 //! seal 16 bytes: keyed BLAKE3 of everything before it (the FrameKey), its first 128 bits
 //! ```
 
 use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};
+use crate::payloads::{Interner, PAYLOAD_BYTES, Table};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
-const MAGIC: u32 = u32::from_le_bytes(*b"SWH2");
+/// Version 3: senses name their neighbours' broadcasts in the frame's
+/// table. A frame of version 2 (`SWH2`) is refused by its magic.
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH3");
 /// Bytes of a frame's header, of an item's head and of the seal.
-pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4;
+pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
 pub const SEAL_BYTES: usize = 16;
 /// Items per slot a frame may carry: to physics a robot can be ready,
 /// answer, be frozen and be gone within one tick; to the host it can be
 /// sensed and given orders.
 const ITEMS_PER_SLOT: usize = 4;
+/// Bytes of a start's or restart's heading.
+const HEADING_BYTES: usize = 8;
 
 /// Which way a frame goes. A frame names it, so one sent to the host
 /// cannot be handed back to physics as if the host had written it.
@@ -44,7 +52,8 @@ pub enum Direction {
 /// What one item of a frame is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum ItemKind {
-    /// A robot's sense ([`codec::write_sense`]), to the host.
+    /// A robot's sense ([`codec::write_sense`]; its broadcasts in the
+    /// frame's table), to the host.
     Sense = 1,
     /// A robot's command ([`codec::write_cmd`]), to physics.
     Command = 2,
@@ -119,22 +128,29 @@ pub struct Sealer {
     seq: u64,
     buf: Vec<u8>,
     items: u32,
+    /// The broadcasts the frame's senses name.
+    table: Interner,
+    /// Bytes of the last frame sealed: the next one's buffer is made as large.
+    last_len: usize,
 }
 
 impl Sealer {
     pub fn new(key: FrameKey, direction: Direction, host: u32) -> Sealer {
-        Sealer { key, direction, host, seq: 0, buf: Vec::new(), items: 0 }
+        Sealer { key, direction, host, seq: 0, buf: Vec::new(), items: 0, table: Interner::default(), last_len: 0 }
     }
 
     /// Starts the frame of `tick` (anything written and not sealed is dropped).
     pub fn begin(&mut self, tick: u64) {
         self.buf.clear();
+        self.buf.reserve(self.last_len);
+        self.table.clear();
         self.items = 0;
         self.buf.extend_from_slice(&MAGIC.to_le_bytes());
         self.buf.extend_from_slice(&(self.direction as u32).to_le_bytes());
         self.buf.extend_from_slice(&self.host.to_le_bytes());
         self.buf.extend_from_slice(&(self.seq + 1).to_le_bytes());
         self.buf.extend_from_slice(&tick.to_le_bytes());
+        self.buf.extend_from_slice(&0u32.to_le_bytes());
         self.buf.extend_from_slice(&0u32.to_le_bytes());
     }
 
@@ -154,7 +170,10 @@ impl Sealer {
         neighbour: impl FnMut(usize) -> Neighbour,
     ) {
         debug_assert_eq!(self.direction, Direction::ToHost);
-        self.item(slot, ItemKind::Sense, |out| codec::write_sense_with(out, header, count, neighbour));
+        item(&mut self.buf, slot, ItemKind::Sense, |out| {
+            codec::write_sense(out, header, count, neighbour, &mut self.table)
+        });
+        self.items += 1;
     }
 
     /// An order for `slot`'s robot (a frame to the host).
@@ -193,13 +212,7 @@ impl Sealer {
     }
 
     fn item(&mut self, slot: usize, kind: ItemKind, body: impl FnOnce(&mut Vec<u8>)) {
-        self.buf.extend_from_slice(&(slot as u32).to_le_bytes());
-        self.buf.extend_from_slice(&(kind as u32).to_le_bytes());
-        let len_at = self.buf.len();
-        self.buf.extend_from_slice(&0u32.to_le_bytes());
-        body(&mut self.buf);
-        let len = (self.buf.len() - len_at - 4) as u32;
-        self.buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
+        item(&mut self.buf, slot, kind, body);
         self.items += 1;
     }
 
@@ -215,14 +228,29 @@ impl Sealer {
         self.items as usize
     }
 
-    /// Seals the frame begun last: its bytes, to be sent as they are.
-    pub fn seal(&mut self) -> &[u8] {
+    /// Seals the frame begun last: its bytes, to be sent as they are (the
+    /// buffer itself: the next frame gets a new one).
+    pub fn seal(&mut self) -> Vec<u8> {
         self.seq += 1;
-        self.buf[HEAD_BYTES - 4..HEAD_BYTES].copy_from_slice(&self.items.to_le_bytes());
+        self.buf[HEAD_BYTES - 8..HEAD_BYTES - 4].copy_from_slice(&self.items.to_le_bytes());
+        self.buf[HEAD_BYTES - 4..HEAD_BYTES].copy_from_slice(&(self.table.len() as u32).to_le_bytes());
+        self.buf.extend_from_slice(self.table.bytes());
         let seal = self.key.seal(&self.buf);
         self.buf.extend_from_slice(&seal);
-        &self.buf
+        self.last_len = self.buf.len();
+        std::mem::take(&mut self.buf)
     }
+}
+
+/// Appends one item: its slot, kind, length and `body`'s bytes.
+fn item(buf: &mut Vec<u8>, slot: usize, kind: ItemKind, body: impl FnOnce(&mut Vec<u8>)) {
+    buf.extend_from_slice(&(slot as u32).to_le_bytes());
+    buf.extend_from_slice(&(kind as u32).to_le_bytes());
+    let len_at = buf.len();
+    buf.extend_from_slice(&0u32.to_le_bytes());
+    body(buf);
+    let len = (buf.len() - len_at - 4) as u32;
+    buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
 }
 
 /// Why a frame was refused. Counted by the receiver; the frame is dropped.
@@ -258,6 +286,10 @@ pub enum HostFrameError {
     Heading { index: usize },
     #[error("{0} bytes after the last item")]
     Trailing(usize),
+    #[error("a table of {got} broadcasts, more than the {most} a frame this way may carry")]
+    Payloads { got: usize, most: usize },
+    #[error("a table of {payloads} broadcasts, longer than the frame")]
+    Table { payloads: usize },
 }
 
 /// What one frame carried, in the frame's order; refilled by each
@@ -298,8 +330,11 @@ pub struct Opener {
     last: u64,
     max_neighbours: usize,
     max_items: usize,
+    max_payloads: usize,
     max_bytes: usize,
-    seen: HashSet<(u32, usize)>,
+    /// The (kind, slot) of each item of the frame being opened (seeded at
+    /// random: slots come from the network).
+    seen: HashSet<(u32, usize), foldhash::fast::RandomState>,
     scratch: Vec<Neighbour>,
 }
 
@@ -308,7 +343,16 @@ impl Opener {
     /// `slots` robots of a run whose senses carry at most `max_neighbours`.
     pub fn new(key: FrameKey, direction: Direction, host: u32, slots: usize, max_neighbours: usize) -> Opener {
         let max_items = slots.saturating_mul(ITEMS_PER_SLOT);
-        let per_slot = codec::max_sense_bytes(max_neighbours).max(CMD_BYTES) + ITEMS_PER_SLOT * ITEM_HEAD_BYTES;
+        // To the host, at worst each neighbour's broadcast is one of its own;
+        // to physics, no sense.
+        let (max_payloads, per_slot) = match direction {
+            Direction::ToHost => (
+                slots.saturating_mul(max_neighbours),
+                codec::max_sense_bytes(max_neighbours) + max_neighbours * PAYLOAD_BYTES + HEADING_BYTES,
+            ),
+            Direction::ToPhysics => (0, CMD_BYTES),
+        };
+        let per_slot = per_slot + ITEMS_PER_SLOT * ITEM_HEAD_BYTES;
         let max_bytes = slots.saturating_mul(per_slot).saturating_add(HEAD_BYTES + SEAL_BYTES);
         Opener {
             key,
@@ -317,8 +361,9 @@ impl Opener {
             last: 0,
             max_neighbours,
             max_items,
+            max_payloads,
             max_bytes,
-            seen: HashSet::new(),
+            seen: HashSet::default(),
             scratch: Vec::new(),
         }
     }
@@ -371,9 +416,20 @@ impl Opener {
         if items > self.max_items {
             return Err(HostFrameError::Items { got: items, most: self.max_items });
         }
+        let payloads = r.u32() as usize;
+        if payloads > self.max_payloads {
+            return Err(HostFrameError::Payloads { got: payloads, most: self.max_payloads });
+        }
+        // The table is the body's last bytes; the items are what is between.
+        let Some(at) = payloads.checked_mul(PAYLOAD_BYTES).and_then(|b| r.0.len().checked_sub(b)) else {
+            return Err(HostFrameError::Table { payloads });
+        };
+        let (listed, table) = r.0.split_at(at);
+        let table = Table::new(table).ok_or(HostFrameError::Table { payloads })?;
+        let mut r = Reader(listed);
         self.seen.clear();
         for index in 0..items {
-            self.item(index, &mut r, &placed, out)?;
+            self.item(index, &mut r, table, &placed, out)?;
         }
         if !r.0.is_empty() {
             return Err(HostFrameError::Trailing(r.0.len()));
@@ -386,6 +442,7 @@ impl Opener {
         &mut self,
         index: usize,
         r: &mut Reader,
+        table: Table,
         placed: &impl Fn(usize) -> bool,
         out: &mut Opened,
     ) -> Result<(), HostFrameError> {
@@ -412,7 +469,7 @@ impl Opener {
         };
         match what {
             ItemKind::Sense => {
-                let header = codec::decode_sense(bytes, self.max_neighbours, &mut self.scratch)
+                let header = codec::decode_sense(bytes, self.max_neighbours, table, &mut self.scratch)
                     .map_err(|source| HostFrameError::Item { index, source })?;
                 let start = out.neighbours.len();
                 out.neighbours.extend_from_slice(&self.scratch);
@@ -501,7 +558,7 @@ mod tests {
         s.begin(tick);
         s.sense(4, &header(tick), &[neighbour(1.0), neighbour(2.0)]);
         s.sense(9, &header(tick), &[]);
-        s.seal().to_vec()
+        s.seal()
     }
 
     fn to_host() -> Opener {
@@ -532,7 +589,7 @@ mod tests {
         s.command(2, &command(3));
         s.gone(8);
         assert_eq!(s.items(), 3);
-        let bytes = s.seal().to_vec();
+        let bytes = s.seal();
         let mut out = Opened::default();
         Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48).open(&bytes, here, &mut out).unwrap();
         assert_eq!(out.commands, [(2, command(3))]);
@@ -555,7 +612,7 @@ mod tests {
             s.order(slot, o);
         }
         s.sense(1, &header(3), &[]);
-        let bytes = s.seal().to_vec();
+        let bytes = s.seal();
         let mut out = Opened::default();
         to_host().open(&bytes, here, &mut out).unwrap();
         assert_eq!(out.orders, orders);
@@ -563,14 +620,14 @@ mod tests {
         // A heading that is no number is refused.
         s.begin(4);
         s.order(1, HostOrder::Start { heading: f64::NAN });
-        let bad = s.seal().to_vec();
+        let bad = s.seal();
         let mut o = to_host();
         assert_eq!(o.open(&bad, here, &mut out), Err(HostFrameError::Heading { index: 0 }));
         // An order is not something the host may send back.
         let mut back = Sealer::new(key("r1"), Direction::ToPhysics, 1);
         back.begin(3);
         back.frozen(2);
-        let up = back.seal().to_vec();
+        let up = back.seal();
         let mut physics = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
         physics.open(&up, here, &mut out).unwrap();
         assert_eq!(out.frozen, [2]);
@@ -590,7 +647,7 @@ mod tests {
     fn a_frame_sealed_for_another_run_or_host_key_is_refused() {
         let mut s = Sealer::new(key("r2"), Direction::ToHost, 1);
         s.begin(5);
-        let bytes = s.seal().to_vec();
+        let bytes = s.seal();
         assert_eq!(to_host().open(&bytes, here, &mut Opened::default()), Err(HostFrameError::Seal));
     }
 
@@ -600,11 +657,11 @@ mod tests {
         let mut o = to_host();
         let mut out = Opened::default();
         s.begin(1);
-        let first = s.seal().to_vec();
+        let first = s.seal();
         o.open(&first, here, &mut out).unwrap();
         assert_eq!(o.open(&first, here, &mut out), Err(HostFrameError::Replay { got: 1, last: 1 }));
         s.begin(2);
-        o.open(s.seal(), here, &mut out).unwrap();
+        o.open(&s.seal(), here, &mut out).unwrap();
         assert_eq!((out.tick, out.seq), (2, 2));
     }
 
@@ -625,7 +682,7 @@ mod tests {
         s.begin(5);
         s.sense(4, &header(5), &[]);
         s.sense(4, &header(5), &[]);
-        let twice = s.seal().to_vec();
+        let twice = s.seal();
         assert_eq!(
             to_host().open(&twice, here, &mut Opened::default()),
             Err(HostFrameError::Duplicate { index: 1, slot: 4 })
@@ -642,6 +699,82 @@ mod tests {
             Err(HostFrameError::TooLong { got: big.len(), most: small.max_bytes() })
         );
         assert_eq!(to_host().open(&big[..20], here, &mut Opened::default()), Err(HostFrameError::TooShort(20)));
+    }
+
+    /// `bytes`' body changed by `edit` and sealed again under the run's key:
+    /// what a peer of another build (or a buggy one) would send.
+    fn resealed(bytes: &[u8], edit: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {
+        let mut body = bytes[..bytes.len() - SEAL_BYTES].to_vec();
+        edit(&mut body);
+        let seal = key("r1").seal(&body);
+        body.extend_from_slice(&seal);
+        body
+    }
+
+    /// A broadcast that several of the host's robots hear is in the frame's
+    /// table once, and opens into each robot's neighbours bit for bit.
+    #[test]
+    fn a_broadcast_several_senses_name_crosses_once_and_opens_into_each() {
+        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
+        s.begin(5);
+        let (a, b) = ([neighbour(1.0), neighbour(2.0)], [neighbour(2.0), neighbour(3.0), neighbour(1.0)]);
+        s.sense(4, &header(5), &a);
+        s.sense(9, &header(5), &b);
+        let bytes = s.seal();
+        assert_eq!(u32::from_le_bytes(bytes[32..36].try_into().unwrap()), 3, "three distinct broadcasts");
+        let mut out = Opened::default();
+        to_host().open(&bytes, here, &mut out).unwrap();
+        assert_eq!(out.neighbours[out.senses[0].2.clone()], a);
+        assert_eq!(out.neighbours[out.senses[1].2.clone()], b);
+        // The next frame has a table of its own.
+        s.begin(6);
+        s.sense(4, &header(6), &[neighbour(3.0)]);
+        let next = s.seal();
+        to_host().open(&next, here, &mut out).unwrap();
+        assert_eq!(out.neighbours, [neighbour(3.0)]);
+    }
+
+    /// A frame of the layout before the table (`SWH2`), sealed under the
+    /// right key, is refused by its magic.
+    #[test]
+    fn a_frame_of_an_older_version_is_refused() {
+        let old = resealed(&senses(5), |b| b[..4].copy_from_slice(b"SWH2"));
+        let magic = u32::from_le_bytes(*b"SWH2");
+        assert_eq!(to_host().open(&old, here, &mut Opened::default()), Err(HostFrameError::Magic(magic)));
+    }
+
+    /// A table longer than the frame, larger than the host's bound, one in
+    /// a frame to physics, or a neighbour naming a broadcast past the
+    /// table's end: refused, each by name.
+    #[test]
+    fn a_table_that_does_not_fit_or_an_index_past_it_is_refused() {
+        let set_payloads = |n: u32| move |b: &mut Vec<u8>| b[32..36].copy_from_slice(&n.to_le_bytes());
+        let mut out = Opened::default();
+        let good = senses(5);
+        let long = resealed(&good, set_payloads(40));
+        assert_eq!(to_host().open(&long, here, &mut out), Err(HostFrameError::Table { payloads: 40 }));
+        let most = 10 * 48;
+        let over = resealed(&good, set_payloads(most as u32 + 1));
+        assert_eq!(to_host().open(&over, here, &mut out), Err(HostFrameError::Payloads { got: most + 1, most }));
+        let huge = resealed(&good, set_payloads(u32::MAX));
+        assert!(matches!(to_host().open(&huge, here, &mut out), Err(HostFrameError::Payloads { .. })));
+        // One broadcast fewer: the last one's bytes become the items' trailing bytes.
+        let fewer = resealed(&good, set_payloads(1));
+        assert!(to_host().open(&fewer, here, &mut out).is_err());
+        // The first sense's second neighbour names broadcast 7 of 2.
+        let at = HEAD_BYTES + ITEM_HEAD_BYTES + codec::SENSE_HEAD_BYTES + 2 * codec::NEIGHBOUR_BYTES - 4;
+        let past = resealed(&good, |b| b[at..at + 4].copy_from_slice(&7u32.to_le_bytes()));
+        let source = FrameError::Broadcast { index: 7, len: 2 };
+        assert_eq!(to_host().open(&past, here, &mut out), Err(HostFrameError::Item { index: 0, source }));
+        let mut back = Sealer::new(key("r1"), Direction::ToPhysics, 1);
+        back.begin(3);
+        back.ready(2);
+        let up = resealed(&back.seal(), |b| {
+            b[32..36].copy_from_slice(&1u32.to_le_bytes());
+            b.extend_from_slice(&[0; PAYLOAD_BYTES]);
+        });
+        let mut physics = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
+        assert_eq!(physics.open(&up, here, &mut out), Err(HostFrameError::Payloads { got: 1, most: 0 }));
     }
 
     /// Whatever a holder of the key seals, opening it returns, never panics:

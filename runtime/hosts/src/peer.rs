@@ -47,7 +47,9 @@ pub enum PeersError {
 /// A frame as it arrived.
 struct Arrived {
     host: usize,
-    bytes: Vec<u8>,
+    /// Zenoh's own buffer (no copy on its thread; read in place when it
+    /// arrived in one piece).
+    bytes: zenoh::bytes::ZBytes,
     at_ns: u64,
 }
 
@@ -171,7 +173,7 @@ impl Peers {
                     oversized[k].fetch_add(1, Ordering::Relaxed);
                     return;
                 }
-                mailbox.post(Arrived { host: k, bytes: bytes.to_bytes().into_owned(), at_ns: sys::monotonic_ns() });
+                mailbox.post(Arrived { host: k, bytes: bytes.clone(), at_ns: sys::monotonic_ns() });
             })
             .wait()
             .map_err(zenoh_err("frame subscriber"))
@@ -200,6 +202,7 @@ impl Peers {
         p.open = false;
         p.written.clear();
         p.sealer.set_tick(tick);
+        // The sealed buffer itself goes to Zenoh (no copy of it).
         let bytes = p.sealer.seal();
         if let Some(z) = &p.zenoh {
             p.count.frames_sent += 1;
@@ -216,7 +219,8 @@ impl Peers {
         p.count.frames_received += 1;
         p.count.bytes_received += a.bytes.len() as u64;
         let k = a.host;
-        if p.opener.open(&a.bytes, |slot| place(slot, hosts) == Some(k), &mut self.opened).is_err() {
+        let bytes = a.bytes.to_bytes();
+        if p.opener.open(&bytes, |slot| place(slot, hosts) == Some(k), &mut self.opened).is_err() {
             p.count.frames_refused += 1;
             return;
         }

@@ -22,14 +22,21 @@ pub enum Per {
     /// A frame of `bytes` to each remote robot, a command-sized one back.
     Robot,
     /// One frame to each host: a host frame's header and seal, and per
-    /// robot there an item head and `bytes`; one back with an item head and
-    /// a command per robot.
+    /// robot there an item head, `bytes` and one broadcast in the table
+    /// (as if each robot's broadcast reached the host once); one back with
+    /// an item head and a command per robot.
     Host,
 }
 
 /// Bytes of a host frame of `robots` items of `item` bytes each.
 fn host_frame_bytes(robots: usize, item: usize) -> usize {
     crate::frame::HEAD_BYTES + robots * (crate::frame::ITEM_HEAD_BYTES + item) + crate::frame::SEAL_BYTES
+}
+
+/// Bytes of a host frame of `robots` senses of `sense` bytes each and a
+/// broadcast per robot in its table.
+fn senses_frame_bytes(robots: usize, sense: usize) -> usize {
+    host_frame_bytes(robots, sense) + robots * crate::payloads::PAYLOAD_BYTES
 }
 
 /// A frame's first 16 bytes: its slot and tick, little-endian (per host:
@@ -148,7 +155,7 @@ pub fn lead(hosts: &[String], robots: usize, ticks: u64, bytes: usize, per: Per)
         Per::Robot => placed.iter().map(|&(s, k)| (format!("rtt/{s}/sense"), s, bytes.max(16), k)).collect(),
         Per::Host => (0..hosts.len())
             .filter(|&k| on_host(k) > 0)
-            .map(|k| (format!("rtt/h{k}/sense"), on_host(k), host_frame_bytes(on_host(k), bytes).max(16), k))
+            .map(|k| (format!("rtt/h{k}/sense"), on_host(k), senses_frame_bytes(on_host(k), bytes).max(16), k))
             .collect(),
     };
     let publishers = remote
@@ -216,17 +223,17 @@ mod tests {
     }
 
     /// Per host the raw baseline sends the very bytes a host frame of that
-    /// many senses (and commands back) has.
+    /// many senses (each robot's broadcast heard once) and commands back has.
     #[test]
     fn a_host_frame_baseline_is_as_long_as_a_sealed_host_frame() {
         use crate::frame::{Direction, FrameKey, Sealer};
         let key = FrameKey::new(&swarm_transport::Secret::from_hex(&"ab".repeat(16)).unwrap(), "r", 1);
-        let header = swarm_transport::SenseHeader::default();
-        let twelve = [swarm_core::Neighbour::default(); 12];
+        let header = swarm_transport::SenseHeader { informed: 1, has_goal: 1, ..Default::default() };
+        let heard = |slot: usize| swarm_core::Neighbour { has_payload: slot as u32, ..Default::default() };
         let mut out = Sealer::new(key, Direction::ToHost, 0);
         out.begin(1);
-        (0..3).for_each(|slot| out.sense(slot, &header, &twelve));
-        assert_eq!(out.seal().len(), host_frame_bytes(3, crate::codec::max_sense_bytes(12)));
+        (0..3).for_each(|slot| out.sense(slot, &header, &[heard((slot + 1) % 3); 12]));
+        assert_eq!(out.seal().len(), senses_frame_bytes(3, crate::codec::max_sense_bytes(12)));
         let mut back = Sealer::new(key, Direction::ToPhysics, 0);
         back.begin(1);
         let cmd = crate::codec::CmdFrame {

@@ -408,7 +408,7 @@ impl Bridge {
     fn seal(&mut self) -> Result<(), ServeError> {
         let r = &mut self.reply;
         r.sealer.set_tick(r.tick);
-        let bytes = r.sealer.seal().to_vec();
+        let bytes = r.sealer.seal();
         r.written.clear();
         r.news = false;
         let delay = self.delay.as_nanos() as u64;

@@ -1,0 +1,148 @@
+//! A host frame's table of broadcasts. Every robot's sense carries its
+//! neighbours' broadcasts, and within one host's frame the same broadcast
+//! reaches several of that host's robots: the frame holds each distinct one
+//! once, and a neighbour names it by its index ([`codec`](crate::codec)).
+//! Broadcasts are told apart by their bits (the payload's words and
+//! `has_payload`), never by their sender: a delayed or duplicated message
+//! (a link fault) is whatever bits it carries, so every receiver decodes
+//! exactly the `Neighbour` physics built for it.
+//!
+//! ```text
+//! payloads × ( payload 12 × f64 | has_payload u32 )      little-endian, floats by their bits
+//! ```
+
+use std::collections::HashMap;
+use swarm_core::Neighbour;
+use swarm_core::message::{PAYLOAD_WORDS, Payload};
+
+/// Bytes of one broadcast in the table.
+pub const PAYLOAD_BYTES: usize = PAYLOAD_WORDS * 8 + 4;
+
+/// One broadcast's bytes: the payload's words, then `has_payload`.
+fn bytes_of(n: &Neighbour) -> [u8; PAYLOAD_BYTES] {
+    let mut b = [0u8; PAYLOAD_BYTES];
+    for (k, x) in n.payload.0.iter().enumerate() {
+        b[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
+    }
+    b[PAYLOAD_WORDS * 8..].copy_from_slice(&n.has_payload.to_le_bytes());
+    b
+}
+
+/// The table a frame is being written with: each distinct broadcast once,
+/// in the order first met.
+#[derive(Default)]
+pub struct Interner {
+    bytes: Vec<u8>,
+    /// Seeded at random (foldhash's `RandomState`): a broadcast is what a
+    /// robot chose, and robots must not be able to make lookups collide.
+    index: HashMap<[u8; PAYLOAD_BYTES], u32, foldhash::fast::RandomState>,
+}
+
+impl Interner {
+    /// Empties the table (its memory kept) for the next frame.
+    pub fn clear(&mut self) {
+        self.bytes.clear();
+        self.index.clear();
+    }
+
+    /// The index of `n`'s broadcast, added if the table does not hold it yet.
+    pub fn intern(&mut self, n: &Neighbour) -> u32 {
+        let key = bytes_of(n);
+        let next = self.index.len() as u32;
+        *self.index.entry(key).or_insert_with(|| {
+            self.bytes.extend_from_slice(&key);
+            next
+        })
+    }
+
+    /// Broadcasts in the table.
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// The table's bytes, as they go into the frame.
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+}
+
+/// A table as a frame carries it: `len` broadcasts of [`PAYLOAD_BYTES`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Table<'a>(&'a [u8]);
+
+impl<'a> Table<'a> {
+    /// The table in `bytes`, None unless they are whole broadcasts.
+    pub fn new(bytes: &'a [u8]) -> Option<Table<'a>> {
+        bytes.len().is_multiple_of(PAYLOAD_BYTES).then_some(Table(bytes))
+    }
+
+    pub fn len(&self) -> usize {
+        self.0.len() / PAYLOAD_BYTES
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// Broadcast `index`: its payload and `has_payload`; None past the table's end.
+    pub fn get(&self, index: u32) -> Option<(Payload, u32)> {
+        let at = (index as usize).checked_mul(PAYLOAD_BYTES)?;
+        let b: &[u8; PAYLOAD_BYTES] = self.0.get(at..at.checked_add(PAYLOAD_BYTES)?)?.try_into().ok()?;
+        let mut payload = Payload::default();
+        for (k, w) in payload.0.iter_mut().enumerate() {
+            let word: [u8; 8] = b[8 * k..8 * k + 8].try_into().unwrap_or_default();
+            *w = f64::from_bits(u64::from_le_bytes(word));
+        }
+        let has: [u8; 4] = b[PAYLOAD_WORDS * 8..].try_into().unwrap_or_default();
+        Some((payload, u32::from_le_bytes(has)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sent(words: [f64; PAYLOAD_WORDS], has_payload: u32) -> Neighbour {
+        Neighbour { payload: Payload(words), has_payload, ..Default::default() }
+    }
+
+    /// The same bits are one entry; any other bits (a -0.0, a NaN of
+    /// another payload, has_payload alone) another, read back bit for bit.
+    #[test]
+    fn a_broadcast_is_held_once_per_distinct_bits_and_reads_back_bit_for_bit() {
+        let mut odd = [0.0; PAYLOAD_WORDS];
+        odd[0] = -0.0;
+        odd[11] = f64::from_bits(0x7ff8_0000_0000_0001);
+        let cases = [sent([0.0; PAYLOAD_WORDS], 0), sent([0.0; PAYLOAD_WORDS], 1), sent(odd, 1), sent([0.5; 12], 1)];
+        let mut t = Interner::default();
+        let first: Vec<u32> = cases.iter().map(|n| t.intern(n)).collect();
+        let again: Vec<u32> = cases.iter().rev().map(|n| t.intern(n)).collect();
+        assert_eq!(first, [0, 1, 2, 3]);
+        assert_eq!(again, [3, 2, 1, 0]);
+        assert_eq!((t.len(), t.bytes().len()), (4, 4 * PAYLOAD_BYTES));
+        let table = Table::new(t.bytes()).unwrap();
+        for (i, n) in cases.iter().enumerate() {
+            let (payload, has) = table.get(i as u32).unwrap();
+            assert_eq!(payload.0.map(f64::to_bits), n.payload.0.map(f64::to_bits));
+            assert_eq!(has, n.has_payload);
+        }
+        t.clear();
+        assert_eq!((t.len(), t.intern(&cases[3])), (0, 0));
+    }
+
+    #[test]
+    fn an_index_past_the_table_or_a_torn_table_reads_nothing() {
+        let mut t = Interner::default();
+        t.intern(&sent([1.0; 12], 1));
+        let table = Table::new(t.bytes()).unwrap();
+        assert!(table.get(0).is_some());
+        assert_eq!(table.get(1), None);
+        assert_eq!(table.get(u32::MAX), None);
+        assert!(Table::new(&t.bytes()[..PAYLOAD_BYTES - 1]).is_none());
+        assert_eq!(Table::default().get(0), None);
+    }
+}
