@@ -199,6 +199,7 @@ fn wire_options<'a>(
     let rt = exp.runtime;
     // With hosts, their frames wake physics too.
     let sleep = match &hosts {
+        // The hosts' doorbell last, at `wire::SLEEP_BELL`.
         Some((_, bell)) => Sleep::new(&[&ports.cmd_wake, &ports.control_wake, *bell], 1),
         None => Sleep::new(&[&ports.cmd_wake, &ports.control_wake], 1),
     };

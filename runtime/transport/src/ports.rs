@@ -206,6 +206,18 @@ impl<'a> Sleep<'a> {
     }
 }
 
+/// Which of a [`Sleep`]'s descriptors were ready when [`Ports::pump`]
+/// woke (none: its timeout passed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Fired(u32);
+
+impl Fired {
+    /// Whether the sleep's `index`-th descriptor was ready.
+    pub fn has(self, index: usize) -> bool {
+        index < 32 && self.0 & (1 << index) != 0
+    }
+}
+
 /// Creates every service of the run, sized for `max` robots, and the
 /// ports of each slot `here` says runs on this machine.
 pub fn create_ports(
@@ -395,7 +407,7 @@ pub struct Inbox {
 
 impl Ports {
     /// Sleeps until a command or control message arrives or `timeout` passes
-    /// (at most 20 ms), then drains what arrived: with `read`, the command
+    /// (at most 20 ms; returns which descriptors woke it), then drains what arrived: with `read`, the command
     /// topics of the slots it wants (below `in_use`), whatever woke it, and
     /// every control message. The command listener is reset on every pass
     /// that reads, fired or not: iceoryx2 0.10 can lose a wake-up for good
@@ -417,7 +429,7 @@ impl Ports {
         timeout: Duration,
         inbox: &mut Inbox,
         read: Option<&dyn Fn(usize) -> bool>,
-    ) -> Result<(), PumpError> {
+    ) -> Result<Fired, PumpError> {
         let timeout = timeout.min(Duration::from_millis(20));
         let Inbox { commands, .. } = inbox;
         let fired = transport::sys::sleep_on(sleep.fds(), timeout).map_err(|e| PumpError::Sleep(e.into()))?;
@@ -451,7 +463,7 @@ impl Ports {
                 Err(_) => inbox.unknown += 1,
             }
         }
-        Ok(())
+        Ok(Fired(fired))
     }
 
     /// Reads the command topics of every slot `wanted` says, whether or not

@@ -73,9 +73,11 @@ pub fn thread_cpu_ns() -> u64 {
 }
 
 /// CPU time of each of this process's live threads so far (user + system,
-/// s), summed by thread name (`/proc/self/task/*/comm` and `stat`), and
-/// under `"process"` the whole process's, threads that ended included. A
-/// file that does not read is left out.
+/// s), summed by thread name (`/proc/self/task/*/comm`), and under
+/// `"process"` the whole process's, threads that ended included. A thread's
+/// is its `sched` file's `se.sum_exec_runtime` (ns) where the kernel has
+/// one, else its `stat` (clock ticks, 10 ms: too coarse for what a thread
+/// spends over a short run). A file that does not read is left out.
 pub fn threads_cpu_s() -> std::collections::BTreeMap<String, f64> {
     let mut out = std::collections::BTreeMap::new();
     if let Some(s) = std::fs::read_to_string("/proc/self/stat").ok().and_then(|s| stat_cpu_s(&s)) {
@@ -84,16 +86,21 @@ pub fn threads_cpu_s() -> std::collections::BTreeMap<String, f64> {
     let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return out };
     for task in tasks.flatten() {
         let dir = task.path();
-        let (Ok(comm), Ok(stat)) =
-            (std::fs::read_to_string(dir.join("comm")), std::fs::read_to_string(dir.join("stat")))
-        else {
-            continue;
-        };
-        if let Some(s) = stat_cpu_s(&stat) {
+        let Ok(comm) = std::fs::read_to_string(dir.join("comm")) else { continue };
+        let sched = || std::fs::read_to_string(dir.join("sched")).ok().and_then(|s| sched_cpu_s(&s));
+        let stat = || std::fs::read_to_string(dir.join("stat")).ok().and_then(|s| stat_cpu_s(&s));
+        if let Some(s) = sched().or_else(stat) {
             *out.entry(comm.trim().to_string()).or_insert(0.0) += s;
         }
     }
     out
+}
+
+/// `se.sum_exec_runtime` of a `/proc/.../sched` file (ms, to the ns), s.
+fn sched_cpu_s(sched: &str) -> Option<f64> {
+    let line = sched.lines().find(|l| l.trim_start().starts_with("se.sum_exec_runtime"))?;
+    let ms: f64 = line.split_once(':')?.1.trim().parse().ok()?;
+    ms.is_finite().then_some(ms / 1e3)
 }
 
 /// utime + stime of a `/proc/.../stat` line, s. The fields after the
@@ -408,6 +415,17 @@ impl SynchronousMultiplexing for Doorbell {}
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A thread's CPU from its `sched` file, to the nanosecond; a file
+    /// without the line (or with junk in it) reads nothing.
+    #[test]
+    fn a_threads_sched_file_reads_as_its_cpu_to_the_nanosecond() {
+        let file = "tx-0 (4242, #threads: 9)\n---\nse.exec_start   :  5.0\nse.sum_exec_runtime   :   118.387308\nnr_switches : 3\n";
+        assert_eq!(sched_cpu_s(file).map(|s| (s * 1e9).round()), Some(118_387_308.0));
+        assert_eq!(sched_cpu_s("se.exec_start : 5.0\n"), None);
+        assert_eq!(sched_cpu_s("se.sum_exec_runtime : many\n"), None);
+        assert_eq!(sched_cpu_s("se.sum_exec_runtime : inf\n"), None);
+    }
 
     /// The nice value field of a `/proc/<pid>/stat` line.
     fn nice_of(stat: &str) -> i32 {

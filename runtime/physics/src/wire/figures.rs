@@ -35,9 +35,11 @@ pub struct ExchangeCost {
     /// Sends of each kind.
     pub local: Sends,
     pub remote: Sends,
-    /// The frames sealed and handed to Zenoh.
+    /// The frames sealed and handed to Zenoh (each tick's flush timed,
+    /// less [`ExchangeCost::clock_ns`]).
     pub remote_flush_ns: u64,
-    /// The hosts' frames opened and their commands taken, within gathers.
+    /// The hosts' frames opened and their commands taken, within gathers
+    /// (each pass that opened frames timed, less [`ExchangeCost::clock_ns`]).
     pub remote_gather_ns: u64,
     /// The gathers' thread CPU: the local reads, wake-ups and the remote part.
     pub gather_cpu_ns: u64,

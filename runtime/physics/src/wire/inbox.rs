@@ -123,7 +123,10 @@ impl Wire<'_> {
             self.take(&c, sender, at, world, replies, last);
         }
         self.scratch = local;
-        let Some(r) = self.remote.as_mut() else { return };
+        // The hosts' commands, timed only on a pass that has some (most
+        // passes are a local robot's wake-up: two clock reads each would
+        // cost more than what they time).
+        let Some(r) = self.remote.as_mut().filter(|r| !r.commands.is_empty()) else { return };
         let t0 = sys::thread_cpu_ns();
         let mut remote = std::mem::take(&mut r.commands);
         for (c, host) in remote.drain(..) {
@@ -135,7 +138,8 @@ impl Wire<'_> {
         if let Some(r) = self.remote.as_mut() {
             r.commands = remote;
         }
-        self.figures.cost.remote_gather_ns += sys::thread_cpu_ns() - t0;
+        let c = &mut self.figures.cost;
+        c.remote_gather_ns += (sys::thread_cpu_ns() - t0).saturating_sub(c.clock_ns);
     }
 
     /// Takes one command of `sender` into `replies`.

@@ -33,8 +33,12 @@ impl Wire<'_> {
             // gone, frozen, held, on a cut host) may say what they like.
             let (mode, cut) = (self.mode, self.hosts.cut());
             let wanted = |s: usize| replies.get(s).is_some_and(Reply::pending) && awaited(mode, cut, s);
-            self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&wanted))?;
-            self.take_news();
+            let fired = self.ports.pump(&self.sleep, timeout, &mut self.inbox, Some(&wanted))?;
+            // Nothing reaches the hosts' mailbox without ringing its bell
+            // after: a pass it did not ring has no frame to open.
+            if fired.has(super::SLEEP_BELL) {
+                self.take_news();
+            }
             drained = true;
             self.admin(world, Some(replies));
             self.take_commands(tick, deadline, world, replies, last);

@@ -63,6 +63,10 @@ pub enum ExchangeError {
 /// about 2 % of a robot-tick at 8, a quarter of that at 32).
 const SAMPLE_EVERY: u64 = 8;
 const SAMPLE_EVERY_HERE: u64 = 32;
+/// Where the hosts' doorbell is among what physics sleeps on (after the
+/// command and control events): lockstep opens the hosts' frames only on
+/// a pass it rang.
+pub const SLEEP_BELL: usize = 2;
 
 /// How a tick gathers its commands.
 pub enum Gathering<'a> {
@@ -315,7 +319,10 @@ impl Exchange for Wire<'_> {
         let flush = if self.remote.is_some() { sys::thread_cpu_ns() } else { 0 };
         self.flush_hosts(tick)?;
         let gather_cpu = sys::thread_cpu_ns();
-        self.figures.cost.remote_flush_ns += gather_cpu - flush;
+        if self.remote.is_some() {
+            let c = &mut self.figures.cost;
+            c.remote_flush_ns += (gather_cpu - flush).saturating_sub(c.clock_ns);
+        }
         self.in_gather = true;
         self.figures.phases.gathering(sys::monotonic_ns());
         let mut last_answer = self.t0;

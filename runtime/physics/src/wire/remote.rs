@@ -207,7 +207,8 @@ impl Wire<'_> {
             bell.clear();
         }
         r.link.receive(&mut r.news);
-        for FromHost { host, slot, at_ns, news } in std::mem::take(&mut r.news) {
+        let mut all = std::mem::take(&mut r.news);
+        for FromHost { host, slot, at_ns, news } in all.drain(..) {
             if r.host_of(slot) != Some(host) {
                 // A robot this host no longer runs for the run (its slot
                 // started here since): stale.
@@ -249,8 +250,11 @@ impl Wire<'_> {
                 }
             }
         }
+        // Its buffer kept for the next frames.
+        r.news = all;
         if self.in_gather {
-            self.figures.cost.remote_gather_ns += sys::thread_cpu_ns() - t0;
+            let c = &mut self.figures.cost;
+            c.remote_gather_ns += (sys::thread_cpu_ns() - t0).saturating_sub(c.clock_ns);
         }
     }
 
