@@ -1,7 +1,7 @@
 //! A host frame's table of broadcasts. Every robot's sense carries its
 //! neighbours' broadcasts, and within one host's frame the same broadcast
 //! reaches several of that host's robots: the frame holds each distinct one
-//! once, and a neighbour names it by its index ([`codec`](crate::codec)).
+//! once, and a neighbour in a sense's bytes names it by its index.
 //! Broadcasts are told apart by their bits (the payload's words and
 //! `has_payload`), never by their sender: a delayed or duplicated message
 //! (a link fault) is whatever bits it carries, so every receiver decodes
