@@ -7,31 +7,39 @@
 //! seal, its sequence, its host and each of its slots before believing a
 //! byte of it, and a bad one is a counted [`HostFrameError`], never a
 //! panic. Senses and commands inside are [`codec`]'s bytes, floats by their
-//! bits, so lockstep across hosts keeps `swarm sim`'s checksum.
+//! bits, so lockstep across hosts keeps `swarm sim`'s checksum; a sense's
+//! neighbours name their broadcasts in the frame's table
+//! ([`crate::payloads`]), each distinct broadcast once per frame.
 //!
 //! Layout, little-endian:
 //!
 //! ```text
-//! magic u32 "SWH2" | direction u32 | host u32 | seq u64 | tick u64 | items u32
+//! magic u32 "SWH3" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | payloads u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
+//! payloads × ( payload 12 × f64 | has_payload u32 )       the broadcasts the senses name (none to physics)
 //! seal 16 bytes: keyed BLAKE3 of everything before it (the FrameKey), its first 128 bits
 //! ```
 
 use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};
+use crate::payloads::{Interner, PAYLOAD_BYTES, Table};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
-const MAGIC: u32 = u32::from_le_bytes(*b"SWH2");
+/// Version 3: senses name their neighbours' broadcasts in the frame's
+/// table. A frame of version 2 (`SWH2`) is refused by its magic.
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH3");
 /// Bytes of a frame's header, of an item's head and of the seal.
-pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4;
+pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
 pub const SEAL_BYTES: usize = 16;
 /// Items per slot a frame may carry: to physics a robot can be ready,
 /// answer, be frozen and be gone within one tick; to the host it can be
 /// sensed and given orders.
 const ITEMS_PER_SLOT: usize = 4;
+/// Bytes of a start's or restart's heading.
+const HEADING_BYTES: usize = 8;
 
 /// Which way a frame goes. A frame names it, so one sent to the host
 /// cannot be handed back to physics as if the host had written it.
@@ -44,7 +52,8 @@ pub enum Direction {
 /// What one item of a frame is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum ItemKind {
-    /// A robot's sense ([`codec::write_sense`]), to the host.
+    /// A robot's sense ([`codec::write_sense`]; its broadcasts in the
+    /// frame's table), to the host.
     Sense = 1,
     /// A robot's command ([`codec::write_cmd`]), to physics.
     Command = 2,
@@ -119,22 +128,29 @@ pub struct Sealer {
     seq: u64,
     buf: Vec<u8>,
     items: u32,
+    /// The broadcasts the frame's senses name.
+    table: Interner,
+    /// Bytes of the last frame sealed: the next one's buffer is made as large.
+    last_len: usize,
 }
 
 impl Sealer {
     pub fn new(key: FrameKey, direction: Direction, host: u32) -> Sealer {
-        Sealer { key, direction, host, seq: 0, buf: Vec::new(), items: 0 }
+        Sealer { key, direction, host, seq: 0, buf: Vec::new(), items: 0, table: Interner::default(), last_len: 0 }
     }
 
     /// Starts the frame of `tick` (anything written and not sealed is dropped).
     pub fn begin(&mut self, tick: u64) {
         self.buf.clear();
+        self.buf.reserve(self.last_len);
+        self.table.clear();
         self.items = 0;
         self.buf.extend_from_slice(&MAGIC.to_le_bytes());
         self.buf.extend_from_slice(&(self.direction as u32).to_le_bytes());
         self.buf.extend_from_slice(&self.host.to_le_bytes());
         self.buf.extend_from_slice(&(self.seq + 1).to_le_bytes());
         self.buf.extend_from_slice(&tick.to_le_bytes());
+        self.buf.extend_from_slice(&0u32.to_le_bytes());
         self.buf.extend_from_slice(&0u32.to_le_bytes());
     }
 
@@ -154,7 +170,10 @@ impl Sealer {
         neighbour: impl FnMut(usize) -> Neighbour,
     ) {
         debug_assert_eq!(self.direction, Direction::ToHost);
-        self.item(slot, ItemKind::Sense, |out| codec::write_sense_with(out, header, count, neighbour));
+        item(&mut self.buf, slot, ItemKind::Sense, |out| {
+            codec::write_sense(out, header, count, neighbour, &mut self.table)
+        });
+        self.items += 1;
     }
 
     /// An order for `slot`'s robot (a frame to the host).
@@ -193,13 +212,7 @@ impl Sealer {
     }
 
     fn item(&mut self, slot: usize, kind: ItemKind, body: impl FnOnce(&mut Vec<u8>)) {
-        self.buf.extend_from_slice(&(slot as u32).to_le_bytes());
-        self.buf.extend_from_slice(&(kind as u32).to_le_bytes());
-        let len_at = self.buf.len();
-        self.buf.extend_from_slice(&0u32.to_le_bytes());
-        body(&mut self.buf);
-        let len = (self.buf.len() - len_at - 4) as u32;
-        self.buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
+        item(&mut self.buf, slot, kind, body);
         self.items += 1;
     }
 
@@ -215,14 +228,29 @@ impl Sealer {
         self.items as usize
     }
 
-    /// Seals the frame begun last: its bytes, to be sent as they are.
-    pub fn seal(&mut self) -> &[u8] {
+    /// Seals the frame begun last: its bytes, to be sent as they are (the
+    /// buffer itself: the next frame gets a new one).
+    pub fn seal(&mut self) -> Vec<u8> {
         self.seq += 1;
-        self.buf[HEAD_BYTES - 4..HEAD_BYTES].copy_from_slice(&self.items.to_le_bytes());
+        self.buf[HEAD_BYTES - 8..HEAD_BYTES - 4].copy_from_slice(&self.items.to_le_bytes());
+        self.buf[HEAD_BYTES - 4..HEAD_BYTES].copy_from_slice(&(self.table.len() as u32).to_le_bytes());
+        self.buf.extend_from_slice(self.table.bytes());
         let seal = self.key.seal(&self.buf);
         self.buf.extend_from_slice(&seal);
-        &self.buf
+        self.last_len = self.buf.len();
+        std::mem::take(&mut self.buf)
     }
+}
+
+/// Appends one item: its slot, kind, length and `body`'s bytes.
+fn item(buf: &mut Vec<u8>, slot: usize, kind: ItemKind, body: impl FnOnce(&mut Vec<u8>)) {
+    buf.extend_from_slice(&(slot as u32).to_le_bytes());
+    buf.extend_from_slice(&(kind as u32).to_le_bytes());
+    let len_at = buf.len();
+    buf.extend_from_slice(&0u32.to_le_bytes());
+    body(buf);
+    let len = (buf.len() - len_at - 4) as u32;
+    buf[len_at..len_at + 4].copy_from_slice(&len.to_le_bytes());
 }
 
 /// Why a frame was refused. Counted by the receiver; the frame is dropped.
@@ -258,6 +286,10 @@ pub enum HostFrameError {
     Heading { index: usize },
     #[error("{0} bytes after the last item")]
     Trailing(usize),
+    #[error("a table of {got} broadcasts, more than the {most} a frame this way may carry")]
+    Payloads { got: usize, most: usize },
+    #[error("a table of {payloads} broadcasts, longer than the frame")]
+    Table { payloads: usize },
 }
 
 /// What one frame carried, in the frame's order; refilled by each
@@ -298,8 +330,11 @@ pub struct Opener {
     last: u64,
     max_neighbours: usize,
     max_items: usize,
+    max_payloads: usize,
     max_bytes: usize,
-    seen: HashSet<(u32, usize)>,
+    /// The (kind, slot) of each item of the frame being opened (seeded at
+    /// random: slots come from the network).
+    seen: HashSet<(u32, usize), foldhash::fast::RandomState>,
     scratch: Vec<Neighbour>,
 }
 
@@ -308,7 +343,16 @@ impl Opener {
     /// `slots` robots of a run whose senses carry at most `max_neighbours`.
     pub fn new(key: FrameKey, direction: Direction, host: u32, slots: usize, max_neighbours: usize) -> Opener {
         let max_items = slots.saturating_mul(ITEMS_PER_SLOT);
-        let per_slot = codec::max_sense_bytes(max_neighbours).max(CMD_BYTES) + ITEMS_PER_SLOT * ITEM_HEAD_BYTES;
+        // To the host, at worst each neighbour's broadcast is one of its own;
+        // to physics, no sense.
+        let (max_payloads, per_slot) = match direction {
+            Direction::ToHost => (
+                slots.saturating_mul(max_neighbours),
+                codec::max_sense_bytes(max_neighbours) + max_neighbours * PAYLOAD_BYTES + HEADING_BYTES,
+            ),
+            Direction::ToPhysics => (0, CMD_BYTES),
+        };
+        let per_slot = per_slot + ITEMS_PER_SLOT * ITEM_HEAD_BYTES;
         let max_bytes = slots.saturating_mul(per_slot).saturating_add(HEAD_BYTES + SEAL_BYTES);
         Opener {
             key,
@@ -317,8 +361,9 @@ impl Opener {
             last: 0,
             max_neighbours,
             max_items,
+            max_payloads,
             max_bytes,
-            seen: HashSet::new(),
+            seen: HashSet::default(),
             scratch: Vec::new(),
         }
     }
@@ -371,9 +416,20 @@ impl Opener {
         if items > self.max_items {
             return Err(HostFrameError::Items { got: items, most: self.max_items });
         }
+        let payloads = r.u32() as usize;
+        if payloads > self.max_payloads {
+            return Err(HostFrameError::Payloads { got: payloads, most: self.max_payloads });
+        }
+        // The table is the body's last bytes; the items are what is between.
+        let Some(at) = payloads.checked_mul(PAYLOAD_BYTES).and_then(|b| r.0.len().checked_sub(b)) else {
+            return Err(HostFrameError::Table { payloads });
+        };
+        let (listed, table) = r.0.split_at(at);
+        let table = Table::new(table).ok_or(HostFrameError::Table { payloads })?;
+        let mut r = Reader(listed);
         self.seen.clear();
         for index in 0..items {
-            self.item(index, &mut r, &placed, out)?;
+            self.item(index, &mut r, table, &placed, out)?;
         }
         if !r.0.is_empty() {
             return Err(HostFrameError::Trailing(r.0.len()));
@@ -386,6 +442,7 @@ impl Opener {
         &mut self,
         index: usize,
         r: &mut Reader,
+        table: Table,
         placed: &impl Fn(usize) -> bool,
         out: &mut Opened,
     ) -> Result<(), HostFrameError> {
@@ -412,7 +469,7 @@ impl Opener {
         };
         match what {
             ItemKind::Sense => {
-                let header = codec::decode_sense(bytes, self.max_neighbours, &mut self.scratch)
+                let header = codec::decode_sense(bytes, self.max_neighbours, table, &mut self.scratch)
                     .map_err(|source| HostFrameError::Item { index, source })?;
                 let start = out.neighbours.len();
                 out.neighbours.extend_from_slice(&self.scratch);
@@ -463,212 +520,4 @@ impl Opener {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use swarm_core::message::{Command, Payload};
-
-    fn key(run: &str) -> FrameKey {
-        FrameKey::new(&Secret::from_hex("00112233445566778899aabbccddeeff").unwrap(), run, 7)
-    }
-
-    fn header(tick: u64) -> SenseHeader {
-        SenseHeader { tick, time: 0.1 + 0.2, dt: 0.01, robots: 3, position: [1.0 / 3.0, -2.5], ..Default::default() }
-    }
-
-    fn neighbour(x: f64) -> Neighbour {
-        Neighbour {
-            position: [x, -x],
-            velocity: [0.5, f64::MIN_POSITIVE],
-            payload: Payload([x; 12]),
-            has_payload: 1,
-            _pad: 0,
-        }
-    }
-
-    fn command(tick: u64) -> CmdFrame {
-        CmdFrame {
-            tick,
-            kind: 0,
-            command: Command { accel: [0.1, -0.7], payload: Payload([2.0; 12]) },
-            compute_ns: 10,
-            residence_ns: 20,
-            since_woke_ns: 30,
-        }
-    }
-
-    fn senses(tick: u64) -> Vec<u8> {
-        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
-        s.begin(tick);
-        s.sense(4, &header(tick), &[neighbour(1.0), neighbour(2.0)]);
-        s.sense(9, &header(tick), &[]);
-        s.seal().to_vec()
-    }
-
-    fn to_host() -> Opener {
-        Opener::new(key("r1"), Direction::ToHost, 1, 10, 48)
-    }
-
-    fn here(slot: usize) -> bool {
-        slot < 10
-    }
-
-    #[test]
-    fn a_sealed_frame_opens_to_the_senses_written_bit_for_bit() {
-        let mut out = Opened::default();
-        to_host().open(&senses(5), here, &mut out).unwrap();
-        assert_eq!((out.tick, out.seq), (5, 1));
-        assert_eq!(out.senses.len(), 2);
-        let (slot, h, range) = out.senses[0].clone();
-        assert_eq!((slot, h.tick, h.time.to_bits(), h.position), (4, 5, (0.1f64 + 0.2).to_bits(), [1.0 / 3.0, -2.5]));
-        assert_eq!(out.neighbours[range], [neighbour(1.0), neighbour(2.0)]);
-        assert_eq!((out.senses[1].0, out.senses[1].2.len()), (9, 0));
-    }
-
-    #[test]
-    fn commands_ready_and_gone_cross_to_physics() {
-        let mut s = Sealer::new(key("r1"), Direction::ToPhysics, 1);
-        s.begin(3);
-        s.ready(2);
-        s.command(2, &command(3));
-        s.gone(8);
-        assert_eq!(s.items(), 3);
-        let bytes = s.seal().to_vec();
-        let mut out = Opened::default();
-        Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48).open(&bytes, here, &mut out).unwrap();
-        assert_eq!(out.commands, [(2, command(3))]);
-        assert_eq!((out.ready.as_slice(), out.gone.as_slice()), (&[2][..], &[8][..]));
-    }
-
-    #[test]
-    fn orders_cross_to_the_host_with_their_headings_bit_for_bit() {
-        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
-        s.begin(3);
-        let orders = [
-            (1, HostOrder::Start { heading: 0.1 + 0.2 }),
-            (2, HostOrder::Restart { heading: -f64::MIN_POSITIVE }),
-            (3, HostOrder::Kill),
-            (4, HostOrder::Stop),
-            (5, HostOrder::Freeze),
-            (6, HostOrder::Thaw),
-        ];
-        for (slot, o) in orders {
-            s.order(slot, o);
-        }
-        s.sense(1, &header(3), &[]);
-        let bytes = s.seal().to_vec();
-        let mut out = Opened::default();
-        to_host().open(&bytes, here, &mut out).unwrap();
-        assert_eq!(out.orders, orders);
-        assert_eq!(out.senses.len(), 1, "a sense beside an order of the same slot");
-        // A heading that is no number is refused.
-        s.begin(4);
-        s.order(1, HostOrder::Start { heading: f64::NAN });
-        let bad = s.seal().to_vec();
-        let mut o = to_host();
-        assert_eq!(o.open(&bad, here, &mut out), Err(HostFrameError::Heading { index: 0 }));
-        // An order is not something the host may send back.
-        let mut back = Sealer::new(key("r1"), Direction::ToPhysics, 1);
-        back.begin(3);
-        back.frozen(2);
-        let up = back.seal().to_vec();
-        let mut physics = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
-        physics.open(&up, here, &mut out).unwrap();
-        assert_eq!(out.frozen, [2]);
-    }
-
-    #[test]
-    fn a_flipped_bit_anywhere_breaks_the_seal() {
-        let bytes = senses(5);
-        for at in 0..bytes.len() {
-            let mut bad = bytes.clone();
-            bad[at] ^= 0x10;
-            assert_eq!(to_host().open(&bad, here, &mut Opened::default()), Err(HostFrameError::Seal), "byte {at}");
-        }
-    }
-
-    #[test]
-    fn a_frame_sealed_for_another_run_or_host_key_is_refused() {
-        let mut s = Sealer::new(key("r2"), Direction::ToHost, 1);
-        s.begin(5);
-        let bytes = s.seal().to_vec();
-        assert_eq!(to_host().open(&bytes, here, &mut Opened::default()), Err(HostFrameError::Seal));
-    }
-
-    #[test]
-    fn a_replayed_frame_is_refused_and_the_next_one_opens() {
-        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
-        let mut o = to_host();
-        let mut out = Opened::default();
-        s.begin(1);
-        let first = s.seal().to_vec();
-        o.open(&first, here, &mut out).unwrap();
-        assert_eq!(o.open(&first, here, &mut out), Err(HostFrameError::Replay { got: 1, last: 1 }));
-        s.begin(2);
-        o.open(s.seal(), here, &mut out).unwrap();
-        assert_eq!((out.tick, out.seq), (2, 2));
-    }
-
-    #[test]
-    fn a_frame_that_goes_the_other_way_or_names_another_host_is_refused() {
-        let mut back = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
-        assert_eq!(back.open(&senses(5), here, &mut Opened::default()), Err(HostFrameError::Direction));
-        let mut other = Opener::new(key("r1"), Direction::ToHost, 2, 10, 48);
-        assert_eq!(other.open(&senses(5), here, &mut Opened::default()), Err(HostFrameError::Host { got: 1, want: 2 }));
-    }
-
-    #[test]
-    fn a_slot_not_placed_here_or_twice_is_refused() {
-        let only_four = |slot| slot == 4;
-        let err = to_host().open(&senses(5), only_four, &mut Opened::default());
-        assert_eq!(err, Err(HostFrameError::NotPlaced { index: 1, slot: 9 }));
-        let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
-        s.begin(5);
-        s.sense(4, &header(5), &[]);
-        s.sense(4, &header(5), &[]);
-        let twice = s.seal().to_vec();
-        assert_eq!(
-            to_host().open(&twice, here, &mut Opened::default()),
-            Err(HostFrameError::Duplicate { index: 1, slot: 4 })
-        );
-    }
-
-    #[test]
-    fn frames_past_the_hosts_bound_or_shorter_than_a_header_are_refused() {
-        let mut small = Opener::new(key("r1"), Direction::ToHost, 1, 1, 1);
-        let big = senses(5);
-        assert!(big.len() > small.max_bytes());
-        assert_eq!(
-            small.open(&big, here, &mut Opened::default()),
-            Err(HostFrameError::TooLong { got: big.len(), most: small.max_bytes() })
-        );
-        assert_eq!(to_host().open(&big[..20], here, &mut Opened::default()), Err(HostFrameError::TooShort(20)));
-    }
-
-    /// Whatever a holder of the key seals, opening it returns, never panics:
-    /// item counts, lengths and kinds that lie are refused.
-    #[test]
-    fn sealed_garbage_is_refused_without_a_panic() {
-        let k = key("r1");
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
-        let good = senses(5);
-        for round in 0..2000 {
-            let mut body = good[..good.len() - SEAL_BYTES].to_vec();
-            for _ in 0..(1 + round % 6) {
-                let at = (next() as usize) % body.len();
-                body[at] = next() as u8;
-            }
-            if round % 7 == 0 {
-                body.truncate((next() as usize) % body.len());
-            }
-            let seal = k.seal(&body);
-            body.extend_from_slice(&seal);
-            let _ = to_host().open(&body, here, &mut Opened::default());
-        }
-    }
-}
+mod tests;
