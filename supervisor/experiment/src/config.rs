@@ -395,9 +395,9 @@ fn load_scenario(
     Ok(sc)
 }
 
-/// Parses and checks config text that came from `path`.
-pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
-    let file: File = toml::from_str(src).map_err(|e| {
+/// The config's tables as written, or where TOML or a key is wrong.
+fn read_file(path: &Path, src: &str) -> Result<File, InputError> {
+    toml::from_str(src).map_err(|e| {
         let msg = crate::error::toml_message(src, &e);
         match e.span() {
             Some(s) => {
@@ -406,7 +406,12 @@ pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, Inp
             }
             None => InputError::new(Some(path), msg),
         }
-    })?;
+    })
+}
+
+/// Parses and checks config text that came from `path`.
+pub fn parse(path: &Path, src: &str, over: &Overrides) -> Result<Experiment, InputError> {
+    let file = read_file(path, src)?;
     let ck = Checker { file: path, src };
     let base = path.parent().unwrap_or(Path::new("."));
     let mut warnings = Vec::new();
