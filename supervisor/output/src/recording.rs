@@ -166,20 +166,20 @@ mod v3 {
 
     #[derive(Deserialize)]
     pub struct RobotState {
-        slot: u32,
-        p: [f64; 2],
-        v: [f64; 2],
-        interp: Option<Interp>,
-        activity: Activity,
+        pub(super) slot: u32,
+        pub(super) p: [f64; 2],
+        pub(super) v: [f64; 2],
+        pub(super) interp: Option<Interp>,
+        pub(super) activity: Activity,
     }
 
     #[derive(Deserialize)]
     pub struct Frame {
-        tick: u64,
-        time: f64,
-        target: u32,
-        reference: Option<[f64; 3]>,
-        robots: Vec<RobotState>,
+        pub(super) tick: u64,
+        pub(super) time: f64,
+        pub(super) target: u32,
+        pub(super) reference: Option<[f64; 3]>,
+        pub(super) robots: Vec<RobotState>,
     }
 
     impl From<Frame> for super::Frame {
@@ -201,7 +201,8 @@ mod v3 {
     }
 }
 
-/// Format version 2's frame: robots without their [`Activity`].
+/// Format version 2's frame: robots without their [`Activity`] (read as
+/// version 3's, every robot acting).
 mod v2 {
     use super::{Activity, Interp};
     use serde::Deserialize;
@@ -223,21 +224,20 @@ mod v2 {
         robots: Vec<RobotState>,
     }
 
-    impl From<Frame> for super::Frame {
-        fn from(f: Frame) -> super::Frame {
+    impl From<Frame> for super::v3::Frame {
+        fn from(f: Frame) -> super::v3::Frame {
             let robots = f
                 .robots
                 .into_iter()
-                .map(|r| super::RobotState {
+                .map(|r| super::v3::RobotState {
                     slot: r.slot,
                     p: r.p,
                     v: r.v,
                     interp: r.interp,
                     activity: Activity::Acting,
-                    attitude: None,
                 })
                 .collect();
-            super::Frame { tick: f.tick, time: f.time, target: f.target, reference: f.reference, robots }
+            super::v3::Frame { tick: f.tick, time: f.time, target: f.target, reference: f.reference, robots }
         }
     }
 }
@@ -630,7 +630,7 @@ pub fn parse(bytes: &[u8]) -> Result<Recording, ReadError> {
             Next::Damaged(why) => return Err(ReadError::Damaged { frame, offset, why }),
             Next::Body(body) => {
                 let f: Frame = match version {
-                    2 => decode::<v2::Frame>(body).map(Frame::from),
+                    2 => decode::<v2::Frame>(body).map(|f| Frame::from(v3::Frame::from(f))),
                     3 => decode::<v3::Frame>(body).map(Frame::from),
                     _ => decode(body),
                 }
