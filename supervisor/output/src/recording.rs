@@ -834,6 +834,21 @@ mod tests {
         b
     }
 
+    /// A recording in an older format `version`: today's header, then
+    /// `frames` as that version wrote them.
+    fn older<F: Serialize>(version: u32, frames: &[F]) -> Vec<u8> {
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&version.to_le_bytes());
+        let (rec, mut chain) = record(&header(), chain_start(version)).unwrap();
+        b.extend_from_slice(&rec);
+        for f in frames {
+            let (rec, next) = record(f, chain).unwrap();
+            b.extend_from_slice(&rec);
+            chain = next;
+        }
+        b
+    }
+
     /// bincode's varint of `n` (standard config): 253 and 8 bytes past u32.
     fn varint(n: u64) -> Vec<u8> {
         bincode::encode_to_vec(n, config()).unwrap()
@@ -899,16 +914,7 @@ mod tests {
             reference: None,
             robots: vec![OldRobot { slot: 3, p: [1.0, 2.0], v: [0.0; 2], interp: None }],
         };
-        let mut b = MAGIC.to_vec();
-        b.extend_from_slice(&2u32.to_le_bytes());
-        let (rec, mut chain) = record(&header(), chain_start(2)).unwrap();
-        b.extend_from_slice(&rec);
-        for tick in [0, 10] {
-            let (rec, next) = record(&old(tick), chain).unwrap();
-            b.extend_from_slice(&rec);
-            chain = next;
-        }
-        let r = parse(&b).unwrap();
+        let r = parse(&older(2, &[old(0), old(10)])).unwrap();
         assert_eq!(r.version, 2);
         assert_eq!(r.frames.len(), 2);
         assert_eq!(r.frames[1].robots[0].activity, Activity::Acting);
@@ -941,16 +947,7 @@ mod tests {
             reference: None,
             robots: vec![OldRobot { slot: 3, p: [1.0, 2.0], v: [0.0; 2], interp: None, activity: Activity::Frozen }],
         };
-        let mut b = MAGIC.to_vec();
-        b.extend_from_slice(&3u32.to_le_bytes());
-        let (rec, mut chain) = record(&header(), chain_start(3)).unwrap();
-        b.extend_from_slice(&rec);
-        for tick in [0, 10] {
-            let (rec, next) = record(&old(tick), chain).unwrap();
-            b.extend_from_slice(&rec);
-            chain = next;
-        }
-        let r = parse(&b).unwrap();
+        let r = parse(&older(3, &[old(0), old(10)])).unwrap();
         assert_eq!(r.version, 3);
         let robot = &r.frames[1].robots[0];
         assert_eq!((robot.activity, robot.attitude, robot.tilt()), (Activity::Frozen, None, 0.0));
