@@ -74,15 +74,15 @@ pub fn thread_cpu_ns() -> u64 {
 
 /// CPU time of each of this process's live threads so far (user + system,
 /// s), summed by thread name (`/proc/self/task/*/comm`), and under
-/// `"process"` the whole process's, threads that ended included. A thread's
-/// is its `sched` file's `se.sum_exec_runtime` (ns) where the kernel has
-/// one, else its `stat` (clock ticks, 10 ms: too coarse for what a thread
-/// spends over a short run). A file that does not read is left out.
+/// `"process"` the whole process's, threads that ended included
+/// (CLOCK_PROCESS_CPUTIME_ID, ns). A thread's is its `sched` file's
+/// `se.sum_exec_runtime` (ns) where the kernel has one, else its `stat`
+/// (clock ticks, 10 ms: too coarse for what a thread spends over a short
+/// run). A file that does not read is left out.
 pub fn threads_cpu_s() -> std::collections::BTreeMap<String, f64> {
     let mut out = std::collections::BTreeMap::new();
-    if let Some(s) = std::fs::read_to_string("/proc/self/stat").ok().and_then(|s| stat_cpu_s(&s)) {
-        out.insert("process".to_string(), s);
-    }
+    let process = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
+    out.insert("process".to_string(), process.tv_sec as f64 + process.tv_nsec as f64 / 1e9);
     let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return out };
     for task in tasks.flatten() {
         let dir = task.path();
@@ -521,10 +521,10 @@ mod tests {
         go.send(()).unwrap();
         probe.join().unwrap();
         assert!(cpu.get("cpu-probe").is_some_and(|s| *s > 0.0), "{cpu:?}");
-        // The kernel scales each thread's and the whole process's split of
-        // user and system time apart (`cputime_adjust`), in clock ticks: a
-        // thread may read one tick above the process it is part of.
-        let tick = 1.0 / rustix::param::clock_ticks_per_second() as f64;
-        assert!(cpu["process"] + tick * 1.001 >= cpu["cpu-probe"], "{cpu:?}");
+        // Both are the kernel's runtime to the nanosecond, and the probe was
+        // asleep while they were read: the process holds all of it. (Its
+        // `stat` utime and stime, each cut to a clock tick, once read 40 ms
+        // for a probe's 50.)
+        assert!(cpu["process"] + 1e-6 >= cpu["cpu-probe"], "{cpu:?}");
     }
 }
