@@ -265,3 +265,31 @@ fn assignment_without_reassignment_does_not_recover_a_kill_the_identity_less_law
         assert!(f(&fixed["dip"]["coverage"]) < f(&fixed["before"]["coverage"]) - 0.02, "{fixed}");
     }
 }
+
+/// The shipped freeze-and-partition experiment: a line through the
+/// starfish from 17 s to 22 s. The sensing graph is one group before it,
+/// two while it stands (metrics.csv and the summary's most), and one again
+/// once it is lifted and the halves hear each other.
+#[test]
+fn a_partition_shows_two_groups_while_it_lasts_and_one_after() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("run");
+    let cfg = repo().join("configs/experiments/freeze-and-partition.toml");
+    let v = json(&run(&["sim", p(&cfg), "--duration", "26", "--out", p(&out), "--json", "-q"]));
+    assert_eq!(v["groups_max"], 2, "{v}");
+    assert_eq!(v["groups"], 1, "healed by the end: {v}");
+    assert!(f(&v["largest_group_share_min"]) < 0.75, "a real split, not a straggler: {v}");
+    let text = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{name} in {head:?}"));
+    let (t, g, robots, largest) = (col("time_s"), col("groups"), col("robots"), col("largest_group"));
+    let rows: Vec<Vec<f64>> =
+        text.lines().skip(1).map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect()).collect();
+    let groups_in =
+        |from: f64, to: f64| -> Vec<f64> { rows.iter().filter(|r| r[t] > from && r[t] < to).map(|r| r[g]).collect() };
+    let during = groups_in(17.2, 21.8);
+    assert!(!during.is_empty() && during.iter().all(|&n| n == 2.0), "two groups under the partition: {during:?}");
+    assert!(groups_in(10.0, 16.8).iter().all(|&n| n == 1.0), "one group before it");
+    assert!(groups_in(24.0, 26.0).iter().all(|&n| n == 1.0), "one group after it");
+    assert!(rows.iter().all(|r| r[largest] <= r[robots]), "no group larger than the swarm");
+}

@@ -1,7 +1,10 @@
-//! Generic swarm metrics: spacing, contacts, uniformity, polarisation, speed.
-//! Formation-specific ones (entering rate, coverage) belong to the behaviour.
+//! Generic swarm metrics: spacing, contacts, uniformity, polarisation, speed,
+//! and the sensing graph's connected groups. Formation-specific ones
+//! (entering rate, coverage) belong to the behaviour.
 
 use crate::Vec2;
+use crate::faults::Faults;
+use crate::medium::Neighbourhoods;
 use crate::world::World;
 use std::collections::HashSet;
 
@@ -84,6 +87,84 @@ impl Contacts {
     }
 }
 
+/// The connected groups of the sensing graph at one tick: robots that act,
+/// two of them linked when one sensed the other and no partition in force
+/// stands between them. A swarm split by a partition, or drifted apart,
+/// counts more than one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Groups {
+    /// How many groups (0 when no robot acts).
+    pub count: u32,
+    /// Robots in the largest one.
+    pub largest: u32,
+    /// Robots that act.
+    pub robots: u32,
+}
+
+impl Groups {
+    /// The largest group's share of the robots that act (1 when none acts:
+    /// nothing is split).
+    pub fn largest_share(&self) -> f64 {
+        if self.robots == 0 { 1.0 } else { self.largest as f64 / self.robots as f64 }
+    }
+}
+
+/// Finds [`Groups`] (union-find over the neighbourhoods, O(n·k)); keeps its
+/// buffers from one tick to the next.
+#[derive(Clone, Debug, Default)]
+pub struct GroupFinder {
+    parent: Vec<u32>,
+    size: Vec<u32>,
+}
+
+impl GroupFinder {
+    /// The groups of `world`'s acting robots over the links of `hoods`,
+    /// partitions of `faults` cutting the links they block.
+    pub fn groups(&mut self, world: &World, hoods: &Neighbourhoods, faults: &Faults) -> Groups {
+        let n = world.len();
+        self.parent.clear();
+        self.parent.extend(0..n as u32);
+        self.size.clear();
+        self.size.resize(n, 1);
+        for i in 0..n {
+            if !world.acts(i) || hoods.start.len() <= i + 1 {
+                continue;
+            }
+            for &j in hoods.of(i) {
+                let blocked = || faults.partitions.iter().any(|(_, p)| p.blocks(world.position[i], world.position[j]));
+                if j < n && world.acts(j) && self.find(i) != self.find(j) && !blocked() {
+                    self.union(i, j);
+                }
+            }
+        }
+        let mut out = Groups::default();
+        for i in (0..n).filter(|&i| world.acts(i)) {
+            out.robots += 1;
+            if self.find(i) == i {
+                out.count += 1;
+                out.largest = out.largest.max(self.size[i]);
+            }
+        }
+        out
+    }
+
+    fn find(&mut self, mut i: usize) -> usize {
+        while self.parent[i] as usize != i {
+            let up = self.parent[self.parent[i] as usize];
+            self.parent[i] = up;
+            i = up as usize;
+        }
+        i
+    }
+
+    fn union(&mut self, a: usize, b: usize) {
+        let (a, b) = (self.find(a), self.find(b));
+        let (big, small) = if self.size[a] >= self.size[b] { (a, b) } else { (b, a) };
+        self.parent[small] = big as u32;
+        self.size[big] += self.size[small];
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,5 +228,32 @@ mod tests {
         assert_eq!(c.update(std::iter::empty()), 0);
         assert_eq!(c.update([(0, 1)].into_iter()), 1);
         assert_eq!(c.onsets, 3);
+    }
+
+    #[test]
+    fn a_partition_splits_the_sensing_graph_and_distance_does_too() {
+        use crate::faults::Partition;
+        // Two rows 1 m apart, x = 0..4: one group, all five robots in reach.
+        let mut w = World::new(points(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]]));
+        let mut medium = crate::medium::Medium::new(1.5, 1000);
+        let mut hoods = Neighbourhoods::default();
+        let mut faults = Faults::new(0);
+        let mut finder = GroupFinder::default();
+        hoods.build(&w, &mut medium, 0.2);
+        assert_eq!(finder.groups(&w, &hoods, &faults), Groups { count: 1, largest: 5, robots: 5 });
+        // A wall at x = 2.5 cuts the line between the third and fourth.
+        faults.partitions.push((0, Partition::Line { a: [2.5, -1.0], b: [2.5, 1.0] }));
+        let g = finder.groups(&w, &hoods, &faults);
+        assert_eq!(g, Groups { count: 2, largest: 3, robots: 5 });
+        assert_eq!(g.largest_share(), 0.6);
+        faults.partitions.clear();
+        // Robot 2 leaves: 0-1 and 3-4 are 2 m apart, out of sensing range;
+        // a robot that does not act is in no group.
+        w.alive[2] = false;
+        hoods.build(&w, &mut medium, 0.2);
+        assert_eq!(finder.groups(&w, &hoods, &faults), Groups { count: 2, largest: 2, robots: 4 });
+        w.alive.iter_mut().for_each(|a| *a = false);
+        let none = finder.groups(&w, &hoods, &faults);
+        assert_eq!((none.count, none.largest_share()), (0, 1.0));
     }
 }

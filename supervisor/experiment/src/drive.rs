@@ -8,6 +8,7 @@ use crate::planner::Planner;
 use crate::scenario::{Event, Live, Scenario, Trigger};
 use crate::watch::Watch;
 use swarm_core::latency::HopStats;
+use swarm_core::metrics::GroupFinder;
 use swarm_core::tick::{Exchange, Swarm, Tick};
 
 /// An executor: how one tick's senses and commands travel (the core's
@@ -197,6 +198,7 @@ pub fn drive_with<X: Executor>(
     let ticks = exp.ticks();
     let every = (ticks / 100).max(1);
     let mut windows = OpenWindows::default();
+    let mut group_finder = GroupFinder::default();
     let mut stopped = exec.stopped();
     while swarm.tick < ticks && !stopped {
         if let Some(d) = &mut driver
@@ -218,6 +220,7 @@ pub fn drive_with<X: Executor>(
         let reference = swarm.setup.reference.as_ref().map(|r| r.sample(time));
         let last = swarm.tick == ticks || stopped;
         let hoods = tick.hoods();
+        let groups = group_finder.groups(&swarm.world, hoods, &swarm.faults);
         let seen = Seen {
             tick: swarm.tick,
             time,
@@ -225,6 +228,7 @@ pub fn drive_with<X: Executor>(
             broadcasts: &swarm.broadcasts,
             contacts: &hoods.contacts,
             nearest: &hoods.nearest,
+            groups,
             target,
             reference: reference.as_ref(),
             shapes: driver.as_ref().map_or(&exp.formation.shapes, |d| &d.shapes),

@@ -5,7 +5,7 @@ use crate::driver::{EventRecord, EventStats};
 use crate::scenario::Live;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
+use swarm_core::metrics::{Contacts, Groups, SwarmStats, swarm_stats};
 use swarm_core::tick::checksum;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
@@ -85,6 +85,8 @@ pub struct Seen<'a> {
     pub contacts: &'a [(u32, u32)],
     /// Distance to the nearest sensed robot, per slot.
     pub nearest: &'a [Option<f64>],
+    /// The sensing graph's connected groups.
+    pub groups: Groups,
     /// The target shape in force.
     pub target: u32,
     pub reference: Option<&'a Reference>,
@@ -124,6 +126,18 @@ pub struct Summary {
     pub negotiation_error_late_max_m: f64,
     pub polarisation: f64,
     pub mean_speed_mps: f64,
+    /// The sensing graph's connected groups at the end, and the largest
+    /// one's share of the robots (`swarm_core::metrics::Groups`).
+    #[serde(default)]
+    pub groups: u32,
+    #[serde(default = "one")]
+    pub largest_group_share: f64,
+    /// The most groups at any tick, and the smallest share the largest
+    /// group had: a partition or a drift that split the swarm for a while.
+    #[serde(default)]
+    pub groups_max: u32,
+    #[serde(default = "one")]
+    pub largest_group_share_min: f64,
     pub neighbour_overflow: u64,
     pub invalid_commands: u64,
     pub checksum: String,
@@ -141,6 +155,11 @@ pub struct Summary {
     /// The assignment baseline's planner (that law only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub planner: Option<crate::planner::PlannerStats>,
+}
+
+/// A summary read from a file older than the groups: nothing was split.
+fn one() -> f64 {
+    1.0
 }
 
 /// What a finished run hands back.
@@ -184,6 +203,11 @@ pub struct Observer {
     /// What the last observation was measured against, kept while it was
     /// not a sample so that [`Observer::close`] can measure the final state.
     unsampled: Option<Unsampled>,
+    /// The last observation's groups, the most seen at once, and the
+    /// smallest share the largest group has had.
+    groups: Groups,
+    groups_max: u32,
+    largest_share_min: f64,
     /// Streams the recording and metrics into a run directory, if given.
     writer: Option<Box<dyn Recorder>>,
     /// The first error writing it (recording stops there; `finish_run` says).
@@ -209,6 +233,9 @@ impl Observer {
             interps: Vec::new(),
             coverage: 0.0,
             unsampled: None,
+            groups: Groups::default(),
+            groups_max: 0,
+            largest_share_min: 1.0,
             writer: None,
             write_error: None,
         }
@@ -245,7 +272,7 @@ impl Observer {
     /// Observes the state after a tick (`seen.tick` ticks done). Samples
     /// (with coverage) every `sample_every` ticks and at the last.
     pub fn observe(&mut self, _exp: &Experiment, seen: &Seen) {
-        let Seen { tick, time, world, broadcasts, contacts, nearest, target, reference, shapes, last } = *seen;
+        let Seen { tick, time, world, broadcasts, contacts, nearest, groups, target, reference, shapes, last } = *seen;
         let sample = last || tick.is_multiple_of(self.sample_every);
         self.observed += 1;
         self.contacts.update(contacts.iter().copied());
@@ -262,6 +289,9 @@ impl Observer {
         let shape = &shapes[(target as usize).min(shapes.len() - 1)];
         let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
         let st = swarm_stats(world, nearest, self.r_sense);
+        self.groups_max = self.groups_max.max(groups.count);
+        self.largest_share_min = self.largest_share_min.min(groups.largest_share());
+        self.groups = groups;
         if let Some(d) = st.min_distance {
             self.min_distance = Some(self.min_distance.map_or(d, |m: f64| m.min(d)));
         }
@@ -298,6 +328,7 @@ impl Observer {
             collisions: self.contacts.onsets,
             negotiation_error: fm.error.unwrap_or(fm.spread),
             mean_speed: st.mean_speed,
+            groups: Some(self.groups),
         });
         let row = self.samples[self.samples.len() - 1];
         self.write(|w| w.sample(&row));
@@ -355,6 +386,10 @@ impl Observer {
             negotiation_error_late_max_m: self.late_max,
             polarisation: st.polarisation,
             mean_speed_mps: st.mean_speed,
+            groups: self.groups.count,
+            largest_group_share: self.groups.largest_share(),
+            groups_max: self.groups_max,
+            largest_group_share_min: self.largest_share_min,
             neighbour_overflow: counters.1,
             invalid_commands: counters.0,
             checksum: format!("{:016x}", checksum(world)),

@@ -173,6 +173,7 @@ mod tests {
                 collisions: 0,
                 negotiation_error: 0.0,
                 mean_speed: 0.0,
+                groups: None,
             })
             .collect()
     }

@@ -18,4 +18,7 @@ pub struct Sample {
     pub collisions: u64,
     pub negotiation_error: f64,
     pub mean_speed: f64,
+    /// The sensing graph's connected groups; `None` read from a metrics file
+    /// written before they were counted.
+    pub groups: Option<swarm_core::metrics::Groups>,
 }

@@ -20,6 +20,7 @@ use crate::scenario::Live;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
+use swarm_core::metrics::Groups;
 use swarm_core::world::World;
 use swarm_core::{Payload, Reference};
 use swarm_shape::gray::GrayShape;
@@ -47,6 +48,7 @@ struct Frame {
     broadcasts: Vec<Option<Payload>>,
     contacts: Vec<(u32, u32)>,
     nearest: Vec<Option<f64>>,
+    groups: Groups,
     target: u32,
     reference: Option<Reference>,
     shapes: Arc<Vec<GrayShape>>,
@@ -70,6 +72,7 @@ impl Frame {
         self.nearest.clear();
         self.nearest.extend_from_slice(seen.nearest);
         (self.tick, self.time, self.target, self.last) = (seen.tick, seen.time, seen.target, seen.last);
+        self.groups = seen.groups;
         self.reference = seen.reference.copied();
         if !Arc::ptr_eq(&self.shapes, seen.shapes) {
             self.shapes = seen.shapes.clone();
@@ -84,6 +87,7 @@ impl Frame {
             broadcasts: &self.broadcasts,
             contacts: &self.contacts,
             nearest: &self.nearest,
+            groups: self.groups,
             target: self.target,
             reference: self.reference.as_ref(),
             shapes: &self.shapes,
@@ -371,6 +375,7 @@ mod tests {
                 broadcasts: &[None, None],
                 contacts: &[],
                 nearest: &[None, None],
+                groups: Default::default(),
                 target: 0,
                 reference: None,
                 shapes: &exp.formation.shapes,

@@ -179,7 +179,7 @@ fn rows(prefix: &str, v: &serde_json::Value, out: &mut String) {
 }
 
 /// The summary's headline figures: key, label, scale (`None`: as is), unit.
-const KEY_FIGURES: [(&str, &str, Option<f64>, &str); 18] = [
+const KEY_FIGURES: [(&str, &str, Option<f64>, &str); 20] = [
     ("robots", "robots at the end", None, ""),
     ("duration_s", "simulated", Some(1.0), " s"),
     ("convergence_time_s", "convergence time (100 % entering)", Some(1.0), " s"),
@@ -192,6 +192,8 @@ const KEY_FIGURES: [(&str, &str, Option<f64>, &str); 18] = [
     ("negotiation_settled_s", "negotiation settled (< 0.1 m) from", Some(1.0), " s"),
     ("heading_error_rad", "heading error", Some(1.0), " rad"),
     ("mean_speed_mps", "mean speed", Some(1.0), " m/s"),
+    ("groups", "sensing groups at the end", None, ""),
+    ("groups_max", "sensing groups at most", None, ""),
     ("invalid_commands", "invalid commands", None, ""),
     ("mode", "runtime mode", None, ""),
     ("deadline_misses", "deadline misses", None, ""),

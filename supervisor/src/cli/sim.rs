@@ -160,6 +160,12 @@ pub(super) fn print_summary(s: &Summary) {
     out!("  min distance       {}", opt(s.min_distance_m, " m"));
     out!("  collisions         {}", s.collisions);
     out!(
+        "  groups             {} (largest {:.0} % of the robots; at most {} during the run)",
+        s.groups,
+        100.0 * s.largest_group_share,
+        s.groups_max
+    );
+    out!(
         "  negotiation error  {:.4} m (settled below 0.1 m from {})",
         s.negotiation_error_m,
         opt(s.negotiation_settled_s, " s")

@@ -67,7 +67,10 @@ pub const TRAJECTORIES: &str = "trajectories.csv";
 /// `swarm export --mcap`'s default file.
 pub const MCAP: &str = "run.mcap";
 
-pub const METRICS_HEADER: &str =
+pub const METRICS_HEADER: &str = "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps,groups,largest_group";
+/// `metrics.csv` as it was before the sensing graph's groups were counted
+/// (still read: its rows have no groups).
+pub const METRICS_HEADER_BEFORE_GROUPS: &str =
     "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps";
 pub const EVENTS_HEADER: &str = "time,action,targets,selection,outcome";
 
@@ -309,7 +312,7 @@ where
 }
 
 /// The fields of a sample's metrics row, in [`METRICS_HEADER`]'s order.
-fn metrics_fields(s: &Sample) -> [String; 10] {
+fn metrics_fields(s: &Sample) -> [String; 12] {
     [
         s.time.to_string(),
         s.robots.to_string(),
@@ -321,6 +324,8 @@ fn metrics_fields(s: &Sample) -> [String; 10] {
         s.collisions.to_string(),
         s.negotiation_error.to_string(),
         s.mean_speed.to_string(),
+        s.groups.map_or(String::new(), |g| g.count.to_string()),
+        s.groups.map_or(String::new(), |g| g.largest.to_string()),
     ]
 }
 

@@ -5,11 +5,15 @@
 
 use super::latency::{LATENCY_SERIES, read_latency_series};
 use super::values::{self, Field};
-use super::{CONFIG, EVENTS, FORMAT, LATENCY, MANIFEST, METRICS, METRICS_HEADER, OVERRIDES, RECORDING, SCENARIO};
+use super::{
+    CONFIG, EVENTS, FORMAT, LATENCY, MANIFEST, METRICS, METRICS_HEADER, METRICS_HEADER_BEFORE_GROUPS, OVERRIDES,
+    RECORDING, SCENARIO,
+};
 use super::{Manifest, SUMMARY, StoredOverrides, VERSION};
 use crate::recording::{self, Recording};
 use std::path::{Path, PathBuf};
 use swarm_core::latency::LatencyRow;
+use swarm_core::metrics::Groups;
 use swarm_experiment::config::{self, Experiment, Overrides};
 use swarm_experiment::error::{InputError, line_col, locate};
 use swarm_experiment::input::Follow;
@@ -152,11 +156,11 @@ pub(super) fn read_in(path: &Path, what: &str) -> Result<String, InputError> {
 
 fn read_metrics(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Sample>, InputError> {
     let text = read_in(path, "metrics file")?;
-    let head = text.lines().next().unwrap_or_default();
-    if head.trim() != METRICS_HEADER {
+    let head = text.lines().next().unwrap_or_default().trim();
+    let Some(header) = [METRICS_HEADER, METRICS_HEADER_BEFORE_GROUPS].into_iter().find(|h| *h == head) else {
         return Err(InputError::at(path, 1, 1, format!("the header is not {METRICS_HEADER:?}")));
-    }
-    let names: Vec<&str> = METRICS_HEADER.split(',').collect();
+    };
+    let names: Vec<&str> = header.split(',').collect();
     let mut out: Vec<Sample> = Vec::new();
     // Read as text records, not deserialised with serde: every field is
     // range-checked with its line and column, which serde's errors lack.
@@ -177,9 +181,20 @@ fn read_metrics(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Sample>, 
                 ),
             ));
         }
+        let robots = f[1].count()?;
+        let groups = match f.get(10..12) {
+            Some([count, largest]) if !(count.text.trim().is_empty() && largest.text.trim().is_empty()) => {
+                Some(Groups {
+                    count: count.count_up_to(robots, "the row's robots")? as u32,
+                    largest: largest.count_up_to(robots, "the row's robots")? as u32,
+                    robots: robots as u32,
+                })
+            }
+            _ => None,
+        };
         out.push(Sample {
             time,
-            robots: f[1].count()? as usize,
+            robots: robots as usize,
             entering: f[2].fraction()?,
             coverage: f[3].fraction()?,
             uniformity: f[4].non_negative()?,
@@ -188,6 +203,7 @@ fn read_metrics(path: &Path, warnings: &mut Vec<String>) -> Result<Vec<Sample>, 
             collisions: f[7].count()?,
             negotiation_error: f[8].non_negative()?,
             mean_speed: f[9].non_negative()?,
+            groups,
         });
     }
     Ok(out)
@@ -438,7 +454,7 @@ mod tests {
     }
 
     #[test]
-    fn metrics_rows_read_back_bit_for_bit_in_their_old_format() {
+    fn metrics_rows_read_back_bit_for_bit_with_or_without_groups() {
         let samples = [
             Sample {
                 time: 0.1,
@@ -451,6 +467,7 @@ mod tests {
                 collisions: 2,
                 negotiation_error: f64::MIN_POSITIVE,
                 mean_speed: 5e-324,
+                groups: Some(Groups { count: 2, largest: 2, robots: 3 }),
             },
             Sample {
                 time: 0.30000000000000004,
@@ -463,6 +480,7 @@ mod tests {
                 collisions: u64::MAX,
                 negotiation_error: 0.0,
                 mean_speed: 1.5,
+                groups: Some(Groups { count: 0, largest: 0, robots: 0 }),
             },
         ];
         let mut text = format!("{METRICS_HEADER}\n");
@@ -470,8 +488,9 @@ mod tests {
             let row = String::from_utf8(super::super::metrics_row(s).unwrap()).unwrap();
             // The format the rows had when they were written by hand.
             let md = s.min_distance.map_or(String::new(), |v| v.to_string());
+            let g = s.groups.unwrap();
             let old = format!(
-                "{},{},{},{},{},{md},{},{},{},{}\n",
+                "{},{},{},{},{},{md},{},{},{},{},{},{}\n",
                 s.time,
                 s.robots,
                 s.entering,
@@ -480,7 +499,9 @@ mod tests {
                 s.contacts,
                 s.collisions,
                 s.negotiation_error,
-                s.mean_speed
+                s.mean_speed,
+                g.count,
+                g.largest
             );
             assert_eq!(row, old);
             text.push_str(&row);
@@ -505,7 +526,27 @@ mod tests {
         for (b, s) in back.iter().zip(&samples) {
             assert_eq!(bits(b), bits(s));
             assert_eq!((b.robots, b.contacts, b.collisions), (s.robots, s.contacts, s.collisions));
+            assert_eq!(b.groups, s.groups);
         }
+        // Written before the groups were counted: the same rows without
+        // them still read, with no groups.
+        let before: String = text
+            .lines()
+            .enumerate()
+            .map(|(k, l)| {
+                let cut =
+                    if k == 0 { METRICS_HEADER_BEFORE_GROUPS.len() } else { l.rmatch_indices(',').nth(1).unwrap().0 };
+                format!("{}\n", &l[..cut])
+            })
+            .collect();
+        std::fs::write(&path, &before).unwrap();
+        let back = read_metrics(&path, &mut Vec::new()).unwrap();
+        assert_eq!(back.iter().map(|s| s.groups).collect::<Vec<_>>(), vec![None, None]);
+        assert_eq!(bits(&back[1]), bits(&samples[1]));
+        // More groups (or a larger group) than robots is refused in place.
+        std::fs::write(&path, format!("{METRICS_HEADER}\n0.1,3,1,1,0,,0,0,0,0,4,1\n")).unwrap();
+        let e = read_metrics(&path, &mut Vec::new()).unwrap_err().to_string();
+        assert!(e.contains(":2:") && e.contains("`groups` must be at most the row's robots (3)"), "{e}");
     }
 
     #[test]

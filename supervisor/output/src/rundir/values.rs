@@ -48,7 +48,7 @@ impl Range {
 
 /// `summary.json`'s figures that have a range (the type of every field of
 /// the summary is checked against [`swarm_experiment::observer::Summary`]).
-pub const SUMMARY_RANGES: [(&str, Range); 14] = [
+pub const SUMMARY_RANGES: [(&str, Range); 16] = [
     ("duration_s", Range::NonNegative),
     ("convergence_time_s", Range::NonNegative),
     ("entering_rate", Range::Fraction),
@@ -62,6 +62,8 @@ pub const SUMMARY_RANGES: [(&str, Range); 14] = [
     ("negotiation_error_late_max_m", Range::NonNegative),
     ("polarisation", Range::Fraction),
     ("mean_speed_mps", Range::NonNegative),
+    ("largest_group_share", Range::Fraction),
+    ("largest_group_share_min", Range::Fraction),
     ("wall_s", Range::NonNegative),
 ];
 
@@ -182,6 +184,11 @@ impl Field<'_> {
     /// A whole number from 0 up.
     pub fn count(&self) -> Result<u64, InputError> {
         self.text.trim().parse::<u64>().map_err(|_| self.err("a whole number from 0 up"))
+    }
+
+    /// A whole number from 0 up to `most` (`of` says what `most` is).
+    pub fn count_up_to(&self, most: u64, of: &str) -> Result<u64, InputError> {
+        self.count().and_then(|n| if n <= most { Ok(n) } else { Err(self.err(&format!("at most {of} ({most})"))) })
     }
 }
 
