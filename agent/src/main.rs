@@ -1,7 +1,7 @@
 //! `swarm-agent`: one robot process. Started by `swarm run`, not by hand:
 //! `swarm-agent --spec FILE --prefix P --root DIR --parent PID
 //! [--misbehave crash@T|nan@T|hang@T|forge@T] [--slot N]`. It reads its slot,
-//! initial heading and token (`SLOT HEADING_BITS TOKEN`) on stdin: at once,
+//! initial heading, seed and token (`SLOT HEADING_BITS SEED TOKEN`) on stdin: at once,
 //! or, for a standby process, when it is wanted (a standby told `--slot`
 //! opens that slot's topics while it waits).
 

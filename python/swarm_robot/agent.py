@@ -4,8 +4,9 @@
 The supervisor starts every robot program the same way:
 `PROGRAM ARGS... --spec FILE --prefix P --root DIR --parent PID
 [--misbehave WHAT] [--slot N]`, with the robot's activation line on stdin
-(`SLOT HEADING_BITS TOKEN`, hex): at once, or, for a standby process, when
-it is wanted. The token never appears on argv, nor in shared memory: each
+(`SLOT HEADING_BITS SEED TOKEN`, hex): at once, or, for a standby process,
+when it is wanted. The seed is the robot's own (made of the run's seed and
+its slot, `swarm_transport::robot_seed`); `make` finds it in `spec["seed"]`. The token never appears on argv, nor in shared memory: each
 message carries the robot's proof instead (`proof.py`).
 
 The process opens its node first, then waits for that line; opens
@@ -82,9 +83,10 @@ def parse_args(argv):
 class Activation:
     """The line the supervisor hands a robot on stdin."""
 
-    def __init__(self, slot, heading, token):
+    def __init__(self, slot, heading, seed, token):
         self.slot = slot
         self.heading = heading
+        self.seed = seed
         self.token = token
 
     @staticmethod
@@ -97,11 +99,12 @@ class Activation:
         try:
             slot = int(parts[0])
             bits = int(parts[1], 16)
-            token = int(parts[2], 16)
+            seed = int(parts[2], 16)
+            token = int(parts[3], 16)
         except (IndexError, ValueError):
-            raise RuntimeError(f"stdin: expected `SLOT HEADING_BITS TOKEN`, got {line.strip()!r}") from None
+            raise RuntimeError(f"stdin: expected `SLOT HEADING_BITS SEED TOKEN`, got {line.strip()!r}") from None
         heading = ctypes.c_double.from_buffer_copy(ctypes.c_uint64(bits)).value
-        return Activation(slot, heading, token)
+        return Activation(slot, heading, seed, token)
 
 
 def namespace_config(iox, prefix, root):
@@ -147,8 +150,9 @@ class Ports:
         self.guard = self.waitset.attach_notification(self.listener)
         self.idle = iox.Duration.from_millis(IDLE_MS)
 
-    def send(self, tick, kind, woke_ns, compute_ns, accel, payload, wake, pid=0, node=0):
-        """Publishes one command and wakes physics if `wake`."""
+    def send(self, tick, kind, woke_ns, compute_ns, accel, payload, wake, pid=0, node=0, told=0):
+        """Publishes one command and wakes physics if `wake`: `payload`, at
+        most PAYLOAD_WORDS floats, broadcast under kind `told` (0: none)."""
         sample = self.publisher.loan_uninit()
         msg = ctypes.cast(sample.payload_ptr, ctypes.POINTER(m.CmdMsg)).contents
         ctypes.memset(ctypes.addressof(msg), 0, ctypes.sizeof(m.CmdMsg))
@@ -162,6 +166,7 @@ class Ports:
         words = msg.command.payload.words
         for k in range(min(len(payload), m.PAYLOAD_WORDS)):
             words[k] = payload[k]
+        msg.command.kind = told
         msg.proof = self.proof
         msg.pid = pid
         msg.node.set(node)
@@ -232,12 +237,62 @@ def read_spec(path):
     return spec
 
 
-def run(act=None, *, make=None, argv=None, misbehave=None):
+#: What the agent sends for a payload it refuses: no kind, and words no
+#: law would write. Physics counts a payload without a kind as an invalid
+#: command (`invalid_commands` in the run's summary) and drops it; the
+#: robot's acceleration stands.
+REFUSED = (float("nan"),) * m.PAYLOAD_WORDS
+
+
+class Broadcaster:
+    """How a law's payloads go out: under its kind, checked once; a payload
+    the agent cannot send is refused (sent as `REFUSED`, so the run counts
+    it), said once per reason on stderr, never an exception."""
+
+    def __init__(self, kind):
+        self.kind, self.why = None, None
+        if kind is not None:
+            try:
+                self.kind = m.kind(kind)
+            except (TypeError, ValueError) as e:
+                self.why = f"run() was given kind={kind!r}: {e}"
+        self.refused = 0
+        self.said = set()
+
+    def words(self, payload):
+        """`(words, kind)` to send for what `act` returned: `((), 0)` for
+        None (no broadcast)."""
+        if payload is None:
+            return (), 0
+        try:
+            words = [float(w) for w in payload]
+        except (TypeError, ValueError) as e:
+            return self.refuse(f"a payload that is not a sequence of numbers ({e})")
+        if len(words) > m.PAYLOAD_WORDS:
+            return self.refuse(f"a payload of {len(words)} words, more than {m.PAYLOAD_WORDS}")
+        if self.kind is None:
+            return self.refuse(self.why or "a payload, but run() was given no kind= to send it under")
+        return words, self.kind
+
+    def refuse(self, why):
+        self.refused += 1
+        if why not in self.said:
+            self.said.add(why)
+            print(f"swarm_robot {os.getpid()}: {why}: not sent (counted as an invalid command)", file=sys.stderr)
+        return REFUSED, 0
+
+
+def run(act=None, *, make=None, argv=None, misbehave=None, kind=None):
     """Runs one robot until physics says stop or the supervisor dies.
 
     `act(sense) -> (accel, payload)`; or `make(spec, heading) -> act`, called
     once when the robot is given its slot (`spec`: the run's robot spec as a
-    dict; `heading`: this robot's initial heading interpretation).
+    dict, with `spec["seed"]` this robot's own seed; `heading`: its initial
+    heading interpretation). `payload` (None, or at most 12 numbers) is
+    broadcast under `kind`: the law's name (`swarm_robot.kind(name)`, or the
+    number itself), which the law's readers filter on (`Sense.told`). A
+    payload longer than 12 words, not numbers, or without a kind is not
+    sent and is counted as an invalid command.
     Returns the process's exit code (0: told to stop, or never needed).
     """
     if (act is None) == (make is None):
@@ -276,7 +331,9 @@ def run(act=None, *, make=None, argv=None, misbehave=None):
     ports.send(0, m.CMD_READY, 0, 0, (0.0, 0.0), (), True, pid=os.getpid(), node=node.id.value)
     # Made after the READY: physics admits the robot meanwhile (its first
     # sense waits in the topic).
+    spec["seed"] = me.seed
     behave = make(spec, me.heading) if make is not None else act
+    out = Broadcaster(kind)
     from .misbehave import Misbehaviour
 
     bad = Misbehaviour.parse(args.misbehave or misbehave)
@@ -295,14 +352,15 @@ def run(act=None, *, make=None, argv=None, misbehave=None):
         if bad is not None and bad.applies(tick):
             if bad.act(ports, tick, woke, compute, wake):
                 continue
-        ports.send(tick, m.CMD_TICK, woke, compute, accel, payload if payload is not None else (), wake)
+        words, told = out.words(payload)
+        ports.send(tick, m.CMD_TICK, woke, compute, accel, words, wake, told=told)
 
 
-def main_with(act=None, *, make=None, misbehave=None):
+def main_with(act=None, *, make=None, misbehave=None, kind=None):
     """`run`, as a program's entry point: exits with its code, and with 1
     and the error on stderr if the robot fails."""
     try:
-        code = run(act, make=make, misbehave=misbehave)
+        code = run(act, make=make, misbehave=misbehave, kind=kind)
     except KeyboardInterrupt:
         code = 130
     except SystemExit:

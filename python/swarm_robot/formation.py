@@ -5,9 +5,10 @@ Python robot: a numpy port of `agent/formation/src` (`negotiation.rs`,
 Run by `swarm run CONFIG --agent "python3 -m swarm_robot.formation"`. The
 robot reads the shapes and gains from the spec the supervisor writes for
 every robot (`spec.rs`' `RobotSpec`), and broadcasts its interpretation in
-the layout every brain uses (`brain::encode`), so the observer's metrics
-read it like a Rust robot's. Bits differ from `swarm-agent` (numpy sums in
-another order); behaviour does not.
+the layout every brain uses (`brain::encode`) under its kind (`KIND`, the
+Rust `interpretation::KIND`), so the observer's metrics read it like a Rust
+robot's, and it negotiates only with payloads of that kind. Bits differ
+from `swarm-agent` (numpy sums in another order); behaviour does not.
 """
 
 import math
@@ -16,9 +17,13 @@ import sys
 
 import numpy as np
 
+from .messages import kind
 from .shape import GrayShape, Placement, parse_rows, span
 
 PI = math.pi
+
+#: The interpretation's kind: `swarm_shape::interpretation::KIND`.
+KIND = kind("swarm/interpretation")
 
 
 def psi(z):
@@ -222,7 +227,7 @@ class FormationBrain:
             p0 = sp["shape_at"] if sp.get("shape_at") is not None else s.position
             self.state = np.array([p0[0], p0[1], 0, 0, 0, 0, self.heading, 0, 0], dtype=np.float64)
         nbs = s.neighbours
-        told = nbs["payload"][nbs["has_payload"] != 0, :9]
+        told = s.told(KIND)[:, :9]
         reference = None
         if self.time_varying and s.reference is not None:
             r = s.reference
@@ -260,7 +265,7 @@ def make(spec, heading):
 def main():
     from .agent import main_with
 
-    main_with(make=make)
+    main_with(make=make, kind=KIND)
 
 
 if __name__ == "__main__":

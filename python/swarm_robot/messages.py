@@ -28,6 +28,23 @@ CMD_READY = 2
 Vec2 = ctypes.c_double * 2
 
 
+def kind(name):
+    """The kind a name stands for, as `swarm_core::Kind::named` computes it:
+    FNV-1a (32 bits) of its UTF-8 bytes, 1 where that is 0. A payload's kind
+    says what its words mean; a law reads only payloads of its own kind. An
+    int in 1..2**32-1 is taken as a kind already."""
+    if isinstance(name, int) and not isinstance(name, bool):
+        if not 0 < name < 1 << 32:
+            raise ValueError(f"a kind is a nonzero 32-bit number, got {name}")
+        return name
+    if not isinstance(name, str):
+        raise TypeError(f"a kind is named by a str (or given as an int), got {type(name).__name__}")
+    h = 0x811C9DC5
+    for b in name.encode("utf-8"):
+        h = ((h ^ b) * 0x01000193) & 0xFFFFFFFF
+    return h or 1
+
+
 class U128(ctypes.Union):
     """A Rust `u128`: 16 bytes, 16-byte aligned on x86-64 (since Rust 1.77).
 
@@ -63,7 +80,7 @@ class Neighbour(ctypes.Structure):
         ("position", Vec2),
         ("velocity", Vec2),
         ("payload", Payload),
-        ("has_payload", ctypes.c_uint32),
+        ("kind", ctypes.c_uint32),
         ("_pad", ctypes.c_uint32),
     ]
 
@@ -90,9 +107,9 @@ class Reference(ctypes.Structure):
 
 
 class Command(ctypes.Structure):
-    """`swarm_core::Command`: an acceleration and the broadcast."""
+    """`swarm_core::Command`: an acceleration and the broadcast (its payload and kind)."""
 
-    _fields_ = [("accel", Vec2), ("payload", Payload)]
+    _fields_ = [("accel", Vec2), ("payload", Payload), ("kind", ctypes.c_uint32), ("_pad", ctypes.c_uint32)]
 
     @staticmethod
     def type_name():

@@ -10,10 +10,10 @@ from . import messages as m
 #: One `Neighbour`, as numpy reads it: the same bytes as `messages.Neighbour`.
 NEIGHBOUR = np.dtype(
     {
-        "names": ["position", "velocity", "payload", "has_payload"],
+        "names": ["position", "velocity", "payload", "kind"],
         "formats": [(np.float64, 2), (np.float64, 2), (np.float64, m.PAYLOAD_WORDS), np.uint32],
         "offsets": [m.Neighbour.position.offset, m.Neighbour.velocity.offset, m.Neighbour.payload.offset,
-                    m.Neighbour.has_payload.offset],
+                    m.Neighbour.kind.offset],
         "itemsize": ctypes.sizeof(m.Neighbour),
     }
 )
@@ -42,9 +42,10 @@ class Sense:
       (identity-less laws ignore it; only the assignment baseline sets it)
     - `position`, `velocity`: own, shape (2,)
     - `neighbours`: a numpy structured array, one row per robot in range,
-      fields `position` (2), `velocity` (2), `payload` (12), `has_payload`
-      (1 once that robot has broadcast). No identity; the order follows
-      positions only.
+      fields `position` (2), `velocity` (2), `payload` (12), `kind` (the
+      payload's kind, `swarm_robot.kind(name)`; 0: that robot broadcasts
+      nothing). No identity; the order follows positions only. Read a
+      payload only if its kind is your law's: `told(kind)` gives those rows.
     """
 
     __slots__ = ("tick", "time", "dt", "robots", "target", "reference", "goal", "position", "velocity", "neighbours")
@@ -71,3 +72,10 @@ class Sense:
             raw = (ctypes.c_char * (count * NEIGHBOUR.itemsize)).from_address(ptr)
             s.neighbours = np.frombuffer(raw, dtype=NEIGHBOUR, count=count).copy()
         return s
+
+    def told(self, kind):
+        """The payloads (rows of 12 words) of the neighbours that broadcast
+        under `kind` (a name or its number, `swarm_robot.kind`), in the
+        neighbours' order: what a law of that kind reads."""
+        nb = self.neighbours
+        return nb["payload"][nb["kind"] == m.kind(kind)]

@@ -6,7 +6,7 @@ use super::negotiation::{self, Interpretation, Protocol, RefState};
 use std::sync::Arc;
 use swarm_core::{Behaviour, Command, Sense, Vec2};
 
-pub use swarm_shape::interpretation::{decode, encode};
+pub use swarm_shape::interpretation::{KIND, broadcast, decode, encode};
 pub use swarm_shape::params::{EXPLORE_GAIN, Params};
 
 /// One robot's brain. It knows the shapes (shared, read-only), the parameters,
@@ -55,7 +55,9 @@ impl Behaviour for FormationBrain {
         let me = *self.state.get_or_insert(Interpretation { p: p0, phi: prm.initial_heading, ..Default::default() });
 
         self.scratch.clear();
-        self.scratch.extend(s.neighbours.iter().filter(|n| n.has_payload != 0).map(|n| decode(&n.payload)));
+        // Only interpretations: another program's payload (another kind) is
+        // not one, whatever its words.
+        self.scratch.extend(s.neighbours.iter().filter_map(|n| n.told(KIND)).map(decode));
         let reference = match (prm.protocol, s.reference) {
             (Protocol::TimeVarying, Some(r)) => Some(RefState {
                 p: r.position.into(),
@@ -97,7 +99,7 @@ impl Behaviour for FormationBrain {
             let (gain, scratch) = (prm.explore_gain, &mut self.occupied);
             accel += forces::exploring(shape, &pl, p, positions(), prm.r_sense, occupy, gain, scratch);
         }
-        Command { accel: accel.into(), payload: encode(&me) }
+        Command::new(accel.into(), Some(broadcast(&me)))
     }
 }
 
@@ -147,5 +149,42 @@ mod tests {
         let mut b = FormationBrain::new(prm, b.shapes.clone());
         assert_eq!(decode(&b.act(&s).payload).p, Vec2::new(-1.5, 0.25));
         assert_eq!(b.interpretation().unwrap().p, Vec2::new(-1.5, 0.25));
+    }
+
+    /// A neighbour's payload of another kind (another program's, here a
+    /// walker's count of what it senses) is not read as an interpretation:
+    /// the brain acts to the bit as if that neighbour had sent nothing, and
+    /// differently when the same words come as an interpretation.
+    #[test]
+    fn a_payload_of_another_kind_is_ignored() {
+        let g = GrayShape::new(&BinaryGrid::parse_ascii("###\n###\n").unwrap(), 3);
+        let shapes = Arc::new(vec![g]);
+        let mut words = swarm_core::Payload::default();
+        words.0[0] = 3.0;
+        let from = |kind: Option<swarm_core::Kind>| {
+            let told = kind.map(|kind| swarm_core::Broadcast { kind, payload: words });
+            [Neighbour::new([5.5, 5.0], [0.1, 0.0], told)]
+        };
+        let act = |nb: &[Neighbour]| {
+            let mut b = FormationBrain::new(Params::default(), shapes.clone());
+            let s = Sense {
+                tick: 0,
+                time: 0.0,
+                dt: 0.01,
+                robots: 2,
+                target: 0,
+                reference: None,
+                goal: None,
+                position: Vec2::new(5.0, 5.0),
+                velocity: Vec2::zeros(),
+                neighbours: nb,
+            };
+            let c = b.act(&s);
+            (c.accel.map(f64::to_bits), c.payload.0.map(f64::to_bits), c.kind)
+        };
+        let silent = act(&from(None));
+        assert_eq!(act(&from(Some(swarm_core::Kind::named("swarm_robot/walker")))), silent);
+        assert_ne!(act(&from(Some(KIND))), silent, "the same words as an interpretation are negotiated with");
+        assert_eq!(silent.2, KIND.get());
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::Vec2;
 use crate::medium::Neighbourhoods;
-use crate::message::{Neighbour, Payload};
+use crate::message::{Broadcast, Neighbour};
 use crate::rng::Rng;
 use crate::world::World;
 
@@ -102,7 +102,7 @@ impl Faults {
     /// Remembers every slot's current message, for delays up to the longest
     /// in force (and forgets all when none is). Call every tick, faults or
     /// not, before [`Faults::messages`].
-    pub fn remember(&mut self, world: &World, broadcasts: &[Option<Payload>]) {
+    pub fn remember(&mut self, world: &World, broadcasts: &[Option<Broadcast>]) {
         let depth = self.links.iter().map(|l| (l.delay + l.jitter) as usize).max().unwrap_or(0);
         self.depth = depth;
         if depth == 0 {
@@ -124,7 +124,7 @@ impl Faults {
         &mut self,
         world: &World,
         hoods: &Neighbourhoods,
-        broadcasts: &[Option<Payload>],
+        broadcasts: &[Option<Broadcast>],
         slot: usize,
         out: &mut Vec<Neighbour>,
     ) -> (Vec2, Vec2) {
@@ -194,12 +194,13 @@ mod tests {
     use super::*;
     use crate::medium::Medium;
 
-    fn setup(pts: Vec<[f64; 2]>) -> (World, Neighbourhoods, Vec<Option<Payload>>) {
+    fn setup(pts: Vec<[f64; 2]>) -> (World, Neighbourhoods, Vec<Option<Broadcast>>) {
         let world = World::new(pts.into_iter().map(Vec2::from).collect());
         let mut m = Medium::new(2.5, 32);
         let mut h = Neighbourhoods::default();
         h.build(&world, &mut m, 0.2);
-        let b = vec![Some(Payload::default()); world.len()];
+        let told = Broadcast { kind: crate::message::Kind::named("test"), payload: Default::default() };
+        let b = vec![Some(told); world.len()];
         (world, h, b)
     }
 

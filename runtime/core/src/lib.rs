@@ -10,12 +10,16 @@
 //! The runtime knows nothing about formations. A robot's brain is anything that
 //! implements [`Behaviour`]: it gets a [`Sense`] (its own state and an unordered
 //! set of anonymous [`Neighbour`] messages) and returns a [`Command`] (an
-//! acceleration and a fixed-size [`Payload`] broadcast to whoever senses it next).
+//! acceleration and a fixed-size [`Payload`] broadcast to whoever senses it next,
+//! under the [`Kind`] that says what its words mean: a law reads only payloads
+//! of its own kind).
 //!
 //! ```
-//! use swarm_core::{Behaviour, Command, Sense, Payload, Vec2};
+//! use swarm_core::{Behaviour, Broadcast, Command, Kind, Payload, Sense, Vec2};
 //!
-//! /// Moves towards the centroid of what it senses.
+//! const GATHER: Kind = Kind::named("example/gather");
+//!
+//! /// Moves towards the centroid of what it senses, and tells how many that is.
 //! struct Gather;
 //! impl Behaviour for Gather {
 //!     fn act(&mut self, sense: &Sense) -> Command {
@@ -24,7 +28,9 @@
 //!         for n in sense.neighbours {
 //!             u += (Vec2::from(n.position) - sense.position) / k;
 //!         }
-//!         Command { accel: u.into(), payload: Payload::default() }
+//!         let mut told = Payload::default();
+//!         told.0[0] = sense.neighbours.len() as f64;
+//!         Command::new(u.into(), Some(Broadcast { kind: GATHER, payload: told }))
 //!     }
 //! }
 //! ```
@@ -43,7 +49,7 @@ pub mod tick;
 pub mod world;
 
 pub use dynamics::{Dynamics, Vehicle};
-pub use message::{Command, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
+pub use message::{Broadcast, Command, Kind, Neighbour, PAYLOAD_WORDS, Payload, Reference, Sense};
 pub use reference::Trajectory;
 pub use tick::{Exchange, SimSetup, Swarm, Tick};
 pub use world::{Limits, World};

@@ -3,7 +3,7 @@
 //! cell size `r_sense` (O(n·k) queries, k = neighbours).
 
 use crate::Vec2;
-use crate::message::{Neighbour, Payload};
+use crate::message::{Broadcast, Neighbour};
 use crate::world::World;
 
 /// Spatial index over the live bodies of a world, rebuilt every tick: a dense
@@ -168,18 +168,12 @@ fn by_position(a: &Vec2, b: &Vec2) -> std::cmp::Ordering {
 /// The anonymous message of body `j`: its ground-truth state and its last
 /// broadcast (if any).
 #[inline]
-pub fn message(world: &World, broadcasts: &[Option<Payload>], j: usize) -> Neighbour {
-    Neighbour {
-        position: world.position[j].into(),
-        velocity: world.velocity[j].into(),
-        payload: broadcasts[j].unwrap_or_default(),
-        has_payload: broadcasts[j].is_some() as u32,
-        _pad: 0,
-    }
+pub fn message(world: &World, broadcasts: &[Option<Broadcast>], j: usize) -> Neighbour {
+    Neighbour::new(world.position[j].into(), world.velocity[j].into(), broadcasts[j])
 }
 
 /// Fills `out` with the anonymous messages of `slots`.
-pub fn messages(world: &World, broadcasts: &[Option<Payload>], slots: &[usize], out: &mut Vec<Neighbour>) {
+pub fn messages(world: &World, broadcasts: &[Option<Broadcast>], slots: &[usize], out: &mut Vec<Neighbour>) {
     out.clear();
     out.extend(slots.iter().map(|&j| message(world, broadcasts, j)));
 }

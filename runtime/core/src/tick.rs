@@ -16,7 +16,7 @@ use crate::dynamics::Dynamics;
 use crate::faults::Faults;
 pub use crate::medium::Neighbourhoods;
 use crate::medium::{self, Medium};
-use crate::message::{Command, Neighbour, Payload, Reference, Sense};
+use crate::message::{Broadcast, Command, Neighbour, Reference, Sense};
 use crate::reference::ReferencePath;
 use crate::sensing::{MotionCapture, Radio, RadioLink, Tracker};
 use crate::world::{Limits, World};
@@ -72,7 +72,7 @@ pub struct Counters {
 pub struct Swarm {
     pub setup: SimSetup,
     pub world: World,
-    pub broadcasts: Vec<Option<Payload>>,
+    pub broadcasts: Vec<Option<Broadcast>>,
     /// Link faults, partitions and noise in force.
     pub faults: Faults,
     /// The motion-capture system at work (`SimSetup::sensing`).
@@ -154,7 +154,7 @@ impl Swarm {
 /// straight from the world (no fault in force), or drawn by the faults.
 #[derive(Clone, Copy, Debug)]
 pub enum Neighbours<'a> {
-    Medium { world: &'a World, broadcasts: &'a [Option<Payload>], slots: &'a [usize] },
+    Medium { world: &'a World, broadcasts: &'a [Option<Broadcast>], slots: &'a [usize] },
     Drawn(&'a [Neighbour]),
 }
 
@@ -407,11 +407,12 @@ impl Tick {
 /// swaps the broadcasts in, sends the setpoints through the radio and
 /// integrates the world over `dt`. `commands[slot]`
 /// is `None` for a robot that sent nothing (it then keeps its last broadcast
-/// and gets zero acceleration).
+/// and gets zero acceleration); a command of kind 0 broadcasts nothing from
+/// now on.
 fn apply_commands(
     world: &mut World,
     commands: &[Option<Command>],
-    broadcasts: &mut [Option<Payload>],
+    broadcasts: &mut [Option<Broadcast>],
     accel: &mut Vec<Vec2>,
     radio: Option<&mut Radio>,
     setup: &SimSetup,
@@ -427,7 +428,7 @@ fn apply_commands(
             let (c, bad) = c.sanitized(setup.max_command_accel);
             invalid += bad as u64;
             accel[i] = c.accel.into();
-            broadcasts[i] = Some(c.payload);
+            broadcasts[i] = c.broadcast();
         }
     }
     // The broadcasts are the workstation's; only the setpoints fly.
@@ -521,6 +522,7 @@ impl<B: Behaviour> Exchange for InProcess<B> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::message::{Kind, Payload};
 
     /// Every brain and the world in one process: a [`Swarm`] ticked through
     /// [`InProcess`], for the tests of the tick alone.
@@ -565,7 +567,7 @@ mod tests {
     /// nothing and is no miss.
     #[test]
     fn late_and_after_deadline_answers_are_held_when_they_should_be() {
-        let c = |a: f64| Command { accel: [a, 0.0], payload: Payload::default() };
+        let c = |a: f64| Command::new([a, 0.0], None);
         let script = vec![
             Reply::Answered(c(1.0)),
             Reply::Waiting { late: Some(c(2.0)), after: None },
@@ -589,6 +591,13 @@ mod tests {
         assert!(!swarm.world.alive[0]);
     }
 
+    const TEST: Kind = Kind::named("test");
+
+    /// `accel`, broadcasting `payload` under the tests' kind.
+    fn sending(accel: [f64; 2], payload: Payload) -> Command {
+        Command::new(accel, Some(Broadcast { kind: TEST, payload }))
+    }
+
     /// Broadcasts its tick; a NaN every third tick.
     struct Echo;
     impl Behaviour for Echo {
@@ -596,7 +605,17 @@ mod tests {
             let mut p = Payload::default();
             p.0[0] = s.tick as f64;
             let a = if s.tick % 3 == 2 { f64::NAN } else { 0.1 };
-            Command { accel: [a, 0.0], payload: p }
+            sending([a, 0.0], p)
+        }
+    }
+
+    /// Broadcasts its tick without saying its kind.
+    struct Unlabelled;
+    impl Behaviour for Unlabelled {
+        fn act(&mut self, s: &Sense) -> Command {
+            let mut p = Payload::default();
+            p.0[0] = 1.0 + s.tick as f64;
+            Command { payload: p, ..Command::new([0.5, 0.0], None) }
         }
     }
 
@@ -622,7 +641,8 @@ mod tests {
         let world = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0), Vec2::new(0.1, 0.1)]);
         let mut sim = Sim::new(setup(3), world, vec![Echo, Echo, Echo]);
         sim.step();
-        assert!(sim.swarm.broadcasts.iter().all(|b| b.unwrap().0[0] == 0.0));
+        assert!(sim.swarm.broadcasts.iter().all(|b| b.unwrap().payload.0[0] == 0.0));
+        assert!(sim.swarm.broadcasts.iter().all(|b| b.unwrap().kind == TEST));
         sim.step();
         sim.step();
         assert_eq!(sim.swarm.counters.invalid_commands, 3, "tick 2 sent NaN from all three");
@@ -638,7 +658,7 @@ mod tests {
         fn act(&mut self, s: &Sense) -> Command {
             let mut p = Payload::default();
             p.0[..2].copy_from_slice(s.goal.unwrap_or(Vec2::repeat(99.0)).as_slice());
-            Command { accel: [0.0; 2], payload: p }
+            sending([0.0; 2], p)
         }
     }
 
@@ -652,8 +672,21 @@ mod tests {
         let slot = sim.swarm.add(Vec2::new(0.5, 0.5), false);
         sim.exchange.put(slot, Told);
         sim.step();
-        let told = |s: usize| sim.swarm.broadcasts[s].map(|b| [b.0[0], b.0[1]]);
+        let told = |s: usize| sim.swarm.broadcasts[s].map(|b| [b.payload.0[0], b.payload.0[1]]);
         assert_eq!((told(0), told(1), told(2)), (Some([99.0; 2]), Some([3.0, -4.0]), Some([99.0; 2])));
+    }
+
+    /// A robot that broadcasts words without a kind is counted every tick,
+    /// moves as it asked, and its neighbours hear no payload from it.
+    #[test]
+    fn a_payload_without_a_kind_is_counted_and_not_heard() {
+        let world = World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0)]);
+        let mut sim = Sim::new(setup(2), world, vec![Unlabelled, Unlabelled]);
+        sim.step();
+        sim.step();
+        assert_eq!(sim.swarm.counters.invalid_commands, 4);
+        assert_eq!(sim.swarm.broadcasts, vec![None, None]);
+        assert!(sim.swarm.world.velocity[0][0] > 0.0, "its acceleration stands");
     }
 
     #[test]
@@ -685,7 +718,7 @@ mod tests {
     fn misses_are_counted_and_held_commands_applied() {
         let mut swarm = Swarm::new(setup(2), World::new(vec![Vec2::zeros(), Vec2::new(1.0, 0.0)]), 0);
         let mut tick = Tick::new(&swarm.setup);
-        let push = Command { accel: [1.0, 0.0], payload: Payload::default() };
+        let push = Command::new([1.0, 0.0], None);
         swarm.held = vec![Some(push), None];
         swarm.frozen[1] = 1;
         tick.run(&mut swarm, &mut Silent).unwrap();

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use swarm_core::sensing::{MotionCapture, RadioLink};
 use swarm_core::tick::{InProcess, SimSetup, Swarm, Tick};
 use swarm_core::world::{Limits, World};
-use swarm_core::{Behaviour, Command, Dynamics, Payload, Sense, Vec2, Vehicle};
+use swarm_core::{Behaviour, Broadcast, Command, Dynamics, Kind, Payload, Sense, Vec2, Vehicle};
 
 struct Counting;
 
@@ -55,7 +55,8 @@ impl Behaviour for Gather {
         let (sx, sy) = s.neighbours.iter().fold((0.0, 0.0), |a, m| (a.0 + m.position[0], a.1 + m.position[1]));
         let mut p = Payload::default();
         p.0[0] = s.tick as f64;
-        Command { accel: [sx / n - s.position[0], sy / n - s.position[1]], payload: p }
+        let told = Broadcast { kind: Kind::named("gather"), payload: p };
+        Command::new([sx / n - s.position[0], sy / n - s.position[1]], Some(told))
     }
 }
 

@@ -31,6 +31,9 @@ pub struct Plan<'a> {
     /// How long a host's bridge holds a tick's commands for its robots yet
     /// to answer before it sends those it has, ms.
     pub hold_ms: u64,
+    /// The run's seed: each robot's own seed is made of it and its slot
+    /// (`swarm_transport::robot_seed`).
+    pub seed: u64,
 }
 
 /// One host that took the run: its session, the supervisor's liveliness
@@ -143,6 +146,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             programs: plan.programs.to_vec(),
             host: k,
             hold_ms: plan.hold_ms,
+            seed: plan.seed,
         })
         .collect();
     let links = Links {

@@ -25,8 +25,9 @@ use swarm_transport::SenseHeader;
 /// broadcasts in the frame's table, and carries a reference and a goal only
 /// where there is one; versions 1 and 2 are refused by their magic).
 const SENSE_MAGIC: u32 = u32::from_le_bytes(*b"SWS3");
-/// A command frame starts with this (`SWC1`).
-const CMD_MAGIC: u32 = 0x3143_5753;
+/// A command frame starts with this (`SWC2`: version 2 carries the
+/// broadcast's kind after its payload; version 1 is refused by its magic).
+const CMD_MAGIC: u32 = u32::from_le_bytes(*b"SWC2");
 
 /// Bytes of a sense's header with neither reference nor goal; of a
 /// reference and of a goal, where the header has them.
@@ -36,7 +37,7 @@ const GOAL_BYTES: usize = 2 * 8;
 /// Bytes of one neighbour on the wire (its broadcast is in the table).
 pub const NEIGHBOUR_BYTES: usize = 4 * 8 + 4;
 /// Bytes of a command frame.
-pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 3 * 8;
+pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 4 + 3 * 8;
 
 /// The largest sense with `max_neighbours` neighbours (not counting their
 /// broadcasts in the table).
@@ -254,10 +255,10 @@ pub fn decode_sense(
     neighbours.clear();
     for _ in 0..count {
         let (position, velocity, index) = (r.pair(), r.pair(), r.u32());
-        let Some((payload, has_payload)) = table.get(index) else {
+        let Some((payload, kind)) = table.get(index) else {
             return Err(FrameError::Broadcast { index, len: table.len() });
         };
-        neighbours.push(Neighbour { position, velocity, payload, has_payload, _pad: 0 });
+        neighbours.push(Neighbour { position, velocity, payload, kind, _pad: 0 });
     }
     Ok(h)
 }
@@ -276,6 +277,7 @@ pub fn write_cmd(out: &mut Vec<u8>, c: &CmdFrame) {
     w.u32(c.kind);
     w.f64s(&c.command.accel);
     w.f64s(&c.command.payload.0);
+    w.u32(c.command.kind);
     for v in [c.compute_ns, c.residence_ns, c.since_woke_ns] {
         w.u64(v);
     }
@@ -292,7 +294,7 @@ pub fn decode_cmd(bytes: &[u8]) -> Result<CmdFrame, FrameError> {
         return Err(FrameError::Magic(magic));
     }
     let (tick, kind) = (r.u64(), r.u32());
-    let command = Command { accel: r.pair(), payload: r.payload() };
+    let command = Command { accel: r.pair(), payload: r.payload(), kind: r.u32(), _pad: 0 };
     Ok(CmdFrame { tick, kind, command, compute_ns: r.u64(), residence_ns: r.u64(), since_woke_ns: r.u64() })
 }
 
@@ -334,7 +336,7 @@ mod tests {
         let mut p = Payload::default();
         p.0[11] = std::f64::consts::PI;
         let ns = vec![
-            Neighbour { position: [1.5, 2.5], velocity: [0.0, -1.0], payload: p, has_payload: 1, _pad: 0 },
+            Neighbour { position: [1.5, 2.5], velocity: [0.0, -1.0], payload: p, kind: 0x8000_0001, _pad: 0 },
             Neighbour::default(),
         ];
         let mut table = Interner::default();
@@ -356,7 +358,7 @@ mod tests {
             position: [x, -x],
             velocity: [0.5, 0.25],
             payload: Payload([word; PAYLOAD_WORDS]),
-            has_payload: 1,
+            kind: 1,
             _pad: 0,
         };
         let (a, b) = (vec![heard(1.0, 7.0), heard(2.0, 8.0)], vec![heard(3.0, 7.0), heard(4.0, 6.5)]);
@@ -415,12 +417,21 @@ mod tests {
         let c = CmdFrame {
             tick: 3,
             kind: 0,
-            command: Command { accel: [0.1, -7.25], payload: Payload([0.5; PAYLOAD_WORDS]) },
+            command: Command {
+                accel: [0.1, -7.25],
+                payload: Payload([0.5; PAYLOAD_WORDS]),
+                kind: 0xfeed_0001,
+                _pad: 0,
+            },
             compute_ns: 11,
             residence_ns: 22,
             since_woke_ns: 33,
         };
         assert_eq!(decode_cmd(&encode_cmd(&c)), Ok(c));
+        // A version 1 command (no kind) is refused by its magic.
+        let mut old = encode_cmd(&c);
+        old[..4].copy_from_slice(b"SWC1");
+        assert_eq!(decode_cmd(&old), Err(FrameError::Magic(u32::from_le_bytes(*b"SWC1"))));
     }
 
     /// A frame from the network may be anything; each kind of bad

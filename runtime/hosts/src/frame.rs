@@ -14,9 +14,9 @@
 //! Layout, little-endian:
 //!
 //! ```text
-//! magic u32 "SWH3" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | payloads u32
+//! magic u32 "SWH4" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | payloads u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
-//! payloads × ( payload 12 × f64 | has_payload u32 )       the broadcasts the senses name (none to physics)
+//! payloads × ( payload 12 × f64 | kind u32 )       the broadcasts the senses name (none to physics)
 //! seal 16 bytes: keyed BLAKE3 of everything before it (the FrameKey), its first 128 bits
 //! ```
 
@@ -27,9 +27,12 @@ use std::ops::Range;
 use swarm_core::Neighbour;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
-/// Version 3: senses name their neighbours' broadcasts in the frame's
-/// table. A frame of version 2 (`SWH2`) is refused by its magic.
-const MAGIC: u32 = u32::from_le_bytes(*b"SWH3");
+/// Version 4: a broadcast in the table and a command carry the payload's
+/// kind (version 3: `has_payload`; its commands had no kind); since
+/// version 3 senses name their neighbours' broadcasts in the frame's table.
+/// A frame of an older version (`SWH3`, `SWH2`) is refused by its magic,
+/// and counted by its receiver.
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH4");
 /// Bytes of a frame's header, of an item's head and of the seal.
 pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;

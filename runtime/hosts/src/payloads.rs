@@ -3,12 +3,12 @@
 //! reaches several of that host's robots: the frame holds each distinct one
 //! once, and a neighbour in a sense's bytes names it by its index.
 //! Broadcasts are told apart by their bits (the payload's words and
-//! `has_payload`), never by their sender: a delayed or duplicated message
+//! its kind), never by their sender: a delayed or duplicated message
 //! (a link fault) is whatever bits it carries, so every receiver decodes
 //! exactly the `Neighbour` physics built for it.
 //!
 //! ```text
-//! payloads × ( payload 12 × f64 | has_payload u32 )      little-endian, floats by their bits
+//! payloads × ( payload 12 × f64 | kind u32 )      little-endian, floats by their bits (kind 0: none)
 //! ```
 
 use std::collections::HashMap;
@@ -18,13 +18,13 @@ use swarm_core::message::{PAYLOAD_WORDS, Payload};
 /// Bytes of one broadcast in the table.
 pub const PAYLOAD_BYTES: usize = PAYLOAD_WORDS * 8 + 4;
 
-/// One broadcast's bytes: the payload's words, then `has_payload`.
+/// One broadcast's bytes: the payload's words, then its kind.
 fn bytes_of(n: &Neighbour) -> [u8; PAYLOAD_BYTES] {
     let mut b = [0u8; PAYLOAD_BYTES];
     for (k, x) in n.payload.0.iter().enumerate() {
         b[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
     }
-    b[PAYLOAD_WORDS * 8..].copy_from_slice(&n.has_payload.to_le_bytes());
+    b[PAYLOAD_WORDS * 8..].copy_from_slice(&n.kind.to_le_bytes());
     b
 }
 
@@ -88,7 +88,8 @@ impl<'a> Table<'a> {
         self.0.is_empty()
     }
 
-    /// Broadcast `index`: its payload and `has_payload`; None past the table's end.
+    /// Broadcast `index`: its payload and kind (as the wire has it, 0 for
+    /// none); None past the table's end.
     pub fn get(&self, index: u32) -> Option<(Payload, u32)> {
         let at = (index as usize).checked_mul(PAYLOAD_BYTES)?;
         let b: &[u8; PAYLOAD_BYTES] = self.0.get(at..at.checked_add(PAYLOAD_BYTES)?)?.try_into().ok()?;
@@ -97,8 +98,8 @@ impl<'a> Table<'a> {
             let word: [u8; 8] = b[8 * k..8 * k + 8].try_into().unwrap_or_default();
             *w = f64::from_bits(u64::from_le_bytes(word));
         }
-        let has: [u8; 4] = b[PAYLOAD_WORDS * 8..].try_into().unwrap_or_default();
-        Some((payload, u32::from_le_bytes(has)))
+        let kind: [u8; 4] = b[PAYLOAD_WORDS * 8..].try_into().unwrap_or_default();
+        Some((payload, u32::from_le_bytes(kind)))
     }
 }
 
@@ -106,12 +107,12 @@ impl<'a> Table<'a> {
 mod tests {
     use super::*;
 
-    fn sent(words: [f64; PAYLOAD_WORDS], has_payload: u32) -> Neighbour {
-        Neighbour { payload: Payload(words), has_payload, ..Default::default() }
+    fn sent(words: [f64; PAYLOAD_WORDS], kind: u32) -> Neighbour {
+        Neighbour { payload: Payload(words), kind, ..Default::default() }
     }
 
     /// The same bits are one entry; any other bits (a -0.0, a NaN of
-    /// another payload, has_payload alone) another, read back bit for bit.
+    /// another payload, the kind alone) another, read back bit for bit.
     #[test]
     fn a_broadcast_is_held_once_per_distinct_bits_and_reads_back_bit_for_bit() {
         let mut odd = [0.0; PAYLOAD_WORDS];
@@ -128,7 +129,7 @@ mod tests {
         for (i, n) in cases.iter().enumerate() {
             let (payload, has) = table.get(i as u32).unwrap();
             assert_eq!(payload.0.map(f64::to_bits), n.payload.0.map(f64::to_bits));
-            assert_eq!(has, n.has_payload);
+            assert_eq!(has, n.kind);
         }
         t.clear();
         assert_eq!((t.len(), t.intern(&cases[3])), (0, 0));

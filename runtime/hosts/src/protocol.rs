@@ -88,6 +88,10 @@ pub struct OfferBody {
     /// How long the bridge holds a tick's commands for robots that have not
     /// answered before it sends those it has, ms.
     pub hold_ms: u64,
+    /// The run's seed, of which the bridge makes each robot's own
+    /// (`swarm_transport::robot_seed`), as the supervisor does for its own
+    /// robots. Never told to a robot.
+    pub seed: u64,
 }
 
 /// How long an offer is good for, s.

@@ -229,7 +229,7 @@ mod tests {
         use crate::frame::{Direction, FrameKey, Sealer};
         let key = FrameKey::new(&swarm_transport::Secret::from_hex(&"ab".repeat(16)).unwrap(), "r", 1);
         let header = swarm_transport::SenseHeader { informed: 1, has_goal: 1, ..Default::default() };
-        let heard = |slot: usize| swarm_core::Neighbour { has_payload: slot as u32, ..Default::default() };
+        let heard = |slot: usize| swarm_core::Neighbour { kind: slot as u32, ..Default::default() };
         let mut out = Sealer::new(key, Direction::ToHost, 0);
         out.begin(1);
         (0..3).for_each(|slot| out.sense(slot, &header, &[heard((slot + 1) % 3); 12]));

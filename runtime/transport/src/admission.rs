@@ -21,7 +21,7 @@ pub struct SecretHexError;
 pub enum ActivationError {
     #[error("stdin: {0}")]
     Read(#[source] std::io::Error),
-    #[error("stdin: expected `SLOT HEADING_BITS TOKEN`, got {0:?}")]
+    #[error("stdin: expected `SLOT HEADING_BITS SEED TOKEN`, got {0:?}")]
     Malformed(String),
 }
 
@@ -100,19 +100,39 @@ pub fn proof(token: u64, slot: usize, publisher: u128) -> u64 {
     h.finish()
 }
 
+/// Robot `slot`'s own seed in a run of seed `run_seed`: SipHash-2-4 of the
+/// slot under a key made of the run's seed. Runs of the same seed give a slot
+/// the same seed (the robots' randomness replays); robots are told only their
+/// own, and from its own seed and slot a robot cannot compute another's
+/// without the run's seed, which no robot is told. (The run's seed is in the
+/// config: it is no secret from whoever wrote that.) The Python package reads
+/// it from the activation (`spec["seed"]`); the shipped Rust laws use none.
+pub fn robot_seed(run_seed: u64, slot: usize) -> u64 {
+    use std::hash::Hasher;
+    let mut key = [0u8; 16];
+    key[..8].copy_from_slice(&run_seed.to_le_bytes());
+    key[8..].copy_from_slice(b"robotsd1");
+    let mut h = siphasher::sip::SipHasher24::new_with_key(&key);
+    h.write(&(slot as u64).to_le_bytes());
+    h.finish()
+}
+
 /// What the supervisor hands a robot process on stdin: one line,
-/// `SLOT HEADING_BITS TOKEN` (the heading's f64 bits and the token in hex).
+/// `SLOT HEADING_BITS SEED TOKEN` (the heading's f64 bits, the robot's seed
+/// ([`robot_seed`]) and the token in hex).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Activation {
     pub slot: usize,
     /// The brain's initial heading interpretation.
     pub heading: f64,
+    /// The robot's own seed, for a law that draws random numbers.
+    pub seed: u64,
     pub token: u64,
 }
 
 impl Activation {
     pub fn line(&self) -> String {
-        format!("{} {:x} {:x}\n", self.slot, self.heading.to_bits(), self.token)
+        format!("{} {:x} {:x} {:x}\n", self.slot, self.heading.to_bits(), self.seed, self.token)
     }
 
     /// Reads the line; `None` when the supervisor hung up first (a standby
@@ -127,8 +147,9 @@ impl Activation {
         let slot = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
         let mut hex = || it.next().and_then(|h| u64::from_str_radix(h, 16).ok()).ok_or_else(bad);
         let heading = f64::from_bits(hex()?);
+        let seed = hex()?;
         let token = hex()?;
-        Ok(Some(Activation { slot, heading, token }))
+        Ok(Some(Activation { slot, heading, seed, token }))
     }
 }
 
@@ -170,11 +191,22 @@ mod tests {
 
     #[test]
     fn activation_lines_round_trip() {
-        let a = Activation { slot: 17, heading: 0.25, token: 0xdead_beef };
+        let a = Activation { slot: 17, heading: 0.25, seed: u64::MAX - 3, token: 0xdead_beef };
         assert_eq!(Activation::read(a.line().as_bytes()).unwrap(), Some(a));
         assert_eq!(Activation::read(&b""[..]).unwrap(), None);
         let e = Activation::read(&b"x y z\n"[..]).unwrap_err();
-        assert_eq!(e.to_string(), "stdin: expected `SLOT HEADING_BITS TOKEN`, got \"x y z\"");
-        assert!(Activation::read(&b"1 0\n"[..]).is_err(), "a token is required");
+        assert_eq!(e.to_string(), "stdin: expected `SLOT HEADING_BITS SEED TOKEN`, got \"x y z\"");
+        assert!(Activation::read(&b"1 0 5\n"[..]).is_err(), "a token is required");
+    }
+
+    /// A slot's seed is the same in every run of its seed and differs by
+    /// slot and by run seed.
+    #[test]
+    fn a_robots_seed_is_its_own_and_replays_with_the_run() {
+        assert_eq!(robot_seed(1, 0), robot_seed(1, 0));
+        assert_ne!(robot_seed(1, 0), robot_seed(1, 1));
+        assert_ne!(robot_seed(1, 0), robot_seed(2, 0));
+        let seeds: std::collections::HashSet<u64> = (0..1000).map(|slot| robot_seed(7, slot)).collect();
+        assert_eq!(seeds.len(), 1000);
     }
 }

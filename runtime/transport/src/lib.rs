@@ -25,6 +25,6 @@ pub mod ports;
 pub mod sys;
 pub mod wire;
 
-pub use admission::{Activation, Secret};
+pub use admission::{Activation, Secret, robot_seed};
 pub use namespace::*;
 pub use wire::*;

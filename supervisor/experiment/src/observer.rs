@@ -8,10 +8,10 @@ use std::sync::Arc;
 use swarm_core::metrics::{Contacts, SwarmStats, swarm_stats};
 use swarm_core::tick::checksum;
 use swarm_core::world::World;
-use swarm_core::{Payload, Reference};
+use swarm_core::{Broadcast, Reference};
 use swarm_shape::Interpretation;
 use swarm_shape::gray::GrayShape;
-use swarm_shape::interpretation::decode;
+use swarm_shape::interpretation::read;
 use swarm_shape::metrics::{FormationMetrics, measure};
 
 /// Negotiation error below which the interpretations count as settled, m.
@@ -23,7 +23,7 @@ pub struct Observed<'a> {
     pub tick: u64,
     pub time: f64,
     pub world: &'a World,
-    pub broadcasts: &'a [Option<Payload>],
+    pub broadcasts: &'a [Option<Broadcast>],
     /// The target shape in force.
     pub target: u32,
     pub reference: Option<&'a Reference>,
@@ -80,7 +80,7 @@ pub struct Seen<'a> {
     pub tick: u64,
     pub time: f64,
     pub world: &'a World,
-    pub broadcasts: &'a [Option<Payload>],
+    pub broadcasts: &'a [Option<Broadcast>],
     /// Pairs closer than 2·r_body.
     pub contacts: &'a [(u32, u32)],
     /// Distance to the nearest sensed robot, per slot.
@@ -149,7 +149,7 @@ pub struct Outcome {
     pub samples: Vec<Sample>,
     /// The final world and broadcasts.
     pub world: World,
-    pub broadcasts: Vec<Option<Payload>>,
+    pub broadcasts: Vec<Option<Broadcast>>,
 }
 
 /// The last observation's shape and reference, for [`Observer::close`].
@@ -254,8 +254,10 @@ impl Observer {
         for i in 0..world.len() {
             if world.acts(i) {
                 self.positions.push(world.position[i]);
-                if let Some(b) = &broadcasts[i] {
-                    self.interps.push(decode(b));
+                // Interpretations alone: another program's payload (another
+                // kind) is no view of the shape.
+                if let Some(it) = broadcasts[i].as_ref().and_then(read) {
+                    self.interps.push(it);
                 }
             }
         }

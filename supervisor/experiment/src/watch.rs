@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use swarm_core::world::World;
-use swarm_core::{Payload, Reference};
+use swarm_core::{Broadcast, Reference};
 use swarm_shape::gray::GrayShape;
 
 /// Frames per batch: the observer's thread wakes once per batch.
@@ -44,7 +44,7 @@ struct Frame {
     tick: u64,
     time: f64,
     world: World,
-    broadcasts: Vec<Option<Payload>>,
+    broadcasts: Vec<Option<Broadcast>>,
     contacts: Vec<(u32, u32)>,
     nearest: Vec<Option<f64>>,
     target: u32,

@@ -13,7 +13,7 @@ use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::observer::Seen;
 use swarm_experiment::scenario::{Action, Event, Live as Figures, Trigger, write};
 use swarm_shape::gray::GrayShape;
-use swarm_shape::interpretation::decode;
+use swarm_shape::interpretation::read;
 
 /// The file a live session is written to, in the run directory.
 pub const LIVE_SCENARIO: &str = "live-scenario.toml";
@@ -168,8 +168,7 @@ impl Live {
                 (axis.x, axis.y)
             });
             robots.push([w.position[i][0], w.position[i][1], w.inert[i] as u8 as f64, i as f64, still, lx, ly]);
-            if let (true, Some(b)) = (w.acts(i), &seen.broadcasts[i]) {
-                let it = decode(b);
+            if let (true, Some(it)) = (w.acts(i), seen.broadcasts[i].as_ref().and_then(read)) {
                 (p[0], p[1], c, s, n) = (p[0] + it.p[0], p[1] + it.p[1], c + it.phi.cos(), s + it.phi.sin(), n + 1);
             }
         }

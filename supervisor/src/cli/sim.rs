@@ -55,7 +55,7 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
         let mut csv = String::from("x,y,pcx,pcy,phi\n");
         for (i, p) in out.world.position.iter().enumerate() {
             if out.world.alive[i] {
-                let c = out.broadcasts[i].map(|b| swarm_shape::interpretation::decode(&b)).unwrap_or_default();
+                let c = out.broadcasts[i].and_then(|b| swarm_shape::interpretation::read(&b)).unwrap_or_default();
                 csv.push_str(&format!("{},{},{},{},{}\n", p[0], p[1], c.p[0], c.p[1], c.phi));
             }
         }

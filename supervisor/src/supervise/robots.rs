@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use swarm_transport::{Activation, Secret};
+use swarm_transport::{Activation, Secret, robot_seed};
 
 /// Standby processes kept ready while a scenario may add or restart robots.
 pub const POOL: usize = 8;
@@ -29,6 +29,8 @@ pub struct Launcher<'a> {
     pub misbehave: &'a [Misbehaviour],
     /// The run's secret: each robot is handed its slot's token on stdin.
     pub secret: Secret,
+    /// The run's seed: each robot is handed its own (`robot_seed`) on stdin.
+    pub seed: u64,
     /// Robots on other hosts (started there, by physics' orders).
     pub hosts: Option<&'a super::hosts::HostRun>,
 }
@@ -72,9 +74,10 @@ impl Launcher<'_> {
             && self.hosts.is_none_or(|h| h.host_of(slot).is_none())
     }
 
-    /// What robot `slot` is told on stdin: its slot, heading and token.
+    /// What robot `slot` is told on stdin: its slot, heading, seed and token.
     fn activation(&self, slot: usize, heading: f64) -> String {
-        Activation { slot, heading, token: self.secret.token(slot) }.line()
+        let seed = robot_seed(self.seed, slot);
+        Activation { slot, heading, seed, token: self.secret.token(slot) }.line()
     }
 }
 

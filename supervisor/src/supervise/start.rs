@@ -103,6 +103,7 @@ impl Run<'_> {
             pgid,
             misbehave: self.misbehave,
             secret: self.secret,
+            seed: exp.run.seed,
             hosts: remote.as_ref(),
         };
         let spawn_ns = sys::monotonic_ns();

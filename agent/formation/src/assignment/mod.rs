@@ -21,7 +21,7 @@
 
 pub use swarm_shape::plan;
 
-use crate::brain::encode;
+use crate::brain::broadcast;
 use crate::forces;
 use crate::mean_shift::law::clamp_speed;
 use crate::negotiation::Interpretation;
@@ -72,7 +72,7 @@ impl Behaviour for AssignmentBrain {
     fn act(&mut self, s: &Sense) -> Command {
         let at = *self.at.get_or_insert(s.position);
         let known = Interpretation { p: at, phi: self.heading, ..Default::default() };
-        Command { accel: self.accel(s).into(), payload: encode(&known) }
+        Command::new(self.accel(s).into(), Some(broadcast(&known)))
     }
 }
 

@@ -41,7 +41,7 @@
 
 pub mod law;
 
-use crate::brain::encode;
+use crate::brain::broadcast;
 use crate::gray::{GrayShape, Placement, ceil_i, floor_i};
 use crate::negotiation::Interpretation;
 use std::sync::Arc;
@@ -119,7 +119,7 @@ impl Behaviour for MeanShiftBrain {
         let k = self.law.velocity_gain;
         let accel = (k * (u - s.velocity)).into();
         let known = Interpretation { p: self.at.unwrap_or(s.position), phi: self.heading, ..Default::default() };
-        Command { accel, payload: encode(&known) }
+        Command::new(accel, Some(broadcast(&known)))
     }
 }
 

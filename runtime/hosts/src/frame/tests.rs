@@ -12,20 +12,14 @@ fn header(tick: u64) -> SenseHeader {
 }
 
 fn neighbour(x: f64) -> Neighbour {
-    Neighbour {
-        position: [x, -x],
-        velocity: [0.5, f64::MIN_POSITIVE],
-        payload: Payload([x; 12]),
-        has_payload: 1,
-        _pad: 0,
-    }
+    Neighbour { position: [x, -x], velocity: [0.5, f64::MIN_POSITIVE], payload: Payload([x; 12]), kind: 1, _pad: 0 }
 }
 
 fn command(tick: u64) -> CmdFrame {
     CmdFrame {
         tick,
         kind: 0,
-        command: Command { accel: [0.1, -0.7], payload: Payload([2.0; 12]) },
+        command: Command { accel: [0.1, -0.7], payload: Payload([2.0; 12]), kind: 7, _pad: 0 },
         compute_ns: 10,
         residence_ns: 20,
         since_woke_ns: 30,
@@ -213,13 +207,15 @@ fn a_broadcast_several_senses_name_crosses_once_and_opens_into_each() {
     assert_eq!(out.neighbours, [neighbour(3.0)]);
 }
 
-/// A frame of the layout before the table (`SWH2`), sealed under the
-/// right key, is refused by its magic.
+/// A frame of the layout before the table (`SWH2`) or before kinds
+/// (`SWH3`), sealed under the right key, is refused by its magic.
 #[test]
 fn a_frame_of_an_older_version_is_refused() {
-    let old = resealed(&senses(5), |b| b[..4].copy_from_slice(b"SWH2"));
-    let magic = u32::from_le_bytes(*b"SWH2");
-    assert_eq!(to_host().open(&old, here, &mut Opened::default()), Err(HostFrameError::Magic(magic)));
+    for version in [b"SWH2", b"SWH3"] {
+        let old = resealed(&senses(5), |b| b[..4].copy_from_slice(version));
+        let magic = u32::from_le_bytes(*version);
+        assert_eq!(to_host().open(&old, here, &mut Opened::default()), Err(HostFrameError::Magic(magic)));
+    }
 }
 
 /// A table longer than the frame, larger than the host's bound, one in

@@ -551,7 +551,8 @@ impl Bridge {
 
     /// Starts `slot`'s robot facing `heading`, with a token of this host's.
     fn spawn(&mut self, slot: usize, heading: f64) -> Result<(), ServeError> {
-        let line = Activation { slot, heading, token: self.local.token(slot) }.line();
+        let seed = swarm_transport::robot_seed(self.args.offer.seed, slot);
+        let line = Activation { slot, heading, seed, token: self.local.token(slot) }.line();
         // The slot's program: checked against the host's own list when the
         // offer was taken.
         let program = self.args.offer.grants.iter().find(|g| g.slot == slot).map_or(0, |g| g.program);

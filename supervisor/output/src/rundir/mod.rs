@@ -37,14 +37,14 @@ use std::io::Write;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use swarm_core::dynamics::Attitude;
-use swarm_core::{Payload, Reference, World};
+use swarm_core::{Broadcast, Reference, World};
 use swarm_experiment::config::{Experiment, Mode, Overrides};
 use swarm_experiment::error::InputError;
 use swarm_experiment::freezes::Freezes;
 use swarm_experiment::input::Follow;
 use swarm_experiment::observer::{Observed, RecordError, Recorder, Sample};
 use swarm_experiment::start::start;
-use swarm_shape::interpretation::decode;
+use swarm_shape::interpretation::read;
 
 /// Names the run directory format.
 pub const FORMAT: &str = "swarm-run";
@@ -387,7 +387,7 @@ pub fn frame_of(
     tick: u64,
     time: f64,
     world: &World,
-    broadcasts: &[Option<Payload>],
+    broadcasts: &[Option<Broadcast>],
     target: u32,
     reference: Option<&Reference>,
     frozen: &[bool],
@@ -398,7 +398,7 @@ pub fn frame_of(
             slot: i as u32,
             p: world.position[i].into(),
             v: world.velocity[i].into(),
-            interp: broadcasts.get(i).copied().flatten().map(|b| Interp::from(&decode(&b))),
+            interp: broadcasts.get(i).copied().flatten().and_then(|b| read(&b)).map(|it| Interp::from(&it)),
             activity: match (world.inert[i], frozen.get(i).copied().unwrap_or(false)) {
                 (true, _) => Activity::Inert,
                 (false, true) => Activity::Frozen,
