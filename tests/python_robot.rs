@@ -3,7 +3,9 @@
 //! layouts are the Rust ones, the triangle forms with 32 of them, a mixed
 //! swarm and a scenario's every action account for every process, a
 //! program that is missing stops the run before anything starts, and a
-//! Python robot that sends garbage is counted and contained.
+//! Python robot that sends garbage is counted and contained. Python walkers
+//! broadcasting under their own kind do not disturb the formation robots,
+//! and a payload too long or without a kind is counted and dropped.
 //!
 //! The tests that run Python robots need `python3` with `iceoryx2==0.10.0`
 //! and `numpy` (`.ci/run` installs them); without them they print
@@ -123,10 +125,10 @@ fn python_messages_match_the_rust_layouts() {
     let rust = [
         rust_layout!(Payload, "Payload", 0 as "words"),
         rust_layout!(Neighbour, "Neighbour", position as "position", velocity as "velocity", payload as "payload",
-            has_payload as "has_payload", _pad as "_pad"),
+            kind as "kind", _pad as "_pad"),
         rust_layout!(Reference, "Reference", position as "position", velocity as "velocity", accel as "accel",
             heading as "heading", turn_rate as "turn_rate", turn_accel as "turn_accel"),
-        rust_layout!(Cmd, "Command", accel as "accel", payload as "payload"),
+        rust_layout!(Cmd, "Command", accel as "accel", payload as "payload", kind as "kind", _pad as "_pad"),
         rust_layout!(SenseHeader, "SenseHeader", tick as "tick", time as "time", dt as "dt", sent_ns as "sent_ns",
             kind as "kind", robots as "robots", target as "target", informed as "informed", wake as "wake",
             has_goal as "has_goal", reference as "reference", position as "position", velocity as "velocity",
@@ -165,6 +167,37 @@ fn python_messages_match_the_rust_layouts() {
         assert!(text.contains(&format!("\n{name} = {v}\n")), "{name} is not {v} in messages.py");
     }
     assert!(text.contains(&format!("PAYLOAD_WORDS = {}\n", swarm_core::PAYLOAD_WORDS)));
+}
+
+/// The Python package reads the activation line as `swarm_transport`
+/// writes it (the robot's own seed included, handed to `make` as
+/// `spec["seed"]`), and names kinds as `swarm_core::Kind::named` does, so
+/// its formation robots and the Rust ones read each other.
+#[test]
+fn python_reads_its_seed_and_names_kinds_as_rust_does() {
+    if !python_ready("python_reads_its_seed_and_names_kinds_as_rust_does") {
+        return;
+    }
+    let me = swarm_transport::Activation {
+        slot: 5,
+        heading: -0.75,
+        seed: swarm_transport::robot_seed(1, 5),
+        token: 0xfeed_beef_dead_0001,
+    };
+    let code = format!(
+        "import io\nfrom swarm_robot.agent import Activation\nfrom swarm_robot import formation, kind\n\
+         a = Activation.read(io.StringIO({:?}))\nprint(a.slot, a.heading, a.seed, a.token)\n\
+         print(formation.KIND, kind('swarm_robot/walker'), kind(''))",
+        me.line()
+    );
+    let out = Command::new("python3").args(["-c", &code]).env("PYTHONPATH", repo().join("python")).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], format!("5 -0.75 {} {}", me.seed, me.token), "{text}");
+    use swarm_core::Kind;
+    let kinds = [swarm_shape::interpretation::KIND, Kind::named("swarm_robot/walker"), Kind::named("")];
+    assert_eq!(lines[1], kinds.map(|k| k.get().to_string()).join(" "), "{text}");
 }
 
 /// The paper's triangle with 32 Python robots (`swarm_robot.formation`, a
@@ -211,6 +244,55 @@ fn a_mixed_swarm_accounts_for_every_process() {
     assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64()), (Some(32), Some(0)), "{v}");
     assert_eq!(v["processes_spawned"], 33, "{v}");
     assert_eq!(v["deadline_misses"], 0, "{v}");
+}
+
+/// 4 Python walkers (`swarm_robot.walker`) among 28 formation robots
+/// broadcast how many robots they sense, under their own kind: the formation
+/// robots negotiate as well as 32 formation robots alone do (`swarm sim` of
+/// the same config; within 0.2 m, the issue's bar). The same walkers sending
+/// the same words as interpretations (`--kind swarm/interpretation`) ruin the
+/// negotiation (measured before kinds existed: 4.96 m against 0.0017 m), so
+/// their words do reach the formation robots, and the kind alone keeps them
+/// out.
+#[test]
+fn a_mixed_swarm_with_walkers_forms_as_the_formation_robots_alone() {
+    if !python_ready("a_mixed_swarm_with_walkers_forms_as_the_formation_robots_alone") {
+        return;
+    }
+    let walkers = |kind: &str| {
+        format!("[[runtime.agents]]\nprogram = [\"python3\", \"-m\", \"swarm_robot.walker\"{kind}]\ncount = 4\n")
+    };
+    let error = |v: &serde_json::Value| v["negotiation_error_m"].as_f64().unwrap_or(f64::INFINITY);
+    let (_d, cfg) = config("triangle.toml", &walkers(""));
+    let c = cfg.to_str().unwrap();
+    let mixed = run_json(&["run", c, "--duration", "10"]);
+    let alone = swarm().args(["sim", c, "--duration", "10", "--json", "-q"]).output().unwrap();
+    let alone: serde_json::Value = serde_json::from_slice(&alone.stdout).unwrap();
+    assert_eq!(mixed["programs"][0]["robot_processes"], 4, "{mixed}");
+    assert_eq!((mixed["invalid_commands"].as_u64(), mixed["robots_lost"].as_u64()), (Some(0), Some(0)), "{mixed}");
+    let (got, want) = (error(&mixed), error(&alone));
+    assert!(got <= want + 0.2, "mixed swarm: negotiation error {got} m, the formation robots alone {want} m: {mixed}");
+    let (_e, cfg) = config("triangle.toml", &walkers(", \"--kind\", \"swarm/interpretation\""));
+    let posing = run_json(&["run", cfg.to_str().unwrap(), "--duration", "10"]);
+    assert!(error(&posing) > want + 1.0, "walkers posing as interpretations: {} m: {posing}", error(&posing));
+}
+
+/// A Python robot whose payload is longer than 12 words, and one that
+/// broadcasts without naming a kind: neither payload is sent, each tick's is
+/// counted as an invalid command (2 robots x 100 ticks), and both robots
+/// move and stay in the run.
+#[test]
+fn a_python_payload_too_long_or_without_a_kind_is_counted_and_dropped() {
+    if !python_ready("a_python_payload_too_long_or_without_a_kind_is_counted_and_dropped") {
+        return;
+    }
+    let robot = |code: &str| format!("[[runtime.agents]]\nprogram = [\"python3\", \"-c\", \"{code}\"]\ncount = 1\n");
+    let long = "import swarm_robot; swarm_robot.main(lambda s: ((0.5, 0.0), [1.0] * 13), kind='long')";
+    let nameless = "import swarm_robot; swarm_robot.main(lambda s: ((0.5, 0.0), [1.0]))";
+    let (_d, cfg) = config("triangle.toml", &(robot(long) + &robot(nameless)));
+    let v = run_json(&["run", cfg.to_str().unwrap(), "--robots", "4", "--duration", "1"]);
+    assert_eq!(v["invalid_commands"], 200, "{v}");
+    assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()), (Some(4), Some(0), Some(100)));
 }
 
 /// Every scenario action (join from the standby pool, kill, freeze with

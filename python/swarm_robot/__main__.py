@@ -1,9 +1,9 @@
 """`python3 -m swarm_robot EXAMPLE ...`: runs one of the package's robots
-(`formation`, `aggregation`), as `python3 -m swarm_robot.EXAMPLE` does."""
+(`formation`, `aggregation`, `walker`), as `python3 -m swarm_robot.EXAMPLE` does."""
 
 import sys
 
-EXAMPLES = ("formation", "aggregation")
+EXAMPLES = ("formation", "aggregation", "walker")
 
 
 def main():
@@ -13,6 +13,8 @@ def main():
     name = sys.argv.pop(1)
     if name == "formation":
         from .formation import main as run
+    elif name == "walker":
+        from .walker import main as run
     else:
         from .aggregation import main as run
     run()
