@@ -6,8 +6,11 @@ and message counts, and checks them against expectations.
     python3 scripts/check_mcap.py RUN/run.mcap /robots=21 /shape=21 /metrics=20 /events=5 \
         --schema /robots=foxglove.SceneUpdate --schema /events=foxglove.Log
 
-Every message must be JSON holding the top-level fields its channel's JSON
-Schema requires, and log times must not run backwards within a channel.
+A message on a `jsonschema` channel must be JSON holding the top-level
+fields its schema requires; one on a `protobuf` channel (Foxglove's
+well-known messages, as the Foxglove SDK writes them) must decode with the
+FileDescriptorSet the file carries into a message of its schema's name
+(`mcap-protobuf-support`). Log times must not run backwards within a channel.
 Exit 0 if everything holds, 1 on a mismatch (each printed), 2 on bad usage
 or an unreadable file.
 """
@@ -18,8 +21,9 @@ import sys
 
 try:
     from mcap.reader import make_reader
-except ImportError:
-    print("check_mcap: the python mcap package is not installed (pip install mcap)", file=sys.stderr)
+    from mcap_protobuf.decoder import DecoderFactory
+except ImportError as e:
+    print(f"check_mcap: {e} (pip install mcap mcap-protobuf-support)", file=sys.stderr)
     sys.exit(2)
 
 
@@ -55,12 +59,25 @@ def read(path):
                     required,
                 )
                 counts[ch.topic] = 0
+        protobuf = DecoderFactory()
+        decoders = {}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             topic = channel.topic
             counts[topic] = counts.get(topic, 0) + 1
             if message.log_time < last.get(topic, 0):
                 problems.append(f"{topic}: message {counts[topic]} goes back in time")
             last[topic] = message.log_time
+            if channel.message_encoding == "protobuf":
+                if topic not in decoders:
+                    decoders[topic] = protobuf.decoder_for("protobuf", schema)
+                try:
+                    body = decoders[topic](message.data)
+                except Exception as e:  # a message its schema cannot read
+                    problems.append(f"{topic}: message {counts[topic]} does not decode ({e})")
+                    continue
+                if body.DESCRIPTOR.full_name != schema.name:
+                    problems.append(f"{topic}: a {body.DESCRIPTOR.full_name}, not a {schema.name}")
+                continue
             try:
                 body = json.loads(message.data)
             except ValueError as e:

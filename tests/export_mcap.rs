@@ -1,10 +1,14 @@
 //! `swarm export RUN --mcap` for Foxglove. A short run of the paper's
 //! triangle (with a scenario, so there are events) is exported and read back
-//! with the `mcap` crate, and with the `mcap` Python package; the counts
+//! with the `mcap` crate (its messages decoded with the SDK's types), and
+//! with the `mcap` Python package (and `mcap-protobuf-support`); the counts
 //! expected are taken from the run directory's own files, not from the
 //! exporter. Without the Python package its test says it skipped, except on
 //! CI (CI=true), where that is a failure (`.ci/run` installs it).
 
+use foxglove::Encode;
+use foxglove::messages::{Log, SceneUpdate, log, scene_entity_deletion};
+use prost::Message;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -73,33 +77,43 @@ fn mcap_holds_a_message_per_frame_row_and_event() {
     let bytes = std::fs::read(&path).unwrap();
 
     // The channels, as the summary lists them (a channel with no message is
-    // listed too).
+    // listed too): the SDK's protobuf schemas for Foxglove's own messages,
+    // a JSON Schema for swarm's metrics.
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
     let mut channels: BTreeMap<String, (String, String, String)> = BTreeMap::new();
     for ch in summary.channels.values() {
         let schema = ch.schema.as_ref().expect("every channel has a schema");
         channels.insert(ch.topic.clone(), (schema.name.clone(), schema.encoding.clone(), ch.message_encoding.clone()));
-        let parsed: serde_json::Value = serde_json::from_slice(&schema.data).expect("the schema is JSON");
-        assert_eq!(parsed["title"], schema.name.as_str());
+        let sdk = match schema.name.as_str() {
+            "foxglove.SceneUpdate" => SceneUpdate::get_schema(),
+            "foxglove.Log" => Log::get_schema(),
+            _ => None,
+        };
+        match sdk {
+            Some(sdk) => assert_eq!(schema.data.as_ref(), sdk.data.as_ref(), "{}: the SDK's schema", schema.name),
+            None => {
+                let parsed: serde_json::Value = serde_json::from_slice(&schema.data).expect("the schema is JSON");
+                assert_eq!(parsed["title"], schema.name.as_str());
+            }
+        }
     }
-    let json = |name: &str| (name.to_string(), "jsonschema".to_string(), "json".to_string());
+    let proto = |name: &str| (name.to_string(), "protobuf".to_string(), "protobuf".to_string());
     let want_channels: BTreeMap<String, _> = [
-        ("/robots", json("foxglove.SceneUpdate")),
-        ("/shape", json("foxglove.SceneUpdate")),
-        ("/metrics", json("swarm.Metrics")),
-        ("/events", json("foxglove.Log")),
+        ("/robots", proto("foxglove.SceneUpdate")),
+        ("/shape", proto("foxglove.SceneUpdate")),
+        ("/metrics", ("swarm.Metrics".to_string(), "jsonschema".to_string(), "json".to_string())),
+        ("/events", proto("foxglove.Log")),
     ]
     .into_iter()
     .map(|(t, c)| (t.to_string(), c))
     .collect();
     assert_eq!(channels, want_channels);
 
-    // Every message, counted per topic, its body kept.
-    let mut got: BTreeMap<String, Vec<(u64, serde_json::Value)>> = BTreeMap::new();
+    // Every message, counted per topic, its bytes kept.
+    let mut got: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        let body = serde_json::from_slice(&m.data).expect("a message is JSON");
-        got.entry(m.channel.topic.clone()).or_default().push((m.log_time, body));
+        got.entry(m.channel.topic.clone()).or_default().push((m.log_time, m.data.to_vec()));
     }
     let count = |t: &str| got.get(t).map_or(0, Vec::len);
     assert_eq!(count("/robots"), want.frames.len());
@@ -108,23 +122,39 @@ fn mcap_holds_a_message_per_frame_row_and_event() {
     assert_eq!(count("/events"), want.events);
 
     // Each frame: stamped with its simulated time, a sphere per live robot at
-    // its position, everything older deleted first; the shape drawn in cubes.
+    // its position, everything older deleted first, a frozen robot in a
+    // colour of its own; the shape drawn in cubes.
+    let mut colours = BTreeMap::new();
     for (frame, ((log_time, robots), (_, shape))) in want.frames.iter().zip(got["/robots"].iter().zip(&got["/shape"])) {
         assert_eq!(*log_time, (frame.time * 1e9).round() as u64);
-        assert_eq!(robots["deletions"][0]["type"], 1);
-        let entities = robots["entities"].as_array().unwrap();
-        assert_eq!(entities.len(), frame.robots.len(), "t = {}", frame.time);
-        for (e, r) in entities.iter().zip(&frame.robots) {
-            assert_eq!(e["frame_id"], "world");
-            let p = &e["spheres"][0]["pose"]["position"];
-            assert_eq!((p["x"].as_f64(), p["y"].as_f64()), (Some(r.p[0]), Some(r.p[1])));
+        let robots = SceneUpdate::decode(robots.as_slice()).expect("a SceneUpdate");
+        assert_eq!(robots.deletions[0].r#type, scene_entity_deletion::Type::All as i32);
+        assert_eq!(robots.entities.len(), frame.robots.len(), "t = {}", frame.time);
+        for (e, r) in robots.entities.iter().zip(&frame.robots) {
+            assert_eq!((e.frame_id.as_str(), e.id.clone()), ("world", format!("robot/{}", r.slot)));
+            let sphere = &e.spheres[0];
+            let p = sphere.pose.unwrap().position.unwrap();
+            assert_eq!((p.x, p.y), (r.p[0], r.p[1]));
+            let c = sphere.color.unwrap();
+            colours.entry(format!("{:?}", r.activity)).or_insert_with(Vec::new).push([c.r, c.g, c.b].map(f64::to_bits));
+            assert_eq!(e.texts.len(), usize::from(r.activity == recording::Activity::Frozen));
         }
-        assert!(shape["entities"][0]["cubes"].as_array().is_some_and(|c| !c.is_empty()), "t = {}", frame.time);
+        let shape = SceneUpdate::decode(shape.as_slice()).expect("a SceneUpdate");
+        assert!(!shape.entities[0].cubes.is_empty(), "t = {}", frame.time);
     }
-    let (_, first_event) = &got["/events"][0];
-    assert_eq!(first_event["level"], 2, "INFO");
-    assert!(first_event["message"].as_str().unwrap().starts_with("kill_start 2 robots"), "{first_event}");
-    let (_, last_row) = got["/metrics"].last().unwrap();
+    // The scenario froze three robots: they were drawn, each alike, apart
+    // from the acting ones.
+    let one = |k: &str| {
+        let mut c = colours[k].clone();
+        c.dedup();
+        assert_eq!(c.len(), 1, "{k}: one colour");
+        c[0]
+    };
+    assert_ne!(one("Frozen"), one("Acting"));
+    let first_event = Log::decode(got["/events"][0].1.as_slice()).expect("a Log");
+    assert_eq!(first_event.level, log::Level::Info as i32);
+    assert!(first_event.message.starts_with("kill_start 2 robots"), "{first_event:?}");
+    let last_row: serde_json::Value = serde_json::from_slice(&got["/metrics"].last().unwrap().1).unwrap();
     assert_eq!(last_row["time_s"], 2.0);
 
     // --to writes the same file elsewhere.
@@ -137,15 +167,20 @@ fn mcap_holds_a_message_per_frame_row_and_event() {
 /// `scripts/check_mcap.py`: a second reader of the same file.
 #[test]
 fn python_mcap_reads_the_same_counts() {
-    let why = match Command::new("python3").args(["-c", "import mcap"]).output() {
+    let why = match Command::new("python3").args(["-c", "import mcap, mcap_protobuf"]).output() {
         Err(e) => Some(format!("no python3 ({e})")),
-        Ok(o) if !o.status.success() => {
-            Some(format!("python3 lacks the mcap package: {}", String::from_utf8_lossy(&o.stderr).trim()))
-        }
+        Ok(o) if !o.status.success() => Some(format!(
+            "python3 lacks the mcap or mcap-protobuf-support package: {}",
+            String::from_utf8_lossy(&o.stderr).trim()
+        )),
         Ok(_) => None,
     };
     if let Some(why) = why {
-        common::skip_without_tool("python_mcap_reads_the_same_counts", &why, "`pip install mcap==1.6.0`");
+        common::skip_without_tool(
+            "python_mcap_reads_the_same_counts",
+            &why,
+            "`pip install mcap==1.6.0 mcap-protobuf-support==0.6.0`",
+        );
         return;
     }
     let (_d, out) = sim_dir();

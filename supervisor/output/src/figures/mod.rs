@@ -141,9 +141,17 @@ pub fn mean_interpretation(frame: &Frame, heading0: f64) -> Option<([f64; 2], f6
 /// interpretation, with the cell size of eq. (1) for the live robots. `None`
 /// with no robot alive.
 pub fn placement<'a>(exp: &'a Experiment, frame: &Frame) -> Option<(&'a GrayShape, Placement)> {
+    placement_among(exp, &exp.formation.shapes, frame)
+}
+
+/// [`placement`] among `shapes` (a live run's, drawn ones included).
+pub fn placement_among<'a>(
+    exp: &Experiment,
+    shapes: &'a [GrayShape],
+    frame: &Frame,
+) -> Option<(&'a GrayShape, Placement)> {
     let (centre, phi) = mean_interpretation(frame, initial_heading(exp))?;
-    let shape: &GrayShape =
-        exp.formation.shapes.get((frame.target as usize).min(exp.formation.shapes.len().saturating_sub(1)))?;
+    let shape: &GrayShape = shapes.get((frame.target as usize).min(shapes.len().saturating_sub(1)))?;
     let cell = shape.cell_size(frame.robots.len(), exp.formation.params.r_avoid);
     Some((shape, Placement::new(shape, centre.into(), phi, cell)))
 }
