@@ -75,6 +75,37 @@ impl LiveView for Serving {
     }
 }
 
+/// The Foxglove server: `swarm-serve`'s, and the loop's side of it.
+pub struct Foxgloving {
+    server: Option<swarm_serve::foxglove::Server>,
+    viewer: swarm_serve::foxglove::Viewer,
+}
+
+impl Foxgloving {
+    /// Starts the server on `addr` and prints its URL (`foxglove URL`),
+    /// which the supervisor shows. Lockstep is paced to real time.
+    pub fn start(exp: &Experiment, addr: SocketAddr) -> Result<Foxgloving, Foreign> {
+        let opts = swarm_serve::foxglove::Options { addr, paced: exp.runtime.mode == Mode::Lockstep, latency: true };
+        let (server, viewer) = swarm_serve::foxglove::start(exp, &opts).map_err(|e| e.to_string())?;
+        println!("foxglove {}", server.url());
+        Ok(Foxgloving { server: Some(server), viewer })
+    }
+}
+
+impl LiveView for Foxgloving {
+    fn hook(&mut self) -> &mut dyn Hook {
+        &mut self.viewer
+    }
+
+    fn finish(&mut self, _time: f64, _stopped: bool) {
+        if let Some(server) = self.server.take() {
+            let (sent, lost, refused) = server.counters();
+            server.stop();
+            eprintln!("foxglove: {sent} messages sent, {lost} a slow client lost, {refused} connections refused");
+        }
+    }
+}
+
 /// Writing a drawn shape's file.
 #[derive(Debug, thiserror::Error)]
 enum WriteShapeError {

@@ -1,10 +1,11 @@
 //! `swarm-physics`: the physics process of one `swarm run`. Started by the
 //! supervisor, not by hand: `swarm-physics --prefix P --root DIR --parent PID
-//! --report FILE [--out DIR] [--serve ADDR]`, with the run's secret (a line
+//! --report FILE [--out DIR] [--serve ADDR | --foxglove ADDR]`, with the run's secret (a line
 //! of hex), the resolved experiment (JSON, one line) and, with hosts, what
 //! their frames' keys derive from (JSON, one line) on stdin.
 //! It prints `ready` once every service exists; with `--serve`, the live
-//! page's URL first (`serve URL`).
+//! page's URL first (`serve URL`); with `--foxglove`, the Foxglove
+//! server's (`foxglove URL`).
 //!
 //! Thin: the physics library runs the loop; this hands it the run
 //! directory's writers, the live page and the drawn shapes' files
@@ -16,7 +17,7 @@
 mod ends;
 
 use clap::Parser;
-use ends::{DrawnFiles, RunFiles, Serving};
+use ends::{DrawnFiles, Foxgloving, RunFiles, Serving};
 use std::io::Read;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -53,6 +54,9 @@ struct Args {
     /// `swarm run --serve`: the live page's address (needs the run directory).
     #[arg(long, requires = "out")]
     serve: Option<SocketAddr>,
+    /// `swarm run --foxglove`: the Foxglove server's address.
+    #[arg(long, conflicts_with = "serve")]
+    foxglove: Option<SocketAddr>,
 }
 
 /// Starting and running the physics process.
@@ -140,11 +144,17 @@ fn physics(args: &Args) -> Result<(), PhysicsError> {
         (Some(addr), Some(dir)) => Some(Serving::start(&exp, addr, dir).map_err(PhysicsError::Serve)?),
         _ => None,
     };
+    let mut foxglove =
+        args.foxglove.map(|addr| Foxgloving::start(&exp, addr)).transpose().map_err(PhysicsError::Serve)?;
     // The robots' spec is beside physics' report, in the run's private folder.
     let shapes = args.report.parent().map(|dir| Box::new(DrawnFiles::new(dir)) as Box<dyn ShapeSink>);
     let ends = Ends {
         run_dir: run_dir.as_mut().map(|d| d as &mut dyn RunDir),
-        live: serving.as_mut().map(|s| s as &mut dyn LiveView),
+        live: match (serving.as_mut(), foxglove.as_mut()) {
+            (Some(s), _) => Some(s as &mut dyn LiveView),
+            (None, Some(f)) => Some(f as &mut dyn LiveView),
+            (None, None) => None,
+        },
         shapes,
         hosts,
     };

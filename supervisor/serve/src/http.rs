@@ -97,7 +97,7 @@ fn refuse(sh: &Shared, status: StatusCode, msg: &str) -> Response {
 }
 
 /// Refuses (400) a request that names its host twice, on every route:
-/// [`cross_site`] reads one `Host`, and which of two a request meant is
+/// [`crate::gate::Gate::cross_site`] reads one `Host`, and which of two a request meant is
 /// not for the server to guess.
 async fn one_host(State(sh): State<Arc<Shared>>, request: Request, next: Next) -> Response {
     if request.headers().get_all(header::HOST).iter().nth(1).is_some() {
@@ -106,41 +106,16 @@ async fn one_host(State(sh): State<Arc<Shared>>, request: Request, next: Next) -
     next.run(request).await
 }
 
-/// Whether the request carries the run's token (compared in constant time).
-fn authorised(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> bool {
-    let bearer =
-        headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
-    let query = uri.query().into_iter().flat_map(|q| q.split('&')).find_map(|kv| kv.strip_prefix("token="));
-    let same = |t: &str| {
-        t.len() == sh.token.len() && t.bytes().zip(sh.token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
-    };
-    bearer.or(query).is_some_and(same)
-}
-
-/// Whether a browser sent this from another site's page, or by a name that
-/// is not this server's: its `Host` is not one of the server's own names
-/// (a page that rebinds its own name to 127.0.0.1 sends its own), or its
-/// `Origin` is not this server as the request names it. A page elsewhere
-/// can make a browser send requests here; the token stops it, and this
-/// refuses it before the token is even looked at.
-fn cross_site(sh: &Shared, headers: &HeaderMap) -> bool {
-    let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
-    let ours = |h: &str| sh.hosts.is_empty() || sh.hosts.iter().any(|o| o.eq_ignore_ascii_case(h));
-    let Some(host) = host.filter(|h| ours(h)) else { return true };
-    let Some(origin) = headers.get(header::ORIGIN) else { return false };
-    origin.to_str().ok().and_then(|o| o.strip_prefix("http://")).is_none_or(|o| !o.eq_ignore_ascii_case(host))
-}
-
 /// Refuses a cross-site request (403) or one without the token (401).
 fn admit(sh: &Shared, headers: &HeaderMap, uri: &Uri) -> Option<Response> {
-    if cross_site(sh, headers) {
+    if sh.gate.cross_site(headers, &[]) {
         return Some(refuse(
             sh,
             StatusCode::FORBIDDEN,
             "refused: a request from another site's page, or by a name that is not this server's (use the printed URL)",
         ));
     }
-    (!authorised(sh, headers, uri)).then(|| refuse(sh, StatusCode::UNAUTHORIZED, NO_TOKEN))
+    (!sh.gate.authorised(headers, uri)).then(|| refuse(sh, StatusCode::UNAUTHORIZED, NO_TOKEN))
 }
 
 const NO_TOKEN: &str = "this needs the run's token (the one in the URL swarm printed): Authorization: Bearer TOKEN";

@@ -34,6 +34,8 @@
 //! [`Hook`]: swarm_experiment::drive::Hook
 #![deny(unsafe_code)]
 
+pub mod foxglove;
+mod gate;
 mod http;
 mod listener;
 mod live;

@@ -1,6 +1,7 @@
 //! What the server's and the tick's sides share: the token, the frame queue,
 //! the action queue and its checker, counters and the status the page reads.
 
+use crate::gate::Gate;
 use crate::listener::Connections;
 use crate::request::Checker;
 use axum::extract::ws::Utf8Bytes;
@@ -77,11 +78,7 @@ pub struct Counters {
 }
 
 pub struct Shared {
-    pub token: String,
-    /// The names a request may give this server by (`Host`, and `Origin`
-    /// after `http://`): its address, and the loopback names of its port;
-    /// empty when it listens on every address (any name may reach it).
-    pub hosts: Vec<String>,
+    pub gate: Gate,
     pub frames: tokio::sync::broadcast::Sender<Utf8Bytes>,
     pub control: SyncSender<Queued>,
     pub checker: Mutex<Checker>,
@@ -103,15 +100,8 @@ impl Shared {
             duration: exp.run.duration,
             ..Status::default()
         };
-        let port = addr.port();
-        let hosts = if addr.ip().is_unspecified() {
-            Vec::new()
-        } else {
-            vec![addr.to_string(), format!("localhost:{port}"), format!("127.0.0.1:{port}"), format!("[::1]:{port}")]
-        };
         let shared = Shared {
-            token,
-            hosts,
+            gate: Gate::new(token, addr),
             frames,
             control,
             checker: Mutex::new(Checker::new(exp)),

@@ -42,6 +42,12 @@ pub enum Command {
         /// real time, and print the page's URL with its token.
         #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
         serve: Option<String>,
+        /// Watch the run in the Foxglove app: serve it over the Foxglove
+        /// WebSocket protocol on ADDR (default 127.0.0.1:8765; port 0 picks
+        /// a free one), pace it to real time, and print the ws:// URL (with
+        /// its token) to open in Foxglove.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with = "serve")]
+        foxglove: Option<String>,
     },
     /// Run an experiment with one OS process per robot and a physics process,
     /// joined by iceoryx2 shared memory.
@@ -75,6 +81,12 @@ pub enum Command {
         /// paced to real time while serving.
         #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
         serve: Option<String>,
+        /// Watch the run in the Foxglove app: serve it over the Foxglove
+        /// WebSocket protocol on ADDR (default 127.0.0.1:8765; port 0 picks
+        /// a free one), with a per-tick latency channel, and print the
+        /// ws:// URL (with its token). Lockstep is paced to real time.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with = "serve")]
+        foxglove: Option<String>,
     },
     /// Run robots for runs started on other machines: a daemon (a Zenoh
     /// router) that takes the robots a `swarm run --hosts` offers it and
@@ -222,17 +234,19 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, agent, misbehave, hosts, host_key, serve } => {
+        Command::Run { common, mode, agent, misbehave, hosts, host_key, serve, foxglove } => {
             let how = run::RunHow {
                 mode: mode.as_deref(),
                 agent: agent.as_deref(),
                 misbehave: &misbehave,
-                serve: serve.as_deref(),
+                viewer: crate::serve::Viewer::of(serve.as_deref(), foxglove.as_deref())?,
             };
             run::run_cmd(&common, &how, hosts, host_key)
         }
         Command::Host(args) => host::host_cmd(&args),
-        Command::Sim { common, serve } => sim::sim_cmd(&common, serve.as_deref()),
+        Command::Sim { common, serve, foxglove } => {
+            sim::sim_cmd(&common, crate::serve::Viewer::of(serve.as_deref(), foxglove.as_deref())?)
+        }
         Command::Trials { common, trials, jobs } => sim::trials_cmd(&common, trials, jobs),
         Command::Compare(args) => compare::compare_cmd(&args),
         Command::Report { run_dir, at } => report::report_cmd(&run_dir, at.as_deref()),

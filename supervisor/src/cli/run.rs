@@ -15,7 +15,8 @@ pub(super) struct RunHow<'a> {
     pub(super) mode: Option<&'a str>,
     pub(super) agent: Option<&'a str>,
     pub(super) misbehave: &'a [String],
-    pub(super) serve: Option<&'a str>,
+    /// `--serve` or `--foxglove`, its address checked.
+    pub(super) viewer: Option<crate::serve::Viewer>,
 }
 
 fn parse_mode(m: &str) -> Mode {
@@ -29,8 +30,7 @@ pub(super) fn run_cmd(
     hosts: Option<Vec<String>>,
     host_key: Option<PathBuf>,
 ) -> Result<ExitCode, InputError> {
-    let RunHow { mode, agent, misbehave, serve } = *how;
-    let serve = serve.map(crate::serve::address).transpose()?;
+    let RunHow { mode, agent, misbehave, viewer } = *how;
     let mut over = common.overrides()?;
     over.mode = mode.map(parse_mode);
     over.agent = agent.map(split_agent).transpose()?;
@@ -65,12 +65,12 @@ pub(super) fn run_cmd(
             "a drawn shape (`grid`) reaches the robots of this machine only, not those on other hosts: run without hosts, or name a shape file in `[formation] shape` or `[[formation.switch]]`",
         ));
     }
-    if let Some(addr) = serve {
-        crate::serve::can_listen(addr)?;
+    if let Some(v) = viewer {
+        v.can_listen()?;
     }
     let fresh = common.out.is_none();
     let dir = prepare_run_dir(common, &exp, &over, "run")?;
-    match crate::supervise::run(&exp, Some(&dir), &bad, serve) {
+    match crate::supervise::run(&exp, Some(&dir), &bad, viewer) {
         Ok(mut s) => {
             s.summary.run_dir = Some(dir.display().to_string());
             rundir::write_json(&dir.join(rundir::SUMMARY), &s).map_err(|e| InputError::new(Some(&dir), e))?;

@@ -2,6 +2,7 @@
 //! summaries they print.
 
 use super::{Common, prepare_run_dir};
+use crate::serve::Viewer;
 use std::path::Path;
 use std::process::ExitCode;
 use swarm_experiment::error::InputError;
@@ -13,13 +14,12 @@ use swarm_output::figure;
 use swarm_output::{figures, progress, rundir};
 
 /// `swarm sim`.
-pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, InputError> {
+pub(super) fn sim_cmd(common: &Common, viewer: Option<Viewer>) -> Result<ExitCode, InputError> {
     let exp = common.load()?;
     let over = common.overrides()?;
-    let addr = serve.map(crate::serve::address).transpose()?;
     let dir = prepare_run_dir(common, &exp, &over, "sim")?;
     let bar =
-        progress::bar(exp.ticks(), &format!("sim {}", exp.run.name), "ticks", common.progress() && serve.is_none());
+        progress::bar(exp.ticks(), &format!("sim {}", exp.run.name), "ticks", common.progress() && viewer.is_none());
     let ticks = exp.ticks() as f64;
     let writer = match rundir::RunWriter::open(&dir, &exp) {
         Ok(w) => w,
@@ -29,17 +29,19 @@ pub(super) fn sim_cmd(common: &Common, serve: Option<&str>) -> Result<ExitCode, 
         }
     };
     let progress = |f: f64| bar.set_position((f * ticks).round() as u64);
-    let (mut out, mut obs) = match addr {
-        None => simulate_recorded::<Brain>(&exp, Box::new(writer), progress),
-        Some(addr) => match crate::serve::sim(&exp, addr, &dir, Box::new(writer), progress) {
-            Ok(done) => done,
-            Err(e) => {
-                if common.out.is_none() {
-                    let _ = std::fs::remove_dir_all(&dir);
-                }
-                return Err(e);
+    let served = match viewer {
+        None => Ok(simulate_recorded::<Brain>(&exp, Box::new(writer), progress)),
+        Some(Viewer::Page(addr)) => crate::serve::sim(&exp, addr, &dir, Box::new(writer), progress),
+        Some(Viewer::Foxglove(addr)) => crate::serve::foxglove(&exp, addr, Box::new(writer), progress),
+    };
+    let (mut out, mut obs) = match served {
+        Ok(done) => done,
+        Err(e) => {
+            if common.out.is_none() {
+                let _ = std::fs::remove_dir_all(&dir);
             }
-        },
+            return Err(e);
+        }
     };
     bar.finish_and_clear();
     out.summary.run_dir = Some(dir.display().to_string());

@@ -19,9 +19,9 @@ mod threads;
 
 pub use hosts::HostFigures;
 
+use crate::serve::Viewer;
 use serde::{Deserialize, Serialize};
 use signal_hook::iterator::Signals;
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use swarm_core::latency::HopStats;
 use swarm_experiment::config::{Experiment, MAX_ROBOTS, MAX_RUN_ROBOTS, robots_here};
@@ -156,12 +156,13 @@ fn fds_needed(max: usize) -> u64 {
 
 /// Runs an experiment with one process per robot, recording into the run
 /// directory `out` (made ready by the caller).
-/// `serve`: the live page's address (`--serve`), checked by the caller.
+/// `serve`: the live page or the Foxglove server and its address
+/// (`--serve`, `--foxglove`), checked by the caller.
 pub fn run(
     exp: &Experiment,
     out: Option<&Path>,
     misbehave: &[Misbehaviour],
-    serve: Option<SocketAddr>,
+    serve: Option<Viewer>,
 ) -> Result<RunSummary, RunError> {
     for w in &exp.origin.warnings {
         eprintln!("{w}");
@@ -188,8 +189,9 @@ pub fn run(
         agents: programs::resolve(exp, agent_binary)?,
         physics: sibling_binary("swarm-physics", "physics binary")?,
     };
-    // The live page's connections are physics' too: the server holds at
-    // most `swarm_serve::MAX_CONNECTIONS` (more are closed at once), so what
+    // The live page's (or the Foxglove server's) connections are physics'
+    // too: the server holds at most `swarm_serve::MAX_CONNECTIONS` (more are
+    // closed at once), so what
     // it can take is known and a flood of connections cannot take the
     // descriptors robots join with.
     // Robots on hosts cost this machine's processes no descriptor.
@@ -248,5 +250,5 @@ struct Run<'a> {
     misbehave: &'a [Misbehaviour],
     /// Handed to physics and (as each slot's token) to the robots.
     secret: Secret,
-    serve: Option<SocketAddr>,
+    serve: Option<Viewer>,
 }

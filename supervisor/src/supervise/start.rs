@@ -7,6 +7,7 @@ use super::serving::{Serving, Stopping};
 use super::teardown::{self, Counted, GroupGuard};
 use super::threads::{self, Dead, Inputs, Senders, StopRequests};
 use super::{Run, RunError, RunSummary, fail, hosts};
+use crate::serve::Viewer;
 use crossbeam_channel::{Receiver, bounded, unbounded};
 use signal_hook::iterator::Signals;
 use std::io::Write;
@@ -217,7 +218,8 @@ impl Run<'_> {
                 control.gone(slot, sys::monotonic_ns(), None);
             }
         }
-        let joins = self.serve.is_some()
+        // A person on the page may add robots at any time.
+        let joins = matches!(self.serve, Some(Viewer::Page(_)))
             || exp.scenario.as_ref().is_some_and(|sc| {
                 sc.events.iter().any(|e| matches!(e.action, Action::Add { .. } | Action::Restart { .. }))
             });
@@ -242,9 +244,11 @@ impl Run<'_> {
         if let Some(o) = self.out {
             cmd.arg("--out").arg(o);
         }
-        if let Some(addr) = self.serve {
-            cmd.arg("--serve").arg(addr.to_string());
-        }
+        match self.serve {
+            Some(Viewer::Page(addr)) => cmd.arg("--serve").arg(addr.to_string()),
+            Some(Viewer::Foxglove(addr)) => cmd.arg("--foxglove").arg(addr.to_string()),
+            None => &mut cmd,
+        };
         let wire = self
             .exp
             .to_wire()

@@ -86,13 +86,15 @@ pub fn watch(to: &Senders, physics_stdout: std::process::ChildStdout, signals: S
     std::thread::spawn(move || {
         let mut out = std::io::BufReader::new(physics_stdout);
         let mut line = String::new();
-        // `serve URL` (the live page, with `--serve`) comes before `ready`.
+        // `serve URL` (the live page, with `--serve`) or `foxglove URL`
+        // (`--foxglove`) comes before `ready`.
         let ok = loop {
             line.clear();
             match out.read_line(&mut line) {
-                Ok(n) if n > 0 => match line.trim().strip_prefix("serve ") {
-                    Some(url) => eprintln!("live view: {url}"),
-                    None => break line.trim() == "ready",
+                Ok(n) if n > 0 => match line.trim().split_once(' ') {
+                    Some(("serve", url)) => eprintln!("live view: {url}"),
+                    Some(("foxglove", url)) => eprintln!("foxglove: {url}"),
+                    _ => break line.trim() == "ready",
                 },
                 _ => break false,
             }
