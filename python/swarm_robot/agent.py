@@ -24,6 +24,7 @@ import json
 import os
 import sys
 import time
+import traceback
 
 from . import messages as m
 from . import proof as proof_mod
@@ -307,7 +308,8 @@ def main_with(act=None, *, make=None, misbehave=None):
         code = 130
     except SystemExit:
         raise
-    except Exception as e:  # the robot failed: say why, exit 1 (the supervisor counts it)
-        print(f"swarm_robot {os.getpid()}: {type(e).__name__}: {e}", file=sys.stderr)
+    except Exception:  # the robot failed: its whole traceback, exit 1 (the supervisor counts it)
+        print(f"swarm_robot {os.getpid()}: the robot failed:", file=sys.stderr)
+        traceback.print_exc(file=sys.stderr)
         code = 1
     sys.exit(code)
