@@ -56,10 +56,13 @@ impl SimSetup {
 }
 
 /// Counters a run accumulates.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
     /// Commands that were not finite or too large (neutralised).
     pub invalid_commands: u64,
+    /// Of those, each slot's (for the operator: `swarm run` sums them per
+    /// robot program).
+    pub invalid_by_slot: Vec<u64>,
     /// Neighbours dropped because a sense message was full.
     pub neighbour_overflow: u64,
     /// Robots asked for a command that did not answer in time.
@@ -397,6 +400,7 @@ impl Tick {
             &mut self.accel,
             swarm.radio.as_mut(),
             &swarm.setup,
+            &mut swarm.counters.invalid_by_slot,
         );
         swarm.tick += 1;
         Ok(stop)
@@ -415,6 +419,7 @@ fn apply_commands(
     accel: &mut Vec<Vec2>,
     radio: Option<&mut Radio>,
     setup: &SimSetup,
+    invalid_by_slot: &mut Vec<u64>,
 ) -> u64 {
     let mut invalid = 0;
     accel.clear();
@@ -425,7 +430,13 @@ fn apply_commands(
         }
         if let Some(c) = c {
             let (c, bad) = c.sanitized(setup.max_command_accel);
-            invalid += bad as u64;
+            if bad {
+                invalid += 1;
+                if invalid_by_slot.len() <= i {
+                    invalid_by_slot.resize(world.len(), 0);
+                }
+                invalid_by_slot[i] += 1;
+            }
             accel[i] = c.accel.into();
             broadcasts[i] = Some(c.payload);
         }
@@ -626,6 +637,7 @@ mod tests {
         sim.step();
         sim.step();
         assert_eq!(sim.swarm.counters.invalid_commands, 3, "tick 2 sent NaN from all three");
+        assert_eq!(sim.swarm.counters.invalid_by_slot, [1, 1, 1], "one of each");
         // Contact between slots 0 and 2 (0.14 m < 0.4 m).
         assert_eq!(sim.tick.hoods().contacts, vec![(0, 2)]);
         assert_eq!(sim.swarm.setup.target_at(4), 0);

@@ -26,7 +26,7 @@ mod report;
 pub mod series;
 pub mod wire;
 
-pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, RobotCost, WorstRobot};
+pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, ProgramFigures, RobotCost, WorstRobot};
 
 use ends::{Ends, Foreign};
 use std::io::Write;
@@ -335,5 +335,6 @@ fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, end
         hosts: ended.hosts,
         stopped: ended.stopped,
         tick_loop_s: ended.tick_loop.as_secs_f64(),
+        programs: figures.by_program.report(&swarm.counters.invalid_by_slot),
     }
 }

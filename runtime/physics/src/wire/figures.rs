@@ -5,6 +5,7 @@
 
 use crate::EventWindows;
 use crate::phases::Phases;
+use crate::report::ProgramFigures;
 use crate::series::LoopSeries;
 use std::time::Instant;
 use swarm_core::latency::{Durations, HopStats, Latency};
@@ -161,6 +162,51 @@ impl Windows {
     }
 }
 
+/// The figures of each robot program (`[runtime] agents`; a slot's
+/// program is `Agents::assign`'s, as the supervisor starts it): for the
+/// operator comparing programs. Physics treats every slot alike otherwise.
+pub struct ByProgram {
+    program_of: Vec<usize>,
+    compute: Vec<Durations>,
+    looped: Vec<Durations>,
+    lost: Vec<u64>,
+}
+
+impl ByProgram {
+    fn new(exp: &Experiment) -> ByProgram {
+        let n = exp.agents.programs.len().max(1);
+        ByProgram {
+            program_of: exp.agents.assign(exp.run.robots.max(exp.runtime.max_robots)),
+            compute: (0..n).map(|_| Durations::default()).collect(),
+            looped: (0..n).map(|_| Durations::default()).collect(),
+            lost: vec![0; n],
+        }
+    }
+
+    /// The program of `slot` (past the slots assigned: the first, as the
+    /// supervisor has it).
+    fn of(&self, slot: usize) -> usize {
+        self.program_of.get(slot).copied().filter(|&p| p < self.lost.len()).unwrap_or(0)
+    }
+
+    /// Each program's figures; `invalid_by_slot`: each slot's invalid
+    /// commands.
+    pub fn report(&self, invalid_by_slot: &[u64]) -> Vec<ProgramFigures> {
+        let mut invalid = vec![0; self.lost.len()];
+        for (slot, n) in invalid_by_slot.iter().enumerate() {
+            invalid[self.of(slot)] += n;
+        }
+        (0..self.lost.len())
+            .map(|p| ProgramFigures {
+                compute_us: self.compute[p].stats(),
+                loop_us: self.looped[p].stats(),
+                robots_lost: self.lost[p],
+                invalid_commands: invalid[p],
+            })
+            .collect()
+    }
+}
+
 /// The exchange's figures.
 pub struct Figures {
     pub tally: Tally,
@@ -191,6 +237,7 @@ pub struct Figures {
     /// Each thread's CPU when the loop started, s (the Zenoh threads' share
     /// of a remote robot is what they use over the loop).
     pub threads_at_start: std::collections::BTreeMap<String, f64>,
+    pub by_program: ByProgram,
 }
 
 impl Figures {
@@ -214,12 +261,29 @@ impl Figures {
             loop_cpu_ns: None,
             cost: ExchangeCost::default(),
             threads_at_start: Default::default(),
+            by_program: ByProgram::new(exp),
         }
+    }
+
+    /// Robot `slot`'s behaviour step took `ns`.
+    pub(super) fn computed(&mut self, slot: usize, ns: u64) {
+        self.latency.record(swarm_core::latency::Hop::Compute, ns);
+        let p = self.by_program.of(slot);
+        self.by_program.compute[p].record(ns);
+    }
+
+    /// Robot `slot` is lost: its process ended without the scenario asking.
+    pub(super) fn lost(&mut self, slot: usize) {
+        self.tally.lost += 1;
+        let p = self.by_program.of(slot);
+        self.by_program.lost[p] += 1;
     }
 
     /// Robot `slot`'s control loop closed after `ns`.
     pub(super) fn looped(&mut self, slot: usize, ns: u64) {
         self.latency.record_loop(slot, ns);
+        let p = self.by_program.of(slot);
+        self.by_program.looped[p].record(ns);
         self.windows.record(ns);
         self.series.record(ns);
         if let Some(r) = &mut self.recent {

@@ -76,7 +76,9 @@ impl Wire<'_> {
         for g in std::mem::take(&mut self.inbox.control) {
             match ControlKind::try_from(g.kind) {
                 Ok(ControlKind::Gone) => {
-                    self.figures.tally.lost += self.gone(&g, world) as u64;
+                    if self.gone(&g, world) {
+                        self.figures.lost(g.slot as usize);
+                    }
                     let awaited = awaited(self.mode, self.hosts.cut(), g.slot as usize);
                     if let Some(r) = replies.as_deref_mut().and_then(|r| r.get_mut(g.slot as usize))
                         && r.pending()
@@ -162,7 +164,7 @@ impl Wire<'_> {
         let figures = &mut self.figures;
         if c.tick == tick && reply.pending() && on_time {
             figures.latency.record(Hop::SenseToWake, c.woke_ns.saturating_sub(self.sent_at[slot]));
-            figures.latency.record(Hop::Compute, c.compute_ns);
+            figures.computed(slot, c.compute_ns);
             // Realtime reads commands at set times (a quarter tick before
             // the deadline, and at it): the loop ends when the robot
             // published (the sample is in shared memory from then on),

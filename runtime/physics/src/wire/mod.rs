@@ -203,7 +203,7 @@ impl<'a> Wire<'a> {
         for &slot in slots {
             eprintln!("robot {slot} did not start within {} s: counted as lost", self.ready_timeout.as_secs_f64());
             world.alive[slot] = false;
-            self.figures.tally.lost += 1;
+            self.figures.lost(slot);
             self.procs.expect_exit(slot);
             self.procs.ask(RequestKind::Kill, slot, 0.0);
         }
