@@ -320,19 +320,182 @@ fn a_python_robot_sending_garbage_is_counted() {
     assert!(v["min_distance_m"].as_f64().unwrap().is_finite(), "{v}");
 }
 
+/// `swarm run ARGS --json --out DIR` that must fail (exit 1): its stderr,
+/// and the summary it printed and wrote into DIR.
+fn failing_run(args: &[&str], dir: &std::path::Path) -> (String, serde_json::Value) {
+    let out = Run::start(&[args, &["--json", "--out", dir.to_str().unwrap()]].concat()).finish();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
+    let written = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    assert_eq!(serde_json::from_str::<serde_json::Value>(&written).unwrap(), v, "summary.json is what it printed");
+    assert_eq!((v["processes_alive_at_end"].as_u64(), v["shm_objects_left"].as_u64()), (Some(0), Some(0)), "{v}");
+    (err, v)
+}
+
 /// A robot program that starts but never says ready (here a shell that
-/// sleeps) and one that exits at once are each a lost robot (the sleeper's
-/// process is stopped after `ready_timeout_s`); the others run on.
+/// sleeps) has its process stopped after `ready_timeout_s`: it never
+/// started, so the run stops and fails (exit 1) naming it; the summary
+/// lists its process, killed before its READY. The swarm-agent robots,
+/// ready by then, are no failure.
 #[test]
-fn a_program_that_never_gets_ready_is_lost_and_stopped() {
-    let mix = "ready_timeout_s = 1.0\n[[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"exec sleep 30\", \"sleeper\"]\ncount = 1\n\
-               [[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"exit 3\", \"quitter\"]\ncount = 1\n";
-    let (_d, cfg) = config("triangle.toml", mix);
-    let v = run_json(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "0.5"]);
+fn a_program_that_never_gets_ready_fails_the_run() {
+    let mix = "ready_timeout_s = 1.0\n[[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"exec sleep 30\", \"sleeper\"]\ncount = 1\n";
+    let (d, cfg) = config("triangle.toml", mix);
+    let (err, v) =
+        failing_run(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "5"], &d.path().join("run"));
+    let named = "the robot program `sh -c 'exec sleep 30' sleeper` never started: none of its 1 processes said READY; none of them wrote anything on stderr";
+    assert!(err.contains(named), "{err}");
+    assert!(v["ticks"].as_u64().unwrap() < 500, "the run stopped: {v}");
+    assert_eq!(v["never_ready"].as_array().map(Vec::len), Some(1), "{v}");
+    let failed = v["failed_robots"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{v}");
     assert_eq!(
-        (v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()),
-        (Some(4), Some(2), Some(50)),
-        "{v}"
+        (failed[0]["ended"].as_str(), failed[0]["said_ready"].as_bool()),
+        (Some("killed by signal 9"), Some(false))
     );
-    assert_eq!(v["programs"][0]["robot_processes"], 1, "{v}");
+}
+
+/// A robot program that exits at once, with a word on stderr, never
+/// starts: the run stops and fails (exit 1) naming it with that word; the
+/// summary lists its process and where its stderr is, which holds it.
+#[test]
+fn a_program_that_exits_at_once_fails_the_run_with_its_stderr() {
+    let mix =
+        "[[runtime.agents]]\nprogram = [\"sh\", \"-c\", \"echo cannot go on >&2; exit 3\", \"quitter\"]\ncount = 1\n";
+    let (d, cfg) = config("triangle.toml", mix);
+    let run_dir = d.path().join("run");
+    let (err, v) = failing_run(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "5"], &run_dir);
+    let named = "the robot program `sh -c 'echo cannot go on >&2; exit 3' quitter` never started: none of its 1 processes said READY";
+    assert!(err.contains(named), "{err}");
+    assert!(err.contains("begins:\n    cannot go on\n"), "its first line: {err}");
+    assert_eq!(v["never_ready"].as_array().map(Vec::len), Some(1), "swarm-agent is not judged: {v}");
+    let failed = v["failed_robots"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "the others were stopped, not failed: {v}");
+    assert_eq!(failed[0]["ended"], "exited with code 3", "{v}");
+    let slot = failed[0]["slot"].as_u64().unwrap();
+    let path = run_dir.join("stderr").join(format!("robot-{slot}.txt"));
+    assert_eq!(failed[0]["stderr"].as_str(), path.to_str(), "{v}");
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), "cannot go on\n");
+}
+
+/// A Python robot whose script is missing (`python3 missing.py`: it starts
+/// and exits at once) makes `swarm run` exit 1 naming the program, with
+/// Python's own word on it shown once, not once a robot.
+#[test]
+fn a_missing_script_fails_the_run_naming_the_program() {
+    let (d, cfg) = config("triangle.toml", "");
+    let script = d.path().join("missing.py");
+    let agent = format!("python3 {}", script.display());
+    let (err, v) =
+        failing_run(&["run", cfg.to_str().unwrap(), "--robots", "6", "--agent", &agent], &d.path().join("run"));
+    assert!(
+        err.contains(&format!("the robot program `{agent}` never started: none of its 6 processes said READY")),
+        "{err}"
+    );
+    assert_eq!(err.matches("can't open file").count(), 1, "shown once: {err}");
+    assert_eq!(v["failed_robots"].as_array().map(Vec::len), Some(6), "{v}");
+    assert!(v["never_ready"][0]["first_lines"][0].as_str().unwrap().contains("can't open file"), "{v}");
+}
+
+/// A Python robot that raises in its `act` leaves the whole traceback (every
+/// frame, the exception and its message) in its slot's stderr file; the
+/// summary names it, and the figures are per program: the Python robot's
+/// loss is its program's, not swarm-agent's.
+#[test]
+fn a_python_robot_that_raises_leaves_its_traceback_in_the_run_directory() {
+    if !python_ready("a_python_robot_that_raises_leaves_its_traceback_in_the_run_directory") {
+        return;
+    }
+    let (d, cfg) = config("triangle.toml", "");
+    let script = d.path().join("buggy.py");
+    let robot = "import swarm_robot\n\ndef deeper(tick):\n    raise ValueError(f\"my bug at tick {tick}\")\n\n\
+                 def act(sense):\n    if sense.tick >= 20:\n        deeper(sense.tick)\n    return -sense.velocity, None\n\n\
+                 if __name__ == \"__main__\":\n    swarm_robot.main(act)\n";
+    std::fs::write(&script, robot).unwrap();
+    let mix = format!("[[runtime.agents]]\nprogram = [\"python3\", \"{}\"]\ncount = 1\n", script.display());
+    std::fs::write(&cfg, format!("{}{mix}", std::fs::read_to_string(&cfg).unwrap())).unwrap();
+    let run_dir = d.path().join("run");
+    let c = cfg.to_str().unwrap();
+    let v = run_json(&["run", c, "--robots", "4", "--duration", "0.5", "--out", run_dir.to_str().unwrap()]);
+    let failed = v["failed_robots"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{v}");
+    assert_eq!(
+        (failed[0]["ended"].as_str(), failed[0]["said_ready"].as_bool()),
+        (Some("exited with code 1"), Some(true))
+    );
+    let slot = failed[0]["slot"].as_u64().unwrap();
+    let text = std::fs::read_to_string(run_dir.join(format!("stderr/robot-{slot}.txt"))).unwrap();
+    for part in ["Traceback (most recent call last):", "in act\n", "in deeper\n", "ValueError: my bug at tick 20"] {
+        assert!(text.contains(part), "{part:?} not in: {text}");
+    }
+    let programs = v["programs"].as_array().unwrap();
+    let of = |name: &str| programs.iter().find(|p| p["program"].as_str().is_some_and(|p| p.contains(name))).unwrap();
+    let (py, rs) = (of("buggy.py"), of("swarm-agent"));
+    assert_eq!((py["robots_lost"].as_u64(), rs["robots_lost"].as_u64()), (Some(1), Some(0)), "{v}");
+    assert_eq!(rs["loop_us"]["count"].as_u64(), Some(3 * 50), "three robots, every tick: {v}");
+    assert_eq!(py["compute_us"]["count"].as_u64(), Some(20), "ticks 0 to 19: {v}");
+    assert_eq!(v["robots_lost"], 1, "{v}");
+    // `swarm report` shows them per program.
+    let out = swarm().args(["report", run_dir.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let md = std::fs::read_to_string(run_dir.join("report.md")).unwrap();
+    let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| `")).collect();
+    assert!(rows.iter().any(|r| r.contains("buggy.py") && r.contains("| 1 |")), "{md}");
+    assert!(rows.iter().any(|r| r.contains("swarm-agent")), "{md}");
+}
+
+/// `pip install ./python` and `pip wheel ./python` build out of the source
+/// tree: a copy of it stays as it was (no build/, no egg-info), and the
+/// wheel is made.
+#[test]
+fn building_the_python_package_leaves_its_tree_clean() {
+    let pip = Command::new("python3").args(["-m", "pip", "--version"]).output();
+    if !pip.is_ok_and(|o| o.status.success()) {
+        skip_without_tool("building_the_python_package_leaves_its_tree_clean", "no pip", "install python3-pip");
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let tree = d.path().join("python");
+    std::fs::create_dir_all(tree.join("swarm_robot")).unwrap();
+    std::fs::copy(repo().join("python/pyproject.toml"), tree.join("pyproject.toml")).unwrap();
+    for f in std::fs::read_dir(repo().join("python/swarm_robot")).unwrap().flatten() {
+        if f.path().extension().is_some_and(|e| e == "py") {
+            std::fs::copy(f.path(), tree.join("swarm_robot").join(f.file_name())).unwrap();
+        }
+    }
+    let listing = |dir: &std::path::Path| {
+        let mut names: Vec<String> =
+            walk(dir).into_iter().map(|p| p.strip_prefix(dir).unwrap().display().to_string()).collect();
+        names.sort();
+        names
+    };
+    let before = listing(&tree);
+    let wheels = d.path().join("wheels");
+    let out = Command::new("python3")
+        .args(["-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q", "-w"])
+        .arg(&wheels)
+        .arg(&tree)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(listing(&tree), before, "the tree is as it was");
+    let made: Vec<_> = std::fs::read_dir(&wheels).unwrap().flatten().map(|f| f.file_name()).collect();
+    assert!(
+        made.iter().any(|n| n.to_string_lossy().starts_with("swarm_robot-") && n.to_string_lossy().ends_with(".whl")),
+        "{made:?}"
+    );
+}
+
+/// Every file and folder under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        }
+        out.push(p);
+    }
+    out
 }

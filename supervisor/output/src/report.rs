@@ -4,7 +4,7 @@
 use super::figures::{self, Fates, HopHistogram, Negotiation, Tilt, Timeline};
 use super::files::{self, WriteError};
 use super::marks;
-use super::rundir::RunDir;
+use super::rundir::{self, RunDir};
 use crate::figure;
 use std::fmt::Write as _;
 use swarm_core::Dynamics;
@@ -230,6 +230,61 @@ fn summary_section(md: &mut String, summary: Option<&serde_json::Value>) {
     }
 }
 
+/// `swarm run`'s figures per robot program (`programs` of summary.json),
+/// then the robot processes that failed, each linked to its stderr file.
+/// The summary is untrusted: a field that is missing or of another type
+/// reads as empty.
+fn programs_section(md: &mut String, summary: Option<&serde_json::Value>, dir: &std::path::Path) {
+    let Some(s) = summary else { return };
+    let text = |v: &serde_json::Value| v.as_str().unwrap_or("").replace(['|', '`', '\n'], " ");
+    let count = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let hop = |v: &serde_json::Value| {
+        let f = |k: &str| v[k].as_f64().filter(|x| x.is_finite()).unwrap_or(0.0);
+        if count(&v["count"]) == 0 {
+            "–".to_string()
+        } else {
+            format!("{:.1} / {:.1} / {:.1}", f("p50"), f("p99"), f("max"))
+        }
+    };
+    if let Some(programs) = s["programs"].as_array().filter(|p| !p.is_empty()) {
+        let _ = writeln!(
+            md,
+            "## Robot programs\n\n| program | robots at start | processes | compute p50 / p99 / max µs | loop p50 / p99 / max µs | lost | invalid commands |\n|---|---|---|---|---|---|---|"
+        );
+        for p in programs {
+            let _ = writeln!(
+                md,
+                "| `{}` | {} | {} | {} | {} | {} | {} |",
+                text(&p["program"]),
+                count(&p["robots_at_start"]),
+                count(&p["robot_processes"]),
+                hop(&p["compute_us"]),
+                hop(&p["loop_us"]),
+                count(&p["robots_lost"]),
+                count(&p["invalid_commands"])
+            );
+        }
+        md.push('\n');
+    }
+    if let Some(failed) = s["failed_robots"].as_array().filter(|f| !f.is_empty()) {
+        let _ = writeln!(
+            md,
+            "## Failed robot processes\n\n| robot | program | ended | said READY | stderr |\n|---|---|---|---|---|"
+        );
+        for f in failed {
+            let file = f["slot"].as_u64().map(|slot| format!("{}/robot-{slot}.txt", rundir::STDERR));
+            let link = match file.filter(|file| dir.join(file).is_file()) {
+                Some(file) => format!("[{file}]({file})"),
+                None => "–".into(),
+            };
+            let who = f["slot"].as_u64().map_or_else(|| "a standby".to_string(), |slot| slot.to_string());
+            let ready = if f["said_ready"].as_bool().unwrap_or(false) { "yes" } else { "no" };
+            let _ = writeln!(md, "| {who} | `{}` | {} | {ready} | {link} |", text(&f["program"]), text(&f["ended"]));
+        }
+        md.push('\n');
+    }
+}
+
 /// A warning for each file whose numbers reach past what a figure shows
 /// ([`figures::PLOT_LIMIT`]): they are drawn at the figure's edge.
 fn extreme_values(rd: &RunDir) -> Vec<String> {
@@ -450,6 +505,7 @@ pub fn write(rd: &RunDir, at: Option<&[f64]>) -> Result<Written, WriteError> {
     let mut md = String::new();
     heading(rd, end, &warnings, &mut md);
     summary_section(&mut md, rd.summary.as_ref());
+    programs_section(&mut md, rd.summary.as_ref(), dir);
     md.push_str(&body);
     files::replace(&dir.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_string());

@@ -103,10 +103,16 @@ pub(super) fn run_cmd(
                     ),
                     None => {}
                 }
+                print_failed(&s.failed_robots);
             }
-            Ok(match s.stopped_by_signal {
-                Some(sig) => ExitCode::from(128 + sig as u8),
-                None => ExitCode::SUCCESS,
+            Ok(match (s.stopped_by_signal, s.failure()) {
+                (Some(sig), _) => ExitCode::from(128 + sig as u8),
+                (None, Some(why)) => {
+                    eprintln!("error: the run failed: {why}");
+                    eprintln!("what it recorded is in {}", dir.display());
+                    ExitCode::from(1)
+                }
+                (None, None) => ExitCode::SUCCESS,
             })
         }
         Err(RunError::Input(e)) => {
@@ -120,6 +126,28 @@ pub(super) fn run_cmd(
             eprintln!("what it recorded is in {}", dir.display());
             Ok(ExitCode::from(1))
         }
+    }
+}
+
+/// The robot processes that failed, the first few of them by name: where
+/// each one's stderr is.
+fn print_failed(failed: &[crate::supervise::FailedRobot]) {
+    const SHOWN: usize = 5;
+    if failed.is_empty() {
+        return;
+    }
+    out!("  failed robots      {} (summary.json's `failed_robots` lists them all)", failed.len());
+    for f in failed.iter().take(SHOWN) {
+        let who = f.slot.map_or_else(|| format!("a standby ({})", f.pid), |slot| format!("robot {slot}"));
+        let why = match &f.stderr {
+            Some(path) => format!("its stderr: {path}"),
+            None => "it wrote nothing on stderr".into(),
+        };
+        let ready = if f.said_ready { "" } else { " before its READY" };
+        out!("    {who} (`{}`) {}{ready}; {why}", f.program, f.ended);
+    }
+    if failed.len() > SHOWN {
+        out!("    and {} more", failed.len() - SHOWN);
     }
 }
 

@@ -9,11 +9,13 @@
 //! the end (every process gone, the summary gathered).
 
 mod control;
+mod fates;
 mod hosts;
 pub mod programs;
 mod robots;
 mod serving;
 mod start;
+pub mod stderr;
 mod teardown;
 mod threads;
 
@@ -42,8 +44,8 @@ pub struct RunSummary {
     pub processes_spawned: usize,
     /// Processes that served a robot (started for it or a standby given it).
     pub robot_processes: usize,
-    /// The robot programs: each one's robots at the start and the
-    /// processes that served a robot.
+    /// The robot programs, in the config's order: each one's robots at the
+    /// start, the processes that served a robot, and its robots' figures.
     #[serde(default)]
     pub programs: Vec<ProgramCount>,
     pub processes_alive_at_end: usize,
@@ -66,6 +68,72 @@ pub struct RunSummary {
     /// `--hosts`: each host's robots, processes and network time.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub hosts: Vec<HostFigures>,
+    /// Robot processes of this machine that failed: ended on their own
+    /// while the run went on, before their READY, or with an error after
+    /// physics ended.
+    #[serde(default)]
+    pub failed_robots: Vec<FailedRobot>,
+    /// The programs none of whose processes said READY: the run failed
+    /// (`swarm run` exits 1).
+    #[serde(default)]
+    pub never_ready: Vec<NeverReady>,
+}
+
+impl RunSummary {
+    /// Why the run failed although it ended, if it did: the programs that
+    /// never started, each with the first lines of its stderr.
+    pub fn failure(&self) -> Option<String> {
+        if self.never_ready.is_empty() {
+            return None;
+        }
+        let mut out = String::new();
+        for (k, n) in self.never_ready.iter().enumerate() {
+            if k > 0 {
+                out.push('\n');
+            }
+            out.push_str(&format!(
+                "the robot program `{}` never started: none of its {} processes said READY",
+                n.program, n.processes
+            ));
+            match &n.stderr {
+                Some(path) => {
+                    out.push_str(&format!("; the stderr of one ({path}) begins:"));
+                    for line in &n.first_lines {
+                        out.push_str("\n    ");
+                        out.push_str(line);
+                    }
+                }
+                None => out.push_str("; none of them wrote anything on stderr"),
+            }
+        }
+        Some(out)
+    }
+}
+
+/// A robot process that failed.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FailedRobot {
+    /// `None`: a standby process, never given a slot.
+    pub slot: Option<usize>,
+    pub program: String,
+    pub pid: u32,
+    /// How it ended: `exited with code 1`, `killed by signal 9`.
+    pub ended: String,
+    /// Whether its slot said READY while it was its process.
+    pub said_ready: bool,
+    /// Where its stderr is kept, if it wrote any.
+    pub stderr: Option<String>,
+}
+
+/// A robot program none of whose processes said READY.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct NeverReady {
+    pub program: String,
+    /// Its processes that served a robot.
+    pub processes: usize,
+    /// The stderr file of the first of them that wrote any, and its first lines.
+    pub stderr: Option<String>,
+    pub first_lines: Vec<String>,
 }
 
 /// One robot program of a run.
@@ -75,6 +143,10 @@ pub struct ProgramCount {
     pub program: String,
     pub robots_at_start: usize,
     pub robot_processes: usize,
+    /// Its robots' behaviour step (`compute`) and control loop (`loop`),
+    /// µs, its robots lost and its invalid commands.
+    #[serde(flatten)]
+    pub figures: swarm_physics::ProgramFigures,
 }
 
 /// How long a scenario's membership changes take, µs.

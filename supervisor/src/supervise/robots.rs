@@ -7,6 +7,7 @@
 
 use super::Misbehaviour;
 use super::programs::Resolved;
+use super::stderr::{Keeper, SlotCell};
 use std::collections::HashMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
@@ -31,6 +32,15 @@ pub struct Launcher<'a> {
     pub secret: Secret,
     /// Robots on other hosts (started there, by physics' orders).
     pub hosts: Option<&'a super::hosts::HostRun>,
+    /// Keeps each process's stderr in the run directory (`None`: inherited).
+    pub stderr: Option<Keeper>,
+}
+
+/// A process just started, and the cell its stderr's keeper learns its
+/// slot from.
+struct Spawned {
+    child: std::process::Child,
+    slot: SlotCell,
 }
 
 impl Launcher<'_> {
@@ -43,12 +53,7 @@ impl Launcher<'_> {
     /// it opens its node, then waits for its activation on stdin. Every
     /// program is started alike: its own words, then swarm-agent's flags
     /// (and `--slot` for a standby that prepares `prepared`'s topics).
-    fn spawn(
-        &self,
-        program: usize,
-        slot: Option<usize>,
-        prepared: Option<usize>,
-    ) -> std::io::Result<std::process::Child> {
+    fn spawn(&self, program: usize, slot: Option<usize>, prepared: Option<usize>) -> std::io::Result<Spawned> {
         let p = &self.programs[program];
         let mut a = Command::new(&p.exe);
         a.arg0(&p.argv0).args(&p.args).arg("--spec").arg(self.spec);
@@ -59,7 +64,21 @@ impl Launcher<'_> {
         if let Some(p) = prepared {
             a.args(["--slot", &p.to_string()]);
         }
-        a.process_group(self.pgid as i32).stdin(Stdio::piped()).stdout(Stdio::null()).spawn()
+        a.process_group(self.pgid as i32).stdin(Stdio::piped()).stdout(Stdio::null());
+        if self.stderr.is_some() {
+            a.stderr(Stdio::piped());
+        }
+        let mut child = a.spawn()?;
+        let cell = SlotCell::default();
+        if let Some(slot) = slot {
+            cell.tell(slot);
+        }
+        if let (Some(keeper), Some(pipe)) = (&self.stderr, child.stderr.take())
+            && let Err(e) = keeper.keep(child.id(), pipe, &cell)
+        {
+            eprintln!("the stderr of process {} is not kept: {e}", child.id());
+        }
+        Ok(Spawned { child, slot: cell })
     }
 
     /// Whether a standby may prepare `slot` for a join: a slot that will run
@@ -96,7 +115,8 @@ fn pick(prepared: impl Iterator<Item = Option<usize>>, slot: usize) -> Option<us
 pub enum Proc {
     Physics,
     Robot(usize),
-    Standby,
+    /// Of the program (by index).
+    Standby(usize),
 }
 
 /// A started process waiting for its activation on stdin.
@@ -105,6 +125,8 @@ pub struct Standby {
     stdin: std::process::ChildStdin,
     /// The slot whose topics it opened, the one a join will likely give it.
     prepared: Option<usize>,
+    /// Told the slot it is given, for its stderr's file.
+    slot: SlotCell,
 }
 
 /// The run's processes, each robot's current one, and the standby pool.
@@ -156,12 +178,15 @@ impl Robots {
             let mut s = pool.swap_remove(k);
             // A standby that died meanwhile fails the write: take the next.
             let told = s.stdin.write_all(line.as_bytes()).and_then(|_| s.stdin.flush());
+            if told.is_ok() {
+                s.slot.tell(slot);
+            }
             standby = told.is_ok().then_some(s.pid);
         }
         let pid = match standby {
             Some(pid) => pid,
             None => {
-                let mut child = launcher.spawn(program, Some(slot), None)?;
+                let Spawned { mut child, .. } = launcher.spawn(program, Some(slot), None)?;
                 self.spawned += 1;
                 // Dropped after the line: the agent reads one line only.
                 let mut stdin = child.stdin.take().expect("piped");
@@ -224,11 +249,11 @@ impl Robots {
             let Some(program) = self.shortest() else { break };
             let prepared = self.to_prepare(launcher, program);
             match launcher.spawn(program, None, prepared) {
-                Ok(mut child) => {
+                Ok(Spawned { mut child, slot }) => {
                     self.spawned += 1;
-                    self.children.insert(child.id(), Proc::Standby);
+                    self.children.insert(child.id(), Proc::Standby(program));
                     let stdin = child.stdin.take().expect("piped");
-                    self.pool[program].push(Standby { pid: child.id(), stdin, prepared });
+                    self.pool[program].push(Standby { pid: child.id(), stdin, prepared, slot });
                 }
                 Err(e) => {
                     eprintln!("a standby process of {} could not start: {e}", launcher.programs[program].shown);
@@ -238,12 +263,15 @@ impl Robots {
         }
     }
 
-    /// Physics admitted robot `slot`'s process `pid`, whose node is `node`:
-    /// kept while `pid` is that robot's process.
-    pub fn admitted(&mut self, slot: usize, pid: u32, node: u128) {
+    /// Physics admitted robot `slot`, whose process says it is `pid` with
+    /// node `node`: kept while `pid` is that robot's process. Returns the
+    /// slot's process (the one started, whatever pid it reports: a
+    /// wrapper's child says its own).
+    pub fn admitted(&mut self, slot: usize, pid: u32, node: u128) -> Option<u32> {
         if self.children.get(&pid) == Some(&Proc::Robot(slot)) {
             self.node_of.insert(pid, node);
         }
+        self.pid_of.get(&slot).copied()
     }
 
     /// A child ended: what it was, and for a standby, whether it had
@@ -256,7 +284,7 @@ impl Robots {
             Proc::Robot(slot) if self.pid_of.get(&slot) == Some(&pid) => {
                 self.pid_of.remove(&slot);
             }
-            Proc::Standby => {
+            Proc::Standby(_) => {
                 for pool in &mut self.pool {
                     prepared |= pool.iter().any(|s| s.pid == pid && s.prepared.is_some());
                     pool.retain(|s| s.pid != pid);

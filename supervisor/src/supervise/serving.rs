@@ -4,6 +4,7 @@
 //! a host's news.
 
 use super::control::Control;
+use super::fates::{Ending, Fates};
 use super::hosts;
 use super::robots::{Launcher, Proc, Robots};
 use super::threads::{CleanError, Cleaned, Dead, Exit, HostEvent, Inputs, Leftover, RequestsError};
@@ -78,6 +79,11 @@ pub struct Serving<'a> {
     pub(super) clean_tx: Sender<Vec<Dead>>,
     /// `--hosts`: carries out the scenario's `host` events.
     faults: Option<hosts::FaultWorkers>,
+    /// How the robots' processes ended.
+    pub(super) fates: Fates,
+    /// A program is dead (none of its processes said READY, all ended):
+    /// the run was stopped.
+    pub(super) dead_program: bool,
 }
 
 impl<'a> Serving<'a> {
@@ -106,6 +112,8 @@ impl<'a> Serving<'a> {
             ended: Vec::new(),
             clean_tx,
             faults,
+            fates: Fates::new(launcher.programs.len()),
+            dead_program: false,
         }
     }
 
@@ -183,6 +191,7 @@ impl<'a> Serving<'a> {
                 // batch is still read: robots that exited with it).
                 Some((Proc::Physics, _)) => self.physics_status = Some(status),
                 Some((Proc::Robot(slot), _)) => {
+                    self.robot_ended(slot, pid, status);
                     let leftover = match self.robots.node_of.remove(&pid) {
                         Some(raw) => Leftover::Node { pid, raw },
                         None => Leftover::Unknown,
@@ -192,11 +201,14 @@ impl<'a> Serving<'a> {
                 // A standby that had prepared a slot and died (not one that
                 // heard the hang-up and closed its ports) leaves that slot's
                 // sense subscriber behind: cleaned, so the slot can be had.
-                Some((Proc::Standby, true)) if status != 0 && self.physics_status.is_none() => {
-                    let dead = Dead { leftover: Leftover::Unknown, killed_ns: None, respawn: None };
-                    let _ = self.clean_tx.send(vec![dead]);
+                Some((Proc::Standby(program), prepared)) if self.physics_status.is_none() => {
+                    self.standby_ended(program, pid, status);
+                    if prepared && status != 0 {
+                        let dead = Dead { leftover: Leftover::Unknown, killed_ns: None, respawn: None };
+                        let _ = self.clean_tx.send(vec![dead]);
+                    }
                 }
-                Some((Proc::Standby, _)) | None => {}
+                Some((Proc::Standby(_), _)) | None => {}
             },
             Input::Request(r) => self.on_request(r),
             Input::Signal(sig) => {
@@ -232,6 +244,43 @@ impl<'a> Serving<'a> {
             // As it always read (the cleaner's error names the cleaner).
             Input::CleanerFailed(e) => eprintln!("the scenario's request topic failed: {e}"),
             Input::Host(h) => self.on_host(h),
+        }
+    }
+
+    /// Robot `slot`'s process `pid` ended with `status`: a failure if the
+    /// run did not ask for it; the run stops if its program is dead.
+    fn robot_ended(&mut self, slot: usize, pid: u32, status: i32) {
+        let program = self.launcher.program_of(slot);
+        let how = Ending {
+            killed: self.killed_at.contains_key(&pid),
+            running: self.physics_status.is_none() && self.stopping == Stopping::No,
+            started: self.robots.by_program[program],
+        };
+        if self.fates.robot_ended(slot, program, pid, status, how) && !self.dead_program {
+            self.dead_program = true;
+            eprintln!(
+                "the robot program `{}`: none of its processes said READY, and every one has ended: the run stops",
+                self.launcher.programs[program].shown
+            );
+            if self.stopping == Stopping::No {
+                self.control.stop();
+                self.stopping = Stopping::Until(Instant::now() + STOP_GRACE);
+            }
+        }
+    }
+
+    /// A standby process of `program` ended on its own: after
+    /// [`super::robots::POOL`] of them the program's pool is no longer
+    /// topped up (a program that cannot start would be started again and
+    /// again).
+    fn standby_ended(&mut self, program: usize, pid: u32, status: i32) {
+        if self.fates.standby_ended(program, pid, status) == super::robots::POOL {
+            self.robots.pool_target[program] = 0;
+            eprintln!(
+                "{} standby processes of `{}` ended on their own: its robots that join are started when they do",
+                super::robots::POOL,
+                self.launcher.programs[program].shown
+            );
         }
     }
 
@@ -282,7 +331,11 @@ impl<'a> Serving<'a> {
             return;
         };
         match kind {
-            RequestKind::Node => self.robots.admitted(slot, r.pid, r.node),
+            RequestKind::Node => {
+                if let Some(pid) = self.robots.admitted(slot, r.pid, r.node) {
+                    self.fates.ready(pid, self.launcher.program_of(slot));
+                }
+            }
             // Physics has ended: nobody to start.
             RequestKind::Spawn | RequestKind::Restart if self.physics_status.is_some() => {}
             RequestKind::Spawn => {

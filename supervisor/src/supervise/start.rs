@@ -93,6 +93,14 @@ impl Run<'_> {
         let requests = self.start_requests(&to, raise, raised_tx)?;
         let control = Control::open(ns)?;
         let slot_program = exp.agents.assign(exp.runtime.max_robots.max(exp.run.robots));
+        // Each robot's stderr goes to the run directory, where there is one.
+        let (keeper, kept) = match self.out.map(super::stderr::keeper).transpose() {
+            Ok(k) => k.unzip(),
+            Err(e) => {
+                eprintln!("the robots' stderr is not kept in the run directory: {e}");
+                (None, None)
+            }
+        };
         let launcher = Launcher {
             programs: &self.binaries.agents,
             slot_program: &slot_program,
@@ -104,6 +112,7 @@ impl Run<'_> {
             misbehave: self.misbehave,
             secret: self.secret,
             hosts: remote.as_ref(),
+            stderr: keeper,
         };
         let spawn_ns = sys::monotonic_ns();
         let robots = self.start_robots(&launcher, &control, &begin.headings, pgid);
@@ -118,13 +127,18 @@ impl Run<'_> {
         let supervisor_sched = raise_loop(raise, exp.runtime.mode, &raised);
         serving.serve(&inputs);
         signal = signal.or(serving.signal);
-        let Serving { mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, stopping, .. } = serving;
+        let Serving {
+            mut robots, physics_status, cleanup, scans, clean_tx, by_id, node_scans, stopping, fates, ..
+        } = serving;
         let physics_killed = stopping == Stopping::Killed;
         drop(clean_tx);
         helpers.join();
         // Standby processes hear the hang-up.
         robots.pool.iter_mut().for_each(Vec::clear);
         let alive = teardown::teardown(pgid, robots.children.clone(), &inputs.exits);
+        // Every process has ended: their stderr pipes close.
+        drop(launcher);
+        let stderr = kept.map(|k| k.collect(Duration::from_secs(2))).unwrap_or_default();
         drop(control);
         drop(to);
         let counted = Counted {
@@ -138,6 +152,8 @@ impl Run<'_> {
             scans,
             by_id,
             node_scans,
+            fates,
+            stderr,
         };
         let host_figures = |physics: &[_]| remote.as_ref().map(|h| hosts::finish(h, exp, physics)).unwrap_or_default();
         self.summary(physics_status, counted, host_figures)

@@ -1,9 +1,11 @@
 //! A run's end: every process of it gone, and what it measured gathered
 //! into the summary.
 
+use super::fates::Fates;
 use super::robots::{Proc, Robots};
+use super::stderr::Captured;
 use super::threads::Exit;
-use super::{HostFigures, Membership, ProgramCount, Run, RunError, RunSummary, fail};
+use super::{FailedRobot, HostFigures, Membership, NeverReady, ProgramCount, Run, RunError, RunSummary, fail};
 use crossbeam_channel::Receiver;
 use signal_hook::consts::{SIGCONT, SIGKILL};
 use std::collections::HashMap;
@@ -58,6 +60,9 @@ pub struct Counted {
     pub scans: Durations,
     pub by_id: usize,
     pub node_scans: usize,
+    pub fates: Fates,
+    /// Each robot process's stderr, by pid (none without a run directory).
+    pub stderr: HashMap<u32, Captured>,
 }
 
 impl Run<'_> {
@@ -83,12 +88,13 @@ impl Run<'_> {
             }
         };
         let ticks_per_s = report.summary.ticks as f64 / report.tick_loop_s.max(1e-9);
+        let (failed_robots, never_ready) = self.failures(&c);
         Ok(RunSummary {
             summary: report.summary,
             figures: report.figures,
             processes_spawned: c.robots.spawned,
             robot_processes: c.robots.robot_processes,
-            programs: self.program_counts(&c.robots.by_program),
+            programs: self.program_counts(&c.robots.by_program, &report.programs),
             processes_alive_at_end: c.alive,
             shm_objects_left: 0,
             startup_s: report.first_tick_ns.saturating_sub(c.spawn_ns) as f64 / 1e9,
@@ -105,17 +111,59 @@ impl Run<'_> {
             },
             event_windows: report.event_windows,
             hosts: hosts(&report.hosts),
+            failed_robots,
+            never_ready,
         })
     }
 
+    /// The robot processes that failed, each with where its stderr is, and
+    /// the programs none of whose processes said READY.
+    fn failures(&self, c: &Counted) -> (Vec<FailedRobot>, Vec<NeverReady>) {
+        let shown = |p: usize| self.binaries.agents[p].shown.clone();
+        let path = |pid: u32| c.stderr.get(&pid).and_then(|k| k.path.as_ref()).map(|p| p.display().to_string());
+        let failed = c
+            .fates
+            .failures
+            .iter()
+            .map(|f| FailedRobot {
+                slot: f.slot,
+                program: shown(f.program),
+                pid: f.pid,
+                ended: sys::describe_status(f.status),
+                said_ready: f.ready,
+                stderr: path(f.pid),
+            })
+            .collect();
+        let never =
+            c.fates
+                .never_ready()
+                .iter()
+                .map(|&p| {
+                    // The first of its failed processes that wrote anything.
+                    let wrote =
+                        c.fates.failures.iter().filter(|f| f.program == p).find_map(|f| {
+                            c.stderr.get(&f.pid).filter(|k| k.path.is_some() && !k.first_lines.is_empty())
+                        });
+                    NeverReady {
+                        program: shown(p),
+                        processes: c.robots.by_program[p],
+                        stderr: wrote.and_then(|k| k.path.as_ref()).map(|p| p.display().to_string()),
+                        first_lines: wrote.map(|k| k.first_lines.clone()).unwrap_or_default(),
+                    }
+                })
+                .collect();
+        (failed, never)
+    }
+
     /// Each robot program's robots at the start and processes.
-    fn program_counts(&self, processes: &[usize]) -> Vec<ProgramCount> {
+    fn program_counts(&self, processes: &[usize], figures: &[swarm_physics::ProgramFigures]) -> Vec<ProgramCount> {
         let a = &self.exp.agents;
         (0..a.programs.len())
             .map(|i| ProgramCount {
                 program: self.binaries.agents[i].shown.clone(),
                 robots_at_start: a.quotas[i],
                 robot_processes: processes[i],
+                figures: figures.get(i).copied().unwrap_or_default(),
             })
             .collect()
     }

@@ -14,6 +14,8 @@
 //!   latency.hdr      `swarm run` only: loop-latency HDR histograms, `name base64` per line
 //!   latency.csv      `swarm run` only: the loop's p50 and p99 per metric sample (see `latency`)
 //!   scenario.toml    the scenario the run played, as written (runs with one)
+//!   stderr/          `swarm run` only: each robot process's stderr, robot-<slot>.txt (a
+//!                    standby never given a slot: standby-<pid>.txt), bounded
 //!   (later)          report.md and figures (`swarm report`), trajectories.csv and run.mcap (`swarm export`)
 //! ```
 
@@ -66,6 +68,8 @@ pub const REPORT: &str = "report.md";
 pub const TRAJECTORIES: &str = "trajectories.csv";
 /// `swarm export --mcap`'s default file.
 pub const MCAP: &str = "run.mcap";
+/// `swarm run`'s folder of the robots' stderr files.
+pub const STDERR: &str = "stderr";
 
 pub const METRICS_HEADER: &str =
     "time_s,robots,entering,coverage,uniformity,min_distance_m,contacts,collisions,negotiation_error_m,mean_speed_mps";
@@ -188,6 +192,26 @@ pub fn claim(out: Option<&Path>, name: &str) -> Result<PathBuf, InputError> {
     std::path::absolute(&dir).map_err(|e| InputError::new(Some(&dir), format!("cannot resolve the directory: {e}")))
 }
 
+/// An earlier run's robot stderr files: removed (their folder stays); a
+/// link or a file there is refused, and so is anything in it but files.
+fn remove_stale_stderr(folder: &Path) -> Result<(), InputError> {
+    match std::fs::symlink_metadata(folder) {
+        Err(_) => return Ok(()),
+        Ok(m) if !m.is_dir() => {
+            return Err(InputError::new(
+                Some(folder),
+                "is not a folder (a link or a file): swarm run keeps the robots' stderr only in a folder of its own",
+            ));
+        }
+        Ok(_) => {}
+    }
+    let entries = std::fs::read_dir(folder).map_err(|e| InputError::new(Some(folder), e.to_string()))?;
+    for entry in entries.flatten() {
+        files::remove_stale(&entry.path())?;
+    }
+    Ok(())
+}
+
 /// Writes the parts of a run directory known before the run: manifest,
 /// config, overrides, shapes and the events header. `executor` is `sim` or
 /// `run`. A link (or folder) at any name the run writes is refused here,
@@ -200,6 +224,7 @@ pub fn prepare(dir: &Path, exp: &Experiment, over: &Overrides, executor: &str) -
     for stale in [SUMMARY, LATENCY, LATENCY_SERIES, REPORT, TRAJECTORIES, MCAP] {
         files::remove_stale(&dir.join(stale))?;
     }
+    remove_stale_stderr(&dir.join(STDERR))?;
     let shapes_dir = dir.join("shapes");
     match std::fs::symlink_metadata(&shapes_dir) {
         Ok(m) if m.is_dir() => {}
