@@ -316,6 +316,8 @@ fn a_python_robot_sending_garbage_is_counted() {
     let v = run_json(&["run", cfg.to_str().unwrap(), "--robots", "6", "--duration", "2"]);
     assert_eq!(v["invalid_commands"], 190, "one per tick from tick 10: {v}");
     assert_eq!(v["rejected_commands"], 190, "the forged one of each tick: {v}");
+    let invalid: Vec<_> = v["programs"].as_array().unwrap().iter().map(|p| p["invalid_commands"].as_u64()).collect();
+    assert_eq!(invalid, [Some(190), Some(0)], "the misbehaving program's, not swarm-agent's: {v}");
     assert_eq!((v["robots"].as_u64(), v["robots_lost"].as_u64(), v["ticks"].as_u64()), (Some(6), Some(0), Some(200)));
     assert!(v["min_distance_m"].as_f64().unwrap().is_finite(), "{v}");
 }

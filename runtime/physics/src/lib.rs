@@ -26,7 +26,8 @@ mod report;
 pub mod series;
 pub mod wire;
 
-pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, ProgramFigures, RobotCost, WorstRobot};
+pub use report::{EventWindows, LoopFigures, Percentiles, PhysicsReport, RobotCost, WorstRobot};
+pub use wire::figures::ProgramFigures;
 
 use ends::{Ends, Foreign};
 use std::io::Write;

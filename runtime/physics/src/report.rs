@@ -121,16 +121,6 @@ pub struct RobotCost {
     pub clock_us: f64,
 }
 
-/// One robot program's figures: its robots' behaviour step and control
-/// loop, µs, its robots lost and its invalid commands.
-#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct ProgramFigures {
-    pub compute_us: HopStats,
-    pub loop_us: HopStats,
-    pub robots_lost: u64,
-    pub invalid_commands: u64,
-}
-
 /// What physics reports when it ends.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PhysicsReport {
@@ -156,7 +146,7 @@ pub struct PhysicsReport {
     pub stopped: bool,
     /// Per robot program (`[runtime] agents`, in their order).
     #[serde(default)]
-    pub programs: Vec<ProgramFigures>,
+    pub programs: Vec<crate::wire::figures::ProgramFigures>,
     /// Wall time of the tick loop alone, s.
     pub tick_loop_s: f64,
 }

@@ -5,7 +5,6 @@
 
 use crate::EventWindows;
 use crate::phases::Phases;
-use crate::report::ProgramFigures;
 use crate::series::LoopSeries;
 use std::time::Instant;
 use swarm_core::latency::{Durations, HopStats, Latency};
@@ -160,6 +159,16 @@ impl Windows {
         self.active.clear();
         self.active.extend(active.iter().copied().filter(|&i| i < self.per_event.len()));
     }
+}
+
+/// One robot program's figures: its robots' behaviour step and control
+/// loop, µs, its robots lost and its invalid commands.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct ProgramFigures {
+    pub compute_us: HopStats,
+    pub loop_us: HopStats,
+    pub robots_lost: u64,
+    pub invalid_commands: u64,
 }
 
 /// The figures of each robot program (`[runtime] agents`; a slot's
