@@ -144,6 +144,9 @@ pub struct PhysicsReport {
     pub hosts: Vec<crate::wire::HostReport>,
     /// Whether the run was stopped early.
     pub stopped: bool,
+    /// Per robot program (`[runtime] agents`, in their order).
+    #[serde(default)]
+    pub programs: Vec<crate::wire::figures::ProgramFigures>,
     /// Wall time of the tick loop alone, s.
     pub tick_loop_s: f64,
 }
