@@ -272,9 +272,28 @@ fn a_mixed_swarm_with_walkers_forms_as_the_formation_robots_alone() {
     assert_eq!((mixed["invalid_commands"].as_u64(), mixed["robots_lost"].as_u64()), (Some(0), Some(0)), "{mixed}");
     let (got, want) = (error(&mixed), error(&alone));
     assert!(got <= want + 0.2, "mixed swarm: negotiation error {got} m, the formation robots alone {want} m: {mixed}");
+    // The walkers are no part of the shape: entering judges the 28 alone.
+    assert_eq!((mixed["shape_robots"].as_u64(), alone["shape_robots"].as_u64()), (Some(28), Some(32)), "{mixed}");
     let (_e, cfg) = config("triangle.toml", &walkers(", \"--kind\", \"swarm/interpretation\""));
     let posing = run_json(&["run", cfg.to_str().unwrap(), "--duration", "10"]);
     assert!(error(&posing) > want + 1.0, "walkers posing as interpretations: {} m: {posing}", error(&posing));
+}
+
+/// Walkers alone: no robot's law broadcasts interpretations, so the shape
+/// metrics judge nobody (`shape_robots` 0), and the text summary says they do
+/// not apply rather than give an entering rate of a shape nobody forms.
+#[test]
+fn a_swarm_of_walkers_alone_is_judged_by_no_shape() {
+    if !python_ready("a_swarm_of_walkers_alone_is_judged_by_no_shape") {
+        return;
+    }
+    let (_d, cfg) = config("triangle.toml", "agent = [\"python3\", \"-m\", \"swarm_robot.walker\"]\n");
+    let c = cfg.to_str().unwrap();
+    let v = run_json(&["run", c, "--robots", "4", "--duration", "1"]);
+    assert_eq!((v["shape_robots"].as_u64(), v["robots"].as_u64()), (Some(0), Some(4)), "{v}");
+    let out = Run::start(&["run", c, "--robots", "4", "--duration", "1"]).finish();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("do not apply") && !text.contains("entering rate"), "{text}");
 }
 
 /// A Python robot whose payload is longer than 12 words, and one that

@@ -22,10 +22,13 @@ pub struct FormationMetrics {
     pub heading_error: Option<f64>,
 }
 
-/// Computes the metrics for robots at `positions` holding `interps`;
+/// Computes the metrics for robots at `positions` holding `interps`, the
+/// shape sized for `robots` (the live count the robots are told, which is
+/// more than `positions` when robots of other laws share the world);
 /// coverage (the costly one) only when `coverage` is set, else it is 0.
 pub fn measure(
     shape: &GrayShape,
+    robots: usize,
     positions: &[Vec2],
     interps: &[Interpretation],
     r_avoid: f64,
@@ -43,7 +46,7 @@ pub fn measure(
         mean += s.p / k;
         phi += s.phi / k;
     }
-    let cell = shape.cell_size(n, r_avoid);
+    let cell = shape.cell_size(robots.max(n), r_avoid);
     let pl = Placement::new(shape, mean, phi, cell);
     let threshold = 1.0 / shape.levels as f64 + 1e-12;
     let reach = (r_avoid / cell).floor() as i64;
@@ -105,14 +108,18 @@ mod tests {
         let pl = Placement::new(&g, Vec2::zeros(), 0.0, l);
         let inside = pl.to_world(Vec2::new(g.centre.0 as f64, g.centre.1 as f64));
         let far = Vec2::new(50.0, 50.0);
-        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, None, true);
+        let m = measure(&g, 2, &[inside, far], &[interp, interp], 1.5, None, true);
         assert_eq!(m.entering, 0.5);
         // Reach ⌊1.5 / 0.99⌋ = 1: the robot covers its cell and one each side.
         assert_eq!(m.coverage, 0.75);
         assert_eq!(m.spread, 0.0);
         assert_eq!(m.error, None);
         let r = Reference { position: [3.0, 4.0], ..Default::default() };
-        let m = measure(&g, &[inside, far], &[interp, interp], 1.5, Some(&r), false);
+        let m = measure(&g, 2, &[inside, far], &[interp, interp], 1.5, Some(&r), false);
         assert_eq!(m.error, Some(5.0));
+        // The robot inside alone, the shape still sized for both: the same
+        // cell, so it is still inside (sized for one it would be larger).
+        let m = measure(&g, 2, &[inside], &[interp], 1.5, None, true);
+        assert_eq!((m.entering, m.coverage), (1.0, 0.75));
     }
 }

@@ -126,6 +126,12 @@ pub struct Summary {
     pub negotiation_error_late_max_m: f64,
     pub polarisation: f64,
     pub mean_speed_mps: f64,
+    /// Robots the shape metrics (entering, coverage, negotiation) judged at
+    /// the end: those whose law broadcasts interpretations, or nothing yet.
+    /// 0 in a swarm of other laws alone: the shape's figures do not apply.
+    /// `None` in a summary written before it was counted.
+    #[serde(default)]
+    pub shape_robots: Option<usize>,
     /// The sensing graph's connected groups at the end, and the largest
     /// one's share of the robots (`swarm_core::metrics::Groups`).
     #[serde(default)]
@@ -203,6 +209,10 @@ pub struct Observer {
     /// What the last observation was measured against, kept while it was
     /// not a sample so that [`Observer::close`] can measure the final state.
     unsampled: Option<Unsampled>,
+    /// Robots that act, and of them those the shape metrics judge (not of
+    /// another law), at the last observation.
+    acting: usize,
+    shape_robots: usize,
     /// The last observation's groups, the most seen at once, and the
     /// smallest share the largest group has had.
     groups: Groups,
@@ -233,6 +243,8 @@ impl Observer {
             interps: Vec::new(),
             coverage: 0.0,
             unsampled: None,
+            acting: 0,
+            shape_robots: 0,
             groups: Groups::default(),
             groups_max: 0,
             largest_share_min: 1.0,
@@ -278,18 +290,28 @@ impl Observer {
         self.contacts.update(contacts.iter().copied());
         self.positions.clear();
         self.interps.clear();
+        self.acting = 0;
         for i in 0..world.len() {
-            if world.acts(i) {
-                self.positions.push(world.position[i]);
-                // Interpretations alone: another program's payload (another
-                // kind) is no view of the shape.
-                if let Some(it) = broadcasts[i].as_ref().and_then(read) {
+            if !world.acts(i) {
+                continue;
+            }
+            self.acting += 1;
+            // A law declares the shape metrics apply to it by broadcasting
+            // interpretations: a robot of another law (another kind) is no
+            // part of the shape, and neither is its payload a view of it. A
+            // robot that has not broadcast yet is judged with the shape's.
+            match broadcasts[i].as_ref().map(|b| (b, read(b))) {
+                Some((_, None)) => {}
+                Some((_, Some(it))) => {
+                    self.positions.push(world.position[i]);
                     self.interps.push(it);
                 }
+                None => self.positions.push(world.position[i]),
             }
         }
+        self.shape_robots = self.positions.len();
         let shape = &shapes[(target as usize).min(shapes.len() - 1)];
-        let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, reference, sample);
+        let fm = measure(shape, self.acting, &self.positions, &self.interps, self.r_avoid, reference, sample);
         let st = swarm_stats(world, nearest, self.r_sense);
         self.groups_max = self.groups_max.max(groups.count);
         self.largest_share_min = self.largest_share_min.min(groups.largest_share());
@@ -346,7 +368,7 @@ impl Observer {
             return;
         }
         let shape = &u.shapes[(u.target as usize).min(u.shapes.len() - 1)];
-        let fm = measure(shape, &self.positions, &self.interps, self.r_avoid, u.reference.as_ref(), true);
+        let fm = measure(shape, self.acting, &self.positions, &self.interps, self.r_avoid, u.reference.as_ref(), true);
         let st = self.last.1;
         self.coverage = fm.coverage;
         self.push_sample(u.time, &fm, &st);
@@ -388,6 +410,7 @@ impl Observer {
             negotiation_error_late_max_m: self.late_max,
             polarisation: st.polarisation,
             mean_speed_mps: st.mean_speed,
+            shape_robots: Some(self.shape_robots),
             groups: self.groups.count,
             largest_group_share: self.groups.largest_share(),
             groups_max: self.groups_max,

@@ -156,8 +156,12 @@ pub(super) fn print_summary(s: &Summary) {
         s.wall_s
     );
     out!("  convergence time   {}", opt(s.convergence_time_s, " s"));
-    out!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
-    out!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
+    if s.shape_robots == Some(0) {
+        out!("  entering, coverage and negotiation do not apply: no robot's law forms the shape");
+    } else {
+        out!("  entering rate      {:.1} %", 100.0 * s.entering_rate);
+        out!("  coverage rate      {:.1} %", 100.0 * s.coverage_rate);
+    }
     out!("  uniformity         {:.4} (per robot {:.5})", s.uniformity, s.uniformity_per_robot);
     out!("  min distance       {}", opt(s.min_distance_m, " m"));
     out!("  collisions         {}", s.collisions);
@@ -167,11 +171,13 @@ pub(super) fn print_summary(s: &Summary) {
         100.0 * s.largest_group_share,
         s.groups_max
     );
-    out!(
-        "  negotiation error  {:.4} m (settled below 0.1 m from {})",
-        s.negotiation_error_m,
-        opt(s.negotiation_settled_s, " s")
-    );
+    if s.shape_robots != Some(0) {
+        out!(
+            "  negotiation error  {:.4} m (settled below 0.1 m from {})",
+            s.negotiation_error_m,
+            opt(s.negotiation_settled_s, " s")
+        );
+    }
     if s.invalid_commands > 0 || s.neighbour_overflow > 0 {
         out!("  invalid commands   {}, neighbour overflow {}", s.invalid_commands, s.neighbour_overflow);
     }
