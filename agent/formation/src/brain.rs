@@ -109,6 +109,22 @@ mod tests {
     use crate::shape::BinaryGrid;
     use swarm_core::Neighbour;
 
+    /// Tick 0's sense of a robot at (5, 5), at rest, one of two.
+    fn at_five(neighbours: &[Neighbour]) -> Sense<'_> {
+        Sense {
+            tick: 0,
+            time: 0.0,
+            dt: 0.01,
+            robots: 2,
+            target: 0,
+            reference: None,
+            goal: None,
+            position: Vec2::new(5.0, 5.0),
+            velocity: Vec2::zeros(),
+            neighbours,
+        }
+    }
+
     #[test]
     fn payload_round_trips() {
         let s = Interpretation {
@@ -127,18 +143,7 @@ mod tests {
         let g = GrayShape::new(&BinaryGrid::parse_ascii("###\n###\n").unwrap(), 3);
         let mut b = FormationBrain::new(Params::default(), Arc::new(vec![g]));
         let nb = [Neighbour { position: [1.0, 0.0], ..Default::default() }];
-        let s = Sense {
-            tick: 0,
-            time: 0.0,
-            dt: 0.01,
-            robots: 2,
-            target: 0,
-            reference: None,
-            goal: None,
-            position: Vec2::new(5.0, 5.0),
-            velocity: Vec2::zeros(),
-            neighbours: &nb,
-        };
+        let s = at_five(&nb);
         let c = b.act(&s);
         // The neighbour had no payload yet, so no negotiation happened.
         assert_eq!(decode(&c.payload).p, Vec2::new(5.0, 5.0));
@@ -167,18 +172,7 @@ mod tests {
         };
         let act = |nb: &[Neighbour]| {
             let mut b = FormationBrain::new(Params::default(), shapes.clone());
-            let s = Sense {
-                tick: 0,
-                time: 0.0,
-                dt: 0.01,
-                robots: 2,
-                target: 0,
-                reference: None,
-                goal: None,
-                position: Vec2::new(5.0, 5.0),
-                velocity: Vec2::zeros(),
-                neighbours: nb,
-            };
+            let s = at_five(nb);
             let c = b.act(&s);
             (c.accel.map(f64::to_bits), c.payload.0.map(f64::to_bits), c.kind)
         };

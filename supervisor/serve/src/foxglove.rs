@@ -41,7 +41,6 @@ use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::{Hook, Shown};
@@ -174,8 +173,7 @@ pub struct Server {
     addr: SocketAddr,
     token: String,
     shared: Arc<Shared>,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<JoinHandle<()>>,
+    thread: crate::ServerThread,
 }
 
 /// The loop's [`Hook`] under `--foxglove`: paces the run, publishes frames.
@@ -219,13 +217,9 @@ pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Viewer), crate
         stop: None,
         stopping: false,
     };
-    let (stop, stopped) = tokio::sync::oneshot::channel();
     let on_thread = shared.clone();
-    let thread = std::thread::Builder::new()
-        .name("foxglove".into())
-        .spawn(move || serve(listener, on_thread, stopped))
-        .map_err(StartError::Thread)?;
-    Ok((Server { addr, token, shared, stop: Some(stop), thread: Some(thread) }, viewer))
+    let thread = crate::ServerThread::spawn("foxglove", move |stopped| serve(listener, on_thread, stopped))?;
+    Ok((Server { addr, token, shared, thread }, viewer))
 }
 
 impl Server {
@@ -246,23 +240,8 @@ impl Server {
     }
 
     /// Ends the server: open connections are dropped, the thread joined.
-    pub fn stop(mut self) {
-        self.end();
-    }
-
-    fn end(&mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        self.end();
+    pub fn stop(self) {
+        drop(self.thread);
     }
 }
 

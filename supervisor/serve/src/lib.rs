@@ -57,8 +57,38 @@ use swarm_experiment::config::Experiment;
 pub struct Server {
     addr: SocketAddr,
     token: String,
+    thread: ServerThread,
+}
+
+/// A server's thread and the bell that ends it: rung and joined when it is
+/// dropped, so a server never outlives what owns it.
+struct ServerThread {
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<JoinHandle<()>>,
+}
+
+impl ServerThread {
+    /// Starts `serve` on a thread named `name`, handing it the bell's other end.
+    fn spawn(
+        name: &str,
+        serve: impl FnOnce(tokio::sync::oneshot::Receiver<()>) + Send + 'static,
+    ) -> Result<ServerThread, StartError> {
+        let (stop, stopped) = tokio::sync::oneshot::channel();
+        let thread =
+            std::thread::Builder::new().name(name.into()).spawn(move || serve(stopped)).map_err(StartError::Thread)?;
+        Ok(ServerThread { stop: Some(stop), thread: Some(thread) })
+    }
+}
+
+impl Drop for ServerThread {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// Why the server could not start.
@@ -83,12 +113,8 @@ pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Live), StartEr
     let (shared, control) = Shared::new(exp, token.clone(), addr);
     let shared = Arc::new(shared);
     let live = Live::new(exp, opts, shared.clone(), control);
-    let (stop, stopped) = tokio::sync::oneshot::channel();
-    let thread = std::thread::Builder::new()
-        .name("serve".into())
-        .spawn(move || http::serve(listener, shared, stopped))
-        .map_err(StartError::Thread)?;
-    Ok((Server { addr, token, stop: Some(stop), thread: Some(thread) }, live))
+    let thread = ServerThread::spawn("serve", move |stopped| http::serve(listener, shared, stopped))?;
+    Ok((Server { addr, token, thread }, live))
 }
 
 impl Server {
@@ -109,22 +135,7 @@ impl Server {
     }
 
     /// Ends the server: open connections are dropped, the thread joined.
-    pub fn stop(mut self) {
-        self.end();
-    }
-
-    fn end(&mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        self.end();
+    pub fn stop(self) {
+        drop(self.thread);
     }
 }
