@@ -264,7 +264,7 @@ impl TickingRun {
 
 /// A `swarm-agent --misbehave forge@300` that is not one of the run's robots,
 /// started by hand into the run's namespace and told it is `slot` with
-/// `token` (heading 0).
+/// `token` (heading 0, seed 1).
 fn impostor(runs: &Path, root: &Path, tag: &str, slot: usize, token: u64) -> Guard {
     let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
     let mut cmd = Command::new(agent);
@@ -276,7 +276,8 @@ fn impostor(runs: &Path, root: &Path, tag: &str, slot: usize, token: u64) -> Gua
     let mut guard = Guard::spawn(cmd);
     use std::io::Write;
     let mut stdin = guard.0.as_mut().unwrap().stdin.take().unwrap();
-    stdin.write_all(format!("{slot} 0 {token:x}\n").as_bytes()).unwrap();
+    let line = swarm_transport::admission::Activation { slot, heading: 0.0, seed: 1, token }.line();
+    stdin.write_all(line.as_bytes()).unwrap();
     guard
 }
 
