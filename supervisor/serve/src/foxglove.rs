@@ -41,7 +41,6 @@ use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
-use std::time::{Duration, Instant};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::scenario::{Action, Event};
@@ -179,9 +178,8 @@ pub struct Server {
 /// The loop's [`Hook`] under `--foxglove`: paces the run, publishes frames.
 pub struct Viewer {
     shared: Arc<Shared>,
-    paced: bool,
+    pacer: crate::Pacer,
     latency: bool,
-    started: Option<Instant>,
     every: u64,
     r_body: f64,
     exp: Experiment,
@@ -208,9 +206,8 @@ pub fn start(exp: &Experiment, opts: &Options) -> Result<(Server, Viewer), crate
     });
     let viewer = Viewer {
         shared: shared.clone(),
-        paced: opts.paced,
+        pacer: crate::Pacer::new(opts.paced),
         latency: opts.latency,
-        started: None,
         every: ((1.0 / FPS / exp.run.dt).round() as u64).max(1),
         r_body: exp.robot.r_body,
         exp: exp.clone(),
@@ -434,15 +431,6 @@ impl Viewer {
         self.stop = Some(flag);
     }
 
-    fn pace(&mut self, time: f64) {
-        let started = *self.started.get_or_insert_with(Instant::now);
-        if self.paced
-            && let Some(wait) = (started + Duration::from_secs_f64(time)).checked_duration_since(Instant::now())
-        {
-            std::thread::sleep(wait);
-        }
-    }
-
     /// Queues `data` on `channel`; never waits (a full queue drops the
     /// oldest message for a lagging client).
     fn publish(&self, channel: u32, time: f64, data: Vec<u8>) {
@@ -467,7 +455,7 @@ impl Viewer {
 
 impl Hook for Viewer {
     fn boundary(&mut self, _tick: u64, time: f64) -> Vec<Event> {
-        self.pace(time);
+        self.pacer.pace(time);
         if !self.stopping && self.stop.as_ref().is_some_and(|f| f.load(Relaxed)) {
             self.stopping = true;
             return vec![Event::at(time, Action::Stop)];

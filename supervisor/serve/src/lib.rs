@@ -91,6 +91,30 @@ impl Drop for ServerThread {
     }
 }
 
+/// Paces a run to the wall clock: simulated time `t` is due `t` after the
+/// first boundary (or never waited for, unpaced).
+pub(crate) struct Pacer {
+    paced: bool,
+    started: Option<std::time::Instant>,
+}
+
+impl Pacer {
+    pub(crate) fn new(paced: bool) -> Pacer {
+        Pacer { paced, started: None }
+    }
+
+    /// Sleeps until simulated `time` is due on the wall clock.
+    pub(crate) fn pace(&mut self, time: f64) {
+        let started = *self.started.get_or_insert_with(std::time::Instant::now);
+        if self.paced
+            && let Some(wait) =
+                (started + std::time::Duration::from_secs_f64(time)).checked_duration_since(std::time::Instant::now())
+        {
+            std::thread::sleep(wait);
+        }
+    }
+}
+
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {

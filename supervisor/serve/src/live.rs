@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Weak};
-use std::time::{Duration, Instant};
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::{Hook, Shown};
 use swarm_experiment::observer::Seen;
@@ -29,8 +28,7 @@ const LATENCY_WINDOW_S: f64 = 1.0;
 pub struct Live {
     shared: Arc<Shared>,
     actions: Receiver<Queued>,
-    paced: bool,
-    started: Option<Instant>,
+    pacer: crate::Pacer,
     /// Scripted events, then every action in the order it took effect.
     seed: Option<u64>,
     log: Vec<Event>,
@@ -87,8 +85,7 @@ impl Live {
         Live {
             shared,
             actions,
-            paced: opts.paced,
-            started: None,
+            pacer: crate::Pacer::new(opts.paced),
             seed: sc.and_then(|s| s.seed),
             log: sc.map(|s| s.events.clone()).unwrap_or_default(),
             path: opts.run_dir.join(LIVE_SCENARIO),
@@ -131,16 +128,6 @@ impl Live {
     pub fn counters(&self) -> (u64, u64, u64) {
         let c = &self.shared.counters;
         (c.accepted.load(Relaxed), c.rejected.load(Relaxed), c.frames_lost.load(Relaxed))
-    }
-
-    /// Sleeps until simulated `time` is due on the wall clock.
-    fn pace(&mut self, time: f64) {
-        let started = *self.started.get_or_insert_with(Instant::now);
-        if self.paced
-            && let Some(wait) = (started + Duration::from_secs_f64(time)).checked_duration_since(Instant::now())
-        {
-            std::thread::sleep(wait);
-        }
     }
 
     /// Writes the session so far (a new file renamed into place, so a crash
@@ -213,7 +200,7 @@ fn cells(shape: &GrayShape) -> Cells {
 
 impl Hook for Live {
     fn boundary(&mut self, tick: u64, time: f64) -> Vec<Event> {
-        self.pace(time);
+        self.pacer.pace(time);
         let mut due: Vec<Event> = Vec::new();
         let mut applied = Vec::new();
         while let Ok(Queued { id, event }) = self.actions.try_recv() {
