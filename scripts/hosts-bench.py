@@ -1,30 +1,41 @@
 #!/usr/bin/env python3
 """The hosts benchmark: lockstep ticks/s and the network hop of
-`swarm run` over 1, 2 and 3 local `swarm host` daemons, against a raw Zenoh
-round trip of the same robots measured in the same invocation.
+`swarm run` over 1, 2 and 3 local `swarm host` daemons, against raw
+baselines of the same robots measured in the same invocation.
 
-    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--raw-per robot|host] [--json FILE]
+    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--raw-per robot|host] [--variant per|per-sem] [--json FILE]
 
 For each N and H: H `swarm host` daemons on loopback (each in a process
 group and runtime root of its own), `swarm run configs/paper/letter-g.toml
 --robots N --mode lockstep` over them for S simulated seconds (default 2 up
 to 200 robots, else 1; placement as documented: this machine takes
 N/(H+1)), its ticks/s and per-host `network_us` (a remote robot's
-sense leaving this machine -> its command back, less the time on the host);
-then H `swarm-zenoh-rtt echo` routers and `swarm-zenoh-rtt lead` with the
-same N and H: per tick one host frame to each host with every sense of its
-robots and one back with every command (`--raw-per host`, the default: the
-bytes the run sends, as a host is one peer of physics), or one sense-sized
-frame to each remote robot's host and a command-sized one back (`--raw-per
-robot`), nothing else (no iceoryx2, no robot, one session per host). Per N
-the same run with every robot on this machine too (`all here`, the run/here
-ratio), and per row what a robot here and one on a host cost physics
-(`robot_cost`). Each row also
-says what a robot costs the run's physics (`cpu_us_per_robot_tick`). Prints a table, the ratio run/raw of ticks/s, whether each run
-ended with `swarm sim`'s checksum (lockstep waits for every command: the
-deadline is 20 s), and writes every figure to --json. Needs `cargo build --release` first. The daemons are
-stopped with SIGTERM (they remove their runs' shared memory) and killed if
-they do not go; /dev/shm objects their pids name are removed after.
+sense leaving this machine -> its command back, less the time on the host).
+
+The raw baseline (`raw`, run/raw) is the same wiring with nothing of the
+run's in it: H `swarm-fanout host` routers and `swarm-fanout bench --n N
+--hosts ...`, the robots placed as the run places them. Per tick the leader
+sends each host one frame over Zenoh of the bytes of the run's host frame
+(every sense of that host's robots, each robot's broadcast once in its
+table), fans out to its own share of followers over iceoryx2 as
+`swarm-fanout` does, and the tick ends when every follower here replied and
+every host answered; a host fans each frame out to its own followers the
+same way and answers with a command per robot once all replied. No world,
+no law, no hold rules, no seals: the transport's hops alone (`--variant`:
+how followers are woken, `per` = datagram sockets, as the run's robots are).
+Beside it, Zenoh alone (`swarm-zenoh-rtt`: only the frames, no iceoryx2, no
+follower; `--raw-per host`, the default: a host frame per host and tick, or
+`robot`: one sense-sized frame per remote robot).
+
+Per N the same run with every robot on this machine too (`all here`, the
+run/here ratio), and per row what a robot here and one on a host cost
+physics (`robot_cost`, `cpu_us_per_robot_tick`). Prints a table, whether
+each run ended with `swarm sim`'s checksum (lockstep waits for every
+command: the deadline is 20 s), and writes every figure to --json. Needs
+`cargo build --release` first. The daemons are stopped with SIGTERM (they
+remove their runs' shared memory), the fan-out hosts by closing their
+stdin, and killed if they do not go; /dev/shm objects their pids name are
+removed after.
 """
 
 import argparse
@@ -116,6 +127,43 @@ def swarm_run(tmp, cfg, n, h, seconds):
         stop(daemons)
 
 
+def stop_fanout_hosts(procs):
+    """Closing stdin ends a fan-out host in order (its followers told to
+    exit, its namespace removed); killed after 20 s if not."""
+    for p in procs:
+        if p.stdin:
+            p.stdin.close()
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        for name in os.listdir("/dev/shm"):
+            if name.startswith(f"sfh{p.pid}"):
+                shutil.rmtree(os.path.join("/dev/shm", name), ignore_errors=True)
+                if os.path.exists(os.path.join("/dev/shm", name)):
+                    os.remove(os.path.join("/dev/shm", name))
+
+
+def fanout(n, h, ticks, variant):
+    """The raw baseline: the run's hops, nothing else (see the docstring)."""
+    hosts_ = []
+    try:
+        for k in range(h):
+            cmd = [f"{BIN}/swarm-fanout", "host", f"tcp/127.0.0.1:{PORT + 20 + k}", "--variant", variant]
+            hosts_.append(started(cmd + ["--root-base", "/dev/shm"], dict(os.environ), stdin=subprocess.PIPE))
+        hosts = ",".join(f"tcp/127.0.0.1:{PORT + 20 + k}" for k in range(h))
+        cmd = [f"{BIN}/swarm-fanout", "bench", "--n", str(n), "--ticks", str(ticks), "--variant", variant]
+        cmd += ["--hosts", hosts, "--root-base", "/dev/shm", "--json"]
+        o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        if o.returncode != 0:
+            sys.exit(f"swarm-fanout bench --n {n} --hosts over {h} failed: {o.stderr[-2000:]}")
+        return json.loads(o.stdout)["runs"][0]
+    finally:
+        stop_fanout_hosts(hosts_)
+
+
 def raw(n, h, ticks, per):
     echoes = []
     try:
@@ -137,7 +185,8 @@ def main():
     ap.add_argument("--robots", default="50,200,800")
     ap.add_argument("--hosts", default="1,2,3")
     ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
-    ap.add_argument("--raw-per", choices=["robot", "host"], default="host", help="the raw baseline's framing")
+    ap.add_argument("--raw-per", choices=["robot", "host"], default="host", help="Zenoh alone: its framing")
+    ap.add_argument("--variant", choices=["per", "per-sem"], default="per", help="the raw fan-out's wake-ups")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:
@@ -149,7 +198,7 @@ def main():
     if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs) or (a.seconds is not None and not 0 < a.seconds <= 60):
         print("--robots above 0, --hosts from 1 to 8, --seconds above 0 and at most 60", file=sys.stderr)
         sys.exit(2)
-    for b in ["swarm", "swarm-zenoh-rtt"]:
+    for b in ["swarm", "swarm-zenoh-rtt", "swarm-fanout"]:
         if not os.access(f"{BIN}/{b}", os.X_OK):
             sys.exit(f"{BIN}/{b} is missing: cargo build --release first")
     rows = []
@@ -171,6 +220,7 @@ def main():
             for h in hs:
                 run = swarm_run(tmp, cfg, n, h, seconds)
                 r = raw(n, h, int(seconds * 100), a.raw_per)
+                f = fanout(n, h, int(seconds * 100), a.variant)
                 hops = [x["network_us"] for x in run["hosts"]]
                 cost = run.get("robot_cost") or {}
                 row = {
@@ -184,8 +234,12 @@ def main():
                     "hosts": h,
                     "remote": r["remote"],
                     "run_ticks_per_s": run["ticks_per_s"],
-                    "raw_ticks_per_s": r["ticks_per_s"],
-                    "ratio": run["ticks_per_s"] / r["ticks_per_s"],
+                    "raw_ticks_per_s": f["ticks_per_s"],
+                    "ratio": run["ticks_per_s"] / f["ticks_per_s"],
+                    "raw_leftover_shm": f["leftover_shm"],
+                    "raw_host_rtt_p50_us": f["host_rtt_us"]["p50"],
+                    "zenoh_ticks_per_s": r["ticks_per_s"],
+                    "vs_zenoh": run["ticks_per_s"] / r["ticks_per_s"],
                     "run_network_p50_us": max(x["p50"] for x in hops),
                     "run_network_p99_us": max(x["p99"] for x in hops),
                     "run_loop_p50_us": run["latency_us"]["loop"]["p50"],
@@ -201,13 +255,14 @@ def main():
                     "processes_alive_at_end": run["processes_alive_at_end"],
                     "shm_objects_left": run["shm_objects_left"],
                     "per_host": run["hosts"],
-                    "raw": r,
+                    "zenoh": r,
+                    "raw": f,
                 }
                 rows.append(row)
                 print(
                     f"N={n:4} hosts={h}: run {row['run_ticks_per_s']:7.1f} ticks/s (all here {row['here_ticks_per_s']:.1f},"
-                    f" {row['vs_here']:.2f} of it), raw Zenoh {row['raw_ticks_per_s']:7.1f}"
-                    f" (run/raw {row['ratio']:.2f}); network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
+                    f" {row['vs_here']:.2f} of it), raw {row['raw_ticks_per_s']:7.1f}"
+                    f" (run/raw {row['ratio']:.2f}), Zenoh alone {row['zenoh_ticks_per_s']:.1f}; network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
                     f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
                     f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
                     f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
@@ -218,25 +273,33 @@ def main():
                 )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"\nload average at the start {load:.1f}; {len(rows)} runs; raw framed per {a.raw_per}\n")
+    load_end = os.getloadavg()[0]
     print(
-        "| robots | hosts | remote | run ticks/s | all here ticks/s | run/here | raw Zenoh ticks/s | run/raw"
+        f"\nload average at the start {load:.1f}, at the end {load_end:.1f}; {len(rows)} runs;"
+        f" raw fan-out {a.variant}, Zenoh alone framed per {a.raw_per}\n"
+    )
+    print(
+        "| robots | hosts | remote | run ticks/s | all here ticks/s | run/here | raw ticks/s | run/raw | Zenoh alone ticks/s"
         " | network hop p50 / p99 ms | raw round trip p50 / p99 ms | physics µs a robot-tick: here / on a host"
         " | = swarm sim |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
     for r in rows:
         print(
             f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['here_ticks_per_s']:.1f} |"
             f" {r['vs_here']:.2f} | {r['raw_ticks_per_s']:.1f} |"
-            f" {r['ratio']:.2f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
+            f" {r['ratio']:.2f} | {r['zenoh_ticks_per_s']:.1f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
             f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} |"
             f" {r['local_us'] or 0:.1f} / {r['remote_us'] or 0:.1f} |"
             f" {'yes' if r['as_sim'] and r['here_as_sim'] else 'no'} |"
         )
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"load_at_start": load, "raw_per": a.raw_per, "rows": rows}, f, indent=1)
+            json.dump(
+                {"load_at_start": load, "load_at_end": load_end, "raw_per": a.raw_per, "variant": a.variant, "rows": rows},
+                f,
+                indent=1,
+            )
 
 
 if __name__ == "__main__":

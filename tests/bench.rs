@@ -305,3 +305,81 @@ fn bad_bench_input_exits_2_and_says_what_is_wrong() {
         assert!(err.contains(says), "{args:?}: {err}");
     }
 }
+
+/// A process group of the raw fan-out's (a host or a leader and their
+/// followers), killed with what it left in /dev/shm when the test ends.
+struct FanoutGroup {
+    child: Child,
+    tag: String,
+}
+
+impl FanoutGroup {
+    fn spawn(args: &[&str], tag: &str) -> FanoutGroup {
+        let exe = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-fanout");
+        let child = std::process::Command::new(exe)
+            .args(args)
+            .args(["--prefix", tag, "--root-base", "/dev/shm"])
+            .process_group(0)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("swarm-fanout runs");
+        FanoutGroup { child, tag: tag.to_string() }
+    }
+
+    fn leftovers(&self) -> Vec<PathBuf> {
+        let rd = std::fs::read_dir("/dev/shm").unwrap();
+        rd.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&self.tag)).map(|e| e.path()).collect()
+    }
+}
+
+impl Drop for FanoutGroup {
+    fn drop(&mut self) {
+        sys::signal_group(self.child.id(), common::SIGKILL);
+        let _ = self.child.wait();
+        for p in self.leftovers() {
+            let _ = std::fs::remove_file(&p);
+            let _ = std::fs::remove_dir_all(&p);
+        }
+    }
+}
+
+/// hosts-bench's raw baseline: the leader places robots as a run does (one
+/// host: every other slot there), each tick's frame reaches the host's own
+/// followers and comes back, and host and leader leave nothing behind.
+#[test]
+fn the_raw_fanout_over_a_host_places_robots_as_a_run_and_leaves_nothing() {
+    use std::io::BufRead;
+    let pid = std::process::id();
+    let mut host = None;
+    for _ in 0..5 {
+        let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
+        let mut h = FanoutGroup::spawn(&["host", &endpoint], &format!("tfh{pid}"));
+        let mut line = String::new();
+        std::io::BufReader::new(h.child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        if line.starts_with("listening on") {
+            host = Some((h, endpoint));
+            break;
+        }
+    }
+    let (mut host, endpoint) = host.expect("a fan-out host listens on a free port");
+    let mut lead = FanoutGroup::spawn(
+        &["bench", "--n", "7", "--ticks", "30", "--variant", "per", "--hosts", &endpoint, "--json"],
+        &format!("tfl{pid}"),
+    );
+    let (mut stdout, mut stderr) = (Vec::new(), String::new());
+    std::io::Read::read_to_end(&mut lead.child.stdout.take().unwrap(), &mut stdout).unwrap();
+    std::io::Read::read_to_string(&mut lead.child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(lead.child.wait().unwrap().success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    let run = &report["runs"][0];
+    assert_eq!((run["n"].as_u64(), run["remote"].as_u64()), (Some(7), Some(3)), "{run}");
+    assert_eq!(run["host_rtt_us"]["count"].as_u64(), Some(20 + 30), "a frame each warm-up and measured tick");
+    assert_eq!(run["bad_replies"].as_u64(), Some(0));
+    assert_eq!(run["leftover_shm"].as_u64(), Some(0));
+    drop(host.child.stdin.take());
+    let status = host.child.wait().unwrap();
+    assert!(status.success(), "the host ends in order when its stdin closes: {status}");
+    assert_eq!(host.leftovers(), Vec::<PathBuf>::new(), "the host removes its namespace");
+}

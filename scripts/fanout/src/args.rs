@@ -28,6 +28,10 @@ pub enum Cmd {
     Follow(FollowArgs),
     /// Remove /dev/shm/P*, /dev/shm/P*/ and /tmp/P*/ (after a crashed run).
     Clean(CleanArgs),
+    /// A host of `bench --hosts`: a Zenoh router on ENDPOINT; each host frame it hears is one
+    /// lockstep tick fanned out to its followers (as many as the first frame names), answered
+    /// once every follower replied. Says `listening on ENDPOINT`; ends when stdin closes.
+    Host(HostArgs),
 }
 
 impl Cmd {
@@ -36,6 +40,7 @@ impl Cmd {
             Cmd::Bench(_) => "bench",
             Cmd::Follow(_) => "follow",
             Cmd::Clean(_) => "clean",
+            Cmd::Host(_) => "host",
         }
     }
 }
@@ -90,6 +95,13 @@ pub struct BenchArgs {
     /// reply event id names the follower).
     #[arg(long, value_name = "R", value_enum, default_value_t = Replies::Shared)]
     pub reply: Replies,
+    /// Robots on hosts too (`tcp/HOST:PORT` of `swarm-fanout host`s, placement order): each N
+    /// is placed as `swarm run --hosts` places robots (N/(H+1) here, round robin); the leader
+    /// fans out to its share and sends each host one frame a tick over Zenoh, the bytes of a
+    /// run's host frame with every sense of that host's robots, and waits for its answer (a
+    /// command per robot) after the host's own fan-out. Lockstep only.
+    #[arg(long, value_name = "E1[,E2...]", value_delimiter = ',', conflicts_with = "pace")]
+    pub hosts: Vec<String>,
     /// One JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -116,6 +128,49 @@ impl BenchArgs {
             kill_at: (self.kill_at > 0).then_some(self.kill_at),
             reply_per: self.reply == Replies::Per,
             pace: self.pace,
+        }
+    }
+}
+
+/// `swarm-fanout host`'s arguments.
+#[derive(Args, Debug)]
+pub struct HostArgs {
+    /// Where it listens (`tcp/HOST:PORT`).
+    pub endpoint: String,
+    /// How it wakes its followers (one variant).
+    #[arg(long, value_enum, default_value_t = Variant::Per)]
+    pub variant: Variant,
+    /// Its iceoryx2 prefix, 1..24 chars of [A-Za-z0-9_-] (default sfh<pid>).
+    #[arg(long, value_name = "P", value_parser = prefix)]
+    pub prefix: Option<String>,
+    /// Where its root folder is created.
+    #[arg(long, value_name = "DIR", default_value = "/tmp")]
+    pub root_base: String,
+    /// Its followers' scheduling policy.
+    #[arg(long, value_enum, default_value_t = Sched::Other)]
+    pub sched: Sched,
+    /// Followers re-check for missed ticks after MS idle.
+    #[arg(long, value_name = "MS", default_value_t = 200)]
+    pub heal_ms: u64,
+}
+
+impl HostArgs {
+    /// The run of its `n` followers: lockstep, as many ticks as frames come.
+    pub fn run(&self, n: usize) -> Run {
+        let tag = self.prefix.clone().unwrap_or_else(|| format!("sfh{}", std::process::id()));
+        Run {
+            variant: self.variant,
+            n,
+            ticks: 0,
+            warmup: 0,
+            prefix: format!("{tag}_"),
+            root: format!("{}/{tag}/", self.root_base.trim_end_matches('/')),
+            sched: self.sched,
+            heal_ms: self.heal_ms,
+            scan: false,
+            kill_at: None,
+            reply_per: false,
+            pace: None,
         }
     }
 }
@@ -277,6 +332,16 @@ mod tests {
         assert_eq!((run.prefix.as_str(), run.root.as_str()), ("sfo1_3p_", "/tmp/sfo1_3p/"));
         assert_eq!((run.kill_at, run.reply_per, run.sched), (None, false, Sched::Other));
         assert!(!b.scan && !b.json && !b.header);
+    }
+
+    /// The hosts' baseline is lockstep: a period with it is a bad command line (exit 2).
+    #[test]
+    fn hosts_take_lockstep_only() {
+        let b = bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1,tcp/127.0.0.1:2"]).unwrap();
+        assert_eq!(b.hosts, ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]);
+        let e = bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1", "--pace-ms", "10"]).unwrap_err();
+        assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict);
+        assert_eq!(e.exit_code(), 2);
     }
 
     /// What `swarm bench` passes (supervisor/src/bench.rs `Bench::fanout`).

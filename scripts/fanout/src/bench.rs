@@ -6,9 +6,28 @@ use iceoryx2::prelude::*;
 use swarm_transport::sys;
 
 use crate::args::{BenchArgs, Run};
-use crate::leader::run_one;
+use crate::leader::{Rounds, run_one};
 use crate::report::{self, Entry, Header, Row, RunResult};
 use crate::sys::set_sched;
+use swarm_hosts::rtt::{Leader, Per};
+
+/// `run` with its robots placed over this machine and `hosts`: its followers here are its
+/// share; the hosts' round trips are in the result.
+fn on_hosts(hosts: &[String], run: &mut Run) -> Result<RunResult> {
+    let sense = swarm_hosts::codec::max_sense_bytes(12);
+    let mut leader = Leader::connect(hosts, run.n, sense, Per::Host)?;
+    let remote = leader.placed;
+    if remote >= run.n {
+        bail!("{} robots over {} hosts leave none here", run.n, hosts.len());
+    }
+    run.n -= remote;
+    let mut r = run_one(run, Rounds::Ticks(Some(&mut leader)))?;
+    let figures = leader.finish(run.ticks as u64, std::time::Duration::ZERO);
+    r.remote = remote;
+    r.host_frame_bytes = figures.frame_bytes;
+    r.host_rtt = figures.rtt_us;
+    Ok(r)
+}
 
 pub fn bench(a: BenchArgs) -> Result<()> {
     let base = a.prefix.clone().unwrap_or_else(|| format!("sfo{}", std::process::id()));
@@ -30,8 +49,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         for rep in 0..a.repeat {
             for &variant in variants {
                 idx += 1;
-                let run = a.run(&base, idx, n, variant);
-                let r = run_one(&run).with_context(|| format!("{} n={n}", variant.name()))?;
+                let mut run = a.run(&base, idx, n, variant);
+                let r =
+                    if a.hosts.is_empty() { run_one(&run, Rounds::Ticks(None)) } else { on_hosts(&a.hosts, &mut run) };
+                let r = r.with_context(|| format!("{} n={n}", variant.name()))?;
                 if r.bad_replies > 0 {
                     bail!("{} n={n}: {} replies carried wrong payloads", variant.name(), r.bad_replies);
                 }
@@ -44,7 +65,8 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             let (med, _, r) = runs[runs.len() / 2];
             let spread = (runs[0].2.ticks_per_s, runs[runs.len() - 1].2.ticks_per_s);
             if !a.json {
-                let row = Row { variant, reply_per: med.reply_per, n: med.n, ticks: med.ticks, result: r, spread };
+                let row =
+                    Row { variant, reply_per: med.reply_per, n: med.n + r.remote, ticks: med.ticks, result: r, spread };
                 println!("{}", report::row(&row));
             }
         }
@@ -64,7 +86,13 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         };
         let entries: Vec<Entry> = all
             .iter()
-            .map(|(run, rep, r)| Entry { variant: run.variant, n: run.n, rep: *rep, pace: run.pace, result: r })
+            .map(|(run, rep, r)| Entry {
+                variant: run.variant,
+                n: run.n + r.remote,
+                rep: *rep,
+                pace: run.pace,
+                result: r,
+            })
             .collect();
         println!("{}", report::json(&header, &entries));
     }

@@ -20,8 +20,16 @@ use crate::report::{RunResult, ms};
 use crate::wire::{BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, SemSvc, Svc, Tick, reply_service, sem, service_name};
 use crate::{semaphore, ticks};
 
+/// What a run does once its followers are ready.
+pub enum Rounds<'a> {
+    /// `bench`'s measured ticks, and each tick's round trip to the hosts, if any.
+    Ticks(Option<&'a mut swarm_hosts::rtt::Leader>),
+    /// A host's: a round for `first` and each frame the echo hears after it.
+    Frames { echo: &'a swarm_hosts::rtt::Echo, first: swarm_hosts::rtt::Heard },
+}
+
 /// One (variant, N) run: always reaps its children and removes its namespace, also on error.
-pub fn run_one(run: &Run) -> Result<RunResult> {
+pub fn run_one(run: &Run, rounds: Rounds) -> Result<RunResult> {
     let mut config = crate::wire::make_config(&run.prefix, &run.root, run.scan)?;
     // The reply subscriber keeps the connection of a publisher that left with unread samples in
     // an "expired connections" buffer of this size (default 128): at shutdown all N followers send
@@ -30,7 +38,7 @@ pub fn run_one(run: &Run) -> Result<RunResult> {
     let mut children: Vec<Child> = Vec::with_capacity(run.n);
     let mut result = RunResult::default();
 
-    let res = drive(run, &config, &mut children, &mut result);
+    let res = drive(run, &config, &mut children, &mut result, rounds);
 
     // error path: nobody got the exit message, kill what is left
     for c in children.iter_mut() {
@@ -162,7 +170,7 @@ fn spawn(run: &Run, children: &mut Vec<Child>) -> Result<()> {
 }
 
 /// Everything that needs the leader's node and ports; they are dropped when this returns.
-fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunResult) -> Result<()> {
+fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunResult, rounds: Rounds) -> Result<()> {
     let node = NodeBuilder::new()
         .name(&sem(NodeName::new("leader"), "node name")?)
         .config(config)
@@ -203,7 +211,12 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
 
     let mut fan = Broadcast::new(pubs, Wake::new(run.variant, notifiers, run.n)?, run.n);
     let mut stalls = Stalls::default();
-    ticks::run(run, config, &waiter, &mut fan, children, &mut stalls, out)?;
+    match rounds {
+        Rounds::Ticks(hosts) => ticks::run(run, config, &waiter, &mut fan, children, &mut stalls, out, hosts)?,
+        Rounds::Frames { echo, first } => {
+            crate::host::serve(echo, first, &waiter, &mut fan, children, &mut stalls, out)?
+        }
+    }
     shutdown(run, config, &waiter, &mut fan, children, &mut stalls, out)
 }
 

@@ -11,6 +11,10 @@
 //!   reaps them and removes every file and shared-memory object of the namespace.
 //! * `swarm-fanout follow ...` is a follower (spawned by the leader, not meant for humans).
 //! * `swarm-fanout clean --prefix P` removes leftovers (/dev/shm/P*, /tmp/P*/) of crashed runs.
+//! * `swarm-fanout host ENDPOINT` is a host of `bench --hosts`: what `swarm run --hosts` does
+//!   with the same wiring and nothing else. The leader fans out to the robots placed here and
+//!   sends each host a frame a tick over Zenoh (a host frame's bytes); the host fans it out to
+//!   its own followers and answers once every one replied (`host`).
 //!
 //! `--pace-ms MS` turns the lockstep loop into the realtime one: a tick every MS ms of wall time,
 //! replies counted until the next tick is due, each follower's round trip measured (`rt_us`).
@@ -44,7 +48,7 @@
 //!
 //! Modules: `args` (the command line), `wire` (messages, service names, config), `bench` (the
 //! runs of one invocation), `leader` (one run: services, spawn, shutdown), `ticks` (the tick
-//! loop), `broadcast` (ticks out), `replies` (replies in), `follower`, `report` (figures, JSON,
+//! loop), `host` (a host's rounds), `broadcast` (ticks out), `replies` (replies in), `follower`, `report` (figures, JSON,
 //! table), `namespace` (clean-up), `semaphore` (the service type of `per-sem`'s events), `sys`
 //! (the libc calls `swarm_transport::sys` does not have).
 //! Exit codes: 0 ok, 1 a run failed, 2 bad command line.
@@ -57,6 +61,7 @@ mod args;
 mod bench;
 mod broadcast;
 mod follower;
+mod host;
 mod leader;
 mod namespace;
 mod replies;
@@ -75,6 +80,7 @@ fn main() -> ExitCode {
         Cmd::Bench(a) => bench::bench(a),
         Cmd::Follow(a) => follower::follow(a),
         Cmd::Clean(a) => namespace::clean(a),
+        Cmd::Host(a) => host::host(a),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

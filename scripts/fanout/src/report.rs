@@ -64,6 +64,12 @@ pub struct RunResult {
     pub late_replies: u64,
     /// paced: (follower, tick) pairs without a reply by the deadline
     pub missed_replies: u64,
+    /// `--hosts`: followers on the hosts (the rest of N are here)
+    pub remote: usize,
+    /// `--hosts`: bytes of the frame to the first host
+    pub host_frame_bytes: usize,
+    /// `--hosts`: each host frame sent -> its answer back (the host's fan-out included), µs
+    pub host_rtt: HopStats,
 }
 
 /// Tick latencies: percentiles from the HDR histogram, the mean exact.
@@ -215,6 +221,9 @@ fn run_json(e: &Entry) -> String {
         .raw("jitter_us", pcts_json(&r.jitter))
         .raw("late_replies", r.late_replies)
         .raw("missed_replies", r.missed_replies)
+        .raw("remote", r.remote)
+        .raw("host_frame_bytes", r.host_frame_bytes)
+        .raw("host_rtt_us", pcts_json(&r.host_rtt))
         .done()
 }
 

@@ -17,6 +17,9 @@ use crate::report::{RunResult, TickTimes, ms};
 use crate::sys::{Usage, count_fds};
 use crate::wire::{KIND_TICK, Reply, Svc};
 
+/// How long the first tick waits for the hosts: each starts its followers on its first frame.
+const HOSTS_START: Duration = Duration::from_secs(120);
+
 /// What the ticks measured, beyond what goes straight into `RunResult`.
 #[derive(Default)]
 struct Tally {
@@ -32,6 +35,10 @@ struct Tally {
 }
 
 /// Run the warm-up and measured ticks; fills the rate, latency and CPU figures of `out`.
+/// With `hosts`, each lockstep tick's frames go to the hosts first, then the fan-out here,
+/// and the tick ends once both answered (the first tick waits for the hosts' followers to
+/// start).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     run: &Run,
     config: &Config,
@@ -40,6 +47,7 @@ pub fn run(
     children: &mut [Child],
     stalls: &mut Stalls,
     out: &mut RunResult,
+    mut hosts: Option<&mut swarm_hosts::rtt::Leader>,
 ) -> Result<()> {
     let mut tally = Tally { batch: Vec::with_capacity(run.n), ..Default::default() };
     let mut t_measure = Instant::now();
@@ -59,6 +67,9 @@ pub fn run(
             Some(pace) => paced(k, Schedule { start: t_start, pace }, measuring, waiter, fan, &mut tally, out)?,
             None => {
                 let t0 = Instant::now();
+                if let Some(h) = hosts.as_deref_mut() {
+                    h.send(k)?;
+                }
                 fan.send_all(k, KIND_TICK)?;
                 let kick = |replied: &[bool]| fan.kick(replied);
                 waiter.wait(k, &fan.alive, Duration::from_secs(10), children, false, stalls, &kick, |r| {
@@ -67,6 +78,9 @@ pub fn run(
                     }
                     tally.fds_max = tally.fds_max.max(r.fds);
                 })?;
+                if let Some(h) = hosts.as_deref_mut() {
+                    h.wait(k, if k == 1 { HOSTS_START } else { Duration::from_secs(10) })?;
+                }
                 if measuring {
                     tally.tick.record(t0.elapsed());
                 }
