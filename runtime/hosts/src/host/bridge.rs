@@ -1,7 +1,8 @@
 //! One run on a host: its private iceoryx2 namespace, the services of the
 //! robots granted to this host (made as physics makes them,
 //! [`swarm_transport::ports::SlotPorts`]), their robot processes, and the
-//! bridge between those services and physics: per tick one sealed frame in
+//! bridge between those services and physics ([`super::robots`] keeps the
+//! robots themselves): per tick one sealed frame in
 //! ([`crate::frame`]: every sense of this host's robots, and physics' orders:
 //! start, kill, stop, freeze, thaw) and one out (their commands, READYs,
 //! freezes and ends). The frame out goes once every robot asked has
@@ -11,28 +12,24 @@
 //! thread owns it all and sleeps on the robots' command events, a doorbell
 //! the Zenoh callbacks ring and a timer.
 
+use super::robots::{Launch, PortError, Robots, Said};
 use super::{Routes, ToBridge};
-use crate::codec::CmdFrame;
 use crate::frame::{Direction, FrameKey, Opened, Opener, Sealer};
 use crate::protocol::{self, HostCount, OfferBody};
 use crate::{Mailbox, ZenohError, zenoh_err};
-use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use swarm_core::Neighbour;
 use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
-use swarm_transport::ports::{Received, SlotPorts, Svc};
+use swarm_transport::ports::{SlotPorts, Svc};
 use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
-use swarm_transport::{
-    self as transport, Activation, CmdKind, HostOrder, Lease, Namespace, Secret, SenseHeader, SenseKind, sys,
-};
+use swarm_transport::{self as transport, Lease, Namespace, Secret, sys};
 use zenoh::Wait;
 use zenoh::query::Query;
 
@@ -74,10 +71,8 @@ pub enum ServeError {
     Wait(WaitSetRunError),
     #[error("command listener: {0:?}")]
     Listener(ListenerWaitError),
-    /// A slot's sense or command topic, in the words of the code that reads
-    /// and writes them.
-    #[error("{0}")]
-    Ports(String),
+    #[error(transparent)]
+    Ports(#[from] PortError),
     #[error(transparent)]
     Zenoh(#[from] ZenohError),
     #[error(transparent)]
@@ -96,29 +91,6 @@ pub struct BridgeArgs {
     pub key: Secret,
     pub routes: Routes,
     pub reaper: std::sync::mpsc::Sender<()>,
-}
-
-/// A granted slot's robot process.
-struct Robot {
-    pid: u32,
-    /// The agent's publisher, once its READY proved the local token, and
-    /// the proof each of its messages carries
-    /// (`swarm_transport::admission::proof`).
-    publisher: Option<(UniquePublisherId, u64)>,
-    node: Option<u128>,
-    /// Stopped by a scenario's freeze: not waited for.
-    frozen: bool,
-}
-
-struct Slot {
-    ports: SlotPorts,
-    robot: Option<Robot>,
-    /// A start that waits for the previous process to end: its heading.
-    pending: Option<f64>,
-    /// The tick of the sense it was handed and has not answered.
-    asked: Option<u64>,
-    /// When the frame that carried that sense came (this host's clock).
-    sensed_ns: u64,
 }
 
 /// What the bridge's thread sleeps on: the robots' command events and the
@@ -158,11 +130,7 @@ pub struct Bridge {
     args: BridgeArgs,
     ns: Namespace,
     lease: Option<Lease>,
-    config: iceoryx2::config::Config,
-    node: Node<Svc>,
-    spec: PathBuf,
-    local: Secret,
-    slots: HashMap<usize, Slot>,
+    robots: Robots,
     inbox: Arc<Mailbox<ToBridge>>,
     count: HostCount,
     opener: Opener,
@@ -173,7 +141,6 @@ pub struct Bridge {
     /// until when this frame's do.
     hold_ns: u64,
     hold_until: Option<u64>,
-    received: Vec<Received>,
     cut_until: Option<Instant>,
     delay: Duration,
     /// The number of the last fault carried out (a replay's is not above it).
@@ -200,7 +167,7 @@ pub fn run(args: BridgeArgs, offer: Query) -> bool {
     }
     match Bridge::open(args) {
         Ok((mut b, w)) => {
-            let robots_max = b.slots.len();
+            let robots_max = b.robots.len();
             super::answer(&offer, &protocol::Answer::Accepted { robots_max });
             drop(offer);
             let query = b.serve(&w).unwrap_or_else(|e| {
@@ -232,17 +199,27 @@ impl Bridge {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(OpenError::Node)?;
-        let mut slots = HashMap::new();
+        let mut slots = Vec::new();
         let port_err = |e: &dyn std::fmt::Display| OpenError::Ports(e.to_string());
         let offer = &args.offer;
         let cmd_wake = swarm_transport::ports::command_event(&node, offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
         for g in &offer.grants {
             let ports = SlotPorts::create(&node, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
-            slots.insert(g.slot, Slot { ports, robot: None, pending: None, asked: None, sensed_ns: 0 });
+            slots.push((g.slot, ports));
         }
         ns.tighten();
         let inbox = Mailbox::new(&wakers.bell)?;
+        let launch = Launch {
+            spec,
+            prefix: ns.prefix.clone(),
+            root: ns.root.clone(),
+            agent: args.agent.clone(),
+            allowed: args.allowed.clone(),
+            routes: args.routes.clone(),
+            reaper: args.reaper.clone(),
+            inbox: inbox.clone(),
+        };
         let key = FrameKey::new(&args.key, &offer.run, offer.tag);
         let host = offer.host as u32;
         let out = args
@@ -255,10 +232,7 @@ impl Bridge {
         let mut b = Bridge {
             ns,
             lease: Some(lease),
-            config,
-            node,
-            spec,
-            local: Secret::fresh()?,
+            robots: Robots::new(args.offer.clone(), launch, config, node, slots)?,
             opener: Opener::new(key, Direction::ToHost, host, offer.grants.len(), offer.max_neighbours),
             opened: Opened::default(),
             reply: Reply {
@@ -270,10 +244,8 @@ impl Bridge {
             out,
             hold_ns: offer.hold_ms.clamp(1, 1000) * 1_000_000,
             hold_until: None,
-            slots,
             inbox,
             count: HostCount::default(),
-            received: Vec::new(),
             _zenoh: Vec::new(),
             cut_until: None,
             last_fault: 0,
@@ -352,8 +324,6 @@ impl Bridge {
         let _bell = waitset.attach_notification(&w.bell).map_err(ServeError::Attach)?;
         let _timer = waitset.attach_notification(&w.timer).map_err(ServeError::Attach)?;
         let mut events = Vec::new();
-        let mut slots: Vec<usize> = self.slots.keys().copied().collect();
-        slots.sort_unstable();
         loop {
             waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
@@ -368,9 +338,9 @@ impl Bridge {
             // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
             // robot's command topic: shared memory each.
             w.cmd_wake.try_wait(|_| {}).map_err(ServeError::Listener)?;
-            for &slot in &slots {
-                self.commands(slot)?;
-            }
+            let cut = self.cut();
+            self.robots.gather(cut, &mut self.count)?;
+            self.tell()?;
             self.send(&w.timer)?;
         }
     }
@@ -381,7 +351,7 @@ impl Bridge {
     /// the timer for the next of those.
     fn send(&mut self, timer: &sys::Timer) -> Result<(), ServeError> {
         let now = sys::monotonic_ns();
-        let waiting = self.slots.values().any(|s| s.asked.is_some());
+        let waiting = self.robots.waiting();
         let held_out = self.hold_until.is_some_and(|t| now >= t);
         if held_out {
             self.hold_until = waiting.then_some(now + self.hold_ns);
@@ -439,11 +409,29 @@ impl Bridge {
         Ok(&mut self.reply.sealer)
     }
 
+    /// Writes what the robots said into the frame being written.
+    fn tell(&mut self) -> Result<(), ServeError> {
+        let mut said = std::mem::take(&mut self.robots.said);
+        for s in said.drain(..) {
+            match s {
+                Said::Ready(slot) => self.item(Item::Ready, slot)?.ready(slot),
+                Said::Command(slot, c) => self.item(Item::Command, slot)?.command(slot, &c),
+                Said::Frozen(slot) => self.item(Item::Frozen, slot)?.frozen(slot),
+                Said::Gone(slot) => self.item(Item::Gone, slot)?.gone(slot),
+            }
+        }
+        self.robots.said = said;
+        Ok(())
+    }
+
     /// One event from Zenoh or the reaper; `Some` when the run ends here.
     fn on(&mut self, e: ToBridge) -> Result<Option<Option<Query>>, ServeError> {
         match e {
             ToBridge::Frame { bytes, at_ns } => self.frame(&bytes, at_ns)?,
-            ToBridge::Exited { pid } => self.exited(pid)?,
+            ToBridge::Exited { pid } => {
+                self.robots.exited(pid, &mut self.count);
+                self.tell()?;
+            }
             ToBridge::Rejected => self.count.rejected += 1,
             ToBridge::Fault(q) => super::fault::apply(self, q),
             ToBridge::End(q) => {
@@ -471,227 +459,40 @@ impl Bridge {
     /// senses, each handed to its robot.
     fn frame(&mut self, bytes: &[u8], at_ns: u64) -> Result<(), ServeError> {
         let mut opened = std::mem::take(&mut self.opened);
-        let slots = &self.slots;
-        if self.opener.open(bytes, |slot| slots.contains_key(&slot), &mut opened).is_err() {
+        let robots = &self.robots;
+        if self.opener.open(bytes, |slot| robots.has(slot), &mut opened).is_err() {
             self.count.rejected += 1;
             self.opened = opened;
             return Ok(());
         }
         for &(slot, order) in &opened.orders {
-            self.order(slot, order)?;
+            self.robots.order(slot, order, &mut self.count);
         }
+        self.tell()?;
         // A partition drops the senses (the orders are the run's own).
         if !opened.senses.is_empty() && !self.cut() {
             self.reply.tick = opened.tick;
             self.hold_until = Some(at_ns + self.hold_ns);
             for (slot, header, range) in &opened.senses {
-                self.hand(*slot, *header, &opened.neighbours[range.clone()], at_ns)?;
+                self.robots.hand(*slot, *header, &opened.neighbours[range.clone()], at_ns, &mut self.count)?;
             }
         }
         self.opened = opened;
         Ok(())
     }
 
-    /// Hands `slot`'s robot its sense, if it is ready.
-    fn hand(&mut self, slot: usize, mut h: SenseHeader, n: &[Neighbour], at_ns: u64) -> Result<(), ServeError> {
-        let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
-        let Some(r) = s.robot.as_ref().filter(|r| r.publisher.is_some()) else { return Ok(()) };
-        if SenseKind::try_from(h.kind).is_err() {
-            self.count.rejected += 1;
-            return Ok(());
-        }
-        // The bridge gathers commands as they come: the robot always wakes
-        // it, whatever physics asked.
-        h.wake = 1;
-        // A frozen robot is not waited for (its sense waits for it).
-        s.asked = (!r.frozen && SenseKind::try_from(h.kind) == Ok(SenseKind::Tick)).then_some(h.tick);
-        s.sensed_ns = at_ns;
-        s.ports.send(h, n.len(), |k| n[k]).map_err(|e| ServeError::Ports(e.to_string()))
-    }
-
-    /// Carries out physics' order for `slot`'s robot.
-    fn order(&mut self, slot: usize, order: HostOrder) -> Result<(), ServeError> {
-        let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
-        match order {
-            HostOrder::Start { heading } | HostOrder::Restart { heading } => match &s.robot {
-                // Its predecessor goes first: the sense topic admits one subscriber.
-                Some(r) => {
-                    sys::signal(r.pid, libc::SIGKILL);
-                    s.pending = Some(heading);
-                }
-                None => self.spawn(slot, heading)?,
-            },
-            HostOrder::Kill => {
-                // A restart waiting for its predecessor is off too.
-                s.pending = None;
-                if let Some(r) = &s.robot {
-                    sys::signal(r.pid, libc::SIGKILL);
-                }
-            }
-            HostOrder::Stop => {
-                s.pending = None;
-                if s.robot.is_some() {
-                    let stop = transport::SenseHeader::stop();
-                    let _ = s.ports.send(stop, 0, |_| Neighbour::default());
-                }
-            }
-            HostOrder::Freeze | HostOrder::Thaw => {
-                let freeze = order == HostOrder::Freeze;
-                let Some(r) = s.robot.as_mut() else { return Ok(()) };
-                sys::signal(r.pid, if freeze { libc::SIGSTOP } else { libc::SIGCONT });
-                r.frozen = freeze;
-                if freeze {
-                    s.asked = None;
-                    self.item(Item::Frozen, slot)?.frozen(slot);
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Starts `slot`'s robot facing `heading`, with a token of this host's.
-    fn spawn(&mut self, slot: usize, heading: f64) -> Result<(), ServeError> {
-        let seed = swarm_transport::robot_seed(self.args.offer.seed, slot);
-        let line = Activation { slot, heading, seed, token: self.local.token(slot) }.line();
-        // The slot's program: checked against the host's own list when the
-        // offer was taken.
-        let program = self.args.offer.grants.iter().find(|g| g.slot == slot).map_or(0, |g| g.program);
-        let allowed = self.args.offer.programs.get(program).cloned().flatten().and_then(|argv| {
-            let allowed = self.args.allowed.iter().find(|a| a.argv == argv)?;
-            Some((allowed.exe.clone(), argv))
-        });
-        let mut cmd = match &allowed {
-            Some((exe, argv)) => {
-                let mut c = std::process::Command::new(exe);
-                std::os::unix::process::CommandExt::arg0(&mut c, &argv[0]);
-                c.args(&argv[1..]);
-                c
-            }
-            None => std::process::Command::new(&self.args.agent),
-        };
-        cmd.arg("--spec").arg(&self.spec);
-        cmd.args(["--prefix", &self.ns.prefix, "--root", &self.ns.root.display().to_string()]);
-        cmd.args(["--parent", &std::process::id().to_string()]);
-        cmd.stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::null());
-        let spawned = super::spawn_routed(&self.args.routes, &mut cmd, &self.inbox);
-        let _ = self.args.reaper.send(());
-        match spawned {
-            Ok(mut child) => {
-                self.count.processes_spawned += 1;
-                if let Some(mut stdin) = child.stdin.take() {
-                    let _ = stdin.write_all(line.as_bytes());
-                }
-                let robot = Robot { pid: child.id(), publisher: None, node: None, frozen: false };
-                if let Some(s) = self.slots.get_mut(&slot) {
-                    s.robot = Some(robot);
-                }
-            }
-            Err(e) => {
-                eprintln!("swarm host: run {}: robot {slot} could not start: {e}", self.args.offer.run);
-                self.item(Item::Gone, slot)?.gone(slot);
-            }
-        }
-        Ok(())
-    }
-
-    /// What `slot`'s robot published: its READY, then its commands, each
-    /// into the frame to physics.
-    fn commands(&mut self, slot: usize) -> Result<(), ServeError> {
-        let cut = self.cut();
-        let Some(s) = self.slots.get_mut(&slot) else { return Ok(()) };
-        self.received.clear();
-        s.ports.receive(slot, &mut self.received).map_err(|e| ServeError::Ports(e.to_string()))?;
-        let local = &self.local;
-        let mut items = Vec::new();
-        for Received { msg: c, from } in self.received.drain(..) {
-            let Some(r) = s.robot.as_mut() else { continue };
-            // From the publisher the process proved at READY with its proof;
-            // before that, a READY with the sender's own.
-            let (owner, proof) = r
-                .publisher
-                .unwrap_or_else(|| (from, swarm_transport::admission::proof(local.token(slot), slot, from.value())));
-            if owner != from || c.proof != proof {
-                self.count.rejected += 1;
-                continue;
-            }
-            match CmdKind::try_from(c.kind) {
-                Ok(CmdKind::Ready) if r.publisher.is_none() => {
-                    r.publisher = Some((from, proof));
-                    r.node = Some(c.node);
-                    items.push(None);
-                }
-                Ok(CmdKind::Tick) if r.publisher.is_some() => {
-                    if s.asked == Some(c.tick) {
-                        s.asked = None;
-                    }
-                    // A partition drops the commands.
-                    if cut {
-                        continue;
-                    }
-                    let now = sys::monotonic_ns();
-                    items.push(Some(CmdFrame {
-                        tick: c.tick,
-                        kind: c.kind,
-                        command: c.command,
-                        compute_ns: c.compute_ns,
-                        residence_ns: now.saturating_sub(s.sensed_ns),
-                        since_woke_ns: now.saturating_sub(c.woke_ns),
-                    }));
-                }
-                _ => self.count.rejected += 1,
-            }
-        }
-        for item in items {
-            match item {
-                None => self.item(Item::Ready, slot)?.ready(slot),
-                Some(c) => self.item(Item::Command, slot)?.command(slot, &c),
-            }
-        }
-        Ok(())
-    }
-
-    /// A robot process ended: its node goes, physics hears it, and a start
-    /// that waited for it goes ahead.
-    fn exited(&mut self, pid: u32) -> Result<(), ServeError> {
-        let Some((&slot, s)) = self.slots.iter_mut().find(|(_, s)| s.robot.as_ref().is_some_and(|r| r.pid == pid))
-        else {
-            return Ok(());
-        };
-        let Some(r) = s.robot.take() else { return Ok(()) };
-        s.asked = None;
-        let pending = s.pending.take();
-        let cleaned = r.node.is_some_and(|raw| transport::remove_dead_node(&self.config, pid, raw));
-        if !cleaned {
-            self.node.try_cleanup_dead_nodes();
-        }
-        self.item(Item::Gone, slot)?.gone(slot);
-        if let Some(heading) = pending {
-            self.spawn(slot, heading)?;
-        }
-        Ok(())
-    }
-
-    /// Robots of the run still running.
-    fn alive(&self) -> Vec<u32> {
-        self.slots.values().filter_map(|s| s.robot.as_ref().map(|r| r.pid)).collect()
-    }
-
     /// Ends the run here: stops its robots (SIGKILL after a grace), counts
     /// those still alive, and drops its Zenoh keys and robots' services.
     fn stop_robots(&mut self, w: &Wakers) {
-        for s in self.slots.values() {
-            if s.robot.is_some() {
-                let _ = s.ports.send(transport::SenseHeader::stop(), 0, |_| Neighbour::default());
-            }
-        }
+        self.robots.stop_all();
         self.reap_for(Duration::from_secs(2), w);
-        for pid in self.alive() {
+        for pid in self.robots.alive() {
             sys::signal(pid, libc::SIGKILL);
         }
         self.reap_for(Duration::from_secs(2), w);
-        self.count.processes_alive_at_end = self.alive().iter().filter(|p| sys::process_exists(**p)).count();
+        self.count.processes_alive_at_end = self.robots.alive().iter().filter(|p| sys::process_exists(**p)).count();
         self._zenoh.clear();
-        self.slots.clear();
+        self.robots.close();
     }
 
     /// Removes the run's namespace (every port of it gone first) and
@@ -711,7 +512,7 @@ impl Bridge {
     fn reap_for(&mut self, within: Duration, w: &Wakers) {
         let until = Instant::now() + within;
         let mut events = Vec::new();
-        while !self.alive().is_empty() && Instant::now() < until {
+        while !self.robots.alive().is_empty() && Instant::now() < until {
             let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>();
             let Ok(waitset) = waitset else { return };
             let Ok(_g) = waitset.attach_notification(&w.bell) else { return };
@@ -722,14 +523,14 @@ impl Bridge {
             for e in events.drain(..) {
                 if let ToBridge::Exited { pid } = e {
                     // The run is over: nobody to tell.
-                    let _ = self.exited(pid);
+                    self.robots.exited(pid, &mut self.count);
                 }
             }
         }
     }
 
     pub(super) fn slot_pids(&self) -> Vec<u32> {
-        self.alive()
+        self.robots.alive()
     }
 
     pub(super) fn run(&self) -> &str {

@@ -10,6 +10,7 @@
 
 pub mod bridge;
 mod fault;
+mod robots;
 
 use crate::protocol::{self, Answer, Offer, OfferBody, ParseError};
 use crate::{Mailbox, SessionError, ZenohError, zenoh_err};
