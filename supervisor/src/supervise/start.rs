@@ -261,6 +261,9 @@ impl Run<'_> {
         if let Some(o) = self.out {
             cmd.arg("--out").arg(o);
         }
+        if hosts.is_some() && std::env::var_os("ZENOH_RUNTIME").is_none() {
+            cmd.env("ZENOH_RUNTIME", swarm_hosts::PHYSICS_ZENOH_RUNTIME);
+        }
         match self.serve {
             Some(Viewer::Page(addr)) => cmd.arg("--serve").arg(addr.to_string()),
             Some(Viewer::Foxglove(addr)) => cmd.arg("--foxglove").arg(addr.to_string()),
