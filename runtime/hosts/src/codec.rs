@@ -150,18 +150,18 @@ impl Reader<'_> {
 /// into `table`.
 pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour], table: &mut Interner) -> Vec<u8> {
     let mut out = Vec::with_capacity(sense_bytes(h, neighbours.len()));
-    write_sense(&mut out, h, neighbours.len(), |k| neighbours[k], table);
+    write_sense(&mut out, h, neighbours.len(), |k| (neighbours[k], None), table);
     out
 }
 
-/// A sense of `count` neighbours, the `k`-th as `neighbour(k)` gives it,
-/// appended to `out` (a host frame's buffer); each neighbour's broadcast
+/// A sense of `count` neighbours, the `k`-th as `neighbour(k)` gives it
+/// (with the slot that sent its broadcast, if known), appended to `out` (a host frame's buffer); each neighbour's broadcast
 /// goes into `table` (once per frame) and the sense names it there.
 pub fn write_sense(
     out: &mut Vec<u8>,
     h: &SenseHeader,
     count: usize,
-    mut neighbour: impl FnMut(usize) -> Neighbour,
+    mut neighbour: impl FnMut(usize) -> (Neighbour, Option<usize>),
     table: &mut Interner,
 ) {
     out.reserve(sense_bytes(h, count));
@@ -187,8 +187,8 @@ pub fn write_sense(
     }
     w.u32(count as u32);
     for k in 0..count {
-        let n = neighbour(k);
-        w.0.extend_from_slice(&neighbour_bytes(&n, table.intern(&n)));
+        let (n, sender) = neighbour(k);
+        w.0.extend_from_slice(&neighbour_bytes(&n, table.intern_from(sender, &n)));
     }
     *out = w.0;
 }

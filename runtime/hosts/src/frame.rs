@@ -25,6 +25,7 @@ use crate::payloads::{Interner, PAYLOAD_BYTES, Table};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
+use swarm_core::tick::Neighbours;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
 /// Version 4: a broadcast in the table and a command carry the payload's
@@ -159,18 +160,30 @@ impl Sealer {
 
     /// `slot`'s sense (a frame to the host).
     pub fn sense(&mut self, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
-        self.sense_with(slot, header, neighbours.len(), |k| neighbours[k]);
+        self.sense_with(slot, header, neighbours.len(), |k| (neighbours[k], None));
+    }
+
+    /// `slot`'s sense as the tick holds it: straight from the medium (as
+    /// physics writes a local robot's into its sample), each neighbour's
+    /// broadcast looked up by its sender first; or the messages a fault drew.
+    pub fn sense_of(&mut self, slot: usize, header: &SenseHeader, neighbours: &Neighbours<'_>) {
+        match neighbours {
+            Neighbours::Medium { slots, .. } => {
+                self.sense_with(slot, header, slots.len(), |k| (neighbours.get(k), Some(slots[k])))
+            }
+            Neighbours::Drawn(m) => self.sense(slot, header, m),
+        }
     }
 
     /// `slot`'s sense of `count` neighbours, the `k`-th written as
-    /// `neighbour(k)` gives it (straight from the medium, as physics writes
-    /// a local robot's into its sample).
+    /// `neighbour(k)` gives it, with the slot that sent its broadcast if
+    /// known ([`Interner::intern_from`]).
     pub fn sense_with(
         &mut self,
         slot: usize,
         header: &SenseHeader,
         count: usize,
-        neighbour: impl FnMut(usize) -> Neighbour,
+        neighbour: impl FnMut(usize) -> (Neighbour, Option<usize>),
     ) {
         debug_assert_eq!(self.direction, Direction::ToHost);
         item(&mut self.buf, slot, ItemKind::Sense, |out| {

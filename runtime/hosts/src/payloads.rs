@@ -28,6 +28,10 @@ fn bytes_of(n: &Neighbour) -> [u8; PAYLOAD_BYTES] {
     b
 }
 
+/// Senders past this are not remembered ([`Interner::intern_from`] looks
+/// their broadcasts up by their bits alone).
+const MEMO_MAX: usize = 1 << 20;
+
 /// The table a frame is being written with: each distinct broadcast once,
 /// in the order first met.
 #[derive(Default)]
@@ -36,6 +40,12 @@ pub struct Interner {
     /// Seeded at random (foldhash's `RandomState`): a broadcast is what a
     /// robot chose, and robots must not be able to make lookups collide.
     index: HashMap<[u8; PAYLOAD_BYTES], u32, foldhash::fast::RandomState>,
+    /// Per sender slot, the index its broadcast last got in this table (if
+    /// its `generation` is this table's): a frame's senses name the same
+    /// robots' broadcasts again and again, and a hit, checked against the
+    /// table's bytes, spares the hash of a hundred bytes.
+    memo: Vec<(u32, u32)>,
+    generation: u32,
 }
 
 impl Interner {
@@ -43,6 +53,11 @@ impl Interner {
     pub fn clear(&mut self) {
         self.bytes.clear();
         self.index.clear();
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            self.memo.clear();
+            self.generation = 1;
+        }
     }
 
     /// The index of `n`'s broadcast, added if the table does not hold it yet.
@@ -53,6 +68,28 @@ impl Interner {
             self.bytes.extend_from_slice(&key);
             next
         })
+    }
+
+    /// The index of `n`'s broadcast, which robot `sender` sent (if known:
+    /// a hint, the bits decide): the very index [`Interner::intern`] gives.
+    pub fn intern_from(&mut self, sender: Option<usize>, n: &Neighbour) -> u32 {
+        let Some(s) = sender.filter(|&s| s < MEMO_MAX) else { return self.intern(n) };
+        let generation = self.generation.max(1);
+        self.generation = generation;
+        if let Some(&(g, i)) = self.memo.get(s)
+            && g == generation
+        {
+            let at = i as usize * PAYLOAD_BYTES;
+            if self.bytes.get(at..at + PAYLOAD_BYTES) == Some(&bytes_of(n)[..]) {
+                return i;
+            }
+        }
+        let i = self.intern(n);
+        if self.memo.len() <= s {
+            self.memo.resize(s + 1, (0, 0));
+        }
+        self.memo[s] = (generation, i);
+        i
     }
 
     /// Broadcasts in the table.
@@ -133,6 +170,27 @@ mod tests {
         }
         t.clear();
         assert_eq!((t.len(), t.intern(&cases[3])), (0, 0));
+    }
+
+    /// What a sender is remembered by never changes an index: another
+    /// broadcast of the same sender, one sender's broadcast named for
+    /// another, a cleared table, all get what the bits alone give.
+    #[test]
+    fn a_remembered_sender_gives_the_index_its_bits_give() {
+        let (a, b, c) = (sent([1.0; 12], 1), sent([2.0; 12], 1), sent([3.0; 12], 0));
+        let mut memo = Interner::default();
+        let mut bits = Interner::default();
+        let heard =
+            [(Some(4), &a), (Some(4), &a), (Some(4), &b), (Some(7), &a), (None, &c), (Some(7), &c), (Some(4), &b)];
+        for (sender, n) in heard {
+            assert_eq!(memo.intern_from(sender, n), bits.intern(n), "{sender:?}");
+        }
+        assert_eq!(memo.bytes(), bits.bytes());
+        memo.clear();
+        bits.clear();
+        assert_eq!(memo.intern_from(Some(7), &b), 0, "a cleared table forgets its senders");
+        assert_eq!(memo.intern_from(Some(4), &c), 1);
+        assert_eq!(memo.intern_from(Some(4), &b), bits.intern(&b));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crate::{Mailbox, SessionError, ZenohError, protocol, zenoh_err};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use swarm_core::Neighbour;
+use swarm_core::tick::Neighbours;
 use swarm_experiment::config::place;
 use swarm_physics::ends::{Foreign, FromHost, HostCommand, HostLink, LinkCount, News};
 use swarm_transport::sys::{self, Doorbell, DoorbellError};
@@ -254,10 +254,10 @@ impl HostLink for Peers {
         host: usize,
         slot: usize,
         header: &SenseHeader,
-        neighbours: &[Neighbour],
+        neighbours: &Neighbours<'_>,
     ) -> Result<(), Foreign> {
         if let Some(s) = self.sealer(host, 0, slot, header.tick)? {
-            s.sense(slot, header, neighbours);
+            s.sense_of(slot, header, neighbours);
         }
         Ok(())
     }

@@ -4,7 +4,6 @@
 //! implements them.
 
 use crate::series::LatencyRow;
-use swarm_core::Neighbour;
 use swarm_core::message::Command;
 use swarm_experiment::config::Experiment;
 use swarm_experiment::drive::Hook;
@@ -94,13 +93,14 @@ pub struct LinkCount {
 /// holds no port of a robot on another host.
 pub trait HostLink {
     /// Adds `slot`'s sense to host `host`'s next frame (a frame that has
-    /// one for `slot` goes first).
+    /// one for `slot` goes first), its neighbours read where the tick keeps
+    /// them.
     fn sense(
         &mut self,
         host: usize,
         slot: usize,
         header: &swarm_transport::SenseHeader,
-        neighbours: &[Neighbour],
+        neighbours: &swarm_core::tick::Neighbours<'_>,
     ) -> Result<(), Foreign>;
     /// Adds an order for `slot`'s robot to host `host`'s next frame (a frame
     /// that has the same order for `slot` goes first: freezes nest).

@@ -9,7 +9,6 @@ use super::admission::Sender;
 use super::{ExchangeError, Wire};
 use crate::ends::{FromHost, HostLink, News};
 use serde::{Deserialize, Serialize};
-use swarm_core::Neighbour;
 use swarm_core::latency::{Durations, HopStats};
 use swarm_core::tick::Outgoing;
 use swarm_core::world::World;
@@ -41,7 +40,6 @@ pub(super) struct Remote {
     at: Vec<Option<usize>>,
     running: Vec<bool>,
     news: Vec<FromHost>,
-    neighbours: Vec<Neighbour>,
     /// Commands from the hosts, to take with the local ones: each with its host.
     pub(super) commands: Vec<(CmdMsg, usize)>,
     network: Vec<Durations>,
@@ -59,7 +57,6 @@ impl Remote {
             at: (0..robots).map(|slot| place(slot, hosts)).collect(),
             running: vec![false; robots],
             news: Vec::new(),
-            neighbours: Vec::new(),
             commands: Vec::new(),
             network: vec![Durations::default(); hosts],
             lost: vec![(0, None); hosts],
@@ -187,8 +184,7 @@ impl Wire<'_> {
     ) -> Result<bool, ExchangeError> {
         let Some(r) = self.remote.as_mut() else { return Ok(false) };
         let Some(k) = r.host_of(slot) else { return Ok(false) };
-        sense.neighbours.fill(&mut r.neighbours);
-        r.link.sense(k, slot, &header, &r.neighbours).map_err(ExchangeError::Link)?;
+        r.link.sense(k, slot, &header, &sense.neighbours).map_err(ExchangeError::Link)?;
         Ok(true)
     }
 
