@@ -4,6 +4,9 @@
 //! with their commands, READYs and ends. Physics opens one Zenoh client
 //! session per host; frames arrive on Zenoh's threads and wait in a bounded
 //! [`Mailbox`] whose doorbell physics sleeps on beside its iceoryx2 events.
+//! A host that takes the run again is reached from a thread of its own
+//! (its session can take seconds to open, or never does): its frames wait,
+//! a bounded few, until it is linked, and physics' loop never waits for it.
 
 use crate::frame::{Direction, FrameKey, Opened, Opener, Sealer};
 use crate::{Mailbox, SessionError, ZenohError, protocol, zenoh_err};
@@ -53,11 +56,19 @@ struct Arrived {
     at_ns: u64,
 }
 
+/// Frames held for a host being linked again, at most (older ones go
+/// first: the host refuses none for the gap, a sequence number only grows).
+const HELD_MAX: usize = 64;
+
 /// One host's link.
 struct Peer {
     endpoint: String,
     /// None while the host is gone.
     zenoh: Option<Zenoh>,
+    /// The session to a host that took the run again, being opened, and
+    /// the frames sealed for it meanwhile.
+    coming: Option<std::sync::mpsc::Receiver<Result<Zenoh, PeersError>>>,
+    held: std::collections::VecDeque<Vec<u8>>,
     sealer: Sealer,
     opener: Opener,
     /// Items were written since the last seal, and which (a frame names a
@@ -120,13 +131,15 @@ impl Peers {
             peers.peers.push(Peer {
                 endpoint: endpoint.clone(),
                 zenoh: None,
+                coming: None,
+                held: Default::default(),
                 sealer,
                 opener,
                 open: false,
                 written: Default::default(),
                 count: LinkCount::default(),
             });
-            peers.peers[k].zenoh = Some(peers.zenoh(k)?);
+            peers.peers[k].zenoh = Some(peers.to(k).link()?);
         }
         Ok(peers)
     }
@@ -144,9 +157,34 @@ impl Peers {
         (sealer, opener)
     }
 
-    /// A session to host `k`, its frames' publisher and subscriber.
-    fn zenoh(&self, k: usize) -> Result<Zenoh, PeersError> {
-        let endpoint = self.peers[k].endpoint.clone();
+    /// What it takes to link host `k`.
+    fn to(&self, k: usize) -> LinkTo {
+        LinkTo {
+            k,
+            endpoint: self.peers[k].endpoint.clone(),
+            run: self.run.clone(),
+            most: self.peers[k].opener.max_bytes(),
+            mailbox: self.mailbox.clone(),
+            oversized: self.oversized.clone(),
+        }
+    }
+}
+
+/// What a thread needs to link one host: its index and endpoint, the run,
+/// the largest frame it may send, where its frames go.
+struct LinkTo {
+    k: usize,
+    endpoint: String,
+    run: String,
+    most: usize,
+    mailbox: Arc<Mailbox<Arrived>>,
+    oversized: Arc<Vec<AtomicU64>>,
+}
+
+impl LinkTo {
+    /// A session to the host, its frames' publisher and subscriber.
+    fn link(self) -> Result<Zenoh, PeersError> {
+        let (k, endpoint) = (self.k, self.endpoint.clone());
         let session = crate::open_client(&endpoint)
             .map_err(|source| PeersError::Session { endpoint: endpoint.clone(), source })?;
         let zerr = |source| PeersError::Zenoh { endpoint: endpoint.clone(), source };
@@ -163,8 +201,7 @@ impl Peers {
         while !publisher.matching_status().wait().is_ok_and(|m| m.matching()) && std::time::Instant::now() < until {
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
-        let (mailbox, oversized) = (self.mailbox.clone(), self.oversized.clone());
-        let most = self.peers[k].opener.max_bytes();
+        let (mailbox, oversized, most) = (self.mailbox.clone(), self.oversized.clone(), self.most);
         let subscriber = session
             .declare_subscriber(protocol::frames_key(&self.run, k, false))
             .callback(move |sample| {
@@ -180,7 +217,9 @@ impl Peers {
             .map_err(zerr)?;
         Ok(Zenoh { publisher, _subscriber: subscriber, _session: session })
     }
+}
 
+impl Peers {
     /// Host `k`'s sealer, its frame begun, with room for an item of `kind`
     /// for `slot` (a frame that has one goes first, as the frame of `tick`).
     fn sealer(&mut self, k: usize, kind: u8, slot: usize, tick: u64) -> Result<Option<&mut Sealer>, ZenohError> {
@@ -204,10 +243,41 @@ impl Peers {
         p.sealer.set_tick(tick);
         // The sealed buffer itself goes to Zenoh (no copy of it).
         let bytes = p.sealer.seal();
+        if p.coming.is_some() {
+            if p.held.len() == HELD_MAX {
+                p.held.pop_front();
+            }
+            p.held.push_back(bytes);
+            return Ok(());
+        }
+        Peers::put(p, bytes)
+    }
+
+    /// Sends one sealed frame to host `p` (to a host that is gone: nothing).
+    fn put(p: &mut Peer, bytes: Vec<u8>) -> Result<(), ZenohError> {
         if let Some(z) = &p.zenoh {
             p.count.frames_sent += 1;
             p.count.bytes_sent += bytes.len() as u64;
             z.publisher.put(bytes).wait().map_err(|source| ZenohError { what: "send frame", source })?;
+        }
+        Ok(())
+    }
+
+    /// Links the hosts whose sessions have opened since the last call, and
+    /// sends them the frames they were sealed meanwhile (in order).
+    fn linked(&mut self) -> Result<(), ZenohError> {
+        for p in &mut self.peers {
+            let Some(rx) = &p.coming else { continue };
+            match rx.try_recv() {
+                Err(std::sync::mpsc::TryRecvError::Empty) => continue,
+                Ok(Ok(z)) => p.zenoh = Some(z),
+                Ok(Err(e)) => eprintln!("physics: host {} took the run again, but cannot be reached: {e}", p.endpoint),
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {}
+            }
+            p.coming = None;
+            for bytes in std::mem::take(&mut p.held) {
+                Peers::put(p, bytes)?;
+            }
         }
         Ok(())
     }
@@ -278,6 +348,7 @@ impl HostLink for Peers {
     }
 
     fn flush(&mut self, tick: u64) -> Result<(), Foreign> {
+        self.linked()?;
         for p in self.peers.iter_mut().filter(|p| p.open) {
             Peers::send(p, tick)?;
         }
@@ -285,6 +356,11 @@ impl HostLink for Peers {
     }
 
     fn receive(&mut self, into: &mut Vec<FromHost>) {
+        // Frames held for a host being linked go as soon as it is (physics
+        // may be waiting for its robots' READYs, with no flush).
+        if let Err(e) = self.linked() {
+            eprintln!("physics: {e}");
+        }
         self.mailbox.drain(&mut self.arrived);
         for a in std::mem::take(&mut self.arrived) {
             self.open(&a, into);
@@ -293,8 +369,8 @@ impl HostLink for Peers {
 
     fn down(&mut self, host: usize) {
         if let Some(p) = self.peers.get_mut(host) {
-            p.zenoh = None;
-            p.open = false;
+            (p.zenoh, p.coming, p.open) = (None, None, false);
+            p.held.clear();
             p.written.clear();
         }
     }
@@ -304,11 +380,18 @@ impl HostLink for Peers {
             return Ok(());
         }
         let (sealer, opener) = self.keys(host, tag);
+        let to = self.to(host);
         let p = &mut self.peers[host];
         (p.sealer, p.opener, p.open, p.zenoh) = (sealer, opener, false, None);
         p.written.clear();
-        let z = self.zenoh(host)?;
-        self.peers[host].zenoh = Some(z);
+        p.held.clear();
+        // Its session opens on a thread of its own (seconds, for a host
+        // that is slow or gone again): the loop goes on, its frames held.
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        std::thread::Builder::new().name("host-link".into()).spawn(move || {
+            let _ = tx.send(to.link());
+        })?;
+        p.coming = Some(rx);
         Ok(())
     }
 
