@@ -92,6 +92,12 @@ impl<T> Mailbox<T> {
         self.ringer.ring();
     }
 
+    /// Wakes the mailbox's reader with nothing new in it: something it
+    /// looks at on each wake has changed (a host linked again).
+    pub fn ring(&self) {
+        self.ringer.ring();
+    }
+
     /// Moves every message into `into`.
     pub fn drain(&self, into: &mut Vec<T>) {
         if let Ok(mut q) = self.queue.lock() {

@@ -388,8 +388,12 @@ impl HostLink for Peers {
         // Its session opens on a thread of its own (seconds, for a host
         // that is slow or gone again): the loop goes on, its frames held.
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        let bell = to.mailbox.clone();
         std::thread::Builder::new().name("host-link".into()).spawn(move || {
             let _ = tx.send(to.link());
+            // Physics may be asleep waiting for this host's robots, whose
+            // start orders are among the frames held: it sends them on waking.
+            bell.ring();
         })?;
         p.coming = Some(rx);
         Ok(())
