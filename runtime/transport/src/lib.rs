@@ -22,6 +22,7 @@ pub mod admission;
 pub mod agent;
 pub mod namespace;
 pub mod ports;
+pub mod semaphore;
 pub mod sys;
 pub mod wire;
 

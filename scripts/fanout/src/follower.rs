@@ -16,10 +16,10 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use swarm_transport::sys;
 
 use crate::args::FollowArgs;
-use crate::semaphore;
 use crate::sys::{Usage, count_fds, set_sched};
 use crate::wire::{ALL, BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, SemSvc, Svc, Tick, Variant};
 use crate::wire::{make_config, reply_service, sem, service_name};
+use swarm_transport::semaphore;
 
 /// A follower's ports but its tick listener; its services stay alive through them.
 struct Ports {

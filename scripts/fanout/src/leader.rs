@@ -17,8 +17,9 @@ use crate::broadcast::{Broadcast, TickNotifiers, Wake};
 use crate::namespace::{cleanup_dead_nodes, remove_namespace};
 use crate::replies::{ReplyWaiter, Stalls};
 use crate::report::{RunResult, ms};
+use crate::ticks;
 use crate::wire::{BYE, KIND_EXIT, READY, REPLY_EVENT, Reply, SemSvc, Svc, Tick, reply_service, sem, service_name};
-use crate::{semaphore, ticks};
+use swarm_transport::semaphore;
 
 /// One (variant, N) run: always reaps its children and removes its namespace, also on error.
 pub fn run_one(run: &Run) -> Result<RunResult> {

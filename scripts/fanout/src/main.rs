@@ -61,7 +61,6 @@ mod leader;
 mod namespace;
 mod replies;
 mod report;
-mod semaphore;
 mod sys;
 mod ticks;
 mod wire;

@@ -6,8 +6,8 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use crate::args::CleanArgs;
-use crate::semaphore;
 use crate::wire::{SemSvc, Svc};
+use swarm_transport::semaphore;
 
 /// Remove the stale resources of every dead node of the namespace; returns (dead, cleaned).
 /// `semaphores`: the run's processes also have a `SemSvc` node each (`per-sem`). A node's

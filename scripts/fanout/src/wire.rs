@@ -7,7 +7,7 @@ use iceoryx2::prelude::*;
 
 pub type Svc = ipc::Service;
 /// The tick events' service type of `per-sem`.
-pub type SemSvc = crate::semaphore::Service;
+pub type SemSvc = swarm_transport::semaphore::Service;
 
 /// `Tick::kind` values.
 pub const KIND_TICK: u32 = 0;

@@ -1,4 +1,6 @@
-//! `Service`: `ipc::Service` with its event on a semaphore, for the `per-sem` variant.
+//! `Service`: `ipc::Service` with its event on a semaphore: the sense wake-up of a slot that
+//! wakes by semaphore (`runtime.wake`, [`crate::ports::Wake`]), and the fan-out baseline's
+//! `per-sem` variant (scripts/fanout).
 //!
 //! Every building block is `ipc::Service`'s (vendor/iceoryx2/src/service/ipc.rs) except
 //! `Event`: iceoryx2-cal's `SemaphoreShmCountingBitSet` instead of the recommended
@@ -76,34 +78,37 @@ mod tests {
 
     use super::Service as SemService;
     use super::*;
-    use crate::namespace::remove_namespace;
-    use crate::wire::make_config;
+    use crate::Namespace;
 
-    /// A namespace of its own per test (unique prefix and root), removed at the end.
-    struct Namespace {
-        prefix: String,
-        root: String,
+    /// A namespace of its own per test (in a private root of its own), removed at the end.
+    struct Scratch {
+        ns: Namespace,
+        runs: std::path::PathBuf,
     }
 
-    impl Namespace {
-        fn new(test: &str) -> Namespace {
-            let tag = format!("sfot{}{test}", std::process::id());
-            Namespace { prefix: format!("{tag}_"), root: format!("/tmp/{tag}/") }
+    impl Scratch {
+        fn new(test: &str) -> Scratch {
+            let runs = std::env::temp_dir().join(format!("swsem-{test}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&runs);
+            let (ns, lease) = Namespace::create(&runs, std::process::id()).unwrap();
+            lease.release();
+            Scratch { ns, runs }
         }
         fn config(&self) -> Config {
-            make_config(&self.prefix, &self.root, false).unwrap()
+            self.ns.config().unwrap()
         }
     }
 
-    impl Drop for Namespace {
+    impl Drop for Scratch {
         fn drop(&mut self) {
-            remove_namespace(&self.prefix, &self.root);
+            self.ns.remove();
+            let _ = std::fs::remove_dir_all(&self.runs);
         }
     }
 
     #[test]
     fn a_notify_before_the_wait_is_kept_and_wakes_the_blocking_wait_at_once() {
-        let ns = Namespace::new("kept");
+        let ns = Scratch::new("kept");
         let node = NodeBuilder::new().config(&ns.config()).create::<SemService>().unwrap();
         let ev = node.service_builder(&"t/ev".try_into().unwrap()).event().create().unwrap();
         let listener = ev.listener_builder().create().unwrap();
@@ -118,11 +123,11 @@ mod tests {
         assert!(ids.is_empty());
     }
 
-    /// The follower's sleep: a thread waiting in `blocking_wait` is woken by a notify from
-    /// another node (another process in the bench). Timeouts bound the test.
+    /// The agent's (and the fan-out follower's) sleep: a thread waiting in `blocking_wait` is woken by a notify from
+    /// another node (physics, in another process). Timeouts bound the test.
     #[test]
     fn a_waiting_listener_wakes_on_a_notify_from_another_node() {
-        let ns = Namespace::new("wake");
+        let ns = Scratch::new("wake");
         let config = ns.config();
         let node = NodeBuilder::new().config(&config).create::<SemService>().unwrap();
         let ev = node.service_builder(&"t/ev".try_into().unwrap()).event().create().unwrap();
