@@ -135,7 +135,7 @@ fn python_messages_match_the_rust_layouts() {
             goal as "goal"),
         rust_layout!(CmdMsg, "CmdMsg", tick as "tick", slot as "slot", kind as "kind", woke_ns as "woke_ns",
             sent_ns as "sent_ns", compute_ns as "compute_ns", command as "command", proof as "proof", pid as "pid",
-            node as "node"),
+            node as "node", wake_node as "wake_node"),
     ];
     // messages.py needs nothing but python3's ctypes.
     let out = match Command::new("python3").arg(repo().join("python/swarm_robot/messages.py")).output() {

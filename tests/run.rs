@@ -9,7 +9,8 @@ use std::time::Duration;
 
 mod common;
 use common::{
-    alive, children_of, kill_run, namespace_leftovers, remove_namespace, repo, swarm, ticking, wait_for, wait_until,
+    alive, children_of, kill_run, namespace_leftovers, rejects, remove_namespace, repo, swarm, ticking, wait_for,
+    wait_until,
 };
 
 /// A paper config made test-friendly: absolute shape paths and a lockstep
@@ -393,6 +394,49 @@ fn bad_input_to_run_exits_2_before_anything_starts() {
     // Misbehaviour flags are checked too.
     let out = swarm().args(["run", c, "--misbehave", "x"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+/// `runtime.wake` takes `socket` or `semaphore`; anything else exits 2 at
+/// the key's place, before anything starts.
+#[test]
+fn a_bad_wake_exits_2_at_its_place() {
+    let (_d, cfg) = config("triangle.toml", "wake = \"pigeon\"\n");
+    let line = std::fs::read_to_string(&cfg).unwrap().lines().count();
+    let place = format!("{}:{line}:8", cfg.display());
+    rejects(&["run", cfg.to_str().unwrap()], &place, "unknown variant `pigeon`, expected `socket` or `semaphore`");
+}
+
+/// Robots woken by semaphore: lockstep still ends with `swarm sim`'s
+/// checksum (and the socket's), and a robot killed mid-run and one
+/// restarted leave nothing behind: both nodes of each dead process (its
+/// own and its semaphore wake-up's) are removed by their ids, with no scan,
+/// and the restarted robot takes its slot's one listener place again.
+#[test]
+fn robots_woken_by_semaphore_match_sim_and_a_killed_one_leaves_nothing() {
+    let (d, cfg) = config("triangle.toml", "wake = \"semaphore\"\n");
+    let sc = scenario(
+        d.path(),
+        "[[event]]\nat = 1.0\naction = \"kill\"\ncount = 1\n[[event]]\nat = 2.0\naction = \"restart\"\ncount = 1\n",
+    );
+    let (c, s) = (cfg.to_str().unwrap(), sc.to_str().unwrap());
+    let args = ["--robots", "8", "--duration", "3", "--scenario", s];
+    let (v, pid) = run_json(&[&["run", c, "--json"][..], &args[..]].concat());
+    assert_clean(&v, pid);
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_eq!(v["robots_lost"], 0, "{v}");
+    let m = &v["membership"];
+    assert!(
+        m["nodes_cleaned_by_id"].as_u64().unwrap() >= 2,
+        "the killed and the restarted robot, each by its ids: {v}"
+    );
+    assert_eq!(m["node_scans"], 0, "{v}");
+    assert_eq!(v["robots"], 7, "8 - 1 killed; the restarted one is back: {v}");
+    let sim = sim_checksum(&cfg, &args);
+    assert_eq!(v["checksum"].as_str().unwrap(), sim, "run and sim differ");
+    let (_e, socket) = config("triangle.toml", "wake = \"socket\"\n");
+    let (w, pid) = run_json(&[&["run", socket.to_str().unwrap(), "--json"][..], &args[..]].concat());
+    assert_clean(&w, pid);
+    assert_eq!(w["checksum"], v["checksum"], "the wake-up changes no bit");
 }
 
 /// Writes a scenario next to a test config.

@@ -1,6 +1,6 @@
 //! `swarm-agent`: one robot process. Started by `swarm run`, not by hand:
 //! `swarm-agent --spec FILE --prefix P --root DIR --parent PID
-//! [--misbehave crash@T|nan@T|hang@T|forge@T] [--slot N]`. It reads its slot,
+//! [--misbehave crash@T|nan@T|hang@T|forge@T] [--slot N] [--wake socket|semaphore]`. It reads its slot,
 //! initial heading, seed and token (`SLOT HEADING_BITS SEED TOKEN`) on stdin: at once,
 //! or, for a standby process, when it is wanted (a standby told `--slot`
 //! opens that slot's topics while it waits).
@@ -17,6 +17,7 @@ use swarm_formation::gray::GrayShape;
 use swarm_formation::spec::{RobotSpec, drawn_path};
 use swarm_transport::Namespace;
 use swarm_transport::agent::{AgentArgs, AgentError, Misbehave, prepare, run};
+use swarm_transport::ports::Wake;
 use swarm_transport::sys::StartError;
 
 /// The command line, as the supervisor (and a host's bridge) writes it.
@@ -41,6 +42,9 @@ struct Cli {
     /// A standby's likely slot: its topics are opened while it waits.
     #[arg(long, value_name = "N")]
     slot: Option<usize>,
+    /// How its slot wakes it: the kind of its sense wake-up's event.
+    #[arg(long, value_name = "socket|semaphore", default_value = "socket")]
+    wake: Wake,
 }
 
 impl Cli {
@@ -51,6 +55,7 @@ impl Cli {
             parent: self.parent,
             misbehave: self.misbehave,
             slot: self.slot,
+            wake: self.wake,
         }
     }
 }

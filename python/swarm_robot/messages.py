@@ -155,6 +155,7 @@ class CmdMsg(ctypes.Structure):
         ("proof", ctypes.c_uint64),
         ("pid", ctypes.c_uint32),
         ("node", U128),
+        ("wake_node", U128),
     ]
 
     @staticmethod

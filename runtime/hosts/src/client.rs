@@ -34,6 +34,8 @@ pub struct Plan<'a> {
     /// The run's seed: each robot's own seed is made of it and its slot
     /// (`swarm_transport::robot_seed`).
     pub seed: u64,
+    /// How swarm-agent robots are woken (`[runtime] wake`).
+    pub wake: swarm_experiment::config::Wake,
 }
 
 /// One host that took the run: its session, the supervisor's liveliness
@@ -147,6 +149,7 @@ pub fn offer(hosts: &[String], key: &Secret, plan: &Plan) -> Result<Links, HostE
             host: k,
             hold_ms: plan.hold_ms,
             seed: plan.seed,
+            wake: plan.wake,
         })
         .collect();
     let links = Links {

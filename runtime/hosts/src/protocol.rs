@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use swarm_experiment::config::Wake;
 use swarm_transport::Secret;
 use swarm_transport::sys::RandomError;
 
@@ -92,6 +93,9 @@ pub struct OfferBody {
     /// (`swarm_transport::robot_seed`), as the supervisor does for its own
     /// robots. Never told to a robot.
     pub seed: u64,
+    /// How the host's own swarm-agent robots are woken (`[runtime] wake`;
+    /// other programs: by socket), as physics wakes the run's others.
+    pub wake: Wake,
 }
 
 /// How long an offer is good for, s.

@@ -99,6 +99,14 @@ pub fn run(exp: &Experiment, secret: &Secret, ns: &Namespace, report: &Path, end
     Ok(())
 }
 
+/// The transport's word for how a slot wakes.
+pub fn wake_by(wake: swarm_experiment::config::Wake) -> ports::Wake {
+    match wake {
+        swarm_experiment::config::Wake::Socket => ports::Wake::Socket,
+        swarm_experiment::config::Wake::Semaphore => ports::Wake::Semaphore,
+    }
+}
+
 fn write_report(path: &Path, report: &PhysicsReport) -> Result<(), WriteReportError> {
     let text = serde_json::to_string(report).map_err(WriteReportError::Json)?;
     // A new owner-only file in the run's private folder, never through a link.
@@ -113,7 +121,9 @@ fn simulate(exp: &Experiment, secret: &Secret, ns: &Namespace, mut ends: Ends<'_
     // A robot placed on a host has no ports here (its host's bridge holds them).
     let hosts = exp.hosts.endpoints.len();
     let here = |slot| ends.hosts.is_none() || swarm_experiment::config::place(slot, hosts).is_none();
-    let ports = ports::create_ports(ns, rt.max_robots, exp.run.robots, exp.robot.max_neighbours, here)?;
+    let wakes = exp.agents.wakes(rt.max_robots, rt.wake);
+    let wake = |slot: usize| wake_by(wakes[slot]);
+    let ports = ports::create_ports(ns, rt.max_robots, exp.run.robots, exp.robot.max_neighbours, here, wake)?;
     let (link, bell) = match ends.hosts.take() {
         Some(h) => (Some(h.link), Some(h.bell)),
         None => (None, None),

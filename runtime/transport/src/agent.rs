@@ -5,6 +5,7 @@
 
 use crate::admission::ActivationError;
 use crate::namespace::{ConfigError, ServiceNameError};
+use crate::ports::{SemSvc, Wake};
 use crate::sys::{SleepError, StartError};
 use crate::{self as transport, Activation, CmdKind, CmdMsg, Namespace, SenseHeader, SenseKind, sys};
 use iceoryx2::node::NodeCreationFailure;
@@ -17,6 +18,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2_bb_posix::signal::SignalHandler;
 use swarm_core::Neighbour;
 use swarm_core::{Behaviour, Command};
 
@@ -76,6 +78,9 @@ pub struct AgentArgs {
     /// Its topics are opened before the activation, which may still name
     /// another slot. Only the token proves the robot: the slot is no secret.
     pub slot: Option<usize>,
+    /// How its slot wakes it (`--wake`): the kind of event its sense
+    /// wake-up is, which physics (or a host's bridge) made.
+    pub wake: Wake,
 }
 
 type Svc = ipc::Service;
@@ -90,6 +95,8 @@ pub enum AgentError {
     Config(#[from] ConfigError),
     #[error("node: {0:?}")]
     Node(NodeCreationFailure),
+    #[error("semaphore node: {0:?}")]
+    SemaphoreNode(NodeCreationFailure),
     #[error(transparent)]
     Activation(#[from] ActivationError),
     #[error(transparent)]
@@ -166,6 +173,12 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(AgentError::Node)?;
+    // Its semaphore wake-up's listener goes on a node of that type (`ports::semaphore_node`).
+    let sem = match args.wake {
+        Wake::Semaphore => Some(crate::ports::semaphore_node(&config, "robot").map_err(AgentError::SemaphoreNode)?),
+        Wake::Socket => None,
+    };
+    let nodes = Nodes { ipc: &node, sem: sem.as_ref() };
     let forger = match args.misbehave {
         Some(Misbehave::Forge(ticks)) => Some(ticks),
         _ => None,
@@ -173,10 +186,10 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
     // Topics it cannot open yet (a predecessor's subscriber not gone) it
     // opens once activated, as a process that prepared none.
     let opened =
-        args.slot.filter(|_| forger.is_none()).and_then(|slot| Some((slot, SlotPorts::open(&node, slot).ok()?)));
+        args.slot.filter(|_| forger.is_none()).and_then(|slot| Some((slot, SlotPorts::open(nodes, slot).ok()?)));
     let Some(me) = Activation::read(std::io::stdin().lock())? else { return Ok(()) };
     if let Some(ticks) = forger {
-        return forge(&node, me, ticks);
+        return forge(nodes, me, ticks);
     }
     // Wanted for another slot than the one it prepared (a restart): those
     // topics go back first, then it opens its own.
@@ -184,13 +197,13 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
         Some((slot, ports)) if slot == me.slot => ports,
         other => {
             drop(other);
-            SlotPorts::open(&node, me.slot)?
+            SlotPorts::open(nodes, me.slot)?
         }
     };
     let out = Out::new(&ports.publisher, Some(&ports.notifier), me);
-    // The process's node and pid go with its READY: once it is reaped, the
-    // supervisor cleans that node alone.
-    out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
+    // The process's nodes and pid go with its READY: once it is reaped, the
+    // supervisor cleans those nodes alone.
+    out.send(0, CmdKind::Ready, [0, 0], Command::default(), nodes.origin(), true)?;
     // Made after the READY: physics admits the robot meanwhile (its first
     // sense waits in the topic).
     let mut brain = brain(me.heading);
@@ -208,8 +221,36 @@ pub fn run<B: Behaviour>(args: &AgentArgs, brain: impl FnOnce(f64) -> B) -> Resu
             Some(Misbehave::Nan(t)) if msg.tick >= t => command.accel = [f64::NAN, f64::INFINITY],
             _ => {}
         }
-        out.send(msg.tick, CmdKind::Tick, [woke, compute], command, (0, 0), msg.wake != 0)?;
+        out.send(msg.tick, CmdKind::Tick, [woke, compute], command, Origin::default(), msg.wake != 0)?;
     }
+}
+
+/// The agent's nodes: its own, and the one its sense wake-up's listener is
+/// on if its slot wakes by semaphore.
+#[derive(Clone, Copy)]
+struct Nodes<'a> {
+    ipc: &'a Node<Svc>,
+    sem: Option<&'a Node<SemSvc>>,
+}
+
+impl Nodes<'_> {
+    /// What a READY says of the process, for the clean-up after it.
+    fn origin(&self) -> Origin {
+        Origin {
+            pid: std::process::id(),
+            node: self.ipc.id().value(),
+            wake_node: self.sem.map_or(0, |n| n.id().value()),
+        }
+    }
+}
+
+/// A READY's sender ([`CmdMsg::pid`], `node`, `wake_node`); zero in a
+/// command.
+#[derive(Clone, Copy, Default)]
+struct Origin {
+    pid: u32,
+    node: u128,
+    wake_node: u128,
 }
 
 /// Robot `slot`'s ports: its command topic, everybody's command wake-up
@@ -221,11 +262,11 @@ struct SlotPorts {
 }
 
 impl SlotPorts {
-    fn open(node: &Node<Svc>, slot: usize) -> Result<SlotPorts, OpenError> {
+    fn open(nodes: Nodes, slot: usize) -> Result<SlotPorts, OpenError> {
         Ok(SlotPorts {
-            publisher: command_publisher(node, slot)?,
-            notifier: command_notifier(node)?,
-            sense: Sense::open(node, slot)?,
+            publisher: command_publisher(nodes.ipc, slot)?,
+            notifier: command_notifier(nodes.ipc)?,
+            sense: Sense::open(nodes, slot)?,
         })
     }
 }
@@ -267,7 +308,7 @@ impl<'a> Out<'a> {
 }
 
 impl Out<'_> {
-    /// Publishes one command (`[woke_ns, compute_ns]`, `(pid, node)` for
+    /// Publishes one command (`[woke_ns, compute_ns]`, its sender for
     /// READY), and wakes physics if `wake`.
     fn send(
         &self,
@@ -275,7 +316,7 @@ impl Out<'_> {
         kind: CmdKind,
         times: [u64; 2],
         command: Command,
-        origin: (u32, u128),
+        origin: Origin,
         wake: bool,
     ) -> Result<(), SendCmdError> {
         let sample = self.publisher.loan_uninit().map_err(SendCmdError::Loan)?;
@@ -288,8 +329,9 @@ impl Out<'_> {
             compute_ns: times[1],
             command,
             proof: self.proof,
-            pid: origin.0,
-            node: origin.1,
+            pid: origin.pid,
+            node: origin.node,
+            wake_node: origin.wake_node,
         };
         sample.write_payload(msg).send().map_err(SendCmdError::Send)?;
         if wake && let Some(n) = self.notifier {
@@ -302,24 +344,82 @@ impl Out<'_> {
 /// The robot's sense topic: its subscriber and the wake-up it sleeps on.
 struct Sense {
     sub: Subscriber<Svc, [Neighbour], SenseHeader>,
-    listener: Listener<Svc>,
+    listener: SenseListener,
+}
+
+/// The listener of a sense wake-up, of the kind its slot wakes by.
+enum SenseListener {
+    Socket(Listener<Svc>),
+    Semaphore(Listener<SemSvc>),
+}
+
+impl SenseListener {
+    /// Sleeps until physics has woken it, or (a socket) until [`IDLE`]
+    /// has passed, and consumes the notification. A timeout, or
+    /// SIGSTOP/SIGCONT (freeze) interrupting the wait: it returns all the
+    /// same. `false`: SIGINT or SIGTERM, stop.
+    fn sleep(&self) -> Result<bool, SenseError> {
+        match self {
+            SenseListener::Socket(l) => {
+                // A bounded wait, then always drain: iceoryx2 0.10 can lose a
+                // wake-up for good (a poll sees no datagram while the event
+                // is marked notified), and draining re-arms the listener.
+                sys::sleep_on(&[l], IDLE)?;
+                l.try_wait(|_| {}).map_err(SenseError::Listener)?;
+            }
+            SenseListener::Semaphore(l) => {
+                // No descriptor to poll, so no timeout: `timed_wait` spins
+                // (see `semaphore`). `blocking_wait` looks at the event's
+                // notified state before it sleeps, so it loses no wake-up.
+                // The first look at the flag installs iceoryx2's SIGINT and
+                // SIGTERM handler: such a signal during the wait interrupts
+                // sem_wait, one caught while the robot acts is seen here.
+                // Its parent's death needs no wake: it is a SIGKILL
+                // (`sys::die_with_parent`).
+                if SignalHandler::termination_requested() {
+                    return Ok(false);
+                }
+                match l.blocking_wait(|_| {}) {
+                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                    Err(e) => return Err(SenseError::Listener(e)),
+                }
+            }
+        }
+        Ok(true)
+    }
 }
 
 impl Sense {
-    fn open(node: &Node<Svc>, slot: usize) -> Result<Sense, OpenError> {
+    fn open(nodes: Nodes, slot: usize) -> Result<Sense, OpenError> {
+        let node = nodes.ipc;
         let sense_svc = node
             .service_builder(&transport::service(&transport::sense_topic(slot))?)
             .publish_subscribe::<[Neighbour]>()
             .user_header::<SenseHeader>()
             .open()
             .map_err(OpenError::SenseTopic)?;
-        let sense_wake = node
-            .service_builder(&transport::service(&transport::sense_wake(slot))?)
-            .event()
-            .open()
-            .map_err(OpenError::SenseEvent)?;
         let sub = sense_svc.subscriber_builder().create().map_err(OpenError::Subscriber)?;
-        let listener = sense_wake.listener_builder().create().map_err(OpenError::Listener)?;
+        let name = transport::service(&transport::sense_wake(slot))?;
+        let listener = match nodes.sem {
+            Some(sem) => SenseListener::Semaphore(
+                sem.service_builder(&name)
+                    .event()
+                    .open()
+                    .map_err(OpenError::SenseEvent)?
+                    .listener_builder()
+                    .create()
+                    .map_err(OpenError::Listener)?,
+            ),
+            None => SenseListener::Socket(
+                node.service_builder(&name)
+                    .event()
+                    .open()
+                    .map_err(OpenError::SenseEvent)?
+                    .listener_builder()
+                    .create()
+                    .map_err(OpenError::Listener)?,
+            ),
+        };
         Ok(Sense { sub, listener })
     }
 
@@ -329,12 +429,10 @@ impl Sense {
     /// negotiation twice.
     fn next(&self) -> Result<Option<Sample<Svc, [Neighbour], SenseHeader>>, SenseError> {
         loop {
-            // A bounded wait, then always drain: iceoryx2 0.10 can lose a
-            // wake-up for good, and draining re-arms the listener. A timeout,
-            // or SIGSTOP/SIGCONT (freeze) interrupting the wait: carry on.
-            sys::sleep_on(&[&self.listener], IDLE)?;
             // Consume the notification, then every sample (data is sent before the notify).
-            self.listener.try_wait(|_| {}).map_err(SenseError::Listener)?;
+            if !self.listener.sleep()? {
+                return Ok(None);
+            }
             let mut newest = None;
             while let Some(sample) = self.sub.receive().map_err(SenseError::Receive)? {
                 match SenseKind::try_from(sample.user_header().kind) {
@@ -355,23 +453,23 @@ impl Sense {
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.
 /// It goes on without a command wake-up if it cannot have one (the event
 /// holds a notifier per robot and restart).
-fn forge(node: &Node<Svc>, me: Activation, ticks: u64) -> Result<(), AgentError> {
-    let publisher = command_publisher(node, me.slot)?;
-    let notifier = command_notifier(node).ok();
+fn forge(nodes: Nodes, me: Activation, ticks: u64) -> Result<(), AgentError> {
+    let publisher = command_publisher(nodes.ipc, me.slot)?;
+    let notifier = command_notifier(nodes.ipc).ok();
     let out = Out::new(&publisher, notifier.as_ref(), me);
     let nan = Command { accel: [f64::NAN, f64::INFINITY], ..Command::default() };
-    out.send(0, CmdKind::Ready, [0, 0], Command::default(), (std::process::id(), node.id().value()), true)?;
-    match Sense::open(node, me.slot) {
+    out.send(0, CmdKind::Ready, [0, 0], Command::default(), nodes.origin(), true)?;
+    match Sense::open(nodes, me.slot) {
         Ok(sense) => {
             while let Some(sample) = sense.next()? {
-                out.send(sample.user_header().tick, CmdKind::Tick, [0, 0], nan, (0, 0), true)?;
+                out.send(sample.user_header().tick, CmdKind::Tick, [0, 0], nan, Origin::default(), true)?;
             }
         }
         Err(_) => {
             let until = std::time::Instant::now() + std::time::Duration::from_millis(10 * ticks.max(1));
             while std::time::Instant::now() < until {
                 for tick in 0..ticks.max(1) {
-                    out.send(tick, CmdKind::Tick, [0, 0], nan, (0, 0), false)?;
+                    out.send(tick, CmdKind::Tick, [0, 0], nan, Origin::default(), false)?;
                     std::thread::sleep(std::time::Duration::from_micros(500));
                 }
             }

@@ -330,21 +330,82 @@ impl Namespace {
     }
 }
 
-/// Removes the node `raw` of the reaped process `pid` by its id. Only for a
-/// node whose process is gone (iceoryx2 aborts the caller on a live one): the
-/// id must name `pid` as its creator, and `pid` has been reaped. False if it
-/// could not (the caller then scans).
-pub fn remove_dead_node(config: &iceoryx2::config::Config, pid: u32, raw: u128) -> bool {
+/// A robot process's nodes, as its READY reports them ([`crate::CmdMsg`]),
+/// for the clean-up after it dies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RobotNodes {
+    /// Its node (`ipc::Service`'s).
+    pub node: u128,
+    /// Its semaphore node ([`crate::ports::semaphore_node`]), if its slot
+    /// wakes by semaphore.
+    pub wake_node: Option<u128>,
+}
+
+impl RobotNodes {
+    /// As a READY (or a request) carries them: `wake_node` 0 is none.
+    pub fn new(node: u128, wake_node: u128) -> RobotNodes {
+        RobotNodes { node, wake_node: (wake_node != 0).then_some(wake_node) }
+    }
+}
+
+/// Removes the nodes of the reaped process `pid` by their ids. Only for
+/// nodes whose process is gone (iceoryx2 aborts the caller on a live one):
+/// each id must name `pid` as its creator, and `pid` has been reaped. False
+/// if it could not remove them all (the caller then scans:
+/// [`cleanup_dead_nodes`]).
+pub fn remove_dead_node(config: &iceoryx2::config::Config, pid: u32, nodes: RobotNodes) -> bool {
+    let node = remove_dead_node_of::<ipc::Service>(config, pid, nodes.node);
+    let wake = nodes.wake_node.is_none_or(|raw| remove_dead_node_of::<crate::ports::SemSvc>(config, pid, raw));
+    node && wake
+}
+
+/// [`remove_dead_node`]'s removal of one node, made with service type `S`
+/// (a node's resources go with the type that made them: a listener's event
+/// is a socket or a semaphore).
+fn remove_dead_node_of<S: iceoryx2::service::Service>(config: &iceoryx2::config::Config, pid: u32, raw: u128) -> bool {
     use iceoryx2::node::{DeadNodeView, NodeCleanupFailure, NodeDetails};
     let Some(id) = crate::node_id(raw) else { return false };
-    if id.pid::<ipc::Service>().ok().map(|p| p.value() as u32) != Some(pid) {
+    if id.pid::<S>().ok().map(|p| p.value() as u32) != Some(pid) {
         return false;
     }
     let details = NodeDetails::__internal_new(&None, config);
     matches!(
-        DeadNodeView::<ipc::Service>::__internal_try_remove_stale_resources(id, details),
+        DeadNodeView::<S>::__internal_try_remove_stale_resources(id, details),
         Ok(()) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp)
     )
+}
+
+/// Removes the resources of every dead node of the namespace (a scan of
+/// every node, O(nodes)), each with the service type that made it: a
+/// listing shows every node whatever its type, so the semaphore nodes, told
+/// by their names ([`crate::semaphore::is_node`]), go as
+/// [`crate::ports::SemSvc`]'s, the others as `ipc::Service`'s. Returns how
+/// many it removed.
+pub fn cleanup_dead_nodes(config: &iceoryx2::config::Config) -> usize {
+    use crate::semaphore::is_node;
+    cleanup_dead_nodes_of::<ipc::Service>(config, |name| !is_node(name))
+        + cleanup_dead_nodes_of::<crate::ports::SemSvc>(config, is_node)
+}
+
+/// One pass of [`cleanup_dead_nodes`]: the dead nodes `mine` says are of
+/// type `S` (by name; one whose details cannot be read is taken as
+/// `ipc::Service`'s, whose nodes are unnamed).
+fn cleanup_dead_nodes_of<S: iceoryx2::service::Service>(
+    config: &iceoryx2::config::Config,
+    mine: impl Fn(&str) -> bool,
+) -> usize {
+    use iceoryx2::node::NodeView;
+    let mut cleaned = 0;
+    let _ = iceoryx2::node::Node::<S>::list(config, |state| {
+        if let iceoryx2::node::NodeState::Dead(view) = state
+            && mine(view.details().as_ref().map_or("", |d| d.name().as_str()))
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
 }
 
 pub fn service(name: &str) -> Result<ServiceName, ServiceNameError> {

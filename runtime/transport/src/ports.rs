@@ -19,6 +19,71 @@ use std::time::Duration;
 use swarm_core::Neighbour;
 
 pub type Svc = ipc::Service;
+/// The service type of a sense wake-up that is a semaphore ([`Wake::Semaphore`]).
+pub type SemSvc = crate::semaphore::Service;
+
+/// How a slot's robot is woken for its sense (`[runtime] wake`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// iceoryx2's default event: a datagram (one `sendto`) per notify; its
+    /// listener has a descriptor the robot polls, with a timeout.
+    Socket,
+    /// [`crate::semaphore::Service`]'s event: a semaphore in shared memory
+    /// (`sem_post`: one futex wake, and only if the robot sleeps). Its
+    /// listener has no descriptor: the robot sleeps on it alone.
+    Semaphore,
+}
+
+impl Wake {
+    /// The word the config and a robot's command line (`--wake`) use.
+    pub fn word(self) -> &'static str {
+        match self {
+            Wake::Socket => "socket",
+            Wake::Semaphore => "semaphore",
+        }
+    }
+}
+
+/// A `--wake` that is neither [`Wake`].
+#[derive(Debug, thiserror::Error)]
+#[error("takes socket or semaphore")]
+pub struct WakeError;
+
+impl std::str::FromStr for Wake {
+    type Err = WakeError;
+    fn from_str(s: &str) -> Result<Wake, WakeError> {
+        match s {
+            "socket" => Ok(Wake::Socket),
+            "semaphore" => Ok(Wake::Semaphore),
+            _ => Err(WakeError),
+        }
+    }
+}
+
+/// The notifier of a robot's sense wake-up, of the kind its slot wakes by.
+pub enum SenseWake {
+    Socket(Notifier<Svc>),
+    Semaphore(Notifier<SemSvc>),
+}
+
+impl SenseWake {
+    fn notify(&self) -> Result<usize, NotifierNotifyError> {
+        match self {
+            SenseWake::Socket(n) => n.notify(),
+            SenseWake::Semaphore(n) => n.notify(),
+        }
+    }
+}
+
+/// The second node of a process that makes or opens semaphore wake-ups:
+/// a node's resources are removed with the service type that made them, so
+/// those events live on a node of their own type, named for it
+/// ([`crate::semaphore::node_name`]) so that a scan of dead nodes tells it apart.
+pub fn semaphore_node(config: &iceoryx2::config::Config, of: &str) -> Result<Node<SemSvc>, NodeCreationFailure> {
+    // The name is ours and short: it always makes a valid node name.
+    let name = NodeName::new(&crate::semaphore::node_name(of)).expect("a short node name");
+    NodeBuilder::new().name(&name).config(config).signal_handling_mode(SignalHandlingMode::Disabled).create::<SemSvc>()
+}
 
 /// What went wrong in the transport beneath a port (a service name, the
 /// namespace's config, a poll): kept whole, its message as it was.
@@ -60,6 +125,8 @@ pub enum CreatePortsError {
     Namespace(Cause),
     #[error("physics node: {0:?}")]
     Node(#[source] NodeCreationFailure),
+    #[error("physics' semaphore node: {0:?}")]
+    SemaphoreNode(#[source] NodeCreationFailure),
     #[error(transparent)]
     Slot(#[from] SlotPortsError),
     #[error(transparent)]
@@ -123,11 +190,11 @@ fn service_name(name: &str) -> Result<ServiceName, Cause> {
 /// A one-to-one wake-up event. It carries no event id worth the name (the
 /// default, 0), so it has room for that one: a listener's `try_wait` resets
 /// every id the event can carry (iceoryx2's default is 256).
-fn wake_event(
-    node: &Node<Svc>,
+fn wake_event<S: iceoryx2::service::Service>(
+    node: &Node<S>,
     name: &str,
     what: &'static str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, EventError> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, EventError> {
     node.service_builder(&service_name(name).map_err(EventError::Name)?)
         .event()
         .max_notifiers(1)
@@ -161,6 +228,10 @@ pub fn command_event(node: &Node<Svc>, max: usize) -> Result<Listener<Svc>, Even
 pub struct Ports {
     // Owns every port above.
     node: Node<Svc>,
+    /// The node of the semaphore wake-ups, if any slot wakes by one.
+    sem_node: Option<Node<SemSvc>>,
+    /// How each slot's robot is woken.
+    wakes: Vec<Wake>,
     max_neighbours: usize,
     /// Each slot's ports, for the slots whose robot runs on this machine
     /// (a robot on another host has none here: its host's bridge holds
@@ -236,13 +307,14 @@ impl Fired {
 /// `here` says runs on this machine. Later slots get theirs as joins come
 /// near them, and an ended robot's go ([`Ports::close_slot`]): under churn
 /// physics holds the ports of what runs and what is about to, not one set
-/// per slot of `max`.
+/// per slot of `max`. `wake` says how each slot's robot is woken.
 pub fn create_ports(
     ns: &Namespace,
     max: usize,
     robots: usize,
     max_neighbours: usize,
     here: impl Fn(usize) -> bool,
+    wake: impl Fn(usize) -> Wake,
 ) -> Result<Ports, CreatePortsError> {
     let config = ns.config().map_err(|e| CreatePortsError::Namespace(e.into()))?;
     let node = NodeBuilder::new()
@@ -251,11 +323,18 @@ pub fn create_ports(
         .create::<Svc>()
         .map_err(CreatePortsError::Node)?;
     let placed_here: Vec<bool> = (0..max).map(here).collect();
+    let wakes: Vec<Wake> = (0..max).map(wake).collect();
+    // Also for slots placed on hosts: one whose host goes starts here.
+    let sem_node = match wakes.contains(&Wake::Semaphore) {
+        true => Some(semaphore_node(&config, "physics").map_err(CreatePortsError::SemaphoreNode)?),
+        false => None,
+    };
     let opened_to = max.min(robots + OPEN_AHEAD);
     let mut slots = Vec::with_capacity(max);
     for slot in 0..max {
         let open = slot < opened_to && placed_here[slot];
-        slots.push(if open { Some(SlotPorts::create(&node, slot, max_neighbours)?) } else { None });
+        let sem = sem_node.as_ref().filter(|_| wakes[slot] == Wake::Semaphore);
+        slots.push(if open { Some(SlotPorts::create(&node, sem, slot, max_neighbours)?) } else { None });
     }
     let cmd_wake = command_event(&node, max)?;
     let control_svc = node
@@ -306,6 +385,8 @@ pub fn create_ports(
             .create()
             .map_err(|source| EventError::Listener { what: "control listener", source })?,
         node,
+        sem_node,
+        wakes,
     })
 }
 
@@ -315,14 +396,20 @@ pub fn create_ports(
 /// [`command_event`]).
 pub struct SlotPorts {
     pub sense: Publisher<Svc, [Neighbour], SenseHeader>,
-    pub wake: Notifier<Svc>,
+    pub wake: SenseWake,
     pub cmd: Subscriber<Svc, CmdMsg, ()>,
 }
 
 impl SlotPorts {
     /// Creates robot `slot`'s services on `node`, its sense samples sized
-    /// for `max_neighbours`.
-    pub fn create(node: &Node<Svc>, slot: usize, max_neighbours: usize) -> Result<SlotPorts, SlotPortsError> {
+    /// for `max_neighbours`; its sense wake-up a semaphore on `sem` if
+    /// given (the slot wakes by [`Wake::Semaphore`]), else a socket on `node`.
+    pub fn create(
+        node: &Node<Svc>,
+        sem: Option<&Node<SemSvc>>,
+        slot: usize,
+        max_neighbours: usize,
+    ) -> Result<SlotPorts, SlotPortsError> {
         let svc = node
             .service_builder(&service_name(&transport::sense_topic(slot)).map_err(SlotPortsError::Name)?)
             .publish_subscribe::<[Neighbour]>()
@@ -345,9 +432,16 @@ impl SlotPorts {
             .initial_max_slice_len(max_neighbours.max(1))
             .create()
             .map_err(SlotPortsError::Publisher)?;
-        let ev = wake_event(node, &transport::sense_wake(slot), "create sense event")?;
-        let wake =
-            ev.notifier_builder().create().map_err(|source| EventError::Notifier { what: "sense notifier", source })?;
+        let name = transport::sense_wake(slot);
+        let notifier = |source| EventError::Notifier { what: "sense notifier", source };
+        let wake = match sem {
+            Some(sem) => SenseWake::Semaphore(
+                wake_event(sem, &name, "create sense event")?.notifier_builder().create().map_err(notifier)?,
+            ),
+            None => SenseWake::Socket(
+                wake_event(node, &name, "create sense event")?.notifier_builder().create().map_err(notifier)?,
+            ),
+        };
         let svc = node
             .service_builder(&service_name(&transport::cmd_topic(slot)).map_err(SlotPortsError::Name)?)
             .publish_subscribe::<CmdMsg>()
@@ -386,7 +480,7 @@ impl SlotPorts {
 /// Sends a sense on `publisher` and wakes its robot on `wake`.
 pub fn send_sense(
     publisher: &Publisher<Svc, [Neighbour], SenseHeader>,
-    wake: &Notifier<Svc>,
+    wake: &SenseWake,
     header: SenseHeader,
     count: usize,
     neighbour: impl FnMut(usize) -> Neighbour,
@@ -505,6 +599,11 @@ impl Ports {
         Ok(())
     }
 
+    /// The semaphore node slot `slot`'s wake-up goes on, if it wakes by one.
+    fn sem_of(&self, slot: usize) -> Option<&Node<SemSvc>> {
+        self.sem_node.as_ref().filter(|_| self.wakes.get(slot) == Some(&Wake::Semaphore))
+    }
+
     /// Whether slot `slot` has its ports here.
     pub fn has_slot(&self, slot: usize) -> bool {
         self.slots.borrow().get(slot).is_some_and(Option::is_some)
@@ -516,7 +615,7 @@ impl Ports {
     pub fn open_slot(&self, slot: usize) -> Result<(), SlotPortsError> {
         let mut slots = self.slots.borrow_mut();
         if let Some(p @ None) = slots.get_mut(slot) {
-            *p = Some(SlotPorts::create(&self.node, slot, self.max_neighbours)?);
+            *p = Some(SlotPorts::create(&self.node, self.sem_of(slot), slot, self.max_neighbours)?);
         }
         Ok(())
     }
@@ -547,7 +646,7 @@ impl Ports {
         let mut slots = self.slots.borrow_mut();
         for s in self.opened_to.get()..to {
             if self.placed_here[s] && slots[s].is_none() {
-                match SlotPorts::create(&self.node, s, self.max_neighbours) {
+                match SlotPorts::create(&self.node, self.sem_of(s), s, self.max_neighbours) {
                     Ok(p) => slots[s] = Some(p),
                     Err(_) => return,
                 }

@@ -195,6 +195,9 @@ pub struct CmdMsg {
     /// (`UniqueNodeId::value`), for the clean-up after it dies.
     pub pid: u32,
     pub node: u128,
+    /// [`CmdKind::Ready`]: the id of its second node, of its sense
+    /// wake-up's semaphore ([`crate::ports::semaphore_node`]); 0: it has none.
+    pub wake_node: u128,
 }
 
 /// Supervisor → physics.
@@ -292,6 +295,8 @@ pub struct ProcRequest {
     pub fault: u32,
     pub ms: u32,
     pub node: u128,
+    /// [`RequestKind::Node`]: its semaphore node's id (0: none).
+    pub wake_node: u128,
 }
 
 /// A node id as iceoryx2 makes it from its raw value (it has no public

@@ -28,7 +28,7 @@ mod world;
 pub use formation::load_shape;
 use formation::{Formation, FormationSection, check_formation};
 pub use runtime::{
-    EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, robots_here, slots_of,
+    EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, Wake, check_endpoint, place, robots_here, slots_of,
 };
 use runtime::{RuntimeSection, check_hosts, check_runtime};
 pub use sections::{

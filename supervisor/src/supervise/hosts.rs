@@ -255,6 +255,7 @@ pub fn offer(exp: &Experiment, spec: &str) -> Result<Option<HostRun>, RunError> 
         slot_program: &exp.agents.assign(exp.runtime.max_robots.max(exp.run.robots)),
         hold_ms,
         seed: exp.run.seed,
+        wake: exp.runtime.wake,
     };
     let links = client::offer(&hosts.endpoints, &key, &plan)
         .map_err(|e| RunError::Input(InputError::new(Some(&exp.origin.config_path), e.to_string())))?;

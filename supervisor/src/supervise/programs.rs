@@ -6,8 +6,8 @@
 //! line only: physics asks for a robot by slot, never for a program.
 
 use std::path::{Path, PathBuf};
-use swarm_experiment::config::Experiment;
 use swarm_experiment::config::agents::Program;
+use swarm_experiment::config::{Experiment, Wake};
 use swarm_experiment::error::InputError;
 use swarm_transport::sys;
 
@@ -19,6 +19,9 @@ pub struct Resolved {
     pub args: Vec<String>,
     /// As the user wrote it (for messages and the summary).
     pub shown: String,
+    /// How its robots are woken (`Program::wake`): a semaphore is told by
+    /// `--wake semaphore`, which only swarm-agent takes.
+    pub wake: Wake,
 }
 
 /// Every program of `exp`, found; `swarm_agent` finds the default one.
@@ -28,20 +31,20 @@ pub fn resolve(
 ) -> Result<Vec<Resolved>, InputError> {
     let mut out = Vec::with_capacity(exp.agents.programs.len());
     for (p, &quota) in exp.agents.programs.iter().zip(&exp.agents.quotas) {
+        let (shown, wake) = (p.display(), p.wake(exp.runtime.wake));
         let resolved = match &p.argv {
             // Never run (the mix gives it no slot): it need not exist.
-            _ if quota == 0 => {
-                Resolved { exe: PathBuf::new(), argv0: String::new(), args: Vec::new(), shown: p.display() }
-            }
+            _ if quota == 0 => Resolved { exe: PathBuf::new(), argv0: String::new(), args: Vec::new(), shown, wake },
             None => {
                 let exe = swarm_agent()?;
-                Resolved { argv0: exe.display().to_string(), exe, args: Vec::new(), shown: p.display() }
+                Resolved { argv0: exe.display().to_string(), exe, args: Vec::new(), shown, wake }
             }
             Some(argv) => Resolved {
                 exe: find(&argv[0], std::env::var_os("PATH").as_deref()).map_err(|why| located(exp, p, why))?,
                 argv0: argv[0].clone(),
                 args: argv[1..].to_vec(),
-                shown: p.display(),
+                shown,
+                wake,
             },
         };
         out.push(resolved);

@@ -12,7 +12,8 @@ use std::collections::HashMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use swarm_transport::{Activation, Secret, robot_seed};
+use swarm_experiment::config::Wake;
+use swarm_transport::{Activation, RobotNodes, Secret, robot_seed};
 
 /// Standby processes kept ready while a scenario may add or restart robots.
 pub const POOL: usize = 8;
@@ -65,6 +66,9 @@ impl Launcher<'_> {
         a.args(["--prefix", self.prefix, "--root", self.root, "--parent", self.parent]);
         if let Some(p) = prepared {
             a.args(["--slot", &p.to_string()]);
+        }
+        if p.wake == Wake::Semaphore {
+            a.args(["--wake", "semaphore"]);
         }
         a.process_group(self.pgid as i32).stdin(Stdio::piped()).stdout(Stdio::null());
         if self.stderr.is_some() {
@@ -144,7 +148,7 @@ pub struct Robots {
     /// Of those, by program.
     pub by_program: Vec<usize>,
     /// By pid: the iceoryx2 node (raw id) an admitted robot process reported.
-    pub node_of: HashMap<u32, u128>,
+    pub node_of: HashMap<u32, RobotNodes>,
     /// The slot after the highest one a process was started for: the next
     /// join's (the world's bodies are appended, never reused).
     next_join: usize,
@@ -267,10 +271,10 @@ impl Robots {
     }
 
     /// Physics admitted robot `slot`, whose process says it is `pid` with
-    /// node `node`: kept while `pid` is that robot's process. Returns the
+    /// nodes `node`: kept while `pid` is that robot's process. Returns the
     /// slot's process (the one started, whatever pid it reports: a
     /// wrapper's child says its own).
-    pub fn admitted(&mut self, slot: usize, pid: u32, node: u128) -> Option<u32> {
+    pub fn admitted(&mut self, slot: usize, pid: u32, node: RobotNodes) -> Option<u32> {
         if self.children.get(&pid) == Some(&Proc::Robot(slot)) {
             self.node_of.insert(pid, node);
         }

@@ -13,7 +13,7 @@ use signal_hook::consts::{SIGCONT, SIGKILL, SIGSTOP};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 use swarm_core::latency::Durations;
-use swarm_transport::{ControlKind, ControlMsg, HostFaultKind, ProcRequest, RequestKind, sys};
+use swarm_transport::{ControlKind, ControlMsg, HostFaultKind, ProcRequest, RequestKind, RobotNodes, sys};
 
 /// The supervisor tops its standby pool up after this long without an
 /// event (see `Serving::serve`).
@@ -193,7 +193,7 @@ impl<'a> Serving<'a> {
                 Some((Proc::Robot(slot), _)) => {
                     self.robot_ended(slot, pid, status);
                     let leftover = match self.robots.node_of.remove(&pid) {
-                        Some(raw) => Leftover::Node { pid, raw },
+                        Some(nodes) => Leftover::Node { pid, nodes },
                         None => Leftover::Unknown,
                     };
                     self.ended.push(Ended { slot, seen_ns, killed_ns: self.killed_at.remove(&pid), leftover })
@@ -332,7 +332,7 @@ impl<'a> Serving<'a> {
         };
         match kind {
             RequestKind::Node => {
-                if let Some(pid) = self.robots.admitted(slot, r.pid, r.node) {
+                if let Some(pid) = self.robots.admitted(slot, r.pid, RobotNodes::new(r.node, r.wake_node)) {
                     self.fates.ready(pid, self.launcher.program_of(slot));
                 }
             }

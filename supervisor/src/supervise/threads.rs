@@ -147,8 +147,8 @@ pub struct Dead {
 /// What a dead robot process left in the namespace.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Leftover {
-    /// Its node, as it reported it when it was admitted.
-    Node { pid: u32, raw: u128 },
+    /// Its nodes, as it reported them when it was admitted.
+    Node { pid: u32, nodes: transport::RobotNodes },
     /// A node it never reported: found by a scan of every node.
     Unknown,
     /// Nothing left to clean (it is only here to keep its place in line).
@@ -160,8 +160,6 @@ pub enum Leftover {
 pub enum CleanError {
     #[error("{0}")]
     Config(String),
-    #[error("cleaner node: {0:?}")]
-    Node(iceoryx2::node::NodeCreationFailure),
 }
 
 /// The cleaner: removes the iceoryx2 resources of dead robots' nodes, a
@@ -174,11 +172,6 @@ pub fn clean_dead(
     tx: &Sender<Result<Cleaned, CleanError>>,
 ) -> Result<(), CleanError> {
     let config = ns.config().map_err(|e| CleanError::Config(e.to_string()))?;
-    let node = NodeBuilder::new()
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
-        .map_err(CleanError::Node)?;
     while let Ok(mut dead) = batches.recv() {
         dead.extend(batches.try_iter().flatten());
         let t0 = sys::monotonic_ns();
@@ -186,7 +179,7 @@ pub fn clean_dead(
         let mut done: Vec<Option<u64>> = Vec::with_capacity(dead.len());
         for d in &dead {
             let removed = match d.leftover {
-                Leftover::Node { pid, raw } => transport::remove_dead_node(&config, pid, raw),
+                Leftover::Node { pid, nodes } => transport::remove_dead_node(&config, pid, nodes),
                 Leftover::Unknown => false,
                 Leftover::Nothing => true,
             };
@@ -196,7 +189,7 @@ pub fn clean_dead(
             dead.iter().zip(&done).filter(|(d, t)| matches!(d.leftover, Leftover::Node { .. }) && t.is_some()).count();
         let scan = done.iter().any(Option::is_none);
         if scan {
-            node.try_cleanup_dead_nodes();
+            transport::cleanup_dead_nodes(&config);
         }
         let end = sys::monotonic_ns();
         let done_ns = done.into_iter().map(|t| t.unwrap_or(end)).collect();

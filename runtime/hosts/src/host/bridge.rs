@@ -27,11 +27,13 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm_core::Neighbour;
+use swarm_experiment::config::Wake;
 use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
-use swarm_transport::ports::{Received, SlotPorts, Svc};
+use swarm_transport::ports::{self, Received, SemSvc, SlotPorts, Svc};
 use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
 use swarm_transport::{
-    self as transport, Activation, CmdKind, HostOrder, Lease, Namespace, Secret, SenseHeader, SenseKind, sys,
+    self as transport, Activation, CmdKind, HostOrder, Lease, Namespace, RobotNodes, Secret, SenseHeader, SenseKind,
+    sys,
 };
 use zenoh::Wait;
 use zenoh::query::Query;
@@ -48,6 +50,8 @@ pub enum OpenError {
     SpecWrite(std::io::Error),
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error("host's semaphore node: {0:?}")]
+    SemaphoreNode(NodeCreationFailure),
     #[error("host node: {0:?}")]
     Node(NodeCreationFailure),
     /// A slot's services, in the words of the code that makes them.
@@ -105,7 +109,7 @@ struct Robot {
     /// the proof each of its messages carries
     /// (`swarm_transport::admission::proof`).
     publisher: Option<(UniquePublisherId, u64)>,
-    node: Option<u128>,
+    node: Option<RobotNodes>,
     /// Stopped by a scenario's freeze: not waited for.
     frozen: bool,
 }
@@ -159,7 +163,10 @@ pub struct Bridge {
     ns: Namespace,
     lease: Option<Lease>,
     config: iceoryx2::config::Config,
-    node: Node<Svc>,
+    /// Owns the slots' ports, as `_sem_node` the semaphore ones.
+    _node: Node<Svc>,
+    /// The node of the semaphore wake-ups, if a slot here wakes by one.
+    _sem_node: Option<Node<SemSvc>>,
     spec: PathBuf,
     local: Secret,
     slots: HashMap<usize, Slot>,
@@ -221,6 +228,16 @@ pub fn run(args: BridgeArgs, offer: Query) -> bool {
     }
 }
 
+/// How slot `slot`'s robot is woken: the host's own swarm-agent as the run
+/// says, any other program by socket (`Program::wake`).
+fn wake_of(offer: &OfferBody, slot: usize) -> Wake {
+    let program = offer.grants.iter().find(|g| g.slot == slot).map_or(0, |g| g.program);
+    match offer.programs.get(program) {
+        Some(Some(_)) => Wake::Socket,
+        _ => offer.wake,
+    }
+}
+
 impl Bridge {
     fn open(args: BridgeArgs) -> Result<(Bridge, Wakers), OpenError> {
         let (ns, lease) = Namespace::create(&transport::runs_root(), std::process::id())?;
@@ -237,8 +254,13 @@ impl Bridge {
         let offer = &args.offer;
         let cmd_wake = swarm_transport::ports::command_event(&node, offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
+        let sem_node = match offer.grants.iter().any(|g| wake_of(offer, g.slot) == Wake::Semaphore) {
+            true => Some(ports::semaphore_node(&config, "bridge").map_err(OpenError::SemaphoreNode)?),
+            false => None,
+        };
         for g in &offer.grants {
-            let ports = SlotPorts::create(&node, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
+            let sem = sem_node.as_ref().filter(|_| wake_of(offer, g.slot) == Wake::Semaphore);
+            let ports = SlotPorts::create(&node, sem, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
             slots.insert(g.slot, Slot { ports, robot: None, pending: None, asked: None, sensed_ns: 0 });
         }
         ns.tighten();
@@ -256,7 +278,8 @@ impl Bridge {
             ns,
             lease: Some(lease),
             config,
-            node,
+            _node: node,
+            _sem_node: sem_node,
             spec,
             local: Secret::fresh()?,
             opener: Opener::new(key, Direction::ToHost, host, offer.grants.len(), offer.max_neighbours),
@@ -572,6 +595,9 @@ impl Bridge {
         cmd.arg("--spec").arg(&self.spec);
         cmd.args(["--prefix", &self.ns.prefix, "--root", &self.ns.root.display().to_string()]);
         cmd.args(["--parent", &std::process::id().to_string()]);
+        if wake_of(&self.args.offer, slot) == Wake::Semaphore {
+            cmd.args(["--wake", "semaphore"]);
+        }
         cmd.stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::null());
         let spawned = super::spawn_routed(&self.args.routes, &mut cmd, &self.inbox);
         let _ = self.args.reaper.send(());
@@ -617,7 +643,7 @@ impl Bridge {
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Ready) if r.publisher.is_none() => {
                     r.publisher = Some((from, proof));
-                    r.node = Some(c.node);
+                    r.node = Some(RobotNodes::new(c.node, c.wake_node));
                     items.push(None);
                 }
                 Ok(CmdKind::Tick) if r.publisher.is_some() => {
@@ -660,9 +686,9 @@ impl Bridge {
         let Some(r) = s.robot.take() else { return Ok(()) };
         s.asked = None;
         let pending = s.pending.take();
-        let cleaned = r.node.is_some_and(|raw| transport::remove_dead_node(&self.config, pid, raw));
+        let cleaned = r.node.is_some_and(|nodes| transport::remove_dead_node(&self.config, pid, nodes));
         if !cleaned {
-            self.node.try_cleanup_dead_nodes();
+            transport::cleanup_dead_nodes(&self.config);
         }
         self.item(Item::Gone, slot)?.gone(slot);
         if let Some(heading) = pending {

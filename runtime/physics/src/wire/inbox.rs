@@ -54,7 +54,7 @@ impl Wire<'_> {
             if let Some(asked) = self.procs.join_asked(slot) {
                 self.figures.joins_ready.record(sys::monotonic_ns().saturating_sub(asked));
             }
-            let node = ProcRequest { pid: c.pid, node: c.node, ..Default::default() };
+            let node = ProcRequest { pid: c.pid, node: c.node, wake_node: c.wake_node, ..Default::default() };
             self.procs.ask_with(RequestKind::Node, slot, node);
         }
     }

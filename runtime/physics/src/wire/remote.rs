@@ -248,6 +248,7 @@ impl Wire<'_> {
                         proof: 0,
                         pid: 0,
                         node: 0,
+                        wake_node: 0,
                     };
                     r.commands.push((msg, host));
                 }

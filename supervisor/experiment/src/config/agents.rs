@@ -37,6 +37,17 @@ pub struct Program {
 }
 
 impl Program {
+    /// How a robot of this program is woken when the config says `key`:
+    /// `swarm-agent` as the config says, any other program (a Python robot:
+    /// its iceoryx2 binding opens only `ipc::Service`'s events) by socket.
+    /// A slot's program is fixed ([`Agents::assign`]), so its wake-up is.
+    pub fn wake(&self, key: super::runtime::Wake) -> super::runtime::Wake {
+        match self.argv {
+            None => key,
+            Some(_) => super::runtime::Wake::Socket,
+        }
+    }
+
     /// How a person would write it: `swarm-agent`, or the words quoted
     /// where needed.
     pub fn display(&self) -> String {
@@ -104,6 +115,12 @@ impl Agents {
             out.push(i);
         }
         out
+    }
+
+    /// How each of the first `slots` slots' robot is woken when the config
+    /// says `key` ([`Program::wake`] of the slot's program).
+    pub fn wakes(&self, slots: usize, key: super::runtime::Wake) -> Vec<super::runtime::Wake> {
+        self.assign(slots).into_iter().map(|p| self.programs[p].wake(key)).collect()
     }
 }
 

@@ -18,6 +18,7 @@ pub(super) struct RuntimeSection {
     /// How long the robots may take to start, s.
     ready_timeout_s: Option<f64>,
     physics_priority: Option<Priority>,
+    wake: Option<Wake>,
     /// Hosts that run robots too (`tcp/HOST:PORT`), and the key they share.
     hosts: Option<Vec<String>>,
     host_key: Option<PathBuf>,
@@ -47,6 +48,22 @@ pub enum Priority {
     Nice,
     /// As started.
     Normal,
+}
+
+/// How `swarm run` wakes a robot for its sense (`[runtime] wake`): only
+/// `swarm-agent` (the default program, `Program::argv` `None`) can sleep on
+/// a semaphore; every other program is woken by a socket
+/// ([`super::agents::Program::wake`]).
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Wake {
+    /// iceoryx2's default event: a datagram per notify, which the robot polls.
+    Socket,
+    /// A semaphore in shared memory (`swarm_transport::semaphore`): a notify
+    /// costs physics no system call unless the robot sleeps, and then a
+    /// futex wake instead of a `sendto`.
+    #[default]
+    Semaphore,
 }
 
 /// How `swarm run` keeps time.
@@ -83,6 +100,9 @@ pub struct RuntimeSettings {
     pub ready_timeout: f64,
     #[serde(default)]
     pub physics_priority: Priority,
+    /// How swarm-agent robots are woken (other programs: by socket).
+    #[serde(default)]
+    pub wake: Wake,
 }
 
 /// The `[runtime]` section, checked.
@@ -124,6 +144,7 @@ pub(super) fn check_runtime(
         max_robots,
         ready_timeout,
         physics_priority: rt.physics_priority.unwrap_or_default(),
+        wake: rt.wake.unwrap_or_default(),
     })
 }
 
