@@ -201,8 +201,23 @@ fn a_tiny_bench_writes_every_section_and_its_figures_agree() {
         assert!(close(run, median(&runs)), "{n}: {run} vs {runs:?}");
         assert!(close(raw, median(&raws)), "{n}: {raw} vs {raws:?}");
         assert_eq!(need(&f, "lockstep", n, "pairs"), 3.0);
-        // run/raw: the median of the pairs' ratios, each pair back to back.
-        let pair: Vec<f64> = runs.iter().zip(&raws).map(|(a, b)| a / b).collect();
+        // run/raw: the median of the pairs' ratios, each pair back to back:
+        // the run woken by semaphore against the fan-out woken alike (per-sem),
+        // the run woken by socket against per.
+        let tps = |file: String| read_json(&out.join(file))["runs"][0]["ticks_per_s"].as_f64().unwrap();
+        let sems: Vec<f64> = tags.iter().map(|t| tps(format!("raw-sem-lockstep-{n}{t}.json"))).collect();
+        let sockets: Vec<f64> = tags
+            .iter()
+            .map(|t| {
+                read_json(&out.join(format!("lockstep-socket-{n}{t}/summary.json")))["ticks_per_s"].as_f64().unwrap()
+            })
+            .collect();
+        let socket_pair: Vec<f64> = sockets.iter().zip(&raws).map(|(a, b)| a / b).collect();
+        assert!(close(need(&f, "lockstep", n, "socket_run_vs_raw"), median(&socket_pair)), "{n}: {socket_pair:?}");
+        assert!(close(need(&f, "lockstep", n, "socket_run_ticks_per_s"), median(&sockets)));
+        let (before, after) = (need(&f, "lockstep", n, "socket_run_robot_us"), need(&f, "lockstep", n, "run_robot_us"));
+        assert!(before > 0.0 && after > 0.0, "{n}: physics' cost per robot-tick, socket {before}, semaphore {after}");
+        let pair: Vec<f64> = runs.iter().zip(&sems).map(|(a, b)| a / b).collect();
         assert!(close(need(&f, "lockstep", n, "run_vs_raw"), median(&pair)));
         assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_min"), pair.iter().copied().fold(f64::MAX, f64::min)));
         assert!(close(need(&f, "lockstep", n, "run_vs_raw_pair_max"), pair.iter().copied().fold(0.0, f64::max)));

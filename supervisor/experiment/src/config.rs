@@ -178,6 +178,8 @@ pub struct Overrides {
     pub shape: Option<PathBuf>,
     pub duration: Option<f64>,
     pub mode: Option<Mode>,
+    /// `swarm run --wake`, instead of the config's `runtime.wake`.
+    pub wake: Option<Wake>,
     /// A scenario file, instead of the config's `run.scenario`.
     pub scenario: Option<PathBuf>,
     /// `swarm run --agent`: every robot runs this program (split into words).

@@ -172,25 +172,51 @@ impl Memory {
 
 /// One size of the lockstep scaling: alternating pairs of the raw fan-out
 /// and `swarm run`, each side's median, and the median of the pairs' ratios.
-/// The figures are over the pairs that succeeded; `failures` names the
-/// others.
+/// Each round measures `swarm run` both ways it can wake its robots, each
+/// against the fan-out variant that wakes its followers alike: `--wake
+/// semaphore` (the default) against `per-sem`, `--wake socket` against
+/// `per`. The figures are over the pairs that succeeded; `failures` names
+/// the others.
 #[derive(Clone, Debug)]
 pub struct Scaling {
     pub n: usize,
     pub ticks: u64,
-    /// The median run by ticks/s over the pairs whose run succeeded (the
-    /// lower middle one of an even count), or why none did.
+    /// The median run (`--wake semaphore`, the default) by ticks/s over the
+    /// pairs whose run succeeded (the lower middle one of an even count), or
+    /// why none did.
     pub run: Result<RunFigures, Unmeasured>,
     /// In-process executor: ticks/s and its checksum.
     pub sim: (f64, String),
-    /// The median fan-out, as `run`.
+    /// The median fan-out (`per`), as `run`.
     pub raw: Result<RawFigures, Unmeasured>,
-    /// Every pair, in the order measured.
+    /// Every round, in the order measured: the runs woken by semaphore and
+    /// the `per` fan-outs.
     pub runs: Vec<Result<RunFigures, Unmeasured>>,
     pub raws: Vec<Result<RawFigures, Unmeasured>>,
-    /// The fan-out woken through semaphores (`per-sem`), measured right
-    /// after each pair's `per` fan-out.
+    /// The fan-out woken through semaphores (`per-sem`), `runs`' pair.
     pub semaphores: Vec<Result<RawFigures, Unmeasured>>,
+    /// The runs woken by socket (`--wake socket`), `raws`' pair.
+    pub socket_runs: Vec<Result<RunFigures, Unmeasured>>,
+}
+
+/// A size's measurements, round by round, as `Scaling::of` takes them.
+#[derive(Clone, Debug, Default)]
+pub struct Rounds {
+    pub runs: Vec<Result<RunFigures, Unmeasured>>,
+    pub raws: Vec<Result<RawFigures, Unmeasured>>,
+    pub semaphores: Vec<Result<RawFigures, Unmeasured>>,
+    pub socket_runs: Vec<Result<RunFigures, Unmeasured>>,
+}
+
+/// Each round's a/b by ticks/s, in the order measured (rounds where either
+/// side failed left out).
+fn ratios<A, B>(
+    a: &[Result<A, Unmeasured>],
+    b: &[Result<B, Unmeasured>],
+    tps_a: impl Fn(&A) -> f64,
+    tps_b: impl Fn(&B) -> f64,
+) -> Vec<f64> {
+    a.iter().zip(b).filter_map(|(a, b)| Some(tps_a(a.as_ref().ok()?) / tps_b(b.as_ref().ok()?))).collect()
 }
 
 /// The median of the successes in `v` by `key` (the lower middle one of an
@@ -205,14 +231,8 @@ fn median<T: Clone>(v: &[Result<T, Unmeasured>], key: impl Fn(&T) -> f64) -> Res
 }
 
 impl Scaling {
-    pub(super) fn of(
-        n: usize,
-        ticks: u64,
-        sim: (f64, String),
-        runs: Vec<Result<RunFigures, Unmeasured>>,
-        raws: Vec<Result<RawFigures, Unmeasured>>,
-        semaphores: Vec<Result<RawFigures, Unmeasured>>,
-    ) -> Scaling {
+    pub(super) fn of(n: usize, ticks: u64, sim: (f64, String), rounds: Rounds) -> Scaling {
+        let Rounds { runs, raws, semaphores, socket_runs } = rounds;
         Scaling {
             n,
             ticks,
@@ -222,13 +242,46 @@ impl Scaling {
             runs,
             raws,
             semaphores,
+            socket_runs,
         }
     }
 
     /// A size that could not be set up.
     pub(super) fn failed(n: usize, why: Unmeasured) -> Scaling {
-        let (run, raw, sem) = (vec![Err(why.clone())], vec![Err(why.clone())], vec![Err(why)]);
-        Scaling::of(n, 0, (f64::NAN, String::new()), run, raw, sem)
+        let rounds = Rounds {
+            runs: vec![Err(why.clone())],
+            raws: vec![Err(why.clone())],
+            semaphores: vec![Err(why.clone())],
+            socket_runs: vec![Err(why)],
+        };
+        Scaling::of(n, 0, (f64::NAN, String::new()), rounds)
+    }
+
+    /// The median run woken by socket, as `run`.
+    pub fn socket_run(&self) -> Result<RunFigures, Unmeasured> {
+        median(&self.socket_runs, |r| r.ticks_per_s)
+    }
+
+    /// Each round's socket run / `per`, ticks/s, in the order measured.
+    pub fn socket_pair_ratios(&self) -> Vec<f64> {
+        ratios(&self.socket_runs, &self.raws, |r| r.ticks_per_s, |r| r.ticks_per_s)
+    }
+
+    /// The socket run against its fan-out, `per`: the median of the rounds' ratios.
+    pub fn socket_ratio(&self) -> Option<f64> {
+        Quantiles::of(&self.socket_pair_ratios()).map(|q| q.median)
+    }
+
+    /// Physics' cost per robot-tick (`robot_us`) woken by socket and by
+    /// semaphore: the medians over the rounds where both were measured,
+    /// before and after.
+    pub fn robot_us(&self) -> Option<(f64, f64)> {
+        let pairs: Vec<(f64, f64)> = (self.socket_runs.iter().zip(&self.runs))
+            .filter_map(|(a, b)| Some((a.as_ref().ok()?.robot_us?, b.as_ref().ok()?.robot_us?)))
+            .collect();
+        let socket = Quantiles::of(&pairs.iter().map(|p| p.0).collect::<Vec<_>>())?.median;
+        let semaphore = Quantiles::of(&pairs.iter().map(|p| p.1).collect::<Vec<_>>())?.median;
+        Some((socket, semaphore))
     }
 
     /// The median semaphore fan-out, as `raw`.
@@ -239,24 +292,19 @@ impl Scaling {
     /// per-sem/per, ticks/s: the median of the pairs' ratios (each pair's
     /// two fan-outs measured back to back).
     pub fn semaphore_ratio(&self) -> Option<f64> {
-        let r: Vec<f64> = (self.semaphores.iter().zip(&self.raws))
-            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
-            .collect();
+        let r = ratios(&self.semaphores, &self.raws, |r| r.ticks_per_s, |r| r.ticks_per_s);
         Quantiles::of(&r).map(|q| q.median)
     }
 
-    /// Each pair's run/raw, ticks/s, in the order measured (pairs where
-    /// either side failed left out).
+    /// Each round's run (woken by semaphore) / its fan-out (`per-sem`),
+    /// ticks/s, in the order measured (rounds where either side failed left
+    /// out).
     pub fn pair_ratios(&self) -> Vec<f64> {
-        self.runs
-            .iter()
-            .zip(&self.raws)
-            .filter_map(|(a, b)| Some(a.as_ref().ok()?.ticks_per_s / b.as_ref().ok()?.ticks_per_s))
-            .collect()
+        ratios(&self.runs, &self.semaphores, |r| r.ticks_per_s, |r| r.ticks_per_s)
     }
 
-    /// run/raw: the median of the ratios of the pairs where both sides
-    /// succeeded. Each pair is measured back to back, so a drift of the
+    /// run/raw (the default, woken by semaphore, against `per-sem`): the
+    /// median of the ratios of the pairs where both sides succeeded. Each pair is measured back to back, so a drift of the
     /// machine's speed over the pairs cancels within a pair, not across the
     /// two sides' medians.
     pub fn ratio(&self) -> Option<f64> {
@@ -268,8 +316,15 @@ impl Scaling {
     /// What failed, pair by pair (a failed run is never left out silently).
     pub fn failures(&self) -> Vec<String> {
         let mut out = Vec::new();
-        for (k, (a, b)) in self.runs.iter().zip(&self.raws).enumerate() {
-            for (what, e) in [("swarm run", a.as_ref().err()), ("fan-out", b.as_ref().err())] {
+        for k in 0..self.runs.len() {
+            let err = |v: &[Result<RunFigures, Unmeasured>]| v.get(k).and_then(|r| r.as_ref().err()).cloned();
+            let raw_err = |v: &[Result<RawFigures, Unmeasured>]| v.get(k).and_then(|r| r.as_ref().err()).cloned();
+            for (what, e) in [
+                ("swarm run --wake semaphore", err(&self.runs)),
+                ("fan-out per-sem", raw_err(&self.semaphores)),
+                ("swarm run --wake socket", err(&self.socket_runs)),
+                ("fan-out per", raw_err(&self.raws)),
+            ] {
                 if let Some(e) = e {
                     out.push(format!("pair {} of {}, {what}: {e}", k + 1, self.runs.len()));
                 }
@@ -288,8 +343,10 @@ impl Scaling {
     /// Whether every run without deadline misses ended with the in-process
     /// executor's checksum (None: no run qualifies).
     pub fn same_bits(&self) -> Option<bool> {
-        let clean: Vec<&RunFigures> =
-            self.runs.iter().filter_map(|r| r.as_ref().ok()).filter(|r| r.deadline_misses == 0.0).collect();
+        let clean: Vec<&RunFigures> = (self.runs.iter().chain(&self.socket_runs))
+            .filter_map(|r| r.as_ref().ok())
+            .filter(|r| r.deadline_misses == 0.0)
+            .collect();
         (!clean.is_empty()).then(|| clean.iter().all(|r| r.checksum == self.sim.1))
     }
 }
@@ -397,29 +454,79 @@ pub fn capacity_of(probes: &[Probe]) -> (usize, Option<usize>) {
 mod tests {
     use super::*;
 
+    fn run(t: f64, robot_us: Option<f64>, checksum: &str) -> Result<RunFigures, Unmeasured> {
+        Ok(RunFigures { ticks_per_s: t, robot_us, checksum: checksum.into(), ..Default::default() })
+    }
+
+    fn raw(t: f64) -> Result<RawFigures, Unmeasured> {
+        Ok(RawFigures { ticks_per_s: t, ..Default::default() })
+    }
+
+    fn failed(why: &str) -> Result<RawFigures, Unmeasured> {
+        Err(Unmeasured::Failed(why.into()))
+    }
+
+    /// Four rounds, a side failing in two of them: each run is set against
+    /// its own fan-out variant (semaphore against per-sem, socket against
+    /// per), a round missing either side is left out of that pairing only.
+    fn rounds() -> Scaling {
+        let runs = vec![
+            run(100.0, Some(10.0), "c"),
+            Err(Unmeasured::Failed("it crashed".into())),
+            run(300.0, Some(12.0), "c"),
+            run(200.0, Some(11.0), "c"),
+        ];
+        let socket_runs = vec![
+            run(25.0, Some(20.0), "c"),
+            run(60.0, Some(30.0), "c"),
+            run(75.0, Some(24.0), "c"),
+            Err(Unmeasured::Failed("no socket run".into())),
+        ];
+        let rounds = Rounds {
+            runs,
+            raws: vec![raw(50.0), failed("no fan-out"), raw(100.0), raw(100.0)],
+            semaphores: vec![raw(100.0), raw(100.0), raw(100.0), failed("no per-sem")],
+            socket_runs,
+        };
+        Scaling::of(10, 100, (1.0, "c".into()), rounds)
+    }
+
     #[test]
     fn a_failed_pair_is_named_and_left_out_and_an_even_count_takes_the_middle_two() {
-        let run = |t: f64| Ok(RunFigures { ticks_per_s: t, ..Default::default() });
-        let raw = |t: f64| Ok(RawFigures { ticks_per_s: t, ..Default::default() });
-        let s = Scaling::of(
-            10,
-            100,
-            (1.0, String::new()),
-            vec![run(100.0), Err(Unmeasured::Failed("it crashed".into())), run(300.0), run(200.0)],
-            vec![raw(100.0), raw(100.0), raw(100.0), Err(Unmeasured::Failed("no fan-out".into()))],
-            vec![raw(150.0), Err(Unmeasured::Failed("no semaphore".into())), raw(200.0), raw(100.0)],
-        );
-        assert_eq!(s.semaphore_ratio(), Some(1.75), "pair 4 has no per fan-out, pair 2 no per-sem");
-        assert_eq!(s.semaphore().unwrap().ticks_per_s, 150.0);
-        assert_eq!(s.pair_ratios(), [1.0, 3.0]);
+        let s = rounds();
+        assert_eq!(s.pair_ratios(), [1.0, 3.0], "the semaphore runs against per-sem; rounds 2 and 4 lack a side");
         assert_eq!(s.ratio(), Some(2.0));
         assert_eq!(s.pair_range(), Some((1.0, 3.0)));
         assert_eq!(s.run.as_ref().unwrap().ticks_per_s, 200.0);
         assert_eq!(s.raw.as_ref().unwrap().ticks_per_s, 100.0);
+        assert_eq!(s.semaphore_ratio(), Some(1.5), "per-sem/per of rounds 1 and 3");
+        assert_eq!(s.semaphore().unwrap().ticks_per_s, 100.0);
         let f = s.failures();
-        assert_eq!(f.len(), 2, "{f:?}");
-        assert!(f[0].contains("pair 2 of 4, swarm run: it crashed") && f[1].contains("pair 4 of 4, fan-out"), "{f:?}");
+        assert_eq!(
+            f,
+            [
+                "pair 2 of 4, swarm run --wake semaphore: it crashed",
+                "pair 2 of 4, fan-out per: no fan-out",
+                "pair 4 of 4, fan-out per-sem: no per-sem",
+                "pair 4 of 4, swarm run --wake socket: no socket run",
+            ],
+            "{f:?}"
+        );
         let none = Scaling::failed(10, Unmeasured::Setup("bad config".into()));
+        assert_eq!((none.socket_ratio(), none.robot_us()), (None, None));
         assert_eq!((none.ratio(), none.run.unwrap_err().to_string()), (None, "bad config".to_string()));
+    }
+
+    #[test]
+    fn the_socket_runs_pair_with_per_and_robot_costs_come_before_and_after() {
+        let s = rounds();
+        assert_eq!(s.socket_pair_ratios(), [0.5, 0.75], "socket runs against per; round 2 has no per, 4 no run");
+        assert_eq!(s.socket_ratio(), Some(0.625));
+        assert_eq!(s.socket_run().unwrap().ticks_per_s, 60.0);
+        assert_eq!(s.robot_us(), Some((22.0, 11.0)), "socket then semaphore, over rounds 1 and 3 where both ran");
+        assert_eq!(s.same_bits(), Some(true));
+        let mut odd = s.clone();
+        odd.socket_runs[1] = run(60.0, None, "d");
+        assert_eq!(odd.same_bits(), Some(false), "a socket run's checksum counts too");
     }
 }

@@ -4,7 +4,7 @@
 use super::process::{last_words, parse_json, run_sampled, run_to_end, trim};
 use super::{CHURN, LeaderSched, Plan};
 use super::{
-    Latency, Membership, Memory, MemoryPart, Pcts, Probe, RawFigures, Realtime, RunFigures, Scaling, Unmeasured,
+    Latency, Membership, Memory, MemoryPart, Pcts, Probe, RawFigures, Realtime, Rounds, RunFigures, Scaling, Unmeasured,
 };
 use crate::supervise::RunSummary;
 use serde_json::Value;
@@ -55,7 +55,16 @@ impl Bench<'_> {
     }
 
     pub(super) fn run(&self, n: usize, seconds: f64, mode: &str, sub: &str) -> Result<RunFigures, Unmeasured> {
-        let f = run_to_end(&mut self.swarm_run(n, seconds, mode, sub))?;
+        self.run_to_end(&mut self.swarm_run(n, seconds, mode, sub), sub)
+    }
+
+    /// A lockstep run whose robots are woken by `wake` (`--wake`).
+    fn lockstep(&self, n: usize, seconds: f64, wake: &str, sub: &str) -> Result<RunFigures, Unmeasured> {
+        self.run_to_end(self.swarm_run(n, seconds, "lockstep", sub).args(["--wake", wake]), sub)
+    }
+
+    fn run_to_end(&self, c: &mut Command, sub: &str) -> Result<RunFigures, Unmeasured> {
+        let f = run_to_end(c)?;
         trim(&self.dir.join(sub));
         Ok(RunFigures::of(&parse_json(&f)?))
     }
@@ -106,38 +115,42 @@ impl Bench<'_> {
             };
             let ticks = exp.ticks();
             let (sim_tps, checksum) = sim_ticks_per_s(&exp);
-            let (mut runs, mut raws, mut semaphores) = (Vec::new(), Vec::new(), Vec::new());
+            let mut rounds = Rounds::default();
             for k in 0..self.plan.pairs {
                 let tag = if k == 0 { String::new() } else { format!("-{}", k + 1) };
-                // the semaphore fan-out right after the pair's socket one
-                let raw = || {
-                    let per = self.raw(n, ticks as usize, false, &format!("raw-lockstep-{n}{tag}.json"));
-                    let sem = format!("raw-sem-lockstep-{n}{tag}.json");
-                    (per, self.raw_of("per-sem", n, ticks as usize, false, &sem))
-                };
-                let run = || self.run(n, exp.run.duration, "lockstep", &format!("lockstep-{n}{tag}"));
-                // Which goes first alternates: a drift of the machine's speed
-                // during the pairs then favours neither.
-                let (run, (raw, sem)) = if k % 2 == 0 {
-                    let b = raw();
-                    (run(), b)
+                let t = ticks as usize;
+                let per = || self.raw(n, t, false, &format!("raw-lockstep-{n}{tag}.json"));
+                let per_sem = || self.raw_of("per-sem", n, t, false, &format!("raw-sem-lockstep-{n}{tag}.json"));
+                let socket = || self.lockstep(n, exp.run.duration, "socket", &format!("lockstep-socket-{n}{tag}"));
+                let semaphore = || self.lockstep(n, exp.run.duration, "semaphore", &format!("lockstep-{n}{tag}"));
+                // Each run right after (or before) its own fan-out variant;
+                // which goes first alternates: a drift of the machine's speed
+                // during the rounds then favours neither.
+                let (raw, socket_run, sem, run) = if k % 2 == 0 {
+                    let (raw, socket_run) = (per(), socket());
+                    let (sem, run) = (per_sem(), semaphore());
+                    (raw, socket_run, sem, run)
                 } else {
-                    let a = run();
-                    (a, raw())
+                    let (run, sem) = (semaphore(), per_sem());
+                    let (socket_run, raw) = (socket(), per());
+                    (raw, socket_run, sem, run)
                 };
+                let tps = |r: Option<f64>| r.map_or("n/a".into(), |t| format!("{t:.0}"));
                 self.say(format!(
-                    "lockstep N={n} pair {}/{}: run {} ticks/s, raw {}, raw per-sem {}",
+                    "lockstep N={n} pair {}/{}: run --wake semaphore {} ticks/s, raw per-sem {}; run --wake socket {}, raw per {}",
                     k + 1,
                     self.plan.pairs,
-                    run.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
-                    raw.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
-                    sem.as_ref().map_or("n/a".into(), |r| format!("{:.0}", r.ticks_per_s)),
+                    tps(run.as_ref().ok().map(|r| r.ticks_per_s)),
+                    tps(sem.as_ref().ok().map(|r| r.ticks_per_s)),
+                    tps(socket_run.as_ref().ok().map(|r| r.ticks_per_s)),
+                    tps(raw.as_ref().ok().map(|r| r.ticks_per_s)),
                 ));
-                runs.push(run);
-                raws.push(raw);
-                semaphores.push(sem);
+                rounds.runs.push(run);
+                rounds.raws.push(raw);
+                rounds.semaphores.push(sem);
+                rounds.socket_runs.push(socket_run);
             }
-            let s = Scaling::of(n, ticks, (sim_tps, checksum), runs, raws, semaphores);
+            let s = Scaling::of(n, ticks, (sim_tps, checksum), rounds);
             if let (Ok(r), Ok(b)) = (&s.run, &s.raw) {
                 self.startups.push((n, r.startup_s, b.startup_s));
             }

@@ -68,13 +68,26 @@ fn scaling_rows(out: &mut Rows, r: &Report) {
         out.put("lockstep", n, "sim_robot_ticks_per_s", Some(s.sim.0 * nf), "");
         out.put("lockstep", n, "raw_ticks_per_s", raw.map(|r| r.ticks_per_s), &bn);
         out.put("lockstep", n, "raw_robot_ticks_per_s", raw.map(|r| r.ticks_per_s * nf), &bn);
-        out.put("lockstep", n, "run_vs_raw", s.ratio(), "median of the pairs' ratios");
+        out.put(
+            "lockstep",
+            n,
+            "run_vs_raw",
+            s.ratio(),
+            "run (wake = semaphore) / raw per-sem, median of the pairs' ratios",
+        );
         let sem = s.semaphore();
         let sn = why(&sem);
         out.put("lockstep", n, "raw_sem_ticks_per_s", sem.as_ref().ok().map(|r| r.ticks_per_s), &sn);
         out.put("lockstep", n, "raw_sem_vs_raw", s.semaphore_ratio(), "per-sem/per, median of the pairs' ratios");
-        let cost = run.and_then(|r| r.robot_us);
-        out.put("lockstep", n, "run_robot_us", cost, "physics' loop-thread CPU per robot-tick");
+        let socket = s.socket_run();
+        let kn = why(&socket);
+        out.put("lockstep", n, "socket_run_ticks_per_s", socket.as_ref().ok().map(|r| r.ticks_per_s), &kn);
+        let sock = "run (wake = socket) / raw per, median of the pairs' ratios";
+        out.put("lockstep", n, "socket_run_vs_raw", s.socket_ratio(), sock);
+        let cost = s.robot_us();
+        let what = "physics' loop-thread CPU per robot-tick, median over the rounds";
+        out.put("lockstep", n, "socket_run_robot_us", cost.map(|c| c.0), &format!("{what} (wake = socket: before)"));
+        out.put("lockstep", n, "run_robot_us", cost.map(|c| c.1), &format!("{what} (wake = semaphore: after)"));
         out.put("lockstep", n, "run_vs_raw_pair_min", range.map(|r| r.0), "");
         out.put("lockstep", n, "run_vs_raw_pair_max", range.map(|r| r.1), "");
         out.put("lockstep", n, "run_vs_sim", run.map(|a| a.ticks_per_s / s.sim.0), "");
@@ -294,22 +307,23 @@ fn scaling_table(t: &mut String, r: &Report) {
     let p = &r.plan;
     let _ = writeln!(
         t,
-        "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; {} alternating pairs: ticks/s are \
-         each side's median, run/raw the median of the pairs' ratios; run = swarm run, sim = in-process, raw = iceoryx2 \
-         fan-out; sem = the fan-out woken through semaphores, per-sem, after each pair's raw; robot_us = physics' loop-thread \
-         CPU per robot-tick)",
+        "\n1. lockstep scaling (at least {} s simulated and {} robot-ticks per run; {} alternating rounds: ticks/s are \
+         each side's median, each ratio the median of the rounds' ratios; run = swarm run (robots woken by semaphore, the \
+         default), sim = in-process, sem = the iceoryx2 fan-out woken through semaphores (per-sem), run/sem their ratio; \
+         sock = swarm run --wake socket, raw = the fan-out woken through sockets (per), sock/raw their ratio; us_sock and \
+         us_sem = physics' loop-thread CPU per robot-tick, woken by socket and by semaphore)",
         p.seconds, p.robot_ticks, p.pairs
     );
     let _ = writeln!(
         t,
-        "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>10} {:>7} {:>8}",
+        "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>11} {:>10} {:>8} {:>7} {:>7} {:>7}",
         "N",
         "ticks",
         "run_tick/s",
         "run_robot_t/s",
         "sim_tick/s",
-        "raw_tick/s",
-        "run/raw",
+        "sem_tick/s",
+        "run/sem",
         "pairs",
         "run/sim",
         "run_p99us",
@@ -317,9 +331,12 @@ fn scaling_table(t: &mut String, r: &Report) {
         "misses",
         "startup_s",
         "same_bits",
-        "sem_tick/s",
+        "sock_tick/s",
+        "raw_tick/s",
+        "sock/raw",
         "sem/raw",
-        "robot_us"
+        "us_sock",
+        "us_sem"
     );
     for s in &r.scaling {
         let run = s.run.as_ref().ok();
@@ -333,13 +350,13 @@ fn scaling_table(t: &mut String, r: &Report) {
         let range = s.pair_range().map_or("n/a".into(), |(lo, hi)| format!("{lo:.2}-{hi:.2}"));
         let _ = writeln!(
             t,
-            "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>10} {:>7} {:>8}",
+            "{:>5} {:>6} {:>10} {:>13} {:>10} {:>10} {:>8} {:>10} {:>8} {:>10} {:>10} {:>7} {:>9} {:>9} {:>11} {:>10} {:>8} {:>7} {:>7} {:>7}",
             s.n,
             s.ticks,
             f0(run.map(|x| x.ticks_per_s)),
             f0(run.map(|x| x.ticks_per_s * s.n as f64)),
             f0(Some(s.sim.0)),
-            f0(raw.map(|x| x.ticks_per_s)),
+            f0(s.semaphore().ok().map(|x| x.ticks_per_s)),
             f2(s.ratio()),
             range,
             f2(run.map(|a| a.ticks_per_s / s.sim.0)),
@@ -348,9 +365,12 @@ fn scaling_table(t: &mut String, r: &Report) {
             f0(run.map(|x| x.deadline_misses)),
             f2(run.map(|x| x.startup_s)),
             same,
-            f0(s.semaphore().ok().map(|x| x.ticks_per_s)),
+            f0(s.socket_run().ok().map(|x| x.ticks_per_s)),
+            f0(raw.map(|x| x.ticks_per_s)),
+            f2(s.socket_ratio()),
             f2(s.semaphore_ratio()),
-            f1(run.and_then(|x| x.robot_us)),
+            f1(s.robot_us().map(|c| c.0)),
+            f1(s.robot_us().map(|c| c.1)),
         );
         for e in s.failures() {
             let _ = writeln!(t, "      n/a: {e}");
@@ -360,7 +380,15 @@ fn scaling_table(t: &mut String, r: &Report) {
     let lowest = ratios.iter().copied().try_fold(f64::INFINITY, |m, x| x.map(|x| m.min(x)));
     let _ = writeln!(
         t,
-        "   lowest run/raw {} — target ≥ {TARGET_LOCKSTEP_RATIO} at every N: {}",
+        "   lowest run/sem {} — target ≥ {TARGET_LOCKSTEP_RATIO} at every N: {}",
+        f2(lowest.filter(|x| x.is_finite())),
+        verdict(lowest.filter(|x| x.is_finite()).map(|x| x >= TARGET_LOCKSTEP_RATIO))
+    );
+    let ratios: Vec<Option<f64>> = r.scaling.iter().map(Scaling::socket_ratio).collect();
+    let lowest = ratios.iter().copied().try_fold(f64::INFINITY, |m, x| x.map(|x| m.min(x)));
+    let _ = writeln!(
+        t,
+        "   lowest sock/raw {} (the socket's, against per) — target ≥ {TARGET_LOCKSTEP_RATIO} at every N: {}",
         f2(lowest.filter(|x| x.is_finite())),
         verdict(lowest.filter(|x| x.is_finite()).map(|x| x >= TARGET_LOCKSTEP_RATIO))
     );

@@ -58,6 +58,10 @@ pub enum Command {
         /// lockstep (physics waits for every command) or realtime (wall-clock ticks).
         #[arg(long, value_parser = ["lockstep", "realtime"])]
         mode: Option<String>,
+        /// How swarm-agent robots are woken for their sense: semaphore or
+        /// socket; instead of the config's `runtime.wake`.
+        #[arg(long, value_parser = ["semaphore", "socket"])]
+        wake: Option<String>,
         /// Every robot runs this program: its words, split as a shell would
         /// (no shell runs), like "python3 -m swarm_robot.formation";
         /// instead of the config's `runtime.agent` and `[[runtime.agents]]`.
@@ -234,9 +238,10 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, InputError> {
     match cli.command {
-        Command::Run { common, mode, agent, misbehave, hosts, host_key, serve, foxglove } => {
+        Command::Run { common, mode, wake, agent, misbehave, hosts, host_key, serve, foxglove } => {
             let how = run::RunHow {
                 mode: mode.as_deref(),
+                wake: wake.as_deref(),
                 agent: agent.as_deref(),
                 misbehave: &misbehave,
                 viewer: crate::serve::Viewer::of(serve.as_deref(), foxglove.as_deref())?,

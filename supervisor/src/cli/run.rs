@@ -5,7 +5,7 @@ use super::{Common, prepare_run_dir};
 use crate::supervise::{Misbehaviour, RunError};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use swarm_experiment::config::{self, Mode};
+use swarm_experiment::config::{self, Mode, Wake};
 use swarm_experiment::error::InputError;
 use swarm_experiment::scenario::{Action, ShapeChange};
 use swarm_output::rundir;
@@ -13,6 +13,7 @@ use swarm_output::rundir;
 /// `swarm run`'s own options, as given.
 pub(super) struct RunHow<'a> {
     pub(super) mode: Option<&'a str>,
+    pub(super) wake: Option<&'a str>,
     pub(super) agent: Option<&'a str>,
     pub(super) misbehave: &'a [String],
     /// `--serve` or `--foxglove`, its address checked.
@@ -23,6 +24,10 @@ fn parse_mode(m: &str) -> Mode {
     if m == "realtime" { Mode::Realtime } else { Mode::Lockstep }
 }
 
+fn parse_wake(w: &str) -> Wake {
+    if w == "socket" { Wake::Socket } else { Wake::Semaphore }
+}
+
 /// `swarm run`.
 pub(super) fn run_cmd(
     common: &Common,
@@ -30,9 +35,10 @@ pub(super) fn run_cmd(
     hosts: Option<Vec<String>>,
     host_key: Option<PathBuf>,
 ) -> Result<ExitCode, InputError> {
-    let RunHow { mode, agent, misbehave, viewer } = *how;
+    let RunHow { mode, wake, agent, misbehave, viewer } = *how;
     let mut over = common.overrides()?;
     over.mode = mode.map(parse_mode);
+    over.wake = wake.map(parse_wake);
     over.agent = agent.map(split_agent).transpose()?;
     for h in hosts.iter().flatten() {
         config::check_endpoint(h).map_err(|e| InputError::new(None, format!("--hosts: {e}")))?;

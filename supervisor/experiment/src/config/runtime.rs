@@ -144,7 +144,7 @@ pub(super) fn check_runtime(
         max_robots,
         ready_timeout,
         physics_priority: rt.physics_priority.unwrap_or_default(),
-        wake: rt.wake.unwrap_or_default(),
+        wake: over.wake.or(rt.wake).unwrap_or_default(),
     })
 }
 

@@ -40,7 +40,7 @@ use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use swarm_core::dynamics::Attitude;
 use swarm_core::{Broadcast, Reference, World};
-use swarm_experiment::config::{Experiment, Mode, Overrides};
+use swarm_experiment::config::{Experiment, Mode, Overrides, Wake};
 use swarm_experiment::error::InputError;
 use swarm_experiment::freezes::Freezes;
 use swarm_experiment::input::Follow;
@@ -108,6 +108,9 @@ pub struct StoredOverrides {
     /// run directory to start a program).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agent: Option<Vec<String>>,
+    /// `swarm run --wake`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wake: Option<Wake>,
 }
 
 impl StoredOverrides {
@@ -119,6 +122,7 @@ impl StoredOverrides {
             duration: over.duration,
             mode: over.mode,
             agent: over.agent.clone(),
+            wake: over.wake,
         }
     }
 }
