@@ -1,5 +1,5 @@
 //! `Service`: `ipc::Service` with its event on a semaphore: the sense wake-up of a slot that
-//! wakes by semaphore (`runtime.wake`, [`crate::ports::Wake`]), and the fan-out baseline's
+//! wakes by semaphore (`[runtime] wake`), and the fan-out baseline's
 //! `per-sem` variant (scripts/fanout).
 //!
 //! Every building block is `ipc::Service`'s (vendor/iceoryx2/src/service/ipc.rs) except
