@@ -22,7 +22,7 @@ table), fans out to its own share of followers over iceoryx2 as
 every host answered; a host fans each frame out to its own followers the
 same way and answers with a command per robot once all replied. No world,
 no law, no hold rules, no seals: the transport's hops alone (`--variant`:
-how followers are woken, `per` = datagram sockets, as the run's robots are).
+how followers are woken: `per-sem`, the default, by semaphores as the run wakes its robots by default, `per` by datagram sockets as with `wake = "socket"`).
 Beside it, Zenoh alone (`swarm-zenoh-rtt`: only the frames, no iceoryx2, no
 follower; `--raw-per host`, the default: a host frame per host and tick, or
 `robot`: one sense-sized frame per remote robot).
@@ -186,7 +186,7 @@ def main():
     ap.add_argument("--hosts", default="1,2,3")
     ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
     ap.add_argument("--raw-per", choices=["robot", "host"], default="host", help="Zenoh alone: its framing")
-    ap.add_argument("--variant", choices=["per", "per-sem"], default="per", help="the raw fan-out's wake-ups")
+    ap.add_argument("--variant", choices=["per", "per-sem"], default="per-sem", help="the raw fan-out's wake-ups (per-sem: semaphores, as the run wakes swarm-agent by default)")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:

@@ -66,7 +66,6 @@ mod leader;
 mod namespace;
 mod replies;
 mod report;
-mod semaphore;
 mod sys;
 mod ticks;
 mod wire;

@@ -28,7 +28,7 @@ mod world;
 pub use formation::load_shape;
 use formation::{Formation, FormationSection, check_formation};
 pub use runtime::{
-    EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, check_endpoint, place, robots_here, slots_of,
+    EndpointError, Hosts, Missing, Mode, Priority, RuntimeSettings, Wake, check_endpoint, place, robots_here, slots_of,
 };
 use runtime::{RuntimeSection, check_hosts, check_runtime};
 pub use sections::{
@@ -178,6 +178,8 @@ pub struct Overrides {
     pub shape: Option<PathBuf>,
     pub duration: Option<f64>,
     pub mode: Option<Mode>,
+    /// `swarm run --wake`, instead of the config's `runtime.wake`.
+    pub wake: Option<Wake>,
     /// A scenario file, instead of the config's `run.scenario`.
     pub scenario: Option<PathBuf>,
     /// `swarm run --agent`: every robot runs this program (split into words).

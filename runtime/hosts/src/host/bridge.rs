@@ -26,8 +26,9 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use swarm_experiment::config::Wake;
 use swarm_transport::namespace::{ConfigError, CreateNamespaceError, CreatePrivateError};
-use swarm_transport::ports::{SlotPorts, Svc};
+use swarm_transport::ports::{self, SlotPorts, Svc};
 use swarm_transport::sys::{DoorbellError, RandomError, TimerError};
 use swarm_transport::{self as transport, Lease, Namespace, Secret, sys};
 use zenoh::Wait;
@@ -45,6 +46,8 @@ pub enum OpenError {
     SpecWrite(std::io::Error),
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error("host's semaphore node: {0:?}")]
+    SemaphoreNode(NodeCreationFailure),
     #[error("host node: {0:?}")]
     Node(NodeCreationFailure),
     /// A slot's services, in the words of the code that makes them.
@@ -204,8 +207,14 @@ impl Bridge {
         let offer = &args.offer;
         let cmd_wake = swarm_transport::ports::command_event(&node, offer.grants.len()).map_err(|e| port_err(&e))?;
         let wakers = Wakers { bell: sys::Doorbell::new()?, cmd_wake, timer: sys::Timer::new()? };
+        let semaphores = offer.grants.iter().any(|g| super::robots::wake_of(offer, g.slot) == Wake::Semaphore);
+        let sem_node = match semaphores {
+            true => Some(ports::semaphore_node(&config, "bridge").map_err(OpenError::SemaphoreNode)?),
+            false => None,
+        };
         for g in &offer.grants {
-            let ports = SlotPorts::create(&node, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
+            let sem = sem_node.as_ref().filter(|_| super::robots::wake_of(offer, g.slot) == Wake::Semaphore);
+            let ports = SlotPorts::create(&node, sem, g.slot, offer.max_neighbours).map_err(|e| port_err(&e))?;
             slots.push((g.slot, ports));
         }
         ns.tighten();
@@ -232,7 +241,7 @@ impl Bridge {
         let mut b = Bridge {
             ns,
             lease: Some(lease),
-            robots: Robots::new(args.offer.clone(), launch, config, node, slots)?,
+            robots: Robots::new(args.offer.clone(), launch, config, (node, sem_node), slots)?,
             opener: Opener::new(key, Direction::ToHost, host, offer.grants.len(), offer.max_neighbours),
             opened: Opened::default(),
             reply: Reply {

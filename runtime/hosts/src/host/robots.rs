@@ -16,9 +16,12 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use swarm_core::Neighbour;
-use swarm_transport::ports::{Received, SlotPorts, Svc};
+use swarm_experiment::config::Wake;
+use swarm_transport::ports::{Received, SemSvc, SlotPorts, Svc};
 use swarm_transport::sys::{self, RandomError};
-use swarm_transport::{self as transport, Activation, CmdKind, HostOrder, Secret, SenseHeader, SenseKind};
+use swarm_transport::{
+    self as transport, Activation, CmdKind, HostOrder, RobotNodes, Secret, SenseHeader, SenseKind,
+};
 
 /// A robot's sense or command topic failed, in the words of the code that
 /// reads and writes them.
@@ -51,6 +54,16 @@ pub struct Launch {
     pub inbox: Arc<Mailbox<ToBridge>>,
 }
 
+/// How slot `slot`'s robot is woken: the host's own swarm-agent as the run
+/// says, any other program by socket (`Program::wake`).
+pub(super) fn wake_of(offer: &OfferBody, slot: usize) -> Wake {
+    let program = offer.grants.iter().find(|g| g.slot == slot).map_or(0, |g| g.program);
+    match offer.programs.get(program) {
+        Some(Some(_)) => Wake::Socket,
+        _ => offer.wake,
+    }
+}
+
 /// A granted slot's robot process.
 struct Robot {
     pid: u32,
@@ -58,7 +71,7 @@ struct Robot {
     /// the proof each of its messages carries
     /// (`swarm_transport::admission::proof`).
     publisher: Option<(UniquePublisherId, u64)>,
-    node: Option<u128>,
+    node: Option<RobotNodes>,
     /// Stopped by a scenario's freeze: not waited for.
     frozen: bool,
 }
@@ -84,7 +97,9 @@ pub struct Robots {
     /// The tokens of this host's robots (physics' are not theirs).
     local: Secret,
     config: iceoryx2::config::Config,
-    node: Node<Svc>,
+    /// Owns the slots' ports, and the semaphore wake-ups' node if a slot
+    /// here wakes by one.
+    _nodes: (Node<Svc>, Option<Node<SemSvc>>),
     received: Vec<Received>,
     /// What the robots said since the bridge last took it, in order.
     pub said: Vec<Said>,
@@ -97,7 +112,7 @@ impl Robots {
         offer: OfferBody,
         launch: Launch,
         config: iceoryx2::config::Config,
-        node: Node<Svc>,
+        nodes: (Node<Svc>, Option<Node<SemSvc>>),
         ports: Vec<(usize, SlotPorts)>,
     ) -> Result<Robots, RandomError> {
         let slots: HashMap<usize, Slot> = ports
@@ -113,7 +128,7 @@ impl Robots {
             launch,
             local: Secret::fresh()?,
             config,
-            node,
+            _nodes: nodes,
             received: Vec::new(),
             said: Vec::new(),
         })
@@ -220,6 +235,9 @@ impl Robots {
         cmd.arg("--spec").arg(&l.spec);
         cmd.args(["--prefix", &l.prefix, "--root", &l.root.display().to_string()]);
         cmd.args(["--parent", &std::process::id().to_string()]);
+        if wake_of(&self.offer, slot) == Wake::Semaphore {
+            cmd.args(["--wake", "semaphore"]);
+        }
         cmd.stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::null());
         let spawned = super::spawn_routed(&l.routes, &mut cmd, &l.inbox);
         let _ = l.reaper.send(());
@@ -269,7 +287,7 @@ impl Robots {
             match CmdKind::try_from(c.kind) {
                 Ok(CmdKind::Ready) if r.publisher.is_none() => {
                     r.publisher = Some((from, proof));
-                    r.node = Some(c.node);
+                    r.node = Some(RobotNodes::new(c.node, c.wake_node));
                     self.said.push(Said::Ready(slot));
                 }
                 Ok(CmdKind::Tick) if r.publisher.is_some() => {
@@ -309,9 +327,9 @@ impl Robots {
         let Some(r) = s.robot.take() else { return };
         s.asked = None;
         let pending = s.pending.take();
-        let cleaned = r.node.is_some_and(|raw| transport::remove_dead_node(&self.config, pid, raw));
+        let cleaned = r.node.is_some_and(|nodes| transport::remove_dead_node(&self.config, pid, nodes));
         if !cleaned {
-            self.node.try_cleanup_dead_nodes();
+            transport::cleanup_dead_nodes(&self.config);
         }
         self.said.push(Said::Gone(slot));
         if let Some(heading) = pending {
