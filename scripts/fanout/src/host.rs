@@ -4,20 +4,13 @@
 //! reply in, then the frame's answer (a command per robot) back, as a host's bridge answers
 //! once its robots have. Ends when stdin closes: followers told to exit, namespace removed.
 
-use std::process::Child;
-use std::time::{Duration, Instant};
-
 use anyhow::{Result, bail};
 use iceoryx2::prelude::*;
-use swarm_hosts::rtt::{Echo, Heard};
+use swarm_hosts::rtt::Echo;
 use swarm_transport::sys;
 
 use crate::args::HostArgs;
-use crate::broadcast::Broadcast;
 use crate::leader::{Rounds, run_one};
-use crate::replies::{ReplyWaiter, Stalls};
-use crate::report::RunResult;
-use crate::wire::KIND_TICK;
 
 /// The most followers a host starts (a frame naming more is not believed).
 const MOST: u64 = 20_000;
@@ -43,34 +36,5 @@ pub fn host(a: HostArgs) -> Result<()> {
         "swarm-fanout host: {} followers, {:.1} rounds/s, {} killed, {} files and {} shm objects left",
         run.n, r.ticks_per_s, r.killed, r.leftover_files, r.leftover_shm
     );
-    Ok(())
-}
-
-/// A round for `first` and for every frame after it, until the echo hears no more.
-pub fn serve(
-    echo: &Echo,
-    first: Heard,
-    waiter: &ReplyWaiter<'_, '_, '_>,
-    fan: &mut Broadcast,
-    children: &mut [Child],
-    stalls: &mut Stalls,
-    out: &mut RunResult,
-) -> Result<()> {
-    let started = Instant::now();
-    let mut rounds = 0u64;
-    let mut frame = first;
-    loop {
-        let k = frame.tick;
-        fan.send_all(k, KIND_TICK)?;
-        let kick = |replied: &[bool]| fan.kick(replied);
-        waiter.wait(k, &fan.alive, Duration::from_secs(10), children, false, stalls, &kick, |_| {})?;
-        echo.answer(&frame)?;
-        rounds += 1;
-        match echo.next() {
-            Some(next) => frame = next,
-            None => break,
-        }
-    }
-    out.ticks_per_s = rounds as f64 / started.elapsed().as_secs_f64().max(1e-9);
     Ok(())
 }

@@ -214,9 +214,7 @@ fn drive(run: &Run, config: &Config, children: &mut Vec<Child>, out: &mut RunRes
     let mut stalls = Stalls::default();
     match rounds {
         Rounds::Ticks(hosts) => ticks::run(run, config, &waiter, &mut fan, children, &mut stalls, out, hosts)?,
-        Rounds::Frames { echo, first } => {
-            crate::host::serve(echo, first, &waiter, &mut fan, children, &mut stalls, out)?
-        }
+        Rounds::Frames { echo, first } => ticks::frames(echo, first, &waiter, &mut fan, children, &mut stalls, out)?,
     }
     shutdown(run, config, &waiter, &mut fan, children, &mut stalls, out)
 }

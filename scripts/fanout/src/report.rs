@@ -314,7 +314,8 @@ mod tests {
         assert!(s.ends_with(
             "\"pace_ms\":10.000,\"rt_us\":{\"count\":0,\"p50\":0.0,\"p90\":0.0,\"p99\":0.0,\"p999\":0.0,\"max\":0.0},\
              \"jitter_us\":{\"count\":0,\"p50\":0.0,\"p90\":0.0,\"p99\":0.0,\"p999\":0.0,\"max\":0.0},\
-             \"late_replies\":0,\"missed_replies\":0}]}"
+             \"late_replies\":0,\"missed_replies\":0,\"remote\":0,\"host_frame_bytes\":0,\
+             \"host_rtt_us\":{\"count\":0,\"p50\":0.0,\"p90\":0.0,\"p99\":0.0,\"p999\":0.0,\"max\":0.0}}]}"
         ));
     }
 

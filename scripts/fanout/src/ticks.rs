@@ -16,6 +16,7 @@ use crate::replies::{ReplyWaiter, Stalls};
 use crate::report::{RunResult, TickTimes, ms};
 use crate::sys::{Usage, count_fds};
 use crate::wire::{KIND_TICK, Reply, Svc};
+use swarm_hosts::rtt::{Echo, Heard};
 
 /// How long the first tick waits for the hosts: each starts its followers on its first frame.
 const HOSTS_START: Duration = Duration::from_secs(120);
@@ -210,5 +211,35 @@ fn paced(
         out.missed_replies += pending as u64;
         tally.tick.record(t0.elapsed());
     }
+    Ok(())
+}
+
+/// A host's rounds (`swarm-fanout host`): one for `first` and for every frame after it, until
+/// the echo hears no more; each is tick `frame.tick` to every follower, then the frame's answer.
+pub fn frames(
+    echo: &Echo,
+    first: Heard,
+    waiter: &ReplyWaiter<'_, '_, '_>,
+    fan: &mut Broadcast,
+    children: &mut [Child],
+    stalls: &mut Stalls,
+    out: &mut RunResult,
+) -> Result<()> {
+    let started = Instant::now();
+    let mut rounds = 0u64;
+    let mut frame = first;
+    loop {
+        let k = frame.tick;
+        fan.send_all(k, KIND_TICK)?;
+        let kick = |replied: &[bool]| fan.kick(replied);
+        waiter.wait(k, &fan.alive, Duration::from_secs(10), children, false, stalls, &kick, |_| {})?;
+        echo.answer(&frame)?;
+        rounds += 1;
+        match echo.next() {
+            Some(next) => frame = next,
+            None => break,
+        }
+    }
+    out.ticks_per_s = rounds as f64 / started.elapsed().as_secs_f64().max(1e-9);
     Ok(())
 }

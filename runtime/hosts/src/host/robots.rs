@@ -19,9 +19,7 @@ use swarm_core::Neighbour;
 use swarm_experiment::config::Wake;
 use swarm_transport::ports::{Received, SemSvc, SlotPorts, Svc};
 use swarm_transport::sys::{self, RandomError};
-use swarm_transport::{
-    self as transport, Activation, CmdKind, HostOrder, RobotNodes, Secret, SenseHeader, SenseKind,
-};
+use swarm_transport::{self as transport, Activation, CmdKind, HostOrder, RobotNodes, Secret, SenseHeader, SenseKind};
 
 /// A robot's sense or command topic failed, in the words of the code that
 /// reads and writes them.
