@@ -676,17 +676,27 @@ fn churn_grows_neither_physics_descriptors_nor_its_heap() {
     let physics = physics_of(sup.pid());
     wait_until("the run's first ticks", || ticking(&out));
     // The churn runs from 0.5 s to 5.5 s: one count early in it, one late.
-    std::thread::sleep(Duration::from_millis(1500));
-    let (early, early_kib) = (descriptors_of(physics), anonymous_kib(physics));
-    std::thread::sleep(Duration::from_millis(3000));
-    let (late, late_kib) = (descriptors_of(physics), anonymous_kib(physics));
+    // Robots are joining and leaving at any moment, each with its own few
+    // descriptors in physics: the fewest of five counts 0.1 s apart.
+    let fewest = || (0..5).map(|_| (std::thread::sleep(Duration::from_millis(100)), descriptors_of(physics)).1).min();
+    // Early is past the slots opened at the start (8 + 32: the 40th join
+    // comes at 1.3 s), when each join opens its slot's ports.
+    std::thread::sleep(Duration::from_millis(1800));
+    let (early, early_kib) = (fewest().unwrap(), anonymous_kib(physics));
+    std::thread::sleep(Duration::from_millis(2000));
+    let (late, late_kib) = (fewest().unwrap(), anonymous_kib(physics));
+    eprintln!("physics' descriptors {early} -> {late}, heap {early_kib} -> {late_kib} KiB");
     let o = sup.wait();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["robots_added"].as_u64().unwrap() >= 100, "{v}");
     // Joins past the slots opened at the start (8 + 32) get their ports.
     assert_eq!(v["robots_lost"], 0, "{v}");
-    assert!(late as f64 <= early as f64 * 1.05, "physics' descriptors grew from {early} to {late} with the churn");
+    // About 125 joins come between the counts: a descriptor kept per ended
+    // robot would add as many. The count itself moves between levels as
+    // slots are opened ahead of the next joins (221, 233 and 241-249 seen,
+    // early or late alike).
+    assert!(late <= early + 40, "physics' descriptors grew from {early} to {late} with the churn");
     assert!(early_kib > 0, "no RssAnon in /proc/{physics}/status");
     assert!(late_kib <= early_kib + 4096, "physics' heap grew from {early_kib} to {late_kib} KiB with the churn");
 }
