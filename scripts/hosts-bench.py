@@ -66,6 +66,21 @@ def started(cmd, env, stdin=None):
     return p
 
 
+def reap(procs, patience, prefix):
+    """Waits for each process (killed with its group after `patience` s),
+    then removes the /dev/shm files and folders `prefix(pid)` names."""
+    for p in procs:
+        try:
+            p.wait(timeout=patience)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        for name in os.listdir("/dev/shm"):
+            if name.startswith(prefix(p.pid)):
+                path = os.path.join("/dev/shm", name)
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+
+
 def stop(procs):
     for p in procs:
         try:
@@ -74,15 +89,7 @@ def stop(procs):
             pass
         if p.stdin:
             p.stdin.close()
-    for p in procs:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-        for name in os.listdir("/dev/shm"):
-            if name.startswith(f"sw{p.pid}x"):
-                os.remove(os.path.join("/dev/shm", name))
+    reap(procs, 10, lambda pid: f"sw{pid}x")
 
 
 def config(tmp):
@@ -133,17 +140,7 @@ def stop_fanout_hosts(procs):
     for p in procs:
         if p.stdin:
             p.stdin.close()
-    for p in procs:
-        try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-        for name in os.listdir("/dev/shm"):
-            if name.startswith(f"sfh{p.pid}"):
-                shutil.rmtree(os.path.join("/dev/shm", name), ignore_errors=True)
-                if os.path.exists(os.path.join("/dev/shm", name)):
-                    os.remove(os.path.join("/dev/shm", name))
+    reap(procs, 20, lambda pid: f"sfh{pid}")
 
 
 def fanout(n, h, ticks, variant):

@@ -320,25 +320,37 @@ impl Leader {
         Ok(())
     }
 
-    /// The figures of `ticks` lockstep ticks that took `took`; the
-    /// sessions closed.
-    pub fn finish(self, ticks: u64, took: Duration) -> RttFigures {
-        let figures = RttFigures {
-            robots: self.robots,
-            hosts: self.hosts,
-            remote: self.placed,
-            per: self.per,
-            frame_bytes: self.remote.first().map_or(0, |r| r.2),
-            ticks,
-            ticks_per_s: ticks as f64 / took.as_secs_f64().max(1e-9),
-            rtt_us: self.rtt.stats(),
-        };
+    /// Bytes of one frame to a host (per host: of the first host's).
+    pub fn frame_bytes(&self) -> usize {
+        self.remote.first().map_or(0, |r| r.2)
+    }
+
+    /// Each frame's round trip so far; the sessions closed.
+    pub fn close(self) -> HopStats {
+        let rtt = self.rtt.stats();
         drop(self.publishers);
         drop(self.subs);
         for s in self.sessions {
             let _ = s.close().wait();
         }
-        figures
+        rtt
+    }
+
+    /// The figures of `ticks` lockstep ticks that took `took`; the
+    /// sessions closed.
+    pub fn finish(self, ticks: u64, took: Duration) -> RttFigures {
+        let (robots, hosts, remote, per, frame_bytes) =
+            (self.robots, self.hosts, self.placed, self.per, self.frame_bytes());
+        RttFigures {
+            robots,
+            hosts,
+            remote,
+            per,
+            frame_bytes,
+            ticks,
+            ticks_per_s: ticks as f64 / took.as_secs_f64().max(1e-9),
+            rtt_us: self.close(),
+        }
     }
 }
 

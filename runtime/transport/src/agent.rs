@@ -401,24 +401,8 @@ impl Sense {
         let sub = sense_svc.subscriber_builder().create().map_err(OpenError::Subscriber)?;
         let name = transport::service(&transport::sense_wake(slot))?;
         let listener = match nodes.sem {
-            Some(sem) => SenseListener::Semaphore(
-                sem.service_builder(&name)
-                    .event()
-                    .open()
-                    .map_err(OpenError::SenseEvent)?
-                    .listener_builder()
-                    .create()
-                    .map_err(OpenError::Listener)?,
-            ),
-            None => SenseListener::Socket(
-                node.service_builder(&name)
-                    .event()
-                    .open()
-                    .map_err(OpenError::SenseEvent)?
-                    .listener_builder()
-                    .create()
-                    .map_err(OpenError::Listener)?,
-            ),
+            Some(sem) => SenseListener::Semaphore(sense_listener(sem, &name)?),
+            None => SenseListener::Socket(sense_listener(node, &name)?),
         };
         Ok(Sense { sub, listener })
     }
@@ -448,6 +432,21 @@ impl Sense {
             }
         }
     }
+}
+
+/// A listener on the sense wake-up `name`, which physics made on a node of
+/// `S`'s type (a socket's or a semaphore's).
+fn sense_listener<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &iceoryx2::service::service_name::ServiceName,
+) -> Result<Listener<S>, OpenError> {
+    node.service_builder(name)
+        .event()
+        .open()
+        .map_err(OpenError::SenseEvent)?
+        .listener_builder()
+        .create()
+        .map_err(OpenError::Listener)
 }
 
 /// [`Misbehave::Forge`]: what an impostor can do, for the admission tests.

@@ -22,10 +22,9 @@ fn on_hosts(hosts: &[String], run: &mut Run) -> Result<RunResult> {
     }
     run.n -= remote;
     let mut r = run_one(run, Rounds::Ticks(Some(&mut leader)))?;
-    let figures = leader.finish(run.ticks as u64, std::time::Duration::ZERO);
     r.remote = remote;
-    r.host_frame_bytes = figures.frame_bytes;
-    r.host_rtt = figures.rtt_us;
+    r.host_frame_bytes = leader.frame_bytes();
+    r.host_rtt = leader.close();
     Ok(r)
 }
 
