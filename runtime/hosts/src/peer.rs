@@ -74,7 +74,7 @@ struct Peer {
     /// Items were written since the last seal, and which (a frame names a
     /// slot once per kind of item: a second one goes in the next frame).
     open: bool,
-    written: std::collections::HashSet<(u8, usize)>,
+    written: foldhash::HashSet<(u8, usize)>,
     count: LinkCount,
 }
 

@@ -21,7 +21,6 @@ use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
-use std::collections::HashSet;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -121,7 +120,7 @@ enum Item {
 struct Reply {
     sealer: Sealer,
     /// Items were written since the last seal, and which.
-    written: HashSet<(Item, usize)>,
+    written: foldhash::HashSet<(Item, usize)>,
     /// It holds news physics waits for (a READY, an end, a freeze): it goes
     /// at once.
     news: bool,
@@ -246,7 +245,7 @@ impl Bridge {
             opened: Opened::default(),
             reply: Reply {
                 sealer: Sealer::new(key, Direction::ToPhysics, host),
-                written: HashSet::new(),
+                written: Default::default(),
                 news: false,
                 tick: 0,
             },

@@ -11,7 +11,6 @@ use crate::codec::CmdFrame;
 use crate::protocol::{HostCount, OfferBody};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -83,11 +82,21 @@ struct Slot {
     asked: Option<u64>,
     /// When the frame that carried that sense came (this host's clock).
     sensed_ns: u64,
+    /// In [`Robots::watch`].
+    watched: bool,
+}
+
+impl Slot {
+    /// Whether a pass must read its command topic: its robot was asked and
+    /// has not answered, or has not said READY yet.
+    fn awaited(&self) -> bool {
+        self.asked.is_some() || self.robot.as_ref().is_some_and(|r| r.publisher.is_none())
+    }
 }
 
 /// The granted slots and their robots.
 pub struct Robots {
-    slots: HashMap<usize, Slot>,
+    slots: foldhash::HashMap<usize, Slot>,
     /// Every slot, in order.
     order: Vec<usize>,
     offer: OfferBody,
@@ -99,6 +108,13 @@ pub struct Robots {
     /// here wakes by one.
     _nodes: (Node<Svc>, Option<Node<SemSvc>>),
     received: Vec<Received>,
+    /// The slots a pass reads ([`Slot::awaited`] when they went in; those
+    /// no longer are leave on the next pass): a pass reads the robots it
+    /// waits for, not every robot of the host, so a tick's passes (one a
+    /// command, at worst) cost O(robots) in all, not O(robots²).
+    watch: Vec<usize>,
+    /// Robots asked that have not answered.
+    asked: usize,
     /// What the robots said since the bridge last took it, in order.
     pub said: Vec<Said>,
 }
@@ -113,9 +129,11 @@ impl Robots {
         nodes: (Node<Svc>, Option<Node<SemSvc>>),
         ports: Vec<(usize, SlotPorts)>,
     ) -> Result<Robots, RandomError> {
-        let slots: HashMap<usize, Slot> = ports
+        let slots: foldhash::HashMap<usize, Slot> = ports
             .into_iter()
-            .map(|(slot, ports)| (slot, Slot { ports, robot: None, pending: None, asked: None, sensed_ns: 0 }))
+            .map(|(slot, ports)| {
+                (slot, Slot { ports, robot: None, pending: None, asked: None, sensed_ns: 0, watched: false })
+            })
             .collect();
         let mut order: Vec<usize> = slots.keys().copied().collect();
         order.sort_unstable();
@@ -128,6 +146,8 @@ impl Robots {
             config,
             _nodes: nodes,
             received: Vec::new(),
+            watch: Vec::new(),
+            asked: 0,
             said: Vec::new(),
         })
     }
@@ -143,7 +163,24 @@ impl Robots {
 
     /// Whether some robot asked has not answered.
     pub fn waiting(&self) -> bool {
-        self.slots.values().any(|s| s.asked.is_some())
+        self.asked > 0
+    }
+
+    /// Sets what `s`'s robot was asked, keeping the count of robots asked.
+    fn ask(asked: &mut usize, s: &mut Slot, tick: Option<u64>) {
+        *asked = *asked + tick.is_some() as usize - s.asked.is_some() as usize;
+        s.asked = tick;
+    }
+
+    /// Puts `slot` among those a pass reads, if it is awaited.
+    fn watch(&mut self, slot: usize) {
+        if let Some(s) = self.slots.get_mut(&slot)
+            && s.awaited()
+            && !s.watched
+        {
+            s.watched = true;
+            self.watch.push(slot);
+        }
     }
 
     /// Hands `slot`'s robot its sense, if it is ready; a sense of a kind it
@@ -166,9 +203,12 @@ impl Robots {
         // it, whatever physics asked.
         h.wake = 1;
         // A frozen robot is not waited for (its sense waits for it).
-        s.asked = (!r.frozen && SenseKind::try_from(h.kind) == Ok(SenseKind::Tick)).then_some(h.tick);
+        let asked = (!r.frozen && SenseKind::try_from(h.kind) == Ok(SenseKind::Tick)).then_some(h.tick);
+        Robots::ask(&mut self.asked, s, asked);
         s.sensed_ns = at_ns;
-        s.ports.send(h, n.len(), |k| n[k]).map_err(port_err)
+        s.ports.send(h, n.len(), |k| n[k]).map_err(port_err)?;
+        self.watch(slot);
+        Ok(())
     }
 
     /// Carries out physics' order for `slot`'s robot.
@@ -202,7 +242,7 @@ impl Robots {
                 sys::signal(r.pid, if freeze { libc::SIGSTOP } else { libc::SIGCONT });
                 r.frozen = freeze;
                 if freeze {
-                    s.asked = None;
+                    Robots::ask(&mut self.asked, s, None);
                     self.said.push(Said::Frozen(slot));
                 }
             }
@@ -249,6 +289,8 @@ impl Robots {
                 if let Some(s) = self.slots.get_mut(&slot) {
                     s.robot = Some(robot);
                 }
+                // Its READY is awaited.
+                self.watch(slot);
             }
             Err(e) => {
                 eprintln!("swarm host: run {}: robot {slot} could not start: {e}", self.offer.run);
@@ -257,11 +299,25 @@ impl Robots {
         }
     }
 
-    /// What every robot published: its READY, then its commands (dropped
-    /// while `cut`), each into [`Robots::said`].
+    /// What the robots awaited published: a READY, then commands (dropped
+    /// while `cut`), each into [`Robots::said`]. On a pass that awaits none
+    /// (or no more), every robot's topic is read: what a robot sent
+    /// unasked (a late command, a forged one) is counted within a tick.
     pub fn gather(&mut self, cut: bool, count: &mut HostCount) -> Result<(), PortError> {
-        for k in 0..self.order.len() {
-            self.commands(self.order[k], cut, count)?;
+        let everyone = self.watch.is_empty();
+        for k in 0..self.watch.len() {
+            self.commands(self.watch[k], cut, count)?;
+        }
+        let slots = &mut self.slots;
+        self.watch.retain(|slot| {
+            let Some(s) = slots.get_mut(slot) else { return false };
+            s.watched = s.awaited();
+            s.watched
+        });
+        if everyone || self.watch.is_empty() {
+            for k in 0..self.order.len() {
+                self.commands(self.order[k], cut, count)?;
+            }
         }
         Ok(())
     }
@@ -290,7 +346,7 @@ impl Robots {
                 }
                 Ok(CmdKind::Tick) if r.publisher.is_some() => {
                     if s.asked == Some(c.tick) {
-                        s.asked = None;
+                        Robots::ask(&mut self.asked, s, None);
                     }
                     // A partition drops the commands.
                     if cut {
@@ -323,7 +379,7 @@ impl Robots {
             return;
         };
         let Some(r) = s.robot.take() else { return };
-        s.asked = None;
+        Robots::ask(&mut self.asked, s, None);
         let pending = s.pending.take();
         let cleaned = r.node.is_some_and(|nodes| transport::remove_dead_node(&self.config, pid, nodes));
         if !cleaned {
