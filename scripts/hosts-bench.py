@@ -16,7 +16,7 @@ The raw baseline (`raw`, run/raw) is the same wiring with nothing of the
 run's in it: H `swarm-fanout host` routers and `swarm-fanout bench --n N
 --hosts ...`, the robots placed as the run places them. Per tick the leader
 sends each host one frame over Zenoh of the bytes of the run's host frame
-(every sense of that host's robots, each robot's broadcast once in its
+(every sense of that host's robots, each robot's message once in its
 table), fans out to its own share of followers over iceoryx2 as
 `swarm-fanout` does, and the tick ends when every follower here replied and
 every host answered; a host fans each frame out to its own followers the

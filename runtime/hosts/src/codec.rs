@@ -1,8 +1,8 @@
 //! The bytes of a sense and a command on the network: every field written
 //! little-endian, floats by their bits, so a remote robot acts on exactly
 //! the numbers physics sent (lockstep across hosts keeps `swarm sim`'s
-//! checksum). A sense's neighbours name their broadcasts by index in their
-//! host frame's table ([`crate::payloads`]): a broadcast that reaches several
+//! checksum). A sense's neighbours are indices into their host frame's
+//! table of messages ([`crate::messages`]): a message that reaches several
 //! of a host's robots crosses once. Decoding is bounds-checked and never
 //! panics: a frame from the network is untrusted, and a bad one is a counted
 //! [`FrameError`].
@@ -10,21 +10,22 @@
 //! A sense, little-endian:
 //!
 //! ```text
-//! magic u32 "SWS3" | tick u64 | time f64 | dt f64 | sent_ns u64
+//! magic u32 "SWS4" | tick u64 | time f64 | dt f64 | sent_ns u64
 //! kind u32 | robots u32 | target u32 | informed u32 | wake u32 | has_goal u32
 //! reference 9 × f64 (only if informed ≠ 0) | position, velocity 4 × f64 | goal 2 × f64 (only if has_goal ≠ 0)
-//! count u32 | count × ( position, velocity 4 × f64 | broadcast u32: its index in the frame's table )
+//! count u32 | count × ( message u32: its index in the frame's table )
 //! ```
 
-use crate::payloads::{Interner, Table};
+use crate::messages::Interner;
 use swarm_core::Neighbour;
 use swarm_core::message::{Command, PAYLOAD_WORDS, Payload, Reference};
 use swarm_transport::SenseHeader;
 
-/// A sense frame starts with this (`SWS3`: version 3 names its neighbours'
-/// broadcasts in the frame's table, and carries a reference and a goal only
-/// where there is one; versions 1 and 2 are refused by their magic).
-const SENSE_MAGIC: u32 = u32::from_le_bytes(*b"SWS3");
+/// A sense frame starts with this (`SWS4`: version 4 names each neighbour's
+/// whole message in the frame's table; version 3 named only its broadcast
+/// there, and since version 3 a sense carries a reference and a goal only
+/// where there is one; versions 1 to 3 are refused by their magic).
+const SENSE_MAGIC: u32 = u32::from_le_bytes(*b"SWS4");
 /// A command frame starts with this (`SWC2`: version 2 carries the
 /// broadcast's kind after its payload; version 1 is refused by its magic).
 const CMD_MAGIC: u32 = u32::from_le_bytes(*b"SWC2");
@@ -34,13 +35,13 @@ const CMD_MAGIC: u32 = u32::from_le_bytes(*b"SWC2");
 pub const SENSE_HEAD_BYTES: usize = 4 + 4 * 8 + 6 * 4 + 4 * 8 + 4;
 const REFERENCE_BYTES: usize = 9 * 8;
 const GOAL_BYTES: usize = 2 * 8;
-/// Bytes of one neighbour on the wire (its broadcast is in the table).
-pub const NEIGHBOUR_BYTES: usize = 4 * 8 + 4;
+/// Bytes of one neighbour on the wire (its message is in the table).
+pub const NEIGHBOUR_BYTES: usize = 4;
 /// Bytes of a command frame.
 pub const CMD_BYTES: usize = 4 + 8 + 4 + (2 + PAYLOAD_WORDS) * 8 + 4 + 3 * 8;
 
 /// The largest sense with `max_neighbours` neighbours (not counting their
-/// broadcasts in the table).
+/// messages in the table).
 pub fn max_sense_bytes(max_neighbours: usize) -> usize {
     SENSE_HEAD_BYTES + REFERENCE_BYTES + GOAL_BYTES + max_neighbours * NEIGHBOUR_BYTES
 }
@@ -62,8 +63,8 @@ pub enum FrameError {
     Magic(u32),
     /// More neighbours than the run's `max_neighbours`.
     Neighbours { got: usize, most: usize },
-    /// A neighbour names a broadcast past the end of its frame's table.
-    Broadcast { index: u32, len: usize },
+    /// A neighbour names a message past the end of its frame's table.
+    Message { index: u32, len: usize },
 }
 
 impl std::fmt::Display for FrameError {
@@ -72,8 +73,8 @@ impl std::fmt::Display for FrameError {
             FrameError::Length { got, want } => write!(f, "a frame of {got} bytes where {want} were due"),
             FrameError::Magic(m) => write!(f, "not a frame of this kind (it starts {m:#010x})"),
             FrameError::Neighbours { got, most } => write!(f, "{got} neighbours, the run allows {most}"),
-            FrameError::Broadcast { index, len } => {
-                write!(f, "a neighbour names broadcast {index}, the frame's table holds {len}")
+            FrameError::Message { index, len } => {
+                write!(f, "a neighbour names message {index}, the frame's table holds {len}")
             }
         }
     }
@@ -146,7 +147,7 @@ impl Reader<'_> {
     }
 }
 
-/// A sense as physics sent it: its header and neighbours, their broadcasts
+/// A sense as physics sent it: its header and neighbours, their messages
 /// into `table`.
 pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour], table: &mut Interner) -> Vec<u8> {
     let mut out = Vec::with_capacity(sense_bytes(h, neighbours.len()));
@@ -155,8 +156,9 @@ pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour], table: &mut Inter
 }
 
 /// A sense of `count` neighbours, the `k`-th as `neighbour(k)` gives it
-/// (with the slot that sent its broadcast, if known), appended to `out` (a host frame's buffer); each neighbour's broadcast
-/// goes into `table` (once per frame) and the sense names it there.
+/// (with the slot it is of, if known), appended to `out` (a host frame's
+/// buffer); each neighbour's message goes into `table` (once per frame)
+/// and the sense names it there.
 pub fn write_sense(
     out: &mut Vec<u8>,
     h: &SenseHeader,
@@ -188,30 +190,19 @@ pub fn write_sense(
     w.u32(count as u32);
     for k in 0..count {
         let (n, sender) = neighbour(k);
-        w.0.extend_from_slice(&neighbour_bytes(&n, table.intern_from(sender, &n)));
+        w.u32(table.intern_from(sender, &n));
     }
     *out = w.0;
 }
 
-/// One neighbour's bytes: position, velocity (f64s by their bits) and the
-/// index of its broadcast, little-endian, at fixed places (one copy each).
-fn neighbour_bytes(n: &Neighbour, broadcast: u32) -> [u8; NEIGHBOUR_BYTES] {
-    let mut b = [0u8; NEIGHBOUR_BYTES];
-    let words = [n.position[0], n.position[1], n.velocity[0], n.velocity[1]];
-    for (k, x) in words.iter().enumerate() {
-        b[8 * k..8 * k + 8].copy_from_slice(&x.to_bits().to_le_bytes());
-    }
-    b[32..].copy_from_slice(&broadcast.to_le_bytes());
-    b
-}
-
-/// The inverse of [`write_sense`], its broadcasts read from `table`;
-/// `neighbours` is cleared and refilled. A header without a reference
-/// (goal) reads a zero one, as physics writes it.
+/// The inverse of [`write_sense`], its neighbours' messages read from
+/// `table` (the frame's, [`crate::messages::Table::read`]); `neighbours`
+/// is cleared and refilled. A header without a reference (goal) reads a
+/// zero one, as physics writes it.
 pub fn decode_sense(
     bytes: &[u8],
     max_neighbours: usize,
-    table: Table,
+    table: &[Neighbour],
     neighbours: &mut Vec<Neighbour>,
 ) -> Result<SenseHeader, FrameError> {
     if bytes.len() < SENSE_HEAD_BYTES {
@@ -254,11 +245,11 @@ pub fn decode_sense(
     }
     neighbours.clear();
     for _ in 0..count {
-        let (position, velocity, index) = (r.pair(), r.pair(), r.u32());
-        let Some((payload, kind)) = table.get(index) else {
-            return Err(FrameError::Broadcast { index, len: table.len() });
+        let index = r.u32();
+        let Some(n) = table.get(index as usize) else {
+            return Err(FrameError::Message { index, len: table.len() });
         };
-        neighbours.push(Neighbour { position, velocity, payload, kind, _pad: 0 });
+        neighbours.push(*n);
     }
     Ok(h)
 }
@@ -301,6 +292,7 @@ pub fn decode_cmd(bytes: &[u8]) -> Result<CmdFrame, FrameError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::messages::Table;
 
     fn header() -> SenseHeader {
         SenseHeader {
@@ -326,9 +318,11 @@ mod tests {
         }
     }
 
-    /// `bytes`' sense, its broadcasts read from `table`.
+    /// `bytes`' sense, its neighbours' messages read from `table`.
     fn decode(bytes: &[u8], most: usize, table: &Interner, v: &mut Vec<Neighbour>) -> Result<SenseHeader, FrameError> {
-        decode_sense(bytes, most, Table::new(table.bytes()).unwrap(), v)
+        let mut messages = Vec::new();
+        Table::new(table.bytes()).unwrap().read(&mut messages);
+        decode_sense(bytes, most, &messages, v)
     }
 
     #[test]
@@ -349,11 +343,11 @@ mod tests {
         assert_eq!(back, ns);
     }
 
-    /// Two of a host's robots that hear the same robot carry its broadcast
-    /// once between them; one heard with other bits (a delayed message) is
-    /// a second entry, and each decodes to what was sent.
+    /// Two of a host's robots that hear the same robot carry its message
+    /// once between them; one heard with other bits (a delayed or noisy
+    /// message) is a second entry, and each decodes to what was sent.
     #[test]
-    fn a_broadcast_heard_by_several_robots_crosses_once() {
+    fn a_message_heard_by_several_robots_crosses_once() {
         let heard = |x: f64, word: f64| Neighbour {
             position: [x, -x],
             velocity: [0.5, 0.25],
@@ -361,10 +355,10 @@ mod tests {
             kind: 1,
             _pad: 0,
         };
-        let (a, b) = (vec![heard(1.0, 7.0), heard(2.0, 8.0)], vec![heard(3.0, 7.0), heard(4.0, 6.5)]);
+        let (a, b) = (vec![heard(1.0, 7.0), heard(2.0, 8.0)], vec![heard(1.0, 7.0), heard(4.0, 6.5), heard(3.0, 7.0)]);
         let mut table = Interner::default();
         let (sa, sb) = (encode_sense(&header(), &a, &mut table), encode_sense(&header(), &b, &mut table));
-        assert_eq!(table.len(), 3, "7.0 once for both robots");
+        assert_eq!(table.len(), 4, "(1.0, 7.0) once for both robots; (3.0, 7.0) is another message");
         let mut back = Vec::new();
         decode(&sa, 48, &table, &mut back).unwrap();
         assert_eq!(back, a);
@@ -388,17 +382,17 @@ mod tests {
         assert_eq!(format!("{h:?}"), format!("{none:?}"));
         assert_eq!((h.sense(&[]).goal, h.sense(&[]).reference), (None, None));
         assert_eq!(header().sense(&[]).goal, Some(header().goal.into()));
-        for version in [0x3153_5753u32, 0x3253_5753] {
+        for version in [0x3153_5753u32, 0x3253_5753, 0x3353_5753] {
             let mut old = encode_sense(&header(), &[], &mut t);
             old[..4].copy_from_slice(&version.to_le_bytes());
             assert_eq!(decode(&old, 48, &t, &mut v).unwrap_err(), FrameError::Magic(version));
         }
     }
 
-    /// A neighbour that names a broadcast the frame's table does not hold
+    /// A neighbour that names a message the frame's table does not hold
     /// is refused by name, whatever the index.
     #[test]
-    fn a_broadcast_index_past_the_table_is_refused() {
+    fn a_message_index_past_the_table_is_refused() {
         let mut table = Interner::default();
         let good = encode_sense(&header(), &[Neighbour::default(); 2], &mut table);
         let last = good.len() - 4;
@@ -406,10 +400,10 @@ mod tests {
         for index in [1u32, 2, 0x0100_0000, u32::MAX] {
             let mut bad = good.clone();
             bad[last..].copy_from_slice(&index.to_le_bytes());
-            assert_eq!(decode(&bad, 48, &table, &mut v).unwrap_err(), FrameError::Broadcast { index, len: 1 });
+            assert_eq!(decode(&bad, 48, &table, &mut v).unwrap_err(), FrameError::Message { index, len: 1 });
         }
-        let empty = decode_sense(&good, 48, Table::default(), &mut v).unwrap_err();
-        assert_eq!(empty, FrameError::Broadcast { index: 0, len: 0 });
+        let empty = decode_sense(&good, 48, &[], &mut v).unwrap_err();
+        assert_eq!(empty, FrameError::Message { index: 0, len: 0 });
     }
 
     #[test]

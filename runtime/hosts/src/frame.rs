@@ -8,32 +8,33 @@
 //! byte of it, and a bad one is a counted [`HostFrameError`], never a
 //! panic. Senses and commands inside are [`codec`]'s bytes, floats by their
 //! bits, so lockstep across hosts keeps `swarm sim`'s checksum; a sense's
-//! neighbours name their broadcasts in the frame's table
-//! ([`crate::payloads`]), each distinct broadcast once per frame.
+//! neighbours are indices into the frame's table of messages
+//! ([`crate::messages`]), each distinct message once per frame.
 //!
 //! Layout, little-endian:
 //!
 //! ```text
-//! magic u32 "SWH4" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | payloads u32
+//! magic u32 "SWH5" | direction u32 | host u32 | seq u64 | tick u64 | items u32 | messages u32
 //! items × ( slot u32 | kind u32 | len u32 | len bytes )
-//! payloads × ( payload 12 × f64 | kind u32 )       the broadcasts the senses name (none to physics)
+//! messages × ( position, velocity 4 × f64 | payload 12 × f64 | kind u32 )   what the senses name (none to physics)
 //! seal 16 bytes: keyed BLAKE3 of everything before it (the FrameKey), its first 128 bits
 //! ```
 
 use crate::codec::{self, CMD_BYTES, CmdFrame, FrameError, Reader};
-use crate::payloads::{Interner, PAYLOAD_BYTES, Table};
+use crate::messages::{Interner, MESSAGE_BYTES, Table};
 use std::collections::HashSet;
 use std::ops::Range;
 use swarm_core::Neighbour;
 use swarm_core::tick::Neighbours;
 use swarm_transport::{HostOrder, Secret, SenseHeader};
 
-/// Version 4: a broadcast in the table and a command carry the payload's
-/// kind (version 3: `has_payload`; its commands had no kind); since
-/// version 3 senses name their neighbours' broadcasts in the frame's table.
-/// A frame of an older version (`SWH3`, `SWH2`) is refused by its magic,
-/// and counted by its receiver.
-const MAGIC: u32 = u32::from_le_bytes(*b"SWH4");
+/// Version 5: the table holds each neighbour's whole message (version 4:
+/// its broadcast alone, the position and velocity in each sense). Since
+/// version 4 a command carries its payload's kind, and since version 3
+/// senses name what they hear in the frame's table. A frame of an older
+/// version (`SWH4`, `SWH3`, `SWH2`) is refused by its magic, and counted
+/// by its receiver.
+const MAGIC: u32 = u32::from_le_bytes(*b"SWH5");
 /// Bytes of a frame's header, of an item's head and of the seal.
 pub const HEAD_BYTES: usize = 4 + 4 + 4 + 8 + 8 + 4 + 4;
 pub const ITEM_HEAD_BYTES: usize = 4 + 4 + 4;
@@ -56,7 +57,7 @@ pub enum Direction {
 /// What one item of a frame is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum ItemKind {
-    /// A robot's sense ([`codec::write_sense`]; its broadcasts in the
+    /// A robot's sense ([`codec::write_sense`]; its neighbours' messages in the
     /// frame's table), to the host.
     Sense = 1,
     /// A robot's command ([`codec::write_cmd`]), to physics.
@@ -132,7 +133,7 @@ pub struct Sealer {
     seq: u64,
     buf: Vec<u8>,
     items: u32,
-    /// The broadcasts the frame's senses name.
+    /// The messages the frame's senses name.
     table: Interner,
     /// Bytes of the last frame sealed: the next one's buffer is made as large.
     last_len: usize,
@@ -165,7 +166,7 @@ impl Sealer {
 
     /// `slot`'s sense as the tick holds it: straight from the medium (as
     /// physics writes a local robot's into its sample), each neighbour's
-    /// broadcast looked up by its sender first; or the messages a fault drew.
+    /// message looked up by its sender first; or the messages a fault drew.
     pub fn sense_of(&mut self, slot: usize, header: &SenseHeader, neighbours: &Neighbours<'_>) {
         match neighbours {
             Neighbours::Medium { slots, .. } => {
@@ -176,8 +177,8 @@ impl Sealer {
     }
 
     /// `slot`'s sense of `count` neighbours, the `k`-th written as
-    /// `neighbour(k)` gives it, with the slot that sent its broadcast if
-    /// known ([`Interner::intern_from`]).
+    /// `neighbour(k)` gives it, with the slot it is of if known
+    /// ([`Interner::intern_from`]).
     pub fn sense_with(
         &mut self,
         slot: usize,
@@ -302,10 +303,10 @@ pub enum HostFrameError {
     Heading { index: usize },
     #[error("{0} bytes after the last item")]
     Trailing(usize),
-    #[error("a table of {got} broadcasts, more than the {most} a frame this way may carry")]
-    Payloads { got: usize, most: usize },
-    #[error("a table of {payloads} broadcasts, longer than the frame")]
-    Table { payloads: usize },
+    #[error("a table of {got} messages, more than the {most} a frame this way may carry")]
+    Messages { got: usize, most: usize },
+    #[error("a table of {messages} messages, longer than the frame")]
+    Table { messages: usize },
 }
 
 /// What one frame carried, in the frame's order; refilled by each
@@ -346,11 +347,13 @@ pub struct Opener {
     last: u64,
     max_neighbours: usize,
     max_items: usize,
-    max_payloads: usize,
+    max_messages: usize,
     max_bytes: usize,
     /// The (kind, slot) of each item of the frame being opened (seeded at
     /// random: slots come from the network).
     seen: HashSet<(u32, usize), foldhash::fast::RandomState>,
+    /// The frame's table, read once; and one sense's neighbours.
+    messages: Vec<Neighbour>,
     scratch: Vec<Neighbour>,
 }
 
@@ -359,12 +362,12 @@ impl Opener {
     /// `slots` robots of a run whose senses carry at most `max_neighbours`.
     pub fn new(key: FrameKey, direction: Direction, host: u32, slots: usize, max_neighbours: usize) -> Opener {
         let max_items = slots.saturating_mul(ITEMS_PER_SLOT);
-        // To the host, at worst each neighbour's broadcast is one of its own;
+        // To the host, at worst each neighbour's message is one of its own;
         // to physics, no sense.
-        let (max_payloads, per_slot) = match direction {
+        let (max_messages, per_slot) = match direction {
             Direction::ToHost => (
                 slots.saturating_mul(max_neighbours),
-                codec::max_sense_bytes(max_neighbours) + max_neighbours * PAYLOAD_BYTES + HEADING_BYTES,
+                codec::max_sense_bytes(max_neighbours) + max_neighbours * MESSAGE_BYTES + HEADING_BYTES,
             ),
             Direction::ToPhysics => (0, CMD_BYTES),
         };
@@ -377,9 +380,10 @@ impl Opener {
             last: 0,
             max_neighbours,
             max_items,
-            max_payloads,
+            max_messages,
             max_bytes,
             seen: HashSet::default(),
+            messages: Vec::new(),
             scratch: Vec::new(),
         }
     }
@@ -432,20 +436,20 @@ impl Opener {
         if items > self.max_items {
             return Err(HostFrameError::Items { got: items, most: self.max_items });
         }
-        let payloads = r.u32() as usize;
-        if payloads > self.max_payloads {
-            return Err(HostFrameError::Payloads { got: payloads, most: self.max_payloads });
+        let messages = r.u32() as usize;
+        if messages > self.max_messages {
+            return Err(HostFrameError::Messages { got: messages, most: self.max_messages });
         }
         // The table is the body's last bytes; the items are what is between.
-        let Some(at) = payloads.checked_mul(PAYLOAD_BYTES).and_then(|b| r.0.len().checked_sub(b)) else {
-            return Err(HostFrameError::Table { payloads });
+        let Some(at) = messages.checked_mul(MESSAGE_BYTES).and_then(|b| r.0.len().checked_sub(b)) else {
+            return Err(HostFrameError::Table { messages });
         };
         let (listed, table) = r.0.split_at(at);
-        let table = Table::new(table).ok_or(HostFrameError::Table { payloads })?;
+        Table::new(table).ok_or(HostFrameError::Table { messages })?.read(&mut self.messages);
         let mut r = Reader(listed);
         self.seen.clear();
         for index in 0..items {
-            self.item(index, &mut r, table, &placed, out)?;
+            self.item(index, &mut r, &placed, out)?;
         }
         if !r.0.is_empty() {
             return Err(HostFrameError::Trailing(r.0.len()));
@@ -458,7 +462,6 @@ impl Opener {
         &mut self,
         index: usize,
         r: &mut Reader,
-        table: Table,
         placed: &impl Fn(usize) -> bool,
         out: &mut Opened,
     ) -> Result<(), HostFrameError> {
@@ -485,7 +488,7 @@ impl Opener {
         };
         match what {
             ItemKind::Sense => {
-                let header = codec::decode_sense(bytes, self.max_neighbours, table, &mut self.scratch)
+                let header = codec::decode_sense(bytes, self.max_neighbours, &self.messages, &mut self.scratch)
                     .map_err(|source| HostFrameError::Item { index, source })?;
                 let start = out.neighbours.len();
                 out.neighbours.extend_from_slice(&self.scratch);

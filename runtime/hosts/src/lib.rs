@@ -26,7 +26,7 @@ pub mod client;
 pub mod codec;
 pub mod frame;
 pub mod host;
-pub mod payloads;
+pub mod messages;
 pub mod peer;
 pub mod protocol;
 pub mod rtt;

@@ -43,7 +43,8 @@ fn bytes_of(n: &Neighbour) -> [u8; MESSAGE_BYTES] {
 /// Whether `a` and `b` are the same message, bit for bit (a -0.0 is not
 /// a 0.0, a NaN is itself).
 fn same(a: &Neighbour, b: &Neighbour) -> bool {
-    a.kind == b.kind && words(a).iter().zip(words(b)).all(|(x, y)| x.to_bits() == y.to_bits())
+    let bits = |n: &Neighbour| words(n).map(f64::to_bits);
+    a.kind == b.kind && bits(a) == bits(b)
 }
 
 /// Senders past this are not remembered ([`Interner::intern_from`] looks
@@ -63,7 +64,10 @@ pub struct Interner {
     /// Per sender slot, the index its message last got in this table (if
     /// its `generation` is this table's): a frame's senses name the same
     /// robots again and again, and a hit, checked against the message
-    /// itself, spares the hash of 132 bytes.
+    /// itself, spares the hash of 132 bytes. A sender met for the first
+    /// time in the frame gets an entry of its own, unhashed: two robots
+    /// whose messages are bit for bit the same (the same place, speed and
+    /// broadcast) cross twice, which costs bytes, never a wrong neighbour.
     memo: Vec<(u32, u32)>,
     generation: u32,
 }
@@ -81,10 +85,12 @@ impl Interner {
         }
     }
 
-    /// The index of message `n`, added if the table does not hold it yet.
+    /// The index of message `n`, added if the table does not hold it yet
+    /// (among the messages added by their bits: one added for its sender,
+    /// [`Interner::intern_from`], is not looked up by them).
     pub fn intern(&mut self, n: &Neighbour) -> u32 {
         let key = bytes_of(n);
-        let next = self.index.len() as u32;
+        let next = self.messages.len() as u32;
         *self.index.entry(key).or_insert_with(|| {
             self.bytes.extend_from_slice(&key);
             self.messages.push(*n);
@@ -93,7 +99,9 @@ impl Interner {
     }
 
     /// The index of message `n`, which robot `sender` sent (if known: a
-    /// hint, the bits decide): the very index [`Interner::intern`] gives.
+    /// hint, the bits decide): the index that robot's message got last in
+    /// this table if it is bit for bit `n`, else a new one; without a
+    /// sender, what [`Interner::intern`] gives.
     pub fn intern_from(&mut self, sender: Option<usize>, n: &Neighbour) -> u32 {
         let Some(s) = sender.filter(|&s| s < MEMO_MAX) else { return self.intern(n) };
         let generation = self.generation.max(1);
@@ -104,7 +112,9 @@ impl Interner {
         {
             return i;
         }
-        let i = self.intern(n);
+        let i = self.messages.len() as u32;
+        self.bytes.extend_from_slice(&bytes_of(n));
+        self.messages.push(*n);
         if self.memo.len() <= s {
             self.memo.resize(s + 1, (0, 0));
         }
@@ -114,11 +124,11 @@ impl Interner {
 
     /// Messages in the table.
     pub fn len(&self) -> usize {
-        self.index.len()
+        self.messages.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.index.is_empty()
+        self.messages.is_empty()
     }
 
     /// The table's bytes, as they go into the frame.
@@ -217,34 +227,43 @@ mod tests {
         assert_eq!((t.len(), t.intern(&cases[3])), (0, 0));
     }
 
-    /// What a sender is remembered by never changes an index: another
-    /// message of the same sender, one sender's message named for
-    /// another, a cleared table, all get what the bits alone give.
+    /// A sender's message heard again is the index it got; another message
+    /// of the same sender (it moved, a fault drew it), one sender's message
+    /// named for another, a cleared table: each a new index, and every
+    /// index reads back the very message it was given.
     #[test]
-    fn a_remembered_sender_gives_the_index_its_bits_give() {
+    fn a_remembered_sender_is_named_once_and_every_index_reads_back_its_message() {
         let (a, b, c) = (sent([1.0; 12], 1), sent([2.0; 12], 1), sent([3.0; 12], 0));
         let a_moved = Neighbour { velocity: [0.5, -0.0], ..a };
-        let mut memo = Interner::default();
-        let mut bits = Interner::default();
+        let mut t = Interner::default();
         let heard = [
-            (Some(4), &a),
-            (Some(4), &a),
-            (Some(4), &a_moved),
-            (Some(4), &b),
-            (Some(7), &a),
-            (None, &c),
-            (Some(7), &c),
-            (Some(4), &b),
+            (Some(4), &a, 0),
+            (Some(4), &a, 0),
+            (Some(4), &a_moved, 1),
+            (Some(4), &b, 2),
+            (Some(7), &a, 3),
+            (None, &c, 4),
+            (None, &c, 4),
+            (Some(7), &c, 5),
+            (Some(7), &c, 5),
+            (Some(4), &b, 2),
         ];
-        for (sender, n) in heard {
-            assert_eq!(memo.intern_from(sender, n), bits.intern(n), "{sender:?}");
+        let mut back = Vec::new();
+        let mut check = |t: &Interner, i: u32, n: &Neighbour| {
+            Table::new(t.bytes()).unwrap().read(&mut back);
+            assert!(same(&back[i as usize], n), "index {i}");
+        };
+        for (sender, n, want) in heard {
+            let i = t.intern_from(sender, n);
+            assert_eq!(i, want, "{sender:?}");
+            check(&t, i, n);
         }
-        assert_eq!(memo.bytes(), bits.bytes());
-        memo.clear();
-        bits.clear();
-        assert_eq!(memo.intern_from(Some(7), &b), 0, "a cleared table forgets its senders");
-        assert_eq!(memo.intern_from(Some(4), &c), 1);
-        assert_eq!(memo.intern_from(Some(4), &b), bits.intern(&b));
+        assert_eq!(t.len(), 6);
+        t.clear();
+        assert_eq!(t.intern_from(Some(7), &b), 0, "a cleared table forgets its senders");
+        assert_eq!(t.intern_from(Some(4), &c), 1);
+        assert_eq!(t.intern(&b), 2, "a message added for its sender is not looked up by its bits");
+        check(&t, 1, &c);
     }
 
     #[test]

@@ -22,8 +22,8 @@ pub enum Per {
     /// A frame of `bytes` to each remote robot, a command-sized one back.
     Robot,
     /// One frame to each host: a host frame's header and seal, and per
-    /// robot there an item head, `bytes` and one broadcast in the table
-    /// (as if each robot's broadcast reached the host once); one back with
+    /// robot there an item head, `bytes` and one message in the table
+    /// (as if each robot's message reached the host once); one back with
     /// an item head and a command per robot.
     Host,
 }
@@ -34,9 +34,9 @@ fn host_frame_bytes(robots: usize, item: usize) -> usize {
 }
 
 /// Bytes of a host frame of `robots` senses of `sense` bytes each and a
-/// broadcast per robot in its table.
+/// message per robot in its table.
 fn senses_frame_bytes(robots: usize, sense: usize) -> usize {
-    host_frame_bytes(robots, sense) + robots * crate::payloads::PAYLOAD_BYTES
+    host_frame_bytes(robots, sense) + robots * crate::messages::MESSAGE_BYTES
 }
 
 /// A frame's first 16 bytes: its slot and tick, little-endian (per host:
@@ -379,7 +379,7 @@ mod tests {
     }
 
     /// Per host the raw baseline sends the very bytes a host frame of that
-    /// many senses (each robot's broadcast heard once) and commands back has.
+    /// many senses (each robot's message heard once) and commands back has.
     #[test]
     fn a_host_frame_baseline_is_as_long_as_a_sealed_host_frame() {
         use crate::frame::{Direction, FrameKey, Sealer};

@@ -184,17 +184,17 @@ fn resealed(bytes: &[u8], edit: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {
     body
 }
 
-/// A broadcast that several of the host's robots hear is in the frame's
+/// A message that several of the host's robots hear is in the frame's
 /// table once, and opens into each robot's neighbours bit for bit.
 #[test]
-fn a_broadcast_several_senses_name_crosses_once_and_opens_into_each() {
+fn a_message_several_senses_name_crosses_once_and_opens_into_each() {
     let mut s = Sealer::new(key("r1"), Direction::ToHost, 1);
     s.begin(5);
     let (a, b) = ([neighbour(1.0), neighbour(2.0)], [neighbour(2.0), neighbour(3.0), neighbour(1.0)]);
     s.sense(4, &header(5), &a);
     s.sense(9, &header(5), &b);
     let bytes = s.seal();
-    assert_eq!(u32::from_le_bytes(bytes[32..36].try_into().unwrap()), 3, "three distinct broadcasts");
+    assert_eq!(u32::from_le_bytes(bytes[32..36].try_into().unwrap()), 3, "three distinct messages");
     let mut out = Opened::default();
     to_host().open(&bytes, here, &mut out).unwrap();
     assert_eq!(out.neighbours[out.senses[0].2.clone()], a);
@@ -207,11 +207,12 @@ fn a_broadcast_several_senses_name_crosses_once_and_opens_into_each() {
     assert_eq!(out.neighbours, [neighbour(3.0)]);
 }
 
-/// A frame of the layout before the table (`SWH2`) or before kinds
-/// (`SWH3`), sealed under the right key, is refused by its magic.
+/// A frame of the layout before the table (`SWH2`), before kinds
+/// (`SWH3`) or before whole messages in the table (`SWH4`), sealed under
+/// the right key, is refused by its magic.
 #[test]
 fn a_frame_of_an_older_version_is_refused() {
-    for version in [b"SWH2", b"SWH3"] {
+    for version in [b"SWH2", b"SWH3", b"SWH4"] {
         let old = resealed(&senses(5), |b| b[..4].copy_from_slice(version));
         let magic = u32::from_le_bytes(*version);
         assert_eq!(to_host().open(&old, here, &mut Opened::default()), Err(HostFrameError::Magic(magic)));
@@ -219,37 +220,37 @@ fn a_frame_of_an_older_version_is_refused() {
 }
 
 /// A table longer than the frame, larger than the host's bound, one in
-/// a frame to physics, or a neighbour naming a broadcast past the
+/// a frame to physics, or a neighbour naming a message past the
 /// table's end: refused, each by name.
 #[test]
 fn a_table_that_does_not_fit_or_an_index_past_it_is_refused() {
-    let set_payloads = |n: u32| move |b: &mut Vec<u8>| b[32..36].copy_from_slice(&n.to_le_bytes());
+    let set_messages = |n: u32| move |b: &mut Vec<u8>| b[32..36].copy_from_slice(&n.to_le_bytes());
     let mut out = Opened::default();
     let good = senses(5);
-    let long = resealed(&good, set_payloads(40));
-    assert_eq!(to_host().open(&long, here, &mut out), Err(HostFrameError::Table { payloads: 40 }));
+    let long = resealed(&good, set_messages(40));
+    assert_eq!(to_host().open(&long, here, &mut out), Err(HostFrameError::Table { messages: 40 }));
     let most = 10 * 48;
-    let over = resealed(&good, set_payloads(most as u32 + 1));
-    assert_eq!(to_host().open(&over, here, &mut out), Err(HostFrameError::Payloads { got: most + 1, most }));
-    let huge = resealed(&good, set_payloads(u32::MAX));
-    assert!(matches!(to_host().open(&huge, here, &mut out), Err(HostFrameError::Payloads { .. })));
-    // One broadcast fewer: the last one's bytes become the items' trailing bytes.
-    let fewer = resealed(&good, set_payloads(1));
+    let over = resealed(&good, set_messages(most as u32 + 1));
+    assert_eq!(to_host().open(&over, here, &mut out), Err(HostFrameError::Messages { got: most + 1, most }));
+    let huge = resealed(&good, set_messages(u32::MAX));
+    assert!(matches!(to_host().open(&huge, here, &mut out), Err(HostFrameError::Messages { .. })));
+    // One message fewer: the last one's bytes become the items' trailing bytes.
+    let fewer = resealed(&good, set_messages(1));
     assert!(to_host().open(&fewer, here, &mut out).is_err());
-    // The first sense's second neighbour names broadcast 7 of 2.
+    // The first sense's second neighbour names message 7 of 2.
     let at = HEAD_BYTES + ITEM_HEAD_BYTES + codec::SENSE_HEAD_BYTES + 2 * codec::NEIGHBOUR_BYTES - 4;
     let past = resealed(&good, |b| b[at..at + 4].copy_from_slice(&7u32.to_le_bytes()));
-    let source = FrameError::Broadcast { index: 7, len: 2 };
+    let source = FrameError::Message { index: 7, len: 2 };
     assert_eq!(to_host().open(&past, here, &mut out), Err(HostFrameError::Item { index: 0, source }));
     let mut back = Sealer::new(key("r1"), Direction::ToPhysics, 1);
     back.begin(3);
     back.ready(2);
     let up = resealed(&back.seal(), |b| {
         b[32..36].copy_from_slice(&1u32.to_le_bytes());
-        b.extend_from_slice(&[0; PAYLOAD_BYTES]);
+        b.extend_from_slice(&[0; MESSAGE_BYTES]);
     });
     let mut physics = Opener::new(key("r1"), Direction::ToPhysics, 1, 10, 48);
-    assert_eq!(physics.open(&up, here, &mut out), Err(HostFrameError::Payloads { got: 1, most: 0 }));
+    assert_eq!(physics.open(&up, here, &mut out), Err(HostFrameError::Messages { got: 1, most: 0 }));
 }
 
 /// Whatever a holder of the key seals, opening it returns, never panics:
