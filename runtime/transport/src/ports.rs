@@ -470,6 +470,23 @@ impl SlotPorts {
         send_sense(&self.sense, &self.wake, header, count, neighbour)
     }
 
+    /// [`SlotPorts::send`] but for the wake-up: the sample is there for
+    /// the robot to read, and it sleeps on until [`SlotPorts::wake`].
+    pub fn send_unwoken(
+        &self,
+        header: SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) -> Result<(), SendSenseError> {
+        write_sense(&self.sense, header, count, neighbour)
+    }
+
+    /// Wakes the robot (to read the sense sent last).
+    pub fn wake(&self) -> Result<(), SendSenseError> {
+        self.wake.notify().map_err(SendSenseError::Notify)?;
+        Ok(())
+    }
+
     /// Takes what the command topic holds (the slot is the topic's, whatever
     /// the message says); says how many.
     pub fn receive(&self, slot: usize, into: &mut Vec<Received>) -> Result<usize, ReceiveCommandError> {
@@ -485,10 +502,21 @@ pub fn send_sense(
     count: usize,
     neighbour: impl FnMut(usize) -> Neighbour,
 ) -> Result<(), SendSenseError> {
+    write_sense(publisher, header, count, neighbour)?;
+    wake.notify().map_err(SendSenseError::Notify)?;
+    Ok(())
+}
+
+/// Sends a sense on `publisher`, waking nobody.
+fn write_sense(
+    publisher: &Publisher<Svc, [Neighbour], SenseHeader>,
+    header: SenseHeader,
+    count: usize,
+    neighbour: impl FnMut(usize) -> Neighbour,
+) -> Result<(), SendSenseError> {
     let mut sample = publisher.loan_slice_uninit(count).map_err(SendSenseError::Loan)?;
     *sample.user_header_mut() = header;
     sample.write_from_fn(neighbour).send().map_err(SendSenseError::Send)?;
-    wake.notify().map_err(SendSenseError::Notify)?;
     Ok(())
 }
 
@@ -686,6 +714,28 @@ impl Ports {
     ) -> Result<(), SendSenseError> {
         match self.slots.borrow().get(slot) {
             Some(Some(p)) => p.send(header, count, neighbour),
+            _ => Err(SendSenseError::NoPorts(slot)),
+        }
+    }
+
+    /// [`Ports::send`] but for the wake-up, which [`Ports::wake`] gives.
+    pub fn send_unwoken(
+        &self,
+        slot: usize,
+        header: SenseHeader,
+        count: usize,
+        neighbour: impl FnMut(usize) -> Neighbour,
+    ) -> Result<(), SendSenseError> {
+        match self.slots.borrow().get(slot) {
+            Some(Some(p)) => p.send_unwoken(header, count, neighbour),
+            _ => Err(SendSenseError::NoPorts(slot)),
+        }
+    }
+
+    /// Wakes robot `slot` to read the sense sent last.
+    pub fn wake(&self, slot: usize) -> Result<(), SendSenseError> {
+        match self.slots.borrow().get(slot) {
+            Some(Some(p)) => p.wake(),
             _ => Err(SendSenseError::NoPorts(slot)),
         }
     }

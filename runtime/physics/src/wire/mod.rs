@@ -119,6 +119,9 @@ pub struct Wire<'a> {
     shapes: Option<Box<dyn ShapeSink>>,
     /// Robots on other hosts.
     remote: Option<Remote>,
+    /// With hosts: the robots here whose sense of this tick is written and
+    /// who are woken once the hosts' frames are out.
+    unwoken: Vec<usize>,
     bell: Option<&'a sys::Doorbell>,
     /// The tick whose senses went out last, and whether it is gathering
     /// (the hosts' part of it is timed).
@@ -158,6 +161,7 @@ impl<'a> Wire<'a> {
             freezes: Freezes::default(),
             shapes,
             remote,
+            unwoken: Vec::new(),
             bell,
             tick: 0,
             in_gather: false,
@@ -272,6 +276,7 @@ impl Exchange for Wire<'_> {
         // `prepare` sends a scenario's requests).
         self.flush()?;
         self.sent_at.resize(slots, 0);
+        self.unwoken.clear();
         self.tick = tick;
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
@@ -306,7 +311,12 @@ impl Exchange for Wire<'_> {
         let sampled = kind.next_sampled(every);
         let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
         let remote = self.send_remote(slot, header, sense)?;
-        if !remote {
+        if !remote && self.remote.is_some() {
+            // Woken in `gather`, after the hosts' frames have gone: the
+            // hosts' robots start while physics wakes its own, not after.
+            self.ports.send_unwoken(slot, header, n.len(), |k| n.get(k))?;
+            self.unwoken.push(slot);
+        } else if !remote {
             self.ports.send(slot, header, n.len(), |k| n.get(k))?;
         }
         let ns = if sampled { sys::thread_cpu_ns() - cpu0 } else { 0 };
@@ -324,6 +334,10 @@ impl Exchange for Wire<'_> {
         if self.remote.is_some() {
             let c = &mut self.figures.cost;
             c.remote_flush_ns += (gather_cpu - flush).saturating_sub(c.clock_ns);
+        }
+        // The robots here (their wake-ups are theirs: on the gather's clock).
+        for slot in self.unwoken.drain(..) {
+            self.ports.wake(slot)?;
         }
         self.in_gather = true;
         self.figures.phases.gathering(sys::monotonic_ns());
