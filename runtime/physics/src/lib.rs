@@ -293,9 +293,8 @@ fn robot_cost(
         t.iter().filter(|(name, _)| zenoh_thread(name)).map(|(_, s)| s).sum()
     };
     let zenoh_s = (zenoh(threads_end) - zenoh(&figures.threads_at_start)).max(0.0);
-    // Sends timed one in a few, over every send of the kind.
-    let local_send = c.local.total_ns(c.clock_ns);
-    let remote_send = c.remote.total_ns(c.clock_ns);
+    let local_send = c.send_ns(&c.local);
+    let remote_send = c.send_ns(&c.remote);
     let local_ns = local_send + c.gather_cpu_ns.saturating_sub(c.remote_gather_ns) as f64;
     let remote_ns = remote_send + (c.remote_flush_ns + c.remote_gather_ns) as f64 + zenoh_s * 1e9;
     let per_remote = |ns: f64| ns / 1e3 / c.remote.sent.max(1) as f64;

@@ -117,7 +117,8 @@ pub struct RobotCost {
     pub remote_gather_us: f64,
     pub remote_zenoh_us: f64,
     /// An empty interval on the thread's CPU clock, taken off each timed
-    /// send, µs.
+    /// interval (a send phase, a flush, a gather's pass that took commands
+    /// from hosts), µs.
     pub clock_us: f64,
 }
 

@@ -28,13 +28,21 @@ pub struct Tally {
 /// the loop's thread's CPU clock: a robot of this machine (its sense written
 /// into its iceoryx2 sample, its wake-up, its command read) and one on a
 /// host (its sense written into its host's frame, the frames sealed, sent,
-/// opened), ns. The senses' neighbours are built inside either. Sends are
-/// timed one in a few (the CPU clock is a system call).
+/// opened), ns. The senses' neighbours are built inside either. The CPU
+/// clock is a system call, read at the phases' edges only: each send is
+/// timed on the monotonic clock (vDSO, no system call), and the send
+/// phase's CPU is split between the kinds by their sends' share of its
+/// time (a clock read around every send cost it a system call each way,
+/// and each made the work after it slower than it is).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ExchangeCost {
     /// Sends of each kind.
     pub local: Sends,
     pub remote: Sends,
+    /// The send phases (a tick's start -> its gather's), their thread CPU
+    /// (less [`ExchangeCost::clock_ns`] each) and wall time.
+    pub send_cpu_ns: u64,
+    pub send_wall_ns: u64,
     /// The frames sealed and handed to Zenoh (each tick's flush timed,
     /// less [`ExchangeCost::clock_ns`]).
     pub remote_flush_ns: u64,
@@ -44,41 +52,35 @@ pub struct ExchangeCost {
     /// The gathers' thread CPU: the local reads, wake-ups and the remote part.
     pub gather_cpu_ns: u64,
     /// What an empty timed interval reads on the CPU clock (a system call
-    /// on this kind of machine, about 1 µs): taken off each timed send.
+    /// on this kind of machine, about 1 µs): taken off each timed interval.
     pub clock_ns: u64,
 }
 
-/// The sends of one kind of robot: how many, how many of them were timed,
-/// and those timed ones' thread CPU, ns.
+/// The sends of one kind of robot: how many, and their wall time, ns.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Sends {
     pub sent: u64,
-    pub sampled: u64,
-    pub ns: u64,
+    pub wall_ns: u64,
 }
 
 impl Sends {
-    /// Whether the next send is one to time (one in `every`).
-    pub fn next_sampled(&self, every: u64) -> bool {
-        self.sent.is_multiple_of(every)
-    }
-
-    /// A send, timed at `ns` if `sampled`.
-    pub fn count(&mut self, sampled: bool, ns: u64) {
+    /// A send that took `wall_ns`.
+    pub fn count(&mut self, wall_ns: u64) {
         self.sent += 1;
-        self.sampled += sampled as u64;
-        self.ns += ns;
-    }
-
-    /// Every send's CPU: the timed ones' mean, less the clock's own reading
-    /// `clock_ns` of an empty interval, times the sends, ns.
-    pub fn total_ns(&self, clock_ns: u64) -> f64 {
-        let mean = (self.ns as f64 / self.sampled.max(1) as f64 - clock_ns as f64).max(0.0);
-        mean * self.sent as f64
+        self.wall_ns += wall_ns;
     }
 }
 
 impl ExchangeCost {
+    /// The CPU of `kind`'s sends: the send phases' CPU in the share of
+    /// their time those sends took, ns.
+    pub fn send_ns(&self, kind: &Sends) -> f64 {
+        if self.send_wall_ns == 0 {
+            return 0.0;
+        }
+        self.send_cpu_ns as f64 * (kind.wall_ns as f64 / self.send_wall_ns as f64).min(1.0)
+    }
+
     /// Calibrates [`ExchangeCost::clock_ns`]: the median of 65 empty intervals.
     pub fn calibrate(&mut self) {
         let mut d: Vec<u64> = (0..65)
@@ -324,5 +326,30 @@ impl Figures {
     pub fn event_windows(&self) -> Option<EventWindows> {
         let w = &self.windows;
         w.scenario.then(|| EventWindows { during_us: w.during.stats(), outside_us: w.outside.stats() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The send phases' CPU goes to each kind in the share of the phases'
+    /// time its sends took; what is neither's (the tick's own work between
+    /// sends) goes to neither, and no phase timed gives nothing.
+    #[test]
+    fn the_send_phases_cpu_is_split_by_each_kinds_share_of_their_time() {
+        let mut c = ExchangeCost { send_cpu_ns: 10_000, send_wall_ns: 20_000, ..Default::default() };
+        for _ in 0..3 {
+            c.local.count(4_000);
+        }
+        c.remote.count(2_000);
+        c.remote.count(2_000);
+        assert_eq!((c.local.sent, c.remote.sent), (3, 2));
+        assert_eq!(c.send_ns(&c.local), 6_000.0);
+        assert_eq!(c.send_ns(&c.remote), 2_000.0);
+        // A kind's share is at most the whole phase.
+        let long = Sends { sent: 1, wall_ns: 50_000 };
+        assert_eq!(c.send_ns(&long), 10_000.0);
+        assert_eq!(ExchangeCost::default().send_ns(&long), 0.0);
     }
 }

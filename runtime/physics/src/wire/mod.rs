@@ -58,11 +58,6 @@ pub enum ExchangeError {
     Link(Foreign),
 }
 
-/// With hosts, one send in this many is timed on the thread's CPU clock;
-/// without, one in `SAMPLE_EVERY_HERE` (two system calls a timed send:
-/// about 2 % of a robot-tick at 8, a quarter of that at 32).
-const SAMPLE_EVERY: u64 = 8;
-const SAMPLE_EVERY_HERE: u64 = 32;
 /// Where the hosts' doorbell is among what physics sleeps on (after the
 /// command and control events): lockstep opens the hosts' frames only on
 /// a pass it rang.
@@ -112,6 +107,8 @@ pub struct Wire<'a> {
     sent_at: Vec<u64>,
     pending: usize,
     t0: u64,
+    /// The loop thread's CPU clock at the tick's start.
+    cpu0: u64,
     stop: bool,
     figures: Figures,
     /// The freezes in force (the run directory's writer marks them).
@@ -156,6 +153,7 @@ impl<'a> Wire<'a> {
             sent_at: Vec::new(),
             pending: 0,
             t0: 0,
+            cpu0: 0,
             stop: false,
             figures: Figures::new(exp, watched),
             freezes: Freezes::default(),
@@ -280,6 +278,7 @@ impl Exchange for Wire<'_> {
         self.tick = tick;
         self.pending = 0;
         self.t0 = sys::monotonic_ns();
+        self.cpu0 = sys::thread_cpu_ns();
         let mut lag = 0;
         if let Gathering::Realtime(r) = &mut self.gathering {
             let slipped;
@@ -302,14 +301,6 @@ impl Exchange for Wire<'_> {
         let n = &sense.neighbours;
         let wake = self.mode == Mode::Lockstep;
         let header = SenseHeader::tick(sense, now, wake);
-        // One send in a few of each kind is timed on the thread's CPU clock
-        // (a system call each way): what each kind of robot costs, without
-        // the preemption a wall clock would count.
-        let c = &self.figures.cost;
-        let kind = if self.host_of(slot).is_some() { c.remote } else { c.local };
-        let every = if self.remote.is_some() { SAMPLE_EVERY } else { SAMPLE_EVERY_HERE };
-        let sampled = kind.next_sampled(every);
-        let cpu0 = if sampled { sys::thread_cpu_ns() } else { 0 };
         let remote = self.send_remote(slot, header, sense)?;
         if !remote && self.remote.is_some() {
             // Woken in `gather`, after the hosts' frames have gone: the
@@ -319,16 +310,20 @@ impl Exchange for Wire<'_> {
         } else if !remote {
             self.ports.send(slot, header, n.len(), |k| n.get(k))?;
         }
-        let ns = if sampled { sys::thread_cpu_ns() - cpu0 } else { 0 };
+        // Its share of the send phase's CPU (`ExchangeCost`).
+        let took = sys::monotonic_ns() - now;
         let cost = &mut self.figures.cost;
-        if remote { &mut cost.remote } else { &mut cost.local }.count(sampled, ns);
+        if remote { &mut cost.remote } else { &mut cost.local }.count(took);
         self.pending += self.awaited(slot) as usize;
         Ok(())
     }
 
     fn gather(&mut self, tick: u64, world: &mut World, replies: &mut [Reply]) -> Result<bool, ExchangeError> {
+        let flush = sys::thread_cpu_ns();
+        let c = &mut self.figures.cost;
+        c.send_cpu_ns += (flush - self.cpu0).saturating_sub(c.clock_ns);
+        c.send_wall_ns += sys::monotonic_ns() - self.t0;
         // The hosts' senses leave in one frame each.
-        let flush = if self.remote.is_some() { sys::thread_cpu_ns() } else { 0 };
         self.flush_hosts(tick)?;
         let gather_cpu = sys::thread_cpu_ns();
         if self.remote.is_some() {
