@@ -48,7 +48,9 @@ for d in 2 6; do
     python3 - "$DIR/run-$d.json" "$d" "$(cut -d' ' -f1 /proc/loadavg)" <<'EOF'
 import json, sys
 v = json.load(open(sys.argv[1]))
-c = v["robot_cost"]
+c = v.get("robot_cost")
+if not c or not c.get("local_us"):
+    sys.exit(f"robot-cost: the {sys.argv[2]} s run reported no robot cost (see {sys.argv[1]})")
 parts = "/".join(f"{c[k]:.2f}" for k in ("remote_send_us", "remote_flush_us", "remote_gather_us", "remote_zenoh_us"))
 print(f"{sys.argv[2]} s: {v['ticks_per_s']:.1f} ticks/s; a robot here {c['local_us']:.2f} µs, on the host "
       f"{c['remote_us']:.2f} (send/seal and hand/open and take/Zenoh {parts}); remote/local "
@@ -58,8 +60,8 @@ done
 python3 - "$(cat "$DIR/cpu-2")" "$(cat "$DIR/cpu-6")" "$N" "$(getconf CLK_TCK)" <<'EOF'
 import sys
 c2, c6, n, hz = (int(x) for x in sys.argv[1:])
-remote = n // 2
-extra = remote * 400  # 4 s more at dt = 0.01 s
+remote = n // 2  # one host: it takes N/(H+1) of the robots
+extra = remote * 400  # 4 s more at letter G's dt = 0.01 s
 print(f"the daemon: {(c6 - c2) * 1e6 / hz / extra:.1f} µs a remote robot-tick "
       f"(its CPU over the 6 s run less the 2 s run, over {extra} robot-ticks)")
 EOF

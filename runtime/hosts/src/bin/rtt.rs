@@ -34,7 +34,7 @@ enum Cmd {
         /// Lockstep ticks.
         #[arg(long, value_name = "T", value_parser = clap::value_parser!(u64).range(1..))]
         ticks: u64,
-        /// A sense's size (default: the largest sense of 12 neighbours, their broadcasts in the frame's table; at most 1 MiB).
+        /// A sense's size (default: the largest sense of 12 neighbours, their messages in the frame's table; at most 1 MiB).
         #[arg(long, value_name = "B")]
         bytes: Option<u64>,
         /// One frame per host (a host frame, what a run sends) or one per remote robot.

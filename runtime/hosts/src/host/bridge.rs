@@ -343,8 +343,9 @@ impl Bridge {
                     return Ok(end);
                 }
             }
-            // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), every
-            // robot's command topic: shared memory each.
+            // Whatever woke it (a timeout too: a wake-up iceoryx2 lost), the
+            // command topics of the robots awaited (`Robots::gather`):
+            // shared memory each.
             w.cmd_wake.try_wait(|_| {}).map_err(ServeError::Listener)?;
             let cut = self.cut();
             self.robots.gather(cut, &mut self.count)?;

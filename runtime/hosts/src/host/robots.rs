@@ -109,12 +109,18 @@ pub struct Robots {
     _nodes: (Node<Svc>, Option<Node<SemSvc>>),
     received: Vec<Received>,
     /// The slots a pass reads ([`Slot::awaited`] when they went in; those
-    /// no longer are leave on the next pass): a pass reads the robots it
-    /// waits for, not every robot of the host, so a tick's passes (one a
-    /// command, at worst) cost O(robots) in all, not O(robots²).
+    /// no longer are leave after the pass): a pass reads the robots it
+    /// waits for, not every robot of the host. At worst (one answer a
+    /// pass) a tick's passes read w²/2 topics for w robots, half of what
+    /// reading every robot on every pass did; the command event carries
+    /// no id to say who answered.
     watch: Vec<usize>,
     /// Robots asked that have not answered.
     asked: usize,
+    /// The next pass reads every robot's topic (set by each frame of
+    /// senses): what a robot sent unasked is read once a tick, even while
+    /// some robot stays awaited.
+    sweep: bool,
     /// What the robots said since the bridge last took it, in order.
     pub said: Vec<Said>,
 }
@@ -148,6 +154,7 @@ impl Robots {
             received: Vec::new(),
             watch: Vec::new(),
             asked: 0,
+            sweep: false,
             said: Vec::new(),
         })
     }
@@ -204,10 +211,11 @@ impl Robots {
         h.wake = 1;
         // A frozen robot is not waited for (its sense waits for it).
         let asked = (!r.frozen && SenseKind::try_from(h.kind) == Ok(SenseKind::Tick)).then_some(h.tick);
+        s.ports.send(h, n.len(), |k| n[k]).map_err(port_err)?;
         Robots::ask(&mut self.asked, s, asked);
         s.sensed_ns = at_ns;
-        s.ports.send(h, n.len(), |k| n[k]).map_err(port_err)?;
         self.watch(slot);
+        self.sweep = true;
         Ok(())
     }
 
@@ -301,10 +309,11 @@ impl Robots {
 
     /// What the robots awaited published: a READY, then commands (dropped
     /// while `cut`), each into [`Robots::said`]. On a pass that awaits none
-    /// (or no more), every robot's topic is read: what a robot sent
-    /// unasked (a late command, a forged one) is counted within a tick.
+    /// (or no more), and on the first after a frame of senses, every
+    /// robot's topic is read: what a robot sent unasked (a late command, a
+    /// forged one) is read, and counted, within a tick.
     pub fn gather(&mut self, cut: bool, count: &mut HostCount) -> Result<(), PortError> {
-        let everyone = self.watch.is_empty();
+        let everyone = self.watch.is_empty() || std::mem::take(&mut self.sweep);
         for k in 0..self.watch.len() {
             self.commands(self.watch[k], cut, count)?;
         }
@@ -408,5 +417,7 @@ impl Robots {
     /// Drops every slot's services (before the namespace they live in goes).
     pub fn close(&mut self) {
         self.slots.clear();
+        self.watch.clear();
+        self.asked = 0;
     }
 }

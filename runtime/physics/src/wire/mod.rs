@@ -324,16 +324,23 @@ impl Exchange for Wire<'_> {
         c.send_cpu_ns += (flush - self.cpu0).saturating_sub(c.clock_ns);
         c.send_wall_ns += sys::monotonic_ns() - self.t0;
         // The hosts' senses leave in one frame each.
-        self.flush_hosts(tick)?;
+        let flushed = self.flush_hosts(tick);
         let gather_cpu = sys::thread_cpu_ns();
         if self.remote.is_some() {
             let c = &mut self.figures.cost;
             c.remote_flush_ns += (gather_cpu - flush).saturating_sub(c.clock_ns);
         }
-        // The robots here (their wake-ups are theirs: on the gather's clock).
-        for slot in self.unwoken.drain(..) {
-            self.ports.wake(slot)?;
+        // The robots here (their wake-ups are theirs: on the gather's clock);
+        // each one's sense goes out now. Every robot is woken whatever failed.
+        let mut woke = Ok(());
+        for k in 0..self.unwoken.len() {
+            let slot = self.unwoken[k];
+            self.sent_at[slot] = sys::monotonic_ns();
+            woke = woke.and(self.ports.wake(slot));
         }
+        self.unwoken.clear();
+        flushed?;
+        woke?;
         self.in_gather = true;
         self.figures.phases.gathering(sys::monotonic_ns());
         let mut last_answer = self.t0;
