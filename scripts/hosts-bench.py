@@ -17,7 +17,8 @@ run's in it: H `swarm-fanout host` routers and `swarm-fanout bench --n N
 --hosts ...`, the robots placed as the run places them. Per tick the leader
 sends each host one frame over Zenoh of the bytes of the run's host frame
 (every sense of that host's robots, each robot's message once in its
-table), fans out to its own share of followers over iceoryx2 as
+table; each sense as long as the run's were on average, from the run's own
+frames just before: `--sense-bytes`), fans out to its own share of followers over iceoryx2 as
 `swarm-fanout` does, and the tick ends when every follower here replied and
 every host answered; a host fans each frame out to its own followers the
 same way and answers with a command per robot once all replied. No world,
@@ -143,7 +144,23 @@ def stop_fanout_hosts(procs):
     reap(procs, 20, lambda pid: f"sfh{pid}")
 
 
-def fanout(n, h, ticks, variant):
+# A host frame's header and seal, an item's head and a message in its table, bytes
+# (runtime/hosts/src/frame.rs, messages.rs).
+FRAME_BYTES, ITEM_BYTES, MESSAGE_BYTES = 36 + 16, 12, 132
+
+
+def sense_bytes(run):
+    """The bytes a sense took in the run's frames to its hosts, each robot's message in the
+    table not counted (as the raw frame adds one per robot): the mean over its hosts."""
+    per = []
+    for x in run["hosts"]:
+        if x["frames_sent"] and x["robots"]:
+            frame = x["bytes_sent"] / x["frames_sent"]
+            per.append((frame - FRAME_BYTES) / x["robots"] - ITEM_BYTES - MESSAGE_BYTES)
+    return max(1, round(sum(per) / len(per))) if per else None
+
+
+def fanout(n, h, ticks, variant, sense=None):
     """The raw baseline: the run's hops, nothing else (see the docstring)."""
     hosts_ = []
     try:
@@ -153,6 +170,8 @@ def fanout(n, h, ticks, variant):
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + 20 + k}" for k in range(h))
         cmd = [f"{BIN}/swarm-fanout", "bench", "--n", str(n), "--ticks", str(ticks), "--variant", variant]
         cmd += ["--hosts", hosts, "--root-base", "/dev/shm", "--json"]
+        if sense:
+            cmd += ["--sense-bytes", str(sense)]
         o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
         if o.returncode != 0:
             sys.exit(f"swarm-fanout bench --n {n} --hosts over {h} failed: {o.stderr[-2000:]}")
@@ -217,7 +236,8 @@ def main():
             for h in hs:
                 run = swarm_run(tmp, cfg, n, h, seconds)
                 r = raw(n, h, int(seconds * 100), a.raw_per)
-                f = fanout(n, h, int(seconds * 100), a.variant)
+                sense = sense_bytes(run)
+                f = fanout(n, h, int(seconds * 100), a.variant, sense)
                 hops = [x["network_us"] for x in run["hosts"]]
                 cost = run.get("robot_cost") or {}
                 row = {
@@ -234,6 +254,8 @@ def main():
                     "raw_ticks_per_s": f["ticks_per_s"],
                     "ratio": run["ticks_per_s"] / f["ticks_per_s"],
                     "raw_leftover_shm": f["leftover_shm"],
+                    "raw_sense_bytes": sense,
+                    "raw_host_frame_bytes": f["host_frame_bytes"],
                     "raw_host_rtt_p50_us": f["host_rtt_us"]["p50"],
                     "zenoh_ticks_per_s": r["ticks_per_s"],
                     "vs_zenoh": run["ticks_per_s"] / r["ticks_per_s"],

@@ -102,6 +102,11 @@ pub struct BenchArgs {
     /// command per robot) after the host's own fan-out. Lockstep only.
     #[arg(long, value_name = "E1[,E2...]", value_delimiter = ',', conflicts_with = "pace")]
     pub hosts: Vec<String>,
+    /// With --hosts: the bytes of each sense in a host's frame, its message in the table not
+    /// counted (default: the largest sense of 12 neighbours; at most 1 MiB). hosts-bench passes
+    /// what the run's own frames held, so the baseline sends the run's bytes.
+    #[arg(long, value_name = "B", requires = "hosts", value_parser = clap::value_parser!(u64).range(1..=1 << 20))]
+    pub sense_bytes: Option<u64>,
     /// One JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -334,11 +339,16 @@ mod tests {
         assert!(!b.scan && !b.json && !b.header);
     }
 
-    /// The hosts' baseline is lockstep: a period with it is a bad command line (exit 2).
+    /// The hosts' baseline is lockstep: a period with it is a bad command line (exit 2); a
+    /// sense size is for hosts, from 1 byte.
     #[test]
-    fn hosts_take_lockstep_only() {
+    fn hosts_take_lockstep_only_and_a_sense_size_needs_hosts() {
         let b = bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1,tcp/127.0.0.1:2"]).unwrap();
         assert_eq!(b.hosts, ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]);
+        let sized = bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1", "--sense-bytes", "190"]).unwrap();
+        assert_eq!(sized.sense_bytes, Some(190));
+        assert!(bench(&["--n", "6", "--ticks", "5", "--sense-bytes", "190"]).is_err(), "a sense size needs hosts");
+        assert!(bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1", "--sense-bytes", "0"]).is_err());
         let e = bench(&["--n", "6", "--ticks", "5", "--hosts", "tcp/127.0.0.1:1", "--pace-ms", "10"]).unwrap_err();
         assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict);
         assert_eq!(e.exit_code(), 2);

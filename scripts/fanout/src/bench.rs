@@ -11,10 +11,11 @@ use crate::report::{self, Entry, Header, Row, RunResult};
 use crate::sys::set_sched;
 use swarm_hosts::rtt::{Leader, Per};
 
-/// `run` with its robots placed over this machine and `hosts`: its followers here are its
-/// share; the hosts' round trips are in the result.
-fn on_hosts(hosts: &[String], run: &mut Run) -> Result<RunResult> {
-    let sense = swarm_hosts::codec::max_sense_bytes(12);
+/// `run` with its robots placed over this machine and `hosts`, each sense in a host's frame
+/// `sense` bytes (or the largest of 12 neighbours): its followers here are its share; the hosts'
+/// round trips are in the result.
+fn on_hosts(hosts: &[String], sense: Option<u64>, run: &mut Run) -> Result<RunResult> {
+    let sense = sense.map_or(swarm_hosts::codec::max_sense_bytes(12), |b| b as usize);
     let mut leader = Leader::connect(hosts, run.n, sense, Per::Host)?;
     let remote = leader.placed;
     if remote >= run.n {
@@ -49,8 +50,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             for &variant in variants {
                 idx += 1;
                 let mut run = a.run(&base, idx, n, variant);
-                let r =
-                    if a.hosts.is_empty() { run_one(&run, Rounds::Ticks(None)) } else { on_hosts(&a.hosts, &mut run) };
+                let r = if a.hosts.is_empty() {
+                    run_one(&run, Rounds::Ticks(None))
+                } else {
+                    on_hosts(&a.hosts, a.sense_bytes, &mut run)
+                };
                 let r = r.with_context(|| format!("{} n={n}", variant.name()))?;
                 if r.bad_replies > 0 {
                     bail!("{} n={n}: {} replies carried wrong payloads", variant.name(), r.bad_replies);
