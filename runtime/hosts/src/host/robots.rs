@@ -179,14 +179,12 @@ impl Robots {
         s.asked = tick;
     }
 
-    /// Puts `slot` among those a pass reads, if it is awaited.
-    fn watch(&mut self, slot: usize) {
-        if let Some(s) = self.slots.get_mut(&slot)
-            && s.awaited()
-            && !s.watched
-        {
+    /// Puts `slot` (whose state `s` is) among those a pass reads, if it
+    /// is awaited.
+    fn watch(watch: &mut Vec<usize>, slot: usize, s: &mut Slot) {
+        if s.awaited() && !s.watched {
             s.watched = true;
-            self.watch.push(slot);
+            watch.push(slot);
         }
     }
 
@@ -214,7 +212,7 @@ impl Robots {
         s.ports.send(h, n.len(), |k| n[k]).map_err(port_err)?;
         Robots::ask(&mut self.asked, s, asked);
         s.sensed_ns = at_ns;
-        self.watch(slot);
+        Robots::watch(&mut self.watch, slot, s);
         self.sweep = true;
         Ok(())
     }
@@ -296,9 +294,9 @@ impl Robots {
                 let robot = Robot { pid: child.id(), publisher: None, node: None, frozen: false };
                 if let Some(s) = self.slots.get_mut(&slot) {
                     s.robot = Some(robot);
+                    // Its READY is awaited.
+                    Robots::watch(&mut self.watch, slot, s);
                 }
-                // Its READY is awaited.
-                self.watch(slot);
             }
             Err(e) => {
                 eprintln!("swarm host: run {}: robot {slot} could not start: {e}", self.offer.run);
