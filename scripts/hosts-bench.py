@@ -3,7 +3,7 @@
 `swarm run` over 1, 2 and 3 local `swarm host` daemons, against raw
 baselines of the same robots measured in the same invocation.
 
-    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--raw-per robot|host] [--variant per|per-sem] [--json FILE]
+    python3 scripts/hosts-bench.py [--robots 50,200,800] [--hosts 1,2,3] [--seconds S] [--pairs K] [--raw-per robot|host] [--variant per|per-sem] [--json FILE]
 
 For each N and H: H `swarm host` daemons on loopback (each in a process
 group and runtime root of its own), `swarm run configs/paper/letter-g.toml
@@ -28,10 +28,18 @@ Beside it, Zenoh alone (`swarm-zenoh-rtt`: only the frames, no iceoryx2, no
 follower; `--raw-per host`, the default: a host frame per host and tick, or
 `robot`: one sense-sized frame per remote robot).
 
-Per N the same run with every robot on this machine too (`all here`, the
-run/here ratio), and per row what a robot here and one on a host cost
-physics (`robot_cost`, `cpu_us_per_robot_tick`). Prints a table, whether
-each run ended with `swarm sim`'s checksum (lockstep waits for every
+Every row is K rounds (`--pairs`, default 3): a round runs the row's run
+and its raw baseline back to back, which goes first alternating, and the
+same run with every robot on this machine once (`all here`, the run/here
+ratio). A row's figures are the rounds' medians (its ratios, ratios of
+medians), with the range of each round's own run/raw; single runs of a
+second or less swing by up to 1.6x on these shared cores. Each of the
+baselines' Zenoh ends runs on the Zenoh runtime the run's do (physics and
+every `swarm host` hand `rx` and `app` over to `tx`, unless ZENOH_RUNTIME is
+set), so the baseline keeps the run's wiring. Per row too what a robot
+here and one on a host cost physics (`robot_cost`, `cpu_us_per_robot_tick`,
+of the round whose run is the median). Prints a table, whether each run
+ended with `swarm sim`'s checksum (lockstep waits for every
 command: the deadline is 20 s), and writes every figure to --json. Needs
 `cargo build --release` first. The daemons are stopped with SIGTERM (they
 remove their runs' shared memory), the fan-out hosts by closing their
@@ -45,6 +53,7 @@ import os
 import secrets
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -160,19 +169,28 @@ def sense_bytes(run):
     return max(1, round(sum(per) / len(per))) if per else None
 
 
+# The Zenoh runtime physics and `swarm host` run on unless the operator set one
+# (`swarm_hosts::ZENOH_RUNTIME`, runtime/hosts/src/lib.rs): the baselines' ends get it too.
+ZENOH_RUNTIME = "(rx: (handover: tx), app: (handover: tx))"
+
+
+def zenoh_env():
+    return dict(os.environ, ZENOH_RUNTIME=os.environ.get("ZENOH_RUNTIME", ZENOH_RUNTIME))
+
+
 def fanout(n, h, ticks, variant, sense=None):
     """The raw baseline: the run's hops, nothing else (see the docstring)."""
     hosts_ = []
     try:
         for k in range(h):
             cmd = [f"{BIN}/swarm-fanout", "host", f"tcp/127.0.0.1:{PORT + 20 + k}", "--variant", variant]
-            hosts_.append(started(cmd + ["--root-base", "/dev/shm"], dict(os.environ), stdin=subprocess.PIPE))
+            hosts_.append(started(cmd + ["--root-base", "/dev/shm"], zenoh_env(), stdin=subprocess.PIPE))
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + 20 + k}" for k in range(h))
         cmd = [f"{BIN}/swarm-fanout", "bench", "--n", str(n), "--ticks", str(ticks), "--variant", variant]
         cmd += ["--hosts", hosts, "--root-base", "/dev/shm", "--json"]
         if sense:
             cmd += ["--sense-bytes", str(sense)]
-        o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        o = subprocess.run(cmd, env=zenoh_env(), capture_output=True, text=True, timeout=1800)
         if o.returncode != 0:
             sys.exit(f"swarm-fanout bench --n {n} --hosts over {h} failed: {o.stderr[-2000:]}")
         return json.loads(o.stdout)["runs"][0]
@@ -185,15 +203,96 @@ def raw(n, h, ticks, per):
     try:
         for k in range(h):
             cmd = [f"{BIN}/swarm-zenoh-rtt", "echo", f"tcp/127.0.0.1:{PORT + 10 + k}"]
-            echoes.append(started(cmd, dict(os.environ), stdin=subprocess.PIPE))
+            echoes.append(started(cmd, zenoh_env(), stdin=subprocess.PIPE))
         hosts = ",".join(f"tcp/127.0.0.1:{PORT + 10 + k}" for k in range(h))
         cmd = [f"{BIN}/swarm-zenoh-rtt", "lead", "--hosts", hosts, "--robots", str(n), "--ticks", str(ticks), "--per", per]
-        o = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        o = subprocess.run(cmd, env=zenoh_env(), capture_output=True, text=True, timeout=1800)
         if o.returncode != 0:
             sys.exit(f"swarm-zenoh-rtt lead --robots {n} over {h} failed: {o.stderr[-2000:]}")
         return json.loads(o.stdout)
     finally:
         stop(echoes)
+
+
+def median(xs):
+    return statistics.median(xs)
+
+
+def say_round(n, h, k, run, f, here):
+    print(
+        f"  N={n} hosts={h} round {k + 1}: run {run['ticks_per_s']:.1f} ticks/s, raw {f['ticks_per_s']:.1f}"
+        f" ({run['ticks_per_s'] / f['ticks_per_s']:.2f}), all here {here['ticks_per_s']:.1f}"
+        f" ({run['ticks_per_s'] / here['ticks_per_s']:.2f})",
+        flush=True,
+    )
+
+
+def summarise(n, h, heres, runs, raws, zenoh, expected):
+    """A row: the medians of its rounds (ratios of medians), every round kept."""
+    run_tps = median([r["ticks_per_s"] for r in runs])
+    raw_tps = median([f["ticks_per_s"] for f in raws])
+    here_tps = median([x["ticks_per_s"] for x in heres])
+    pair = [r["ticks_per_s"] / f["ticks_per_s"] for r, f in zip(runs, raws)]
+    # The round whose run is the median's (the lower middle one), for its other figures.
+    mid = sorted(runs, key=lambda r: r["ticks_per_s"])[(len(runs) - 1) // 2]
+    hops = [x["network_us"] for x in mid["hosts"]]
+    cost = mid.get("robot_cost") or {}
+    return {
+        "robots": n,
+        "hosts": h,
+        "rounds": len(runs),
+        "remote": zenoh["remote"],
+        "run_ticks_per_s": run_tps,
+        "raw_ticks_per_s": raw_tps,
+        "here_ticks_per_s": here_tps,
+        "ratio": run_tps / raw_tps,
+        "ratio_rounds": pair,
+        "vs_here": run_tps / here_tps,
+        "as_sim": all(r["checksum"] == expected for r in runs),
+        "here_as_sim": all(x["checksum"] == expected for x in heres),
+        "sim_checksum": expected,
+        "checksums": sorted({r["checksum"] for r in runs + heres}),
+        "local_us": cost.get("local_us"),
+        "remote_us": cost.get("remote_us"),
+        "robot_cost": cost,
+        "raw_leftover_shm": sum(f["leftover_shm"] for f in raws),
+        "raw_host_frame_bytes": raws[0]["host_frame_bytes"],
+        "raw_host_rtt_p50_us": median([f["host_rtt_us"]["p50"] for f in raws]),
+        "zenoh_ticks_per_s": zenoh["ticks_per_s"],
+        "vs_zenoh": run_tps / zenoh["ticks_per_s"],
+        "run_network_p50_us": max(x["p50"] for x in hops),
+        "run_network_p99_us": max(x["p99"] for x in hops),
+        "run_loop_p50_us": mid["latency_us"]["loop"]["p50"],
+        "physics_us_per_robot_tick": mid["cpu_us_per_robot_tick"],
+        "raw_rtt_p50_us": zenoh["rtt_us"]["p50"],
+        "raw_rtt_p99_us": zenoh["rtt_us"]["p99"],
+        "deadline_misses": sum(r["deadline_misses"] for r in runs),
+        "robots_lost": sum(r["robots_lost"] for r in runs),
+        "processes_alive_at_end": sum(r["processes_alive_at_end"] for r in runs),
+        "shm_objects_left": sum(r["shm_objects_left"] for r in runs),
+        "wall_s": sum(r["wall_s"] for r in runs),
+        "per_host": mid["hosts"],
+        "zenoh": zenoh,
+        "runs": runs,
+        "raws": raws,
+        "heres": heres,
+    }
+
+
+def say_row(row):
+    print(
+        f"N={row['robots']:4} hosts={row['hosts']}: run {row['run_ticks_per_s']:7.1f} ticks/s (all here {row['here_ticks_per_s']:.1f},"
+        f" {row['vs_here']:.2f} of it), raw {row['raw_ticks_per_s']:7.1f}"
+        f" (run/raw {row['ratio']:.2f}, rounds {min(row['ratio_rounds']):.2f}-{max(row['ratio_rounds']):.2f}),"
+        f" Zenoh alone {row['zenoh_ticks_per_s']:.1f}; network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
+        f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
+        f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
+        f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
+        f" physics {row['physics_us_per_robot_tick']:.1f} µs a robot-tick (a robot here"
+        f" {row['local_us'] or 0:.1f}, on a host {row['remote_us'] or 0:.1f});"
+        f" checksum {'= swarm sim' if row['as_sim'] else '!= swarm sim'} in every round; {row['wall_s']:.0f} s",
+        flush=True,
+    )
 
 
 def main():
@@ -203,6 +302,7 @@ def main():
     ap.add_argument("--seconds", type=float, help="simulated seconds of each run")
     ap.add_argument("--raw-per", choices=["robot", "host"], default="host", help="Zenoh alone: its framing")
     ap.add_argument("--variant", choices=["per", "per-sem"], default="per-sem", help="the raw fan-out's wake-ups (per-sem: semaphores, as the run wakes swarm-agent by default)")
+    ap.add_argument("--pairs", type=int, default=3, help="rounds of each row (its run and raw back to back): medians")
     ap.add_argument("--json", help="write every figure here")
     a = ap.parse_args()
     try:
@@ -211,8 +311,13 @@ def main():
     except ValueError:
         print("--robots and --hosts take comma-separated whole numbers", file=sys.stderr)
         sys.exit(2)
-    if any(n < 1 for n in ns) or any(not 1 <= h <= 8 for h in hs) or (a.seconds is not None and not 0 < a.seconds <= 60):
-        print("--robots above 0, --hosts from 1 to 8, --seconds above 0 and at most 60", file=sys.stderr)
+    if (
+        any(n < 1 for n in ns)
+        or any(not 1 <= h <= 8 for h in hs)
+        or (a.seconds is not None and not 0 < a.seconds <= 60)
+        or not 1 <= a.pairs <= 20
+    ):
+        print("--robots above 0, --hosts from 1 to 8, --seconds above 0 and at most 60, --pairs from 1 to 20", file=sys.stderr)
         sys.exit(2)
     for b in ["swarm", "swarm-zenoh-rtt", "swarm-fanout"]:
         if not os.access(f"{BIN}/{b}", os.X_OK):
@@ -231,83 +336,52 @@ def main():
         cfg = config(tmp)
         for n in ns:
             seconds = a.seconds or (2.0 if n <= 200 else 1.0)
+            ticks = int(seconds * 100)
             expected = sim(cfg, n, seconds)["checksum"]
-            here = swarm_run(tmp, cfg, n, 0, seconds)
+            heres, runs, raws = [], {h: [] for h in hs}, {h: [] for h in hs}
+            zenoh, sense = {}, {}
+            # Rounds: each row's run and raw back to back, which goes first
+            # alternating, so a drift of the machine's speed favours neither;
+            # the same run with every robot here once a round.
+            for k in range(a.pairs):
+                heres.append(swarm_run(tmp, cfg, n, 0, seconds))
+                for h in hs:
+                    if k % 2 == 0:
+                        runs[h].append(swarm_run(tmp, cfg, n, h, seconds))
+                        # The run's senses are the same bits every round (same
+                        # seed): their size, from the first.
+                        sense.setdefault(h, sense_bytes(runs[h][0]))
+                        raws[h].append(fanout(n, h, ticks, a.variant, sense[h]))
+                    else:
+                        raws[h].append(fanout(n, h, ticks, a.variant, sense[h]))
+                        runs[h].append(swarm_run(tmp, cfg, n, h, seconds))
+                    if k == 0:
+                        zenoh[h] = raw(n, h, ticks, a.raw_per)
+                    say_round(n, h, k, runs[h][-1], raws[h][-1], heres[-1])
             for h in hs:
-                run = swarm_run(tmp, cfg, n, h, seconds)
-                r = raw(n, h, int(seconds * 100), a.raw_per)
-                sense = sense_bytes(run)
-                f = fanout(n, h, int(seconds * 100), a.variant, sense)
-                hops = [x["network_us"] for x in run["hosts"]]
-                cost = run.get("robot_cost") or {}
-                row = {
-                    "here_ticks_per_s": here["ticks_per_s"],
-                    "vs_here": run["ticks_per_s"] / here["ticks_per_s"],
-                    "here_as_sim": here["checksum"] == expected,
-                    "local_us": cost.get("local_us"),
-                    "remote_us": cost.get("remote_us"),
-                    "robot_cost": cost,
-                    "robots": n,
-                    "hosts": h,
-                    "remote": r["remote"],
-                    "run_ticks_per_s": run["ticks_per_s"],
-                    "raw_ticks_per_s": f["ticks_per_s"],
-                    "ratio": run["ticks_per_s"] / f["ticks_per_s"],
-                    "raw_leftover_shm": f["leftover_shm"],
-                    "raw_sense_bytes": sense,
-                    "raw_host_frame_bytes": f["host_frame_bytes"],
-                    "raw_host_rtt_p50_us": f["host_rtt_us"]["p50"],
-                    "zenoh_ticks_per_s": r["ticks_per_s"],
-                    "vs_zenoh": run["ticks_per_s"] / r["ticks_per_s"],
-                    "run_network_p50_us": max(x["p50"] for x in hops),
-                    "run_network_p99_us": max(x["p99"] for x in hops),
-                    "run_loop_p50_us": run["latency_us"]["loop"]["p50"],
-                    "physics_us_per_robot_tick": run["cpu_us_per_robot_tick"],
-                    "raw_rtt_p50_us": r["rtt_us"]["p50"],
-                    "raw_rtt_p99_us": r["rtt_us"]["p99"],
-                    "checksum": run["checksum"],
-                    "sim_checksum": expected,
-                    "as_sim": run["checksum"] == expected,
-                    "wall_s": run["wall_s"],
-                    "deadline_misses": run["deadline_misses"],
-                    "robots_lost": run["robots_lost"],
-                    "processes_alive_at_end": run["processes_alive_at_end"],
-                    "shm_objects_left": run["shm_objects_left"],
-                    "per_host": run["hosts"],
-                    "zenoh": r,
-                    "raw": f,
-                }
+                row = summarise(n, h, heres, runs[h], raws[h], zenoh[h], expected)
+                row["raw_sense_bytes"] = sense[h]
                 rows.append(row)
-                print(
-                    f"N={n:4} hosts={h}: run {row['run_ticks_per_s']:7.1f} ticks/s (all here {row['here_ticks_per_s']:.1f},"
-                    f" {row['vs_here']:.2f} of it), raw {row['raw_ticks_per_s']:7.1f}"
-                    f" (run/raw {row['ratio']:.2f}), Zenoh alone {row['zenoh_ticks_per_s']:.1f}; network hop p50/p99 {row['run_network_p50_us'] / 1e3:.2f}/"
-                    f"{row['run_network_p99_us'] / 1e3:.2f} ms, raw round trip {row['raw_rtt_p50_us'] / 1e3:.2f}/"
-                    f"{row['raw_rtt_p99_us'] / 1e3:.2f} ms; misses {row['deadline_misses']}, lost {row['robots_lost']},"
-                    f" left {row['processes_alive_at_end']} processes {row['shm_objects_left']} shm;"
-                    f" physics {row['physics_us_per_robot_tick']:.1f} µs a robot-tick (a robot here"
-                    f" {row['local_us'] or 0:.1f}, on a host {row['remote_us'] or 0:.1f});"
-                    f" checksum {'= swarm sim' if row['as_sim'] else '!= swarm sim'}; {row['wall_s']:.0f} s",
-                    flush=True,
-                )
+                say_row(row)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     load_end = os.getloadavg()[0]
     print(
-        f"\nload average at the start {load:.1f}, at the end {load_end:.1f}; {len(rows)} runs;"
+        f"\nload average at the start {load:.1f}, at the end {load_end:.1f}; {len(rows)} rows of {a.pairs} rounds"
+        " (medians; run/raw of each round's pair: its range);"
         f" raw fan-out {a.variant}, Zenoh alone framed per {a.raw_per}\n"
     )
     print(
-        "| robots | hosts | remote | run ticks/s | all here ticks/s | run/here | raw ticks/s | run/raw | Zenoh alone ticks/s"
+        "| robots | hosts | remote | run ticks/s | all here ticks/s | run/here | raw ticks/s | run/raw | rounds' run/raw | Zenoh alone ticks/s"
         " | network hop p50 / p99 ms | raw round trip p50 / p99 ms | physics µs a robot-tick: here / on a host"
         " | = swarm sim |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|:---:|")
     for r in rows:
         print(
             f"| {r['robots']} | {r['hosts']} | {r['remote']} | {r['run_ticks_per_s']:.1f} | {r['here_ticks_per_s']:.1f} |"
             f" {r['vs_here']:.2f} | {r['raw_ticks_per_s']:.1f} |"
-            f" {r['ratio']:.2f} | {r['zenoh_ticks_per_s']:.1f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
+            f" {r['ratio']:.2f} | {min(r['ratio_rounds']):.2f}–{max(r['ratio_rounds']):.2f} | {r['zenoh_ticks_per_s']:.1f} | {r['run_network_p50_us'] / 1e3:.2f} / {r['run_network_p99_us'] / 1e3:.2f} |"
             f" {r['raw_rtt_p50_us'] / 1e3:.2f} / {r['raw_rtt_p99_us'] / 1e3:.2f} |"
             f" {r['local_us'] or 0:.1f} / {r['remote_us'] or 0:.1f} |"
             f" {'yes' if r['as_sim'] and r['here_as_sim'] else 'no'} |"

@@ -25,13 +25,18 @@ struct Host {
 impl Host {
     /// A daemon on a free port (another one if a process took it first).
     fn start(key: &Path, extra: &[&str]) -> Host {
+        Host::start_on(key, extra, None)
+    }
+
+    /// A daemon whose operator set `ZENOH_RUNTIME` (`Some`) or did not.
+    fn start_on(key: &Path, extra: &[&str], zenoh_runtime: Option<&str>) -> Host {
         // On tmpfs, as the default root is: a host makes (and syncs) a file
         // per service of a run there, slow enough on a disk to matter.
         let runtime = tempfile::tempdir_in("/dev/shm").or_else(|_| tempfile::tempdir()).unwrap();
         let mut tries = 0;
         loop {
             let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-            match Host::spawn(&endpoint, key, extra, runtime.path()) {
+            match Host::spawn(&endpoint, key, extra, runtime.path(), zenoh_runtime) {
                 Ok(child) => return Host { child, endpoint, runtime: Some(runtime), earlier: Vec::new() },
                 Err(why) if common::address_in_use(&why) && tries < 5 => tries += 1,
                 Err(why) => panic!("swarm host on {endpoint}: {why}"),
@@ -41,9 +46,20 @@ impl Host {
 
     /// Starts `swarm host --listen endpoint` and waits until it listens; what
     /// it said on stderr if it did not.
-    fn spawn(endpoint: &str, key: &Path, extra: &[&str], runtime: &Path) -> Result<Child, String> {
+    fn spawn(
+        endpoint: &str,
+        key: &Path,
+        extra: &[&str],
+        runtime: &Path,
+        zenoh_runtime: Option<&str>,
+    ) -> Result<Child, String> {
         let log = runtime.join("host.log");
-        let mut child = swarm()
+        let mut cmd = swarm();
+        match zenoh_runtime {
+            Some(r) => cmd.env("ZENOH_RUNTIME", r),
+            None => cmd.env_remove("ZENOH_RUNTIME"),
+        };
+        let mut child = cmd
             .args(["host", "--listen", endpoint, "--key"])
             .arg(key)
             .args(extra)
@@ -71,7 +87,7 @@ impl Host {
         let runtime = self.runtime.take().unwrap();
         let endpoint = self.endpoint.clone();
         drop(self);
-        let child = Host::spawn(&endpoint, key, &[], runtime.path())
+        let child = Host::spawn(&endpoint, key, &[], runtime.path(), None)
             .unwrap_or_else(|why| panic!("swarm host again on {endpoint}: {why}"));
         Host { child, endpoint, runtime: Some(runtime), earlier }
     }
@@ -215,6 +231,32 @@ fn three_ways_over_two_hosts_in_lockstep_is_swarm_sim() {
         eprintln!("host {k}: network p50 {} µs p99 {} µs", h[k]["network_us"]["p50"], h[k]["network_us"]["p99"]);
     }
     all_clean(&[&a, &b]);
+}
+
+/// The daemon runs Zenoh on one runtime, as physics does (`rx` and `app`
+/// handed over to `tx`: no `app-*` thread), unless its operator chose one.
+#[test]
+fn a_host_runs_zenoh_on_one_runtime_unless_its_operator_chose_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key(dir.path());
+    let environ = |pid: u32| {
+        let raw = std::fs::read(format!("/proc/{pid}/environ")).unwrap();
+        raw.split(|&b| b == 0)
+            .find_map(|v| v.strip_prefix(b"ZENOH_RUNTIME=").map(|v| String::from_utf8_lossy(v).into_owned()))
+    };
+    let app_threads = |pid: u32| {
+        std::fs::read_dir(format!("/proc/{pid}/task"))
+            .unwrap()
+            .flatten()
+            .filter(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.starts_with("app-")))
+            .count()
+    };
+    let own = Host::start_on(&key, &[], None);
+    assert_eq!(environ(own.pid()).as_deref(), Some(swarm_hosts::ZENOH_RUNTIME), "the daemon's own runtime");
+    assert_eq!(app_threads(own.pid()), 0, "callbacks run on tx's thread");
+    let chosen = Host::start_on(&key, &[], Some("()"));
+    assert_eq!(environ(chosen.pid()).as_deref(), Some("()"), "the operator's runtime stays");
+    assert!(app_threads(chosen.pid()) > 0, "Zenoh's default has an app pool");
 }
 
 /// Bad hosts: an endpoint that is not one, a host nobody listens on, a host with another key, a host too small: exit 2, naming
@@ -714,7 +756,7 @@ fn a_run_started_with_its_host_waits_for_the_daemon() {
     let args = ["run", &cfg, "--duration", "1", "--json", "--quiet"];
     let run = start_in(dir.path(), &args);
     let _run_group = Group(run.id());
-    let child = Host::spawn(&endpoint, &key, &[], runtime.path()).expect("the daemon starts");
+    let child = Host::spawn(&endpoint, &key, &[], runtime.path(), None).expect("the daemon starts");
     let host = Host { child, endpoint, runtime: Some(runtime), earlier: Vec::new() };
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

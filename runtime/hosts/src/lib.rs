@@ -134,16 +134,17 @@ fn quoted(endpoints: &[String]) -> String {
     serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into())
 }
 
-/// The Zenoh runtime physics runs its host sessions on (`ZENOH_RUNTIME`,
-/// which zenoh reads once, from the environment: the supervisor sets it
-/// when it starts physics, unless the operator set one). Zenoh's own
-/// default is a runtime per pool (`tx`, `rx` with two workers, `app`...),
-/// so each frame crosses threads several times each way; physics sends
-/// one frame per host and tick, and handing `rx` and `app` over to `tx`
-/// runs a frame's send, its reply's read and the callback on one thread:
-/// fewer wake-ups per frame, and Zenoh's CPU per remote robot-tick about a
-/// third lower (docs/benchmarks.md).
-pub const PHYSICS_ZENOH_RUNTIME: &str = "(rx: (handover: tx), app: (handover: tx))";
+/// The Zenoh runtime physics and `swarm host` run their sessions on
+/// (`ZENOH_RUNTIME`, which zenoh reads once, from the environment: the
+/// supervisor sets it when it starts physics, and the daemon re-executes
+/// itself once with it, unless the operator set one). Zenoh's own default
+/// is a runtime per pool (`tx`, `rx` with two workers, `app`...), so each
+/// frame crosses threads several times each way; each end sends one frame
+/// per host and tick, and handing `rx` and `app` over to `tx` runs a
+/// frame's send, its reply's read and the callback on one thread: fewer
+/// wake-ups per frame (docs/benchmarks.md). Every callback of either end
+/// only posts to a mailbox, so none waits for that thread.
+pub const ZENOH_RUNTIME: &str = "(rx: (handover: tx), app: (handover: tx))";
 
 /// Common to every session of a run: no scouting (a run reaches only the
 /// endpoints it names), no timestamps, no admin space.

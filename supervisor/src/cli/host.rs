@@ -33,9 +33,29 @@ pub struct HostArgs {
     pub allow_agent: Vec<String>,
 }
 
+/// Zenoh reads its runtime's shape from the environment once, at its first
+/// use, and nothing else sets it: unless the operator chose one, the daemon
+/// becomes itself again (the same process, the same arguments) with
+/// `ZENOH_RUNTIME` set to [`swarm_hosts::ZENOH_RUNTIME`], before anything
+/// else. If that cannot be, it goes on with Zenoh's default, which works,
+/// at more thread wake-ups per frame.
+fn on_one_zenoh_runtime() {
+    use std::os::unix::process::CommandExt;
+    if std::env::var_os("ZENOH_RUNTIME").is_some() {
+        return;
+    }
+    let Ok(exe) = std::env::current_exe() else { return };
+    let why = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env("ZENOH_RUNTIME", swarm_hosts::ZENOH_RUNTIME)
+        .exec();
+    eprintln!("swarm host: Zenoh's default runtime serves: cannot run again on one ({why})");
+}
+
 /// `swarm host`: runs until SIGINT or SIGTERM. Prints `listening on
 /// ENDPOINT` once runs can reach it.
 pub(super) fn host_cmd(a: &HostArgs) -> Result<ExitCode, InputError> {
+    on_one_zenoh_runtime();
     for e in a.listen.iter().chain(&a.connect) {
         config::check_endpoint(e).map_err(|e| InputError::new(None, e))?;
     }

@@ -262,7 +262,7 @@ impl Run<'_> {
             cmd.arg("--out").arg(o);
         }
         if hosts.is_some() && std::env::var_os("ZENOH_RUNTIME").is_none() {
-            cmd.env("ZENOH_RUNTIME", swarm_hosts::PHYSICS_ZENOH_RUNTIME);
+            cmd.env("ZENOH_RUNTIME", swarm_hosts::ZENOH_RUNTIME);
         }
         match self.serve {
             Some(Viewer::Page(addr)) => cmd.arg("--serve").arg(addr.to_string()),
