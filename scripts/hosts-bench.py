@@ -31,8 +31,8 @@ follower; `--raw-per host`, the default: a host frame per host and tick, or
 Every row is K rounds (`--pairs`, default 3): a round runs the row's run
 and its raw baseline back to back, which goes first alternating, and the
 same run with every robot on this machine once (`all here`, the run/here
-ratio). A row's figures are the rounds' medians (its ratios, ratios of
-medians), with the range of each round's own run/raw; single runs of a
+ratio). A row's figures are the rounds' medians, its ratios the medians
+of each round's own (and their range); single runs of a
 second or less swing by up to 1.6x on these shared cores. Each of the
 baselines' Zenoh ends runs on the Zenoh runtime the run's do (physics and
 every `swarm host` hand `rx` and `app` over to `tx`, unless ZENOH_RUNTIME is
@@ -228,11 +228,14 @@ def say_round(n, h, k, run, f, here):
 
 
 def summarise(n, h, heres, runs, raws, zenoh, expected):
-    """A row: the medians of its rounds (ratios of medians), every round kept."""
+    """A row: the medians of its rounds, every round kept. Its ratios are the medians of the
+    rounds' own (each round's pair back to back, as `swarm bench` takes them): a drift of
+    the machine's speed between rounds moves both sides of a round, not its ratio."""
     run_tps = median([r["ticks_per_s"] for r in runs])
     raw_tps = median([f["ticks_per_s"] for f in raws])
     here_tps = median([x["ticks_per_s"] for x in heres])
     pair = [r["ticks_per_s"] / f["ticks_per_s"] for r, f in zip(runs, raws)]
+    here = [r["ticks_per_s"] / x["ticks_per_s"] for r, x in zip(runs, heres)]
     # The round whose run is the median's (the lower middle one), for its other figures.
     mid = sorted(runs, key=lambda r: r["ticks_per_s"])[(len(runs) - 1) // 2]
     hops = [x["network_us"] for x in mid["hosts"]]
@@ -245,9 +248,10 @@ def summarise(n, h, heres, runs, raws, zenoh, expected):
         "run_ticks_per_s": run_tps,
         "raw_ticks_per_s": raw_tps,
         "here_ticks_per_s": here_tps,
-        "ratio": run_tps / raw_tps,
+        "ratio": median(pair),
         "ratio_rounds": pair,
-        "vs_here": run_tps / here_tps,
+        "vs_here": median(here),
+        "vs_here_rounds": here,
         "as_sim": all(r["checksum"] == expected for r in runs),
         "here_as_sim": all(x["checksum"] == expected for x in heres),
         "sim_checksum": expected,
@@ -368,7 +372,7 @@ def main():
     load_end = os.getloadavg()[0]
     print(
         f"\nload average at the start {load:.1f}, at the end {load_end:.1f}; {len(rows)} rows of {a.pairs} rounds"
-        " (medians; run/raw of each round's pair: its range);"
+        " (medians; the ratios: medians of each round's, and the range of run/raw);"
         f" raw fan-out {a.variant}, Zenoh alone framed per {a.raw_per}\n"
     )
     print(

@@ -259,6 +259,70 @@ fn a_host_runs_zenoh_on_one_runtime_unless_its_operator_chose_one() {
     assert!(app_threads(chosen.pid()) > 0, "Zenoh's default has an app pool");
 }
 
+/// A process on a host that claims a remote robot's slot with a guessed
+/// token (`swarm-agent --misbehave forge@300`: the slot's sense topic is
+/// the robot's, so it publishes commands unasked, every 0.5 ms, and never
+/// wakes the bridge) gets nothing taken: the bridge reads every robot's
+/// topic once a tick, answered ones too, and counts and drops each forged
+/// command. The run ends as `swarm sim` does.
+#[test]
+fn an_impostor_on_a_host_cannot_act_for_a_remote_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, key) = (triangle(dir.path()), key(dir.path()));
+    let host = Host::start(&key, &[]);
+    let out = dir.path().join("run");
+    let (cfg, key_path, out_path) = (cfg.to_str().unwrap(), key.to_str().unwrap(), out.to_str().unwrap());
+    let length = ["--duration", "60", "--robots", "8"];
+    let args = ["run", cfg, "--json", "--quiet", "--hosts", &host.endpoint, "--host-key", key_path, "--out", out_path];
+    let run = start_in(dir.path(), &[&args[..], &length[..]].concat());
+    let _run = Group(run.id());
+    wait_until("the run's first ticks", || ticking(&out));
+    // The run's namespace on the host, and slot 3, which runs there (slot s
+    // at place s mod 2).
+    let runs = host.runtime.as_ref().unwrap().path().join("iox");
+    let tag = std::fs::read_dir(&runs)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .find(|name| name.starts_with("sw") && !name.contains('.'))
+        .expect("the run's namespace on the host");
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let mut forger = std::process::Command::new(agent)
+        .arg("--spec")
+        .arg(runs.join(format!("{tag}.files/robot.json")))
+        .args(["--prefix", &format!("{tag}_"), "--root", runs.join(&tag).to_str().unwrap()])
+        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
+        .process_group(0)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _forger = Group(forger.id());
+    let line = swarm_transport::admission::Activation { slot: 3, heading: 0.0, seed: 1, token: 0x1234 }.line();
+    std::io::Write::write_all(&mut forger.stdin.take().unwrap(), line.as_bytes()).unwrap();
+    let o = run.wait_with_output().unwrap();
+    let forged = forger.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let err = String::from_utf8_lossy(&forged.stderr);
+    eprintln!("the host rejected {} commands", v["hosts"][0]["rejected"]);
+    assert!(
+        v["hosts"][0]["rejected"].as_u64().unwrap() > 0,
+        "the forger's commands were counted: {err} {}",
+        v["hosts"]
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(v["robots_lost"], 0, "{v}");
+    assert_eq!(v["deadline_misses"], 0, "{v}");
+    let sim_out = dir.path().join("sim");
+    let sim = json(&run_in(
+        dir.path(),
+        &[&["sim", cfg, "--json", "--quiet", "--out", sim_out.to_str().unwrap()][..], &length[..]].concat(),
+    ));
+    assert_eq!(v["checksum"], sim["checksum"], "the forger changed nothing");
+    all_clean(&[&host]);
+}
+
 /// Bad hosts: an endpoint that is not one, a host nobody listens on, a host with another key, a host too small: exit 2, naming
 /// the host, before any robot starts.
 #[test]
