@@ -345,6 +345,6 @@ fn report(exp: &Experiment, swarm: &Swarm, figures: &wire::figures::Figures, end
         hosts: ended.hosts,
         stopped: ended.stopped,
         tick_loop_s: ended.tick_loop.as_secs_f64(),
-        programs: figures.by_program.report(&swarm.counters.invalid_by_slot),
+        programs: figures.by_program.report(&swarm.counters.invalid_by_slot, &figures.latency),
     }
 }

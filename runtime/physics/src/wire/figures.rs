@@ -7,7 +7,7 @@ use crate::EventWindows;
 use crate::phases::Phases;
 use crate::series::LoopSeries;
 use std::time::Instant;
-use swarm_core::latency::{Durations, HopStats, Latency};
+use swarm_core::latency::{Durations, Hop, HopStats, Latency};
 use swarm_experiment::config::Experiment;
 
 /// Counters of the exchange.
@@ -176,11 +176,21 @@ pub struct ProgramFigures {
 /// The figures of each robot program (`[runtime] agents`; a slot's
 /// program is `Agents::assign`'s, as the supervisor starts it): for the
 /// operator comparing programs. Physics treats every slot alike otherwise.
+/// With one program its compute and loop latencies are the swarm's
+/// (`Figures::computed`, `Figures::looped` record both), so they are not
+/// recorded twice: [`ByProgram::report`] takes the swarm's.
 pub struct ByProgram {
     program_of: Vec<usize>,
-    compute: Vec<Durations>,
-    looped: Vec<Durations>,
+    /// Per program, if there are several.
+    latencies: Option<Vec<ProgramLatency>>,
     lost: Vec<u64>,
+}
+
+/// One program's compute and loop latency.
+#[derive(Default)]
+struct ProgramLatency {
+    compute: Durations,
+    looped: Durations,
 }
 
 impl ByProgram {
@@ -188,10 +198,15 @@ impl ByProgram {
         let n = exp.agents.programs.len().max(1);
         ByProgram {
             program_of: exp.agents.assign(exp.run.robots.max(exp.runtime.max_robots)),
-            compute: (0..n).map(|_| Durations::default()).collect(),
-            looped: (0..n).map(|_| Durations::default()).collect(),
+            latencies: (n > 1).then(|| (0..n).map(|_| ProgramLatency::default()).collect()),
             lost: vec![0; n],
         }
+    }
+
+    /// The latencies of `slot`'s program, if they are its own (several programs).
+    fn latency(&mut self, slot: usize) -> Option<&mut ProgramLatency> {
+        let p = self.of(slot);
+        self.latencies.as_mut().map(|l| &mut l[p])
     }
 
     /// The program of `slot` (past the slots assigned: the first, as the
@@ -201,18 +216,19 @@ impl ByProgram {
     }
 
     /// Each program's figures; `invalid_by_slot`: each slot's invalid
-    /// commands.
-    pub fn report(&self, invalid_by_slot: &[u64]) -> Vec<ProgramFigures> {
+    /// commands; `swarm`: the swarm's latencies (one program's).
+    pub fn report(&self, invalid_by_slot: &[u64], swarm: &Latency) -> Vec<ProgramFigures> {
         let mut invalid = vec![0; self.lost.len()];
         for (slot, n) in invalid_by_slot.iter().enumerate() {
             invalid[self.of(slot)] += n;
         }
         (0..self.lost.len())
-            .map(|p| ProgramFigures {
-                compute_us: self.compute[p].stats(),
-                loop_us: self.looped[p].stats(),
-                robots_lost: self.lost[p],
-                invalid_commands: invalid[p],
+            .map(|p| {
+                let (compute_us, loop_us) = match &self.latencies {
+                    Some(l) => (l[p].compute.stats(), l[p].looped.stats()),
+                    None => (swarm.stats(Hop::Compute), swarm.stats(Hop::Loop)),
+                };
+                ProgramFigures { compute_us, loop_us, robots_lost: self.lost[p], invalid_commands: invalid[p] }
             })
             .collect()
     }
@@ -278,9 +294,10 @@ impl Figures {
 
     /// Robot `slot`'s behaviour step took `ns`.
     pub(super) fn computed(&mut self, slot: usize, ns: u64) {
-        self.latency.record(swarm_core::latency::Hop::Compute, ns);
-        let p = self.by_program.of(slot);
-        self.by_program.compute[p].record(ns);
+        self.latency.record(Hop::Compute, ns);
+        if let Some(l) = self.by_program.latency(slot) {
+            l.compute.record(ns);
+        }
     }
 
     /// Robot `slot` is lost: its process ended without the scenario asking.
@@ -293,8 +310,9 @@ impl Figures {
     /// Robot `slot`'s control loop closed after `ns`.
     pub(super) fn looped(&mut self, slot: usize, ns: u64) {
         self.latency.record_loop(slot, ns);
-        let p = self.by_program.of(slot);
-        self.by_program.looped[p].record(ns);
+        if let Some(l) = self.by_program.latency(slot) {
+            l.looped.record(ns);
+        }
         self.windows.record(ns);
         self.series.record(ns);
         if let Some(r) = &mut self.recent {
@@ -332,6 +350,47 @@ impl Figures {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn experiment(extra: &str) -> Experiment {
+        let at = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper/x.toml");
+        let src = format!("[run]\nrobots = 4\nduration = 1\n[formation]\nshape = \"../shapes/triangle.txt\"\n{extra}");
+        swarm_experiment::config::parse(&at, &src, &Default::default()).unwrap()
+    }
+
+    /// Records compute and loop latencies of every slot, each its own.
+    fn recorded(exp: &Experiment) -> Figures {
+        let mut f = Figures::new(exp, false);
+        for slot in 0..4 {
+            f.computed(slot, 1_000 * (slot as u64 + 1));
+            f.looped(slot, 10_000 * (slot as u64 + 1));
+        }
+        f
+    }
+
+    /// With one program its latencies are the swarm's (recorded once);
+    /// with several, each program's are its own robots', which add up to
+    /// the swarm's.
+    #[test]
+    fn one_programs_latencies_are_the_swarms_and_several_keep_their_own() {
+        let one = recorded(&experiment(""));
+        let report = one.by_program.report(&[], &one.latency);
+        assert_eq!(report.len(), 1);
+        assert_eq!(report[0].compute_us, one.latency.stats(Hop::Compute));
+        assert_eq!(report[0].loop_us, one.latency.stats(Hop::Loop));
+        assert_eq!(report[0].loop_us.count, 4);
+        let exp = experiment("[[runtime.agents]]\nprogram = [\"./other\"]\ncount = 1\n");
+        let two = recorded(&exp);
+        let report = two.by_program.report(&[], &two.latency);
+        assert_eq!(report.len(), 2);
+        let counts: Vec<u64> = report.iter().map(|p| p.loop_us.count).collect();
+        assert_eq!(counts.iter().sum::<u64>(), 4);
+        assert_eq!(counts.iter().filter(|&&c| c == 1).count(), 1, "the other program's one robot: {counts:?}");
+        assert_eq!(report.iter().map(|p| p.compute_us.count).sum::<u64>(), 4);
+        let other = exp.agents.assign(4).iter().position(|&p| p == 0).unwrap();
+        let p = report.iter().position(|p| p.loop_us.count == 1).unwrap();
+        let want = 10.0 * (other as f64 + 1.0);
+        assert!((report[p].loop_us.max - want).abs() < want * 0.01, "its own robot's loop, µs: {:?}", report[p]);
+    }
 
     /// The send phases' CPU goes to each kind in the share of the phases'
     /// time its sends took; what is neither's (the tick's own work between
