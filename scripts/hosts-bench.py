@@ -25,7 +25,7 @@ same way and answers with a command per robot once all replied. No world,
 no law, no hold rules, no seals: the transport's hops alone (`--variant`:
 how followers are woken: `per-sem`, the default, by semaphores as the run wakes its robots by default, `per` by datagram sockets as with `wake = "socket"`).
 Beside it, Zenoh alone (`swarm-zenoh-rtt`: only the frames, no iceoryx2, no
-follower; `--raw-per host`, the default: a host frame per host and tick, or
+follower; measured once a row, in its first round; `--raw-per host`, the default: a host frame per host and tick, or
 `robot`: one sense-sized frame per remote robot).
 
 Every row is K rounds (`--pairs`, default 3): a round runs the row's run

@@ -254,6 +254,22 @@ fn a_host_runs_zenoh_on_one_runtime_unless_its_operator_chose_one() {
     let own = Host::start_on(&key, &[], None);
     assert_eq!(environ(own.pid()).as_deref(), Some(swarm_hosts::ZENOH_RUNTIME), "the daemon's own runtime");
     assert_eq!(app_threads(own.pid()), 0, "callbacks run on tx's thread");
+    // The robots it starts do not inherit it (a robot program's Zenoh gets
+    // Zenoh's default, as on physics' machine).
+    let cfg = triangle(dir.path());
+    let (cfg, key_path) = (cfg.to_str().unwrap(), key.to_str().unwrap());
+    let args = ["run", cfg, "--mode", "realtime", "--duration", "2", "--json", "--quiet"];
+    let run = start_in(dir.path(), &[&args[..], &["--hosts", &own.endpoint, "--host-key", key_path]].concat());
+    let _run = Group(run.id());
+    wait_until("the host's robots", || own.robots() >= 10);
+    for pid in common::group_members(own.pid()).into_iter().filter(|&p| p != own.pid()) {
+        let Ok(raw) = std::fs::read(format!("/proc/{pid}/environ")) else { continue };
+        let inherited =
+            raw.split(|&b| b == 0).any(|v| v.starts_with(b"ZENOH_RUNTIME=") || v.starts_with(b"SWARM_HOST_"));
+        assert!(!inherited, "robot {pid} inherited the daemon's Zenoh runtime");
+    }
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
     let chosen = Host::start_on(&key, &[], Some("()"));
     assert_eq!(environ(chosen.pid()).as_deref(), Some("()"), "the operator's runtime stays");
     assert!(app_threads(chosen.pid()) > 0, "Zenoh's default has an app pool");
@@ -272,7 +288,9 @@ fn an_impostor_on_a_host_cannot_act_for_a_remote_robot() {
     let host = Host::start(&key, &[]);
     let out = dir.path().join("run");
     let (cfg, key_path, out_path) = (cfg.to_str().unwrap(), key.to_str().unwrap(), out.to_str().unwrap());
-    let length = ["--duration", "60", "--robots", "8"];
+    // Long enough for the impostor to start and try (lockstep runs as fast
+    // as the robots answer).
+    let length = ["--duration", "120", "--robots", "8"];
     let args = ["run", cfg, "--json", "--quiet", "--hosts", &host.endpoint, "--host-key", key_path, "--out", out_path];
     let run = start_in(dir.path(), &[&args[..], &length[..]].concat());
     let _run = Group(run.id());
@@ -314,6 +332,7 @@ fn an_impostor_on_a_host_cannot_act_for_a_remote_robot() {
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(v["robots_lost"], 0, "{v}");
     assert_eq!(v["deadline_misses"], 0, "{v}");
+    assert_eq!(v["invalid_commands"], 0, "nothing forged was taken: {v}");
     let sim_out = dir.path().join("sim");
     let sim = json(&run_in(
         dir.path(),

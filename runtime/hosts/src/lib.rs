@@ -146,6 +146,11 @@ fn quoted(endpoints: &[String]) -> String {
 /// only posts to a mailbox, so none waits for that thread.
 pub const ZENOH_RUNTIME: &str = "(rx: (handover: tx), app: (handover: tx))";
 
+/// Set beside `ZENOH_RUNTIME` when `swarm host` set that for itself: the
+/// robots it starts get neither, so a robot program that uses Zenoh runs on
+/// Zenoh's default runtime, as it does when physics' machine starts it.
+pub const OWN_ZENOH_RUNTIME: &str = "SWARM_HOST_OWN_ZENOH_RUNTIME";
+
 /// Common to every session of a run: no scouting (a run reaches only the
 /// endpoints it names), no timestamps, no admin space.
 fn base_config(mode: &str) -> Result<zenoh::Config, SessionError> {

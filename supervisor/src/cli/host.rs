@@ -37,7 +37,8 @@ pub struct HostArgs {
 /// use, and nothing else sets it: unless the operator chose one, the daemon
 /// becomes itself again (the same process, the same arguments) with
 /// `ZENOH_RUNTIME` set to [`swarm_hosts::ZENOH_RUNTIME`], before anything
-/// else. If that cannot be, it goes on with Zenoh's default, which works,
+/// else (and [`swarm_hosts::OWN_ZENOH_RUNTIME`], so the robots it starts
+/// get neither). If that cannot be, it goes on with Zenoh's default, which works,
 /// at more thread wake-ups per frame.
 fn on_one_zenoh_runtime() {
     use std::os::unix::process::CommandExt;
@@ -45,9 +46,12 @@ fn on_one_zenoh_runtime() {
         return;
     }
     let Ok(exe) = std::env::current_exe() else { return };
+    let mut args = std::env::args_os();
     let why = std::process::Command::new(exe)
-        .args(std::env::args_os().skip(1))
+        .arg0(args.next().unwrap_or_default())
+        .args(args)
         .env("ZENOH_RUNTIME", swarm_hosts::ZENOH_RUNTIME)
+        .env(swarm_hosts::OWN_ZENOH_RUNTIME, "1")
         .exec();
     eprintln!("swarm host: Zenoh's default runtime serves: cannot run again on one ({why})");
 }

@@ -276,6 +276,9 @@ impl Robots {
             }
             None => std::process::Command::new(&l.agent),
         };
+        if std::env::var_os(crate::OWN_ZENOH_RUNTIME).is_some() {
+            cmd.env_remove("ZENOH_RUNTIME").env_remove(crate::OWN_ZENOH_RUNTIME);
+        }
         cmd.arg("--spec").arg(&l.spec);
         cmd.args(["--prefix", &l.prefix, "--root", &l.root.display().to_string()]);
         cmd.args(["--parent", &std::process::id().to_string()]);
