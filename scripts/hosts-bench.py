@@ -53,11 +53,11 @@ import os
 import secrets
 import shutil
 import signal
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from statistics import median
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")), "release")
@@ -212,10 +212,6 @@ def raw(n, h, ticks, per):
         return json.loads(o.stdout)
     finally:
         stop(echoes)
-
-
-def median(xs):
-    return statistics.median(xs)
 
 
 def say_round(n, h, k, run, f, here):

@@ -304,20 +304,10 @@ fn an_impostor_on_a_host_cannot_act_for_a_remote_robot() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|name| name.starts_with("sw") && !name.contains('.'))
         .expect("the run's namespace on the host");
-    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
-    let mut forger = std::process::Command::new(agent)
-        .arg("--spec")
-        .arg(runs.join(format!("{tag}.files/robot.json")))
-        .args(["--prefix", &format!("{tag}_"), "--root", runs.join(&tag).to_str().unwrap()])
-        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
-        .process_group(0)
-        .stdin(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut forger =
+        common::impostor(&runs, &runs.join(&tag), &tag).process_group(0).stderr(Stdio::piped()).spawn().unwrap();
     let _forger = Group(forger.id());
-    let line = swarm_transport::admission::Activation { slot: 3, heading: 0.0, seed: 1, token: 0x1234 }.line();
-    std::io::Write::write_all(&mut forger.stdin.take().unwrap(), line.as_bytes()).unwrap();
+    common::claim(&mut forger, 3, 0x1234);
     let o = run.wait_with_output().unwrap();
     let forged = forger.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

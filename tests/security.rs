@@ -262,22 +262,11 @@ impl TickingRun {
     }
 }
 
-/// A `swarm-agent --misbehave forge@300` that is not one of the run's robots,
-/// started by hand into the run's namespace and told it is `slot` with
-/// `token` (heading 0, seed 1).
+/// A [`common::impostor`] in the run's namespace, told it is `slot` with
+/// `token`.
 fn impostor(runs: &Path, root: &Path, tag: &str, slot: usize, token: u64) -> Guard {
-    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
-    let mut cmd = Command::new(agent);
-    cmd.arg("--spec")
-        .arg(runs.join(format!("{tag}.files/robot.json")))
-        .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
-        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
-        .stdin(Stdio::piped());
-    let mut guard = Guard::spawn(cmd);
-    use std::io::Write;
-    let mut stdin = guard.0.as_mut().unwrap().stdin.take().unwrap();
-    let line = swarm_transport::admission::Activation { slot, heading: 0.0, seed: 1, token }.line();
-    stdin.write_all(line.as_bytes()).unwrap();
+    let mut guard = Guard::spawn(common::impostor(runs, root, tag));
+    common::claim(guard.0.as_mut().unwrap(), slot, token);
     guard
 }
 

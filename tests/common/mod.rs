@@ -203,3 +203,25 @@ pub fn namespace_leftovers(pid: u32) -> Vec<PathBuf> {
     }
     out
 }
+
+/// A `swarm-agent --misbehave forge@300` that is not one of the run's
+/// robots, to start by hand into the namespace `tag` (its folder `root`,
+/// its files beside it in `runs`) and tell with [`claim`] which slot it
+/// claims. Its stdin is piped.
+pub fn impostor(runs: &Path, root: &Path, tag: &str) -> Command {
+    let agent = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("swarm-agent");
+    let mut cmd = Command::new(agent);
+    cmd.arg("--spec")
+        .arg(runs.join(format!("{tag}.files/robot.json")))
+        .args(["--prefix", &format!("{tag}_"), "--root", root.to_str().unwrap()])
+        .args(["--parent", &std::process::id().to_string(), "--misbehave", "forge@300"])
+        .stdin(std::process::Stdio::piped());
+    cmd
+}
+
+/// Tells an [`impostor`] it is `slot` with `token` (heading 0, seed 1).
+pub fn claim(impostor: &mut Child, slot: usize, token: u64) {
+    use std::io::Write;
+    let line = swarm_transport::admission::Activation { slot, heading: 0.0, seed: 1, token }.line();
+    impostor.stdin.take().unwrap().write_all(line.as_bytes()).unwrap();
+}
