@@ -4,6 +4,8 @@
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
+mod robots;
+
 /// The hops of one robot-tick, and the tick itself.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Hop {
@@ -55,16 +57,12 @@ fn histogram() -> Histogram<u64> {
 #[derive(Clone, Debug)]
 pub struct Latency {
     hops: Vec<Histogram<u64>>,
-    /// Each slot's loop latency while its robot may still answer; `None`
-    /// once it has ended for good ([`Latency::retire`]).
-    per_robot: Vec<Option<Histogram<u64>>>,
+    /// Each slot's loop latency while its robot may still answer, coarser
+    /// than a hop's (a bucket is at most 3.1 % wide: [`robots`]); none once
+    /// it has ended for good ([`Latency::retire`]).
+    per_robot: robots::Robots,
     /// The worst of the retired robots: slot, p99 (ns) and figures.
     retired_worst: Option<(usize, u64, HopStats)>,
-}
-
-/// A robot's loop-latency histogram (some 35 KB).
-fn per_robot() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 600_000_000_000, 2).expect("valid bounds")
 }
 
 impl Default for Latency {
@@ -77,7 +75,7 @@ impl Latency {
     pub fn new(robots: usize) -> Latency {
         Latency {
             hops: HOPS.iter().map(|_| histogram()).collect(),
-            per_robot: (0..robots).map(|_| Some(per_robot())).collect(),
+            per_robot: robots::Robots::new(robots),
             retired_worst: None,
         }
     }
@@ -95,28 +93,18 @@ impl Latency {
     /// Records one robot's loop latency (also into the swarm's `Loop` hop).
     pub fn record_loop(&mut self, slot: usize, ns: u64) {
         self.record(Hop::Loop, ns);
-        if slot >= self.per_robot.len() {
-            self.per_robot.resize_with(slot + 1, || Some(per_robot()));
-        }
-        if let Some(h) = &mut self.per_robot[slot] {
-            let _ = h.record(ns.clamp(1, h.high()));
-        }
+        self.per_robot.record(slot, ns);
     }
 
     /// Robot `slot` has ended for good (a join takes a new slot): its
-    /// histogram goes, and only what naming the worst robot needs of it
-    /// stays, so a churn of robots costs what is alive, not every robot
-    /// that ever was.
+    /// counts go, and only what naming the worst robot needs of them
+    /// stays.
     pub fn retire(&mut self, slot: usize) {
-        let Some(h) = self.per_robot.get_mut(slot).and_then(Option::take) else {
-            return;
-        };
-        if h.is_empty() {
-            return;
-        }
-        let p99 = h.value_at_quantile(0.99);
+        let figures = self.per_robot.live_p99(slot).zip(self.per_robot.stats(slot));
+        self.per_robot.retire(slot);
+        let Some((p99, stats)) = figures else { return };
         if self.retired_worst.is_none_or(|(_, worst, _)| p99 >= worst) {
-            self.retired_worst = Some((slot, p99, stats_of(&h)));
+            self.retired_worst = Some((slot, p99, stats));
         }
     }
 
@@ -130,15 +118,12 @@ impl Latency {
 
     /// The robot (by slot, for the operator) with the highest p99 loop latency.
     pub fn worst_robot(&self) -> Option<(usize, HopStats)> {
-        let live = self
-            .per_robot
-            .iter()
-            .enumerate()
-            .filter_map(|(i, h)| h.as_ref().filter(|h| !h.is_empty()).map(|h| (i, h.value_at_quantile(0.99), h)))
-            .max_by_key(|(_, p99, _)| *p99);
+        let r = &self.per_robot;
+        let live = (0..r.slots()).filter_map(|i| Some((i, r.live_p99(i)?))).max_by_key(|(_, p99)| *p99);
+        let stats = |i: usize| r.stats(i).expect("a robot with a p99 recorded something");
         match (live, self.retired_worst) {
-            (Some((i, p99, h)), Some((_, worst, _))) if p99 >= worst => Some((i, stats_of(h))),
-            (Some((i, _, h)), None) => Some((i, stats_of(h))),
+            (Some((i, p99)), Some((_, worst, _))) if p99 >= worst => Some((i, stats(i))),
+            (Some((i, _)), None) => Some((i, stats(i))),
             (_, Some((slot, _, stats))) => Some((slot, stats)),
             (None, None) => None,
         }
@@ -275,12 +260,12 @@ mod tests {
         assert_eq!(before.0, 1);
         l.retire(1);
         l.retire(0);
-        assert!(l.per_robot[0].is_none() && l.per_robot[1].is_none());
+        assert!(l.per_robot.is_retired(0) && l.per_robot.is_retired(1));
         assert_eq!(l.worst_robot(), Some(before));
         // A retired slot records no more, and a live robot that gets worse
         // is named instead.
         l.record_loop(1, 5_000_000);
-        assert!(l.per_robot[1].is_none());
+        assert!(l.per_robot.live_p99(1).is_none());
         for _ in 0..50 {
             l.record_loop(2, 2_000_000);
         }
