@@ -151,19 +151,18 @@ impl Reader<'_> {
 /// into `table`.
 pub fn encode_sense(h: &SenseHeader, neighbours: &[Neighbour], table: &mut Interner) -> Vec<u8> {
     let mut out = Vec::with_capacity(sense_bytes(h, neighbours.len()));
-    write_sense(&mut out, h, neighbours.len(), |k| (neighbours[k], None), table);
+    write_sense(&mut out, h, neighbours.len(), |k, t| t.intern(&neighbours[k]), table);
     out
 }
 
-/// A sense of `count` neighbours, the `k`-th as `neighbour(k)` gives it
-/// (with the slot it is of, if known), appended to `out` (a host frame's
-/// buffer); each neighbour's message goes into `table` (once per frame)
-/// and the sense names it there.
+/// A sense of `count` neighbours appended to `out` (a host frame's
+/// buffer): the `k`-th named by its message's index in `table`, as
+/// `index(k, table)` puts it there (once per frame).
 pub fn write_sense(
     out: &mut Vec<u8>,
     h: &SenseHeader,
     count: usize,
-    mut neighbour: impl FnMut(usize) -> (Neighbour, Option<usize>),
+    mut index: impl FnMut(usize, &mut Interner) -> u32,
     table: &mut Interner,
 ) {
     out.reserve(sense_bytes(h, count));
@@ -189,8 +188,7 @@ pub fn write_sense(
     }
     w.u32(count as u32);
     for k in 0..count {
-        let (n, sender) = neighbour(k);
-        w.u32(table.intern_from(sender, &n));
+        w.u32(index(k, table));
     }
     *out = w.0;
 }

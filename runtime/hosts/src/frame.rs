@@ -9,7 +9,7 @@
 //! panic. Senses and commands inside are [`codec`]'s bytes, floats by their
 //! bits, so lockstep across hosts keeps `swarm sim`'s checksum; a sense's
 //! neighbours are indices into the frame's table of messages
-//! ([`crate::messages`]), each distinct message once per frame.
+//! ([`crate::messages`]): each sender's message once per frame.
 //!
 //! Layout, little-endian:
 //!
@@ -161,34 +161,35 @@ impl Sealer {
 
     /// `slot`'s sense (a frame to the host).
     pub fn sense(&mut self, slot: usize, header: &SenseHeader, neighbours: &[Neighbour]) {
-        self.sense_with(slot, header, neighbours.len(), |k| (neighbours[k], None));
+        self.sense_with(slot, header, neighbours.len(), |k, t| t.intern(&neighbours[k]));
     }
 
     /// `slot`'s sense as the tick holds it: straight from the medium (as
     /// physics writes a local robot's into its sample), each neighbour's
-    /// message looked up by its sender first; or the messages a fault drew.
+    /// message looked up by its sender (the medium's messages are the
+    /// senders' alone within the tick this frame is of); or the messages a
+    /// fault drew, by their bits.
     pub fn sense_of(&mut self, slot: usize, header: &SenseHeader, neighbours: &Neighbours<'_>) {
         match neighbours {
             Neighbours::Medium { slots, .. } => {
-                self.sense_with(slot, header, slots.len(), |k| (neighbours.get(k), Some(slots[k])))
+                self.sense_with(slot, header, slots.len(), |k, t| t.intern_sender(slots[k], || neighbours.get(k)))
             }
             Neighbours::Drawn(m) => self.sense(slot, header, m),
         }
     }
 
-    /// `slot`'s sense of `count` neighbours, the `k`-th written as
-    /// `neighbour(k)` gives it, with the slot it is of if known
-    /// ([`Interner::intern_from`]).
+    /// `slot`'s sense of `count` neighbours, the `k`-th named by the index
+    /// `index(k, table)` gives its message in the frame's table.
     pub fn sense_with(
         &mut self,
         slot: usize,
         header: &SenseHeader,
         count: usize,
-        neighbour: impl FnMut(usize) -> (Neighbour, Option<usize>),
+        index: impl FnMut(usize, &mut Interner) -> u32,
     ) {
         debug_assert_eq!(self.direction, Direction::ToHost);
         item(&mut self.buf, slot, ItemKind::Sense, |out| {
-            codec::write_sense(out, header, count, neighbour, &mut self.table)
+            codec::write_sense(out, header, count, index, &mut self.table)
         });
         self.items += 1;
     }

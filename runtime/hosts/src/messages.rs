@@ -1,12 +1,15 @@
 //! A host frame's table of neighbour messages. A sense carries what its
 //! robot hears of each neighbour (where it is, how it moves, what it last
 //! broadcast), and within one host's frame the same message reaches
-//! several of that host's robots: the frame holds each distinct one once,
-//! and a sense names it by its index (4 bytes in place of 132). Messages
-//! are told apart by their bits (every word and the kind), never by their
-//! sender: a delayed, duplicated or noisy message (a fault) is whatever
-//! bits it carries, so every receiver decodes exactly the `Neighbour`
-//! physics built for it.
+//! several of that host's robots: the frame holds it once, and a sense
+//! names it by its index (4 bytes in place of 132). A message read from the
+//! medium is its sender's alone within a tick (the world and the radio stay
+//! as they are while the tick's senses go out, and a frame holds one
+//! tick's), so it is looked up by its sender and built once per frame
+//! ([`Interner::intern_sender`]); one a fault drew (delayed, duplicated,
+//! noisy) is whatever bits it carries, looked up by them
+//! ([`Interner::intern`]). Either way every receiver decodes exactly the
+//! `Neighbour` physics built for it.
 //!
 //! ```text
 //! messages × ( position 2 × f64 | velocity 2 × f64 | payload 12 × f64 | kind u32 )
@@ -42,32 +45,30 @@ fn bytes_of(n: &Neighbour) -> [u8; MESSAGE_BYTES] {
 
 /// Whether `a` and `b` are the same message, bit for bit (a -0.0 is not
 /// a 0.0, a NaN is itself).
+#[cfg(test)]
 fn same(a: &Neighbour, b: &Neighbour) -> bool {
     let bits = |n: &Neighbour| words(n).map(f64::to_bits);
     a.kind == b.kind && bits(a) == bits(b)
 }
 
-/// Senders past this are not remembered ([`Interner::intern_from`] looks
-/// their messages up by their bits alone).
+/// Senders past this are not remembered ([`Interner::intern_sender`] looks
+/// their messages up by their bits).
 const MEMO_MAX: usize = 1 << 20;
 
-/// The table a frame is being written with: each distinct message once,
-/// in the order first met.
+/// The table a frame is being written with: each message once, in the
+/// order first met.
 #[derive(Default)]
 pub struct Interner {
     bytes: Vec<u8>,
-    /// The messages, as they were given (what a memo hit is checked against).
-    messages: Vec<Neighbour>,
     /// Seeded at random (foldhash's `RandomState`): a broadcast is what a
     /// robot chose, and robots must not be able to make lookups collide.
     index: HashMap<[u8; MESSAGE_BYTES], u32, foldhash::fast::RandomState>,
-    /// Per sender slot, the index its message last got in this table (if
-    /// its `generation` is this table's): a frame's senses name the same
-    /// robots again and again, and a hit, checked against the message
-    /// itself, spares the hash of 132 bytes. A sender met for the first
-    /// time in the frame gets an entry of its own, unhashed: two robots
-    /// whose messages are bit for bit the same (the same place, speed and
-    /// broadcast) cross twice, which costs bytes, never a wrong neighbour.
+    /// Per sender slot, the index its message got in this table (if its
+    /// `generation` is this table's): a frame's senses name the same robots
+    /// again and again, and a hit spares building, copying and hashing the
+    /// message. A sender's message gets an entry of its own, unhashed: two
+    /// robots whose messages are bit for bit the same (the same place, speed
+    /// and broadcast) cross twice, which costs bytes, never a wrong neighbour.
     memo: Vec<(u32, u32)>,
     generation: u32,
 }
@@ -76,7 +77,6 @@ impl Interner {
     /// Empties the table (its memory kept) for the next frame.
     pub fn clear(&mut self) {
         self.bytes.clear();
-        self.messages.clear();
         self.index.clear();
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
@@ -87,48 +87,48 @@ impl Interner {
 
     /// The index of message `n`, added if the table does not hold it yet
     /// (among the messages added by their bits: one added for its sender,
-    /// [`Interner::intern_from`], is not looked up by them).
+    /// [`Interner::intern_sender`], is not looked up by them).
     pub fn intern(&mut self, n: &Neighbour) -> u32 {
         let key = bytes_of(n);
-        let next = self.messages.len() as u32;
+        let next = self.len() as u32;
         *self.index.entry(key).or_insert_with(|| {
             self.bytes.extend_from_slice(&key);
-            self.messages.push(*n);
             next
         })
     }
 
-    /// The index of message `n`, which robot `sender` sent (if known: a
-    /// hint, the bits decide): the index that robot's message got last in
-    /// this table if it is bit for bit `n`, else a new one; without a
-    /// sender, what [`Interner::intern`] gives.
-    pub fn intern_from(&mut self, sender: Option<usize>, n: &Neighbour) -> u32 {
-        let Some(s) = sender.filter(|&s| s < MEMO_MAX) else { return self.intern(n) };
+    /// The index of robot `sender`'s message, `message()` (what the medium
+    /// has of it), added the first time this table meets `sender`. The
+    /// caller vouches that the sender's message is the same whenever it
+    /// meets it in one table: so it is for the medium's messages within a
+    /// tick, not for the ones a fault draws ([`Interner::intern`]).
+    pub fn intern_sender(&mut self, sender: usize, message: impl FnOnce() -> Neighbour) -> u32 {
+        if sender >= MEMO_MAX {
+            return self.intern(&message());
+        }
         let generation = self.generation.max(1);
         self.generation = generation;
-        if let Some(&(g, i)) = self.memo.get(s)
+        if let Some(&(g, i)) = self.memo.get(sender)
             && g == generation
-            && self.messages.get(i as usize).is_some_and(|m| same(m, n))
         {
             return i;
         }
-        let i = self.messages.len() as u32;
-        self.bytes.extend_from_slice(&bytes_of(n));
-        self.messages.push(*n);
-        if self.memo.len() <= s {
-            self.memo.resize(s + 1, (0, 0));
+        let i = self.len() as u32;
+        self.bytes.extend_from_slice(&bytes_of(&message()));
+        if self.memo.len() <= sender {
+            self.memo.resize(sender + 1, (0, 0));
         }
-        self.memo[s] = (generation, i);
+        self.memo[sender] = (generation, i);
         i
     }
 
     /// Messages in the table.
     pub fn len(&self) -> usize {
-        self.messages.len()
+        self.bytes.len() / MESSAGE_BYTES
     }
 
     pub fn is_empty(&self) -> bool {
-        self.messages.is_empty()
+        self.bytes.is_empty()
     }
 
     /// The table's bytes, as they go into the frame.
@@ -227,43 +227,38 @@ mod tests {
         assert_eq!((t.len(), t.intern(&cases[3])), (0, 0));
     }
 
-    /// A sender's message heard again is the index it got; another message
-    /// of the same sender (it moved, a fault drew it), one sender's message
-    /// named for another, a cleared table: each a new index, and every
-    /// index reads back the very message it was given.
+    /// A sender's message is built once per table and heard again by its
+    /// index; another sender, a cleared table: a new index; a message added
+    /// for its sender is not looked up by its bits; every index reads back
+    /// the very message it was given.
     #[test]
-    fn a_remembered_sender_is_named_once_and_every_index_reads_back_its_message() {
+    fn a_senders_message_is_built_once_per_table_and_every_index_reads_back_its_message() {
         let (a, b, c) = (sent([1.0; 12], 1), sent([2.0; 12], 1), sent([3.0; 12], 0));
-        let a_moved = Neighbour { velocity: [0.5, -0.0], ..a };
         let mut t = Interner::default();
-        let heard = [
-            (Some(4), &a, 0),
-            (Some(4), &a, 0),
-            (Some(4), &a_moved, 1),
-            (Some(4), &b, 2),
-            (Some(7), &a, 3),
-            (None, &c, 4),
-            (None, &c, 4),
-            (Some(7), &c, 5),
-            (Some(7), &c, 5),
-            (Some(4), &b, 2),
-        ];
-        let mut back = Vec::new();
-        let mut check = |t: &Interner, i: u32, n: &Neighbour| {
-            Table::new(t.bytes()).unwrap().read(&mut back);
-            assert!(same(&back[i as usize], n), "index {i}");
+        let built = std::cell::Cell::new(0);
+        let by = |n: Neighbour| {
+            let built = &built;
+            move || {
+                built.set(built.get() + 1);
+                n
+            }
         };
+        let heard = [(4, a, 0), (4, a, 0), (7, b, 1), (4, a, 0), (MEMO_MAX, c, 2), (MEMO_MAX, c, 2), (9, c, 3)];
         for (sender, n, want) in heard {
-            let i = t.intern_from(sender, n);
-            assert_eq!(i, want, "{sender:?}");
-            check(&t, i, n);
+            assert_eq!(t.intern_sender(sender, by(n)), want, "sender {sender}");
         }
-        assert_eq!(t.len(), 6);
+        assert_eq!(built.get(), 5, "senders 4 and 7 built once each; past the memo, looked up by its bits");
+        let mut back = Vec::new();
+        Table::new(t.bytes()).unwrap().read(&mut back);
+        assert_eq!(back.len(), 4);
+        for (i, n) in [a, b, c, c].iter().enumerate() {
+            assert!(same(&back[i], n), "index {i}");
+        }
         t.clear();
-        assert_eq!(t.intern_from(Some(7), &b), 0, "a cleared table forgets its senders");
-        assert_eq!(t.intern_from(Some(4), &c), 1);
-        assert_eq!(t.intern(&b), 2, "a message added for its sender is not looked up by its bits");
-        check(&t, 1, &c);
+        assert_eq!(t.intern_sender(7, by(a)), 0, "a cleared table forgets its senders");
+        assert_eq!(t.intern_sender(4, by(c)), 1);
+        assert_eq!(t.intern(&a), 2, "a message added for its sender is not looked up by its bits");
+        assert_eq!(t.len(), 3);
     }
 
     #[test]
