@@ -58,8 +58,8 @@ fn histogram() -> Histogram<u64> {
 pub struct Latency {
     hops: Vec<Histogram<u64>>,
     /// Each slot's loop latency while its robot may still answer, coarser
-    /// than a hop's (a bucket is at most 3.1 % wide: [`robots`]); none once
-    /// it has ended for good ([`Latency::retire`]).
+    /// than a hop's (a bucket from 2 µs up is at most 3.1 % wide:
+    /// [`robots`]); not read once it has ended for good ([`Latency::retire`]).
     per_robot: robots::Robots,
     /// The worst of the retired robots: slot, p99 (ns) and figures.
     retired_worst: Option<(usize, u64, HopStats)>,
@@ -72,6 +72,8 @@ impl Default for Latency {
 }
 
 impl Latency {
+    /// For `robots` slots (more grow the per-robot table, which costs a
+    /// copy of it: give the most the run may have).
     pub fn new(robots: usize) -> Latency {
         Latency {
             hops: HOPS.iter().map(|_| histogram()).collect(),
@@ -96,9 +98,9 @@ impl Latency {
         self.per_robot.record(slot, ns);
     }
 
-    /// Robot `slot` has ended for good (a join takes a new slot): its
-    /// counts go, and only what naming the worst robot needs of them
-    /// stays.
+    /// Robot `slot` has ended for good (a join takes a new slot): it
+    /// records no more, and only what naming the worst robot needs of its
+    /// figures is kept aside.
     pub fn retire(&mut self, slot: usize) {
         let figures = self.per_robot.live_p99(slot).zip(self.per_robot.stats(slot));
         self.per_robot.retire(slot);
@@ -249,7 +251,7 @@ mod tests {
     }
 
     #[test]
-    fn a_retired_robot_is_still_named_the_worst_and_keeps_no_histogram() {
+    fn a_retired_robot_is_still_named_the_worst_and_records_no_more() {
         let mut l = Latency::new(3);
         for (slot, us) in [(0, 100), (1, 900), (2, 300)] {
             for _ in 0..50 {

@@ -111,6 +111,12 @@ impl Interner {
         if let Some(&(g, i)) = self.memo.get(sender)
             && g == generation
         {
+            // What the caller vouches for, checked where it costs nothing.
+            debug_assert_eq!(
+                &self.bytes[i as usize * MESSAGE_BYTES..][..MESSAGE_BYTES],
+                &bytes_of(&message())[..],
+                "sender {sender}'s message changed within one table"
+            );
             return i;
         }
         let i = self.len() as u32;

@@ -7,10 +7,15 @@
 //! are alike, land in a few lines of a few buckets.
 //!
 //! Buckets are log-linear: 64 ns units, then 32 buckets per power of two, so
-//! a bucket is at most 1/32 (3.1 %) of its values wide; a percentile reads as
+//! from 2 µs up a bucket is at most 1/32 (3.1 %) of its values wide (below,
+//! 64 ns); a percentile reads as
 //! the highest value of its bucket (as an HDR histogram's does), never above
 //! the robot's largest value, which is kept exactly, as is its count. Values
-//! from 2³⁷ ns (137 s) on count in the top bucket.
+//! from 2³⁷ ns (137 s) on count in the top bucket. The table is made once for
+//! every slot the run may have (zeroed pages the process never touches cost
+//! no memory): a slot touches the counts of the few buckets its latencies
+//! fall in, 4 bytes each, and an ended robot's stay as they are, never read
+//! again, so a churn of robots costs a few bytes each.
 
 use super::HopStats;
 
@@ -99,9 +104,9 @@ impl Robots {
         *c = c.saturating_add(1);
     }
 
-    /// Robot `slot`'s figures: None if it recorded nothing.
+    /// Robot `slot`'s figures: None if it recorded nothing or is retired.
     pub(super) fn stats(&self, slot: usize) -> Option<HopStats> {
-        let r = self.robots.get(slot).filter(|r| r.count > 0)?;
+        let r = self.robots.get(slot).filter(|r| r.count > 0 && !r.retired)?;
         let at = |q: f64| self.value_at(slot, r, q) as f64 / 1e3;
         Some(HopStats {
             count: r.count,
@@ -119,12 +124,12 @@ impl Robots {
         Some(self.value_at(slot, r, 0.99))
     }
 
-    /// Robot `slot` ends for good: it records no more, and its counts go.
+    /// Robot `slot` ends for good: it records no more, and its counts are
+    /// not read again (left as they are: zeroing them would touch a page of
+    /// every bucket).
     pub(super) fn retire(&mut self, slot: usize) {
-        let Some(r) = self.robots.get_mut(slot) else { return };
-        r.retired = true;
-        for b in 0..BUCKETS {
-            self.counts[b * self.stride + slot] = 0;
+        if let Some(r) = self.robots.get_mut(slot) {
+            r.retired = true;
         }
     }
 
@@ -192,20 +197,35 @@ mod tests {
         assert_eq!(r.stats(0), None);
     }
 
+    /// Slots past the table's room grow it twice (5, then 40): what each
+    /// slot had recorded before keeps its place, its median apart from its
+    /// largest values.
     #[test]
-    fn slots_past_the_first_ones_keep_what_the_others_recorded() {
+    fn slots_past_the_tables_room_keep_what_every_slot_recorded() {
         let mut r = Robots::new(1);
-        r.record(0, 10_000);
-        r.record(5, 20_000);
-        r.record(40, 30_000);
+        let low = |slot: u64| 10_000 * (slot + 1);
+        let high = |slot: u64| 1_000_000 * (slot + 1);
+        let record = |r: &mut Robots, slot: usize| {
+            let (lo, hi) = (low(slot as u64), high(slot as u64));
+            for k in 0..100 {
+                r.record(slot, if k < 90 { lo } else { hi });
+            }
+        };
+        for slot in [0, 5, 40] {
+            record(&mut r, slot);
+        }
         assert_eq!(r.slots(), 41);
-        assert_eq!(r.stats(0).unwrap().count, 1);
-        assert!((r.stats(0).unwrap().p50 - 10.0).abs() <= 10.0 / 32.0);
-        assert!((r.stats(5).unwrap().p50 - 20.0).abs() <= 20.0 / 32.0);
-        assert_eq!(r.stats(40).unwrap().max, 30.0);
+        for slot in [0usize, 5, 40] {
+            let s = r.stats(slot).unwrap();
+            let (lo, hi) = (low(slot as u64) as f64 / 1e3, high(slot as u64) as f64 / 1e3);
+            assert_eq!(s.count, 100);
+            assert!(s.p50 >= lo && s.p50 <= lo * (1.0 + 1.0 / 32.0), "slot {slot}: p50 {} against {lo}", s.p50);
+            assert_eq!((s.p99, s.max), (hi, hi), "slot {slot}");
+        }
+        assert_eq!(r.stats(1), None);
         r.retire(5);
-        r.record(5, 1_000_000);
-        assert!(r.is_retired(5) && r.live_p99(5).is_none());
-        assert_eq!(r.live_p99(0), Some(10_000));
+        r.record(5, 5_000_000_000);
+        assert!(r.is_retired(5) && r.live_p99(5).is_none() && r.stats(5).is_none());
+        assert_eq!(r.live_p99(0), Some(1_000_000));
     }
 }

@@ -273,7 +273,8 @@ impl Figures {
     pub(super) fn new(exp: &Experiment, watched: bool) -> Figures {
         Figures {
             tally: Tally::default(),
-            latency: Latency::new(exp.run.robots),
+            // Every slot the run may have: a join past the table's room would copy it mid-tick.
+            latency: Latency::new(exp.run.robots.max(exp.runtime.max_robots)),
             joins: Durations::default(),
             joins_ready: Durations::default(),
             windows: Windows { scenario: exp.scenario.is_some(), ..Windows::default() },
