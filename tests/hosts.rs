@@ -748,9 +748,8 @@ fn a_killed_host_that_comes_back_takes_robots_again() {
     all_clean(&[&a, &b]);
 }
 
-/// Kills a process group when dropped, and removes the shared memory its
-/// leader's run made (`/dev/shm/sw<pid>x*`): a test that fails leaves no
-/// run.
+/// Kills a process group when dropped, and removes what its leader's run
+/// left ([`common::remove_namespace`]): a test that fails leaves no run.
 struct Group(u32);
 
 impl Drop for Group {
@@ -760,12 +759,7 @@ impl Drop for Group {
         while !common::group_members(self.0).is_empty() && std::time::Instant::now() < until {
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
-        let tag = format!("sw{}x", self.0);
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
-            if e.file_name().to_string_lossy().starts_with(&tag) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
+        common::remove_namespace(self.0);
     }
 }
 

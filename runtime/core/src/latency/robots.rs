@@ -28,7 +28,7 @@ const UNIT_BITS: u32 = 6;
 const TOP_UNITS: u64 = (1 << 31) - 1;
 /// Buckets: `SUB` exact ones below `SUB` units, then `SUB` per power of two
 /// up to 2³¹ units.
-pub(super) const BUCKETS: usize = (31 - SUB_BITS as usize + 1) * SUB;
+const BUCKETS: usize = (31 - SUB_BITS as usize + 1) * SUB;
 
 /// The bucket of `ns`.
 fn bucket(ns: u64) -> usize {
@@ -104,9 +104,14 @@ impl Robots {
         *c = c.saturating_add(1);
     }
 
+    /// Robot `slot`, if it recorded something and is not retired.
+    fn live(&self, slot: usize) -> Option<&Robot> {
+        self.robots.get(slot).filter(|r| r.count > 0 && !r.retired)
+    }
+
     /// Robot `slot`'s figures: None if it recorded nothing or is retired.
     pub(super) fn stats(&self, slot: usize) -> Option<HopStats> {
-        let r = self.robots.get(slot).filter(|r| r.count > 0 && !r.retired)?;
+        let r = self.live(slot)?;
         let at = |q: f64| self.value_at(slot, r, q) as f64 / 1e3;
         Some(HopStats {
             count: r.count,
@@ -120,7 +125,7 @@ impl Robots {
 
     /// Robot `slot`'s 99th percentile, ns (None if it recorded nothing or is retired).
     pub(super) fn live_p99(&self, slot: usize) -> Option<u64> {
-        let r = self.robots.get(slot).filter(|r| r.count > 0 && !r.retired)?;
+        let r = self.live(slot)?;
         Some(self.value_at(slot, r, 0.99))
     }
 
